@@ -1,0 +1,347 @@
+"""Resolved-rate laws of seed 000 Sec. 4.2 (mode I orient, mode II advance) on plain matrices.
+
+Pure numpy, no rclpy.  SI units: m, rad, s.  Joint order (DESIGN.md "Robot model"):
+
+    q = (stage_x, stage_y, stage_z, angle_tube, stent_pusher, guide_wire)   [m]
+
+``J`` is the 3x6 tip Jacobian d B / d q with rows the tip velocity (v_x, v_y, v_z) in frame O (axes parallel
+to the world/stage frame W, so the stage block J[:, :3] is the identity when J_R = I, seed eq. 23);
+``a`` is the length-6 row d theta_L2 / d q of the wire's absolute tip angle theta_L2 [rad], measured from x_O
+towards y_O (counter-clockwise about z_O).
+
+The laws take J and a as arguments so that they are testable alone; in the controller they come from
+``ctr_kinematics.stent_robot.StentRobot.jacobian`` / ``.angle_jacobian`` or from the kinematics/jacobian topic.
+
+Where the seed is wrong or silent, and what we do instead:
+
+* Eq. 25 is printed for theta_L1 (the angle tube's exit tangent).  What has to be parallel to the vessel is
+  the part of the wire that enters it, i.e. the wire's tip tangent theta_L2, so :func:`target_angle` is the
+  target for theta_L2.  (With a straight, unloaded wire they are the same.)
+* Eq. 24 alone (v_B = 0) has a 3-dimensional solution set for the 3 tube rates; the seed does not say which
+  one is used.  We hold the guide wire and the stent pusher, drive the angle tube so that
+  a . qdot = angle_rate, and let the stage cancel the tip velocity (the seed's experiment, Sec. 6.1, extends
+  the angle tube).  The 4x4 system [J_s J_I; a_s a_I] [qdot_s; l_I dot] = [v_c; angle_rate] is solved
+  exactly, so the predicted tip velocity J qdot equals the correction velocity v_c (zero without
+  correction) to rounding.
+* Eq. 27 leaves v_insertion open; we take v_insertion = the guide-wire feed rate (the tip advances along x_T
+  as fast as the surgeon feeds the wire), overridable by ``insertion_speed``.
+* Eq. 28 is printed as J'_i = diag(0.75, 1, 1) J_i; the text says it scales "the required motion from the
+  XYZ stage along the x-axis".  With J_R = I that is the same as scaling the stage velocity command, which
+  is what :func:`apply_compensation` does.  With a compensation other than the identity the *model* tip
+  velocity is no longer zero in mode I, by design: the matrix corrects an error of the model.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+JOINT_NAMES = ("stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire")
+N_JOINTS = 6
+STAGE = slice(0, 3)
+ANGLE_TUBE = 3
+STENT_PUSHER = 4
+GUIDE_WIRE = 5
+
+#: Seed 000 eq. 28: the hand-tuned compensation of the stage x motion (Sec. 6.1).
+SEED_COMPENSATION = np.diag([0.75, 1.0, 1.0])
+IDENTITY_COMPENSATION = np.eye(3)
+
+
+def _finite_array(value, shape, name):
+    """Return ``value`` as a float array of ``shape``; ValueError naming ``name`` on a wrong shape or NaN/inf."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: non-finite value")
+    return arr
+
+
+def _finite_scalar(value, name):
+    x = float(value)
+    if not math.isfinite(x):
+        raise ValueError(f"{name}: non-finite value {value!r}")
+    return x
+
+
+def unit_direction(x_T, name="x_T"):
+    """Normalise a vessel direction x_T (frame O, any length > 1e-12) to a unit 3-vector.
+
+    ValueError when it is not a finite 3-vector or has no component in the image plane (x_O, y_O): the
+    planar robot (DESIGN.md, seed 000 Assumption 5) can only move its tip in that plane.
+    """
+    x = _finite_array(x_T, (3,), name)
+    if math.hypot(x[0], x[1]) <= 1e-12:
+        raise ValueError(f"{name}: no component in the x_O-y_O plane (norm of (x, y) <= 1e-12)")
+    return x / np.linalg.norm(x)
+
+
+def wrap_angle(angle):
+    """Wrap an angle [rad] to [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def target_angle(x_T):
+    """Seed 000 eq. 25: theta = atan2(x_T . y_O, x_T . x_O) [rad], for the wire's tip angle theta_L2.
+
+    x_T: vessel direction in frame O (need not be unit).  The seed writes the left side as theta_L1; we use it
+    as the target of theta_L2, the tangent of the wire part that enters the vessel (module docstring).
+    """
+    x = unit_direction(x_T)
+    return math.atan2(x[1], x[0])
+
+
+def auto_orient_rate(tip_angle, target, max_rate, gain, tolerance):
+    """Bounded proportional rate towards ``target`` for theta_L2; returns (angle_rate [rad/s], done).
+
+    rate = clip(gain * wrap(target - tip_angle), -max_rate, max_rate), and 0 with done=True once
+    |wrap(target - tip_angle)| <= tolerance.  gain [1/s] > 0, max_rate [rad/s] > 0, tolerance [rad] >= 0.
+    Not in the seed (there the surgeon closes this loop by eye with the joystick, Sec. 6.1).
+    """
+    err = wrap_angle(_finite_scalar(target, "target") - _finite_scalar(tip_angle, "tip_angle"))
+    if not (gain > 0 and max_rate > 0 and tolerance >= 0):
+        raise ValueError("auto_orient_rate: need gain > 0, max_rate > 0, tolerance >= 0")
+    if abs(err) <= tolerance:
+        return 0.0, True
+    return float(np.clip(gain * err, -max_rate, max_rate)), False
+
+
+def apply_compensation(qdot, compensation=None):
+    """Seed 000 eq. 28: multiply the stage part qdot[0:3] by the 3x3 ``compensation`` (identity when None).
+
+    ``SEED_COMPENSATION`` = diag(0.75, 1, 1) is the seed's preset.  Returns a new (6,) array.
+    """
+    if compensation is None:
+        return qdot
+    C = _finite_array(compensation, (3, 3), "compensation")
+    out = qdot.copy()
+    out[STAGE] = C @ qdot[STAGE]
+    return out
+
+
+def orient_matrix(J, a):
+    """The 4x4 matrix of mode I: [[J[:, 0:3], J[:, angle_tube]], [a[0:3], a[angle_tube]]].
+
+    Rows: tip velocity (3, [m/s] per joint rate) and tip-angle rate (1, [rad/s] per joint rate); columns:
+    stage_x, stage_y, stage_z, angle_tube.  Singular when the angle tube cannot change theta_L2 once the tip
+    is held (the supervisor watches its conditioning).
+    """
+    M = np.empty((4, 4))
+    M[:3, :3] = J[:, STAGE]
+    M[:3, 3] = J[:, ANGLE_TUBE]
+    M[3, :3] = a[STAGE]
+    M[3, 3] = a[ANGLE_TUBE]
+    return M
+
+
+def mode_orient(J, a, angle_rate, correction=None, compensation=None, check=True):
+    """Mode I (seed 000 eq. 24): joint rates (6,) that turn theta_L2 at ``angle_rate`` with the tip held.
+
+    J: 3x6 tip Jacobian (rows v_B in frame O [m/s]); a: (6,) d theta_L2 / dq [rad/m]; angle_rate [rad/s];
+    correction: optional tip velocity v_c [m/s] in frame O (the vision correction); compensation: eq. 28.
+    Returns qdot with guide wire and stent pusher held (0) and (stage, angle tube) solving
+    [J_s J_I; a_s a_I] x = [v_c; angle_rate] exactly, so J qdot = v_c (0 without correction) and
+    a . qdot = angle_rate to rounding, before compensation.  A singular system raises ValueError
+    (np.linalg.LinAlgError is converted).  ``check=False`` skips the input validation (the controller
+    validates once per tick).
+    """
+    if check:
+        J = _finite_array(J, (3, N_JOINTS), "J")
+        a = _finite_array(a, (N_JOINTS,), "a")
+        angle_rate = _finite_scalar(angle_rate, "angle_rate")
+    rhs = np.zeros(4)
+    if correction is not None:
+        rhs[:3] = _finite_array(correction, (3,), "correction") if check else correction
+    rhs[3] = angle_rate
+    try:
+        x = np.linalg.solve(orient_matrix(J, a), rhs)
+    except np.linalg.LinAlgError as exc:
+        raise ValueError("mode_orient: singular orient matrix [J_s J_I; a_s a_I]") from exc
+    qdot = np.zeros(N_JOINTS)
+    qdot[STAGE] = x[:3]
+    qdot[ANGLE_TUBE] = x[3]
+    return apply_compensation(qdot, compensation)
+
+
+def mode_advance(J, x_T, feed_rate, stent_rate=0.0, correction=None, compensation=None,
+                 insertion_speed=None, check=True):
+    """Mode II (seed 000 eqs. 26-27): feed the wire, stage keeps the tip on the vessel direction x_T.
+
+    J: 3x6 tip Jacobian (frame O); x_T: vessel direction (frame O, normalised here); feed_rate: guide-wire
+    rate l_II dot [m/s]; stent_rate: stent-pusher rate [m/s]; insertion_speed: v_insertion [m/s] of eq. 27,
+    default feed_rate; correction: tip velocity v_c [m/s] added to the target (the controller passes only the
+    part normal to x_T); compensation: eq. 28.
+    Eq. 27: qdot_s = J_s^-1 (v_insertion x_T + v_c - J_l l dot) with l dot = (0, stent_rate, feed_rate) for
+    (angle_tube, stent_pusher, guide_wire); so J qdot = v_insertion x_T + v_c exactly (before compensation),
+    parallel to x_T when v_c = 0.  A singular stage block raises ValueError.
+    """
+    if check:
+        J = _finite_array(J, (3, N_JOINTS), "J")
+        x_T = unit_direction(x_T)
+        feed_rate = _finite_scalar(feed_rate, "feed_rate")
+        stent_rate = _finite_scalar(stent_rate, "stent_rate")
+        if correction is not None:
+            correction = _finite_array(correction, (3,), "correction")
+    v_ins = feed_rate if insertion_speed is None else _finite_scalar(insertion_speed, "insertion_speed")
+    qdot = np.zeros(N_JOINTS)
+    qdot[STENT_PUSHER] = stent_rate
+    qdot[GUIDE_WIRE] = feed_rate
+    target = v_ins * x_T - J[:, 3:] @ qdot[3:]
+    if correction is not None:
+        target = target + correction
+    try:
+        qdot[STAGE] = np.linalg.solve(J[:, STAGE], target)
+    except np.linalg.LinAlgError as exc:
+        raise ValueError("mode_advance: singular stage block J[:, 0:3]") from exc
+    return apply_compensation(qdot, compensation)
+
+
+@dataclass
+class CorrectionGains:
+    """Tip-position correction gains: v_c = kp e + ki int(e) dt, |v_c| <= max_speed.
+
+    kp [1/s], ki [1/s^2], integral_limit [m] (anti-windup bound on |int e dt| per axis), max_speed [m/s].
+    """
+
+    kp: float = 4.0
+    ki: float = 2.0
+    integral_limit: float = 0.2e-3
+    max_speed: float = 0.5e-3
+
+    def __post_init__(self):
+        for name in ("kp", "ki", "integral_limit", "max_speed"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"CorrectionGains.{name} must be finite and >= 0, got {v!r}")
+
+
+class TipCorrector:
+    """Proportional + integral stage velocity towards the tip reference (not in the seed; seed 000 Sec. 4.2
+    names visual servoing as the way past eq. 27's drift).
+
+    Mode I: e = tip_reference - tip_estimate (3-vector, frame W0 [m]).  Mode II: e = the part of
+    (line_point - tip_estimate) normal to x_T (lateral error only; the feed owns the along-x_T motion).
+    The output is a tip velocity [m/s] for the ``correction`` argument of the laws, clipped to max_speed.
+    """
+
+    def __init__(self, gains: CorrectionGains | None = None):
+        self.gains = gains or CorrectionGains()
+        self._integral = np.zeros(3)
+
+    def reset(self):
+        """Clear the integral (on every mode change)."""
+        self._integral[:] = 0.0
+
+    def _output(self, e, dt):
+        g = self.gains
+        if g.ki > 0 and dt > 0:
+            self._integral += e * dt
+            np.clip(self._integral, -g.integral_limit, g.integral_limit, out=self._integral)
+        v = g.kp * e + g.ki * self._integral
+        speed = math.sqrt(float(v @ v))
+        if speed > g.max_speed:
+            v *= g.max_speed / speed
+        return v
+
+    def orient(self, tip_estimate, tip_reference, dt):
+        """Mode I correction velocity [m/s]; dt [s] is the tick period (for the integral)."""
+        return self._output(tip_reference - tip_estimate, dt)
+
+    def advance(self, tip_estimate, line_point, x_T_unit, dt):
+        """Mode II correction velocity [m/s], normal to the unit x_T_unit by construction."""
+        e = line_point - tip_estimate
+        e = e - (e @ x_T_unit) * x_T_unit
+        self._integral -= (self._integral @ x_T_unit) * x_T_unit
+        return self._output(e, dt)
+
+
+def lateral_error(point, line_point, x_T_unit):
+    """Distance vector [m] from the line (line_point, unit direction x_T_unit) to ``point``, normal to x_T."""
+    d = point - line_point
+    return d - (d @ x_T_unit) * x_T_unit
+
+
+class TipEstimator:
+    """Complementary filter for the tip state s = (x, y, z, theta_L2) in frame W0 (not in the seed).
+
+    The 1 kHz kinematic prediction p(t) (stage encoders + forward kinematics, linearised between model
+    refreshes) carries the model's slow errors (an unmodelled exit-angle bias, stage backlash) but no noise;
+    each 10 Hz vision observation y(t_obs) is unbiased but noisy and late.  The estimate is
+    s(t) = p(t) + o, and at each observation the offset moves by gain g towards the innovation computed with
+    the prediction *at the observation's stamp* (interpolated from a short history), so vision latency does
+    not bias it:  o <- o + g (y(t_obs) - p(t_obs) - o).
+
+    g = 0: kinematics only (the seed's open loop); g = 1: the offset jumps to each observation (all the vision
+    noise passes).  In between, o is a first-order low-pass of the model error with time constant
+    ~ T_obs / g and white vision noise is reduced by sqrt(g / (2 - g)).  Default g = 0.5 (controller.yaml):
+    the drift it must track in mode I is slow (tens of micrometres per second), so a 0.2 s lag costs a few
+    micrometres while the noise passed is 0.58 of vision's; and without the blend the correction term sees
+    only the model and cannot remove model error at all (test_core shows drift with g = 0 and g = 0.5).
+    """
+
+    def __init__(self, gain=0.5, history=0.5, period=1e-3, dim=4):
+        if not (math.isfinite(gain) and 0.0 <= gain <= 1.0):
+            raise ValueError(f"TipEstimator.gain must be in [0, 1], got {gain!r}")
+        n = max(2, int(math.ceil(history / period)) + 1)
+        self.gain = float(gain)
+        self._t = np.full(n, -np.inf)
+        self._p = np.zeros((n, dim))
+        self._i = -1
+        self._n = n
+        self.offset = np.zeros(dim)
+        self.prediction = np.zeros(dim)
+
+    def reset(self):
+        """Forget the history and the offset."""
+        self._t[:] = -np.inf
+        self._i = -1
+        self.offset[:] = 0.0
+
+    def predict(self, t, prediction):
+        """Record the kinematic prediction [m, m, m, rad] valid at time t [s]; returns the estimate p + o."""
+        self._i = (self._i + 1) % self._n
+        self._t[self._i] = t
+        self._p[self._i] = prediction
+        self.prediction = self._p[self._i]
+        return self.prediction + self.offset
+
+    def prediction_at(self, stamp):
+        """Prediction at ``stamp`` [s], linear between recorded samples; None when outside the history."""
+        order = np.roll(np.arange(self._n), -(self._i + 1))
+        ts = self._t[order]
+        ok = np.isfinite(ts)
+        ts = ts[ok]
+        if ts.size == 0 or stamp < ts[0] or stamp > ts[-1] + 1e-9:
+            return None
+        ps = self._p[order][ok]
+        k = int(np.searchsorted(ts, stamp))
+        if k >= ts.size:
+            return ps[-1].copy()
+        if k == 0 or ts[k] == stamp:
+            return ps[k].copy()
+        w = (stamp - ts[k - 1]) / (ts[k] - ts[k - 1])
+        return (1.0 - w) * ps[k - 1] + w * ps[k]
+
+    def observe(self, stamp, observation, mask=None):
+        """Blend one observation (same layout as the prediction) taken at ``stamp`` [s].
+
+        mask: optional boolean per component (e.g. skip theta when only the position is trusted).
+        Returns False (nothing changed) when the stamp is outside the recorded history.
+        """
+        p = self.prediction_at(stamp)
+        if p is None:
+            return False
+        innovation = np.asarray(observation, dtype=float) - p - self.offset
+        if p.size == 4:
+            innovation[3] = wrap_angle(innovation[3])
+        if mask is not None:
+            innovation = np.where(mask, innovation, 0.0)
+        self.offset += self.gain * innovation
+        return True
+
+    @property
+    def estimate(self):
+        """Latest prediction plus offset (copy)."""
+        return self.prediction + self.offset
