@@ -1,0 +1,353 @@
+"""Simulated stage and tube-actuator driver (seed 000 Sec. 6), a pure module (no rclpy, no clocks, no threads).
+
+The bench of Wei & Simaan 2012 (seed 000 Sec. 6.1): a Cartesian XYZ stage of Velmex Unislide slides under PID
+position control at 1 kHz, "backlash of up to 0.2 mm", and three coaxial linear actuators (angle tube, stent
+pusher, guide wire) driven the same way.  The operator (through the controller) sends joint VELOCITIES
+(``servo_jv``); the driver turns them into a position setpoint and closes a position loop on the motor encoder.
+
+Model, per axis i (all six joints of DESIGN.md, SI units: m, m/s, m/s^2, N, kg, s):
+
+1. Setpoint generator.  The last accepted velocity command v_cmd (clamped to +-max_velocity) is approached by the
+   setpoint velocity v_sp with |dv_sp/dt| <= max_acceleration; the setpoint x_sp integrates v_sp and is kept in
+   [min, max] of ``robot.yaml`` section ``joints``: near a limit v_sp is bounded by sqrt(2 a_max d) (d the
+   distance left), so the setpoint brakes at a_max into the limit instead of hitting it.  A joint whose last
+   command is older than ``command_timeout`` (default 50 ms), and every joint while the estop is set, gets
+   v_cmd = 0: it decelerates at max_acceleration to rest and then holds its position.
+2. Position loop (1 kHz, zero-order hold): u = Kp e + Ki int(e) dt + Kd (v_sp - v_m), e = x_sp - x_m, with the
+   motor-side (encoder) position x_m and velocity v_m; u is saturated at +-force_limit and the integrator is frozen
+   while saturated in the direction of e (conditional anti-windup).  Gains in N/m, N/(m s), N s/m.
+3. Plant: the motor, screw and carriage lumped into one translating mass with viscous friction,
+       m dv_m/dt = u - b v_m,      dx_m/dt = v_m,
+   integrated EXACTLY over each control period for the held u (mass m [kg], damping b [N s/m]).  Continuous
+   closed loop (unsaturated): m s^3 + (b + Kd) s^2 + Kp s + Ki = Kp s + Ki + Kd s (times x_sp), a type-2 loop:
+   zero steady-state error to a ramp with Ki > 0, and e_ss = b v / Kp with Ki = 0.
+4. Backlash between the motor/encoder and the carriage: a dead band of width h (default 0.2 mm on the stage axes,
+   0 on the tube actuators).  The carriage x_c stays put while |x_m - x_c| < h/2 and is dragged along at the band
+   edge otherwise (massless play, so the plant mass is not decoupled inside the band).  Initially x_c = x_m.
+
+``measured()`` reports what the slides' encoders report: the MOTOR-side position x_m and velocity v_m.  The world
+must use ``true_positions()``, the CARRIAGE positions x_c.  After a reversal they differ by up to h; this
+unobservable error is why the seed (Sec. 6.1) needs vision feedback.
+
+A ROS node is a thin adapter: call ``command(names, velocities, arrival_time)`` on each servo_jv message with the
+node's clock, ``set_estop`` on the estop topic, ``step(dt)`` from a timer, and publish ``measured()`` and
+``health()``.  The driver keeps its own simulated time ``time`` [s], advanced only by ``step``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+JOINT_NAMES = ("stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire")
+STAGE_JOINTS = JOINT_NAMES[:3]
+CONTROL_PERIOD = 1e-3  # [s] the seed's 1 kHz position loop (seed 000 Sec. 6.1)
+LIMIT_TOLERANCE = 1e-9  # [m] a setpoint this close to a joint limit is "at the limit" (snapped, velocity zeroed)
+
+
+def pole_placement_gains(mass: float, damping: float, omega: float) -> tuple[float, float, float]:
+    """PID gains that put the three closed-loop poles of the lumped plant at s = -omega (a triple pole).
+
+    Plant m x'' + b x' = u with u = Kp e + Ki int(e) + Kd e'; the characteristic polynomial
+    m s^3 + (b + Kd) s^2 + Kp s + Ki equals m (s + omega)^3 for
+    Kp = 3 m omega^2 [N/m], Ki = m omega^3 [N/(m s)], Kd = 3 m omega - b [N s/m].
+    mass [kg] > 0, damping [N s/m] >= 0, omega [rad/s] > 0; raises ValueError if Kd would be negative.
+    Not from the seed (which gives no gains); a standard design choice.
+    """
+    for name, value, low in (("mass", mass, 0.0), ("omega", omega, 0.0)):
+        if not math.isfinite(value) or value <= low:
+            raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    if not math.isfinite(damping) or damping < 0.0:
+        raise ValueError(f"damping must be finite and >= 0, got {damping!r}")
+    kd = 3.0 * mass * omega - damping
+    if kd < 0.0:
+        raise ValueError(f"omega too small for damping: Kd = 3 m omega - b = {kd} < 0")
+    return 3.0 * mass * omega**2, mass * omega**3, kd
+
+
+@dataclass(frozen=True)
+class AxisParams:
+    """One axis: limits (robot.yaml `joints`) and drive model (driver.yaml). SI units, see the module docstring."""
+
+    name: str
+    min: float  # [m]
+    max: float  # [m]
+    max_velocity: float  # [m/s]
+    max_acceleration: float  # [m/s^2]
+    mass: float = 0.5  # [kg] lumped motor + screw + carriage
+    damping: float = 20.0  # [N s/m] viscous friction b
+    force_limit: float = 50.0  # [N] drive saturation
+    kp: float | None = None  # [N/m]; None: pole placement at bandwidth
+    ki: float | None = None  # [N/(m s)]
+    kd: float | None = None  # [N s/m]
+    bandwidth: float = 100.0  # [rad/s] triple closed-loop pole used when a gain is None
+    backlash: float = 0.0  # [m] dead-band width h
+
+    def __post_init__(self) -> None:
+        for key in ("min", "max", "max_velocity", "max_acceleration", "mass", "damping", "force_limit",
+                    "bandwidth", "backlash"):
+            value = getattr(self, key)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"axis {self.name}: {key} must be a finite number, got {value!r}")
+        if not self.max > self.min:
+            raise ValueError(f"axis {self.name}: max ({self.max}) must exceed min ({self.min})")
+        for key in ("max_velocity", "max_acceleration", "mass", "force_limit", "bandwidth"):
+            if getattr(self, key) <= 0.0:
+                raise ValueError(f"axis {self.name}: {key} must be > 0, got {getattr(self, key)}")
+        for key in ("damping", "backlash"):
+            if getattr(self, key) < 0.0:
+                raise ValueError(f"axis {self.name}: {key} must be >= 0, got {getattr(self, key)}")
+        defaults = pole_placement_gains(self.mass, self.damping, self.bandwidth)
+        for key, default in zip(("kp", "ki", "kd"), defaults):
+            value = getattr(self, key)
+            if value is None:
+                object.__setattr__(self, key, default)
+            elif not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0.0:
+                raise ValueError(f"axis {self.name}: {key} must be finite and >= 0, got {value!r}")
+
+
+@dataclass
+class Health:
+    """Diagnostics summary of the driver (plain data for a diagnostic_msgs adapter)."""
+
+    rejected_nonfinite: int
+    rejected_unknown_joint: int
+    rejected_malformed: int
+    ignored_during_estop: int
+    velocity_clamped: int
+    limit_hits: dict[str, int]
+    time_since_last_command: float  # [s]; inf before the first command
+    estop: bool
+    timed_out: list[str] = field(default_factory=list)  # joints stopped by the command timeout
+    saturated: list[str] = field(default_factory=list)  # joints whose drive force is at its limit
+
+
+def load_axes(robot_yaml: str, driver_yaml: str | None = None) -> list[AxisParams]:
+    """Axis parameters: limits from robot.yaml `joints`, drive model from driver.yaml `axes` (per joint, optional,
+    with a `default` entry and a `stage_default` entry for the three stage axes).  Returns them in JOINT_NAMES order."""
+    with open(robot_yaml, "r", encoding="utf-8") as fh:
+        robot = yaml.safe_load(fh)
+    if not isinstance(robot, dict) or not isinstance(robot.get("joints"), dict):
+        raise ValueError(f"{robot_yaml}: missing mapping 'joints'")
+    drive: dict = {}
+    if driver_yaml is not None:
+        with open(driver_yaml, "r", encoding="utf-8") as fh:
+            doc = yaml.safe_load(fh) or {}
+        if not isinstance(doc, dict):
+            raise ValueError(f"{driver_yaml}: top level must be a mapping")
+        drive = doc.get("axes", {}) or {}
+        if not isinstance(drive, dict):
+            raise ValueError(f"{driver_yaml}: 'axes' must be a mapping")
+        unknown = set(drive) - set(JOINT_NAMES) - {"default", "stage_default"}
+        if unknown:
+            raise ValueError(f"{driver_yaml}: unknown axes {sorted(unknown)}")
+    axes = []
+    for name in JOINT_NAMES:
+        limits = robot["joints"].get(name)
+        if not isinstance(limits, dict):
+            raise ValueError(f"{robot_yaml}: joints.{name} missing")
+        params: dict = {}
+        params.update(drive.get("default", {}) or {})
+        if name in STAGE_JOINTS:
+            params.update(drive.get("stage_default", {}) or {})
+        params.update(drive.get(name, {}) or {})
+        for key in ("min", "max", "max_velocity", "max_acceleration"):
+            if key not in limits:
+                raise ValueError(f"{robot_yaml}: joints.{name}.{key} missing")
+            params[key] = float(limits[key])
+        try:
+            axes.append(AxisParams(name=name, **params))
+        except TypeError as exc:
+            raise ValueError(f"axis {name}: bad driver parameter ({exc})") from None
+    return axes
+
+
+class StageDriverModel:
+    """Six-axis driver: velocity commands in, encoder (measured) and carriage (true) positions out.
+
+    axes: sequence of AxisParams for exactly JOINT_NAMES (in any order); command_timeout [s] (seed-independent
+    safety default 50 ms); initial_positions: mapping joint -> position [m] (default: the lower joint limit
+    clamped up to 0, e.g. stage at 0, guide_wire at its min unless given).
+    """
+
+    def __init__(self, axes: Sequence[AxisParams], command_timeout: float = 0.05,
+                 initial_positions: Mapping[str, float] | None = None) -> None:
+        by_name = {a.name: a for a in axes}
+        if sorted(by_name) != sorted(JOINT_NAMES) or len(axes) != len(JOINT_NAMES):
+            raise ValueError(f"axes must be exactly {JOINT_NAMES}, got {[a.name for a in axes]}")
+        if not math.isfinite(command_timeout) or command_timeout <= 0.0:
+            raise ValueError(f"command_timeout must be finite and > 0, got {command_timeout!r}")
+        self.axes = [by_name[n] for n in JOINT_NAMES]
+        self.command_timeout = float(command_timeout)
+        col = lambda key: np.array([getattr(a, key) for a in self.axes], dtype=float)  # noqa: E731
+        self._min, self._max = col("min"), col("max")
+        self._vmax, self._amax = col("max_velocity"), col("max_acceleration")
+        self._m, self._b, self._fmax = col("mass"), col("damping"), col("force_limit")
+        self._kp, self._ki, self._kd = col("kp"), col("ki"), col("kd")
+        self._half_play = 0.5 * col("backlash")
+        x0 = np.clip(np.zeros(6), self._min, self._max)
+        if initial_positions is not None:
+            for name, value in initial_positions.items():
+                if name not in JOINT_NAMES:
+                    raise ValueError(f"initial_positions: unknown joint {name!r}")
+                if not math.isfinite(value) or not self._min[JOINT_NAMES.index(name)] <= value \
+                        <= self._max[JOINT_NAMES.index(name)]:
+                    raise ValueError(f"initial_positions[{name}] = {value!r} outside the joint limits")
+                x0[JOINT_NAMES.index(name)] = float(value)
+        self.time = 0.0
+        self._x_sp = x0.copy()
+        self._v_sp = np.zeros(6)
+        self._x_m = x0.copy()
+        self._v_m = np.zeros(6)
+        self._x_c = x0.copy()
+        self._integral = np.zeros(6)
+        self._force = np.zeros(6)
+        self._v_cmd = np.zeros(6)
+        self._t_cmd = np.full(6, -np.inf)
+        self._estop = False
+        self._at_limit = (x0 <= self._min + LIMIT_TOLERANCE) | (x0 >= self._max - LIMIT_TOLERANCE)
+        self._limit_hits = np.zeros(6, dtype=int)
+        self._counts = dict(rejected_nonfinite=0, rejected_unknown_joint=0, rejected_malformed=0,
+                            ignored_during_estop=0, velocity_clamped=0)
+
+    @classmethod
+    def from_yaml(cls, robot_yaml: str, driver_yaml: str | None = None, **kwargs) -> "StageDriverModel":
+        """Build from robot.yaml (`joints` limits) and driver.yaml (`axes`, optional `command_timeout` [s])."""
+        if driver_yaml is not None and "command_timeout" not in kwargs:
+            with open(driver_yaml, "r", encoding="utf-8") as fh:
+                doc = yaml.safe_load(fh) or {}
+            if "command_timeout" in doc:
+                kwargs["command_timeout"] = float(doc["command_timeout"])
+        return cls(load_axes(robot_yaml, driver_yaml), **kwargs)
+
+    # ---------------------------------------------------------------- inputs
+    def command(self, names: Sequence[str], velocities: Iterable[float], arrival_time: float | None = None) -> bool:
+        """Accept one servo_jv message: joint names and velocities [m/s]; arrival_time [s] on the driver's clock
+        (default: now).  A message with an unknown or repeated joint name, mismatched lengths or any non-finite
+        value is refused as a whole (counted in health, returns False).  Joints not named keep their previous
+        command and its own timeout clock.  Velocities above max_velocity are clamped (counted).  During estop
+        every command is ignored (counted) and after the estop is released a fresh command is needed."""
+        names = list(names)
+        try:
+            vel = np.asarray(list(velocities), dtype=float)
+        except (TypeError, ValueError):
+            self._counts["rejected_malformed"] += 1
+            return False
+        if vel.ndim != 1 or len(vel) != len(names) or len(set(names)) != len(names):
+            self._counts["rejected_malformed"] += 1
+            return False
+        if any(n not in JOINT_NAMES for n in names):
+            self._counts["rejected_unknown_joint"] += 1
+            return False
+        t = self.time if arrival_time is None else float(arrival_time)
+        if not np.all(np.isfinite(vel)) or not math.isfinite(t):
+            self._counts["rejected_nonfinite"] += 1
+            return False
+        if self._estop:
+            self._counts["ignored_during_estop"] += 1
+            return False
+        for name, v in zip(names, vel):
+            i = JOINT_NAMES.index(name)
+            if abs(v) > self._vmax[i]:
+                self._counts["velocity_clamped"] += 1
+                v = math.copysign(self._vmax[i], v)
+            self._v_cmd[i] = v
+            self._t_cmd[i] = t
+        return True
+
+    def set_estop(self, engaged: bool) -> None:
+        """Engage (True) or release (False) the emergency stop: all axes decelerate at max_acceleration to rest
+        and hold; commands are ignored while engaged and forgotten on release."""
+        self._estop = bool(engaged)
+        self._v_cmd[:] = 0.0
+        self._t_cmd[:] = -np.inf
+
+    # ---------------------------------------------------------------- simulation
+    def step(self, dt: float = CONTROL_PERIOD) -> None:
+        """Advance the simulation by dt [s], a positive whole multiple of the 1 kHz control period."""
+        if not math.isfinite(dt) or dt <= 0.0:
+            raise ValueError(f"dt must be finite and > 0, got {dt!r}")
+        n = round(dt / CONTROL_PERIOD)
+        if n < 1 or abs(n * CONTROL_PERIOD - dt) > 1e-9:
+            raise ValueError(f"dt must be a whole multiple of the control period {CONTROL_PERIOD} s, got {dt!r}")
+        for _ in range(n):
+            self._tick(CONTROL_PERIOD)
+
+    def _tick(self, h: float) -> None:
+        # 1. PID on the encoder, zero-order hold, conditional anti-windup
+        e = self._x_sp - self._x_m
+        u_raw = self._kp * e + self._ki * self._integral + self._kd * (self._v_sp - self._v_m)
+        u = np.clip(u_raw, -self._fmax, self._fmax)
+        winding = (u != u_raw) & (np.sign(e) == np.sign(u_raw))
+        self._integral = self._integral + np.where(winding, 0.0, e * h)
+        self._force = u
+        # 2. exact integration of m v' = u - b v over h with u held
+        self._integrate_plant(u, h)
+        # 3. backlash dead band between motor and carriage
+        self._x_c = np.clip(self._x_c, self._x_m - self._half_play, self._x_m + self._half_play)
+        # 4. setpoint for the next period: target velocity, acceleration limit, braking distance to the joint limits
+        timed_out = (self.time - self._t_cmd) > self.command_timeout
+        target = np.where(timed_out | self._estop, 0.0, self._v_cmd)
+        dv = np.clip(target - self._v_sp, -self._amax * h, self._amax * h)
+        v = self._v_sp + dv
+        # braking: largest |v| from which a_max still stops the setpoint at the limit.  With trapezoidal
+        # integration the stopping distance from v in steps of a_max h is exactly v^2 / (2 a_max), so
+        # x + (v_sp + v) h / 2 + v^2 / (2 a_max) <= max  <=>  v <= -a h / 2 + sqrt((a h / 2)^2 + 2 a (max - x - v_sp h / 2))
+        ah2 = 0.5 * self._amax * h
+        room_up = np.maximum(self._max - self._x_sp - 0.5 * self._v_sp * h, 0.0)
+        room_dn = np.maximum(self._x_sp - self._min + 0.5 * self._v_sp * h, 0.0)
+        v_up = -ah2 + np.sqrt(ah2**2 + 2.0 * self._amax * room_up)
+        v_dn = ah2 - np.sqrt(ah2**2 + 2.0 * self._amax * room_dn)
+        v = np.clip(v, np.minimum(v_dn, 0.0), np.maximum(v_up, 0.0))
+        x = self._x_sp + 0.5 * (self._v_sp + v) * h
+        at_limit = (x >= self._max - LIMIT_TOLERANCE) | (x <= self._min + LIMIT_TOLERANCE)
+        x = np.where(x >= self._max - LIMIT_TOLERANCE, self._max, np.where(x <= self._min + LIMIT_TOLERANCE, self._min, x))
+        v = np.where(at_limit, 0.0, v)
+        self._limit_hits += (at_limit & ~self._at_limit).astype(int)
+        self._at_limit = at_limit
+        self._x_sp, self._v_sp = x, v
+        self.time += h
+
+    def _integrate_plant(self, u: np.ndarray, h: float) -> None:
+        m, b = self._m, self._b
+        x0, v0 = self._x_m, self._v_m
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tau = m / b
+            decay = np.exp(-h / tau)
+            v_inf = u / b
+            v1 = v_inf + (v0 - v_inf) * decay
+            x1 = x0 + v_inf * h + (v0 - v_inf) * tau * (1.0 - decay)
+        no_friction = b == 0.0
+        a = u / m
+        self._v_m = np.where(no_friction, v0 + a * h, v1)
+        self._x_m = np.where(no_friction, x0 + v0 * h + 0.5 * a * h * h, x1)
+
+    # ---------------------------------------------------------------- outputs
+    def measured(self) -> dict:
+        """measured_js content: {'name': JOINT_NAMES, 'position': encoder x_m [m], 'velocity': encoder v_m [m/s],
+        'effort': drive force u [N]} (numpy arrays, copies).  Motor side: backlash is NOT in these numbers."""
+        return {"name": list(JOINT_NAMES), "position": self._x_m.copy(), "velocity": self._v_m.copy(),
+                "effort": self._force.copy()}
+
+    def true_positions(self) -> dict[str, float]:
+        """The carriage (load-side) positions [m] that move the robot in the world: encoder minus backlash."""
+        return {n: float(x) for n, x in zip(JOINT_NAMES, self._x_c)}
+
+    def setpoint(self) -> tuple[np.ndarray, np.ndarray]:
+        """The internal position setpoint [m] and setpoint velocity [m/s] (JOINT_NAMES order), for logs and tests."""
+        return self._x_sp.copy(), self._v_sp.copy()
+
+    def health(self) -> Health:
+        """Counts of refused commands, time since the newest command [s], limit hits per joint, estop state."""
+        newest = float(np.max(self._t_cmd))
+        timed_out = (self.time - self._t_cmd) > self.command_timeout
+        return Health(limit_hits={n: int(c) for n, c in zip(JOINT_NAMES, self._limit_hits)},
+                      time_since_last_command=self.time - newest if math.isfinite(newest) else math.inf,
+                      estop=self._estop,
+                      timed_out=[n for n, t in zip(JOINT_NAMES, timed_out) if t],
+                      saturated=[n for n, f, fm in zip(JOINT_NAMES, self._force, self._fmax) if abs(f) >= fm],
+                      **self._counts)
