@@ -1,0 +1,254 @@
+"""Safety supervisor: the last word on every joint-velocity command (not in seed 000; our rules).
+
+Pure numpy, no rclpy.  SI units.  Joint order as ``laws.JOINT_NAMES``.  Every rule triggers AT its
+threshold (comparison ``>=``) and not below:
+
+========================  ===========================================  =========================
+rule                      condition                                    effect
+========================  ===========================================  =========================
+non-finite input          any NaN/inf in q, qdot, J, force, stamps     zero motion + reason
+measured_js stale         t - js_stamp >= js_timeout (20 ms)           FAULT
+operator command stale    t - cmd_stamp >= command_timeout (100 ms)    zero motion
+observation stale         ADVANCE and t - obs_stamp >= 300 ms          hold (zero motion)
+tip force                 upper bound >= force_limit                   hold (zero motion), latched
+                                                                       until bound < release * limit
+ill-conditioned           sigma_min(M) <= min_singular_value or        zero motion
+                          cond(M) >= max_condition
+joint limit               q_i >= max_i moving up / q_i <= min_i down   zero motion
+                          (else scaled so q + qdot dt stays inside)
+workspace                 tip outside box and J qdot pointing out      zero motion
+velocity                  |qdot_i| > max_velocity_i                    whole vector scaled
+acceleration              |qdot_i - prev_i| > max_acceleration_i dt    whole change scaled
+========================  ===========================================  =========================
+
+Saturations scale the whole vector (never clip joints one by one): a uniform scale keeps the vector in the
+null space of the tip Jacobian in mode I and on x_T in mode II.  Stops (zero motion / hold) bypass the
+acceleration limit on purpose: the feed must stop at once (the stage driver's own ramp then applies).
+
+Tip-force bound (which one): F is the estimate (force.x, force.y) in frame O with 2x2 covariance S; with
+u = F / |F| the bound is |F| + z * sqrt(u^T S u), z = 1.645 (one-sided 95 %, to first order the upper 95 %
+bound of the magnitude).  At |F| = 0 the direction is undefined and the largest eigenvalue of S is used.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import yaml
+
+from .laws import JOINT_NAMES, N_JOINTS
+from .modes import Mode
+
+
+@dataclass
+class JointLimits:
+    """Per-joint limits, arrays in ``JOINT_NAMES`` order: q_min, q_max [m], v_max [m/s], a_max [m/s^2]."""
+
+    q_min: np.ndarray
+    q_max: np.ndarray
+    v_max: np.ndarray
+    a_max: np.ndarray
+
+    @classmethod
+    def from_dict(cls, joints):
+        """From the ``joints`` mapping of ctr_kinematics/config/robot.yaml; ValueError on a missing field."""
+        rows = []
+        missing = [name for name in JOINT_NAMES if name not in joints]
+        if missing:
+            raise ValueError(f"joints: missing joint(s) {', '.join(missing)}")
+        for name in JOINT_NAMES:
+            j = joints[name]
+            try:
+                rows.append([float(j[k]) for k in ("min", "max", "max_velocity", "max_acceleration")])
+            except KeyError as exc:
+                raise ValueError(f"joints.{name}: missing field {exc.args[0]!r}") from exc
+        arr = np.array(rows)
+        if not np.all(np.isfinite(arr)) or np.any(arr[:, 0] >= arr[:, 1]) or np.any(arr[:, 2:] <= 0):
+            raise ValueError("joints: need finite values, min < max, max_velocity > 0, max_acceleration > 0")
+        return cls(arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy(), arr[:, 3].copy())
+
+    @classmethod
+    def from_yaml(cls, path):
+        """From robot.yaml (its ``joints`` key)."""
+        with open(path) as f:
+            data = yaml.safe_load(f)
+        if "joints" not in data:
+            raise ValueError(f"{path}: no 'joints' key")
+        return cls.from_dict(data["joints"])
+
+
+@dataclass
+class SupervisorParams:
+    """Thresholds.  Times [s], force [N], singular values dimensionless (see ``Supervisor.conditioning``)."""
+
+    command_timeout: float = 0.100
+    observation_timeout_advance: float = 0.300
+    joint_state_timeout: float = 0.020
+    force_limit: float = 0.015
+    force_z: float = 1.645
+    force_release: float = 0.8
+    min_singular_value: float = 1e-3
+    max_condition: float = 1e4
+    workspace_min: np.ndarray = field(default_factory=lambda: np.full(3, -np.inf))
+    workspace_max: np.ndarray = field(default_factory=lambda: np.full(3, np.inf))
+
+    def __post_init__(self):
+        self.workspace_min = np.asarray(self.workspace_min, dtype=float)
+        self.workspace_max = np.asarray(self.workspace_max, dtype=float)
+        for name in ("command_timeout", "observation_timeout_advance", "joint_state_timeout", "force_limit",
+                     "force_z", "min_singular_value", "max_condition"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"SupervisorParams.{name} must be finite and > 0, got {v!r}")
+        if not (0 < self.force_release <= 1):
+            raise ValueError("SupervisorParams.force_release must be in (0, 1]")
+        if self.workspace_min.shape != (3,) or self.workspace_max.shape != (3,) or \
+                np.any(self.workspace_min >= self.workspace_max):
+            raise ValueError("SupervisorParams.workspace_min/max: need 3-vectors with min < max [m]")
+
+
+def force_upper_bound(force, covariance, z=1.645):
+    """Upper one-sided bound of |F| [N]: |F| + z sqrt(u^T S u), u = F/|F| (module docstring).
+
+    force: (2,) or (3,) [N] (x, y used); covariance: 2x2 [N^2] of (x, y) (or 4 numbers row-major).
+    """
+    f = np.asarray(force, dtype=float)[:2]
+    S = np.asarray(covariance, dtype=float).reshape(2, 2)
+    mag = math.hypot(f[0], f[1])
+    if mag > 0:
+        u = f / mag
+        var = float(u @ S @ u)
+    else:
+        var = float(np.linalg.eigvalsh(0.5 * (S + S.T))[-1])
+    return mag + z * math.sqrt(max(var, 0.0))
+
+
+@dataclass
+class SupervisorResult:
+    """qdot: the command to send (6,) [m/s]; fault: reason to enter FAULT ('' if none); stopped: the command
+    was replaced by zero; reasons: every rule that acted this tick; force_bound [N]."""
+
+    qdot: np.ndarray
+    fault: str = ""
+    stopped: bool = False
+    reasons: list = field(default_factory=list)
+    force_bound: float = 0.0
+
+
+class Supervisor:
+    """Applies the rules of the module docstring; keeps the previous command and the force latch."""
+
+    def __init__(self, limits: JointLimits, params: SupervisorParams | None = None):
+        self.limits = limits
+        self.params = params or SupervisorParams()
+        self.prev = np.zeros(N_JOINTS)
+        self.force_latched = False
+
+    def reset(self):
+        """Forget the previous command (next command ramps from zero) and the force latch."""
+        self.prev[:] = 0.0
+        self.force_latched = False
+
+    @staticmethod
+    def conditioning(M):
+        """(sigma_min, condition number) of the law's square task matrix M (``laws.orient_matrix`` or the stage
+        block); the angle row of the orient matrix should be pre-scaled by a length (the controller uses the
+        wire free length) so that M is dimensionless."""
+        s = np.linalg.svd(M, compute_uv=False)
+        return float(s[-1]), (float(s[0] / s[-1]) if s[-1] > 0 else math.inf)
+
+    def check(self, t, qdot, q, js_stamp, cmd_stamp, mode, dt, obs_stamp=None, force=None,
+              force_cov=None, force_stamp=None, force_valid=False, J=None, tip=None, conditioning=None):
+        """Filter one command.  t, *_stamp [s]; qdot, q (6,); dt [s] tick period (> 0); J 3x6 (frame O) and
+        tip (3,) [m, frame W0] for the workspace rule; conditioning: (sigma_min, cond) of the law's matrix.
+        Returns a SupervisorResult.
+        """
+        p = self.params
+        res = SupervisorResult(qdot=np.zeros(N_JOINTS))
+        zero = False
+        # non-finite inputs
+        scalars = [t, js_stamp, dt] + ([cmd_stamp] if cmd_stamp is not None else [])
+        bad = [n for n, v in (("qdot", qdot), ("q", q), ("J", J), ("tip", tip), ("time/stamps", scalars))
+               if v is not None and not np.all(np.isfinite(np.asarray(v, dtype=float)))]
+        if force_valid and force is not None and not (np.all(np.isfinite(force)) and np.all(np.isfinite(force_cov))):
+            bad.append("force")
+        if bad:
+            res.reasons.append("non-finite input: " + ", ".join(bad))
+            res.stopped = True
+            self.prev[:] = 0.0
+            return res
+        if t - js_stamp >= p.joint_state_timeout:
+            res.fault = f"measured_js stale: age {t - js_stamp:.4f} s >= {p.joint_state_timeout} s"
+            res.reasons.append(res.fault)
+            zero = True
+        if cmd_stamp is None or t - cmd_stamp >= p.command_timeout:
+            res.reasons.append("operator command stale or missing (>= %.3f s)" % p.command_timeout)
+            zero = True
+        if mode == Mode.ADVANCE and (obs_stamp is None or t - obs_stamp >= p.observation_timeout_advance):
+            res.reasons.append("observation stale in ADVANCE (>= %.3f s): hold" % p.observation_timeout_advance)
+            zero = True
+        if force_valid and force is not None:
+            res.force_bound = force_upper_bound(force, force_cov, p.force_z)
+            if res.force_bound >= p.force_limit:
+                self.force_latched = True
+            elif res.force_bound < p.force_release * p.force_limit:
+                self.force_latched = False
+        if self.force_latched:
+            res.reasons.append(f"tip force upper bound {res.force_bound:.4g} N >= limit {p.force_limit} N "
+                               "(latched until below %.3g N): hold" % (p.force_release * p.force_limit))
+            zero = True
+        if conditioning is not None:
+            smin, cond = conditioning
+            if smin <= p.min_singular_value or cond >= p.max_condition:
+                res.reasons.append(f"ill-conditioned Jacobian: sigma_min {smin:.3g}, cond {cond:.3g}")
+                zero = True
+        if zero:
+            res.stopped = True
+            self.prev[:] = 0.0
+            return res
+        cmd = np.array(qdot, dtype=float)
+        lim = self.limits
+        # joint limits: no motion further into a limit; scale so q + qdot dt stays inside
+        up, down = cmd > 0, cmd < 0
+        if np.any((q >= lim.q_max) & up) or np.any((q <= lim.q_min) & down):
+            names = [JOINT_NAMES[i] for i in range(N_JOINTS)
+                     if (q[i] >= lim.q_max[i] and up[i]) or (q[i] <= lim.q_min[i] and down[i])]
+            res.reasons.append("joint limit: " + ", ".join(names))
+            res.stopped = True
+            self.prev[:] = 0.0
+            return res
+        room = np.where(up, lim.q_max - q, np.where(down, q - lim.q_min, np.inf))
+        step = np.abs(cmd) * dt
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s_lim = np.min(np.where(step > room, room / step, 1.0))
+        if s_lim < 1.0:
+            res.reasons.append("joint limit ahead: scaled %.3g" % s_lim)
+            cmd *= s_lim
+        # workspace: tip outside the box must not move further out
+        if tip is not None and J is not None:
+            v = J @ cmd
+            out = ((tip >= p.workspace_max) & (v > 0)) | ((tip <= p.workspace_min) & (v < 0))
+            if np.any(out):
+                res.reasons.append("workspace: tip at/outside the box, moving out on axis " +
+                                   ",".join("xyz"[i] for i in np.flatnonzero(out)))
+                res.stopped = True
+                self.prev[:] = 0.0
+                return res
+        # velocity
+        with np.errstate(divide="ignore"):
+            s_v = float(np.min(np.where(np.abs(cmd) > lim.v_max, lim.v_max / np.abs(cmd), 1.0)))
+        if s_v < 1.0:
+            res.reasons.append("velocity saturation: scaled %.3g" % s_v)
+            cmd *= s_v
+        # acceleration
+        delta = cmd - self.prev
+        amax = lim.a_max * dt
+        with np.errstate(divide="ignore"):
+            s_a = float(np.min(np.where(np.abs(delta) > amax, amax / np.abs(delta), 1.0)))
+        if s_a < 1.0:
+            res.reasons.append("acceleration saturation: scaled %.3g" % s_a)
+            cmd = self.prev + s_a * delta
+        self.prev[:] = cmd
+        res.qdot = cmd
+        return res

@@ -1,0 +1,177 @@
+"""Tests of ctr_control.supervisor: every rule at threshold - eps (no action) and threshold + eps (action)."""
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+if getattr(sys.modules.get("ctr_control"), "__file__", None) is None:   # see test_laws.py
+    sys.modules.pop("ctr_control", None)
+from ctr_control.modes import Mode  # noqa: E402
+from ctr_control.supervisor import (JointLimits, Supervisor, SupervisorParams,  # noqa: E402
+                                    force_upper_bound)
+
+ROBOT_YAML = os.path.join(os.path.dirname(__file__), "..", "..", "ctr_kinematics", "config", "robot.yaml")
+EPS = 1e-6
+DT = 1e-3
+Q = np.array([0.0, 0.0, 0.0, 2.5e-3, 1e-3, 5e-3])
+QD = np.array([1e-6, -1e-6, 0.0, 2e-6, 0.0, 1e-6])     # small: below every saturation
+
+
+def sup(**kw):
+    return Supervisor(JointLimits.from_yaml(ROBOT_YAML), SupervisorParams(**kw))
+
+
+def run(s, t=10.0, qdot=QD, q=Q, js_age=0.0, cmd_age=0.0, mode=Mode.ORIENT, obs_age=0.0, **kw):
+    return s.check(t, qdot, q, t - js_age, t - cmd_age, mode, DT, obs_stamp=t - obs_age, **kw)
+
+
+def test_limits_from_robot_yaml():
+    lim = JointLimits.from_yaml(ROBOT_YAML)
+    assert lim.v_max[0] == 2.0e-3 and lim.q_max[3] == 5.0e-3 and lim.a_max[5] == 10.0e-3
+    with pytest.raises(ValueError, match="stage_z"):
+        JointLimits.from_dict({"stage_x": {}, "stage_y": {}, "angle_tube": {}})
+    full = {n: {"min": 0, "max": 1, "max_velocity": 1, "max_acceleration": 1} for n in
+            ("stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire")}
+    full["stage_y"] = {"min": 0}
+    with pytest.raises(ValueError, match="stage_y: missing field 'max'"):
+        JointLimits.from_dict(full)
+
+
+def test_pass_through_when_nothing_is_wrong():
+    r = run(sup())
+    assert not r.reasons and not r.stopped and r.fault == ""
+    np.testing.assert_array_equal(r.qdot, QD)
+
+
+@pytest.mark.parametrize("field,thr,kw", [("cmd_age", 0.1, "command_timeout"),
+                                          ("obs_age", 0.3, "observation_timeout_advance")])
+def test_stale_inputs(field, thr, kw):
+    mode = Mode.ADVANCE
+    r = run(sup(), mode=mode, **{field: thr - EPS})
+    assert not r.stopped
+    r = run(sup(), mode=mode, **{field: thr + EPS})
+    assert r.stopped and not np.any(r.qdot) and r.fault == ""
+
+
+def test_stale_observation_only_matters_in_advance():
+    assert not run(sup(), mode=Mode.ORIENT, obs_age=1.0).stopped
+
+
+def test_stale_joint_state_faults():
+    assert run(sup(), js_age=0.02 - EPS).fault == ""
+    r = run(sup(), js_age=0.02 + EPS)
+    assert "measured_js" in r.fault and not np.any(r.qdot)
+
+
+@pytest.mark.parametrize("where", ["qdot", "q", "J", "force", "t"])
+def test_non_finite_anything_gives_zero_and_reason(where):
+    s = sup()
+    kw = dict(force=np.array([1e-3, 0, 0]), force_cov=np.eye(2) * 1e-8, force_valid=True, J=np.ones((3, 6)))
+    args = dict(qdot=QD.copy(), q=Q.copy())
+    if where in args:
+        args[where][1] = np.nan
+    elif where == "t":
+        kw["t"] = math.nan
+    elif where == "force":
+        kw["force"] = np.array([np.nan, 0, 0])
+    else:
+        kw["J"] = np.full((3, 6), np.inf)
+    r = run(s, **args, **kw)
+    assert r.stopped and not np.any(r.qdot) and "non-finite" in r.reasons[0]
+
+
+def test_force_bound_closed_form():
+    # along the force direction (x) the variance is S_xx: bound = |F| + 1.645 sqrt(S_xx)
+    assert force_upper_bound([3e-3, 0, 0], [[4e-6, 1e-6], [1e-6, 9e-6]]) == pytest.approx(3e-3 + 1.645 * 2e-3)
+    # diagonal direction
+    u = np.array([1, 1]) / math.sqrt(2)
+    S = np.array([[4e-6, 1e-6], [1e-6, 9e-6]])
+    assert force_upper_bound([1e-3, 1e-3], S) == pytest.approx(math.sqrt(2) * 1e-3 + 1.645 * math.sqrt(u @ S @ u))
+    # zero force: the largest eigenvalue
+    assert force_upper_bound([0, 0], np.diag([1e-6, 4e-6])) == pytest.approx(1.645 * 2e-3)
+
+
+def test_force_limit_threshold_and_latch():
+    lim, sd = 0.015, 1e-3
+    S = np.eye(2) * sd ** 2
+    s = sup(force_limit=lim, force_release=0.8)
+    below = np.array([lim - 1.645 * sd - EPS, 0, 0])
+    above = np.array([lim - 1.645 * sd + EPS, 0, 0])
+    assert not run(s, force=below, force_cov=S, force_valid=True).stopped
+    r = run(s, force=above, force_cov=S, force_valid=True)
+    assert r.stopped and not np.any(r.qdot) and "tip force" in r.reasons[0]
+    # stays held until the bound falls below 0.8 * limit
+    assert run(s, force=below, force_cov=S, force_valid=True).stopped
+    r = run(s, force=np.array([0.8 * lim - 1.645 * sd - EPS, 0, 0]), force_cov=S, force_valid=True)
+    assert not r.stopped
+
+
+def test_ill_conditioned():
+    s = sup(min_singular_value=1e-3, max_condition=1e4)
+    assert not run(s, conditioning=(1e-3 + EPS, 10.0)).stopped
+    assert run(s, conditioning=(1e-3 - EPS, 10.0)).stopped
+    assert not run(s, conditioning=(1.0, 1e4 - 1e-3)).stopped
+    assert run(s, conditioning=(1.0, 1e4 + 1e-3)).stopped
+
+
+def test_conditioning_values():
+    smin, cond = Supervisor.conditioning(np.diag([2.0, 1.0, 0.5, 0.25]))
+    assert smin == pytest.approx(0.25) and cond == pytest.approx(8.0)
+
+
+def test_joint_limit_no_motion_further_in():
+    s = sup()
+    lim = s.limits
+    q = Q.copy()
+    q[3] = lim.q_max[3] + EPS                                  # past the angle tube's max
+    r = run(s, q=q)
+    assert r.stopped and "angle_tube" in r.reasons[0]
+    out = QD.copy()
+    out[3] = -2e-6
+    assert not run(sup(), q=q, qdot=out).stopped                 # moving out of the limit is allowed
+    q[3] = lim.q_max[3] - 1e-8                                 # just inside: scaled so it stops at the limit
+    r = run(sup(), q=q, qdot=np.array([0, 0, 0, 1e-3, 0, 0]))
+    assert not r.stopped and q[3] + r.qdot[3] * DT == pytest.approx(lim.q_max[3], abs=1e-15)
+    q[3] = lim.q_min[3] - EPS
+    d = np.zeros(6)
+    d[3] = -1e-6
+    assert run(sup(), q=q, qdot=d).stopped
+
+
+def test_workspace_guard():
+    s = sup(workspace_min=[-1e-3, -1e-3, -1e-3], workspace_max=[1e-3, 1e-3, 1e-3])
+    J = np.hstack([np.eye(3), np.zeros((3, 3))])
+    qd = np.array([1e-6, 0, 0, 0, 0, 0])
+    assert not run(s, qdot=qd, J=J, tip=np.array([1e-3 - EPS, 0, 0])).stopped
+    assert run(s, qdot=qd, J=J, tip=np.array([1e-3 + EPS, 0, 0])).stopped
+    assert not run(s, qdot=-qd, J=J, tip=np.array([1e-3 + EPS, 0, 0])).stopped
+
+
+def test_velocity_saturation_scales_whole_vector():
+    s = sup()
+    vmax = s.limits.v_max
+    qd = np.array([0.0, 0.0, 0.0, vmax[3] * (1 - 1e-9), 0, 0.5 * vmax[5]])
+    s.prev[:] = qd
+    r = run(s, qdot=qd)
+    np.testing.assert_array_equal(r.qdot, qd)
+    qd2 = qd.copy()
+    qd2[3] = vmax[3] * 2
+    qd2[5] = vmax[5] * 0.5
+    s.prev[:] = qd2 / 2
+    r = run(s, qdot=qd2)
+    assert r.qdot[3] == pytest.approx(vmax[3]) and r.qdot[5] == pytest.approx(0.25 * vmax[5])
+
+
+def test_acceleration_saturation():
+    s = sup()
+    amax = s.limits.a_max
+    qd = np.zeros(6)
+    qd[0] = amax[0] * DT * (1 - 1e-6)
+    np.testing.assert_array_equal(run(s, qdot=qd).qdot, qd)
+    s.reset()
+    qd[0] = amax[0] * DT * 2
+    qd[1] = amax[1] * DT
+    r = run(s, qdot=qd)
+    assert r.qdot[0] == pytest.approx(amax[0] * DT) and r.qdot[1] == pytest.approx(0.5 * amax[1] * DT)
