@@ -1,0 +1,92 @@
+"""Tests of ctr_sim.joystick_script: boundaries, ramps (against the hand-computed linear interpolation),
+validation errors, and the shipped demo program."""
+
+import os
+
+import pytest
+import yaml
+
+from ctr_sim.joystick_script import AXIS_NAMES, BUTTON_NAMES, JoystickScript
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+DEMO = os.path.join(HERE, "..", "config", "demo_joystick.yaml")
+
+PROGRAM = {
+    "segments": [
+        {"name": "a", "duration": 1.0, "axes": {"stage_y": -0.5}, "buttons": ["deadman"]},
+        {"name": "b", "duration": 2.0, "axes": {4: 0.0}, "axes_end": {4: 1.0}, "buttons": [0, "mode_advance"]},
+        {"name": "c", "duration": 0.5, "axes": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]},
+    ]
+}
+
+
+def script():
+    return JoystickScript.from_dict(PROGRAM)
+
+
+def test_boundaries_are_half_open():
+    s = script()
+    assert s.duration == pytest.approx(3.5)
+    assert s.sample(0.0) == ([0.0, -0.5, 0.0, 0.0, 0.0, 0.0], [1, 0, 0, 0, 0])
+    assert s.sample(0.999999)[0][1] == -0.5
+    axes, buttons = s.sample(1.0)  # the boundary belongs to the next segment
+    assert axes == [0.0] * 6 and buttons == [1, 0, 0, 1, 0]
+    assert s.sample(3.0) == ([0.1, 0.2, 0.3, 0.4, 0.5, 0.6], [0, 0, 0, 0, 0])
+    assert s.sample(3.5) == ([0.0] * 6, [0] * 5)  # after the end: everything released
+    assert s.sample(100.0) == ([0.0] * 6, [0] * 5)
+
+
+def test_ramp_is_linear():
+    s = script()
+    for t in (1.0, 1.5, 2.0, 2.75, 2.999):
+        assert s.sample(t)[0][4] == pytest.approx((t - 1.0) / 2.0, abs=1e-12)
+        assert s.sample(t)[0][1] == 0.0
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda p: p["segments"][0].update(duration=-1.0), "duration must be > 0"),
+    (lambda p: p["segments"][0].update(duration=0.0), "duration must be > 0"),
+    (lambda p: p["segments"][0].update(duration=float("nan")), "finite"),
+    (lambda p: p["segments"][0].update(axes={"stage_y": 1.5}), r"outside \[-1, 1\]"),
+    (lambda p: p["segments"][1].update(axes_end={4: -1.01}), r"axes_end.*outside"),
+    (lambda p: p["segments"][0].update(axes={"warp": 0.1}), "unknown name 'warp'"),
+    (lambda p: p["segments"][0].update(axes={6: 0.1}), r"index 6 outside"),
+    (lambda p: p["segments"][2].update(axes=[0.0] * 5), "needs 6 values"),
+    (lambda p: p["segments"][0].update(buttons=["turbo"]), "unknown name 'turbo'"),
+    (lambda p: p["segments"][0].update(colour="red"), "unknown keys"),
+    (lambda p: p.update(segments=[]), "non-empty"),
+])
+def test_validation_errors(mutate, match):
+    prog = yaml.safe_load(yaml.safe_dump(PROGRAM))
+    mutate(prog)
+    with pytest.raises(ValueError, match=match):
+        JoystickScript.from_dict(prog)
+
+
+def test_bad_yaml_and_bad_time(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("segments: [ {duration: 1.0\n")
+    with pytest.raises(ValueError, match="not valid YAML"):
+        JoystickScript.from_yaml(str(bad))
+    (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
+    with pytest.raises(ValueError, match="top level"):
+        JoystickScript.from_yaml(str(tmp_path / "list.yaml"))
+    with pytest.raises(ValueError, match=">= 0"):
+        script().sample(-0.1)
+    with pytest.raises(ValueError, match="finite"):
+        script().sample(float("nan"))
+
+
+def test_demo_program_follows_the_seed_procedure():
+    s = JoystickScript.from_yaml(DEMO)
+    names = [seg.name for seg in s.segments]
+    for step in ("approach", "poke", "orient", "advance", "stent_push", "wire_retract", "raise_stage"):
+        assert step in names
+    assert names.index("poke") < names.index("orient") < names.index("advance") < names.index("stent_push")
+    # motion only with the deadman held; released at the end
+    for seg in s.segments:
+        if any(a != 0.0 for a in seg.axes_start + seg.axes_end):
+            assert seg.buttons[BUTTON_NAMES.index("deadman")] == 1, seg.name
+    assert s.sample(s.duration - 1e-6)[1][0] == 0
+    orient = s.segments[names.index("orient")]
+    assert orient.axes_start[AXIS_NAMES.index("wire_angle")] != 0.0
