@@ -1,0 +1,31 @@
+# ctr-stent: `make test`, `make demo`, `make bench`. Each sets up .venv first (idempotent, fast when done).
+SHELL := /bin/bash
+VENV := .venv
+PY := $(VENV)/bin/python
+# Nothing leaves the loopback interface (../shared/ENVIRONMENT.md "The network").
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export PYTHONDONTWRITEBYTECODE := 1
+PYTEST_ARGS ?=
+
+.PHONY: setup test test-unit demo bench lock clean
+
+setup:
+	@bash tools/setup_env.sh
+
+# Every test: unit tests of the plain modules, node tests in-process, system and bag-replay tests.
+# The pytest session picks a ROS_DOMAIN_ID of its own (tests/conftest.py), so two runs never talk.
+test: setup
+	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python -m pytest $(PYTEST_ARGS)
+
+demo: setup
+	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python -m ctr_sim.demo
+
+bench: setup
+	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python tools/run_bench.py
+
+# Regenerate requirements.lock from requirements.in in a scratch environment.
+lock:
+	python3 tools/make_lock.py
+
+clean:
+	rm -rf build $(VENV) runs/*/ .pytest_cache

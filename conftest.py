@@ -1,0 +1,58 @@
+"""Session-wide test set-up for every package's tests and tests/ (pytest rootdir = repository root).
+
+- ROS_DOMAIN_ID: one of its own per test session (a lock per id, ctr_common.testing.domain_id_for_session), so
+  two `make test` runs at once on one machine never talk to each other; every child process inherits it.
+- ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST for this process and every child: nothing leaves the loopback.
+- Fixtures: `ros` (an in-process RosTestContext) and `node_procs` (nodes as their own processes).
+"""
+import os
+
+import pytest
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+
+
+def pytest_configure(config):
+    if "CTR_TEST_DOMAIN_ID" in os.environ:          # a parent session reserved one already
+        os.environ["ROS_DOMAIN_ID"] = os.environ["CTR_TEST_DOMAIN_ID"]
+    else:
+        try:
+            from ctr_common.testing import domain_id_for_session
+        except ImportError:  # pure-module tests can run without the ROS environment
+            return
+        os.environ["ROS_DOMAIN_ID"] = str(domain_id_for_session())
+    config.stash_domain = os.environ["ROS_DOMAIN_ID"]
+
+
+def pytest_report_header(config):
+    return (f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')} "
+            f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}")
+
+
+@pytest.fixture
+def ros():
+    """An rclpy context of the test's own with a spinning executor (ctr_common.testing.RosTestContext)."""
+    from ctr_common.testing import RosTestContext
+
+    ctx = RosTestContext()
+    yield ctx
+    ctx.shutdown()
+
+
+@pytest.fixture
+def node_procs(tmp_path):
+    """Start nodes as their own processes (`node_procs.start(pkg, exe, ...)`); all stopped after the test."""
+    from ctr_common.testing import NodeProcesses
+
+    procs = NodeProcesses(tmp_path / "node_logs")
+    yield procs
+    procs.stop_all()
+
+
+def pytest_unconfigure(config):
+    try:
+        from ctr_common.launch import clean_shared_memory
+    except ImportError:
+        return
+    clean_shared_memory()

@@ -1,0 +1,110 @@
+"""rclpy plumbing shared by every ctr-stent node: DESIGN.md's QoS, diagnostics at 1 Hz, counted drops, main()."""
+from __future__ import annotations
+
+import signal
+import threading
+from collections.abc import Callable
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+
+from ctr_common.validate import DropCounter, InputError
+
+# DESIGN.md "QoS": images best effort keep last 2; servo_jv and measured_js reliable keep last 1;
+# estop and controller/state transient local; everything else reliable, keep last 10.
+IMAGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+SERVO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DEFAULT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+
+
+def now_seconds(node: Node) -> float:
+    """The node's clock (ROS time) in seconds."""
+    return node.get_clock().now().nanoseconds * 1e-9
+
+
+class Diagnostics:
+    """Publishes one DiagnosticStatus for a node on `diagnostics` at 1 Hz, with its drop counters.
+
+    `status_fn()` may return (level, message, {key: value}) with level one of DiagnosticStatus.OK/WARN/ERROR (bytes) to add node-specific health; the worst of it and the
+    counters' state (WARN when anything was dropped in the last period) is reported.
+    """
+
+    def __init__(self, node: Node, name: str | None = None,
+                 status_fn: Callable[[], tuple[int, str, dict]] | None = None, period_s: float = 1.0):
+        self.node = node
+        self.name = name or node.get_fully_qualified_name()
+        self.counters: dict[str, DropCounter] = {}
+        self.status_fn = status_fn
+        self._last_dropped = 0
+        self._pub = node.create_publisher(DiagnosticArray, "diagnostics", DEFAULT_QOS)
+        self._timer = node.create_timer(period_s, self.publish)
+
+    def counter(self, topic: str) -> DropCounter:
+        """The drop counter of one input topic (created on first use)."""
+        return self.counters.setdefault(topic, DropCounter())
+
+    def drop(self, topic: str, err: InputError | str, detail: str = "") -> None:
+        """Count a dropped message on `topic` and log one throttled warning line per cause."""
+        cause, text = (err.cause, str(err)) if isinstance(err, InputError) else (str(err), f"{err}: {detail}")
+        if self.counter(topic).drop(cause):
+            self.node.get_logger().warning(f"dropped message on '{topic}': {text} "
+                                           f"(counted in diagnostics; logged at most every 5 s per cause)")
+
+    def publish(self) -> None:
+        level, message, extra = DiagnosticStatus.OK, "ok", {}
+        if self.status_fn is not None:
+            level, message, extra = self.status_fn()
+        dropped = sum(c.dropped for c in self.counters.values())
+        if dropped > self._last_dropped and level == DiagnosticStatus.OK:
+            level, message = DiagnosticStatus.WARN, f"{dropped - self._last_dropped} malformed inputs dropped"
+        self._last_dropped = dropped
+        values = {}
+        for topic, c in self.counters.items():
+            values.update(c.as_dict(prefix=f"{topic}."))
+        values.update({k: str(v) for k, v in extra.items()})
+        st = DiagnosticStatus(level=level,
+                              name=self.name, message=message, hardware_id=self.node.get_name(),
+                              values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        self._pub.publish(arr)
+
+
+def run(node_factory: Callable[[], Node], executor_factory=None, args=None) -> int:
+    """Standard main(): init rclpy, create the node, spin until SIGINT/SIGTERM, shut down cleanly. Returns 0.
+
+    SIGTERM is turned into a clean shutdown like Ctrl-C, so stopping a node never leaves DDS state behind.
+    """
+    rclpy.init(args=args)
+    stop = threading.Event()
+    node = None
+    try:
+        node = node_factory()
+        executor = (executor_factory or rclpy.executors.SingleThreadedExecutor)()
+        executor.add_node(node)
+
+        def _term(signum, frame):
+            stop.set()
+
+        signal.signal(signal.SIGTERM, _term)
+        signal.signal(signal.SIGINT, _term)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if callable(close):
+                close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0

@@ -1,0 +1,113 @@
+"""Input validation shared by every node (pure: no rclpy).
+
+A node that receives a malformed message drops it, counts it under a cause, and logs one throttled line per
+cause (DESIGN.md "QoS"). The checks raise InputError(cause, detail); DropCounter keeps the counts.
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterable, Mapping, Sequence
+
+import numpy as np
+
+
+class InputError(ValueError):
+    """A rejected input. `cause` is a short stable key for diagnostics (e.g. 'nan', 'stale'); str() explains."""
+
+    def __init__(self, cause: str, detail: str):
+        super().__init__(f"{cause}: {detail}")
+        self.cause = cause
+        self.detail = detail
+
+
+def require_finite(name: str, *values) -> None:
+    """Raise InputError('non_finite') if any value (scalars or arrays) is NaN or infinite."""
+    for v in values:
+        a = np.asarray(v, dtype=float)
+        if not np.all(np.isfinite(a)):
+            raise InputError("non_finite", f"{name} has a NaN or infinite value")
+
+
+def stamp_seconds(sec: int, nanosec: int) -> float:
+    """builtin_interfaces/Time fields -> seconds (float)."""
+    return float(sec) + 1e-9 * float(nanosec)
+
+
+def check_stamp(stamp_s: float, now_s: float, max_age_s: float, max_future_s: float = 0.05) -> None:
+    """Raise InputError('stale' / 'future' / 'no_stamp') for a stamp older than max_age_s or ahead of now.
+
+    Both times in seconds on the same clock (ROS time). A zero stamp counts as missing.
+    """
+    if not math.isfinite(stamp_s) or stamp_s <= 0.0:
+        raise InputError("no_stamp", "header stamp is zero or invalid")
+    age = now_s - stamp_s
+    if age > max_age_s:
+        raise InputError("stale", f"stamp is {age * 1e3:.1f} ms old (limit {max_age_s * 1e3:.1f} ms)")
+    if age < -max_future_s:
+        raise InputError("future", f"stamp is {-age * 1e3:.1f} ms in the future (limit {max_future_s * 1e3:.1f} ms)")
+
+
+def joint_map(names: Sequence[str], values: Sequence[float], required: Iterable[str],
+              field: str = "position") -> dict[str, float]:
+    """Pair JointState names with one of its value arrays; every `required` joint must be there and finite.
+
+    Unknown extra joints are allowed (a hardware driver may publish more). Raises InputError on duplicate names,
+    a length mismatch, a missing joint, or a non-finite value.
+    """
+    names = list(names)
+    if len(set(names)) != len(names):
+        raise InputError("bad_names", "duplicate joint names")
+    if len(values) != len(names):
+        raise InputError("bad_size", f"{len(names)} names but {len(values)} {field} values")
+    out = {}
+    lookup = dict(zip(names, values))
+    for j in required:
+        if j not in lookup:
+            raise InputError("missing_joint", f"joint '{j}' missing from {field}")
+        v = float(lookup[j])
+        if not math.isfinite(v):
+            raise InputError("non_finite", f"{field} of '{j}' is not finite")
+        out[j] = v
+    return out
+
+
+class DropCounter:
+    """Counts dropped inputs per cause and decides when a cause deserves a log line (at most one per period)."""
+
+    def __init__(self, log_period_s: float = 5.0, clock=time.monotonic):
+        self.counts: dict[str, int] = {}
+        self.accepted = 0
+        self._last_log: dict[str, float] = {}
+        self._period = log_period_s
+        self._clock = clock
+
+    def ok(self) -> None:
+        self.accepted += 1
+
+    def drop(self, cause: str) -> bool:
+        """Count one drop; True when the caller should log it now (first time, then once per period)."""
+        self.counts[cause] = self.counts.get(cause, 0) + 1
+        t = self._clock()
+        last = self._last_log.get(cause)
+        if last is None or t - last >= self._period:
+            self._last_log[cause] = t
+            return True
+        return False
+
+    @property
+    def dropped(self) -> int:
+        return sum(self.counts.values())
+
+    def as_dict(self, prefix: str = "") -> dict[str, str]:
+        d = {f"{prefix}accepted": str(self.accepted), f"{prefix}dropped": str(self.dropped)}
+        d.update({f"{prefix}dropped_{k}": str(v) for k, v in sorted(self.counts.items())})
+        return d
+
+
+def merge_counts(counters: Mapping[str, DropCounter]) -> dict[str, str]:
+    """Key/values of several named counters, for one diagnostics status."""
+    out: dict[str, str] = {}
+    for name, c in counters.items():
+        out.update(c.as_dict(prefix=f"{name}."))
+    return out

@@ -1,0 +1,1 @@
+"""ctr_control: Mode I / mode II resolved-rate control, teleop mapping and safety supervisor; the 1 kHz controller and teleop nodes."""

@@ -1,0 +1,1 @@
+"""ctr_kinematics: Large-deflection beam mechanics, stenting-robot kinematics and Jacobians, torsional CTR model, arc inverse kinematics; the Jacobian node."""

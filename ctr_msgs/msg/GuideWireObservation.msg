@@ -1,0 +1,10 @@
+# What vision saw, in frame O (DESIGN.md). SI units: metres, radians.
+std_msgs/Header header
+bool valid                 # false: nothing trustworthy in this frame; the other fields are undefined
+float32 confidence         # 0..1
+float64 exit_angle         # theta_L1 [rad], wire tangent where it leaves the angle tube (point A)
+float64 tip_angle          # theta_L2 [rad], wire tangent at its tip (point B)
+geometry_msgs/Point exit   # A [m]
+geometry_msgs/Point tip    # B [m]
+float64[] centerline_x     # [m] wire centreline from A to B
+float64[] centerline_y

@@ -1,0 +1,1 @@
+"""ctr_sim: Simulated XYZ stage and tube actuators, microscope renderer with ground truth, tissue contact, scripted joystick; their nodes and the bringup."""
