@@ -309,20 +309,22 @@ class TipEstimator:
 
     def prediction_at(self, stamp):
         """Prediction at ``stamp`` [s], linear between recorded samples; None when outside the history."""
-        order = np.roll(np.arange(self._n), -(self._i + 1))
-        ts = self._t[order]
-        ok = np.isfinite(ts)
-        ts = ts[ok]
-        if ts.size == 0 or stamp < ts[0] or stamp > ts[-1] + 1e-9:
+        if self._i < 0:
             return None
-        ps = self._p[order][ok]
-        k = int(np.searchsorted(ts, stamp))
-        if k >= ts.size:
-            return ps[-1].copy()
-        if k == 0 or ts[k] == stamp:
-            return ps[k].copy()
-        w = (stamp - ts[k - 1]) / (ts[k] - ts[k - 1])
-        return (1.0 - w) * ps[k - 1] + w * ps[k]
+        n, ts, i = self._n, self._t, self._i
+        if stamp > ts[i] + 1e-9:
+            return None
+        if stamp >= ts[i]:
+            return self._p[i].copy()
+        for k in range(1, n):                     # walk back from the newest sample (latency is short)
+            j = (i - k) % n
+            if not math.isfinite(ts[j]):
+                return None
+            if ts[j] <= stamp:
+                j1 = (j + 1) % n
+                w = (stamp - ts[j]) / (ts[j1] - ts[j]) if ts[j1] > ts[j] else 1.0
+                return (1.0 - w) * self._p[j] + w * self._p[j1]
+        return None
 
     def observe(self, stamp, observation, mask=None):
         """Blend one observation (same layout as the prediction) taken at ``stamp`` [s].

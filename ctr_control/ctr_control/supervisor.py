@@ -144,6 +144,7 @@ class Supervisor:
         self.params = params or SupervisorParams()
         self.prev = np.zeros(N_JOINTS)
         self.force_latched = False
+        self._lim = [limits.q_min.tolist(), limits.q_max.tolist(), limits.v_max.tolist(), limits.a_max.tolist()]
 
     def reset(self):
         """Forget the previous command (next command ramps from zero) and the force latch."""
@@ -167,11 +168,12 @@ class Supervisor:
         p = self.params
         res = SupervisorResult(qdot=np.zeros(N_JOINTS))
         zero = False
-        # non-finite inputs
-        scalars = [t, js_stamp, dt] + ([cmd_stamp] if cmd_stamp is not None else [])
-        bad = [n for n, v in (("qdot", qdot), ("q", q), ("J", J), ("tip", tip), ("time/stamps", scalars))
-               if v is not None and not np.all(np.isfinite(np.asarray(v, dtype=float)))]
-        if force_valid and force is not None and not (np.all(np.isfinite(force)) and np.all(np.isfinite(force_cov))):
+        # non-finite inputs (math.isfinite on scalars, one ndarray.all() per array: this runs at 1 kHz)
+        bad = [n for n, v in (("qdot", qdot), ("q", q), ("J", J), ("tip", tip)) if v is not None and
+               not np.isfinite(v).all()]
+        if not all(math.isfinite(x) for x in (t, js_stamp, dt, -1.0 if cmd_stamp is None else cmd_stamp)):
+            bad.append("time/stamps")
+        if force_valid and force is not None and not (np.isfinite(force).all() and np.isfinite(force_cov).all()):
             bad.append("force")
         if bad:
             res.reasons.append("non-finite input: " + ", ".join(bad))
@@ -207,48 +209,57 @@ class Supervisor:
             res.stopped = True
             self.prev[:] = 0.0
             return res
-        cmd = np.array(qdot, dtype=float)
-        lim = self.limits
-        # joint limits: no motion further into a limit; scale so q + qdot dt stays inside
-        up, down = cmd > 0, cmd < 0
-        if np.any((q >= lim.q_max) & up) or np.any((q <= lim.q_min) & down):
-            names = [JOINT_NAMES[i] for i in range(N_JOINTS)
-                     if (q[i] >= lim.q_max[i] and up[i]) or (q[i] <= lim.q_min[i] and down[i])]
-            res.reasons.append("joint limit: " + ", ".join(names))
+        # the saturations run on Python floats: 6 joints, and cheaper than numpy at this size (1 kHz)
+        lim = self._lim
+        c = [float(x) for x in qdot]
+        qq = [float(x) for x in q]
+        into = [JOINT_NAMES[i] for i in range(N_JOINTS)
+                if (c[i] > 0 and qq[i] >= lim[1][i]) or (c[i] < 0 and qq[i] <= lim[0][i])]
+        if into:
+            # joint limits: no motion further into a limit
+            res.reasons.append("joint limit: " + ", ".join(into))
             res.stopped = True
             self.prev[:] = 0.0
             return res
-        room = np.where(up, lim.q_max - q, np.where(down, q - lim.q_min, np.inf))
-        step = np.abs(cmd) * dt
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s_lim = np.min(np.where(step > room, room / step, 1.0))
-        if s_lim < 1.0:
-            res.reasons.append("joint limit ahead: scaled %.3g" % s_lim)
-            cmd *= s_lim
+        s = 1.0
+        for i in range(N_JOINTS):       # scale so that q + qdot dt stays inside the limits
+            step = abs(c[i]) * dt
+            room = lim[1][i] - qq[i] if c[i] > 0 else qq[i] - lim[0][i]
+            if step > room:
+                s = min(s, room / step)
+        if s < 1.0:
+            res.reasons.append("joint limit ahead: scaled %.3g" % s)
+            c = [x * s for x in c]
         # workspace: tip outside the box must not move further out
         if tip is not None and J is not None:
-            v = J @ cmd
-            out = ((tip >= p.workspace_max) & (v > 0)) | ((tip <= p.workspace_min) & (v < 0))
-            if np.any(out):
+            v = J @ np.array(c)
+            out = [k for k in range(3) if (tip[k] >= p.workspace_max[k] and v[k] > 0) or
+                   (tip[k] <= p.workspace_min[k] and v[k] < 0)]
+            if out:
                 res.reasons.append("workspace: tip at/outside the box, moving out on axis " +
-                                   ",".join("xyz"[i] for i in np.flatnonzero(out)))
+                                   ",".join("xyz"[k] for k in out))
                 res.stopped = True
                 self.prev[:] = 0.0
                 return res
-        # velocity
-        with np.errstate(divide="ignore"):
-            s_v = float(np.min(np.where(np.abs(cmd) > lim.v_max, lim.v_max / np.abs(cmd), 1.0)))
-        if s_v < 1.0:
-            res.reasons.append("velocity saturation: scaled %.3g" % s_v)
-            cmd *= s_v
-        # acceleration
-        delta = cmd - self.prev
-        amax = lim.a_max * dt
-        with np.errstate(divide="ignore"):
-            s_a = float(np.min(np.where(np.abs(delta) > amax, amax / np.abs(delta), 1.0)))
-        if s_a < 1.0:
-            res.reasons.append("acceleration saturation: scaled %.3g" % s_a)
-            cmd = self.prev + s_a * delta
-        self.prev[:] = cmd
-        res.qdot = cmd
+        # velocity: one scale for the whole vector
+        s = 1.0
+        for i in range(N_JOINTS):
+            if abs(c[i]) > lim[2][i]:
+                s = min(s, lim[2][i] / abs(c[i]))
+        if s < 1.0:
+            res.reasons.append("velocity saturation: scaled %.3g" % s)
+            c = [x * s for x in c]
+        # acceleration: one scale for the whole change
+        prev = self.prev.tolist()
+        s = 1.0
+        for i in range(N_JOINTS):
+            d = abs(c[i] - prev[i])
+            if d > lim[3][i] * dt:
+                s = min(s, lim[3][i] * dt / d)
+        if s < 1.0:
+            res.reasons.append("acceleration saturation: scaled %.3g" % s)
+            c = [pv + s * (x - pv) for x, pv in zip(c, prev)]
+        out = np.array(c)
+        self.prev[:] = out
+        res.qdot = out
         return res

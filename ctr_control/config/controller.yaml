@@ -1,0 +1,32 @@
+# ctr_control 1 kHz controller core (ctr_control.core.CoreParams).  SI units: s, m, rad, N.
+# Joint limits come from ctr_kinematics/config/robot.yaml `joints`.
+controller:
+  period: 1.0e-3                 # [s] control tick (seed 000 Sec. 6: 1 kHz loop)
+  model_refresh_period: 0.02     # [s] forward kinematics + Jacobians re-evaluated at most this often (and per observation)
+  estimator_gain: 0.5            # [-] complementary-filter gain per 10 Hz observation (laws.TipEstimator: why 0.5)
+  estimator_history: 0.5         # [s] prediction history kept to blend late observations at their stamp
+  correction_enabled: true       # vision tip correction (laws.TipCorrector)
+  correction:
+    kp: 4.0                      # [1/s]
+    ki: 2.0                      # [1/s^2]
+    integral_limit: 0.2e-3       # [m] anti-windup bound per axis
+    max_speed: 0.5e-3            # [m/s] largest correction speed
+  compensation: identity         # seed eq. 28: identity | seed_eq28 (diag(0.75, 1, 1) on the stage) | 3x3 list
+  auto_orient_gain: 1.0          # [1/s]
+  auto_orient_max_rate: 0.05     # [rad/s]
+  auto_orient_tolerance: 0.0087  # [rad] (0.5 deg) stop when |theta_L2 - target| <= this
+  parallel_tolerance: 0.0349     # [rad] (2 deg) ADVANCE refused beyond this
+  observation_max_age: 0.3       # [s] ORIENT / ADVANCE need an observation this fresh
+  observation_moves_with_stage: false   # false: vision tip is camera-fixed (frame W0); true: relative to the support tube
+  angle_row_length: 5.0e-3       # [m] scales the angle row of the mode I matrix for the conditioning test
+  supervisor:
+    command_timeout: 0.100       # [s] operator command older -> zero motion
+    observation_timeout_advance: 0.300   # [s] observation older in ADVANCE -> hold
+    joint_state_timeout: 0.020   # [s] measured_js older -> FAULT
+    force_limit: 0.015           # [N] upper 95 % bound of |F| at/above -> hold (vessel puncture ~20 mN, seed Sec. 5)
+    force_z: 1.645               # [-] one-sided 95 %
+    force_release: 0.8           # [-] hold released when the bound < force_release * force_limit
+    min_singular_value: 1.0e-3   # [-] of the dimensionless mode matrix
+    max_condition: 1.0e+4        # [-]
+    workspace_min: [-10.0e-3, -10.0e-3, -10.0e-3]   # [m] tip box in W0
+    workspace_max: [20.0e-3, 20.0e-3, 10.0e-3]
