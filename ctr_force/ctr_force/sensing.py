@@ -1,0 +1,798 @@
+"""Tip-force sensing from the guide wire's observed deflection, with its uncertainty.
+
+Seed 000 (Wei & Simaan 2012) Sec. 5 / Fig. 11 senses the force direction n_F by scanning n over
+[n_min, n_max] on the interpolated shape model until the integrated tip meets the observed tip, then
+takes P from eq. A9.  That inverse is badly conditioned (seeds/README.md: 4 um of tip error moves
+the sensed n from 1.43 to about 1.0).  Here we fit the EXACT elastica (Howell's closed form, seed
+000 Appendix eqs. A2-A9) to everything that was observed -- the tip angle, the tip, and the whole
+centreline (points at unknown arc lengths) -- by weighted least squares, and report the
+Gauss-Newton covariance.  The load component along the wire is nearly unobservable from the shape
+(the covariance says so); |F| is therefore also reported under an explicit prior on the direction.
+
+Conventions (DESIGN.md "Robot model"): the clamp frame sits at A with x along the clamp tangent,
+y towards the bending side; the tip load is F = P (-n, 1) (Howell's sign: n > 0 points back towards
+the clamp), |F| = P sqrt(1 + n^2); theta_L is the tip tangent angle relative to the clamp tangent.
+SI units: m, rad, N.  A wire bent towards -y (theta_L < 0) is handled by mirroring y -> -y (then
+P < 0 and n -> -n, so that F = P (-n, 1) still holds; as ctr_kinematics.beam).
+
+This module is pure numpy/scipy (no rclpy).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+from scipy.special import ellipe, ellipeinc, ellipk, ellipkinc
+
+__all__ = [
+    "NoiseStd",
+    "ForceEstimate",
+    "estimate_force",
+    "seed_scan_estimate",
+    "elastica_points",
+]
+
+_HALF_PI = 0.5 * math.pi
+_D_THETA = np.array([1.0, 0.0])  # d theta_L / d (theta_L, n)
+_D_N = np.array([0.0, 1.0])      # d n / d (theta_L, n)
+
+
+# ----------------------------------------------------------------------------------------------
+# Exact elastica with derivatives, vectorised over points (the model of the fit)
+# ----------------------------------------------------------------------------------------------
+@dataclass
+class _Elastica:
+    """Normalised (L = 1) exact elastica at parameters q = (theta_L, n), sampled at curve parameters v.
+
+    Every d* field holds derivatives with respect to (theta_L, n) in its last axis.
+    """
+
+    p: float            # P L^2 / EI  (seed eq. A9: alpha^2)
+    dp: np.ndarray      # (2,)
+    r: np.ndarray       # (N, 2) points / L
+    dr: np.ndarray      # (N, 2, 2) d r / d q at fixed v
+    theta: np.ndarray   # (N,) tangent angle [rad]
+    kappa: np.ndarray   # (N,) curvature d theta / d (s/L)
+    ds_dv: np.ndarray   # (N,) d (s/L) / d v
+    s: np.ndarray       # (N,) arc length / L
+
+
+def elastica_domain_error(tip_angle: float, n: float) -> Optional[str]:
+    """Why (tip_angle [rad], n) is outside the closed-form model, or None when it is inside.
+
+    The shape without inflection (Howell's case, seed 000 eqs. A2-A7) needs 0 < theta_L and
+    theta_L < phi_F = atan2(1, -n), the direction angle of F = P(-n, 1): the tip tangent has not
+    turned past the load.  (theta_L = 0 is the unloaded straight wire, where n is undefined.)
+    """
+    if not (math.isfinite(tip_angle) and math.isfinite(n)):
+        return "tip_angle and n must be finite"
+    if tip_angle <= 0.0:
+        return f"tip_angle {tip_angle!r} rad must be > 0 (mirror a wire bent towards -y)"
+    phi_f = math.atan2(1.0, -n)
+    if tip_angle >= phi_f:
+        return (f"tip_angle {tip_angle!r} rad must be below the load direction "
+                f"atan2(1, -n) = {phi_f!r} rad (n = {n!r})")
+    return None
+
+
+def _elastica(theta_l: float, n: float, v: np.ndarray) -> _Elastica:
+    """Howell's closed form (seed 000 A2-A9), written as functions of a curve parameter.
+
+    With eta = sqrt(1+n^2) (A3), lambda = sin theta_L - n cos theta_L (A4), psi = atan2(1, n),
+    m = t^2 = (eta+lambda)/(2 eta) = sin^2((theta_L+psi)/2) (A7; scipy's PARAMETER m = k^2),
+    gamma = asin(sin(psi/2)/t) (A6), the elliptic amplitude u runs from gamma (clamp) to pi/2 (tip);
+    we sample u = gamma + v (pi/2 - gamma), v in [0, 1].  With F(u|m), E(u|m) the incomplete
+    integrals and kb = K(m) - F(gamma|m) (so alpha = kb / sqrt(eta), A5, and P L^2/EI = kb^2/eta, A9):
+        s/L       = (F(u) - F(gamma)) / kb
+        theta     = 2 asin(t sin u) - psi
+        x + n y   = 2 eta t (cos gamma - cos u) / kb        (moment balance, EI theta' = P(a-x + n(b-y)))
+        n x - y   = eta (2 (E(u) - E(gamma)) - (F(u) - F(gamma))) / kb
+    At u = pi/2 these are eqs. A2 (checked against them and against an independent ODE solver in
+    the tests).  Derivatives with respect to (theta_L, n) are propagated in forward mode using
+    dF/du = 1/Delta, dE/du = Delta, dE/dm = (E - F)/(2m),
+    dF/dm = E/(2m(1-m)) - F/(2m) - sin u cos u / (2 (1-m) Delta), Delta = sqrt(1 - m sin^2 u).
+    """
+    eta = math.hypot(1.0, n)
+    deta = _D_N * (n / eta)
+    psi = math.atan2(1.0, n)
+    dpsi = _D_N * (-1.0 / eta ** 2)
+    half = 0.5 * (theta_l + psi)
+    dhalf = 0.5 * (_D_THETA + dpsi)
+    t = math.sin(half)
+    dt = math.cos(half) * dhalf
+    m = t * t
+    dm = 2.0 * t * dt
+    sh = math.sin(0.5 * psi)
+    dsh = 0.5 * math.cos(0.5 * psi) * dpsi
+    g = min(sh / t, 1.0)
+    dg = (dsh * t - sh * dt) / (t * t)
+    gam = math.asin(g)
+    cg = math.sqrt(max(1.0 - g * g, 0.0))
+    dgam = dg / cg
+    one_m = 1.0 - m
+
+    # elliptic integrals at gamma and at the tip (complete), with their derivatives
+    f_g = float(ellipkinc(gam, m))
+    e_g = float(ellipeinc(gam, m))
+    k_c = float(ellipk(m))
+    e_c = float(ellipe(m))
+    delta_g = math.sqrt(1.0 - m * g * g)
+    df_g = dgam / delta_g + (e_g / (2 * m * one_m) - f_g / (2 * m) - g * cg / (2 * one_m * delta_g)) * dm
+    de_g = delta_g * dgam + ((e_g - f_g) / (2 * m)) * dm
+    dk_c = (e_c / (2 * m * one_m) - k_c / (2 * m)) * dm
+    kb = k_c - f_g
+    dkb = dk_c - df_g
+    p = kb * kb / eta
+    dp = 2.0 * kb * dkb / eta - p * deta / eta
+
+    # along the curve (broadcasting col[:, None] * row[None, :] builds the (N, 2) derivative arrays)
+    span = _HALF_PI - gam
+    u = gam + v * span
+    du = (1.0 - v)[:, None] * dgam
+    su, cu = np.sin(u), np.cos(u)
+    delta = np.sqrt(1.0 - m * su * su)
+    f_u = ellipkinc(u, m)
+    e_u = ellipeinc(u, m)
+    f_rel = f_u - f_g
+    e_rel = e_u - e_g
+    # d(F(u) - F(gamma)) and d(E(u) - E(gamma)), using dF/dm and dE/dm from the docstring
+    fu_m = e_u / (2 * m * one_m) - f_u / (2 * m) - su * cu / (2 * one_m * delta)
+    df_rel = du / delta[:, None] + fu_m[:, None] * dm - df_g
+    de_rel = du * delta[:, None] + ((e_rel + e_g - f_u) / (2 * m))[:, None] * dm - de_g
+    inv_kb = 1.0 / kb
+    dlog_kb = dkb * inv_kb
+    c_rel = cg - cu
+    a_val = (2.0 * eta * t * inv_kb) * c_rel                       # x + n y
+    da = (2.0 * inv_kb) * (c_rel[:, None] * (deta * t + eta * dt)
+                           + (eta * t) * (su[:, None] * du - g * dgam)) - a_val[:, None] * dlog_kb
+    w = 2.0 * e_rel - f_rel
+    b_val = (eta * inv_kb) * w                                     # n x - y
+    db = inv_kb * (w[:, None] * deta + eta * (2.0 * de_rel - df_rel)) - b_val[:, None] * dlog_kb
+    inv_e2 = 1.0 / (eta * eta)
+    dlog_e2 = _D_N * (2.0 * n * inv_e2)
+    x = (a_val + n * b_val) * inv_e2
+    y = (n * a_val - b_val) * inv_e2
+    dx = (da + n * db) * inv_e2 - x[:, None] * dlog_e2
+    dx[:, 1] += b_val * inv_e2
+    dy = (n * da - db) * inv_e2 - y[:, None] * dlog_e2
+    dy[:, 1] += a_val * inv_e2
+
+    return _Elastica(
+        p=p, dp=dp,
+        r=np.column_stack((x, y)),
+        dr=np.stack((dx, dy), axis=1),
+        theta=2.0 * np.arcsin(np.clip(t * su, -1.0, 1.0)) - psi,
+        kappa=2.0 * kb * t * cu,
+        ds_dv=span * inv_kb / delta,
+        s=f_rel * inv_kb,
+    )
+
+
+def _v_at_arclength(theta_l: float, n: float, sigma: np.ndarray) -> np.ndarray:
+    """Curve parameter v of the points at normalised arc lengths sigma in [0, 1] (Jacobi amplitude)."""
+    from scipy.special import ellipj
+
+    psi = math.atan2(1.0, n)
+    t = math.sin(0.5 * (theta_l + psi))
+    m = t * t
+    gam = math.asin(min(math.sin(0.5 * psi) / t, 1.0))
+    f_g = float(ellipkinc(gam, m))
+    kb = float(ellipk(m)) - f_g
+    u = ellipj(f_g + np.clip(sigma, 0.0, 1.0) * kb, m)[3]
+    return np.clip((u - gam) / (_HALF_PI - gam), 0.0, 1.0)
+
+
+def elastica_points(length: float, EI: float, tip_angle: float, n: float, s) -> tuple:
+    """Exact elastica (seed 000 A2-A9) at arc lengths s [m]: returns (P [N], theta [rad], x [m], y [m]).
+
+    Clamp at the origin along +x, tip load F = P (-n, 1) (Howell's sign), 0 < tip_angle < atan2(1,-n).
+    This is the model that estimate_force fits; it is exposed so that it can be checked independently.
+    """
+    length, EI = _positive(length, "length"), _positive(EI, "EI")
+    why = elastica_domain_error(float(tip_angle), float(n))
+    if why:
+        raise ValueError(why)
+    s = np.asarray(s, float)
+    if s.ndim != 1 or not np.all(np.isfinite(s)) or np.any(s < 0) or np.any(s > length):
+        raise ValueError("s must be a 1-D array of arc lengths in [0, length]")
+    el = _elastica(float(tip_angle), float(n), _v_at_arclength(float(tip_angle), float(n), s / length))
+    return el.p * EI / length ** 2, el.theta, el.r[:, 0] * length, el.r[:, 1] * length
+
+
+def _positive(value, name: str) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return value
+
+
+# ----------------------------------------------------------------------------------------------
+# Public data types
+# ----------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class NoiseStd:
+    """Observation noise (one standard deviation) used to weight the fit.
+
+    centerline [m]: isotropic std of each centreline point (only its component normal to the wire
+        matters: the point's position along the wire is a nuisance).  Default 5 um = 1/4 pixel of a
+        20 um/px microscope with sub-pixel segmentation.
+    tip_angle [rad]: std of the observed tip angle.  Default 0.5 deg (a tangent from ~10 px of wire).
+    tip [m]: isotropic std of the observed tip point.  Default 10 um = 1/2 pixel (the end of a
+        segmented wire is less sharp than its sides).
+    """
+
+    centerline: float = 5e-6
+    tip_angle: float = math.radians(0.5)
+    tip: float = 10e-6
+
+    @staticmethod
+    def coerce(value) -> "NoiseStd":
+        if value is None:
+            return NoiseStd()
+        if isinstance(value, NoiseStd):
+            out = value
+        elif isinstance(value, dict):
+            unknown = set(value) - {"centerline", "tip_angle", "tip"}
+            if unknown:
+                raise ValueError(f"noise_std: unknown field(s) {sorted(unknown)}; "
+                                 "expected centerline, tip_angle, tip")
+            out = NoiseStd(**{k: value[k] for k in value})
+        else:
+            raise ValueError(f"noise_std must be None, a dict or a NoiseStd, got {type(value).__name__}")
+        for name in ("centerline", "tip_angle", "tip"):
+            _positive(getattr(out, name), f"noise_std.{name}")
+        return out
+
+
+@dataclass(frozen=True)
+class PriorMagnitude:
+    """|F| [N] under a stated prior on the load direction (see estimate_force, option prior).
+
+    mean, std, median [N]; interval95 = (2.5 %, 97.5 %) posterior quantiles [N]; n_mean, n_std: the
+    posterior of n; description: the prior in words.
+    """
+
+    mean: float
+    std: float
+    median: float
+    interval95: tuple
+    n_mean: float
+    n_std: float
+    description: str
+
+
+@dataclass
+class ForceEstimate:
+    """Tip force sensed from the wire's shape (clamp frame at A, DESIGN.md; SI units).
+
+    n: direction ratio, F = P (-n, 1) (Howell's sign); P [N]: component of seed eq. A9;
+    magnitude [N] = |P| sqrt(1 + n^2); force [N]: array [Fx, Fy];
+    covariance [N^2]: 2x2 of (Fx, Fy), Gauss-Newton (J^T W J)^-1 propagated linearly -- huge along
+    the wire, whose axial load the shape barely shows;
+    residual [m]: RMS positional misfit (centreline normal distances and tip components);
+    valid / reason: False with a reason when the estimate is unreliable;
+    tip_angle [rad]: fitted theta_L; normal_force [N]: F . (-sin theta_L, cos theta_L), the component
+    normal to the wire at its tip (well observed), with normal_force_std [N];
+    parameter_covariance: 2x2 of (theta_L [rad], n); n_std; chi2 and dof of the fit; iterations;
+    prior_magnitude: PriorMagnitude or None.
+    """
+
+    n: float
+    P: float
+    magnitude: float
+    force: np.ndarray
+    covariance: np.ndarray
+    residual: float
+    valid: bool
+    reason: str = ""
+    tip_angle: float = math.nan
+    normal_force: float = math.nan
+    normal_force_std: float = math.nan
+    n_std: float = math.nan
+    parameter_covariance: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan))
+    chi2: float = math.nan
+    dof: int = 0
+    iterations: int = 0
+    prior_magnitude: Optional[PriorMagnitude] = None
+
+    @staticmethod
+    def invalid(reason: str) -> "ForceEstimate":
+        nan2 = np.full(2, np.nan)
+        return ForceEstimate(n=math.nan, P=math.nan, magnitude=math.nan, force=nan2,
+                             covariance=np.full((2, 2), np.nan), residual=math.nan, valid=False,
+                             reason=reason)
+
+
+# ----------------------------------------------------------------------------------------------
+# The fit
+# ----------------------------------------------------------------------------------------------
+@dataclass
+class _Observations:
+    """Observations normalised by the wire length (positions / L), with their weights (1 / std)."""
+
+    theta: float
+    w_theta: float
+    tip: Optional[np.ndarray]
+    w_tip: float
+    points: Optional[np.ndarray]   # (N, 2)
+    w_points: float
+
+    @property
+    def count(self) -> int:
+        return 1 + (0 if self.tip is None else 2) + (0 if self.points is None else len(self.points))
+
+
+@dataclass
+class _Fit:
+    q: np.ndarray            # (theta_L, n)
+    hessian: np.ndarray      # J^T W J at q (2x2, in chi^2 units)
+    v: Optional[np.ndarray]  # curve parameters of the projected centreline points
+    el: _Elastica            # model at q (points then the tip, last row)
+    chi2: float
+    rms: float               # RMS positional misfit / L
+    iterations: int
+    converged: bool
+    at_bound: bool
+
+
+def _n_lower_bound(theta_l: float, margin: float = 1e-6) -> float:
+    """Smallest n with theta_L < atan2(1, -n) - margin (elastica_domain_error)."""
+    phi = min(theta_l + margin, math.pi - 1e-9)
+    return -math.cos(phi) / math.sin(phi)
+
+
+def _residuals(obs: _Observations, q: np.ndarray, el: _Elastica, v: Optional[np.ndarray]):
+    """Weighted residual vector e, Jacobian J = de/dq, the re-projected v and the positional misfits.
+
+    Centreline point i contributes its distance along the model normal nu_i at its current
+    projection (variable projection: the arc length of each point is a nuisance parameter; at the
+    projection, d(distance)/dq = -nu_i . dr_i/dq by the envelope theorem, so J is the Schur
+    complement that eliminates the arc lengths).  One Newton step of the projection,
+    ds = tau.d / (1 - kappa nu.d), updates v for the next evaluation; the distance is corrected to
+    second order in the tangential offset, nu.d - kappa (tau.d)^2 / 2.
+    """
+    e = [np.array([(q[0] - obs.theta) * obs.w_theta])]
+    jac = [np.array([[obs.w_theta, 0.0]])]
+    misfit = []
+    v_new = None
+    if obs.points is not None:
+        k = len(obs.points)
+        d = obs.points - el.r[:k]
+        c, s = np.cos(el.theta[:k]), np.sin(el.theta[:k])
+        dn = c * d[:, 1] - s * d[:, 0]          # nu . d, nu = (-sin, cos)
+        dt = c * d[:, 0] + s * d[:, 1]          # tau . d
+        ds = dt / np.maximum(1.0 - el.kappa[:k] * dn, 0.5)
+        v_new = np.clip(v + ds / el.ds_dv[:k], 0.0, 1.0)
+        # distance at the projection, to second order in the tangential offset (so that chi^2 is
+        # consistent between iterations while the projections are still settling)
+        dn = dn - 0.5 * el.kappa[:k] * dt * dt
+        e.append(dn * obs.w_points)
+        jac.append((s[:, None] * el.dr[:k, 0, :] - c[:, None] * el.dr[:k, 1, :]) * obs.w_points)
+        misfit.append(dn)
+    if obs.tip is not None:
+        d_tip = el.r[-1] - obs.tip
+        e.append(d_tip * obs.w_tip)
+        jac.append(el.dr[-1] * obs.w_tip)
+        misfit.append(d_tip)
+    e = np.concatenate(e)
+    jac = np.concatenate(jac, axis=0)
+    misfit = np.concatenate(misfit) if misfit else np.zeros(0)
+    return e, jac, v_new, misfit
+
+
+def _initial_v(obs: _Observations, q: np.ndarray) -> Optional[np.ndarray]:
+    """Curve parameters of the model points nearest to each observed point (64-point model grid)."""
+    if obs.points is None:
+        return None
+    grid = np.linspace(0.0, 1.0, 65)
+    el = _elastica(q[0], q[1], grid)
+    d2 = ((obs.points[:, None, :] - el.r[None, :, :]) ** 2).sum(axis=2)
+    return grid[np.argmin(d2, axis=1)]
+
+
+def _clamp_q(q: np.ndarray, n_max: float, theta_max: float) -> tuple:
+    theta = min(max(q[0], 1e-7), theta_max)
+    n_lo = _n_lower_bound(theta)
+    n = min(max(q[1], n_lo), n_max)
+    return np.array([theta, n]), (n == n_lo or n == n_max)
+
+
+def _gauss_newton(obs: _Observations, q0, v0, max_iter: int, xtol: float, chi_tol: float,
+                  n_max: float) -> _Fit:
+    """Levenberg-damped Gauss-Newton on (theta_L, n) with the centreline projections updated on the way."""
+    theta_max = math.pi - 1e-6
+    q, at_bound = _clamp_q(np.asarray(q0, float), n_max, theta_max)
+    v = v0
+    n_pts = 0 if obs.points is None else len(obs.points)
+    tip_v = np.ones(1)
+    mu = 0.0
+    best = None  # (cost, q, v, el, e, jac, misfit)
+    converged = False
+    it = 0
+    for it in range(1, max_iter + 1):
+        vv = tip_v if v is None else np.concatenate([v, tip_v])
+        el = _elastica(q[0], q[1], vv)
+        e, jac, v_next, misfit = _residuals(obs, q, el, v)
+        cost = float(e @ e)
+        if best is not None and cost > best[0] * (1.0 + 1e-9) + 1e-20:
+            # the step made things worse (beyond the round-off of chi^2): go back and damp harder
+            mu = max(10.0 * mu, 1e-3)
+            q, v = best[1], best[2]
+            el, e, jac, misfit, v_next = best[3], best[4], best[5], best[6], best[7]
+            cost = best[0]
+        else:
+            best = (cost, q, v, el, e, jac, misfit, v_next)
+            mu = 0.0 if mu < 1e-8 else 0.1 * mu
+        h = jac.T @ jac
+        g = jac.T @ e
+        a = h + mu * np.diag(np.diag(h))
+        try:
+            step = -np.linalg.solve(a, g)
+        except np.linalg.LinAlgError:
+            step = -np.linalg.lstsq(a, g, rcond=None)[0]
+        q_new, at_bound = _clamp_q(q + step, n_max, theta_max)
+        step = q_new - q
+        small_chi = float(step @ h @ step) <= chi_tol
+        small_x = np.all(np.abs(step) <= xtol * (1.0 + np.abs(q)))
+        if small_chi or small_x:
+            converged = True
+            break
+        if mu > 1e12:
+            break
+        q = q_new
+        v = v_next
+    cost, q, v, el, e, jac, misfit = best[:7]
+    h = jac.T @ jac
+    rms = float(np.sqrt(np.mean(misfit ** 2))) if misfit.size else 0.0
+    return _Fit(q=q, hessian=h, v=v, el=el, chi2=cost, rms=rms, iterations=it, converged=converged,
+                at_bound=bool(at_bound))
+
+
+# ----------------------------------------------------------------------------------------------
+# Force, its covariance and the direction priors
+# ----------------------------------------------------------------------------------------------
+def _force_and_gradients(q: np.ndarray, p: float, dp: np.ndarray, scale: float):
+    """F = P(-n, 1), |F|, F_normal at the tip, with gradients with respect to (theta_L, n).
+
+    scale = EI / L^2 turns the normalised load p into P [N].
+    """
+    theta, n = q
+    big_p, d_p = p * scale, dp * scale
+    force = big_p * np.array([-n, 1.0])
+    g_force = np.outer(np.array([-n, 1.0]), d_p)
+    g_force[0, 1] -= big_p
+    eta = math.hypot(1.0, n)
+    mag = big_p * eta
+    g_mag = d_p * eta + big_p * _D_N * (n / eta)
+    sn, cs = math.sin(theta), math.cos(theta)
+    normal = big_p * (n * sn + cs)                     # F . (-sin, cos)
+    g_normal = d_p * (n * sn + cs) + big_p * np.array([n * cs - sn, sn])
+    return force, g_force, mag, g_mag, normal, g_normal
+
+
+def _parse_prior(prior, mirrored: bool):
+    """(phi_lo, phi_hi, density(phi), description) of a direction prior, or None for no prior.
+
+    phi = atan2(1, -n) in (0, pi) is the angle of F = P(-n, 1) from the clamp tangent (P > 0); the
+    density is with respect to phi.
+    """
+    if prior is None:
+        return None
+    if not isinstance(prior, (tuple, list)) or not prior:
+        raise ValueError("prior must be None, ('n_interval', n_min, n_max) or "
+                         "('contact', surface_normal, friction_coefficient)")
+    kind = prior[0]
+    if kind == "n_interval":
+        if len(prior) != 3:
+            raise ValueError("prior ('n_interval', n_min, n_max) needs two bounds")
+        lo, hi = float(prior[1]), float(prior[2])
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ValueError(f"prior n_interval: need finite n_min < n_max, got {lo!r}, {hi!r}")
+        # uniform in n, n = -cot(phi): density dn/dphi = 1 / sin^2(phi)
+        text = f"n uniform on [{lo:g}, {hi:g}]"
+        if mirrored:  # the fit runs on the mirrored wire, where n' = -n
+            lo, hi = -hi, -lo
+        return (math.atan2(1.0, -lo), math.atan2(1.0, -hi), (lambda phi: 1.0 / np.sin(phi) ** 2), text)
+    if kind == "contact":
+        if len(prior) != 3:
+            raise ValueError("prior ('contact', surface_normal, friction_coefficient) needs both")
+        normal = np.asarray(prior[1], float)
+        mu = float(prior[2])
+        if normal.shape != (2,) or not np.all(np.isfinite(normal)) or not np.any(normal):
+            raise ValueError("prior contact: surface_normal must be a finite non-zero 2-vector "
+                             "(clamp frame)")
+        if not (math.isfinite(mu) and mu >= 0.0):
+            raise ValueError(f"prior contact: friction_coefficient must be >= 0, got {mu!r}")
+        if mirrored:
+            normal = normal * np.array([1.0, -1.0])
+        phi_s = math.atan2(normal[1], normal[0])
+        half = math.atan(mu)
+        lo_phi, hi_phi = max(phi_s - half, 1e-6), min(phi_s + half, math.pi - 1e-6)
+        if lo_phi >= hi_phi:
+            raise ValueError("prior contact: the friction cone contains no load that bends the wire "
+                             "towards the observed side (F_y would be <= 0)")
+        return (lo_phi, hi_phi, (lambda phi: np.ones_like(phi)),
+                f"load direction uniform within the friction cone (mu = {mu:g}) about "
+                f"{prior[1]!r}")
+    raise ValueError(f"prior kind {kind!r} unknown; use 'n_interval' or 'contact'")
+
+
+def _prior_magnitude(obs: _Observations, fit: _Fit, cov_q: np.ndarray, prior_spec, scale: float,
+                     nodes: int) -> PriorMagnitude:
+    """Posterior of |F| under a prior on n (Laplace in theta_L, exact profile in n).
+
+    p(theta_L, n | data) ~ exp(-chi^2/2) prior(n).  For each node n_j of the prior's support the
+    profile over theta_L is taken from one Newton step in theta_L from the linear prediction
+    theta_L(n_j) = theta^ + C_tn / C_nn (n_j - n^) (theta_L is well determined given n, so the
+    profile is quadratic in it); the posterior given n_j is Gaussian in theta_L with variance
+    1 / H_tt, mapped to |F| linearly.  The posterior of |F| is the resulting Gaussian mixture,
+    weighted by exp(-chi^2_j/2) prior(phi_j) sqrt(1/H_tt) dphi (trapezoid rule on nodes uniform in
+    the load angle phi = atan2(1, -n)).
+    """
+    phi_lo, phi_hi, density, text = prior_spec
+    theta_hat, n_hat = fit.q
+    phi_lo = max(phi_lo, theta_hat + 1e-3)
+    if phi_lo >= phi_hi:
+        raise ValueError("prior: its load directions lie outside the model's domain for the "
+                         f"fitted tip angle {theta_hat!r} rad (need atan2(1, -n) > theta_L)")
+    phis = np.linspace(phi_lo, phi_hi, nodes)
+    ns = -1.0 / np.tan(phis)
+    slope = cov_q[0, 1] / cov_q[1, 1] if cov_q[1, 1] > 0 else 0.0
+    chi2 = np.empty(nodes)
+    mean_f = np.empty(nodes)
+    std_f = np.empty(nodes)
+    var_t = np.empty(nodes)
+    v = fit.v
+    vv = np.ones(1) if v is None else np.concatenate([v, np.ones(1)])
+    for j, n in enumerate(ns):
+        theta = theta_hat + slope * (n - n_hat)
+        theta = min(max(theta, 1e-7), math.atan2(1.0, -n) - 1e-6)
+        q = np.array([theta, n])
+        el = _elastica(theta, n, vv)
+        e, jac, _, _ = _residuals(obs, q, el, v)
+        jt = jac[:, 0]
+        htt = float(jt @ jt)
+        dtheta = -float(jt @ e) / htt
+        chi2[j] = float(e @ e) + dtheta * float(jt @ e)
+        _, _, mag, g_mag, _, _ = _force_and_gradients(q, el.p, el.dp, scale)
+        mean_f[j] = abs(mag + g_mag[0] * dtheta)
+        var_t[j] = 1.0 / htt
+        std_f[j] = abs(g_mag[0]) * math.sqrt(var_t[j])
+    log_w = -0.5 * (chi2 - chi2.min()) + np.log(density(phis)) + 0.5 * np.log(var_t)
+    w = np.exp(log_w - log_w.max())
+    w[0] *= 0.5
+    w[-1] *= 0.5
+    w /= w.sum()
+    mean = float(w @ mean_f)
+    std = float(math.sqrt(w @ (std_f ** 2 + (mean_f - mean) ** 2)))
+    n_mean = float(w @ ns)
+    n_std = float(math.sqrt(w @ (ns - n_mean) ** 2))
+    from scipy.special import ndtr
+
+    lo = float(np.min(mean_f - 6 * std_f))
+    hi = float(np.max(mean_f + 6 * std_f))
+    grid = np.linspace(max(lo, 0.0), hi, 2001)
+    cdf = (w[None, :] * ndtr((grid[:, None] - mean_f[None, :]) / np.maximum(std_f, 1e-300))).sum(1)
+    q025, q50, q975 = np.interp([0.025, 0.5, 0.975], cdf, grid)
+    return PriorMagnitude(mean=mean, std=std, median=float(q50), interval95=(float(q025), float(q975)),
+                          n_mean=n_mean, n_std=n_std, description=text)
+
+
+# ----------------------------------------------------------------------------------------------
+# Public entry points
+# ----------------------------------------------------------------------------------------------
+_OPTIONS = {"prior", "initial", "n0", "max_iter", "xtol", "chi_tol", "n_max", "contact_sigma",
+            "residual_p", "prior_nodes"}
+
+
+def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=None,
+                   **options) -> ForceEstimate:
+    """Tip force of the guide wire from its observed shape, by fitting the exact elastica.
+
+    Inputs (clamp frame at A: x along the clamp tangent, y towards the bending side; SI units):
+      length [m], EI [N m^2]: free wire length and bending stiffness (ValueError unless > 0).
+      tip_angle [rad]: observed tip tangent angle theta_L relative to the clamp tangent.
+      tip: observed tip B [m], shape (2,), or None.
+      centerline: observed points [m], shape (N, 2), N >= 2, from A towards B, at UNKNOWN arc
+        lengths (each point's arc length is a nuisance parameter, eliminated by projecting it onto
+        the model curve), or None.
+      noise_std: NoiseStd, dict with fields centerline / tip_angle / tip, or None (defaults).
+    Options:
+      prior = None | ("n_interval", n_min, n_max) | ("contact", surface_normal, friction_coefficient)
+        -> .prior_magnitude: |F| under that prior on the load direction (seed 000 Sec. 5 assumes
+        the interval; the contact prior is the friction cone about the surface normal, a unit
+        2-vector in the clamp frame pointing from the surface towards the wire, uniform in angle).
+      initial = a previous ForceEstimate or (theta_L, n) to warm-start; n0 = 1.0: cold-start n.
+      max_iter = 40, xtol = 1e-12, chi_tol = 1e-10 (stop when the step changes chi^2 by less),
+      n_max = 100 (model bound on n), contact_sigma = 3 (no contact when |F_normal| < 3 std),
+      residual_p = 1e-3 (residual too large when the chi^2 tail probability is below it),
+      prior_nodes = 33.
+
+    Method (differs from seed 000 Sec. 5, which scans n on the interpolated model and matches the
+    tip alone): weighted least squares for (theta_L, n) of the exact elastica (Howell's closed form,
+    seed 000 A2-A9, see _elastica) over the residuals
+      (theta_L - tip_angle) / std_angle,  (B_model - tip) / std_tip,  nu_i . (p_i - r(s_i)) / std_c
+    (normal distance of each centreline point from the model curve at its projection s_i), solved by
+    Levenberg-damped Gauss-Newton with analytic (forward-mode, exact-model) Jacobians.  P from eq.
+    A9, F = P (-n, 1), |F| = |P| sqrt(1 + n^2).  Covariance of (theta_L, n) = (J^T W J)^-1 at the
+    solution (the stated noise, not rescaled by the residual), propagated linearly to (Fx, Fy),
+    |F| and F_normal = F . (-sin theta_L, cos theta_L).  The load component along the wire is
+    nearly unobservable from the shape: its variance is correspondingly huge, and |F| is only
+    meaningful under a prior on the direction (option prior).
+
+    A wire bent towards -y (tip_angle < 0) is mirrored (y -> -y), fitted, and mirrored back: then
+    P < 0, n changes sign with the mirror, and F = P (-n, 1) still holds.  Returns a ForceEstimate; .valid is False (with .reason)
+    for non-finite observations, no contact (|F_normal| below contact_sigma standard deviations or
+    a straight wire), a fit outside the model's domain or not converged, or a residual too large
+    for the stated noise.  Wrong shapes or unknown options raise ValueError.
+    """
+    length = _positive(length, "length")
+    EI = _positive(EI, "EI")
+    unknown = set(options) - _OPTIONS
+    if unknown:
+        raise ValueError(f"estimate_force: unknown option(s) {sorted(unknown)}")
+    noise = NoiseStd.coerce(noise_std)
+    try:
+        theta_obs = float(tip_angle)
+    except (TypeError, ValueError):
+        raise ValueError(f"tip_angle must be a real number [rad], got {tip_angle!r}") from None
+    if tip is not None:
+        tip = np.asarray(tip, dtype=float)
+        if tip.shape != (2,):
+            raise ValueError(f"tip must have shape (2,) [m], got {tip.shape}")
+    if centerline is not None:
+        centerline = np.asarray(centerline, dtype=float)
+        if centerline.ndim != 2 or centerline.shape[1] != 2 or centerline.shape[0] < 2:
+            raise ValueError(f"centerline must have shape (N, 2) with N >= 2 [m], got {centerline.shape}")
+    max_iter = int(options.get("max_iter", 40))
+    if max_iter < 1:
+        raise ValueError("max_iter must be >= 1")
+    if not math.isfinite(theta_obs):
+        return ForceEstimate.invalid("tip_angle is not finite")
+    if abs(theta_obs) >= math.pi:
+        return ForceEstimate.invalid(f"tip_angle {theta_obs!r} rad outside the model's domain (|theta_L| < pi)")
+    if tip is not None and not np.all(np.isfinite(tip)):
+        return ForceEstimate.invalid("tip is not finite")
+    if centerline is not None and not np.all(np.isfinite(centerline)):
+        return ForceEstimate.invalid("centerline is not finite")
+
+    # mirror a wire bent towards -y: decide from the tip angle, or the observed deflection
+    side = theta_obs
+    if side == 0.0:
+        side = float(tip[1]) if tip is not None else (float(np.mean(centerline[:, 1])) if centerline is not None else 0.0)
+    mirrored = side < 0.0
+    flip = np.array([1.0, -1.0]) if mirrored else np.ones(2)
+    prior_spec = _parse_prior(options.get("prior"), mirrored)
+    obs = _Observations(
+        theta=abs(theta_obs) if mirrored else theta_obs,
+        w_theta=1.0 / noise.tip_angle,
+        tip=None if tip is None else tip * flip / length,
+        w_tip=length / noise.tip,
+        points=None if centerline is None else centerline * flip / length,
+        w_points=length / noise.centerline,
+    )
+
+    initial = options.get("initial")
+    if isinstance(initial, ForceEstimate):
+        q0 = (abs(initial.tip_angle), -initial.n if mirrored else initial.n)
+    elif initial is not None:
+        q0 = tuple(float(x) for x in initial)
+        if len(q0) != 2:
+            raise ValueError("initial must be a ForceEstimate or (theta_L, n)")
+    else:
+        q0 = (obs.theta, float(options.get("n0", 1.0)))
+    if not all(math.isfinite(x) for x in q0):
+        q0 = (obs.theta, float(options.get("n0", 1.0)))
+    n_max = float(options.get("n_max", 100.0))
+    q0 = np.array([max(q0[0], 1e-4), q0[1]])
+    q0, _ = _clamp_q(q0, n_max, math.pi - 1e-6)
+    fit = _gauss_newton(obs, q0, _initial_v(obs, q0), max_iter, float(options.get("xtol", 1e-12)),
+                        float(options.get("chi_tol", 1e-10)), n_max)
+
+    scale = EI / length ** 2
+    try:
+        cov_q = np.linalg.inv(fit.hessian)
+    except np.linalg.LinAlgError:
+        cov_q = np.linalg.pinv(fit.hessian)
+    force, g_force, mag, g_mag, normal, g_normal = _force_and_gradients(fit.q, fit.el.p, fit.el.dp, scale)
+    cov_f = g_force @ cov_q @ g_force.T
+    normal_std = float(math.sqrt(max(g_normal @ cov_q @ g_normal, 0.0)))
+    dof = obs.count - 2
+    big_p = fit.el.p * scale
+    n_out = float(fit.q[1])
+    theta_out = float(fit.q[0])
+    if mirrored:
+        # y -> -y maps F = P(-n, 1) to P'(-n', 1) with P' = -P, n' = -n (theta_L' = -theta_L);
+        # the covariance of (theta_L, n) is unchanged (both flip sign)
+        force = force * flip
+        cov_f = cov_f * np.outer(flip, flip)
+        big_p, normal, n_out, theta_out = -big_p, -normal, -n_out, -theta_out
+    est = ForceEstimate(
+        n=n_out, P=float(big_p), magnitude=float(mag), force=force, covariance=cov_f,
+        residual=fit.rms * length, valid=True, reason="",
+        tip_angle=theta_out, normal_force=float(normal),
+        normal_force_std=normal_std, n_std=float(math.sqrt(max(cov_q[1, 1], 0.0))),
+        parameter_covariance=cov_q, chi2=fit.chi2, dof=dof, iterations=fit.iterations)
+
+    reasons = []
+    if not fit.converged:
+        reasons.append(f"fit did not converge in {fit.iterations} iterations")
+    if fit.at_bound:
+        reasons.append(f"n = {fit.q[1]:.4g} at the bound of the model's domain")
+    if abs(normal) < float(options.get("contact_sigma", 3.0)) * normal_std:
+        reasons.append(f"no contact: normal force {normal:.3g} N is within "
+                       f"{options.get('contact_sigma', 3.0)} std ({normal_std:.3g} N) of zero")
+    if dof > 0:
+        from scipy.stats import chi2 as chi2_dist
+
+        p_value = float(chi2_dist.sf(fit.chi2, dof))
+        if p_value < float(options.get("residual_p", 1e-3)):
+            reasons.append(f"residual too large: chi^2 = {fit.chi2:.4g} for {dof} dof "
+                           f"(RMS {est.residual:.3g} m)")
+    if reasons:
+        est.valid = False
+        est.reason = "; ".join(reasons)
+    if prior_spec is not None:
+        pm = _prior_magnitude(obs, fit, cov_q, prior_spec, scale, int(options.get("prior_nodes", 33)))
+        if mirrored:
+            pm = PriorMagnitude(mean=pm.mean, std=pm.std, median=pm.median, interval95=pm.interval95,
+                                n_mean=-pm.n_mean, n_std=pm.n_std, description=pm.description)
+        est.prior_magnitude = pm
+    return est
+
+
+def seed_scan_estimate(length, EI, tip_angle, tip, n_range, n_samples=101,
+                       tip_angle_range=(0.0, math.pi / 6), model=None) -> ForceEstimate:
+    """The force-sensing algorithm of seed 000 Sec. 5 / Fig. 11, faithfully, as the baseline.
+
+    On the seed's interpolation model (ctr_kinematics.interpolation.InterpolatedCantilever over
+    tip_angle_range [rad] x n_range, seed Sec. 3.3 eqs. 8-11; default [0, 30 deg] as in Sec. 5), scan
+    n over n_samples equally spaced values of n_range = (n_min, n_max) at the observed tip_angle
+    [rad], integrate each interpolated shape to its end point (eqs. 5-6), keep the n whose end point
+    is nearest to the observed tip [m] (clamp frame, shape (2,)), and take P from the exact statics
+    eq. A9 (ctr_kinematics.beam.solve_cantilever) at (tip_angle, n).  model: a prebuilt
+    InterpolatedCantilever to reuse (it must cover the ranges).
+
+    Returns a ForceEstimate (covariance NaN: the seed states no uncertainty; residual = distance
+    between the chosen model tip and the observed tip [m]; valid False with a reason when the best n
+    lies on the edge of the scanned interval, i.e. the observation is not explained inside it).
+    """
+    from ctr_kinematics import beam
+    from ctr_kinematics.interpolation import InterpolatedCantilever
+
+    length = _positive(length, "length")
+    EI = _positive(EI, "EI")
+    tip = np.asarray(tip, dtype=float)
+    if tip.shape != (2,):
+        raise ValueError(f"tip must have shape (2,) [m], got {tip.shape}")
+    lo, hi = (float(x) for x in n_range)
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ValueError(f"n_range must be finite with n_min < n_max, got {n_range!r}")
+    n_samples = int(n_samples)
+    if n_samples < 2:
+        raise ValueError("n_samples must be >= 2")
+    theta = float(tip_angle)
+    if not (math.isfinite(theta) and np.all(np.isfinite(tip))):
+        return ForceEstimate.invalid("tip_angle or tip is not finite")
+    if model is None:
+        model = InterpolatedCantilever(tuple(tip_angle_range), (lo, hi))
+    ns = np.linspace(lo, hi, n_samples)
+    dist = np.array([np.hypot(*(np.asarray(model.tip(theta, n, length), float) - tip)) for n in ns])
+    j = int(np.argmin(dist))
+    n_best = float(ns[j])
+    cant = beam.solve_cantilever(length, EI, theta, n_best)
+    big_p = float(cant.P)
+    normal = big_p * (n_best * math.sin(theta) + math.cos(theta))
+    est = ForceEstimate(n=n_best, P=big_p, magnitude=float(cant.magnitude),
+                        force=big_p * np.array([-n_best, 1.0]), covariance=np.full((2, 2), np.nan),
+                        residual=float(dist[j]), valid=True, tip_angle=theta, normal_force=normal)
+    if j in (0, n_samples - 1):
+        est.valid = False
+        est.reason = f"best n = {n_best:.4g} on the edge of the scanned interval [{lo:g}, {hi:g}]"
+    return est
