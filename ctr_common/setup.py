@@ -22,6 +22,7 @@ setup(
     entry_points={
         "console_scripts": [
             "topic = ctr_common.topic_tool:main",
+            "bag = ctr_common.bag:main",
         ],
     },
 )

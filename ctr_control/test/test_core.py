@@ -3,21 +3,18 @@ simulation with a kinematic plant written here (unmodelled exit-angle bias, stag
 with noise and latency)."""
 import math
 import os
-import sys
 import time
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-if getattr(sys.modules.get("ctr_control"), "__file__", None) is None:   # see test_laws.py
-    sys.modules.pop("ctr_control", None)
-from ctr_control import laws  # noqa: E402
-from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, ForceInput,  # noqa: E402
+from ctr_control import laws
+from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, ForceInput,
                               JacobianInput, Observation)
-from ctr_control.modes import Mode  # noqa: E402
-from ctr_control.supervisor import JointLimits  # noqa: E402
-from ctr_control.teleop import OperatorCommand  # noqa: E402
+from ctr_control.modes import Mode
+from ctr_control.supervisor import JointLimits
+from ctr_control.teleop import OperatorCommand
 
 HERE = os.path.dirname(__file__)
 ROBOT_YAML = os.path.join(HERE, "..", "..", "ctr_kinematics", "config", "robot.yaml")

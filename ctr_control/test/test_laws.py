@@ -2,16 +2,11 @@
 wire beyond A, the physics of an unloaded cantilever) differentiated by central finite differences, and the
 StentRobot forward kinematics when it is available."""
 import math
-import sys
 
 import numpy as np
 import pytest
 
-# pytest --import-mode=importlib registers a namespace stand-in for "ctr_control" (the test's parent folders);
-# drop it so that the real package on PYTHONPATH is imported (see the report to the lead).
-if getattr(sys.modules.get("ctr_control"), "__file__", None) is None:
-    sys.modules.pop("ctr_control", None)
-from ctr_control import laws  # noqa: E402
+from ctr_control import laws
 
 R_I = 9.5493e-3
 

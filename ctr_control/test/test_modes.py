@@ -1,12 +1,9 @@
 """Tests of ctr_control.modes: every guarded transition accepted at its bound and refused past it."""
 import math
-import sys
 
 import pytest
 
-if getattr(sys.modules.get("ctr_control"), "__file__", None) is None:   # see test_laws.py
-    sys.modules.pop("ctr_control", None)
-from ctr_control.modes import Mode, ModeContext, ModeMachine  # noqa: E402
+from ctr_control.modes import Mode, ModeContext, ModeMachine
 
 TOL = math.radians(2.0)
 XT = (math.cos(0.3), math.sin(0.3), 0.0)

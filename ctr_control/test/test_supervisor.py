@@ -1,15 +1,12 @@
 """Tests of ctr_control.supervisor: every rule at threshold - eps (no action) and threshold + eps (action)."""
 import math
 import os
-import sys
 
 import numpy as np
 import pytest
 
-if getattr(sys.modules.get("ctr_control"), "__file__", None) is None:   # see test_laws.py
-    sys.modules.pop("ctr_control", None)
-from ctr_control.modes import Mode  # noqa: E402
-from ctr_control.supervisor import (JointLimits, Supervisor, SupervisorParams,  # noqa: E402
+from ctr_control.modes import Mode
+from ctr_control.supervisor import (JointLimits, Supervisor, SupervisorParams,
                                     force_upper_bound)
 
 ROBOT_YAML = os.path.join(os.path.dirname(__file__), "..", "..", "ctr_kinematics", "config", "robot.yaml")

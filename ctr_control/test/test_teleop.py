@@ -1,14 +1,11 @@
 """Tests of ctr_control.teleop: the joystick map, deadzones, edges, bad input, silence."""
 import os
-import sys
 
 import numpy as np
 import pytest
 
-if getattr(sys.modules.get("ctr_control"), "__file__", None) is None:   # see test_laws.py
-    sys.modules.pop("ctr_control", None)
-from ctr_control.modes import Mode  # noqa: E402
-from ctr_control.teleop import TeleopMapper, TeleopParams, deadzone  # noqa: E402
+from ctr_control.modes import Mode
+from ctr_control.teleop import TeleopMapper, TeleopParams, deadzone
 
 CFG = os.path.join(os.path.dirname(__file__), "..", "config", "teleop.yaml")
 

@@ -1,0 +1,341 @@
+"""rosbag2 tools for the project's environment, where `ros2 bag` does not exist: record, play, info.
+
+Built on the rosbags library; bags are rosbag2 directories (metadata.yaml + MCAP, zstd-compressed chunks), so
+`ros2 bag info/play` on a ROS install reads them, and these tools read bags that `ros2 bag record` wrote
+(MCAP or sqlite3).
+
+    ctr-run ctr_common bag info BAG
+    ctr-run ctr_common bag record -o BAG [TOPIC ...] [--all] [--duration S] [--exclude REGEX]
+    ctr-run ctr_common bag play BAG [--rate R] [--topics T ...] [--loop] [--start-offset S] [--report]
+
+Timestamps are the receive times (nanoseconds, node clock), as `ros2 bag record` stores them. Playback keeps the
+original timing (scaled by --rate) with a deadline clock: sleep, then a short spin-wait; --report prints the
+timing error (actual minus scheduled publication time) percentiles.
+
+A truncated, corrupt or wrong-version bag gives BagError with the reason (exit code 2 from the CLI), never a hang.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+STORAGE_ID = "mcap"
+
+
+class BagError(RuntimeError):
+    """A bag that cannot be read or written; the message says which bag and why."""
+
+
+def typestore():
+    """A rosbags typestore with the ROS 2 Jazzy types plus ctr_msgs (from its installed .msg/.srv files)."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    msg_dir = _ctr_msgs_share()
+    types = {}
+    for f in sorted((msg_dir / "msg").glob("*.msg")):
+        types.update(get_types_from_msg(f.read_text(), f"ctr_msgs/msg/{f.stem}"))
+    store.register(types)
+    return store
+
+
+def _ctr_msgs_share() -> Path:
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory("ctr_msgs"))
+    except Exception:  # noqa: BLE001 - a plain source checkout
+        return Path(__file__).resolve().parents[2] / "ctr_msgs"
+
+
+@dataclass
+class BagInfo:
+    path: Path
+    storage: str
+    duration_s: float
+    start_ns: int
+    end_ns: int
+    message_count: int
+    topics: dict[str, tuple[str, int]]  # topic -> (type, count)
+
+    def text(self) -> str:
+        lines = [f"bag:        {self.path}", f"storage:    {self.storage}",
+                 f"duration:   {self.duration_s:.3f} s", f"messages:   {self.message_count}", "topics:"]
+        w = max((len(t) for t in self.topics), default=0)
+        for t, (typ, n) in sorted(self.topics.items()):
+            lines.append(f"  {t:<{w}}  {n:>8}  {typ}")
+        return "\n".join(lines)
+
+
+def open_reader(path):
+    """An open rosbags Reader, or BagError naming the bag and the reason."""
+    from rosbags.rosbag2 import Reader
+
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such bag")
+    try:
+        reader = Reader(path)
+        reader.open()
+    except Exception as exc:  # noqa: BLE001 - rosbags raises several kinds; all mean "unreadable"
+        raise BagError(f"{path}: cannot open bag: {type(exc).__name__}: {exc}") from exc
+    return reader
+
+
+def info(path) -> BagInfo:
+    """Summary of a bag: duration, counts per topic (read from its metadata; messages are not decoded)."""
+    r = open_reader(path)
+    try:
+        topics = {c.topic: (c.msgtype, c.msgcount) for c in r.connections}
+        storage = getattr(getattr(r, "metadata", {}), "get", lambda *_: None)("storage_identifier") or "?"
+        return BagInfo(Path(path), str(storage), r.duration * 1e-9, r.start_time, r.end_time, r.message_count,
+                       topics)
+    finally:
+        r.close()
+
+
+def read_messages(path, topics=None):
+    """Yield (topic, msgtype, timestamp_ns, raw CDR bytes) in time order; BagError when the bag is damaged."""
+    r = open_reader(path)
+    try:
+        conns = [c for c in r.connections if topics is None or c.topic in topics]
+        try:
+            for c, t, raw in r.messages(connections=conns):
+                yield c.topic, c.msgtype, t, bytes(raw)
+        except BagError:
+            raise
+        except Exception as exc:  # noqa: BLE001
+            raise BagError(f"{path}: damaged bag while reading: {type(exc).__name__}: {exc}") from exc
+    finally:
+        r.close()
+
+
+def decode_messages(path, topics=None):
+    """Yield (topic, timestamp_ns, decoded rosbags message) for the chosen topics."""
+    store = typestore()
+    for topic, typ, t, raw in read_messages(path, topics):
+        try:
+            yield topic, t, store.deserialize_cdr(raw, typ)
+        except Exception as exc:  # noqa: BLE001
+            raise BagError(f"{path}: message on {topic} does not decode as {typ}: {exc}") from exc
+
+
+class BagWriter:
+    """Write raw CDR messages to a new rosbag2 MCAP bag (zstd chunks). Thread-safe; close() finishes the file."""
+
+    def __init__(self, path, compress: bool = True):
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+        self.path = Path(path)
+        if self.path.exists():
+            raise BagError(f"{self.path}: exists already; choose a new bag directory")
+        self._store = typestore()
+        self._w = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        if compress:
+            self._w.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        self._w.open()
+        self._conns: dict[str, object] = {}
+        self._lock = threading.Lock()
+        self.count = 0
+
+    def add_topic(self, topic: str, msgtype: str) -> None:
+        with self._lock:
+            if topic not in self._conns:
+                self._conns[topic] = self._w.add_connection(topic, msgtype, typestore=self._store)
+
+    def write(self, topic: str, t_ns: int, raw: bytes) -> None:
+        with self._lock:
+            self._w.write(self._conns[topic], int(t_ns), raw)
+            self.count += 1
+
+    def close(self) -> None:
+        with self._lock:
+            self._w.close()
+
+
+def _qos_for(node, topic: str):
+    """Subscribe with what the publishers offer: best effort if any is, transient local if all are."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    infos = node.get_publishers_info_by_topic(topic)
+    best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
+    latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+    return QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def _msg_class(type_name: str):
+    import importlib
+
+    pkg, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+class Recorder:
+    """Record topics from the ROS graph into a bag (in-process: call poll() from the node's executor thread)."""
+
+    def __init__(self, node, path, topics=None, all_topics: bool = False, exclude: str | None = None):
+        self.node = node
+        self.writer = BagWriter(path)
+        self.wanted = None if all_topics else {node.resolve_topic_name(t) for t in (topics or [])}
+        self.exclude = re.compile(exclude) if exclude else None
+        self.subs = {}
+        self.timer = node.create_timer(0.2, self.poll)
+        self.poll()
+
+    def poll(self) -> None:
+        """Subscribe to newly seen topics that match the selection."""
+        for topic, types in self.node.get_topic_names_and_types():
+            if topic in self.subs or not types or topic in ("/rosout", "/parameter_events"):
+                continue
+            if self.wanted is not None and topic not in self.wanted:
+                continue
+            if self.exclude and self.exclude.search(topic):
+                continue
+            try:
+                cls = _msg_class(types[0])
+            except (ImportError, AttributeError, ValueError):
+                continue
+            self.writer.add_topic(topic, types[0])
+            clock = self.node.get_clock()
+
+            def cb(raw, topic=topic):
+                self.writer.write(topic, clock.now().nanoseconds, raw)
+
+            self.subs[topic] = self.node.create_subscription(cls, topic, cb, _qos_for(self.node, topic), raw=True)
+
+    def close(self) -> None:
+        self.timer.cancel()
+        for s in self.subs.values():
+            self.node.destroy_subscription(s)
+        self.writer.close()
+
+
+def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_offset_s: float = 0.0,
+         stop: threading.Event | None = None, wait_for_subscribers_s: float = 0.0) -> np.ndarray:
+    """Publish a bag's messages with their original timing (scaled by 1/rate) from `node`.
+
+    Returns the timing errors [s] (actual minus scheduled publication time) of every message published.
+    Messages earlier than start_offset_s after the bag's start are skipped. Raises BagError for a damaged bag.
+    """
+    from ctr_common.node_util import LATCHED_QOS, IMAGE_QOS, DEFAULT_QOS
+
+    if not (rate > 0 and np.isfinite(rate)):
+        raise ValueError(f"rate must be a positive number, got {rate}")
+    bi = info(path)
+    sel = [t for t in bi.topics if topics is None or t in topics]
+    if topics is not None and (missing := set(topics) - set(bi.topics)):
+        raise BagError(f"{path}: no topic(s) {sorted(missing)} in the bag; it has {sorted(bi.topics)}")
+    pubs = {}
+    for t in sel:
+        typ = bi.topics[t][0]
+        qos = IMAGE_QOS if typ == "sensor_msgs/msg/Image" else (
+            LATCHED_QOS if t.rstrip("/").endswith(("estop", "controller/state")) else DEFAULT_QOS)
+        pubs[t] = node.create_publisher(_msg_class(typ), t, qos)
+    if wait_for_subscribers_s > 0:
+        deadline = time.monotonic() + wait_for_subscribers_s
+        while time.monotonic() < deadline and any(p.get_subscription_count() == 0 for p in pubs.values()):
+            time.sleep(0.01)
+    stop = stop or threading.Event()
+    errors: list[float] = []
+    t_first = bi.start_ns + int(start_offset_s * 1e9)
+    while True:
+        wall0 = time.perf_counter()
+        for topic, _typ, t_ns, raw in read_messages(path, set(sel)):
+            if t_ns < t_first:
+                continue
+            target = wall0 + (t_ns - t_first) * 1e-9 / rate
+            while True:  # deadline clock: coarse sleep, then spin the last half millisecond
+                if stop.is_set():
+                    return np.asarray(errors)
+                dt = target - time.perf_counter()
+                if dt <= 0:
+                    break
+                time.sleep(dt - 0.0005) if dt > 0.001 else None
+            pubs[topic].publish(raw)
+            errors.append(time.perf_counter() - target)
+        if not loop or stop.is_set():
+            return np.asarray(errors)
+
+
+def _run_node(fn):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    rclpy.init(args=sys.argv[:1])
+    node = Node("ctr_bag")
+    stop = threading.Event()
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda *_: stop.set())
+    try:
+        return fn(node, stop, SingleThreadedExecutor)
+    finally:
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="bag", description="rosbag2 (MCAP) record / play / info without ros2cli")
+    sub = p.add_subparsers(dest="verb", required=True)
+    pi = sub.add_parser("info", help="summary of a bag")
+    pi.add_argument("bag")
+    pr = sub.add_parser("record", help="record topics into a new bag")
+    pr.add_argument("topics", nargs="*")
+    pr.add_argument("-o", "--output", required=True, help="new bag directory")
+    pr.add_argument("-a", "--all", action="store_true", help="every topic seen on the graph")
+    pr.add_argument("--exclude", help="regular expression of topics to leave out")
+    pr.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: at Ctrl-C)")
+    pp = sub.add_parser("play", help="publish a bag's messages with their original timing")
+    pp.add_argument("bag")
+    pp.add_argument("--rate", type=float, default=1.0, help="time factor (2: twice as fast)")
+    pp.add_argument("--topics", nargs="+", help="only these topics")
+    pp.add_argument("--loop", action="store_true")
+    pp.add_argument("--start-offset", type=float, default=0.0, help="skip the first S seconds")
+    pp.add_argument("--report", action="store_true", help="print the timing error percentiles")
+    a = p.parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        if a.verb == "info":
+            print(info(a.bag).text())
+            return 0
+        if a.verb == "record":
+            if not a.topics and not a.all:
+                p.error("record needs topics or --all")
+
+            def rec(node, stop, executor_cls):
+                r = Recorder(node, a.output, a.topics, a.all, a.exclude)
+                ex = executor_cls()
+                ex.add_node(node)
+                t_end = time.monotonic() + a.duration if a.duration > 0 else float("inf")
+                while not stop.is_set() and time.monotonic() < t_end:
+                    ex.spin_once(timeout_sec=0.05)
+                r.close()
+                print(f"recorded {r.writer.count} messages on {len(r.subs)} topics into {a.output}")
+                return 0
+
+            return _run_node(rec)
+
+        def ply(node, stop, _):
+            err = play(node, a.bag, a.rate, a.topics, a.loop, a.start_offset, stop, wait_for_subscribers_s=1.0)
+            if a.report and err.size:
+                print(f"published {err.size} messages; timing error p50 {np.median(err) * 1e3:.3f} ms, "
+                      f"p99 {np.percentile(err, 99) * 1e3:.3f} ms, max {err.max() * 1e3:.3f} ms")
+            return 0
+
+        return _run_node(ply)
+    except BagError as exc:
+        print(f"bag: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,120 @@
+"""Bag tools: record what the graph publishes, read it back with an independent reader (mcap), play it with its
+original timing, and fail clearly (never hang) on damaged or foreign bags."""
+import shutil
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+from sensor_msgs.msg import Image, JointState
+
+from ctr_common import bag
+from ctr_common.launch import find_executable, ros_environment
+from ctr_common.node_util import IMAGE_QOS, SERVO_QOS
+
+
+def _record_fixture(ros, path, seconds=1.0):
+    js_pub = ros.publisher(JointState, "measured_js", SERVO_QOS)
+    img_pub = ros.publisher(Image, "microscope/image_raw", IMAGE_QOS)
+    rec = bag.Recorder(ros.node, path, ["measured_js", "microscope/image_raw"])
+    ros.wait_until(lambda: len(rec.subs) == 2, 5.0, "the recorder to subscribe")
+    ros.wait_until(lambda: js_pub.get_subscription_count() and img_pub.get_subscription_count(), 5.0, "matching")
+    sent = 0
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        m = JointState(name=["stage_x"], position=[sent * 1e-6])
+        m.header.stamp = ros.node.get_clock().now().to_msg()
+        js_pub.publish(m)
+        if sent % 20 == 0:
+            img = Image(height=4, width=5, encoding="mono8", step=5, data=bytes(range(20)))
+            img_pub.publish(img)
+        sent += 1
+        time.sleep(0.005)
+    time.sleep(0.3)
+    rec.close()
+    return sent
+
+
+def test_record_info_and_independent_reader(ros, tmp_path):
+    path = tmp_path / "b"
+    sent = _record_fixture(ros, path)
+    bi = bag.info(path)
+    assert bi.topics["/measured_js"][0] == "sensor_msgs/msg/JointState"
+    assert bi.topics["/measured_js"][1] == sent          # reliable: nothing lost
+    assert bi.topics["/microscope/image_raw"][1] >= 1
+    # an independent reader: the mcap library with its ROS 2 decoder
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    (mcap_file,) = path.glob("*.mcap")
+    with open(mcap_file, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        xs = [m.position[0] for _, ch, _, m in reader.iter_decoded_messages() if ch.topic == "/measured_js"]
+    assert np.allclose(xs, np.arange(sent) * 1e-6)
+    out = subprocess.run([str(find_executable("ctr_common", "bag")), "info", str(path)], env=ros_environment(),
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "/measured_js" in out.stdout and str(sent) in out.stdout
+
+
+def test_play_keeps_timing_and_selection(ros, tmp_path):
+    path = tmp_path / "b"
+    sent = _record_fixture(ros, path)
+    got = ros.collect(JointState, "measured_js")  # keep last 10: the test must not lose any
+    imgs = ros.collect(Image, "microscope/image_raw", IMAGE_QOS)
+    from rclpy.node import Node
+
+    player = ros.add_node(Node("player", context=ros.context))
+    t0 = time.monotonic()
+    err = bag.play(player, path, rate=2.0, topics=["/measured_js"], wait_for_subscribers_s=5.0)
+    wall = time.monotonic() - t0
+    ros.wait_until(lambda: len(got) == sent, 5.0, f"every replayed joint state ({sent})")
+    assert not imgs                                  # topic selection
+    span = (bag.info(path).end_ns - bag.info(path).start_ns) * 1e-9
+    assert wall == pytest.approx(span / 2.0, abs=0.25)   # rate factor 2
+    print(f"playback timing error p50 {np.median(err) * 1e3:.3f} ms p99 {np.percentile(err, 99) * 1e3:.3f} ms")
+    assert np.percentile(err, 99) < 0.02             # logic check only; `make bench` reports the figure
+    # start offset skips the beginning
+    got.clear()
+    bag.play(player, path, rate=4.0, topics=["/measured_js"], start_offset_s=span / 2)
+    ros.wait_until(lambda: len(got) > 0, 5.0, "replayed joint states")
+    time.sleep(0.2)
+    assert 0.3 * sent < len(got) < 0.7 * sent
+
+
+def test_damaged_bags_fail_clearly(tmp_path, ros):
+    path = tmp_path / "b"
+    _record_fixture(ros, path, seconds=0.3)
+    (mcap_file,) = path.glob("*.mcap")
+    # truncated
+    trunc = tmp_path / "trunc"
+    shutil.copytree(path, trunc)
+    f = next(trunc.glob("*.mcap"))
+    f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    # corrupt: garbage inside the first (zstd-compressed) chunk, located with the independent mcap reader
+    from mcap.reader import make_reader
+
+    corrupt = tmp_path / "corrupt"
+    shutil.copytree(path, corrupt)
+    f = next(corrupt.glob("*.mcap"))
+    with open(f, "rb") as fh:
+        chunk = make_reader(fh).get_summary().chunk_indexes[0]
+    data = bytearray(f.read_bytes())
+    at = chunk.chunk_start_offset + 60
+    data[at: at + 64] = b"\xa5" * 64
+    f.write_bytes(bytes(data))
+    # wrong version in metadata.yaml
+    wrong = tmp_path / "wrong"
+    shutil.copytree(path, wrong)
+    meta = wrong / "metadata.yaml"
+    meta.write_text(meta.read_text().replace("version: 9", "version: 99"))
+    for bad in (trunc, corrupt, wrong, tmp_path / "missing"):
+        t0 = time.monotonic()
+        with pytest.raises(bag.BagError):
+            bag.info(bad)
+            list(bag.read_messages(bad))
+        assert time.monotonic() - t0 < 10.0
+        r = subprocess.run([str(find_executable("ctr_common", "bag")), "play", str(bad)], env=ros_environment(),
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and "bag: error:" in r.stderr, (bad, r.stderr)
+    assert mcap_file.exists()
