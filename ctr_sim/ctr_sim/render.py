@@ -1,0 +1,554 @@
+"""Side-view microscope image renderer with ground truth geometry (pure numpy/OpenCV, no rclpy).
+
+The camera is fixed to the world and looks at the x-y plane of frame O (DESIGN.md "Robot model"); the
+mapping between frame O [m] and pixels is a :class:`ctr_vision.segment.Calibration` (one definition, shared
+with the segmenter).  Instruments are dark on a bright background (a shadowgraph, like seed 000 Figs. 17
+and 19); tissue is a slightly darker, textured half-plane; a vessel channel is a further darker band.
+
+Geometry is rendered with sub-pixel accuracy: every shape is a thick polyline (or half-plane / band) whose
+*signed distance* d [px] from each pixel centre is computed analytically (exact distance to the segments,
+flat end caps), and its coverage is ``clip(0.5 - d, 0, 1)`` (a 1-px linear edge ramp, the exact box-filter
+coverage of a straight edge that is axis-aligned, and symmetric about the edge for every orientation, so the
+rendered centreline is unbiased).  Nothing is drawn with integer ``cv2.line``.
+
+Image formation, per pixel (u, v), all in grey levels (0..255):
+
+    scene = T_bg(u, v) * (1 - a) + t_inst * a          (a = union coverage of tubes, wire, stent)
+    T_bg  = 1 - a_tissue * (1 - t_tissue * (1 + texture)) , times (1 - a_vessel * (1 - t_vessel)) in tissue
+    I     = level * illumination(u, v) * stains(u, v) * GaussianBlur(scene, blur_sigma_px) + noise
+
+with ``t_inst = 1 - contrast * (1 - instrument_level / background_level)``.  Illumination (a linear gradient
+plus radial vignetting), the stains (soft dark discs on the lens) and the tissue texture are drawn once per
+renderer from its seed, so they are static across frames (as seed 000 Sec. 6.1 uses the lens stains as fixed
+references).  The noise of frame k comes from ``numpy.random.default_rng([seed, k])``: the same seed, scene
+and frame index always give a byte-identical image.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+
+import cv2
+import numpy as np
+
+from ctr_vision.segment import Calibration
+
+__all__ = [
+    "Calibration",
+    "ImageDefects",
+    "MicroscopeRenderer",
+    "Scene",
+    "Stent",
+    "Tissue",
+    "Vessel",
+    "arc_centerline",
+    "polyline_arc_length",
+    "point_at_arc_length",
+]
+
+
+# --------------------------------------------------------------------------------------------------------
+# scene description (frame O, metres)
+# --------------------------------------------------------------------------------------------------------
+@dataclass
+class Stent:
+    """Stent tube riding on the wire: from arc length ``start`` to ``end`` [m] measured from the wire's first
+    centreline point (A), outer diameter [m] (seed 000 Sec. 6.2 mock-up: 0.2 mm OD, 1 mm long)."""
+
+    start: float
+    end: float
+    outer_diameter: float = 0.2e-3
+
+
+@dataclass
+class Tissue:
+    """Tissue half-plane: boundary line through ``point`` [m, frame O] along ``direction``; the tissue lies on
+    the LEFT of ``direction`` (its +90 deg counter-clockwise normal, in frame O)."""
+
+    point: tuple
+    direction: tuple
+
+
+@dataclass
+class Vessel:
+    """Vessel channel inside the tissue: a band of ``diameter`` [m] centred on the line through ``point``
+    along ``direction`` (x_T, frame O)."""
+
+    point: tuple
+    direction: tuple
+    diameter: float = 1.0e-3
+
+
+@dataclass
+class Scene:
+    """What the microscope sees, in frame O [m].
+
+    support tube : straight, ends at ``support_tube_end`` pointing along ``support_tube_direction`` and comes
+                   from beyond the image border (it is drawn 1 m long).
+    angle tube   : either ``angle_tube_centerline`` (N x 2, from O to A) or the circular arc of radius
+                   ``angle_tube_radius`` r_I turned by ``angle_tube_angle`` theta_L1 [rad] >= 0,
+                   A = r_I (sin th1, 1 - cos th1) (DESIGN.md).  Flat end face at A.
+    wire         : ``wire_centerline`` N x 2 from its exit point to its tip B (None: no wire).  It is drawn
+                   with a flat tip face at B and continued 0.2 mm backwards into the tube along its first
+                   chord (hidden by the tube) so it leaves the end face without a gap.
+    """
+
+    wire_centerline: np.ndarray | None = None
+    wire_diameter: float = 70e-6
+    angle_tube_angle: float = 0.0
+    angle_tube_radius: float = 9.5493e-3
+    angle_tube_centerline: np.ndarray | None = None
+    angle_tube_diameter: float = 0.55e-3
+    support_tube_end: tuple = (0.0, 0.0)
+    support_tube_direction: tuple = (1.0, 0.0)
+    support_tube_diameter: float = 0.9e-3
+    stent: Stent | None = None
+    tissue: Tissue | None = None
+    vessel: Vessel | None = None
+
+
+@dataclass
+class ImageDefects:
+    """Image defects (all optional; zero disables).
+
+    noise_std             Gaussian sensor noise [grey levels], new every frame.
+    blur_sigma_px         defocus, Gaussian sigma [px].
+    illumination_gradient peak-to-peak fractional change of illumination across the image diagonal (0..1).
+    illumination_angle    direction of the gradient in the picture [rad]; None: drawn from the seed.
+    vignetting            fractional darkening at the image corners (0..1), quadratic in radius.
+    stain_count           number of seeded lens stains (static per renderer).
+    stain_radius_px       (min, max) stain radius [px].
+    stain_opacity         (min, max) stain opacity (0..1, fraction of light removed at the centre).
+    stains                explicit extra stains ((u, v, radius_px, opacity), ...).
+    contrast              instrument contrast multiplier (1 nominal, 0 invisible, (0, 1]).
+    """
+
+    noise_std: float = 2.0
+    blur_sigma_px: float = 0.7
+    illumination_gradient: float = 0.15
+    illumination_angle: float | None = None
+    vignetting: float = 0.2
+    stain_count: int = 3
+    stain_radius_px: tuple = (6.0, 20.0)
+    stain_opacity: tuple = (0.1, 0.35)
+    stains: tuple = ()
+    contrast: float = 1.0
+
+    def validate(self) -> "ImageDefects":
+        for name in ("noise_std", "blur_sigma_px", "illumination_gradient", "vignetting"):
+            val = float(getattr(self, name))
+            if not np.isfinite(val) or val < 0:
+                raise ValueError(f"defects.{name} must be finite and >= 0, got {val!r}")
+        for name in ("illumination_gradient", "vignetting"):
+            if float(getattr(self, name)) >= 1.0:
+                raise ValueError(f"defects.{name} must be < 1, got {getattr(self, name)!r}")
+        if not (0.0 < float(self.contrast) <= 1.0):
+            raise ValueError(f"defects.contrast must be in (0, 1], got {self.contrast!r}")
+        if int(self.stain_count) < 0:
+            raise ValueError(f"defects.stain_count must be >= 0, got {self.stain_count!r}")
+        rr = np.asarray(self.stain_radius_px, float)
+        oo = np.asarray(self.stain_opacity, float)
+        if rr.shape != (2,) or not np.all(np.isfinite(rr)) or rr[0] <= 0 or rr[1] < rr[0]:
+            raise ValueError(f"defects.stain_radius_px must be (min, max) with 0 < min <= max, got {rr}")
+        if oo.shape != (2,) or not np.all(np.isfinite(oo)) or oo[0] < 0 or oo[1] > 1 or oo[1] < oo[0]:
+            raise ValueError(f"defects.stain_opacity must be (min, max) within [0, 1], got {oo}")
+        for st in self.stains:
+            st = np.asarray(st, float)
+            if st.shape != (4,) or not np.all(np.isfinite(st)) or st[2] <= 0 or not 0 <= st[3] <= 1:
+                raise ValueError(f"defects.stains entries must be (u, v, radius_px > 0, opacity in [0,1]), got {st}")
+        if self.illumination_angle is not None and not np.isfinite(float(self.illumination_angle)):
+            raise ValueError("defects.illumination_angle must be finite or None")
+        return self
+
+    @classmethod
+    def none(cls) -> "ImageDefects":
+        """A perfect microscope: no noise, blur, illumination change, vignetting or stains."""
+        return cls(noise_std=0.0, blur_sigma_px=0.0, illumination_gradient=0.0, vignetting=0.0, stain_count=0)
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> "ImageDefects":
+        if d is None:
+            return cls()
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown defect field(s) {sorted(unknown)}; known: {sorted(names)}")
+        return cls(**d)
+
+
+# --------------------------------------------------------------------------------------------------------
+# polyline helpers (frame O or pixels, any units)
+# --------------------------------------------------------------------------------------------------------
+def arc_centerline(radius: float, angle: float, n: int = 64) -> np.ndarray:
+    """Centreline (n x 2) [m, frame O] of the angle tube: circle of radius r_I [m] leaving O along +x_O and
+    bending towards +y_O, turned through ``angle`` = theta_L1 [rad]: p(phi) = r_I (sin phi, 1 - cos phi),
+    phi in [0, theta_L1] (DESIGN.md "Robot model")."""
+    if not (np.isfinite(radius) and radius > 0):
+        raise ValueError(f"angle tube radius must be finite and > 0 [m], got {radius!r}")
+    if not (np.isfinite(angle) and 0.0 <= angle <= np.pi):
+        raise ValueError(f"angle tube angle theta_L1 must be in [0, pi] rad, got {angle!r}")
+    phi = np.linspace(0.0, angle, max(int(n), 2))
+    return radius * np.stack([np.sin(phi), 1.0 - np.cos(phi)], axis=1)
+
+
+def polyline_arc_length(points: np.ndarray) -> np.ndarray:
+    """Cumulative chord length (N,) of an N x 2 polyline, starting at 0 (units of the points)."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(seg)])
+
+
+def point_at_arc_length(points: np.ndarray, s) -> np.ndarray:
+    """Points (..., 2) on a polyline at chord arc lengths ``s`` (linear interpolation, clipped to the ends)."""
+    cum = polyline_arc_length(points)
+    s = np.asarray(s, float)
+    return np.stack([np.interp(s, cum, points[:, 0]), np.interp(s, cum, points[:, 1])], axis=-1)
+
+
+def _sub_polyline(points: np.ndarray, s0: float, s1: float) -> np.ndarray:
+    cum = polyline_arc_length(points)
+    inner = points[(cum > s0) & (cum < s1)]
+    return np.vstack([point_at_arc_length(points, s0), inner, point_at_arc_length(points, s1)])
+
+
+def _densify(points: np.ndarray, max_step: float) -> np.ndarray:
+    """Insert points on the chords so that no chord is longer than max_step (the geometry is unchanged)."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    keep = np.concatenate([[True], seg > 1e-9])
+    points = points[keep]
+    seg = seg[keep[1:]]
+    if len(points) < 2:
+        raise ValueError("polyline needs at least two distinct points")
+    k = np.maximum(1, np.ceil(seg / max_step).astype(int))
+    idx = np.repeat(np.arange(len(seg)), k)
+    frac = (np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k) + 1) / np.repeat(k, k)
+    dense = points[idx] + frac[:, None] * (points[idx + 1] - points[idx])
+    return np.vstack([points[:1], dense])
+
+
+def _clip_segment(p0, p1, lo, hi):
+    """Clip the segment p0-p1 to the box lo..hi (Liang-Barsky); None when it misses the box."""
+    d = p1 - p0
+    t0, t1 = 0.0, 1.0
+    for k in range(2):
+        for pk, qk in ((-d[k], p0[k] - lo[k]), (d[k], hi[k] - p0[k])):
+            if pk == 0:
+                if qk < 0:
+                    return None
+                continue
+            t = qk / pk
+            if pk < 0:
+                t0 = max(t0, t)
+            else:
+                t1 = min(t1, t)
+    if t0 > t1:
+        return None
+    return np.stack([p0 + t0 * d, p0 + t1 * d])
+
+
+def _box_sdf(along, lateral, radius):
+    """Signed distance to a flat end cap: ``along`` beyond the face (>0 outside), ``lateral`` off axis."""
+    qx = along
+    qy = lateral - radius
+    outside = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0))
+    return outside + np.minimum(np.maximum(qx, qy), 0.0)
+
+
+def thick_polyline_coverage(points_px: np.ndarray, radius_px: float, shape: tuple, flat_start=True,
+                            flat_end=True):
+    """Anti-aliased coverage of a thick polyline.
+
+    points_px : N x 2 (u, v) [px] centreline; radius_px : half thickness [px]; shape : (H, W).
+    Returns (rows, cols, alpha): the pixel indices near the shape and the coverage clip(0.5 - d, 0, 1) there,
+    where d is the exact signed distance [px] of the pixel centre to the thick polyline (distance to the
+    nearest segment minus the radius; flat faces perpendicular to the end chords where requested, round
+    otherwise).  Candidate pixels are found with a thick cv2.polylines mask; distances are analytic.
+    """
+    h, w = shape
+    pts = _densify(np.asarray(points_px, float), 1.0)
+    margin = int(np.ceil(radius_px)) + 2
+    lo = np.floor(pts.min(axis=0)).astype(int) - margin
+    hi = np.ceil(pts.max(axis=0)).astype(int) + margin
+    lo = np.maximum(lo, 0)
+    hi = np.minimum(hi, [w - 1, h - 1])
+    if np.any(hi < lo):
+        return np.empty(0, int), np.empty(0, int), np.empty(0)
+    sub_w, sub_h = hi - lo + 1
+    # Nearest centreline vertex of every pixel of the box: the vertices (1 px apart) are rasterised as seeds
+    # of an OpenCV distance transform with labels (used only to pick candidate pixels and the segments to
+    # test; the coverage itself comes from the exact distances below).
+    vi = np.round(pts - lo).astype(int)
+    inside = (vi[:, 0] >= 0) & (vi[:, 0] < sub_w) & (vi[:, 1] >= 0) & (vi[:, 1] < sub_h)
+    if not np.any(inside):
+        return np.empty(0, int), np.empty(0, int), np.empty(0)
+    src = np.full((sub_h, sub_w), 255, np.uint8)
+    vidx = np.full((sub_h, sub_w), -1, np.int64)
+    vin = vi[inside]
+    src[vin[:, 1], vin[:, 0]] = 0
+    vidx[vin[:, 1], vin[:, 0]] = np.nonzero(inside)[0]
+    dist, lab = cv2.distanceTransformWithLabels(src, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+    zr, zc = np.nonzero(src == 0)  # label k + 1 <-> k-th seed in raster order
+    nearest = vidx[zr, zc][lab - 1]  # nearest vertex index of every box pixel
+    # Deep interior: within radius - 1.5 px of a vertex and more than radius + 3 px (vertices are 1 px
+    # apart) from both ends, the signed distance is below -1.5 px, so the coverage is exactly 1.
+    k_end = int(np.ceil(radius_px)) + 3
+    core = (dist <= radius_px - 1.5) & (nearest >= k_end) & (nearest <= len(pts) - 1 - k_end)
+    cr, ccore = np.nonzero(core)
+    rr, cc = np.nonzero((dist <= radius_px + 2.5) & ~core)
+    iv = nearest[rr, cc]
+    q = np.stack([cc + lo[0], rr + lo[1]], axis=1).astype(float)
+    nseg = len(pts) - 1
+    best = np.full(len(q), np.inf)
+    best_seg = np.zeros(len(q), int)
+    for off in (-2, -1, 0, 1):
+        j = np.clip(iv + off, 0, nseg - 1)
+        a = pts[j]
+        d = pts[j + 1] - a
+        L2 = np.einsum("ij,ij->i", d, d)
+        rel = q - a
+        tc = np.clip(np.einsum("ij,ij->i", rel, d) / L2, 0.0, 1.0)
+        dist_j = np.hypot(rel[:, 0] - tc * d[:, 0], rel[:, 1] - tc * d[:, 1])
+        better = dist_j < best
+        best = np.where(better, dist_j, best)
+        best_seg = np.where(better, j, best_seg)
+    sdf = best - radius_px
+    for flat, seg_idx, p_end, p_in in ((flat_end, nseg - 1, pts[-1], pts[-2]), (flat_start, 0, pts[0], pts[1])):
+        if not flat:
+            continue
+        tang = p_end - p_in
+        tang = tang / np.linalg.norm(tang)
+        rel = q - p_end
+        along = rel @ tang
+        sel = (best_seg == seg_idx) & (along > -2.0 * radius_px - 1.0)
+        if nseg == 1:
+            sel = along > -2.0 * radius_px - 1.0
+        lateral = np.abs(rel[:, 0] * tang[1] - rel[:, 1] * tang[0])
+        sdf = np.where(sel, np.maximum(sdf, _box_sdf(along, lateral, radius_px)), sdf)
+    alpha = np.clip(0.5 - sdf, 0.0, 1.0)
+    keep = alpha > 0
+    return (np.concatenate([cr + lo[1], q[keep, 1].astype(int)]),
+            np.concatenate([ccore + lo[0], q[keep, 0].astype(int)]),
+            np.concatenate([np.ones(cr.size), alpha[keep]]))
+
+
+# --------------------------------------------------------------------------------------------------------
+# the renderer
+# --------------------------------------------------------------------------------------------------------
+class MicroscopeRenderer:
+    """Render mono8 microscope frames of a :class:`Scene`.
+
+    Parameters
+    ----------
+    calibration : Calibration   frame O [m] <-> pixels (see ctr_vision.segment).
+    width, height : int         image size [px] (default 640 x 480 at 20 um/px, a 12.8 x 9.6 mm field).
+    defects : ImageDefects | dict | None   image defects (None: ImageDefects() defaults).
+    seed : int                  seeds the static stains / illumination / texture and the per-frame noise.
+    background_level, instrument_level : grey levels of the bright field and of an opaque instrument at
+                                contrast 1 (before illumination and stains).
+    tissue_transmission, vessel_transmission, tissue_texture : relative darkness of tissue and vessel, and
+                                the tissue texture's relative standard deviation.
+    """
+
+    def __init__(self, calibration: Calibration, width: int = 640, height: int = 480, defects=None,
+                 seed: int = 0, background_level: float = 210.0, instrument_level: float = 30.0,
+                 tissue_transmission: float = 0.86, vessel_transmission: float = 0.88,
+                 tissue_texture: float = 0.025):
+        if not isinstance(calibration, Calibration):
+            raise ValueError("calibration must be a ctr_vision.segment.Calibration")
+        width, height = int(width), int(height)
+        if width < 16 or height < 16:
+            raise ValueError(f"image size must be at least 16 x 16 px, got {width} x {height}")
+        if not (0 < instrument_level < background_level <= 255):
+            raise ValueError("need 0 < instrument_level < background_level <= 255 [grey levels]")
+        for name, val in (("tissue_transmission", tissue_transmission), ("vessel_transmission", vessel_transmission)):
+            if not (0 < val <= 1):
+                raise ValueError(f"{name} must be in (0, 1], got {val!r}")
+        if not (0 <= tissue_texture < 0.5):
+            raise ValueError(f"tissue_texture must be in [0, 0.5), got {tissue_texture!r}")
+        if isinstance(defects, dict) or defects is None:
+            defects = ImageDefects.from_dict(defects)
+        self.defects = defects.validate()
+        self.calibration = calibration
+        self.width, self.height = width, height
+        self.seed = int(seed)
+        self.background_level = float(background_level)
+        self.instrument_level = float(instrument_level)
+        self.tissue_transmission = float(tissue_transmission)
+        self.vessel_transmission = float(vessel_transmission)
+        self.tissue_texture = float(tissue_texture)
+        self.frame_index = 0
+        self._build_static()
+
+    # static, seeded fields ------------------------------------------------------------------------------
+    def _build_static(self):
+        h, w = self.height, self.width
+        rng = np.random.default_rng([self.seed, 0])
+        d = self.defects
+        vv, uu = np.mgrid[0:h, 0:w].astype(np.float32)
+        self._uu, self._vv = uu, vv
+        ang = float(d.illumination_angle) if d.illumination_angle is not None else rng.uniform(0, 2 * np.pi)
+        cu, cv_ = (w - 1) / 2.0, (h - 1) / 2.0
+        half_diag = 0.5 * np.hypot(w, h)
+        ramp = ((uu - cu) * np.cos(ang) - (vv - cv_) * np.sin(ang)) / half_diag  # -1..1 along the diagonal
+        illum = 1.0 + 0.5 * d.illumination_gradient * ramp
+        illum *= 1.0 - d.vignetting * (((uu - cu) ** 2 + (vv - cv_) ** 2) / half_diag**2)
+        # Lens stains: soft dark discs, transmission 1 - opacity * profile.
+        stains = []
+        for _ in range(int(d.stain_count)):
+            stains.append((rng.uniform(0, w - 1), rng.uniform(0, h - 1), rng.uniform(*d.stain_radius_px),
+                           rng.uniform(*d.stain_opacity)))
+        stains.extend(tuple(map(float, s)) for s in d.stains)
+        self.stains = tuple(stains)
+        trans = np.ones((h, w), np.float32)
+        for su, sv, sr, so in self.stains:
+            rad = np.hypot(uu - su, vv - sv)
+            edge = 0.25 * sr + 1.0
+            trans *= 1.0 - so * 0.5 * (1.0 - np.tanh((rad - sr) / edge))
+        self._gain = (self.background_level * illum * trans).astype(np.float32)
+        # Tissue texture: smooth, zero mean, unit standard deviation, static.
+        tex = rng.standard_normal((h, w)).astype(np.float32)
+        tex = cv2.GaussianBlur(tex, (0, 0), 3.0)
+        self._texture = (tex / max(float(tex.std()), 1e-12)).astype(np.float32)
+        contrast = float(d.contrast)
+        self._t_inst = 1.0 - contrast * (1.0 - self.instrument_level / self.background_level)
+
+    # geometry --------------------------------------------------------------------------------------------
+    def _signed_line_distance_px(self, point, direction):
+        """Signed distance [px] of every pixel centre from a frame-O line, > 0 on its left (frame O)."""
+        cal = self.calibration
+        p = cal.to_pixel(np.asarray(point, float))
+        dvec = np.asarray(direction, float)
+        if dvec.shape != (2,) or not np.all(np.isfinite(dvec)) or np.linalg.norm(dvec) == 0:
+            raise ValueError(f"line direction must be a finite non-zero 2-vector, got {direction!r}")
+        th = np.arctan2(dvec[1], dvec[0])
+        t = cal.angle_to_pixel_direction(th)  # unit (du, dv)
+        # Left in frame O is +90 deg counter-clockwise as seen: pixel normal (t_v, -t_u) rotated, i.e.
+        # n = angle_to_pixel_direction(th + pi/2) = (-sin(th+r), -cos(th+r)) = (t[1], -t[0]).
+        n = np.array([t[1], -t[0]], np.float32)
+        return (self._uu - np.float32(p[0])) * n[0] + (self._vv - np.float32(p[1])) * n[1]
+
+    def _instrument_coverage(self, scene: Scene) -> np.ndarray:
+        cal = self.calibration
+        shape = (self.height, self.width)
+        alpha = np.zeros(shape, np.float32)
+
+        def add(points_m, diameter, flat_start=True, flat_end=True):
+            if not (np.isfinite(diameter) and diameter > 0):
+                raise ValueError(f"instrument diameter must be finite and > 0 [m], got {diameter!r}")
+            r, c, a = thick_polyline_coverage(cal.to_pixel(points_m), 0.5 * diameter / cal.pixel_size, shape,
+                                              flat_start, flat_end)
+            if r.size:  # (r, c) are unique within one shape
+                alpha[r, c] = np.maximum(alpha[r, c], a.astype(np.float32))
+
+        # support tube (from far outside the picture to its end face at O)
+        end = _finite_vec(scene.support_tube_end, "scene.support_tube_end")
+        sdir = _finite_vec(scene.support_tube_direction, "scene.support_tube_direction")
+        sdir = sdir / np.linalg.norm(sdir)
+        seg_px = cal.to_pixel(np.stack([end - 1.0 * sdir, end]))
+        pad = 0.5 * scene.support_tube_diameter / cal.pixel_size + 4.0
+        seg_px = _clip_segment(seg_px[0], seg_px[1], np.array([-pad, -pad]),
+                               np.array([self.width - 1 + pad, self.height - 1 + pad]))
+        if seg_px is not None and np.linalg.norm(seg_px[1] - seg_px[0]) > 1e-6:
+            # the far end is clipped outside the picture (its face is never seen); the end face at O is kept
+            add(cal.to_frame(seg_px), scene.support_tube_diameter)
+        # angle tube
+        tube = self.angle_tube_centerline(scene)
+        if tube is not None:
+            add(tube, scene.angle_tube_diameter)
+        # wire (+ stent)
+        if scene.wire_centerline is not None:
+            wire = _wire_array(scene.wire_centerline)
+            t0 = wire[1] - wire[0]
+            t0 = t0 / np.linalg.norm(t0)
+            add(np.vstack([wire[0] - 0.2e-3 * t0, wire]), scene.wire_diameter)
+            if scene.stent is not None:
+                st = scene.stent
+                length = polyline_arc_length(wire)[-1]
+                if not (np.isfinite(st.start) and np.isfinite(st.end) and 0 <= st.start < st.end <= length):
+                    raise ValueError(f"stent start/end must satisfy 0 <= start < end <= wire length "
+                                     f"({length:.6g} m), got {st.start!r}, {st.end!r}")
+                add(_sub_polyline(wire, st.start, st.end), st.outer_diameter)
+        elif scene.stent is not None:
+            raise ValueError("scene.stent needs scene.wire_centerline")
+        return alpha
+
+    @staticmethod
+    def angle_tube_centerline(scene: Scene) -> np.ndarray | None:
+        """The angle tube's centreline (N x 2, frame O) for a scene, None when it has zero length."""
+        if scene.angle_tube_centerline is not None:
+            return _wire_array(scene.angle_tube_centerline, "scene.angle_tube_centerline")
+        if scene.angle_tube_angle == 0.0:
+            return None
+        return arc_centerline(scene.angle_tube_radius, scene.angle_tube_angle, 64)
+
+    def render_scene_transmission(self, scene: Scene) -> np.ndarray:
+        """Noise-free, unblurred, uniformly lit transmission (H x W float32, 1 = background)."""
+        alpha = self._instrument_coverage(scene)
+        bg = self._background(scene)
+        return bg * (1.0 - alpha) + np.float32(self._t_inst) * alpha
+
+    def _background(self, scene: Scene) -> np.ndarray:
+        """Tissue and vessel transmission (cached: tissue is fixed to the world, like the camera)."""
+        key = repr((scene.tissue, scene.vessel))
+        if getattr(self, "_bg_key", None) == key:
+            return self._bg_cache
+        bg = np.ones((self.height, self.width), np.float32)
+        if scene.tissue is not None:
+            dist = self._signed_line_distance_px(scene.tissue.point, scene.tissue.direction)
+            a_t = np.clip(0.5 + dist, 0.0, 1.0)
+            t_tis = self.tissue_transmission * (1.0 + self.tissue_texture * self._texture)
+            bg = 1.0 - a_t * (1.0 - t_tis)
+            if scene.vessel is not None:
+                vd = float(scene.vessel.diameter)
+                if not (np.isfinite(vd) and vd > 0):
+                    raise ValueError(f"vessel diameter must be finite and > 0 [m], got {vd!r}")
+                dv = self._signed_line_distance_px(scene.vessel.point, scene.vessel.direction)
+                a_v = np.clip(0.5 + 0.5 * vd / self.calibration.pixel_size - np.abs(dv), 0.0, 1.0) * a_t
+                bg = bg * (1.0 - a_v * (1.0 - self.vessel_transmission))
+        elif scene.vessel is not None:
+            raise ValueError("scene.vessel needs scene.tissue (the vessel is a channel in the tissue)")
+        self._bg_key, self._bg_cache = key, bg
+        return bg
+
+    def render(self, scene: Scene, frame: int | None = None) -> np.ndarray:
+        """Render one frame: (H, W) uint8 mono8.  ``frame`` selects the noise realisation (default: an
+        internal counter that starts at 0 and increments on every call without ``frame``)."""
+        if frame is None:
+            frame = self.frame_index
+            self.frame_index += 1
+        frame = int(frame)
+        if frame < 0:
+            raise ValueError(f"frame index must be >= 0, got {frame}")
+        img = self.render_scene_transmission(scene)
+        d = self.defects
+        if d.blur_sigma_px > 0:
+            img = cv2.GaussianBlur(img, (0, 0), float(d.blur_sigma_px), borderType=cv2.BORDER_REPLICATE)
+        img = img * self._gain
+        if d.noise_std > 0:
+            # OpenCV's generator is several times faster than numpy's normal sampler here; it is re-seeded
+            # from (seed, frame) on every frame, so the noise is reproducible and differs frame to frame.
+            # (This resets the calling thread's cv2 RNG state.)
+            cv2.setRNGSeed(int(np.random.SeedSequence([self.seed, 1, frame]).generate_state(1)[0] & 0x7FFFFFFF))
+            noise = np.empty(img.shape, np.float32)
+            cv2.randn(noise, 0.0, float(d.noise_std))
+            img += noise
+        img += np.float32(0.5)  # round half up on the truncating cast below
+        np.clip(img, 0.0, 255.0, out=img)
+        return img.astype(np.uint8)
+
+
+def _finite_vec(v, name):
+    arr = np.asarray(v, float)
+    if arr.shape != (2,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be a finite 2-vector, got {v!r}")
+    return arr
+
+
+def _wire_array(pts, name="scene.wire_centerline"):
+    arr = np.asarray(pts, float)
+    if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 2:
+        raise ValueError(f"{name} must be an N x 2 array with N >= 2, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite (no NaN/inf)")
+    if np.linalg.norm(arr[1] - arr[0]) == 0:
+        raise ValueError(f"{name}: the first two points coincide (no exit tangent)")
+    return arr

@@ -1,0 +1,190 @@
+"""Tests of ctr_sim.render (and the shared Calibration): geometry against closed forms, repeatability."""
+
+import sys
+
+import numpy as np
+import pytest
+
+# pytest's importlib mode registers a placeholder module "ctr_sim" for this file's folder (ctr_sim/test ->
+# "ctr_sim.test.test_render") that shadows the real package; drop it so the real one is imported.
+if getattr(sys.modules.get("ctr_sim"), "__file__", None) is None:
+    sys.modules.pop("ctr_sim", None)
+
+from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Stent, Tissue, Vessel, arc_centerline
+from ctr_vision.segment import Calibration
+
+PX = 20e-6
+
+
+def circle_wire(a, theta0, radius, length, n=400):
+    """Exact circular arc from a, initial tangent theta0, signed radius (>0 turns counter-clockwise)."""
+    s = np.linspace(0.0, length, n)
+    th = theta0 + s / radius
+    x = a[0] + radius * (np.sin(th) - np.sin(theta0))
+    y = a[1] - radius * (np.cos(th) - np.cos(theta0))
+    return np.stack([x, y], axis=1)
+
+
+# ---- calibration ------------------------------------------------------------------------------------------
+def test_calibration_closed_form_and_round_trip():
+    cal = Calibration(PX, (100.0, 200.0), np.pi / 2)
+    # rotation 90 deg: x_O points up in the picture (v decreasing), y_O points left (u decreasing)
+    np.testing.assert_allclose(cal.to_pixel([1e-3, 0.0]), [100.0, 150.0], atol=1e-9)
+    np.testing.assert_allclose(cal.to_pixel([0.0, 1e-3]), [50.0, 200.0], atol=1e-9)
+    rng = np.random.default_rng(1)
+    for rot in rng.uniform(-np.pi, np.pi, 5):
+        cal = Calibration(PX, tuple(rng.uniform(0, 600, 2)), rot)
+        xy = rng.normal(0, 3e-3, (50, 2))
+        np.testing.assert_allclose(cal.to_frame(cal.to_pixel(xy)), xy, atol=1e-15)
+        th = rng.uniform(-3, 3, 20)
+        d = cal.to_pixel(np.stack([np.cos(th), np.sin(th)], 1) * 1e-3) - cal.to_pixel([0.0, 0.0])
+        np.testing.assert_allclose(cal.angle_to_pixel_direction(th), d / np.linalg.norm(d, axis=1)[:, None],
+                                   atol=1e-12)
+        np.testing.assert_allclose(np.exp(1j * cal.pixel_direction_to_angle(d)), np.exp(1j * th), atol=1e-12)
+
+
+@pytest.mark.parametrize("kw", [dict(pixel_size=0.0), dict(pixel_size=np.nan), dict(origin_px=(1.0,)),
+                                dict(origin_px=(np.nan, 1.0)), dict(rotation=np.inf)])
+def test_calibration_rejects_bad_input(kw):
+    args = dict(pixel_size=PX, origin_px=(0.0, 0.0), rotation=0.0)
+    args.update(kw)
+    with pytest.raises(ValueError):
+        Calibration(**args)
+
+
+# ---- geometry ---------------------------------------------------------------------------------------------
+def column_centroids(img, us, v_guess, half=6):
+    """Independent centreline measure: darkness-weighted centroid along v in each column u."""
+    dark = 210.0 - img.astype(float)
+    out = []
+    for u, vg in zip(us, v_guess):
+        v0 = int(round(vg))
+        vs = np.arange(v0 - half, v0 + half + 1)
+        wgt = dark[vs, u]
+        out.append(np.sum(wgt * vs) / np.sum(wgt))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("rotation", [0.0, 0.3, -0.5])
+def test_wire_centreline_sub_pixel(rotation):
+    cal = Calibration(PX, (80.0, 380.0), rotation)
+    ren = MicroscopeRenderer(cal, defects=ImageDefects.none(), seed=0)
+    a = arc_centerline(9.5493e-3, 0.3)[-1]
+    wire = circle_wire(a, 0.28, 12e-3, 6e-3)
+    img = ren.render(Scene(wire_centerline=wire, angle_tube_angle=0.3))
+    uv = cal.to_pixel(wire)
+    # columns well inside the free wire (away from the tube face and the tip face), slope < 45 deg
+    s = np.linspace(0, 6e-3, len(wire))
+    inner = uv[(s > 0.6e-3) & (s < 5.4e-3)]
+    us = np.arange(int(np.ceil(inner[:, 0].min())), int(np.floor(inner[:, 0].max())))
+    order = np.argsort(uv[:, 0])
+    v_true = np.interp(us, uv[order, 0], uv[order, 1])
+    v_meas = column_centroids(img, us, v_true)
+    err = v_meas - v_true
+    # Acceptance: within 1 px; measured max about 0.05 px (edge-ramp aliasing), asserted at 0.15 px.
+    assert np.max(np.abs(err)) < 0.15, np.max(np.abs(err))
+
+
+def test_wire_darkness_integral_equals_diameter():
+    """Coverage is area-true: the integrated darkness across a straight wire is its diameter / cos(slope)."""
+    cal = Calibration(PX, (80.0, 380.0), 0.0)
+    ren = MicroscopeRenderer(cal, defects=ImageDefects.none(), seed=0)
+    slope = np.radians(17.0)
+    a = np.array([1e-3, 1e-3])
+    wire = np.stack([a + s * np.array([np.cos(slope), np.sin(slope)]) for s in np.linspace(0, 6e-3, 50)])
+    img = ren.render(Scene(wire_centerline=wire, angle_tube_angle=0.0, support_tube_diameter=0.9e-3,
+                           support_tube_end=(0.0, 0.0)))
+    trans = (img.astype(float) - 30.0) / (210.0 - 30.0)  # 1 background, 0 opaque
+    uv = cal.to_pixel(wire)
+    us = np.arange(int(uv[5, 0]), int(uv[-5, 0]))
+    v_c = np.interp(us, uv[:, 0], uv[:, 1])
+    widths = [np.sum(1.0 - trans[int(vc) - 8:int(vc) + 9, u]) for u, vc in zip(us, v_c)]
+    expected = 70e-6 / PX / np.cos(slope)
+    # rounding to uint8 (1/180 of the step per pixel) limits this to about 0.03 px
+    assert abs(np.mean(widths) - expected) < 0.03
+    assert np.max(np.abs(np.array(widths) - expected)) < 0.1
+
+
+def test_tip_face_position():
+    """Along a straight horizontal wire the darkness falls to half exactly at the flat tip face."""
+    cal = Calibration(PX, (80.0, 380.0), 0.0)
+    ren = MicroscopeRenderer(cal, defects=ImageDefects(noise_std=0, blur_sigma_px=1.5, illumination_gradient=0,
+                                                       vignetting=0, stain_count=0), seed=0)
+    tip_x = 7.0137e-3
+    wire = np.array([[1e-3, 2e-3], [tip_x, 2e-3]])
+    img = ren.render(Scene(wire_centerline=wire))
+    v = int(round(cal.to_pixel([0, 2e-3])[1]))
+    row = 210.0 - img[v, :].astype(float)
+    plateau = np.median(row[300:380])
+    u_tip = cal.to_pixel([tip_x, 2e-3])[0]
+    us = np.arange(len(row))
+    cross = us[(row < 0.5 * plateau) & (us > 300)][0]
+    u_half = cross - 1 + (row[cross - 1] - 0.5 * plateau) / (row[cross - 1] - row[cross])
+    assert abs(u_half - u_tip) < 0.1
+
+
+# ---- repeatability ----------------------------------------------------------------------------------------
+def make_scene():
+    a = arc_centerline(9.5493e-3, 0.4)[-1]
+    wire = circle_wire(a, 0.37, 15e-3, 5e-3)
+    return Scene(wire_centerline=wire, angle_tube_angle=0.4, stent=Stent(1e-3, 2e-3),
+                 tissue=Tissue((0.0, 6.5e-3), (1.0, 0.1)), vessel=Vessel((0.0, 7.5e-3), (1.0, 0.05), 1e-3))
+
+
+def test_same_seed_byte_identical_and_noise_per_frame():
+    cal = Calibration(PX, (80.0, 380.0), 0.2)
+    scene = make_scene()
+    r1 = MicroscopeRenderer(cal, seed=7)
+    r2 = MicroscopeRenderer(cal, seed=7)
+    f0, f1 = r1.render(scene), r1.render(scene)
+    g0, g1 = r2.render(scene), r2.render(scene)
+    assert f0.dtype == np.uint8 and f0.shape == (480, 640)
+    assert np.array_equal(f0, g0) and np.array_equal(f1, g1)
+    assert np.array_equal(r1.render(scene, frame=1), f1)
+    assert not np.array_equal(f0, f1)  # noise differs frame to frame
+    diff = f0.astype(float) - f1.astype(float)
+    # frame-to-frame difference is pure noise: std sqrt(2) * noise_std (2 grey levels), zero mean
+    assert abs(diff.std() - np.sqrt(2) * 2.0) < 0.2
+    assert abs(diff.mean()) < 0.05
+    r3 = MicroscopeRenderer(cal, seed=8)
+    assert not np.array_equal(r3.render(scene, frame=0), f0)
+
+
+def test_stains_static_across_frames():
+    cal = Calibration(PX, (80.0, 380.0), 0.0)
+    d = ImageDefects(noise_std=3.0, stain_count=4, stain_radius_px=(15.0, 25.0), stain_opacity=(0.3, 0.4))
+    ren = MicroscopeRenderer(cal, defects=d, seed=3)
+    scene = Scene()  # tubes only
+    frames = np.stack([ren.render(scene).astype(float) for _ in range(16)])
+    clean = MicroscopeRenderer(cal, defects=ImageDefects(**{**d.__dict__, "noise_std": 0.0}), seed=3)
+    mean = frames.mean(axis=0)
+    ref = clean.render(scene).astype(float)
+    for su, sv, sr, so in ren.stains:
+        iu, iv = int(round(su)), int(round(sv))
+        if 2 <= iu < 638 and 2 <= iv < 478:
+            # averaged noisy frames agree with the noise-free one at each stain (noise std / 4 ~ 0.75)
+            assert abs(mean[iv - 2:iv + 3, iu - 2:iu + 3].mean() - ref[iv - 2:iv + 3, iu - 2:iu + 3].mean()) < 1.0
+            # and the stain really is there: darker than it would be without stains
+    nostain = MicroscopeRenderer(cal, defects=ImageDefects(**{**d.__dict__, "noise_std": 0.0, "stain_count": 0}),
+                                 seed=3).render(scene).astype(float)
+    assert np.sum(ref < nostain - 20) > 100
+    assert ren.stains == MicroscopeRenderer(cal, defects=d, seed=3).stains
+    assert ren.stains != MicroscopeRenderer(cal, defects=d, seed=4).stains
+
+
+# ---- bad input --------------------------------------------------------------------------------------------
+def test_bad_input():
+    cal = Calibration(PX, (80.0, 380.0))
+    ren = MicroscopeRenderer(cal)
+    with pytest.raises(ValueError, match="wire_centerline"):
+        ren.render(Scene(wire_centerline=np.array([[0.0, 0.0], [np.nan, 1e-3]])))
+    with pytest.raises(ValueError, match="wire_centerline"):
+        ren.render(Scene(wire_centerline=np.zeros((5, 3))))
+    with pytest.raises(ValueError, match="stent"):
+        ren.render(Scene(wire_centerline=np.array([[0.0, 0.0], [1e-3, 0.0]]), stent=Stent(0.5e-3, 2e-3)))
+    with pytest.raises(ValueError, match="contrast"):
+        MicroscopeRenderer(cal, defects=dict(contrast=0.0))
+    with pytest.raises(ValueError, match="unknown defect"):
+        MicroscopeRenderer(cal, defects=dict(nosie_std=1.0))
+    with pytest.raises(ValueError, match="frame"):
+        ren.render(Scene(), frame=-1)
