@@ -327,18 +327,23 @@ class _System:
         self._bc_jac = self._make_bc_jac()
 
     def fun(self, tau, Y):
-        out = np.zeros_like(Y)
+        out = np.empty_like(Y)
         for k, idx in enumerate(self.present):
             h = self.b[k + 1] - self.b[k]
             o = self.offs[k]
-            th = Y[o:o + 2 * len(idx):2]
+            n2 = 2 * len(idx)
+            th = Y[o:o + n2:2]
+            out[o:o + n2:2] = (h / self.scale) * Y[o + 1:o + n2:2]
             if len(idx) > 1:
-                w, _, _ = _bending(th, self.K[idx], self.kap[idx])
-                d = th[:, None, :] - th[None, :, :]          # theta_i - theta_j
-                # du_iz/ds = (1 + nu) kappa_i (u_ix) with u_ix = sum_j w_j sin(theta_i - theta_j) (eq. 50/52)
-                du = self.g * self.kap[idx][:, None] * np.einsum("j,ijm->im", w, np.sin(d))
-                out[o + 1:o + 2 * len(idx):2] = (h * self.scale) * du
-            out[o:o + 2 * len(idx):2] = (h / self.scale) * Y[o + 1:o + 2 * len(idx):2]
+                # du_iz/ds = (1 + nu) kappa_i u_ix, u_ix = cos(th_i) u_x + sin(th_i) u_y
+                #          = sum_j w_j sin(theta_i - theta_j)  (eqs. 50, 52)
+                c, sn = np.cos(th), np.sin(th)
+                w = self.K[idx] * self.kap[idx] / self.K[idx].sum()
+                ux, uy = -(w @ sn), w @ c
+                du = (self.g * self.kap[idx])[:, None] * (c * ux + sn * uy)
+                out[o + 1:o + n2:2] = (h * self.scale) * du
+            else:
+                out[o + 1:o + n2:2] = 0.0
         return out
 
     def fun_jac(self, tau, Y):
@@ -404,7 +409,16 @@ class _System:
         return tau, Y
 
 
-def _backbone(system, sol, max_step_angle=0.02):
+def _chain(Ts: np.ndarray) -> np.ndarray:
+    """Ordered product Ts[0] @ Ts[1] @ ... of a stack of 4x4 matrices, by pairwise (tree) reduction."""
+    while len(Ts) > 1:
+        if len(Ts) % 2:
+            Ts = np.concatenate([Ts, np.eye(4)[None]])
+        Ts = Ts[0::2] @ Ts[1::2]
+    return Ts[0]
+
+
+def _backbone(system, sol, max_step_angle=0.05):
     """Integrate the backbone T' = T [xi], xi = ((0, 0, 1), (u_x, u_y, 0)), over every segment.
 
     Fourth-order Magnus steps on Gauss-Legendre points (u from the BVP's C1 interpolant), steps no longer than
@@ -440,8 +454,7 @@ def _backbone(system, sol, max_step_angle=0.02):
         Om = np.zeros((nsteps, 6))
         Om[:, :3] = hs[:, None] * ez + c * np.cross(w1 - w2, ez)
         Om[:, 3:] = hs[:, None] / 2 * (w1 + w2) + c * np.cross(w1, w2)
-        for Ts in se3_exp(Om):
-            T = T @ Ts
+        T = T @ _chain(se3_exp(Om))
     return T
 
 
