@@ -20,6 +20,7 @@ This module is pure numpy/scipy (no rclpy).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Optional
@@ -252,16 +253,20 @@ class NoiseStd:
 
 @dataclass(frozen=True)
 class PriorMagnitude:
-    """|F| [N] under a stated prior on the load direction (see estimate_force, option prior).
+    """|F| and F_normal [N] under a stated prior on the load direction (estimate_force, option prior).
 
-    mean, std, median [N]; interval95 = (2.5 %, 97.5 %) posterior quantiles [N]; n_mean, n_std: the
-    posterior of n; description: the prior in words.
+    mean, std, median [N] of |F|; interval95 = its (2.5 %, 97.5 %) posterior quantiles [N];
+    normal_mean, normal_std [N], normal_interval95: the same for the component normal to the wire at
+    its tip; n_mean, n_std: the posterior of n; description: the prior in words.
     """
 
     mean: float
     std: float
     median: float
     interval95: tuple
+    normal_mean: float
+    normal_std: float
+    normal_interval95: tuple
     n_mean: float
     n_std: float
     description: str
@@ -525,13 +530,13 @@ def _parse_prior(prior, mirrored: bool):
 
 def _prior_magnitude(obs: _Observations, fit: _Fit, cov_q: np.ndarray, prior_spec, scale: float,
                      nodes: int) -> PriorMagnitude:
-    """Posterior of |F| under a prior on n (Laplace in theta_L, exact profile in n).
+    """Posterior of |F| and F_normal under a prior on n (Laplace in theta_L, exact profile in n).
 
     p(theta_L, n | data) ~ exp(-chi^2/2) prior(n).  For each node n_j of the prior's support the
     profile over theta_L is taken from one Newton step in theta_L from the linear prediction
     theta_L(n_j) = theta^ + C_tn / C_nn (n_j - n^) (theta_L is well determined given n, so the
     profile is quadratic in it); the posterior given n_j is Gaussian in theta_L with variance
-    1 / H_tt, mapped to |F| linearly.  The posterior of |F| is the resulting Gaussian mixture,
+    1 / H_tt, mapped to |F| (and F_normal) linearly.  The posterior is the resulting Gaussian mixture,
     weighted by exp(-chi^2_j/2) prior(phi_j) sqrt(1/H_tt) dphi (trapezoid rule on nodes uniform in
     the load angle phi = atan2(1, -n)).
     """
@@ -545,8 +550,8 @@ def _prior_magnitude(obs: _Observations, fit: _Fit, cov_q: np.ndarray, prior_spe
     ns = -1.0 / np.tan(phis)
     slope = cov_q[0, 1] / cov_q[1, 1] if cov_q[1, 1] > 0 else 0.0
     chi2 = np.empty(nodes)
-    mean_f = np.empty(nodes)
-    std_f = np.empty(nodes)
+    mean_f, std_f = np.empty(nodes), np.empty(nodes)
+    mean_fn, std_fn = np.empty(nodes), np.empty(nodes)
     var_t = np.empty(nodes)
     v = fit.v
     vv = np.ones(1) if v is None else np.concatenate([v, np.ones(1)])
@@ -560,28 +565,37 @@ def _prior_magnitude(obs: _Observations, fit: _Fit, cov_q: np.ndarray, prior_spe
         htt = float(jt @ jt)
         dtheta = -float(jt @ e) / htt
         chi2[j] = float(e @ e) + dtheta * float(jt @ e)
-        _, _, mag, g_mag, _, _ = _force_and_gradients(q, el.p, el.dp, scale)
-        mean_f[j] = abs(mag + g_mag[0] * dtheta)
+        _, _, mag, g_mag, normal, g_normal = _force_and_gradients(q, el.p, el.dp, scale)
         var_t[j] = 1.0 / htt
+        mean_f[j] = abs(mag + g_mag[0] * dtheta)
         std_f[j] = abs(g_mag[0]) * math.sqrt(var_t[j])
+        mean_fn[j] = normal + g_normal[0] * dtheta
+        std_fn[j] = abs(g_normal[0]) * math.sqrt(var_t[j])
     log_w = -0.5 * (chi2 - chi2.min()) + np.log(density(phis)) + 0.5 * np.log(var_t)
     w = np.exp(log_w - log_w.max())
     w[0] *= 0.5
     w[-1] *= 0.5
     w /= w.sum()
-    mean = float(w @ mean_f)
-    std = float(math.sqrt(w @ (std_f ** 2 + (mean_f - mean) ** 2)))
+    mag = _mixture_summary(w, mean_f, std_f)
+    nrm = _mixture_summary(w, mean_fn, std_fn)
     n_mean = float(w @ ns)
     n_std = float(math.sqrt(w @ (ns - n_mean) ** 2))
+    return PriorMagnitude(mean=mag[0], std=mag[1], median=mag[2], interval95=mag[3],
+                          normal_mean=nrm[0], normal_std=nrm[1], normal_interval95=nrm[3],
+                          n_mean=n_mean, n_std=n_std, description=text)
+
+
+def _mixture_summary(w: np.ndarray, mu: np.ndarray, sd: np.ndarray) -> tuple:
+    """Mean, std, median and (2.5 %, 97.5 %) quantiles of the Gaussian mixture sum_j w_j N(mu_j, sd_j^2)."""
     from scipy.special import ndtr
 
-    lo = float(np.min(mean_f - 6 * std_f))
-    hi = float(np.max(mean_f + 6 * std_f))
-    grid = np.linspace(max(lo, 0.0), hi, 2001)
-    cdf = (w[None, :] * ndtr((grid[:, None] - mean_f[None, :]) / np.maximum(std_f, 1e-300))).sum(1)
+    mean = float(w @ mu)
+    std = float(math.sqrt(w @ (sd ** 2 + (mu - mean) ** 2)))
+    sd = np.maximum(sd, 1e-12 * max(abs(mean), 1e-300))
+    grid = np.linspace(float(np.min(mu - 6 * sd)), float(np.max(mu + 6 * sd)), 2001)
+    cdf = (w[None, :] * ndtr((grid[:, None] - mu[None, :]) / sd[None, :])).sum(axis=1)
     q025, q50, q975 = np.interp([0.025, 0.5, 0.975], cdf, grid)
-    return PriorMagnitude(mean=mean, std=std, median=float(q50), interval95=(float(q025), float(q975)),
-                          n_mean=n_mean, n_std=n_std, description=text)
+    return mean, std, float(q50), (float(q025), float(q975))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -741,8 +755,9 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
     if prior_spec is not None:
         pm = _prior_magnitude(obs, fit, cov_q, prior_spec, scale, int(options.get("prior_nodes", 33)))
         if mirrored:
-            pm = PriorMagnitude(mean=pm.mean, std=pm.std, median=pm.median, interval95=pm.interval95,
-                                n_mean=-pm.n_mean, n_std=pm.n_std, description=pm.description)
+            lo, hi = pm.normal_interval95
+            pm = dataclasses.replace(pm, n_mean=-pm.n_mean, normal_mean=-pm.normal_mean,
+                                     normal_interval95=(-hi, -lo))
         est.prior_magnitude = pm
     return est
 
