@@ -1,0 +1,448 @@
+"""The simulator's world: the guide wire's static equilibrium against tissue, puncture, the vessel and the stent.
+
+Pure module (numpy/scipy, no rclpy, no clock).  ``World(robot, scene).update(true_joints, t=None)`` takes the TRUE
+(carriage) joint positions of ctr_sim.axes (backlash included) and returns a WorldState with everything
+SimGroundTruth (DESIGN.md) needs.  History matters (stick/slip anchor, puncture, stent), so call it in time order.
+
+Frames (DESIGN.md): W = stage frame; frame O = W translated by the true stage position (x, y, z); planar model in
+the x-y plane (stage_z moves the robot out of the image plane and does not change the planar contact).  The angle
+tube is the circular arc A = r_I (sin t1, 1 - cos t1), t1 = l_I / r_I (DESIGN.md "Robot model").
+
+Mechanics (all quasi-static, SI units):
+* Exit-angle deficit (seed 000 Sec. 6.1, Fig. 17(e) and eq. 28: "the bore size of the angle adjustment tube was
+  bigger than the outer diameter of the inner tube pair ... a slight decrease in the actual angle of the guide
+  wire").  A straight inner pair in a curved bore of radius r_I with diametral clearance c can tilt against the
+  bore tangent by at most phi = acos(1 - c / r_I) ~ sqrt(2 c / r_I) (a chord touching the outer wall at both ends
+  spans 2 phi of arc).  The wire leaves A at exit_angle = t1 - g * min(phi, t1), g in [0, 1] a scene parameter
+  (``bore.deficit_gain``); the seed gives no model, only the observed effect.
+* The wire beyond A (length l_II) is the exact large-deflection cantilever of seed 000 Appendix
+  (ctr_kinematics.beam, Howell's sign) clamped at A with tangent exit_angle, loaded only at its tip.
+* Free: no load (straight wire).  Contact with the tissue surface (a line through ``surface.point`` with unit
+  normal ``surface.normal``, frame W, normal pointing out of the tissue): the tip load F = N n + T t (t the surface
+  tangent) is the root of a 2-D system on the beam model.  Stick: tip at the anchor point; valid while
+  N > 0 and |T| <= mu N.  Slip: |T| = mu N opposing the sticking tendency and the tip on the surface; the anchor
+  follows the tip.  N <= 0: the wire lifts off.  Only the tip touches (the wire's body is not checked).
+* Puncture: when N >= ``puncture.force_threshold`` (seed 000 Sec. 5: ~20 mN) with the contact point within half a
+  vessel diameter of ``vessel.entry`` (along the surface).  The hole H is fixed from then on.
+* Inside the vessel (simplifications, stated because the planar tip-loaded beam cannot carry a distributed
+  load): the wire between A and H is the exact cantilever of length s_H with its end on H; beyond H the wire lies
+  straight along the vessel axis x_T (the channel guides it; the bend at the hole, the depth of the vessel and
+  the lumen clearance are neglected).  The hole carries the tissue load: transverse to the wire, any value;
+  along the wire, the seed 004 viscous friction of the inserted part, v_f v l_in (eqs. 5, 8: friction density
+  F_f = v_f v), so F . t_H = -v_f v l_in with v = d l_in / dt from successive updates (0 without t).  Three
+  unknowns (the load P, n and s_H), three equations.  The seed 004 elastic foundation only acts on a deviation
+  from the channel axis, which this model does not have; its cutting force is what the puncture threshold
+  stands for (no cutting in the lumen).  If the tip comes back out of the hole, the wire is free again.
+* Stent (seed 000 Sec. 6.2): a sleeve on the wire, position sigma = distance of its proximal end from A along the
+  wire.  It rides with the wire's material (sigma = l_II + u, u fixed), is pushed, never pulled, by the stent
+  pusher whose end is at l_s - l_I from A, and once its proximal end is past the hole it stays in the vessel
+  (fixed distance from H along x_T) while the wire moves; sigma >= l_II means it has left the wire.
+
+tip_force is the force the tissue exerts ON the wire tip (at H when punctured), frame O, N; it is the load of
+the beam model, so force sensing (ctr_force) should recover it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+import yaml
+from scipy.optimize import brentq, root
+
+from ctr_kinematics.beam import cantilever_from_load
+
+FREE, CONTACT, PUNCTURED = "free", "contact", "punctured"
+
+
+def _rot(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s], [s, c]])
+
+
+def _unit2(v, name: str) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    if v.shape not in ((2,), (3,)) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} must be a finite 2- or 3-vector, got {v!r}")
+    if v.shape == (3,) and v[2] != 0.0:
+        raise ValueError(f"{name} must lie in the image plane (z = 0) of the planar model, got {v!r}")
+    n = float(np.hypot(v[0], v[1]))
+    if n == 0.0:
+        raise ValueError(f"{name} must not be zero")
+    return v[:2] / n
+
+
+def _point2(v, name: str) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    if v.shape not in ((2,), (3,)) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} must be a finite 2- or 3-vector [m], got {v!r}")
+    return v[:2].copy()
+
+
+def _positive(doc: Mapping, key: str, where: str, default=None, allow_zero: bool = False) -> float:
+    value = doc.get(key, default)
+    if value is None:
+        raise ValueError(f"{where}.{key} is required")
+    value = float(value)
+    if not math.isfinite(value) or value < 0.0 or (value == 0.0 and not allow_zero):
+        raise ValueError(f"{where}.{key} must be finite and {'>=' if allow_zero else '>'} 0, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Tissue scene in frame W (SI units); see scene.yaml for the meaning of each field."""
+
+    surface_point: np.ndarray
+    surface_normal: np.ndarray
+    friction: float  # Coulomb coefficient mu between wire tip and tissue surface
+    puncture_force: float  # [N]
+    vessel_entry: np.ndarray  # [m], frame W, on the surface
+    vessel_direction: np.ndarray  # x_T, unit, frame W
+    vessel_diameter: float  # [m]
+    vessel_depth: float  # [m] axis below the surface (renderer)
+    vessel_friction: float  # v_f [N s/m^2] of seed 004
+    bore_clearance: float  # [m] angle-tube bore minus inner-pair outer diameter
+    deficit_gain: float  # g in [0, 1]
+    stent_length: float  # [m]
+    stent_initial_position: float  # [m] from A along the wire
+
+    @classmethod
+    def from_dict(cls, doc: Mapping, source: str = "scene") -> "Scene":
+        if not isinstance(doc, Mapping):
+            raise ValueError(f"{source}: top level must be a mapping")
+        parts = {}
+        for key in ("surface", "vessel", "puncture", "bore", "stent"):
+            part = doc.get(key)
+            if not isinstance(part, Mapping):
+                raise ValueError(f"{source}: section '{key}' missing or not a mapping")
+            parts[key] = part
+        s, v, p, b, st = (parts[k] for k in ("surface", "vessel", "puncture", "bore", "stent"))
+        clearance = float(b.get("inner_diameter", 0.0)) - float(b.get("inner_pair_diameter", 0.0))
+        if not math.isfinite(clearance) or clearance < 0.0:
+            raise ValueError(f"{source}: bore.inner_diameter must be >= bore.inner_pair_diameter")
+        gain = float(b.get("deficit_gain", 0.0))
+        if not 0.0 <= gain <= 1.0:
+            raise ValueError(f"{source}: bore.deficit_gain must be in [0, 1], got {gain!r}")
+        return cls(surface_point=_point2(s.get("point"), f"{source}: surface.point"),
+                   surface_normal=_unit2(s.get("normal"), f"{source}: surface.normal"),
+                   friction=_positive(s, "friction", f"{source}: surface", allow_zero=True),
+                   puncture_force=_positive(p, "force_threshold", f"{source}: puncture"),
+                   vessel_entry=_point2(v.get("entry"), f"{source}: vessel.entry"),
+                   vessel_direction=_unit2(v.get("direction"), f"{source}: vessel.direction"),
+                   vessel_diameter=_positive(v, "diameter", f"{source}: vessel"),
+                   vessel_depth=_positive(v, "depth", f"{source}: vessel", allow_zero=True),
+                   vessel_friction=_positive(v, "friction_coefficient", f"{source}: vessel", 0.0, True),
+                   bore_clearance=clearance, deficit_gain=gain,
+                   stent_length=_positive(st, "length", f"{source}: stent"),
+                   stent_initial_position=_positive(st, "initial_position", f"{source}: stent", allow_zero=True))
+
+    @classmethod
+    def from_yaml(cls, path: str) -> "Scene":
+        try:
+            with open(path, "r", encoding="utf-8") as fh:
+                doc = yaml.safe_load(fh)
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{path}: not valid YAML ({exc})") from None
+        return cls.from_dict(doc, source=str(path))
+
+
+@dataclass
+class WorldState:
+    """Ground truth of one update.  Points and vectors in frame O [m, N], angles [rad] from x_O."""
+
+    exit_angle: float  # theta_L1 as the wire leaves A (deficit included)
+    tip_angle: float  # theta_L2, wire tangent at the tip
+    exit: np.ndarray  # A [m]
+    tip: np.ndarray  # B [m]
+    tip_force: np.ndarray  # [N] on the wire, frame O (at H when punctured)
+    in_contact: bool
+    punctured: bool
+    stent_position: float  # sigma [m] from A along the wire
+    stent_on_wire: bool
+    stent_in_vessel: bool
+    centerline: np.ndarray  # (N, 2) wire A -> B [m]
+    angle_tube_centerline: np.ndarray  # (M, 2) O -> A [m]
+    origin_in_world: np.ndarray  # frame O's origin in W (the true stage position) [m]
+    normal_force: float = 0.0  # N [N] along the surface normal (contact)
+    friction_force: float = 0.0  # T [N] along the surface tangent (contact)
+    slipping: bool = False
+    hole: np.ndarray | None = None  # puncture point H, frame O
+    load: tuple = (0.0, 0.0)  # (P, n) of the beam model in the clamp frame at A
+    beam_length: float = 0.0  # loaded beam length (l_II, or s_H when punctured) [m]
+    mode: str = FREE
+    extra: dict = field(default_factory=dict)
+
+
+class World:
+    """World(robot, scene): robot has ``angle_tube_radius`` [m] and ``wire_EI`` [N m^2] (ctr_kinematics.
+    stent_robot.StentRobot per DESIGN.md); scene is a Scene or a path to scene.yaml."""
+
+    def __init__(self, robot, scene, centerline_points: int = 60) -> None:
+        self.r = float(getattr(robot, "angle_tube_radius"))
+        self.EI = float(getattr(robot, "wire_EI"))
+        if not (math.isfinite(self.r) and self.r > 0 and math.isfinite(self.EI) and self.EI > 0):
+            raise ValueError("robot.angle_tube_radius and robot.wire_EI must be finite and > 0")
+        self.scene = scene if isinstance(scene, Scene) else Scene.from_yaml(scene)
+        self.n_points = int(centerline_points)
+        self.max_tilt = math.acos(1.0 - min(self.scene.bore_clearance / self.r, 1.0))
+        self.mode = FREE
+        self._anchor = None  # contact anchor, frame W
+        self._hole = None  # puncture point, frame W
+        self._load = np.zeros(2)  # last (P, n)
+        self._contact_force = None  # last contact force, frame O
+        self._s_hole = None
+        self._stent_u = self.scene.stent_initial_position  # sigma - l_II, set at the first update
+        self._stent_u_set = False
+        self._stent_in_vessel = None  # distance from H along x_T
+        self._last_in = None  # (t, l_in)
+
+    # ------------------------------------------------------------------ geometry
+    def exit_angle_deficit(self, theta1: float) -> float:
+        """g * min(acos(1 - c / r_I), theta_L1) [rad] (module docstring)."""
+        return self.scene.deficit_gain * min(self.max_tilt, max(theta1, 0.0))
+
+    def _beam(self, length: float, P: float, n: float):
+        return cantilever_from_load(length, self.EI, P, n)
+
+    @staticmethod
+    def _load_from_force(force_clamp: np.ndarray) -> tuple[float, float]:
+        P = float(force_clamp[1])
+        n = -float(force_clamp[0]) / P if P != 0.0 else 0.0
+        return P, n
+
+    # ------------------------------------------------------------------ main entry
+    def update(self, true_joints: Mapping[str, float], t: float | None = None) -> WorldState:
+        """Advance the world to the TRUE joint positions [m] (names of DESIGN.md); t [s] optional (used only for
+        the insertion speed of the seed 004 friction).  Raises ValueError on missing/non-finite joints and
+        RuntimeError if the equilibrium cannot be found (reported, never silently wrong)."""
+        q = {}
+        for name in ("stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire"):
+            if name not in true_joints:
+                raise ValueError(f"true_joints: missing {name!r}")
+            q[name] = float(true_joints[name])
+            if not math.isfinite(q[name]):
+                raise ValueError(f"true_joints[{name!r}] is not finite")
+        if q["guide_wire"] <= 0.0 or q["angle_tube"] < 0.0:
+            raise ValueError("true_joints: guide_wire must be > 0 and angle_tube >= 0")
+        sc = self.scene
+        origin = np.array([q["stage_x"], q["stage_y"], q["stage_z"]])
+        to_o = lambda p_w: p_w - origin[:2]  # noqa: E731  (frame W -> frame O, axes parallel)
+        l1, l2, ls = q["angle_tube"], q["guide_wire"], q["stent_pusher"]
+        th1 = l1 / self.r
+        A = self.r * np.array([math.sin(th1), 1.0 - math.cos(th1)])
+        th_e = th1 - self.exit_angle_deficit(th1)
+        R = _rot(th_e)
+        surf_p, nrm = to_o(sc.surface_point), sc.surface_normal
+        tan = np.array([-nrm[1], nrm[0]])
+
+        state = dict(normal=0.0, friction=0.0, slipping=False, force=np.zeros(2), beam_length=l2)
+        beam = None
+        if self.mode == PUNCTURED:
+            beam = self._solve_punctured(A, R, th_e, l2, to_o(self._hole), t)
+            if beam is None:  # the tip came back out of the hole
+                self.mode, self._hole, self._last_in = FREE, None, None
+        if self.mode == CONTACT:
+            beam = self._solve_contact(A, R, th_e, l2, surf_p, nrm, tan, to_o, state)
+        if self.mode == FREE:
+            beam = self._beam(l2, 0.0, 0.0)
+            tip = A + R @ beam.tip
+            if (tip - surf_p) @ nrm < 0.0:  # the free tip would be inside the tissue: touch down
+                # first contact point: the tip pushed back onto the surface by a load along the normal (the
+                # touch-down is frictionless: the tangential load builds up only once the tip is anchored)
+                lam = self._on_surface(nrm, A, R, l2, surf_p, nrm, 3.0 * self.EI / l2**2)
+                self._anchor = self._tip_of_force(lam * nrm, A, R, l2)[0] + origin[:2]
+                self._contact_force = lam * nrm
+                self.mode = CONTACT
+                beam = self._solve_contact(A, R, th_e, l2, surf_p, nrm, tan, to_o, state)
+                if beam is None:  # touched with a pulling load: stays free
+                    beam = self._beam(l2, 0.0, 0.0)
+        if self.mode == CONTACT and state["normal"] >= sc.puncture_force:
+            anchor_o = to_o(self._anchor)
+            if abs((anchor_o - to_o(sc.vessel_entry)) @ tan) <= 0.5 * sc.vessel_diameter:
+                self.mode = PUNCTURED
+                self._hole = self._anchor.copy()
+                self._s_hole = l2
+                self._last_in = (t, 0.0)
+
+        # assemble the wire
+        s = np.linspace(0.0, beam.length, self.n_points)
+        _, bx, by = beam.shape(s)
+        outer = A + (R @ np.vstack([bx, by])).T
+        P, n = beam.P, beam.n
+        force_o = R @ (P * np.array([-n, 1.0])) if P != 0.0 else np.zeros(2)
+        hole_o = None
+        if self.mode == PUNCTURED:
+            hole_o = to_o(self._hole)
+            x_t = sc.vessel_direction
+            l_in = l2 - beam.length
+            tip = hole_o + l_in * x_t
+            tip_angle = math.atan2(x_t[1], x_t[0])
+            k = max(2, int(round(self.n_points * l_in / l2)))
+            inner = hole_o + np.outer(np.linspace(0.0, l_in, k)[1:], x_t)
+            centerline = np.vstack([outer, inner])
+        else:
+            tip = outer[-1].copy()
+            tip_angle = th_e + beam.tip_angle
+            centerline = outer
+        self._load = np.array([P, n])
+
+        # the stent
+        pusher = ls - l1
+        if not self._stent_u_set:
+            self._stent_u, self._stent_u_set = sc.stent_initial_position - l2, True
+        if self._stent_in_vessel is not None and self.mode == PUNCTURED:
+            sigma = beam.length + self._stent_in_vessel
+        else:
+            sigma = l2 + self._stent_u
+        sigma = max(sigma, pusher)
+        if self.mode == PUNCTURED and sigma >= beam.length:
+            self._stent_in_vessel = sigma - beam.length
+        if self._stent_in_vessel is None or self.mode != PUNCTURED:
+            self._stent_u = sigma - l2
+        on_wire = sigma < l2
+
+        phi = np.linspace(0.0, th1, max(2, self.n_points // 3))
+        tube = self.r * np.column_stack([np.sin(phi), 1.0 - np.cos(phi)])
+        return WorldState(exit_angle=th_e, tip_angle=tip_angle, exit=A, tip=tip, tip_force=force_o,
+                          in_contact=self.mode != FREE, punctured=self.mode == PUNCTURED,
+                          stent_position=float(sigma), stent_on_wire=bool(on_wire),
+                          stent_in_vessel=self._stent_in_vessel is not None, centerline=centerline,
+                          angle_tube_centerline=tube, origin_in_world=origin, normal_force=state["normal"],
+                          friction_force=state["friction"], slipping=state["slipping"], hole=hole_o,
+                          load=(float(P), float(n)), beam_length=float(beam.length), mode=self.mode)
+
+    # ------------------------------------------------------------------ contact
+    def _on_surface(self, direction, A, R, L, surf_p, nrm, scale):
+        """Magnitude lam [N] of a tip load lam * direction (frame O) that puts the tip on the surface (brentq)."""
+        def gap(lam):
+            tip, _ = self._tip_of_force(lam * direction, A, R, L)
+            return np.nan if tip is None else float((tip - surf_p) @ nrm)
+
+        hi = scale * 1e-3
+        while not gap(hi) > 0.0:
+            if not math.isfinite(gap(hi)) or hi > 1e3 * scale:
+                raise RuntimeError("contact equilibrium not found: the load leaves the beam model's domain "
+                                   f"before the tip reaches the surface (lambda = {hi:.3g} N)")
+            hi *= 2.0
+        return brentq(gap, 0.0, hi, xtol=1e-16, rtol=1e-14, maxiter=200)
+
+    def _tip_of_force(self, force_o, A, R, length):
+        """Tip load in frame O [N] -> (tip in frame O, beam); (None, None) outside the beam model's domain."""
+        P, n = self._load_from_force(R.T @ np.asarray(force_o, dtype=float))
+        try:
+            beam = self._beam(length, P, n)
+        except (ValueError, ArithmeticError):  # outside the beam model (ZeroDivisionError seen for |n| huge)
+            return None, None
+        return A + R @ beam.tip, beam
+
+    def _solve_contact(self, A, R, th_e, l2, surf_p, nrm, tan, to_o, state):
+        """Stick, else slip, else lift-off (mode becomes FREE, returns None); fills state; returns the beam.
+
+        Stick: F (frame O, 2 unknowns) such that the tip is at the anchor; accepted if N > 0 and |T| <= mu N.
+        Slip (also when no sticking equilibrium exists, e.g. a load along the wire, which the inextensible
+        unbuckled beam cannot take): F = lam (n + sgn mu t), lam > 0 on the friction cone's edge, found by
+        brentq such that the tip lies on the surface; sgn is the sign of the sticking T or, without one, the
+        sign opposing the tip's tangential push direction."""
+        sc, L = self.scene, l2
+        anchor = to_o(self._anchor)
+        scale = 3.0 * self.EI / L**2  # [N] load for a tip deflection of about L (linear-cantilever estimate)
+        if self._contact_force is not None:
+            f0 = self._contact_force
+        else:  # linear cantilever: tip deflection d_y = P L^3 / (3 EI) in the clamp frame
+            d = R.T @ (anchor - A) - np.array([L, 0.0])
+            f0 = R @ np.array([0.0, 3.0 * self.EI * d[1] / L**3])
+
+        def stick(f):
+            tip, _ = self._tip_of_force(f * scale, A, R, L)
+            return np.full(2, 10.0) if tip is None else (tip - anchor) / L
+
+        sign = None
+        sol = root(stick, f0 / scale, method="hybr", options={"xtol": 1e-15, "maxfev": 400})
+        if np.max(np.abs(stick(sol.x))) < 1e-11:
+            force = sol.x * scale
+            N, T = float(force @ nrm), float(force @ tan)
+            if N > 0.0 and abs(T) <= sc.friction * N:
+                tip, beam = self._tip_of_force(force, A, R, L)
+                self._contact_force = force
+                state.update(normal=N, friction=T, force=force)
+                return beam
+            if N > 0.0:
+                sign = math.copysign(1.0, T)
+        free_tip = A + R @ np.array([L, 0.0])
+        if (free_tip - surf_p) @ nrm >= 0.0:  # the unloaded wire no longer reaches the tissue
+            self.mode, self._anchor, self._contact_force = FREE, None, None
+            return None
+        signs = [sign] if sign is not None else [1.0, -1.0]
+        found = []
+        for sg in signs:  # kinetic friction opposes the slip: (tip - anchor) . t must have the sign opposite to T
+            direction = nrm + sg * sc.friction * tan
+            try:
+                lam = self._on_surface(direction, A, R, L, surf_p, nrm, scale)
+            except RuntimeError:
+                continue
+            tip, _ = self._tip_of_force(lam * direction, A, R, L)
+            if sg * ((tip - anchor) @ tan) <= 0.0:
+                found.append((lam, direction))
+        if not found:
+            raise RuntimeError("contact equilibrium not found: no sticking load and no consistent slip direction")
+        lam, direction = found[0]
+        force = lam * direction
+        tip, beam = self._tip_of_force(force, A, R, L)
+        self._anchor = self._anchor + (tip - anchor)
+        self._contact_force = force
+        state.update(normal=float(force @ nrm), friction=float(force @ tan), force=force, slipping=True)
+        return beam
+
+    # ------------------------------------------------------------------ in the vessel
+    def _solve_punctured(self, A, R, th_e, l2, hole, t):
+        sc = self.scene
+        l_in_prev = self._last_in[1] if self._last_in else 0.0
+        v = 0.0
+        if t is not None and self._last_in and self._last_in[0] is not None and t > self._last_in[0]:
+            v = (max(l2 - (self._s_hole or l2), 0.0) - l_in_prev) / (t - self._last_in[0])
+        s0 = self._s_hole or float(np.hypot(*(hole - A)))
+        if s0 > l2 * 1.5 and np.hypot(*(hole - A)) > l2:
+            return None
+        scale = 3.0 * self.EI / s0**2
+
+        def equations(x):
+            P, n, s_h = float(x[0]), float(x[1]), float(x[2])
+            if not 0.0 < s_h:
+                return None
+            try:
+                beam = self._beam(s_h, P, n)
+            except (ValueError, ArithmeticError):
+                return None
+            tip = A + R @ beam.tip
+            f = R @ (P * np.array([-n, 1.0]))
+            tang = R @ np.array([math.cos(beam.tip_angle), math.sin(beam.tip_angle)])
+            f_axial = -sc.vessel_friction * v * max(l2 - s_h, 0.0)
+            return np.array([*((tip - hole) / s0), (f @ tang - f_axial) / scale])
+
+        x0 = np.array([self._load[0], self._load[1], s0])
+        best = None
+        for guess in (x0, np.array([scale * 0.1, 0.0, s0]), np.array([-scale * 0.1, 0.0, s0])):
+            sol = root(lambda x: np.full(3, 10.0) if equations(x) is None else equations(x), guess,
+                       method="hybr", options={"xtol": 1e-14, "maxfev": 600})
+            r = equations(sol.x)
+            res = np.inf if r is None else float(np.max(np.abs(r)))
+            if best is None or res < best[1]:
+                best = (sol.x, res)
+            if res < 1e-11:
+                break
+        x, res = best
+        if res > 1e-9:
+            raise RuntimeError(f"in-vessel equilibrium not found: residual {res:.3g}")
+        if x[2] >= l2:  # the tip is back at (or out of) the hole
+            return None
+        self._s_hole = float(x[2])
+        self._last_in = (t, l2 - self._s_hole)
+        return self._beam(float(x[2]), float(x[0]), float(x[1]))
+
+
+def default_scene_path() -> str:
+    return os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config", "scene.yaml")

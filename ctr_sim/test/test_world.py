@@ -1,0 +1,153 @@
+"""Tests of ctr_sim.world: the contact equilibrium against an INDEPENDENT elastica solve (scipy solve_bvp of
+EI theta' = M with the reported tip force, written here), contact consistency (tip on the surface, Coulomb cone),
+the puncture threshold, the straight unloaded wire, the stent never pulled."""
+
+import math
+import os
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import yaml
+from scipy.integrate import solve_bvp
+
+from ctr_sim.world import Scene, World, default_scene_path
+
+EI = 57.85e9 * math.pi * (0.07e-3) ** 4 / 64
+ROBOT = SimpleNamespace(angle_tube_radius=9.5493e-3, wire_EI=EI)
+HOME = dict(stage_x=0.0, stage_y=0.0, stage_z=0.0, angle_tube=0.0, stent_pusher=0.0, guide_wire=5e-3)
+
+
+def scene(**changes):
+    with open(default_scene_path()) as fh:
+        doc = yaml.safe_load(fh)
+    for key, value in changes.items():
+        section, field = key.split("__")
+        doc[section][field] = value
+    return Scene.from_dict(doc)
+
+
+def elastica(A, theta0, L, F):
+    """Independent planar elastica, frame O, in sigma = s / L: X' = cos t, Y' = sin t, t' = M,
+    M' = (L^2 / EI)(Fx sin t - Fy cos t) (M = m L / EI), clamped at A with tangent theta0, no tip moment.
+    Returns f(s) -> array (x, y, theta) [m, m, rad]."""
+    k = L * L / EI
+
+    def rhs(sig, y):
+        return np.vstack([np.cos(y[2]), np.sin(y[2]), y[3], k * (F[0] * np.sin(y[2]) - F[1] * np.cos(y[2]))])
+
+    def bc(ya, yb):
+        return np.array([ya[0] - A[0] / L, ya[1] - A[1] / L, ya[2] - theta0, yb[3]])
+
+    sig = np.linspace(0.0, 1.0, 50)
+    guess = np.vstack([A[0] / L + sig * math.cos(theta0), A[1] / L + sig * math.sin(theta0),
+                       np.full_like(sig, theta0), 0 * sig])
+    sol = solve_bvp(rhs, bc, sig, guess, tol=1e-10, max_nodes=50000)
+    assert sol.success, sol.message
+
+    def at(s):
+        y = sol.sol(np.asarray(s) / L)
+        return np.array([y[0] * L, y[1] * L, y[2]])
+    return at
+
+
+def test_free_wire_is_straight():
+    w = World(ROBOT, scene())
+    for l_i in (0.0, 2e-3, 5e-3):
+        st = w.update({**HOME, "angle_tube": l_i})
+        assert not st.in_contact and np.all(st.tip_force == 0.0)
+        d = np.array([math.cos(st.exit_angle), math.sin(st.exit_angle)])
+        np.testing.assert_allclose(st.tip, st.exit + 5e-3 * d, atol=1e-15)
+        rel = st.centerline - st.exit
+        np.testing.assert_allclose(rel[:, 0] * d[1] - rel[:, 1] * d[0], 0.0, atol=1e-15)
+        assert st.tip_angle == pytest.approx(st.exit_angle, abs=1e-15)
+        th1 = l_i / ROBOT.angle_tube_radius
+        np.testing.assert_allclose(st.exit, ROBOT.angle_tube_radius * np.array([math.sin(th1), 1 - math.cos(th1)]))
+        # exit-angle deficit: g * min(acos(1 - c/r), theta1), c = 0.05 mm
+        c = 0.25e-3 - 0.2e-3
+        assert th1 - st.exit_angle == pytest.approx(0.5 * min(math.acos(1 - c / ROBOT.angle_tube_radius), th1))
+
+
+@pytest.mark.parametrize("friction, stage_y", [(0.3, -1.0e-3), (0.3, -2.0e-3), (0.1, -1.5e-3)])
+def test_contact_force_balances_and_shape_is_the_elastica(friction, stage_y):
+    sc = scene(surface__friction=friction, puncture__force_threshold=10.0)
+    w = World(ROBOT, sc)
+    for y in np.linspace(0.0, stage_y, 25):
+        st = w.update({**HOME, "stage_y": y})
+    assert st.in_contact and not st.punctured
+    origin = st.origin_in_world[:2]
+    n = sc.surface_normal
+    t = np.array([-n[1], n[0]])
+    gap = (st.tip - (sc.surface_point - origin)) @ n
+    assert abs(gap) < 1e-9
+    N, T = st.tip_force @ n, st.tip_force @ t
+    assert N == pytest.approx(st.normal_force) and N > 1e-4
+    assert abs(T) <= friction * N * (1 + 1e-9)
+    if st.slipping:
+        assert abs(T) == pytest.approx(friction * N, rel=1e-9)
+    ref = elastica(st.exit, st.exit_angle, 5e-3, st.tip_force)(np.linspace(0.0, 5e-3, len(st.centerline)))
+    np.testing.assert_allclose(st.centerline, ref[:2].T, atol=1e-9)
+    assert st.tip_angle == pytest.approx(ref[2, -1], abs=1e-7)
+    assert abs(st.tip_angle - st.exit_angle) > 0.05  # visibly bent
+
+
+def test_puncture_at_the_threshold_not_below():
+    threshold = 0.002
+    w = World(ROBOT, scene(surface__friction=0.3, puncture__force_threshold=threshold))
+    forces, punctured = [], []
+    for y in np.linspace(0.0, -3.0e-3, 121):
+        st = w.update({**HOME, "stage_y": y})
+        punctured.append(st.punctured)
+        forces.append(st.normal_force if not st.punctured else np.nan)
+        if st.punctured:
+            break
+    assert punctured[-1], "never punctured"
+    k = punctured.index(True)
+    assert all(f < threshold for f in forces[:k])
+    # the update that punctured saw N >= threshold: recompute it on a world that never punctures
+    w2 = World(ROBOT, scene(surface__friction=0.3, puncture__force_threshold=10.0))
+    for y in np.linspace(0.0, -3.0e-3, 121)[:k + 1]:
+        st2 = w2.update({**HOME, "stage_y": y})
+    assert st2.normal_force >= threshold and not st2.punctured
+    # away from the vessel: no puncture at any force
+    w3 = World(ROBOT, scene(surface__friction=0.3, puncture__force_threshold=threshold, vessel__entry=[9e-3, 2e-3, 0]))
+    assert not any(w3.update({**HOME, "stage_y": y}).punctured for y in np.linspace(0.0, -3.0e-3, 121)[:k + 3])
+
+
+def test_in_vessel_wire_follows_channel_and_stent_is_pushed_not_pulled():
+    sc = scene(surface__friction=0.3, puncture__force_threshold=0.002)
+    w = World(ROBOT, sc)
+    for y in np.linspace(0.0, -3.0e-3, 121):
+        st = w.update({**HOME, "stage_y": y})
+        if st.punctured:
+            break
+    assert st.punctured
+    q = {**HOME, "stage_y": y}
+    sigma0 = st.stent_position
+    for l2 in np.linspace(5e-3, 6e-3, 6)[1:]:
+        st = w.update({**q, "guide_wire": l2})
+        assert st.punctured
+        # the outer beam ends on the hole; the inner part lies along x_T
+        l_in = l2 - st.beam_length
+        assert l_in > 0
+        np.testing.assert_allclose(st.tip, st.hole + l_in * sc.vessel_direction, atol=1e-12)
+        end = elastica(st.exit, st.exit_angle, st.beam_length, st.tip_force)(st.beam_length)
+        np.testing.assert_allclose(end[:2], st.hole, atol=1e-9)
+    assert st.stent_position > sigma0  # rides out with the wire
+    # pusher extension behind the stent: pushes it; retracting the pusher does not pull it back
+    q = {**q, "guide_wire": 6e-3}
+    pushed = w.update({**q, "stent_pusher": st.stent_position + 0.3e-3}).stent_position
+    assert pushed == pytest.approx(st.stent_position + 0.3e-3)
+    assert w.update({**q, "stent_pusher": 0.0}).stent_position == pytest.approx(pushed)
+
+
+def test_bad_input():
+    w = World(ROBOT, scene())
+    with pytest.raises(ValueError, match="stage_y"):
+        w.update({k: v for k, v in HOME.items() if k != "stage_y"})
+    with pytest.raises(ValueError, match="not finite"):
+        w.update({**HOME, "guide_wire": float("nan")})
+    with pytest.raises(ValueError, match="friction"):
+        scene(surface__friction=-1.0)
+    with pytest.raises(ValueError, match="normal"):
+        scene(surface__normal=[0.0, 0.0, 0.0])
