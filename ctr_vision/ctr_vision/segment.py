@@ -200,6 +200,7 @@ class GuideWireSegmenter:
         self.exit_fit_px = exit_fit_length / ps
         self.tip_fit_px = tip_fit_length / ps
         self.border_margin_px = float(border_margin_px)
+        self.elastica_min_px = 2.0e-3 / ps
         # half-resolution kernels: the closing must remove the stent (radius stent_radius_px / 2 there)
         k = int(2 * np.ceil(0.75 * self.stent_radius_px) + 1)
         self._close_kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
@@ -326,7 +327,7 @@ class GuideWireSegmenter:
 
         Returns K x 2 (u, v) half-resolution points, or a reason string (cut by the border, ambiguous)."""
         h, w = dark.shape
-        step = 3.0
+        step = 6.0
         offs = np.arange(-4.0, 4.01, 1.0)
         sel_half = 1.6
         margin = 0.5 * self.border_margin_px + 0.5
@@ -353,7 +354,7 @@ class GuideWireSegmenter:
             k = int(np.argmax(prof))
             if prof[k] < thr:
                 misses += 1
-                if misses > 3:
+                if misses > 1:
                     break
                 pu, pv = qu, qv
                 continue
@@ -426,7 +427,7 @@ class GuideWireSegmenter:
             sel_tip = np.arange(len(fine)) >= max(len(fine) - 4, 0)
         tip_pts = fine[sel_tip]
         tdir = _unit(tip_pts[-1] - tip_pts[0])
-        ta = np.arange(-16.0, 10.0, 0.25)
+        ta = np.arange(-16.0, 30.0, 0.25)
         lat = np.array([-0.6, 0.0, 0.6])
         nrm = np.array([-tdir[1], tdir[0]])
         p_end = fine[-1]
@@ -507,5 +508,70 @@ class GuideWireSegmenter:
         t_tip = _unit(tdir + ct[1] * nrm)
         resid_t = float(np.sqrt(np.mean((A @ ct - yt) ** 2)))
         body = fine[(along0 > s_face) & (along_b[keep] < -3.0)]
+        resid = max(resid_e, resid_t)
+        # ---- global fit of the exact tip-loaded cantilever (elastica) -----------------------------------------
+        obs = fine[along0 >= s_face + skip]
+        # short wires: the fit's load terms trade off against theta0 (ill-conditioned); keep the local fits
+        if len(obs) >= 8 and float(np.linalg.norm(b_uv - origin_e)) >= self.elastica_min_px:
+            fit = _elastica_fit(obs, origin_e, en, float(np.arctan2(t_exit[1], t_exit[0])), b_uv)
+            if fit is not None and fit[4] < 0.25:
+                a_uv, th0, th_l, _, resid_g = fit
+                t_exit = np.array([np.cos(th0), np.sin(th0)])
+                t_tip = np.array([np.cos(th_l), np.sin(th_l)])
+                resid = resid_g
         cl = np.vstack([a_uv, body, b_uv])
-        return a_uv, t_exit, b_uv, t_tip, cl, max(resid_e, resid_t)
+        return a_uv, t_exit, b_uv, t_tip, cl, resid
+
+
+def _elastica_fit(obs, face_point, face_dir, theta_init, tip):
+    """Fit the tip-loaded cantilever to observed centreline points (pixels; angles in the pixel frame).
+
+    With only a force at the tip B, the bending moment at r(s) is F x (B - r(s)), so the curvature is linear in
+    the moment arm: theta'(s) = alpha (u_B - u(s)) + beta (v_B - v(s)) (seed 000 Appendix, eq. A1's moment;
+    zero at the tip).  Using the observed points for the moment arms, theta(s) = theta0 + alpha I_u(s) +
+    beta I_v(s) is linear in the unknowns and r(s) = A + int (cos theta, sin theta) ds with A = face_point +
+    c face_dir on the tube's end face; Gauss-Newton on (c, theta0, alpha, beta).
+    Returns (A, theta0, theta_L, params, rms residual [px]) or None."""
+    seg = np.linalg.norm(np.diff(obs, axis=0), axis=1)
+    s_obs = np.concatenate([[0.0], np.cumsum(seg)]) + float(np.linalg.norm(obs[0] - face_point))
+    s_tip = s_obs[-1] + float(np.linalg.norm(tip - obs[-1]))
+    grid = np.concatenate([[0.0], s_obs, [s_tip]])
+    arms = np.vstack([obs[:1], obs, tip[None, :]])
+    # moment arms in the chord frame: along the chord (transverse load) and across it (axial load)
+    chord = (tip - obs[0]) / max(float(np.linalg.norm(tip - obs[0])), 1e-9)
+    rel = tip[None, :] - arms
+    arm_t = rel @ chord
+    arm_n = rel @ np.array([-chord[1], chord[0]])
+    ds = np.diff(grid)
+    it = np.concatenate([[0.0], np.cumsum(0.5 * (arm_t[1:] + arm_t[:-1]) * ds)])
+    inn = np.concatenate([[0.0], np.cumsum(0.5 * (arm_n[1:] + arm_n[:-1]) * ds)])
+    scale = max(s_tip, 1.0) ** 2
+    cols = [np.ones_like(grid), it / scale, inn / scale]
+    basis = np.stack(cols, axis=1)  # d theta / d (theta0, a_t[, a_n])
+    nb = basis.shape[1]
+    p = np.zeros(1 + nb)
+    p[1] = theta_init
+    sl = slice(1, len(grid) - 1)
+    n_obs = len(obs)
+    for _ in range(10):
+        th = basis @ p[1:]
+        c, sn = np.cos(th), np.sin(th)
+        # integrands: position (cos, sin) and d position / d (theta0, alpha, beta) = (-sin, cos) * basis_k
+        integ = np.concatenate([np.stack([c, sn], axis=1), -sn[:, None] * basis, c[:, None] * basis], axis=1)
+        cum = np.vstack([np.zeros((1, integ.shape[1])),
+                         np.cumsum(0.5 * (integ[1:] + integ[:-1]) * ds[:, None], axis=0)])[sl]
+        a = face_point + p[0] * face_dir
+        res = (obs - (a + cum[:, :2])).ravel()
+        jac = np.empty((2 * n_obs, 1 + nb))
+        jac[0::2, 0], jac[1::2, 0] = face_dir[0], face_dir[1]
+        jac[0::2, 1:] = cum[:, 2:2 + nb]
+        jac[1::2, 1:] = cum[:, 2 + nb:2 + 2 * nb]
+        dp, *_ = np.linalg.lstsq(jac, res, rcond=None)
+        p = p + dp
+        if abs(dp[0]) < 1e-4 and abs(dp[1]) < 1e-7 and np.max(np.abs(dp[2:])) < 1e-5:
+            break
+    th = basis @ p[1:]
+    rms = float(np.sqrt(np.mean(res**2)))
+    if not np.all(np.isfinite(p)):
+        return None
+    return face_point + p[0] * face_dir, float(th[0]), float(th[-1]), p, rms
