@@ -1,0 +1,186 @@
+"""`make demo`: the seed's microstent delivery (seed 000 Fig. 5, Sec. 6.2) in simulation, recorded and reported.
+
+Starts the whole suite (ctr_sim.bringup, configuration `sim`: every node its own process, the scripted joystick
+playing share/ctr_sim/config/demo_joystick.yaml), records every topic into runs/<timestamp>/bag (rosbag2, MCAP),
+prints progress, and when the script has finished writes runs/<timestamp>/{summary.json, report.md, *.png} and a
+summary table. Exit code 0 when the stent was delivered and no node failed.
+
+Runs in a ROS_DOMAIN_ID of its own (reserved like a test session's) with LOCALHOST discovery.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ctr_sim.bringup import CONFIGS, JOYSTICK, Suite, default_params_file, wait_connected
+
+
+def _share(name: str) -> Path:
+    from ament_index_python.packages import get_package_share_directory
+
+    return Path(get_package_share_directory("ctr_sim")) / "config" / name
+
+
+def _vessel_direction(scene_path: Path):
+    import yaml
+
+    try:
+        d = yaml.safe_load(scene_path.read_text())["vessel"]["direction"]
+        v = np.asarray(d, float)
+        return v / np.linalg.norm(v)
+    except Exception:  # noqa: BLE001 - the report then uses the measured direction of travel
+        return None
+
+
+class Monitor:
+    """Subscribes to what the terminal shows: controller mode, ground truth, the joystick's progress."""
+
+    def __init__(self, node):
+        from ctr_msgs.msg import ControllerState, SimGroundTruth
+
+        from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS
+
+        self.mode = None
+        self.fault = ""
+        self.gt = None
+        self.rate = 0.0
+        self.p99 = 0.0
+        self.mode_changes: list[tuple[float, int]] = []
+        node.create_subscription(ControllerState, "controller/state", self._state, LATCHED_QOS)
+        node.create_subscription(SimGroundTruth, "sim/ground_truth", self._gt, DEFAULT_QOS)
+
+    def _state(self, m):
+        if m.mode != self.mode:
+            self.mode_changes.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.mode))
+        self.mode, self.fault, self.rate, self.p99 = m.mode, m.fault, m.loop_rate, m.loop_period_p99
+
+    def _gt(self, m):
+        self.gt = m
+
+    def line(self, t: float) -> str:
+        from ctr_sim.report import MODE_NAMES
+
+        s = f"[demo] t={t:6.1f} s  mode={MODE_NAMES.get(self.mode, '-'):8s}"
+        if self.gt is not None:
+            g = self.gt
+            f = float(np.hypot(g.tip_force.x, g.tip_force.y))
+            s += (f" tip angle {np.degrees(g.tip_angle):5.1f} deg  force {f * 1e3:5.2f} mN  "
+                  f"{'punctured' if g.punctured else 'outside  '}  stent {g.stent_position * 1e3:4.2f} mm")
+        s += f"  loop {self.rate:6.1f} Hz p99 {self.p99 * 1e3:.3f} ms"
+        if self.mode == 3 and self.fault:
+            s += f"  FAULT: {self.fault}"
+        return s
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="demo", description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--runs", type=Path, default=Path("runs"), help="parent folder of the run folders")
+    p.add_argument("--params", type=Path, help="suite parameters (default share/ctr_sim/config/suite.yaml)")
+    p.add_argument("--timeout", type=float, default=170.0, help="give up after S seconds of procedure")
+    p.add_argument("--no-record-images", action="store_true", help="leave microscope images out of the bag")
+    a = p.parse_args(sys.argv[1:] if argv is None else argv)
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from ctr_common.bag import Recorder
+    from ctr_common.testing import domain_id_for_session
+    from ctr_sim import report
+
+    t_wall0 = time.monotonic()
+    run_dir = a.runs / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    run_dir.mkdir(parents=True, exist_ok=False)
+    os.environ["ROS_DOMAIN_ID"] = str(domain_id_for_session())
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    print(f"[demo] run folder {run_dir}  (ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, LOCALHOST discovery)",
+          flush=True)
+    nodes = CONFIGS["sim"]
+    suite = Suite(nodes, a.params or default_params_file(), run_dir / "logs")
+    rclpy.init()
+    node = Node("ctr_demo")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    stop = threading.Event()
+    spinner = threading.Thread(target=lambda: [executor.spin_once(timeout_sec=0.05) for _ in iter(stop.is_set, True)],
+                               daemon=True)
+    recorder = None
+    failure = None
+    try:
+        suite.start()
+        took = wait_connected(nodes, suite, 60.0)
+        print(f"[demo] {len(nodes)} nodes up and connected in {took:.1f} s; recording every topic", flush=True)
+        recorder = Recorder(node, run_dir / "bag", all_topics=True,
+                            exclude=r"image_raw|overlay" if a.no_record_images else None)
+        monitor = Monitor(node)
+        spinner.start()
+        joy = next(pr for pr in suite.procs if pr.executable == JOYSTICK.executable)
+        t0 = time.monotonic()
+        last_print = 0.0
+        while True:
+            time.sleep(0.1)
+            t = time.monotonic() - t0
+            if t - last_print >= 2.0:
+                print(monitor.line(t), flush=True)
+                last_print = t
+            dead = [(pr, rc) for pr, rc in suite.dead() if pr is not joy]
+            if dead:
+                failure = "; ".join(f"{pr.executable} exited with code {rc}" for pr, rc in dead)
+                break
+            if joy.popen.poll() is not None:
+                print(f"[demo] joystick script finished at t={t:.1f} s", flush=True)
+                time.sleep(1.0)
+                break
+            if t > a.timeout:
+                failure = f"procedure did not finish within {a.timeout:.0f} s"
+                break
+    except (RuntimeError, FileNotFoundError) as exc:
+        failure = str(exc)
+    finally:
+        if recorder is not None:
+            recorder.close()
+        stop.set()
+        if spinner.is_alive():
+            spinner.join(timeout=2)
+        node.destroy_node()
+        rclpy.shutdown()
+        codes = suite.stop()
+    if failure:
+        print(f"[demo] FAILED: {failure}\n[demo] node exit codes {codes}; logs in {run_dir / 'logs'}",
+              file=sys.stderr, flush=True)
+    if recorder is None:
+        return 1
+    print("[demo] analysing the bag ...", flush=True)
+    frame_times = [t for t, _ in monitor.mode_changes][:4] + [monitor.mode_changes[-1][0] + 1.0] \
+        if monitor.mode_changes else None
+    run = report.load_run(run_dir / "bag", frame_times=frame_times)
+    x_t = _vessel_direction(_share("scene.yaml"))
+    summary = report.metrics(run, vessel_direction=x_t, wall_time_s=time.monotonic() - t_wall0)
+    summary["node_exit_codes"] = codes
+    if failure:
+        summary["failure"] = failure
+    figs = report.figures(run, run_dir, vessel_direction=x_t)
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    report.write_report(run_dir, summary, figs)
+    keys = ["stent_delivered", "duration_s", "mode_orient_tip_drift_m", "mode_advance_lateral_error_m",
+            "vision_tip_angle_rms_rad", "vision_tip_position_rms_m", "force_magnitude_error_p95_rel",
+            "control_rate_hz", "control_period_p99_s", "max_tip_force_n"]
+    print("\n  figure                           value")
+    print("  -------------------------------  ------------")
+    for k in keys:
+        v = summary.get(k)
+        print(f"  {k:31s}  {v:.6g}" if isinstance(v, float) else f"  {k:31s}  {v}")
+    print(f"\n[demo] report: {run_dir / 'report.md'}", flush=True)
+    return 0 if (summary.get("stent_delivered") and not failure) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

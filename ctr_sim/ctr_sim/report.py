@@ -1,0 +1,364 @@
+"""The demo's report: metrics (summary.json), figures (PNG) and report.md from a recorded run's bag.
+
+Pure analysis (no rclpy): reads the bag with ctr_common.bag (rosbags), aligns topics by their header stamps and
+computes what DESIGN.md "Commands" lists for summary.json. Frames: the ground-truth tip is in frame O, which
+sits at the TRUE stage position (sim/true_js); world positions are true stage + tip. Vision's observation is in
+frame O placed at the ENCODER stage position (measured_js), so its world tip is encoder stage + observed tip.
+
+    python -m ctr_sim.report runs/<timestamp>      # (re)writes report.md, summary.json and the figures
+"""
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+MODE_NAMES = {0: "IDLE", 1: "ORIENT", 2: "ADVANCE", 3: "FAULT"}
+STAGE = ("stage_x", "stage_y", "stage_z")
+
+
+def _t(header) -> float:
+    return header.stamp.sec + 1e-9 * header.stamp.nanosec
+
+
+@dataclass
+class Series:
+    """One topic's values as arrays, by header stamp [s]."""
+
+    t: np.ndarray
+    v: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def at(self, key: str, t) -> np.ndarray:
+        """Linear interpolation of a column at times t (held constant outside the recorded span)."""
+        col = self.v[key]
+        if col.ndim == 1:
+            return np.interp(t, self.t, col)
+        return np.stack([np.interp(t, self.t, col[:, k]) for k in range(col.shape[1])], axis=-1)
+
+
+@dataclass
+class RunData:
+    gt: Series | None = None
+    true_js: Series | None = None
+    enc_js: Series | None = None
+    obs: Series | None = None
+    force: Series | None = None
+    state: Series | None = None
+    servo_t: np.ndarray | None = None
+    diag: dict[str, dict[str, str]] = field(default_factory=dict)  # last key/values per status name
+    frames: list = field(default_factory=list)  # (t, image array) samples
+    topics: dict[str, int] = field(default_factory=dict)
+
+
+def _stack(rows: list[dict]) -> Series:
+    t = np.array([r.pop("t") for r in rows])
+    order = np.argsort(t, kind="stable")
+    keys = rows[0].keys() if rows else []
+    return Series(t[order], {k: np.asarray([r[k] for r in rows])[order] for k in keys})
+
+
+def load_run(bag_path, frame_times=None) -> RunData:
+    """Read a demo bag into arrays. frame_times: stamps [s] near which to keep microscope frames."""
+    from ctr_common.bag import decode_messages, info
+
+    run = RunData()
+    run.topics = {t: n for t, (_, n) in info(bag_path).topics.items()}
+    rows: dict[str, list] = {k: [] for k in ("gt", "true", "enc", "obs", "force", "state")}
+    servo = []
+    images = []
+    wanted = {"/sim/ground_truth", "/sim/true_js", "/measured_js", "/guidewire/observation", "/force/estimate",
+              "/controller/state", "/servo_jv", "/diagnostics", "/microscope/image_raw"}
+    last_img_t = -1e9
+    for topic, _t_ns, m in decode_messages(bag_path, wanted & set(run.topics)):
+        if topic == "/sim/ground_truth":
+            rows["gt"].append(dict(t=_t(m.header), tip=[m.tip.x, m.tip.y], exit=[m.exit.x, m.exit.y],
+                                   tip_angle=m.tip_angle, exit_angle=m.exit_angle,
+                                   force=[m.tip_force.x, m.tip_force.y], in_contact=m.in_contact,
+                                   punctured=m.punctured, stent=m.stent_position))
+        elif topic in ("/sim/true_js", "/measured_js"):
+            pos = dict(zip(m.name, m.position))
+            if all(k in pos for k in STAGE):
+                rows["true" if topic == "/sim/true_js" else "enc"].append(
+                    dict(t=_t(m.header), stage=[pos[k] for k in STAGE],
+                         joints=[pos.get(k, np.nan) for k in ("angle_tube", "stent_pusher", "guide_wire")]))
+        elif topic == "/guidewire/observation":
+            rows["obs"].append(dict(t=_t(m.header), valid=m.valid, tip=[m.tip.x, m.tip.y],
+                                    tip_angle=m.tip_angle, exit_angle=m.exit_angle, confidence=m.confidence))
+        elif topic == "/force/estimate":
+            rows["force"].append(dict(t=_t(m.header), valid=m.valid, magnitude=m.magnitude,
+                                      force=[m.force.x, m.force.y], cov=list(m.covariance)))
+        elif topic == "/controller/state":
+            rows["state"].append(dict(t=_t(m.header), mode=m.mode, rate=m.loop_rate, p99=m.loop_period_p99,
+                                      ref=[m.tip_reference.x, m.tip_reference.y],
+                                      est=[m.tip_estimate.x, m.tip_estimate.y], fault=m.fault))
+        elif topic == "/servo_jv":
+            servo.append(_t(m.header))
+        elif topic == "/diagnostics":
+            for st in m.status:
+                run.diag[st.name] = {kv.key: kv.value for kv in st.values} | {"_message": st.message}
+        elif topic == "/microscope/image_raw":
+            t = _t(m.header)
+            if frame_times is not None and any(abs(t - ft) < 0.06 for ft in frame_times) and t - last_img_t > 0.5:
+                img = np.frombuffer(bytes(m.data), np.uint8).reshape(m.height, m.step)[:, : m.width]
+                images.append((t, img.copy()))
+                last_img_t = t
+    names = {"gt": "gt", "true": "true_js", "enc": "enc_js", "obs": "obs", "force": "force", "state": "state"}
+    for k, attr in names.items():
+        if rows[k]:
+            setattr(run, attr, _stack(rows[k]))
+    run.servo_t = np.sort(np.array(servo)) if servo else None
+    run.frames = images
+    return run
+
+
+def mode_intervals(state: Series) -> list[tuple[int, float, float]]:
+    """(mode, t_start, t_end) runs of the controller's mode."""
+    out = []
+    modes = state.v["mode"]
+    start = 0
+    for i in range(1, len(modes) + 1):
+        if i == len(modes) or modes[i] != modes[start]:
+            out.append((int(modes[start]), float(state.t[start]), float(state.t[i - 1])))
+            start = i
+    return out
+
+
+def world_tip(run: RunData, t) -> np.ndarray:
+    """Ground-truth tip in the world frame [m] at times t: true stage (x, y) + tip in frame O."""
+    return run.true_js.at("stage", t)[..., :2] + run.gt.at("tip", t)
+
+
+def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = None) -> dict:
+    """summary.json's figures (DESIGN.md "Commands"); NaN where the run lacks the data."""
+    out: dict = {}
+    nan = float("nan")
+    ivs = mode_intervals(run.state) if run.state is not None else []
+    # mode I drift: largest tip displacement from its position at the start of each ORIENT interval
+    drift = []
+    lateral = []
+    for mode, t0, t1 in ivs:
+        if t1 - t0 < 0.2 or run.gt is None or run.true_js is None:
+            continue
+        ts = run.gt.t[(run.gt.t >= t0) & (run.gt.t <= t1)]
+        if ts.size < 2:
+            continue
+        tips = world_tip(run, ts)
+        if mode == 1:
+            drift.append(float(np.max(np.linalg.norm(tips - tips[0], axis=1))))
+        elif mode == 2:
+            d = np.asarray(vessel_direction[:2] if vessel_direction is not None else
+                           (tips[-1] - tips[0]), float)
+            d = d / np.linalg.norm(d)
+            rel = tips - tips[0]
+            lateral.append(float(np.max(np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0]))))
+    out["mode_orient_tip_drift_m"] = max(drift) if drift else nan
+    out["mode_advance_lateral_error_m"] = max(lateral) if lateral else nan
+    # vision against ground truth at identical stamps (the simulator stamps truth like the image)
+    if run.obs is not None and run.gt is not None:
+        valid = run.obs.v["valid"].astype(bool)
+        t = run.obs.t[valid]
+        idx = np.searchsorted(run.gt.t, t)
+        idx = np.clip(idx, 0, len(run.gt.t) - 1)
+        same = np.abs(run.gt.t[idx] - t) < 1e-6
+        t, idx = t[same], idx[same]
+        ang_err = run.obs.v["tip_angle"][valid][same] - run.gt.v["tip_angle"][idx]
+        ang_err = (ang_err + np.pi) % (2 * np.pi) - np.pi
+        out["vision_tip_angle_rms_rad"] = float(np.sqrt(np.mean(ang_err ** 2))) if t.size else nan
+        if run.enc_js is not None and run.true_js is not None and t.size:
+            obs_w = run.enc_js.at("stage", t)[:, :2] + run.obs.v["tip"][valid][same]
+            gt_w = run.true_js.at("stage", t)[:, :2] + run.gt.v["tip"][idx]
+            out["vision_tip_position_rms_m"] = float(np.sqrt(np.mean(np.sum((obs_w - gt_w) ** 2, axis=1))))
+        else:
+            out["vision_tip_position_rms_m"] = nan
+        out["vision_frames_valid"] = int(valid.sum())
+        out["vision_frames_total"] = int(valid.size)
+    else:
+        out["vision_tip_angle_rms_rad"] = out["vision_tip_position_rms_m"] = nan
+    # force estimate against ground truth while in contact
+    if run.force is not None and run.gt is not None:
+        fv = run.force.v["valid"].astype(bool)
+        t = run.force.t[fv]
+        contact = run.gt.at("in_contact", t) > 0.5 if t.size else np.array([], bool)
+        truth = np.linalg.norm(run.gt.at("force", t), axis=1) if t.size else np.array([])
+        sel = contact & (truth > 5e-4)
+        rel = np.abs(run.force.v["magnitude"][fv][sel] - truth[sel]) / truth[sel]
+        out["force_magnitude_error_p95_rel"] = float(np.percentile(rel, 95)) if rel.size else nan
+        out["force_samples_in_contact"] = int(rel.size)
+    else:
+        out["force_magnitude_error_p95_rel"] = nan
+    out["max_tip_force_n"] = (float(np.max(np.linalg.norm(run.gt.v["force"], axis=1)))
+                              if run.gt is not None else nan)
+    # control loop, as the controller measured it (controller/state, 50 Hz), steady part only
+    if run.state is not None:
+        rate = run.state.v["rate"]
+        ok = rate > 0
+        out["control_rate_hz"] = float(np.median(rate[ok])) if ok.any() else nan
+        out["control_rate_min_hz"] = float(np.min(rate[ok][5:])) if ok.sum() > 5 else nan
+        out["control_period_p99_s"] = float(np.median(run.state.v["p99"][ok])) if ok.any() else nan
+        out["control_period_p99_max_s"] = float(np.max(run.state.v["p99"][ok][5:])) if ok.sum() > 5 else nan
+        out["faults"] = sorted({f for f, m in zip(run.state.v["fault"], run.state.v["mode"]) if m == 3 and f})
+        out["mode_timeline"] = [(MODE_NAMES.get(m, str(m)), round(a, 3), round(b, 3)) for m, a, b in ivs]
+    if run.servo_t is not None and run.servo_t.size > 2:
+        d = np.diff(run.servo_t)
+        out["servo_period_p99_s"] = float(np.percentile(d, 99))
+    world = next((v for k, v in run.diag.items() if "microscope" in k), {})
+    out["stent_delivered"] = world.get("stent_delivered", "false").lower() == "true"
+    out["punctured"] = bool(run.gt.v["punctured"].any()) if run.gt is not None else False
+    if wall_time_s is not None:
+        out["duration_s"] = float(wall_time_s)
+    elif run.state is not None:
+        out["duration_s"] = float(run.state.t[-1] - run.state.t[0])
+    return out
+
+
+def figures(run: RunData, out_dir: Path, vessel_direction=None) -> list[Path]:
+    """Write the report's PNG figures into out_dir; return their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    paths = []
+    ivs = mode_intervals(run.state) if run.state is not None else []
+    colors = {0: "0.6", 1: "tab:blue", 2: "tab:green", 3: "tab:red"}
+
+    def save(fig, name):
+        p = out_dir / name
+        fig.tight_layout()
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+
+    if run.gt is not None and run.true_js is not None:
+        fig, ax = plt.subplots(figsize=(6.5, 5))
+        for mode, t0, t1 in ivs:
+            ts = run.gt.t[(run.gt.t >= t0) & (run.gt.t <= t1)]
+            if ts.size < 2:
+                continue
+            w = world_tip(run, ts) * 1e3
+            ax.plot(w[:, 0], w[:, 1], color=colors.get(mode, "k"), lw=1.5,
+                    label=MODE_NAMES.get(mode) if MODE_NAMES.get(mode) not in ax.get_legend_handles_labels()[1]
+                    else None)
+            if mode == 1:
+                ax.plot(*w[0], "o", color=colors[1], mfc="none", ms=10)
+            if mode == 2:
+                d = np.asarray(vessel_direction[:2] if vessel_direction is not None else w[-1] - w[0], float)
+                d = d / np.linalg.norm(d)
+                L = max(np.linalg.norm(w[-1] - w[0]), 0.5)
+                ax.plot([w[0, 0], w[0, 0] + d[0] * L], [w[0, 1], w[0, 1] + d[1] * L], "--", color=colors[2],
+                        lw=0.8, label="x_T line")
+        ax.set_xlabel("x_W [mm]")
+        ax.set_ylabel("y_W [mm]")
+        ax.set_title("Tip path (ground truth) by mode; circle = mode I reference")
+        ax.axis("equal")
+        ax.legend(loc="best", fontsize=8)
+        save(fig, "tip_path.png")
+
+    if run.obs is not None and run.gt is not None:
+        fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        t0 = run.gt.t[0]
+        ax[0].plot(run.gt.t - t0, np.degrees(run.gt.v["tip_angle"]), "k-", lw=1, label="ground truth")
+        v = run.obs.v["valid"].astype(bool)
+        ax[0].plot(run.obs.t[v] - t0, np.degrees(run.obs.v["tip_angle"][v]), ".", ms=3, label="vision")
+        ax[0].set_ylabel("tip angle theta_L2 [deg]")
+        ax[0].legend(fontsize=8)
+        err = np.degrees(run.obs.v["tip_angle"][v] - run.gt.at("tip_angle", run.obs.t[v]))
+        ax[1].plot(run.obs.t[v] - t0, err, ".", ms=3)
+        ax[1].axhline(0, color="k", lw=0.5)
+        ax[1].set_ylabel("vision error [deg]")
+        ax[1].set_xlabel("time [s]")
+        save(fig, "vision_angle.png")
+
+    if run.force is not None and run.gt is not None:
+        fig, ax = plt.subplots(figsize=(8, 3.8))
+        t0 = run.gt.t[0]
+        truth = np.linalg.norm(run.gt.v["force"], axis=1)
+        ax.plot(run.gt.t - t0, truth * 1e3, "k-", lw=1, label="ground truth |F|")
+        v = run.force.v["valid"].astype(bool)
+        f = run.force.v["force"][v]
+        cov = run.force.v["cov"][v].reshape(-1, 2, 2)
+        mag = run.force.v["magnitude"][v]
+        u = f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12)
+        sd = np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", u, cov, u), 0.0))
+        tt = run.force.t[v] - t0
+        ax.plot(tt, mag * 1e3, ".", ms=3, color="tab:orange", label="estimate |F|")
+        ax.fill_between(tt, (mag - 1.96 * sd) * 1e3, (mag + 1.96 * sd) * 1e3, color="tab:orange", alpha=0.25,
+                        label="95 % band")
+        ax.set_ylim(bottom=0, top=max(1.5 * truth.max() * 1e3, 1.0))
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("tip force [mN]")
+        ax.legend(fontsize=8)
+        save(fig, "force.png")
+
+    if ivs:
+        fig, ax = plt.subplots(figsize=(8, 1.6))
+        t0 = run.state.t[0]
+        for mode, a, b in ivs:
+            ax.barh(0, b - a, left=a - t0, color=colors.get(mode, "k"), edgecolor="none")
+            if b - a > 2:
+                ax.text((a + b) / 2 - t0, 0, MODE_NAMES.get(mode, "?"), ha="center", va="center", color="w",
+                        fontsize=8)
+        ax.set_yticks([])
+        ax.set_xlabel("time [s]")
+        ax.set_title("Controller mode")
+        save(fig, "modes.png")
+
+    if run.servo_t is not None and run.servo_t.size > 10:
+        d = np.diff(run.servo_t) * 1e3
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        ax.hist(np.clip(d, 0, 3), bins=120, color="tab:blue")
+        ax.set_yscale("log")
+        ax.axvline(np.percentile(d, 99), color="tab:red", lw=1, label=f"p99 {np.percentile(d, 99):.3f} ms")
+        ax.set_xlabel("control period (servo_jv stamps) [ms]")
+        ax.set_ylabel("ticks")
+        ax.legend(fontsize=8)
+        save(fig, "control_period.png")
+
+    if run.frames:
+        k = len(run.frames)
+        fig, axes = plt.subplots(1, k, figsize=(3.3 * k, 2.8))
+        axes = np.atleast_1d(axes)
+        for ax, (t, img) in zip(axes, run.frames):
+            ax.imshow(img, cmap="gray", vmin=0, vmax=255)
+            ax.set_title(f"t = {t - (run.gt.t[0] if run.gt is not None else 0):.1f} s", fontsize=8)
+            ax.axis("off")
+        save(fig, "frames.png")
+    return paths
+
+
+def write_report(run_dir, summary: dict, figure_paths: list[Path]) -> Path:
+    """report.md with the summary table and the figures."""
+    run_dir = Path(run_dir)
+    lines = ["# ctr-stent demo run", "", f"Run folder: `{run_dir}`", "", "| figure | value |", "|---|---|"]
+    for k, v in summary.items():
+        if k == "mode_timeline":
+            continue
+        lines.append(f"| {k} | {v:.6g} |" if isinstance(v, float) else f"| {k} | {v} |")
+    if "mode_timeline" in summary:
+        lines += ["", "## Mode timeline", "", "| mode | start [s] | end [s] |", "|---|---|---|"]
+        t0 = summary["mode_timeline"][0][1] if summary["mode_timeline"] else 0
+        lines += [f"| {m} | {a - t0:.2f} | {b - t0:.2f} |" for m, a, b in summary["mode_timeline"]]
+    lines += ["", "## Figures", ""]
+    lines += [f"![{p.stem}]({p.name})" for p in figure_paths]
+    p = run_dir / "report.md"
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    run_dir = Path(argv[0])
+    run = load_run(run_dir / "bag")
+    summary = metrics(run)
+    figs = figures(run, run_dir)
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(write_report(run_dir, summary, figs))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
