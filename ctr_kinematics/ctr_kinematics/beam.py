@@ -155,6 +155,7 @@ def _t_basis():
 
 
 _TB, _UB, _SB, _CB = _t_basis()
+_BASIS = {J: np.stack([_TB[:J, :J], _UB[:J, :J], _SB[:J, :J], _CB[:J, :J]]) for J in range(1, _JMAX + 1)}
 
 
 class _JacobiSeries:
@@ -172,26 +173,18 @@ class _JacobiSeries:
         self.ok = J <= _JMAX
         if not self.ok:
             return
-        j = np.arange(J, dtype=float)
-        qe = q ** (j * j)
-        qo = q ** ((j + 0.5) ** 2)
-        we = 2.0 * qe
-        we[0] = 1.0
-        sg = np.where(j % 2 == 0, 1.0, -1.0)
-        # rows A, B, C, Dc of the module comment; columns ascending powers of t
-        self.coef = np.ascontiguousarray(
-            np.vstack(
-                [
-                    we @ _TB[:J, :J],
-                    (-4.0 * j * qe) @ _UB[:J, :J],
-                    (2.0 * sg * qo) @ _SB[:J, :J],
-                    (2.0 * qo) @ _CB[:J, :J],
-                ]
-            )
+        qe = [q ** (j * j) for j in range(J)]
+        qo = [q ** ((j + 0.5) ** 2) for j in range(J)]
+        we = [1.0] + [2.0 * v for v in qe[1:]]
+        sg = [1.0 if j % 2 == 0 else -1.0 for j in range(J)]
+        W = np.array(
+            [we, [-4.0 * j * qe[j] for j in range(J)], [2.0 * sg[j] * qo[j] for j in range(J)], [2.0 * v for v in qo]]
         )
-        t3_0 = float(we.sum())
-        t2_0 = float(2.0 * qo.sum())
-        t4_0 = float(1.0 + 2.0 * (sg[1:] * qe[1:]).sum())
+        # rows A, B, C, Dc of the module comment; columns ascending powers of t
+        self.coef = np.einsum("rj,rjk->rk", W, _BASIS[J])
+        t3_0 = math.fsum(we)
+        t2_0 = 2.0 * math.fsum(qo)
+        t4_0 = 1.0 + 2.0 * math.fsum(sg[j] * qe[j] for j in range(1, J))
         self.J = J
         self.k1 = t3_0 * t3_0 / (t2_0 * t4_0)
         self.k2 = t3_0 / t2_0
@@ -354,8 +347,11 @@ class Cantilever:
         """Per-beam constants of the shape (computed on the first shape() call, then cached)."""
         L, D, m, m1, n, eta = self._L, self._D, self._m, self._m1, self._bn, self._eta
         jac = _jacobi(m, m1)
-        r1d, _, gd = jac.eval(np.array([D]))
-        r1d, gd = float(r1d[0]), float(gd[0])
+        # at the clamp v = D = F(chi|m), so am(D) = chi: sn/dn = sin chi / Delta, G = E(chi|m) - m sin cos / Delta
+        sc, cc = math.sin(self._chi), math.cos(self._chi)
+        delta = math.sqrt(1.0 - m * sc * sc)
+        r1d = sc / delta
+        gd = self._Ek - m * sc * cc / delta
         kk = 2.0 * math.sqrt(m * m1)
         c = L / D
         # Ic = i0 + iR * R ; Is = j0 + js * s + jH * H   (R, H the raw parts of the Jacobi evaluator)
