@@ -39,6 +39,7 @@ __all__ = [
     "screw_twist",
     "printed_eq5_transform",
     "Example1Needle",
+    "InputCurveNeedle",
     "IKResult",
     "solve_ik",
     "sphere_path",
@@ -344,6 +345,100 @@ class Example1Needle:
         return g
 
 
+@dataclass(frozen=True)
+class InputCurveNeedle:
+    """General mapping #2 of seed 002 (Sec. II-B): m input curves -> needle arcs, for any extensions.
+
+    Curve i (outermost first) has composite stiffness stiffness[i] (K-hat_i [N m^2], a balanced pair's
+    K1 + K2 or a single tube's EI), is straight over its proximal part and has the input curvature
+    (khat_x, khat_y)_i [1/m] over its distal curved_length[i] [m] (None or inf: curved along its whole
+    length).  Variables q = (khat_x1, khat_y1, l1, ..., khat_xm, khat_ym, lm), l_i the extension [m].
+    The needle is cut at the 2m points {max(0, l_i - curved_length_i), l_i} sorted along s; on every interval
+    the curvature is eq. 1 over the curves present, kappa = sum_(curved) K_i khat_i / sum_(present) K_i.
+    This reproduces eqs. 30-31 (example 1) and eqs. 34-39 (example 2, all three configurations) with
+    zero-length arcs where points coincide; always 2m arcs, so J2 has a fixed shape.  (Printed eqs. 36 and
+    38 show the third row as (a1, a3, a3); over that arc all three curves are curved, so it is (a1, a2, a3).)
+    """
+
+    stiffness: tuple
+    curved_length: tuple
+
+    def _points(self, q):
+        q = np.asarray(q, float)
+        m = len(self.stiffness)
+        if q.shape != (3 * m,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"q must be {3 * m} finite numbers (khat_x, khat_y, l per curve)")
+        ls = q[2::3]
+        if np.any(ls < 0):
+            raise ValueError("extensions l_i must be >= 0 [m]")
+        cl = np.array([np.inf if c is None else c for c in self.curved_length], float)
+        starts = np.maximum(0.0, ls - cl)
+        pts = np.concatenate([starts, ls])
+        # d(point)/d(l_i): 1 for the ends, U(l_i - curved_length_i) for the starts of the curved parts
+        dpts = np.concatenate([(ls - cl > 0).astype(float), np.ones(m)])
+        owner = np.concatenate([np.arange(m), np.arange(m)])
+        order = np.argsort(pts, kind="stable")
+        return q, ls, starts, pts[order], dpts[order], owner[order]
+
+    def _coefficients(self, q):
+        q, ls, starts, pts, dpts, owner = self._points(q)
+        K = np.asarray(self.stiffness, float)
+        lo = np.concatenate([[0.0], pts[:-1]])
+        C = np.zeros((len(pts), len(K)))                 # kappa_k = sum_i C[k, i] khat_i
+        for k in range(len(pts)):
+            mid_lo, mid_hi = lo[k], pts[k]
+            present = ls >= mid_hi
+            if mid_hi <= mid_lo:                          # zero-length arc: use the next interval's curves
+                present = ls > mid_lo
+            if not np.any(present):
+                continue
+            curved = present & (starts <= mid_lo)
+            C[k, curved] = K[curved] / K[present].sum()
+        return q, C, pts, lo, dpts, owner
+
+    def arcs(self, q) -> np.ndarray:
+        """The 2m needle arcs (kx, ky, s) for the variables q."""
+        q, C, pts, lo, _, _ = self._coefficients(q)
+        kx, ky = C @ q[0::3], C @ q[1::3]
+        return np.stack([kx, ky, pts - lo], axis=1)
+
+    def jacobian(self, q) -> np.ndarray:
+        """J2 = d(arcs.ravel())/dq (6m x 3m), eq. 11 (piecewise constant; one-sided where points tie)."""
+        q, C, pts, lo, dpts, owner = self._coefficients(q)
+        n, m = len(pts), len(self.stiffness)
+        J = np.zeros((3 * n, 3 * m))
+        for k in range(n):
+            J[3 * k, 0::3] = C[k]
+            J[3 * k + 1, 1::3] = C[k]
+            J[3 * k + 2, 3 * owner[k] + 2] += dpts[k]
+            if k > 0:
+                J[3 * k + 2, 3 * owner[k - 1] + 2] -= dpts[k - 1]
+        return J
+
+    def tip(self, q) -> np.ndarray:
+        return tip_frame(self.arcs(q))
+
+    @staticmethod
+    def constraint_gradient(q, k_des, gaps=None, lambdas=None) -> np.ndarray:
+        """Gradient of eq. 40: sum_i (|khat_i|^2 - k_des_i^2)^2 + sum_j (l_(j+1) - l_j - lambda_j)^2.
+
+        k_des: desired/actual curvature magnitude per curve [1/m]; lambdas [m]: the telescoping gaps (eq. 40's
+        lambda_1, lambda_2), or None to leave the extensions free (eq. 33 is the case m = 2 without gaps).
+        """
+        q = np.asarray(q, float)
+        g = np.zeros_like(q)
+        for i, kd in enumerate(k_des):
+            e = q[3 * i] ** 2 + q[3 * i + 1] ** 2 - kd ** 2
+            g[3 * i] += 4 * e * q[3 * i]
+            g[3 * i + 1] += 4 * e * q[3 * i + 1]
+        if lambdas is not None:
+            for j, lam in enumerate(lambdas):
+                e = q[3 * (j + 1) + 2] - q[3 * j + 2] - lam
+                g[3 * (j + 1) + 2] += 2 * e
+                g[3 * j + 2] -= 2 * e
+        return g
+
+
 # --------------------------------------------------------------------------------------------- IK
 @dataclass
 class IKResult:
@@ -366,7 +461,9 @@ def solve_ik(
     constraint_gradient: Callable[[np.ndarray], np.ndarray] | None = None,
     gain: float = 1.0,
     null_gain: float = 1.0,
+    scales=None,
     tol: float = 1e-9,
+    constraint_tol: float | None = None,
     max_iterations: int = 200,
 ) -> IKResult:
     """Pseudo-inverse inverse kinematics with null-space constraint gradients (seed 002 eqs. 17-19).
@@ -381,7 +478,14 @@ def solve_ik(
     V is the tip-point velocity (rows [I, -[p]] of the spatial twist).  The paper integrates eq. 18 open loop
     and then keeps going with V = 0 until the constraints converge; re-evaluating V from the current frame
     removes the integration drift so that the goal is met to `tol` [m] (and [rad] for "pose").
-    Returns IKResult; converged is False if tol is not met within max_iterations.
+    scales: optional per-variable scale D (e.g. 1/L for curvatures [1/m], L for lengths [m]); the
+    pseudo-inverse is then taken of J D and dq = D (J D)^+ V (a weighted minimum norm, which keeps mixed
+    units from favouring one kind of variable; None is the seed's plain pseudo-inverse).
+    With constraint_tol, as in the paper (Sec. IV-A), iterations continue after the goal is reached until the
+    self-motion step (scaled, max norm) is below constraint_tol, i.e. the constraints have converged as far
+    as the self-motion manifold allows (None: stop as soon as the goal is met).  The gradient's scale sets
+    the self-motion rate: a Hessian of h of about 1/2 in the scaled variables contracts by half per step.
+    Returns IKResult; converged is False if a criterion is not met within max_iterations.
     """
     if task not in ("position", "pose"):
         raise ValueError(f"task must be 'position' or 'pose', got {task!r}")
@@ -406,10 +510,12 @@ def solve_ik(
     it = 0
     T = tip_frame(forward(q))
     pe, e = err(T)
-    while e > tol and it < max_iterations:
+    D = np.ones(q.size) if scales is None else np.asarray(scales, float)
+    ctol = np.inf if constraint_tol is None else float(constraint_tol)
+    null_norm = np.inf if (constraint_gradient is not None and constraint_tol is not None) else 0.0
+    while (e > tol or null_norm > ctol) and it < max_iterations:
         it += 1
         arcs = forward(q)
-        T = tip_frame(arcs)
         J = needle_jacobian(arcs) @ arcs_jacobian(q)           # J32 = J3 J2 (eq. 17)
         if task == "position":
             J = np.hstack([np.eye(3), -hat(T[:3, 3])]) @ J
@@ -417,20 +523,26 @@ def solve_ik(
         else:
             Vs, t_end = screw_twist(T, target)
             V = gain * Vs * t_end
-        JJt = J @ J.T
+        Js = J * D
+        JJt = Js @ Js.T
         lam = 1e-12 * np.trace(JJt)
-        Jp = J.T @ np.linalg.inv(JJt + lam * np.eye(JJt.shape[0]))
-        dq = Jp @ V
+        Jp = Js.T @ np.linalg.inv(JJt + lam * np.eye(JJt.shape[0]))
+        dq = D * (Jp @ V)
+        dq_null = np.zeros(q.size)
         if constraint_gradient is not None:
-            dq += null_gain * (Jp @ J - np.eye(q.size)) @ constraint_gradient(q)
-        # halve the step until the forward map is valid and the error decreases (robust Newton step)
+            dn = null_gain * ((Jp @ Js - np.eye(q.size)) @ (D * constraint_gradient(q)))
+            null_norm = float(np.max(np.abs(dn)))             # scaled self-motion step
+            dq_null = D * dn
+        # halve the task step until the forward map is valid and the error decreases or stays within tol;
+        # the self-motion step is taken whole (first order it does not move the tip; its second-order
+        # effect is corrected by the next task step)
         alpha = 1.0
         while True:
             try:
-                qn = q + alpha * dq
+                qn = q + alpha * dq + dq_null
                 Tn = tip_frame(forward(qn))
                 pen, en = err(Tn)
-                if en <= e or alpha < 1e-3:
+                if en <= max(e, tol) or alpha < 1e-3:
                     break
             except ValueError:
                 pass
@@ -438,7 +550,8 @@ def solve_ik(
             if alpha < 1e-6:
                 raise ValueError("solve_ik: step left the forward map's domain; target unreachable from q0")
         q, T, pe, e = qn, Tn, pen, en
-    return IKResult(q=q, tip=T, position_error=float(pe), converged=bool(e <= tol), iterations=it)
+    return IKResult(q=q, tip=T, position_error=float(pe), converged=bool(e <= tol and null_norm <= ctol),
+                    iterations=it)
 
 
 def sphere_path(center, radius: float, n: int = 20, polar=(0.2, 0.6), azimuth=(0.0, 1.5)) -> np.ndarray:

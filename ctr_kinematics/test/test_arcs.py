@@ -14,7 +14,7 @@ if getattr(sys.modules.get("ctr_kinematics"), "__file__", None) is None:
     sys.modules.pop("ctr_kinematics", None)
 from ctr_kinematics import arcs  # noqa: E402
 from ctr_kinematics.arcs import (  # noqa: E402
-    Example1Needle, arc_jacobian, arc_transform, needle_jacobian, printed_eq5_transform,
+    Example1Needle, InputCurveNeedle, arc_jacobian, arc_transform, needle_jacobian, printed_eq5_transform,
     screw_twist, solve_ik, sphere_path, tip_frame)
 
 
@@ -140,15 +140,19 @@ def test_ik_example1_traces_sphere():
     q = np.array([0.0, k1_des, 0.04, 0.0, k2_act, 0.05])
     p0 = ex.tip(q)[:3, 3]
     path = sphere_path(p0 + np.array([0, 0, 0.01]), 0.01, n=12, polar=(0.05, 0.5), azimuth=(0.0, 1.2))
-    grad = lambda x: ex.constraint_gradient(x, k1_des, k2_act) * 1e-6
+    scales = np.array([20.0, 20.0, 0.05, 20.0, 20.0, 0.05])
+    # eq. 33 weighted so that each term's Hessian in the scaled variables is about 1/2
+    w = np.array([1 / (16 * k1_des**2 * 400)] * 3 + [1 / (16 * k2_act**2 * 400)] * 3)
+    grad = lambda x: ex.constraint_gradient(x, k1_des, k2_act) * w
     for target in path:
-        res = solve_ik(ex.arcs, ex.jacobian, q, target, constraint_gradient=grad)
+        res = solve_ik(ex.arcs, ex.jacobian, q, target, constraint_gradient=grad, scales=scales,
+                       constraint_tol=1e-4)
         assert res.converged, res
         # independent check: forward map of the returned variables
         assert np.linalg.norm(tip_frame(ex.arcs(res.q))[:3, 3] - target) < 1e-6
+        # the inner tube's real curvature held to the paper's criterion, 0.005 1/cm
+        assert abs(np.hypot(res.q[3], res.q[4]) - k2_act) < 0.5
         q = res.q
-    # the null-space term kept the inner tube's curvature close to its real value
-    assert abs(np.hypot(q[3], q[4]) - k2_act) < 0.05 * k2_act
 
 
 def test_ik_pose_six_tube_redundant():
@@ -171,3 +175,107 @@ def test_bad_input():
         tip_frame([[1.0, 2.0]])
     with pytest.raises(ValueError, match="task"):
         solve_ik(lambda q: q, lambda q: q, np.zeros(3), np.zeros(3), task="orient")
+
+
+def _nonzero(a):
+    a = np.asarray(a)
+    return a[a[:, 2] > 0]
+
+
+def test_general_map_reproduces_example1_eqs_30_31():
+    ex = Example1Needle(l21=0.02, stiffness_ratio=4.0)
+    gen = InputCurveNeedle(stiffness=(4.0, 1.0), curved_length=(None, 0.02))
+    for q in ([10.0, 5.0, 0.04, -20.0, 30.0, 0.05], [0.0, 12.0, 0.03, 40.0, 0.0, 0.045]):
+        np.testing.assert_allclose(_nonzero(gen.arcs(q)), _nonzero(ex.arcs(q)), atol=1e-15)
+        np.testing.assert_allclose(gen.tip(q), ex.tip(q), atol=1e-15)
+
+
+K2 = (3.0, 2.0, 1.0)
+L21, L31 = 0.02, 0.03
+
+
+def _example2_printed(q):
+    """Seed 002 eqs. 34-39 written out per configuration (third rows of eqs. 36/38 as (a1, a2, a3))."""
+    k = [np.array(q[0:2]), np.array(q[3:5]), np.array(q[6:8])]
+    l1, l2, l3 = q[2], q[5], q[8]
+    K = np.array(K2)
+    a = K / K.sum()
+    b = K / K[1:].sum()
+    if l3 - L31 > l1:                                              # (a), eq. 35
+        s = [max(0, l2 - L21), l1 - max(0, l2 - L21), max(0, l3 - L31 - l1),
+             l2 - l1 - max(0, l3 - L31 - l1), l3 - l2]
+        kap = [a[0] * k[0], a[0] * k[0] + a[1] * k[1], b[1] * k[1], b[1] * k[1] + b[2] * k[2], k[2]]
+    elif l3 - L31 > l2 - L21:                                      # (b), eqs. 36-37
+        m2 = max(0, l2 - L21)
+        s = [m2, max(0, l3 - L31 - m2), l1 - max(0, l3 - L31 - m2) - m2, l2 - l1, l3 - l2]
+        kap = [a[0] * k[0], a[0] * k[0] + a[1] * k[1], a[0] * k[0] + a[1] * k[1] + a[2] * k[2],
+               b[1] * k[1] + b[2] * k[2], k[2]]
+    else:                                                          # (c), eqs. 38-39
+        s = [max(0, l3 - L31), max(0, l2 - L21) - max(0, l3 - L31), l1 - max(0, l2 - L21), l2 - l1, l3 - l2]
+        kap = [a[0] * k[0], a[0] * k[0] + a[2] * k[2], a[0] * k[0] + a[1] * k[1] + a[2] * k[2],
+               b[1] * k[1] + b[2] * k[2], k[2]]
+    return np.array([[kk[0], kk[1], ss] for kk, ss in zip(kap, s)])
+
+
+Q2 = {
+    "a": [8.0, 3.0, 0.02, -5.0, 15.0, 0.035, 20.0, 10.0, 0.06],
+    "b": [8.0, 3.0, 0.03, -5.0, 15.0, 0.035, 20.0, 10.0, 0.05],
+    "c": [8.0, 3.0, 0.03, -5.0, 15.0, 0.045, 20.0, 10.0, 0.05],
+}
+
+
+@pytest.mark.parametrize("config", ["a", "b", "c"])
+def test_example2_configurations_match_eqs_35_39(config):
+    gen = InputCurveNeedle(stiffness=K2, curved_length=(None, L21, L31))
+    q = np.array(Q2[config])
+    printed = _example2_printed(q)
+    assert np.all(printed[:, 2] > 0)
+    np.testing.assert_allclose(_nonzero(gen.arcs(q)), printed, atol=1e-15)
+    # J2 by central differences
+    J2 = gen.jacobian(q)
+    h = np.where(np.arange(9) % 3 == 2, 1e-7, 1e-5)
+    Jfd = np.array([(gen.arcs(q + h[j] * np.eye(9)[j]).ravel() - gen.arcs(q - h[j] * np.eye(9)[j]).ravel())
+                    / (2 * h[j]) for j in range(9)]).T
+    np.testing.assert_allclose(J2, Jfd, atol=1e-7)
+    # the combined J32 = J3 J2 against differences of the tip frame
+    J32 = needle_jacobian(gen.arcs(q)) @ J2
+    Jfd32 = _fd_spatial(gen.tip, q, h)
+    scale = np.abs(J32).max(axis=0)
+    assert np.all(np.abs(J32 - Jfd32).max(axis=0) <= 1e-6 * scale)
+
+
+def test_ik_example2_null_space_lowers_eq40():
+    gen = InputCurveNeedle(stiffness=K2, curved_length=(None, L21, L31))
+    k_des = (6.0, 15.0, 25.0)
+    lambdas = (0.012, 0.015)
+    q0 = np.array([0.0, 6.0, 0.025, 0.0, 15.0, 0.037, 0.0, 25.0, 0.052])
+    p0 = gen.tip(q0)[:3, 3]
+    path = sphere_path(p0 + np.array([0, 0, 0.01]), 0.01, n=6, polar=(0.05, 0.4), azimuth=(0.3, 1.0))
+    scales = np.where(np.arange(9) % 3 == 2, 0.05, 20.0)
+    w = np.repeat(1 / (16 * np.array(k_des) ** 2 * 400.0), 3)
+    w[2::3] = 1 / (4 * 0.05 ** 2)
+    grad = lambda x: InputCurveNeedle.constraint_gradient(x, k_des, lambdas=lambdas) * w
+
+    def h(x):                                                       # eq. 40, written out
+        return (sum((x[3 * i] ** 2 + x[3 * i + 1] ** 2 - k_des[i] ** 2) ** 2 for i in range(3))
+                + (x[5] - x[2] - lambdas[0]) ** 2 + (x[8] - x[5] - lambdas[1]) ** 2)
+
+    q_free, q_con = q0.copy(), q0.copy()
+    for target in path:
+        free = solve_ik(gen.arcs, gen.jacobian, q_free, target, scales=scales)
+        con = solve_ik(gen.arcs, gen.jacobian, q_con, target, constraint_gradient=grad, scales=scales,
+                       constraint_tol=1e-3)
+        for res in (free, con):
+            assert res.converged
+            assert np.linalg.norm(gen.tip(res.q)[:3, 3] - target) < 1e-6
+        q_free, q_con = free.q, con.q
+    assert h(q_con) < 0.8 * h(q_free)          # (the constraints conflict with this path: h cannot reach 0)
+
+
+def test_ik_example2_full_pose():
+    gen = InputCurveNeedle(stiffness=K2, curved_length=(None, L21, L31))
+    q0 = np.array(Q2["b"])
+    goal = gen.tip(q0 + np.array([2.0, -1.0, 0.002, 1.0, 2.0, 0.001, -2.0, 1.5, 0.002]))
+    res = solve_ik(gen.arcs, gen.jacobian, q0, goal, task="pose")
+    assert res.converged
+    np.testing.assert_allclose(gen.tip(res.q), goal, atol=1e-8)
