@@ -15,7 +15,9 @@ Conventions (SI units: metres, radians, 1/m):
   v^s + w^s x p.
 
 Errata handled (seeds/README.md): eq. 5 entries (2,3) and (2,4) need a minus sign; eq. 14 lacks a 1/|k|^3
-prefactor; eq. 7's atan2 arguments are garbled (the inverse of eq. 3 is theta = atan2(-k_x, k_y)).  All
+prefactor; eq. 7's atan2 arguments are garbled (the inverse of eq. 3 is theta = atan2(-k_x, k_y)).  Also
+found here: the third rows of eqs. 36 and 38 read (a1, a3, a3) where all three curves overlap, i.e.
+(a1, a2, a3); eq. 26's screw-axis point assumes the start frame at the origin (screw_twist generalises it).  All
 closed forms below are written with the smooth functions sin(x)/x, (1 - cos x)/x^2 and (x - sin x)/x^3 so
 that the straight limit |k| -> 0 needs no special case and never divides by zero.
 """
@@ -335,14 +337,8 @@ class Example1Needle:
         return tip_frame(self.arcs(q))
 
     def constraint_gradient(self, q, k1_des: float, k2_act: float) -> np.ndarray:
-        """Gradient of eq. 33, h = (|khat_1|^2 - k1_des^2)^2 + (|khat_2|^2 - k2_act^2)^2 [1/m^4 units]."""
-        q = np.asarray(q, float)
-        g = np.zeros(6)
-        e1 = q[0] ** 2 + q[1] ** 2 - k1_des ** 2
-        e2 = q[3] ** 2 + q[4] ** 2 - k2_act ** 2
-        g[0], g[1] = 4 * e1 * q[0], 4 * e1 * q[1]
-        g[3], g[4] = 4 * e2 * q[3], 4 * e2 * q[4]
-        return g
+        """Gradient of eq. 33, h = (|khat_1|^2 - k1_des^2)^2 + (|khat_2|^2 - k2_act^2)^2 (k in [1/m])."""
+        return InputCurveNeedle.constraint_gradient(q, (k1_des, k2_act))
 
 
 @dataclass(frozen=True)
