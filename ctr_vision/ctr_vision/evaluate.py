@@ -41,6 +41,11 @@ def load_robot(path: str = ROBOT_YAML) -> dict:
         return {k: float(v) for k, v in yaml.safe_load(fh)["robot"].items()}
 
 
+def wire_EI(robot: dict) -> float:
+    """Bending stiffness E I [N m^2] of the guide wire, I = pi d^4 / 64 (DESIGN.md)."""
+    return robot["wire_youngs_modulus"] * np.pi * robot["wire_diameter"] ** 4 / 64.0
+
+
 def rotate_wire(theta, x, y, start, exit_angle):
     """Clamp-frame cantilever shape -> frame O: rotate by the exit angle, translate to the start point."""
     c, s = np.cos(exit_angle), np.sin(exit_angle)
@@ -109,7 +114,7 @@ def run_evaluation(frames: int = 500, seed: int = 1, progress: bool = True, defe
     from ctr_sim.render import MicroscopeRenderer
 
     robot = load_robot()
-    EI = robot["wire_youngs_modulus"] * np.pi * robot["wire_diameter"] ** 4 / 64.0
+    EI = wire_EI(robot)
     rng = np.random.default_rng(seed)
     rows = []
     counts = dict(visible=0, cut=0, absent=0, marginal=0, visible_invalid=0, not_visible_valid=0)

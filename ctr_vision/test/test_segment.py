@@ -11,12 +11,12 @@ for _name in ("ctr_sim", "ctr_vision"):  # pytest importlib-mode placeholders sh
         sys.modules.pop(_name, None)
 
 from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene  # noqa: E402
-from ctr_vision.evaluate import load_robot, rotate_wire, wire_shape  # noqa: E402
+from ctr_vision.evaluate import load_robot, rotate_wire, wire_EI, wire_shape  # noqa: E402
 from ctr_vision.segment import Calibration, GuideWireSegmenter  # noqa: E402
 
 PX = 20e-6
 ROBOT = load_robot()
-EI = ROBOT["wire_youngs_modulus"] * np.pi * ROBOT["wire_diameter"] ** 4 / 64.0
+EI = wire_EI(ROBOT)
 R_I = ROBOT["angle_tube_radius"]
 
 

@@ -1,0 +1,35 @@
+"""Benchmark: ctr_vision.segment time per 640 x 480 frame (median and p95; goal median <= 5 ms), printed
+against the 100 ms budget of the seed's 10 Hz MATLAB pipeline (seed 000 Sec. 6.1: acquisition, segmentation,
+angle computation and UDP at 10 Hz).  The MATLAB code itself is not available, so its budget is the reference."""
+
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_render import time_calls  # noqa: E402
+
+
+def main():
+    from ctr_sim.render import MicroscopeRenderer
+    from ctr_vision.evaluate import draw_frame, load_robot
+    from ctr_vision.segment import GuideWireSegmenter
+
+    robot = load_robot()
+    EI = robot["wire_youngs_modulus"] * np.pi * robot["wire_diameter"] ** 4 / 64.0
+    rng = np.random.default_rng(7)
+    frames = []
+    while len(frames) < 30:
+        scene, cal, truth, rseed = draw_frame(rng, robot, EI)
+        if truth.get("visible"):
+            frames.append((cal, MicroscopeRenderer(cal, seed=rseed).render(scene)))
+    med, p95 = time_calls(lambda seg, img: seg.segment(img),
+                          [(GuideWireSegmenter(cal), img) for cal, img in frames], repeats=3)
+    print(f"segment 640x480 (30 random frames x 3): median {med:.2f} ms, p95 {p95:.2f} ms")
+    print(f"  goal median <= 5 ms: {'met' if med <= 5 else 'NOT met'}; seed 10 Hz MATLAB budget 100 ms: "
+          f"{100.0 / med:.1f}x faster than the budget")
+
+
+if __name__ == "__main__":
+    main()
