@@ -21,7 +21,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            # "<executable> = ctr_force.<module>:main",  (installed at <prefix>/lib/ctr_force/<executable>)
+            "force_node = ctr_force.force_node:main",
         ],
     },
 )

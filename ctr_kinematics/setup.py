@@ -21,7 +21,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            # "<executable> = ctr_kinematics.<module>:main",  (installed at <prefix>/lib/ctr_kinematics/<executable>)
+            "jacobian_node = ctr_kinematics.jacobian_node:main",
+            "ctr-design = ctr_kinematics.design_cli:main",
         ],
     },
 )

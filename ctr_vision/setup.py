@@ -21,7 +21,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            # "<executable> = ctr_vision.<module>:main",  (installed at <prefix>/lib/ctr_vision/<executable>)
+            "vision_node = ctr_vision.vision_node:main",
+            "vision_eval = ctr_vision.evaluate:main",
         ],
     },
 )

@@ -1,0 +1,330 @@
+"""Jacobian node (issue 3): the tip Jacobian of the stenting robot at the OBSERVED state, and the tip pose.
+
+A thin adapter around :class:`ctr_kinematics.stent_robot.StentRobot` (DESIGN.md "Robot model"); no mechanics here.
+
+Subscribes
+  guidewire/observation (ctr_msgs/GuideWireObservation, DEFAULT_QOS): what vision saw, frame O.
+  measured_js (sensor_msgs/JointState, SERVO_QOS): the joint encoders (the stage ENCODER position).
+  force/estimate (ctr_msgs/TipForce, DEFAULT_QOS): only with assumption = constant_force, for the load direction n.
+Publishes
+  kinematics/jacobian (ctr_msgs/CtrJacobian): on every valid observation, StentRobot.jacobian (seed eq. 23 with
+    the corrected eq. 20) at the pose built by StentRobot.pose_from_observation from the observation and the
+    joints; header = the observation's stamp, frame_id "ctr_O"; columns JOINT_NAMES; rows v_B = (vx, vy, vz) in
+    frame O [m/s per joint unit].
+  measured_cp (geometry_msgs/PoseStamped, frame_id "ctr_world"): the tip B in the world = the stage ENCODER
+    position interpolated at the observation's stamp + the observed tip (frame O, whose axes are the world's);
+    orientation = rotation about z by the observed tip angle theta_L2.
+  kinematics/jacobian_model (ctr_msgs/CtrJacobian, only when model_rate_hz > 0): a MODEL-ONLY Jacobian from
+    measured_js alone (StentRobot.forward with an unloaded, straight wire, frozen_shape), published at
+    model_rate_hz while no valid observation is more recent than observation_timeout_s; header = the joints'
+    stamp.  What the controller should do with it: nothing that closes a loop on the tip.  It ignores any tip
+    load (a loaded wire's tip is elsewhere), so use it only to keep joint-space motions and the operator display
+    going while vision is out (e.g. to scale or limit commanded rates, or to retract), never as a substitute
+    for kinematics/jacobian in mode I/II, which should stop (or fault) on a stale observation as usual.
+  diagnostics (1 Hz): drop counters per input topic and per cause, observations used, fallbacks.
+
+Malformed input (DESIGN.md "QoS") is dropped, counted and logged once per cause (throttled): NaN / infinite
+values, centreline x/y of different lengths, a frame_id other than "ctr_O", a stale or future stamp, joint
+states with missing / duplicate / non-finite joints or mismatched arrays.  An observation with valid = false is
+not malformed: it is counted (observations_invalid) and nothing is published for it.
+
+Helpers shared with the vision and force nodes (plain plumbing, no rclpy): :class:`JointHistory` (measured_js
+history, interpolated at a stamp) and :func:`parse_observation` (a validated GuideWireObservation).
+"""
+from __future__ import annotations
+
+import bisect
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+from ctr_msgs.msg import CtrJacobian, GuideWireObservation, TipForce
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+
+from ctr_common.node_util import DEFAULT_QOS, SERVO_QOS, Diagnostics, now_seconds, run
+from ctr_common.validate import InputError, check_stamp, joint_map, require_finite, stamp_seconds
+from ctr_kinematics.stent_robot import ASSUMPTIONS, JOINT_NAMES, StentRobot
+
+OBSERVATION_TOPIC = "guidewire/observation"
+JOINTS_TOPIC = "measured_js"
+FORCE_TOPIC = "force/estimate"
+FRAME_O = "ctr_O"
+FRAME_WORLD = "ctr_world"
+
+
+# ------------------------------------------------------------------------------------------------------------
+# shared plumbing (no rclpy)
+# ------------------------------------------------------------------------------------------------------------
+class JointHistory:
+    """A short, thread-safe history of joint positions [m] keyed by their stamps [s] (ROS time).
+
+    ``add`` appends one sample (stamps must not go backwards: an older sample raises InputError('out_of_order'));
+    samples older than ``horizon_s`` before the newest are forgotten.  ``at(t, max_gap_s)`` interpolates linearly
+    between the two samples that bracket t; outside the history it holds the nearest end sample if it is within
+    ``max_gap_s`` of t, else raises InputError('no_joints' / 'joints_stale' / 'joints_too_old').  A bracket wider
+    than ``max_gap_s`` (a dropout) also raises InputError('joints_gap').  ``latest()`` -> (stamp, dict) or None.
+    """
+
+    def __init__(self, names, horizon_s: float = 2.0):
+        self.names = tuple(names)
+        self.horizon_s = float(horizon_s)
+        self._t: list[float] = []
+        self._q: list[np.ndarray] = []
+        self._lock = threading.Lock()
+
+    def add(self, t: float, values: dict) -> None:
+        q = np.array([float(values[n]) for n in self.names])
+        with self._lock:
+            if self._t and t < self._t[-1]:
+                raise InputError("out_of_order", f"stamp {t:.6f} s is older than the previous one "
+                                 f"({self._t[-1]:.6f} s)")
+            self._t.append(float(t))
+            self._q.append(q)
+            if len(self._t) > 64 and self._t[0] < t - 2.0 * self.horizon_s:
+                k = bisect.bisect_left(self._t, t - self.horizon_s)
+                del self._t[:k]
+                del self._q[:k]
+
+    def latest(self):
+        with self._lock:
+            if not self._t:
+                return None
+            return self._t[-1], dict(zip(self.names, self._q[-1].tolist()))
+
+    def at(self, t: float, max_gap_s: float) -> dict:
+        with self._lock:
+            if not self._t:
+                raise InputError("no_joints", "no measured_js received yet")
+            if t >= self._t[-1]:
+                if t - self._t[-1] > max_gap_s:
+                    raise InputError("joints_stale", f"newest measured_js is {1e3 * (t - self._t[-1]):.1f} ms "
+                                     f"older than the stamp (limit {1e3 * max_gap_s:.1f} ms)")
+                q = self._q[-1]
+            elif t <= self._t[0]:
+                if self._t[0] - t > max_gap_s:
+                    raise InputError("joints_too_old", f"measured_js history starts "
+                                     f"{1e3 * (self._t[0] - t):.1f} ms after the stamp "
+                                     f"(limit {1e3 * max_gap_s:.1f} ms)")
+                q = self._q[0]
+            else:
+                k = bisect.bisect_right(self._t, t)
+                t0, t1 = self._t[k - 1], self._t[k]
+                if t1 - t0 > max_gap_s:
+                    raise InputError("joints_gap", f"measured_js has a {1e3 * (t1 - t0):.1f} ms gap at the stamp "
+                                     f"(limit {1e3 * max_gap_s:.1f} ms)")
+                w = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
+                q = (1.0 - w) * self._q[k - 1] + w * self._q[k]
+        return dict(zip(self.names, q.tolist()))
+
+
+def parse_joint_state(msg: JointState, names, now_s: float, max_age_s: float) -> tuple[float, dict]:
+    """(stamp [s], {joint: position [m]}) of a measured_js message, or InputError (stamp, names, NaN, sizes)."""
+    stamp = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
+    check_stamp(stamp, now_s, max_age_s)
+    return stamp, joint_map(msg.name, msg.position, names)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """A validated ctr_msgs/GuideWireObservation (frame O, SI).  Geometry fields are None when not valid."""
+
+    stamp: float                 # [s]
+    valid: bool
+    confidence: float = 0.0
+    exit: np.ndarray | None = None       # A [m], (2,)
+    tip: np.ndarray | None = None        # B [m], (2,)
+    exit_angle: float | None = None      # theta_L1 [rad]
+    tip_angle: float | None = None       # theta_L2 [rad], absolute in frame O
+    centerline: np.ndarray | None = None  # (N, 2) [m], A..B (N may be 0)
+
+
+def parse_observation(msg: GuideWireObservation, now_s: float, max_age_s: float) -> Observation:
+    """Validate a GuideWireObservation; InputError('no_stamp'/'stale'/'future'/'bad_frame'/'non_finite'/'bad_size'
+    /'bad_confidence') for a malformed one.  An observation with valid = false only needs a good stamp and frame."""
+    stamp = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
+    check_stamp(stamp, now_s, max_age_s)
+    if msg.header.frame_id != FRAME_O:
+        raise InputError("bad_frame", f"frame_id is '{msg.header.frame_id}', expected '{FRAME_O}'")
+    if not msg.valid:
+        return Observation(stamp=stamp, valid=False)
+    cx = np.asarray(msg.centerline_x, dtype=float)
+    cy = np.asarray(msg.centerline_y, dtype=float)
+    if cx.shape != cy.shape:
+        raise InputError("bad_size", f"centerline_x has {cx.size} values but centerline_y {cy.size}")
+    exit_pt = np.array([msg.exit.x, msg.exit.y])
+    tip = np.array([msg.tip.x, msg.tip.y])
+    require_finite("observation", msg.exit_angle, msg.tip_angle, exit_pt, tip, cx, cy, msg.confidence)
+    if not 0.0 <= msg.confidence <= 1.0:
+        raise InputError("bad_confidence", f"confidence {msg.confidence!r} outside [0, 1]")
+    return Observation(stamp=stamp, valid=True, confidence=float(msg.confidence), exit=exit_pt, tip=tip,
+                       exit_angle=float(msg.exit_angle), tip_angle=float(msg.tip_angle),
+                       centerline=np.column_stack([cx, cy]))
+
+
+def describe(node: Node, name: str, default, text: str):
+    """Declare a parameter with a default and a description (which states its unit); returns its value."""
+    return node.declare_parameter(name, default, ParameterDescriptor(description=text)).value
+
+
+# ------------------------------------------------------------------------------------------------------------
+# the node
+# ------------------------------------------------------------------------------------------------------------
+class JacobianNode(Node):
+    """kinematics/jacobian and measured_cp from guidewire/observation + measured_js (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__("jacobian_node", **kwargs)
+        p = lambda *a: describe(self, *a)  # noqa: E731
+        robot_yaml = p("robot_yaml", "", "path of robot.yaml ('' = ctr_kinematics' own config/robot.yaml)")
+        self.assumption = p("assumption", "frozen_shape",
+                            "Jacobian assumption: frozen_shape (seed 000's Leibniz step) or constant_force "
+                            "(tip force held constant in frame O; needs force/estimate for n)")
+        self.max_obs_age = p("max_observation_age_s", 0.5, "observations older than this are dropped [s]")
+        self.max_js_age = p("max_joint_age_s", 0.5, "measured_js messages older than this are dropped [s]")
+        self.max_js_gap = p("joint_max_gap_s", 0.1,
+                            "largest gap [s] between the observation's stamp and the measured_js used")
+        self.max_force_age = p("max_force_age_s", 0.5,
+                               "constant_force: newest valid force/estimate may be this old [s], else frozen_shape")
+        self.model_rate = p("model_rate_hz", 0.0, "rate of the model-only Jacobian [Hz]; 0 = off")
+        self.obs_timeout = p("observation_timeout_s", 0.5,
+                             "model-only Jacobian only when no valid observation is newer than this [s]")
+        if self.assumption not in ASSUMPTIONS:
+            raise ValueError(f"parameter assumption must be one of {ASSUMPTIONS}, got {self.assumption!r}")
+        for name in ("max_observation_age_s", "max_joint_age_s", "joint_max_gap_s", "max_force_age_s",
+                     "observation_timeout_s"):
+            if not self.get_parameter(name).value > 0:
+                raise ValueError(f"parameter {name} must be > 0 [s]")
+        if not (math.isfinite(self.model_rate) and self.model_rate >= 0):
+            raise ValueError("parameter model_rate_hz must be >= 0 [Hz]")
+        # Joint limits are the supervisor's business: the Jacobian is defined outside them too.
+        self.robot = StentRobot.from_yaml(robot_yaml or None, enforce_limits=False)
+        self.joints = JointHistory(JOINT_NAMES)
+        self._force_n = None  # (stamp [s], n) of the newest valid force estimate
+        self._last_obs_wall = -math.inf
+        self._counts = {"jacobians": 0, "observations_invalid": 0, "constant_force_fallbacks": 0,
+                        "model_jacobians": 0}
+        self.diag = Diagnostics(self, status_fn=self._status)
+        self.pub_jac = self.create_publisher(CtrJacobian, "kinematics/jacobian", DEFAULT_QOS)
+        self.pub_cp = self.create_publisher(PoseStamped, "measured_cp", DEFAULT_QOS)
+        self.create_subscription(JointState, JOINTS_TOPIC, self._on_joints, SERVO_QOS)
+        self.create_subscription(GuideWireObservation, OBSERVATION_TOPIC, self._on_observation, DEFAULT_QOS)
+        if self.assumption == "constant_force":
+            self.create_subscription(TipForce, FORCE_TOPIC, self._on_force, DEFAULT_QOS)
+        self.pub_model = None
+        if self.model_rate > 0:
+            self.pub_model = self.create_publisher(CtrJacobian, "kinematics/jacobian_model", DEFAULT_QOS)
+            self.create_timer(1.0 / self.model_rate, self._on_model_timer)
+
+    def close(self):
+        """No threads of its own."""
+
+    def _status(self):
+        return 0, "ok", dict(self._counts, assumption=self.assumption)
+
+    # --- inputs -------------------------------------------------------------------------------------------------
+    def _on_joints(self, msg: JointState):
+        try:
+            stamp, q = parse_joint_state(msg, JOINT_NAMES, now_seconds(self), self.max_js_age)
+            self.joints.add(stamp, q)
+        except InputError as err:
+            self.diag.drop(JOINTS_TOPIC, err)
+            return
+        self.diag.counter(JOINTS_TOPIC).ok()
+
+    def _on_force(self, msg: TipForce):
+        if not msg.valid:
+            return
+        if not math.isfinite(msg.direction):
+            self.diag.drop(FORCE_TOPIC, InputError("non_finite", "direction is not finite"))
+            return
+        self._force_n = (stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec), float(msg.direction))
+        self.diag.counter(FORCE_TOPIC).ok()
+
+    def _on_observation(self, msg: GuideWireObservation):
+        try:
+            obs = parse_observation(msg, now_seconds(self), self.max_obs_age)
+            if not obs.valid:
+                self._counts["observations_invalid"] += 1
+                self.diag.counter(OBSERVATION_TOPIC).ok()
+                return
+            q = self.joints.at(obs.stamp, self.max_js_gap)
+        except InputError as err:
+            self.diag.drop(OBSERVATION_TOPIC, err)
+            return
+        n = None
+        if self.assumption == "constant_force":
+            if self._force_n is not None and abs(obs.stamp - self._force_n[0]) <= self.max_force_age:
+                n = self._force_n[1]
+        try:
+            pose = self.robot.pose_from_observation(obs.exit, obs.tip, obs.exit_angle, obs.tip_angle,
+                                                    obs.centerline if len(obs.centerline) else None,
+                                                    joints=q, n=n)
+            assumption = self.assumption
+            if assumption == "constant_force" and pose.cantilever is None:
+                assumption = "frozen_shape"
+                self._counts["constant_force_fallbacks"] += 1
+            jac = self.robot.jacobian(pose, assumption)
+        except ValueError as err:
+            if self.assumption != "constant_force":
+                self.diag.drop(OBSERVATION_TOPIC, InputError("model_domain", str(err)))
+                return
+            # constant_force outside the beam model's domain for this n: the seed's assumption still holds
+            pose = self.robot.pose_from_observation(obs.exit, obs.tip, obs.exit_angle, obs.tip_angle, joints=q)
+            jac = self.robot.jacobian(pose, "frozen_shape")
+            self._counts["constant_force_fallbacks"] += 1
+        self.diag.counter(OBSERVATION_TOPIC).ok()
+        self.pub_jac.publish(self._jacobian_msg(msg.header.stamp, jac))
+        self.pub_cp.publish(self._tip_pose_msg(msg.header.stamp, q, obs))
+        self._counts["jacobians"] += 1
+        self._last_obs_wall = now_seconds(self)
+
+    def _on_model_timer(self):
+        if now_seconds(self) - self._last_obs_wall < self.obs_timeout:
+            return
+        latest = self.joints.latest()
+        if latest is None or now_seconds(self) - latest[0] > self.max_js_age:
+            return
+        stamp, q = latest
+        try:
+            jac = self.robot.jacobian(self.robot.forward(q), "frozen_shape")
+        except ValueError as err:
+            self.diag.drop(JOINTS_TOPIC, InputError("model_domain", str(err)))
+            return
+        self.pub_model.publish(self._jacobian_msg(Time(nanoseconds=int(round(stamp * 1e9))).to_msg(), jac))
+        self._counts["model_jacobians"] += 1
+
+    # --- outputs ------------------------------------------------------------------------------------------------
+    @staticmethod
+    def _jacobian_msg(stamp, jac: np.ndarray) -> CtrJacobian:
+        m = CtrJacobian()
+        m.header.stamp = stamp
+        m.header.frame_id = FRAME_O
+        m.joint_names = list(JOINT_NAMES)
+        m.rows, m.cols = jac.shape
+        m.data = np.ascontiguousarray(jac, dtype=float).ravel().tolist()
+        return m
+
+    @staticmethod
+    def _tip_pose_msg(stamp, q: dict, obs: Observation) -> PoseStamped:
+        m = PoseStamped()
+        m.header.stamp = stamp
+        m.header.frame_id = FRAME_WORLD
+        m.pose.position.x = q["stage_x"] + float(obs.tip[0])
+        m.pose.position.y = q["stage_y"] + float(obs.tip[1])
+        m.pose.position.z = q["stage_z"]
+        m.pose.orientation.z = math.sin(0.5 * obs.tip_angle)
+        m.pose.orientation.w = math.cos(0.5 * obs.tip_angle)
+        return m
+
+
+def main(args=None):
+    return run(JacobianNode, args=args)
+
+
+if __name__ == "__main__":
+    main()
