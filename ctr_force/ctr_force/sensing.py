@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
-from scipy.special import ellipe, ellipeinc, ellipk, ellipkinc
+from scipy.special import chdtrc, ellipe, ellipeinc, ellipk, ellipkinc, ndtr
 
 __all__ = [
     "NoiseStd",
@@ -37,8 +37,6 @@ __all__ = [
 ]
 
 _HALF_PI = 0.5 * math.pi
-_D_THETA = np.array([1.0, 0.0])  # d theta_L / d (theta_L, n)
-_D_N = np.array([0.0, 1.0])      # d n / d (theta_L, n)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -48,17 +46,21 @@ _D_N = np.array([0.0, 1.0])      # d n / d (theta_L, n)
 class _Elastica:
     """Normalised (L = 1) exact elastica at parameters q = (theta_L, n), sampled at curve parameters v.
 
-    Every d* field holds derivatives with respect to (theta_L, n) in its last axis.
+    Every d* field holds derivatives with respect to (theta_L, n) in its last axis.  The per-point
+    fields are None when no points were asked for.
     """
 
-    p: float            # P L^2 / EI  (seed eq. A9: alpha^2)
-    dp: np.ndarray      # (2,)
-    r: np.ndarray       # (N, 2) points / L
-    dr: np.ndarray      # (N, 2, 2) d r / d q at fixed v
-    theta: np.ndarray   # (N,) tangent angle [rad]
-    kappa: np.ndarray   # (N,) curvature d theta / d (s/L)
-    ds_dv: np.ndarray   # (N,) d (s/L) / d v
-    s: np.ndarray       # (N,) arc length / L
+    p: float                      # P L^2 / EI  (seed eq. A9: alpha^2)
+    dp: np.ndarray                # (2,)
+    tip: np.ndarray               # (2,) tip / L (eq. A2)
+    dtip: np.ndarray              # (2, 2) d tip / d q
+    r: Optional[np.ndarray] = None        # (N, 2) points / L
+    dr: Optional[np.ndarray] = None       # (N, 2, 2) d r / d q at fixed v
+    cos: Optional[np.ndarray] = None      # (N,) cos of the tangent angle theta
+    sin: Optional[np.ndarray] = None      # (N,) sin of the tangent angle theta
+    kappa: Optional[np.ndarray] = None    # (N,) curvature d theta / d (s/L)
+    ds_dv: Optional[np.ndarray] = None    # (N,) d (s/L) / d v
+    s: Optional[np.ndarray] = None        # (N,) arc length / L
 
 
 def elastica_domain_error(tip_angle: float, n: float) -> Optional[str]:
@@ -79,7 +81,7 @@ def elastica_domain_error(tip_angle: float, n: float) -> Optional[str]:
     return None
 
 
-def _elastica(theta_l: float, n: float, v: np.ndarray) -> _Elastica:
+def _elastica(theta_l: float, n: float, v: Optional[np.ndarray] = None) -> _Elastica:
     """Howell's closed form (seed 000 A2-A9), written as functions of a curve parameter.
 
     With eta = sqrt(1+n^2) (A3), lambda = sin theta_L - n cos theta_L (A4), psi = atan2(1, n),
@@ -96,80 +98,118 @@ def _elastica(theta_l: float, n: float, v: np.ndarray) -> _Elastica:
     dF/du = 1/Delta, dE/du = Delta, dE/dm = (E - F)/(2m),
     dF/dm = E/(2m(1-m)) - F/(2m) - sin u cos u / (2 (1-m) Delta), Delta = sqrt(1 - m sin^2 u).
     """
+    # Scalars and their derivatives, as (d/dtheta_L, d/dn) pairs of floats (suffixes _t, _n).
     eta = math.hypot(1.0, n)
-    deta = _D_N * (n / eta)
+    eta_n = n / eta
     psi = math.atan2(1.0, n)
-    dpsi = _D_N * (-1.0 / eta ** 2)
+    psi_n = -1.0 / (eta * eta)
     half = 0.5 * (theta_l + psi)
-    dhalf = 0.5 * (_D_THETA + dpsi)
+    ch = math.cos(half)
     t = math.sin(half)
-    dt = math.cos(half) * dhalf
+    t_t, t_n = 0.5 * ch, 0.5 * ch * psi_n
     m = t * t
-    dm = 2.0 * t * dt
-    sh = math.sin(0.5 * psi)
-    dsh = 0.5 * math.cos(0.5 * psi) * dpsi
-    g = min(sh / t, 1.0)
-    dg = (dsh * t - sh * dt) / (t * t)
-    gam = math.asin(g)
-    cg = math.sqrt(max(1.0 - g * g, 0.0))
-    dgam = dg / cg
+    m_t, m_n = 2.0 * t * t_t, 2.0 * t * t_n
     one_m = 1.0 - m
+    sh = math.sin(0.5 * psi)
+    sh_n = 0.5 * math.cos(0.5 * psi) * psi_n
+    g = min(sh / t, 1.0)                    # sin(gamma), eq. A6
+    g_t = -sh * t_t / (t * t)
+    g_n = (sh_n * t - sh * t_n) / (t * t)
+    gam = math.asin(g)
+    cg = math.sqrt(max(1.0 - g * g, 0.0))   # cos(gamma)
+    gam_t, gam_n = g_t / cg, g_n / cg
 
-    # elliptic integrals at gamma and at the tip (complete), with their derivatives
+    # elliptic integrals at gamma and complete (the tip, u = pi/2), with their derivatives
     f_g = float(ellipkinc(gam, m))
     e_g = float(ellipeinc(gam, m))
     k_c = float(ellipk(m))
     e_c = float(ellipe(m))
     delta_g = math.sqrt(1.0 - m * g * g)
-    df_g = dgam / delta_g + (e_g / (2 * m * one_m) - f_g / (2 * m) - g * cg / (2 * one_m * delta_g)) * dm
-    de_g = delta_g * dgam + ((e_g - f_g) / (2 * m)) * dm
-    dk_c = (e_c / (2 * m * one_m) - k_c / (2 * m)) * dm
+    fg_m = e_g / (2 * m * one_m) - f_g / (2 * m) - g * cg / (2 * one_m * delta_g)
+    eg_m = (e_g - f_g) / (2 * m)
+    kc_m = e_c / (2 * m * one_m) - k_c / (2 * m)
+    ec_m = (e_c - k_c) / (2 * m)
     kb = k_c - f_g
-    dkb = dk_c - df_g
+    inv_kb = 1.0 / kb
+    kb_t = kc_m * m_t - (gam_t / delta_g + fg_m * m_t)
+    kb_n = kc_m * m_n - (gam_n / delta_g + fg_m * m_n)
     p = kb * kb / eta
-    dp = 2.0 * kb * dkb / eta - p * deta / eta
+    dp = np.array([2.0 * kb * kb_t / eta, 2.0 * kb * kb_n / eta - p * eta_n / eta])
+    inv_e2 = 1.0 / (eta * eta)
+    e2_n = 2.0 * n * inv_e2                  # d log(eta^2) / dn
 
-    # along the curve (broadcasting col[:, None] * row[None, :] builds the (N, 2) derivative arrays)
+    # the tip (u = pi/2, v = 1): x + n y = 2 eta t cos(gamma) / kb, n x - y = eta (2 (E - E_g) - kb) / kb
+    a_tip = 2.0 * eta * t * cg * inv_kb
+    wq_tip = 2.0 * (e_c - e_g) - kb
+    b_tip = eta * wq_tip * inv_kb
+    tip = np.array([(a_tip + n * b_tip) * inv_e2, (n * a_tip - b_tip) * inv_e2])
+    dtip = np.empty((2, 2))
+    for j, (gam_d, m_d, eta_d, t_d, kb_d, n_d) in enumerate(((gam_t, m_t, 0.0, t_t, kb_t, 0.0),
+                                                            (gam_n, m_n, eta_n, t_n, kb_n, 1.0))):
+        dlog_kb = kb_d * inv_kb
+        da = 2.0 * (eta_d * t + eta * t_d) * inv_kb * cg - 2.0 * eta * t * inv_kb * g * gam_d - dlog_kb * a_tip
+        dwq = 2.0 * (ec_m * m_d - delta_g * gam_d - eg_m * m_d) - kb_d
+        db = eta_d * inv_kb * wq_tip + eta * inv_kb * dwq - dlog_kb * b_tip
+        dtip[0, j] = (da + n * db + n_d * b_tip) * inv_e2 - (e2_n if j else 0.0) * tip[0]
+        dtip[1, j] = (n * da + n_d * a_tip - db) * inv_e2 - (e2_n if j else 0.0) * tip[1]
+    out = _Elastica(p=p, dp=dp, tip=tip, dtip=dtip)
+    if v is None:
+        return out
+
+    # Along the curve, u = gamma + v (pi/2 - gamma).  Positions and their derivatives are linear
+    # combinations of five per-point functions (the "basis"): c_rel = cos gamma - cos u and
+    # wq = 2 (E(u) - E(gamma)) - (F(u) - F(gamma)) (x + n y = Ka c_rel, n x - y = Kb wq), and the
+    # partials d c_rel/d gamma, d wq/d gamma, d wq/d m at fixed v; so one matrix product gives them all.
     span = _HALF_PI - gam
     u = gam + v * span
-    du = (1.0 - v)[:, None] * dgam
+    w1 = 1.0 - v                              # du/dgamma at fixed v
     su, cu = np.sin(u), np.cos(u)
     delta = np.sqrt(1.0 - m * su * su)
     f_u = ellipkinc(u, m)
     e_u = ellipeinc(u, m)
-    f_rel = f_u - f_g
-    e_rel = e_u - e_g
-    # d(F(u) - F(gamma)) and d(E(u) - E(gamma)), using dF/dm and dE/dm from the docstring
-    fu_m = e_u / (2 * m * one_m) - f_u / (2 * m) - su * cu / (2 * one_m * delta)
-    df_rel = du / delta[:, None] + fu_m[:, None] * dm - df_g
-    de_rel = du * delta[:, None] + ((e_rel + e_g - f_u) / (2 * m))[:, None] * dm - de_g
-    inv_kb = 1.0 / kb
-    dlog_kb = dkb * inv_kb
-    c_rel = cg - cu
-    a_val = (2.0 * eta * t * inv_kb) * c_rel                       # x + n y
-    da = (2.0 * inv_kb) * (c_rel[:, None] * (deta * t + eta * dt)
-                           + (eta * t) * (su[:, None] * du - g * dgam)) - a_val[:, None] * dlog_kb
-    w = 2.0 * e_rel - f_rel
-    b_val = (eta * inv_kb) * w                                     # n x - y
-    db = inv_kb * (w[:, None] * deta + eta * (2.0 * de_rel - df_rel)) - b_val[:, None] * dlog_kb
-    inv_e2 = 1.0 / (eta * eta)
-    dlog_e2 = _D_N * (2.0 * n * inv_e2)
-    x = (a_val + n * b_val) * inv_e2
-    y = (n * a_val - b_val) * inv_e2
-    dx = (da + n * db) * inv_e2 - x[:, None] * dlog_e2
-    dx[:, 1] += b_val * inv_e2
-    dy = (n * da - db) * inv_e2 - y[:, None] * dlog_e2
-    dy[:, 1] += a_val * inv_e2
-
-    return _Elastica(
-        p=p, dp=dp,
-        r=np.column_stack((x, y)),
-        dr=np.stack((dx, dy), axis=1),
-        theta=2.0 * np.arcsin(np.clip(t * su, -1.0, 1.0)) - psi,
-        kappa=2.0 * kb * t * cu,
-        ds_dv=span * inv_kb / delta,
-        s=f_rel * inv_kb,
-    )
+    basis = np.empty((len(v), 5))
+    basis[:, 0] = cg - cu                                             # c_rel
+    basis[:, 1] = w1 * su - g                                         # d c_rel / d gamma
+    basis[:, 2] = 2.0 * e_u - f_u + (f_g - 2.0 * e_g)                 # wq
+    basis[:, 3] = (2.0 * delta - 1.0 / delta) * w1 + (1.0 / delta_g - 2.0 * delta_g)   # d wq / d gamma
+    # d wq / d m = 2 dE/dm - dF/dm (at u, minus at gamma), DLMF 19.4
+    basis[:, 4] = ((1.0 / m - 1.0 / (2 * m * one_m)) * e_u - (0.5 / m) * f_u
+                   + (0.5 / one_m) * (su * cu / delta) + (fg_m - 2.0 * eg_m))
+    ka = 2.0 * eta * t * inv_kb
+    kb_ = eta * inv_kb
+    coef = np.zeros((5, 6))                   # columns: x, y, dx/dtheta, dy/dtheta, dx/dn, dy/dn
+    coef[0, 0], coef[2, 0] = ka * inv_e2, n * kb_ * inv_e2
+    coef[0, 1], coef[2, 1] = n * ka * inv_e2, -kb_ * inv_e2
+    for j, (gam_d, m_d, eta_d, t_d, kb_d, n_d, e2n) in enumerate(
+            ((gam_t, m_t, 0.0, t_t, kb_t, 0.0, 0.0), (gam_n, m_n, eta_n, t_n, kb_n, 1.0, e2_n))):
+        dlog_kb = kb_d * inv_kb
+        alpha = 2.0 * (eta_d * t + eta * t_d) * inv_kb - dlog_kb * ka     # d(x + n y) = alpha c_rel + beta c_gam
+        beta = ka * gam_d
+        gamma_ = eta_d * inv_kb - kb_ * dlog_kb                           # d(n x - y) = gamma wq + kb_ (...)
+        cx, cy = 2 + 2 * j, 3 + 2 * j
+        coef[0, cx] = (alpha - e2n * ka) * inv_e2
+        coef[1, cx] = beta * inv_e2
+        coef[2, cx] = (n * gamma_ + n_d * kb_ - e2n * n * kb_) * inv_e2
+        coef[3, cx] = n * kb_ * gam_d * inv_e2
+        coef[4, cx] = n * kb_ * m_d * inv_e2
+        coef[0, cy] = (n * alpha + n_d * ka - e2n * n * ka) * inv_e2
+        coef[1, cy] = n * beta * inv_e2
+        coef[2, cy] = (-gamma_ + e2n * kb_) * inv_e2
+        coef[3, cy] = -kb_ * gam_d * inv_e2
+        coef[4, cy] = -kb_ * m_d * inv_e2
+    lin = basis @ coef
+    out.r = lin[:, :2]
+    out.dr = lin[:, 2:].reshape(-1, 2, 2).transpose(0, 2, 1)    # [point, (x, y), (theta_L, n)]
+    # tangent: theta = 2 asin(t sin u) - psi, with cos/sin of 2 asin(t sin u) = 1 - 2 m sin^2 u, 2 t sin u Delta
+    c2 = 1.0 - 2.0 * m * su * su
+    s2 = (2.0 * t) * su * delta
+    cpsi, spsi = n / eta, 1.0 / eta
+    out.cos = c2 * cpsi + s2 * spsi
+    out.sin = s2 * cpsi - c2 * spsi
+    out.kappa = (2.0 * kb * t) * cu
+    out.ds_dv = (span * inv_kb) / delta
+    out.s = (f_u - f_g) * inv_kb
+    return out
 
 
 def _v_at_arclength(theta_l: float, n: float, sigma: np.ndarray) -> np.ndarray:
@@ -200,7 +240,7 @@ def elastica_points(length: float, EI: float, tip_angle: float, n: float, s) -> 
     if s.ndim != 1 or not np.all(np.isfinite(s)) or np.any(s < 0) or np.any(s > length):
         raise ValueError("s must be a 1-D array of arc lengths in [0, length]")
     el = _elastica(float(tip_angle), float(n), _v_at_arclength(float(tip_angle), float(n), s / length))
-    return el.p * EI / length ** 2, el.theta, el.r[:, 0] * length, el.r[:, 1] * length
+    return el.p * EI / length ** 2, np.arctan2(el.sin, el.cos), el.r[:, 0] * length, el.r[:, 1] * length
 
 
 def _positive(value, name: str) -> float:
@@ -338,7 +378,7 @@ class _Fit:
     q: np.ndarray            # (theta_L, n)
     hessian: np.ndarray      # J^T W J at q (2x2, in chi^2 units)
     v: Optional[np.ndarray]  # curve parameters of the projected centreline points
-    el: _Elastica            # model at q (points then the tip, last row)
+    el: _Elastica            # model at q (at the centreline points' projections v)
     chi2: float
     rms: float               # RMS positional misfit / L
     iterations: int
@@ -359,46 +399,64 @@ def _residuals(obs: _Observations, q: np.ndarray, el: _Elastica, v: Optional[np.
     projection (variable projection: the arc length of each point is a nuisance parameter; at the
     projection, d(distance)/dq = -nu_i . dr_i/dq by the envelope theorem, so J is the Schur
     complement that eliminates the arc lengths).  One Newton step of the projection,
-    ds = tau.d / (1 - kappa nu.d), updates v for the next evaluation; the distance is corrected to
+    ds = tau.d / (1 - kappa nu.d), plus the first-order shift dv/dq = -tau.(dr/dq) / (ds/dv) that
+    follows the parameter step, update v for the next evaluation; the distance is corrected to
     second order in the tangential offset, nu.d - kappa (tau.d)^2 / 2.
+    Returns (e, J, (v_projected, dv/dq), misfit).
     """
     e = [np.array([(q[0] - obs.theta) * obs.w_theta])]
     jac = [np.array([[obs.w_theta, 0.0]])]
     misfit = []
     v_new = None
+    shift = None
     if obs.points is not None:
-        k = len(obs.points)
-        d = obs.points - el.r[:k]
-        c, s = np.cos(el.theta[:k]), np.sin(el.theta[:k])
+        d = obs.points - el.r
+        c, s = el.cos, el.sin
         dn = c * d[:, 1] - s * d[:, 0]          # nu . d, nu = (-sin, cos)
         dt = c * d[:, 0] + s * d[:, 1]          # tau . d
-        ds = dt / np.maximum(1.0 - el.kappa[:k] * dn, 0.5)
-        v_new = np.clip(v + ds / el.ds_dv[:k], 0.0, 1.0)
+        ds = dt / np.maximum(1.0 - el.kappa * dn, 0.5)
+        v_new = np.clip(v + ds / el.ds_dv, 0.0, 1.0)
         # distance at the projection, to second order in the tangential offset (so that chi^2 is
         # consistent between iterations while the projections are still settling)
-        dn = dn - 0.5 * el.kappa[:k] * dt * dt
+        dn = dn - 0.5 * el.kappa * dt * dt
         e.append(dn * obs.w_points)
-        jac.append((s[:, None] * el.dr[:k, 0, :] - c[:, None] * el.dr[:k, 1, :]) * obs.w_points)
+        jac.append((s[:, None] * el.dr[:, 0, :] - c[:, None] * el.dr[:, 1, :]) * obs.w_points)
         misfit.append(dn)
+        # d v / d q that keeps each projection where it is when q moves (tangential part of dr/dq)
+        shift = -(c[:, None] * el.dr[:, 0, :] + s[:, None] * el.dr[:, 1, :]) / el.ds_dv[:, None]
     if obs.tip is not None:
-        d_tip = el.r[-1] - obs.tip
+        d_tip = el.tip - obs.tip
         e.append(d_tip * obs.w_tip)
-        jac.append(el.dr[-1] * obs.w_tip)
+        jac.append(el.dtip * obs.w_tip)
         misfit.append(d_tip)
     e = np.concatenate(e)
     jac = np.concatenate(jac, axis=0)
     misfit = np.concatenate(misfit) if misfit else np.zeros(0)
-    return e, jac, v_new, misfit
+    return e, jac, (v_new, shift), misfit
 
 
 def _initial_v(obs: _Observations, q: np.ndarray) -> Optional[np.ndarray]:
-    """Curve parameters of the model points nearest to each observed point (64-point model grid)."""
+    """Curve parameters of the observed points' projections onto the model at q (first guess).
+
+    Nearest of 65 model nodes (by x when the model is a graph over x, i.e. theta_L < pi/2; by
+    distance otherwise), then one Newton step along that node's tangent (error of order kappa h^2
+    for a node spacing h, refined by the fit's own projection updates).
+    """
     if obs.points is None:
         return None
     grid = np.linspace(0.0, 1.0, 65)
     el = _elastica(q[0], q[1], grid)
-    d2 = ((obs.points[:, None, :] - el.r[None, :, :]) ** 2).sum(axis=2)
-    return grid[np.argmin(d2, axis=1)]
+    xs = el.r[:, 0]
+    if q[0] < 0.5 * math.pi and np.all(np.diff(xs) > 0.0):
+        k = np.clip(np.searchsorted(xs, obs.points[:, 0]), 1, len(grid) - 1)
+        left = np.abs(obs.points[:, 0] - xs[k - 1]) < np.abs(xs[k] - obs.points[:, 0])
+        k = k - left
+    else:
+        d2 = ((obs.points[:, None, :] - el.r[None, :, :]) ** 2).sum(axis=2)
+        k = np.argmin(d2, axis=1)
+    d = obs.points - el.r[k]
+    dt = el.cos[k] * d[:, 0] + el.sin[k] * d[:, 1]
+    return np.clip(grid[k] + dt / el.ds_dv[k], 0.0, 1.0)
 
 
 def _clamp_q(q: np.ndarray, n_max: float, theta_max: float) -> tuple:
@@ -414,15 +472,12 @@ def _gauss_newton(obs: _Observations, q0, v0, max_iter: int, xtol: float, chi_to
     theta_max = math.pi - 1e-6
     q, at_bound = _clamp_q(np.asarray(q0, float), n_max, theta_max)
     v = v0
-    n_pts = 0 if obs.points is None else len(obs.points)
-    tip_v = np.ones(1)
     mu = 0.0
     best = None  # (cost, q, v, el, e, jac, misfit)
     converged = False
     it = 0
     for it in range(1, max_iter + 1):
-        vv = tip_v if v is None else np.concatenate([v, tip_v])
-        el = _elastica(q[0], q[1], vv)
+        el = _elastica(q[0], q[1], v)
         e, jac, v_next, misfit = _residuals(obs, q, el, v)
         cost = float(e @ e)
         if best is not None and cost > best[0] * (1.0 + 1e-9) + 1e-20:
@@ -436,11 +491,12 @@ def _gauss_newton(obs: _Observations, q0, v0, max_iter: int, xtol: float, chi_to
             mu = 0.0 if mu < 1e-8 else 0.1 * mu
         h = jac.T @ jac
         g = jac.T @ e
-        a = h + mu * np.diag(np.diag(h))
-        try:
-            step = -np.linalg.solve(a, g)
-        except np.linalg.LinAlgError:
-            step = -np.linalg.lstsq(a, g, rcond=None)[0]
+        a00, a11, a01 = h[0, 0] * (1.0 + mu), h[1, 1] * (1.0 + mu), h[0, 1]
+        det = a00 * a11 - a01 * a01
+        if det > 1e-14 * a00 * a11:
+            step = np.array([-(a11 * g[0] - a01 * g[1]) / det, -(a00 * g[1] - a01 * g[0]) / det])
+        else:
+            step = -np.linalg.lstsq(h + mu * np.diag(np.diag(h)), g, rcond=None)[0]
         q_new, at_bound = _clamp_q(q + step, n_max, theta_max)
         step = q_new - q
         small_chi = float(step @ h @ step) <= chi_tol
@@ -451,7 +507,8 @@ def _gauss_newton(obs: _Observations, q0, v0, max_iter: int, xtol: float, chi_to
         if mu > 1e12:
             break
         q = q_new
-        v = v_next
+        if v_next[0] is not None:
+            v = np.clip(v_next[0] + v_next[1] @ step, 0.0, 1.0)
     cost, q, v, el, e, jac, misfit = best[:7]
     h = jac.T @ jac
     rms = float(np.sqrt(np.mean(misfit ** 2))) if misfit.size else 0.0
@@ -474,7 +531,7 @@ def _force_and_gradients(q: np.ndarray, p: float, dp: np.ndarray, scale: float):
     g_force[0, 1] -= big_p
     eta = math.hypot(1.0, n)
     mag = big_p * eta
-    g_mag = d_p * eta + big_p * _D_N * (n / eta)
+    g_mag = d_p * eta + big_p * np.array([0.0, n / eta])
     sn, cs = math.sin(theta), math.cos(theta)
     normal = big_p * (n * sn + cs)                     # F . (-sin, cos)
     g_normal = d_p * (n * sn + cs) + big_p * np.array([n * cs - sn, sn])
@@ -554,12 +611,11 @@ def _prior_magnitude(obs: _Observations, fit: _Fit, cov_q: np.ndarray, prior_spe
     mean_fn, std_fn = np.empty(nodes), np.empty(nodes)
     var_t = np.empty(nodes)
     v = fit.v
-    vv = np.ones(1) if v is None else np.concatenate([v, np.ones(1)])
     for j, n in enumerate(ns):
         theta = theta_hat + slope * (n - n_hat)
         theta = min(max(theta, 1e-7), math.atan2(1.0, -n) - 1e-6)
         q = np.array([theta, n])
-        el = _elastica(theta, n, vv)
+        el = _elastica(theta, n, v)
         e, jac, _, _ = _residuals(obs, q, el, v)
         jt = jac[:, 0]
         htt = float(jt @ jt)
@@ -587,8 +643,6 @@ def _prior_magnitude(obs: _Observations, fit: _Fit, cov_q: np.ndarray, prior_spe
 
 def _mixture_summary(w: np.ndarray, mu: np.ndarray, sd: np.ndarray) -> tuple:
     """Mean, std, median and (2.5 %, 97.5 %) quantiles of the Gaussian mixture sum_j w_j N(mu_j, sd_j^2)."""
-    from scipy.special import ndtr
-
     mean = float(w @ mu)
     std = float(math.sqrt(w @ (sd ** 2 + (mu - mean) ** 2)))
     sd = np.maximum(sd, 1e-12 * max(abs(mean), 1e-300))
@@ -743,9 +797,7 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
         reasons.append(f"no contact: normal force {normal:.3g} N is within "
                        f"{options.get('contact_sigma', 3.0)} std ({normal_std:.3g} N) of zero")
     if dof > 0:
-        from scipy.stats import chi2 as chi2_dist
-
-        p_value = float(chi2_dist.sf(fit.chi2, dof))
+        p_value = float(chdtrc(dof, fit.chi2))   # chi^2 tail probability
         if p_value < float(options.get("residual_p", 1e-3)):
             reasons.append(f"residual too large: chi^2 = {fit.chi2:.4g} for {dof} dof "
                            f"(RMS {est.residual:.3g} m)")
@@ -772,7 +824,8 @@ def seed_scan_estimate(length, EI, tip_angle, tip, n_range, n_samples=101,
     [rad], integrate each interpolated shape to its end point (eqs. 5-6), keep the n whose end point
     is nearest to the observed tip [m] (clamp frame, shape (2,)), and take P from the exact statics
     eq. A9 (ctr_kinematics.beam.solve_cantilever) at (tip_angle, n).  model: a prebuilt
-    InterpolatedCantilever to reuse (it must cover the ranges).
+    InterpolatedCantilever to reuse (it must cover the ranges).  A tip angle outside the model's
+    tip_angle_range gives an invalid estimate (the seed's model does not extrapolate).
 
     Returns a ForceEstimate (covariance NaN: the seed states no uncertainty; residual = distance
     between the chosen model tip and the observed tip [m]; valid False with a reason when the best n
@@ -798,6 +851,10 @@ def seed_scan_estimate(length, EI, tip_angle, tip, n_range, n_samples=101,
     if model is None:
         model = InterpolatedCantilever(tuple(tip_angle_range), (lo, hi))
     ns = np.linspace(lo, hi, n_samples)
+    lo_t, hi_t = model.tip_angle_range
+    if not (lo_t <= theta <= hi_t):
+        return ForceEstimate.invalid(f"tip_angle {theta!r} rad outside the interpolation model's "
+                                     f"tip_angle_range [{lo_t!r}, {hi_t!r}]")
     dist = np.array([np.hypot(*(np.asarray(model.tip(theta, n, length), float) - tip)) for n in ns])
     j = int(np.argmin(dist))
     n_best = float(ns[j])

@@ -127,7 +127,9 @@ def test_magnitude_under_direction_prior_covers_the_truth(trials, kind):
 
 def test_seed_scan_on_the_same_data_is_worse_on_the_normal_component(trials):
     interpolation = pytest.importorskip("ctr_kinematics.interpolation")
-    model = interpolation.InterpolatedCantilever((0.0, math.pi / 6), (N_MIN, N_MAX))
+    # the seed's grid (Sec. 5: deflection interval [0, 30 deg]), widened to 32 deg so that the noisy
+    # observed tip angles of the 30 deg truths stay inside it
+    model = interpolation.InterpolatedCantilever((0.0, math.radians(32)), (N_MIN, N_MAX))
     ours, ours_prior, seed, ours_mag, seed_mag = [], [], [], [], []
     for t in trials[::2]:
         truth, est = t["truth"], t["est"]
