@@ -487,6 +487,11 @@ def _m_m1(th, n):
     return math.cos(h) ** 2, math.sin(h) ** 2
 
 
+def _eta_minus_n(eta, n):
+    """eta - n = 1/(eta + n) with eta = sqrt(1 + n^2), without cancellation for either sign of n."""
+    return eta - n if n < 0.0 else 1.0 / (eta + n)
+
+
 def _branch(L, EI, th, n):
     """Solve the positive branch th >= 0 (domain already checked); returns the core values."""
     if th == 0.0:
@@ -495,7 +500,7 @@ def _branch(L, EI, th, n):
     s = math.sin(th)
     lam = s - n * math.cos(th)
     p = s + 2.0 * n * math.sin(0.5 * th) ** 2  # lambda + n without cancellation
-    qn = 1.0 / (eta + n)  # eta - n without cancellation
+    qn = _eta_minus_n(eta, n)
     m, m1 = _m_m1(th, n)
     chi = math.atan2(math.sqrt(p), math.sqrt(qn * m1))
     D = float(ellipkinc(chi, m))
@@ -561,7 +566,7 @@ def _D_of(th, n):
     lam = s - n * math.cos(th)
     p = s + 2.0 * n * math.sin(0.5 * th) ** 2
     m, m1 = _m_m1(th, n)
-    chi = math.atan2(math.sqrt(p), math.sqrt(m1 / (eta + n)))
+    chi = math.atan2(math.sqrt(p), math.sqrt(m1 * _eta_minus_n(eta, n)))
     return float(ellipkinc(chi, m))
 
 

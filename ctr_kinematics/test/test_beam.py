@@ -10,18 +10,13 @@ References used (none of them is the code under test):
 """
 
 import math
-import sys
 
 import numpy as np
 import pytest
 from scipy.integrate import quad, solve_bvp
 from scipy.special import ellipe, ellipeinc, ellipj, ellipk, ellipkinc
 
-# pytest --import-mode=importlib registers a namespace stand-in for "ctr_kinematics" (the test's parent
-# folders); drop it so that the real package on PYTHONPATH is imported.
-if getattr(sys.modules.get("ctr_kinematics"), "__file__", None) is None:
-    sys.modules.pop("ctr_kinematics", None)
-from ctr_kinematics.beam import Cantilever, cantilever_from_load, jacobi_sn_cn_dn_eps, solve_cantilever  # noqa: E402
+from ctr_kinematics.beam import Cantilever, cantilever_from_load, jacobi_sn_cn_dn_eps, solve_cantilever
 
 EI_EX1 = 71.7e9 * 7.85e-13  # seed 000 Sec. 3.1 / Howell's example
 EI_EX2 = 57.85e9 * 1.18e-18  # seed 000 Sec. 5 (the printed I; pi d^4/64 with d = 70 um is 1.1786e-18)
@@ -331,3 +326,18 @@ def test_read_only():
     t = c.tip
     t[0] = 99.0
     assert c.tip[0] != 99.0
+
+
+def test_large_negative_n_is_cancellation_free():
+    """n -> -inf: a small transverse load P on a wire under a large axial pull T = P|n| (eta + n cancels).
+    Independent reference: the linear beam-column in tension, theta_L = (P/T)(1 - sech(kL)), k = sqrt(T/EI),
+    exact to O(theta^2) at these tiny angles; the solver must neither divide by zero nor lose digits."""
+    L, EI, P = 5e-3, 57.85e9 * 1.18e-18, 1e-6
+    for n in (-50.0, -1e4, -1e6):
+        T = P * abs(n)
+        kL = math.sqrt(T / EI) * L
+        expected = P / T * (1.0 - 1.0 / math.cosh(kL))
+        c = cantilever_from_load(L, EI, P, n)
+        assert c.tip_angle == pytest.approx(expected, rel=1e-6)
+    c = cantilever_from_load(L, EI, P, -1e8)                 # 100 N of pull: still finite, no ZeroDivisionError
+    assert c.tip_angle == pytest.approx(P / (P * 1e8), rel=1e-3)

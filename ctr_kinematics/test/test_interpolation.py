@@ -2,17 +2,12 @@
 closed-form arcs and the length-preservation identity."""
 
 import math
-import sys
 
 import numpy as np
 import pytest
 
-# pytest --import-mode=importlib registers a namespace stand-in for "ctr_kinematics" (the test's parent
-# folders); drop it so that the real package on PYTHONPATH is imported.
-if getattr(sys.modules.get("ctr_kinematics"), "__file__", None) is None:
-    sys.modules.pop("ctr_kinematics", None)
-from ctr_kinematics.beam import solve_cantilever  # noqa: E402
-from ctr_kinematics.interpolation import (  # noqa: E402
+from ctr_kinematics.beam import solve_cantilever
+from ctr_kinematics.interpolation import (
     InterpolatedCantilever, cubic_reference, cubic_tangent_angles, integrate_angles)
 
 

@@ -2,17 +2,12 @@
 under each assumption, the unloaded closed form, and the printed seed eq. 20 shown wrong."""
 
 import math
-import sys
 
 import numpy as np
 import pytest
 
-# pytest --import-mode=importlib registers a namespace stand-in for "ctr_kinematics" (the test's parent
-# folders); drop it so that the real package on PYTHONPATH is imported.
-if getattr(sys.modules.get("ctr_kinematics"), "__file__", None) is None:
-    sys.modules.pop("ctr_kinematics", None)
-from ctr_kinematics.beam import solve_cantilever  # noqa: E402
-from ctr_kinematics.stent_robot import (  # noqa: E402
+from ctr_kinematics.beam import solve_cantilever
+from ctr_kinematics.stent_robot import (
     JOINT_NAMES, StentRobot, default_robot_yaml, force_to_load, load_to_force)
 
 H = 1e-7  # [m] finite-difference step on the joints (joint values are millimetres)
