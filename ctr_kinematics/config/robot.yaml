@@ -14,7 +14,7 @@ robot:
   stent_length: 1.0e-3                       # [m]
   # Guide wire (portion II), NiTi.
   wire_diameter: 0.07e-3                     # [m] seed Sec. 2.2
-  wire_youngs_modulus: 57.85e9               # [Pa] seed Sec. 5; I = pi d^4 / 64 = 1.18e-18 m^4
+  wire_youngs_modulus: 57.85e+9              # [Pa] seed Sec. 5; I = pi d^4 / 64 = 1.18e-18 m^4
   wire_free_length: 5.0e-3                   # [m] default l_II (seed Sec. 5 and 6.2)
   exit_angle_offset: 0.0                     # [rad] calibrated bias of the wire exit angle vs the tube tip (seed eq. 28)
 

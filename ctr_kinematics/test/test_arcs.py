@@ -1,19 +1,14 @@
 """Tests of ctr_kinematics.arcs (seed 002) against independent references: ODE integration of the backbone,
 central finite differences, orthonormality, and the seed's example 1 traced on a sphere."""
 
-import sys
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm, logm
 
-# pytest --import-mode=importlib registers a namespace stand-in for "ctr_kinematics" (the test's parent folders);
-# drop it so that the real package on PYTHONPATH is imported.
-if getattr(sys.modules.get("ctr_kinematics"), "__file__", None) is None:
-    sys.modules.pop("ctr_kinematics", None)
-from ctr_kinematics import arcs  # noqa: E402
-from ctr_kinematics.arcs import (  # noqa: E402
+from ctr_kinematics import arcs
+from ctr_kinematics.arcs import (
     Example1Needle, InputCurveNeedle, arc_jacobian, arc_transform, needle_jacobian, printed_eq5_transform,
     screw_twist, solve_ik, sphere_path, tip_frame)
 

@@ -10,9 +10,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_bvp
 
-if getattr(sys.modules.get("ctr_kinematics"), "__file__", None) is None:
-    sys.modules.pop("ctr_kinematics", None)
-from ctr_kinematics.design_cli import main  # noqa: E402
+from ctr_kinematics.design_cli import main
 
 WIRE = ["--length", "5e-3", "--diameter", "70e-6", "--youngs-modulus", "57.85e9"]
 EI_WIRE = 57.85e9 * math.pi * (70e-6) ** 4 / 64

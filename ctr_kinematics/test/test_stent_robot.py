@@ -2,6 +2,7 @@
 under each assumption, the unloaded closed form, and the printed seed eq. 20 shown wrong."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -214,3 +215,22 @@ def test_bad_inputs():
         force_to_load([1.0, 0.0], 0.0)
     with pytest.raises(ValueError, match="pi/2"):  # load outside the beam's domain
         r.forward(joints(), tip_load=(10.0, 1.0))
+
+
+def test_robot_yaml_numbers_are_numbers():
+    """PyYAML (YAML 1.1) reads '57.85e9' as a string; every value of the shared description must be a number."""
+    import yaml
+
+    from ctr_kinematics.stent_robot import StentRobot  # noqa: F401  (the module that owns the file)
+
+    path = Path(__file__).resolve().parents[1] / "config" / "robot.yaml"
+    doc = yaml.safe_load(path.read_text())
+
+    def walk(node, where):
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(v, f"{where}.{k}")
+        else:
+            assert isinstance(node, (int, float)) and not isinstance(node, bool), f"{where} = {node!r}"
+
+    walk(doc, "robot.yaml")

@@ -3,16 +3,13 @@ twist ODE (eq. 56) and of the backbone, the printed eq. 63 (unsigned dn form), i
 n-tube equations, physical identities (zero net torsion, straight limits, single tube = one arc) and seed
 000's quoted stiffness ratios."""
 
-import sys
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.special import ellipj
 
-if getattr(sys.modules.get("ctr_kinematics"), "__file__", None) is None:
-    sys.modules.pop("ctr_kinematics", None)
-from ctr_kinematics.torsion import (  # noqa: E402
+from ctr_kinematics.torsion import (
     TABLE1_BASE_ANGLES, Tube, check_pair, rigid_tip, seed000_stiffness_ratio, snap_through_possible, solve_tubes,
     table1_tubes, two_tube_tip_twists)
 
