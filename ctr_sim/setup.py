@@ -22,6 +22,8 @@ setup(
     entry_points={
         "console_scripts": [
             # "<executable> = ctr_sim.<module>:main",  (installed at <prefix>/lib/ctr_sim/<executable>)
+            "driver_node = ctr_sim.driver_node:main",
+            "joystick_node = ctr_sim.joystick_node:main",
         ],
     },
 )

@@ -1,0 +1,8 @@
+# Defaults of ctr_sim joystick_node (scripted sensor_msgs/Joy on `joy`). SI units: s, Hz.
+joystick:
+  ros__parameters:
+    script: ""                   # '' = share/ctr_sim/config/demo_joystick.yaml (ctr_sim.joystick_script format)
+    rate_hz: 50.0                # [Hz]
+    start_delay_s: 0.0           # [s] wait after start-up before the script's t = 0
+    loop: false                  # restart the script at its end
+    exit_when_done: false        # exit with code 0 after the script's end (one all-released Joy is sent first)

@@ -1,0 +1,274 @@
+"""Simulated stage + tube-actuator driver node: the ROS adapter of ctr_sim.axes.StageDriverModel.
+
+It stands where the real hardware driver will (DESIGN.md "What runs"):
+
+* subscribes ``servo_jv`` (sensor_msgs/JointState, the ``velocity`` field [m/s], SERVO_QOS) and ``estop``
+  (std_msgs/Bool, LATCHED_QOS);
+* runs the model's 1 kHz position loop (seed 000 Sec. 6.1) on a dedicated thread with a time.perf_counter deadline
+  clock (sleep until ~0.4 ms before the deadline, then spin-wait);
+* publishes ``measured_js`` (the ENCODER, motor-side positions [m], velocities [m/s] and drive forces [N] of
+  stage_x, stage_y, stage_z, angle_tube, stent_pusher, guide_wire; SERVO_QOS, every tick = 1 kHz) and
+  ``sim/true_js`` (the CARRIAGE positions [m] behind the backlash: the simulator's hidden truth, only ctr_sim and
+  tests may subscribe; ``true_js_rate_hz``, default 200 Hz);
+* diagnostics at 1 Hz: servo_jv drops by cause, the model's health (refused commands by cause, time since the
+  last command, limit hits per joint, estop, timed-out and saturated joints) and the loop's achieved rate and
+  period p99 over the last second.
+
+Command semantics (stated here because the model alone keeps un-named joints' previous commands): a servo_jv
+message may name a SUBSET of the six joints; the joints it does not name get ZERO velocity (the driver never
+keeps moving a joint the controller stopped mentioning).  Each accepted message restarts the command timeout
+(``timeout_s``, default 50 ms): when servo_jv is silent longer, every axis decelerates at its max_acceleration
+(robot.yaml) and holds.  While ``estop`` is true the axes decelerate and hold and every command is ignored; after
+release a fresh command is needed.
+
+A servo_jv message is dropped (counted in diagnostics under the cause, one throttled log line per cause, never
+passed to the model) when: its stamp is zero, older than ``max_command_age_s`` or more than 50 ms in the future
+(node clock); it names no joint, an unknown joint or a joint twice; the velocity array's length differs from the
+names'; a velocity is NaN or infinite.
+
+Timing: the model advances by whole 1 ms periods.  A tick that is late by more than a period advances the model
+by the missed periods at once (at most ``max_catchup_ticks``) and publishes once: the simulated time keeps pace
+with the clock and nothing is published in bursts.  Velocities above max_velocity are clamped by the model
+(counted as ``velocity_clamped``).
+"""
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+import yaml
+from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+
+from ctr_common.node_util import LATCHED_QOS, SERVO_QOS, Diagnostics, now_seconds, run
+from ctr_common.validate import InputError, check_stamp, joint_map, stamp_seconds
+from ctr_sim.axes import CONTROL_PERIOD, JOINT_NAMES, StageDriverModel
+
+
+def share_file(package: str, *parts: str) -> str:
+    """<share of package>/<parts...> through the ament index (as installed by colcon)."""
+    from ament_index_python.packages import get_package_share_directory
+
+    return os.path.join(get_package_share_directory(package), *parts)
+
+
+def declare(node: Node, name: str, default, description: str):
+    """Declare one parameter with its default and a description (which gives the unit); return its value."""
+    return node.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+
+
+class DeadlineLoop:
+    """Calls ``tick(n)`` every ``period_s`` on a dedicated thread with a time.perf_counter deadline clock.
+
+    n >= 1 is the number of periods since the previous call: 1 normally; when a tick is late by more than a period
+    the deadline skips forward to the next one still ahead (no burst of catch-up calls) and n says how many
+    periods elapsed (at most ``max_catchup``), so a simulation can keep pace with the clock.  The thread sleeps
+    until ``spin_s`` before the deadline and spin-waits the rest (../shared/ENVIRONMENT.md: 1000.0 Hz, p99 about
+    1.0-1.15 ms on 2 cores).  ``stats()`` gives the achieved rate [Hz] and the period p99 [s] over the last second.
+    An exception in tick() is passed to ``on_error`` and the loop goes on.
+    """
+
+    def __init__(self, period_s: float, tick: Callable[[int], None], name: str = "deadline-loop",
+                 spin_s: float = 0.0004, max_catchup: int = 50, on_error: Callable[[Exception], None] | None = None):
+        if not (math.isfinite(period_s) and period_s > 0.0):
+            raise ValueError(f"period_s must be finite and > 0, got {period_s!r}")
+        self.period = float(period_s)
+        self._tick = tick
+        self._spin = max(0.0, float(spin_s))
+        self._max_catchup = max(1, int(max_catchup))
+        self._on_error = on_error
+        self._stop = threading.Event()
+        n = int(math.ceil(2.0 / self.period)) + 2  # tick times of the last ~2 s
+        self._times = np.full(n, np.nan)
+        self._k = 0
+        self._lock = threading.Lock()
+        self.late_ticks = 0  # periods skipped because a tick came late
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+
+    def _run(self) -> None:
+        period = self.period
+        deadline = time.perf_counter() + period
+        while not self._stop.is_set():
+            now = time.perf_counter()
+            if deadline - now > self._spin:
+                time.sleep(deadline - now - self._spin)
+            while time.perf_counter() < deadline:
+                pass
+            now = time.perf_counter()
+            n = 1 + int((now - deadline) // period)  # periods elapsed since the previous deadline
+            if n > 1:
+                self.late_ticks += n - 1
+            deadline += n * period
+            with self._lock:
+                self._times[self._k % len(self._times)] = now
+                self._k += 1
+            try:
+                self._tick(min(n, self._max_catchup))
+            except Exception as exc:  # noqa: BLE001 - reported, the loop must go on
+                if self._on_error is not None:
+                    self._on_error(exc)
+
+    def stats(self, window_s: float = 1.0) -> tuple[float, float]:
+        """(achieved rate [Hz], period p99 [s]) over the last window_s seconds; (0, nan) before two ticks."""
+        with self._lock:
+            t = self._times.copy()
+        t = np.sort(t[np.isfinite(t)])
+        t = t[t >= time.perf_counter() - window_s]
+        if len(t) < 2:
+            return 0.0, math.nan
+        periods = np.diff(t)
+        return float(len(periods) / (t[-1] - t[0])), float(np.percentile(periods, 99))
+
+
+class DriverNode(Node):
+    """The simulated driver (module docstring).  Parameters: see ``config/driver_node.yaml``."""
+
+    def __init__(self, **kwargs):
+        super().__init__("driver", **kwargs)
+        robot_yaml = declare(self, "robot_yaml", "",
+                             "robot description YAML (joint limits; SI units); '' = "
+                             "share/ctr_kinematics/config/robot.yaml") or share_file("ctr_kinematics", "config",
+                                                                                     "robot.yaml")
+        driver_yaml = declare(self, "driver_yaml", "",
+                              "drive model YAML (mass [kg], damping [N s/m], force limit [N], bandwidth [rad/s], "
+                              "backlash [m]); '' = share/ctr_sim/config/driver.yaml") or share_file(
+                                  "ctr_sim", "config", "driver.yaml")
+        with open(robot_yaml, "r", encoding="utf-8") as fh:
+            wire_free_length = float(yaml.safe_load(fh)["robot"]["wire_free_length"])
+        timeout_s = declare(self, "timeout_s", 0.05, "servo_jv silence after which the axes stop [s]")
+        self._max_age = declare(self, "max_command_age_s", 0.1,
+                                "servo_jv older than this (header stamp vs node clock) is dropped as stale [s]")
+        true_rate = declare(self, "true_js_rate_hz", 200.0,
+                            "rate of sim/true_js [Hz]; 1000 / rate must be a whole number of 1 ms ticks")
+        diag_period = declare(self, "diagnostics_period_s", 1.0, "period of the diagnostics status [s]")
+        initial = {}
+        for joint in JOINT_NAMES:
+            default = wire_free_length if joint == "guide_wire" else 0.0
+            initial[joint] = float(declare(
+                self, f"initial_{joint}_m", default,
+                f"initial position of {joint} [m]" + (" (default: robot.yaml wire_free_length)"
+                                                      if joint == "guide_wire" else "")))
+        if not (math.isfinite(timeout_s) and timeout_s > 0.0):
+            raise ValueError(f"parameter timeout_s must be finite and > 0 s, got {timeout_s!r}")
+        if not (math.isfinite(self._max_age) and self._max_age > 0.0):
+            raise ValueError(f"parameter max_command_age_s must be finite and > 0 s, got {self._max_age!r}")
+        ticks = 1.0 / (true_rate * CONTROL_PERIOD) if true_rate > 0 else math.inf
+        if not (math.isfinite(ticks) and ticks >= 1.0 and abs(ticks - round(ticks)) < 1e-6):
+            raise ValueError(f"parameter true_js_rate_hz must divide 1000 Hz into whole ticks, got {true_rate!r}")
+        self._true_every = int(round(ticks))
+
+        self.model = StageDriverModel.from_yaml(robot_yaml, driver_yaml, command_timeout=float(timeout_s),
+                                                initial_positions=initial)
+        self._lock = threading.Lock()  # guards the model between the loop thread and the executor callbacks
+        self._ticks = 0
+        self._loop_errors = 0
+
+        self._pub_measured = self.create_publisher(JointState, "measured_js", SERVO_QOS)
+        self._pub_true = self.create_publisher(JointState, "sim/true_js", SERVO_QOS)
+        self.create_subscription(JointState, "servo_jv", self._on_servo, SERVO_QOS)
+        self.create_subscription(Bool, "estop", self._on_estop, LATCHED_QOS)
+        self.diag = Diagnostics(self, status_fn=self._status, period_s=float(diag_period))
+        self._measured_msg = JointState(name=list(JOINT_NAMES))
+        self._true_msg = JointState(name=list(JOINT_NAMES))
+        self.loop = DeadlineLoop(CONTROL_PERIOD, self._tick, name="driver-1khz", on_error=self._loop_error)
+        self.loop.start()
+
+    # ------------------------------------------------------------------ inputs (executor thread)
+    def _on_servo(self, msg: JointState) -> None:
+        try:
+            check_stamp(stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec), now_seconds(self),
+                        self._max_age)
+            names = list(msg.name)
+            if not names:
+                raise InputError("missing_joint", "servo_jv names no joint")
+            unknown = [n for n in names if n not in JOINT_NAMES]
+            if unknown:
+                raise InputError("unknown_joint", f"unknown joint name(s) {unknown}; known: {list(JOINT_NAMES)}")
+            given = joint_map(names, msg.velocity, names, field="velocity")
+        except InputError as err:
+            self.diag.drop("servo_jv", err)
+            return
+        velocity = [given.get(j, 0.0) for j in JOINT_NAMES]  # joints not named: zero velocity
+        with self._lock:
+            accepted = self.model.command(JOINT_NAMES, velocity)  # arrival = the model's (real-time) clock
+        if accepted:
+            self.diag.counter("servo_jv").ok()
+
+    def _on_estop(self, msg: Bool) -> None:
+        with self._lock:
+            self.model.set_estop(bool(msg.data))
+        self.get_logger().warning(f"estop {'ENGAGED' if msg.data else 'released'}")
+
+    # ------------------------------------------------------------------ the 1 kHz loop (its own thread)
+    def _tick(self, periods: int) -> None:
+        with self._lock:
+            self.model.step(periods * CONTROL_PERIOD)
+            meas = self.model.measured()
+            self._ticks += periods
+            publish_true = self._ticks % self._true_every < periods
+            true = self.model.true_positions() if publish_true else None
+        stamp = self.get_clock().now().to_msg()
+        m = self._measured_msg
+        m.header.stamp = stamp
+        m.position = meas["position"].tolist()
+        m.velocity = meas["velocity"].tolist()
+        m.effort = meas["effort"].tolist()
+        self._pub_measured.publish(m)
+        if true is not None:
+            t = self._true_msg
+            t.header.stamp = stamp
+            t.position = [true[j] for j in JOINT_NAMES]
+            self._pub_true.publish(t)
+
+    def _loop_error(self, exc: Exception) -> None:
+        self._loop_errors += 1
+        if self._loop_errors == 1 or self._loop_errors % 1000 == 0:
+            self.get_logger().error(f"driver loop error ({self._loop_errors} so far): {exc!r}")
+
+    # ------------------------------------------------------------------ diagnostics
+    def _status(self) -> tuple[int, str, dict]:
+        with self._lock:
+            h = self.model.health()
+        rate, p99 = self.loop.stats()
+        values = {"loop_rate_hz": f"{rate:.1f}", "loop_period_p99_s": f"{p99:.6f}",
+                  "late_ticks": self.loop.late_ticks, "loop_errors": self._loop_errors,
+                  "time_since_last_command_s": f"{h.time_since_last_command:.4f}", "estop": h.estop,
+                  "rejected_nonfinite": h.rejected_nonfinite, "rejected_unknown_joint": h.rejected_unknown_joint,
+                  "rejected_malformed": h.rejected_malformed, "ignored_during_estop": h.ignored_during_estop,
+                  "velocity_clamped": h.velocity_clamped, "timed_out": ",".join(h.timed_out),
+                  "saturated": ",".join(h.saturated)}
+        values.update({f"limit_hits.{j}": c for j, c in h.limit_hits.items()})
+        if self._loop_errors:
+            return DiagnosticStatus.ERROR, f"driver loop raised {self._loop_errors} times", values
+        if h.estop:
+            return DiagnosticStatus.WARN, "estop engaged: axes stopped", values
+        if rate < 0.98 / CONTROL_PERIOD:
+            return DiagnosticStatus.WARN, f"loop rate {rate:.1f} Hz below 1 kHz", values
+        return DiagnosticStatus.OK, "ok", values
+
+    def close(self) -> None:
+        """Stop the 1 kHz thread (called by ctr_common.node_util.run and the test fixture before destroy_node)."""
+        self.loop.stop()
+
+
+def main(args=None):
+    return run(DriverNode, args=args)
+
+
+if __name__ == "__main__":
+    main()

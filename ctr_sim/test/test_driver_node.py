@@ -1,0 +1,289 @@
+"""Node-level tests of ctr_sim.driver_node (issue 4, acceptance 1): the simulated driver in-process.
+
+References independent of the code under test: the acceleration-limited integral of the velocity command AS SENT
+(integrated here on a 0.1 ms grid; robot.yaml's max_acceleration), the dead-band geometry of driver.yaml's
+backlash (encoder minus carriage = +-h/2 after travel in one direction), robot.yaml's joint limits, and the
+kinematics of a stop: the command timeout, then deceleration at max_acceleration (v / a).
+"""
+import math
+import os
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("rclpy")
+if getattr(sys.modules.get("ctr_sim"), "__file__", None) is None:  # importlib-mode placeholder (see test_render)
+    sys.modules.pop("ctr_sim", None)
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rclpy.duration import Duration  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.time import Time  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Bool  # noqa: E402
+
+from ctr_common.node_util import LATCHED_QOS, SERVO_QOS  # noqa: E402
+from ctr_sim.axes import JOINT_NAMES  # noqa: E402
+from ctr_sim.driver_node import DriverNode  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+with open(os.path.join(HERE, "..", "..", "ctr_kinematics", "config", "robot.yaml")) as fh:
+    ROBOT = yaml.safe_load(fh)
+with open(os.path.join(HERE, "..", "config", "driver.yaml")) as fh:
+    DRIVE = yaml.safe_load(fh)
+LIMITS = ROBOT["joints"]
+STAGE_BACKLASH = float(DRIVE["axes"]["stage_default"]["backlash"])  # h [m]
+IX = {j: i for i, j in enumerate(JOINT_NAMES)}
+SEND_PERIOD = 0.004  # [s] servo_jv at 250 Hz from the test
+
+
+def start_driver(ros, **params):
+    params.setdefault("diagnostics_period_s", 0.2)
+    node = ros.add_node(DriverNode(context=ros.context,
+                                   parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]))
+    return node
+
+
+class Rig:
+    """Publishers on servo_jv / estop and collectors of measured_js, sim/true_js, diagnostics."""
+
+    def __init__(self, ros):
+        self.ros = ros
+        self.servo = ros.publisher(JointState, "servo_jv", SERVO_QOS)
+        self.estop = ros.publisher(Bool, "estop", LATCHED_QOS)
+        self.measured = ros.collect(JointState, "measured_js", SERVO_QOS)
+        self.true = ros.collect(JointState, "sim/true_js", SERVO_QOS)
+        self.diag = ros.collect(DiagnosticArray, "diagnostics")
+        self.sent = []  # (stamp [s], {joint: velocity})
+        ros.wait_for_subscribers(self.servo)
+        ros.wait_until(lambda: len(self.measured) > 10 and len(self.true) > 2, 5.0, "measured_js and sim/true_js")
+
+    def now(self):
+        return self.ros.node.get_clock().now()
+
+    def send(self, cmd=None, *, names=None, values=None, stamp=None):
+        """Publish one servo_jv: `cmd` {joint: velocity} or raw names/values; stamp (rclpy Time) default now.
+        Good commands (cmd, stamp now) are recorded in `sent` for the reference."""
+        if cmd is not None:
+            names, values = list(cmd), [float(v) for v in cmd.values()]
+        now = self.now()
+        msg = JointState(name=names, velocity=values)
+        msg.header.stamp = (stamp if stamp is not None else now).to_msg()
+        self.servo.publish(msg)
+        if cmd is not None and stamp is None:
+            self.sent.append((now.nanoseconds * 1e-9, dict(cmd)))
+
+    def play(self, velocities, duration):
+        """Send the same command every SEND_PERIOD for `duration` s (deadline clock)."""
+        t0 = time.perf_counter()
+        k = 0
+        while time.perf_counter() - t0 < duration:
+            self.send(velocities)
+            k += 1
+            time.sleep(max(0.0, t0 + k * SEND_PERIOD - time.perf_counter()))
+
+    def series(self, msgs, joint, field="position"):
+        msgs = list(msgs)  # one snapshot: the list grows while we read
+        t = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in msgs])
+        x = np.array([getattr(m, field)[IX[joint]] for m in msgs])
+        return t, x
+
+    def diag_values(self, predicate=lambda v: True, timeout=3.0):
+        """Key/values of the driver's next diagnostics status satisfying predicate."""
+        start = len(self.diag)
+        box = {}
+
+        def ok():
+            for arr in self.diag[start:]:
+                for st in arr.status:
+                    if st.hardware_id == "driver":
+                        v = {kv.key: kv.value for kv in st.values}
+                        if predicate(v):
+                            box.update(v)
+                            return True
+            return False
+        self.ros.wait_until(ok, timeout, "a driver diagnostics status matching the predicate")
+        return box
+
+
+def reference_setpoint(sent, joint, a_max, timeout, t_grid, x0):
+    """Independent reference: velocity approaches the latest command (zero after `timeout` of silence) with
+    |dv/dt| <= a_max; position integrated on a fine grid (explicit, 0.1 ms), evaluated at t_grid."""
+    stamps = np.array([s for s, _ in sent])
+    cmds = np.array([c.get(joint, 0.0) for _, c in sent])
+    h = 1e-4
+    ts = np.arange(stamps[0], t_grid.max() + h, h)
+    k = np.searchsorted(stamps, ts, side="right") - 1
+    target = np.where(ts - stamps[k] > timeout, 0.0, cmds[k])
+    v = np.zeros_like(ts)
+    for i in range(1, len(ts)):
+        v[i] = v[i - 1] + np.clip(target[i - 1] - v[i - 1], -a_max * h, a_max * h)
+    x = x0 + np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * h)])
+    return np.interp(t_grid, ts, x, left=x0)
+
+
+def test_tracks_velocity_profile_partial_commands(ros):
+    start_driver(ros)
+    rig = Rig(ros)
+    # a partial command: only stage_x and guide_wire are named, the other four must get zero velocity
+    rig.play({"stage_x": 1.5e-3, "guide_wire": 0.8e-3}, 0.35)
+    rig.play({"stage_x": -1.0e-3, "guide_wire": 0.8e-3}, 0.30)
+    t_end = rig.sent[-1][0]
+    time.sleep(0.3)  # the timeout and the stop
+    wire0 = ROBOT["robot"]["wire_free_length"]
+    for joint, x0 in (("stage_x", 0.0), ("guide_wire", wire0)):
+        t, x = rig.series(rig.measured, joint)
+        sel = (t > rig.sent[0][0]) & (t <= t_end + 0.25)
+        ref = reference_setpoint(rig.sent, joint, LIMITS[joint]["max_acceleration"], 0.05, t[sel], x0)
+        vmax = max(abs(c.get(joint, 0.0)) for _, c in rig.sent)
+        # tolerance: 10 ms of delivery latency / scheduling at the largest commanded speed, plus the PID's lag
+        # to the accelerating setpoint, b a / Ki ~ 1 um for these gains (type-2 loop: no ramp error)
+        err = np.abs(x[sel] - ref)
+        assert err.max() < 10e-3 * vmax + 2e-6, (joint, err.max())
+        assert ref[-1] - x0 > 1e-4  # the reference moved: the test can fail
+    for joint in ("stage_y", "stage_z", "angle_tube", "stent_pusher"):
+        _, x = rig.series(rig.measured, joint)
+        assert np.abs(x).max() < 1e-9, joint
+    # keep-last-1 QoS may overwrite a command the executor has not taken yet (a loaded machine): most arrive
+    v = rig.diag_values(lambda v: int(v.get("servo_jv.accepted", 0)) >= len(rig.sent) // 2)
+    assert float(v["loop_rate_hz"]) > 100.0  # a sign of life; the achieved figure is a bench number
+
+
+def test_backlash_on_reversal_between_encoder_and_carriage(ros):
+    start_driver(ros)
+    rig = Rig(ros)
+    rig.play({"stage_x": 2.0e-3}, 0.30)   # 0.5 mm forward: the carriage trails the encoder by h/2
+    t_fwd = rig.sent[-1][0]
+    rig.play({"stage_x": -2.0e-3}, 0.55)  # back: the encoder crosses the dead band first (~0.3 s), then drags
+    t_back = rig.sent[-1][0]
+    time.sleep(0.25)
+    tm, xm = rig.series(rig.measured, "stage_x")
+    tt, xt = rig.series(rig.true, "stage_x")
+    # true_js is published on the same ticks as measured_js, with the same stamp: pair them exactly (keep-last-1
+    # QoS lets a loaded test executor miss some measured_js, so not every true_js finds its partner)
+    same = np.isin(tt, tm)
+    assert same.sum() > 0.3 * len(tt)
+    tt, xt = tt[same], xt[same]
+    diff = xm[np.searchsorted(tm, tt)] - xt
+    assert np.abs(diff).max() <= 0.5 * STAGE_BACKLASH + 1e-9  # never more than half the play
+    before = diff[(tt > t_fwd - 0.1) & (tt < t_fwd)]
+    after = diff[(tt > t_back - 0.08) & (tt < t_back)]
+    rest = diff[tt > t_back + 0.2]
+    assert before.size and after.size and rest.size
+    np.testing.assert_allclose(before, 0.5 * STAGE_BACKLASH, atol=1e-9)  # dragged forward at the band edge
+    np.testing.assert_allclose(after, -0.5 * STAGE_BACKLASH, atol=1e-9)  # dragged back at the other edge
+    # at rest the encoder's settling (the PID's overshoot, < 2 um here) happens inside the band: carriage still
+    assert np.all((rest >= -0.5 * STAGE_BACKLASH - 1e-9) & (rest < -0.5 * STAGE_BACKLASH + 2e-6))
+    # on the tube actuators there is no play: true = encoder
+    _, gm = rig.series(rig.measured, "guide_wire")
+    _, gt = rig.series(rig.true, "guide_wire")
+    np.testing.assert_allclose(gt, gm[0], atol=1e-12)
+
+
+def test_limits_are_honoured(ros):
+    x_hi = LIMITS["stage_x"]["max"]
+    w_lo = LIMITS["guide_wire"]["min"]
+    start_driver(ros, initial_stage_x_m=x_hi - 0.3e-3, initial_guide_wire_m=w_lo + 0.1e-3)
+    rig = Rig(ros)
+    rig.play({"stage_x": 2.0e-3, "guide_wire": -1.0e-3}, 0.45)  # would travel 0.9 mm and 0.45 mm
+    time.sleep(0.1)
+    _, xm = rig.series(rig.measured, "stage_x")
+    _, xt = rig.series(rig.true, "stage_x")
+    _, wm = rig.series(rig.measured, "guide_wire")
+    assert xm.max() <= x_hi + 1e-6 and xt.max() <= x_hi + 1e-9
+    assert wm.min() >= w_lo - 1e-6
+    assert abs(xm[-1] - x_hi) < 2e-6 and abs(wm[-1] - w_lo) < 2e-6  # it got there and stopped there
+    v = rig.diag_values(lambda v: int(v["limit_hits.stage_x"]) >= 1 and int(v["limit_hits.guide_wire"]) >= 1)
+    assert int(v["limit_hits.stage_y"]) == 0
+
+
+def stop_times(t, vel, t_cmd, v0):
+    """(first time after t_cmd with |v| < 0.95 v0, first time with |v| < 0.01 v0), relative to t_cmd [s]."""
+    after = t > t_cmd
+    slow = np.nonzero(after & (np.abs(vel) < 0.95 * abs(v0)))[0]
+    still = np.nonzero(after & (np.abs(vel) < 0.01 * abs(v0)))[0]
+    return t[slow[0]] - t_cmd, t[still[0]] - t_cmd
+
+
+def test_stops_after_the_timeout_when_commands_stop(ros):
+    timeout = 0.05
+    start_driver(ros, timeout_s=timeout)
+    rig = Rig(ros)
+    v0 = 1.0e-3
+    rig.play({"guide_wire": v0}, 0.3)
+    t_last = rig.sent[-1][0]
+    time.sleep(0.4)
+    t, vel = rig.series(rig.measured, "guide_wire", "velocity")
+    t_slow, t_still = stop_times(t, vel, t_last, v0)
+    decel = v0 / LIMITS["guide_wire"]["max_acceleration"]  # 0.1 s at max_acceleration
+    print(f"timeout stop: deceleration starts {t_slow * 1e3:.1f} ms and the axis is still "
+          f"{t_still * 1e3:.1f} ms after the last command (timeout {timeout * 1e3:.0f} ms, v/a {decel * 1e3:.0f} ms)")
+    # it keeps the command for the timeout (not stopping early), then stops within the deceleration time plus
+    # the loop's settling (triple pole at 100 rad/s: < 1 % of v after ~60 ms) and 15 ms of scheduling slack
+    assert timeout - 0.005 < t_slow < timeout + 0.04  # 5 % of v/a = 5 ms, the loop lag (~3/omega), latency
+    assert timeout + decel - 0.01 < t_still < timeout + decel + 0.075
+    _, x = rig.series(rig.measured, "guide_wire")
+    assert np.ptp(x[t > t_last + timeout + decel + 0.1]) < 1e-7  # and holds
+
+
+def test_estop_stops_and_ignores_commands_until_released(ros):
+    start_driver(ros)
+    rig = Rig(ros)
+    v0 = 2.0e-3
+    rig.play({"stage_y": v0}, 0.25)
+    msg = Bool(data=True)
+    t_e = rig.now().nanoseconds * 1e-9
+    rig.estop.publish(msg)
+    rig.play({"stage_y": v0}, 0.35)  # keeps commanding: ignored
+    t, vel = rig.series(rig.measured, "stage_y", "velocity")
+    _, t_still = stop_times(t, vel, t_e, v0)
+    decel = v0 / LIMITS["stage_y"]["max_acceleration"]
+    assert t_still < decel + 0.075, t_still
+    _, x = rig.series(rig.measured, "stage_y")
+    hold = x[t > t_e + decel + 0.1]
+    assert hold.size and np.ptp(hold) < 1e-7
+    v = rig.diag_values(lambda v: v["estop"] == "True" and int(v["ignored_during_estop"]) > 10)
+    assert v["estop"] == "True"
+    rig.estop.publish(Bool(data=False))
+    time.sleep(0.1)
+    rig.play({"stage_y": v0}, 0.2)
+    _, x2 = rig.series(rig.measured, "stage_y")
+    assert x2[-1] - hold[-1] > 0.1e-3  # moves again after the release with fresh commands
+
+
+def test_malformed_servo_jv_dropped_and_counted_good_ones_work(ros):
+    node = start_driver(ros)
+    rig = Rig(ros)
+    now = rig.now()
+    bad = [  # (expected cause, send kwargs): every bad one would move stage_z
+        ("non_finite", dict(names=["stage_z"], values=[math.nan])),
+        ("non_finite", dict(names=["stage_z"], values=[math.inf])),
+        ("unknown_joint", dict(names=["stage_z", "stage_w"], values=[1e-3, 1e-3])),
+        ("missing_joint", dict(names=[], values=[])),
+        ("bad_size", dict(names=["stage_z", "stage_x"], values=[1e-3])),
+        ("bad_names", dict(names=["stage_z", "stage_z"], values=[1e-3, 1e-3])),
+        ("stale", dict(names=["stage_z"], values=[1e-3], stamp=now - Duration(seconds=1.0))),
+        ("future", dict(names=["stage_z"], values=[1e-3], stamp=now + Duration(seconds=1.0))),
+        ("no_stamp", dict(names=["stage_z"], values=[1e-3], stamp=Time(seconds=0, clock_type=now.clock_type))),
+    ]
+    expected = {}
+    for cause, kw in bad:
+        rig.send(**kw)
+        expected[cause] = expected.get(cause, 0) + 1
+        # keep-last-1 QoS: wait until this one was taken before the next (in-process peek, for sequencing only)
+        ros.wait_until(lambda: node.diag.counter("servo_jv").counts.get(cause, 0) == expected[cause], 3.0,
+                       f"the driver to take the {cause} message")
+        rig.play({"stage_x": 1.0e-3}, 0.02)  # good ones in between keep working
+    v = rig.diag_values(lambda v: all(int(v.get(f"servo_jv.dropped_{c}", 0)) >= n for c, n in expected.items()))
+    for cause, n in expected.items():
+        assert int(v[f"servo_jv.dropped_{cause}"]) == n, cause
+    assert int(v["servo_jv.dropped"]) == len(bad)
+    assert int(v["servo_jv.accepted"]) >= len(rig.sent) // 2
+    time.sleep(0.15)
+    _, z = rig.series(rig.measured, "stage_z")
+    _, x = rig.series(rig.measured, "stage_x")
+    assert np.abs(z).max() < 1e-9  # nothing bad reached the model
+    assert x[-1] > 0.1e-3  # the good ones moved stage_x

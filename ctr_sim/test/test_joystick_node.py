@@ -1,0 +1,97 @@
+"""Node-level tests of ctr_sim.joystick_node: the published Joy sequence against JoystickScript.sample at the
+published times (the script's own player is tested in test_joystick_script.py), the end of the script, and the
+clean exit of the process with exit_when_done."""
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("rclpy")
+if getattr(sys.modules.get("ctr_sim"), "__file__", None) is None:  # importlib-mode placeholder (see test_render)
+    sys.modules.pop("ctr_sim", None)
+
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import Joy  # noqa: E402
+
+from ctr_sim.joystick_node import JoystickNode  # noqa: E402
+from ctr_sim.joystick_script import JoystickScript  # noqa: E402
+
+SCRIPT = {
+    "segments": [
+        {"name": "hold", "duration": 0.3, "buttons": ["deadman", "mode_idle"]},
+        {"name": "ramp", "duration": 0.4, "axes": {"stage_y": -0.8, "wire_angle": 0.0},
+         "axes_end": {"stage_y": 0.2, "wire_angle": 1.0}, "buttons": ["deadman"]},
+        {"name": "steady", "duration": 0.2, "axes": {"wire_feed": 0.5}, "buttons": ["deadman", "mode_advance"]},
+    ]
+}
+
+
+@pytest.fixture
+def script_path(tmp_path):
+    p = tmp_path / "script.yaml"
+    p.write_text(yaml.safe_dump(SCRIPT))
+    return str(p)
+
+
+def stamp(m):
+    return m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+
+
+def test_joy_sequence_matches_script_at_published_times(ros, script_path):
+    got = ros.collect(Joy, "joy")
+    rate = 50.0
+    node = ros.add_node(JoystickNode(context=ros.context, parameter_overrides=[
+        Parameter("script", value=script_path), Parameter("rate_hz", value=rate),
+        Parameter("start_delay_s", value=0.3)]))
+    script = JoystickScript.from_dict(SCRIPT)
+    ros.wait_until(node.done.is_set, 5.0, "the end of the script")
+    time.sleep(0.2)  # nothing more may come
+    msgs = list(got)
+    t = np.array([stamp(m) for m in msgs]) - node.script_origin_s
+    assert len(msgs) >= 0.7 * rate * script.duration  # a loaded machine may delay ticks, not lose many
+    assert t.min() >= 0.0  # nothing before the (delayed) start
+    assert np.all(np.diff(t) > 0)
+    for ti, m in zip(t, msgs):
+        axes, buttons = script.sample(ti)
+        np.testing.assert_allclose(m.axes, axes, atol=1e-6)  # Joy axes are float32
+        assert list(m.buttons) == buttons, ti
+    # the last one is the all-released message at the end (deadman off), and nothing after it
+    assert t[-1] >= script.duration and t[:-1].max() < script.duration
+    assert not any(msgs[-1].axes) and not any(msgs[-1].buttons)
+    # every segment was played (the comparison above covered ramps and button changes)
+    played = {script.segment_at(ti) for ti in t[:-1]}
+    assert played == {0, 1, 2}
+
+
+def test_loop_restarts_the_script(ros, script_path):
+    got = ros.collect(Joy, "joy")
+    node = ros.add_node(JoystickNode(context=ros.context, parameter_overrides=[
+        Parameter("script", value=script_path), Parameter("rate_hz", value=50.0), Parameter("loop", value=True)]))
+    script = JoystickScript.from_dict(SCRIPT)
+    ros.wait_until(lambda: got and stamp(got[-1]) - node.script_origin_s > script.duration + 0.35, 5.0,
+                   "the second pass")
+    assert not node.done.is_set()
+    for m in list(got):
+        axes, buttons = script.sample((stamp(m) - node.script_origin_s) % script.duration)
+        np.testing.assert_allclose(m.axes, axes, atol=1e-6)
+        assert list(m.buttons) == buttons
+
+
+def test_process_exits_with_code_zero_when_done(node_procs, script_path):
+    proc = node_procs.start("ctr_sim", "joystick_node",
+                            parameters={"script": script_path, "exit_when_done": True, "rate_hz": 50.0})
+    deadline = time.monotonic() + 20.0
+    while proc.alive() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not proc.alive(), "joystick_node did not exit at the end of its script:\n" + proc.log()
+    assert proc.popen.returncode == 0, proc.log()
+    assert "script finished after" in proc.log()
+
+
+def test_bad_script_is_a_clear_error(ros, tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text(yaml.safe_dump({"segments": [{"duration": -1.0}]}))
+    with pytest.raises(ValueError, match="duration must be > 0"):
+        JoystickNode(context=ros.context, parameter_overrides=[Parameter("script", value=str(p))])
