@@ -7,7 +7,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PYTHONDONTWRITEBYTECODE := 1
 PYTEST_ARGS ?=
 
-.PHONY: setup test test-unit demo bench lock clean
+.PHONY: setup test demo bench soak lock clean
 
 setup:
 	@bash tools/setup_env.sh
@@ -22,6 +22,10 @@ demo: setup
 
 bench: setup
 	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python tools/run_bench.py
+
+# The 10-minute soak of the whole suite (not in CI): memory growth, missed deadlines, dropped messages.
+soak: setup
+	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python bench/soak.py
 
 # Regenerate requirements.lock from requirements.in in a scratch environment.
 lock:
