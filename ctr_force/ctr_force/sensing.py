@@ -11,9 +11,15 @@ Gauss-Newton covariance.  The load component along the wire is nearly unobservab
 
 Conventions (DESIGN.md "Robot model"): the clamp frame sits at A with x along the clamp tangent,
 y towards the bending side; the tip load is F = P (-n, 1) (Howell's sign: n > 0 points back towards
-the clamp), |F| = P sqrt(1 + n^2); theta_L is the tip tangent angle relative to the clamp tangent.
+the clamp), |F| = |P| sqrt(1 + n^2); theta_L is the tip tangent angle relative to the clamp tangent.
 SI units: m, rad, N.  A wire bent towards -y (theta_L < 0) is handled by mirroring y -> -y (then
 P < 0 and n -> -n, so that F = P (-n, 1) still holds; as ctr_kinematics.beam).
+
+The fitted model is this module's own vectorised form of Howell's closed form (_elastica) with
+analytic derivatives of every shape point with respect to (theta_L, n); ctr_kinematics.beam offers
+the tip and its Jacobian but not the shape's, and the tests check the two against each other and
+against an independent ODE solver.  Its domain is 0 < theta_L < atan2(1, -n) (no inflection),
+wider than beam's |theta_L| < pi/2.
 
 This module is pure numpy/scipy (no rclpy).
 """
@@ -31,6 +37,8 @@ from scipy.special import chdtrc, ellipe, ellipeinc, ellipk, ellipkinc, ndtr
 __all__ = [
     "NoiseStd",
     "ForceEstimate",
+    "PriorMagnitude",
+    "elastica_domain_error",
     "estimate_force",
     "seed_scan_estimate",
     "elastica_points",
@@ -378,7 +386,7 @@ class _Fit:
     q: np.ndarray            # (theta_L, n)
     hessian: np.ndarray      # J^T W J at q (2x2, in chi^2 units)
     v: Optional[np.ndarray]  # curve parameters of the projected centreline points
-    el: _Elastica            # model at q (at the centreline points' projections v)
+    el: _Elastica            # model at q (its per-point fields may belong to the previous iterate)
     chi2: float
     rms: float               # RMS positional misfit / L
     iterations: int
@@ -510,6 +518,10 @@ def _gauss_newton(obs: _Observations, q0, v0, max_iter: int, xtol: float, chi_to
         if v_next[0] is not None:
             v = np.clip(v_next[0] + v_next[1] @ step, 0.0, 1.0)
     cost, q, v, el, e, jac, misfit = best[:7]
+    if converged and mu == 0.0 and np.any(step != 0.0):
+        # take the last (tiny) Gauss-Newton step too; the load needs only the scalar part of the model
+        q = q_new
+        el = _elastica(q[0], q[1])
     h = jac.T @ jac
     rms = float(np.sqrt(np.mean(misfit ** 2))) if misfit.size else 0.0
     return _Fit(q=q, hessian=h, v=v, el=el, chi2=cost, rms=rms, iterations=it, converged=converged,
@@ -657,6 +669,7 @@ def _mixture_summary(w: np.ndarray, mu: np.ndarray, sd: np.ndarray) -> tuple:
 # ----------------------------------------------------------------------------------------------
 _OPTIONS = {"prior", "initial", "n0", "max_iter", "xtol", "chi_tol", "n_max", "contact_sigma",
             "residual_p", "prior_nodes"}
+_CHI_TOL = 1e-4   # stop when the Gauss-Newton step changes chi^2 by less: < 1 % of a standard deviation
 
 
 def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=None,
@@ -677,7 +690,8 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
         the interval; the contact prior is the friction cone about the surface normal, a unit
         2-vector in the clamp frame pointing from the surface towards the wire, uniform in angle).
       initial = a previous ForceEstimate or (theta_L, n) to warm-start; n0 = 1.0: cold-start n.
-      max_iter = 40, xtol = 1e-12, chi_tol = 1e-10 (stop when the step changes chi^2 by less),
+      max_iter = 40, xtol = 1e-12, chi_tol = 1e-4 (stop when the Gauss-Newton step changes chi^2 by
+      less, i.e. moves the estimate by < 1 % of its standard deviation; noise-free checks want less),
       n_max = 100 (model bound on n), contact_sigma = 3 (no contact when |F_normal| < 3 std),
       residual_p = 1e-3 (residual too large when the chi^2 tail probability is below it),
       prior_nodes = 33.
@@ -761,7 +775,7 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
     q0 = np.array([max(q0[0], 1e-4), q0[1]])
     q0, _ = _clamp_q(q0, n_max, math.pi - 1e-6)
     fit = _gauss_newton(obs, q0, _initial_v(obs, q0), max_iter, float(options.get("xtol", 1e-12)),
-                        float(options.get("chi_tol", 1e-10)), n_max)
+                        float(options.get("chi_tol", _CHI_TOL)), n_max)
 
     scale = EI / length ** 2
     try:

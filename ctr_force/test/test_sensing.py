@@ -189,12 +189,13 @@ def test_model_domain_is_stated():
 # ----------------------------------------------------------------------------------------------
 _CASES = [(th, n) for th in (2, 5, 10, 20, 30, 45) for n in (-0.5, 0.0, 0.6, 1.5, 3.0)]
 _EXACT_NOISE = {"centerline": 1e-9, "tip": 1e-9, "tip_angle": 1e-8}  # weights only
+_EXACT = {"noise_std": _EXACT_NOISE, "chi_tol": 1e-12}                # noise-free: converge fully
 
 
 @pytest.mark.parametrize("theta_deg, n", _CASES)
 def test_noise_free_tip_recovers_n_and_P(theta_deg, n):
     ref = Elastica(WIRE_LENGTH, WIRE_EI, math.radians(theta_deg), n)
-    est = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, ref.tip_angle, tip=ref.tip, noise_std=_EXACT_NOISE)
+    est = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, ref.tip_angle, tip=ref.tip, **_EXACT)
     assert est.valid, est.reason
     assert est.n == pytest.approx(n, rel=1e-6, abs=1e-6)
     assert est.P == pytest.approx(ref.P, rel=1e-6)
@@ -208,7 +209,7 @@ def test_noise_free_centreline_at_unknown_arc_lengths():
     for theta_deg, n in [(8, 0.8), (25, 1.3), (40, -0.3)]:
         ref = Elastica(WIRE_LENGTH, WIRE_EI, math.radians(theta_deg), n)
         theta, pts, _ = make_observation(ref, rng, n_points=150)
-        est = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, theta, centerline=pts, noise_std=_EXACT_NOISE)
+        est = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, theta, centerline=pts, **_EXACT)
         assert est.valid, est.reason
         assert est.n == pytest.approx(n, rel=1e-6, abs=1e-6)
         assert est.P == pytest.approx(ref.P, rel=1e-6)
@@ -223,7 +224,7 @@ def test_example_2_exact_tip_recovers_n():
     # the seed's own numbers: tip (4.84, 1.14) mm, |F| = 2.49 mN (Table 2, the resultant)
     assert ref.tip * 1e3 == pytest.approx([4.841, 1.136], abs=1e-3)
     assert ref.magnitude * 1e3 == pytest.approx(2.49, abs=0.01)
-    est = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, math.radians(20), tip=ref.tip, noise_std=_EXACT_NOISE)
+    est = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, math.radians(20), tip=ref.tip, **_EXACT)
     assert est.n == pytest.approx(1.5, rel=1e-6)
     assert est.magnitude == pytest.approx(ref.magnitude, rel=1e-6)
 
