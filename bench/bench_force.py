@@ -38,12 +38,17 @@ NOISE = {"centerline": 5e-6, "tip_angle": math.radians(0.2), "tip": 5e-6}
 
 
 def _median_time(fn, repeats):
+    """Median wall time [s] over repeats (time.perf_counter); the fastest is kept in _FASTEST."""
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
+    _FASTEST.append(float(np.min(times)))
     return float(np.median(times))
+
+
+_FASTEST = []
 
 
 def _frames(count, rng, truth, n_points=200):
@@ -89,8 +94,10 @@ def main():
         err["mag_seed"].append(abs(scan.magnitude / truth.magnitude - 1))
 
     print("ctr_force.sensing benchmark (theta_L 20 deg, n 1.5, 5 um / 0.2 deg noise; medians)")
-    print(f"  estimate_force, 200-point centreline, cold start : {cold * 1e3:8.3f} ms   (goal <= 1 ms)")
-    print(f"  estimate_force, 200-point centreline, warm start : {warm * 1e3:8.3f} ms   (goal <= 1 ms)")
+    print(f"  estimate_force, 200-point centreline, cold start : {cold * 1e3:8.3f} ms   (goal <= 1 ms; "
+          f"fastest {_FASTEST[0] * 1e3:.3f} ms)")
+    print(f"  estimate_force, 200-point centreline, warm start : {warm * 1e3:8.3f} ms   (goal <= 1 ms; "
+          f"fastest {_FASTEST[1] * 1e3:.3f} ms)")
     print(f"  estimate_force, tip + tip angle only             : {tip_only * 1e3:8.3f} ms")
     print(f"  estimate_force, centreline + n-interval prior    : {prior * 1e3:8.3f} ms")
     print(f"  seed_scan_estimate (seed Fig. 11), 101 n samples : {seed * 1e3:8.3f} ms   "

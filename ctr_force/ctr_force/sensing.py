@@ -444,27 +444,21 @@ def _residuals(obs: _Observations, q: np.ndarray, el: _Elastica, v: Optional[np.
 
 
 def _initial_v(obs: _Observations, q: np.ndarray) -> Optional[np.ndarray]:
-    """Curve parameters of the observed points' projections onto the model at q (first guess).
+    """First guess of the curve parameters of the observed points' projections onto the model at q.
 
-    Nearest of 65 model nodes (by x when the model is a graph over x, i.e. theta_L < pi/2; by
-    distance otherwise), then one Newton step along that node's tangent (error of order kappa h^2
-    for a node spacing h, refined by the fit's own projection updates).
+    The points come ordered from A towards B, so their arc lengths are about the cumulative chord
+    length from the clamp (each squared chord debiased by the noise, 2 std^2 per pair of noisy
+    points), mapped to v through the Jacobi amplitude.  The fit's projection updates refine it.
     """
     if obs.points is None:
         return None
-    grid = np.linspace(0.0, 1.0, 65)
-    el = _elastica(q[0], q[1], grid)
-    xs = el.r[:, 0]
-    if q[0] < 0.5 * math.pi and np.all(np.diff(xs) > 0.0):
-        k = np.clip(np.searchsorted(xs, obs.points[:, 0]), 1, len(grid) - 1)
-        left = np.abs(obs.points[:, 0] - xs[k - 1]) < np.abs(xs[k] - obs.points[:, 0])
-        k = k - left
-    else:
-        d2 = ((obs.points[:, None, :] - el.r[None, :, :]) ** 2).sum(axis=2)
-        k = np.argmin(d2, axis=1)
-    d = obs.points - el.r[k]
-    dt = el.cos[k] * d[:, 0] + el.sin[k] * d[:, 1]
-    return np.clip(grid[k] + dt / el.ds_dv[k], 0.0, 1.0)
+    var = 1.0 / obs.w_points ** 2
+    seg2 = np.empty(len(obs.points))
+    seg2[0] = obs.points[0] @ obs.points[0] - var
+    diff = np.diff(obs.points, axis=0)
+    seg2[1:] = (diff * diff).sum(axis=1) - 2.0 * var
+    sigma = np.cumsum(np.sqrt(np.maximum(seg2, 0.0)))
+    return _v_at_arclength(q[0], q[1], sigma)
 
 
 def _clamp_q(q: np.ndarray, n_max: float, theta_max: float) -> tuple:

@@ -329,3 +329,22 @@ def test_warm_start_reaches_the_same_answer_faster():
     warm = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, theta, centerline=pts, initial=cold)
     assert warm.n == pytest.approx(cold.n, abs=1e-4 * cold.n_std)
     assert warm.iterations < cold.iterations
+
+
+def test_direction_priors_follow_the_mirror():
+    # the n interval [a, b] of a wire bent towards +y is [-b, -a] for its mirror image; the friction
+    # cone's surface normal mirrors with it
+    rng = np.random.default_rng(4)
+    ref = Elastica(WIRE_LENGTH, WIRE_EI, math.radians(15), 1.1, rtol=1e-10)
+    theta, pts, _ = make_observation(ref, rng, point_std=5e-6, angle_std=math.radians(0.2))
+    flip = np.array([1.0, -1.0])
+    normal = np.array([math.cos(math.radians(135)), math.sin(math.radians(135))])
+    for up_prior, down_prior in [(("n_interval", 0.6, 1.7), ("n_interval", -1.7, -0.6)),
+                                 (("contact", normal, 0.3), ("contact", normal * flip, 0.3))]:
+        up = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, theta, centerline=pts, prior=up_prior).prior_magnitude
+        down = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, -theta, centerline=pts * flip,
+                                      prior=down_prior).prior_magnitude
+        assert down.mean == pytest.approx(up.mean, rel=1e-9)
+        assert down.n_mean == pytest.approx(-up.n_mean, rel=1e-9)
+        assert down.normal_mean == pytest.approx(-up.normal_mean, rel=1e-9)
+        assert down.interval95 == pytest.approx(up.interval95, rel=1e-9)
