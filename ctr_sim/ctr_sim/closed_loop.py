@@ -1,0 +1,495 @@
+"""Deterministic closed-loop simulation of the whole stenting system in plain Python (simulated time, no ROS).
+
+Pure module (numpy/scipy/OpenCV, no rclpy, no wall clock).  It runs the same plain cores that the ROS nodes
+wrap, in one loop, so that the physics and the scripted procedure can be tuned and tested reproducibly:
+
+    joystick script --(100 Hz)--> ctr_control.teleop.TeleopMapper --> ctr_control.core.ControllerCore (1 kHz)
+      --> servo_jv --> ctr_sim.axes.StageDriverModel (1 kHz PID, stage backlash) --> true joints
+      --> ctr_sim.world.World (100 Hz: exact-beam wire against tissue, puncture, vessel, stent)
+      --> ctr_sim.render.MicroscopeRenderer (10 Hz, image defects on, seeded)
+      --> ctr_vision.segment.GuideWireSegmenter --> observation, Jacobian (ctr_kinematics.stent_robot) and
+          tip force (ctr_force.sensing.estimate_force), all delivered to the controller ``latency`` later.
+
+Frames and times (DESIGN.md).  W = the world/stage frame; the microscope is fixed to W.  Frame O = W translated by
+the TRUE (carriage) stage position; measured_js reports the ENCODER (motor-side) positions, which differ from the
+carriage by up to the 0.2 mm backlash (seed 000 Sec. 6.1).  Exactly as the ROS suite does it:
+* the image is rendered from the true state: the renderer gets the scene in W coordinates with a fixed
+  calibration (frame W's origin at ``microscope.yaml`` origin_px), which is the same picture as frame O with the
+  calibration origin at the true stage position;
+* the segmenter's Calibration places O from the ENCODER stage position at the image stamp, so the observation's
+  tip is in the encoder's frame O, and tip + encoder stage = the camera's measurement of the tip in W.  The
+  controller (``observation_moves_with_stage`` false, controller.yaml) takes vision tips camera-fixed in its frame
+  W0 = W, so the harness passes tip_O + encoder stage AT THE STAMP (adding the stage at the delivery tick instead
+  would add the stage motion during the latency, up to 0.5 mm/s x 30 ms = 15 um);
+* the Jacobian is computed at the observed state as the Jacobian node does: ``StentRobot.pose_from_observation``
+  (frozen_shape, seed 000 eq. 20 corrected) with the encoder joints at the stamp; its linearisation point is the
+  model's forward kinematics at those joints (the prediction the controller's complementary filter corrects);
+* the force estimate fits the observed centreline in the clamp frame at the observed exit A (``estimate_force``),
+  rotated into frame O, covariance R S R^T.
+
+Options (ClosedLoopParams): vision correction on/off, the stage compensation matrix (identity / seed eq. 28
+diag(0.75, 1, 1)), backlash on/off, the bore-clearance exit-angle bias on/off, ``fast_vision`` (no rendering: the
+observation is the ground truth in the camera's frame plus Gaussian noise at the segmenter's measured accuracy,
+ctr_vision/test/test_evaluate.py: tip <= 1 px RMS, tip angle <= 0.3 deg, exit angle 0.77 deg; for fast tests only,
+the acceptance figures use the rendering path), the latency (default 30 ms), the world period (default 10 ms).
+
+Everything is seeded: the same inputs give the same log bit for bit.  SI units (m, rad, N, s) throughout.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable, Mapping
+
+import numpy as np
+import yaml
+
+from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, ForceInput, JacobianInput,
+                              Observation)
+from ctr_control.laws import JOINT_NAMES, SEED_COMPENSATION
+from ctr_control.modes import Mode
+from ctr_control.supervisor import JointLimits
+from ctr_control.teleop import TeleopMapper, TeleopParams
+from ctr_force.sensing import estimate_force
+from ctr_kinematics.stent_robot import StentRobot, default_robot_yaml
+from ctr_vision.segment import Calibration, GuideWireSegmenter
+
+from .axes import StageDriverModel, load_axes
+from .joystick_script import JoystickScript
+from .render import ImageDefects, MicroscopeRenderer, Scene as RenderScene, Stent, Tissue, Vessel
+from .world import Scene, World, default_scene_path
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+_SIM_CONFIG = os.path.join(os.path.dirname(_HERE), "config")
+_REPO = os.path.dirname(os.path.dirname(_HERE))
+CONTROLLER_YAML = os.path.join(_REPO, "ctr_control", "config", "controller.yaml")
+TELEOP_YAML = os.path.join(_REPO, "ctr_control", "config", "teleop.yaml")
+DRIVER_YAML = os.path.join(_SIM_CONFIG, "driver.yaml")
+MICROSCOPE_YAML = os.path.join(_SIM_CONFIG, "microscope.yaml")
+DEMO_JOYSTICK_YAML = os.path.join(_SIM_CONFIG, "demo_joystick.yaml")
+DT = 1e-3  # [s] the 1 kHz control tick (seed 000 Sec. 6.1)
+
+
+def _rot(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s], [s, c]])
+
+
+@dataclass
+class VisionNoise:
+    """1-sigma noise of the synthetic (fast_vision) observation: positions [m] per axis, angles [rad].
+
+    Defaults are the segmenter's measured accuracy (ctr_vision/test/test_evaluate.py acceptance: tip position
+    RMS <= 1 px = 20 um over both axes, tip angle RMS <= 0.3 deg, exit position <= 0.6 px, exit angle 0.77 deg)."""
+
+    tip: float = 10e-6
+    tip_angle: float = math.radians(0.3)
+    exit: float = 8e-6
+    exit_angle: float = math.radians(0.77)
+    centerline: float = 5e-6
+
+
+@dataclass
+class ClosedLoopParams:
+    """Harness options.  Times [s].  ``compensation``: "identity", "seed_eq28" (seed 000 eq. 28) or a 3x3 array.
+
+    initial_joints: joint -> position [m] (missing joints: stage 0, angle tube 0, stent pusher 0, guide wire the
+    robot's free length).  vessel_direction: x_T (frame O = frame W axes) sent with ORIENT / ADVANCE requests
+    (None: the scene's vessel direction), as the operator reads it off the image."""
+
+    correction: bool = True
+    compensation: object = "identity"
+    backlash: bool = True
+    bore_bias: bool = True
+    fast_vision: bool = False
+    force_sensing: bool = True
+    latency: float = 0.03
+    camera_period: float = 0.1
+    world_period: float = 0.01
+    joy_period: float = 0.01
+    defects: bool = True
+    seed: int = 0
+    vision_noise: VisionNoise = field(default_factory=VisionNoise)
+    initial_joints: Mapping[str, float] | None = None
+    vessel_direction: object = None
+    controller_yaml: str = CONTROLLER_YAML
+    controller_overrides: Mapping | None = None  # CoreParams field -> value, applied after controller.yaml
+    teleop_yaml: str = TELEOP_YAML
+    driver_yaml: str = DRIVER_YAML
+    microscope_yaml: str = MICROSCOPE_YAML
+    camera_origin_px: tuple | None = None  # pixel of W's origin (None: microscope.yaml origin_px)
+    keep_images: bool = False
+
+    def __post_init__(self):
+        for name in ("latency", "camera_period", "world_period", "joy_period"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"ClosedLoopParams.{name} must be finite and >= 0 [s], got {v!r}")
+        for name in ("camera_period", "world_period", "joy_period"):
+            v = getattr(self, name)
+            n = round(v / DT)
+            if n < 1 or abs(n * DT - v) > 1e-12:
+                raise ValueError(f"ClosedLoopParams.{name} must be a whole multiple of {DT} s, got {v!r}")
+
+
+@dataclass
+class ObservationRecord:
+    """One camera frame: capture stamp and delivery time [s], what vision reported (frame O of the encoders and
+    W = camera), the force estimate (frame O), and the ground truth at the stamp."""
+
+    stamp: float
+    delivered: float
+    valid: bool
+    reason: str
+    tip_world: np.ndarray  # camera measurement of B in W [m] (nan if invalid)
+    tip_angle: float
+    exit_angle: float
+    force: np.ndarray  # [N] frame O (nan if no valid estimate)
+    force_cov: np.ndarray  # 2x2 [N^2]
+    force_valid: bool
+    true_tip_world: np.ndarray
+    true_tip_angle: float
+    true_force: np.ndarray
+    in_contact: bool
+
+
+@dataclass
+class ClosedLoopLog:
+    """Per-tick arrays (index k at time t[k]; the world columns hold the latest world update, <= 10 ms old).
+
+    t [s]; mode (ctr_control Mode values); qdot (n, 6) servo_jv [m/s]; encoder, true_joints (n, 6) [m];
+    tip_world (n, 2) ground-truth B in W [m]; tip_o (n, 2) B in (true) frame O; tip_angle, exit_angle [rad];
+    force_true (n, 2) [N] frame O; in_contact, punctured, stent_in_vessel (bool); stent_position [m] from A;
+    stent_world (n, 2) the stent's proximal end in W [m]; tip_reference, tip_estimate (n, 3) W0 = W [m];
+    tip_angle_estimate [rad]; force_bound [N] (the supervisor's upper bound); observations: ObservationRecord
+    list; events: (t, text) of mode requests and faults; fault: the first fault reason ('' if none)."""
+
+    t: np.ndarray
+    mode: np.ndarray
+    qdot: np.ndarray
+    encoder: np.ndarray
+    true_joints: np.ndarray
+    tip_world: np.ndarray
+    tip_o: np.ndarray
+    tip_angle: np.ndarray
+    exit_angle: np.ndarray
+    force_true: np.ndarray
+    in_contact: np.ndarray
+    punctured: np.ndarray
+    stent_in_vessel: np.ndarray
+    stent_on_wire: np.ndarray
+    stent_position: np.ndarray
+    stent_world: np.ndarray
+    tip_reference: np.ndarray
+    tip_estimate: np.ndarray
+    tip_angle_estimate: np.ndarray
+    force_bound: np.ndarray
+    observations: list = field(default_factory=list)
+    events: list = field(default_factory=list)
+    fault: str = ""
+    images: list = field(default_factory=list)
+
+    # ---- figures (ground truth, world frame) -----------------------------------------------------------
+    def mode_mask(self, mode) -> np.ndarray:
+        return self.mode == int(mode)
+
+    def orient_drift(self, mask=None) -> float:
+        """Largest |B_true - tip_reference| [m] (W) over the ticks of ``mask`` (default: every ORIENT tick)."""
+        m = self.mode_mask(Mode.ORIENT) if mask is None else mask
+        if not np.any(m):
+            return math.nan
+        d = self.tip_world[m] - self.tip_reference[m, :2]
+        return float(np.max(np.hypot(d[:, 0], d[:, 1])))
+
+    def advance_lateral_error(self, x_T, mask=None) -> float:
+        """Largest distance [m] of B_true from the line (tip_reference, x_T) over ``mask`` (default ADVANCE)."""
+        m = self.mode_mask(Mode.ADVANCE) if mask is None else mask
+        if not np.any(m):
+            return math.nan
+        u = np.asarray(x_T, dtype=float)[:2]
+        u = u / np.linalg.norm(u)
+        d = self.tip_world[m] - self.tip_reference[m, :2]
+        return float(np.max(np.abs(d[:, 0] * u[1] - d[:, 1] * u[0])))
+
+    def first_time(self, mask) -> float:
+        idx = np.flatnonzero(mask)
+        return float(self.t[idx[0]]) if idx.size else math.nan
+
+
+CommandSource = Callable[[float], tuple]
+
+
+class ClosedLoop:
+    """ClosedLoop(robot=None, scene=None, params=None): robot a StentRobot (default robot.yaml), scene a
+    ctr_sim.world.Scene or a path (default scene.yaml), params ClosedLoopParams.  ``run(source, duration)``."""
+
+    def __init__(self, robot: StentRobot | None = None, scene=None, params: ClosedLoopParams | None = None):
+        self.p = p = params or ClosedLoopParams()
+        robot_yaml = str(default_robot_yaml())
+        # the controller's and the Jacobian glue's model: limits are the supervisor's job, not the model's
+        self.robot = robot or StentRobot.from_yaml(robot_yaml)
+        self.model = StentRobot(self.robot.angle_tube_radius, self.robot.wire_EI, self.robot.exit_angle_offset,
+                                self.robot.wire_free_length, enforce_limits=False)
+        sc = scene if isinstance(scene, Scene) else Scene.from_yaml(scene or default_scene_path())
+        if not p.bore_bias:
+            sc = dataclasses.replace(sc, deficit_gain=0.0)
+        self.scene = sc
+        self.world = World(self.robot, sc)
+        axes = load_axes(robot_yaml, p.driver_yaml)
+        if not p.backlash:
+            axes = [dataclasses.replace(a, backlash=0.0) for a in axes]
+        with open(p.driver_yaml, encoding="utf-8") as fh:
+            timeout = float((yaml.safe_load(fh) or {}).get("command_timeout", 0.05))
+        q0 = dict(stage_x=0.0, stage_y=0.0, stage_z=0.0, angle_tube=0.0, stent_pusher=0.0,
+                  guide_wire=self.robot.wire_free_length)
+        for k, v in (p.initial_joints or {}).items():
+            if k not in q0:
+                raise ValueError(f"initial_joints: unknown joint {k!r}")
+            q0[k] = float(v)
+        self.driver = StageDriverModel(axes, command_timeout=timeout, initial_positions=q0)
+        cp = CoreParams.from_yaml(p.controller_yaml)
+        cp.correction_enabled = bool(p.correction)
+        comp = p.compensation
+        if isinstance(comp, str):
+            presets = {"identity": None, "seed_eq28": SEED_COMPENSATION}
+            if comp not in presets:
+                raise ValueError(f"compensation: unknown preset {comp!r} (identity, seed_eq28)")
+            comp = presets[comp]
+        cp.compensation = None if comp is None else np.asarray(comp, dtype=float)
+        cp.observation_moves_with_stage = False  # the harness passes camera-fixed (W0) tips, see module doc
+        if not p.backlash and hasattr(cp, "backlash"):  # the controller knows its stage: no play to take up
+            cp.backlash = dataclasses.replace(cp.backlash, widths=(0.0, 0.0, 0.0))
+        for key, value in (p.controller_overrides or {}).items():
+            if not hasattr(cp, key):
+                raise ValueError(f"controller_overrides: unknown CoreParams field {key!r}")
+            setattr(cp, key, value)
+        self.core = ControllerCore(self.model, cp, JointLimits.from_yaml(robot_yaml))
+        self.teleop = TeleopMapper(TeleopParams.from_yaml(p.teleop_yaml))
+        xt = sc.vessel_direction if p.vessel_direction is None else np.asarray(p.vessel_direction, float)[:2]
+        self.vessel_direction = np.array([xt[0], xt[1], 0.0]) / math.hypot(xt[0], xt[1])
+        with open(p.microscope_yaml, encoding="utf-8") as fh:
+            mdoc = yaml.safe_load(fh)
+        m = mdoc["microscope"]
+        origin = m["origin_px"] if p.camera_origin_px is None else p.camera_origin_px
+        self.calibration_w = Calibration(float(m["pixel_size"]), tuple(origin), float(m.get("rotation", 0.0)))
+        self._image_size = (int(m["width"]), int(m["height"]))
+        self.renderer = None
+        if not p.fast_vision:
+            defects = ImageDefects.from_dict(mdoc.get("defects")) if p.defects else ImageDefects.none()
+            keys = ("background_level", "instrument_level", "tissue_transmission", "vessel_transmission",
+                    "tissue_texture")
+            self.renderer = MicroscopeRenderer(self.calibration_w, *self._image_size, defects=defects,
+                                               seed=int(m.get("seed", 0)) + p.seed,
+                                               **{k: float(m[k]) for k in keys if k in m})
+        rob_doc = yaml.safe_load(open(robot_yaml, encoding="utf-8"))["robot"]
+        self.wire_diameter = float(rob_doc["wire_diameter"])
+        self.stent_diameter = float(rob_doc["stent_pusher_outer_diameter"])
+        self.rng = np.random.default_rng([p.seed, 7])
+        self._force_prev = None
+
+    # ------------------------------------------------------------------ camera / vision
+    def _render_scene(self, st) -> RenderScene:
+        o = st.origin_in_world[:2]
+        cl = st.centerline + o
+        sc = self.scene
+        nrm = sc.surface_normal
+        stent = None
+        if st.stent_on_wire:
+            length = float(np.sum(np.hypot(*np.diff(cl, axis=0).T)))
+            a, b = st.stent_position, min(st.stent_position + sc.stent_length, length)
+            if 0.0 <= a < b:
+                stent = Stent(a, b, self.stent_diameter)
+        tube = st.angle_tube_centerline + o if st.exit_angle != 0.0 and np.ptp(st.angle_tube_centerline[:, 0]) > 0 \
+            else None
+        return RenderScene(wire_centerline=cl, wire_diameter=self.wire_diameter, angle_tube_centerline=tube,
+                           angle_tube_angle=0.0, angle_tube_radius=self.robot.angle_tube_radius,
+                           support_tube_end=tuple(o), stent=stent,
+                           tissue=Tissue(tuple(sc.surface_point), (-nrm[1], nrm[0])),
+                           vessel=Vessel(tuple(sc.vessel_entry - sc.vessel_depth * nrm), tuple(sc.vessel_direction),
+                                         sc.vessel_diameter))
+
+    def _observe(self, st, q_enc: np.ndarray, frame: int):
+        """Vision in the encoders' frame O: dict(valid, reason, exit, tip, exit_angle, tip_angle, centerline)."""
+        stage_enc = q_enc[:2]
+        if self.p.fast_vision:
+            nz = self.p.vision_noise
+            shift = st.origin_in_world[:2] - stage_enc  # true O in the encoders' O
+            r = self.rng
+            cl = st.centerline[:: max(1, len(st.centerline) // 30)] + shift
+            return dict(valid=True, reason="", exit=st.exit + shift + r.normal(0, nz.exit, 2),
+                        tip=st.tip + shift + r.normal(0, nz.tip, 2),
+                        exit_angle=st.exit_angle + r.normal(0, nz.exit_angle),
+                        tip_angle=st.tip_angle + r.normal(0, nz.tip_angle),
+                        centerline=cl + r.normal(0, nz.centerline, cl.shape))
+        img = self.renderer.render(self._render_scene(st), frame=frame)
+        if self.p.keep_images:
+            self._images.append(img)
+        cal = Calibration(self.calibration_w.pixel_size, tuple(self.calibration_w.to_pixel(stage_enc)),
+                          self.calibration_w.rotation)
+        res = GuideWireSegmenter(cal, wire_diameter=self.wire_diameter,
+                                 stent_diameter=self.stent_diameter).segment(img)
+        if not res.valid:
+            return dict(valid=False, reason=res.reason)
+        return dict(valid=True, reason="", exit=np.asarray(res.exit), tip=np.asarray(res.tip),
+                    exit_angle=float(res.exit_angle), tip_angle=float(res.tip_angle),
+                    centerline=np.asarray(res.centerline))
+
+    def _force(self, ob, q_enc):
+        """estimate_force in the observed clamp frame (A, theta_L1), rotated to frame O: (force (3,), cov, valid)."""
+        th1 = ob["exit_angle"]
+        Rt = _rot(-th1)
+        A = ob["exit"]
+        est = estimate_force(float(q_enc[5]), self.robot.wire_EI, ob["tip_angle"] - th1, tip=Rt @ (ob["tip"] - A),
+                             centerline=(ob["centerline"] - A) @ Rt.T,
+                             initial=self._force_prev if self._force_prev is not None else None)
+        if not (est.valid and np.all(np.isfinite(est.force))):
+            self._force_prev = None
+            return np.full(3, np.nan), np.full((2, 2), np.nan), False
+        self._force_prev = est
+        R = _rot(th1)
+        return np.array([*(R @ est.force), 0.0]), R @ est.covariance @ R.T, True
+
+    # ------------------------------------------------------------------ the loop
+    def run(self, source, duration: float) -> ClosedLoopLog:
+        """Run for ``duration`` [s] of simulated time.  ``source``: a JoystickScript, a path to its YAML, or a
+        function t [s] -> (axes, buttons) (sensor_msgs/Joy content, ctr_control.teleop map).  Returns the log.
+        Raises ValueError for a bad source or duration; RuntimeError from the world (equilibrium not found)."""
+        if isinstance(source, str):
+            source = JoystickScript.from_yaml(source)
+        sample = source.sample if isinstance(source, JoystickScript) else source
+        if not callable(sample):
+            raise ValueError("source must be a JoystickScript, a YAML path or a function t -> (axes, buttons)")
+        if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
+            raise ValueError(f"duration must be finite and > 0 [s], got {duration!r}")
+        p = self.p
+        n = int(round(duration / DT))
+        every_world = round(p.world_period / DT)
+        every_cam = round(p.camera_period / DT)
+        every_joy = round(p.joy_period / DT)
+        z = lambda *shape: np.zeros((n, *shape))  # noqa: E731
+        log = ClosedLoopLog(t=np.arange(n) * DT, mode=np.zeros(n, int), qdot=z(6), encoder=z(6), true_joints=z(6),
+                            tip_world=z(2), tip_o=z(2), tip_angle=z(), exit_angle=z(), force_true=z(2),
+                            in_contact=np.zeros(n, bool), punctured=np.zeros(n, bool),
+                            stent_in_vessel=np.zeros(n, bool), stent_on_wire=np.zeros(n, bool),
+                            stent_position=z(), stent_world=z(2), tip_reference=z(3), tip_estimate=z(3),
+                            tip_angle_estimate=z(), force_bound=z())
+        self._images = log.images
+        names = list(JOINT_NAMES)
+        drv, core, world = self.driver, self.core, self.world
+        st = world.update(drv.true_positions(), 0.0)
+        pending = deque()
+        obs_in = force_in = jac_in = None
+        cmd = None
+        frame = 0
+        for k in range(n):
+            t = k * DT
+            if k % every_joy == 0:
+                axes, buttons = sample(t)
+                out = self.teleop.update(t, axes, buttons)
+                if out.mode_request is not None:
+                    xt = self.vessel_direction if out.mode_request in (Mode.ORIENT, Mode.ADVANCE) else None
+                    ok, msg = core.set_mode(out.mode_request, xt)
+                    log.events.append((t, f"request {out.mode_request.name}: {'accepted' if ok else msg}"))
+                if out.auto_orient_toggle:
+                    core.set_auto_orient(not core.auto_orient)
+                    log.events.append((t, f"auto-orient {'on' if core.auto_orient else 'off'}"))
+            cmd = self.teleop.command(t)
+            while pending and pending[0][0] <= t + 1e-12:
+                _, o_, f_, j_ = pending.popleft()
+                obs_in = o_ if o_ is not None else obs_in
+                force_in = f_ if f_ is not None else force_in
+                jac_in = j_ if j_ is not None else jac_in
+            q_enc = drv.measured()["position"]
+            qdot, cs = core.step(t, ControllerInputs(joints=q_enc, joints_stamp=t, observation=obs_in,
+                                                     force=force_in, command=cmd, jacobian=jac_in))
+            if cs.fault and not log.fault:
+                log.fault = cs.fault
+                log.events.append((t, "FAULT: " + cs.fault))
+            tj = drv.true_positions()
+            log.mode[k] = int(cs.mode)
+            log.qdot[k] = qdot
+            log.encoder[k] = q_enc
+            log.true_joints[k] = [tj[nm] for nm in names]
+            o = st.origin_in_world[:2]
+            log.tip_world[k] = st.tip + o
+            log.tip_o[k] = st.tip
+            log.tip_angle[k] = st.tip_angle
+            log.exit_angle[k] = st.exit_angle
+            log.force_true[k] = st.tip_force
+            log.in_contact[k] = st.in_contact
+            log.punctured[k] = st.punctured
+            log.stent_in_vessel[k] = st.stent_in_vessel
+            log.stent_on_wire[k] = st.stent_on_wire
+            log.stent_position[k] = st.stent_position
+            log.stent_world[k] = self._stent_point(st) + o
+            log.tip_reference[k] = cs.tip_reference
+            log.tip_estimate[k] = cs.tip_estimate
+            log.tip_angle_estimate[k] = cs.tip_angle_estimate
+            log.force_bound[k] = cs.force_bound
+            drv.command(names, qdot, t)
+            drv.step(DT)
+            t1 = (k + 1) * DT
+            if (k + 1) % every_world == 0 or (k + 1) % every_cam == 0:
+                st = world.update(drv.true_positions(), t1)
+            if (k + 1) % every_cam == 0:
+                pending.append(self._frame(st, drv.measured()["position"], t1, frame, log))
+                frame += 1
+        return log
+
+    @staticmethod
+    def _stent_point(st) -> np.ndarray:
+        """The stent's proximal end in frame O: sigma along the wire centreline from A (extrapolated along the
+        last chord beyond the tip, i.e. along the vessel once punctured)."""
+        cl = st.centerline
+        seg = np.hypot(*np.diff(cl, axis=0).T)
+        s = np.concatenate([[0.0], np.cumsum(seg)])
+        sig = st.stent_position
+        if sig <= s[-1]:
+            return np.array([np.interp(sig, s, cl[:, 0]), np.interp(sig, s, cl[:, 1])])
+        d = (cl[-1] - cl[-2]) / max(seg[-1], 1e-15)
+        return cl[-1] + (sig - s[-1]) * d
+
+    def _frame(self, st, q_enc, stamp, frame, log):
+        """Capture at ``stamp`` [s] (the world state ``st`` and encoders ``q_enc`` of that instant): returns the
+        delivery tuple (time, Observation | None, ForceInput | None, JacobianInput | None)."""
+        ob = self._observe(st, q_enc, frame)
+        due = stamp + self.p.latency
+        o = st.origin_in_world[:2]
+        truth = dict(true_tip_world=st.tip + o, true_tip_angle=st.tip_angle, true_force=st.tip_force.copy(),
+                     in_contact=st.in_contact)
+        if not ob["valid"]:
+            self._force_prev = None
+            log.observations.append(ObservationRecord(stamp, due, False, ob["reason"], np.full(2, np.nan), math.nan,
+                                                      math.nan, np.full(2, np.nan), np.full((2, 2), np.nan), False,
+                                                      **truth))
+            return due, Observation(np.full(3, np.nan), math.nan, stamp, valid=False), None, None
+        stage = q_enc[:3]
+        tip_w0 = np.array([ob["tip"][0] + stage[0], ob["tip"][1] + stage[1], stage[2]])
+        exit_w0 = np.array([ob["exit"][0] + stage[0], ob["exit"][1] + stage[1], stage[2]])
+        obs = Observation(tip_w0, ob["tip_angle"], stamp, True, exit_w0, ob["exit_angle"])
+        joints = dict(zip(JOINT_NAMES, (float(x) for x in q_enc)))
+        pose = self.model.pose_from_observation(ob["exit"], ob["tip"], ob["exit_angle"], ob["tip_angle"],
+                                                ob["centerline"], joints=joints)
+        fk = self.model.forward(joints)
+        jac = JacobianInput(self.model.jacobian(pose), self.model.angle_jacobian(pose), np.array([*fk.tip, 0.0]),
+                            fk.tip_angle, np.array(q_enc, dtype=float), stamp)
+        force = None
+        f, cov, fv = np.full(3, np.nan), np.full((2, 2), np.nan), False
+        if self.p.force_sensing:
+            f, cov, fv = self._force(ob, q_enc)
+            force = ForceInput(f if fv else np.zeros(3), cov if fv else np.zeros((2, 2)), stamp, fv)
+        log.observations.append(ObservationRecord(stamp, due, True, "", tip_w0[:2].copy(), ob["tip_angle"],
+                                                  ob["exit_angle"], f[:2].copy(), cov, fv, **truth))
+        return due, obs, force, jac
+
+
+def run_procedure(script: str = DEMO_JOYSTICK_YAML, scene=None, params: ClosedLoopParams | None = None,
+                  duration: float | None = None) -> tuple[ClosedLoop, ClosedLoopLog]:
+    """The scripted stent delivery (demo_joystick.yaml) in the harness; duration default: the script's length."""
+    js = JoystickScript.from_yaml(script)
+    cl = ClosedLoop(scene=scene, params=params)
+    return cl, cl.run(js, duration or js.duration)
