@@ -1,0 +1,249 @@
+"""Vision node (issue 5): guide-wire observations from microscope images, placed in frame O by the stage encoders.
+
+A thin adapter around :class:`ctr_vision.segment.GuideWireSegmenter` (no image processing here).
+
+Frames: the microscope is FIXED TO THE WORLD (frame W = stage frame).  Frame O (support-tube tip) is W translated by
+the stage position, so frame O moves in the picture when the stage moves.  The calibration parameters describe the
+world: ``origin_u_px`` / ``origin_v_px`` is the pixel of W's origin (= of O when the stage reads zero),
+``pixel_size_m`` and ``rotation_rad`` as :class:`ctr_vision.segment.Calibration`.  For each image the stage ENCODER
+position (stage_x, stage_y) is interpolated from a short measured_js history at the image's stamp and O's pixel is
+``origin_px = Calibration(world).to_pixel((stage_x, stage_y))`` (i.e. origin + R(rotation) (x, y) / pixel_size
+with v pointing down).  Hence observation.tip + encoder stage position = the camera's world measurement of the tip
+(the carriage's backlash included), which is what the controller needs.
+
+Subscribes microscope/image_raw (sensor_msgs/Image mono8, IMAGE_QOS) and measured_js (SERVO_QOS).
+Publishes
+  guidewire/observation (ctr_msgs/GuideWireObservation): header.stamp = the image's stamp, frame_id "ctr_O";
+    valid, confidence, exit_angle theta_L1, tip_angle theta_L2 [rad], exit A, tip B, centerline_x/y [m] in frame
+    O.  An invalid segmentation is published with valid = false (not dropped); its reason is logged (throttled)
+    and counted in diagnostics.
+  guidewire/overlay (sensor_msgs/Image bgr8, IMAGE_QOS): the image with the centreline, A, B and both angles [deg]
+    drawn, every ``overlay_every`` observations (0 = never).
+  diagnostics (1 Hz): drop counters (wrong encoding, empty, bad step, truncated data, stale / future stamp, no or
+    too old measured_js), invalid segmentations by reason, processing time per frame p50/p95 [ms], published rate.
+Rate: the newest frame is processed at most ``rate_hz`` times a second (0 = every frame) in a worker thread of the
+node's own, so the executor stays free for measured_js; older waiting frames are skipped (counted, not dropped).
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+
+import cv2
+import numpy as np
+from ctr_msgs.msg import GuideWireObservation
+from rclpy.node import Node
+from sensor_msgs.msg import Image, JointState
+
+from ctr_common.node_util import DEFAULT_QOS, IMAGE_QOS, SERVO_QOS, Diagnostics, now_seconds, run
+from ctr_common.validate import DropCounter, InputError, check_stamp, stamp_seconds
+from ctr_kinematics.jacobian_node import FRAME_O, JointHistory, describe, parse_joint_state
+from ctr_vision.segment import Calibration, GuideWireSegmenter
+
+IMAGE_TOPIC = "microscope/image_raw"
+JOINTS_TOPIC = "measured_js"
+STAGE_JOINTS = ("stage_x", "stage_y")
+
+
+def image_to_array(msg: Image) -> np.ndarray:
+    """The (H, W) uint8 view of a mono8 sensor_msgs/Image; InputError('encoding'/'empty'/'bad_step'/'bad_size')."""
+    if msg.encoding != "mono8":
+        raise InputError("encoding", f"encoding '{msg.encoding}', expected 'mono8'")
+    if msg.height == 0 or msg.width == 0:
+        raise InputError("empty", f"image is {msg.width} x {msg.height} px")
+    if msg.step != msg.width:
+        raise InputError("bad_step", f"step {msg.step} != width {msg.width} (mono8, unpadded rows)")
+    n = len(msg.data)
+    if n != msg.step * msg.height:
+        raise InputError("bad_size", f"{n} data bytes, expected step * height = {msg.step * msg.height}")
+    return np.frombuffer(msg.data, dtype=np.uint8).reshape(msg.height, msg.width)
+
+
+class VisionNode(Node):
+    """guidewire/observation and guidewire/overlay from microscope/image_raw + measured_js (module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__("vision_node", **kwargs)
+        p = lambda *a: describe(self, *a)  # noqa: E731
+        self.rate_hz = p("rate_hz", 10.0, "process the newest frame at most this often [Hz]; 0 = every frame")
+        self.overlay_every = p("overlay_every", 1, "publish an overlay every N observations [count]; 0 = off")
+        pixel = p("pixel_size_m", 20e-6, "microscope pixel size in the object plane [m/px]")
+        ou = p("origin_u_px", 80.0, "image column u of the world origin W (= of frame O at zero stage) [px]")
+        ov = p("origin_v_px", 380.0, "image row v of the world origin W (= of frame O at zero stage) [px]")
+        rot = p("rotation_rad", 0.0, "angle of x_O in the picture, counter-clockwise as seen [rad]")
+        self.max_age = p("max_image_age_s", 0.5, "images older than this (ROS time) are dropped [s]")
+        self.max_js_gap = p("joint_max_gap_s", 0.1,
+                            "largest gap between the image stamp and the measured_js used to place O [s]")
+        self.max_js_age = p("max_joint_age_s", 0.5, "measured_js messages older than this are dropped [s]")
+        self.wire_diameter = p("wire_diameter_m", 70e-6, "guide-wire diameter [m] (robot.yaml wire_diameter)")
+        self.stent_diameter = p("stent_diameter_m", 0.2e-3, "largest object on the wire (the stent) [m]")
+        if not (math.isfinite(self.rate_hz) and self.rate_hz >= 0):
+            raise ValueError("parameter rate_hz must be >= 0 [Hz]")
+        if self.overlay_every < 0:
+            raise ValueError("parameter overlay_every must be >= 0")
+        for name in ("max_image_age_s", "joint_max_gap_s", "max_joint_age_s"):
+            if not self.get_parameter(name).value > 0:
+                raise ValueError(f"parameter {name} must be > 0 [s]")
+        self.world_cal = Calibration(pixel, (ou, ov), rot)  # ValueError names a bad field
+        GuideWireSegmenter(self.world_cal, self.wire_diameter, self.stent_diameter)  # validates the diameters
+        self.joints = JointHistory(STAGE_JOINTS)
+        self.invalid = DropCounter()
+        self._times = deque(maxlen=100)        # processing time per frame [s]
+        self._published = deque(maxlen=200)    # monotonic times of published observations
+        self._counts = {"frames_received": 0, "frames_skipped": 0, "observations": 0, "overlays": 0}
+        self.diag = Diagnostics(self, status_fn=self._status)
+        self.pub_obs = self.create_publisher(GuideWireObservation, "guidewire/observation", DEFAULT_QOS)
+        self.pub_overlay = self.create_publisher(Image, "guidewire/overlay", IMAGE_QOS)
+        self.create_subscription(JointState, JOINTS_TOPIC, self._on_joints, SERVO_QOS)
+        self.create_subscription(Image, IMAGE_TOPIC, self._on_image, IMAGE_QOS)
+        self._cond = threading.Condition()
+        self._pending = None
+        self._stop = False
+        self._worker = threading.Thread(target=self._run, name="vision-worker", daemon=True)
+        self._worker.start()
+
+    def close(self):
+        """Stop the worker thread."""
+        with self._cond:
+            self._stop = True
+            self._cond.notify_all()
+        if self._worker.is_alive():
+            self._worker.join(timeout=5.0)
+
+    # --- inputs ---------------------------------------------------------------------------------------------
+    def _on_joints(self, msg: JointState):
+        try:
+            stamp, q = parse_joint_state(msg, STAGE_JOINTS, now_seconds(self), self.max_js_age)
+            self.joints.add(stamp, q)
+        except InputError as err:
+            self.diag.drop(JOINTS_TOPIC, err)
+            return
+        self.diag.counter(JOINTS_TOPIC).ok()
+
+    def _on_image(self, msg: Image):
+        self._counts["frames_received"] += 1
+        try:
+            img = image_to_array(msg)
+            stamp = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
+            check_stamp(stamp, now_seconds(self), self.max_age)
+        except InputError as err:
+            self.diag.drop(IMAGE_TOPIC, err)
+            return
+        self.diag.counter(IMAGE_TOPIC).ok()
+        with self._cond:
+            if self._pending is not None:
+                self._counts["frames_skipped"] += 1
+            self._pending = (img, msg.header, stamp)
+            self._cond.notify_all()
+
+    # --- worker ---------------------------------------------------------------------------------------------
+    def _run(self):
+        period = 1.0 / self.rate_hz if self.rate_hz > 0 else 0.0
+        next_start = -math.inf
+        while True:
+            with self._cond:
+                while self._pending is None and not self._stop:
+                    self._cond.wait(0.2)
+                if self._stop:
+                    return
+                wait = next_start - time.monotonic()
+                if wait > 0:          # rate limit: sleep, then take whatever frame is newest by then
+                    self._cond.wait_for(lambda: self._stop, wait)
+                    if self._stop:
+                        return
+                frame, self._pending = self._pending, None
+            start = time.monotonic()
+            next_start = start + period  # at most rate_hz: a late frame does not shorten the next wait
+            try:
+                self._process(*frame)
+            except Exception as exc:  # noqa: BLE001 - the worker must survive anything a frame does
+                self.diag.drop(IMAGE_TOPIC, InputError("processing_error", repr(exc)))
+
+    def _process(self, img: np.ndarray, header, stamp: float):
+        try:
+            stage = self.joints.at(stamp, self.max_js_gap)
+        except InputError as err:
+            self.diag.drop(IMAGE_TOPIC, err)
+            return
+        origin = self.world_cal.to_pixel([stage["stage_x"], stage["stage_y"]])
+        cal = Calibration(self.world_cal.pixel_size, (float(origin[0]), float(origin[1])), self.world_cal.rotation)
+        t0 = time.perf_counter()
+        try:
+            res = GuideWireSegmenter(cal, self.wire_diameter, self.stent_diameter).segment(img)
+        except ValueError as err:
+            self.diag.drop(IMAGE_TOPIC, InputError("bad_image", str(err)))
+            return
+        self._times.append(time.perf_counter() - t0)
+        obs = GuideWireObservation()
+        obs.header.stamp = header.stamp
+        obs.header.frame_id = FRAME_O
+        obs.valid = bool(res.valid)
+        if res.valid:
+            obs.confidence = float(res.confidence)
+            obs.exit_angle, obs.tip_angle = float(res.exit_angle), float(res.tip_angle)
+            obs.exit.x, obs.exit.y = (float(v) for v in res.exit)
+            obs.tip.x, obs.tip.y = (float(v) for v in res.tip)
+            obs.centerline_x = res.centerline[:, 0].tolist()
+            obs.centerline_y = res.centerline[:, 1].tolist()
+        else:
+            cause = res.reason.split(" (")[0]
+            if self.invalid.drop(cause):
+                self.get_logger().warning(f"segmentation invalid: {res.reason} (published with valid=false; "
+                                          "counted in diagnostics; logged at most every 5 s per reason)")
+        self.pub_obs.publish(obs)
+        self._published.append(time.monotonic())
+        self._counts["observations"] += 1
+        if self.overlay_every and self._counts["observations"] % self.overlay_every == 0:
+            self.pub_overlay.publish(self._overlay(img, header, cal, res))
+            self._counts["overlays"] += 1
+
+    @staticmethod
+    def _overlay(img, header, cal: Calibration, res) -> Image:
+        """bgr8 picture with the detected centreline (yellow), A (green), B (red) and the angles [deg]."""
+        bgr = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+        o = np.round(np.asarray(cal.origin_px) * 16).astype(np.int32)
+        cv2.drawMarker(bgr, (int(o[0]) >> 4, int(o[1]) >> 4), (255, 128, 0), cv2.MARKER_CROSS, 12, 1)
+        if res.valid:
+            shift = 4  # sub-pixel drawing, 1/16 px
+            pts = np.round(cal.to_pixel(res.centerline) * 16).astype(np.int32).reshape(-1, 1, 2)
+            cv2.polylines(bgr, [pts], False, (0, 255, 255), 1, cv2.LINE_AA, shift)
+            for xy, colour in ((res.exit, (0, 200, 0)), (res.tip, (0, 0, 255))):
+                c = np.round(cal.to_pixel(xy) * 16).astype(np.int32)
+                cv2.circle(bgr, (int(c[0]), int(c[1])), 4 * 16, colour, 1, cv2.LINE_AA, shift)
+            text = (f"exit {math.degrees(res.exit_angle):6.2f} deg  tip {math.degrees(res.tip_angle):6.2f} deg  "
+                    f"conf {res.confidence:.2f}")
+            colour = (0, 160, 0)
+        else:
+            text, colour = f"invalid: {res.reason}", (0, 0, 255)
+        cv2.putText(bgr, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
+        out = Image()
+        out.header = header
+        out.height, out.width = bgr.shape[:2]
+        out.encoding = "bgr8"
+        out.is_bigendian = 0
+        out.step = 3 * out.width
+        out.data = bgr.tobytes()
+        return out
+
+    def _status(self):
+        t = np.array(self._times) * 1e3
+        now = time.monotonic()
+        recent = [x for x in self._published if now - x <= 2.0]
+        rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 2 and recent[-1] > recent[0] else 0.0
+        extra = dict(self._counts)
+        extra.update(processing_ms_p50=f"{np.percentile(t, 50):.2f}" if t.size else "nan",
+                     processing_ms_p95=f"{np.percentile(t, 95):.2f}" if t.size else "nan",
+                     published_rate_hz=f"{rate:.2f}")
+        extra["segmentation_invalid"] = self.invalid.dropped
+        extra.update({f"segmentation_invalid.{k}": v for k, v in sorted(self.invalid.counts.items())})
+        return 0, "ok", extra
+
+
+def main(args=None):
+    return run(VisionNode, args=args)
+
+
+if __name__ == "__main__":
+    main()

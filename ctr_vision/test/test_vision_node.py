@@ -1,0 +1,202 @@
+"""Node tests of ctr_vision.vision_node (in-process): frames rendered by ctr_sim.render of a known wire (exact beam
+shape), placed in the picture by a stage offset; the observation against the rendered ground truth; rate limiting;
+malformed images dropped and counted while good frames around them are processed."""
+import math
+import sys
+import time
+
+import numpy as np
+import pytest
+
+for _pkg in ("ctr_vision", "ctr_sim"):  # importlib-mode placeholders shadow the real packages
+    if getattr(sys.modules.get(_pkg), "__file__", None) is None:
+        sys.modules.pop(_pkg, None)
+
+from ctr_msgs.msg import GuideWireObservation  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import Image, JointState  # noqa: E402
+
+from ctr_common.node_util import IMAGE_QOS, SERVO_QOS  # noqa: E402
+from ctr_kinematics.beam import solve_cantilever  # noqa: E402
+from ctr_kinematics.stent_robot import StentRobot  # noqa: E402
+from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene  # noqa: E402
+from ctr_vision.segment import Calibration  # noqa: E402
+from ctr_vision.vision_node import VisionNode  # noqa: E402
+
+PX = 20e-6
+ORIGIN_W = (80.0, 380.0)          # pixel of the world origin (the node's default calibration)
+STAGE = (0.5e-3, -0.3e-3)         # encoder stage position = true stage position here [m]
+TH1 = 0.3                         # exit angle theta_L1 [rad]
+REL, N_DIR, LENGTH = 0.25, 1.0, 5.0e-3   # relative tip angle [rad], load direction, free length [m]
+# Accuracy bounds: 1 px for the tip (the brief); angles: the segmenter's evaluation goals
+# (ctr_vision.evaluate: tip angle p99 <= 1 deg, exit angle rms <= 0.5 deg), taken at 1 deg for one frame.
+TIP_PX, TIP_DEG, EXIT_DEG = 1.0, 1.0, 1.0
+
+
+@pytest.fixture(scope="module")
+def truth():
+    robot = StentRobot.from_yaml()
+    r = robot.angle_tube_radius
+    a = r * np.array([math.sin(TH1), 1 - math.cos(TH1)])
+    _, x, y = solve_cantilever(LENGTH, robot.wire_EI, REL, N_DIR).shape(np.linspace(0, LENGTH, 200))
+    c, s = math.cos(TH1), math.sin(TH1)
+    pts = a + np.column_stack([c * x - s * y, s * x + c * y])
+    # the renderer's camera sees frame O where the TRUE stage puts it
+    o_px = Calibration(PX, ORIGIN_W).to_pixel(np.array(STAGE))
+    cal = Calibration(PX, tuple(o_px))
+    scene = Scene(wire_centerline=pts, angle_tube_angle=TH1, angle_tube_radius=r)
+    frames = {}
+    for name, defects in (("clean", ImageDefects.none()), ("default", None)):
+        ren = MicroscopeRenderer(cal, defects=defects, seed=7)
+        frames[name] = [ren.render(scene, frame=k) for k in range(3)]
+    return dict(pts=pts, exit=pts[0], tip=pts[-1], tip_angle=TH1 + REL, frames=frames)
+
+
+def image_msg(node, img, stamp=None, encoding="mono8"):
+    m = Image()
+    m.header.stamp = stamp or node.get_clock().now().to_msg()
+    m.header.frame_id = "ctr_microscope"
+    m.height, m.width = img.shape
+    m.encoding = encoding
+    m.step = img.shape[1]
+    m.data = img.tobytes()
+    return m
+
+
+def joints_msg(node):
+    m = JointState()
+    m.header.stamp = node.get_clock().now().to_msg()
+    m.name = ["stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire"]
+    m.position = [STAGE[0], STAGE[1], 0.0, TH1 * 9.5493e-3, 0.0, LENGTH]
+    return m
+
+
+@pytest.fixture()
+def vision(ros):
+    def make(**params):
+        node = ros.add_node(VisionNode(context=ros.context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in params.items()]))
+        img_pub = ros.publisher(Image, "microscope/image_raw", IMAGE_QOS)
+        js_pub = ros.publisher(JointState, "measured_js", SERVO_QOS)
+        obs = ros.collect(GuideWireObservation, "guidewire/observation")
+        overlays = ros.collect(Image, "guidewire/overlay", IMAGE_QOS)
+        ros.wait_for_subscribers(img_pub)
+        ros.wait_for_subscribers(js_pub)
+        ros.wait_until(lambda: node.count_subscribers("guidewire/observation") >= 1, 5.0, "observation subscriber")
+        return node, img_pub, js_pub, obs, overlays
+    return make
+
+
+def feed_joints(ros, node, js_pub):
+    js_pub.publish(joints_msg(ros.node))
+    ros.wait_until(lambda: node.joints.latest() is not None, 5.0, "measured_js at the node")
+
+
+@pytest.mark.parametrize("kind", ["clean", "default"])
+def test_observation_matches_rendered_truth(ros, vision, truth, kind):
+    node, img_pub, js_pub, obs, overlays = vision(rate_hz=0.0)
+    feed_joints(ros, node, js_pub)
+    sent = []
+    for img in truth["frames"][kind]:
+        js_pub.publish(joints_msg(ros.node))
+        m = image_msg(ros.node, img)
+        sent.append(m.header.stamp)
+        img_pub.publish(m)
+        time.sleep(0.08)
+    ros.wait_until(lambda: len(obs) >= 2, 10.0, "observations")
+    for o in obs:
+        assert o.header.frame_id == "ctr_O" and o.header.stamp in sent
+        assert o.valid and 0.0 < o.confidence <= 1.0
+        tip = np.array([o.tip.x, o.tip.y])
+        assert np.linalg.norm(tip - truth["tip"]) / PX < TIP_PX
+        assert abs(math.degrees(o.tip_angle - truth["tip_angle"])) < TIP_DEG
+        assert abs(math.degrees(o.exit_angle - TH1)) < EXIT_DEG
+        assert np.linalg.norm(np.array([o.exit.x, o.exit.y]) - truth["exit"]) / PX < 1.5
+        cl = np.column_stack([o.centerline_x, o.centerline_y])
+        # every observed centreline point lies on the rendered wire (distance to its dense polyline)
+        d = np.min(np.linalg.norm(cl[:, None, :] - truth["pts"][None, :, :], axis=2), axis=1)
+        assert np.max(d) / PX < 1.0
+    ros.wait_until(lambda: overlays, 5.0, "an overlay")
+    ov = overlays[0]
+    assert ov.encoding == "bgr8" and ov.step == 3 * ov.width and len(ov.data) == ov.step * ov.height
+    assert ov.header.stamp in sent
+
+
+def test_rate_limited_to_about_10_hz(ros, vision, truth):
+    node, img_pub, js_pub, obs, _ = vision(rate_hz=10.0, overlay_every=0)
+    feed_joints(ros, node, js_pub)
+    t_end = time.monotonic() + 1.5
+    n_in = 0
+    while time.monotonic() < t_end:  # 30 Hz in
+        js_pub.publish(joints_msg(ros.node))
+        img_pub.publish(image_msg(ros.node, truth["frames"]["clean"][n_in % 3]))
+        n_in += 1
+        time.sleep(1 / 30)
+    time.sleep(0.3)
+    stamps = [o.header.stamp.sec + 1e-9 * o.header.stamp.nanosec for o in obs]
+    assert 40 <= n_in <= 46
+    # ~10 Hz out: the observations' image stamps span (N - 1) periods of ~0.1 s (30 Hz frames: +- 1/30 s each)
+    rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+    # upper bound: the limit (+ stamp quantisation); lower bound loose: the 2 cores are shared with other jobs
+    assert 5.0 <= rate <= 10.8, (rate, len(stamps))
+    assert 8 <= len(obs) <= 17, len(obs)
+    assert np.median(np.diff(stamps)) > 0.09  # the newest frame every ~0.1 s, not bursts
+    assert node._counts["frames_skipped"] >= n_in - len(obs) - 2
+
+
+def test_malformed_images_dropped_and_counted(ros, vision, truth):
+    node, img_pub, js_pub, obs, _ = vision(rate_hz=0.0, overlay_every=0)
+    diags = ros.collect(DiagnosticArray, "diagnostics")
+    good = truth["frames"]["clean"][0]
+    # no measured_js yet: dropped
+    img_pub.publish(image_msg(ros.node, good))
+    ros.wait_until(lambda: node.diag.counter("microscope/image_raw").counts.get("no_joints") == 1, 5.0,
+                   "the no-joints drop")
+    feed_joints(ros, node, js_pub)
+    bad = []
+    bad.append(image_msg(ros.node, good, encoding="rgb8"))
+    m = image_msg(ros.node, good)
+    m.step = m.width + 1
+    bad.append(m)
+    m = image_msg(ros.node, good)
+    m.data = good.tobytes()[:-100]
+    bad.append(m)
+    m = image_msg(ros.node, good)
+    m.height = m.width = m.step = 0
+    m.data = b""
+    bad.append(m)
+    m = image_msg(ros.node, good)
+    m.header.stamp.sec -= 2
+    bad.append(m)
+    m = image_msg(ros.node, good)
+    m.header.stamp.sec += 2
+    bad.append(m)
+    sent_good = []
+    for b in bad:  # a bad frame, then a good one whose observation we wait for
+        js_pub.publish(joints_msg(ros.node))
+        img_pub.publish(b)
+        time.sleep(0.02)
+        g = image_msg(ros.node, good)
+        sent_good.append(g.header.stamp)
+        img_pub.publish(g)
+        ros.wait_until(lambda: len(obs) >= len(sent_good), 10.0, "the good frame's observation")
+    counts = node.diag.counter("microscope/image_raw").counts
+    assert counts == {"no_joints": 1, "encoding": 1, "bad_step": 1, "bad_size": 1, "empty": 1, "stale": 1,
+                      "future": 1}
+    assert [o.header.stamp for o in obs] == sent_good and all(o.valid for o in obs)
+
+    def has(key):
+        return any(kv.key == key for d in diags for s in d.status for kv in s.values)
+    ros.wait_until(lambda: has("microscope/image_raw.dropped_bad_step") and has("processing_ms_p95"), 3.0,
+                   "diagnostics with drops and processing time")
+
+
+def test_invalid_segmentation_is_published_not_dropped(ros, vision):
+    node, img_pub, js_pub, obs, _ = vision(rate_hz=0.0, overlay_every=1)
+    feed_joints(ros, node, js_pub)
+    blank = np.full((480, 640), 200, np.uint8)  # no tube, no wire
+    img_pub.publish(image_msg(ros.node, blank))
+    ros.wait_until(lambda: obs, 5.0, "an observation")
+    assert not obs[0].valid
+    assert node.invalid.dropped == 1 and node.diag.counter("microscope/image_raw").dropped == 0
