@@ -452,13 +452,18 @@ def _initial_v(obs: _Observations, q: np.ndarray) -> Optional[np.ndarray]:
     """
     if obs.points is None:
         return None
+    pts = obs.points
+    backwards = pts[0] @ pts[0] > pts[-1] @ pts[-1]   # tolerate points listed from B towards A
+    if backwards:
+        pts = pts[::-1]
     var = 1.0 / obs.w_points ** 2
-    seg2 = np.empty(len(obs.points))
-    seg2[0] = obs.points[0] @ obs.points[0] - var
-    diff = np.diff(obs.points, axis=0)
+    seg2 = np.empty(len(pts))
+    seg2[0] = pts[0] @ pts[0] - var
+    diff = np.diff(pts, axis=0)
     seg2[1:] = (diff * diff).sum(axis=1) - 2.0 * var
     sigma = np.cumsum(np.sqrt(np.maximum(seg2, 0.0)))
-    return _v_at_arclength(q[0], q[1], sigma)
+    v = _v_at_arclength(q[0], q[1], sigma)
+    return v[::-1].copy() if backwards else v
 
 
 def _clamp_q(q: np.ndarray, n_max: float, theta_max: float) -> tuple:
@@ -726,6 +731,9 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
         centerline = np.asarray(centerline, dtype=float)
         if centerline.ndim != 2 or centerline.shape[1] != 2 or centerline.shape[0] < 2:
             raise ValueError(f"centerline must have shape (N, 2) with N >= 2 [m], got {centerline.shape}")
+    if tip is None and centerline is None:
+        raise ValueError("estimate_force needs the tip and/or the centerline (the tip angle alone "
+                         "does not determine the load)")
     max_iter = int(options.get("max_iter", 40))
     if max_iter < 1:
         raise ValueError("max_iter must be >= 1")

@@ -310,6 +310,7 @@ def test_non_finite_observations_are_invalid_not_garbage():
     ({"noise_std": {"centreline": 1e-6}}, "unknown field"),
     ({"noise_std": {"tip": -1.0}}, "noise_std.tip"),
     ({"bogus_option": 1}, "unknown option"),
+    ({"tip": None}, "needs the tip and/or the centerline"),
     ({"prior": ("n_interval", 2.0, 1.0)}, "n_min < n_max"),
     ({"prior": ("contact", [0.0, -1.0], 0.1)}, "friction cone"),
     ({"prior": ("gaussian", 1.0)}, "unknown"),
@@ -348,3 +349,13 @@ def test_direction_priors_follow_the_mirror():
         assert down.n_mean == pytest.approx(-up.n_mean, rel=1e-9)
         assert down.normal_mean == pytest.approx(-up.normal_mean, rel=1e-9)
         assert down.interval95 == pytest.approx(up.interval95, rel=1e-9)
+
+
+def test_point_order_does_not_matter():
+    rng = np.random.default_rng(12)
+    ref = Elastica(WIRE_LENGTH, WIRE_EI, math.radians(22), 0.9, rtol=1e-10)
+    theta, pts, _ = make_observation(ref, rng, point_std=5e-6, angle_std=math.radians(0.2))
+    forward = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, theta, centerline=pts, chi_tol=1e-12)
+    backward = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, theta, centerline=pts[::-1], chi_tol=1e-12)
+    assert backward.valid and backward.n == pytest.approx(forward.n, abs=1e-6 * forward.n_std)
+    assert backward.chi2 == pytest.approx(forward.chi2, rel=1e-9)
