@@ -170,9 +170,10 @@ def test_model_agrees_with_ctr_kinematics_beam():
         np.testing.assert_allclose(el.dp * scale, jac[0, :2], rtol=1e-9)
         np.testing.assert_allclose(el.dr[-1] * WIRE_LENGTH, jac[1:, :2], rtol=1e-8, atol=1e-16)
         s = np.linspace(0, WIRE_LENGTH, 21)
-        _, x, y = cant.shape(s)
-        _, _, xs, ys = sensing.elastica_points(WIRE_LENGTH, WIRE_EI, th, n, s)
+        theta_b, x, y = cant.shape(s)
+        _, theta_s, xs, ys = sensing.elastica_points(WIRE_LENGTH, WIRE_EI, th, n, s)
         assert np.max(np.hypot(x - xs, y - ys)) < 1e-14
+        assert np.max(np.abs(theta_b - theta_s)) < 1e-11
 
 
 def test_model_domain_is_stated():
