@@ -17,16 +17,24 @@ controller:
   auto_orient_tolerance: 0.0087  # [rad] (0.5 deg) stop when |theta_L2 - target| <= this
   parallel_tolerance: 0.0349     # [rad] (2 deg) ADVANCE refused beyond this
   observation_max_age: 0.3       # [s] ORIENT / ADVANCE need an observation this fresh
-  observation_moves_with_stage: false   # false: vision tip is camera-fixed (frame W0); true: relative to the support tube
+  observation_moves_with_stage: true    # GuideWireObservation is in frame O, placed by vision at the stage ENCODER
+                                        # position at the image stamp: world tip = encoder(t_image) + tip (core.py)
   angle_row_length: 5.0e-3       # [m] scales the angle row of the mode I matrix for the conditioning test
   supervisor:
     command_timeout: 0.100       # [s] operator command older -> zero motion
     observation_timeout_advance: 0.300   # [s] observation older in ADVANCE -> hold
     joint_state_timeout: 0.020   # [s] measured_js older -> FAULT
-    force_limit: 0.015           # [N] upper 95 % bound of |F| at/above -> hold (vessel puncture ~20 mN, seed Sec. 5)
+    force_limit: 0.015           # [N] ORIENT/ADVANCE: upper 95 % bound of |F| at/above -> hold (vessel puncture ~20 mN, seed Sec. 5)
+    idle_force_limit: 0.050      # [N] IDLE: the deliberate stage poke must exceed the puncture force; this only stops a runaway poke
     force_z: 1.645               # [-] one-sided 95 %
     force_release: 0.8           # [-] hold released when the bound < force_release * force_limit
     min_singular_value: 1.0e-3   # [-] of the dimensionless mode matrix
     max_condition: 1.0e+4        # [-]
     workspace_min: [-10.0e-3, -10.0e-3, -10.0e-3]   # [m] tip box in W0
     workspace_max: [20.0e-3, 20.0e-3, 10.0e-3]
+  backlash:                      # stage dead-band model and take-up (ctr_control.backlash); widths 0 disable
+    widths: [0.2e-3, 0.2e-3, 0.2e-3]   # [m] total dead band per stage axis x, y, z (seed Sec. 6.1: up to 0.2 mm; calibrate)
+    takeup_speed: 1.0e-3         # [m/s] motor speed while crossing the dead band (stage max 2 mm/s)
+    takeup_acceleration: 10.0e-3 # [m/s^2] (stage max 20 mm/s^2)
+    reverse_speed: 20.0e-6       # [m/s] smaller reversal demands do not start a take-up (that axis is held instead)
+    tolerance: 0.2e-6            # [m] engaged when within this of the end of the dead band

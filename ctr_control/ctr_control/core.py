@@ -1,27 +1,39 @@
-"""The 1 kHz controller core: mode machine + resolved-rate law + vision blending + safety supervisor.
+"""The 1 kHz controller core: mode machine + resolved-rate law + vision blending + backlash model + safety.
 
-Pure numpy, no rclpy, no clocks or threads: the caller passes the time ``t`` [s] and the latest inputs on
-every tick (the ROS node is a thin adapter).  SI units.  Joint order ``laws.JOINT_NAMES``.
+Pure Python/numpy, no rclpy, no clocks or threads: the caller passes the time ``t`` [s] and the latest inputs
+on every tick (the ROS node is a thin adapter).  SI units.  Joint order ``laws.JOINT_NAMES``.
 
 Frames.  Joints and the robot model follow DESIGN.md: ``robot.forward(joints)`` gives the tip B and its angle
 theta_L2 in frame O (the support-tube tip, which the stage carries; axes parallel to the stage/world frame W).
 The controller works in frame W0: the world frame with its origin where O is when the stage joints are zero,
-so tip_W0 = (stage_x, stage_y, stage_z) + B_O.  ControllerState.tip_reference / tip_estimate are in W0.
-Vision observations are taken to be camera-fixed, i.e. already in W0 (``observation_moves_with_stage``
-False, the default: a fixed microscope sees the stage's real motion, backlash included); set it True if the
-vision node reports B relative to the support tube it sees, and the core adds the encoders' stage position.
+so tip_W0 = (stage carriage position) + B_O.  ControllerState.tip_reference / tip_estimate are in W0.
 
-Per tick, cheaply (no scipy, a 4x4 solve, a few small numpy operations):
+Observation frame (``observation_moves_with_stage``, default True).  DESIGN.md: GuideWireObservation is in
+frame O.  The vision node places O from the stage ENCODER position of measured_js at the image stamp (the
+camera is fixed to the world), so the world tip vision measured is encoder_stage(t_image) + observation.tip:
+exactly what the fixed camera saw, backlash included.  The core therefore adds the encoder stage position
+interpolated at the observation's stamp (a 0.5 s history), not the current one (at 0.5 mm/s and 50 ms of
+vision latency the difference would be 25 micrometres).  False: the observation is already in W0.
+
+Stage backlash (ctr_control.backlash, not in the seed).  measured_js reports the encoder (motor); the carriage
+lags it by the dead band after a reversal.  A play-operator model gives the carriage position c from the
+encoder; the kinematic prediction uses c (tip_W0 = c + B_O).  When the law needs an axis to reverse, the core
+traverses the dead band quickly with that axis alone and HOLDS the tubes and the other stage axes until the
+take-up is done, so the tip does not drift while the carriage stands still (``backlash`` widths 0 disable).
+
+Per tick, cheaply (plain floats on 3- to 6-vectors; the 4x4 / 3x3 law matrices are inverted once per model):
   1. estop -> FAULT; measured_js stale -> FAULT (supervisor); non-finite inputs -> zero motion + reason;
-  2. the kinematic prediction of (tip_W0, theta_L2) from the model evaluated at q_base and linearised:
-     p(q) = p(q_base) + [J; a] (q - q_base).  The model (forward kinematics + Jacobians) is re-evaluated only
-     at a new observation or every ``model_refresh_period`` [s] (default 20 ms), or taken from
-     ``inputs.jacobian`` (the kinematics/jacobian topic) when given;
+  2. the kinematic prediction of (tip_W0, theta_L2) from the model evaluated at the tube joints q_t0 and
+     linearised: tip = c + B_O(q_t0) + J_t (q_t - q_t0), theta = theta(q_t0) + a_t (q_t - q_t0).  The model
+     (forward kinematics + Jacobians) is re-evaluated only at a new observation or every
+     ``model_refresh_period`` [s], or taken from ``inputs.jacobian`` when its stamp is new (the ROS node
+     computes it outside the 1 kHz loop);
   3. the complementary filter (laws.TipEstimator) blends each new observation at its stamp;
-  4. the law of the mode (laws.mode_orient / mode_advance, seed 000 eqs. 24-27, with the optional eq. 28
+  4. the law of the mode (seed 000 eqs. 24-27 as laws.mode_orient / mode_advance, with the optional eq. 28
      compensation and the vision correction laws.TipCorrector), or direct joint jogs in IDLE;
-  5. the supervisor (velocity / acceleration scaling, limits, force, stale, conditioning).
+  5. the backlash take-up planner; 6. the supervisor (limits, force, stale inputs, conditioning).
 """
+
 from __future__ import annotations
 
 import math
@@ -31,6 +43,7 @@ import numpy as np
 import yaml
 
 from . import laws
+from .backlash import BacklashModel, BacklashParams
 from .laws import ANGLE_TUBE, GUIDE_WIRE, JOINT_NAMES, N_JOINTS, STAGE, STENT_PUSHER
 from .modes import Mode, ModeContext, ModeMachine
 from .supervisor import JointLimits, Supervisor, SupervisorParams
@@ -102,9 +115,10 @@ class CoreParams:
     auto_orient_tolerance: float = math.radians(0.5)
     parallel_tolerance: float = math.radians(2.0)
     observation_max_age: float = 0.3
-    observation_moves_with_stage: bool = False
+    observation_moves_with_stage: bool = True
     angle_row_length: float = 5e-3
     supervisor: SupervisorParams = field(default_factory=SupervisorParams)
+    backlash: BacklashParams = field(default_factory=BacklashParams)
 
     @classmethod
     def from_dict(cls, d):
@@ -115,6 +129,14 @@ class CoreParams:
             kw["correction"] = laws.CorrectionGains(**d.pop("correction"))
         if "supervisor" in d:
             kw["supervisor"] = SupervisorParams(**d.pop("supervisor"))
+        if "backlash" in d:
+            b = dict(d.pop("backlash"))
+            extra = set(b) - set(BacklashParams.__dataclass_fields__)
+            if extra:
+                raise ValueError(f"controller.backlash: unknown keys {sorted(extra)}")
+            if "widths" in b:
+                b["widths"] = tuple(b["widths"])
+            kw["backlash"] = BacklashParams(**b)
         comp = d.pop("compensation", "identity")
         if isinstance(comp, str):
             presets = {"identity": None, "seed_eq28": laws.SEED_COMPENSATION}
@@ -139,23 +161,76 @@ class CoreParams:
 @dataclass
 class CoreState:
     """What the core reports (ctr_msgs/ControllerState): mode, fault, message, tip_reference / tip_estimate
-    (3,) [m] in W0 (NaN when unknown), tip_angle_estimate [rad], reasons (rules that acted this tick),
-    auto_orient and auto_orient_done, force_bound [N]."""
+    (3 floats) [m] in W0 (NaN when unknown), tip_angle_estimate [rad], reasons (rules that acted this tick),
+    auto_orient and auto_orient_done, force_bound [N], backlash_takeup (a take-up is holding the motion),
+    carriage (3 floats) [m]: the modelled stage carriage position (W)."""
 
     mode: Mode
     fault: str
     message: str
-    tip_reference: np.ndarray
-    tip_estimate: np.ndarray
+    tip_reference: tuple
+    tip_estimate: tuple
     tip_angle_estimate: float
     reasons: list
     auto_orient: bool = False
     auto_orient_done: bool = False
     force_bound: float = 0.0
+    backlash_takeup: bool = False
+    carriage: tuple = (math.nan, math.nan, math.nan)
 
 
-def _finite(x):
-    return x is not None and bool(np.isfinite(x).all())
+_NAN3 = (math.nan, math.nan, math.nan)
+_TUBES = (ANGLE_TUBE, STENT_PUSHER, GUIDE_WIRE)
+
+
+def _all_finite(values):
+    """True when every float is finite (a sum of floats is finite iff every term is, or it overflowed)."""
+    return math.isfinite(sum(values))
+
+
+class _Model:
+    """The linearised robot model at tube joints qt0, as plain floats, with the law matrices pre-inverted."""
+
+    __slots__ = ("qt0", "tip", "angle", "Jt", "at", "J", "Minv", "Sinv", "cond")
+
+    def __init__(self, q, tip_O, tip_angle, J, a, angle_row_length):
+        tip = [0.0, 0.0, 0.0]
+        tip_O = np.asarray(tip_O, dtype=float).ravel()
+        tip[:min(3, tip_O.size)] = tip_O[:3].tolist()
+        J = np.asarray(J, dtype=float)
+        a = np.asarray(a, dtype=float).ravel()
+        q = np.asarray(q, dtype=float).ravel()
+        if J.shape != (3, N_JOINTS) or a.shape != (N_JOINTS,) or q.shape != (N_JOINTS,):
+            raise ValueError(f"model: need J (3x6), a (6,), q (6,), got {J.shape}, {a.shape}, {q.shape}")
+        if not (np.isfinite(J).all() and np.isfinite(a).all() and _all_finite(tip) and np.isfinite(q).all()
+                and math.isfinite(tip_angle)):
+            raise ValueError("model: non-finite J, a, tip, tip_angle or q")
+        self.qt0 = [float(q[i]) for i in _TUBES]
+        self.tip = tip
+        self.angle = float(tip_angle)
+        self.Jt = [[float(J[r, i]) for i in _TUBES] for r in range(3)]
+        self.at = [float(a[i]) for i in _TUBES]
+        self.J = J.tolist()
+        M = laws.orient_matrix(J, a)
+        Ms = M.copy()
+        Ms[3] *= angle_row_length          # make the angle row dimensionless [rad/m * m]
+        self.cond = {Mode.ORIENT: Supervisor.conditioning(Ms), Mode.ADVANCE: Supervisor.conditioning(J[:, STAGE])}
+        try:
+            self.Minv = np.linalg.inv(M).tolist()
+        except np.linalg.LinAlgError:
+            self.Minv = None
+        try:
+            self.Sinv = np.linalg.inv(J[:, STAGE]).tolist()
+        except np.linalg.LinAlgError:
+            self.Sinv = None
+
+
+def _matvec(A, x):
+    if len(x) == 4:
+        x0, x1, x2, x3 = x
+        return [r[0] * x0 + r[1] * x1 + r[2] * x2 + r[3] * x3 for r in A]
+    x0, x1, x2 = x
+    return [r[0] * x0 + r[1] * x1 + r[2] * x2 for r in A]
 
 
 class ControllerCore:
@@ -163,56 +238,59 @@ class ControllerCore:
     [m] frame O, 2 or 3 components, .tip_angle [rad]), jacobian(pose) -> 3x6, angle_jacobian(pose) -> (6,)
     (ctr_kinematics.stent_robot.StentRobot), or None when the inputs bring ``inputs.jacobian`` (which, when
     present, replaces the robot model: no forward kinematics is evaluated in the core then);
-    limits: JointLimits (robot.yaml ``joints``)."""
+    limits: JointLimits (robot.yaml ``joints``).  Not thread-safe: the caller serialises step / set_mode /
+    set_auto_orient (the ROS node holds one lock)."""
 
     def __init__(self, robot, params: CoreParams | None, limits: JointLimits):
         self.robot = robot
         self.p = params or CoreParams()
-        self.machine = ModeMachine(self.p.parallel_tolerance, self.p.observation_max_age)
-        self.supervisor = Supervisor(limits, self.p.supervisor)
-        self.estimator = laws.TipEstimator(self.p.estimator_gain, self.p.estimator_history, self.p.period)
-        self.corrector = laws.TipCorrector(self.p.correction)
+        p = self.p
+        self.machine = ModeMachine(p.parallel_tolerance, p.observation_max_age)
+        self.supervisor = Supervisor(limits, p.supervisor)
+        self.estimator = laws.TipEstimator(p.estimator_gain, p.estimator_history, p.period)
+        self.corrector = laws.TipCorrector(p.correction)
+        self.backlash = BacklashModel(p.backlash)
+        self._encoders = laws.SampleHistory(int(math.ceil(p.estimator_history / p.period)) + 1, 3)
+        self._comp = None if p.compensation is None else np.asarray(p.compensation, dtype=float).tolist()
         self.auto_orient = False
-        self._q_base = None
-        self._base = np.zeros(4)          # (tip_W0 at q_base, theta_L2 at q_base)
-        self._JA = np.zeros((4, N_JOINTS))  # rows: J (3) and a (1)
-        self._cond = {}
+        self._model = None
         self._t_refresh = -math.inf
         self._jac_stamp = None
         self._obs_stamp = None
-        self._tip_ref = np.full(3, np.nan)
-        self._line_point = np.full(3, np.nan)
-        self._ctx = ModeContext()
-        self._t = None
-        self._estimate = np.full(4, np.nan)
+        self._tip_ref = _NAN3
+        self._line_point = _NAN3
+        self._t = -math.inf
+        self._ctx_raw = (False, -math.inf, None, True, "")
+        self._estimate = [math.nan] * 4
 
     # ---- model -------------------------------------------------------------------------------------------
-    def _set_model(self, q, tip_O, tip_angle, J, a):
-        tip = np.zeros(3)
-        tip_O = np.asarray(tip_O, dtype=float).ravel()
-        tip[:tip_O.size] = tip_O[:3]
-        J = np.asarray(J, dtype=float)
-        a = np.asarray(a, dtype=float).ravel()
-        if J.shape != (3, N_JOINTS) or a.shape != (N_JOINTS,) or not (_finite(J) and _finite(a) and _finite(tip)):
-            raise ValueError("model: need finite J (3x6), a (6,), tip")
-        self._q_base = np.array(q, dtype=float)
-        self._base[:3] = self._q_base[STAGE] + tip
-        self._base[3] = float(tip_angle)
-        self._JA[:3] = J
-        self._JA[3] = a
-        M = laws.orient_matrix(J, a)
-        M[3] *= self.p.angle_row_length          # make the angle row dimensionless [rad/m * m]
-        self._cond = {Mode.ORIENT: Supervisor.conditioning(M), Mode.ADVANCE: Supervisor.conditioning(J[:, STAGE])}
+    def set_model(self, q, tip_O, tip_angle, J, a):
+        """Install a model evaluated at joints q (6,) [m] (only the tube joints matter): tip_O B in frame O
+        [m], tip_angle theta_L2 [rad], J 3x6 (rows v_B, frame O), a (6,) d theta_L2 / dq.  ValueError on bad
+        shapes or non-finite values (the previous model is kept)."""
+        self._model = _Model(q, tip_O, tip_angle, J, a, self.p.angle_row_length)
 
     def refresh_model(self, q):
         """Evaluate the robot model at joints q (6,) [m]: forward kinematics, J, a (the expensive part)."""
         pose = self.robot.forward(dict(zip(JOINT_NAMES, (float(x) for x in q))))
-        self._set_model(q, pose.tip, pose.tip_angle, self.robot.jacobian(pose), self.robot.angle_jacobian(pose))
+        self.set_model(q, pose.tip, pose.tip_angle, self.robot.jacobian(pose), self.robot.angle_jacobian(pose))
+
+    @property
+    def carriage(self):
+        """The modelled stage carriage position [m] (3 floats, frame W), None before the first joint state."""
+        c = self.backlash.carriage
+        return None if c is None else list(c)
 
     # ---- operator entry points ---------------------------------------------------------------------------
+    def context(self):
+        """The ModeContext the last tick saw (what set_mode judges a request by)."""
+        valid, stamp, angle, healthy, problem = self._ctx_raw
+        return ModeContext(observation_valid=valid, observation_age=self._t - stamp if valid else math.inf,
+                           tip_angle=angle, inputs_healthy=healthy, problem=problem)
+
     def set_mode(self, mode, vessel_direction=None):
         """ctr_msgs/srv/SetMode: (accepted, message).  vessel_direction x_T in frame O; zero keeps the current."""
-        return self.machine.request(mode, vessel_direction, self._ctx)
+        return self.machine.request(mode, vessel_direction, self.context())
 
     def set_auto_orient(self, on):
         """Auto-orient in ORIENT: theta_L2 driven towards target_angle(x_T) (laws.auto_orient_rate)."""
@@ -225,116 +303,176 @@ class ControllerCore:
         reasons = []
         bad_input = False            # a non-finite input seen this tick: zero motion, with its reason
         dt = p.period
-        q = np.asarray(inputs.joints, dtype=float)
-        q_ok = q.shape == (N_JOINTS,) and _finite(q) and math.isfinite(inputs.joints_stamp)
+        isf = math.isfinite
+        self._t = t
+        j = inputs.joints
+        try:
+            q = j.tolist() if isinstance(j, np.ndarray) else list(map(float, j))
+        except (TypeError, ValueError):
+            q = []
+        js_stamp = inputs.joints_stamp
+        try:
+            q_ok = len(q) == N_JOINTS and _all_finite(q) and isf(js_stamp)
+        except TypeError:
+            q_ok = False
         if not q_ok:
             reasons.append("non-finite or malformed measured_js")
         if inputs.estop:
             self.machine.fault("estop")
+        # the carriage model (play operator on the stage encoders) and the modelled joints
+        if q_ok:
+            carriage = self.backlash.update(q[:3])
+            self._encoders.append(js_stamp, q[:3])
+        else:
+            carriage = self.backlash.carriage
         # model refresh
         obs = inputs.observation
-        new_obs = (obs is not None and obs.valid and obs.stamp != self._obs_stamp)
+        new_obs = obs is not None and obs.valid and obs.stamp != self._obs_stamp
         jac = inputs.jacobian
         if q_ok:
             try:
                 if jac is not None and jac.stamp != self._jac_stamp:
-                    self._set_model(jac.q, jac.tip, jac.tip_angle, jac.J, jac.a)
                     self._jac_stamp = jac.stamp
-                elif jac is None and self.robot is not None and (self._q_base is None or new_obs or
-                                                 t - self._t_refresh >= p.model_refresh_period):
-                    self.refresh_model(q)
+                    self.set_model(jac.q, jac.tip, jac.tip_angle, jac.J, jac.a)
+                elif jac is None and self.robot is not None and (self._model is None or new_obs or
+                                                                 t - self._t_refresh >= p.model_refresh_period):
                     self._t_refresh = t
+                    self.refresh_model(carriage + q[3:])
             except ValueError as exc:
                 reasons.append(f"model: {exc}")
                 bad_input = True
-        have_model = self._q_base is not None
+        mdl = self._model
         # prediction and vision blending
-        if q_ok and have_model:
-            pred = self._base + self._JA @ (q - self._q_base)
-            self._estimate = self.estimator.predict(inputs.joints_stamp, pred)
+        if q_ok and mdl is not None:
+            dq = [q[i] - q0 for i, q0 in zip(_TUBES, mdl.qt0)]
+            Jt, at = mdl.Jt, mdl.at
+            pred = [carriage[k] + mdl.tip[k] + Jt[k][0] * dq[0] + Jt[k][1] * dq[1] + Jt[k][2] * dq[2]
+                    for k in range(3)]
+            pred.append(mdl.angle + at[0] * dq[0] + at[1] * dq[1] + at[2] * dq[2])
+            self._estimate = self.estimator.predict(js_stamp, pred)
         if new_obs:
-            y = np.empty(4)
-            y[:3] = obs.tip
-            y[3] = obs.tip_angle
-            if not _finite(y):
+            self._obs_stamp = obs.stamp
+            try:
+                y = [float(obs.tip[0]), float(obs.tip[1]), float(obs.tip[2]) if len(obs.tip) > 2 else 0.0,
+                     float(obs.tip_angle)]
+            except (TypeError, ValueError, IndexError):
+                y = [math.nan]
+            if not _all_finite(y) or not isf(obs.stamp):
                 reasons.append("non-finite observation")
                 bad_input = True
             else:
-                if p.observation_moves_with_stage and q_ok:
-                    y[:3] += q[STAGE]
-                self.estimator.observe(obs.stamp, y)
-                self._estimate = self.estimator.estimate
-            self._obs_stamp = obs.stamp
+                ok = True
+                if p.observation_moves_with_stage:
+                    enc = self._encoders.at(obs.stamp)
+                    if enc is None:
+                        latest = self._encoders.latest
+                        if latest is not None and 0.0 <= obs.stamp - js_stamp <= 0.05:
+                            enc = latest       # the image is slightly newer than the joint state
+                    if enc is None:
+                        ok = False
+                        reasons.append("observation stamp outside the joint-state history: not blended")
+                    else:
+                        y[0] += enc[0]
+                        y[1] += enc[1]
+                        y[2] += enc[2]
+                if ok and self.estimator.observe(obs.stamp, y):
+                    self._estimate = self.estimator.estimate
         est = self._estimate
-        # context for mode requests
-        obs_age = (t - obs.stamp) if (obs is not None and obs.valid) else math.inf
-        js_age = t - inputs.joints_stamp if q_ok else math.inf
+        est_ok = _all_finite(est)
+        # context for mode requests (ModeContext built only when a request comes)
+        obs_ok = obs is not None and obs.valid
+        js_age = t - js_stamp if q_ok else math.inf
         problems = []
         if inputs.estop:
             problems.append("estop")
         if not q_ok or js_age >= p.supervisor.joint_state_timeout:
             problems.append("measured_js stale or non-finite")
-        self._ctx = ModeContext(observation_valid=obs is not None and obs.valid and _finite(obs.tip),
-                                observation_age=obs_age, tip_angle=float(est[3]) if _finite(est[3]) else None,
-                                inputs_healthy=not problems, problem=", ".join(problems))
+        self._ctx_raw = (obs_ok and not bad_input, obs.stamp if obs_ok else -math.inf,
+                         est[3] if isf(est[3]) else None, not problems, ", ".join(problems))
         m = self.machine
         if m.changed:
             m.changed = False
             self.corrector.reset()
             self.auto_orient = self.auto_orient and m.mode == Mode.ORIENT
-            self._tip_ref = est[:3].copy() if m.mode in (Mode.ORIENT, Mode.ADVANCE) else np.full(3, np.nan)
-            self._line_point = self._tip_ref.copy()
+            self._tip_ref = tuple(est[:3]) if m.mode in (Mode.ORIENT, Mode.ADVANCE) else _NAN3
+            self._line_point = self._tip_ref
         # the law
-        qdot = np.zeros(N_JOINTS)
+        qdot = [0.0] * N_JOINTS
         cmd = inputs.command
         done = False
         enabled = cmd is not None and cmd.enabled and m.mode != Mode.FAULT
-        use_corr = p.correction_enabled and _finite(est)
-        J, a = self._JA[:3], self._JA[3]
+        use_corr = p.correction_enabled and est_ok
         try:
             if enabled and m.mode == Mode.IDLE:
-                qdot[STAGE] = cmd.stage_velocity
-                qdot[STENT_PUSHER] = cmd.stent_rate
-                qdot[GUIDE_WIRE] = cmd.feed_rate
-                if have_model and abs(a[ANGLE_TUBE]) > 0:
-                    qdot[ANGLE_TUBE] = cmd.angle_rate / a[ANGLE_TUBE]
-            elif enabled and have_model and m.mode == Mode.ORIENT:
-                rate = cmd.angle_rate
-                if self.auto_orient and m.vessel_direction is not None and _finite(est[3]):
+                sv = cmd.stage_velocity
+                qdot[0], qdot[1], qdot[2] = float(sv[0]), float(sv[1]), float(sv[2])
+                qdot[STENT_PUSHER] = float(cmd.stent_rate)
+                qdot[GUIDE_WIRE] = float(cmd.feed_rate)
+                if mdl is not None and mdl.at[0] != 0.0:
+                    qdot[ANGLE_TUBE] = float(cmd.angle_rate) / mdl.at[0]
+            elif enabled and mdl is not None and m.mode == Mode.ORIENT:
+                rate = float(cmd.angle_rate)
+                if self.auto_orient and m.vessel_direction is not None and isf(est[3]):
                     rate, done = laws.auto_orient_rate(est[3], laws.target_angle(m.vessel_direction),
                                                        p.auto_orient_max_rate, p.auto_orient_gain,
                                                        p.auto_orient_tolerance)
-                corr = self.corrector.orient(est[:3], self._tip_ref, dt) if use_corr else None
-                qdot = laws.mode_orient(J, a, rate, corr, p.compensation, check=False)
-            elif enabled and have_model and m.mode == Mode.ADVANCE:
+                corr = self.corrector.orient(est, self._tip_ref, dt) if use_corr else (0.0, 0.0, 0.0)
+                if mdl.Minv is None:
+                    raise ValueError("mode_orient: singular orient matrix [J_s J_I; a_s a_I]")
+                x = _matvec(mdl.Minv, (corr[0], corr[1], corr[2], rate))
+                qdot[0], qdot[1], qdot[2], qdot[ANGLE_TUBE] = x
+            elif enabled and mdl is not None and m.mode == Mode.ADVANCE:
                 xT = m.vessel_direction
-                corr = self.corrector.advance(est[:3], self._line_point, xT, dt) if use_corr else None
-                qdot = laws.mode_advance(J, xT, cmd.feed_rate, cmd.stent_rate, corr, p.compensation, check=False)
-            elif enabled and not have_model:
+                u = (float(xT[0]), float(xT[1]), float(xT[2]))
+                feed, stent = float(cmd.feed_rate), float(cmd.stent_rate)
+                corr = self.corrector.advance(est, self._line_point, u, dt) if use_corr else (0.0, 0.0, 0.0)
+                if mdl.Sinv is None:
+                    raise ValueError("mode_advance: singular stage block J[:, 0:3]")
+                Jt = mdl.Jt          # columns angle_tube, stent_pusher, guide_wire; l dot = (0, stent, feed)
+                target = [feed * u[k] - Jt[k][1] * stent - Jt[k][2] * feed + corr[k] for k in range(3)]
+                qdot[0], qdot[1], qdot[2] = _matvec(mdl.Sinv, target)
+                qdot[STENT_PUSHER] = stent
+                qdot[GUIDE_WIRE] = feed
+            elif enabled and mdl is None:
                 reasons.append("no kinematic model yet")
         except (ValueError, TypeError) as exc:
             reasons.append(str(exc))
-            qdot = np.zeros(N_JOINTS)
-        if not _finite(qdot):
+            qdot = [0.0] * N_JOINTS
+        if self._comp is not None and m.mode in (Mode.ORIENT, Mode.ADVANCE):
+            qdot[0], qdot[1], qdot[2] = _matvec(self._comp, qdot[:3])     # seed eq. 28
+        if not _all_finite(qdot):
             reasons.append("non-finite command from the law (operator command or model)")
             bad_input = True
+            qdot = [0.0] * N_JOINTS
+        # backlash: cross a dead band with that axis alone, everything else held
+        takeup = False
+        if q_ok and enabled and self.backlash.enabled:
+            stage, takeup = self.backlash.plan(qdot[:3], dt)
+            if takeup:
+                qdot = [stage[0], stage[1], stage[2], 0.0, 0.0, 0.0]
+                axes = ",".join(JOINT_NAMES[i] for i in range(3) if self.backlash.active[i])
+                reasons.append(f"backlash take-up on {axes}: tubes and other axes held")
+            else:
+                qdot[0], qdot[1], qdot[2] = stage
         # the supervisor
         force = inputs.force
         res = self.supervisor.check(
-            t, qdot, q if q_ok else np.full(N_JOINTS, np.nan), inputs.joints_stamp if q_ok else -math.inf,
+            t, qdot, q if q_ok else [math.nan] * N_JOINTS, js_stamp if q_ok else -math.inf,
             cmd.stamp if cmd is not None else None, m.mode, dt,
-            obs_stamp=obs.stamp if (obs is not None and obs.valid) else None,
+            obs_stamp=obs.stamp if obs_ok else None,
             force=None if force is None else force.force, force_cov=None if force is None else force.covariance,
             force_valid=force is not None and force.valid,
-            J=J if have_model else None, tip=est[:3] if _finite(est[:3]) else None,
-            conditioning=self._cond.get(m.mode) if enabled else None)
+            J=mdl.J if mdl is not None else None, tip=est[:3] if est_ok else None,
+            conditioning=mdl.cond.get(m.mode) if (enabled and mdl is not None and not takeup) else None,
+            ramp=not takeup)
         if res.fault:
             m.fault(res.fault)
         reasons.extend(res.reasons)
         out = res.qdot
         if m.mode == Mode.FAULT or not q_ok or bad_input:
             out = np.zeros(N_JOINTS)
-        state = CoreState(mode=m.mode, fault=m.fault_reason, message=m.message, tip_reference=self._tip_ref.copy(),
-                          tip_estimate=est[:3].copy(), tip_angle_estimate=float(est[3]), reasons=reasons,
-                          auto_orient=self.auto_orient, auto_orient_done=done, force_bound=res.force_bound)
+        state = CoreState(mode=m.mode, fault=m.fault_reason, message=m.message, tip_reference=self._tip_ref,
+                          tip_estimate=tuple(est[:3]), tip_angle_estimate=float(est[3]), reasons=reasons,
+                          auto_orient=self.auto_orient, auto_orient_done=done, force_bound=res.force_bound,
+                          backlash_takeup=takeup, carriage=tuple(carriage) if carriage is not None else _NAN3)
         return out, state

@@ -223,38 +223,55 @@ class TipCorrector:
 
     Mode I: e = tip_reference - tip_estimate (3-vector, frame W0 [m]).  Mode II: e = the part of
     (line_point - tip_estimate) normal to x_T (lateral error only; the feed owns the along-x_T motion).
-    The output is a tip velocity [m/s] for the ``correction`` argument of the laws, clipped to max_speed.
+    The output is a tip velocity [m/s] (a list of 3 floats) for the ``correction`` argument of the laws,
+    clipped to max_speed.  Plain Python floats: this runs on every 1 kHz tick, where numpy on 3-vectors
+    costs more than the arithmetic.
     """
 
     def __init__(self, gains: CorrectionGains | None = None):
         self.gains = gains or CorrectionGains()
-        self._integral = np.zeros(3)
+        self._integral = [0.0, 0.0, 0.0]
 
     def reset(self):
         """Clear the integral (on every mode change)."""
-        self._integral[:] = 0.0
+        self._integral = [0.0, 0.0, 0.0]
+
+    @property
+    def integral(self):
+        """The integral of the error [m s] (copy, 3 floats)."""
+        return list(self._integral)
 
     def _output(self, e, dt):
         g = self.gains
+        I = self._integral
         if g.ki > 0 and dt > 0:
-            self._integral += e * dt
-            np.clip(self._integral, -g.integral_limit, g.integral_limit, out=self._integral)
-        v = g.kp * e + g.ki * self._integral
-        speed = math.sqrt(float(v @ v))
+            lim = g.integral_limit
+            for k in range(3):
+                I[k] = min(max(I[k] + e[k] * dt, -lim), lim)
+        kp, ki = g.kp, g.ki
+        v = [kp * e[0] + ki * I[0], kp * e[1] + ki * I[1], kp * e[2] + ki * I[2]]
+        speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
         if speed > g.max_speed:
-            v *= g.max_speed / speed
+            s = g.max_speed / speed
+            v = [v[0] * s, v[1] * s, v[2] * s]
         return v
 
     def orient(self, tip_estimate, tip_reference, dt):
-        """Mode I correction velocity [m/s]; dt [s] is the tick period (for the integral)."""
-        return self._output(tip_reference - tip_estimate, dt)
+        """Mode I correction velocity [m/s] (3 floats); dt [s] is the tick period (for the integral)."""
+        return self._output([float(tip_reference[k]) - float(tip_estimate[k]) for k in range(3)], dt)
 
     def advance(self, tip_estimate, line_point, x_T_unit, dt):
-        """Mode II correction velocity [m/s], normal to the unit x_T_unit by construction."""
-        e = line_point - tip_estimate
-        e = e - (e @ x_T_unit) * x_T_unit
-        self._integral -= (self._integral @ x_T_unit) * x_T_unit
-        return self._output(e, dt)
+        """Mode II correction velocity [m/s] (3 floats), normal to the unit x_T_unit by construction."""
+        u = [float(x) for x in x_T_unit]
+        e = [float(line_point[k]) - float(tip_estimate[k]) for k in range(3)]
+        d = e[0] * u[0] + e[1] * u[1] + e[2] * u[2]
+        e = [e[k] - d * u[k] for k in range(3)]
+        I = self._integral
+        d = I[0] * u[0] + I[1] * u[1] + I[2] * u[2]
+        self._integral = [I[k] - d * u[k] for k in range(3)]
+        v = self._output(e, dt)
+        d = v[0] * u[0] + v[1] * u[1] + v[2] * u[2]      # remove the rounding residue along x_T
+        return [v[k] - d * u[k] for k in range(3)]
 
 
 def lateral_error(point, line_point, x_T_unit):
@@ -263,59 +280,42 @@ def lateral_error(point, line_point, x_T_unit):
     return d - (d @ x_T_unit) * x_T_unit
 
 
-class TipEstimator:
-    """Complementary filter for the tip state s = (x, y, z, theta_L2) in frame W0 (not in the seed).
+class SampleHistory:
+    """Ring buffer of time-stamped samples (tuples of floats), linearly interpolated at a past stamp.
 
-    The 1 kHz kinematic prediction p(t) (stage encoders + forward kinematics, linearised between model
-    refreshes) carries the model's slow errors (an unmodelled exit-angle bias, stage backlash) but no noise;
-    each 10 Hz vision observation y(t_obs) is unbiased but noisy and late.  The estimate is
-    s(t) = p(t) + o, and at each observation the offset moves by gain g towards the innovation computed with
-    the prediction *at the observation's stamp* (interpolated from a short history), so vision latency does
-    not bias it:  o <- o + g (y(t_obs) - p(t_obs) - o).
-
-    g = 0: kinematics only (the seed's open loop); g = 1: the offset jumps to each observation (all the vision
-    noise passes).  In between, o is a first-order low-pass of the model error with time constant
-    ~ T_obs / g and white vision noise is reduced by sqrt(g / (2 - g)).  Default g = 0.5 (controller.yaml):
-    the drift it must track in mode I is slow (tens of micrometres per second), so a 0.2 s lag costs a few
-    micrometres while the noise passed is 0.58 of vision's; and without the blend the correction term sees
-    only the model and cannot remove model error at all (test_core shows drift with g = 0 and g = 0.5).
+    capacity: number of samples kept (at 1 kHz, 500 = 0.5 s).  Plain Python (appended on every tick).
     """
 
-    def __init__(self, gain=0.5, history=0.5, period=1e-3, dim=4):
-        if not (math.isfinite(gain) and 0.0 <= gain <= 1.0):
-            raise ValueError(f"TipEstimator.gain must be in [0, 1], got {gain!r}")
-        n = max(2, int(math.ceil(history / period)) + 1)
-        self.gain = float(gain)
-        self._t = np.full(n, -np.inf)
-        self._p = np.zeros((n, dim))
+    def __init__(self, capacity, dim):
+        self._n = max(2, int(capacity))
+        self.dim = int(dim)
+        self.clear()
+
+    def clear(self):
+        self._t = [-math.inf] * self._n
+        self._p = [None] * self._n
         self._i = -1
-        self._n = n
-        self.offset = np.zeros(dim)
-        self.prediction = np.zeros(dim)
 
-    def reset(self):
-        """Forget the history and the offset."""
-        self._t[:] = -np.inf
-        self._i = -1
-        self.offset[:] = 0.0
+    def append(self, t, sample):
+        """Record ``sample`` (sequence of ``dim`` floats) valid at time t [s] (non-decreasing)."""
+        i = (self._i + 1) % self._n
+        self._t[i] = t
+        self._p[i] = sample
+        self._i = i
 
-    def predict(self, t, prediction):
-        """Record the kinematic prediction [m, m, m, rad] valid at time t [s]; returns the estimate p + o."""
-        self._i = (self._i + 1) % self._n
-        self._t[self._i] = t
-        self._p[self._i] = prediction
-        self.prediction = self._p[self._i]
-        return self.prediction + self.offset
+    @property
+    def latest(self):
+        return None if self._i < 0 else self._p[self._i]
 
-    def prediction_at(self, stamp):
-        """Prediction at ``stamp`` [s], linear between recorded samples; None when outside the history."""
+    def at(self, stamp):
+        """The sample at ``stamp`` [s] (list), linear between recorded samples; None when outside the history."""
         if self._i < 0:
             return None
         n, ts, i = self._n, self._t, self._i
         if stamp > ts[i] + 1e-9:
             return None
         if stamp >= ts[i]:
-            return self._p[i].copy()
+            return list(self._p[i])
         for k in range(1, n):                     # walk back from the newest sample (latency is short)
             j = (i - k) % n
             if not math.isfinite(ts[j]):
@@ -323,8 +323,54 @@ class TipEstimator:
             if ts[j] <= stamp:
                 j1 = (j + 1) % n
                 w = (stamp - ts[j]) / (ts[j1] - ts[j]) if ts[j1] > ts[j] else 1.0
-                return (1.0 - w) * self._p[j] + w * self._p[j1]
+                a, b = self._p[j], self._p[j1]
+                return [(1.0 - w) * x + w * y for x, y in zip(a, b)]
         return None
+
+
+class TipEstimator:
+    """Complementary filter for the tip state s = (x, y, z, theta_L2) in frame W0 (not in the seed).
+
+    The 1 kHz kinematic prediction p(t) (stage carriage model + forward kinematics, linearised between model
+    refreshes) carries the model's slow errors (an unmodelled exit-angle bias, stage backlash left after the
+    play model) but no noise; each 10 Hz vision observation y(t_obs) is unbiased but noisy and late.  The
+    estimate is s(t) = p(t) + o, and at each observation the offset moves by gain g towards the innovation
+    computed with the prediction *at the observation's stamp* (interpolated from a short history), so vision
+    latency does not bias it:  o <- o + g (y(t_obs) - p(t_obs) - o).
+
+    g = 0: kinematics only (the seed's open loop); g = 1: the offset jumps to each observation (all the vision
+    noise passes).  In between, o is a first-order low-pass of the model error with time constant
+    ~ T_obs / g and white vision noise is reduced by sqrt(g / (2 - g)).  Default g = 0.5 (controller.yaml):
+    the drift it must track in mode I is slow (tens of micrometres per second), so a 0.2 s lag costs a few
+    micrometres while the noise passed is 0.58 of vision's; and without the blend the correction term sees
+    only the model and cannot remove model error at all (test_core shows drift with g = 0 and g = 0.5).
+    Values are plain lists of floats (the filter runs on every 1 kHz tick).
+    """
+
+    def __init__(self, gain=0.5, history=0.5, period=1e-3, dim=4):
+        if not (math.isfinite(gain) and 0.0 <= gain <= 1.0):
+            raise ValueError(f"TipEstimator.gain must be in [0, 1], got {gain!r}")
+        self.gain = float(gain)
+        self.dim = int(dim)
+        self._hist = SampleHistory(int(math.ceil(history / period)) + 1, dim)
+        self.offset = [0.0] * self.dim
+        self.prediction = [0.0] * self.dim
+
+    def reset(self):
+        """Forget the history and the offset."""
+        self._hist.clear()
+        self.offset = [0.0] * self.dim
+
+    def predict(self, t, prediction):
+        """Record the kinematic prediction [m, m, m, rad] valid at time t [s]; returns the estimate p + o."""
+        p = list(map(float, prediction))
+        self._hist.append(t, p)
+        self.prediction = p
+        return [x + o for x, o in zip(p, self.offset)]
+
+    def prediction_at(self, stamp):
+        """Prediction at ``stamp`` [s], linear between recorded samples; None when outside the history."""
+        return self._hist.at(stamp)
 
     def observe(self, stamp, observation, mask=None):
         """Blend one observation (same layout as the prediction) taken at ``stamp`` [s].
@@ -332,18 +378,19 @@ class TipEstimator:
         mask: optional boolean per component (e.g. skip theta when only the position is trusted).
         Returns False (nothing changed) when the stamp is outside the recorded history.
         """
-        p = self.prediction_at(stamp)
+        p = self._hist.at(stamp)
         if p is None:
             return False
-        innovation = np.asarray(observation, dtype=float) - p - self.offset
-        if p.size == 4:
+        innovation = [float(y) - pk - o for y, pk, o in zip(observation, p, self.offset)]
+        if self.dim == 4:
             innovation[3] = wrap_angle(innovation[3])
         if mask is not None:
-            innovation = np.where(mask, innovation, 0.0)
-        self.offset += self.gain * innovation
+            innovation = [x if m else 0.0 for x, m in zip(innovation, mask)]
+        g = self.gain
+        self.offset = [o + g * x for o, x in zip(self.offset, innovation)]
         return True
 
     @property
     def estimate(self):
-        """Latest prediction plus offset (copy)."""
-        return self.prediction + self.offset
+        """Latest prediction plus offset (a new list)."""
+        return [x + o for x, o in zip(self.prediction, self.offset)]

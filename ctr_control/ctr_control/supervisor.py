@@ -10,8 +10,9 @@ non-finite input          any NaN/inf in q, qdot, J, force, stamps     zero moti
 measured_js stale         t - js_stamp >= js_timeout (20 ms)           FAULT
 operator command stale    t - cmd_stamp >= command_timeout (100 ms)    zero motion
 observation stale         ADVANCE and t - obs_stamp >= 300 ms          hold (zero motion)
-tip force                 upper bound >= force_limit                   hold (zero motion), latched
-                                                                       until bound < release * limit
+tip force (ORIENT,        upper bound >= force_limit (15 mN)           hold (zero motion), latched
+  ADVANCE)                                                             until bound < release * limit
+tip force (IDLE)          upper bound >= idle_force_limit (50 mN)      hold (zero motion), latched
 ill-conditioned           sigma_min(M) <= min_singular_value or        zero motion
                           cond(M) >= max_condition
 joint limit               q_i >= max_i moving up / q_i <= min_i down   zero motion
@@ -20,6 +21,12 @@ workspace                 tip outside box and J qdot pointing out      zero moti
 velocity                  |qdot_i| > max_velocity_i                    whole vector scaled
 acceleration              |qdot_i - prev_i| > max_acceleration_i dt    whole change scaled
 ========================  ===========================================  =========================
+
+The force rule is mode-aware.  In ADVANCE (the feed) and ORIENT the limit (default 15 mN) sits below the
+vessel-puncture force (about 20 mN, seed 000 Sec. 5), so the wire never pushes through a wall by itself.  In
+IDLE the surgeon jogs the stage to poke the vessel deliberately until it punctures (seed 000 Sec. 6.2, the
+demo's "poke"), so the IDLE limit (``idle_force_limit``, default 50 mN = 2.5 times the puncture force) only
+catches a poke that goes on far beyond puncture; the force bound is still reported in every mode.
 
 Saturations scale the whole vector (never clip joints one by one): a uniform scale keeps the vector in the
 null space of the tip Jacobian in mode I and on x_T in mode II.  Stops (zero motion / hold) bypass the
@@ -86,6 +93,7 @@ class SupervisorParams:
     observation_timeout_advance: float = 0.300
     joint_state_timeout: float = 0.020
     force_limit: float = 0.015
+    idle_force_limit: float = 0.050
     force_z: float = 1.645
     force_release: float = 0.8
     min_singular_value: float = 1e-3
@@ -97,7 +105,7 @@ class SupervisorParams:
         self.workspace_min = np.asarray(self.workspace_min, dtype=float)
         self.workspace_max = np.asarray(self.workspace_max, dtype=float)
         for name in ("command_timeout", "observation_timeout_advance", "joint_state_timeout", "force_limit",
-                     "force_z", "min_singular_value", "max_condition"):
+                     "idle_force_limit", "force_z", "min_singular_value", "max_condition"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"SupervisorParams.{name} must be finite and > 0, got {v!r}")
@@ -124,6 +132,9 @@ def force_upper_bound(force, covariance, z=1.645):
     return mag + z * math.sqrt(max(var, 0.0))
 
 
+_ZEROS6 = np.zeros(N_JOINTS)
+
+
 @dataclass
 class SupervisorResult:
     """qdot: the command to send (6,) [m/s]; fault: reason to enter FAULT ('' if none); stopped: the command
@@ -145,6 +156,8 @@ class Supervisor:
         self.prev = np.zeros(N_JOINTS)
         self.force_latched = False
         self._lim = [limits.q_min.tolist(), limits.q_max.tolist(), limits.v_max.tolist(), limits.a_max.tolist()]
+        self._wmin = self.params.workspace_min.tolist()
+        self._wmax = self.params.workspace_max.tolist()
 
     def reset(self):
         """Forget the previous command (next command ramps from zero) and the force latch."""
@@ -160,18 +173,26 @@ class Supervisor:
         return float(s[-1]), (float(s[0] / s[-1]) if s[-1] > 0 else math.inf)
 
     def check(self, t, qdot, q, js_stamp, cmd_stamp, mode, dt, obs_stamp=None, force=None,
-              force_cov=None, force_stamp=None, force_valid=False, J=None, tip=None, conditioning=None):
-        """Filter one command.  t, *_stamp [s]; qdot, q (6,); dt [s] tick period (> 0); J 3x6 (frame O) and
-        tip (3,) [m, frame W0] for the workspace rule; conditioning: (sigma_min, cond) of the law's matrix.
-        Returns a SupervisorResult.
+              force_cov=None, force_stamp=None, force_valid=False, J=None, tip=None, conditioning=None,
+              ramp=True):
+        """Filter one command.  t, *_stamp [s]; qdot, q (6,) (arrays or sequences of floats); dt [s] tick
+        period (> 0); J 3x6 (frame O, array or nested lists) and tip (3,) [m, frame W0] for the workspace
+        rule; conditioning: (sigma_min, cond) of the law's matrix; ramp=False skips the acceleration limit
+        (the backlash take-up, which stops the tubes at once and profiles its own stage motion).
+        Returns a SupervisorResult.  Plain Python floats inside (this runs at 1 kHz).
         """
         p = self.params
-        res = SupervisorResult(qdot=np.zeros(N_JOINTS))
-        zero = False
-        # non-finite inputs (math.isfinite on scalars, one ndarray.all() per array: this runs at 1 kHz)
-        bad = [n for n, v in (("qdot", qdot), ("q", q), ("J", J), ("tip", tip)) if v is not None and
-               not np.isfinite(v).all()]
-        if not all(math.isfinite(x) for x in (t, js_stamp, dt, -1.0 if cmd_stamp is None else cmd_stamp)):
+        res = SupervisorResult(qdot=_ZEROS6.copy())
+        c = qdot.tolist() if isinstance(qdot, np.ndarray) else list(map(float, qdot))
+        qq = q.tolist() if isinstance(q, np.ndarray) else list(map(float, q))
+        Jl = J.tolist() if isinstance(J, np.ndarray) else J
+        tipl = None if tip is None else (tip.tolist() if isinstance(tip, np.ndarray) else list(map(float, tip)))
+        isf = math.isfinite
+        # finiteness: a sum of floats is finite iff every term is (an overflow to inf is garbage too)
+        bad = [n for n, v in (("qdot", c), ("q", qq), ("tip", tipl)) if v is not None and not isf(sum(v))]
+        if Jl is not None and not isf(sum(map(sum, Jl))):
+            bad.append("J")
+        if not isf(t + js_stamp + dt + (0.0 if cmd_stamp is None else cmd_stamp)):
             bad.append("time/stamps")
         if force_valid and force is not None and not (np.isfinite(force).all() and np.isfinite(force_cov).all()):
             bad.append("force")
@@ -180,6 +201,7 @@ class Supervisor:
             res.stopped = True
             self.prev[:] = 0.0
             return res
+        zero = False
         if t - js_stamp >= p.joint_state_timeout:
             res.fault = f"measured_js stale: age {t - js_stamp:.4f} s >= {p.joint_state_timeout} s"
             res.reasons.append(res.fault)
@@ -190,15 +212,16 @@ class Supervisor:
         if mode == Mode.ADVANCE and (obs_stamp is None or t - obs_stamp >= p.observation_timeout_advance):
             res.reasons.append("observation stale in ADVANCE (>= %.3f s): hold" % p.observation_timeout_advance)
             zero = True
+        limit = p.idle_force_limit if mode == Mode.IDLE else p.force_limit
         if force_valid and force is not None:
             res.force_bound = force_upper_bound(force, force_cov, p.force_z)
-            if res.force_bound >= p.force_limit:
+            if res.force_bound >= limit:
                 self.force_latched = True
-            elif res.force_bound < p.force_release * p.force_limit:
+            elif res.force_bound < p.force_release * limit:
                 self.force_latched = False
         if self.force_latched:
-            res.reasons.append(f"tip force upper bound {res.force_bound:.4g} N >= limit {p.force_limit} N "
-                               "(latched until below %.3g N): hold" % (p.force_release * p.force_limit))
+            res.reasons.append(f"tip force upper bound {res.force_bound:.4g} N >= limit {limit} N in "
+                               f"{Mode(mode).name} (latched until below {p.force_release * limit:.3g} N): hold")
             zero = True
         if conditioning is not None:
             smin, cond = conditioning
@@ -209,12 +232,9 @@ class Supervisor:
             res.stopped = True
             self.prev[:] = 0.0
             return res
-        # the saturations run on Python floats: 6 joints, and cheaper than numpy at this size (1 kHz)
-        lim = self._lim
-        c = [float(x) for x in qdot]
-        qq = [float(x) for x in q]
+        qmin, qmax, vmax, amax = self._lim
         into = [JOINT_NAMES[i] for i in range(N_JOINTS)
-                if (c[i] > 0 and qq[i] >= lim[1][i]) or (c[i] < 0 and qq[i] <= lim[0][i])]
+                if (c[i] > 0 and qq[i] >= qmax[i]) or (c[i] < 0 and qq[i] <= qmin[i])]
         if into:
             # joint limits: no motion further into a limit
             res.reasons.append("joint limit: " + ", ".join(into))
@@ -223,18 +243,25 @@ class Supervisor:
             return res
         s = 1.0
         for i in range(N_JOINTS):       # scale so that q + qdot dt stays inside the limits
-            step = abs(c[i]) * dt
-            room = lim[1][i] - qq[i] if c[i] > 0 else qq[i] - lim[0][i]
-            if step > room:
-                s = min(s, room / step)
+            ci = c[i]
+            if ci > 0:
+                if ci * dt > qmax[i] - qq[i]:
+                    s = min(s, (qmax[i] - qq[i]) / (ci * dt))
+            elif ci < 0:
+                if -ci * dt > qq[i] - qmin[i]:
+                    s = min(s, (qq[i] - qmin[i]) / (-ci * dt))
         if s < 1.0:
             res.reasons.append("joint limit ahead: scaled %.3g" % s)
             c = [x * s for x in c]
         # workspace: tip outside the box must not move further out
-        if tip is not None and J is not None:
-            v = J @ np.array(c)
-            out = [k for k in range(3) if (tip[k] >= p.workspace_max[k] and v[k] > 0) or
-                   (tip[k] <= p.workspace_min[k] and v[k] < 0)]
+        if tipl is not None and Jl is not None:
+            wmin, wmax = self._wmin, self._wmax
+            out = []
+            for k in range(3):
+                r = Jl[k]
+                v = r[0] * c[0] + r[1] * c[1] + r[2] * c[2] + r[3] * c[3] + r[4] * c[4] + r[5] * c[5]
+                if (tipl[k] >= wmax[k] and v > 0) or (tipl[k] <= wmin[k] and v < 0):
+                    out.append(k)
             if out:
                 res.reasons.append("workspace: tip at/outside the box, moving out on axis " +
                                    ",".join("xyz"[k] for k in out))
@@ -244,21 +271,22 @@ class Supervisor:
         # velocity: one scale for the whole vector
         s = 1.0
         for i in range(N_JOINTS):
-            if abs(c[i]) > lim[2][i]:
-                s = min(s, lim[2][i] / abs(c[i]))
+            if abs(c[i]) > vmax[i]:
+                s = min(s, vmax[i] / abs(c[i]))
         if s < 1.0:
             res.reasons.append("velocity saturation: scaled %.3g" % s)
             c = [x * s for x in c]
         # acceleration: one scale for the whole change
-        prev = self.prev.tolist()
-        s = 1.0
-        for i in range(N_JOINTS):
-            d = abs(c[i] - prev[i])
-            if d > lim[3][i] * dt:
-                s = min(s, lim[3][i] * dt / d)
-        if s < 1.0:
-            res.reasons.append("acceleration saturation: scaled %.3g" % s)
-            c = [pv + s * (x - pv) for x, pv in zip(c, prev)]
+        if ramp:
+            prev = self.prev.tolist()
+            s = 1.0
+            for i in range(N_JOINTS):
+                d = abs(c[i] - prev[i])
+                if d > amax[i] * dt:
+                    s = min(s, amax[i] * dt / d)
+            if s < 1.0:
+                res.reasons.append("acceleration saturation: scaled %.3g" % s)
+                c = [pv + s * (x - pv) for x, pv in zip(c, prev)]
         out = np.array(c)
         self.prev[:] = out
         res.qdot = out

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from ctr_control import laws
+from ctr_control.backlash import BacklashParams
 from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, ForceInput,
                               JacobianInput, Observation)
 from ctr_control.modes import Mode
@@ -19,6 +20,7 @@ from ctr_control.teleop import OperatorCommand
 HERE = os.path.dirname(__file__)
 ROBOT_YAML = os.path.join(HERE, "..", "..", "ctr_kinematics", "config", "robot.yaml")
 CONTROLLER_YAML = os.path.join(HERE, "..", "config", "controller.yaml")
+DRIVER_YAML = os.path.join(HERE, "..", "..", "ctr_sim", "config", "driver.yaml")
 R_I = 9.5493e-3
 DT = 1e-3
 
@@ -71,8 +73,14 @@ def test_straight_wire_jacobian_matches_finite_differences():
 _DEFAULT = object()
 
 
-def make_core(robot=_DEFAULT, **kw):
+NO_BACKLASH = BacklashParams(widths=(0.0, 0.0, 0.0))
+
+
+def make_core(robot=_DEFAULT, backlash=NO_BACKLASH, **kw):
+    """A core from controller.yaml; backlash compensation off unless given (most tests hold q fixed, so a
+    take-up would never complete)."""
     p = CoreParams.from_yaml(CONTROLLER_YAML)
+    p.backlash = backlash
     for k, v in kw.items():
         setattr(p, k, v)
     return ControllerCore(StraightWireRobot() if robot is _DEFAULT else robot, p, JointLimits.from_yaml(ROBOT_YAML))
@@ -82,8 +90,9 @@ Q0 = np.array([0.0, 0.0, 0.0, 1.0e-3, 0.0, 5.0e-3])
 
 
 def obs_at(robot, q, t, valid=True):
+    """The observation of a perfect camera in frame O (placed at the stage encoders q[:3], DESIGN.md)."""
     tip, ang = world_tip(robot, q)
-    return Observation(tip=tip, tip_angle=ang, stamp=t, valid=valid)
+    return Observation(tip=tip - np.asarray(q[:3]), tip_angle=ang, stamp=t, valid=valid)
 
 
 def cmd_at(t, **kw):
@@ -260,7 +269,10 @@ def test_auto_orient_reaches_target_and_stops():
 class Plant:
     """Kinematic plant: integrates qdot; the true wire leaves the angle tube with a constant extra angle
     `bias` [rad] (seed 000 Sec. 6.1, Fig. 17(e)); each stage axis has a backlash of total width `backlash` [m]
-    between the motor (the encoder the controller reads) and the carriage."""
+    between the motor (the encoder the controller reads) and the carriage (an independent play operator:
+    the carriage moves only when the motor pushes it at either end of the dead band).  The camera is fixed
+    to the world and reports the tip in frame O placed at the stage ENCODERS at the capture time (DESIGN.md,
+    as the vision node does), with noise and latency."""
 
     def __init__(self, q, bias, backlash, rng, noise=5e-6, angle_noise=2e-3, latency=0.05):
         self.q = q.copy()                 # measured joints (motors)
@@ -284,7 +296,7 @@ class Plant:
         """Capture at t every 100 ms; deliver after the latency.  Returns the latest delivered observation."""
         if round(t * 1000) % 100 == 0:
             tip, ang = self.true_tip()
-            self.pending.append(Observation(tip + self.rng.normal(scale=self.noise, size=3) * [1, 1, 0],
+            self.pending.append(Observation(tip - self.q[:3] + self.rng.normal(scale=self.noise, size=3) * [1, 1, 0],
                                             ang + self.rng.normal(scale=self.angle_noise), t))
         while len(self.pending) > 1 and self.pending[1].stamp + self.latency <= t + 1e-9:
             self.pending.pop(0)
@@ -292,10 +304,14 @@ class Plant:
         return ob
 
 
-def closed_loop_drift(gain, correction, seed=1, duration=4.0, rate=0.05, backlash=0.2e-3, settle_time=1.5):
-    """Mode I for `duration` s at `rate` rad/s; returns (peak drift, peak drift after `settle_time` s, turn)."""
+def closed_loop_drift(gain, correction, seed=1, duration=4.0, rate=0.05, backlash=0.2e-3, settle_time=1.5,
+                      compensate=None, compensation=None, reverse_at=None):
+    """Mode I for `duration` s at `rate` rad/s (reversed to -rate from `reverse_at` s if given); the plant has
+    `backlash` [m] per stage axis, the controller's backlash model is `compensate` (BacklashParams or None =
+    off); compensation: seed eq. 28 matrix.  Returns (peak drift, peak drift after `settle_time` s, turn)."""
     rng = np.random.default_rng(seed)
-    core = make_core(estimator_gain=gain, correction_enabled=correction)
+    core = make_core(estimator_gain=gain, correction_enabled=correction, compensation=compensation,
+                     backlash=compensate or NO_BACKLASH)
     core.estimator.gain = gain
     plant = Plant(Q0, bias=math.radians(4.0), backlash=backlash, rng=rng)
     t, last_obs = 0.0, None
@@ -311,7 +327,8 @@ def closed_loop_drift(gain, correction, seed=1, duration=4.0, rate=0.05, backlas
     for k in range(int(duration / DT)):
         t += DT
         last_obs = plant.camera(t) or last_obs
-        qd, st = core.step(t, ControllerInputs(plant.q.copy(), t, last_obs, command=cmd_at(t, angle_rate=rate)))
+        r = -rate if (reverse_at is not None and k * DT >= reverse_at) else rate
+        qd, st = core.step(t, ControllerInputs(plant.q.copy(), t, last_obs, command=cmd_at(t, angle_rate=r)))
         assert st.mode == Mode.ORIENT, st.reasons
         plant.advance(qd, DT)
         e = float(np.linalg.norm(plant.true_tip()[0] - ref))
@@ -332,17 +349,87 @@ def test_closed_loop_vision_correction_bounds_mode_one_drift():
     assert closed_drift < 0.05e-3
 
 
-def test_closed_loop_with_backlash():
-    """Bias + 0.2 mm stage backlash (seed 000 Sec. 6.1) starting centred: while the motors cross the dead band
-    the carriage does not move, so the peak drift is set by the backlash (no backlash model here); after the
-    take-up (1.5 s) the corrected loop is back within 0.05 mm and the uncorrected one is not."""
+def test_closed_loop_with_backlash_seed_comparison():
+    """Bias + 0.2 mm stage backlash (seed 000 Sec. 6.1), carriages centred at the start.  Seed comparison:
+    no correction (the seed's open loop), the seed's eq. 28 matrix diag(0.75, 1, 1), vision correction alone
+    (the carriage stands still while the motors cross the dead band: peak set by the backlash), and the
+    backlash model with take-up + vision correction, which keeps the whole move within 0.05 mm."""
     open_peak, open_late, _ = closed_loop_drift(gain=0.0, correction=False)
-    peak, late, _ = closed_loop_drift(gain=0.5, correction=True)
-    print(f"bias + backlash: peak uncorrected {open_peak * 1e3:.4f} mm, corrected {peak * 1e3:.4f} mm; "
-          f"after 1.5 s uncorrected {open_late * 1e3:.4f} mm, corrected {late * 1e3:.4f} mm")
-    assert open_late > 0.05e-3
-    assert late < 0.05e-3
-    assert peak <= open_peak
+    eq28_peak, _, _ = closed_loop_drift(gain=0.0, correction=False, compensation=laws.SEED_COMPENSATION)
+    vis_peak, vis_late, _ = closed_loop_drift(gain=0.5, correction=True)
+    comp_peak, comp_late, turn = closed_loop_drift(gain=0.5, correction=True, compensate=BacklashParams())
+    print(f"bias + backlash, mode I peak drift: uncorrected {open_peak * 1e3:.4f} mm, eq. 28 {eq28_peak * 1e3:.4f} mm, "
+          f"vision {vis_peak * 1e3:.4f} mm, backlash model + vision {comp_peak * 1e3:.4f} mm "
+          f"(after 1.5 s: {open_late * 1e3:.4f} / - / {vis_late * 1e3:.4f} / {comp_late * 1e3:.4f} mm)")
+    assert turn > 0.15
+    assert open_late > 0.05e-3 and vis_peak > 0.05e-3          # without the model the dead band shows
+    assert comp_peak <= 0.05e-3
+    assert comp_peak < vis_peak and comp_peak < eq28_peak
+
+
+def test_closed_loop_backlash_rate_reversal():
+    """The surgeon reverses the angle rate mid-move: every stage axis reverses, so each crosses its 0.2 mm dead
+    band again; with the take-up (tubes held while the carriage stands still) the tip stays within 0.05 mm,
+    without the model it does not."""
+    vis_peak, _, _ = closed_loop_drift(gain=0.5, correction=True, reverse_at=2.0)
+    comp_peak, _, turn = closed_loop_drift(gain=0.5, correction=True, compensate=BacklashParams(), reverse_at=2.0)
+    print(f"rate reversal: peak drift vision only {vis_peak * 1e3:.4f} mm, backlash model {comp_peak * 1e3:.4f} mm")
+    assert abs(turn) < 0.05                                       # it came back
+    assert vis_peak > 0.05e-3
+    assert comp_peak <= 0.05e-3
+
+
+class DriverPlant(Plant):
+    """Plant whose six axes are ctr_sim's StageDriverModel (PID at 1 kHz on the encoder, acceleration limits,
+    the 0.2 mm stage backlash of ctr_sim/config/driver.yaml): the controller reads the encoders, the world
+    sees the carriages."""
+
+    def __init__(self, q, bias, rng, **kw):
+        axes = pytest.importorskip("ctr_sim.axes")
+        super().__init__(q, bias, 0.0, rng, **kw)
+        self.driver = axes.StageDriverModel.from_yaml(ROBOT_YAML, DRIVER_YAML,
+                                                      initial_positions=dict(zip(laws.JOINT_NAMES, q)))
+        self.backlash = float(self.driver.axes[0].backlash)
+
+    def advance(self, qd, dt):
+        self.driver.command(laws.JOINT_NAMES, qd)
+        self.driver.step(dt)
+        self.q = self.driver.measured()["position"]
+        tp = self.driver.true_positions()
+        self.carriage = np.array([tp[n] for n in laws.JOINT_NAMES[:3]])
+
+
+def test_closed_loop_backlash_with_ctr_sim_driver():
+    """Acceptance: mode I with ctr_sim's stage driver (0.2 mm backlash, PID lag) and a reversal of the angle
+    rate: the backlash model keeps the true tip within 0.05 mm of its reference; vision correction alone
+    does not."""
+    peaks = {}
+    for name, comp in (("vision", None), ("model", BacklashParams())):
+        rng = np.random.default_rng(3)
+        core = make_core(backlash=comp or NO_BACKLASH)
+        plant = DriverPlant(Q0, bias=math.radians(4.0), rng=rng)
+        assert plant.backlash == pytest.approx(0.2e-3)
+        t, last = 0.0, None
+        for _ in range(2000):
+            t += DT
+            last = plant.camera(t) or last
+            qd, st = core.step(t, ControllerInputs(plant.q.copy(), t, last, command=cmd_at(t)))
+            plant.advance(qd, DT)
+        assert core.set_mode(Mode.ORIENT)[0]
+        ref, peak = plant.true_tip()[0], 0.0
+        for k in range(4000):
+            t += DT
+            last = plant.camera(t) or last
+            r = 0.05 if k < 2000 else -0.05
+            qd, st = core.step(t, ControllerInputs(plant.q.copy(), t, last, command=cmd_at(t, angle_rate=r)))
+            assert st.mode == Mode.ORIENT, st.reasons
+            plant.advance(qd, DT)
+            peak = max(peak, float(np.linalg.norm(plant.true_tip()[0] - ref)))
+        peaks[name] = peak
+    print(f"ctr_sim driver, 0.2 mm backlash, rate reversal: peak drift vision only {peaks['vision'] * 1e3:.4f} mm, "
+          f"backlash model {peaks['model'] * 1e3:.4f} mm")
+    assert peaks["vision"] > 0.05e-3
+    assert peaks["model"] <= 0.05e-3
 
 
 def test_step_cost_report():
@@ -360,3 +447,46 @@ def test_step_cost_report():
         core.step(t, ControllerInputs(q, t, ob if t - ob.stamp < 0.1 else obs_at(rob, q, t),
                                       command=cmd_at(t, angle_rate=0.02)))
     print(f"ControllerCore.step: {(time.perf_counter() - t0) / n * 1e6:.1f} us per tick (ORIENT)")
+
+
+def test_observation_frame_uses_the_encoder_at_the_image_stamp():
+    """Stage jogging at 0.5 mm/s, vision 50 ms late, frame O placed at the encoders at the capture: with
+    filter gain 1 the estimate equals the true tip to rounding (the current encoder would be 25 um off)."""
+    rob = StraightWireRobot(bias=0.01)
+    core = make_core(estimator_gain=1.0, correction_enabled=False)
+    core.estimator.gain = 1.0
+    q = Q0.copy()
+    v = np.array([0.5e-3, 0.0, 0.0])
+    t = 0.0
+    history = {}
+    for k in range(300):
+        t = round(t + DT, 9)
+        history[t] = q.copy()
+        ob = None
+        if k >= 100 and k % 100 == 0:
+            ts = round(t - 0.05, 9)
+            qs = history[ts]
+            tip, ang = world_tip(rob, qs)
+            ob = Observation(tip - qs[:3], ang, ts)
+        qd, st = core.step(t, ControllerInputs(q.copy(), t, ob, command=cmd_at(t, stage_velocity=v)))
+        if ob is not None:
+            np.testing.assert_allclose(st.tip_estimate, world_tip(rob, q)[0], atol=1e-12)
+        q = q + qd * DT
+    assert q[0] > 0.1e-3
+
+
+def test_force_rule_is_mode_aware():
+    """IDLE: the deliberate stage poke may exceed the 15 mN feed limit (puncture ~20 mN) up to
+    idle_force_limit; ADVANCE holds at 15 mN (test_force_above_limit_stops_feed_within_two_cycles)."""
+    rob = StraightWireRobot()
+    core = make_core()
+    q = Q0.copy()
+    t = settle(core, q)
+    S = np.eye(2) * 1e-10
+    sp = core.p.supervisor
+    for f, moving in ((0.025, True), (sp.idle_force_limit * 1.01, False)):
+        t += DT
+        qd, st = core.step(t, ControllerInputs(q, t, obs_at(rob, q, t), ForceInput(np.array([f, 0, 0]), S, t),
+                                               cmd_at(t, stage_velocity=np.array([1e-5, 0, 0]))))
+        assert (qd[0] > 0) == moving, st.reasons
+    assert sp.force_limit < 0.020 < sp.idle_force_limit
