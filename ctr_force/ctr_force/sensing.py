@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 from scipy.special import chdtrc, ellipe, ellipeinc, ellipk, ellipkinc, ndtr
 
 __all__ = [
@@ -605,8 +606,9 @@ def _prior_magnitude(obs: _Observations, fit: _Fit, cov_q: np.ndarray, prior_spe
     theta_L(n_j) = theta^ + C_tn / C_nn (n_j - n^) (theta_L is well determined given n, so the
     profile is quadratic in it); the posterior given n_j is Gaussian in theta_L with variance
     1 / H_tt, mapped to |F| (and F_normal) linearly.  The posterior is the resulting Gaussian mixture,
-    weighted by exp(-chi^2_j/2) prior(phi_j) sqrt(1/H_tt) dphi (trapezoid rule on nodes uniform in
-    the load angle phi = atan2(1, -n)).
+    weighted by exp(-chi^2_j/2) prior(phi_j) sqrt(1/H_tt) dphi (nodes uniform in the load angle
+    phi = atan2(1, -n); the node values are refined by cubic splines onto an 8x finer grid, then
+    the trapezoid rule).
     """
     phi_lo, phi_hi, density, text = prior_spec
     theta_hat, n_hat = fit.q
@@ -638,11 +640,19 @@ def _prior_magnitude(obs: _Observations, fit: _Fit, cov_q: np.ndarray, prior_spe
         std_f[j] = abs(g_mag[0]) * math.sqrt(var_t[j])
         mean_fn[j] = normal + g_normal[0] * dtheta
         std_fn[j] = abs(g_normal[0]) * math.sqrt(var_t[j])
-    log_w = -0.5 * (chi2 - chi2.min()) + np.log(density(phis)) + 0.5 * np.log(var_t)
+    # The node values are smooth in phi: refine them by cubic splines onto a fine grid so that the
+    # mixture is not a staircase of a few narrow Gaussians.
+    fine = np.linspace(phi_lo, phi_hi, 8 * (nodes - 1) + 1)
+    chi2, mean_f, std_f, mean_fn, std_fn, var_t = (
+        CubicSpline(phis, vals)(fine) for vals in (chi2, mean_f, std_f, mean_fn, std_fn, var_t))
+    phis = fine
+    ns = -1.0 / np.tan(phis)
+    log_w = -0.5 * (chi2 - chi2.min()) + np.log(density(phis)) + 0.5 * np.log(np.maximum(var_t, 1e-300))
     w = np.exp(log_w - log_w.max())
     w[0] *= 0.5
     w[-1] *= 0.5
     w /= w.sum()
+    std_f, std_fn = np.abs(std_f), np.abs(std_fn)
     mag = _mixture_summary(w, mean_f, std_f)
     nrm = _mixture_summary(w, mean_fn, std_fn)
     n_mean = float(w @ ns)
@@ -668,6 +678,7 @@ def _mixture_summary(w: np.ndarray, mu: np.ndarray, sd: np.ndarray) -> tuple:
 # ----------------------------------------------------------------------------------------------
 _OPTIONS = {"prior", "initial", "n0", "max_iter", "xtol", "chi_tol", "n_max", "contact_sigma",
             "residual_p", "prior_nodes"}
+_PRIOR_NODES = 17
 _CHI_TOL = 1e-4   # stop when the Gauss-Newton step changes chi^2 by less: < 1 % of a standard deviation
 
 
@@ -693,7 +704,7 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
       less, i.e. moves the estimate by < 1 % of its standard deviation; noise-free checks want less),
       n_max = 100 (model bound on n), contact_sigma = 3 (no contact when |F_normal| < 3 std),
       residual_p = 1e-3 (residual too large when the chi^2 tail probability is below it),
-      prior_nodes = 33.
+      prior_nodes = 17 (profile evaluations for the prior; each costs one model evaluation).
 
     Method (differs from seed 000 Sec. 5, which scans n on the interpolated model and matches the
     tip alone): weighted least squares for (theta_L, n) of the exact elastica (Howell's closed form,
@@ -821,7 +832,7 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
         est.valid = False
         est.reason = "; ".join(reasons)
     if prior_spec is not None:
-        pm = _prior_magnitude(obs, fit, cov_q, prior_spec, scale, int(options.get("prior_nodes", 33)))
+        pm = _prior_magnitude(obs, fit, cov_q, prior_spec, scale, int(options.get("prior_nodes", _PRIOR_NODES)))
         if mirrored:
             lo, hi = pm.normal_interval95
             pm = dataclasses.replace(pm, n_mean=-pm.n_mean, normal_mean=-pm.normal_mean,
