@@ -719,8 +719,8 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
     meaningful under a prior on the direction (option prior).
 
     A wire bent towards -y (tip_angle < 0) is mirrored (y -> -y), fitted, and mirrored back: then
-    P < 0, n changes sign with the mirror, and F = P (-n, 1) still holds.  Returns a ForceEstimate; .valid is False (with .reason)
-    for non-finite observations, no contact (|F_normal| below contact_sigma standard deviations or
+    P < 0, n changes sign with the mirror, and F = P (-n, 1) still holds.  Returns a ForceEstimate;
+    .valid is False (with .reason) for non-finite observations, no contact (|F_normal| below contact_sigma standard deviations or
     a straight wire), a fit outside the model's domain or not converged, or a residual too large
     for the stated noise.  Wrong shapes or unknown options raise ValueError.
     """
@@ -760,7 +760,7 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
     # mirror a wire bent towards -y: decide from the tip angle, or the observed deflection
     side = theta_obs
     if side == 0.0:
-        side = float(tip[1]) if tip is not None else (float(np.mean(centerline[:, 1])) if centerline is not None else 0.0)
+        side = float(tip[1]) if tip is not None else float(np.mean(centerline[:, 1]))
     mirrored = side < 0.0
     flip = np.array([1.0, -1.0]) if mirrored else np.ones(2)
     prior_spec = _parse_prior(options.get("prior"), mirrored)
