@@ -720,9 +720,9 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
 
     A wire bent towards -y (tip_angle < 0) is mirrored (y -> -y), fitted, and mirrored back: then
     P < 0, n changes sign with the mirror, and F = P (-n, 1) still holds.  Returns a ForceEstimate;
-    .valid is False (with .reason) for non-finite observations, no contact (|F_normal| below contact_sigma standard deviations or
-    a straight wire), a fit outside the model's domain or not converged, or a residual too large
-    for the stated noise.  Wrong shapes or unknown options raise ValueError.
+    .valid is False (with .reason) for non-finite observations, no contact (|F_normal| below
+    contact_sigma standard deviations, e.g. a straight wire), a fit outside the model's domain or
+    not converged, or a residual too large for the stated noise.  Wrong shapes or unknown options raise ValueError.
     """
     length = _positive(length, "length")
     EI = _positive(EI, "EI")
