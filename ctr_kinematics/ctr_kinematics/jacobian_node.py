@@ -129,6 +129,18 @@ def parse_joint_state(msg: JointState, names, now_s: float, max_age_s: float) ->
     return stamp, joint_map(msg.name, msg.position, names)
 
 
+def record_joints(node, history: "JointHistory", msg: JointState, max_age_s: float) -> bool:
+    """A node's measured_js callback body: validate, add to ``history``, count in ``node.diag``; False if dropped."""
+    try:
+        stamp, q = parse_joint_state(msg, history.names, now_seconds(node), max_age_s)
+        history.add(stamp, q)
+    except InputError as err:
+        node.diag.drop(JOINTS_TOPIC, err)
+        return False
+    node.diag.counter(JOINTS_TOPIC).ok()
+    return True
+
+
 @dataclass(frozen=True)
 class Observation:
     """A validated ctr_msgs/GuideWireObservation (frame O, SI).  Geometry fields are None when not valid."""
@@ -228,13 +240,7 @@ class JacobianNode(Node):
 
     # --- inputs -------------------------------------------------------------------------------------------------
     def _on_joints(self, msg: JointState):
-        try:
-            stamp, q = parse_joint_state(msg, JOINT_NAMES, now_seconds(self), self.max_js_age)
-            self.joints.add(stamp, q)
-        except InputError as err:
-            self.diag.drop(JOINTS_TOPIC, err)
-            return
-        self.diag.counter(JOINTS_TOPIC).ok()
+        record_joints(self, self.joints, msg, self.max_js_age)
 
     def _on_force(self, msg: TipForce):
         if not msg.valid:

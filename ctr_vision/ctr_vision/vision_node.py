@@ -39,11 +39,10 @@ from sensor_msgs.msg import Image, JointState
 
 from ctr_common.node_util import DEFAULT_QOS, IMAGE_QOS, SERVO_QOS, Diagnostics, now_seconds, run
 from ctr_common.validate import DropCounter, InputError, check_stamp, stamp_seconds
-from ctr_kinematics.jacobian_node import FRAME_O, JointHistory, describe, parse_joint_state
+from ctr_kinematics.jacobian_node import FRAME_O, JOINTS_TOPIC, JointHistory, describe, record_joints
 from ctr_vision.segment import Calibration, GuideWireSegmenter
 
 IMAGE_TOPIC = "microscope/image_raw"
-JOINTS_TOPIC = "measured_js"
 STAGE_JOINTS = ("stage_x", "stage_y")
 
 
@@ -114,13 +113,7 @@ class VisionNode(Node):
 
     # --- inputs ---------------------------------------------------------------------------------------------
     def _on_joints(self, msg: JointState):
-        try:
-            stamp, q = parse_joint_state(msg, STAGE_JOINTS, now_seconds(self), self.max_js_age)
-            self.joints.add(stamp, q)
-        except InputError as err:
-            self.diag.drop(JOINTS_TOPIC, err)
-            return
-        self.diag.counter(JOINTS_TOPIC).ok()
+        record_joints(self, self.joints, msg, self.max_js_age)
 
     def _on_image(self, msg: Image):
         self._counts["frames_received"] += 1

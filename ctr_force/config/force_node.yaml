@@ -1,0 +1,18 @@
+# Defaults of ctr_force's force_node (ctr_force/force_node.py). SI units: metres, radians, seconds.
+force_node:
+  ros__parameters:
+    robot_yaml: ""                  # '' = share/ctr_kinematics/config/robot.yaml (wire EI = E pi d^4 / 64)
+    noise_centerline_m: 5.0e-6      # [m] std per centreline point (1/4 px at 20 um/px)
+    noise_tip_angle_rad: 0.0087266  # [rad] 0.5 deg
+    noise_tip_m: 10.0e-6            # [m] 1/2 px at 20 um/px
+    prior: n_interval               # none | n_interval | contact (default: seed 000 Sec. 5's interval)
+    n_min: 0.5773503                # tan 30 deg
+    n_max: 1.7320508                # tan 60 deg
+    surface_normal_x: 0.0           # contact prior: tissue surface normal in frame O, from the surface to the wire
+    surface_normal_y: -1.0
+    friction_coefficient: 0.3
+    contact_sigma: 3.0              # no contact when |F_normal| < 3 std
+    warm_start: true                # start from the previous valid estimate
+    max_observation_age_s: 0.5      # [s]
+    max_joint_age_s: 0.5            # [s]
+    joint_max_gap_s: 0.5            # [s] largest gap between an observation stamp and the l_II used

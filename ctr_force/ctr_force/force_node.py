@@ -1,0 +1,213 @@
+"""Force node (issue 6): the guide wire's tip force from each observation, by ctr_force.sensing.estimate_force.
+
+A thin adapter (no mechanics here): frame changes, the noise model and the direction prior as parameters.
+
+Subscribes guidewire/observation (ctr_msgs/GuideWireObservation, frame O) and measured_js (SERVO_QOS; joint
+guide_wire = l_II, the wire's free length, which is the observed arc length from A to B).
+Per valid observation:
+  1. clamp frame at A: points p_A = R(-theta_L1) (p_O - A) for the tip B and the centreline; relative tip angle
+     theta_L = theta_L2 - theta_L1 (DESIGN.md "Robot model"; estimate_force's input convention);
+  2. estimate_force(l_II, EI, theta_L, tip, centerline, noise_std, prior, initial = the previous estimate) with EI of
+     robot.yaml (StentRobot.from_yaml: E pi d^4 / 64);
+  3. back to frame O: F_O = R(theta_L1) F_A, Cov_O = R Cov_A R^T.
+Publishes (stamp = the observation's, frame_id "ctr_O")
+  force/estimate (ctr_msgs/TipForce): valid, force (frame O), magnitude |F|, vertical P, direction n_F, covariance,
+    residual.  valid = false with zero force / magnitude / P / n (and NaN-free zeros elsewhere) when the
+    observation is invalid or the estimate is not valid (no contact, bad fit, outside the model); then its reason is
+    logged (throttled) and counted in diagnostics.
+  measured_cf (geometry_msgs/WrenchStamped, force only): the same force, published when the estimate is valid, and
+    as zero when the estimate is invalid for "no contact" (no normal force above contact_sigma std: a straight
+    wire) unless the shape is also unexplained ("residual too large").  For any other failure nothing is
+    published, so a consumer's staleness watchdog notices.
+
+The direction prior (parameter ``prior``): the load component along the wire barely shows in the shape, so |F| is
+only meaningful under a prior on the load direction (ctr_force.sensing, seeds/README.md).  With a prior the published
+force is the posterior under it: direction n_F = the posterior mean of n, magnitude = the posterior mean of |F|,
+P = sign(P_fit) magnitude / sqrt(1 + n_F^2), force = R(theta_L1) P (-n_F, 1); the covariance stays the shape-only
+fit's (conservative: it does not include the prior).  Without a prior ("none") the maximum-likelihood fit is
+published as it is.
+  "none"        no prior;
+  "n_interval"  n_F uniform in the load-angle between n_min and n_max;
+  "contact"     the friction cone (friction_coefficient) about the tissue surface normal (surface_normal_x/y, frame
+                O, pointing from the surface towards the wire), rotated into the clamp frame per observation.
+DEFAULT: "n_interval" with n_min = tan 30 deg, n_max = tan 60 deg, the interval seed 000 Sec. 5 itself assumes for
+the vessel-wall contact it senses.  It needs no scene knowledge (unlike "contact", whose surface normal the node
+cannot know), and it keeps |F| bounded where the shape alone leaves the axial load unobservable.
+"""
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+from ctr_msgs.msg import GuideWireObservation, TipForce
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from ctr_common.node_util import DEFAULT_QOS, SERVO_QOS, Diagnostics, now_seconds, run
+from ctr_common.validate import DropCounter, InputError
+from ctr_force.sensing import NoiseStd, estimate_force
+from ctr_kinematics.jacobian_node import (FRAME_O, JOINTS_TOPIC, OBSERVATION_TOPIC, JointHistory, describe,
+                                          parse_observation, record_joints)
+from ctr_kinematics.stent_robot import StentRobot
+
+PRIORS = ("none", "n_interval", "contact")
+
+
+def _rot(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s], [s, c]])
+
+
+class ForceNode(Node):
+    """force/estimate and measured_cf from guidewire/observation + measured_js (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__("force_node", **kwargs)
+        p = lambda *a: describe(self, *a)  # noqa: E731
+        robot_yaml = p("robot_yaml", "", "path of robot.yaml ('' = ctr_kinematics' own config/robot.yaml)")
+        noise = dict(
+            centerline=p("noise_centerline_m", 5e-6,
+                         "std of each observed centreline point [m] (1/4 px of a 20 um/px microscope)"),
+            tip_angle=p("noise_tip_angle_rad", math.radians(0.5), "std of the observed tip angle [rad]"),
+            tip=p("noise_tip_m", 10e-6, "std of the observed tip point [m] (1/2 px at 20 um/px)"))
+        self.prior_kind = p("prior", "n_interval", "direction prior: none | n_interval | contact")
+        n_min = p("n_min", math.tan(math.radians(30)), "n_interval prior: lower bound of n_F [1]")
+        n_max = p("n_max", math.tan(math.radians(60)), "n_interval prior: upper bound of n_F [1]")
+        normal = np.array([p("surface_normal_x", 0.0, "contact prior: tissue surface normal x, frame O [1]"),
+                           p("surface_normal_y", -1.0, "contact prior: tissue surface normal y, frame O [1]")])
+        mu = p("friction_coefficient", 0.3, "contact prior: friction coefficient of the tissue [1]")
+        self.contact_sigma = p("contact_sigma", 3.0, "no contact when |F_normal| < this many std [1]")
+        self.warm_start = p("warm_start", True, "start each fit from the previous valid estimate [bool]")
+        self.max_obs_age = p("max_observation_age_s", 0.5, "observations older than this are dropped [s]")
+        self.max_js_age = p("max_joint_age_s", 0.5, "measured_js messages older than this are dropped [s]")
+        self.max_js_gap = p("joint_max_gap_s", 0.5, "largest gap between an observation and the l_II used [s]")
+        if self.prior_kind not in PRIORS:
+            raise ValueError(f"parameter prior must be one of {PRIORS}, got {self.prior_kind!r}")
+        self.noise = NoiseStd.coerce(noise)  # ValueError names a bad field
+        self._n_interval = (float(n_min), float(n_max))
+        self._normal, self._mu = normal, float(mu)
+        for name in ("max_observation_age_s", "max_joint_age_s", "joint_max_gap_s"):
+            if not self.get_parameter(name).value > 0:
+                raise ValueError(f"parameter {name} must be > 0 [s]")
+        self.EI = StentRobot.from_yaml(robot_yaml or None).wire_EI
+        self._check_prior()
+        self.joints = JointHistory(("guide_wire",))
+        self.previous = None
+        self.invalid = DropCounter()
+        self._counts = {"estimates": 0, "estimates_valid": 0}
+        self.diag = Diagnostics(self, status_fn=self._status)
+        self.pub_est = self.create_publisher(TipForce, "force/estimate", DEFAULT_QOS)
+        self.pub_cf = self.create_publisher(WrenchStamped, "measured_cf", DEFAULT_QOS)
+        self.create_subscription(JointState, JOINTS_TOPIC, self._on_joints, SERVO_QOS)
+        self.create_subscription(GuideWireObservation, OBSERVATION_TOPIC, self._on_observation, DEFAULT_QOS)
+
+    def close(self):
+        """No threads of its own."""
+
+    def _check_prior(self):
+        """Refuse malformed prior parameters at start-up (ValueError naming the parameter)."""
+        lo, hi = self._n_interval
+        if self.prior_kind == "n_interval" and not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ValueError(f"parameters n_min < n_max must be finite, got {lo!r}, {hi!r}")
+        if self.prior_kind == "contact":
+            if not (np.all(np.isfinite(self._normal)) and np.linalg.norm(self._normal) > 0):
+                raise ValueError("parameters surface_normal_x/y must be a finite non-zero vector")
+            if not (math.isfinite(self._mu) and self._mu >= 0):
+                raise ValueError(f"parameter friction_coefficient must be >= 0, got {self._mu!r}")
+            self._normal = self._normal / np.linalg.norm(self._normal)
+
+    def _prior(self, exit_angle: float):
+        if self.prior_kind == "n_interval":
+            return ("n_interval",) + self._n_interval
+        if self.prior_kind == "contact":
+            return ("contact", _rot(-exit_angle) @ self._normal, self._mu)
+        return None
+
+    def _status(self):
+        extra = dict(self._counts, prior=self.prior_kind, estimates_invalid=self.invalid.dropped)
+        extra.update({f"estimates_invalid.{k}": v for k, v in sorted(self.invalid.counts.items())})
+        return 0, "ok", extra
+
+    # --- inputs -------------------------------------------------------------------------------------------------
+    def _on_joints(self, msg: JointState):
+        record_joints(self, self.joints, msg, self.max_js_age)
+
+    def _on_observation(self, msg: GuideWireObservation):
+        try:
+            obs = parse_observation(msg, now_seconds(self), self.max_obs_age)
+            length = self.joints.at(obs.stamp, self.max_js_gap)["guide_wire"] if obs.valid else None
+            if length is not None and not length > 0:
+                raise InputError("bad_wire_length", f"guide_wire = {length!r} m must be > 0")
+        except InputError as err:
+            self.diag.drop(OBSERVATION_TOPIC, err)
+            return
+        self.diag.counter(OBSERVATION_TOPIC).ok()
+        self._counts["estimates"] += 1
+        if not obs.valid:
+            self._publish_invalid(msg.header, "observation invalid")
+            return
+        th1 = obs.exit_angle
+        r_back = _rot(-th1)
+        tip_a = r_back @ (obs.tip - obs.exit)
+        cl_a = (obs.centerline - obs.exit) @ r_back.T if len(obs.centerline) >= 2 else None
+        try:
+            est = estimate_force(length, self.EI, obs.tip_angle - th1, tip=tip_a, centerline=cl_a,
+                                 noise_std=self.noise, prior=self._prior(th1), contact_sigma=self.contact_sigma,
+                                 initial=self.previous if self.warm_start else None)
+        except ValueError as err:  # the prior's cone outside the model for this shape, etc.
+            self._publish_invalid(msg.header, f"estimate_force: {err}")
+            return
+        if not est.valid:
+            self._publish_invalid(msg.header, est.reason)
+            return
+        self.previous = est
+        n, P, magnitude = est.n, est.P, est.magnitude
+        if est.prior_magnitude is not None:
+            n, magnitude = est.prior_magnitude.n_mean, est.prior_magnitude.mean
+            P = math.copysign(magnitude / math.hypot(1.0, n), est.P)
+        r = _rot(th1)
+        force = r @ (P * np.array([-n, 1.0]))
+        cov = r @ est.covariance @ r.T
+        out = TipForce()
+        out.header = msg.header
+        out.valid = True
+        out.force.x, out.force.y = float(force[0]), float(force[1])
+        out.magnitude, out.vertical, out.direction = float(magnitude), float(P), float(n)
+        out.covariance = [float(v) for v in cov.ravel()]
+        out.residual = float(est.residual)
+        self.pub_est.publish(out)
+        self._publish_wrench(msg.header, force)
+        self._counts["estimates_valid"] += 1
+
+    # --- outputs ------------------------------------------------------------------------------------------------
+    def _publish_invalid(self, header, reason: str):
+        # one count per stated reason, keyed by its words (numbers removed)
+        causes = [" ".join(w for w in part.split(":")[0].split(" (")[0].split() if not re.search(r"\d", w))
+                  for part in reason.split("; ")]
+        log = [self.invalid.drop(c) for c in causes]
+        if any(log):
+            self.get_logger().warning(f"force estimate invalid: {reason} (published with valid=false; counted in "
+                                      "diagnostics; logged at most every 5 s per reason)")
+        out = TipForce()
+        out.header = header
+        out.valid = False
+        self.pub_est.publish(out)
+        if "no contact" in causes and "residual too large" not in causes:
+            self._publish_wrench(header, np.zeros(2))
+
+    def _publish_wrench(self, header, force):
+        w = WrenchStamped()
+        w.header.stamp = header.stamp
+        w.header.frame_id = FRAME_O
+        w.wrench.force.x, w.wrench.force.y = float(force[0]), float(force[1])
+        self.pub_cf.publish(w)
+
+
+def main(args=None):
+    return run(ForceNode, args=args)
+
+
+if __name__ == "__main__":
+    main()

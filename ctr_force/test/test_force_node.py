@@ -1,0 +1,169 @@
+"""Node tests of ctr_force.force_node (in-process): observations made from an exact beam shape with a known load
+(ctr_kinematics.beam) in a rotated clamp frame (exit angle != 0); the published force in frame O against the load;
+rotation invariance; invalid -> valid=false; malformed observations dropped and counted."""
+import math
+import sys
+
+import numpy as np
+import pytest
+
+for _pkg in ("ctr_force", "ctr_kinematics"):  # importlib-mode placeholders shadow the real packages
+    if getattr(sys.modules.get(_pkg), "__file__", None) is None:
+        sys.modules.pop(_pkg, None)
+
+from ctr_msgs.msg import GuideWireObservation, TipForce  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from ctr_common.node_util import SERVO_QOS  # noqa: E402
+from ctr_force.force_node import ForceNode  # noqa: E402
+from ctr_kinematics.beam import solve_cantilever  # noqa: E402
+from ctr_kinematics.stent_robot import StentRobot  # noqa: E402
+
+LENGTH = 5.0e-3
+REL, N_TRUE = 0.35, 1.0           # relative tip angle [rad], Howell direction (inside the default prior interval)
+EI = StentRobot.from_yaml().wire_EI
+
+
+def rot(a):
+    return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+
+
+def make_observation(node, exit_angle, exit_pt=(1.0e-3, 0.2e-3), rel=REL, n=N_TRUE):
+    """Observation (frame O) of the exact cantilever clamped at exit_pt along exit_angle; and its F_O [N]."""
+    cant = solve_cantilever(LENGTH, EI, rel, n)
+    _, x, y = cant.shape(np.linspace(0.0, LENGTH, 64))
+    pts = np.asarray(exit_pt) + np.column_stack([x, y]) @ rot(exit_angle).T
+    m = GuideWireObservation()
+    m.header.stamp = node.get_clock().now().to_msg()
+    m.header.frame_id = "ctr_O"
+    m.valid = True
+    m.confidence = 1.0
+    m.exit_angle, m.tip_angle = exit_angle, exit_angle + rel
+    m.exit.x, m.exit.y = (float(v) for v in pts[0])
+    m.tip.x, m.tip.y = (float(v) for v in pts[-1])
+    m.centerline_x, m.centerline_y = pts[:, 0].tolist(), pts[:, 1].tolist()
+    return m, rot(exit_angle) @ cant.force
+
+
+@pytest.fixture()
+def force(ros):
+    def make(**params):
+        node = ros.add_node(ForceNode(context=ros.context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in params.items()]))
+        js = ros.publisher(JointState, "measured_js", SERVO_QOS)
+        obs = ros.publisher(GuideWireObservation, "guidewire/observation")
+        est = ros.collect(TipForce, "force/estimate")
+        cf = ros.collect(WrenchStamped, "measured_cf")
+        ros.wait_for_subscribers(js)
+        ros.wait_for_subscribers(obs)
+        ros.wait_until(lambda: node.count_subscribers("force/estimate") >= 1, 5.0, "estimate subscriber")
+        m = JointState()
+        m.header.stamp = ros.node.get_clock().now().to_msg()
+        m.name, m.position = ["guide_wire"], [LENGTH]
+        js.publish(m)
+        ros.wait_until(lambda: node.joints.latest() is not None, 5.0, "measured_js at the node")
+        return node, obs, est, cf
+    return make
+
+
+def normal_component(f, tip_angle):
+    return float(np.asarray(f) @ np.array([-math.sin(tip_angle), math.cos(tip_angle)]))
+
+
+def test_maximum_likelihood_force_in_frame_O_matches_the_load(ros, force):
+    node, pub, est, cf = force(prior="none")
+    m, f_true = make_observation(ros.node, 0.3)
+    pub.publish(m)
+    ros.wait_until(lambda: est and cf, 10.0, "an estimate")
+    e = est[0]
+    assert e.valid and e.header.stamp == m.header.stamp and e.header.frame_id == "ctr_O"
+    f = np.array([e.force.x, e.force.y])
+    # noise-free exact shape: the whole force is recovered (the fit is exact), in frame O after rotation
+    np.testing.assert_allclose(f, f_true, rtol=0, atol=1e-4 * np.linalg.norm(f_true))
+    assert e.direction == pytest.approx(N_TRUE, abs=1e-3)
+    assert e.magnitude == pytest.approx(np.linalg.norm(f_true), rel=1e-4)
+    assert e.magnitude == pytest.approx(abs(e.vertical) * math.hypot(1, e.direction), rel=1e-12)
+    np.testing.assert_allclose([cf[0].wrench.force.x, cf[0].wrench.force.y], f, rtol=1e-12)
+    assert cf[0].header.frame_id == "ctr_O" and cf[0].header.stamp == m.header.stamp
+    cov = np.array(e.covariance).reshape(2, 2)
+    assert np.allclose(cov, cov.T) and np.all(np.linalg.eigvalsh(cov) > 0)
+    # the poorly observed direction is along the wire (near the tip tangent), in frame O
+    w, v = np.linalg.eigh(cov)
+    big = v[:, 1]
+    assert abs(big @ np.array([math.cos(m.tip_angle), math.sin(m.tip_angle)])) > 0.8
+
+
+def test_rotating_the_clamp_rotates_force_and_covariance(ros, force):
+    node, pub, est, _ = force(prior="none", warm_start=False)
+    m0, _ = make_observation(ros.node, 0.0, exit_pt=(0.0, 0.0))
+    pub.publish(m0)
+    ros.wait_until(lambda: len(est) == 1, 10.0, "estimate 1")
+    m1, _ = make_observation(ros.node, 0.45, exit_pt=(0.8e-3, 0.3e-3))
+    pub.publish(m1)
+    ros.wait_until(lambda: len(est) == 2, 10.0, "estimate 2")
+    f0, f1 = (np.array([e.force.x, e.force.y]) for e in est)
+    c0, c1 = (np.array(e.covariance).reshape(2, 2) for e in est)
+    r = rot(0.45)
+    np.testing.assert_allclose(f1, r @ f0, rtol=0, atol=1e-6 * np.linalg.norm(f0))
+    np.testing.assert_allclose(c1, r @ c0 @ r.T, rtol=1e-4, atol=1e-6 * np.abs(c0).max())
+    assert est[1].direction == pytest.approx(est[0].direction, abs=1e-6)
+
+
+def test_default_prior_normal_component_within_tolerance(ros, force):
+    node, pub, est, _ = force()  # default: n_interval [tan 30 deg, tan 60 deg]
+    m, f_true = make_observation(ros.node, 0.3)
+    pub.publish(m)
+    ros.wait_until(lambda: est, 10.0, "an estimate")
+    e = est[0]
+    assert e.valid
+    f = np.array([e.force.x, e.force.y])
+    fn_true = normal_component(f_true, m.tip_angle)
+    # ctr_force.sensing's acceptance: the normal component within 3 % (test_sensing_noise.py)
+    assert normal_component(f, m.tip_angle) == pytest.approx(fn_true, rel=0.03)
+    assert math.tan(math.radians(30)) <= e.direction <= math.tan(math.radians(60))
+    # the published fields are one consistent load: F_O = R(theta_L1) P (-n, 1)
+    np.testing.assert_allclose(f, rot(0.3) @ (e.vertical * np.array([-e.direction, 1.0])), rtol=1e-12)
+    assert e.magnitude == pytest.approx(np.linalg.norm(f), rel=1e-12)
+
+
+def test_invalid_and_malformed_observations(ros, force):
+    node, pub, est, cf = force()
+    m, _ = make_observation(ros.node, 0.3)
+    m.valid = False
+    pub.publish(m)
+    ros.wait_until(lambda: est, 5.0, "the invalid observation's estimate")
+    e = est[0]
+    assert not e.valid and e.header.stamp == m.header.stamp
+    assert (e.force.x, e.force.y, e.force.z, e.magnitude, e.vertical, e.direction) == (0.0,) * 6
+    # a straight wire: no contact -> valid=false, and measured_cf reports zero force
+    s = np.linspace(0.0, LENGTH, 40)
+    straight, _ = make_observation(ros.node, 0.3)
+    straight.tip_angle = 0.3
+    straight.centerline_x = (1.0e-3 + s * math.cos(0.3)).tolist()
+    straight.centerline_y = (0.2e-3 + s * math.sin(0.3)).tolist()
+    straight.tip.x, straight.tip.y = straight.centerline_x[-1], straight.centerline_y[-1]
+    pub.publish(straight)
+    ros.wait_until(lambda: len(est) == 2 and cf, 10.0, "the straight wire's estimate")
+    assert not est[1].valid and (cf[0].wrench.force.x, cf[0].wrench.force.y) == (0.0, 0.0)
+    assert node.invalid.counts["observation invalid"] == 1 and node.invalid.counts["no contact"] == 1
+    # malformed: dropped (no output), counted
+    bad = []
+    for field, value in (("tip_angle", float("nan")), ("exit_angle", float("inf"))):
+        b, _ = make_observation(ros.node, 0.3)
+        setattr(b, field, value)
+        bad.append(b)
+    b, _ = make_observation(ros.node, 0.3)
+    b.centerline_x = b.centerline_x[:-3]
+    bad.append(b)
+    b, _ = make_observation(ros.node, 0.3)
+    b.header.stamp.sec -= 3
+    bad.append(b)
+    for b in bad:
+        pub.publish(b)
+    good, _ = make_observation(ros.node, 0.3)
+    pub.publish(good)
+    ros.wait_until(lambda: len(est) == 3, 10.0, "the good observation's estimate")
+    assert est[2].valid and est[2].header.stamp == good.header.stamp
+    assert node.diag.counter("guidewire/observation").counts == {"non_finite": 2, "bad_size": 1, "stale": 1}
