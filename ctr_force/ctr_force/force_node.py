@@ -78,11 +78,15 @@ class ForceNode(Node):
         normal = np.array([p("surface_normal_x", 0.0, "contact prior: tissue surface normal x, frame O [1]"),
                            p("surface_normal_y", -1.0, "contact prior: tissue surface normal y, frame O [1]")])
         mu = p("friction_coefficient", 0.3, "contact prior: friction coefficient of the tissue [1]")
+        self.prior_nodes = p("prior_nodes", 33, "quadrature nodes of the prior's posterior [count]; CPU ~ "
+                             "1.5 ms per node per observation")
         self.contact_sigma = p("contact_sigma", 3.0, "no contact when |F_normal| < this many std [1]")
         self.warm_start = p("warm_start", True, "start each fit from the previous valid estimate [bool]")
         self.max_obs_age = p("max_observation_age_s", 0.5, "observations older than this are dropped [s]")
         self.max_js_age = p("max_joint_age_s", 0.5, "measured_js messages older than this are dropped [s]")
         self.max_js_gap = p("joint_max_gap_s", 0.5, "largest gap between an observation and the l_II used [s]")
+        if self.prior_nodes < 3:
+            raise ValueError("parameter prior_nodes must be >= 3")
         if self.prior_kind not in PRIORS:
             raise ValueError(f"parameter prior must be one of {PRIORS}, got {self.prior_kind!r}")
         self.noise = NoiseStd.coerce(noise)  # ValueError names a bad field
@@ -155,6 +159,7 @@ class ForceNode(Node):
         try:
             est = estimate_force(length, self.EI, obs.tip_angle - th1, tip=tip_a, centerline=cl_a,
                                  noise_std=self.noise, prior=self._prior(th1), contact_sigma=self.contact_sigma,
+                                 prior_nodes=self.prior_nodes,
                                  initial=self.previous if self.warm_start else None)
         except ValueError as err:  # the prior's cone outside the model for this shape, etc.
             self._publish_invalid(msg.header, f"estimate_force: {err}")
