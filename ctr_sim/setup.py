@@ -24,6 +24,7 @@ setup(
             # "<executable> = ctr_sim.<module>:main",  (installed at <prefix>/lib/ctr_sim/<executable>)
             "driver_node = ctr_sim.driver_node:main",
             "joystick_node = ctr_sim.joystick_node:main",
+            "microscope_node = ctr_sim.microscope_node:main",
         ],
     },
 )

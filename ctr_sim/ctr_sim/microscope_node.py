@@ -1,0 +1,251 @@
+"""Simulated microscope node: owner of the world model (ctr_sim.world.World) and the camera (ctr_sim.render).
+
+* Subscribes ``sim/true_js`` (the driver's CARRIAGE positions [m], backlash included: the simulator's hidden
+  truth; SERVO_QOS).  Until the first valid one arrives nothing is published.
+* A 100 Hz timer (``world_rate_hz``) advances World to the newest true joints and publishes ``sim/ground_truth``
+  (ctr_msgs/SimGroundTruth, DESIGN.md; frame O, header.frame_id "ctr_O", stamp = node clock at the update).
+* A render thread at ``frame_rate_hz`` (default 10 Hz, seed 000 Sec. 6.1; at most 30 Hz) updates World at the
+  exposure instant, publishes that state on ``sim/ground_truth`` with stamp t, renders the frame with
+  MicroscopeRenderer and publishes it on ``microscope/image_raw`` (sensor_msgs/Image mono8, IMAGE_QOS,
+  header.frame_id "ctr_camera") with the SAME stamp t: every image has a ground truth of identical stamp.
+
+Camera and frames.  The camera is fixed to the world: its calibration (``pixel_size_m``, ``origin_u_px`` /
+``origin_v_px`` = the pixel of the WORLD origin W, ``rotation_rad``; the mapping of ctr_vision.segment.Calibration
+applied to frame-W points) does not change when the stage moves.  The world model works in frame O = W translated
+by the TRUE stage position (x, y); the node draws the scene in frame W: support tube ending at the true stage
+position, angle tube, wire and stent shifted by it, tissue surface and vessel where scene.yaml puts them in W.
+A vision node given the same calibration parameters must shift its origin by the stage ENCODER position of
+measured_js (the backlash between the two is the error the seed's vision feedback removes).  stage_z (out of the
+image plane) does not change the picture (no focus model).
+
+Scene: tissue = the half-plane behind scene.yaml's surface line (outward normal n: the tissue lies on the left of
+the direction (-n_y, n_x)); vessel = a channel of scene.yaml's diameter along x_T whose axis is ``vessel.depth``
+below the surface through ``vessel.entry``; stent = the sleeve on the wire from sigma to sigma + stent_length
+(robot.yaml stent_pusher_outer_diameter, the stent being cut from that tube), clipped to the wire; a stent that has
+left the wire is not drawn.  Instrument diameters from robot.yaml.
+
+Everything random is seeded by ``seed``: the renderer's static stains, illumination and tissue texture, and the
+noise of frame k (k counts this node's published frames from 0), so the same seed and the same joint states give
+byte-identical images.
+
+Malformed sim/true_js (zero, stale or future stamp, missing joint, length mismatch, NaN) is dropped and counted; a
+world update that fails (joints outside the model's domain, no equilibrium found) is counted under ``world`` and
+the last good state is kept.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import yaml
+from ctr_msgs.msg import SimGroundTruth
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import Point, Vector3
+from rclpy.node import Node
+from sensor_msgs.msg import Image, JointState
+
+from ctr_common.node_util import DEFAULT_QOS, IMAGE_QOS, SERVO_QOS, Diagnostics, now_seconds, run
+from ctr_common.validate import InputError, check_stamp, joint_map, stamp_seconds
+from ctr_kinematics.stent_robot import StentRobot
+from ctr_sim.axes import JOINT_NAMES
+from ctr_sim.driver_node import DeadlineLoop, declare, share_file
+from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Stent, Tissue, Vessel
+from ctr_sim.world import World
+from ctr_vision.segment import Calibration
+
+MAX_FRAME_RATE_HZ = 30.0
+
+
+def world_scene(state, world_scene_params, robot_desc) -> Scene:
+    """The render.Scene, in frame W [m], of one WorldState (module docstring: what is drawn where).
+
+    state: ctr_sim.world.WorldState (frame O); world_scene_params: ctr_sim.world.Scene (frame W);
+    robot_desc: robot.yaml's `robot` mapping (diameters [m]).
+    """
+    o = np.asarray(state.origin_in_world, float)[:2]  # frame O's origin in W: the TRUE stage (x, y)
+    sc = world_scene_params
+    tube = np.asarray(state.angle_tube_centerline, float)
+    has_tube = len(tube) >= 2 and np.linalg.norm(tube[-1] - tube[0]) > 1e-9
+    wire = np.asarray(state.centerline, float) + o
+    wire_length = float(np.sum(np.linalg.norm(np.diff(wire, axis=0), axis=1)))
+    stent = None
+    sigma = float(state.stent_position)
+    if 0.0 <= sigma < wire_length - 1e-9:
+        stent = Stent(start=sigma, end=min(sigma + sc.stent_length, wire_length),
+                      outer_diameter=float(robot_desc["stent_pusher_outer_diameter"]))
+    n = np.asarray(sc.surface_normal, float)
+    return Scene(
+        wire_centerline=wire,
+        wire_diameter=float(robot_desc["wire_diameter"]),
+        angle_tube_angle=0.0,
+        angle_tube_centerline=tube + o if has_tube else None,
+        angle_tube_diameter=float(robot_desc["angle_tube_outer_diameter"]),
+        support_tube_end=tuple(o),
+        support_tube_direction=(1.0, 0.0),
+        support_tube_diameter=float(robot_desc["support_tube_outer_diameter"]),
+        stent=stent,
+        tissue=Tissue(point=tuple(sc.surface_point), direction=(-n[1], n[0])),
+        vessel=Vessel(point=tuple(np.asarray(sc.vessel_entry) - sc.vessel_depth * n),
+                      direction=tuple(sc.vessel_direction), diameter=sc.vessel_diameter),
+    )
+
+
+def ground_truth_msg(state, stamp) -> SimGroundTruth:
+    """SimGroundTruth of a WorldState (frame O, SI units) with the given builtin_interfaces/Time stamp."""
+    m = SimGroundTruth()
+    m.header.stamp = stamp
+    m.header.frame_id = "ctr_O"
+    m.exit_angle = float(state.exit_angle)
+    m.tip_angle = float(state.tip_angle)
+    m.exit = Point(x=float(state.exit[0]), y=float(state.exit[1]), z=0.0)
+    m.tip = Point(x=float(state.tip[0]), y=float(state.tip[1]), z=0.0)
+    m.tip_force = Vector3(x=float(state.tip_force[0]), y=float(state.tip_force[1]), z=0.0)
+    m.in_contact = bool(state.in_contact)
+    m.punctured = bool(state.punctured)
+    m.stent_position = float(state.stent_position)
+    return m
+
+
+class MicroscopeNode(Node):
+    """The simulated microscope and world (module docstring).  Parameters: see ``config/microscope_node.yaml``."""
+
+    def __init__(self, **kwargs):
+        super().__init__("microscope", **kwargs)
+        robot_yaml = declare(self, "robot_yaml", "", "robot description YAML (SI units); '' = "
+                             "share/ctr_kinematics/config/robot.yaml") or share_file("ctr_kinematics", "config",
+                                                                                     "robot.yaml")
+        scene_yaml = declare(self, "scene_yaml", "", "tissue scene YAML (frame W, SI units); '' = "
+                             "share/ctr_sim/config/scene.yaml") or share_file("ctr_sim", "config", "scene.yaml")
+        micro_yaml = declare(self, "microscope_yaml", "", "renderer levels and image defects YAML (grey levels, "
+                             "px); '' = share/ctr_sim/config/microscope.yaml") or share_file("ctr_sim", "config",
+                                                                                             "microscope.yaml")
+        with open(micro_yaml, "r", encoding="utf-8") as fh:
+            micro = yaml.safe_load(fh) or {}
+        cam = dict(micro.get("microscope") or {})
+        width = int(declare(self, "width_px", int(cam.get("width", 640)), "image width [px]"))
+        height = int(declare(self, "height_px", int(cam.get("height", 480)), "image height [px]"))
+        pixel_size = declare(self, "pixel_size_m", float(cam.get("pixel_size", 20e-6)),
+                             "object-plane pixel size [m/px]")
+        u0, v0 = (float(c) for c in cam.get("origin_px", (80.0, 380.0)))
+        u0 = declare(self, "origin_u_px", u0, "pixel column u of the world origin W (camera fixed to W) [px]")
+        v0 = declare(self, "origin_v_px", v0, "pixel row v of the world origin W [px]")
+        rotation = declare(self, "rotation_rad", float(cam.get("rotation", 0.0)),
+                           "angle of x_W in the picture, counter-clockwise as seen [rad]")
+        self.frame_rate = declare(self, "frame_rate_hz", float(cam.get("frame_rate", 10.0)),
+                                  f"image rate [Hz], at most {MAX_FRAME_RATE_HZ:g}")
+        world_rate = declare(self, "world_rate_hz", 100.0, "world update and sim/ground_truth rate [Hz]")
+        seed = int(declare(self, "seed", int(cam.get("seed", 0)), "seed of every random image feature (int)"))
+        self._max_age = declare(self, "max_joint_age_s", 0.5, "sim/true_js older than this is dropped [s]")
+        if not (math.isfinite(self.frame_rate) and 0.0 < self.frame_rate <= MAX_FRAME_RATE_HZ):
+            raise ValueError(f"parameter frame_rate_hz must be in (0, {MAX_FRAME_RATE_HZ:g}] Hz, "
+                             f"got {self.frame_rate!r}")
+        if not (math.isfinite(world_rate) and 0.0 < world_rate <= 1000.0):
+            raise ValueError(f"parameter world_rate_hz must be in (0, 1000] Hz, got {world_rate!r}")
+        if not (math.isfinite(self._max_age) and self._max_age > 0.0):
+            raise ValueError(f"parameter max_joint_age_s must be finite and > 0 s, got {self._max_age!r}")
+
+        with open(robot_yaml, "r", encoding="utf-8") as fh:
+            self._robot_desc = yaml.safe_load(fh)["robot"]
+        self.world = World(StentRobot.from_yaml(robot_yaml), scene_yaml)
+        self.calibration = Calibration(pixel_size, (u0, v0), rotation)
+        levels = {k: float(cam[k]) for k in ("background_level", "instrument_level", "tissue_transmission",
+                                             "vessel_transmission", "tissue_texture") if k in cam}
+        self.renderer = MicroscopeRenderer(self.calibration, width, height,
+                                           defects=ImageDefects.from_dict(micro.get("defects")), seed=seed,
+                                           **levels)
+        self._world_lock = threading.Lock()
+        self._joints = None  # newest valid true joints (dict), replaced atomically
+        self.state = None  # newest WorldState
+        self._world_errors = 0
+        self.frames = 0
+        self._render_s = []  # render times of the last frames [s]
+
+        self._pub_gt = self.create_publisher(SimGroundTruth, "sim/ground_truth", DEFAULT_QOS)
+        self._pub_image = self.create_publisher(Image, "microscope/image_raw", IMAGE_QOS)
+        self.create_subscription(JointState, "sim/true_js", self._on_joints, SERVO_QOS)
+        self.diag = Diagnostics(self, status_fn=self._status)
+        self.create_timer(1.0 / world_rate, self._world_tick)
+        self.camera = DeadlineLoop(1.0 / self.frame_rate, self._frame_tick, name="microscope-camera", spin_s=0.0,
+                                   max_catchup=1, on_error=self._camera_error)
+        self.camera.start()
+
+    # ------------------------------------------------------------------ input
+    def _on_joints(self, msg: JointState) -> None:
+        try:
+            check_stamp(stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec), now_seconds(self),
+                        self._max_age)
+            joints = joint_map(msg.name, msg.position, JOINT_NAMES, field="position")
+        except InputError as err:
+            self.diag.drop("sim/true_js", err)
+            return
+        self.diag.counter("sim/true_js").ok()
+        self._joints = joints
+
+    # ------------------------------------------------------------------ world
+    def _update_world(self):
+        """Advance World to the newest joints at the node clock's now; (state, stamp) or None (no joints yet or
+        the update failed: counted, the last good state kept)."""
+        joints = self._joints
+        if joints is None:
+            return None
+        with self._world_lock:
+            now = self.get_clock().now()
+            try:
+                state = self.world.update(joints, t=now.nanoseconds * 1e-9)
+            except (ValueError, RuntimeError) as exc:
+                self._world_errors += 1
+                self.diag.drop("world", "update_failed", str(exc))
+                return None
+            self.state = state
+        return state, now.to_msg()
+
+    def _world_tick(self) -> None:
+        out = self._update_world()
+        if out is not None:
+            self._pub_gt.publish(ground_truth_msg(*out))
+
+    # ------------------------------------------------------------------ camera (its own thread)
+    def _frame_tick(self, _periods: int) -> None:
+        out = self._update_world()
+        if out is None:
+            return
+        state, stamp = out
+        self._pub_gt.publish(ground_truth_msg(state, stamp))
+        t0 = time.perf_counter()
+        img = self.renderer.render(world_scene(state, self.world.scene, self._robot_desc), frame=self.frames)
+        self._render_s = (self._render_s + [time.perf_counter() - t0])[-50:]
+        msg = Image(height=img.shape[0], width=img.shape[1], encoding="mono8", is_bigendian=0, step=img.shape[1])
+        msg.header.stamp = stamp
+        msg.header.frame_id = "ctr_camera"
+        msg.data = img.tobytes()
+        self._pub_image.publish(msg)
+        self.frames += 1
+
+    def _camera_error(self, exc: Exception) -> None:
+        self.diag.drop("camera", "render_failed", repr(exc))
+
+    # ------------------------------------------------------------------ diagnostics
+    def _status(self):
+        rate, p99 = self.camera.stats()
+        r = np.asarray(self._render_s)
+        values = {"frames": self.frames, "frame_rate_hz": f"{rate:.2f}", "frame_period_p99_s": f"{p99:.4f}",
+                  "render_time_mean_s": f"{r.mean():.4f}" if r.size else "nan",
+                  "render_time_max_s": f"{r.max():.4f}" if r.size else "nan",
+                  "world_errors": self._world_errors, "mode": self.state.mode if self.state else "-"}
+        if self._joints is None:
+            return DiagnosticStatus.WARN, "waiting for sim/true_js", values
+        return DiagnosticStatus.OK, "ok", values
+
+    def close(self) -> None:
+        """Stop the camera thread (called by ctr_common.node_util.run and the test fixture)."""
+        self.camera.stop(timeout=5.0)
+
+
+def main(args=None):
+    return run(MicroscopeNode, args=args)
+
+
+if __name__ == "__main__":
+    main()

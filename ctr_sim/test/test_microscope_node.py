@@ -1,0 +1,202 @@
+"""Node-level tests of ctr_sim.microscope_node: image/ground-truth stamps, image format, seeded repeatability, and
+the picture against the ground truth and the closed-form geometry of DESIGN.md (free wire: a straight line from
+A = r_I (sin th1, 1 - cos th1) along the exit angle; the camera fixed to W, frame O shifted by the true stage)."""
+import hashlib
+import math
+import os
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("rclpy")
+if getattr(sys.modules.get("ctr_sim"), "__file__", None) is None:  # importlib-mode placeholder (see test_render)
+    sys.modules.pop("ctr_sim", None)
+
+from ctr_msgs.msg import SimGroundTruth  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rclpy.duration import Duration  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import Image, JointState  # noqa: E402
+
+from ctr_common.node_util import IMAGE_QOS, SERVO_QOS  # noqa: E402
+from ctr_sim.microscope_node import MicroscopeNode  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+with open(os.path.join(HERE, "..", "..", "ctr_kinematics", "config", "robot.yaml")) as fh:
+    ROBOT = yaml.safe_load(fh)["robot"]
+NAMES = ["stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire"]
+PX = 20e-6
+U0, V0 = 60.0, 200.0
+SMALL = dict(width_px=320, height_px=240, origin_u_px=U0, origin_v_px=V0, pixel_size_m=PX)
+
+
+def start(ros, namespace="", **params):
+    params = {**SMALL, **params}
+    return ros.add_node(MicroscopeNode(context=ros.context, namespace=namespace,
+                                       parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]))
+
+
+def stamp(m):
+    return (m.header.stamp.sec, m.header.stamp.nanosec)
+
+
+class JointFeeder:
+    """Publishes sim/true_js (stamped now) on one or more namespaces every 5 ms while waiting."""
+
+    def __init__(self, ros, namespaces=("",)):
+        self.ros = ros
+        self.pubs = [ros.publisher(JointState, f"{ns}/sim/true_js" if ns else "sim/true_js", SERVO_QOS)
+                     for ns in namespaces]
+        for p in self.pubs:
+            ros.wait_for_subscribers(p)
+
+    def publish(self, joints, names=None, values=None, stamp=None):
+        m = JointState(name=list(joints) if names is None else names,
+                       position=[float(joints[n]) for n in joints] if values is None else values)
+        m.header.stamp = (stamp or self.ros.node.get_clock().now()).to_msg()
+        for p in self.pubs:
+            p.publish(m)
+
+    def hold(self, joints, until, timeout, what):
+        deadline = time.monotonic() + timeout
+        while not until():
+            assert time.monotonic() < deadline, f"timed out after {timeout} s waiting for {what}"
+            self.publish(joints)
+            time.sleep(0.005)
+
+
+def joints(**kw):
+    q = dict(stage_x=0.0, stage_y=0.0, stage_z=0.0, angle_tube=2.0e-3, stent_pusher=0.0, guide_wire=5.0e-3)
+    q.update(kw)
+    return q
+
+
+def as_array(img):
+    return np.frombuffer(bytes(img.data), np.uint8).reshape(img.height, img.width)
+
+
+def test_images_and_ground_truth_share_stamps_and_format(ros):
+    start(ros, frame_rate_hz=10.0)
+    imgs = ros.collect(Image, "microscope/image_raw", IMAGE_QOS)
+    gts = ros.collect(SimGroundTruth, "sim/ground_truth")
+    feed = JointFeeder(ros)
+    time.sleep(0.3)
+    assert not imgs and not gts  # nothing before the first true joints
+    feed.hold(joints(), lambda: len(imgs) >= 6, 10.0, "6 images")
+    time.sleep(0.1)
+    gt_stamps = {stamp(g) for g in list(gts)}
+    for im in list(imgs):
+        assert im.encoding == "mono8" and im.header.frame_id == "ctr_camera"
+        assert (im.height, im.width, im.step, len(im.data)) == (240, 320, 320, 240 * 320)
+        assert stamp(im) in gt_stamps  # the ground truth of exactly this frame
+    # 100 Hz ground truth plus one per frame; the image stamps are 1 / 10 Hz apart (a loaded machine: loose)
+    t = np.array([s + 1e-9 * n for s, n in sorted(gt_stamps)])
+    assert len(t) / (t[-1] - t[0]) > 40.0
+    ti = np.array([s + 1e-9 * n for s, n in map(stamp, imgs)])
+    assert 0.07 < np.median(np.diff(ti)) < 0.16
+    assert all(g.header.frame_id == "ctr_O" for g in list(gts))
+
+
+def test_same_seed_gives_byte_identical_images(ros):
+    for ns, seed in (("a", 7), ("b", 7), ("c", 8)):
+        start(ros, namespace=ns, seed=seed, frame_rate_hz=10.0)
+    got = {ns: ros.collect(Image, f"/{ns}/microscope/image_raw", IMAGE_QOS) for ns in "abc"}
+    feed = JointFeeder(ros, ("/a", "/b", "/c"))
+    feed.hold(joints(stage_y=-0.2e-3), lambda: all(len(v) >= 8 for v in got.values()), 15.0, "8 images each")
+    h = {ns: [hashlib.sha256(bytes(m.data)).hexdigest() for m in list(v)] for ns, v in got.items()}
+    # frame k of every node is a function of (seed, k, joint states): with constant joints the same seed gives the
+    # same sequence (best-effort images may be missed, so compare as sets)
+    common = set(h["a"]) & set(h["b"])
+    assert len(common) >= 0.5 * min(len(h["a"]), len(h["b"])), (len(common), len(h["a"]), len(h["b"]))
+    assert not set(h["c"]) & (set(h["a"]) | set(h["b"]))  # another seed: other stains and noise
+    assert len(set(h["a"])) == len(h["a"])  # the noise is new every frame
+
+
+def tip_pixel(gt, stage):
+    """Independent camera model (DESIGN.md Calibration, rotation 0, camera fixed to W): frame-O point + true
+    stage position -> (u, v) = (u0 + x / px, v0 - y / px)."""
+    def px(x, y):
+        return U0 + (x + stage[0]) / PX, V0 - (y + stage[1]) / PX
+    return px
+
+
+@pytest.fixture
+def far_tissue_scene(tmp_path):
+    """The installed scene.yaml with the tissue moved out of reach (far below right): the wire stays free."""
+    with open(os.path.join(HERE, "..", "config", "scene.yaml")) as fh:
+        doc = yaml.safe_load(fh)
+    doc["surface"]["point"] = [30.0e-3, -20.0e-3, 0.0]
+    doc["vessel"]["entry"] = [30.0e-3, -20.0e-3, 0.0]
+    p = tmp_path / "far_scene.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    return str(p)
+
+
+@pytest.mark.parametrize("stage", [(0.0, 0.0), (1.0e-3, -0.6e-3)])
+def test_picture_and_ground_truth_agree_with_the_closed_form_free_wire(ros, stage, far_tissue_scene):
+    start(ros, frame_rate_hz=10.0, width_px=400, height_px=300, scene_yaml=far_tissue_scene)
+    imgs = ros.collect(Image, "microscope/image_raw", IMAGE_QOS)
+    gts = ros.collect(SimGroundTruth, "sim/ground_truth")
+    feed = JointFeeder(ros)
+    q = joints(stage_x=stage[0], stage_y=stage[1], angle_tube=2.5e-3, guide_wire=2.0e-3)
+    feed.hold(q, lambda: len(imgs) >= 2, 10.0, "2 images")
+    im = imgs[-1]
+    gt = next(g for g in list(gts) if stamp(g) == stamp(im))
+    # ground truth vs the closed form: A on the angle tube's arc, free wire straight along the exit angle
+    r, th1 = ROBOT["angle_tube_radius"], q["angle_tube"] / ROBOT["angle_tube_radius"]
+    np.testing.assert_allclose([gt.exit.x, gt.exit.y], [r * math.sin(th1), r * (1 - math.cos(th1))], atol=1e-12)
+    th = gt.exit_angle
+    assert 0.0 < th <= th1 and not gt.in_contact and not gt.punctured
+    np.testing.assert_allclose(gt.tip_angle, th, atol=1e-9)
+    np.testing.assert_allclose([gt.tip.x, gt.tip.y],
+                               [gt.exit.x + q["guide_wire"] * math.cos(th), gt.exit.y + q["guide_wire"] * math.sin(th)],
+                               atol=1e-9)
+    assert (gt.tip_force.x, gt.tip_force.y) == (0.0, 0.0)
+    # the picture: dark on the wire 0.15 mm back from the tip, bright 0.25 mm beside it and 0.25 mm beyond the tip
+    a = as_array(im).astype(float)
+    px = tip_pixel(gt, stage)
+    t, n = np.array([math.cos(th), math.sin(th)]), np.array([-math.sin(th), math.cos(th)])
+    tip = np.array([gt.tip.x, gt.tip.y])
+
+    def grey(p):
+        u, v = px(*p)
+        return a[int(round(v)), int(round(u))]
+    on_wire = min(grey(tip - 0.15e-3 * t + d * n) for d in (-10e-6, 0.0, 10e-6))
+    assert on_wire < 100, on_wire
+    for p in (tip - 0.15e-3 * t + 0.25e-3 * n, tip - 0.15e-3 * t - 0.25e-3 * n, tip + 0.25e-3 * t):
+        assert grey(p) > 120, (p, grey(p))
+    # the support tube ends at the true stage position: dark just behind it, bright just in front below the arc
+    assert grey(np.array([-0.1e-3, 0.0])) < 100
+    assert grey(np.array([0.1e-3, -0.6e-3])) > 120
+
+
+def test_malformed_true_js_dropped_and_counted(ros):
+    node = start(ros, frame_rate_hz=10.0)
+    diag = ros.collect(DiagnosticArray, "diagnostics")
+    gts = ros.collect(SimGroundTruth, "sim/ground_truth")
+    feed = JointFeeder(ros)
+    good = joints()
+    feed.hold(good, lambda: len(gts) >= 3, 10.0, "ground truth")
+    now = ros.node.get_clock().now()
+    bad = [("non_finite", dict(names=NAMES, values=[0.0, 0.0, 0.0, 2e-3, math.nan, 5e-3])),
+           ("missing_joint", dict(names=NAMES[:5], values=[0.0] * 5)),
+           ("bad_size", dict(names=NAMES, values=[0.0] * 5)),
+           ("stale", dict(names=None, values=None, stamp=now - Duration(seconds=2.0)))]
+    for cause, kw in bad:
+        feed.publish(good, **kw)
+        ros.wait_until(lambda: node.diag.counter("sim/true_js").counts.get(cause, 0) >= 1, 3.0, cause)
+    n0 = len(gts)
+    feed.hold(good, lambda: len(gts) >= n0 + 5, 5.0, "ground truth after the bad ones")
+
+    def counted():
+        for arr in list(diag):
+            for st in arr.status:
+                v = {kv.key: kv.value for kv in st.values}
+                if all(int(v.get(f"sim/true_js.dropped_{c}", 0)) >= 1 for c, _ in bad):
+                    return True
+        return False
+    ros.wait_until(counted, 3.0, "the drops in diagnostics")
+    assert all(math.isfinite(g.stent_position) for g in list(gts))
