@@ -200,3 +200,50 @@ def test_malformed_true_js_dropped_and_counted(ros):
         return False
     ros.wait_until(counted, 3.0, "the drops in diagnostics")
     assert all(math.isfinite(g.stent_position) for g in list(gts))
+
+
+# ---- the frame-W scene of the node (pure: no ROS) ------------------------------------------------------------
+def test_world_scene_tissue_vessel_stent_and_stage_shift():
+    from types import SimpleNamespace
+
+    from ctr_sim.microscope_node import world_scene
+    from ctr_sim.render import ImageDefects, MicroscopeRenderer
+    from ctr_sim.world import Scene as WorldScene
+    from ctr_vision.segment import Calibration
+
+    nrm = np.array([0.0, 1.0])  # flat tissue below y = -2 mm, outward normal +y
+    sc = WorldScene.from_dict({
+        "surface": {"point": [0.0, -2.0e-3, 0.0], "normal": [0.0, 1.0, 0.0], "friction": 0.3},
+        "puncture": {"force_threshold": 0.01},
+        "vessel": {"entry": [0.0, -2.0e-3, 0.0], "direction": [1.0, 0.0, 0.0], "diameter": 1.0e-3, "depth": 1.0e-3,
+                   "friction_coefficient": 100.0},
+        "bore": {"inner_diameter": 0.25e-3, "inner_pair_diameter": 0.2e-3, "deficit_gain": 0.0},
+        "stent": {"length": 1.0e-3, "initial_position": 0.5e-3}})
+    stage = np.array([0.5e-3, 0.4e-3, 0.0])
+    wire_o = np.column_stack([np.linspace(1e-3, 3e-3, 20), np.full(20, 0.5e-3)])  # 2 mm straight, frame O
+    state = SimpleNamespace(origin_in_world=stage, angle_tube_centerline=np.zeros((5, 2)), centerline=wire_o,
+                            stent_position=1.5e-3)
+    s = world_scene(state, sc, ROBOT)
+    np.testing.assert_allclose(s.wire_centerline, wire_o + stage[:2])  # frame O -> W by the true stage position
+    assert s.support_tube_end == (stage[0], stage[1]) and s.angle_tube_centerline is None  # zero-length tube
+    assert (s.stent.start, s.stent.end) == (1.5e-3, pytest.approx(2.0e-3))  # clipped to the wire's end
+    state.stent_position = 2.2e-3
+    assert world_scene(state, sc, ROBOT).stent is None  # left the wire: not drawn
+    # the picture (no defects): tissue on the -normal side, transmission from microscope.yaml; vessel axis 1 mm deep
+    with open(os.path.join(HERE, "..", "config", "microscope.yaml")) as fh:
+        cam = yaml.safe_load(fh)["microscope"]
+    cal = Calibration(PX, (20.0, 60.0))
+    ren = MicroscopeRenderer(cal, 320, 240, defects=ImageDefects.none(), tissue_texture=0.0,
+                             tissue_transmission=cam["tissue_transmission"],
+                             vessel_transmission=cam["vessel_transmission"])
+    img = ren.render(s).astype(float)
+
+    def grey(x, y):
+        u, v = cal.to_pixel(np.array([x, y]))
+        return img[int(round(v)), int(round(u))]
+    outside = grey(4e-3, -2e-3 + 0.5e-3 * nrm[1])
+    tissue = grey(4e-3, -2e-3 - 0.25e-3)  # between the surface and the vessel's top wall (0.5 mm deep)
+    vessel = grey(4e-3, -2e-3 - 1.0e-3)
+    np.testing.assert_allclose(tissue / outside, cam["tissue_transmission"], atol=0.01)
+    np.testing.assert_allclose(vessel / outside, cam["tissue_transmission"] * cam["vessel_transmission"], atol=0.01)
+    assert grey(*(wire_o[10] + stage[:2])) < 100 < grey(*(wire_o[10] + stage[:2] - [0.0, 0.3e-3]))
