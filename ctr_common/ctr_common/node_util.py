@@ -10,6 +10,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
+from rcl_interfaces.msg import ParameterDescriptor
+
 from ctr_common.validate import DropCounter, InputError
 
 # DESIGN.md "QoS": images best effort keep last 2; servo_jv and measured_js reliable keep last 1;
@@ -108,3 +110,22 @@ def run(node_factory: Callable[[], Node], executor_factory=None, args=None) -> i
         if rclpy.ok():
             rclpy.shutdown()
     return 0
+
+
+def declare(node: Node, name: str, default, text: str):
+    """Declare a parameter with a default and a description (which states its unit); returns its value."""
+    return node.declare_parameter(name, default, ParameterDescriptor(description=text)).value
+
+
+def record_joints(node, history, msg, max_age_s: float) -> bool:
+    """A node's measured_js callback body: validate, add to ``history``, count in ``node.diag``; False if dropped."""
+    from ctr_common.inputs import parse_joint_state
+
+    try:
+        stamp, q = parse_joint_state(msg, history.names, now_seconds(node), max_age_s)
+        history.add(stamp, q)
+    except InputError as err:
+        node.diag.drop("measured_js", err)
+        return False
+    node.diag.counter("measured_js").ok()
+    return True

@@ -45,11 +45,11 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ctr_common.node_util import DEFAULT_QOS, SERVO_QOS, Diagnostics, now_seconds, run
+from ctr_common.inputs import FRAME_O, JointHistory, parse_observation
+from ctr_common.node_util import (DEFAULT_QOS, SERVO_QOS, Diagnostics, declare, now_seconds, record_joints,
+                                  run)
 from ctr_common.validate import DropCounter, InputError
 from ctr_force.sensing import NoiseStd, estimate_force
-from ctr_kinematics.jacobian_node import (FRAME_O, JOINTS_TOPIC, OBSERVATION_TOPIC, JointHistory, describe,
-                                          parse_observation, record_joints)
 from ctr_kinematics.stent_robot import StentRobot
 
 PRIORS = ("none", "n_interval", "contact")
@@ -65,7 +65,7 @@ class ForceNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__("force_node", **kwargs)
-        p = lambda *a: describe(self, *a)  # noqa: E731
+        p = lambda *a: declare(self, *a)  # noqa: E731
         robot_yaml = p("robot_yaml", "", "path of robot.yaml ('' = ctr_kinematics' own config/robot.yaml)")
         noise = dict(
             centerline=p("noise_centerline_m", 5e-6,
@@ -104,8 +104,8 @@ class ForceNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_est = self.create_publisher(TipForce, "force/estimate", DEFAULT_QOS)
         self.pub_cf = self.create_publisher(WrenchStamped, "measured_cf", DEFAULT_QOS)
-        self.create_subscription(JointState, JOINTS_TOPIC, self._on_joints, SERVO_QOS)
-        self.create_subscription(GuideWireObservation, OBSERVATION_TOPIC, self._on_observation, DEFAULT_QOS)
+        self.create_subscription(JointState, "measured_js", self._on_joints, SERVO_QOS)
+        self.create_subscription(GuideWireObservation, "guidewire/observation", self._on_observation, DEFAULT_QOS)
 
     def close(self):
         """No threads of its own."""
@@ -145,9 +145,9 @@ class ForceNode(Node):
             if length is not None and not length > 0:
                 raise InputError("bad_wire_length", f"guide_wire = {length!r} m must be > 0")
         except InputError as err:
-            self.diag.drop(OBSERVATION_TOPIC, err)
+            self.diag.drop("guidewire/observation", err)
             return
-        self.diag.counter(OBSERVATION_TOPIC).ok()
+        self.diag.counter("guidewire/observation").ok()
         self._counts["estimates"] += 1
         if not obs.valid:
             self._publish_invalid(msg.header, "observation invalid")

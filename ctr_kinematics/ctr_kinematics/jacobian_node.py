@@ -28,159 +28,28 @@ values, centreline x/y of different lengths, a frame_id other than "ctr_O", a st
 states with missing / duplicate / non-finite joints or mismatched arrays.  An observation with valid = false is
 not malformed: it is counted (observations_invalid) and nothing is published for it.
 
-Helpers shared with the vision and force nodes (plain plumbing, no rclpy): :class:`JointHistory` (measured_js
-history, interpolated at a stamp) and :func:`parse_observation` (a validated GuideWireObservation).
+The helpers it shares with the vision and force nodes live in ctr_common (inputs.JointHistory,
+inputs.parse_observation, node_util.record_joints, node_util.declare).
 """
 from __future__ import annotations
 
-import bisect
 import math
-import threading
-from dataclasses import dataclass
 
 import numpy as np
 from ctr_msgs.msg import CtrJacobian, GuideWireObservation, TipForce
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
-from ctr_common.node_util import DEFAULT_QOS, SERVO_QOS, Diagnostics, now_seconds, run
-from ctr_common.validate import InputError, check_stamp, joint_map, require_finite, stamp_seconds
+from ctr_common.inputs import FRAME_O, FRAME_WORLD, JointHistory, Observation, parse_observation
+from ctr_common.node_util import DEFAULT_QOS, SERVO_QOS, Diagnostics, declare, now_seconds, record_joints, run
+from ctr_common.validate import InputError, stamp_seconds
 from ctr_kinematics.stent_robot import ASSUMPTIONS, JOINT_NAMES, StentRobot
 
 OBSERVATION_TOPIC = "guidewire/observation"
 JOINTS_TOPIC = "measured_js"
 FORCE_TOPIC = "force/estimate"
-FRAME_O = "ctr_O"
-FRAME_WORLD = "ctr_world"
-
-
-# ------------------------------------------------------------------------------------------------------------
-# shared plumbing (no rclpy)
-# ------------------------------------------------------------------------------------------------------------
-class JointHistory:
-    """A short, thread-safe history of joint positions [m] keyed by their stamps [s] (ROS time).
-
-    ``add`` appends one sample (stamps must not go backwards: an older sample raises InputError('out_of_order'));
-    samples older than ``horizon_s`` before the newest are forgotten.  ``at(t, max_gap_s)`` interpolates linearly
-    between the two samples that bracket t; outside the history it holds the nearest end sample if it is within
-    ``max_gap_s`` of t, else raises InputError('no_joints' / 'joints_stale' / 'joints_too_old').  A bracket wider
-    than ``max_gap_s`` (a dropout) also raises InputError('joints_gap').  ``latest()`` -> (stamp, dict) or None.
-    """
-
-    def __init__(self, names, horizon_s: float = 2.0):
-        self.names = tuple(names)
-        self.horizon_s = float(horizon_s)
-        self._t: list[float] = []
-        self._q: list[np.ndarray] = []
-        self._lock = threading.Lock()
-
-    def add(self, t: float, values: dict) -> None:
-        q = np.array([float(values[n]) for n in self.names])
-        with self._lock:
-            if self._t and t < self._t[-1]:
-                raise InputError("out_of_order", f"stamp {t:.6f} s is older than the previous one "
-                                 f"({self._t[-1]:.6f} s)")
-            self._t.append(float(t))
-            self._q.append(q)
-            if len(self._t) > 64 and self._t[0] < t - 2.0 * self.horizon_s:
-                k = bisect.bisect_left(self._t, t - self.horizon_s)
-                del self._t[:k]
-                del self._q[:k]
-
-    def latest(self):
-        with self._lock:
-            if not self._t:
-                return None
-            return self._t[-1], dict(zip(self.names, self._q[-1].tolist()))
-
-    def at(self, t: float, max_gap_s: float) -> dict:
-        with self._lock:
-            if not self._t:
-                raise InputError("no_joints", "no measured_js received yet")
-            if t >= self._t[-1]:
-                if t - self._t[-1] > max_gap_s:
-                    raise InputError("joints_stale", f"newest measured_js is {1e3 * (t - self._t[-1]):.1f} ms "
-                                     f"older than the stamp (limit {1e3 * max_gap_s:.1f} ms)")
-                q = self._q[-1]
-            elif t <= self._t[0]:
-                if self._t[0] - t > max_gap_s:
-                    raise InputError("joints_too_old", f"measured_js history starts "
-                                     f"{1e3 * (self._t[0] - t):.1f} ms after the stamp "
-                                     f"(limit {1e3 * max_gap_s:.1f} ms)")
-                q = self._q[0]
-            else:
-                k = bisect.bisect_right(self._t, t)
-                t0, t1 = self._t[k - 1], self._t[k]
-                if t1 - t0 > max_gap_s:
-                    raise InputError("joints_gap", f"measured_js has a {1e3 * (t1 - t0):.1f} ms gap at the stamp "
-                                     f"(limit {1e3 * max_gap_s:.1f} ms)")
-                w = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
-                q = (1.0 - w) * self._q[k - 1] + w * self._q[k]
-        return dict(zip(self.names, q.tolist()))
-
-
-def parse_joint_state(msg: JointState, names, now_s: float, max_age_s: float) -> tuple[float, dict]:
-    """(stamp [s], {joint: position [m]}) of a measured_js message, or InputError (stamp, names, NaN, sizes)."""
-    stamp = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
-    check_stamp(stamp, now_s, max_age_s)
-    return stamp, joint_map(msg.name, msg.position, names)
-
-
-def record_joints(node, history: "JointHistory", msg: JointState, max_age_s: float) -> bool:
-    """A node's measured_js callback body: validate, add to ``history``, count in ``node.diag``; False if dropped."""
-    try:
-        stamp, q = parse_joint_state(msg, history.names, now_seconds(node), max_age_s)
-        history.add(stamp, q)
-    except InputError as err:
-        node.diag.drop(JOINTS_TOPIC, err)
-        return False
-    node.diag.counter(JOINTS_TOPIC).ok()
-    return True
-
-
-@dataclass(frozen=True)
-class Observation:
-    """A validated ctr_msgs/GuideWireObservation (frame O, SI).  Geometry fields are None when not valid."""
-
-    stamp: float                 # [s]
-    valid: bool
-    confidence: float = 0.0
-    exit: np.ndarray | None = None       # A [m], (2,)
-    tip: np.ndarray | None = None        # B [m], (2,)
-    exit_angle: float | None = None      # theta_L1 [rad]
-    tip_angle: float | None = None       # theta_L2 [rad], absolute in frame O
-    centerline: np.ndarray | None = None  # (N, 2) [m], A..B (N may be 0)
-
-
-def parse_observation(msg: GuideWireObservation, now_s: float, max_age_s: float) -> Observation:
-    """Validate a GuideWireObservation; InputError('no_stamp'/'stale'/'future'/'bad_frame'/'non_finite'/'bad_size'
-    /'bad_confidence') for a malformed one.  An observation with valid = false only needs a good stamp and frame."""
-    stamp = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
-    check_stamp(stamp, now_s, max_age_s)
-    if msg.header.frame_id != FRAME_O:
-        raise InputError("bad_frame", f"frame_id is '{msg.header.frame_id}', expected '{FRAME_O}'")
-    if not msg.valid:
-        return Observation(stamp=stamp, valid=False)
-    cx = np.asarray(msg.centerline_x, dtype=float)
-    cy = np.asarray(msg.centerline_y, dtype=float)
-    if cx.shape != cy.shape:
-        raise InputError("bad_size", f"centerline_x has {cx.size} values but centerline_y {cy.size}")
-    exit_pt = np.array([msg.exit.x, msg.exit.y])
-    tip = np.array([msg.tip.x, msg.tip.y])
-    require_finite("observation", msg.exit_angle, msg.tip_angle, exit_pt, tip, cx, cy, msg.confidence)
-    if not 0.0 <= msg.confidence <= 1.0:
-        raise InputError("bad_confidence", f"confidence {msg.confidence!r} outside [0, 1]")
-    return Observation(stamp=stamp, valid=True, confidence=float(msg.confidence), exit=exit_pt, tip=tip,
-                       exit_angle=float(msg.exit_angle), tip_angle=float(msg.tip_angle),
-                       centerline=np.column_stack([cx, cy]))
-
-
-def describe(node: Node, name: str, default, text: str):
-    """Declare a parameter with a default and a description (which states its unit); returns its value."""
-    return node.declare_parameter(name, default, ParameterDescriptor(description=text)).value
 
 
 # ------------------------------------------------------------------------------------------------------------
@@ -191,7 +60,7 @@ class JacobianNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__("jacobian_node", **kwargs)
-        p = lambda *a: describe(self, *a)  # noqa: E731
+        p = lambda *a: declare(self, *a)  # noqa: E731
         robot_yaml = p("robot_yaml", "", "path of robot.yaml ('' = ctr_kinematics' own config/robot.yaml)")
         self.assumption = p("assumption", "frozen_shape",
                             "Jacobian assumption: frozen_shape (seed 000's Leibniz step) or constant_force "

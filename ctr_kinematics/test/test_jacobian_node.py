@@ -2,24 +2,22 @@
 independent central finite differences of StentRobot.forward; measured_cp = encoder stage + observed tip;
 malformed input dropped and counted."""
 import math
-import sys
 
 import numpy as np
 import pytest
 
-if getattr(sys.modules.get("ctr_kinematics"), "__file__", None) is None:  # importlib-mode placeholder
-    sys.modules.pop("ctr_kinematics", None)
 
-from ctr_msgs.msg import CtrJacobian, GuideWireObservation, TipForce  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from geometry_msgs.msg import PoseStamped  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
+from ctr_msgs.msg import CtrJacobian, GuideWireObservation, TipForce
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
 
-from ctr_common.node_util import SERVO_QOS  # noqa: E402
-from ctr_kinematics.jacobian_node import JacobianNode, JointHistory  # noqa: E402
-from ctr_kinematics.stent_robot import JOINT_NAMES, StentRobot, force_to_load, load_to_force  # noqa: E402
-from ctr_common.validate import InputError  # noqa: E402
+from ctr_common.node_util import SERVO_QOS
+from ctr_common.inputs import JointHistory
+from ctr_kinematics.jacobian_node import JacobianNode
+from ctr_kinematics.stent_robot import JOINT_NAMES, StentRobot, force_to_load, load_to_force
+from ctr_common.validate import InputError
 
 JOINTS = dict(stage_x=1.2e-3, stage_y=-0.7e-3, stage_z=0.3e-3, angle_tube=3.0e-3, stent_pusher=1.0e-3,
               guide_wire=5.0e-3)

@@ -37,9 +37,10 @@ from ctr_msgs.msg import GuideWireObservation
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
 
-from ctr_common.node_util import DEFAULT_QOS, IMAGE_QOS, SERVO_QOS, Diagnostics, now_seconds, run
+from ctr_common.inputs import FRAME_O, JointHistory
+from ctr_common.node_util import (DEFAULT_QOS, IMAGE_QOS, SERVO_QOS, Diagnostics, declare, now_seconds,
+                                  record_joints, run)
 from ctr_common.validate import DropCounter, InputError, check_stamp, stamp_seconds
-from ctr_kinematics.jacobian_node import FRAME_O, JOINTS_TOPIC, JointHistory, describe, record_joints
 from ctr_vision.segment import Calibration, GuideWireSegmenter
 
 IMAGE_TOPIC = "microscope/image_raw"
@@ -65,7 +66,7 @@ class VisionNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__("vision_node", **kwargs)
-        p = lambda *a: describe(self, *a)  # noqa: E731
+        p = lambda *a: declare(self, *a)  # noqa: E731
         self.rate_hz = p("rate_hz", 10.0, "process the newest frame at most this often [Hz]; 0 = every frame")
         self.overlay_every = p("overlay_every", 1, "publish an overlay every N observations [count]; 0 = off")
         pixel = p("pixel_size_m", 20e-6, "microscope pixel size in the object plane [m/px]")
@@ -95,7 +96,7 @@ class VisionNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_obs = self.create_publisher(GuideWireObservation, "guidewire/observation", DEFAULT_QOS)
         self.pub_overlay = self.create_publisher(Image, "guidewire/overlay", IMAGE_QOS)
-        self.create_subscription(JointState, JOINTS_TOPIC, self._on_joints, SERVO_QOS)
+        self.create_subscription(JointState, "measured_js", self._on_joints, SERVO_QOS)
         self.create_subscription(Image, IMAGE_TOPIC, self._on_image, IMAGE_QOS)
         self._cond = threading.Condition()
         self._pending = None
