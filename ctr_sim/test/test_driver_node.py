@@ -88,6 +88,15 @@ class Rig:
             k += 1
             time.sleep(max(0.0, t0 + k * SEND_PERIOD - time.perf_counter()))
 
+    def wait(self, seconds):
+        """Let `seconds` pass on the node clock and wait until measured_js and sim/true_js samples stamped at
+        least that late have been collected (a loaded executor delivers late; the deep history keeps them)."""
+        t_until = self.now().nanoseconds * 1e-9 + seconds
+        time.sleep(seconds)
+        last = lambda msgs: msgs[-1].header.stamp.sec + 1e-9 * msgs[-1].header.stamp.nanosec  # noqa: E731
+        self.ros.wait_until(lambda: last(self.measured) >= t_until and last(self.true) >= t_until - 0.02, 5.0,
+                            "measured_js and sim/true_js to catch up")
+
     def series(self, msgs, joint, field="position"):
         msgs = list(msgs)  # one snapshot: the list grows while we read
         t = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in msgs])
@@ -138,7 +147,7 @@ def test_tracks_velocity_profile_partial_commands(ros):
     rig.play({"stage_x": 1.5e-3, "guide_wire": 0.8e-3}, 0.35)
     rig.play({"stage_x": -1.0e-3, "guide_wire": 0.8e-3}, 0.30)
     t_end = rig.sent[-1][0]
-    time.sleep(timeout + 0.25)  # the timeout and the stop
+    rig.wait(timeout + 0.25)  # the timeout and the stop
     wire0 = ROBOT["robot"]["wire_free_length"]
     for joint, x0 in (("stage_x", 0.0), ("guide_wire", wire0)):
         t, x = rig.series(rig.measured, joint)
@@ -179,7 +188,7 @@ def test_backlash_on_reversal_between_encoder_and_carriage(ros):
     t_fwd = rig.sent[-1][0]
     rig.play({"stage_x": -2.0e-3}, 0.55)  # back: the encoder crosses the dead band first (~0.3 s), then drags
     t_back = rig.sent[-1][0]
-    time.sleep(0.25)
+    rig.wait(0.25)
     tm, xm = rig.series(rig.measured, "stage_x")
     tt, xt = rig.series(rig.true, "stage_x")
     # true_js is published on the same ticks as measured_js, with the same stamp: pair them exactly (the
@@ -209,7 +218,7 @@ def test_limits_are_honoured(ros):
     start_driver(ros, initial_stage_x_m=x_hi - 0.3e-3, initial_guide_wire_m=w_lo + 0.1e-3)
     rig = Rig(ros)
     rig.play({"stage_x": 2.0e-3, "guide_wire": -1.0e-3}, 0.45)  # would travel 0.9 mm and 0.45 mm
-    time.sleep(0.1)
+    rig.wait(0.1)
     _, xm = rig.series(rig.measured, "stage_x")
     _, xt = rig.series(rig.true, "stage_x")
     _, wm = rig.series(rig.measured, "guide_wire")
@@ -235,7 +244,7 @@ def test_stops_after_the_timeout_when_commands_stop(ros):
     v0 = 1.0e-3
     rig.play({"guide_wire": v0}, 0.3)
     t_last = rig.sent[-1][0]
-    time.sleep(0.4)
+    rig.wait(0.4)
     t, vel = rig.series(rig.measured, "guide_wire", "velocity")
     t_slow, t_still = stop_times(t, vel, t_last, v0)
     decel = v0 / LIMITS["guide_wire"]["max_acceleration"]  # 0.1 s at max_acceleration
@@ -250,7 +259,7 @@ def test_stops_after_the_timeout_when_commands_stop(ros):
 
 
 def test_estop_stops_and_ignores_commands_until_released(ros):
-    start_driver(ros)
+    node = start_driver(ros)
     rig = Rig(ros)
     v0 = 2.0e-3
     rig.play({"stage_y": v0}, 0.25)
@@ -258,6 +267,7 @@ def test_estop_stops_and_ignores_commands_until_released(ros):
     t_e = rig.now().nanoseconds * 1e-9
     rig.estop.publish(msg)
     rig.play({"stage_y": v0}, 0.35)  # keeps commanding: ignored
+    rig.wait(0.0)
     t, vel = rig.series(rig.measured, "stage_y", "velocity")
     _, t_still = stop_times(t, vel, t_e, v0)
     decel = v0 / LIMITS["stage_y"]["max_acceleration"]
@@ -268,8 +278,9 @@ def test_estop_stops_and_ignores_commands_until_released(ros):
     v = rig.diag_values(lambda v: v["estop"] == "True" and int(v["ignored_during_estop"]) > 10)
     assert v["estop"] == "True"
     rig.estop.publish(Bool(data=False))
-    time.sleep(0.1)
+    ros.wait_until(lambda: not node.model.health().estop, 3.0, "the release (in-process peek, for sequencing)")
     rig.play({"stage_y": v0}, 0.2)
+    rig.wait(0.02)
     _, x2 = rig.series(rig.measured, "stage_y")
     assert x2[-1] - hold[-1] > 0.1e-3  # moves again after the release with fresh commands
 
@@ -302,7 +313,7 @@ def test_malformed_servo_jv_dropped_and_counted_good_ones_work(ros):
         assert int(v[f"servo_jv.dropped_{cause}"]) == n, cause
     assert int(v["servo_jv.dropped"]) == len(bad)
     assert int(v["servo_jv.accepted"]) >= len(rig.sent) // 4
-    time.sleep(0.15)
+    rig.wait(0.15)
     _, z = rig.series(rig.measured, "stage_z")
     _, x = rig.series(rig.measured, "stage_x")
     assert np.abs(z).max() < 1e-9  # nothing bad reached the model
