@@ -21,7 +21,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            # "<executable> = ctr_control.<module>:main",  (installed at <prefix>/lib/ctr_control/<executable>)
+            "controller_node = ctr_control.controller_node:main",
+            "teleop_node = ctr_control.teleop_node:main",
         ],
     },
 )

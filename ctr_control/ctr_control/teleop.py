@@ -6,8 +6,8 @@ Seed 000 Sec. 6.1: the surgeon used a 3-DoF analogue joystick in velocity contro
     axes[3]     wire angle rate      -> angle_rate [rad/s] (mode I)
     axes[4]     wire feed            -> feed_rate [m/s]    (mode II)
     axes[5]     stent pusher         -> stent_rate [m/s]
-    buttons[0]  deadman (held = enabled); buttons[1] IDLE, [2] ORIENT, [3] ADVANCE, [4] auto-orient toggle,
-                edge-triggered (a request on the press, not while held).
+    buttons[0]  deadman (held = enabled; index ``deadman_button``); buttons[1] IDLE, [2] ORIENT, [3] ADVANCE,
+                [4] auto-orient toggle, edge-triggered (a request on the press, not while held).
 
 Each axis has a deadzone d (fraction of full scale): out = sign(x) (|x| - d) / (1 - d) for |x| > d, else 0,
 then times its scale.  Axes outside [-1, 1] or non-finite, or too few axes / buttons, raise ValueError and
@@ -48,6 +48,7 @@ class TeleopParams:
     stent_scale: float = 0.5e-3        # [m/s]
     deadzone: float = 0.05             # [-]
     timeout: float = 0.1               # [s]
+    deadman_button: int = 0            # index of the deadman button in Joy.buttons
 
     def __post_init__(self):
         for name in ("stage_scale", "angle_scale", "feed_scale", "stent_scale", "timeout"):
@@ -56,6 +57,10 @@ class TeleopParams:
                 raise ValueError(f"TeleopParams.{name} must be finite and > 0, got {v!r}")
         if not (0.0 <= self.deadzone < 1.0):
             raise ValueError(f"TeleopParams.deadzone must be in [0, 1), got {self.deadzone!r}")
+        if int(self.deadman_button) != self.deadman_button or not 0 <= self.deadman_button < N_BUTTONS:
+            raise ValueError(f"TeleopParams.deadman_button must be an index in [0, {N_BUTTONS}), "
+                             f"got {self.deadman_button!r}")
+        self.deadman_button = int(self.deadman_button)
 
     @classmethod
     def from_yaml(cls, path):
@@ -67,7 +72,7 @@ class TeleopParams:
         extra = set(d) - known
         if extra:
             raise ValueError(f"teleop.yaml: unknown keys {sorted(extra)}")
-        return cls(**{k: float(v) for k, v in d.items()})
+        return cls(**{k: (int(v) if k == "deadman_button" else float(v)) for k, v in d.items()})
 
 
 N_AXES = 6
@@ -113,7 +118,7 @@ class TeleopMapper:
         b = [1 if int(x) else 0 for x in buttons[:N_BUTTONS]]
         p = self.params
         d = [deadzone(a, p.deadzone) for a in ax]
-        enabled = bool(b[0])
+        enabled = bool(b[p.deadman_button])
         k = 1.0 if enabled else 0.0
         cmd = OperatorCommand(
             enabled=enabled,

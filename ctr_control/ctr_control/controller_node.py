@@ -1,0 +1,344 @@
+"""Controller node (issue 7): ctr_control.core.ControllerCore at 1 kHz on a dedicated deadline-clock thread.
+
+A thin adapter (DESIGN.md): parameters, topics, QoS, timing.  The mechanics and the control laws live in
+ctr_control.core / laws / backlash / supervisor and ctr_kinematics.stent_robot.
+
+Subscribes (relative names, DESIGN.md topic table)
+  measured_js (sensor_msgs/JointState, SERVO_QOS): joint ENCODER positions [m] (all six joints required).
+  kinematics/jacobian (ctr_msgs/CtrJacobian, DEFAULT_QOS): the tip Jacobian at the observed pose (3x6, rows
+    v_B in frame O); used in place of the local model's J while no older than jacobian_max_age_s.
+  guidewire/observation (ctr_msgs/GuideWireObservation, DEFAULT_QOS): frame O (placed at the stage encoders at
+    the image stamp, core.py "Observation frame"); frame_id must be "ctr_O".
+  force/estimate (ctr_msgs/TipForce, DEFAULT_QOS): the tip force and its covariance, frame O.
+  operator/command (ctr_msgs/OperatorCommand, DEFAULT_QOS): the surgeon's rates; its header stamp dates it.
+  estop (std_msgs/Bool, LATCHED_QOS): true -> zero command and FAULT until released and reset to IDLE.
+Publishes
+  servo_jv (sensor_msgs/JointState, SERVO_QOS): velocity [m/s] for the six joints, every tick (header stamp =
+    node clock now).
+  controller/state (ctr_msgs/ControllerState, LATCHED_QOS, state_rate_hz): mode; fault = the FAULT reason, else
+    the latest refusal or the rules that acted (";"-joined); tip reference / estimate in W0 (frame_id
+    "ctr_world"); loop_rate [Hz] and loop_period_p99 [s] over the last second.
+  diagnostics (1 Hz): drop counters per input and cause, loop rate, p99, late ticks, mode.
+Services
+  controller/set_mode (ctr_msgs/srv/SetMode): ControllerCore.set_mode; the answer carries the reason.
+  controller/auto_orient (std_srvs/Trigger): TOGGLES auto-orient (seed eq. 25 target for theta_L2, driven in
+    ORIENT); success false with the reason when not in ORIENT or no vessel direction is known.  Chosen over an
+    OperatorCommand flag because OperatorCommand is a continuous stream and the toggle is an event (the teleop
+    node calls it on a button press, as it calls set_mode).
+
+Threads.  Executor callbacks only validate and swap references to the latest inputs (no lock on the hot
+path); the model (StentRobot forward kinematics + Jacobians, ~0.5 ms) is evaluated in the executor on each new
+observation and every model_period_s, and handed to the loop as a core.JacobianInput (a reference swap).  The
+control thread builds ControllerInputs from those references and calls core.step under a lock that only the
+services also take.  The Python switch interval is lowered to switch_interval_s so executor work cannot hold
+the control thread off for the default 5 ms.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import threading
+
+import numpy as np
+from ctr_msgs.msg import ControllerState, CtrJacobian, GuideWireObservation
+from ctr_msgs.msg import OperatorCommand as OperatorCommandMsg
+from ctr_msgs.msg import TipForce
+from ctr_msgs.srv import SetMode
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, now_seconds, run
+from ctr_common.validate import InputError, check_stamp, joint_map, require_finite, stamp_seconds
+from ctr_control.core import ControllerCore, ControllerInputs, CoreParams, ForceInput, JacobianInput, Observation
+from ctr_control.laws import JOINT_NAMES
+from ctr_control.modes import Mode
+from ctr_control.supervisor import JointLimits
+from ctr_control.teleop import OperatorCommand
+from ctr_sim.driver_node import DeadlineLoop, declare, share_file
+
+FRAME_O = "ctr_O"
+FRAME_WORLD = "ctr_world"
+
+
+def _default_core_yaml() -> str:
+    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "config", "controller.yaml")
+    if os.path.isfile(here):
+        return here
+    return share_file("ctr_control", "config", "controller.yaml")
+
+
+class ControllerNode(Node):
+    """controller: the 1 kHz mode I / mode II controller (module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__("controller", **kwargs)
+        rate = declare(self, "rate_hz", 1000.0, "control loop rate [Hz] (seed 000 Sec. 6: 1 kHz)")
+        state_rate = declare(self, "state_rate_hz", 50.0, "controller/state publishing rate [Hz]")
+        core_yaml = declare(self, "core_config", "", "controller.yaml of the core (''= the installed one) [path]")
+        robot_yaml = declare(self, "robot_config", "", "robot.yaml (''= ctr_kinematics' installed one) [path]")
+        self._assumption = declare(self, "jacobian_assumption", "frozen_shape",
+                                   "StentRobot Jacobian assumption of the local model [-] (frozen_shape)")
+        self._use_jac_topic = declare(self, "use_jacobian_topic", True,
+                                      "use kinematics/jacobian's J while fresh [bool]")
+        self._jac_max_age = declare(self, "jacobian_max_age_s", 0.3, "kinematics/jacobian freshness [s]")
+        model_period = declare(self, "model_period_s", 0.02, "local model re-evaluation period [s]")
+        backlash = declare(self, "backlash_m", [0.2e-3, 0.2e-3, 0.2e-3],
+                           "stage dead band per axis x, y, z [m] (calibrated; 0 disables the axis)")
+        force_limit = declare(self, "force_limit_n", 0.015, "tip-force limit in ORIENT/ADVANCE [N]")
+        idle_force = declare(self, "idle_force_limit_n", 0.05, "tip-force limit in IDLE (deliberate poke) [N]")
+        cmd_timeout = declare(self, "command_timeout_s", 0.1, "operator command older -> zero motion [s]")
+        js_timeout = declare(self, "joint_state_timeout_s", 0.02, "measured_js older -> FAULT [s]")
+        self._max_future = declare(self, "max_future_s", 0.05, "inputs stamped further ahead are dropped [s]")
+        self._max_age = declare(self, "max_input_age_s", 1.0,
+                                "observation/force/jacobian older on arrival are dropped [s]")
+        switch = declare(self, "switch_interval_s", 0.0005, "Python GIL switch interval [s]")
+        if switch > 0:
+            sys.setswitchinterval(switch)
+        if not (rate > 0 and state_rate > 0 and model_period > 0):
+            raise ValueError("rate_hz, state_rate_hz and model_period_s must be > 0")
+
+        from ctr_kinematics.stent_robot import StentRobot, default_robot_yaml
+
+        robot_path = robot_yaml or str(default_robot_yaml())
+        self.robot = StentRobot.from_yaml(robot_path, centerline_points=2)
+        params = CoreParams.from_yaml(core_yaml or _default_core_yaml())
+        params.period = 1.0 / rate
+        if len(backlash) != 3:
+            raise ValueError(f"backlash_m: need 3 values [m], got {list(backlash)}")
+        params.backlash.widths = tuple(float(x) for x in backlash)
+        params.backlash.__post_init__()
+        params.supervisor.force_limit = float(force_limit)
+        params.supervisor.idle_force_limit = float(idle_force)
+        params.supervisor.command_timeout = float(cmd_timeout)
+        params.supervisor.joint_state_timeout = float(js_timeout)
+        params.supervisor.__post_init__()
+        self.core = ControllerCore(None, params, JointLimits.from_yaml(robot_path))
+        self._lock = threading.Lock()
+
+        # latest inputs (reference swaps; read by the control thread)
+        self._js = None           # (q list, stamp)
+        self._obs = None
+        self._force = None
+        self._cmd = None
+        self._estop = False
+        self._jac_msg = None      # (J ndarray 3x6, stamp)
+        self._model = None        # JacobianInput
+        self._model_stamp = 0
+        self._state = None
+        self._refusal = ""
+        self.ticks = 0
+
+        self.diag = Diagnostics(self, status_fn=self._status)
+        self._pub_servo = self.create_publisher(JointState, "servo_jv", SERVO_QOS)
+        self._pub_state = self.create_publisher(ControllerState, "controller/state", LATCHED_QOS)
+        self.create_subscription(JointState, "measured_js", self._on_js, SERVO_QOS)
+        self.create_subscription(CtrJacobian, "kinematics/jacobian", self._on_jacobian, DEFAULT_QOS)
+        self.create_subscription(GuideWireObservation, "guidewire/observation", self._on_obs, DEFAULT_QOS)
+        self.create_subscription(TipForce, "force/estimate", self._on_force, DEFAULT_QOS)
+        self.create_subscription(OperatorCommandMsg, "operator/command", self._on_cmd, DEFAULT_QOS)
+        self.create_subscription(Bool, "estop", self._on_estop, LATCHED_QOS)
+        self.create_service(SetMode, "controller/set_mode", self._srv_set_mode)
+        self.create_service(Trigger, "controller/auto_orient", self._srv_auto_orient)
+        self.create_timer(model_period, self._update_model)
+        self.create_timer(1.0 / state_rate, self._publish_state)
+        self._servo_msg = JointState(name=list(JOINT_NAMES))
+        self.loop = DeadlineLoop(1.0 / rate, self._tick, name="controller-1kHz", on_error=self._on_loop_error)
+        self.loop.start()
+
+    # ---- lifecycle -----------------------------------------------------------------------------------------
+    def close(self):
+        """Stop the control thread (before destroy_node)."""
+        self.loop.stop()
+
+    def _on_loop_error(self, exc):
+        self.diag.drop("control_loop", "exception", repr(exc))
+
+    def _status(self):
+        rate, p99 = self.loop.stats()
+        st = self._state
+        mode = st.mode.name if st is not None else "starting"
+        level = DiagnosticStatus.OK
+        msg = f"{mode}, {rate:.1f} Hz"
+        if st is not None and st.mode == Mode.FAULT:
+            level, msg = DiagnosticStatus.ERROR, f"FAULT: {st.fault}"
+        return level, msg, {"loop_rate_hz": f"{rate:.2f}", "loop_period_p99_s": f"{p99:.6f}",
+                            "late_ticks": self.loop.late_ticks, "mode": mode, "ticks": self.ticks}
+
+    # ---- inputs (executor thread): validate, then swap a reference -----------------------------------------
+    def _stamp(self, header, max_age):
+        t = stamp_seconds(header.stamp.sec, header.stamp.nanosec)
+        check_stamp(t, now_seconds(self), max_age, self._max_future)
+        return t
+
+    def _on_js(self, msg):
+        try:
+            # no age limit here: a stale joint state must reach the core, whose supervisor FAULTs on it
+            t = self._stamp(msg.header, math.inf)
+            j = joint_map(msg.name, msg.position, JOINT_NAMES)
+        except InputError as err:
+            self.diag.drop("measured_js", err)
+            return
+        self.diag.counter("measured_js").ok()
+        self._js = ([j[n] for n in JOINT_NAMES], t)
+
+    def _on_jacobian(self, msg):
+        try:
+            t = self._stamp(msg.header, self._max_age)
+            if msg.rows != 3 or msg.cols != len(msg.joint_names) or len(msg.data) != msg.rows * msg.cols:
+                raise InputError("bad_size", f"rows {msg.rows} x cols {msg.cols} vs {len(msg.data)} values and "
+                                 f"{len(msg.joint_names)} joint names (need 3 rows)")
+            if msg.header.frame_id not in ("", FRAME_O):
+                raise InputError("bad_frame", f"frame_id '{msg.header.frame_id}' (need '{FRAME_O}')")
+            data = np.asarray(msg.data, dtype=float).reshape(3, msg.cols)
+            require_finite("jacobian data", data)
+            cols = {n: i for i, n in enumerate(msg.joint_names)}
+            missing = [n for n in JOINT_NAMES if n not in cols]
+            if missing:
+                raise InputError("missing_joint", f"jacobian lacks column(s) {missing}")
+            J = data[:, [cols[n] for n in JOINT_NAMES]]
+        except InputError as err:
+            self.diag.drop("kinematics/jacobian", err)
+            return
+        self.diag.counter("kinematics/jacobian").ok()
+        self._jac_msg = (J, t)
+
+    def _on_obs(self, msg):
+        try:
+            t = self._stamp(msg.header, self._max_age)
+            if msg.header.frame_id != FRAME_O:
+                raise InputError("bad_frame", f"frame_id '{msg.header.frame_id}' (need '{FRAME_O}')")
+            if msg.valid:
+                require_finite("observation", msg.tip.x, msg.tip.y, msg.tip.z, msg.tip_angle)
+        except InputError as err:
+            self.diag.drop("guidewire/observation", err)
+            return
+        self.diag.counter("guidewire/observation").ok()
+        self._obs = Observation(tip=(msg.tip.x, msg.tip.y, msg.tip.z), tip_angle=float(msg.tip_angle), stamp=t,
+                                valid=bool(msg.valid))
+        if msg.valid:
+            self._update_model()
+
+    def _on_force(self, msg):
+        try:
+            t = self._stamp(msg.header, self._max_age)
+            if msg.valid:
+                require_finite("force", msg.force.x, msg.force.y, msg.force.z, list(msg.covariance))
+        except InputError as err:
+            self.diag.drop("force/estimate", err)
+            return
+        self.diag.counter("force/estimate").ok()
+        self._force = ForceInput(np.array([msg.force.x, msg.force.y, msg.force.z]),
+                                 np.asarray(msg.covariance, dtype=float).reshape(2, 2), t, bool(msg.valid))
+
+    def _on_cmd(self, msg):
+        try:
+            t = self._stamp(msg.header, math.inf)     # the core zeroes a command older than command_timeout_s
+            require_finite("operator command", msg.angle_rate, msg.feed_rate, msg.stent_rate,
+                           list(msg.stage_velocity))
+        except InputError as err:
+            self.diag.drop("operator/command", err)
+            return
+        self.diag.counter("operator/command").ok()
+        self._cmd = OperatorCommand(enabled=bool(msg.enabled), angle_rate=float(msg.angle_rate),
+                                    feed_rate=float(msg.feed_rate), stent_rate=float(msg.stent_rate),
+                                    stage_velocity=tuple(float(v) for v in msg.stage_velocity), stamp=t)
+
+    def _on_estop(self, msg):
+        self.diag.counter("estop").ok()
+        self._estop = bool(msg.data)
+
+    # ---- the model (executor thread) -----------------------------------------------------------------------
+    def _update_model(self):
+        js = self._js
+        if js is None:
+            return
+        q, t = js
+        try:
+            pose = self.robot.forward(dict(zip(JOINT_NAMES, q)))
+            J = self.robot.jacobian(pose, self._assumption)
+            a = self.robot.angle_jacobian(pose, self._assumption)
+        except ValueError as err:
+            self.diag.drop("model", "model_error", str(err))
+            return
+        jm = self._jac_msg
+        if self._use_jac_topic and jm is not None and now_seconds(self) - jm[1] <= self._jac_max_age:
+            J = jm[0]
+        self._model_stamp += 1
+        self._model = JacobianInput(J=J, a=a, tip=pose.tip, tip_angle=pose.tip_angle, q=np.asarray(q),
+                                    stamp=self._model_stamp)
+
+    # ---- the 1 kHz loop (control thread) -------------------------------------------------------------------
+    def _tick(self, n):
+        now = self.get_clock().now()
+        t = now.nanoseconds * 1e-9
+        js = self._js
+        if js is None:
+            q, js_t = [math.nan] * len(JOINT_NAMES), -math.inf
+        else:
+            q, js_t = js
+        inputs = ControllerInputs(joints=q, joints_stamp=js_t, observation=self._obs, force=self._force,
+                                  command=self._cmd, estop=self._estop, jacobian=self._model)
+        with self._lock:
+            qdot, state = self.core.step(t, inputs)
+        self._state = state
+        msg = self._servo_msg
+        msg.header.stamp = now.to_msg()
+        msg.velocity = qdot.tolist()
+        self._pub_servo.publish(msg)
+        self.ticks += 1
+
+    # ---- state and services (executor thread) --------------------------------------------------------------
+    def _publish_state(self):
+        st = self._state
+        if st is None:
+            return
+        rate, p99 = self.loop.stats()
+        msg = ControllerState()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = FRAME_WORLD
+        msg.mode = int(st.mode)
+        if st.mode == Mode.FAULT:
+            msg.fault = st.fault
+        else:
+            msg.fault = "; ".join([r for r in (self._refusal, *st.reasons) if r])
+        msg.tip_reference.x, msg.tip_reference.y, msg.tip_reference.z = (float(v) for v in st.tip_reference)
+        msg.tip_estimate.x, msg.tip_estimate.y, msg.tip_estimate.z = (float(v) for v in st.tip_estimate)
+        msg.loop_rate = float(rate)
+        msg.loop_period_p99 = float(p99)
+        self._pub_state.publish(msg)
+
+    def _srv_set_mode(self, request, response):
+        d = request.vessel_direction
+        with self._lock:
+            ok, text = self.core.set_mode(int(request.mode), (d.x, d.y, d.z))
+        self._refusal = "" if ok else text
+        response.accepted = bool(ok)
+        response.message = text
+        self.get_logger().info(f"set_mode {request.mode}: {'accepted' if ok else 'refused'}: {text}")
+        return response
+
+    def _srv_auto_orient(self, request, response):
+        with self._lock:
+            m = self.core.machine
+            if not self.core.auto_orient and (m.mode != Mode.ORIENT or m.vessel_direction is None):
+                response.success = False
+                response.message = (f"refused: auto-orient needs ORIENT and a vessel direction (mode "
+                                    f"{m.mode.name}, x_T {'set' if m.vessel_direction is not None else 'unset'})")
+            else:
+                self.core.set_auto_orient(not self.core.auto_orient)
+                response.success = True
+                response.message = f"auto-orient {'on' if self.core.auto_orient else 'off'}"
+        self.get_logger().info(f"controller/auto_orient: {response.message}")
+        return response
+
+
+def main(args=None):
+    return run(ControllerNode, args=args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,287 @@
+"""In-process tests of ctr_control.controller_node (the `ros` fixture): the 1 kHz servo stream, stale inputs,
+the force stop within two control cycles, set_mode / auto_orient answers, estop, malformed inputs."""
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+
+from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, SERVO_QOS
+from ctr_control.controller_node import ControllerNode
+from ctr_control.laws import JOINT_NAMES
+from ctr_msgs.msg import ControllerState, GuideWireObservation, OperatorCommand, TipForce
+from ctr_msgs.srv import SetMode
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+Q0 = {"stage_x": 0.0, "stage_y": 0.0, "stage_z": 0.0, "angle_tube": 1.0e-3, "stent_pusher": 0.0,
+      "guide_wire": 5.0e-3}
+
+
+class Feeder:
+    """Publishes measured_js at 500 Hz, the operator command at 50 Hz and a perfect observation at 10 Hz from
+    a thread of its own, all stamped with the helper node's clock; each stream can be paused."""
+
+    def __init__(self, ros, robot):
+        self.ros = ros
+        self.js_pub = ros.publisher(JointState, "measured_js", SERVO_QOS)
+        self.cmd_pub = ros.publisher(OperatorCommand, "operator/command")
+        self.obs_pub = ros.publisher(GuideWireObservation, "guidewire/observation")
+        pose = robot.forward(Q0)
+        self.tip, self.tip_angle = pose.tip, pose.tip_angle
+        self.send_js = self.send_cmd = self.send_obs = True
+        self.cmd = dict(enabled=True)
+        self.js_values = dict(Q0)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def start(self):
+        for p in (self.js_pub, self.cmd_pub, self.obs_pub):
+            self.ros.wait_for_subscribers(p)
+        self._thread.start()
+
+    def stop(self):
+        self._stop.set()
+        self._thread.join(2.0)
+
+    def _run(self):
+        k = 0
+        while not self._stop.is_set():
+            stamp = self.ros.node.get_clock().now().to_msg()
+            if self.send_js:
+                m = JointState(name=list(JOINT_NAMES), position=[self.js_values[n] for n in JOINT_NAMES])
+                m.header.stamp = stamp
+                self.js_pub.publish(m)
+            if self.send_cmd and k % 10 == 0:
+                m = OperatorCommand(**self.cmd)
+                m.header.stamp = stamp
+                self.cmd_pub.publish(m)
+            if self.send_obs and k % 50 == 0:
+                m = GuideWireObservation(valid=True, confidence=1.0, tip_angle=float(self.tip_angle))
+                m.header.stamp = stamp
+                m.header.frame_id = "ctr_O"
+                m.tip.x, m.tip.y = float(self.tip[0]), float(self.tip[1])
+                self.obs_pub.publish(m)
+            k += 1
+            time.sleep(0.002)
+
+
+class RecordingController(ControllerNode):
+    """Records, on the node's clock, when each force/estimate message was taken in."""
+
+    def __init__(self, **kw):
+        self.force_arrivals = []
+        super().__init__(**kw)
+
+    def _on_force(self, msg):
+        self.force_arrivals.append(self.get_clock().now().nanoseconds * 1e-9)   # before the hand-over
+        super()._on_force(msg)
+
+
+@pytest.fixture
+def ctl(ros, request):
+    # the joints here do not move: no backlash take-up.  The measured_js timeout is widened (20 ms -> 250 ms)
+    # except where a test asks for the default: this process runs the feeder, the executor and the 1 kHz loop
+    # under one GIL on a shared 2-core machine, where a 20 ms gap in the feed is not rare.
+    js_timeout = getattr(request, "param", 0.25)
+    node = ros.add_node(RecordingController(context=ros.context, parameter_overrides=[
+        Parameter("backlash_m", value=[0.0, 0.0, 0.0]), Parameter("joint_state_timeout_s", value=js_timeout)]))
+    feeder = Feeder(ros, node.robot)
+    # persistent subscriptions and clients only: RosTestContext.wait_for_message destroys its subscription
+    # while the executor thread may be waiting on it (rclpy InvalidHandle kills that thread; ctr_common issue)
+    ros.states = ros.collect(ControllerState, "controller/state", LATCHED_QOS)
+    ros.clients = {"controller/set_mode": ros.node.create_client(SetMode, "controller/set_mode"),
+                   "controller/auto_orient": ros.node.create_client(Trigger, "controller/auto_orient")}
+    feeder.start()
+    yield node, feeder
+    feeder.stop()
+
+
+def stamp_s(msg):
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def call(ros, srv_type, name, request, timeout=5.0):
+    client = ros.clients[name]
+    assert client.wait_for_service(timeout_sec=timeout), f"{name} not available"
+    fut = client.call_async(request)
+    ros.wait_until(fut.done, timeout, f"the answer of {name}")
+    return fut.result()
+
+
+def latest_state(ros, predicate, timeout=3.0):
+    """The first controller/state received from now on that satisfies predicate."""
+    n = len(ros.states)
+    box = []
+
+    def check():
+        for m in ros.states[n:]:
+            if predicate(m):
+                box.append(m)
+                return True
+        return False
+
+    ros.wait_until(check, timeout, "a controller/state matching the predicate")
+    return box[0]
+
+
+def test_servo_stream_rate_and_idle_jog(ros, ctl):
+    node, feeder = ctl
+    servo = ros.collect(JointState, "servo_jv", SERVO_QOS)
+    feeder.cmd = dict(enabled=True, stage_velocity=[1e-4, 0.0, 0.0])
+    ros.wait_until(lambda: len(servo) > 0 and servo[-1].velocity[0] > 0, 5.0, "servo_jv jogging stage_x")
+    n0, k0, t0 = len(servo), node.ticks, time.monotonic()
+    time.sleep(1.0)
+    n, k, dt = len(servo) - n0, node.ticks - k0, time.monotonic() - t0
+    st = latest_state(ros, lambda m: m.loop_rate > 0)
+    print(f"controller ticks {k / dt:.1f}/s (each publishes servo_jv), received by the test's single-threaded "
+          f"executor {n / dt:.1f} msg/s; controller/state: {st.loop_rate:.1f} Hz, p99 {st.loop_period_p99 * 1e3:.3f} ms")
+    # sanity bounds only (a shared 2-core machine; the rate itself is measured by bench/bench_control.py)
+    assert k / dt > 300 and n / dt > 100
+    assert st.loop_rate > 300 and st.loop_period_p99 > 0
+    m = servo[-1]
+    assert list(m.name) == list(JOINT_NAMES) and len(m.velocity) == 6
+    assert m.velocity[0] == pytest.approx(1e-4) and not any(m.velocity[1:])
+    assert st.mode == ControllerState.MODE_IDLE
+
+
+def test_stale_command_gives_zero_motion(ros, ctl):
+    node, feeder = ctl
+    servo = ros.collect(JointState, "servo_jv", SERVO_QOS)
+    feeder.cmd = dict(enabled=True, stage_velocity=[1e-4, 0.0, 0.0])
+    ros.wait_until(lambda: servo and servo[-1].velocity[0] > 0, 5.0, "servo_jv jogging")
+    feeder.send_cmd = False
+    t_stop = time.monotonic()
+    ros.wait_until(lambda: servo and not any(servo[-1].velocity), 2.0, "zero motion after the command went stale")
+    assert time.monotonic() - t_stop >= 0.08          # the last command was still valid for ~100 ms
+    st = latest_state(ros, lambda m: "operator command stale" in m.fault)
+    assert st.mode == ControllerState.MODE_IDLE
+
+
+@pytest.mark.parametrize("ctl", [0.02], indirect=True)
+def test_stale_measured_js_faults_with_reason_and_estop(ros, ctl):
+    node, feeder = ctl
+    assert node.core.p.supervisor.joint_state_timeout == 0.02
+    servo = ros.collect(JointState, "servo_jv", SERVO_QOS)
+    latest_state(ros, lambda m: True)
+    # a load hiccup of the in-process feeder may already have tripped the 20 ms rule: reset first
+    ros.wait_until(lambda: call(ros, SetMode, "controller/set_mode", SetMode.Request(mode=0)).accepted, 5.0,
+                   "a reset to IDLE")
+    feeder.send_js = False
+    time.sleep(0.1)
+    st = latest_state(ros, lambda m: m.mode == ControllerState.MODE_FAULT)
+    assert "measured_js" in st.fault and "stale" in st.fault
+    ros.wait_until(lambda: servo and not any(servo[-1].velocity), 1.0, "zero command in FAULT")
+    r = call(ros, SetMode, "controller/set_mode", SetMode.Request(mode=0))
+    assert not r.accepted and "unhealthy" in r.message
+    feeder.send_js = True
+    time.sleep(0.1)
+    assert call(ros, SetMode, "controller/set_mode", SetMode.Request(mode=0)).accepted
+    # estop: FAULT, refused reset while engaged, accepted after release
+    pub = ros.publisher(Bool, "estop", LATCHED_QOS)
+    pub.publish(Bool(data=True))
+    st = latest_state(ros, lambda m: m.mode == ControllerState.MODE_FAULT)
+    assert st.fault == "estop"
+    r = call(ros, SetMode, "controller/set_mode", SetMode.Request(mode=0))
+    assert not r.accepted and "estop" in r.message
+    pub.publish(Bool(data=False))
+    ros.wait_until(lambda: not node._estop, 2.0, "estop released")
+    time.sleep(0.05)
+    assert call(ros, SetMode, "controller/set_mode", SetMode.Request(mode=0)).accepted
+
+
+def test_set_mode_answers_and_auto_orient(ros, ctl):
+    node, feeder = ctl
+    latest_state(ros, lambda m: m.mode == ControllerState.MODE_IDLE)
+    r = call(ros, Trigger, "controller/auto_orient", Trigger.Request())
+    assert not r.success and "ORIENT" in r.message
+    # ADVANCE with x_T 0.2 rad off the wire's tip angle: refused (seed eq. 25 parallel check)
+    bad = feeder.tip_angle + 0.2
+    req = SetMode.Request(mode=ControllerState.MODE_ADVANCE)
+    req.vessel_direction.x, req.vessel_direction.y = math.cos(bad), math.sin(bad)
+    r = call(ros, SetMode, "controller/set_mode", req)
+    assert not r.accepted and "parallel" in r.message
+    st = latest_state(ros, lambda m: "parallel" in m.fault)       # the refusal shows in controller/state
+    assert st.mode == ControllerState.MODE_IDLE
+    req = SetMode.Request(mode=ControllerState.MODE_ORIENT)
+    req.vessel_direction.x, req.vessel_direction.y = math.cos(bad), math.sin(bad)
+    r = call(ros, SetMode, "controller/set_mode", req)
+    assert r.accepted, r.message
+    st = latest_state(ros, lambda m: m.mode == ControllerState.MODE_ORIENT)
+    assert st.tip_reference.x == pytest.approx(feeder.tip[0], abs=1e-6)
+    r = call(ros, Trigger, "controller/auto_orient", Trigger.Request())
+    assert r.success and "on" in r.message
+    r = call(ros, Trigger, "controller/auto_orient", Trigger.Request())
+    assert r.success and "off" in r.message
+    r = call(ros, SetMode, "controller/set_mode", SetMode.Request(mode=7))
+    assert not r.accepted and "unknown mode" in r.message
+
+
+def test_force_above_limit_stops_feed_within_two_cycles(ros, ctl):
+    node, feeder = ctl
+    servo = ros.collect(JointState, "servo_jv", SERVO_QOS)
+    latest_state(ros, lambda m: m.mode == ControllerState.MODE_IDLE)
+    req = SetMode.Request(mode=ControllerState.MODE_ADVANCE)
+    req.vessel_direction.x, req.vessel_direction.y = math.cos(feeder.tip_angle), math.sin(feeder.tip_angle)
+    r = call(ros, SetMode, "controller/set_mode", req)
+    assert r.accepted, r.message
+    feeder.cmd = dict(enabled=True, feed_rate=3e-4)
+    gw = JOINT_NAMES.index("guide_wire")
+    ros.wait_until(lambda: servo and servo[-1].velocity[gw] > 0, 5.0, "the feed in ADVANCE")
+    pub = ros.publisher(TipForce, "force/estimate")
+    ros.wait_for_subscribers(pub)
+    lim = node.core.p.supervisor.force_limit
+    f = TipForce(valid=True, magnitude=1.5 * lim, covariance=[1e-10, 0.0, 0.0, 1e-10])
+    f.force.x = 1.5 * lim
+    f.header.stamp = ros.node.get_clock().now().to_msg()
+    pub.publish(f)
+    ros.wait_until(lambda: node.force_arrivals, 2.0, "the force message at the controller")
+    t_in = node.force_arrivals[0]
+    ros.wait_until(lambda: servo and stamp_s(servo[-1]) > t_in + 0.05, 2.0, "50 ms of servo_jv after it")
+    after = [m for m in servo if stamp_s(m) >= t_in]
+    moving = [m for m in after if m.velocity[gw] != 0.0]
+    print(f"servo_jv messages still feeding after the force arrived: {len(moving)} of {len(after)}")
+    assert len(moving) <= 2
+    assert all(not any(m.velocity) for m in after[2:])
+    st = latest_state(ros, lambda m: "tip force" in m.fault)
+    assert st.mode == ControllerState.MODE_ADVANCE
+
+
+def test_malformed_inputs_are_dropped_and_counted(ros, ctl):
+    node, feeder = ctl
+    servo = ros.collect(JointState, "servo_jv", SERVO_QOS)
+    feeder.cmd = dict(enabled=True, stage_velocity=[1e-4, 0.0, 0.0])
+    ros.wait_until(lambda: servo and servo[-1].velocity[0] > 0, 5.0, "servo_jv jogging")
+    now = ros.node.get_clock().now().to_msg()
+    bad_js = JointState(name=list(JOINT_NAMES), position=[math.nan] + [0.0] * 5)
+    bad_js.header.stamp = now
+    short_js = JointState(name=list(JOINT_NAMES[:5]), position=[0.0] * 5)
+    short_js.header.stamp = now
+    bad_cmd = OperatorCommand(enabled=True, feed_rate=math.inf)
+    bad_cmd.header.stamp = now
+    bad_obs = GuideWireObservation(valid=True, tip_angle=0.1)
+    bad_obs.header.stamp = now
+    bad_obs.header.frame_id = "ctr_world"
+    c = node.diag.counters
+
+    def published_and_counted():
+        # the feeder's own publishers (already matched); measured_js keeps only the last sample (SERVO_QOS
+        # depth 1) and the feeder writes at 500 Hz, so a bad sample may be overwritten before it is taken: repeat
+        feeder.js_pub.publish(bad_js)
+        feeder.js_pub.publish(short_js) if c["measured_js"].counts.get("non_finite") else None
+        feeder.cmd_pub.publish(bad_cmd)
+        feeder.obs_pub.publish(bad_obs)
+        time.sleep(0.02)
+        return (c["measured_js"].counts.get("non_finite", 0) >= 1 and
+                c["measured_js"].counts.get("missing_joint", 0) >= 1 and
+                c["operator/command"].counts.get("non_finite", 0) >= 1 and
+                c["guidewire/observation"].counts.get("bad_frame", 0) >= 1)
+
+    ros.wait_until(published_and_counted, 5.0, "the drops counted")
+    n = len(servo)
+    ros.wait_until(lambda: len(servo) > n + 100, 3.0, "servo_jv going on")
+    assert servo[-1].velocity[0] == pytest.approx(1e-4)     # good inputs still processed, nothing passed on
+    assert node.core.machine.mode != 3
