@@ -98,7 +98,8 @@ def draw_frame(rng, robot, EI):
         inside = (uv[:, 0] >= 8) & (uv[:, 0] <= WIDTH - 9) & (uv[:, 1] >= 8) & (uv[:, 1] <= HEIGHT - 9)
         outside = (uv[:, 0] < 0) | (uv[:, 0] > WIDTH - 1) | (uv[:, 1] < 0) | (uv[:, 1] > HEIGHT - 1)
         truth = dict(visible=bool(np.all(inside)), cut=bool(np.any(outside)), exit=pts[0], tip=pts[-1],
-                     exit_angle=float(theta_o[0]), tip_angle=float(theta_o[-1]))
+                     exit_angle=float(theta_o[0]), tip_angle=float(theta_o[-1]),
+                     length=float(length), rel_tip_angle=float(rel), n=float(n), stent=scene.stent is not None)
     if rng.random() < 0.5:
         # tissue above the instruments (towards +y_O), its surface 1.5..6 mm above A
         y_s = a[1] + rng.uniform(1.5e-3, 6e-3)

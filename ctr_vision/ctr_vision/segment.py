@@ -175,9 +175,11 @@ class GuideWireSegmenter:
        inside the tube) as the half-way crossing between tube and background levels; their mean removes the
        face's tilt relative to the wire.  B: the half-way crossing of the darkness along the wire axis at its
        flat tip (exact for any symmetric blur).
-    7. Angles: exit angle from a local cubic fit y(t) of the first ``exit_fit_length`` in the exit tangent
-       frame; tip angle from a local fit y = a + b t + c t^3 (no t^2 term: zero curvature at the free tip,
-       which carries no moment) over the last ``tip_fit_length``.
+    7. Angles: a fit of the exact tip-loaded elastica (no tip moment, :func:`_elastica_fit`) to the whole
+       observed centreline and the tip B gives both the exit angle (at the model's crossing of the end face)
+       and the tip angle.  Initial guess and fallback (fit diverged or residual > 0.25 px): local fits, a
+       cubic over the first ``exit_fit_length`` at A and y = a + b t + c t^3 (no t^2 term: zero curvature at
+       the free tip) over the last ``tip_fit_length`` at B.
     """
 
     def __init__(self, calibration: Calibration, wire_diameter: float = 70e-6, stent_diameter: float = 0.2e-3,
@@ -339,7 +341,16 @@ class GuideWireSegmenter:
         for _ in range(max_steps):
             qu, qv = pu + step * tu, pv + step * tv
             if qu < margin or qv < margin or qu > w - 1 - margin or qv > h - 1 - margin:
-                return "wire cut by the image border"
+                # shorten the step to end on the margin; the wire is cut only if the ridge is still there
+                lim_u = ((margin - pu) / tu if tu < 0 else (w - 1 - margin - pu) / tu) if tu != 0 else np.inf
+                lim_v = ((margin - pv) / tv if tv < 0 else (h - 1 - margin - pv) / tv) if tv != 0 else np.inf
+                st = min(lim_u, lim_v)
+                if st < 0.5:
+                    return "wire cut by the image border"
+                qu, qv = pu + st * tu, pv + st * tv
+                at_border = True
+            else:
+                at_border = False
             su = qu - offs * tv
             sv = qv + offs * tu
             # bilinear samples (all inside: the margin keeps q and the profile within the image +- 4 px)
@@ -352,6 +363,10 @@ class GuideWireSegmenter:
             prof = ((dark[iv, iu] * (1 - fu) + dark[iv, iu + 1] * fu) * (1 - fv)
                     + (dark[iv + 1, iu] * (1 - fu) + dark[iv + 1, iu + 1] * fu) * fv)
             k = int(np.argmax(prof))
+            if at_border:
+                if prof[k] >= thr:
+                    return "wire cut by the image border"
+                break
             if prof[k] < thr:
                 misses += 1
                 if misses > 1:
@@ -509,69 +524,110 @@ class GuideWireSegmenter:
         resid_t = float(np.sqrt(np.mean((A @ ct - yt) ** 2)))
         body = fine[(along0 > s_face) & (along_b[keep] < -3.0)]
         resid = max(resid_e, resid_t)
-        # ---- global fit of the exact tip-loaded cantilever (elastica) -----------------------------------------
+        # ---- global fit of the exact tip-loaded cantilever (elastica) for the exit -------------------------------
         obs = fine[along0 >= s_face + skip]
-        # short wires: the fit's load terms trade off against theta0 (ill-conditioned); keep the local fits
-        if len(obs) >= 8 and float(np.linalg.norm(b_uv - origin_e)) >= self.elastica_min_px:
-            fit = _elastica_fit(obs, origin_e, en, float(np.arctan2(t_exit[1], t_exit[0])), b_uv)
-            if fit is not None and fit[4] < 0.25:
-                a_uv, th0, th_l, _, resid_g = fit
-                t_exit = np.array([np.cos(th0), np.sin(th0)])
-                t_tip = np.array([np.cos(th_l), np.sin(th_l)])
-                resid = resid_g
+        fit = _elastica_fit(obs, origin_e, en, float(np.arctan2(t_exit[1], t_exit[0])), b_uv)
+        if fit is not None and fit[4] < 0.25:
+            a_uv, th0, thl, _, resid_g = fit
+            t_exit = np.array([np.cos(th0), np.sin(th0)])
+            t_tip = np.array([np.cos(thl), np.sin(thl)])
+            resid = max(resid_g, resid_t)
         cl = np.vstack([a_uv, body, b_uv])
         return a_uv, t_exit, b_uv, t_tip, cl, resid
 
 
-def _elastica_fit(obs, face_point, face_dir, theta_init, tip):
-    """Fit the tip-loaded cantilever to observed centreline points (pixels; angles in the pixel frame).
+def _cumtrapz(y: np.ndarray, ds: np.ndarray) -> np.ndarray:
+    """Cumulative trapezoid integral of y (K, ...) over the K - 1 steps ds, starting at 0."""
+    out = np.empty_like(y)
+    out[0] = 0.0
+    np.cumsum(0.5 * (y[1:] + y[:-1]) * ds.reshape((-1,) + (1,) * (y.ndim - 1)), axis=0, out=out[1:])
+    return out
 
-    With only a force at the tip B, the bending moment at r(s) is F x (B - r(s)), so the curvature is linear in
-    the moment arm: theta'(s) = alpha (u_B - u(s)) + beta (v_B - v(s)) (seed 000 Appendix, eq. A1's moment;
-    zero at the tip).  Using the observed points for the moment arms, theta(s) = theta0 + alpha I_u(s) +
-    beta I_v(s) is linear in the unknowns and r(s) = A + int (cos theta, sin theta) ds with A = face_point +
-    c face_dir on the tube's end face; Gauss-Newton on (c, theta0, alpha, beta).
-    Returns (A, theta0, theta_L, params, rms residual [px]) or None."""
+
+def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_weight=1.0, iters=12):
+    """Fit the exact tip-loaded cantilever (no tip moment) to an observed centreline; pixel frame throughout.
+
+    Model (seed 000 Appendix, eq. A1 with only a tip force F; Howell's elastica): the bending moment at r(s) is
+    (B - r(s)) x F, so EI theta'(s) is linear in the moment arm B - r(s) and vanishes at the tip B.  Taking the
+    arms from the observed points, theta(s) = theta0 + alpha I_t(s) + beta I_n(s) (I_t, I_n the integrated
+    arms along and across the A-B chord, i.e. the transverse and axial parts of F / EI) is linear in
+    (theta0, alpha, beta) and r(s) = r0 + int_0^s (cos theta, sin theta) ds.  Gauss-Newton on the five
+    parameters (r0 [2], theta0, alpha, beta) against the observed points (at their arc lengths) and the tip B
+    (weight ``tip_weight``).
+
+    The model's start r0 is free (not pinned to ``face_point``): pinning it makes the arc length from the face
+    to the first observation a hard constraint, so a 0.25 px error of the measured face turns into degrees of
+    exit angle on short, bent wires (measured: RMS 1.7 deg vs 0.6 deg on the evaluation frames).  Instead the
+    model's start tangent is intersected with the face line (``face_point`` + c ``face_dir``) and the angle is
+    taken there, so a face error delta only costs kappa(A) delta.  The moment arm at s = 0 is the first
+    observation extrapolated back to the face along the first chord (not the first observation itself, which
+    would bias the exit curvature on short wires).
+
+    obs : K x 2 centreline points [px] from near A towards B; face_point, face_dir : the tube's end-face line;
+    theta_init : initial exit angle [rad, pixel frame, atan2(dv, du)]; tip : B [px].
+    Returns (A [px], theta_A, theta_B [rad, pixel frame], params, rms residual [px]) or None."""
+    if len(obs) < 4:
+        return None
     seg = np.linalg.norm(np.diff(obs, axis=0), axis=1)
-    s_obs = np.concatenate([[0.0], np.cumsum(seg)]) + float(np.linalg.norm(obs[0] - face_point))
+    t_first = _unit(obs[min(3, len(obs) - 1)] - obs[0])
+    nf = np.array([-face_dir[1], face_dir[0]])
+    tn = float(t_first @ nf)
+    if abs(tn) < 0.5:  # the wire must leave the face at less than 60 deg from its normal
+        return None
+    s0 = max(float((obs[0] - face_point) @ nf) / tn, 0.0)
+    s_obs = np.concatenate([[0.0], np.cumsum(seg)]) + s0
     s_tip = s_obs[-1] + float(np.linalg.norm(tip - obs[-1]))
-    grid = np.concatenate([[0.0], s_obs, [s_tip]])
-    arms = np.vstack([obs[:1], obs, tip[None, :]])
-    # moment arms in the chord frame: along the chord (transverse load) and across it (axial load)
-    chord = (tip - obs[0]) / max(float(np.linalg.norm(tip - obs[0])), 1e-9)
+    a0 = obs[0] - s0 * t_first
+    knots = np.concatenate([[0.0], s_obs, [s_tip]])
+    arms_k = np.vstack([a0, obs, tip[None, :]])
+    # integration grid: the knots and their mid-points (the arms are linear in between)
+    nk = len(knots)
+    grid = np.empty(2 * nk - 1)
+    grid[0::2], grid[1::2] = knots, 0.5 * (knots[1:] + knots[:-1])
+    arms = np.empty((2 * nk - 1, 2))
+    arms[0::2], arms[1::2] = arms_k, 0.5 * (arms_k[1:] + arms_k[:-1])
+    idx = np.arange(2, 2 * nk - 2, 2)  # grid rows of the observations
+    chord = _unit(tip - a0)
     rel = tip[None, :] - arms
     arm_t = rel @ chord
     arm_n = rel @ np.array([-chord[1], chord[0]])
     ds = np.diff(grid)
-    it = np.concatenate([[0.0], np.cumsum(0.5 * (arm_t[1:] + arm_t[:-1]) * ds)])
-    inn = np.concatenate([[0.0], np.cumsum(0.5 * (arm_n[1:] + arm_n[:-1]) * ds)])
     scale = max(s_tip, 1.0) ** 2
-    cols = [np.ones_like(grid), it / scale, inn / scale]
-    basis = np.stack(cols, axis=1)  # d theta / d (theta0, a_t[, a_n])
-    nb = basis.shape[1]
-    p = np.zeros(1 + nb)
-    p[1] = theta_init
-    sl = slice(1, len(grid) - 1)
+    basis = np.stack([np.ones_like(grid), _cumtrapz(arm_t, ds) / scale, _cumtrapz(arm_n, ds) / scale], axis=1)
     n_obs = len(obs)
-    for _ in range(10):
-        th = basis @ p[1:]
+    p = np.array([a0[0], a0[1], theta_init, 0.0, 0.0])
+    jac = np.zeros((2 * n_obs + 2, 5))
+    jac[0::2, 0] = 1.0
+    jac[1::2, 1] = 1.0
+    jac[-2:, :2] *= tip_weight
+    res = np.empty(2 * n_obs + 2)
+    for _ in range(iters):
+        th = basis @ p[2:]
         c, sn = np.cos(th), np.sin(th)
-        # integrands: position (cos, sin) and d position / d (theta0, alpha, beta) = (-sin, cos) * basis_k
         integ = np.concatenate([np.stack([c, sn], axis=1), -sn[:, None] * basis, c[:, None] * basis], axis=1)
-        cum = np.vstack([np.zeros((1, integ.shape[1])),
-                         np.cumsum(0.5 * (integ[1:] + integ[:-1]) * ds[:, None], axis=0)])[sl]
-        a = face_point + p[0] * face_dir
-        res = (obs - (a + cum[:, :2])).ravel()
-        jac = np.empty((2 * n_obs, 1 + nb))
-        jac[0::2, 0], jac[1::2, 0] = face_dir[0], face_dir[1]
-        jac[0::2, 1:] = cum[:, 2:2 + nb]
-        jac[1::2, 1:] = cum[:, 2 + nb:2 + 2 * nb]
+        cum = _cumtrapz(integ, ds)
+        rows = np.concatenate([idx, [len(grid) - 1]])
+        model = p[:2] + cum[rows, :2]
+        target = np.vstack([obs, tip[None, :]])
+        r = target - model
+        r[-1] *= tip_weight
+        res[:] = r.ravel()
+        jac[0::2, 2:] = cum[rows, 2:5]
+        jac[1::2, 2:] = cum[rows, 5:8]
+        jac[-2:, 2:] *= tip_weight
         dp, *_ = np.linalg.lstsq(jac, res, rcond=None)
         p = p + dp
-        if abs(dp[0]) < 1e-4 and abs(dp[1]) < 1e-7 and np.max(np.abs(dp[2:])) < 1e-5:
+        if not np.all(np.isfinite(p)):
+            return None
+        if np.max(np.abs(dp)) < 1e-7:
             break
-    th = basis @ p[1:]
-    rms = float(np.sqrt(np.mean(res**2)))
-    if not np.all(np.isfinite(p)):
+    th = basis @ p[2:]
+    rms = float(np.sqrt(np.mean(res[:-2] ** 2)))
+    t0 = np.array([np.cos(th[0]), np.sin(th[0])])
+    # intersect the model's start tangent with the face line: r0 + s t0 = face_point + c face_dir
+    m = np.stack([t0, -face_dir], axis=1)
+    if abs(np.linalg.det(m)) < 0.5:
         return None
-    return face_point + p[0] * face_dir, float(th[0]), float(th[-1]), p, rms
+    s_face, _ = np.linalg.solve(m, face_point - p[:2])
+    kappa0 = (th[1] - th[0]) / max(ds[0], 1e-9)
+    return p[:2] + s_face * t0, float(th[0] + kappa0 * s_face), float(th[-1]), p, rms
