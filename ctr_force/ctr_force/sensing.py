@@ -96,7 +96,7 @@ def _elastica(theta_l: float, n: float, v: Optional[np.ndarray] = None) -> _Elas
     With eta = sqrt(1+n^2) (A3), lambda = sin theta_L - n cos theta_L (A4), psi = atan2(1, n),
     m = t^2 = (eta+lambda)/(2 eta) = sin^2((theta_L+psi)/2) (A7; scipy's PARAMETER m = k^2),
     gamma = asin(sin(psi/2)/t) (A6), the elliptic amplitude u runs from gamma (clamp) to pi/2 (tip);
-    we sample u = gamma + v (pi/2 - gamma), v in [0, 1].  With F(u|m), E(u|m) the incomplete
+    the curve parameter v in [0, 1] is the normalised arc length s/L.  With F(u|m), E(u|m) the incomplete
     integrals and kb = K(m) - F(gamma|m) (so alpha = kb / sqrt(eta), A5, and P L^2/EI = kb^2/eta, A9):
         s/L       = (F(u) - F(gamma)) / kb
         theta     = 2 asin(t sin u) - psi
@@ -118,7 +118,7 @@ def _elastica(theta_l: float, n: float, v: Optional[np.ndarray] = None) -> _Elas
     t_t, t_n = 0.5 * ch, 0.5 * ch * psi_n
     m = t * t
     m_t, m_n = 2.0 * t * t_t, 2.0 * t * t_n
-    one_m = 1.0 - m
+    one_m = ch * ch                         # 1 - m without cancellation
     sh = math.sin(0.5 * psi)
     sh_n = 0.5 * math.cos(0.5 * psi) * psi_n
     g = min(sh / t, 1.0)                    # sin(gamma), eq. A6
@@ -165,25 +165,38 @@ def _elastica(theta_l: float, n: float, v: Optional[np.ndarray] = None) -> _Elas
     if v is None:
         return out
 
-    # Along the curve, u = gamma + v (pi/2 - gamma).  Positions and their derivatives are linear
-    # combinations of five per-point functions (the "basis"): c_rel = cos gamma - cos u and
-    # wq = 2 (E(u) - E(gamma)) - (F(u) - F(gamma)) (x + n y = Ka c_rel, n x - y = Kb wq), and the
-    # partials d c_rel/d gamma, d wq/d gamma, d wq/d m at fixed v; so one matrix product gives them all.
-    span = _HALF_PI - gam
-    u = gam + v * span
-    w1 = 1.0 - v                              # du/dgamma at fixed v
-    su, cu = np.sin(u), np.cos(u)
-    delta = np.sqrt(1.0 - m * su * su)
-    f_u = ellipkinc(u, m)
-    e_u = ellipeinc(u, m)
+    # Along the curve the parameter v is the normalised arc length s/L itself: the Jacobi argument
+    # F(u|m) = F(gamma|m) + v kb.  The Jacobi functions come from ctr_kinematics.beam's vectorised
+    # nome series (jacobi_sn_cn_dn_eps, one implementation for both packages), referenced to the tip,
+    # w = K - F(u) = kb (1 - v): with R = sn(w)/dn(w), C = cn(w)/dn(w), G = E(am w) - m sn cn/dn (w),
+    # the quarter-period shift gives sin u = C, cos u = sqrt(1-m) R, Delta(u) = sqrt(1-m) sqrt(1 + m R^2),
+    # F(u) = K - w and E(u) = E(m) - G, so no incomplete elliptic integral is evaluated per point.
+    # Positions and their derivatives at fixed u are linear combinations of five per-point functions
+    # (the "basis"): c_rel = cos gamma - cos u and wq = 2 (E(u) - E(gamma)) - (F(u) - F(gamma))
+    # (x + n y = Ka c_rel, n x - y = Kb wq), and their partials in gamma and m at fixed u; one matrix
+    # product gives them all.  The derivative at fixed arc length then adds the tangent times the
+    # change of arc length at fixed u: dr/dq|_v = dr/dq|_u - tau dv/dq|_u, with
+    # dv/dq|_u = (F_m(u) m_q - F(gamma)_q - v kb_q) / kb.
+    from ctr_kinematics.beam import jacobi_sn_cn_dn_eps
+
+    v = np.asarray(v, float)
+    sq_m1 = ch
+    rr, su, gg = jacobi_sn_cn_dn_eps(kb * (1.0 - v), m)
+    cu = sq_m1 * rr
+    delta = sq_m1 * np.sqrt(1.0 + m * rr * rr)
+    f_rel = v * kb                            # F(u) - F(gamma)
+    e_rel = (e_c - e_g) - gg                  # E(u) - E(gamma)
+    f_u = f_g + f_rel
+    e_u = e_g + e_rel
+    scd = su * cu / delta
     basis = np.empty((len(v), 5))
     basis[:, 0] = cg - cu                                             # c_rel
-    basis[:, 1] = w1 * su - g                                         # d c_rel / d gamma
-    basis[:, 2] = 2.0 * e_u - f_u + (f_g - 2.0 * e_g)                 # wq
-    basis[:, 3] = (2.0 * delta - 1.0 / delta) * w1 + (1.0 / delta_g - 2.0 * delta_g)   # d wq / d gamma
+    basis[:, 1] = -g                                                  # d c_rel / d gamma at fixed u
+    basis[:, 2] = 2.0 * e_rel - f_rel                                 # wq
+    basis[:, 3] = 1.0 / delta_g - 2.0 * delta_g                       # d wq / d gamma at fixed u
     # d wq / d m = 2 dE/dm - dF/dm (at u, minus at gamma), DLMF 19.4
     basis[:, 4] = ((1.0 / m - 1.0 / (2 * m * one_m)) * e_u - (0.5 / m) * f_u
-                   + (0.5 / one_m) * (su * cu / delta) + (fg_m - 2.0 * eg_m))
+                   + (0.5 / one_m) * scd + (fg_m - 2.0 * eg_m))
     ka = 2.0 * eta * t * inv_kb
     kb_ = eta * inv_kb
     coef = np.zeros((5, 6))                   # columns: x, y, dx/dtheta, dy/dtheta, dx/dn, dy/dn
@@ -208,31 +221,31 @@ def _elastica(theta_l: float, n: float, v: Optional[np.ndarray] = None) -> _Elas
         coef[4, cy] = -kb_ * m_d * inv_e2
     lin = basis @ coef
     out.r = lin[:, :2]
-    out.dr = lin[:, 2:].reshape(-1, 2, 2).transpose(0, 2, 1)    # [point, (x, y), (theta_L, n)]
     # tangent: theta = 2 asin(t sin u) - psi, with cos/sin of 2 asin(t sin u) = 1 - 2 m sin^2 u, 2 t sin u Delta
     c2 = 1.0 - 2.0 * m * su * su
     s2 = (2.0 * t) * su * delta
     cpsi, spsi = n / eta, 1.0 / eta
     out.cos = c2 * cpsi + s2 * spsi
     out.sin = s2 * cpsi - c2 * spsi
+    # arc length moved at fixed u per unit change of (theta_L, n): dv/dq|_u
+    f_m_u = e_u / (2 * m * one_m) - f_u / (2 * m) - scd / (2 * one_m)
+    dv_t = (f_m_u * m_t - (gam_t / delta_g + fg_m * m_t) - v * kb_t) * inv_kb
+    dv_n = (f_m_u * m_n - (gam_n / delta_g + fg_m * m_n) - v * kb_n) * inv_kb
+    dr = lin[:, 2:].reshape(-1, 2, 2).transpose(0, 2, 1).copy()   # [point, (x, y), (theta_L, n)] at fixed u
+    dr[:, 0, 0] -= out.cos * dv_t
+    dr[:, 1, 0] -= out.sin * dv_t
+    dr[:, 0, 1] -= out.cos * dv_n
+    dr[:, 1, 1] -= out.sin * dv_n
+    out.dr = dr
     out.kappa = (2.0 * kb * t) * cu
-    out.ds_dv = (span * inv_kb) / delta
-    out.s = (f_u - f_g) * inv_kb
+    out.ds_dv = np.ones(len(v))
+    out.s = v
     return out
 
 
 def _v_at_arclength(theta_l: float, n: float, sigma: np.ndarray) -> np.ndarray:
-    """Curve parameter v of the points at normalised arc lengths sigma in [0, 1] (Jacobi amplitude)."""
-    from scipy.special import ellipj
-
-    psi = math.atan2(1.0, n)
-    t = math.sin(0.5 * (theta_l + psi))
-    m = t * t
-    gam = math.asin(min(math.sin(0.5 * psi) / t, 1.0))
-    f_g = float(ellipkinc(gam, m))
-    kb = float(ellipk(m)) - f_g
-    u = ellipj(f_g + np.clip(sigma, 0.0, 1.0) * kb, m)[3]
-    return np.clip((u - gam) / (_HALF_PI - gam), 0.0, 1.0)
+    """Curve parameter v of the points at normalised arc lengths sigma: v is the arc length itself."""
+    return np.clip(sigma, 0.0, 1.0)
 
 
 def elastica_points(length: float, EI: float, tip_angle: float, n: float, s) -> tuple:
@@ -409,7 +422,7 @@ def _residuals(obs: _Observations, q: np.ndarray, el: _Elastica, v: Optional[np.
     projection, d(distance)/dq = -nu_i . dr_i/dq by the envelope theorem, so J is the Schur
     complement that eliminates the arc lengths).  One Newton step of the projection,
     ds = tau.d / (1 - kappa nu.d), plus the first-order shift dv/dq = -tau.(dr/dq) / (ds/dv) that
-    follows the parameter step, update v for the next evaluation; the distance is corrected to
+    follows the parameter step, update v (= s/L) for the next evaluation; the distance is corrected to
     second order in the tangential offset, nu.d - kappa (tau.d)^2 / 2.
     Returns (e, J, (v_projected, dv/dq), misfit).
     """
@@ -424,7 +437,7 @@ def _residuals(obs: _Observations, q: np.ndarray, el: _Elastica, v: Optional[np.
         dn = c * d[:, 1] - s * d[:, 0]          # nu . d, nu = (-sin, cos)
         dt = c * d[:, 0] + s * d[:, 1]          # tau . d
         ds = dt / np.maximum(1.0 - el.kappa * dn, 0.5)
-        v_new = np.clip(v + ds / el.ds_dv, 0.0, 1.0)
+        v_new = np.clip(v + ds, 0.0, 1.0)           # v is the arc length: ds/dv = 1
         # distance at the projection, to second order in the tangential offset (so that chi^2 is
         # consistent between iterations while the projections are still settling)
         dn = dn - 0.5 * el.kappa * dt * dt
@@ -432,7 +445,7 @@ def _residuals(obs: _Observations, q: np.ndarray, el: _Elastica, v: Optional[np.
         jac.append((s[:, None] * el.dr[:, 0, :] - c[:, None] * el.dr[:, 1, :]) * obs.w_points)
         misfit.append(dn)
         # d v / d q that keeps each projection where it is when q moves (tangential part of dr/dq)
-        shift = -(c[:, None] * el.dr[:, 0, :] + s[:, None] * el.dr[:, 1, :]) / el.ds_dv[:, None]
+        shift = -(c[:, None] * el.dr[:, 0, :] + s[:, None] * el.dr[:, 1, :])
     if obs.tip is not None:
         d_tip = el.tip - obs.tip
         e.append(d_tip * obs.w_tip)
@@ -449,7 +462,8 @@ def _initial_v(obs: _Observations, q: np.ndarray) -> Optional[np.ndarray]:
 
     The points come ordered from A towards B, so their arc lengths are about the cumulative chord
     length from the clamp (each squared chord debiased by the noise, 2 std^2 per pair of noisy
-    points), mapped to v through the Jacobi amplitude.  The fit's projection updates refine it.
+    points), which is v itself (the curve parameter is the arc length).  The fit's projection
+    updates refine it.
     """
     if obs.points is None:
         return None
