@@ -12,6 +12,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -25,6 +26,7 @@ setup(
             "driver_node = ctr_sim.driver_node:main",
             "joystick_node = ctr_sim.joystick_node:main",
             "microscope_node = ctr_sim.microscope_node:main",
+            "bringup = ctr_sim.bringup:main",
         ],
     },
 )

@@ -70,7 +70,7 @@ fi
 # 4. Python packages (symlinked: source edits are live; only setup.py / package.xml / new files need this step)
 files=()
 for p in $PY_PACKAGES; do files+=("$p/setup.py" "$p/setup.cfg" "$p/package.xml"); done
-h=$( (hash_of "${files[@]}"; ls $PY_PACKAGES/config $PY_PACKAGES/resource 2>/dev/null) | sha256sum | cut -c1-16)
+h=$( (hash_of "${files[@]}"; ls $PY_PACKAGES/config $PY_PACKAGES/resource $PY_PACKAGES/launch 2>/dev/null) | sha256sum | cut -c1-16)
 if ! stamp_ok pkgs "$h"; then
   say "building the Python packages with colcon (symlink install)"
   paths=(); for p in $PY_PACKAGES; do paths+=("$ROOT/$p"); done

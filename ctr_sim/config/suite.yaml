@@ -1,0 +1,55 @@
+# Parameters of the whole suite (ROS 2 params-file format), one section per node name of ctr_sim.bringup.
+# `ctr-run ctr_sim bringup` and `ros2 launch ctr_sim stent_sim.launch.py` pass this file to every node.
+# Only what must agree between nodes or differs from a node's defaults is set here; every node's full list of
+# parameters with units is in share/<package>/config/<node>.yaml. SI units: m, rad, s, Hz, N.
+
+ctr_driver:
+  ros__parameters:
+    timeout_s: 0.05              # [s] servo_jv silence -> every axis decelerates and holds
+    true_js_rate_hz: 200.0       # [Hz] sim/true_js (the simulator's hidden truth)
+
+ctr_microscope:
+  ros__parameters:
+    frame_rate_hz: 10.0          # [Hz] seed 000 Sec. 6.1: 10 Hz microscope
+    world_rate_hz: 100.0         # [Hz] world model and sim/ground_truth
+    # The camera's calibration: the vision node must use the same numbers.
+    pixel_size_m: 20.0e-6
+    origin_u_px: 80.0
+    origin_v_px: 380.0
+    rotation_rad: 0.0
+    seed: 0
+
+ctr_vision:
+  ros__parameters:
+    rate_hz: 10.0                # [Hz] observations (seed 000: 10 Hz)
+    pixel_size_m: 20.0e-6        # = the microscope's calibration above
+    origin_u_px: 80.0
+    origin_v_px: 380.0
+    rotation_rad: 0.0
+
+ctr_kinematics:
+  ros__parameters:
+    assumption: frozen_shape     # the seed's Jacobian assumption (eq. 20 corrected)
+
+ctr_force:
+  ros__parameters:
+    # The tissue surface is known in this scene (share/ctr_sim/config/scene.yaml): contact prior with the
+    # friction cone around its outward normal (frame O axes = world axes).
+    prior: contact
+    surface_normal_x: -0.5
+    surface_normal_y: 0.8660254037844386
+    friction_coefficient: 0.3
+    prior_nodes: 9               # quadrature nodes of the prior's posterior (CPU at 10 Hz)
+
+ctr_controller:
+  ros__parameters:
+    rate_hz: 1000.0              # [Hz] seed 000 Sec. 6.1: 1 kHz loop
+
+ctr_teleop:
+  ros__parameters:
+    rate_hz: 50.0                # [Hz] operator/command
+
+ctr_joystick:
+  ros__parameters:
+    start_delay_s: 1.0           # [s] let every subscriber match before the script starts
+    exit_when_done: true         # the demo ends when the script does
