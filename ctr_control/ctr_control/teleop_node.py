@@ -28,10 +28,11 @@ from ctr_sim.driver_node import declare
 
 
 def _cause(err: ValueError) -> str:
+    """Diagnostics cause of a TeleopMapper.update refusal."""
     text = str(err)
     if "need at least" in text:
         return "too_few"
-    if "non-finite" in text or "nan" in text.lower():
+    if any(f"= {v} " in text for v in ("nan", "inf", "-inf")) or "non-finite time" in text:
         return "non_finite"
     if "outside" in text:
         return "out_of_range"
@@ -100,8 +101,10 @@ class TeleopNode(Node):
             except Exception as exc:  # noqa: BLE001 - a failed call is logged, never raised into the executor
                 ok, text = False, f"call failed: {exc!r}"
             self.requests.append((what, ok, text))
-            log = self.get_logger().info if ok else self.get_logger().warning
-            log(f"{what}: {'accepted' if ok else 'refused'}: {text}")
+            if ok:       # (rclpy: one severity per logging call site)
+                self.get_logger().info(f"{what}: accepted: {text}")
+            else:
+                self.get_logger().warning(f"{what}: refused: {text}")
 
         future.add_done_callback(done)
 

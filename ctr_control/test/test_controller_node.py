@@ -178,8 +178,8 @@ def test_stale_measured_js_faults_with_reason_and_estop(ros, ctl):
     r = call(ros, SetMode, "controller/set_mode", SetMode.Request(mode=0))
     assert not r.accepted and "unhealthy" in r.message
     feeder.send_js = True
-    time.sleep(0.1)
-    assert call(ros, SetMode, "controller/set_mode", SetMode.Request(mode=0)).accepted
+    ros.wait_until(lambda: call(ros, SetMode, "controller/set_mode", SetMode.Request(mode=0)).accepted, 5.0,
+                   "the reset accepted once measured_js is back")
     # estop: FAULT, refused reset while engaged, accepted after release
     pub = ros.publisher(Bool, "estop", LATCHED_QOS)
     pub.publish(Bool(data=True))
@@ -189,8 +189,8 @@ def test_stale_measured_js_faults_with_reason_and_estop(ros, ctl):
     assert not r.accepted and "estop" in r.message
     pub.publish(Bool(data=False))
     ros.wait_until(lambda: not node._estop, 2.0, "estop released")
-    time.sleep(0.05)
-    assert call(ros, SetMode, "controller/set_mode", SetMode.Request(mode=0)).accepted
+    ros.wait_until(lambda: call(ros, SetMode, "controller/set_mode", SetMode.Request(mode=0)).accepted, 5.0,
+                   "the reset accepted after the release")
 
 
 def test_set_mode_answers_and_auto_orient(ros, ctl):
