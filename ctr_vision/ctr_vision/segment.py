@@ -336,7 +336,9 @@ class GuideWireSegmenter:
         pu, pv = float(start[0]), float(start[1])
         tu, tv = float(t0[0]), float(t0[1])
         pts = [(pu, pv)]
+        peaks = [float(_bilinear(dark, np.array([pu]), np.array([pv]))[0])]
         misses = 0
+        just_missed = False
         max_steps = int(4 * (h + w) / step)
         for _ in range(max_steps):
             qu, qv = pu + step * tu, pv + step * tv
@@ -363,14 +365,17 @@ class GuideWireSegmenter:
             prof = ((dark[iv, iu] * (1 - fu) + dark[iv, iu + 1] * fu) * (1 - fv)
                     + (dark[iv + 1, iu] * (1 - fu) + dark[iv + 1, iu + 1] * fu) * fv)
             k = int(np.argmax(prof))
+            # a hit must be dark like the wire so far, not just above the noise (tissue texture, debris)
+            thr_hit = max(thr, 0.4 * float(np.median(peaks)))
             if at_border:
-                if prof[k] >= thr:
+                if prof[k] >= thr_hit:
                     return "wire cut by the image border"
                 break
-            if prof[k] < thr:
+            if prof[k] < thr_hit:
                 misses += 1
                 if misses > 1:
                     break
+                just_missed = True
                 pu, pv = qu, qv
                 continue
             sel = np.abs(offs - offs[k]) <= sel_half
@@ -378,6 +383,16 @@ class GuideWireSegmenter:
             c = float(np.dot(wgt, offs[sel]) / max(float(wgt.sum()), 1e-12))
             nu, nv = qu - c * tv, qv + c * tu
             lu, lv = pts[-1]
+            if just_missed:
+                # a ridge found again after a miss: accept it only if the darkness does not drop to half the
+                # wire's between the two points (a real gap: a stain or debris in line with the tip)
+                gu = np.linspace(lu, nu, 25)[1:-1]
+                gv = np.linspace(lv, nv, 25)[1:-1]
+                gap = np.max([_bilinear(dark, gu + o * tv, gv - o * tu) for o in (-1.0, 0.0, 1.0)], axis=0)
+                if float(gap.min()) < 0.5 * float(np.median(peaks)):
+                    break
+                just_missed = False
+            peaks.append(float(prof[k]))
             du, dv = nu - lu, nv - lv
             dn = (du * du + dv * dv) ** 0.5
             if dn < 1e-9:
