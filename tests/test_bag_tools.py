@@ -60,7 +60,9 @@ def test_record_info_and_independent_reader(ros, tmp_path):
 def test_play_keeps_timing_and_selection(ros, tmp_path):
     path = tmp_path / "b"
     sent = _record_fixture(ros, path)
-    got = ros.collect(JointState, "measured_js")  # keep last 10: the test must not lose any
+    from rclpy.qos import QoSProfile
+
+    got = ros.collect(JointState, "measured_js", QoSProfile(depth=1000))  # deep: a loaded machine loses none
     imgs = ros.collect(Image, "microscope/image_raw", IMAGE_QOS)
     from rclpy.node import Node
 
@@ -118,3 +120,24 @@ def test_damaged_bags_fail_clearly(tmp_path, ros):
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and "bag: error:" in r.stderr, (bad, r.stderr)
     assert mcap_file.exists()
+
+
+def test_play_with_clock_drives_sim_time(ros, tmp_path):
+    """--clock: a use_sim_time node's clock follows the bag's time, so recorded stamps are not stale to it."""
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    path = tmp_path / "b"
+    _record_fixture(ros, path, seconds=0.5)
+    bi = bag.info(path)
+    listener = ros.add_node(Node("sim_time_listener", context=ros.context,
+                                 parameter_overrides=[Parameter("use_sim_time", value=True)]))
+    ages = []
+    listener.create_subscription(JointState, "measured_js", lambda m: ages.append(
+        listener.get_clock().now().nanoseconds * 1e-9 - (m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec)), 10)
+    player = ros.add_node(Node("clock_player", context=ros.context))
+    bag.play(player, path, topics=["/measured_js"], clock=True, wait_for_subscribers_s=5.0)
+    ros.wait_until(lambda: len(ages) > 20, 5.0, "replayed joint states")
+    now = listener.get_clock().now().nanoseconds
+    assert bi.start_ns <= now <= bi.end_ns + 1               # the node's clock is the bag's time
+    assert np.percentile(np.abs(ages[5:]), 95) < 0.05        # recorded stamps look fresh on that clock

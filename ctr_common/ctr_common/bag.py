@@ -6,7 +6,7 @@ Built on the rosbags library; bags are rosbag2 directories (metadata.yaml + MCAP
 
     ctr-run ctr_common bag info BAG
     ctr-run ctr_common bag record -o BAG [TOPIC ...] [--all] [--duration S] [--exclude REGEX]
-    ctr-run ctr_common bag play BAG [--rate R] [--topics T ...] [--loop] [--start-offset S] [--report]
+    ctr-run ctr_common bag play BAG [--rate R] [--topics T ...] [--loop] [--start-offset S] [--clock] [--report]
 
 Timestamps are the receive times (nanoseconds, node clock), as `ros2 bag record` stores them. Playback keeps the
 original timing (scaled by --rate) with a deadline clock: sleep, then a short spin-wait; --report prints the
@@ -220,13 +220,19 @@ class Recorder:
 
 
 def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_offset_s: float = 0.0,
-         stop: threading.Event | None = None, wait_for_subscribers_s: float = 0.0) -> np.ndarray:
+         stop: threading.Event | None = None, wait_for_subscribers_s: float = 0.0,
+         clock: bool = False) -> np.ndarray:
     """Publish a bag's messages with their original timing (scaled by 1/rate) from `node`.
 
     Returns the timing errors [s] (actual minus scheduled publication time) of every message published.
     Messages earlier than start_offset_s after the bag's start are skipped. Raises BagError for a damaged bag.
+    clock=True also publishes /clock (rosgraph_msgs/Clock) = the bag time of each message just before it, as
+    `ros2 bag play --clock` does: nodes started with use_sim_time:=true then judge the recorded stamps against
+    the recorded time, so their staleness checks hold during a replay.
     """
-    from ctr_common.node_util import LATCHED_QOS, IMAGE_QOS, DEFAULT_QOS
+    from rosgraph_msgs.msg import Clock
+
+    from ctr_common.node_util import DEFAULT_QOS, IMAGE_QOS, LATCHED_QOS
 
     if not (rate > 0 and np.isfinite(rate)):
         raise ValueError(f"rate must be a positive number, got {rate}")
@@ -244,6 +250,7 @@ def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_o
         deadline = time.monotonic() + wait_for_subscribers_s
         while time.monotonic() < deadline and any(p.get_subscription_count() == 0 for p in pubs.values()):
             time.sleep(0.01)
+    clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
     stop = stop or threading.Event()
     errors: list[float] = []
     t_first = bi.start_ns + int(start_offset_s * 1e9)
@@ -260,6 +267,10 @@ def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_o
                 if dt <= 0:
                     break
                 time.sleep(dt - 0.0005) if dt > 0.001 else None
+            if clock_pub is not None:
+                c = Clock()
+                c.clock.sec, c.clock.nanosec = divmod(int(t_ns), 1_000_000_000)
+                clock_pub.publish(c)
             pubs[topic].publish(raw)
             errors.append(time.perf_counter() - target)
         if not loop or stop.is_set():
@@ -302,6 +313,7 @@ def main(argv: list[str] | None = None) -> int:
     pp.add_argument("--loop", action="store_true")
     pp.add_argument("--start-offset", type=float, default=0.0, help="skip the first S seconds")
     pp.add_argument("--report", action="store_true", help="print the timing error percentiles")
+    pp.add_argument("--clock", action="store_true", help="publish /clock from the bag (for use_sim_time nodes)")
     a = p.parse_args(sys.argv[1:] if argv is None else argv)
     try:
         if a.verb == "info":
@@ -325,7 +337,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run_node(rec)
 
         def ply(node, stop, _):
-            err = play(node, a.bag, a.rate, a.topics, a.loop, a.start_offset, stop, wait_for_subscribers_s=1.0)
+            err = play(node, a.bag, a.rate, a.topics, a.loop, a.start_offset, stop, wait_for_subscribers_s=1.0,
+                       clock=a.clock)
             if a.report and err.size:
                 print(f"published {err.size} messages; timing error p50 {np.median(err) * 1e3:.3f} ms, "
                       f"p99 {np.percentile(err, 99) * 1e3:.3f} ms, max {err.max() * 1e3:.3f} ms")
