@@ -53,23 +53,52 @@ _HALF_PI = 0.5 * math.pi
 # ----------------------------------------------------------------------------------------------
 @dataclass
 class _Elastica:
-    """Normalised (L = 1) exact elastica at parameters q = (theta_L, n), sampled at curve parameters v.
+    """Normalised (L = 1) exact elastica at parameters q = (theta_L, n), sampled at arc lengths v = s/L.
 
     Every d* field holds derivatives with respect to (theta_L, n) in its last axis.  The per-point
-    fields are None when no points were asked for.
+    values live in one (N, 11) matrix ``lin`` (columns _X, _Y, _DV, _COS, _SIN, _KAPPA below); the
+    properties give them by name and are None when no points were asked for.
     """
 
     p: float                      # P L^2 / EI  (seed eq. A9: alpha^2)
     dp: np.ndarray                # (2,)
     tip: np.ndarray               # (2,) tip / L (eq. A2)
     dtip: np.ndarray              # (2, 2) d tip / d q
-    r: Optional[np.ndarray] = None        # (N, 2) points / L
-    dr: Optional[np.ndarray] = None       # (N, 2, 2) d r / d q at fixed v
-    cos: Optional[np.ndarray] = None      # (N,) cos of the tangent angle theta
-    sin: Optional[np.ndarray] = None      # (N,) sin of the tangent angle theta
-    kappa: Optional[np.ndarray] = None    # (N,) curvature d theta / d (s/L)
-    ds_dv: Optional[np.ndarray] = None    # (N,) d (s/L) / d v
-    s: Optional[np.ndarray] = None        # (N,) arc length / L
+    lin: Optional[np.ndarray] = None   # (N, 11) per-point values, see _X ... _KAPPA
+    s: Optional[np.ndarray] = None     # (N,) arc length / L (the curve parameter v itself)
+
+    @property
+    def r(self):          # (N, 2) points / L
+        return None if self.lin is None else self.lin[:, (_X[0], _Y[0])]
+
+    @property
+    def cos(self):        # (N,) cos of the tangent angle theta
+        return None if self.lin is None else self.lin[:, _COS]
+
+    @property
+    def sin(self):        # (N,) sin of the tangent angle theta
+        return None if self.lin is None else self.lin[:, _SIN]
+
+    @property
+    def kappa(self):      # (N,) curvature d theta / d (s/L)
+        return None if self.lin is None else self.lin[:, _KAPPA]
+
+    @property
+    def dr(self):         # (N, 2, 2) d r / d q at fixed arc length: [point, (x, y), (theta_L, n)]
+        if self.lin is None:
+            return None
+        lin = self.lin
+        out = np.empty((len(lin), 2, 2))
+        for j in range(2):
+            out[:, 0, j] = lin[:, _X[1 + j]] - lin[:, _COS] * lin[:, _DV[j]]
+            out[:, 1, j] = lin[:, _Y[1 + j]] - lin[:, _SIN] * lin[:, _DV[j]]
+        return out
+
+
+# columns of _Elastica.lin: x and its derivatives in (theta_L, n) at fixed elliptic amplitude u, the
+# same for y, the change of arc length at fixed u (dv/dq|_u), then cos and sin of the tangent angle
+# and the curvature.
+_X, _Y, _DV, _COS, _SIN, _KAPPA = (0, 1, 2), (3, 4, 5), (6, 7), 8, 9, 10
 
 
 def elastica_domain_error(tip_angle: float, n: float) -> Optional[str]:
@@ -171,44 +200,49 @@ def _elastica(theta_l: float, n: float, v: Optional[np.ndarray] = None) -> _Elas
     # w = K - F(u) = kb (1 - v): with R = sn(w)/dn(w), C = cn(w)/dn(w), G = E(am w) - m sn cn/dn (w),
     # the quarter-period shift gives sin u = C, cos u = sqrt(1-m) R, Delta(u) = sqrt(1-m) sqrt(1 + m R^2),
     # F(u) = K - w and E(u) = E(m) - G, so no incomplete elliptic integral is evaluated per point.
-    # Positions and their derivatives at fixed u are linear combinations of five per-point functions
-    # (the "basis"): c_rel = cos gamma - cos u and wq = 2 (E(u) - E(gamma)) - (F(u) - F(gamma))
-    # (x + n y = Ka c_rel, n x - y = Kb wq), and their partials in gamma and m at fixed u; one matrix
-    # product gives them all.  The derivative at fixed arc length then adds the tangent times the
-    # change of arc length at fixed u: dr/dq|_v = dr/dq|_u - tau dv/dq|_u, with
-    # dv/dq|_u = (F_m(u) m_q - F(gamma)_q - v kb_q) / kb.
+    # Everything per point is then LINEAR in the seven functions
+    #     phi = (cos u, G, v, sin u cos u / Delta, 1, sin^2 u, sin u Delta):
+    # c_rel = cos gamma - cos u and wq = 2 (E(u) - E(gamma)) - (F(u) - F(gamma)) (x + n y = Ka c_rel,
+    # n x - y = Kb wq), their partials in gamma and m at fixed u (DLMF 19.4), the change of arc length
+    # at fixed u, dv/dq|_u = (F_m(u) m_q - F(gamma)_q - v kb_q) / kb, the tangent
+    # (cos/sin of 2 asin(t sin u) = 1 - 2 m sin^2 u, 2 t sin u Delta, then turned by -psi) and the
+    # curvature 2 kb t cos u.  So one (N, 7) x (7, 11) matrix product gives them all.  The
+    # derivative at fixed arc length is dr/dq|_v = dr/dq|_u - tau dv/dq|_u (property _Elastica.dr).
     from ctr_kinematics.beam import jacobi_sn_cn_dn_eps
 
     v = np.asarray(v, float)
-    sq_m1 = ch
     rr, su, gg = jacobi_sn_cn_dn_eps(kb * (1.0 - v), m)
-    cu = sq_m1 * rr
-    delta = sq_m1 * np.sqrt(1.0 + m * rr * rr)
-    f_rel = v * kb                            # F(u) - F(gamma)
-    e_rel = (e_c - e_g) - gg                  # E(u) - E(gamma)
-    f_u = f_g + f_rel
-    e_u = e_g + e_rel
-    scd = su * cu / delta
-    basis = np.empty((len(v), 5))
-    basis[:, 0] = cg - cu                                             # c_rel
-    basis[:, 1] = -g                                                  # d c_rel / d gamma at fixed u
-    basis[:, 2] = 2.0 * e_rel - f_rel                                 # wq
-    basis[:, 3] = 1.0 / delta_g - 2.0 * delta_g                       # d wq / d gamma at fixed u
-    # d wq / d m = 2 dE/dm - dF/dm (at u, minus at gamma), DLMF 19.4
-    basis[:, 4] = ((1.0 / m - 1.0 / (2 * m * one_m)) * e_u - (0.5 / m) * f_u
-                   + (0.5 / one_m) * scd + (fg_m - 2.0 * eg_m))
+    phi = np.empty((len(v), 7))
+    cu = np.multiply(rr, ch, out=phi[:, 0])                       # cos u (ch = sqrt(1 - m))
+    phi[:, 1] = gg
+    phi[:, 2] = v
+    delta = ch * np.sqrt(1.0 + m * rr * rr)
+    np.divide(su * cu, delta, out=phi[:, 3])
+    phi[:, 4] = 1.0
+    np.multiply(su, su, out=phi[:, 5])
+    np.multiply(su, delta, out=phi[:, 6])
+    # the five basis functions of the position derivatives at fixed u as combinations of phi
+    tb = np.zeros((7, 5))
+    tb[0, 0], tb[4, 0] = -1.0, cg                                     # c_rel
+    tb[4, 1] = -g                                                     # d c_rel / d gamma
+    tb[1, 2], tb[2, 2], tb[4, 2] = -2.0, -kb, 2.0 * (e_c - e_g)       # wq
+    tb[4, 3] = 1.0 / delta_g - 2.0 * delta_g                          # d wq / d gamma
+    a_e = 1.0 / m - 1.0 / (2 * m * one_m)                             # d wq / d m (E(u) = E - G)
+    tb[1, 4], tb[2, 4], tb[3, 4] = -a_e, -0.5 * kb / m, 0.5 / one_m
+    tb[4, 4] = a_e * e_c - (0.5 / m) * f_g + (fg_m - 2.0 * eg_m)
     ka = 2.0 * eta * t * inv_kb
     kb_ = eta * inv_kb
-    coef = np.zeros((5, 6))                   # columns: x, y, dx/dtheta, dy/dtheta, dx/dn, dy/dn
+    coef = np.zeros((5, 6))                   # columns: x, dx/dtheta, dx/dn, y, dy/dtheta, dy/dn
     coef[0, 0], coef[2, 0] = ka * inv_e2, n * kb_ * inv_e2
-    coef[0, 1], coef[2, 1] = n * ka * inv_e2, -kb_ * inv_e2
+    coef[0, 3], coef[2, 3] = n * ka * inv_e2, -kb_ * inv_e2
+    total = np.zeros((7, 11))
     for j, (gam_d, m_d, eta_d, t_d, kb_d, n_d, e2n) in enumerate(
             ((gam_t, m_t, 0.0, t_t, kb_t, 0.0, 0.0), (gam_n, m_n, eta_n, t_n, kb_n, 1.0, e2_n))):
         dlog_kb = kb_d * inv_kb
         alpha = 2.0 * (eta_d * t + eta * t_d) * inv_kb - dlog_kb * ka     # d(x + n y) = alpha c_rel + beta c_gam
         beta = ka * gam_d
         gamma_ = eta_d * inv_kb - kb_ * dlog_kb                           # d(n x - y) = gamma wq + kb_ (...)
-        cx, cy = 2 + 2 * j, 3 + 2 * j
+        cx, cy = _X[1 + j], _Y[1 + j]
         coef[0, cx] = (alpha - e2n * ka) * inv_e2
         coef[1, cx] = beta * inv_e2
         coef[2, cx] = (n * gamma_ + n_d * kb_ - e2n * n * kb_) * inv_e2
@@ -219,26 +253,20 @@ def _elastica(theta_l: float, n: float, v: Optional[np.ndarray] = None) -> _Elas
         coef[2, cy] = (-gamma_ + e2n * kb_) * inv_e2
         coef[3, cy] = -kb_ * gam_d * inv_e2
         coef[4, cy] = -kb_ * m_d * inv_e2
-    lin = basis @ coef
-    out.r = lin[:, :2]
-    # tangent: theta = 2 asin(t sin u) - psi, with cos/sin of 2 asin(t sin u) = 1 - 2 m sin^2 u, 2 t sin u Delta
-    c2 = 1.0 - 2.0 * m * su * su
-    s2 = (2.0 * t) * su * delta
+        # dv/dq_j at fixed u, with F_m(u) = E(u)/(2m(1-m)) - F(u)/(2m) - sin u cos u / (2 (1-m) Delta)
+        c = _DV[j]
+        fm = m_d * inv_kb
+        total[1, c] = -fm / (2 * m * one_m)
+        total[2, c] = -fm * kb / (2 * m) - kb_d * inv_kb
+        total[3, c] = -fm / (2 * one_m)
+        total[4, c] = (fm * (e_c / (2 * m * one_m) - f_g / (2 * m))
+                       - (gam_d / delta_g + fg_m * m_d) * inv_kb)
+    total[:, :6] = tb @ coef
     cpsi, spsi = n / eta, 1.0 / eta
-    out.cos = c2 * cpsi + s2 * spsi
-    out.sin = s2 * cpsi - c2 * spsi
-    # arc length moved at fixed u per unit change of (theta_L, n): dv/dq|_u
-    f_m_u = e_u / (2 * m * one_m) - f_u / (2 * m) - scd / (2 * one_m)
-    dv_t = (f_m_u * m_t - (gam_t / delta_g + fg_m * m_t) - v * kb_t) * inv_kb
-    dv_n = (f_m_u * m_n - (gam_n / delta_g + fg_m * m_n) - v * kb_n) * inv_kb
-    dr = lin[:, 2:].reshape(-1, 2, 2).transpose(0, 2, 1).copy()   # [point, (x, y), (theta_L, n)] at fixed u
-    dr[:, 0, 0] -= out.cos * dv_t
-    dr[:, 1, 0] -= out.sin * dv_t
-    dr[:, 0, 1] -= out.cos * dv_n
-    dr[:, 1, 1] -= out.sin * dv_n
-    out.dr = dr
-    out.kappa = (2.0 * kb * t) * cu
-    out.ds_dv = np.ones(len(v))
+    total[4, _COS], total[5, _COS], total[6, _COS] = cpsi, -2.0 * m * cpsi, 2.0 * t * spsi
+    total[4, _SIN], total[5, _SIN], total[6, _SIN] = -spsi, 2.0 * m * spsi, 2.0 * t * cpsi
+    total[0, _KAPPA] = 2.0 * kb * t
+    out.lin = phi @ total
     out.s = v
     return out
 
@@ -390,6 +418,11 @@ class _Observations:
     points: Optional[np.ndarray]   # (N, 2)
     w_points: float
 
+    def __post_init__(self):
+        if self.points is not None:   # contiguous coordinate columns for the residuals
+            self.px = np.ascontiguousarray(self.points[:, 0])
+            self.py = np.ascontiguousarray(self.points[:, 1])
+
     @property
     def count(self) -> int:
         return 1 + (0 if self.tip is None else 2) + (0 if self.points is None else len(self.points))
@@ -414,47 +447,71 @@ def _n_lower_bound(theta_l: float, margin: float = 1e-6) -> float:
     return -math.cos(phi) / math.sin(phi)
 
 
-def _residuals(obs: _Observations, q: np.ndarray, el: _Elastica, v: Optional[np.ndarray]):
-    """Weighted residual vector e, Jacobian J = de/dq, the re-projected v and the positional misfits.
+@dataclass
+class _Terms:
+    """The normal equations of one model evaluation (chi^2 units) and what the next one needs."""
 
-    Centreline point i contributes its distance along the model normal nu_i at its current
-    projection (variable projection: the arc length of each point is a nuisance parameter; at the
-    projection, d(distance)/dq = -nu_i . dr_i/dq by the envelope theorem, so J is the Schur
-    complement that eliminates the arc lengths).  One Newton step of the projection,
-    ds = tau.d / (1 - kappa nu.d), plus the first-order shift dv/dq = -tau.(dr/dq) / (ds/dv) that
-    follows the parameter step, update v (= s/L) for the next evaluation; the distance is corrected to
-    second order in the tangential offset, nu.d - kappa (tau.d)^2 / 2.
-    Returns (e, J, (v_projected, dv/dq), misfit).
+    cost: float                      # chi^2 = e . e
+    h: np.ndarray                    # J^T J (2x2)
+    g: np.ndarray                    # J^T e (2,)
+    v_new: Optional[np.ndarray]      # re-projected arc lengths of the centreline points
+    shift: Optional[np.ndarray]      # d v / d q (N, 2) that keeps each projection in place
+    sse: float                       # sum of the squared positional misfits (/ L^2)
+    count: int                       # how many positional misfits
+
+
+def _residuals(obs: _Observations, q: np.ndarray, el: _Elastica, v: Optional[np.ndarray]) -> _Terms:
+    """chi^2, J^T J and J^T e of the weighted residuals, the re-projected v and the positional misfits.
+
+    Residuals: (theta_L - tip_angle) w_theta, the tip (B_model - tip) w_tip, and for centreline
+    point i its distance along the model normal nu_i at its current projection (variable
+    projection: the arc length of each point is a nuisance parameter; at the projection,
+    d(distance)/dq = -nu_i . dr_i/dq by the envelope theorem, so J is the Schur complement that
+    eliminates the arc lengths; nu . dr/dq is the same at fixed u or fixed arc length).  One Newton
+    step of the projection, ds = tau.d / (1 - kappa nu.d), plus the first-order shift
+    dv/dq = -tau.(dr/dq)|_v = dv/dq|_u - tau.(dr/dq)|_u that follows the parameter step, update
+    v (= s/L) for the next evaluation; the distance is corrected to second order in the tangential
+    offset, nu.d - kappa (tau.d)^2 / 2.  J is never formed: only its 2x2 and 2-vector products.
     """
-    e = [np.array([(q[0] - obs.theta) * obs.w_theta])]
-    jac = [np.array([[obs.w_theta, 0.0]])]
-    misfit = []
-    v_new = None
-    shift = None
+    r_t = (q[0] - obs.theta) * obs.w_theta
+    cost = r_t * r_t
+    h = np.zeros((2, 2))
+    h[0, 0] = obs.w_theta * obs.w_theta
+    g = np.array([obs.w_theta * r_t, 0.0])
+    sse, count = 0.0, 0
+    v_new = shift = None
     if obs.points is not None:
-        d = obs.points - el.r
-        c, s = el.cos, el.sin
-        dn = c * d[:, 1] - s * d[:, 0]          # nu . d, nu = (-sin, cos)
-        dt = c * d[:, 0] + s * d[:, 1]          # tau . d
-        ds = dt / np.maximum(1.0 - el.kappa * dn, 0.5)
-        v_new = np.clip(v + ds, 0.0, 1.0)           # v is the arc length: ds/dv = 1
+        lin = el.lin
+        c, s = lin[:, _COS:_COS + 1], lin[:, _SIN:_SIN + 1]
+        xs, ys = lin[:, _X[0]:_X[2] + 1], lin[:, _Y[0]:_Y[2] + 1]
+        nu = c * ys - s * xs                    # nu . (r, dr/dtheta, dr/dn) at fixed u, nu = (-sin, cos)
+        tau = c * xs + s * ys                   # tau . (...)
+        c, s = c[:, 0], s[:, 0]
+        dn = (c * obs.py - s * obs.px) - nu[:, 0]
+        dt = (c * obs.px + s * obs.py) - tau[:, 0]
+        kappa = lin[:, _KAPPA]
+        ds = dt / np.maximum(1.0 - kappa * dn, 0.5)
+        v_new = np.clip(v + ds, 0.0, 1.0)       # v is the arc length: ds/dv = 1
         # distance at the projection, to second order in the tangential offset (so that chi^2 is
         # consistent between iterations while the projections are still settling)
-        dn = dn - 0.5 * el.kappa * dt * dt
-        e.append(dn * obs.w_points)
-        jac.append((s[:, None] * el.dr[:, 0, :] - c[:, None] * el.dr[:, 1, :]) * obs.w_points)
-        misfit.append(dn)
-        # d v / d q that keeps each projection where it is when q moves (tangential part of dr/dq)
-        shift = -(c[:, None] * el.dr[:, 0, :] + s[:, None] * el.dr[:, 1, :])
+        dn -= 0.5 * kappa * dt * dt
+        w2 = obs.w_points * obs.w_points
+        jn = nu[:, 1:]                          # -J / w
+        sse = float(dn @ dn)
+        count = len(dn)
+        cost += sse * w2
+        h += (jn.T @ jn) * w2
+        g -= (dn @ jn) * w2
+        shift = lin[:, _DV[0]:_DV[1] + 1] - tau[:, 1:]
     if obs.tip is not None:
         d_tip = el.tip - obs.tip
-        e.append(d_tip * obs.w_tip)
-        jac.append(el.dtip * obs.w_tip)
-        misfit.append(d_tip)
-    e = np.concatenate(e)
-    jac = np.concatenate(jac, axis=0)
-    misfit = np.concatenate(misfit) if misfit else np.zeros(0)
-    return e, jac, (v_new, shift), misfit
+        wt2 = obs.w_tip * obs.w_tip
+        cost += float(d_tip @ d_tip) * wt2
+        h += (el.dtip.T @ el.dtip) * wt2
+        g += (d_tip @ el.dtip) * wt2
+        sse += float(d_tip @ d_tip)
+        count += 2
+    return _Terms(cost=float(cost), h=h, g=g, v_new=v_new, shift=shift, sse=sse, count=count)
 
 
 def _initial_v(obs: _Observations, q: np.ndarray) -> Optional[np.ndarray]:
@@ -490,29 +547,35 @@ def _clamp_q(q: np.ndarray, n_max: float, theta_max: float) -> tuple:
 
 def _gauss_newton(obs: _Observations, q0, v0, max_iter: int, xtol: float, chi_tol: float,
                   n_max: float) -> _Fit:
-    """Levenberg-damped Gauss-Newton on (theta_L, n) with the centreline projections updated on the way."""
+    """Levenberg-damped Gauss-Newton on (theta_L, n) with the centreline projections updated on the way.
+
+    Stopping rule: the step's chi^2 change dq^T H dq is below chi_tol, or -- once two undamped steps
+    have been taken -- the chi^2 change of the step expected next under the observed linear
+    contraction, (dq_k^T H dq_k)^2 / (dq_{k-1}^T H dq_{k-1}), is below chi_tol (the remaining
+    error after taking dq_k).  The last step is taken in either case.
+    """
     theta_max = math.pi - 1e-6
     q, at_bound = _clamp_q(np.asarray(q0, float), n_max, theta_max)
     v = v0
     mu = 0.0
-    best = None  # (cost, q, v, el, e, jac, misfit)
+    best = None  # (cost, q, v, el, terms)
     converged = False
     it = 0
+    prev_chi = math.inf
+    step = q_new = None
     for it in range(1, max_iter + 1):
         el = _elastica(q[0], q[1], v)
-        e, jac, v_next, misfit = _residuals(obs, q, el, v)
-        cost = float(e @ e)
+        terms = _residuals(obs, q, el, v)
+        cost = terms.cost
         if best is not None and cost > best[0] * (1.0 + 1e-9) + 1e-20:
             # the step made things worse (beyond the round-off of chi^2): go back and damp harder
             mu = max(10.0 * mu, 1e-3)
-            q, v = best[1], best[2]
-            el, e, jac, misfit, v_next = best[3], best[4], best[5], best[6], best[7]
-            cost = best[0]
+            cost, q, v, el, terms = best
+            prev_chi = math.inf
         else:
-            best = (cost, q, v, el, e, jac, misfit, v_next)
+            best = (cost, q, v, el, terms)
             mu = 0.0 if mu < 1e-8 else 0.1 * mu
-        h = jac.T @ jac
-        g = jac.T @ e
+        h, g = terms.h, terms.g
         a00, a11, a01 = h[0, 0] * (1.0 + mu), h[1, 1] * (1.0 + mu), h[0, 1]
         det = a00 * a11 - a01 * a01
         if det > 1e-14 * a00 * a11:
@@ -521,24 +584,29 @@ def _gauss_newton(obs: _Observations, q0, v0, max_iter: int, xtol: float, chi_to
             step = -np.linalg.lstsq(h + mu * np.diag(np.diag(h)), g, rcond=None)[0]
         q_new, at_bound = _clamp_q(q + step, n_max, theta_max)
         step = q_new - q
-        small_chi = float(step @ h @ step) <= chi_tol
+        chi_step = float(step @ h @ step)
+        small_chi = chi_step <= chi_tol or (mu == 0.0 and prev_chi < math.inf
+                                            and chi_step * chi_step <= chi_tol * prev_chi)
         small_x = np.all(np.abs(step) <= xtol * (1.0 + np.abs(q)))
         if small_chi or small_x:
             converged = True
             break
         if mu > 1e12:
             break
+        prev_chi = chi_step if mu == 0.0 else math.inf
         q = q_new
-        if v_next[0] is not None:
-            v = np.clip(v_next[0] + v_next[1] @ step, 0.0, 1.0)
-    cost, q, v, el, e, jac, misfit = best[:7]
+        if terms.v_new is not None:
+            v = np.clip(terms.v_new + terms.shift @ step, 0.0, 1.0)
+    cost, q, v, el, terms = best
     if converged and mu == 0.0 and np.any(step != 0.0):
-        # take the last (tiny) Gauss-Newton step too; the load needs only the scalar part of the model
+        # take the last (small) Gauss-Newton step too; the load needs only the scalar part of the model
         q = q_new
         el = _elastica(q[0], q[1])
-    h = jac.T @ jac
-    rms = float(np.sqrt(np.mean(misfit ** 2))) if misfit.size else 0.0
-    return _Fit(q=q, hessian=h, v=v, el=el, chi2=cost, rms=rms, iterations=it, converged=converged,
+        if obs.points is None:   # cheap without points: chi^2, misfit and H at the returned q
+            terms = _residuals(obs, q, el, None)
+            cost = terms.cost
+    rms = math.sqrt(terms.sse / terms.count) if terms.count else 0.0
+    return _Fit(q=q, hessian=terms.h, v=v, el=el, chi2=cost, rms=rms, iterations=it, converged=converged,
                 at_bound=bool(at_bound))
 
 
@@ -643,11 +711,10 @@ def _prior_magnitude(obs: _Observations, fit: _Fit, cov_q: np.ndarray, prior_spe
         theta = min(max(theta, 1e-7), math.atan2(1.0, -n) - 1e-6)
         q = np.array([theta, n])
         el = _elastica(theta, n, v)
-        e, jac, _, _ = _residuals(obs, q, el, v)
-        jt = jac[:, 0]
-        htt = float(jt @ jt)
-        dtheta = -float(jt @ e) / htt
-        chi2[j] = float(e @ e) + dtheta * float(jt @ e)
+        terms = _residuals(obs, q, el, v)
+        htt = float(terms.h[0, 0])
+        dtheta = -float(terms.g[0]) / htt
+        chi2[j] = terms.cost + dtheta * float(terms.g[0])
         _, _, mag, g_mag, normal, g_normal = _force_and_gradients(q, el.p, el.dp, scale)
         var_t[j] = 1.0 / htt
         mean_f[j] = abs(mag + g_mag[0] * dtheta)

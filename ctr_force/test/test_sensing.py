@@ -327,8 +327,9 @@ def test_warm_start_reaches_the_same_answer_faster():
     rng = np.random.default_rng(11)
     ref = Elastica(WIRE_LENGTH, WIRE_EI, math.radians(18), 1.2)
     theta, pts, _ = make_observation(ref, rng, point_std=5e-6, angle_std=math.radians(0.2))
-    cold = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, theta, centerline=pts, n0=0.0)
-    warm = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, theta, centerline=pts, initial=cold)
+    # converged well below the default stopping rule (1 % of a std) so that the two agree to 1e-4 std
+    cold = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, theta, centerline=pts, n0=0.0, chi_tol=1e-8)
+    warm = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, theta, centerline=pts, initial=cold, chi_tol=1e-8)
     assert warm.n == pytest.approx(cold.n, abs=1e-4 * cold.n_std)
     assert warm.iterations < cold.iterations
 
