@@ -27,8 +27,10 @@ passed to the model) when: its stamp is zero, older than ``max_command_age_s`` o
 names'; a velocity is NaN or infinite.
 
 Timing: the model advances by whole 1 ms periods.  A tick that is late by more than a period advances the model
-by the missed periods at once (at most ``max_catchup_ticks``) and publishes once: the simulated time keeps pace
-with the clock and nothing is published in bursts.  Velocities above max_velocity are clamped by the model
+by the missed periods at once (at most 1000, i.e. 1 s; beyond that the simulated time falls behind the clock and
+the lost periods are counted as ``lost_ticks``) and publishes once: the simulated time keeps pace with the clock
+and nothing is published in bursts (``late_ticks`` counts the periods caught up this way).  Each sample's stamp is
+the tick's wake-up instant, the time its state belongs to.  Velocities above max_velocity are clamped by the model
 (counted as ``velocity_clamped``).
 """
 from __future__ import annotations
@@ -90,6 +92,7 @@ class DeadlineLoop:
         self._k = 0
         self._lock = threading.Lock()
         self.late_ticks = 0  # periods skipped because a tick came late
+        self.lost_periods = 0  # periods beyond max_catchup: not passed on to tick() (simulated time lost)
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self) -> None:
@@ -113,6 +116,8 @@ class DeadlineLoop:
             n = 1 + int((now - deadline) // period)  # periods elapsed since the previous deadline
             if n > 1:
                 self.late_ticks += n - 1
+            if n > self._max_catchup:
+                self.lost_periods += n - self._max_catchup
             deadline += n * period
             with self._lock:
                 self._times[self._k % len(self._times)] = now
@@ -185,7 +190,10 @@ class DriverNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status, period_s=float(diag_period))
         self._measured_msg = JointState(name=list(JOINT_NAMES))
         self._true_msg = JointState(name=list(JOINT_NAMES))
-        self.loop = DeadlineLoop(CONTROL_PERIOD, self._tick, name="driver-1khz", on_error=self._loop_error)
+        # catch up to 1 s of missed periods at once (a stalled thread): 1000 model steps take ~0.2 s here, so the
+        # catch-up converges (each one is shorter than the stall it repairs)
+        self.loop = DeadlineLoop(CONTROL_PERIOD, self._tick, name="driver-1khz", max_catchup=1000,
+                                 on_error=self._loop_error)
         self.loop.start()
 
     # ------------------------------------------------------------------ inputs (executor thread)
@@ -216,13 +224,15 @@ class DriverNode(Node):
 
     # ------------------------------------------------------------------ the 1 kHz loop (its own thread)
     def _tick(self, periods: int) -> None:
+        # the stamp is the wake-up instant: the model state after stepping to the current deadline belongs to it
+        # (not to the end of a long catch-up step)
+        stamp = self.get_clock().now().to_msg()
         with self._lock:
             self.model.step(periods * CONTROL_PERIOD)
             meas = self.model.measured()
             self._ticks += periods
             publish_true = self._ticks % self._true_every < periods
             true = self.model.true_positions() if publish_true else None
-        stamp = self.get_clock().now().to_msg()
         m = self._measured_msg
         m.header.stamp = stamp
         m.position = meas["position"].tolist()
@@ -246,7 +256,8 @@ class DriverNode(Node):
             h = self.model.health()
         rate, p99 = self.loop.stats()
         values = {"loop_rate_hz": f"{rate:.1f}", "loop_period_p99_s": f"{p99:.6f}",
-                  "late_ticks": self.loop.late_ticks, "loop_errors": self._loop_errors,
+                  "late_ticks": self.loop.late_ticks, "lost_ticks": self.loop.lost_periods,
+                  "loop_errors": self._loop_errors,
                   "time_since_last_command_s": f"{h.time_since_last_command:.4f}", "estop": h.estop,
                   "rejected_nonfinite": h.rejected_nonfinite, "rejected_unknown_joint": h.rejected_unknown_joint,
                   "rejected_malformed": h.rejected_malformed, "ignored_during_estop": h.ignored_during_estop,
