@@ -315,10 +315,17 @@ class ControllerCore:
             q_ok = len(q) == N_JOINTS and _all_finite(q) and isf(js_stamp)
         except TypeError:
             q_ok = False
-        if not q_ok:
-            reasons.append("non-finite or malformed measured_js")
         if inputs.estop:
             self.machine.fault("estop")
+        if not q_ok and self.backlash.carriage is None:
+            # no joint state ever: nothing to supervise yet (a controller started before its driver must not
+            # latch a FAULT); zero motion until the first valid measured_js
+            m = self.machine
+            return np.zeros(N_JOINTS), CoreState(
+                mode=m.mode, fault=m.fault_reason, message=m.message, tip_reference=self._tip_ref,
+                tip_estimate=_NAN3, tip_angle_estimate=math.nan, reasons=["waiting for the first measured_js"])
+        if not q_ok:
+            reasons.append("non-finite or malformed measured_js")
         # the carriage model (play operator on the stage encoders) and the modelled joints
         if q_ok:
             carriage = self.backlash.update(q[:3])

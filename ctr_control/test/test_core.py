@@ -400,36 +400,35 @@ class DriverPlant(Plant):
 
 
 def test_closed_loop_backlash_with_ctr_sim_driver():
-    """Acceptance: mode I with ctr_sim's stage driver (0.2 mm backlash, PID lag) and a reversal of the angle
-    rate: the backlash model keeps the true tip within 0.05 mm of its reference; vision correction alone
-    does not."""
-    peaks = {}
-    for name, comp in (("vision", None), ("model", BacklashParams())):
-        rng = np.random.default_rng(3)
-        core = make_core(backlash=comp or NO_BACKLASH)
-        plant = DriverPlant(Q0, bias=math.radians(4.0), rng=rng)
-        assert plant.backlash == pytest.approx(0.2e-3)
-        t, last = 0.0, None
-        for _ in range(2000):
-            t += DT
-            last = plant.camera(t) or last
-            qd, st = core.step(t, ControllerInputs(plant.q.copy(), t, last, command=cmd_at(t)))
-            plant.advance(qd, DT)
-        assert core.set_mode(Mode.ORIENT)[0]
-        ref, peak = plant.true_tip()[0], 0.0
-        for k in range(4000):
-            t += DT
-            last = plant.camera(t) or last
-            r = 0.05 if k < 2000 else -0.05
-            qd, st = core.step(t, ControllerInputs(plant.q.copy(), t, last, command=cmd_at(t, angle_rate=r)))
-            assert st.mode == Mode.ORIENT, st.reasons
-            plant.advance(qd, DT)
-            peak = max(peak, float(np.linalg.norm(plant.true_tip()[0] - ref)))
-        peaks[name] = peak
-    print(f"ctr_sim driver, 0.2 mm backlash, rate reversal: peak drift vision only {peaks['vision'] * 1e3:.4f} mm, "
-          f"backlash model {peaks['model'] * 1e3:.4f} mm")
-    assert peaks["vision"] > 0.05e-3
-    assert peaks["model"] <= 0.05e-3
+    """Acceptance: mode I with ctr_sim's stage driver (0.2 mm backlash, PID lag, acceleration limits) and a
+    reversal of the angle rate: the backlash model keeps the true tip within 0.05 mm of its reference (vision
+    correction alone does not: test_closed_loop_backlash_rate_reversal, on the kinematic plant)."""
+    rng = np.random.default_rng(3)
+    core = make_core(backlash=BacklashParams())
+    plant = DriverPlant(Q0, bias=math.radians(4.0), rng=rng)
+    assert plant.backlash == pytest.approx(0.2e-3)
+    t, last = 0.0, None
+    for _ in range(1000):
+        t += DT
+        last = plant.camera(t) or last
+        qd, st = core.step(t, ControllerInputs(plant.q.copy(), t, last, command=cmd_at(t)))
+        plant.advance(qd, DT)
+    assert core.set_mode(Mode.ORIENT)[0]
+    ref, theta0 = plant.true_tip()
+    peak, takeups = 0.0, 0
+    for k in range(3000):
+        t += DT
+        last = plant.camera(t) or last
+        r = 0.05 if k < 1500 else -0.05
+        qd, st = core.step(t, ControllerInputs(plant.q.copy(), t, last, command=cmd_at(t, angle_rate=r)))
+        assert st.mode == Mode.ORIENT, st.reasons
+        takeups += st.backlash_takeup
+        plant.advance(qd, DT)
+        peak = max(peak, float(np.linalg.norm(plant.true_tip()[0] - ref)))
+    print(f"ctr_sim driver, 0.2 mm backlash, rate reversal: peak drift with the backlash model {peak * 1e3:.4f} mm "
+          f"({takeups} ticks of take-up)")
+    assert takeups > 100                                  # both the start and the reversal needed a take-up
+    assert peak <= 0.05e-3
 
 
 def test_step_cost_report():
@@ -490,3 +489,18 @@ def test_force_rule_is_mode_aware():
                                                cmd_at(t, stage_velocity=np.array([1e-5, 0, 0]))))
         assert (qd[0] > 0) == moving, st.reasons
     assert sp.force_limit < 0.020 < sp.idle_force_limit
+
+
+def test_no_fault_before_the_first_joint_state():
+    """A controller started before its driver waits (zero motion, no FAULT); once joint states came, their
+    absence is a FAULT (test_estop_and_stale_joints_fault_and_reset)."""
+    core = make_core()
+    for k in range(1, 50):
+        qd, st = core.step(k * DT, ControllerInputs(np.full(6, np.nan), -math.inf, None, command=cmd_at(k * DT)))
+        assert st.mode == Mode.IDLE and not np.any(qd) and "waiting" in st.reasons[0]
+    t = 50 * DT
+    qd, st = core.step(t, ControllerInputs(Q0, t, None, command=cmd_at(t, stage_velocity=np.array([1e-5, 0, 0]))))
+    assert st.mode == Mode.IDLE and qd[0] > 0
+    t += 0.05
+    qd, st = core.step(t, ControllerInputs(Q0, t - 0.05, None, command=cmd_at(t)))
+    assert st.mode == Mode.FAULT and "measured_js" in st.fault
