@@ -176,9 +176,14 @@ class ControllerNode(Node):
 
     def _on_js(self, msg):
         try:
-            # no age limit here: a stale joint state must reach the core, whose supervisor FAULTs on it
             t = self._stamp(msg.header, math.inf)
             j = joint_map(msg.name, msg.position, JOINT_NAMES)
+            # one stale or out-of-order message among fresh ones is dropped (it must not FAULT the controller);
+            # when the stream itself goes stale, the last accepted stamp ages and the supervisor FAULTs on it
+            self._stamp(msg.header, self.core.p.supervisor.joint_state_timeout)
+            prev = self._js
+            if prev is not None and t < prev[1]:
+                raise InputError("out_of_order", f"stamp {t:.6f} s older than the previous {prev[1]:.6f} s")
         except InputError as err:
             self.diag.drop("measured_js", err)
             return
