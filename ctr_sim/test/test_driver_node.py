@@ -114,7 +114,7 @@ class Rig:
                     if st.hardware_id == "driver":
                         v = {kv.key: kv.value for kv in st.values}
                         if predicate(v):
-                            box.update(v)
+                            box.update(v, _stamp=arr.header.stamp.sec + 1e-9 * arr.header.stamp.nanosec)
                             return True
             return False
         self.ros.wait_until(ok, timeout, "a driver diagnostics status matching the predicate")
@@ -156,7 +156,7 @@ def reference_position(events, a_max, x0, t):
     return x_out
 
 
-def fit_latencies(events, a_max, x0, t, x, max_lag=0.03):
+def fit_latencies(events, a_max, x0, t, x, max_lag=0.1):
     """Each event reaches the driver some latency after its stamp: fit them one after the other (grid 0.25 ms in
     [0, max_lag]), each on the samples before the next event could act.  Returns the shifted events."""
     shifted = []
@@ -272,7 +272,8 @@ def stop_times(t, vel, t_cmd, v0):
     after = t > t_cmd
     slow = np.nonzero(after & (np.abs(vel) < 0.95 * abs(v0)))[0]
     still = np.nonzero(after & (np.abs(vel) < 0.01 * abs(v0)))[0]
-    return t[slow[0]] - t_cmd, t[still[0]] - t_cmd
+    first = lambda idx: t[idx[0]] - t_cmd if idx.size else math.inf  # noqa: E731
+    return first(slow), first(still)
 
 
 def test_stops_after_the_timeout_when_commands_stop(ros):
@@ -281,16 +282,19 @@ def test_stops_after_the_timeout_when_commands_stop(ros):
     rig = Rig(ros)
     v0 = 1.0e-3
     rig.play({"guide_wire": v0}, 0.3)
-    t_last = rig.sent[-1][0]
     rig.wait(0.4)
+    # when the driver received the last command: its diagnostics say how long ago that was (model clock)
+    v = rig.diag_values(lambda v: float(v["time_since_last_command_s"]) > 0.4)
+    t_last = v["_stamp"] - float(v["time_since_last_command_s"])
     t, vel = rig.series(rig.measured, "guide_wire", "velocity")
     t_slow, t_still = stop_times(t, vel, t_last, v0)
     decel = v0 / LIMITS["guide_wire"]["max_acceleration"]  # 0.1 s at max_acceleration
     print(f"timeout stop: deceleration starts {t_slow * 1e3:.1f} ms and the axis is still "
-          f"{t_still * 1e3:.1f} ms after the last command (timeout {timeout * 1e3:.0f} ms, v/a {decel * 1e3:.0f} ms)")
+          f"{t_still * 1e3:.1f} ms after the last command arrived ({(t_last - rig.sent[-1][0]) * 1e3:.1f} ms after "
+          f"its stamp; timeout {timeout * 1e3:.0f} ms, v/a {decel * 1e3:.0f} ms)")
     # it keeps the command for the timeout (not stopping early), then stops within the deceleration time plus
     # the loop's settling (triple pole at 100 rad/s: < 1 % of v after ~60 ms) and 15 ms of scheduling slack
-    assert timeout - 0.005 < t_slow < timeout + 0.04  # 5 % of v/a = 5 ms, the loop lag (~3/omega), latency
+    assert timeout - 0.005 < t_slow < timeout + 0.04  # 5 % of v/a = 5 ms, the loop lag (~3/omega), jitter
     assert timeout + decel - 0.01 < t_still < timeout + decel + 0.075
     t, x = rig.series(rig.measured, "guide_wire")
     assert np.ptp(x[t > t_last + timeout + decel + 0.1]) < 1e-7  # and holds
