@@ -51,7 +51,7 @@ from ctr_common.validate import InputError, check_stamp, joint_map, stamp_second
 from ctr_kinematics.stent_robot import StentRobot
 from ctr_sim.axes import JOINT_NAMES
 from ctr_sim.driver_node import DeadlineLoop, declare, share_file
-from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Stent, Tissue, Vessel
+from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Stent, Tissue, Vessel, polyline_arc_length
 from ctr_sim.world import World
 from ctr_vision.segment import Calibration
 
@@ -69,7 +69,7 @@ def world_scene(state, world_scene_params, robot_desc) -> Scene:
     tube = np.asarray(state.angle_tube_centerline, float)
     has_tube = len(tube) >= 2 and np.linalg.norm(tube[-1] - tube[0]) > 1e-9
     wire = np.asarray(state.centerline, float) + o
-    wire_length = float(np.sum(np.linalg.norm(np.diff(wire, axis=0), axis=1)))
+    wire_length = float(polyline_arc_length(wire)[-1])  # the renderer's own measure of the wire (its check)
     stent = None
     sigma = float(state.stent_position)
     if 0.0 <= sigma < wire_length - 1e-9:

@@ -229,6 +229,11 @@ def test_world_scene_tissue_vessel_stent_and_stage_shift():
     assert (s.stent.start, s.stent.end) == (1.5e-3, pytest.approx(2.0e-3))  # clipped to the wire's end
     state.stent_position = 2.2e-3
     assert world_scene(state, sc, ROBOT).stent is None  # left the wire: not drawn
+    # a curved wire (many chords): the clipped stent end must pass the renderer's own length check exactly
+    phi = np.linspace(0.0, 0.7, 25)  # with 25 points a plain sum of the chords exceeds the cumulative one by 1 ulp
+    curved = SimpleNamespace(origin_in_world=np.zeros(3), angle_tube_centerline=np.zeros((2, 2)), stent_position=1.3e-3,
+                             centerline=1e-3 + 2.1e-3 * np.column_stack([np.sin(phi), 1 - np.cos(phi)]) / 0.7)
+    MicroscopeRenderer(Calibration(PX, (20.0, 200.0)), 320, 240).render(world_scene(curved, sc, ROBOT))
     # the picture (no defects): tissue on the -normal side, transmission from microscope.yaml; vessel axis 1 mm deep
     with open(os.path.join(HERE, "..", "config", "microscope.yaml")) as fh:
         cam = yaml.safe_load(fh)["microscope"]
