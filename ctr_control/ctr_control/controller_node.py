@@ -10,7 +10,8 @@ Subscribes (relative names, DESIGN.md topic table)
   guidewire/observation (ctr_msgs/GuideWireObservation, DEFAULT_QOS): frame O (placed at the stage encoders at
     the image stamp, core.py "Observation frame"); frame_id must be "ctr_O".
   force/estimate (ctr_msgs/TipForce, DEFAULT_QOS): the tip force and its covariance, frame O.
-  operator/command (ctr_msgs/OperatorCommand, DEFAULT_QOS): the surgeon's rates; its header stamp dates it.
+  operator/command (ctr_msgs/OperatorCommand, DEFAULT_QOS): the surgeon's rates; its header stamp dates it
+    (older than command_timeout_s on arrival: dropped; the core zeroes motion when the latest one ages).
   estop (std_msgs/Bool, LATCHED_QOS): true -> zero command and FAULT until released and reset to IDLE.
 Publishes
   servo_jv (sensor_msgs/JointState, SERVO_QOS): velocity [m/s] for the six joints, every tick (header stamp =
@@ -241,7 +242,9 @@ class ControllerNode(Node):
 
     def _on_cmd(self, msg):
         try:
-            t = self._stamp(msg.header, math.inf)     # the core zeroes a command older than command_timeout_s
+            # older than command_timeout_s on arrival: dropped (it could only zero the motion, as the core does
+            # when the latest command ages; and it must not replace a fresh one)
+            t = self._stamp(msg.header, self.core.p.supervisor.command_timeout)
             require_finite("operator command", msg.angle_rate, msg.feed_rate, msg.stent_rate,
                            list(msg.stage_velocity))
         except InputError as err:
