@@ -43,6 +43,7 @@ __all__ = [
     "estimate_force",
     "seed_scan_estimate",
     "elastica_points",
+    "observation_to_clamp_frame",
 ]
 
 _HALF_PI = 0.5 * math.pi
@@ -724,8 +725,8 @@ def _prior_magnitude(obs: _Observations, fit: _Fit, cov_q: np.ndarray, prior_spe
     # The node values are smooth in phi: refine them by cubic splines onto a fine grid so that the
     # mixture is not a staircase of a few narrow Gaussians.
     fine = np.linspace(phi_lo, phi_hi, 8 * (nodes - 1) + 1)
-    chi2, mean_f, std_f, mean_fn, std_fn, var_t = (
-        CubicSpline(phis, vals)(fine) for vals in (chi2, mean_f, std_f, mean_fn, std_fn, var_t))
+    chi2, mean_f, std_f, mean_fn, std_fn, var_t = CubicSpline(
+        phis, np.column_stack([chi2, mean_f, std_f, mean_fn, std_fn, var_t]))(fine).T
     phis = fine
     ns = -1.0 / np.tan(phis)
     log_w = -0.5 * (chi2 - chi2.min()) + np.log(density(phis)) + 0.5 * np.log(np.maximum(var_t, 1e-300))
@@ -744,14 +745,34 @@ def _prior_magnitude(obs: _Observations, fit: _Fit, cov_q: np.ndarray, prior_spe
 
 
 def _mixture_summary(w: np.ndarray, mu: np.ndarray, sd: np.ndarray) -> tuple:
-    """Mean, std, median and (2.5 %, 97.5 %) quantiles of the Gaussian mixture sum_j w_j N(mu_j, sd_j^2)."""
+    """Mean, std, median and (2.5 %, 97.5 %) quantiles of the Gaussian mixture sum_j w_j N(mu_j, sd_j^2).
+
+    The quantiles solve CDF(x) = p by safeguarded Newton iteration (the mixture density is the
+    derivative; a bisection step whenever Newton leaves the bracket), to |CDF - p| < 1e-10.
+    """
     mean = float(w @ mu)
     std = float(math.sqrt(w @ (sd ** 2 + (mu - mean) ** 2)))
     sd = np.maximum(sd, 1e-12 * max(abs(mean), 1e-300))
-    grid = np.linspace(float(np.min(mu - 6 * sd)), float(np.max(mu + 6 * sd)), 2001)
-    cdf = (w[None, :] * ndtr((grid[:, None] - mu[None, :]) / sd[None, :])).sum(axis=1)
-    q025, q50, q975 = np.interp([0.025, 0.5, 0.975], cdf, grid)
-    return mean, std, float(q50), (float(q025), float(q975))
+    probs = np.array([0.025, 0.5, 0.975])
+    lo = np.full(3, float(np.min(mu - 9 * sd)))
+    hi = np.full(3, float(np.max(mu + 9 * sd)))
+    x = np.clip(mean + std * np.array([-1.959963984540054, 0.0, 1.959963984540054]), lo, hi)
+    inv_sd = 1.0 / sd
+    wn = w * inv_sd * (1.0 / math.sqrt(2.0 * math.pi))
+    for _ in range(100):
+        z = (x[:, None] - mu[None, :]) * inv_sd[None, :]
+        f = ndtr(z) @ w - probs
+        if np.all(np.abs(f) < 1e-10):
+            break
+        dens = np.exp(-0.5 * z * z) @ wn
+        below = f < 0.0
+        lo = np.where(below, x, lo)
+        hi = np.where(below, hi, x)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_new = x - f / dens
+        bad = ~((x_new > lo) & (x_new < hi))
+        x = np.where(bad, 0.5 * (lo + hi), x_new)
+    return mean, std, float(x[1]), (float(x[0]), float(x[2]))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -920,6 +941,44 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
                                      normal_interval95=(-hi, -lo))
         est.prior_magnitude = pm
     return est
+
+
+def observation_to_clamp_frame(exit, exit_angle, tip_angle, tip=None, centerline=None,
+                               duplicate_tol: float = 1e-9) -> tuple:
+    """Vision's observation (frame O, DESIGN.md GuideWireObservation) -> estimate_force's inputs.
+
+    exit A [m] (2,), exit_angle theta_L1 [rad] (the wire's tangent where it leaves the tube),
+    tip_angle theta_L2 [rad] (absolute, frame O), tip B [m] (2,) or None, centerline [m] (N, 2) from
+    A to B or None.  The clamp frame sits at A with x along the exit tangent: p_A = R(-theta_L1)
+    (p_O - A); the relative tip angle is theta_L = theta_L2 - theta_L1 (wrapped to (-pi, pi]).
+    When the centreline's last point is the tip itself (within duplicate_tol [m]) it is dropped from
+    the centreline, so that the same observation is not counted twice (once with the tip's std, once
+    with the centreline's).  Returns (theta_L [rad], tip_A (2,) or None, centerline_A (M, 2) or
+    None; None when fewer than 2 points remain).  ValueError for wrong shapes or non-finite values.
+    """
+    exit = np.asarray(exit, float)
+    if exit.shape != (2,) or not np.all(np.isfinite(exit)):
+        raise ValueError(f"exit must be a finite (2,) point [m], got {exit!r}")
+    th1, th2 = float(exit_angle), float(tip_angle)
+    if not (math.isfinite(th1) and math.isfinite(th2)):
+        raise ValueError("exit_angle and tip_angle must be finite [rad]")
+    c, s = math.cos(th1), math.sin(th1)
+    back = np.array([[c, s], [-s, c]])          # R(-theta_L1)
+    tip_a = cl_a = None
+    if tip is not None:
+        tip = np.asarray(tip, float)
+        if tip.shape != (2,) or not np.all(np.isfinite(tip)):
+            raise ValueError(f"tip must be a finite (2,) point [m], got {tip!r}")
+        tip_a = back @ (tip - exit)
+    if centerline is not None:
+        cl = np.asarray(centerline, float)
+        if cl.ndim != 2 or cl.shape[1] != 2 or not np.all(np.isfinite(cl)):
+            raise ValueError(f"centerline must be a finite (N, 2) array [m], got shape {cl.shape}")
+        if tip is not None and len(cl) and np.hypot(*(cl[-1] - tip)) <= duplicate_tol:
+            cl = cl[:-1]
+        cl_a = (cl - exit) @ back.T if len(cl) >= 2 else None
+    theta_l = math.remainder(th2 - th1, 2.0 * math.pi)
+    return theta_l, tip_a, cl_a
 
 
 def seed_scan_estimate(length, EI, tip_angle, tip, n_range, n_samples=101,
