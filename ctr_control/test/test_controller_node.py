@@ -128,11 +128,17 @@ def latest_state(ros, predicate, timeout=3.0):
     return box[0]
 
 
-def test_servo_stream_rate_and_idle_jog(ros, ctl):
-    node, feeder = ctl
+def start_jog(ros, feeder):
+    """Collect servo_jv and jog stage_x at 0.1 mm/s in IDLE until the controller passes it on."""
     servo = ros.collect(JointState, "servo_jv", SERVO_QOS)
     feeder.cmd = dict(enabled=True, stage_velocity=[1e-4, 0.0, 0.0])
-    ros.wait_until(lambda: len(servo) > 0 and servo[-1].velocity[0] > 0, 5.0, "servo_jv jogging stage_x")
+    ros.wait_until(lambda: servo and servo[-1].velocity[0] > 0, 5.0, "servo_jv jogging stage_x")
+    return servo
+
+
+def test_servo_stream_rate_and_idle_jog(ros, ctl):
+    node, feeder = ctl
+    servo = start_jog(ros, feeder)
     n0, k0, t0 = len(servo), node.ticks, time.monotonic()
     time.sleep(1.0)
     n, k, dt = len(servo) - n0, node.ticks - k0, time.monotonic() - t0
@@ -150,9 +156,7 @@ def test_servo_stream_rate_and_idle_jog(ros, ctl):
 
 def test_stale_command_gives_zero_motion(ros, ctl):
     node, feeder = ctl
-    servo = ros.collect(JointState, "servo_jv", SERVO_QOS)
-    feeder.cmd = dict(enabled=True, stage_velocity=[1e-4, 0.0, 0.0])
-    ros.wait_until(lambda: servo and servo[-1].velocity[0] > 0, 5.0, "servo_jv jogging")
+    servo = start_jog(ros, feeder)
     feeder.send_cmd = False
     t_stop = time.monotonic()
     ros.wait_until(lambda: servo and not any(servo[-1].velocity), 2.0, "zero motion after the command went stale")
@@ -252,9 +256,7 @@ def test_force_above_limit_stops_feed_within_two_cycles(ros, ctl):
 
 def test_malformed_inputs_are_dropped_and_counted(ros, ctl):
     node, feeder = ctl
-    servo = ros.collect(JointState, "servo_jv", SERVO_QOS)
-    feeder.cmd = dict(enabled=True, stage_velocity=[1e-4, 0.0, 0.0])
-    ros.wait_until(lambda: servo and servo[-1].velocity[0] > 0, 5.0, "servo_jv jogging")
+    servo = start_jog(ros, feeder)
     now = ros.node.get_clock().now().to_msg()
     bad_js = JointState(name=list(JOINT_NAMES), position=[math.nan] + [0.0] * 5)
     bad_js.header.stamp = now
