@@ -7,32 +7,33 @@
 #   axes[2] stage_z       stage z jog (IDLE only)            axes[5] stent_pusher  stent pusher rate
 #   buttons[0] deadman (held = enabled)   buttons[1] mode IDLE   buttons[2] mode ORIENT   buttons[3] mode ADVANCE
 #   buttons[4] auto-orient to the vessel
-# Axis values are in [-1, 1]; the teleop scales them to rates. Segment k holds on [t_k, t_k + duration).
-# Timings are a first guess; they will be tuned once the closed loop runs.
+# Axis values are in [-1, 1]; the teleop scales them to rates (ctr_control/config/teleop.yaml: stage 0.5 mm/s,
+# angle 0.1 rad/s, feed 0.5 mm/s, stent 0.5 mm/s at full deflection). Segment k holds on [t_k, t_k + duration).
+# Start state: ctr_sim/config/scene.yaml `procedure` (wire retracted to 1.5 mm for the poke, see scene.yaml).
+# Tuned in the deterministic harness ctr_sim.closed_loop (tests/test_procedure.py checks that it delivers).
 axes_count: 6
 buttons_count: 5
 segments:
-  - {name: idle_start, duration: 1.0, buttons: []}
-  - {name: enable_idle, duration: 0.5, buttons: [deadman, mode_idle]}
-  # approach the tissue surface with the stage (the vessel lies below, -y in the image), then poke slowly
-  - {name: approach, duration: 3.0, axes: {stage_y: -0.8}, buttons: [deadman]}
-  - {name: poke, duration: 3.0, axes: {stage_y: -0.3}, axes_end: {stage_y: -0.2}, buttons: [deadman]}
-  - {name: settle_in_vessel, duration: 0.5, buttons: [deadman]}
-  # mode I: orient the wire towards the vessel direction, tip held still
-  - {name: mode_orient, duration: 0.3, buttons: [deadman, mode_orient]}
-  - {name: auto_orient, duration: 0.3, buttons: [deadman, auto_orient]}
-  - {name: orient_ramp_up, duration: 0.5, axes: {wire_angle: 0.0}, axes_end: {wire_angle: 0.6}, buttons: [deadman]}
-  - {name: orient, duration: 3.0, axes: {wire_angle: 0.6}, buttons: [deadman]}
-  - {name: orient_ramp_down, duration: 0.5, axes: {wire_angle: 0.6}, axes_end: {wire_angle: 0.0}, buttons: [deadman]}
-  # mode II: advance the guide wire along the vessel
-  - {name: mode_advance, duration: 0.3, buttons: [deadman, mode_advance]}
-  - {name: advance, duration: 4.0, axes: {wire_feed: 0.5}, buttons: [deadman]}
-  - {name: advance_stop, duration: 0.5, buttons: [deadman]}
-  # push the stent off the pusher into the vessel, then pull the pusher back
-  - {name: stent_push, duration: 4.0, axes: {stent_pusher: 0.6}, buttons: [deadman]}
-  - {name: stent_pusher_retract, duration: 3.0, axes: {stent_pusher: -0.6}, buttons: [deadman]}
-  # retract: wire back (mode II), then IDLE and raise the stage
-  - {name: wire_retract, duration: 4.0, axes: {wire_feed: -0.5}, buttons: [deadman]}
-  - {name: mode_idle, duration: 0.3, buttons: [deadman, mode_idle]}
-  - {name: raise_stage, duration: 3.0, axes: {stage_y: 0.8}, buttons: [deadman]}
-  - {name: release, duration: 1.0, buttons: []}
+  - {name: idle_start, duration: 0.5, buttons: []}
+  - {name: enable_idle, duration: 0.3, buttons: [deadman, mode_idle]}
+  # (a, b) approach the agar surface with the stage (the vessel lies below, -y in the image), then poke slowly
+  - {name: approach, duration: 0.8, axes: {stage_y: -0.6}, buttons: [deadman]}
+  - {name: poke, duration: 2.9, axes: {stage_y: -0.3}, buttons: [deadman]}
+  # punctured (at ~4.35 s in the harness): back off a little so the wall is not loaded any more than needed
+  - {name: relieve, duration: 0.5, axes: {stage_y: 0.3}, buttons: [deadman]}
+  - {name: settle_in_vessel, duration: 0.3, buttons: [deadman]}
+  # (c) mode I: turn the wire parallel to the vessel with the tip held still (auto-orient to x_T)
+  - {name: mode_orient, duration: 0.2, buttons: [deadman, mode_orient]}
+  - {name: auto_orient_on, duration: 0.2, buttons: [deadman, auto_orient]}
+  - {name: orient, duration: 12.0, buttons: [deadman]}
+  # (d) mode II: feed the guide wire along the vessel; the stent pusher follows inside the angle tube
+  - {name: mode_advance, duration: 0.2, buttons: [deadman, mode_advance]}
+  - {name: advance, duration: 8.0, axes: {wire_feed: 0.8, stent_pusher: 1.0}, buttons: [deadman]}
+  # (e) push the stent along the wire into the vessel to its target
+  - {name: stent_push, duration: 9.0, axes: {stent_pusher: 1.0}, buttons: [deadman]}
+  - {name: stent_settle, duration: 0.5, buttons: [deadman]}
+  # (f) retract the guide wire and the pusher out of the vessel (mode II keeps the tip on the vessel line)
+  - {name: wire_retract, duration: 7.2, axes: {wire_feed: -1.0, stent_pusher: -1.0}, buttons: [deadman]}
+  - {name: mode_idle, duration: 0.2, buttons: [deadman, mode_idle]}
+  - {name: raise_stage, duration: 2.0, axes: {stage_y: 0.8}, buttons: [deadman]}
+  - {name: release, duration: 0.5, buttons: []}

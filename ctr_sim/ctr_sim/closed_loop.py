@@ -74,6 +74,29 @@ DEMO_JOYSTICK_YAML = os.path.join(_SIM_CONFIG, "demo_joystick.yaml")
 DT = 1e-3  # [s] the 1 kHz control tick (seed 000 Sec. 6.1)
 
 
+def seen_tip_angle(centerline: np.ndarray, fit_length: float = 1.0e-3) -> float:
+    """The tip angle [rad] a segmenter reports for a wire centreline (N x 2 [m], A -> B): the slope at B of
+    y = a + b t + c t^3 fitted over the last ``fit_length`` of arc length in the frame of that piece's chord
+    (ctr_vision.segment step 7: no t^2 term, a free tip carries no moment).  Exact for a free cantilever's
+    tip to the fit's order; for a wire kinked at a vessel entry less than fit_length behind B it is a blend
+    of both sides of the kink, as the image shows it."""
+    seg = np.hypot(*np.diff(centerline, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    sel = s >= s[-1] - fit_length
+    if np.count_nonzero(sel) < 4:  # resample the last piece densely
+        ss = np.linspace(max(s[-1] - fit_length, 0.0), s[-1], 8)
+        pts = np.column_stack([np.interp(ss, s, centerline[:, 0]), np.interp(ss, s, centerline[:, 1])])
+    else:
+        pts = centerline[sel]
+    chord = pts[-1] - pts[0]
+    phi = math.atan2(chord[1], chord[0])
+    loc = (pts - pts[-1]) @ _rot(phi)  # t along the chord (<= 0, 0 at B), y across
+    t, y = loc[:, 0], loc[:, 1]
+    A = np.column_stack([np.ones_like(t), t, t**3])
+    coef = np.linalg.lstsq(A, y, rcond=None)[0]
+    return phi + math.atan(coef[1])
+
+
 def _rot(a: float) -> np.ndarray:
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, -s], [s, c]])
@@ -107,6 +130,9 @@ class ClosedLoopParams:
     bore_bias: bool = True
     fast_vision: bool = False
     force_sensing: bool = True
+    jacobian_base: str = "model"  # JacobianInput tip/angle: "model" (forward kinematics at the encoders) or
+    #                               "observed" (the observed pose itself, consistent with J at that pose)
+    force_input: str = "normal"  # "normal": the well-observed component normal to the wire at its tip; "raw"
     latency: float = 0.03
     camera_period: float = 0.1
     world_period: float = 0.01
@@ -129,6 +155,8 @@ class ClosedLoopParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"ClosedLoopParams.{name} must be finite and >= 0 [s], got {v!r}")
+        if self.force_input not in ("normal", "raw"):
+            raise ValueError(f"ClosedLoopParams.force_input must be 'normal' or 'raw', got {self.force_input!r}")
         for name in ("camera_period", "world_period", "joy_period"):
             v = getattr(self, name)
             n = round(v / DT)
@@ -164,7 +192,8 @@ class ClosedLoopLog:
     t [s]; mode (ctr_control Mode values); qdot (n, 6) servo_jv [m/s]; encoder, true_joints (n, 6) [m];
     tip_world (n, 2) ground-truth B in W [m]; tip_o (n, 2) B in (true) frame O; tip_angle, exit_angle [rad];
     force_true (n, 2) [N] frame O; in_contact, punctured, stent_in_vessel (bool); stent_position [m] from A;
-    stent_world (n, 2) the stent's proximal end in W [m]; tip_reference, tip_estimate (n, 3) W0 = W [m];
+    stent_world (n, 2) the stent's proximal end in W [m]; hole_world (n, 2) the puncture H in W (nan before);
+    tip_reference, tip_estimate (n, 3) W0 = W [m];
     tip_angle_estimate [rad]; force_bound [N] (the supervisor's upper bound); observations: ObservationRecord
     list; events: (t, text) of mode requests and faults; fault: the first fault reason ('' if none)."""
 
@@ -184,6 +213,7 @@ class ClosedLoopLog:
     stent_on_wire: np.ndarray
     stent_position: np.ndarray
     stent_world: np.ndarray
+    hole_world: np.ndarray
     tip_reference: np.ndarray
     tip_estimate: np.ndarray
     tip_angle_estimate: np.ndarray
@@ -214,6 +244,14 @@ class ClosedLoopLog:
         u = u / np.linalg.norm(u)
         d = self.tip_world[m] - self.tip_reference[m, :2]
         return float(np.max(np.abs(d[:, 0] * u[1] - d[:, 1] * u[0])))
+
+    def stent_depth(self, x_T, k: int = -1) -> float:
+        """Distance [m] along x_T of the stent's proximal end from the (last known) hole H at tick k."""
+        holes = np.flatnonzero(np.isfinite(self.hole_world[: (k % len(self.t)) + 1, 0]))
+        if holes.size == 0:
+            return math.nan
+        u = np.asarray(x_T, dtype=float)[:2]
+        return float((self.stent_world[k] - self.hole_world[holes[-1]]) @ (u / np.linalg.norm(u)))
 
     def first_time(self, mask) -> float:
         idx = np.flatnonzero(mask)
@@ -323,7 +361,7 @@ class ClosedLoop:
             return dict(valid=True, reason="", exit=st.exit + shift + r.normal(0, nz.exit, 2),
                         tip=st.tip + shift + r.normal(0, nz.tip, 2),
                         exit_angle=st.exit_angle + r.normal(0, nz.exit_angle),
-                        tip_angle=st.tip_angle + r.normal(0, nz.tip_angle),
+                        tip_angle=seen_tip_angle(st.centerline) + r.normal(0, nz.tip_angle),
                         centerline=cl + r.normal(0, nz.centerline, cl.shape))
         img = self.renderer.render(self._render_scene(st), frame=frame)
         if self.p.keep_images:
@@ -339,7 +377,15 @@ class ClosedLoop:
                     centerline=np.asarray(res.centerline))
 
     def _force(self, ob, q_enc):
-        """estimate_force in the observed clamp frame (A, theta_L1), rotated to frame O: (force (3,), cov, valid)."""
+        """estimate_force in the observed clamp frame (A, theta_L1), rotated to frame O: (force (3,), cov, valid).
+
+        force_input "raw": the fit's F and its 2x2 covariance (DESIGN.md TipForce).  Its variance along the wire
+        is tens of mN (the shape barely shows an axial load: on a 1.5 mm wire at 8 mN the axial sigma is
+        25-60 mN), so the supervisor's bound |F| + 1.645 sqrt(u^T S u) exceeds every limit as soon as the
+        estimate is valid and the poke / feed is held at a few mN of real force.  "normal" (default): only the
+        component normal to the wire at its tip, F_n (est.normal_force, std est.normal_force_std, well observed),
+        as the vector F_n n_tip with covariance std^2 n_tip n_tip^T (n_tip = the tip normal in frame O).  This
+        omits the unobservable axial load, which the wire cannot carry beyond its buckling load anyway."""
         th1 = ob["exit_angle"]
         Rt = _rot(-th1)
         A = ob["exit"]
@@ -351,7 +397,11 @@ class ClosedLoop:
             return np.full(3, np.nan), np.full((2, 2), np.nan), False
         self._force_prev = est
         R = _rot(th1)
-        return np.array([*(R @ est.force), 0.0]), R @ est.covariance @ R.T, True
+        if self.p.force_input == "raw":
+            return np.array([*(R @ est.force), 0.0]), R @ est.covariance @ R.T, True
+        th2 = th1 + est.tip_angle
+        nrm = np.array([-math.sin(th2), math.cos(th2)])
+        return (np.array([*(est.normal_force * nrm), 0.0]), est.normal_force_std ** 2 * np.outer(nrm, nrm), True)
 
     # ------------------------------------------------------------------ the loop
     def run(self, source, duration: float) -> ClosedLoopLog:
@@ -375,7 +425,7 @@ class ClosedLoop:
                             tip_world=z(2), tip_o=z(2), tip_angle=z(), exit_angle=z(), force_true=z(2),
                             in_contact=np.zeros(n, bool), punctured=np.zeros(n, bool),
                             stent_in_vessel=np.zeros(n, bool), stent_on_wire=np.zeros(n, bool),
-                            stent_position=z(), stent_world=z(2), tip_reference=z(3), tip_estimate=z(3),
+                            stent_position=z(), stent_world=z(2), hole_world=z(2), tip_reference=z(3), tip_estimate=z(3),
                             tip_angle_estimate=z(), force_bound=z())
         self._images = log.images
         names = list(JOINT_NAMES)
@@ -425,7 +475,8 @@ class ClosedLoop:
             log.stent_in_vessel[k] = st.stent_in_vessel
             log.stent_on_wire[k] = st.stent_on_wire
             log.stent_position[k] = st.stent_position
-            log.stent_world[k] = self._stent_point(st) + o
+            log.stent_world[k] = st.stent_point + o
+            log.hole_world[k] = st.hole + o if st.hole is not None else np.nan
             log.tip_reference[k] = cs.tip_reference
             log.tip_estimate[k] = cs.tip_estimate
             log.tip_angle_estimate[k] = cs.tip_angle_estimate
@@ -439,19 +490,6 @@ class ClosedLoop:
                 pending.append(self._frame(st, drv.measured()["position"], t1, frame, log))
                 frame += 1
         return log
-
-    @staticmethod
-    def _stent_point(st) -> np.ndarray:
-        """The stent's proximal end in frame O: sigma along the wire centreline from A (extrapolated along the
-        last chord beyond the tip, i.e. along the vessel once punctured)."""
-        cl = st.centerline
-        seg = np.hypot(*np.diff(cl, axis=0).T)
-        s = np.concatenate([[0.0], np.cumsum(seg)])
-        sig = st.stent_position
-        if sig <= s[-1]:
-            return np.array([np.interp(sig, s, cl[:, 0]), np.interp(sig, s, cl[:, 1])])
-        d = (cl[-1] - cl[-2]) / max(seg[-1], 1e-15)
-        return cl[-1] + (sig - s[-1]) * d
 
     def _frame(self, st, q_enc, stamp, frame, log):
         """Capture at ``stamp`` [s] (the world state ``st`` and encoders ``q_enc`` of that instant): returns the
@@ -474,9 +512,9 @@ class ClosedLoop:
         joints = dict(zip(JOINT_NAMES, (float(x) for x in q_enc)))
         pose = self.model.pose_from_observation(ob["exit"], ob["tip"], ob["exit_angle"], ob["tip_angle"],
                                                 ob["centerline"], joints=joints)
-        fk = self.model.forward(joints)
-        jac = JacobianInput(self.model.jacobian(pose), self.model.angle_jacobian(pose), np.array([*fk.tip, 0.0]),
-                            fk.tip_angle, np.array(q_enc, dtype=float), stamp)
+        base = pose if self.p.jacobian_base == "observed" else self.model.forward(joints)
+        jac = JacobianInput(self.model.jacobian(pose), self.model.angle_jacobian(pose), np.array([*base.tip, 0.0]),
+                            base.tip_angle, np.array(q_enc, dtype=float), stamp)
         force = None
         f, cov, fv = np.full(3, np.nan), np.full((2, 2), np.nan), False
         if self.p.force_sensing:
@@ -487,9 +525,29 @@ class ClosedLoop:
         return due, obs, force, jac
 
 
-def run_procedure(script: str = DEMO_JOYSTICK_YAML, scene=None, params: ClosedLoopParams | None = None,
-                  duration: float | None = None) -> tuple[ClosedLoop, ClosedLoopLog]:
-    """The scripted stent delivery (demo_joystick.yaml) in the harness; duration default: the script's length."""
+def procedure_settings(scene_yaml: str | None = None) -> dict:
+    """The ``procedure`` and stent-target entries of scene.yaml: initial_joints (joint -> m), camera_origin_px
+    (u, v) [px] or None, target_depth and target_tolerance [m] (the stent's proximal end from the hole along x_T)."""
+    path = scene_yaml or default_scene_path()
+    with open(path, encoding="utf-8") as fh:
+        doc = yaml.safe_load(fh) or {}
+    proc = doc.get("procedure") or {}
+    stent = doc.get("stent") or {}
+    out = dict(initial_joints={k: float(v) for k, v in (proc.get("initial_joints") or {}).items()},
+               camera_origin_px=tuple(float(x) for x in proc["camera_origin_px"]) if "camera_origin_px" in proc
+               else None,
+               target_depth=float(stent.get("target_depth", math.nan)),
+               target_tolerance=float(stent.get("target_tolerance", math.nan)))
+    return out
+
+
+def run_procedure(script: str = DEMO_JOYSTICK_YAML, scene_yaml: str | None = None, duration: float | None = None,
+                  **overrides) -> tuple[ClosedLoop, ClosedLoopLog]:
+    """The scripted stent delivery (demo_joystick.yaml) in the harness, from scene.yaml's ``procedure`` start
+    (initial joints, camera placement).  overrides: ClosedLoopParams fields.  duration default: the script's."""
     js = JoystickScript.from_yaml(script)
-    cl = ClosedLoop(scene=scene, params=params)
+    ps = procedure_settings(scene_yaml)
+    kw = dict(initial_joints=ps["initial_joints"], camera_origin_px=ps["camera_origin_px"])
+    kw.update(overrides)
+    cl = ClosedLoop(scene=scene_yaml or default_scene_path(), params=ClosedLoopParams(**kw))
     return cl, cl.run(js, duration or js.duration)

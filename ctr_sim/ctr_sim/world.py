@@ -36,7 +36,10 @@ Mechanics (all quasi-static, SI units):
 * Stent (seed 000 Sec. 6.2): a sleeve on the wire, position sigma = distance of its proximal end from A along the
   wire.  It rides with the wire's material (sigma = l_II + u, u fixed), is pushed, never pulled, by the stent
   pusher whose end is at l_s - l_I from A, and once its proximal end is past the hole it stays in the vessel
-  (fixed distance from H along x_T) while the wire moves; sigma >= l_II means it has left the wire.
+  (fixed distance from H along x_T) while the wire moves; sigma >= l_II means it has left the wire.  A stent
+  delivered into the vessel stays there when the wire is withdrawn through the hole (seed 000 Fig. 5 (f), Sec.
+  6.2): WorldState.stent_point (its proximal end, frame O) keeps its world position, stent_in_vessel stays True,
+  stent_on_wire is False and stent_position reports l_II.
 
 tip_force is the force the tissue exerts ON the wire tip (at H when punctured), frame O, N; it is the load of
 the beam model, so force sensing (ctr_force) should recover it.
@@ -53,9 +56,10 @@ import numpy as np
 import yaml
 from scipy.optimize import brentq, root
 
-from ctr_kinematics.beam import cantilever_from_load
+from ctr_kinematics.beam import cantilever_from_load, solve_cantilever
 
 FREE, CONTACT, PUNCTURED = "free", "contact", "punctured"
+ANGLE_TUBE_UNDERSHOOT = 20e-6  # [m] angle_tube below 0 by up to this (PID undershoot at the limit) reads as 0
 
 
 def _rot(angle: float) -> np.ndarray:
@@ -164,6 +168,7 @@ class WorldState:
     stent_position: float  # sigma [m] from A along the wire
     stent_on_wire: bool
     stent_in_vessel: bool
+    stent_point: np.ndarray  # the stent's proximal end [m], frame O
     centerline: np.ndarray  # (N, 2) wire A -> B [m]
     angle_tube_centerline: np.ndarray  # (M, 2) O -> A [m]
     origin_in_world: np.ndarray  # frame O's origin in W (the true stage position) [m]
@@ -199,6 +204,19 @@ class World:
         self._stent_u_set = False
         self._stent_in_vessel = None  # distance from H along x_T
         self._last_in = None  # (t, l_in)
+        self._stent_w = None  # deployed stent's proximal end, frame W
+        self._stent_released = False  # the wire left the hole after delivery: the stent is off the wire for good
+        self._hole_theta = 0.0  # last in-vessel relative tip angle at H (warm start)
+
+    @staticmethod
+    def _point_along(centerline: np.ndarray, sigma: float) -> np.ndarray:
+        """The point at arc length sigma [m] along a polyline from its first point (straight on beyond its end)."""
+        seg = np.hypot(*np.diff(centerline, axis=0).T)
+        s = np.concatenate([[0.0], np.cumsum(seg)])
+        if sigma <= s[-1]:
+            return np.array([np.interp(sigma, s, centerline[:, 0]), np.interp(sigma, s, centerline[:, 1])])
+        d = (centerline[-1] - centerline[-2]) / max(seg[-1], 1e-300)
+        return centerline[-1] + (sigma - s[-1]) * d
 
     # ------------------------------------------------------------------ geometry
     def exit_angle_deficit(self, theta1: float) -> float:
@@ -226,8 +244,9 @@ class World:
             q[name] = float(true_joints[name])
             if not math.isfinite(q[name]):
                 raise ValueError(f"true_joints[{name!r}] is not finite")
-        if q["guide_wire"] <= 0.0 or q["angle_tube"] < 0.0:
-            raise ValueError("true_joints: guide_wire must be > 0 and angle_tube >= 0")
+        if q["guide_wire"] <= 0.0 or q["angle_tube"] < -ANGLE_TUBE_UNDERSHOOT:
+            raise ValueError(f"true_joints: guide_wire must be > 0 and angle_tube >= -{ANGLE_TUBE_UNDERSHOOT} m")
+        q["angle_tube"] = max(q["angle_tube"], 0.0)  # a position loop's undershoot at the limit: the tube is in
         sc = self.scene
         origin = np.array([q["stage_x"], q["stage_y"], q["stage_z"]])
         to_o = lambda p_w: p_w - origin[:2]  # noqa: E731  (frame W -> frame O, axes parallel)
@@ -243,8 +262,9 @@ class World:
         beam = None
         if self.mode == PUNCTURED:
             beam = self._solve_punctured(A, R, th_e, l2, to_o(self._hole), t)
-            if beam is None:  # the tip came back out of the hole
+            if beam is None:  # the tip came back out of the hole; a delivered stent stays behind for good
                 self.mode, self._hole, self._last_in = FREE, None, None
+                self._stent_released = self._stent_in_vessel is not None
         if self.mode == CONTACT:
             beam = self._solve_contact(A, R, th_e, l2, surf_p, nrm, tan, to_o, state)
         if self.mode == FREE:
@@ -265,6 +285,7 @@ class World:
             if abs((anchor_o - to_o(sc.vessel_entry)) @ tan) <= 0.5 * sc.vessel_diameter:
                 self.mode = PUNCTURED
                 self._hole = self._anchor.copy()
+                self._hole_theta = float(beam.tip_angle)
                 self._s_hole = l2
                 self._last_in = (t, 0.0)
 
@@ -294,23 +315,36 @@ class World:
         pusher = ls - l1
         if not self._stent_u_set:
             self._stent_u, self._stent_u_set = sc.stent_initial_position - l2, True
-        if self._stent_in_vessel is not None and self.mode == PUNCTURED:
+        if self._stent_in_vessel is not None and self.mode == PUNCTURED and not self._stent_released:
             sigma = beam.length + self._stent_in_vessel
+        elif self._stent_in_vessel is not None:  # deployed, wire out of the hole: the stent stays in the vessel
+            sigma = None
         else:
             sigma = l2 + self._stent_u
-        sigma = max(sigma, pusher)
-        if self.mode == PUNCTURED and sigma >= beam.length:
-            self._stent_in_vessel = sigma - beam.length
-        if self._stent_in_vessel is None or self.mode != PUNCTURED:
-            self._stent_u = sigma - l2
-        on_wire = sigma < l2
-
+        if sigma is not None:
+            sigma = max(sigma, pusher)
+            if self.mode == PUNCTURED and sigma >= beam.length and not self._stent_released:
+                self._stent_in_vessel = sigma - beam.length
+            if self._stent_in_vessel is None:
+                self._stent_u = sigma - l2
+        if self._stent_in_vessel is not None:
+            if self.mode == PUNCTURED and not self._stent_released:
+                self._stent_w = self._hole + self._stent_in_vessel * sc.vessel_direction
+            stent_point = to_o(self._stent_w)
+        else:
+            stent_point = self._point_along(centerline, sigma)
+        if sigma is None:  # off the wire: report at least l_II ("sigma >= l_II: it has left the wire")
+            sigma = l2
+            on_wire = False
+        else:
+            on_wire = sigma < l2
         phi = np.linspace(0.0, th1, max(2, self.n_points // 3))
         tube = self.r * np.column_stack([np.sin(phi), 1.0 - np.cos(phi)])
         return WorldState(exit_angle=th_e, tip_angle=tip_angle, exit=A, tip=tip, tip_force=force_o,
                           in_contact=self.mode != FREE, punctured=self.mode == PUNCTURED,
                           stent_position=float(sigma), stent_on_wire=bool(on_wire),
-                          stent_in_vessel=self._stent_in_vessel is not None, centerline=centerline,
+                          stent_in_vessel=self._stent_in_vessel is not None, stent_point=stent_point,
+                          centerline=centerline,
                           angle_tube_centerline=tube, origin_in_world=origin, normal_force=state["normal"],
                           friction_force=state["friction"], slipping=state["slipping"], hole=hole_o,
                           load=(float(P), float(n)), beam_length=float(beam.length), mode=self.mode)
@@ -410,38 +444,44 @@ class World:
         scale = 3.0 * self.EI / s0**2
 
         def equations(x):
-            P, n, s_h = float(x[0]), float(x[1]), float(x[2])
-            if not 0.0 < s_h:
-                return None
+            # unknowns (theta_L, n, s_H): the closed-form solve_cantilever (no inner root search, ~7x cheaper
+            # than parametrising by the load); P follows from eq. A9
+            th, n, s_h = float(x[0]), float(x[1]), float(x[2])
+            if not 0.0 < s_h or not abs(th) < math.pi:
+                return None, None
             try:
-                beam = self._beam(s_h, P, n)
+                beam = solve_cantilever(s_h, self.EI, th, n)
             except (ValueError, ArithmeticError):
-                return None
+                return None, None
             tip = A + R @ beam.tip
-            f = R @ (P * np.array([-n, 1.0]))
-            tang = R @ np.array([math.cos(beam.tip_angle), math.sin(beam.tip_angle)])
+            f = R @ (beam.P * np.array([-n, 1.0]))
+            tang = R @ np.array([math.cos(th), math.sin(th)])
             f_axial = -sc.vessel_friction * v * max(l2 - s_h, 0.0)
-            return np.array([*((tip - hole) / s0), (f @ tang - f_axial) / scale])
+            return np.array([*((tip - hole) / s0), (f @ tang - f_axial) / scale]), beam
 
-        x0 = np.array([self._load[0], self._load[1], s0])
+        def fun(x):
+            r, _ = equations(x)
+            return np.full(3, 10.0) if r is None else r
+
+        x0 = np.array([self._hole_theta, self._load[1], s0])
         best = None
-        for guess in (x0, np.array([scale * 0.1, 0.0, s0]), np.array([-scale * 0.1, 0.0, s0])):
-            sol = root(lambda x: np.full(3, 10.0) if equations(x) is None else equations(x), guess,
-                       method="hybr", options={"xtol": 1e-14, "maxfev": 600})
-            r = equations(sol.x)
+        for guess in (x0, np.array([0.1, 0.0, s0]), np.array([-0.1, 0.0, s0])):
+            sol = root(fun, guess, method="hybr", options={"xtol": 1e-14, "maxfev": 600})
+            r, beam = equations(sol.x)
             res = np.inf if r is None else float(np.max(np.abs(r)))
             if best is None or res < best[1]:
-                best = (sol.x, res)
+                best = (sol.x, res, beam)
             if res < 1e-11:
                 break
-        x, res = best
+        x, res, beam = best
         if res > 1e-9:
             raise RuntimeError(f"in-vessel equilibrium not found: residual {res:.3g}")
         if x[2] >= l2:  # the tip is back at (or out of) the hole
             return None
         self._s_hole = float(x[2])
+        self._hole_theta = float(x[0])
         self._last_in = (t, l2 - self._s_hole)
-        return self._beam(float(x[2]), float(x[0]), float(x[1]))
+        return beam
 
 
 def default_scene_path() -> str:

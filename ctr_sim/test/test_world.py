@@ -19,8 +19,13 @@ HOME = dict(stage_x=0.0, stage_y=0.0, stage_z=0.0, angle_tube=0.0, stent_pusher=
 
 
 def scene(**changes):
+    """scene.yaml with the tissue placed for a 5 mm wire at HOME (the file places it for the demo's 1.5 mm poke):
+    surface and vessel entry 0.3 mm below the free tip's x, puncture at the seed's retinal 20 mN."""
     with open(default_scene_path()) as fh:
         doc = yaml.safe_load(fh)
+    doc["surface"]["point"] = [5.0e-3, -0.3e-3, 0.0]
+    doc["vessel"]["entry"] = [5.0e-3, -0.3e-3, 0.0]
+    doc["puncture"]["force_threshold"] = 0.020
     for key, value in changes.items():
         section, field = key.split("__")
         doc[section][field] = value
@@ -151,3 +156,39 @@ def test_bad_input():
         scene(surface__friction=-1.0)
     with pytest.raises(ValueError, match="normal"):
         scene(surface__normal=[0.0, 0.0, 0.0])
+
+
+def test_delivered_stent_stays_in_the_vessel_when_the_wire_is_withdrawn():
+    """Seed 000 Fig. 5 (f): after delivery the wire is pulled back through the hole; the stent stays where it was
+    (world frame), off the wire, still in the vessel."""
+    sc = scene(surface__friction=0.3, puncture__force_threshold=0.002)
+    w = World(ROBOT, sc)
+    for y in np.linspace(0.0, -3.0e-3, 121):
+        st = w.update({**HOME, "stage_y": y})
+        if st.punctured:
+            break
+    q = {**HOME, "stage_y": y}
+    for l2 in np.linspace(5e-3, 7e-3, 11)[1:]:
+        st = w.update({**q, "guide_wire": l2})
+    q = {**q, "stent_pusher": st.beam_length + 0.6e-3}  # push its proximal end 0.6 mm past the hole
+    st = w.update({**q, "guide_wire": 7e-3})
+    assert st.punctured and st.stent_in_vessel
+    hole_w = st.hole + st.origin_in_world[:2]
+    depth = (st.stent_point - st.hole) @ sc.vessel_direction
+    assert depth > 0.0
+    # the stent's proximal end lies on the vessel axis line from H, at sigma - s_H along it
+    np.testing.assert_allclose(st.stent_point, st.hole + (st.stent_position - st.beam_length) * sc.vessel_direction,
+                               atol=1e-12)
+    stent_w = st.stent_point + st.origin_in_world[:2]
+    q = {**q, "stent_pusher": 0.0}  # the pusher comes back first (it never pulls the stent)
+    np.testing.assert_allclose(w.update({**q, "guide_wire": 7e-3}).stent_point + st.origin_in_world[:2], stent_w,
+                               atol=1e-15)
+    for l2 in np.linspace(7e-3, 3e-3, 21)[1:]:
+        st = w.update({**q, "guide_wire": l2})
+    assert not st.punctured  # the wire is out of the hole
+    assert st.stent_in_vessel and not st.stent_on_wire
+    np.testing.assert_allclose(st.stent_point + st.origin_in_world[:2], stent_w, atol=1e-15)
+    np.testing.assert_allclose((stent_w - hole_w) @ sc.vessel_direction, depth, atol=1e-12)
+    # moving the robot away does not move the stent
+    st = w.update({**q, "guide_wire": 3e-3, "stage_y": 1e-3})
+    np.testing.assert_allclose(st.stent_point + st.origin_in_world[:2], stent_w, atol=1e-15)
