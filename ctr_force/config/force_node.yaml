@@ -11,7 +11,7 @@ force_node:
     surface_normal_x: 0.0           # contact prior: tissue surface normal in frame O, from the surface to the wire
     surface_normal_y: -1.0
     friction_coefficient: 0.3
-    prior_nodes: 33                 # posterior quadrature nodes (~1.5 ms CPU each per observation)
+    prior_nodes: 17                 # posterior quadrature nodes (~0.7 ms CPU each per observation)
     contact_sigma: 3.0              # no contact when |F_normal| < 3 std
     warm_start: true                # start from the previous valid estimate
     max_observation_age_s: 0.5      # [s]

@@ -49,7 +49,7 @@ from ctr_common.inputs import FRAME_O, JointHistory, parse_observation
 from ctr_common.node_util import (DEFAULT_QOS, SERVO_QOS, Diagnostics, declare, now_seconds, record_joints,
                                   run)
 from ctr_common.validate import DropCounter, InputError
-from ctr_force.sensing import NoiseStd, estimate_force
+from ctr_force.sensing import NoiseStd, estimate_force, observation_to_clamp_frame
 from ctr_kinematics.stent_robot import StentRobot
 
 PRIORS = ("none", "n_interval", "contact")
@@ -78,7 +78,7 @@ class ForceNode(Node):
         normal = np.array([p("surface_normal_x", 0.0, "contact prior: tissue surface normal x, frame O [1]"),
                            p("surface_normal_y", -1.0, "contact prior: tissue surface normal y, frame O [1]")])
         mu = p("friction_coefficient", 0.3, "contact prior: friction coefficient of the tissue [1]")
-        self.prior_nodes = p("prior_nodes", 33, "quadrature nodes of the prior's posterior [count]; CPU ~ "
+        self.prior_nodes = p("prior_nodes", 17, "quadrature nodes of the prior's posterior [count]; CPU ~ "
                              "1.5 ms per node per observation")
         self.contact_sigma = p("contact_sigma", 3.0, "no contact when |F_normal| < this many std [1]")
         self.warm_start = p("warm_start", True, "start each fit from the previous valid estimate [bool]")
@@ -122,9 +122,13 @@ class ForceNode(Node):
                 raise ValueError(f"parameter friction_coefficient must be >= 0, got {self._mu!r}")
             self._normal = self._normal / np.linalg.norm(self._normal)
 
-    def _prior(self, exit_angle: float):
+    def _prior(self, exit_angle: float, relative_tip_angle: float):
+        """The direction prior in the clamp frame at A. n_min/n_max are the seed's interval for a wire bent
+        towards +y of the clamp frame (load pushing back towards the clamp); for a wire bent the other way the
+        same physical situation is the mirrored interval [-n_max, -n_min] (beam.py's mirror symmetry)."""
         if self.prior_kind == "n_interval":
-            return ("n_interval",) + self._n_interval
+            lo, hi = self._n_interval
+            return ("n_interval", lo, hi) if relative_tip_angle >= 0.0 else ("n_interval", -hi, -lo)
         if self.prior_kind == "contact":
             return ("contact", _rot(-exit_angle) @ self._normal, self._mu)
         return None
@@ -153,12 +157,11 @@ class ForceNode(Node):
             self._publish_invalid(msg.header, "observation invalid")
             return
         th1 = obs.exit_angle
-        r_back = _rot(-th1)
-        tip_a = r_back @ (obs.tip - obs.exit)
-        cl_a = (obs.centerline - obs.exit) @ r_back.T if len(obs.centerline) >= 2 else None
         try:
-            est = estimate_force(length, self.EI, obs.tip_angle - th1, tip=tip_a, centerline=cl_a,
-                                 noise_std=self.noise, prior=self._prior(th1), contact_sigma=self.contact_sigma,
+            th_rel, tip_a, cl_a = observation_to_clamp_frame(obs.exit, th1, obs.tip_angle, tip=obs.tip,
+                                                             centerline=obs.centerline)
+            est = estimate_force(length, self.EI, th_rel, tip=tip_a, centerline=cl_a, noise_std=self.noise,
+                                 prior=self._prior(th1, th_rel), contact_sigma=self.contact_sigma,
                                  prior_nodes=self.prior_nodes,
                                  initial=self.previous if self.warm_start else None)
         except ValueError as err:  # the prior's cone outside the model for this shape, etc.
