@@ -11,8 +11,9 @@ It stands where the real hardware driver will (DESIGN.md "What runs"):
   ``sim/true_js`` (the CARRIAGE positions [m] behind the backlash: the simulator's hidden truth, only ctr_sim and
   tests may subscribe; ``true_js_rate_hz``, default 200 Hz);
 * diagnostics at 1 Hz: servo_jv drops by cause, the model's health (refused commands by cause, time since the
-  last command, limit hits per joint, estop, timed-out and saturated joints) and the loop's achieved rate and
-  period p99 over the last second.
+  last accepted command on the node clock and on the model's clock (they differ when the loop lost time), limit
+  hits per joint, estop, timed-out and saturated joints) and the loop's achieved rate and period p99 over the last
+  second.
 
 Command semantics (stated here because the model alone keeps un-named joints' previous commands): a servo_jv
 message may name a SUBSET of the six joints; the joints it does not name get ZERO velocity (the driver never
@@ -108,8 +109,12 @@ class DeadlineLoop:
         deadline = time.perf_counter() + period
         while not self._stop.is_set():
             now = time.perf_counter()
-            if deadline - now > self._spin:
-                time.sleep(deadline - now - self._spin)
+            wait = deadline - now - self._spin
+            if wait > 0.01:  # long waits (slow loops) end at once on stop()
+                if self._stop.wait(wait):
+                    break
+            elif wait > 0.0:
+                time.sleep(wait)
             while time.perf_counter() < deadline:
                 pass
             now = time.perf_counter()
@@ -182,6 +187,7 @@ class DriverNode(Node):
         self._lock = threading.Lock()  # guards the model between the loop thread and the executor callbacks
         self._ticks = 0
         self._loop_errors = 0
+        self._last_command_s = -math.inf  # node clock [s] when the newest accepted servo_jv arrived
 
         self._pub_measured = self.create_publisher(JointState, "measured_js", SERVO_QOS)
         self._pub_true = self.create_publisher(JointState, "sim/true_js", SERVO_QOS)
@@ -215,6 +221,7 @@ class DriverNode(Node):
         with self._lock:
             accepted = self.model.command(JOINT_NAMES, velocity)  # arrival = the model's (real-time) clock
         if accepted:
+            self._last_command_s = now_seconds(self)
             self.diag.counter("servo_jv").ok()
 
     def _on_estop(self, msg: Bool) -> None:
@@ -258,7 +265,8 @@ class DriverNode(Node):
         values = {"loop_rate_hz": f"{rate:.1f}", "loop_period_p99_s": f"{p99:.6f}",
                   "late_ticks": self.loop.late_ticks, "lost_ticks": self.loop.lost_periods,
                   "loop_errors": self._loop_errors,
-                  "time_since_last_command_s": f"{h.time_since_last_command:.4f}", "estop": h.estop,
+                  "time_since_last_command_s": f"{now_seconds(self) - self._last_command_s:.4f}",
+                  "model_time_since_last_command_s": f"{h.time_since_last_command:.4f}", "estop": h.estop,
                   "rejected_nonfinite": h.rejected_nonfinite, "rejected_unknown_joint": h.rejected_unknown_joint,
                   "rejected_malformed": h.rejected_malformed, "ignored_during_estop": h.ignored_during_estop,
                   "velocity_clamped": h.velocity_clamped, "timed_out": ",".join(h.timed_out),

@@ -283,7 +283,7 @@ def test_stops_after_the_timeout_when_commands_stop(ros):
     v0 = 1.0e-3
     rig.play({"guide_wire": v0}, 0.3)
     rig.wait(0.4)
-    # when the driver received the last command: its diagnostics say how long ago that was (model clock)
+    # when the driver received the last command: its diagnostics say how long ago that was (node clock)
     v = rig.diag_values(lambda v: float(v["time_since_last_command_s"]) > 0.4)
     t_last = v["_stamp"] - float(v["time_since_last_command_s"])
     t, vel = rig.series(rig.measured, "guide_wire", "velocity")
