@@ -189,11 +189,16 @@ def test_stale_measured_js_faults_with_reason_and_estop(ros, ctl):
     feeder.send_js = True
     ros.wait_until(lambda: call(ros, SetMode, "controller/set_mode", SetMode.Request(mode=0)).accepted, 5.0,
                    "the reset accepted once measured_js is back")
-    # estop: FAULT, refused reset while engaged, accepted after release
+
+
+def test_estop_faults_until_released_and_reset(ros, ctl):
+    node, feeder = ctl
+    servo = start_jog(ros, feeder)
     pub = ros.publisher(Bool, "estop", LATCHED_QOS)
     pub.publish(Bool(data=True))
     st = latest_state(ros, lambda m: m.mode == ControllerState.MODE_FAULT)
     assert st.fault == "estop"
+    ros.wait_until(lambda: servo and not any(servo[-1].velocity), 1.0, "zero command under estop")
     r = call(ros, SetMode, "controller/set_mode", SetMode.Request(mode=0))
     assert not r.accepted and "estop" in r.message
     pub.publish(Bool(data=False))
@@ -290,5 +295,6 @@ def test_malformed_inputs_are_dropped_and_counted(ros, ctl):
     ros.wait_until(published_and_counted, 5.0, "the drops counted")
     n = len(servo)
     ros.wait_until(lambda: len(servo) > n + 100, 3.0, "servo_jv going on")
-    assert servo[-1].velocity[0] == pytest.approx(1e-4)     # good inputs still processed, nothing passed on
+    # good inputs still processed, nothing malformed passed on
+    ros.wait_until(lambda: servo[-1].velocity[0] == pytest.approx(1e-4), 3.0, "the jog going on")
     assert node.core.machine.mode != 3
