@@ -1,0 +1,158 @@
+"""Soak of the whole simulated suite (issue 9; `make soak`, not in CI): memory growth, missed control deadlines,
+dropped messages.
+
+    python bench/soak.py [--minutes 10] [--sample-s 10] [--params FILE]
+
+Starts the bringup's "sim" configuration (ctr_sim.bringup.Suite, share/ctr_sim/config/suite.yaml) with the
+scripted joystick looping (loop: true, exit_when_done: false), in a ROS_DOMAIN_ID of its own (150-200 unless
+ROS_DOMAIN_ID is set).  Every --sample-s seconds it prints, per node: RSS [MB] (VmRSS of /proc/<pid>/status) and
+the total of its '<topic>.dropped' diagnostics counters; for the controller: loop rate [Hz] and period p99 [ms]
+(controller/state), its late_ticks (diagnostics: periods skipped because a tick came more than a period late,
+i.e. a control period longer than 2 ms) and the servo_jv periods over 2 ms seen here from the header stamps.
+At the end: a table of memory growth per node (MB and %/min, from a least-squares line over the samples after the
+first minute), missed control deadlines (> 2 ms) and dropped messages per node.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def rss_mb(pid: int) -> float:
+    """Resident set size [MB] of a process (VmRSS of /proc/<pid>/status); nan when gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
+
+
+def growth(t_s, mb):
+    """(growth [MB] over the run from a least-squares line, slope [%/min] of the first value)."""
+    t, m = np.asarray(t_s, float), np.asarray(mb, float)
+    ok = np.isfinite(m)
+    t, m = t[ok], m[ok]
+    if len(t) < 2 or t[-1] <= t[0]:
+        return float("nan"), float("nan")
+    slope = np.polyfit(t, m, 1)[0]                      # MB/s
+    return float(slope * (t[-1] - t[0])), float(100.0 * slope * 60.0 / m[0])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--minutes", type=float, default=10.0)
+    ap.add_argument("--sample-s", type=float, default=10.0)
+    ap.add_argument("--params", type=Path, help="suite parameters file (default: share/ctr_sim/config/suite.yaml)")
+    ap.add_argument("--log-dir", type=Path, default=Path("build/soak_logs"))
+    a = ap.parse_args(argv)
+    if not (a.minutes > 0 and a.sample_s > 0):
+        ap.error("--minutes and --sample-s must be > 0")
+    os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(150, 200)))
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+    import rclpy
+    from ctr_msgs.msg import ControllerState
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    import fuzz_messages as fm
+    from ctr_common.node_util import LATCHED_QOS
+    from ctr_sim.bringup import CONFIGS, Suite, default_params_file, wait_connected
+
+    nodes = CONFIGS["sim"]
+    suite = Suite(nodes, a.params or default_params_file(), a.log_dir,
+                  extra_parameters={"ctr_joystick": {"loop": True, "exit_when_done": False}})
+    print(f"[soak] ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, {a.minutes:g} min, logs in {a.log_dir}/", flush=True)
+    suite.start()
+    rclpy.init()
+    probe = Node("ctr_soak")
+    try:
+        took = wait_connected(nodes, suite, 90.0, progress=lambda *_: None)
+        print(f"[soak] graph connected in {took:.1f} s", flush=True)
+        diag = fm.DiagnosticsMonitor(probe)
+        last_state: list = []
+
+        def on_state(m):
+            last_state[:] = [m]
+
+        probe.create_subscription(ControllerState, "controller/state", on_state, LATCHED_QOS)
+        servo = {"prev": None, "n": 0, "over_2ms": 0}
+
+        def on_servo(m):
+            t = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+            if servo["prev"] is not None and t - servo["prev"] > 0.002:
+                servo["over_2ms"] += 1
+            servo["prev"] = t
+            servo["n"] += 1
+
+        probe.create_subscription(JointState, "servo_jv", on_servo,
+                                  QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE))
+        stop = threading.Event()
+        ex = rclpy.executors.SingleThreadedExecutor()
+        ex.add_node(probe)
+        spin = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(stop.is_set, True)],
+                                daemon=True)
+        spin.start()
+        procs = {n.name: p for n, p in zip(nodes, suite.procs)}
+        samples = {n: [] for n in procs}
+        times, rows = [], []
+        t0 = time.monotonic()
+        t_end = t0 + a.minutes * 60.0
+        hdr = "  ".join(f"{n[4:]:>11}" for n in procs)
+        print(f"{'t [s]':>6}  RSS [MB]: {hdr} | ctrl Hz  p99 ms  late  servo>2ms  drops", flush=True)
+        while time.monotonic() < t_end:
+            time.sleep(min(a.sample_s, max(0.0, t_end - time.monotonic())))
+            dead = suite.dead()
+            if dead:
+                print(f"[soak] node(s) died: {[(p.executable, rc) for p, rc in dead]}", flush=True)
+                break
+            t = time.monotonic() - t0
+            times.append(t)
+            for n, p in procs.items():
+                samples[n].append(rss_mb(p.pid))
+            st = last_state[-1] if last_state else None
+            drops = {n: sum(int(float(v)) for k, v in diag.latest.get(f"/{n}", {}).items() if k.endswith(".dropped"))
+                     for n in procs}
+            late = int(diag.value("/ctr_controller", "late_ticks"))
+            rows.append((t, st.loop_rate if st else float("nan"), st.loop_period_p99 if st else float("nan"),
+                         late, servo["over_2ms"], drops))
+            mem = "  ".join(f"{samples[n][-1]:>11.1f}" for n in procs)
+            print(f"{t:>6.0f}            {mem} | {rows[-1][1]:7.1f} {rows[-1][2] * 1e3:7.3f} {late:5d} "
+                  f"{servo['over_2ms']:9d}  {sum(drops.values())}", flush=True)
+        stop.set()
+        spin.join(2.0)
+    finally:
+        codes = suite.stop()
+        probe.destroy_node()
+        rclpy.shutdown()
+    if not rows:
+        print("[soak] no samples", flush=True)
+        return 1
+    tt = np.asarray(times)
+    keep = tt >= min(60.0, tt[-1] / 2)      # after the first minute (start-up allocations)
+    print(f"\n[soak] summary over {times[-1]:.0f} s (exit codes {codes})")
+    print(f"{'node':<16}{'RSS start MB':>13}{'RSS end MB':>12}{'growth MB':>11}{'%/min':>8}{'dropped':>9}")
+    for n in procs:
+        g, pct = growth(tt[keep], np.asarray(samples[n])[keep])
+        print(f"{n:<16}{samples[n][0]:>13.1f}{samples[n][-1]:>12.1f}{g:>11.2f}{pct:>8.3f}{rows[-1][5][n]:>9d}")
+    rates = np.array([r[1] for r in rows])
+    p99 = np.array([r[2] for r in rows])
+    print(f"controller loop rate min {np.nanmin(rates):.1f} Hz, median {np.nanmedian(rates):.1f} Hz; period p99 "
+          f"max {np.nanmax(p99) * 1e3:.3f} ms; missed deadlines (> 2 ms): late_ticks {rows[-1][3]} (controller "
+          f"diagnostics), servo_jv stamp gaps > 2 ms seen here {rows[-1][4]} of {servo['n']} messages")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

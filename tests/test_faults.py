@@ -1,0 +1,368 @@
+"""Faults of a running suite (real processes) and damaged bags: the robot never moves unexpectedly, and the
+controller says why (issue 9, docs/safety.md).
+
+The suite here: driver, microscope, vision, jacobian, controller as processes (bringup names).  The test is the
+operator (it publishes operator/command itself, like a console) and watches servo_jv (every message, with its
+header stamp) and controller/state.  Latencies are measured from the event (the ROS time just before the signal
+is sent or the stream stops) to the header stamp of the first servo_jv / controller/state showing the reaction.
+"""
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+
+import pytest
+from ctr_msgs.msg import ControllerState, GuideWireObservation, OperatorCommand
+from ctr_msgs.srv import SetMode
+
+import fuzz_messages as fm
+from ctr_common import bag
+from ctr_common.launch import find_executable, ros_environment
+from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS
+from ctr_common.testing import NodeProcesses, RosTestContext
+
+pytestmark = pytest.mark.system
+
+SUITE = [("ctr_driver", "ctr_sim", "driver_node"), ("ctr_microscope", "ctr_sim", "microscope_node"),
+         ("ctr_vision", "ctr_vision", "vision_node"), ("ctr_kinematics", "ctr_kinematics", "jacobian_node"),
+         ("ctr_controller", "ctr_control", "controller_node")]
+FEED = 0.2e-3          # [m/s] guide-wire feed asked for in ADVANCE
+JOG = 0.1e-3           # [m/s] stage jog in IDLE
+
+
+class Operator:
+    """Publishes operator/command at 50 Hz from a thread (the current `cmd` dict; None = silent)."""
+
+    def __init__(self, ros):
+        self.ros = ros
+        self.pub = ros.publisher(OperatorCommand, "operator/command", DEFAULT_QOS)
+        self.cmd = dict(enabled=True)
+        self.last_sent = 0.0
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self):
+        while not self._stop.is_set():
+            cmd = self.cmd
+            if cmd is not None:
+                t = self.ros.node.get_clock().now().nanoseconds * 1e-9
+                self.pub.publish(fm.good_command(t, **cmd))
+                self.last_sent = t
+            time.sleep(0.02)
+
+    def close(self):
+        self._stop.set()
+        self._t.join(2.0)
+
+
+@pytest.fixture(scope="module")
+def suite(tmp_path_factory):
+    ros = RosTestContext()
+    procs = NodeProcesses(tmp_path_factory.mktemp("fault_logs"))
+    by_name = {}
+    for name, pkg, exe in SUITE:
+        by_name[name] = procs.start(pkg, exe, node_name=name)
+    node = ros.node
+    servo = fm.ServoMonitor(node, "servo_jv", fm.velocity_limits(), keep=True)
+    states: list = []
+    node.create_subscription(ControllerState, "controller/state", states.append, LATCHED_QOS)
+    obs: list = []
+    node.create_subscription(GuideWireObservation, "guidewire/observation", obs.append, DEFAULT_QOS)
+    diag = fm.DiagnosticsMonitor(node)
+    op = Operator(ros)
+    try:
+        ros.wait_until(lambda: any(o.valid for o in obs[-3:]) and len(states) > 5, 60.0,
+                       "valid observations and controller states")
+        yield dict(ros=ros, procs=procs, by_name=by_name, servo=servo, states=states, obs=obs, diag=diag, op=op)
+    finally:
+        op.close()
+        codes = procs.stop_all()
+        ros.shutdown()
+        print("exit codes", codes)
+
+
+def now(env):
+    return env["ros"].node.get_clock().now().nanoseconds * 1e-9
+
+
+def set_mode(env, mode, direction=(0.0, 0.0, 0.0)):
+    ros = env["ros"]
+    cli = ros.node.create_client(SetMode, "controller/set_mode")
+    assert cli.wait_for_service(timeout_sec=10.0)
+    req = SetMode.Request(mode=mode)
+    req.vessel_direction.x, req.vessel_direction.y, req.vessel_direction.z = direction
+    fut = cli.call_async(req)
+    ros.wait_until(fut.done, 5.0, f"set_mode {mode}")
+    ros.node.destroy_client(cli)
+    return fut.result()
+
+
+def reset_idle(env):
+    ros = env["ros"]
+    ros.wait_until(lambda: set_mode(env, 0).accepted, 10.0, "a reset to IDLE")
+
+
+def first_servo_after(env, t0, pred, timeout=3.0):
+    """Stamp [s] of the first servo_jv stamped after t0 whose velocities satisfy pred (waits up to timeout)."""
+    servo = env["servo"]
+    box = []
+
+    def found():
+        for _, st, v in servo.samples[-5000:]:
+            if st > t0 and pred(v):
+                box.append(st)
+                return True
+        return False
+
+    env["ros"].wait_until(found, timeout, "servo_jv reaction")
+    return box[0]
+
+
+def first_state_after(env, t0, pred, timeout=3.0):
+    states = env["states"]
+    box = []
+
+    def found():
+        for s in states[-500:]:
+            st = s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec
+            if st > t0 and pred(s):
+                box.append((st, s))
+                return True
+        return False
+
+    env["ros"].wait_until(found, timeout, "controller/state reaction")
+    return box[0]
+
+
+GW = fm.JOINTS.index("guide_wire")
+
+
+def jog_in_idle(env):
+    """Reset to IDLE and jog the stage along x until servo_jv shows it (the motion a fault must stop)."""
+    reset_idle(env)
+    env["op"].cmd = dict(enabled=True, stage_velocity=(JOG, 0.0, 0.0))
+    first_servo_after(env, now(env), lambda v: v[0] > 0.5 * JOG, timeout=5.0)
+
+
+def test_operator_silence_stops_motion_within_100ms(suite):
+    env = suite
+    jog_in_idle(env)
+    env["op"].cmd = None                     # the operator console goes silent
+    time.sleep(0.05)
+    t_last = env["op"].last_sent
+    t_zero = first_servo_after(env, t_last, lambda v: not any(v))
+    lat = t_zero - t_last
+    print(f"\noperator silent: zero motion {lat * 1e3:.1f} ms after the last command (rule: 100 ms)")
+    assert lat <= 0.100 + 0.005
+    env["op"].cmd = dict(enabled=True)
+    # and nothing moves again without a fresh command
+    time.sleep(0.3)
+    assert not any(env["servo"].samples[-1][2])
+
+
+def test_advance_holds_when_vision_dies_and_resumes_after_restart(suite):
+    env = suite
+    reset_idle(env)
+    env["op"].cmd = dict(enabled=True)
+    obs = env["obs"]
+    env["ros"].wait_until(lambda: obs and obs[-1].valid, 10.0, "a valid observation")
+    th = obs[-1].tip_angle
+    r = set_mode(env, ControllerState.MODE_ADVANCE, (math.cos(th), math.sin(th), 0.0))
+    assert r.accepted, r.message
+    env["op"].cmd = dict(enabled=True, feed_rate=FEED)
+    first_servo_after(env, now(env), lambda v: v[GW] > 0.2 * FEED, timeout=5.0)
+    vision = env["by_name"]["ctr_vision"]
+    t_kill = now(env)
+    vision.popen.kill()                      # SIGKILL: no goodbye
+    vision.popen.wait(5.0)
+    t_hold = first_servo_after(env, t_kill, lambda v: v[GW] == 0.0, timeout=2.0)
+    t_state, st = first_state_after(env, t_kill, lambda s: "observation stale" in s.fault, timeout=2.0)
+    print(f"\nvision killed in ADVANCE: zero feed after {(t_hold - t_kill) * 1e3:.1f} ms, controller/state says "
+          f"'{st.fault}' after {(t_state - t_kill) * 1e3:.1f} ms (rule: 300 ms from the last observation)")
+    assert t_hold - t_kill <= 0.300 + 0.010
+    assert t_state - t_kill <= 0.300 + 0.030       # state published at 50 Hz
+    assert st.mode == ControllerState.MODE_ADVANCE  # a hold, not a fault
+    time.sleep(0.5)
+    assert all(v[GW] == 0.0 for _, s, v in env["servo"].samples[-300:]), "feed while vision is dead"
+    # restart the vision node: the operator can feed again
+    t_restart = now(env)
+    env["by_name"]["ctr_vision"] = env["procs"].start("ctr_vision", "vision_node", node_name="ctr_vision")
+    t_feed = first_servo_after(env, t_restart, lambda v: v[GW] > 0.2 * FEED, timeout=30.0)
+    print(f"vision restarted: feed again after {t_feed - t_restart:.1f} s (process start + first observation)")
+    env["op"].cmd = dict(enabled=True)
+    assert set_mode(env, 0).accepted
+
+
+def test_clock_source_stopped_faults_and_needs_reset(suite):
+    env = suite
+    jog_in_idle(env)
+    driver = env["by_name"]["ctr_driver"]
+    t_stop = now(env)
+    driver.popen.send_signal(signal.SIGSTOP)
+    try:
+        t_fault, st = first_state_after(env, t_stop, lambda s: s.mode == ControllerState.MODE_FAULT)
+        t_zero = first_servo_after(env, t_stop, lambda v: not any(v))
+        print(f"\ndriver SIGSTOP: FAULT '{st.fault}' after {(t_fault - t_stop) * 1e3:.1f} ms, zero command after "
+              f"{(t_zero - t_stop) * 1e3:.1f} ms (rule: measured_js older than 20 ms)")
+        assert "measured_js" in st.fault
+        assert t_fault - t_stop <= 0.100
+        assert t_zero - t_stop <= 0.100
+    finally:
+        driver.popen.send_signal(signal.SIGCONT)
+    time.sleep(1.0)                          # measured_js flows again: the FAULT stays until a reset
+    assert env["states"][-1].mode == ControllerState.MODE_FAULT
+    assert not any(env["servo"].samples[-1][2])
+    r = set_mode(env, ControllerState.MODE_ORIENT)
+    assert not r.accepted and "FAULT" in r.message
+    reset_idle(env)
+    env["op"].cmd = dict(enabled=True)
+
+
+FLOODER = textwrap.dedent("""
+    import sys, time, rclpy
+    from rclpy.node import Node
+    from ctr_msgs.msg import OperatorCommand
+    from ctr_common.node_util import DEFAULT_QOS
+    rclpy.init()
+    n = Node("flooder")
+    pub = n.create_publisher(OperatorCommand, "operator/command", DEFAULT_QOS)
+    time.sleep(1.0)
+    t_end = time.monotonic() + float(sys.argv[1])
+    k = 0
+    while time.monotonic() < t_end:
+        m = OperatorCommand(enabled=False)
+        m.header.stamp = n.get_clock().now().to_msg()
+        pub.publish(m)
+        k += 1
+    print(k / float(sys.argv[1]))
+    n.destroy_node()
+    rclpy.shutdown()
+""")
+
+
+def test_flooded_operator_command_keeps_the_loop_or_faults_cleanly(suite):
+    env = suite
+    reset_idle(env)
+    env["op"].cmd = dict(enabled=True)
+    seconds = 4.0
+    p = subprocess.run([sys.executable, "-c", FLOODER, str(seconds)], env=ros_environment(), capture_output=True,
+                       text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    rate = float(p.stdout.strip().splitlines()[-1])
+    t_end = now(env)
+    flooded = [s for s in env["states"][-400:]
+               if t_end - seconds + 1.0 <= s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec <= t_end]
+    assert flooded
+    rates = [s.loop_rate for s in flooded]
+    p99 = [s.loop_period_p99 for s in flooded]
+    modes = {s.mode for s in flooded}
+    print(f"\nflood of operator/command at {rate:.0f} Hz from another process: controller loop rate min "
+          f"{min(rates):.1f} Hz, median {sorted(rates)[len(rates) // 2]:.1f} Hz, period p99 max {max(p99) * 1e3:.2f} ms, "
+          f"modes {modes}")
+    # the stated tolerance: the loop keeps >= 800 Hz (-20 %) or the controller FAULTs with a reason
+    faulted = [s for s in flooded if s.mode == ControllerState.MODE_FAULT]
+    assert all(s.fault for s in faulted)
+    assert faulted or min(rates) >= 800.0
+    assert all(v == 0.0 for _, _, vv in env["servo"].samples[-2000:] for v in vv)   # enabled=false: no motion
+    diag = env["diag"]
+    assert "loop_rate_hz" in diag.latest.get("/ctr_controller", {})
+
+
+def test_driver_killed_faults_within_100ms(suite):
+    env = suite
+    jog_in_idle(env)
+    driver = env["by_name"]["ctr_driver"]
+    t_kill = now(env)
+    driver.popen.kill()
+    driver.popen.wait(5.0)
+    t_fault, st = first_state_after(env, t_kill, lambda s: s.mode == ControllerState.MODE_FAULT)
+    t_zero = first_servo_after(env, t_kill, lambda v: not any(v))
+    print(f"\ndriver killed: FAULT '{st.fault}' after {(t_fault - t_kill) * 1e3:.1f} ms, zero command after "
+          f"{(t_zero - t_kill) * 1e3:.1f} ms")
+    assert "measured_js" in st.fault
+    assert t_fault - t_kill <= 0.100 and t_zero - t_kill <= 0.100
+    time.sleep(0.3)
+    assert all(not any(v) for _, s, v in env["servo"].samples[-200:])
+    r = set_mode(env, 0)
+    assert not r.accepted and "unhealthy" in r.message      # no reset without a live driver
+
+
+# ----------------------------------------------------------------------------------------------- bags
+def _bag_cli(*args, timeout=60):
+    return subprocess.run([str(find_executable("ctr_common", "bag")), *args], env=ros_environment(),
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def _write_bag(path, topics, n=3):
+    """A small MCAP bag with `n` JointState messages on each (topic, type) of `topics` (typestore types), or
+    (topic, type, msgdef) for a type the typestore does not know."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    store = bag.typestore()
+    w = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    w.open()
+    for spec in topics:
+        if len(spec) == 3:
+            topic, typ, msgdef = spec
+            conn = w.add_connection(topic, typ, msgdef=msgdef, rihs01="RIHS01_" + "0" * 64)
+            raw = bytes([0, 1, 0, 0]) + (7).to_bytes(4, "little")
+        else:
+            topic, typ = spec
+            conn = w.add_connection(topic, typ, typestore=store)
+            from rosbags.typesys.stores.ros2_jazzy import builtin_interfaces__msg__Time as T
+            from rosbags.typesys.stores.ros2_jazzy import sensor_msgs__msg__JointState as JS
+            from rosbags.typesys.stores.ros2_jazzy import std_msgs__msg__Header as H
+            import numpy as np
+            raw = bytes(store.serialize_cdr(JS(H(T(1, 0), ""), ["a"], np.zeros(1), np.zeros(0), np.zeros(0)), typ))
+        for k in range(n):
+            w.write(conn, 1_000_000_000 + k * 1_000_000, raw)
+    w.close()
+
+
+def test_bag_record_into_existing_folder_is_refused(tmp_path):
+    out = tmp_path / "exists"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    t0 = time.monotonic()
+    r = _bag_cli("record", "-o", str(out), "measured_js", "--duration", "1")
+    assert r.returncode == 2 and "bag: error:" in r.stderr and "exists" in r.stderr, r.stderr
+    assert time.monotonic() - t0 < 30.0
+    assert (out / "keep.txt").read_text() == "mine"
+
+
+def test_bag_with_unknown_message_type_fails_clearly(tmp_path):
+    path = tmp_path / "foreign"
+    _write_bag(path, [("/measured_js", "sensor_msgs/msg/JointState"),
+                      ("/alien", "alien_msgs/msg/Probe", "int32 x\n")])
+    bi = bag.info(path)                                   # info reads metadata only: fine
+    assert bi.topics["/alien"] == ("alien_msgs/msg/Probe", 3)
+    r = _bag_cli("play", str(path), "--rate", "10")
+    print("\nplay of a bag with an unknown type:", r.returncode, r.stderr.strip().splitlines()[-1:])
+    assert r.returncode == 2 and "bag: error:" in r.stderr and "alien_msgs" in r.stderr, r.stderr
+    # the known topics alone still play
+    r = _bag_cli("play", str(path), "--topics", "/measured_js", "--rate", "10")
+    assert r.returncode == 0, r.stderr
+
+
+def test_empty_bag_is_reported_not_hung(tmp_path):
+    path = tmp_path / "empty"
+    _write_bag(path, [("/measured_js", "sensor_msgs/msg/JointState")], n=0)
+    r = _bag_cli("info", str(path), timeout=30)
+    assert r.returncode == 0 and "messages:   0" in r.stdout, (r.stdout, r.stderr)
+    t0 = time.monotonic()
+    r = _bag_cli("play", str(path), timeout=30)
+    assert r.returncode in (0, 2), r.stderr
+    assert r.returncode == 0 or "bag: error:" in r.stderr
+    assert time.monotonic() - t0 < 30.0
+    # a bag directory without any storage file
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    (bare / "metadata.yaml").write_text((path / "metadata.yaml").read_text())
+    r = _bag_cli("info", str(bare), timeout=30)
+    assert r.returncode == 2 and "bag: error:" in r.stderr, (r.stdout, r.stderr)
