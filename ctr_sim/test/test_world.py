@@ -119,7 +119,9 @@ def test_puncture_at_the_threshold_not_below():
     assert not any(w3.update({**HOME, "stage_y": y}).punctured for y in np.linspace(0.0, -3.0e-3, 121)[:k + 3])
 
 
-def test_in_vessel_wire_follows_channel_and_stent_is_pushed_not_pulled():
+def punctured_world():
+    """A world with a 2 mN puncture threshold poked with the stage (-y) until the wire is in the vessel:
+    (scene, world, last state, joints)."""
     sc = scene(surface__friction=0.3, puncture__force_threshold=0.002)
     w = World(ROBOT, sc)
     for y in np.linspace(0.0, -3.0e-3, 121):
@@ -127,7 +129,11 @@ def test_in_vessel_wire_follows_channel_and_stent_is_pushed_not_pulled():
         if st.punctured:
             break
     assert st.punctured
-    q = {**HOME, "stage_y": y}
+    return sc, w, st, {**HOME, "stage_y": y}
+
+
+def test_in_vessel_wire_follows_channel_and_stent_is_pushed_not_pulled():
+    sc, w, st, q = punctured_world()
     sigma0 = st.stent_position
     for l2 in np.linspace(5e-3, 6e-3, 6)[1:]:
         st = w.update({**q, "guide_wire": l2})
@@ -161,13 +167,7 @@ def test_bad_input():
 def test_delivered_stent_stays_in_the_vessel_when_the_wire_is_withdrawn():
     """Seed 000 Fig. 5 (f): after delivery the wire is pulled back through the hole; the stent stays where it was
     (world frame), off the wire, still in the vessel."""
-    sc = scene(surface__friction=0.3, puncture__force_threshold=0.002)
-    w = World(ROBOT, sc)
-    for y in np.linspace(0.0, -3.0e-3, 121):
-        st = w.update({**HOME, "stage_y": y})
-        if st.punctured:
-            break
-    q = {**HOME, "stage_y": y}
+    sc, w, st, q = punctured_world()
     for l2 in np.linspace(5e-3, 7e-3, 11)[1:]:
         st = w.update({**q, "guide_wire": l2})
     q = {**q, "stent_pusher": st.beam_length + 0.6e-3}  # push its proximal end 0.6 mm past the hole
