@@ -129,6 +129,7 @@ class ControllerNode(Node):
         self._jac_msg = None      # (J ndarray 3x6, stamp)
         self._model = None        # JacobianInput
         self._model_stamp = 0
+        self._model_key = None
         self._state = None
         self._refusal = ""
         self.ticks = 0
@@ -226,7 +227,7 @@ class ControllerNode(Node):
         self._obs = Observation(tip=(msg.tip.x, msg.tip.y, msg.tip.z), tip_angle=float(msg.tip_angle), stamp=t,
                                 valid=bool(msg.valid))
         if msg.valid:
-            self._update_model()
+            self._update_model(force=True)
 
     def _on_force(self, msg):
         try:
@@ -260,11 +261,19 @@ class ControllerNode(Node):
         self._estop = bool(msg.data)
 
     # ---- the model (executor thread) -----------------------------------------------------------------------
-    def _update_model(self):
+    def _update_model(self, force=False):
+        """Re-evaluate the local model at the latest joints: on each valid observation (force) and every
+        model_period_s when the tube joints or the kinematics/jacobian message changed since the last one."""
         js = self._js
         if js is None:
             return
         q, t = js
+        jm = self._jac_msg
+        use_topic = self._use_jac_topic and jm is not None and now_seconds(self) - jm[1] <= self._jac_max_age
+        key = (tuple(q[3:]), jm[1] if use_topic else None)
+        if not force and key == self._model_key:
+            return
+        self._model_key = key
         try:
             pose = self.robot.forward(dict(zip(JOINT_NAMES, q)))
             J = self.robot.jacobian(pose, self._assumption)
@@ -272,8 +281,7 @@ class ControllerNode(Node):
         except ValueError as err:
             self.diag.drop("model", "model_error", str(err))
             return
-        jm = self._jac_msg
-        if self._use_jac_topic and jm is not None and now_seconds(self) - jm[1] <= self._jac_max_age:
+        if use_topic:
             J = jm[0]
         self._model_stamp += 1
         self._model = JacobianInput(J=J, a=a, tip=pose.tip, tip_angle=pose.tip_angle, q=np.asarray(q),

@@ -298,3 +298,31 @@ def test_malformed_inputs_are_dropped_and_counted(ros, ctl):
     # good inputs still processed, nothing malformed passed on
     ros.wait_until(lambda: servo[-1].velocity[0] == pytest.approx(1e-4), 3.0, "the jog going on")
     assert node.core.machine.mode != 3
+
+
+def test_kinematics_jacobian_topic_replaces_the_local_J(ros, ctl):
+    """A CtrJacobian with its columns in another order is used, reordered, in the next model; a malformed one
+    (two rows) is dropped and counted."""
+    from ctr_msgs.msg import CtrJacobian
+
+    node, feeder = ctl
+    ros.wait_until(lambda: node._model is not None, 5.0, "a first model")
+    names = list(reversed(JOINT_NAMES))
+    J = np.arange(18, dtype=float).reshape(3, 6) * 1e-2 + np.hstack([np.zeros((3, 3)), np.eye(3)])
+    pub = ros.publisher(CtrJacobian, "kinematics/jacobian")
+    ros.wait_for_subscribers(pub)
+    bad = CtrJacobian(joint_names=names, rows=2, cols=6, data=[0.0] * 12)
+    c = node.diag.counter("kinematics/jacobian")
+
+    def sent_and_used():
+        m = CtrJacobian(joint_names=names, rows=3, cols=6, data=J.ravel().tolist())
+        m.header.stamp = ros.node.get_clock().now().to_msg()
+        m.header.frame_id = "ctr_O"
+        bad.header.stamp = m.header.stamp
+        pub.publish(m)
+        pub.publish(bad)
+        time.sleep(0.05)
+        model = node._model
+        return c.counts.get("bad_size", 0) >= 1 and np.array_equal(model.J, J[:, ::-1])
+
+    ros.wait_until(sent_and_used, 5.0, "the topic's J in the model and the malformed one counted")
