@@ -145,9 +145,17 @@ GW = fm.JOINTS.index("guide_wire")
 
 def jog_in_idle(env):
     """Reset to IDLE and jog the stage along x until servo_jv shows it (the motion a fault must stop)."""
-    reset_idle(env)
     env["op"].cmd = dict(enabled=True, stage_velocity=(JOG, 0.0, 0.0))
-    first_servo_after(env, now(env), lambda v: v[0] > 0.5 * JOG, timeout=5.0)
+    # on a loaded machine the 20 ms measured_js rule may FAULT the controller at any time: retry the reset
+    for _ in range(20):
+        reset_idle(env)
+        try:
+            first_servo_after(env, now(env), lambda v: v[0] > 0.5 * JOG, timeout=1.0)
+            return
+        except AssertionError:
+            continue
+    raise AssertionError("the controller never jogged after 20 resets (FAULTs: "
+                         f"{[s.fault for s in env['states'][-3:]]})")
 
 
 def test_operator_silence_stops_motion_within_100ms(suite):
@@ -173,7 +181,11 @@ def test_advance_holds_when_vision_dies_and_resumes_after_restart(suite):
     obs = env["obs"]
     env["ros"].wait_until(lambda: obs and obs[-1].valid, 10.0, "a valid observation")
     th = obs[-1].tip_angle
-    r = set_mode(env, ControllerState.MODE_ADVANCE, (math.cos(th), math.sin(th), 0.0))
+    for _ in range(20):                      # a load-induced FAULT refuses ADVANCE: reset and retry
+        r = set_mode(env, ControllerState.MODE_ADVANCE, (math.cos(th), math.sin(th), 0.0))
+        if r.accepted:
+            break
+        reset_idle(env)
     assert r.accepted, r.message
     env["op"].cmd = dict(enabled=True, feed_rate=FEED)
     first_servo_after(env, now(env), lambda v: v[GW] > 0.2 * FEED, timeout=5.0)
@@ -182,14 +194,19 @@ def test_advance_holds_when_vision_dies_and_resumes_after_restart(suite):
     vision.popen.kill()                      # SIGKILL: no goodbye
     vision.popen.wait(5.0)
     t_hold = first_servo_after(env, t_kill, lambda v: v[GW] == 0.0, timeout=2.0)
-    t_state, st = first_state_after(env, t_kill, lambda s: "observation stale" in s.fault, timeout=2.0)
+    try:
+        t_state, st = first_state_after(env, t_kill, lambda s: "observation stale" in s.fault, timeout=2.0)
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}; states after the kill: "
+                             f"{[(s.mode, s.fault) for s in env['states'][-100:]][::10]}") from None
     print(f"\nvision killed in ADVANCE: zero feed after {(t_hold - t_kill) * 1e3:.1f} ms, controller/state says "
           f"'{st.fault}' after {(t_state - t_kill) * 1e3:.1f} ms (rule: 300 ms from the last observation)")
     assert t_hold - t_kill <= 0.300 + 0.010
     assert t_state - t_kill <= 0.300 + 0.030       # state published at 50 Hz
     assert st.mode == ControllerState.MODE_ADVANCE  # a hold, not a fault
     time.sleep(0.5)
-    assert all(v[GW] == 0.0 for _, s, v in env["servo"].samples[-300:]), "feed while vision is dead"
+    fed = [(st, v[GW]) for _, st, v in env["servo"].samples[-3000:] if st >= t_state and v[GW] != 0.0]
+    assert not fed, f"feed while vision is dead: {fed[:5]}"
     # restart the vision node: the operator can feed again
     t_restart = now(env)
     env["by_name"]["ctr_vision"] = env["procs"].start("ctr_vision", "vision_node", node_name="ctr_vision")
@@ -269,7 +286,8 @@ def test_flooded_operator_command_keeps_the_loop_or_faults_cleanly(suite):
     faulted = [s for s in flooded if s.mode == ControllerState.MODE_FAULT]
     assert all(s.fault for s in faulted)
     assert faulted or min(rates) >= 800.0
-    assert all(v == 0.0 for _, _, vv in env["servo"].samples[-2000:] for v in vv)   # enabled=false: no motion
+    t0 = t_end - seconds
+    assert all(v == 0.0 for _, st, vv in env["servo"].samples[-5000:] if st >= t0 for v in vv)  # enabled=false
     diag = env["diag"]
     assert "loop_rate_hz" in diag.latest.get("/ctr_controller", {})
 
