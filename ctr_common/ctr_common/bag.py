@@ -245,7 +245,12 @@ def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_o
         typ = bi.topics[t][0]
         qos = IMAGE_QOS if typ == "sensor_msgs/msg/Image" else (
             LATCHED_QOS if t.rstrip("/").endswith(("estop", "controller/state")) else DEFAULT_QOS)
-        pubs[t] = node.create_publisher(_msg_class(typ), t, qos)
+        try:
+            cls = _msg_class(typ)
+        except (ImportError, AttributeError, ValueError) as exc:
+            raise BagError(f"{path}: topic {t} has type {typ}, which this environment does not know ({exc}); "
+                           f"leave it out with --topics") from exc
+        pubs[t] = node.create_publisher(cls, t, qos)
     if wait_for_subscribers_s > 0:
         deadline = time.monotonic() + wait_for_subscribers_s
         while time.monotonic() < deadline and any(p.get_subscription_count() == 0 for p in pubs.values()):
