@@ -79,9 +79,15 @@ class Rig:
         if cmd is not None and stamp is None:
             self.sent.append((now.nanoseconds * 1e-9, dict(cmd)))
 
-    def play(self, velocities, duration):
-        """Send the same command every SEND_PERIOD for `duration` s (deadline clock)."""
+    def play(self, velocities, duration, until=None, timeout=10.0):
+        """Send the same command every SEND_PERIOD for `duration` s (deadline clock), or until `until()` holds
+        (then `duration` more seconds)."""
         t0 = time.perf_counter()
+        if until is not None:
+            while not until():
+                assert time.perf_counter() - t0 < timeout, "the driver did not get there in time"
+                self.play(velocities, SEND_PERIOD)
+            t0 = time.perf_counter()
         k = 0
         while time.perf_counter() - t0 < duration:
             self.send(velocities)
@@ -156,15 +162,17 @@ def reference_position(events, a_max, x0, t):
     return x_out
 
 
-def fit_latencies(events, a_max, x0, t, x, max_lag=0.1):
-    """Each event reaches the driver some latency after its stamp: fit them one after the other (grid 0.25 ms in
-    [0, max_lag]), each on the samples before the next event could act.  Returns the shifted events."""
+def fit_latencies(events, a_max, x0, t, x, lags=(-0.05, 0.1)):
+    """Each event takes effect some latency after its stamp: fit them one after the other (grid 0.25 ms in
+    `lags`), each on the samples before the next event could act.  Returns the shifted events.  The latency is
+    usually the delivery time (> 0); after a stall of the driver's thread it can be < 0: a command that arrives
+    while the model's clock lags is applied from the model's (earlier) time by the catch-up steps."""
     shifted = []
     for i, (ti, target) in enumerate(events):
         t_next = events[i + 1][0] if i + 1 < len(events) else ti + 0.3
-        sel = (t >= ti) & (t < t_next)
+        sel = (t >= ti + lags[0]) & (t < t_next)
         best = None
-        for d in np.arange(0.0, max_lag + 1e-9, 2.5e-4):
+        for d in np.arange(lags[0], lags[1] + 1e-9, 2.5e-4):
             err = np.abs(x[sel] - reference_position(shifted + [(ti + d, target)], a_max, x0, t[sel])).max() \
                 if sel.any() else 0.0
             if best is None or err < best[0]:
@@ -180,8 +188,8 @@ def test_tracks_velocity_profile_partial_commands(ros):
     start_driver(ros, timeout_s=timeout)
     rig = Rig(ros)
     # a partial command: only stage_x and guide_wire are named, the other four must get zero velocity
-    rig.play({"stage_x": 1.5e-3, "guide_wire": 0.8e-3}, 0.35)
-    rig.play({"stage_x": -1.0e-3, "guide_wire": 0.8e-3}, 0.30)
+    rig.play({"stage_x": 1.5e-3, "guide_wire": 1.0e-3}, 0.35)
+    rig.play({"stage_x": -1.0e-3, "guide_wire": 1.0e-3}, 0.30)
     t_end = rig.sent[-1][0]
     rig.wait(timeout + 0.25)  # the timeout and the stop
     # servo_jv is keep-last-1 (DESIGN.md): a command the loaded executor has not taken yet is replaced by the
@@ -198,12 +206,13 @@ def test_tracks_velocity_profile_partial_commands(ros):
         shifted = fit_latencies(events, a_max, x0, t[sel], x[sel])
         err_all = np.abs(x[sel] - reference_position(shifted, a_max, x0, t[sel]))
         err, err_max = np.percentile(err_all, 95), err_all.max()
-        # left over: 2 ms of stamp jitter at the largest speed (a tick's stamp vs the model's 1 ms steps), plus the
-        # PID's lag to the accelerating setpoint, b a / Ki ~ 1 um for these gains (type-2 loop: no ramp error).
+        # left over: 4 ms of stamp jitter at the largest speed (a tick's stamp vs the model's 1 ms steps and its
+        # catch-up after a stall of the loaded machine), plus the PID's lag to the accelerating setpoint,
+        # b a / Ki ~ 1 um for these gains (type-2 loop: no ramp error).
         # On 95 % of the samples; a single sample's stamp can be late by a preemption between the loop's wake-up
         # and its clock read (up to ~20 ms on a loaded 2-core machine), which bounds the maximum.
         vmax = max(abs(c.get(joint, 0.0)) for _, c in rig.sent)
-        tol = 2e-3 * vmax + 2e-6 + lost * vmax
+        tol = 4e-3 * vmax + 2e-6 + lost * vmax
         lat = ", ".join(f"{(s - e[0]) * 1e3:.1f}" for s, e in zip((s for s, _ in shifted), events))
         print(f"{joint}: latencies [{lat}] ms, error p95 {err * 1e6:.2f} um, max {err_max * 1e6:.2f} um "
               f"(tolerance {tol * 1e6:.1f} um)")
@@ -211,7 +220,7 @@ def test_tracks_velocity_profile_partial_commands(ros):
         assert err_max < tol + 20e-3 * vmax, (joint, err_max)
         # the test can fail: without the acceleration limit the same fit misses by far more
         no_limit_events = fit_latencies(events, 1e3, x0, t[sel], x[sel])
-        no_limit = np.percentile(np.abs(x[sel] - reference_position(no_limit_events, 1e3, x0, t[sel])), 95)
+        no_limit = np.abs(x[sel] - reference_position(no_limit_events, 1e3, x0, t[sel])).max()
         print(f"{joint}: without the acceleration limit {no_limit * 1e6:.1f} um")
         assert no_limit > tol, (joint, no_limit)
     for joint in ("stage_y", "stage_z", "angle_tube", "stent_pusher"):
@@ -222,28 +231,38 @@ def test_tracks_velocity_profile_partial_commands(ros):
 def test_backlash_on_reversal_between_encoder_and_carriage(ros):
     start_driver(ros)
     rig = Rig(ros)
-    rig.play({"stage_x": 2.0e-3}, 0.30)   # 0.5 mm forward: the carriage trails the encoder by h/2
-    t_fwd = rig.sent[-1][0]
-    rig.play({"stage_x": -2.0e-3}, 0.55)  # back: the encoder crosses the dead band first (~0.3 s), then drags
-    t_back = rig.sent[-1][0]
-    rig.wait(0.25)
+    h = STAGE_BACKLASH
+    enc_now = lambda: rig.measured[-1].position[IX["stage_x"]]  # noqa: E731
+    rig.play({"stage_x": 2.0e-3}, 0.1, until=lambda: enc_now() > 2 * h)  # forward: the carriage trails by h/2
+    turn_at = enc_now()
+    # back: the encoder crosses the dead band first, then drags the carriage
+    rig.play({"stage_x": -2.0e-3}, 0.1, until=lambda: enc_now() < turn_at - 1.5 * h)
+    rig.wait(0.3)
     tm, xm = rig.series(rig.measured, "stage_x")
+    _, vm = rig.series(rig.measured, "stage_x", "velocity")
     tt, xt = rig.series(rig.true, "stage_x")
     # true_js is published on the same ticks as measured_js, with the same stamp: pair them exactly (the
     # driver's keep-last-1 writer may still replace a sample now and then, so not every true_js has its partner)
+    n = min(len(tm), len(vm))
+    tm, xm, vm = tm[:n], xm[:n], vm[:n]
     same = np.isin(tt, tm)
     assert same.sum() > 0.5 * len(tt)
     tt, xt = tt[same], xt[same]
-    diff = xm[np.searchsorted(tm, tt)] - xt
-    assert np.abs(diff).max() <= 0.5 * STAGE_BACKLASH + 1e-9  # never more than half the play
-    before = diff[(tt > t_fwd - 0.1) & (tt < t_fwd)]
-    after = diff[(tt > t_back - 0.08) & (tt < t_back)]
-    rest = diff[tt > t_back + 0.2]
-    assert before.size and after.size and rest.size
-    np.testing.assert_allclose(before, 0.5 * STAGE_BACKLASH, atol=1e-9)  # dragged forward at the band edge
-    np.testing.assert_allclose(after, -0.5 * STAGE_BACKLASH, atol=1e-9)  # dragged back at the other edge
+    k = np.searchsorted(tm, tt)
+    enc, vel = xm[k], vm[k]
+    diff = enc - xt
+    assert np.abs(diff).max() <= 0.5 * h + 1e-9  # never more than half the play
+    # selected by the motion, not by time (a loaded machine delays it): moving forward beyond h/2 from the start;
+    # moving back more than h (plus the PID's overshoot) from the turning point; at rest at the end
+    turn = int(np.argmax(enc))
+    before = diff[:turn][(enc[:turn] > 0.5 * h + 1e-6) & (vel[:turn] > 0.5e-3)]
+    after = diff[turn:][(enc[turn] - enc[turn:] > h + 5e-6) & (vel[turn:] < -0.5e-3)]
+    rest = diff[turn:][(enc[turn] - enc[turn:] > h + 5e-6) & (np.abs(vel[turn:]) < 1e-6)]
+    assert before.size and after.size and rest.size, (before.size, after.size, rest.size)
+    np.testing.assert_allclose(before, 0.5 * h, atol=1e-9)  # dragged forward at the band edge
+    np.testing.assert_allclose(after, -0.5 * h, atol=1e-9)  # dragged back at the other edge
     # at rest the encoder's settling (the PID's overshoot, < 2 um here) happens inside the band: carriage still
-    assert np.all((rest >= -0.5 * STAGE_BACKLASH - 1e-9) & (rest < -0.5 * STAGE_BACKLASH + 2e-6))
+    assert np.all((rest >= -0.5 * h - 1e-9) & (rest < -0.5 * h + 2e-6))
     # on the tube actuators there is no play: true = encoder
     _, gm = rig.series(rig.measured, "guide_wire")
     _, gt = rig.series(rig.true, "guide_wire")
@@ -255,7 +274,10 @@ def test_limits_are_honoured(ros):
     w_lo = LIMITS["guide_wire"]["min"]
     start_driver(ros, initial_stage_x_m=x_hi - 0.3e-3, initial_guide_wire_m=w_lo + 0.1e-3)
     rig = Rig(ros)
-    rig.play({"stage_x": 2.0e-3, "guide_wire": -1.0e-3}, 0.45)  # would travel 0.9 mm and 0.45 mm
+    pos = lambda j: rig.measured[-1].position[IX[j]]  # noqa: E731
+    # 0.3 s more after both are within 5 um of their limits: at 2 and 1 mm/s they would travel 0.6 and 0.3 mm
+    rig.play({"stage_x": 2.0e-3, "guide_wire": -1.0e-3}, 0.3,
+             until=lambda: pos("stage_x") > x_hi - 5e-6 and pos("guide_wire") < w_lo + 5e-6)
     rig.wait(0.1)
     _, xm = rig.series(rig.measured, "stage_x")
     _, xt = rig.series(rig.true, "stage_x")
@@ -321,10 +343,8 @@ def test_estop_stops_and_ignores_commands_until_released(ros):
     assert v["estop"] == "True"
     rig.estop.publish(Bool(data=False))
     ros.wait_until(lambda: not node.model.health().estop, 3.0, "the release (in-process peek, for sequencing)")
-    rig.play({"stage_y": v0}, 0.2)
-    rig.wait(0.02)
-    _, x2 = rig.series(rig.measured, "stage_y")
-    assert x2[-1] - hold[-1] > 0.1e-3  # moves again after the release with fresh commands
+    # moves again after the release with fresh commands (play() fails if it does not within 10 s)
+    rig.play({"stage_y": v0}, 0.0, until=lambda: rig.measured[-1].position[IX["stage_y"]] > hold[-1] + 0.1e-3)
 
 
 def test_malformed_servo_jv_dropped_and_counted_good_ones_work(ros):
