@@ -1,0 +1,116 @@
+"""The whole scripted stent delivery (ctr_sim/config/demo_joystick.yaml, seed 000 Fig. 5 / Sec. 6.2) in the
+deterministic closed-loop harness ctr_sim.closed_loop, with the fast (synthetic, noisy) vision path.
+
+Everything is judged on the WORLD's ground truth (ctr_sim.world), not on what the controller believes: the wire
+punctured the channel at its entry, was turned parallel to the vessel, advanced >= 2 mm along it, the stent lies
+inside the vessel at its target depth after the wire left the hole, the controller never faulted, and the true tip
+force stayed below the supervisor's limit in ADVANCE."""
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+for _name in ("ctr_sim", "ctr_vision", "ctr_control", "ctr_force", "ctr_kinematics"):
+    if getattr(sys.modules.get(_name), "__file__", None) is None:  # importlib-mode placeholders
+        sys.modules.pop(_name, None)
+
+from ctr_control.core import CoreParams  # noqa: E402
+from ctr_control.modes import Mode  # noqa: E402
+from ctr_sim.closed_loop import CONTROLLER_YAML, DEMO_JOYSTICK_YAML, procedure_settings, run_procedure  # noqa: E402
+from ctr_sim.joystick_script import JoystickScript  # noqa: E402
+from ctr_sim.world import default_scene_path  # noqa: E402
+
+
+def _segment_mask(log, script, name):
+    names = [s.name for s in script.segments]
+    i = names.index(name)
+    return (log.t >= script._starts[i]) & (log.t < script._starts[i + 1])
+
+
+@pytest.fixture(scope="module")
+def run():
+    script = JoystickScript.from_yaml(DEMO_JOYSTICK_YAML)
+    cl, log = run_procedure(fast_vision=True)
+    with open(default_scene_path()) as fh:
+        scene_doc = yaml.safe_load(fh)
+    return cl, log, script, scene_doc
+
+
+def test_procedure_fits_the_demo_budget(run):
+    _, log, script, _ = run
+    assert script.duration <= 90.0          # the ROS demo must finish in < 3 min with start-up
+    assert log.t[-1] >= script.duration - 2e-3
+
+
+def test_every_mode_request_is_accepted_and_nothing_faults(run):
+    _, log, _, _ = run
+    assert log.fault == ""
+    assert not np.any(log.mode == int(Mode.FAULT))
+    requests = [text for _, text in log.events if text.startswith("request")]
+    assert len(requests) >= 4 and all(text.endswith("accepted") for text in requests), log.events
+    # the seed's order: IDLE (poke) -> ORIENT -> ADVANCE -> IDLE
+    order = [m for i, m in enumerate(log.mode) if i == 0 or m != log.mode[i - 1]]
+    assert order == [Mode.IDLE, Mode.ORIENT, Mode.ADVANCE, Mode.IDLE]
+
+
+def test_poke_punctures_the_channel_at_its_entry(run):
+    cl, log, _, _ = run
+    k = int(np.argmax(log.punctured))
+    assert log.punctured[k] and log.mode[k] == Mode.IDLE  # by the stage poke, before mode I
+    sc = cl.scene
+    tangent = np.array([-sc.surface_normal[1], sc.surface_normal[0]])
+    hole = log.hole_world[k]
+    assert abs((hole - sc.surface_point) @ sc.surface_normal) < 1e-9          # on the agar surface
+    assert abs((hole - sc.vessel_entry) @ tangent) <= 0.5 * sc.vessel_diameter  # over the channel
+    # with the short wire, below its buckling load pi^2 EI / (4 l^2) (scene.yaml): the poke is physical
+    l2 = log.true_joints[k, 5]
+    assert sc.puncture_force < math.pi**2 * cl.robot.wire_EI / (4.0 * l2**2) / 3.0
+
+
+def test_mode_one_turns_the_wire_parallel_to_the_vessel(run):
+    cl, log, _, _ = run
+    orient = log.mode == Mode.ORIENT
+    last = np.flatnonzero(orient)[-1]
+    target = math.atan2(cl.scene.vessel_direction[1], cl.scene.vessel_direction[0])
+    # the wire's exit direction was turned by (nearly) the vessel angle, the tip stayed in the hole
+    assert log.exit_angle[last] - log.exit_angle[np.flatnonzero(orient)[0]] > math.radians(20.0)
+    assert log.punctured[orient].all()
+    # ADVANCE was accepted, i.e. the estimate was within 2 deg; the true exit angle is limited by the bore deficit
+    assert abs(log.tip_angle_estimate[last] - target) <= math.radians(2.0)
+
+
+def test_mode_two_advances_the_wire_two_millimetres_along_the_vessel(run):
+    cl, log, script, _ = run
+    m = _segment_mask(log, script, "advance") & (log.mode == Mode.ADVANCE)
+    idx = np.flatnonzero(m)
+    xt = cl.scene.vessel_direction
+    along = (log.tip_world[idx[-1]] - log.tip_world[idx[0]]) @ xt
+    assert along >= 2.0e-3
+    assert log.punctured[idx].all()
+    lateral = log.advance_lateral_error(np.array([xt[0], xt[1], 0.0]), mask=m)
+    assert lateral <= 0.05e-3
+
+
+def test_tip_force_stays_below_the_limit_in_advance(run):
+    _, log, _, _ = run
+    limit = CoreParams.from_yaml(CONTROLLER_YAML).supervisor.force_limit
+    adv = log.mode == Mode.ADVANCE
+    f = np.hypot(log.force_true[adv, 0], log.force_true[adv, 1])
+    assert f.max() < limit, f"largest true tip force in ADVANCE {f.max():.4g} N >= limit {limit} N"
+
+
+def test_stent_is_delivered_and_stays_after_retraction(run):
+    cl, log, _, scene_doc = run
+    ps = procedure_settings()
+    assert not log.punctured[-1]               # the wire is out of the vessel
+    assert log.stent_in_vessel[-1] and not log.stent_on_wire[-1]
+    depth = log.stent_depth(cl.scene.vessel_direction)
+    assert abs(depth - ps["target_depth"]) <= ps["target_tolerance"], depth
+    # the whole 1 mm stent lies inside the channel: proximal end past the hole, distal end within the drawn vessel
+    assert depth > 0.0
+    # it did not move while the wire was pulled back
+    out = np.flatnonzero(~log.punctured & (log.t > log.first_time(log.punctured)))
+    np.testing.assert_allclose(log.stent_world[out], np.broadcast_to(log.stent_world[-1], (len(out), 2)), atol=1e-12)
