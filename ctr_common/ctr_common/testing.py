@@ -66,17 +66,22 @@ class RosTestContext:
         self.executor.add_node(self._helper)
         self._nodes: list[Node] = [self._helper]
         self._stop = threading.Event()
+        self.errors: list[BaseException] = []  # exceptions raised by callbacks while spinning
         self._thread = threading.Thread(target=self._spin, name="ros-test-executor", daemon=True)
         self._thread.start()
 
     def _spin(self):
+        from rclpy._rclpy_pybind11 import InvalidHandle
+
         while not self._stop.is_set() and self.context.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.02)
-            except Exception:  # noqa: BLE001 - a failing callback must not kill the test's executor
+            except InvalidHandle:
+                continue  # a subscription destroyed while the executor was waiting on it (wait_for_message)
+            except Exception as exc:  # noqa: BLE001 - keep spinning; shutdown() re-raises the first error
                 if self._stop.is_set():
                     break
-                raise
+                self.errors.append(exc)
 
     @property
     def node(self) -> Node:
@@ -140,6 +145,9 @@ class RosTestContext:
         self.executor.shutdown()
         if self.context.ok():
             rclpy.shutdown(context=self.context)
+        if self.errors:
+            raise RuntimeError(f"{len(self.errors)} exception(s) in callbacks during the test; first: "
+                               f"{type(self.errors[0]).__name__}: {self.errors[0]}") from self.errors[0]
 
 
 class NodeProcesses:
