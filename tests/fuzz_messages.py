@@ -268,8 +268,8 @@ def good_force(now_s: float) -> TipForce:
 
 FORCE_KINDS = {"nan_force": "non_finite", "inf_force": "non_finite", "nan_covariance": "non_finite",
                **STAMP_KINDS}
-# Finite but not a covariance: negative variance, indefinite, asymmetric.  The controller does not check these
-# (tests/test_malformed_inputs.py measures what it does with them; docs/safety.md).
+# Finite but not a covariance: negative variance, indefinite, asymmetric (dropped: the force limit's upper bound
+# would lose its margin).
 FORCE_NON_PSD_KINDS = {"negative_variance": "non_psd", "indefinite": "non_psd", "asymmetric": "non_psd"}
 
 

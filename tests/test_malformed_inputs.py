@@ -246,9 +246,7 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
                  "kinematics/jacobian": ("ctr_controller",), "force/estimate": ("ctr_controller",),
                  "operator/command": ("ctr_controller",), "joy": ("ctr_teleop",)}
     # bad messages that a consumer ACCEPTS by design (fields it does not read; contradictory commands)
-    accepted_by_design = {("ctr_controller", "guidewire/observation"): set(fm.OBSERVATION_PARTIAL_KINDS),
-                          ("ctr_controller", "force/estimate"): set(fm.FORCE_NON_PSD_KINDS),
-                          ("ctr_controller", "operator/command"): set(fm.CONTRADICTORY_KINDS)}
+    accepted_by_design = {("ctr_controller", "operator/command"): set(fm.CONTRADICTORY_KINDS)}
     per_node_bad = {n: 0 for n in NODES}
     rows, problems = [], []
     for topic, nodes in consumers.items():

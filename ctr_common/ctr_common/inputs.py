@@ -102,11 +102,11 @@ class Observation:
     centerline: np.ndarray | None = None  # (N, 2) [m], A..B (N may be 0)
 
 
-def parse_observation(msg, now_s: float, max_age_s: float) -> Observation:
+def parse_observation(msg, now_s: float, max_age_s: float, max_future_s: float = 0.05) -> Observation:
     """Validate a GuideWireObservation; InputError('no_stamp'/'stale'/'future'/'bad_frame'/'non_finite'/'bad_size'
     /'bad_confidence') for a malformed one.  An observation with valid = false only needs a good stamp and frame."""
     stamp = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
-    check_stamp(stamp, now_s, max_age_s)
+    check_stamp(stamp, now_s, max_age_s, max_future_s)
     if msg.header.frame_id != FRAME_O:
         raise InputError("bad_frame", f"frame_id is '{msg.header.frame_id}', expected '{FRAME_O}'")
     if not msg.valid:

@@ -129,3 +129,12 @@ def record_joints(node, history, msg, max_age_s: float) -> bool:
         return False
     node.diag.counter("measured_js").ok()
     return True
+
+
+def share_file(package: str, *parts: str) -> str:
+    """<share of package>/<parts...> through the ament index (as installed by colcon)."""
+    import os
+
+    from ament_index_python.packages import get_package_share_directory
+
+    return os.path.join(get_package_share_directory(package), *parts)

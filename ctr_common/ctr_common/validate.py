@@ -29,6 +29,23 @@ def require_finite(name: str, *values) -> None:
             raise InputError("non_finite", f"{name} has a NaN or infinite value")
 
 
+def require_covariance(name: str, cov, rel_tol: float = 1e-9) -> np.ndarray:
+    """A 2x2 (or n x n) covariance as an array; InputError('non_finite' / 'non_psd') unless it is finite,
+    symmetric (to rel_tol of its scale) and positive semi-definite (eigenvalues >= -rel_tol * scale)."""
+    c = np.asarray(cov, dtype=float)
+    n = int(round(math.sqrt(c.size)))
+    if n * n != c.size:
+        raise InputError("bad_size", f"{name} has {c.size} values, not a square matrix")
+    c = c.reshape(n, n)
+    require_finite(name, c)
+    scale = float(np.max(np.abs(c))) if c.size else 0.0
+    if np.max(np.abs(c - c.T)) > rel_tol * max(scale, 1e-300):
+        raise InputError("non_psd", f"{name} is not symmetric")
+    if np.any(np.diag(c) < 0.0) or np.linalg.eigvalsh(0.5 * (c + c.T)).min() < -rel_tol * scale:
+        raise InputError("non_psd", f"{name} is not positive semi-definite")
+    return c
+
+
 def stamp_seconds(sec: int, nanosec: int) -> float:
     """builtin_interfaces/Time fields -> seconds (float)."""
     return float(sec) + 1e-9 * float(nanosec)

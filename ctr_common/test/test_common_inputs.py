@@ -83,3 +83,15 @@ def test_parse_observation_rules():
     assert cause(parse_observation, _obs(header=NS(stamp=NS(sec=10, nanosec=0), frame_id="map")),
                  10.01, 0.5) == "bad_frame"
     assert cause(parse_observation, _obs(), 11.0, 0.5) == "stale"
+
+
+def test_require_covariance():
+    from ctr_common.validate import require_covariance
+
+    assert require_covariance("c", [1e-10, 2e-11, 2e-11, 1e-10]).shape == (2, 2)
+    assert require_covariance("c", [0.0, 0.0, 0.0, 0.0]).sum() == 0.0          # zero (certain) is allowed
+    assert cause(require_covariance, "c", [-1e-6, 0.0, 0.0, 1e-6]) == "non_psd"   # negative variance
+    assert cause(require_covariance, "c", [1e-10, 1e-6, 1e-6, 1e-10]) == "non_psd"  # indefinite
+    assert cause(require_covariance, "c", [1e-10, 1e-12, -1e-12, 1e-10]) == "non_psd"  # asymmetric
+    assert cause(require_covariance, "c", [1.0, 0.0, 0.0]) == "bad_size"
+    assert cause(require_covariance, "c", [np.nan, 0.0, 0.0, 1.0]) == "non_finite"

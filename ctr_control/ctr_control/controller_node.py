@@ -53,16 +53,16 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, now_seconds, run
-from ctr_common.validate import InputError, check_stamp, joint_map, require_finite, stamp_seconds
+from ctr_common.inputs import FRAME_O, FRAME_WORLD, parse_observation
+from ctr_common.validate import (InputError, check_stamp, joint_map, require_covariance, require_finite,
+                                 stamp_seconds)
 from ctr_control.core import ControllerCore, ControllerInputs, CoreParams, ForceInput, JacobianInput, Observation
 from ctr_control.laws import JOINT_NAMES
 from ctr_control.modes import Mode
 from ctr_control.supervisor import JointLimits
 from ctr_control.teleop import OperatorCommand
-from ctr_sim.driver_node import DeadlineLoop, declare, share_file
-
-FRAME_O = "ctr_O"
-FRAME_WORLD = "ctr_world"
+from ctr_common.deadline import DeadlineLoop
+from ctr_common.node_util import declare, share_file
 
 
 def _default_core_yaml() -> str:
@@ -149,7 +149,7 @@ class ControllerNode(Node):
         self.create_timer(1.0 / state_rate, self._publish_state)
         self._servo_msg = JointState(name=list(JOINT_NAMES))
         self.loop = DeadlineLoop(1.0 / rate, self._tick, name="controller-1kHz", on_error=self._on_loop_error)
-        self.loop.start()
+        self.loop.start(switch_interval_s=None)  # set above from switch_interval_s
 
     # ---- lifecycle -----------------------------------------------------------------------------------------
     def close(self):
@@ -214,18 +214,16 @@ class ControllerNode(Node):
         self._jac_msg = (J, t)
 
     def _on_obs(self, msg):
-        try:
-            t = self._stamp(msg.header, self._max_age)
-            if msg.header.frame_id != FRAME_O:
-                raise InputError("bad_frame", f"frame_id '{msg.header.frame_id}' (need '{FRAME_O}')")
-            if msg.valid:
-                require_finite("observation", msg.tip.x, msg.tip.y, msg.tip.z, msg.tip_angle)
+        try:  # every field, also those the core does not read: a half-corrupt observation is not trusted
+            obs = parse_observation(msg, now_seconds(self), self._max_age, self._max_future)
+            if obs.valid:
+                require_finite("observation", msg.tip.z)
         except InputError as err:
             self.diag.drop("guidewire/observation", err)
             return
         self.diag.counter("guidewire/observation").ok()
-        self._obs = Observation(tip=(msg.tip.x, msg.tip.y, msg.tip.z), tip_angle=float(msg.tip_angle), stamp=t,
-                                valid=bool(msg.valid))
+        self._obs = Observation(tip=(msg.tip.x, msg.tip.y, msg.tip.z), tip_angle=float(msg.tip_angle),
+                                stamp=obs.stamp, valid=obs.valid)
         if msg.valid:
             self._update_model(force=True)
 
@@ -233,7 +231,9 @@ class ControllerNode(Node):
         try:
             t = self._stamp(msg.header, self._max_age)
             if msg.valid:
-                require_finite("force", msg.force.x, msg.force.y, msg.force.z, list(msg.covariance))
+                require_finite("force", msg.force.x, msg.force.y, msg.force.z)
+                # the force limit uses the covariance's upper bound: a non-covariance would void that margin
+                require_covariance("force covariance", list(msg.covariance))
         except InputError as err:
             self.diag.drop("force/estimate", err)
             return
@@ -332,6 +332,10 @@ class ControllerNode(Node):
         with self._lock:
             ok, text = self.core.set_mode(int(request.mode), (d.x, d.y, d.z))
         self._refusal = "" if ok else text
+        if not ok:
+            self.diag.counter("controller/set_mode").drop("refused")
+        else:
+            self.diag.counter("controller/set_mode").ok()
         response.accepted = bool(ok)
         response.message = text
         self.get_logger().info(f"set_mode {request.mode}: {'accepted' if ok else 'refused'}: {text}")

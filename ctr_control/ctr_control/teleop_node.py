@@ -24,7 +24,7 @@ from std_srvs.srv import Trigger
 
 from ctr_common.node_util import DEFAULT_QOS, Diagnostics, now_seconds, run
 from ctr_control.teleop import TeleopMapper, TeleopParams
-from ctr_sim.driver_node import declare
+from ctr_common.node_util import declare
 
 
 def _cause(err: ValueError) -> str:

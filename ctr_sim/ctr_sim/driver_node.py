@@ -37,112 +37,19 @@ the tick's wake-up instant, the time its state belongs to.  Velocities above max
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
-from collections.abc import Callable
 
-import numpy as np
 import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
-from ctr_common.node_util import LATCHED_QOS, SERVO_QOS, Diagnostics, now_seconds, run
+from ctr_common.deadline import DeadlineLoop
+from ctr_common.node_util import LATCHED_QOS, SERVO_QOS, Diagnostics, declare, now_seconds, run, share_file
 from ctr_common.validate import InputError, check_stamp, joint_map, stamp_seconds
 from ctr_sim.axes import CONTROL_PERIOD, JOINT_NAMES, StageDriverModel
-
-
-def share_file(package: str, *parts: str) -> str:
-    """<share of package>/<parts...> through the ament index (as installed by colcon)."""
-    from ament_index_python.packages import get_package_share_directory
-
-    return os.path.join(get_package_share_directory(package), *parts)
-
-
-def declare(node: Node, name: str, default, description: str):
-    """Declare one parameter with its default and a description (which gives the unit); return its value."""
-    return node.declare_parameter(name, default, ParameterDescriptor(description=description)).value
-
-
-class DeadlineLoop:
-    """Calls ``tick(n)`` every ``period_s`` on a dedicated thread with a time.perf_counter deadline clock.
-
-    n >= 1 is the number of periods since the previous call: 1 normally; when a tick is late by more than a period
-    the deadline skips forward to the next one still ahead (no burst of catch-up calls) and n says how many
-    periods elapsed (at most ``max_catchup``), so a simulation can keep pace with the clock.  The thread sleeps
-    until ``spin_s`` before the deadline and spin-waits the rest (../shared/ENVIRONMENT.md: 1000.0 Hz, p99 about
-    1.0-1.15 ms on 2 cores).  ``stats()`` gives the achieved rate [Hz] and the period p99 [s] over the last second.
-    An exception in tick() is passed to ``on_error`` and the loop goes on.
-    """
-
-    def __init__(self, period_s: float, tick: Callable[[int], None], name: str = "deadline-loop",
-                 spin_s: float = 0.0004, max_catchup: int = 50, on_error: Callable[[Exception], None] | None = None):
-        if not (math.isfinite(period_s) and period_s > 0.0):
-            raise ValueError(f"period_s must be finite and > 0, got {period_s!r}")
-        self.period = float(period_s)
-        self._tick = tick
-        self._spin = max(0.0, float(spin_s))
-        self._max_catchup = max(1, int(max_catchup))
-        self._on_error = on_error
-        self._stop = threading.Event()
-        n = int(math.ceil(2.0 / self.period)) + 2  # tick times of the last ~2 s
-        self._times = np.full(n, np.nan)
-        self._k = 0
-        self._lock = threading.Lock()
-        self.late_ticks = 0  # periods skipped because a tick came late
-        self.lost_periods = 0  # periods beyond max_catchup: not passed on to tick() (simulated time lost)
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self, timeout: float = 2.0) -> None:
-        self._stop.set()
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(timeout)
-
-    def _run(self) -> None:
-        period = self.period
-        deadline = time.perf_counter() + period
-        while not self._stop.is_set():
-            now = time.perf_counter()
-            wait = deadline - now - self._spin
-            if wait > 0.01:  # long waits (slow loops) end at once on stop()
-                if self._stop.wait(wait):
-                    break
-            elif wait > 0.0:
-                time.sleep(wait)
-            while time.perf_counter() < deadline:
-                pass
-            now = time.perf_counter()
-            n = 1 + int((now - deadline) // period)  # periods elapsed since the previous deadline
-            if n > 1:
-                self.late_ticks += n - 1
-            if n > self._max_catchup:
-                self.lost_periods += n - self._max_catchup
-            deadline += n * period
-            with self._lock:
-                self._times[self._k % len(self._times)] = now
-                self._k += 1
-            try:
-                self._tick(min(n, self._max_catchup))
-            except Exception as exc:  # noqa: BLE001 - reported, the loop must go on
-                if self._on_error is not None:
-                    self._on_error(exc)
-
-    def stats(self, window_s: float = 1.0) -> tuple[float, float]:
-        """(achieved rate [Hz], period p99 [s]) over the last window_s seconds; (0, nan) before two ticks."""
-        with self._lock:
-            t = self._times.copy()
-        t = np.sort(t[np.isfinite(t)])
-        t = t[t >= time.perf_counter() - window_s]
-        if len(t) < 2:
-            return 0.0, math.nan
-        periods = np.diff(t)
-        return float(len(periods) / (t[-1] - t[0])), float(np.percentile(periods, 99))
 
 
 class DriverNode(Node):

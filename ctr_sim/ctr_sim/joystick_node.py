@@ -20,7 +20,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Joy
 
 from ctr_common.node_util import DEFAULT_QOS, Diagnostics, now_seconds, run
-from ctr_sim.driver_node import declare, share_file
+from ctr_common.node_util import declare, share_file
 from ctr_sim.joystick_script import JoystickScript
 
 

@@ -50,7 +50,8 @@ from ctr_common.node_util import DEFAULT_QOS, IMAGE_QOS, SERVO_QOS, Diagnostics,
 from ctr_common.validate import InputError, check_stamp, joint_map, stamp_seconds
 from ctr_kinematics.stent_robot import StentRobot
 from ctr_sim.axes import JOINT_NAMES
-from ctr_sim.driver_node import DeadlineLoop, declare, share_file
+from ctr_common.deadline import DeadlineLoop
+from ctr_common.node_util import declare, share_file
 from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Stent, Tissue, Vessel, polyline_arc_length
 from ctr_sim.world import World
 from ctr_vision.segment import Calibration
