@@ -8,14 +8,11 @@ CI-sized sample; the full run is `python -m ctr_force.evaluate --frames 200 --se
 from __future__ import annotations
 
 import math
-import sys
 
 import numpy as np
 import pytest
 
-if getattr(sys.modules.get("ctr_force"), "__file__", None) is None:   # see test_sensing.py
-    sys.modules.pop("ctr_force", None)
-from ctr_force import sensing  # noqa: E402
+from ctr_force import sensing
 
 
 def _rot(a):

@@ -2,24 +2,19 @@
 (ctr_kinematics.beam) in a rotated clamp frame (exit angle != 0); the published force in frame O against the load;
 rotation invariance; invalid -> valid=false; malformed observations dropped and counted."""
 import math
-import sys
 
 import numpy as np
 import pytest
 
-for _pkg in ("ctr_force", "ctr_kinematics"):  # importlib-mode placeholders shadow the real packages
-    if getattr(sys.modules.get(_pkg), "__file__", None) is None:
-        sys.modules.pop(_pkg, None)
+from ctr_msgs.msg import GuideWireObservation, TipForce
+from geometry_msgs.msg import WrenchStamped
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
 
-from ctr_msgs.msg import GuideWireObservation, TipForce  # noqa: E402
-from geometry_msgs.msg import WrenchStamped  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-
-from ctr_common.node_util import SERVO_QOS  # noqa: E402
-from ctr_force.force_node import ForceNode  # noqa: E402
-from ctr_kinematics.beam import solve_cantilever  # noqa: E402
-from ctr_kinematics.stent_robot import StentRobot  # noqa: E402
+from ctr_common.node_util import SERVO_QOS
+from ctr_force.force_node import ForceNode
+from ctr_kinematics.beam import solve_cantilever
+from ctr_kinematics.stent_robot import StentRobot
 
 LENGTH = 5.0e-3
 REL, N_TRUE = 0.35, 1.0           # relative tip angle [rad], Howell direction (inside the default prior interval)

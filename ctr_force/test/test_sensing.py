@@ -15,18 +15,13 @@ theta(1) = theta_L and theta'(1) = 0 are both known, and find p by brentq such t
 from __future__ import annotations
 
 import math
-import sys
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-# pytest --import-mode=importlib registers a namespace stand-in for "ctr_force" (the test's parent
-# folders); drop it so that the real package on PYTHONPATH is imported.
-if getattr(sys.modules.get("ctr_force"), "__file__", None) is None:
-    sys.modules.pop("ctr_force", None)
-from ctr_force import sensing  # noqa: E402
+from ctr_force import sensing
 
 # Default guide wire of seed 000 Sec. 5 (DESIGN.md "Robot model"): 5 mm of 70 um NiTi.
 WIRE_LENGTH = 5.0e-3                     # [m]

@@ -12,14 +12,11 @@ from __future__ import annotations
 import importlib.util
 import math
 import pathlib
-import sys
 
 import numpy as np
 import pytest
 
-if getattr(sys.modules.get("ctr_force"), "__file__", None) is None:   # see test_sensing.py
-    sys.modules.pop("ctr_force", None)
-from ctr_force import sensing  # noqa: E402
+from ctr_force import sensing
 
 _spec = importlib.util.spec_from_file_location(
     "ctr_force_test_sensing_harness", pathlib.Path(__file__).with_name("test_sensing.py"))

@@ -7,7 +7,6 @@ kinematics of a stop: the command timeout, then deceleration at max_acceleration
 """
 import math
 import os
-import sys
 import time
 
 import numpy as np
@@ -15,20 +14,18 @@ import pytest
 import yaml
 
 pytest.importorskip("rclpy")
-if getattr(sys.modules.get("ctr_sim"), "__file__", None) is None:  # importlib-mode placeholder (see test_render)
-    sys.modules.pop("ctr_sim", None)
 
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from rclpy.duration import Duration  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from rclpy.time import Time  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Bool  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.duration import Duration
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
 
-from ctr_common.node_util import LATCHED_QOS, SERVO_QOS  # noqa: E402
-from ctr_sim.axes import JOINT_NAMES  # noqa: E402
-from ctr_sim.driver_node import DriverNode  # noqa: E402
+from ctr_common.node_util import LATCHED_QOS, SERVO_QOS
+from ctr_sim.axes import JOINT_NAMES
+from ctr_sim.driver_node import DriverNode
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 with open(os.path.join(HERE, "..", "..", "ctr_kinematics", "config", "robot.yaml")) as fh:

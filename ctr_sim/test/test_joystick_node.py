@@ -1,7 +1,6 @@
 """Node-level tests of ctr_sim.joystick_node: the published Joy sequence against JoystickScript.sample at the
 published times (the script's own player is tested in test_joystick_script.py), the end of the script, and the
 clean exit of the process with exit_when_done."""
-import sys
 import time
 
 import numpy as np
@@ -9,14 +8,12 @@ import pytest
 import yaml
 
 pytest.importorskip("rclpy")
-if getattr(sys.modules.get("ctr_sim"), "__file__", None) is None:  # importlib-mode placeholder (see test_render)
-    sys.modules.pop("ctr_sim", None)
 
-from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import Joy  # noqa: E402
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Joy
 
-from ctr_sim.joystick_node import JoystickNode  # noqa: E402
-from ctr_sim.joystick_script import JoystickScript  # noqa: E402
+from ctr_sim.joystick_node import JoystickNode
+from ctr_sim.joystick_script import JoystickScript
 
 SCRIPT = {
     "segments": [

@@ -4,7 +4,6 @@ A = r_I (sin th1, 1 - cos th1) along the exit angle; the camera fixed to W, fram
 import hashlib
 import math
 import os
-import sys
 import time
 
 import numpy as np
@@ -12,17 +11,15 @@ import pytest
 import yaml
 
 pytest.importorskip("rclpy")
-if getattr(sys.modules.get("ctr_sim"), "__file__", None) is None:  # importlib-mode placeholder (see test_render)
-    sys.modules.pop("ctr_sim", None)
 
-from ctr_msgs.msg import SimGroundTruth  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from rclpy.duration import Duration  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import Image, JointState  # noqa: E402
+from ctr_msgs.msg import SimGroundTruth
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.duration import Duration
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Image, JointState
 
-from ctr_common.node_util import IMAGE_QOS, SERVO_QOS  # noqa: E402
-from ctr_sim.microscope_node import MicroscopeNode  # noqa: E402
+from ctr_common.node_util import IMAGE_QOS, SERVO_QOS
+from ctr_sim.microscope_node import MicroscopeNode
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 with open(os.path.join(HERE, "..", "..", "ctr_kinematics", "config", "robot.yaml")) as fh:

@@ -2,27 +2,22 @@
 shape), placed in the picture by a stage offset; the observation against the rendered ground truth; rate limiting;
 malformed images dropped and counted while good frames around them are processed."""
 import math
-import sys
 import time
 
 import numpy as np
 import pytest
 
-for _pkg in ("ctr_vision", "ctr_sim"):  # importlib-mode placeholders shadow the real packages
-    if getattr(sys.modules.get(_pkg), "__file__", None) is None:
-        sys.modules.pop(_pkg, None)
+from ctr_msgs.msg import GuideWireObservation
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Image, JointState
 
-from ctr_msgs.msg import GuideWireObservation  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import Image, JointState  # noqa: E402
-
-from ctr_common.node_util import IMAGE_QOS, SERVO_QOS  # noqa: E402
-from ctr_kinematics.beam import solve_cantilever  # noqa: E402
-from ctr_kinematics.stent_robot import StentRobot  # noqa: E402
-from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene  # noqa: E402
-from ctr_vision.segment import Calibration  # noqa: E402
-from ctr_vision.vision_node import VisionNode  # noqa: E402
+from ctr_common.node_util import IMAGE_QOS, SERVO_QOS
+from ctr_kinematics.beam import solve_cantilever
+from ctr_kinematics.stent_robot import StentRobot
+from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene
+from ctr_vision.segment import Calibration
+from ctr_vision.vision_node import VisionNode
 
 PX = 20e-6
 ORIGIN_W = (80.0, 380.0)          # pixel of the world origin (the node's default calibration)
