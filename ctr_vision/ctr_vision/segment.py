@@ -202,7 +202,9 @@ class GuideWireSegmenter:
         self.exit_fit_px = exit_fit_length / ps
         self.tip_fit_px = tip_fit_length / ps
         self.border_margin_px = float(border_margin_px)
-        self.elastica_min_px = 2.0e-3 / ps
+        # contrast-to-noise ratio (wire darkness / noise, half resolution) above which the centreline is
+        # continued to 3 px from the end face; below it, the points closest to the face are too noisy
+        self.extend_min_cnr = 25.0
         # half-resolution kernels: the closing must remove the stent (radius stent_radius_px / 2 there)
         k = int(2 * np.ceil(0.75 * self.stent_radius_px) + 1)
         self._close_kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
@@ -302,7 +304,9 @@ class GuideWireSegmenter:
         off = lo.astype(float)
         fine = self._refine(dark_raw, pts - off)
         fine = self._refine(dark_raw, fine)
-        res = self._exit_and_tip(roi, dark_raw, fine)
+        peak = float(np.median(_bilinear(dark, march[:, 0], march[:, 1])))
+        cnr = peak / max(noise, 1e-3)
+        res = self._exit_and_tip(roi, dark_raw, fine, extend=cnr >= self.extend_min_cnr)
         if isinstance(res, str):
             return _invalid(res, threshold=thr)
         a_uv, t_exit, b_uv, t_tip, cl_uv, resid = res
@@ -313,8 +317,6 @@ class GuideWireSegmenter:
         m = self.border_margin_px + self.wire_radius_px
         if b_uv[0] < m or b_uv[1] < m or b_uv[0] > w - 1 - m or b_uv[1] > h - 1 - m:
             return _invalid("wire cut by the image border")
-        peak = float(np.median(_bilinear(dark, march[:, 0], march[:, 1])))
-        cnr = peak / max(noise, 1e-3)
         conf = float(np.clip((cnr - 3.0) / 12.0, 0.0, 1.0) * np.clip(1.0 - resid / 0.5, 0.0, 1.0))
         return SegmentationResult(
             valid=True, confidence=conf, reason="",
@@ -427,32 +429,70 @@ class GuideWireSegmenter:
             tang = _unit(np.gradient(pts, axis=0))
         return tang, np.stack([-tang[:, 1], tang[:, 0]], axis=1)
 
-    def _refine(self, dark_raw, pts):
-        """Sub-pixel centroids across the ridge at ~2 px spacing along the current centreline."""
-        pts = self._resample(pts, 2.0)
+    def _refine(self, dark_raw, pts, spacing=2.0, face=None):
+        """Sub-pixel centroids across the ridge at ``spacing`` [px] along the current centreline.
+
+        ``face`` = (point, direction along the wire) of the tube's end face, or None: with it, each profile is
+        shortened so that it stays >= 2.5 px in front of the face (the blurred face would otherwise pull the
+        centroids of points close to it: measured 0.2-0.4 px at 3 px from the face on strongly bent wires);
+        points whose profile would be shorter than the wire's radius + 2 px are dropped."""
+        pts = self._resample(pts, spacing)
         _, nrm = self._normals(pts)
         half = self._half_profile + 1.0
         offs = np.arange(-half, half + 1e-9, 0.5)
+        if face is not None:
+            dist = (pts - face[0]) @ face[1] - 2.5
+            slope = np.abs(nrm @ face[1])
+            lim = np.minimum(half, dist / np.maximum(slope, 1e-6))
+            ok = lim >= self.wire_radius_px + 2.0
+            pts, nrm, lim = pts[ok], nrm[ok], lim[ok]
+        else:
+            lim = np.full(len(pts), half)
         su = pts[:, 0:1] + offs[None, :] * nrm[:, 0:1]
         sv = pts[:, 1:2] + offs[None, :] * nrm[:, 1:2]
         prof = _bilinear(dark_raw, su, sv)
-        edge = np.abs(offs) >= half - 0.75
-        base = prof[:, edge].mean(axis=1, keepdims=True)
-        inner = np.abs(offs) <= half - 1.0
-        wgt = np.maximum(prof[:, inner] - base, 0.0)
+        a = np.abs(offs)[None, :]
+        edge = (a >= lim[:, None] - 1.5) & (a <= lim[:, None])
+        # linear baseline between the two ends of the profile (a lateral gradient of the background - the
+        # tube face's blurred darkness, a stain, the tissue edge - would otherwise shift the centroid)
+        e_lo, e_hi = edge & (offs < 0)[None, :], edge & (offs > 0)[None, :]
+        b_lo = (prof * e_lo).sum(axis=1) / np.maximum(e_lo.sum(axis=1), 1)
+        b_hi = (prof * e_hi).sum(axis=1) / np.maximum(e_hi.sum(axis=1), 1)
+        base = (0.5 * (b_lo + b_hi))[:, None] + (0.5 * (b_hi - b_lo) / lim)[:, None] * offs[None, :]
+        inner = a <= lim[:, None] - 1.5
+        wgt = np.maximum(prof - base, 0.0) * inner
         sw = wgt.sum(axis=1)
-        c = (wgt * offs[inner]).sum(axis=1) / np.maximum(sw, 1e-12)
+        c = (wgt * offs[None, :]).sum(axis=1) / np.maximum(sw, 1e-12)
         c = np.where(sw > 0, c, 0.0)
         return pts + c[:, None] * nrm
 
-    def _exit_and_tip(self, f, dark_raw, fine):
+    def _observations(self, dark_raw, body, origin, edir, en, face_nrm, start=3.0, count=10):
+        """The centreline for the exact fit: ``body`` (points >= 4 px beyond the end face) continued back to
+        ``start`` [px] from the face along a quadratic y(x) of its first ``count`` points in the face frame
+        (origin on the face, x along ``edir``), resampled at 1 px and re-centred on the ridge.  Starting 1.5 px
+        instead of 4-6 px from the face shortens the fit's extrapolation to A, which dominates the exit-angle
+        error of short wires (measured on the evaluation frames)."""
+        first = body[:count] - origin
+        x, y = first @ edir, first @ en
+        if len(x) >= 4 and x[0] > start + 1.0:
+            c = np.polynomial.polynomial.polyfit(x, y, 2)
+            xs = np.arange(start, x[0] - 0.5, 1.0)
+            ext = origin + xs[:, None] * edir + np.polynomial.polynomial.polyval(xs, c)[:, None] * en
+            body = np.vstack([ext, body])
+        # three passes: a centroid over a shortened profile only moves part of the way towards the ridge
+        for _ in range(3):
+            body = self._refine(dark_raw, body, spacing=1.0, face=(origin, face_nrm))
+        return body
+
+    def _exit_and_tip(self, f, dark_raw, fine, extend=True):
         """Exit face A, tip B, their tangents, the final centreline (A..B) and the fit residual [px]."""
         rw = self.wire_radius_px
         # ---- tip -------------------------------------------------------------------------------------------
         cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(fine, axis=0), axis=1))])
         total = cum[-1]
-        # provisional tip direction from the last points
-        sel_tip = cum >= total - self.tip_fit_px
+        # provisional tip direction from the last 12 px (the free tip is straight: no moment there); a longer
+        # chord of a bent wire tilts the axial line off the centreline and finds the tip face early
+        sel_tip = cum >= total - 12.0
         if np.count_nonzero(sel_tip) < 4:
             sel_tip = np.arange(len(fine)) >= max(len(fine) - 4, 0)
         tip_pts = fine[sel_tip]
@@ -505,6 +545,9 @@ class GuideWireSegmenter:
             i = idx[-1]
             cross.append(sa[i] + (mid - prof[i]) / max(prof[i + 1] - prof[i], 1e-12) * (sa[i + 1] - sa[i]))
         s_face = 0.5 * (cross[0] + cross[1])
+        # the face line through both crossings (it is square to the tube, not to the wire: exit tilt, bend)
+        face_dir = _unit((cross[1] - cross[0]) * edir + 2.0 * off_line * en)
+        face_nrm = np.array([face_dir[1], -face_dir[0]]) * np.sign(face_dir @ en)
         # ---- local fits ---------------------------------------------------------------------------------------
         along0 = (fine - fine[0]) @ edir
         skip = 4.0 + 0.0 * rw
@@ -540,8 +583,9 @@ class GuideWireSegmenter:
         body = fine[(along0 > s_face) & (along_b[keep] < -3.0)]
         resid = max(resid_e, resid_t)
         # ---- global fit of the exact tip-loaded cantilever (elastica) for the exit -------------------------------
-        obs = fine[along0 >= s_face + skip]
-        fit = _elastica_fit(obs, origin_e, en, float(np.arctan2(t_exit[1], t_exit[0])), b_uv)
+        obs = self._observations(dark_raw, fine[along0 >= s_face + skip], origin_e, edir, en, face_nrm,
+                                 start=3.0 if extend else skip)
+        fit = _elastica_fit(obs, origin_e, face_dir, float(np.arctan2(t_exit[1], t_exit[0])), b_uv)
         if fit is not None and fit[4] < 0.25:
             a_uv, th0, thl, _, resid_g = fit
             t_exit = np.array([np.cos(th0), np.sin(th0)])

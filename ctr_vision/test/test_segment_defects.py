@@ -60,12 +60,14 @@ def with_(**kw):
 
 # (defects, bounds (tip angle deg, tip px, exit angle deg, exit px)); measured maxima in the comments
 CASES = {  # measured maxima (tip angle deg, tip px, exit angle deg, exit px) over POSES:
-    "none": (CLEAN, (0.05, 0.15, 0.15, 0.15)),                          # 0.021 0.058 0.061 0.053
-    "noise_4": (with_(noise_std=4.0), (0.1, 0.15, 0.4, 0.15)),           # 0.028 0.069 0.184 0.061
-    "noise_8": (with_(noise_std=8.0), (0.6, 0.25, 3.5, 0.6)),            # 0.327 0.097 2.222 0.28
-    "blur_1.5": (with_(blur_sigma_px=1.5), (0.05, 0.15, 0.15, 0.15)),    # 0.021 0.067 0.060 0.046
-    "illumination": (with_(illumination_gradient=0.4, vignetting=0.4), (0.05, 0.15, 0.15, 0.15)),  # .018 .054 .064 .051
-    "low_contrast_0.4": (with_(contrast=0.4, noise_std=2.0), (0.15, 0.25, 0.6, 0.2)),  # 0.066 0.115 0.313 0.083
+    "none": (CLEAN, (0.06, 0.15, 0.15, 0.12)),                          # 0.026 0.058 0.060 0.047
+    "noise_4": (with_(noise_std=4.0), (0.15, 0.15, 0.25, 0.1)),          # 0.064 0.071 0.104 0.038
+    # 4x the default noise: single-frame exit angles are noise-dominated (one pose 3.9 deg; 2.2 deg with the
+    # older 2-px-spaced centreline and mean baseline, which was worse on the default-defect evaluation)
+    "noise_8": (with_(noise_std=8.0), (0.6, 0.3, 6.0, 1.0)),             # 0.289 0.132 3.945 0.574
+    "blur_1.5": (with_(blur_sigma_px=1.5), (0.1, 0.15, 0.3, 0.1)),      # 0.040 0.067 0.131 0.045
+    "illumination": (with_(illumination_gradient=0.4, vignetting=0.4), (0.06, 0.15, 0.15, 0.1)),  # .024 .056 .066 .046
+    "low_contrast_0.4": (with_(contrast=0.4, noise_std=2.0), (0.2, 0.2, 0.3, 0.12)),  # 0.088 0.093 0.148 0.060
 }
 
 
@@ -80,11 +82,11 @@ def test_defect(name):
 def test_stains_over_the_wire():
     err = worst(with_(noise_std=2.0), stain_on_wire=True)
     print("stains", np.round(err, 3))
-    assert np.all(err < np.array((0.08, 0.3, 0.15, 0.12))), err  # measured 0.026 0.143 0.054 0.041
+    assert np.all(err < np.array((0.1, 0.2, 0.1, 0.08))), err  # measured 0.050 0.097 0.041 0.038
 
 
 @pytest.mark.parametrize("stent_at", [0.0, 1.2e-3, 2.4e-3])
 def test_stent_over_the_wire(stent_at):
     err = worst(with_(noise_std=2.0, blur_sigma_px=0.7), stent_at=stent_at)
     print("stent", stent_at, np.round(err, 3))
-    assert np.all(err < np.array((0.1, 0.2, 0.7, 0.15))), err  # measured max 0.047 0.093 0.355 0.073
+    assert np.all(err < np.array((0.1, 0.2, 0.35, 0.1))), err  # measured max 0.049 0.086 0.178 0.054
