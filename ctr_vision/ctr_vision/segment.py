@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 __all__ = ["Calibration", "GuideWireSegmenter", "SegmentationResult"]
 
@@ -138,6 +137,13 @@ def _bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     mv = np.ascontiguousarray(np.asarray(v, np.float32).reshape(1, -1))
     out = cv2.remap(img, mu, mv, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return out.reshape(shp)
+
+
+# derivative-of-Gaussian kernel, sigma 2 samples, truncated at 4 sigma (= scipy gaussian_filter1d(order=1), for
+# np.convolve: reversed x), used for the centreline tangents
+_DG_HALF = 8
+_DG_KERNEL = (lambda x: (x * np.exp(-0.5 * (x / 2.0) ** 2)) / np.sum(x * x * np.exp(-0.5 * (x / 2.0) ** 2)))(
+    np.arange(_DG_HALF, -_DG_HALF - 1, -1.0))
 
 
 def _unit(v):
@@ -338,7 +344,7 @@ class GuideWireSegmenter:
         pu, pv = float(start[0]), float(start[1])
         tu, tv = float(t0[0]), float(t0[1])
         pts = [(pu, pv)]
-        peaks = [float(_bilinear(dark, np.array([pu]), np.array([pv]))[0])]
+        peak_sum, peak_n = float(_bilinear(dark, np.array([pu]), np.array([pv]))[0]), 1
         misses = 0
         just_missed = False
         max_steps = int(4 * (h + w) / step)
@@ -368,7 +374,7 @@ class GuideWireSegmenter:
                     + (dark[iv + 1, iu] * (1 - fu) + dark[iv + 1, iu + 1] * fu) * fv)
             k = int(np.argmax(prof))
             # a hit must be dark like the wire so far, not just above the noise (tissue texture, debris)
-            thr_hit = max(thr, 0.4 * float(np.median(peaks)))
+            thr_hit = max(thr, 0.4 * peak_sum / peak_n)
             if at_border:
                 if prof[k] >= thr_hit:
                     return "wire cut by the image border"
@@ -391,10 +397,11 @@ class GuideWireSegmenter:
                 gu = np.linspace(lu, nu, 25)[1:-1]
                 gv = np.linspace(lv, nv, 25)[1:-1]
                 gap = np.max([_bilinear(dark, gu + o * tv, gv - o * tu) for o in (-1.0, 0.0, 1.0)], axis=0)
-                if float(gap.min()) < 0.5 * float(np.median(peaks)):
+                if float(gap.min()) < 0.5 * peak_sum / peak_n:
                     break
                 just_missed = False
-            peaks.append(float(prof[k]))
+            peak_sum += float(prof[k])
+            peak_n += 1
             du, dv = nu - lu, nv - lv
             dn = (du * du + dv * dv) ** 0.5
             if dn < 1e-9:
@@ -424,7 +431,9 @@ class GuideWireSegmenter:
 
     def _normals(self, pts):
         if len(pts) > 5:
-            tang = _unit(gaussian_filter1d(pts, 2.0, axis=0, order=1, mode="nearest"))
+            padded = np.pad(pts, ((_DG_HALF, _DG_HALF), (0, 0)), mode="edge")
+            tang = _unit(np.stack([np.convolve(padded[:, 0], _DG_KERNEL, mode="valid"),
+                                   np.convolve(padded[:, 1], _DG_KERNEL, mode="valid")], axis=1))
         else:
             tang = _unit(np.gradient(pts, axis=0))
         return tang, np.stack([-tang[:, 1], tang[:, 0]], axis=1)
@@ -603,7 +612,7 @@ def _cumtrapz(y: np.ndarray, ds: np.ndarray) -> np.ndarray:
     return out
 
 
-def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_weight=1.0, iters=12):
+def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_weight=1.0, iters=10):
     """Fit the exact tip-loaded cantilever (no tip moment) to an observed centreline; pixel frame throughout.
 
     Model (seed 000 Appendix, eq. A1 with only a tip force F; Howell's elastica): the bending moment at r(s) is
@@ -674,11 +683,17 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_weight=1.0, it
         jac[0::2, 2:] = cum[rows, 2:5]
         jac[1::2, 2:] = cum[rows, 5:8]
         jac[-2:, 2:] *= tip_weight
-        dp, *_ = np.linalg.lstsq(jac, res, rcond=None)
+        # normal equations with column scaling (5 x 5; cheaper than an SVD per iteration)
+        col = np.sqrt(np.einsum("ij,ij->j", jac, jac)) + 1e-12
+        js = jac / col
+        try:
+            dp = np.linalg.solve(js.T @ js, js.T @ res) / col
+        except np.linalg.LinAlgError:
+            return None
         p = p + dp
         if not np.all(np.isfinite(p)):
             return None
-        if np.max(np.abs(dp)) < 1e-7:
+        if np.max(np.abs(dp[:2])) < 1e-4 and np.max(np.abs(dp[2:])) < 1e-7:
             break
     th = basis @ p[2:]
     rms = float(np.sqrt(np.mean(res[:-2] ** 2)))
