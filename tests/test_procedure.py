@@ -6,7 +6,6 @@ punctured the channel at its entry, was turned parallel to the vessel, advanced 
 inside the vessel at its target depth after the wire left the hole, the controller never faulted, and the true tip
 force stayed below the supervisor's limit in ADVANCE."""
 import math
-import os
 import sys
 
 import numpy as np

@@ -24,6 +24,8 @@ segments:
   - {name: settle_in_vessel, duration: 0.3, buttons: [deadman]}
   # (c) mode I: turn the wire parallel to the vessel with the tip held still (auto-orient to x_T)
   - {name: mode_orient, duration: 0.2, buttons: [deadman, mode_orient]}
+  # auto-orient (theta_L2 -> x_T within 0.5 deg at <= 0.05 rad/s): turning faster by hand loads the channel wall
+  # through the hole beyond the 15 mN force hold of mode I (measured in the harness: ~14 mN at 0.1 rad/s)
   - {name: auto_orient_on, duration: 0.2, buttons: [deadman, auto_orient]}
   - {name: orient, duration: 12.0, buttons: [deadman]}
   # (d) mode II: feed the guide wire along the vessel; the stent pusher follows inside the angle tube
@@ -33,7 +35,7 @@ segments:
   - {name: stent_push, duration: 9.0, axes: {stent_pusher: 1.0}, buttons: [deadman]}
   - {name: stent_settle, duration: 0.5, buttons: [deadman]}
   # (f) retract the guide wire and the pusher out of the vessel (mode II keeps the tip on the vessel line)
-  - {name: wire_retract, duration: 7.2, axes: {wire_feed: -1.0, stent_pusher: -1.0}, buttons: [deadman]}
+  - {name: wire_retract, duration: 6.4, axes: {wire_feed: -1.0, stent_pusher: -1.0}, buttons: [deadman]}
   - {name: mode_idle, duration: 0.2, buttons: [deadman, mode_idle]}
   - {name: raise_stage, duration: 2.0, axes: {stage_y: 0.8}, buttons: [deadman]}
   - {name: release, duration: 0.5, buttons: []}

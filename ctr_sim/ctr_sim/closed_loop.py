@@ -24,14 +24,17 @@ carriage by up to the 0.2 mm backlash (seed 000 Sec. 6.1).  Exactly as the ROS s
 * the Jacobian is computed at the observed state as the Jacobian node does: ``StentRobot.pose_from_observation``
   (frozen_shape, seed 000 eq. 20 corrected) with the encoder joints at the stamp; its linearisation point is the
   model's forward kinematics at those joints (the prediction the controller's complementary filter corrects);
+  (``jacobian_base`` "observed" linearises around the observed pose itself instead);
 * the force estimate fits the observed centreline in the clamp frame at the observed exit A (``estimate_force``),
-  rotated into frame O, covariance R S R^T.
+  rotated into frame O; by default only its well-observed component normal to the wire is passed on
+  (``force_input``, see ClosedLoop._force for why the full covariance holds every poke).
 
 Options (ClosedLoopParams): vision correction on/off, the stage compensation matrix (identity / seed eq. 28
 diag(0.75, 1, 1)), backlash on/off, the bore-clearance exit-angle bias on/off, ``fast_vision`` (no rendering: the
 observation is the ground truth in the camera's frame plus Gaussian noise at the segmenter's measured accuracy,
-ctr_vision/test/test_evaluate.py: tip <= 1 px RMS, tip angle <= 0.3 deg, exit angle 0.77 deg; for fast tests only,
-the acceptance figures use the rendering path), the latency (default 30 ms), the world period (default 10 ms).
+ctr_vision/test/test_evaluate.py: tip <= 1 px RMS, tip angle <= 0.3 deg, exit angle 0.77 deg, the tip angle taken
+as the segmenter takes it, from a fit over the last 1 mm of the wire (``seen_tip_angle``); for fast tests only, the
+acceptance figures use the rendering path), the latency (default 30 ms), the world period (default 10 ms).
 
 Everything is seeded: the same inputs give the same log bit for bit.  SI units (m, rad, N, s) throughout.
 """
@@ -43,7 +46,7 @@ import math
 import os
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Callable, Mapping
+from typing import Mapping
 
 import numpy as np
 import yaml
@@ -258,9 +261,6 @@ class ClosedLoopLog:
         return float(self.t[idx[0]]) if idx.size else math.nan
 
 
-CommandSource = Callable[[float], tuple]
-
-
 class ClosedLoop:
     """ClosedLoop(robot=None, scene=None, params=None): robot a StentRobot (default robot.yaml), scene a
     ctr_sim.world.Scene or a path (default scene.yaml), params ClosedLoopParams.  ``run(source, duration)``."""
@@ -425,7 +425,8 @@ class ClosedLoop:
                             tip_world=z(2), tip_o=z(2), tip_angle=z(), exit_angle=z(), force_true=z(2),
                             in_contact=np.zeros(n, bool), punctured=np.zeros(n, bool),
                             stent_in_vessel=np.zeros(n, bool), stent_on_wire=np.zeros(n, bool),
-                            stent_position=z(), stent_world=z(2), hole_world=z(2), tip_reference=z(3), tip_estimate=z(3),
+                            stent_position=z(), stent_world=z(2), hole_world=z(2), tip_reference=z(3),
+                            tip_estimate=z(3),
                             tip_angle_estimate=z(), force_bound=z())
         self._images = log.images
         names = list(JOINT_NAMES)

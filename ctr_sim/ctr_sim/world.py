@@ -268,7 +268,7 @@ class World:
         if self.mode == CONTACT:
             beam = self._solve_contact(A, R, th_e, l2, surf_p, nrm, tan, to_o, state)
         if self.mode == FREE:
-            beam = self._beam(l2, 0.0, 0.0)
+            beam = solve_cantilever(l2, self.EI, 0.0, 0.0)
             tip = A + R @ beam.tip
             if (tip - surf_p) @ nrm < 0.0:  # the free tip would be inside the tissue: touch down
                 # first contact point: the tip pushed back onto the surface by a load along the normal (the
@@ -279,7 +279,7 @@ class World:
                 self.mode = CONTACT
                 beam = self._solve_contact(A, R, th_e, l2, surf_p, nrm, tan, to_o, state)
                 if beam is None:  # touched with a pulling load: stays free
-                    beam = self._beam(l2, 0.0, 0.0)
+                    beam = solve_cantilever(l2, self.EI, 0.0, 0.0)
         if self.mode == CONTACT and state["normal"] >= sc.puncture_force:
             anchor_o = to_o(self._anchor)
             if abs((anchor_o - to_o(sc.vessel_entry)) @ tan) <= 0.5 * sc.vessel_diameter:
