@@ -4,6 +4,7 @@ angle computation and UDP at 10 Hz).  The MATLAB code itself is not available, s
 
 import os
 import sys
+import time
 
 import numpy as np
 
@@ -24,9 +25,17 @@ def main():
         scene, cal, truth, rseed = draw_frame(rng, robot, EI)
         if truth.get("visible"):
             frames.append((cal, MicroscopeRenderer(cal, seed=rseed).render(scene)))
-    med, p95 = time_calls(lambda seg, img: seg.segment(img),
-                          [(GuideWireSegmenter(cal), img) for cal, img in frames], repeats=3)
-    print(f"segment 640x480 (30 random frames x 3): median {med:.2f} ms, p95 {p95:.2f} ms")
+    calls = [(GuideWireSegmenter(cal), img) for cal, img in frames]
+    med, p95 = time_calls(lambda seg, img: seg.segment(img), calls, repeats=3)
+    # CPU time of the same calls: on a shared machine the wall-clock figure includes waiting for a core
+    cpu = []
+    for _ in range(3):
+        for seg, img in calls:
+            t0 = time.process_time()
+            seg.segment(img)
+            cpu.append(time.process_time() - t0)
+    print(f"segment 640x480 (30 random frames x 3): median {med:.2f} ms, p95 {p95:.2f} ms wall; "
+          f"median {1e3 * float(np.median(cpu)):.2f} ms CPU")
     print(f"  goal median <= 5 ms: {'met' if med <= 5 else 'NOT met'}; seed 10 Hz MATLAB budget 100 ms: "
           f"{100.0 / med:.1f}x faster than the budget")
 

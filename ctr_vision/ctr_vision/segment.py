@@ -172,15 +172,19 @@ class GuideWireSegmenter:
        component that contains frame O's support tube (known from the calibration) is the tube mask.
     3. Wire: thresholded D (threshold from a robust noise estimate), connected components; the component
        leaving the tube mask is the wire (none: invalid; two comparable ones: ambiguous, invalid).
-    4. Tracking: march along the ridge of D in steps of ~4 px from the tube, re-centring on the darkness
-       centroid across the ridge (the stent, coaxial with the wire, is tracked through).  Reaching the border
-       margin: invalid (cut).
+    4. Tracking: march along the ridge of D in steps of 6 half-resolution px from the tube, re-centring on the
+       darkness centroid across the ridge (the stent, coaxial with the wire, is tracked through).  A hit must
+       be at least 0.4 x the mean darkness of the ridge so far; after one missed step the ridge is only taken
+       up again if the darkness between does not fall below half of it (a stain in line with the tip).  A
+       ridge still present at the border margin: invalid (cut); one ending before it: valid.
     5. Sub-pixel centreline: darkness-weighted centroids across the ridge along normals (bilinear samples,
-       local baseline subtracted), two passes.
+       linear baseline between the profile's two ends subtracted), two passes at 2 px spacing; for the fit,
+       the centreline is continued to 3 px from the end face and re-centred three times at 1 px spacing with
+       profiles shortened to stay 2.5 px in front of the face (:meth:`_observations`).
     6. A: the tube's end face, found on two lines parallel to the wire (one each side, outside the wire but
-       inside the tube) as the half-way crossing between tube and background levels; their mean removes the
-       face's tilt relative to the wire.  B: the half-way crossing of the darkness along the wire axis at its
-       flat tip (exact for any symmetric blur).
+       inside the tube) as the half-way crossing between tube and background levels; the line through both
+       crossings is the face (square to the tube, not to the wire).  B: the half-way crossing of the darkness
+       along the wire axis at its flat tip (exact for any symmetric blur).
     7. Angles: a fit of the exact tip-loaded elastica (no tip moment, :func:`_elastica_fit`) to the whole
        observed centreline and the tip B gives both the exit angle (at the model's crossing of the end face)
        and the tip angle.  Initial guess and fallback (fit diverged or residual > 0.25 px): local fits, a

@@ -98,3 +98,31 @@ def test_wrong_input_raises():
         seg.segment([[0, 1], [2, 3]])
     with pytest.raises(ValueError, match="wire_diameter"):
         GuideWireSegmenter(Calibration(PX, (0.0, 0.0)), wire_diameter=np.nan)
+
+
+@pytest.mark.parametrize("rel,n,length", [(0.0, 0.0, 3e-3), (0.5, 0.0, 1.0e-3), (-0.5, 1.5, 0.9e-3),
+                                          (0.4, -0.8, 5e-3), (0.3, 1.0, 2e-3)])
+def test_elastica_fit_recovers_beam_shapes(rel, n, length):
+    # noise-free points of the exact Howell cantilever (ctr_kinematics.beam, an independent closed form),
+    # placed in the picture at an exit angle of 0.3 rad, A on a face line tilted 2 deg from square
+    from ctr_vision.segment import _elastica_fit
+    theta, x, y = wire_shape(length, EI, rel, n, points=2000)
+    th0 = -0.3  # pixel-frame angle (v down)
+    c, s = np.cos(th0), np.sin(th0)
+    a_px = np.array([100.0, 200.0])
+    pts = a_px + np.stack([c * x - s * y, s * x + c * y], axis=1) / PX
+    arc = np.linspace(0.0, length / PX, len(pts))
+    keep = (arc >= 3.0) & (arc <= arc[-1] - 3.0)
+    obs = pts[keep][::int(1.0 / (arc[1] - arc[0]))]  # ~1 px spacing, as the segmenter gives
+    face_dir = np.array([-np.sin(th0 + 0.035), np.cos(th0 + 0.035)])
+    fit = _elastica_fit(obs, a_px + 0.7 * face_dir, face_dir, th0 + 0.05, pts[-1])
+    assert fit is not None
+    a_fit, th_a, th_b, _, rms = fit
+    # measured: rms <= 1e-4 px, |A| <= 2e-4 px, exit <= 0.054 deg (0.9 mm, -0.5 rad, n 1.5: the trapezoid
+    # integration of the moment arms on the ~1 px grid), tip <= 0.001 deg
+    assert rms < 1e-3                                             # px
+    assert np.linalg.norm(a_fit - a_px) < 2e-3                    # px
+    assert abs(th_a - th0) < np.radians(0.1)
+    assert abs(th_b - (th0 + theta[-1])) < np.radians(0.01)       # pixel frame: same rotation sense as x, y
+    if rel == 0.0:
+        assert abs(th_b - th_a) < 1e-6                            # zero load: a straight wire
