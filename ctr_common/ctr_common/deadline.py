@@ -7,6 +7,7 @@ The 1 kHz loops of the suite (the simulated driver, the controller, the microsco
 from __future__ import annotations
 
 import math
+import os
 import sys
 import threading
 import time
@@ -22,12 +23,23 @@ class DeadlineLoop:
     the deadline skips forward to the next one still ahead (no burst of catch-up calls) and n says how many
     periods elapsed (at most ``max_catchup``), so a simulation can keep pace with the clock.  The thread sleeps
     until ``spin_s`` before the deadline and spin-waits the rest (../shared/ENVIRONMENT.md: 1000.0 Hz, p99 about
-    1.0-1.15 ms on 2 cores).  ``stats()`` gives the achieved rate [Hz] and the period p99 [s] over the last second.
-    An exception in tick() is passed to ``on_error`` and the loop goes on.
+    1.0-1.15 ms on 2 cores; a 0.1 ms spin measured here: 1000.0 Hz, p99 1.00 ms at ~5 % CPU, where a 0.4 ms spin
+    costs 25 % of a core and lost ticks under load).  ``stats()`` gives the achieved rate [Hz] and the period
+    p99 [s] over the last second.  An exception in tick() is passed to ``on_error`` and the loop goes on.
+
+    ``realtime_priority`` (1-99, None = off) asks Linux to run the loop's thread under SCHED_FIFO at that
+    priority, and the process's other threads (executor, DDS) at nice -10, as robot control loops are run: with the whole suite on 2 cores, a normal-priority thread waits
+    behind the other nodes' work and the loop drops to ~500 Hz. It needs CAP_SYS_NICE (root has it); without
+    it the loop runs at normal priority and ``realtime`` says why. The kernel's RT throttling
+    (sched_rt_runtime_us, 95 % by default) keeps a runaway FIFO thread from freezing the machine, and the loop
+    sleeps between ticks.
     """
 
+    OTHER_THREADS_NICE = -10
+
     def __init__(self, period_s: float, tick: Callable[[int], None], name: str = "deadline-loop",
-                 spin_s: float = 0.0004, max_catchup: int = 50, on_error: Callable[[Exception], None] | None = None):
+                 spin_s: float = 0.0001, max_catchup: int = 50, on_error: Callable[[Exception], None] | None = None,
+                 realtime_priority: int | None = None):
         if not (math.isfinite(period_s) and period_s > 0.0):
             raise ValueError(f"period_s must be finite and > 0, got {period_s!r}")
         self.period = float(period_s)
@@ -42,6 +54,8 @@ class DeadlineLoop:
         self._lock = threading.Lock()
         self.late_ticks = 0  # periods skipped because a tick came late
         self.lost_periods = 0  # periods beyond max_catchup: not passed on to tick() (simulated time lost)
+        self._rt_priority = realtime_priority
+        self.realtime = "off"  # "SCHED_FIFO <prio>", "off", or why it was refused
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self, switch_interval_s: float | None = 0.0005) -> None:
@@ -57,7 +71,33 @@ class DeadlineLoop:
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout)
 
+    def _set_realtime(self) -> None:
+        """This thread at SCHED_FIFO priority p; the process's other threads (executor, DDS) at nice -10.
+
+        The loop thread needs the GIL: a normal executor thread that holds it and is preempted by other processes
+        stalls the loop (priority inversion), hence the nice level of the others. Not FIFO for them too: measured
+        here, a FIFO executor thread and the FIFO loop thread ping-pong on the GIL and take a whole core each.
+        """
+        if not self._rt_priority:
+            return
+        prio = int(self._rt_priority)
+        try:  # pid 0 = the calling thread on Linux
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+        except (OSError, AttributeError, ValueError) as exc:
+            self.realtime = f"refused ({type(exc).__name__}: {exc}); normal priority"
+            return
+        me, others = threading.get_native_id(), 0
+        for tid in os.listdir("/proc/self/task"):
+            if int(tid) != me:
+                try:
+                    os.setpriority(os.PRIO_PROCESS, int(tid), self.OTHER_THREADS_NICE)
+                    others += 1
+                except OSError:
+                    pass
+        self.realtime = f"SCHED_FIFO {prio}; {others} other threads at nice {self.OTHER_THREADS_NICE}"
+
     def _run(self) -> None:
+        self._set_realtime()
         period = self.period
         deadline = time.perf_counter() + period
         while not self._stop.is_set():

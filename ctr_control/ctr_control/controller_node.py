@@ -148,7 +148,10 @@ class ControllerNode(Node):
         self.create_timer(model_period, self._update_model)
         self.create_timer(1.0 / state_rate, self._publish_state)
         self._servo_msg = JointState(name=list(JOINT_NAMES))
-        self.loop = DeadlineLoop(1.0 / rate, self._tick, name="controller-1kHz", on_error=self._on_loop_error)
+        rt = declare(self, "realtime_priority", 20, "SCHED_FIFO priority of the 1 kHz control thread [1-99]; 0 = "
+                     "normal scheduling (then the loop shares the CPU with every other node)")
+        self.loop = DeadlineLoop(1.0 / rate, self._tick, name="controller-1kHz", on_error=self._on_loop_error,
+                                 realtime_priority=rt or None)
         self.loop.start(switch_interval_s=None)  # set above from switch_interval_s
 
     # ---- lifecycle -----------------------------------------------------------------------------------------
@@ -168,7 +171,8 @@ class ControllerNode(Node):
         if st is not None and st.mode == Mode.FAULT:
             level, msg = DiagnosticStatus.ERROR, f"FAULT: {st.fault}"
         return level, msg, {"loop_rate_hz": f"{rate:.2f}", "loop_period_p99_s": f"{p99:.6f}",
-                            "late_ticks": self.loop.late_ticks, "mode": mode, "ticks": self.ticks}
+                            "late_ticks": self.loop.late_ticks, "mode": mode, "ticks": self.ticks,
+                            "realtime": self.loop.realtime}
 
     # ---- inputs (executor thread): validate, then swap a reference -----------------------------------------
     def _stamp(self, header, max_age):

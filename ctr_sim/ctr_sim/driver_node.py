@@ -105,8 +105,10 @@ class DriverNode(Node):
         self._true_msg = JointState(name=list(JOINT_NAMES))
         # catch up to 1 s of missed periods at once (a stalled thread): 1000 model steps take ~0.2 s here, so the
         # catch-up converges (each one is shorter than the stall it repairs)
+        rt = declare(self, "realtime_priority", 15, "SCHED_FIFO priority of the 1 kHz loop thread [1-99]; 0 = "
+                     "normal scheduling (the real hardware's driver runs its own real-time loop)")
         self.loop = DeadlineLoop(CONTROL_PERIOD, self._tick, name="driver-1khz", max_catchup=1000,
-                                 on_error=self._loop_error)
+                                 on_error=self._loop_error, realtime_priority=rt or None)
         self.loop.start()
 
     # ------------------------------------------------------------------ inputs (executor thread)
@@ -169,7 +171,7 @@ class DriverNode(Node):
         with self._lock:
             h = self.model.health()
         rate, p99 = self.loop.stats()
-        values = {"loop_rate_hz": f"{rate:.1f}", "loop_period_p99_s": f"{p99:.6f}",
+        values = {"loop_rate_hz": f"{rate:.1f}", "loop_period_p99_s": f"{p99:.6f}", "realtime": self.loop.realtime,
                   "late_ticks": self.loop.late_ticks, "lost_ticks": self.loop.lost_periods,
                   "loop_errors": self._loop_errors,
                   "time_since_last_command_s": f"{now_seconds(self) - self._last_command_s:.4f}",

@@ -1,0 +1,74 @@
+"""DeadlineLoop: catch-up counting, stop, real-time request and its refusal (no timing assertions)."""
+import os
+import threading
+import time
+
+import pytest
+
+from ctr_common.deadline import DeadlineLoop
+
+
+def test_ticks_and_stops():
+    calls = []
+    loop = DeadlineLoop(0.002, calls.append)
+    loop.start(switch_interval_s=None)
+    time.sleep(0.2)
+    loop.stop()
+    n = len(calls)
+    time.sleep(0.05)
+    assert len(calls) == n and n > 10           # stopped; ticked
+    assert all(k >= 1 for k in calls)
+    rate, p99 = loop.stats(window_s=10.0)
+    assert rate > 0 and p99 > 0
+
+
+def test_a_late_tick_reports_the_elapsed_periods():
+    calls = []
+
+    def tick(k):
+        calls.append(k)
+        if len(calls) == 3:
+            time.sleep(0.025)                    # 25 periods of 1 ms late
+
+    loop = DeadlineLoop(0.001, tick, max_catchup=10)
+    loop.start(switch_interval_s=None)
+    time.sleep(0.1)
+    loop.stop()
+    assert max(calls) == 10                      # capped at max_catchup, not a burst of calls
+    assert loop.lost_periods >= 10 and loop.late_ticks >= 20
+
+
+def test_errors_are_reported_and_the_loop_goes_on():
+    errors, calls = [], []
+
+    def tick(k):
+        calls.append(k)
+        if len(calls) == 2:
+            raise RuntimeError("boom")
+
+    loop = DeadlineLoop(0.002, tick, on_error=errors.append)
+    loop.start(switch_interval_s=None)
+    time.sleep(0.05)
+    loop.stop()
+    assert len(errors) == 1 and len(calls) > 3
+
+
+def test_realtime_request_and_refusal():
+    done = threading.Event()
+    loop = DeadlineLoop(0.002, lambda k: done.set(), realtime_priority=5)
+    loop.start(switch_interval_s=None)
+    assert done.wait(2.0)
+    loop.stop()
+    if os.geteuid() == 0:
+        assert loop.realtime.startswith("SCHED_FIFO 5")
+    else:
+        assert loop.realtime.startswith("refused")
+    bad = DeadlineLoop(0.002, lambda k: None, realtime_priority=500)   # outside 1..99: refused, loop runs
+    ran = threading.Event()
+    bad._tick = lambda k: ran.set()
+    bad.start(switch_interval_s=None)
+    assert ran.wait(2.0)
+    bad.stop()
+    assert bad.realtime.startswith("refused")
+    with pytest.raises(ValueError):
+        DeadlineLoop(0.0, lambda k: None)
