@@ -598,6 +598,8 @@ class GuideWireSegmenter:
         # ---- global fit of the exact tip-loaded cantilever (elastica) for the exit -------------------------------
         obs = self._observations(dark_raw, fine[along0 >= s_face + skip], origin_e, edir, en, face_nrm,
                                  start=3.0 if extend else skip)
+        if len(obs) > 120:  # long wires: every 2nd point beyond the first 30 px (half the fit's cost)
+            obs = np.vstack([obs[:30], obs[30::2]])
         fit = _elastica_fit(obs, origin_e, face_dir, float(np.arctan2(t_exit[1], t_exit[0])), b_uv)
         if fit is not None and fit[4] < 0.25:
             a_uv, th0, thl, _, resid_g = fit
