@@ -63,7 +63,8 @@ from ctr_vision.segment import Calibration, GuideWireSegmenter
 
 from .axes import StageDriverModel, load_axes
 from .joystick_script import JoystickScript
-from .render import ImageDefects, MicroscopeRenderer, Scene as RenderScene, Stent, Tissue, Vessel
+from .render import (ImageDefects, MicroscopeRenderer, Scene as RenderScene, Stent, Tissue, Vessel,
+                     polyline_arc_length)
 from .world import Scene, World, default_scene_path
 
 _HERE = os.path.dirname(os.path.abspath(__file__))
@@ -337,7 +338,7 @@ class ClosedLoop:
         nrm = sc.surface_normal
         stent = None
         if st.stent_on_wire:
-            length = float(np.sum(np.hypot(*np.diff(cl, axis=0).T)))
+            length = float(polyline_arc_length(cl)[-1]) * (1.0 - 1e-9)  # the renderer's own length, rounding-safe
             a, b = st.stent_position, min(st.stent_position + sc.stent_length, length)
             if 0.0 <= a < b:
                 stent = Stent(a, b, self.stent_diameter)
