@@ -84,7 +84,10 @@ def test_orient_drift_within_bound_with_vision_correction(orient_runs):
 
 
 def test_orient_drift_bound_is_reachable_with_faster_vision_blending():
-    """Same manoeuvre, controller with estimator_gain 0.8 and correction kp 10/s, ki 20/s^2 (what we ask N1 for)."""
+    """Same manoeuvre, controller with estimator_gain 0.8 and correction kp 10/s, ki 20/s^2: within the bound in
+    free space (0.046 mm). Not shipped: with the wire pinned in the vessel the faster blending stalls auto-orient
+    (the angle tube reached 1.1 mm instead of 4.5 mm and ADVANCE was refused, measured with run_procedure); a
+    gain schedule by contact state is the open fix (see the notes of issue 7)."""
     gains = CorrectionGains(kp=10.0, ki=20.0, integral_limit=0.2e-3, max_speed=0.5e-3)
     _, log = run_orient(controller_overrides=dict(estimator_gain=0.8, correction=gains))
     drift = log.orient_drift()

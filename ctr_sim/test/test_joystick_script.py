@@ -88,5 +88,9 @@ def test_demo_program_follows_the_seed_procedure():
         if any(a != 0.0 for a in seg.axes_start + seg.axes_end):
             assert seg.buttons[BUTTON_NAMES.index("deadman")] == 1, seg.name
     assert s.sample(s.duration - 1e-6)[1][0] == 0
-    orient = s.segments[names.index("orient")]
-    assert orient.axes_start[AXIS_NAMES.index("wire_angle")] != 0.0
+    # mode I turns the wire: by the wire-angle axis, or by the auto-orient button (eq. 25) pressed in ORIENT
+    i_orient = names.index("orient")
+    orient = s.segments[i_orient]
+    by_axis = orient.axes_start[AXIS_NAMES.index("wire_angle")] != 0.0
+    by_auto = any(seg.buttons[BUTTON_NAMES.index("auto_orient")] for seg in s.segments[names.index("mode_orient"):i_orient])
+    assert by_axis or by_auto
