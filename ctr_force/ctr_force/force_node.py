@@ -23,9 +23,9 @@ Publishes (stamp = the observation's, frame_id "ctr_O")
 The direction prior (parameter ``prior``): the load component along the wire barely shows in the shape, so |F| is
 only meaningful under a prior on the load direction (ctr_force.sensing, seeds/README.md).  With a prior the published
 force is the posterior under it: direction n_F = the posterior mean of n, magnitude = the posterior mean of |F|,
-P = sign(P_fit) magnitude / sqrt(1 + n_F^2), force = R(theta_L1) P (-n_F, 1); the covariance stays the shape-only
-fit's (conservative: it does not include the prior).  Without a prior ("none") the maximum-likelihood fit is
-published as it is.
+P = sign(P_fit) magnitude / sqrt(1 + n_F^2), force = R(theta_L1) P (-n_F, 1); the covariance is the posterior's
+Gaussian approximation (std of |F| along the force, the direction's spread across it).  Without a prior ("none")
+the maximum-likelihood fit and its shape-only covariance are published as they are.
   "none"        no prior;
   "n_interval"  n_F uniform in the load-angle between n_min and n_max;
   "contact"     the friction cone (friction_coefficient) about the tissue surface normal (surface_normal_x/y, frame
@@ -172,12 +172,21 @@ class ForceNode(Node):
             return
         self.previous = est
         n, P, magnitude = est.n, est.P, est.magnitude
+        cov_a = est.covariance  # the shape alone: huge along the wire, whose axial load it barely shows
         if est.prior_magnitude is not None:
-            n, magnitude = est.prior_magnitude.n_mean, est.prior_magnitude.mean
+            pm = est.prior_magnitude
+            n, magnitude = pm.n_mean, pm.mean
             P = math.copysign(magnitude / math.hypot(1.0, n), est.P)
+            # Under the stated prior the honest uncertainty is the posterior's: |F| +- std along the force and
+            # its direction spread (phi = atan2(1, -n), d phi / d n = 1 / (1 + n^2)) across it. The supervisor's
+            # force bound uses this; with the shape-only covariance it would hold every poke at a few mN.
+            u = np.array([-n, 1.0]) / math.hypot(1.0, n) * math.copysign(1.0, P)
+            v = np.array([-u[1], u[0]])
+            s_dir = magnitude * pm.n_std / (1.0 + n * n)
+            cov_a = pm.std ** 2 * np.outer(u, u) + s_dir ** 2 * np.outer(v, v)
         r = _rot(th1)
         force = r @ (P * np.array([-n, 1.0]))
-        cov = r @ est.covariance @ r.T
+        cov = r @ cov_a @ r.T
         out = TipForce()
         out.header = msg.header
         out.valid = True

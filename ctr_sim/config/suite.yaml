@@ -7,6 +7,8 @@ ctr_driver:
   ros__parameters:
     timeout_s: 0.05              # [s] servo_jv silence -> every axis decelerates and holds
     true_js_rate_hz: 200.0       # [Hz] sim/true_js (the simulator's hidden truth)
+    initial_guide_wire_m: 1.5e-3 # [m] scene.yaml `procedure`: the wire retracted for the poke (a 5 mm wire buckles
+                                 #     at ~6.7 mN, below the phantom's puncture force)
 
 ctr_microscope:
   ros__parameters:
@@ -14,8 +16,8 @@ ctr_microscope:
     world_rate_hz: 100.0         # [Hz] world model and sim/ground_truth
     # The camera's calibration: the vision node must use the same numbers.
     pixel_size_m: 20.0e-6
-    origin_u_px: 80.0
-    origin_v_px: 380.0
+    origin_u_px: 360.0           # scene.yaml `procedure`: the whole procedure stays in view
+    origin_v_px: 200.0
     rotation_rad: 0.0
     seed: 0
 
@@ -23,8 +25,8 @@ ctr_vision:
   ros__parameters:
     rate_hz: 10.0                # [Hz] observations (seed 000: 10 Hz)
     pixel_size_m: 20.0e-6        # = the microscope's calibration above
-    origin_u_px: 80.0
-    origin_v_px: 380.0
+    origin_u_px: 360.0
+    origin_v_px: 200.0
     rotation_rad: 0.0
 
 ctr_kinematics:
