@@ -6,6 +6,7 @@ The 1 kHz loops of the suite (the simulated driver, the controller, the microsco
 """
 from __future__ import annotations
 
+import gc
 import math
 import os
 import sys
@@ -64,6 +65,11 @@ class DeadlineLoop:
         executor thread holds it; None leaves it alone."""
         if switch_interval_s:
             sys.setswitchinterval(min(sys.getswitchinterval(), float(switch_interval_s)))
+        # Garbage collection stops every thread of the process; a full collection over the start-up objects
+        # (rclpy, numpy, scipy, the robot model) lasts tens of ms: a 1 kHz loop then misses its deadlines and its
+        # 20 ms joint-state watchdog fires. Freezing them into the permanent generation keeps collections small.
+        gc.collect()
+        gc.freeze()
         self._thread.start()
 
     def stop(self, timeout: float = 2.0) -> None:
@@ -127,10 +133,16 @@ class DeadlineLoop:
                     self._on_error(exc)
 
     def stats(self, window_s: float = 1.0) -> tuple[float, float]:
-        """(achieved rate [Hz], period p99 [s]) over the last window_s seconds; (0, nan) before two ticks."""
+        """(achieved rate [Hz], period p99 [s]) over the last window_s seconds; (0, nan) before two ticks.
+
+        Cheap enough for a 50 Hz state message: the tick times are a ring buffer in time order, so the window is
+        its last k entries (no sort)."""
         with self._lock:
-            t = self._times.copy()
-        t = np.sort(t[np.isfinite(t)])
+            k, n = self._k, len(self._times)
+            m = min(k, n, int(window_s / self.period) + 2)
+            idx = (np.arange(k - m, k)) % n
+            t = self._times[idx]
+        t = t[np.isfinite(t)]
         t = t[t >= time.perf_counter() - window_s]
         if len(t) < 2:
             return 0.0, math.nan

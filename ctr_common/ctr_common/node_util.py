@@ -6,6 +6,7 @@ import threading
 from collections.abc import Callable
 
 import rclpy
+import rclpy.task
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
@@ -79,6 +80,23 @@ class Diagnostics:
         self._pub.publish(arr)
 
 
+def default_executor():
+    """rclpy's EventsExecutor (C++, event driven), or SingleThreadedExecutor with CTR_EXECUTOR=single.
+
+    Measured in the whole suite on 2 cores: SingleThreadedExecutor rebuilds its wait set on every spin_once and,
+    with a 1 kHz measured_js, fell seconds behind (messages 0.1-6 s old on arrival). ../shared/ENVIRONMENT.md
+    pitfall 9: an exception inside an EventsExecutor callback does not stop spin(); run() therefore spins with
+    spin_once and stops through a flag, and the nodes' callbacks catch their input errors themselves.
+    """
+    import os
+
+    if os.environ.get("CTR_EXECUTOR", "events") == "single":
+        return rclpy.executors.SingleThreadedExecutor()
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor()
+
+
 def run(node_factory: Callable[[], Node], executor_factory=None, args=None) -> int:
     """Standard main(): init rclpy, create the node, spin until SIGINT/SIGTERM, shut down cleanly. Returns 0.
 
@@ -89,7 +107,7 @@ def run(node_factory: Callable[[], Node], executor_factory=None, args=None) -> i
     node = None
     try:
         node = node_factory()
-        executor = (executor_factory or rclpy.executors.SingleThreadedExecutor)()
+        executor = (executor_factory or default_executor)()
         executor.add_node(node)
 
         def _term(signum, frame):
@@ -97,8 +115,12 @@ def run(node_factory: Callable[[], Node], executor_factory=None, args=None) -> i
 
         signal.signal(signal.SIGTERM, _term)
         signal.signal(signal.SIGINT, _term)
+        # Spin in slices of 0.2 s: the executor runs every callback inside (in C++ for the EventsExecutor) and
+        # returns to Python only to look at the stop flag. spin_once() returned after every single event, and this
+        # loop and its rclpy.ok() then cost two thirds of a node's CPU with a 1 kHz input (measured, py-spy).
+        never = rclpy.task.Future()
         while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_until_future_complete(never, timeout_sec=0.2)
     except KeyboardInterrupt:
         pass
     finally:

@@ -1,6 +1,7 @@
 # Defaults of ctr_force's force_node (ctr_force/force_node.py). SI units: metres, radians, seconds.
 force_node:
   ros__parameters:
+    joints_topic: measured_js       # or the simulated driver's 100 Hz measured_js/throttled
     robot_yaml: ""                  # '' = share/ctr_kinematics/config/robot.yaml (wire EI = E pi d^4 / 64)
     noise_centerline_m: 5.0e-6      # [m] std per centreline point (1/4 px at 20 um/px)
     noise_tip_angle_rad: 0.0087266  # [rad] 0.5 deg

@@ -104,7 +104,10 @@ class ForceNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_est = self.create_publisher(TipForce, "force/estimate", DEFAULT_QOS)
         self.pub_cf = self.create_publisher(WrenchStamped, "measured_cf", DEFAULT_QOS)
-        self.create_subscription(JointState, "measured_js", self._on_joints, SERVO_QOS)
+        self.create_subscription(JointState, declare(
+            self, "joints_topic", "measured_js", "joint-state topic: measured_js (1 kHz, DESIGN.md), or the simulated "
+            "driver's 100 Hz measured_js/throttled, which is enough to place this node's 10 Hz frames"),
+            self._on_joints, SERVO_QOS)
         self.create_subscription(GuideWireObservation, "guidewire/observation", self._on_observation, DEFAULT_QOS)
 
     def close(self):

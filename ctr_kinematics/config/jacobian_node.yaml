@@ -1,6 +1,7 @@
 # Defaults of ctr_kinematics' jacobian_node (ctr_kinematics/jacobian_node.py). SI units: seconds, hertz.
 jacobian_node:
   ros__parameters:
+    joints_topic: measured_js       # or the simulated driver's 100 Hz measured_js/throttled
     robot_yaml: ""                 # '' = share/ctr_kinematics/config/robot.yaml
     assumption: frozen_shape       # frozen_shape (seed 000) | constant_force (needs force/estimate)
     max_observation_age_s: 0.5     # [s] older observations are dropped

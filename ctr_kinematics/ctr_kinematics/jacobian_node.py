@@ -92,7 +92,10 @@ class JacobianNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_jac = self.create_publisher(CtrJacobian, "kinematics/jacobian", DEFAULT_QOS)
         self.pub_cp = self.create_publisher(PoseStamped, "measured_cp", DEFAULT_QOS)
-        self.create_subscription(JointState, JOINTS_TOPIC, self._on_joints, SERVO_QOS)
+        self.create_subscription(JointState, declare(
+            self, "joints_topic", "measured_js", "joint-state topic: measured_js (1 kHz, DESIGN.md), or the simulated "
+            "driver's 100 Hz measured_js/throttled, which is enough to place this node's 10 Hz frames"),
+            self._on_joints, SERVO_QOS)
         self.create_subscription(GuideWireObservation, OBSERVATION_TOPIC, self._on_observation, DEFAULT_QOS)
         if self.assumption == "constant_force":
             self.create_subscription(TipForce, FORCE_TOPIC, self._on_force, DEFAULT_QOS)

@@ -7,6 +7,7 @@ driver:
     timeout_s: 0.05              # [s] servo_jv silence after which every axis decelerates and holds
     max_command_age_s: 0.1       # [s] older servo_jv (header stamp vs node clock) is dropped as stale
     true_js_rate_hz: 200.0       # [Hz] sim/true_js (carriage positions, the hidden truth); divides 1000 Hz
+    throttled_rate_hz: 100.0     # [Hz] measured_js/throttled for the 10 Hz nodes; 0 = off
     diagnostics_period_s: 1.0    # [s]
     realtime_priority: 15        # SCHED_FIFO priority of the 1 kHz loop thread; 0 = normal scheduling
     initial_stage_x_m: 0.0       # [m]

@@ -278,53 +278,71 @@ class StageDriverModel:
             self._tick(CONTROL_PERIOD)
 
     def _tick(self, h: float) -> None:
-        # 1. PID on the encoder, zero-order hold, conditional anti-windup
-        e = self._x_sp - self._x_m
-        u_raw = self._kp * e + self._ki * self._integral + self._kd * (self._v_sp - self._v_m)
-        u = np.clip(u_raw, -self._fmax, self._fmax)
-        winding = (u != u_raw) & (np.sign(e) == np.sign(u_raw))
-        self._integral = self._integral + np.where(winding, 0.0, e * h)
-        self._force = u
-        # 2. exact integration of m v' = u - b v over h with u held
-        self._integrate_plant(u, h)
-        # 3. backlash dead band between motor and carriage
-        self._x_c = np.clip(self._x_c, self._x_m - self._half_play, self._x_m + self._half_play)
-        # 4. setpoint for the next period: target velocity, acceleration limit, braking distance to the joint limits
-        timed_out = (self.time - self._t_cmd) > self.command_timeout
-        target = np.where(timed_out | self._estop, 0.0, self._v_cmd)
-        dv = np.clip(target - self._v_sp, -self._amax * h, self._amax * h)
-        v = self._v_sp + dv
-        # braking: largest |v| from which a_max still stops the setpoint at the limit.  With trapezoidal
-        # integration the stopping distance from v in steps of a_max h is exactly v^2 / (2 a_max), so
-        # x + (v_sp + v) h / 2 + v^2 / (2 a_max) <= max  <=>  v <= -a h / 2 + sqrt((a h / 2)^2 + 2 a (max - x - v_sp h / 2))
-        ah2 = 0.5 * self._amax * h
-        room_up = np.maximum(self._max - self._x_sp - 0.5 * self._v_sp * h, 0.0)
-        room_dn = np.maximum(self._x_sp - self._min + 0.5 * self._v_sp * h, 0.0)
-        v_up = -ah2 + np.sqrt(ah2**2 + 2.0 * self._amax * room_up)
-        v_dn = ah2 - np.sqrt(ah2**2 + 2.0 * self._amax * room_dn)
-        v = np.clip(v, np.minimum(v_dn, 0.0), np.maximum(v_up, 0.0))
-        x = self._x_sp + 0.5 * (self._v_sp + v) * h
-        at_limit = (x >= self._max - LIMIT_TOLERANCE) | (x <= self._min + LIMIT_TOLERANCE)
-        x = np.where(x >= self._max - LIMIT_TOLERANCE, self._max, np.where(x <= self._min + LIMIT_TOLERANCE, self._min, x))
-        v = np.where(at_limit, 0.0, v)
-        self._limit_hits += (at_limit & ~self._at_limit).astype(int)
-        self._at_limit = at_limit
-        self._x_sp, self._v_sp = x, v
+        """One control period for every axis.  Plain floats per axis: on 6-element arrays numpy's per-call
+        overhead made this 156 us a tick, most of a 1 ms period's budget on 2 cores (measured)."""
+        timed_out_all = self._estop
+        fields = [self._x_sp, self._v_sp, self._x_m, self._v_m, self._x_c, self._integral, self._v_cmd,
+                  self._t_cmd, self._kp, self._ki, self._kd, self._fmax, self._half_play, self._amax, self._min,
+                  self._max, self._m, self._b, self._at_limit]
+        cols = [f.tolist() for f in fields]
+        out = {k: [0.0] * 6 for k in ("x_sp", "v_sp", "x_m", "v_m", "x_c", "integral", "force")}
+        at_out = [False] * 6
+        hits = [0] * 6
+        t_now = self.time
+        for i in range(6):
+            (x_sp, v_sp, x_m, v_m, x_c, integ, v_cmd, t_cmd, kp, ki, kd, fmax, half, amax, lo, hi, m, b,
+             was_at) = (c[i] for c in cols)
+            # 1. PID on the encoder, zero-order hold, conditional anti-windup
+            e = x_sp - x_m
+            u_raw = kp * e + ki * integ + kd * (v_sp - v_m)
+            u = min(max(u_raw, -fmax), fmax)
+            winding = u != u_raw and (e > 0) == (u_raw > 0) and e != 0.0
+            if not winding:
+                integ += e * h
+            # 2. exact integration of m v' = u - b v over h with u held
+            if b == 0.0:
+                a = u / m
+                x1, v1 = x_m + v_m * h + 0.5 * a * h * h, v_m + a * h
+            else:
+                tau = m / b
+                decay = math.exp(-h / tau)
+                v_inf = u / b
+                v1 = v_inf + (v_m - v_inf) * decay
+                x1 = x_m + v_inf * h + (v_m - v_inf) * tau * (1.0 - decay)
+            # 3. backlash dead band between motor and carriage
+            x_c = min(max(x_c, x1 - half), x1 + half)
+            # 4. setpoint for the next period: target velocity, acceleration limit, braking distance to the
+            # joint limits.  With trapezoidal integration the stopping distance from v in steps of a_max h is
+            # exactly v^2 / (2 a_max), so x + (v_sp + v) h / 2 + v^2 / (2 a_max) <= max
+            # <=>  v <= -a h / 2 + sqrt((a h / 2)^2 + 2 a (max - x - v_sp h / 2))
+            target = 0.0 if (timed_out_all or (t_now - t_cmd) > self.command_timeout) else v_cmd
+            dv_max = amax * h
+            v = v_sp + min(max(target - v_sp, -dv_max), dv_max)
+            ah2 = 0.5 * amax * h
+            room_up = max(hi - x_sp - 0.5 * v_sp * h, 0.0)
+            room_dn = max(x_sp - lo + 0.5 * v_sp * h, 0.0)
+            v_up = -ah2 + math.sqrt(ah2 * ah2 + 2.0 * amax * room_up)
+            v_dn = ah2 - math.sqrt(ah2 * ah2 + 2.0 * amax * room_dn)
+            v = min(max(v, min(v_dn, 0.0)), max(v_up, 0.0))
+            x = x_sp + 0.5 * (v_sp + v) * h
+            at_limit = x >= hi - LIMIT_TOLERANCE or x <= lo + LIMIT_TOLERANCE
+            if x >= hi - LIMIT_TOLERANCE:
+                x = hi
+            elif x <= lo + LIMIT_TOLERANCE:
+                x = lo
+            if at_limit:
+                v = 0.0
+                hits[i] = 0 if was_at else 1
+            at_out[i] = at_limit
+            for k, val in (("x_sp", x), ("v_sp", v), ("x_m", x1), ("v_m", v1), ("x_c", x_c), ("integral", integ),
+                           ("force", u)):
+                out[k][i] = val
+        self._x_sp, self._v_sp = np.array(out["x_sp"]), np.array(out["v_sp"])
+        self._x_m, self._v_m = np.array(out["x_m"]), np.array(out["v_m"])
+        self._x_c, self._integral, self._force = np.array(out["x_c"]), np.array(out["integral"]), np.array(out["force"])
+        self._limit_hits += np.array(hits, dtype=int)
+        self._at_limit = np.array(at_out)
         self.time += h
-
-    def _integrate_plant(self, u: np.ndarray, h: float) -> None:
-        m, b = self._m, self._b
-        x0, v0 = self._x_m, self._v_m
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tau = m / b
-            decay = np.exp(-h / tau)
-            v_inf = u / b
-            v1 = v_inf + (v0 - v_inf) * decay
-            x1 = x0 + v_inf * h + (v0 - v_inf) * tau * (1.0 - decay)
-        no_friction = b == 0.0
-        a = u / m
-        self._v_m = np.where(no_friction, v0 + a * h, v1)
-        self._x_m = np.where(no_friction, x0 + v0 * h + 0.5 * a * h * h, x1)
 
     # ---------------------------------------------------------------- outputs
     def measured(self) -> dict:

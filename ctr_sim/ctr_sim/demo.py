@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ctr_common.launch import start_node
 from ctr_sim.bringup import CONFIGS, JOYSTICK, Suite, default_params_file, wait_connected
 
 
@@ -103,7 +104,8 @@ def main(argv=None) -> int:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     print(f"[demo] run folder {run_dir}  (ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, LOCALHOST discovery)",
           flush=True)
-    nodes = CONFIGS["sim"]
+    # the scripted joystick starts only once the graph is connected and the bag is recording
+    nodes = [n for n in CONFIGS["sim"] if n != JOYSTICK]
     suite = Suite(nodes, a.params or default_params_file(), run_dir / "logs")
     rclpy.init()
     node = Node("ctr_demo")
@@ -122,7 +124,10 @@ def main(argv=None) -> int:
                             exclude=r"image_raw|overlay" if a.no_record_images else None)
         monitor = Monitor(node)
         spinner.start()
-        joy = next(pr for pr in suite.procs if pr.executable == JOYSTICK.executable)
+        time.sleep(2.0)  # let every node settle (first frames, first estimates) before the procedure starts
+        joy = start_node(JOYSTICK.package, JOYSTICK.executable, node_name=JOYSTICK.name, params_file=suite.params_file,
+                         log_dir=run_dir / "logs")
+        suite.procs.append(joy)
         t0 = time.monotonic()
         last_print = 0.0
         while True:

@@ -6,6 +6,8 @@ It stands where the real hardware driver will (DESIGN.md "What runs"):
   (std_msgs/Bool, LATCHED_QOS);
 * runs the model's 1 kHz position loop (seed 000 Sec. 6.1) on a dedicated thread with a time.perf_counter deadline
   clock (sleep until ~0.4 ms before the deadline, then spin-wait);
+* publishes ``measured_js/throttled``: the same samples decimated to ``throttled_rate_hz`` (default 100 Hz), for
+  the 10 Hz nodes (their ``joints_topic``), so the 1 kHz stream has one Python subscriber: the controller;
 * publishes ``measured_js`` (the ENCODER, motor-side positions [m], velocities [m/s] and drive forces [N] of
   stage_x, stage_y, stage_z, angle_tube, stent_pusher, guide_wire; SERVO_QOS, every tick = 1 kHz) and
   ``sim/true_js`` (the CARRIAGE positions [m] behind the backlash: the simulator's hidden truth, only ctr_sim and
@@ -72,6 +74,9 @@ class DriverNode(Node):
                                 "servo_jv older than this (header stamp vs node clock) is dropped as stale [s]")
         true_rate = declare(self, "true_js_rate_hz", 200.0,
                             "rate of sim/true_js [Hz]; 1000 / rate must be a whole number of 1 ms ticks")
+        throttled_rate = declare(self, "throttled_rate_hz", 100.0,
+                                 "rate of measured_js/throttled [Hz] (a decimated copy of measured_js for the 10 Hz "
+                                 "nodes: each 1 kHz Python subscriber costs ~15 % of a core here); 0 = off")
         diag_period = declare(self, "diagnostics_period_s", 1.0, "period of the diagnostics status [s]")
         initial = {}
         for joint in JOINT_NAMES:
@@ -88,6 +93,7 @@ class DriverNode(Node):
         if not (math.isfinite(ticks) and ticks >= 1.0 and abs(ticks - round(ticks)) < 1e-6):
             raise ValueError(f"parameter true_js_rate_hz must divide 1000 Hz into whole ticks, got {true_rate!r}")
         self._true_every = int(round(ticks))
+        self._throttled_every = int(round(1.0 / (throttled_rate * CONTROL_PERIOD))) if throttled_rate > 0 else 0
 
         self.model = StageDriverModel.from_yaml(robot_yaml, driver_yaml, command_timeout=float(timeout_s),
                                                 initial_positions=initial)
@@ -98,6 +104,8 @@ class DriverNode(Node):
 
         self._pub_measured = self.create_publisher(JointState, "measured_js", SERVO_QOS)
         self._pub_true = self.create_publisher(JointState, "sim/true_js", SERVO_QOS)
+        self._pub_throttled = (self.create_publisher(JointState, "measured_js/throttled", SERVO_QOS)
+                               if self._throttled_every else None)
         self.create_subscription(JointState, "servo_jv", self._on_servo, SERVO_QOS)
         self.create_subscription(Bool, "estop", self._on_estop, LATCHED_QOS)
         self.diag = Diagnostics(self, status_fn=self._status, period_s=float(diag_period))
@@ -148,6 +156,7 @@ class DriverNode(Node):
             meas = self.model.measured()
             self._ticks += periods
             publish_true = self._ticks % self._true_every < periods
+            publish_throttled = self._throttled_every and self._ticks % self._throttled_every < periods
             true = self.model.true_positions() if publish_true else None
         m = self._measured_msg
         m.header.stamp = stamp
@@ -155,6 +164,8 @@ class DriverNode(Node):
         m.velocity = meas["velocity"].tolist()
         m.effort = meas["effort"].tolist()
         self._pub_measured.publish(m)
+        if publish_throttled:
+            self._pub_throttled.publish(m)
         if true is not None:
             t = self._true_msg
             t.header.stamp = stamp

@@ -3,6 +3,7 @@
 # image from the stage encoder position. Keep it equal to the simulated microscope (ctr_sim/config/microscope.yaml).
 vision_node:
   ros__parameters:
+    joints_topic: measured_js       # or the simulated driver's 100 Hz measured_js/throttled
     rate_hz: 10.0            # [Hz] newest frame processed at most this often; 0 = every frame
     overlay_every: 1         # publish guidewire/overlay every N observations; 0 = off
     pixel_size_m: 20.0e-6    # [m/px]

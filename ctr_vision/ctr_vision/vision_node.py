@@ -96,7 +96,10 @@ class VisionNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_obs = self.create_publisher(GuideWireObservation, "guidewire/observation", DEFAULT_QOS)
         self.pub_overlay = self.create_publisher(Image, "guidewire/overlay", IMAGE_QOS)
-        self.create_subscription(JointState, "measured_js", self._on_joints, SERVO_QOS)
+        self.create_subscription(JointState, declare(
+            self, "joints_topic", "measured_js", "joint-state topic: measured_js (1 kHz, DESIGN.md), or the simulated "
+            "driver's 100 Hz measured_js/throttled, which is enough to place this node's 10 Hz frames"),
+            self._on_joints, SERVO_QOS)
         self.create_subscription(Image, IMAGE_TOPIC, self._on_image, IMAGE_QOS)
         self._cond = threading.Condition()
         self._pending = None
