@@ -42,6 +42,19 @@ def _shm() -> set[str]:
     return {p.name for p in Path("/dev/shm").iterdir() if "fastrtps" in p.name or "fastdds" in p.name}
 
 
+def _orphans(names: set[str]) -> set[str]:
+    """The /dev/shm segments among names that no live process has mapped (left behind by a dead process)."""
+    mapped = set()
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                text = (d / "maps").read_text(errors="replace")
+            except OSError:
+                continue
+            mapped.update(n for n in names if f"/dev/shm/{n}" in text)
+    return set(names) - mapped
+
+
 def _start_bringup(tmp_path, *args):
     exe = find_executable("ctr_sim", "bringup")
     log = open(tmp_path / "bringup.log", "wb")
@@ -120,7 +133,8 @@ def test_suite_runs_teleoperated_and_stops_cleanly(ros, tmp_path):
     assert "stopped: {" in log and all(f"'{e}': 0" in log for e in NODE_EXES - {"joystick_node"}), log[-2000:]
     assert not _our_processes(p.pid)
     time.sleep(0.5)
-    assert not (_shm() - shm_before), f"leftover shared memory: {sorted(_shm() - shm_before)}"
+    left = _orphans(_shm() - shm_before)   # new segments still mapped belong to live processes (this test's own)
+    assert not left, f"shared memory left behind by the suite: {sorted(left)}"
     if gap:
         pytest.xfail(f"start, graph and clean shutdown held; teleoperated mode I did not: {gap}")
 
