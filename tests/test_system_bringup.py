@@ -52,7 +52,15 @@ def _orphans(names: set[str]) -> set[str]:
             except OSError:
                 continue
             mapped.update(n for n in names if f"/dev/shm/{n}" in text)
-    return set(names) - mapped
+    present = _shm()
+    out = set()
+    for n in names - mapped:
+        if n.startswith("sem.") and n.endswith("_mutex"):   # a port's mutex is not mapped: judge it by its port
+            port = n[len("sem."):-len("_mutex")]
+            if port in present and port not in (names - mapped):
+                continue
+        out.add(n)
+    return out
 
 
 def _start_bringup(tmp_path, *args):
