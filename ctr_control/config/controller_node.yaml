@@ -14,7 +14,7 @@ controller:
     backlash_m: [0.2e-3, 0.2e-3, 0.2e-3]   # [m] stage dead band x, y, z (calibrated; 0 disables)
     force_limit_n: 0.015            # [N] ORIENT / ADVANCE (below the ~20 mN puncture force)
     idle_force_limit_n: 0.05        # [N] IDLE: the deliberate poke may exceed force_limit_n
-    command_timeout_s: 0.1          # [s] operator command older -> zero motion
+    command_timeout_s: 0.09         # [s] operator command older -> zero motion (stops within 100 ms of silence)
     joint_state_timeout_s: 0.02     # [s] measured_js older -> FAULT
     max_future_s: 0.05              # [s] inputs stamped further ahead are dropped
     max_input_age_s: 1.0            # [s] observation / force / jacobian older on arrival are dropped

@@ -91,7 +91,7 @@ class ControllerNode(Node):
                            "stage dead band per axis x, y, z [m] (calibrated; 0 disables the axis)")
         force_limit = declare(self, "force_limit_n", 0.015, "tip-force limit in ORIENT/ADVANCE [N]")
         idle_force = declare(self, "idle_force_limit_n", 0.05, "tip-force limit in IDLE (deliberate poke) [N]")
-        cmd_timeout = declare(self, "command_timeout_s", 0.1, "operator command older -> zero motion [s]")
+        cmd_timeout = declare(self, "command_timeout_s", 0.09, "operator command older -> zero motion [s] (90 ms: zero motion within 100 ms of silence, delivery and a tick included)")
         js_timeout = declare(self, "joint_state_timeout_s", 0.02, "measured_js older -> FAULT [s]")
         self._max_future = declare(self, "max_future_s", 0.05, "inputs stamped further ahead are dropped [s]")
         self._max_age = declare(self, "max_input_age_s", 1.0,
