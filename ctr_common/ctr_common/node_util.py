@@ -160,3 +160,14 @@ def share_file(package: str, *parts: str) -> str:
     from ament_index_python.packages import get_package_share_directory
 
     return os.path.join(get_package_share_directory(package), *parts)
+
+
+def subscribe_joints(node: Node, callback):
+    """Subscribe `callback` to the joint states named by the parameter ``joints_topic`` (declared here):
+    measured_js (1 kHz, DESIGN.md) by default, or the simulated driver's 100 Hz measured_js/throttled, which is
+    enough for a node that only places 10 Hz frames. SERVO_QOS."""
+    from sensor_msgs.msg import JointState
+
+    topic = declare(node, "joints_topic", "measured_js", "joint-state topic: measured_js (1 kHz, DESIGN.md), or the "
+                    "simulated driver's 100 Hz measured_js/throttled, which is enough to place this node's 10 Hz frames")
+    return node.create_subscription(JointState, topic, callback, SERVO_QOS)

@@ -128,3 +128,14 @@ def merge_counts(counters: Mapping[str, DropCounter]) -> dict[str, str]:
     for name, c in counters.items():
         out.update(c.as_dict(prefix=f"{name}."))
     return out
+
+
+def load_yaml(path):
+    """The document of a YAML file; ValueError naming the file for malformed YAML (OSError if unreadable)."""
+    import yaml
+
+    try:
+        with open(path, "r", encoding="utf-8") as fh:
+            return yaml.safe_load(fh)
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path}: not valid YAML ({exc})") from None

@@ -46,8 +46,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ctr_common.inputs import FRAME_O, JointHistory, parse_observation
-from ctr_common.node_util import (DEFAULT_QOS, SERVO_QOS, Diagnostics, declare, now_seconds, record_joints,
-                                  run)
+from ctr_common.node_util import (DEFAULT_QOS, Diagnostics, declare, now_seconds, record_joints, run,
+                                  subscribe_joints)
 from ctr_common.validate import DropCounter, InputError
 from ctr_force.sensing import NoiseStd, estimate_force, observation_to_clamp_frame
 from ctr_kinematics.stent_robot import StentRobot
@@ -104,10 +104,7 @@ class ForceNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_est = self.create_publisher(TipForce, "force/estimate", DEFAULT_QOS)
         self.pub_cf = self.create_publisher(WrenchStamped, "measured_cf", DEFAULT_QOS)
-        self.create_subscription(JointState, declare(
-            self, "joints_topic", "measured_js", "joint-state topic: measured_js (1 kHz, DESIGN.md), or the simulated "
-            "driver's 100 Hz measured_js/throttled, which is enough to place this node's 10 Hz frames"),
-            self._on_joints, SERVO_QOS)
+        subscribe_joints(self, self._on_joints)
         self.create_subscription(GuideWireObservation, "guidewire/observation", self._on_observation, DEFAULT_QOS)
 
     def close(self):

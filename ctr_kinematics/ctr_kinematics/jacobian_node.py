@@ -29,7 +29,7 @@ states with missing / duplicate / non-finite joints or mismatched arrays.  An ob
 not malformed: it is counted (observations_invalid) and nothing is published for it.
 
 The helpers it shares with the vision and force nodes live in ctr_common (inputs.JointHistory,
-inputs.parse_observation, node_util.record_joints, node_util.declare).
+inputs.parse_observation, node_util.record_joints, node_util.subscribe_joints, node_util.declare).
 """
 from __future__ import annotations
 
@@ -43,7 +43,8 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from ctr_common.inputs import FRAME_O, FRAME_WORLD, JointHistory, Observation, parse_observation
-from ctr_common.node_util import DEFAULT_QOS, SERVO_QOS, Diagnostics, declare, now_seconds, record_joints, run
+from ctr_common.node_util import (DEFAULT_QOS, Diagnostics, declare, now_seconds, record_joints, run,
+                                  subscribe_joints)
 from ctr_common.validate import InputError, stamp_seconds
 from ctr_kinematics.stent_robot import ASSUMPTIONS, JOINT_NAMES, StentRobot
 
@@ -92,10 +93,7 @@ class JacobianNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_jac = self.create_publisher(CtrJacobian, "kinematics/jacobian", DEFAULT_QOS)
         self.pub_cp = self.create_publisher(PoseStamped, "measured_cp", DEFAULT_QOS)
-        self.create_subscription(JointState, declare(
-            self, "joints_topic", "measured_js", "joint-state topic: measured_js (1 kHz, DESIGN.md), or the simulated "
-            "driver's 100 Hz measured_js/throttled, which is enough to place this node's 10 Hz frames"),
-            self._on_joints, SERVO_QOS)
+        subscribe_joints(self, self._on_joints)
         self.create_subscription(GuideWireObservation, OBSERVATION_TOPIC, self._on_observation, DEFAULT_QOS)
         if self.assumption == "constant_force":
             self.create_subscription(TipForce, FORCE_TOPIC, self._on_force, DEFAULT_QOS)

@@ -25,7 +25,8 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
-import yaml
+
+from ctr_common.validate import load_yaml
 
 # The teleop button/axis map (DESIGN.md OperatorCommand; the teleop node implements it).
 AXIS_NAMES = ("stage_x", "stage_y", "stage_z", "wire_angle", "wire_feed", "stent_pusher")
@@ -133,12 +134,7 @@ class JoystickScript:
     @classmethod
     def from_yaml(cls, path: str) -> "JoystickScript":
         """Load and validate a YAML program; ValueError (naming file, segment and field) on any defect."""
-        try:
-            with open(path, "r", encoding="utf-8") as fh:
-                doc = yaml.safe_load(fh)
-        except yaml.YAMLError as exc:
-            raise ValueError(f"{path}: not valid YAML ({exc})") from None
-        return cls.from_dict(doc, source=str(path))
+        return cls.from_dict(load_yaml(path), source=str(path))
 
     def segment_at(self, t: float) -> int | None:
         """Index of the segment active at time t [s] (None from ``duration`` on)."""

@@ -53,7 +53,8 @@ from dataclasses import dataclass, field
 from typing import Mapping
 
 import numpy as np
-import yaml
+
+from ctr_common.validate import load_yaml
 from scipy.optimize import brentq, root
 
 from ctr_kinematics.beam import cantilever_from_load, solve_cantilever
@@ -146,12 +147,7 @@ class Scene:
 
     @classmethod
     def from_yaml(cls, path: str) -> "Scene":
-        try:
-            with open(path, "r", encoding="utf-8") as fh:
-                doc = yaml.safe_load(fh)
-        except yaml.YAMLError as exc:
-            raise ValueError(f"{path}: not valid YAML ({exc})") from None
-        return cls.from_dict(doc, source=str(path))
+        return cls.from_dict(load_yaml(path), source=str(path))
 
 
 @dataclass

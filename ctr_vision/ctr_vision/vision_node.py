@@ -38,8 +38,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
 
 from ctr_common.inputs import FRAME_O, JointHistory
-from ctr_common.node_util import (DEFAULT_QOS, IMAGE_QOS, SERVO_QOS, Diagnostics, declare, now_seconds,
-                                  record_joints, run)
+from ctr_common.node_util import (DEFAULT_QOS, IMAGE_QOS, Diagnostics, declare, now_seconds,
+                                  record_joints, run, subscribe_joints)
 from ctr_common.validate import DropCounter, InputError, check_stamp, stamp_seconds
 from ctr_vision.segment import Calibration, GuideWireSegmenter
 
@@ -96,10 +96,7 @@ class VisionNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_obs = self.create_publisher(GuideWireObservation, "guidewire/observation", DEFAULT_QOS)
         self.pub_overlay = self.create_publisher(Image, "guidewire/overlay", IMAGE_QOS)
-        self.create_subscription(JointState, declare(
-            self, "joints_topic", "measured_js", "joint-state topic: measured_js (1 kHz, DESIGN.md), or the simulated "
-            "driver's 100 Hz measured_js/throttled, which is enough to place this node's 10 Hz frames"),
-            self._on_joints, SERVO_QOS)
+        subscribe_joints(self, self._on_joints)
         self.create_subscription(Image, IMAGE_TOPIC, self._on_image, IMAGE_QOS)
         self._cond = threading.Condition()
         self._pending = None
