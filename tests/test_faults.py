@@ -63,7 +63,7 @@ class Operator:
 
 @pytest.fixture(scope="module")
 def suite(tmp_path_factory):
-    ros = RosTestContext()
+    ros = RosTestContext(executor="events")  # a watcher of servo_jv at 1 kHz: the cheap executor
     procs = NodeProcesses(tmp_path_factory.mktemp("fault_logs"))
     by_name = {}
     for name, pkg, exe in SUITE:
@@ -89,6 +89,11 @@ def suite(tmp_path_factory):
 
 def now(env):
     return env["ros"].node.get_clock().now().nanoseconds * 1e-9
+
+
+def stamp_of(msg) -> float:
+    """A message's header stamp [s]."""
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
 
 
 def set_mode(env, mode, direction=(0.0, 0.0, 0.0)):
@@ -130,7 +135,7 @@ def first_state_after(env, t0, pred, timeout=3.0):
 
     def found():
         for s in states[-500:]:
-            st = s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec
+            st = stamp_of(s)
             if st > t0 and pred(s):
                 box.append((st, s))
                 return True
@@ -276,8 +281,10 @@ def test_flooded_operator_command_keeps_the_loop_or_faults_cleanly(suite):
     assert p.returncode == 0, p.stderr
     rate = float(p.stdout.strip().splitlines()[-1])
     t_end = now(env)
-    flooded = [s for s in env["states"][-400:]
-               if t_end - seconds + 1.0 <= s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec <= t_end]
+    # the watcher, too, shares the 2 cores with the flood: wait for the states sent until t_end to arrive
+    env["ros"].wait_until(lambda: stamp_of(env["states"][-1]) >= t_end, 5.0, "controller/state after the flood")
+    flooded = [s for s in env["states"][-600:]
+               if t_end - seconds + 1.0 <= stamp_of(s) <= t_end]
     assert flooded
     rates = [s.loop_rate for s in flooded]
     p99 = [s.loop_period_p99 for s in flooded]

@@ -18,6 +18,7 @@ from pathlib import Path
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.task import Future
 
 from ctr_common.launch import NodeProcess, clean_shared_memory, start_node
 from ctr_common.node_util import DEFAULT_QOS
@@ -55,13 +56,28 @@ class WaitTimeout(AssertionError):
 
 
 class RosTestContext:
-    """rclpy in-process: an own Context, one executor spinning in a background thread, helpers to wait."""
+    """rclpy in-process: an own Context, one executor spinning in a background thread, helpers to wait.
 
-    def __init__(self, domain_id: int | None = None):
+    executor: "single" (default): rclpy's SingleThreadedExecutor; an exception raised in a callback is collected
+    and re-raised by shutdown(), so node tests see their nodes' errors. "events": rclpy's EventsExecutor, for
+    tests that only watch a running suite (system tests): about 7x less CPU per message (measured 66 vs 486 us),
+    which matters when the watcher takes servo_jv at 1 kHz on 2 shared cores; but an exception in a callback is
+    not seen by shutdown() (ENVIRONMENT.md pitfall 9), so its callbacks must be plain appends.
+    """
+
+    def __init__(self, domain_id: int | None = None, executor: str = "single"):
+        if executor not in ("single", "events"):
+            raise ValueError(f"executor: 'single' or 'events', got {executor!r}")
         self.context = rclpy.Context()
         rclpy.init(context=self.context,
                    domain_id=int(os.environ["ROS_DOMAIN_ID"]) if domain_id is None else domain_id)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        if executor == "events":
+            from rclpy.experimental import EventsExecutor
+
+            self.executor = EventsExecutor(context=self.context)
+        else:
+            self.executor = SingleThreadedExecutor(context=self.context)
+        self._events = executor == "events"
         self._helper = Node("ctr_test_helper", context=self.context)
         self.executor.add_node(self._helper)
         self._nodes: list[Node] = [self._helper]
@@ -73,9 +89,13 @@ class RosTestContext:
     def _spin(self):
         from rclpy._rclpy_pybind11 import InvalidHandle
 
+        never = Future()
         while not self._stop.is_set() and self.context.ok():
             try:
-                self.executor.spin_once(timeout_sec=0.02)
+                if self._events:  # callbacks run in C++ for a slice; back to Python only for the stop flag
+                    self.executor.spin_until_future_complete(never, timeout_sec=0.05)
+                else:
+                    self.executor.spin_once(timeout_sec=0.02)
             except InvalidHandle:
                 continue  # a subscription destroyed while the executor was waiting on it (wait_for_message)
             except Exception as exc:  # noqa: BLE001 - keep spinning; shutdown() re-raises the first error

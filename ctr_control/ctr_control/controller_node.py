@@ -146,18 +146,25 @@ class ControllerNode(Node):
         self.create_service(SetMode, "controller/set_mode", self._srv_set_mode)
         self.create_service(Trigger, "controller/auto_orient", self._srv_auto_orient)
         self.create_timer(model_period, self._update_model)
-        self.create_timer(1.0 / state_rate, self._publish_state)
+        # controller/state from a thread of its own, not an executor timer: a flood on any subscribed topic
+        # keeps the executor busy (its events queue up behind the flood), and the state must still go out
+        self._state_period = 1.0 / state_rate
+        self._state_stop = threading.Event()
+        self._state_thread = threading.Thread(target=self._state_loop, name="controller-state", daemon=True)
         self._servo_msg = JointState(name=list(JOINT_NAMES))
         rt = declare(self, "realtime_priority", 20, "SCHED_FIFO priority of the 1 kHz control thread [1-99]; 0 = "
                      "normal scheduling (then the loop shares the CPU with every other node)")
         self.loop = DeadlineLoop(1.0 / rate, self._tick, name="controller-1kHz", on_error=self._on_loop_error,
                                  realtime_priority=rt or None)
         self.loop.start(switch_interval_s=None)  # set above from switch_interval_s
+        self._state_thread.start()
 
     # ---- lifecycle -----------------------------------------------------------------------------------------
     def close(self):
-        """Stop the control thread (before destroy_node)."""
+        """Stop the control and state threads (before destroy_node)."""
+        self._state_stop.set()
         self.loop.stop()
+        self._state_thread.join(1.0)
 
     def _on_loop_error(self, exc):
         self.diag.drop("control_loop", "exception", repr(exc))
@@ -311,7 +318,15 @@ class ControllerNode(Node):
         self._pub_servo.publish(msg)
         self.ticks += 1
 
-    # ---- state and services (executor thread) --------------------------------------------------------------
+    # ---- state (its own thread) and services (executor thread) ---------------------------------------------
+    def _state_loop(self):
+        while not self._state_stop.wait(self._state_period):
+            try:
+                self._publish_state()
+            except Exception as exc:  # noqa: BLE001 - e.g. publishing during shutdown; counted, never fatal
+                if not self._state_stop.is_set():
+                    self.diag.drop("controller/state", "exception", repr(exc))
+
     def _publish_state(self):
         st = self._state
         if st is None:
