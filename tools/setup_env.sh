@@ -66,6 +66,21 @@ export AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV" PATH="$VENV/bin:$PATH
 mkdir -p "$ROOT/build"
 COLCON=(colcon --log-base "$ROOT/build/log" build --merge-install --install-base "$VENV" --build-base "$ROOT/build")
 
+# 4. Python packages (symlinked: source edits are live; only setup.py / package.xml / new files need this step).
+#    They do not need ctr_msgs at build time, so they build in the background while rosidl runs (2 cores).
+files=()
+for p in $PY_PACKAGES; do files+=("$p/setup.py" "$p/setup.cfg" "$p/package.xml"); done
+h=$( (hash_of "${files[@]}"; ls $PY_PACKAGES/config $PY_PACKAGES/resource $PY_PACKAGES/launch 2>/dev/null) | sha256sum | cut -c1-16)
+pkgs_pid=""
+if ! stamp_ok pkgs "$h"; then
+  say "building the Python packages with colcon (symlink install)"
+  paths=(); for p in $PY_PACKAGES; do paths+=("$ROOT/$p"); done
+  colcon --log-base "$ROOT/build/log-python" build --merge-install --install-base "$VENV" --build-base "$ROOT/build" \
+     --symlink-install --base-paths "${paths[@]}" --event-handlers console_cohesion- summary- \
+     > "$ROOT/build/python_packages.log" 2>&1 &
+  pkgs_pid=$!
+fi
+
 # 3. interfaces
 h=$(hash_of ctr_msgs/CMakeLists.txt ctr_msgs/package.xml ctr_msgs/msg/* ctr_msgs/srv/* requirements.lock)
 if ! stamp_ok msgs "$h"; then
@@ -76,15 +91,8 @@ if ! stamp_ok msgs "$h"; then
   stamp_set msgs "$h"
 fi
 
-# 4. Python packages (symlinked: source edits are live; only setup.py / package.xml / new files need this step)
-files=()
-for p in $PY_PACKAGES; do files+=("$p/setup.py" "$p/setup.cfg" "$p/package.xml"); done
-h=$( (hash_of "${files[@]}"; ls $PY_PACKAGES/config $PY_PACKAGES/resource $PY_PACKAGES/launch 2>/dev/null) | sha256sum | cut -c1-16)
-if ! stamp_ok pkgs "$h"; then
-  say "building the Python packages with colcon (symlink install)"
-  paths=(); for p in $PY_PACKAGES; do paths+=("$ROOT/$p"); done
-  "${COLCON[@]}" --symlink-install --base-paths "${paths[@]}" --event-handlers console_cohesion- summary- \
-     > "$ROOT/build/python_packages.log" 2>&1 || { tail -40 "$ROOT/build/python_packages.log" >&2; exit 1; }
+if [ -n "$pkgs_pid" ]; then
+  wait "$pkgs_pid" || { tail -40 "$ROOT/build/python_packages.log" >&2; exit 1; }
   # colcon's develop install puts build/<pkg> on PYTHONPATH through its setup scripts; a .pth does the same
   # for every Python of the venv, so `. .venv/bin/activate` (or no activation at all) is enough.
   site=$("$VPY" -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")
