@@ -70,9 +70,9 @@ COLCON=(colcon --log-base "$ROOT/build/log" build --merge-install --install-base
 #    They do not need ctr_msgs at build time, so they build in the background while rosidl runs (2 cores).
 files=()
 for p in $PY_PACKAGES; do files+=("$p/setup.py" "$p/setup.cfg" "$p/package.xml"); done
-h=$( (hash_of "${files[@]}"; ls $PY_PACKAGES/config $PY_PACKAGES/resource $PY_PACKAGES/launch 2>/dev/null) | sha256sum | cut -c1-16)
+h_pkgs=$( (hash_of "${files[@]}"; ls $PY_PACKAGES/config $PY_PACKAGES/resource $PY_PACKAGES/launch 2>/dev/null) | sha256sum | cut -c1-16)
 pkgs_pid=""
-if ! stamp_ok pkgs "$h"; then
+if ! stamp_ok pkgs "$h_pkgs"; then
   say "building the Python packages with colcon (symlink install)"
   paths=(); for p in $PY_PACKAGES; do paths+=("$ROOT/$p"); done
   colcon --log-base "$ROOT/build/log-python" build --merge-install --install-base "$VENV" --build-base "$ROOT/build" \
@@ -98,7 +98,7 @@ if [ -n "$pkgs_pid" ]; then
   site=$("$VPY" -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")
   : > "$site/ctr_stent_develop.pth"
   for p in $PY_PACKAGES; do echo "$ROOT/build/$p" >> "$site/ctr_stent_develop.pth"; done
-  stamp_set pkgs "$h"
+  stamp_set pkgs "$h_pkgs"
 fi
 
 # 5. activation: the ROS environment of DESIGN.md "The project's environment"
