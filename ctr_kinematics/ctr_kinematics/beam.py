@@ -64,6 +64,7 @@ from scipy.special import ellipe, ellipeinc, ellipj, ellipk, ellipkinc
 __all__ = ["Cantilever", "solve_cantilever", "cantilever_from_load", "jacobi_sn_cn_dn_eps"]
 
 _HALF_PI = 0.5 * math.pi
+_ONE, _TWO, _MTWO = np.array(1.0), np.array(2.0), np.array(-2.0)  # 0-d: faster than Python floats in ufuncs
 
 # ---------------------------------------------------------------------------------------------
 # Input validation
@@ -106,15 +107,18 @@ def _check_domain(th, n):
 # ---------------------------------------------------------------------------------------------
 # Jacobi elliptic functions by nome (theta-function) series, vectorised.
 #
-# scipy.special.ellipj + ellipeinc take ~0.5 ms for 1000 points; the shape needs only three ratios
-# of theta functions at a common parameter m, which the q-series give to rounding error with a few
+# scipy.special.ellipj + ellipeinc take ~0.5 ms for 1000 points; the shape needs only ratios of
+# theta functions at a common parameter m, which the q-series give to rounding error with a few
 # polynomial terms.  With x = pi v / (2K), t = sin^2 x and nome q = exp(-pi K'/K):
 #   theta1 = 2 sum (-1)^j q^{(j+1/2)^2} sin((2j+1)x) = sin x * C(t)
 #   theta2 = 2 sum q^{(j+1/2)^2} cos((2j+1)x)        = cos x * Dc(t)
 #   theta3 = 1 + 2 sum_{j>=1} q^{j^2} cos(2jx)        = A(t)
+#   theta4 = 1 + 2 sum_{j>=1} (-1)^j q^{j^2} cos(2jx) = A4(t)
 #   theta3' = -4 sum j q^{j^2} sin(2jx)               = sin x cos x * B(t)
 # sn/dn = theta3(0)^2/(theta2(0) theta4(0)) * theta1/theta3, cn/dn = theta3(0)/theta2(0) * theta2/theta3,
-# and E(am v) - m sn cn/dn = Z(v + K) + (E/K) v = (E/K) v + pi/(2K) theta3'/theta3 (DLMF 22.2, 22.16).
+# cn = theta4(0)/theta2(0) * theta2/theta4, and
+# E(am v) - m sn cn/dn = Z(v + K) + (E/K) v = (E/K) v + pi/(2K) theta3'/theta3 (DLMF 22.2, 22.16).
+# The five polynomials A, B, C, Dc, A4 come from ONE matrix product with the powers of t.
 # ---------------------------------------------------------------------------------------------
 
 _JMAX = 8  # series terms kept; q^(JMAX^2) < 1e-17 needs q < 0.54, i.e. m < 1 - 2e-6
@@ -154,97 +158,130 @@ def _t_basis():
     return T, U, S, C
 
 
-_TB, _UB, _SB, _CB = _t_basis()
-_BASIS = {J: np.stack([_TB[:J, :J], _UB[:J, :J], _SB[:J, :J], _CB[:J, :J]]) for J in range(1, _JMAX + 1)}
+def _q_maps():
+    """Per J: the (5J, 2J) matrix taking the nome powers (q^{j^2}, q^{(j+1/2)^2})_j (exponents _QEXP[J]) to the
+    coefficients of C, B, Dc, A, A4 (rows, J columns each, DESCENDING powers of t, as the evaluator stacks them)."""
+    T, U, S, C = _t_basis()
+    out = {}
+    for J in range(2, _JMAX + 1):
+        j = np.arange(J)
+        sg = (-1.0) ** j
+        e2 = np.where(j == 0, 1.0, 2.0)
+        # (basis, weight, column block of the q-vector) of rows C, B, Dc, A, A4
+        rows = [(S, 2.0 * sg, 1), (U, -4.0 * j, 0), (C, 2.0 * np.ones(J), 1), (T, e2, 0), (T, e2 * sg, 0)]
+        Q = np.zeros((5, J, 2 * J))
+        for r, (basis, w, blk) in enumerate(rows):
+            Q[r, :, blk * J:(blk + 1) * J] = (w[:, None] * basis[:J, :J]).T[::-1]
+        out[J] = Q.reshape(5 * J, 2 * J)
+    return out
+
+
+_QMAP = _q_maps()
+_QEXP = {J: np.concatenate([np.arange(J) ** 2.0, (np.arange(J) + 0.5) ** 2]) for J in _QMAP}
 
 
 class _JacobiSeries:
-    """Nome-series coefficients at one parameter m (0 < m < 1); ``ok`` is False when m is too close to 1."""
+    """Nome-series evaluator at one parameter m (0 < m < 1); ``ok`` is False when m is too close to 1.
 
-    __slots__ = ("ok", "J", "coef", "k1", "k2", "ak", "eok")
+    ``rows(s, a1, a0)`` is the hot path of :meth:`Cantilever.shape`; ``eval(v)`` serves
+    :func:`jacobi_sn_cn_dn_eps`.  Scalars: k1 (sn/dn = k1 sin x C/A), ak = pi/(2K), eok = E/K, r3 = sqrt(m/m1).
+    The Dc row is stored times k3 = (m/m1)^(1/4), so that cos x Dc/A4 = sqrt(m/m1) cn directly
+    (theta4(0)/theta2(0) = (m1/m)^(1/4) and theta3(0)^2/(theta2(0) theta4(0)) = k1 = (m m1)^(-1/4), DLMF 20.9.2).
+    """
+
+    __slots__ = ("ok", "J", "coef", "k1", "ak", "eok", "m", "r3")
 
     def __init__(self, m, m1):
         K = float(ellipk(m))
-        Kp = float(ellipk(m1))
-        q = math.exp(-math.pi * Kp / K)
-        J = 1
+        q = math.exp(-math.pi * float(ellipk(m1)) / K)
+        J = 2
         while J <= _JMAX and q ** (J * J) > 1e-18:
             J += 1
         self.ok = J <= _JMAX
         if not self.ok:
             return
-        qe = [q ** (j * j) for j in range(J)]
-        qo = [q ** ((j + 0.5) ** 2) for j in range(J)]
-        we = [1.0] + [2.0 * v for v in qe[1:]]
-        sg = [1.0 if j % 2 == 0 else -1.0 for j in range(J)]
-        W = np.array(
-            [we, [-4.0 * j * qe[j] for j in range(J)], [2.0 * sg[j] * qo[j] for j in range(J)], [2.0 * v for v in qo]]
-        )
-        # rows A, B, C, Dc of the module comment; columns ascending powers of t
-        self.coef = np.einsum("rj,rjk->rk", W, _BASIS[J])
-        t3_0 = math.fsum(we)
-        t2_0 = 2.0 * math.fsum(qo)
-        t4_0 = 1.0 + 2.0 * math.fsum(sg[j] * qe[j] for j in range(1, J))
+        coef = _QMAP[J].dot(q ** _QEXP[J]).reshape(5, J)
+        k3 = math.sqrt(math.sqrt(m / m1))
+        coef[2] *= k3
+        self.coef = coef
         self.J = J
-        self.k1 = t3_0 * t3_0 / (t2_0 * t4_0)
-        self.k2 = t3_0 / t2_0
+        self.m = m
+        self.r3 = k3 * k3
+        self.k1 = 1.0 / math.sqrt(math.sqrt(m * m1))
         self.ak = _HALF_PI / K
         self.eok = float(ellipe(m)) / K
 
-    def parts(self, v):
-        """Return (sin x * C/A, cos x * Dc/A, sin x cos x * B/A) at v (1-D array, 0 <= v < K).
+    def rows(self, s, a1, a0):
+        """Evaluate at ``x = a1 * s + a0`` (1-D s, 0 <= x < pi/2).
 
-        sn/dn = k1 * first, cn/dn = k2 * second, G - (E/K) v = ak * third.
+        Returns ``(z, S)``: z = sqrt(m/m1) cn(v) (a fresh array) and the 4 x N array
+        S = [1, x, sin x C/A, sin x cos x B/A] (with v = x/ak: sn/dn = k1 S[2], E(am v) - m sn cn/dn = eok v + ak S[3]).
+        One buffer, rows [t^(J-1) .. t, 1, x, C, B, Dc, A, A4]: the powers of t and S are views of it and the
+        matrix product writes the five polynomials straight into its last rows (at 1000 points the fixed
+        cost of a numpy call, ~1 us, is about half of the time; broadcasting over two rows costs more).
         """
-        x = self.ak * v
-        sh = np.sin(x)
-        t = sh * sh
-        ch = np.sqrt(1.0 - t)  # 0 <= x < pi/2
         J = self.J
-        T = np.empty((J, v.size))
-        T[0] = 1.0
-        if J > 1:
-            T[1] = t
-            for i in range(2, J):
-                np.multiply(T[i - 1], t, out=T[i])
-        acc = self.coef @ T
-        inv_a = 1.0 / acc[0]
-        sh *= inv_a
-        r = sh * acc[2]
-        c = ch * acc[3]
-        c *= inv_a
-        h = sh * ch
-        h *= acc[1]
-        return r, c, h
+        buf = np.empty((J + 6, s.size))
+        x = np.multiply(s, a1, buf[J])
+        x += a0
+        sh = np.sin(x)
+        t = np.multiply(sh, sh, buf[J - 2])
+        ch = np.subtract(_ONE, t)
+        np.sqrt(ch, ch)
+        for i in range(J - 3, -1, -1):
+            np.multiply(buf[i + 1], t, buf[i])
+        buf[J - 1].fill(1.0)
+        np.dot(self.coef, buf[:J], buf[J + 1:])
+        np.divide(sh, buf[J + 4], sh)  # sin x / A
+        np.multiply(buf[J + 1], sh, buf[J + 1])  # sin x C/A
+        h = np.multiply(buf[J + 2], sh, buf[J + 2])
+        h *= ch  # sin x cos x B/A
+        z = np.multiply(buf[J + 3], ch, ch)
+        z /= buf[J + 5]  # cos x Dc/A4
+        return z, buf[J - 1:J + 3]
 
     def eval(self, v):
         """Return (sn/dn, cn/dn, E(am v|m) - m sn cn/dn) at the real arguments v (1-D array, 0 <= v < K)."""
-        r, c, h = self.parts(v)
-        return self.k1 * r, self.k2 * c, self.eok * v + self.ak * h
+        z, S = self.rows(v, self.ak, 0.0)
+        r = S[2] * self.k1
+        # cn/dn = cn sqrt(1 + m (sn/dn)^2) (from dn^2 + m sn^2 = 1), cn = z / sqrt(m/m1)
+        cd = np.sqrt(1.0 + self.m * r * r)
+        cd *= z
+        cd /= self.r3
+        return r, cd, self.eok * v + self.ak * S[3]
 
 
 class _ScipyJacobi:
-    """Fallback with the same interface as _JacobiSeries (scipy.special.ellipj / ellipeinc), for m near 1."""
+    """Fallback with the same interface as _JacobiSeries (scipy.special.ellipj / ellipeinc), for m near 1.
 
-    __slots__ = ("m", "k1", "k2", "ak", "eok")
+    Its ``rows`` take x = v itself (ak = 1) and return sn/dn and G = E(am v) - m sn cn/dn unscaled (k1 = 1, eok = 0).
+    """
 
-    def __init__(self, m):
+    __slots__ = ("m", "r3", "k1", "ak", "eok")
+
+    def __init__(self, m, m1):
         self.m = m
-        self.k1 = self.k2 = self.ak = 1.0
+        self.r3 = math.sqrt(m / m1)
+        self.k1 = self.ak = 1.0
         self.eok = 0.0
 
-    def parts(self, v):
+    def rows(self, s, a1, a0):
+        S = np.empty((4, s.size))
+        S[0] = 1.0
+        v = np.multiply(s, a1, out=S[1])
+        v += a0
         sn, cn, dn, ph = ellipj(v, self.m)
-        r1 = sn / dn
-        return r1, cn / dn, ellipeinc(ph, self.m) - self.m * r1 * cn
+        r1 = np.divide(sn, dn, out=S[2])
+        S[3] = ellipeinc(ph, self.m) - self.m * r1 * cn
+        cn *= self.r3
+        return cn, S
 
-    def eval(self, v):
-        return self.parts(v)
+    eval = _JacobiSeries.eval
 
 
 def _jacobi(m, m1):
     s = _JacobiSeries(m, m1)
-    return s if s.ok else _ScipyJacobi(m)
+    return s if s.ok else _ScipyJacobi(m, m1)
 
 
 def jacobi_sn_cn_dn_eps(v, m):
@@ -253,14 +290,13 @@ def jacobi_sn_cn_dn_eps(v, m):
     ``v`` real array (0 <= v < K(m)), ``m`` the PARAMETER (k^2, scipy convention), 0 < m < 1.
     Fast vectorised nome series (module comment); falls back to scipy.special.ellipj and ellipeinc
     when m is within ~2e-6 of 1 (the series would need too many terms).  Public so that the tests can
-    check it against scipy.special directly.
+    check it against scipy.special directly (ctr_force.sensing uses it too).
     """
     v = np.asarray(v, dtype=float).ravel()
     m = float(m)
     if not (0.0 < m < 1.0):
         raise ValueError(f"m must satisfy 0 < m < 1, got {m!r}")
     return _jacobi(m, 1.0 - m).eval(v)
-
 
 # ---------------------------------------------------------------------------------------------
 # The cantilever
@@ -279,10 +315,8 @@ class Cantilever:
       tip (array [a, b] [m], eq. A2).
     """
 
-    __slots__ = (
-        "_L", "_EI", "_th", "_n", "_P", "_a", "_b", "_sg",
-        "_bn", "_bth", "_eta", "_m", "_m1", "_D", "_chi", "_Ek", "_w", "_qn", "_series", "_jac",
-    )
+    # _k: the positive-branch core (sg, bth, bn, eta, m, m1, D, chi, Ek, w, qn) in one tuple (fewer slot writes)
+    __slots__ = ("_L", "_EI", "_th", "_n", "_P", "_a", "_b", "_k", "_series", "_jac")
 
     def __setattr__(self, name, value):  # read-only after construction (slots set via object.__setattr__)
         raise AttributeError("Cantilever is read-only")
@@ -317,92 +351,72 @@ class Cantilever:
         """Closed-form shape ``(theta, x, y)`` at arc lengths ``s`` [m] (array-like, 0 <= s <= length).
 
         Clamp frame, theta [rad] the tangent angle, x/y [m].  Jacobi elliptic functions of
-        ``v = D (1 - s/L)`` (module docstring): ``sin psi = (2m-1) - 2 m (1-m) (sn/dn)^2``,
-        ``cos psi = 2 sqrt(m(1-m)) cn/dn^2``, ``theta = psi + atan n``,
+        ``v = D (1 - s/L)`` (module docstring), referenced to the tip so that nothing cancels:
+        the half angle ``beta = (psi + pi/2)/2`` of the substitution behind eqs. A6-A7
+        (``sin beta = sqrt(m) sn(u) = sqrt(m) cd(v)``) has ``tan beta = sqrt(m/(1-m)) cn(v)``, so
+        ``theta = atan n - pi/2 + 2 atan(sqrt(m/(1-m)) cn(v))`` (one arctan, well conditioned for every m);
         ``Ic = 2 sqrt(m(1-m)) (L/D) (sn(D)/dn(D) - sn(v)/dn(v))``,
-        ``Is = s - 2 (L/D) (G(D) - G(v))`` with ``G = E(am v) - m sn cn/dn``, then rotated by atan n.
-        These integrate eqs. 5-6 of the seed exactly along the elastica.  Returns arrays shaped like s.
+        ``Is = s - 2 (L/D) (G(D) - G(v))`` with ``G = E(am v) - m sn cn/dn``, then
+        ``x = (Ic - n Is)/eta``, ``y = (n Ic + Is)/eta`` (turned by atan n).  These integrate eqs. 5-6 of the
+        seed exactly along the elastica (the seed itself only evaluates the tip, eq. A2, and
+        interpolates the shape).  x, y are one 2 x 4 matrix product with [1, pi v/(2K), sn/dn, G - (E/K) v].
+        Returns arrays shaped like s.
         """
         sa = np.asarray(s, dtype=float)
-        flat = sa.ravel()
+        flat = sa if sa.ndim == 1 else sa.ravel()
         L = self._L
-        if flat.size:
-            lo, hi = flat.min(), flat.max()
-            if not (lo >= -1e-12 * L and hi <= L * (1.0 + 1e-12)):  # also catches NaN
-                raise ValueError(f"s must be finite and lie in [0, length={L!r}] m")
-            if lo < 0.0 or hi > L:
-                flat = np.clip(flat, 0.0, L)
-        if self._D == 0.0:  # straight, unloaded
+        if not flat.size:
+            return flat.reshape(sa.shape), flat.reshape(sa.shape), flat.reshape(sa.shape)
+        lo, hi = np.minimum.reduce(flat), np.maximum.reduce(flat)
+        if not (lo >= -1e-12 * L and hi <= L * (1.0 + 1e-12)):  # also catches NaN
+            raise ValueError(f"s must be finite and lie in [0, length={L!r}] m")
+        if lo < 0.0 or hi > L:
+            flat = np.clip(flat, 0.0, L)
+        if self._k[6] == 0.0:  # straight, unloaded (D = 0)
             theta = np.zeros_like(flat)
             x = flat.copy()
             y = np.zeros_like(flat)
         else:
-            theta, x, y = self._shape_branch(flat)
-            if self._sg < 0.0:
-                theta = -theta
-                y = -y
+            jac, a1, a0, M, t2, t0 = self._series if self._series is not None else self._shape_plan()
+            z, S = jac.rows(flat, a1, a0)
+            xy = M.dot(S)
+            x, y = xy[0], xy[1]
+            theta = np.arctan(z, z)
+            theta *= t2
+            theta += t0
+        if sa.ndim == 1:
+            return theta, x, y
         return theta.reshape(sa.shape), x.reshape(sa.shape), y.reshape(sa.shape)
 
     def _shape_plan(self):
-        """Per-beam constants of the shape (computed on the first shape() call, then cached)."""
-        L, D, m, m1, n, eta = self._L, self._D, self._m, self._m1, self._bn, self._eta
+        """Per-beam constants of the shape (computed on the first shape() call, then cached).
+
+        Mirroring (negative tip angles) is folded into the theta and y coefficients.
+        """
+        L = self._L
+        sg, _, n, eta, m, m1, D, chi, Ek = self._k[:9]
         jac = _jacobi(m, m1)
         # at the clamp v = D = F(chi|m), so am(D) = chi: sn/dn = sin chi / Delta, G = E(chi|m) - m sin cos / Delta
-        sc, cc = math.sin(self._chi), math.cos(self._chi)
+        sc, cc = math.sin(chi), math.cos(chi)
         delta = math.sqrt(1.0 - m * sc * sc)
-        r1d = sc / delta
-        gd = self._Ek - m * sc * cc / delta
-        kk = 2.0 * math.sqrt(m * m1)
-        c = L / D
-        # Ic = i0 + iR * R ; Is = j0 + js * s + jH * H   (R, H the raw parts of the Jacobi evaluator)
-        i0, iR = kk * c * r1d, -kk * c * jac.k1
-        j0 = 2.0 * L * (jac.eok - gd / D)
+        kc = 2.0 * math.sqrt(m * m1) * L / D
+        a0 = jac.ak * D  # argument x = a0 (1 - s/L), i.e. s = L - (L/a0) x
+        # Ic = ic + iR * S[2];  Is = jc + jx * S[1] + jH * S[3]
+        ic, iR = kc * sc / delta, -kc * jac.k1
         js = 1.0 - 2.0 * jac.eok
-        jH = 2.0 * c * jac.ak
-        plan = (
-            jac,
-            -D / L,
-            D,
-            2.0 * m - 1.0,
-            2.0 * m * m1 * jac.k1 * jac.k1,
-            kk * jac.k2,
-            m * jac.k1 * jac.k1,
-            math.atan(n),
-            ((i0 - n * j0) / eta, -n * js / eta, iR / eta, -n * jH / eta),
-            ((n * i0 + j0) / eta, js / eta, n * iR / eta, jH / eta),
-        )
+        jc = L - 2.0 * (L / D) * (Ek - m * sc * cc / delta)
+        jx = -js * L / a0
+        jH = 2.0 * (L / D) * jac.ak
+        e = 1.0 / eta
+        ys = sg * e
+        M = np.array([
+            [(ic - n * jc) * e, -n * jx * e, iR * e, -n * jH * e],
+            [(n * ic + jc) * ys, jx * ys, n * iR * ys, jH * ys],
+        ])
+        # 0-d arrays: numpy broadcasts them faster than Python floats
+        plan = (jac, np.array(-a0 / L), np.array(a0), M, _TWO if sg > 0.0 else _MTWO, np.array(sg * (math.atan(n) - _HALF_PI)))
         object.__setattr__(self, "_series", plan)
         return plan
-
-    def _shape_branch(self, s):
-        """Shape on the positive branch (before mirroring); s is a 1-D array within [0, L]."""
-        plan = self._series if self._series is not None else self._shape_plan()
-        jac, dsl, D, s0, s1, c0, mk, phi, cx, cy = plan
-        v = s * dsl
-        v += D
-        R, C2, H = jac.parts(v)
-        r2 = R * R
-        sin_psi = r2 * -s1
-        sin_psi += s0
-        # cos psi = 2 sqrt(m(1-m)) (cn/dn) / dn with 1/dn^2 = 1 + m (sn/dn)^2; cos psi > 0 on the domain,
-        # so arctan(sin/cos) is the angle (cheaper than arctan2)
-        r2 *= mk
-        r2 += 1.0
-        np.sqrt(r2, out=r2)
-        C2 *= r2
-        C2 *= c0
-        sin_psi /= C2
-        theta = np.arctan(sin_psi)
-        theta += phi
-        x = s * cx[1]
-        x += cx[0]
-        x += cx[2] * R
-        x += cx[3] * H
-        y = s * cy[1]
-        y += cy[0]
-        y += cy[2] * R
-        y += cy[3] * H
-        return theta, x, y
 
     # -- derivatives ---------------------------------------------------------------------------
     def jacobian_angle(self):
@@ -422,11 +436,9 @@ class Cantilever:
 
     def _jacobian_angle(self):
         L, EI = self._L, self._EI
-        if self._D == 0.0:
+        sg, th, n, eta, m, m1, D, chi, Ek, w, qn = self._k
+        if D == 0.0:
             return np.array([[2.0 * EI / (L * L), 0.0, 0.0], [0.0, 0.0, 1.0], [2.0 * L / 3.0, 0.0, 0.0]])
-        th, n, eta, m, m1, D, chi, Ek, w, qn = (
-            self._bth, self._bn, self._eta, self._m, self._m1, self._D, self._chi, self._Ek, self._w, self._qn,
-        )
         c, s = math.cos(th), math.sin(th)
         lam = s - n * c
         p = s + 2.0 * n * math.sin(0.5 * th) ** 2
@@ -460,7 +472,7 @@ class Cantilever:
         db = [(n * dIc[i] + dn_[i] * Ic + dIs[i]) / eta - b * deta[i] / eta for i in range(2)]
         dP = [P * (2.0 * dD[i] / D - deta[i] / eta) for i in range(2)]
         J = np.array([dP + [-2.0 * P / L], da + [a / L], db + [b / L]])
-        if self._sg < 0.0:
+        if sg < 0.0:
             J = J * _S_ROW * _S_COL
         return J
 
@@ -524,13 +536,9 @@ def _make(L, EI, th, n, sg, bth, bn, P, a, b, core):
     st(c, "_P", sg * P)
     st(c, "_a", a)
     st(c, "_b", sg * b)
-    st(c, "_sg", sg)
-    st(c, "_bth", bth)
-    st(c, "_bn", bn)
     if core is None:
         core = (math.sqrt(1.0 + bn * bn), 0.5, 0.5, 0.0, 0.0, 0.0, 0.0, 1.0 / (math.sqrt(1.0 + bn * bn) + bn))
-    for name, val in zip(("_eta", "_m", "_m1", "_D", "_chi", "_Ek", "_w", "_qn"), core):
-        st(c, name, val)
+    st(c, "_k", (sg, bth, bn) + core)
     st(c, "_series", None)
     st(c, "_jac", None)
     return c

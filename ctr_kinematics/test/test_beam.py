@@ -208,6 +208,23 @@ def test_shape_accepts_shapes_and_scalars():
     assert th.size == 0
 
 
+@pytest.mark.parametrize("deg,n", [(59.0, -0.6), (58.9, -0.6), (89.9, 0.0), (89.99, 0.3)])
+def test_shape_near_the_domain_bounds_against_solve_bvp(deg, n):
+    """m within 2e-6 of 1 (the first three: scipy.special fallback of the shape) and close to pi/2."""
+    th = math.radians(deg)
+    c = solve_cantilever(1.0, 1.0, th, n)
+    sol = bvp_elastica(th, n)
+    assert c.P == pytest.approx(sol.p[0], rel=1e-6)
+    s = np.linspace(0.0, 1.0, 157)
+    theta, x, y = c.shape(s)
+    ref = sol.sol(s)
+    np.testing.assert_allclose(theta, ref[0], atol=1e-7 * th)
+    np.testing.assert_allclose(x, ref[1], atol=1e-7)
+    np.testing.assert_allclose(y, ref[2], atol=1e-7)
+    assert theta[-1] == pytest.approx(th, rel=1e-12)
+    assert abs(theta[0]) < 1e-12
+
+
 def test_jacobi_series_matches_scipy():
     for m in [1e-3, 0.03, 0.3, 0.5, 0.8, 0.93, 0.99, 0.999, 0.99999, 1 - 1e-8]:
         K = ellipk(m)
