@@ -216,29 +216,28 @@ class _JacobiSeries:
 
         Returns ``(z, S)``: z = sqrt(m/m1) cn(v) (a fresh array) and the 4 x N array
         S = [1, x, sin x C/A, sin x cos x B/A] (with v = x/ak: sn/dn = k1 S[2], E(am v) - m sn cn/dn = eok v + ak S[3]).
-        One buffer, rows [t^(J-1) .. t, 1, x, C, B, Dc, A, A4]: the powers of t and S are views of it and the
-        matrix product writes the five polynomials straight into its last rows (at 1000 points the fixed
-        cost of a numpy call, ~1 us, is about half of the time; broadcasting over two rows costs more).
+        One buffer, rows [t^(J-1) .. t, 1, x, C, B, Dc, A, A4, sin x/A, sin x cos x/A, cos x]: the powers of t,
+        S and the factors are views of it, the matrix product writes the five polynomials straight into
+        their rows and (C, B, Dc) are scaled by the three factors in one call (at 1000 points the fixed cost
+        of a numpy call, ~1 us, is about half of the time; broadcasting one row over two costs more).
         """
         J = self.J
-        buf = np.empty((J + 6, s.size))
+        buf = np.empty((J + 9, s.size))
         x = np.multiply(s, a1, buf[J])
         x += a0
-        sh = np.sin(x)
+        w = buf[J + 6:]  # the factors (sin x / A, sin x cos x / A, cos x) of (C, B, Dc)
+        sh = np.sin(x, w[0])
         t = np.multiply(sh, sh, buf[J - 2])
-        ch = np.subtract(_ONE, t)
+        ch = np.subtract(_ONE, t, w[2])
         np.sqrt(ch, ch)
         for i in range(J - 3, -1, -1):
             np.multiply(buf[i + 1], t, buf[i])
         buf[J - 1].fill(1.0)
-        np.dot(self.coef, buf[:J], buf[J + 1:])
-        np.divide(sh, buf[J + 4], sh)  # sin x / A
-        np.multiply(buf[J + 1], sh, buf[J + 1])  # sin x C/A
-        h = np.multiply(buf[J + 2], sh, buf[J + 2])
-        h *= ch  # sin x cos x B/A
-        z = np.multiply(buf[J + 3], ch, ch)
-        z /= buf[J + 5]  # cos x Dc/A4
-        return z, buf[J - 1:J + 3]
+        np.dot(self.coef, buf[:J], buf[J + 1:J + 6])
+        np.divide(sh, buf[J + 4], sh)
+        np.multiply(sh, ch, w[1])
+        buf[J + 1:J + 4] *= w
+        return np.divide(buf[J + 3], buf[J + 5]), buf[J - 1:J + 3]
 
     def eval(self, v):
         """Return (sn/dn, cn/dn, E(am v|m) - m sn cn/dn) at the real arguments v (1-D array, 0 <= v < K)."""
