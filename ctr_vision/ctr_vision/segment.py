@@ -18,6 +18,7 @@ wire deflection angle" at 10 Hz; it gives no algorithm.  The method here is our 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import cv2
@@ -139,16 +140,57 @@ def _bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out.reshape(shp)
 
 
-# derivative-of-Gaussian kernel, sigma 2 samples, truncated at 4 sigma (= scipy gaussian_filter1d(order=1), for
-# np.convolve: reversed x), used for the centreline tangents
-_DG_HALF = 8
-_DG_KERNEL = (lambda x: (x * np.exp(-0.5 * (x / 2.0) ** 2)) / np.sum(x * x * np.exp(-0.5 * (x / 2.0) ** 2)))(
-    np.arange(_DG_HALF, -_DG_HALF - 1, -1.0))
+def _median(x) -> float:
+    """Median of all values of x (for an even count the mean of the two middle ones, as numpy.median), without
+    numpy.median's overhead (it dominates on the small arrays here)."""
+    x = np.ravel(x)
+    k = x.size // 2
+    if x.size % 2:
+        return float(np.partition(x, k)[k])
+    part = np.partition(x, (k - 1, k))
+    return 0.5 * (float(part[k - 1]) + float(part[k]))
+
+
+def _profiles(img, starts, dirs, offs):
+    """Bilinear samples of img (borders replicated) at starts[i] + offs[j] * dirs[i], N x K float32.
+
+    starts : N x 2 pixel points (u, v); dirs : N x 2 pixel directions, or one (2,) for every row; offs : K
+    offsets along them [px]."""
+    s = np.asarray(starts, np.float32).reshape(-1, 2)
+    d = np.asarray(dirs, np.float32).reshape(-1, 2)
+    o = np.asarray(offs, np.float32)
+    if len(s) == 0:
+        return np.zeros((0, len(o)), np.float32)
+    # u and v maps separately: N x K, the long axis innermost (a trailing axis of 2 is slow in numpy)
+    return _bilinear(img, s[:, :1] + o * d[:, :1], s[:, 1:] + o * d[:, 1:])
+
+
+def _lstsq(a, y):
+    """Least-squares solution x of a x = y (columns scaled to unit norm first, as numpy's polyfit does; QR)."""
+    scale = np.sqrt(np.einsum("ij,ij->j", a, a))
+    scale[scale == 0] = 1.0
+    _, x = cv2.solve(a / scale, np.asarray(y, float).reshape(-1, 1), flags=cv2.DECOMP_QR)
+    return x.ravel() / scale
+
+
+# derivative-of-Gaussian kernel, sigma 2 samples, truncated at 4 sigma (= scipy gaussian_filter1d(order=1)), used
+# for the centreline tangents; a row in ascending x for cv2.filter2D (a correlation)
+_DG_CORR = (lambda x: (x * np.exp(-0.5 * (x / 2.0) ** 2)) / np.sum(x * x * np.exp(-0.5 * (x / 2.0) ** 2)))(
+    np.arange(-8.0, 9.0)).reshape(1, -1)
 
 
 def _unit(v):
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.maximum(n, 1e-12)
+    """The 2-vector v scaled to unit length (its length floored at 1e-12)."""
+    n = max(math.hypot(v[0], v[1]), 1e-12)
+    return np.array([v[0] / n, v[1] / n])
+
+
+def _arc_lengths(pts):
+    """Cumulative arc length [px] at each point of the polyline ``pts`` (K x 2 [px]), starting at 0."""
+    d = pts[1:] - pts[:-1]
+    out = np.zeros(len(pts))
+    np.cumsum(np.hypot(d[:, 0], d[:, 1]), out=out[1:])
+    return out
 
 
 class GuideWireSegmenter:
@@ -220,8 +262,15 @@ class GuideWireSegmenter:
         self._close_kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
         self._ring_inner = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
         self._ring_outer = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (11, 11))
-        self._step = max(2.0, 2.0 * self.wire_radius_px)
+        # where the support tube must be dark: 8 px behind frame O's origin along -x_O, half-res pixel
+        probe = (np.asarray(calibration.origin_px) - 8.0 * calibration.angle_to_pixel_direction(0.0)) / 2.0 - 0.25
+        self._tube_probe = (int(round(probe[0])), int(round(probe[1])))
         self._half_profile = max(4.0, self.stent_radius_px + 2.0)
+        # the centreline profiles across the ridge: offsets [px] along the normal, every 0.5 px
+        self._profile_half = self._half_profile + 1.0
+        self._profile_offs = np.arange(-self._profile_half, self._profile_half + 1e-9, 0.5)
+        self._profile_offs32 = self._profile_offs.astype(np.float32)
+        self._full_weights = self._profile_weights(self._profile_half)
 
     # ------------------------------------------------------------------------------------------------------
     def segment(self, image: np.ndarray) -> SegmentationResult:
@@ -240,43 +289,56 @@ class GuideWireSegmenter:
         hw, hh = w // 2, h // 2
         small = cv2.resize(image, (hw, hh), interpolation=cv2.INTER_AREA).astype(np.float32)
         gs = cv2.GaussianBlur(small, (0, 0), 0.7)
-        bgs = cv2.morphologyEx(gs, cv2.MORPH_CLOSE, self._close_kernel, borderType=cv2.BORDER_REPLICATE)
-        np.maximum(bgs, 1.0, out=bgs)
+        # the closing in 16 bit (1/256 grey level steps: the same to 0.002 grey levels, and faster than in float)
+        closed = cv2.morphologyEx(cv2.multiply(gs, 256.0, dtype=cv2.CV_16U), cv2.MORPH_CLOSE, self._close_kernel,
+                                  borderType=cv2.BORDER_REPLICATE)
+        bgs = cv2.max(cv2.multiply(closed, 1.0 / 256.0, dtype=cv2.CV_32F), 1.0)
         dark = 1.0 - gs / bgs  # >= 0 because the closing is extensive
 
         # -- tube mask: the closed image is dark on the (wide) tubes relative to its large-scale bright level
         tiny = cv2.resize(bgs, (max(hw // 4, 4), max(hh // 4, 4)), interpolation=cv2.INTER_AREA)
-        bright = cv2.resize(cv2.dilate(tiny, np.ones((9, 9), np.uint8)), (hw, hh), interpolation=cv2.INTER_LINEAR)
-        tube_dark = 1.0 - bgs / np.maximum(bright, 1.0)
-        x_dir = cal.angle_to_pixel_direction(0.0)
-        probe = (np.asarray(cal.origin_px) - 8.0 * x_dir) / 2.0 - 0.25
-        pu, pv = int(round(probe[0])), int(round(probe[1]))
+        bright = cv2.max(cv2.resize(cv2.dilate(tiny, np.ones((9, 9), np.uint8)), (hw, hh),
+                                    interpolation=cv2.INTER_LINEAR), 1.0)
+        pu, pv = self._tube_probe
         if not (0 <= pu < hw and 0 <= pv < hh):
             return _invalid("support tube end (frame O origin) is outside the image")
-        d_inst = float(np.median(tube_dark[max(pv - 1, 0):pv + 2, max(pu - 1, 0):pu + 2]))
+        patch = np.s_[max(pv - 1, 0):pv + 2, max(pu - 1, 0):pu + 2]
+        d_inst = _median(1.0 - bgs[patch] / bright[patch])
         if d_inst < 0.08:
             return _invalid(f"no dark support tube at frame O's origin (darkness {d_inst:.3f})")
-        tube_bin = (tube_dark > 0.5 * d_inst).astype(np.uint8)
-        _, labels = cv2.connectedComponents(tube_bin, connectivity=8)
-        lab_o = labels[pv, pu]
-        if lab_o == 0:
+        # tube darkness 1 - bgs / bright > d_inst / 2, without dividing the whole frame
+        tube_bin = cv2.compare(bgs, bright * np.float32(1.0 - 0.5 * d_inst), cv2.CMP_LT)
+        if not tube_bin[pv, pu]:
             return _invalid("support tube not found at frame O's origin")
-        tube = (labels == lab_o).astype(np.uint8)
+        # the tube mask: the 8-connected component of tube_bin at the probe (flood fill), 255 on the tube
+        fill = np.zeros((hh + 2, hw + 2), np.uint8)
+        _, _, _, (x0, y0, bw, bh) = cv2.floodFill(tube_bin, fill, (pu, pv), 0, 0, 0,
+                                                  8 | cv2.FLOODFILL_MASK_ONLY | (255 << 8))
+        tube = fill[1:-1, 1:-1]
 
         # -- wire candidates --------------------------------------------------------------------------------------
         sub = dark[::3, ::3]
-        med = float(np.median(sub))
-        noise = 1.4826 * float(np.median(np.abs(sub - med)))
+        med = _median(sub)
+        noise = 1.4826 * _median(np.abs(sub - med))
         thr = max(0.06, med + 6.0 * noise)
-        near_tube = cv2.dilate(tube, self._ring_inner) > 0
-        wire_bin = (dark > thr).astype(np.uint8)
-        wire_bin[near_tube] = 0
-        n_c, comp, stats, _ = cv2.connectedComponentsWithStats(wire_bin, connectivity=8)
-        ring = (cv2.dilate(tube, self._ring_outer) > 0) & ~near_tube
-        touching = np.unique(comp[ring & (comp > 0)])
+        # the tube's neighbourhood (dilated within its bounding box grown by the larger kernel's radius: zero
+        # beyond) and the ring around it; 0/255 masks, and subtracting saturates, so a - b is "a and not b"
+        r = self._ring_outer.shape[0] // 2
+        box = np.s_[max(y0 - r, 0):y0 + bh + r, max(x0 - r, 0):x0 + bw + r]
+        near_tube, ring = np.zeros_like(tube), np.zeros_like(tube)
+        near_tube[box] = cv2.dilate(tube[box], self._ring_inner)
+        ring[box] = cv2.subtract(cv2.dilate(tube[box], self._ring_outer), near_tube[box])
+        wire_bin = cv2.subtract(cv2.compare(dark, thr, cv2.CMP_GT), near_tube)
+        n_c, comp = cv2.connectedComponents(wire_bin, connectivity=8)
+        # the (sparse) candidate pixels (u, v), their components and whether they lie on the ring
+        pix = cv2.findNonZero(wire_bin)
+        pix = np.zeros((0, 2), np.int32) if pix is None else pix.reshape(-1, 2)
+        pix_comp = comp[pix[:, 1], pix[:, 0]]
+        on_ring = ring[pix[:, 1], pix[:, 0]] > 0
+        touching = np.unique(pix_comp[on_ring])
         if touching.size == 0:
             return _invalid("no wire leaving the tube", threshold=thr)
-        areas = stats[touching, cv2.CC_STAT_AREA]
+        areas = np.bincount(pix_comp, minlength=n_c)[touching]
         order = np.argsort(areas)[::-1]
         main = int(touching[order[0]])
         min_area = 0.25 * self.min_wire_px * self.wire_radius_px
@@ -284,12 +346,9 @@ class GuideWireSegmenter:
             return _invalid("no wire leaving the tube (only small dark blobs)", threshold=thr)
         if len(order) > 1 and areas[order[1]] > max(0.5 * areas[order[0]], min_area):
             return _invalid("ambiguous: two wire-like objects leave the tube", threshold=thr)
-        x0, y0, bw, bh = stats[main, :4]
-        cmask = comp[y0:y0 + bh, x0:x0 + bw] == main
-        cr, cc = np.nonzero(cmask & ring[y0:y0 + bh, x0:x0 + bw])
-        start = np.array([cc.mean() + x0, cr.mean() + y0])
-        yy, xx = np.nonzero(cmask)
-        pix = np.stack([xx + x0, yy + y0], axis=1).astype(float)
+        in_main = pix_comp == main
+        start = pix[in_main & on_ring].mean(axis=0)
+        pix = pix[in_main].astype(float)
         dist0 = np.hypot(pix[:, 0] - start[0], pix[:, 1] - start[1])
         near = pix[(dist0 > 2.0) & (dist0 < 8.0)]
         if len(near) < 3:
@@ -307,21 +366,27 @@ class GuideWireSegmenter:
         lo = np.maximum(np.floor(pts.min(axis=0)).astype(int) - pad, 0)
         hi = np.minimum(np.ceil(pts.max(axis=0)).astype(int) + pad, [w - 1, h - 1])
         roi = image[lo[1]:hi[1] + 1, lo[0]:hi[0] + 1].astype(np.float32)
-        v_idx, u_idx = np.mgrid[lo[1]:hi[1] + 1, lo[0]:hi[0] + 1].astype(np.float32)
-        bg_roi = cv2.remap(bgs, u_idx * 0.5 - 0.25, v_idx * 0.5 - 0.25, cv2.INTER_LINEAR,
-                           borderMode=cv2.BORDER_REPLICATE)
+        # background at full resolution: the half-res block around the ROI (one pixel more on each side, the
+        # image border replicated as needed) up-sampled x 2; its pixel j is the full-res pixel 2 (block start) + j
+        b_lo, b_hi = lo // 2 - 1, hi // 2 + 1
+        block = cv2.copyMakeBorder(
+            bgs[max(b_lo[1], 0):min(b_hi[1], hh - 1) + 1, max(b_lo[0], 0):min(b_hi[0], hw - 1) + 1],
+            max(-b_lo[1], 0), max(b_hi[1] - hh + 1, 0), max(-b_lo[0], 0), max(b_hi[0] - hw + 1, 0),
+            cv2.BORDER_REPLICATE)
+        up = cv2.resize(block, (2 * block.shape[1], 2 * block.shape[0]), interpolation=cv2.INTER_LINEAR)
+        bg_roi = up[lo[1] - 2 * b_lo[1]:hi[1] - 2 * b_lo[1] + 1, lo[0] - 2 * b_lo[0]:hi[0] - 2 * b_lo[0] + 1]
         dark_raw = 1.0 - roi / bg_roi
         off = lo.astype(float)
         fine = self._refine(dark_raw, pts - off)
         fine = self._refine(dark_raw, fine)
-        peak = float(np.median(_bilinear(dark, march[:, 0], march[:, 1])))
+        peak = _median(_bilinear(dark, march[:, 0], march[:, 1]))
         cnr = peak / max(noise, 1e-3)
         res = self._exit_and_tip(roi, dark_raw, fine, extend=cnr >= self.extend_min_cnr)
         if isinstance(res, str):
             return _invalid(res, threshold=thr)
         a_uv, t_exit, b_uv, t_tip, cl_uv, resid = res
         a_uv, b_uv, cl_uv = a_uv + off, b_uv + off, cl_uv + off
-        length = float(np.sum(np.linalg.norm(np.diff(cl_uv, axis=0), axis=1)))
+        length = float(_arc_lengths(cl_uv)[-1])
         if length < self.min_wire_px:
             return _invalid("wire too short", threshold=thr)
         m = self.border_margin_px + self.wire_radius_px
@@ -342,7 +407,7 @@ class GuideWireSegmenter:
         Returns K x 2 (u, v) half-resolution points, or a reason string (cut by the border, ambiguous)."""
         h, w = dark.shape
         step = 6.0
-        offs = np.arange(-4.0, 4.01, 1.0)
+        offs = np.arange(-4.0, 4.01, 1.0).tolist()
         sel_half = 1.6
         margin = 0.5 * self.border_margin_px + 0.5
         pu, pv = float(start[0]), float(start[1])
@@ -365,18 +430,12 @@ class GuideWireSegmenter:
                 at_border = True
             else:
                 at_border = False
-            su = qu - offs * tv
-            sv = qv + offs * tu
-            # bilinear samples (all inside: the margin keeps q and the profile within the image +- 4 px)
-            su = np.clip(su, 0.0, w - 1.001)
-            sv = np.clip(sv, 0.0, h - 1.001)
-            iu = su.astype(np.intp)
-            iv = sv.astype(np.intp)
-            fu = su - iu
-            fv = sv - iv
-            prof = ((dark[iv, iu] * (1 - fu) + dark[iv, iu + 1] * fu) * (1 - fv)
-                    + (dark[iv + 1, iu] * (1 - fu) + dark[iv + 1, iu + 1] * fu) * fv)
-            k = int(np.argmax(prof))
+            # the profile across the step's end (bilinear samples, borders replicated): a 9 x 1 affine warp
+            # whose column j samples q + offs[j] * (-tv, tu)
+            prof = cv2.warpAffine(dark, np.array([[-tv, 0.0, qu - offs[0] * tv], [tu, 0.0, qv + offs[0] * tu]]),
+                                  (len(offs), 1), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                  borderMode=cv2.BORDER_REPLICATE).ravel().tolist()
+            k = max(range(len(prof)), key=prof.__getitem__)
             # a hit must be dark like the wire so far, not just above the noise (tissue texture, debris)
             thr_hit = max(thr, 0.4 * peak_sum / peak_n)
             if at_border:
@@ -390,9 +449,9 @@ class GuideWireSegmenter:
                 just_missed = True
                 pu, pv = qu, qv
                 continue
-            sel = np.abs(offs - offs[k]) <= sel_half
-            wgt = np.maximum(prof[sel] - 0.5 * thr, 0.0)
-            c = float(np.dot(wgt, offs[sel]) / max(float(wgt.sum()), 1e-12))
+            # re-centre on the darkness centroid within sel_half of the darkest sample
+            wgt = [(max(d - 0.5 * thr, 0.0), o) for d, o in zip(prof, offs) if abs(o - offs[k]) <= sel_half]
+            c = sum(wt * o for wt, o in wgt) / max(sum(wt for wt, _ in wgt), 1e-12)
             nu, nv = qu - c * tv, qv + c * tu
             lu, lv = pts[-1]
             if just_missed:
@@ -404,7 +463,7 @@ class GuideWireSegmenter:
                 if float(gap.min()) < 0.5 * peak_sum / peak_n:
                     break
                 just_missed = False
-            peak_sum += float(prof[k])
+            peak_sum += prof[k]
             peak_n += 1
             du, dv = nu - lu, nv - lv
             dn = (du * du + dv * dv) ** 0.5
@@ -427,20 +486,26 @@ class GuideWireSegmenter:
             return "wire too short"
         return pts
 
-    def _resample(self, pts, spacing):
-        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
+    @staticmethod
+    def _resample(pts, spacing):
+        """Points every ``spacing`` [px] of arc length along the polyline ``pts`` (K x 2, [px])."""
+        cum = _arc_lengths(pts)
         s = np.arange(0.0, cum[-1] + 1e-9, spacing)
-        return np.stack([np.interp(s, cum, pts[:, 0]), np.interp(s, cum, pts[:, 1])], axis=1)
+        out = np.empty((len(s), 2))
+        out[:, 0] = np.interp(s, cum, pts[:, 0])
+        out[:, 1] = np.interp(s, cum, pts[:, 1])
+        return out
 
-    def _normals(self, pts):
-        if len(pts) > 5:
-            padded = np.pad(pts, ((_DG_HALF, _DG_HALF), (0, 0)), mode="edge")
-            tang = _unit(np.stack([np.convolve(padded[:, 0], _DG_KERNEL, mode="valid"),
-                                   np.convolve(padded[:, 1], _DG_KERNEL, mode="valid")], axis=1))
+    @staticmethod
+    def _normals(pts):
+        """Unit normals (K x 2, the tangent turned by +90 deg in (u, v)) of the polyline ``pts`` [px]: tangents
+        by the derivative-of-Gaussian kernel (edges replicated), or central differences for <= 5 points."""
+        if len(pts) > 5:  # u and v as the two rows of an image, filtered along the rows
+            du, dv = cv2.filter2D(np.ascontiguousarray(pts.T), -1, _DG_CORR, borderType=cv2.BORDER_REPLICATE)
         else:
-            tang = _unit(np.gradient(pts, axis=0))
-        return tang, np.stack([-tang[:, 1], tang[:, 0]], axis=1)
+            du, dv = np.gradient(pts, axis=0).T
+        n = np.maximum(np.hypot(du, dv), 1e-12)
+        return np.stack([-dv / n, du / n], axis=1)
 
     def _refine(self, dark_raw, pts, spacing=2.0, face=None):
         """Sub-pixel centroids across the ridge at ``spacing`` [px] along the current centreline.
@@ -450,34 +515,52 @@ class GuideWireSegmenter:
         centroids of points close to it: measured 0.2-0.4 px at 3 px from the face on strongly bent wires);
         points whose profile would be shorter than the wire's radius + 2 px are dropped."""
         pts = self._resample(pts, spacing)
-        _, nrm = self._normals(pts)
-        half = self._half_profile + 1.0
-        offs = np.arange(-half, half + 1e-9, 0.5)
+        nrm = self._normals(pts)
+        short = None
         if face is not None:
             dist = (pts - face[0]) @ face[1] - 2.5
             slope = np.abs(nrm @ face[1])
-            lim = np.minimum(half, dist / np.maximum(slope, 1e-6))
+            lim = np.minimum(self._profile_half, dist / np.maximum(slope, 1e-6))
             ok = lim >= self.wire_radius_px + 2.0
             pts, nrm, lim = pts[ok], nrm[ok], lim[ok]
+            short = np.nonzero(lim < self._profile_half)[0]
+        prof = _profiles(dark_raw, pts, nrm, self._profile_offs)
+        c = self._centroids(prof, self._full_weights)
+        if short is not None and short.size:  # the few profiles shortened by the face, row by row
+            c[short] = self._centroids(prof[short], self._profile_weights(lim[short]))
+        return pts + c[:, None] * nrm
+
+    def _profile_weights(self, lim):
+        """Weights over the profile offsets for :meth:`_centroids`: the means over lim - 1.5 <= |offset| <= lim
+        on the negative and on the positive side (the baseline's two ends) and the centroid's support
+        |offset| <= lim - 1.5.  ``lim`` [px]: a scalar (K-vectors, alike for every profile) or one per
+        profile (N x K arrays)."""
+        offs = self._profile_offs
+        a = np.abs(offs)
+        lim_c = np.asarray(lim, dtype=float)[..., None] if np.ndim(lim) else float(lim)
+        edge = (a >= lim_c - 1.5) & (a <= lim_c)
+        ends = []
+        for side in (offs < 0, offs > 0):
+            e = (edge & side).astype(np.float32)
+            ends.append(e / np.maximum(e.sum(axis=-1, keepdims=True), 1.0))
+        return ends[0], ends[1], (a <= lim_c - 1.5).astype(np.float32), np.float32(1.0) / np.float32(lim_c)
+
+    def _centroids(self, prof, weights):
+        """Darkness centroids [px along the normal] of the profiles ``prof`` (N x K float32, sampled at
+        ``self._profile_offs``) with ``weights`` from :meth:`_profile_weights`: the linear baseline between the
+        profile's two ends is subtracted first (a lateral gradient of the background - the tube face's blurred
+        darkness, a stain, the tissue edge - would otherwise shift the centroid).  A profile with nothing darker
+        than its baseline gives 0."""
+        w_lo, w_hi, inner, inv_lim = weights
+        if w_lo.ndim == 1:
+            b_lo, b_hi = prof @ w_lo, prof @ w_hi
         else:
-            lim = np.full(len(pts), half)
-        su = pts[:, 0:1] + offs[None, :] * nrm[:, 0:1]
-        sv = pts[:, 1:2] + offs[None, :] * nrm[:, 1:2]
-        prof = _bilinear(dark_raw, su, sv)
-        a = np.abs(offs)[None, :]
-        edge = (a >= lim[:, None] - 1.5) & (a <= lim[:, None])
-        # linear baseline between the two ends of the profile (a lateral gradient of the background - the
-        # tube face's blurred darkness, a stain, the tissue edge - would otherwise shift the centroid)
-        e_lo, e_hi = edge & (offs < 0)[None, :], edge & (offs > 0)[None, :]
-        b_lo = (prof * e_lo).sum(axis=1) / np.maximum(e_lo.sum(axis=1), 1)
-        b_hi = (prof * e_hi).sum(axis=1) / np.maximum(e_hi.sum(axis=1), 1)
-        base = (0.5 * (b_lo + b_hi))[:, None] + (0.5 * (b_hi - b_lo) / lim)[:, None] * offs[None, :]
-        inner = a <= lim[:, None] - 1.5
+            b_lo, b_hi = np.einsum("ij,ij->i", prof, w_lo), np.einsum("ij,ij->i", prof, w_hi)
+        o32 = self._profile_offs32
+        base = (0.5 * (b_lo + b_hi))[:, None] + (0.5 * (b_hi - b_lo) * np.ravel(inv_lim))[:, None] * o32
         wgt = np.maximum(prof - base, 0.0) * inner
         sw = wgt.sum(axis=1)
-        c = (wgt * offs[None, :]).sum(axis=1) / np.maximum(sw, 1e-12)
-        c = np.where(sw > 0, c, 0.0)
-        return pts + c[:, None] * nrm
+        return np.where(sw > 0, (wgt @ o32) / np.maximum(sw, 1e-12), 0.0)
 
     def _observations(self, dark_raw, body, origin, edir, en, face_nrm, start=3.0, count=10):
         """The centreline for the exact fit: ``body`` (points >= 4 px beyond the end face) continued back to
@@ -488,9 +571,9 @@ class GuideWireSegmenter:
         first = body[:count] - origin
         x, y = first @ edir, first @ en
         if len(x) >= 4 and x[0] > start + 1.0:
-            c = np.polynomial.polynomial.polyfit(x, y, 2)
+            c = _lstsq(x[:, None] ** np.arange(3), y)
             xs = np.arange(start, x[0] - 0.5, 1.0)
-            ext = origin + xs[:, None] * edir + np.polynomial.polynomial.polyval(xs, c)[:, None] * en
+            ext = origin + xs[:, None] * edir + (c[0] + c[1] * xs + c[2] * xs**2)[:, None] * en
             body = np.vstack([ext, body])
         # three passes: a centroid over a shortened profile only moves part of the way towards the ridge
         for _ in range(3):
@@ -501,7 +584,7 @@ class GuideWireSegmenter:
         """Exit face A, tip B, their tangents, the final centreline (A..B) and the fit residual [px]."""
         rw = self.wire_radius_px
         # ---- tip -------------------------------------------------------------------------------------------
-        cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(fine, axis=0), axis=1))])
+        cum = _arc_lengths(fine)
         total = cum[-1]
         # provisional tip direction from the last 12 px (the free tip is straight: no moment there); a longer
         # chord of a bent wire tilts the axial line off the centreline and finds the tip face early
@@ -514,10 +597,8 @@ class GuideWireSegmenter:
         lat = np.array([-0.6, 0.0, 0.6])
         nrm = np.array([-tdir[1], tdir[0]])
         p_end = fine[-1]
-        su = p_end[0] + ta[None, :] * tdir[0] + lat[:, None] * nrm[0]
-        sv = p_end[1] + ta[None, :] * tdir[1] + lat[:, None] * nrm[1]
-        axial = _bilinear(dark_raw, su, sv).mean(axis=0)
-        plateau = float(np.median(axial[(ta >= -12.0) & (ta <= -6.0)]))
+        axial = _profiles(dark_raw, p_end + lat[:, None] * nrm, tdir, ta).mean(axis=0)
+        plateau = _median(axial[(ta >= -12.0) & (ta <= -6.0)])
         if plateau <= 0:
             return "no contrast at the wire tip"
         below = np.nonzero((axial < 0.5 * plateau) & (ta > -6.0))[0]
@@ -534,23 +615,21 @@ class GuideWireSegmenter:
         if len(fine) < 6:
             return "wire too short"
         # ---- exit face (half-way crossing on two lines parallel to the wire) --------------------------------
-        cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(fine, axis=0), axis=1))])
+        cum = _arc_lengths(fine)
         first = fine[cum <= min(12.0, cum[-1])]
         edir = _unit(first[-1] - first[0]) if len(first) > 1 else _unit(fine[1] - fine[0])
         en = np.array([-edir[1], edir[0]])
         off_line = rw + 5.5
         sa = np.arange(-14.0, 14.0, 0.25)
+        # the two lines' profiles (rows), each smoothed along itself (sigma 2 samples, OpenCV's 17 taps)
+        lines = cv2.GaussianBlur(_profiles(f, fine[0] + np.array([[-1.0], [1.0]]) * off_line * en, edir, sa),
+                                 (17, 1), 2.0)
         cross = []
-        for side in (-1.0, 1.0):
-            su = fine[0, 0] + sa * edir[0] + side * off_line * en[0]
-            sv = fine[0, 1] + sa * edir[1] + side * off_line * en[1]
-            prof = cv2.GaussianBlur(_bilinear(f, su, sv).reshape(1, -1), (0, 0), 2.0).ravel()
-            lo_lvl = float(np.median(prof[:12]))
-            hi_lvl = float(np.median(prof[-12:]))
+        for prof in lines:
+            lo_lvl, hi_lvl = _median(prof[:12]), _median(prof[-12:])
             if hi_lvl - lo_lvl < 5.0:
                 return "tube end face not found"
             mid = 0.5 * (lo_lvl + hi_lvl)
-            up = np.nonzero(prof > mid)[0]
             # last dark -> bright transition before the bright side
             idx = np.nonzero((prof[:-1] <= mid) & (prof[1:] > mid))[0]
             if idx.size == 0:
@@ -574,10 +653,11 @@ class GuideWireSegmenter:
         loc = fine[sel_e] - origin_e
         xe, ye = loc @ edir, loc @ en
         deg = 3 if np.count_nonzero(sel_e) >= 10 and xe.max() > 20 else 1
-        ce = np.polynomial.polynomial.polyfit(xe, ye, deg)
+        ae = xe[:, None] ** np.arange(deg + 1)
+        ce = _lstsq(ae, ye)
         a_uv = origin_e + ce[0] * en
         t_exit = _unit(edir + ce[1] * en)
-        resid_e = float(np.sqrt(np.mean((np.polynomial.polynomial.polyval(xe, ce) - ye) ** 2)))
+        resid_e = float(np.sqrt(np.mean((ae @ ce - ye) ** 2)))
         # tip: y = a + b t + c t^3 about the tip (zero curvature at the free end)
         along_t = (fine - b_guess) @ tdir
         sel_t = along_t >= -self.tip_fit_px
@@ -589,7 +669,7 @@ class GuideWireSegmenter:
             A = np.stack([np.ones_like(xt), xt, xt**3], axis=1)
         else:
             A = np.stack([np.ones_like(xt), xt], axis=1)
-        ct, *_ = np.linalg.lstsq(A, yt, rcond=None)
+        ct = _lstsq(A, yt)
         b_uv = b_guess + ct[0] * nrm
         t_tip = _unit(tdir + ct[1] * nrm)
         resid_t = float(np.sqrt(np.mean((A @ ct - yt) ** 2)))
@@ -618,7 +698,7 @@ def _cumtrapz(y: np.ndarray, ds: np.ndarray) -> np.ndarray:
     return out
 
 
-def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_weight=1.0, iters=10):
+def _elastica_fit(obs, face_point, face_dir, theta_init, tip, iters=10):
     """Fit the exact tip-loaded cantilever (no tip moment) to an observed centreline; pixel frame throughout.
 
     Model (seed 000 Appendix, eq. A1 with only a tip force F; Howell's elastica): the bending moment at r(s) is
@@ -626,8 +706,7 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_weight=1.0, it
     arms from the observed points, theta(s) = theta0 + alpha I_t(s) + beta I_n(s) (I_t, I_n the integrated
     arms along and across the A-B chord, i.e. the transverse and axial parts of F / EI) is linear in
     (theta0, alpha, beta) and r(s) = r0 + int_0^s (cos theta, sin theta) ds.  Gauss-Newton on the five
-    parameters (r0 [2], theta0, alpha, beta) against the observed points (at their arc lengths) and the tip B
-    (weight ``tip_weight``).
+    parameters (r0 [2], theta0, alpha, beta) against the observed points (at their arc lengths) and the tip B.
 
     The model's start r0 is free (not pinned to ``face_point``): pinning it makes the arc length from the face
     to the first observation a hard constraint, so a 0.25 px error of the measured face turns into degrees of
@@ -642,15 +721,14 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_weight=1.0, it
     Returns (A [px], theta_A, theta_B [rad, pixel frame], params, rms residual [px]) or None."""
     if len(obs) < 4:
         return None
-    seg = np.linalg.norm(np.diff(obs, axis=0), axis=1)
     t_first = _unit(obs[min(3, len(obs) - 1)] - obs[0])
     nf = np.array([-face_dir[1], face_dir[0]])
     tn = float(t_first @ nf)
     if abs(tn) < 0.5:  # the wire must leave the face at less than 60 deg from its normal
         return None
     s0 = max(float((obs[0] - face_point) @ nf) / tn, 0.0)
-    s_obs = np.concatenate([[0.0], np.cumsum(seg)]) + s0
-    s_tip = s_obs[-1] + float(np.linalg.norm(tip - obs[-1]))
+    s_obs = _arc_lengths(obs) + s0
+    s_tip = s_obs[-1] + math.hypot(*(tip - obs[-1]))
     a0 = obs[0] - s0 * t_first
     knots = np.concatenate([[0.0], s_obs, [s_tip]])
     arms_k = np.vstack([a0, obs, tip[None, :]])
@@ -660,54 +738,58 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_weight=1.0, it
     grid[0::2], grid[1::2] = knots, 0.5 * (knots[1:] + knots[:-1])
     arms = np.empty((2 * nk - 1, 2))
     arms[0::2], arms[1::2] = arms_k, 0.5 * (arms_k[1:] + arms_k[:-1])
-    idx = np.arange(2, 2 * nk - 2, 2)  # grid rows of the observations
     chord = _unit(tip - a0)
     rel = tip[None, :] - arms
     arm_t = rel @ chord
     arm_n = rel @ np.array([-chord[1], chord[0]])
     ds = np.diff(grid)
     scale = max(s_tip, 1.0) ** 2
-    basis = np.stack([np.ones_like(grid), _cumtrapz(arm_t, ds) / scale, _cumtrapz(arm_n, ds) / scale], axis=1)
-    n_obs = len(obs)
+    # theta along the grid = p[2:] @ basis (3 x G: 1, I_t, I_n); arrays below have the grid as their last axis
+    basis = np.stack([np.ones_like(grid), _cumtrapz(arm_t, ds) / scale, _cumtrapz(arm_n, ds) / scale])
+    m = len(obs) + 1  # residual rows per coordinate: the observations, then B
     p = np.array([a0[0], a0[1], theta_init, 0.0, 0.0])
-    jac = np.zeros((2 * n_obs + 2, 5))
-    jac[0::2, 0] = 1.0
-    jac[1::2, 1] = 1.0
-    jac[-2:, :2] *= tip_weight
-    res = np.empty(2 * n_obs + 2)
+    target = np.vstack([obs, tip[None, :]]).T  # 2 x m
+    # the Jacobian, transposed: 5 x 2m, the x residuals first, then the y ones
+    jac_t = np.zeros((5, 2 * m))
+    jac_t[0, :m] = 1.0
+    jac_t[1, m:] = 1.0
+    # trapezoid integrals over the two halves of each knot interval h: h / 4 (y0 + 2 y_mid + y1); their
+    # cumulative sums are the integrals at the knots after the first, i.e. at the observations and at B
+    quarter_h = 0.25 * np.diff(knots)
+    integ = np.empty((8, len(grid)))  # integrands: cos, sin (position), -sin * basis, cos * basis (Jacobian)
     for _ in range(iters):
-        th = basis @ p[2:]
+        th = p[2:] @ basis
         c, sn = np.cos(th), np.sin(th)
-        integ = np.concatenate([np.stack([c, sn], axis=1), -sn[:, None] * basis, c[:, None] * basis], axis=1)
-        cum = _cumtrapz(integ, ds)
-        rows = np.concatenate([idx, [len(grid) - 1]])
-        model = p[:2] + cum[rows, :2]
-        target = np.vstack([obs, tip[None, :]])
-        r = target - model
-        r[-1] *= tip_weight
-        res[:] = r.ravel()
-        jac[0::2, 2:] = cum[rows, 2:5]
-        jac[1::2, 2:] = cum[rows, 5:8]
-        jac[-2:, 2:] *= tip_weight
-        # normal equations with column scaling (5 x 5; cheaper than an SVD per iteration)
-        col = np.sqrt(np.einsum("ij,ij->j", jac, jac)) + 1e-12
-        js = jac / col
-        try:
-            dp = np.linalg.solve(js.T @ js, js.T @ res) / col
-        except np.linalg.LinAlgError:
+        integ[0], integ[1] = c, sn
+        np.multiply(-sn, basis, out=integ[2:5])
+        np.multiply(c, basis, out=integ[5:8])
+        cum = np.cumsum((integ[:, 0:-1:2] + 2.0 * integ[:, 1::2] + integ[:, 2::2]) * quarter_h, axis=1)
+        res = target - p[:2, None] - cum[:2]
+        jac_t[2:, :m] = cum[2:5]
+        jac_t[2:, m:] = cum[5:8]
+        # normal equations with column scaling (5 x 5, LU; cheaper than an SVD per iteration)
+        jtj = jac_t @ jac_t.T
+        col = np.sqrt(np.diagonal(jtj)) + 1e-12
+        ok, dp = cv2.solve(jtj / np.outer(col, col), ((jac_t @ res.ravel()) / col)[:, None], flags=cv2.DECOMP_LU)
+        if not ok:
             return None
+        dp = dp.ravel() / col
         p = p + dp
-        if not np.all(np.isfinite(p)):
+        step = np.abs(dp).tolist()
+        if not all(map(math.isfinite, step)):
             return None
-        if np.max(np.abs(dp[:2])) < 1e-4 and np.max(np.abs(dp[2:])) < 1e-7:
+        # Gauss-Newton gains about three digits per step here: a step below 1e-2 px and 1e-5 leaves errors of
+        # ~1e-5 px and 1e-8 rad (measured), so the confirming step is not taken
+        if max(step[:2]) < 1e-2 and max(step[2:]) < 1e-5:
             break
-    th = basis @ p[2:]
-    rms = float(np.sqrt(np.mean(res[:-2] ** 2)))
+    th = p[2:] @ basis
+    rms = float(np.sqrt(np.mean(res[:, :-1] ** 2)))
     t0 = np.array([np.cos(th[0]), np.sin(th[0])])
     # intersect the model's start tangent with the face line: r0 + s t0 = face_point + c face_dir
-    m = np.stack([t0, -face_dir], axis=1)
-    if abs(np.linalg.det(m)) < 0.5:
+    cross = float(t0[0] * face_dir[1] - t0[1] * face_dir[0])  # t0 x face_dir
+    if abs(cross) < 0.5:
         return None
-    s_face, _ = np.linalg.solve(m, face_point - p[:2])
+    rhs = face_point - p[:2]
+    s_face = float(rhs[0] * face_dir[1] - rhs[1] * face_dir[0]) / cross
     kappa0 = (th[1] - th[0]) / max(ds[0], 1e-9)
     return p[:2] + s_face * t0, float(th[0] + kappa0 * s_face), float(th[-1]), p, rms
