@@ -1,7 +1,8 @@
 """Benchmark of ctr_kinematics.beam against the seed's methods (seed 000 Sec. 3.4, Table 1).
 
 Prints, for each figure, the median over repeats (time.perf_counter) next to the seed-method stand-in
-measured in the same run and the goal:
+measured in the same run and the goal.  "Fresh" figures use a new load case on every call (the tip
+angle of the Table 1 case, or the load, nudged by a relative 1e-9 per call, see fresh()), so no cache can hit:
 * exact tip solve (solve_cantilever)                        goal <= 20 us
 * exact 1000-point shape (solve_cantilever + .shape)        goal <= 0.2 ms
 * the seed's interpolation (Sec. 3.3) for the same 1000-point shape
@@ -10,6 +11,7 @@ measured in the same run and the goal:
 Run: python bench/bench_beam.py
 """
 
+import itertools
 import math
 import os
 import statistics
@@ -44,6 +46,14 @@ def median_time(fn, repeats=7, number=None):
     return statistics.median(runs)
 
 
+def fresh(th, centre=math.radians(30)):
+    """A new value on every call: th * (1 +- k 1e-9), k = 0, 1, 2, ..., moving towards `centre` (so the
+    Table 1 edge cases stay inside the interpolation's range): a new load case each time."""
+    k = itertools.count()
+    step = 1e-9 if th <= centre else -1e-9
+    return lambda: th * (1.0 + step * next(k))
+
+
 def quadrature_shape(th, n, npts=1000):
     """Seed-method stand-in: alpha of A5 by quad (P of A9), then the elastica IVP from the clamp."""
     lam = math.sin(th) - n * math.cos(th)
@@ -63,13 +73,17 @@ def main():
     s = np.linspace(0.0, L, 1000)
     interp = InterpolatedCantilever((math.radians(10), math.radians(50)), (0.0, 1.0), n_samples=1000)
     rows = []
-    t_tip = statistics.median(median_time(lambda: solve_cantilever(L, EI, th, n)) for th, n in CASES)
-    t_load = statistics.median(median_time(lambda: cantilever_from_load(L, EI, 1e-3, n)) for _, n in CASES[:4])
-    t_shape = statistics.median(median_time(lambda: solve_cantilever(L, EI, th, n).shape(s)) for th, n in CASES)
+    t_tip = statistics.median(median_time(lambda f=fresh(th): solve_cantilever(L, EI, f(), n)) for th, n in CASES)
+    t_load = statistics.median(
+        median_time(lambda f=fresh(1e-3, 1.0): cantilever_from_load(L, EI, f(), n)) for _, n in CASES[:4]
+    )
+    t_shape = statistics.median(
+        median_time(lambda f=fresh(th): solve_cantilever(L, EI, f(), n).shape(s)) for th, n in CASES
+    )
     c = solve_cantilever(L, EI, *CASES[6])
     c.shape(s)
     t_shape_cached = median_time(lambda: c.shape(s))
-    t_interp = statistics.median(median_time(lambda: interp.shape(th, n, s, L)) for th, n in CASES)
+    t_interp = statistics.median(median_time(lambda f=fresh(th): interp.shape(f(), n, s, L)) for th, n in CASES)
     t_quad = statistics.median(median_time(lambda: quadrature_shape(th, n), repeats=3) for th, n in CASES[::4])
     t_quad_tip = statistics.median(
         median_time(lambda: quad(lambda t: 1 / math.sqrt(math.sin(th) - n * math.cos(th) - math.sin(t) + n * math.cos(t)), 0, th)) for th, n in CASES[::4]
@@ -86,7 +100,7 @@ def main():
     rows = [
         ("exact tip solve (solve_cantilever)", t_tip, "A5 by quad (P only)", t_quad_tip, "<= 20 us"),
         ("tip from load (cantilever_from_load)", t_load, "A5 by quad (P only)", t_quad_tip, "-"),
-        ("exact 1000-pt shape (solve + shape)", t_shape, "quad A5 + solve_ivp shape", t_quad, "<= 0.2 ms"),
+        ("exact 1000-pt shape (fresh beam)", t_shape, "quad A5 + solve_ivp shape", t_quad, "<= 0.2 ms"),
         ("exact 1000-pt shape (cached beam)", t_shape_cached, "quad A5 + solve_ivp shape", t_quad, "<= 0.2 ms"),
         ("seed interpolation 1000-pt shape", t_interp, "quad A5 + solve_ivp shape", t_quad, "seed: 0.17-0.21 ms (MATLAB)"),
     ]

@@ -366,8 +366,8 @@ class Cantilever:
         L = self._L
         if not flat.size:
             return flat.reshape(sa.shape), flat.reshape(sa.shape), flat.reshape(sa.shape)
-        lo, hi = np.minimum.reduce(flat), np.maximum.reduce(flat)
-        if not (lo >= -1e-12 * L and hi <= L * (1.0 + 1e-12)):  # also catches NaN
+        lo, hi = flat[flat.argmin()], flat[flat.argmax()]  # (argmin: less fixed cost than a ufunc reduce)
+        if not (lo >= -1e-12 * L and hi <= L * (1.0 + 1e-12)):  # also catches NaN (argmin/argmax return it)
             raise ValueError(f"s must be finite and lie in [0, length={L!r}] m")
         if lo < 0.0 or hi > L:
             flat = np.clip(flat, 0.0, L)
