@@ -59,7 +59,7 @@ import numpy as np
 from numpy.polynomial import Polynomial
 from numpy.polynomial import chebyshev as _cheb
 from scipy.optimize import brentq
-from scipy.special import ellipe, ellipeinc, ellipj, ellipk, ellipkinc
+from scipy.special import ellipe, ellipeinc, ellipj, ellipkinc, ellipkm1
 
 __all__ = ["Cantilever", "solve_cantilever", "cantilever_from_load", "jacobi_sn_cn_dn_eps"]
 
@@ -159,8 +159,8 @@ def _t_basis():
 
 
 def _q_maps():
-    """Per J: the (5J, 2J) matrix taking the nome powers (q^{j^2}, q^{(j+1/2)^2})_j (exponents _QEXP[J]) to the
-    coefficients of C, B, Dc, A, A4 (rows, J columns each, DESCENDING powers of t, as the evaluator stacks them)."""
+    """Per J: the (5, J, 2J) array taking the nome powers (q^{j^2}, q^{(j+1/2)^2})_j to the coefficients of
+    C, B, Dc, A, A4 (rows, J columns each, DESCENDING powers of t, as the evaluator stacks them)."""
     T, U, S, C = _t_basis()
     out = {}
     for J in range(2, _JMAX + 1):
@@ -172,12 +172,11 @@ def _q_maps():
         Q = np.zeros((5, J, 2 * J))
         for r, (basis, w, blk) in enumerate(rows):
             Q[r, :, blk * J:(blk + 1) * J] = (w[:, None] * basis[:J, :J]).T[::-1]
-        out[J] = Q.reshape(5 * J, 2 * J)
+        out[J] = Q
     return out
 
 
 _QMAP = _q_maps()
-_QEXP = {J: np.concatenate([np.arange(J) ** 2.0, (np.arange(J) + 0.5) ** 2]) for J in _QMAP}
 
 
 class _JacobiSeries:
@@ -185,29 +184,31 @@ class _JacobiSeries:
 
     ``rows(s, a1, a0)`` is the hot path of :meth:`Cantilever.shape`; ``eval(v)`` serves
     :func:`jacobi_sn_cn_dn_eps`.  Scalars: k1 (sn/dn = k1 sin x C/A), ak = pi/(2K), eok = E/K, r3 = sqrt(m/m1).
-    The Dc row is stored times k3 = (m/m1)^(1/4), so that cos x Dc/A4 = sqrt(m/m1) cn directly
-    (theta4(0)/theta2(0) = (m1/m)^(1/4) and theta3(0)^2/(theta2(0) theta4(0)) = k1 = (m m1)^(-1/4), DLMF 20.9.2).
+    The odd nome powers q^{(j+1/2)^2} (rows C and Dc) are stored times k3 = (m/m1)^(1/4), so that
+    cos x Dc/A4 = sqrt(m/m1) cn directly (theta4(0)/theta2(0) = (m1/m)^(1/4), DLMF 20.9.2) and
+    k1 = theta3(0)^2/(theta2(0) theta4(0)) / k3 = (m m1)^(-1/4) / k3.
     """
 
     __slots__ = ("ok", "J", "coef", "k1", "ak", "eok", "m", "r3")
 
     def __init__(self, m, m1):
-        K = float(ellipk(m))
-        q = math.exp(-math.pi * float(ellipk(m1)) / K)
+        # K(m) = ellipkm1(1 - m): with m and m1 = 1 - m both given to full relative accuracy, q keeps it too
+        # (ellipk(m1) would lose the digits of a small m, and q with them; k1, k3 below are closed forms in m, m1)
+        K = float(ellipkm1(m1))
+        q = math.exp(-math.pi * float(ellipkm1(m)) / K)
         J = 2
         while J <= _JMAX and q ** (J * J) > 1e-18:
             J += 1
         self.ok = J <= _JMAX
         if not self.ok:
             return
-        coef = _QMAP[J].dot(q ** _QEXP[J]).reshape(5, J)
         k3 = math.sqrt(math.sqrt(m / m1))
-        coef[2] *= k3
-        self.coef = coef
+        q4 = k3 * q ** 0.25
+        self.coef = _QMAP[J].dot([q ** (j * j) for j in range(J)] + [q4 * q ** (j * j + j) for j in range(J)])
         self.J = J
         self.m = m
         self.r3 = k3 * k3
-        self.k1 = 1.0 / math.sqrt(math.sqrt(m * m1))
+        self.k1 = 1.0 / (k3 * math.sqrt(math.sqrt(m * m1)))
         self.ak = _HALF_PI / K
         self.eok = float(ellipe(m)) / K
 
@@ -296,6 +297,7 @@ def jacobi_sn_cn_dn_eps(v, m):
     if not (0.0 < m < 1.0):
         raise ValueError(f"m must satisfy 0 < m < 1, got {m!r}")
     return _jacobi(m, 1.0 - m).eval(v)
+
 
 # ---------------------------------------------------------------------------------------------
 # The cantilever
@@ -413,7 +415,8 @@ class Cantilever:
             [(n * ic + jc) * ys, jx * ys, n * iR * ys, jH * ys],
         ])
         # 0-d arrays: numpy broadcasts them faster than Python floats
-        plan = (jac, np.array(-a0 / L), np.array(a0), M, _TWO if sg > 0.0 else _MTWO, np.array(sg * (math.atan(n) - _HALF_PI)))
+        t0 = np.array(sg * (math.atan(n) - _HALF_PI))
+        plan = (jac, np.array(-a0 / L), np.array(a0), M, _TWO if sg > 0.0 else _MTWO, t0)
         object.__setattr__(self, "_series", plan)
         return plan
 

@@ -226,7 +226,7 @@ def test_shape_near_the_domain_bounds_against_solve_bvp(deg, n):
 
 
 def test_jacobi_series_matches_scipy():
-    for m in [1e-3, 0.03, 0.3, 0.5, 0.8, 0.93, 0.99, 0.999, 0.99999, 1 - 1e-8]:
+    for m in [1e-9, 1e-6, 1e-3, 0.03, 0.3, 0.5, 0.8, 0.93, 0.99, 0.999, 0.99999, 1 - 1e-8]:
         K = ellipk(m)
         v = np.linspace(0.0, 0.999 * K, 400)
         r1, r2, g = jacobi_sn_cn_dn_eps(v, m)
