@@ -272,11 +272,6 @@ def _elastica(theta_l: float, n: float, v: Optional[np.ndarray] = None) -> _Elas
     return out
 
 
-def _v_at_arclength(theta_l: float, n: float, sigma: np.ndarray) -> np.ndarray:
-    """Curve parameter v of the points at normalised arc lengths sigma: v is the arc length itself."""
-    return np.clip(sigma, 0.0, 1.0)
-
-
 def elastica_points(length: float, EI: float, tip_angle: float, n: float, s) -> tuple:
     """Exact elastica (seed 000 A2-A9) at arc lengths s [m]: returns (P [N], theta [rad], x [m], y [m]).
 
@@ -290,7 +285,7 @@ def elastica_points(length: float, EI: float, tip_angle: float, n: float, s) -> 
     s = np.asarray(s, float)
     if s.ndim != 1 or not np.all(np.isfinite(s)) or np.any(s < 0) or np.any(s > length):
         raise ValueError("s must be a 1-D array of arc lengths in [0, length]")
-    el = _elastica(float(tip_angle), float(n), _v_at_arclength(float(tip_angle), float(n), s / length))
+    el = _elastica(float(tip_angle), float(n), np.clip(s / length, 0.0, 1.0))   # v = s/L
     return el.p * EI / length ** 2, np.arctan2(el.sin, el.cos), el.r[:, 0] * length, el.r[:, 1] * length
 
 
@@ -434,7 +429,8 @@ class _Fit:
     q: np.ndarray            # (theta_L, n)
     hessian: np.ndarray      # J^T W J at q (2x2, in chi^2 units)
     v: Optional[np.ndarray]  # curve parameters of the projected centreline points
-    el: _Elastica            # model at q (its per-point fields may belong to the previous iterate)
+    p: float                 # P L^2 / EI at q
+    dp: np.ndarray           # its derivatives with respect to (theta_L, n)
     chi2: float
     rms: float               # RMS positional misfit / L
     iterations: int
@@ -515,100 +511,168 @@ def _residuals(obs: _Observations, q: np.ndarray, el: _Elastica, v: Optional[np.
     return _Terms(cost=float(cost), h=h, g=g, v_new=v_new, shift=shift, sse=sse, count=count)
 
 
-def _initial_v(obs: _Observations, q: np.ndarray) -> Optional[np.ndarray]:
-    """First guess of the curve parameters of the observed points' projections onto the model at q.
+def _initial_v(obs: _Observations, q=None) -> Optional[np.ndarray]:
+    """First guess of the curve parameters v (= s/L) of the observed points' projections onto the curve.
 
-    The points come ordered from A towards B, so their arc lengths are about the cumulative chord
-    length from the clamp (each squared chord debiased by the noise, 2 std^2 per pair of noisy
-    points), which is v itself (the curve parameter is the arc length).  The fit's projection
-    updates refine it.
+    The points come ordered from A towards B (listed from B towards A is tolerated).  The chord
+    length through the noisy points themselves overestimates the arc length badly when neighbours
+    are closer than a few noise std (200 points at random arc lengths on 5 mm with 5 um noise: by
+    30-240 um, which cost the first Gauss-Newton step most of its accuracy).  Instead the points are
+    averaged in consecutive groups of g = max(1, N // 25) (noise / sqrt(g), chords of about L/25, so
+    that the noise lengthens each chord by < 0.1 um and the chord falls short of the arc by
+    kappa^2 l^3 / 24, < 0.01 um here); the arc length of a group mean is the cumulative chord of the
+    polyline clamp -> group means, and each point's is its group mean's plus its offset along the
+    polyline's local tangent.  Error about the group mean's noise (2 um here) instead of 100 um.
+    q is not used (the guess is model-free).
     """
     if obs.points is None:
         return None
     pts = obs.points
+    count = len(pts)
     backwards = pts[0] @ pts[0] > pts[-1] @ pts[-1]   # tolerate points listed from B towards A
     if backwards:
         pts = pts[::-1]
-    var = 1.0 / obs.w_points ** 2
-    seg2 = np.empty(len(pts))
-    seg2[0] = pts[0] @ pts[0] - var
-    diff = np.diff(pts, axis=0)
-    seg2[1:] = (diff * diff).sum(axis=1) - 2.0 * var
-    sigma = np.cumsum(np.sqrt(np.maximum(seg2, 0.0)))
-    v = _v_at_arclength(q[0], q[1], sigma)
+    size = max(1, count // 25)
+    starts = np.arange(0, count, size)
+    groups = len(starts)
+    nodes = np.zeros((groups + 1, 2))
+    np.add.reduceat(pts, starts, axis=0, out=nodes[1:])
+    counts = np.full(groups, float(size))
+    counts[-1] = count - starts[-1]
+    nodes[1:] /= counts[:, None]
+    diff = np.diff(nodes, axis=0)
+    chord = np.sqrt((diff * diff).sum(axis=1))
+    node_s = np.cumsum(chord)
+    # local unit tangent at each group mean: the chord from the previous node to the next one
+    tang = np.empty((groups, 2))
+    tang[:-1] = nodes[2:] - nodes[:-2]
+    tang[-1] = diff[-1]
+    tang /= np.maximum(np.sqrt((tang * tang).sum(axis=1)), 1e-300)[:, None]
+    index = np.repeat(np.arange(groups), size)[:count]
+    offset = pts - nodes[1:][index]
+    v = node_s[index] + (offset * tang[index]).sum(axis=1)
+    np.clip(v, 0.0, 1.0, out=v)
     return v[::-1].copy() if backwards else v
 
 
-def _clamp_q(q: np.ndarray, n_max: float, theta_max: float) -> tuple:
-    theta = min(max(q[0], 1e-7), theta_max)
+def _clamp_q(theta: float, n: float, n_max: float, theta_max: float) -> tuple:
+    """(theta, n) moved into the model's domain (theta in [1e-7, theta_max], n in [n_lo(theta), n_max]).
+
+    Returns (theta, n, at_bound); n_lo is the smallest n with theta_L < atan2(1, -n) - 1e-6.
+    """
+    theta = min(max(theta, 1e-7), theta_max)
     n_lo = _n_lower_bound(theta)
-    n = min(max(q[1], n_lo), n_max)
-    return np.array([theta, n]), (n == n_lo or n == n_max)
+    n = min(max(n, n_lo), n_max)
+    return theta, n, (n == n_lo or n == n_max)
+
+
+def _axial_step(p: float, dp: np.ndarray, n: float, d_theta: float, d_n: float) -> float:
+    """The n-component of a Gauss-Newton step (d_theta, d_n) taken in (theta_L, F_x) instead of (theta_L, n).
+
+    F_x = -n p is the load component along the clamp tangent (normalised, p = P L^2 / EI).  The shape
+    is nearly linear in (theta_L, F_x) but not in (theta_L, n): at a fixed tip angle p falls with n
+    (the axial load adds to the bending), and 1/p is close to linear in n (beam-column behaviour;
+    5-30 deg, n in [-0.5, 3]: within a few %).  So the target F_x* = F_x + dF_x/dq . dq is met with
+    1/p(theta + d_theta, n') = 1/p + d(1/p)/dtheta d_theta + d(1/p)/dn (n' - n), which gives n' in
+    closed form, n' = -F_x* (c0 - c_n n) / (1 + F_x* c_n), c0 = 1/p - p_theta d_theta / p^2,
+    c_n = -p_n / p^2.  No extra model evaluation; on 30 noisy cases started at n = 1 the error left
+    after one step fell from 2.4e-2 (median; 8 at worst) to 1.3e-3 (0.07 at worst) in chi^2 units.
+    Falls back to the plain step d_n when the map is singular or moves n by more than twice d_n.
+    """
+    p_t, p_n = float(dp[0]), float(dp[1])
+    fx = -n * p - (p + n * p_n) * d_n - n * p_t * d_theta
+    inv_p2 = 1.0 / (p * p)
+    c_n = -p_n * inv_p2
+    den = 1.0 + fx * c_n
+    if not den > 0.1:
+        return d_n
+    n_new = -fx * (1.0 / p - p_t * d_theta * inv_p2 - c_n * n) / den
+    dn_new = n_new - n
+    if not abs(dn_new - d_n) <= abs(d_n):
+        return d_n
+    return dn_new
 
 
 def _gauss_newton(obs: _Observations, q0, v0, max_iter: int, xtol: float, chi_tol: float,
                   n_max: float) -> _Fit:
     """Levenberg-damped Gauss-Newton on (theta_L, n) with the centreline projections updated on the way.
 
-    Stopping rule: the step's chi^2 change dq^T H dq is below chi_tol, or -- once two undamped steps
-    have been taken -- the chi^2 change of the step expected next under the observed linear
-    contraction, (dq_k^T H dq_k)^2 / (dq_{k-1}^T H dq_{k-1}), is below chi_tol (the remaining
-    error after taking dq_k).  The last step is taken in either case.
+    Each step is solved in (theta_L, n) and applied in (theta_L, F_x) (_axial_step), where the model
+    is nearly linear.  Stopping rule: the step's chi^2 change dq^T H dq is below chi_tol, or -- once
+    two undamped steps have been taken -- the chi^2 change of the step expected next under the
+    observed linear contraction, c_k = dq_k^T H dq_k times max(c_k / c_{k-1}, 1e-3), is below
+    chi_tol (the remaining error after taking dq_k).  The floor 1e-3 on the contraction: after a
+    large first step the ratio c_2 / c_1 says nothing about the projections' own convergence (one
+    case: c = 1194, 2.2e-3, then 8.6e-8, i.e. 4e-5 where the ratio promised 2e-6).  The last step is taken in either case; with centreline
+    points the load at the returned q is then P from 1/P linear in the step (the same model as
+    _axial_step; the error is second order in a step of < 10 % of a std), not a new evaluation.
     """
     theta_max = math.pi - 1e-6
-    q, at_bound = _clamp_q(np.asarray(q0, float), n_max, theta_max)
+    th, n, at_bound = _clamp_q(float(q0[0]), float(q0[1]), n_max, theta_max)
     v = v0
     mu = 0.0
-    best = None  # (cost, q, v, el, terms)
+    best = None  # (cost, th, n, v, el, terms)
     converged = False
     it = 0
     prev_chi = math.inf
-    step = q_new = None
+    d_th = d_n = 0.0
+    th_new, n_new = th, n
     for it in range(1, max_iter + 1):
-        el = _elastica(q[0], q[1], v)
-        terms = _residuals(obs, q, el, v)
+        el = _elastica(th, n, v)
+        terms = _residuals(obs, (th, n), el, v)
         cost = terms.cost
         if best is not None and cost > best[0] * (1.0 + 1e-9) + 1e-20:
             # the step made things worse (beyond the round-off of chi^2): go back and damp harder
             mu = max(10.0 * mu, 1e-3)
-            cost, q, v, el, terms = best
+            cost, th, n, v, el, terms = best
             prev_chi = math.inf
         else:
-            best = (cost, q, v, el, terms)
+            best = (cost, th, n, v, el, terms)
             mu = 0.0 if mu < 1e-8 else 0.1 * mu
         h, g = terms.h, terms.g
-        a00, a11, a01 = h[0, 0] * (1.0 + mu), h[1, 1] * (1.0 + mu), h[0, 1]
-        det = a00 * a11 - a01 * a01
+        h00, h11, h01 = float(h[0, 0]), float(h[1, 1]), float(h[0, 1])
+        a00, a11 = h00 * (1.0 + mu), h11 * (1.0 + mu)
+        det = a00 * a11 - h01 * h01
+        g0, g1 = float(g[0]), float(g[1])
         if det > 1e-14 * a00 * a11:
-            step = np.array([-(a11 * g[0] - a01 * g[1]) / det, -(a00 * g[1] - a01 * g[0]) / det])
+            d_th, d_n = -(a11 * g0 - h01 * g1) / det, -(a00 * g1 - h01 * g0) / det
         else:
-            step = -np.linalg.lstsq(h + mu * np.diag(np.diag(h)), g, rcond=None)[0]
-        q_new, at_bound = _clamp_q(q + step, n_max, theta_max)
-        step = q_new - q
-        chi_step = float(step @ h @ step)
+            d_th, d_n = -np.linalg.lstsq(h + mu * np.diag(np.diag(h)), g, rcond=None)[0]
+        d_n = _axial_step(el.p, el.dp, n, d_th, d_n)
+        th_new, n_new, at_bound = _clamp_q(th + d_th, n + d_n, n_max, theta_max)
+        d_th, d_n = th_new - th, n_new - n
+        chi_step = h00 * d_th * d_th + 2.0 * h01 * d_th * d_n + h11 * d_n * d_n
         small_chi = chi_step <= chi_tol or (mu == 0.0 and prev_chi < math.inf
-                                            and chi_step * chi_step <= chi_tol * prev_chi)
-        small_x = np.all(np.abs(step) <= xtol * (1.0 + np.abs(q)))
+                                            and chi_step * max(chi_step / prev_chi, _MIN_RATIO) <= chi_tol)
+        small_x = abs(d_th) <= xtol * (1.0 + abs(th)) and abs(d_n) <= xtol * (1.0 + abs(n))
         if small_chi or small_x:
             converged = True
             break
         if mu > 1e12:
             break
         prev_chi = chi_step if mu == 0.0 else math.inf
-        q = q_new
+        th, n = th_new, n_new
         if terms.v_new is not None:
-            v = np.clip(terms.v_new + terms.shift @ step, 0.0, 1.0)
-    cost, q, v, el, terms = best
-    if converged and mu == 0.0 and np.any(step != 0.0):
-        # take the last (small) Gauss-Newton step too; the load needs only the scalar part of the model
-        q = q_new
-        el = _elastica(q[0], q[1])
-        if obs.points is None:   # cheap without points: chi^2, misfit and H at the returned q
-            terms = _residuals(obs, q, el, None)
-            cost = terms.cost
+            v = terms.v_new + terms.shift @ np.array([d_th, d_n])
+            np.clip(v, 0.0, 1.0, out=v)
+    cost, th, n, v, el, terms = best
+    p, dp = el.p, el.dp
+    if converged and mu == 0.0 and (d_th != 0.0 or d_n != 0.0):
+        # take the last (small) Gauss-Newton step too
+        if obs.points is None:   # cheap without points: chi^2, misfit, H and the load at the returned q
+            th, n = th_new, n_new
+            el = _elastica(th, n)
+            terms = _residuals(obs, (th, n), el, None)
+            cost, p, dp = terms.cost, el.p, el.dp
+        else:                    # 1/p linear in the step (as _axial_step)
+            inv_p = 1.0 / p - (float(dp[0]) * d_th + float(dp[1]) * d_n) / (p * p)
+            if inv_p > 0.0:
+                th, n = th_new, n_new
+                dp = dp * (1.0 / (inv_p * p)) ** 2
+                p = 1.0 / inv_p
     rms = math.sqrt(terms.sse / terms.count) if terms.count else 0.0
-    return _Fit(q=q, hessian=terms.h, v=v, el=el, chi2=cost, rms=rms, iterations=it, converged=converged,
-                at_bound=bool(at_bound))
+    return _Fit(q=np.array([th, n]), hessian=terms.h, v=v, p=p, dp=dp, chi2=cost, rms=rms, iterations=it,
+                converged=converged, at_bound=bool(at_bound))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -782,6 +846,7 @@ _OPTIONS = {"prior", "initial", "n0", "max_iter", "xtol", "chi_tol", "n_max", "c
             "residual_p", "prior_nodes"}
 _PRIOR_NODES = 17
 _CHI_TOL = 1e-4   # stop when the Gauss-Newton step changes chi^2 by less: < 1 % of a standard deviation
+_MIN_RATIO = 1e-3  # the smallest contraction per step the stopping rule assumes (_gauss_newton)
 
 
 def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=None,
@@ -813,7 +878,11 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
     seed 000 A2-A9, see _elastica) over the residuals
       (theta_L - tip_angle) / std_angle,  (B_model - tip) / std_tip,  nu_i . (p_i - r(s_i)) / std_c
     (normal distance of each centreline point from the model curve at its projection s_i), solved by
-    Levenberg-damped Gauss-Newton with analytic (forward-mode, exact-model) Jacobians.  P from eq.
+    Levenberg-damped Gauss-Newton with analytic (forward-mode, exact-model) Jacobians, each step
+    applied in (theta_L, F_x) where the model is nearly linear (_axial_step), the projections
+    started from a noise-averaged polyline (_initial_v): two model evaluations in most cases.  This
+    estimate is efficient: on the seed's range its errors in F_normal match the Cramer-Rao bound of
+    the stated noise (test_sensing_noise.py), and its stated std is that bound.  P from eq.
     A9, F = P (-n, 1), |F| = |P| sqrt(1 + n^2).  Covariance of (theta_L, n) = (J^T W J)^-1 at the
     solution (the stated noise, not rescaled by the residual), propagated linearly to (Fx, Fy),
     |F| and F_normal = F . (-sin theta_L, cos theta_L).  The load component along the wire is
@@ -887,9 +956,8 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
     if not all(math.isfinite(x) for x in q0):
         q0 = (obs.theta, float(options.get("n0", 1.0)))
     n_max = float(options.get("n_max", 100.0))
-    q0 = np.array([max(q0[0], 1e-4), q0[1]])
-    q0, _ = _clamp_q(q0, n_max, math.pi - 1e-6)
-    fit = _gauss_newton(obs, q0, _initial_v(obs, q0), max_iter, float(options.get("xtol", 1e-12)),
+    q0 = (max(q0[0], 1e-4), q0[1])
+    fit = _gauss_newton(obs, q0, _initial_v(obs), max_iter, float(options.get("xtol", 1e-12)),
                         float(options.get("chi_tol", _CHI_TOL)), n_max)
 
     scale = EI / length ** 2
@@ -897,11 +965,11 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
         cov_q = np.linalg.inv(fit.hessian)
     except np.linalg.LinAlgError:
         cov_q = np.linalg.pinv(fit.hessian)
-    force, g_force, mag, g_mag, normal, g_normal = _force_and_gradients(fit.q, fit.el.p, fit.el.dp, scale)
+    force, g_force, mag, g_mag, normal, g_normal = _force_and_gradients(fit.q, fit.p, fit.dp, scale)
     cov_f = g_force @ cov_q @ g_force.T
     normal_std = float(math.sqrt(max(g_normal @ cov_q @ g_normal, 0.0)))
     dof = obs.count - 2
-    big_p = fit.el.p * scale
+    big_p = fit.p * scale
     n_out = float(fit.q[1])
     theta_out = float(fit.q[0])
     if mirrored:

@@ -108,16 +108,18 @@ def test_reference_solver_small_deflection_is_linear_beam():
     assert np.sum(np.hypot(np.diff(x), np.diff(y))) == pytest.approx(WIRE_LENGTH, rel=1e-7)
 
 
-def make_observation(truth, rng, n_points=200, point_std=0.0, angle_std=0.0):
+def make_observation(truth, rng, n_points=200, point_std=0.0, angle_std=0.0, return_s=False):
     """Centreline points at random (sorted, unknown to the estimator) arc lengths, with Gaussian noise.
 
     Returns (tip_angle [rad], centerline (N, 2) [m], tip [m]); the tip is the noisy last point.
+    With return_s, the true arc lengths [m] of the points are appended (for information bounds).
     """
     s = np.sort(rng.uniform(0.0, truth.length, n_points))
     s[-1] = truth.length
     _, x, y = truth.shape(s)
     pts = np.column_stack([x, y]) + rng.normal(0.0, 1.0, (n_points, 2)) * point_std
-    return truth.tip_angle + angle_std * rng.normal(), pts, pts[-1].copy()
+    out = (truth.tip_angle + angle_std * rng.normal(), pts, pts[-1].copy())
+    return out + (s,) if return_s else out
 
 
 # ----------------------------------------------------------------------------------------------
