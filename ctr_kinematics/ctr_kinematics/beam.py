@@ -506,17 +506,20 @@ def _eta_minus_n(eta, n):
     return eta - n if n < 0.0 else 1.0 / (eta + n)
 
 
+def _chi(th, n):
+    """(eta, lambda + n, eta - n, m, 1 - m, chi) of the module docstring, th > 0, all without cancellation."""
+    eta = math.sqrt(1.0 + n * n)
+    p = math.sin(th) + 2.0 * n * math.sin(0.5 * th) ** 2  # lambda + n
+    qn = _eta_minus_n(eta, n)
+    m, m1 = _m_m1(th, n)
+    return eta, p, qn, m, m1, math.atan2(math.sqrt(p), math.sqrt(qn * m1))
+
+
 def _branch(L, EI, th, n):
     """Solve the positive branch th >= 0 (domain already checked); returns the core values."""
     if th == 0.0:
         return 0.0, L, 0.0, None
-    eta = math.sqrt(1.0 + n * n)
-    s = math.sin(th)
-    lam = s - n * math.cos(th)
-    p = s + 2.0 * n * math.sin(0.5 * th) ** 2  # lambda + n without cancellation
-    qn = _eta_minus_n(eta, n)
-    m, m1 = _m_m1(th, n)
-    chi = math.atan2(math.sqrt(p), math.sqrt(qn * m1))
+    eta, p, qn, m, m1, chi = _chi(th, n)
     D = float(ellipkinc(chi, m))
     Ek = float(ellipeinc(chi, m))
     w = math.sqrt(0.5 * p / eta)
@@ -571,12 +574,7 @@ def _D_of(th, n):
     """D = alpha*sqrt(eta) = sqrt(P eta L^2/EI) on the positive branch (monotone increasing in th)."""
     if th <= 0.0:
         return 0.0
-    eta = math.sqrt(1.0 + n * n)
-    s = math.sin(th)
-    lam = s - n * math.cos(th)
-    p = s + 2.0 * n * math.sin(0.5 * th) ** 2
-    m, m1 = _m_m1(th, n)
-    chi = math.atan2(math.sqrt(p), math.sqrt(m1 * _eta_minus_n(eta, n)))
+    _, _, _, m, _, chi = _chi(th, n)
     return float(ellipkinc(chi, m))
 
 
