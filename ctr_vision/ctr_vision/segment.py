@@ -133,22 +133,21 @@ def _invalid(reason: str, **debug) -> SegmentationResult:
 
 def _bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Bilinear samples of img at float pixel coordinates (u, v) (any shape); borders replicate."""
-    shp = np.shape(u)
-    mu = np.ascontiguousarray(np.asarray(u, np.float32).reshape(1, -1))
-    mv = np.ascontiguousarray(np.asarray(v, np.float32).reshape(1, -1))
-    out = cv2.remap(img, mu, mv, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return out.reshape(shp)
+    mu, mv = np.asarray(u, np.float32), np.asarray(v, np.float32)
+    # one-row maps (reshape copies only what is not contiguous)
+    out = cv2.remap(img, mu.reshape(1, -1), mv.reshape(1, -1), interpolation=cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(mu.shape)
 
 
 def _median(x) -> float:
     """Median of all values of x (for an even count the mean of the two middle ones, as numpy.median), without
     numpy.median's overhead (it dominates on the small arrays here)."""
-    x = np.ravel(x)
-    k = x.size // 2
-    if x.size % 2:
-        return float(np.partition(x, k)[k])
-    part = np.partition(x, (k - 1, k))
-    return 0.5 * (float(part[k - 1]) + float(part[k]))
+    k = np.size(x) // 2
+    part = np.partition(np.ravel(x), k)  # one k: numpy's selection of two (k - 1, k) is several times slower
+    if part.size % 2:
+        return float(part[k])
+    return 0.5 * (float(part[:k].max()) + float(part[k]))  # the lower middle one is the largest below k
 
 
 def _profiles(img, starts, dirs, offs):
@@ -157,11 +156,11 @@ def _profiles(img, starts, dirs, offs):
     starts : N x 2 pixel points (u, v); dirs : N x 2 pixel directions, or one (2,) for every row; offs : K
     offsets along them [px]."""
     s = np.asarray(starts, np.float32).reshape(-1, 2)
+    n = len(s)
+    if n == 0:
+        return np.zeros((0, len(offs)), np.float32)
     d = np.asarray(dirs, np.float32).reshape(-1, 2)
     o = np.asarray(offs, np.float32)
-    if len(s) == 0:
-        return np.zeros((0, len(o)), np.float32)
-    # u and v maps separately: N x K, the long axis innermost (a trailing axis of 2 is slow in numpy)
     return _bilinear(img, s[:, :1] + o * d[:, :1], s[:, 1:] + o * d[:, 1:])
 
 
@@ -260,6 +259,8 @@ class GuideWireSegmenter:
         # half-resolution kernels: the closing must remove the stent (radius stent_radius_px / 2 there)
         k = int(2 * np.ceil(0.75 * self.stent_radius_px) + 1)
         self._close_kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+        # Gaussian blur of the half-res image, sigma 0.7 px: the 7 taps cv2.GaussianBlur takes for it in float
+        self._blur_kernel = cv2.getGaussianKernel(7, 0.7, cv2.CV_32F)
         self._ring_inner = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
         self._ring_outer = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (11, 11))
         # where the support tube must be dark: 8 px behind frame O's origin along -x_O, half-res pixel
@@ -269,8 +270,8 @@ class GuideWireSegmenter:
         # the centreline profiles across the ridge: offsets [px] along the normal, every 0.5 px
         self._profile_half = self._half_profile + 1.0
         self._profile_offs = np.arange(-self._profile_half, self._profile_half + 1e-9, 0.5)
-        self._profile_offs32 = self._profile_offs.astype(np.float32)
-        self._full_weights = self._profile_weights(self._profile_half)
+        self._profile_moments = np.stack([self._profile_offs, np.ones_like(self._profile_offs)], 1).astype(np.float32)
+        self._full_baseline = self._baseline_operator(self._profile_half)
 
     # ------------------------------------------------------------------------------------------------------
     def segment(self, image: np.ndarray) -> SegmentationResult:
@@ -287,8 +288,8 @@ class GuideWireSegmenter:
         cal = self.calibration
         # ---- detection at half resolution (full-res pixel u <-> half-res u / 2 - 0.25) -------------------------
         hw, hh = w // 2, h // 2
-        small = cv2.resize(image, (hw, hh), interpolation=cv2.INTER_AREA).astype(np.float32)
-        gs = cv2.GaussianBlur(small, (0, 0), 0.7)
+        small = cv2.resize(image, (hw, hh), interpolation=cv2.INTER_AREA)
+        gs = cv2.sepFilter2D(small, cv2.CV_32F, self._blur_kernel, self._blur_kernel)  # float32 from uint8
         # the closing in 16 bit (1/256 grey level steps: the same to 0.002 grey levels, and faster than in float)
         closed = cv2.morphologyEx(cv2.multiply(gs, 256.0, dtype=cv2.CV_16U), cv2.MORPH_CLOSE, self._close_kernel,
                                   borderType=cv2.BORDER_REPLICATE)
@@ -297,8 +298,8 @@ class GuideWireSegmenter:
 
         # -- tube mask: the closed image is dark on the (wide) tubes relative to its large-scale bright level
         tiny = cv2.resize(bgs, (max(hw // 4, 4), max(hh // 4, 4)), interpolation=cv2.INTER_AREA)
-        bright = cv2.max(cv2.resize(cv2.dilate(tiny, np.ones((9, 9), np.uint8)), (hw, hh),
-                                    interpolation=cv2.INTER_LINEAR), 1.0)
+        # >= 1 like bgs: area averages, maxima and bilinear interpolation of values >= 1
+        bright = cv2.resize(cv2.dilate(tiny, np.ones((9, 9), np.uint8)), (hw, hh), interpolation=cv2.INTER_LINEAR)
         pu, pv = self._tube_probe
         if not (0 <= pu < hw and 0 <= pv < hh):
             return _invalid("support tube end (frame O origin) is outside the image")
@@ -518,49 +519,45 @@ class GuideWireSegmenter:
         nrm = self._normals(pts)
         short = None
         if face is not None:
-            dist = (pts - face[0]) @ face[1] - 2.5
+            dist = pts @ face[1] - (float(face[0] @ face[1]) + 2.5)
             slope = np.abs(nrm @ face[1])
             lim = np.minimum(self._profile_half, dist / np.maximum(slope, 1e-6))
             ok = lim >= self.wire_radius_px + 2.0
-            pts, nrm, lim = pts[ok], nrm[ok], lim[ok]
+            if not ok.all():
+                pts, nrm, lim = pts[ok], nrm[ok], lim[ok]
             short = np.nonzero(lim < self._profile_half)[0]
         prof = _profiles(dark_raw, pts, nrm, self._profile_offs)
-        c = self._centroids(prof, self._full_weights)
-        if short is not None and short.size:  # the few profiles shortened by the face, row by row
-            c[short] = self._centroids(prof[short], self._profile_weights(lim[short]))
+        c = self._centroids(prof, self._full_baseline)
+        if short is not None and short.size:  # the few profiles shortened by the face, one operator each
+            c[short] = self._centroids(prof[short], self._baseline_operator(lim[short]))
         return pts + c[:, None] * nrm
 
-    def _profile_weights(self, lim):
-        """Weights over the profile offsets for :meth:`_centroids`: the means over lim - 1.5 <= |offset| <= lim
-        on the negative and on the positive side (the baseline's two ends) and the centroid's support
-        |offset| <= lim - 1.5.  ``lim`` [px]: a scalar (K-vectors, alike for every profile) or one per
-        profile (N x K arrays)."""
+    def _baseline_operator(self, lim):
+        """The linear map from a profile (at the offsets ``self._profile_offs``) to its darkness above the
+        baseline on the centroid's support, float32: K x K for one profile half-length ``lim`` [px] (a scalar),
+        N x K x K for one each.  The baseline is the straight line through the profile's two ends, the means over
+        lim - 1.5 <= |offset| <= lim on the negative and on the positive side (a lateral gradient of the
+        background - the tube face's blurred darkness, a stain, the tissue edge - would otherwise shift the
+        centroid); the support is |offset| <= lim - 1.5 (the other columns are zero)."""
         offs = self._profile_offs
         a = np.abs(offs)
         lim_c = np.asarray(lim, dtype=float)[..., None] if np.ndim(lim) else float(lim)
         edge = (a >= lim_c - 1.5) & (a <= lim_c)
-        ends = []
-        for side in (offs < 0, offs > 0):
-            e = (edge & side).astype(np.float32)
-            ends.append(e / np.maximum(e.sum(axis=-1, keepdims=True), 1.0))
-        return ends[0], ends[1], (a <= lim_c - 1.5).astype(np.float32), np.float32(1.0) / np.float32(lim_c)
+        op = np.eye(len(offs))
+        for side, sign in ((offs < 0, -1.0), (offs > 0, 1.0)):
+            end = (edge & side).astype(float)
+            end /= np.maximum(end.sum(axis=-1, keepdims=True), 1.0)  # the end's mean, as weights
+            # the baseline at offset o is b_lo (1 - o / lim) / 2 + b_hi (1 + o / lim) / 2
+            op = op - end[..., :, None] * (0.5 + sign * 0.5 * offs / lim_c)[..., None, :]
+        return (op * (a <= lim_c - 1.5)[..., None, :]).astype(np.float32)
 
-    def _centroids(self, prof, weights):
+    def _centroids(self, prof, op):
         """Darkness centroids [px along the normal] of the profiles ``prof`` (N x K float32, sampled at
-        ``self._profile_offs``) with ``weights`` from :meth:`_profile_weights`: the linear baseline between the
-        profile's two ends is subtracted first (a lateral gradient of the background - the tube face's blurred
-        darkness, a stain, the tissue edge - would otherwise shift the centroid).  A profile with nothing darker
-        than its baseline gives 0."""
-        w_lo, w_hi, inner, inv_lim = weights
-        if w_lo.ndim == 1:
-            b_lo, b_hi = prof @ w_lo, prof @ w_hi
-        else:
-            b_lo, b_hi = np.einsum("ij,ij->i", prof, w_lo), np.einsum("ij,ij->i", prof, w_hi)
-        o32 = self._profile_offs32
-        base = (0.5 * (b_lo + b_hi))[:, None] + (0.5 * (b_hi - b_lo) * np.ravel(inv_lim))[:, None] * o32
-        wgt = np.maximum(prof - base, 0.0) * inner
-        sw = wgt.sum(axis=1)
-        return np.where(sw > 0, (wgt @ o32) / np.maximum(sw, 1e-12), 0.0)
+        ``self._profile_offs``): the darkness above the baseline (``op`` from :meth:`_baseline_operator`),
+        clipped at 0, is the weight.  A profile with nothing darker than its baseline gives 0."""
+        wgt = np.maximum(prof @ op if op.ndim == 2 else np.einsum("ij,ijk->ik", prof, op), 0.0)
+        moments = wgt @ self._profile_moments  # sum(w o), sum(w)
+        return np.where(moments[:, 1] > 0, moments[:, 0] / np.maximum(moments[:, 1], 1e-12), 0.0)
 
     def _observations(self, dark_raw, body, origin, edir, en, face_nrm, start=3.0, count=10):
         """The centreline for the exact fit: ``body`` (points >= 4 px beyond the end face) continued back to
@@ -739,38 +736,34 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, iters=10):
     arms = np.empty((2 * nk - 1, 2))
     arms[0::2], arms[1::2] = arms_k, 0.5 * (arms_k[1:] + arms_k[:-1])
     chord = _unit(tip - a0)
-    rel = tip[None, :] - arms
-    arm_t = rel @ chord
-    arm_n = rel @ np.array([-chord[1], chord[0]])
-    ds = np.diff(grid)
+    # the moment arms along and across the chord, integrated: I_t, I_n on the grid
+    arm_int = _cumtrapz((tip[None, :] - arms) @ np.array([[chord[0], -chord[1]], [chord[1], chord[0]]]),
+                        np.diff(grid))
     scale = max(s_tip, 1.0) ** 2
     # theta along the grid = p[2:] @ basis (3 x G: 1, I_t, I_n); arrays below have the grid as their last axis
-    basis = np.stack([np.ones_like(grid), _cumtrapz(arm_t, ds) / scale, _cumtrapz(arm_n, ds) / scale])
+    basis = np.vstack([np.ones_like(grid), arm_int.T / scale])
     m = len(obs) + 1  # residual rows per coordinate: the observations, then B
     p = np.array([a0[0], a0[1], theta_init, 0.0, 0.0])
-    target = np.vstack([obs, tip[None, :]]).T  # 2 x m
-    # the Jacobian, transposed: 5 x 2m, the x residuals first, then the y ones
+    target = np.append(obs[:, 0] + 1j * obs[:, 1], tip[0] + 1j * tip[1])  # points as complex numbers u + i v
+    # the Jacobian, transposed: 5 x 2m, the u residuals first, then the v ones
     jac_t = np.zeros((5, 2 * m))
     jac_t[0, :m] = 1.0
     jac_t[1, m:] = 1.0
     # trapezoid integrals over the two halves of each knot interval h: h / 4 (y0 + 2 y_mid + y1); their
     # cumulative sums are the integrals at the knots after the first, i.e. at the observations and at B
     quarter_h = 0.25 * np.diff(knots)
-    integ = np.empty((8, len(grid)))  # integrands: cos, sin (position), -sin * basis, cos * basis (Jacobian)
     for _ in range(iters):
-        th = p[2:] @ basis
-        c, sn = np.cos(th), np.sin(th)
-        integ[0], integ[1] = c, sn
-        np.multiply(-sn, basis, out=integ[2:5])
-        np.multiply(c, basis, out=integ[5:8])
-        cum = np.cumsum((integ[:, 0:-1:2] + 2.0 * integ[:, 1::2] + integ[:, 2::2]) * quarter_h, axis=1)
-        res = target - p[:2, None] - cum[:2]
-        jac_t[2:, :m] = cum[2:5]
-        jac_t[2:, m:] = cum[5:8]
+        # r(s) = r0 + int exp(i theta) ds and d r / d p[2 + k] = int i exp(i theta) basis[k] ds
+        z = np.exp(1j * (p[2:] @ basis)) * basis
+        cum = np.cumsum((z[:, 0:-1:2] + 2.0 * z[:, 1::2] + z[:, 2::2]) * quarter_h, axis=1)
+        res = target - (p[0] + 1j * p[1]) - cum[0]
+        jac_t[2:, :m] = -cum.imag
+        jac_t[2:, m:] = cum.real
         # normal equations with column scaling (5 x 5, LU; cheaper than an SVD per iteration)
         jtj = jac_t @ jac_t.T
         col = np.sqrt(np.diagonal(jtj)) + 1e-12
-        ok, dp = cv2.solve(jtj / np.outer(col, col), ((jac_t @ res.ravel()) / col)[:, None], flags=cv2.DECOMP_LU)
+        ok, dp = cv2.solve(jtj / np.outer(col, col), ((jac_t @ np.concatenate([res.real, res.imag])) / col)[:, None],
+                           flags=cv2.DECOMP_LU)
         if not ok:
             return None
         dp = dp.ravel() / col
@@ -783,7 +776,7 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, iters=10):
         if max(step[:2]) < 1e-2 and max(step[2:]) < 1e-5:
             break
     th = p[2:] @ basis
-    rms = float(np.sqrt(np.mean(res[:, :-1] ** 2)))
+    rms = math.sqrt(float(np.mean(np.abs(res[:-1]) ** 2)) / 2.0)  # over both coordinates of the observations
     t0 = np.array([np.cos(th[0]), np.sin(th[0])])
     # intersect the model's start tangent with the face line: r0 + s t0 = face_point + c face_dir
     cross = float(t0[0] * face_dir[1] - t0[1] * face_dir[0])  # t0 x face_dir
@@ -791,5 +784,5 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, iters=10):
         return None
     rhs = face_point - p[:2]
     s_face = float(rhs[0] * face_dir[1] - rhs[1] * face_dir[0]) / cross
-    kappa0 = (th[1] - th[0]) / max(ds[0], 1e-9)
+    kappa0 = (th[1] - th[0]) / max(grid[1] - grid[0], 1e-9)
     return p[:2] + s_face * t0, float(th[0] + kappa0 * s_face), float(th[-1]), p, rms
