@@ -57,15 +57,18 @@ class _Elastica:
     """Normalised (L = 1) exact elastica at parameters q = (theta_L, n), sampled at arc lengths v = s/L.
 
     Every d* field holds derivatives with respect to (theta_L, n) in its last axis.  The per-point
-    values live in one (N, 11) matrix ``lin`` (columns _X, _Y, _DV, _COS, _SIN, _KAPPA below); the
-    properties give them by name and are None when no points were asked for.
+    values live in one (N, 14) matrix ``lin`` (columns _X ... _KAPPA below); the
+    properties give them by name and are None when no points were asked for.  Its columns come in
+    pairs, so that ``lin.view(complex)`` is (N, 7): r, dr/dtheta_L|_u, dr/dn|_u as x + i y, then
+    exp(-i theta) (what _residuals turns the misfits into the tangent/normal frame with), then
+    dv/dq|_u + i theta_q|_u for q = theta_L, n.
     """
 
     p: float                      # P L^2 / EI  (seed eq. A9: alpha^2)
     dp: np.ndarray                # (2,)
     tip: np.ndarray               # (2,) tip / L (eq. A2)
     dtip: np.ndarray              # (2, 2) d tip / d q
-    lin: Optional[np.ndarray] = None   # (N, 11) per-point values, see _X ... _KAPPA
+    lin: Optional[np.ndarray] = None   # (N, 14) per-point values, see _X ... _WIDTH
     s: Optional[np.ndarray] = None     # (N,) arc length / L (the curve parameter v itself)
 
     @property
@@ -78,7 +81,7 @@ class _Elastica:
 
     @property
     def sin(self):        # (N,) sin of the tangent angle theta
-        return None if self.lin is None else self.lin[:, _SIN]
+        return None if self.lin is None else -self.lin[:, _MSIN]
 
     @property
     def kappa(self):      # (N,) curvature d theta / d (s/L)
@@ -92,14 +95,15 @@ class _Elastica:
         out = np.empty((len(lin), 2, 2))
         for j in range(2):
             out[:, 0, j] = lin[:, _X[1 + j]] - lin[:, _COS] * lin[:, _DV[j]]
-            out[:, 1, j] = lin[:, _Y[1 + j]] - lin[:, _SIN] * lin[:, _DV[j]]
+            out[:, 1, j] = lin[:, _Y[1 + j]] + lin[:, _MSIN] * lin[:, _DV[j]]
         return out
 
 
-# columns of _Elastica.lin: x and its derivatives in (theta_L, n) at fixed elliptic amplitude u, the
-# same for y, the change of arc length at fixed u (dv/dq|_u), then cos and sin of the tangent angle
-# and the curvature.
-_X, _Y, _DV, _COS, _SIN, _KAPPA = (0, 1, 2), (3, 4, 5), (6, 7), 8, 9, 10
+# columns of _Elastica.lin, in complex pairs: x and y interleaved with their derivatives in
+# (theta_L, n) at fixed elliptic amplitude u (x, y, x_theta, y_theta, x_n, y_n), cos and MINUS sin
+# of the tangent angle, the change of arc length at fixed u (dv/dq|_u) interleaved with the tangent
+# angle's derivatives at fixed u (dv/dtheta_L, theta_theta_L, dv/dn, theta_n), the curvature, a zero.
+_X, _Y, _COS, _MSIN, _DV, _THQ, _KAPPA, _WIDTH = (0, 2, 4), (1, 3, 5), 6, 7, (8, 10), (9, 11), 12, 14
 
 
 def elastica_domain_error(tip_angle: float, n: float) -> Optional[str]:
@@ -120,7 +124,7 @@ def elastica_domain_error(tip_angle: float, n: float) -> Optional[str]:
     return None
 
 
-def _elastica(theta_l: float, n: float, v: Optional[np.ndarray] = None) -> _Elastica:
+def _elastica(theta_l: float, n: float, v: Optional[np.ndarray] = None, with_tip: bool = True) -> _Elastica:
     """Howell's closed form (seed 000 A2-A9), written as functions of a curve parameter.
 
     With eta = sqrt(1+n^2) (A3), lambda = sin theta_L - n cos theta_L (A4), psi = atan2(1, n),
@@ -178,19 +182,21 @@ def _elastica(theta_l: float, n: float, v: Optional[np.ndarray] = None) -> _Elas
     e2_n = 2.0 * n * inv_e2                  # d log(eta^2) / dn
 
     # the tip (u = pi/2, v = 1): x + n y = 2 eta t cos(gamma) / kb, n x - y = eta (2 (E - E_g) - kb) / kb
-    a_tip = 2.0 * eta * t * cg * inv_kb
-    wq_tip = 2.0 * (e_c - e_g) - kb
-    b_tip = eta * wq_tip * inv_kb
-    tip = np.array([(a_tip + n * b_tip) * inv_e2, (n * a_tip - b_tip) * inv_e2])
-    dtip = np.empty((2, 2))
-    for j, (gam_d, m_d, eta_d, t_d, kb_d, n_d) in enumerate(((gam_t, m_t, 0.0, t_t, kb_t, 0.0),
-                                                            (gam_n, m_n, eta_n, t_n, kb_n, 1.0))):
-        dlog_kb = kb_d * inv_kb
-        da = 2.0 * (eta_d * t + eta * t_d) * inv_kb * cg - 2.0 * eta * t * inv_kb * g * gam_d - dlog_kb * a_tip
-        dwq = 2.0 * (ec_m * m_d - delta_g * gam_d - eg_m * m_d) - kb_d
-        db = eta_d * inv_kb * wq_tip + eta * inv_kb * dwq - dlog_kb * b_tip
-        dtip[0, j] = (da + n * db + n_d * b_tip) * inv_e2 - (e2_n if j else 0.0) * tip[0]
-        dtip[1, j] = (n * da + n_d * a_tip - db) * inv_e2 - (e2_n if j else 0.0) * tip[1]
+    tip = dtip = None
+    if with_tip:   # (a fit without a tip observation needs neither the tip nor its derivatives)
+        a_tip = 2.0 * eta * t * cg * inv_kb
+        wq_tip = 2.0 * (e_c - e_g) - kb
+        b_tip = eta * wq_tip * inv_kb
+        tip = np.array([(a_tip + n * b_tip) * inv_e2, (n * a_tip - b_tip) * inv_e2])
+        dtip = np.empty((2, 2))
+        for j, (gam_d, m_d, eta_d, t_d, kb_d, n_d) in enumerate(((gam_t, m_t, 0.0, t_t, kb_t, 0.0),
+                                                                (gam_n, m_n, eta_n, t_n, kb_n, 1.0))):
+            dlog_kb = kb_d * inv_kb
+            da = 2.0 * (eta_d * t + eta * t_d) * inv_kb * cg - 2.0 * eta * t * inv_kb * g * gam_d - dlog_kb * a_tip
+            dwq = 2.0 * (ec_m * m_d - delta_g * gam_d - eg_m * m_d) - kb_d
+            db = eta_d * inv_kb * wq_tip + eta * inv_kb * dwq - dlog_kb * b_tip
+            dtip[0, j] = (da + n * db + n_d * b_tip) * inv_e2 - (e2_n if j else 0.0) * tip[0]
+            dtip[1, j] = (n * da + n_d * a_tip - db) * inv_e2 - (e2_n if j else 0.0) * tip[1]
     out = _Elastica(p=p, dp=dp, tip=tip, dtip=dtip)
     if v is None:
         return out
@@ -201,19 +207,21 @@ def _elastica(theta_l: float, n: float, v: Optional[np.ndarray] = None) -> _Elas
     # w = K - F(u) = kb (1 - v): with R = sn(w)/dn(w), C = cn(w)/dn(w), G = E(am w) - m sn cn/dn (w),
     # the quarter-period shift gives sin u = C, cos u = sqrt(1-m) R, Delta(u) = sqrt(1-m) sqrt(1 + m R^2),
     # F(u) = K - w and E(u) = E(m) - G, so no incomplete elliptic integral is evaluated per point.
-    # Everything per point is then LINEAR in the seven functions
-    #     phi = (cos u, G, v, sin u cos u / Delta, 1, sin^2 u, sin u Delta):
+    # Everything per point is then LINEAR in the eight functions
+    #     phi = (cos u, G, v, sin u cos u / Delta, 1, sin^2 u, sin u Delta, sin u / Delta):
     # c_rel = cos gamma - cos u and wq = 2 (E(u) - E(gamma)) - (F(u) - F(gamma)) (x + n y = Ka c_rel,
     # n x - y = Kb wq), their partials in gamma and m at fixed u (DLMF 19.4), the change of arc length
     # at fixed u, dv/dq|_u = (F_m(u) m_q - F(gamma)_q - v kb_q) / kb, the tangent
     # (cos/sin of 2 asin(t sin u) = 1 - 2 m sin^2 u, 2 t sin u Delta, then turned by -psi) and the
-    # curvature 2 kb t cos u.  So one (N, 7) x (7, 11) matrix product gives them all.  The
-    # derivative at fixed arc length is dr/dq|_v = dr/dq|_u - tau dv/dq|_u (property _Elastica.dr).
+    # curvature 2 kb t cos u, and the tangent angle's derivatives at fixed u,
+    # theta_q|_u = 2 t_q sin u / Delta - psi_q.  So one (N, 8) x (8, 14) matrix product gives them
+    # all.  The derivative at fixed arc length is dr/dq|_v = dr/dq|_u - tau dv/dq|_u (property
+    # _Elastica.dr).
     from ctr_kinematics.beam import jacobi_sn_cn_dn_eps
 
     v = np.asarray(v, float)
     rr, su, gg = jacobi_sn_cn_dn_eps(kb * (1.0 - v), m)
-    phi = np.empty((len(v), 7))
+    phi = np.empty((len(v), 8))
     cu = np.multiply(rr, ch, out=phi[:, 0])                       # cos u (ch = sqrt(1 - m))
     phi[:, 1] = gg
     phi[:, 2] = v
@@ -222,8 +230,9 @@ def _elastica(theta_l: float, n: float, v: Optional[np.ndarray] = None) -> _Elas
     phi[:, 4] = 1.0
     np.multiply(su, su, out=phi[:, 5])
     np.multiply(su, delta, out=phi[:, 6])
+    np.divide(su, delta, out=phi[:, 7])
     # the five basis functions of the position derivatives at fixed u as combinations of phi
-    tb = np.zeros((7, 5))
+    tb = np.zeros((8, 5))
     tb[0, 0], tb[4, 0] = -1.0, cg                                     # c_rel
     tb[4, 1] = -g                                                     # d c_rel / d gamma
     tb[1, 2], tb[2, 2], tb[4, 2] = -2.0, -kb, 2.0 * (e_c - e_g)       # wq
@@ -233,10 +242,10 @@ def _elastica(theta_l: float, n: float, v: Optional[np.ndarray] = None) -> _Elas
     tb[4, 4] = a_e * e_c - (0.5 / m) * f_g + (fg_m - 2.0 * eg_m)
     ka = 2.0 * eta * t * inv_kb
     kb_ = eta * inv_kb
-    coef = np.zeros((5, 6))                   # columns: x, dx/dtheta, dx/dn, y, dy/dtheta, dy/dn
-    coef[0, 0], coef[2, 0] = ka * inv_e2, n * kb_ * inv_e2
-    coef[0, 3], coef[2, 3] = n * ka * inv_e2, -kb_ * inv_e2
-    total = np.zeros((7, 11))
+    coef = np.zeros((5, 6))                   # columns _X and _Y: x, y and their derivatives
+    coef[0, _X[0]], coef[2, _X[0]] = ka * inv_e2, n * kb_ * inv_e2
+    coef[0, _Y[0]], coef[2, _Y[0]] = n * ka * inv_e2, -kb_ * inv_e2
+    total = np.zeros((8, _WIDTH))
     for j, (gam_d, m_d, eta_d, t_d, kb_d, n_d, e2n) in enumerate(
             ((gam_t, m_t, 0.0, t_t, kb_t, 0.0, 0.0), (gam_n, m_n, eta_n, t_n, kb_n, 1.0, e2_n))):
         dlog_kb = kb_d * inv_kb
@@ -265,8 +274,9 @@ def _elastica(theta_l: float, n: float, v: Optional[np.ndarray] = None) -> _Elas
     total[:, :6] = tb @ coef
     cpsi, spsi = n / eta, 1.0 / eta
     total[4, _COS], total[5, _COS], total[6, _COS] = cpsi, -2.0 * m * cpsi, 2.0 * t * spsi
-    total[4, _SIN], total[5, _SIN], total[6, _SIN] = -spsi, 2.0 * m * spsi, 2.0 * t * cpsi
+    total[4, _MSIN], total[5, _MSIN], total[6, _MSIN] = spsi, -2.0 * m * spsi, -2.0 * t * cpsi
     total[0, _KAPPA] = 2.0 * kb * t
+    total[7, _THQ[0]], total[7, _THQ[1]], total[4, _THQ[1]] = 2.0 * t_t, 2.0 * t_n, -psi_n
     out.lin = phi @ total
     out.s = v
     return out
@@ -318,23 +328,26 @@ class NoiseStd:
     tip_angle: float = math.radians(0.5)
     tip: float = 10e-6
 
+    def __post_init__(self):
+        for name in ("centerline", "tip_angle", "tip"):
+            _positive(getattr(self, name), f"noise_std.{name}")
+
     @staticmethod
     def coerce(value) -> "NoiseStd":
         if value is None:
-            return NoiseStd()
+            return _DEFAULT_NOISE
         if isinstance(value, NoiseStd):
-            out = value
-        elif isinstance(value, dict):
+            return value              # validated when it was made
+        if isinstance(value, dict):
             unknown = set(value) - {"centerline", "tip_angle", "tip"}
             if unknown:
                 raise ValueError(f"noise_std: unknown field(s) {sorted(unknown)}; "
                                  "expected centerline, tip_angle, tip")
-            out = NoiseStd(**{k: value[k] for k in value})
-        else:
-            raise ValueError(f"noise_std must be None, a dict or a NoiseStd, got {type(value).__name__}")
-        for name in ("centerline", "tip_angle", "tip"):
-            _positive(getattr(out, name), f"noise_std.{name}")
-        return out
+            return NoiseStd(**value)
+        raise ValueError(f"noise_std must be None, a dict or a NoiseStd, got {type(value).__name__}")
+
+
+_DEFAULT_NOISE = NoiseStd()
 
 
 @dataclass(frozen=True)
@@ -415,9 +428,9 @@ class _Observations:
     w_points: float
 
     def __post_init__(self):
-        if self.points is not None:   # contiguous coordinate columns for the residuals
-            self.px = np.ascontiguousarray(self.points[:, 0])
-            self.py = np.ascontiguousarray(self.points[:, 1])
+        if self.points is not None:   # the points as x + i y, for the residuals
+            self.points = np.ascontiguousarray(self.points, dtype=float)
+            self.pc = self.points.view(np.complex128)[:, 0]
 
     @property
     def count(self) -> int:
@@ -468,7 +481,10 @@ def _residuals(obs: _Observations, q: np.ndarray, el: _Elastica, v: Optional[np.
     step of the projection, ds = tau.d / (1 - kappa nu.d), plus the first-order shift
     dv/dq = -tau.(dr/dq)|_v = dv/dq|_u - tau.(dr/dq)|_u that follows the parameter step, update
     v (= s/L) for the next evaluation; the distance is corrected to second order in the tangential
-    offset, nu.d - kappa (tau.d)^2 / 2.  J is never formed: only its 2x2 and 2-vector products.
+    offset, nu.d - kappa (tau.d)^2 / 2, and J is taken at the Newton-projected point (first order,
+    see the comments), with the curve continued straight beyond its ends.  The misfits are turned
+    into the tangent/normal frame as complex numbers, (p - r) exp(-i theta) = tau.d + i nu.d.  J is
+    never formed: only its 2x2 and 2-vector products (q: (theta_L, n); normalised lengths).
     """
     r_t = (q[0] - obs.theta) * obs.w_theta
     cost = r_t * r_t
@@ -479,27 +495,61 @@ def _residuals(obs: _Observations, q: np.ndarray, el: _Elastica, v: Optional[np.
     v_new = shift = None
     if obs.points is not None:
         lin = el.lin
-        c, s = lin[:, _COS:_COS + 1], lin[:, _SIN:_SIN + 1]
-        xs, ys = lin[:, _X[0]:_X[2] + 1], lin[:, _Y[0]:_Y[2] + 1]
-        nu = c * ys - s * xs                    # nu . (r, dr/dtheta, dr/dn) at fixed u, nu = (-sin, cos)
-        tau = c * xs + s * ys                   # tau . (...)
-        c, s = c[:, 0], s[:, 0]
-        dn = (c * obs.py - s * obs.px) - nu[:, 0]
-        dt = (c * obs.px + s * obs.py) - tau[:, 0]
+        lc = lin.view(np.complex128)             # (N, 7), see _Elastica
+        rot = lc[:, 3]                           # exp(-i theta)
+        w = obs.pc - lc[:, 0]
+        w *= rot                                 # (p - r) exp(-i theta) = tau.d + i nu.d
+        dt, dn = w.real, w.imag
         kappa = lin[:, _KAPPA]
-        ds = dt / np.maximum(1.0 - kappa * dn, 0.5)
-        v_new = np.clip(v + ds, 0.0, 1.0)       # v is the arc length: ds/dv = 1
-        # distance at the projection, to second order in the tangential offset (so that chi^2 is
-        # consistent between iterations while the projections are still settling)
-        dn -= 0.5 * kappa * dt * dt
+        ds = kappa * dn
+        np.subtract(1.0, ds, out=ds)
+        np.maximum(ds, 0.5, out=ds)
+        np.divide(dt, ds, out=ds)                # Newton step of the projection
+        v_new = v + ds                           # v is the arc length: ds/dv = 1
+        np.maximum(v_new, 0.0, out=v_new)
+        np.minimum(v_new, 1.0, out=v_new)
+        moved = v_new - v
+        # rows: the distance at the projection, to second order in the tangential offset (so that
+        # chi^2 is consistent between iterations while the projections are still settling), and
+        # nu . dr/dq|_s (= -J / w) at the projection; one product gives sum d^2, J^T d and J^T J.
+        # Beyond the ends the curve continues straight along its end tangents (a point projecting
+        # past the tip is at the tip, plus noise): with the offset o travelled on the curve (moved),
+        # the distance is dn - kappa o (dt - o / 2), continuous in q and v (dn - kappa dt^2 / 2
+        # inside).  Past the tip the tangent line turns with theta_L: d(distance)/d theta_L gains
+        # -(ds - o) (without it the fit's gradient missed dt dn w^2, e.g. 1.76 in chi^2 / 2 for a
+        # last point 10 um past the tip; at the clamp the tangent is fixed).
+        rows = np.empty((3, len(dn)))
+        r0 = rows[0]
+        np.multiply(moved, -0.5, out=r0)
+        r0 += dt
+        r0 *= moved
+        r0 *= kappa
+        np.subtract(dn, r0, out=r0)
+        # nu . dr/dq|_s moved from v to the projection v_new to first order: the normal turns by
+        # kappa o (exp(-i theta) times 1 - i kappa o) and dr/dq|_s changes by theta_q|_s nu o, so
+        # nu . dr/dq|_s gains o (theta_q|_u - kappa tau . dr/dq|_u) (the dv/dq|_u terms cancel).
+        # The first step is then not spoilt by the initial guess of the projections (a few um off:
+        # 7e-3 std of n otherwise).
+        turn = np.empty(len(dn), np.complex128)
+        turn.real = 1.0
+        np.multiply(moved, kappa, out=turn.imag)
+        np.negative(turn.imag, out=turn.imag)
+        turn *= rot
+        jac = lc[:, 1:3] * turn[:, None]         # (dr/dq|_u) exp(-i theta_new): tau. + i nu.
+        dvq = lc[:, 4:6]                         # dv/dq|_u + i theta_q|_u
+        shift = (dvq - jac).real                 # dv/dq that keeps each projection in place
+        jac += dvq * moved[:, None]
+        rows[1:] = jac.imag.T
+        past_tip = ds - moved
+        np.maximum(past_tip, 0.0, out=past_tip)
+        rows[1] += past_tip
+        gram = rows @ rows.T
         w2 = obs.w_points * obs.w_points
-        jn = nu[:, 1:]                          # -J / w
-        sse = float(dn @ dn)
+        sse = float(gram[0, 0])
         count = len(dn)
         cost += sse * w2
-        h += (jn.T @ jn) * w2
-        g -= (dn @ jn) * w2
-        shift = lin[:, _DV[0]:_DV[1] + 1] - tau[:, 1:]
+        h += gram[1:, 1:] * w2
+        g -= gram[0, 1:] * w2
     if obs.tip is not None:
         d_tip = el.tip - obs.tip
         wt2 = obs.w_tip * obs.w_tip
@@ -520,38 +570,49 @@ def _initial_v(obs: _Observations, q=None) -> Optional[np.ndarray]:
     30-240 um, which cost the first Gauss-Newton step most of its accuracy).  Instead the points are
     averaged in consecutive groups of g = max(1, N // 25) (noise / sqrt(g), chords of about L/25, so
     that the noise lengthens each chord by < 0.1 um and the chord falls short of the arc by
-    kappa^2 l^3 / 24, < 0.01 um here); the arc length of a group mean is the cumulative chord of the
-    polyline clamp -> group means, and each point's is its group mean's plus its offset along the
-    polyline's local tangent.  Error about the group mean's noise (2 um here) instead of 100 um.
-    q is not used (the guess is model-free).
+    kappa^2 l^3 / 24, < 0.01 um here); the arc length along the polyline clamp -> group means
+    (extended straight beyond the last mean) is interpolated at each point's coordinate along the
+    direction d from the clamp to the last mean.  Error: the group mean's noise (2 um here) plus a
+    point's offset from the curve times the tangent of the angle between the curve and d (< 2 um
+    here), instead of 100 um.  q is not used (the guess is model-free).
     """
     if obs.points is None:
         return None
     pts = obs.points
     count = len(pts)
-    backwards = pts[0] @ pts[0] > pts[-1] @ pts[-1]   # tolerate points listed from B towards A
+    (x0, y0), (x1, y1) = pts[0].tolist(), pts[-1].tolist()
+    backwards = x0 * x0 + y0 * y0 > x1 * x1 + y1 * y1   # tolerate points listed from B towards A
     if backwards:
         pts = pts[::-1]
     size = max(1, count // 25)
-    starts = np.arange(0, count, size)
-    groups = len(starts)
-    nodes = np.zeros((groups + 1, 2))
-    np.add.reduceat(pts, starts, axis=0, out=nodes[1:])
-    counts = np.full(groups, float(size))
-    counts[-1] = count - starts[-1]
-    nodes[1:] /= counts[:, None]
-    diff = np.diff(nodes, axis=0)
-    chord = np.sqrt((diff * diff).sum(axis=1))
-    node_s = np.cumsum(chord)
-    # local unit tangent at each group mean: the chord from the previous node to the next one
-    tang = np.empty((groups, 2))
-    tang[:-1] = nodes[2:] - nodes[:-2]
-    tang[-1] = diff[-1]
-    tang /= np.maximum(np.sqrt((tang * tang).sum(axis=1)), 1e-300)[:, None]
-    index = np.repeat(np.arange(groups), size)[:count]
-    offset = pts - nodes[1:][index]
-    v = node_s[index] + (offset * tang[index]).sum(axis=1)
-    np.clip(v, 0.0, 1.0, out=v)
+    groups = -(-count // size)
+    nodes = np.empty((groups + 2, 2))
+    nodes[0] = 0.0                                      # the clamp, s = 0
+    means = nodes[1:-1]
+    np.add.reduceat(pts, np.arange(0, count, size), axis=0, out=means)
+    if count % size:
+        counts = np.full((groups, 1), float(size))
+        counts[-1] = count - (groups - 1) * size
+        means /= counts
+    else:
+        means *= 1.0 / size
+    (xa, ya), (xb, yb) = nodes[-3:-1].tolist()
+    seg = math.hypot(xb - xa, yb - ya)
+    if seg > 0.0:                                       # one wire length further along the last chord
+        nodes[-1] = (xb + (xb - xa) / seg, yb + (yb - ya) / seg)
+    else:
+        nodes[-1] = (xb + 1.0, yb)
+    chord = nodes[1:] - nodes[:-1]
+    chord *= chord
+    s_nodes = np.zeros(groups + 2)
+    np.cumsum(np.sqrt(chord.sum(axis=1)), out=s_nodes[1:])
+    end = math.hypot(xb, yb)
+    d = np.array([xb / end, yb / end]) if end > 0.0 else np.array([1.0, 0.0])
+    u_nodes = nodes @ d
+    np.maximum.accumulate(u_nodes, out=u_nodes)        # np.interp wants them increasing
+    v = np.interp(pts @ d, u_nodes, s_nodes)
+    np.maximum(v, 0.0, out=v)
+    np.minimum(v, 1.0, out=v)
     return v[::-1].copy() if backwards else v
 
 
@@ -603,11 +664,13 @@ def _gauss_newton(obs: _Observations, q0, v0, max_iter: int, xtol: float, chi_to
     observed linear contraction, c_k = dq_k^T H dq_k times max(c_k / c_{k-1}, 1e-3), is below
     chi_tol (the remaining error after taking dq_k).  The floor 1e-3 on the contraction: after a
     large first step the ratio c_2 / c_1 says nothing about the projections' own convergence (one
-    case: c = 1194, 2.2e-3, then 8.6e-8, i.e. 4e-5 where the ratio promised 2e-6).  The last step is taken in either case; with centreline
-    points the load at the returned q is then P from 1/P linear in the step (the same model as
-    _axial_step; the error is second order in a step of < 10 % of a std), not a new evaluation.
+    case: c = 1194, 2.2e-3, then 8.6e-8, i.e. 4e-5 where the ratio promised 2e-6).  The last step
+    is taken in either case; with centreline points the load at the returned q is then P from 1/P
+    linear in the step (the same model as _axial_step; the error is second order in a step of
+    < 10 % of a std), not a new evaluation.
     """
     theta_max = math.pi - 1e-6
+    with_tip = obs.tip is not None
     th, n, at_bound = _clamp_q(float(q0[0]), float(q0[1]), n_max, theta_max)
     v = v0
     mu = 0.0
@@ -618,7 +681,7 @@ def _gauss_newton(obs: _Observations, q0, v0, max_iter: int, xtol: float, chi_to
     d_th = d_n = 0.0
     th_new, n_new = th, n
     for it in range(1, max_iter + 1):
-        el = _elastica(th, n, v)
+        el = _elastica(th, n, v, with_tip)
         terms = _residuals(obs, (th, n), el, v)
         cost = terms.cost
         if best is not None and cost > best[0] * (1.0 + 1e-9) + 1e-20:
@@ -654,7 +717,8 @@ def _gauss_newton(obs: _Observations, q0, v0, max_iter: int, xtol: float, chi_to
         th, n = th_new, n_new
         if terms.v_new is not None:
             v = terms.v_new + terms.shift @ np.array([d_th, d_n])
-            np.clip(v, 0.0, 1.0, out=v)
+            np.maximum(v, 0.0, out=v)
+            np.minimum(v, 1.0, out=v)
     cost, th, n, v, el, terms = best
     p, dp = el.p, el.dp
     if converged and mu == 0.0 and (d_th != 0.0 or d_n != 0.0):
@@ -683,17 +747,17 @@ def _force_and_gradients(q: np.ndarray, p: float, dp: np.ndarray, scale: float):
 
     scale = EI / L^2 turns the normalised load p into P [N].
     """
-    theta, n = q
-    big_p, d_p = p * scale, dp * scale
-    force = big_p * np.array([-n, 1.0])
-    g_force = np.outer(np.array([-n, 1.0]), d_p)
-    g_force[0, 1] -= big_p
+    theta, n = float(q[0]), float(q[1])
+    big_p, p_t, p_n = p * scale, float(dp[0]) * scale, float(dp[1]) * scale
+    force = np.array([-n * big_p, big_p])
+    g_force = np.array([[-n * p_t, -n * p_n - big_p], [p_t, p_n]])
     eta = math.hypot(1.0, n)
     mag = big_p * eta
-    g_mag = d_p * eta + big_p * np.array([0.0, n / eta])
+    g_mag = np.array([p_t * eta, p_n * eta + big_p * n / eta])
     sn, cs = math.sin(theta), math.cos(theta)
-    normal = big_p * (n * sn + cs)                     # F . (-sin, cos)
-    g_normal = d_p * (n * sn + cs) + big_p * np.array([n * cs - sn, sn])
+    k = n * sn + cs
+    normal = big_p * k                                 # F . (-sin, cos)
+    g_normal = np.array([p_t * k + big_p * (n * cs - sn), p_n * k + big_p * sn])
     return force, g_force, mag, g_mag, normal, g_normal
 
 
@@ -775,7 +839,7 @@ def _prior_magnitude(obs: _Observations, fit: _Fit, cov_q: np.ndarray, prior_spe
         theta = theta_hat + slope * (n - n_hat)
         theta = min(max(theta, 1e-7), math.atan2(1.0, -n) - 1e-6)
         q = np.array([theta, n])
-        el = _elastica(theta, n, v)
+        el = _elastica(theta, n, v, obs.tip is not None)
         terms = _residuals(obs, q, el, v)
         htt = float(terms.h[0, 0])
         dtheta = -float(terms.g[0]) / htt
@@ -923,9 +987,11 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
         return ForceEstimate.invalid("tip_angle is not finite")
     if abs(theta_obs) >= math.pi:
         return ForceEstimate.invalid(f"tip_angle {theta_obs!r} rad outside the model's domain (|theta_L| < pi)")
-    if tip is not None and not np.all(np.isfinite(tip)):
+    # (a finite sum is the cheap test; only a non-finite one, which may also be an overflow, is looked into)
+    if tip is not None and not math.isfinite(tip[0] + tip[1]) and not np.all(np.isfinite(tip)):
         return ForceEstimate.invalid("tip is not finite")
-    if centerline is not None and not np.all(np.isfinite(centerline)):
+    if (centerline is not None and not math.isfinite(float(centerline.sum()))
+            and not np.all(np.isfinite(centerline))):
         return ForceEstimate.invalid("centerline is not finite")
 
     # mirror a wire bent towards -y: decide from the tip angle, or the observed deflection
@@ -935,12 +1001,13 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
     mirrored = side < 0.0
     flip = np.array([1.0, -1.0]) if mirrored else np.ones(2)
     prior_spec = _parse_prior(options.get("prior"), mirrored)
+    to_model = flip * (1.0 / length)
     obs = _Observations(
         theta=abs(theta_obs) if mirrored else theta_obs,
         w_theta=1.0 / noise.tip_angle,
-        tip=None if tip is None else tip * flip / length,
+        tip=None if tip is None else tip * to_model,
         w_tip=length / noise.tip,
-        points=None if centerline is None else centerline * flip / length,
+        points=None if centerline is None else centerline * to_model,
         w_points=length / noise.centerline,
     )
 
@@ -961,13 +1028,15 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
                         float(options.get("chi_tol", _CHI_TOL)), n_max)
 
     scale = EI / length ** 2
-    try:
-        cov_q = np.linalg.inv(fit.hessian)
-    except np.linalg.LinAlgError:
-        cov_q = np.linalg.pinv(fit.hessian)
+    h = fit.hessian
+    det = float(h[0, 0] * h[1, 1] - h[0, 1] * h[1, 0])
+    if det > 0.0 and math.isfinite(det):
+        cov_q = np.array([[h[1, 1], -h[0, 1]], [-h[1, 0], h[0, 0]]]) * (1.0 / det)
+    else:
+        cov_q = np.linalg.pinv(h)
     force, g_force, mag, g_mag, normal, g_normal = _force_and_gradients(fit.q, fit.p, fit.dp, scale)
     cov_f = g_force @ cov_q @ g_force.T
-    normal_std = float(math.sqrt(max(g_normal @ cov_q @ g_normal, 0.0)))
+    normal_std = float(math.sqrt(max(float(g_normal @ cov_q @ g_normal), 0.0)))
     dof = obs.count - 2
     big_p = fit.p * scale
     n_out = float(fit.q[1])
