@@ -206,7 +206,7 @@ class GuideWireSegmenter:
 
     Method (classical; seed 000 gives none):
 
-    1. Background normalisation: grey closing with a square kernel wider than the stent removes the wire and
+    1. Background normalisation: grey closing with an elliptic kernel wider than the stent removes the wire and
        the stent but keeps illumination, vignetting, stains, tissue and the (wide) tubes; the darkness
        D = 1 - I / closing(I) is then ~0 everywhere except on thin dark objects, whatever the illumination.
     2. Tube: the closed image, relative to its own large-scale bright level, is dark on the tubes; the
@@ -258,7 +258,12 @@ class GuideWireSegmenter:
         self.extend_min_cnr = 25.0
         # half-resolution kernels: the closing must remove the stent (radius stent_radius_px / 2 there)
         k = int(2 * np.ceil(0.75 * self.stent_radius_px) + 1)
-        self._close_kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+        # the elliptic k x k closing kernel as the union of centred rectangles (one per row width, odd sizes):
+        # dilation and erosion by it are the max and the min over them, and rectangles are separable (0.31 vs
+        # 0.40 ms per closing, measured)
+        widths = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)).sum(axis=1)
+        self._close_rects = [np.ones((int(np.count_nonzero(widths >= wd)), int(wd)), np.uint8)
+                             for wd in np.unique(widths)]
         # Gaussian blur of the half-res image, sigma 0.7 px: the 7 taps cv2.GaussianBlur takes for it in float
         self._blur_kernel = cv2.getGaussianKernel(7, 0.7, cv2.CV_32F)
         self._ring_inner = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
@@ -267,6 +272,9 @@ class GuideWireSegmenter:
         probe = (np.asarray(calibration.origin_px) - 8.0 * calibration.angle_to_pixel_direction(0.0)) / 2.0 - 0.25
         self._tube_probe = (int(round(probe[0])), int(round(probe[1])))
         self._half_profile = max(4.0, self.stent_radius_px + 2.0)
+        # sample offsets [px]: along the wire axis about its end (tip face), along the lines beside it (end face)
+        self._tip_axis = np.arange(-16.0, 30.0, 0.25)
+        self._face_axis = np.arange(-14.0, 14.0, 0.25)
         # the centreline profiles across the ridge: offsets [px] along the normal, every 0.5 px
         self._profile_half = self._half_profile + 1.0
         self._profile_offs = np.arange(-self._profile_half, self._profile_half + 1e-9, 0.5)
@@ -291,10 +299,11 @@ class GuideWireSegmenter:
         small = cv2.resize(image, (hw, hh), interpolation=cv2.INTER_AREA)
         gs = cv2.sepFilter2D(small, cv2.CV_32F, self._blur_kernel, self._blur_kernel)  # float32 from uint8
         # the closing in 16 bit (1/256 grey level steps: the same to 0.002 grey levels, and faster than in float)
-        closed = cv2.morphologyEx(cv2.multiply(gs, 256.0, dtype=cv2.CV_16U), cv2.MORPH_CLOSE, self._close_kernel,
-                                  borderType=cv2.BORDER_REPLICATE)
-        bgs = cv2.max(cv2.multiply(closed, 1.0 / 256.0, dtype=cv2.CV_32F), 1.0)
-        dark = 1.0 - gs / bgs  # >= 0 because the closing is extensive
+        closed = self._closing(cv2.multiply(gs, 256.0, dtype=cv2.CV_16U))
+        bgs = cv2.max(closed, 256).astype(np.float32)  # >= 1 grey level
+        bgs *= 1.0 / 256.0
+        dark = gs / bgs
+        np.subtract(1.0, dark, out=dark)  # >= 0 because the closing is extensive
 
         # -- tube mask: the closed image is dark on the (wide) tubes relative to its large-scale bright level
         tiny = cv2.resize(bgs, (max(hw // 4, 4), max(hh // 4, 4)), interpolation=cv2.INTER_AREA)
@@ -308,7 +317,8 @@ class GuideWireSegmenter:
         if d_inst < 0.08:
             return _invalid(f"no dark support tube at frame O's origin (darkness {d_inst:.3f})")
         # tube darkness 1 - bgs / bright > d_inst / 2, without dividing the whole frame
-        tube_bin = cv2.compare(bgs, bright * np.float32(1.0 - 0.5 * d_inst), cv2.CMP_LT)
+        bright *= 1.0 - 0.5 * d_inst
+        tube_bin = cv2.compare(bgs, bright, cv2.CMP_LT)
         if not tube_bin[pv, pu]:
             return _invalid("support tube not found at frame O's origin")
         # the tube mask: the 8-connected component of tube_bin at the probe (flood fill), 255 on the tube
@@ -401,6 +411,16 @@ class GuideWireSegmenter:
             exit=cal.to_frame(a_uv), tip=cal.to_frame(b_uv), centerline=cal.to_frame(cl_uv),
             debug=dict(threshold=thr, noise=noise, fit_residual_px=resid, peak=peak))
 
+    def _closing(self, img):
+        """Grey closing of img by the elliptic kernel (dilation, then erosion; borders replicated)."""
+        out = img
+        for op, combine in ((cv2.dilate, cv2.max), (cv2.erode, cv2.min)):
+            src, out = out, None
+            for rect in self._close_rects:
+                part = op(src, rect, borderType=cv2.BORDER_REPLICATE)
+                out = part if out is None else combine(out, part)
+        return out
+
     # ------------------------------------------------------------------------------------------------------
     def _march(self, dark, tube, start, t0, thr):
         """Follow the ridge of ``dark`` (half resolution) from ``start`` along ``t0``.
@@ -410,6 +430,8 @@ class GuideWireSegmenter:
         step = 6.0
         offs = np.arange(-4.0, 4.01, 1.0).tolist()
         sel_half = 1.6
+        # for each darkest sample k, the samples within sel_half of it (the re-centring window)
+        windows = [[j for j, o in enumerate(offs) if abs(o - ok) <= sel_half] for ok in offs]
         margin = 0.5 * self.border_margin_px + 0.5
         pu, pv = float(start[0]), float(start[1])
         tu, tv = float(t0[0]), float(t0[1])
@@ -436,7 +458,7 @@ class GuideWireSegmenter:
             prof = cv2.warpAffine(dark, np.array([[-tv, 0.0, qu - offs[0] * tv], [tu, 0.0, qv + offs[0] * tu]]),
                                   (len(offs), 1), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                   borderMode=cv2.BORDER_REPLICATE).ravel().tolist()
-            k = max(range(len(prof)), key=prof.__getitem__)
+            k = prof.index(max(prof))
             # a hit must be dark like the wire so far, not just above the noise (tissue texture, debris)
             thr_hit = max(thr, 0.4 * peak_sum / peak_n)
             if at_border:
@@ -451,7 +473,7 @@ class GuideWireSegmenter:
                 pu, pv = qu, qv
                 continue
             # re-centre on the darkness centroid within sel_half of the darkest sample
-            wgt = [(max(d - 0.5 * thr, 0.0), o) for d, o in zip(prof, offs) if abs(o - offs[k]) <= sel_half]
+            wgt = [(max(prof[j] - 0.5 * thr, 0.0), offs[j]) for j in windows[k]]
             c = sum(wt * o for wt, o in wgt) / max(sum(wt for wt, _ in wgt), 1e-12)
             nu, nv = qu - c * tv, qv + c * tu
             lu, lv = pts[-1]
@@ -582,19 +604,15 @@ class GuideWireSegmenter:
         rw = self.wire_radius_px
         # ---- tip -------------------------------------------------------------------------------------------
         cum = _arc_lengths(fine)
-        total = cum[-1]
         # provisional tip direction from the last 12 px (the free tip is straight: no moment there); a longer
         # chord of a bent wire tilts the axial line off the centreline and finds the tip face early
-        sel_tip = cum >= total - 12.0
-        if np.count_nonzero(sel_tip) < 4:
-            sel_tip = np.arange(len(fine)) >= max(len(fine) - 4, 0)
-        tip_pts = fine[sel_tip]
-        tdir = _unit(tip_pts[-1] - tip_pts[0])
-        ta = np.arange(-16.0, 30.0, 0.25)
-        lat = np.array([-0.6, 0.0, 0.6])
+        i_tip = min(int(np.searchsorted(cum, cum[-1] - 12.0)), max(len(fine) - 4, 0))  # at least 4 points
+        tdir = _unit(fine[-1] - fine[i_tip])
+        ta = self._tip_axis
         nrm = np.array([-tdir[1], tdir[0]])
         p_end = fine[-1]
-        axial = _profiles(dark_raw, p_end + lat[:, None] * nrm, tdir, ta).mean(axis=0)
+        # the darkness along the wire axis and two lines 0.6 px to either side, averaged
+        axial = _profiles(dark_raw, p_end + np.array([[-0.6], [0.0], [0.6]]) * nrm, tdir, ta).mean(axis=0)
         plateau = _median(axial[(ta >= -12.0) & (ta <= -6.0)])
         if plateau <= 0:
             return "no contrast at the wire tip"
@@ -613,11 +631,12 @@ class GuideWireSegmenter:
             return "wire too short"
         # ---- exit face (half-way crossing on two lines parallel to the wire) --------------------------------
         cum = _arc_lengths(fine)
-        first = fine[cum <= min(12.0, cum[-1])]
-        edir = _unit(first[-1] - first[0]) if len(first) > 1 else _unit(fine[1] - fine[0])
+        # the exit direction from the chord over the first 12 px (at least to the next point)
+        i_first = max(int(np.searchsorted(cum, min(12.0, cum[-1]), side="right")) - 1, 1)
+        edir = _unit(fine[i_first] - fine[0])
         en = np.array([-edir[1], edir[0]])
         off_line = rw + 5.5
-        sa = np.arange(-14.0, 14.0, 0.25)
+        sa = self._face_axis
         # the two lines' profiles (rows), each smoothed along itself (sigma 2 samples, OpenCV's 17 taps)
         lines = cv2.GaussianBlur(_profiles(f, fine[0] + np.array([[-1.0], [1.0]]) * off_line * en, edir, sa),
                                  (17, 1), 2.0)
@@ -677,7 +696,8 @@ class GuideWireSegmenter:
                                  start=3.0 if extend else skip)
         if len(obs) > 120:  # long wires: every 2nd point beyond the first 30 px (half the fit's cost)
             obs = np.vstack([obs[:30], obs[30::2]])
-        fit = _elastica_fit(obs, origin_e, face_dir, float(np.arctan2(t_exit[1], t_exit[0])), b_uv)
+        fit = _elastica_fit(obs, origin_e, face_dir, float(np.arctan2(t_exit[1], t_exit[0])), b_uv,
+                            float(np.arctan2(t_tip[1], t_tip[0])))
         if fit is not None and fit[4] < 0.25:
             a_uv, th0, thl, _, resid_g = fit
             t_exit = np.array([np.cos(th0), np.sin(th0)])
@@ -695,7 +715,7 @@ def _cumtrapz(y: np.ndarray, ds: np.ndarray) -> np.ndarray:
     return out
 
 
-def _elastica_fit(obs, face_point, face_dir, theta_init, tip, iters=10):
+def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init=None, iters=10):
     """Fit the exact tip-loaded cantilever (no tip moment) to an observed centreline; pixel frame throughout.
 
     Model (seed 000 Appendix, eq. A1 with only a tip force F; Howell's elastica): the bending moment at r(s) is
@@ -714,7 +734,9 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, iters=10):
     would bias the exit curvature on short wires).
 
     obs : K x 2 centreline points [px] from near A towards B; face_point, face_dir : the tube's end-face line;
-    theta_init : initial exit angle [rad, pixel frame, atan2(dv, du)]; tip : B [px].
+    theta_init : initial exit angle [rad, pixel frame, atan2(dv, du)]; tip : B [px]; tip_theta_init : initial tip
+    angle [rad, pixel frame] or None (the start then has no load; with it, the transverse load that turns one into
+    the other: a Gauss-Newton step fewer on most frames).
     Returns (A [px], theta_A, theta_B [rad, pixel frame], params, rms residual [px]) or None."""
     if len(obs) < 4:
         return None
@@ -744,6 +766,9 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, iters=10):
     basis = np.vstack([np.ones_like(grid), arm_int.T / scale])
     m = len(obs) + 1  # residual rows per coordinate: the observations, then B
     p = np.array([a0[0], a0[1], theta_init, 0.0, 0.0])
+    if tip_theta_init is not None and abs(basis[1, -1]) > 1e-9:
+        # start with the transverse load that turns the exit angle into the tip angle
+        p[3] = math.remainder(tip_theta_init - theta_init, 2.0 * math.pi) / basis[1, -1]
     target = np.append(obs[:, 0] + 1j * obs[:, 1], tip[0] + 1j * tip[1])  # points as complex numbers u + i v
     # the Jacobian, transposed: 5 x 2m, the u residuals first, then the v ones
     jac_t = np.zeros((5, 2 * m))
@@ -752,11 +777,16 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, iters=10):
     # trapezoid integrals over the two halves of each knot interval h: h / 4 (y0 + 2 y_mid + y1); their
     # cumulative sums are the integrals at the knots after the first, i.e. at the observations and at B
     quarter_h = 0.25 * np.diff(knots)
-    for _ in range(iters):
-        # r(s) = r0 + int exp(i theta) ds and d r / d p[2 + k] = int i exp(i theta) basis[k] ds
+
+    def residuals(p):
+        """Target minus model at the observations and B (complex, m) and the integrals (3 x m): r(s) = r0 +
+        int exp(i theta) ds, and d r / d p[2 + k] = int i exp(i theta) basis[k] ds."""
         z = np.exp(1j * (p[2:] @ basis)) * basis
         cum = np.cumsum((z[:, 0:-1:2] + 2.0 * z[:, 1::2] + z[:, 2::2]) * quarter_h, axis=1)
-        res = target - (p[0] + 1j * p[1]) - cum[0]
+        return target - (p[0] + 1j * p[1]) - cum[0], cum
+
+    for _ in range(iters):
+        res, cum = residuals(p)
         jac_t[2:, :m] = -cum.imag
         jac_t[2:, m:] = cum.real
         # normal equations with column scaling (5 x 5, LU; cheaper than an SVD per iteration)
@@ -771,12 +801,13 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, iters=10):
         step = np.abs(dp).tolist()
         if not all(map(math.isfinite, step)):
             return None
-        # Gauss-Newton gains about three digits per step here: a step below 1e-2 px and 1e-5 leaves errors of
-        # ~1e-5 px and 1e-8 rad (measured), so the confirming step is not taken
-        if max(step[:2]) < 1e-2 and max(step[2:]) < 1e-5:
+        # Gauss-Newton gains about three digits per step here (measured: steps ~1, ~1, ~1e-3, ~1e-6 px and rad):
+        # after a step below 0.05 px and 0.005 the next one would change the angles by ~1e-5 rad, so it is not taken
+        if max(step[:2]) < 0.05 and max(step[2:]) < 0.005:
             break
     th = p[2:] @ basis
-    rms = math.sqrt(float(np.mean(np.abs(res[:-1]) ** 2)) / 2.0)  # over both coordinates of the observations
+    res, _ = residuals(p)
+    rms = math.sqrt(float(np.mean(np.abs(res[:-1]) ** 2)) / 2.0)  # at the result, both coordinates of the observations
     t0 = np.array([np.cos(th[0]), np.sin(th[0])])
     # intersect the model's start tangent with the face line: r0 + s t0 = face_point + c face_dir
     cross = float(t0[0] * face_dir[1] - t0[1] * face_dir[0])  # t0 x face_dir
