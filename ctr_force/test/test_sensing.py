@@ -320,6 +320,59 @@ def test_bad_input_raises_value_error_naming_the_field(kwargs, match):
         sensing.estimate_force(**args)
 
 
+def _chi2_of_points(truth, pts, theta_obs, point_std, angle_std, grid=20001):
+    """chi^2 of noisy centreline points and the tip angle against a reference shape, independently.
+
+    Each point's squared distance to the reference curve (the shape of this module's solver on a
+    fine polyline, continued straight back along the clamp tangent and on past the tip along the
+    tip tangent, the curve estimate_force states it fits), by exact point-to-segment distances.
+    """
+    theta, x, y = truth.shape(np.linspace(0.0, truth.length, grid))
+    tangent_tip = np.array([math.cos(theta[-1]), math.sin(theta[-1])])
+    poly = np.vstack([[-truth.length, 0.0], np.column_stack([x, y]),
+                      [x[-1], y[-1]] + truth.length * tangent_tip])
+    start, seg = poly[:-1], np.diff(poly, axis=0)
+    seg2 = np.einsum("ij,ij->i", seg, seg)
+    best = np.full(len(pts), np.inf)
+    for k in range(0, len(start), 4000):
+        rel = pts[:, None, :] - start[None, k:k + 4000]
+        t = np.clip(np.einsum("pkj,kj->pk", rel, seg[k:k + 4000]) / seg2[k:k + 4000], 0.0, 1.0)
+        d = rel - t[..., None] * seg[None, k:k + 4000]
+        best = np.minimum(best, np.einsum("pkj,pkj->pk", d, d).min(axis=1))
+    return float(best.sum() / point_std ** 2 + ((truth.tip_angle - theta_obs) / angle_std) ** 2)
+
+
+@pytest.mark.parametrize("seed, theta_deg, n", [(11, 18.0, 1.2), (3, 8.0, 0.7)])
+def test_noisy_fit_is_the_minimum_of_the_independently_computed_chi2(seed, theta_deg, n):
+    # chi^2 of the reference solver's shapes at the estimate +- 0.02 std along both axes of the
+    # stated covariance: the estimate is its minimum to 1.5e-4 std (a gradient that missed the
+    # turning tangent line past the tip put it 2e-4 to 1.4e-3 std off), and the stated covariance
+    # is its curvature (chi^2 rises by 1 per std^2 along each axis)
+    point_std, angle_std = 5e-6, math.radians(0.2)
+    rng = np.random.default_rng(seed)
+    ref = Elastica(WIRE_LENGTH, WIRE_EI, math.radians(theta_deg), n, rtol=1e-10)
+    theta, pts, _ = make_observation(ref, rng, point_std=point_std, angle_std=angle_std)
+    est = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, theta, centerline=pts, chi_tol=1e-12,
+                                 noise_std={"centerline": point_std, "tip_angle": angle_std})
+
+    def chi2(q):
+        return _chi2_of_points(Elastica(WIRE_LENGTH, WIRE_EI, q[0], q[1], rtol=1e-11), pts, theta,
+                               point_std, angle_std)
+
+    q_hat = np.array([est.tip_angle, est.n])
+    c0 = chi2(q_hat)
+    assert c0 == pytest.approx(est.chi2, abs=1e-4)
+    var, axes = np.linalg.eigh(est.parameter_covariance)
+    step = 0.02
+    for k in range(2):
+        d = step * math.sqrt(var[k]) * axes[:, k]
+        c_plus, c_minus = chi2(q_hat + d), chi2(q_hat - d)
+        curvature = (c_plus + c_minus - 2.0 * c0) / step ** 2       # d^2 chi^2 / d(std)^2, 2 expected
+        offset = -(c_plus - c_minus) / (2.0 * step * curvature)      # where the minimum is [std]
+        assert curvature == pytest.approx(2.0, rel=0.01)
+        assert abs(offset) < 1.5e-4
+
+
 def test_warm_start_reaches_the_same_answer_faster():
     rng = np.random.default_rng(11)
     ref = Elastica(WIRE_LENGTH, WIRE_EI, math.radians(18), 1.2)
