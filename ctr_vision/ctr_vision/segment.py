@@ -18,6 +18,7 @@ wire deflection angle" at 10 Hz; it gives no algorithm.  The method here is our 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -192,6 +193,50 @@ def _arc_lengths(pts):
     return out
 
 
+def _baseline_operator(offs, lim):
+    """The linear map from a profile (samples at the offsets ``offs`` [px]) to its darkness above the baseline on
+    the centroid's support, float32: K x K for one profile half-length ``lim`` [px] (a scalar), N x K x K for
+    one each.  The baseline is the straight line through the profile's two ends, the means over lim - 1.5 <=
+    |offset| <= lim on the negative and on the positive side (a lateral gradient of the background - the tube
+    face's blurred darkness, a stain, the tissue edge - would otherwise shift the centroid); the support is
+    |offset| <= lim - 1.5 (the other columns are zero)."""
+    a = np.abs(offs)
+    lim_c = np.asarray(lim, dtype=float)[..., None] if np.ndim(lim) else float(lim)
+    edge = (a >= lim_c - 1.5) & (a <= lim_c)
+    op = np.eye(len(offs))
+    for side, sign in ((offs < 0, -1.0), (offs > 0, 1.0)):
+        end = (edge & side).astype(float)
+        end /= np.maximum(end.sum(axis=-1, keepdims=True), 1.0)  # the end's mean, as weights
+        # the baseline at offset o is b_lo (1 - o / lim) / 2 + b_hi (1 + o / lim) / 2
+        op = op - end[..., :, None] * (0.5 + sign * 0.5 * offs / lim_c)[..., None, :]
+    return (op * (a <= lim_c - 1.5)[..., None, :]).astype(np.float32)
+
+
+@functools.lru_cache(maxsize=16)
+def _profile_setup(half):
+    """For centreline profiles over +-``half`` [px]: the offsets (every 0.5 px), their moment columns (offset,
+    1) and the baseline operator of full-length profiles.  Cached and read-only: the node builds a segmenter for
+    every frame (its calibration follows the stage)."""
+    offs = np.arange(-half, half + 1e-9, 0.5)
+    out = (offs, np.stack([offs, np.ones_like(offs)], 1).astype(np.float32), _baseline_operator(offs, half))
+    for arr in out:
+        arr.flags.writeable = False
+    return out
+
+
+@functools.lru_cache(maxsize=16)
+def _closing_rects(k):
+    """The elliptic k x k kernel as the centred rectangles (one per row width, odd sizes) whose union it is:
+    dilation and erosion by it are the max and the min over them, and rectangles are separable (0.31 vs 0.40 ms
+    per closing, measured).  Cached (see :func:`_profile_setup`)."""
+    widths = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)).sum(axis=1)
+    return tuple(np.ones((int(np.count_nonzero(widths >= wd)), int(wd)), np.uint8) for wd in np.unique(widths))
+
+
+# Gaussian blur of the half-res image, sigma 0.7 px: the 7 taps cv2.GaussianBlur takes for it in float
+_BLUR_KERNEL = cv2.getGaussianKernel(7, 0.7, cv2.CV_32F)
+
+
 class GuideWireSegmenter:
     """Find the guide wire, its exit point A and tip B and their tangents in a mono8 microscope image.
 
@@ -259,14 +304,7 @@ class GuideWireSegmenter:
         self.extend_min_cnr = 25.0
         # half-resolution kernels: the closing must remove the stent (radius stent_radius_px / 2 there)
         k = int(2 * np.ceil(0.75 * self.stent_radius_px) + 1)
-        # the elliptic k x k closing kernel as the union of centred rectangles (one per row width, odd sizes):
-        # dilation and erosion by it are the max and the min over them, and rectangles are separable (0.31 vs
-        # 0.40 ms per closing, measured)
-        widths = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)).sum(axis=1)
-        self._close_rects = [np.ones((int(np.count_nonzero(widths >= wd)), int(wd)), np.uint8)
-                             for wd in np.unique(widths)]
-        # Gaussian blur of the half-res image, sigma 0.7 px: the 7 taps cv2.GaussianBlur takes for it in float
-        self._blur_kernel = cv2.getGaussianKernel(7, 0.7, cv2.CV_32F)
+        self._close_rects = _closing_rects(k)
         self._ring_inner = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
         self._ring_outer = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (11, 11))
         # where the support tube must be dark: 8 px behind frame O's origin along -x_O, half-res pixel
@@ -278,9 +316,7 @@ class GuideWireSegmenter:
         self._face_axis = np.arange(-14.0, 14.0, 0.25)
         # the centreline profiles across the ridge: offsets [px] along the normal, every 0.5 px
         self._profile_half = self._half_profile + 1.0
-        self._profile_offs = np.arange(-self._profile_half, self._profile_half + 1e-9, 0.5)
-        self._profile_moments = np.stack([self._profile_offs, np.ones_like(self._profile_offs)], 1).astype(np.float32)
-        self._full_baseline = self._baseline_operator(self._profile_half)
+        self._profile_offs, self._profile_moments, self._full_baseline = _profile_setup(self._profile_half)
 
     # ------------------------------------------------------------------------------------------------------
     def segment(self, image: np.ndarray) -> SegmentationResult:
@@ -298,7 +334,7 @@ class GuideWireSegmenter:
         # ---- detection at half resolution (full-res pixel u <-> half-res u / 2 - 0.25) -------------------------
         hw, hh = w // 2, h // 2
         small = cv2.resize(image, (hw, hh), interpolation=cv2.INTER_AREA)
-        gs = cv2.sepFilter2D(small, cv2.CV_32F, self._blur_kernel, self._blur_kernel)  # float32 from uint8
+        gs = cv2.sepFilter2D(small, cv2.CV_32F, _BLUR_KERNEL, _BLUR_KERNEL)  # float32 from uint8
         # the closing in 16 bit (1/256 grey level steps: the same to 0.002 grey levels, and faster than in float)
         closed = self._closing(cv2.multiply(gs, 256.0, dtype=cv2.CV_16U))
         bgs = cv2.max(closed, 256).astype(np.float32)  # >= 1 grey level
@@ -552,31 +588,12 @@ class GuideWireSegmenter:
         prof = _profiles(dark_raw, pts, nrm, self._profile_offs)
         c = self._centroids(prof, self._full_baseline)
         if short is not None and short.size:  # the few profiles shortened by the face, one operator each
-            c[short] = self._centroids(prof[short], self._baseline_operator(lim[short]))
+            c[short] = self._centroids(prof[short], _baseline_operator(self._profile_offs, lim[short]))
         return pts + c[:, None] * nrm
-
-    def _baseline_operator(self, lim):
-        """The linear map from a profile (at the offsets ``self._profile_offs``) to its darkness above the
-        baseline on the centroid's support, float32: K x K for one profile half-length ``lim`` [px] (a scalar),
-        N x K x K for one each.  The baseline is the straight line through the profile's two ends, the means over
-        lim - 1.5 <= |offset| <= lim on the negative and on the positive side (a lateral gradient of the
-        background - the tube face's blurred darkness, a stain, the tissue edge - would otherwise shift the
-        centroid); the support is |offset| <= lim - 1.5 (the other columns are zero)."""
-        offs = self._profile_offs
-        a = np.abs(offs)
-        lim_c = np.asarray(lim, dtype=float)[..., None] if np.ndim(lim) else float(lim)
-        edge = (a >= lim_c - 1.5) & (a <= lim_c)
-        op = np.eye(len(offs))
-        for side, sign in ((offs < 0, -1.0), (offs > 0, 1.0)):
-            end = (edge & side).astype(float)
-            end /= np.maximum(end.sum(axis=-1, keepdims=True), 1.0)  # the end's mean, as weights
-            # the baseline at offset o is b_lo (1 - o / lim) / 2 + b_hi (1 + o / lim) / 2
-            op = op - end[..., :, None] * (0.5 + sign * 0.5 * offs / lim_c)[..., None, :]
-        return (op * (a <= lim_c - 1.5)[..., None, :]).astype(np.float32)
 
     def _centroids(self, prof, op):
         """Darkness centroids [px along the normal] of the profiles ``prof`` (N x K float32, sampled at
-        ``self._profile_offs``): the darkness above the baseline (``op`` from :meth:`_baseline_operator`),
+        ``self._profile_offs``): the darkness above the baseline (``op`` from :func:`_baseline_operator`),
         clipped at 0, is the weight.  A profile with nothing darker than its baseline gives 0."""
         wgt = np.maximum(prof @ op if op.ndim == 2 else np.einsum("ij,ijk->ik", prof, op), 0.0)
         moments = wgt @ self._profile_moments  # sum(w o), sum(w)
