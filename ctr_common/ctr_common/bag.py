@@ -144,7 +144,9 @@ class BagWriter:
         self._w.open()
         self._conns: dict[str, object] = {}
         self._lock = threading.Lock()
+        self._closed = False
         self.count = 0
+        self.late = 0
 
     def add_topic(self, topic: str, msgtype: str) -> None:
         with self._lock:
@@ -152,13 +154,20 @@ class BagWriter:
                 self._conns[topic] = self._w.add_connection(topic, msgtype, typestore=self._store)
 
     def write(self, topic: str, t_ns: int, raw: bytes) -> None:
+        """Append one message; after close() (a subscription callback still in flight) it is counted in
+        `late`, not written."""
         with self._lock:
+            if self._closed:
+                self.late += 1
+                return
             self._w.write(self._conns[topic], int(t_ns), raw)
             self.count += 1
 
     def close(self) -> None:
         with self._lock:
-            self._w.close()
+            if not self._closed:
+                self._closed = True
+                self._w.close()
 
 
 def _qos_for(node, topic: str):
@@ -219,6 +228,84 @@ class Recorder:
         self.writer.close()
 
 
+# /clock advances in steps of at most 1 ms of bag time (before the message that crosses the step), not once per
+# message: a 1 kHz stream then costs one Clock per ms, not one per message (the nodes accept stamps up to 50 ms
+# ahead of their clock, so a message is never "from the future" by the step)
+CLOCK_STEP_NS = 1_000_000
+
+
+class _ReadAhead:
+    """Reads and decompresses a bag's messages in a thread of its own, ahead of their publication time, so that
+    decompressing a chunk (tens of ms for a chunk of images) never delays a scheduled message (measured: p99
+    timing error 20 ms with the reading in the publishing loop). Iterating yields (topic, t_ns, raw); a damaged
+    bag raises its BagError in the iterating thread."""
+
+    _END = object()
+
+    PRELOAD_BYTES = 256e6  # bags smaller than this are read completely before the first publication
+
+    def __init__(self, path, topics, first_ns: int, stop: threading.Event, depth: int = 20000,
+                 ready_count: int = 2000):
+        import queue
+
+        size = sum(f.stat().st_size for f in Path(path).rglob("*") if f.is_file()) if Path(path).is_dir() else 0
+        if size < self.PRELOAD_BYTES:
+            # measured on the 5 MB fixtures at 2 kHz: a concurrent reader thread parsing in Python takes the GIL
+            # from the publishing loop (p99 12 ms); read first, then play (p99 below 1 ms)
+            depth, ready_count = 0, 1 << 62
+        self._q: queue.Queue = queue.Queue(maxsize=depth)
+        self._ready = threading.Event()
+        self._ready_count = ready_count
+        self._error: BaseException | None = None
+        self._stop = stop
+        self._t = threading.Thread(target=self._run, args=(path, topics, first_ns), daemon=True,
+                                   name="bag-read-ahead")
+        self._t.start()
+
+    def _run(self, path, topics, first_ns):
+        import queue
+
+        n = 0
+        try:
+            for topic, _typ, t_ns, raw in read_messages(path, topics):
+                if t_ns < first_ns:
+                    continue
+                while not self._stop.is_set():
+                    try:
+                        self._q.put((topic, t_ns, raw), timeout=0.1)
+                        break
+                    except queue.Full:
+                        self._ready.set()
+                if self._stop.is_set():
+                    return
+                n += 1
+                if n >= self._ready_count:
+                    self._ready.set()
+        except BaseException as exc:  # noqa: BLE001 - handed to the consumer
+            self._error = exc
+        finally:
+            self._ready.set()
+            while not self._stop.is_set():
+                try:
+                    self._q.put(self._END, timeout=0.1)
+                    break
+                except queue.Full:
+                    continue
+
+    def wait_ready(self, timeout: float = 30.0) -> None:
+        """Until the first messages are decoded (or the bag ended), so the first publication is on time."""
+        self._ready.wait(timeout)
+
+    def __iter__(self):
+        while True:
+            item = self._q.get()
+            if item is self._END:
+                if self._error is not None:
+                    raise self._error
+                return
+            yield item
+
+
 def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_offset_s: float = 0.0,
          stop: threading.Event | None = None, wait_for_subscribers_s: float = 0.0,
          clock: bool = False) -> np.ndarray:
@@ -257,13 +344,27 @@ def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_o
             time.sleep(0.01)
     clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
     stop = stop or threading.Event()
-    errors: list[float] = []
     t_first = bi.start_ns + int(start_offset_s * 1e9)
+    # the read-ahead thread parses in Python: give the publishing loop the interpreter back within 0.5 ms
+    # (CPython's default switch interval is 5 ms), for this call only
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(min(switch, 0.0005))
+    try:
+        return _play_loop(pubs, clock_pub, path, sel, t_first, rate, loop, stop)
+    finally:
+        sys.setswitchinterval(switch)
+
+
+def _play_loop(pubs, clock_pub, path, sel, t_first, rate, loop, stop) -> np.ndarray:
+    from rosgraph_msgs.msg import Clock
+
+    errors: list[float] = []
     while True:
+        ahead = _ReadAhead(path, set(sel), t_first, stop)
+        ahead.wait_ready()
+        last_clock_ns = -CLOCK_STEP_NS
         wall0 = time.perf_counter()
-        for topic, _typ, t_ns, raw in read_messages(path, set(sel)):
-            if t_ns < t_first:
-                continue
+        for topic, t_ns, raw in ahead:
             target = wall0 + (t_ns - t_first) * 1e-9 / rate
             while True:  # deadline clock: coarse sleep, then spin the last half millisecond
                 if stop.is_set():
@@ -272,10 +373,11 @@ def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_o
                 if dt <= 0:
                     break
                 time.sleep(dt - 0.0005) if dt > 0.001 else None
-            if clock_pub is not None:
+            if clock_pub is not None and t_ns - last_clock_ns >= CLOCK_STEP_NS:
                 c = Clock()
                 c.clock.sec, c.clock.nanosec = divmod(int(t_ns), 1_000_000_000)
                 clock_pub.publish(c)
+                last_clock_ns = t_ns
             pubs[topic].publish(raw)
             errors.append(time.perf_counter() - target)
         if not loop or stop.is_set():
