@@ -13,14 +13,14 @@ import signal
 import subprocess
 import sys
 import textwrap
-import threading
 import time
 
 import pytest
-from ctr_msgs.msg import ControllerState, GuideWireObservation, OperatorCommand
-from ctr_msgs.srv import SetMode
+from ctr_msgs.msg import ControllerState, GuideWireObservation
 
 import fuzz_messages as fm
+import operator_tools
+from operator_tools import Operator
 from ctr_common import bag
 from ctr_common.launch import find_executable, ros_environment
 from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS
@@ -33,32 +33,6 @@ SUITE = [("ctr_driver", "ctr_sim", "driver_node"), ("ctr_microscope", "ctr_sim",
          ("ctr_controller", "ctr_control", "controller_node")]
 FEED = 0.2e-3          # [m/s] guide-wire feed asked for in ADVANCE
 JOG = 0.1e-3           # [m/s] stage jog in IDLE
-
-
-class Operator:
-    """Publishes operator/command at 50 Hz from a thread (the current `cmd` dict; None = silent)."""
-
-    def __init__(self, ros):
-        self.ros = ros
-        self.pub = ros.publisher(OperatorCommand, "operator/command", DEFAULT_QOS)
-        self.cmd = dict(enabled=True)
-        self.last_sent = 0.0
-        self._stop = threading.Event()
-        self._t = threading.Thread(target=self._run, daemon=True)
-        self._t.start()
-
-    def _run(self):
-        while not self._stop.is_set():
-            cmd = self.cmd
-            if cmd is not None:
-                t = self.ros.node.get_clock().now().nanoseconds * 1e-9
-                self.pub.publish(fm.good_command(t, **cmd))
-                self.last_sent = t
-            time.sleep(0.02)
-
-    def close(self):
-        self._stop.set()
-        self._t.join(2.0)
 
 
 @pytest.fixture(scope="module")
@@ -97,15 +71,7 @@ def stamp_of(msg) -> float:
 
 
 def set_mode(env, mode, direction=(0.0, 0.0, 0.0)):
-    ros = env["ros"]
-    cli = ros.node.create_client(SetMode, "controller/set_mode")
-    assert cli.wait_for_service(timeout_sec=10.0)
-    req = SetMode.Request(mode=mode)
-    req.vessel_direction.x, req.vessel_direction.y, req.vessel_direction.z = direction
-    fut = cli.call_async(req)
-    ros.wait_until(fut.done, 5.0, f"set_mode {mode}")
-    ros.node.destroy_client(cli)
-    return fut.result()
+    return operator_tools.set_mode(env["ros"], mode, direction)
 
 
 def reset_idle(env):

@@ -1,0 +1,59 @@
+"""The test as the operator of a running suite: operator/command at 50 Hz from a thread, and controller/set_mode.
+
+Used by the fault tests (tests/test_faults.py) and by the fixture recorder (tests/tools/record_fixtures.py).
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+from ctr_msgs.msg import OperatorCommand
+from ctr_msgs.srv import SetMode
+
+import fuzz_messages as fm
+from ctr_common.node_util import DEFAULT_QOS
+
+
+class Operator:
+    """Publishes operator/command at 50 Hz from a thread (the current `cmd` dict; None = silent).
+
+    cmd keys: enabled (deadman), angle_rate [rad/s], feed_rate, stent_rate [m/s], stage_velocity (3,) [m/s]."""
+
+    PERIOD_S = 0.02
+
+    def __init__(self, ros):
+        self.ros = ros
+        self.pub = ros.publisher(OperatorCommand, "operator/command", DEFAULT_QOS)
+        self.cmd = dict(enabled=True)
+        self.last_sent = 0.0
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self):
+        while not self._stop.is_set():
+            cmd = self.cmd
+            if cmd is not None:
+                t = self.ros.node.get_clock().now().nanoseconds * 1e-9
+                self.pub.publish(fm.good_command(t, **cmd))
+                self.last_sent = t
+            time.sleep(self.PERIOD_S)
+
+    def close(self):
+        self._stop.set()
+        self._t.join(2.0)
+
+
+def set_mode(ros, mode: int, direction=(0.0, 0.0, 0.0), timeout: float = 5.0):
+    """Call controller/set_mode (mode 0-3; vessel direction x_T in frame O, zeros = keep); the response."""
+    cli = ros.node.create_client(SetMode, "controller/set_mode")
+    try:
+        if not cli.wait_for_service(timeout_sec=10.0):
+            raise AssertionError("controller/set_mode not available within 10 s")
+        req = SetMode.Request(mode=int(mode))
+        req.vessel_direction.x, req.vessel_direction.y, req.vessel_direction.z = (float(v) for v in direction)
+        fut = cli.call_async(req)
+        ros.wait_until(fut.done, timeout, f"set_mode {mode}")
+        return fut.result()
+    finally:
+        ros.node.destroy_client(cli)
