@@ -121,16 +121,16 @@ def test_observation_matches_rendered_truth(ros, vision, truth, kind):
 def test_rate_limited_to_about_10_hz(ros, vision, truth):
     node, img_pub, js_pub, obs, _ = vision(rate_hz=10.0, overlay_every=0)
     feed_joints(ros, node, js_pub)
-    t_end = time.monotonic() + 1.5
-    n_in = 0
-    while time.monotonic() < t_end:  # 30 Hz in
+    # 45 frames at 30 Hz in, on an absolute schedule (a relative sleep loop fell to ~24 Hz at load 5-7)
+    n_in, t0 = 45, time.monotonic()
+    for k in range(n_in):
+        delay = t0 + k / 30 - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
         js_pub.publish(joints_msg(ros.node))
-        img_pub.publish(image_msg(ros.node, truth["frames"]["clean"][n_in % 3]))
-        n_in += 1
-        time.sleep(1 / 30)
+        img_pub.publish(image_msg(ros.node, truth["frames"]["clean"][k % 3]))
     time.sleep(0.3)
     stamps = [o.header.stamp.sec + 1e-9 * o.header.stamp.nanosec for o in obs]
-    assert 40 <= n_in <= 46
     # ~10 Hz out: the observations' image stamps span (N - 1) periods of ~0.1 s (30 Hz frames: +- 1/30 s each)
     rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
     # upper bound: the limit (+ stamp quantisation); lower bound loose: the 2 cores are shared with other jobs
