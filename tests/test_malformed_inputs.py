@@ -14,7 +14,7 @@ was sent:
     test: joy (50 Hz good) ..................................... -> teleop -> /fz/command -> relay
     relay: operator/command .................................... -> controller -> /fz/servo_jv (checked)
     test: servo_jv (100 Hz zero velocity) ...................... -> driver
-plus one bad message every 2 ms, round robin over the topics (tests/fuzz_messages.py: one defect each), and
+plus two bad messages every 2 ms, round robin over the topics (tests/fuzz_messages.py: one defect each), and
 bad controller/set_mode requests.
 
 QoS accounting.  Each node reports per input topic `accepted` and `dropped` (ctr_common.node_util.Diagnostics).
@@ -41,8 +41,9 @@ from ctr_common.node_util import DEFAULT_QOS, IMAGE_QOS, LATCHED_QOS, SERVO_QOS
 
 pytestmark = pytest.mark.system
 
-FUZZ_S = 19.0          # seconds of fuzzing; one bad message per 2 ms tick
+BAD_PER_TICK = 2       # bad messages per 2 ms tick (1000 per second, interleaved with the good streams)
 TICK_S = 0.002
+FUZZ_S = 9.5           # seconds of fuzzing: 1000+ bad messages for each of the 9 families
 
 NODES = {  # bringup name: (package, executable, remaps of its outputs)
     "ctr_driver": ("ctr_sim", "driver_node", {"measured_js": "/fz/driver_js", "sim/true_js": "/fz/true_js"}),
@@ -162,8 +163,8 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
             last = p
             t = now()
             good_streams(k, t)
-            if schedule:
-                topic, kind, make = schedule[k % len(schedule)]
+            for i in range(BAD_PER_TICK if schedule else 0):
+                topic, kind, make = schedule[(BAD_PER_TICK * k + i) % len(schedule)]
                 pub[topic].publish(make(t))
                 with lock:
                     bad[topic] += 1
@@ -217,7 +218,7 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
     stop.clear()
     schedule = _bad_schedule()
     # whole cycles of the schedule, enough for 1000 bad messages per family (so >= 1000 per node)
-    n_ticks = len(schedule) * math.ceil(9 * 1000 / len(schedule))
+    n_ticks = math.ceil(len(schedule) * math.ceil(9 * 1000 / len(schedule)) / BAD_PER_TICK)
     fuzz = threading.Thread(target=run, args=(3 * FUZZ_S, schedule, n_ticks), daemon=True)
     modes = threading.Thread(target=ask_bad_modes, daemon=True)
     servo_before = servo.count
