@@ -145,21 +145,41 @@ def test_operator_silence_stops_motion_within_100ms(suite):
     assert not any(env["servo"].samples[-1][2])
 
 
+def advance_and_feed(env, t_from: float, timeout: float = 15.0) -> tuple[float, int]:
+    """The operator feeds in ADVANCE from t_from [s, ROS time] on: enter ADVANCE along the observed tip direction,
+    feed at FEED, and whenever the controller is no longer in ADVANCE (a spontaneous joint-state FAULT on this
+    loaded 2-core machine, README "Known gaps") reset it to IDLE and re-arm, as at the console. Returns (stamp of
+    the first servo_jv feeding [s], number of entries into ADVANCE made); AssertionError with the recent states
+    after timeout."""
+    obs = env["obs"]
+    entries = 0
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        st = env["states"][-1]
+        if st.mode != ControllerState.MODE_ADVANCE:
+            entries += 1
+            env["op"].cmd = dict(enabled=True)
+            reset_idle(env)
+            th = obs[-1].tip_angle
+            if not set_mode(env, ControllerState.MODE_ADVANCE, (math.cos(th), math.sin(th), 0.0)).accepted:
+                time.sleep(0.2)
+                continue
+            env["op"].cmd = dict(enabled=True, feed_rate=FEED)
+        try:
+            return first_servo_after(env, t_from, lambda v: v[GW] > 0.2 * FEED, timeout=1.0), entries
+        except AssertionError:
+            continue
+    raise AssertionError(f"no feed in ADVANCE within {timeout:.0f} s; states "
+                         f"{[(s.mode, s.fault) for s in env['states'][-250:]][::25]}")
+
+
 def test_advance_holds_when_vision_dies_and_resumes_after_restart(suite):
     env = suite
     reset_idle(env)
     env["op"].cmd = dict(enabled=True)
     obs = env["obs"]
     env["ros"].wait_until(lambda: obs and obs[-1].valid, 10.0, "a valid observation")
-    th = obs[-1].tip_angle
-    for _ in range(20):                      # a load-induced FAULT refuses ADVANCE: reset and retry
-        r = set_mode(env, ControllerState.MODE_ADVANCE, (math.cos(th), math.sin(th), 0.0))
-        if r.accepted:
-            break
-        reset_idle(env)
-    assert r.accepted, r.message
-    env["op"].cmd = dict(enabled=True, feed_rate=FEED)
-    first_servo_after(env, now(env), lambda v: v[GW] > 0.2 * FEED, timeout=5.0)
+    _, entries = advance_and_feed(env, now(env))
     vision = env["by_name"]["ctr_vision"]
     t_kill = now(env)
     vision.popen.kill()                      # SIGKILL: no goodbye
@@ -186,23 +206,10 @@ def test_advance_holds_when_vision_dies_and_resumes_after_restart(suite):
     env["by_name"]["ctr_vision"] = env["procs"].start("ctr_vision", "vision_node", node_name="ctr_vision")
     env["ros"].wait_until(lambda: any(o.valid for o in obs[n_obs:]), 20.0, "a valid observation after the restart")
     t_obs = now(env)
-    how = "by itself"
-    if env["states"][-1].mode != ControllerState.MODE_ADVANCE:
-        how = f"after the operator re-entered ADVANCE (the controller was in {env['states'][-1].mode}: " \
-              f"'{env['states'][-1].fault}')"
-        env["op"].cmd = dict(enabled=True)
-        for _ in range(10):
-            reset_idle(env)
-            th = obs[-1].tip_angle
-            r = set_mode(env, ControllerState.MODE_ADVANCE, (math.cos(th), math.sin(th), 0.0))
-            if r.accepted:
-                break
-            time.sleep(0.2)
-        assert r.accepted, r.message
-        env["op"].cmd = dict(enabled=True, feed_rate=FEED)
-    t_feed = first_servo_after(env, t_obs, lambda v: v[GW] > 0.2 * FEED, timeout=5.0)
+    t_feed, rearms = advance_and_feed(env, t_obs)
+    how = "by itself" if rearms == 0 else f"after {rearms} re-arm(s) by the operator (joint-state FAULT meanwhile)"
     print(f"vision restarted: first observation after {t_obs - t_restart:.1f} s, feed again "
-          f"{t_feed - t_obs:.2f} s later, {how}")
+          f"{t_feed - t_obs:.2f} s later, {how}; re-arms before the kill: {entries - 1}")
     env["op"].cmd = dict(enabled=True)
     assert set_mode(env, 0).accepted
 
