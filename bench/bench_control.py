@@ -100,10 +100,9 @@ def bench_core(n=3000):
 
 
 def bench_node(seconds):
-    from ctr_common.testing import domain_id_for_session
+    from ctr_common.testing import isolate_session
 
-    os.environ["ROS_DOMAIN_ID"] = str(domain_id_for_session())
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    isolate_session()
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 

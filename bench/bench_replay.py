@@ -41,6 +41,9 @@ def main() -> int:
 
     from ctr_common import bag
     from ctr_common.launch import ros_environment
+    from ctr_common.testing import isolate_session
+
+    isolate_session()
     import subprocess
 
     sessions = sorted(p for p in FIXTURES.iterdir() if p.is_dir()) if FIXTURES.is_dir() else []

@@ -144,10 +144,9 @@ def main() -> None:
     bench_render_alone()
     bench_frame_path()
 
-    from ctr_common.testing import RosTestContext, domain_id_for_session
+    from ctr_common.testing import RosTestContext, isolate_session
 
-    os.environ["ROS_DOMAIN_ID"] = str(domain_id_for_session())
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    isolate_session()
     from ctr_common.launch import clean_shared_memory, start_node
 
     load = os.getloadavg()[0]

@@ -4,8 +4,8 @@ dropped messages.
     python bench/soak.py [--minutes 10] [--sample-s 10] [--params FILE]
 
 Starts the bringup's "sim" configuration (ctr_sim.bringup.Suite, share/ctr_sim/config/suite.yaml) with the
-scripted joystick looping (loop: true, exit_when_done: false), in a ROS_DOMAIN_ID of its own (150-200 unless
-ROS_DOMAIN_ID is set).  Every --sample-s seconds it prints, per node: RSS [MB] (VmRSS of /proc/<pid>/status) and
+scripted joystick looping (loop: true, exit_when_done: false), in a ROS_DOMAIN_ID of its own (reserved like a test
+session's, ctr_common.testing.isolate_session).  Every --sample-s seconds it prints, per node: RSS [MB] (VmRSS of /proc/<pid>/status) and
 the total of its '<topic>.dropped' diagnostics counters; for the controller: loop rate [Hz] and period p99 [ms]
 (controller/state), its late_ticks (diagnostics: periods skipped because a tick came more than a period late,
 i.e. a control period longer than 2 ms) and the servo_jv periods over 2 ms seen here from the header stamps.
@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
 import sys
 import threading
 import time
@@ -56,8 +55,9 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if not (a.minutes > 0 and a.sample_s > 0):
         ap.error("--minutes and --sample-s must be > 0")
-    os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(150, 200)))
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    from ctr_common.testing import isolate_session
+
+    isolate_session()
 
     import rclpy
     from ctr_msgs.msg import ControllerState

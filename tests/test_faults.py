@@ -25,6 +25,7 @@ from ctr_common import bag
 from ctr_common.launch import find_executable, ros_environment
 from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS
 from ctr_common.testing import NodeProcesses, RosTestContext
+from ctr_common.validate import stamp_seconds
 
 pytestmark = pytest.mark.system
 
@@ -67,7 +68,7 @@ def now(env):
 
 def stamp_of(msg) -> float:
     """A message's header stamp [s]."""
-    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+    return stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
 
 
 def set_mode(env, mode, direction=(0.0, 0.0, 0.0)):

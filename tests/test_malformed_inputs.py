@@ -38,6 +38,7 @@ from sensor_msgs.msg import Image, JointState, Joy
 
 import fuzz_messages as fm
 from ctr_common.node_util import DEFAULT_QOS, IMAGE_QOS, LATCHED_QOS, SERVO_QOS
+from ctr_common.validate import stamp_seconds
 
 pytestmark = pytest.mark.system
 
@@ -301,7 +302,7 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
     # the good messages around the bad ones were processed: vision kept observing, force kept estimating
     # (liveness, not throughput: on 2 shared cores the 10 Hz vision slows when other sessions load the machine;
     # measured 94 observations in a 19 s fuzz with three more test sessions running)
-    obs_t = sorted(o.header.stamp.sec + 1e-9 * o.header.stamp.nanosec for o in obs_seen)
+    obs_t = sorted(stamp_seconds(o.header.stamp.sec, o.header.stamp.nanosec) for o in obs_seen)
     obs_t = [t for t in obs_t if t_fuzz0 <= t <= t_fuzz1]
     worst_gap = max(np.diff([t_fuzz0, *obs_t, t_fuzz1]))
     print(f"vision during the fuzz: {len(obs_t)} observations in {fuzz_wall:.1f} s, longest gap {worst_gap:.2f} s")

@@ -27,6 +27,7 @@ import operator_tools
 from ctr_common import bag
 from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, SERVO_QOS
 from ctr_common.testing import NodeProcesses, RosTestContext
+from ctr_sim.bringup import default_params_file
 
 pytestmark = pytest.mark.system
 
@@ -49,12 +50,6 @@ def meta(session: str) -> dict:
     return json.loads((FIXTURES / f"{session}.json").read_text())
 
 
-def suite_params() -> Path:
-    from ament_index_python.packages import get_package_share_directory
-
-    return Path(get_package_share_directory("ctr_sim")) / "config" / "suite.yaml"
-
-
 class Replay:
     """One node under test as a process (use_sim_time) and a player for its inputs, in this test's context."""
 
@@ -64,7 +59,7 @@ class Replay:
         self.ros = RosTestContext(executor="events")
         self.procs = NodeProcesses(tmp_path / "logs")
         params = {"use_sim_time": True, **meta(session)["parameters"].get(name, {}), **(parameters or {})}
-        self.proc = self.procs.start(package, executable, node_name=name, params_file=suite_params(),
+        self.proc = self.procs.start(package, executable, node_name=name, params_file=default_params_file(),
                                      parameters=params)
         self.player = self.ros.add_node(Node("replay_player", context=self.ros.context))
         self.inputs = inputs
@@ -209,13 +204,11 @@ def test_force_replay_matches_golden_and_ground_truth(tmp_path):
           f"std from zero)")
     # against the truth: the force component normal to the wire at its tip (issue 6 end to end: 10 % above 0.5 mN)
     rel = []
+    observed = {stamp_ns(o.header): o for _, o in recorded(session, "/guidewire/observation")}
     for m in got:
         gt = truth.get(stamp_ns(m.header))
-        if gt is None or not m.valid:
-            continue
-        obs = next((o for _, o in recorded(session, "/guidewire/observation")
-                    if stamp_ns(o.header) == stamp_ns(m.header)), None)
-        if obs is None:
+        obs = observed.get(stamp_ns(m.header))
+        if gt is None or obs is None or not m.valid:
             continue
         nrm = np.array([-math.sin(obs.tip_angle), math.cos(obs.tip_angle)])
         f_true = float(np.dot([gt.tip_force.x, gt.tip_force.y], nrm))

@@ -9,10 +9,9 @@ from pathlib import Path
 
 root = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(root / "ctr_common"))
-from ctr_common.testing import domain_id_for_session  # noqa: E402
+from ctr_common.testing import isolate_session  # noqa: E402
 
-os.environ["ROS_DOMAIN_ID"] = str(domain_id_for_session())
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+isolate_session()
 select = os.environ.get("BENCH", "")
 scripts = sorted(p for p in (root / "bench").glob("bench_*.py") if select in p.stem)
 failed = []

@@ -4,7 +4,8 @@
   wait_for_message()/collect()/wait_until() helpers that fail with a clear message on timeout.
 - NodeProcesses: starts nodes as their own processes through the ament index (ctr_common.launch, as `ros2 run`
   does) and stops them all, leaving no process and no /dev/shm segment behind.
-- domain_id_for_session(): a ROS_DOMAIN_ID no other test session on this machine holds (a lock file per id).
+- domain_id_for_session(): a ROS_DOMAIN_ID no other test session on this machine holds (a lock file per id);
+  isolate_session() reserves one and sets it, with LOCALHOST discovery, for a tool's whole process.
 """
 from __future__ import annotations
 
@@ -49,6 +50,16 @@ def domain_id_for_session(first: int = 1, last: int = 100) -> int:
         _held_locks.append(f)
         return d
     raise RuntimeError(f"every ROS_DOMAIN_ID in [{first}, {last}] is held by another test session")
+
+
+def isolate_session() -> int:
+    """Make this process (and every child it starts) a ROS session of its own on the loopback: reserve a
+    ROS_DOMAIN_ID (domain_id_for_session) and set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST in os.environ.
+    For the project's tools (demo, benchmarks, soak, fixture recorder); returns the domain id."""
+    d = domain_id_for_session()
+    os.environ["ROS_DOMAIN_ID"] = str(d)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    return d
 
 
 class WaitTimeout(AssertionError):

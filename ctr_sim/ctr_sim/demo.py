@@ -94,14 +94,13 @@ def main(argv=None) -> int:
     from rclpy.node import Node
 
     from ctr_common.bag import Recorder
-    from ctr_common.testing import domain_id_for_session
+    from ctr_common.testing import isolate_session
     from ctr_sim import report
 
     t_wall0 = time.monotonic()
     run_dir = a.runs / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir.mkdir(parents=True, exist_ok=False)
-    os.environ["ROS_DOMAIN_ID"] = str(domain_id_for_session())
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    isolate_session()
     print(f"[demo] run folder {run_dir}  (ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, LOCALHOST discovery)",
           flush=True)
     # the scripted joystick starts only once the graph is connected and the bag is recording

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import math
 import shutil
 import subprocess
@@ -50,15 +49,15 @@ CONTACT_GAP_M = 50e-6     # mode2_contact: tip-to-surface distance along the nor
 def contact_start_stage_y(gap: float = CONTACT_GAP_M) -> float:
     """Stage y [m] at which the unloaded wire tip (initial joints of suite.yaml) lies `gap` above the agar surface
     (scene.yaml), measured along the surface normal; frame O axes = frame W axes, O = W + stage."""
-    import yaml
-    from ament_index_python.packages import get_package_share_directory
-
+    from ctr_common.validate import load_yaml
     from ctr_kinematics.stent_robot import StentRobot, default_robot_yaml
     from ctr_sim.world import Scene, default_scene_path
 
     robot = StentRobot.from_yaml(str(default_robot_yaml()))
     scene = Scene.from_yaml(default_scene_path())
-    suite = yaml.safe_load((Path(get_package_share_directory("ctr_sim")) / "config" / "suite.yaml").read_text())
+    from ctr_sim.bringup import default_params_file
+
+    suite = load_yaml(default_params_file())
     wire = float(suite["ctr_driver"]["ros__parameters"]["initial_guide_wire_m"])
     q = {"stage_x": 0.0, "stage_y": 0.0, "stage_z": 0.0, "angle_tube": 0.0, "guide_wire": wire, "stent_pusher": 0.0}
     tip = robot.forward(q).tip
@@ -118,13 +117,11 @@ def record(name: str, out: Path) -> Path:
 
     from ctr_common.bag import Recorder, info
     from ctr_common.node_util import DEFAULT_QOS
-    from ctr_common.testing import RosTestContext, domain_id_for_session
+    from ctr_common.testing import RosTestContext
     from ctr_sim.bringup import CONFIGS, Suite, default_params_file, wait_connected
     from operator_tools import Operator, set_mode
 
 
-    os.environ.setdefault("ROS_DOMAIN_ID", str(domain_id_for_session()))
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     extra = {"ctr_controller": {"joint_state_timeout_s": JS_TIMEOUT_S}}
     if name == "mode2_contact":
         extra["ctr_driver"] = {"initial_stage_y_m": contact_start_stage_y()}
@@ -197,6 +194,9 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=HERE.parent / "fixtures", help="folder of the fixtures")
     p.add_argument("--only", choices=SESSIONS, action="append", help="record only this session (repeatable)")
     a = p.parse_args(argv)
+    from ctr_common.testing import isolate_session
+
+    isolate_session()                          # every session's processes: LOCALHOST, a domain of their own
     for name in a.only or SESSIONS:
         record(name, a.out)
     return 0
