@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from ctr_msgs.msg import ControllerState, GuideWireObservation, TipForce
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 import operator_tools
@@ -59,35 +60,31 @@ class Replay:
         self.ros = RosTestContext(executor="events")
         self.procs = NodeProcesses(tmp_path / "logs")
         params = {"use_sim_time": True, **meta(session)["parameters"].get(name, {}), **(parameters or {})}
-        self.proc = self.procs.start(package, executable, node_name=name, params_file=default_params_file(),
-                                     parameters=params)
+        self.procs.start(package, executable, node_name=name, params_file=default_params_file(), parameters=params)
         self.player = self.ros.add_node(Node("replay_player", context=self.ros.context))
         self.inputs = inputs
-        self.errors = None
 
     def play(self, wait_for: list[str], during=None) -> np.ndarray:
-        """Wait until the node subscribes `wait_for`, play the inputs with /clock; `during(t_wall0, t_bag0_ns)`
-        runs in a thread alongside (e.g. the operator's set_mode calls). Returns the playback timing errors [s]."""
+        """Wait until the node subscribes `wait_for`, play the inputs with /clock; `during()` runs in a thread
+        alongside (e.g. the operator's set_mode calls). Returns the playback timing errors [s]."""
         node = self.ros.node
         self.ros.wait_until(lambda: all(node.count_subscribers(t) >= 1 for t in wait_for), 30.0,
                             f"the node under test subscribed to {wait_for}")
         time.sleep(0.5)
         side = None
         if during is not None:
-            t_bag0 = bag.info(FIXTURES / self.session).start_ns
-            side = threading.Thread(target=during, args=(time.perf_counter(), t_bag0), daemon=True)
+            side = threading.Thread(target=during, daemon=True)
             side.start()
-        self.errors = bag.play(self.player, FIXTURES / self.session, topics=self.inputs, clock=True,
-                               wait_for_subscribers_s=5.0)
+        errors = bag.play(self.player, FIXTURES / self.session, topics=self.inputs, clock=True,
+                          wait_for_subscribers_s=5.0)
         if side is not None:
             side.join(10.0)
         time.sleep(0.5)                               # the last outputs arrive
-        return self.errors
+        return errors
 
     def close(self):
-        rc = self.procs.stop_all()
+        self.procs.stop_all()
         self.ros.shutdown()
-        return rc
 
 
 def collect_replay(r: Replay, msg_type, topic: str, wait_for: list[str]):
@@ -242,10 +239,14 @@ def test_controller_replay_matches_golden(session, tmp_path):
     seen_obs: list = []
     r.ros.node.create_subscription(GuideWireObservation, "guidewire/observation", seen_obs.append, DEFAULT_QOS)
 
-    def operator(wall0, bag0):
+    # the requests follow the PLAYED clock (the player's /clock), not the wall clock: play() first loads the bag
+    bag_now = [0]
+    r.ros.node.create_subscription(Clock, "/clock", lambda c: bag_now.__setitem__(
+        0, c.clock.sec * 1_000_000_000 + c.clock.nanosec), 10)
+
+    def operator():
         for (t, mode), x_t in zip(changes, directions[-len(changes):]):
-            while time.perf_counter() - wall0 < (t - bag0) * 1e-9 - 0.15:
-                time.sleep(0.002)
+            r.ros.wait_until(lambda: bag_now[0] >= t - 150_000_000, 30.0, f"bag time {t} ns")
             if mode != 0:  # as the recorder did: just after an observation (ORIENT/ADVANCE need one < 0.3 s old)
                 n = len(seen_obs)
                 r.ros.wait_until(lambda: len(seen_obs) > n, 2.0, "a replayed observation")
@@ -308,7 +309,7 @@ def test_controller_replay_matches_golden(session, tmp_path):
               f"um/s, replayed {np.round(worst_at[3] * 1e6, 1)} um/s; peaks {np.round(scale * 1e6, 1)} um/s")
     med, p90 = float(np.median(diffs)), float(np.percentile(diffs, 90))
     print(f"  window differences: median {med * 100:.1f} %, p90 {p90 * 100:.1f} % of each joint's peak")
-    # the same control law on the same inputs (measured: median 2.9 %, p90 3.7 % in mode I; 0.0 / 0.0 % in the
+    # the same control law on the same inputs (measured: median 0.9 %, p90 1.3 % in mode I; 0.0 / 0.8 % in the
     # mode II session, whose comparable windows are mostly its IDLE jog: its ADVANCE part holds on stale
     # observations or takes up backlash most of the time)
     assert compared >= 0.25 * len(edges) and compared >= 5
