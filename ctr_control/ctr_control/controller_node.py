@@ -189,11 +189,11 @@ class ControllerNode(Node):
 
     def _on_js(self, msg):
         try:
-            t = self._stamp(msg.header, math.inf)
-            j = joint_map(msg.name, msg.position, JOINT_NAMES)
             # one stale or out-of-order message among fresh ones is dropped (it must not FAULT the controller);
-            # when the stream itself goes stale, the last accepted stamp ages and the supervisor FAULTs on it
-            self._stamp(msg.header, self.core.p.supervisor.joint_state_timeout)
+            # when the stream itself goes stale, the last accepted stamp ages and the supervisor FAULTs on it.
+            # (One clock read per message: this runs at 1 kHz in the executor thread.)
+            t = self._stamp(msg.header, self.core.p.supervisor.joint_state_timeout)
+            j = joint_map(msg.name, msg.position, JOINT_NAMES)
             prev = self._js
             if prev is not None and t < prev[1]:
                 raise InputError("out_of_order", f"stamp {t:.6f} s older than the previous {prev[1]:.6f} s")

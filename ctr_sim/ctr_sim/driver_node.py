@@ -121,9 +121,9 @@ class DriverNode(Node):
 
     # ------------------------------------------------------------------ inputs (executor thread)
     def _on_servo(self, msg: JointState) -> None:
+        now = now_seconds(self)  # one clock read per message (1 kHz): the stamp check and the arrival time
         try:
-            check_stamp(stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec), now_seconds(self),
-                        self._max_age)
+            check_stamp(stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec), now, self._max_age)
             names = list(msg.name)
             if not names:
                 raise InputError("missing_joint", "servo_jv names no joint")
@@ -138,7 +138,7 @@ class DriverNode(Node):
         with self._lock:
             accepted = self.model.command(JOINT_NAMES, velocity)  # arrival = the model's (real-time) clock
         if accepted:
-            self._last_command_s = now_seconds(self)
+            self._last_command_s = now
             self.diag.counter("servo_jv").ok()
 
     def _on_estop(self, msg: Bool) -> None:
