@@ -3,7 +3,8 @@
 - ROS_DOMAIN_ID: one of its own per test session (a lock per id, ctr_common.testing.domain_id_for_session), so
   two `make test` runs at once on one machine never talk to each other; every child process inherits it.
 - ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST for this process and every child: nothing leaves the loopback.
-- Fixtures: `ros` (an in-process RosTestContext) and `node_procs` (nodes as their own processes).
+- Fixtures: `ros` (an in-process RosTestContext), `ros_events` (the same on the EventsExecutor, for watching
+  1 kHz topics) and `node_procs` (nodes as their own processes).
 """
 import os
 
@@ -67,6 +68,17 @@ def ros():
     from ctr_common.testing import RosTestContext
 
     ctx = RosTestContext()
+    yield ctx
+    ctx.shutdown()
+
+
+@pytest.fixture
+def ros_events():
+    """Like `ros`, spun by rclpy's EventsExecutor: for tests that watch a running suite's 1 kHz topics (the
+    SingleThreadedExecutor cannot keep up with them on 2 cores); callbacks must be plain appends."""
+    from ctr_common.testing import RosTestContext
+
+    ctx = RosTestContext(executor="events")
     yield ctx
     ctx.shutdown()
 

@@ -80,7 +80,8 @@ def _wait_log(tmp_path, text, timeout):
                          + (tmp_path / "bringup.log").read_text(errors="replace")[-3000:])
 
 
-def test_suite_runs_teleoperated_and_stops_cleanly(ros, tmp_path):
+def test_suite_runs_teleoperated_and_stops_cleanly(ros_events, tmp_path):
+    ros = ros_events   # it watches servo_jv at 1 kHz
     shm_before = _shm()
     p = _start_bringup(tmp_path, "--config", "sim-teleop")
     try:
