@@ -29,32 +29,35 @@ def pytest_configure(config):
 _SYSTEM_LOCK = None
 
 
-def pytest_runtest_setup(item):
-    """Real-time system tests (marker `system`: the whole suite as processes, latency bounds of 100-300 ms) take
-    turns across concurrent test sessions on one machine: two suites at 1 kHz do not fit on 2 cores together.
-    The first system test of a session waits for a machine-wide lock and holds it to the end of the session;
-    everything else runs concurrently."""
+def pytest_collection_modifyitems(session, config, items):
+    """A session that runs real-time system tests (marker `system`: the whole suite as processes, latency bounds
+    of 100-300 ms) takes a machine-wide lock before its first test and holds it to its end, so two such sessions
+    on one machine run one after the other: two suites at 1 kHz do not fit on 2 cores together, and neither do
+    one suite's latency bounds with another session's unit tests beside it (measured: with only the system tests
+    taking turns, one of two concurrent `make test` failed a real-time bound, twice). Sessions without system
+    tests (one package's unit tests) do not wait."""
     global _SYSTEM_LOCK
-    if _SYSTEM_LOCK is None and item.get_closest_marker("system") is not None:
-        import fcntl
-        import time
+    if _SYSTEM_LOCK is not None or not any(it.get_closest_marker("system") is not None for it in items):
+        return
+    import fcntl
+    import time
 
-        f = open("/tmp/ctr_stent_system_tests.lock", "w")
-        t0 = time.monotonic()
-        deadline = t0 + 1200.0
-        while True:
-            try:
-                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                break
-            except OSError:
-                if time.monotonic() > deadline:
-                    f.close()
-                    return  # give up waiting; run anyway (the bounds may then fail under the shared load)
-                time.sleep(0.5)
-        waited = time.monotonic() - t0
-        if waited > 1.0:
-            print(f"\n[conftest] waited {waited:.0f} s for another session's system tests", flush=True)
-        _SYSTEM_LOCK = f
+    f = open("/tmp/ctr_stent_system_tests.lock", "w")
+    t0 = time.monotonic()
+    deadline = t0 + 1200.0
+    while True:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                f.close()
+                return  # give up waiting; run anyway (the bounds may then fail under the shared load)
+            time.sleep(0.5)
+    waited = time.monotonic() - t0
+    if waited > 1.0:
+        print(f"\n[conftest] waited {waited:.0f} s for another session's system tests", flush=True)
+    _SYSTEM_LOCK = f
 
 
 def pytest_report_header(config):
