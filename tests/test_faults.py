@@ -22,7 +22,7 @@ import fuzz_messages as fm
 import operator_tools
 from operator_tools import Operator
 from ctr_common import bag
-from ctr_common.launch import find_executable, ros_environment
+from ctr_common.launch import clean_shared_memory, find_executable, ros_environment
 from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS
 from ctr_common.testing import NodeProcesses, RosTestContext
 from ctr_common.validate import stamp_seconds
@@ -174,42 +174,76 @@ def advance_and_feed(env, t_from: float, timeout: float = 15.0) -> tuple[float, 
                          f"{[(s.mode, s.fault) for s in env['states'][-250:]][::25]}")
 
 
-def test_advance_holds_when_vision_dies_and_resumes_after_restart(suite):
-    env = suite
-    reset_idle(env)
-    env["op"].cmd = dict(enabled=True)
+def restart_vision(env, timeout=20.0):
+    """Start the vision node again after a kill -9 and wait for its first valid observation; returns the time it
+    took [s]. The dead process's Fast DDS shared-memory segments are removed first (ENVIRONMENT pitfall 8), as
+    the operator's restart procedure does (README "Faults"). AssertionError with the new process's log if no
+    valid observation comes."""
     obs = env["obs"]
-    env["ros"].wait_until(lambda: obs and obs[-1].valid, 10.0, "a valid observation")
-    _, entries = advance_and_feed(env, now(env))
-    vision = env["by_name"]["ctr_vision"]
-    t_kill = now(env)
-    vision.popen.kill()                      # SIGKILL: no goodbye
-    vision.popen.wait(5.0)
-    t_hold = first_servo_after(env, t_kill, lambda v: v[GW] == 0.0, timeout=2.0)
+    clean_shared_memory()
+    t_restart = time.monotonic()
+    n_obs = len(obs)
+    env["by_name"]["ctr_vision"] = new = env["procs"].start("ctr_vision", "vision_node", node_name="ctr_vision")
     try:
-        t_state, st = first_state_after(env, t_kill, lambda s: "observation stale" in s.fault, timeout=2.0)
+        env["ros"].wait_until(lambda: any(o.valid for o in obs[n_obs:]), timeout,
+                              "a valid observation after the restart")
     except AssertionError as exc:
-        raise AssertionError(f"{exc}; states after the kill: "
-                             f"{[(s.mode, s.fault) for s in env['states'][-100:]][::10]}") from None
+        log = new.log_path.read_text(errors="replace")[-3000:] if new.log_path else "(no log)"
+        raise AssertionError(f"{exc}: {len(obs) - n_obs} observation(s) since the restart "
+                             f"({sum(o.valid for o in obs[n_obs:])} valid), vision process "
+                             f"{'alive' if new.alive() else f'exited {new.popen.returncode}'}; its log:\n{log}"
+                             ) from None
+    return time.monotonic() - t_restart
+
+
+def test_advance_holds_when_vision_dies_and_resumes_after_restart(suite):
+    """kill -9 of the vision node in ADVANCE: the feed stops within 300 ms of the last observation and
+    controller/state says 'observation stale' while ADVANCE holds (no FAULT); a restarted vision node lets the
+    operator feed again. An attempt where a spontaneous measured_js FAULT (README "Known gaps", issue 7) comes
+    before the hold cannot show the hold: it is counted and repeated (at most 3 attempts)."""
+    env = suite
+    obs = env["obs"]
+    spoiled = []
+    for attempt in range(3):
+        reset_idle(env)
+        env["op"].cmd = dict(enabled=True)
+        env["ros"].wait_until(lambda: obs and obs[-1].valid, 10.0, "a valid observation")
+        _, entries = advance_and_feed(env, now(env))
+        vision = env["by_name"]["ctr_vision"]
+        t_kill = now(env)
+        vision.popen.kill()                      # SIGKILL: no goodbye
+        vision.popen.wait(5.0)
+        try:
+            t_state, st = first_state_after(env, t_kill, lambda s: "observation stale" in s.fault
+                                            or s.mode == ControllerState.MODE_FAULT, timeout=2.0)
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}; states after the kill: "
+                                 f"{[(s.mode, s.fault) for s in env['states'][-100:]][::10]}") from None
+        if st.mode == ControllerState.MODE_FAULT and "measured_js" in st.fault:
+            spoiled.append(st.fault)
+            restart_vision(env)
+            continue
+        break
+    else:
+        pytest.fail(f"3 attempts, each spoiled by a spontaneous FAULT before the hold: {spoiled}")
+    t_hold = first_servo_after(env, t_kill, lambda v: v[GW] == 0.0, timeout=2.0)
     print(f"\nvision killed in ADVANCE: zero feed after {(t_hold - t_kill) * 1e3:.1f} ms, controller/state says "
-          f"'{st.fault}' after {(t_state - t_kill) * 1e3:.1f} ms (rule: 300 ms from the last observation)")
+          f"'{st.fault}' after {(t_state - t_kill) * 1e3:.1f} ms (rule: 300 ms from the last observation); "
+          f"attempts spoiled by a spontaneous FAULT: {len(spoiled)}")
+    assert st.mode == ControllerState.MODE_ADVANCE, st.fault  # a hold, not a fault
     assert t_hold - t_kill <= 0.300 + 0.010
     assert t_state - t_kill <= 0.300 + 0.030       # state published at 50 Hz
-    assert st.mode == ControllerState.MODE_ADVANCE  # a hold, not a fault
     time.sleep(0.5)
     fed = [(st, v[GW]) for _, st, v in env["servo"].samples[-3000:] if st >= t_state and v[GW] != 0.0]
     assert not fed, f"feed while vision is dead: {fed[:5]}"
     # restart the vision node: the operator can feed again. While it holds, ADVANCE resumes by itself with the
     # first fresh observation; if the controller faulted meanwhile (a process start loads the 2 cores: the
     # joint-state watchdog may fire), the operator resets to IDLE and re-enters ADVANCE, as at the console.
-    t_restart = now(env)
-    n_obs = len(obs)
-    env["by_name"]["ctr_vision"] = env["procs"].start("ctr_vision", "vision_node", node_name="ctr_vision")
-    env["ros"].wait_until(lambda: any(o.valid for o in obs[n_obs:]), 20.0, "a valid observation after the restart")
+    dt_obs = restart_vision(env)
     t_obs = now(env)
     t_feed, rearms = advance_and_feed(env, t_obs)
     how = "by itself" if rearms == 0 else f"after {rearms} re-arm(s) by the operator (joint-state FAULT meanwhile)"
-    print(f"vision restarted: first observation after {t_obs - t_restart:.1f} s, feed again "
+    print(f"vision restarted: first observation after {dt_obs:.1f} s, feed again "
           f"{t_feed - t_obs:.2f} s later, {how}; re-arms before the kill: {entries - 1}")
     env["op"].cmd = dict(enabled=True)
     assert set_mode(env, 0).accepted
