@@ -413,6 +413,7 @@ class DiagnosticsMonitor:
         self.levels: dict[str, int] = {}
         self.messages: dict[str, str] = {}
         self.count = 0
+        self.updates: dict[str, int] = {}  # statuses received per node
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on, DEFAULT_QOS)
 
     def _on(self, msg):
@@ -420,7 +421,15 @@ class DiagnosticsMonitor:
             self.latest[st.name] = {kv.key: kv.value for kv in st.values}
             self.levels[st.name] = int.from_bytes(st.level, "little") if isinstance(st.level, bytes) else int(st.level)
             self.messages[st.name] = st.message
+            self.updates[st.name] = self.updates.get(st.name, 0) + 1
         self.count += 1
+
+    def wait_fresh(self, ros, names, n: int = 2, timeout: float = 5.0) -> None:
+        """Wait until every node in `names` ('/ctr_x') has published `n` more statuses than now: its counters
+        then include everything it received before this call (a status counted in an earlier period may not)."""
+        start = {nm: self.updates.get(nm, 0) for nm in names}
+        ros.wait_until(lambda: all(self.updates.get(nm, 0) >= start[nm] + n for nm in names), timeout,
+                       f"{n} fresh diagnostics of each of {sorted(names)}")
 
     def value(self, node: str, key: str, default: float = 0.0) -> float:
         v = self.latest.get(node, {}).get(key)

@@ -8,6 +8,7 @@ is sent or the stream stops) to the header stamp of the first servo_jv / control
 """
 from __future__ import annotations
 
+import collections
 import math
 import signal
 import subprocess
@@ -158,6 +159,8 @@ def advance_and_feed(env, t_from: float, timeout: float = 15.0) -> tuple[float, 
     while time.monotonic() < deadline:
         st = env["states"][-1]
         if st.mode != ControllerState.MODE_ADVANCE:
+            if entries:  # why the last entry ended (printed by the tests: README "Known gaps")
+                env.setdefault("rearm_reasons", collections.Counter())[st.fault.split(":")[0] or "IDLE"] += 1
             entries += 1
             env["op"].cmd = dict(enabled=True)
             reset_idle(env)
@@ -174,26 +177,31 @@ def advance_and_feed(env, t_from: float, timeout: float = 15.0) -> tuple[float, 
                          f"{[(s.mode, s.fault) for s in env['states'][-250:]][::25]}")
 
 
-def restart_vision(env, timeout=20.0):
-    """Start the vision node again after a kill -9 and wait for its first valid observation; returns the time it
-    took [s]. The dead process's Fast DDS shared-memory segments are removed first (ENVIRONMENT pitfall 8), as
-    the operator's restart procedure does (README "Faults"). AssertionError with the new process's log if no
-    valid observation comes."""
+def restart_vision(env, timeout=12.0, starts=2):
+    """Start the vision node again after a kill -9 and wait for its first valid observation; returns (time it
+    took [s], number of starts). The dead process's Fast DDS shared-memory segments are removed first
+    (ENVIRONMENT pitfall 8). A restarted node that publishes nothing within `timeout` s is stopped and started
+    once more, the operator's procedure of README "Faults": seen here 2 times in ~25 restarts, under load, with
+    an empty log (no image ever delivered; Fast DDS SHM after a kill -9, cf. eProsima/Fast-DDS#5469).
+    AssertionError with the logs if no start gives a valid observation."""
     obs = env["obs"]
     clean_shared_memory()
     t_restart = time.monotonic()
-    n_obs = len(obs)
-    env["by_name"]["ctr_vision"] = new = env["procs"].start("ctr_vision", "vision_node", node_name="ctr_vision")
-    try:
-        env["ros"].wait_until(lambda: any(o.valid for o in obs[n_obs:]), timeout,
-                              "a valid observation after the restart")
-    except AssertionError as exc:
-        log = new.log_path.read_text(errors="replace")[-3000:] if new.log_path else "(no log)"
-        raise AssertionError(f"{exc}: {len(obs) - n_obs} observation(s) since the restart "
-                             f"({sum(o.valid for o in obs[n_obs:])} valid), vision process "
-                             f"{'alive' if new.alive() else f'exited {new.popen.returncode}'}; its log:\n{log}"
-                             ) from None
-    return time.monotonic() - t_restart
+    logs = []
+    for k in range(1, starts + 1):
+        n_obs = len(obs)
+        env["by_name"]["ctr_vision"] = new = env["procs"].start("ctr_vision", "vision_node", node_name="ctr_vision")
+        try:
+            env["ros"].wait_until(lambda: any(o.valid for o in obs[n_obs:]), timeout,
+                                  "a valid observation after the restart")
+            return time.monotonic() - t_restart, k
+        except AssertionError as exc:
+            alive = "alive" if new.alive() else f"exited {new.popen.returncode}"
+            new.stop()
+            log = new.log_path.read_text(errors="replace")[-2000:] if new.log_path else "(no log)"
+            logs.append(f"start {k}: {exc}: {len(obs) - n_obs} observation(s) "
+                        f"({sum(o.valid for o in obs[n_obs:])} valid), process {alive}; its log:\n{log}")
+    raise AssertionError("\n".join(logs))
 
 
 def test_advance_holds_when_vision_dies_and_resumes_after_restart(suite):
@@ -239,12 +247,13 @@ def test_advance_holds_when_vision_dies_and_resumes_after_restart(suite):
     # restart the vision node: the operator can feed again. While it holds, ADVANCE resumes by itself with the
     # first fresh observation; if the controller faulted meanwhile (a process start loads the 2 cores: the
     # joint-state watchdog may fire), the operator resets to IDLE and re-enters ADVANCE, as at the console.
-    dt_obs = restart_vision(env)
+    dt_obs, starts = restart_vision(env)
     t_obs = now(env)
     t_feed, rearms = advance_and_feed(env, t_obs)
     how = "by itself" if rearms == 0 else f"after {rearms} re-arm(s) by the operator (joint-state FAULT meanwhile)"
-    print(f"vision restarted: first observation after {dt_obs:.1f} s, feed again "
-          f"{t_feed - t_obs:.2f} s later, {how}; re-arms before the kill: {entries - 1}")
+    print(f"vision restarted: first observation after {dt_obs:.1f} s ({starts} start(s)), feed again "
+          f"{t_feed - t_obs:.2f} s later, {how}; re-arms before the kill: {entries - 1}; why ADVANCE ended: "
+          f"{dict(env.get('rearm_reasons', {}))}")
     env["op"].cmd = dict(enabled=True)
     assert set_mode(env, 0).accepted
 

@@ -195,8 +195,7 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
     assert all(s.mode == ControllerState.MODE_IDLE for s in states[-20:]), [(s.mode, s.fault) for s in states[-5:]]
     # counters before fuzzing (diagnostics are cumulative): wait for a fresh publication of every node
     ros.wait_until(lambda: all(f"/{n}" in diag.latest for n in NODES), 5.0, "diagnostics of every node")
-    base_count = diag.count
-    ros.wait_until(lambda: diag.count >= base_count + 2 * len(NODES), 5.0, "fresh diagnostics")
+    diag.wait_fresh(ros, [f"/{n}" for n in NODES])
     base = {n: dict(diag.latest[f"/{n}"]) for n in NODES}
     base_good, base_bad = dict(good), dict(bad)
     n_states = len(states)
@@ -237,8 +236,7 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
     tail.join()
     n_end = len(states)          # the good streams stop here (the controller then FAULTs on stale measured_js)
     stop.set()
-    c0 = diag.count
-    ros.wait_until(lambda: diag.count >= c0 + len(NODES), 5.0, "final diagnostics")
+    diag.wait_fresh(ros, [f"/{n}" for n in NODES])
 
     # ---- report
     def delta(nm, key):

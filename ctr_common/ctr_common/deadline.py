@@ -25,27 +25,35 @@ class DeadlineLoop:
     periods elapsed (at most ``max_catchup``), so a simulation can keep pace with the clock.  The thread sleeps
     until ``spin_s`` before the deadline and spin-waits the rest (../shared/ENVIRONMENT.md: 1000.0 Hz, p99 about
     1.0-1.15 ms on 2 cores; a 0.1 ms spin measured here: 1000.0 Hz, p99 1.00 ms at ~5 % CPU, where a 0.4 ms spin
-    costs 25 % of a core and lost ticks under load).  ``stats()`` gives the achieved rate [Hz] and the period
+    costs 25 % of a core and lost ticks under load).  spin_s=None (default): 0.1 ms at normal priority, none
+    under SCHED_FIFO, where the kernel wakes the thread in time (measured with two busy processes on the 2
+    cores, empty tick: spin 0: 1000.0 Hz, p99 1.008-1.012 ms, 1.6-2.0 % of a core; spin 0.1 ms: p99 1.004 ms,
+    10.8 % of a core, CPU the other nodes lack).  ``stats()`` gives the achieved rate [Hz] and the period
     p99 [s] over the last second.  An exception in tick() is passed to ``on_error`` and the loop goes on.
 
     ``realtime_priority`` (1-99, None = off) asks Linux to run the loop's thread under SCHED_FIFO at that
-    priority, and the process's other threads (executor, DDS) at nice -10, as robot control loops are run: with the whole suite on 2 cores, a normal-priority thread waits
-    behind the other nodes' work and the loop drops to ~500 Hz. It needs CAP_SYS_NICE (root has it); without
-    it the loop runs at normal priority and ``realtime`` says why. The kernel's RT throttling
-    (sched_rt_runtime_us, 95 % by default) keeps a runaway FIFO thread from freezing the machine, and the loop
-    sleeps between ticks.
+    priority, and the process's other threads (executor, DDS) at nice -10, as robot control loops are run: with
+    the whole suite on 2 cores, a normal-priority thread waits behind the other nodes' work and the loop drops to
+    ~500 Hz.  ``realtime_others`` puts those other threads under SCHED_FIFO 5 levels lower instead (at least 1):
+    no priority inversion on the GIL, at a price in CPU for every other process (``_set_realtime``).  stop()
+    gives the other threads their scheduling back.  It needs CAP_SYS_NICE (root has it); without it the loop
+    runs at normal priority and ``realtime`` says why.  The kernel's RT throttling (sched_rt_runtime_us, 95 % by
+    default) keeps a runaway FIFO thread from freezing the machine, and the loop sleeps between ticks.
     """
 
-    OTHER_THREADS_NICE = -10
+    SPIN_NORMAL_S = 0.0001  # default spin at normal priority [s]; none under SCHED_FIFO (class doc)
+    OTHER_THREADS_NICE = -10  # the process's other threads while the loop runs under SCHED_FIFO
+    OTHER_THREADS_BELOW = 5  # ... or, with realtime_others, SCHED_FIFO (priority - 5), at least 1
 
     def __init__(self, period_s: float, tick: Callable[[int], None], name: str = "deadline-loop",
-                 spin_s: float = 0.0001, max_catchup: int = 50, on_error: Callable[[Exception], None] | None = None,
-                 realtime_priority: int | None = None):
+                 spin_s: float | None = None, max_catchup: int = 50,
+                 on_error: Callable[[Exception], None] | None = None, realtime_priority: int | None = None,
+                 realtime_others: bool = False):
         if not (math.isfinite(period_s) and period_s > 0.0):
             raise ValueError(f"period_s must be finite and > 0, got {period_s!r}")
         self.period = float(period_s)
         self._tick = tick
-        self._spin = max(0.0, float(spin_s))
+        self._spin = None if spin_s is None else max(0.0, float(spin_s))
         self._max_catchup = max(1, int(max_catchup))
         self._on_error = on_error
         self._stop = threading.Event()
@@ -57,6 +65,8 @@ class DeadlineLoop:
         self.lost_periods = 0  # periods beyond max_catchup: not passed on to tick() (simulated time lost)
         self._rt_priority = realtime_priority
         self.realtime = "off"  # "SCHED_FIFO <prio>", "off", or why it was refused
+        self._realtime_others = bool(realtime_others)
+        self._rescheduled: list[tuple] = []  # (tid, policy, param, nice) of the other threads before start()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self, switch_interval_s: float | None = 0.0005) -> None:
@@ -73,16 +83,33 @@ class DeadlineLoop:
         self._thread.start()
 
     def stop(self, timeout: float = 2.0) -> None:
+        """Stop the thread and give the process's other threads back the scheduling they had before start()
+        (a loop in a test process must not leave the test runner at SCHED_FIFO)."""
         self._stop.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout)
+        while self._rescheduled:
+            tid, policy, param, nice = self._rescheduled.pop()
+            try:
+                os.sched_setscheduler(tid, policy, param)
+                os.setpriority(os.PRIO_PROCESS, tid, nice)
+            except OSError:  # the thread has ended
+                pass
 
     def _set_realtime(self) -> None:
-        """This thread at SCHED_FIFO priority p; the process's other threads (executor, DDS) at nice -10.
+        """This thread at SCHED_FIFO priority p; the process's other threads (executor, DDS) at nice -10, or at
+        SCHED_FIFO p - OTHER_THREADS_BELOW with ``realtime_others`` (threads started later keep their scheduling).
 
         The loop thread needs the GIL: a normal executor thread that holds it and is preempted by other processes
-        stalls the loop (priority inversion), hence the nice level of the others. Not FIFO for them too: measured
-        here, a FIFO executor thread and the FIFO loop thread ping-pong on the GIL and take a whole core each.
+        stalls the loop (priority inversion).  Measured on the fault suite (driver, microscope, vision, jacobian,
+        controller on 2 cores; per-tick trace with /proc/thread-self/schedstat): with the other threads at nice
+        -10 the FIFO loop threads themselves never waited for a CPU (run-queue delay ~0 in every gap) yet stalled
+        up to 45 ms (driver) and 34 ms (controller), period p99 1.9 / 2.7 ms, while their executor threads spent
+        35 % of the time runnable but not running.  With ``realtime_others``: period p99 1.20 / 1.26 ms, max
+        5.1 / 5.0 ms, no spontaneous measured_js FAULT in ADVANCE; but the FIFO threads of the two processes then
+        take ~1.4 of the 2 cores and every normal process starves: the simulated camera fell to 6 frames/s, and
+        the test rig's bag player (p99 timing error 26 ms) and fuzzer missed their bounds.  Hence opt-in, for a
+        control computer whose other work does not share these cores.
         """
         if not self._rt_priority:
             return
@@ -93,17 +120,27 @@ class DeadlineLoop:
             self.realtime = f"refused ({type(exc).__name__}: {exc}); normal priority"
             return
         me, others = threading.get_native_id(), 0
-        for tid in os.listdir("/proc/self/task"):
-            if int(tid) != me:
+        others_prio = max(1, prio - self.OTHER_THREADS_BELOW)
+        for tid in map(int, os.listdir("/proc/self/task")):
+            if tid != me:
                 try:
-                    os.setpriority(os.PRIO_PROCESS, int(tid), self.OTHER_THREADS_NICE)
+                    before = (os.sched_getscheduler(tid), os.sched_getparam(tid),
+                              os.getpriority(os.PRIO_PROCESS, tid))
+                    if self._realtime_others:
+                        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(others_prio))
+                    else:
+                        os.setpriority(os.PRIO_PROCESS, tid, self.OTHER_THREADS_NICE)
+                    self._rescheduled.append((tid, *before))
                     others += 1
                 except OSError:
                     pass
-        self.realtime = f"SCHED_FIFO {prio}; {others} other threads at nice {self.OTHER_THREADS_NICE}"
+        how = f"SCHED_FIFO {others_prio}" if self._realtime_others else f"nice {self.OTHER_THREADS_NICE}"
+        self.realtime = f"SCHED_FIFO {prio}; {others} other threads at {how}"
 
     def _run(self) -> None:
         self._set_realtime()
+        if self._spin is None:
+            self._spin = 0.0 if self.realtime.startswith("SCHED_FIFO") else self.SPIN_NORMAL_S
         period = self.period
         deadline = time.perf_counter() + period
         while not self._stop.is_set():

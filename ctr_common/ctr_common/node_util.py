@@ -1,8 +1,10 @@
 """rclpy plumbing shared by every ctr-stent node: DESIGN.md's QoS, diagnostics at 1 Hz, counted drops, main()."""
 from __future__ import annotations
 
+import os
 import signal
 import threading
+import time
 from collections.abc import Callable
 
 import rclpy
@@ -97,6 +99,18 @@ def default_executor():
     return EventsExecutor()
 
 
+def _process_age_s() -> float:
+    """Wall time since this process started [s] (Linux /proc; nan elsewhere): a start-up log figure."""
+    try:
+        with open("/proc/self/stat", encoding="ascii") as fh:
+            start_ticks = int(fh.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/uptime", encoding="ascii") as fh:
+            uptime = float(fh.read().split()[0])
+        return uptime - start_ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return float("nan")
+
+
 def run(node_factory: Callable[[], Node], executor_factory=None, args=None) -> int:
     """Standard main(): init rclpy, create the node, spin until SIGINT/SIGTERM, shut down cleanly. Returns 0.
 
@@ -115,6 +129,8 @@ def run(node_factory: Callable[[], Node], executor_factory=None, args=None) -> i
 
         signal.signal(signal.SIGTERM, _term)
         signal.signal(signal.SIGINT, _term)
+        node.get_logger().info(f"up and spinning, pid {os.getpid()}, {_process_age_s():.1f} s after the process "
+                               f"started (CPU used {time.process_time():.1f} s)")
         # Spin in slices of 0.2 s: the executor runs every callback inside (in C++ for the EventsExecutor) and
         # returns to Python only to look at the stop flag. spin_once() returned after every single event, and this
         # loop and its rclpy.ok() then cost two thirds of a node's CPU with a 1 kHz input (measured, py-spy).

@@ -53,16 +53,39 @@ def test_errors_are_reported_and_the_loop_goes_on():
     assert len(errors) == 1 and len(calls) > 3
 
 
-def test_realtime_request_and_refusal():
-    done = threading.Event()
-    loop = DeadlineLoop(0.002, lambda k: done.set(), realtime_priority=5)
+def _scheduling(tid: int) -> tuple[int, int, int]:
+    return os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority, os.getpriority(os.PRIO_PROCESS, tid)
+
+
+@pytest.mark.parametrize("realtime_others", [False, True])
+def test_realtime_request_and_refusal(realtime_others):
+    """The loop thread at SCHED_FIFO p, the process's other threads at nice -10 (or FIFO p - 5, at least 1, with
+    realtime_others) while it runs and back to their own scheduling after stop(); refused without the privilege
+    or with p outside 1..99."""
+    seen = {}
+    me = threading.get_native_id()
+
+    def tick(k):
+        if not seen:
+            seen["loop"] = _scheduling(0)[:2]
+            seen["main"] = _scheduling(me)
+    before = _scheduling(me)
+    loop = DeadlineLoop(0.002, tick, realtime_priority=7, realtime_others=realtime_others)
     loop.start(switch_interval_s=None)
-    assert done.wait(2.0)
+    deadline = time.monotonic() + 2.0
+    while not seen and time.monotonic() < deadline:
+        time.sleep(0.01)
     loop.stop()
+    assert _scheduling(me) == before
     if os.geteuid() == 0:
-        assert loop.realtime.startswith("SCHED_FIFO 5")
+        assert loop.realtime.startswith("SCHED_FIFO 7")
+        assert seen["loop"] == (os.SCHED_FIFO, 7)
+        if realtime_others:
+            assert "at SCHED_FIFO 2" in loop.realtime and seen["main"][:2] == (os.SCHED_FIFO, 2)
+        else:
+            assert "at nice -10" in loop.realtime and seen["main"] == (before[0], before[1], -10)
     else:
-        assert loop.realtime.startswith("refused")
+        assert loop.realtime.startswith("refused") and seen["loop"][0] != os.SCHED_FIFO
     bad = DeadlineLoop(0.002, lambda k: None, realtime_priority=500)   # outside 1..99: refused, loop runs
     ran = threading.Event()
     bad._tick = lambda k: ran.set()

@@ -154,8 +154,11 @@ class ControllerNode(Node):
         self._servo_msg = JointState(name=list(JOINT_NAMES))
         rt = declare(self, "realtime_priority", 20, "SCHED_FIFO priority of the 1 kHz control thread [1-99]; 0 = "
                      "normal scheduling (then the loop shares the CPU with every other node)")
+        rt_all = declare(self, "realtime_executor", False, "also run the executor and DDS threads under SCHED_FIFO "
+                         "(realtime_priority - 5): no GIL priority inversion, but normal processes on these cores "
+                         "starve (ctr_common.deadline); for a dedicated control computer")
         self.loop = DeadlineLoop(1.0 / rate, self._tick, name="controller-1kHz", on_error=self._on_loop_error,
-                                 realtime_priority=rt or None)
+                                 realtime_priority=rt or None, realtime_others=bool(rt_all))
         self.loop.start(switch_interval_s=None)  # set above from switch_interval_s
         self._state_thread.start()
 

@@ -115,8 +115,12 @@ class DriverNode(Node):
         # catch-up converges (each one is shorter than the stall it repairs)
         rt = declare(self, "realtime_priority", 15, "SCHED_FIFO priority of the 1 kHz loop thread [1-99]; 0 = "
                      "normal scheduling (the real hardware's driver runs its own real-time loop)")
+        rt_all = declare(self, "realtime_executor", False, "also run the executor and DDS threads under SCHED_FIFO "
+                         "(realtime_priority - 5): no GIL priority inversion, but normal processes on these cores "
+                         "starve (ctr_common.deadline); for a dedicated control computer")
         self.loop = DeadlineLoop(CONTROL_PERIOD, self._tick, name="driver-1khz", max_catchup=1000,
-                                 on_error=self._loop_error, realtime_priority=rt or None)
+                                 on_error=self._loop_error, realtime_priority=rt or None,
+                                 realtime_others=bool(rt_all))
         self.loop.start()
 
     # ------------------------------------------------------------------ inputs (executor thread)
