@@ -16,7 +16,6 @@ for _name in ("ctr_sim", "ctr_vision", "ctr_control", "ctr_force", "ctr_kinemati
     if getattr(sys.modules.get(_name), "__file__", None) is None:  # importlib-mode placeholders
         sys.modules.pop(_name, None)
 
-from ctr_control.laws import CorrectionGains  # noqa: E402
 from ctr_control.modes import Mode  # noqa: E402
 from ctr_sim.closed_loop import ClosedLoop, ClosedLoopParams  # noqa: E402
 from ctr_sim.world import Scene, World, default_scene_path  # noqa: E402
@@ -68,32 +67,28 @@ def test_orient_drift_ordering_matches_the_seeds_comparison(orient_runs):
     on = orient_runs["correction on"][1].orient_drift()
     off = orient_runs["correction off"][1].orient_drift()
     eq28 = orient_runs["eq. 28, correction off"][1].orient_drift()
-    # measured (seed 0): 0.094 mm with correction, 0.250 mm without, 1.02 mm with eq. 28 open loop -- the seed's
+    # measured (seed 0): 0.046 mm with correction, 0.250 mm without, 1.07 mm with eq. 28 open loop -- the seed's
     # hand-tuned diag(0.75, 1, 1) fits its bench, not this bore deficit (it scales the stage's x by 3/4)
     assert on < off < eq28
     assert off > 2.0 * on
 
 
 def test_orient_drift_within_bound_with_vision_correction(orient_runs):
-    drift = orient_runs["correction on"][1].orient_drift()
-    if drift > BOUND:
-        pytest.xfail(f"mode I drift {drift * 1e3:.4f} mm > 0.05 mm with controller.yaml as shipped: the vision blend "
-                     "(estimator_gain 0.5) and the correction (kp 4/s) lag the bore deficit's drift (~0.25 mm/s while "
-                     "the tube turns through its first 6 deg); see test_orient_drift_bound_is_reachable...")
-    assert drift <= BOUND
+    """controller.yaml as shipped: the free-wire mode I gains (laws.FreeOrientGains: blend 0.8, kp 10/s,
+    ki 20/s^2) hold the tip within the bound over the 30 deg turn (measured 0.046 mm)."""
+    cl, log = orient_runs["correction on"]
+    assert log.orient_drift() <= BOUND
 
 
-def test_orient_drift_bound_is_reachable_with_faster_vision_blending():
-    """Same manoeuvre, controller with estimator_gain 0.8 and correction kp 10/s, ki 20/s^2: within the bound in
-    free space (0.046 mm). Not shipped: with the wire pinned in the vessel the faster blending stalls auto-orient
-    (the angle tube reached 1.1 mm instead of 4.5 mm and ADVANCE was refused, measured with run_procedure); a
-    gain schedule by contact state is the open fix (see the notes of issue 7)."""
-    gains = CorrectionGains(kp=10.0, ki=20.0, integral_limit=0.2e-3, max_speed=0.5e-3)
-    _, log = run_orient(controller_overrides=dict(estimator_gain=0.8, correction=gains))
+def test_orient_drift_needs_the_free_wire_gains():
+    """The same manoeuvre with the base gains everywhere (free_orient: null; blend 0.5, kp 4/s, ki 2/s^2, the
+    gains of mode II and of contact): the blend and the correction lag the bore deficit's drift (~0.25 mm/s
+    while the tube turns through its first 6 deg) and the tip leaves the bound (measured 0.094 mm)."""
+    _, log = run_orient(controller_overrides=dict(free_orient=None))
     drift = log.orient_drift()
-    print(f"mode I drift, estimator_gain 0.8, kp 10, ki 20: {drift * 1e3:.4f} mm")
+    print(f"mode I drift, base gains only: {drift * 1e3:.4f} mm")
     assert log.fault == ""
-    assert drift <= BOUND
+    assert drift > BOUND
 
 
 def test_advance_two_millimetres_stays_on_the_vessel_line():

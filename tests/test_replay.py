@@ -11,6 +11,8 @@ The playback's timing error (actual minus scheduled publication) is measured on 
 """
 from __future__ import annotations
 
+import collections
+
 import json
 import math
 import threading
@@ -286,6 +288,10 @@ def test_controller_replay_matches_golden(session, tmp_path):
 
     g_states = [(t * 1e-9, m) for t, m in golden_states]
     r_states = [(stamp_ns(m.header) * 1e-9, m) for m in states]
+
+    def reasons(sts):
+        return collections.Counter(r.split(":")[0] for _, m in sts for r in m.fault.split("; ") if r).most_common(4)
+    print(f"  reasons in controller/state, golden: {reasons(g_states)}; replayed: {reasons(r_states)}")
     skipped, diffs = 0, []
     for a, b in zip(edges[:-1], edges[1:]):
         gi, ri = (g_t >= a) & (g_t < b), (r_t >= a) & (r_t < b)

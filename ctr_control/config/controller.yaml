@@ -11,6 +11,16 @@ controller:
     ki: 2.0                      # [1/s^2]
     integral_limit: 0.2e-3       # [m] anti-windup bound per axis
     max_speed: 0.5e-3            # [m/s] largest correction speed
+  free_orient:                   # ORIENT with the wire free: faster blend and correction (laws.FreeOrientGains); null = off
+    force_on: 3.0e-3             # [N] upper force bound at/above which the wire is in contact (base gains)
+    force_off: 1.5e-3            # [N] ... and below which, for `hold`, it is free again
+    hold: 0.5                    # [s]
+    estimator_gain: 0.8          # [-]
+    correction:
+      kp: 10.0                   # [1/s]
+      ki: 20.0                   # [1/s^2]
+      integral_limit: 0.2e-3     # [m]
+      max_speed: 0.5e-3          # [m/s]
   compensation: identity         # seed eq. 28: identity | seed_eq28 (diag(0.75, 1, 1) on the stage) | 3x3 list
   auto_orient_gain: 1.0          # [1/s]
   auto_orient_max_rate: 0.05     # [rad/s]

@@ -17,6 +17,7 @@ controller:
     idle_force_limit_n: 0.05        # [N] IDLE: the deliberate poke may exceed force_limit_n
     command_timeout_s: 0.09         # [s] operator command older -> zero motion (stops within 100 ms of silence)
     joint_state_timeout_s: 0.02     # [s] measured_js older -> FAULT
+    free_orient_gains: true         # controller.yaml free_orient gains in manual ORIENT, wire free; false = base gains
     max_future_s: 0.05              # [s] inputs stamped further ahead are dropped
     max_input_age_s: 1.0            # [s] observation / force / jacobian older on arrival are dropped
     switch_interval_s: 0.0005       # [s] Python GIL switch interval

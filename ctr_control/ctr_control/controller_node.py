@@ -93,6 +93,9 @@ class ControllerNode(Node):
         idle_force = declare(self, "idle_force_limit_n", 0.05, "tip-force limit in IDLE (deliberate poke) [N]")
         cmd_timeout = declare(self, "command_timeout_s", 0.09, "operator command older -> zero motion [s] (90 ms: zero motion within 100 ms of silence, delivery and a tick included)")
         js_timeout = declare(self, "joint_state_timeout_s", 0.02, "measured_js older -> FAULT [s]")
+        free_orient = declare(self, "free_orient_gains", True, "use controller.yaml's free_orient gains in manual "
+                              "ORIENT with the wire free (ctr_control.laws.FreeOrientGains); false: base gains "
+                              "everywhere [bool]")
         self._max_future = declare(self, "max_future_s", 0.05, "inputs stamped further ahead are dropped [s]")
         self._max_age = declare(self, "max_input_age_s", 1.0,
                                 "observation/force/jacobian older on arrival are dropped [s]")
@@ -117,6 +120,8 @@ class ControllerNode(Node):
         params.supervisor.command_timeout = float(cmd_timeout)
         params.supervisor.joint_state_timeout = float(js_timeout)
         params.supervisor.__post_init__()
+        if not free_orient:
+            params.free_orient = None
         self.core = ControllerCore(None, params, JointLimits.from_yaml(robot_path))
         self._lock = threading.Lock()
 

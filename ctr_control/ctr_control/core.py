@@ -109,6 +109,7 @@ class CoreParams:
     estimator_history: float = 0.5
     correction: laws.CorrectionGains = field(default_factory=laws.CorrectionGains)
     correction_enabled: bool = True
+    free_orient: laws.FreeOrientGains | None = None  # mode I gains, wire free (laws.FreeOrientGains); None: off
     compensation: np.ndarray | None = None
     auto_orient_gain: float = 1.0
     auto_orient_max_rate: float = 0.05
@@ -129,6 +130,9 @@ class CoreParams:
             kw["correction"] = laws.CorrectionGains(**d.pop("correction"))
         if "supervisor" in d:
             kw["supervisor"] = SupervisorParams(**d.pop("supervisor"))
+        if "free_orient" in d:
+            c = d.pop("free_orient")
+            kw["free_orient"] = None if c is None else laws.FreeOrientGains(**c)
         if "backlash" in d:
             b = dict(d.pop("backlash"))
             extra = set(b) - set(BacklashParams.__dataclass_fields__)
@@ -163,7 +167,8 @@ class CoreState:
     """What the core reports (ctr_msgs/ControllerState): mode, fault, message, tip_reference / tip_estimate
     (3 floats) [m] in W0 (NaN when unknown), tip_angle_estimate [rad], reasons (rules that acted this tick),
     auto_orient and auto_orient_done, force_bound [N], backlash_takeup (a take-up is holding the motion),
-    carriage (3 floats) [m]: the modelled stage carriage position (W)."""
+    carriage (3 floats) [m]: the modelled stage carriage position (W); in_contact: laws.ContactDetector's
+    state; free_orient_gains: laws.FreeOrientGains are in use."""
 
     mode: Mode
     fault: str
@@ -177,6 +182,8 @@ class CoreState:
     force_bound: float = 0.0
     backlash_takeup: bool = False
     carriage: tuple = (math.nan, math.nan, math.nan)
+    in_contact: bool = False
+    free_orient_gains: bool = False
 
 
 _NAN3 = (math.nan, math.nan, math.nan)
@@ -249,6 +256,8 @@ class ControllerCore:
         self.supervisor = Supervisor(limits, p.supervisor)
         self.estimator = laws.TipEstimator(p.estimator_gain, p.estimator_history, p.period)
         self.corrector = laws.TipCorrector(p.correction)
+        self.contact = laws.ContactDetector(p.free_orient) if p.free_orient is not None else None
+        self._free_gains = False  # FreeOrientGains in use
         self.backlash = BacklashModel(p.backlash)
         self._encoders = laws.SampleHistory(int(math.ceil(p.estimator_history / p.period)) + 1, 3)
         self._comp = None if p.compensation is None else np.asarray(p.compensation, dtype=float).tolist()
@@ -475,11 +484,19 @@ class ControllerCore:
         if res.fault:
             m.fault(res.fault)
         reasons.extend(res.reasons)
+        if self.contact is not None:  # gains for the next tick (laws.FreeOrientGains)
+            free = not self.contact.update(t, res.force_bound) and m.mode == Mode.ORIENT and not self.auto_orient
+            if free != self._free_gains:
+                self._free_gains = free
+                self.estimator.gain = p.free_orient.estimator_gain if free else p.estimator_gain
+                self.corrector.gains = p.free_orient.correction if free else p.correction
         out = res.qdot
         if m.mode == Mode.FAULT or not q_ok or bad_input:
             out = np.zeros(N_JOINTS)
         state = CoreState(mode=m.mode, fault=m.fault_reason, message=m.message, tip_reference=self._tip_ref,
                           tip_estimate=tuple(est[:3]), tip_angle_estimate=float(est[3]), reasons=reasons,
                           auto_orient=self.auto_orient, auto_orient_done=done, force_bound=res.force_bound,
-                          backlash_takeup=takeup, carriage=tuple(carriage) if carriage is not None else _NAN3)
+                          backlash_takeup=takeup, carriage=tuple(carriage) if carriage is not None else _NAN3,
+                          in_contact=self.contact is not None and self.contact.in_contact,
+                          free_orient_gains=self._free_gains)
         return out, state

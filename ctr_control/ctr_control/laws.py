@@ -33,7 +33,7 @@ Where the seed is wrong or silent, and what we do instead:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -215,6 +215,72 @@ class CorrectionGains:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"CorrectionGains.{name} must be finite and >= 0, got {v!r}")
+
+
+@dataclass
+class FreeOrientGains:
+    """Faster vision blend and tip correction in mode I while the wire is free (not in the seeds).
+
+    Turning the angle tube with the tip held still (mode I), the observed tip differs from the 1 kHz
+    prediction by model error only (the bore-clearance bias grows as the tube turns, backlash), which fast
+    blending and a stiff correction remove: 0.046 mm drift against 0.094 mm with the base gains over the 30 deg
+    turn (tests/test_closed_loop.py).  When the wire pushes on tissue the difference is the contact itself and
+    the stiff correction drives the stage into it until the force hold stops everything (measured: auto-orient
+    in the vessel stalled); in mode II the vessel guides the tip and the extra stage reversals cost feed
+    (backlash take-ups hold the tubes).  So these gains apply in ORIENT only, under the operator's angle rate
+    (not auto-orient: in the procedure it aligns a wire already through the vessel wall, where the force
+    estimate comes and goes; with these gains there the tube turned 0.74 mm further and the stent stayed on the
+    wire, measured with run_procedure), and only while the wire is free: it counts as in contact from the tick the supervisor's upper force bound [N] reaches ``force_on`` until it
+    has stayed below ``force_off`` for ``hold`` [s] (hysteresis; a missing estimate counts as 0 N, the hold
+    rides over estimates dropped in contact).  estimator_gain [-], correction (CorrectionGains).
+    """
+
+    force_on: float = 3e-3
+    force_off: float = 1.5e-3
+    hold: float = 0.5
+    estimator_gain: float = 0.8
+    correction: CorrectionGains = field(default_factory=lambda: CorrectionGains(kp=10.0, ki=20.0))
+
+    def __post_init__(self):
+        if isinstance(self.correction, dict):
+            self.correction = CorrectionGains(**self.correction)
+        for name in ("force_on", "force_off", "hold"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"FreeOrientGains.{name} must be finite and >= 0, got {v!r}")
+        if self.force_off > self.force_on:
+            raise ValueError(f"FreeOrientGains.force_off ({self.force_off}) must not exceed force_on "
+                             f"({self.force_on})")
+        if not (math.isfinite(self.estimator_gain) and 0.0 <= self.estimator_gain <= 1.0):
+            raise ValueError(f"FreeOrientGains.estimator_gain must be in [0, 1], got {self.estimator_gain!r}")
+
+
+class ContactDetector:
+    """Contact from the force bound with FreeOrientGains' hysteresis and hold, tick by tick (plain floats)."""
+
+    def __init__(self, schedule: FreeOrientGains):
+        self.s = schedule
+        self.in_contact = False
+        self._t_low = -math.inf  # since when the bound has been below force_off [s]
+
+    def reset(self):
+        self.in_contact = False
+        self._t_low = -math.inf
+
+    def update(self, t: float, force_bound: float) -> bool:
+        """Feed the upper force bound [N] at time t [s] (nan or a missing estimate: pass 0); True in contact."""
+        b = force_bound if math.isfinite(force_bound) else 0.0
+        if b >= self.s.force_on:
+            self.in_contact = True
+            self._t_low = math.inf
+        elif b < self.s.force_off:
+            if self._t_low > t:
+                self._t_low = t
+            if self.in_contact and t - self._t_low >= self.s.hold:
+                self.in_contact = False
+        else:
+            self._t_low = math.inf
+        return self.in_contact
 
 
 class TipCorrector:

@@ -504,3 +504,68 @@ def test_no_fault_before_the_first_joint_state():
     t += 0.05
     qd, st = core.step(t, ControllerInputs(Q0, t - 0.05, None, command=cmd_at(t)))
     assert st.mode == Mode.FAULT and "measured_js" in st.fault
+
+
+def test_contact_detector_thresholds_hysteresis_and_hold():
+    """In contact from the tick the bound reaches force_on (not below it); free again only after the bound has
+    stayed below force_off for `hold` seconds; the band between resets that clock; nan counts as 0 N."""
+    s = laws.FreeOrientGains(force_on=3e-3, force_off=1.5e-3, hold=0.5)
+    d = laws.ContactDetector(s)
+    assert not d.update(0.0, 0.0)
+    assert not d.update(0.1, 3e-3 * (1 - 1e-9))          # just below force_on
+    assert d.update(0.2, 3e-3)                            # at force_on
+    assert d.update(0.3, 1e-3) and d.update(0.3 + 0.5 - 1e-6, 1e-3)   # below force_off, hold not yet over
+    assert not d.update(0.8, 1e-3)                        # hold over
+    assert d.update(1.0, 5e-3)
+    assert d.update(1.1, float("nan")) and d.update(1.3, 2e-3)        # nan = 0 N, then the band resets the clock
+    assert d.update(1.4, 0.0) and d.update(1.8, 0.0)      # 0.4 s below force_off since 1.4 s
+    assert not d.update(1.9, 0.0)
+    with pytest.raises(ValueError):
+        laws.FreeOrientGains(force_on=1e-3, force_off=2e-3)
+    with pytest.raises(ValueError):
+        laws.FreeOrientGains(estimator_gain=1.5)
+
+
+def test_free_orient_gains_only_in_manual_orient_without_contact():
+    """controller.yaml's free_orient gains are in use in ORIENT under the operator's rate with no contact, and
+    the base gains in IDLE, in contact (the force bound at force_on), under auto-orient and in ADVANCE."""
+    rob = StraightWireRobot()
+    core = make_core()
+    p = core.p
+    assert p.free_orient is not None and p.free_orient.estimator_gain != p.estimator_gain
+    q = Q0.copy()
+    S = np.eye(2) * 1e-12
+
+    def tick(t, force=0.0):
+        f = ForceInput(np.array([force, 0.0, 0.0]), S, t)
+        return core.step(t, ControllerInputs(q, t, obs_at(rob, q, t), f, cmd_at(t)))[1]
+
+    def gains():
+        return core.estimator.gain, core.corrector.gains
+
+    t = settle(core, q)
+    st = tick(t)
+    assert not st.free_orient_gains and gains() == (p.estimator_gain, p.correction)
+    th = q[3] / R_I
+    assert core.set_mode(Mode.ORIENT, [math.cos(th), math.sin(th), 0])[0]
+    t += DT
+    st = tick(t)
+    assert st.free_orient_gains and gains() == (p.free_orient.estimator_gain, p.free_orient.correction)
+    t += DT
+    st = tick(t, force=p.free_orient.force_on)   # the 95 % bound of a near-exact estimate: >= force_on
+    assert st.in_contact and not st.free_orient_gains and gains() == (p.estimator_gain, p.correction)
+    for _ in range(int(p.free_orient.hold / DT) + 2):
+        t += DT
+        st = tick(t)
+    assert not st.in_contact and st.free_orient_gains
+    core.set_auto_orient(True)
+    t += DT
+    st = tick(t)
+    assert not st.free_orient_gains and gains() == (p.estimator_gain, p.correction)
+    core.set_auto_orient(False)
+    assert core.set_mode(Mode.IDLE)[0]
+    xT = np.array([math.cos(th), math.sin(th), 0.0])
+    assert core.set_mode(Mode.ADVANCE, xT)[0]
+    t += DT
+    st = tick(t)
+    assert not st.free_orient_gains and gains() == (p.estimator_gain, p.correction)

@@ -123,6 +123,11 @@ def record(name: str, out: Path) -> Path:
 
 
     extra = {"ctr_controller": {"joint_state_timeout_s": JS_TIMEOUT_S}}
+    if name == "mode1_orient":
+        # the base gains: the replay is open loop (the recorded encoders do not answer the replayed commands), so a
+        # backlash take-up the replayed law starts where the recorded one did not never ends; with the stiff
+        # free-orient correction that held 125 of ~150 replayed states (measured), leaving too little to compare
+        extra["ctr_controller"]["free_orient_gains"] = False
     if name == "mode2_contact":
         extra["ctr_driver"] = {"initial_stage_y_m": contact_start_stage_y()}
     nodes = [n for n in CONFIGS["sim"] if n.name in NODES]
