@@ -149,11 +149,13 @@ def main(argv=None) -> int:
     except (RuntimeError, FileNotFoundError) as exc:
         failure = str(exc)
     finally:
-        if recorder is not None:
-            recorder.close()
+        # the spinner first: destroying the recorder's subscriptions while another thread waits on them raised
+        # rclpy's InvalidHandle in the spinner ("destruction was requested"), printed at the end of a demo
         stop.set()
         if spinner.is_alive():
             spinner.join(timeout=2)
+        if recorder is not None:
+            recorder.close()
         node.destroy_node()
         rclpy.shutdown()
         codes = suite.stop()
