@@ -414,6 +414,7 @@ class DiagnosticsMonitor:
         self.messages: dict[str, str] = {}
         self.count = 0
         self.updates: dict[str, int] = {}  # statuses received per node
+        self.stamps: dict[str, float] = {}  # header stamp [s] of each node's latest status (its clock)
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on, DEFAULT_QOS)
 
     def _on(self, msg):
@@ -422,6 +423,7 @@ class DiagnosticsMonitor:
             self.levels[st.name] = int.from_bytes(st.level, "little") if isinstance(st.level, bytes) else int(st.level)
             self.messages[st.name] = st.message
             self.updates[st.name] = self.updates.get(st.name, 0) + 1
+            self.stamps[st.name] = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         self.count += 1
 
     def wait_fresh(self, ros, names, n: int = 2, timeout: float = 5.0) -> None:

@@ -110,10 +110,15 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
     bad_kinds: dict[tuple[str, str], int] = {}
     lock = threading.Lock()
 
+    relayed: dict[str, list] = {}  # ROS time [s] of each relayed good message, per topic
+
     def relay(src, dst, typ, qos):
+        times = relayed.setdefault(dst, [])
+
         def cb(msg):
             with lock:
                 good[dst] += 1
+                times.append(node.get_clock().now().nanoseconds * 1e-9)
             pub[dst].publish(msg)
         node.create_subscription(typ, src, cb, qos)
 
@@ -197,6 +202,7 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
     ros.wait_until(lambda: all(f"/{n}" in diag.latest for n in NODES), 5.0, "diagnostics of every node")
     diag.wait_fresh(ros, [f"/{n}" for n in NODES])
     base = {n: dict(diag.latest[f"/{n}"]) for n in NODES}
+    base_stamp = {n: diag.stamps[f"/{n}"] for n in NODES}
     base_good, base_bad = dict(good), dict(bad)
     n_states = len(states)
 
@@ -243,6 +249,17 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
         return int(float(diag.latest[f"/{nm}"].get(key, 0))) - int(float(base[nm].get(key, 0)))
 
     sent_good = {t: good[t] - base_good[t] for t in good}
+    end_stamp = {n: diag.stamps[f"/{n}"] for n in NODES}
+
+    def good_for(topic, nm):
+        """Good messages of `topic` that `nm`'s counters can hold between its two snapshots. The relayed
+        streams never stop (a node keeps publishing, teleop at 50 Hz): count those relayed between the two
+        statuses' stamps, the first one 0.1 s early (a message relayed just before the first status may reach
+        the node after it: counted there, so it must be counted here; the margin can only add to `lost`)."""
+        if topic not in relayed:
+            return sent_good[topic]
+        with lock:
+            return sum(1 for t in relayed[topic] if base_stamp[nm] - 0.1 < t <= end_stamp[nm])
     sent_bad = {t: bad[t] - base_bad[t] for t in bad}
     consumers = {"measured_js": JS_CONSUMERS, "sim/true_js": ("ctr_microscope",), "servo_jv": ("ctr_driver",),
                  "microscope/image_raw": ("ctr_vision",), "guidewire/observation": OBS_CONSUMERS,
@@ -256,7 +273,7 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
         for nm in nodes:
             benign = accepted_by_design.get((nm, topic), set())
             n_benign = sum(v for (t, k), v in bad_kinds.items() if t == topic and k in benign)
-            g, b = sent_good[topic] + n_benign, sent_bad[topic] - n_benign
+            g, b = good_for(topic, nm) + n_benign, sent_bad[topic] - n_benign
             acc, drp = delta(nm, f"{topic}.accepted"), delta(nm, f"{topic}.dropped")
             lost = g + b - acc - drp
             per_node_bad[nm] += b

@@ -178,6 +178,50 @@ def share_file(package: str, *parts: str) -> str:
     return os.path.join(get_package_share_directory(package), *parts)
 
 
+class PolledSubscription:
+    """A subscription that no executor waits on: the caller's own thread takes its messages (``take_all``).
+
+    For the 1 kHz inputs of the 1 kHz loops (the controller's measured_js, the driver's servo_jv).  Taken by the
+    executor, each message costs a callback in the executor thread, which must hold the GIL; when that thread is
+    preempted while holding it the loop thread waits behind it (measured: stalls up to 45 ms with the whole
+    suite on 2 cores, README "Timing").  Taken at the start of the loop's tick instead, the executor thread stays
+    idle at 1 kHz, and the message is as fresh as it was in the callback (the loop runs at the stream's rate).
+    rcl resolves and remaps the topic like any subscription, and the graph shows it as the node's.  Built on
+    rclpy's own ``_rclpy.Subscription`` (what Node.create_subscription wraps) and its ``take_message``, as the
+    executors use them (rclpy 7.1.6, requirements.lock).  close() before the node is destroyed.
+    """
+
+    def __init__(self, node: Node, msg_type, topic: str, qos: QoSProfile):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.type_support import check_is_valid_msg_type
+
+        check_is_valid_msg_type(msg_type)  # also loads the type support
+        self.msg_type = msg_type
+        self.topic = topic
+        with node.handle:
+            self._handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
+        self._closed = False
+
+    def take_all(self, limit: int = 100):
+        """The messages received since the last call, oldest first (at most ``limit``; the QoS depth bounds the
+        queue anyway).  [] after close()."""
+        out = []
+        if self._closed:
+            return out
+        with self._handle:
+            while len(out) < limit:
+                got = self._handle.take_message(self.msg_type, False)
+                if got is None:
+                    break
+                out.append(got[0])
+        return out
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._handle.destroy_when_not_in_use()
+
+
 def subscribe_joints(node: Node, callback):
     """Subscribe `callback` to the joint states named by the parameter ``joints_topic`` (declared here):
     measured_js (1 kHz, DESIGN.md) by default, or the simulated driver's 100 Hz measured_js/throttled, which is

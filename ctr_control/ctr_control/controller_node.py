@@ -4,7 +4,8 @@ A thin adapter (DESIGN.md): parameters, topics, QoS, timing.  The mechanics and 
 ctr_control.core / laws / backlash / supervisor and ctr_kinematics.stent_robot.
 
 Subscribes (relative names, DESIGN.md topic table)
-  measured_js (sensor_msgs/JointState, SERVO_QOS): joint ENCODER positions [m] (all six joints required).
+  measured_js (sensor_msgs/JointState, SERVO_QOS): joint ENCODER positions [m] (all six joints required); taken
+    by the control thread at each tick (ctr_common.node_util.PolledSubscription), not by the executor.
   kinematics/jacobian (ctr_msgs/CtrJacobian, DEFAULT_QOS): the tip Jacobian at the observed pose (3x6, rows
     v_B in frame O); used in place of the local model's J while no older than jacobian_max_age_s.
   guidewire/observation (ctr_msgs/GuideWireObservation, DEFAULT_QOS): frame O (placed at the stage encoders at
@@ -52,7 +53,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, now_seconds, run
+from ctr_common.node_util import (DEFAULT_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription,
+                                  now_seconds, run)
 from ctr_common.inputs import FRAME_O, FRAME_WORLD, parse_observation
 from ctr_common.validate import (InputError, check_stamp, joint_map, require_covariance, require_finite,
                                  stamp_seconds)
@@ -142,7 +144,8 @@ class ControllerNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self._pub_servo = self.create_publisher(JointState, "servo_jv", SERVO_QOS)
         self._pub_state = self.create_publisher(ControllerState, "controller/state", LATCHED_QOS)
-        self.create_subscription(JointState, "measured_js", self._on_js, SERVO_QOS)
+        # measured_js (1 kHz) is taken by the control thread at each tick, not by the executor (PolledSubscription)
+        self._js_sub = PolledSubscription(self, JointState, "measured_js", SERVO_QOS)
         self.create_subscription(CtrJacobian, "kinematics/jacobian", self._on_jacobian, DEFAULT_QOS)
         self.create_subscription(GuideWireObservation, "guidewire/observation", self._on_obs, DEFAULT_QOS)
         self.create_subscription(TipForce, "force/estimate", self._on_force, DEFAULT_QOS)
@@ -173,6 +176,7 @@ class ControllerNode(Node):
         self._state_stop.set()
         self.loop.stop()
         self._state_thread.join(1.0)
+        self._js_sub.close()
 
     def _on_loop_error(self, exc):
         self.diag.drop("control_loop", "exception", repr(exc))
@@ -195,12 +199,13 @@ class ControllerNode(Node):
         check_stamp(t, now_seconds(self), max_age, self._max_future)
         return t
 
-    def _on_js(self, msg):
+    def _on_js(self, msg, now_s: float):
+        """One measured_js message, taken by the control thread at its tick; now_s [s] = the tick's clock."""
         try:
             # one stale or out-of-order message among fresh ones is dropped (it must not FAULT the controller);
             # when the stream itself goes stale, the last accepted stamp ages and the supervisor FAULTs on it.
-            # (One clock read per message: this runs at 1 kHz in the executor thread.)
-            t = self._stamp(msg.header, self.core.p.supervisor.joint_state_timeout)
+            t = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
+            check_stamp(t, now_s, self.core.p.supervisor.joint_state_timeout, self._max_future)
             j = joint_map(msg.name, msg.position, JOINT_NAMES)
             prev = self._js
             if prev is not None and t < prev[1]:
@@ -310,6 +315,8 @@ class ControllerNode(Node):
     def _tick(self, n):
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
+        for m in self._js_sub.take_all():
+            self._on_js(m, t)
         js = self._js
         if js is None:
             q, js_t = [math.nan] * len(JOINT_NAMES), -math.inf

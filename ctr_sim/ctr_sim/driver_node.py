@@ -2,8 +2,8 @@
 
 It stands where the real hardware driver will (DESIGN.md "What runs"):
 
-* subscribes ``servo_jv`` (sensor_msgs/JointState, the ``velocity`` field [m/s], SERVO_QOS) and ``estop``
-  (std_msgs/Bool, LATCHED_QOS);
+* subscribes ``servo_jv`` (sensor_msgs/JointState, the ``velocity`` field [m/s], SERVO_QOS; taken by the loop
+  thread at each tick, ctr_common.node_util.PolledSubscription) and ``estop`` (std_msgs/Bool, LATCHED_QOS);
 * runs the model's 1 kHz position loop (seed 000 Sec. 6.1) on a dedicated thread with a time.perf_counter deadline
   clock (sleep until ~0.4 ms before the deadline, then spin-wait);
 * publishes ``measured_js/throttled``: the same samples decimated to ``throttled_rate_hz`` (default 100 Hz), for
@@ -49,7 +49,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
 from ctr_common.deadline import DeadlineLoop
-from ctr_common.node_util import LATCHED_QOS, SERVO_QOS, Diagnostics, declare, now_seconds, run, share_file
+from ctr_common.node_util import (LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription, declare, now_seconds, run,
+                                  share_file)
 from ctr_common.validate import InputError, check_stamp, joint_map, stamp_seconds
 from ctr_sim.axes import CONTROL_PERIOD, JOINT_NAMES, StageDriverModel
 
@@ -106,7 +107,8 @@ class DriverNode(Node):
         self._pub_true = self.create_publisher(JointState, "sim/true_js", SERVO_QOS)
         self._pub_throttled = (self.create_publisher(JointState, "measured_js/throttled", SERVO_QOS)
                                if self._throttled_every else None)
-        self.create_subscription(JointState, "servo_jv", self._on_servo, SERVO_QOS)
+        # servo_jv (1 kHz) is taken by the loop thread at each tick, not by the executor (PolledSubscription)
+        self._servo_sub = PolledSubscription(self, JointState, "servo_jv", SERVO_QOS)
         self.create_subscription(Bool, "estop", self._on_estop, LATCHED_QOS)
         self.diag = Diagnostics(self, status_fn=self._status, period_s=float(diag_period))
         self._measured_msg = JointState(name=list(JOINT_NAMES))
@@ -124,8 +126,9 @@ class DriverNode(Node):
         self.loop.start()
 
     # ------------------------------------------------------------------ inputs (executor thread)
-    def _on_servo(self, msg: JointState) -> None:
-        now = now_seconds(self)  # one clock read per message (1 kHz): the stamp check and the arrival time
+    def _on_servo(self, msg: JointState, now: float) -> None:
+        """One servo_jv message, taken by the loop thread at its tick; now [s] = the tick's clock (the stamp check
+        and the arrival time).  Called with self._lock held."""
         try:
             check_stamp(stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec), now, self._max_age)
             names = list(msg.name)
@@ -139,8 +142,7 @@ class DriverNode(Node):
             self.diag.drop("servo_jv", err)
             return
         velocity = [given.get(j, 0.0) for j in JOINT_NAMES]  # joints not named: zero velocity
-        with self._lock:
-            accepted = self.model.command(JOINT_NAMES, velocity)  # arrival = the model's (real-time) clock
+        accepted = self.model.command(JOINT_NAMES, velocity)  # arrival = the model's (real-time) clock
         if accepted:
             self._last_command_s = now
             self.diag.counter("servo_jv").ok()
@@ -154,8 +156,12 @@ class DriverNode(Node):
     def _tick(self, periods: int) -> None:
         # the stamp is the wake-up instant: the model state after stepping to the current deadline belongs to it
         # (not to the end of a long catch-up step)
-        stamp = self.get_clock().now().to_msg()
+        now = self.get_clock().now()
+        stamp = now.to_msg()
+        commands = self._servo_sub.take_all()
         with self._lock:
+            for msg in commands:  # the commands that arrived since the last tick apply from this tick on
+                self._on_servo(msg, now.nanoseconds * 1e-9)
             self.model.step(periods * CONTROL_PERIOD)
             meas = self.model.measured()
             self._ticks += periods
@@ -207,6 +213,7 @@ class DriverNode(Node):
     def close(self) -> None:
         """Stop the 1 kHz thread (called by ctr_common.node_util.run and the test fixture before destroy_node)."""
         self.loop.stop()
+        self._servo_sub.close()
 
 
 def main(args=None):
