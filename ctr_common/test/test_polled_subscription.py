@@ -1,0 +1,42 @@
+"""ctr_common.node_util.PolledSubscription: messages taken by the caller, never by the executor."""
+import time
+
+from sensor_msgs.msg import JointState
+
+from ctr_common.node_util import SERVO_QOS, PolledSubscription
+
+
+def _wait(pred, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def test_take_all_gives_each_message_once_in_order_and_nothing_after_close(ros):
+    pub = ros.publisher(JointState, "polled_js", SERVO_QOS)
+    sub = PolledSubscription(ros.node, JointState, "polled_js", SERVO_QOS)
+    try:
+        assert _wait(lambda: pub.get_subscription_count() >= 1), "the polled reader never matched"
+        got = []
+        for k in range(5):
+            pub.publish(JointState(name=["a"], position=[float(k)]))
+            assert _wait(lambda: bool(got.extend(sub.take_all()) or len(got) > k), 2.0), f"message {k} not taken"
+        assert [m.position[0] for m in got] == [0.0, 1.0, 2.0, 3.0, 4.0]
+        assert sub.take_all() == []                     # each message once
+        # KEEP_LAST 1 (SERVO_QOS, DESIGN.md): of a burst between two takes only the newest is kept
+        for k in (10.0, 11.0, 12.0):
+            pub.publish(JointState(name=["a"], position=[k]))
+        time.sleep(0.2)
+        assert [m.position[0] for m in sub.take_all()] == [12.0]
+        # in the ROS graph, but not among the node's subscriptions that an executor waits on
+        assert ros.node.count_subscribers("polled_js") >= 1
+        assert all(s.topic_name != "/polled_js" for s in ros.node.subscriptions)
+    finally:
+        sub.close()
+    pub.publish(JointState(name=["a"], position=[1.0]))
+    time.sleep(0.1)
+    assert sub.take_all() == []
+    sub.close()                                         # idempotent
