@@ -113,3 +113,19 @@ def test_stent_is_delivered_and_stays_after_retraction(run):
     # it did not move while the wire was pulled back
     out = np.flatnonzero(~log.punctured & (log.t > log.first_time(log.punctured)))
     np.testing.assert_allclose(log.stent_world[out], np.broadcast_to(log.stent_world[-1], (len(out), 2)), atol=1e-12)
+
+
+def test_the_ros_suite_gives_the_teleop_the_scene_vessel_direction():
+    """The ROS demo's operator sends x_T with its mode requests (teleop vessel_direction, suite.yaml); it must be
+    scene.yaml's vessel.direction, which the harness runs above use. Zero (the teleop default) left the controller
+    without x_T: auto-orient and ADVANCE were refused in the demo ("x_T unset")."""
+    from ctr_sim.bringup import default_params_file
+
+    with open(default_params_file()) as fh:
+        suite = yaml.safe_load(fh)
+    with open(default_scene_path()) as fh:
+        scene = yaml.safe_load(fh)
+    x_t = np.asarray(suite["ctr_teleop"]["ros__parameters"]["vessel_direction"], float)
+    want = np.asarray(scene["vessel"]["direction"], float)
+    assert np.linalg.norm(x_t) > 0.5
+    np.testing.assert_allclose(x_t / np.linalg.norm(x_t), want / np.linalg.norm(want), atol=1e-12)

@@ -57,6 +57,10 @@ ctr_controller:
 ctr_teleop:
   ros__parameters:
     rate_hz: 50.0                # [Hz] operator/command
+    # x_T sent with the mode requests: the operator reads the vessel's direction off the image (seed 000 Sec. 4.2);
+    # here scene.yaml's vessel.direction (tests/test_procedure.py checks that they agree). Without it ORIENT's
+    # auto-orient and ADVANCE are refused ("x_T unset").
+    vessel_direction: [0.8660254037844386, 0.5, 0.0]
 
 ctr_joystick:
   ros__parameters:
