@@ -159,8 +159,8 @@ def advance_and_feed(env, t_from: float, timeout: float = 15.0) -> tuple[float, 
     while time.monotonic() < deadline:
         st = env["states"][-1]
         if st.mode != ControllerState.MODE_ADVANCE:
-            if entries:  # why the last entry ended (printed by the tests: README "Known gaps")
-                env.setdefault("rearm_reasons", collections.Counter())[st.fault.split(":")[0] or "IDLE"] += 1
+            if st.mode == ControllerState.MODE_FAULT:  # why ADVANCE ended (printed by the tests: README "Known gaps")
+                env.setdefault("rearm_reasons", collections.Counter())[st.fault.split(":")[0]] += 1
             entries += 1
             env["op"].cmd = dict(enabled=True)
             reset_idle(env)
@@ -212,7 +212,7 @@ def test_advance_holds_when_vision_dies_and_resumes_after_restart(suite):
     env = suite
     obs = env["obs"]
     spoiled = []
-    for attempt in range(3):
+    for _ in range(3):
         reset_idle(env)
         env["op"].cmd = dict(enabled=True)
         env["ros"].wait_until(lambda: obs and obs[-1].valid, 10.0, "a valid observation")
@@ -252,7 +252,7 @@ def test_advance_holds_when_vision_dies_and_resumes_after_restart(suite):
     t_feed, rearms = advance_and_feed(env, t_obs)
     how = "by itself" if rearms == 0 else f"after {rearms} re-arm(s) by the operator (joint-state FAULT meanwhile)"
     print(f"vision restarted: first observation after {dt_obs:.1f} s ({starts} start(s)), feed again "
-          f"{t_feed - t_obs:.2f} s later, {how}; re-arms before the kill: {entries - 1}; why ADVANCE ended: "
+          f"{t_feed - t_obs:.2f} s later, {how}; re-arms before the kill: {entries - 1}; FAULTs that ended ADVANCE: "
           f"{dict(env.get('rearm_reasons', {}))}")
     env["op"].cmd = dict(enabled=True)
     assert set_mode(env, 0).accepted
@@ -324,7 +324,8 @@ def test_flooded_operator_command_keeps_the_loop_or_faults_cleanly(suite):
     p99 = [s.loop_period_p99 for s in flooded]
     modes = {s.mode for s in flooded}
     print(f"\nflood of operator/command at {rate:.0f} Hz from another process: controller loop rate min "
-          f"{min(rates):.1f} Hz, median {sorted(rates)[len(rates) // 2]:.1f} Hz, period p99 max {max(p99) * 1e3:.2f} ms, "
+          f"{min(rates):.1f} Hz, median {sorted(rates)[len(rates) // 2]:.1f} Hz, "
+          f"period p99 max {max(p99) * 1e3:.2f} ms, "
           f"modes {modes}")
     # the stated tolerance: the loop keeps >= 800 Hz (-20 %) or the controller FAULTs with a reason
     faulted = [s for s in flooded if s.mode == ControllerState.MODE_FAULT]

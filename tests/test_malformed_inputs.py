@@ -105,22 +105,21 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
             "kinematics/jacobian": (CtrJacobian, DEFAULT_QOS), "force/estimate": (TipForce, DEFAULT_QOS),
             "operator/command": (OperatorCommand, DEFAULT_QOS), "joy": (Joy, DEFAULT_QOS)}
     pub = {t: ros.publisher(typ, t, qos) for t, (typ, qos) in pubs.items()}
-    good = {t: 0 for t in pubs}
+    good_t: dict[str, list] = {t: [] for t in pubs}  # ROS time [s] of each good message sent, per topic
     bad = {t: 0 for t in pubs}
     bad_kinds: dict[tuple[str, str], int] = {}
     lock = threading.Lock()
 
-    relayed: dict[str, list] = {}  # ROS time [s] of each relayed good message, per topic
+    def now():
+        return node.get_clock().now().nanoseconds * 1e-9
+
+    def send_good(topic, msg, t):
+        with lock:
+            good_t[topic].append(t)
+        pub[topic].publish(msg)
 
     def relay(src, dst, typ, qos):
-        times = relayed.setdefault(dst, [])
-
-        def cb(msg):
-            with lock:
-                good[dst] += 1
-                times.append(node.get_clock().now().nanoseconds * 1e-9)
-            pub[dst].publish(msg)
-        node.create_subscription(typ, src, cb, qos)
+        node.create_subscription(typ, src, lambda msg: send_good(dst, msg, now()), qos)
 
     relay("/fz/image_raw", "microscope/image_raw", Image, IMAGE_QOS)
     relay("/fz/observation", "guidewire/observation", GuideWireObservation, DEFAULT_QOS)
@@ -139,20 +138,13 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
     stop = threading.Event()
     gaps: list = []
 
-    def now():
-        return node.get_clock().now().nanoseconds * 1e-9
-
     def good_streams(k, t):
         if k % 5 == 0:
-            pub["measured_js"].publish(fm.good_joint_state(t))
-            good["measured_js"] += 1
-            pub["sim/true_js"].publish(fm.good_joint_state(t))
-            good["sim/true_js"] += 1
-            pub["servo_jv"].publish(fm.good_joint_state(t, {j: 0.0 for j in fm.JOINTS}, "velocity"))
-            good["servo_jv"] += 1
+            send_good("measured_js", fm.good_joint_state(t), t)
+            send_good("sim/true_js", fm.good_joint_state(t), t)
+            send_good("servo_jv", fm.good_joint_state(t, {j: 0.0 for j in fm.JOINTS}, "velocity"), t)
         if k % 10 == 0:
-            pub["joy"].publish(fm.good_joy(t))
-            good["joy"] += 1
+            send_good("joy", fm.good_joy(t), t)
 
     def run(seconds, schedule, n_ticks=None):
         k, deadline, last = 0, time.perf_counter(), time.perf_counter()
@@ -183,8 +175,9 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
     warm = threading.Thread(target=run, args=(25.0, None), daemon=True)
     warm.start()
     try:
-        ros.wait_until(lambda: any(o.valid for o in obs_seen[-3:]) and good["kinematics/jacobian"] > 2
-                       and good["force/estimate"] > 2 and servo.count > 100 and good["operator/command"] > 5,
+        ros.wait_until(lambda: any(o.valid for o in obs_seen[-3:]) and len(good_t["kinematics/jacobian"]) > 2
+                       and len(good_t["force/estimate"]) > 2 and servo.count > 100
+                       and len(good_t["operator/command"]) > 5,
                        25.0, "valid observations, jacobians, force estimates, operator commands and servo_jv")
         # the controller may have faulted while the processes started (measured_js not yet flowing): reset it
         client = node.create_client(SetMode, "controller/set_mode")
@@ -203,7 +196,7 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
     diag.wait_fresh(ros, [f"/{n}" for n in NODES])
     base = {n: dict(diag.latest[f"/{n}"]) for n in NODES}
     base_stamp = {n: diag.stamps[f"/{n}"] for n in NODES}
-    base_good, base_bad = dict(good), dict(bad)
+    base_good, base_bad = {t: len(v) for t, v in good_t.items()}, dict(bad)
     n_states = len(states)
 
     # bad set_mode requests (paced, from a thread of the test's own): every one must be refused
@@ -248,18 +241,16 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
     def delta(nm, key):
         return int(float(diag.latest[f"/{nm}"].get(key, 0))) - int(float(base[nm].get(key, 0)))
 
-    sent_good = {t: good[t] - base_good[t] for t in good}
+    sent_good = {t: len(v) - base_good[t] for t, v in good_t.items()}
     end_stamp = {n: diag.stamps[f"/{n}"] for n in NODES}
 
     def good_for(topic, nm):
-        """Good messages of `topic` that `nm`'s counters can hold between its two snapshots. The relayed
-        streams never stop (a node keeps publishing, teleop at 50 Hz): count those relayed between the two
-        statuses' stamps, the first one 0.1 s early (a message relayed just before the first status may reach
-        the node after it: counted there, so it must be counted here; the margin can only add to `lost`)."""
-        if topic not in relayed:
-            return sent_good[topic]
+        """Good messages of `topic` that `nm`'s counters can hold between its two snapshots: those sent between
+        the two statuses' stamps (the relayed streams never stop: a node keeps publishing, teleop at 50 Hz), the
+        first one 0.1 s early (a message sent just before the first status may reach the node after it: counted
+        there, so it must be counted here; the margin can only add to `lost`)."""
         with lock:
-            return sum(1 for t in relayed[topic] if base_stamp[nm] - 0.1 < t <= end_stamp[nm])
+            return sum(1 for t in good_t[topic] if base_stamp[nm] - 0.1 < t <= end_stamp[nm])
     sent_bad = {t: bad[t] - base_bad[t] for t in bad}
     consumers = {"measured_js": JS_CONSUMERS, "sim/true_js": ("ctr_microscope",), "servo_jv": ("ctr_driver",),
                  "microscope/image_raw": ("ctr_vision",), "guidewire/observation": OBS_CONSUMERS,

@@ -12,7 +12,6 @@ The playback's timing error (actual minus scheduled publication) is measured on 
 from __future__ import annotations
 
 import collections
-
 import json
 import math
 import threading
@@ -226,8 +225,8 @@ def test_controller_replay_matches_golden(session, tmp_path):
                 "/operator/command"])
     servo: list = []
     states: list = []
-    r.ros.node.create_subscription(JointState, "servo_jv", lambda m: servo.append((stamp_ns(m.header), list(m.velocity))),
-                                   SERVO_QOS)
+    r.ros.node.create_subscription(JointState, "servo_jv",
+                                   lambda m: servo.append((stamp_ns(m.header), list(m.velocity))), SERVO_QOS)
     r.ros.node.create_subscription(ControllerState, "controller/state", states.append, LATCHED_QOS)
     golden_states = recorded(session, "/controller/state")
     # the operator's mode requests, at the bag times where the recorded controller changed mode
@@ -271,48 +270,45 @@ def test_controller_replay_matches_golden(session, tmp_path):
     r_t = np.array([t for t, _ in servo]) * 1e-9
     r_v = np.array([v for _, v in servo])
     scale = np.maximum(np.abs(g_v).max(axis=0), 1e-6)
-    worst = 0.0
     edges = np.arange(g_t[0] + 0.2, g_t[-1] - 0.2, 0.1)
-    compared = 0
     # windows in which either controller held for a stale input are left out (the replay's observations arrive at
     # the RECORDER's receive time, later than the live controller got them (by the recorder's own latency), so the
     # 0.3 s observation-age hold of ADVANCE does not fall on the same ticks).
     # Likewise windows in which either controller's state gives any reason (a hold, a backlash take-up, a
     # saturation: stateful supervision whose onset follows tick timing) or the two are not in the same mode: the
     # comparison is of the control law itself.
-    def modes_in(states_with_t, a, b):
-        return {m.mode for t, m in states_with_t if a - 0.05 <= t <= b + 0.05}
-
-    def held(states_with_t, a, b):
-        return any(m.fault for t, m in states_with_t if a - 0.05 <= t <= b + 0.05)
-
     g_states = [(t * 1e-9, m) for t, m in golden_states]
     r_states = [(stamp_ns(m.header) * 1e-9, m) for m in states]
 
+    def in_window(states_with_t, a, b):
+        return [m for t, m in states_with_t if a - 0.05 <= t <= b + 0.05]
+
     def reasons(sts):
-        return collections.Counter(r.split(":")[0] for _, m in sts for r in m.fault.split("; ") if r).most_common(4)
+        return collections.Counter(why.split(":")[0] for _, m in sts for why in m.fault.split("; ") if why
+                                   ).most_common(4)
     print(f"  reasons in controller/state, golden: {reasons(g_states)}; replayed: {reasons(r_states)}")
-    skipped, diffs = 0, []
+    skipped, windows = 0, []   # windows: (start [s], joint-wise |mean difference| / peak, golden mean, replayed mean)
     for a, b in zip(edges[:-1], edges[1:]):
         gi, ri = (g_t >= a) & (g_t < b), (r_t >= a) & (r_t < b)
         if gi.sum() < 20 or ri.sum() < 20:
             continue
-        mg, mr = modes_in(g_states, a, b), modes_in(r_states, a, b)
-        if held(g_states, a, b) or held(r_states, a, b) or len(mg) != 1 or mg != mr:
+        gw, rw = in_window(g_states, a, b), in_window(r_states, a, b)
+        mg, mr = {m.mode for m in gw}, {m.mode for m in rw}
+        if any(m.fault for m in gw + rw) or len(mg) != 1 or mg != mr:
             skipped += 1
             continue
-        d = np.abs(g_v[gi].mean(axis=0) - r_v[ri].mean(axis=0)) / scale
-        diffs.append(float(d.max()))
-        if d.max() > worst:
-            worst_at = (a - g_t[0], int(d.argmax()), g_v[gi].mean(axis=0), r_v[ri].mean(axis=0))
-        worst = max(worst, float(d.max()))
-        compared += 1
+        g_mean, r_mean = g_v[gi].mean(axis=0), r_v[ri].mean(axis=0)
+        windows.append((a, np.abs(g_mean - r_mean) / scale, g_mean, r_mean))
+    diffs = [float(d.max()) for _, d, _, _ in windows]
+    compared = len(windows)
+    worst = max(diffs, default=0.0)
     print(f"{session}: servo_jv {len(servo)} replayed vs {len(gold)} golden; {compared} windows of 100 ms compared "
           f"({skipped} with a hold, a take-up or a mode change left out), worst "
           f"window-mean difference {worst * 100:.1f} % of each joint's peak")
     if worst > 0:
-        print(f"  worst window at {worst_at[0]:.2f} s, joint {worst_at[1]}: golden {np.round(worst_at[2] * 1e6, 1)} "
-              f"um/s, replayed {np.round(worst_at[3] * 1e6, 1)} um/s; peaks {np.round(scale * 1e6, 1)} um/s")
+        a, d, g_mean, r_mean = windows[int(np.argmax(diffs))]
+        print(f"  worst window at {a - g_t[0]:.2f} s, joint {int(d.argmax())}: golden {np.round(g_mean * 1e6, 1)} "
+              f"um/s, replayed {np.round(r_mean * 1e6, 1)} um/s; peaks {np.round(scale * 1e6, 1)} um/s")
     med, p90 = float(np.median(diffs)), float(np.percentile(diffs, 90))
     print(f"  window differences: median {med * 100:.1f} %, p90 {p90 * 100:.1f} % of each joint's peak")
     # the same control law on the same inputs (measured: median 0.9 %, p90 1.3 % in mode I; 0.0 / 0.8 % in the

@@ -314,8 +314,8 @@ def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_o
     Returns the timing errors [s] (actual minus scheduled publication time) of every message published.
     Messages earlier than start_offset_s after the bag's start are skipped. Raises BagError for a damaged bag.
     clock=True also publishes /clock (rosgraph_msgs/Clock) = the bag time, just before the first message of each
-    1 ms of bag time (CLOCK_STEP_NS), as `ros2 bag play --clock` does: nodes started with use_sim_time:=true then judge the recorded stamps against
-    the recorded time, so their staleness checks hold during a replay.
+    1 ms of bag time (CLOCK_STEP_NS), as `ros2 bag play --clock` does: nodes started with use_sim_time:=true then
+    judge the recorded stamps against the recorded time, so their staleness checks hold during a replay.
     """
     from rosgraph_msgs.msg import Clock
 

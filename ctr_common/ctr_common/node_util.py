@@ -155,6 +155,17 @@ def declare(node: Node, name: str, default, text: str):
     return node.declare_parameter(name, default, ParameterDescriptor(description=text)).value
 
 
+def declare_realtime(node: Node, default_priority: int, thread: str) -> dict:
+    """Declare a 1 kHz node's ``realtime_priority`` and ``realtime_executor`` parameters; returns the keyword
+    arguments of ctr_common.deadline.DeadlineLoop (realtime_priority None for 0, realtime_others).  ``thread``
+    completes the priority's description (e.g. "the 1 kHz control thread; 0 = normal scheduling (...)")."""
+    prio = declare(node, "realtime_priority", int(default_priority), f"SCHED_FIFO priority of {thread} [1-99]")
+    others = declare(node, "realtime_executor", False, "also run the executor and DDS threads under SCHED_FIFO "
+                     "(realtime_priority - 5): no GIL priority inversion, but normal processes on these cores "
+                     "starve (ctr_common.deadline); for a dedicated control computer")
+    return dict(realtime_priority=prio or None, realtime_others=bool(others))
+
+
 def record_joints(node, history, msg, max_age_s: float) -> bool:
     """A node's measured_js callback body: validate, add to ``history``, count in ``node.diag``; False if dropped."""
     from ctr_common.inputs import parse_joint_state

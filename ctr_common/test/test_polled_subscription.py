@@ -21,9 +21,13 @@ def test_take_all_gives_each_message_once_in_order_and_nothing_after_close(ros):
     try:
         assert _wait(lambda: pub.get_subscription_count() >= 1), "the polled reader never matched"
         got = []
+
+        def taken(count):
+            got.extend(sub.take_all())
+            return len(got) >= count
         for k in range(5):
             pub.publish(JointState(name=["a"], position=[float(k)]))
-            assert _wait(lambda: bool(got.extend(sub.take_all()) or len(got) > k), 2.0), f"message {k} not taken"
+            assert _wait(lambda: taken(k + 1), 2.0), f"message {k} not taken"
         assert [m.position[0] for m in got] == [0.0, 1.0, 2.0, 3.0, 4.0]
         assert sub.take_all() == []                     # each message once
         # KEEP_LAST 1 (SERVO_QOS, DESIGN.md): of a burst between two takes only the newest is kept

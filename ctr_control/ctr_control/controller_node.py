@@ -64,7 +64,7 @@ from ctr_control.modes import Mode
 from ctr_control.supervisor import JointLimits
 from ctr_control.teleop import OperatorCommand
 from ctr_common.deadline import DeadlineLoop
-from ctr_common.node_util import declare, share_file
+from ctr_common.node_util import declare, declare_realtime, share_file
 
 
 def _default_core_yaml() -> str:
@@ -160,13 +160,9 @@ class ControllerNode(Node):
         self._state_stop = threading.Event()
         self._state_thread = threading.Thread(target=self._state_loop, name="controller-state", daemon=True)
         self._servo_msg = JointState(name=list(JOINT_NAMES))
-        rt = declare(self, "realtime_priority", 20, "SCHED_FIFO priority of the 1 kHz control thread [1-99]; 0 = "
-                     "normal scheduling (then the loop shares the CPU with every other node)")
-        rt_all = declare(self, "realtime_executor", False, "also run the executor and DDS threads under SCHED_FIFO "
-                         "(realtime_priority - 5): no GIL priority inversion, but normal processes on these cores "
-                         "starve (ctr_common.deadline); for a dedicated control computer")
-        self.loop = DeadlineLoop(1.0 / rate, self._tick, name="controller-1kHz", on_error=self._on_loop_error,
-                                 realtime_priority=rt or None, realtime_others=bool(rt_all))
+        rt = declare_realtime(self, 20, "the 1 kHz control thread; 0 = normal scheduling (then the loop shares the "
+                              "CPU with every other node)")
+        self.loop = DeadlineLoop(1.0 / rate, self._tick, name="controller-1kHz", on_error=self._on_loop_error, **rt)
         self.loop.start(switch_interval_s=None)  # set above from switch_interval_s
         self._state_thread.start()
 
@@ -194,9 +190,10 @@ class ControllerNode(Node):
                             "realtime": self.loop.realtime}
 
     # ---- inputs (executor thread): validate, then swap a reference -----------------------------------------
-    def _stamp(self, header, max_age):
+    def _stamp(self, header, max_age, now_s=None):
+        """The header stamp [s], checked against now_s [s] (default: a read of the node clock)."""
         t = stamp_seconds(header.stamp.sec, header.stamp.nanosec)
-        check_stamp(t, now_seconds(self), max_age, self._max_future)
+        check_stamp(t, now_seconds(self) if now_s is None else now_s, max_age, self._max_future)
         return t
 
     def _on_js(self, msg, now_s: float):
@@ -204,8 +201,7 @@ class ControllerNode(Node):
         try:
             # one stale or out-of-order message among fresh ones is dropped (it must not FAULT the controller);
             # when the stream itself goes stale, the last accepted stamp ages and the supervisor FAULTs on it.
-            t = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
-            check_stamp(t, now_s, self.core.p.supervisor.joint_state_timeout, self._max_future)
+            t = self._stamp(msg.header, self.core.p.supervisor.joint_state_timeout, now_s)
             j = joint_map(msg.name, msg.position, JOINT_NAMES)
             prev = self._js
             if prev is not None and t < prev[1]:

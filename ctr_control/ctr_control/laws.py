@@ -211,10 +211,21 @@ class CorrectionGains:
     max_speed: float = 0.5e-3
 
     def __post_init__(self):
-        for name in ("kp", "ki", "integral_limit", "max_speed"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"CorrectionGains.{name} must be finite and >= 0, got {v!r}")
+        _require_nonnegative(self, ("kp", "ki", "integral_limit", "max_speed"))
+
+
+def _require_nonnegative(obj, names):
+    """ValueError naming ``<class>.<field>`` unless every named field of obj is finite and >= 0."""
+    for name in names:
+        v = getattr(obj, name)
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"{type(obj).__name__}.{name} must be finite and >= 0, got {v!r}")
+
+
+def _require_blend_gain(value, what):
+    """ValueError unless value (a complementary-filter gain, laws.TipEstimator) is in [0, 1]."""
+    if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+        raise ValueError(f"{what} must be in [0, 1], got {value!r}")
 
 
 @dataclass
@@ -230,9 +241,10 @@ class FreeOrientGains:
     (backlash take-ups hold the tubes).  So these gains apply in ORIENT only, under the operator's angle rate
     (not auto-orient: in the procedure it aligns a wire already through the vessel wall, where the force
     estimate comes and goes; with these gains there the tube turned 0.74 mm further and the stent stayed on the
-    wire, measured with run_procedure), and only while the wire is free: it counts as in contact from the tick the supervisor's upper force bound [N] reaches ``force_on`` until it
-    has stayed below ``force_off`` for ``hold`` [s] (hysteresis; a missing estimate counts as 0 N, the hold
-    rides over estimates dropped in contact).  estimator_gain [-], correction (CorrectionGains).
+    wire, measured with run_procedure), and only while the wire is free: it counts as in contact from the tick
+    the supervisor's upper force bound [N] reaches ``force_on`` until it has stayed below ``force_off`` for
+    ``hold`` [s] (hysteresis; a missing estimate counts as 0 N, the hold rides over estimates dropped in
+    contact).  estimator_gain [-], correction (CorrectionGains).
     """
 
     force_on: float = 3e-3
@@ -244,15 +256,11 @@ class FreeOrientGains:
     def __post_init__(self):
         if isinstance(self.correction, dict):
             self.correction = CorrectionGains(**self.correction)
-        for name in ("force_on", "force_off", "hold"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"FreeOrientGains.{name} must be finite and >= 0, got {v!r}")
+        _require_nonnegative(self, ("force_on", "force_off", "hold"))
         if self.force_off > self.force_on:
             raise ValueError(f"FreeOrientGains.force_off ({self.force_off}) must not exceed force_on "
                              f"({self.force_on})")
-        if not (math.isfinite(self.estimator_gain) and 0.0 <= self.estimator_gain <= 1.0):
-            raise ValueError(f"FreeOrientGains.estimator_gain must be in [0, 1], got {self.estimator_gain!r}")
+        _require_blend_gain(self.estimator_gain, "FreeOrientGains.estimator_gain")
 
 
 class ContactDetector:
@@ -262,10 +270,6 @@ class ContactDetector:
         self.s = schedule
         self.in_contact = False
         self._t_low = -math.inf  # since when the bound has been below force_off [s]
-
-    def reset(self):
-        self.in_contact = False
-        self._t_low = -math.inf
 
     def update(self, t: float, force_bound: float) -> bool:
         """Feed the upper force bound [N] at time t [s] (nan or a missing estimate: pass 0); True in contact."""
@@ -414,8 +418,7 @@ class TipEstimator:
     """
 
     def __init__(self, gain=0.5, history=0.5, period=1e-3, dim=4):
-        if not (math.isfinite(gain) and 0.0 <= gain <= 1.0):
-            raise ValueError(f"TipEstimator.gain must be in [0, 1], got {gain!r}")
+        _require_blend_gain(gain, "TipEstimator.gain")
         self.gain = float(gain)
         self.dim = int(dim)
         self._hist = SampleHistory(int(math.ceil(history / period)) + 1, dim)

@@ -49,8 +49,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
 from ctr_common.deadline import DeadlineLoop
-from ctr_common.node_util import (LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription, declare, now_seconds, run,
-                                  share_file)
+from ctr_common.node_util import (LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription, declare,
+                                  declare_realtime, now_seconds, run, share_file)
 from ctr_common.validate import InputError, check_stamp, joint_map, stamp_seconds
 from ctr_sim.axes import CONTROL_PERIOD, JOINT_NAMES, StageDriverModel
 
@@ -115,14 +115,10 @@ class DriverNode(Node):
         self._true_msg = JointState(name=list(JOINT_NAMES))
         # catch up to 1 s of missed periods at once (a stalled thread): 1000 model steps take ~0.2 s here, so the
         # catch-up converges (each one is shorter than the stall it repairs)
-        rt = declare(self, "realtime_priority", 15, "SCHED_FIFO priority of the 1 kHz loop thread [1-99]; 0 = "
-                     "normal scheduling (the real hardware's driver runs its own real-time loop)")
-        rt_all = declare(self, "realtime_executor", False, "also run the executor and DDS threads under SCHED_FIFO "
-                         "(realtime_priority - 5): no GIL priority inversion, but normal processes on these cores "
-                         "starve (ctr_common.deadline); for a dedicated control computer")
+        rt = declare_realtime(self, 15, "the 1 kHz loop thread; 0 = normal scheduling (the real hardware's driver "
+                              "runs its own real-time loop)")
         self.loop = DeadlineLoop(CONTROL_PERIOD, self._tick, name="driver-1khz", max_catchup=1000,
-                                 on_error=self._loop_error, realtime_priority=rt or None,
-                                 realtime_others=bool(rt_all))
+                                 on_error=self._loop_error, **rt)
         self.loop.start()
 
     # ------------------------------------------------------------------ inputs (executor thread)
@@ -158,10 +154,11 @@ class DriverNode(Node):
         # (not to the end of a long catch-up step)
         now = self.get_clock().now()
         stamp = now.to_msg()
+        now_s = now.nanoseconds * 1e-9
         commands = self._servo_sub.take_all()
         with self._lock:
             for msg in commands:  # the commands that arrived since the last tick apply from this tick on
-                self._on_servo(msg, now.nanoseconds * 1e-9)
+                self._on_servo(msg, now_s)
             self.model.step(periods * CONTROL_PERIOD)
             meas = self.model.measured()
             self._ticks += periods

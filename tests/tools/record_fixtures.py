@@ -112,7 +112,6 @@ def _trim(src: Path, dst: Path, first_ns: int) -> None:
 
 def record(name: str, out: Path) -> Path:
     """Run one session and write the bag folder out/<name>/ (rosbag2, MCAP, zstd) and out/<name>.json."""
-
     from ctr_msgs.msg import GuideWireObservation
 
     from ctr_common.bag import Recorder, info
@@ -120,7 +119,6 @@ def record(name: str, out: Path) -> Path:
     from ctr_common.testing import RosTestContext
     from ctr_sim.bringup import CONFIGS, Suite, default_params_file, wait_connected
     from operator_tools import Operator, set_mode
-
 
     extra = {"ctr_controller": {"joint_state_timeout_s": JS_TIMEOUT_S}}
     if name == "mode1_orient":
