@@ -170,14 +170,15 @@ class BagWriter:
                 self._w.close()
 
 
-def _qos_for(node, topic: str):
-    """Subscribe with what the publishers offer: best effort if any is, transient local if all are."""
+def _qos_for(node, topic: str, depth: int = 100):
+    """Subscribe with what the publishers offer: best effort if any is, transient local if all are; KEEP_LAST
+    ``depth``."""
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     infos = node.get_publishers_info_by_topic(topic)
     best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
     latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-    return QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
@@ -189,16 +190,40 @@ def _msg_class(type_name: str):
 
 
 class Recorder:
-    """Record topics from the ROS graph into a bag (in-process: call poll() from the node's executor thread)."""
+    """Record topics from the ROS graph into a bag, as `ros2 bag record` does.
 
-    def __init__(self, node, path, topics=None, all_topics: bool = False, exclude: str | None = None):
+    Every ``discover_period_s`` an executor timer of ``node`` subscribes to the newly seen topics that match the
+    selection, with the publishers' QoS and a reader history of ``depth`` messages.  No executor callback takes
+    the messages: a thread of the recorder's own takes what arrived, serialized, every ``take_period_s``
+    (ctr_common.node_util.PolledSubscription) and writes it with its reception time as the bag time (rmw's
+    received_timestamp, system clock [ns], as rosbag2's recv timestamp).  Why: taken by executor callbacks
+    (SingleThreadedExecutor, raw), the two 1 kHz streams of the suite cost the demo's process 51 % of a core
+    and still fell behind: the bag held 20000 of ~60000 measured_js messages, received 100 ms (p50) after
+    their stamps, and a reliable reader that falls behind makes the publisher resend.  ``depth`` (default 1000:
+    1 s of a 1 kHz stream) bounds what a stalled take loses.  close() stops the thread and finishes the bag.
+    """
+
+    def __init__(self, node, path, topics=None, all_topics: bool = False, exclude: str | None = None,
+                 depth: int = 1000, take_period_s: float = 0.01, discover_period_s: float = 0.2):
+        from ctr_common.node_util import PolledSubscription
+
+        if not (depth >= 1 and take_period_s > 0 and discover_period_s > 0):
+            raise ValueError(f"depth >= 1, take_period_s > 0 and discover_period_s > 0 needed, got {depth}, "
+                             f"{take_period_s}, {discover_period_s}")
+        self._polled = PolledSubscription
         self.node = node
         self.writer = BagWriter(path)
         self.wanted = None if all_topics else {node.resolve_topic_name(t) for t in (topics or [])}
         self.exclude = re.compile(exclude) if exclude else None
+        self.depth = int(depth)
         self.subs = {}
-        self.timer = node.create_timer(0.2, self.poll)
+        self._lock = threading.Lock()  # self.subs: the executor's poll() adds, the take thread reads
+        self._stop = threading.Event()
+        self.timer = node.create_timer(discover_period_s, self.poll)
         self.poll()
+        self._thread = threading.Thread(target=self._take_loop, args=(take_period_s,), daemon=True,
+                                        name="bag-recorder")
+        self._thread.start()
 
     def poll(self) -> None:
         """Subscribe to newly seen topics that match the selection."""
@@ -214,17 +239,31 @@ class Recorder:
             except (ImportError, AttributeError, ValueError):
                 continue
             self.writer.add_topic(topic, types[0])
-            clock = self.node.get_clock()
+            sub = self._polled(self.node, cls, topic, _qos_for(self.node, topic, self.depth), raw=True)
+            with self._lock:
+                self.subs[topic] = sub
 
-            def cb(raw, topic=topic):
-                self.writer.write(topic, clock.now().nanoseconds, raw)
+    def _take_loop(self, period: float) -> None:
+        while not self._stop.wait(period):
+            self._take()
+        self._take()  # what arrived before close()
 
-            self.subs[topic] = self.node.create_subscription(cls, topic, cb, _qos_for(self.node, topic), raw=True)
+    def _take(self) -> None:
+        with self._lock:
+            subs = list(self.subs.items())
+        got = [(t_ns, topic, raw) for topic, sub in subs
+               for raw, t_ns in sub.take_all(limit=self.depth, stamped=True)]
+        got.sort(key=lambda m: m[0])  # in time order within a take (a reader sorts across chunks anyway)
+        for t_ns, topic, raw in got:
+            self.writer.write(topic, t_ns, raw)
 
     def close(self) -> None:
         self.timer.cancel()
-        for s in self.subs.values():
-            self.node.destroy_subscription(s)
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        with self._lock:
+            for s in self.subs.values():
+                s.close()
         self.writer.close()
 
 

@@ -200,31 +200,35 @@ class PolledSubscription:
     rcl resolves and remaps the topic like any subscription, and the graph shows it as the node's.  Built on
     rclpy's own ``_rclpy.Subscription`` (what Node.create_subscription wraps) and its ``take_message``, as the
     executors use them (rclpy 7.1.6, requirements.lock).  close() before the node is destroyed.
+
+    raw=True gives the serialized CDR bytes instead of a message (the bag recorder's way, no deserialization).
     """
 
-    def __init__(self, node: Node, msg_type, topic: str, qos: QoSProfile):
+    def __init__(self, node: Node, msg_type, topic: str, qos: QoSProfile, raw: bool = False):
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
         from rclpy.type_support import check_is_valid_msg_type
 
         check_is_valid_msg_type(msg_type)  # also loads the type support
         self.msg_type = msg_type
         self.topic = topic
+        self.raw = bool(raw)
         with node.handle:
             self._handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
         self._closed = False
 
-    def take_all(self, limit: int = 100):
+    def take_all(self, limit: int = 100, stamped: bool = False):
         """The messages received since the last call, oldest first (at most ``limit``; the QoS depth bounds the
-        queue anyway).  [] after close()."""
+        queue anyway).  stamped=True: (message, reception time [ns]) pairs, the time being rmw's
+        received_timestamp (system clock, ns since the epoch).  [] after close()."""
         out = []
         if self._closed:
             return out
         with self._handle:
             while len(out) < limit:
-                got = self._handle.take_message(self.msg_type, False)
+                got = self._handle.take_message(self.msg_type, self.raw)
                 if got is None:
                     break
-                out.append(got[0])
+                out.append((got[0], got[1]["received_timestamp"]) if stamped else got[0])
         return out
 
     def close(self) -> None:
