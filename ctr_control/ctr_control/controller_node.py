@@ -3,9 +3,9 @@
 A thin adapter (DESIGN.md): parameters, topics, QoS, timing.  The mechanics and the control laws live in
 ctr_control.core / laws / backlash / supervisor and ctr_kinematics.stent_robot.
 
-Subscribes (relative names, DESIGN.md topic table)
-  measured_js (sensor_msgs/JointState, SERVO_QOS): joint ENCODER positions [m] (all six joints required); taken
-    by the control thread at each tick (ctr_common.node_util.PolledSubscription), not by the executor.
+Subscribes (relative names, DESIGN.md topic table); every input is taken by the control thread at the start of
+each tick (ctr_common.node_util.PolledSubscription), none by the executor ("Threads" below)
+  measured_js (sensor_msgs/JointState, SERVO_QOS): joint ENCODER positions [m] (all six joints required).
   kinematics/jacobian (ctr_msgs/CtrJacobian, DEFAULT_QOS): the tip Jacobian at the observed pose (3x6, rows
     v_B in frame O); used in place of the local model's J while no older than jacobian_max_age_s.
   guidewire/observation (ctr_msgs/GuideWireObservation, DEFAULT_QOS): frame O (placed at the stage encoders at
@@ -28,12 +28,15 @@ Services
     OperatorCommand flag because OperatorCommand is a continuous stream and the toggle is an event (the teleop
     node calls it on a button press, as it calls set_mode).
 
-Threads.  Executor callbacks only validate and swap references to the latest inputs (no lock on the hot
-path); the model (StentRobot forward kinematics + Jacobians, ~0.5 ms) is evaluated in the executor on each new
-observation and every model_period_s, and handed to the loop as a core.JacobianInput (a reference swap).  The
-control thread builds ControllerInputs from those references and calls core.step under a lock that only the
-services also take.  The Python switch interval is lowered to switch_interval_s so executor work cannot hold
-the control thread off for the default 5 ms.
+Threads.  The control thread does all the per-message work: at each tick it takes what arrived on every input
+(at most ``inputs_per_tick`` per topic; an empty take costs ~4 us), validates it, evaluates the model
+(StentRobot forward kinematics + Jacobians, ~0.5 ms) on each valid observation and every model_period_s, and
+calls core.step under a lock that only the services also take.  The executor thread serves only the two
+services, parameters and the 1 Hz diagnostics; controller/state goes out from a thread of its own.  Why: an
+executor thread that handles messages holds the GIL, and when another process preempts it there, the control
+thread waits behind it (the priority inversion measured in README "Timing").  The Python switch interval is
+lowered to switch_interval_s so the remaining executor work cannot hold the control thread off for the default
+5 ms.
 """
 from __future__ import annotations
 
@@ -53,8 +56,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from ctr_common.node_util import (DEFAULT_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription,
-                                  now_seconds, run)
+from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription, run
 from ctr_common.inputs import FRAME_O, FRAME_WORLD, parse_observation
 from ctr_common.validate import (InputError, check_stamp, joint_map, require_covariance, require_finite,
                                  stamp_seconds)
@@ -101,11 +103,16 @@ class ControllerNode(Node):
         self._max_future = declare(self, "max_future_s", 0.05, "inputs stamped further ahead are dropped [s]")
         self._max_age = declare(self, "max_input_age_s", 1.0,
                                 "observation/force/jacobian older on arrival are dropped [s]")
+        per_tick = declare(self, "inputs_per_tick", 4, "messages taken per input topic and tick at most (a flood "
+                           "cannot stall the loop; the reader keeps the newest) [-]")
         switch = declare(self, "switch_interval_s", 0.0005, "Python GIL switch interval [s]")
         if switch > 0:
             sys.setswitchinterval(switch)
-        if not (rate > 0 and state_rate > 0 and model_period > 0):
-            raise ValueError("rate_hz, state_rate_hz and model_period_s must be > 0")
+        if not (rate > 0 and state_rate > 0 and model_period > 0 and per_tick >= 1):
+            raise ValueError("rate_hz, state_rate_hz and model_period_s must be > 0, inputs_per_tick >= 1")
+        self._per_tick = int(per_tick)
+        self._model_period = float(model_period)
+        self._model_due = -math.inf  # node clock [s] of the next periodic model re-evaluation
 
         from ctr_kinematics.stent_robot import StentRobot, default_robot_yaml
 
@@ -144,16 +151,17 @@ class ControllerNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self._pub_servo = self.create_publisher(JointState, "servo_jv", SERVO_QOS)
         self._pub_state = self.create_publisher(ControllerState, "controller/state", LATCHED_QOS)
-        # measured_js (1 kHz) is taken by the control thread at each tick, not by the executor (PolledSubscription)
-        self._js_sub = PolledSubscription(self, JointState, "measured_js", SERVO_QOS)
-        self.create_subscription(CtrJacobian, "kinematics/jacobian", self._on_jacobian, DEFAULT_QOS)
-        self.create_subscription(GuideWireObservation, "guidewire/observation", self._on_obs, DEFAULT_QOS)
-        self.create_subscription(TipForce, "force/estimate", self._on_force, DEFAULT_QOS)
-        self.create_subscription(OperatorCommandMsg, "operator/command", self._on_cmd, DEFAULT_QOS)
-        self.create_subscription(Bool, "estop", self._on_estop, LATCHED_QOS)
+        # every input is taken by the control thread at each tick, none by the executor (module doc "Threads");
+        # measured_js first, so that the other inputs are checked against the joints of this tick
+        self._inputs = [(PolledSubscription(self, typ, topic, qos), handler) for typ, topic, qos, handler in (
+            (JointState, "measured_js", SERVO_QOS, self._on_js),
+            (Bool, "estop", LATCHED_QOS, self._on_estop),
+            (OperatorCommandMsg, "operator/command", DEFAULT_QOS, self._on_cmd),
+            (CtrJacobian, "kinematics/jacobian", DEFAULT_QOS, self._on_jacobian),
+            (GuideWireObservation, "guidewire/observation", DEFAULT_QOS, self._on_obs),
+            (TipForce, "force/estimate", DEFAULT_QOS, self._on_force))]
         self.create_service(SetMode, "controller/set_mode", self._srv_set_mode)
         self.create_service(Trigger, "controller/auto_orient", self._srv_auto_orient)
-        self.create_timer(model_period, self._update_model)
         # controller/state from a thread of its own, not an executor timer: a flood on any subscribed topic
         # keeps the executor busy (its events queue up behind the flood), and the state must still go out
         self._state_period = 1.0 / state_rate
@@ -172,7 +180,8 @@ class ControllerNode(Node):
         self._state_stop.set()
         self.loop.stop()
         self._state_thread.join(1.0)
-        self._js_sub.close()
+        for sub, _ in self._inputs:
+            sub.close()
 
     def _on_loop_error(self, exc):
         self.diag.drop("control_loop", "exception", repr(exc))
@@ -189,15 +198,15 @@ class ControllerNode(Node):
                             "late_ticks": self.loop.late_ticks, "mode": mode, "ticks": self.ticks,
                             "realtime": self.loop.realtime}
 
-    # ---- inputs (executor thread): validate, then swap a reference -----------------------------------------
-    def _stamp(self, header, max_age, now_s=None):
-        """The header stamp [s], checked against now_s [s] (default: a read of the node clock)."""
+    # ---- inputs (control thread, at each tick): validate, then keep the latest --------------------------------
+    # Each handler gets one message and now_s [s], the tick's node clock.
+    def _stamp(self, header, max_age, now_s: float):
+        """The header stamp [s], checked against now_s [s]."""
         t = stamp_seconds(header.stamp.sec, header.stamp.nanosec)
-        check_stamp(t, now_seconds(self) if now_s is None else now_s, max_age, self._max_future)
+        check_stamp(t, now_s, max_age, self._max_future)
         return t
 
     def _on_js(self, msg, now_s: float):
-        """One measured_js message, taken by the control thread at its tick; now_s [s] = the tick's clock."""
         try:
             # one stale or out-of-order message among fresh ones is dropped (it must not FAULT the controller);
             # when the stream itself goes stale, the last accepted stamp ages and the supervisor FAULTs on it.
@@ -212,9 +221,9 @@ class ControllerNode(Node):
         self.diag.counter("measured_js").ok()
         self._js = ([j[n] for n in JOINT_NAMES], t)
 
-    def _on_jacobian(self, msg):
+    def _on_jacobian(self, msg, now_s: float):
         try:
-            t = self._stamp(msg.header, self._max_age)
+            t = self._stamp(msg.header, self._max_age, now_s)
             if msg.rows != 3 or msg.cols != len(msg.joint_names) or len(msg.data) != msg.rows * msg.cols:
                 raise InputError("bad_size", f"rows {msg.rows} x cols {msg.cols} vs {len(msg.data)} values and "
                                  f"{len(msg.joint_names)} joint names (need 3 rows)")
@@ -233,9 +242,9 @@ class ControllerNode(Node):
         self.diag.counter("kinematics/jacobian").ok()
         self._jac_msg = (J, t)
 
-    def _on_obs(self, msg):
+    def _on_obs(self, msg, now_s: float):
         try:  # every field, also those the core does not read: a half-corrupt observation is not trusted
-            obs = parse_observation(msg, now_seconds(self), self._max_age, self._max_future)
+            obs = parse_observation(msg, now_s, self._max_age, self._max_future)
             if obs.valid:
                 require_finite("observation", msg.tip.z)
         except InputError as err:
@@ -245,11 +254,11 @@ class ControllerNode(Node):
         self._obs = Observation(tip=(msg.tip.x, msg.tip.y, msg.tip.z), tip_angle=float(msg.tip_angle),
                                 stamp=obs.stamp, valid=obs.valid)
         if msg.valid:
-            self._update_model(force=True)
+            self._update_model(now_s, force=True)
 
-    def _on_force(self, msg):
+    def _on_force(self, msg, now_s: float):
         try:
-            t = self._stamp(msg.header, self._max_age)
+            t = self._stamp(msg.header, self._max_age, now_s)
             if msg.valid:
                 require_finite("force", msg.force.x, msg.force.y, msg.force.z)
                 # the force limit uses the covariance's upper bound: a non-covariance would void that margin
@@ -261,11 +270,11 @@ class ControllerNode(Node):
         self._force = ForceInput(np.array([msg.force.x, msg.force.y, msg.force.z]),
                                  np.asarray(msg.covariance, dtype=float).reshape(2, 2), t, bool(msg.valid))
 
-    def _on_cmd(self, msg):
+    def _on_cmd(self, msg, now_s: float):
         try:
             # older than command_timeout_s on arrival: dropped (it could only zero the motion, as the core does
             # when the latest command ages; and it must not replace a fresh one)
-            t = self._stamp(msg.header, self.core.p.supervisor.command_timeout)
+            t = self._stamp(msg.header, self.core.p.supervisor.command_timeout, now_s)
             require_finite("operator command", msg.angle_rate, msg.feed_rate, msg.stent_rate,
                            list(msg.stage_velocity))
         except InputError as err:
@@ -276,20 +285,21 @@ class ControllerNode(Node):
                                     feed_rate=float(msg.feed_rate), stent_rate=float(msg.stent_rate),
                                     stage_velocity=tuple(float(v) for v in msg.stage_velocity), stamp=t)
 
-    def _on_estop(self, msg):
+    def _on_estop(self, msg, now_s: float):
         self.diag.counter("estop").ok()
         self._estop = bool(msg.data)
 
-    # ---- the model (executor thread) -----------------------------------------------------------------------
-    def _update_model(self, force=False):
+    # ---- the model (control thread) ------------------------------------------------------------------------
+    def _update_model(self, now_s: float, force=False):
         """Re-evaluate the local model at the latest joints: on each valid observation (force) and every
-        model_period_s when the tube joints or the kinematics/jacobian message changed since the last one."""
+        model_period_s when the tube joints or the kinematics/jacobian message changed since the last one;
+        now_s [s] = the tick's node clock."""
         js = self._js
         if js is None:
             return
         q, t = js
         jm = self._jac_msg
-        use_topic = self._use_jac_topic and jm is not None and now_seconds(self) - jm[1] <= self._jac_max_age
+        use_topic = self._use_jac_topic and jm is not None and now_s - jm[1] <= self._jac_max_age
         key = (tuple(q[3:]), jm[1] if use_topic else None)
         if not force and key == self._model_key:
             return
@@ -311,8 +321,12 @@ class ControllerNode(Node):
     def _tick(self, n):
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
-        for m in self._js_sub.take_all():
-            self._on_js(m, t)
+        for sub, handler in self._inputs:
+            for m in sub.take_all(limit=self._per_tick if handler is not self._on_js else 100):
+                handler(m, t)
+        if t >= self._model_due:
+            self._model_due = t + self._model_period
+            self._update_model(t)
         js = self._js
         if js is None:
             q, js_t = [math.nan] * len(JOINT_NAMES), -math.inf

@@ -77,9 +77,9 @@ class RecordingController(ControllerNode):
         self.force_arrivals = []
         super().__init__(**kw)
 
-    def _on_force(self, msg):
+    def _on_force(self, msg, now_s):
         self.force_arrivals.append(self.get_clock().now().nanoseconds * 1e-9)   # before the hand-over
-        super()._on_force(msg)
+        super()._on_force(msg, now_s)
 
 
 @pytest.fixture
