@@ -85,17 +85,22 @@ class Suite:
 
 
 def wait_connected(nodes: list[NodeSpec], suite: Suite, timeout: float, topics=GRAPH_TOPICS,
-                   progress=print) -> float:
+                   progress=print, node=None) -> float:
     """Wait until every node is in the graph and the key topics have publishers and subscribers.
 
-    Returns the seconds it took; raises RuntimeError naming what is missing (or which node died) on timeout.
+    Looks through ``node`` (an rclpy node of the caller's), or, when None, through a probe node in a context of
+    its own, destroyed at the end.  Returns the seconds it took; raises RuntimeError naming what is missing (or
+    which node died) on timeout.
     """
     import rclpy
     from rclpy.node import Node
 
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    probe = Node("ctr_bringup_probe", context=ctx)
+    ctx = None
+    probe = node
+    if probe is None:
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx)
+        probe = Node("ctr_bringup_probe", context=ctx)
     t0 = time.monotonic()
     try:
         while True:
@@ -120,8 +125,9 @@ def wait_connected(nodes: list[NodeSpec], suite: Suite, timeout: float, topics=G
                                    f"topics without publisher or subscriber {unconnected}")
             time.sleep(0.1)
     finally:
-        probe.destroy_node()
-        rclpy.shutdown(context=ctx)
+        if ctx is not None:
+            probe.destroy_node()
+            rclpy.shutdown(context=ctx)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ctr_common.launch import start_node
 from ctr_sim.bringup import CONFIGS, JOYSTICK, Suite, default_params_file, wait_connected
 
 
@@ -103,9 +102,12 @@ def main(argv=None) -> int:
     isolate_session()
     print(f"[demo] run folder {run_dir}  (ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, LOCALHOST discovery)",
           flush=True)
-    # the scripted joystick starts only once the graph is connected and the bag is recording
-    nodes = [n for n in CONFIGS["sim"] if n != JOYSTICK]
-    suite = Suite(nodes, a.params or default_params_file(), run_dir / "logs")
+    # Every process joins the graph before the procedure starts: the recorder first, then the whole suite with the
+    # scripted joystick waiting for joystick/start. A participant that joined while the robot moved stalled the
+    # simulated driver's 1 kHz loop for ~335 ms (2 of 5 joins measured), long enough to FAULT the controller on
+    # stale joint states (README "Timing").
+    suite = Suite(CONFIGS["sim"], a.params or default_params_file(), run_dir / "logs",
+                  extra_parameters={JOYSTICK.name: {"wait_for_start": True}})
     rclpy.init()
     node = Node("ctr_demo")
     executor = SingleThreadedExecutor()
@@ -116,17 +118,26 @@ def main(argv=None) -> int:
     recorder = None
     failure = None
     try:
-        suite.start()
-        took = wait_connected(nodes, suite, 60.0)
-        print(f"[demo] {len(nodes)} nodes up and connected in {took:.1f} s; recording every topic", flush=True)
+        from std_srvs.srv import Trigger
+
         recorder = Recorder(node, run_dir / "bag", all_topics=True,
                             exclude=r"image_raw|overlay" if a.no_record_images else None)
         monitor = Monitor(node)
+        start_joystick = node.create_client(Trigger, "joystick/start")
         spinner.start()
+        suite.start()
+        took = wait_connected(suite.nodes, suite, 60.0, node=node)
+        print(f"[demo] {len(suite.nodes)} nodes up and connected in {took:.1f} s; recording every topic", flush=True)
         time.sleep(2.0)  # let every node settle (first frames, first estimates) before the procedure starts
-        joy = start_node(JOYSTICK.package, JOYSTICK.executable, node_name=JOYSTICK.name, params_file=suite.params_file,
-                         log_dir=run_dir / "logs")
-        suite.procs.append(joy)
+        if not start_joystick.wait_for_service(timeout_sec=10.0):
+            raise RuntimeError("the scripted joystick offers no joystick/start service")
+        answer = start_joystick.call_async(Trigger.Request())
+        t_call = time.monotonic()
+        while not answer.done() and time.monotonic() - t_call < 10.0:
+            time.sleep(0.01)
+        if not (answer.done() and answer.result().success):
+            raise RuntimeError(f"joystick/start was not accepted: {answer.result() if answer.done() else 'no answer'}")
+        joy = next(pr for pr in suite.procs if pr.executable == JOYSTICK.executable)
         t0 = time.monotonic()
         last_print = 0.0
         while True:

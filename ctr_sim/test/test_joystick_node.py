@@ -76,6 +76,34 @@ def test_loop_restarts_the_script(ros, script_path):
         assert list(m.buttons) == buttons
 
 
+def test_wait_for_start_publishes_nothing_until_joystick_start(ros, script_path):
+    from std_srvs.srv import Trigger
+
+    got = ros.collect(Joy, "joy")
+    node = ros.add_node(JoystickNode(context=ros.context, parameter_overrides=[
+        Parameter("script", value=script_path), Parameter("rate_hz", value=50.0),
+        Parameter("wait_for_start", value=True), Parameter("start_delay_s", value=0.1)]))
+    client = ros.node.create_client(Trigger, "joystick/start")
+    assert client.wait_for_service(timeout_sec=5.0)
+    time.sleep(0.5)  # 25 ticks: none may publish before the start
+    assert not got and not node.done.is_set()
+
+    def start():
+        fut = client.call_async(Trigger.Request())
+        ros.wait_until(fut.done, 5.0, "the answer of joystick/start")
+        return fut.result()
+
+    t_call = node.get_clock().now().nanoseconds * 1e-9
+    first = start()
+    assert first.success, first.message
+    assert 0.1 <= node.script_origin_s - t_call < 0.1 + 1.0  # the call's time + start_delay_s (a slow answer)
+    again = start()
+    assert not again.success and "started already" in again.message
+    ros.wait_until(node.done.is_set, 5.0, "the end of the script")
+    t = np.array([stamp(m) for m in list(got)]) - node.script_origin_s
+    assert t.min() >= 0.0 and t[-1] >= JoystickScript.from_dict(SCRIPT).duration
+
+
 def test_process_exits_with_code_zero_when_done(node_procs, script_path):
     proc = node_procs.start("ctr_sim", "joystick_node",
                             parameters={"script": script_path, "exit_when_done": True, "rate_hz": 50.0})
