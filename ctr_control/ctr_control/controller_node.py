@@ -31,10 +31,10 @@ Services
 Threads.  The control thread does all the per-message work: at each tick it takes what arrived on every input
 (at most ``inputs_per_tick`` per topic; an empty take costs ~4 us), validates it, evaluates the model
 (StentRobot forward kinematics + Jacobians, ~0.5 ms) on each valid observation and every model_period_s, and
-calls core.step under a lock that only the services also take.  The executor thread serves only the two
-services, parameters and the 1 Hz diagnostics; controller/state goes out from a thread of its own.  Why: an
-executor thread that handles messages holds the GIL, and when another process preempts it there, the control
-thread waits behind it (the priority inversion measured in README "Timing").  The Python switch interval is
+calls core.step under a lock that only the services also take, and publishes servo_jv and, every
+1/state_rate_hz, controller/state.  The executor thread serves only the two services, parameters and the 1 Hz
+diagnostics.  Why: any other thread that works holds the GIL meanwhile, and when another process preempts it
+there, the control thread waits behind it (the priority inversion measured in README "Timing").  The Python switch interval is
 lowered to switch_interval_s so the remaining executor work cannot hold the control thread off for the default
 5 ms.
 """
@@ -162,24 +162,21 @@ class ControllerNode(Node):
             (TipForce, "force/estimate", DEFAULT_QOS, self._on_force))]
         self.create_service(SetMode, "controller/set_mode", self._srv_set_mode)
         self.create_service(Trigger, "controller/auto_orient", self._srv_auto_orient)
-        # controller/state from a thread of its own, not an executor timer: a flood on any subscribed topic
-        # keeps the executor busy (its events queue up behind the flood), and the state must still go out
+        # controller/state from the control thread every 1/state_rate_hz (module doc "Threads"): a thread of its
+        # own held the GIL while it built and published the message, and when another process preempted it there
+        # the control thread waited (measured in the whole-suite soak: wake-ups of the loop up to 48 ms late)
         self._state_period = 1.0 / state_rate
-        self._state_stop = threading.Event()
-        self._state_thread = threading.Thread(target=self._state_loop, name="controller-state", daemon=True)
+        self._state_due = -math.inf  # node clock [s] of the next controller/state
         self._servo_msg = JointState(name=list(JOINT_NAMES))
         rt = declare_realtime(self, 20, "the 1 kHz control thread; 0 = normal scheduling (then the loop shares the "
                               "CPU with every other node)")
         self.loop = DeadlineLoop(1.0 / rate, self._tick, name="controller-1kHz", on_error=self._on_loop_error, **rt)
         self.loop.start(switch_interval_s=None)  # set above from switch_interval_s
-        self._state_thread.start()
 
     # ---- lifecycle -----------------------------------------------------------------------------------------
     def close(self):
-        """Stop the control and state threads (before destroy_node)."""
-        self._state_stop.set()
+        """Stop the control thread (before destroy_node)."""
         self.loop.stop()
-        self._state_thread.join(1.0)
         for sub, _ in self._inputs:
             sub.close()
 
@@ -342,23 +339,20 @@ class ControllerNode(Node):
         msg.velocity = qdot.tolist()
         self._pub_servo.publish(msg)
         self.ticks += 1
-
-    # ---- state (its own thread) and services (executor thread) ---------------------------------------------
-    def _state_loop(self):
-        while not self._state_stop.wait(self._state_period):
+        if t >= self._state_due:
+            self._state_due = t + self._state_period
             try:
-                self._publish_state()
+                self._publish_state(now)
             except Exception as exc:  # noqa: BLE001 - e.g. publishing during shutdown; counted, never fatal
-                if not self._state_stop.is_set():
-                    self.diag.drop("controller/state", "exception", repr(exc))
+                self.diag.drop("controller/state", "exception", repr(exc))
 
-    def _publish_state(self):
+    # ---- state (control thread) and services (executor thread) ---------------------------------------------
+    def _publish_state(self, now):
+        """controller/state from the latest core state; now = the tick's node clock (rclpy Time)."""
         st = self._state
-        if st is None:
-            return
         rate, p99 = self.loop.stats()
         msg = ControllerState()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = now.to_msg()
         msg.header.frame_id = FRAME_WORLD
         msg.mode = int(st.mode)
         if st.mode == Mode.FAULT:
