@@ -5,6 +5,10 @@
 
 ctr_driver:
   ros__parameters:
+    # The two 1 kHz processes run their executor and DDS threads under SCHED_FIFO too (below the loop thread):
+    # their executors do no per-message work any more, and a DDS thread preempted by the other nodes delayed the
+    # loops' takes and publishes (README "Timing": whole-suite soak median 988 -> 1000 Hz)
+    realtime_executor: true
     timeout_s: 0.05              # [s] servo_jv silence -> every axis decelerates and holds
     true_js_rate_hz: 200.0       # [Hz] sim/true_js (the simulator's hidden truth)
     initial_guide_wire_m: 1.5e-3 # [m] scene.yaml `procedure`: the wire retracted for the poke (a 5 mm wire buckles
@@ -48,6 +52,7 @@ ctr_force:
 
 ctr_controller:
   ros__parameters:
+    realtime_executor: true      # see ctr_driver
     rate_hz: 1000.0              # [Hz] seed 000 Sec. 6.1: 1 kHz loop
     # KNOWN GAP: the specified watchdog is 20 ms (the node's default, tested). With the whole Python suite on
     # this project's 2-core machines measured_js sometimes reaches the controller 20-25 ms late, which latched a
