@@ -114,13 +114,20 @@ def _process_age_s() -> float:
 def run(node_factory: Callable[[], Node], executor_factory=None, args=None) -> int:
     """Standard main(): init rclpy, create the node, spin until SIGINT/SIGTERM, shut down cleanly. Returns 0.
 
-    SIGTERM is turned into a clean shutdown like Ctrl-C, so stopping a node never leaves DDS state behind.
+    SIGTERM is turned into a clean shutdown like Ctrl-C, so stopping a node never leaves DDS state behind.  A
+    Ctrl-C while the node is still being built (rclpy's handler shuts the context down, and the constructor's next
+    rcl call raises) is a clean stop too, not a traceback and exit code 1.
     """
     rclpy.init(args=args)
     stop = threading.Event()
     node = None
     try:
-        node = node_factory()
+        try:
+            node = node_factory()
+        except Exception:
+            if rclpy.ok():
+                raise
+            return 0
         executor = (executor_factory or default_executor)()
         executor.add_node(node)
 

@@ -29,14 +29,14 @@ Services
     node calls it on a button press, as it calls set_mode).
 
 Threads.  The control thread does all the per-message work: at each tick it takes what arrived on every input
-(at most ``inputs_per_tick`` per topic; an empty take costs ~4 us), validates it, evaluates the model
-(StentRobot forward kinematics + Jacobians, ~0.5 ms) on each valid observation and every model_period_s, and
-calls core.step under a lock that only the services also take, and publishes servo_jv and, every
-1/state_rate_hz, controller/state.  The executor thread serves only the two services, parameters and the 1 Hz
-diagnostics.  Why: any other thread that works holds the GIL meanwhile, and when another process preempts it
-there, the control thread waits behind it (the priority inversion measured in README "Timing").  The Python switch interval is
-lowered to switch_interval_s so the remaining executor work cannot hold the control thread off for the default
-5 ms.
+(measured_js: all; the others at most ``inputs_per_tick`` per topic and tick; an empty take costs ~4 us),
+validates it, evaluates the model (StentRobot forward kinematics + Jacobians, ~0.12 ms) on each valid
+observation and every model_period_s, calls core.step under a lock that only the services also take, and
+publishes servo_jv and, every 1/state_rate_hz, controller/state.  The executor thread serves only the two
+services, parameters and the 1 Hz diagnostics.  Why: any other thread that works holds the GIL meanwhile, and
+when another process preempts it there, the control thread waits behind it (the priority inversion measured in
+README "Timing").  The Python switch interval is lowered to switch_interval_s so the remaining executor work
+cannot hold the control thread off for the default 5 ms.
 """
 from __future__ import annotations
 
@@ -103,8 +103,9 @@ class ControllerNode(Node):
         self._max_future = declare(self, "max_future_s", 0.05, "inputs stamped further ahead are dropped [s]")
         self._max_age = declare(self, "max_input_age_s", 1.0,
                                 "observation/force/jacobian older on arrival are dropped [s]")
-        per_tick = declare(self, "inputs_per_tick", 4, "messages taken per input topic and tick at most (a flood "
-                           "cannot stall the loop; the reader keeps the newest) [-]")
+        per_tick = declare(self, "inputs_per_tick", 1, "messages taken per low-rate input topic (all but "
+                           "measured_js) and tick at most: the FIFO loop's work under a flood stays bounded, the "
+                           "reader keeps the newest; 1 per ms is 20-100x these topics' rates [-]")
         switch = declare(self, "switch_interval_s", 0.0005, "Python GIL switch interval [s]")
         if switch > 0:
             sys.setswitchinterval(switch)
