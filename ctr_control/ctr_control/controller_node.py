@@ -142,7 +142,8 @@ class ControllerNode(Node):
         self._cmd = None
         self._estop = False
         self._jac_msg = None      # (J ndarray 3x6, stamp)
-        self._model = None        # JacobianInput
+        self._model = None        # JacobianInput, the latest evaluation
+        self._model_core = None   # ... the one the core had at the previous tick
         self._model_stamp = 0
         self._model_key = None
         self._state = None
@@ -319,6 +320,10 @@ class ControllerNode(Node):
     def _tick(self, n):
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9
+        # the model as of the previous tick: one re-evaluated in this tick reaches the core at the next, so that the
+        # evaluation (~0.2 ms under load) and the core's law-matrix inversions for a new model (~0.3 ms) fall in
+        # different ticks (each model carries its joints q; the core linearises about them)
+        jac = self._model
         for sub, handler in self._inputs:
             for m in sub.take_all(limit=self._per_tick if handler is not self._on_js else 100):
                 handler(m, t)
@@ -331,7 +336,7 @@ class ControllerNode(Node):
         else:
             q, js_t = js
         inputs = ControllerInputs(joints=q, joints_stamp=js_t, observation=self._obs, force=self._force,
-                                  command=self._cmd, estop=self._estop, jacobian=self._model)
+                                  command=self._cmd, estop=self._estop, jacobian=jac)
         with self._lock:
             qdot, state = self.core.step(t, inputs)
         self._state = state
@@ -340,7 +345,11 @@ class ControllerNode(Node):
         msg.velocity = qdot.tolist()
         self._pub_servo.publish(msg)
         self.ticks += 1
-        if t >= self._state_due:
+        # not in a tick that evaluated a model or gave the core a new one: with the state (~0.3 ms under load) such a
+        # tick lasted ~1.5 ms, and with equal periods they always met (per-part tick timing, whole-suite soak)
+        busy = self._model is not jac or jac is not self._model_core
+        self._model_core = jac
+        if t >= self._state_due and not busy:
             self._state_due = t + self._state_period
             try:
                 self._publish_state(now)
