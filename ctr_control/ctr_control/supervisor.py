@@ -155,6 +155,7 @@ class Supervisor:
         self.params = params or SupervisorParams()
         self.prev = np.zeros(N_JOINTS)
         self.force_latched = False
+        self.last_force_bound = 0.0  # [N] the bound of the latest valid estimate (what the hold message reports)
         self._lim = [limits.q_min.tolist(), limits.q_max.tolist(), limits.v_max.tolist(), limits.a_max.tolist()]
         self._wmin = self.params.workspace_min.tolist()
         self._wmax = self.params.workspace_max.tolist()
@@ -163,6 +164,7 @@ class Supervisor:
         """Forget the previous command (next command ramps from zero) and the force latch."""
         self.prev[:] = 0.0
         self.force_latched = False
+        self.last_force_bound = 0.0
 
     @staticmethod
     def conditioning(M):
@@ -215,13 +217,16 @@ class Supervisor:
         limit = p.idle_force_limit if mode == Mode.IDLE else p.force_limit
         if force_valid and force is not None:
             res.force_bound = force_upper_bound(force, force_cov, p.force_z)
+            self.last_force_bound = res.force_bound
             if res.force_bound >= limit:
                 self.force_latched = True
             elif res.force_bound < p.force_release * limit:
                 self.force_latched = False
         if self.force_latched:
-            res.reasons.append(f"tip force upper bound {res.force_bound:.4g} N >= limit {limit} N in "
-                               f"{Mode(mode).name} (latched until below {p.force_release * limit:.3g} N): hold")
+            # the latest valid bound: an invalid estimate in between (bound 0 here) neither releases nor explains
+            res.reasons.append(f"tip force hold: upper bound {self.last_force_bound:.4g} N (latest valid estimate), "
+                               f"limit {limit} N in {Mode(mode).name}, latched until below "
+                               f"{p.force_release * limit:.3g} N")
             zero = True
         if conditioning is not None:
             smin, cond = conditioning
