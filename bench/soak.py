@@ -78,7 +78,7 @@ def main(argv=None) -> int:
     rclpy.init()
     probe = Node("ctr_soak")
     try:
-        took = wait_connected(nodes, suite, 90.0, progress=lambda *_: None)
+        took = wait_connected(nodes, suite, 90.0)
         print(f"[soak] graph connected in {took:.1f} s", flush=True)
         diag = fm.DiagnosticsMonitor(probe)
         last_state: list = []

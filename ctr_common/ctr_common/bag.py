@@ -206,12 +206,9 @@ class Recorder:
 
     def __init__(self, node, path, topics=None, all_topics: bool = False, exclude: str | None = None,
                  depth: int = 1000, take_period_s: float = 0.01, discover_period_s: float = 0.2):
-        from ctr_common.node_util import PolledSubscription
-
         if not (depth >= 1 and take_period_s > 0 and discover_period_s > 0):
             raise ValueError(f"depth >= 1, take_period_s > 0 and discover_period_s > 0 needed, got {depth}, "
                              f"{take_period_s}, {discover_period_s}")
-        self._polled = PolledSubscription
         self.node = node
         self.writer = BagWriter(path)
         self.wanted = None if all_topics else {node.resolve_topic_name(t) for t in (topics or [])}
@@ -228,6 +225,8 @@ class Recorder:
 
     def poll(self) -> None:
         """Subscribe to newly seen topics that match the selection."""
+        from ctr_common.node_util import PolledSubscription
+
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.subs or not types or topic in ("/rosout", "/parameter_events"):
                 continue
@@ -240,7 +239,7 @@ class Recorder:
             except (ImportError, AttributeError, ValueError):
                 continue
             self.writer.add_topic(topic, types[0])
-            sub = self._polled(self.node, cls, topic, _qos_for(self.node, topic, self.depth), raw=True)
+            sub = PolledSubscription(self.node, cls, topic, _qos_for(self.node, topic, self.depth), raw=True)
             with self._lock:
                 self.subs[topic] = sub
 

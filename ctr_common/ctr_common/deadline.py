@@ -106,10 +106,12 @@ class DeadlineLoop:
         -10 the FIFO loop threads themselves never waited for a CPU (run-queue delay ~0 in every gap) yet stalled
         up to 45 ms (driver) and 34 ms (controller), period p99 1.9 / 2.7 ms, while their executor threads spent
         35 % of the time runnable but not running.  With ``realtime_others``: period p99 1.20 / 1.26 ms, max
-        5.1 / 5.0 ms, no spontaneous measured_js FAULT in ADVANCE; but the FIFO threads of the two processes then
-        take ~1.4 of the 2 cores and every normal process starves: the simulated camera fell to 6 frames/s, and
-        the test rig's bag player (p99 timing error 26 ms) and fuzzer missed their bounds.  Hence opt-in, for a
-        control computer whose other work does not share these cores.
+        5.1 / 5.0 ms, no spontaneous measured_js FAULT in ADVANCE; but while the executors still took the 1 kHz
+        messages the FIFO threads of the two processes took ~1.4 of the 2 cores and every normal process starved
+        (camera 6 frames/s; the test rig's bag player and fuzzer missed their bounds).  With the loops taking their
+        own inputs (PolledSubscription) the executors are idle, ctr_sim's suite.yaml sets it for the driver and
+        the controller and every test passes; the price left: in the demo's active mode I turn the vision node fell
+        to 2.6-4.3 Hz (README "Known gaps").  Off by a node's default.
         """
         if not self._rt_priority:
             return

@@ -168,8 +168,8 @@ def declare_realtime(node: Node, default_priority: int, thread: str) -> dict:
     completes the priority's description (e.g. "the 1 kHz control thread; 0 = normal scheduling (...)")."""
     prio = declare(node, "realtime_priority", int(default_priority), f"SCHED_FIFO priority of {thread} [1-99]")
     others = declare(node, "realtime_executor", False, "also run the executor and DDS threads under SCHED_FIFO "
-                     "(realtime_priority - 5): no GIL priority inversion, but normal processes on these cores "
-                     "starve (ctr_common.deadline); for a dedicated control computer")
+                     "(realtime_priority - 5): no priority inversion on the GIL and the DDS locks, at the other "
+                     "processes' expense (ctr_common.deadline; set in ctr_sim's suite.yaml) [bool]")
     return dict(realtime_priority=prio or None, realtime_others=bool(others))
 
 
@@ -199,11 +199,11 @@ def share_file(package: str, *parts: str) -> str:
 class PolledSubscription:
     """A subscription that no executor waits on: the caller's own thread takes its messages (``take_all``).
 
-    For the 1 kHz inputs of the 1 kHz loops (the controller's measured_js, the driver's servo_jv).  Taken by the
-    executor, each message costs a callback in the executor thread, which must hold the GIL; when that thread is
-    preempted while holding it the loop thread waits behind it (measured: stalls up to 45 ms with the whole
-    suite on 2 cores, README "Timing").  Taken at the start of the loop's tick instead, the executor thread stays
-    idle at 1 kHz, and the message is as fresh as it was in the callback (the loop runs at the stream's rate).
+    For the inputs of the 1 kHz loops (every input of the controller, the driver's servo_jv) and for the bag
+    recorder's thread.  Taken by the executor, each message costs a callback in the executor thread, which must
+    hold the GIL; when that thread is preempted while holding it the loop thread waits behind it (measured:
+    stalls up to 45 ms with the whole suite on 2 cores, README "Timing").  Taken at the start of the loop's tick
+    instead, the executor thread stays idle, and the message is as fresh as it was in the callback.
     rcl resolves and remaps the topic like any subscription, and the graph shows it as the node's.  Built on
     rclpy's own ``_rclpy.Subscription`` (what Node.create_subscription wraps) and its ``take_message``, as the
     executors use them (rclpy 7.1.6, requirements.lock).  close() before the node is destroyed.

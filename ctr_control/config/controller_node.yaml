@@ -4,7 +4,7 @@ controller:
   ros__parameters:
     rate_hz: 1000.0                 # [Hz] control loop (seed 000 Sec. 6: 1 kHz)
     realtime_priority: 20           # SCHED_FIFO priority of the control thread; 0 = normal scheduling
-    realtime_executor: false        # executor + DDS threads under SCHED_FIFO too (dedicated cores only)
+    realtime_executor: false        # executor + DDS threads under SCHED_FIFO too (suite.yaml: true; ctr_common.deadline)
     state_rate_hz: 50.0             # [Hz] controller/state
     core_config: ""                 # [path] controller.yaml; "" = share/ctr_control/config/controller.yaml
     robot_config: ""                # [path] robot.yaml; "" = ctr_kinematics' installed one

@@ -154,14 +154,16 @@ class ControllerNode(Node):
         self._pub_servo = self.create_publisher(JointState, "servo_jv", SERVO_QOS)
         self._pub_state = self.create_publisher(ControllerState, "controller/state", LATCHED_QOS)
         # every input is taken by the control thread at each tick, none by the executor (module doc "Threads");
-        # measured_js first, so that the other inputs are checked against the joints of this tick
-        self._inputs = [(PolledSubscription(self, typ, topic, qos), handler) for typ, topic, qos, handler in (
-            (JointState, "measured_js", SERVO_QOS, self._on_js),
-            (Bool, "estop", LATCHED_QOS, self._on_estop),
-            (OperatorCommandMsg, "operator/command", DEFAULT_QOS, self._on_cmd),
-            (CtrJacobian, "kinematics/jacobian", DEFAULT_QOS, self._on_jacobian),
-            (GuideWireObservation, "guidewire/observation", DEFAULT_QOS, self._on_obs),
-            (TipForce, "force/estimate", DEFAULT_QOS, self._on_force))]
+        # measured_js first, so that the other inputs are checked against the joints of this tick.  Each entry:
+        # (subscription, handler, most messages taken per tick: all of measured_js, its QoS depth bounds them)
+        self._inputs = [(PolledSubscription(self, typ, topic, qos), handler, limit)
+                        for typ, topic, qos, handler, limit in (
+            (JointState, "measured_js", SERVO_QOS, self._on_js, 100),
+            (Bool, "estop", LATCHED_QOS, self._on_estop, self._per_tick),
+            (OperatorCommandMsg, "operator/command", DEFAULT_QOS, self._on_cmd, self._per_tick),
+            (CtrJacobian, "kinematics/jacobian", DEFAULT_QOS, self._on_jacobian, self._per_tick),
+            (GuideWireObservation, "guidewire/observation", DEFAULT_QOS, self._on_obs, self._per_tick),
+            (TipForce, "force/estimate", DEFAULT_QOS, self._on_force, self._per_tick))]
         self.create_service(SetMode, "controller/set_mode", self._srv_set_mode)
         self.create_service(Trigger, "controller/auto_orient", self._srv_auto_orient)
         # controller/state from the control thread every 1/state_rate_hz (module doc "Threads"): a thread of its
@@ -179,7 +181,7 @@ class ControllerNode(Node):
     def close(self):
         """Stop the control thread (before destroy_node)."""
         self.loop.stop()
-        for sub, _ in self._inputs:
+        for sub, _, _ in self._inputs:
             sub.close()
 
     def _on_loop_error(self, exc):
@@ -324,8 +326,8 @@ class ControllerNode(Node):
         # evaluation (~0.2 ms under load) and the core's law-matrix inversions for a new model (~0.3 ms) fall in
         # different ticks (each model carries its joints q; the core linearises about them)
         jac = self._model
-        for sub, handler in self._inputs:
-            for m in sub.take_all(limit=self._per_tick if handler is not self._on_js else 100):
+        for sub, handler, limit in self._inputs:
+            for m in sub.take_all(limit=limit):
                 handler(m, t)
         if t >= self._model_due:
             self._model_due = t + self._model_period

@@ -99,9 +99,11 @@ def test_force_limit_threshold_and_latch():
     assert not run(s, force=below, force_cov=S, force_valid=True).stopped
     r = run(s, force=above, force_cov=S, force_valid=True)
     assert r.stopped and not np.any(r.qdot) and "tip force" in r.reasons[0]
-    # an invalid estimate neither releases the hold nor replaces the bound the hold reports
+    # an invalid estimate neither releases the hold nor replaces the bound the hold reports (0.02 N, distinct
+    # from the limit that the message also names)
+    assert run(s, force=np.array([0.02 - 1.645 * sd, 0, 0]), force_cov=S, force_valid=True).stopped
     r = run(s, force=np.zeros(3), force_cov=S, force_valid=False)
-    assert r.stopped and f"{force_upper_bound(above, S):.4g} N" in r.reasons[0], r.reasons
+    assert r.stopped and "upper bound 0.02 N" in r.reasons[0], r.reasons
     # stays held until the bound falls below 0.8 * limit
     assert run(s, force=below, force_cov=S, force_valid=True).stopped
     r = run(s, force=np.array([0.8 * lim - 1.645 * sd - EPS, 0, 0]), force_cov=S, force_valid=True)

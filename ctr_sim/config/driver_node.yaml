@@ -10,7 +10,7 @@ driver:
     throttled_rate_hz: 100.0     # [Hz] measured_js/throttled for the 10 Hz nodes; 0 = off
     diagnostics_period_s: 1.0    # [s]
     realtime_priority: 15        # SCHED_FIFO priority of the 1 kHz loop thread; 0 = normal scheduling
-    realtime_executor: false     # executor + DDS threads under SCHED_FIFO too (dedicated cores only)
+    realtime_executor: false     # executor + DDS threads under SCHED_FIFO too (suite.yaml: true; ctr_common.deadline)
     initial_stage_x_m: 0.0       # [m]
     initial_stage_y_m: 0.0       # [m]
     initial_stage_z_m: 0.0       # [m]

@@ -85,7 +85,7 @@ class Suite:
 
 
 def wait_connected(nodes: list[NodeSpec], suite: Suite, timeout: float, topics=GRAPH_TOPICS,
-                   progress=print, node=None) -> float:
+                   node=None) -> float:
     """Wait until every node is in the graph and the key topics have publishers and subscribers.
 
     Looks through ``node`` (an rclpy node of the caller's), or, when None, through a probe node in a context of
