@@ -19,10 +19,11 @@ bad controller/set_mode requests.
 
 QoS accounting.  Each node reports per input topic `accepted` and `dropped` (ctr_common.node_util.Diagnostics).
 With S = good + bad messages sent to it, lost L = S - accepted - dropped are the messages the subscription never
-handed to a callback (keep-last-1 measured_js overwritten while the node's executor was busy, best-effort images).
-Every bad message that was delivered must be dropped: dropped >= bad - L, which is the same as accepted <= good
-(no bad message was accepted).  With the pacing here L is zero or small except for the force node's measured_js
-(its executor is busy ~tens of ms per estimate); the losses are printed and bounded.
+handed to a callback or took (the controller's keep-last-1 measured_js overwritten between two ticks, best-effort
+images, observations beyond a busy node's queue of 10; the vision, Jacobian and force nodes read measured_js from a
+deep polled queue, ctr_common.node_util.JointFeed, and lose next to none), plus the messages still queued at the
+second snapshot.  Every bad message that was delivered must be dropped: dropped >= bad - L, which is the same as
+accepted <= good (no bad message was accepted).  The losses are printed.
 """
 from __future__ import annotations
 

@@ -244,12 +244,42 @@ class PolledSubscription:
             self._handle.destroy_when_not_in_use()
 
 
-def subscribe_joints(node: Node, callback):
-    """Subscribe `callback` to the joint states named by the parameter ``joints_topic`` (declared here):
-    measured_js (1 kHz, DESIGN.md) by default, or the simulated driver's 100 Hz measured_js/throttled, which is
-    enough for a node that only places 10 Hz frames. SERVO_QOS."""
-    from sensor_msgs.msg import JointState
+class JointFeed:
+    """measured_js for a node that places its (10 Hz) inputs in time: the vision, Jacobian and force nodes.
 
-    topic = declare(node, "joints_topic", "measured_js", "joint-state topic: measured_js (1 kHz, DESIGN.md), or the "
-                    "simulated driver's 100 Hz measured_js/throttled, which is enough to place this node's 10 Hz frames")
-    return node.create_subscription(JointState, topic, callback, SERVO_QOS)
+    Subscribes the joint states named by the parameter ``joints_topic`` (declared here): measured_js (1 kHz,
+    DESIGN.md) by default, or the simulated driver's 100 Hz measured_js/throttled, which is enough to place 10 Hz
+    frames.  The subscription is a ``PolledSubscription`` with a deep queue (``depth`` messages, reliable): no
+    executor callback per message, and no sample overwritten before it is read, as a keep-last-1 reader loses them
+    whenever its node is busy (measured in tests/test_malformed_inputs.py: the Jacobian node lost 760 of 2111
+    measured_js messages and dropped 12 observations for joint gaps).  ``update()`` takes everything received,
+    validates each message (``record_joints``) and adds it to ``history`` (a ctr_common.inputs.JointHistory):
+    call it before reading the history; a timer calls it every ``drain_period_s`` [s] too, so that the counters
+    stay current and the queue short when no input arrives.  Thread-safe.  close() before destroy_node.
+    """
+
+    def __init__(self, node: Node, history, max_age_s: float, depth: int = 1000, drain_period_s: float = 0.05):
+        from sensor_msgs.msg import JointState
+
+        topic = declare(node, "joints_topic", "measured_js", "joint-state topic: measured_js (1 kHz, DESIGN.md), "
+                        "or the simulated driver's 100 Hz measured_js/throttled, which is enough to place this "
+                        "node's 10 Hz frames")
+        self.node, self.history, self.max_age_s, self.depth = node, history, float(max_age_s), int(depth)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.depth, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+        self._sub = PolledSubscription(node, JointState, topic, qos)
+        self._lock = threading.Lock()
+        self._timer = node.create_timer(drain_period_s, self.update)
+
+    def update(self) -> int:
+        """Take, validate and record every joint state received since the last call; returns how many."""
+        with self._lock:
+            msgs = self._sub.take_all(limit=self.depth)
+            for msg in msgs:
+                record_joints(self.node, self.history, msg, self.max_age_s)
+        return len(msgs)
+
+    def close(self) -> None:
+        self._timer.cancel()
+        with self._lock:
+            self._sub.close()

@@ -2,8 +2,9 @@
 
 A thin adapter (no mechanics here): frame changes, the noise model and the direction prior as parameters.
 
-Subscribes guidewire/observation (ctr_msgs/GuideWireObservation, frame O) and measured_js (SERVO_QOS; joint
-guide_wire = l_II, the wire's free length, which is the observed arc length from A to B).
+Subscribes guidewire/observation (ctr_msgs/GuideWireObservation, frame O) and measured_js (a deep polled queue,
+ctr_common.node_util.JointFeed; joint guide_wire = l_II, the wire's free length, which is the observed arc
+length from A to B).
 Per valid observation:
   1. clamp frame at A: points p_A = R(-theta_L1) (p_O - A) for the tip B and the centreline; relative tip angle
      theta_L = theta_L2 - theta_L1 (DESIGN.md "Robot model"; estimate_force's input convention);
@@ -43,11 +44,9 @@ import numpy as np
 from ctr_msgs.msg import GuideWireObservation, TipForce
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 
 from ctr_common.inputs import FRAME_O, JointHistory, parse_observation
-from ctr_common.node_util import (DEFAULT_QOS, Diagnostics, declare, now_seconds, record_joints, run,
-                                  subscribe_joints)
+from ctr_common.node_util import DEFAULT_QOS, Diagnostics, JointFeed, declare, now_seconds, run
 from ctr_common.validate import DropCounter, InputError
 from ctr_force.sensing import NoiseStd, estimate_force, observation_to_clamp_frame
 from ctr_kinematics.stent_robot import StentRobot
@@ -104,11 +103,12 @@ class ForceNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_est = self.create_publisher(TipForce, "force/estimate", DEFAULT_QOS)
         self.pub_cf = self.create_publisher(WrenchStamped, "measured_cf", DEFAULT_QOS)
-        subscribe_joints(self, self._on_joints)
+        self.joint_feed = JointFeed(self, self.joints, self.max_js_age)
         self.create_subscription(GuideWireObservation, "guidewire/observation", self._on_observation, DEFAULT_QOS)
 
     def close(self):
-        """No threads of its own."""
+        """Before destroy_node: the joint feed's polled subscription."""
+        self.joint_feed.close()
 
     def _check_prior(self):
         """Refuse malformed prior parameters at start-up (ValueError naming the parameter)."""
@@ -139,12 +139,11 @@ class ForceNode(Node):
         return 0, "ok", extra
 
     # --- inputs -------------------------------------------------------------------------------------------------
-    def _on_joints(self, msg: JointState):
-        record_joints(self, self.joints, msg, self.max_js_age)
-
     def _on_observation(self, msg: GuideWireObservation):
         try:
             obs = parse_observation(msg, now_seconds(self), self.max_obs_age)
+            if obs.valid:
+                self.joint_feed.update()
             length = self.joints.at(obs.stamp, self.max_js_gap)["guide_wire"] if obs.valid else None
             if length is not None and not length > 0:
                 raise InputError("bad_wire_length", f"guide_wire = {length!r} m must be > 0")

@@ -4,7 +4,8 @@ A thin adapter around :class:`ctr_kinematics.stent_robot.StentRobot` (DESIGN.md 
 
 Subscribes
   guidewire/observation (ctr_msgs/GuideWireObservation, DEFAULT_QOS): what vision saw, frame O.
-  measured_js (sensor_msgs/JointState, SERVO_QOS): the joint encoders (the stage ENCODER position).
+  measured_js (sensor_msgs/JointState; a deep polled queue, ctr_common.node_util.JointFeed): the joint encoders
+    (the stage ENCODER position).
   force/estimate (ctr_msgs/TipForce, DEFAULT_QOS): only with assumption = constant_force, for the load direction n.
 Publishes
   kinematics/jacobian (ctr_msgs/CtrJacobian): on every valid observation, StentRobot.jacobian (seed eq. 23 with
@@ -29,7 +30,7 @@ states with missing / duplicate / non-finite joints or mismatched arrays.  An ob
 not malformed: it is counted (observations_invalid) and nothing is published for it.
 
 The helpers it shares with the vision and force nodes live in ctr_common (inputs.JointHistory,
-inputs.parse_observation, node_util.record_joints, node_util.subscribe_joints, node_util.declare).
+inputs.parse_observation, node_util.JointFeed, node_util.declare).
 """
 from __future__ import annotations
 
@@ -40,11 +41,9 @@ from ctr_msgs.msg import CtrJacobian, GuideWireObservation, TipForce
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.time import Time
-from sensor_msgs.msg import JointState
 
 from ctr_common.inputs import FRAME_O, FRAME_WORLD, JointHistory, Observation, parse_observation
-from ctr_common.node_util import (DEFAULT_QOS, Diagnostics, declare, now_seconds, record_joints, run,
-                                  subscribe_joints)
+from ctr_common.node_util import DEFAULT_QOS, Diagnostics, JointFeed, declare, now_seconds, run
 from ctr_common.validate import InputError, stamp_seconds
 from ctr_kinematics.stent_robot import ASSUMPTIONS, JOINT_NAMES, StentRobot
 
@@ -93,7 +92,7 @@ class JacobianNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_jac = self.create_publisher(CtrJacobian, "kinematics/jacobian", DEFAULT_QOS)
         self.pub_cp = self.create_publisher(PoseStamped, "measured_cp", DEFAULT_QOS)
-        subscribe_joints(self, self._on_joints)
+        self.joint_feed = JointFeed(self, self.joints, self.max_js_age)
         self.create_subscription(GuideWireObservation, OBSERVATION_TOPIC, self._on_observation, DEFAULT_QOS)
         if self.assumption == "constant_force":
             self.create_subscription(TipForce, FORCE_TOPIC, self._on_force, DEFAULT_QOS)
@@ -103,15 +102,13 @@ class JacobianNode(Node):
             self.create_timer(1.0 / self.model_rate, self._on_model_timer)
 
     def close(self):
-        """No threads of its own."""
+        """Before destroy_node: the joint feed's polled subscription."""
+        self.joint_feed.close()
 
     def _status(self):
         return 0, "ok", dict(self._counts, assumption=self.assumption)
 
     # --- inputs -------------------------------------------------------------------------------------------------
-    def _on_joints(self, msg: JointState):
-        record_joints(self, self.joints, msg, self.max_js_age)
-
     def _on_force(self, msg: TipForce):
         if not msg.valid:
             return
@@ -128,6 +125,7 @@ class JacobianNode(Node):
                 self._counts["observations_invalid"] += 1
                 self.diag.counter(OBSERVATION_TOPIC).ok()
                 return
+            self.joint_feed.update()
             q = self.joints.at(obs.stamp, self.max_js_gap)
         except InputError as err:
             self.diag.drop(OBSERVATION_TOPIC, err)
@@ -162,6 +160,7 @@ class JacobianNode(Node):
     def _on_model_timer(self):
         if now_seconds(self) - self._last_obs_wall < self.obs_timeout:
             return
+        self.joint_feed.update()
         latest = self.joints.latest()
         if latest is None or now_seconds(self) - latest[0] > self.max_js_age:
             return

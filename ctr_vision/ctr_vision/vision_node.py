@@ -11,7 +11,8 @@ position (stage_x, stage_y) is interpolated from a short measured_js history at 
 with v pointing down).  Hence observation.tip + encoder stage position = the camera's world measurement of the tip
 (the carriage's backlash included), which is what the controller needs.
 
-Subscribes microscope/image_raw (sensor_msgs/Image mono8, IMAGE_QOS) and measured_js (SERVO_QOS).
+Subscribes microscope/image_raw (sensor_msgs/Image mono8, IMAGE_QOS) and measured_js (a deep polled queue,
+ctr_common.node_util.JointFeed, taken before each frame is placed).
 Publishes
   guidewire/observation (ctr_msgs/GuideWireObservation): header.stamp = the image's stamp, frame_id "ctr_O";
     valid, confidence, exit_angle theta_L1, tip_angle theta_L2 [rad], exit A, tip B, centerline_x/y [m] in frame
@@ -22,7 +23,7 @@ Publishes
   diagnostics (1 Hz): drop counters (wrong encoding, empty, bad step, truncated data, stale / future stamp, no or
     too old measured_js), invalid segmentations by reason, processing time per frame p50/p95 [ms], published rate.
 Rate: the newest frame is processed at most ``rate_hz`` times a second (0 = every frame) in a worker thread of the
-node's own, so the executor stays free for measured_js; older waiting frames are skipped (counted, not dropped).
+node's own, so the executor stays free for the images; older waiting frames are skipped (counted, not dropped).
 """
 from __future__ import annotations
 
@@ -35,11 +36,10 @@ import cv2
 import numpy as np
 from ctr_msgs.msg import GuideWireObservation
 from rclpy.node import Node
-from sensor_msgs.msg import Image, JointState
+from sensor_msgs.msg import Image
 
 from ctr_common.inputs import FRAME_O, JointHistory
-from ctr_common.node_util import (DEFAULT_QOS, IMAGE_QOS, Diagnostics, declare, now_seconds,
-                                  record_joints, run, subscribe_joints)
+from ctr_common.node_util import DEFAULT_QOS, IMAGE_QOS, Diagnostics, JointFeed, declare, now_seconds, run
 from ctr_common.validate import DropCounter, InputError, check_stamp, stamp_seconds
 from ctr_vision.segment import Calibration, GuideWireSegmenter
 
@@ -96,7 +96,7 @@ class VisionNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_obs = self.create_publisher(GuideWireObservation, "guidewire/observation", DEFAULT_QOS)
         self.pub_overlay = self.create_publisher(Image, "guidewire/overlay", IMAGE_QOS)
-        subscribe_joints(self, self._on_joints)
+        self.joint_feed = JointFeed(self, self.joints, self.max_js_age)
         self.create_subscription(Image, IMAGE_TOPIC, self._on_image, IMAGE_QOS)
         self._cond = threading.Condition()
         self._pending = None
@@ -105,17 +105,15 @@ class VisionNode(Node):
         self._worker.start()
 
     def close(self):
-        """Stop the worker thread."""
+        """Stop the worker thread, then close the joint feed's polled subscription (before destroy_node)."""
         with self._cond:
             self._stop = True
             self._cond.notify_all()
         if self._worker.is_alive():
             self._worker.join(timeout=5.0)
+        self.joint_feed.close()
 
     # --- inputs ---------------------------------------------------------------------------------------------
-    def _on_joints(self, msg: JointState):
-        record_joints(self, self.joints, msg, self.max_js_age)
-
     def _on_image(self, msg: Image):
         self._counts["frames_received"] += 1
         try:
@@ -157,6 +155,7 @@ class VisionNode(Node):
 
     def _process(self, img: np.ndarray, header, stamp: float):
         try:
+            self.joint_feed.update()
             stage = self.joints.at(stamp, self.max_js_gap)
         except InputError as err:
             self.diag.drop(IMAGE_TOPIC, err)
