@@ -22,12 +22,13 @@ import numpy as np
 import pytest
 from ctr_msgs.msg import ControllerState, GuideWireObservation, TipForce
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 import operator_tools
 from ctr_common import bag
-from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, SERVO_QOS
+from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, PolledSubscription
 from ctr_common.testing import NodeProcesses, RosTestContext
 from ctr_sim.bringup import default_params_file
 
@@ -223,10 +224,13 @@ def test_controller_replay_matches_golden(session, tmp_path):
     r = Replay(tmp_path, session, "ctr_control", "controller_node", "ctr_controller",
                ["/measured_js", "/guidewire/observation", "/force/estimate", "/kinematics/jacobian",
                 "/operator/command"])
-    servo: list = []
     states: list = []
-    r.ros.node.create_subscription(JointState, "servo_jv",
-                                   lambda m: servo.append((stamp_ns(m.header), list(m.velocity))), SERVO_QOS)
+    # the two 1 kHz streams of this process (servo_jv in, /clock from the player) are taken by polling, not by
+    # executor callbacks: those compete with the player's thread for the GIL (measured: playback timing error
+    # p99 2-23 ms with callbacks)
+    servo_sub = PolledSubscription(r.ros.node, JointState, "servo_jv", QoSProfile(
+        depth=50_000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE))
+    clock_sub = PolledSubscription(r.ros.node, Clock, "/clock", QoSProfile(depth=10))
     r.ros.node.create_subscription(ControllerState, "controller/state", states.append, LATCHED_QOS)
     golden_states = recorded(session, "/controller/state")
     # the operator's mode requests, at the bag times where the recorded controller changed mode
@@ -242,12 +246,15 @@ def test_controller_replay_matches_golden(session, tmp_path):
 
     # the requests follow the PLAYED clock (the player's /clock), not the wall clock: play() first loads the bag
     bag_now = [0]
-    r.ros.node.create_subscription(Clock, "/clock", lambda c: bag_now.__setitem__(
-        0, c.clock.sec * 1_000_000_000 + c.clock.nanosec), 10)
+
+    def bag_time_ns() -> int:
+        for c in clock_sub.take_all(limit=10_000):
+            bag_now[0] = c.clock.sec * 1_000_000_000 + c.clock.nanosec
+        return bag_now[0]
 
     def operator():
         for (t, mode), x_t in zip(changes, directions[-len(changes):]):
-            r.ros.wait_until(lambda: bag_now[0] >= t - 150_000_000, 30.0, f"bag time {t} ns")
+            r.ros.wait_until(lambda: bag_time_ns() >= t - 150_000_000, 30.0, f"bag time {t} ns")
             if mode != 0:  # as the recorder did: just after an observation (ORIENT/ADVANCE need one < 0.3 s old)
                 n = len(seen_obs)
                 r.ros.wait_until(lambda: len(seen_obs) > n, 2.0, "a replayed observation")
@@ -256,7 +263,10 @@ def test_controller_replay_matches_golden(session, tmp_path):
 
     try:
         err = r.play(["/measured_js", "/operator/command"], during=operator)
+        servo = [(stamp_ns(m.header), list(m.velocity)) for m in servo_sub.take_all(limit=10**6)]
     finally:
+        servo_sub.close()
+        clock_sub.close()
         r.close()
     got_modes = [s.mode for s in states]
     print(f"\n{session}: golden modes {[m for _, m in changes]}, replayed modes seen {sorted(set(got_modes))}")
