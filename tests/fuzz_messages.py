@@ -12,6 +12,7 @@ sender's ROS time [s] (all processes share the system clock).  SI units as in DE
     bad_observation(kind, now_s)                            guidewire/observation, OBSERVATION_KINDS
     bad_jacobian(kind, now_s)                               kinematics/jacobian, JACOBIAN_KINDS
     bad_force(kind, now_s)                                  force/estimate, FORCE_KINDS
+    good_wrench / bad_wrench(kind, now_s)                   measured_cf, WRENCH_KINDS
     good_command / bad_command(kind, now_s)                 operator/command, COMMAND_KINDS (+ CONTRADICTORY)
     good_joy / bad_joy(kind, now_s)                         joy, JOY_KINDS
     bad_set_mode_requests()                                 controller/set_mode requests that must be refused
@@ -22,6 +23,7 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from geometry_msgs.msg import WrenchStamped
 from ctr_msgs.msg import CtrJacobian, GuideWireObservation, OperatorCommand, TipForce
 from ctr_msgs.srv import SetMode
 from sensor_msgs.msg import Image, JointState, Joy
@@ -287,6 +289,31 @@ def bad_force(kind: str, now_s: float) -> TipForce:
         m.covariance = [1e-10, 1e-6, 1e-6, 1e-10]
     elif kind == "asymmetric":
         m.covariance = [1e-10, 1e-6, -1e-6, 1e-10]
+    elif kind not in STAMP_KINDS:
+        raise KeyError(kind)
+    return m
+
+
+def good_wrench(now_s: float, fx: float = 0.0) -> WrenchStamped:
+    """measured_cf: a known tip force fx [N] along x_O (0: the force node's "no contact")."""
+    m = WrenchStamped()
+    m.header.stamp = stamp(now_s)
+    m.header.frame_id = FRAME_O
+    m.wrench.force.x = float(fx)
+    return m
+
+
+WRENCH_KINDS = {"nan_force": "non_finite", "inf_force": "non_finite", "wrong_frame": "bad_frame", **STAMP_KINDS}
+
+
+def bad_wrench(kind: str, now_s: float) -> WrenchStamped:
+    m = good_wrench(_stamped_time(kind, now_s), 1e-4)
+    if kind == "nan_force":
+        m.wrench.force.x = math.nan
+    elif kind == "inf_force":
+        m.wrench.force.z = -math.inf
+    elif kind == "wrong_frame":
+        m.header.frame_id = "ctr_world"
     elif kind not in STAMP_KINDS:
         raise KeyError(kind)
     return m

@@ -10,7 +10,7 @@ was sent:
     test: sim/true_js (100 Hz good) ............................ -> microscope -> /fz/image_raw -> relay
     relay: microscope/image_raw (10 Hz good frames) ............ -> vision -> /fz/observation -> relay
     relay: guidewire/observation ............................... -> jacobian, force, controller
-    relay: kinematics/jacobian, force/estimate ................. -> controller
+    relay: kinematics/jacobian, force/estimate, measured_cf .... -> controller
     test: joy (50 Hz good) ..................................... -> teleop -> /fz/command -> relay
     relay: operator/command .................................... -> controller -> /fz/servo_jv (checked)
     test: servo_jv (100 Hz zero velocity) ...................... -> driver
@@ -35,6 +35,7 @@ import numpy as np
 import pytest
 from ctr_msgs.msg import ControllerState, CtrJacobian, GuideWireObservation, OperatorCommand, TipForce
 from ctr_msgs.srv import SetMode
+from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import Image, JointState, Joy
 
 import fuzz_messages as fm
@@ -45,7 +46,7 @@ pytestmark = pytest.mark.system
 
 BAD_PER_TICK = 2       # bad messages per 2 ms tick (1000 per second, interleaved with the good streams)
 TICK_S = 0.002
-FUZZ_S = 9.5           # seconds of fuzzing: 1000+ bad messages for each of the 9 families
+FUZZ_S = 10.5          # seconds of fuzzing: 1000+ bad messages for each of the 10 families
 
 NODES = {  # bringup name: (package, executable, remaps of its outputs)
     "ctr_driver": ("ctr_sim", "driver_node", {"measured_js": "/fz/driver_js", "sim/true_js": "/fz/true_js"}),
@@ -81,10 +82,11 @@ def _bad_schedule():
     jc = [("kinematics/jacobian", k, (lambda k: lambda t: fm.bad_jacobian(k, t))(k)) for k in fm.JACOBIAN_KINDS]
     fo = [("force/estimate", k, (lambda k: lambda t: fm.bad_force(k, t))(k))
           for k in {**fm.FORCE_KINDS, **fm.FORCE_NON_PSD_KINDS}]
+    cf = [("measured_cf", k, (lambda k: lambda t: fm.bad_wrench(k, t))(k)) for k in fm.WRENCH_KINDS]
     cm = [("operator/command", k, (lambda k: lambda t: fm.bad_command(k, t))(k))
           for k in (*fm.COMMAND_KINDS, *fm.CONTRADICTORY_KINDS)]
     jy = [("joy", k, (lambda k: lambda t: fm.bad_joy(k, t))(k)) for k in fm.JOY_KINDS]
-    families = [js, tj, sv, im, ob, jc, fo, cm, jy]
+    families = [js, tj, sv, im, ob, jc, fo, cf, cm, jy]
     longest = max(len(f) for f in families)
     # one cycle: every family in turn, each stepping through its kinds; every kind of every family occurs
     return [f[i % len(f)] for i in range(longest) for f in families]
@@ -104,6 +106,7 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
             "servo_jv": (JointState, SERVO_QOS), "microscope/image_raw": (Image, IMAGE_QOS),
             "guidewire/observation": (GuideWireObservation, DEFAULT_QOS),
             "kinematics/jacobian": (CtrJacobian, DEFAULT_QOS), "force/estimate": (TipForce, DEFAULT_QOS),
+            "measured_cf": (WrenchStamped, DEFAULT_QOS),
             "operator/command": (OperatorCommand, DEFAULT_QOS), "joy": (Joy, DEFAULT_QOS)}
     pub = {t: ros.publisher(typ, t, qos) for t, (typ, qos) in pubs.items()}
     good_t: dict[str, list] = {t: [] for t in pubs}  # ROS time [s] of each good message sent, per topic
@@ -126,10 +129,12 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
     relay("/fz/observation", "guidewire/observation", GuideWireObservation, DEFAULT_QOS)
     relay("/fz/jacobian", "kinematics/jacobian", CtrJacobian, DEFAULT_QOS)
     relay("/fz/force", "force/estimate", TipForce, DEFAULT_QOS)
+    relay("/fz/measured_cf", "measured_cf", WrenchStamped, DEFAULT_QOS)
     relay("/fz/command", "operator/command", OperatorCommand, DEFAULT_QOS)
     # how many subscribers each input topic must reach before anything is sent
     needs = {"measured_js": 4, "sim/true_js": 1, "servo_jv": 1, "microscope/image_raw": 1,
-             "guidewire/observation": 3, "kinematics/jacobian": 1, "force/estimate": 1, "operator/command": 1,
+             "guidewire/observation": 3, "kinematics/jacobian": 1, "force/estimate": 1, "measured_cf": 1,
+             "operator/command": 1,
              "joy": 1}
     for t, n in needs.items():
         ros.wait_for_subscribers(pub[t], n, timeout=40.0)
@@ -218,7 +223,8 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
     stop.clear()
     schedule = _bad_schedule()
     # whole cycles of the schedule, enough for 1000 bad messages per family (so >= 1000 per node)
-    n_ticks = math.ceil(len(schedule) * math.ceil(9 * 1000 / len(schedule)) / BAD_PER_TICK)
+    n_families = len({topic for topic, _, _ in schedule})
+    n_ticks = math.ceil(len(schedule) * math.ceil(n_families * 1000 / len(schedule)) / BAD_PER_TICK)
     fuzz = threading.Thread(target=run, args=(3 * FUZZ_S, schedule, n_ticks), daemon=True)
     modes = threading.Thread(target=ask_bad_modes, daemon=True)
     servo_before = servo.count
@@ -256,6 +262,7 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
     consumers = {"measured_js": JS_CONSUMERS, "sim/true_js": ("ctr_microscope",), "servo_jv": ("ctr_driver",),
                  "microscope/image_raw": ("ctr_vision",), "guidewire/observation": OBS_CONSUMERS,
                  "kinematics/jacobian": ("ctr_controller",), "force/estimate": ("ctr_controller",),
+                 "measured_cf": ("ctr_controller",),
                  "operator/command": ("ctr_controller",), "joy": ("ctr_teleop",)}
     # bad messages that a consumer ACCEPTS by design (fields it does not read; contradictory commands)
     accepted_by_design = {("ctr_controller", "operator/command"): set(fm.CONTRADICTORY_KINDS)}

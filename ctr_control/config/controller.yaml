@@ -38,6 +38,7 @@ controller:
     idle_force_limit: 0.050      # [N] IDLE: the deliberate stage poke must exceed the puncture force; this only stops a runaway poke
     force_z: 1.645               # [-] one-sided 95 %
     force_release: 0.8           # [-] hold released when the bound < force_release * force_limit
+    force_sensing_timeout: 0.75  # [s] no known force (measured_cf) for this long -> hold (ctr_control.supervisor)
     min_singular_value: 1.0e-3   # [-] of the dimensionless mode matrix
     max_condition: 1.0e+4        # [-]
     workspace_min: [-10.0e-3, -10.0e-3, -10.0e-3]   # [m] tip box in W0

@@ -11,6 +11,8 @@ each tick (ctr_common.node_util.PolledSubscription), none by the executor ("Thre
   guidewire/observation (ctr_msgs/GuideWireObservation, DEFAULT_QOS): frame O (placed at the stage encoders at
     the image stamp, core.py "Observation frame"); frame_id must be "ctr_O".
   force/estimate (ctr_msgs/TipForce, DEFAULT_QOS): the tip force and its covariance, frame O.
+  measured_cf (geometry_msgs/WrenchStamped, DEFAULT_QOS, frame_id "ctr_O"): the force node's KNOWN force (a
+    valid estimate, or zero for "no contact"); its stamp arms the supervisor's "force sensing lost" hold.
   operator/command (ctr_msgs/OperatorCommand, DEFAULT_QOS): the surgeon's rates; its header stamp dates it
     (older than command_timeout_s on arrival: dropped; the core zeroes motion when the latest one ages).
   estop (std_msgs/Bool, LATCHED_QOS): true -> zero command and FAULT until released and reset to IDLE.
@@ -51,6 +53,7 @@ from ctr_msgs.msg import OperatorCommand as OperatorCommandMsg
 from ctr_msgs.msg import TipForce
 from ctr_msgs.srv import SetMode
 from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -60,7 +63,8 @@ from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, SERVO_QOS, Diagnostic
 from ctr_common.inputs import FRAME_O, FRAME_WORLD, parse_observation
 from ctr_common.validate import (InputError, check_stamp, joint_map, require_covariance, require_finite,
                                  stamp_seconds)
-from ctr_control.core import ControllerCore, ControllerInputs, CoreParams, ForceInput, JacobianInput, Observation
+from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, ForceInput, JacobianInput, KnownForce,
+                              Observation)
 from ctr_control.laws import JOINT_NAMES
 from ctr_control.modes import Mode
 from ctr_control.supervisor import JointLimits
@@ -139,6 +143,7 @@ class ControllerNode(Node):
         self._js = None           # (q list, stamp)
         self._obs = None
         self._force = None
+        self._known_force = None  # KnownForce from measured_cf
         self._cmd = None
         self._estop = False
         self._jac_msg = None      # (J ndarray 3x6, stamp)
@@ -163,7 +168,8 @@ class ControllerNode(Node):
             (OperatorCommandMsg, "operator/command", DEFAULT_QOS, self._on_cmd, self._per_tick),
             (CtrJacobian, "kinematics/jacobian", DEFAULT_QOS, self._on_jacobian, self._per_tick),
             (GuideWireObservation, "guidewire/observation", DEFAULT_QOS, self._on_obs, self._per_tick),
-            (TipForce, "force/estimate", DEFAULT_QOS, self._on_force, self._per_tick))]
+            (TipForce, "force/estimate", DEFAULT_QOS, self._on_force, self._per_tick),
+            (WrenchStamped, "measured_cf", DEFAULT_QOS, self._on_known_force, self._per_tick))]
         self.create_service(SetMode, "controller/set_mode", self._srv_set_mode)
         self.create_service(Trigger, "controller/auto_orient", self._srv_auto_orient)
         # controller/state from the control thread every 1/state_rate_hz (module doc "Threads"): a thread of its
@@ -271,6 +277,22 @@ class ControllerNode(Node):
         self._force = ForceInput(np.array([msg.force.x, msg.force.y, msg.force.z]),
                                  np.asarray(msg.covariance, dtype=float).reshape(2, 2), t, bool(msg.valid))
 
+    def _on_known_force(self, msg, now_s: float):
+        try:
+            t = self._stamp(msg.header, self._max_age, now_s)
+            f = msg.wrench.force
+            require_finite("measured_cf", f.x, f.y, f.z)
+            if msg.header.frame_id != FRAME_O:
+                raise InputError("bad_frame", f"frame_id {msg.header.frame_id!r}, expected {FRAME_O!r}")
+            prev = self._known_force
+            if prev is not None and t < prev.stamp:
+                raise InputError("out_of_order", f"stamp {t:.6f} s older than the previous {prev.stamp:.6f} s")
+        except InputError as err:
+            self.diag.drop("measured_cf", err)
+            return
+        self.diag.counter("measured_cf").ok()
+        self._known_force = KnownForce(stamp=t, contact=bool(f.x != 0.0 or f.y != 0.0 or f.z != 0.0))
+
     def _on_cmd(self, msg, now_s: float):
         try:
             # older than command_timeout_s on arrival: dropped (it could only zero the motion, as the core does
@@ -338,7 +360,7 @@ class ControllerNode(Node):
         else:
             q, js_t = js
         inputs = ControllerInputs(joints=q, joints_stamp=js_t, observation=self._obs, force=self._force,
-                                  command=self._cmd, estop=self._estop, jacobian=jac)
+                                  known_force=self._known_force, command=self._cmd, estop=self._estop, jacobian=jac)
         with self._lock:
             qdot, state = self.core.step(t, inputs)
         self._state = state

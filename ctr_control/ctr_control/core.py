@@ -74,6 +74,16 @@ class ForceInput:
 
 
 @dataclass
+class KnownForce:
+    """The newest KNOWN tip force (ctr_msgs measured_cf: a valid estimate, or zero for "no contact"; the force
+    node sends none when its estimate failed): its stamp [s] and whether it was a contact (non-zero force).
+    What the supervisor's "force sensing lost" rule needs (supervisor.py)."""
+
+    stamp: float
+    contact: bool
+
+
+@dataclass
 class JacobianInput:
     """An externally computed Jacobian: J 3x6 (rows v_B, frame O), a (6,) d theta_L2/dq, and the model's
     tip_O (3,) [m] and tip_angle [rad] at joints q (6,), stamp [s]."""
@@ -97,6 +107,7 @@ class ControllerInputs:
     command: OperatorCommand | None = None
     estop: bool = False
     jacobian: JacobianInput | None = None
+    known_force: KnownForce | None = None
 
 
 @dataclass
@@ -480,7 +491,9 @@ class ControllerCore:
             force_valid=force is not None and force.valid,
             J=mdl.J if mdl is not None else None, tip=est[:3] if est_ok else None,
             conditioning=mdl.cond.get(m.mode) if (enabled and mdl is not None and not takeup) else None,
-            ramp=not takeup)
+            ramp=not takeup,
+            known_force_stamp=None if inputs.known_force is None else inputs.known_force.stamp,
+            known_force_contact=inputs.known_force is not None and inputs.known_force.contact)
         if res.fault:
             m.fault(res.fault)
         reasons.extend(res.reasons)

@@ -13,6 +13,9 @@ observation stale         ADVANCE and t - obs_stamp >= 300 ms          hold (zer
 tip force (ORIENT,        upper bound >= force_limit (15 mN)           hold (zero motion), latched
   ADVANCE)                                                             until bound < release * limit
 tip force (IDLE)          upper bound >= idle_force_limit (50 mN)      hold (zero motion), latched
+force sensing lost        a measured_cf was seen and t - its stamp     hold (zero motion) until
+                          >= force_sensing_timeout (0.75 s); in IDLE   force is known again
+                          only when the newest one was a contact
 ill-conditioned           sigma_min(M) <= min_singular_value or        zero motion
                           cond(M) >= max_condition
 joint limit               q_i >= max_i moving up / q_i <= min_i down   zero motion
@@ -27,6 +30,19 @@ vessel-puncture force (about 20 mN, seed 000 Sec. 5), so the wire never pushes t
 IDLE the surgeon jogs the stage to poke the vessel deliberately until it punctures (seed 000 Sec. 6.2, the
 demo's "poke"), so the IDLE limit (``idle_force_limit``, default 50 mN = 2.5 times the puncture force) only
 catches a poke that goes on far beyond puncture; the force bound is still reported in every mode.
+
+Force sensing lost.  The force limits can act only on an estimate.  force/estimate is valid = false both for
+"no contact" (a free wire) and for a failed estimate (a fit outside the model, a residual too large, vision
+lost), so it cannot tell a free wire from a blind sensor; measured_cf can (DESIGN.md: force -> control): the
+force node publishes it with each valid estimate and as zero for "no contact", and not at all when the estimate
+failed.  Its stamp is therefore the time of the newest KNOWN force.  Once one was seen, force unknown for
+``force_sensing_timeout`` (default 0.75 s: 10 Hz vision with a dropped frame or two and the estimate's latency,
+measured in the demo: gaps between known forces up to 0.4 s in ORIENT) holds every motion in ORIENT and
+ADVANCE, and in IDLE when the newest known force was a contact (measured in a trial before this rule: the stage
+raised in IDLE with the wire still in the vessel and no valid estimate reached 56.6 mN of true force with no
+hold).  A wire last known to be free may still be jogged in IDLE (the approach, and the way out when vision has
+lost the wire).  The hold ends as soon as a force is known again; it is not latched.  Not armed before the
+first measured_cf, so a controller run without a force node (bench rigs) is not held.
 
 Saturations scale the whole vector (never clip joints one by one): a uniform scale keeps the vector in the
 null space of the tip Jacobian in mode I and on x_T in mode II.  Stops (zero motion / hold) bypass the
@@ -96,6 +112,7 @@ class SupervisorParams:
     idle_force_limit: float = 0.050
     force_z: float = 1.645
     force_release: float = 0.8
+    force_sensing_timeout: float = 0.75
     min_singular_value: float = 1e-3
     max_condition: float = 1e4
     workspace_min: np.ndarray = field(default_factory=lambda: np.full(3, -np.inf))
@@ -105,7 +122,8 @@ class SupervisorParams:
         self.workspace_min = np.asarray(self.workspace_min, dtype=float)
         self.workspace_max = np.asarray(self.workspace_max, dtype=float)
         for name in ("command_timeout", "observation_timeout_advance", "joint_state_timeout", "force_limit",
-                     "idle_force_limit", "force_z", "min_singular_value", "max_condition"):
+                     "idle_force_limit", "force_z", "force_sensing_timeout", "min_singular_value",
+                     "max_condition"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"SupervisorParams.{name} must be finite and > 0, got {v!r}")
@@ -176,11 +194,13 @@ class Supervisor:
 
     def check(self, t, qdot, q, js_stamp, cmd_stamp, mode, dt, obs_stamp=None, force=None,
               force_cov=None, force_stamp=None, force_valid=False, J=None, tip=None, conditioning=None,
-              ramp=True):
+              ramp=True, known_force_stamp=None, known_force_contact=False):
         """Filter one command.  t, *_stamp [s]; qdot, q (6,) (arrays or sequences of floats); dt [s] tick
         period (> 0); J 3x6 (frame O, array or nested lists) and tip (3,) [m, frame W0] for the workspace
         rule; conditioning: (sigma_min, cond) of the law's matrix; ramp=False skips the acceleration limit
-        (the backlash take-up, which stops the tubes at once and profiles its own stage motion).
+        (the backlash take-up, which stops the tubes at once and profiles its own stage motion);
+        known_force_stamp [s]: stamp of the newest measured_cf (None: none yet, the sensing rule is not
+        armed), known_force_contact: that one was a non-zero force (module docstring "Force sensing lost").
         Returns a SupervisorResult.  Plain Python floats inside (this runs at 1 kHz).
         """
         p = self.params
@@ -194,7 +214,8 @@ class Supervisor:
         bad = [n for n, v in (("qdot", c), ("q", qq), ("tip", tipl)) if v is not None and not isf(sum(v))]
         if Jl is not None and not isf(sum(map(sum, Jl))):
             bad.append("J")
-        if not isf(t + js_stamp + dt + (0.0 if cmd_stamp is None else cmd_stamp)):
+        if not isf(t + js_stamp + dt + (0.0 if cmd_stamp is None else cmd_stamp)
+                   + (0.0 if known_force_stamp is None else known_force_stamp)):
             bad.append("time/stamps")
         if force_valid and force is not None and not (np.isfinite(force).all() and np.isfinite(force_cov).all()):
             bad.append("force")
@@ -227,6 +248,12 @@ class Supervisor:
             res.reasons.append(f"tip force hold: upper bound {self.last_force_bound:.4g} N (latest valid estimate), "
                                f"limit {limit} N in {Mode(mode).name}, latched until below "
                                f"{p.force_release * limit:.3g} N")
+            zero = True
+        if known_force_stamp is not None and t - known_force_stamp >= p.force_sensing_timeout and \
+                (mode != Mode.IDLE or known_force_contact):
+            res.reasons.append(f"force sensing lost: no known tip force for {t - known_force_stamp:.3f} s "
+                               f"(>= {p.force_sensing_timeout} s), the last one "
+                               f"{'a contact' if known_force_contact else 'free'}: hold")
             zero = True
         if conditioning is not None:
             smin, cond = conditioning

@@ -13,6 +13,7 @@ from ctr_control.controller_node import ControllerNode
 from ctr_control.laws import JOINT_NAMES
 from ctr_msgs.msg import ControllerState, GuideWireObservation, OperatorCommand, TipForce
 from ctr_msgs.srv import SetMode
+from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
@@ -262,6 +263,43 @@ def test_force_above_limit_stops_feed_within_two_cycles(ros, ctl):
     assert all(not any(m.velocity) for m in after[2:])
     st = latest_state(ros, lambda m: "tip force" in m.fault)
     assert st.mode == ControllerState.MODE_ADVANCE
+
+
+def test_force_sensing_lost_holds_the_jog_after_a_contact(ros, ctl):
+    # measured_cf (the known force) arms the supervisor's rule: a contact, then no known force for
+    # force_sensing_timeout, holds even the IDLE jog; a known "no contact" (zero) releases it
+    node, feeder = ctl
+    servo = start_jog(ros, feeder)
+    pub = ros.publisher(WrenchStamped, "measured_cf")
+    ros.wait_for_subscribers(pub)
+    timeout = node.core.p.supervisor.force_sensing_timeout
+    c = node.diag.counters
+
+    def send(fx, frame="ctr_O"):
+        w = WrenchStamped()
+        w.header.stamp = ros.node.get_clock().now().to_msg()
+        w.header.frame_id = frame
+        w.wrench.force.x = fx
+        pub.publish(w)
+
+    send(math.nan)
+    send(5e-3, frame="ctr_world")
+    counts = lambda: c["measured_cf"].counts if "measured_cf" in c else {}  # noqa: E731
+    ros.wait_until(lambda: counts().get("non_finite", 0) and counts().get("bad_frame", 0), 3.0,
+                   "the malformed measured_cf counted")
+    assert node._known_force is None            # malformed: not armed
+    send(5e-3)                                  # a contact, then silence
+    t_sent = time.monotonic()
+    ros.wait_until(lambda: node._known_force is not None, 2.0, "the contact at the controller")
+    st = latest_state(ros, lambda m: "force sensing lost" in m.fault, timeout=timeout + 2.0)
+    held_after = time.monotonic() - t_sent
+    assert held_after >= timeout - 0.05, held_after          # not before the timeout (stamp = send time)
+    assert st.mode == ControllerState.MODE_IDLE and "a contact" in st.fault
+    n = len(servo)
+    ros.wait_until(lambda: len(servo) > n + 20, 2.0, "servo_jv while held")
+    assert all(not any(m.velocity) for m in servo[n + 5:])
+    send(0.0)                                   # known again: free
+    ros.wait_until(lambda: servo[-1].velocity[0] > 0, 3.0, "the jog resumed once the force is known")
 
 
 def test_malformed_inputs_are_dropped_and_counted(ros, ctl):
