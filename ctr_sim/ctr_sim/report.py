@@ -126,6 +126,26 @@ def mode_intervals(state: Series) -> list[tuple[int, float, float]]:
     return out
 
 
+def supervisor_reasons(state: Series, gap_s: float = 0.1) -> list[tuple[str, float, float]]:
+    """What held, refused or shaped the motion, from controller/state's ``fault`` field (the FAULT reason, else
+    the latest refusal and the rules that acted, "; "-joined): (reason, total time [s], first time [s]) per
+    reason, the reason being the text before its first ':' (numbers differ between messages), longest total
+    first.  Each state message counts until the next one, at most gap_s [s] (a gap in the stream is not time in
+    the reason)."""
+    if state is None or state.t.size == 0:
+        return []
+    dt = np.minimum(np.diff(state.t, append=state.t[-1]), gap_s)
+    total: dict[str, float] = {}
+    first: dict[str, float] = {}
+    for t, d, text in zip(state.t, dt, state.v["fault"]):
+        for part in str(text).split("; "):
+            key = part.split(":")[0].strip()
+            if key:
+                total[key] = total.get(key, 0.0) + float(d)
+                first.setdefault(key, float(t))
+    return sorted(((k, total[k], first[k]) for k in total), key=lambda r: -r[1])
+
+
 def world_tip(run: RunData, t) -> np.ndarray:
     """Ground-truth tip in the world frame [m] at times t: true stage (x, y) + tip in frame O."""
     return run.true_js.at("stage", t)[..., :2] + run.gt.at("tip", t)
@@ -199,7 +219,11 @@ def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = Non
         out["control_rate_min_hz"] = float(np.min(rate[ok][5:])) if ok.sum() > 5 else nan
         out["control_period_p99_s"] = float(np.median(run.state.v["p99"][ok])) if ok.any() else nan
         out["control_period_p99_max_s"] = float(np.max(run.state.v["p99"][ok][5:])) if ok.sum() > 5 else nan
-        out["faults"] = sorted({f for f, m in zip(run.state.v["fault"], run.state.v["mode"]) if m == 3 and f})
+        out["faults"] = sorted({str(f) for f, m in zip(run.state.v["fault"], run.state.v["mode"]) if m == 3 and f})
+        t_first = float(run.state.t[0])
+        out["supervisor_reasons_s"] = {k: round(total, 3) for k, total, _ in supervisor_reasons(run.state)}
+        out["supervisor_reasons_first_s"] = {k: round(first - t_first, 3)
+                                             for k, _, first in supervisor_reasons(run.state)}
         out["mode_timeline"] = [(MODE_NAMES.get(m, str(m)), round(a, 3), round(b, 3)) for m, a, b in ivs]
     if run.servo_t is not None and run.servo_t.size > 2:
         d = np.diff(run.servo_t)
@@ -335,13 +359,20 @@ def write_report(run_dir, summary: dict, figure_paths: list[Path]) -> Path:
     run_dir = Path(run_dir)
     lines = ["# ctr-stent demo run", "", f"Run folder: `{run_dir}`", "", "| figure | value |", "|---|---|"]
     for k, v in summary.items():
-        if k == "mode_timeline":
+        if k in ("mode_timeline", "supervisor_reasons_s", "supervisor_reasons_first_s"):
             continue
         lines.append(f"| {k} | {v:.6g} |" if isinstance(v, float) else f"| {k} | {v} |")
     if "mode_timeline" in summary:
         lines += ["", "## Mode timeline", "", "| mode | start [s] | end [s] |", "|---|---|---|"]
         t0 = summary["mode_timeline"][0][1] if summary["mode_timeline"] else 0
         lines += [f"| {m} | {a - t0:.2f} | {b - t0:.2f} |" for m, a, b in summary["mode_timeline"]]
+    if summary.get("supervisor_reasons_s"):
+        first = summary.get("supervisor_reasons_first_s", {})
+        lines += ["", "## What the controller reported (holds, refusals, saturations)", "",
+                  "Time with each reason in controller/state's `fault` field (the text before its first ':').", "",
+                  "| reason | total [s] | first at [s] |", "|---|---|---|"]
+        lines += [f"| {k} | {v:.2f} | {first.get(k, float('nan')):.2f} |"
+                  for k, v in summary["supervisor_reasons_s"].items()]
     lines += ["", "## Figures", ""]
     lines += [f"![{p.stem}]({p.name})" for p in figure_paths]
     p = run_dir / "report.md"
