@@ -14,8 +14,7 @@ tip force (ORIENT,        upper bound >= force_limit (15 mN)           hold (zer
   ADVANCE)                                                             until bound < release * limit
 tip force (IDLE)          upper bound >= idle_force_limit (50 mN)      hold (zero motion), latched
 force sensing lost        a measured_cf was seen and t - its stamp     hold (zero motion) until
-                          >= force_sensing_timeout (0.75 s); in IDLE   force is known again
-                          only when the newest one was a contact
+                          >= force_sensing_timeout (0.75 s)            force is known again
 ill-conditioned           sigma_min(M) <= min_singular_value or        zero motion
                           cond(M) >= max_condition
 joint limit               q_i >= max_i moving up / q_i <= min_i down   zero motion
@@ -37,12 +36,14 @@ lost), so it cannot tell a free wire from a blind sensor; measured_cf can (DESIG
 force node publishes it with each valid estimate and as zero for "no contact", and not at all when the estimate
 failed.  Its stamp is therefore the time of the newest KNOWN force.  Once one was seen, force unknown for
 ``force_sensing_timeout`` (default 0.75 s: 10 Hz vision with a dropped frame or two and the estimate's latency,
-measured in the demo: gaps between known forces up to 0.4 s in ORIENT) holds every motion in ORIENT and
-ADVANCE, and in IDLE when the newest known force was a contact (measured in a trial before this rule: the stage
-raised in IDLE with the wire still in the vessel and no valid estimate reached 56.6 mN of true force with no
-hold).  A wire last known to be free may still be jogged in IDLE (the approach, and the way out when vision has
-lost the wire).  The hold ends as soon as a force is known again; it is not latched.  Not armed before the
-first measured_cf, so a controller run without a force node (bench rigs) is not held.
+measured in the demo: gaps between known forces up to 0.4 s in ORIENT) holds every motion, in every mode.
+Measured before this rule: the stage raised in IDLE with the wire still in the vessel and no valid estimate
+reached 56.6 mN of true force with no hold.  IDLE is not exempt even when the last known force was "free": in
+a demo run with an exemption of that kind the last known force was a 25 s old "free" and the IDLE raise pulled
+the trapped wire to 47.9 mN.  The hold ends as soon as a force is known again; it is not latched.  Not armed
+before the first measured_cf, so a controller run without a force node (bench rigs) is not held.  The price:
+blind, nothing moves until vision and the force node see the wire again (or an estop and a manual retreat);
+a slow acknowledged retreat would need a decision on which motions are known to unload the wire.
 
 Saturations scale the whole vector (never clip joints one by one): a uniform scale keeps the vector in the
 null space of the tip Jacobian in mode I and on x_T in mode II.  Stops (zero motion / hold) bypass the
@@ -200,7 +201,8 @@ class Supervisor:
         rule; conditioning: (sigma_min, cond) of the law's matrix; ramp=False skips the acceleration limit
         (the backlash take-up, which stops the tubes at once and profiles its own stage motion);
         known_force_stamp [s]: stamp of the newest measured_cf (None: none yet, the sensing rule is not
-        armed), known_force_contact: that one was a non-zero force (module docstring "Force sensing lost").
+        armed), known_force_contact: that one was a non-zero force (reported in the hold's reason; module
+        docstring "Force sensing lost").
         Returns a SupervisorResult.  Plain Python floats inside (this runs at 1 kHz).
         """
         p = self.params
@@ -249,8 +251,7 @@ class Supervisor:
                                f"limit {limit} N in {Mode(mode).name}, latched until below "
                                f"{p.force_release * limit:.3g} N")
             zero = True
-        if known_force_stamp is not None and t - known_force_stamp >= p.force_sensing_timeout and \
-                (mode != Mode.IDLE or known_force_contact):
+        if known_force_stamp is not None and t - known_force_stamp >= p.force_sensing_timeout:
             res.reasons.append(f"force sensing lost: no known tip force for {t - known_force_stamp:.3f} s "
                                f"(>= {p.force_sensing_timeout} s), the last one "
                                f"{'a contact' if known_force_contact else 'free'}: hold")

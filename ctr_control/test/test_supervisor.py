@@ -179,25 +179,24 @@ def test_acceleration_saturation():
     assert r.qdot[0] == pytest.approx(amax[0] * DT) and r.qdot[1] == pytest.approx(0.5 * amax[1] * DT)
 
 
-@pytest.mark.parametrize("mode", [Mode.ORIENT, Mode.ADVANCE])
+@pytest.mark.parametrize("mode", [Mode.IDLE, Mode.ORIENT, Mode.ADVANCE])
 def test_force_sensing_lost_holds_at_its_timeout(mode):
-    # the newest known force (measured_cf) ages: no hold below the timeout, a hold at it, free or in contact
+    # the newest known force (measured_cf) ages: no hold below the timeout, a hold at it, free or in contact,
+    # in every mode (IDLE too: a blind stage jog can pull a trapped wire)
     for contact in (False, True):
         kw = dict(mode=mode, known_force_contact=contact)
         r = run(sup(force_sensing_timeout=0.75), known_force_stamp=10.0 - (0.75 - EPS), **kw)
         assert not r.stopped, r.reasons
         r = run(sup(force_sensing_timeout=0.75), known_force_stamp=10.0 - (0.75 + EPS), **kw)
         assert r.stopped and not np.any(r.qdot) and "force sensing lost" in r.reasons[0], r.reasons
+        assert ("a contact" if contact else "free") in r.reasons[0]
 
 
-def test_force_sensing_lost_in_idle_only_after_a_contact():
+def test_force_sensing_lost_is_not_armed_before_a_known_force_and_not_latched():
     s = sup(force_sensing_timeout=0.75)
-    old = 10.0 - 2.0
-    assert not run(s, mode=Mode.IDLE, known_force_stamp=old, known_force_contact=False).stopped
-    r = run(s, mode=Mode.IDLE, known_force_stamp=old, known_force_contact=True)
-    assert r.stopped and "a contact" in r.reasons[0], r.reasons
     # not armed before the first known force: a controller without a force node is not held
     assert not run(s, mode=Mode.ADVANCE, known_force_stamp=None).stopped
+    assert run(s, mode=Mode.IDLE, known_force_stamp=8.0, known_force_contact=True).stopped
     # not latched: a fresh known force ends the hold
     assert not run(s, mode=Mode.IDLE, known_force_stamp=10.0, known_force_contact=True).stopped
     with pytest.raises(ValueError, match="force_sensing_timeout"):

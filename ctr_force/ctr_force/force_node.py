@@ -159,12 +159,29 @@ class ForceNode(Node):
         try:
             th_rel, tip_a, cl_a = observation_to_clamp_frame(obs.exit, th1, obs.tip_angle, tip=obs.tip,
                                                              centerline=obs.centerline)
-            est = estimate_force(length, self.EI, th_rel, tip=tip_a, centerline=cl_a, noise_std=self.noise,
-                                 prior=self._prior(th1, th_rel), contact_sigma=self.contact_sigma,
-                                 prior_nodes=self.prior_nodes,
-                                 initial=self.previous if self.warm_start else None)
-        except ValueError as err:  # the prior's cone outside the model for this shape, etc.
+        except ValueError as err:
             self._publish_invalid(msg.header, f"estimate_force: {err}")
+            return
+        prior = self._prior(th1, th_rel)
+        try:
+            est = estimate_force(length, self.EI, th_rel, tip=tip_a, centerline=cl_a, noise_std=self.noise,
+                                 prior=prior, contact_sigma=self.contact_sigma, prior_nodes=self.prior_nodes,
+                                 initial=self.previous if self.warm_start else None)
+        except ValueError as err:  # e.g. the prior's friction cone holds no load that bends the wire this way
+            # "no contact" is the shape's verdict alone (normal force within contact_sigma std of zero), so a
+            # nearly straight wire that noise bends to the cone's far side is still known to be free (published
+            # as measured_cf = 0, which the controller's force-sensing rule relies on); a load outside the cone
+            # is not known (measured: 36 of 73 free-wire frames of a demo run failed here before this fallback)
+            reason = f"estimate_force: {err}"
+            if prior is not None:
+                try:
+                    shape = estimate_force(length, self.EI, th_rel, tip=tip_a, centerline=cl_a,
+                                           noise_std=self.noise, contact_sigma=self.contact_sigma)
+                except ValueError:
+                    shape = None
+                if shape is not None and not shape.valid and "no contact" in shape.reason:
+                    reason = f"{shape.reason}; {reason}"
+            self._publish_invalid(msg.header, reason)
             return
         if not est.valid:
             self._publish_invalid(msg.header, est.reason)

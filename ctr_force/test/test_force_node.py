@@ -162,3 +162,33 @@ def test_invalid_and_malformed_observations(ros, force):
     ros.wait_until(lambda: len(est) == 3, 10.0, "the good observation's estimate")
     assert est[2].valid and est[2].header.stamp == good.header.stamp
     assert node.diag.counter("guidewire/observation").counts == {"non_finite": 2, "bad_size": 1, "stale": 1}
+
+
+def test_a_straight_wire_is_known_free_even_when_the_prior_cone_has_no_load_for_it(ros, force):
+    # contact prior with the surface normal -y (the default): its friction cone holds no load that bends the wire
+    # towards +y, so the prior itself raises for a wire on that side; the shape alone still says "no contact"
+    # (the noise-free straight wire has zero normal force), which is published as measured_cf = 0 (the
+    # controller's "force sensing lost" rule counts it as a known force)
+    node, pub, est, cf = force(prior="contact")
+    exit_angle, exit_pt = 0.3, np.array([1.0e-3, 0.2e-3])
+    s = np.linspace(0.0, LENGTH, 64)
+    pts = exit_pt + np.outer(s, [math.cos(exit_angle), math.sin(exit_angle)])
+    pts[1:-1, 1] += 1e-7                          # a hair towards +y: the cone's far side (normal force ~ 0)
+    m = GuideWireObservation(valid=True, confidence=1.0, exit_angle=exit_angle, tip_angle=exit_angle + 1e-5)
+    m.header.stamp = ros.node.get_clock().now().to_msg()
+    m.header.frame_id = "ctr_O"
+    m.exit.x, m.exit.y = (float(v) for v in pts[0])
+    m.tip.x, m.tip.y = (float(v) for v in pts[-1])
+    m.centerline_x, m.centerline_y = pts[:, 0].tolist(), pts[:, 1].tolist()
+    pub.publish(m)
+    ros.wait_until(lambda: est, 10.0, "an estimate")
+    assert not est[0].valid
+    ros.wait_until(lambda: cf, 3.0, "measured_cf = 0 for the free wire")
+    assert cf[0].wrench.force.x == 0.0 and cf[0].wrench.force.y == 0.0
+    assert stamp_ns(cf[0].header) == stamp_ns(m.header)
+    counts = node.invalid.counts
+    assert counts.get("no contact", 0) == 1 and counts.get("estimate_force", 0) == 1, counts
+
+
+def stamp_ns(h):
+    return h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
