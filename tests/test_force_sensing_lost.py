@@ -1,0 +1,128 @@
+"""The supervisor's "force sensing lost" hold across real processes (ctr_control.supervisor, docs/safety.md).
+
+A suite of its own (driver, microscope, vision, force, controller as processes; the fault suite of
+tests/test_faults.py runs without a force node, and this hold, once armed, would stay armed there).  The force
+node publishes measured_cf with each observation (its estimate, or 0 for "no contact"): the controller knows the
+force.  The test jogs the stage in IDLE, kills the force node (SIGKILL) and measures when the jog stops and
+controller/state says why; a restarted force node lets the jog go on.  Latencies from the kill (ROS time just
+before the signal) to the header stamp of the first servo_jv / controller/state showing the reaction.
+"""
+from __future__ import annotations
+
+import math
+
+import pytest
+from ctr_msgs.msg import ControllerState, SimGroundTruth
+from geometry_msgs.msg import WrenchStamped
+
+import fuzz_messages as fm
+import operator_tools
+from operator_tools import Operator
+from ctr_control.core import CoreParams
+from ctr_common.launch import clean_shared_memory
+from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, share_file
+from ctr_common.testing import NodeProcesses, RosTestContext
+from ctr_common.validate import stamp_seconds
+
+pytestmark = pytest.mark.system
+
+SUITE = [("ctr_driver", "ctr_sim", "driver_node"), ("ctr_microscope", "ctr_sim", "microscope_node"),
+         ("ctr_vision", "ctr_vision", "vision_node"), ("ctr_force", "ctr_force", "force_node"),
+         ("ctr_controller", "ctr_control", "controller_node")]
+JOG = 0.1e-3           # [m/s] stage jog in IDLE
+# [s] the installed controller.yaml's supervisor.force_sensing_timeout (what the controller node runs with)
+TIMEOUT = CoreParams.from_yaml(share_file("ctr_control", "config", "controller.yaml")).supervisor.force_sensing_timeout
+# the controller's measured_js watchdog is relaxed: the 20 ms rule FAULTs spontaneously on a loaded 2-core
+# machine (README "Known gaps"), which would hide the hold this test is about; test_faults.py covers the watchdog
+PARAMETERS = {"ctr_controller": {"joint_state_timeout_s": 0.2}}
+
+
+def test_jog_holds_when_the_force_node_dies_and_resumes_after_restart(tmp_path):
+    ros = RosTestContext(executor="events")
+    procs = NodeProcesses(tmp_path / "logs")
+    by_name = {name: procs.start(pkg, exe, node_name=name, parameters=PARAMETERS.get(name))
+               for name, pkg, exe in SUITE}
+    node = ros.node
+    servo = fm.ServoMonitor(node, "servo_jv", fm.velocity_limits(), keep=True)
+    states: list = []
+    node.create_subscription(ControllerState, "controller/state", states.append, LATCHED_QOS)
+    diag = fm.DiagnosticsMonitor(node)
+    known: list = []
+    truth: list = []
+    node.create_subscription(SimGroundTruth, "sim/ground_truth", truth.append, DEFAULT_QOS)
+    node.create_subscription(WrenchStamped, "measured_cf", known.append, DEFAULT_QOS)
+    op = Operator(ros)
+
+    def now():
+        return node.get_clock().now().nanoseconds * 1e-9
+
+    def known_forces():
+        return int(float(diag.latest.get("/ctr_controller", {}).get("measured_cf.accepted", 0)))
+
+    def first_after(t0, samples, stamp, pred, timeout, what):
+        box = []
+
+        def found():
+            for s in samples[-5000:]:
+                if stamp(s) > t0 and pred(s):
+                    box.append(s)
+                    return True
+            return False
+        ros.wait_until(found, timeout, what)
+        return box[0]
+
+    def jog_running(t0, timeout):
+        """Reset to IDLE (a spontaneous FAULT may have latched) and wait for the jog at half its speed."""
+        op.cmd = dict(enabled=True, stage_velocity=(JOG, 0.0, 0.0))
+        deadline = now() + timeout
+        while now() < deadline:
+            operator_tools.set_mode(ros, ControllerState.MODE_IDLE)
+            try:
+                return first_after(t0, servo.samples, lambda s: s[1], lambda s: s[2][0] > 0.5 * JOG, 1.0,
+                                   "servo_jv jogging stage_x")
+            except AssertionError:
+                continue
+        raise AssertionError(f"no jog within {timeout} s; states: {[s.fault for s in states[-3:]]}")
+
+    try:
+        # armed: the controller has accepted measured_cf (the free wire's zeros)
+        ros.wait_until(lambda: known_forces() >= 3, 60.0, "measured_cf accepted by the controller")
+        jog_running(now(), 20.0)
+        force = by_name["ctr_force"]
+        t_kill = now()
+        force.popen.kill()                       # SIGKILL: no goodbye
+        force.popen.wait(5.0)
+        st = first_after(t_kill, states, lambda s: stamp_seconds(s.header.stamp.sec, s.header.stamp.nanosec),
+                         lambda s: "force sensing lost" in s.fault, 3.0, "controller/state: force sensing lost")
+        t_state = stamp_seconds(st.header.stamp.sec, st.header.stamp.nanosec)
+        t_hold = first_after(t_kill, servo.samples, lambda s: s[1], lambda s: not any(s[2]), 3.0,
+                             "the jog stopped")[1]
+        print(f"\nforce node killed during an IDLE jog: zero command after {(t_hold - t_kill) * 1e3:.1f} ms, "
+              f"controller/state '{st.fault}' after {(t_state - t_kill) * 1e3:.1f} ms (rule: {TIMEOUT} s from "
+              f"the newest known force, an observation stamp from before the kill)")
+        f_last = [math.hypot(w.wrench.force.x, w.wrench.force.y) * 1e3 for w in known[-10:]]
+        g = truth[-1]
+        print(f"the last known forces before the kill [mN]: {[round(f, 3) for f in f_last]}; ground truth: "
+              f"in contact {g.in_contact}, {math.hypot(g.tip_force.x, g.tip_force.y) * 1e3:.3f} mN")
+        assert st.mode == ControllerState.MODE_IDLE                           # a hold, not a fault
+        # the newest known force was stamped before the kill: the hold comes at most TIMEOUT after it
+        assert t_hold - t_kill <= TIMEOUT + 0.01
+        assert t_state - t_kill <= TIMEOUT + 0.03                              # state published at 50 Hz
+        # and not before the known force was TIMEOUT old: it was stamped at most ~0.5 s before the kill
+        # (10 Hz frames, vision and force latency)
+        assert t_hold - t_kill >= TIMEOUT - 0.5
+        ros.wait_until(lambda: now() > t_hold + 0.5, 2.0, "0.5 s of hold")
+        moved = [(s[1], s[2][0]) for s in servo.samples[-3000:] if s[1] >= t_hold and any(s[2])]
+        assert not moved, f"motion while the force is unknown: {moved[:5]}"
+        # restart the force node: the jog goes on (the dead process's shared-memory segments first)
+        procs.procs.remove(force)                # its exit code is the kill's
+        clean_shared_memory()
+        t_restart = now()
+        by_name["ctr_force"] = procs.start("ctr_force", "force_node", node_name="ctr_force")
+        resumed = jog_running(t_restart, 40.0)
+        print(f"force node restarted: the jog resumed {resumed[1] - t_restart:.1f} s after the restart")
+    finally:
+        op.close()
+        codes = procs.stop_all()
+        ros.shutdown()
+    assert all(c == 0 for c in codes.values()), codes
