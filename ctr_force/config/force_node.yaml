@@ -14,6 +14,9 @@ force_node:
     friction_coefficient: 0.3
     prior_nodes: 17                 # posterior quadrature nodes (~0.7 ms CPU each per observation)
     contact_sigma: 3.0              # no contact when |F_normal| < 3 std
+    prior_in_vessel: ""             # '' = prior in every mode; hole = in ORIENT/ADVANCE (controller/state) the cone
+                                    # about the wire's normal at its tip (the hole's transverse load)
+    hole_friction: 0.1              # hole prior: friction coefficient of the hole's load
     warm_start: true                # start from the previous valid estimate
     max_observation_age_s: 0.5      # [s]
     max_joint_age_s: 0.5            # [s]

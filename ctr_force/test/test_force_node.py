@@ -192,3 +192,34 @@ def test_a_straight_wire_is_known_free_even_when_the_prior_cone_has_no_load_for_
 
 def stamp_ns(h):
     return h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
+
+
+def test_hole_prior_in_orient_reads_a_transverse_tip_load(ros, force):
+    # a cantilever loaded transversely at its tip (n = tan theta_L: F perpendicular to the tip tangent, the load a
+    # hole carries; exact closed form, ctr_kinematics.beam).  The surface-contact prior (normal -y, the default)
+    # has no load for a wire bent towards +y: invalid.  With controller/state in ORIENT the hole prior applies.
+    from ctr_common.node_util import LATCHED_QOS
+    from ctr_msgs.msg import ControllerState
+
+    node, pub, est, cf = force(prior="contact", prior_in_vessel="hole", hole_friction=0.1)
+    state_pub = ros.publisher(ControllerState, "controller/state", LATCHED_QOS)
+    n_hole = math.tan(REL)
+    m, f_true = make_observation(ros.node, 0.3, n=n_hole)
+    assert abs(float(f_true @ [math.cos(0.3 + REL), math.sin(0.3 + REL)])) < 1e-12 * np.linalg.norm(f_true)
+    pub.publish(m)
+    ros.wait_until(lambda: est, 10.0, "an estimate without a controller state")
+    assert not est[0].valid                      # the surface cone: nothing bends the wire this way
+    ros.wait_for_subscribers(state_pub)
+    state_pub.publish(ControllerState(mode=ControllerState.MODE_ORIENT))
+    ros.wait_until(lambda: node._in_vessel(), 5.0, "ORIENT at the force node")
+    m, _ = make_observation(ros.node, 0.3, n=n_hole)
+    pub.publish(m)
+    ros.wait_until(lambda: len(est) >= 2, 10.0, "an estimate in ORIENT")
+    e = est[1]
+    assert e.valid
+    # the posterior mean over the +-5.7 deg cone (mu 0.1): |F| within 0.5 % (1 / cos 5.7 deg - 1) of the truth
+    assert e.magnitude == pytest.approx(float(np.linalg.norm(f_true)), rel=6e-3)
+    assert abs(math.atan(e.direction) - REL) <= math.atan(0.1) + 1e-9
+    # IDLE: the surface prior again
+    state_pub.publish(ControllerState(mode=ControllerState.MODE_IDLE))
+    ros.wait_until(lambda: not node._in_vessel(), 5.0, "IDLE at the force node")

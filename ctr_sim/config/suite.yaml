@@ -48,6 +48,10 @@ ctr_force:
     surface_normal_x: -0.5
     surface_normal_y: 0.8660254037844386
     friction_coefficient: 0.3
+    # In ORIENT/ADVANCE the tip is in the hole (the procedure punctures first): the hole's transverse load
+    # (ctr_force/force_node.py "The prior in the vessel"; measured +2.1 % against +8.3 % with the surface cone)
+    prior_in_vessel: hole
+    hole_friction: 0.1
     prior_nodes: 9               # quadrature nodes of the prior's posterior (CPU at 10 Hz)
 
 ctr_controller:
