@@ -17,6 +17,8 @@ force_node:
     prior_in_vessel: ""             # '' = prior in every mode; hole = in ORIENT/ADVANCE (controller/state) the cone
                                     # about the wire's normal at its tip (the hole's transverse load)
     hole_friction: 0.1              # hole prior: friction coefficient of the hole's load
+    free_clamp: "off"               # off | fallback | always: vision's exit angle (the clamp) as uncertain
+    exit_angle_std_rad: 0.0174533   # [rad] 1 deg: std of vision's exit angle (free clamp prior)
     warm_start: true                # start from the previous valid estimate
     max_observation_age_s: 0.5      # [s]
     max_joint_age_s: 0.5            # [s]

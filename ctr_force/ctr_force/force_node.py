@@ -42,6 +42,18 @@ the friction cone (hole_friction) about the wire's own normal at its tip, on the
 ``prior``; "" keeps ``prior`` in every mode.  A controller/state older than 1 s counts as none (``prior``).
 Measured on a demo run's 240 ORIENT/ADVANCE observations replayed offline: the contact prior about the agar
 surface's normal read the load +8.3 % (p50, p95 |error| 11.6 %), the hole prior +2.1 % (p95 5.6 %).
+
+The clamp (parameter ``free_clamp``): step 1's frame comes from vision's exit angle, itself an observation (a
+demo run: -0.7 to +1.9 deg against the truth, largest with the wire nearly straight); taken as exact, a wrong one
+makes the shape look kinked at A ("residual too large") or, worse, fit another load.  ``fallback`` re-estimates
+with the clamp turned by the delta that best explains the shape under a N(0, exit_angle_std^2) prior
+(ctr_force.sensing.estimate_force_free_clamp) when the fixed clamp leaves the shape unexplained; ``always`` does
+so for every observation; ``off`` (default) never.  The output is then rotated by theta_L1 + delta, and delta's
+uncertainty is added to the covariance along the wire's normal at its tip.  Why off by default: its ~25 shape
+fits cost 25-75 ms per frame unloaded, and in a demo run with ``fallback`` the force node fell from ~9.5 to ~2
+estimates per second after the mode I turn, where most frames took it (offline on the previous run's frames it
+had turned 89 of 89 unexplained shapes into known forces).  A three-parameter fit (the clamp angle inside the
+Gauss-Newton) would cost about one fit.
 """
 from __future__ import annotations
 
@@ -56,7 +68,8 @@ from rclpy.node import Node
 from ctr_common.inputs import FRAME_O, JointHistory, parse_observation
 from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, Diagnostics, JointFeed, declare, now_seconds, run
 from ctr_common.validate import DropCounter, InputError
-from ctr_force.sensing import NoiseStd, estimate_force, observation_to_clamp_frame
+from ctr_force.sensing import (NoiseStd, estimate_force, estimate_force_free_clamp,
+                               observation_to_clamp_frame)
 from ctr_kinematics.stent_robot import StentRobot
 
 PRIORS = ("none", "n_interval", "contact")
@@ -91,6 +104,11 @@ class ForceNode(Node):
         self.prior_in_vessel = p("prior_in_vessel", "", "prior in ORIENT/ADVANCE (controller/state): '' = prior, "
                                  "or hole (friction cone about the wire's normal at its tip)")
         self.hole_friction = p("hole_friction", 0.1, "hole prior: friction coefficient of the hole's load [1]")
+        self.free_clamp = p("free_clamp", "off", "vision's exit angle (the clamp) as uncertain "
+                            "(ctr_force.sensing.estimate_force_free_clamp): off | fallback (when the shape is "
+                            "unexplained with it fixed; 25-75 ms per such frame) | always")
+        self.exit_angle_std = p("exit_angle_std_rad", math.radians(1.0),
+                                "free clamp: std of vision's exit angle [rad] (measured -0.7..+1.9 deg in a demo)")
         self.warm_start = p("warm_start", True, "start each fit from the previous valid estimate [bool]")
         self.max_obs_age = p("max_observation_age_s", 0.5, "observations older than this are dropped [s]")
         self.max_js_age = p("max_joint_age_s", 0.5, "measured_js messages older than this are dropped [s]")
@@ -99,6 +117,10 @@ class ForceNode(Node):
             raise ValueError("parameter prior_nodes must be >= 3")
         if self.prior_kind not in PRIORS:
             raise ValueError(f"parameter prior must be one of {PRIORS}, got {self.prior_kind!r}")
+        if self.free_clamp not in ("off", "fallback", "always"):
+            raise ValueError(f"parameter free_clamp must be off, fallback or always, got {self.free_clamp!r}")
+        if not (math.isfinite(self.exit_angle_std) and self.exit_angle_std > 0):
+            raise ValueError(f"parameter exit_angle_std_rad must be > 0 [rad], got {self.exit_angle_std!r}")
         if self.prior_in_vessel not in ("", "hole"):
             raise ValueError(f"parameter prior_in_vessel must be '' or 'hole', got {self.prior_in_vessel!r}")
         if not (math.isfinite(self.hole_friction) and self.hole_friction >= 0):
@@ -219,6 +241,22 @@ class ForceNode(Node):
                     reason = f"{shape.reason}; {reason}"
             self._publish_invalid(msg.header, reason)
             return
+        delta = extra_var = 0.0   # the clamp's turn [rad] and the normal-force variance it adds [N^2]
+        if self.free_clamp == "always" or (self.free_clamp == "fallback" and not est.valid
+                                           and "residual too large" in est.reason):
+            try:
+                fc = estimate_force_free_clamp(length, self.EI, th_rel, tip=tip_a, centerline=cl_a,
+                                               noise_std=self.noise, exit_angle_std=self.exit_angle_std,
+                                               prior=prior, contact_sigma=self.contact_sigma,
+                                               prior_nodes=self.prior_nodes)
+            except ValueError as err:
+                fc = None
+                self.invalid.drop(f"free clamp: {type(err).__name__}")
+            if fc is not None and (fc.estimate.valid or self.free_clamp == "always"):
+                est, delta, extra_var = fc.estimate, fc.delta, fc.normal_force_var_delta
+                self._counts["free_clamp"] = self._counts.get("free_clamp", 0) + 1
+            elif fc is not None and "residual too large" not in fc.estimate.reason:
+                est = fc.estimate          # explained with the clamp turned: e.g. "no contact", a known zero
         if not est.valid:
             self._publish_invalid(msg.header, est.reason)
             return
@@ -236,7 +274,10 @@ class ForceNode(Node):
             v = np.array([-u[1], u[0]])
             s_dir = magnitude * pm.n_std / (1.0 + n * n)
             cov_a = pm.std ** 2 * np.outer(u, u) + s_dir ** 2 * np.outer(v, v)
-        r = _rot(th1)
+        if extra_var > 0.0:   # the clamp's own uncertainty, along the wire's normal at its tip (delta method)
+            nu = np.array([-math.sin(est.tip_angle), math.cos(est.tip_angle)])
+            cov_a = cov_a + extra_var * np.outer(nu, nu)
+        r = _rot(th1 + delta)   # the fitted clamp: the observed exit angle turned by delta
         force = r @ (P * np.array([-n, 1.0]))
         cov = r @ cov_a @ r.T
         out = TipForce()

@@ -33,6 +33,7 @@ from typing import Optional
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+from scipy.optimize import minimize_scalar
 from scipy.special import chdtrc, ellipe, ellipeinc, ellipk, ellipkinc, ndtr
 
 __all__ = [
@@ -41,6 +42,8 @@ __all__ = [
     "PriorMagnitude",
     "elastica_domain_error",
     "estimate_force",
+    "estimate_force_free_clamp",
+    "FreeClampResult",
     "seed_scan_estimate",
     "elastica_points",
     "observation_to_clamp_frame",
@@ -1078,6 +1081,90 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
                                      normal_interval95=(-hi, -lo))
         est.prior_magnitude = pm
     return est
+
+
+@dataclass
+class FreeClampResult:
+    """estimate_force_free_clamp's answer: the estimate in the CORRECTED clamp frame (x along the fitted clamp
+    tangent, which is the nominal one turned by delta), delta [rad] (positive: the true clamp tangent is
+    counter-clockwise of the observed exit angle), its posterior std delta_std [rad], and normal_force_var_delta
+    [N^2], the variance the uncertain delta adds to the normal force (delta method)."""
+
+    estimate: ForceEstimate
+    delta: float
+    delta_std: float
+    normal_force_var_delta: float
+
+
+def estimate_force_free_clamp(length, EI, tip_angle, tip=None, centerline=None, noise_std=None,
+                              exit_angle_std: float = math.radians(1.0),
+                              max_clamp_error: float = math.radians(3.0), **options) -> FreeClampResult:
+    """estimate_force with the clamp tangent itself uncertain (not in seed 000, which takes the tube's
+    tangent as exact).
+
+    The clamp frame comes from vision's exit angle theta_L1, which is an observation with its own error
+    (measured in a demo run: -0.7 to +1.9 deg against the simulator's truth, largest when the wire is nearly
+    straight); estimate_force takes it as exact, so a wire that leaves A at another angle than the one reported
+    looks kinked at A and its shape has no tip-load explanation ("residual too large").  Here the clamp is
+    turned by delta [rad]: in the turned frame the inputs are theta_L - delta, R(-delta) tip, R(-delta)
+    centerline (all as estimate_force's, clamp frame at A, SI units), and delta minimises
+    chi^2_shape(delta) + (delta / exit_angle_std)^2 over |delta| <= max_clamp_error [rad] (a 0.5 deg grid,
+    then scipy's bounded Brent in its best cell; chi^2_shape of the shape-only fit, no prior: about 25 fits).
+    The final estimate is estimate_force at that delta with every option (the prior too; a "contact" prior's
+    normal, given in the nominal frame, is turned with the frame), so its force, covariance and prior magnitude
+    are in the turned clamp frame and CONDITIONAL on delta.  delta's own uncertainty is returned apart: its
+    posterior std from the objective's curvature, and the variance it adds to the normal force,
+    (d F_normal / d delta)^2 var(delta), from two more shape fits (the caller adds it to the published
+    uncertainty).  Measured on noisy synthetic wires with a 1.5 deg clamp error (test_free_clamp.py): the
+    truth within 3 of these std in 90-100 % of the runs (the linearisation understates the spread a little).
+    """
+    sigma = _positive(exit_angle_std, "exit_angle_std")
+    bound = _positive(max_clamp_error, "max_clamp_error")
+    theta = float(tip_angle)
+    tip = None if tip is None else np.asarray(tip, dtype=float)
+    centerline = None if centerline is None else np.asarray(centerline, dtype=float)
+    shape_options = {k: v for k, v in options.items() if k not in ("prior", "prior_nodes", "initial")}
+
+    def turned(d):
+        c, s = math.cos(d), math.sin(d)
+        back = np.array([[c, s], [-s, c]])          # R(-d)
+        return (theta - d, None if tip is None else back @ tip,
+                None if centerline is None else centerline @ back.T)
+
+    cache = {}
+
+    def shape_fit(d):
+        if d not in cache:
+            th, tp, cl = turned(d)
+            cache[d] = estimate_force(length, EI, th, tip=tp, centerline=cl, noise_std=noise_std,
+                                      **shape_options)
+        return cache[d]
+
+    def objective(d):
+        chi2 = shape_fit(d).chi2
+        return (chi2 if math.isfinite(chi2) else 1e12) + (d / sigma) ** 2
+
+    # chi^2_shape(delta) can have more than one minimum (a wrong clamp is partly absorbed by another load): a
+    # grid of 0.5 deg steps first, then Brent inside the best cell
+    grid = np.linspace(-bound, bound, 2 * max(int(math.ceil(bound / math.radians(0.5))), 1) + 1)
+    k = int(np.argmin([objective(float(g)) for g in grid]))
+    lo, hi = float(grid[max(k - 1, 0)]), float(grid[min(k + 1, len(grid) - 1)])
+    found = minimize_scalar(objective, bounds=(lo, hi), method="bounded", options={"xatol": 1e-5})
+    d = float(found.x) if objective(float(found.x)) <= objective(float(grid[k])) else float(grid[k])
+    th, tp, cl = turned(d)
+    final = dict(options)
+    prior = options.get("prior")
+    if isinstance(prior, (tuple, list)) and prior and prior[0] == "contact" and len(prior) == 3:
+        c, s = math.cos(d), math.sin(d)      # the cone's normal, given in the nominal frame, into the turned one
+        final["prior"] = ("contact", np.array([[c, s], [-s, c]]) @ np.asarray(prior[1], dtype=float), prior[2])
+    est = estimate_force(length, EI, th, tip=tp, centerline=cl, noise_std=noise_std, **final)
+    h = min(0.1 * sigma, 0.5 * bound)
+    f0, fp, fm = objective(d), objective(d + h), objective(d - h)
+    curvature = (fp - 2.0 * f0 + fm) / h ** 2       # d^2 (chi^2) / d delta^2 = 2 / var(delta)
+    var_d = 2.0 / curvature if curvature > 0 and math.isfinite(curvature) else sigma ** 2
+    slope = (shape_fit(d + h).normal_force - shape_fit(d - h).normal_force) / (2.0 * h)
+    extra = var_d * slope ** 2 if math.isfinite(slope) else math.inf
+    return FreeClampResult(estimate=est, delta=d, delta_std=math.sqrt(var_d), normal_force_var_delta=extra)
 
 
 def observation_to_clamp_frame(exit, exit_angle, tip_angle, tip=None, centerline=None,

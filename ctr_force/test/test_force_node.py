@@ -223,3 +223,26 @@ def test_hole_prior_in_orient_reads_a_transverse_tip_load(ros, force):
     # IDLE: the surface prior again
     state_pub.publish(ControllerState(mode=ControllerState.MODE_IDLE))
     ros.wait_until(lambda: not node._in_vessel(), 5.0, "IDLE at the force node")
+
+
+@pytest.mark.parametrize("mode", ["off", "fallback"])
+def test_free_clamp_fallback_explains_a_wrong_exit_angle(ros, force, mode):
+    # the exact cantilever (ctr_kinematics.beam), observed with its exit angle read 2 deg too high: with the
+    # clamp fixed at that angle the shape has no tip-load explanation; the fallback turns the clamp back
+    node, pub, est, cf = force(prior="none", free_clamp=mode)
+    m, f_true = make_observation(ros.node, 0.3)
+    m.exit_angle += math.radians(2.0)
+    pub.publish(m)
+    ros.wait_until(lambda: est, 10.0, "an estimate")
+    e = est[0]
+    if mode == "off":
+        assert not e.valid
+        return
+    assert e.valid and node._counts.get("free_clamp") == 1
+    tip_dir = 0.3 + REL                         # the true tip tangent in frame O
+    nu = np.array([-math.sin(tip_dir), math.cos(tip_dir)])
+    fn_true = float(f_true @ nu)
+    fn = float(np.array([e.force.x, e.force.y]) @ nu)
+    var_n = float(nu @ np.asarray(e.covariance).reshape(2, 2) @ nu)
+    assert abs(fn - fn_true) <= 3.0 * math.sqrt(var_n) and abs(fn - fn_true) <= 0.03 * abs(fn_true), \
+        (fn, fn_true, math.sqrt(var_n))
