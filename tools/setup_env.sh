@@ -65,6 +65,12 @@ fi
 export AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV" PATH="$VENV/bin:$PATH"
 mkdir -p "$ROOT/build"
 COLCON=(colcon --log-base "$ROOT/build/log" build --merge-install --install-base "$VENV" --build-base "$ROOT/build")
+# The two colcon builds below run at once into the same install and build bases. Each checks, then writes, a
+# marker file there (colcon_core.verb: .colcon_install_layout, .built_by); the second one could read it while
+# the first had just truncated it ("created with the layout ''", a fresh clone's set-up failed so once). Both
+# markers are written here first, with what colcon itself writes, so neither build writes them.
+[ -s "$VENV/.colcon_install_layout" ] || echo merged > "$VENV/.colcon_install_layout"
+[ -s "$ROOT/build/.built_by" ] || echo colcon > "$ROOT/build/.built_by"
 
 # 4. Python packages (symlinked: source edits are live; only setup.py / package.xml / new files need this step).
 #    They do not need ctr_msgs at build time, so they build in the background while rosidl runs (2 cores).
