@@ -33,8 +33,10 @@ JOG = 0.1e-3           # [m/s] stage jog in IDLE
 # [s] the installed controller.yaml's supervisor.force_sensing_timeout (what the controller node runs with)
 TIMEOUT = CoreParams.from_yaml(share_file("ctr_control", "config", "controller.yaml")).supervisor.force_sensing_timeout
 # the controller's measured_js watchdog is relaxed: the 20 ms rule FAULTs spontaneously on a loaded 2-core
-# machine (README "Known gaps"), which would hide the hold this test is about; test_faults.py covers the watchdog
-PARAMETERS = {"ctr_controller": {"joint_state_timeout_s": 0.2}}
+# machine, and the graph change of the kill itself stalled measured_js for 336 ms once (the participant stalls of
+# README "Known gaps"), FAULTing a 200 ms watchdog: a FAULT's reason would hide the hold this test is about.
+# test_faults.py covers the watchdog.
+PARAMETERS = {"ctr_controller": {"joint_state_timeout_s": 1.0}}
 
 
 def test_jog_holds_when_the_force_node_dies_and_resumes_after_restart(tmp_path):
@@ -92,8 +94,11 @@ def test_jog_holds_when_the_force_node_dies_and_resumes_after_restart(tmp_path):
         t_kill = now()
         force.popen.kill()                       # SIGKILL: no goodbye
         force.popen.wait(5.0)
-        st = first_after(t_kill, states, lambda s: stamp_seconds(s.header.stamp.sec, s.header.stamp.nanosec),
-                         lambda s: "force sensing lost" in s.fault, 3.0, "controller/state: force sensing lost")
+        try:
+            st = first_after(t_kill, states, lambda s: stamp_seconds(s.header.stamp.sec, s.header.stamp.nanosec),
+                             lambda s: "force sensing lost" in s.fault, 3.0, "controller/state: force sensing lost")
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}; the last states: {[(s.mode, s.fault) for s in states[-3:]]}") from None
         t_state = stamp_seconds(st.header.stamp.sec, st.header.stamp.nanosec)
         t_hold = first_after(t_kill, servo.samples, lambda s: s[1], lambda s: not any(s[2]), 3.0,
                              "the jog stopped")[1]
