@@ -367,7 +367,13 @@ def test_driver_killed_faults_within_100ms(suite):
     t_kill = now(env)
     driver.popen.kill()
     driver.popen.wait(5.0)
-    t_fault, st = first_state_after(env, t_kill, lambda s: s.mode == ControllerState.MODE_FAULT)
+    try:
+        t_fault, st = first_state_after(env, t_kill, lambda s: s.mode == ControllerState.MODE_FAULT)
+    except AssertionError as exc:   # seen once (fc29, after the flood test): say what the states were
+        last = env["states"][-3:]
+        raise AssertionError(f"{exc}; {len(env['states'])} states so far, the last stamped "
+                             f"{[round(stamp_of(s) - t_kill, 3) for s in last]} s after the kill: "
+                             f"{[(s.mode, s.fault) for s in last]}") from None
     t_zero = first_servo_after(env, t_kill, lambda v: not any(v))
     print(f"\ndriver killed: FAULT '{st.fault}' after {(t_fault - t_kill) * 1e3:.1f} ms, zero command after "
           f"{(t_zero - t_kill) * 1e3:.1f} ms")
