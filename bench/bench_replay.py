@@ -66,13 +66,16 @@ def main() -> int:
     node = Node("bench_replay_player")
     try:  # (the player node is not spun: publishing needs no executor)
         time.sleep(2.0)
-        print(f"{'session':<16}{'player':<22}{'messages':>9}{'p50 [ms]':>10}{'p99 [ms]':>10}{'max [ms]':>10}   goal p99")
+        print(f"{'session':<16}{'player':<25}{'messages':>9}{'p50 [ms]':>10}{'p99 [ms]':>10}{'max [ms]':>10}   goal p99")
         for path in sessions:
             for name, fn in (("ctr_common.bag.play", lambda p: bag.play(node, p, clock=True,
                                                                           wait_for_subscribers_s=5.0)),
+                             ("bag.play, SCHED_FIFO 10", lambda p: bag.play(node, p, clock=True,
+                                                                           wait_for_subscribers_s=5.0,
+                                                                           realtime_priority=10)),
                              ("naive (inline read)", lambda p: naive_play(node, p))):
                 err = fn(path)
-                print(f"{path.name:<16}{name:<22}{len(err):>9}{np.median(err) * 1e3:>10.3f}"
+                print(f"{path.name:<16}{name:<25}{len(err):>9}{np.median(err) * 1e3:>10.3f}"
                       f"{np.percentile(err, 99) * 1e3:>10.3f}{err.max() * 1e3:>10.2f}   <= 2 ms", flush=True)
     finally:
         sink.terminate()

@@ -82,6 +82,17 @@ def test_play_keeps_timing_and_selection(ros, tmp_path):
     ros.wait_until(lambda: len(got) > 0, 5.0, "replayed joint states")
     time.sleep(0.2)
     assert 0.3 * sent < len(got) < 0.7 * sent
+    # under SCHED_FIFO: every message, the same schedule, and the thread's policy restored afterwards
+    import os
+
+    got.clear()
+    policy = os.sched_getscheduler(0)
+    t0 = time.monotonic()
+    err = bag.play(player, path, rate=2.0, topics=["/measured_js"], realtime_priority=10)
+    assert time.monotonic() - t0 == pytest.approx(span / 2.0, abs=0.25)
+    ros.wait_until(lambda: len(got) == sent, 5.0, f"every joint state replayed under SCHED_FIFO ({sent})")
+    assert len(err) == sent and os.sched_getscheduler(0) == policy
+    print(f"SCHED_FIFO 10: timing error p99 {np.percentile(err, 99) * 1e3:.3f} ms")
 
 
 def test_damaged_bags_fail_clearly(tmp_path, ros):

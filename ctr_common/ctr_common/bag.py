@@ -17,6 +17,7 @@ A truncated, corrupt or wrong-version bag gives BagError with the reason (exit c
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import signal
 import sys
@@ -347,7 +348,7 @@ class _ReadAhead:
 
 def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_offset_s: float = 0.0,
          stop: threading.Event | None = None, wait_for_subscribers_s: float = 0.0,
-         clock: bool = False) -> np.ndarray:
+         clock: bool = False, realtime_priority: int | None = None) -> np.ndarray:
     """Publish a bag's messages with their original timing (scaled by 1/rate) from `node`.
 
     Returns the timing errors [s] (actual minus scheduled publication time) of every message published.
@@ -355,6 +356,11 @@ def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_o
     clock=True also publishes /clock (rosgraph_msgs/Clock) = the bag time, just before the first message of each
     1 ms of bag time (CLOCK_STEP_NS), as `ros2 bag play --clock` does: nodes started with use_sim_time:=true then
     judge the recorded stamps against the recorded time, so their staleness checks hold during a replay.
+    realtime_priority (1-99): the publishing loop runs under SCHED_FIFO at that priority while it plays (the
+    calling thread; restored afterwards, not inherited by processes it starts), sleeping to each message's
+    instant without the normal-priority spin.  Measured with bench/bench_replay.py on the 2-core machine: timing
+    error p99 0.08-0.34 ms at SCHED_FIFO 10 against 0.9-4.0 ms at normal priority.  Refused by the kernel (no
+    CAP_SYS_NICE): a warning on stderr, and the loop plays at normal priority.
     """
     from rosgraph_msgs.msg import Clock
 
@@ -389,38 +395,83 @@ def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_o
     switch = sys.getswitchinterval()
     sys.setswitchinterval(min(switch, 0.0005))
     try:
-        return _play_loop(pubs, clock_pub, path, sel, t_first, rate, loop, stop)
+        return _play_loop(pubs, clock_pub, path, sel, t_first, rate, loop, stop, realtime_priority)
     finally:
         sys.setswitchinterval(switch)
 
 
-def _play_loop(pubs, clock_pub, path, sel, t_first, rate, loop, stop) -> np.ndarray:
-    from rosgraph_msgs.msg import Clock
+class _Fifo:
+    """The calling thread under SCHED_FIFO at ``priority`` inside the ``with`` (None: unchanged), with
+    SCHED_RESET_ON_FORK so that processes started meanwhile do not inherit it; the previous policy after it.
+    ``active`` says whether the kernel accepted it (a refusal is printed once on stderr)."""
 
+    _warned = False
+
+    def __init__(self, priority: int | None):
+        self.priority = priority
+        self.active = False
+
+    def __enter__(self):
+        if self.priority is None:
+            return self
+        self._old = (os.sched_getscheduler(0), os.sched_getparam(0))
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(int(self.priority)))
+            self.active = True
+        except (PermissionError, OSError) as exc:
+            if not _Fifo._warned:
+                print(f"bag play: SCHED_FIFO {self.priority} refused ({exc}); playing at normal priority",
+                      file=sys.stderr)
+                _Fifo._warned = True
+        return self
+
+    def __exit__(self, *exc):
+        if self.active:
+            os.sched_setscheduler(0, self._old[0], self._old[1])
+            self.active = False
+        return False
+
+
+def _play_loop(pubs, clock_pub, path, sel, t_first, rate, loop, stop, realtime_priority=None) -> np.ndarray:
     errors: list[float] = []
     while True:
-        ahead = _ReadAhead(path, set(sel), t_first, stop)
+        ahead = _ReadAhead(path, set(sel), t_first, stop)  # (its thread keeps the normal policy)
         ahead.wait_ready()
-        last_clock_ns = -CLOCK_STEP_NS
-        wall0 = time.perf_counter()
-        for topic, t_ns, raw in ahead:
-            target = wall0 + (t_ns - t_first) * 1e-9 / rate
-            while True:  # deadline clock: coarse sleep, then spin the last half millisecond
-                if stop.is_set():
-                    return np.asarray(errors)
-                dt = target - time.perf_counter()
-                if dt <= 0:
-                    break
-                time.sleep(dt - 0.0005) if dt > 0.001 else None
-            if clock_pub is not None and t_ns - last_clock_ns >= CLOCK_STEP_NS:
-                c = Clock()
-                c.clock.sec, c.clock.nanosec = divmod(int(t_ns), 1_000_000_000)
-                clock_pub.publish(c)
-                last_clock_ns = t_ns
-            pubs[topic].publish(raw)
-            errors.append(time.perf_counter() - target)
-        if not loop or stop.is_set():
+        with _Fifo(realtime_priority) as fifo:
+            done = _play_once(pubs, clock_pub, ahead, t_first, rate, stop, errors,
+                              spin_s=0.0 if fifo.active else 0.0005)
+        if done or not loop or stop.is_set():
             return np.asarray(errors)
+
+
+def _play_once(pubs, clock_pub, ahead, t_first, rate, stop, errors, spin_s) -> bool:
+    """Publish one pass of ``ahead`` on its schedule, appending each timing error [s]; True when stopped.
+    Deadline clock: sleep to spin_s [s] before each instant, then spin (spin_s 0 under SCHED_FIFO, where the
+    kernel wakes the thread in time, as in ctr_common.deadline)."""
+    from rosgraph_msgs.msg import Clock
+
+    last_clock_ns = -CLOCK_STEP_NS
+    wall0 = time.perf_counter()
+    for topic, t_ns, raw in ahead:
+        target = wall0 + (t_ns - t_first) * 1e-9 / rate
+        while True:
+            if stop.is_set():
+                return True
+            dt = target - time.perf_counter()
+            if dt <= 0:
+                break
+            if spin_s == 0.0:
+                time.sleep(dt)
+            elif dt > 2.0 * spin_s:
+                time.sleep(dt - spin_s)
+        if clock_pub is not None and t_ns - last_clock_ns >= CLOCK_STEP_NS:
+            c = Clock()
+            c.clock.sec, c.clock.nanosec = divmod(int(t_ns), 1_000_000_000)
+            clock_pub.publish(c)
+            last_clock_ns = t_ns
+        pubs[topic].publish(raw)
+        errors.append(time.perf_counter() - target)
+    return False
 
 
 def _run_node(fn):
@@ -460,6 +511,9 @@ def main(argv: list[str] | None = None) -> int:
     pp.add_argument("--start-offset", type=float, default=0.0, help="skip the first S seconds")
     pp.add_argument("--report", action="store_true", help="print the timing error percentiles")
     pp.add_argument("--clock", action="store_true", help="publish /clock from the bag (for use_sim_time nodes)")
+    pp.add_argument("--realtime-priority", type=int, metavar="P",
+                    help="play under SCHED_FIFO priority P (1-99; needs CAP_SYS_NICE): p99 timing error ~0.1-0.3 "
+                         "ms instead of ~1-4 ms on a busy 2-core machine")
     a = p.parse_args(sys.argv[1:] if argv is None else argv)
     try:
         if a.verb == "info":
@@ -484,7 +538,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def ply(node, stop, _):
             err = play(node, a.bag, a.rate, a.topics, a.loop, a.start_offset, stop, wait_for_subscribers_s=1.0,
-                       clock=a.clock)
+                       clock=a.clock, realtime_priority=a.realtime_priority)
             if a.report and err.size:
                 print(f"published {err.size} messages; timing error p50 {np.median(err) * 1e3:.3f} ms, "
                       f"p99 {np.percentile(err, 99) * 1e3:.3f} ms, max {err.max() * 1e3:.3f} ms")
