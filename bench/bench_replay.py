@@ -5,6 +5,7 @@ subscriber in another process (ctr_sim's nodes are not running: the figure is th
 Timing error = actual minus scheduled publication instant of each message (original timing, rate 1). Printed next
 to the naive player measured in the same run: the same loop with the bag read and decompressed inline (how the
 player worked before its read-ahead thread), the way `ros2 bag play` is often approximated in Python scripts.
+The player is measured twice: at normal priority and with realtime_priority=10 (SCHED_FIFO while it plays).
 """
 from __future__ import annotations
 
