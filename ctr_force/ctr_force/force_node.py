@@ -48,11 +48,11 @@ demo run: -0.7 to +1.9 deg against the truth, largest with the wire nearly strai
 makes the shape look kinked at A ("residual too large") or, worse, fit another load.  ``fallback`` re-estimates
 with the clamp turned by the delta that best explains the shape under a N(0, exit_angle_std^2) prior
 (ctr_force.sensing.estimate_force_free_clamp) when the fixed clamp leaves the shape unexplained; ``always`` does
-so for every observation; ``off`` (default) never.  The output is then rotated by theta_L1 + delta, and delta's
-uncertainty is added to the covariance along the wire's normal at its tip.  Why off by default: its ~25 shape
-fits cost 25-75 ms per frame unloaded, and in a demo run with ``fallback`` the force node fell from ~9.5 to ~2
-estimates per second after the mode I turn, where most frames took it (offline on the previous run's frames it
-had turned 89 of 89 unexplained shapes into known forces).  A three-parameter fit (the clamp angle inside the
+so for every observation; ``off`` (default here; suite.yaml sets ``fallback``) never.  The output is then rotated
+by theta_L1 + delta, and delta's uncertainty is added to the covariance along the wire's normal at its tip.  Cost:
+~15 warm-started shape fits, 30-50 ms per such frame on the demo's wire (a first version, ~25 cold fits, slowed
+the force node to ~2 estimates per second after the mode I turn).  Demo runs: force unknown for 31.6 s of the
+turn without it, 4.1 s with it (391 estimates in 64 s).  A three-parameter fit (the clamp angle inside the
 Gauss-Newton) would cost about one fit.
 """
 from __future__ import annotations
@@ -105,8 +105,9 @@ class ForceNode(Node):
                                  "or hole (friction cone about the wire's normal at its tip)")
         self.hole_friction = p("hole_friction", 0.1, "hole prior: friction coefficient of the hole's load [1]")
         self.free_clamp = p("free_clamp", "off", "vision's exit angle (the clamp) as uncertain "
-                            "(ctr_force.sensing.estimate_force_free_clamp): off | fallback (when the shape is "
-                            "unexplained with it fixed; 25-75 ms per such frame) | always")
+                            "(ctr_force.sensing.estimate_force_free_clamp): off | fallback (when the fit with it "
+                            "fixed leaves the shape unexplained or runs to n's bound; 30-50 ms per such frame) | "
+                            "always")
         self.exit_angle_std = p("exit_angle_std_rad", math.radians(1.0),
                                 "free clamp: std of vision's exit angle [rad] (measured -0.7..+1.9 deg in a demo)")
         self.warm_start = p("warm_start", True, "start each fit from the previous valid estimate [bool]")
@@ -242,12 +243,13 @@ class ForceNode(Node):
             self._publish_invalid(msg.header, reason)
             return
         delta = extra_var = 0.0   # the clamp's turn [rad] and the normal-force variance it adds [N^2]
-        if self.free_clamp == "always" or (self.free_clamp == "fallback" and not est.valid
-                                           and "residual too large" in est.reason):
+        if self.free_clamp == "always" or (self.free_clamp == "fallback" and not est.valid and (
+                "residual too large" in est.reason or "at the bound" in est.reason)):
             try:
                 fc = estimate_force_free_clamp(length, self.EI, th_rel, tip=tip_a, centerline=cl_a,
                                                noise_std=self.noise, exit_angle_std=self.exit_angle_std,
-                                               prior=prior, contact_sigma=self.contact_sigma,
+                                               prior=lambda d: self._prior(th1 + d, th_rel - d),
+                                               contact_sigma=self.contact_sigma,
                                                prior_nodes=self.prior_nodes)
             except ValueError as err:
                 fc = None
@@ -255,8 +257,9 @@ class ForceNode(Node):
             if fc is not None and (fc.estimate.valid or self.free_clamp == "always"):
                 est, delta, extra_var = fc.estimate, fc.delta, fc.normal_force_var_delta
                 self._counts["free_clamp"] = self._counts.get("free_clamp", 0) + 1
-            elif fc is not None and "residual too large" not in fc.estimate.reason:
-                est = fc.estimate          # explained with the clamp turned: e.g. "no contact", a known zero
+            elif fc is not None and "residual too large" not in fc.estimate.reason and \
+                    "no contact" in fc.estimate.reason:
+                est = fc.estimate          # explained with the clamp turned, and "no contact": a known zero
         if not est.valid:
             self._publish_invalid(msg.header, est.reason)
             return

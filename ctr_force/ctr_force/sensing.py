@@ -1108,10 +1108,12 @@ def estimate_force_free_clamp(length, EI, tip_angle, tip=None, centerline=None, 
     looks kinked at A and its shape has no tip-load explanation ("residual too large").  Here the clamp is
     turned by delta [rad]: in the turned frame the inputs are theta_L - delta, R(-delta) tip, R(-delta)
     centerline (all as estimate_force's, clamp frame at A, SI units), and delta minimises
-    chi^2_shape(delta) + (delta / exit_angle_std)^2 over |delta| <= max_clamp_error [rad] (a 0.5 deg grid,
-    then scipy's bounded Brent in its best cell; chi^2_shape of the shape-only fit, no prior: about 25 fits).
+    chi^2_shape(delta) + (delta / exit_angle_std)^2 over |delta| <= max_clamp_error [rad] (a 1 deg grid, then
+    scipy's bounded Brent in its best cell to 0.01 deg; chi^2_shape of the shape-only fit, no prior, warm-started,
+    at most 10 Gauss-Newton steps: about 15 fits, 30-75 ms on the demo's frames).
     The final estimate is estimate_force at that delta with every option (the prior too; a "contact" prior's
-    normal, given in the nominal frame, is turned with the frame), so its force, covariance and prior magnitude
+    normal, given in the nominal frame, is turned with the frame; a callable prior(delta) gives the prior for
+    the turned frame, e.g. one that depends on the relative tip angle), so its force, covariance and prior magnitude
     are in the turned clamp frame and CONDITIONAL on delta.  delta's own uncertainty is returned apart: its
     posterior std from the objective's curvature, and the variance it adds to the normal force,
     (d F_normal / d delta)^2 var(delta), from two more shape fits (the caller adds it to the published
@@ -1123,7 +1125,10 @@ def estimate_force_free_clamp(length, EI, tip_angle, tip=None, centerline=None, 
     theta = float(tip_angle)
     tip = None if tip is None else np.asarray(tip, dtype=float)
     centerline = None if centerline is None else np.asarray(centerline, dtype=float)
+    # the search's fits: no prior, and at most 10 Gauss-Newton steps (a straight wire's fit walks n to its bound
+    # for all 40 of the default: 125 ms a search instead of 30)
     shape_options = {k: v for k, v in options.items() if k not in ("prior", "prior_nodes", "initial")}
+    shape_options["max_iter"] = min(int(options.get("max_iter", 40)), 10)
 
     def turned(d):
         c, s = math.cos(d), math.sin(d)
@@ -1136,8 +1141,11 @@ def estimate_force_free_clamp(length, EI, tip_angle, tip=None, centerline=None, 
     def shape_fit(d):
         if d not in cache:
             th, tp, cl = turned(d)
+            # warm-started from the nearest turn fitted so far (a few Gauss-Newton steps instead of a cold start)
+            near = min(cache, key=lambda e: abs(e - d)) if cache else None
+            warm = cache[near] if near is not None and math.isfinite(cache[near].n) else None
             cache[d] = estimate_force(length, EI, th, tip=tp, centerline=cl, noise_std=noise_std,
-                                      **shape_options)
+                                      **({**shape_options, "initial": warm} if warm is not None else shape_options))
         return cache[d]
 
     def objective(d):
@@ -1145,16 +1153,18 @@ def estimate_force_free_clamp(length, EI, tip_angle, tip=None, centerline=None, 
         return (chi2 if math.isfinite(chi2) else 1e12) + (d / sigma) ** 2
 
     # chi^2_shape(delta) can have more than one minimum (a wrong clamp is partly absorbed by another load): a
-    # grid of 0.5 deg steps first, then Brent inside the best cell
-    grid = np.linspace(-bound, bound, 2 * max(int(math.ceil(bound / math.radians(0.5))), 1) + 1)
+    # grid of 1 deg steps first, then Brent inside the best cell (to 0.01 deg)
+    grid = np.linspace(-bound, bound, 2 * max(int(math.ceil(bound / math.radians(1.0))), 1) + 1)
     k = int(np.argmin([objective(float(g)) for g in grid]))
     lo, hi = float(grid[max(k - 1, 0)]), float(grid[min(k + 1, len(grid) - 1)])
-    found = minimize_scalar(objective, bounds=(lo, hi), method="bounded", options={"xatol": 1e-5})
+    found = minimize_scalar(objective, bounds=(lo, hi), method="bounded", options={"xatol": math.radians(0.01)})
     d = float(found.x) if objective(float(found.x)) <= objective(float(grid[k])) else float(grid[k])
     th, tp, cl = turned(d)
     final = dict(options)
     prior = options.get("prior")
-    if isinstance(prior, (tuple, list)) and prior and prior[0] == "contact" and len(prior) == 3:
+    if callable(prior):                      # the caller's prior for the turned clamp frame
+        final["prior"] = prior(d)
+    elif isinstance(prior, (tuple, list)) and prior and prior[0] == "contact" and len(prior) == 3:
         c, s = math.cos(d), math.sin(d)      # the cone's normal, given in the nominal frame, into the turned one
         final["prior"] = ("contact", np.array([[c, s], [-s, c]]) @ np.asarray(prior[1], dtype=float), prior[2])
     est = estimate_force(length, EI, th, tip=tp, centerline=cl, noise_std=noise_std, **final)

@@ -74,3 +74,24 @@ def test_a_right_exit_angle_is_left_alone():
 def test_bad_parameters_raise():
     with pytest.raises(ValueError, match="exit_angle_std"):
         sensing.estimate_force_free_clamp(LENGTH, EI, 0.1, tip=np.array([LENGTH, 1e-4]), exit_angle_std=0.0)
+
+
+def test_a_callable_prior_is_built_for_the_turned_frame():
+    # the hole's prior (cone about the wire's normal at its tip) depends on the relative tip angle, which the
+    # turn changes: given as prior(delta), it is asked for the turned frame's angle
+    theta, tip, cl, fn_true = observed(math.radians(1.5), np.random.default_rng(7))
+    asked = []
+
+    def hole(d):
+        asked.append(d)
+        th = theta - d
+        return ("contact", math.copysign(1.0, th) * np.array([-math.sin(th), math.cos(th)]), 0.1)
+
+    res = sensing.estimate_force_free_clamp(LENGTH, EI, theta, tip=tip, centerline=cl, noise_std=NOISE,
+                                            prior=hole, prior_nodes=9)
+    assert asked == [res.delta] and res.estimate.prior_magnitude is not None
+    # the load (n = 0.5) is not transverse (n = tan 0.2 = 0.2): the prior is only roughly right here, so the
+    # check is the normal force, which the shape fixes whatever the prior
+    assert res.estimate.valid
+    sd = math.sqrt(res.estimate.normal_force_std ** 2 + res.normal_force_var_delta)
+    assert abs(res.estimate.normal_force - fn_true) <= 3.0 * sd

@@ -52,6 +52,10 @@ ctr_force:
     # (ctr_force/force_node.py "The prior in the vessel"; measured +2.1 % against +8.3 % with the surface cone)
     prior_in_vessel: hole
     hole_friction: 0.1
+    # vision's exit angle is off by up to ~2 deg late in the mode I turn (the wire nearly straight): when the shape
+    # has no tip-load explanation with the clamp fixed, fit the clamp's turn too (ctr_force/force_node.py "The
+    # clamp"; ~30-50 ms per such frame). Demo runs: force unknown 31.6 s of the turn without, 4.1 s with.
+    free_clamp: fallback
     prior_nodes: 9               # quadrature nodes of the prior's posterior (CPU at 10 Hz)
 
 ctr_controller:
