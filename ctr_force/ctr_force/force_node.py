@@ -52,7 +52,8 @@ so for every observation; ``off`` (default here; suite.yaml sets ``fallback``) n
 by theta_L1 + delta, and delta's uncertainty is added to the covariance along the wire's normal at its tip.  Cost:
 ~15 warm-started shape fits, 30-50 ms per such frame on the demo's wire (a first version, ~25 cold fits, slowed
 the force node to ~2 estimates per second after the mode I turn).  Demo runs: force unknown for 31.6 s of the
-turn without it, 4.1 s with it (391 estimates in 64 s).  A three-parameter fit (the clamp angle inside the
+turn without it; with it 4.1 s in one run (391 estimates in 64 s), 33.3 s in another, where the fit runs n to
+its bound with the clamp free too.  A three-parameter fit (the clamp angle inside the
 Gauss-Newton) would cost about one fit.
 """
 from __future__ import annotations

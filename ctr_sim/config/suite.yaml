@@ -54,7 +54,8 @@ ctr_force:
     hole_friction: 0.1
     # vision's exit angle is off by up to ~2 deg late in the mode I turn (the wire nearly straight): when the shape
     # has no tip-load explanation with the clamp fixed, fit the clamp's turn too (ctr_force/force_node.py "The
-    # clamp"; ~30-50 ms per such frame). Demo runs: force unknown 31.6 s of the turn without, 4.1 s with.
+    # clamp"; ~30-50 ms per such frame). Demo runs: force unknown 31.6 s of the turn without; with it 4.1 s in
+    # one run, 33.3 s in another (the fit runs n to its bound there: README "Known gaps").
     free_clamp: fallback
     prior_nodes: 9               # quadrature nodes of the prior's posterior (CPU at 10 Hz)
 
