@@ -47,8 +47,9 @@ The clamp (parameter ``free_clamp``): step 1's frame comes from vision's exit an
 demo run: -0.7 to +1.9 deg against the truth, largest with the wire nearly straight); taken as exact, a wrong one
 makes the shape look kinked at A ("residual too large") or, worse, fit another load.  ``fallback`` re-estimates
 with the clamp turned by the delta that best explains the shape under a N(0, exit_angle_std^2) prior
-(ctr_force.sensing.estimate_force_free_clamp) when the fixed clamp leaves the shape unexplained; ``always`` does
-so for every observation; ``off`` (default here; suite.yaml sets ``fallback``) never.  The output is then rotated
+(ctr_force.sensing.estimate_force_free_clamp) when the fit with the clamp fixed leaves the shape unexplained or
+runs n to its bound; ``always`` does so for every observation; ``off`` (default here; suite.yaml sets
+``fallback``) never.  The output is then rotated
 by theta_L1 + delta, and delta's uncertainty is added to the covariance along the wire's normal at its tip.  Cost:
 ~15 warm-started shape fits, 30-50 ms per such frame on the demo's wire (a first version, ~25 cold fits, slowed
 the force node to ~2 estimates per second after the mode I turn).  Demo runs: force unknown for 31.6 s of the
