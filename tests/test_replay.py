@@ -77,7 +77,7 @@ class Replay:
         if during is not None:
             side = threading.Thread(target=during, daemon=True)
             side.start()
-        # SCHED_FIFO 10 (below the controller's loop at 20): p99 0.14-0.34 ms in `make bench` against 1-4 ms
+        # SCHED_FIFO 10 (below the controller's loop at 20): p99 0.14-0.18 ms in `make bench` against 1-4 ms
         errors = bag.play(self.player, FIXTURES / self.session, topics=self.inputs, clock=True,
                           wait_for_subscribers_s=5.0, realtime_priority=10)
         if side is not None:

@@ -359,7 +359,7 @@ def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_o
     realtime_priority (1-99): the publishing loop runs under SCHED_FIFO at that priority while it plays (the
     calling thread; restored afterwards, not inherited by processes it starts), sleeping to each message's
     instant without the normal-priority spin.  Measured with bench/bench_replay.py on the 2-core machine: timing
-    error p99 0.08-0.34 ms at SCHED_FIFO 10 against 0.9-4.0 ms at normal priority.  Refused by the kernel (no
+    error p99 0.14-0.18 ms at SCHED_FIFO 10 against 0.9-4.0 ms at normal priority.  Refused by the kernel (no
     CAP_SYS_NICE): a warning on stderr, and the loop plays at normal priority.
     """
     from rosgraph_msgs.msg import Clock
