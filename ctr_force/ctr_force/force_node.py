@@ -139,7 +139,7 @@ class ForceNode(Node):
         self.joints = JointHistory(("guide_wire",))
         self.previous = None
         self.invalid = DropCounter()
-        self._counts = {"estimates": 0, "estimates_valid": 0}
+        self._counts = {"estimates": 0, "estimates_valid": 0, "free_clamp": 0}
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_est = self.create_publisher(TipForce, "force/estimate", DEFAULT_QOS)
         self.pub_cf = self.create_publisher(WrenchStamped, "measured_cf", DEFAULT_QOS)
@@ -214,14 +214,14 @@ class ForceNode(Node):
         self.diag.counter("guidewire/observation").ok()
         self._counts["estimates"] += 1
         if not obs.valid:
-            self._publish_invalid(msg.header, "observation invalid")
+            self._publish_invalid(msg.header, "observation invalid", free=False)
             return
         th1 = obs.exit_angle
         try:
             th_rel, tip_a, cl_a = observation_to_clamp_frame(obs.exit, th1, obs.tip_angle, tip=obs.tip,
                                                              centerline=obs.centerline)
         except ValueError as err:
-            self._publish_invalid(msg.header, f"estimate_force: {err}")
+            self._publish_invalid(msg.header, f"estimate_force: {err}", free=False)
             return
         prior = self._prior(th1, th_rel)
         try:
@@ -233,20 +233,20 @@ class ForceNode(Node):
             # nearly straight wire that noise bends to the cone's far side is still known to be free (published
             # as measured_cf = 0, which the controller's force-sensing rule relies on); a load outside the cone
             # is not known (measured: 36 of 73 free-wire frames of a demo run failed here before this fallback)
-            reason = f"estimate_force: {err}"
+            reason, free = f"estimate_force: {err}", False
             if prior is not None:
                 try:
                     shape = estimate_force(length, self.EI, th_rel, tip=tip_a, centerline=cl_a,
                                            noise_std=self.noise, contact_sigma=self.contact_sigma)
                 except ValueError:
                     shape = None
-                if shape is not None and not shape.valid and "no contact" in shape.reason:
-                    reason = f"{shape.reason}; {reason}"
-            self._publish_invalid(msg.header, reason)
+                if shape is not None and not shape.valid and shape.no_contact:
+                    reason, free = f"{shape.reason}; {reason}", shape.free
+            self._publish_invalid(msg.header, reason, free)
             return
         delta = extra_var = 0.0   # the clamp's turn [rad] and the normal-force variance it adds [N^2]
-        if self.free_clamp == "always" or (self.free_clamp == "fallback" and not est.valid and (
-                "residual too large" in est.reason or "at the bound" in est.reason)):
+        if self.free_clamp == "always" or (self.free_clamp == "fallback" and not est.valid
+                                           and (est.residual_too_large or est.at_bound)):
             try:
                 fc = estimate_force_free_clamp(length, self.EI, th_rel, tip=tip_a, centerline=cl_a,
                                                noise_std=self.noise, exit_angle_std=self.exit_angle_std,
@@ -258,12 +258,11 @@ class ForceNode(Node):
                 self.invalid.drop(f"free clamp: {type(err).__name__}")
             if fc is not None and (fc.estimate.valid or self.free_clamp == "always"):
                 est, delta, extra_var = fc.estimate, fc.delta, fc.normal_force_var_delta
-                self._counts["free_clamp"] = self._counts.get("free_clamp", 0) + 1
-            elif fc is not None and "residual too large" not in fc.estimate.reason and \
-                    "no contact" in fc.estimate.reason:
+                self._counts["free_clamp"] += 1
+            elif fc is not None and fc.estimate.free:
                 est = fc.estimate          # explained with the clamp turned, and "no contact": a known zero
         if not est.valid:
-            self._publish_invalid(msg.header, est.reason)
+            self._publish_invalid(msg.header, est.reason, est.free)
             return
         self.previous = est
         n, P, magnitude = est.n, est.P, est.magnitude
@@ -297,7 +296,9 @@ class ForceNode(Node):
         self._counts["estimates_valid"] += 1
 
     # --- outputs ------------------------------------------------------------------------------------------------
-    def _publish_invalid(self, header, reason: str):
+    def _publish_invalid(self, header, reason: str, free: bool):
+        """force/estimate with valid = false; free (ForceEstimate.free: "no contact" with an explained shape) also
+        publishes measured_cf = 0, the known zero force."""
         # one count per stated reason, keyed by its words (numbers removed)
         causes = [" ".join(w for w in part.split(":")[0].split(" (")[0].split() if not re.search(r"\d", w))
                   for part in reason.split("; ")]
@@ -309,7 +310,7 @@ class ForceNode(Node):
         out.header = header
         out.valid = False
         self.pub_est.publish(out)
-        if "no contact" in causes and "residual too large" not in causes:
+        if free:
             self._publish_wrench(header, np.zeros(2))
 
     def _publish_wrench(self, header, force):

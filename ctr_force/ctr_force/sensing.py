@@ -387,7 +387,8 @@ class ForceEstimate:
     tip_angle [rad]: fitted theta_L; normal_force [N]: F . (-sin theta_L, cos theta_L), the component
     normal to the wire at its tip (well observed), with normal_force_std [N];
     parameter_covariance: 2x2 of (theta_L [rad], n); n_std; chi2 and dof of the fit; iterations;
-    prior_magnitude: PriorMagnitude or None.
+    prior_magnitude: PriorMagnitude or None; at_bound / no_contact / residual_too_large: which of the
+    reasons hold; free: the shape says "no contact" and explains itself (a known zero force).
     """
 
     n: float
@@ -406,7 +407,17 @@ class ForceEstimate:
     chi2: float = math.nan
     dof: int = 0
     iterations: int = 0
+    # which of the reasons hold (the reason text says the same, for people): the fit stopped at the model's bound
+    # on n; no contact (|F_normal| below contact_sigma std); the residual too large for the stated noise
+    at_bound: bool = False
+    no_contact: bool = False
+    residual_too_large: bool = False
     prior_magnitude: Optional[PriorMagnitude] = None
+
+    @property
+    def free(self) -> bool:
+        """No contact, with a shape the model explains: the force is known to be zero."""
+        return self.no_contact and not self.residual_too_large
 
     @staticmethod
     def invalid(reason: str) -> "ForceEstimate":
@@ -1060,14 +1071,17 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
     reasons = []
     if not fit.converged:
         reasons.append(f"fit did not converge in {fit.iterations} iterations")
+    est.at_bound = bool(fit.at_bound)
     if fit.at_bound:
         reasons.append(f"n = {fit.q[1]:.4g} at the bound of the model's domain")
-    if abs(normal) < float(options.get("contact_sigma", 3.0)) * normal_std:
+    est.no_contact = abs(normal) < float(options.get("contact_sigma", 3.0)) * normal_std
+    if est.no_contact:
         reasons.append(f"no contact: normal force {normal:.3g} N is within "
                        f"{options.get('contact_sigma', 3.0)} std ({normal_std:.3g} N) of zero")
     if dof > 0:
         p_value = float(chdtrc(dof, fit.chi2))   # chi^2 tail probability
-        if p_value < float(options.get("residual_p", 1e-3)):
+        est.residual_too_large = p_value < float(options.get("residual_p", 1e-3))
+        if est.residual_too_large:
             reasons.append(f"residual too large: chi^2 = {fit.chi2:.4g} for {dof} dof "
                            f"(RMS {est.residual:.3g} m)")
     if reasons:

@@ -274,6 +274,7 @@ def test_straight_wire_is_no_contact():
     pts = np.column_stack([s, np.zeros_like(s)]) + rng.normal(0, 5e-6, (200, 2))
     est = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, math.radians(0.1), centerline=pts)
     assert not est.valid and "no contact" in est.reason
+    assert est.no_contact and not est.residual_too_large and est.free       # a known zero force
 
 
 def test_shape_the_model_cannot_explain_is_flagged():
@@ -283,9 +284,11 @@ def test_shape_the_model_cannot_explain_is_flagged():
     pts[:, 1] += 20e-6 * np.sin(2 * np.pi * pts[:, 0] / WIRE_LENGTH)  # an S no tip load makes
     est = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, theta, centerline=pts)
     assert not est.valid and "residual too large" in est.reason
+    assert est.residual_too_large and not est.free
     theta, pts, _ = make_observation(ref, rng, point_std=5e-6)
     good = sensing.estimate_force(WIRE_LENGTH, WIRE_EI, theta, centerline=pts)
     assert good.valid, good.reason
+    assert not (good.no_contact or good.residual_too_large or good.at_bound or good.free)
 
 
 def test_non_finite_observations_are_invalid_not_garbage():
