@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ctr_common.validate import InputError, check_stamp, joint_map, require_finite, stamp_seconds
+from ctr_common.validate import (InputError, check_stamp, joint_map, require_finite, require_frame, require_in_order,
+                                 stamp_seconds)
 
 FRAME_O = "ctr_O"          # frame O: the support-tube tip (DESIGN.md "Robot model")
 FRAME_WORLD = "ctr_world"  # frame W: the world = stage frame
@@ -39,9 +40,7 @@ class JointHistory:
     def add(self, t: float, values: dict) -> None:
         q = np.array([float(values[n]) for n in self.names])
         with self._lock:
-            if self._t and t < self._t[-1]:
-                raise InputError("out_of_order", f"stamp {t:.6f} s is older than the previous one "
-                                 f"({self._t[-1]:.6f} s)")
+            require_in_order(t, self._t[-1] if self._t else None)
             self._t.append(float(t))
             self._q.append(q)
             if len(self._t) > 64 and self._t[0] < t - 2.0 * self.horizon_s:
@@ -107,8 +106,7 @@ def parse_observation(msg, now_s: float, max_age_s: float, max_future_s: float =
     /'bad_confidence') for a malformed one.  An observation with valid = false only needs a good stamp and frame."""
     stamp = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
     check_stamp(stamp, now_s, max_age_s, max_future_s)
-    if msg.header.frame_id != FRAME_O:
-        raise InputError("bad_frame", f"frame_id is '{msg.header.frame_id}', expected '{FRAME_O}'")
+    require_frame(msg.header, FRAME_O)
     if not msg.valid:
         return Observation(stamp=stamp, valid=False)
     cx = np.asarray(msg.centerline_x, dtype=float)

@@ -29,6 +29,19 @@ def require_finite(name: str, *values) -> None:
             raise InputError("non_finite", f"{name} has a NaN or infinite value")
 
 
+def require_frame(header, *accepted: str) -> None:
+    """Raise InputError('bad_frame') unless header.frame_id is one of ``accepted``."""
+    if header.frame_id not in accepted:
+        raise InputError("bad_frame", f"frame_id is {header.frame_id!r}, expected "
+                         + " or ".join(repr(a) for a in accepted))
+
+
+def require_in_order(stamp_s: float, previous_s: float | None) -> None:
+    """Raise InputError('out_of_order') if stamp_s [s] is older than the previous accepted stamp (None: none)."""
+    if previous_s is not None and stamp_s < previous_s:
+        raise InputError("out_of_order", f"stamp {stamp_s:.6f} s is older than the previous one ({previous_s:.6f} s)")
+
+
 def require_covariance(name: str, cov, rel_tol: float = 1e-9) -> np.ndarray:
     """A 2x2 (or n x n) covariance as an array; InputError('non_finite' / 'non_psd') unless it is finite,
     symmetric (to rel_tol of its scale) and positive semi-definite (eigenvalues >= -rel_tol * scale)."""

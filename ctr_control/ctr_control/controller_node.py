@@ -62,7 +62,7 @@ from std_srvs.srv import Trigger
 from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription, run
 from ctr_common.inputs import FRAME_O, FRAME_WORLD, parse_observation
 from ctr_common.validate import (InputError, check_stamp, joint_map, require_covariance, require_finite,
-                                 stamp_seconds)
+                                 require_frame, require_in_order, stamp_seconds)
 from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, ForceInput, JacobianInput, KnownForce,
                               Observation)
 from ctr_control.laws import JOINT_NAMES
@@ -219,9 +219,7 @@ class ControllerNode(Node):
             # when the stream itself goes stale, the last accepted stamp ages and the supervisor FAULTs on it.
             t = self._stamp(msg.header, self.core.p.supervisor.joint_state_timeout, now_s)
             j = joint_map(msg.name, msg.position, JOINT_NAMES)
-            prev = self._js
-            if prev is not None and t < prev[1]:
-                raise InputError("out_of_order", f"stamp {t:.6f} s older than the previous {prev[1]:.6f} s")
+            require_in_order(t, None if self._js is None else self._js[1])
         except InputError as err:
             self.diag.drop("measured_js", err)
             return
@@ -234,8 +232,7 @@ class ControllerNode(Node):
             if msg.rows != 3 or msg.cols != len(msg.joint_names) or len(msg.data) != msg.rows * msg.cols:
                 raise InputError("bad_size", f"rows {msg.rows} x cols {msg.cols} vs {len(msg.data)} values and "
                                  f"{len(msg.joint_names)} joint names (need 3 rows)")
-            if msg.header.frame_id not in ("", FRAME_O):
-                raise InputError("bad_frame", f"frame_id '{msg.header.frame_id}' (need '{FRAME_O}')")
+            require_frame(msg.header, "", FRAME_O)
             data = np.asarray(msg.data, dtype=float).reshape(3, msg.cols)
             require_finite("jacobian data", data)
             cols = {n: i for i, n in enumerate(msg.joint_names)}
@@ -282,11 +279,8 @@ class ControllerNode(Node):
             t = self._stamp(msg.header, self._max_age, now_s)
             f = msg.wrench.force
             require_finite("measured_cf", f.x, f.y, f.z)
-            if msg.header.frame_id != FRAME_O:
-                raise InputError("bad_frame", f"frame_id {msg.header.frame_id!r}, expected {FRAME_O!r}")
-            prev = self._known_force
-            if prev is not None and t < prev.stamp:
-                raise InputError("out_of_order", f"stamp {t:.6f} s older than the previous {prev.stamp:.6f} s")
+            require_frame(msg.header, FRAME_O)
+            require_in_order(t, None if self._known_force is None else self._known_force.stamp)
         except InputError as err:
             self.diag.drop("measured_cf", err)
             return
