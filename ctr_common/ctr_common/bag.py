@@ -17,7 +17,6 @@ A truncated, corrupt or wrong-version bag gives BagError with the reason (exit c
 from __future__ import annotations
 
 import argparse
-import os
 import re
 import signal
 import sys
@@ -27,6 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from ctr_common.deadline import SchedFifo
 
 STORAGE_ID = "mcap"
 
@@ -400,44 +401,12 @@ def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_o
         sys.setswitchinterval(switch)
 
 
-class _Fifo:
-    """The calling thread under SCHED_FIFO at ``priority`` inside the ``with`` (None: unchanged), with
-    SCHED_RESET_ON_FORK so that processes started meanwhile do not inherit it; the previous policy after it.
-    ``active`` says whether the kernel accepted it (a refusal is printed once on stderr)."""
-
-    _warned = False
-
-    def __init__(self, priority: int | None):
-        self.priority = priority
-        self.active = False
-
-    def __enter__(self):
-        if self.priority is None:
-            return self
-        self._old = (os.sched_getscheduler(0), os.sched_getparam(0))
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(int(self.priority)))
-            self.active = True
-        except (PermissionError, OSError) as exc:
-            if not _Fifo._warned:
-                print(f"bag play: SCHED_FIFO {self.priority} refused ({exc}); playing at normal priority",
-                      file=sys.stderr)
-                _Fifo._warned = True
-        return self
-
-    def __exit__(self, *exc):
-        if self.active:
-            os.sched_setscheduler(0, self._old[0], self._old[1])
-            self.active = False
-        return False
-
-
 def _play_loop(pubs, clock_pub, path, sel, t_first, rate, loop, stop, realtime_priority=None) -> np.ndarray:
     errors: list[float] = []
     while True:
         ahead = _ReadAhead(path, set(sel), t_first, stop)  # (its thread keeps the normal policy)
         ahead.wait_ready()
-        with _Fifo(realtime_priority) as fifo:
+        with SchedFifo(realtime_priority, what="bag play") as fifo:
             done = _play_once(pubs, clock_pub, ahead, t_first, rate, stop, errors,
                               spin_s=0.0 if fifo.active else 0.0005)
         if done or not loop or stop.is_set():

@@ -17,6 +17,43 @@ from collections.abc import Callable
 import numpy as np
 
 
+class SchedFifo:
+    """The calling thread under SCHED_FIFO at ``priority`` inside the ``with`` (None: unchanged), the previous
+    policy after it; ``reset_on_fork`` (default) adds SCHED_RESET_ON_FORK, so that processes started meanwhile do
+    not inherit it.  ``active`` says whether the kernel accepted it; ``refused`` gives why not (no CAP_SYS_NICE),
+    also printed once per process on stderr, prefixed with ``what``.  The one place that asks Linux for SCHED_FIFO
+    (DeadlineLoop's thread, the bag player's loop)."""
+
+    _warned = False
+
+    def __init__(self, priority: int | None, what: str = "", reset_on_fork: bool = True, warn: bool = True):
+        self.priority, self.what, self.reset_on_fork, self.warn = priority, what, reset_on_fork, warn
+        self.active = False
+        self.refused = ""
+
+    def __enter__(self):
+        if not self.priority:
+            return self
+        self._old = (os.sched_getscheduler(0), os.sched_getparam(0))
+        policy = os.SCHED_FIFO | (os.SCHED_RESET_ON_FORK if self.reset_on_fork else 0)
+        try:  # pid 0 = the calling thread on Linux
+            os.sched_setscheduler(0, policy, os.sched_param(int(self.priority)))
+            self.active = True
+        except (OSError, AttributeError, ValueError) as exc:
+            self.refused = f"{type(exc).__name__}: {exc}"
+            if self.warn and not SchedFifo._warned:
+                print(f"{self.what}: SCHED_FIFO {self.priority} refused ({self.refused}); normal priority",
+                      file=sys.stderr)
+                SchedFifo._warned = True
+        return self
+
+    def __exit__(self, *exc):
+        if self.active:
+            os.sched_setscheduler(0, self._old[0], self._old[1])
+            self.active = False
+        return False
+
+
 class DeadlineLoop:
     """Calls ``tick(n)`` every ``period_s`` on a dedicated thread with a time.perf_counter deadline clock.
 
@@ -116,10 +153,10 @@ class DeadlineLoop:
         if not self._rt_priority:
             return
         prio = int(self._rt_priority)
-        try:  # pid 0 = the calling thread on Linux
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
-        except (OSError, AttributeError, ValueError) as exc:
-            self.realtime = f"refused ({type(exc).__name__}: {exc}); normal priority"
+        # for the thread's whole life (it ends with the loop): entered, never left; the loop reports a refusal
+        fifo = SchedFifo(prio, reset_on_fork=False, warn=False).__enter__()
+        if not fifo.active:
+            self.realtime = f"refused ({fifo.refused}); normal priority"
             return
         me, others = threading.get_native_id(), 0
         others_prio = max(1, prio - self.OTHER_THREADS_BELOW)
