@@ -923,6 +923,7 @@ def _mixture_summary(w: np.ndarray, mu: np.ndarray, sd: np.ndarray) -> tuple:
 _OPTIONS = {"prior", "initial", "n0", "max_iter", "xtol", "chi_tol", "n_max", "contact_sigma",
             "residual_p", "prior_nodes"}
 _PRIOR_NODES = 17
+_MAX_ITER = 40    # Gauss-Newton steps at most (option max_iter)
 _CHI_TOL = 1e-4   # stop when the Gauss-Newton step changes chi^2 by less: < 1 % of a standard deviation
 _MIN_RATIO = 1e-3  # the smallest contraction per step the stopping rule assumes (_gauss_newton)
 
@@ -994,7 +995,7 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
     if tip is None and centerline is None:
         raise ValueError("estimate_force needs the tip and/or the centerline (the tip angle alone "
                          "does not determine the load)")
-    max_iter = int(options.get("max_iter", 40))
+    max_iter = int(options.get("max_iter", _MAX_ITER))
     if max_iter < 1:
         raise ValueError("max_iter must be >= 1")
     if not math.isfinite(theta_obs):
@@ -1142,13 +1143,16 @@ def estimate_force_free_clamp(length, EI, tip_angle, tip=None, centerline=None, 
     # the search's fits: no prior, and at most 10 Gauss-Newton steps (a straight wire's fit walks n to its bound
     # for all 40 of the default: 125 ms a search instead of 30)
     shape_options = {k: v for k, v in options.items() if k not in ("prior", "prior_nodes", "initial")}
-    shape_options["max_iter"] = min(int(options.get("max_iter", 40)), 10)
+    shape_options["max_iter"] = min(int(options.get("max_iter", _MAX_ITER)), 10)
+
+    def back(d):
+        """R(-d): a vector of the nominal clamp frame in the frame turned by d."""
+        c, s = math.cos(d), math.sin(d)
+        return np.array([[c, s], [-s, c]])
 
     def turned(d):
-        c, s = math.cos(d), math.sin(d)
-        back = np.array([[c, s], [-s, c]])          # R(-d)
-        return (theta - d, None if tip is None else back @ tip,
-                None if centerline is None else centerline @ back.T)
+        r = back(d)
+        return theta - d, None if tip is None else r @ tip, None if centerline is None else centerline @ r.T
 
     cache = {}
 
@@ -1179,8 +1183,8 @@ def estimate_force_free_clamp(length, EI, tip_angle, tip=None, centerline=None, 
     if callable(prior):                      # the caller's prior for the turned clamp frame
         final["prior"] = prior(d)
     elif isinstance(prior, (tuple, list)) and prior and prior[0] == "contact" and len(prior) == 3:
-        c, s = math.cos(d), math.sin(d)      # the cone's normal, given in the nominal frame, into the turned one
-        final["prior"] = ("contact", np.array([[c, s], [-s, c]]) @ np.asarray(prior[1], dtype=float), prior[2])
+        # the cone's normal, given in the nominal frame, into the turned one
+        final["prior"] = ("contact", back(d) @ np.asarray(prior[1], dtype=float), prior[2])
     est = estimate_force(length, EI, th, tip=tp, centerline=cl, noise_std=noise_std, **final)
     h = min(0.1 * sigma, 0.5 * bound)
     f0, fp, fm = objective(d), objective(d + h), objective(d - h)
