@@ -220,10 +220,9 @@ def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = Non
         out["control_period_p99_s"] = float(np.median(run.state.v["p99"][ok])) if ok.any() else nan
         out["control_period_p99_max_s"] = float(np.max(run.state.v["p99"][ok][5:])) if ok.sum() > 5 else nan
         out["faults"] = sorted({str(f) for f, m in zip(run.state.v["fault"], run.state.v["mode"]) if m == 3 and f})
-        t_first = float(run.state.t[0])
-        out["supervisor_reasons_s"] = {k: round(total, 3) for k, total, _ in supervisor_reasons(run.state)}
-        out["supervisor_reasons_first_s"] = {k: round(first - t_first, 3)
-                                             for k, _, first in supervisor_reasons(run.state)}
+        t_first, reasons = float(run.state.t[0]), supervisor_reasons(run.state)
+        out["supervisor_reasons_s"] = {k: round(total, 3) for k, total, _ in reasons}
+        out["supervisor_reasons_first_s"] = {k: round(first - t_first, 3) for k, _, first in reasons}
         out["mode_timeline"] = [(MODE_NAMES.get(m, str(m)), round(a, 3), round(b, 3)) for m, a, b in ivs]
     if run.servo_t is not None and run.servo_t.size > 2:
         d = np.diff(run.servo_t)
