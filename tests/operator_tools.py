@@ -1,6 +1,7 @@
 """The test as the operator of a running suite: operator/command at 50 Hz from a thread, and controller/set_mode.
 
-Used by the fault tests (tests/test_faults.py) and by the fixture recorder (tests/tools/record_fixtures.py).
+Used by the fault tests (tests/test_faults.py, tests/test_force_sensing_lost.py) and by the fixture recorder
+(tests/tools/record_fixtures.py).
 """
 from __future__ import annotations
 
@@ -57,3 +58,19 @@ def set_mode(ros, mode: int, direction=(0.0, 0.0, 0.0), timeout: float = 5.0):
         return fut.result()
     finally:
         ros.node.destroy_client(cli)
+
+
+def first_after(ros, samples, t0: float, stamp, pred, timeout: float, what: str, window: int = 5000):
+    """The first of the newest ``window`` entries of the growing list ``samples`` stamped after t0 [s]
+    (``stamp(sample)`` [s]) that satisfies ``pred``; waits up to ``timeout`` [s] (WaitTimeout naming ``what``)."""
+    box = []
+
+    def found():
+        for s in samples[-window:]:
+            if stamp(s) > t0 and pred(s):
+                box.append(s)
+                return True
+        return False
+
+    ros.wait_until(found, timeout, what)
+    return box[0]

@@ -83,34 +83,15 @@ def reset_idle(env):
 
 def first_servo_after(env, t0, pred, timeout=3.0):
     """Stamp [s] of the first servo_jv stamped after t0 whose velocities satisfy pred (waits up to timeout)."""
-    servo = env["servo"]
-    box = []
-
-    def found():
-        for _, st, v in servo.samples[-5000:]:
-            if st > t0 and pred(v):
-                box.append(st)
-                return True
-        return False
-
-    env["ros"].wait_until(found, timeout, "servo_jv reaction")
-    return box[0]
+    return operator_tools.first_after(env["ros"], env["servo"].samples, t0, lambda s: s[1], lambda s: pred(s[2]),
+                                      timeout, "servo_jv reaction")[1]
 
 
 def first_state_after(env, t0, pred, timeout=3.0):
-    states = env["states"]
-    box = []
-
-    def found():
-        for s in states[-500:]:
-            st = stamp_of(s)
-            if st > t0 and pred(s):
-                box.append((st, s))
-                return True
-        return False
-
-    env["ros"].wait_until(found, timeout, "controller/state reaction")
-    return box[0]
+    """(stamp [s], message) of the first controller/state stamped after t0 that satisfies pred."""
+    s = operator_tools.first_after(env["ros"], env["states"], t0, stamp_of, pred, timeout,
+                                   "controller/state reaction", window=500)
+    return stamp_of(s), s
 
 
 GW = fm.JOINTS.index("guide_wire")

@@ -61,17 +61,11 @@ def test_jog_holds_when_the_force_node_dies_and_resumes_after_restart(tmp_path):
     def known_forces():
         return int(float(diag.latest.get("/ctr_controller", {}).get("measured_cf.accepted", 0)))
 
-    def first_after(t0, samples, stamp, pred, timeout, what):
-        box = []
+    def servo_stamp(sample):     # fuzz_messages.ServoMonitor sample: (received, header stamp [s], velocities)
+        return sample[1]
 
-        def found():
-            for s in samples[-5000:]:
-                if stamp(s) > t0 and pred(s):
-                    box.append(s)
-                    return True
-            return False
-        ros.wait_until(found, timeout, what)
-        return box[0]
+    def msg_stamp(msg):
+        return stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
 
     def jog_running(t0, timeout):
         """Reset to IDLE (a spontaneous FAULT may have latched) and wait for the jog at half its speed."""
@@ -80,8 +74,8 @@ def test_jog_holds_when_the_force_node_dies_and_resumes_after_restart(tmp_path):
         while now() < deadline:
             operator_tools.set_mode(ros, ControllerState.MODE_IDLE)
             try:
-                return first_after(t0, servo.samples, lambda s: s[1], lambda s: s[2][0] > 0.5 * JOG, 1.0,
-                                   "servo_jv jogging stage_x")
+                return operator_tools.first_after(ros, servo.samples, t0, servo_stamp,
+                                                  lambda s: s[2][0] > 0.5 * JOG, 1.0, "servo_jv jogging stage_x")
             except AssertionError:
                 continue
         raise AssertionError(f"no jog within {timeout} s; states: {[s.fault for s in states[-3:]]}")
@@ -95,13 +89,13 @@ def test_jog_holds_when_the_force_node_dies_and_resumes_after_restart(tmp_path):
         force.popen.kill()                       # SIGKILL: no goodbye
         force.popen.wait(5.0)
         try:
-            st = first_after(t_kill, states, lambda s: stamp_seconds(s.header.stamp.sec, s.header.stamp.nanosec),
-                             lambda s: "force sensing lost" in s.fault, 3.0, "controller/state: force sensing lost")
+            st = operator_tools.first_after(ros, states, t_kill, msg_stamp, lambda s: "force sensing lost" in s.fault,
+                                            3.0, "controller/state: force sensing lost")
         except AssertionError as exc:
             raise AssertionError(f"{exc}; the last states: {[(s.mode, s.fault) for s in states[-3:]]}") from None
-        t_state = stamp_seconds(st.header.stamp.sec, st.header.stamp.nanosec)
-        t_hold = first_after(t_kill, servo.samples, lambda s: s[1], lambda s: not any(s[2]), 3.0,
-                             "the jog stopped")[1]
+        t_state = msg_stamp(st)
+        t_hold = servo_stamp(operator_tools.first_after(ros, servo.samples, t_kill, servo_stamp,
+                                                        lambda s: not any(s[2]), 3.0, "the jog stopped"))
         print(f"\nforce node killed during an IDLE jog: zero command after {(t_hold - t_kill) * 1e3:.1f} ms, "
               f"controller/state '{st.fault}' after {(t_state - t_kill) * 1e3:.1f} ms (rule: {TIMEOUT} s from "
               f"the newest known force, an observation stamp from before the kill)")
