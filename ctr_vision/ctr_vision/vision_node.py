@@ -20,8 +20,10 @@ Publishes
     and counted in diagnostics.
   guidewire/overlay (sensor_msgs/Image bgr8, IMAGE_QOS): the image with the centreline, A, B and both angles [deg]
     drawn, every ``overlay_every`` observations (0 = never).
-  diagnostics (1 Hz): drop counters (wrong encoding, empty, bad step, truncated data, stale / future stamp, no or
-    too old measured_js), invalid segmentations by reason, processing time per frame p50/p95 [ms], published rate.
+  diagnostics (1 Hz): drop counters of microscope/image_raw (wrong encoding, empty, bad step, truncated data,
+    stale / future stamp) and, apart, of frame_processing (frames well formed but not processed: no or too old
+    measured_js at the stamp, segmenter error), invalid segmentations by reason, processing time per frame
+    p50/p95 [ms], published rate.
 Rate: the newest frame is processed at most ``rate_hz`` times a second (0 = every frame) in a worker thread of the
 node's own, so the executor stays free for the images; older waiting frames are skipped (counted, not dropped).
 """
@@ -44,6 +46,10 @@ from ctr_common.validate import DropCounter, InputError, check_stamp, stamp_seco
 from ctr_vision.segment import Calibration, GuideWireSegmenter
 
 IMAGE_TOPIC = "microscope/image_raw"
+# the counter of frames taken for processing: a frame already counted accepted on IMAGE_TOPIC (its message was
+# well formed) that cannot be processed (no measured_js at its stamp, the segmenter raised) is dropped here, so
+# that each message is counted once on its topic (accepted + dropped never exceeds what was received)
+PROCESSING = "frame_processing"
 STAGE_JOINTS = ("stage_x", "stage_y")
 
 
@@ -151,14 +157,14 @@ class VisionNode(Node):
             try:
                 self._process(*frame)
             except Exception as exc:  # noqa: BLE001 - the worker must survive anything a frame does
-                self.diag.drop(IMAGE_TOPIC, InputError("processing_error", repr(exc)))
+                self.diag.drop(PROCESSING, InputError("processing_error", repr(exc)))
 
     def _process(self, img: np.ndarray, header, stamp: float):
         try:
             self.joint_feed.update()
             stage = self.joints.at(stamp, self.max_js_gap)
         except InputError as err:
-            self.diag.drop(IMAGE_TOPIC, err)
+            self.diag.drop(PROCESSING, err)
             return
         origin = self.world_cal.to_pixel([stage["stage_x"], stage["stage_y"]])
         cal = Calibration(self.world_cal.pixel_size, (float(origin[0]), float(origin[1])), self.world_cal.rotation)
@@ -166,7 +172,7 @@ class VisionNode(Node):
         try:
             res = GuideWireSegmenter(cal, self.wire_diameter, self.stent_diameter).segment(img)
         except ValueError as err:
-            self.diag.drop(IMAGE_TOPIC, InputError("bad_image", str(err)))
+            self.diag.drop(PROCESSING, InputError("bad_image", str(err)))
             return
         self._times.append(time.perf_counter() - t0)
         obs = GuideWireObservation()
@@ -185,6 +191,7 @@ class VisionNode(Node):
             if self.invalid.drop(cause):
                 self.get_logger().warning(f"segmentation invalid: {res.reason} (published with valid=false; "
                                           "counted in diagnostics; logged at most every 5 s per reason)")
+        self.diag.counter(PROCESSING).ok()
         self.pub_obs.publish(obs)
         self._published.append(time.monotonic())
         self._counts["observations"] += 1

@@ -144,9 +144,9 @@ def test_malformed_images_dropped_and_counted(ros, vision, truth):
     node, img_pub, js_pub, obs, _ = vision(rate_hz=0.0, overlay_every=0)
     diags = ros.collect(DiagnosticArray, "diagnostics")
     good = truth["frames"]["clean"][0]
-    # no measured_js yet: dropped
+    # no measured_js yet: a well-formed message (accepted on its topic) whose frame cannot be processed
     img_pub.publish(image_msg(ros.node, good))
-    ros.wait_until(lambda: node.diag.counter("microscope/image_raw").counts.get("no_joints") == 1, 5.0,
+    ros.wait_until(lambda: node.diag.counter("frame_processing").counts.get("no_joints") == 1, 5.0,
                    "the no-joints drop")
     feed_joints(ros, node, js_pub)
     bad = []
@@ -176,9 +176,12 @@ def test_malformed_images_dropped_and_counted(ros, vision, truth):
         sent_good.append(g.header.stamp)
         img_pub.publish(g)
         ros.wait_until(lambda: len(obs) >= len(sent_good), 10.0, "the good frame's observation")
-    counts = node.diag.counter("microscope/image_raw").counts
-    assert counts == {"no_joints": 1, "encoding": 1, "bad_step": 1, "bad_size": 1, "empty": 1, "stale": 1,
-                      "future": 1}
+    topic = node.diag.counter("microscope/image_raw")
+    assert topic.counts == {"encoding": 1, "bad_step": 1, "bad_size": 1, "empty": 1, "stale": 1, "future": 1}
+    # each message counted once on its topic: 1 + 6 good frames accepted, the 6 bad ones dropped
+    assert (topic.accepted, topic.dropped) == (1 + len(sent_good), len(bad))
+    processing = node.diag.counter("frame_processing")
+    assert processing.counts == {"no_joints": 1} and processing.accepted == len(sent_good)
     assert [o.header.stamp for o in obs] == sent_good and all(o.valid for o in obs)
 
     def has(key):
