@@ -5,6 +5,9 @@ A thin adapter (no mechanics here): frame changes, the noise model and the direc
 Subscribes guidewire/observation (ctr_msgs/GuideWireObservation, frame O) and measured_js (a deep polled queue,
 ctr_common.node_util.JointFeed; joint guide_wire = l_II, the wire's free length, which is the observed arc
 length from A to B).
+Each observation is validated in its callback and estimated on a thread of the node's own
+(ctr_common.worker.LatestWorker): an observation that arrives while the one before still waits replaces it (counted
+in diagnostics as observations_skipped), so an estimate is never more than one fit older than its observation.
 Per valid observation:
   1. clamp frame at A: points p_A = R(-theta_L1) (p_O - A) for the tip B and the centreline; relative tip angle
      theta_L = theta_L2 - theta_L1 (DESIGN.md "Robot model"; estimate_force's input convention);
@@ -70,9 +73,13 @@ from rclpy.node import Node
 from ctr_common.inputs import FRAME_O, JointHistory, parse_observation
 from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, Diagnostics, JointFeed, declare, now_seconds, run
 from ctr_common.validate import DropCounter, InputError
+from ctr_common.worker import LatestWorker
 from ctr_force.sensing import (NoiseStd, estimate_force, estimate_force_free_clamp,
                                observation_to_clamp_frame)
 from ctr_kinematics.stent_robot import StentRobot
+
+# the counter of estimations that raised (an observation already counted accepted on its topic)
+ESTIMATION = "force_estimation"
 
 PRIORS = ("none", "n_interval", "contact")
 
@@ -144,13 +151,18 @@ class ForceNode(Node):
         self.pub_est = self.create_publisher(TipForce, "force/estimate", DEFAULT_QOS)
         self.pub_cf = self.create_publisher(WrenchStamped, "measured_cf", DEFAULT_QOS)
         self.joint_feed = JointFeed(self, self.joints, self.max_js_age)
+        # the fit (5-50 ms, more on a loaded machine) runs on a thread of its own, for the newest observation
+        self.worker = LatestWorker(lambda job: self._estimate(*job), "force-worker",
+                                   on_error=lambda exc: self.diag.drop(
+                                       ESTIMATION, InputError("processing_error", repr(exc))))
         self.create_subscription(GuideWireObservation, "guidewire/observation", self._on_observation, DEFAULT_QOS)
         self._mode = None  # (controller mode, node clock [s] when received)
         if self.prior_in_vessel:
             self.create_subscription(ControllerState, "controller/state", self._on_state, LATCHED_QOS)
 
     def close(self):
-        """Before destroy_node: the joint feed's polled subscription."""
+        """Before destroy_node: the estimation thread, then the joint feed's polled subscription."""
+        self.worker.close()
         self.joint_feed.close()
 
     def _check_prior(self):
@@ -183,7 +195,8 @@ class ForceNode(Node):
         return None
 
     def _status(self):
-        extra = dict(self._counts, prior=self.prior_kind, estimates_invalid=self.invalid.dropped)
+        extra = dict(self._counts, prior=self.prior_kind, estimates_invalid=self.invalid.dropped,
+                     observations_skipped=self.worker.skipped)
         extra.update({f"estimates_invalid.{k}": v for k, v in sorted(self.invalid.counts.items())})
         return 0, "ok", extra
 
@@ -212,6 +225,10 @@ class ForceNode(Node):
             self.diag.drop("guidewire/observation", err)
             return
         self.diag.counter("guidewire/observation").ok()
+        self.worker.submit((msg, obs, length))
+
+    def _estimate(self, msg: GuideWireObservation, obs, length):
+        """The estimate for one validated observation (worker thread; the newest one waiting)."""
         self._counts["estimates"] += 1
         if not obs.valid:
             self._publish_invalid(msg.header, "observation invalid", free=False)

@@ -25,12 +25,12 @@ Publishes
     measured_js at the stamp, segmenter error), invalid segmentations by reason, processing time per frame
     p50/p95 [ms], published rate.
 Rate: the newest frame is processed at most ``rate_hz`` times a second (0 = every frame) in a worker thread of the
-node's own, so the executor stays free for the images; older waiting frames are skipped (counted, not dropped).
+node's own (ctr_common.worker.LatestWorker), so the executor stays free for the images; older waiting frames are
+skipped (counted, not dropped).
 """
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections import deque
 
@@ -43,6 +43,7 @@ from sensor_msgs.msg import Image
 from ctr_common.inputs import FRAME_O, JointHistory
 from ctr_common.node_util import DEFAULT_QOS, IMAGE_QOS, Diagnostics, JointFeed, declare, now_seconds, run
 from ctr_common.validate import DropCounter, InputError, check_stamp, stamp_seconds
+from ctr_common.worker import LatestWorker
 from ctr_vision.segment import Calibration, GuideWireSegmenter
 
 IMAGE_TOPIC = "microscope/image_raw"
@@ -98,25 +99,19 @@ class VisionNode(Node):
         self.invalid = DropCounter()
         self._times = deque(maxlen=100)        # processing time per frame [s]
         self._published = deque(maxlen=200)    # monotonic times of published observations
-        self._counts = {"frames_received": 0, "frames_skipped": 0, "observations": 0, "overlays": 0}
+        self._counts = {"frames_received": 0, "observations": 0, "overlays": 0}
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_obs = self.create_publisher(GuideWireObservation, "guidewire/observation", DEFAULT_QOS)
         self.pub_overlay = self.create_publisher(Image, "guidewire/overlay", IMAGE_QOS)
         self.joint_feed = JointFeed(self, self.joints, self.max_js_age)
+        self.worker = LatestWorker(lambda frame: self._process(*frame), "vision-worker", self.rate_hz,
+                                   on_error=lambda exc: self.diag.drop(
+                                       PROCESSING, InputError("processing_error", repr(exc))))
         self.create_subscription(Image, IMAGE_TOPIC, self._on_image, IMAGE_QOS)
-        self._cond = threading.Condition()
-        self._pending = None
-        self._stop = False
-        self._worker = threading.Thread(target=self._run, name="vision-worker", daemon=True)
-        self._worker.start()
 
     def close(self):
         """Stop the worker thread, then close the joint feed's polled subscription (before destroy_node)."""
-        with self._cond:
-            self._stop = True
-            self._cond.notify_all()
-        if self._worker.is_alive():
-            self._worker.join(timeout=5.0)
+        self.worker.close()
         self.joint_feed.close()
 
     # --- inputs ---------------------------------------------------------------------------------------------
@@ -130,35 +125,9 @@ class VisionNode(Node):
             self.diag.drop(IMAGE_TOPIC, err)
             return
         self.diag.counter(IMAGE_TOPIC).ok()
-        with self._cond:
-            if self._pending is not None:
-                self._counts["frames_skipped"] += 1
-            self._pending = (img, msg.header, stamp)
-            self._cond.notify_all()
+        self.worker.submit((img, msg.header, stamp))
 
-    # --- worker ---------------------------------------------------------------------------------------------
-    def _run(self):
-        period = 1.0 / self.rate_hz if self.rate_hz > 0 else 0.0
-        next_start = -math.inf
-        while True:
-            with self._cond:
-                while self._pending is None and not self._stop:
-                    self._cond.wait(0.2)
-                if self._stop:
-                    return
-                wait = next_start - time.monotonic()
-                if wait > 0:          # rate limit: sleep, then take whatever frame is newest by then
-                    self._cond.wait_for(lambda: self._stop, wait)
-                    if self._stop:
-                        return
-                frame, self._pending = self._pending, None
-            start = time.monotonic()
-            next_start = start + period  # at most rate_hz: a late frame does not shorten the next wait
-            try:
-                self._process(*frame)
-            except Exception as exc:  # noqa: BLE001 - the worker must survive anything a frame does
-                self.diag.drop(PROCESSING, InputError("processing_error", repr(exc)))
-
+    # --- worker (LatestWorker thread) ----------------------------------------------------------------------
     def _process(self, img: np.ndarray, header, stamp: float):
         try:
             self.joint_feed.update()
@@ -232,7 +201,7 @@ class VisionNode(Node):
         now = time.monotonic()
         recent = [x for x in self._published if now - x <= 2.0]
         rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 2 and recent[-1] > recent[0] else 0.0
-        extra = dict(self._counts)
+        extra = dict(self._counts, frames_skipped=self.worker.skipped)
         extra.update(processing_ms_p50=f"{np.percentile(t, 50):.2f}" if t.size else "nan",
                      processing_ms_p95=f"{np.percentile(t, 95):.2f}" if t.size else "nan",
                      published_rate_hz=f"{rate:.2f}")

@@ -137,7 +137,7 @@ def test_rate_limited_to_about_10_hz(ros, vision, truth):
     assert 5.0 <= rate <= 10.8, (rate, len(stamps))
     assert 8 <= len(obs) <= 17, len(obs)
     assert np.median(np.diff(stamps)) > 0.09  # the newest frame every ~0.1 s, not bursts
-    assert node._counts["frames_skipped"] >= n_in - len(obs) - 2
+    assert node.worker.skipped >= n_in - len(obs) - 2
 
 
 def test_malformed_images_dropped_and_counted(ros, vision, truth):

@@ -1,0 +1,82 @@
+"""LatestWorker: process the newest of a stream of inputs on a thread of its own (pure: no rclpy).
+
+For the 10 Hz nodes whose work per input can last longer than the input's period (ctr_vision's segmentation,
+ctr_force's shape fit).  A subscription callback that did that work itself would leave the inputs queued in the
+executor and hand on ever older results: measured in a demo run, force estimates reached the controller 0.67 s
+(median) after their image in mode II, where the observation itself was 0.12 s old, and the supervisor's 0.75 s
+force-sensing timeout held the feed for 16.6 s of the run.  With the work here, the callback only validates and
+submits; a result is at most one piece of work older than its input.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+
+
+class LatestWorker:
+    """Calls ``process(item)`` on a daemon thread for the newest item given to ``submit``.
+
+    An item still waiting when a newer one is submitted is replaced (``skipped`` counts those: they are not
+    errors, the newer input supersedes them).  ``rate_hz`` > 0 starts work at most that many times a second
+    (the thread sleeps out the rest of the period, then takes whatever item is newest by then; a late start
+    does not shorten the next wait); 0 = as soon as an item is there.  An exception in process() goes to
+    ``on_error(exc)`` (default: re-raised in the thread, which then ends) and the thread goes on.
+    ``processed`` counts the calls.  close() stops the thread (an item still waiting is dropped).
+    """
+
+    def __init__(self, process: Callable[[object], None], name: str, rate_hz: float = 0.0,
+                 on_error: Callable[[Exception], None] | None = None):
+        if not (math.isfinite(rate_hz) and rate_hz >= 0.0):
+            raise ValueError(f"rate_hz must be finite and >= 0, got {rate_hz!r}")
+        self._process = process
+        self._period = 1.0 / rate_hz if rate_hz > 0 else 0.0
+        self._on_error = on_error
+        self._cond = threading.Condition()
+        self._pending = None
+        self._has_pending = False
+        self._stop = False
+        self.skipped = 0
+        self.processed = 0
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, item) -> None:
+        """Hand over an item (returns at once); it replaces one still waiting."""
+        with self._cond:
+            if self._has_pending:
+                self.skipped += 1
+            self._pending, self._has_pending = item, True
+            self._cond.notify_all()
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Stop the thread, waiting up to ``timeout`` [s] for the item in progress."""
+        with self._cond:
+            self._stop = True
+            self._cond.notify_all()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+
+    def _run(self) -> None:
+        next_start = -math.inf
+        while True:
+            with self._cond:
+                while not self._has_pending and not self._stop:
+                    self._cond.wait(0.2)
+                if self._stop:
+                    return
+                wait = next_start - time.monotonic()
+                if wait > 0:  # rate limit: sleep, then take whatever item is newest by then
+                    self._cond.wait_for(lambda: self._stop, wait)
+                    if self._stop:
+                        return
+                item, self._pending, self._has_pending = self._pending, None, False
+            next_start = time.monotonic() + self._period
+            try:
+                self._process(item)
+            except Exception as exc:  # noqa: BLE001 - reported; the worker must survive any one input
+                if self._on_error is None:
+                    raise
+                self._on_error(exc)
+            self.processed += 1
