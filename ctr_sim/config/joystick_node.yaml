@@ -6,3 +6,7 @@ joystick:
     start_delay_s: 0.0           # [s] wait after start-up before the script's t = 0
     loop: false                  # restart the script at its end
     exit_when_done: false        # exit with code 0 after the script's end (one all-released Joy is sent first)
+    watch_controller: false      # keep the script's time from controller/state (WatchfulPlayer): wait while held
+    hold_reasons: ["force sensing lost", "observation stale"]   # controller/state reasons (prefixes) to wait for
+    recover_from_fault: false    # with watch_controller: reset a FAULT and enter the script's mode again
+    max_pause_s: 60.0            # [s] the longest the script's clock stops in all

@@ -80,3 +80,9 @@ ctr_joystick:
   ros__parameters:
     start_delay_s: 1.0           # [s] let every subscriber match before the script starts
     exit_when_done: true         # the demo ends when the script does
+    # the scripted operator watches controller/state (ctr_sim.joystick_script.WatchfulPlayer): the script waits
+    # while the controller holds for lost force sensing or a stale observation (a time-based poke held for
+    # seconds ended before it punctured), and a FAULT is reset and the script's mode entered again
+    watch_controller: true
+    recover_from_fault: true
+    max_pause_s: 45.0            # [s] the script never waits longer in all (the demo's budget is 3 min)

@@ -11,6 +11,12 @@ node publishes ONE all-released Joy (axes 0, buttons 0: deadman off, which is wh
 on) and then stops publishing;
 with ``loop`` true it starts again instead (t modulo the duration).  With ``exit_when_done`` true the process then
 exits with code 0 (through the standard clean shutdown of ctr_common.node_util.run).
+
+With ``watch_controller`` true the script's time is kept by ctr_sim.joystick_script.WatchfulPlayer from
+controller/state (ctr_msgs/ControllerState, LATCHED_QOS; a state older than 0.5 s counts as none): the clock
+stops while the controller holds for one of ``hold_reasons``, and with ``recover_from_fault`` a FAULT is reset
+and the script's mode entered again, as an operator watching the screen would; ``max_pause_s`` bounds the
+stops.  Diagnostics report the script time, the time paused and the recoveries.
 """
 from __future__ import annotations
 
@@ -20,13 +26,16 @@ import signal
 import threading
 from collections.abc import Callable
 
+from ctr_msgs.msg import ControllerState
 from rclpy.node import Node
 from sensor_msgs.msg import Joy
 from std_srvs.srv import Trigger
 
-from ctr_common.node_util import DEFAULT_QOS, Diagnostics, now_seconds, run
+from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, Diagnostics, now_seconds, run
 from ctr_common.node_util import declare, share_file
-from ctr_sim.joystick_script import JoystickScript
+from ctr_sim.joystick_script import JoystickScript, WatchfulPlayer
+
+STATE_MAX_AGE_S = 0.5  # an older controller/state is treated as none (the controller publishes at 50 Hz)
 
 
 class JoystickNode(Node):
@@ -43,12 +52,23 @@ class JoystickNode(Node):
                                            "exit the process with code 0 at the end of the script (bool)"))
         wait = bool(declare(self, "wait_for_start", False, "start the script on a call of joystick/start "
                             "(std_srvs/Trigger), not at creation (bool)"))
+        watch = bool(declare(self, "watch_controller", False, "keep the script's time from controller/state: stop "
+                             "it while the controller holds, recover from a FAULT (WatchfulPlayer) (bool)"))
+        hold_reasons = declare(self, "hold_reasons", ["force sensing lost", "observation stale"],
+                               "controller/state fault-text prefixes that stop the script's clock (string list)")
+        recover = bool(declare(self, "recover_from_fault", False, "reset a FAULT and enter the script's mode "
+                               "again (bool)"))
+        max_pause = declare(self, "max_pause_s", 60.0, "the longest the script's clock stops in all [s]")
         if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= 1000.0):
             raise ValueError(f"parameter rate_hz must be in (0, 1000] Hz, got {rate_hz!r}")
         if not (math.isfinite(delay) and delay >= 0.0):
             raise ValueError(f"parameter start_delay_s must be finite and >= 0 s, got {delay!r}")
         self.script_path = script or share_file("ctr_sim", "config", "demo_joystick.yaml")
         self.script = JoystickScript.from_yaml(self.script_path)
+        self.player = WatchfulPlayer(self.script, hold_reasons if watch else (), recover=watch and recover,
+                                     max_pause_s=float(max_pause))
+        self._state = None          # (mode, fault text, node clock [s] when received)
+        self._last_tick = None      # node clock [s] of the previous tick
         self._delay = float(delay)
         self.script_origin_s = math.inf if wait else now_seconds(self) + self._delay
         self.done = threading.Event()
@@ -57,6 +77,8 @@ class JoystickNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self._published = 0
         self._timer = self.create_timer(1.0 / rate_hz, self._tick)
+        if watch:
+            self.create_subscription(ControllerState, "controller/state", self._on_state, LATCHED_QOS)
         if wait:
             self.create_service(Trigger, "joystick/start", self._srv_start)
         self.get_logger().info(f"playing {self.script_path} ({self.script.duration:.2f} s, "
@@ -71,18 +93,27 @@ class JoystickNode(Node):
         self.get_logger().info(f"joystick/start: {response.message}")
         return response
 
+    def _on_state(self, msg: ControllerState):
+        self._state = (int(msg.mode), str(msg.fault), now_seconds(self))
+
     def _tick(self) -> None:
         if self.done.is_set():
             return
         now = self.get_clock().now()
-        t = now.nanoseconds * 1e-9 - self.script_origin_s
-        if t < 0.0:
+        now_s = now.nanoseconds * 1e-9
+        if now_s < self.script_origin_s:
             return
+        dt = now_s - max(self._last_tick if self._last_tick is not None else self.script_origin_s,
+                         self.script_origin_s)
+        self._last_tick = now_s
+        st = self._state
+        mode, fault = (st[0], st[1]) if st is not None and now_s - st[2] <= STATE_MAX_AGE_S else (None, "")
+        axes, buttons, t = self.player.step(max(dt, 0.0), mode, fault)  # released (zeros) once t >= duration
         ended = t >= self.script.duration
         if ended and self.loop:
-            t = math.fmod(t, self.script.duration)
+            self.player.t = math.fmod(t, self.script.duration)
+            axes, buttons = self.script.sample(self.player.t)
             ended = False
-        axes, buttons = self.script.sample(t)  # released (zeros) once t >= duration
         msg = Joy(axes=[float(a) for a in axes], buttons=[int(b) for b in buttons])
         msg.header.stamp = now.to_msg()
         self._pub.publish(msg)
@@ -95,7 +126,7 @@ class JoystickNode(Node):
                 self._on_done()
 
     def _status(self):
-        t = now_seconds(self) - self.script_origin_s
+        t = self.player.t if now_seconds(self) >= self.script_origin_s else -1.0
         if self.done.is_set():
             name = "finished"
         elif t < 0.0:
@@ -103,7 +134,9 @@ class JoystickNode(Node):
         else:
             k = self.script.segment_at(math.fmod(t, self.script.duration) if self.loop else t)
             name = self.script.segments[k].name if k is not None else "finished"
-        return 0, "ok", {"segment": name, "published": self._published, "script": self.script_path}
+        return 0, "ok", {"segment": name, "published": self._published, "script": self.script_path,
+                         "script_time_s": f"{max(t, 0.0):.3f}", "paused_s": f"{self.player.paused_s:.3f}",
+                         "fault_recoveries": self.player.recoveries}
 
 
 def _terminate_self() -> None:

@@ -1,7 +1,8 @@
 """Scripted joystick: a YAML program of sensor_msgs/Joy axes and buttons over time, and a pure player.
 
 Pure module (no rclpy, no clock): a node calls ``sample(t)`` with its own elapsed time [s] and publishes the result
-as sensor_msgs/Joy.  Not from the seeds; it replays the operator's part of seed 000 Fig. 5 / Sec. 6.2.
+as sensor_msgs/Joy; or it lets a ``WatchfulPlayer`` keep the script's time, which waits while the controller
+holds and recovers from a FAULT as an operator would.  Not from the seeds; it replays the operator's part of seed 000 Fig. 5 / Sec. 6.2.
 
 YAML format::
 
@@ -155,3 +156,119 @@ class JoystickScript:
         frac = (t - self._starts[k]) / seg.duration
         axes = [a + (b - a) * frac for a, b in zip(seg.axes_start, seg.axes_end)]
         return axes, list(seg.buttons)
+
+
+# controller modes as ctr_msgs/ControllerState numbers them (this module does not import the messages)
+MODE_IDLE, MODE_ORIENT, MODE_ADVANCE, MODE_FAULT = 0, 1, 2, 3
+_MODE_BUTTONS = {"mode_idle": MODE_IDLE, "mode_orient": MODE_ORIENT, "mode_advance": MODE_ADVANCE}
+
+
+class WatchfulPlayer:
+    """Plays a JoystickScript as an operator who watches the controller's state (not from the seeds).
+
+    ``step(dt, mode, fault_text)`` -> (axes, buttons, script time [s]): dt [s] since the previous call; mode and
+    fault_text the latest ctr_msgs/ControllerState's ``mode`` and ``fault`` (None: no state known).
+
+    - While the controller holds the motion for a reason in ``hold_reasons`` (prefixes of the ``fault`` text's
+      '; '-separated reasons, e.g. "force sensing lost"), the script's clock stops: the operator keeps the
+      stick where it was and waits (the controller gives zero motion meanwhile).  A time-based script would
+      run on, and a poke held for seconds would end before it punctured.
+    - With ``recover`` true, after a FAULT it resets: deadman + mode_idle for ``press_s``, waits (deadman held)
+      until the controller reports IDLE, then presses again the buttons the script had last used to set its
+      mode (the last mode button before the current segment, and auto_orient when the script had pressed it
+      in that mode, since leaving ORIENT clears it), each for ``press_s`` with a release in between, and plays
+      on from where the script stood.  Without IDLE ``retry_s`` after a reset press, it presses it again.
+    - The clock never stops for more than ``max_pause_s`` in all; then the script plays on as written.
+    ``paused_s`` is the time it stopped so far; ``recoveries`` the FAULT resets done.
+    """
+
+    def __init__(self, script: JoystickScript, hold_reasons: Sequence[str] = (), recover: bool = False,
+                 press_s: float = 0.2, max_pause_s: float = 60.0, retry_s: float = 1.0):
+        if not (math.isfinite(press_s) and press_s > 0.0):
+            raise ValueError(f"press_s must be finite and > 0 s, got {press_s!r}")
+        if not (math.isfinite(retry_s) and retry_s > 0.0):
+            raise ValueError(f"retry_s must be finite and > 0 s, got {retry_s!r}")
+        if not (math.isfinite(max_pause_s) and max_pause_s >= 0.0):
+            raise ValueError(f"max_pause_s must be finite and >= 0 s, got {max_pause_s!r}")
+        self.script = script
+        self.hold_reasons = tuple(str(r) for r in hold_reasons if str(r))
+        self.recover = bool(recover)
+        self.press_s = float(press_s)
+        self.max_pause_s = float(max_pause_s)
+        self.retry_s = float(retry_s)
+        self.t = 0.0
+        self.paused_s = 0.0
+        self.recoveries = 0
+        self._presses: list[tuple[tuple[int, ...], float]] = []  # (buttons, seconds left) to play before the script
+        self._waiting_idle = False
+        self._waited = 0.0          # [s] waited for IDLE since the last reset press
+
+    def held(self, mode, fault_text: str) -> bool:
+        """Whether the controller reports a hold for one of ``hold_reasons`` (or a FAULT, when recovering)."""
+        if mode is None:
+            return False
+        if mode == MODE_FAULT:
+            return True
+        reasons = [r.strip() for r in (fault_text or "").split(";")]
+        return any(r.startswith(h) for r in reasons for h in self.hold_reasons)
+
+    def _button_vector(self, *names) -> tuple[int, ...]:
+        b = [0] * self.script.buttons_count
+        for name in ("deadman", *names):
+            b[BUTTON_NAMES.index(name)] = 1
+        return tuple(b)
+
+    def _reentry(self) -> list[tuple[int, ...]]:
+        """The presses that put the controller back into the mode the script had set by time self.t."""
+        k = self.script.segment_at(min(self.t, self.script.duration - 1e-9))
+        mode_press, auto, before = None, False, set()
+        for seg in self.script.segments[:k + 1]:
+            on = {BUTTON_NAMES[i] for i, v in enumerate(seg.buttons) if v and i < len(BUTTON_NAMES)}
+            edges = on - before         # the teleop acts on presses, not on buttons held across segments
+            before = on
+            pressed = edges & set(_MODE_BUTTONS)
+            if pressed:
+                mode_press, auto = max(pressed, key=_MODE_BUTTONS.get), False  # teleop: the later wins
+            if "auto_orient" in edges and mode_press == "mode_orient":
+                auto = not auto         # a toggle (ctr_control.teleop)
+        presses = []
+        if mode_press is not None and mode_press != "mode_idle":
+            presses.append(self._button_vector(mode_press))
+            if auto:
+                presses.append(self._button_vector("auto_orient"))
+        return presses
+
+    def step(self, dt: float, mode=None, fault_text: str = "") -> tuple[list[float], list[int], float]:
+        if not (math.isfinite(dt) and dt >= 0.0):
+            raise ValueError(f"dt must be finite and >= 0 s, got {dt!r}")
+        zeros = [0.0] * self.script.axes_count
+        if self.recover and mode == MODE_FAULT and not self._presses and not self._waiting_idle \
+                and self.t < self.script.duration:
+            self.recoveries += 1
+            self._presses = [(self._button_vector("mode_idle"), self.press_s)]
+            self._waiting_idle, self._waited = True, 0.0
+        if self._presses:                       # a reset or re-entry press in progress (then a release)
+            buttons, left = self._presses[0]
+            self._presses[0] = (buttons, left - dt)
+            if self._presses[0][1] <= 0.0:
+                self._presses.pop(0)
+            return zeros, list(buttons), self.t
+        if self._waiting_idle:
+            if mode == MODE_IDLE:
+                self._waiting_idle = False
+                presses = []
+                for b in self._reentry():
+                    presses += [(b, self.press_s), (self._button_vector(), self.press_s)]
+                self._presses = presses
+            else:
+                self._waited += dt
+                if self._waited >= self.retry_s:   # still no IDLE: the reset was refused or lost; press it again
+                    self._waited = 0.0
+                    self._presses = [(self._button_vector("mode_idle"), self.press_s)]
+            return zeros, list(self._button_vector()), self.t
+        if self.held(mode, fault_text) and self.paused_s < self.max_pause_s and self.t < self.script.duration:
+            self.paused_s += dt
+        else:
+            self.t += dt
+        axes, buttons = self.script.sample(self.t)
+        return axes, buttons, self.t

@@ -94,3 +94,94 @@ def test_demo_program_follows_the_seed_procedure():
     by_axis = orient.axes_start[AXIS_NAMES.index("wire_angle")] != 0.0
     by_auto = any(seg.buttons[BUTTON_NAMES.index("auto_orient")] for seg in s.segments[names.index("mode_orient"):i_orient])
     assert by_axis or by_auto
+
+
+# ---- WatchfulPlayer: the script's clock stops while the controller holds, and a FAULT is reset ------------------
+from ctr_sim.joystick_script import MODE_FAULT, MODE_IDLE, MODE_ORIENT, WatchfulPlayer  # noqa: E402
+
+WATCH = {"segments": [
+    {"name": "jog", "duration": 1.0, "axes": {"stage_y": -0.5}, "buttons": ["deadman"]},
+    {"name": "orient", "duration": 0.2, "buttons": ["deadman", "mode_orient"]},
+    {"name": "auto", "duration": 0.2, "buttons": ["deadman", "auto_orient"]},
+    {"name": "turn", "duration": 2.0, "axes": {"wire_angle": 0.5}, "buttons": ["deadman"]},
+]}
+DT = 0.02
+
+
+def _names(buttons):
+    return {BUTTON_NAMES[i] for i, b in enumerate(buttons) if b}
+
+
+def test_player_without_a_state_plays_the_script_as_written():
+    s = JoystickScript.from_dict(WATCH)
+    p = WatchfulPlayer(s, hold_reasons=["force sensing lost"], recover=True)
+    for k in range(1, 150):
+        axes, buttons, t = p.step(DT, None, "")
+        assert t == pytest.approx(k * DT)
+        assert (axes, buttons) == s.sample(t)
+    assert p.paused_s == 0.0 and p.recoveries == 0
+
+
+def test_player_clock_stops_only_for_the_listed_holds_and_at_most_max_pause():
+    s = JoystickScript.from_dict(WATCH)
+    p = WatchfulPlayer(s, hold_reasons=["force sensing lost"], max_pause_s=0.5)
+    for _ in range(10):
+        p.step(DT, MODE_IDLE, "")
+    t_hold = p.t
+    for _ in range(10):   # held: the stick stays where the script was, the clock stands
+        axes, buttons, t = p.step(DT, MODE_IDLE, "backlash take-up on stage_y; force sensing lost: no force 0.8 s")
+        assert t == t_hold and (axes, buttons) == s.sample(t_hold)
+    for _ in range(10):   # a reason not listed does not stop it
+        p.step(DT, MODE_IDLE, "acceleration saturation")
+    assert p.t == pytest.approx(t_hold + 10 * DT) and p.paused_s == pytest.approx(10 * DT)
+    for _ in range(40):   # 0.8 s more of the hold: the clock stands 0.3 s more (0.5 s in all), then plays on
+        p.step(DT, MODE_IDLE, "force sensing lost")
+    assert p.paused_s == pytest.approx(0.5, abs=1e-9) and p.t == pytest.approx(t_hold + 10 * DT + 0.5, abs=1e-9)
+
+
+def test_player_resets_a_fault_and_enters_the_scripts_mode_again():
+    s = JoystickScript.from_dict(WATCH)
+    p = WatchfulPlayer(s, hold_reasons=["force sensing lost"], recover=True, press_s=0.1)
+    while p.t < 1.8:      # into "turn": ORIENT was pressed, then auto-orient (toggled on)
+        p.step(DT, MODE_ORIENT, "")
+    t_fault = p.t
+    seq = []
+    mode = MODE_FAULT
+    for k in range(200):
+        axes, buttons, t = p.step(DT, mode, "measured_js stale")
+        entry = ("play" if t > t_fault else "recover", frozenset(_names(buttons)))
+        names = entry[1]
+        if not seq or seq[-1] != entry:
+            seq.append(entry)
+        if k == 20:
+            mode = MODE_IDLE      # the reset reaches the controller after a while
+        if "mode_orient" in names:
+            mode = MODE_ORIENT
+        if t > t_fault + 0.1:
+            break
+    presses = [names for phase, names in seq if phase == "recover"]
+    # reset (mode_idle), wait with the deadman held, then ORIENT and the auto-orient toggle, each released again
+    assert presses == [{"deadman", "mode_idle"}, {"deadman"}, {"deadman", "mode_orient"}, {"deadman"},
+                       {"deadman", "auto_orient"}, {"deadman"}]
+    assert seq[-1] == ("play", frozenset({"deadman"})) and p.recoveries == 1
+    assert p.step(DT, MODE_ORIENT, "")[0] == s.sample(p.t)[0]     # the turn goes on where it stood
+
+
+def test_player_presses_a_refused_reset_again_and_rejects_bad_arguments():
+    s = JoystickScript.from_dict(WATCH)
+    p = WatchfulPlayer(s, recover=True, press_s=0.1)
+    idle_presses = 0
+    prev = set()
+    for _ in range(100):   # the controller stays in FAULT: the reset is pressed again every retry_s (1 s) + 0.1 s
+        names = _names(p.step(DT, MODE_FAULT, "estop")[1])
+        idle_presses += "mode_idle" in names and "mode_idle" not in prev
+        prev = names
+    assert idle_presses == 2 and p.recoveries == 1 and p.t == 0.0
+    with pytest.raises(ValueError, match="press_s"):
+        WatchfulPlayer(s, press_s=0.0)
+    with pytest.raises(ValueError, match="retry_s"):
+        WatchfulPlayer(s, retry_s=-1.0)
+    with pytest.raises(ValueError, match="max_pause_s"):
+        WatchfulPlayer(s, max_pause_s=float("nan"))
+    with pytest.raises(ValueError, match="dt"):
+        p.step(-1.0)
