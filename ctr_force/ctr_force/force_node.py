@@ -46,6 +46,17 @@ the friction cone (hole_friction) about the wire's own normal at its tip, on the
 Measured on a demo run's 240 ORIENT/ADVANCE observations replayed offline: the contact prior about the agar
 surface's normal read the load +8.3 % (p50, p95 |error| 11.6 %), the hole prior +2.1 % (p95 5.6 %).
 
+The wire through the hole (parameter ``through_hole``): once the tip is through the hole H (ORIENT and ADVANCE),
+the wire is loaded at H, not at its end: the cantilever is A..H and the inserted part lies straight beyond H,
+with a kink there (ctr_sim.world, "Inside the vessel"), which the tip-loaded model of the whole wire cannot
+explain ("residual too large"; in a demo run's mode II every estimate failed so, and the supervisor held the
+feed for lost force sensing).  ``fallback`` then re-estimates with ctr_force.sensing.estimate_force_through_hole,
+which searches the inserted length; the hole prior is taken about the wire's normal at H, and the loaded length's
+uncertainty is added to the covariance along that normal.  Off by default and in suite.yaml: replayed offline on
+a demo run whose wire was barely inserted (l_in ~ 0), the search found spurious inserted lengths of 0.1-0.65 mm
+and read |F| +121 % (p50; the whole-wire fit +97 %, both misled by vision's exit angle, 4 deg off there), so it
+is not yet trusted where the supervisor acts on it.
+
 The clamp (parameter ``free_clamp``): step 1's frame comes from vision's exit angle, itself an observation (a
 demo run: -0.7 to +1.9 deg against the truth, largest with the wire nearly straight); taken as exact, a wrong one
 makes the shape look kinked at A ("residual too large") or, worse, fit another load.  ``fallback`` re-estimates
@@ -74,7 +85,7 @@ from ctr_common.inputs import FRAME_O, JointHistory, parse_observation
 from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, Diagnostics, JointFeed, declare, now_seconds, run
 from ctr_common.validate import DropCounter, InputError
 from ctr_common.worker import LatestWorker
-from ctr_force.sensing import (NoiseStd, estimate_force, estimate_force_free_clamp,
+from ctr_force.sensing import (NoiseStd, estimate_force, estimate_force_free_clamp, estimate_force_through_hole,
                                observation_to_clamp_frame)
 from ctr_kinematics.stent_robot import StentRobot
 
@@ -117,6 +128,10 @@ class ForceNode(Node):
                             "(ctr_force.sensing.estimate_force_free_clamp): off | fallback (when the fit with it "
                             "fixed leaves the shape unexplained or runs to n's bound; 30-50 ms per such frame) | "
                             "always")
+        self.through_hole = p("through_hole", "off", "in ORIENT/ADVANCE, a fit that leaves the shape unexplained "
+                              "or runs to n's bound is redone for a wire loaded at the hole with its inserted part "
+                              "straight beyond it (ctr_force.sensing.estimate_force_through_hole; 25-35 ms): "
+                              "off | fallback")
         self.exit_angle_std = p("exit_angle_std_rad", math.radians(1.0),
                                 "free clamp: std of vision's exit angle [rad] (measured -0.7..+1.9 deg in a demo)")
         self.warm_start = p("warm_start", True, "start each fit from the previous valid estimate [bool]")
@@ -129,6 +144,8 @@ class ForceNode(Node):
             raise ValueError(f"parameter prior must be one of {PRIORS}, got {self.prior_kind!r}")
         if self.free_clamp not in ("off", "fallback", "always"):
             raise ValueError(f"parameter free_clamp must be off, fallback or always, got {self.free_clamp!r}")
+        if self.through_hole not in ("off", "fallback"):
+            raise ValueError(f"parameter through_hole must be off or fallback, got {self.through_hole!r}")
         if not (math.isfinite(self.exit_angle_std) and self.exit_angle_std > 0):
             raise ValueError(f"parameter exit_angle_std_rad must be > 0 [rad], got {self.exit_angle_std!r}")
         if self.prior_in_vessel not in ("", "hole"):
@@ -146,7 +163,7 @@ class ForceNode(Node):
         self.joints = JointHistory(("guide_wire",))
         self.previous = None
         self.invalid = DropCounter()
-        self._counts = {"estimates": 0, "estimates_valid": 0, "free_clamp": 0}
+        self._counts = {"estimates": 0, "estimates_valid": 0, "free_clamp": 0, "through_hole": 0}
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_est = self.create_publisher(TipForce, "force/estimate", DEFAULT_QOS)
         self.pub_cf = self.create_publisher(WrenchStamped, "measured_cf", DEFAULT_QOS)
@@ -157,7 +174,7 @@ class ForceNode(Node):
                                        ESTIMATION, InputError("processing_error", repr(exc))))
         self.create_subscription(GuideWireObservation, "guidewire/observation", self._on_observation, DEFAULT_QOS)
         self._mode = None  # (controller mode, node clock [s] when received)
-        if self.prior_in_vessel:
+        if self.prior_in_vessel or self.through_hole != "off":
             self.create_subscription(ControllerState, "controller/state", self._on_state, LATCHED_QOS)
 
     def close(self):
@@ -261,23 +278,7 @@ class ForceNode(Node):
                     reason, free = f"{shape.reason}; {reason}", shape.free
             self._publish_invalid(msg.header, reason, free)
             return
-        delta = extra_var = 0.0   # the clamp's turn [rad] and the normal-force variance it adds [N^2]
-        if self.free_clamp == "always" or (self.free_clamp == "fallback" and not est.valid
-                                           and (est.residual_too_large or est.at_bound)):
-            try:
-                fc = estimate_force_free_clamp(length, self.EI, th_rel, tip=tip_a, centerline=cl_a,
-                                               noise_std=self.noise, exit_angle_std=self.exit_angle_std,
-                                               prior=lambda d: self._prior(th1 + d, th_rel - d),
-                                               contact_sigma=self.contact_sigma,
-                                               prior_nodes=self.prior_nodes)
-            except ValueError as err:
-                fc = None
-                self.invalid.drop(f"free clamp: {type(err).__name__}")
-            if fc is not None and (fc.estimate.valid or self.free_clamp == "always"):
-                est, delta, extra_var = fc.estimate, fc.delta, fc.normal_force_var_delta
-                self._counts["free_clamp"] += 1
-            elif fc is not None and fc.estimate.free:
-                est = fc.estimate          # explained with the clamp turned, and "no contact": a known zero
+        est, delta, extra_var = self._fallbacks(est, length, th1, th_rel, tip_a, cl_a)
         if not est.valid:
             self._publish_invalid(msg.header, est.reason, est.free)
             return
@@ -311,6 +312,43 @@ class ForceNode(Node):
         self.pub_est.publish(out)
         self._publish_wrench(msg.header, force)
         self._counts["estimates_valid"] += 1
+
+    def _fallbacks(self, est, length, th1, th_rel, tip_a, cl_a):
+        """The re-estimates for a fit that leaves the shape unexplained or runs n to its bound: the free clamp
+        (``free_clamp``; with ``always`` for every observation), then, in the vessel, the wire loaded at the hole
+        with a straight part beyond it (``through_hole``).  Returns (estimate, the clamp's turn delta [rad], the
+        normal-force variance its uncertainty or the loaded length's adds [N^2])."""
+        def failed(e):
+            return not e.valid and (e.residual_too_large or e.at_bound)
+
+        delta = extra_var = 0.0
+        if self.free_clamp == "always" or (self.free_clamp == "fallback" and failed(est)):
+            try:
+                fc = estimate_force_free_clamp(length, self.EI, th_rel, tip=tip_a, centerline=cl_a,
+                                               noise_std=self.noise, exit_angle_std=self.exit_angle_std,
+                                               prior=lambda d: self._prior(th1 + d, th_rel - d),
+                                               contact_sigma=self.contact_sigma,
+                                               prior_nodes=self.prior_nodes)
+            except ValueError as err:
+                fc = None
+                self.invalid.drop(f"free clamp: {type(err).__name__}")
+            if fc is not None and (fc.estimate.valid or self.free_clamp == "always"):
+                est, delta, extra_var = fc.estimate, fc.delta, fc.normal_force_var_delta
+                self._counts["free_clamp"] += 1
+            elif fc is not None and fc.estimate.free:
+                est = fc.estimate          # explained with the clamp turned, and "no contact": a known zero
+        if self.through_hole == "fallback" and failed(est) and self._in_vessel() and cl_a is not None:
+            try:
+                hr = estimate_force_through_hole(length, self.EI, th_rel, tip_a, cl_a, noise_std=self.noise,
+                                                 prior=lambda th_h: self._prior(th1, th_h),
+                                                 contact_sigma=self.contact_sigma, prior_nodes=self.prior_nodes)
+            except ValueError as err:
+                hr = None
+                self.invalid.drop(f"through hole: {type(err).__name__}")
+            if hr is not None and (hr.estimate.valid or hr.estimate.free):
+                est, delta, extra_var = hr.estimate, 0.0, (hr.normal_force_var_length if hr.estimate.valid else 0.0)
+                self._counts["through_hole"] += 1
+        return est, delta, extra_var
 
     # --- outputs ------------------------------------------------------------------------------------------------
     def _publish_invalid(self, header, reason: str, free: bool):

@@ -44,6 +44,8 @@ __all__ = [
     "estimate_force",
     "estimate_force_free_clamp",
     "FreeClampResult",
+    "estimate_force_through_hole",
+    "HoleResult",
     "seed_scan_estimate",
     "elastica_points",
     "observation_to_clamp_frame",
@@ -1111,6 +1113,26 @@ class FreeClampResult:
     normal_force_var_delta: float
 
 
+def _grid_then_brent(objective, lo: float, hi: float, n_grid: int, xatol: float) -> float:
+    """The minimiser of a 1-D objective on [lo, hi] that may have several minima: the best of n_grid evenly spaced
+    points, then scipy's bounded Brent inside the two cells about it (to xatol); the grid point if Brent does not
+    do better.  The searches of estimate_force_free_clamp and estimate_force_through_hole."""
+    grid = np.linspace(lo, hi, n_grid)
+    k = int(np.argmin([objective(float(g)) for g in grid]))
+    a, b = float(grid[max(k - 1, 0)]), float(grid[min(k + 1, len(grid) - 1)])
+    found = minimize_scalar(objective, bounds=(a, b), method="bounded", options={"xatol": xatol})
+    return float(found.x) if objective(float(found.x)) <= objective(float(grid[k])) else float(grid[k])
+
+
+def _shape_search_options(options: dict) -> dict:
+    """estimate_force options for the fits inside a search: no prior, not warm-started from the caller's
+    estimate, and at most 10 Gauss-Newton steps (a straight wire's fit walks n to its bound for all 40 of the
+    default: 125 ms a search instead of 30)."""
+    shape = {k: v for k, v in options.items() if k not in ("prior", "prior_nodes", "initial")}
+    shape["max_iter"] = min(int(options.get("max_iter", _MAX_ITER)), 10)
+    return shape
+
+
 def estimate_force_free_clamp(length, EI, tip_angle, tip=None, centerline=None, noise_std=None,
                               exit_angle_std: float = math.radians(1.0),
                               max_clamp_error: float = math.radians(3.0), **options) -> FreeClampResult:
@@ -1140,10 +1162,7 @@ def estimate_force_free_clamp(length, EI, tip_angle, tip=None, centerline=None, 
     theta = float(tip_angle)
     tip = None if tip is None else np.asarray(tip, dtype=float)
     centerline = None if centerline is None else np.asarray(centerline, dtype=float)
-    # the search's fits: no prior, and at most 10 Gauss-Newton steps (a straight wire's fit walks n to its bound
-    # for all 40 of the default: 125 ms a search instead of 30)
-    shape_options = {k: v for k, v in options.items() if k not in ("prior", "prior_nodes", "initial")}
-    shape_options["max_iter"] = min(int(options.get("max_iter", _MAX_ITER)), 10)
+    shape_options = _shape_search_options(options)
 
     def back(d):
         """R(-d): a vector of the nominal clamp frame in the frame turned by d."""
@@ -1172,11 +1191,8 @@ def estimate_force_free_clamp(length, EI, tip_angle, tip=None, centerline=None, 
 
     # chi^2_shape(delta) can have more than one minimum (a wrong clamp is partly absorbed by another load): a
     # grid of 1 deg steps first, then Brent inside the best cell (to 0.01 deg)
-    grid = np.linspace(-bound, bound, 2 * max(int(math.ceil(bound / math.radians(1.0))), 1) + 1)
-    k = int(np.argmin([objective(float(g)) for g in grid]))
-    lo, hi = float(grid[max(k - 1, 0)]), float(grid[min(k + 1, len(grid) - 1)])
-    found = minimize_scalar(objective, bounds=(lo, hi), method="bounded", options={"xatol": math.radians(0.01)})
-    d = float(found.x) if objective(float(found.x)) <= objective(float(grid[k])) else float(grid[k])
+    d = _grid_then_brent(objective, -bound, bound, 2 * max(int(math.ceil(bound / math.radians(1.0))), 1) + 1,
+                         math.radians(0.01))
     th, tp, cl = turned(d)
     final = dict(options)
     prior = options.get("prior")
@@ -1193,6 +1209,117 @@ def estimate_force_free_clamp(length, EI, tip_angle, tip=None, centerline=None, 
     slope = (shape_fit(d + h).normal_force - shape_fit(d - h).normal_force) / (2.0 * h)
     extra = var_d * slope ** 2 if math.isfinite(slope) else math.inf
     return FreeClampResult(estimate=est, delta=d, delta_std=math.sqrt(var_d), normal_force_var_delta=extra)
+
+
+@dataclass
+class HoleResult:
+    """estimate_force_through_hole's answer: the estimate of the load at the hole H for the cantilever A..H (clamp
+    frame at A, as estimate_force's), the loaded length s_H [m], the inserted length l_in = length - s_H [m] beyond
+    H, and chi2 [-], the objective at the solution (the cantilever's shape chi^2 plus the straight part's);
+    inserted_length_std [m], l_in's posterior std from the objective's curvature, and normal_force_var_length
+    [N^2], the variance its uncertainty adds to the normal force (delta method, as estimate_force_free_clamp's)."""
+
+    estimate: ForceEstimate
+    loaded_length: float
+    inserted_length: float
+    chi2: float
+    inserted_length_std: float
+    normal_force_var_length: float
+
+
+def estimate_force_through_hole(length, EI, tip_angle, tip, centerline, noise_std=None,
+                                min_loaded_fraction: float = 0.3, **options) -> HoleResult:
+    """The load of a wire whose tip has gone through a hole H in the tissue (not in seed 000, whose force sensing
+    is for a wire loaded at its tip): between the clamp A and H the exact tip-loaded cantilever of length s_H, its
+    load F applied at H; beyond H the inserted part, straight along the vessel, of length l_in = length - s_H; the
+    wire may kink at H (the channel turns it; ctr_sim.world, "Inside the vessel", is that model).
+
+    Inputs as estimate_force's (clamp frame at A, SI units), except: tip_angle [rad] is the observed tangent at the
+    wire's end B, i.e. the straight part's direction u; tip B [m] and centerline (N, 2) from A towards B [m] are
+    required.  For a trial l_in, H = B - l_in u; the centreline points before H (along u) are the cantilever's,
+    those beyond it lie on the line through B along u.  The objective is the cantilever fit's chi^2 (estimate_force
+    for length - l_in with tip H and no information on the angle at H, whose std is set to 1 rad: the kink leaves
+    it unobserved) plus the straight part's, the sum of (normal distance from the line / centreline std)^2.  l_in
+    in [0, (1 - min_loaded_fraction) length] minimises it (a grid of 12, then bounded Brent to 1 um, on
+    warm-started fits of at most 10 Gauss-Newton steps).  The final estimate is estimate_force at that l_in with
+    every option; a callable ``prior(theta_h)`` is given the relative angle of the cantilever's end (read from
+    the last centreline chord before H: the hole's load is about the wire's own normal there).  Its covariance is
+    conditional on l_in; l_in's own uncertainty is returned apart (its std from the objective's curvature, the
+    variance it adds to the normal force from four more shape fits), for the caller to add.  Measured on noisy
+    synthetic wires (test_through_hole.py, 0.3-0.8 mm inserted, 8 deg kink): l_in within 55 um (1 std), about
+    25-35 ms a search.
+    """
+    length = _positive(length, "length")
+    _positive(EI, "EI")
+    frac = float(min_loaded_fraction)
+    if not 0.0 < frac <= 1.0:
+        raise ValueError(f"min_loaded_fraction must be in (0, 1], got {min_loaded_fraction!r}")
+    if tip is None or centerline is None:
+        raise ValueError("estimate_force_through_hole needs the tip and the centerline")
+    tip = np.asarray(tip, dtype=float)
+    cl = np.asarray(centerline, dtype=float)
+    if tip.shape != (2,) or cl.ndim != 2 or cl.shape[1] != 2 or cl.shape[0] < 4:
+        raise ValueError(f"tip must have shape (2,) and centerline (N >= 4, 2) [m], got {tip.shape}, {cl.shape}")
+    theta = float(tip_angle)
+    if not (math.isfinite(theta) and np.all(np.isfinite(tip)) and np.all(np.isfinite(cl))):
+        raise ValueError("estimate_force_through_hole: non-finite observation")
+    noise = NoiseStd.coerce(noise_std)
+    hole_noise = NoiseStd(centerline=noise.centerline, tip_angle=1.0, tip=noise.tip)
+    u = np.array([math.cos(theta), math.sin(theta)])
+    nrm = np.array([-u[1], u[0]])
+    tail_d = (cl - tip) @ nrm / noise.centerline      # each point's normal distance from the straight part's line
+    shape_options = _shape_search_options(options)
+    cache = {}
+
+    def split(l_in):
+        h = tip - l_in * u
+        before = (cl - h) @ u < 0.0
+        body = cl[before]
+        k = max(len(body) - 4, 0)
+        chord = body[-1] - body[k] if len(body) >= 2 else u
+        return h, body, math.atan2(chord[1], chord[0]), float(np.sum(tail_d[~before] ** 2))
+
+    def fit(l_in):
+        if l_in not in cache:
+            h, body, th_h, chi2_tail = split(l_in)
+            est = None
+            if len(body) >= 2:
+                near = min(cache, key=lambda e: abs(e - l_in)) if cache else None
+                warm = cache[near][0] if near is not None and cache[near][0] is not None else None
+                warm = warm if warm is not None and math.isfinite(warm.n) else None
+                est = estimate_force(length - l_in, EI, th_h, tip=h, centerline=body, noise_std=hole_noise,
+                                     **({**shape_options, "initial": warm} if warm is not None else shape_options))
+            cache[l_in] = (est, chi2_tail)
+        return cache[l_in]
+
+    def objective(l_in):
+        est, chi2_tail = fit(l_in)
+        return (est.chi2 + chi2_tail) if est is not None and math.isfinite(est.chi2) else 1e12
+
+    l_best = _grid_then_brent(objective, 0.0, (1.0 - frac) * length, 12, 1e-6)
+    h, body, th_h, chi2_tail = split(l_best)
+    final = dict(options)
+    if callable(options.get("prior")):
+        final["prior"] = options["prior"](th_h)
+    est = estimate_force(length - l_best, EI, th_h, tip=h, centerline=body, noise_std=hole_noise, **final)
+    # l_in's uncertainty (delta method).  The objective steps as points pass from the cantilever to the straight
+    # part, so its curvature comes from a parabola through it at l_in +- 1.5 and 3 x the step (not from a
+    # 3-point difference), and the normal force's slope from a line through the same fits
+    step = min(20e-6, 0.05 * length)
+    ls = np.clip(l_best + step * np.array([-3.0, -1.5, 0.0, 1.5, 3.0]), 0.0, (1.0 - frac) * length)
+    ls = np.unique(ls)
+    var_l, slope = step ** 2, math.nan   # at a bound of the search or a flat objective: the step as the std
+    if len(ls) >= 3:
+        curvature = 2.0 * np.polyfit(ls - l_best, [objective(float(x)) for x in ls], 2)[0]
+        if curvature > 0.0 and math.isfinite(curvature):
+            var_l = max(2.0 / curvature, step ** 2)
+        fn = [fit(float(x))[0] for x in ls]
+        if all(e is not None and math.isfinite(e.normal_force) for e in fn):
+            slope = float(np.polyfit(ls - l_best, [e.normal_force for e in fn], 1)[0])
+    extra = var_l * slope ** 2 if math.isfinite(slope) else math.inf
+    return HoleResult(estimate=est, loaded_length=length - l_best, inserted_length=l_best,
+                      chi2=float(est.chi2 + chi2_tail), inserted_length_std=math.sqrt(var_l),
+                      normal_force_var_length=extra)
 
 
 def observation_to_clamp_frame(exit, exit_angle, tip_angle, tip=None, centerline=None,

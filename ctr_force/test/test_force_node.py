@@ -25,21 +25,33 @@ def rot(a):
     return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
 
 
-def make_observation(node, exit_angle, exit_pt=(1.0e-3, 0.2e-3), rel=REL, n=N_TRUE):
-    """Observation (frame O) of the exact cantilever clamped at exit_pt along exit_angle; and its F_O [N]."""
-    cant = solve_cantilever(LENGTH, EI, rel, n)
-    _, x, y = cant.shape(np.linspace(0.0, LENGTH, 64))
-    pts = np.asarray(exit_pt) + np.column_stack([x, y]) @ rot(exit_angle).T
+def observation_of(node, pts, exit_angle, tip_angle):
+    """A valid observation (frame O) of the centreline pts (N, 2) [m] from A to B with the given angles [rad]."""
     m = GuideWireObservation()
     m.header.stamp = node.get_clock().now().to_msg()
     m.header.frame_id = "ctr_O"
     m.valid = True
     m.confidence = 1.0
-    m.exit_angle, m.tip_angle = exit_angle, exit_angle + rel
+    m.exit_angle, m.tip_angle = exit_angle, tip_angle
     m.exit.x, m.exit.y = (float(v) for v in pts[0])
     m.tip.x, m.tip.y = (float(v) for v in pts[-1])
     m.centerline_x, m.centerline_y = pts[:, 0].tolist(), pts[:, 1].tolist()
-    return m, rot(exit_angle) @ cant.force
+    return m
+
+
+def make_observation(node, exit_angle, exit_pt=(1.0e-3, 0.2e-3), rel=REL, n=N_TRUE):
+    """Observation (frame O) of the exact cantilever clamped at exit_pt along exit_angle; and its F_O [N]."""
+    cant = solve_cantilever(LENGTH, EI, rel, n)
+    _, x, y = cant.shape(np.linspace(0.0, LENGTH, 64))
+    pts = np.asarray(exit_pt) + np.column_stack([x, y]) @ rot(exit_angle).T
+    return observation_of(node, pts, exit_angle, exit_angle + rel), rot(exit_angle) @ cant.force
+
+
+def first_estimate(ros, pub, est, m):
+    """Publish the observation m and wait for the node's first force/estimate."""
+    pub.publish(m)
+    ros.wait_until(lambda: est, 10.0, "an estimate")
+    return est[0]
 
 
 @pytest.fixture()
@@ -232,9 +244,7 @@ def test_free_clamp_fallback_explains_a_wrong_exit_angle(ros, force, mode):
     node, pub, est, cf = force(prior="none", free_clamp=mode)
     m, f_true = make_observation(ros.node, 0.3)
     m.exit_angle += math.radians(2.0)
-    pub.publish(m)
-    ros.wait_until(lambda: est, 10.0, "an estimate")
-    e = est[0]
+    e = first_estimate(ros, pub, est, m)
     if mode == "off":
         assert not e.valid
         return
@@ -246,3 +256,33 @@ def test_free_clamp_fallback_explains_a_wrong_exit_angle(ros, force, mode):
     var_n = float(nu @ np.asarray(e.covariance).reshape(2, 2) @ nu)
     assert abs(fn - fn_true) <= 3.0 * math.sqrt(var_n) and abs(fn - fn_true) <= 0.03 * abs(fn_true), \
         (fn, fn_true, math.sqrt(var_n))
+
+
+@pytest.mark.parametrize("mode", ["off", "fallback"])
+def test_through_hole_fallback_reads_the_load_at_the_hole_in_advance(ros, force, mode):
+    # the wire as ctr_sim.world has it in the vessel: the exact cantilever A..H (ctr_kinematics.beam) loaded
+    # transversely at H, then 1 mm straight beyond H, kinked 10 deg from the cantilever's end; the observed tip
+    # angle is the straight part's.  The whole-wire fit cannot explain it; the fallback, in ADVANCE, can.
+    from ctr_common.node_util import LATCHED_QOS
+    from ctr_msgs.msg import ControllerState
+
+    node, pub, est, cf = force(prior="none", prior_in_vessel="hole", through_hole=mode)
+    state_pub = ros.publisher(ControllerState, "controller/state", LATCHED_QOS)
+    ros.wait_for_subscribers(state_pub)
+    state_pub.publish(ControllerState(mode=ControllerState.MODE_ADVANCE))
+    ros.wait_until(lambda: node._in_vessel(), 5.0, "ADVANCE at the force node")
+    exit_angle, l_in, kink = 0.3, 1.0e-3, math.radians(-10.0)
+    s_h = LENGTH - l_in
+    cant = solve_cantilever(s_h, EI, REL, math.tan(REL))
+    _, x, y = cant.shape(np.linspace(0.0, s_h, 60))
+    body = np.column_stack([x, y])
+    u = np.array([math.cos(REL + kink), math.sin(REL + kink)])
+    tail = body[-1] + np.outer(np.linspace(0.0, l_in, 13)[1:], u)
+    pts = np.asarray((1.0e-3, 0.2e-3)) + np.vstack([body, tail]) @ rot(exit_angle).T
+    f_true = rot(exit_angle) @ cant.force
+    e = first_estimate(ros, pub, est, observation_of(ros.node, pts, exit_angle, exit_angle + REL + kink))
+    if mode == "off":
+        assert not e.valid
+        return
+    assert e.valid and node._counts["through_hole"] == 1
+    assert np.array([e.force.x, e.force.y]) == pytest.approx(f_true, rel=0.02, abs=0.02 * np.linalg.norm(f_true))
