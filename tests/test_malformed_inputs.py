@@ -167,12 +167,19 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
             last = p
             t = now()
             good_streams(k, t)
+            js_bad = False
             for i in range(BAD_PER_TICK if schedule else 0):
                 topic, kind, make = schedule[(BAD_PER_TICK * k + i) % len(schedule)]
                 pub[topic].publish(make(t))
                 with lock:
                     bad[topic] += 1
                 bad_kinds[(topic, kind)] = bad_kinds.get((topic, kind), 0) + 1
+                js_bad = js_bad or topic == "measured_js"
+            if js_bad:
+                # the controller keeps the last measured_js only (keep-last-1): a bad one sent just after the good
+                # one replaces it, and with this 1 kHz sender in phase with the 1 kHz loop that went on for 3 s in
+                # a fresh clone's run (FAULT: measured_js stale 3.0 s); a good one after the bad ones of a tick
+                send_good("measured_js", fm.good_joint_state(t), t)
             k += 1
 
     # warm-up with good traffic only: vision observes the straight wire, the chain runs end to end
