@@ -171,8 +171,8 @@ class WatchfulPlayer:
 
     - While the controller holds the motion for a reason in ``hold_reasons`` (prefixes of the ``fault`` text's
       '; '-separated reasons, e.g. "force sensing lost"), the script's clock stops: the operator keeps the
-      stick where it was and waits (the controller gives zero motion meanwhile).  A time-based script would
-      run on, and a poke held for seconds would end before it punctured.
+      stick where it was and waits (the controller gives zero motion meanwhile); in a FAULT too.  A time-based
+      script would run on, and a poke held for seconds would end before it punctured.
     - With ``recover`` true, after a FAULT it resets: deadman + mode_idle for ``press_s``, waits (deadman held)
       until the controller reports IDLE, then presses again the buttons the script had last used to set its
       mode (the last mode button before the current segment, and auto_orient when the script had pressed it
@@ -204,7 +204,8 @@ class WatchfulPlayer:
         self._waited = 0.0          # [s] waited for IDLE since the last reset press
 
     def held(self, mode, fault_text: str) -> bool:
-        """Whether the controller reports a hold for one of ``hold_reasons`` (or a FAULT, when recovering)."""
+        """Whether the controller holds: a FAULT (nothing moves; the clock waits for the reset), or a reason of
+        ``hold_reasons`` in its fault text."""
         if mode is None:
             return False
         if mode == MODE_FAULT:
