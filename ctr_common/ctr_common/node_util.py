@@ -66,12 +66,14 @@ class Diagnostics:
         level, message, extra = DiagnosticStatus.OK, "ok", {}
         if self.status_fn is not None:
             level, message, extra = self.status_fn()
-        dropped = sum(c.dropped for c in self.counters.values())
+        dropped = sum(c.dropped for c in list(self.counters.values()))   # a snapshot (see below)
         if dropped > self._last_dropped and level == DiagnosticStatus.OK:
             level, message = DiagnosticStatus.WARN, f"{dropped - self._last_dropped} malformed inputs dropped"
         self._last_dropped = dropped
         values = {}
-        for topic, c in self.counters.items():
+        # a snapshot: worker threads (vision, force) may add a counter meanwhile; iterating the dict itself while
+        # Python runs in the loop body could then raise "dictionary changed size during iteration"
+        for topic, c in list(self.counters.items()):
             values.update(c.as_dict(prefix=f"{topic}."))
         values.update({k: str(v) for k, v in extra.items()})
         st = DiagnosticStatus(level=level,
