@@ -230,6 +230,12 @@ def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = Non
     world = next((v for k, v in run.diag.items() if "microscope" in k), {})
     out["stent_delivered"] = world.get("stent_delivered", "false").lower() == "true"
     out["punctured"] = bool(run.gt.v["punctured"].any()) if run.gt is not None else False
+    # the scripted operator's waits (ctr_sim.joystick_script.WatchfulPlayer, its node's last diagnostics): how long
+    # the script stood still for holds and FAULTs, and how many FAULTs it reset (absent: a time-based script)
+    joystick = next((v for k, v in run.diag.items() if "joystick" in k), {})
+    if "paused_s" in joystick:
+        out["operator_paused_s"] = float(joystick["paused_s"])
+        out["operator_fault_resets"] = int(float(joystick.get("fault_recoveries", 0)))
     if wall_time_s is not None:
         out["duration_s"] = float(wall_time_s)
     elif run.state is not None:

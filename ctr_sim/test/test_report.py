@@ -20,3 +20,15 @@ def test_reasons_are_timed_by_the_state_stream_and_capped_at_gaps():
     assert got["force sensing lost"][1] == 0.0 and got["refused"][1] == pytest.approx(1.0)
     assert [k for k, _, _ in supervisor_reasons(st)][0] == "force sensing lost"   # longest first
     assert supervisor_reasons(Series(t=np.array([]), v={"fault": np.array([])})) == []
+
+
+def test_the_scripted_operators_waits_come_from_the_joystick_diagnostics():
+    from ctr_sim.report import RunData, metrics
+
+    run = RunData(diag={"/ctr_joystick": {"paused_s": "12.340", "fault_recoveries": "2", "_message": "ok"},
+                        "/ctr_microscope": {"stent_delivered": "false", "_message": "ok"}})
+    out = metrics(run)
+    assert out["operator_paused_s"] == 12.34 and out["operator_fault_resets"] == 2
+    assert out["stent_delivered"] is False
+    # a time-based script (no paused_s in its diagnostics) gives no such keys
+    assert "operator_paused_s" not in metrics(RunData(diag={"/ctr_joystick": {"segment": "poke"}}))
