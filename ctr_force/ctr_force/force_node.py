@@ -332,6 +332,9 @@ class ForceNode(Node):
             except ValueError as err:
                 fc = None
                 self.invalid.drop(f"free clamp: {type(err).__name__}")
+            if fc is not None and not math.isfinite(fc.normal_force_var_delta):
+                fc = None                  # delta's effect on the force unknown: its covariance would be infinite
+                self.invalid.drop("free clamp: delta's uncertainty not finite")
             if fc is not None and (fc.estimate.valid or self.free_clamp == "always"):
                 est, delta, extra_var = fc.estimate, fc.delta, fc.normal_force_var_delta
                 self._counts["free_clamp"] += 1
@@ -345,6 +348,9 @@ class ForceNode(Node):
             except ValueError as err:
                 hr = None
                 self.invalid.drop(f"through hole: {type(err).__name__}")
+            if hr is not None and hr.estimate.valid and not math.isfinite(hr.normal_force_var_length):
+                hr = None                  # the loaded length's effect on the force unknown (infinite covariance)
+                self.invalid.drop("through hole: the loaded length's uncertainty not finite")
             if hr is not None and (hr.estimate.valid or hr.estimate.free):
                 est, delta, extra_var = hr.estimate, 0.0, (hr.normal_force_var_length if hr.estimate.valid else 0.0)
                 self._counts["through_hole"] += 1

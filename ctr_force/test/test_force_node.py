@@ -286,3 +286,23 @@ def test_through_hole_fallback_reads_the_load_at_the_hole_in_advance(ros, force,
         return
     assert e.valid and node._counts["through_hole"] == 1
     assert np.array([e.force.x, e.force.y]) == pytest.approx(f_true, rel=0.02, abs=0.02 * np.linalg.norm(f_true))
+
+
+def test_a_free_clamp_with_an_unknown_delta_effect_is_not_published(ros, force, monkeypatch):
+    # estimate_force_free_clamp returns an infinite normal-force variance when its slope is not finite: the node
+    # must not publish that estimate (its covariance would be infinite); the fixed-clamp verdict stands
+    import ctr_force.force_node as fn
+    from ctr_force import sensing
+
+    def unknown_delta(*a, **k):
+        res = sensing.estimate_force_free_clamp(*a, **k)
+        return sensing.FreeClampResult(res.estimate, res.delta, res.delta_std, math.inf)
+
+    monkeypatch.setattr(fn, "estimate_force_free_clamp", unknown_delta)
+    node, pub, est, cf = force(prior="none", free_clamp="fallback")
+    m, _ = make_observation(ros.node, 0.3)
+    m.exit_angle += math.radians(2.0)              # the fixed clamp fails (as in the fallback test above)
+    e = first_estimate(ros, pub, est, m)
+    assert not e.valid and node._counts["free_clamp"] == 0
+    assert node.invalid.counts.get("free clamp: delta's uncertainty not finite") == 1
+    assert all(math.isfinite(v) for v in e.covariance)
