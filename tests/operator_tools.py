@@ -46,18 +46,28 @@ class Operator:
 
 
 def set_mode(ros, mode: int, direction=(0.0, 0.0, 0.0), timeout: float = 5.0):
-    """Call controller/set_mode (mode 0-3; vessel direction x_T in frame O, zeros = keep); the response."""
-    cli = ros.node.create_client(SetMode, "controller/set_mode")
-    try:
-        if not cli.wait_for_service(timeout_sec=10.0):
-            raise AssertionError("controller/set_mode not available within 10 s")
-        req = SetMode.Request(mode=int(mode))
-        req.vessel_direction.x, req.vessel_direction.y, req.vessel_direction.z = (float(v) for v in direction)
+    """Call controller/set_mode (mode 0-3; vessel direction x_T in frame O, zeros = keep); the response.
+
+    One client per test context, kept: a client made per call is a new endpoint each time, and a request sent
+    just after wait_for_service can be lost while the server's reply path is still matching (a replay test timed
+    out so on its first call, 2026-12-13).  An unanswered request is sent once more (the same mode again is
+    harmless: the state machine re-enters or refuses it with a reason)."""
+    cli = getattr(ros, "_set_mode_client", None)
+    if cli is None:
+        cli = ros._set_mode_client = ros.node.create_client(SetMode, "controller/set_mode")
+    if not cli.wait_for_service(timeout_sec=10.0):
+        raise AssertionError("controller/set_mode not available within 10 s")
+    req = SetMode.Request(mode=int(mode))
+    req.vessel_direction.x, req.vessel_direction.y, req.vessel_direction.z = (float(v) for v in direction)
+    for attempt in (1, 2):
         fut = cli.call_async(req)
-        ros.wait_until(fut.done, timeout, f"set_mode {mode}")
-        return fut.result()
-    finally:
-        ros.node.destroy_client(cli)
+        try:
+            ros.wait_until(fut.done, timeout / 2 if attempt == 1 else timeout, f"set_mode {mode}")
+            return fut.result()
+        except AssertionError:
+            cli.remove_pending_request(fut)
+            if attempt == 2:
+                raise
 
 
 def first_after(ros, samples, t0: float, stamp, pred, timeout: float, what: str, window: int = 5000):
