@@ -355,11 +355,17 @@ def test_driver_killed_faults_within_100ms(suite):
     driver.popen.wait(5.0)
     try:
         t_fault, st = first_state_after(env, t_kill, lambda s: s.mode == ControllerState.MODE_FAULT)
-    except AssertionError as exc:   # seen once (fc29, after the flood test): say what the states were
+    except AssertionError as exc:   # seen twice (fc29, fc46, after the flood test): say what the states were
         last = env["states"][-3:]
+        # servo_jv after the kill tells a hung controller (none) from a state stream that stopped reaching this
+        # process (servo_jv still coming); the controller's log says whether it saw the driver go
+        servo_after = sum(1 for _, st, _ in env["servo"].samples[-5000:] if st > t_kill)
+        ctrl = env["by_name"]["ctr_controller"]
+        log = ctrl.log_path.read_text(errors="replace")[-1500:] if ctrl.log_path else "(no log)"
         raise AssertionError(f"{exc}; {len(env['states'])} states so far, the last stamped "
                              f"{[round(stamp_of(s) - t_kill, 3) for s in last]} s after the kill: "
-                             f"{[(s.mode, s.fault) for s in last]}") from None
+                             f"{[(s.mode, s.fault) for s in last]}; servo_jv samples after the kill: "
+                             f"{servo_after}; controller alive: {ctrl.alive()}; its log:\n{log}") from None
     t_zero = first_servo_after(env, t_kill, lambda v: not any(v))
     print(f"\ndriver killed: FAULT '{st.fault}' after {(t_fault - t_kill) * 1e3:.1f} ms, zero command after "
           f"{(t_zero - t_kill) * 1e3:.1f} ms")
