@@ -162,9 +162,8 @@ def restart_vision(env, timeout=12.0, starts=2):
     """Start the vision node again after a kill -9 and wait for its first valid observation; returns (time it
     took [s], number of starts). The dead process's Fast DDS shared-memory segments are removed first
     (ENVIRONMENT pitfall 8). A restarted node that publishes nothing within `timeout` s is stopped and started
-    once more, the operator's procedure of README "Faults", that time on UDPv4 only: seen here 2 times in ~25
-    restarts, under load, with an empty log (no image ever delivered; Fast DDS SHM after a kill -9, cf.
-    eProsima/Fast-DDS#5469), and once (2026-12-13, a fresh clone's make test) on both of two SHM starts.
+    once more, the operator's procedure of README "Faults": seen here 2 times in ~25 restarts, under load, with
+    an empty log (no image ever delivered; Fast DDS SHM after a kill -9, cf. eProsima/Fast-DDS#5469).
     AssertionError with the logs if no start gives a valid observation."""
     obs = env["obs"]
     clean_shared_memory()
@@ -172,11 +171,7 @@ def restart_vision(env, timeout=12.0, starts=2):
     logs = []
     for k in range(1, starts + 1):
         n_obs = len(obs)
-        # the second start without Fast DDS shared memory: the data then comes over UDP on the loopback, which
-        # the stale segments of a killed process cannot block (eProsima/Fast-DDS#5469, #5053: SHM only)
-        extra_env = {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"} if k >= 2 else None
-        env["by_name"]["ctr_vision"] = new = env["procs"].start("ctr_vision", "vision_node", node_name="ctr_vision",
-                                                                env=extra_env)
+        env["by_name"]["ctr_vision"] = new = env["procs"].start("ctr_vision", "vision_node", node_name="ctr_vision")
         try:
             env["ros"].wait_until(lambda: any(o.valid for o in obs[n_obs:]), timeout,
                                   "a valid observation after the restart")
