@@ -1133,6 +1133,25 @@ def _shape_search_options(options: dict) -> dict:
     return shape
 
 
+class _SearchFits:
+    """The shape fits of a 1-D search (estimate_force_free_clamp's clamp turn, estimate_force_through_hole's
+    inserted length), one per parameter value, kept; each is warm-started from the fit of the nearest value done
+    so far (a few Gauss-Newton steps instead of a cold start), with _shape_search_options.
+    ``get(x, fit)``: fit(options) -> ForceEstimate, or None where there is nothing to fit."""
+
+    def __init__(self, options: dict):
+        self.options = _shape_search_options(options)
+        self.done: dict = {}
+
+    def get(self, x: float, fit):
+        if x not in self.done:
+            near = min(self.done, key=lambda e: abs(e - x)) if self.done else None
+            warm = self.done[near] if near is not None else None
+            use = warm is not None and math.isfinite(warm.n)
+            self.done[x] = fit({**self.options, "initial": warm} if use else self.options)
+        return self.done[x]
+
+
 def estimate_force_free_clamp(length, EI, tip_angle, tip=None, centerline=None, noise_std=None,
                               exit_angle_std: float = math.radians(1.0),
                               max_clamp_error: float = math.radians(3.0), **options) -> FreeClampResult:
@@ -1162,7 +1181,6 @@ def estimate_force_free_clamp(length, EI, tip_angle, tip=None, centerline=None, 
     theta = float(tip_angle)
     tip = None if tip is None else np.asarray(tip, dtype=float)
     centerline = None if centerline is None else np.asarray(centerline, dtype=float)
-    shape_options = _shape_search_options(options)
 
     def back(d):
         """R(-d): a vector of the nominal clamp frame in the frame turned by d."""
@@ -1173,17 +1191,12 @@ def estimate_force_free_clamp(length, EI, tip_angle, tip=None, centerline=None, 
         r = back(d)
         return theta - d, None if tip is None else r @ tip, None if centerline is None else centerline @ r.T
 
-    cache = {}
+    fits = _SearchFits(options)
 
     def shape_fit(d):
-        if d not in cache:
-            th, tp, cl = turned(d)
-            # warm-started from the nearest turn fitted so far (a few Gauss-Newton steps instead of a cold start)
-            near = min(cache, key=lambda e: abs(e - d)) if cache else None
-            warm = cache[near] if near is not None and math.isfinite(cache[near].n) else None
-            cache[d] = estimate_force(length, EI, th, tip=tp, centerline=cl, noise_std=noise_std,
-                                      **({**shape_options, "initial": warm} if warm is not None else shape_options))
-        return cache[d]
+        th, tp, cl = turned(d)
+        return fits.get(d, lambda opts: estimate_force(length, EI, th, tip=tp, centerline=cl, noise_std=noise_std,
+                                                       **opts))
 
     def objective(d):
         chi2 = shape_fit(d).chi2
@@ -1268,8 +1281,7 @@ def estimate_force_through_hole(length, EI, tip_angle, tip, centerline, noise_st
     u = np.array([math.cos(theta), math.sin(theta)])
     nrm = np.array([-u[1], u[0]])
     tail_d = (cl - tip) @ nrm / noise.centerline      # each point's normal distance from the straight part's line
-    shape_options = _shape_search_options(options)
-    cache = {}
+    fits = _SearchFits(options)
 
     def split(l_in):
         h = tip - l_in * u
@@ -1280,17 +1292,12 @@ def estimate_force_through_hole(length, EI, tip_angle, tip, centerline, noise_st
         return h, body, math.atan2(chord[1], chord[0]), float(np.sum(tail_d[~before] ** 2))
 
     def fit(l_in):
-        if l_in not in cache:
-            h, body, th_h, chi2_tail = split(l_in)
-            est = None
-            if len(body) >= 2:
-                near = min(cache, key=lambda e: abs(e - l_in)) if cache else None
-                warm = cache[near][0] if near is not None and cache[near][0] is not None else None
-                warm = warm if warm is not None and math.isfinite(warm.n) else None
-                est = estimate_force(length - l_in, EI, th_h, tip=h, centerline=body, noise_std=hole_noise,
-                                     **({**shape_options, "initial": warm} if warm is not None else shape_options))
-            cache[l_in] = (est, chi2_tail)
-        return cache[l_in]
+        """(the cantilever's shape fit for l_in, or None with fewer than 2 points before H; the straight part's
+        chi^2)"""
+        h, body, th_h, chi2_tail = split(l_in)
+        est = fits.get(l_in, lambda opts: None if len(body) < 2 else estimate_force(
+            length - l_in, EI, th_h, tip=h, centerline=body, noise_std=hole_noise, **opts))
+        return est, chi2_tail
 
     def objective(l_in):
         est, chi2_tail = fit(l_in)
