@@ -103,8 +103,7 @@ class JoystickNode(Node):
         now_s = now.nanoseconds * 1e-9
         if now_s < self.script_origin_s:
             return
-        dt = now_s - max(self._last_tick if self._last_tick is not None else self.script_origin_s,
-                         self.script_origin_s)
+        dt = now_s - (self._last_tick if self._last_tick is not None else self.script_origin_s)
         self._last_tick = now_s
         st = self._state
         mode, fault = (st[0], st[1]) if st is not None and now_s - st[2] <= STATE_MAX_AGE_S else (None, "")
