@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import threading
 import time
+import weakref
 
 from ctr_msgs.msg import OperatorCommand
 from ctr_msgs.srv import SetMode
@@ -45,6 +46,9 @@ class Operator:
         self._t.join(2.0)
 
 
+_SET_MODE_CLIENTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # test context -> its client
+
+
 def set_mode(ros, mode: int, direction=(0.0, 0.0, 0.0), timeout: float = 5.0):
     """Call controller/set_mode (mode 0-3; vessel direction x_T in frame O, zeros = keep); the response.
 
@@ -52,9 +56,9 @@ def set_mode(ros, mode: int, direction=(0.0, 0.0, 0.0), timeout: float = 5.0):
     just after wait_for_service can be lost while the server's reply path is still matching (a replay test timed
     out so on its first call, 2026-12-13).  An unanswered request is sent once more (the same mode again is
     harmless: the state machine re-enters or refuses it with a reason)."""
-    cli = getattr(ros, "_set_mode_client", None)
+    cli = _SET_MODE_CLIENTS.get(ros)
     if cli is None:
-        cli = ros._set_mode_client = ros.node.create_client(SetMode, "controller/set_mode")
+        cli = _SET_MODE_CLIENTS[ros] = ros.node.create_client(SetMode, "controller/set_mode")
     if not cli.wait_for_service(timeout_sec=10.0):
         raise AssertionError("controller/set_mode not available within 10 s")
     req = SetMode.Request(mode=int(mode))
