@@ -323,15 +323,10 @@ class ForceNode(Node):
 
         delta = extra_var = 0.0
         if self.free_clamp == "always" or (self.free_clamp == "fallback" and failed(est)):
-            try:
-                fc = estimate_force_free_clamp(length, self.EI, th_rel, tip=tip_a, centerline=cl_a,
-                                               noise_std=self.noise, exit_angle_std=self.exit_angle_std,
-                                               prior=lambda d: self._prior(th1 + d, th_rel - d),
-                                               contact_sigma=self.contact_sigma,
-                                               prior_nodes=self.prior_nodes)
-            except ValueError as err:
-                fc = None
-                self.invalid.drop(f"free clamp: {type(err).__name__}")
+            fc = self._attempt("free clamp", lambda: estimate_force_free_clamp(
+                length, self.EI, th_rel, tip=tip_a, centerline=cl_a, noise_std=self.noise,
+                exit_angle_std=self.exit_angle_std, prior=lambda d: self._prior(th1 + d, th_rel - d),
+                contact_sigma=self.contact_sigma, prior_nodes=self.prior_nodes))
             if fc is not None and not math.isfinite(fc.normal_force_var_delta):
                 fc = None                  # delta's effect on the force unknown: its covariance would be infinite
                 self.invalid.drop("free clamp: delta's uncertainty not finite")
@@ -341,13 +336,10 @@ class ForceNode(Node):
             elif fc is not None and fc.estimate.free:
                 est = fc.estimate          # explained with the clamp turned, and "no contact": a known zero
         if self.through_hole == "fallback" and failed(est) and self._in_vessel() and cl_a is not None:
-            try:
-                hr = estimate_force_through_hole(length, self.EI, th_rel, tip_a, cl_a, noise_std=self.noise,
-                                                 prior=lambda th_h: self._prior(th1, th_h),
-                                                 contact_sigma=self.contact_sigma, prior_nodes=self.prior_nodes)
-            except ValueError as err:
-                hr = None
-                self.invalid.drop(f"through hole: {type(err).__name__}")
+            hr = self._attempt("through hole", lambda: estimate_force_through_hole(
+                length, self.EI, th_rel, tip_a, cl_a, noise_std=self.noise,
+                prior=lambda th_h: self._prior(th1, th_h), contact_sigma=self.contact_sigma,
+                prior_nodes=self.prior_nodes))
             if hr is not None and hr.estimate.valid and not math.isfinite(hr.normal_force_var_length):
                 hr = None                  # the loaded length's effect on the force unknown (infinite covariance)
                 self.invalid.drop("through hole: the loaded length's uncertainty not finite")
@@ -355,6 +347,15 @@ class ForceNode(Node):
                 est, delta, extra_var = hr.estimate, 0.0, (hr.normal_force_var_length if hr.estimate.valid else 0.0)
                 self._counts["through_hole"] += 1
         return est, delta, extra_var
+
+    def _attempt(self, name: str, call):
+        """One re-estimate, call(); a ValueError it raises is counted as invalid cause '<name>: <error type>' and
+        gives None."""
+        try:
+            return call()
+        except ValueError as err:
+            self.invalid.drop(f"{name}: {type(err).__name__}")
+            return None
 
     # --- outputs ------------------------------------------------------------------------------------------------
     def _publish_invalid(self, header, reason: str, free: bool):
