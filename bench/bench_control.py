@@ -107,7 +107,7 @@ def bench_node(seconds):
     from rclpy.executors import SingleThreadedExecutor
 
     from ctr_common.launch import ExecutableNotFound, start_node
-    from ctr_common.node_util import LATCHED_QOS
+    from ctr_common.node_util import LATCHED_QOS, init_rclpy
     from ctr_msgs.msg import ControllerState
 
     log_dir = ROOT / "build" / "bench_control_logs"
@@ -120,7 +120,7 @@ def bench_node(seconds):
             return None
         procs.append(start_node("ctr_control", "controller_node", log_dir=log_dir))
         ctx = rclpy.Context()
-        rclpy.init(context=ctx)
+        init_rclpy(context=ctx)
         node = rclpy.create_node("bench_control", context=ctx)
         states = []
         node.create_subscription(ControllerState, "controller/state",

@@ -42,6 +42,7 @@ def main() -> int:
 
     from ctr_common import bag
     from ctr_common.launch import ros_environment
+    from ctr_common.node_util import init_rclpy
     from ctr_common.testing import isolate_session
 
     isolate_session()
@@ -63,7 +64,7 @@ def main() -> int:
                 " raw=True))\n"
                 "run(Sink)\n")
     sink = subprocess.Popen([sys.executable, "-c", sub_code, *map(str, sessions)], env=ros_environment())
-    rclpy.init()
+    init_rclpy()
     node = Node("bench_replay_player")
     try:  # (the player node is not spun: publishing needs no executor)
         time.sleep(2.0)

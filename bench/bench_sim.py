@@ -105,13 +105,14 @@ def baseline_timer_loop(seconds: float = 3.0) -> tuple[float, float]:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
+    from ctr_common.node_util import init_rclpy
     from ctr_sim.axes import StageDriverModel
 
     model = StageDriverModel.from_yaml(str(ROOT / "ctr_kinematics" / "config" / "robot.yaml"),
                                        str(ROOT / "ctr_sim" / "config" / "driver.yaml"),
                                        initial_positions={"guide_wire": 5e-3})
     ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    init_rclpy(context=ctx)
     node = rclpy.create_node("bench_timer_loop", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)

@@ -67,7 +67,7 @@ def main(argv=None) -> int:
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
     import fuzz_messages as fm
-    from ctr_common.node_util import LATCHED_QOS
+    from ctr_common.node_util import LATCHED_QOS, init_rclpy
     from ctr_sim.bringup import CONFIGS, Suite, default_params_file, wait_connected
 
     nodes = CONFIGS["sim"]
@@ -75,16 +75,18 @@ def main(argv=None) -> int:
                   extra_parameters={"ctr_joystick": {"loop": True, "exit_when_done": False}})
     print(f"[soak] ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, {a.minutes:g} min, logs in {a.log_dir}/", flush=True)
     suite.start()
-    rclpy.init()
+    init_rclpy()
     probe = Node("ctr_soak")
     try:
         took = wait_connected(nodes, suite, 90.0)
         print(f"[soak] graph connected in {took:.1f} s", flush=True)
         diag = fm.DiagnosticsMonitor(probe)
         last_state: list = []
+        windows: list = []  # (loop_rate [Hz], loop_period_p99 [s]) of every controller/state (1 s windows, 50 Hz)
 
         def on_state(m):
             last_state[:] = [m]
+            windows.append((m.loop_rate, m.loop_period_p99))
 
         probe.create_subscription(ControllerState, "controller/state", on_state, LATCHED_QOS)
         servo = {"prev": None, "n": 0, "over_2ms": 0}
@@ -151,6 +153,13 @@ def main(argv=None) -> int:
     print(f"controller loop rate min {np.nanmin(rates):.1f} Hz, median {np.nanmedian(rates):.1f} Hz; period p99 "
           f"max {np.nanmax(p99) * 1e3:.3f} ms; missed deadlines (> 2 ms): late_ticks {rows[-1][3]} (controller "
           f"diagnostics), servo_jv stamp gaps > 2 ms seen here {rows[-1][4]} of {servo['n']} messages")
+    w = np.array(windows[50:], float).reshape(-1, 2)  # every controller/state after the first second
+    if len(w):
+        within = np.abs(w[:, 0] - 1000.0) <= 1.0    # issue 7: within 0.1 % of 1 kHz
+        print(f"controller/state, all {len(w)} 1 s windows (50 Hz): loop rate within 0.1 % of 1 kHz in "
+              f"{100.0 * within.mean():.2f} %, min {w[:, 0].min():.1f} Hz, median {np.median(w[:, 0]):.1f} Hz; "
+              f"period p99 median {np.median(w[:, 1]) * 1e3:.3f} ms, max {w[:, 1].max() * 1e3:.3f} ms "
+              f"(issue 7: <= 1.25 ms)")
     return 0
 
 

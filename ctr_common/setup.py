@@ -8,10 +8,12 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=[package_name],
+    package_data={package_name: ["dds/*.xml"]},  # Fast DDS profiles (ctr_common.dds)
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/dds", glob(package_name + "/dds/*.xml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

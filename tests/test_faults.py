@@ -292,7 +292,8 @@ FLOODER = textwrap.dedent("""
     from rclpy.node import Node
     from ctr_msgs.msg import OperatorCommand
     from ctr_common.node_util import DEFAULT_QOS
-    rclpy.init()
+    from ctr_common.node_util import init_rclpy
+    init_rclpy()
     n = Node("flooder")
     pub = n.create_publisher(OperatorCommand, "operator/command", DEFAULT_QOS)
     time.sleep(1.0)

@@ -448,7 +448,9 @@ def _run_node(fn):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
-    rclpy.init(args=sys.argv[:1])
+    from ctr_common.node_util import init_rclpy
+
+    init_rclpy(args=sys.argv[:1])
     node = Node("ctr_bag")
     stop = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):

@@ -18,6 +18,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ctr_common import dds
+
 
 class ExecutableNotFound(LookupError):
     """The ament index does not list the package, or the package has no such executable."""
@@ -51,7 +53,8 @@ def list_executables(package: str) -> list[str]:
 
 
 def ros_environment(extra: dict[str, str] | None = None) -> dict[str, str]:
-    """The environment for a child node: the caller's, with LOCALHOST discovery enforced (see module doc)."""
+    """The environment for a child node: the caller's, with LOCALHOST discovery enforced (see module doc) and
+    the project's DDS transport profile for it (ctr_common.dds)."""
     env = dict(os.environ)
     if env.get("CTR_ALLOW_SUBNET") != "1":
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -59,6 +62,7 @@ def ros_environment(extra: dict[str, str] | None = None) -> dict[str, str]:
     env["PYTHONUNBUFFERED"] = "1"
     if extra:
         env.update(extra)
+    dds.configure(env)  # the transport for the child's discovery range (ctr_common.dds: UDP, no shared memory)
     return env
 
 

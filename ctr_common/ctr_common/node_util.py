@@ -15,6 +15,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 
 from rcl_interfaces.msg import ParameterDescriptor
 
+from ctr_common import dds
 from ctr_common.validate import DropCounter, InputError
 
 # DESIGN.md "QoS": images best effort keep last 2; servo_jv and measured_js reliable keep last 1;
@@ -113,6 +114,15 @@ def _process_age_s() -> float:
         return float("nan")
 
 
+def init_rclpy(args=None, context=None, **kwargs) -> str:
+    """rclpy.init for every ctr-stent process (nodes, tools, tests): first the process's DDS transport
+    (ctr_common.dds.configure: UDP, no shared memory, which the 1 kHz loops need), then rclpy.init(args,
+    context, **kwargs).  Returns the transport's one-line description."""
+    how = dds.configure()
+    rclpy.init(args=args, context=context, **kwargs)
+    return how
+
+
 def run(node_factory: Callable[[], Node], executor_factory=None, args=None) -> int:
     """Standard main(): init rclpy, create the node, spin until SIGINT/SIGTERM, shut down cleanly. Returns 0.
 
@@ -120,7 +130,7 @@ def run(node_factory: Callable[[], Node], executor_factory=None, args=None) -> i
     Ctrl-C while the node is still being built (rclpy's handler shuts the context down, and the constructor's next
     rcl call raises) is a clean stop too, not a traceback and exit code 1.
     """
-    rclpy.init(args=args)
+    transport = init_rclpy(args=args)
     stop = threading.Event()
     node = None
     try:
@@ -139,7 +149,7 @@ def run(node_factory: Callable[[], Node], executor_factory=None, args=None) -> i
         signal.signal(signal.SIGTERM, _term)
         signal.signal(signal.SIGINT, _term)
         node.get_logger().info(f"up and spinning, pid {os.getpid()}, {_process_age_s():.1f} s after the process "
-                               f"started (CPU used {time.process_time():.1f} s)")
+                               f"started (CPU used {time.process_time():.1f} s); DDS: {transport}")
         # Spin in slices of 0.2 s: the executor runs every callback inside (in C++ for the EventsExecutor) and
         # returns to Python only to look at the stop flag. spin_once() returned after every single event, and this
         # loop and its rclpy.ok() then cost two thirds of a node's CPU with a 1 kHz input (measured, py-spy).

@@ -22,7 +22,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from ctr_common.launch import NodeProcess, clean_shared_memory, start_node
-from ctr_common.node_util import DEFAULT_QOS
+from ctr_common.node_util import DEFAULT_QOS, init_rclpy
 
 _LOCK_DIR = Path(os.environ.get("CTR_DOMAIN_LOCK_DIR", "/tmp"))
 _held_locks: list = []
@@ -80,7 +80,7 @@ class RosTestContext:
         if executor not in ("single", "events"):
             raise ValueError(f"executor: 'single' or 'events', got {executor!r}")
         self.context = rclpy.Context()
-        rclpy.init(context=self.context,
+        init_rclpy(context=self.context,
                    domain_id=int(os.environ["ROS_DOMAIN_ID"]) if domain_id is None else domain_id)
         if executor == "events":
             from rclpy.experimental import EventsExecutor

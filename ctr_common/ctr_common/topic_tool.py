@@ -16,7 +16,7 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 
-from ctr_common.node_util import DEFAULT_QOS
+from ctr_common.node_util import DEFAULT_QOS, init_rclpy
 
 
 def msg_class(type_name: str):
@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     a, ros_argv = p.parse_known_args(sys.argv[1:] if argv is None else argv)
     if a.verb != "list" and not a.topic:
         p.error("echo and hz need a topic")
-    rclpy.init(args=["ctr_topic_tool", *ros_argv])
+    init_rclpy(args=["ctr_topic_tool", *ros_argv])
     node = Node("ctr_topic_tool")
     try:
         if a.verb == "list":

@@ -95,11 +95,13 @@ def wait_connected(nodes: list[NodeSpec], suite: Suite, timeout: float, topics=G
     import rclpy
     from rclpy.node import Node
 
+    from ctr_common.node_util import init_rclpy
+
     ctx = None
     probe = node
     if probe is None:
         ctx = rclpy.Context()
-        rclpy.init(context=ctx)
+        init_rclpy(context=ctx)
         probe = Node("ctr_bringup_probe", context=ctx)
     t0 = time.monotonic()
     try:

@@ -93,6 +93,7 @@ def main(argv=None) -> int:
     from rclpy.node import Node
 
     from ctr_common.bag import Recorder
+    from ctr_common.node_util import init_rclpy
     from ctr_common.testing import isolate_session
     from ctr_sim import report
 
@@ -108,7 +109,7 @@ def main(argv=None) -> int:
     # stale joint states (README "Timing").
     suite = Suite(CONFIGS["sim"], a.params or default_params_file(), run_dir / "logs",
                   extra_parameters={JOYSTICK.name: {"wait_for_start": True}})
-    rclpy.init()
+    init_rclpy()
     node = Node("ctr_demo")
     executor = SingleThreadedExecutor()
     executor.add_node(node)

@@ -1,0 +1,70 @@
+"""The DDS transport of the project's processes (ctr_common.dds): data between two processes goes by UDP on
+the loopback and no process opens a Fast DDS shared-memory port, whose interprocess mutex stalled the 1 kHz loops
+(docs/safety.md finding 8).  Checked with and without the profile, so that the check itself can fail."""
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from ctr_common.launch import ros_environment
+
+CHILD = textwrap.dedent("""
+    import sys, time
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from ctr_common.node_util import init_rclpy, SERVO_QOS
+    role, n_msgs = sys.argv[1], int(sys.argv[2])
+    init_rclpy()
+    node = Node("transport_" + role)
+    got = []
+    if role == "pub":
+        pub = node.create_publisher(JointState, "transport_check", SERVO_QOS)
+        t0 = time.time()
+        while pub.get_subscription_count() == 0 and time.time() - t0 < 20:
+            time.sleep(0.05)
+        time.sleep(0.5)
+        for k in range(n_msgs):
+            m = JointState(); m.position = [float(k)]; pub.publish(m); time.sleep(0.002)
+        time.sleep(1.0)
+    else:
+        node.create_subscription(JointState, "transport_check", lambda m: got.append(m.position[0]), SERVO_QOS)
+        t0 = time.time()
+        while time.time() - t0 < 25 and (not got or got[-1] < n_msgs - 1):
+            rclpy.spin_once(node, timeout_sec=0.05)
+    ports = sorted({l.split()[-1] for l in open("/proc/self/maps") if "/dev/shm/fastrtps_port" in l})
+    print("RESULT", role, len(got), ";".join(ports) or "-", flush=True)
+    node.destroy_node(); rclpy.shutdown()
+""")
+
+
+def run_pair(env, n_msgs=300):
+    procs = [subprocess.Popen([sys.executable, "-c", CHILD, role, str(n_msgs)], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True) for role in ("sub", "pub")]
+    out = {}
+    for p in procs:
+        text, _ = p.communicate(timeout=60)
+        line = [ln for ln in text.splitlines() if ln.startswith("RESULT")]
+        assert p.returncode == 0 and line, text
+        _, role, got, ports = line[-1].split()
+        out[role] = (int(got), ports)
+    return out
+
+
+def test_data_goes_by_udp_and_no_shared_memory_port_is_opened():
+    n = 300
+    out = run_pair(ros_environment(), n)
+    # every message arrived, and with no shared-memory port open in either process UDP carried them
+    assert out["sub"][0] == n, f"the subscriber got {out['sub'][0]} of {n} reliable messages"
+    assert out["sub"][1] == "-" and out["pub"][1] == "-", f"shared-memory ports mapped: {out}"
+
+
+def test_without_the_profile_fast_dds_uses_shared_memory():
+    """The control experiment: Fast DDS's defaults under LOCALHOST map shared-memory ports (what the profile
+    prevents); if this stops holding, the test above no longer shows anything."""
+    out = run_pair(ros_environment({"CTR_STENT_DDS_PROFILE": "none", "FASTRTPS_DEFAULT_PROFILES_FILE": ""}), 50)
+    assert out["sub"][0] == 50
+    if out["pub"][1] == "-":
+        pytest.fail(f"no shared-memory port even with Fast DDS's defaults: {out}")
