@@ -35,6 +35,42 @@ def rss_mb(pid: int) -> float:
     return float("nan")
 
 
+def steal_ticks() -> list[int]:
+    """Per-CPU steal time [USER_HZ ticks, 10 ms here] from /proc/stat: time the hypervisor ran something else
+    while this VM's vCPU wanted to run. A loop thread on a vCPU the host has descheduled stands still whatever
+    its priority (traced: a 100 ms controller stall with 10 steal ticks on its vCPU)."""
+    with open("/proc/stat", encoding="ascii") as fh:
+        return [int(line.split()[8]) for line in fh if line.startswith("cpu") and line[3].isdigit()]
+
+
+class StealMonitor(threading.Thread):
+    """Samples steal_ticks() every 20 ms; ``summary()``: total steal per CPU [ms] and the bursts of at least 50 ms
+    of steal within 100 ms on a CPU (a stall no scheduling setting inside the VM can prevent)."""
+
+    def __init__(self):
+        super().__init__(daemon=True, name="steal-monitor")
+        self.samples: list = []
+        self.stop = threading.Event()
+
+    def run(self):
+        while not self.stop.wait(0.02):
+            self.samples.append((time.monotonic(), steal_ticks()))
+
+    def summary(self) -> str:
+        if len(self.samples) < 2:
+            return "no steal samples"
+        tick_ms = 1000.0 / os.sysconf("SC_CLK_TCK")
+        total = [(b - a) * tick_ms for a, b in zip(self.samples[0][1], self.samples[-1][1])]
+        t = np.array([x[0] for x in self.samples])
+        v = np.array([x[1] for x in self.samples], float) * tick_ms
+        j = np.searchsorted(t, t + 0.1)                    # the sample 100 ms later
+        ok = j < len(t)
+        hit = np.max(v[j[ok]] - v[ok], axis=1) >= 50.0 if ok.any() else np.zeros(0, bool)
+        bursts = int(np.sum(hit[1:] & ~hit[:-1]) + (hit[0] if len(hit) else 0))   # runs of such windows
+        return (f"hypervisor steal per CPU {', '.join(f'{x:.0f}' for x in total)} ms over {t[-1] - t[0]:.0f} s; "
+                f"bursts of >= 50 ms steal within 100 ms on a CPU: {bursts}")
+
+
 def growth(t_s, mb):
     """(growth [MB] over the run from a least-squares line, slope [%/min] of the first value)."""
     t, m = np.asarray(t_s, float), np.asarray(mb, float)
@@ -106,6 +142,8 @@ def main(argv=None) -> int:
         spin = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(stop.is_set, True)],
                                 daemon=True)
         spin.start()
+        steal = StealMonitor()
+        steal.start()
         procs = {n.name: p for n, p in zip(nodes, suite.procs)}
         samples = {n: [] for n in procs}
         times, rows = [], []
@@ -134,6 +172,7 @@ def main(argv=None) -> int:
                   f"{servo['over_2ms']:9d}  {sum(drops.values())}", flush=True)
         stop.set()
         spin.join(2.0)
+        steal.stop.set()
     finally:
         codes = suite.stop()
         probe.destroy_node()
@@ -160,6 +199,7 @@ def main(argv=None) -> int:
               f"{100.0 * within.mean():.2f} %, min {w[:, 0].min():.1f} Hz, median {np.median(w[:, 0]):.1f} Hz; "
               f"period p99 median {np.median(w[:, 1]) * 1e3:.3f} ms, max {w[:, 1].max() * 1e3:.3f} ms "
               f"(issue 7: <= 1.25 ms)")
+    print(steal.summary())
     return 0
 
 
