@@ -32,8 +32,8 @@ Services
 
 Threads.  The control thread does all the per-message work: at each tick it takes what arrived on every input
 (measured_js: all; the others at most ``inputs_per_tick`` per topic and tick; an empty take costs ~4 us),
-validates it, evaluates the model (StentRobot forward kinematics + Jacobians, ~0.12 ms) on each valid
-observation and every model_period_s, calls core.step under a lock that only the services also take, and
+validates it, evaluates the model (StentRobot forward kinematics + Jacobians, ~0.12 ms) at the tick after each
+valid observation and every model_period_s, calls core.step under a lock that only the services also take, and
 publishes servo_jv and, every 1/state_rate_hz, controller/state.  The executor thread serves only the two
 services, parameters and the 1 Hz diagnostics.  Why: any other thread that works holds the GIL meanwhile, and
 when another process preempts it there, the control thread waits behind it (the priority inversion measured in
@@ -118,6 +118,7 @@ class ControllerNode(Node):
         self._per_tick = int(per_tick)
         self._model_period = float(model_period)
         self._model_due = -math.inf  # node clock [s] of the next periodic model re-evaluation
+        self._model_on_obs = False  # a valid observation arrived: re-evaluate the model at the next tick
 
         from ctr_kinematics.stent_robot import StentRobot, default_robot_yaml
 
@@ -258,7 +259,7 @@ class ControllerNode(Node):
         self._obs = Observation(tip=(msg.tip.x, msg.tip.y, msg.tip.z), tip_angle=float(msg.tip_angle),
                                 stamp=obs.stamp, valid=obs.valid)
         if msg.valid:
-            self._update_model(now_s, force=True)
+            self._model_on_obs = True   # evaluated at the next tick, not in this one (see _tick)
 
     def _on_force(self, msg, now_s: float):
         try:
@@ -342,10 +343,16 @@ class ControllerNode(Node):
         # evaluation (~0.2 ms under load) and the core's law-matrix inversions for a new model (~0.3 ms) fall in
         # different ticks (each model carries its joints q; the core linearises about them)
         jac = self._model
+        # an observation's model is evaluated one tick after the observation was taken and validated: the two
+        # (~0.15 + ~0.23 ms under load) in one tick, with the core and the publish, ran past the 1 ms period
+        # (per-part tick timing, whole-suite soak); 1 ms later than the observation's ~100 ms age is nothing
+        on_obs, self._model_on_obs = self._model_on_obs, False
         for sub, handler, limit in self._inputs:
             for m in sub.take_all(limit=limit):
                 handler(m, t)
-        if t >= self._model_due:
+        if on_obs:
+            self._update_model(t, force=True)
+        elif t >= self._model_due:
             self._model_due = t + self._model_period
             self._update_model(t)
         js = self._js
