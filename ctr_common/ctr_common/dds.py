@@ -10,8 +10,8 @@ controller's SCHED_FIFO loop threads sat in futex_wait, in ``interprocess_mutex:
 ``SharedMemManager::Port::try_push`` from ``rcl_publish``, for 10-330 ms, 13-24 times in 80 s; the loop rate's
 1 s windows fell to 896-998 Hz (issue 7).  A reader process killed while it held its port's mutex stood the
 controller's loop 1.0 s (Fast DDS's lock timeout), so the stale-joint-state FAULT came late
-(docs/safety.md, finding 8).  With every participant on UDP the same 90 s soak had no stall over 10 ms and
-every 1 s window at 1000 Hz (README "Timing").
+(docs/safety.md, finding 8).  With every participant on UDP a 90 s soak had no loop stall over 10 ms and 16
+late ticks instead of 300-650; the stalls left are the hypervisor's (README "Timing", "Known gaps").
 
 How.  rmw_fastrtps adds a shared-memory transport of its own under ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST,
 whatever the XML says, so switching the transport off is not enough: the profile makes every participant
