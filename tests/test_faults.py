@@ -291,8 +291,7 @@ FLOODER = textwrap.dedent("""
     import sys, time, rclpy
     from rclpy.node import Node
     from ctr_msgs.msg import OperatorCommand
-    from ctr_common.node_util import DEFAULT_QOS
-    from ctr_common.node_util import init_rclpy
+    from ctr_common.node_util import DEFAULT_QOS, init_rclpy
     init_rclpy()
     n = Node("flooder")
     pub = n.create_publisher(OperatorCommand, "operator/command", DEFAULT_QOS)

@@ -18,8 +18,8 @@ whatever the XML says, so switching the transport off is not enough: the profile
 announce UDPv4 127.0.0.1 as its only unicast locator, and with no shared-memory locator announced nobody
 sends through shared memory.  Every process must use it (a writer pushes into the shared-memory port of any
 reader that announces one): ``configure`` sets FASTRTPS_DEFAULT_PROFILES_FILE in os.environ before rclpy
-creates the process's participant (ctr_common.node_util.init_rclpy, the one place that calls rclpy.init), and
-the processes a node, tool or test starts inherit it.
+creates the process's participant (ctr_common.node_util.init_rclpy, the one place that calls rclpy.init); the
+processes a node, tool or test starts inherit it, and each chooses again in its own init_rclpy.
 
 Choice, from the environment:
   CTR_STENT_DDS_PROFILE unset or "auto": FASTRTPS_DEFAULT_PROFILES_FILE if the user set one (theirs wins;

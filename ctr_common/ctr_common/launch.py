@@ -18,8 +18,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ctr_common import dds
-
 
 class ExecutableNotFound(LookupError):
     """The ament index does not list the package, or the package has no such executable."""
@@ -53,8 +51,8 @@ def list_executables(package: str) -> list[str]:
 
 
 def ros_environment(extra: dict[str, str] | None = None) -> dict[str, str]:
-    """The environment for a child node: the caller's, with LOCALHOST discovery enforced (see module doc) and
-    the project's DDS transport profile for it (ctr_common.dds)."""
+    """The environment for a child node: the caller's, with LOCALHOST discovery enforced (see module doc).  The
+    child chooses its DDS transport itself (ctr_common.node_util.init_rclpy)."""
     env = dict(os.environ)
     if env.get("CTR_ALLOW_SUBNET") != "1":
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -62,7 +60,6 @@ def ros_environment(extra: dict[str, str] | None = None) -> dict[str, str]:
     env["PYTHONUNBUFFERED"] = "1"
     if extra:
         env.update(extra)
-    dds.configure(env)  # the transport for the child's discovery range (ctr_common.dds: UDP, no shared memory)
     return env
 
 

@@ -66,7 +66,7 @@ class JoystickNode(Node):
         self.script_path = script or share_file("ctr_sim", "config", "demo_joystick.yaml")
         self.script = JoystickScript.from_yaml(self.script_path)
         self.player = WatchfulPlayer(self.script, hold_reasons if watch else (), recover=watch and recover,
-                                     max_pause_s=float(max_pause))
+                                     max_pause_s=float(max_pause), loop=self.loop)
         self._state = None          # (mode, fault text, node clock [s] when received)
         self._last_tick = None      # node clock [s] of the previous tick
         self._delay = float(delay)
@@ -108,11 +108,7 @@ class JoystickNode(Node):
         st = self._state
         mode, fault = (st[0], st[1]) if st is not None and now_s - st[2] <= STATE_MAX_AGE_S else (None, "")
         axes, buttons, t = self.player.step(max(dt, 0.0), mode, fault)  # released (zeros) once t >= duration
-        ended = t >= self.script.duration
-        if ended and self.loop:
-            self.player.t = math.fmod(t, self.script.duration)
-            axes, buttons = self.script.sample(self.player.t)
-            ended = False
+        ended = t >= self.script.duration   # never with loop (the player wraps its time)
         msg = Joy(axes=[float(a) for a in axes], buttons=[int(b) for b in buttons])
         msg.header.stamp = now.to_msg()
         self._pub.publish(msg)
@@ -131,7 +127,7 @@ class JoystickNode(Node):
         elif t < 0.0:
             name = "waiting to start"
         else:
-            k = self.script.segment_at(math.fmod(t, self.script.duration) if self.loop else t)
+            k = self.script.segment_at(t)
             name = self.script.segments[k].name if k is not None else "finished"
         return 0, "ok", {"segment": name, "published": self._published, "script": self.script_path,
                          "script_time_s": f"{max(t, 0.0):.3f}", "paused_s": f"{self.player.paused_s:.3f}",

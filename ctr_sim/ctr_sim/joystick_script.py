@@ -179,11 +179,13 @@ class WatchfulPlayer:
       in that mode, since leaving ORIENT clears it), each for ``press_s`` with a release in between, and plays
       on from where the script stood.  Without IDLE ``retry_s`` after a reset press, it presses it again.
     - The clock never stops for more than ``max_pause_s`` in all; then the script plays on as written.
+    - With ``loop`` true the script starts again at its end (script time modulo its duration); otherwise the
+      script time runs past the duration and the sample is all released.
     ``paused_s`` is the time it stopped so far; ``recoveries`` the FAULT resets done.
     """
 
     def __init__(self, script: JoystickScript, hold_reasons: Sequence[str] = (), recover: bool = False,
-                 press_s: float = 0.2, max_pause_s: float = 60.0, retry_s: float = 1.0):
+                 press_s: float = 0.2, max_pause_s: float = 60.0, retry_s: float = 1.0, loop: bool = False):
         if not (math.isfinite(press_s) and press_s > 0.0):
             raise ValueError(f"press_s must be finite and > 0 s, got {press_s!r}")
         if not (math.isfinite(retry_s) and retry_s > 0.0):
@@ -196,6 +198,7 @@ class WatchfulPlayer:
         self.press_s = float(press_s)
         self.max_pause_s = float(max_pause_s)
         self.retry_s = float(retry_s)
+        self.loop = bool(loop)
         self.t = 0.0
         self.paused_s = 0.0
         self.recoveries = 0
@@ -271,5 +274,7 @@ class WatchfulPlayer:
             self.paused_s += dt
         else:
             self.t += dt
+            if self.loop and self.t >= self.script.duration:
+                self.t = math.fmod(self.t, self.script.duration)
         axes, buttons = self.script.sample(self.t)
         return axes, buttons, self.t

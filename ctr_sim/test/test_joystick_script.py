@@ -122,6 +122,17 @@ def test_player_without_a_state_plays_the_script_as_written():
     assert p.paused_s == 0.0 and p.recoveries == 0
 
 
+def test_player_loop_wraps_the_script_time_and_without_it_the_end_is_released():
+    s = JoystickScript.from_dict(WATCH)
+    n = int(round(s.duration / DT))
+    looped, once = WatchfulPlayer(s, loop=True), WatchfulPlayer(s)
+    for _ in range(n + 7):                  # 7 steps past the end
+        _, _, t_loop = looped.step(DT)
+        axes, buttons, t_once = once.step(DT)
+    assert t_loop == pytest.approx(7 * DT, abs=1e-9) and t_loop < s.duration
+    assert t_once == pytest.approx((n + 7) * DT) and not any(buttons) and not any(axes)
+
+
 def test_player_clock_stops_only_for_the_listed_holds_and_at_most_max_pause():
     s = JoystickScript.from_dict(WATCH)
     p = WatchfulPlayer(s, hold_reasons=["force sensing lost"], max_pause_s=0.5)
