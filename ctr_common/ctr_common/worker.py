@@ -22,7 +22,7 @@ class LatestWorker:
     errors, the newer input supersedes them).  ``rate_hz`` > 0 starts work at most that many times a second
     (the thread sleeps out the rest of the period, then takes whatever item is newest by then; a late start
     does not shorten the next wait); 0 = as soon as an item is there.  An exception in process() goes to
-    ``on_error(exc)`` (default: re-raised in the thread, which then ends) and the thread goes on.
+    ``on_error(exc)`` and the thread goes on; without on_error it is re-raised in the thread, which then ends.
     ``processed`` counts the calls.  close() stops the thread (an item still waiting is dropped).
     """
 
