@@ -108,6 +108,7 @@ def test_stent_is_delivered_and_stays_after_retraction(run):
     assert log.stent_in_vessel[-1] and not log.stent_on_wire[-1]
     depth = log.stent_depth(cl.scene.vessel_direction)
     assert abs(depth - ps["target_depth"]) <= ps["target_tolerance"], depth
+    assert cl.world.stent_delivered and cl.world.stent_depth == pytest.approx(depth, abs=1e-9)  # the demo's flag
     # the whole 1 mm stent lies inside the channel: proximal end past the hole, distal end within the drawn vessel
     assert depth > 0.0
     # it did not move while the wire was pulled back

@@ -234,7 +234,9 @@ class MicroscopeNode(Node):
         values = {"frames": self.frames, "frame_rate_hz": f"{rate:.2f}", "frame_period_p99_s": f"{p99:.4f}",
                   "render_time_mean_s": f"{r.mean():.4f}" if r.size else "nan",
                   "render_time_max_s": f"{r.max():.4f}" if r.size else "nan",
-                  "world_errors": self._world_errors, "mode": self.state.mode if self.state else "-"}
+                  "world_errors": self._world_errors, "mode": self.state.mode if self.state else "-",
+                  "stent_depth_m": f"{self.world.stent_depth:.6g}",
+                  "stent_delivered": str(self.world.stent_delivered).lower()}
         if self._joints is None:
             return DiagnosticStatus.WARN, "waiting for sim/true_js", values
         return DiagnosticStatus.OK, "ok", values

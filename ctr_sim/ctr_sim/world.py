@@ -114,6 +114,8 @@ class Scene:
     deficit_gain: float  # g in [0, 1]
     stent_length: float  # [m]
     stent_initial_position: float  # [m] from A along the wire
+    stent_target_depth: float = math.nan  # [m] delivery target: proximal end this far from H along x_T
+    stent_target_tolerance: float = math.nan  # [m] accepted |depth - target|
 
     @classmethod
     def from_dict(cls, doc: Mapping, source: str = "scene") -> "Scene":
@@ -143,7 +145,11 @@ class Scene:
                    vessel_friction=_positive(v, "friction_coefficient", f"{source}: vessel", 0.0, True),
                    bore_clearance=clearance, deficit_gain=gain,
                    stent_length=_positive(st, "length", f"{source}: stent"),
-                   stent_initial_position=_positive(st, "initial_position", f"{source}: stent", allow_zero=True))
+                   stent_initial_position=_positive(st, "initial_position", f"{source}: stent", allow_zero=True),
+                   stent_target_depth=_positive(st, "target_depth", f"{source}: stent", allow_zero=True)
+                   if "target_depth" in st else math.nan,
+                   stent_target_tolerance=_positive(st, "target_tolerance", f"{source}: stent", allow_zero=True)
+                   if "target_tolerance" in st else math.nan)
 
     @classmethod
     def from_yaml(cls, path: str) -> "Scene":
@@ -203,6 +209,22 @@ class World:
         self._stent_w = None  # deployed stent's proximal end, frame W
         self._stent_released = False  # the wire left the hole after delivery: the stent is off the wire for good
         self._hole_theta = 0.0  # last in-vessel relative tip angle at H (warm start)
+
+    @property
+    def stent_depth(self) -> float:
+        """Depth [m] of the stent's proximal end in the vessel: its distance from the hole H along x_T (nan while
+        it has not passed the hole)."""
+        return math.nan if self._stent_in_vessel is None else float(self._stent_in_vessel)
+
+    @property
+    def stent_delivered(self) -> bool:
+        """The procedure's goal (seed 000 Fig. 5 (e)-(f)): the stent lies in the vessel at the scene's target
+        depth (|depth - stent.target_depth| <= stent.target_tolerance) and the wire has been withdrawn from the
+        hole, leaving it behind.  False when the scene sets no target."""
+        d = self.stent_depth
+        sc = self.scene
+        return bool(self._stent_released and math.isfinite(d)
+                    and abs(d - sc.stent_target_depth) <= sc.stent_target_tolerance)
 
     @staticmethod
     def _point_along(centerline: np.ndarray, sigma: float) -> np.ndarray:

@@ -198,6 +198,9 @@ def test_malformed_true_js_dropped_and_counted(ros):
         return False
     ros.wait_until(counted, 3.0, "the drops in diagnostics")
     assert all(math.isfinite(g.stent_position) for g in list(gts))
+    # the world's delivery status (the demo's summary reads it): not delivered, stent not in a vessel
+    last = [{kv.key: kv.value for kv in st.values} for arr in list(diag) for st in arr.status if "microscope" in st.name]
+    assert last and last[-1]["stent_delivered"] == "false" and last[-1]["stent_depth_m"] == "nan"
 
 
 # ---- the frame-W scene of the node (pure: no ROS) ------------------------------------------------------------

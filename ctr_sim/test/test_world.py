@@ -2,6 +2,7 @@
 EI theta' = M with the reported tip force, written here), contact consistency (tip on the surface, Coulomb cone),
 the puncture threshold, the straight unloaded wire, the stent never pulled."""
 
+import dataclasses
 import math
 import os
 from types import SimpleNamespace
@@ -176,6 +177,8 @@ def test_delivered_stent_stays_in_the_vessel_when_the_wire_is_withdrawn():
     hole_w = st.hole + st.origin_in_world[:2]
     depth = (st.stent_point - st.hole) @ sc.vessel_direction
     assert depth > 0.0
+    assert w.stent_depth == pytest.approx(depth, abs=1e-12)
+    assert not w.stent_delivered  # still on the wire in the hole
     # the stent's proximal end lies on the vessel axis line from H, at sigma - s_H along it
     np.testing.assert_allclose(st.stent_point, st.hole + (st.stent_position - st.beam_length) * sc.vessel_direction,
                                atol=1e-12)
@@ -189,6 +192,12 @@ def test_delivered_stent_stays_in_the_vessel_when_the_wire_is_withdrawn():
     assert st.stent_in_vessel and not st.stent_on_wire
     np.testing.assert_allclose(st.stent_point + st.origin_in_world[:2], stent_w, atol=1e-15)
     np.testing.assert_allclose((stent_w - hole_w) @ sc.vessel_direction, depth, atol=1e-12)
+    # delivered: left behind in the vessel, at the target depth within the tolerance (scene.yaml: 1.2 +- 0.3 mm)
+    assert w.stent_depth == pytest.approx(depth, abs=1e-12)
+    assert w.stent_delivered == (abs(depth - sc.stent_target_depth) <= sc.stent_target_tolerance)
+    for target, want in ((depth, True), (depth + 0.29e-3, True), (depth - 0.31e-3, False)):
+        w.scene = dataclasses.replace(sc, stent_target_depth=target)
+        assert w.stent_delivered is want, (target, depth)
     # moving the robot away does not move the stent
     st = w.update({**q, "guide_wire": 3e-3, "stage_y": 1e-3})
     np.testing.assert_allclose(st.stent_point + st.origin_in_world[:2], stent_w, atol=1e-15)
