@@ -21,6 +21,11 @@ controller:
       ki: 20.0                   # [1/s^2]
       integral_limit: 0.2e-3     # [m]
       max_speed: 0.5e-3          # [m/s]
+  # in contact (free_orient's detector; needs free_orient), core.py ControllerCore._orient_correction / step:
+  contact_orient_correction: pivot  # mode I: pivot (the unloaded model's tip onto the held tip: the straight wire
+                                    # turns about the hole) | full (the blended estimate, as when free)
+  contact_advance: guided           # mode II entered in contact: guided (the stage holds, the vessel guides the
+                                    # tip) | law (seed eqs. 26-27 as when free)
   compensation: identity         # seed eq. 28: identity | seed_eq28 (diag(0.75, 1, 1) on the stage) | 3x3 list
   auto_orient_gain: 1.0          # [1/s]
   auto_orient_max_rate: 0.05     # [rad/s]

@@ -30,7 +30,9 @@ Per tick, cheaply (plain floats on 3- to 6-vectors; the 4x4 / 3x3 law matrices a
      computes it outside the 1 kHz loop);
   3. the complementary filter (laws.TipEstimator) blends each new observation at its stamp;
   4. the law of the mode (seed 000 eqs. 24-27 as laws.mode_orient / mode_advance, with the optional eq. 28
-     compensation and the vision correction laws.TipCorrector), or direct joint jogs in IDLE;
+     compensation and the vision correction laws.TipCorrector), or direct joint jogs in IDLE; with the wire
+     in contact (tip held by tissue), mode I corrects the model's own tip onto the held tip (the wire turns
+     about the hole) and mode II holds the stage (contact_orient_correction, contact_advance);
   5. the backlash take-up planner; 6. the supervisor (limits, force, stale inputs, conditioning).
 """
 
@@ -110,6 +112,10 @@ class ControllerInputs:
     known_force: KnownForce | None = None
 
 
+CONTACT_ORIENT_CORRECTIONS = ("pivot", "full")
+CONTACT_ADVANCES = ("guided", "law")
+
+
 @dataclass
 class CoreParams:
     """Controller parameters (controller.yaml).  Units in the comments of that file."""
@@ -121,6 +127,8 @@ class CoreParams:
     correction: laws.CorrectionGains = field(default_factory=laws.CorrectionGains)
     correction_enabled: bool = True
     free_orient: laws.FreeOrientGains | None = None  # mode I gains, wire free (laws.FreeOrientGains); None: off
+    contact_orient_correction: str = "pivot"  # mode I correction in contact: pivot | full (ControllerCore)
+    contact_advance: str = "guided"  # mode II entered in contact: guided (the stage holds) | law (ControllerCore)
     compensation: np.ndarray | None = None
     auto_orient_gain: float = 1.0
     auto_orient_max_rate: float = 0.05
@@ -165,6 +173,12 @@ class CoreParams:
             raise ValueError(f"controller: unknown keys {sorted(extra)}")
         kw.update(d)
         return cls(**kw)
+
+    def __post_init__(self):
+        for name, allowed in (("contact_orient_correction", CONTACT_ORIENT_CORRECTIONS),
+                              ("contact_advance", CONTACT_ADVANCES)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"controller.{name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")
 
     @classmethod
     def from_yaml(cls, path):
@@ -282,6 +296,8 @@ class ControllerCore:
         self._t = -math.inf
         self._ctx_raw = (False, -math.inf, None, True, "")
         self._estimate = [math.nan] * 4
+        self._prediction = [math.nan] * 4   # the model's own (tip_W0, theta_L2), before vision blending
+        self._guided = False
 
     # ---- model -------------------------------------------------------------------------------------------
     def set_model(self, q, tip_O, tip_angle, J, a):
@@ -315,6 +331,26 @@ class ControllerCore:
     def set_auto_orient(self, on):
         """Auto-orient in ORIENT: theta_L2 driven towards target_angle(x_T) (laws.auto_orient_rate)."""
         self.auto_orient = bool(on)
+
+    def _orient_correction(self, est, dt):
+        """Mode I vision correction (laws.TipCorrector, a tip velocity [m/s] for laws.mode_orient).
+
+        While the wire is free: the blended estimate ``est`` (model + vision) towards the tip reference.
+        While it is in contact (the ContactDetector of ``free_orient``, as of the last tick) and
+        ``contact_orient_correction`` is "pivot" (default): the MODEL's own tip prediction, before vision
+        blending, towards the reference.  The model is the unloaded wire, straight from A along the exit
+        tangent; the reference is the tip where the tissue holds it (the estimate at mode entry, which vision had
+        pulled onto the real tip).  Holding the unloaded tip there is placing the straight wire through the
+        held tip: the stage takes the deflection out and the wire then turns about the hole (or the anchored
+        point on the surface).  Correcting the blended estimate instead ("full", the former law) fights a tip
+        that does not follow the stage: vision shows it held, the integral winds up and the stage loads the
+        wall (measured in the procedure harness, run_procedure over vision seeds 0-3: "full" delivered the stent
+        in 1 of 4 with the wire jammed at 13-21 mN or out of the hole in the others; "pivot" with
+        ``contact_advance`` "guided" in 4 of 4, mode I force falling from the 10 mN of the puncture, drift
+        11-15 um).  Not in the seeds (seed 000 Sec. 4.2's mode I holds the tip of a free wire)."""
+        if self.contact is not None and self.contact.in_contact and self.p.contact_orient_correction == "pivot":
+            return self.corrector.orient(self._prediction, self._tip_ref, dt)
+        return self.corrector.orient(est, self._tip_ref, dt)
 
     # ---- the tick ------------------------------------------------------------------------------------------
     def step(self, t, inputs: ControllerInputs):
@@ -377,6 +413,7 @@ class ControllerCore:
                     for k in range(3)]
             pred.append(mdl.angle + at[0] * dq[0] + at[1] * dq[1] + at[2] * dq[2])
             self._estimate = self.estimator.predict(js_stamp, pred)
+            self._prediction = pred
         if new_obs:
             self._obs_stamp = obs.stamp
             try:
@@ -422,6 +459,13 @@ class ControllerCore:
             self.corrector.reset()
             self.auto_orient = self.auto_orient and m.mode == Mode.ORIENT
             self._tip_ref = tuple(est[:3]) if m.mode in (Mode.ORIENT, Mode.ADVANCE) else _NAN3
+            # mode II through a puncture (contact_advance "guided"): the wire slides through the hole and the
+            # vessel guides the tip along x_T, so the stage holds still for the whole interval; the law's stage
+            # term would move the model's (free) tip along x_T, i.e. the stage sideways by feed * sin(x_T, exit
+            # tangent), which the hole takes as a wall load (measured in the harness: 20-48 mN by the end of
+            # the stent push, with no valid force estimate to stop it)
+            self._guided = (m.mode == Mode.ADVANCE and self.p.contact_advance == "guided"
+                            and self.contact is not None and self.contact.in_contact)
             self._line_point = self._tip_ref
         # the law
         qdot = [0.0] * N_JOINTS
@@ -443,7 +487,7 @@ class ControllerCore:
                     rate, done = laws.auto_orient_rate(est[3], laws.target_angle(m.vessel_direction),
                                                        p.auto_orient_max_rate, p.auto_orient_gain,
                                                        p.auto_orient_tolerance)
-                corr = self.corrector.orient(est, self._tip_ref, dt) if use_corr else (0.0, 0.0, 0.0)
+                corr = self._orient_correction(est, dt) if use_corr else (0.0, 0.0, 0.0)
                 if mdl.Minv is None:
                     raise ValueError("mode_orient: singular orient matrix [J_s J_I; a_s a_I]")
                 x = _matvec(mdl.Minv, (corr[0], corr[1], corr[2], rate))
@@ -452,12 +496,15 @@ class ControllerCore:
                 xT = m.vessel_direction
                 u = (float(xT[0]), float(xT[1]), float(xT[2]))
                 feed, stent = float(cmd.feed_rate), float(cmd.stent_rate)
-                corr = self.corrector.advance(est, self._line_point, u, dt) if use_corr else (0.0, 0.0, 0.0)
-                if mdl.Sinv is None:
-                    raise ValueError("mode_advance: singular stage block J[:, 0:3]")
-                Jt = mdl.Jt          # columns angle_tube, stent_pusher, guide_wire; l dot = (0, stent, feed)
-                target = [feed * u[k] - Jt[k][1] * stent - Jt[k][2] * feed + corr[k] for k in range(3)]
-                qdot[0], qdot[1], qdot[2] = _matvec(mdl.Sinv, target)
+                if self._guided:     # entered in contact: the vessel guides the tip, the stage holds
+                    qdot[0] = qdot[1] = qdot[2] = 0.0
+                else:
+                    corr = self.corrector.advance(est, self._line_point, u, dt) if use_corr else (0.0, 0.0, 0.0)
+                    if mdl.Sinv is None:
+                        raise ValueError("mode_advance: singular stage block J[:, 0:3]")
+                    Jt = mdl.Jt          # columns angle_tube, stent_pusher, guide_wire; l dot = (0, stent, feed)
+                    target = [feed * u[k] - Jt[k][1] * stent - Jt[k][2] * feed + corr[k] for k in range(3)]
+                    qdot[0], qdot[1], qdot[2] = _matvec(mdl.Sinv, target)
                 qdot[STENT_PUSHER] = stent
                 qdot[GUIDE_WIRE] = feed
             elif enabled and mdl is None:
@@ -498,7 +545,9 @@ class ControllerCore:
             m.fault(res.fault)
         reasons.extend(res.reasons)
         if self.contact is not None:  # gains for the next tick (laws.FreeOrientGains)
-            free = not self.contact.update(t, res.force_bound) and m.mode == Mode.ORIENT and not self.auto_orient
+            known = force is not None and force.valid      # an estimate that failed is no evidence either way
+            free = not self.contact.update(t, res.force_bound if known else math.nan) and m.mode == Mode.ORIENT \
+                and not self.auto_orient
             if free != self._free_gains:
                 self._free_gains = free
                 self.estimator.gain = p.free_orient.estimator_gain if free else p.estimator_gain

@@ -242,9 +242,10 @@ class FreeOrientGains:
     (not auto-orient: in the procedure it aligns a wire already through the vessel wall, where the force
     estimate comes and goes; with these gains there the tube turned 0.74 mm further and the stent stayed on the
     wire, measured with run_procedure), and only while the wire is free: it counts as in contact from the tick
-    the supervisor's upper force bound [N] reaches ``force_on`` until it has stayed below ``force_off`` for
-    ``hold`` [s] (hysteresis; a missing estimate counts as 0 N, the hold rides over estimates dropped in
-    contact).  estimator_gain [-], correction (CorrectionGains).
+    the supervisor's upper force bound [N] reaches ``force_on`` until valid estimates have stayed below
+    ``force_off`` for ``hold`` [s] (hysteresis; a tick without a valid estimate changes nothing).  In contact the
+    core's contact laws apply (ControllerCore: contact_orient_correction, contact_advance).  estimator_gain [-],
+    correction (CorrectionGains).
     """
 
     force_on: float = 3e-3
@@ -272,8 +273,12 @@ class ContactDetector:
         self._t_low = -math.inf  # since when the bound has been below force_off [s]
 
     def update(self, t: float, force_bound: float) -> bool:
-        """Feed the upper force bound [N] at time t [s] (nan or a missing estimate: pass 0); True in contact."""
-        b = force_bound if math.isfinite(force_bound) else 0.0
+        """Feed the upper force bound [N] at time t [s]; nan when there is no valid estimate, which changes
+        nothing (a fit that failed is no evidence of contact or of none: on a wire kinked at a vessel entry the
+        estimate fails for seconds while the tip stays in the vessel).  True in contact."""
+        if not math.isfinite(force_bound):
+            return self.in_contact
+        b = force_bound
         if b >= self.s.force_on:
             self.in_contact = True
             self._t_low = math.inf

@@ -508,7 +508,8 @@ def test_no_fault_before_the_first_joint_state():
 
 def test_contact_detector_thresholds_hysteresis_and_hold():
     """In contact from the tick the bound reaches force_on (not below it); free again only after the bound has
-    stayed below force_off for `hold` seconds; the band between resets that clock; nan counts as 0 N."""
+    stayed below force_off for `hold` seconds; the band between resets that clock; nan (no valid estimate)
+    changes nothing: neither contact nor its end, nor the hold's clock."""
     s = laws.FreeOrientGains(force_on=3e-3, force_off=1.5e-3, hold=0.5)
     d = laws.ContactDetector(s)
     assert not d.update(0.0, 0.0)
@@ -517,9 +518,11 @@ def test_contact_detector_thresholds_hysteresis_and_hold():
     assert d.update(0.3, 1e-3) and d.update(0.3 + 0.5 - 1e-6, 1e-3)   # below force_off, hold not yet over
     assert not d.update(0.8, 1e-3)                        # hold over
     assert d.update(1.0, 5e-3)
-    assert d.update(1.1, float("nan")) and d.update(1.3, 2e-3)        # nan = 0 N, then the band resets the clock
-    assert d.update(1.4, 0.0) and d.update(1.8, 0.0)      # 0.4 s below force_off since 1.4 s
+    assert d.update(1.1, float("nan")) and d.update(1.3, 2e-3)        # no estimate, then the band resets the clock
+    assert d.update(1.4, 0.0) and d.update(1.6, float("nan")) and d.update(1.8, 0.0)  # 0.4 s below since 1.4 s
     assert not d.update(1.9, 0.0)
+    assert not d.update(2.0, float("nan"))               # free stays free
+    assert d.update(3.0, 5e-3) and d.update(13.0, float("nan"))       # ten seconds without an estimate: in contact
     with pytest.raises(ValueError):
         laws.FreeOrientGains(force_on=1e-3, force_off=2e-3)
     with pytest.raises(ValueError):
@@ -569,3 +572,79 @@ def test_free_orient_gains_only_in_manual_orient_without_contact():
     t += DT
     st = tick(t)
     assert not st.free_orient_gains and gains() == (p.estimator_gain, p.correction)
+
+
+def _held_tip_core(contact_orient_correction):
+    """A core in ORIENT whose wire tip the tissue holds at H, 40 um across the unloaded model's tip (the
+    deflection of a loaded wire), with the force bound at force_on (in contact); the estimate converged onto
+    the observed H before the mode change, so H is the tip reference.  Returns (core, robot, q, t, H, force)."""
+    rob = StraightWireRobot()
+    core = make_core(contact_orient_correction=contact_orient_correction)
+    q = Q0.copy()
+    tip0, ang = world_tip(rob, q)
+    H = tip0 + np.array([-math.sin(ang), math.cos(ang), 0.0]) * 40e-6
+
+    def held(t):
+        return Observation(tip=H - q[:3], tip_angle=ang, stamp=t)
+    force = ForceInput(np.array([0.0, core.p.free_orient.force_on, 0.0]), np.eye(2) * 1e-12, 0.0)
+    t = 0.0
+    for _ in range(300):
+        t += DT
+        force.stamp = t
+        core.step(t, ControllerInputs(q, t, held(t), force, cmd_at(t)))
+    assert core.set_mode(Mode.ORIENT, [math.cos(ang), math.sin(ang), 0.0])[0]
+    return core, rob, q, t, H, force, held
+
+
+@pytest.mark.parametrize("law", ["pivot", "full"])
+def test_contact_orient_pivot_places_the_unloaded_wire_through_the_held_tip(law):
+    """Mode I in contact, no angle rate, the tip held by the tissue (it does not follow the stage).  "pivot"
+    drives the stage until the UNLOADED model's tip lies on the held tip H, i.e. the straight wire through H
+    (the deflection taken out), with the tip estimate and the reference left where they were; "full" (the
+    blended estimate, already on H) leaves the stage where it is.  Checked on the stage the core drove."""
+    core, rob, q, t, H, force, held = _held_tip_core(law)
+    q0 = q.copy()
+    for _ in range(10000):                     # 10 s (the PI settles with tau 1.7 s), integrating the stage
+        t += DT
+        force.stamp = t
+        qd, st = core.step(t, ControllerInputs(q, t, held(t), force, cmd_at(t)))
+        assert st.mode == Mode.ORIENT and st.in_contact
+        q[:3] += qd[:3] * DT
+        assert np.all(qd[3:] == 0.0)            # no angle rate asked: the tubes stand
+    model_tip = world_tip(rob, q)[0]
+    if law == "pivot":
+        np.testing.assert_allclose(model_tip, H, atol=0.5e-6)
+        np.testing.assert_allclose(q[:3] - q0[:3], H - world_tip(rob, q0)[0], atol=0.5e-6)
+    else:
+        np.testing.assert_allclose(q[:3], q0[:3], atol=1e-6)
+
+
+@pytest.mark.parametrize("in_contact", [True, False])
+def test_advance_entered_in_contact_holds_the_stage(in_contact):
+    """Mode II with x_T 1.5 deg off the wire (within the 2 deg that ADVANCE accepts): entered free, the law (seed
+    eqs. 26-27) moves the stage to keep the model tip on x_T (feed * |x_T - wire direction|); entered in contact (the tip through the vessel wall), the stage
+    holds and only the wire feeds ("guided": the vessel guides the tip), for the whole interval even when the
+    force estimate then falls below force_off or fails."""
+    rob = StraightWireRobot()
+    core = make_core()
+    q = Q0.copy()
+    ang = world_tip(rob, q)[1]
+    f_on = core.p.free_orient.force_on if in_contact else 0.0
+    t = 0.0
+    for _ in range(300):
+        t += DT
+        core.step(t, ControllerInputs(q, t, obs_at(rob, q, t), ForceInput(np.array([0, f_on, 0]), np.eye(2) * 1e-12, t),
+                                      cmd_at(t)))
+    xT = np.array([math.cos(ang + math.radians(1.5)), math.sin(ang + math.radians(1.5)), 0.0])
+    assert core.set_mode(Mode.ADVANCE, xT)[0]
+    feed = 0.2e-3
+    for k in range(200):
+        t += DT
+        f = ForceInput(np.zeros(3), np.eye(2) * 1e-12, t, valid=k % 2 == 0)   # near zero, or no estimate
+        qd, st = core.step(t, ControllerInputs(q, t, obs_at(rob, q, t), f, cmd_at(t, feed_rate=feed)))
+    assert st.mode == Mode.ADVANCE and qd[5] == pytest.approx(feed)
+    stage = np.linalg.norm(qd[:3])
+    if in_contact:
+        assert stage == 0.0
+    else:
+        assert stage == pytest.approx(feed * 2 * math.sin(math.radians(0.75)), rel=0.05)  # |x_T - wire direction|
