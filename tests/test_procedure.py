@@ -29,10 +29,13 @@ def _segment_mask(log, script, name):
     return (log.t >= script._starts[i]) & (log.t < script._starts[i + 1])
 
 
-@pytest.fixture(scope="module")
-def run():
+@pytest.fixture(scope="module", params=[0, 1], ids=lambda s: f"vision_seed{s}")
+def run(request):
+    """The procedure as the demo plays it (run_procedure's default: the demo's watching operator), for two
+    seeds of the synthetic vision noise: one tuned seed is not a procedure (before the contact-aware mode I
+    correction, seeds 1-3 left the wire jammed or out of the hole)."""
     script = JoystickScript.from_yaml(DEMO_JOYSTICK_YAML)
-    cl, log = run_procedure(fast_vision=True)
+    cl, log = run_procedure(fast_vision=True, seed=request.param)
     with open(default_scene_path()) as fh:
         scene_doc = yaml.safe_load(fh)
     return cl, log, script, scene_doc
@@ -41,7 +44,9 @@ def run():
 def test_procedure_fits_the_demo_budget(run):
     _, log, script, _ = run
     assert script.duration <= 90.0          # the ROS demo must finish in < 3 min with start-up
-    assert log.t[-1] >= script.duration - 2e-3
+    # the watching operator played it to its end (its waits and the stent push's early end included) in time:
+    # run_procedure stops when the script has ended, else at duration + max_pause_s
+    assert log.t[-1] <= 90.0 and log.mode[-1] == Mode.IDLE
 
 
 def test_every_mode_request_is_accepted_and_nothing_faults(run):
@@ -49,7 +54,12 @@ def test_every_mode_request_is_accepted_and_nothing_faults(run):
     assert log.fault == ""
     assert not np.any(log.mode == int(Mode.FAULT))
     requests = [text for _, text in log.events if text.startswith("request")]
-    assert len(requests) >= 4 and all(text.endswith("accepted") for text in requests), log.events
+    accepted = [text.split()[1].rstrip(":") for text in requests if text.endswith("accepted")]
+    assert accepted == ["IDLE", "ORIENT", "ADVANCE", "IDLE"], log.events
+    # the only refusals: ADVANCE pressed while auto-orient was still turning the wire (the operator presses again)
+    refused = [text for text in requests if not text.endswith("accepted")]
+    assert all(text.startswith("request ADVANCE: refused: wire not parallel") for text in refused), refused
+    assert len(refused) <= 10, refused
     # the seed's order: IDLE (poke) -> ORIENT -> ADVANCE -> IDLE
     order = [m for i, m in enumerate(log.mode) if i == 0 or m != log.mode[i - 1]]
     assert order == [Mode.IDLE, Mode.ORIENT, Mode.ADVANCE, Mode.IDLE]

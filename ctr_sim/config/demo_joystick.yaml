@@ -21,6 +21,7 @@ segments:
   - {name: poke, duration: 2.9, axes: {stage_y: -0.3}, buttons: [deadman]}
   # punctured (at ~4.35 s in the harness): back off a little so the wall is not loaded any more than needed
   - {name: relieve, duration: 0.5, axes: {stage_y: 0.3}, buttons: [deadman]}
+  - {name: seat, duration: 0.3, axes: {wire_feed: 0.5}, buttons: [deadman]}
   - {name: settle_in_vessel, duration: 0.3, buttons: [deadman]}
   # (c) mode I: turn the wire parallel to the vessel with the tip held still (auto-orient to x_T)
   - {name: mode_orient, duration: 0.2, buttons: [deadman, mode_orient]}
@@ -30,12 +31,13 @@ segments:
   - {name: orient, duration: 12.0, buttons: [deadman]}
   # (d) mode II: feed the guide wire along the vessel; the stent pusher follows inside the angle tube
   - {name: mode_advance, duration: 0.2, buttons: [deadman, mode_advance]}
-  - {name: advance, duration: 8.0, axes: {wire_feed: 0.8, stent_pusher: 1.0}, buttons: [deadman]}
+  - {name: advance, duration: 8.0, axes: {wire_feed: 0.8, stent_pusher: 0.8}, buttons: [deadman]}
   # (e) push the stent along the wire into the vessel to its target
-  - {name: stent_push, duration: 9.0, axes: {stent_pusher: 1.0}, buttons: [deadman]}
+  #     the operator watches the stent and stops at its target depth (scene.yaml stent.target_depth: `until`)
+  - {name: stent_push, duration: 9.0, axes: {stent_pusher: 1.0}, buttons: [deadman], until: stent_at_target}
   - {name: stent_settle, duration: 0.5, buttons: [deadman]}
   # (f) retract the guide wire and the pusher out of the vessel (mode II keeps the tip on the vessel line)
-  - {name: wire_retract, duration: 6.4, axes: {wire_feed: -1.0, stent_pusher: -1.0}, buttons: [deadman]}
+  - {name: wire_retract, duration: 7.2, axes: {wire_feed: -1.0, stent_pusher: -1.0}, buttons: [deadman]}
   - {name: mode_idle, duration: 0.2, buttons: [deadman, mode_idle]}
   - {name: raise_stage, duration: 2.0, axes: {stage_y: 0.8}, buttons: [deadman]}
   - {name: release, duration: 0.5, buttons: []}

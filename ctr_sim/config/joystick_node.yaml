@@ -9,4 +9,5 @@ joystick:
     watch_controller: false      # keep the script's time from controller/state (WatchfulPlayer): wait while held
     hold_reasons: ["force sensing lost", "observation stale"]   # controller/state reasons (prefixes) to wait for
     recover_from_fault: false    # with watch_controller: reset a FAULT and enter the script's mode again
+    confirm_modes: false         # with watch_controller: after a mode press, wait until the controller shows it
     max_pause_s: 60.0            # [s] the longest the script's clock stops in all

@@ -57,6 +57,9 @@ ctr_force:
     # clamp"; ~30-50 ms per such frame). Demo runs: force unknown 31.6 s of the turn without; with it 4.1 s in
     # one run, 33.3 s in another (the fit runs n to its bound there: README "Known gaps").
     free_clamp: fallback
+    # the procedure seats the tip ~0.07 mm deep before mode I (demo_joystick.yaml "seat"): a whole-wire fit then
+    # has no explanation for the kink at the hole; fit the wire loaded at the hole (estimate_force_through_hole)
+    through_hole: fallback
     prior_nodes: 9               # quadrature nodes of the prior's posterior (CPU at 10 Hz)
 
 ctr_controller:
@@ -85,4 +88,5 @@ ctr_joystick:
     # seconds ended before it punctured), and a FAULT is reset and the script's mode entered again
     watch_controller: true
     recover_from_fault: true
+    confirm_modes: true          # a refused mode request (ADVANCE before the wire is parallel) is pressed again
     max_pause_s: 45.0            # [s] the script never waits longer in all (the demo's budget is 3 min)

@@ -62,7 +62,7 @@ from ctr_kinematics.stent_robot import StentRobot, default_robot_yaml
 from ctr_vision.segment import Calibration, GuideWireSegmenter
 
 from .axes import StageDriverModel, load_axes
-from .joystick_script import JoystickScript
+from .joystick_script import JoystickScript, WatchfulPlayer
 from .render import (ImageDefects, MicroscopeRenderer, Scene as RenderScene, Stent, Tissue, Vessel,
                      polyline_arc_length)
 from .world import Scene, World, default_scene_path
@@ -75,6 +75,7 @@ TELEOP_YAML = os.path.join(_REPO, "ctr_control", "config", "teleop.yaml")
 DRIVER_YAML = os.path.join(_SIM_CONFIG, "driver.yaml")
 MICROSCOPE_YAML = os.path.join(_SIM_CONFIG, "microscope.yaml")
 DEMO_JOYSTICK_YAML = os.path.join(_SIM_CONFIG, "demo_joystick.yaml")
+SUITE_YAML = os.path.join(_SIM_CONFIG, "suite.yaml")
 DT = 1e-3  # [s] the 1 kHz control tick (seed 000 Sec. 6.1)
 
 
@@ -405,13 +406,21 @@ class ClosedLoop:
         return (np.array([*(est.normal_force * nrm), 0.0]), est.normal_force_std ** 2 * np.outer(nrm, nrm), True)
 
     # ------------------------------------------------------------------ the loop
-    def run(self, source, duration: float) -> ClosedLoopLog:
-        """Run for ``duration`` [s] of simulated time.  ``source``: a JoystickScript, a path to its YAML, or a
-        function t [s] -> (axes, buttons) (sensor_msgs/Joy content, ctr_control.teleop map).  Returns the log.
+    def run(self, source, duration: float, until=None) -> ClosedLoopLog:
+        """Run for ``duration`` [s] of simulated time.  ``source``: a JoystickScript, a path to its YAML, a
+        WatchfulPlayer (it sees the controller's state of the previous tick, as the joystick node sees
+        controller/state), or a function t [s] -> (axes, buttons) (sensor_msgs/Joy content, ctr_control.teleop map).
+        ``until``: optional function () -> bool, asked at every joystick sample; true ends the run there.  Returns the log.
         Raises ValueError for a bad source or duration; RuntimeError from the world (equilibrium not found)."""
         if isinstance(source, str):
             source = JoystickScript.from_yaml(source)
-        sample = source.sample if isinstance(source, JoystickScript) else source
+        seen = {"mode": None, "text": ""}   # what a watching operator sees: the latest controller state
+        if isinstance(source, WatchfulPlayer):
+            player = source
+            sample = lambda t: player.step(p.joy_period, seen["mode"], seen["text"],  # noqa: E731
+                                           self.scene.operator_conditions(self.world.stent_depth))[:2]
+        else:
+            sample = source.sample if isinstance(source, JoystickScript) else source
         if not callable(sample):
             raise ValueError("source must be a JoystickScript, a YAML path or a function t -> (axes, buttons)")
         if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
@@ -440,6 +449,9 @@ class ClosedLoop:
         for k in range(n):
             t = k * DT
             if k % every_joy == 0:
+                if until is not None and until():
+                    n = k
+                    break
                 axes, buttons = sample(t)
                 out = self.teleop.update(t, axes, buttons)
                 if out.mode_request is not None:
@@ -458,6 +470,8 @@ class ClosedLoop:
             q_enc = drv.measured()["position"]
             qdot, cs = core.step(t, ControllerInputs(joints=q_enc, joints_stamp=t, observation=obs_in,
                                                      force=force_in, command=cmd, jacobian=jac_in))
+            seen["mode"] = int(cs.mode)     # controller/state's mode and fault text (controller_node)
+            seen["text"] = cs.fault if cs.mode == Mode.FAULT else "; ".join(r for r in cs.reasons if r)
             if cs.fault and not log.fault:
                 log.fault = cs.fault
                 log.events.append((t, "FAULT: " + cs.fault))
@@ -491,6 +505,10 @@ class ClosedLoop:
             if (k + 1) % every_cam == 0:
                 pending.append(self._frame(st, drv.measured()["position"], t1, frame, log))
                 frame += 1
+        for f in dataclasses.fields(log):   # an early end: the ticks run so far
+            col = getattr(log, f.name)
+            if isinstance(col, np.ndarray) and len(col) > n:
+                setattr(log, f.name, col[:n])
         return log
 
     def _frame(self, st, q_enc, stamp, frame, log):
@@ -543,13 +561,33 @@ def procedure_settings(scene_yaml: str | None = None) -> dict:
     return out
 
 
+def demo_operator(script: JoystickScript) -> WatchfulPlayer:
+    """The demo's scripted operator: a WatchfulPlayer with the joystick node's settings in the suite
+    (suite.yaml ``ctr_joystick`` over joystick_node.yaml's defaults: hold reasons, FAULT recovery, mode
+    confirmation, pause budget), so that the harness plays the script as `make demo` does."""
+    params = {}
+    for path, key in ((os.path.join(_SIM_CONFIG, "joystick_node.yaml"), "joystick"), (SUITE_YAML, "ctr_joystick")):
+        with open(path, encoding="utf-8") as fh:
+            params.update(((yaml.safe_load(fh) or {}).get(key) or {}).get("ros__parameters") or {})
+    watch = bool(params.get("watch_controller", False))
+    return WatchfulPlayer(script, params.get("hold_reasons", []) if watch else (),
+                          recover=watch and bool(params.get("recover_from_fault", False)),
+                          max_pause_s=float(params.get("max_pause_s", 60.0)),
+                          confirm_modes=watch and bool(params.get("confirm_modes", False)))
+
+
 def run_procedure(script: str = DEMO_JOYSTICK_YAML, scene_yaml: str | None = None, duration: float | None = None,
-                  **overrides) -> tuple[ClosedLoop, ClosedLoopLog]:
+                  watchful: bool = True, **overrides) -> tuple[ClosedLoop, ClosedLoopLog]:
     """The scripted stent delivery (demo_joystick.yaml) in the harness, from scene.yaml's ``procedure`` start
-    (initial joints, camera placement).  overrides: ClosedLoopParams fields.  duration default: the script's."""
+    (initial joints, camera placement).  watchful: play it with the demo's operator (demo_operator), else as a
+    time-based script.  overrides: ClosedLoopParams fields.  duration default: the script's plus the
+    operator's pause budget (max_pause_s), after which it stops at the end of the script."""
     js = JoystickScript.from_yaml(script)
     ps = procedure_settings(scene_yaml)
     kw = dict(initial_joints=ps["initial_joints"], camera_origin_px=ps["camera_origin_px"])
     kw.update(overrides)
     cl = ClosedLoop(scene=scene_yaml or default_scene_path(), params=ClosedLoopParams(**kw))
-    return cl, cl.run(js, duration or js.duration)
+    if not watchful:
+        return cl, cl.run(js, duration or js.duration)
+    player = demo_operator(js)
+    return cl, cl.run(player, duration or js.duration + player.max_pause_s, until=lambda: player.t >= js.duration)

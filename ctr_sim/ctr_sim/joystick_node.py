@@ -15,8 +15,9 @@ exits with code 0 (through the standard clean shutdown of ctr_common.node_util.r
 With ``watch_controller`` true the script's time is kept by ctr_sim.joystick_script.WatchfulPlayer from
 controller/state (ctr_msgs/ControllerState, LATCHED_QOS; a state older than 0.5 s counts as none): the clock
 stops while the controller holds for one of ``hold_reasons``, and with ``recover_from_fault`` a FAULT is reset
-and the script's mode entered again, as an operator watching the screen would; ``max_pause_s`` bounds the
-stops.  Diagnostics report the script time, the time paused and the recoveries.
+and the script's mode entered again, as an operator watching the screen would; with ``confirm_modes`` the
+script waits after each mode press until the controller shows that mode (a refused request is pressed again);
+``max_pause_s`` bounds the stops.  Diagnostics report the script time, the time paused and the recoveries.
 """
 from __future__ import annotations
 
@@ -58,6 +59,8 @@ class JoystickNode(Node):
                                "controller/state fault-text prefixes that stop the script's clock (string list)")
         recover = bool(declare(self, "recover_from_fault", False, "reset a FAULT and enter the script's mode "
                                "again (bool)"))
+        confirm = bool(declare(self, "confirm_modes", False, "with watch_controller: after a mode press, wait "
+                               "until controller/state shows that mode, pressing again every second (bool)"))
         max_pause = declare(self, "max_pause_s", 60.0, "the longest the script's clock stops in all [s]")
         if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= 1000.0):
             raise ValueError(f"parameter rate_hz must be in (0, 1000] Hz, got {rate_hz!r}")
@@ -66,7 +69,7 @@ class JoystickNode(Node):
         self.script_path = script or share_file("ctr_sim", "config", "demo_joystick.yaml")
         self.script = JoystickScript.from_yaml(self.script_path)
         self.player = WatchfulPlayer(self.script, hold_reasons if watch else (), recover=watch and recover,
-                                     max_pause_s=float(max_pause), loop=self.loop)
+                                     max_pause_s=float(max_pause), loop=self.loop, confirm_modes=watch and confirm)
         self._state = None          # (mode, fault text, node clock [s] when received)
         self._last_tick = None      # node clock [s] of the previous tick
         self._delay = float(delay)

@@ -14,6 +14,8 @@ YAML format::
         axes: {stage_z: -0.5}          # mapping name-or-index -> value in [-1, 1], or a full list; missing = 0
         axes_end: {stage_z: 0.0}       # optional: linear ramp from `axes` (at the start) to `axes_end` (at the end)
         buttons: [deadman]             # buttons HELD during the segment (names or indices); others released
+        until: stent_at_target         # optional, for a WatchfulPlayer that is told the condition (CONDITIONS):
+                                       # the segment ends when it holds, and is held at its last sample until then
 
 Segment k covers the half-open interval [t_k, t_k + duration_k): at a boundary the next segment's values apply.
 Before t = 0 is an error; from ``duration`` on, everything is released (axes 0, buttons 0: deadman off).
@@ -23,11 +25,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from ctr_common.validate import load_yaml
+
+# What a watching operator can judge from the microscope image (WatchfulPlayer's ``conditions``):
+#   stent_at_target: the stent's proximal end has reached the scene's target depth in the vessel
+CONDITIONS = ("stent_at_target",)
 
 # The teleop button/axis map (DESIGN.md OperatorCommand; the teleop node implements it).
 AXIS_NAMES = ("stage_x", "stage_y", "stage_z", "wire_angle", "wire_feed", "stent_pusher")
@@ -41,6 +47,7 @@ class Segment:
     axes_start: tuple[float, ...]
     axes_end: tuple[float, ...]
     buttons: tuple[int, ...]  # 0/1 per button
+    until: str | None = None  # a name of CONDITIONS (WatchfulPlayer) or None
 
 
 def _index(key: Any, names: Sequence[str], count: int, where: str) -> int:
@@ -111,7 +118,7 @@ class JoystickScript:
             where = f"{source}: segments[{k}]"
             if not isinstance(seg, dict):
                 raise ValueError(f"{where}: must be a mapping")
-            unknown = set(seg) - {"name", "duration", "axes", "axes_end", "buttons"}
+            unknown = set(seg) - {"name", "duration", "axes", "axes_end", "buttons", "until"}
             if unknown:
                 raise ValueError(f"{where}: unknown keys {sorted(unknown)}")
             name = str(seg.get("name", f"segment_{k}"))
@@ -129,7 +136,10 @@ class JoystickScript:
             buttons = [0] * n_buttons
             for b in held:
                 buttons[_index(b, BUTTON_NAMES, n_buttons, f"{where}.buttons")] = 1
-            segments.append(Segment(name, float(duration), start, end, tuple(buttons)))
+            until = seg.get("until")
+            if until is not None and until not in CONDITIONS:
+                raise ValueError(f"{where}.until: unknown condition {until!r} (known: {list(CONDITIONS)})")
+            segments.append(Segment(name, float(duration), start, end, tuple(buttons), until))
         return cls(segments, n_axes, n_buttons)
 
     @classmethod
@@ -146,6 +156,10 @@ class JoystickScript:
         if t >= self.duration:
             return None
         return int(np.searchsorted(self._starts, t, side="right") - 1)
+
+    def segment_end(self, k: int) -> float:
+        """End time [s] of segment k (its half-open interval's upper bound)."""
+        return float(self._starts[k + 1])
 
     def sample(self, t: float) -> tuple[list[float], list[int]]:
         """Joy axes (floats in [-1, 1]) and buttons (0/1) at time t [s] since the start of the program."""
@@ -178,6 +192,14 @@ class WatchfulPlayer:
       mode (the last mode button before the current segment, and auto_orient when the script had pressed it
       in that mode, since leaving ORIENT clears it), each for ``press_s`` with a release in between, and plays
       on from where the script stood.  Without IDLE ``retry_s`` after a reset press, it presses it again.
+    - With ``confirm_modes`` true, at the end of a segment that pressed a mode button the clock stops until the
+      controller reports that mode: a request it refused (ADVANCE before the wire is parallel to x_T, say) is
+      pressed again every ``retry_s`` (a release, then the button, each for ``press_s``), as an operator who
+      watches the mode display would; a time-based script would play the feed in the wrong mode.
+    - A segment with ``until`` (a name of CONDITIONS) ends as soon as the caller reports that condition true,
+      and the clock stops at its end until then (the stick held where the segment left it): "push the stent
+      until it sits at its target", as an operator who watches it would.  Without a report (``conditions``
+      None, or the name missing) the segment plays as written.
     - The clock never stops for more than ``max_pause_s`` in all; then the script plays on as written.
     - With ``loop`` true the script starts again at its end (script time modulo its duration); otherwise the
       script time runs past the duration and the sample is all released.
@@ -185,7 +207,8 @@ class WatchfulPlayer:
     """
 
     def __init__(self, script: JoystickScript, hold_reasons: Sequence[str] = (), recover: bool = False,
-                 press_s: float = 0.2, max_pause_s: float = 60.0, retry_s: float = 1.0, loop: bool = False):
+                 press_s: float = 0.2, max_pause_s: float = 60.0, retry_s: float = 1.0, loop: bool = False,
+                 confirm_modes: bool = False):
         if not (math.isfinite(press_s) and press_s > 0.0):
             raise ValueError(f"press_s must be finite and > 0 s, got {press_s!r}")
         if not (math.isfinite(retry_s) and retry_s > 0.0):
@@ -199,12 +222,24 @@ class WatchfulPlayer:
         self.max_pause_s = float(max_pause_s)
         self.retry_s = float(retry_s)
         self.loop = bool(loop)
+        self.confirm_modes = bool(confirm_modes)
         self.t = 0.0
         self.paused_s = 0.0
         self.recoveries = 0
         self._presses: list[tuple[tuple[int, ...], float]] = []  # (buttons, seconds left) to play before the script
         self._waiting_idle = False
         self._waited = 0.0          # [s] waited for IDLE since the last reset press
+        self._confirm_wait = 0.0    # [s] waited for a requested mode since the last press
+        # per segment, the buttons it presses (the teleop acts on presses, not on buttons held across segments)
+        # and the mode button among them (None: none; of two, the teleop obeys the later)
+        self._edges: list[set[str]] = []
+        before: set[str] = set()
+        for seg in script.segments:
+            on = {BUTTON_NAMES[i] for i, v in enumerate(seg.buttons) if v and i < len(BUTTON_NAMES)}
+            self._edges.append(on - before)
+            before = on
+        self._requests = [max(e & set(_MODE_BUTTONS), key=_MODE_BUTTONS.get) if e & set(_MODE_BUTTONS) else None
+                          for e in self._edges]
 
     def held(self, mode, fault_text: str) -> bool:
         """Whether the controller holds: a FAULT (nothing moves; the clock waits for the reset), or a reason of
@@ -225,14 +260,10 @@ class WatchfulPlayer:
     def _reentry(self) -> list[tuple[int, ...]]:
         """The presses that put the controller back into the mode the script had set by time self.t."""
         k = self.script.segment_at(min(self.t, self.script.duration - 1e-9))
-        mode_press, auto, before = None, False, set()
-        for seg in self.script.segments[:k + 1]:
-            on = {BUTTON_NAMES[i] for i, v in enumerate(seg.buttons) if v and i < len(BUTTON_NAMES)}
-            edges = on - before         # the teleop acts on presses, not on buttons held across segments
-            before = on
-            pressed = edges & set(_MODE_BUTTONS)
-            if pressed:
-                mode_press, auto = max(pressed, key=_MODE_BUTTONS.get), False  # teleop: the later wins
+        mode_press, auto = None, False
+        for edges, request in zip(self._edges[:k + 1], self._requests[:k + 1]):
+            if request is not None:
+                mode_press, auto = request, False
             if "auto_orient" in edges and mode_press == "mode_orient":
                 auto = not auto         # a toggle (ctr_control.teleop)
         presses = []
@@ -242,7 +273,18 @@ class WatchfulPlayer:
                 presses.append(self._button_vector("auto_orient"))
         return presses
 
-    def step(self, dt: float, mode=None, fault_text: str = "") -> tuple[list[float], list[int], float]:
+    def _unconfirmed(self, dt: float, mode) -> str | None:
+        """With confirm_modes: the mode button whose request the controller has not yet confirmed when the clock
+        would now leave the segment that pressed it (None: nothing to wait for, or no controller state known)."""
+        if not self.confirm_modes or mode is None or not self.t < self.script.duration:
+            return None
+        k = self.script.segment_at(self.t)
+        if self.t + dt < self.script.segment_end(k) or self._requests[k] is None:
+            return None
+        return self._requests[k] if mode != _MODE_BUTTONS[self._requests[k]] else None
+
+    def step(self, dt: float, mode=None, fault_text: str = "",
+             conditions: Mapping[str, bool] | None = None) -> tuple[list[float], list[int], float]:
         if not (math.isfinite(dt) and dt >= 0.0):
             raise ValueError(f"dt must be finite and >= 0 s, got {dt!r}")
         zeros = [0.0] * self.script.axes_count
@@ -270,9 +312,27 @@ class WatchfulPlayer:
                     self._waited = 0.0
                     self._presses = [(self._button_vector("mode_idle"), self.press_s)]
             return zeros, list(self._button_vector()), self.t
+        unconfirmed = self._unconfirmed(dt, mode)
+        k = self.script.segment_at(self.t) if self.t < self.script.duration else None
+        until = self.script.segments[k].until if k is not None else None
+        met = None if until is None or conditions is None or until not in conditions else bool(conditions[until])
+        if met and unconfirmed is None:
+            self.t = self.script.segment_end(k)    # done: on to the next segment
         if self.held(mode, fault_text) and self.paused_s < self.max_pause_s and self.t < self.script.duration:
             self.paused_s += dt
+        elif met is False and self.t + dt >= self.script.segment_end(k) and self.paused_s < self.max_pause_s:
+            # not there yet: play to the segment's end, then keep the stick there with the clock stopped
+            end = max(self.t, math.nextafter(self.script.segment_end(k), -math.inf))
+            self.paused_s += dt - (end - self.t)
+            self.t = end
+        elif unconfirmed is not None and self.paused_s < self.max_pause_s:
+            self.paused_s += dt
+            self._confirm_wait += dt
+            if self._confirm_wait >= self.retry_s:   # refused (or lost): release, then press the mode button again
+                self._confirm_wait = 0.0
+                self._presses = [(self._button_vector(), self.press_s), (self._button_vector(unconfirmed), self.press_s)]
         else:
+            self._confirm_wait = 0.0
             self.t += dt
             if self.loop and self.t >= self.script.duration:
                 self.t = math.fmod(self.t, self.script.duration)

@@ -155,6 +155,14 @@ class Scene:
     def from_yaml(cls, path: str) -> "Scene":
         return cls.from_dict(load_yaml(path), source=str(path))
 
+    def operator_conditions(self, stent_depth: float) -> dict[str, bool]:
+        """What the scripted operator judges from the image (ctr_sim.joystick_script.CONDITIONS), given the
+        stent's depth [m] in the vessel (World.stent_depth; nan: not in it): stent_at_target = the proximal end
+        has reached stent.target_depth.  Empty when the scene sets no target."""
+        if not math.isfinite(self.stent_target_depth):
+            return {}
+        return {"stent_at_target": bool(math.isfinite(stent_depth) and stent_depth >= self.stent_target_depth)}
+
 
 @dataclass
 class WorldState:

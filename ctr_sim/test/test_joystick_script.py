@@ -196,3 +196,58 @@ def test_player_presses_a_refused_reset_again_and_rejects_bad_arguments():
         WatchfulPlayer(s, max_pause_s=float("nan"))
     with pytest.raises(ValueError, match="dt"):
         p.step(-1.0)
+
+
+def test_player_waits_for_a_refused_mode_and_presses_it_again():
+    """confirm_modes: at the end of the segment that pressed ORIENT the clock stops while the controller still
+    shows IDLE (the request refused); the button is released and pressed again every retry_s; once the
+    controller shows ORIENT the script plays on from there.  Without confirm_modes it plays as written."""
+    s = JoystickScript.from_dict(WATCH)
+    p = WatchfulPlayer(s, confirm_modes=True, press_s=0.1, retry_s=0.5)
+    presses, prev, t_seen = 0, set(), []
+    for _ in range(100):                       # 2 s, the controller refusing ORIENT throughout
+        axes, buttons, t = p.step(DT, MODE_IDLE, "")
+        names = _names(buttons)
+        presses += "mode_orient" in names and "mode_orient" not in prev
+        prev = names
+        t_seen.append(t)
+    end_orient = 1.2                           # jog 1.0 s + orient 0.2 s
+    assert max(t_seen) < end_orient and max(t_seen) == pytest.approx(end_orient, abs=DT + 1e-9)
+    # the script's own press, then one every retry_s + press_s (release) while waiting (~0.8 s of 2 s: 1-2 more)
+    assert presses >= 2
+    assert 0.0 < p.paused_s <= 2.0 - max(t_seen) + 1e-9       # stopped, and the re-presses take the rest
+    for _ in range(10):                        # accepted: on to "auto"
+        _, buttons, t = p.step(DT, MODE_ORIENT, "")
+    assert t > end_orient and s.segments[s.segment_at(t)].name == "auto"
+    plain = WatchfulPlayer(s)
+    for _ in range(100):
+        t = plain.step(DT, MODE_IDLE, "")[2]
+    assert t == pytest.approx(2.0)
+
+
+def test_player_segment_until_a_condition():
+    """A segment with `until`: it ends as soon as the condition is reported true (the clock jumps to its end),
+    and when its time is up first the clock stops with the stick held at the segment's end until the condition
+    comes (max_pause_s bounds it); without a report it plays as written."""
+    prog = {"segments": [
+        {"name": "push", "duration": 1.0, "axes": {"stent_pusher": 1.0}, "buttons": ["deadman"],
+         "until": "stent_at_target"},
+        {"name": "rest", "duration": 1.0, "buttons": ["deadman"]}]}
+    s = JoystickScript.from_dict(prog)
+    early = WatchfulPlayer(s)
+    for k in range(10):
+        axes, _, t = early.step(DT, MODE_IDLE, "", {"stent_at_target": k >= 5})
+    assert s.segments[s.segment_at(t)].name == "rest" and axes[AXIS_NAMES.index("stent_pusher")] == 0.0
+    assert t == pytest.approx(1.0 + 5 * DT)   # jumped to 1.0 s at the 6th step, then played on
+    late = WatchfulPlayer(s, max_pause_s=0.6)
+    for _ in range(100):                      # 2 s, never reached: 1 s played, then 0.6 s held, then on
+        axes, _, t = late.step(DT, MODE_IDLE, "", {"stent_at_target": False})
+        if t < 1.0:
+            assert axes[AXIS_NAMES.index("stent_pusher")] == 1.0
+    assert late.paused_s == pytest.approx(0.6, abs=1e-9) and t == pytest.approx(2.0 - 0.6, abs=1e-9)
+    blind = WatchfulPlayer(s)
+    for _ in range(60):
+        t = blind.step(DT, MODE_IDLE, "")[2]
+    assert t == pytest.approx(1.2) and blind.paused_s == 0.0
+    with pytest.raises(ValueError, match="until"):
+        JoystickScript.from_dict({"segments": [{"duration": 1.0, "until": "tip_at_target"}]})
