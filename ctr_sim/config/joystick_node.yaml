@@ -10,4 +10,5 @@ joystick:
     hold_reasons: ["force sensing lost", "observation stale"]   # controller/state reasons (prefixes) to wait for
     recover_from_fault: false    # with watch_controller: reset a FAULT and enter the script's mode again
     confirm_modes: false         # with watch_controller: after a mode press, wait until the controller shows it
+    scene_yaml: ""               # '' = share/ctr_sim/config/scene.yaml (stent target for `until: stent_at_target`)
     max_pause_s: 60.0            # [s] the longest the script's clock stops in all

@@ -17,6 +17,8 @@ controller/state (ctr_msgs/ControllerState, LATCHED_QOS; a state older than 0.5 
 stops while the controller holds for one of ``hold_reasons``, and with ``recover_from_fault`` a FAULT is reset
 and the script's mode entered again, as an operator watching the screen would; with ``confirm_modes`` the
 script waits after each mode press until the controller shows that mode (a refused request is pressed again);
+a segment with ``until: stent_at_target`` runs until sim/stent_depth (std_msgs/Float64, the microscope node's)
+reaches ``scene_yaml``'s stent.target_depth, as an operator watching the stent would;
 ``max_pause_s`` bounds the stops.  Diagnostics report the script time, the time paused and the recoveries.
 """
 from __future__ import annotations
@@ -30,11 +32,13 @@ from collections.abc import Callable
 from ctr_msgs.msg import ControllerState
 from rclpy.node import Node
 from sensor_msgs.msg import Joy
+from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, Diagnostics, now_seconds, run
 from ctr_common.node_util import declare, share_file
 from ctr_sim.joystick_script import JoystickScript, WatchfulPlayer
+from ctr_sim.world import Scene, default_scene_path
 
 STATE_MAX_AGE_S = 0.5  # an older controller/state is treated as none (the controller publishes at 50 Hz)
 
@@ -62,6 +66,8 @@ class JoystickNode(Node):
         confirm = bool(declare(self, "confirm_modes", False, "with watch_controller: after a mode press, wait "
                                "until controller/state shows that mode, pressing again every second (bool)"))
         max_pause = declare(self, "max_pause_s", 60.0, "the longest the script's clock stops in all [s]")
+        scene_yaml = declare(self, "scene_yaml", "", "tissue scene YAML for the script's `until` conditions "
+                             "(ctr_sim.world.Scene.operator_conditions); '' = share/ctr_sim/config/scene.yaml")
         if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= 1000.0):
             raise ValueError(f"parameter rate_hz must be in (0, 1000] Hz, got {rate_hz!r}")
         if not (math.isfinite(delay) and delay >= 0.0):
@@ -80,8 +86,12 @@ class JoystickNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self._published = 0
         self._timer = self.create_timer(1.0 / rate_hz, self._tick)
+        self._depth = None          # (stent depth [m], node clock [s] when received)
         if watch:
             self.create_subscription(ControllerState, "controller/state", self._on_state, LATCHED_QOS)
+        if watch and any(seg.until for seg in self.script.segments):
+            self.scene = Scene.from_yaml(scene_yaml or default_scene_path())
+            self.create_subscription(Float64, "sim/stent_depth", self._on_depth, DEFAULT_QOS)
         if wait:
             self.create_service(Trigger, "joystick/start", self._srv_start)
         self.get_logger().info(f"playing {self.script_path} ({self.script.duration:.2f} s, "
@@ -99,6 +109,17 @@ class JoystickNode(Node):
     def _on_state(self, msg: ControllerState):
         self._state = (int(msg.mode), str(msg.fault), now_seconds(self))
 
+    def _on_depth(self, msg: Float64):
+        self._depth = (float(msg.data), now_seconds(self))
+
+    def _conditions(self, now_s: float):
+        """The script's `until` conditions from the newest sim/stent_depth (None: none, or older than
+        STATE_MAX_AGE_S: the segment then plays as written)."""
+        d = self._depth
+        if d is None or now_s - d[1] > STATE_MAX_AGE_S:
+            return None
+        return self.scene.operator_conditions(d[0])
+
     def _tick(self) -> None:
         if self.done.is_set():
             return
@@ -110,7 +131,8 @@ class JoystickNode(Node):
         self._last_tick = now_s
         st = self._state
         mode, fault = (st[0], st[1]) if st is not None and now_s - st[2] <= STATE_MAX_AGE_S else (None, "")
-        axes, buttons, t = self.player.step(max(dt, 0.0), mode, fault)  # released (zeros) once t >= duration
+        axes, buttons, t = self.player.step(max(dt, 0.0), mode, fault,  # released (zeros) once t >= duration
+                                            self._conditions(now_s))
         ended = t >= self.script.duration   # never with loop (the player wraps its time)
         msg = Joy(axes=[float(a) for a in axes], buttons=[int(b) for b in buttons])
         msg.header.stamp = now.to_msg()

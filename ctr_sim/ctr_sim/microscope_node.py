@@ -4,6 +4,9 @@
   truth; SERVO_QOS).  Until the first valid one arrives nothing is published.
 * A 100 Hz timer (``world_rate_hz``) advances World to the newest true joints and publishes ``sim/ground_truth``
   (ctr_msgs/SimGroundTruth, DESIGN.md; frame O, header.frame_id "ctr_O", stamp = node clock at the update).
+* With every such update it publishes ``sim/stent_depth`` (std_msgs/Float64 [m]: World.stent_depth, the stent's
+  proximal end from the hole along x_T; nan while it is not in the vessel), what the scripted operator watches
+  (ctr_sim.joystick_node) as a surgeon watches the stent in the image.
 * A render thread at ``frame_rate_hz`` (default 10 Hz, seed 000 Sec. 6.1; at most 30 Hz) updates World at the
   exposure instant, publishes that state on ``sim/ground_truth`` with stamp t, renders the frame with
   MicroscopeRenderer and publishes it on ``microscope/image_raw`` (sensor_msgs/Image mono8, IMAGE_QOS,
@@ -42,6 +45,7 @@ import numpy as np
 import yaml
 from ctr_msgs.msg import SimGroundTruth
 from diagnostic_msgs.msg import DiagnosticStatus
+from std_msgs.msg import Float64
 from geometry_msgs.msg import Point, Vector3
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
@@ -164,6 +168,7 @@ class MicroscopeNode(Node):
         self._render_s = []  # render times of the last frames [s]
 
         self._pub_gt = self.create_publisher(SimGroundTruth, "sim/ground_truth", DEFAULT_QOS)
+        self._pub_depth = self.create_publisher(Float64, "sim/stent_depth", DEFAULT_QOS)
         self._pub_image = self.create_publisher(Image, "microscope/image_raw", IMAGE_QOS)
         self.create_subscription(JointState, "sim/true_js", self._on_joints, SERVO_QOS)
         self.diag = Diagnostics(self, status_fn=self._status)
@@ -206,6 +211,7 @@ class MicroscopeNode(Node):
         out = self._update_world()
         if out is not None:
             self._pub_gt.publish(ground_truth_msg(*out))
+            self._pub_depth.publish(Float64(data=self.world.stent_depth))
 
     # ------------------------------------------------------------------ camera (its own thread)
     def _frame_tick(self, _periods: int) -> None:

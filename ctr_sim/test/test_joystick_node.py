@@ -120,3 +120,38 @@ def test_bad_script_is_a_clear_error(ros, tmp_path):
     p.write_text(yaml.safe_dump({"segments": [{"duration": -1.0}]}))
     with pytest.raises(ValueError, match="duration must be > 0"):
         JoystickNode(context=ros.context, parameter_overrides=[Parameter("script", value=str(p))])
+
+
+def test_until_segment_pushes_until_the_stent_depth_reaches_the_target(ros, tmp_path):
+    """watch_controller and a segment with `until: stent_at_target`: the pusher axis stays on past the segment's
+    time while sim/stent_depth is short of scene.yaml's target, and the next segment comes once it is reached."""
+    from std_msgs.msg import Float64
+
+    from ctr_sim.joystick_script import AXIS_NAMES
+    from ctr_sim.world import Scene, default_scene_path
+
+    target = Scene.from_yaml(default_scene_path()).stent_target_depth
+    p = tmp_path / "until.yaml"
+    p.write_text(yaml.safe_dump({"segments": [
+        {"name": "push", "duration": 0.2, "axes": {"stent_pusher": 1.0}, "buttons": ["deadman"],
+         "until": "stent_at_target"},
+        {"name": "rest", "duration": 0.3, "buttons": ["deadman"]}]}))
+    got = ros.collect(Joy, "joy")
+    pub = ros.node.create_publisher(Float64, "sim/stent_depth", 10)
+    node = ros.add_node(JoystickNode(context=ros.context, parameter_overrides=[
+        Parameter("script", value=str(p)), Parameter("watch_controller", value=True),
+        Parameter("max_pause_s", value=10.0)]))
+    k = AXIS_NAMES.index("stent_pusher")
+    t_end = time.monotonic() + 1.0                 # 1 s short of the target: still pushing (segment is 0.2 s)
+    while time.monotonic() < t_end:
+        pub.publish(Float64(data=0.5 * target))
+        time.sleep(0.02)
+    n_short = len(got)
+    assert n_short > 20 and all(m.axes[k] == pytest.approx(1.0) for m in list(got)[5:]) and not node.done.is_set()
+
+    def reached():
+        pub.publish(Float64(data=target))
+        return node.done.is_set()
+    ros.wait_until(reached, 5.0, "the script's end after the target")
+    rest = [m for m in list(got)[n_short:] if m.buttons and m.buttons[0]]
+    assert rest and rest[-1].axes[k] == 0.0       # the next segment played: pusher released

@@ -175,6 +175,8 @@ def test_malformed_true_js_dropped_and_counted(ros):
     node = start(ros, frame_rate_hz=10.0)
     diag = ros.collect(DiagnosticArray, "diagnostics")
     gts = ros.collect(SimGroundTruth, "sim/ground_truth")
+    from std_msgs.msg import Float64
+    depths = ros.collect(Float64, "sim/stent_depth")
     feed = JointFeeder(ros)
     good = joints()
     feed.hold(good, lambda: len(gts) >= 3, 10.0, "ground truth")
@@ -201,6 +203,7 @@ def test_malformed_true_js_dropped_and_counted(ros):
     # the world's delivery status (the demo's summary reads it): not delivered, stent not in a vessel
     last = [{kv.key: kv.value for kv in st.values} for arr in list(diag) for st in arr.status if "microscope" in st.name]
     assert last and last[-1]["stent_delivered"] == "false" and last[-1]["stent_depth_m"] == "nan"
+    assert depths and all(math.isnan(d.data) for d in list(depths))   # with each world update: not in a vessel
 
 
 # ---- the frame-W scene of the node (pure: no ROS) ------------------------------------------------------------
