@@ -151,8 +151,42 @@ def world_tip(run: RunData, t) -> np.ndarray:
     return run.true_js.at("stage", t)[..., :2] + run.gt.at("tip", t)
 
 
+# The shortest straight end [m] whose direction vision can be asked for to 0.3 deg: a line fitted over L_px pixels
+# of centreline with 0.25 px noise per pixel has an angle std of 0.25 sqrt(12) / L_px^1.5 rad, 0.0052 rad (0.3 deg)
+# at L_px = 30, i.e. 0.6 mm at 20 um/px (microscope.yaml).  A tip just through the vessel wall ends in a straight
+# piece along x_T shorter than that, behind a kink at the hole: its direction is ground truth's tip angle but no
+# image resolves it (vision reports the tangent of the wire it sees, a blend across the kink).
+TIP_OBSERVABLE_LENGTH = 0.6e-3
+
+
+def inserted_length(run: RunData, vessel_direction) -> np.ndarray:
+    """The wire's length l_in [m] beyond the hole at each ground-truth sample (nan when not punctured or without
+    x_T).  ctr_sim.world puts the tip at H + l_in x_T with l_in = 0 at the puncture and H fixed in the world, so
+    l_in = (B_W - B_W(first punctured sample)) . x_T within each punctured interval."""
+    gt = run.gt
+    out = np.full(gt.t.shape, np.nan)
+    if vessel_direction is None or run.true_js is None:
+        return out
+    u = np.asarray(vessel_direction, float)[:2]
+    u = u / np.linalg.norm(u)
+    p = gt.v["punctured"].astype(bool)
+    tips = world_tip(run, gt.t)
+    start = None
+    for i in range(len(p)):
+        if p[i] and (i == 0 or not p[i - 1]):
+            start = i
+        if p[i]:
+            out[i] = float((tips[i] - tips[start]) @ u)
+    return out
+
+
 def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = None) -> dict:
-    """summary.json's figures (DESIGN.md "Commands"); NaN where the run lacks the data."""
+    """summary.json's figures (DESIGN.md "Commands"); NaN where the run lacks the data.
+
+    vision_tip_angle_rms_rad is taken over the frames whose tip direction an image can show to 0.3 deg: the wire
+    not through the vessel wall, or through it with at least TIP_OBSERVABLE_LENGTH beyond the hole (l_in from
+    inserted_length).  vision_tip_angle_rms_all_rad is over every frame (ground truth's tip angle being x_T from
+    the puncture on), vision_frames_tip_unobservable the frames the first leaves out."""
     out: dict = {}
     nan = float("nan")
     ivs = mode_intervals(run.state) if run.state is not None else []
@@ -186,7 +220,11 @@ def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = Non
         t, idx = t[same], idx[same]
         ang_err = run.obs.v["tip_angle"][valid][same] - run.gt.v["tip_angle"][idx]
         ang_err = (ang_err + np.pi) % (2 * np.pi) - np.pi
-        out["vision_tip_angle_rms_rad"] = float(np.sqrt(np.mean(ang_err ** 2))) if t.size else nan
+        l_in = inserted_length(run, vessel_direction)[idx]
+        seen = ~run.gt.v["punctured"][idx].astype(bool) | (l_in >= TIP_OBSERVABLE_LENGTH)
+        out["vision_tip_angle_rms_rad"] = float(np.sqrt(np.mean(ang_err[seen] ** 2))) if seen.any() else nan
+        out["vision_tip_angle_rms_all_rad"] = float(np.sqrt(np.mean(ang_err ** 2))) if t.size else nan
+        out["vision_frames_tip_unobservable"] = int((~seen).sum())
         if run.enc_js is not None and run.true_js is not None and t.size:
             obs_w = run.enc_js.at("stage", t)[:, :2] + run.obs.v["tip"][valid][same]
             gt_w = run.true_js.at("stage", t)[:, :2] + run.gt.v["tip"][idx]

@@ -32,3 +32,38 @@ def test_the_scripted_operators_waits_come_from_the_joystick_diagnostics():
     assert out["stent_delivered"] is False
     # a time-based script (no paused_s in its diagnostics) gives no such keys
     assert "operator_paused_s" not in metrics(RunData(diag={"/ctr_joystick": {"segment": "poke"}}))
+
+
+def test_vision_tip_angle_is_scored_where_an_image_shows_the_tip_direction():
+    """A synthetic run: 1 s free, then punctured at t = 1 s with the tip fed 1 mm/s along x_T (30 deg) from a hole
+    at the world point where the tip was.  Vision's tip angle is 0.2 deg off everywhere except while less than
+    TIP_OBSERVABLE_LENGTH is through the hole, where it reads 10 deg off.  inserted_length recovers l_in from the
+    world tip alone; vision_tip_angle_rms_rad is 0.2 deg, the all-frame figure mixes in the 10 deg frames."""
+    from ctr_sim.report import TIP_OBSERVABLE_LENGTH, RunData, inserted_length, metrics
+
+    x_t = np.array([np.cos(np.pi / 6), np.sin(np.pi / 6), 0.0])
+    t = np.arange(0.0, 3.0, 0.01)
+    punct = t >= 1.0
+    l_in = np.where(punct, (t - 1.0) * 1e-3, np.nan)
+    stage = np.column_stack([1e-3 * t, -0.5e-3 * t, 0 * t])            # the stage moves; H is fixed in W
+    hole_w = np.array([2e-3, -1e-3])
+    tip_w = np.where(punct[:, None], hole_w + np.nan_to_num(l_in)[:, None] * x_t[:2], hole_w + [0.0, 1e-4])
+    tip_o = tip_w - stage[:, :2]
+    gt_angle = np.where(punct, np.pi / 6, 0.1)
+    kinked = punct & (l_in < TIP_OBSERVABLE_LENGTH)
+    obs_angle = gt_angle + np.radians(np.where(kinked, 10.0, 0.2))
+    zero2 = np.zeros((len(t), 2))
+    gt = Series(t, {"tip": tip_o, "tip_angle": gt_angle, "punctured": punct, "exit": zero2, "exit_angle": 0 * t,
+                    "force": zero2, "in_contact": punct, "stent": 0 * t})
+    true_js = Series(t, {"stage": stage, "joints": np.zeros((len(t), 3))})
+    obs = Series(t, {"valid": np.ones(len(t), bool), "tip": tip_o, "tip_angle": obs_angle, "exit_angle": 0 * t,
+                     "confidence": np.ones(len(t))})
+    run = RunData(gt=gt, true_js=true_js, enc_js=true_js, obs=obs)
+    got = inserted_length(run, x_t)
+    np.testing.assert_allclose(got[punct], l_in[punct], atol=1e-12)
+    assert np.all(np.isnan(got[~punct]))
+    out = metrics(run, vessel_direction=x_t)
+    assert out["vision_tip_angle_rms_rad"] == pytest.approx(np.radians(0.2), rel=1e-9)
+    assert out["vision_frames_tip_unobservable"] == int(kinked.sum()) > 0
+    want_all = np.sqrt(np.mean(np.radians(np.where(kinked, 10.0, 0.2)) ** 2))
+    assert out["vision_tip_angle_rms_all_rad"] == pytest.approx(want_all, rel=1e-9)
