@@ -28,7 +28,10 @@ The force rule is mode-aware.  In ADVANCE (the feed) and ORIENT the limit (defau
 vessel-puncture force (about 20 mN, seed 000 Sec. 5), so the wire never pushes through a wall by itself.  In
 IDLE the surgeon jogs the stage to poke the vessel deliberately until it punctures (seed 000 Sec. 6.2, the
 demo's "poke"), so the IDLE limit (``idle_force_limit``, default 50 mN = 2.5 times the puncture force) only
-catches a poke that goes on far beyond puncture; the force bound is still reported in every mode.
+catches a poke that goes on far beyond puncture; the force bound is still reported in every mode.  A hold keeps
+the limit it latched at: one latched in ORIENT or ADVANCE is not released by a change to IDLE, whose higher limit
+is for poking, not for a wire in the vessel (measured before: a demo run held mode II at 15-17 mN, the script
+went to IDLE and raised the stage with the wire in the vessel, 23.7 mN true).
 
 Force sensing lost.  The force limits can act only on an estimate.  force/estimate is valid = false both for
 "no contact" (a free wire) and for a failed estimate (a fit outside the model, a residual too large, vision
@@ -174,6 +177,7 @@ class Supervisor:
         self.params = params or SupervisorParams()
         self.prev = np.zeros(N_JOINTS)
         self.force_latched = False
+        self._latched_limit = math.inf  # [N] the limit in force when the hold latched
         self.last_force_bound = 0.0  # [N] the bound of the latest valid estimate (what the hold message reports)
         self._lim = [limits.q_min.tolist(), limits.q_max.tolist(), limits.v_max.tolist(), limits.a_max.tolist()]
         self._wmin = self.params.workspace_min.tolist()
@@ -238,10 +242,14 @@ class Supervisor:
             res.reasons.append("observation stale in ADVANCE (>= %.3f s): hold" % p.observation_timeout_advance)
             zero = True
         limit = p.idle_force_limit if mode == Mode.IDLE else p.force_limit
+        if self.force_latched:
+            limit = min(limit, self._latched_limit)   # a hold latched in ORIENT/ADVANCE survives a change to IDLE
         if force_valid and force is not None:
             res.force_bound = force_upper_bound(force, force_cov, p.force_z)
             self.last_force_bound = res.force_bound
             if res.force_bound >= limit:
+                if not self.force_latched:
+                    self._latched_limit = limit
                 self.force_latched = True
             elif res.force_bound < p.force_release * limit:
                 self.force_latched = False

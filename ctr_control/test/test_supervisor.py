@@ -110,6 +110,28 @@ def test_force_limit_threshold_and_latch():
     assert not r.stopped
 
 
+def test_force_hold_latched_in_advance_survives_a_change_to_idle():
+    """A hold latched at the mode II limit is judged by that limit in IDLE too (IDLE's own, higher limit is for
+    the deliberate poke): held at a bound between the two limits, released below release * the mode II limit;
+    a latch that starts in IDLE uses IDLE's limit."""
+    lim, idle, sd = 0.015, 0.050, 1e-3
+    S = np.eye(2) * sd ** 2
+    s = sup(force_limit=lim, idle_force_limit=idle, force_release=0.8)
+
+    def f(bound):
+        return np.array([bound - 1.645 * sd, 0, 0])
+    assert run(s, mode=Mode.ADVANCE, force=f(0.016), force_cov=S, force_valid=True).stopped
+    r = run(s, mode=Mode.IDLE, force=f(0.016), force_cov=S, force_valid=True)
+    assert r.stopped and "limit 0.015 N in IDLE" in r.reasons[0], r.reasons
+    assert run(s, mode=Mode.IDLE, force=f(0.8 * lim + EPS), force_cov=S, force_valid=True).stopped
+    assert not run(s, mode=Mode.IDLE, force=f(0.8 * lim - EPS), force_cov=S, force_valid=True).stopped
+    # released: IDLE's own limit again (a poke at 30 mN moves, 50 mN holds)
+    assert not run(s, mode=Mode.IDLE, force=f(0.030), force_cov=S, force_valid=True).stopped
+    assert run(s, mode=Mode.IDLE, force=f(idle + EPS), force_cov=S, force_valid=True).stopped
+    assert run(s, mode=Mode.IDLE, force=f(0.8 * idle + EPS), force_cov=S, force_valid=True).stopped
+    assert not run(s, mode=Mode.IDLE, force=f(0.8 * idle - EPS), force_cov=S, force_valid=True).stopped
+
+
 def test_ill_conditioned():
     s = sup(min_singular_value=1e-3, max_condition=1e4)
     assert not run(s, conditioning=(1e-3 + EPS, 10.0)).stopped
