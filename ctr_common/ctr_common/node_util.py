@@ -295,3 +295,31 @@ class JointFeed:
         self._timer.cancel()
         with self._lock:
             self._sub.close()
+
+
+class ControllerModeWatch:
+    """The controller's mode from controller/state (ctr_msgs/ControllerState, LATCHED_QOS), for a node whose model
+    depends on the procedure's phase.  ``in_vessel()``: ORIENT or ADVANCE, i.e. the wire's tip is through the
+    hole it punctured (seed 000 Sec. 6.2: modes I and II follow the puncture; the seed's procedure, not a
+    measurement).  A state older than ``max_age_s`` [s] counts as none; a mode outside 0..3 is dropped and
+    counted on ``diag`` ("controller/state", cause bad_mode)."""
+
+    def __init__(self, node: Node, diag: "Diagnostics", max_age_s: float = 1.0):
+        from ctr_msgs.msg import ControllerState
+
+        self._node, self._diag, self._max_age = node, diag, float(max_age_s)
+        self._modes = (ControllerState.MODE_ORIENT, ControllerState.MODE_ADVANCE)
+        self._last_mode = ControllerState.MODE_FAULT
+        self._mode = None  # (mode, node clock [s] when received)
+        node.create_subscription(ControllerState, "controller/state", self._on_state, LATCHED_QOS)
+
+    def _on_state(self, msg) -> None:
+        if msg.mode > self._last_mode:
+            self._diag.drop("controller/state", InputError("bad_mode", f"mode {msg.mode} is not 0..3"))
+            return
+        self._diag.counter("controller/state").ok()
+        self._mode = (int(msg.mode), now_seconds(self._node))
+
+    def in_vessel(self) -> bool:
+        m = self._mode
+        return m is not None and m[0] in self._modes and now_seconds(self._node) - m[1] <= self._max_age

@@ -77,12 +77,13 @@ import math
 import re
 
 import numpy as np
-from ctr_msgs.msg import ControllerState, GuideWireObservation, TipForce
+from ctr_msgs.msg import GuideWireObservation, TipForce
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 
 from ctr_common.inputs import FRAME_O, JointHistory, parse_observation
-from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, Diagnostics, JointFeed, declare, now_seconds, run
+from ctr_common.node_util import (DEFAULT_QOS, ControllerModeWatch, Diagnostics, JointFeed, declare, now_seconds,
+                                  run)
 from ctr_common.validate import DropCounter, InputError
 from ctr_common.worker import LatestWorker
 from ctr_force.sensing import (NoiseStd, estimate_force, estimate_force_free_clamp, estimate_force_through_hole,
@@ -173,9 +174,8 @@ class ForceNode(Node):
                                    on_error=lambda exc: self.diag.drop(
                                        ESTIMATION, InputError("processing_error", repr(exc))))
         self.create_subscription(GuideWireObservation, "guidewire/observation", self._on_observation, DEFAULT_QOS)
-        self._mode = None  # (controller mode, node clock [s] when received)
-        if self.prior_in_vessel or self.through_hole != "off":
-            self.create_subscription(ControllerState, "controller/state", self._on_state, LATCHED_QOS)
+        self.mode_watch = (ControllerModeWatch(self, self.diag)
+                           if self.prior_in_vessel or self.through_hole != "off" else None)
 
     def close(self):
         """Before destroy_node: the estimation thread, then the joint feed's polled subscription."""
@@ -218,17 +218,8 @@ class ForceNode(Node):
         return 0, "ok", extra
 
     # --- inputs -------------------------------------------------------------------------------------------------
-    def _on_state(self, msg: ControllerState):
-        if msg.mode > ControllerState.MODE_FAULT:
-            self.diag.drop("controller/state", InputError("bad_mode", f"mode {msg.mode} is not 0..3"))
-            return
-        self.diag.counter("controller/state").ok()
-        self._mode = (int(msg.mode), now_seconds(self))
-
     def _in_vessel(self) -> bool:
-        m = self._mode
-        return (m is not None and m[0] in (ControllerState.MODE_ORIENT, ControllerState.MODE_ADVANCE)
-                and now_seconds(self) - m[1] <= 1.0)
+        return self.mode_watch is not None and self.mode_watch.in_vessel()
 
     def _on_observation(self, msg: GuideWireObservation):
         try:

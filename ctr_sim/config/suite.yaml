@@ -33,6 +33,9 @@ ctr_vision:
     origin_u_px: 360.0
     origin_v_px: 200.0
     rotation_rad: 0.0
+    # in modes I and II the tip is through the hole, which loads the wire across it: no axial load in the shape
+    # fit (ctr_vision/segment.py step 7; exit angle within 0.5 deg where the full model was up to 4.9 deg off)
+    load_in_vessel: transverse
 
 ctr_kinematics:
   ros__parameters:

@@ -15,3 +15,4 @@ vision_node:
     max_joint_age_s: 0.5     # [s] older measured_js are dropped
     wire_diameter_m: 70.0e-6 # [m] robot.yaml wire_diameter
     stent_diameter_m: 0.2e-3 # [m] largest object riding on the wire
+    load_in_vessel: any      # any | transverse: in ORIENT/ADVANCE (controller/state) no axial load in the shape fit

@@ -277,6 +277,14 @@ class GuideWireSegmenter:
        and the tip angle.  Initial guess and fallback (fit diverged or residual > 0.25 px): local fits, a
        cubic over the first ``exit_fit_length`` at A and y = a + b t + c t^3 (no t^2 term: zero curvature at
        the free tip) over the last ``tip_fit_length`` at B.
+       ``segment(image, axial_load=False)`` fits the load across the A-B chord only.  For a wire whose tip
+       went through a hole (the procedure's modes I and II after the puncture) the hole carries a load
+       transverse to the wire; the full model then explains the few pixels beyond the kink at the hole and
+       the centroid's bias at the stent's ends with a spurious axial load and a wrong exit angle, where the
+       shape of a short bent wire hardly fixes the angle (measured on a demo run's punctured states rendered
+       again: exit angle -4.9 to +1.5 deg off with the full model, -0.4 to +0.5 deg without the axial load; on
+       the random evaluation frames, whose loads have any direction, the full model is the right one:
+       exit angle RMS 0.25 / 0.33 deg against 1.1 / 0.8 deg without).
     """
 
     def __init__(self, calibration: Calibration, wire_diameter: float = 70e-6, stent_diameter: float = 0.2e-3,
@@ -319,8 +327,10 @@ class GuideWireSegmenter:
         self._profile_offs, self._profile_moments, self._full_baseline = _profile_setup(self._profile_half)
 
     # ------------------------------------------------------------------------------------------------------
-    def segment(self, image: np.ndarray) -> SegmentationResult:
-        """Segment one frame.  ``image``: (H, W) uint8 mono8 numpy array; anything else -> ValueError."""
+    def segment(self, image: np.ndarray, axial_load: bool = True) -> SegmentationResult:
+        """Segment one frame.  ``image``: (H, W) uint8 mono8 numpy array; anything else -> ValueError.
+        ``axial_load`` False: the exact fit of step 7 has no load along the wire's chord (a wire loaded through
+        a hole, see the class docstring)."""
         if not isinstance(image, np.ndarray):
             raise ValueError(f"image must be a numpy array, got {type(image).__name__}")
         if image.dtype != np.uint8:
@@ -429,7 +439,7 @@ class GuideWireSegmenter:
         fine = self._refine(dark_raw, pts - off)
         peak = _median(_bilinear(dark, march[:, 0], march[:, 1]))
         cnr = peak / max(noise, 1e-3)
-        res = self._exit_and_tip(roi, dark_raw, fine, extend=cnr >= self.extend_min_cnr)
+        res = self._exit_and_tip(roi, dark_raw, fine, extend=cnr >= self.extend_min_cnr, axial_load=axial_load)
         if isinstance(res, str):
             return _invalid(res, threshold=thr)
         a_uv, t_exit, b_uv, t_tip, cl_uv, resid = res
@@ -617,7 +627,7 @@ class GuideWireSegmenter:
             body = self._refine(dark_raw, body, spacing=1.0, face=(origin, face_nrm))
         return body
 
-    def _exit_and_tip(self, f, dark_raw, fine, extend=True):
+    def _exit_and_tip(self, f, dark_raw, fine, extend=True, axial_load=True):
         """Exit face A, tip B, their tangents, the final centreline (A..B) and the fit residual [px]."""
         rw = self.wire_radius_px
         # ---- tip -------------------------------------------------------------------------------------------
@@ -715,7 +725,7 @@ class GuideWireSegmenter:
         if len(obs) > 120:  # long wires: every 2nd point beyond the first 30 px (half the fit's cost)
             obs = np.vstack([obs[:30], obs[30::2]])
         fit = _elastica_fit(obs, origin_e, face_dir, float(np.arctan2(t_exit[1], t_exit[0])), b_uv,
-                            float(np.arctan2(t_tip[1], t_tip[0])))
+                            float(np.arctan2(t_tip[1], t_tip[0])), axial=axial_load)
         if fit is not None and fit[4] < 0.25:
             a_uv, th0, thl, _, resid_g = fit
             t_exit = np.array([np.cos(th0), np.sin(th0)])
@@ -733,7 +743,7 @@ def _cumtrapz(y: np.ndarray, ds: np.ndarray) -> np.ndarray:
     return out
 
 
-def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init=None, iters=10):
+def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init=None, iters=10, axial=True):
     """Fit the exact tip-loaded cantilever (no tip moment) to an observed centreline; pixel frame throughout.
 
     Model (seed 000 Appendix, eq. A1 with only a tip force F; Howell's elastica): the bending moment at r(s) is
@@ -754,7 +764,8 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init=Non
     obs : K x 2 centreline points [px] from near A towards B; face_point, face_dir : the tube's end-face line;
     theta_init : initial exit angle [rad, pixel frame, atan2(dv, du)]; tip : B [px]; tip_theta_init : initial tip
     angle [rad, pixel frame] or None (the start then has no load; with it, the transverse load that turns one into
-    the other: a Gauss-Newton step fewer on most frames).
+    the other: a Gauss-Newton step fewer on most frames); axial : False fixes beta (the load along the chord) at 0
+    and fits the other four parameters.
     Returns (A [px], theta_A, theta_B [rad, pixel frame], params, rms residual [px]) or None."""
     if len(obs) < 4:
         return None
@@ -803,18 +814,20 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init=Non
         cum = np.cumsum((z[:, 0:-1:2] + 2.0 * z[:, 1::2] + z[:, 2::2]) * quarter_h, axis=1)
         return target - (p[0] + 1j * p[1]) - cum[0], cum
 
+    k = 5 if axial else 4   # without the axial load the last parameter stays 0
     for _ in range(iters):
         res, cum = residuals(p)
         jac_t[2:, :m] = -cum.imag
         jac_t[2:, m:] = cum.real
         # normal equations with column scaling (5 x 5, LU; cheaper than an SVD per iteration)
-        jtj = jac_t @ jac_t.T
+        jt = jac_t[:k]
+        jtj = jt @ jt.T
         col = np.sqrt(np.diagonal(jtj)) + 1e-12
-        ok, dp = cv2.solve(jtj / np.outer(col, col), ((jac_t @ np.concatenate([res.real, res.imag])) / col)[:, None],
+        ok, dp = cv2.solve(jtj / np.outer(col, col), ((jt @ np.concatenate([res.real, res.imag])) / col)[:, None],
                            flags=cv2.DECOMP_LU)
         if not ok:
             return None
-        dp = dp.ravel() / col
+        dp = np.append(dp.ravel() / col, [0.0] * (5 - k))
         p = p + dp
         step = np.abs(dp).tolist()
         if not all(map(math.isfinite, step)):

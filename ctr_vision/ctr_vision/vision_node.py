@@ -24,6 +24,10 @@ Publishes
     stale / future stamp) and, apart, of frame_processing (frames well formed but not processed: no or too old
     measured_js at the stamp, segmenter error), invalid segmentations by reason, processing time per frame
     p50/p95 [ms], published rate.
+With ``load_in_vessel`` "transverse" it also subscribes controller/state (ctr_common.node_util.ControllerModeWatch):
+in ORIENT and ADVANCE, when the tip is through the hole it punctured, the shape fit allows no load along the wire
+(GuideWireSegmenter.segment(axial_load=False): the hole's load is transverse; the full model's spurious axial load
+put the exit angle up to 4.9 deg off there).  "any" (default) fits every load direction in every mode.
 Rate: the newest frame is processed at most ``rate_hz`` times a second (0 = every frame) in a worker thread of the
 node's own (ctr_common.worker.LatestWorker), so the executor stays free for the images; older waiting frames are
 skipped (counted, not dropped).
@@ -41,7 +45,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from ctr_common.inputs import FRAME_O, JointHistory
-from ctr_common.node_util import DEFAULT_QOS, IMAGE_QOS, Diagnostics, JointFeed, declare, now_seconds, run
+from ctr_common.node_util import (DEFAULT_QOS, IMAGE_QOS, ControllerModeWatch, Diagnostics, JointFeed, declare,
+                                  now_seconds, run)
 from ctr_common.validate import DropCounter, InputError, check_stamp, stamp_seconds
 from ctr_common.worker import LatestWorker
 from ctr_vision.segment import Calibration, GuideWireSegmenter
@@ -86,6 +91,10 @@ class VisionNode(Node):
         self.max_js_age = p("max_joint_age_s", 0.5, "measured_js messages older than this are dropped [s]")
         self.wire_diameter = p("wire_diameter_m", 70e-6, "guide-wire diameter [m] (robot.yaml wire_diameter)")
         self.stent_diameter = p("stent_diameter_m", 0.2e-3, "largest object on the wire (the stent) [m]")
+        self.load_in_vessel = p("load_in_vessel", "any", "tip load the shape fit allows in ORIENT/ADVANCE "
+                                "(controller/state): any | transverse (the hole's load; segment axial_load=False)")
+        if self.load_in_vessel not in ("any", "transverse"):
+            raise ValueError(f"parameter load_in_vessel must be 'any' or 'transverse', got {self.load_in_vessel!r}")
         if not (math.isfinite(self.rate_hz) and self.rate_hz >= 0):
             raise ValueError("parameter rate_hz must be >= 0 [Hz]")
         if self.overlay_every < 0:
@@ -108,6 +117,7 @@ class VisionNode(Node):
                                    on_error=lambda exc: self.diag.drop(
                                        PROCESSING, InputError("processing_error", repr(exc))))
         self.create_subscription(Image, IMAGE_TOPIC, self._on_image, IMAGE_QOS)
+        self.mode_watch = ControllerModeWatch(self, self.diag) if self.load_in_vessel == "transverse" else None
 
     def close(self):
         """Stop the worker thread, then close the joint feed's polled subscription (before destroy_node)."""
@@ -139,7 +149,8 @@ class VisionNode(Node):
         cal = Calibration(self.world_cal.pixel_size, (float(origin[0]), float(origin[1])), self.world_cal.rotation)
         t0 = time.perf_counter()
         try:
-            res = GuideWireSegmenter(cal, self.wire_diameter, self.stent_diameter).segment(img)
+            axial = self.mode_watch is None or not self.mode_watch.in_vessel()
+            res = GuideWireSegmenter(cal, self.wire_diameter, self.stent_diameter).segment(img, axial_load=axial)
         except ValueError as err:
             self.diag.drop(PROCESSING, InputError("bad_image", str(err)))
             return

@@ -198,3 +198,37 @@ def test_invalid_segmentation_is_published_not_dropped(ros, vision):
     ros.wait_until(lambda: obs, 5.0, "an observation")
     assert not obs[0].valid
     assert node.invalid.dropped == 1 and node.diag.counter("microscope/image_raw").dropped == 0
+
+
+def test_load_in_vessel_fits_without_axial_load_in_orient_and_advance(ros, vision, truth, monkeypatch):
+    """load_in_vessel "transverse": the segmenter is asked for the fit without axial load while controller/state
+    says ORIENT or ADVANCE (the tip through the hole), with every load direction in IDLE and with no state."""
+    from ctr_msgs.msg import ControllerState
+
+    from ctr_common.node_util import LATCHED_QOS
+    from ctr_vision import vision_node as vn
+
+    calls = []
+    real = vn.GuideWireSegmenter.segment
+
+    def spy(self, image, axial_load=True):
+        calls.append(axial_load)
+        return real(self, image, axial_load=axial_load)
+    monkeypatch.setattr(vn.GuideWireSegmenter, "segment", spy)
+    node, img_pub, js_pub, obs, _ = vision(rate_hz=0.0, load_in_vessel="transverse")
+    state_pub = ros.publisher(ControllerState, "controller/state", LATCHED_QOS)
+    feed_joints(ros, node, js_pub)
+    img = truth["frames"]["clean"][0]
+    for mode, want in ((None, True), (ControllerState.MODE_ORIENT, False), (ControllerState.MODE_ADVANCE, False),
+                       (ControllerState.MODE_IDLE, True)):
+        if mode is not None:
+            state_pub.publish(ControllerState(mode=mode))
+            ros.wait_until(lambda: node.mode_watch._mode is not None and node.mode_watch._mode[0] == mode, 5.0,
+                           "the state at the node")
+        n = len(calls)
+        js_pub.publish(joints_msg(ros.node))
+        img_pub.publish(image_msg(ros.node, img))
+        ros.wait_until(lambda: len(calls) > n, 5.0, "a segmentation")
+        assert calls[-1] is want, (mode, calls)
+    with pytest.raises(ValueError, match="load_in_vessel"):
+        VisionNode(context=ros.context, parameter_overrides=[Parameter("load_in_vessel", value="axial")])
