@@ -29,13 +29,16 @@ def _segment_mask(log, script, name):
     return (log.t >= script._starts[i]) & (log.t < script._starts[i + 1])
 
 
-@pytest.fixture(scope="module", params=[0, 1], ids=lambda s: f"vision_seed{s}")
+@pytest.fixture(scope="module", params=[(True, 0), (True, 1), (False, 0)],
+                ids=lambda p: f"{'synthetic' if p[0] else 'rendered'}_vision_seed{p[1]}")
 def run(request):
     """The procedure as the demo plays it (run_procedure's default: the demo's watching operator), for two
-    seeds of the synthetic vision noise: one tuned seed is not a procedure (before the contact-aware mode I
-    correction, seeds 1-3 left the wire jammed or out of the hole)."""
+    seeds of the synthetic vision noise and once with rendered images and the real segmenter: one tuned seed is
+    not a procedure (before the contact laws of ctr_control.core, seeds 1-3 left the wire jammed or out of the
+    hole)."""
     script = JoystickScript.from_yaml(DEMO_JOYSTICK_YAML)
-    cl, log = run_procedure(fast_vision=True, seed=request.param)
+    fast, seed = request.param
+    cl, log = run_procedure(fast_vision=fast, seed=seed)
     with open(default_scene_path()) as fh:
         scene_doc = yaml.safe_load(fh)
     return cl, log, script, scene_doc

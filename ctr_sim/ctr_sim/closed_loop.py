@@ -135,6 +135,7 @@ class ClosedLoopParams:
     bore_bias: bool = True
     fast_vision: bool = False
     force_sensing: bool = True
+    vision_load_in_vessel: str = "transverse"  # the vision node's load_in_vessel (suite.yaml): any | transverse
     jacobian_base: str = "model"  # JacobianInput tip/angle: "model" (forward kinematics at the encoders) or
     #                               "observed" (the observed pose itself, consistent with J at that pose)
     force_input: str = "normal"  # "normal": the well-observed component normal to the wire at its tip; "raw"
@@ -352,6 +353,10 @@ class ClosedLoop:
                            vessel=Vessel(tuple(sc.vessel_entry - sc.vessel_depth * nrm), tuple(sc.vessel_direction),
                                          sc.vessel_diameter))
 
+    def _in_vessel(self) -> bool:
+        """The vision node's load_in_vessel "transverse" (suite.yaml): the controller in ORIENT or ADVANCE."""
+        return self.p.vision_load_in_vessel == "transverse" and self.core.machine.mode in (Mode.ORIENT, Mode.ADVANCE)
+
     def _observe(self, st, q_enc: np.ndarray, frame: int):
         """Vision in the encoders' frame O: dict(valid, reason, exit, tip, exit_angle, tip_angle, centerline)."""
         stage_enc = q_enc[:2]
@@ -371,7 +376,7 @@ class ClosedLoop:
         cal = Calibration(self.calibration_w.pixel_size, tuple(self.calibration_w.to_pixel(stage_enc)),
                           self.calibration_w.rotation)
         res = GuideWireSegmenter(cal, wire_diameter=self.wire_diameter,
-                                 stent_diameter=self.stent_diameter).segment(img)
+                                 stent_diameter=self.stent_diameter).segment(img, axial_load=not self._in_vessel())
         if not res.valid:
             return dict(valid=False, reason=res.reason)
         return dict(valid=True, reason="", exit=np.asarray(res.exit), tip=np.asarray(res.tip),
