@@ -284,7 +284,11 @@ class GuideWireSegmenter:
        shape of a short bent wire hardly fixes the angle (measured on a demo run's punctured states rendered
        again: exit angle -4.9 to +1.5 deg off with the full model, -0.4 to +0.5 deg without the axial load; on
        the random evaluation frames, whose loads have any direction, the full model is the right one:
-       exit angle RMS 0.25 / 0.33 deg against 1.1 / 0.8 deg without).
+       exit angle RMS 0.25 / 0.33 deg against 1.1 / 0.8 deg without).  Once the wire is fed on into the
+       channel the one elastica cannot follow it at all (its moment vanishes at H, not at B) and
+       :func:`_kinked_fit` fits the cantilever to H and a line beyond it when that explains the centreline with
+       at most 0.3 of one elastica's squared misfit, the line being at least 30 px long (rendered test wires fed
+       0.8-2.5 mm on: tip angle RMS 0.13 deg against 0.99 deg, exit angle 0.39 deg).
     """
 
     def __init__(self, calibration: Calibration, wire_diameter: float = 70e-6, stent_diameter: float = 0.2e-3,
@@ -724,15 +728,70 @@ class GuideWireSegmenter:
                                  start=3.0 if extend else skip)
         if len(obs) > 120:  # long wires: every 2nd point beyond the first 30 px (half the fit's cost)
             obs = np.vstack([obs[:30], obs[30::2]])
-        fit = _elastica_fit(obs, origin_e, face_dir, float(np.arctan2(t_exit[1], t_exit[0])), b_uv,
-                            float(np.arctan2(t_tip[1], t_tip[0])), axial=axial_load)
-        if fit is not None and fit[4] < 0.25:
+        th_e0, th_t0 = float(np.arctan2(t_exit[1], t_exit[0])), float(np.arctan2(t_tip[1], t_tip[0]))
+        fit = _elastica_fit(obs, origin_e, face_dir, th_e0, b_uv, th_t0, axial=axial_load)
+        kink = None if axial_load or fit is None else _kinked_fit(obs, origin_e, face_dir, th_e0, b_uv, th_t0, fit)
+        if kink is not None:
+            a_uv, th0, thl, resid_g = kink
+            t_exit = np.array([np.cos(th0), np.sin(th0)])
+            t_tip = np.array([np.cos(thl), np.sin(thl)])
+            resid = resid_g
+        elif fit is not None and fit[4] < 0.25:
             a_uv, th0, thl, _, resid_g = fit
             t_exit = np.array([np.cos(th0), np.sin(th0)])
             t_tip = np.array([np.cos(thl), np.sin(thl)])
             resid = max(resid_g, resid_t)
         cl = np.vstack([a_uv, body, b_uv])
         return a_uv, t_exit, b_uv, t_tip, cl, resid
+
+
+KINK_MIN_STRAIGHT_PX = 30.0   # the straight end beyond the hole must be this long [px] to be fitted as a line
+KINK_MAX_SSE_RATIO = 0.3     # ... and explain the centreline with at most this fraction of one elastica's misfit
+
+
+def _kinked_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init, whole):
+    """The wire through a hole H with its end fed on into the channel (not in the seeds): the exact elastica
+    without axial load from the face to H (H its load point), a straight line from H to the tip B beyond it.
+    The kink's position is searched over the observed points (a grid of 12, then the best one's neighbours);
+    returns (A [px], theta_A, theta_B [rad, pixel frame], rms residual [px]) when the line is at least
+    KINK_MIN_STRAIGHT_PX long and the two explain the points with at most KINK_MAX_SSE_RATIO of ``whole``'s (the
+    one-elastica fit, _elastica_fit's return) squared misfit; else None.  The turn at H may be small (the
+    cantilever's end tangent meets the channel within a degree once the wire is fed): what one elastica cannot
+    follow is its moment, which vanishes at H and stays zero along the straight part, not at the tip B."""
+    pts = np.vstack([obs, tip[None, :]])
+    s = _arc_lengths(pts)
+    n_obs = len(obs)
+    sse_whole = whole[4] ** 2 * n_obs
+    cands = np.nonzero((s[:n_obs] <= s[-1] - KINK_MIN_STRAIGHT_PX) & (np.arange(n_obs) >= 8))[0]
+    if cands.size == 0:
+        return None
+
+    def trial(k):
+        """(SSE [px^2], A, theta_A, the line's unit direction) with the kink at obs[k]."""
+        line = pts[k:]
+        c = line.mean(axis=0)
+        _, sv, vt = np.linalg.svd(line - c, full_matrices=False)
+        u = vt[0] * np.sign(vt[0] @ (line[-1] - line[0]))
+        sse_line = float(sv[1] ** 2) if len(sv) > 1 else 0.0
+        f = _elastica_fit(obs[:k + 1], face_point, face_dir, theta_init, obs[k], tip_theta_init, axial=False)
+        if f is None:
+            return None
+        return f[4] ** 2 * (k + 1) + sse_line, f[0], f[1], u
+
+    grid = np.unique(cands[np.linspace(0, cands.size - 1, min(12, cands.size)).astype(int)])
+    results = {int(k): trial(int(k)) for k in grid}
+    best = min((k for k in results if results[k] is not None), key=lambda k: results[k][0], default=None)
+    if best is None:
+        return None
+    i = int(np.searchsorted(cands, best))
+    for k in cands[max(i - 3, 0): i + 4]:
+        if int(k) not in results:
+            results[int(k)] = trial(int(k))
+    best = min((k for k in results if results[k] is not None), key=lambda k: results[k][0])
+    sse, a_uv, th0, u = results[best]
+    if sse > KINK_MAX_SSE_RATIO * sse_whole:
+        return None
+    return a_uv, th0, float(math.atan2(u[1], u[0])), math.sqrt(sse / len(pts))
 
 
 def _cumtrapz(y: np.ndarray, ds: np.ndarray) -> np.ndarray:

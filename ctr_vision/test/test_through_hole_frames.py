@@ -19,7 +19,7 @@ from ctr_vision.evaluate import load_robot, rotate_wire, wire_EI  # noqa: E402
 from ctr_vision.segment import Calibration, GuideWireSegmenter  # noqa: E402
 
 
-def through_hole_frame(rng, robot, EI):
+def through_hole_frame(rng, robot, EI, inserted=(0.04e-3, 0.12e-3)):
     from ctr_kinematics.beam import solve_cantilever
     from ctr_sim.render import MicroscopeRenderer, Scene, Stent, Tissue, Vessel
 
@@ -31,7 +31,7 @@ def through_hole_frame(rng, robot, EI):
     rel = math.radians(rng.uniform(2.0, 9.0)) * rng.choice([-1.0, 1.0])
     theta, x, y = solve_cantilever(s_h, EI, rel, math.tan(rel)).shape(np.linspace(0.0, s_h, 120))
     pts, theta_o = rotate_wire(theta, x, y, a, exit_angle)
-    l_in = rng.uniform(0.04e-3, 0.12e-3)
+    l_in = rng.uniform(*inserted)
     u = theta_o[-1] + math.radians(rng.uniform(1.0, 6.0))              # the channel's direction, turned from it
     inner = pts[-1] + np.outer(np.linspace(0.0, l_in, 6)[1:], [math.cos(u), math.sin(u)])
     wire = np.vstack([pts, inner])
@@ -46,7 +46,7 @@ def through_hole_frame(rng, robot, EI):
                   vessel=Vessel(tuple(pts[-1] - 0.5e-3 * nrm), (math.cos(u), math.sin(u)), 1e-3))
     cal = Calibration(20e-6, (200.0 + rng.uniform(-20, 20), 300.0 + rng.uniform(-20, 20)), 0.0)
     img = MicroscopeRenderer(cal, 640, 480, seed=int(rng.integers(0, 2**31 - 1))).render(scene, frame=0)
-    return img, cal, exit_angle
+    return img, cal, exit_angle, u
 
 
 def test_no_axial_load_reads_the_exit_angle_of_a_wire_loaded_through_a_hole():
@@ -55,7 +55,7 @@ def test_no_axial_load_reads_the_exit_angle_of_a_wire_loaded_through_a_hole():
     rng = np.random.default_rng(11)
     err = {True: [], False: []}
     for _ in range(16):
-        img, cal, exit_angle = through_hole_frame(rng, robot, EI)
+        img, cal, exit_angle, _ = through_hole_frame(rng, robot, EI)
         for axial in (True, False):
             res = GuideWireSegmenter(cal).segment(img, axial_load=axial)
             assert res.valid, res.reason
@@ -67,3 +67,25 @@ def test_no_axial_load_reads_the_exit_angle_of_a_wire_loaded_through_a_hole():
     # max 3.6-5.8 deg with it (issue 5's bound for random free and contact frames is 0.5 deg RMS)
     assert rms[False] <= 0.6 and np.max(np.abs(err[False])) <= 1.5
     assert rms[False] < 0.5 * rms[True]
+
+
+def test_a_wire_fed_on_through_the_hole_is_fitted_as_a_cantilever_and_a_line():
+    """With 0.8-2.5 mm fed on into the channel (mode II) one elastica cannot follow the wire (its moment vanishes
+    at H, not at the tip): without the axial load the segmenter fits the cantilever to H and a line beyond it, so
+    the exit angle is the cantilever's and the tip angle the channel's."""
+    robot = load_robot()
+    EI = wire_EI(robot)
+    rng = np.random.default_rng(5)
+    err_exit, err_tip, err_tip_full = [], [], []
+    for _ in range(12):
+        img, cal, exit_angle, u = through_hole_frame(rng, robot, EI, inserted=(0.8e-3, 2.5e-3))
+        res = GuideWireSegmenter(cal).segment(img, axial_load=False)
+        full = GuideWireSegmenter(cal).segment(img)
+        assert res.valid and full.valid, (res.reason, full.reason)
+        err_exit.append(math.degrees(res.exit_angle - exit_angle))
+        err_tip.append(math.degrees(res.tip_angle - u))
+        err_tip_full.append(math.degrees(full.tip_angle - u))
+    rms = lambda v: float(np.sqrt(np.mean(np.square(v))))  # noqa: E731
+    print(f"\nfed on: exit angle RMS {rms(err_exit):.2f} deg, tip angle RMS {rms(err_tip):.2f} deg "
+          f"(one elastica with any load: tip {rms(err_tip_full):.2f} deg)")
+    assert rms(err_exit) <= 0.6 and rms(err_tip) <= 0.3
