@@ -113,6 +113,7 @@ class ControllerInputs:
 
 
 CONTACT_ORIENT_CORRECTIONS = ("pivot", "full")
+GUIDED_RETRACT_MARGIN = 0.05e-3  # [m] pulled back this far past its guided-entry length, the wire is out of the hole
 CONTACT_ADVANCES = ("guided", "law")
 
 
@@ -298,6 +299,7 @@ class ControllerCore:
         self._estimate = [math.nan] * 4
         self._prediction = [math.nan] * 4   # the model's own (tip_W0, theta_L2), before vision blending
         self._guided = False
+        self._guided_l2 = None     # [m] guide_wire at the first guided ADVANCE entry (None: not through a hole)
 
     # ---- model -------------------------------------------------------------------------------------------
     def set_model(self, q, tip_O, tip_angle, J, a):
@@ -464,8 +466,18 @@ class ControllerCore:
             # term would move the model's (free) tip along x_T, i.e. the stage sideways by feed * sin(x_T, exit
             # tangent), which the hole takes as a wall load (measured in the harness: 20-48 mN by the end of
             # the stent push, with no valid force estimate to stop it)
+            # The wire stays through the hole until it is pulled back past its length at the first guided entry
+            # or the robot is moved otherwise (ORIENT, an IDLE stage jog), so a re-entry after a FAULT reset is
+            # guided too: the force estimate of a wire fed on reads low and may have let the detector go free
+            # (a fresh clone's demo run: re-entered unguided, the stage loaded the hole to 11 mN).
+            inserted = (self._guided_l2 is not None and q_ok
+                        and q[GUIDE_WIRE] >= self._guided_l2 - GUIDED_RETRACT_MARGIN)
             self._guided = (m.mode == Mode.ADVANCE and self.p.contact_advance == "guided"
-                            and self.contact is not None and self.contact.in_contact)
+                            and ((self.contact is not None and self.contact.in_contact) or inserted))
+            if self._guided and not inserted and q_ok:
+                self._guided_l2 = q[GUIDE_WIRE]
+            if m.mode == Mode.ORIENT:
+                self._guided_l2 = None
             self._line_point = self._tip_ref
         # the law
         qdot = [0.0] * N_JOINTS
@@ -477,6 +489,8 @@ class ControllerCore:
             if enabled and m.mode == Mode.IDLE:
                 sv = cmd.stage_velocity
                 qdot[0], qdot[1], qdot[2] = float(sv[0]), float(sv[1]), float(sv[2])
+                if qdot[0] or qdot[1] or qdot[2]:
+                    self._guided_l2 = None          # the robot moved: contact must be shown again
                 qdot[STENT_PUSHER] = float(cmd.stent_rate)
                 qdot[GUIDE_WIRE] = float(cmd.feed_rate)
                 if mdl is not None and mdl.at[0] != 0.0:

@@ -648,3 +648,58 @@ def test_advance_entered_in_contact_holds_the_stage(in_contact):
         assert stage == 0.0
     else:
         assert stage == pytest.approx(feed * 2 * math.sin(math.radians(0.75)), rel=0.05)  # |x_T - wire direction|
+
+
+def test_guided_advance_survives_a_re_entry_until_the_wire_is_pulled_back_or_the_robot_moves():
+    """A re-entry into ADVANCE after IDLE (a FAULT reset) stays guided while the wire has not been pulled back
+    past its length at the first guided entry (minus GUIDED_RETRACT_MARGIN), even with the contact detector free
+    by then (the estimate of a wire fed on reads low); not after the pull-back, nor after an IDLE stage jog."""
+    from ctr_control.core import GUIDED_RETRACT_MARGIN
+
+    rob = StraightWireRobot()
+    core = make_core()
+    q = Q0.copy()
+    ang = world_tip(rob, q)[1]
+    xT = np.array([math.cos(ang + math.radians(1.5)), math.sin(ang + math.radians(1.5)), 0.0])
+    S = np.eye(2) * 1e-12
+    t = 0.0
+
+    def tick(force, **cmd):
+        nonlocal t
+        t += DT
+        return core.step(t, ControllerInputs(q, t, obs_at(rob, q, t), ForceInput(np.array([0, force, 0]), S, t),
+                                             cmd_at(t, **cmd)))
+
+    for _ in range(300):
+        tick(core.p.free_orient.force_on)            # in contact
+    assert core.set_mode(Mode.ADVANCE, xT)[0]
+    qd, st = tick(0.0, feed_rate=0.2e-3)
+    assert np.all(qd[:3] == 0.0)                      # guided
+    for _ in range(int(core.p.free_orient.hold / DT) + 5):
+        qd, st = tick(0.0, feed_rate=0.2e-3)          # valid near-zero estimates: the detector goes free
+    assert not st.in_contact
+
+    def re_enter():
+        assert core.set_mode(Mode.IDLE)[0]
+        tick(0.0)
+        assert core.set_mode(Mode.ADVANCE, xT)[0]
+        return tick(0.0, feed_rate=0.2e-3)[0]
+    assert np.all(re_enter()[:3] == 0.0)              # still through the hole: guided
+    q[5] -= GUIDED_RETRACT_MARGIN * 0.5
+    assert np.all(re_enter()[:3] == 0.0)              # pulled back less than the margin
+    q[5] -= GUIDED_RETRACT_MARGIN
+    assert np.linalg.norm(re_enter()[:3]) > 0.0       # pulled back past it: the law again
+    # an IDLE stage jog forgets it too
+    q[5] += 2 * GUIDED_RETRACT_MARGIN
+    for _ in range(300):
+        tick(core.p.free_orient.force_on)
+    assert core.set_mode(Mode.IDLE)[0] and core.set_mode(Mode.ADVANCE, xT)[0]
+    for _ in range(50):                               # (the acceleration limit ramps the last stage motion down)
+        qd = tick(core.p.free_orient.force_on, feed_rate=0.2e-3)[0]
+    assert np.all(qd[:3] == 0.0)
+    for _ in range(int(core.p.free_orient.hold / DT) + 5):
+        tick(0.0, feed_rate=0.2e-3)
+    assert core.set_mode(Mode.IDLE)[0]
+    tick(0.0, stage_velocity=np.array([1e-5, 0.0, 0.0]))
+    assert core.set_mode(Mode.ADVANCE, xT)[0]
+    assert np.linalg.norm(tick(0.0, feed_rate=0.2e-3)[0][:3]) > 0.0
