@@ -4,6 +4,8 @@
   truth; SERVO_QOS).  Until the first valid one arrives nothing is published.
 * A 100 Hz timer (``world_rate_hz``) advances World to the newest true joints and publishes ``sim/ground_truth``
   (ctr_msgs/SimGroundTruth, DESIGN.md; frame O, header.frame_id "ctr_O", stamp = node clock at the update).
+* The 100 Hz tick skips an update when no new sim/true_js has come since the last one (the same state with a
+  newer stamp would pair with a newer stage in the report).
 * With every such update it publishes ``sim/stent_depth`` (std_msgs/Float64 [m]: World.stent_depth, the stent's
   proximal end from the hole along x_T; nan while it is not in the vessel), what the scripted operator watches
   (ctr_sim.joystick_node) as a surgeon watches the stent in the image.
@@ -162,6 +164,7 @@ class MicroscopeNode(Node):
                                            **levels)
         self._world_lock = threading.Lock()
         self._joints = None  # newest valid true joints (dict), replaced atomically
+        self._ticked_joints = None  # the joints of the last 100 Hz world tick
         self.state = None  # newest WorldState
         self._world_errors = 0
         self.frames = 0
@@ -208,6 +211,9 @@ class MicroscopeNode(Node):
         return state, now.to_msg()
 
     def _world_tick(self) -> None:
+        if self._joints is self._ticked_joints:
+            return   # no sim/true_js since the last tick: the same state with a newer stamp would be a false one
+        self._ticked_joints = self._joints
         out = self._update_world()
         if out is not None:
             self._pub_gt.publish(ground_truth_msg(*out))

@@ -146,6 +146,19 @@ def supervisor_reasons(state: Series, gap_s: float = 0.1) -> list[tuple[str, flo
     return sorted(((k, total[k], first[k]) for k in total), key=lambda r: -r[1])
 
 
+def fresh_ground_truth(gt: Series) -> np.ndarray:
+    """Mask of the ground-truth samples that are not an exact repeat of the previous one (tip and exit A in
+    frame O).  The microscope node stamps each world update with its clock; when sim/true_js reaches it late it
+    updates the world from the same joints again and publishes the same state with a newer stamp (measured in a
+    fresh clone's demo: 150 ms of repeats while the stage moved 0.08 mm), which paired with the true stage at
+    that newer stamp would count as tip drift.  A robot at rest repeats its state too; leaving those samples out
+    changes no displacement."""
+    key = np.hstack([gt.v["tip"], gt.v["exit"]])
+    out = np.ones(len(gt.t), bool)
+    out[1:] = np.any(key[1:] != key[:-1], axis=1)
+    return out
+
+
 def world_tip(run: RunData, t) -> np.ndarray:
     """Ground-truth tip in the world frame [m] at times t: true stage (x, y) + tip in frame O."""
     return run.true_js.at("stage", t)[..., :2] + run.gt.at("tip", t)
@@ -193,10 +206,11 @@ def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = Non
     # mode I drift: largest tip displacement from its position at the start of each ORIENT interval
     drift = []
     lateral = []
+    fresh = fresh_ground_truth(run.gt) if run.gt is not None else None
     for mode, t0, t1 in ivs:
         if t1 - t0 < 0.2 or run.gt is None or run.true_js is None:
             continue
-        ts = run.gt.t[(run.gt.t >= t0) & (run.gt.t <= t1)]
+        ts = run.gt.t[(run.gt.t >= t0) & (run.gt.t <= t1) & fresh]
         if ts.size < 2:
             continue
         tips = world_tip(run, ts)

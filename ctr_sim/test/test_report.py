@@ -67,3 +67,31 @@ def test_vision_tip_angle_is_scored_where_an_image_shows_the_tip_direction():
     assert out["vision_frames_tip_unobservable"] == int(kinked.sum()) > 0
     want_all = np.sqrt(np.mean(np.radians(np.where(kinked, 10.0, 0.2)) ** 2))
     assert out["vision_tip_angle_rms_all_rad"] == pytest.approx(want_all, rel=1e-9)
+
+
+def test_repeated_ground_truth_samples_are_not_paired_with_a_newer_stage():
+    """Mode I with the tip still in W while the stage moves (tip_O = B_W - stage): a stretch where the world was
+    updated from the same (late) joints repeats tip and exit exactly with newer stamps; paired with the true
+    stage at those stamps it would read as 60 um of drift.  fresh_ground_truth leaves the repeats out."""
+    from ctr_sim.report import RunData, fresh_ground_truth, metrics
+
+    t = np.arange(0.0, 2.0, 0.01)
+    stage = np.column_stack([-0.5e-3 * t, -0.2e-3 * t, 0 * t])
+    b_w = np.array([3e-3, 1e-3])
+    tip_o = b_w - stage[:, :2]
+    exit_o = np.tile([1e-3, 0.1e-3], (len(t), 1))
+    frozen = (t >= 1.0) & (t < 1.12)                      # 12 repeats of the state at t = 0.99 s
+    k0 = np.flatnonzero(frozen)[0] - 1
+    tip_o[frozen] = tip_o[k0]
+    zero2 = np.zeros((len(t), 2))
+    gt = Series(t, {"tip": tip_o, "exit": exit_o, "tip_angle": 0 * t, "exit_angle": 0 * t, "force": zero2,
+                    "in_contact": np.zeros(len(t), bool), "punctured": np.zeros(len(t), bool), "stent": 0 * t})
+    true_js = Series(t, {"stage": stage, "joints": np.zeros((len(t), 3))})
+    state = Series(t, {"mode": np.ones(len(t), int), "fault": np.array([""] * len(t)), "rate": 1000 + 0 * t,
+                       "p99": 1e-3 + 0 * t})
+    mask = fresh_ground_truth(gt)
+    assert not mask[frozen].any() and mask[~frozen].all()
+    out = metrics(RunData(gt=gt, true_js=true_js, state=state))
+    assert out["mode_orient_tip_drift_m"] < 1e-12
+    stale = np.linalg.norm((tip_o + stage[:, :2])[frozen] - b_w, axis=1).max()
+    assert stale > 50e-6                                   # what pairing the repeats would have read
