@@ -38,6 +38,19 @@ def main():
           f"median {1e3 * float(np.median(cpu)):.2f} ms CPU")
     print(f"  goal median <= 5 ms: {'met' if med <= 5 else 'NOT met'}; seed 10 Hz MATLAB budget 100 ms: "
           f"{100.0 / med:.1f}x faster than the budget")
+    # the fit of a wire through the hole (modes I and II, the vision node's load_in_vessel "transverse"): no axial
+    # load, and the search for the hole along a wire fed on into the channel (ctr_vision.evaluate.draw_through_hole_frame)
+    from ctr_vision.evaluate import draw_through_hole_frame
+
+    rng = np.random.default_rng(3)
+    for name, inserted in (("just through the hole", (0.04e-3, 0.12e-3)), ("fed on 0.8-2.5 mm", (0.8e-3, 2.5e-3))):
+        hole = []
+        for _ in range(10):
+            img, cal, _, _ = draw_through_hole_frame(rng, robot, EI, inserted=inserted)
+            hole.append((GuideWireSegmenter(cal), img))
+        med_h, p95_h = time_calls(lambda seg, img: seg.segment(img, axial_load=False), hole, repeats=3)
+        print(f"segment in the vessel, {name} (10 frames x 3, axial_load=False): median {med_h:.2f} ms, "
+              f"p95 {p95_h:.2f} ms wall; seed budget 100 ms: {100.0 / med_h:.1f}x faster")
 
 
 if __name__ == "__main__":

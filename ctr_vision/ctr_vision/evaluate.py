@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -107,6 +108,42 @@ def draw_frame(rng, robot, EI):
         if rng.random() < 0.7:
             scene.vessel = Vessel((0.0, y_s + rng.uniform(0.6e-3, 1.5e-3)), (1.0, rng.uniform(-0.2, 0.2)), 1e-3)
     return scene, cal, truth, int(rng.integers(0, 2**31 - 1))
+
+
+def draw_through_hole_frame(rng, robot, EI, inserted=(0.04e-3, 0.12e-3)):
+    """One rendered wire loaded through a hole (the procedure's modes I and II), built independently of the
+    segmenter: between the exit A and the hole H the exact cantilever of ctr_kinematics.beam with its load
+    transverse to the wire at H (Howell's n = tan of the relative end angle: F = P (-n, 1) is then normal to the
+    end tangent), beyond H a straight piece of l_in (``inserted`` range [m]) along the channel, turned 1-6 deg
+    from the end tangent, a stent on the wire near A, the agar and the channel behind (as ctr_sim.microscope_node
+    places them).  Returns (image, calibration, the true exit angle [rad], the channel's direction [rad]), frame O."""
+    from ctr_kinematics.beam import solve_cantilever
+    from ctr_sim.render import MicroscopeRenderer, Scene, Stent, Tissue, Vessel
+
+    r_i = robot["angle_tube_radius"]
+    th1 = math.radians(rng.uniform(2.0, 26.0))
+    a = r_i * np.array([math.sin(th1), 1.0 - math.cos(th1)])
+    exit_angle = th1 - math.radians(rng.uniform(0.0, 3.0))             # bore deficit
+    s_h = rng.uniform(1.3e-3, 1.7e-3)
+    rel = math.radians(rng.uniform(2.0, 9.0)) * rng.choice([-1.0, 1.0])
+    theta, x, y = solve_cantilever(s_h, EI, rel, math.tan(rel)).shape(np.linspace(0.0, s_h, 120))
+    pts, theta_o = rotate_wire(theta, x, y, a, exit_angle)
+    l_in = rng.uniform(*inserted)
+    u = theta_o[-1] + math.radians(rng.uniform(1.0, 6.0))              # the channel's direction, turned from it
+    inner = pts[-1] + np.outer(np.linspace(0.0, l_in, 6)[1:], [math.cos(u), math.sin(u)])
+    wire = np.vstack([pts, inner])
+    sigma = rng.uniform(0.45e-3, 0.65e-3)
+    nrm = np.array([-math.sin(u), math.cos(u)])   # the agar surface runs along the channel; A is on this side
+    scene = Scene(angle_tube_angle=th1, angle_tube_radius=r_i, angle_tube_diameter=robot["angle_tube_outer_diameter"],
+                  support_tube_diameter=robot["support_tube_outer_diameter"], wire_diameter=robot["wire_diameter"],
+                  wire_centerline=wire,
+                  stent=Stent(sigma, min(sigma + robot["stent_length"], s_h + l_in * 0.999),
+                              robot["stent_pusher_outer_diameter"]),
+                  tissue=Tissue(tuple(pts[-1]), (-math.cos(u), -math.sin(u))),     # as ctr_sim.microscope_node
+                  vessel=Vessel(tuple(pts[-1] - 0.5e-3 * nrm), (math.cos(u), math.sin(u)), 1e-3))
+    cal = Calibration(20e-6, (200.0 + rng.uniform(-20, 20), 300.0 + rng.uniform(-20, 20)), 0.0)
+    img = MicroscopeRenderer(cal, 640, 480, seed=int(rng.integers(0, 2**31 - 1))).render(scene, frame=0)
+    return img, cal, exit_angle, u
 
 
 def run_evaluation(frames: int = 500, seed: int = 1, progress: bool = True, defects=None) -> dict:

@@ -1,10 +1,7 @@
-"""GuideWireSegmenter.segment(axial_load=False) on wires loaded through a hole, rendered with ctr_sim.render.
-
-The truth is built here, independently of the segmenter: between the exit A and the hole H the exact cantilever
-of ctr_kinematics.beam with its load transverse to the wire at H (Howell's n = tan of the relative end angle:
-F = P (-n, 1) is then normal to the end tangent), beyond H a straight piece of l_in along a direction kinked off
-the end tangent (the channel turns it, ctr_sim.world "Inside the vessel"), a stent on the wire near A, the agar
-and the channel behind.  Exit angles are read against the cantilever's clamp tangent."""
+"""GuideWireSegmenter.segment(axial_load=False) on wires loaded through a hole, rendered with ctr_sim.render
+(ctr_vision.evaluate.draw_through_hole_frame builds the truth independently of the segmenter: the exact
+cantilever loaded across the wire at the hole H, a straight piece beyond H along the channel, ctr_sim.world
+"Inside the vessel").  Exit angles are read against the cantilever's clamp tangent."""
 import math
 import sys
 
@@ -15,38 +12,8 @@ for _name in ("ctr_sim", "ctr_vision"):  # pytest importlib-mode placeholders sh
     if getattr(sys.modules.get(_name), "__file__", None) is None:
         sys.modules.pop(_name, None)
 
-from ctr_vision.evaluate import load_robot, rotate_wire, wire_EI  # noqa: E402
-from ctr_vision.segment import Calibration, GuideWireSegmenter  # noqa: E402
-
-
-def through_hole_frame(rng, robot, EI, inserted=(0.04e-3, 0.12e-3)):
-    from ctr_kinematics.beam import solve_cantilever
-    from ctr_sim.render import MicroscopeRenderer, Scene, Stent, Tissue, Vessel
-
-    r_i = robot["angle_tube_radius"]
-    th1 = math.radians(rng.uniform(2.0, 26.0))
-    a = r_i * np.array([math.sin(th1), 1.0 - math.cos(th1)])
-    exit_angle = th1 - math.radians(rng.uniform(0.0, 3.0))             # bore deficit
-    s_h = rng.uniform(1.3e-3, 1.7e-3)
-    rel = math.radians(rng.uniform(2.0, 9.0)) * rng.choice([-1.0, 1.0])
-    theta, x, y = solve_cantilever(s_h, EI, rel, math.tan(rel)).shape(np.linspace(0.0, s_h, 120))
-    pts, theta_o = rotate_wire(theta, x, y, a, exit_angle)
-    l_in = rng.uniform(*inserted)
-    u = theta_o[-1] + math.radians(rng.uniform(1.0, 6.0))              # the channel's direction, turned from it
-    inner = pts[-1] + np.outer(np.linspace(0.0, l_in, 6)[1:], [math.cos(u), math.sin(u)])
-    wire = np.vstack([pts, inner])
-    sigma = rng.uniform(0.45e-3, 0.65e-3)
-    nrm = np.array([-math.sin(u), math.cos(u)])   # the agar surface runs along the channel; A is on this side
-    scene = Scene(angle_tube_angle=th1, angle_tube_radius=r_i, angle_tube_diameter=robot["angle_tube_outer_diameter"],
-                  support_tube_diameter=robot["support_tube_outer_diameter"], wire_diameter=robot["wire_diameter"],
-                  wire_centerline=wire,
-                  stent=Stent(sigma, min(sigma + robot["stent_length"], s_h + l_in * 0.999),
-                              robot["stent_pusher_outer_diameter"]),
-                  tissue=Tissue(tuple(pts[-1]), (-math.cos(u), -math.sin(u))),     # as ctr_sim.microscope_node
-                  vessel=Vessel(tuple(pts[-1] - 0.5e-3 * nrm), (math.cos(u), math.sin(u)), 1e-3))
-    cal = Calibration(20e-6, (200.0 + rng.uniform(-20, 20), 300.0 + rng.uniform(-20, 20)), 0.0)
-    img = MicroscopeRenderer(cal, 640, 480, seed=int(rng.integers(0, 2**31 - 1))).render(scene, frame=0)
-    return img, cal, exit_angle, u
+from ctr_vision.evaluate import draw_through_hole_frame, load_robot, wire_EI  # noqa: E402
+from ctr_vision.segment import GuideWireSegmenter  # noqa: E402
 
 
 def test_no_axial_load_reads_the_exit_angle_of_a_wire_loaded_through_a_hole():
@@ -55,7 +22,7 @@ def test_no_axial_load_reads_the_exit_angle_of_a_wire_loaded_through_a_hole():
     rng = np.random.default_rng(11)
     err = {True: [], False: []}
     for _ in range(16):
-        img, cal, exit_angle, _ = through_hole_frame(rng, robot, EI)
+        img, cal, exit_angle, _ = draw_through_hole_frame(rng, robot, EI)
         for axial in (True, False):
             res = GuideWireSegmenter(cal).segment(img, axial_load=axial)
             assert res.valid, res.reason
@@ -78,7 +45,7 @@ def test_a_wire_fed_on_through_the_hole_is_fitted_as_a_cantilever_and_a_line():
     rng = np.random.default_rng(5)
     err_exit, err_tip, err_tip_full = [], [], []
     for _ in range(12):
-        img, cal, exit_angle, u = through_hole_frame(rng, robot, EI, inserted=(0.8e-3, 2.5e-3))
+        img, cal, exit_angle, u = draw_through_hole_frame(rng, robot, EI, inserted=(0.8e-3, 2.5e-3))
         res = GuideWireSegmenter(cal).segment(img, axial_load=False)
         full = GuideWireSegmenter(cal).segment(img)
         assert res.valid and full.valid, (res.reason, full.reason)
