@@ -309,12 +309,12 @@ class ControllerModeWatch:
 
         self._node, self._diag, self._max_age = node, diag, float(max_age_s)
         self._modes = (ControllerState.MODE_ORIENT, ControllerState.MODE_ADVANCE)
-        self._last_mode = ControllerState.MODE_FAULT
+        self._max_mode = ControllerState.MODE_FAULT   # the highest mode number
         self._mode = None  # (mode, node clock [s] when received)
         node.create_subscription(ControllerState, "controller/state", self._on_state, LATCHED_QOS)
 
     def _on_state(self, msg) -> None:
-        if msg.mode > self._last_mode:
+        if msg.mode > self._max_mode:
             self._diag.drop("controller/state", InputError("bad_mode", f"mode {msg.mode} is not 0..3"))
             return
         self._diag.counter("controller/state").ok()

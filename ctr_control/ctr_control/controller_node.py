@@ -390,10 +390,7 @@ class ControllerNode(Node):
         msg.header.stamp = now.to_msg()
         msg.header.frame_id = FRAME_WORLD
         msg.mode = int(st.mode)
-        if st.mode == Mode.FAULT:
-            msg.fault = st.fault
-        else:
-            msg.fault = "; ".join([r for r in (self._refusal, *st.reasons) if r])
+        msg.fault = st.fault_text(self._refusal)
         msg.tip_reference.x, msg.tip_reference.y, msg.tip_reference.z = (float(v) for v in st.tip_reference)
         msg.tip_estimate.x, msg.tip_estimate.y, msg.tip_estimate.z = (float(v) for v in st.tip_estimate)
         msg.loop_rate = float(rate)

@@ -211,6 +211,13 @@ class CoreState:
     in_contact: bool = False
     free_orient_gains: bool = False
 
+    def fault_text(self, refusal: str = "") -> str:
+        """ctr_msgs/ControllerState.fault: the FAULT reason in FAULT, else the latest refusal (the caller's) and the
+        rules that acted this tick, '; '-joined."""
+        if self.mode == Mode.FAULT:
+            return self.fault
+        return "; ".join(r for r in (refusal, *self.reasons) if r)
+
 
 _NAN3 = (math.nan, math.nan, math.nan)
 _TUBES = (ANGLE_TUBE, STENT_PUSHER, GUIDE_WIRE)

@@ -476,7 +476,7 @@ class ClosedLoop:
             qdot, cs = core.step(t, ControllerInputs(joints=q_enc, joints_stamp=t, observation=obs_in,
                                                      force=force_in, command=cmd, jacobian=jac_in))
             seen["mode"] = int(cs.mode)     # controller/state's mode and fault text (controller_node)
-            seen["text"] = cs.fault if cs.mode == Mode.FAULT else "; ".join(r for r in cs.reasons if r)
+            seen["text"] = cs.fault_text()
             if cs.fault and not log.fault:
                 log.fault = cs.fault
                 log.events.append((t, "FAULT: " + cs.fault))
@@ -557,12 +557,11 @@ def procedure_settings(scene_yaml: str | None = None) -> dict:
     with open(path, encoding="utf-8") as fh:
         doc = yaml.safe_load(fh) or {}
     proc = doc.get("procedure") or {}
-    stent = doc.get("stent") or {}
+    scene = Scene.from_dict(doc, source=str(path))    # the stent target as the world judges delivery by it
     out = dict(initial_joints={k: float(v) for k, v in (proc.get("initial_joints") or {}).items()},
                camera_origin_px=tuple(float(x) for x in proc["camera_origin_px"]) if "camera_origin_px" in proc
                else None,
-               target_depth=float(stent.get("target_depth", math.nan)),
-               target_tolerance=float(stent.get("target_tolerance", math.nan)))
+               target_depth=scene.stent_target_depth, target_tolerance=scene.stent_target_tolerance)
     return out
 
 
