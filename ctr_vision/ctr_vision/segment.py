@@ -165,6 +165,75 @@ def _profiles(img, starts, dirs, offs):
     return _bilinear(img, s[:, :1] + o * d[:, :1], s[:, 1:] + o * d[:, 1:])
 
 
+def _edge_pair_centres(prof, offs, width, width_tol=1.5, core_half=3.0, level_from=1.5, level_to=3.0,
+                       min_contrast=0.25):
+    """Centres of an opaque dark bar in raw grey-level profiles across it, from its two edges (not in the seeds).
+
+    prof : N x K grey levels sampled at ``offs`` (K, ascending, uniform spacing) [px along the profile's normal],
+    0 at the current centreline estimate.  Per profile: the core is the darkest sample within ``core_half`` [px]
+    of 0 and the bar's level w the mean of it and its two neighbours; on each side the edge is the steepest
+    step going out from the core, the side's OWN background level b the mean of the samples ``level_from`` to
+    ``level_to`` [px] beyond that step, and the crossing the first place, going out from the core, where the
+    profile reaches (w + b) / 2 (linear between samples).  Returns (centres [px along the normal], the mid-points
+    of the two crossings; valid, N bools).  A profile is invalid where a side's level samples leave the profile
+    (a bar too wide for it: the stent in the centreline profiles) or the bar is not darker than ``min_contrast``
+    x a side's level.
+
+    Why: the darkness centroid on D = 1 - I / background needs the background under the wire, and where the
+    wire lies along an edge of the background (the tissue surface, the vessel wall: the procedure's wire in the
+    channel) the grey closing cannot know it; the wire merges with the darker side and the closing keeps it
+    there, so the darkness on the bright side is lost and the centroid moves 0.2-0.4 px towards the tissue
+    (measured on a demo run's states re-rendered: +0.22 to +0.40 px, against -0.04 to +0.04 px from the
+    background rendered without the wire).  The half-level crossing of a blurred step is at the step for any
+    symmetric blur as long as each level is flat within the blur's reach, and an opaque wire (NiTi in
+    transmitted light: the renderer composites it over the background) has the same level w whatever lies
+    behind it, so each edge is found against its own side's background and no background under the wire is
+    needed."""
+    n, k = prof.shape
+    step = float(offs[1] - offs[0])
+    rows, idx = np.arange(n), np.arange(k)
+    core = np.nonzero(np.abs(offs) <= core_half)[0]
+    k0 = np.argmin(prof[:, core[0]:core[-1] + 1], axis=1) + core[0]
+    w = (prof[rows, np.maximum(k0 - 1, 0)] + prof[rows, k0] + prof[rows, np.minimum(k0 + 1, k - 1)]) / 3.0
+    rise = np.diff(prof, axis=1)  # rise[:, j] = prof[:, j + 1] - prof[:, j]
+    csum = np.zeros((n, k + 1), np.float64)
+    np.cumsum(prof, axis=1, out=csum[:, 1:])
+    near, far = int(round(level_from / step)), int(round(level_to / step))
+    right_of_core = idx[None, :] > k0[:, None]          # N x K
+    valid = np.ones(n, bool)
+    crossings = []
+    for outward in (+1, -1):
+        if outward > 0:  # the steepest rise right of the core; its level samples beyond it
+            j_edge = np.argmax(np.where(right_of_core[:, 1:] | (idx[None, :-1] == k0[:, None]), rise, -np.inf),
+                               axis=1) + 1
+            lo, hi = j_edge + near, j_edge + far
+        else:            # the steepest fall left of the core
+            j_edge = np.argmin(np.where(idx[None, :-1] < k0[:, None], rise, np.inf), axis=1)
+            lo, hi = j_edge - far, j_edge - near
+        valid &= (lo >= 0) & (hi <= k - 1)
+        lo, hi = np.clip(lo, 0, k - 1), np.clip(hi, 0, k - 1)   # (invalid rows only: any level will do)
+        b = (csum[rows, hi + 1] - csum[rows, lo]) / np.maximum(hi - lo + 1, 1)
+        valid &= (b - w) > min_contrast * np.maximum(b, 1e-6)
+        half = 0.5 * (b + w)
+        beyond = prof >= half[:, None]
+        if outward > 0:  # the first sample at or above half right of the core, and the one before it
+            beyond &= right_of_core
+            j1 = np.argmax(beyond, axis=1)
+            j0 = np.maximum(j1 - 1, 0)
+            valid &= beyond[rows, j1]
+        else:            # the last one left of the core, and the one after it
+            beyond &= idx[None, :] < k0[:, None]
+            j0 = k - 1 - np.argmax(beyond[:, ::-1], axis=1)
+            j1 = np.minimum(j0 + 1, k - 1)
+            valid &= beyond[rows, j0]
+        p0, p1 = prof[rows, j0], prof[rows, j1]
+        dp = p1 - p0
+        frac = np.minimum(np.maximum((half - p0) / np.where(np.abs(dp) > 1e-9, dp, 1e-9), 0.0), 1.0)
+        crossings.append(offs[j0] + frac * step)
+    valid &= np.abs(crossings[0] - crossings[1] - width) <= width_tol
+    return 0.5 * (crossings[0] + crossings[1]), valid
+
+
 def _lstsq(a, y):
     """Least-squares solution x of a x = y (columns scaled to unit norm first, as numpy's polyfit does; QR)."""
     scale = np.sqrt(np.einsum("ij,ij->j", a, a))
@@ -263,11 +332,18 @@ class GuideWireSegmenter:
        be at least 0.4 x the mean darkness of the ridge so far; after one missed step the ridge is only taken
        up again if the darkness between does not fall below half of it (a stain in line with the tip).  A
        ridge still present at the border margin: invalid (cut); one ending before it: valid.
-    5. Sub-pixel centreline: darkness-weighted centroids across the ridge along normals (bilinear samples,
-       linear baseline between the profile's two ends subtracted), one pass at 2 px spacing (a second one
-       changed nothing measurable: 1358 evaluation frames, tip angle RMS 0.0742 -> 0.0733 deg, exit 0.3254 ->
-       0.3259 deg); for the fit, the centreline is continued to 3 px from the end face and re-centred three
-       times at 1 px spacing with profiles shortened to stay 2.5 px in front of the face (:meth:`_observations`).
+    5. Sub-pixel centreline: across the ridge along normals (bilinear samples), the mid-point of the wire's two
+       half-level edges in the raw image, each against its own side's background (:func:`_edge_pair_centres`),
+       where the profile holds both edges of a bar as wide as the wire; elsewhere (the stent, profiles
+       shortened by the end face) the darkness-weighted centroid with a linear baseline between the profile's
+       two ends subtracted.  The edges need no background under the wire, which the grey closing gets wrong
+       where the wire lies along a background edge, as the procedure's wire in the channel lies along the agar
+       surface (re-rendered states of a demo run: tip angle RMS 0.39 -> 0.20 deg with the wire free, 0.44 ->
+       0.19 deg fed on through the hole; random evaluation frames: 0.073 / 0.065 -> 0.021 / 0.049 deg, exit
+       0.24 / 0.34 -> 0.17 / 0.24 deg, seeds 1 / 3, 200 frames each; ~2.5 ms more per frame).  One pass at 2 px
+       spacing, one more along the centreline trimmed at the tip (:meth:`_exit_and_tip`); for the fit, the
+       centreline is continued to 3 px from the end face and re-centred three times at 1 px spacing with
+       profiles shortened to stay 2.5 px in front of the face (:meth:`_observations`).
     6. A: the tube's end face, found on two lines parallel to the wire (one each side, outside the wire but
        inside the tube) as the half-way crossing between tube and background levels; the line through both
        crossings is the face (square to the tube, not to the wire).  B: the half-way crossing of the darkness
@@ -440,7 +516,7 @@ class GuideWireSegmenter:
         dark_raw = roi / bg_roi
         np.subtract(1.0, dark_raw, out=dark_raw)
         off = lo.astype(float)
-        fine = self._refine(dark_raw, pts - off)
+        fine = self._refine(dark_raw, roi, pts - off)
         peak = _median(_bilinear(dark, march[:, 0], march[:, 1]))
         cnr = peak / max(noise, 1e-3)
         res = self._exit_and_tip(roi, dark_raw, fine, extend=cnr >= self.extend_min_cnr, axial_load=axial_load)
@@ -581,8 +657,10 @@ class GuideWireSegmenter:
         n = np.maximum(np.hypot(du, dv), 1e-12)
         return np.stack([-dv / n, du / n], axis=1)
 
-    def _refine(self, dark_raw, pts, spacing=2.0, face=None):
-        """Sub-pixel centroids across the ridge at ``spacing`` [px] along the current centreline.
+    def _refine(self, dark_raw, raw, pts, spacing=2.0, face=None):
+        """Sub-pixel centres across the ridge at ``spacing`` [px] along the current centreline (class docstring,
+        step 5): the wire's edge pair in ``raw`` (the grey ROI) where it is found, else the darkness centroid in
+        ``dark_raw`` (D = 1 - I / background, the same ROI).
 
         ``face`` = (point, direction along the wire) of the tube's end face, or None: with it, each profile is
         shortened so that it stays >= 2.5 px in front of the face (the blurred face would otherwise pull the
@@ -603,6 +681,13 @@ class GuideWireSegmenter:
         c = self._centroids(prof, self._full_baseline)
         if short is not None and short.size:  # the few profiles shortened by the face, one operator each
             c[short] = self._centroids(prof[short], _baseline_operator(self._profile_offs, lim[short]))
+        # the wire's own two edges in the raw image where they fit in the profile (_edge_pair_centres: a wire along
+        # a background edge); the centroid on the stent (too wide) and on profiles shortened by the face
+        ce, ok = _edge_pair_centres(_profiles(raw, pts, nrm, self._profile_offs), self._profile_offs,
+                                    2.0 * self.wire_radius_px)
+        if short is not None and short.size:
+            ok[short] = False
+        c = np.where(ok, ce, c)
         return pts + c[:, None] * nrm
 
     def _centroids(self, prof, op):
@@ -613,7 +698,7 @@ class GuideWireSegmenter:
         moments = wgt @ self._profile_moments  # sum(w o), sum(w)
         return np.where(moments[:, 1] > 0, moments[:, 0] / np.maximum(moments[:, 1], 1e-12), 0.0)
 
-    def _observations(self, dark_raw, body, origin, edir, en, face_nrm, start=3.0, count=10):
+    def _observations(self, dark_raw, raw, body, origin, edir, en, face_nrm, start=3.0, count=10):
         """The centreline for the exact fit: ``body`` (points >= 4 px beyond the end face) continued back to
         ``start`` [px] from the face along a quadratic y(x) of its first ``count`` points in the face frame
         (origin on the face, x along ``edir``), resampled at 1 px and re-centred on the ridge.  Starting 1.5 px
@@ -628,7 +713,7 @@ class GuideWireSegmenter:
             body = np.vstack([ext, body])
         # three passes: a centroid over a shortened profile only moves part of the way towards the ridge
         for _ in range(3):
-            body = self._refine(dark_raw, body, spacing=1.0, face=(origin, face_nrm))
+            body = self._refine(dark_raw, raw, body, spacing=1.0, face=(origin, face_nrm))
         return body
 
     def _exit_and_tip(self, f, dark_raw, fine, extend=True, axial_load=True):
@@ -659,8 +744,15 @@ class GuideWireSegmenter:
         along_b = (fine - b_guess) @ tdir
         keep = along_b < -3.0
         fine = fine[keep]
+        if len(fine) < 2:
+            return "wire too short"
+        # centred once more along the trimmed centreline: the march's last point, re-centred on the tip face's
+        # blur, can kink the first one by up to 0.8 px and tilt the normals of the points before it (measured
+        # on a demo run's free wire, the stent to its tip: tip angle SD over noise 0.37 -> 0.18 deg)
+        fine = self._refine(dark_raw, f, fine)
         if len(fine) < 6:
             return "wire too short"
+        along_fine = (fine - b_guess) @ tdir
         # ---- exit face (half-way crossing on two lines parallel to the wire) --------------------------------
         cum = _arc_lengths(fine)
         # the exit direction from the chord over the first 12 px (at least to the next point)
@@ -721,10 +813,10 @@ class GuideWireSegmenter:
         b_uv = b_guess + ct[0] * nrm
         t_tip = _unit(tdir + ct[1] * nrm)
         resid_t = float(np.sqrt(np.mean((A @ ct - yt) ** 2)))
-        body = fine[(along0 > s_face) & (along_b[keep] < -3.0)]
+        body = fine[(along0 > s_face) & (along_fine < -3.0)]
         resid = max(resid_e, resid_t)
         # ---- global fit of the exact tip-loaded cantilever (elastica) for the exit -------------------------------
-        obs = self._observations(dark_raw, fine[along0 >= s_face + skip], origin_e, edir, en, face_nrm,
+        obs = self._observations(dark_raw, f, fine[along0 >= s_face + skip], origin_e, edir, en, face_nrm,
                                  start=3.0 if extend else skip)
         if len(obs) > 120:  # long wires: every 2nd point beyond the first 30 px (half the fit's cost)
             obs = np.vstack([obs[:30], obs[30::2]])

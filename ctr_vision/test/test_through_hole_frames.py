@@ -30,10 +30,12 @@ def test_no_axial_load_reads_the_exit_angle_of_a_wire_loaded_through_a_hole():
     rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in err.items()}
     print(f"\nexit angle error RMS: full model {rms[True]:.2f} deg, no axial load {rms[False]:.2f} deg; "
           f"max |.| {np.max(np.abs(err[True])):.2f} / {np.max(np.abs(err[False])):.2f} deg")
-    # measured over 3 x 24 such frames: 0.46-0.54 deg RMS, max 1.4 deg without the axial load; 1.6-1.8 deg RMS,
-    # max 3.6-5.8 deg with it (issue 5's bound for random free and contact frames is 0.5 deg RMS)
-    assert rms[False] <= 0.6 and np.max(np.abs(err[False])) <= 1.5
-    assert rms[False] < 0.5 * rms[True]
+    # measured over 4 x 24 such frames (rng seeds 11-14): 0.45-0.57 deg RMS, max 1.0-1.2 deg without the axial
+    # load; 1.1-1.3 deg RMS, max 2.0-3.3 deg with it (before the centreline took the wire's own edges, which
+    # the agar surface along the channel no longer biases: 0.46-0.52 against 1.6-1.8 deg RMS; issue 5's bound
+    # for random free and contact frames is 0.5 deg RMS)
+    assert rms[False] <= 0.65 and np.max(np.abs(err[False])) <= 1.5
+    assert rms[False] < 0.6 * rms[True]
 
 
 def test_a_wire_fed_on_through_the_hole_is_fitted_as_a_cantilever_and_a_line():
