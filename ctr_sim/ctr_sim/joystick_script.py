@@ -192,6 +192,10 @@ class WatchfulPlayer:
       mode (the last mode button before the current segment, and auto_orient when the script had pressed it
       in that mode, since leaving ORIENT clears it), each for ``press_s`` with a release in between, and plays
       on from where the script stood.  Without IDLE ``retry_s`` after a reset press, it presses it again.
+      With ``confirm_modes`` too, the clock then stays stopped until the controller shows that mode again, and
+      the re-entry presses are played again every ``retry_s`` (a re-entry refused, say for an observation made
+      stale by the same stall that faulted the loop, would otherwise leave the rest of the segment - the turn
+      in mode I - played in IDLE, where it moves nothing).
     - With ``confirm_modes`` true, at the end of a segment that pressed a mode button the clock stops until the
       controller reports that mode: a request it refused (ADVANCE before the wire is parallel to x_T, say) is
       pressed again every ``retry_s`` (a release, then the button, each for ``press_s``), as an operator who
@@ -230,6 +234,7 @@ class WatchfulPlayer:
         self._waiting_idle = False
         self._waited = 0.0          # [s] waited for IDLE since the last reset press
         self._confirm_wait = 0.0    # [s] waited for a requested mode since the last press
+        self._reentry: tuple[int, list] | None = None   # (mode awaited, its presses) after a FAULT reset
         # per segment, the buttons it presses (the teleop acts on presses, not on buttons held across segments)
         # and the mode button among them (None: none; of two, the teleop obeys the later)
         self._edges: list[set[str]] = []
@@ -257,8 +262,9 @@ class WatchfulPlayer:
             b[BUTTON_NAMES.index(name)] = 1
         return tuple(b)
 
-    def _reentry(self) -> list[tuple[int, ...]]:
-        """The presses that put the controller back into the mode the script had set by time self.t."""
+    def _reentry_presses(self) -> tuple[int | None, list[tuple[int, ...]]]:
+        """The mode the script had set by time self.t (MODE_* value; None: none or IDLE) and the presses that put
+        the controller back into it."""
         k = self.script.segment_at(min(self.t, self.script.duration - 1e-9))
         mode_press, auto = None, False
         for edges, request in zip(self._edges[:k + 1], self._requests[:k + 1]):
@@ -271,7 +277,8 @@ class WatchfulPlayer:
             presses.append(self._button_vector(mode_press))
             if auto:
                 presses.append(self._button_vector("auto_orient"))
-        return presses
+            return _MODE_BUTTONS[mode_press], presses
+        return None, presses
 
     def _unconfirmed(self, dt: float, mode) -> str | None:
         """With confirm_modes: the mode button whose request the controller has not yet confirmed when the clock
@@ -302,16 +309,30 @@ class WatchfulPlayer:
         if self._waiting_idle:
             if mode == MODE_IDLE:
                 self._waiting_idle = False
+                target, buttons = self._reentry_presses()
                 presses = []
-                for b in self._reentry():
+                for b in buttons:
                     presses += [(b, self.press_s), (self._button_vector(), self.press_s)]
-                self._presses = presses
+                self._presses = list(presses)
+                if self.confirm_modes and target is not None:
+                    self._reentry, self._confirm_wait = (target, presses), 0.0
             else:
                 self._waited += dt
                 if self._waited >= self.retry_s:   # still no IDLE: the reset was refused or lost; press it again
                     self._waited = 0.0
                     self._presses = [(self._button_vector("mode_idle"), self.press_s)]
             return zeros, list(self._button_vector()), self.t
+        if self._reentry is not None:
+            target, presses = self._reentry
+            if mode is None or mode == target or mode == MODE_FAULT or self.paused_s >= self.max_pause_s:
+                self._reentry = None      # back in the mode (a new FAULT: the next reset takes over)
+            else:                         # refused: wait with the clock stopped, press the re-entry again
+                self.paused_s += dt
+                self._confirm_wait += dt
+                if self._confirm_wait >= self.retry_s:
+                    self._confirm_wait = 0.0
+                    self._presses = list(presses)
+                return zeros, list(self._button_vector()), self.t
         unconfirmed = self._unconfirmed(dt, mode)
         k = self.script.segment_at(self.t) if self.t < self.script.duration else None
         until = self.script.segments[k].until if k is not None else None

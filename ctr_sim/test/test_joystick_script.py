@@ -225,6 +225,35 @@ def test_player_waits_for_a_refused_mode_and_presses_it_again():
     assert t == pytest.approx(2.0)
 
 
+def test_player_confirms_the_mode_it_enters_again_after_a_reset():
+    """recover + confirm_modes: the re-entry after a FAULT reset is refused (ORIENT needs a fresh observation,
+    and the stall that faulted the loop also delayed vision): the clock stays stopped, the re-entry presses
+    (ORIENT, then the auto-orient toggle) come again every retry_s, and once the controller shows ORIENT the
+    turn plays on from where it stood.  (Before, the rest of the turn played in IDLE.)"""
+    s = JoystickScript.from_dict(WATCH)
+    p = WatchfulPlayer(s, recover=True, confirm_modes=True, press_s=0.1, retry_s=0.5)
+    while p.t < 1.8:
+        p.step(DT, MODE_ORIENT, "")
+    t_fault = p.t
+    p.step(DT, MODE_FAULT, "measured_js stale")          # the reset press starts
+    orient_presses, auto_presses, prev, times = 0, 0, set(), []
+    for _ in range(150):                                  # 3 s: IDLE after the reset, and ORIENT refused throughout
+        axes, buttons, t = p.step(DT, MODE_IDLE, "refused: ORIENT needs a valid observation")
+        names = _names(buttons)
+        orient_presses += "mode_orient" in names and "mode_orient" not in prev
+        auto_presses += "auto_orient" in names and "auto_orient" not in prev
+        prev = names
+        times.append(t)
+        assert "mode_orient" in names or "auto_orient" in names or axes == [0.0] * len(axes)
+    assert max(times) == t_fault                          # the clock never moved
+    # the re-entry, then again every retry_s (0.5 s) after it ended (0.4 s of presses): 3 s -> 3-4 in all
+    assert 3 <= orient_presses <= 4 and orient_presses - 1 <= auto_presses <= orient_presses   # (the last may be cut)
+    for _ in range(25):                                   # (the presses under way are played out first)
+        axes, buttons, t = p.step(DT, MODE_ORIENT, "")
+    assert t > t_fault and axes == s.sample(t)[0]         # accepted: the turn goes on
+    assert p.recoveries == 1
+
+
 def test_player_segment_until_a_condition():
     """A segment with `until`: it ends as soon as the condition is reported true (the clock jumps to its end),
     and when its time is up first the clock stops with the stick held at the segment's end until the condition
