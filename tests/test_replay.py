@@ -140,8 +140,9 @@ def test_fixtures_are_small_and_complete():
 @pytest.mark.parametrize("session", SESSIONS)
 def test_vision_replay_matches_golden_and_ground_truth(session, tmp_path):
     # every replayed frame (the bag keeps every 2nd camera frame; its observations are the golden ones)
+    # controller/state too: with suite.yaml's load_in_vessel (transverse) the shape fit depends on the mode
     r = Replay(tmp_path, session, "ctr_vision", "vision_node", "ctr_vision",
-               ["/microscope/image_raw", "/measured_js/throttled"], parameters={"rate_hz": 0.0})
+               ["/microscope/image_raw", "/measured_js/throttled", "/controller/state"], parameters={"rate_hz": 0.0})
     got, err = collect_replay(r, GuideWireObservation, "guidewire/observation", ["/microscope/image_raw"])
     truth, pairs, _ = golden_pairs(session, "/guidewire/observation", got)
     n_images = len(recorded(session, "/microscope/image_raw"))
@@ -176,8 +177,8 @@ def test_vision_replay_matches_golden_and_ground_truth(session, tmp_path):
 
 def test_force_replay_matches_golden_and_ground_truth(tmp_path):
     session = "mode2_contact"
-    r = Replay(tmp_path, session, "ctr_force", "force_node", "ctr_force",
-               ["/guidewire/observation", "/measured_js/throttled"])
+    r = Replay(tmp_path, session, "ctr_force", "force_node", "ctr_force",     # (the prior and the through-hole
+               ["/guidewire/observation", "/measured_js/throttled", "/controller/state"])  # fit follow the mode)
     got, err = collect_replay(r, TipForce, "force/estimate", ["/guidewire/observation"])
     truth, pairs, golden = golden_pairs(session, "/force/estimate", got)
     print(f"\n{session}: {len(got)} force estimates, {len(pairs)} matched to golden, "

@@ -326,7 +326,14 @@ class ForceNode(Node):
                 self._counts["free_clamp"] += 1
             elif fc is not None and fc.estimate.free:
                 est = fc.estimate          # explained with the clamp turned, and "no contact": a known zero
-        if self.through_hole == "fallback" and failed(est) and self._in_vessel() and cl_a is not None:
+        # a shape the whole-wire fit explains with no normal load (free: a known zero; at n's bound because a zero
+        # load leaves its direction free) leaves the hole's load nothing to explain either; the search (25-35 ms,
+        # more under load) then only delayed the stream: a free wire oriented in mode I (ORIENT counts as "in
+        # the vessel") ran it on most frames, and the gaps latched "force sensing lost" holds (measured: 16
+        # estimates in 3.9 s, 0.5 s of holds, in a recording of the free-space mode I session)
+        explained_free = est.free and not est.residual_too_large
+        if self.through_hole == "fallback" and failed(est) and not explained_free and self._in_vessel() \
+                and cl_a is not None:
             hr = self._attempt("through hole", lambda: estimate_force_through_hole(
                 length, self.EI, th_rel, tip_a, cl_a, noise_std=self.noise,
                 prior=lambda th_h: self._prior(th1, th_h), contact_sigma=self.contact_sigma,
