@@ -309,8 +309,16 @@ class ForceNode(Node):
         (``free_clamp``; with ``always`` for every observation), then, in the vessel, the wire loaded at the hole
         with a straight part beyond it (``through_hole``).  Returns (estimate, the clamp's turn delta [rad], the
         normal-force variance its uncertainty or the loaded length's adds [N^2])."""
+        # A shape the whole-wire fit explains with no normal load (free: a known zero; at n's bound because a zero
+        # load leaves its direction free) leaves neither re-estimate anything to explain: a turned clamp cannot
+        # straighten a straight wire further, nor the hole's load bend it.  They cost 54 and 35 ms on such a wire
+        # (more under load) and only delayed the stream: in a recording of the free-space mode I session (ORIENT
+        # counts as in the vessel) both ran on most frames, 16 estimates came in 3.9 s, and the gaps latched
+        # "force sensing lost" holds (the wire turned 1.4 deg where the session needs 3).
+        explained_free = est.free and not est.residual_too_large
+
         def failed(e):
-            return not e.valid and (e.residual_too_large or e.at_bound)
+            return not e.valid and (e.residual_too_large or e.at_bound) and not explained_free
 
         delta = extra_var = 0.0
         if self.free_clamp == "always" or (self.free_clamp == "fallback" and failed(est)):
@@ -326,14 +334,7 @@ class ForceNode(Node):
                 self._counts["free_clamp"] += 1
             elif fc is not None and fc.estimate.free:
                 est = fc.estimate          # explained with the clamp turned, and "no contact": a known zero
-        # a shape the whole-wire fit explains with no normal load (free: a known zero; at n's bound because a zero
-        # load leaves its direction free) leaves the hole's load nothing to explain either; the search (25-35 ms,
-        # more under load) then only delayed the stream: a free wire oriented in mode I (ORIENT counts as "in
-        # the vessel") ran it on most frames, and the gaps latched "force sensing lost" holds (measured: 16
-        # estimates in 3.9 s, 0.5 s of holds, in a recording of the free-space mode I session)
-        explained_free = est.free and not est.residual_too_large
-        if self.through_hole == "fallback" and failed(est) and not explained_free and self._in_vessel() \
-                and cl_a is not None:
+        if self.through_hole == "fallback" and failed(est) and self._in_vessel() and cl_a is not None:
             hr = self._attempt("through hole", lambda: estimate_force_through_hole(
                 length, self.EI, th_rel, tip_a, cl_a, noise_std=self.noise,
                 prior=lambda th_h: self._prior(th1, th_h), contact_sigma=self.contact_sigma,

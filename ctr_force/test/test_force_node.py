@@ -288,18 +288,19 @@ def test_through_hole_fallback_reads_the_load_at_the_hole_in_advance(ros, force,
     assert np.array([e.force.x, e.force.y]) == pytest.approx(f_true, rel=0.02, abs=0.02 * np.linalg.norm(f_true))
 
 
-def test_a_straight_wire_in_orient_skips_the_through_hole_search(ros, force, monkeypatch):
+def test_a_straight_wire_in_orient_skips_the_re_estimates(ros, force, monkeypatch):
     """A free wire oriented in mode I (ORIENT counts as in the vessel): the whole-wire fit explains the straight
-    shape with no load (free; n at its bound), so the through-hole search is not run (it would only delay the
-    stream); the kinked wire of the test above still gets it."""
+    shape with no load (free; n at its bound), so neither the free clamp nor the through-hole search is run
+    (they would only delay the stream); the wires of the two tests above still get them."""
     import ctr_force.force_node as fn
     from ctr_common.node_util import LATCHED_QOS
     from ctr_msgs.msg import ControllerState
 
     calls = []
-    real = fn.estimate_force_through_hole
-    monkeypatch.setattr(fn, "estimate_force_through_hole", lambda *a, **k: calls.append(1) or real(*a, **k))
-    node, pub, est, cf = force(prior="none", prior_in_vessel="hole", through_hole="fallback")
+    for name in ("estimate_force_through_hole", "estimate_force_free_clamp"):
+        real = getattr(fn, name)
+        monkeypatch.setattr(fn, name, lambda *a, _real=real, _name=name, **k: calls.append(_name) or _real(*a, **k))
+    node, pub, est, cf = force(prior="none", prior_in_vessel="hole", through_hole="fallback", free_clamp="fallback")
     state_pub = ros.publisher(ControllerState, "controller/state", LATCHED_QOS)
     ros.wait_for_subscribers(state_pub)
     state_pub.publish(ControllerState(mode=ControllerState.MODE_ORIENT))
@@ -310,7 +311,7 @@ def test_a_straight_wire_in_orient_skips_the_through_hole_search(ros, force, mon
     # vision's noise, 1 um (0.05 px) across the wire: n runs to its bound, as on the recorded free wire
     pts += np.outer(np.random.default_rng(0).normal(0.0, 1e-6, len(pts)), [-math.sin(exit_angle), math.cos(exit_angle)])
     e = first_estimate(ros, pub, est, observation_of(ros.node, pts, exit_angle, exit_angle + 1e-4))
-    assert not e.valid and calls == [] and node._counts["through_hole"] == 0
+    assert not e.valid and calls == [] and node._counts["through_hole"] == node._counts["free_clamp"] == 0
     ros.wait_until(lambda: cf, 3.0, "measured_cf = 0 for the free wire")
     assert cf[0].wrench.force.x == 0.0 and cf[0].wrench.force.y == 0.0
 
