@@ -158,8 +158,8 @@ def test_vision_replay_matches_golden_and_ground_truth(session, tmp_path):
     # against the truth where the wire is visible (outside the tissue). Positions as B - A: vision places frame O
     # from the stage's ENCODERS, which the 0.2 mm backlash offsets from the true stage by up to 0.1 mm per axis
     # (measured here: A and B both ~100 um off in x and y once the stage has reversed), B - A is free of it.
-    # Tip angle: 0.5 deg RMS, not issue 5's 0.3 deg over random frames: this 1.5 mm wire spans 75 px (measured
-    # 0.33 deg in mode I, 0.26 deg in mode II, over ~20 frames each).
+    # Tip angle: issue 5's 0.3 deg RMS (measured 0.054 deg in mode I, 0.16 deg in mode II over 20 / 13 frames
+    # since the centreline takes the wire's own edges; 0.33 / 0.26 deg before, with a 0.5 deg bound).
     errs = []
     for m in got:
         gt = truth.get(stamp_ns(m.header))
@@ -171,7 +171,7 @@ def test_vision_replay_matches_golden_and_ground_truth(session, tmp_path):
     print(f"{session}: vs ground truth over {len(e)} frames: tip angle RMS {math.degrees(rms_angle):.3f} deg, "
           f"B - A RMS {rms_tip * 1e6:.2f} um")
     assert len(e) >= 5
-    assert rms_angle <= math.radians(0.5) and rms_tip <= 10e-6
+    assert rms_angle <= math.radians(0.3) and rms_tip <= 10e-6
     assert report_timing(err, f"{session} vision") <= PLAYBACK_P99_LOGIC_S
 
 
