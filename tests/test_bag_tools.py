@@ -57,6 +57,28 @@ def test_record_info_and_independent_reader(ros, tmp_path):
     assert out.returncode == 0 and "/measured_js" in out.stdout and str(sent) in out.stdout
 
 
+def test_record_a_best_effort_topic_whose_subscriber_came_first(ros, tmp_path):
+    """A topic seen with only a subscriber (the vision node started before the microscope node): the recorder
+    waits for its publisher, whose QoS it then takes (best effort), and records its messages."""
+    from rclpy.node import Node
+
+    other = ros.add_node(Node("early_subscriber", context=ros.context))
+    other.create_subscription(Image, "microscope/image_raw", lambda m: None, IMAGE_QOS)
+    path = tmp_path / "b"
+    rec = bag.Recorder(ros.node, path, ["microscope/image_raw"], discover_period_s=0.05)
+    ros.wait_until(lambda: any(t == "/microscope/image_raw" for t, _ in ros.node.get_topic_names_and_types()),
+                   5.0, "the subscriber-only topic on the graph")
+    time.sleep(0.3)                                  # several polls with the subscriber alone
+    img_pub = ros.publisher(Image, "microscope/image_raw", IMAGE_QOS)
+    ros.wait_until(lambda: img_pub.get_subscription_count() >= 2, 5.0, "the recorder to match the publisher")
+    for _ in range(10):
+        img_pub.publish(Image(height=4, width=5, encoding="mono8", step=5, data=bytes(range(20))))
+        time.sleep(0.02)
+    time.sleep(0.3)
+    rec.close()
+    assert bag.info(path).topics["/microscope/image_raw"][1] >= 5
+
+
 def test_play_keeps_timing_and_selection(ros, tmp_path):
     path = tmp_path / "b"
     sent = _record_fixture(ros, path)

@@ -196,7 +196,8 @@ class Recorder:
     """Record topics from the ROS graph into a bag, as `ros2 bag record` does.
 
     Every ``discover_period_s`` an executor timer of ``node`` subscribes to the newly seen topics that match the
-    selection, with the publishers' QoS and a reader history of ``depth`` messages.  No executor callback takes
+    selection, with the publishers' QoS and a reader history of ``depth`` messages (a topic seen with no publisher
+    yet waits for its first one).  No executor callback takes
     the messages: a thread of the recorder's own takes what arrived, serialized, every ``take_period_s``
     (ctr_common.node_util.PolledSubscription) and writes it with its reception time as the bag time (rmw's
     received_timestamp, system clock [ns], as rosbag2's recv timestamp).  Why: taken by executor callbacks
@@ -235,6 +236,11 @@ class Recorder:
             if self.wanted is not None and topic not in self.wanted:
                 continue
             if self.exclude and self.exclude.search(topic):
+                continue
+            if not self.node.get_publishers_info_by_topic(topic):
+                # only subscribers so far: the publishers' QoS is not known yet, and a reliable reader taken for
+                # granted never matches a best-effort writer (the demo's bags held no microscope image: the vision
+                # node subscribed before the microscope node published); the next poll subscribes
                 continue
             try:
                 cls = _msg_class(types[0])

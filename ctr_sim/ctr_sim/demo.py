@@ -183,6 +183,11 @@ def main(argv=None) -> int:
     x_t = _vessel_direction(_share("scene.yaml"))
     summary = report.metrics(run, vessel_direction=x_t, wall_time_s=time.monotonic() - t_wall0)
     summary["node_exit_codes"] = codes
+    empty = report.empty_design_topics(run_dir / "bag", images=not a.no_record_images)
+    summary["bag_topics_without_messages"] = empty
+    if empty and not failure:
+        failure = f"the bag holds no message of {', '.join(empty)}"
+        print(f"[demo] FAILED: {failure}", file=sys.stderr, flush=True)
     if failure:
         summary["failure"] = failure
     figs = report.figures(run, run_dir, vessel_direction=x_t)

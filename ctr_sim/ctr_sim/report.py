@@ -169,6 +169,23 @@ def world_tip(run: RunData, t) -> np.ndarray:
 # at L_px = 30, i.e. 0.6 mm at 20 um/px (microscope.yaml).  A tip just through the vessel wall ends in a straight
 # piece along x_T shorter than that, behind a kink at the hole: its direction is ground truth's tip angle but no
 # image resolves it (vision reports the tangent of the wire it sees, a blend across the kink).
+# The topics of DESIGN.md's table that stream during the procedure (estop publishes on change only, and
+# controller/set_mode is a service): a demo bag must hold messages of each (the images unless left out)
+DESIGN_STREAM_TOPICS = ("/microscope/image_raw", "/guidewire/observation", "/guidewire/overlay", "/measured_js",
+                        "/servo_jv", "/measured_cp", "/kinematics/jacobian", "/measured_cf", "/force/estimate",
+                        "/joy", "/operator/command", "/controller/state", "/diagnostics")
+
+
+def empty_design_topics(bag_path, images: bool = True) -> list[str]:
+    """DESIGN_STREAM_TOPICS that the bag at ``bag_path`` holds no message of (``images`` False: the two image
+    topics are not asked for)."""
+    from ctr_common import bag
+
+    topics = bag.info(Path(bag_path)).topics
+    want = [t for t in DESIGN_STREAM_TOPICS if images or t not in ("/microscope/image_raw", "/guidewire/overlay")]
+    return [t for t in want if topics.get(t, ("", 0))[1] == 0]
+
+
 TIP_OBSERVABLE_LENGTH = 0.6e-3
 
 

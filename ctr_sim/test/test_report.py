@@ -95,3 +95,23 @@ def test_repeated_ground_truth_samples_are_not_paired_with_a_newer_stage():
     assert out["mode_orient_tip_drift_m"] < 1e-12
     stale = np.linalg.norm((tip_o + stage[:, :2])[frozen] - b_w, axis=1).max()
     assert stale > 50e-6                                   # what pairing the repeats would have read
+
+
+def test_a_design_topic_without_messages_is_named(tmp_path):
+    """empty_design_topics: every streaming topic of DESIGN.md's table written once but the microscope's images,
+    whose topic is in the bag with no message (the recorder's reader did not match the best-effort writer)."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Header
+
+    from ctr_common.bag import BagWriter
+    from ctr_sim.report import DESIGN_STREAM_TOPICS, empty_design_topics
+
+    w = BagWriter(tmp_path / "b")
+    raw = serialize_message(Header(frame_id="x"))
+    for k, topic in enumerate(DESIGN_STREAM_TOPICS):
+        w.add_topic(topic, "std_msgs/msg/Header")
+        if topic != "/microscope/image_raw":
+            w.write(topic, 1_000_000 + k, raw)
+    w.close()
+    assert empty_design_topics(tmp_path / "b") == ["/microscope/image_raw"]
+    assert empty_design_topics(tmp_path / "b", images=False) == []
