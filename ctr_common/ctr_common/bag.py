@@ -218,6 +218,7 @@ class Recorder:
         self.exclude = re.compile(exclude) if exclude else None
         self.depth = int(depth)
         self.subs = {}
+        self._declared = set()   # topics added to the bag (subscribed or still waiting for a publisher)
         self._lock = threading.Lock()  # self.subs: the executor's poll() adds, the take thread reads
         self._stop = threading.Event()
         self.timer = node.create_timer(discover_period_s, self.poll)
@@ -237,16 +238,18 @@ class Recorder:
                 continue
             if self.exclude and self.exclude.search(topic):
                 continue
-            if not self.node.get_publishers_info_by_topic(topic):
-                # only subscribers so far: the publishers' QoS is not known yet, and a reliable reader taken for
-                # granted never matches a best-effort writer (the demo's bags held no microscope image: the vision
-                # node subscribed before the microscope node published); the next poll subscribes
-                continue
             try:
                 cls = _msg_class(types[0])
             except (ImportError, AttributeError, ValueError):
                 continue
-            self.writer.add_topic(topic, types[0])
+            if topic not in self._declared:     # in the bag from the first sight, with or without messages
+                self.writer.add_topic(topic, types[0])
+                self._declared.add(topic)
+            if not self.node.get_publishers_info_by_topic(topic):
+                # only subscribers so far: the publishers' QoS is not known yet, and a reliable reader taken for
+                # granted never matches a best-effort writer (the demo's bags held no microscope image: the vision
+                # node subscribed before the microscope node published); a later poll subscribes
+                continue
             sub = PolledSubscription(self.node, cls, topic, _qos_for(self.node, topic, self.depth), raw=True)
             with self._lock:
                 self.subs[topic] = sub
