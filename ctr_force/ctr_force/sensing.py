@@ -1252,7 +1252,13 @@ def estimate_force_through_hole(length, EI, tip_angle, tip, centerline, noise_st
     required.  For a trial l_in, H = B - l_in u; the centreline points before H (along u) are the cantilever's,
     those beyond it lie on the line through B along u.  The objective is the cantilever fit's chi^2 (estimate_force
     for length - l_in with tip H and no information on the angle at H, whose std is set to 1 rad: the kink leaves
-    it unobserved) plus the straight part's, the sum of (normal distance from the line / centreline std)^2.  l_in
+    it unobserved) plus the straight part's, the sum of (normal distance from the line / centreline std)^2, plus,
+    with a callable contact ``prior``, the load direction's distance from the cone's axis (direction_chi2 in the
+    code: the hole's load lies in its friction cone about the wire's normal at H).  Without that term the shape
+    alone leaves H free to slide along the straight part: a cantilever ending beyond H, loaded along the straight
+    part's line (which gives that part no moment), explains the same points.  Measured on a demo run's mode II
+    frames (d25, 2026-12-14, 125 observations, 1-3 mm fed through): l_in found within 0.06 mm of the truth
+    where it was 0.3-1.6 mm short, |F| p50 +9 % (p10 -18 %, p90 +23 %) where it read -37 % (p10 -63 %).  l_in
     in [0, (1 - min_loaded_fraction) length] minimises it (a grid of 12, then bounded Brent to 1 um, on
     warm-started fits of at most 10 Gauss-Newton steps).  The final estimate is estimate_force at that l_in with
     every option; a callable ``prior(theta_h)`` is given the relative angle of the cantilever's end (read from
@@ -1299,9 +1305,32 @@ def estimate_force_through_hole(length, EI, tip_angle, tip, centerline, noise_st
             length - l_in, EI, th_h, tip=h, centerline=body, noise_std=hole_noise, **opts))
         return est, chi2_tail
 
+    prior = options.get("prior")
+
+    def direction_chi2(est) -> float:
+        """The hole prior's load direction as one more term of the search (0 without a callable contact prior):
+        (n - n_c)^2 / (n_std^2 + s^2), n_c the cone axis prior(theta_H) as Howell's n (F = P (-n, 1) along the
+        axis (a, b): n_c = -a / b), s the cone's spread in n (a friction angle atan(mu) uniform: atan(mu) /
+        sqrt(3) rad, times dn/dphi = 1 + n_c^2), n_std the fit's own: the chi^2 the fit with its load held in
+        the cone would add, to first order."""
+        if not callable(prior) or not (math.isfinite(est.n) and math.isfinite(est.tip_angle)):
+            return 0.0
+        cone = prior(est.tip_angle)
+        if not (isinstance(cone, tuple) and len(cone) == 3 and cone[0] == "contact"):
+            return 0.0
+        a, b = (float(v) for v in cone[1])
+        if abs(b) < 1e-9:
+            return 0.0
+        n_c = -a / b
+        spread = math.atan(float(cone[2])) / math.sqrt(3.0) * (1.0 + n_c * n_c)
+        n_std = est.n_std if math.isfinite(est.n_std) else 0.0
+        return (est.n - n_c) ** 2 / max(n_std * n_std + spread * spread, 1e-12)
+
     def objective(l_in):
         est, chi2_tail = fit(l_in)
-        return (est.chi2 + chi2_tail) if est is not None and math.isfinite(est.chi2) else 1e12
+        if est is None or not math.isfinite(est.chi2):
+            return 1e12
+        return est.chi2 + chi2_tail + direction_chi2(est)
 
     l_best = _grid_then_brent(objective, 0.0, (1.0 - frac) * length, 12, 1e-6)
     h, body, th_h, chi2_tail = split(l_best)

@@ -75,8 +75,37 @@ def test_a_callable_prior_gets_the_angle_at_the_hole():
         return None
 
     sensing.estimate_force_through_hole(LENGTH, EI, theta, tip, cl, noise_std=NOISE, prior=prior)
-    # the chord angle before H is the cantilever's end direction (REL_H), not the straight part's (8 deg off)
-    assert len(seen) == 1 and seen[0] == pytest.approx(REL_H, abs=math.radians(3.0))
+    # the final estimate's prior: the chord angle before H is the cantilever's end direction (REL_H), not the
+    # straight part's (8 deg off); the search asked before it (a None prior gives its direction term nothing)
+    assert len(seen) >= 1 and seen[-1] == pytest.approx(REL_H, abs=math.radians(3.0))
+
+
+def test_the_hole_is_found_on_a_wire_fed_on_far_under_the_hole_prior():
+    """The procedure's mode II: a 1.5 mm cantilever loaded transversely at H (n = tan of its end angle), then
+    1-3 mm fed straight on into the channel, kinked only 1 deg.  Shape alone, a cantilever ending beyond H and
+    loaded along the straight part explains the points as well; the hole prior's direction term in the search
+    rules it out.  Measured, 4 seeds x 3 lengths: |F| -15 to +1 %, l_in -0.20 to 0 mm; before the term -61 to
+    +6 %, l_in up to 1.38 mm short."""
+    s_h, rel, kink = 1.5e-3, 0.1, math.radians(1.0)
+    cant = solve_cantilever(s_h, EI, rel, math.tan(rel))
+    _, x, y = cant.shape(np.append(np.arange(20e-6, s_h, 20e-6), s_h))
+    body = np.column_stack([x, y])
+    u = np.array([math.cos(rel + kink), math.sin(rel + kink)])
+    prior = lambda th: ("contact", np.array([-math.sin(th), math.cos(th)]), 0.1)  # noqa: E731
+    f_err, l_err = [], []
+    for l_in in (1e-3, 2e-3, 3e-3):
+        for seed in range(4):
+            rng = np.random.default_rng(seed)
+            pts = np.vstack([body, body[-1] + np.outer(np.arange(20e-6, l_in + 1e-12, 20e-6), u)])
+            pts = pts + rng.normal(0.0, 1e-6, pts.shape)      # vision's ~0.05 px (the stated std stays 5 um)
+            res = sensing.estimate_force_through_hole(s_h + l_in, EI, rel + kink, pts[-1].copy(), pts[:-1],
+                                                      noise_std=NOISE, prior=prior, prior_nodes=9)
+            assert res.estimate.valid, res.estimate.reason
+            f_err.append(res.estimate.prior_magnitude.mean / np.linalg.norm(cant.force) - 1.0)
+            l_err.append(res.inserted_length - l_in)
+    print(f"\n|F| relative errors {np.round(f_err, 3).tolist()}, l_in errors [mm] {np.round(np.array(l_err) * 1e3, 2).tolist()}")
+    assert np.mean(np.abs(f_err)) <= 0.08 and np.max(np.abs(f_err)) <= 0.25
+    assert np.max(np.abs(l_err)) <= 0.3e-3
 
 
 def test_bad_inputs_raise():
