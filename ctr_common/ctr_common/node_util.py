@@ -320,6 +320,10 @@ class ControllerModeWatch:
         self._diag.counter("controller/state").ok()
         self._mode = (int(msg.mode), now_seconds(self._node))
 
-    def in_vessel(self) -> bool:
+    def mode(self):
+        """The controller's mode (ControllerState.MODE_*), None without a state of the last ``max_age_s``."""
         m = self._mode
-        return m is not None and m[0] in self._modes and now_seconds(self._node) - m[1] <= self._max_age
+        return m[0] if m is not None and now_seconds(self._node) - m[1] <= self._max_age else None
+
+    def in_vessel(self) -> bool:
+        return self.mode() in self._modes

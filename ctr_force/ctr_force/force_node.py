@@ -50,7 +50,9 @@ The wire through the hole (parameter ``through_hole``): once the tip is through 
 the wire is loaded at H, not at its end: the cantilever is A..H and the inserted part lies straight beyond H,
 with a kink there (ctr_sim.world, "Inside the vessel"), which the tip-loaded model of the whole wire cannot
 explain ("residual too large"; in a demo run's mode II every estimate failed so, and the supervisor held the
-feed for lost force sensing).  ``fallback`` then re-estimates with ctr_force.sensing.estimate_force_through_hole,
+feed for lost force sensing).  ``fallback`` then re-estimates with ctr_force.sensing.estimate_force_through_hole (``prefer``: also on every frame in
+ADVANCE that the whole-wire fit does not explain as free, since once the wire is fed on the whole-wire fit also
+explains it, with a load along the straight part, and passes while it reads the hole's load 50-80 % low),
 which searches the inserted length; the hole prior is taken about the wire's normal at H, and the loaded length's
 uncertainty is added to the covariance along that normal.  Off by default and in suite.yaml: replayed offline on
 a demo run whose wire was barely inserted (l_in ~ 0), the search found spurious inserted lengths of 0.1-0.65 mm
@@ -77,7 +79,7 @@ import math
 import re
 
 import numpy as np
-from ctr_msgs.msg import GuideWireObservation, TipForce
+from ctr_msgs.msg import ControllerState, GuideWireObservation, TipForce
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 
@@ -132,7 +134,8 @@ class ForceNode(Node):
         self.through_hole = p("through_hole", "off", "in ORIENT/ADVANCE, a fit that leaves the shape unexplained "
                               "or runs to n's bound is redone for a wire loaded at the hole with its inserted part "
                               "straight beyond it (ctr_force.sensing.estimate_force_through_hole; 25-35 ms): "
-                              "off | fallback")
+                              "off | fallback | prefer (also every ADVANCE frame the whole-wire fit does not "
+                              "explain as free is redone so, and the through-hole estimate replaces it when valid)")
         self.exit_angle_std = p("exit_angle_std_rad", math.radians(1.0),
                                 "free clamp: std of vision's exit angle [rad] (measured -0.7..+1.9 deg in a demo)")
         self.warm_start = p("warm_start", True, "start each fit from the previous valid estimate [bool]")
@@ -145,8 +148,8 @@ class ForceNode(Node):
             raise ValueError(f"parameter prior must be one of {PRIORS}, got {self.prior_kind!r}")
         if self.free_clamp not in ("off", "fallback", "always"):
             raise ValueError(f"parameter free_clamp must be off, fallback or always, got {self.free_clamp!r}")
-        if self.through_hole not in ("off", "fallback"):
-            raise ValueError(f"parameter through_hole must be off or fallback, got {self.through_hole!r}")
+        if self.through_hole not in ("off", "fallback", "prefer"):
+            raise ValueError(f"parameter through_hole must be off, fallback or prefer, got {self.through_hole!r}")
         if not (math.isfinite(self.exit_angle_std) and self.exit_angle_std > 0):
             raise ValueError(f"parameter exit_angle_std_rad must be > 0 [rad], got {self.exit_angle_std!r}")
         if self.prior_in_vessel not in ("", "hole"):
@@ -220,6 +223,9 @@ class ForceNode(Node):
     # --- inputs -------------------------------------------------------------------------------------------------
     def _in_vessel(self) -> bool:
         return self.mode_watch is not None and self.mode_watch.in_vessel()
+
+    def _mode(self):
+        return None if self.mode_watch is None else self.mode_watch.mode()
 
     def _on_observation(self, msg: GuideWireObservation):
         try:
@@ -334,7 +340,15 @@ class ForceNode(Node):
                 self._counts["free_clamp"] += 1
             elif fc is not None and fc.estimate.free:
                 est = fc.estimate          # explained with the clamp turned, and "no contact": a known zero
-        if self.through_hole == "fallback" and failed(est) and self._in_vessel() and cl_a is not None:
+        # "prefer", in ADVANCE: a wire fed on through the hole is explained by the tip-loaded whole wire too, with a
+        # load along its straight part, and that fit passes as valid while it reads the hole's load 50-80 % low
+        # (ctr_force/test/test_force_node.py: 2 mm fed on, -71 %; a demo run's mode II: -71 % p50).  Not in
+        # ORIENT, where the tip is only seated (~0.07 mm in) and the whole-wire fit reads the load to +1 % (p50):
+        # the search's added uncertainty in the inserted length there lifted the 95 % bound over the limit and
+        # held the turn for 84 s of a demo run
+        prefer = self.through_hole == "prefer" and not explained_free and self._mode() == ControllerState.MODE_ADVANCE
+        wanted = failed(est) or prefer
+        if self.through_hole in ("fallback", "prefer") and wanted and self._in_vessel() and cl_a is not None:
             hr = self._attempt("through hole", lambda: estimate_force_through_hole(
                 length, self.EI, th_rel, tip_a, cl_a, noise_std=self.noise,
                 prior=lambda th_h: self._prior(th1, th_h), contact_sigma=self.contact_sigma,

@@ -316,6 +316,45 @@ def test_a_straight_wire_in_orient_skips_the_re_estimates(ros, force, monkeypatc
     assert cf[0].wrench.force.x == 0.0 and cf[0].wrench.force.y == 0.0
 
 
+@pytest.mark.parametrize("mode", ["fallback", "prefer"])
+def test_a_wire_fed_on_far_reads_the_hole_load_only_with_prefer(ros, force, mode):
+    """The procedure's mode II: a 1.5 mm cantilever loaded transversely at H, 2 mm fed on straight with a 1 deg
+    kink (exact cantilever, ctr_kinematics.beam; 1 um noise).  The whole-wire fit passes and reads the load ~70 %
+    low, so "fallback" keeps it; "prefer" takes the through-hole estimate (within 15 %)."""
+    from ctr_common.node_util import LATCHED_QOS
+    from ctr_msgs.msg import ControllerState
+
+    s_h, l_in, rel, kink = 1.5e-3, 2.0e-3, 0.1, math.radians(1.0)
+    node, pub, est, cf = force(prior="none", prior_in_vessel="hole", through_hole=mode)
+    state_pub = ros.publisher(ControllerState, "controller/state", LATCHED_QOS)
+    ros.wait_for_subscribers(state_pub)
+    state_pub.publish(ControllerState(mode=ControllerState.MODE_ADVANCE))
+    ros.wait_until(lambda: node._in_vessel(), 5.0, "ADVANCE at the force node")
+    js = ros.publisher(JointState, "measured_js", SERVO_QOS)
+    ros.wait_for_subscribers(js)
+    m = JointState()
+    m.header.stamp = ros.node.get_clock().now().to_msg()
+    m.name, m.position = ["guide_wire"], [s_h + l_in]
+    js.publish(m)
+    ros.wait_until(lambda: abs(node.joints.latest()[1]["guide_wire"] - (s_h + l_in)) < 1e-12, 5.0, "the fed length")
+    cant = solve_cantilever(s_h, EI, rel, math.tan(rel))
+    _, x, y = cant.shape(np.append(np.arange(20e-6, s_h, 20e-6), s_h))
+    body = np.column_stack([x, y])
+    u = np.array([math.cos(rel + kink), math.sin(rel + kink)])
+    pts = np.vstack([body, body[-1] + np.outer(np.arange(20e-6, l_in + 1e-12, 20e-6), u)])
+    pts = pts + np.random.default_rng(0).normal(0.0, 1e-6, pts.shape)
+    exit_angle = 0.3
+    pts = np.asarray((1.0e-3, 0.2e-3)) + pts @ rot(exit_angle).T
+    e = first_estimate(ros, pub, est, observation_of(ros.node, pts, exit_angle, exit_angle + rel + kink))
+    rel_err = e.magnitude / float(np.linalg.norm(cant.force)) - 1.0
+    print(f"\n{mode}: |F| {e.magnitude * 1e3:.2f} mN for {np.linalg.norm(cant.force) * 1e3:.2f} mN ({rel_err:+.2f})")
+    assert e.valid
+    if mode == "fallback":
+        assert rel_err < -0.4 and node._counts["through_hole"] == 0
+    else:
+        assert abs(rel_err) <= 0.15 and node._counts["through_hole"] == 1
+
+
 def test_a_free_clamp_with_an_unknown_delta_effect_is_not_published(ros, force, monkeypatch):
     # estimate_force_free_clamp returns an infinite normal-force variance when its slope is not finite: the node
     # must not publish that estimate (its covariance would be infinite); the fixed-clamp verdict stands

@@ -61,7 +61,11 @@ ctr_force:
     # one run, 33.3 s in another (the fit runs n to its bound there: README "Known gaps").
     free_clamp: fallback
     # the procedure seats the tip ~0.07 mm deep before mode I (demo_joystick.yaml "seat"): a whole-wire fit then
-    # has no explanation for the kink at the hole; fit the wire loaded at the hole (estimate_force_through_hole)
+    # has no explanation for the kink at the hole; fit the wire loaded at the hole (estimate_force_through_hole).
+    # Not "prefer" (the hole fit on every ADVANCE frame, which reads mode II's load right where the whole-wire fit
+    # passes 50-80 % low): its ~35 ms per frame on these 2 saturated cores delayed the force and vision streams,
+    # and a demo run held mode II for 36 s on lost force sensing and 46 s on stale observations and did not
+    # deliver (README "Known gaps"). Set it on a machine with a core to spare.
     through_hole: fallback
     prior_nodes: 9               # quadrature nodes of the prior's posterior (CPU at 10 Hz)
 
