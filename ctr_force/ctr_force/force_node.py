@@ -168,6 +168,7 @@ class ForceNode(Node):
         self.previous = None
         self.invalid = DropCounter()
         self._counts = {"estimates": 0, "estimates_valid": 0, "free_clamp": 0, "through_hole": 0}
+        self._hole_track = None   # (guide_wire [m], inserted length [m]) of the last valid through-hole estimate
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_est = self.create_publisher(TipForce, "force/estimate", DEFAULT_QOS)
         self.pub_cf = self.create_publisher(WrenchStamped, "measured_cf", DEFAULT_QOS)
@@ -349,10 +350,14 @@ class ForceNode(Node):
         prefer = self.through_hole == "prefer" and not explained_free and self._mode() == ControllerState.MODE_ADVANCE
         wanted = failed(est) or prefer
         if self.through_hole in ("fallback", "prefer") and wanted and self._in_vessel() and cl_a is not None:
+            # in ADVANCE the inserted length is tracked: the last one plus the feed since (a narrower search)
+            prev = self._hole_track if self._mode() == ControllerState.MODE_ADVANCE else None
+            hint = None if prev is None else prev[1] + (length - prev[0])
             hr = self._attempt("through hole", lambda: estimate_force_through_hole(
                 length, self.EI, th_rel, tip_a, cl_a, noise_std=self.noise,
                 prior=lambda th_h: self._prior(th1, th_h), contact_sigma=self.contact_sigma,
-                prior_nodes=self.prior_nodes))
+                prior_nodes=self.prior_nodes, inserted_hint=hint))
+            self._hole_track = (length, hr.inserted_length) if hr is not None and hr.estimate.valid else None
             if hr is not None and hr.estimate.valid and not math.isfinite(hr.normal_force_var_length):
                 hr = None                  # the loaded length's effect on the force unknown (infinite covariance)
                 self.invalid.drop("through hole: the loaded length's uncertainty not finite")

@@ -1241,7 +1241,8 @@ class HoleResult:
 
 
 def estimate_force_through_hole(length, EI, tip_angle, tip, centerline, noise_std=None,
-                                min_loaded_fraction: float = 0.3, **options) -> HoleResult:
+                                min_loaded_fraction: float = 0.3, inserted_hint: float | None = None,
+                                hint_halfwidth: float = 0.15e-3, **options) -> HoleResult:
     """The load of a wire whose tip has gone through a hole H in the tissue (not in seed 000, whose force sensing
     is for a wire loaded at its tip): between the clamp A and H the exact tip-loaded cantilever of length s_H, its
     load F applied at H; beyond H the inserted part, straight along the vessel, of length l_in = length - s_H; the
@@ -1266,7 +1267,9 @@ def estimate_force_through_hole(length, EI, tip_angle, tip, centerline, noise_st
     conditional on l_in; l_in's own uncertainty is returned apart (its std from the objective's curvature, the
     variance it adds to the normal force from four more shape fits), for the caller to add.  Measured on noisy
     synthetic wires (test_through_hole.py, 0.3-0.8 mm inserted, 8 deg kink): l_in within 55 um (1 std), about
-    25-35 ms a search.
+    25-35 ms a search.  ``inserted_hint`` [m] (a wire tracked from frame to frame: the last l_in plus the feed
+    since) narrows the search to +-``hint_halfwidth`` [m] about it, falling back to the whole range when the
+    minimum lands on the window's edge (about half the fits).
     """
     length = _positive(length, "length")
     _positive(EI, "EI")
@@ -1332,7 +1335,19 @@ def estimate_force_through_hole(length, EI, tip_angle, tip, centerline, noise_st
             return 1e12
         return est.chi2 + chi2_tail + direction_chi2(est)
 
-    l_best = _grid_then_brent(objective, 0.0, (1.0 - frac) * length, 12, 1e-6)
+    l_max = (1.0 - frac) * length
+    l_best = None
+    if inserted_hint is not None and math.isfinite(inserted_hint):
+        # a tracked wire: search +-hint_halfwidth about the hint (3 points, then Brent), the whole range only if
+        # the minimum lies on the window's edge (the hint was wrong)
+        lo, hi = max(0.0, inserted_hint - hint_halfwidth), min(l_max, inserted_hint + hint_halfwidth)
+        if hi > lo:
+            l_try = _grid_then_brent(objective, lo, hi, 3, 1e-6)
+            edge = 0.1 * (hi - lo)
+            if (l_try - lo > edge or lo == 0.0) and (hi - l_try > edge or hi == l_max):
+                l_best = l_try
+    if l_best is None:
+        l_best = _grid_then_brent(objective, 0.0, l_max, 12, 1e-6)
     h, body, th_h, chi2_tail = split(l_best)
     final = dict(options)
     if callable(options.get("prior")):

@@ -115,3 +115,15 @@ def test_bad_inputs_raise():
         sensing.estimate_force_through_hole(LENGTH, EI, 0.1, np.zeros(2), np.zeros((5, 2)), min_loaded_fraction=0)
     with pytest.raises(ValueError, match="non-finite"):
         sensing.estimate_force_through_hole(LENGTH, EI, math.nan, np.zeros(2), np.ones((5, 2)))
+
+
+def test_an_inserted_length_hint_narrows_the_search_and_a_wrong_one_falls_back():
+    """inserted_hint: about the true l_in the narrowed search finds what the whole-range search finds; a hint
+    0.5 mm off puts the window's minimum on its edge, and the whole range is searched again."""
+    theta, tip, cl, fn_true, _ = observed(0.8e-3, math.radians(-8.0), np.random.default_rng(11))
+    full = sensing.estimate_force_through_hole(LENGTH, EI, theta, tip, cl, noise_std=NOISE)
+    near = sensing.estimate_force_through_hole(LENGTH, EI, theta, tip, cl, noise_std=NOISE, inserted_hint=0.85e-3)
+    off = sensing.estimate_force_through_hole(LENGTH, EI, theta, tip, cl, noise_std=NOISE, inserted_hint=0.3e-3)
+    assert near.inserted_length == pytest.approx(full.inserted_length, abs=10e-6)
+    assert near.estimate.normal_force == pytest.approx(full.estimate.normal_force, rel=0.01)
+    assert off.inserted_length == pytest.approx(full.inserted_length, abs=10e-6)

@@ -65,7 +65,8 @@ ctr_force:
     # Not "prefer" (the hole fit on every ADVANCE frame, which reads mode II's load right where the whole-wire fit
     # passes 50-80 % low): its ~35 ms per frame on these 2 saturated cores delayed the force and vision streams,
     # and a demo run held mode II for 36 s on lost force sensing and 46 s on stale observations and did not
-    # deliver (README "Known gaps"). Set it on a machine with a core to spare.
+    # deliver (README "Known gaps"; with the tracked, narrower search, 26 s and 41 s: not either). Set it on a
+    # machine with a core to spare.
     through_hole: fallback
     prior_nodes: 9               # quadrature nodes of the prior's posterior (CPU at 10 Hz)
 
