@@ -3,14 +3,16 @@
 * Subscribes ``sim/true_js`` (the driver's CARRIAGE positions [m], backlash included: the simulator's hidden
   truth; SERVO_QOS).  Until the first valid one arrives nothing is published.
 * A 100 Hz timer (``world_rate_hz``) advances World to the newest true joints and publishes ``sim/ground_truth``
-  (ctr_msgs/SimGroundTruth, DESIGN.md; frame O, header.frame_id "ctr_O", stamp = node clock at the update).
+  (ctr_msgs/SimGroundTruth, DESIGN.md; frame O, header.frame_id "ctr_O", stamp = the sim/true_js stamp of the
+  joints it was computed from: the world at that instant).
 * The 100 Hz tick skips an update when no new sim/true_js has come since the last one (the same state with a
   newer stamp would pair with a newer stage in the report).
 * With every such update it publishes ``sim/stent_depth`` (std_msgs/Float64 [m]: World.stent_depth, the stent's
   proximal end from the hole along x_T; nan while it is not in the vessel), what the scripted operator watches
   (ctr_sim.joystick_node) as a surgeon watches the stent in the image.
-* A render thread at ``frame_rate_hz`` (default 10 Hz, seed 000 Sec. 6.1; at most 30 Hz) updates World at the
-  exposure instant, publishes that state on ``sim/ground_truth`` with stamp t, renders the frame with
+* A render thread at ``frame_rate_hz`` (default 10 Hz, seed 000 Sec. 6.1; at most 30 Hz) updates World to the
+  newest true joints at the exposure, publishes that state on ``sim/ground_truth`` with their stamp t (the
+  instant the image shows; a few ms before the exposure's clock time), renders the frame with
   MicroscopeRenderer and publishes it on ``microscope/image_raw`` (sensor_msgs/Image mono8, IMAGE_QOS,
   header.frame_id "ctr_camera") with the SAME stamp t: every image has a ground truth of identical stamp.
 
@@ -163,7 +165,7 @@ class MicroscopeNode(Node):
                                            defects=ImageDefects.from_dict(micro.get("defects")), seed=seed,
                                            **levels)
         self._world_lock = threading.Lock()
-        self._joints = None  # newest valid true joints (dict), replaced atomically
+        self._joints = None  # newest valid true joints: (dict, their header stamp), replaced atomically
         self._ticked_joints = None  # the joints of the last 100 Hz world tick
         self.state = None  # newest WorldState
         self._world_errors = 0
@@ -190,25 +192,28 @@ class MicroscopeNode(Node):
             self.diag.drop("sim/true_js", err)
             return
         self.diag.counter("sim/true_js").ok()
-        self._joints = joints
+        self._joints = (joints, msg.header.stamp)
 
     # ------------------------------------------------------------------ world
     def _update_world(self):
-        """Advance World to the newest joints at the node clock's now; (state, stamp) or None (no joints yet or
-        the update failed: counted, the last good state kept)."""
-        joints = self._joints
-        if joints is None:
+        """Advance World to the newest joints; (state, the joints' stamp) or None (no joints yet or the update
+        failed: counted, the last good state kept).  The state is the world AT the joints' stamp: stamped with the
+        node's clock instead, an update after a stall of this node (the camera thread runs while the executor
+        that takes sim/true_js is held) paired a stage up to 180 ms old with a newer true stage in the report
+        (single-sample "drift" spikes of 47-62 um in mode I, demo runs of 2026-12-14)."""
+        latest = self._joints
+        if latest is None:
             return None
+        joints, stamp = latest
         with self._world_lock:
-            now = self.get_clock().now()
             try:
-                state = self.world.update(joints, t=now.nanoseconds * 1e-9)
+                state = self.world.update(joints, t=stamp.sec + stamp.nanosec * 1e-9)
             except (ValueError, RuntimeError) as exc:
                 self._world_errors += 1
                 self.diag.drop("world", "update_failed", str(exc))
                 return None
             self.state = state
-        return state, now.to_msg()
+        return state, stamp
 
     def _world_tick(self) -> None:
         if self._joints is self._ticked_joints:

@@ -164,11 +164,6 @@ def world_tip(run: RunData, t) -> np.ndarray:
     return run.true_js.at("stage", t)[..., :2] + run.gt.at("tip", t)
 
 
-# The shortest straight end [m] whose direction vision can be asked for to 0.3 deg: a line fitted over L_px pixels
-# of centreline with 0.25 px noise per pixel has an angle std of 0.25 sqrt(12) / L_px^1.5 rad, 0.0052 rad (0.3 deg)
-# at L_px = 30, i.e. 0.6 mm at 20 um/px (microscope.yaml).  A tip just through the vessel wall ends in a straight
-# piece along x_T shorter than that, behind a kink at the hole: its direction is ground truth's tip angle but no
-# image resolves it (vision reports the tangent of the wire it sees, a blend across the kink).
 # The topics of DESIGN.md's table that stream during the procedure (estop publishes on change only, and
 # controller/set_mode is a service): a demo bag must hold messages of each (the images unless left out)
 DESIGN_STREAM_TOPICS = ("/microscope/image_raw", "/guidewire/observation", "/guidewire/overlay", "/measured_js",
@@ -186,6 +181,11 @@ def empty_design_topics(bag_path, images: bool = True) -> list[str]:
     return [t for t in want if topics.get(t, ("", 0))[1] == 0]
 
 
+# The shortest straight end [m] whose direction vision can be asked for to 0.3 deg: a line fitted over L_px pixels
+# of centreline with 0.25 px noise per pixel has an angle std of 0.25 sqrt(12) / L_px^1.5 rad, 0.0052 rad (0.3 deg)
+# at L_px = 30, i.e. 0.6 mm at 20 um/px (microscope.yaml).  A tip just through the vessel wall ends in a straight
+# piece along x_T shorter than that, behind a kink at the hole: its direction is ground truth's tip angle but no
+# image resolves it (vision reports the tangent of the wire it sees, a blend across the kink).
 TIP_OBSERVABLE_LENGTH = 0.6e-3
 
 

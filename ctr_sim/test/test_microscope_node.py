@@ -98,6 +98,29 @@ def test_images_and_ground_truth_share_stamps_and_format(ros):
     assert all(g.header.frame_id == "ctr_O" for g in list(gts))
 
 
+def test_ground_truth_and_images_carry_the_stamp_of_their_joints(ros):
+    """The world is the world AT its joints' instant: every sim/ground_truth and image is stamped with the
+    sim/true_js stamp it was computed from (stamped with the node's clock, an update after a stall of the node
+    paired old joints with a newer true stage in the demo's report: single-sample mode I "drift" of 47-62 um).
+    The joints are stamped 30 ms in the past here, so a node-clock stamp cannot pass for one of them."""
+    start(ros, frame_rate_hz=10.0)
+    imgs = ros.collect(Image, "microscope/image_raw", IMAGE_QOS)
+    gts = ros.collect(SimGroundTruth, "sim/ground_truth")
+    feed = JointFeeder(ros)
+    sent = set()
+    deadline = time.monotonic() + 10.0
+    while len(imgs) < 4:
+        assert time.monotonic() < deadline, "timed out waiting for 4 images"
+        t = ros.node.get_clock().now() - Duration(seconds=0.03)
+        msg_stamp = t.to_msg()
+        sent.add((msg_stamp.sec, msg_stamp.nanosec))
+        feed.publish(joints(), stamp=t)
+        time.sleep(0.005)
+    time.sleep(0.1)
+    assert gts and all(stamp(g) in sent for g in list(gts))
+    assert all(stamp(im) in sent for im in list(imgs))
+
+
 def test_same_seed_gives_byte_identical_images(ros):
     for ns, seed in (("a", 7), ("b", 7), ("c", 8)):
         start(ros, namespace=ns, seed=seed, frame_rate_hz=10.0)
