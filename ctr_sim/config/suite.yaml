@@ -97,4 +97,8 @@ ctr_joystick:
     watch_controller: true
     recover_from_fault: true
     confirm_modes: true          # a refused mode request (ADVANCE before the wire is parallel) is pressed again
-    max_pause_s: 45.0            # [s] the script never waits longer in all (the demo's budget is 3 min)
+    # [s] the script never waits longer in all. The demo's budget is 3 min: ~46 s of script, ~10 s to start, ~20 s
+    # to analyse. 45 s was spent in a fresh clone's demo (41 s of "observation stale in ADVANCE" on the 2
+    # saturated cores, 4 measured_js FAULTs), after which the script played on blindly: the retract was cut short
+    # and the stage rose with the wire in the vessel (16.6 mN), the stent not delivered
+    max_pause_s: 80.0
