@@ -171,13 +171,15 @@ def _edge_pair_centres(prof, offs, width, width_tol=1.5, core_half=3.0, level_fr
 
     prof : N x K grey levels sampled at ``offs`` (K, ascending, uniform spacing) [px along the profile's normal],
     0 at the current centreline estimate.  Per profile: the core is the darkest sample within ``core_half`` [px]
-    of 0 and the bar's level w the mean of it and its two neighbours; on each side the edge is the steepest
-    step going out from the core, the side's OWN background level b the mean of the samples ``level_from`` to
-    ``level_to`` [px] beyond that step, and the crossing the first place, going out from the core, where the
+    of 0 and the bar's level w the mean of it and its two neighbours; on each side the side's OWN background
+    level b is the mean of the samples ``level_from`` to ``level_to`` [px] beyond the bar's expected edge
+    (``width`` / 2 [px] from the core), and the crossing the first place, going out from the core, where the
     profile reaches (w + b) / 2 (linear between samples).  Returns (centres [px along the normal], the mid-points
-    of the two crossings; valid, N bools).  A profile is invalid where a side's level samples leave the profile
-    (a bar too wide for it: the stent in the centreline profiles) or the bar is not darker than ``min_contrast``
-    x a side's level.
+    of the two crossings; valid, N bools).  A profile is invalid where a side's level samples leave the profile,
+    the bar is not darker than ``min_contrast`` x a side's level (a wider bar - the stent - is dark there too),
+    no crossing lies within the level window, or the two crossings are not ``width`` +- ``width_tol`` [px]
+    apart (a profile across the stent's end).  Fixed windows about the core (no search for the steepest step)
+    keep it to small gathers: ~0.1 ms for 150 profiles.
 
     Why: the darkness centroid on D = 1 - I / background needs the background under the wire, and where the
     wire lies along an edge of the background (the tissue surface, the vessel wall: the procedure's wire in the
@@ -191,45 +193,35 @@ def _edge_pair_centres(prof, offs, width, width_tol=1.5, core_half=3.0, level_fr
     needed."""
     n, k = prof.shape
     step = float(offs[1] - offs[0])
-    rows, idx = np.arange(n), np.arange(k)
     core = np.nonzero(np.abs(offs) <= core_half)[0]
     k0 = np.argmin(prof[:, core[0]:core[-1] + 1], axis=1) + core[0]
-    w = (prof[rows, np.maximum(k0 - 1, 0)] + prof[rows, k0] + prof[rows, np.minimum(k0 + 1, k - 1)]) / 3.0
-    rise = np.diff(prof, axis=1)  # rise[:, j] = prof[:, j + 1] - prof[:, j]
-    csum = np.zeros((n, k + 1), np.float64)
-    np.cumsum(prof, axis=1, out=csum[:, 1:])
-    near, far = int(round(level_from / step)), int(round(level_to / step))
-    right_of_core = idx[None, :] > k0[:, None]          # N x K
-    valid = np.ones(n, bool)
+    # in samples from the core: the expected edge (half the width), the side level's window beyond it
+    edge = int(round(0.5 * width / step))
+    near, far = edge + int(round(level_from / step)), edge + int(round(level_to / step))
+    if k < 2 * far + 1:
+        return np.zeros(n), np.zeros(n, bool)
+    valid = (k0 >= far) & (k0 <= k - 1 - far)
+    # flat indices (one gather each, no clipping): rows whose windows would leave the profile are invalid and
+    # look at the middle instead
+    flat = prof.ravel()
+    base = np.arange(n) * k + np.where(valid, k0, k // 2)
+    w = (flat[base - 1] + flat[base] + flat[base + 1]) / 3.0
+    reach = np.arange(1, near + 1)            # where each side's crossing is looked for
+    level = np.arange(near, far + 1)          # each side's own background level
+    rows = np.arange(n)
     crossings = []
     for outward in (+1, -1):
-        if outward > 0:  # the steepest rise right of the core; its level samples beyond it
-            j_edge = np.argmax(np.where(right_of_core[:, 1:] | (idx[None, :-1] == k0[:, None]), rise, -np.inf),
-                               axis=1) + 1
-            lo, hi = j_edge + near, j_edge + far
-        else:            # the steepest fall left of the core
-            j_edge = np.argmin(np.where(idx[None, :-1] < k0[:, None], rise, np.inf), axis=1)
-            lo, hi = j_edge - far, j_edge - near
-        valid &= (lo >= 0) & (hi <= k - 1)
-        lo, hi = np.clip(lo, 0, k - 1), np.clip(hi, 0, k - 1)   # (invalid rows only: any level will do)
-        b = (csum[rows, hi + 1] - csum[rows, lo]) / np.maximum(hi - lo + 1, 1)
+        b = flat[base[:, None] + outward * level].mean(axis=1)
         valid &= (b - w) > min_contrast * np.maximum(b, 1e-6)
         half = 0.5 * (b + w)
-        beyond = prof >= half[:, None]
-        if outward > 0:  # the first sample at or above half right of the core, and the one before it
-            beyond &= right_of_core
-            j1 = np.argmax(beyond, axis=1)
-            j0 = np.maximum(j1 - 1, 0)
-            valid &= beyond[rows, j1]
-        else:            # the last one left of the core, and the one after it
-            beyond &= idx[None, :] < k0[:, None]
-            j0 = k - 1 - np.argmax(beyond[:, ::-1], axis=1)
-            j1 = np.minimum(j0 + 1, k - 1)
-            valid &= beyond[rows, j0]
-        p0, p1 = prof[rows, j0], prof[rows, j1]
+        seg = flat[base[:, None] + outward * np.concatenate(([0], reach))]   # N x (near + 1), the core first
+        beyond = seg[:, 1:] >= half[:, None]
+        first = np.argmax(beyond, axis=1)                  # the first sample at or above half (reach index)
+        valid &= beyond[rows, first]
+        p0, p1 = seg[rows, first], seg[rows, first + 1]   # the one before it (the core when first = 0), it
         dp = p1 - p0
         frac = np.minimum(np.maximum((half - p0) / np.where(np.abs(dp) > 1e-9, dp, 1e-9), 0.0), 1.0)
-        crossings.append(offs[j0] + frac * step)
+        crossings.append(offs[k0] + outward * (first + frac) * step)
     valid &= np.abs(crossings[0] - crossings[1] - width) <= width_tol
     return 0.5 * (crossings[0] + crossings[1]), valid
 
@@ -338,11 +330,11 @@ class GuideWireSegmenter:
        shortened by the end face) the darkness-weighted centroid with a linear baseline between the profile's
        two ends subtracted.  The edges need no background under the wire, which the grey closing gets wrong
        where the wire lies along a background edge, as the procedure's wire in the channel lies along the agar
-       surface (re-rendered states of a demo run: tip angle RMS 0.39 -> 0.20 deg with the wire free, 0.44 ->
-       0.19 deg fed on through the hole; random evaluation frames: 0.073 / 0.065 -> 0.021 / 0.049 deg, exit
-       0.24 / 0.34 -> 0.17 / 0.24 deg, seeds 1 / 3, 200 frames each; ~2.5 ms more per frame).  One pass at 2 px
-       spacing, one more along the centreline trimmed at the tip (:meth:`_exit_and_tip`); for the fit, the
-       centreline is continued to 3 px from the end face and re-centred three times at 1 px spacing with
+       surface (re-rendered states of a demo run: tip angle RMS 0.39 -> 0.2 deg with the wire free, 0.44 ->
+       0.15 deg fed on through the hole; random evaluation frames: 0.073 / 0.065 -> 0.023 / 0.050 deg, exit
+       0.24 / 0.34 -> 0.16 / 0.25 deg, seeds 1 / 3, 200 frames each; 4.9 ms a frame, `make bench`).  One pass at 2 px
+       spacing (centroids only), one more along the centreline trimmed at the tip (:meth:`_exit_and_tip`); for
+       the fit, the centreline is continued to 3 px from the end face and re-centred once at 1 px spacing with
        profiles shortened to stay 2.5 px in front of the face (:meth:`_observations`).
     6. A: the tube's end face, found on two lines parallel to the wire (one each side, outside the wire but
        inside the tube) as the half-way crossing between tube and background levels; the line through both
@@ -516,7 +508,9 @@ class GuideWireSegmenter:
         dark_raw = roi / bg_roi
         np.subtract(1.0, dark_raw, out=dark_raw)
         off = lo.astype(float)
-        fine = self._refine(dark_raw, roi, pts - off)
+        # centroids only: this first pass seeds the tip search and the trimmed pass in _exit_and_tip, which takes
+        # the edges (with them here too: no gain measured, 0.5 ms more)
+        fine = self._refine(dark_raw, roi, pts - off, edges=False)
         peak = _median(_bilinear(dark, march[:, 0], march[:, 1]))
         cnr = peak / max(noise, 1e-3)
         res = self._exit_and_tip(roi, dark_raw, fine, extend=cnr >= self.extend_min_cnr, axial_load=axial_load)
@@ -657,7 +651,7 @@ class GuideWireSegmenter:
         n = np.maximum(np.hypot(du, dv), 1e-12)
         return np.stack([-dv / n, du / n], axis=1)
 
-    def _refine(self, dark_raw, raw, pts, spacing=2.0, face=None):
+    def _refine(self, dark_raw, raw, pts, spacing=2.0, face=None, edges=True):
         """Sub-pixel centres across the ridge at ``spacing`` [px] along the current centreline (class docstring,
         step 5): the wire's edge pair in ``raw`` (the grey ROI) where it is found, else the darkness centroid in
         ``dark_raw`` (D = 1 - I / background, the same ROI).
@@ -683,11 +677,12 @@ class GuideWireSegmenter:
             c[short] = self._centroids(prof[short], _baseline_operator(self._profile_offs, lim[short]))
         # the wire's own two edges in the raw image where they fit in the profile (_edge_pair_centres: a wire along
         # a background edge); the centroid on the stent (too wide) and on profiles shortened by the face
-        ce, ok = _edge_pair_centres(_profiles(raw, pts, nrm, self._profile_offs), self._profile_offs,
-                                    2.0 * self.wire_radius_px)
-        if short is not None and short.size:
-            ok[short] = False
-        c = np.where(ok, ce, c)
+        if edges:
+            ce, ok = _edge_pair_centres(_profiles(raw, pts, nrm, self._profile_offs), self._profile_offs,
+                                        2.0 * self.wire_radius_px)
+            if short is not None and short.size:
+                ok[short] = False
+            c = np.where(ok, ce, c)
         return pts + c[:, None] * nrm
 
     def _centroids(self, prof, op):
@@ -701,7 +696,7 @@ class GuideWireSegmenter:
     def _observations(self, dark_raw, raw, body, origin, edir, en, face_nrm, start=3.0, count=10):
         """The centreline for the exact fit: ``body`` (points >= 4 px beyond the end face) continued back to
         ``start`` [px] from the face along a quadratic y(x) of its first ``count`` points in the face frame
-        (origin on the face, x along ``edir``), resampled at 1 px and re-centred on the ridge.  Starting 1.5 px
+        (origin on the face, x along ``edir``), resampled at 1 px and re-centred on the ridge (once).  Starting 1.5 px
         instead of 4-6 px from the face shortens the fit's extrapolation to A, which dominates the exit-angle
         error of short wires (measured on the evaluation frames)."""
         first = body[:count] - origin
@@ -711,9 +706,11 @@ class GuideWireSegmenter:
             xs = np.arange(start, x[0] - 0.5, 1.0)
             ext = origin + xs[:, None] * edir + (c[0] + c[1] * xs + c[2] * xs**2)[:, None] * en
             body = np.vstack([ext, body])
-        # three passes: a centroid over a shortened profile only moves part of the way towards the ridge
-        for _ in range(3):
-            body = self._refine(dark_raw, raw, body, spacing=1.0, face=(origin, face_nrm))
+        # one pass: the edge pairs land on the wire from any start within the core window.  The centroids' three
+        # passes (a centroid over a shortened profile only moves part of the way) bought little with them and
+        # cost 1.3 ms, over issue 5's 5 ms goal: evaluation frames, seeds 1 / 3, tip 0.023 / 0.050 deg and exit
+        # 0.16 / 0.25 deg with one pass; 0.023 / 0.050 and 0.16 / 0.22 deg with three
+        body = self._refine(dark_raw, raw, body, spacing=1.0, face=(origin, face_nrm))
         return body
 
     def _exit_and_tip(self, f, dark_raw, fine, extend=True, axial_load=True):
