@@ -158,7 +158,7 @@ def test_vision_replay_matches_golden_and_ground_truth(session, tmp_path):
     # against the truth where the wire is visible (outside the tissue). Positions as B - A: vision places frame O
     # from the stage's ENCODERS, which the 0.2 mm backlash offsets from the true stage by up to 0.1 mm per axis
     # (measured here: A and B both ~100 um off in x and y once the stage has reversed), B - A is free of it.
-    # Tip angle: issue 5's 0.3 deg RMS (measured 0.054 deg in mode I, 0.16 deg in mode II over 20 / 13 frames
+    # Tip angle: issue 5's 0.3 deg RMS (measured 0.049 deg in mode I, 0.21 deg in mode II over 19 / 15 frames
     # since the centreline takes the wire's own edges; 0.33 / 0.26 deg before, with a 0.5 deg bound).
     errs = []
     for m in got:
