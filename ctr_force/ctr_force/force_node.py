@@ -50,14 +50,15 @@ The wire through the hole (parameter ``through_hole``): once the tip is through 
 the wire is loaded at H, not at its end: the cantilever is A..H and the inserted part lies straight beyond H,
 with a kink there (ctr_sim.world, "Inside the vessel"), which the tip-loaded model of the whole wire cannot
 explain ("residual too large"; in a demo run's mode II every estimate failed so, and the supervisor held the
-feed for lost force sensing).  ``fallback`` then re-estimates with ctr_force.sensing.estimate_force_through_hole (``prefer``: also on every frame in
-ADVANCE that the whole-wire fit does not explain as free, since once the wire is fed on the whole-wire fit also
-explains it, with a load along the straight part, and passes while it reads the hole's load 50-80 % low),
-which searches the inserted length; the hole prior is taken about the wire's normal at H, and the loaded length's
-uncertainty is added to the covariance along that normal.  Off by default and in suite.yaml: replayed offline on
-a demo run whose wire was barely inserted (l_in ~ 0), the search found spurious inserted lengths of 0.1-0.65 mm
-and read |F| +121 % (p50; the whole-wire fit +97 %, both misled by vision's exit angle, 4 deg off there), so it
-is not yet trusted where the supervisor acts on it.
+feed for lost force sensing).  ``fallback`` then re-estimates with
+ctr_force.sensing.estimate_force_through_hole, which searches the inserted length (in ADVANCE from the last one
+plus the feed); the hole prior is taken about the wire's normal at H, and the loaded length's uncertainty is added
+to the covariance along that normal.  ``prefer`` also does so on every ADVANCE frame that the whole-wire fit does
+not explain as free: once the wire is fed on, the whole-wire fit explains it too, with a load along the straight
+part, and passes while it reads the hole's load 50-80 % low.  Off by default; suite.yaml takes ``fallback`` (the
+procedure seats the tip before mode I), not ``prefer``, whose ~20-35 ms a frame the 2-core machine cannot spare
+(README "Known gaps").  History: with the wire barely inserted and vision's exit angle 4 deg off, the search once
+found spurious inserted lengths of 0.1-0.65 mm (|F| +121 % p50, the whole-wire fit +97 %).
 
 The clamp (parameter ``free_clamp``): step 1's frame comes from vision's exit angle, itself an observation (a
 demo run: -0.7 to +1.9 deg against the truth, largest with the wire nearly straight); taken as exact, a wrong one
