@@ -177,9 +177,9 @@ def _edge_pair_centres(prof, offs, width, width_tol=1.5, core_half=3.0, level_fr
     profile reaches (w + b) / 2 (linear between samples).  Returns (centres [px along the normal], the mid-points
     of the two crossings; valid, N bools).  A profile is invalid where a side's level samples leave the profile,
     the bar is not darker than ``min_contrast`` x a side's level (a wider bar - the stent - is dark there too),
-    no crossing lies within the level window, or the two crossings are not ``width`` +- ``width_tol`` [px]
-    apart (a profile across the stent's end).  Fixed windows about the core (no search for the steepest step)
-    keep it to small gathers: ~0.1 ms for 150 profiles.
+    no crossing lies between the core and the level window, or the two crossings are not ``width`` +-
+    ``width_tol`` [px] apart (a profile across the stent's end).  Fixed windows about the core (no search for
+    the steepest step) keep it to a few gathers: 0.29 ms for 150 profiles (bench machine).
 
     Why: the darkness centroid on D = 1 - I / background needs the background under the wire, and where the
     wire lies along an edge of the background (the tissue surface, the vessel wall: the procedure's wire in the
@@ -653,8 +653,8 @@ class GuideWireSegmenter:
 
     def _refine(self, dark_raw, raw, pts, spacing=2.0, face=None, edges=True):
         """Sub-pixel centres across the ridge at ``spacing`` [px] along the current centreline (class docstring,
-        step 5): the wire's edge pair in ``raw`` (the grey ROI) where it is found, else the darkness centroid in
-        ``dark_raw`` (D = 1 - I / background, the same ROI).
+        step 5): the wire's edge pair in ``raw`` (the grey ROI) where it is found (``edges`` True), else the
+        darkness centroid in ``dark_raw`` (D = 1 - I / background, the same ROI).
 
         ``face`` = (point, direction along the wire) of the tube's end face, or None: with it, each profile is
         shortened so that it stays >= 2.5 px in front of the face (the blurred face would otherwise pull the
