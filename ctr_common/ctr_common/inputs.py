@@ -19,6 +19,17 @@ from ctr_common.validate import (InputError, check_stamp, joint_map, require_fin
 FRAME_O = "ctr_O"          # frame O: the support-tube tip (DESIGN.md "Robot model")
 FRAME_WORLD = "ctr_world"  # frame W: the world = stage frame
 
+# controller/state's modes (ctr_msgs/ControllerState.mode, ctr_control.modes.Mode) in which the procedure has the
+# wire's tip through the hole it punctured: seed 000 Sec. 6.2's modes I and II follow the puncture (the seed's
+# procedure, not a measurement).  The vision node's and the force node's fits depend on it (ControllerModeWatch),
+# and the closed-loop harness plays the vision node's part.
+MODE_ORIENT, MODE_ADVANCE = 1, 2
+
+
+def wire_through_hole(mode) -> bool:
+    """True for ORIENT and ADVANCE (int or ctr_control.modes.Mode); False for IDLE, FAULT and None (no state)."""
+    return mode in (MODE_ORIENT, MODE_ADVANCE)
+
 
 class JointHistory:
     """A short, thread-safe history of joint positions [m] keyed by their stamps [s] (ROS time).

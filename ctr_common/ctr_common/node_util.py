@@ -16,6 +16,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from rcl_interfaces.msg import ParameterDescriptor
 
 from ctr_common import dds
+from ctr_common.inputs import wire_through_hole
 from ctr_common.validate import DropCounter, InputError
 
 # DESIGN.md "QoS": images best effort keep last 2; servo_jv and measured_js reliable keep last 1;
@@ -299,16 +300,14 @@ class JointFeed:
 
 class ControllerModeWatch:
     """The controller's mode from controller/state (ctr_msgs/ControllerState, LATCHED_QOS), for a node whose model
-    depends on the procedure's phase.  ``in_vessel()``: ORIENT or ADVANCE, i.e. the wire's tip is through the
-    hole it punctured (seed 000 Sec. 6.2: modes I and II follow the puncture; the seed's procedure, not a
-    measurement).  A state older than ``max_age_s`` [s] counts as none; a mode outside 0..3 is dropped and
-    counted on ``diag`` ("controller/state", cause bad_mode)."""
+    depends on the procedure's phase.  ``in_vessel()``: ctr_common.inputs.wire_through_hole of the mode (ORIENT
+    or ADVANCE).  A state older than ``max_age_s`` [s] counts as none; a mode outside 0..3 is dropped and counted
+    on ``diag`` ("controller/state", cause bad_mode)."""
 
     def __init__(self, node: Node, diag: "Diagnostics", max_age_s: float = 1.0):
         from ctr_msgs.msg import ControllerState
 
         self._node, self._diag, self._max_age = node, diag, float(max_age_s)
-        self._modes = (ControllerState.MODE_ORIENT, ControllerState.MODE_ADVANCE)
         self._max_mode = ControllerState.MODE_FAULT   # the highest mode number
         self._mode = None  # (mode, node clock [s] when received)
         node.create_subscription(ControllerState, "controller/state", self._on_state, LATCHED_QOS)
@@ -326,4 +325,4 @@ class ControllerModeWatch:
         return m[0] if m is not None and now_seconds(self._node) - m[1] <= self._max_age else None
 
     def in_vessel(self) -> bool:
-        return self.mode() in self._modes
+        return wire_through_hole(self.mode())

@@ -70,3 +70,17 @@ def test_fault_only_reset_to_idle_with_healthy_inputs():
 def test_fault_request_and_changed_flag():
     m = ModeMachine()
     assert m.request(Mode.FAULT)[0] and m.mode == Mode.FAULT and m.changed
+
+
+def test_the_wire_through_hole_modes_are_the_controllers_orient_and_advance():
+    """ctr_common.inputs.wire_through_hole (the vision and force nodes' in-vessel rule) names the controller's own
+    mode values: ctr_control.modes.Mode and ctr_msgs/ControllerState."""
+    from ctr_msgs.msg import ControllerState
+
+    from ctr_common.inputs import MODE_ADVANCE, MODE_ORIENT, wire_through_hole
+    from ctr_control.modes import Mode
+
+    assert (MODE_ORIENT, MODE_ADVANCE) == (Mode.ORIENT, Mode.ADVANCE)
+    assert (MODE_ORIENT, MODE_ADVANCE) == (ControllerState.MODE_ORIENT, ControllerState.MODE_ADVANCE)
+    assert [wire_through_hole(m) for m in (Mode.IDLE, Mode.ORIENT, Mode.ADVANCE, Mode.FAULT, None)] == \
+        [False, True, True, False, False]

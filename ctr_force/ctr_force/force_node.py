@@ -84,7 +84,7 @@ from ctr_msgs.msg import ControllerState, GuideWireObservation, TipForce
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 
-from ctr_common.inputs import FRAME_O, JointHistory, parse_observation
+from ctr_common.inputs import FRAME_O, JointHistory, parse_observation, wire_through_hole
 from ctr_common.node_util import (DEFAULT_QOS, ControllerModeWatch, Diagnostics, JointFeed, declare, now_seconds,
                                   run)
 from ctr_common.validate import DropCounter, InputError
@@ -223,11 +223,12 @@ class ForceNode(Node):
         return 0, "ok", extra
 
     # --- inputs -------------------------------------------------------------------------------------------------
-    def _in_vessel(self) -> bool:
-        return self.mode_watch is not None and self.mode_watch.in_vessel()
-
     def _mode(self):
+        """The controller's mode (ControllerState.MODE_*), None without a recent controller/state or a watch."""
         return None if self.mode_watch is None else self.mode_watch.mode()
+
+    def _in_vessel(self) -> bool:
+        return wire_through_hole(self._mode())
 
     def _on_observation(self, msg: GuideWireObservation):
         try:
@@ -348,11 +349,12 @@ class ForceNode(Node):
         # ORIENT, where the tip is only seated (~0.07 mm in) and the whole-wire fit reads the load to +1 % (p50):
         # the search's added uncertainty in the inserted length there lifted the 95 % bound over the limit and
         # held the turn for 84 s of a demo run
-        prefer = self.through_hole == "prefer" and not explained_free and self._mode() == ControllerState.MODE_ADVANCE
-        wanted = failed(est) or prefer
-        if self.through_hole in ("fallback", "prefer") and wanted and self._in_vessel() and cl_a is not None:
+        mode = self._mode()
+        advance = mode == ControllerState.MODE_ADVANCE
+        wanted = failed(est) or (self.through_hole == "prefer" and not explained_free and advance)
+        if self.through_hole != "off" and wanted and wire_through_hole(mode) and cl_a is not None:
             # in ADVANCE the inserted length is tracked: the last one plus the feed since (a narrower search)
-            prev = self._hole_track if self._mode() == ControllerState.MODE_ADVANCE else None
+            prev = self._hole_track if advance else None
             hint = None if prev is None else prev[1] + (length - prev[0])
             hr = self._attempt("through hole", lambda: estimate_force_through_hole(
                 length, self.EI, th_rel, tip_a, cl_a, noise_std=self.noise,

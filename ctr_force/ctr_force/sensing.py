@@ -1311,23 +1311,27 @@ def estimate_force_through_hole(length, EI, tip_angle, tip, centerline, noise_st
     prior = options.get("prior")
 
     def direction_chi2(est) -> float:
-        """The hole prior's load direction as one more term of the search (0 without a callable contact prior):
-        (n - n_c)^2 / (n_std^2 + s^2), n_c the cone axis prior(theta_H) as Howell's n (F = P (-n, 1) along the
-        axis (a, b): n_c = -a / b), s the cone's spread in n (a friction angle atan(mu) uniform: atan(mu) /
-        sqrt(3) rad, times dn/dphi = 1 + n_c^2), n_std the fit's own: the chi^2 the fit with its load held in
-        the cone would add, to first order."""
-        if not callable(prior) or not (math.isfinite(est.n) and math.isfinite(est.tip_angle)):
+        """The prior's load direction as one more term of the search (0 without a callable prior, or where it
+        holds no load for this fit): (n - n_c)^2 / (n_std^2 + s^2) in the frame _parse_prior reads it in (mirrored
+        for a wire bent towards -y, P < 0, where n changes sign), n_c the middle of its direction interval
+        [phi_lo, phi_hi] as Howell's n (phi = atan2(1, -n): n_c = -cot phi_c; the friction cone's axis), s its
+        spread taken as uniform in angle, (phi_hi - phi_lo) / sqrt(12) rad times dn/dphi = 1 + n_c^2, and n_std
+        the fit's own: the chi^2 the fit with its load held in the prior would add, to first order."""
+        if not callable(prior) or not (math.isfinite(est.n) and math.isfinite(est.P) and math.isfinite(est.tip_angle)):
             return 0.0
-        cone = prior(est.tip_angle)
-        if not (isinstance(cone, tuple) and len(cone) == 3 and cone[0] == "contact"):
+        mirrored = est.P < 0.0
+        try:
+            spec = _parse_prior(prior(est.tip_angle), mirrored)
+        except ValueError:
             return 0.0
-        a, b = (float(v) for v in cone[1])
-        if abs(b) < 1e-9:
+        if spec is None:
             return 0.0
-        n_c = -a / b
-        spread = math.atan(float(cone[2])) / math.sqrt(3.0) * (1.0 + n_c * n_c)
+        phi_lo, phi_hi = spec[0], spec[1]
+        n_c = -1.0 / math.tan(0.5 * (phi_lo + phi_hi))
+        spread = (phi_hi - phi_lo) / math.sqrt(12.0) * (1.0 + n_c * n_c)
         n_std = est.n_std if math.isfinite(est.n_std) else 0.0
-        return (est.n - n_c) ** 2 / max(n_std * n_std + spread * spread, 1e-12)
+        n = -est.n if mirrored else est.n
+        return (n - n_c) ** 2 / max(n_std * n_std + spread * spread, 1e-12)
 
     def objective(l_in):
         est, chi2_tail = fit(l_in)

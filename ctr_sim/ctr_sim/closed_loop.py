@@ -51,6 +51,7 @@ from typing import Mapping
 import numpy as np
 import yaml
 
+from ctr_common.inputs import wire_through_hole
 from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, ForceInput, JacobianInput,
                               Observation)
 from ctr_control.laws import JOINT_NAMES, SEED_COMPENSATION
@@ -354,8 +355,8 @@ class ClosedLoop:
                                          sc.vessel_diameter))
 
     def _in_vessel(self) -> bool:
-        """The vision node's load_in_vessel "transverse" (suite.yaml): the controller in ORIENT or ADVANCE."""
-        return self.p.vision_load_in_vessel == "transverse" and self.core.machine.mode in (Mode.ORIENT, Mode.ADVANCE)
+        """The vision node's load_in_vessel "transverse" (suite.yaml): its ControllerModeWatch.in_vessel."""
+        return self.p.vision_load_in_vessel == "transverse" and wire_through_hole(self.core.machine.mode)
 
     def _observe(self, st, q_enc: np.ndarray, frame: int):
         """Vision in the encoders' frame O: dict(valid, reason, exit, tip, exit_angle, tip_angle, centerline)."""
@@ -573,11 +574,9 @@ def demo_operator(script: JoystickScript) -> WatchfulPlayer:
     for path, key in ((os.path.join(_SIM_CONFIG, "joystick_node.yaml"), "joystick"), (SUITE_YAML, "ctr_joystick")):
         with open(path, encoding="utf-8") as fh:
             params.update(((yaml.safe_load(fh) or {}).get(key) or {}).get("ros__parameters") or {})
-    watch = bool(params.get("watch_controller", False))
-    return WatchfulPlayer(script, params.get("hold_reasons", []) if watch else (),
-                          recover=watch and bool(params.get("recover_from_fault", False)),
-                          max_pause_s=float(params.get("max_pause_s", 60.0)),
-                          confirm_modes=watch and bool(params.get("confirm_modes", False)))
+    return WatchfulPlayer.from_settings(script, params.get("watch_controller", False),
+                                        params.get("hold_reasons", ()), params.get("recover_from_fault", False),
+                                        params.get("confirm_modes", False), params.get("max_pause_s", 60.0))
 
 
 def run_procedure(script: str = DEMO_JOYSTICK_YAML, scene_yaml: str | None = None, duration: float | None = None,

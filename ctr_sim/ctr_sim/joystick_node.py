@@ -74,8 +74,8 @@ class JoystickNode(Node):
             raise ValueError(f"parameter start_delay_s must be finite and >= 0 s, got {delay!r}")
         self.script_path = script or share_file("ctr_sim", "config", "demo_joystick.yaml")
         self.script = JoystickScript.from_yaml(self.script_path)
-        self.player = WatchfulPlayer(self.script, hold_reasons if watch else (), recover=watch and recover,
-                                     max_pause_s=float(max_pause), loop=self.loop, confirm_modes=watch and confirm)
+        self.player = WatchfulPlayer.from_settings(self.script, watch, hold_reasons, recover, confirm, max_pause,
+                                                   loop=self.loop)
         self._state = None          # (mode, fault text, node clock [s] when received)
         self._last_tick = None      # node clock [s] of the previous tick
         self._delay = float(delay)

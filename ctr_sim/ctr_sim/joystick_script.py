@@ -246,6 +246,16 @@ class WatchfulPlayer:
         self._requests = [max(e & set(_MODE_BUTTONS), key=_MODE_BUTTONS.get) if e & set(_MODE_BUTTONS) else None
                           for e in self._edges]
 
+    @classmethod
+    def from_settings(cls, script: JoystickScript, watch_controller: bool, hold_reasons: Sequence[str] = (),
+                      recover_from_fault: bool = False, confirm_modes: bool = False, max_pause_s: float = 60.0,
+                      loop: bool = False) -> "WatchfulPlayer":
+        """The player of the joystick node's parameters (joystick_node.yaml, suite.yaml ``ctr_joystick``): without
+        ``watch_controller`` it sees no controller state, so it neither holds, recovers nor confirms."""
+        watch = bool(watch_controller)
+        return cls(script, hold_reasons if watch else (), recover=watch and bool(recover_from_fault),
+                   max_pause_s=float(max_pause_s), loop=bool(loop), confirm_modes=watch and bool(confirm_modes))
+
     def held(self, mode, fault_text: str) -> bool:
         """Whether the controller holds: a FAULT (nothing moves; the clock waits for the reset), or a reason of
         ``hold_reasons`` in its fault text."""
