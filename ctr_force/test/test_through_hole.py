@@ -124,6 +124,7 @@ def test_an_inserted_length_hint_narrows_the_search_and_a_wrong_one_falls_back()
     full = sensing.estimate_force_through_hole(LENGTH, EI, theta, tip, cl, noise_std=NOISE)
     near = sensing.estimate_force_through_hole(LENGTH, EI, theta, tip, cl, noise_std=NOISE, inserted_hint=0.85e-3)
     off = sensing.estimate_force_through_hole(LENGTH, EI, theta, tip, cl, noise_std=NOISE, inserted_hint=0.3e-3)
+    assert abs(full.inserted_length - 0.8e-3) <= 250e-6         # the truth, as the first test bounds it
     assert near.inserted_length == pytest.approx(full.inserted_length, abs=10e-6)
     assert near.estimate.normal_force == pytest.approx(full.estimate.normal_force, rel=0.01)
     assert off.inserted_length == pytest.approx(full.inserted_length, abs=10e-6)
