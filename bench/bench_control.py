@@ -7,7 +7,8 @@
 2. controller_node's loop rate [Hz] and period p99 [ms] over 20 s, as reported on controller/state, with
    ctr_sim's driver_node feeding measured_js at 1 kHz; both started as processes (ctr_common.launch) in a
    ROS_DOMAIN_ID of their own (ctr_common.testing.domain_id_for_session).  Goal: 1000 Hz, p99 <= 1.15 ms
-   (../shared/ENVIRONMENT.md, the deadline-clock design on 2 cores).
+   (../shared/ENVIRONMENT.md, the deadline-clock design on 2 cores).  Next to it, over the same seconds, the
+   machine's floor: bench/reference_loop.py, an empty 1 kHz DeadlineLoop in a process of its own at SCHED_FIFO 30.
 
 Run: python bench/bench_control.py  [--seconds 20]  (in the project's environment: . .venv/bin/activate)
 """
@@ -32,6 +33,9 @@ from ctr_control.modes import Mode  # noqa: E402
 from ctr_control.supervisor import JointLimits  # noqa: E402
 from ctr_control.teleop import OperatorCommand  # noqa: E402
 from ctr_kinematics.stent_robot import StentRobot  # noqa: E402
+
+sys.path.insert(0, str(ROOT / "bench"))
+import reference_loop  # noqa: E402
 
 ROBOT_YAML = ROOT / "ctr_kinematics" / "config" / "robot.yaml"
 CONTROLLER_YAML = ROOT / "ctr_control" / "config" / "controller.yaml"
@@ -132,9 +136,12 @@ def bench_node(seconds):
         while time.monotonic() - t_start < 30 and not any(s[1] > 900 for s in states):
             ex.spin_once(timeout_sec=0.05)
         t_run = time.monotonic()
+        # the machine's floor over the same seconds: an empty 1 kHz loop above the two (bench/reference_loop.py)
+        ref = reference_loop.Reference(seconds, 30, log_dir)
         while time.monotonic() - t_run < seconds:
             ex.spin_once(timeout_sec=0.05)
         window = [s for s in states if s[0] >= t_run + 1.0]      # each sample covers the previous second
+        ref_lines = ref.result(timeout=30.0)
         node.destroy_node()
         ex.shutdown()
         rclpy.shutdown(context=ctx)
@@ -144,7 +151,9 @@ def bench_node(seconds):
         rates = [s[1] for s in window]
         p99s = [s[2] for s in window]
         modes = sorted({int(s[3]) for s in window})
-        return statistics.median(rates), min(rates), statistics.median(p99s), max(p99s), modes, len(window)
+        within = 100.0 * float(np.mean(np.abs(np.asarray(rates) - 1000.0) <= 1.0))
+        return (statistics.median(rates), min(rates), statistics.median(p99s), max(p99s), modes, len(window),
+                within, ref_lines)
     finally:
         for p in reversed(procs):
             p.stop()
@@ -170,9 +179,11 @@ def main():
     res = bench_node(args.seconds)
     if res is None:
         return
-    med, low, p99_med, p99_max, modes, n = res
-    print(f"  loop rate  median {med:8.2f} Hz, lowest {low:8.2f} Hz   ({n} controller/state samples)")
+    med, low, p99_med, p99_max, modes, n, within, ref_lines = res
+    print(f"  loop rate  median {med:8.2f} Hz, lowest {low:8.2f} Hz   ({n} controller/state samples; within 0.1 % "
+          f"of 1 kHz in {within:.2f} % of them)")
     print(f"  period p99 median {p99_med * 1e3:8.3f} ms, worst  {p99_max * 1e3:8.3f} ms   (modes seen {modes})")
+    print(f"  {ref_lines}")
 
 
 if __name__ == "__main__":

@@ -88,6 +88,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sample-s", type=float, default=10.0)
     ap.add_argument("--params", type=Path, help="suite parameters file (default: share/ctr_sim/config/suite.yaml)")
     ap.add_argument("--log-dir", type=Path, default=Path("build/soak_logs"))
+    ap.add_argument("--reference-priority", type=int, default=30,
+                    help="SCHED_FIFO priority of the empty reference loop (above the suite's 15 / 20)")
     a = ap.parse_args(argv)
     if not (a.minutes > 0 and a.sample_s > 0):
         ap.error("--minutes and --sample-s must be > 0")
@@ -103,6 +105,7 @@ def main(argv=None) -> int:
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
     import fuzz_messages as fm
+    import reference_loop
     from ctr_common.node_util import LATCHED_QOS, init_rclpy
     from ctr_sim.bringup import CONFIGS, Suite, default_params_file, wait_connected
 
@@ -125,12 +128,13 @@ def main(argv=None) -> int:
             windows.append((m.loop_rate, m.loop_period_p99))
 
         probe.create_subscription(ControllerState, "controller/state", on_state, LATCHED_QOS)
-        servo = {"prev": None, "n": 0, "over_2ms": 0}
+        servo = {"prev": None, "n": 0, "over_2ms": 0, "gaps": []}
 
         def on_servo(m):
             t = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-            if servo["prev"] is not None and t - servo["prev"] > 0.002:
-                servo["over_2ms"] += 1
+            if servo["prev"] is not None and t - servo["prev"] > 0.0015:
+                servo["gaps"].append(t - servo["prev"])
+                servo["over_2ms"] += t - servo["prev"] > 0.002
             servo["prev"] = t
             servo["n"] += 1
 
@@ -144,6 +148,8 @@ def main(argv=None) -> int:
         spin.start()
         steal = StealMonitor()
         steal.start()
+        # the machine's floor, same run: an empty 1 kHz loop above every loop of the suite (bench/reference_loop.py)
+        ref = reference_loop.Reference(a.minutes * 60.0, a.reference_priority, a.log_dir)
         procs = {n.name: p for n, p in zip(nodes, suite.procs)}
         samples = {n: [] for n in procs}
         times, rows = [], []
@@ -173,6 +179,7 @@ def main(argv=None) -> int:
         stop.set()
         spin.join(2.0)
         steal.stop.set()
+        ref_lines = ref.result(timeout=max(0.0, t_end - time.monotonic()) + 30.0)
     finally:
         codes = suite.stop()
         probe.destroy_node()
@@ -192,13 +199,13 @@ def main(argv=None) -> int:
     print(f"controller loop rate min {np.nanmin(rates):.1f} Hz, median {np.nanmedian(rates):.1f} Hz; period p99 "
           f"max {np.nanmax(p99) * 1e3:.3f} ms; missed deadlines (> 2 ms): late_ticks {rows[-1][3]} (controller "
           f"diagnostics), servo_jv stamp gaps > 2 ms seen here {rows[-1][4]} of {servo['n']} messages")
-    w = np.array(windows[50:], float).reshape(-1, 2)  # every controller/state after the first second
-    if len(w):
-        within = np.abs(w[:, 0] - 1000.0) <= 1.0    # issue 7: within 0.1 % of 1 kHz
-        print(f"controller/state, all {len(w)} 1 s windows (50 Hz): loop rate within 0.1 % of 1 kHz in "
-              f"{100.0 * within.mean():.2f} %, min {w[:, 0].min():.1f} Hz, median {np.median(w[:, 0]):.1f} Hz; "
-              f"period p99 median {np.median(w[:, 1]) * 1e3:.3f} ms, max {w[:, 1].max() * 1e3:.3f} ms "
-              f"(issue 7: <= 1.25 ms)")
+    print(reference_loop.summary("controller/state, all", np.array(windows[50:], float).reshape(-1, 2)))
+    print(ref_lines)
+    gaps = np.asarray(servo["gaps"]) * 1e3
+    edges = [1.5, 2.0, 3.0, 5.0, 10.0, 20.0, 50.0, np.inf]
+    counts = [int(np.sum((gaps > lo) & (gaps <= hi))) for lo, hi in zip(edges[:-1], edges[1:])]
+    print("servo_jv stamp gaps seen here [ms]: " + ", ".join(
+        f"{lo:g}-{hi:g}: {c}" for lo, hi, c in zip(edges[:-1], edges[1:], counts)))
     print(steal.summary())
     return 0
 

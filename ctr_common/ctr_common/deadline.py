@@ -218,9 +218,17 @@ class DeadlineLoop:
             m = min(k, n, int(window_s / self.period) + 2)
             idx = (np.arange(k - m, k)) % n
             t = self._times[idx]
-        t = t[np.isfinite(t)]
-        t = t[t >= time.perf_counter() - window_s]
-        if len(t) < 2:
-            return 0.0, math.nan
-        periods = np.diff(t)
-        return float(len(periods) / (t[-1] - t[0])), float(np.percentile(periods, 99))
+        return window_stats(t[np.isfinite(t)], time.perf_counter(), window_s)
+
+
+def window_stats(times, end: float, window_s: float = 1.0) -> tuple[float, float]:
+    """(achieved rate [Hz], period p99 [s]) of a loop from its tick times [s] (ascending, one clock) in the window
+    (end - window_s, end]: (ticks - 1) / (last - first) and the 99th percentile of the periods between them;
+    (0, nan) with fewer than two ticks.  DeadlineLoop.stats (hence controller/state's loop_rate and
+    loop_period_p99) and bench/reference_loop.py use it."""
+    t = np.asarray(times, dtype=float)
+    t = t[(t > end - window_s) & (t <= end)]
+    if len(t) < 2:
+        return 0.0, math.nan
+    periods = np.diff(t)
+    return float(len(periods) / (t[-1] - t[0])), float(np.percentile(periods, 99))

@@ -3,6 +3,7 @@ import os
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from ctr_common.deadline import DeadlineLoop
@@ -95,3 +96,26 @@ def test_realtime_request_and_refusal(realtime_others):
     assert bad.realtime.startswith("refused")
     with pytest.raises(ValueError):
         DeadlineLoop(0.0, lambda k: None)
+
+
+def test_window_stats_counts_ticks_and_periods():
+    """window_stats (controller/state's loop_rate and loop_period_p99) on tick times built by hand: the closed
+    forms (ticks - 1) / span and the 99th percentile of the periods."""
+    from ctr_common.deadline import window_stats
+
+    t = 100.0 + 1e-3 * np.arange(3001)          # 3 s of exact 1 ms ticks
+    rate, p99 = window_stats(t, end=t[-1], window_s=1.0)
+    assert rate == pytest.approx(1000.0, rel=1e-9) and p99 == pytest.approx(1e-3, rel=1e-9)
+    # one deadline skipped (a 2 ms period) inside the window: 999 ticks in the second, 998 periods over 0.999 s,
+    # already beyond issue 7's 0.1 %
+    gap = np.delete(t, 2500)
+    rate, _ = window_stats(gap, end=gap[-1], window_s=1.0)
+    assert rate == pytest.approx(998.0 / 0.999, rel=1e-9) and abs(rate - 1000.0) > 1.0
+    # p99 of 1000 periods, ten of them 3 ms: sorted, rank 0.99 * 999 = 989.01 lies 0.01 of the way from the last
+    # 1 ms period (index 989) to the first 3 ms one, so p99 = 1 + 0.01 * 2 = 1.02 ms (linear interpolation)
+    periods = np.full(1000, 1e-3)
+    periods[::100] = 3e-3
+    tt = np.concatenate([[0.0], np.cumsum(periods)])
+    _, p99 = window_stats(tt, end=tt[-1], window_s=2.0)
+    assert p99 == pytest.approx(1.02e-3, rel=1e-9)
+    assert window_stats(t, end=t[0] - 1.0) == (0.0, pytest.approx(float("nan"), nan_ok=True))
