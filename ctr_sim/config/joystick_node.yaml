@@ -12,3 +12,4 @@ joystick:
     confirm_modes: false         # with watch_controller: after a mode press, wait until the controller shows it
     scene_yaml: ""               # '' = share/ctr_sim/config/scene.yaml (stent target for `until: stent_at_target`)
     max_pause_s: 60.0            # [s] the longest the script's clock stops in all
+    give_up: true                # then, if it would stop again: release everything and end the script

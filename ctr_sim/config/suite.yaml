@@ -100,5 +100,6 @@ ctr_joystick:
     # [s] the script never waits longer in all. The demo's budget is 3 min: ~46 s of script, ~10 s to start, ~20 s
     # to analyse. 45 s was spent in a fresh clone's demo (41 s of "observation stale in ADVANCE" on the 2
     # saturated cores, 4 measured_js FAULTs), after which the script played on blindly: the retract was cut short
-    # and the stage rose with the wire in the vessel (16.6 mN), the stent not delivered
+    # and the stage rose with the wire in the vessel (16.6 mN), the stent not delivered. Since 2026-12-23 the
+    # operator gives up instead when the budget is spent (give_up, joystick_node.yaml): everything released
     max_pause_s: 80.0

@@ -569,14 +569,15 @@ def procedure_settings(scene_yaml: str | None = None) -> dict:
 def demo_operator(script: JoystickScript) -> WatchfulPlayer:
     """The demo's scripted operator: a WatchfulPlayer with the joystick node's settings in the suite
     (suite.yaml ``ctr_joystick`` over joystick_node.yaml's defaults: hold reasons, FAULT recovery, mode
-    confirmation, pause budget), so that the harness plays the script as `make demo` does."""
+    confirmation, pause budget, give-up), so that the harness plays the script as `make demo` does."""
     params = {}
     for path, key in ((os.path.join(_SIM_CONFIG, "joystick_node.yaml"), "joystick"), (SUITE_YAML, "ctr_joystick")):
         with open(path, encoding="utf-8") as fh:
             params.update(((yaml.safe_load(fh) or {}).get(key) or {}).get("ros__parameters") or {})
     return WatchfulPlayer.from_settings(script, params.get("watch_controller", False),
                                         params.get("hold_reasons", ()), params.get("recover_from_fault", False),
-                                        params.get("confirm_modes", False), params.get("max_pause_s", 60.0))
+                                        params.get("confirm_modes", False), params.get("max_pause_s", 60.0),
+                                        give_up=params.get("give_up", True))
 
 
 def run_procedure(script: str = DEMO_JOYSTICK_YAML, scene_yaml: str | None = None, duration: float | None = None,
@@ -584,7 +585,7 @@ def run_procedure(script: str = DEMO_JOYSTICK_YAML, scene_yaml: str | None = Non
     """The scripted stent delivery (demo_joystick.yaml) in the harness, from scene.yaml's ``procedure`` start
     (initial joints, camera placement).  watchful: play it with the demo's operator (demo_operator), else as a
     time-based script.  overrides: ClosedLoopParams fields.  duration default: the script's plus the
-    operator's pause budget (max_pause_s), after which it stops at the end of the script."""
+    operator's pause budget (max_pause_s), after which it gives up (everything released, the script at its end)."""
     js = JoystickScript.from_yaml(script)
     ps = procedure_settings(scene_yaml)
     kw = dict(initial_joints=ps["initial_joints"], camera_origin_px=ps["camera_origin_px"])

@@ -188,6 +188,9 @@ def main(argv=None) -> int:
     if empty and not failure:
         failure = f"the bag holds no message of {', '.join(empty)}"
         print(f"[demo] FAILED: {failure}", file=sys.stderr, flush=True)
+    if summary.get("operator_gave_up") and not failure:
+        failure = f"the scripted operator gave up: {summary['operator_gave_up']}"
+        print(f"[demo] FAILED: {failure}", file=sys.stderr, flush=True)
     if failure:
         summary["failure"] = failure
     figs = report.figures(run, run_dir, vessel_direction=x_t)

@@ -19,7 +19,10 @@ and the script's mode entered again, as an operator watching the screen would; w
 script waits after each mode press until the controller shows that mode (a refused request is pressed again);
 a segment with ``until: stent_at_target`` runs until sim/stent_depth (std_msgs/Float64, the microscope node's)
 reaches ``scene_yaml``'s stent.target_depth, as an operator watching the stent would;
-``max_pause_s`` bounds the stops.  Diagnostics report the script time, the time paused and the recoveries.
+``max_pause_s`` bounds the stops: when it is spent and the operator would stop again, with ``give_up`` (default)
+it releases everything and ends the script (logged as an error; diagnostics ERROR "gave up: <why>"), as a
+surgeon who cannot go on would.  Diagnostics report the script time, the time paused, the recoveries and any
+give-up.
 """
 from __future__ import annotations
 
@@ -30,6 +33,7 @@ import threading
 from collections.abc import Callable
 
 from ctr_msgs.msg import ControllerState
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from sensor_msgs.msg import Joy
 from std_msgs.msg import Float64
@@ -66,6 +70,9 @@ class JoystickNode(Node):
         confirm = bool(declare(self, "confirm_modes", False, "with watch_controller: after a mode press, wait "
                                "until controller/state shows that mode, pressing again every second (bool)"))
         max_pause = declare(self, "max_pause_s", 60.0, "the longest the script's clock stops in all [s]")
+        give_up = bool(declare(self, "give_up", True, "when max_pause_s is spent and the operator would stop again: "
+                               "release everything and end the script (with loop: start it again); false: play "
+                               "on as written (bool)"))
         scene_yaml = declare(self, "scene_yaml", "", "tissue scene YAML for the script's `until` conditions "
                              "(ctr_sim.world.Scene.operator_conditions); '' = share/ctr_sim/config/scene.yaml")
         if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= 1000.0):
@@ -75,7 +82,8 @@ class JoystickNode(Node):
         self.script_path = script or share_file("ctr_sim", "config", "demo_joystick.yaml")
         self.script = JoystickScript.from_yaml(self.script_path)
         self.player = WatchfulPlayer.from_settings(self.script, watch, hold_reasons, recover, confirm, max_pause,
-                                                   loop=self.loop)
+                                                   loop=self.loop, give_up=give_up)
+        self._give_ups = 0          # the player's give-ups already logged
         self._state = None          # (mode, fault text, node clock [s] when received)
         self._last_tick = None      # node clock [s] of the previous tick
         self._delay = float(delay)
@@ -134,6 +142,10 @@ class JoystickNode(Node):
         axes, buttons, t = self.player.step(max(dt, 0.0), mode, fault,  # released (zeros) once t >= duration
                                             self._conditions(now_s))
         ended = t >= self.script.duration   # never with loop (the player wraps its time)
+        if self.player.give_ups != self._give_ups:
+            self._give_ups = self.player.give_ups
+            self.get_logger().error(f"operator gave up: {self.player.gave_up}; everything released"
+                                    + ("; the script starts again" if self.loop else ""))
         msg = Joy(axes=[float(a) for a in axes], buttons=[int(b) for b in buttons])
         msg.header.stamp = now.to_msg()
         self._pub.publish(msg)
@@ -141,7 +153,8 @@ class JoystickNode(Node):
         if ended:
             self.done.set()
             self._timer.cancel()
-            self.get_logger().info(f"script finished after {self._published} Joy messages")
+            self.get_logger().info(f"script {'given up' if self.player.gave_up else 'finished'} after "
+                                   f"{self._published} Joy messages")
             if self.exit_when_done and self._on_done is not None:
                 self._on_done()
 
@@ -154,9 +167,12 @@ class JoystickNode(Node):
         else:
             k = self.script.segment_at(t)
             name = self.script.segments[k].name if k is not None else "finished"
-        return 0, "ok", {"segment": name, "published": self._published, "script": self.script_path,
-                         "script_time_s": f"{max(t, 0.0):.3f}", "paused_s": f"{self.player.paused_s:.3f}",
-                         "fault_recoveries": self.player.recoveries}
+        level, text = ((DiagnosticStatus.ERROR, f"gave up: {self.player.gave_up}") if self.player.gave_up
+                       else (DiagnosticStatus.OK, "ok"))
+        return level, text, {"segment": name, "published": self._published, "script": self.script_path,
+                             "script_time_s": f"{max(t, 0.0):.3f}", "paused_s": f"{self.player.paused_s:.3f}",
+                             "fault_recoveries": self.player.recoveries, "gave_up": self.player.gave_up,
+                             "give_ups": self.player.give_ups}
 
 
 def _terminate_self() -> None:

@@ -204,15 +204,21 @@ class WatchfulPlayer:
       and the clock stops at its end until then (the stick held where the segment left it): "push the stent
       until it sits at its target", as an operator who watches it would.  Without a report (``conditions``
       None, or the name missing) the segment plays as written.
-    - The clock never stops for more than ``max_pause_s`` in all; then the script plays on as written.
+    - The clock never stops for more than ``max_pause_s`` in all.  When the budget is spent and the operator
+      would stop again, with ``give_up`` (default) it gives up the procedure: the stick and every button, the
+      deadman too, released from then on (the controller gives zero motion), the script's clock at its end, and
+      ``gave_up`` says why ("max_pause_s spent: <the hold, FAULT, refused mode or unmet condition>").  A
+      surgeon who cannot go on stops; playing the rest blind raised the stage with the wire still in the vessel
+      (16.6 mN, true, in demo fc67).  Without ``give_up`` the script then plays on as written.
     - With ``loop`` true the script starts again at its end (script time modulo its duration); otherwise the
       script time runs past the duration and the sample is all released.
-    ``paused_s`` is the time it stopped so far; ``recoveries`` the FAULT resets done.
+    ``paused_s`` is the time it stopped so far; ``recoveries`` the FAULT resets done.  With ``loop`` a give-up ends
+    the round: the script starts again from its beginning with the budget refilled (``give_ups`` counts them).
     """
 
     def __init__(self, script: JoystickScript, hold_reasons: Sequence[str] = (), recover: bool = False,
                  press_s: float = 0.2, max_pause_s: float = 60.0, retry_s: float = 1.0, loop: bool = False,
-                 confirm_modes: bool = False):
+                 confirm_modes: bool = False, give_up: bool = True):
         if not (math.isfinite(press_s) and press_s > 0.0):
             raise ValueError(f"press_s must be finite and > 0 s, got {press_s!r}")
         if not (math.isfinite(retry_s) and retry_s > 0.0):
@@ -227,9 +233,12 @@ class WatchfulPlayer:
         self.retry_s = float(retry_s)
         self.loop = bool(loop)
         self.confirm_modes = bool(confirm_modes)
+        self.give_up = bool(give_up)
         self.t = 0.0
         self.paused_s = 0.0
         self.recoveries = 0
+        self.gave_up = ""   # why the operator gave the procedure up (the latest time, with loop); "" = it did not
+        self.give_ups = 0
         self._presses: list[tuple[tuple[int, ...], float]] = []  # (buttons, seconds left) to play before the script
         self._waiting_idle = False
         self._waited = 0.0          # [s] waited for IDLE since the last reset press
@@ -249,12 +258,13 @@ class WatchfulPlayer:
     @classmethod
     def from_settings(cls, script: JoystickScript, watch_controller: bool, hold_reasons: Sequence[str] = (),
                       recover_from_fault: bool = False, confirm_modes: bool = False, max_pause_s: float = 60.0,
-                      loop: bool = False) -> "WatchfulPlayer":
+                      loop: bool = False, give_up: bool = True) -> "WatchfulPlayer":
         """The player of the joystick node's parameters (joystick_node.yaml, suite.yaml ``ctr_joystick``): without
         ``watch_controller`` it sees no controller state, so it neither holds, recovers nor confirms."""
         watch = bool(watch_controller)
         return cls(script, hold_reasons if watch else (), recover=watch and bool(recover_from_fault),
-                   max_pause_s=float(max_pause_s), loop=bool(loop), confirm_modes=watch and bool(confirm_modes))
+                   max_pause_s=float(max_pause_s), loop=bool(loop), confirm_modes=watch and bool(confirm_modes),
+                   give_up=bool(give_up))
 
     def held(self, mode, fault_text: str) -> bool:
         """Whether the controller holds: a FAULT (nothing moves; the clock waits for the reset), or a reason of
@@ -334,7 +344,10 @@ class WatchfulPlayer:
             return zeros, list(self._button_vector()), self.t
         if self._reentry is not None:
             target, presses = self._reentry
-            if mode is None or mode == target or mode == MODE_FAULT or self.paused_s >= self.max_pause_s:
+            if mode is not None and mode != target and mode != MODE_FAULT and not self._budget_left() \
+                    and self.give_up:
+                return self._stop_procedure(f"the controller did not re-enter mode {target} after a FAULT reset")
+            if mode is None or mode == target or mode == MODE_FAULT or not self._budget_left():
                 self._reentry = None      # back in the mode (a new FAULT: the next reset takes over)
             else:                         # refused: wait with the clock stopped, press the re-entry again
                 self.paused_s += dt
@@ -349,14 +362,21 @@ class WatchfulPlayer:
         met = None if until is None or conditions is None or until not in conditions else bool(conditions[until])
         if met and unconfirmed is None:
             self.t = self.script.segment_end(k)    # done: on to the next segment
-        if self.held(mode, fault_text) and self.paused_s < self.max_pause_s and self.t < self.script.duration:
+        held = self.held(mode, fault_text) and self.t < self.script.duration
+        unmet = met is False and self.t + dt >= self.script.segment_end(k)
+        if (held or unmet or unconfirmed is not None) and not self._budget_left() and self.give_up:
+            why = (f"held ({'FAULT: ' if mode == MODE_FAULT else ''}{fault_text or 'no reason given'})" if held else
+                   f"'{until}' not reached in segment '{self.script.segments[k].name}'" if unmet else
+                   f"{unconfirmed} not confirmed by the controller")
+            return self._stop_procedure(why)
+        if held and self._budget_left():
             self.paused_s += dt
-        elif met is False and self.t + dt >= self.script.segment_end(k) and self.paused_s < self.max_pause_s:
+        elif unmet and self._budget_left():
             # not there yet: play to the segment's end, then keep the stick there with the clock stopped
             end = max(self.t, math.nextafter(self.script.segment_end(k), -math.inf))
             self.paused_s += dt - (end - self.t)
             self.t = end
-        elif unconfirmed is not None and self.paused_s < self.max_pause_s:
+        elif unconfirmed is not None and self._budget_left():
             self.paused_s += dt
             self._confirm_wait += dt
             if self._confirm_wait >= self.retry_s:   # refused (or lost): release, then press the mode button again
@@ -369,3 +389,18 @@ class WatchfulPlayer:
                 self.t = math.fmod(self.t, self.script.duration)
         axes, buttons = self.script.sample(self.t)
         return axes, buttons, self.t
+
+    def _budget_left(self) -> bool:
+        return self.paused_s < self.max_pause_s
+
+    def _stop_procedure(self, why: str) -> tuple[list[float], list[int], float]:
+        """Give the procedure up (class doc, ``give_up``): everything released, the clock at the script's end (with
+        loop: at its start, the budget refilled)."""
+        self.gave_up = f"max_pause_s ({self.max_pause_s:g} s) spent: {why}"
+        self.give_ups += 1
+        self._presses, self._waiting_idle, self._reentry = [], False, None
+        if self.loop:
+            self.t, self.paused_s = 0.0, 0.0
+        else:
+            self.t = self.script.duration
+        return [0.0] * self.script.axes_count, [0] * self.script.buttons_count, self.t

@@ -305,6 +305,7 @@ def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = Non
     if "paused_s" in joystick:
         out["operator_paused_s"] = float(joystick["paused_s"])
         out["operator_fault_resets"] = int(float(joystick.get("fault_recoveries", 0)))
+        out["operator_gave_up"] = str(joystick.get("gave_up", ""))   # why it stopped the procedure; "" = it did not
     if wall_time_s is not None:
         out["duration_s"] = float(wall_time_s)
     elif run.state is not None:

@@ -155,3 +155,38 @@ def test_until_segment_pushes_until_the_stent_depth_reaches_the_target(ros, tmp_
     ros.wait_until(reached, 5.0, "the script's end after the target")
     rest = [m for m in list(got)[n_short:] if m.buttons and m.buttons[0]]
     assert rest and rest[-1].axes[k] == 0.0       # the next segment played: pusher released
+
+
+def test_the_operator_gives_up_when_its_pause_budget_is_spent(ros, tmp_path):
+    """A segment `until: stent_at_target` that never comes, with a 0.3 s pause budget: the node stops the script
+    (done), its last Joy releases everything (deadman too) and the diagnostics say why (WatchfulPlayer give_up)."""
+    from std_msgs.msg import Float64
+
+    from ctr_sim.joystick_script import AXIS_NAMES
+    from ctr_sim.world import Scene, default_scene_path
+
+    target = Scene.from_yaml(default_scene_path()).stent_target_depth
+    p = tmp_path / "never.yaml"
+    p.write_text(yaml.safe_dump({"segments": [
+        {"name": "push", "duration": 0.2, "axes": {"stent_pusher": 1.0}, "buttons": ["deadman"],
+         "until": "stent_at_target"},
+        {"name": "retract", "duration": 5.0, "axes": {"stent_pusher": -1.0}, "buttons": ["deadman"]}]}))
+    got = ros.collect(Joy, "joy")
+    pub = ros.node.create_publisher(Float64, "sim/stent_depth", 10)
+    node = ros.add_node(JoystickNode(context=ros.context, parameter_overrides=[
+        Parameter("script", value=str(p)), Parameter("watch_controller", value=True),
+        Parameter("max_pause_s", value=0.3)]))
+
+    def given_up():
+        pub.publish(Float64(data=0.5 * target))   # short of the target, always
+        return node.done.is_set()
+    ros.wait_until(given_up, 5.0, "the give-up")
+    assert node.player.gave_up.endswith("'stent_at_target' not reached in segment 'push'")
+    level, text, values = node._status()
+    assert text.startswith("gave up: max_pause_s (0.3 s) spent") and values["give_ups"] == 1
+    ros.wait_until(lambda: len(got) > 0 and not any(got[-1].buttons), 2.0, "the released Joy")
+    last = got[-1]
+    assert not any(last.axes) and not any(last.buttons)
+    k = AXIS_NAMES.index("stent_pusher")
+    assert not any(m.axes[k] < 0.0 for m in got)   # the next segment (the retract) never played blind
+    assert node.player.t >= node.script.duration

@@ -135,7 +135,7 @@ def test_player_loop_wraps_the_script_time_and_without_it_the_end_is_released():
 
 def test_player_clock_stops_only_for_the_listed_holds_and_at_most_max_pause():
     s = JoystickScript.from_dict(WATCH)
-    p = WatchfulPlayer(s, hold_reasons=["force sensing lost"], max_pause_s=0.5)
+    p = WatchfulPlayer(s, hold_reasons=["force sensing lost"], max_pause_s=0.5, give_up=False)
     for _ in range(10):
         p.step(DT, MODE_IDLE, "")
     t_hold = p.t
@@ -148,6 +148,34 @@ def test_player_clock_stops_only_for_the_listed_holds_and_at_most_max_pause():
     for _ in range(40):   # 0.8 s more of the hold: the clock stands 0.3 s more (0.5 s in all), then plays on
         p.step(DT, MODE_IDLE, "force sensing lost")
     assert p.paused_s == pytest.approx(0.5, abs=1e-9) and p.t == pytest.approx(t_hold + 10 * DT + 0.5, abs=1e-9)
+    assert p.gave_up == "" and p.give_ups == 0
+
+
+def test_player_gives_up_when_its_pause_budget_is_spent():
+    """give_up (default): the hold that would stop the clock past max_pause_s ends the procedure, everything
+    released (deadman too) from then on, with the reason; with loop the script starts again, budget refilled."""
+    s = JoystickScript.from_dict(WATCH)
+    for loop in (False, True):
+        p = WatchfulPlayer(s, hold_reasons=["force sensing lost"], max_pause_s=0.5, loop=loop)
+        for _ in range(10):
+            p.step(DT, MODE_IDLE, "")
+        t_hold = p.t
+        out = [p.step(DT, MODE_IDLE, "force sensing lost: no force 0.8 s") for _ in range(40)]
+        # 0.5 s = 25 steps held at t_hold with the script's stick (deadman pressed), then given up at once
+        assert all(t == t_hold and b == s.sample(t_hold)[1] and b[0] == 1 for _, b, t in out[:25])
+        assert all(not any(a) and not any(b) for a, b, _ in out[25:]) or loop
+        assert p.gave_up.startswith("max_pause_s (0.5 s) spent: held (force sensing lost") and p.give_ups >= 1
+        if loop:   # a new round from the start, the budget refilled: held again for 0.5 s, then given up again
+            assert p.give_ups == 1 and p.t == 0.0 and p.paused_s == pytest.approx(14 * DT, abs=1e-9)
+        else:
+            assert p.t >= s.duration and p.give_ups == 1
+            axes, buttons, _ = p.step(DT, MODE_IDLE, "")   # stays given up: released, clock past the end
+            assert not any(axes) and not any(buttons) and p.t >= s.duration
+    # a FAULT that is not reset (recover off) holds the clock too, and gives up the same way
+    f = WatchfulPlayer(s, max_pause_s=0.1)
+    for _ in range(10):
+        f.step(DT, MODE_FAULT, "measured_js stale")
+    assert "FAULT: measured_js stale" in f.gave_up and f.t >= s.duration
 
 
 def test_player_resets_a_fault_and_enters_the_scripts_mode_again():
@@ -268,12 +296,17 @@ def test_player_segment_until_a_condition():
         axes, _, t = early.step(DT, MODE_IDLE, "", {"stent_at_target": k >= 5})
     assert s.segments[s.segment_at(t)].name == "rest" and axes[AXIS_NAMES.index("stent_pusher")] == 0.0
     assert t == pytest.approx(1.0 + 5 * DT)   # jumped to 1.0 s at the 6th step, then played on
-    late = WatchfulPlayer(s, max_pause_s=0.6)
+    late = WatchfulPlayer(s, max_pause_s=0.6, give_up=False)
     for _ in range(100):                      # 2 s, never reached: 1 s played, then 0.6 s held, then on
         axes, _, t = late.step(DT, MODE_IDLE, "", {"stent_at_target": False})
         if t < 1.0:
             assert axes[AXIS_NAMES.index("stent_pusher")] == 1.0
     assert late.paused_s == pytest.approx(0.6, abs=1e-9) and t == pytest.approx(2.0 - 0.6, abs=1e-9)
+    stops = WatchfulPlayer(s, max_pause_s=0.6)  # the default: gives up instead of pushing on blind
+    for _ in range(100):
+        axes, buttons, t = stops.step(DT, MODE_IDLE, "", {"stent_at_target": False})
+    assert not any(axes) and not any(buttons) and t >= s.duration
+    assert stops.gave_up.endswith("'stent_at_target' not reached in segment 'push'")
     blind = WatchfulPlayer(s)
     for _ in range(60):
         t = blind.step(DT, MODE_IDLE, "")[2]

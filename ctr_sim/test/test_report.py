@@ -28,8 +28,11 @@ def test_the_scripted_operators_waits_come_from_the_joystick_diagnostics():
     run = RunData(diag={"/ctr_joystick": {"paused_s": "12.340", "fault_recoveries": "2", "_message": "ok"},
                         "/ctr_microscope": {"stent_delivered": "false", "_message": "ok"}})
     out = metrics(run)
-    assert out["operator_paused_s"] == 12.34 and out["operator_fault_resets"] == 2
+    assert out["operator_paused_s"] == 12.34 and out["operator_fault_resets"] == 2 and out["operator_gave_up"] == ""
     assert out["stent_delivered"] is False
+    why = "max_pause_s (80 s) spent: held (observation stale in ADVANCE: hold)"
+    gave_up = metrics(RunData(diag={"/ctr_joystick": {"paused_s": "80.0", "gave_up": why}}))
+    assert gave_up["operator_gave_up"] == why
     # a time-based script (no paused_s in its diagnostics) gives no such keys
     assert "operator_paused_s" not in metrics(RunData(diag={"/ctr_joystick": {"segment": "poke"}}))
 
