@@ -7,8 +7,11 @@ Starts the bringup's "sim" configuration (ctr_sim.bringup.Suite, share/ctr_sim/c
 scripted joystick looping (loop: true, exit_when_done: false), in a ROS_DOMAIN_ID of its own (reserved like a test
 session's, ctr_common.testing.isolate_session).  Every --sample-s seconds it prints, per node: RSS [MB] (VmRSS of /proc/<pid>/status) and
 the total of its '<topic>.dropped' diagnostics counters; for the controller: loop rate [Hz] and period p99 [ms]
-(controller/state), its late_ticks (diagnostics: periods skipped because a tick came more than a period late,
-i.e. a control period longer than 2 ms) and the servo_jv periods over 2 ms seen here from the header stamps.
+(controller/state) and its late_ticks (diagnostics: periods skipped because a tick came more than a period late,
+i.e. a control period longer than 2 ms).  The probe subscribes only what it reports (controller/state at 50 Hz,
+diagnostics): a 1 kHz servo_jv subscriber here cost ~0.3 of the 2 cores (top, 2026-12-23), load the suite does not
+carry, and saw its own losses as gaps.  Beside the suite it runs bench/reference_loop.py, an empty 1 kHz loop at
+SCHED_FIFO 30: the windows no loop in this VM could keep, measured in the same run.
 At the end: a table of memory growth per node (MB and %/min, from a least-squares line over the samples after the
 first minute), missed control deadlines (> 2 ms) and dropped messages per node.
 """
@@ -100,8 +103,6 @@ def main(argv=None) -> int:
     import rclpy
     from ctr_msgs.msg import ControllerState
     from rclpy.node import Node
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
     import fuzz_messages as fm
@@ -128,18 +129,6 @@ def main(argv=None) -> int:
             windows.append((m.loop_rate, m.loop_period_p99))
 
         probe.create_subscription(ControllerState, "controller/state", on_state, LATCHED_QOS)
-        servo = {"prev": None, "n": 0, "over_2ms": 0, "gaps": []}
-
-        def on_servo(m):
-            t = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-            if servo["prev"] is not None and t - servo["prev"] > 0.0015:
-                servo["gaps"].append(t - servo["prev"])
-                servo["over_2ms"] += t - servo["prev"] > 0.002
-            servo["prev"] = t
-            servo["n"] += 1
-
-        probe.create_subscription(JointState, "servo_jv", on_servo,
-                                  QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE))
         stop = threading.Event()
         ex = rclpy.executors.SingleThreadedExecutor()
         ex.add_node(probe)
@@ -156,7 +145,7 @@ def main(argv=None) -> int:
         t0 = time.monotonic()
         t_end = t0 + a.minutes * 60.0
         hdr = "  ".join(f"{n[4:]:>11}" for n in procs)
-        print(f"{'t [s]':>6}  RSS [MB]: {hdr} | ctrl Hz  p99 ms  late  servo>2ms  drops", flush=True)
+        print(f"{'t [s]':>6}  RSS [MB]: {hdr} | ctrl Hz  p99 ms  late  drops", flush=True)
         while time.monotonic() < t_end:
             time.sleep(min(a.sample_s, max(0.0, t_end - time.monotonic())))
             dead = suite.dead()
@@ -172,10 +161,10 @@ def main(argv=None) -> int:
                      for n in procs}
             late = int(diag.value("/ctr_controller", "late_ticks"))
             rows.append((t, st.loop_rate if st else float("nan"), st.loop_period_p99 if st else float("nan"),
-                         late, servo["over_2ms"], drops))
+                         late, drops))
             mem = "  ".join(f"{samples[n][-1]:>11.1f}" for n in procs)
             print(f"{t:>6.0f}            {mem} | {rows[-1][1]:7.1f} {rows[-1][2] * 1e3:7.3f} {late:5d} "
-                  f"{servo['over_2ms']:9d}  {sum(drops.values())}", flush=True)
+                  f"{sum(drops.values())}", flush=True)
         stop.set()
         spin.join(2.0)
         steal.stop.set()
@@ -193,19 +182,14 @@ def main(argv=None) -> int:
     print(f"{'node':<16}{'RSS start MB':>13}{'RSS end MB':>12}{'growth MB':>11}{'%/min':>8}{'dropped':>9}")
     for n in procs:
         g, pct = growth(tt[keep], np.asarray(samples[n])[keep])
-        print(f"{n:<16}{samples[n][0]:>13.1f}{samples[n][-1]:>12.1f}{g:>11.2f}{pct:>8.3f}{rows[-1][5][n]:>9d}")
+        print(f"{n:<16}{samples[n][0]:>13.1f}{samples[n][-1]:>12.1f}{g:>11.2f}{pct:>8.3f}{rows[-1][4][n]:>9d}")
     rates = np.array([r[1] for r in rows])
     p99 = np.array([r[2] for r in rows])
     print(f"controller loop rate min {np.nanmin(rates):.1f} Hz, median {np.nanmedian(rates):.1f} Hz; period p99 "
           f"max {np.nanmax(p99) * 1e3:.3f} ms; missed deadlines (> 2 ms): late_ticks {rows[-1][3]} (controller "
-          f"diagnostics), servo_jv stamp gaps > 2 ms seen here {rows[-1][4]} of {servo['n']} messages")
+          f"diagnostics)")
     print(reference_loop.summary("controller/state, all", np.array(windows[50:], float).reshape(-1, 2)))
     print(ref_lines)
-    gaps = np.asarray(servo["gaps"]) * 1e3
-    edges = [1.5, 2.0, 3.0, 5.0, 10.0, 20.0, 50.0, np.inf]
-    counts = [int(np.sum((gaps > lo) & (gaps <= hi))) for lo, hi in zip(edges[:-1], edges[1:])]
-    print("servo_jv stamp gaps seen here [ms]: " + ", ".join(
-        f"{lo:g}-{hi:g}: {c}" for lo, hi, c in zip(edges[:-1], edges[1:], counts)))
     print(steal.summary())
     return 0
 
