@@ -228,7 +228,17 @@ def window_stats(times, end: float, window_s: float = 1.0) -> tuple[float, float
     loop_period_p99) and bench/reference_loop.py use it."""
     t = np.asarray(times, dtype=float)
     t = t[(t > end - window_s) & (t <= end)]
-    if len(t) < 2:
+    m = len(t) - 1
+    if m < 1:
         return 0.0, math.nan
     periods = np.diff(t)
-    return float(len(periods) / (t[-1] - t[0])), float(np.percentile(periods, 99))
+    # numpy's default ('linear') percentile, by a partial sort: np.percentile's own overhead was 56 us of the state
+    # message's ~100 us (this runs in the 1 kHz control thread, 50 times a second)
+    rank = 0.99 * (m - 1)
+    lo = int(rank)
+    if lo + 1 < m:
+        part = np.partition(periods, (lo, lo + 1))
+        p99 = part[lo] + (rank - lo) * (part[lo + 1] - part[lo])
+    else:
+        p99 = periods[lo]
+    return float(m / (t[-1] - t[0])), float(p99)

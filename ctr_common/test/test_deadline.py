@@ -119,3 +119,10 @@ def test_window_stats_counts_ticks_and_periods():
     _, p99 = window_stats(tt, end=tt[-1], window_s=2.0)
     assert p99 == pytest.approx(1.02e-3, rel=1e-9)
     assert window_stats(t, end=t[0] - 1.0) == (0.0, pytest.approx(float("nan"), nan_ok=True))
+    # the partial-sort percentile against numpy's np.percentile (linear), on random periods and every short window
+    rng = np.random.default_rng(7)
+    for m in (1, 2, 3, 50, 101, 999, 1000):
+        tt = np.concatenate([[0.0], np.cumsum(rng.uniform(0.5e-3, 3e-3, m))])
+        rate, p99 = window_stats(tt, end=tt[-1], window_s=10.0)
+        assert p99 == pytest.approx(np.percentile(np.diff(tt), 99), rel=1e-12)
+        assert rate == pytest.approx(m / tt[-1], rel=1e-12)
