@@ -153,6 +153,8 @@ class JoystickNode(Node):
         if ended:
             self.done.set()
             self._timer.cancel()
+            # the final state (finished or given up, and why) now: the 1 Hz status may not come again before exit
+            self.diag.publish()
             self.get_logger().info(f"script {'given up' if self.player.gave_up else 'finished'} after "
                                    f"{self._published} Joy messages")
             if self.exit_when_done and self._on_done is not None:

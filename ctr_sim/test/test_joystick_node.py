@@ -100,6 +100,8 @@ def test_wait_for_start_publishes_nothing_until_joystick_start(ros, script_path)
     again = start()
     assert not again.success and "started already" in again.message
     ros.wait_until(node.done.is_set, 5.0, "the end of the script")
+    # the final all-released Joy is published just before done is set: wait for its delivery too
+    ros.wait_until(lambda: len(got) > 0 and not any(got[-1].buttons) and not any(got[-1].axes), 2.0, "the last Joy")
     t = np.array([stamp(m) for m in list(got)]) - node.script_origin_s
     assert t.min() >= 0.0 and t[-1] >= JoystickScript.from_dict(SCRIPT).duration
 
@@ -171,7 +173,10 @@ def test_the_operator_gives_up_when_its_pause_budget_is_spent(ros, tmp_path):
         {"name": "push", "duration": 0.2, "axes": {"stent_pusher": 1.0}, "buttons": ["deadman"],
          "until": "stent_at_target"},
         {"name": "retract", "duration": 5.0, "axes": {"stent_pusher": -1.0}, "buttons": ["deadman"]}]}))
+    from diagnostic_msgs.msg import DiagnosticArray
+
     got = ros.collect(Joy, "joy")
+    diags = ros.collect(DiagnosticArray, "diagnostics")
     pub = ros.node.create_publisher(Float64, "sim/stent_depth", 10)
     node = ros.add_node(JoystickNode(context=ros.context, parameter_overrides=[
         Parameter("script", value=str(p)), Parameter("watch_controller", value=True),
@@ -181,6 +186,9 @@ def test_the_operator_gives_up_when_its_pause_budget_is_spent(ros, tmp_path):
         pub.publish(Float64(data=0.5 * target))   # short of the target, always
         return node.done.is_set()
     ros.wait_until(given_up, 5.0, "the give-up")
+    # published at once (a demo's joystick exits right after; its 1 Hz status would come too late for the report)
+    ros.wait_until(lambda: any(st.message.startswith("gave up") for a in list(diags) for st in a.status), 0.5,
+                   "the give-up on diagnostics")
     assert node.player.gave_up.endswith("'stent_at_target' not reached in segment 'push'")
     level, text, values = node._status()
     assert text.startswith("gave up: max_pause_s (0.3 s) spent") and values["give_ups"] == 1
