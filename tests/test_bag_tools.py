@@ -79,6 +79,34 @@ def test_record_a_best_effort_topic_whose_subscriber_came_first(ros, tmp_path):
     assert bag.info(path).topics["/microscope/image_raw"][1] >= 5
 
 
+def test_recorder_yields_to_the_suite_best_effort_and_nice(ros, tmp_path):
+    """best_effort_topics: the recorder's reader of a reliable 1 kHz topic is best effort (the graph shows it), and
+    still records; nice: its take thread runs at that niceness (/proc), the calling thread keeps its own."""
+    import os
+
+    from rclpy.qos import ReliabilityPolicy
+
+    js_pub = ros.publisher(JointState, "measured_js", SERVO_QOS)
+    before = os.getpriority(os.PRIO_PROCESS, 0)
+    rec = bag.Recorder(ros.node, tmp_path / "b", ["measured_js"], best_effort_topics=("measured_js",), nice=7)
+    ros.wait_until(lambda: len(rec.subs) == 1 and js_pub.get_subscription_count(), 5.0, "the recorder to match")
+    infos = ros.node.get_subscriptions_info_by_topic("/measured_js")
+    assert [i.qos_profile.reliability for i in infos] == [ReliabilityPolicy.BEST_EFFORT]
+    for k in range(50):
+        m = JointState(name=["stage_x"], position=[k * 1e-6])
+        m.header.stamp = ros.node.get_clock().now().to_msg()
+        js_pub.publish(m)
+        time.sleep(0.005)
+    with open(f"/proc/self/task/{rec._thread.native_id}/stat", encoding="ascii") as fh:
+        nice = int(fh.read().rsplit(")", 1)[1].split()[16])     # field 19 of stat: nice
+    assert nice == min(before + 7, 19) and os.getpriority(os.PRIO_PROCESS, 0) == before
+    time.sleep(0.3)
+    rec.close()
+    assert bag.info(tmp_path / "b").topics["/measured_js"][1] >= 40   # best effort on loopback: few or no losses
+    with pytest.raises(ValueError, match="nice"):
+        bag.Recorder(ros.node, tmp_path / "c", ["measured_js"], nice=25)
+
+
 def test_play_keeps_timing_and_selection(ros, tmp_path):
     path = tmp_path / "b"
     sent = _record_fixture(ros, path)

@@ -17,6 +17,7 @@ A truncated, corrupt or wrong-version bag gives BagError with the reason (exit c
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import signal
 import sys
@@ -172,13 +173,13 @@ class BagWriter:
                 self._w.close()
 
 
-def _qos_for(node, topic: str, depth: int = 100):
-    """Subscribe with what the publishers offer: best effort if any is, transient local if all are; KEEP_LAST
-    ``depth``."""
+def _qos_for(node, topic: str, depth: int = 100, best_effort: bool = False):
+    """Subscribe with what the publishers offer: best effort if any is (or if ``best_effort``: a best-effort
+    reader matches a reliable writer too), transient local if all are; KEEP_LAST ``depth``."""
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     infos = node.get_publishers_info_by_topic(topic)
-    best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
+    best_effort = best_effort or any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
     latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
     return QoSProfile(depth=depth,
                       reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
@@ -205,18 +206,31 @@ class Recorder:
     and still fell behind: the bag held 20000 of ~60000 measured_js messages, received 100 ms (p50) after
     their stamps, and a reliable reader that falls behind makes the publisher resend.  ``depth`` (default 1000:
     1 s of a 1 kHz stream) bounds what a stalled take loses.  close() stops the thread and finishes the bag.
+
+    Beside a loaded real-time suite (the demo on 2 cores) the recorder should yield to it.  ``best_effort_topics``
+    are subscribed best effort whatever their publishers offer: a reliable writer then sends to this reader
+    without its acknowledgements and repairs (measured with the suite running and a second 1 kHz reader of
+    measured_js, servo_jv, measured_js/throttled and sim/true_js: driver process 76.6 % of a core with the reader
+    reliable, 58.7 % best effort; controller 77.8 / 72.8 %; ~41 / ~48 % without the reader).  ``nice`` (0-19)
+    lowers the take thread's priority, so that the suite's nodes get the CPU first and the recorder what is left
+    (what it then loses shows in the bag's message counts, never as a delay in the suite).
     """
 
     def __init__(self, node, path, topics=None, all_topics: bool = False, exclude: str | None = None,
-                 depth: int = 1000, take_period_s: float = 0.01, discover_period_s: float = 0.2):
+                 depth: int = 1000, take_period_s: float = 0.01, discover_period_s: float = 0.2,
+                 best_effort_topics: tuple = (), nice: int = 0):
         if not (depth >= 1 and take_period_s > 0 and discover_period_s > 0):
             raise ValueError(f"depth >= 1, take_period_s > 0 and discover_period_s > 0 needed, got {depth}, "
                              f"{take_period_s}, {discover_period_s}")
+        if not 0 <= int(nice) <= 19:
+            raise ValueError(f"nice must be in 0..19, got {nice!r}")
         self.node = node
         self.writer = BagWriter(path)
         self.wanted = None if all_topics else {node.resolve_topic_name(t) for t in (topics or [])}
         self.exclude = re.compile(exclude) if exclude else None
         self.depth = int(depth)
+        self.best_effort = {node.resolve_topic_name(t) for t in best_effort_topics}
+        self.nice = int(nice)
         self.subs = {}
         self._declared = set()   # topics added to the bag (subscribed or still waiting for a publisher)
         self._lock = threading.Lock()  # self.subs: the executor's poll() adds, the take thread reads
@@ -250,11 +264,14 @@ class Recorder:
                 # granted never matches a best-effort writer (the demo's bags held no microscope image: the vision
                 # node subscribed before the microscope node published); a later poll subscribes
                 continue
-            sub = PolledSubscription(self.node, cls, topic, _qos_for(self.node, topic, self.depth), raw=True)
+            sub = PolledSubscription(self.node, cls, topic,
+                                     _qos_for(self.node, topic, self.depth, topic in self.best_effort), raw=True)
             with self._lock:
                 self.subs[topic] = sub
 
     def _take_loop(self, period: float) -> None:
+        if self.nice > 0:
+            os.nice(self.nice)   # Linux: this thread only (the node's executor and DDS threads keep theirs)
         while not self._stop.wait(period):
             self._take()
         self._take()  # what arrived before close()

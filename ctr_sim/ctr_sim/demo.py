@@ -121,8 +121,11 @@ def main(argv=None) -> int:
     try:
         from std_srvs.srv import Trigger
 
+        # the recorder yields to the suite (ctr_common.bag.Recorder: best effort on the 1 kHz streams, its take
+        # thread at nice 10): on these 2 cores it took CPU from the microscope, vision and the 1 kHz loops
         recorder = Recorder(node, run_dir / "bag", all_topics=True,
-                            exclude=r"image_raw|overlay" if a.no_record_images else None)
+                            exclude=r"image_raw|overlay" if a.no_record_images else None,
+                            best_effort_topics=("measured_js", "servo_jv"), nice=10)
         monitor = Monitor(node)
         start_joystick = node.create_client(Trigger, "joystick/start")
         spinner.start()
