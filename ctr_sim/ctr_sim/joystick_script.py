@@ -346,7 +346,8 @@ class WatchfulPlayer:
             target, presses = self._reentry
             if mode is not None and mode != target and mode != MODE_FAULT and not self._budget_left() \
                     and self.give_up:
-                return self._stop_procedure(f"the controller did not re-enter mode {target} after a FAULT reset")
+                name = next((b for b, m in _MODE_BUTTONS.items() if m == target), str(target))
+                return self._stop_procedure(f"the controller did not re-enter {name} after a FAULT reset")
             if mode is None or mode == target or mode == MODE_FAULT or not self._budget_left():
                 self._reentry = None      # back in the mode (a new FAULT: the next reset takes over)
             else:                         # refused: wait with the clock stopped, press the re-entry again

@@ -282,6 +282,20 @@ def test_player_confirms_the_mode_it_enters_again_after_a_reset():
     assert p.recoveries == 1
 
 
+def test_player_gives_up_a_refused_reentry_when_its_budget_is_spent():
+    """recover + confirm_modes with a 1 s budget: a re-entry into ORIENT refused for longer ends the procedure,
+    everything released, with the mode named in the reason."""
+    s = JoystickScript.from_dict(WATCH)
+    p = WatchfulPlayer(s, recover=True, confirm_modes=True, press_s=0.1, retry_s=0.5, max_pause_s=1.0)
+    while p.t < 1.8:
+        p.step(DT, MODE_ORIENT, "")
+    p.step(DT, MODE_FAULT, "measured_js stale")
+    out = [p.step(DT, MODE_IDLE, "refused: ORIENT needs a valid observation") for _ in range(250)]   # 5 s (the
+    # presses do not count as pauses: about half of each 0.9 s retry cycle does)
+    assert p.gave_up == "max_pause_s (1 s) spent: the controller did not re-enter mode_orient after a FAULT reset"
+    assert not any(out[-1][0]) and not any(out[-1][1]) and p.t >= s.duration and p.recoveries == 1
+
+
 def test_player_segment_until_a_condition():
     """A segment with `until`: it ends as soon as the condition is reported true (the clock jumps to its end),
     and when its time is up first the clock stops with the stick held at the segment's end until the condition
