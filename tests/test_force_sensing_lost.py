@@ -107,9 +107,12 @@ def test_jog_holds_when_the_force_node_dies_and_resumes_after_restart(tmp_path):
         # the newest known force was stamped before the kill: the hold comes at most TIMEOUT after it
         assert t_hold - t_kill <= TIMEOUT + 0.01
         assert t_state - t_kill <= TIMEOUT + 0.03                              # state published at 50 Hz
-        # and not before the known force was TIMEOUT old: it was stamped at most ~0.5 s before the kill
-        # (10 Hz frames, vision and force latency)
-        assert t_hold - t_kill >= TIMEOUT - 0.5
+        # and not before the newest known force was TIMEOUT old (its stamp is the frame's: 10 Hz frames plus the
+        # vision and force latency before the kill, 0.1-0.7 s on these 2 cores; a fixed 0.5 s failed once)
+        t_known = max(msg_stamp(w) for w in known if msg_stamp(w) <= t_kill)
+        print(f"newest known force stamped {(t_kill - t_known) * 1e3:.0f} ms before the kill; hold "
+              f"{(t_hold - t_known) * 1e3:.1f} ms after it")
+        assert t_hold - t_known >= TIMEOUT - 0.01
         ros.wait_until(lambda: now() > t_hold + 0.5, 2.0, "0.5 s of hold")
         moved = [(s[1], s[2][0]) for s in servo.samples[-3000:] if s[1] >= t_hold and any(s[2])]
         assert not moved, f"motion while the force is unknown: {moved[:5]}"
