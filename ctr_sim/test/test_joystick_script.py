@@ -282,6 +282,18 @@ def test_player_confirms_the_mode_it_enters_again_after_a_reset():
     assert p.recoveries == 1
 
 
+def test_player_gives_up_an_unconfirmed_mode_press_when_its_budget_is_spent():
+    """confirm_modes with a 0.5 s budget: ORIENT pressed (segment 'orient') but the controller stays in IDLE; the
+    clock stands at that segment's end while the press is repeated, then the procedure is given up."""
+    s = JoystickScript.from_dict(WATCH)
+    p = WatchfulPlayer(s, confirm_modes=True, press_s=0.1, retry_s=0.2, max_pause_s=0.5)
+    out = [p.step(DT, MODE_IDLE, "refused: ORIENT needs a valid observation") for _ in range(150)]   # 3 s
+    assert p.gave_up == "max_pause_s (0.5 s) spent: mode_orient not confirmed by the controller"
+    ts = [t for _, _, t in out]
+    assert max(t for t in ts if t < s.duration) < 1.2 + 1e-9       # never into 'auto' (1.2 s on) before it gave up
+    assert not any(out[-1][0]) and not any(out[-1][1]) and p.t >= s.duration
+
+
 def test_player_gives_up_a_refused_reentry_when_its_budget_is_spent():
     """recover + confirm_modes with a 1 s budget: a re-entry into ORIENT refused for longer ends the procedure,
     everything released, with the mode named in the reason."""
