@@ -151,9 +151,8 @@ def bench_node(seconds):
         rates = [s[1] for s in window]
         p99s = [s[2] for s in window]
         modes = sorted({int(s[3]) for s in window})
-        within = 100.0 * float(np.mean(np.abs(np.asarray(rates) - 1000.0) <= 1.0))
         return (statistics.median(rates), min(rates), statistics.median(p99s), max(p99s), modes, len(window),
-                within, ref_lines)
+                reference_loop.within_share(rates), ref_lines)
     finally:
         for p in reversed(procs):
             p.stop()

@@ -26,13 +26,17 @@ import numpy as np
 from ctr_common.deadline import DeadlineLoop, window_stats
 
 
+def within_share(rates) -> float:
+    """Issue 7's rate criterion: the share [%] of 1 s windows whose rate [Hz] is within 0.1 % of 1 kHz."""
+    return 100.0 * float(np.mean(np.abs(np.asarray(rates, dtype=float) - 1000.0) <= 1.0))
+
+
 def summary(what: str, w) -> str:
     """One line on (rate [Hz], period p99 [s]) 1 s windows, w (N, 2): issue 7's criteria (rate within 0.1 % of
     1 kHz, p99 <= 1.25 ms) as the share of windows meeting them, with the extremes."""
     if not len(w):
         return f"{what}: no windows"
-    within = np.abs(w[:, 0] - 1000.0) <= 1.0
-    return (f"{what} {len(w)} 1 s windows (50 Hz): loop rate within 0.1 % of 1 kHz in {100.0 * within.mean():.2f} %, "
+    return (f"{what} {len(w)} 1 s windows (50 Hz): loop rate within 0.1 % of 1 kHz in {within_share(w[:, 0]):.2f} %, "
             f"min {w[:, 0].min():.1f} Hz, median {np.median(w[:, 0]):.1f} Hz; period p99 median "
             f"{np.median(w[:, 1]) * 1e3:.3f} ms, max {w[:, 1].max() * 1e3:.3f} ms (issue 7: <= 1.25 ms)")
 

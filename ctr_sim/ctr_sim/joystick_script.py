@@ -344,12 +344,13 @@ class WatchfulPlayer:
             return zeros, list(self._button_vector()), self.t
         if self._reentry is not None:
             target, presses = self._reentry
-            if mode is not None and mode != target and mode != MODE_FAULT and not self._budget_left() \
-                    and self.give_up:
-                name = next((b for b, m in _MODE_BUTTONS.items() if m == target), str(target))
-                return self._stop_procedure(f"the controller did not re-enter {name} after a FAULT reset")
-            if mode is None or mode == target or mode == MODE_FAULT or not self._budget_left():
+            if mode is None or mode == target or mode == MODE_FAULT:
                 self._reentry = None      # back in the mode (a new FAULT: the next reset takes over)
+            elif not self._budget_left():
+                if self.give_up:
+                    name = next((b for b, m in _MODE_BUTTONS.items() if m == target), str(target))
+                    return self._stop_procedure(f"the controller did not re-enter {name} after a FAULT reset")
+                self._reentry = None      # the budget is spent: play on as written
             else:                         # refused: wait with the clock stopped, press the re-entry again
                 self.paused_s += dt
                 self._confirm_wait += dt
@@ -365,19 +366,24 @@ class WatchfulPlayer:
             self.t = self.script.segment_end(k)    # done: on to the next segment
         held = self.held(mode, fault_text) and self.t < self.script.duration
         unmet = met is False and self.t + dt >= self.script.segment_end(k)
-        if (held or unmet or unconfirmed is not None) and not self._budget_left() and self.give_up:
-            why = (f"held ({'FAULT: ' if mode == MODE_FAULT else ''}{fault_text or 'no reason given'})" if held else
-                   f"'{until}' not reached in segment '{self.script.segments[k].name}'" if unmet else
-                   f"{unconfirmed} not confirmed by the controller")
-            return self._stop_procedure(why)
-        if held and self._budget_left():
+        if (held or unmet or unconfirmed is not None) and not self._budget_left():
+            if self.give_up:
+                if held:
+                    why = f"held ({'FAULT: ' if mode == MODE_FAULT else ''}{fault_text or 'no reason given'})"
+                elif unmet:
+                    why = f"'{until}' not reached in segment '{self.script.segments[k].name}'"
+                else:
+                    why = f"{unconfirmed} not confirmed by the controller"
+                return self._stop_procedure(why)
+            held, unmet, unconfirmed = False, False, None   # the budget is spent: play on as written
+        if held:
             self.paused_s += dt
-        elif unmet and self._budget_left():
+        elif unmet:
             # not there yet: play to the segment's end, then keep the stick there with the clock stopped
             end = max(self.t, math.nextafter(self.script.segment_end(k), -math.inf))
             self.paused_s += dt - (end - self.t)
             self.t = end
-        elif unconfirmed is not None and self._budget_left():
+        elif unconfirmed is not None:
             self.paused_s += dt
             self._confirm_wait += dt
             if self._confirm_wait >= self.retry_s:   # refused (or lost): release, then press the mode button again
