@@ -14,6 +14,8 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/dds", glob(package_name + "/dds/*.xml")),
+        # the C++ plumbing of the compiled real-time ticks (ctr_common.rt_build)
+        ("include/" + package_name, glob("include/" + package_name + "/*.hpp")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

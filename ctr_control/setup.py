@@ -1,6 +1,14 @@
+import sys
 from glob import glob
+from pathlib import Path
 
 from setuptools import setup
+
+try:
+    from ctr_common import rt_build
+except ImportError:  # a source tree: ctr_common beside this package
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "ctr_common"))
+    from ctr_common import rt_build
 
 package_name = "ctr_control"
 
@@ -13,8 +21,11 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
     ],
+    # the controller's 1 kHz tick (src/core.cpp: laws, supervisor, backlash, mode machine, the real-time thread)
+    ext_modules=[rt_build.extension("ctr_control._core", [str(Path(__file__).resolve().parent / "src" / "core.cpp")],
+                                    ["sensor_msgs", "std_msgs", "geometry_msgs", "ctr_msgs"])],
     install_requires=["setuptools"],
-    zip_safe=True,
+    zip_safe=False,
     maintainer="ctr-stent developers",
     maintainer_email="ctr-stent@example.org",
     description=open("package.xml").read().split("<description>")[1].split("</description>")[0],

@@ -1,8 +1,16 @@
+import sys
 from glob import glob
+from pathlib import Path
 
 from setuptools import setup
 
 package_name = "ctr_sim"
+
+try:
+    from ctr_common import rt_build
+except ImportError:  # a source tree: ctr_common beside this package
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "ctr_common"))
+    from ctr_common import rt_build
 
 setup(
     name=package_name,
@@ -14,8 +22,10 @@ setup(
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
     ],
+    # the simulated driver's 1 kHz tick (src/driver_core.cpp; ctr_sim.axes documents the model)
+    ext_modules=[rt_build.extension("ctr_sim._driver_core", [str(Path(__file__).resolve().parent / "src" / "driver_core.cpp")], ["sensor_msgs", "std_msgs"])],
     install_requires=["setuptools"],
-    zip_safe=True,
+    zip_safe=False,
     maintainer="ctr-stent developers",
     maintainer_email="ctr-stent@example.org",
     description=open("package.xml").read().split("<description>")[1].split("</description>")[0],

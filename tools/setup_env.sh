@@ -4,7 +4,8 @@
 #   2. the repair of the ROS wheels' hard-coded build paths (../shared/ENVIRONMENT.md, pitfall 1);
 #   3. ctr_msgs built by rosidl and installed into the venv prefix (imports with nothing set);
 #   4. the Python packages built with colcon --symlink-install into the venv prefix: node executables at
-#      .venv/lib/<package>/<executable> and the ament index markers, exactly where `ros2 run` looks;
+#      .venv/lib/<package>/<executable> and the ament index markers, exactly where `ros2 run` looks, and the
+#      compiled 1 kHz ticks (pybind11 extensions, built in place beside their Python modules);
 #   5. .venv/bin/activate extended with the ROS environment (AMENT_PREFIX_PATH, LOCALHOST discovery).
 # Every step is skipped when the hash of its inputs is unchanged.
 set -euo pipefail
@@ -65,27 +66,8 @@ fi
 export AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV" PATH="$VENV/bin:$PATH"
 mkdir -p "$ROOT/build"
 COLCON=(colcon --log-base "$ROOT/build/log" build --merge-install --install-base "$VENV" --build-base "$ROOT/build")
-# The two colcon builds below run at once into the same install and build bases. Each checks, then writes, a
-# marker file there (colcon_core.verb: .colcon_install_layout, .built_by); the second one could read it while
-# the first had just truncated it ("created with the layout ''", a fresh clone's set-up failed so once). Both
-# markers are written here first, with what colcon itself writes, so neither build writes them.
 [ -s "$VENV/.colcon_install_layout" ] || echo merged > "$VENV/.colcon_install_layout"
 [ -s "$ROOT/build/.built_by" ] || echo colcon > "$ROOT/build/.built_by"
-
-# 4. Python packages (symlinked: source edits are live; only setup.py / package.xml / new files need this step).
-#    They do not need ctr_msgs at build time, so they build in the background while rosidl runs (2 cores).
-files=()
-for p in $PY_PACKAGES; do files+=("$p/setup.py" "$p/setup.cfg" "$p/package.xml"); done
-h_pkgs=$( (hash_of "${files[@]}"; ls $PY_PACKAGES/config $PY_PACKAGES/resource $PY_PACKAGES/launch 2>/dev/null) | sha256sum | cut -c1-16)
-pkgs_pid=""
-if ! stamp_ok pkgs "$h_pkgs"; then
-  say "building the Python packages with colcon (symlink install)"
-  paths=(); for p in $PY_PACKAGES; do paths+=("$ROOT/$p"); done
-  colcon --log-base "$ROOT/build/log-python" build --merge-install --install-base "$VENV" --build-base "$ROOT/build" \
-     --symlink-install --base-paths "${paths[@]}" --event-handlers console_cohesion- summary- \
-     > "$ROOT/build/python_packages.log" 2>&1 &
-  pkgs_pid=$!
-fi
 
 # 3. interfaces
 h=$(hash_of ctr_msgs/CMakeLists.txt ctr_msgs/package.xml ctr_msgs/msg/* ctr_msgs/srv/* requirements.lock)
@@ -95,10 +77,29 @@ if ! stamp_ok msgs "$h"; then
      --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$VPY" > "$ROOT/build/ctr_msgs.log" 2>&1 \
      || { tail -40 "$ROOT/build/ctr_msgs.log" >&2; exit 1; }
   stamp_set msgs "$h"
+  rm -f "$VENV"/.stamp-pkgs
 fi
 
-if [ -n "$pkgs_pid" ]; then
-  wait "$pkgs_pid" || { tail -40 "$ROOT/build/python_packages.log" >&2; exit 1; }
+# 4. Python packages (symlinked: source edits are live; only setup.py / package.xml / new files need this step)
+#    and the compiled 1 kHz ticks (C++17 pybind11 extensions from <package>/src and ctr_common/include), which
+#    compile against the wheels' rcl and the messages' C code, ctr_msgs' included: after step 3.
+files=(ctr_common/ctr_common/rt_build.py ctr_common/include/ctr_common/*.hpp)
+for p in $PY_PACKAGES; do
+  files+=("$p/setup.py" "$p/setup.cfg" "$p/package.xml")
+  [ -d "$p/src" ] && files+=("$p"/src/*)
+done
+h_pkgs=$( (hash_of "${files[@]}"; ls $PY_PACKAGES/config $PY_PACKAGES/resource $PY_PACKAGES/launch 2>/dev/null) | sha256sum | cut -c1-16)
+missing=0   # a compiled module removed by hand (make clean of the tree, a checkout) is built again
+for src in $(ls $PY_PACKAGES/src/*.cpp 2>/dev/null); do
+  pkg=${src%%/*}; mod=$(basename "$src" .cpp)
+  ls "$pkg/$pkg/_$mod".*.so >/dev/null 2>&1 || missing=1
+done
+if ! stamp_ok pkgs "$h_pkgs" || [ "$missing" = 1 ]; then
+  say "building the Python packages and the compiled 1 kHz ticks with colcon (symlink install, about a minute)"
+  paths=(); for p in $PY_PACKAGES; do paths+=("$ROOT/$p"); done
+  colcon --log-base "$ROOT/build/log-python" build --merge-install --install-base "$VENV" --build-base "$ROOT/build" \
+     --symlink-install --base-paths "${paths[@]}" --event-handlers console_cohesion- summary- \
+     > "$ROOT/build/python_packages.log" 2>&1 || { tail -60 "$ROOT/build/python_packages.log" >&2; exit 1; }
   # colcon's develop install puts build/<pkg> on PYTHONPATH through its setup scripts; a .pth does the same
   # for every Python of the venv, so `. .venv/bin/activate` (or no activation at all) is enough.
   site=$("$VPY" -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")

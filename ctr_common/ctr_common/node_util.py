@@ -251,6 +251,11 @@ class PolledSubscription:
                 out.append((got[0], got[1]["received_timestamp"]) if stamped else got[0])
         return out
 
+    @property
+    def handle(self):
+        """rclpy's subscription handle (its ``pointer`` is the rcl_subscription_t a compiled tick takes from)."""
+        return self._handle
+
     def close(self) -> None:
         if not self._closed:
             self._closed = True

@@ -125,6 +125,12 @@ class DropCounter:
             return True
         return False
 
+    def add(self, cause: str, n: int) -> bool:
+        """Count n drops of one cause at once (a compiled node's counts, ctr_common.rt.DropBridge); True when the
+        caller should log it now."""
+        self.counts[cause] = self.counts.get(cause, 0) + int(n) - 1
+        return self.drop(cause)
+
     @property
     def dropped(self) -> int:
         return sum(self.counts.values())

@@ -1,4 +1,4 @@
-"""Stage backlash compensation: a play-operator model of each carriage and a take-up planner (pure Python).
+"""Stage backlash compensation: a play-operator model of each carriage and a take-up planner.
 
 Seed 000 Sec. 6.1: the XYZ stage (Velmex slides) has "backlash of up to 0.2 mm"; the seed compensates the
 resulting mode-I drift by hand-tuning the stage gain (eq. 28).  Not in the seed: we model it.
@@ -34,6 +34,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from . import _core
+
 
 @dataclass
 class BacklashParams:
@@ -61,92 +63,25 @@ class BacklashParams:
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"backlash {name} must be finite and >= 0, got {v!r}")
 
+    def compiled(self):
+        """These parameters for the compiled tick (``_core.BacklashParams``)."""
+        return _core.BacklashParams(self.widths, self.takeup_speed, self.takeup_acceleration, self.reverse_speed,
+                                    self.tolerance)
 
-class BacklashModel:
-    """Play-operator carriage model for the 3 stage axes plus the take-up planner (module docstring)."""
+
+class BacklashModel(_core.BacklashModel):
+    """Play-operator carriage model for the 3 stage axes plus the take-up planner (module docstring; compiled,
+    the controller's tick runs the same code).
+
+    ``update(motor)``: advance the play operator with an encoder sample (3 floats [m]); returns the carriage.
+    ``reset(motor, engaged=(0, 0, 0))``: set the model at encoder positions ``motor``; engaged[i] = +1 / -1 puts
+    the carriage at the end of the dead band that a motion in that direction needs (c = m - d h/2), 0 centres it.
+    ``remaining(i, direction)``: motor travel [m] left before the carriage of axis i moves in ``direction``.
+    ``plan(v, dt)``: (stage motor velocities (3 floats [m/s]), takeup) for the law's stage velocity v; when
+    takeup is True the caller must hold every other joint; dt [s] the tick period (the last take-up step lands
+    exactly on engagement).  ``carriage`` / ``motor`` (None before the first sample), ``active`` (take-up
+    direction per axis), ``half`` (half widths [m]), ``enabled``."""
 
     def __init__(self, params: BacklashParams | None = None):
         self.p = params or BacklashParams()
-        self.half = [0.5 * w for w in self.p.widths]
-        self.carriage = None             # 3 floats [m] once the first encoder sample arrived
-        self.motor = None
-        self._speed = [0.0, 0.0, 0.0]     # current take-up speed per axis [m/s] (>= 0)
-        self.active = [0, 0, 0]           # take-up direction per axis (0: none)
-
-    @property
-    def enabled(self):
-        return any(h > 0 for h in self.half)
-
-    def reset(self, motor, engaged=(0, 0, 0)):
-        """Set the model at encoder positions ``motor`` (3 floats [m]); engaged[i] = +1 / -1 puts the carriage
-        at the end of the dead band that a motion in that direction needs (c = m - d h/2), 0 centres it."""
-        self.motor = [float(x) for x in motor]
-        self.carriage = [m - d * h for m, d, h in zip(self.motor, engaged, self.half)]
-        self._speed = [0.0, 0.0, 0.0]
-        self.active = [0, 0, 0]
-
-    def update(self, motor):
-        """Advance the play operator with a new encoder sample (3 floats [m]); returns the carriage (list)."""
-        if self.carriage is None:
-            self.reset(motor)
-            return list(self.carriage)
-        c = self.carriage
-        for i in range(3):
-            m = float(motor[i])
-            h = self.half[i]
-            if c[i] < m - h:
-                c[i] = m - h
-            elif c[i] > m + h:
-                c[i] = m + h
-        self.motor = [float(x) for x in motor]
-        return list(c)
-
-    def remaining(self, i, direction):
-        """Motor travel [m] left before the carriage of axis i moves in ``direction`` (+1 / -1); 0 if engaged."""
-        return max(0.0, self.half[i] - direction * (self.motor[i] - self.carriage[i]))
-
-    def plan(self, v, dt):
-        """Stage motor velocities (3 floats [m/s]) and a take-up flag for the law's stage velocity v.
-
-        Returns (stage_velocity, takeup): when takeup is True the caller must hold every other joint (zero).
-        dt [s]: the tick period (the last take-up step lands exactly on engagement).
-        """
-        p = self.p
-        out = [float(v[0]), float(v[1]), float(v[2])]
-        if self.carriage is None:
-            return out, False
-        want = [0, 0, 0]
-        for i in range(3):
-            vi = out[i]
-            if self.half[i] <= 0.0 or vi == 0.0:
-                continue
-            d = 1 if vi > 0 else -1
-            rem = self.remaining(i, d)
-            if rem <= p.tolerance:
-                continue                                   # engaged: the carriage follows the motor
-            if abs(vi) >= p.reverse_speed or self.active[i] == d:
-                want[i] = d                                # cross the dead band first
-            else:
-                out[i] = 0.0                               # tiny reversal demand: keep the carriage still
-        if not any(want):
-            self.active = [0, 0, 0]
-            self._speed = [0.0, 0.0, 0.0]
-            return out, False
-        cmd = [0.0, 0.0, 0.0]
-        for i in range(3):
-            d = want[i]
-            if d == 0:
-                self._speed[i] = 0.0
-                continue
-            if self.active[i] != d:
-                self._speed[i] = 0.0
-            rem = max(self.remaining(i, d) - p.tolerance * 0.5, 0.0)
-            acc = p.takeup_acceleration
-            h = 0.5 * acc * dt
-            # braking speed: from v, steps v, v - a dt, ... of dt each cover v^2 / (2 a) + v dt / 2 <= rem
-            brake = -h + math.sqrt(h * h + 2.0 * acc * rem)
-            s = min(self._speed[i] + acc * dt, p.takeup_speed, brake, rem / dt)
-            self._speed[i] = s
-            cmd[i] = d * s
-        self.active = want
-        return cmd, True
+        super().__init__(self.p.compiled())

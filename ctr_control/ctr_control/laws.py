@@ -12,6 +12,11 @@ towards y_O (counter-clockwise about z_O).
 The laws take J and a as arguments so that they are testable alone; in the controller they come from
 ``ctr_kinematics.stent_robot.StentRobot.jacobian`` / ``.angle_jacobian`` or from the kinematics/jacobian topic.
 
+Every rule that runs per tick is compiled (src/core.cpp, ``ctr_control._core``): the laws on the law matrices that
+``prepare_model`` inverts once per model (the slow side), the complementary filter, the vision correction, the
+contact detector and auto-orient.  This module checks arguments, builds the law matrices and binds the compiled
+classes, so the tests, the closed-loop harness and the controller node run one implementation.
+
 Where the seed is wrong or silent, and what we do instead:
 
 * Eq. 25 is printed for theta_L1 (the angle tube's exit tangent).  What has to be parallel to the vessel is
@@ -36,6 +41,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from . import _core
 
 JOINT_NAMES = ("stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire")
 N_JOINTS = 6
@@ -79,8 +86,8 @@ def unit_direction(x_T, name="x_T"):
 
 
 def wrap_angle(angle):
-    """Wrap an angle [rad] to [-pi, pi)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+    """Wrap an angle [rad] to [-pi, pi) (compiled: the tick's own)."""
+    return _core.wrap_angle(float(angle))
 
 
 def target_angle(x_T):
@@ -89,8 +96,7 @@ def target_angle(x_T):
     x_T: vessel direction in frame O (need not be unit).  The seed writes the left side as theta_L1; we use it
     as the target of theta_L2, the tangent of the wire part that enters the vessel (module docstring).
     """
-    x = unit_direction(x_T)
-    return math.atan2(x[1], x[0])
+    return _core.target_angle(unit_direction(x_T))
 
 
 def auto_orient_rate(tip_angle, target, max_rate, gain, tolerance):
@@ -100,12 +106,10 @@ def auto_orient_rate(tip_angle, target, max_rate, gain, tolerance):
     |wrap(target - tip_angle)| <= tolerance.  gain [1/s] > 0, max_rate [rad/s] > 0, tolerance [rad] >= 0.
     Not in the seed (there the surgeon closes this loop by eye with the joystick, Sec. 6.1).
     """
-    err = wrap_angle(_finite_scalar(target, "target") - _finite_scalar(tip_angle, "tip_angle"))
+    target, tip_angle = _finite_scalar(target, "target"), _finite_scalar(tip_angle, "tip_angle")
     if not (gain > 0 and max_rate > 0 and tolerance >= 0):
         raise ValueError("auto_orient_rate: need gain > 0, max_rate > 0, tolerance >= 0")
-    if abs(err) <= tolerance:
-        return 0.0, True
-    return float(np.clip(gain * err, -max_rate, max_rate)), False
+    return _core.auto_orient_rate(tip_angle, target, float(max_rate), float(gain), float(tolerance))
 
 
 def apply_compensation(qdot, compensation=None):
@@ -115,10 +119,7 @@ def apply_compensation(qdot, compensation=None):
     """
     if compensation is None:
         return qdot
-    C = _finite_array(compensation, (3, 3), "compensation")
-    out = qdot.copy()
-    out[STAGE] = C @ qdot[STAGE]
-    return out
+    return _core.apply_compensation(qdot, _finite_array(compensation, (3, 3), "compensation"))
 
 
 def orient_matrix(J, a):
@@ -136,6 +137,48 @@ def orient_matrix(J, a):
     return M
 
 
+def conditioning(M):
+    """(sigma_min, condition number) of a law's square task matrix M (``orient_matrix`` with its angle row
+    scaled by a length, or the stage block), which the supervisor's conditioning rule judges."""
+    sv = np.linalg.svd(M, compute_uv=False)
+    return float(sv[-1]), (float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf)
+
+
+def prepare_model(q, tip_O, tip_angle, J, a, angle_row_length=5e-3):
+    """The linearised robot model the compiled tick runs on (``_core.PreparedModel``), built by the slow side.
+
+    q (6,) [m] the joints it was evaluated at (the tube joints matter), tip_O B in frame O [m] (2 or 3 values),
+    tip_angle theta_L2 [rad], J 3x6 (rows v_B in frame O), a (6,) d theta_L2 / dq.  The law matrices are
+    inverted here, once per model: mode I's [J_s J_I; a_s a_I] and mode II's stage block J_s (None when singular,
+    which the tick then reports), with their conditioning (the angle row scaled by ``angle_row_length`` [m] to
+    make mode I's matrix dimensionless).  ValueError on bad shapes or non-finite values."""
+    tip = np.zeros(3)
+    t = np.asarray(tip_O, dtype=float).ravel()
+    tip[:min(3, t.size)] = t[:3]
+    J = np.asarray(J, dtype=float)
+    a = np.asarray(a, dtype=float).ravel()
+    q = np.asarray(q, dtype=float).ravel()
+    if J.shape != (3, N_JOINTS) or a.shape != (N_JOINTS,) or q.shape != (N_JOINTS,):
+        raise ValueError(f"model: need J (3x6), a (6,), q (6,), got {J.shape}, {a.shape}, {q.shape}")
+    if not (np.isfinite(J).all() and np.isfinite(a).all() and np.isfinite(tip).all() and np.isfinite(q).all()
+            and math.isfinite(tip_angle)):
+        raise ValueError("model: non-finite J, a, tip, tip_angle or q")
+    tubes = [ANGLE_TUBE, STENT_PUSHER, GUIDE_WIRE]
+    M = orient_matrix(J, a)
+    Ms = M.copy()
+    Ms[3] *= angle_row_length
+    S = J[:, STAGE]
+
+    def inverse(X):
+        try:
+            return np.linalg.inv(X)
+        except np.linalg.LinAlgError:
+            return None
+
+    return _core.PreparedModel(q[tubes], tip, float(tip_angle), J[:, tubes], a[tubes], J, inverse(M), inverse(S),
+                               conditioning(Ms), conditioning(S))
+
+
 def mode_orient(J, a, angle_rate, correction=None, compensation=None, check=True):
     """Mode I (seed 000 eq. 24): joint rates (6,) that turn theta_L2 at ``angle_rate`` with the tip held.
 
@@ -143,22 +186,15 @@ def mode_orient(J, a, angle_rate, correction=None, compensation=None, check=True
     correction: optional tip velocity v_c [m/s] in frame O (the vision correction); compensation: eq. 28.
     Returns qdot with guide wire and stent pusher held (0) and (stage, angle tube) solving
     [J_s J_I; a_s a_I] x = [v_c; angle_rate] exactly, so J qdot = v_c (0 without correction) and
-    a . qdot = angle_rate to rounding, before compensation.  A singular system raises ValueError
-    (np.linalg.LinAlgError is converted).  ``check=False`` skips the input validation (the controller
-    validates once per tick).
+    a . qdot = angle_rate to rounding, before compensation.  A singular system raises ValueError.  The rates
+    come from the compiled tick's law on the prepared model (``prepare_model``); ``check=False`` is accepted
+    for compatibility (the arguments are always checked here, off the tick).
     """
-    if check:
-        J = _finite_array(J, (3, N_JOINTS), "J")
-        a = _finite_array(a, (N_JOINTS,), "a")
-        angle_rate = _finite_scalar(angle_rate, "angle_rate")
-    rhs = np.zeros(4)
-    if correction is not None:
-        rhs[:3] = _finite_array(correction, (3,), "correction") if check else correction
-    rhs[3] = angle_rate
-    try:
-        x = np.linalg.solve(orient_matrix(J, a), rhs)
-    except np.linalg.LinAlgError as exc:
-        raise ValueError("mode_orient: singular orient matrix [J_s J_I; a_s a_I]") from exc
+    J = _finite_array(J, (3, N_JOINTS), "J")
+    a = _finite_array(a, (N_JOINTS,), "a")
+    angle_rate = _finite_scalar(angle_rate, "angle_rate")
+    corr = np.zeros(3) if correction is None else _finite_array(correction, (3,), "correction")
+    x = prepare_model(np.zeros(N_JOINTS), np.zeros(3), 0.0, J, a).orient_rates(corr, angle_rate)
     qdot = np.zeros(N_JOINTS)
     qdot[STAGE] = x[:3]
     qdot[ANGLE_TUBE] = x[3]
@@ -171,30 +207,26 @@ def mode_advance(J, x_T, feed_rate, stent_rate=0.0, correction=None, compensatio
 
     J: 3x6 tip Jacobian (frame O); x_T: vessel direction (frame O, normalised here); feed_rate: guide-wire
     rate l_II dot [m/s]; stent_rate: stent-pusher rate [m/s]; insertion_speed: v_insertion [m/s] of eq. 27,
-    default feed_rate; correction: tip velocity v_c [m/s] added to the target (the controller passes only the
-    part normal to x_T); compensation: eq. 28.
+    default feed_rate (the tick's choice; another speed scales the x_T term here, off the tick); correction:
+    tip velocity v_c [m/s] added to the target (the controller passes only the part normal to x_T);
+    compensation: eq. 28.
     Eq. 27: qdot_s = J_s^-1 (v_insertion x_T + v_c - J_l l dot) with l dot = (0, stent_rate, feed_rate) for
     (angle_tube, stent_pusher, guide_wire); so J qdot = v_insertion x_T + v_c exactly (before compensation),
     parallel to x_T when v_c = 0.  A singular stage block raises ValueError.
     """
-    if check:
-        J = _finite_array(J, (3, N_JOINTS), "J")
-        x_T = unit_direction(x_T)
-        feed_rate = _finite_scalar(feed_rate, "feed_rate")
-        stent_rate = _finite_scalar(stent_rate, "stent_rate")
-        if correction is not None:
-            correction = _finite_array(correction, (3,), "correction")
+    J = _finite_array(J, (3, N_JOINTS), "J")
+    x_T = unit_direction(x_T)
+    feed_rate = _finite_scalar(feed_rate, "feed_rate")
+    stent_rate = _finite_scalar(stent_rate, "stent_rate")
+    corr = np.zeros(3) if correction is None else _finite_array(correction, (3,), "correction")
     v_ins = feed_rate if insertion_speed is None else _finite_scalar(insertion_speed, "insertion_speed")
+    model = prepare_model(np.zeros(N_JOINTS), np.zeros(3), 0.0, J, np.zeros(N_JOINTS))
+    # the tick's law takes v_insertion = feed: an other insertion speed adds (v_ins - feed) x_T to the target
+    corr = corr + (v_ins - feed_rate) * x_T
     qdot = np.zeros(N_JOINTS)
+    qdot[STAGE] = model.advance_stage(x_T, feed_rate, stent_rate, corr)
     qdot[STENT_PUSHER] = stent_rate
     qdot[GUIDE_WIRE] = feed_rate
-    target = v_ins * x_T - J[:, 3:] @ qdot[3:]
-    if correction is not None:
-        target = target + correction
-    try:
-        qdot[STAGE] = np.linalg.solve(J[:, STAGE], target)
-    except np.linalg.LinAlgError as exc:
-        raise ValueError("mode_advance: singular stage block J[:, 0:3]") from exc
     return apply_compensation(qdot, compensation)
 
 
@@ -212,6 +244,10 @@ class CorrectionGains:
 
     def __post_init__(self):
         _require_nonnegative(self, ("kp", "ki", "integral_limit", "max_speed"))
+
+    def compiled(self):
+        """These gains for the compiled tick (``_core.CorrectionGains``)."""
+        return _core.CorrectionGains(self.kp, self.ki, self.integral_limit, self.max_speed)
 
 
 def _require_nonnegative(obj, names):
@@ -263,155 +299,56 @@ class FreeOrientGains:
                              f"({self.force_on})")
         _require_blend_gain(self.estimator_gain, "FreeOrientGains.estimator_gain")
 
-
-class ContactDetector:
-    """Contact from the force bound with FreeOrientGains' hysteresis and hold, tick by tick (plain floats)."""
-
-    def __init__(self, schedule: FreeOrientGains):
-        self.s = schedule
-        self.in_contact = False
-        self._t_low = -math.inf  # since when the bound has been below force_off [s]
-
-    def update(self, t: float, force_bound: float) -> bool:
-        """Feed the upper force bound [N] at time t [s]; nan when there is no valid estimate, which changes
-        nothing (a fit that failed is no evidence of contact or of none: on a wire kinked at a vessel entry the
-        estimate fails for seconds while the tip stays in the vessel).  True in contact."""
-        if not math.isfinite(force_bound):
-            return self.in_contact
-        b = force_bound
-        if b >= self.s.force_on:
-            self.in_contact = True
-            self._t_low = math.inf
-        elif b < self.s.force_off:
-            if self._t_low > t:
-                self._t_low = t
-            if self.in_contact and t - self._t_low >= self.s.hold:
-                self.in_contact = False
-        else:
-            self._t_low = math.inf
-        return self.in_contact
+    def compiled(self):
+        """This schedule for the compiled tick (``_core.FreeOrientGains``)."""
+        return _core.FreeOrientGains(self.force_on, self.force_off, self.hold, self.estimator_gain,
+                                     self.correction.compiled())
 
 
-class TipCorrector:
-    """Proportional + integral stage velocity towards the tip reference (not in the seed; seed 000 Sec. 4.2
-    names visual servoing as the way past eq. 27's drift).
+def ContactDetector(schedule: FreeOrientGains):
+    """Contact from the force bound with FreeOrientGains' hysteresis and hold, tick by tick (compiled).
 
-    Mode I: e = tip_reference - tip_estimate (3-vector, frame W0 [m]).  Mode II: e = the part of
-    (line_point - tip_estimate) normal to x_T (lateral error only; the feed owns the along-x_T motion).
-    The output is a tip velocity [m/s] (a list of 3 floats) for the ``correction`` argument of the laws,
-    clipped to max_speed.  Plain Python floats: this runs on every 1 kHz tick, where numpy on 3-vectors
-    costs more than the arithmetic.
-    """
-
-    def __init__(self, gains: CorrectionGains | None = None):
-        self.gains = gains or CorrectionGains()
-        self._integral = [0.0, 0.0, 0.0]
-
-    def reset(self):
-        """Clear the integral (on every mode change)."""
-        self._integral = [0.0, 0.0, 0.0]
-
-    @property
-    def integral(self):
-        """The integral of the error [m s] (copy, 3 floats)."""
-        return list(self._integral)
-
-    def _output(self, e, dt):
-        g = self.gains
-        I = self._integral
-        if g.ki > 0 and dt > 0:
-            lim = g.integral_limit
-            for k in range(3):
-                I[k] = min(max(I[k] + e[k] * dt, -lim), lim)
-        kp, ki = g.kp, g.ki
-        v = [kp * e[0] + ki * I[0], kp * e[1] + ki * I[1], kp * e[2] + ki * I[2]]
-        speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-        if speed > g.max_speed:
-            s = g.max_speed / speed
-            v = [v[0] * s, v[1] * s, v[2] * s]
-        return v
-
-    def orient(self, tip_estimate, tip_reference, dt):
-        """Mode I correction velocity [m/s] (3 floats); dt [s] is the tick period (for the integral)."""
-        return self._output([float(tip_reference[k]) - float(tip_estimate[k]) for k in range(3)], dt)
-
-    def advance(self, tip_estimate, line_point, x_T_unit, dt):
-        """Mode II correction velocity [m/s] (3 floats), normal to the unit x_T_unit by construction."""
-        u = [float(x) for x in x_T_unit]
-        e = [float(line_point[k]) - float(tip_estimate[k]) for k in range(3)]
-        d = e[0] * u[0] + e[1] * u[1] + e[2] * u[2]
-        e = [e[k] - d * u[k] for k in range(3)]
-        I = self._integral
-        d = I[0] * u[0] + I[1] * u[1] + I[2] * u[2]
-        self._integral = [I[k] - d * u[k] for k in range(3)]
-        v = self._output(e, dt)
-        d = v[0] * u[0] + v[1] * u[1] + v[2] * u[2]      # remove the rounding residue along x_T
-        return [v[k] - d * u[k] for k in range(3)]
+    ``update(t, force_bound)``: the upper force bound [N] at time t [s]; nan when there is no valid estimate,
+    which changes nothing (a fit that failed is no evidence of contact or of none: on a wire kinked at a vessel
+    entry the estimate fails for seconds while the tip stays in the vessel).  Returns True in contact;
+    ``in_contact`` is the state."""
+    return _core.ContactDetector(schedule.compiled())
 
 
-def lateral_error(point, line_point, x_T_unit):
-    """Distance vector [m] from the line (line_point, unit direction x_T_unit) to ``point``, normal to x_T."""
-    d = point - line_point
-    return d - (d @ x_T_unit) * x_T_unit
+def TipCorrector(gains: CorrectionGains | None = None):
+    """Proportional + integral stage velocity towards the tip reference (compiled; not in the seed: seed 000 Sec.
+    4.2 names visual servoing as the way past eq. 27's drift).
+
+    Mode I, ``orient(tip_estimate, tip_reference, dt)``: e = tip_reference - tip_estimate (3-vector, frame W0
+    [m]).  Mode II, ``advance(tip_estimate, line_point, x_T_unit, dt)``: e = the part of (line_point -
+    tip_estimate) normal to x_T (lateral error only; the feed owns the along-x_T motion), and the output is normal
+    to x_T by construction.  v_c = kp e + ki int(e) dt with the integral clipped to +-integral_limit per axis, then
+    clipped to max_speed: a tip velocity [m/s] (3 floats) for the laws' ``correction``; dt [s] the tick period.
+    ``reset()`` clears the integral (on every mode change); ``integral`` [m s]; ``gains`` settable."""
+    return _core.TipCorrector((gains or CorrectionGains()).compiled())
 
 
-class SampleHistory:
-    """Ring buffer of time-stamped samples (tuples of floats), linearly interpolated at a past stamp.
+def SampleHistory(capacity, dim):
+    """Ring buffer of time-stamped samples (up to 4 floats), linearly interpolated at a past stamp (compiled).
 
-    capacity: number of samples kept (at 1 kHz, 500 = 0.5 s).  Plain Python (appended on every tick).
-    """
-
-    def __init__(self, capacity, dim):
-        self._n = max(2, int(capacity))
-        self.dim = int(dim)
-        self.clear()
-
-    def clear(self):
-        self._t = [-math.inf] * self._n
-        self._p = [None] * self._n
-        self._i = -1
-
-    def append(self, t, sample):
-        """Record ``sample`` (sequence of ``dim`` floats) valid at time t [s] (non-decreasing)."""
-        i = (self._i + 1) % self._n
-        self._t[i] = t
-        self._p[i] = sample
-        self._i = i
-
-    @property
-    def latest(self):
-        return None if self._i < 0 else self._p[self._i]
-
-    def at(self, stamp):
-        """The sample at ``stamp`` [s] (list), linear between recorded samples; None when outside the history."""
-        if self._i < 0:
-            return None
-        n, ts, i = self._n, self._t, self._i
-        if stamp > ts[i] + 1e-9:
-            return None
-        if stamp >= ts[i]:
-            return list(self._p[i])
-        for k in range(1, n):                     # walk back from the newest sample (latency is short)
-            j = (i - k) % n
-            if not math.isfinite(ts[j]):
-                return None
-            if ts[j] <= stamp:
-                j1 = (j + 1) % n
-                w = (stamp - ts[j]) / (ts[j1] - ts[j]) if ts[j1] > ts[j] else 1.0
-                a, b = self._p[j], self._p[j1]
-                return [(1.0 - w) * x + w * y for x, y in zip(a, b)]
-        return None
+    capacity: samples kept (at 1 kHz, 500 = 0.5 s); ``append(t, sample)`` with non-decreasing t [s];
+    ``at(stamp)`` the sample at stamp [s], linear between recorded samples, None outside the history;
+    ``latest``; ``clear()``."""
+    if not 1 <= int(dim) <= 4:
+        raise ValueError(f"SampleHistory: dim must be 1..4, got {dim!r}")
+    return _core.SampleHistory(int(capacity), int(dim))
 
 
-class TipEstimator:
-    """Complementary filter for the tip state s = (x, y, z, theta_L2) in frame W0 (not in the seed).
+def TipEstimator(gain=0.5, history=0.5, period=1e-3, dim=4):
+    """Complementary filter for the tip state s = (x, y, z, theta_L2) in frame W0 (compiled; not in the seed).
 
     The 1 kHz kinematic prediction p(t) (stage carriage model + forward kinematics, linearised between model
     refreshes) carries the model's slow errors (an unmodelled exit-angle bias, stage backlash left after the
     play model) but no noise; each 10 Hz vision observation y(t_obs) is unbiased but noisy and late.  The
     estimate is s(t) = p(t) + o, and at each observation the offset moves by gain g towards the innovation
-    computed with the prediction *at the observation's stamp* (interpolated from a short history), so vision
-    latency does not bias it:  o <- o + g (y(t_obs) - p(t_obs) - o).
+    computed with the prediction *at the observation's stamp* (interpolated from a ``history`` [s] long record at
+    ``period`` [s]), so vision latency does not bias it:  o <- o + g (y(t_obs) - p(t_obs) - o), the angle
+    innovation wrapped to [-pi, pi).
 
     g = 0: kinematics only (the seed's open loop); g = 1: the offset jumps to each observation (all the vision
     noise passes).  In between, o is a first-order low-pass of the model error with time constant
@@ -419,52 +356,11 @@ class TipEstimator:
     the drift it must track in mode I is slow (tens of micrometres per second), so a 0.2 s lag costs a few
     micrometres while the noise passed is 0.58 of vision's; and without the blend the correction term sees
     only the model and cannot remove model error at all (test_core shows drift with g = 0 and g = 0.5).
-    Values are plain lists of floats (the filter runs on every 1 kHz tick).
+    ``predict(t, prediction)`` records p at t [s] and returns the estimate; ``observe(stamp, observation,
+    mask=None)`` blends one observation (False, nothing changed, outside the history); ``estimate``,
+    ``offset``, ``prediction``, ``gain`` (settable), ``reset()`` (forget the history and the offset).
     """
-
-    def __init__(self, gain=0.5, history=0.5, period=1e-3, dim=4):
-        _require_blend_gain(gain, "TipEstimator.gain")
-        self.gain = float(gain)
-        self.dim = int(dim)
-        self._hist = SampleHistory(int(math.ceil(history / period)) + 1, dim)
-        self.offset = [0.0] * self.dim
-        self.prediction = [0.0] * self.dim
-
-    def reset(self):
-        """Forget the history and the offset."""
-        self._hist.clear()
-        self.offset = [0.0] * self.dim
-
-    def predict(self, t, prediction):
-        """Record the kinematic prediction [m, m, m, rad] valid at time t [s]; returns the estimate p + o."""
-        p = list(map(float, prediction))
-        self._hist.append(t, p)
-        self.prediction = p
-        return [x + o for x, o in zip(p, self.offset)]
-
-    def prediction_at(self, stamp):
-        """Prediction at ``stamp`` [s], linear between recorded samples; None when outside the history."""
-        return self._hist.at(stamp)
-
-    def observe(self, stamp, observation, mask=None):
-        """Blend one observation (same layout as the prediction) taken at ``stamp`` [s].
-
-        mask: optional boolean per component (e.g. skip theta when only the position is trusted).
-        Returns False (nothing changed) when the stamp is outside the recorded history.
-        """
-        p = self._hist.at(stamp)
-        if p is None:
-            return False
-        innovation = [float(y) - pk - o for y, pk, o in zip(observation, p, self.offset)]
-        if self.dim == 4:
-            innovation[3] = wrap_angle(innovation[3])
-        if mask is not None:
-            innovation = [x if m else 0.0 for x, m in zip(innovation, mask)]
-        g = self.gain
-        self.offset = [o + g * x for o, x in zip(self.offset, innovation)]
-        return True
-
-    @property
-    def estimate(self):
-        """Latest prediction plus offset (a new list)."""
-        return [x + o for x, o in zip(self.prediction, self.offset)]
+    _require_blend_gain(gain, "TipEstimator.gain")
+    if not 1 <= int(dim) <= 4:
+        raise ValueError(f"TipEstimator: dim must be 1..4, got {dim!r}")
+    return _core.TipEstimator(float(gain), float(history), float(period), int(dim))

@@ -52,6 +52,9 @@ Saturations scale the whole vector (never clip joints one by one): a uniform sca
 null space of the tip Jacobian in mode I and on x_T in mode II.  Stops (zero motion / hold) bypass the
 acceleration limit on purpose: the feed must stop at once (the stage driver's own ramp then applies).
 
+The rules are compiled (src/core.cpp, ``ctr_control._core.Supervisor``): the controller's 1 kHz tick, the
+closed-loop harness and these tests run the same code; this module holds the parameters and their checks.
+
 Tip-force bound (which one): F is the estimate (force.x, force.y) in frame O with 2x2 covariance S; with
 u = F / |F| the bound is |F| + z * sqrt(u^T S u), z = 1.645 (one-sided 95 %, to first order the upper 95 %
 bound of the magnitude).  At |F| = 0 the direction is undefined and the largest eigenvalue of S is used.
@@ -64,8 +67,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import yaml
 
-from .laws import JOINT_NAMES, N_JOINTS
-from .modes import Mode
+from . import _core
+from .laws import JOINT_NAMES, N_JOINTS, conditioning
 
 
 @dataclass
@@ -104,6 +107,10 @@ class JointLimits:
             raise ValueError(f"{path}: no 'joints' key")
         return cls.from_dict(data["joints"])
 
+    def compiled(self):
+        """These limits for the compiled tick (``_core.JointLimits``)."""
+        return _core.JointLimits(self.q_min, self.q_max, self.v_max, self.a_max)
+
 
 @dataclass
 class SupervisorParams:
@@ -137,198 +144,37 @@ class SupervisorParams:
                 np.any(self.workspace_min >= self.workspace_max):
             raise ValueError("SupervisorParams.workspace_min/max: need 3-vectors with min < max [m]")
 
+    def compiled(self):
+        """These thresholds for the compiled tick (``_core.SupervisorParams``)."""
+        return _core.SupervisorParams(**{k: getattr(self, k) for k in self.__dataclass_fields__})
+
 
 def force_upper_bound(force, covariance, z=1.645):
-    """Upper one-sided bound of |F| [N]: |F| + z sqrt(u^T S u), u = F/|F| (module docstring).
+    """Upper one-sided bound of |F| [N]: |F| + z sqrt(u^T S u), u = F/|F| (module docstring; compiled).
 
     force: (2,) or (3,) [N] (x, y used); covariance: 2x2 [N^2] of (x, y) (or 4 numbers row-major).
     """
-    f = np.asarray(force, dtype=float)[:2]
-    S = np.asarray(covariance, dtype=float).reshape(2, 2)
-    mag = math.hypot(f[0], f[1])
-    if mag > 0:
-        u = f / mag
-        var = float(u @ S @ u)
-    else:
-        var = float(np.linalg.eigvalsh(0.5 * (S + S.T))[-1])
-    return mag + z * math.sqrt(max(var, 0.0))
+    return _core.force_upper_bound(np.asarray(force, dtype=float)[:2], np.asarray(covariance, dtype=float).ravel(),
+                                   float(z))
 
 
-_ZEROS6 = np.zeros(N_JOINTS)
+class Supervisor(_core.Supervisor):
+    """Applies the rules of the module docstring (compiled); keeps the previous command (``prev``, a writable
+    view) and the force latch (``force_latched``, ``last_force_bound`` [N]).
 
-
-@dataclass
-class SupervisorResult:
-    """qdot: the command to send (6,) [m/s]; fault: reason to enter FAULT ('' if none); stopped: the command
-    was replaced by zero; reasons: every rule that acted this tick; force_bound [N]."""
-
-    qdot: np.ndarray
-    fault: str = ""
-    stopped: bool = False
-    reasons: list = field(default_factory=list)
-    force_bound: float = 0.0
-
-
-class Supervisor:
-    """Applies the rules of the module docstring; keeps the previous command and the force latch."""
+    ``check(t, qdot, q, js_stamp, cmd_stamp, mode, dt, obs_stamp=None, force=None, force_cov=None,
+    force_stamp=None, force_valid=False, J=None, tip=None, conditioning=None, ramp=True, known_force_stamp=None,
+    known_force_contact=False)`` filters one command: t, *_stamp [s] (None: never received); qdot, q (6,); dt [s]
+    tick period (> 0); J 3x6 (frame O) and tip (3,) [m, frame W0] for the workspace rule; conditioning:
+    (sigma_min, cond) of the law's matrix; ramp=False skips the acceleration limit (the backlash take-up, which
+    stops the tubes at once and profiles its own stage motion); known_force_stamp: stamp of the newest
+    measured_cf (None: the sensing rule is not armed), known_force_contact: that one was a non-zero force.
+    Returns a result with qdot (6,) [m/s], fault ('' if none), stopped, reasons (every rule that acted) and
+    force_bound [N]."""
 
     def __init__(self, limits: JointLimits, params: SupervisorParams | None = None):
         self.limits = limits
         self.params = params or SupervisorParams()
-        self.prev = np.zeros(N_JOINTS)
-        self.force_latched = False
-        self._latched_limit = math.inf  # [N] the limit in force when the hold latched
-        self.last_force_bound = 0.0  # [N] the bound of the latest valid estimate (what the hold message reports)
-        self._lim = [limits.q_min.tolist(), limits.q_max.tolist(), limits.v_max.tolist(), limits.a_max.tolist()]
-        self._wmin = self.params.workspace_min.tolist()
-        self._wmax = self.params.workspace_max.tolist()
+        super().__init__(limits.compiled(), self.params.compiled())
 
-    def reset(self):
-        """Forget the previous command (next command ramps from zero) and the force latch."""
-        self.prev[:] = 0.0
-        self.force_latched = False
-        self.last_force_bound = 0.0
-
-    @staticmethod
-    def conditioning(M):
-        """(sigma_min, condition number) of the law's square task matrix M (``laws.orient_matrix`` or the stage
-        block); the angle row of the orient matrix should be pre-scaled by a length (the controller uses the
-        wire free length) so that M is dimensionless."""
-        s = np.linalg.svd(M, compute_uv=False)
-        return float(s[-1]), (float(s[0] / s[-1]) if s[-1] > 0 else math.inf)
-
-    def check(self, t, qdot, q, js_stamp, cmd_stamp, mode, dt, obs_stamp=None, force=None,
-              force_cov=None, force_stamp=None, force_valid=False, J=None, tip=None, conditioning=None,
-              ramp=True, known_force_stamp=None, known_force_contact=False):
-        """Filter one command.  t, *_stamp [s]; qdot, q (6,) (arrays or sequences of floats); dt [s] tick
-        period (> 0); J 3x6 (frame O, array or nested lists) and tip (3,) [m, frame W0] for the workspace
-        rule; conditioning: (sigma_min, cond) of the law's matrix; ramp=False skips the acceleration limit
-        (the backlash take-up, which stops the tubes at once and profiles its own stage motion);
-        known_force_stamp [s]: stamp of the newest measured_cf (None: none yet, the sensing rule is not
-        armed), known_force_contact: that one was a non-zero force (reported in the hold's reason; module
-        docstring "Force sensing lost").
-        Returns a SupervisorResult.  Plain Python floats inside (this runs at 1 kHz).
-        """
-        p = self.params
-        res = SupervisorResult(qdot=_ZEROS6.copy())
-        c = qdot.tolist() if isinstance(qdot, np.ndarray) else list(map(float, qdot))
-        qq = q.tolist() if isinstance(q, np.ndarray) else list(map(float, q))
-        Jl = J.tolist() if isinstance(J, np.ndarray) else J
-        tipl = None if tip is None else (tip.tolist() if isinstance(tip, np.ndarray) else list(map(float, tip)))
-        isf = math.isfinite
-        # finiteness: a sum of floats is finite iff every term is (an overflow to inf is garbage too)
-        bad = [n for n, v in (("qdot", c), ("q", qq), ("tip", tipl)) if v is not None and not isf(sum(v))]
-        if Jl is not None and not isf(sum(map(sum, Jl))):
-            bad.append("J")
-        if not isf(t + js_stamp + dt + (0.0 if cmd_stamp is None else cmd_stamp)
-                   + (0.0 if known_force_stamp is None else known_force_stamp)):
-            bad.append("time/stamps")
-        if force_valid and force is not None and not (np.isfinite(force).all() and np.isfinite(force_cov).all()):
-            bad.append("force")
-        if bad:
-            res.reasons.append("non-finite input: " + ", ".join(bad))
-            res.stopped = True
-            self.prev[:] = 0.0
-            return res
-        zero = False
-        if t - js_stamp >= p.joint_state_timeout:
-            res.fault = f"measured_js stale: age {t - js_stamp:.4f} s >= {p.joint_state_timeout} s"
-            res.reasons.append(res.fault)
-            zero = True
-        if cmd_stamp is None or t - cmd_stamp >= p.command_timeout:
-            res.reasons.append("operator command stale or missing (>= %.3f s)" % p.command_timeout)
-            zero = True
-        if mode == Mode.ADVANCE and (obs_stamp is None or t - obs_stamp >= p.observation_timeout_advance):
-            res.reasons.append("observation stale in ADVANCE (>= %.3f s): hold" % p.observation_timeout_advance)
-            zero = True
-        limit = p.idle_force_limit if mode == Mode.IDLE else p.force_limit
-        if self.force_latched:
-            limit = min(limit, self._latched_limit)   # a hold latched in ORIENT/ADVANCE survives a change to IDLE
-        if force_valid and force is not None:
-            res.force_bound = force_upper_bound(force, force_cov, p.force_z)
-            self.last_force_bound = res.force_bound
-            if res.force_bound >= limit:
-                if not self.force_latched:
-                    self._latched_limit = limit
-                self.force_latched = True
-            elif res.force_bound < p.force_release * limit:
-                self.force_latched = False
-        if self.force_latched:
-            # the latest valid bound: an invalid estimate in between (bound 0 here) neither releases nor explains
-            res.reasons.append(f"tip force hold: upper bound {self.last_force_bound:.4g} N (latest valid estimate), "
-                               f"limit {limit} N in {Mode(mode).name}, latched until below "
-                               f"{p.force_release * limit:.3g} N")
-            zero = True
-        if known_force_stamp is not None and t - known_force_stamp >= p.force_sensing_timeout:
-            res.reasons.append(f"force sensing lost: no known tip force for {t - known_force_stamp:.3f} s "
-                               f"(>= {p.force_sensing_timeout} s), the last one "
-                               f"{'a contact' if known_force_contact else 'free'}: hold")
-            zero = True
-        if conditioning is not None:
-            smin, cond = conditioning
-            if smin <= p.min_singular_value or cond >= p.max_condition:
-                res.reasons.append(f"ill-conditioned Jacobian: sigma_min {smin:.3g}, cond {cond:.3g}")
-                zero = True
-        if zero:
-            res.stopped = True
-            self.prev[:] = 0.0
-            return res
-        qmin, qmax, vmax, amax = self._lim
-        into = [JOINT_NAMES[i] for i in range(N_JOINTS)
-                if (c[i] > 0 and qq[i] >= qmax[i]) or (c[i] < 0 and qq[i] <= qmin[i])]
-        if into:
-            # joint limits: no motion further into a limit
-            res.reasons.append("joint limit: " + ", ".join(into))
-            res.stopped = True
-            self.prev[:] = 0.0
-            return res
-        s = 1.0
-        for i in range(N_JOINTS):       # scale so that q + qdot dt stays inside the limits
-            ci = c[i]
-            if ci > 0:
-                if ci * dt > qmax[i] - qq[i]:
-                    s = min(s, (qmax[i] - qq[i]) / (ci * dt))
-            elif ci < 0:
-                if -ci * dt > qq[i] - qmin[i]:
-                    s = min(s, (qq[i] - qmin[i]) / (-ci * dt))
-        if s < 1.0:
-            res.reasons.append("joint limit ahead: scaled %.3g" % s)
-            c = [x * s for x in c]
-        # workspace: tip outside the box must not move further out
-        if tipl is not None and Jl is not None:
-            wmin, wmax = self._wmin, self._wmax
-            out = []
-            for k in range(3):
-                r = Jl[k]
-                v = r[0] * c[0] + r[1] * c[1] + r[2] * c[2] + r[3] * c[3] + r[4] * c[4] + r[5] * c[5]
-                if (tipl[k] >= wmax[k] and v > 0) or (tipl[k] <= wmin[k] and v < 0):
-                    out.append(k)
-            if out:
-                res.reasons.append("workspace: tip at/outside the box, moving out on axis " +
-                                   ",".join("xyz"[k] for k in out))
-                res.stopped = True
-                self.prev[:] = 0.0
-                return res
-        # velocity: one scale for the whole vector
-        s = 1.0
-        for i in range(N_JOINTS):
-            if abs(c[i]) > vmax[i]:
-                s = min(s, vmax[i] / abs(c[i]))
-        if s < 1.0:
-            res.reasons.append("velocity saturation: scaled %.3g" % s)
-            c = [x * s for x in c]
-        # acceleration: one scale for the whole change
-        if ramp:
-            prev = self.prev.tolist()
-            s = 1.0
-            for i in range(N_JOINTS):
-                d = abs(c[i] - prev[i])
-                if d > amax[i] * dt:
-                    s = min(s, amax[i] * dt / d)
-            if s < 1.0:
-                res.reasons.append("acceleration saturation: scaled %.3g" % s)
-                c = [pv + s * (x - pv) for x, pv in zip(c, prev)]
-        out = np.array(c)
-        self.prev[:] = out
-        res.qdot = out
-        return res
+    conditioning = staticmethod(conditioning)

@@ -71,25 +71,13 @@ class Feeder:
             time.sleep(0.002)
 
 
-class RecordingController(ControllerNode):
-    """Records, on the node's clock, when each force/estimate message was taken in."""
-
-    def __init__(self, **kw):
-        self.force_arrivals = []
-        super().__init__(**kw)
-
-    def _on_force(self, msg, now_s):
-        self.force_arrivals.append(self.get_clock().now().nanoseconds * 1e-9)   # before the hand-over
-        super()._on_force(msg, now_s)
-
-
 @pytest.fixture
 def ctl(ros, request):
     # the joints here do not move: no backlash take-up.  The measured_js timeout is widened (20 ms -> 250 ms)
     # except where a test asks for the default: this process runs the feeder, the executor and the 1 kHz loop
     # under one GIL on a shared 2-core machine, where a 20 ms gap in the feed is not rare.
     js_timeout = getattr(request, "param", 0.25)
-    node = ros.add_node(RecordingController(context=ros.context, parameter_overrides=[
+    node = ros.add_node(ControllerNode(context=ros.context, parameter_overrides=[
         Parameter("backlash_m", value=[0.0, 0.0, 0.0]), Parameter("joint_state_timeout_s", value=js_timeout)]))
     feeder = Feeder(ros, node.robot)
     # persistent subscriptions and clients only: RosTestContext.wait_for_message destroys its subscription
@@ -203,7 +191,7 @@ def test_estop_faults_until_released_and_reset(ros, ctl):
     r = call(ros, SetMode, "controller/set_mode", SetMode.Request(mode=0))
     assert not r.accepted and "estop" in r.message
     pub.publish(Bool(data=False))
-    ros.wait_until(lambda: not node._estop, 2.0, "estop released")
+    ros.wait_until(lambda: not node.estop, 2.0, "estop released")
     ros.wait_until(lambda: call(ros, SetMode, "controller/set_mode", SetMode.Request(mode=0)).accepted, 5.0,
                    "the reset accepted after the release")
 
@@ -287,10 +275,10 @@ def test_force_sensing_lost_holds_the_jog_after_a_contact(ros, ctl):
     counts = lambda: c["measured_cf"].counts if "measured_cf" in c else {}  # noqa: E731
     ros.wait_until(lambda: counts().get("non_finite", 0) and counts().get("bad_frame", 0), 3.0,
                    "the malformed measured_cf counted")
-    assert node._known_force is None            # malformed: not armed
+    assert not node.known_force                 # malformed: not armed
     send(5e-3)                                  # a contact, then silence
     t_sent = time.monotonic()
-    ros.wait_until(lambda: node._known_force is not None, 2.0, "the contact at the controller")
+    ros.wait_until(lambda: node.known_force, 2.0, "the contact at the controller")
     st = latest_state(ros, lambda m: "force sensing lost" in m.fault, timeout=timeout + 2.0)
     held_after = time.monotonic() - t_sent
     assert held_after >= timeout - 0.05, held_after          # not before the timeout (stamp = send time)
@@ -319,7 +307,11 @@ def test_malformed_inputs_are_dropped_and_counted(ros, ctl):
 
     def published_and_counted():
         # the feeder's own publishers (already matched); measured_js keeps only the last sample (SERVO_QOS
-        # depth 1) and the feeder writes at 500 Hz, so a bad sample may be overwritten before it is taken: repeat
+        # depth 1) and the feeder writes at 500 Hz, so a bad sample may be overwritten before it is taken: repeat,
+        # stamped now (the counts reach diagnostics at its period, the messages must not go stale meanwhile)
+        now = ros.node.get_clock().now().to_msg()
+        for m in (bad_js, short_js, bad_cmd, bad_obs):
+            m.header.stamp = now
         feeder.js_pub.publish(bad_js)
         feeder.js_pub.publish(short_js) if c["measured_js"].counts.get("non_finite") else None
         feeder.cmd_pub.publish(bad_cmd)
@@ -335,7 +327,7 @@ def test_malformed_inputs_are_dropped_and_counted(ros, ctl):
     ros.wait_until(lambda: len(servo) > n + 100, 3.0, "servo_jv going on")
     # good inputs still processed, nothing malformed passed on
     ros.wait_until(lambda: servo[-1].velocity[0] == pytest.approx(1e-4), 3.0, "the jog going on")
-    assert node.core.machine.mode != 3
+    assert node.mode() != 3
 
 
 def test_kinematics_jacobian_topic_replaces_the_local_J(ros, ctl):

@@ -28,7 +28,7 @@ ctr_microscope:
 ctr_vision:
   ros__parameters:
     joints_topic: measured_js/throttled   # the driver's 100 Hz copy (only the controller needs 1 kHz; README)
-    rate_hz: 10.0                # [Hz] observations (seed 000: 10 Hz)
+    rate_hz: 0.0                 # [Hz] every frame on arrival: the camera sets the rate (seed 000: 10 Hz)
     pixel_size_m: 20.0e-6        # = the microscope's calibration above
     origin_u_px: 360.0
     origin_v_px: 200.0

@@ -43,10 +43,12 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 import yaml
 
+from . import _driver_core
+
 JOINT_NAMES = ("stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire")
 STAGE_JOINTS = JOINT_NAMES[:3]
-CONTROL_PERIOD = 1e-3  # [s] the seed's 1 kHz position loop (seed 000 Sec. 6.1)
-LIMIT_TOLERANCE = 1e-9  # [m] a setpoint this close to a joint limit is "at the limit" (snapped, velocity zeroed)
+CONTROL_PERIOD = _driver_core.CONTROL_PERIOD  # [s] the seed's 1 kHz position loop (seed 000 Sec. 6.1)
+LIMIT_TOLERANCE = _driver_core.LIMIT_TOLERANCE  # [m] a setpoint this close to a joint limit is "at the limit"
 
 
 def pole_placement_gains(mass: float, damping: float, omega: float) -> tuple[float, float, float]:
@@ -172,6 +174,10 @@ class StageDriverModel:
     axes: sequence of AxisParams for exactly JOINT_NAMES (in any order); command_timeout [s] (seed-independent
     safety default 50 ms); initial_positions: mapping joint -> position [m] (default: the lower joint limit
     clamped up to 0, e.g. stage at 0, guide_wire at its min unless given).
+
+    The model's arithmetic (items 1-4 of the module docstring) is compiled (src/driver_core.cpp,
+    ``ctr_sim._driver_core.DriverModel``): the same code runs in the driver node's 1 kHz thread, in the
+    closed-loop harness and in the tests.  This class checks and converts the Python side's arguments.
     """
 
     def __init__(self, axes: Sequence[AxisParams], command_timeout: float = 0.05,
@@ -183,36 +189,20 @@ class StageDriverModel:
             raise ValueError(f"command_timeout must be finite and > 0, got {command_timeout!r}")
         self.axes = [by_name[n] for n in JOINT_NAMES]
         self.command_timeout = float(command_timeout)
-        col = lambda key: np.array([getattr(a, key) for a in self.axes], dtype=float)  # noqa: E731
-        self._min, self._max = col("min"), col("max")
-        self._vmax, self._amax = col("max_velocity"), col("max_acceleration")
-        self._m, self._b, self._fmax = col("mass"), col("damping"), col("force_limit")
-        self._kp, self._ki, self._kd = col("kp"), col("ki"), col("kd")
-        self._half_play = 0.5 * col("backlash")
-        x0 = np.clip(np.zeros(6), self._min, self._max)
+        lo = np.array([a.min for a in self.axes])
+        hi = np.array([a.max for a in self.axes])
+        x0 = np.clip(np.zeros(6), lo, hi)
         if initial_positions is not None:
             for name, value in initial_positions.items():
                 if name not in JOINT_NAMES:
                     raise ValueError(f"initial_positions: unknown joint {name!r}")
-                if not math.isfinite(value) or not self._min[JOINT_NAMES.index(name)] <= value \
-                        <= self._max[JOINT_NAMES.index(name)]:
+                i = JOINT_NAMES.index(name)
+                if not math.isfinite(value) or not lo[i] <= value <= hi[i]:
                     raise ValueError(f"initial_positions[{name}] = {value!r} outside the joint limits")
-                x0[JOINT_NAMES.index(name)] = float(value)
-        self.time = 0.0
-        self._x_sp = x0.copy()
-        self._v_sp = np.zeros(6)
-        self._x_m = x0.copy()
-        self._v_m = np.zeros(6)
-        self._x_c = x0.copy()
-        self._integral = np.zeros(6)
-        self._force = np.zeros(6)
-        self._v_cmd = np.zeros(6)
-        self._t_cmd = np.full(6, -np.inf)
-        self._estop = False
-        self._at_limit = (x0 <= self._min + LIMIT_TOLERANCE) | (x0 >= self._max - LIMIT_TOLERANCE)
-        self._limit_hits = np.zeros(6, dtype=int)
-        self._counts = dict(rejected_nonfinite=0, rejected_unknown_joint=0, rejected_malformed=0,
-                            ignored_during_estop=0, velocity_clamped=0)
+                x0[i] = float(value)
+        self._fmax = np.array([a.force_limit for a in self.axes])
+        self.core = _driver_core.DriverModel(list(JOINT_NAMES), [compiled_axis(a) for a in self.axes],
+                                             self.command_timeout, x0.tolist())
 
     @classmethod
     def from_yaml(cls, robot_yaml: str, driver_yaml: str | None = None, **kwargs) -> "StageDriverModel":
@@ -224,6 +214,11 @@ class StageDriverModel:
                 kwargs["command_timeout"] = float(doc["command_timeout"])
         return cls(load_axes(robot_yaml, driver_yaml), **kwargs)
 
+    @property
+    def time(self) -> float:
+        """The model's simulated time [s], advanced only by ``step``."""
+        return self.core.time
+
     # ---------------------------------------------------------------- inputs
     def command(self, names: Sequence[str], velocities: Iterable[float], arrival_time: float | None = None) -> bool:
         """Accept one servo_jv message: joint names and velocities [m/s]; arrival_time [s] on the driver's clock
@@ -231,40 +226,20 @@ class StageDriverModel:
         value is refused as a whole (counted in health, returns False).  Joints not named keep their previous
         command and its own timeout clock.  Velocities above max_velocity are clamped (counted).  During estop
         every command is ignored (counted) and after the estop is released a fresh command is needed."""
-        names = list(names)
         try:
-            vel = np.asarray(list(velocities), dtype=float)
+            vel = [float(v) for v in velocities]
+            names = [str(n) for n in names]
         except (TypeError, ValueError):
-            self._counts["rejected_malformed"] += 1
-            return False
-        if vel.ndim != 1 or len(vel) != len(names) or len(set(names)) != len(names):
-            self._counts["rejected_malformed"] += 1
-            return False
-        if any(n not in JOINT_NAMES for n in names):
-            self._counts["rejected_unknown_joint"] += 1
-            return False
-        t = self.time if arrival_time is None else float(arrival_time)
-        if not np.all(np.isfinite(vel)) or not math.isfinite(t):
-            self._counts["rejected_nonfinite"] += 1
-            return False
-        if self._estop:
-            self._counts["ignored_during_estop"] += 1
-            return False
-        for name, v in zip(names, vel):
-            i = JOINT_NAMES.index(name)
-            if abs(v) > self._vmax[i]:
-                self._counts["velocity_clamped"] += 1
-                v = math.copysign(self._vmax[i], v)
-            self._v_cmd[i] = v
-            self._t_cmd[i] = t
-        return True
+            vel, names = [0.0], []  # refused as malformed by the core (lengths differ)
+        t = math.nan if arrival_time is None else float(arrival_time)
+        if arrival_time is not None and math.isnan(t):
+            t = math.inf  # a NaN arrival time is non-finite, not "now"
+        return self.core.command(names, vel, t)
 
     def set_estop(self, engaged: bool) -> None:
         """Engage (True) or release (False) the emergency stop: all axes decelerate at max_acceleration to rest
         and hold; commands are ignored while engaged and forgotten on release."""
-        self._estop = bool(engaged)
-        self._v_cmd[:] = 0.0
-        self._t_cmd[:] = -np.inf
+        self.core.set_estop(bool(engaged))
 
     # ---------------------------------------------------------------- simulation
     def step(self, dt: float = CONTROL_PERIOD) -> None:
@@ -274,98 +249,49 @@ class StageDriverModel:
         n = round(dt / CONTROL_PERIOD)
         if n < 1 or abs(n * CONTROL_PERIOD - dt) > 1e-9:
             raise ValueError(f"dt must be a whole multiple of the control period {CONTROL_PERIOD} s, got {dt!r}")
-        for _ in range(n):
-            self._tick(CONTROL_PERIOD)
-
-    def _tick(self, h: float) -> None:
-        """One control period for every axis.  Plain floats per axis: on 6-element arrays numpy's per-call
-        overhead made this 156 us a tick, most of a 1 ms period's budget on 2 cores (measured)."""
-        timed_out_all = self._estop
-        fields = [self._x_sp, self._v_sp, self._x_m, self._v_m, self._x_c, self._integral, self._v_cmd,
-                  self._t_cmd, self._kp, self._ki, self._kd, self._fmax, self._half_play, self._amax, self._min,
-                  self._max, self._m, self._b, self._at_limit]
-        cols = [f.tolist() for f in fields]
-        out = {k: [0.0] * 6 for k in ("x_sp", "v_sp", "x_m", "v_m", "x_c", "integral", "force")}
-        at_out = [False] * 6
-        hits = [0] * 6
-        t_now = self.time
-        for i in range(6):
-            (x_sp, v_sp, x_m, v_m, x_c, integ, v_cmd, t_cmd, kp, ki, kd, fmax, half, amax, lo, hi, m, b,
-             was_at) = (c[i] for c in cols)
-            # 1. PID on the encoder, zero-order hold, conditional anti-windup
-            e = x_sp - x_m
-            u_raw = kp * e + ki * integ + kd * (v_sp - v_m)
-            u = min(max(u_raw, -fmax), fmax)
-            winding = u != u_raw and (e > 0) == (u_raw > 0) and e != 0.0
-            if not winding:
-                integ += e * h
-            # 2. exact integration of m v' = u - b v over h with u held
-            if b == 0.0:
-                a = u / m
-                x1, v1 = x_m + v_m * h + 0.5 * a * h * h, v_m + a * h
-            else:
-                tau = m / b
-                decay = math.exp(-h / tau)
-                v_inf = u / b
-                v1 = v_inf + (v_m - v_inf) * decay
-                x1 = x_m + v_inf * h + (v_m - v_inf) * tau * (1.0 - decay)
-            # 3. backlash dead band between motor and carriage
-            x_c = min(max(x_c, x1 - half), x1 + half)
-            # 4. setpoint for the next period: target velocity, acceleration limit, braking distance to the
-            # joint limits.  With trapezoidal integration the stopping distance from v in steps of a_max h is
-            # exactly v^2 / (2 a_max), so x + (v_sp + v) h / 2 + v^2 / (2 a_max) <= max
-            # <=>  v <= -a h / 2 + sqrt((a h / 2)^2 + 2 a (max - x - v_sp h / 2))
-            target = 0.0 if (timed_out_all or (t_now - t_cmd) > self.command_timeout) else v_cmd
-            dv_max = amax * h
-            v = v_sp + min(max(target - v_sp, -dv_max), dv_max)
-            ah2 = 0.5 * amax * h
-            room_up = max(hi - x_sp - 0.5 * v_sp * h, 0.0)
-            room_dn = max(x_sp - lo + 0.5 * v_sp * h, 0.0)
-            v_up = -ah2 + math.sqrt(ah2 * ah2 + 2.0 * amax * room_up)
-            v_dn = ah2 - math.sqrt(ah2 * ah2 + 2.0 * amax * room_dn)
-            v = min(max(v, min(v_dn, 0.0)), max(v_up, 0.0))
-            x = x_sp + 0.5 * (v_sp + v) * h
-            at_limit = x >= hi - LIMIT_TOLERANCE or x <= lo + LIMIT_TOLERANCE
-            if x >= hi - LIMIT_TOLERANCE:
-                x = hi
-            elif x <= lo + LIMIT_TOLERANCE:
-                x = lo
-            if at_limit:
-                v = 0.0
-                hits[i] = 0 if was_at else 1
-            at_out[i] = at_limit
-            for k, val in (("x_sp", x), ("v_sp", v), ("x_m", x1), ("v_m", v1), ("x_c", x_c), ("integral", integ),
-                           ("force", u)):
-                out[k][i] = val
-        self._x_sp, self._v_sp = np.array(out["x_sp"]), np.array(out["v_sp"])
-        self._x_m, self._v_m = np.array(out["x_m"]), np.array(out["v_m"])
-        self._x_c, self._integral, self._force = np.array(out["x_c"]), np.array(out["integral"]), np.array(out["force"])
-        self._limit_hits += np.array(hits, dtype=int)
-        self._at_limit = np.array(at_out)
-        self.time += h
+        self.core.step(int(n))
 
     # ---------------------------------------------------------------- outputs
     def measured(self) -> dict:
         """measured_js content: {'name': JOINT_NAMES, 'position': encoder x_m [m], 'velocity': encoder v_m [m/s],
         'effort': drive force u [N]} (numpy arrays, copies).  Motor side: backlash is NOT in these numbers."""
-        return {"name": list(JOINT_NAMES), "position": self._x_m.copy(), "velocity": self._v_m.copy(),
-                "effort": self._force.copy()}
+        c = self.core
+        return {"name": list(JOINT_NAMES), "position": np.array(c.position), "velocity": np.array(c.velocity),
+                "effort": np.array(c.force)}
 
     def true_positions(self) -> dict[str, float]:
         """The carriage (load-side) positions [m] that move the robot in the world: encoder minus backlash."""
-        return {n: float(x) for n, x in zip(JOINT_NAMES, self._x_c)}
+        return dict(zip(JOINT_NAMES, self.core.carriage))
 
     def setpoint(self) -> tuple[np.ndarray, np.ndarray]:
         """The internal position setpoint [m] and setpoint velocity [m/s] (JOINT_NAMES order), for logs and tests."""
-        return self._x_sp.copy(), self._v_sp.copy()
+        return np.array(self.core.setpoint), np.array(self.core.setpoint_velocity)
 
     def health(self) -> Health:
         """Counts of refused commands, time since the newest command [s], limit hits per joint, estop state."""
-        newest = float(np.max(self._t_cmd))
-        timed_out = (self.time - self._t_cmd) > self.command_timeout
-        return Health(limit_hits={n: int(c) for n, c in zip(JOINT_NAMES, self._limit_hits)},
-                      time_since_last_command=self.time - newest if math.isfinite(newest) else math.inf,
-                      estop=self._estop,
-                      timed_out=[n for n, t in zip(JOINT_NAMES, timed_out) if t],
-                      saturated=[n for n, f, fm in zip(JOINT_NAMES, self._force, self._fmax) if abs(f) >= fm],
-                      **self._counts)
+        c = self.core
+        return health_of(c.time, c.command_times, c.force, self._fmax, c.limit_hits, c.estop, c.counts,
+                         self.command_timeout)
+
+
+def compiled_axis(a: AxisParams):
+    """The compiled model's parameters of one axis (``ctr_sim._driver_core.AxisParams``)."""
+    p = _driver_core.AxisParams()
+    for key in ("min", "max", "max_velocity", "max_acceleration", "mass", "damping", "force_limit", "kp", "ki",
+                "kd", "backlash"):
+        setattr(p, key, float(getattr(a, key)))
+    return p
+
+
+def health_of(time_s, command_times, force, force_limit, limit_hits, estop, counts, command_timeout) -> Health:
+    """Health from the model's state: time [s], per-joint command times [s], drive forces [N] and their limits,
+    limit hits, estop, refusal counts (a dict of Health's counters) and the command timeout [s]."""
+    t_cmd = np.asarray(command_times, dtype=float)
+    newest = float(np.max(t_cmd))
+    timed_out = (time_s - t_cmd) > command_timeout
+    return Health(limit_hits={n: int(c) for n, c in zip(JOINT_NAMES, limit_hits)},
+                  time_since_last_command=time_s - newest if math.isfinite(newest) else math.inf,
+                  estop=bool(estop),
+                  timed_out=[n for n, t in zip(JOINT_NAMES, timed_out) if t],
+                  saturated=[n for n, f, fm in zip(JOINT_NAMES, force, force_limit) if abs(f) >= fm],
+                  **{k: int(v) for k, v in counts.items()})

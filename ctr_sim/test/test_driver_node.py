@@ -347,7 +347,7 @@ def test_estop_stops_and_ignores_commands_until_released(ros):
 def test_malformed_servo_jv_dropped_and_counted_good_ones_work(ros):
     node = start_driver(ros)
     rig = Rig(ros)
-    now = rig.now()
+    # stamps relative to the send time (the counts reach diagnostics at its period, so the sends are spread out)
     bad = [  # (expected cause, send kwargs): every bad one would move stage_z
         ("non_finite", dict(names=["stage_z"], values=[math.nan])),
         ("non_finite", dict(names=["stage_z"], values=[math.inf])),
@@ -355,12 +355,16 @@ def test_malformed_servo_jv_dropped_and_counted_good_ones_work(ros):
         ("missing_joint", dict(names=[], values=[])),
         ("bad_size", dict(names=["stage_z", "stage_x"], values=[1e-3])),
         ("bad_names", dict(names=["stage_z", "stage_z"], values=[1e-3, 1e-3])),
-        ("stale", dict(names=["stage_z"], values=[1e-3], stamp=now - Duration(seconds=1.0))),
-        ("future", dict(names=["stage_z"], values=[1e-3], stamp=now + Duration(seconds=1.0))),
-        ("no_stamp", dict(names=["stage_z"], values=[1e-3], stamp=Time(seconds=0, clock_type=now.clock_type))),
+        ("stale", dict(names=["stage_z"], values=[1e-3], stamp=-1.0)),
+        ("future", dict(names=["stage_z"], values=[1e-3], stamp=1.0)),
+        ("no_stamp", dict(names=["stage_z"], values=[1e-3], stamp=None)),
     ]
     expected = {}
     for cause, kw in bad:
+        if "stamp" in kw:
+            offset, now = kw.pop("stamp"), rig.now()
+            kw["stamp"] = (Time(seconds=0, clock_type=now.clock_type) if offset is None
+                           else now + Duration(seconds=offset))
         rig.send(**kw)
         expected[cause] = expected.get(cause, 0) + 1
         # keep-last-1 QoS: wait until this one was taken before the next (in-process peek, for sequencing only)

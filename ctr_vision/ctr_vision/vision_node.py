@@ -28,9 +28,9 @@ With ``load_in_vessel`` "transverse" it also subscribes controller/state (ctr_co
 in ORIENT and ADVANCE, when the tip is through the hole it punctured, the shape fit allows no load along the wire
 (GuideWireSegmenter.segment(axial_load=False): the hole's load is transverse; the full model's spurious axial load
 put the exit angle up to 4.9 deg off there).  "any" (default) fits every load direction in every mode.
-Rate: the newest frame is processed at most ``rate_hz`` times a second (0 = every frame) in a worker thread of the
-node's own (ctr_common.worker.LatestWorker), so the executor stays free for the images; older waiting frames are
-skipped (counted, not dropped).
+Rate: each frame is processed on arrival (``rate_hz`` 0, the default: the camera sets the rate; > 0 caps it) in a
+worker thread of the node's own (ctr_common.worker.LatestWorker), so the executor stays free for the images; a
+frame still waiting when a newer one arrives is skipped (counted, not dropped).
 """
 from __future__ import annotations
 
@@ -79,7 +79,8 @@ class VisionNode(Node):
     def __init__(self, **kwargs):
         super().__init__("vision_node", **kwargs)
         p = lambda *a: declare(self, *a)  # noqa: E731
-        self.rate_hz = p("rate_hz", 10.0, "process the newest frame at most this often [Hz]; 0 = every frame")
+        self.rate_hz = p("rate_hz", 0.0, "process the newest frame at most this often [Hz]; 0 = every frame, on "
+                         "arrival (the camera sets the rate)")
         self.overlay_every = p("overlay_every", 1, "publish an overlay every N observations [count]; 0 = off")
         pixel = p("pixel_size_m", 20e-6, "microscope pixel size in the object plane [m/px]")
         ou = p("origin_u_px", 80.0, "image column u of the world origin W (= of frame O at zero stage) [px]")

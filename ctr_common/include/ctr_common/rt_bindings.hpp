@@ -1,0 +1,87 @@
+// pybind11 views of ctr_common/rt.hpp for the extension modules of the real-time nodes (include after
+// pybind11 and rt.hpp): what their Python side reads at 1-50 Hz (loop statistics, drop counts, publisher counts),
+// and the reference loop, the same RtLoop with an empty tick, which the benchmarks run beside the suite.
+#pragma once
+
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include "ctr_common/rt.hpp"
+
+namespace ctr_rt_py {
+
+namespace py = pybind11;
+
+// {"times": tick times [monotonic s] of the last ~4 s, "now": monotonic now [s], "late_ticks", "lost_periods",
+//  "ticks", "errors", "max_period": longest period since start [s], "gaps": [(end time, length)] of periods over
+//  5 ms, "realtime": the thread's scheduling}
+inline py::dict loop_stats(ctr_rt::RtLoop& loop) {
+  py::dict d;
+  d["times"] = loop.tick_times();
+  d["now"] = ctr_rt::monotonic_now();
+  d["late_ticks"] = loop.late_ticks();
+  d["lost_periods"] = loop.lost_periods();
+  d["ticks"] = loop.ticks();
+  d["errors"] = loop.errors();
+  d["max_period"] = loop.max_period();
+  d["gaps"] = loop.gaps();
+  d["realtime"] = loop.realtime();
+  d["period"] = loop.period();
+  return d;
+}
+
+// ({topic: {cause: (count, last detail)}}, {topic: accepted})
+inline py::tuple drop_counts(ctr_rt::DropCounts& counts) {
+  std::map<std::string, std::map<std::string, ctr_rt::DropRecord>> drops;
+  std::map<std::string, uint64_t> accepted;
+  {
+    py::gil_scoped_release nogil;
+    counts.snapshot(drops, accepted);
+  }
+  py::dict d;
+  for (auto& [topic, causes] : drops) {
+    py::dict c;
+    for (auto& [cause, rec] : causes) c[py::str(cause)] = py::make_tuple(rec.count, rec.detail);
+    d[py::str(topic)] = c;
+  }
+  return py::make_tuple(d, accepted);
+}
+
+// {topic: {"offered", "published", "overwritten", "busy", "errors"}}
+inline py::dict publisher_stats(ctr_rt::JointStatePublisher& pub) {
+  py::dict d;
+  for (size_t i = 0; i < pub.size(); ++i) {
+    auto& c = pub.channel(i);
+    py::dict e;
+    e["offered"] = c.offered.load();
+    e["published"] = c.published.load();
+    e["overwritten"] = c.overwritten.load();
+    e["busy"] = c.busy.load();
+    e["errors"] = c.errors.load();
+    d[py::str(c.topic)] = e;
+  }
+  return d;
+}
+
+// An empty 1 kHz RtLoop: what no tick's work can explain, the machine's own floor (bench/reference_loop.py).
+class ReferenceLoop {
+ public:
+  void start(double period, int priority) {
+    loop_.start(period, priority, 1000000, [](int, double) {});
+  }
+  void stop() { loop_.stop(); }
+  ctr_rt::RtLoop& loop() { return loop_; }
+
+ private:
+  ctr_rt::RtLoop loop_;
+};
+
+inline void bind_reference_loop(py::module_& m) {
+  py::class_<ReferenceLoop>(m, "ReferenceLoop", py::module_local())
+      .def(py::init<>())
+      .def("start", &ReferenceLoop::start, py::arg("period"), py::arg("priority"))
+      .def("stop", &ReferenceLoop::stop, py::call_guard<py::gil_scoped_release>())
+      .def("loop_stats", [](ReferenceLoop& r) { return loop_stats(r.loop()); });
+}
+
+}  // namespace ctr_rt_py
