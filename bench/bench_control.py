@@ -7,8 +7,9 @@
 2. controller_node's loop rate [Hz] and period p99 [ms] over 20 s, as reported on controller/state, with
    ctr_sim's driver_node feeding measured_js at 1 kHz; both started as processes (ctr_common.launch) in a
    ROS_DOMAIN_ID of their own (ctr_common.testing.domain_id_for_session).  Goal: 1000 Hz, p99 <= 1.15 ms
-   (../shared/ENVIRONMENT.md, the deadline-clock design on 2 cores).  Next to it, over the same seconds, the
-   machine's floor: bench/reference_loop.py, an empty 1 kHz DeadlineLoop in a process of its own at SCHED_FIFO 30.
+   (the compiled loop on 2 cores).  Next to it, over the same seconds, the machine's floor: bench/reference_loop.py,
+   the same compiled loop with an empty tick in a process of its own at the controller's SCHED_FIFO priority, and
+   the loop criterion (ctr_common.rt.loop_criterion) of the controller's and the driver's loops against it.
 
 Run: python bench/bench_control.py  [--seconds 20]  (in the project's environment: . .venv/bin/activate)
 """
@@ -130,6 +131,11 @@ def bench_node(seconds):
         node.create_subscription(ControllerState, "controller/state",
                                  lambda m: states.append((time.monotonic(), m.loop_rate, m.loop_period_p99, m.mode)),
                                  LATCHED_QOS)
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        diag = {}
+        node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diag.update(
+            {st.name: {kv.key: kv.value for kv in st.values} for st in m.status}), 10)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
         t_start = time.monotonic()
@@ -137,11 +143,12 @@ def bench_node(seconds):
             ex.spin_once(timeout_sec=0.05)
         t_run = time.monotonic()
         # the machine's floor over the same seconds: an empty 1 kHz loop above the two (bench/reference_loop.py)
-        ref = reference_loop.Reference(seconds, 30, log_dir)
-        while time.monotonic() - t_run < seconds:
+        ref = reference_loop.Reference(seconds, 20, log_dir)
+        while time.monotonic() - t_run < seconds + 1.5:     # the nodes' diagnostics after the reference's end
             ex.spin_once(timeout_sec=0.05)
         window = [s for s in states if s[0] >= t_run + 1.0]      # each sample covers the previous second
-        ref_lines = ref.result(timeout=30.0)
+        ref_run, ref_lines = ref.result(timeout=30.0)
+        ref_lines += "\n" + criterion_lines(diag, ref_run)
         node.destroy_node()
         ex.shutdown()
         rclpy.shutdown(context=ctx)
@@ -156,6 +163,25 @@ def bench_node(seconds):
     finally:
         for p in reversed(procs):
             p.stop()
+
+
+def criterion_lines(diag: dict, ref_run) -> str:
+    """The loop criterion of the controller's and the driver's loops (their last diagnostics) against the
+    reference loop's whole run (ctr_common.rt.loop_criterion)."""
+    from ctr_common.rt import loop_criterion, whole_run_from_values
+
+    if ref_run is None:
+        return "  loop criterion: no reference result"
+    lines = []
+    for name in ("/controller", "/driver"):
+        v = diag.get(name, {})
+        if "loop_run.rate_hz" not in v:
+            lines.append(f"  {name}: no whole-run loop figures")
+            continue
+        lines.append("  " + reference_loop.run_text(f"{name} loop", whole_run_from_values(v)))
+        for point, (holds, text) in loop_criterion(whole_run_from_values(v), ref_run).items():
+            lines.append(f"    {'ok ' if holds else 'NO '} {point:5s} {text}")
+    return "\n".join(lines)
 
 
 def main():

@@ -91,8 +91,11 @@ def main(argv=None) -> int:
     ap.add_argument("--sample-s", type=float, default=10.0)
     ap.add_argument("--params", type=Path, help="suite parameters file (default: share/ctr_sim/config/suite.yaml)")
     ap.add_argument("--log-dir", type=Path, default=Path("build/soak_logs"))
-    ap.add_argument("--reference-priority", type=int, default=30,
-                    help="SCHED_FIFO priority of the empty reference loop (above the suite's 15 / 20)")
+    ap.add_argument("--reference-priority", type=int, default=20,
+                    help="SCHED_FIFO priority of the empty reference loop (the controller's)")
+    ap.add_argument("--kill", action="store_true",
+                    help="SIGKILL two participants mid-run: a reader of the 1 kHz streams (at 1/3) and the scripted "
+                         "joystick (at 2/3); the loops' longest period must stay at most 5 ms")
     a = ap.parse_args(argv)
     if not (a.minutes > 0 and a.sample_s > 0):
         ap.error("--minutes and --sample-s must be > 0")
@@ -144,11 +147,31 @@ def main(argv=None) -> int:
         times, rows = [], []
         t0 = time.monotonic()
         t_end = t0 + a.minutes * 60.0
+        kills = []   # (time [monotonic s], what) of the participants SIGKILLed
+        reader = None
+        if a.kill:
+            from ctr_common.launch import start_node
+
+            reader = start_node("ctr_common", "bag", extra_args=["record", "-o", str(a.log_dir / "kill_reader_bag"),
+                                                                 "/measured_js", "/servo_jv"], log_dir=a.log_dir)
+            import shutil
+
+            shutil.rmtree(a.log_dir / "kill_reader_bag", ignore_errors=True)
         hdr = "  ".join(f"{n[4:]:>11}" for n in procs)
         print(f"{'t [s]':>6}  RSS [MB]: {hdr} | ctrl Hz  p99 ms  late  drops", flush=True)
         while time.monotonic() < t_end:
             time.sleep(min(a.sample_s, max(0.0, t_end - time.monotonic())))
-            dead = suite.dead()
+            now = time.monotonic()
+            if a.kill and reader is not None and now - t0 >= a.minutes * 20.0:
+                reader.popen.kill()
+                kills.append((now, "a reader of measured_js and servo_jv (bag record)"))
+                print(f"[soak] SIGKILL the 1 kHz reader at t={now - t0:.1f} s", flush=True)
+                reader = None
+            if a.kill and not any("joystick" in k for _, k in kills) and now - t0 >= a.minutes * 40.0:
+                procs["ctr_joystick"].popen.kill()
+                kills.append((now, "the scripted joystick"))
+                print(f"[soak] SIGKILL the joystick at t={now - t0:.1f} s", flush=True)
+            dead = [(p, rc) for p, rc in suite.dead() if not (a.kill and p.executable == "joystick_node")]
             if dead:
                 print(f"[soak] node(s) died: {[(p.executable, rc) for p, rc in dead]}", flush=True)
                 break
@@ -168,7 +191,8 @@ def main(argv=None) -> int:
         stop.set()
         spin.join(2.0)
         steal.stop.set()
-        ref_lines = ref.result(timeout=max(0.0, t_end - time.monotonic()) + 30.0)
+        ref_run, ref_lines = ref.result(timeout=max(0.0, t_end - time.monotonic()) + 30.0)
+        loops = {n: diag.latest.get(f"/{n}", {}) for n in ("ctr_controller", "ctr_driver")}
     finally:
         codes = suite.stop()
         probe.destroy_node()
@@ -191,7 +215,39 @@ def main(argv=None) -> int:
     print(reference_loop.summary("controller/state, all", np.array(windows[50:], float).reshape(-1, 2)))
     print(ref_lines)
     print(steal.summary())
-    return 0
+    return report_criterion(loops, ref_run, kills)
+
+
+def report_criterion(loops: dict, ref_run, kills) -> int:
+    """Print the loop criterion (ctr_common.rt.loop_criterion) of the controller's and the driver's compiled loops
+    against the reference loop of the same run, and, after SIGKILLs, each loop's longest period around them
+    (at most 5 ms); 0 when everything holds."""
+    from ctr_common.rt import loop_criterion, whole_run_from_values
+
+    from reference_loop import run_text
+
+    ok = True
+    if ref_run is None:
+        print("[soak] the loop criterion cannot be judged: no reference loop result")
+        return 1
+    for name, values in loops.items():
+        if "loop_run.rate_hz" not in values:
+            print(f"[soak] {name}: no whole-run loop figures in its diagnostics")
+            ok = False
+            continue
+        run = whole_run_from_values(values)
+        print(run_text(f"{name} loop", run))
+        crit = loop_criterion(run, ref_run)
+        for point, (holds, text) in crit.items():
+            print(f"  {'ok ' if holds else 'NO '} {point:5s} {text}")
+        ok = ok and crit["all"][0]
+        for t_kill, what in kills:
+            near = [g for t, g in run["gaps"] if t_kill - 0.5 <= t <= t_kill + 3.0]
+            worst = max(near, default=0.0)
+            print(f"  {'ok ' if worst <= 0.005 else 'NO '} kill  {what} SIGKILLed: longest gap over 5 ms in the 3 s "
+                  f"after it {worst * 1e3:.2f} ms (none: {not near})")
+            ok = ok and worst <= 0.005
+    return 0 if ok else 2
 
 
 if __name__ == "__main__":

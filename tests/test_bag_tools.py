@@ -202,3 +202,76 @@ def test_play_with_clock_drives_sim_time(ros, tmp_path):
     now = listener.get_clock().now().nanoseconds
     assert bi.start_ns <= now <= bi.end_ns + 1               # the node's clock is the bag's time
     assert np.percentile(np.abs(ages[5:]), 95) < 0.05        # recorded stamps look fresh on that clock
+
+
+def _count_at_500_hz(ros, pub, seconds):
+    """Publish JointStates whose stage_x is a counter 0, 1, 2, ... every 2 ms for ``seconds``; returns how many."""
+    sent = 0
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        m = JointState(name=["stage_x"], position=[float(sent)])
+        m.header.stamp = ros.node.get_clock().now().to_msg()
+        pub.publish(m)
+        sent += 1
+        time.sleep(0.002)
+    return sent
+
+
+def test_sequence_gaps_count_what_a_writer_sent_and_the_reader_missed():
+    # one writer: exact; a second writer numbering from 1 starts a run of its own and hides no loss
+    g = bag.SequenceGaps()
+    for s in [3, 4, 5, 8, 9, 12]:
+        g.add(s)
+    assert g.lost == 2 + 2 and g.received == 6
+    g2 = bag.SequenceGaps()
+    for a, b in zip(range(1, 50), range(1, 50)):
+        g2.add(a)
+        g2.add(b)
+    assert g2.lost == 0
+    g2.add(None)  # a middleware without sequence numbers: ignored
+    assert g2.received == 98
+
+
+def test_recorder_counts_the_messages_it_lost_and_stores_them(ros, tmp_path):
+    """A reader history of 5 messages taken every 0.3 s loses what a 500 Hz writer sends in between: the count in
+    lost() and in the bag's metadata is the writer's count minus what the bag holds (an independent tally)."""
+    pub = ros.publisher(JointState, "measured_js", SERVO_QOS)
+    path = tmp_path / "lossy"
+    rec = bag.Recorder(ros.node, path, ["measured_js"], depth=5, take_period_s=0.3)
+    ros.wait_until(lambda: len(rec.subs) == 1 and pub.get_subscription_count(), 5.0, "matching")
+    sent = _count_at_500_hz(ros, pub, 1.5)
+    time.sleep(0.5)
+    rec.close()
+    bi = bag.info(path)
+    held = bi.topics["/measured_js"][1]
+    first = next(m.position[0] for _, _, m in bag.decode_messages(path, ["/measured_js"]))
+    last = [m.position[0] for _, _, m in bag.decode_messages(path, ["/measured_js"])][-1]
+    expected = int(last - first + 1) - held     # the writer's samples between the first and last kept ones
+    print(f"sent {sent}, bag holds {held}, lost {bi.lost}")
+    assert expected > 50                         # the test can fail: the reader did fall behind
+    assert bi.lost["/measured_js"] == expected == rec.lost()["/measured_js"]
+    assert "lost" in bi.text() and str(expected) in bi.text()
+
+
+def test_a_killed_recorder_leaves_a_bag_readable_up_to_its_last_chunk(ros, tmp_path):
+    """SIGKILL the recorder's process mid-recording: the bag has no metadata (said clearly), and `bag recover`
+    keeps every message of its complete chunks (closed every second), in order, with an independent check of the
+    content (the published counter values)."""
+    pub = ros.publisher(JointState, "measured_js", SERVO_QOS)
+    path = tmp_path / "killed"
+    proc = subprocess.Popen([str(find_executable("ctr_common", "bag")), "record", "-o", str(path), "/measured_js"],
+                            env=ros_environment(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        ros.wait_until(lambda: pub.get_subscription_count() >= 1, 20.0, "the recorder's subscription")
+        sent = _count_at_500_hz(ros, pub, 3.5)
+    finally:
+        proc.kill()
+        proc.wait(10)
+    with pytest.raises(bag.BagError, match="did not finish"):
+        bag.info(path)
+    out, n = bag.recover(path)
+    xs = [m.position[0] for _, _, m in bag.decode_messages(out, ["/measured_js"])]
+    print(f"sent {sent}, recovered {n} after SIGKILL")
+    assert n == len(xs) and n >= sent // 3      # at least the complete chunks of the first ~2.5 s
+    assert np.all(np.diff(xs) >= 1)              # in order, nothing invented
+    assert bag.info(out).recovered

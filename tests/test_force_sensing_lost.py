@@ -13,6 +13,7 @@ import math
 
 import pytest
 from ctr_msgs.msg import ControllerState, SimGroundTruth
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from geometry_msgs.msg import WrenchStamped
 
 import fuzz_messages as fm
@@ -20,7 +21,7 @@ import operator_tools
 from operator_tools import Operator
 from ctr_control.core import CoreParams
 from ctr_common.launch import clean_shared_memory
-from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, share_file
+from ctr_common.node_util import DEFAULT_QOS, share_file
 from ctr_common.testing import NodeProcesses, RosTestContext
 from ctr_common.validate import stamp_seconds
 
@@ -47,7 +48,12 @@ def test_jog_holds_when_the_force_node_dies_and_resumes_after_restart(tmp_path):
     node = ros.node
     servo = fm.ServoMonitor(node, "servo_jv", fm.velocity_limits(), keep=True)
     states: list = []
-    node.create_subscription(ControllerState, "controller/state", states.append, LATCHED_QOS)
+    # a deep reader history: this process shares the graph change of the kill, and a keep-last-1 reader whose
+    # executor caught up late kept only the newest state (measured: no state for 1.1 s after the hold, while the
+    # controller had published them at 50 Hz on time)
+    node.create_subscription(ControllerState, "controller/state", states.append,
+                             QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE,
+                                        durability=DurabilityPolicy.TRANSIENT_LOCAL))
     diag = fm.DiagnosticsMonitor(node)
     known: list = []
     truth: list = []

@@ -96,6 +96,10 @@ for src in $(ls $PY_PACKAGES/src/*.cpp 2>/dev/null); do
 done
 if ! stamp_ok pkgs "$h_pkgs" || [ "$missing" = 1 ]; then
   say "building the Python packages and the compiled 1 kHz ticks with colcon (symlink install, about a minute)"
+  # setuptools rebuilds an extension only when its .cpp is newer than the module, not when a header changed
+  for src in $(ls $PY_PACKAGES/src/*.cpp 2>/dev/null); do
+    pkg=${src%%/*}; rm -f "$pkg/$pkg/_$(basename "$src" .cpp)".*.so; rm -rf "build/$pkg/build"
+  done
   paths=(); for p in $PY_PACKAGES; do paths+=("$ROOT/$p"); done
   colcon --log-base "$ROOT/build/log-python" build --merge-install --install-base "$VENV" --build-base "$ROOT/build" \
      --symlink-install --base-paths "${paths[@]}" --event-handlers console_cohesion- summary- \

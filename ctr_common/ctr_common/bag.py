@@ -6,6 +6,7 @@ Built on the rosbags library; bags are rosbag2 directories (metadata.yaml + MCAP
 
     ctr-run ctr_common bag info BAG
     ctr-run ctr_common bag record -o BAG [TOPIC ...] [--all] [--duration S] [--exclude REGEX]
+    ctr-run ctr_common bag recover BAG [-o OUT]    (a recording that was killed: everything up to its last chunk)
     ctr-run ctr_common bag play BAG [--rate R] [--topics T ...] [--loop] [--start-offset S] [--clock] [--report]
 
 Timestamps are the receive times (nanoseconds, node clock), as `ros2 bag record` stores them. Playback keeps the
@@ -13,10 +14,18 @@ original timing (scaled by --rate) with a deadline clock: sleep, then a short sp
 timing error (actual minus scheduled publication time) percentiles.
 
 A truncated, corrupt or wrong-version bag gives BagError with the reason (exit code 2 from the CLI), never a hang.
+
+Nothing is lost silently.  The recorder counts, per topic, the messages its subscriptions never received, from
+the publishers' own sequence numbers (rmw's publication_sequence_number: a gap between two consecutive samples of
+one writer is a lost message), and stores the counts in the bag's metadata (custom_data ``ctr_stent.messages_lost``,
+JSON {topic: count}; ``bag info`` prints them).  Its writer closes a chunk at least every ``chunk_period_s`` (1 s),
+so a recorder that is killed leaves an MCAP file whose every chunk but the last is complete and readable; ``bag
+recover`` turns it into a finished bag (its metadata then says ``ctr_stent.recovered``).
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import signal
@@ -68,10 +77,17 @@ class BagInfo:
     end_ns: int
     message_count: int
     topics: dict[str, tuple[str, int]]  # topic -> (type, count)
+    lost: dict[str, int] | None = None   # topic -> messages the recorder never received (None: not recorded here)
+    recovered: str = ""                  # non-empty: the recording did not finish and was recovered
 
     def text(self) -> str:
+        lost = {t: n for t, n in (self.lost or {}).items() if n}
         lines = [f"bag:        {self.path}", f"storage:    {self.storage}",
-                 f"duration:   {self.duration_s:.3f} s", f"messages:   {self.message_count}", "topics:"]
+                 f"duration:   {self.duration_s:.3f} s", f"messages:   {self.message_count}",
+                 f"lost:       {lost or 'none' if self.lost is not None else 'not counted'}"]
+        if self.recovered:
+            lines.append(f"recovered:  {self.recovered}")
+        lines.append("topics:")
         w = max((len(t) for t in self.topics), default=0)
         for t, (typ, n) in sorted(self.topics.items()):
             lines.append(f"  {t:<{w}}  {n:>8}  {typ}")
@@ -85,6 +101,9 @@ def open_reader(path):
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag")
+    if path.is_dir() and not (path / "metadata.yaml").exists() and any(path.glob("*.mcap")):
+        raise BagError(f"{path}: the recording did not finish (no metadata.yaml); `bag recover {path}` keeps every "
+                       "complete chunk")
     try:
         reader = Reader(path)
         reader.open()
@@ -93,14 +112,30 @@ def open_reader(path):
     return reader
 
 
+def _metadata(path) -> dict:
+    """The rosbag2_bagfile_information mapping of a bag directory's metadata.yaml ({} when there is none)."""
+    import yaml
+
+    f = Path(path) / "metadata.yaml"
+    if not f.is_file():
+        return {}
+    try:
+        return (yaml.safe_load(f.read_text()) or {}).get("rosbag2_bagfile_information", {}) or {}
+    except yaml.YAMLError as exc:
+        raise BagError(f"{path}: metadata.yaml is not valid YAML: {exc}") from exc
+
+
 def info(path) -> BagInfo:
     """Summary of a bag: duration, counts per topic (read from its metadata; messages are not decoded)."""
     r = open_reader(path)
     try:
         topics = {c.topic: (c.msgtype, c.msgcount) for c in r.connections}
-        storage = getattr(getattr(r, "metadata", {}), "get", lambda *_: None)("storage_identifier") or "?"
+        meta = _metadata(path)
+        storage = meta.get("storage_identifier") or "?"
+        custom = meta.get("custom_data") or {}
+        lost = json.loads(custom[LOST_KEY]) if LOST_KEY in custom else None
         return BagInfo(Path(path), str(storage), r.duration * 1e-9, r.start_time, r.end_time, r.message_count,
-                       topics)
+                       topics, lost, custom.get(RECOVERED_KEY, ""))
     finally:
         r.close()
 
@@ -131,10 +166,17 @@ def decode_messages(path, topics=None):
             raise BagError(f"{path}: message on {topic} does not decode as {typ}: {exc}") from exc
 
 
-class BagWriter:
-    """Write raw CDR messages to a new rosbag2 MCAP bag (zstd chunks). Thread-safe; close() finishes the file."""
+LOST_KEY = "ctr_stent.messages_lost"  # bag metadata custom_data: JSON {topic: messages the recorder never received}
+RECOVERED_KEY = "ctr_stent.recovered"  # ... set by recover(): the recording did not finish
 
-    def __init__(self, path, compress: bool = True):
+
+class BagWriter:
+    """Write raw CDR messages to a new rosbag2 MCAP bag (zstd chunks). Thread-safe; close() finishes the file.
+
+    A chunk is closed (written and flushed) once it holds 1 MiB or is ``chunk_period_s`` [s] old, whichever comes
+    first: a writer that dies loses at most that much (``recover``)."""
+
+    def __init__(self, path, compress: bool = True, chunk_period_s: float = 1.0):
         from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
         self.path = Path(path)
@@ -148,6 +190,8 @@ class BagWriter:
         self._conns: dict[str, object] = {}
         self._lock = threading.Lock()
         self._closed = False
+        self._chunk_period = float(chunk_period_s)
+        self._chunk_t0 = time.monotonic()
         self.count = 0
         self.late = 0
 
@@ -165,6 +209,24 @@ class BagWriter:
                 return
             self._w.write(self._conns[topic], int(t_ns), raw)
             self.count += 1
+            now = time.monotonic()
+            if now - self._chunk_t0 >= self._chunk_period:
+                self._chunk_t0 = now
+                self._flush_chunk()
+
+    def _flush_chunk(self) -> None:
+        """Close the pending chunk and flush the file (rosbags' MCAP storage closes its chunks at 1 MiB only)."""
+        storage = getattr(self._w, "storage", None)
+        chunk = getattr(storage, "chunk", None)
+        if chunk is None or not chunk.msgs:
+            return
+        storage.close_chunk()
+        storage.bio.flush()
+
+    def set_custom_data(self, key: str, value: str) -> None:
+        """A key of the bag metadata's custom_data (written at close)."""
+        with self._lock:
+            self._w.set_custom_data(key, value)
 
     def close(self) -> None:
         with self._lock:
@@ -214,6 +276,9 @@ class Recorder:
     reliable, 58.7 % best effort; controller 77.8 / 72.8 %; ~41 / ~48 % without the reader).  ``nice`` (0-19)
     lowers the take thread's priority, so that the suite's nodes get the CPU first and the recorder what is left
     (what it then loses shows in the bag's message counts, never as a delay in the suite).
+
+    ``lost()`` gives, per topic, the messages the subscriptions never received (SequenceGaps over the publishers'
+    sequence numbers); close() stores them in the bag's metadata (``LOST_KEY``).
     """
 
     def __init__(self, node, path, topics=None, all_topics: bool = False, exclude: str | None = None,
@@ -232,6 +297,7 @@ class Recorder:
         self.best_effort = {node.resolve_topic_name(t) for t in best_effort_topics}
         self.nice = int(nice)
         self.subs = {}
+        self.gaps: dict[str, SequenceGaps] = {}
         self._declared = set()   # topics added to the bag (subscribed or still waiting for a publisher)
         self._lock = threading.Lock()  # self.subs: the executor's poll() adds, the take thread reads
         self._stop = threading.Event()
@@ -279,11 +345,19 @@ class Recorder:
     def _take(self) -> None:
         with self._lock:
             subs = list(self.subs.items())
-        got = [(t_ns, topic, raw) for topic, sub in subs
-               for raw, t_ns in sub.take_all(limit=self.depth, stamped=True)]
+        got = []
+        for topic, sub in subs:
+            gaps = self.gaps.setdefault(topic, SequenceGaps())
+            for raw, info in sub.take_all(limit=self.depth, info=True):
+                gaps.add(info.get("publication_sequence_number"))
+                got.append((info["received_timestamp"], topic, raw))
         got.sort(key=lambda m: m[0])  # in time order within a take (a reader sorts across chunks anyway)
         for t_ns, topic, raw in got:
             self.writer.write(topic, t_ns, raw)
+
+    def lost(self) -> dict[str, int]:
+        """Messages never received, per recorded topic (0 for a complete one)."""
+        return {topic: self.gaps[topic].lost if topic in self.gaps else 0 for topic in sorted(self._declared)}
 
     def close(self) -> None:
         self.timer.cancel()
@@ -292,7 +366,81 @@ class Recorder:
         with self._lock:
             for s in self.subs.values():
                 s.close()
+        self.writer.set_custom_data(LOST_KEY, json.dumps(self.lost(), sort_keys=True))
         self.writer.close()
+
+
+class SequenceGaps:
+    """Messages missing from one topic's stream, from its writers' publication sequence numbers (each writer
+    numbers its samples 1, 2, 3, ...).  The message info does not say which writer sent a sample, so a topic with
+    several writers is split into runs: a number that continues a run (last + 1) extends it; otherwise the run
+    with the largest last number below it is extended and the numbers skipped are counted lost; a number below
+    every run's starts a new run (another writer, or a writer seen late).  Exact for a topic with one writer (the
+    1 kHz streams), a bound for several.  None (a middleware without sequence numbers) is ignored."""
+
+    def __init__(self):
+        self.runs: list[int] = []   # the last number of each run
+        self.lost = 0
+        self.received = 0
+
+    def add(self, seq) -> None:
+        if seq is None:
+            return
+        seq = int(seq)
+        self.received += 1
+        if seq <= 0:
+            return
+        for i, last in enumerate(self.runs):
+            if seq == last + 1:
+                self.runs[i] = seq
+                return
+        below = [(last, i) for i, last in enumerate(self.runs) if last < seq]
+        if below:
+            last, i = max(below)
+            self.lost += seq - last - 1
+            self.runs[i] = seq
+        else:
+            self.runs.append(seq)
+
+
+def recover(path, out=None) -> tuple[Path, int]:
+    """Turn a recording that did not finish (a killed recorder: an MCAP file with no summary, no metadata.yaml)
+    into a finished bag at ``out`` (default <path>-recovered) with every message of its complete chunks; returns
+    (out, messages).  BagError when there is nothing to recover."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Chunk, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    path = Path(path)
+    files = sorted(path.glob("*.mcap")) if path.is_dir() else [path]
+    if not files or not files[0].is_file():
+        raise BagError(f"{path}: no MCAP file to recover")
+    out = Path(out) if out is not None else path.with_name(path.name + "-recovered")
+    schemas, channels, n = {}, {}, 0
+    writer = BagWriter(out)
+    try:
+        for f in files:
+            with open(f, "rb") as fh:
+                try:
+                    for rec in StreamReader(fh, skip_magic=False, emit_chunks=False).records:
+                        if isinstance(rec, Schema):
+                            schemas[rec.id] = rec.name
+                        elif isinstance(rec, Channel):
+                            channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""))
+                            writer.add_topic(*channels[rec.id])
+                        elif isinstance(rec, Message) and rec.channel_id in channels:
+                            writer.write(channels[rec.channel_id][0], rec.log_time, rec.data)
+                            n += 1
+                        elif isinstance(rec, Chunk):
+                            pass
+                except (McapError, EOFError, ValueError, OSError):
+                    pass  # the truncated tail: everything before it is kept
+        writer.set_custom_data(RECOVERED_KEY, f"from {path.name}: {n} messages of its complete chunks")
+    finally:
+        writer.close()
+    if n == 0:
+        raise BagError(f"{path}: no complete chunk to recover")
+    return out, n
 
 
 # /clock advances in steps of at most 1 ms of bag time (before the message that crosses the step), not once per
@@ -500,6 +648,9 @@ def main(argv: list[str] | None = None) -> int:
     pr.add_argument("-a", "--all", action="store_true", help="every topic seen on the graph")
     pr.add_argument("--exclude", help="regular expression of topics to leave out")
     pr.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: at Ctrl-C)")
+    pv = sub.add_parser("recover", help="finish a recording that was killed (every complete chunk)")
+    pv.add_argument("bag")
+    pv.add_argument("-o", "--output", help="new bag directory (default <bag>-recovered)")
     pp = sub.add_parser("play", help="publish a bag's messages with their original timing")
     pp.add_argument("bag")
     pp.add_argument("--rate", type=float, default=1.0, help="time factor (2: twice as fast)")
@@ -516,6 +667,10 @@ def main(argv: list[str] | None = None) -> int:
         if a.verb == "info":
             print(info(a.bag).text())
             return 0
+        if a.verb == "recover":
+            out, n = recover(a.bag, a.output)
+            print(f"recovered {n} messages of {a.bag} into {out}")
+            return 0
         if a.verb == "record":
             if not a.topics and not a.all:
                 p.error("record needs topics or --all")
@@ -528,7 +683,9 @@ def main(argv: list[str] | None = None) -> int:
                 while not stop.is_set() and time.monotonic() < t_end:
                     ex.spin_once(timeout_sec=0.05)
                 r.close()
-                print(f"recorded {r.writer.count} messages on {len(r.subs)} topics into {a.output}")
+                lost = {t: n for t, n in r.lost().items() if n}
+                print(f"recorded {r.writer.count} messages on {len(r.subs)} topics into {a.output}; "
+                      f"messages lost: {lost or 'none'}")
                 return 0
 
             return _run_node(rec)

@@ -67,7 +67,10 @@ class Diagnostics:
     def publish(self) -> None:
         level, message, extra = DiagnosticStatus.OK, "ok", {}
         if self.status_fn is not None:
-            level, message, extra = self.status_fn()
+            try:
+                level, message, extra = self.status_fn()
+            except Exception as exc:  # noqa: BLE001 - a node's health report must never take the node down
+                level, message = DiagnosticStatus.ERROR, f"status failed: {type(exc).__name__}: {exc}"
         dropped = sum(c.dropped for c in list(self.counters.values()))   # a snapshot (see below)
         if dropped > self._last_dropped and level == DiagnosticStatus.OK:
             level, message = DiagnosticStatus.WARN, f"{dropped - self._last_dropped} malformed inputs dropped"
@@ -236,10 +239,11 @@ class PolledSubscription:
             self._handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
         self._closed = False
 
-    def take_all(self, limit: int = 100, stamped: bool = False):
+    def take_all(self, limit: int = 100, stamped: bool = False, info: bool = False):
         """The messages received since the last call, oldest first (at most ``limit``; the QoS depth bounds the
         queue anyway).  stamped=True: (message, reception time [ns]) pairs, the time being rmw's
-        received_timestamp (system clock, ns since the epoch).  [] after close()."""
+        received_timestamp (system clock, ns since the epoch); info=True: (message, rmw's message info dict:
+        source_timestamp, received_timestamp [ns], publication_sequence_number) pairs.  [] after close()."""
         out = []
         if self._closed:
             return out
@@ -248,7 +252,7 @@ class PolledSubscription:
                 got = self._handle.take_message(self.msg_type, self.raw)
                 if got is None:
                     break
-                out.append((got[0], got[1]["received_timestamp"]) if stamped else got[0])
+                out.append(got if info else (got[0], got[1]["received_timestamp"]) if stamped else got[0])
         return out
 
     @property

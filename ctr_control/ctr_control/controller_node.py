@@ -33,7 +33,8 @@ Publishes
     the latest refusal or the rules that acted (";"-joined); tip reference / estimate in W0 (frame_id
     "ctr_world"); loop_rate [Hz] and loop_period_p99 [s] over the last second.
   diagnostics (1 Hz): drop counters per input and cause, loop rate, p99, late ticks, gaps, samples the publisher
-    thread could not send, mode.
+    thread could not send, mode, and ``latency.{observation,force}_to_tick_p{50,95}_s``: from the image stamp to
+    the first tick that used the observation / force estimate (the last 256 of each).
 Services
   controller/set_mode (ctr_msgs/srv/SetMode): answered by the tick (ModeMachine) within a few periods.
   controller/auto_orient (std_srvs/Trigger): TOGGLES auto-orient (seed eq. 25 target for theta_L2, driven in
@@ -218,6 +219,12 @@ class ControllerNode(Node):
         s = self.snapshot()
         mode = Mode(s["mode"]).name if s is not None else "starting"
         values.update({"mode": mode, "ticks": self.ticks})
+        # the latency chain's last link: image stamp to the first tick that used its observation / force estimate
+        for key, lat in (("observation", self.rt.observation_latencies()), ("force", self.rt.force_latencies())):
+            if lat:
+                p50, p95 = np.percentile(lat, [50, 95])
+                values[f"latency.{key}_to_tick_p50_s"] = f"{p50:.4f}"
+                values[f"latency.{key}_to_tick_p95_s"] = f"{p95:.4f}"
         level, msg = DiagnosticStatus.OK, f"{mode}, {values['loop_rate_hz']} Hz"
         if s is not None and s["mode"] == Mode.FAULT:
             level, msg = DiagnosticStatus.ERROR, f"FAULT: {s['fault']}"

@@ -1136,9 +1136,10 @@ class ControllerRt {
     taker_.add(estop, [this](rcl_subscription_t* s) { take_estop(s); });
     taker_.add(force, [this](rcl_subscription_t* s) { take_force(s); });
     taker_.add(cf, [this](rcl_subscription_t* s) { take_cf(s); });
-    pub_.start(s_.io_priority);
-    taker_.start(context, s_.io_priority);
-    loop_.start(s_.period, s_.priority, 50, [this](int n, double t) { tick(n, t); }, 0.005, &clock_);
+    pub_.start(s_.io_priority, "ctl-publish");
+    taker_.start(context, s_.io_priority, "ctl-take");
+    loop_.start(s_.period, s_.priority, 50, [this](int n, double t) { tick(n, t); }, 0.005, &clock_,
+                "ctl-tick");
   }
   void stop() {
     loop_.stop();
@@ -1374,9 +1375,9 @@ class ControllerRt {
       has_joints_ = true;
     }
     cmd_.try_read(cmd_in_, cmd_seen_);
-    force_.try_read(force_in_, force_seen_);
+    if (force_.try_read(force_in_, force_seen_)) note_latency(force_lat_, now - force_in_.stamp);
     cf_.try_read(cf_in_, cf_seen_);
-    obs_.try_read(obs_in_, obs_seen_);
+    if (obs_.try_read(obs_in_, obs_seen_) && obs_in_.valid) note_latency(obs_lat_, now - obs_in_.stamp);
     PreparedModel m;
     if (model_.try_read(m, model_seen_)) core_.set_model(m);
     ModeRequest r;
@@ -1424,9 +1425,39 @@ class ControllerRt {
     snap.t = now;
     snap.estop = in.estop;
     snap.known_force = cf_in_.present;
-    snap_.try_write(snap);
+    // for Python's 50 Hz side: every 5th tick (each copy allocates its strings), and at once after a change
+    if (ticks_ % 5 == 0 || snap.state.mode != last_snap_mode_ || pending_.id != last_snap_answer_) {
+      if (snap_.try_write(snap)) {
+        last_snap_mode_ = snap.state.mode;
+        last_snap_answer_ = pending_.id;
+      }
+    }
   }
 
+  // the latency chain's last link: the tick that first used an observation / a force estimate, minus its stamp
+  // (the image's) [s], the last 256 of each, for the node's diagnostics
+  struct LatencyRing {
+    std::array<std::atomic<double>, 256> v{};
+    std::atomic<uint64_t> n{0};
+  };
+  static void note_latency(LatencyRing& r, double x) {
+    uint64_t k = r.n.load(std::memory_order_relaxed);
+    r.v[k % 256].store(x, std::memory_order_relaxed);
+    r.n.store(k + 1, std::memory_order_release);
+  }
+  static std::vector<double> latencies(const LatencyRing& r) {
+    uint64_t n = r.n.load(std::memory_order_acquire);
+    std::vector<double> out;
+    for (uint64_t k = n > 256 ? n - 256 : 0; k < n; ++k) out.push_back(r.v[k % 256].load(std::memory_order_relaxed));
+    return out;
+  }
+
+ public:
+  std::vector<double> observation_latencies() const { return latencies(obs_lat_); }
+  std::vector<double> force_latencies() const { return latencies(force_lat_); }
+
+ private:
+  LatencyRing obs_lat_, force_lat_;
   Core core_;
   std::vector<std::string> names_;
   Settings s_;
@@ -1469,6 +1500,8 @@ class ControllerRt {
   ObservationIn obs_in_;
   ModeRequest pending_;
   uint64_t answered_ = 0, ticks_ = 0;
+  int last_snap_mode_ = -1;
+  uint64_t last_snap_answer_ = 0;
 };
 
 // ---------------------------------------------------------------------------------------------- bindings
@@ -2092,11 +2125,14 @@ PYBIND11_MODULE(_core, m) {
         d["known_force"] = s.known_force;
         return d;
       })
+      .def("observation_latencies", &ControllerRt::observation_latencies)
+      .def("force_latencies", &ControllerRt::force_latencies)
       .def("force_arrivals", [](ControllerRt& r) {
         py::gil_scoped_release nogil;
         return r.force_arrivals();
       })
-      .def("loop_stats", [](ControllerRt& r) { return ctr_rt_py::loop_stats(r.loop()); })
+      .def("loop_stats", [](ControllerRt& r, double w) { return ctr_rt_py::loop_stats(r.loop(), w); },
+           py::arg("window_s") = 1.0)
       .def("drop_counts", [](ControllerRt& r) { return ctr_rt_py::drop_counts(r.drops()); })
       .def("publisher_stats", [](ControllerRt& r) { return ctr_rt_py::publisher_stats(r.publisher()); });
 

@@ -45,6 +45,7 @@ class Monitor:
 
     def __init__(self, node):
         from ctr_msgs.msg import ControllerState, SimGroundTruth
+        from diagnostic_msgs.msg import DiagnosticArray
 
         from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS
 
@@ -54,8 +55,18 @@ class Monitor:
         self.rate = 0.0
         self.p99 = 0.0
         self.mode_changes: list[tuple[float, int]] = []
+        self.diag: dict[str, dict] = {}   # the latest diagnostics values of each node, live (not from the bag)
         node.create_subscription(ControllerState, "controller/state", self._state, LATCHED_QOS)
         node.create_subscription(SimGroundTruth, "sim/ground_truth", self._gt, DEFAULT_QOS)
+        node.create_subscription(DiagnosticArray, "diagnostics", self._diag, DEFAULT_QOS)
+
+    def _diag(self, m):
+        for st in m.status:
+            self.diag[st.name] = {kv.key: kv.value for kv in st.values}
+
+    def live(self, node_part: str, key: str, default=""):
+        """The latest live diagnostics value ``key`` of the node whose name contains ``node_part``."""
+        return next((v.get(key, default) for k, v in self.diag.items() if node_part in k), default)
 
     def _state(self, m):
         if m.mode != self.mode:
@@ -94,6 +105,7 @@ def main(argv=None) -> int:
 
     from ctr_common.bag import Recorder
     from ctr_common.node_util import init_rclpy
+    from ctr_common.proc import CpuMeter
     from ctr_common.testing import isolate_session
     from ctr_sim import report
 
@@ -118,13 +130,17 @@ def main(argv=None) -> int:
                                daemon=True)
     recorder = None
     failure = None
+    cpu, cpu_shares = CpuMeter(), None
     try:
         from std_srvs.srv import Trigger
 
         # the recorder yields to the suite (ctr_common.bag.Recorder: best effort on the 1 kHz streams, its take
         # thread at nice 10): on these 2 cores it took CPU from the microscope, vision and the 1 kHz loops
+        # measured_js/throttled is left out: the driver's decimated copy of measured_js (every 10th sample, for the
+        # 10 Hz nodes), which the bag holds whole; one reader fewer on the driver
         recorder = Recorder(node, run_dir / "bag", all_topics=True,
-                            exclude=r"image_raw|overlay" if a.no_record_images else None,
+                            exclude=r"image_raw|overlay|measured_js/throttled" if a.no_record_images
+                            else r"measured_js/throttled",
                             best_effort_topics=("measured_js", "servo_jv"), nice=10)
         monitor = Monitor(node)
         start_joystick = node.create_client(Trigger, "joystick/start")
@@ -142,10 +158,14 @@ def main(argv=None) -> int:
         if not (answer.done() and answer.result().success):
             raise RuntimeError(f"joystick/start was not accepted: {answer.result() if answer.done() else 'no answer'}")
         joy = next(pr for pr in suite.procs if pr.executable == JOYSTICK.executable)
+        # each node's CPU over the procedure (/proc), the demo's own process (recorder and monitor) among them
+        cpu.start({**{spec.name: pr.pid for spec, pr in zip(suite.nodes, suite.procs)},
+                   "demo (recorder, monitor)": os.getpid()})
         t0 = time.monotonic()
         last_print = 0.0
         while True:
             time.sleep(0.1)
+            cpu.sample()
             t = time.monotonic() - t0
             if t - last_print >= 2.0:
                 print(monitor.line(t), flush=True)
@@ -156,6 +176,7 @@ def main(argv=None) -> int:
                 break
             if joy.popen.poll() is not None:
                 print(f"[demo] joystick script finished at t={t:.1f} s", flush=True)
+                cpu_shares = cpu.stop()
                 time.sleep(1.0)
                 break
             if t > a.timeout:
@@ -186,7 +207,23 @@ def main(argv=None) -> int:
     x_t = _vessel_direction(_share("scene.yaml"))
     summary = report.metrics(run, vessel_direction=x_t, wall_time_s=time.monotonic() - t_wall0)
     summary["node_exit_codes"] = codes
+    # the record: what the recorder never received, per topic (the publishers' sequence numbers); an incomplete bag
+    # is reported as such, and the procedure's outcome then comes from the live run, not from the bag
+    lost = recorder.lost()
+    summary["bag_messages_lost"] = lost
+    summary["bag_complete"] = not any(lost.values())
+    live_delivered = str(monitor.live("microscope", "stent_delivered", "")).lower()
+    if live_delivered in ("true", "false"):
+        summary["stent_delivered_live"] = live_delivered == "true"
+        if not summary["bag_complete"]:
+            summary["stent_delivered"] = summary["stent_delivered_live"]
+    if cpu_shares is not None:
+        summary["cpu_share"] = {k: round(v, 4) for k, v in cpu_shares.items()}
+        summary["cpu_share_total"] = round(cpu.total, 4)
     empty = report.empty_design_topics(run_dir / "bag", images=not a.no_record_images)
+    if not summary["bag_complete"]:
+        print(f"[demo] the record is INCOMPLETE: messages lost {({t: n for t, n in lost.items() if n})}",
+              file=sys.stderr, flush=True)
     summary["bag_topics_without_messages"] = empty
     if empty and not failure:
         failure = f"the bag holds no message of {', '.join(empty)}"
@@ -199,7 +236,7 @@ def main(argv=None) -> int:
     figs = report.figures(run, run_dir, vessel_direction=x_t)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     report.write_report(run_dir, summary, figs)
-    keys = ["stent_delivered", "duration_s", "mode_orient_tip_drift_m", "mode_advance_lateral_error_m",
+    keys = ["stent_delivered", "bag_complete", "cpu_share_total", "duration_s", "mode_orient_tip_drift_m", "mode_advance_lateral_error_m",
             "vision_tip_angle_rms_rad", "vision_tip_angle_rms_all_rad", "vision_tip_position_rms_m",
             "force_magnitude_error_p95_rel",
             "control_rate_hz", "control_period_p99_s", "max_tip_force_n"]

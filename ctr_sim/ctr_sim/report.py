@@ -69,10 +69,14 @@ def load_run(bag_path, frame_times=None) -> RunData:
     rows: dict[str, list] = {k: [] for k in ("gt", "true", "enc", "obs", "force", "state")}
     servo = []
     images = []
+    latency = {"image": [], "observation": [], "force": []}   # bag receive time - header stamp [s]
     wanted = {"/sim/ground_truth", "/sim/true_js", "/measured_js", "/guidewire/observation", "/force/estimate",
               "/controller/state", "/servo_jv", "/diagnostics", "/microscope/image_raw"}
     last_img_t = -1e9
     for topic, _t_ns, m in decode_messages(bag_path, wanted & set(run.topics)):
+        if topic in ("/microscope/image_raw", "/guidewire/observation", "/force/estimate"):
+            latency[topic.split("/")[-1].replace("image_raw", "image").replace("estimate", "force")].append(
+                _t_ns * 1e-9 - _t(m.header))
         if topic == "/sim/ground_truth":
             rows["gt"].append(dict(t=_t(m.header), tip=[m.tip.x, m.tip.y], exit=[m.exit.x, m.exit.y],
                                    tip_angle=m.tip_angle, exit_angle=m.exit_angle,
@@ -111,7 +115,25 @@ def load_run(bag_path, frame_times=None) -> RunData:
             setattr(run, attr, _stack(rows[k]))
     run.servo_t = np.sort(np.array(servo)) if servo else None
     run.frames = images
+    run.latency = {k: np.asarray(v) for k, v in latency.items()}
     return run
+
+
+def latency_chain(run: RunData) -> dict:
+    """The perception latency chain [s], p50 and p95 of each link from the image's stamp: its arrival at the
+    recorder (image), the observation's and the force estimate's arrival (their stamps are the image's), and the
+    first control tick that used the observation / the force estimate (the controller's diagnostics)."""
+    out = {}
+    for key, lat in getattr(run, "latency", {}).items():
+        if lat.size:
+            out[f"image_to_{key}_arrival" if key != "image" else "image_arrival"] = {
+                "p50": round(float(np.percentile(lat, 50)), 5), "p95": round(float(np.percentile(lat, 95)), 5)}
+    ctl = next((v for k, v in run.diag.items() if "controller" in k), {})
+    for key in ("observation", "force"):
+        if f"latency.{key}_to_tick_p95_s" in ctl:
+            out[f"image_to_{key}_used_by_tick"] = {"p50": float(ctl[f"latency.{key}_to_tick_p50_s"]),
+                                                  "p95": float(ctl[f"latency.{key}_to_tick_p95_s"])}
+    return out
 
 
 def mode_intervals(state: Series) -> list[tuple[int, float, float]]:
@@ -306,6 +328,7 @@ def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = Non
         out["operator_paused_s"] = float(joystick["paused_s"])
         out["operator_fault_resets"] = int(float(joystick.get("fault_recoveries", 0)))
         out["operator_gave_up"] = str(joystick.get("gave_up", ""))   # why it stopped the procedure; "" = it did not
+    out["latency_chain_s"] = latency_chain(run)
     if wall_time_s is not None:
         out["duration_s"] = float(wall_time_s)
     elif run.state is not None:
@@ -433,10 +456,27 @@ def write_report(run_dir, summary: dict, figure_paths: list[Path]) -> Path:
     """report.md with the summary table and the figures."""
     run_dir = Path(run_dir)
     lines = ["# ctr-stent demo run", "", f"Run folder: `{run_dir}`", "", "| figure | value |", "|---|---|"]
+    tables = ("mode_timeline", "supervisor_reasons_s", "supervisor_reasons_first_s", "cpu_share", "latency_chain_s",
+              "bag_messages_lost")
     for k, v in summary.items():
-        if k in ("mode_timeline", "supervisor_reasons_s", "supervisor_reasons_first_s"):
+        if k in tables:
             continue
         lines.append(f"| {k} | {v:.6g} |" if isinstance(v, float) else f"| {k} | {v} |")
+    lost = {t: n for t, n in (summary.get("bag_messages_lost") or {}).items() if n}
+    if "bag_messages_lost" in summary:
+        lines += ["", "## The record", ""]
+        lines += (["The bag is complete: no topic lost a message (publishers' sequence numbers)."] if not lost else
+                  ["**The bag is incomplete** (the procedure's own figures above come from the live run where the "
+                   "bag lacks them). Messages lost per topic:", "", "| topic | lost |", "|---|---|"]
+                  + [f"| {t} | {n} |" for t, n in sorted(lost.items())])
+    if summary.get("cpu_share"):
+        lines += ["", "## CPU over the procedure (/proc; 1.0 = one core)", "", "| process | share of a core |",
+                  "|---|---|"]
+        lines += [f"| {k} | {v:.3f} |" for k, v in sorted(summary["cpu_share"].items(), key=lambda kv: -(kv[1] or 0))]
+        lines.append(f"| **total** | {summary.get('cpu_share_total', float('nan')):.3f} |")
+    if summary.get("latency_chain_s"):
+        lines += ["", "## Latency chain from the image's stamp", "", "| link | p50 [ms] | p95 [ms] |", "|---|---|---|"]
+        lines += [f"| {k} | {v['p50'] * 1e3:.1f} | {v['p95'] * 1e3:.1f} |" for k, v in summary["latency_chain_s"].items()]
     if "mode_timeline" in summary:
         lines += ["", "## Mode timeline", "", "| mode | start [s] | end [s] |", "|---|---|---|"]
         t0 = summary["mode_timeline"][0][1] if summary["mode_timeline"] else 0

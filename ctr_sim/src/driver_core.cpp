@@ -266,9 +266,10 @@ class DriverRt {
     ch_throttled_ = pub_throttled ? pub_.add("measured_js/throttled", pub_throttled, names, true, true, true) : -1;
     taker_.add(servo_sub, [this](rcl_subscription_t* s) { take_servo(s); });
     taker_.add(estop_sub, [this](rcl_subscription_t* s) { take_estop(s); });
-    pub_.start(io_priority);
-    taker_.start(context, io_priority);
-    loop_.start(kPeriod, priority, max_catchup_, [this](int n, double t) { tick(n, t); }, 0.005, &clock_);
+    pub_.start(io_priority, "drv-publish");
+    taker_.start(context, io_priority, "drv-take");
+    loop_.start(kPeriod, priority, max_catchup_, [this](int n, double t) { tick(n, t); }, 0.005, &clock_,
+                "drv-tick");
   }
 
   void stop() {
@@ -505,7 +506,8 @@ PYBIND11_MODULE(_driver_core, m) {
              out["last_command_s"] = s.last_command_s;
              return out;
            })
-      .def("loop_stats", [](DriverRt& d) { return ctr_rt_py::loop_stats(d.loop()); })
+      .def("loop_stats", [](DriverRt& d, double w) { return ctr_rt_py::loop_stats(d.loop(), w); },
+           py::arg("window_s") = 1.0)
       .def("drop_counts", [](DriverRt& d) { return ctr_rt_py::drop_counts(d.drops()); })
       .def("publisher_stats", [](DriverRt& d) { return ctr_rt_py::publisher_stats(d.publisher()); })
       .def_property_readonly("accepted", &DriverRt::accepted);

@@ -2,7 +2,8 @@
 //
 // Header-only; no Python, no GIL.  Three threads per real-time node, none of which waits for another:
 //   * RtLoop: the tick, under SCHED_FIFO, sleeping with clock_nanosleep on absolute CLOCK_MONOTONIC deadlines;
-//   * Taker: rcl_wait on the node's real-time subscriptions, rcl_take of each message into its C struct,
+//   * Taker: woken by the middleware's new-message events of the node's real-time subscriptions, rcl_take of
+//     each message into its C struct,
 //     validation, and a hand-over slot per input that the tick reads with try_lock (realtime_tools'
 //     RealtimeBuffer pattern: the tick never blocks on it; a busy slot is read at the next tick);
 //   * JointStatePublisher: the tick leaves the newest sample in a slot (try_lock) and posts a semaphore; the
@@ -101,6 +102,9 @@ inline std::string set_fifo(int prio) {
   return std::string("refused (") + std::strerror(rc) + "); normal priority";
 }
 
+// Name the calling thread (15 characters at most; /proc/<pid>/task/<tid>/comm shows it).
+inline void name_thread(const std::string& name) { pthread_setname_np(pthread_self(), name.substr(0, 15).c_str()); }
+
 // The calling thread at nice value `nice` (Linux: per thread).
 inline void set_nice(int nice) { setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), nice); }
 
@@ -168,15 +172,19 @@ class RtLoop {
   using Tick = std::function<void(int, double)>;
   static constexpr size_t kRing = 4096;
   static constexpr size_t kGaps = 512;
+  static constexpr size_t kBins = 2000;       // period histogram: 10 us bins up to 20 ms, then one overflow bin
+  static constexpr double kBin = 1e-5;        // [s]
 
-  RtLoop() : times_(kRing), gap_t_(kGaps), gap_len_(kGaps) {
+  RtLoop() : times_(kRing), gap_t_(kGaps), gap_len_(kGaps), hist_(kBins + 1) {
     for (auto& x : times_) x.store(NAN, std::memory_order_relaxed);
+    for (auto& x : hist_) x.store(0, std::memory_order_relaxed);
   }
   ~RtLoop() { stop(); }
 
   void start(double period, int priority, int max_catchup, Tick tick, double gap_s = 0.005,
-             const NodeClock* clock = nullptr) {
+             const NodeClock* clock = nullptr, const std::string& name = "rt-tick") {
     clock_ = clock;
+    name_ = name;
     if (running_.load()) return;
     period_ = period;
     max_catchup_ = max_catchup < 1 ? 1 : max_catchup;
@@ -203,12 +211,21 @@ class RtLoop {
   uint64_t ticks() const { return k_.load(); }
   uint64_t errors() const { return errors_.load(); }
   double max_period() const { return max_period_.load(); }
+  double first_tick() const { return first_.load(); }
+  // periods over 1.1 periods since start (a late tick: the loop criterion's count)
+  uint64_t late_periods() const { return late_periods_.load(); }
+  // counts of the periods since start in kBin bins (the last bin: everything from kBins * kBin on)
+  std::vector<uint64_t> histogram() const {
+    std::vector<uint64_t> h(hist_.size());
+    for (size_t i = 0; i < h.size(); ++i) h[i] = hist_[i].load(std::memory_order_relaxed);
+    return h;
+  }
   double period() const { return period_; }
 
-  // tick times of the ring, oldest first (monotonic [s]); NaN-free
-  std::vector<double> tick_times() const {
+  // tick times of the ring, oldest first (monotonic [s]), at most the last max_ticks; NaN-free
+  std::vector<double> tick_times(size_t max_ticks = kRing - 1) const {
     uint64_t k = k_.load(std::memory_order_acquire);
-    size_t m = static_cast<size_t>(std::min<uint64_t>(k, kRing - 1));
+    size_t m = static_cast<size_t>(std::min<uint64_t>(k, std::min(max_ticks, kRing - 1)));
     std::vector<double> out;
     out.reserve(m);
     for (uint64_t i = k - m; i < k; ++i) {
@@ -231,6 +248,7 @@ class RtLoop {
 
  private:
   void run(int priority) {
+    name_thread(name_);
     {
       std::string rt = set_fifo(priority);
       std::lock_guard<std::mutex> lk(m_);
@@ -258,8 +276,12 @@ class RtLoop {
       uint64_t k = k_.load(std::memory_order_relaxed);
       times_[k % kRing].store(t, std::memory_order_relaxed);
       k_.store(k + 1, std::memory_order_release);
+      if (!std::isfinite(prev)) first_.store(t);
       if (std::isfinite(prev)) {
         double dt = t - prev;
+        size_t bin = std::min(static_cast<size_t>(dt / kBin), kBins);
+        hist_[bin].fetch_add(1, std::memory_order_relaxed);
+        if (dt > 1.1 * period_) late_periods_.fetch_add(1, std::memory_order_relaxed);
         if (dt > max_period_.load(std::memory_order_relaxed)) max_period_.store(dt);
         if (dt > gap_s_) {
           uint64_t g = ngaps_.load(std::memory_order_relaxed);
@@ -278,6 +300,7 @@ class RtLoop {
   }
 
   double period_ = 1e-3;
+  std::string name_;
   const NodeClock* clock_ = nullptr;
   int max_catchup_ = 50;
   double gap_s_ = 0.005;
@@ -288,8 +311,10 @@ class RtLoop {
   std::string realtime_ = "not started";
   std::vector<std::atomic<double>> times_;
   std::atomic<uint64_t> k_{0}, late_{0}, lost_{0}, errors_{0}, ngaps_{0};
-  std::atomic<double> max_period_{0.0};
+  std::atomic<double> max_period_{0.0}, first_{NAN};
+  std::atomic<uint64_t> late_periods_{0};
   std::vector<std::atomic<double>> gap_t_, gap_len_;
+  std::vector<std::atomic<uint64_t>> hist_;
 };
 
 // A hand-over slot between a writer that may wait and a real-time reader that must not (RealtimeBuffer):
@@ -400,9 +425,10 @@ class JointStatePublisher {
     return static_cast<int>(channels_.size()) - 1;
   }
 
-  void start(int priority) {
+  void start(int priority, const std::string& name = "rt-publish") {
     stop_.store(false);
-    thread_ = std::thread([this, priority] {
+    thread_ = std::thread([this, priority, name] {
+      name_thread(name);
       if (priority > 0) set_fifo(priority);
       run();
     });
@@ -470,66 +496,88 @@ class JointStatePublisher {
   std::atomic<bool> stop_{false};
 };
 
-// The taking thread of a real-time node: rcl_wait on its subscriptions, then each handler takes what arrived.
+// The taking thread of a real-time node.  Each subscription's middleware callback (rcl's on-new-message
+// event, the one rclpy's EventsExecutor uses) only flags its subscription and posts a semaphore; the thread then
+// takes what arrived with non-blocking rcl_take calls and runs the handlers.  No rcl_wait: it rebuilt and attached
+// a wait set at every 1 kHz message.  A 20 ms timeout also looks at every subscription (an event lost or a
+// message already queued when the callback was set).
 class Taker {
  public:
   using Handler = std::function<void(rcl_subscription_t*)>;
-  ~Taker() { stop(); }
-  void add(uintptr_t subscription, Handler h) {
-    subs_.push_back(reinterpret_cast<rcl_subscription_t*>(subscription));
-    handlers_.push_back(std::move(h));
+  Taker() { sem_init(&sem_, 0, 0); }
+  ~Taker() {
+    stop();
+    sem_destroy(&sem_);
   }
-  void start(uintptr_t context, int priority) {
-    ctx_ = reinterpret_cast<rcl_context_t*>(context);
+  void add(uintptr_t subscription, Handler h) {
+    auto e = std::make_unique<Entry>();
+    e->sub = reinterpret_cast<rcl_subscription_t*>(subscription);
+    e->handler = std::move(h);
+    e->owner = this;
+    entries_.push_back(std::move(e));
+  }
+  void start(uintptr_t /*context*/, int priority, const std::string& name = "rt-take") {
     stop_.store(false);
-    thread_ = std::thread([this, priority] {
+    for (auto& e : entries_) {
+      if (rcl_subscription_set_on_new_message_callback(e->sub, &Taker::on_new_message, e.get()) != RCL_RET_OK) {
+        rcutils_reset_error();
+        errors_.fetch_add(1);
+      }
+    }
+    thread_ = std::thread([this, priority, name] {
+      name_thread(name);
       if (priority > 0) set_fifo(priority);
       run();
     });
   }
+  // Unset the callbacks, then stop the thread (before the subscriptions are destroyed).
   void stop() {
+    if (!thread_.joinable()) return;
+    for (auto& e : entries_)
+      if (rcl_subscription_set_on_new_message_callback(e->sub, nullptr, nullptr) != RCL_RET_OK) rcutils_reset_error();
     stop_.store(true);
-    if (thread_.joinable()) thread_.join();
+    sem_post(&sem_);
+    thread_.join();
   }
-  uint64_t wait_errors() const { return wait_errors_.load(); }
+  uint64_t wait_errors() const { return errors_.load(); }
 
  private:
-  void run() {
-    rcl_wait_set_t ws = rcl_get_zero_initialized_wait_set();
-    if (rcl_wait_set_init(&ws, subs_.size(), 0, 0, 0, 0, 0, ctx_, rcl_get_default_allocator()) != RCL_RET_OK) {
-      rcutils_reset_error();
-      wait_errors_.fetch_add(1);
-      return;
-    }
-    while (!stop_.load()) {
-      bool ok = rcl_wait_set_clear(&ws) == RCL_RET_OK;
-      for (auto* s : subs_) ok = ok && rcl_wait_set_add_subscription(&ws, s, nullptr) == RCL_RET_OK;
-      if (!ok) {
-        rcutils_reset_error();
-        wait_errors_.fetch_add(1);
-        std::this_thread::sleep_for(std::chrono::milliseconds(1));
-        continue;
-      }
-      rcl_ret_t rc = rcl_wait(&ws, RCL_MS_TO_NS(20));
-      if (rc == RCL_RET_TIMEOUT) continue;
-      if (rc != RCL_RET_OK) {
-        rcutils_reset_error();
-        wait_errors_.fetch_add(1);
-        std::this_thread::sleep_for(std::chrono::milliseconds(1));
-        continue;
-      }
-      for (size_t i = 0; i < subs_.size(); ++i)
-        if (ws.subscriptions[i]) handlers_[i](subs_[i]);
-    }
-    if (rcl_wait_set_fini(&ws) != RCL_RET_OK) rcutils_reset_error();
+  struct Entry {
+    rcl_subscription_t* sub = nullptr;
+    Handler handler;
+    Taker* owner = nullptr;
+    std::atomic<bool> pending{true};
+  };
+
+  static void on_new_message(const void* user_data, size_t) {
+    auto* e = static_cast<Entry*>(const_cast<void*>(user_data));
+    e->pending.store(true, std::memory_order_release);
+    sem_post(&e->owner->sem_);
   }
 
-  rcl_context_t* ctx_ = nullptr;
-  std::vector<rcl_subscription_t*> subs_;
-  std::vector<Handler> handlers_;
+  void run() {
+    while (!stop_.load()) {
+      timespec ts{};
+      clock_gettime(CLOCK_REALTIME, &ts);
+      ts.tv_nsec += 20000000L;
+      if (ts.tv_nsec >= 1000000000L) {
+        ts.tv_nsec -= 1000000000L;
+        ts.tv_sec += 1;
+      }
+      bool woken = sem_timedwait(&sem_, &ts) == 0;
+      while (sem_trywait(&sem_) == 0) {  // one pass serves every post so far
+      }
+      if (stop_.load()) break;
+      for (auto& e : entries_)
+        if (!woken || e->pending.exchange(false, std::memory_order_acq_rel)) e->handler(e->sub);
+    }
+  }
+
+  std::vector<std::unique_ptr<Entry>> entries_;
+  sem_t sem_;
   std::thread thread_;
   std::atomic<bool> stop_{false};
-  std::atomic<uint64_t> wait_errors_{0};
+  std::atomic<uint64_t> errors_{0};
 };
 
 // Take every message waiting on sub into msg (a C struct of the subscription's type), calling f(msg) for each.

@@ -12,12 +12,14 @@ namespace ctr_rt_py {
 
 namespace py = pybind11;
 
-// {"times": tick times [monotonic s] of the last ~4 s, "now": monotonic now [s], "late_ticks", "lost_periods",
+// {"times": tick times [monotonic s] of the last window_s (at most ~4 s), "now": monotonic now [s], "late_ticks", "lost_periods",
 //  "ticks", "errors", "max_period": longest period since start [s], "gaps": [(end time, length)] of periods over
-//  5 ms, "realtime": the thread's scheduling}
-inline py::dict loop_stats(ctr_rt::RtLoop& loop) {
+//  5 ms, "realtime": the thread's scheduling, "first": the first tick's time, "late_periods": periods over 1.1
+//  periods since start, "hist": the periods since start in "hist_bin" [s] bins (the last one: overflow)}
+inline py::dict loop_stats(ctr_rt::RtLoop& loop, double window_s = 1.0) {
   py::dict d;
-  d["times"] = loop.tick_times();
+  size_t n = static_cast<size_t>(std::ceil(window_s / loop.period())) + 2;
+  d["times"] = loop.tick_times(n);
   d["now"] = ctr_rt::monotonic_now();
   d["late_ticks"] = loop.late_ticks();
   d["lost_periods"] = loop.lost_periods();
@@ -27,6 +29,10 @@ inline py::dict loop_stats(ctr_rt::RtLoop& loop) {
   d["gaps"] = loop.gaps();
   d["realtime"] = loop.realtime();
   d["period"] = loop.period();
+  d["first"] = loop.first_tick();
+  d["late_periods"] = loop.late_periods();
+  d["hist"] = loop.histogram();
+  d["hist_bin"] = ctr_rt::RtLoop::kBin;
   return d;
 }
 
@@ -81,7 +87,7 @@ inline void bind_reference_loop(py::module_& m) {
       .def(py::init<>())
       .def("start", &ReferenceLoop::start, py::arg("period"), py::arg("priority"))
       .def("stop", &ReferenceLoop::stop, py::call_guard<py::gil_scoped_release>())
-      .def("loop_stats", [](ReferenceLoop& r) { return loop_stats(r.loop()); });
+      .def("loop_stats", [](ReferenceLoop& r, double w) { return loop_stats(r.loop(), w); }, py::arg("window_s") = 1.0);
 }
 
 }  // namespace ctr_rt_py
