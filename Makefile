@@ -2,20 +2,29 @@
 SHELL := /bin/bash
 VENV := .venv
 PY := $(VENV)/bin/python
-# Nothing leaves the loopback interface (../shared/ENVIRONMENT.md "The network").
+# Nothing leaves the loopback interface (docs/environment.md "The network").
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PYTHONDONTWRITEBYTECODE := 1
 PYTEST_ARGS ?=
 
-.PHONY: setup test demo bench soak lock clean
+.PHONY: setup test test-fast lint demo bench soak lock clean
 
 setup:
 	@bash tools/setup_env.sh
 
 # Every test: unit tests of the plain modules, node tests in-process, system and bag-replay tests.
 # The pytest session picks a ROS_DOMAIN_ID of its own (tests/conftest.py), so two runs never talk.
-test: setup
+test: setup lint
 	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python -m pytest $(PYTEST_ARGS)
+
+# The plain modules and the in-process node tests only (no process-level system tests): a minute or two.
+test-fast: setup lint
+	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python -m pytest -m "not system" \
+		ctr_common ctr_kinematics ctr_vision ctr_force ctr_control ctr_sim $(PYTEST_ARGS)
+
+# ruff (configuration: ruff.toml)
+lint: setup
+	@$(VENV)/bin/ruff check .
 
 demo: setup
 	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python -m ctr_sim.demo

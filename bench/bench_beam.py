@@ -86,7 +86,8 @@ def main():
     t_interp = statistics.median(median_time(lambda f=fresh(th): interp.shape(f(), n, s, L)) for th, n in CASES)
     t_quad = statistics.median(median_time(lambda: quadrature_shape(th, n), repeats=3) for th, n in CASES[::4])
     t_quad_tip = statistics.median(
-        median_time(lambda: quad(lambda t: 1 / math.sqrt(math.sin(th) - n * math.cos(th) - math.sin(t) + n * math.cos(t)), 0, th)) for th, n in CASES[::4]
+        median_time(lambda: quad(lambda t: 1 / math.sqrt(math.sin(th) - n * math.cos(th) - math.sin(t)
+                                 + n * math.cos(t)), 0, th)) for th, n in CASES[::4]
     )
     # accuracy of the measured methods against the closed form (max position error / length)
     errs_q, errs_i = [], []
@@ -102,7 +103,8 @@ def main():
         ("tip from load (cantilever_from_load)", t_load, "A5 by quad (P only)", t_quad_tip, "-"),
         ("exact 1000-pt shape (fresh beam)", t_shape, "quad A5 + solve_ivp shape", t_quad, "<= 0.2 ms"),
         ("exact 1000-pt shape (cached beam)", t_shape_cached, "quad A5 + solve_ivp shape", t_quad, "<= 0.2 ms"),
-        ("seed interpolation 1000-pt shape", t_interp, "quad A5 + solve_ivp shape", t_quad, "seed: 0.17-0.21 ms (MATLAB)"),
+        ("seed interpolation 1000-pt shape", t_interp, "quad A5 + solve_ivp shape", t_quad,
+         "seed: 0.17-0.21 ms (MATLAB)"),
     ]
     print(f"{'figure':40s} {'ours [us]':>12s} {'seed-method stand-in':28s} {'[us]':>12s} {'ratio':>8s}  goal")
     for name, ours, ref_name, ref, goal in rows:

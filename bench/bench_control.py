@@ -15,7 +15,6 @@ Run: python bench/bench_control.py  [--seconds 20]  (in the project's environmen
 """
 import argparse
 import math
-import os
 import statistics
 import sys
 import time
@@ -200,7 +199,7 @@ def main():
     if args.no_node:
         return
     print(f"controller_node loop with ctr_sim driver_node, {args.seconds:.0f} s "
-          "(goal: 1000 Hz, period p99 <= 1.15 ms; ENVIRONMENT.md: 1000.0 Hz, p99 1.0-1.15 ms)")
+          "(goal: the loop criterion against the reference loop of the same run, docs/timing.md)")
     res = bench_node(args.seconds)
     if res is None:
         return

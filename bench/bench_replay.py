@@ -68,7 +68,8 @@ def main() -> int:
     node = Node("bench_replay_player")
     try:  # (the player node is not spun: publishing needs no executor)
         time.sleep(2.0)
-        print(f"{'session':<16}{'player':<25}{'messages':>9}{'p50 [ms]':>10}{'p99 [ms]':>10}{'max [ms]':>10}   goal p99")
+        print(f"{'session':<16}{'player':<25}{'messages':>9}{'p50 [ms]':>10}{'p99 [ms]':>10}"
+              f"{'max [ms]':>10}   goal p99")
         for path in sessions:
             for name, fn in (("ctr_common.bag.play", lambda p: bag.play(node, p, clock=True,
                                                                           wait_for_subscribers_s=5.0)),

@@ -7,7 +7,7 @@
 2. Driver loop.  driver_node and microscope_node are started as their own processes (ctr_common.launch.start_node)
    in a ROS_DOMAIN_ID reserved for this run; the achieved loop rate and period p99 over the last second are read
    from the driver's diagnostics, (a) with the driver alone and (b) while the microscope node renders at 10 Hz and
-   30 Hz.  Goal: 1000 Hz, p99 <= 1.15 ms (../shared/ENVIRONMENT.md, 2 cores).  Baseline measured in the same run:
+   30 Hz.  Goal: 1000 Hz, p99 <= 1.15 ms (docs/environment.md, 2 cores).  Baseline measured in the same run:
    the seed-style fixed-rate loop as a ROS user would first write it, a 1 kHz rclpy timer on a
    SingleThreadedExecutor doing the same model step (the seed gives no software; its loop is "1 kHz").
 

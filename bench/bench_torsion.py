@@ -135,9 +135,11 @@ def main():
     print(f"{'rigid model (eq. 7, exact arcs)':58s} {t_rigid * 1e3:8.3f} ms")
     print(f"ratio seed-warm / solve_tubes-warm: {t_seed_w / t_warm:.1f}x;  cold: {t_seed_c / t_cold:.1f}x")
     print(f"tip |solve_tubes - seed method| at -150 deg: {np.linalg.norm(ref.tip_position - p_seed) * 1e9:.2f} nm")
-    print(f"tip |compliant - rigid| at -150 deg: {np.linalg.norm(ref.tip_position - rigid_tip(tubes, psi)[0]) * 1e3:.2f} mm")
-    print(f"cold start landed on {'the same' if np.allclose(s_cold.tip_position, s_warm.tip_position, atol=1e-6) else 'another'}"
-          f" equilibrium as the continuation (several exist, seeds/README.md)")
+    gap = np.linalg.norm(ref.tip_position - rigid_tip(tubes, psi)[0])
+    print(f"tip |compliant - rigid| at -150 deg: {gap * 1e3:.2f} mm")
+    same = np.allclose(s_cold.tip_position, s_warm.tip_position, atol=1e-6)
+    print(f"cold start landed on {'the same' if same else 'another'}"
+          f" equilibrium as the continuation (several exist, docs/seeds.md)")
     del p_seed_w, p_seed_c, p_rigid
 
 

@@ -39,7 +39,8 @@ def main():
     print(f"  goal median <= 5 ms: {'met' if med <= 5 else 'NOT met'}; seed 10 Hz MATLAB budget 100 ms: "
           f"{100.0 / med:.1f}x faster than the budget")
     # the fit of a wire through the hole (modes I and II, the vision node's load_in_vessel "transverse"): no axial
-    # load, and the search for the hole along a wire fed on into the channel (ctr_vision.evaluate.draw_through_hole_frame)
+    # load, and the search for the hole along a wire fed on into the channel
+    # (ctr_vision.evaluate.draw_through_hole_frame)
     from ctr_vision.evaluate import draw_through_hole_frame
 
     rng = np.random.default_rng(3)

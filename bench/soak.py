@@ -5,7 +5,8 @@ dropped messages.
 
 Starts the bringup's "sim" configuration (ctr_sim.bringup.Suite, share/ctr_sim/config/suite.yaml) with the
 scripted joystick looping (loop: true, exit_when_done: false), in a ROS_DOMAIN_ID of its own (reserved like a test
-session's, ctr_common.testing.isolate_session).  Every --sample-s seconds it prints, per node: RSS [MB] (VmRSS of /proc/<pid>/status) and
+session's, ctr_common.testing.isolate_session).  Every --sample-s seconds it prints, per node: RSS [MB] (VmRSS of
+/proc/<pid>/status) and
 the total of its '<topic>.dropped' diagnostics counters; for the controller: loop rate [Hz] and period p99 [ms]
 (controller/state) and its late_ticks (diagnostics: periods skipped because a tick came more than a period late,
 i.e. a control period longer than 2 ms).  The probe subscribes only what it reports (controller/state at 50 Hz,

@@ -3,7 +3,7 @@
 <package format="3">
   <name>ctr_common</name>
   <version>0.1.0</version>
-  <description>Node plumbing shared by every ctr-stent node: QoS profiles of DESIGN.md, input validation with counted drops, diagnostics, and the process launcher behind ctr-run, the bringup and the tests.</description>
+  <description>Node plumbing shared by every ctr-stent node: QoS profiles of docs/architecture.md, input validation with counted drops, diagnostics, and the process launcher behind ctr-run, the bringup and the tests.</description>
   <maintainer email="ctr-stent@example.org">ctr-stent developers</maintainer>
   <license>Apache-2.0</license>
 

@@ -23,7 +23,9 @@ setup(
         ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
     ],
     # the simulated driver's 1 kHz tick (src/driver_core.cpp; ctr_sim.axes documents the model)
-    ext_modules=[rt_build.extension("ctr_sim._driver_core", [str(Path(__file__).resolve().parent / "src" / "driver_core.cpp")], ["sensor_msgs", "std_msgs"])],
+    ext_modules=[rt_build.extension("ctr_sim._driver_core",
+                                    [str(Path(__file__).resolve().parent / "src" / "driver_core.cpp")],
+                                    ["sensor_msgs", "std_msgs"])],
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="ctr-stent developers",

@@ -3,8 +3,8 @@ tests/test_faults.py, bench/soak.py).
 
 Every bad message has exactly ONE defect, named by its `kind`, and `expected_cause` says under which diagnostics
 cause (ctr_common.validate.InputError.cause) the consuming nodes count it.  Stamps are built from `now_s`, the
-sender's ROS time [s] (all processes share the system clock).  SI units as in DESIGN.md: joints [m], velocities
-[m/s], angles [rad], forces [N].
+sender's ROS time [s] (all processes share the system clock).  SI units as in docs/architecture.md: joints [m],
+velocities [m/s], angles [rad], forces [N].
 
     good_joint_state(now_s, positions)                      measured_js / sim/true_js / servo_jv (field=...)
     bad_joint_state(kind, now_s, positions, field)          JOINT_KINDS
@@ -526,7 +526,8 @@ def velocity_limits(robot_yaml=None) -> dict[str, float]:
 
     import yaml
 
-    path = Path(robot_yaml) if robot_yaml else Path(__file__).resolve().parents[1] / "ctr_kinematics" / "config" / "robot.yaml"
+    default = Path(__file__).resolve().parents[1] / "ctr_kinematics" / "config" / "robot.yaml"
+    path = Path(robot_yaml) if robot_yaml else default
     doc = yaml.safe_load(path.read_text())
     table = doc.get("joints") or doc.get("joint_limits") or {}
     return {j: float(table[j]["max_velocity"]) for j in JOINTS}

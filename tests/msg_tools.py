@@ -62,7 +62,8 @@ def plain(m):
     if hasattr(m, "__dataclass_fields__"):
         import dataclasses  # fields() leaves out the ClassVar constants (e.g. MODE_IDLE) rosbags declares
 
-        return {f.name: plain(getattr(m, f.name)) for f in dataclasses.fields(m) if f.name != "__msgtype__" and not f.name.isupper()}
+        return {f.name: plain(getattr(m, f.name)) for f in dataclasses.fields(m)
+                if f.name != "__msgtype__" and not f.name.isupper()}
     if isinstance(m, (list, tuple, np.ndarray)) or type(m).__name__ == "array":
         return [plain(x) for x in m]
     if isinstance(m, (np.generic,)):

@@ -2,7 +2,6 @@
 original timing, and fail clearly (never hang) on damaged or foreign bags."""
 import shutil
 import subprocess
-import threading
 import time
 
 import numpy as np

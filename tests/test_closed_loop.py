@@ -48,7 +48,7 @@ def orient_runs():
     cases = {"correction on": {}, "correction off": dict(correction=False),
              "eq. 28, correction off": dict(correction=False, compensation="seed_eq28")}
     runs = {name: run_orient(**kw) for name, kw in cases.items()}
-    for name, (cl, log) in runs.items():
+    for name, (_cl, log) in runs.items():
         print(f"mode I drift, {name}: {log.orient_drift() * 1e3:.4f} mm")
     return runs
 

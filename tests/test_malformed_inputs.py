@@ -216,7 +216,7 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
     answers: list = []
 
     def ask_bad_modes():
-        for rep in range(4):
+        for _ in range(4):
             for kind, req in fm.bad_set_mode_requests():
                 if stop.is_set():
                     return

@@ -17,6 +17,7 @@ from ctr_common.rt import loop_criterion, whole_run, whole_run_from_values  # no
 from ctr_common.testing import NodeProcesses, RosTestContext  # noqa: E402
 from ctr_control._core import ReferenceLoop  # noqa: E402
 
+pytestmark = pytest.mark.system
 GAP_S = 0.005
 
 

@@ -4,7 +4,6 @@ the loopback and no process opens a Fast DDS shared-memory port, whose interproc
 import subprocess
 import sys
 import textwrap
-import time
 
 import pytest
 

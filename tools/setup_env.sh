@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Create or refresh the project's environment in .venv (idempotent; fast when nothing changed).
 #   1. the virtual environment and the pinned dependencies of requirements.lock;
-#   2. the repair of the ROS wheels' hard-coded build paths (../shared/ENVIRONMENT.md, pitfall 1);
+#   2. the repair of the ROS wheels' hard-coded build paths (docs/environment.md, pitfall 1);
 #   3. ctr_msgs built by rosidl and installed into the venv prefix (imports with nothing set);
 #   4. the Python packages built with colcon --symlink-install into the venv prefix: node executables at
 #      .venv/lib/<package>/<executable> and the ament index markers, exactly where `ros2 run` looks, and the
@@ -112,7 +112,7 @@ if ! stamp_ok pkgs "$h_pkgs" || [ "$missing" = 1 ]; then
   stamp_set pkgs "$h_pkgs"
 fi
 
-# 5. activation: the ROS environment of DESIGN.md "The project's environment"
+# 5. activation: the ROS environment of docs/environment.md
 if ! grep -q "ctr-stent environment" "$VENV/bin/activate"; then
   cat >> "$VENV/bin/activate" <<'ACT'
 

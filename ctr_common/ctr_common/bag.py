@@ -275,7 +275,8 @@ class Recorder:
     measured_js, servo_jv, measured_js/throttled and sim/true_js: driver process 76.6 % of a core with the reader
     reliable, 58.7 % best effort; controller 77.8 / 72.8 %; ~41 / ~48 % without the reader).  ``nice`` (0-19)
     lowers the take thread's priority, so that the suite's nodes get the CPU first and the recorder what is left
-    (what it then loses shows in the bag's message counts, never as a delay in the suite).
+    (what it then loses shows in the bag's message counts, never as a delay in the suite).  ``depths`` gives
+    single topics a reader history of their own (the 1 kHz streams: several seconds of a stalled take).
 
     ``lost()`` gives, per topic, the messages the subscriptions never received (SequenceGaps over the publishers'
     sequence numbers); close() stores them in the bag's metadata (``LOST_KEY``).
@@ -283,7 +284,7 @@ class Recorder:
 
     def __init__(self, node, path, topics=None, all_topics: bool = False, exclude: str | None = None,
                  depth: int = 1000, take_period_s: float = 0.01, discover_period_s: float = 0.2,
-                 best_effort_topics: tuple = (), nice: int = 0):
+                 best_effort_topics: tuple = (), nice: int = 0, depths: dict | None = None):
         if not (depth >= 1 and take_period_s > 0 and discover_period_s > 0):
             raise ValueError(f"depth >= 1, take_period_s > 0 and discover_period_s > 0 needed, got {depth}, "
                              f"{take_period_s}, {discover_period_s}")
@@ -294,6 +295,9 @@ class Recorder:
         self.wanted = None if all_topics else {node.resolve_topic_name(t) for t in (topics or [])}
         self.exclude = re.compile(exclude) if exclude else None
         self.depth = int(depth)
+        self.depths = {node.resolve_topic_name(t): int(d) for t, d in (depths or {}).items()}
+        if any(d < 1 for d in self.depths.values()):
+            raise ValueError(f"depths must be >= 1, got {depths!r}")
         self.best_effort = {node.resolve_topic_name(t) for t in best_effort_topics}
         self.nice = int(nice)
         self.subs = {}
@@ -331,7 +335,8 @@ class Recorder:
                 # node subscribed before the microscope node published); a later poll subscribes
                 continue
             sub = PolledSubscription(self.node, cls, topic,
-                                     _qos_for(self.node, topic, self.depth, topic in self.best_effort), raw=True)
+                                     _qos_for(self.node, topic, self.depths.get(topic, self.depth),
+                                              topic in self.best_effort), raw=True)
             with self._lock:
                 self.subs[topic] = sub
 
@@ -348,7 +353,7 @@ class Recorder:
         got = []
         for topic, sub in subs:
             gaps = self.gaps.setdefault(topic, SequenceGaps())
-            for raw, info in sub.take_all(limit=self.depth, info=True):
+            for raw, info in sub.take_all(limit=self.depths.get(topic, self.depth), info=True):
                 gaps.add(info.get("publication_sequence_number"))
                 got.append((info["received_timestamp"], topic, raw))
         got.sort(key=lambda m: m[0])  # in time order within a take (a reader sorts across chunks anyway)

@@ -1,8 +1,8 @@
-"""DeadlineLoop: a fixed-rate loop on a dedicated thread with a perf_counter deadline clock (pure: no rclpy).
+"""DeadlineLoop: a fixed-rate loop on a Python thread with a perf_counter deadline clock (pure: no rclpy).
 
-The 1 kHz loops of the suite (the simulated driver, the controller, the microscope's camera) run on it
-(../shared/ENVIRONMENT.md measured this design at 1000.0 Hz, period p99 ~1.0-1.15 ms on these 2 cores, where a
-1 kHz rclpy timer skips ticks).
+The Python side's fixed-rate loops run on it (the microscope's camera, the bag player's clock); the 1 kHz ticks
+of the controller and of the simulated driver are compiled (ctr_common/include/ctr_common/rt.hpp).  Also the
+loops' shared window estimator (``window_stats``) and the SCHED_FIFO helper.
 """
 from __future__ import annotations
 
@@ -60,8 +60,8 @@ class DeadlineLoop:
     n >= 1 is the number of periods since the previous call: 1 normally; when a tick is late by more than a period
     the deadline skips forward to the next one still ahead (no burst of catch-up calls) and n says how many
     periods elapsed (at most ``max_catchup``), so a simulation can keep pace with the clock.  The thread sleeps
-    until ``spin_s`` before the deadline and spin-waits the rest (../shared/ENVIRONMENT.md: 1000.0 Hz, p99 about
-    1.0-1.15 ms on 2 cores; a 0.1 ms spin measured here: 1000.0 Hz, p99 1.00 ms at ~5 % CPU, where a 0.4 ms spin
+    until ``spin_s`` before the deadline and spin-waits the rest (a 0.1 ms spin: 1000.0 Hz, p99 1.00 ms at ~5 % CPU
+    on 2 cores, where a 0.4 ms spin
     costs 25 % of a core and lost ticks under load).  spin_s=None (default): 0.1 ms at normal priority, none
     under SCHED_FIFO, where the kernel wakes the thread in time (measured with two busy processes on the 2
     cores, empty tick: spin 0: 1000.0 Hz, p99 1.008-1.012 ms, 1.6-2.0 % of a core; spin 0.1 ms: p99 1.004 ms,

@@ -16,7 +16,7 @@ import numpy as np
 from ctr_common.validate import (InputError, check_stamp, joint_map, require_finite, require_frame, require_in_order,
                                  stamp_seconds)
 
-FRAME_O = "ctr_O"          # frame O: the support-tube tip (DESIGN.md "Robot model")
+FRAME_O = "ctr_O"          # frame O: the support-tube tip (docs/architecture.md "Robot model")
 FRAME_WORLD = "ctr_world"  # frame W: the world = stage frame
 
 # controller/state's modes (ctr_msgs/ControllerState.mode, ctr_control.modes.Mode) in which the procedure has the

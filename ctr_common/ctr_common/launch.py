@@ -3,7 +3,7 @@
 No rclpy here: this module is used by the bringup, by `ctr-run` (the `ros2 run` of the project's environment,
 which has no ros2cli) and by the tests.
 
-Network hygiene (../shared/ENVIRONMENT.md "The network"): every process started here gets
+Network hygiene (docs/environment.md "The network"): every process started here gets
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the caller's environment explicitly opted in to a wider range
 with CTR_ALLOW_SUBNET=1, and inherits the caller's ROS_DOMAIN_ID.
 """
@@ -37,7 +37,8 @@ def find_executable(package: str, executable: str) -> Path:
                                  f"(AMENT_PREFIX_PATH={os.environ.get('AMENT_PREFIX_PATH', '')!r})") from exc
     path = prefix / "lib" / package / executable
     if not (path.is_file() and os.access(path, os.X_OK)):
-        have = sorted(p.name for p in (prefix / "lib" / package).glob("*")) if (prefix / "lib" / package).is_dir() else []
+        lib = prefix / "lib" / package
+        have = sorted(p.name for p in lib.glob("*")) if lib.is_dir() else []
         raise ExecutableNotFound(f"package '{package}' has no executable '{executable}' at {path}; it has: {have}")
     return path
 

@@ -1,4 +1,5 @@
-"""rclpy plumbing shared by every ctr-stent node: DESIGN.md's QoS, diagnostics at 1 Hz, counted drops, main()."""
+"""rclpy plumbing shared by every ctr-stent node: the QoS of docs/architecture.md, diagnostics at 1 Hz, counted drops,
+main()."""
 from __future__ import annotations
 
 import os
@@ -19,7 +20,7 @@ from ctr_common import dds
 from ctr_common.inputs import wire_through_hole
 from ctr_common.validate import DropCounter, InputError
 
-# DESIGN.md "QoS": images best effort keep last 2; servo_jv and measured_js reliable keep last 1;
+# docs/architecture.md "Topics": images best effort keep last 2; servo_jv and measured_js reliable keep last 1;
 # estop and controller/state transient local; everything else reliable, keep last 10.
 IMAGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
@@ -39,7 +40,8 @@ def now_seconds(node: Node) -> float:
 class Diagnostics:
     """Publishes one DiagnosticStatus for a node on `diagnostics` at 1 Hz, with its drop counters.
 
-    `status_fn()` may return (level, message, {key: value}) with level one of DiagnosticStatus.OK/WARN/ERROR (bytes) to add node-specific health; the worst of it and the
+    `status_fn()` may return (level, message, {key: value}) with level one of DiagnosticStatus.OK/WARN/ERROR
+    (bytes) to add node-specific health; the worst of it and the
     counters' state (WARN when anything was dropped in the last period) is reported.
     """
 
@@ -93,7 +95,7 @@ def default_executor():
     """rclpy's EventsExecutor (C++, event driven), or SingleThreadedExecutor with CTR_EXECUTOR=single.
 
     Measured in the whole suite on 2 cores: SingleThreadedExecutor rebuilds its wait set on every spin_once and,
-    with a 1 kHz measured_js, fell seconds behind (messages 0.1-6 s old on arrival). ../shared/ENVIRONMENT.md
+    with a 1 kHz measured_js, fell seconds behind (messages 0.1-6 s old on arrival). docs/environment.md
     pitfall 9: an exception inside an EventsExecutor callback does not stop spin(); run() therefore spins with
     spin_once and stops through a flag, and the nodes' callbacks catch their input errors themselves.
     """
@@ -270,8 +272,8 @@ class JointFeed:
     """measured_js for a node that places its (10 Hz) inputs in time: the vision, Jacobian and force nodes.
 
     Subscribes the joint states named by the parameter ``joints_topic`` (declared here): measured_js (1 kHz,
-    DESIGN.md) by default, or the simulated driver's 100 Hz measured_js/throttled, which is enough to place 10 Hz
-    frames.  The subscription is a ``PolledSubscription`` with a deep queue (``depth`` messages, reliable): no
+    docs/architecture.md) by default, or the simulated driver's 100 Hz measured_js/throttled, which is enough to place
+    10 Hz frames.  The subscription is a ``PolledSubscription`` with a deep queue (``depth`` messages, reliable): no
     executor callback per message, and no sample overwritten before it is read, as a keep-last-1 reader loses them
     whenever its node is busy (measured in tests/test_malformed_inputs.py: the Jacobian node lost 760 of 2111
     measured_js messages and dropped 12 observations for joint gaps).  ``update()`` takes everything received,
@@ -283,7 +285,7 @@ class JointFeed:
     def __init__(self, node: Node, history, max_age_s: float, depth: int = 1000, drain_period_s: float = 0.05):
         from sensor_msgs.msg import JointState
 
-        topic = declare(node, "joints_topic", "measured_js", "joint-state topic: measured_js (1 kHz, DESIGN.md), "
+        topic = declare(node, "joints_topic", "measured_js", "joint-state topic: measured_js (1 kHz), "
                         "or the simulated driver's 100 Hz measured_js/throttled, which is enough to place this "
                         "node's 10 Hz frames")
         self.node, self.history, self.max_age_s, self.depth = node, history, float(max_age_s), int(depth)

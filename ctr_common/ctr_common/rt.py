@@ -150,7 +150,8 @@ def loop_criterion(loop: dict, reference: dict, period_s: float = 1e-3) -> dict:
     unmatched = [(t, g) for t, g in inside if not any(abs(t - r) <= 0.005 for r in ref_gaps)]
     out = {
         "rate": (abs(loop["rate_hz"] - f) <= 2e-4 * f,
-                 f"whole-run rate {loop['rate_hz']:.3f} Hz (within 0.02 % of {f:g}: {0.9998 * f:.1f}-{1.0002 * f:.1f})"),
+                 f"whole-run rate {loop['rate_hz']:.3f} Hz (within 0.02 % of {f:g}: "
+                 f"{0.9998 * f:.1f}-{1.0002 * f:.1f})"),
         "late": (loop["late_periods"] <= 1.5 * reference["late_periods"] + 10,
                  f"late periods (> {1.1 * period_s * 1e3:.2f} ms) {loop['late_periods']} vs reference "
                  f"{reference['late_periods']} (limit {1.5 * reference['late_periods'] + 10:.0f})"),

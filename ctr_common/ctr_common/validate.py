@@ -1,13 +1,13 @@
 """Input validation shared by every node (pure: no rclpy).
 
 A node that receives a malformed message drops it, counts it under a cause, and logs one throttled line per
-cause (DESIGN.md "QoS"). The checks raise InputError(cause, detail); DropCounter keeps the counts.
+cause (docs/architecture.md "Topics"). The checks raise InputError(cause, detail); DropCounter keeps the counts.
 """
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -139,14 +139,6 @@ class DropCounter:
         d = {f"{prefix}accepted": str(self.accepted), f"{prefix}dropped": str(self.dropped)}
         d.update({f"{prefix}dropped_{k}": str(v) for k, v in sorted(self.counts.items())})
         return d
-
-
-def merge_counts(counters: Mapping[str, DropCounter]) -> dict[str, str]:
-    """Key/values of several named counters, for one diagnostics status."""
-    out: dict[str, str] = {}
-    for name, c in counters.items():
-        out.update(c.as_dict(prefix=f"{name}."))
-    return out
 
 
 def load_yaml(path):

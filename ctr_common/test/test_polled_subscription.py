@@ -30,7 +30,7 @@ def test_take_all_gives_each_message_once_in_order_and_nothing_after_close(ros):
             assert _wait(lambda: taken(k + 1), 2.0), f"message {k} not taken"
         assert [m.position[0] for m in got] == [0.0, 1.0, 2.0, 3.0, 4.0]
         assert sub.take_all() == []                     # each message once
-        # KEEP_LAST 1 (SERVO_QOS, DESIGN.md): of a burst between two takes only the newest is kept
+        # KEEP_LAST 1 (SERVO_QOS, docs/architecture.md): of a burst between two takes only the newest is kept
         for k in (10.0, 11.0, 12.0):
             pub.publish(JointState(name=["a"], position=[k]))
         time.sleep(0.2)

@@ -1,1 +1,2 @@
-"""ctr_control: Mode I / mode II resolved-rate control, teleop mapping and safety supervisor; the 1 kHz controller and teleop nodes."""
+"""ctr_control: mode I / mode II resolved-rate control, teleop mapping and safety supervisor; the 1 kHz
+controller and teleop nodes."""

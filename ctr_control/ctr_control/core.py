@@ -9,12 +9,12 @@ harness and the tests call ``ControllerCore.step``.  Python keeps the slow side:
 and the law matrices' inversion (``ModelKeeper``, at each new observation and every ``model_refresh_period``),
 the parameters, and the operator's requests.
 
-Frames.  Joints and the robot model follow DESIGN.md: ``robot.forward(joints)`` gives the tip B and its angle
+Frames.  Joints and the robot model follow docs/architecture.md: ``robot.forward(joints)`` gives the tip B and its angle
 theta_L2 in frame O (the support-tube tip, which the stage carries; axes parallel to the stage/world frame W).
 The controller works in frame W0: the world frame with its origin where O is when the stage joints are zero,
 so tip_W0 = (stage carriage position) + B_O.  ControllerState.tip_reference / tip_estimate are in W0.
 
-Observation frame (``observation_moves_with_stage``, default True).  DESIGN.md: GuideWireObservation is in
+Observation frame (``observation_moves_with_stage``, default True).  docs/architecture.md: GuideWireObservation is in
 frame O.  The vision node places O from the stage ENCODER position of measured_js at the image stamp (the
 camera is fixed to the world), so the world tip vision measured is encoder_stage(t_image) + observation.tip:
 exactly what the fixed camera saw, backlash included.  The core therefore adds the encoder stage position

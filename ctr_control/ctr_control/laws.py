@@ -1,6 +1,6 @@
 """Resolved-rate laws of seed 000 Sec. 4.2 (mode I orient, mode II advance) on plain matrices.
 
-Pure numpy, no rclpy.  SI units: m, rad, s.  Joint order (DESIGN.md "Robot model"):
+Pure numpy, no rclpy.  SI units: m, rad, s.  Joint order (docs/architecture.md "Robot model"):
 
     q = (stage_x, stage_y, stage_z, angle_tube, stent_pusher, guide_wire)   [m]
 
@@ -77,7 +77,7 @@ def unit_direction(x_T, name="x_T"):
     """Normalise a vessel direction x_T (frame O, any length > 1e-12) to a unit 3-vector.
 
     ValueError when it is not a finite 3-vector or has no component in the image plane (x_O, y_O): the
-    planar robot (DESIGN.md, seed 000 Assumption 5) can only move its tip in that plane.
+    planar robot (docs/architecture.md, seed 000 Assumption 5) can only move its tip in that plane.
     """
     x = _finite_array(x_T, (3,), name)
     if math.hypot(x[0], x[1]) <= 1e-12:

@@ -1,7 +1,8 @@
 """Mode state machine of the stenting controller (seed 000 Sec. 4.2 operation modes I and II).
 
 No rclpy.  The machine is compiled (src/core.cpp, ``ctr_control._core.ModeMachine``): the controller's tick
-enters FAULT through it and answers the operator's requests with it.  Mode values are those of ctr_msgs/ControllerState: IDLE 0, ORIENT 1 (seed mode I:
+enters FAULT through it and answers the operator's requests with it.  Mode values are those of
+ctr_msgs/ControllerState: IDLE 0, ORIENT 1 (seed mode I:
 change the wire angle with the tip held), ADVANCE 2 (seed mode II: the tip moves along x_T only), FAULT 3.
 
 Transitions (each refusal returns a reason; the seed states none of these, they are ours):

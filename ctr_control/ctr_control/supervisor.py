@@ -35,7 +35,7 @@ went to IDLE and raised the stage with the wire in the vessel, 23.7 mN true).
 
 Force sensing lost.  The force limits can act only on an estimate.  force/estimate is valid = false both for
 "no contact" (a free wire) and for a failed estimate (a fit outside the model, a residual too large, vision
-lost), so it cannot tell a free wire from a blind sensor; measured_cf can (DESIGN.md: force -> control): the
+lost), so it cannot tell a free wire from a blind sensor; measured_cf can (docs/architecture.md: force -> control): the
 force node publishes it with each valid estimate and as zero for "no contact", and not at all when the estimate
 failed.  Its stamp is therefore the time of the newest KNOWN force.  Once one was seen, force unknown for
 ``force_sensing_timeout`` (default 0.75 s: 10 Hz vision with a dropped frame or two and the estimate's latency,
@@ -68,7 +68,7 @@ import numpy as np
 import yaml
 
 from . import _core
-from .laws import JOINT_NAMES, N_JOINTS, conditioning
+from .laws import JOINT_NAMES, conditioning
 
 
 @dataclass

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
-from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, SERVO_QOS
+from ctr_common.node_util import LATCHED_QOS, SERVO_QOS
 from ctr_control.controller_node import ControllerNode
 from ctr_control.laws import JOINT_NAMES
 from ctr_msgs.msg import ControllerState, GuideWireObservation, OperatorCommand, TipForce
@@ -134,7 +134,8 @@ def test_servo_stream_rate_and_idle_jog(ros, ctl):
     n, k, dt = len(servo) - n0, node.ticks - k0, time.monotonic() - t0
     st = latest_state(ros, lambda m: m.loop_rate > 0)
     print(f"controller ticks {k / dt:.1f}/s (each publishes servo_jv), received by the test's single-threaded "
-          f"executor {n / dt:.1f} msg/s; controller/state: {st.loop_rate:.1f} Hz, p99 {st.loop_period_p99 * 1e3:.3f} ms")
+          f"executor {n / dt:.1f} msg/s; controller/state: {st.loop_rate:.1f} Hz, "
+          f"p99 {st.loop_period_p99 * 1e3:.3f} ms")
     # sanity bounds only (a shared 2-core machine; the rate itself is measured by bench/bench_control.py)
     assert k / dt > 50 and n / dt > 20
     assert st.loop_rate > 50 and st.loop_period_p99 > 0

@@ -90,7 +90,7 @@ Q0 = np.array([0.0, 0.0, 0.0, 1.0e-3, 0.0, 5.0e-3])
 
 
 def obs_at(robot, q, t, valid=True):
-    """The observation of a perfect camera in frame O (placed at the stage encoders q[:3], DESIGN.md)."""
+    """The observation of a perfect camera in frame O (placed at the stage encoders q[:3], docs/architecture.md)."""
     tip, ang = world_tip(robot, q)
     return Observation(tip=tip - np.asarray(q[:3]), tip_angle=ang, stamp=t, valid=valid)
 
@@ -271,7 +271,7 @@ class Plant:
     `bias` [rad] (seed 000 Sec. 6.1, Fig. 17(e)); each stage axis has a backlash of total width `backlash` [m]
     between the motor (the encoder the controller reads) and the carriage (an independent play operator:
     the carriage moves only when the motor pushes it at either end of the dead band).  The camera is fixed
-    to the world and reports the tip in frame O placed at the stage ENCODERS at the capture time (DESIGN.md,
+    to the world and reports the tip in frame O placed at the stage ENCODERS at the capture time (docs/architecture.md,
     as the vision node does), with noise and latency."""
 
     def __init__(self, q, bias, backlash, rng, noise=5e-6, angle_noise=2e-3, latency=0.05):
@@ -622,7 +622,8 @@ def test_contact_orient_pivot_places_the_unloaded_wire_through_the_held_tip(law)
 @pytest.mark.parametrize("in_contact", [True, False])
 def test_advance_entered_in_contact_holds_the_stage(in_contact):
     """Mode II with x_T 1.5 deg off the wire (within the 2 deg that ADVANCE accepts): entered free, the law (seed
-    eqs. 26-27) moves the stage to keep the model tip on x_T (feed * |x_T - wire direction|); entered in contact (the tip through the vessel wall), the stage
+    eqs. 26-27) moves the stage to keep the model tip on x_T (feed * |x_T - wire direction|); entered in contact
+    (the tip through the vessel wall), the stage
     holds and only the wire feeds ("guided": the vessel guides the tip), for the whole interval even when the
     force estimate then falls below force_off or fails."""
     rob = StraightWireRobot()

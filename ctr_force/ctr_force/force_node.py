@@ -10,7 +10,7 @@ Each observation is validated in its callback and estimated on a thread of the n
 in diagnostics as observations_skipped), so an estimate is never more than one fit older than its observation.
 Per valid observation:
   1. clamp frame at A: points p_A = R(-theta_L1) (p_O - A) for the tip B and the centreline; relative tip angle
-     theta_L = theta_L2 - theta_L1 (DESIGN.md "Robot model"; estimate_force's input convention);
+     theta_L = theta_L2 - theta_L1 (docs/architecture.md "Robot model"; estimate_force's input convention);
   2. estimate_force(l_II, EI, theta_L, tip, centerline, noise_std, prior, initial = the previous estimate) with EI of
      robot.yaml (StentRobot.from_yaml: E pi d^4 / 64);
   3. back to frame O: F_O = R(theta_L1) F_A, Cov_O = R Cov_A R^T.
@@ -25,7 +25,7 @@ Publishes (stamp = the observation's, frame_id "ctr_O")
     published, so a consumer's staleness watchdog notices.
 
 The direction prior (parameter ``prior``): the load component along the wire barely shows in the shape, so |F| is
-only meaningful under a prior on the load direction (ctr_force.sensing, seeds/README.md).  With a prior the published
+only meaningful under a prior on the load direction (ctr_force.sensing, docs/seeds.md).  With a prior the published
 force is the posterior under it: direction n_F = the posterior mean of n, magnitude = the posterior mean of |F|,
 P = sign(P_fit) magnitude / sqrt(1 + n_F^2), force = R(theta_L1) P (-n_F, 1); the covariance is the posterior's
 Gaussian approximation (std of |F| along the force, the direction's spread across it).  Without a prior ("none")

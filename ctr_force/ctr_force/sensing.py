@@ -2,14 +2,14 @@
 
 Seed 000 (Wei & Simaan 2012) Sec. 5 / Fig. 11 senses the force direction n_F by scanning n over
 [n_min, n_max] on the interpolated shape model until the integrated tip meets the observed tip, then
-takes P from eq. A9.  That inverse is badly conditioned (seeds/README.md: 4 um of tip error moves
+takes P from eq. A9.  That inverse is badly conditioned (docs/seeds.md: 4 um of tip error moves
 the sensed n from 1.43 to about 1.0).  Here we fit the EXACT elastica (Howell's closed form, seed
 000 Appendix eqs. A2-A9) to everything that was observed -- the tip angle, the tip, and the whole
 centreline (points at unknown arc lengths) -- by weighted least squares, and report the
 Gauss-Newton covariance.  The load component along the wire is nearly unobservable from the shape
 (the covariance says so); |F| is therefore also reported under an explicit prior on the direction.
 
-Conventions (DESIGN.md "Robot model"): the clamp frame sits at A with x along the clamp tangent,
+Conventions (docs/architecture.md "Robot model"): the clamp frame sits at A with x along the clamp tangent,
 y towards the bending side; the tip load is F = P (-n, 1) (Howell's sign: n > 0 points back towards
 the clamp), |F| = |P| sqrt(1 + n^2); theta_L is the tip tangent angle relative to the clamp tangent.
 SI units: m, rad, N.  A wire bent towards -y (theta_L < 0) is handled by mirroring y -> -y (then
@@ -378,7 +378,7 @@ class PriorMagnitude:
 
 @dataclass
 class ForceEstimate:
-    """Tip force sensed from the wire's shape (clamp frame at A, DESIGN.md; SI units).
+    """Tip force sensed from the wire's shape (clamp frame at A, docs/architecture.md; SI units).
 
     n: direction ratio, F = P (-n, 1) (Howell's sign); P [N]: component of seed eq. A9;
     magnitude [N] = |P| sqrt(1 + n^2); force [N]: array [Fx, Fy];
@@ -696,7 +696,7 @@ def _gauss_newton(obs: _Observations, q0, v0, max_iter: int, xtol: float, chi_to
     prev_chi = math.inf
     d_th = d_n = 0.0
     th_new, n_new = th, n
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 - the count of iterations done is returned after the loop
         el = _elastica(th, n, v, with_tip)
         terms = _residuals(obs, (th, n), el, v)
         cost = terms.cost
@@ -1379,7 +1379,7 @@ def estimate_force_through_hole(length, EI, tip_angle, tip, centerline, noise_st
 
 def observation_to_clamp_frame(exit, exit_angle, tip_angle, tip=None, centerline=None,
                                duplicate_tol: float = 1e-9) -> tuple:
-    """Vision's observation (frame O, DESIGN.md GuideWireObservation) -> estimate_force's inputs.
+    """Vision's observation (frame O, docs/architecture.md GuideWireObservation) -> estimate_force's inputs.
 
     exit A [m] (2,), exit_angle theta_L1 [rad] (the wire's tangent where it leaves the tube),
     tip_angle theta_L2 [rad] (absolute, frame O), tip B [m] (2,) or None, centerline [m] (N, 2) from

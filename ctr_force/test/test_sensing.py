@@ -4,7 +4,7 @@ The reference solver integrates the planar Kirchhoff rod (Euler-Bernoulli elasti
 scipy.integrate.solve_ivp (DOP853, tight tolerances) by shooting from the free tip back to the
 clamp; it shares no code with ctr_kinematics.beam or ctr_force.sensing.
 
-Mechanics (clamp at the origin along +x, tip load F = P (-n, 1), Howell's sign, seeds/README.md):
+Mechanics (clamp at the origin along +x, tip load F = P (-n, 1), Howell's sign, docs/seeds.md):
     EI theta'(s) = M(s) = P [(a - x) + n (b - y)]      (moment of the tip load about the section)
     EI theta''   = -P (cos theta + n sin theta),  x' = cos theta,  y' = sin theta
 with theta(0) = 0 (clamp) and theta'(L) = 0 (free tip, no tip moment).  In the non-dimensional
@@ -23,7 +23,7 @@ from scipy.optimize import brentq
 
 from ctr_force import sensing
 
-# Default guide wire of seed 000 Sec. 5 (DESIGN.md "Robot model"): 5 mm of 70 um NiTi.
+# Default guide wire of seed 000 Sec. 5 (docs/architecture.md "Robot model"): 5 mm of 70 um NiTi.
 WIRE_LENGTH = 5.0e-3                     # [m]
 WIRE_E = 57.85e9                         # [Pa]
 WIRE_I = math.pi * (0.07e-3) ** 4 / 64   # [m^4], 1.18e-18
@@ -89,7 +89,7 @@ class Elastica:
 # The reference solver itself, against closed forms and the seed's worked example
 # ----------------------------------------------------------------------------------------------
 def test_reference_solver_matches_seed_example_1():
-    # seeds/README.md: 100 mm, EI = 71.7 GPa * 7.85e-13 m^4, theta_L = 1 rad, n = 0
+    # docs/seeds.md: 100 mm, EI = 71.7 GPa * 7.85e-13 m^4, theta_L = 1 rad, n = 0
     # -> P = 17.375 N and tip (73.836, 61.037) mm (Howell's closed form).
     ref = Elastica(0.1, 71.7e9 * 7.85e-13, 1.0, 0.0)
     assert ref.P == pytest.approx(17.375, abs=5e-4)
@@ -228,7 +228,7 @@ def test_example_2_exact_tip_recovers_n():
 
 
 def test_example_2_tip_alone_is_badly_conditioned():
-    # seeds/README.md: 4 um of tip error moves the sensed n from about 1.5 to about 1.0.  Our fit of
+    # docs/seeds.md: 4 um of tip error moves the sensed n from about 1.5 to about 1.0.  Our fit of
     # the exact model from the tip alone shows the same, and its stated std of n (tip std 1 um)
     # accounts for it.
     ref = Elastica(WIRE_LENGTH, WIRE_EI, math.radians(20), 1.5)

@@ -103,7 +103,8 @@ def test_the_hole_is_found_on_a_wire_fed_on_far_under_the_hole_prior():
             assert res.estimate.valid, res.estimate.reason
             f_err.append(res.estimate.prior_magnitude.mean / np.linalg.norm(cant.force) - 1.0)
             l_err.append(res.inserted_length - l_in)
-    print(f"\n|F| relative errors {np.round(f_err, 3).tolist()}, l_in errors [mm] {np.round(np.array(l_err) * 1e3, 2).tolist()}")
+    print(f"\n|F| relative errors {np.round(f_err, 3).tolist()}, "
+          f"l_in errors [mm] {np.round(np.array(l_err) * 1e3, 2).tolist()}")
     assert np.mean(np.abs(f_err)) <= 0.08 and np.max(np.abs(f_err)) <= 0.25
     assert np.max(np.abs(l_err)) <= 0.3e-3
 

@@ -1,4 +1,4 @@
-# ctr-stent robot description: the one file every package reads (DESIGN.md "Robot model").
+# ctr-stent robot description: the one file every package reads (docs/architecture.md "Robot model").
 # SI units throughout: metres, radians, pascals, newtons, seconds.
 # Defaults from Wei & Simaan 2012 (seed 000) Sec. 2.2, 5 and 6.
 robot:

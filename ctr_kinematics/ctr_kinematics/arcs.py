@@ -14,7 +14,7 @@ Conventions (SI units: metres, radians, 1/m):
   twist V^s satisfies [V^s] = dT/dt T^-1 (seed eq. 12); the velocity of the tip point p is
   v^s + w^s x p.
 
-Errata handled (seeds/README.md): eq. 5 entries (2,3) and (2,4) need a minus sign; eq. 14 lacks a 1/|k|^3
+Errata handled (docs/seeds.md): eq. 5 entries (2,3) and (2,4) need a minus sign; eq. 14 lacks a 1/|k|^3
 prefactor; eq. 7's atan2 arguments are garbled (the inverse of eq. 3 is theta = atan2(-k_x, k_y)).  Also
 found here: the third rows of eqs. 36 and 38 read (a1, a3, a3) where all three curves overlap, i.e.
 (a1, a2, a3); eq. 26's screw-axis point assumes the start frame at the origin (screw_twist generalises it).  All

@@ -1,6 +1,6 @@
 """Exact large-deflection cantilever with a tip force (seed 000 Appendix, eqs. A1-A9, after Howell).
 
-Conventions (the contract of DESIGN.md "Library entry points")
+Conventions (the contract of docs/architecture.md "Library entry points")
 ---------------------------------------------------------------
 * Clamp frame: the beam is clamped at the origin with its tangent along +x; y is the bending
   direction; angles are counter-clockwise from +x [rad]; lengths [m]; forces [N]; EI [N m^2].
@@ -23,7 +23,7 @@ Jacobi argument ``u = F(gamma|m) + alpha sqrt(eta) s / L``.  The shape follows i
 ``sin psi = 2 m sn^2(u) - 1``, ``cos psi = 2 sqrt(m) sn(u) dn(u)``, and integrating ``cos``/``sin``
 (``d cn = -sn dn du``, ``int dn^2 du = E(am u|m)``) gives x(s), y(s).  At ``s = L`` these are exactly
 the printed eq. A2 (verified numerically in test_beam.py against solve_bvp), so A2-A9 are right
-in Howell's sign convention; the seed never states the sign (seeds/README.md erratum).
+in Howell's sign convention; the seed never states the sign (docs/seeds.md erratum).
 
 Numerically better form used here (not in the seed).  ``K - F(gamma)`` cancels badly for small
 tip angles, so the addition theorem ``F(gamma) + F(chi) = K`` when ``tan gamma tan chi = 1/sqrt(1-m)``

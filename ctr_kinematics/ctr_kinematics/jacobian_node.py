@@ -1,6 +1,7 @@
 """Jacobian node (issue 3): the tip Jacobian of the stenting robot at the OBSERVED state, and the tip pose.
 
-A thin adapter around :class:`ctr_kinematics.stent_robot.StentRobot` (DESIGN.md "Robot model"); no mechanics here.
+A thin adapter around :class:`ctr_kinematics.stent_robot.StentRobot` (docs/architecture.md "Robot model"); no mechanics
+here.
 
 Subscribes
   guidewire/observation (ctr_msgs/GuideWireObservation, DEFAULT_QOS): what vision saw, frame O.
@@ -24,8 +25,8 @@ Publishes
     for kinematics/jacobian in mode I/II, which should stop (or fault) on a stale observation as usual.
   diagnostics (1 Hz): drop counters per input topic and per cause, observations used, fallbacks.
 
-Malformed input (DESIGN.md "QoS") is dropped, counted and logged once per cause (throttled): NaN / infinite
-values, centreline x/y of different lengths, a frame_id other than "ctr_O", a stale or future stamp, joint
+Malformed input (docs/architecture.md "Topics") is dropped, counted and logged once per cause (throttled): NaN /
+infinite values, centreline x/y of different lengths, a frame_id other than "ctr_O", a stale or future stamp, joint
 states with missing / duplicate / non-finite joints or mismatched arrays.  An observation with valid = false is
 not malformed: it is counted (observations_invalid) and nothing is published for it.
 

@@ -1,6 +1,6 @@
-"""The stenting robot of DESIGN.md "Robot model" (seed 000 Sec. 4): forward kinematics and Jacobians.
+"""The stenting robot of docs/architecture.md "Robot model" (seed 000 Sec. 4): forward kinematics and Jacobians.
 
-Frames and joints (DESIGN.md): frame O at the support-tube tip, x_O the insertion direction, y_O the
+Frames and joints (docs/architecture.md): frame O at the support-tube tip, x_O the insertion direction, y_O the
 bending direction, z_O out of the image; frame W (stage) has parallel axes and its origin where O is at
 zero stage joints, so O = (stage_x, stage_y, stage_z) in W.  Joints [m]: stage_x, stage_y, stage_z,
 angle_tube = l_I, stent_pusher = l_s, guide_wire = l_II.  SI units, angles [rad] counter-clockwise
@@ -128,7 +128,7 @@ def default_robot_yaml():
 
 
 class StentRobot:
-    """Planar stenting robot (DESIGN.md "Robot model").
+    """Planar stenting robot (docs/architecture.md "Robot model").
 
     Parameters (SI): angle_tube_radius r_I [m] > 0; wire_EI [N m^2] > 0; exit_angle_offset [rad]
     (default 0); wire_free_length [m] (nominal l_II, informative); joint_limits: mapping joint name ->

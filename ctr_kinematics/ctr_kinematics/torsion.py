@@ -11,7 +11,7 @@ Conventions (SI units: m, rad, N, N m^2):
 * Each tube's precurvature is (0, kappa, 0) [1/m] in its own material frame (constant along the tube): with
   theta = 0 a lone tube bends towards +x of the base frame (arcs.arc_transform convention).
 * Bending stiffness k_ix = k_iy = EI [N m^2] (Tube.stiffness); torsional stiffness GJ = EI / (1 + nu)
-  (seed eq. 20 is printed inverted; the correct ratio for a tube is EI/GJ = 1 + nu, seeds/README.md).
+  (seed eq. 20 is printed inverted; the correct ratio for a tube is EI/GJ = 1 + nu, docs/seeds.md).
 * Twist rates u_iz = d theta_i / ds [rad/m]; at each tube's distal end its torsional moment vanishes,
   u_iz(L_i) = 0 (eqs. 54-55, applied at each tube's own end).
 """
@@ -282,7 +282,8 @@ class TorsionSolution:
     _layout: tuple = field(repr=False, default=())
 
     def twist(self, s) -> tuple[np.ndarray, np.ndarray]:
-        """(theta [rad], u_z [rad/m]) of every tube at arc lengths s [m] (shape (n, len(s))); NaN beyond a tube's end."""
+        """(theta [rad], u_z [rad/m]) of every tube at arc lengths s [m] (shape (n, len(s))); NaN beyond a tube's
+        end."""
         s = np.atleast_1d(np.asarray(s, float))
         b, present, offs, scale = self._layout
         n = len(self.tubes)
@@ -505,7 +506,8 @@ def solve_tubes(tubes: Sequence[Tube], base_angles, nu: float = 0.3, *, initial:
             if i not in nxt:
                 tip_twists[i] = yb_all[system.offs[k] + 2 * j]
     return TorsionSolution(T[:3, 3].copy(), T[:3, :3].copy(), tip_twists, psi.copy(), nu, tuple(tubes),
-                           system.b.copy(), bool(sol.success), sol, (system.b, system.present, system.offs, system.scale))
+                           system.b.copy(), bool(sol.success), sol,
+                           (system.b, system.present, system.offs, system.scale))
 
 
 def rigid_tip(tubes: Sequence[Tube], base_angles) -> tuple[np.ndarray, np.ndarray]:
@@ -537,7 +539,7 @@ def table1_tubes(unit_stiffness: float = 1.0e-3) -> list[Tube]:
 
     Relative stiffness 5 : 3 : 1 (times unit_stiffness [N m^2]; only ratios matter for the shape), lengths
     4, 8, 10 cm.  Erratum: the "Initial Curvature (cm)" row 5, 9, 1 is read as radii of curvature in cm,
-    i.e. curvatures 20, 11.11, 100 1/m (seeds/README.md).  Use with TABLE1_BASE_ANGLES.
+    i.e. curvatures 20, 11.11, 100 1/m (docs/seeds.md).  Use with TABLE1_BASE_ANGLES.
     """
     return [Tube(5 * unit_stiffness, 1 / 0.05, 0.04), Tube(3 * unit_stiffness, 1 / 0.09, 0.08),
             Tube(1 * unit_stiffness, 1 / 0.01, 0.10)]

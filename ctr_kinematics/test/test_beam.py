@@ -1,7 +1,7 @@
 """Tests of ctr_kinematics.beam against independent references.
 
 References used (none of them is the code under test):
-* the seed's worked examples (seeds/README.md, seed 000 Sec. 3.1 and Sec. 5);
+* the seed's worked examples (docs/seeds.md, seed 000 Sec. 3.1 and Sec. 5);
 * scipy.integrate.solve_bvp on the elastica written from the moment balance (below);
 * the printed eqs. A2-A7 implemented literally (with K - F(gamma), E - E(gamma)) and A5 by scipy.integrate.quad;
 * scipy.special.ellipj / ellipeinc for the vectorised Jacobi series;
@@ -114,7 +114,9 @@ def printed_a2_a9(L, EI, th, n):
     # A5 with theta = theta_L - u^2 (removes the endpoint singularity 1/sqrt(theta_L - theta))
     def integrand(u):
         t = th - u * u
-        return 2.0 * u / math.sqrt(lam - math.sin(t) + n * math.cos(t)) if u > 0 else 2.0 / math.sqrt(math.cos(th) + n * math.sin(th))
+        if u > 0:
+            return 2.0 * u / math.sqrt(lam - math.sin(t) + n * math.cos(t))
+        return 2.0 / math.sqrt(math.cos(th) + n * math.sin(th))
 
     alpha = quad(integrand, 0.0, math.sqrt(th), epsabs=0, epsrel=1e-11, limit=200)[0] / math.sqrt(2.0)
     gam = math.asin(math.sqrt((eta - n) / (eta + lam)))

@@ -4,7 +4,6 @@ c = (1 + nu) k1 k2) and seed 000's worked example 2 (|F| = 2.485 mN, P = 1.379 m
 
 import json
 import math
-import sys
 
 import numpy as np
 import pytest
@@ -55,7 +54,7 @@ def test_beam_tip_angle_to_load_matches_seed_example_and_elastica(capsys):
 
 def test_beam_reproduces_seed000_example2(capsys):
     # seed 000 Sec. 5 / Table 2: 5 mm wire, E = 57.85 GPa, I = 1.18e-18 m^4, 20 deg, n = 1.5:
-    # |F| = 2.485 mN, P = 1.379 mN (seeds/README.md), tip observed at (4.84, 1.14) mm
+    # |F| = 2.485 mN, P = 1.379 mN (docs/seeds.md), tip observed at (4.84, 1.14) mm
     d_equiv = (64 * 1.18e-18 / math.pi) ** 0.25
     argv = ["beam", "--length", "5e-3", "--diameter", repr(d_equiv), "--youngs-modulus", "57.85e9",
             "--tip-angle", repr(math.radians(20)), "--n", "1.5", "--json"]

@@ -54,7 +54,7 @@ def test_unloaded_forward_closed_form(robot):
         np.testing.assert_allclose(pose.centerline[0], A, atol=1e-15)
         np.testing.assert_allclose(pose.centerline[-1], pose.tip, atol=1e-15)
         np.testing.assert_allclose(pose.tip_world, [1e-3 + pose.tip[0], -2e-3 + pose.tip[1], 0.5e-3])
-    # full extension reaches about 30 deg (DESIGN.md default robot)
+    # full extension reaches about 30 deg (docs/architecture.md default robot)
     assert robot.forward(joints(5e-3)).exit_angle == pytest.approx(math.radians(30), rel=1e-4)
 
 

@@ -1,4 +1,4 @@
-# State of the mode I / mode II controller (DESIGN.md).
+# State of the mode I / mode II controller (docs/architecture.md).
 std_msgs/Header header
 uint8 MODE_IDLE=0
 uint8 MODE_ORIENT=1           # seed mode I: change the wire angle, tip held still

@@ -1,4 +1,4 @@
-# Tip Jacobian of the stenting robot (DESIGN.md).
+# Tip Jacobian of the stenting robot (docs/architecture.md).
 std_msgs/Header header
 string[] joint_names          # the columns
 uint32 rows

@@ -1,4 +1,4 @@
-# What vision saw, in frame O (DESIGN.md). SI units: metres, radians.
+# What vision saw, in frame O (docs/architecture.md). SI units: metres, radians.
 std_msgs/Header header
 bool valid                 # false: nothing trustworthy in this frame; the other fields are undefined
 float32 confidence         # 0..1

@@ -1,4 +1,4 @@
-# What the surgeon asks for, from the teleop node (joystick) or any operator console (DESIGN.md).
+# What the surgeon asks for, from the teleop node (joystick) or any operator console (docs/architecture.md).
 std_msgs/Header header
 bool enabled                  # deadman held; false means zero motion
 float64 angle_rate            # mode I: requested rate of the wire angle theta_L2 [rad/s]

@@ -1,4 +1,4 @@
-# The simulator's truth, stamped like the image it belongs to (DESIGN.md). Only ctr_sim and tests may subscribe.
+# The simulator's truth, stamped like the image it belongs to (docs/architecture.md). Only ctr_sim and tests may subscribe.
 std_msgs/Header header
 float64 exit_angle            # theta_L1 [rad]
 float64 tip_angle             # theta_L2 [rad]

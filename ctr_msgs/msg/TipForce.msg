@@ -1,10 +1,10 @@
-# The tip-force estimate with its quality (DESIGN.md). SI units: newtons, metres.
+# The tip-force estimate with its quality (docs/architecture.md). SI units: newtons, metres.
 std_msgs/Header header
 bool valid
 geometry_msgs/Vector3 force   # [N], frame O
 float64 magnitude             # |F| = P*sqrt(1+n_F^2) [N] (what seed 000 Table 2 calls the force magnitude)
 float64 vertical              # P of seed 000 eq. A9 [N]
-float64 direction             # n_F: F = P*(-n_F, 1) in the wire's clamp frame at A (Howell's sign, seeds/README.md)
+float64 direction             # n_F: F = P*(-n_F, 1) in the wire's clamp frame at A (Howell's sign, docs/seeds.md)
 float64[4] covariance         # 2x2 row-major covariance of (force.x, force.y) [N^2]; large along the wire,
                               # whose axial load the shape barely shows
 float64 residual              # RMS misfit between observed and modelled centreline [m]

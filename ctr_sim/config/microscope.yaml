@@ -1,5 +1,5 @@
 # Simulated side-view microscope (ctr_sim.render.MicroscopeRenderer). SI units: metres, radians; grey levels 0..255.
-# The camera is fixed to the world and looks at the x-y plane of frame O (DESIGN.md "Robot model").
+# The camera is fixed to the world and looks at the x-y plane of frame O (docs/architecture.md "Robot model").
 microscope:
   width: 640                     # [px]
   height: 480                    # [px]

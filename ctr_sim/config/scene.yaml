@@ -1,4 +1,4 @@
-# Tissue scene of the simulator (ctr_sim.world.Scene, ctr_sim.closed_loop). Frame W = stage frame (DESIGN.md); at
+# Tissue scene of the simulator (ctr_sim.world.Scene, ctr_sim.closed_loop). Frame W = stage frame (docs/architecture.md); at
 # stage (0, 0, 0) frame O (support-tube tip) coincides with W. Planar model: points and directions in the x-y
 # (image) plane. SI units: m, N, N s/m^2.
 #

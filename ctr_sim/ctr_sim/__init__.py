@@ -1,1 +1,2 @@
-"""ctr_sim: Simulated XYZ stage and tube actuators, microscope renderer with ground truth, tissue contact, scripted joystick; their nodes and the bringup."""
+"""ctr_sim: simulated XYZ stage and tube actuators, microscope renderer with ground truth, tissue contact, scripted
+joystick; their nodes and the bringup."""

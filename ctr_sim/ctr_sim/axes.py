@@ -5,7 +5,7 @@ position control at 1 kHz, "backlash of up to 0.2 mm", and three coaxial linear 
 pusher, guide wire) driven the same way.  The operator (through the controller) sends joint VELOCITIES
 (``servo_jv``); the driver turns them into a position setpoint and closes a position loop on the motor encoder.
 
-Model, per axis i (all six joints of DESIGN.md, SI units: m, m/s, m/s^2, N, kg, s):
+Model, per axis i (all six joints of docs/architecture.md, SI units: m, m/s, m/s^2, N, kg, s):
 
 1. Setpoint generator.  The last accepted velocity command v_cmd (clamped to +-max_velocity) is approached by the
    setpoint velocity v_sp with |dv_sp/dt| <= max_acceleration; the setpoint x_sp integrates v_sp and is kept in

@@ -10,9 +10,9 @@ wrap, in one loop, so that the physics and the scripted procedure can be tuned a
       --> ctr_vision.segment.GuideWireSegmenter --> observation, Jacobian (ctr_kinematics.stent_robot) and
           tip force (ctr_force.sensing.estimate_force), all delivered to the controller ``latency`` later.
 
-Frames and times (DESIGN.md).  W = the world/stage frame; the microscope is fixed to W.  Frame O = W translated by
-the TRUE (carriage) stage position; measured_js reports the ENCODER (motor-side) positions, which differ from the
-carriage by up to the 0.2 mm backlash (seed 000 Sec. 6.1).  Exactly as the ROS suite does it:
+Frames and times (docs/architecture.md).  W = the world/stage frame; the microscope is fixed to W.  Frame O = W
+translated by the TRUE (carriage) stage position; measured_js reports the ENCODER (motor-side) positions, which differ
+from the carriage by up to the 0.2 mm backlash (seed 000 Sec. 6.1).  Exactly as the ROS suite does it:
 * the image is rendered from the true state: the renderer gets the scene in W coordinates with a fixed
   calibration (frame W's origin at ``microscope.yaml`` origin_px), which is the same picture as frame O with the
   calibration origin at the true stage position;
@@ -387,8 +387,8 @@ class ClosedLoop:
     def _force(self, ob, q_enc):
         """estimate_force in the observed clamp frame (A, theta_L1), rotated to frame O: (force (3,), cov, valid).
 
-        force_input "raw": the fit's F and its 2x2 covariance (DESIGN.md TipForce).  Its variance along the wire
-        is tens of mN (the shape barely shows an axial load: on a 1.5 mm wire at 8 mN the axial sigma is
+        force_input "raw": the fit's F and its 2x2 covariance (docs/architecture.md TipForce).  Its variance along the
+        wire is tens of mN (the shape barely shows an axial load: on a 1.5 mm wire at 8 mN the axial sigma is
         25-60 mN), so the supervisor's bound |F| + 1.645 sqrt(u^T S u) exceeds every limit as soon as the
         estimate is valid and the poke / feed is held at a few mN of real force.  "normal" (default): only the
         component normal to the wire at its tip, F_n (est.normal_force, std est.normal_force_std, well observed),
@@ -416,7 +416,8 @@ class ClosedLoop:
         """Run for ``duration`` [s] of simulated time.  ``source``: a JoystickScript, a path to its YAML, a
         WatchfulPlayer (it sees the controller's state of the previous tick, as the joystick node sees
         controller/state), or a function t [s] -> (axes, buttons) (sensor_msgs/Joy content, ctr_control.teleop map).
-        ``until``: optional function () -> bool, asked at every joystick sample; true ends the run there.  Returns the log.
+        ``until``: optional function () -> bool, asked at every joystick sample; true ends the run there.  Returns
+        the log.
         Raises ValueError for a bad source or duration; RuntimeError from the world (equilibrium not found)."""
         if isinstance(source, str):
             source = JoystickScript.from_yaml(source)

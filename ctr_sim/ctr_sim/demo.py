@@ -134,14 +134,16 @@ def main(argv=None) -> int:
     try:
         from std_srvs.srv import Trigger
 
-        # the recorder yields to the suite (ctr_common.bag.Recorder: best effort on the 1 kHz streams, its take
-        # thread at nice 10): on these 2 cores it took CPU from the microscope, vision and the 1 kHz loops
+        # the recorder: best effort on the 1 kHz streams (no acknowledgements for their writers to process), with
+        # 5 s of reader history for them, and its take thread at normal priority: at nice 10 beside two busy
+        # processes it fell more than the 1 s history behind and the bag lost most of both streams
         # measured_js/throttled is left out: the driver's decimated copy of measured_js (every 10th sample, for the
         # 10 Hz nodes), which the bag holds whole; one reader fewer on the driver
         recorder = Recorder(node, run_dir / "bag", all_topics=True,
                             exclude=r"image_raw|overlay|measured_js/throttled" if a.no_record_images
                             else r"measured_js/throttled",
-                            best_effort_topics=("measured_js", "servo_jv"), nice=10)
+                            best_effort_topics=("measured_js", "servo_jv"),
+                            depths={"measured_js": 5000, "servo_jv": 5000, "sim/true_js": 2000})
         monitor = Monitor(node)
         start_joystick = node.create_client(Trigger, "joystick/start")
         spinner.start()
@@ -236,7 +238,8 @@ def main(argv=None) -> int:
     figs = report.figures(run, run_dir, vessel_direction=x_t)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     report.write_report(run_dir, summary, figs)
-    keys = ["stent_delivered", "bag_complete", "cpu_share_total", "duration_s", "mode_orient_tip_drift_m", "mode_advance_lateral_error_m",
+    keys = ["stent_delivered", "bag_complete", "cpu_share_total", "duration_s", "mode_orient_tip_drift_m",
+            "mode_advance_lateral_error_m",
             "vision_tip_angle_rms_rad", "vision_tip_angle_rms_all_rad", "vision_tip_position_rms_m",
             "force_magnitude_error_p95_rel",
             "control_rate_hz", "control_period_p99_s", "max_tip_force_n"]

@@ -1,6 +1,6 @@
 """Simulated stage + tube-actuator driver node: the ROS adapter of ctr_sim.axes.StageDriverModel.
 
-It stands where the real hardware driver will (DESIGN.md "What runs"):
+It stands where the real hardware driver will (docs/architecture.md "What runs"):
 
 * subscribes ``servo_jv`` (sensor_msgs/JointState, the ``velocity`` field [m/s], SERVO_QOS; taken by the loop
   thread at each tick, ctr_common.node_util.PolledSubscription) and ``estop`` (std_msgs/Bool, LATCHED_QOS);

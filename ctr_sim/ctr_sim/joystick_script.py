@@ -2,7 +2,8 @@
 
 Pure module (no rclpy, no clock): a node calls ``sample(t)`` with its own elapsed time [s] and publishes the result
 as sensor_msgs/Joy; or it lets a ``WatchfulPlayer`` keep the script's time, which waits while the controller
-holds and recovers from a FAULT as an operator would.  Not from the seeds; it replays the operator's part of seed 000 Fig. 5 / Sec. 6.2.
+holds and recovers from a FAULT as an operator would.  Not from the seeds; it replays the operator's part of seed 000
+Fig. 5 / Sec. 6.2.
 
 YAML format::
 
@@ -35,7 +36,7 @@ from ctr_common.validate import load_yaml
 #   stent_at_target: the stent's proximal end has reached the scene's target depth in the vessel
 CONDITIONS = ("stent_at_target",)
 
-# The teleop button/axis map (DESIGN.md OperatorCommand; the teleop node implements it).
+# The teleop button/axis map (docs/architecture.md OperatorCommand; the teleop node implements it).
 AXIS_NAMES = ("stage_x", "stage_y", "stage_z", "wire_angle", "wire_feed", "stent_pusher")
 BUTTON_NAMES = ("deadman", "mode_idle", "mode_orient", "mode_advance", "auto_orient")
 
@@ -388,7 +389,8 @@ class WatchfulPlayer:
             self._confirm_wait += dt
             if self._confirm_wait >= self.retry_s:   # refused (or lost): release, then press the mode button again
                 self._confirm_wait = 0.0
-                self._presses = [(self._button_vector(), self.press_s), (self._button_vector(unconfirmed), self.press_s)]
+                self._presses = [(self._button_vector(), self.press_s),
+                                 (self._button_vector(unconfirmed), self.press_s)]
         else:
             self._confirm_wait = 0.0
             self.t += dt

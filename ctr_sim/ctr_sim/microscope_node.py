@@ -3,15 +3,16 @@
 * Subscribes ``sim/true_js`` (the driver's CARRIAGE positions [m], backlash included: the simulator's hidden
   truth; SERVO_QOS).  Until the first valid one arrives nothing is published.
 * A 100 Hz timer (``world_rate_hz``) advances World to the newest true joints and publishes ``sim/ground_truth``
-  (ctr_msgs/SimGroundTruth, DESIGN.md; frame O, header.frame_id "ctr_O", stamp = the sim/true_js stamp of the
+  (ctr_msgs/SimGroundTruth, docs/architecture.md; frame O, header.frame_id "ctr_O", stamp = the sim/true_js stamp of the
   joints it was computed from: the world at that instant).
 * The 100 Hz tick skips an update when no new sim/true_js has come since the last one (the same state with a
   newer stamp would pair with a newer stage in the report).
 * With every such update it publishes ``sim/stent_depth`` (std_msgs/Float64 [m]: World.stent_depth, the stent's
   proximal end from the hole along x_T; nan while it is not in the vessel), what the scripted operator watches
   (ctr_sim.joystick_node) as a surgeon watches the stent in the image.
-* A render thread at ``frame_rate_hz`` (default 10 Hz, seed 000 Sec. 6.1; at most 30 Hz) updates World to the
-  newest true joints at the exposure, publishes that state on ``sim/ground_truth`` with their stamp t (the
+* A render thread at ``frame_rate_hz`` (default 10 Hz, seed 000 Sec. 6.1; at most 30 Hz) waits at each frame
+  for the next true joint sample (at most ``EXPOSURE_WAIT_S``), updates World to it (the exposure), publishes
+  that state on ``sim/ground_truth`` with their stamp t (the
   instant the image shows; a few ms before the exposure's clock time), renders the frame with
   MicroscopeRenderer and publishes it on ``microscope/image_raw`` (sensor_msgs/Image mono8, IMAGE_QOS,
   header.frame_id "ctr_camera") with the SAME stamp t: every image has a ground truth of identical stamp.
@@ -65,6 +66,9 @@ from ctr_sim.world import World
 from ctr_vision.segment import Calibration
 
 MAX_FRAME_RATE_HZ = 30.0
+
+
+EXPOSURE_WAIT_S = 0.008  # [s] longest wait of a frame for a fresh sim/true_js (its period is 5 ms at 200 Hz)
 
 
 def world_scene(state, world_scene_params, robot_desc) -> Scene:
@@ -166,6 +170,7 @@ class MicroscopeNode(Node):
                                            **levels)
         self._world_lock = threading.Lock()
         self._joints = None  # newest valid true joints: (dict, their header stamp), replaced atomically
+        self._fresh_joints = threading.Event()  # set by each valid sim/true_js (the camera's exposure waits for one)
         self._ticked_joints = None  # the joints of the last 100 Hz world tick
         self.state = None  # newest WorldState
         self._world_errors = 0
@@ -193,6 +198,7 @@ class MicroscopeNode(Node):
             return
         self.diag.counter("sim/true_js").ok()
         self._joints = (joints, msg.header.stamp)
+        self._fresh_joints.set()
 
     # ------------------------------------------------------------------ world
     def _update_world(self):
@@ -226,6 +232,11 @@ class MicroscopeNode(Node):
 
     # ------------------------------------------------------------------ camera (its own thread)
     def _frame_tick(self, _periods: int) -> None:
+        # the exposure waits for the next true joint sample (at most EXPOSURE_WAIT_S): the image and its ground truth
+        # then show the world as of a sample ~1 ms old, not of one up to a sim/true_js period old (the image's
+        # stamp is that sample's, so its age counts in the latency from image stamp to observation)
+        self._fresh_joints.clear()
+        self._fresh_joints.wait(EXPOSURE_WAIT_S)
         out = self._update_world()
         if out is None:
             return

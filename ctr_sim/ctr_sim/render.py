@@ -1,6 +1,6 @@
 """Side-view microscope image renderer with ground truth geometry (pure numpy/OpenCV, no rclpy).
 
-The camera is fixed to the world and looks at the x-y plane of frame O (DESIGN.md "Robot model"); the
+The camera is fixed to the world and looks at the x-y plane of frame O (docs/architecture.md "Robot model"); the
 mapping between frame O [m] and pixels is a :class:`ctr_vision.segment.Calibration` (one definition, shared
 with the segmenter).  Instruments are dark on a bright background (a shadowgraph, like seed 000 Figs. 17
 and 19); tissue is a slightly darker, textured half-plane; a vessel channel is a further darker band.
@@ -26,7 +26,7 @@ and frame index always give a byte-identical image.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields
 
 import cv2
 import numpy as np
@@ -87,7 +87,7 @@ class Scene:
                    from beyond the image border (it is drawn 1 m long).
     angle tube   : either ``angle_tube_centerline`` (N x 2, from O to A) or the circular arc of radius
                    ``angle_tube_radius`` r_I turned by ``angle_tube_angle`` theta_L1 [rad] >= 0,
-                   A = r_I (sin th1, 1 - cos th1) (DESIGN.md).  Flat end face at A.
+                   A = r_I (sin th1, 1 - cos th1) (docs/architecture.md).  Flat end face at A.
     wire         : ``wire_centerline`` N x 2 from its exit point to its tip B (None: no wire).  It is drawn
                    with a flat tip face at B and continued 0.2 mm backwards into the tube along its first
                    chord (hidden by the tube) so it leaves the end face without a gap.
@@ -182,7 +182,7 @@ class ImageDefects:
 def arc_centerline(radius: float, angle: float, n: int = 64) -> np.ndarray:
     """Centreline (n x 2) [m, frame O] of the angle tube: circle of radius r_I [m] leaving O along +x_O and
     bending towards +y_O, turned through ``angle`` = theta_L1 [rad]: p(phi) = r_I (sin phi, 1 - cos phi),
-    phi in [0, theta_L1] (DESIGN.md "Robot model")."""
+    phi in [0, theta_L1] (docs/architecture.md "Robot model")."""
     if not (np.isfinite(radius) and radius > 0):
         raise ValueError(f"angle tube radius must be finite and > 0 [m], got {radius!r}")
     if not (np.isfinite(angle) and 0.0 <= angle <= np.pi):

@@ -1,7 +1,7 @@
 """The demo's report: metrics (summary.json), figures (PNG) and report.md from a recorded run's bag.
 
 Pure analysis (no rclpy): reads the bag with ctr_common.bag (rosbags), aligns topics by their header stamps and
-computes what DESIGN.md "Commands" lists for summary.json. Frames: the ground-truth tip is in frame O, which
+computes what docs/architecture.md "Commands" lists for summary.json. Frames: the ground-truth tip is in frame O, which
 sits at the TRUE stage position (sim/true_js); world positions are true stage + tip. Vision's observation is in
 frame O placed at the ENCODER stage position (measured_js), so its world tip is encoder stage + observed tip.
 
@@ -186,7 +186,7 @@ def world_tip(run: RunData, t) -> np.ndarray:
     return run.true_js.at("stage", t)[..., :2] + run.gt.at("tip", t)
 
 
-# The topics of DESIGN.md's table that stream during the procedure (estop publishes on change only, and
+# The topics of docs/architecture.md's table that stream during the procedure (estop publishes on change only, and
 # controller/set_mode is a service): a demo bag must hold messages of each (the images unless left out)
 DESIGN_STREAM_TOPICS = ("/microscope/image_raw", "/guidewire/observation", "/guidewire/overlay", "/measured_js",
                         "/servo_jv", "/measured_cp", "/kinematics/jacobian", "/measured_cf", "/force/estimate",
@@ -232,8 +232,61 @@ def inserted_length(run: RunData, vessel_direction) -> np.ndarray:
     return out
 
 
+BAND_Z = 1.96  # two-sided 95 % band of a normal estimate
+
+
+def contact_figures(run: RunData, ivs) -> dict:
+    """After the first puncture, per mode (ORIENT, ADVANCE; ``ivs`` = mode_intervals): the true load on the tissue
+    (|tip force| of the ground truth: mean and max [N]), the share of contact frames whose force estimate's 95 %
+    band (+-1.96 sigma of its covariance along the normal) holds the true normal load (the component normal to
+    the wire's true tip tangent; an invalid estimate holds nothing), and the p95 relative error of |F| over the
+    valid estimates in contact above 0.5 mN.  Estimates and truth pair at identical stamps (the image's)."""
+    out = {"contact_force_true_mean_n": {}, "contact_force_true_max_n": {}, "force_band_coverage": {},
+           "force_magnitude_error_p95_rel_by_mode": {}, "force_contact_frames": {}}
+    gt = run.gt
+    if gt is None or not gt.v["punctured"].any():
+        return out
+    t_p = float(gt.t[np.argmax(gt.v["punctured"].astype(bool))])
+    fresh = fresh_ground_truth(gt)
+    for mode in (1, 2):
+        name = MODE_NAMES[mode]
+        spans = [(a, b) for m, a, b in ivs if m == mode and b > t_p]
+        if not spans:
+            continue
+        inside = np.zeros(gt.t.shape, bool)
+        for a, b in spans:
+            inside |= (gt.t >= max(a, t_p)) & (gt.t <= b)
+        load = np.linalg.norm(gt.v["force"][inside & fresh], axis=1)
+        if load.size:
+            out["contact_force_true_mean_n"][name] = float(np.mean(load))
+            out["contact_force_true_max_n"][name] = float(np.max(load))
+        if run.force is None:
+            continue
+        ft = run.force.t
+        idx = np.clip(np.searchsorted(gt.t, ft), 0, len(gt.t) - 1)
+        sel = (np.abs(gt.t[idx] - ft) < 1e-6) & inside[idx] & (gt.v["in_contact"][idx] > 0.5)
+        if not sel.any():
+            continue
+        th = gt.v["tip_angle"][idx[sel]]
+        nrm = np.stack([-np.sin(th), np.cos(th)], axis=1)
+        f_true = np.sum(gt.v["force"][idx[sel]] * nrm, axis=1)
+        f_est = np.sum(run.force.v["force"][sel] * nrm, axis=1)
+        cov = run.force.v["cov"][sel].reshape(-1, 2, 2)
+        sigma = np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", nrm, cov, nrm), 0.0))
+        valid = run.force.v["valid"][sel].astype(bool)
+        covered = valid & (np.abs(f_est - f_true) <= BAND_Z * sigma)
+        out["force_band_coverage"][name] = float(np.mean(covered))
+        out["force_contact_frames"][name] = int(sel.sum())
+        mag_true = np.linalg.norm(gt.v["force"][idx[sel]], axis=1)
+        ok = valid & (mag_true > 5e-4)
+        if ok.any():
+            rel = np.abs(run.force.v["magnitude"][sel][ok] - mag_true[ok]) / mag_true[ok]
+            out["force_magnitude_error_p95_rel_by_mode"][name] = float(np.percentile(rel, 95))
+    return out
+
+
 def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = None) -> dict:
-    """summary.json's figures (DESIGN.md "Commands"); NaN where the run lacks the data.
+    """summary.json's figures (docs/architecture.md "Commands"); NaN where the run lacks the data.
 
     vision_tip_angle_rms_rad is taken over the frames whose tip direction an image can show to 0.3 deg: the wire
     not through the vessel wall, or through it with at least TIP_OBSERVABLE_LENGTH beyond the hole (l_in from
@@ -329,6 +382,7 @@ def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = Non
         out["operator_fault_resets"] = int(float(joystick.get("fault_recoveries", 0)))
         out["operator_gave_up"] = str(joystick.get("gave_up", ""))   # why it stopped the procedure; "" = it did not
     out["latency_chain_s"] = latency_chain(run)
+    out.update(contact_figures(run, ivs))
     if wall_time_s is not None:
         out["duration_s"] = float(wall_time_s)
     elif run.state is not None:
@@ -452,12 +506,16 @@ def figures(run: RunData, out_dir: Path, vessel_direction=None) -> list[Path]:
     return paths
 
 
+CONTACT_KEYS = ("contact_force_true_mean_n", "contact_force_true_max_n", "force_band_coverage",
+                "force_magnitude_error_p95_rel_by_mode", "force_contact_frames")
+
+
 def write_report(run_dir, summary: dict, figure_paths: list[Path]) -> Path:
     """report.md with the summary table and the figures."""
     run_dir = Path(run_dir)
     lines = ["# ctr-stent demo run", "", f"Run folder: `{run_dir}`", "", "| figure | value |", "|---|---|"]
     tables = ("mode_timeline", "supervisor_reasons_s", "supervisor_reasons_first_s", "cpu_share", "latency_chain_s",
-              "bag_messages_lost")
+              "bag_messages_lost", *CONTACT_KEYS)
     for k, v in summary.items():
         if k in tables:
             continue
@@ -469,6 +527,13 @@ def write_report(run_dir, summary: dict, figure_paths: list[Path]) -> Path:
                   ["**The bag is incomplete** (the procedure's own figures above come from the live run where the "
                    "bag lacks them). Messages lost per topic:", "", "| topic | lost |", "|---|---|"]
                   + [f"| {t} | {n} |" for t, n in sorted(lost.items())])
+    if any(summary.get(k) for k in CONTACT_KEYS):
+        modes = sorted({m for k in CONTACT_KEYS for m in (summary.get(k) or {})})
+        lines += ["", "## After the puncture, per mode", "", "| figure | " + " | ".join(modes) + " |",
+                  "|---|" + "---|" * len(modes)]
+        for k in CONTACT_KEYS:
+            vals = summary.get(k) or {}
+            lines.append(f"| {k} | " + " | ".join(f"{vals[m]:.4g}" if m in vals else "-" for m in modes) + " |")
     if summary.get("cpu_share"):
         lines += ["", "## CPU over the procedure (/proc; 1.0 = one core)", "", "| process | share of a core |",
                   "|---|---|"]
@@ -476,7 +541,8 @@ def write_report(run_dir, summary: dict, figure_paths: list[Path]) -> Path:
         lines.append(f"| **total** | {summary.get('cpu_share_total', float('nan')):.3f} |")
     if summary.get("latency_chain_s"):
         lines += ["", "## Latency chain from the image's stamp", "", "| link | p50 [ms] | p95 [ms] |", "|---|---|---|"]
-        lines += [f"| {k} | {v['p50'] * 1e3:.1f} | {v['p95'] * 1e3:.1f} |" for k, v in summary["latency_chain_s"].items()]
+        lines += [f"| {k} | {v['p50'] * 1e3:.1f} | {v['p95'] * 1e3:.1f} |"
+                  for k, v in summary["latency_chain_s"].items()]
     if "mode_timeline" in summary:
         lines += ["", "## Mode timeline", "", "| mode | start [s] | end [s] |", "|---|---|---|"]
         t0 = summary["mode_timeline"][0][1] if summary["mode_timeline"] else 0

@@ -2,11 +2,12 @@
 
 Pure module (numpy/scipy, no rclpy, no clock).  ``World(robot, scene).update(true_joints, t=None)`` takes the TRUE
 (carriage) joint positions of ctr_sim.axes (backlash included) and returns a WorldState with everything
-SimGroundTruth (DESIGN.md) needs.  History matters (stick/slip anchor, puncture, stent), so call it in time order.
+SimGroundTruth (docs/architecture.md) needs.  History matters (stick/slip anchor, puncture, stent), so call it in time
+order.
 
-Frames (DESIGN.md): W = stage frame; frame O = W translated by the true stage position (x, y, z); planar model in
-the x-y plane (stage_z moves the robot out of the image plane and does not change the planar contact).  The angle
-tube is the circular arc A = r_I (sin t1, 1 - cos t1), t1 = l_I / r_I (DESIGN.md "Robot model").
+Frames (docs/architecture.md): W = stage frame; frame O = W translated by the true stage position (x, y, z); planar
+model in the x-y plane (stage_z moves the robot out of the image plane and does not change the planar contact).  The
+angle tube is the circular arc A = r_I (sin t1, 1 - cos t1), t1 = l_I / r_I (docs/architecture.md "Robot model").
 
 Mechanics (all quasi-static, SI units):
 * Exit-angle deficit (seed 000 Sec. 6.1, Fig. 17(e) and eq. 28: "the bore size of the angle adjustment tube was
@@ -194,11 +195,11 @@ class WorldState:
 
 class World:
     """World(robot, scene): robot has ``angle_tube_radius`` [m] and ``wire_EI`` [N m^2] (ctr_kinematics.
-    stent_robot.StentRobot per DESIGN.md); scene is a Scene or a path to scene.yaml."""
+    stent_robot.StentRobot per docs/architecture.md); scene is a Scene or a path to scene.yaml."""
 
     def __init__(self, robot, scene, centerline_points: int = 60) -> None:
-        self.r = float(getattr(robot, "angle_tube_radius"))
-        self.EI = float(getattr(robot, "wire_EI"))
+        self.r = float(robot.angle_tube_radius)
+        self.EI = float(robot.wire_EI)
         if not (math.isfinite(self.r) and self.r > 0 and math.isfinite(self.EI) and self.EI > 0):
             raise ValueError("robot.angle_tube_radius and robot.wire_EI must be finite and > 0")
         self.scene = scene if isinstance(scene, Scene) else Scene.from_yaml(scene)
@@ -260,8 +261,8 @@ class World:
 
     # ------------------------------------------------------------------ main entry
     def update(self, true_joints: Mapping[str, float], t: float | None = None) -> WorldState:
-        """Advance the world to the TRUE joint positions [m] (names of DESIGN.md); t [s] optional (used only for
-        the insertion speed of the seed 004 friction).  Raises ValueError on missing/non-finite joints and
+        """Advance the world to the TRUE joint positions [m] (names of docs/architecture.md); t [s] optional (used only
+        for the insertion speed of the seed 004 friction).  Raises ValueError on missing/non-finite joints and
         RuntimeError if the equilibrium cannot be found (reported, never silently wrong)."""
         q = {}
         for name in ("stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire"):

@@ -189,7 +189,7 @@ def test_tracks_velocity_profile_partial_commands(ros):
     rig.play({"stage_x": -1.0e-3, "guide_wire": 1.0e-3}, 0.30)
     t_end = rig.sent[-1][0]
     rig.wait(timeout + 0.25)  # the timeout and the stop
-    # servo_jv is keep-last-1 (DESIGN.md): a command the loaded executor has not taken yet is replaced by the
+    # servo_jv is keep-last-1 (docs/architecture.md): a command the loaded executor has not taken yet is replaced by the
     # next one (same value here); many must still arrive
     v = rig.diag_values(lambda v: int(v.get("servo_jv.accepted", 0)) >= len(rig.sent) // 4)
     assert float(v["loop_rate_hz"]) > 0.0  # a sign of life; the achieved figure is a bench number

@@ -92,7 +92,8 @@ def test_demo_program_follows_the_seed_procedure():
     i_orient = names.index("orient")
     orient = s.segments[i_orient]
     by_axis = orient.axes_start[AXIS_NAMES.index("wire_angle")] != 0.0
-    by_auto = any(seg.buttons[BUTTON_NAMES.index("auto_orient")] for seg in s.segments[names.index("mode_orient"):i_orient])
+    orient = s.segments[names.index("mode_orient"):i_orient]
+    by_auto = any(seg.buttons[BUTTON_NAMES.index("auto_orient")] for seg in orient)
     assert by_axis or by_auto
 
 

@@ -1,6 +1,6 @@
 """Node-level tests of ctr_sim.microscope_node: image/ground-truth stamps, image format, seeded repeatability, and
-the picture against the ground truth and the closed-form geometry of DESIGN.md (free wire: a straight line from
-A = r_I (sin th1, 1 - cos th1) along the exit angle; the camera fixed to W, frame O shifted by the true stage)."""
+the picture against the ground truth and the closed-form geometry of docs/architecture.md (free wire: a straight line
+from A = r_I (sin th1, 1 - cos th1) along the exit angle; the camera fixed to W, frame O shifted by the true stage)."""
 import hashlib
 import math
 import os
@@ -137,7 +137,7 @@ def test_same_seed_gives_byte_identical_images(ros):
 
 
 def tip_pixel(gt, stage):
-    """Independent camera model (DESIGN.md Calibration, rotation 0, camera fixed to W): frame-O point + true
+    """Independent camera model (docs/architecture.md Calibration, rotation 0, camera fixed to W): frame-O point + true
     stage position -> (u, v) = (u0 + x / px, v0 - y / px)."""
     def px(x, y):
         return U0 + (x + stage[0]) / PX, V0 - (y + stage[1]) / PX
@@ -224,7 +224,8 @@ def test_malformed_true_js_dropped_and_counted(ros):
     ros.wait_until(counted, 3.0, "the drops in diagnostics")
     assert all(math.isfinite(g.stent_position) for g in list(gts))
     # the world's delivery status (the demo's summary reads it): not delivered, stent not in a vessel
-    last = [{kv.key: kv.value for kv in st.values} for arr in list(diag) for st in arr.status if "microscope" in st.name]
+    last = [{kv.key: kv.value for kv in st.values}
+            for arr in list(diag) for st in arr.status if "microscope" in st.name]
     assert last and last[-1]["stent_delivered"] == "false" and last[-1]["stent_depth_m"] == "nan"
     assert depths and all(math.isnan(d.data) for d in list(depths))   # with each world update: not in a vessel
 

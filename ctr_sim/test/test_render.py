@@ -159,7 +159,7 @@ def test_stains_static_across_frames():
     clean = MicroscopeRenderer(cal, defects=ImageDefects(**{**d.__dict__, "noise_std": 0.0}), seed=3)
     mean = frames.mean(axis=0)
     ref = clean.render(scene).astype(float)
-    for su, sv, sr, so in ren.stains:
+    for su, sv, _sr, _so in ren.stains:
         iu, iv = int(round(su)), int(round(sv))
         if 2 <= iu < 638 and 2 <= iv < 478:
             # averaged noisy frames agree with the noise-free one at each stain (noise std / 4 ~ 0.75)

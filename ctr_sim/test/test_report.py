@@ -101,8 +101,8 @@ def test_repeated_ground_truth_samples_are_not_paired_with_a_newer_stage():
 
 
 def test_a_design_topic_without_messages_is_named(tmp_path):
-    """empty_design_topics: every streaming topic of DESIGN.md's table written once but the microscope's images,
-    whose topic is in the bag with no message (the recorder's reader did not match the best-effort writer)."""
+    """empty_design_topics: every streaming topic of docs/architecture.md's table written once but the microscope's
+    images, whose topic is in the bag with no message (the recorder's reader did not match the best-effort writer)."""
     from rclpy.serialization import serialize_message
     from std_msgs.msg import Header
 

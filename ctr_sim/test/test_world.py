@@ -4,7 +4,6 @@ the puncture threshold, the straight unloaded wire, the stent never pulled."""
 
 import dataclasses
 import math
-import os
 from types import SimpleNamespace
 
 import numpy as np

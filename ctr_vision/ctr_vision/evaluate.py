@@ -3,7 +3,7 @@
     python -m ctr_vision.evaluate --frames 500 --seed 1 [--json out.json]
 
 Each frame draws (seeded): a stage offset (frame O's pixel position), the angle-tube extension l_I
-(theta_L1 = l_I / r_I, DESIGN.md), the wire's own exit tilt below theta_L1 (0..3 deg, bore clearance) and its
+(theta_L1 = l_I / r_I, docs/architecture.md), the wire's own exit tilt below theta_L1 (0..3 deg, bore clearance) and its
 lateral offset in the bore (|e| <= (ID - d) / 2), the free wire length l_II, a tip load (the relative tip angle
 and the direction n of ctr_kinematics.beam.solve_cantilever, Howell's sign), a stent (half the frames), tissue
 with a vessel (half the frames), no wire at all (8 % of the frames), and a renderer seed (stains, illumination).
@@ -43,7 +43,7 @@ def load_robot(path: str = ROBOT_YAML) -> dict:
 
 
 def wire_EI(robot: dict) -> float:
-    """Bending stiffness E I [N m^2] of the guide wire, I = pi d^4 / 64 (DESIGN.md)."""
+    """Bending stiffness E I [N m^2] of the guide wire, I = pi d^4 / 64 (docs/architecture.md)."""
     return robot["wire_youngs_modulus"] * np.pi * robot["wire_diameter"] ** 4 / 64.0
 
 

@@ -4,7 +4,7 @@ Image conventions (shared with ``ctr_sim.render``, which imports :class:`Calibra
 
 * Images are mono8 ``numpy.ndarray`` of shape (H, W), dtype uint8, row index v (downwards), column index u
   (to the right); pixel centres sit at integer (u, v).
-* Frame O (DESIGN.md "Robot model"): x_O along the support tube (insertion direction), y_O the bending
+* Frame O (docs/architecture.md "Robot model"): x_O along the support tube (insertion direction), y_O the bending
   direction, z_O out of the picture, so (x_O, y_O) is right-handed as a person sees the picture.
 * A :class:`Calibration` maps frame O [m] to pixels and back; ``rotation`` is the angle of x_O in the
   picture, counter-clockwise as a person sees it.  An angle theta in frame O (counter-clockwise from x_O)
@@ -39,7 +39,7 @@ def _finite_array(value, name, shape_tail=None):
 
 @dataclass(frozen=True)
 class Calibration:
-    """Microscope calibration between frame O [m] and image pixels (DESIGN.md ``ctr_vision.segment``).
+    """Microscope calibration between frame O [m] and image pixels (docs/architecture.md ``ctr_vision.segment``).
 
     Parameters
     ----------

@@ -11,7 +11,7 @@ import pytest
 [sys.modules.pop(m) for m in ("ctr_sim", "ctr_vision")  # drop pytest importlib-mode placeholder packages
  if m in sys.modules and getattr(sys.modules[m], "__file__", None) is None]
 
-from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Stent, point_at_arc_length  # noqa: E402
+from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Stent  # noqa: E402
 from ctr_vision.evaluate import load_robot, rotate_wire, wire_EI, wire_shape  # noqa: E402
 from ctr_vision.segment import Calibration, GuideWireSegmenter  # noqa: E402
 
@@ -47,7 +47,8 @@ def worst(defects, stent_at=None, stain_on_wire=False, seed=0):
         res = GuideWireSegmenter(CAL).segment(img)
         assert res.valid, (pose, res.reason)
         out.append((abs(np.degrees(res.tip_angle - truth["tip_angle"])), np.linalg.norm(res.tip - truth["tip"]) / PX,
-                    abs(np.degrees(res.exit_angle - truth["exit_angle"])), np.linalg.norm(res.exit - truth["exit"]) / PX))
+                    abs(np.degrees(res.exit_angle - truth["exit_angle"])),
+                    np.linalg.norm(res.exit - truth["exit"]) / PX))
     return np.max(np.array(out), axis=0)
 
 

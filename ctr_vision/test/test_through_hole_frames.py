@@ -6,7 +6,6 @@ import math
 import sys
 
 import numpy as np
-import pytest
 
 for _name in ("ctr_sim", "ctr_vision"):  # pytest importlib-mode placeholders shadow the real packages
     if getattr(sys.modules.get(_name), "__file__", None) is None:

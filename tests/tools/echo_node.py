@@ -3,7 +3,6 @@
 import sys
 from pathlib import Path
 
-import rclpy
 from rclpy.node import Node
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
