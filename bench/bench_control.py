@@ -132,7 +132,7 @@ def bench_node(seconds):
                                  LATCHED_QOS)
         from diagnostic_msgs.msg import DiagnosticArray
 
-        diag = {}
+        diag, diag_start = {}, None
         node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diag.update(
             {st.name: {kv.key: kv.value for kv in st.values} for st in m.status}), 10)
         ex = SingleThreadedExecutor(context=ctx)
@@ -143,11 +143,14 @@ def bench_node(seconds):
         t_run = time.monotonic()
         # the machine's floor over the same seconds: an empty 1 kHz loop above the two (bench/reference_loop.py)
         ref = reference_loop.Reference(seconds, 20, log_dir)
+        diag.clear()
         while time.monotonic() - t_run < seconds + 1.5:     # the nodes' diagnostics after the reference's end
             ex.spin_once(timeout_sec=0.05)
+            if diag_start is None and all("loop_run.rate_hz" in diag.get(n, {}) for n in ("/controller", "/driver")):
+                diag_start = {n: dict(diag[n]) for n in ("/controller", "/driver")}  # as the reference starts
         window = [s for s in states if s[0] >= t_run + 1.0]      # each sample covers the previous second
         ref_run, ref_lines = ref.result(timeout=30.0)
-        ref_lines += "\n" + criterion_lines(diag, ref_run)
+        ref_lines += "\n" + criterion_lines(diag, ref_run, diag_start)
         node.destroy_node()
         ex.shutdown()
         rclpy.shutdown(context=ctx)
@@ -164,10 +167,10 @@ def bench_node(seconds):
             p.stop()
 
 
-def criterion_lines(diag: dict, ref_run) -> str:
-    """The loop criterion of the controller's and the driver's loops (their last diagnostics) against the
-    reference loop's whole run (ctr_common.rt.loop_criterion)."""
-    from ctr_common.rt import loop_criterion, whole_run_from_values
+def criterion_lines(diag: dict, ref_run, diag_start=None) -> str:
+    """The loop criterion of the controller's and the driver's loops (their diagnostics between the reference's
+    start and its end) against the reference loop's whole run (ctr_common.rt.loop_criterion)."""
+    from ctr_common.rt import between, loop_criterion, whole_run_from_values
 
     if ref_run is None:
         return "  loop criterion: no reference result"
@@ -177,8 +180,11 @@ def criterion_lines(diag: dict, ref_run) -> str:
         if "loop_run.rate_hz" not in v:
             lines.append(f"  {name}: no whole-run loop figures")
             continue
-        lines.append("  " + reference_loop.run_text(f"{name} loop", whole_run_from_values(v)))
-        for point, (holds, text) in loop_criterion(whole_run_from_values(v), ref_run).items():
+        run = whole_run_from_values(v)
+        if diag_start and name in diag_start:
+            run = between(whole_run_from_values(diag_start[name]), run)
+        lines.append("  " + reference_loop.run_text(f"{name} loop", run))
+        for point, (holds, text) in loop_criterion(run, ref_run).items():
             lines.append(f"    {'ok ' if holds else 'NO '} {point:5s} {text}")
     return "\n".join(lines)
 

@@ -143,6 +143,12 @@ def main(argv=None) -> int:
         steal.start()
         # the machine's floor, same run: an empty 1 kHz loop above every loop of the suite (bench/reference_loop.py)
         ref = reference_loop.Reference(a.minutes * 60.0, a.reference_priority, a.log_dir)
+        # the loops' whole-run figures as the reference starts: the criterion compares the same interval
+        diag.count = 0
+        t_wait = time.monotonic()
+        while diag.count < 4 and time.monotonic() - t_wait < 3.0:
+            time.sleep(0.1)
+        loops_start = {n: dict(diag.latest.get(f"/{n}", {})) for n in ("ctr_controller", "ctr_driver")}
         procs = {n.name: p for n, p in zip(nodes, suite.procs)}
         samples = {n: [] for n in procs}
         times, rows = [], []
@@ -216,14 +222,14 @@ def main(argv=None) -> int:
     print(reference_loop.summary("controller/state, all", np.array(windows[50:], float).reshape(-1, 2)))
     print(ref_lines)
     print(steal.summary())
-    return report_criterion(loops, ref_run, kills)
+    return report_criterion(loops, ref_run, kills, loops_start)
 
 
-def report_criterion(loops: dict, ref_run, kills) -> int:
+def report_criterion(loops: dict, ref_run, kills, loops_start=None) -> int:
     """Print the loop criterion (ctr_common.rt.loop_criterion) of the controller's and the driver's compiled loops
     against the reference loop of the same run, and, after SIGKILLs, each loop's longest period around them
     (at most 5 ms); 0 when everything holds."""
-    from ctr_common.rt import loop_criterion, whole_run_from_values
+    from ctr_common.rt import between, loop_criterion, whole_run_from_values
 
     from reference_loop import run_text
 
@@ -237,6 +243,9 @@ def report_criterion(loops: dict, ref_run, kills) -> int:
             ok = False
             continue
         run = whole_run_from_values(values)
+        start = (loops_start or {}).get(name, {})
+        if "loop_run.rate_hz" in start:   # the interval the reference ran (its start: the nodes' last status then)
+            run = between(whole_run_from_values(start), run)
         print(run_text(f"{name} loop", run))
         crit = loop_criterion(run, ref_run)
         for point, (holds, text) in crit.items():
