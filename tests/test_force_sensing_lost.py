@@ -106,9 +106,10 @@ def test_jog_holds_when_the_force_node_dies_and_resumes_after_restart(tmp_path):
               f"controller/state '{st.fault}' after {(t_state - t_kill) * 1e3:.1f} ms (rule: {TIMEOUT} s from "
               f"the newest known force, an observation stamp from before the kill)")
         f_last = [math.hypot(w.wrench.force.x, w.wrench.force.y) * 1e3 for w in known[-10:]]
-        g = truth[-1]
+        g = truth[-1] if truth else None     # for the record only (this process's reader may lag the kill)
         print(f"the last known forces before the kill [mN]: {[round(f, 3) for f in f_last]}; ground truth: "
-              f"in contact {g.in_contact}, {math.hypot(g.tip_force.x, g.tip_force.y) * 1e3:.3f} mN")
+              + (f"in contact {g.in_contact}, {math.hypot(g.tip_force.x, g.tip_force.y) * 1e3:.3f} mN"
+                 if g is not None else "none received"))
         assert st.mode == ControllerState.MODE_IDLE                           # a hold, not a fault
         # the newest known force was stamped before the kill: the hold comes at most TIMEOUT after it
         assert t_hold - t_kill <= TIMEOUT + 0.01

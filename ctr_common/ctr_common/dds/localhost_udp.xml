@@ -37,12 +37,4 @@
       </defaultUnicastLocatorList>
     </rtps>
   </participant>
-  <!-- every writer: no heartbeat after each sample (piggyback). With keep-last-1 1 kHz streams it made every
-       reliable reader answer each sample with an ACKNACK, which the writer process received and processed; the
-       periodic heartbeat still repairs a lost sample, and the next one supersedes it anyway. -->
-  <data_writer profile_name="ctr_stent_writer" is_default_profile="true">
-    <qos>
-      <disable_heartbeat_piggyback>true</disable_heartbeat_piggyback>
-    </qos>
-  </data_writer>
 </profiles>
