@@ -89,6 +89,9 @@ def test_jog_holds_when_the_force_node_dies_and_resumes_after_restart(tmp_path):
     try:
         # armed: the controller has accepted measured_cf (the free wire's zeros)
         ros.wait_until(lambda: known_forces() >= 3, 60.0, "measured_cf accepted by the controller")
+        # and by this process's own readers, which date the rule below (in a full make test run they once had
+        # received nothing by the kill)
+        ros.wait_until(lambda: len(known) >= 3 and len(truth) >= 3, 30.0, "measured_cf and ground truth here")
         jog_running(now(), 20.0)
         force = by_name["ctr_force"]
         t_kill = now()
