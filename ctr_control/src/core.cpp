@@ -1085,6 +1085,23 @@ struct ModeAnswer {
   std::string message;
 };
 
+// The tick's book of the operator's requests: each carried out once (a toggle carried out twice undoes itself),
+// its answer handed back when the answer slot is free (maybe some ticks later).
+struct RequestLedger {
+  uint64_t executed = 0, answered = 0;
+  ModeAnswer pending;
+  bool due(uint64_t id) const { return id > executed; }
+  void record(const ModeAnswer& a) {
+    pending = a;
+    executed = a.id;
+  }
+  // write(answer) -> bool: false when the slot was busy (tried again at the next call)
+  template <class W>
+  void answer(W&& write) {
+    if (executed > answered && write(pending)) answered = executed;
+  }
+};
+
 struct TickSnapshot {
   CoreState state;
   V6 qdot{};
@@ -1382,7 +1399,7 @@ class ControllerRt {
     if (model_.try_read(m, model_seen_)) core_.set_model(m);
     ModeRequest r;
     if (req_.try_read(r, req_seen_)) pending_ = r;
-    if (pending_.id > answered_) {
+    if (ledger_.due(pending_.id)) {
       std::pair<bool, std::string> a;
       if (pending_.kind == 0) {
         a = core_.set_mode(pending_.mode, pending_.has_dir ? std::optional<V3>(pending_.dir) : std::nullopt);
@@ -1396,9 +1413,9 @@ class ControllerRt {
           a = {true, std::string("auto-orient ") + (core_.auto_orient ? "on" : "off")};
         }
       }
-      ModeAnswer ans{pending_.id, a.first, a.second};
-      if (answer_.try_write(ans)) answered_ = pending_.id;  // else: answered again at the next tick
+      ledger_.record(ModeAnswer{pending_.id, a.first, a.second});
     }
+    ledger_.answer([this](const ModeAnswer& a) { return answer_.try_write(a); });
     CoreInputs in;
     in.joints = joints_.q;
     in.joints_ok = has_joints_;
@@ -1426,10 +1443,10 @@ class ControllerRt {
     snap.estop = in.estop;
     snap.known_force = cf_in_.present;
     // for Python's 50 Hz side: every 5th tick (each copy allocates its strings), and at once after a change
-    if (ticks_ % 5 == 0 || snap.state.mode != last_snap_mode_ || pending_.id != last_snap_answer_) {
+    if (ticks_ % 5 == 0 || snap.state.mode != last_snap_mode_ || ledger_.answered != last_snap_answer_) {
       if (snap_.try_write(snap)) {
         last_snap_mode_ = snap.state.mode;
-        last_snap_answer_ = pending_.id;
+        last_snap_answer_ = ledger_.answered;
       }
     }
   }
@@ -1499,7 +1516,8 @@ class ControllerRt {
   KnownForceIn cf_in_;
   ObservationIn obs_in_;
   ModeRequest pending_;
-  uint64_t answered_ = 0, ticks_ = 0;
+  RequestLedger ledger_;
+  uint64_t ticks_ = 0;
   int last_snap_mode_ = -1;
   uint64_t last_snap_answer_ = 0;
 };
@@ -2068,6 +2086,18 @@ PYBIND11_MODULE(_core, m) {
                              py::return_value_policy::reference_internal)
       .def_property_readonly("backlash", [](Core& c) -> BacklashModel& { return c.backlash; },
                              py::return_value_policy::reference_internal);
+
+  // the tick's request book, for its unit test: record(id, accepted, message), due(id), answer(write) with
+  // write(id, accepted, message) -> bool (False: the slot was busy)
+  py::class_<RequestLedger>(m, "RequestLedger")
+      .def(py::init<>())
+      .def("due", &RequestLedger::due)
+      .def("record", [](RequestLedger& l, uint64_t id, bool ok, const std::string& msg) { l.record({id, ok, msg}); })
+      .def("answer", [](RequestLedger& l, py::function write) {
+        l.answer([&write](const ModeAnswer& a) { return write(a.id, a.accepted, a.message).cast<bool>(); });
+      })
+      .def_readonly("executed", &RequestLedger::executed)
+      .def_readonly("answered", &RequestLedger::answered);
 
   py::class_<ControllerRt::Settings>(m, "RtSettings")
       .def(py::init<>())

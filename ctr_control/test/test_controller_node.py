@@ -224,6 +224,46 @@ def test_set_mode_answers_and_auto_orient(ros, ctl):
     assert not r.accepted and "unknown mode" in r.message
 
 
+def test_request_ledger_carries_out_each_request_once_whatever_its_answer_slot_does():
+    """The tick's book of requests (ControllerRt): a request is carried out once and its answer written when the
+    slot is free.  A toggle driven through it with an answer slot busy every other tick flips once per request;
+    the tick's former rule (carried out again until its answer was written) flipped it twice and answered "off"
+    to the first press."""
+    from ctr_control._core import RequestLedger
+
+    ledger, state, written = RequestLedger(), {"on": False}, []
+    busy = iter([True, False] * 100)
+
+    def write(rid, ok, msg):
+        if next(busy):
+            return False
+        written.append((rid, msg))
+        return True
+
+    for rid in range(1, 21):
+        for _ in range(2):                       # the ticks that see request rid
+            if ledger.due(rid):
+                state["on"] = not state["on"]
+                ledger.record(rid, True, "on" if state["on"] else "off")
+            ledger.answer(write)
+    assert [m for _, m in written] == ["on" if k % 2 == 0 else "off" for k in range(20)]
+    assert [r for r, _ in written] == list(range(1, 21)) and ledger.executed == ledger.answered == 20
+
+
+def test_each_auto_orient_request_toggles_exactly_once(ros, ctl):
+    """The tick carries out each request once, whatever becomes of its answer: 60 toggles alternate on / off.
+    (Carried out again when the answer's slot was busy, a toggle once undid itself in a demo run: auto-orient
+    'off' at the first press, and the wire never turned.)"""
+    node, feeder = ctl
+    latest_state(ros, lambda m: m.mode == ControllerState.MODE_IDLE)
+    req = SetMode.Request(mode=ControllerState.MODE_ORIENT)
+    req.vessel_direction.x, req.vessel_direction.y = math.cos(feeder.tip_angle), math.sin(feeder.tip_angle)
+    assert call(ros, SetMode, "controller/set_mode", req).accepted
+    answers = [call(ros, Trigger, "controller/auto_orient", Trigger.Request()).message for _ in range(60)]
+    expected = ["auto-orient on" if k % 2 == 0 else "auto-orient off" for k in range(60)]
+    assert answers == expected
+
+
 def test_force_above_limit_stops_feed_within_two_cycles(ros, ctl):
     node, feeder = ctl
     servo = ros.collect(JointState, "servo_jv", SERVO_QOS)
