@@ -181,13 +181,14 @@ def declare(node: Node, name: str, default, text: str):
 
 
 def declare_realtime(node: Node, default_priority: int, thread: str) -> dict:
-    """Declare a 1 kHz node's ``realtime_priority`` and ``realtime_executor`` parameters; returns the keyword
-    arguments of ctr_common.deadline.DeadlineLoop (realtime_priority None for 0, realtime_others).  ``thread``
-    completes the priority's description (e.g. "the 1 kHz control thread; 0 = normal scheduling (...)")."""
+    """Declare a 1 kHz node's ``realtime_priority`` and ``realtime_executor`` parameters; returns
+    dict(realtime_priority=None for 0, realtime_others=bool): the compiled tick's priority, and whether its taker
+    and publisher threads run under SCHED_FIFO too (at realtime_priority - 5).  ``thread`` completes the
+    priority's description (e.g. "the 1 kHz control thread; 0 = normal scheduling (...)")."""
     prio = declare(node, "realtime_priority", int(default_priority), f"SCHED_FIFO priority of {thread} [1-99]")
-    others = declare(node, "realtime_executor", False, "also run the executor and DDS threads under SCHED_FIFO "
-                     "(realtime_priority - 5): no priority inversion on the GIL and the DDS locks, at the other "
-                     "processes' expense (ctr_common.deadline; set in ctr_sim's suite.yaml) [bool]")
+    others = declare(node, "realtime_executor", False, "also run the compiled taker and publisher threads under "
+                     "SCHED_FIFO (realtime_priority - 5): their DDS calls are not preempted by the normal nodes, "
+                     "at the other processes' expense (set in ctr_sim's suite.yaml) [bool]")
     return dict(realtime_priority=prio or None, realtime_others=bool(others))
 
 

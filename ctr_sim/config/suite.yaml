@@ -5,9 +5,8 @@
 
 ctr_driver:
   ros__parameters:
-    # The two 1 kHz processes run their executor and DDS threads under SCHED_FIFO too (below the loop thread):
-    # their executors do no per-message work any more, and a DDS thread preempted by the other nodes delayed the
-    # loops' takes and publishes (README "Timing": whole-suite soak median 988 -> 1000 Hz)
+    # The two 1 kHz processes run their compiled taker and publisher threads under SCHED_FIFO too, below the
+    # tick (realtime_priority - 5): a DDS call they make is never preempted by the normal nodes (docs/timing.md)
     realtime_executor: true
     timeout_s: 0.05              # [s] servo_jv silence -> every axis decelerates and holds
     true_js_rate_hz: 200.0       # [Hz] sim/true_js (the simulator's hidden truth)
