@@ -91,7 +91,7 @@ def pointer(entity) -> int:
     """The address of the rcl entity behind an rclpy handle (rclpy's ``handle.pointer``): what the compiled
     side takes and publishes through."""
     p = int(entity.pointer)
-    if not p or not math.isfinite(p):
+    if not p:
         raise ValueError("rcl entity has no address (destroyed?)")
     return p
 

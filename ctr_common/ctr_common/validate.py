@@ -117,19 +117,18 @@ class DropCounter:
 
     def drop(self, cause: str) -> bool:
         """Count one drop; True when the caller should log it now (first time, then once per period)."""
-        self.counts[cause] = self.counts.get(cause, 0) + 1
+        return self.add(cause, 1)
+
+    def add(self, cause: str, n: int) -> bool:
+        """Count n drops of one cause at once (a compiled node's counts, ctr_common.rt.DropBridge); True when the
+        caller should log it now (first time, then once per period)."""
+        self.counts[cause] = self.counts.get(cause, 0) + int(n)
         t = self._clock()
         last = self._last_log.get(cause)
         if last is None or t - last >= self._period:
             self._last_log[cause] = t
             return True
         return False
-
-    def add(self, cause: str, n: int) -> bool:
-        """Count n drops of one cause at once (a compiled node's counts, ctr_common.rt.DropBridge); True when the
-        caller should log it now."""
-        self.counts[cause] = self.counts.get(cause, 0) + int(n) - 1
-        return self.drop(cause)
 
     @property
     def dropped(self) -> int:

@@ -131,8 +131,7 @@ class ControllerNode(Node):
         params.supervisor.__post_init__()
         if not free_orient:
             params.free_orient = None
-        self.params = params
-        self.core = SimpleNamespace(p=params)  # what the tests and tools read of the configuration
+        self.params = params  # the core's configuration (CoreParams), as the node runs it
         self.models = ModelKeeper(model_period, params.angle_row_length)
         settings = _core.RtSettings()
         settings.period = params.period
@@ -285,10 +284,7 @@ class ControllerNode(Node):
             self.diag.drop("model", "model_error", str(err))
             return
         self.rt.set_model(model)
-        self._model = SimpleNamespace(J=jm[0] if use_topic else None, q=q, stamp=now_s)
-        if not use_topic:
-            pose = self.robot.forward(dict(zip(JOINT_NAMES, q)))
-            self._model.J = self.robot.jacobian(pose, self._assumption)
+        self._model = SimpleNamespace(J=self.models.last_jacobian, q=q, stamp=now_s)
 
     def _slow_tick(self):
         """state_rate_hz: the model when due, then controller/state."""

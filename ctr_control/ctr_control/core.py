@@ -262,6 +262,7 @@ class ModelKeeper:
         self.angle_row_length = float(angle_row_length)
         self._due = -math.inf
         self._key = None
+        self.last_jacobian = None   # the 3x6 J of the latest prepared model (frame O)
 
     def due(self, t, q, new_observation=False, jacobian_stamp=None) -> bool:
         key = (tuple(float(x) for x in q[3:]), jacobian_stamp)
@@ -274,7 +275,9 @@ class ModelKeeper:
         return False
 
     def prepare(self, q, J, a, tip, tip_angle):
-        return laws.prepare_model(q, tip, tip_angle, J, a, self.angle_row_length)
+        model = laws.prepare_model(q, tip, tip_angle, J, a, self.angle_row_length)
+        self.last_jacobian = np.asarray(J, dtype=float)
+        return model
 
     def evaluate(self, robot, q, assumption=None, J_override=None):
         """The prepared model of ``robot`` at joints q (ValueError from the model or a non-finite result)."""

@@ -64,7 +64,7 @@ class ModeMachine(_core.ModeMachine):
 
     @property
     def mode(self) -> Mode:
-        return Mode(_core.ModeMachine.mode.__get__(self))
+        return Mode(super().mode)
 
     def request(self, mode, vessel_direction=None, context=None):
         try:

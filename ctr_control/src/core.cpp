@@ -1202,6 +1202,13 @@ class ControllerRt {
     return ctr_rt::check_stamp(t, now, max_age, s_.max_future, d);
   }
 
+  // validate.require_in_order: a stamp older than the previous accepted one of the same stream
+  static const char* out_of_order(double t, bool has_previous, double previous, std::string& d) {
+    if (!has_previous || t >= previous) return "";
+    d = "stamp " + fmt("%.6f", t) + " s is older than the previous one (" + fmt("%.6f", previous) + " s)";
+    return "out_of_order";
+  }
+
   void take_js(rcl_subscription_t* sub) {
     ctr_rt::take_all(sub, js_msg_, [this](sensor_msgs__msg__JointState& m) {
       double now = clock_.now(), t;
@@ -1209,10 +1216,7 @@ class ControllerRt {
       const char* cause = stamp_cause(m.header.stamp, s_.joint_state_timeout, now, d, t);
       JointsIn j;
       if (!*cause) cause = parse_joints(m, j.q, d);
-      if (!*cause && has_js_ && t < last_js_) {
-        cause = "out_of_order";
-        d = "stamp " + fmt("%.6f", t) + " s is older than the previous one (" + fmt("%.6f", last_js_) + " s)";
-      }
+      if (!*cause) cause = out_of_order(t, has_js_, last_js_, d);
       if (*cause) {
         drops_.drop("measured_js", cause, d);
         return;
@@ -1357,10 +1361,7 @@ class ControllerRt {
         cause = "bad_frame";
         d = "frame_id is '" + ctr_rt::c_str(m.header.frame_id) + "', expected 'ctr_O'";
       }
-      if (!*cause && has_cf_ && t < last_cf_) {
-        cause = "out_of_order";
-        d = "stamp " + fmt("%.6f", t) + " s is older than the previous one (" + fmt("%.6f", last_cf_) + " s)";
-      }
+      if (!*cause) cause = out_of_order(t, has_cf_, last_cf_, d);
       if (*cause) {
         drops_.drop("measured_cf", cause, d);
         return;
@@ -1523,14 +1524,12 @@ class ControllerRt {
 };
 
 // ---------------------------------------------------------------------------------------------- bindings
-template <size_t K>
-std::array<double, K> arr(py::handle h, const char* what) {
-  std::array<double, K> a{};
-  py::sequence s = py::reinterpret_borrow<py::sequence>(py::module_::import("builtins").attr("list")(h));
-  if (s.size() != K) throw py::value_error(std::string(what) + ": expected " + std::to_string(K) + " values, got " +
-                                           std::to_string(s.size()));
-  for (size_t i = 0; i < K; ++i) a[i] = s[i].cast<double>();
-  return a;
+// the first three values of a sequence (a tip estimate may carry its angle as a fourth)
+V3 first3(py::handle h, const char* what) {
+  py::list s = py::module_::import("builtins").attr("list")(h);
+  if (s.size() < 3) throw py::value_error(std::string(what) + ": expected at least 3 values, got " +
+                                          std::to_string(s.size()));
+  return {s[0].cast<double>(), s[1].cast<double>(), s[2].cast<double>()};
 }
 
 // a sequence of floats (list, tuple, numpy array) into exactly K doubles; NaN-padded when shorter is allowed
@@ -1773,13 +1772,10 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("integral", [](const TipCorrector& c) { return lst(c.integral()); })
       .def_readwrite("gains", &TipCorrector::gains)
       .def("orient", [](TipCorrector& c, py::handle est, py::handle ref, double dt) {
-             return lst(c.orient(arr<3>(py::module_::import("builtins").attr("list")(est)[py::slice(0, 3, 1)], "tip_estimate"),
-                                 arr<3>(py::module_::import("builtins").attr("list")(ref)[py::slice(0, 3, 1)], "tip_reference"), dt));
+             return lst(c.orient(first3(est, "tip_estimate"), first3(ref, "tip_reference"), dt));
            })
       .def("advance", [](TipCorrector& c, py::handle est, py::handle line, py::handle u, double dt) {
-        return lst(c.advance(arr<3>(py::module_::import("builtins").attr("list")(est)[py::slice(0, 3, 1)], "tip_estimate"),
-                             arr<3>(py::module_::import("builtins").attr("list")(line)[py::slice(0, 3, 1)], "line_point"),
-                             arr<3>(u, "x_T_unit"), dt));
+        return lst(c.advance(first3(est, "tip_estimate"), first3(line, "line_point"), first3(u, "x_T_unit"), dt));
       });
 
   py::class_<SampleHistory>(m, "SampleHistory")

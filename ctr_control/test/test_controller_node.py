@@ -163,7 +163,7 @@ def test_stale_command_gives_zero_motion(ros, ctl):
 @pytest.mark.parametrize("ctl", [0.02], indirect=True)
 def test_stale_measured_js_faults_with_reason_and_estop(ros, ctl):
     node, feeder = ctl
-    assert node.core.p.supervisor.joint_state_timeout == 0.02
+    assert node.params.supervisor.joint_state_timeout == 0.02
     servo = ros.collect(JointState, "servo_jv", SERVO_QOS)
     latest_state(ros, lambda m: True)
     # a load hiccup of the in-process feeder may already have tripped the 20 ms rule: reset first
@@ -277,7 +277,7 @@ def test_force_above_limit_stops_feed_within_two_cycles(ros, ctl):
     ros.wait_until(lambda: servo and servo[-1].velocity[gw] > 0, 5.0, "the feed in ADVANCE")
     pub = ros.publisher(TipForce, "force/estimate")
     ros.wait_for_subscribers(pub)
-    lim = node.core.p.supervisor.force_limit
+    lim = node.params.supervisor.force_limit
     f = TipForce(valid=True, magnitude=1.5 * lim, covariance=[1e-10, 0.0, 0.0, 1e-10])
     f.force.x = 1.5 * lim
     f.header.stamp = ros.node.get_clock().now().to_msg()
@@ -301,7 +301,7 @@ def test_force_sensing_lost_holds_the_jog_after_a_contact(ros, ctl):
     servo = start_jog(ros, feeder)
     pub = ros.publisher(WrenchStamped, "measured_cf")
     ros.wait_for_subscribers(pub)
-    timeout = node.core.p.supervisor.force_sensing_timeout
+    timeout = node.params.supervisor.force_sensing_timeout
     c = node.diag.counters
 
     def send(fx, frame="ctr_O"):

@@ -231,10 +231,7 @@ class StageDriverModel:
             names = [str(n) for n in names]
         except (TypeError, ValueError):
             vel, names = [0.0], []  # refused as malformed by the core (lengths differ)
-        t = math.nan if arrival_time is None else float(arrival_time)
-        if arrival_time is not None and math.isnan(t):
-            t = math.inf  # a NaN arrival time is non-finite, not "now"
-        return self.core.command(names, vel, t)
+        return self.core.command(names, vel, None if arrival_time is None else float(arrival_time))
 
     def set_estop(self, engaged: bool) -> None:
         """Engage (True) or release (False) the emergency stop: all axes decelerate at max_acceleration to rest

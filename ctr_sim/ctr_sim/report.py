@@ -60,6 +60,11 @@ def _stack(rows: list[dict]) -> Series:
     return Series(t[order], {k: np.asarray([r[k] for r in rows])[order] for k in keys})
 
 
+# the perception chain's topics (their stamps are the image's) -> latency_chain's names
+LATENCY_TOPICS = {"/microscope/image_raw": "image", "/guidewire/observation": "observation",
+                  "/force/estimate": "force"}
+
+
 def load_run(bag_path, frame_times=None) -> RunData:
     """Read a demo bag into arrays. frame_times: stamps [s] near which to keep microscope frames."""
     from ctr_common.bag import decode_messages, info
@@ -74,9 +79,8 @@ def load_run(bag_path, frame_times=None) -> RunData:
               "/controller/state", "/servo_jv", "/diagnostics", "/microscope/image_raw"}
     last_img_t = -1e9
     for topic, _t_ns, m in decode_messages(bag_path, wanted & set(run.topics)):
-        if topic in ("/microscope/image_raw", "/guidewire/observation", "/force/estimate"):
-            latency[topic.split("/")[-1].replace("image_raw", "image").replace("estimate", "force")].append(
-                _t_ns * 1e-9 - _t(m.header))
+        if topic in LATENCY_TOPICS:
+            latency[LATENCY_TOPICS[topic]].append(_t_ns * 1e-9 - _t(m.header))
         if topic == "/sim/ground_truth":
             rows["gt"].append(dict(t=_t(m.header), tip=[m.tip.x, m.tip.y], exit=[m.exit.x, m.exit.y],
                                    tip_angle=m.tip_angle, exit_angle=m.exit_angle,

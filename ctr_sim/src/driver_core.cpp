@@ -17,6 +17,7 @@
 #include <limits>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -66,11 +67,12 @@ class DriverModel {
     return -1;
   }
 
-  // One servo_jv message: joint names and velocities [m/s], arrival time t [s] on the model's clock (NaN: now).
+  // One servo_jv message: joint names and velocities [m/s], arrival time t [s] on the model's clock (none: now).
   // Refused as a whole (counted, false) on an unknown or repeated name, mismatched lengths or a non-finite
   // value; ignored (counted) during estop; velocities beyond max_velocity are clamped (counted).  Joints not named
   // keep their previous command and its timeout clock.
-  bool command(const std::vector<std::string>& names, const std::vector<double>& vel, double t) {
+  bool command(const std::vector<std::string>& names, const std::vector<double>& vel, std::optional<double> arrival) {
+    double t = arrival ? *arrival : time_;
     if (vel.size() != names.size()) {
       counts_.rejected_malformed += 1;
       return false;
@@ -98,7 +100,6 @@ class DriverModel {
   }
 
   bool command_indexed(const int* idx, const double* vel, int n, double t) {
-    if (std::isnan(t)) t = time_;
     bool finite = std::isfinite(t);
     for (int k = 0; k < n; ++k) finite = finite && std::isfinite(vel[k]);
     if (!finite) {
@@ -282,7 +283,6 @@ class DriverRt {
   ctr_rt::RtLoop& loop() { return loop_; }
   ctr_rt::DropCounts& drops() { return drops_; }
   ctr_rt::JointStatePublisher& publisher() { return pub_; }
-  uint64_t estop_changes() const { return estop_changes_.load(); }
 
  private:
   void take_servo(rcl_subscription_t* sub) {
@@ -356,12 +356,11 @@ class DriverRt {
     int e = estop_req_.load();
     if (e >= 0 && (e == 1) != model_.estop()) {
       model_.set_estop(e == 1);
-      estop_changes_.fetch_add(1);
     }
     ServoCommand cmd;
     if (servo_.try_read(cmd, servo_seen_)) {
       static const int idx[kJoints] = {0, 1, 2, 3, 4, 5};
-      if (model_.command_indexed(idx, cmd.velocity.data(), kJoints, NAN)) {
+      if (model_.command_indexed(idx, cmd.velocity.data(), kJoints, model_.time())) {
         accepted_.fetch_add(1, std::memory_order_relaxed);
         last_command_s_ = now;
       }
@@ -413,7 +412,6 @@ class DriverRt {
   std::atomic<uint64_t> accepted_{0};
   double last_command_s_ = -std::numeric_limits<double>::infinity();
   std::atomic<int> estop_req_{-1};
-  std::atomic<uint64_t> estop_changes_{0};
   int ch_measured_ = -1, ch_true_ = -1, ch_throttled_ = -1;
   std_msgs__msg__Bool estop_msg_{};
   sensor_msgs__msg__JointState servo_msg_{};
@@ -462,7 +460,8 @@ PYBIND11_MODULE(_driver_core, m) {
       .def(py::init<const std::vector<std::string>&, const std::vector<AxisParams>&, double,
                     const std::vector<double>&>(),
            py::arg("names"), py::arg("axes"), py::arg("command_timeout"), py::arg("initial_positions"))
-      .def("command", &DriverModel::command, py::arg("names"), py::arg("velocities"), py::arg("arrival_time"))
+      .def("command", &DriverModel::command, py::arg("names"), py::arg("velocities"),
+           py::arg("arrival_time") = py::none())
       .def("set_estop", &DriverModel::set_estop)
       .def("step", &DriverModel::step, py::arg("periods"))
       .def_property_readonly("time", &DriverModel::time)

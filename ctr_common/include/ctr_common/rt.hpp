@@ -105,6 +105,16 @@ inline std::string set_fifo(int prio) {
 // Name the calling thread (15 characters at most; /proc/<pid>/task/<tid>/comm shows it).
 inline void name_thread(const std::string& name) { pthread_setname_np(pthread_self(), name.substr(0, 15).c_str()); }
 
+// A named thread under SCHED_FIFO at priority (> 0; else normal scheduling) running body.
+template <class F>
+inline std::thread start_thread(const std::string& name, int priority, F body) {
+  return std::thread([name, priority, body] {
+    name_thread(name);
+    if (priority > 0) set_fifo(priority);
+    body();
+  });
+}
+
 // The calling thread at nice value `nice` (Linux: per thread).
 inline void set_nice(int nice) { setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), nice); }
 
@@ -427,11 +437,7 @@ class JointStatePublisher {
 
   void start(int priority, const std::string& name = "rt-publish") {
     stop_.store(false);
-    thread_ = std::thread([this, priority, name] {
-      name_thread(name);
-      if (priority > 0) set_fifo(priority);
-      run();
-    });
+    thread_ = start_thread(name, priority, [this] { run(); });
   }
   void stop() {
     stop_.store(true);
@@ -524,11 +530,7 @@ class Taker {
         errors_.fetch_add(1);
       }
     }
-    thread_ = std::thread([this, priority, name] {
-      name_thread(name);
-      if (priority > 0) set_fifo(priority);
-      run();
-    });
+    thread_ = start_thread(name, priority, [this] { run(); });
   }
   // Unset the callbacks, then stop the thread (before the subscriptions are destroyed).
   void stop() {
