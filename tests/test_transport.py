@@ -14,13 +14,17 @@ CHILD = textwrap.dedent("""
     import rclpy
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
-    from ctr_common.node_util import init_rclpy, SERVO_QOS
+    from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy
+    from ctr_common.node_util import init_rclpy
+    # KEEP_ALL reliable: every sample must reach the reader whatever the scheduling (a keep-last-1 writer may
+    # replace a sample the reader has not yet taken, which says nothing about the transport)
+    QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
     role, n_msgs = sys.argv[1], int(sys.argv[2])
     init_rclpy()
     node = Node("transport_" + role)
     got = []
     if role == "pub":
-        pub = node.create_publisher(JointState, "transport_check", SERVO_QOS)
+        pub = node.create_publisher(JointState, "transport_check", QOS)
         t0 = time.time()
         while pub.get_subscription_count() == 0 and time.time() - t0 < 20:
             time.sleep(0.05)
@@ -29,7 +33,7 @@ CHILD = textwrap.dedent("""
             m = JointState(); m.position = [float(k)]; pub.publish(m); time.sleep(0.002)
         time.sleep(1.0)
     else:
-        node.create_subscription(JointState, "transport_check", lambda m: got.append(m.position[0]), SERVO_QOS)
+        node.create_subscription(JointState, "transport_check", lambda m: got.append(m.position[0]), QOS)
         t0 = time.time()
         while time.time() - t0 < 25 and (not got or got[-1] < n_msgs - 1):
             rclpy.spin_once(node, timeout_sec=0.05)
