@@ -40,6 +40,16 @@ def main():
     print(f"render 640x480 (default defects, tubes+wire+stent+tissue+vessel): median {med:.2f} ms, p95 {p95:.2f} ms")
     print(f"  goal <= 20 ms: {'met' if med <= 20 else 'NOT met'}; seed pipeline frame period 100 ms "
           f"(10 Hz): ratio {100.0 / med:.1f}x")
+    # as the microscope node runs it: the next frame's noise drawn after publishing (prepare_noise), off the path
+    # from exposure to image
+    times = []
+    for k in range(40):
+        ren.prepare_noise(k)
+        t0 = time.perf_counter()
+        ren.render(scene, frame=k)
+        times.append(time.perf_counter() - t0)
+    print(f"render with the noise drawn ahead (the camera's path from exposure to image): median "
+          f"{1e3 * float(np.median(times)):.2f} ms, p95 {1e3 * float(np.percentile(times, 95)):.2f} ms")
 
 
 if __name__ == "__main__":

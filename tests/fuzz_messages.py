@@ -176,7 +176,8 @@ OBSERVATION_KINDS = {"nan_tip": "non_finite", "inf_tip": "non_finite", "nan_tip_
 # Defects in fields only the Jacobian and force nodes read (the controller ignores these fields).
 OBSERVATION_PARTIAL_KINDS = {"nan_exit": "non_finite", "nan_exit_angle": "non_finite",
                              "nan_centerline": "non_finite", "centerline_mismatch": "bad_size",
-                             "confidence_high": "bad_confidence", "confidence_negative": "bad_confidence"}
+                             "confidence_high": "bad_confidence", "confidence_negative": "bad_confidence",
+                             "nan_hole": "bad_hole", "negative_inserted_length": "bad_hole"}
 
 
 def bad_observation(kind: str, now_s: float) -> GuideWireObservation:
@@ -205,6 +206,10 @@ def bad_observation(kind: str, now_s: float) -> GuideWireObservation:
         m.confidence = 1.5
     elif kind == "confidence_negative":
         m.confidence = -0.2
+    elif kind == "nan_hole":
+        m.hole_valid, m.hole.x, m.hole.y, m.inserted_length = True, math.nan, 0.0, 1e-3
+    elif kind == "negative_inserted_length":
+        m.hole_valid, m.hole.x, m.hole.y, m.inserted_length = True, 4e-3, 0.0, -1e-3
     elif kind not in STAMP_KINDS:
         raise KeyError(kind)
     return m

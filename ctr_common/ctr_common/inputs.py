@@ -11,6 +11,8 @@ import bisect
 import threading
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 from ctr_common.validate import (InputError, check_stamp, joint_map, require_finite, require_frame, require_in_order,
@@ -110,11 +112,14 @@ class Observation:
     exit_angle: float | None = None      # theta_L1 [rad]
     tip_angle: float | None = None       # theta_L2 [rad], absolute in frame O
     centerline: np.ndarray | None = None  # (N, 2) [m], A..B (N may be 0)
+    hole: np.ndarray | None = None       # the hole H [m], (2,), when vision found it (hole_valid), else None
+    inserted_length: float | None = None  # [m] H..B, with hole
 
 
 def parse_observation(msg, now_s: float, max_age_s: float, max_future_s: float = 0.05) -> Observation:
     """Validate a GuideWireObservation; InputError('no_stamp'/'stale'/'future'/'bad_frame'/'non_finite'/'bad_size'
-    /'bad_confidence') for a malformed one.  An observation with valid = false only needs a good stamp and frame."""
+    /'bad_confidence'/'bad_hole') for a malformed one.  An observation with valid = false only needs a good stamp
+    and frame; the hole fields only count with hole_valid (then H finite and 0 <= inserted length < 1 m)."""
     stamp = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
     check_stamp(stamp, now_s, max_age_s, max_future_s)
     require_frame(msg.header, FRAME_O)
@@ -129,6 +134,11 @@ def parse_observation(msg, now_s: float, max_age_s: float, max_future_s: float =
     require_finite("observation", msg.exit_angle, msg.tip_angle, exit_pt, tip, cx, cy, msg.confidence)
     if not 0.0 <= msg.confidence <= 1.0:
         raise InputError("bad_confidence", f"confidence {msg.confidence!r} outside [0, 1]")
+    hole = inserted = None
+    if msg.hole_valid:
+        hole, inserted = np.array([msg.hole.x, msg.hole.y]), float(msg.inserted_length)
+        if not (np.all(np.isfinite(hole)) and math.isfinite(inserted) and 0.0 <= inserted < 1.0):
+            raise InputError("bad_hole", f"hole_valid with hole {hole.tolist()} [m], inserted length {inserted!r} m")
     return Observation(stamp=stamp, valid=True, confidence=float(msg.confidence), exit=exit_pt, tip=tip,
                        exit_angle=float(msg.exit_angle), tip_angle=float(msg.tip_angle),
-                       centerline=np.column_stack([cx, cy]))
+                       centerline=np.column_stack([cx, cy]), hole=hole, inserted_length=inserted)

@@ -67,7 +67,8 @@ def test_joint_history_interpolates_linear_motion_exactly():
 def _obs(**over):
     m = NS(header=NS(stamp=NS(sec=10, nanosec=0), frame_id=FRAME_O), valid=True, confidence=0.9,
            exit_angle=0.1, tip_angle=0.3, exit=NS(x=1e-3, y=2e-4, z=0.0), tip=NS(x=5e-3, y=1e-3, z=0.0),
-           centerline_x=[1e-3, 3e-3, 5e-3], centerline_y=[2e-4, 5e-4, 1e-3])
+           centerline_x=[1e-3, 3e-3, 5e-3], centerline_y=[2e-4, 5e-4, 1e-3], hole_valid=False,
+           hole=NS(x=float("nan"), y=float("nan"), z=0.0), inserted_length=float("nan"))
     for k, v in over.items():
         setattr(m, k, v)
     return m
@@ -83,6 +84,14 @@ def test_parse_observation_rules():
     assert cause(parse_observation, _obs(header=NS(stamp=NS(sec=10, nanosec=0), frame_id="map")),
                  10.01, 0.5) == "bad_frame"
     assert cause(parse_observation, _obs(), 11.0, 0.5) == "stale"
+    # the hole: ignored without hole_valid (NaN there), checked with it
+    assert o.hole is None and o.inserted_length is None
+    h = parse_observation(_obs(hole_valid=True, hole=NS(x=4e-3, y=8e-4, z=0.0), inserted_length=1e-3), 10.01, 0.5)
+    assert np.array_equal(h.hole, [4e-3, 8e-4]) and h.inserted_length == 1e-3
+    for bad in (dict(hole=NS(x=float("nan"), y=0.0, z=0.0), inserted_length=1e-3),
+                dict(hole=NS(x=4e-3, y=8e-4, z=0.0), inserted_length=-1e-4),
+                dict(hole=NS(x=4e-3, y=8e-4, z=0.0), inserted_length=float("inf"))):
+        assert cause(parse_observation, _obs(hole_valid=True, **bad), 10.01, 0.5) == "bad_hole"
 
 
 def test_require_covariance():

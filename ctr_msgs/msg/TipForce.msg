@@ -8,3 +8,7 @@ float64 direction             # n_F: F = P*(-n_F, 1) in the wire's clamp frame a
 float64[4] covariance         # 2x2 row-major covariance of (force.x, force.y) [N^2]; large along the wire,
                               # whose axial load the shape barely shows
 float64 residual              # RMS misfit between observed and modelled centreline [m]
+string reason                 # why the estimate is invalid, or which model produced a valid one:
+                              # "whole wire" (seed 000's tip-loaded cantilever A..B), "through hole" (the
+                              # cantilever A..H loaded at the hole, the wire straight beyond it), "free clamp"
+                              # (the exit angle fitted too)

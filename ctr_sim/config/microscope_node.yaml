@@ -14,5 +14,6 @@ microscope:
     rotation_rad: 0.0            # [rad] angle of x_W in the picture, counter-clockwise as seen
     frame_rate_hz: 10.0          # [Hz] microscope/image_raw (seed 000 Sec. 6.1), at most 30
     world_rate_hz: 100.0         # [Hz] world update and sim/ground_truth
+    opencv_threads: 1            # [count] cv2.setNumThreads; 1 = the render on the camera thread (0 = one per core)
     seed: 0                      # every random image feature (stains, illumination, texture, per-frame noise)
     max_joint_age_s: 0.5         # [s] older sim/true_js is dropped as stale

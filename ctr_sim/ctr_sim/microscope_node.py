@@ -46,6 +46,7 @@ import math
 import threading
 import time
 
+import cv2
 import numpy as np
 import yaml
 from ctr_msgs.msg import SimGroundTruth
@@ -146,6 +147,12 @@ class MicroscopeNode(Node):
         v0 = declare(self, "origin_v_px", v0, "pixel row v of the world origin W [px]")
         rotation = declare(self, "rotation_rad", float(cam.get("rotation", 0.0)),
                            "angle of x_W in the picture, counter-clockwise as seen [rad]")
+        threads = int(declare(self, "opencv_threads", 1, "OpenCV's worker threads [count] (cv2.setNumThreads; 0 = "
+                              "OpenCV's default, one per core): 1 keeps a frame's work on this node's thread, where "
+                              "OpenCV's pool waits for a core the rest of the suite holds"))
+        if threads < 0:
+            raise ValueError(f"parameter opencv_threads must be >= 0, got {threads}")
+        cv2.setNumThreads(threads if threads else -1)
         self.frame_rate = declare(self, "frame_rate_hz", float(cam.get("frame_rate", 10.0)),
                                   f"image rate [Hz], at most {MAX_FRAME_RATE_HZ:g}")
         world_rate = declare(self, "world_rate_hz", 100.0, "world update and sim/ground_truth rate [Hz]")
@@ -241,7 +248,6 @@ class MicroscopeNode(Node):
         if out is None:
             return
         state, stamp = out
-        self._pub_gt.publish(ground_truth_msg(state, stamp))
         t0 = time.perf_counter()
         img = self.renderer.render(world_scene(state, self.world.scene, self._robot_desc), frame=self.frames)
         self._render_s = (self._render_s + [time.perf_counter() - t0])[-50:]
@@ -250,7 +256,9 @@ class MicroscopeNode(Node):
         msg.header.frame_id = "ctr_camera"
         msg.data = img.tobytes()
         self._pub_image.publish(msg)
+        self._pub_gt.publish(ground_truth_msg(state, stamp))   # after the image: it waits for no one
         self.frames += 1
+        self.renderer.prepare_noise(self.frames)   # the next frame's noise, off its path from exposure to image
 
     def _camera_error(self, exc: Exception) -> None:
         self.diag.drop("camera", "render_failed", repr(exc))

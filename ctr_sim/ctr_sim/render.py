@@ -376,6 +376,7 @@ class MicroscopeRenderer:
         self.vessel_transmission = float(vessel_transmission)
         self.tissue_texture = float(tissue_texture)
         self.frame_index = 0
+        self._noise_ahead = None   # (frame, noise) drawn ahead by prepare_noise
         self._build_static()
 
     # static, seeded fields ------------------------------------------------------------------------------
@@ -509,6 +510,28 @@ class MicroscopeRenderer:
         self._bg_key, self._bg_cache = key, bg
         return bg
 
+    def _noise_for(self, frame: int) -> np.ndarray:
+        """The sensor noise of frame ``frame`` (H, W) float32 [grey levels], N(0, noise_std^2) per pixel: the
+        one prepare_noise made ahead for this frame, else drawn now.  OpenCV's generator is several times faster
+        than numpy's normal sampler here; it is re-seeded from (seed, frame), so the noise is reproducible and
+        differs frame to frame (this resets the calling thread's cv2 RNG state)."""
+        ahead = self._noise_ahead
+        self._noise_ahead = None
+        if ahead is not None and ahead[0] == frame:
+            return ahead[1]
+        cv2.setRNGSeed(int(np.random.SeedSequence([self.seed, 1, frame]).generate_state(1)[0] & 0x7FFFFFFF))
+        noise = np.empty((self.height, self.width), np.float32)
+        cv2.randn(noise, 0.0, float(self.defects.noise_std))
+        return noise
+
+    def prepare_noise(self, frame: int) -> None:
+        """Draw frame ``frame``'s sensor noise now, so that render(..., frame) does not (a camera calls it after
+        publishing a frame, for the next one: the noise is then off the path from exposure to image).  The image
+        is the same either way."""
+        if self.defects.noise_std > 0 and int(frame) >= 0:
+            self._noise_ahead = None
+            self._noise_ahead = (int(frame), self._noise_for(int(frame)))
+
     def render(self, scene: Scene, frame: int | None = None) -> np.ndarray:
         """Render one frame: (H, W) uint8 mono8.  ``frame`` selects the noise realisation (default: an
         internal counter that starts at 0 and increments on every call without ``frame``)."""
@@ -524,13 +547,7 @@ class MicroscopeRenderer:
             img = cv2.GaussianBlur(img, (0, 0), float(d.blur_sigma_px), borderType=cv2.BORDER_REPLICATE)
         img = img * self._gain
         if d.noise_std > 0:
-            # OpenCV's generator is several times faster than numpy's normal sampler here; it is re-seeded
-            # from (seed, frame) on every frame, so the noise is reproducible and differs frame to frame.
-            # (This resets the calling thread's cv2 RNG state.)
-            cv2.setRNGSeed(int(np.random.SeedSequence([self.seed, 1, frame]).generate_state(1)[0] & 0x7FFFFFFF))
-            noise = np.empty(img.shape, np.float32)
-            cv2.randn(noise, 0.0, float(d.noise_std))
-            img += noise
+            img += self._noise_for(frame)
         img += np.float32(0.5)  # round half up on the truncating cast below
         np.clip(img, 0.0, 255.0, out=img)
         return img.astype(np.uint8)

@@ -148,6 +148,13 @@ def test_same_seed_byte_identical_and_noise_per_frame():
     assert abs(diff.mean()) < 0.05
     r3 = MicroscopeRenderer(cal, seed=8)
     assert not np.array_equal(r3.render(scene, frame=0), f0)
+    # noise drawn ahead (prepare_noise, as the camera does after each frame) gives the same image; noise drawn
+    # for another frame is not used
+    r4 = MicroscopeRenderer(cal, seed=7)
+    r4.prepare_noise(1)
+    assert np.array_equal(r4.render(scene, frame=1), f1)
+    r4.prepare_noise(5)
+    assert np.array_equal(r4.render(scene, frame=0), f0)
 
 
 def test_stains_static_across_frames():

@@ -110,13 +110,14 @@ def draw_frame(rng, robot, EI):
     return scene, cal, truth, int(rng.integers(0, 2**31 - 1))
 
 
-def draw_through_hole_frame(rng, robot, EI, inserted=(0.04e-3, 0.12e-3)):
+def draw_through_hole_frame(rng, robot, EI, inserted=(0.04e-3, 0.12e-3), with_hole: bool = False):
     """One rendered wire loaded through a hole (the procedure's modes I and II), built independently of the
     segmenter: between the exit A and the hole H the exact cantilever of ctr_kinematics.beam with its load
     transverse to the wire at H (Howell's n = tan of the relative end angle: F = P (-n, 1) is then normal to the
     end tangent), beyond H a straight piece of l_in (``inserted`` range [m]) along the channel, turned 1-6 deg
     from the end tangent, a stent on the wire near A, the agar and the channel behind (as ctr_sim.microscope_node
-    places them).  Returns (image, calibration, the true exit angle [rad], the channel's direction [rad]), frame O."""
+    places them).  Returns (image, calibration, the true exit angle [rad], the channel's direction [rad]), frame O;
+    ``with_hole`` True appends the hole H [x, y] [m] (frame O) and the inserted length l_in [m]."""
     from ctr_kinematics.beam import solve_cantilever
     from ctr_sim.render import MicroscopeRenderer, Scene, Stent, Tissue, Vessel
 
@@ -143,7 +144,7 @@ def draw_through_hole_frame(rng, robot, EI, inserted=(0.04e-3, 0.12e-3)):
                   vessel=Vessel(tuple(pts[-1] - 0.5e-3 * nrm), (math.cos(u), math.sin(u)), 1e-3))
     cal = Calibration(20e-6, (200.0 + rng.uniform(-20, 20), 300.0 + rng.uniform(-20, 20)), 0.0)
     img = MicroscopeRenderer(cal, 640, 480, seed=int(rng.integers(0, 2**31 - 1))).render(scene, frame=0)
-    return img, cal, exit_angle, u
+    return (img, cal, exit_angle, u, pts[-1].copy(), l_in) if with_hole else (img, cal, exit_angle, u)
 
 
 def run_evaluation(frames: int = 500, seed: int = 1, progress: bool = True, defects=None) -> dict:

@@ -115,6 +115,9 @@ class SegmentationResult:
     tip_angle  : theta_L2 [rad], the wire's tangent at its tip B (absolute, frame O).
     exit, tip  : A and B, arrays [x, y] [m] in frame O.
     centerline : N x 2 [m] frame O, from A to B.
+    hole       : the hole H [x, y] [m] in frame O, where the kinked fit (``segment(axial_load=False)``, a wire
+                 fed on through a hole) puts the cantilever's end; None when one elastica explains the wire.
+    inserted_length : the straight part's length from H to B [m] (None with ``hole`` None).
     """
 
     valid: bool
@@ -125,6 +128,8 @@ class SegmentationResult:
     exit: np.ndarray | None = None
     tip: np.ndarray | None = None
     centerline: np.ndarray | None = None
+    hole: np.ndarray | None = None
+    inserted_length: float | None = None
     debug: dict = field(default_factory=dict, repr=False)
 
 
@@ -399,10 +404,17 @@ class GuideWireSegmenter:
         self._profile_offs, self._profile_moments, self._full_baseline = _profile_setup(self._profile_half)
 
     # ------------------------------------------------------------------------------------------------------
-    def segment(self, image: np.ndarray, axial_load: bool = True) -> SegmentationResult:
+    def segment(self, image: np.ndarray, axial_load: bool = True, hole_hint=None) -> SegmentationResult:
         """Segment one frame.  ``image``: (H, W) uint8 mono8 numpy array; anything else -> ValueError.
         ``axial_load`` False: the exact fit of step 7 has no load along the wire's chord (a wire loaded through
-        a hole, see the class docstring)."""
+        a hole, see the class docstring), and the kinked fit may find the hole H (result ``hole``).
+        ``hole_hint``: H of an earlier frame, [x, y] [m] in THIS frame's frame O (the hole is fixed in the
+        tissue: the caller moves it by the stage's motion since), where the kink's search starts; a wrong hint
+        only costs time (the whole search runs when the minimum is not found near it)."""
+        if hole_hint is not None:
+            hole_hint = np.asarray(hole_hint, float)
+            if hole_hint.shape != (2,) or not np.all(np.isfinite(hole_hint)):
+                raise ValueError(f"hole_hint must be a finite [x, y] [m], got {hole_hint!r}")
         if not isinstance(image, np.ndarray):
             raise ValueError(f"image must be a numpy array, got {type(image).__name__}")
         if image.dtype != np.uint8:
@@ -513,10 +525,12 @@ class GuideWireSegmenter:
         fine = self._refine(dark_raw, roi, pts - off, edges=False)
         peak = _median(_bilinear(dark, march[:, 0], march[:, 1]))
         cnr = peak / max(noise, 1e-3)
-        res = self._exit_and_tip(roi, dark_raw, fine, extend=cnr >= self.extend_min_cnr, axial_load=axial_load)
+        hint_uv = None if hole_hint is None else cal.to_pixel(hole_hint) - off
+        res = self._exit_and_tip(roi, dark_raw, fine, extend=cnr >= self.extend_min_cnr, axial_load=axial_load,
+                                 hole_hint=hint_uv)
         if isinstance(res, str):
             return _invalid(res, threshold=thr)
-        a_uv, t_exit, b_uv, t_tip, cl_uv, resid = res
+        a_uv, t_exit, b_uv, t_tip, cl_uv, resid, hole = res
         a_uv, b_uv, cl_uv = a_uv + off, b_uv + off, cl_uv + off
         length = float(_arc_lengths(cl_uv)[-1])
         if length < self.min_wire_px:
@@ -530,6 +544,8 @@ class GuideWireSegmenter:
             exit_angle=float(cal.pixel_direction_to_angle(t_exit)),
             tip_angle=float(cal.pixel_direction_to_angle(t_tip)),
             exit=cal.to_frame(a_uv), tip=cal.to_frame(b_uv), centerline=cal.to_frame(cl_uv),
+            hole=None if hole is None else cal.to_frame(hole[0] + off),
+            inserted_length=None if hole is None else hole[1] * cal.pixel_size,
             debug=dict(threshold=thr, noise=noise, fit_residual_px=resid, peak=peak))
 
     def _closing(self, img):
@@ -713,8 +729,9 @@ class GuideWireSegmenter:
         body = self._refine(dark_raw, raw, body, spacing=1.0, face=(origin, face_nrm))
         return body
 
-    def _exit_and_tip(self, f, dark_raw, fine, extend=True, axial_load=True):
-        """Exit face A, tip B, their tangents, the final centreline (A..B) and the fit residual [px]."""
+    def _exit_and_tip(self, f, dark_raw, fine, extend=True, axial_load=True, hole_hint=None):
+        """Exit face A, tip B, their tangents, the final centreline (A..B), the fit residual [px] and the hole
+        (H [px] and the straight length H..B [px], or None when no kink was fitted); hole_hint: H [px, ROI]."""
         rw = self.wire_radius_px
         # ---- tip -------------------------------------------------------------------------------------------
         cum = _arc_lengths(fine)
@@ -819,9 +836,12 @@ class GuideWireSegmenter:
             obs = np.vstack([obs[:30], obs[30::2]])
         th_e0, th_t0 = float(np.arctan2(t_exit[1], t_exit[0])), float(np.arctan2(t_tip[1], t_tip[0]))
         fit = _elastica_fit(obs, origin_e, face_dir, th_e0, b_uv, th_t0, axial=axial_load)
-        kink = None if axial_load or fit is None else _kinked_fit(obs, origin_e, face_dir, th_e0, b_uv, th_t0, fit)
+        kink = None if axial_load or fit is None else _kinked_fit(obs, origin_e, face_dir, th_e0, b_uv, th_t0, fit,
+                                                                  hint=hole_hint)
+        hole = None
         if kink is not None:
-            a_uv, th0, thl, resid_g = kink
+            a_uv, th0, thl, resid_g, h_uv, straight = kink
+            hole = (h_uv, straight)
             t_exit = np.array([np.cos(th0), np.sin(th0)])
             t_tip = np.array([np.cos(thl), np.sin(thl)])
             resid = resid_g
@@ -831,22 +851,28 @@ class GuideWireSegmenter:
             t_tip = np.array([np.cos(thl), np.sin(thl)])
             resid = max(resid_g, resid_t)
         cl = np.vstack([a_uv, body, b_uv])
-        return a_uv, t_exit, b_uv, t_tip, cl, resid
+        return a_uv, t_exit, b_uv, t_tip, cl, resid, hole
 
 
 KINK_MIN_STRAIGHT_PX = 30.0   # the straight end beyond the hole must be this long [px] to be fitted as a line
 KINK_MAX_SSE_RATIO = 0.3     # ... and explain the centreline with at most this fraction of one elastica's misfit
+KINK_HINT_WINDOW = 4          # with the previous frame's hole: this many observed points either side of it [count]
+KINK_HINT_MAX_PX = 10.0       # ... used when the wire passes within this distance of it [px]
 
 
-def _kinked_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init, whole):
+def _kinked_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init, whole, hint=None):
     """The wire through a hole H with its end fed on into the channel (not in the seeds): the exact elastica
     without axial load from the face to H (H its load point), a straight line from H to the tip B beyond it.
-    The kink's position is searched over the observed points (a grid of 12, then the best one's neighbours);
-    returns (A [px], theta_A, theta_B [rad, pixel frame], rms residual [px]) when the line is at least
-    KINK_MIN_STRAIGHT_PX long and the two explain the points with at most KINK_MAX_SSE_RATIO of ``whole``'s (the
-    one-elastica fit, _elastica_fit's return) squared misfit; else None.  The turn at H may be small (the
-    cantilever's end tangent meets the channel within a degree once the wire is fed): what one elastica cannot
-    follow is its moment, which vanishes at H and stays zero along the straight part, not at the tip B."""
+    The kink's position is searched over the observed points: with ``hint`` (H of the previous frame [px], same
+    pixel frame as obs: the hole is fixed in the tissue, so it stays put in the picture) the KINK_HINT_WINDOW
+    points either side of the observation nearest to it, kept when the best one lies inside the window; else (no
+    hint, a hint more than KINK_HINT_MAX_PX from the wire, or a minimum on the window's edge) a grid of 12, then
+    the best one's neighbours.  Returns (A [px], theta_A, theta_B [rad, pixel frame], rms residual [px], H [px],
+    the straight part's length H..B [px]) when the line is at least KINK_MIN_STRAIGHT_PX long and the two
+    explain the points with at most KINK_MAX_SSE_RATIO of ``whole``'s (the one-elastica fit, _elastica_fit's
+    return) squared misfit; else None.  The turn at H may be small (the cantilever's end tangent meets the
+    channel within a degree once the wire is fed): what one elastica cannot follow is its moment, which vanishes
+    at H and stays zero along the straight part, not at the tip B."""
     pts = np.vstack([obs, tip[None, :]])
     s = _arc_lengths(pts)
     n_obs = len(obs)
@@ -867,20 +893,35 @@ def _kinked_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init, whol
             return None
         return f[4] ** 2 * (k + 1) + sse_line, f[0], f[1], u
 
-    grid = np.unique(cands[np.linspace(0, cands.size - 1, min(12, cands.size)).astype(int)])
-    results = {int(k): trial(int(k)) for k in grid}
-    best = min((k for k in results if results[k] is not None), key=lambda k: results[k][0], default=None)
+    results = {}
+
+    def best_of(ks):
+        for k in ks:
+            if int(k) not in results:
+                results[int(k)] = trial(int(k))
+        return min((int(k) for k in ks if results[int(k)] is not None), key=lambda k: results[k][0], default=None)
+
+    best = None
+    if hint is not None and np.all(np.isfinite(hint)):
+        d = np.hypot(*(obs[cands] - np.asarray(hint, float)).T)
+        i = int(np.argmin(d))
+        if d[i] <= KINK_HINT_MAX_PX:
+            window = cands[max(i - KINK_HINT_WINDOW, 0): i + KINK_HINT_WINDOW + 1]
+            best = best_of(window)
+            # a minimum on the window's edge (not the candidates' own end) means the hint was off: search it all
+            if best is not None and ((best == window[0] and window[0] != cands[0])
+                                     or (best == window[-1] and window[-1] != cands[-1])):
+                best = None
     if best is None:
-        return None
-    i = int(np.searchsorted(cands, best))
-    for k in cands[max(i - 3, 0): i + 4]:
-        if int(k) not in results:
-            results[int(k)] = trial(int(k))
-    best = min((k for k in results if results[k] is not None), key=lambda k: results[k][0])
+        best = best_of(np.unique(cands[np.linspace(0, cands.size - 1, min(12, cands.size)).astype(int)]))
+        if best is None:
+            return None
+        i = int(np.searchsorted(cands, best))
+        best = best_of(cands[max(i - 3, 0): i + 4])
     sse, a_uv, th0, u = results[best]
     if sse > KINK_MAX_SSE_RATIO * sse_whole:
         return None
-    return a_uv, th0, float(math.atan2(u[1], u[0])), math.sqrt(sse / len(pts))
+    return a_uv, th0, float(math.atan2(u[1], u[0])), math.sqrt(sse / len(pts)), obs[best].copy(), float(s[-1] - s[best])
 
 
 def _cumtrapz(y: np.ndarray, ds: np.ndarray) -> np.ndarray:

@@ -16,7 +16,10 @@ ctr_common.node_util.JointFeed, taken before each frame is placed).
 Publishes
   guidewire/observation (ctr_msgs/GuideWireObservation): header.stamp = the image's stamp, frame_id "ctr_O";
     valid, confidence, exit_angle theta_L1, tip_angle theta_L2 [rad], exit A, tip B, centerline_x/y [m] in frame
-    O.  An invalid segmentation is published with valid = false (not dropped); its reason is logged (throttled)
+    O; in the vessel (``load_in_vessel`` transverse), once the wire is fed on through the hole, hole_valid, the
+    hole H [m] (frame O) and the inserted length H..B [m] (NaN without).  The hole is fixed in the tissue, so
+    the last frame's H, moved by the stage's motion since, is where the next frame's search for it starts.
+    An invalid segmentation is published with valid = false (not dropped); its reason is logged (throttled)
     and counted in diagnostics.
   guidewire/overlay (sensor_msgs/Image bgr8, IMAGE_QOS): the image with the centreline, A, B and both angles [deg]
     drawn, every ``overlay_every`` observations (0 = never).
@@ -79,6 +82,12 @@ class VisionNode(Node):
     def __init__(self, **kwargs):
         super().__init__("vision_node", **kwargs)
         p = lambda *a: declare(self, *a)  # noqa: E731
+        threads = int(p("opencv_threads", 1, "OpenCV's worker threads [count] (cv2.setNumThreads; 0 = OpenCV's "
+                         "default, one per core): 1 keeps a frame's work on this node's thread, where OpenCV's pool "
+                         "waits for a core the rest of the suite holds"))
+        if threads < 0:
+            raise ValueError(f"parameter opencv_threads must be >= 0, got {threads}")
+        cv2.setNumThreads(threads if threads else -1)
         self.rate_hz = p("rate_hz", 0.0, "process the newest frame at most this often [Hz]; 0 = every frame, on "
                          "arrival (the camera sets the rate)")
         self.overlay_every = p("overlay_every", 1, "publish an overlay every N observations [count]; 0 = off")
@@ -109,7 +118,8 @@ class VisionNode(Node):
         self.invalid = DropCounter()
         self._times = deque(maxlen=100)        # processing time per frame [s]
         self._published = deque(maxlen=200)    # monotonic times of published observations
-        self._counts = {"frames_received": 0, "observations": 0, "overlays": 0}
+        self._counts = {"frames_received": 0, "observations": 0, "overlays": 0, "holes": 0}
+        self._hole_w = None   # the hole H of the last frame, frame W [m] (the segmenter's search starts there)
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_obs = self.create_publisher(GuideWireObservation, "guidewire/observation", DEFAULT_QOS)
         self.pub_overlay = self.create_publisher(Image, "guidewire/overlay", IMAGE_QOS)
@@ -146,12 +156,16 @@ class VisionNode(Node):
         except InputError as err:
             self.diag.drop(PROCESSING, err)
             return
-        origin = self.world_cal.to_pixel([stage["stage_x"], stage["stage_y"]])
+        stage_xy = np.array([stage["stage_x"], stage["stage_y"]])
+        origin = self.world_cal.to_pixel(stage_xy)
         cal = Calibration(self.world_cal.pixel_size, (float(origin[0]), float(origin[1])), self.world_cal.rotation)
         t0 = time.perf_counter()
         try:
             axial = self.mode_watch is None or not self.mode_watch.in_vessel()
-            res = GuideWireSegmenter(cal, self.wire_diameter, self.stent_diameter).segment(img, axial_load=axial)
+            # the hole is fixed in the tissue (frame W): last frame's H, in this frame's frame O
+            hint = None if axial or self._hole_w is None else self._hole_w - stage_xy
+            res = GuideWireSegmenter(cal, self.wire_diameter, self.stent_diameter).segment(
+                img, axial_load=axial, hole_hint=hint)
         except ValueError as err:
             self.diag.drop(PROCESSING, InputError("bad_image", str(err)))
             return
@@ -160,6 +174,13 @@ class VisionNode(Node):
         obs.header.stamp = header.stamp
         obs.header.frame_id = FRAME_O
         obs.valid = bool(res.valid)
+        self._hole_w = None if not res.valid or res.hole is None else res.hole + stage_xy
+        obs.hole_valid = self._hole_w is not None
+        obs.hole.x = obs.hole.y = obs.inserted_length = math.nan
+        if obs.hole_valid:
+            obs.hole.x, obs.hole.y = (float(v) for v in res.hole)
+            obs.inserted_length = float(res.inserted_length)
+            self._counts["holes"] += 1
         if res.valid:
             obs.confidence = float(res.confidence)
             obs.exit_angle, obs.tip_angle = float(res.exit_angle), float(res.tip_angle)

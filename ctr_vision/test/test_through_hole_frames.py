@@ -6,6 +6,7 @@ import math
 import sys
 
 import numpy as np
+import pytest
 
 for _name in ("ctr_sim", "ctr_vision"):  # pytest importlib-mode placeholders shadow the real packages
     if getattr(sys.modules.get(_name), "__file__", None) is None:
@@ -57,3 +58,39 @@ def test_a_wire_fed_on_through_the_hole_is_fitted_as_a_cantilever_and_a_line():
     print(f"\nfed on: exit angle RMS {rms(err_exit):.2f} deg, tip angle RMS {rms(err_tip):.2f} deg "
           f"(one elastica with any load: tip {rms(err_tip_full):.2f} deg)")
     assert rms(err_exit) <= 0.6 and rms(err_tip) <= 0.3
+
+
+def test_the_kinked_fit_finds_the_hole_and_a_hint_changes_nothing_but_the_search():
+    """The hole H and the inserted length l_in the kinked fit reports, against the rendered truth
+    (draw_through_hole_frame, built with ctr_kinematics.beam).  Across the wire H is exact to 5 um; along it the
+    kink (a turn of 1-6 deg) is found to within 70 um (3.5 px), l_in likewise, both 40 um RMS.  A hint at the
+    found H (the previous frame's, as the vision node passes it) or 40 px off the wire (so that the whole search
+    runs) gives the kink of no hint to within 3 observed points (60 um: the objective is flat along the wire)
+    and the same tip angle to 0.3 deg."""
+    robot = load_robot()
+    EI = wire_EI(robot)
+    rng = np.random.default_rng(11)
+    along, lin = [], []
+    for _ in range(12):
+        img, cal, _, u, hole, l_in = draw_through_hole_frame(rng, robot, EI, inserted=(0.8e-3, 2.5e-3),
+                                                             with_hole=True)
+        seg = GuideWireSegmenter(cal)
+        res = seg.segment(img, axial_load=False)
+        assert res.valid, res.reason
+        if res.hole is None:
+            continue
+        t = np.array([math.cos(u), math.sin(u)])
+        normal = np.array([-t[1], t[0]])
+        assert abs((res.hole - hole) @ normal) <= 5e-6, (res.hole, hole)
+        along.append(float((res.hole - hole) @ t))
+        lin.append(res.inserted_length - l_in)
+        for hint in (res.hole, hole + 40 * cal.pixel_size * normal):
+            again = seg.segment(img, axial_load=False, hole_hint=hint)
+            assert again.hole is not None and np.hypot(*(again.hole - res.hole)) <= 3.1 * cal.pixel_size
+            assert abs(again.tip_angle - res.tip_angle) <= math.radians(0.3)
+    assert len(along) >= 9, f"the kink was fitted on {len(along)} of 12 fed-on frames"
+    assert max(map(abs, along)) <= 70e-6 and max(map(abs, lin)) <= 70e-6, (along, lin)
+    rms = lambda v: float(np.sqrt(np.mean(np.square(v))))  # noqa: E731
+    assert rms(along) <= 40e-6 and rms(lin) <= 40e-6
+    with pytest.raises(ValueError):
+        seg.segment(img, axial_load=False, hole_hint=[math.nan, 0.0])

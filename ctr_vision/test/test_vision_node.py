@@ -200,6 +200,21 @@ def test_invalid_segmentation_is_published_not_dropped(ros, vision):
     assert node.invalid.dropped == 1 and node.diag.counter("microscope/image_raw").dropped == 0
 
 
+def frame_in_mode(ros, node, state_pub, js_pub, img_pub, img, mode, grows):
+    """Publish controller/state ``mode`` (None: none) and wait until the node holds it, then a joint state and the
+    frame ``img``; wait until the list ``grows`` gains an entry (a segmentation or an observation)."""
+    from ctr_msgs.msg import ControllerState
+
+    if mode is not None:
+        state_pub.publish(ControllerState(mode=mode))
+        ros.wait_until(lambda: node.mode_watch._mode is not None and node.mode_watch._mode[0] == mode, 5.0,
+                       "the state at the node")
+    n = len(grows)
+    js_pub.publish(joints_msg(ros.node))
+    img_pub.publish(image_msg(ros.node, img))
+    ros.wait_until(lambda: len(grows) > n, 5.0, "the frame's result")
+
+
 def test_load_in_vessel_fits_without_axial_load_in_orient_and_advance(ros, vision, truth, monkeypatch):
     """load_in_vessel "transverse": the segmenter is asked for the fit without axial load while controller/state
     says ORIENT or ADVANCE (the tip through the hole), with every load direction in IDLE and with no state."""
@@ -211,9 +226,9 @@ def test_load_in_vessel_fits_without_axial_load_in_orient_and_advance(ros, visio
     calls = []
     real = vn.GuideWireSegmenter.segment
 
-    def spy(self, image, axial_load=True):
+    def spy(self, image, axial_load=True, hole_hint=None):
         calls.append(axial_load)
-        return real(self, image, axial_load=axial_load)
+        return real(self, image, axial_load=axial_load, hole_hint=hole_hint)
     monkeypatch.setattr(vn.GuideWireSegmenter, "segment", spy)
     node, img_pub, js_pub, obs, _ = vision(rate_hz=0.0, load_in_vessel="transverse")
     state_pub = ros.publisher(ControllerState, "controller/state", LATCHED_QOS)
@@ -221,14 +236,40 @@ def test_load_in_vessel_fits_without_axial_load_in_orient_and_advance(ros, visio
     img = truth["frames"]["clean"][0]
     for mode, want in ((None, True), (ControllerState.MODE_ORIENT, False), (ControllerState.MODE_ADVANCE, False),
                        (ControllerState.MODE_IDLE, True)):
-        if mode is not None:
-            state_pub.publish(ControllerState(mode=mode))
-            ros.wait_until(lambda: node.mode_watch._mode is not None and node.mode_watch._mode[0] == mode, 5.0,
-                           "the state at the node")
-        n = len(calls)
-        js_pub.publish(joints_msg(ros.node))
-        img_pub.publish(image_msg(ros.node, img))
-        ros.wait_until(lambda: len(calls) > n, 5.0, "a segmentation")
+        frame_in_mode(ros, node, state_pub, js_pub, img_pub, img, mode, calls)
         assert calls[-1] is want, (mode, calls)
     with pytest.raises(ValueError, match="load_in_vessel"):
         VisionNode(context=ros.context, parameter_overrides=[Parameter("load_in_vessel", value="axial")])
+
+
+def test_the_hole_is_published_in_advance_and_tracked_from_frame_to_frame(ros, vision):
+    """A wire fed 1-2 mm on through a hole (ctr_vision.evaluate.draw_through_hole_frame, the truth built with
+    ctr_kinematics.beam), the controller in ADVANCE: the observation carries hole_valid, H within 70 um of the
+    truth (frame O: the picture's H less the stage) and the inserted length within 70 um; the next frame (H
+    kept in frame W as the search's start) finds the same hole to 3 px.  In IDLE the same frame carries no hole
+    (hole_valid false, NaN fields)."""
+    from ctr_msgs.msg import ControllerState
+
+    from ctr_common.node_util import LATCHED_QOS
+    from ctr_vision.evaluate import draw_through_hole_frame, load_robot, wire_EI
+
+    robot = load_robot()
+    img, cal, _, _, hole, l_in = draw_through_hole_frame(np.random.default_rng(4), robot, wire_EI(robot),
+                                                         inserted=(1e-3, 2e-3), with_hole=True)
+    # the node's world calibration puts frame O (at the encoders' STAGE) where the frame's calibration has it
+    u0, v0 = cal.origin_px[0] - STAGE[0] / PX, cal.origin_px[1] + STAGE[1] / PX
+    node, img_pub, js_pub, obs, _ = vision(rate_hz=0.0, load_in_vessel="transverse", origin_u_px=u0,
+                                           origin_v_px=v0)
+    state_pub = ros.publisher(ControllerState, "controller/state", LATCHED_QOS)
+    feed_joints(ros, node, js_pub)
+    got = []
+    for mode in (ControllerState.MODE_ADVANCE, ControllerState.MODE_ADVANCE, ControllerState.MODE_IDLE):
+        frame_in_mode(ros, node, state_pub, js_pub, img_pub, img, mode, obs)
+        got.append(obs[-1])
+    first, second, idle = got
+    assert first.valid and first.hole_valid, "no hole in ADVANCE"
+    h1 = np.array([first.hole.x, first.hole.y])
+    assert np.hypot(*(h1 - hole)) <= 70e-6 and abs(first.inserted_length - l_in) <= 70e-6, (h1, hole, l_in)
+    assert second.hole_valid and np.hypot(second.hole.x - h1[0], second.hole.y - h1[1]) <= 3.1 * PX
+    assert idle.valid and not idle.hole_valid
+    assert math.isnan(idle.hole.x) and math.isnan(idle.hole.y) and math.isnan(idle.inserted_length)
