@@ -143,8 +143,10 @@ def test_harness_is_deterministic_and_validates_its_input():
         ClosedLoopParams(camera_period=0.0105)
     with pytest.raises(ValueError, match="latency"):
         ClosedLoopParams(latency=float("nan"))
-    with pytest.raises(ValueError, match="force_input"):
-        ClosedLoopParams(force_input="magic")
+    with pytest.raises(ValueError, match="through_hole"):   # the force pipeline's own check
+        ClosedLoop(scene=SCENE, params=ClosedLoopParams(fast_vision=True, force_overrides={"through_hole": "magic"}))
+    with pytest.raises(ValueError, match="unknown force parameter"):
+        ClosedLoop(scene=SCENE, params=ClosedLoopParams(fast_vision=True, force_overrides={"thru_hole": "off"}))
     with pytest.raises(ValueError, match="duration"):
         ClosedLoop(scene=SCENE, params=ClosedLoopParams(fast_vision=True)).run(joystick, -1.0)
     with pytest.raises(ValueError, match="initial_joints"):

@@ -1,4 +1,4 @@
-# Defaults of ctr_force's force_node (ctr_force/force_node.py). SI units: metres, radians, seconds.
+# Defaults of ctr_force's force_node (ctr_force/force_node.py; the pipeline's parameters: ctr_force/pipeline.py). SI units: metres, radians, seconds.
 force_node:
   ros__parameters:
     joints_topic: measured_js       # or the simulated driver's 100 Hz measured_js/throttled
@@ -18,7 +18,8 @@ force_node:
                                     # about the wire's normal at its tip (the hole's transverse load)
     hole_friction: 0.1              # hole prior: friction coefficient of the hole's load
     free_clamp: "off"               # off | fallback | always: vision's exit angle (the clamp) as uncertain
-    through_hole: "off"             # off | fallback | prefer: in ORIENT/ADVANCE, the wire loaded at the hole (its inserted part straight)
+    through_hole: "off"             # off | fallback | every_frame: in ORIENT/ADVANCE, the wire loaded at the hole
+                                    # H with its inserted part straight beyond it (ctr_force.hole_fit)
     exit_angle_std_rad: 0.0174533   # [rad] 1 deg: std of vision's exit angle (free clamp prior)
     warm_start: true                # start from the previous valid estimate
     max_observation_age_s: 0.5      # [s]

@@ -510,59 +510,11 @@ def _residuals(obs: _Observations, q: np.ndarray, el: _Elastica, v: Optional[np.
     sse, count = 0.0, 0
     v_new = shift = None
     if obs.points is not None:
-        lin = el.lin
-        lc = lin.view(np.complex128)             # (N, 7), see _Elastica
-        rot = lc[:, 3]                           # exp(-i theta)
-        w = obs.pc - lc[:, 0]
-        w *= rot                                 # (p - r) exp(-i theta) = tau.d + i nu.d
-        dt, dn = w.real, w.imag
-        kappa = lin[:, _KAPPA]
-        ds = kappa * dn
-        np.subtract(1.0, ds, out=ds)
-        np.maximum(ds, 0.5, out=ds)
-        np.divide(dt, ds, out=ds)                # Newton step of the projection
-        v_new = v + ds                           # v is the arc length: ds/dv = 1
-        np.maximum(v_new, 0.0, out=v_new)
-        np.minimum(v_new, 1.0, out=v_new)
-        moved = v_new - v
-        # rows: the distance at the projection, to second order in the tangential offset (so that
-        # chi^2 is consistent between iterations while the projections are still settling), and
-        # nu . dr/dq|_s (= -J / w) at the projection; one product gives sum d^2, J^T d and J^T J.
-        # Beyond the ends the curve continues straight along its end tangents (a point projecting
-        # past the tip is at the tip, plus noise): with the offset o travelled on the curve (moved),
-        # the distance is dn - kappa o (dt - o / 2), continuous in q and v (dn - kappa dt^2 / 2
-        # inside).  Past the tip the tangent line turns with theta_L: d(distance)/d theta_L gains
-        # -(ds - o) (without it the fit's gradient missed dt dn w^2, e.g. 1.76 in chi^2 / 2 for a
-        # last point 10 um past the tip; at the clamp the tangent is fixed).
-        rows = np.empty((3, len(dn)))
-        r0 = rows[0]
-        np.multiply(moved, -0.5, out=r0)
-        r0 += dt
-        r0 *= moved
-        r0 *= kappa
-        np.subtract(dn, r0, out=r0)
-        # nu . dr/dq|_s moved from v to the projection v_new to first order: the normal turns by
-        # kappa o (exp(-i theta) times 1 - i kappa o) and dr/dq|_s changes by theta_q|_s nu o, so
-        # nu . dr/dq|_s gains o (theta_q|_u - kappa tau . dr/dq|_u) (the dv/dq|_u terms cancel).
-        # The first step is then not spoilt by the initial guess of the projections (a few um off:
-        # 7e-3 std of n otherwise).
-        turn = np.empty(len(dn), np.complex128)
-        turn.real = 1.0
-        np.multiply(moved, kappa, out=turn.imag)
-        np.negative(turn.imag, out=turn.imag)
-        turn *= rot
-        jac = lc[:, 1:3] * turn[:, None]         # (dr/dq|_u) exp(-i theta_new): tau. + i nu.
-        dvq = lc[:, 4:6]                         # dv/dq|_u + i theta_q|_u
-        shift = (dvq - jac).real                 # dv/dq that keeps each projection in place
-        jac += dvq * moved[:, None]
-        rows[1:] = jac.imag.T
-        past_tip = ds - moved
-        np.maximum(past_tip, 0.0, out=past_tip)
-        rows[1] += past_tip
+        rows, v_new, shift = _point_rows(obs.pc, el, v)
         gram = rows @ rows.T
         w2 = obs.w_points * obs.w_points
         sse = float(gram[0, 0])
-        count = len(dn)
+        count = rows.shape[1]
         cost += sse * w2
         h += gram[1:, 1:] * w2
         g -= gram[0, 1:] * w2
@@ -575,6 +527,66 @@ def _residuals(obs: _Observations, q: np.ndarray, el: _Elastica, v: Optional[np.
         sse += float(d_tip @ d_tip)
         count += 2
     return _Terms(cost=float(cost), h=h, g=g, v_new=v_new, shift=shift, sse=sse, count=count)
+
+
+def _point_rows(pc: np.ndarray, el: _Elastica, v: np.ndarray) -> tuple:
+    """The centreline rows of _residuals (see there), for points pc (x + i y, / L) at curve parameters v.
+
+    Returns (rows, v_new, shift): rows (3, N) holds each point's distance along the model normal at its
+    (Newton-projected) position, to second order in the tangential offset, then nu . dr/dq|_s for q =
+    (theta_L, n) at that position (the Jacobian of the distance is minus these); v_new the projected v (= s/L)
+    and shift (N, 2) the d v / d q that keeps each projection in place.  Also used by ctr_force.hole_fit.
+    """
+    lin = el.lin
+    lc = lin.view(np.complex128)             # (N, 7), see _Elastica
+    rot = lc[:, 3]                           # exp(-i theta)
+    w = pc - lc[:, 0]
+    w *= rot                                 # (p - r) exp(-i theta) = tau.d + i nu.d
+    dt, dn = w.real, w.imag
+    kappa = lin[:, _KAPPA]
+    ds = kappa * dn
+    np.subtract(1.0, ds, out=ds)
+    np.maximum(ds, 0.5, out=ds)
+    np.divide(dt, ds, out=ds)                # Newton step of the projection
+    v_new = v + ds                           # v is the arc length: ds/dv = 1
+    np.maximum(v_new, 0.0, out=v_new)
+    np.minimum(v_new, 1.0, out=v_new)
+    moved = v_new - v
+    # rows: the distance at the projection, to second order in the tangential offset (so that
+    # chi^2 is consistent between iterations while the projections are still settling), and
+    # nu . dr/dq|_s (= -J / w) at the projection; one product gives sum d^2, J^T d and J^T J.
+    # Beyond the ends the curve continues straight along its end tangents (a point projecting
+    # past the tip is at the tip, plus noise): with the offset o travelled on the curve (moved),
+    # the distance is dn - kappa o (dt - o / 2), continuous in q and v (dn - kappa dt^2 / 2
+    # inside).  Past the tip the tangent line turns with theta_L: d(distance)/d theta_L gains
+    # -(ds - o) (without it the fit's gradient missed dt dn w^2, e.g. 1.76 in chi^2 / 2 for a
+    # last point 10 um past the tip; at the clamp the tangent is fixed).
+    rows = np.empty((3, len(dn)))
+    r0 = rows[0]
+    np.multiply(moved, -0.5, out=r0)
+    r0 += dt
+    r0 *= moved
+    r0 *= kappa
+    np.subtract(dn, r0, out=r0)
+    # nu . dr/dq|_s moved from v to the projection v_new to first order: the normal turns by
+    # kappa o (exp(-i theta) times 1 - i kappa o) and dr/dq|_s changes by theta_q|_s nu o, so
+    # nu . dr/dq|_s gains o (theta_q|_u - kappa tau . dr/dq|_u) (the dv/dq|_u terms cancel).
+    # The first step is then not spoilt by the initial guess of the projections (a few um off:
+    # 7e-3 std of n otherwise).
+    turn = np.empty(len(dn), np.complex128)
+    turn.real = 1.0
+    np.multiply(moved, kappa, out=turn.imag)
+    np.negative(turn.imag, out=turn.imag)
+    turn *= rot
+    jac = lc[:, 1:3] * turn[:, None]         # (dr/dq|_u) exp(-i theta_new): tau. + i nu.
+    dvq = lc[:, 4:6]                         # dv/dq|_u + i theta_q|_u
+    shift = (dvq - jac).real                 # dv/dq that keeps each projection in place
+    jac += dvq * moved[:, None]
+    rows[1:] = jac.imag.T
+    past_tip = ds - moved
+    np.maximum(past_tip, 0.0, out=past_tip)
+    rows[1] += past_tip
+    return rows, v_new, shift
 
 
 def _initial_v(obs: _Observations, q=None) -> Optional[np.ndarray]:
@@ -783,6 +795,26 @@ def _parse_prior(prior, mirrored: bool):
     phi = atan2(1, -n) in (0, pi) is the angle of F = P(-n, 1) from the clamp tangent (P > 0); the
     density is with respect to phi.
     """
+    interval = _prior_interval(prior, mirrored)
+    if interval is None:
+        return None
+    lo_phi, hi_phi = interval
+    if prior[0] == "n_interval":
+        # uniform in n, n = -cot(phi): density dn/dphi = 1 / sin^2(phi)
+        return (lo_phi, hi_phi, (lambda phi: 1.0 / np.sin(phi) ** 2),
+                f"n uniform on [{float(prior[1]):g}, {float(prior[2]):g}]")
+    return (lo_phi, hi_phi, (lambda phi: np.ones_like(phi)),
+            f"load direction uniform within the friction cone (mu = {float(prior[2]):g}) about "
+            f"{prior[1]!r}")
+
+
+def _prior_interval(prior, mirrored: bool, empty_ok: bool = False):
+    """(phi_lo, phi_hi) of a direction prior (_parse_prior's, validated the same way), or None for no prior.
+
+    Without the density and the description (whose repr of the normal costs 70 us): ctr_force.hole_fit asks
+    for it at every model evaluation.  empty_ok: None instead of the ValueError for a friction cone that holds
+    no load bending the wire towards the observed side (a malformed prior still raises).
+    """
     if prior is None:
         return None
     if not isinstance(prior, (tuple, list)) or not prior:
@@ -795,11 +827,9 @@ def _parse_prior(prior, mirrored: bool):
         lo, hi = float(prior[1]), float(prior[2])
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise ValueError(f"prior n_interval: need finite n_min < n_max, got {lo!r}, {hi!r}")
-        # uniform in n, n = -cot(phi): density dn/dphi = 1 / sin^2(phi)
-        text = f"n uniform on [{lo:g}, {hi:g}]"
         if mirrored:  # the fit runs on the mirrored wire, where n' = -n
             lo, hi = -hi, -lo
-        return (math.atan2(1.0, -lo), math.atan2(1.0, -hi), (lambda phi: 1.0 / np.sin(phi) ** 2), text)
+        return math.atan2(1.0, -lo), math.atan2(1.0, -hi)
     if kind == "contact":
         if len(prior) != 3:
             raise ValueError("prior ('contact', surface_normal, friction_coefficient) needs both")
@@ -810,17 +840,18 @@ def _parse_prior(prior, mirrored: bool):
                              "(clamp frame)")
         if not (math.isfinite(mu) and mu >= 0.0):
             raise ValueError(f"prior contact: friction_coefficient must be >= 0, got {mu!r}")
+        nx, ny = float(normal[0]), float(normal[1])
         if mirrored:
-            normal = normal * np.array([1.0, -1.0])
-        phi_s = math.atan2(normal[1], normal[0])
+            ny = -ny
+        phi_s = math.atan2(ny, nx)
         half = math.atan(mu)
         lo_phi, hi_phi = max(phi_s - half, 1e-6), min(phi_s + half, math.pi - 1e-6)
         if lo_phi >= hi_phi:
+            if empty_ok:
+                return None
             raise ValueError("prior contact: the friction cone contains no load that bends the wire "
                              "towards the observed side (F_y would be <= 0)")
-        return (lo_phi, hi_phi, (lambda phi: np.ones_like(phi)),
-                f"load direction uniform within the friction cone (mu = {mu:g}) about "
-                f"{prior[1]!r}")
+        return lo_phi, hi_phi
     raise ValueError(f"prior kind {kind!r} unknown; use 'n_interval' or 'contact'")
 
 

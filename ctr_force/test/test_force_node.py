@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from ctr_common.inputs import wire_through_hole
 from ctr_msgs.msg import GuideWireObservation, TipForce
 from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
@@ -25,8 +26,9 @@ def rot(a):
     return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
 
 
-def observation_of(node, pts, exit_angle, tip_angle):
-    """A valid observation (frame O) of the centreline pts (N, 2) [m] from A to B with the given angles [rad]."""
+def observation_of(node, pts, exit_angle, tip_angle, hole=None, inserted_length=None):
+    """A valid observation (frame O) of the centreline pts (N, 2) [m] from A to B with the given angles [rad]; with
+    ``hole`` (frame O [m]) and ``inserted_length`` [m], what vision's kinked fit saw of the hole."""
     m = GuideWireObservation()
     m.header.stamp = node.get_clock().now().to_msg()
     m.header.frame_id = "ctr_O"
@@ -36,6 +38,9 @@ def observation_of(node, pts, exit_angle, tip_angle):
     m.exit.x, m.exit.y = (float(v) for v in pts[0])
     m.tip.x, m.tip.y = (float(v) for v in pts[-1])
     m.centerline_x, m.centerline_y = pts[:, 0].tolist(), pts[:, 1].tolist()
+    m.hole_valid = hole is not None
+    m.hole.x, m.hole.y = (float(v) for v in hole) if hole is not None else (math.nan, math.nan)
+    m.inserted_length = float(inserted_length) if hole is not None else math.nan
     return m
 
 
@@ -223,7 +228,7 @@ def test_hole_prior_in_orient_reads_a_transverse_tip_load(ros, force):
     assert not est[0].valid                      # the surface cone: nothing bends the wire this way
     ros.wait_for_subscribers(state_pub)
     state_pub.publish(ControllerState(mode=ControllerState.MODE_ORIENT))
-    ros.wait_until(lambda: node._in_vessel(), 5.0, "ORIENT at the force node")
+    ros.wait_until(lambda: wire_through_hole(node._mode()), 5.0, "ORIENT at the force node")
     m, _ = make_observation(ros.node, 0.3, n=n_hole)
     pub.publish(m)
     ros.wait_until(lambda: len(est) >= 2, 10.0, "an estimate in ORIENT")
@@ -234,7 +239,7 @@ def test_hole_prior_in_orient_reads_a_transverse_tip_load(ros, force):
     assert abs(math.atan(e.direction) - REL) <= math.atan(0.1) + 1e-9
     # IDLE: the surface prior again
     state_pub.publish(ControllerState(mode=ControllerState.MODE_IDLE))
-    ros.wait_until(lambda: not node._in_vessel(), 5.0, "IDLE at the force node")
+    ros.wait_until(lambda: not wire_through_hole(node._mode()), 5.0, "IDLE at the force node")
 
 
 @pytest.mark.parametrize("mode", ["off", "fallback"])
@@ -248,7 +253,7 @@ def test_free_clamp_fallback_explains_a_wrong_exit_angle(ros, force, mode):
     if mode == "off":
         assert not e.valid
         return
-    assert e.valid and node._counts.get("free_clamp") == 1
+    assert e.valid and node.pipeline.counts.get("free_clamp") == 1 and e.reason == "free clamp"
     tip_dir = 0.3 + REL                         # the true tip tangent in frame O
     nu = np.array([-math.sin(tip_dir), math.cos(tip_dir)])
     fn_true = float(f_true @ nu)
@@ -270,7 +275,7 @@ def test_through_hole_fallback_reads_the_load_at_the_hole_in_advance(ros, force,
     state_pub = ros.publisher(ControllerState, "controller/state", LATCHED_QOS)
     ros.wait_for_subscribers(state_pub)
     state_pub.publish(ControllerState(mode=ControllerState.MODE_ADVANCE))
-    ros.wait_until(lambda: node._in_vessel(), 5.0, "ADVANCE at the force node")
+    ros.wait_until(lambda: wire_through_hole(node._mode()), 5.0, "ADVANCE at the force node")
     exit_angle, l_in, kink = 0.3, 1.0e-3, math.radians(-10.0)
     s_h = LENGTH - l_in
     cant = solve_cantilever(s_h, EI, REL, math.tan(REL))
@@ -284,7 +289,7 @@ def test_through_hole_fallback_reads_the_load_at_the_hole_in_advance(ros, force,
     if mode == "off":
         assert not e.valid
         return
-    assert e.valid and node._counts["through_hole"] == 1
+    assert e.valid and node.pipeline.counts["through_hole"] == 1 and e.reason == "through hole"
     assert np.array([e.force.x, e.force.y]) == pytest.approx(f_true, rel=0.02, abs=0.02 * np.linalg.norm(f_true))
 
 
@@ -292,35 +297,36 @@ def test_a_straight_wire_in_orient_skips_the_re_estimates(ros, force, monkeypatc
     """A free wire oriented in mode I (ORIENT counts as in the vessel): the whole-wire fit explains the straight
     shape with no load (free; n at its bound), so neither the free clamp nor the through-hole search is run
     (they would only delay the stream); the wires of the two tests above still get them."""
-    import ctr_force.force_node as fn
+    import ctr_force.pipeline as fn
     from ctr_common.node_util import LATCHED_QOS
     from ctr_msgs.msg import ControllerState
 
     calls = []
-    for name in ("estimate_force_through_hole", "estimate_force_free_clamp"):
+    for name in ("estimate_force_in_vessel", "estimate_force_free_clamp"):
         real = getattr(fn, name)
         monkeypatch.setattr(fn, name, lambda *a, _real=real, _name=name, **k: calls.append(_name) or _real(*a, **k))
     node, pub, est, cf = force(prior="none", prior_in_vessel="hole", through_hole="fallback", free_clamp="fallback")
     state_pub = ros.publisher(ControllerState, "controller/state", LATCHED_QOS)
     ros.wait_for_subscribers(state_pub)
     state_pub.publish(ControllerState(mode=ControllerState.MODE_ORIENT))
-    ros.wait_until(lambda: node._in_vessel(), 5.0, "ORIENT at the force node")
+    ros.wait_until(lambda: wire_through_hole(node._mode()), 5.0, "ORIENT at the force node")
     exit_angle = 0.3
     pts = np.asarray((1.0e-3, 0.2e-3)) + np.outer(np.linspace(0.0, LENGTH, 64),
                                                   [math.cos(exit_angle), math.sin(exit_angle)])
     # vision's noise, 1 um (0.05 px) across the wire: n runs to its bound, as on the recorded free wire
     pts += np.outer(np.random.default_rng(0).normal(0.0, 1e-6, len(pts)), [-math.sin(exit_angle), math.cos(exit_angle)])
     e = first_estimate(ros, pub, est, observation_of(ros.node, pts, exit_angle, exit_angle + 1e-4))
-    assert not e.valid and calls == [] and node._counts["through_hole"] == node._counts["free_clamp"] == 0
+    counts = node.pipeline.counts
+    assert not e.valid and calls == [] and counts["through_hole"] == counts["free_clamp"] == 0
     ros.wait_until(lambda: cf, 3.0, "measured_cf = 0 for the free wire")
     assert cf[0].wrench.force.x == 0.0 and cf[0].wrench.force.y == 0.0
 
 
-@pytest.mark.parametrize("mode", ["fallback", "prefer"])
-def test_a_wire_fed_on_far_reads_the_hole_load_only_with_prefer(ros, force, mode):
+@pytest.mark.parametrize("mode", ["fallback", "every_frame"])
+def test_a_wire_fed_on_far_reads_the_hole_load_only_with_every_frame(ros, force, mode):
     """The procedure's mode II: a 1.5 mm cantilever loaded transversely at H, 2 mm fed on straight with a 1 deg
     kink (exact cantilever, ctr_kinematics.beam; 1 um noise).  The whole-wire fit passes and reads the load ~70 %
-    low, so "fallback" keeps it; "prefer" takes the through-hole estimate (within 15 %)."""
+    low, so "fallback" keeps it; "every_frame" takes the through-hole estimate (within 15 %), and says so."""
     from ctr_common.node_util import LATCHED_QOS
     from ctr_msgs.msg import ControllerState
 
@@ -329,7 +335,7 @@ def test_a_wire_fed_on_far_reads_the_hole_load_only_with_prefer(ros, force, mode
     state_pub = ros.publisher(ControllerState, "controller/state", LATCHED_QOS)
     ros.wait_for_subscribers(state_pub)
     state_pub.publish(ControllerState(mode=ControllerState.MODE_ADVANCE))
-    ros.wait_until(lambda: node._in_vessel(), 5.0, "ADVANCE at the force node")
+    ros.wait_until(lambda: wire_through_hole(node._mode()), 5.0, "ADVANCE at the force node")
     js = ros.publisher(JointState, "measured_js", SERVO_QOS)
     ros.wait_for_subscribers(js)
     m = JointState()
@@ -345,20 +351,23 @@ def test_a_wire_fed_on_far_reads_the_hole_load_only_with_prefer(ros, force, mode
     pts = pts + np.random.default_rng(0).normal(0.0, 1e-6, pts.shape)
     exit_angle = 0.3
     pts = np.asarray((1.0e-3, 0.2e-3)) + pts @ rot(exit_angle).T
-    e = first_estimate(ros, pub, est, observation_of(ros.node, pts, exit_angle, exit_angle + rel + kink))
+    # vision saw the hole, 25 um off along the wire (its kinked fit: ~30 um RMS)
+    hole = np.asarray((1.0e-3, 0.2e-3)) + rot(exit_angle) @ (body[-1] + 25e-6 * u)
+    e = first_estimate(ros, pub, est, observation_of(ros.node, pts, exit_angle, exit_angle + rel + kink, hole=hole,
+                                                     inserted_length=l_in - 25e-6))
     rel_err = e.magnitude / float(np.linalg.norm(cant.force)) - 1.0
     print(f"\n{mode}: |F| {e.magnitude * 1e3:.2f} mN for {np.linalg.norm(cant.force) * 1e3:.2f} mN ({rel_err:+.2f})")
     assert e.valid
     if mode == "fallback":
-        assert rel_err < -0.4 and node._counts["through_hole"] == 0
+        assert rel_err < -0.4 and node.pipeline.counts["through_hole"] == 0 and e.reason == "whole wire"
     else:
-        assert abs(rel_err) <= 0.15 and node._counts["through_hole"] == 1
+        assert abs(rel_err) <= 0.15 and node.pipeline.counts["through_hole"] == 1 and e.reason == "through hole"
 
 
 def test_a_free_clamp_with_an_unknown_delta_effect_is_not_published(ros, force, monkeypatch):
     # estimate_force_free_clamp returns an infinite normal-force variance when its slope is not finite: the node
     # must not publish that estimate (its covariance would be infinite); the fixed-clamp verdict stands
-    import ctr_force.force_node as fn
+    import ctr_force.pipeline as fn
     from ctr_force import sensing
 
     def unknown_delta(*a, **k):
@@ -370,6 +379,6 @@ def test_a_free_clamp_with_an_unknown_delta_effect_is_not_published(ros, force, 
     m, _ = make_observation(ros.node, 0.3)
     m.exit_angle += math.radians(2.0)              # the fixed clamp fails (as in the fallback test above)
     e = first_estimate(ros, pub, est, m)
-    assert not e.valid and node._counts["free_clamp"] == 0
-    assert node.invalid.counts.get("free clamp: delta's uncertainty not finite") == 1
+    assert not e.valid and node.pipeline.counts["free_clamp"] == 0
+    assert node.pipeline.failures.get("free clamp: delta's uncertainty not finite") == 1
     assert all(math.isfinite(v) for v in e.covariance)

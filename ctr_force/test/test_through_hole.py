@@ -8,6 +8,7 @@ import pytest
 
 from ctr_force import sensing
 from ctr_kinematics.beam import solve_cantilever
+from synthetic_wires import through_hole_wire
 
 LENGTH = 2.0e-3                              # [m] the wire's free length (A to its end B)
 EI = 57.85e9 * math.pi * (0.07e-3) ** 4 / 64
@@ -18,19 +19,7 @@ REL_H, N = 0.25, 0.3                         # the cantilever's relative angle a
 def observed(l_in, kink, rng, spacing=20e-6):
     """Centreline A..B every ``spacing`` [m] (the segmenter's ~1 px), with noise: the cantilever of length
     LENGTH - l_in, then l_in straight along the cantilever's end direction turned by ``kink`` [rad]."""
-    cant = solve_cantilever(LENGTH - l_in, EI, REL_H, N)
-    s = np.arange(spacing, LENGTH - l_in, spacing)
-    _, x, y = cant.shape(np.append(s, LENGTH - l_in))
-    body = np.column_stack([x, y])
-    d = REL_H + kink
-    u = np.array([math.cos(d), math.sin(d)])
-    tail = body[-1] + np.outer(np.arange(spacing, l_in + 1e-12, spacing), u)
-    pts = np.vstack([body, tail]) if l_in > 0 else body
-    pts = pts + rng.normal(0.0, NOISE.centerline, pts.shape)
-    tip = pts[-1].copy()
-    theta = d + rng.normal(0.0, NOISE.tip_angle)
-    f_normal = float(cant.force @ [-math.sin(REL_H), math.cos(REL_H)])
-    return theta, tip, pts[:-1], f_normal, cant
+    return through_hole_wire(LENGTH - l_in, l_in, EI, REL_H, N, kink, spacing, NOISE, rng)
 
 
 @pytest.mark.parametrize("l_in", [0.3e-3, 0.8e-3])

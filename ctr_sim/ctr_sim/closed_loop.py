@@ -7,8 +7,10 @@ wrap, in one loop, so that the physics and the scripted procedure can be tuned a
       --> servo_jv --> ctr_sim.axes.StageDriverModel (1 kHz PID, stage backlash) --> true joints
       --> ctr_sim.world.World (100 Hz: exact-beam wire against tissue, puncture, vessel, stent)
       --> ctr_sim.render.MicroscopeRenderer (10 Hz, image defects on, seeded)
-      --> ctr_vision.segment.GuideWireSegmenter --> observation, Jacobian (ctr_kinematics.stent_robot) and
-          tip force (ctr_force.sensing.estimate_force), all delivered to the controller ``latency`` later.
+      --> ctr_vision.pipeline.VisionPipeline --> observation, Jacobian (ctr_kinematics.stent_robot) and
+          tip force (ctr_force.pipeline.ForcePipeline), all delivered to the controller ``latency`` later.
+The vision and force pipelines are the objects the vision and force nodes run, built from the same parameters
+(force_node.yaml under suite.yaml's ``ctr_force``; the vision node's load_in_vessel).
 
 Frames and times (docs/architecture.md).  W = the world/stage frame; the microscope is fixed to W.  Frame O = W
 translated by the TRUE (carriage) stage position; measured_js reports the ENCODER (motor-side) positions, which differ
@@ -25,9 +27,8 @@ from the carriage by up to the 0.2 mm backlash (seed 000 Sec. 6.1).  Exactly as 
   (frozen_shape, seed 000 eq. 20 corrected) with the encoder joints at the stamp; its linearisation point is the
   model's forward kinematics at those joints (the prediction the controller's complementary filter corrects);
   (``jacobian_base`` "observed" linearises around the observed pose itself instead);
-* the force estimate fits the observed centreline in the clamp frame at the observed exit A (``estimate_force``),
-  rotated into frame O; by default only its well-observed component normal to the wire is passed on
-  (``force_input``, see ClosedLoop._force for why the full covariance holds every poke).
+* the force estimate is the force node's (ForcePipeline.estimate of the observation, the encoders' wire length and
+  the controller's mode), its force and covariance in frame O passed on as the controller's force input.
 
 Options (ClosedLoopParams): vision correction on/off, the stage compensation matrix (identity / seed eq. 28
 diag(0.75, 1, 1)), backlash on/off, the bore-clearance exit-angle bias on/off, ``fast_vision`` (no rendering: the
@@ -51,16 +52,17 @@ from typing import Mapping
 import numpy as np
 import yaml
 
-from ctr_common.inputs import wire_through_hole
+from ctr_common.inputs import Observation as SeenWire
 from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, ForceInput, JacobianInput,
                               Observation)
 from ctr_control.laws import JOINT_NAMES, SEED_COMPENSATION
 from ctr_control.modes import Mode
 from ctr_control.supervisor import JointLimits
 from ctr_control.teleop import TeleopMapper, TeleopParams
-from ctr_force.sensing import estimate_force
+from ctr_force.pipeline import PARAMETERS as FORCE_PARAMETERS, ForceConfig, ForcePipeline
 from ctr_kinematics.stent_robot import StentRobot, default_robot_yaml
-from ctr_vision.segment import Calibration, GuideWireSegmenter
+from ctr_vision.pipeline import VisionPipeline
+from ctr_vision.segment import KINK_MIN_STRAIGHT_PX, Calibration
 
 from .axes import StageDriverModel, load_axes
 from .joystick_script import JoystickScript, WatchfulPlayer
@@ -72,6 +74,7 @@ _HERE = os.path.dirname(os.path.abspath(__file__))
 _SIM_CONFIG = os.path.join(os.path.dirname(_HERE), "config")
 _REPO = os.path.dirname(os.path.dirname(_HERE))
 CONTROLLER_YAML = os.path.join(_REPO, "ctr_control", "config", "controller.yaml")
+FORCE_YAML = os.path.join(_REPO, "ctr_force", "config", "force_node.yaml")
 TELEOP_YAML = os.path.join(_REPO, "ctr_control", "config", "teleop.yaml")
 DRIVER_YAML = os.path.join(_SIM_CONFIG, "driver.yaml")
 MICROSCOPE_YAML = os.path.join(_SIM_CONFIG, "microscope.yaml")
@@ -120,6 +123,7 @@ class VisionNoise:
     exit: float = 8e-6
     exit_angle: float = math.radians(0.77)
     centerline: float = 5e-6
+    inserted_length: float = 30e-6   # the kinked fit's H along the wire (ctr_vision/test/test_through_hole_frames.py)
 
 
 @dataclass
@@ -139,7 +143,6 @@ class ClosedLoopParams:
     vision_load_in_vessel: str = "transverse"  # the vision node's load_in_vessel (suite.yaml): any | transverse
     jacobian_base: str = "model"  # JacobianInput tip/angle: "model" (forward kinematics at the encoders) or
     #                               "observed" (the observed pose itself, consistent with J at that pose)
-    force_input: str = "normal"  # "normal": the well-observed component normal to the wire at its tip; "raw"
     latency: float = 0.03
     camera_period: float = 0.1
     world_period: float = 0.01
@@ -155,6 +158,8 @@ class ClosedLoopParams:
     driver_yaml: str = DRIVER_YAML
     microscope_yaml: str = MICROSCOPE_YAML
     camera_origin_px: tuple | None = None  # pixel of W's origin (None: microscope.yaml origin_px)
+    force_yaml: str = FORCE_YAML           # the force node's defaults; suite.yaml's ctr_force parameters over them
+    force_overrides: Mapping | None = None  # force parameter (ctr_force.pipeline.PARAMETERS) -> value, applied last
     keep_images: bool = False
 
     def __post_init__(self):
@@ -162,8 +167,6 @@ class ClosedLoopParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"ClosedLoopParams.{name} must be finite and >= 0 [s], got {v!r}")
-        if self.force_input not in ("normal", "raw"):
-            raise ValueError(f"ClosedLoopParams.force_input must be 'normal' or 'raw', got {self.force_input!r}")
         for name in ("camera_period", "world_period", "joy_period"):
             v = getattr(self, name)
             n = round(v / DT)
@@ -331,7 +334,10 @@ class ClosedLoop:
         self.wire_diameter = float(rob_doc["wire_diameter"])
         self.stent_diameter = float(rob_doc["stent_pusher_outer_diameter"])
         self.rng = np.random.default_rng([p.seed, 7])
-        self._force_prev = None
+        self.vision = VisionPipeline(self.calibration_w, self.wire_diameter, self.stent_diameter,
+                                     p.vision_load_in_vessel)
+        self.force = ForcePipeline(ForceConfig.from_parameters(force_parameters(p.force_yaml, p.force_overrides),
+                                                               self.robot.wire_EI))
 
     # ------------------------------------------------------------------ camera / vision
     def _render_scene(self, st) -> RenderScene:
@@ -354,10 +360,6 @@ class ClosedLoop:
                            vessel=Vessel(tuple(sc.vessel_entry - sc.vessel_depth * nrm), tuple(sc.vessel_direction),
                                          sc.vessel_diameter))
 
-    def _in_vessel(self) -> bool:
-        """The vision node's load_in_vessel "transverse" (suite.yaml): its ControllerModeWatch.in_vessel."""
-        return self.p.vision_load_in_vessel == "transverse" and wire_through_hole(self.core.machine.mode)
-
     def _observe(self, st, q_enc: np.ndarray, frame: int):
         """Vision in the encoders' frame O: dict(valid, reason, exit, tip, exit_angle, tip_angle, centerline)."""
         stage_enc = q_enc[:2]
@@ -366,50 +368,39 @@ class ClosedLoop:
             shift = st.origin_in_world[:2] - stage_enc  # true O in the encoders' O
             r = self.rng
             cl = st.centerline[:: max(1, len(st.centerline) // 30)] + shift
-            return dict(valid=True, reason="", exit=st.exit + shift + r.normal(0, nz.exit, 2),
-                        tip=st.tip + shift + r.normal(0, nz.tip, 2),
-                        exit_angle=st.exit_angle + r.normal(0, nz.exit_angle),
-                        tip_angle=seen_tip_angle(st.centerline) + r.normal(0, nz.tip_angle),
-                        centerline=cl + r.normal(0, nz.centerline, cl.shape))
+            ob = dict(valid=True, reason="", exit=st.exit + shift + r.normal(0, nz.exit, 2),
+                      tip=st.tip + shift + r.normal(0, nz.tip, 2),
+                      exit_angle=st.exit_angle + r.normal(0, nz.exit_angle),
+                      tip_angle=seen_tip_angle(st.centerline) + r.normal(0, nz.tip_angle),
+                      centerline=cl + r.normal(0, nz.centerline, cl.shape), hole=None, inserted_length=None)
+            # the hole, as the kinked fit sees it once the straight part beyond it is long enough (in the vessel)
+            l_in = float(q_enc[5]) - st.beam_length if st.hole is not None else 0.0
+            if not self.vision.axial_load(self.core.machine.mode) and \
+                    l_in >= KINK_MIN_STRAIGHT_PX * self.calibration_w.pixel_size:
+                e = r.normal(0, nz.inserted_length)
+                u = np.array([math.cos(ob["tip_angle"]), math.sin(ob["tip_angle"])])
+                ob.update(hole=st.hole + shift - e * u, inserted_length=l_in + e)
+            return ob
         img = self.renderer.render(self._render_scene(st), frame=frame)
         if self.p.keep_images:
             self._images.append(img)
-        cal = Calibration(self.calibration_w.pixel_size, tuple(self.calibration_w.to_pixel(stage_enc)),
-                          self.calibration_w.rotation)
-        res = GuideWireSegmenter(cal, wire_diameter=self.wire_diameter,
-                                 stent_diameter=self.stent_diameter).segment(img, axial_load=not self._in_vessel())
+        res = self.vision.process(img, stage_enc, self.core.machine.mode)
         if not res.valid:
             return dict(valid=False, reason=res.reason)
         return dict(valid=True, reason="", exit=np.asarray(res.exit), tip=np.asarray(res.tip),
                     exit_angle=float(res.exit_angle), tip_angle=float(res.tip_angle),
-                    centerline=np.asarray(res.centerline))
+                    centerline=np.asarray(res.centerline), hole=res.hole, inserted_length=res.inserted_length)
 
-    def _force(self, ob, q_enc):
-        """estimate_force in the observed clamp frame (A, theta_L1), rotated to frame O: (force (3,), cov, valid).
-
-        force_input "raw": the fit's F and its 2x2 covariance (docs/architecture.md TipForce).  Its variance along the
-        wire is tens of mN (the shape barely shows an axial load: on a 1.5 mm wire at 8 mN the axial sigma is
-        25-60 mN), so the supervisor's bound |F| + 1.645 sqrt(u^T S u) exceeds every limit as soon as the
-        estimate is valid and the poke / feed is held at a few mN of real force.  "normal" (default): only the
-        component normal to the wire at its tip, F_n (est.normal_force, std est.normal_force_std, well observed),
-        as the vector F_n n_tip with covariance std^2 n_tip n_tip^T (n_tip = the tip normal in frame O).  This
-        omits the unobservable axial load, which the wire cannot carry beyond its buckling load anyway."""
-        th1 = ob["exit_angle"]
-        Rt = _rot(-th1)
-        A = ob["exit"]
-        est = estimate_force(float(q_enc[5]), self.robot.wire_EI, ob["tip_angle"] - th1, tip=Rt @ (ob["tip"] - A),
-                             centerline=(ob["centerline"] - A) @ Rt.T,
-                             initial=self._force_prev if self._force_prev is not None else None)
-        if not (est.valid and np.all(np.isfinite(est.force))):
-            self._force_prev = None
+    def _force(self, ob, q_enc, stamp):
+        """The force node's estimate of the observation ``ob`` (frame O) with the encoders' wire length: (force (3,)
+        frame O [N], its 2x2 covariance [N^2], valid)."""
+        obs = SeenWire(stamp=stamp, valid=True, confidence=1.0, exit=ob["exit"], tip=ob["tip"],
+                          exit_angle=ob["exit_angle"], tip_angle=ob["tip_angle"], centerline=ob["centerline"],
+                          hole=ob.get("hole"), inserted_length=ob.get("inserted_length"))
+        out = self.force.estimate(obs, float(q_enc[5]), self.core.machine.mode)
+        if not out.valid:
             return np.full(3, np.nan), np.full((2, 2), np.nan), False
-        self._force_prev = est
-        R = _rot(th1)
-        if self.p.force_input == "raw":
-            return np.array([*(R @ est.force), 0.0]), R @ est.covariance @ R.T, True
-        th2 = th1 + est.tip_angle
-        nrm = np.array([-math.sin(th2), math.cos(th2)])
-        return (np.array([*(est.normal_force * nrm), 0.0]), est.normal_force_std ** 2 * np.outer(nrm, nrm), True)
+        return np.array([*out.force, 0.0]), out.covariance, True
 
     # ------------------------------------------------------------------ the loop
     def run(self, source, duration: float, until=None) -> ClosedLoopLog:
@@ -527,7 +518,6 @@ class ClosedLoop:
         truth = dict(true_tip_world=st.tip + o, true_tip_angle=st.tip_angle, true_force=st.tip_force.copy(),
                      in_contact=st.in_contact)
         if not ob["valid"]:
-            self._force_prev = None
             log.observations.append(ObservationRecord(stamp, due, False, ob["reason"], np.full(2, np.nan), math.nan,
                                                       math.nan, np.full(2, np.nan), np.full((2, 2), np.nan), False,
                                                       **truth))
@@ -545,11 +535,27 @@ class ClosedLoop:
         force = None
         f, cov, fv = np.full(3, np.nan), np.full((2, 2), np.nan), False
         if self.p.force_sensing:
-            f, cov, fv = self._force(ob, q_enc)
+            f, cov, fv = self._force(ob, q_enc, stamp)
             force = ForceInput(f if fv else np.zeros(3), cov if fv else np.zeros((2, 2)), stamp, fv)
         log.observations.append(ObservationRecord(stamp, due, True, "", tip_w0[:2].copy(), ob["tip_angle"],
                                                   ob["exit_angle"], f[:2].copy(), cov, fv, **truth))
         return due, obs, force, jac
+
+
+def force_parameters(force_yaml: str = FORCE_YAML, overrides: Mapping | None = None) -> dict:
+    """The force node's pipeline parameters as the suite runs it: ``force_yaml``'s (force_node.yaml) under
+    suite.yaml's ``ctr_force`` ones, then ``overrides``; only ctr_force.pipeline.PARAMETERS' names (the node's
+    others, topics and ages, are not the pipeline's)."""
+    params = {}
+    for path, key in ((force_yaml, "force_node"), (SUITE_YAML, "ctr_force")):
+        with open(path, encoding="utf-8") as fh:
+            params.update(((yaml.safe_load(fh) or {}).get(key) or {}).get("ros__parameters") or {})
+    unknown = set(overrides or {}) - set(FORCE_PARAMETERS)
+    if unknown:
+        raise ValueError(f"force_overrides: unknown force parameter(s) {sorted(unknown)}")
+    params = {k: v for k, v in params.items() if k in FORCE_PARAMETERS}
+    params.update(overrides or {})
+    return params
 
 
 def procedure_settings(scene_yaml: str | None = None) -> dict:

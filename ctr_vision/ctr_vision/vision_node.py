@@ -1,6 +1,7 @@
 """Vision node (issue 5): guide-wire observations from microscope images, placed in frame O by the stage encoders.
 
-A thin adapter around :class:`ctr_vision.segment.GuideWireSegmenter` (no image processing here).
+A thin adapter around :class:`ctr_vision.pipeline.VisionPipeline` (no image processing here), which ctr_sim.closed_loop
+runs too.
 
 Frames: the microscope is FIXED TO THE WORLD (frame W = stage frame).  Frame O (support-tube tip) is W translated by
 the stage position, so frame O moves in the picture when the stage moves.  The calibration parameters describe the
@@ -52,7 +53,8 @@ from ctr_common.node_util import (DEFAULT_QOS, IMAGE_QOS, ControllerModeWatch, D
                                   now_seconds, run)
 from ctr_common.validate import DropCounter, InputError, check_stamp, stamp_seconds
 from ctr_common.worker import LatestWorker
-from ctr_vision.segment import Calibration, GuideWireSegmenter
+from ctr_vision.pipeline import VisionPipeline
+from ctr_vision.segment import Calibration
 
 IMAGE_TOPIC = "microscope/image_raw"
 # the counter of frames taken for processing: a frame already counted accepted on IMAGE_TOPIC (its message was
@@ -103,8 +105,6 @@ class VisionNode(Node):
         self.stent_diameter = p("stent_diameter_m", 0.2e-3, "largest object on the wire (the stent) [m]")
         self.load_in_vessel = p("load_in_vessel", "any", "tip load the shape fit allows in ORIENT/ADVANCE "
                                 "(controller/state): any | transverse (the hole's load; segment axial_load=False)")
-        if self.load_in_vessel not in ("any", "transverse"):
-            raise ValueError(f"parameter load_in_vessel must be 'any' or 'transverse', got {self.load_in_vessel!r}")
         if not (math.isfinite(self.rate_hz) and self.rate_hz >= 0):
             raise ValueError("parameter rate_hz must be >= 0 [Hz]")
         if self.overlay_every < 0:
@@ -112,14 +112,14 @@ class VisionNode(Node):
         for name in ("max_image_age_s", "joint_max_gap_s", "max_joint_age_s"):
             if not self.get_parameter(name).value > 0:
                 raise ValueError(f"parameter {name} must be > 0 [s]")
-        self.world_cal = Calibration(pixel, (ou, ov), rot)  # ValueError names a bad field
-        GuideWireSegmenter(self.world_cal, self.wire_diameter, self.stent_diameter)  # validates the diameters
+        # ValueError names a bad field
+        self.pipeline = VisionPipeline(Calibration(pixel, (ou, ov), rot), self.wire_diameter, self.stent_diameter,
+                                       self.load_in_vessel)
         self.joints = JointHistory(STAGE_JOINTS)
         self.invalid = DropCounter()
         self._times = deque(maxlen=100)        # processing time per frame [s]
         self._published = deque(maxlen=200)    # monotonic times of published observations
         self._counts = {"frames_received": 0, "observations": 0, "overlays": 0, "holes": 0}
-        self._hole_w = None   # the hole H of the last frame, frame W [m] (the segmenter's search starts there)
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_obs = self.create_publisher(GuideWireObservation, "guidewire/observation", DEFAULT_QOS)
         self.pub_overlay = self.create_publisher(Image, "guidewire/overlay", IMAGE_QOS)
@@ -157,15 +157,9 @@ class VisionNode(Node):
             self.diag.drop(PROCESSING, err)
             return
         stage_xy = np.array([stage["stage_x"], stage["stage_y"]])
-        origin = self.world_cal.to_pixel(stage_xy)
-        cal = Calibration(self.world_cal.pixel_size, (float(origin[0]), float(origin[1])), self.world_cal.rotation)
         t0 = time.perf_counter()
         try:
-            axial = self.mode_watch is None or not self.mode_watch.in_vessel()
-            # the hole is fixed in the tissue (frame W): last frame's H, in this frame's frame O
-            hint = None if axial or self._hole_w is None else self._hole_w - stage_xy
-            res = GuideWireSegmenter(cal, self.wire_diameter, self.stent_diameter).segment(
-                img, axial_load=axial, hole_hint=hint)
+            res = self.pipeline.process(img, stage_xy, None if self.mode_watch is None else self.mode_watch.mode())
         except ValueError as err:
             self.diag.drop(PROCESSING, InputError("bad_image", str(err)))
             return
@@ -174,8 +168,7 @@ class VisionNode(Node):
         obs.header.stamp = header.stamp
         obs.header.frame_id = FRAME_O
         obs.valid = bool(res.valid)
-        self._hole_w = None if not res.valid or res.hole is None else res.hole + stage_xy
-        obs.hole_valid = self._hole_w is not None
+        obs.hole_valid = bool(res.valid and res.hole is not None)
         obs.hole.x = obs.hole.y = obs.inserted_length = math.nan
         if obs.hole_valid:
             obs.hole.x, obs.hole.y = (float(v) for v in res.hole)
@@ -198,7 +191,7 @@ class VisionNode(Node):
         self._published.append(time.monotonic())
         self._counts["observations"] += 1
         if self.overlay_every and self._counts["observations"] % self.overlay_every == 0:
-            self.pub_overlay.publish(self._overlay(img, header, cal, res))
+            self.pub_overlay.publish(self._overlay(img, header, self.pipeline.calibration_at(stage_xy), res))
             self._counts["overlays"] += 1
 
     @staticmethod

@@ -221,7 +221,7 @@ def test_load_in_vessel_fits_without_axial_load_in_orient_and_advance(ros, visio
     from ctr_msgs.msg import ControllerState
 
     from ctr_common.node_util import LATCHED_QOS
-    from ctr_vision import vision_node as vn
+    from ctr_vision import pipeline as vn
 
     calls = []
     real = vn.GuideWireSegmenter.segment

@@ -1,0 +1,361 @@
+"""The force pipeline: one observation of the wire (frame O) and its free length in, the published tip-force
+estimate out.  The force node runs it on every observation and ctr_sim.closed_loop runs the same object from the
+same parameters (``PARAMETERS``: the node's ROS parameters, force_node.yaml, suite.yaml's ``ctr_force``), so the
+harness predicts what the suite does.  No ROS here.
+
+Per valid observation (frame O: x_O, y_O of docs/architecture.md; SI units):
+  1. the clamp frame at A: p_A = R(-theta_L1) (p_O - A) for the tip B and the centreline, relative tip angle
+     theta_L = theta_L2 - theta_L1 (ctr_force.sensing.observation_to_clamp_frame);
+  2. the model, by the procedure's phase (the controller's mode) and ``through_hole``:
+     - outside the vessel (IDLE, FAULT, no mode), or ``through_hole`` off / fallback: seed 000's tip-loaded
+       cantilever A..B (ctr_force.sensing.estimate_force, eqs. A2-A9) under the direction prior, warm-started
+       from the previous estimate;
+     - in the vessel (ORIENT, ADVANCE: the tip went through the hole it punctured) with ``through_hole``
+       every_frame: the cantilever A..H loaded at the hole H, the wire straight beyond it
+       (ctr_force.hole_fit.estimate_force_in_vessel: one Gauss-Newton fit with the inserted length l_in among its
+       parameters), started from vision's inserted length when vision saw the hole, else from the last l_in plus
+       the feed since; the whole-wire model when that fit is not valid;
+     - the re-estimates of a fit that leaves the shape unexplained or runs n to its bound: the clamp turned
+       (``free_clamp``, ctr_force.sensing.estimate_force_free_clamp), then, in the vessel, the through-hole fit
+       (``through_hole`` fallback);
+  3. under a prior, the posterior's |F| and direction (its Gaussian approximation as the covariance); without
+     one the fit and its shape-only covariance; rotated back to frame O: F_O = R(theta_L1 + delta) F_A.
+
+The direction prior (``prior``): the load along the wire barely shows in the shape, so |F| is only meaningful under
+a prior on its direction (docs/seeds.md).  "n_interval" (default): n_F uniform in the load angle between n_min and
+n_max, the interval seed 000 Sec. 5 assumes; "contact": the friction cone about the tissue surface normal (frame
+O, from the surface towards the wire); "none".  In the vessel ``prior_in_vessel`` "hole" takes the friction cone
+(hole_friction) about the wire's own normal at its tip (or at H), on the side it is bent to: a hole carries a
+load transverse to the wire plus friction (ctr_sim.world, "Inside the vessel").
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from ctr_common.inputs import Observation, wire_through_hole
+from ctr_force.hole_fit import estimate_force_in_vessel
+from ctr_force.sensing import NoiseStd, estimate_force, estimate_force_free_clamp, observation_to_clamp_frame
+
+PRIORS = ("none", "n_interval", "contact")
+FREE_CLAMP = ("off", "fallback", "always")
+THROUGH_HOLE = ("off", "fallback", "every_frame")
+
+# name -> (default, description): the force node's ROS parameters, which the node declares and the harness reads
+PARAMETERS = {
+    "noise_centerline_m": (5e-6, "std of each observed centreline point [m] (1/4 px of a 20 um/px microscope)"),
+    "noise_tip_angle_rad": (math.radians(0.5), "std of the observed tip angle [rad]"),
+    "noise_tip_m": (10e-6, "std of the observed tip point [m] (1/2 px at 20 um/px)"),
+    "prior": ("n_interval", "direction prior: none | n_interval | contact"),
+    "n_min": (math.tan(math.radians(30)), "n_interval prior: lower bound of n_F [1]"),
+    "n_max": (math.tan(math.radians(60)), "n_interval prior: upper bound of n_F [1]"),
+    "surface_normal_x": (0.0, "contact prior: tissue surface normal x, frame O [1]"),
+    "surface_normal_y": (-1.0, "contact prior: tissue surface normal y, frame O [1]"),
+    "friction_coefficient": (0.3, "contact prior: friction coefficient of the tissue [1]"),
+    "prior_nodes": (17, "quadrature nodes of the prior's posterior [count]; CPU ~ 1.5 ms per node per observation"),
+    "contact_sigma": (3.0, "no contact when |F_normal| < this many std [1]"),
+    "prior_in_vessel": ("", "prior in ORIENT/ADVANCE (controller/state): '' = prior, or hole (friction cone "
+                            "about the wire's normal at its tip)"),
+    "hole_friction": (0.1, "hole prior: friction coefficient of the hole's load [1]"),
+    "free_clamp": ("off", "vision's exit angle (the clamp) as uncertain (estimate_force_free_clamp): off | fallback "
+                          "(when the fit with it fixed leaves the shape unexplained or runs to n's bound; 30-50 ms "
+                          "per such frame) | always"),
+    "through_hole": ("off", "in ORIENT/ADVANCE, the wire loaded at the hole with its inserted part straight beyond "
+                            "it (ctr_force.hole_fit.estimate_force_in_vessel, about 1-3 ms): off | fallback (when "
+                            "the whole-wire fit leaves the shape unexplained or runs to n's bound) | every_frame"),
+    "exit_angle_std_rad": (math.radians(1.0), "free clamp: std of vision's exit angle [rad]"),
+    "inserted_length_std_m": (40e-6, "through-hole fit: std of vision's inserted length, when it saw the hole [m] "
+                                     "(its kinked fit: ~30 um RMS on rendered wires)"),
+    "unseen_inserted_std_m": (0.2e-3, "through-hole fit: the inserted length's prior N(0, this^2) when vision saw no "
+                                      "hole (the straight part too short for its kinked fit) [m]"),
+    "warm_start": (True, "start each fit from the previous valid estimate [bool]"),
+}
+
+
+def _rot(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s], [s, c]])
+
+
+@dataclass
+class ForceConfig:
+    """The pipeline's settings (PARAMETERS' meaning and units); EI [N m^2] the wire's bending stiffness (robot.yaml:
+    E pi d^4 / 64).  ValueError names a bad field."""
+
+    EI: float
+    noise: NoiseStd = field(default_factory=NoiseStd)
+    prior: str = "n_interval"
+    n_min: float = PARAMETERS["n_min"][0]
+    n_max: float = PARAMETERS["n_max"][0]
+    surface_normal: tuple = (0.0, -1.0)
+    friction_coefficient: float = 0.3
+    prior_nodes: int = 17
+    contact_sigma: float = 3.0
+    prior_in_vessel: str = ""
+    hole_friction: float = 0.1
+    free_clamp: str = "off"
+    through_hole: str = "off"
+    exit_angle_std: float = math.radians(1.0)
+    warm_start: bool = True
+    inserted_length_std: float = 40e-6
+    unseen_inserted_std: float = 0.2e-3
+
+    def __post_init__(self):
+        if not (math.isfinite(self.EI) and self.EI > 0):
+            raise ValueError(f"EI must be finite and > 0 [N m^2], got {self.EI!r}")
+        self.noise = NoiseStd.coerce(self.noise)
+        for name, value, allowed in (("prior", self.prior, PRIORS), ("free_clamp", self.free_clamp, FREE_CLAMP),
+                                     ("through_hole", self.through_hole, THROUGH_HOLE),
+                                     ("prior_in_vessel", self.prior_in_vessel, ("", "hole"))):
+            if value not in allowed:
+                raise ValueError(f"parameter {name} must be one of {allowed}, got {value!r}")
+        if int(self.prior_nodes) < 3:
+            raise ValueError(f"parameter prior_nodes must be >= 3, got {self.prior_nodes!r}")
+        if self.prior == "n_interval" and not (math.isfinite(self.n_min) and math.isfinite(self.n_max)
+                                               and self.n_min < self.n_max):
+            raise ValueError(f"parameters n_min < n_max must be finite, got {self.n_min!r}, {self.n_max!r}")
+        nrm = np.asarray(self.surface_normal, float)
+        if self.prior == "contact" and not (nrm.shape == (2,) and np.all(np.isfinite(nrm))
+                                            and np.linalg.norm(nrm) > 0):
+            raise ValueError("parameters surface_normal_x/y must be a finite non-zero vector")
+        for name, value in (("friction_coefficient", self.friction_coefficient),
+                            ("hole_friction", self.hole_friction)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"parameter {name} must be >= 0, got {value!r}")
+        if not (math.isfinite(self.exit_angle_std) and self.exit_angle_std > 0):
+            raise ValueError(f"parameter exit_angle_std_rad must be > 0 [rad], got {self.exit_angle_std!r}")
+        for name, value in (("inserted_length_std_m", self.inserted_length_std),
+                            ("unseen_inserted_std_m", self.unseen_inserted_std)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"parameter {name} must be > 0 [m], got {value!r}")
+        if not (math.isfinite(self.contact_sigma) and self.contact_sigma > 0):
+            raise ValueError(f"parameter contact_sigma must be > 0, got {self.contact_sigma!r}")
+
+    @classmethod
+    def from_parameters(cls, params: Mapping, EI: float) -> "ForceConfig":
+        """From PARAMETERS' names (missing ones take their defaults; unknown names are refused, ValueError)."""
+        unknown = set(params) - set(PARAMETERS)
+        if unknown:
+            raise ValueError(f"unknown force parameter(s) {sorted(unknown)}")
+        v = {k: params.get(k, d) for k, (d, _) in PARAMETERS.items()}
+        return cls(EI=float(EI), noise=NoiseStd(centerline=float(v["noise_centerline_m"]),
+                                                tip_angle=float(v["noise_tip_angle_rad"]), tip=float(v["noise_tip_m"])),
+                   prior=str(v["prior"]), n_min=float(v["n_min"]), n_max=float(v["n_max"]),
+                   surface_normal=(float(v["surface_normal_x"]), float(v["surface_normal_y"])),
+                   friction_coefficient=float(v["friction_coefficient"]), prior_nodes=int(v["prior_nodes"]),
+                   contact_sigma=float(v["contact_sigma"]), prior_in_vessel=str(v["prior_in_vessel"]),
+                   hole_friction=float(v["hole_friction"]), free_clamp=str(v["free_clamp"]),
+                   through_hole=str(v["through_hole"]), exit_angle_std=float(v["exit_angle_std_rad"]),
+                   warm_start=bool(v["warm_start"]), inserted_length_std=float(v["inserted_length_std_m"]),
+                   unseen_inserted_std=float(v["unseen_inserted_std_m"]))
+
+
+@dataclass
+class ForceOutput:
+    """One estimate as the node publishes it (TipForce, measured_cf), frame O, SI units.
+
+    valid: the estimate holds; reason: why not, or the model that produced it ("whole wire", "through hole",
+    "free clamp"); free: "no contact" with the shape explained, a known zero force (measured_cf = 0 is published);
+    force [N] (2,), covariance [N^2] (2, 2) of (F_x, F_y); magnitude |F| [N], vertical P [N] (seed 000 eq. A9) and
+    direction n_F (F = P (-n_F, 1) in the clamp frame at A, Howell's sign); residual [m], the RMS shape misfit;
+    inserted_length [m], l_in of the through-hole fit (NaN for the other models)."""
+
+    valid: bool
+    reason: str
+    free: bool = False
+    force: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    covariance: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
+    magnitude: float = 0.0
+    vertical: float = 0.0
+    direction: float = 0.0
+    residual: float = 0.0
+    inserted_length: float = math.nan
+
+
+class ForcePipeline:
+    """``estimate(obs, length, mode)`` for each observation in turn (it keeps the previous estimate as the next
+    fit's start and the tracked inserted length); ``counts`` the models used, for diagnostics."""
+
+    def __init__(self, config: ForceConfig):
+        self.cfg = config
+        self._normal = np.asarray(config.surface_normal, float) / max(np.linalg.norm(config.surface_normal), 1e-300)
+        self.previous = None     # the last valid whole-wire estimate (warm start)
+        self._hole = None        # (free length [m], the last valid through-hole fit): warm start and l_in's track
+        self.counts = {"estimates": 0, "estimates_valid": 0, "whole_wire": 0, "free_clamp": 0, "through_hole": 0}
+        self.failures: dict[str, int] = {}   # re-estimates that raised, by "<model>: <error type>"
+
+    # ------------------------------------------------------------------ the prior
+    def prior(self, exit_angle: float, relative_tip_angle: float, in_vessel: bool):
+        """The direction prior in the clamp frame at A (sensing's prior forms).  n_min/n_max are the seed's
+        interval for a wire bent towards +y of the clamp frame; bent the other way the same situation is the
+        mirrored interval [-n_max, -n_min] (beam.py's mirror symmetry).  In the vessel with ``prior_in_vessel``
+        "hole": the cone about the normal (-sin theta_L, cos theta_L) on the side the wire is bent to, i.e.
+        about n_F = tan theta_L."""
+        cfg = self.cfg
+        if cfg.prior_in_vessel == "hole" and in_vessel:
+            th = relative_tip_angle
+            return ("contact", math.copysign(1.0, th) * np.array([-math.sin(th), math.cos(th)]), cfg.hole_friction)
+        if cfg.prior == "n_interval":
+            lo, hi = cfg.n_min, cfg.n_max
+            return ("n_interval", lo, hi) if relative_tip_angle >= 0.0 else ("n_interval", -hi, -lo)
+        if cfg.prior == "contact":
+            return ("contact", _rot(-exit_angle) @ self._normal, cfg.friction_coefficient)
+        return None
+
+    # ------------------------------------------------------------------ one observation
+    def estimate(self, obs: Observation, length: float, mode=None) -> ForceOutput:
+        """The estimate for a validated observation (ctr_common.inputs.Observation, frame O) of a wire of free
+        length ``length`` [m] (joint guide_wire, > 0), the controller's mode ``mode`` (int, None without one)."""
+        self.counts["estimates"] += 1
+        if not obs.valid:
+            return ForceOutput(False, "observation invalid")
+        if not (math.isfinite(length) and length > 0):
+            return ForceOutput(False, f"wire length {length!r} m must be > 0")
+        th1 = obs.exit_angle
+        try:
+            th_rel, tip_a, cl_a = observation_to_clamp_frame(obs.exit, th1, obs.tip_angle, tip=obs.tip,
+                                                             centerline=obs.centerline)
+        except ValueError as err:
+            return ForceOutput(False, f"estimate_force: {err}")
+        in_vessel = wire_through_hole(mode)
+        if not in_vessel:
+            self._hole = None
+        model, delta, extra_var = "whole wire", 0.0, 0.0
+        est = None
+        if self.cfg.through_hole == "every_frame" and in_vessel and cl_a is not None:
+            hr = self._in_vessel(obs, length, th1, th_rel, tip_a, cl_a)
+            if hr is not None and (hr.estimate.valid or hr.estimate.free):
+                est, model = hr.estimate, "through hole"
+                extra_var = hr.normal_force_var_length if hr.estimate.valid else 0.0
+        if est is None:
+            est = self._whole_wire(length, th1, th_rel, tip_a, cl_a, in_vessel)
+            if isinstance(est, ForceOutput):
+                return est
+            est, model, delta, extra_var = self._fallbacks(est, obs, length, th1, th_rel, tip_a, cl_a, mode)
+        if not est.valid:
+            return ForceOutput(False, est.reason, free=bool(est.free))
+        if model == "whole wire":
+            self.previous = est
+        self.counts["estimates_valid"] += 1
+        self.counts[model.replace(" ", "_")] += 1
+        return self._output(est, model, th1 + delta, extra_var)
+
+    def _whole_wire(self, length, th1, th_rel, tip_a, cl_a, in_vessel):
+        """Seed 000's tip-loaded wire A..B under the prior: the ForceEstimate, or a ForceOutput (invalid) when the
+        prior holds no load that bends the wire this way."""
+        cfg = self.cfg
+        prior = self.prior(th1, th_rel, in_vessel)
+        try:
+            return estimate_force(length, cfg.EI, th_rel, tip=tip_a, centerline=cl_a, noise_std=cfg.noise,
+                                  prior=prior, contact_sigma=cfg.contact_sigma, prior_nodes=cfg.prior_nodes,
+                                  initial=self.previous if cfg.warm_start else None)
+        except ValueError as err:
+            # "no contact" is the shape's verdict alone (normal force within contact_sigma std of zero), so a nearly
+            # straight wire that noise bends to the cone's far side is still known to be free (measured_cf = 0,
+            # which the controller's force-sensing rule relies on); a load outside the cone is not known
+            reason, free = f"estimate_force: {err}", False
+            if prior is not None:
+                try:
+                    shape = estimate_force(length, cfg.EI, th_rel, tip=tip_a, centerline=cl_a, noise_std=cfg.noise,
+                                           contact_sigma=cfg.contact_sigma)
+                except ValueError:
+                    shape = None
+                if shape is not None and not shape.valid and shape.no_contact:
+                    reason, free = f"{shape.reason}; {reason}", shape.free
+            return ForceOutput(False, reason, free=free)
+
+    def _in_vessel(self, obs, length, th1, th_rel, tip_a, cl_a):
+        """The through-hole fit (estimate_force_in_vessel) with vision's inserted length as a measurement of l_in
+        (N(its value, inserted_length_std^2) when it saw the hole; N(0, unseen_inserted_std^2) when it did not:
+        the straight part is then too short for its kinked fit), started from the last fit's l_in plus the feed
+        since; None when it raised (counted in failures).  Why the prior: on a short wire just seated (1.6 mm free,
+        0.08 mm through) the shape alone hardly tells where H is, and the fit put it 0.6 mm too far back with twice
+        the load (the harness's rendered procedure)."""
+        cfg = self.cfg
+        prev = self._hole
+        seen = obs.inserted_length
+        inserted_prior = (seen, cfg.inserted_length_std) if seen is not None else (0.0, cfg.unseen_inserted_std)
+        # (the last l_in plus the feed since; a retraction can take it below zero: the tip back at the hole)
+        hint = seen if seen is not None else max(prev[1].inserted_length + (length - prev[0]), 0.0) if prev else 0.0
+        initial = prev[1] if prev is not None and cfg.warm_start else None
+        hr = self._attempt("through hole", lambda: estimate_force_in_vessel(
+            length, cfg.EI, th_rel, tip_a, cl_a, noise_std=cfg.noise, initial=initial,
+            prior=lambda th_h: self.prior(th1, th_h, True), inserted_hint=hint, contact_sigma=cfg.contact_sigma,
+            inserted_prior=inserted_prior))
+        if hr is not None and hr.estimate.valid and not math.isfinite(hr.normal_force_var_length):
+            self._count("through hole: the loaded length's uncertainty not finite")
+            hr = None
+        self._hole = (length, hr) if hr is not None and hr.estimate.valid else None
+        return hr
+
+    def _fallbacks(self, est, obs, length, th1, th_rel, tip_a, cl_a, mode):
+        """The re-estimates for a fit that leaves the shape unexplained or runs n to its bound: the free clamp
+        (``free_clamp``; with ``always`` for every observation), then, in the vessel, the through-hole fit
+        (``through_hole`` fallback).  Returns (estimate, model, the clamp's turn delta [rad], the normal-force
+        variance the clamp's or the loaded length's uncertainty adds [N^2])."""
+        cfg = self.cfg
+        # a shape the whole-wire fit explains with no normal load (free; at n's bound because a zero load leaves
+        # its direction free) leaves neither re-estimate anything to explain
+        explained_free = est.free and not est.residual_too_large
+
+        def failed(e):
+            return not e.valid and (e.residual_too_large or e.at_bound) and not explained_free
+
+        model, delta, extra_var = "whole wire", 0.0, 0.0
+        if cfg.free_clamp == "always" or (cfg.free_clamp == "fallback" and failed(est)):
+            fc = self._attempt("free clamp", lambda: estimate_force_free_clamp(
+                length, cfg.EI, th_rel, tip=tip_a, centerline=cl_a, noise_std=cfg.noise,
+                exit_angle_std=cfg.exit_angle_std, prior=lambda d: self.prior(th1 + d, th_rel - d, wire_through_hole(
+                    mode)), contact_sigma=cfg.contact_sigma, prior_nodes=cfg.prior_nodes))
+            if fc is not None and not math.isfinite(fc.normal_force_var_delta):
+                fc = None                  # delta's effect on the force unknown: its covariance would be infinite
+                self._count("free clamp: delta's uncertainty not finite")
+            if fc is not None and (fc.estimate.valid or cfg.free_clamp == "always"):
+                est, model, delta, extra_var = fc.estimate, "free clamp", fc.delta, fc.normal_force_var_delta
+            elif fc is not None and fc.estimate.free:
+                est = fc.estimate          # explained with the clamp turned, and "no contact": a known zero
+        if cfg.through_hole == "fallback" and failed(est) and wire_through_hole(mode) and cl_a is not None:
+            hr = self._in_vessel(obs, length, th1, th_rel, tip_a, cl_a)
+            if hr is not None and (hr.estimate.valid or hr.estimate.free):
+                est, model, delta = hr.estimate, "through hole", 0.0
+                extra_var = hr.normal_force_var_length if hr.estimate.valid else 0.0
+        return est, model, delta, extra_var
+
+    def _output(self, est, model: str, clamp_angle: float, extra_var: float) -> ForceOutput:
+        """A valid estimate (clamp frame) as published: under a prior the posterior's |F| +- std along the force
+        and its direction spread across it (phi = atan2(1, -n), d phi / d n = 1 / (1 + n^2); the supervisor's force
+        bound uses it, with the shape-only covariance it would hold every poke at a few mN), plus ``extra_var``
+        [N^2] along the wire's normal at its (fitted) end; rotated by ``clamp_angle`` [rad] into frame O."""
+        n, P, magnitude = est.n, est.P, est.magnitude
+        cov_a = est.covariance  # the shape alone: huge along the wire, whose axial load it barely shows
+        if est.prior_magnitude is not None:
+            pm = est.prior_magnitude
+            n, magnitude = pm.n_mean, pm.mean
+            P = math.copysign(magnitude / math.hypot(1.0, n), est.P)
+            u = np.array([-n, 1.0]) / math.hypot(1.0, n) * math.copysign(1.0, P)
+            v = np.array([-u[1], u[0]])
+            s_dir = magnitude * pm.n_std / (1.0 + n * n)
+            cov_a = pm.std ** 2 * np.outer(u, u) + s_dir ** 2 * np.outer(v, v)
+        if extra_var > 0.0:
+            nu = np.array([-math.sin(est.tip_angle), math.cos(est.tip_angle)])
+            cov_a = cov_a + extra_var * np.outer(nu, nu)
+        r = _rot(clamp_angle)
+        hole = self._hole[1].inserted_length if model == "through hole" and self._hole is not None else math.nan
+        return ForceOutput(True, model, force=r @ (P * np.array([-n, 1.0])), covariance=r @ cov_a @ r.T,
+                           magnitude=float(magnitude), vertical=float(P), direction=float(n),
+                           residual=float(est.residual), inserted_length=hole)
+
+    def _attempt(self, name: str, call):
+        """One re-estimate, call(); a ValueError it raises is counted as '<name>: <error type>' and gives None."""
+        try:
+            return call()
+        except ValueError as err:
+            self._count(f"{name}: {type(err).__name__}")
+            return None
+
+    def _count(self, cause: str) -> None:
+        self.failures[cause] = self.failures.get(cause, 0) + 1
+

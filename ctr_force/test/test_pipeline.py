@@ -1,0 +1,114 @@
+"""ctr_force.pipeline against wires built independently with ctr_kinematics.beam: the model the procedure's phase
+selects, the reason it states, the through-hole fit with vision's inserted length as a measurement, and the
+configuration's checks.  No ROS."""
+import math
+import sys
+
+import numpy as np
+import pytest
+
+for _name in ("ctr_force",):  # pytest importlib-mode placeholders shadow the real packages
+    if _name in sys.modules and not hasattr(sys.modules[_name], "__path__"):
+        del sys.modules[_name]
+
+from ctr_common.inputs import MODE_ADVANCE, MODE_ORIENT, Observation  # noqa: E402
+from ctr_force.pipeline import ForceConfig, ForcePipeline  # noqa: E402
+from ctr_kinematics.beam import solve_cantilever  # noqa: E402
+from ctr_kinematics.stent_robot import StentRobot  # noqa: E402
+
+EI = StentRobot.from_yaml().wire_EI
+A = np.array([1.0e-3, 0.2e-3])     # the exit A in frame O [m]
+TH1 = 0.3                          # the exit angle [rad]
+
+
+def _rot(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s], [s, c]])
+
+
+def through_hole(s_h, l_in, rel, kink, noise=1e-6, seed=0):
+    """The wire as ctr_sim.world has it in the vessel: the exact cantilever A..H of length s_h loaded transversely
+    at H (n = tan rel), then l_in straight beyond H, turned ``kink`` [rad] from the cantilever's end; 20 um point
+    spacing, ``noise`` [m] per coordinate.  Returns (points in frame O, H in frame O, F in frame O [N])."""
+    cant = solve_cantilever(s_h, EI, rel, math.tan(rel))
+    _, x, y = cant.shape(np.append(np.arange(20e-6, s_h, 20e-6), s_h))
+    body = np.column_stack([x, y])
+    u = np.array([math.cos(rel + kink), math.sin(rel + kink)])
+    pts = np.vstack([[0.0, 0.0], body, body[-1] + np.outer(np.arange(20e-6, l_in + 1e-12, 20e-6), u)])
+    pts = pts + np.random.default_rng(seed).normal(0.0, noise, pts.shape)
+    r = _rot(TH1)
+    return A + pts @ r.T, A + r @ body[-1], r @ cant.force
+
+
+def observation(pts, tip_angle, hole=None, inserted_length=None):
+    return Observation(stamp=1.0, valid=True, confidence=1.0, exit=pts[0], tip=pts[-1], exit_angle=TH1,
+                       tip_angle=tip_angle, centerline=pts, hole=hole, inserted_length=inserted_length)
+
+
+def pipeline(**kw):
+    base = dict(prior="none", prior_in_vessel="hole", hole_friction=0.1, through_hole="every_frame")
+    base.update(kw)
+    return ForcePipeline(ForceConfig(EI=EI, **base))
+
+
+def test_fed_on_in_advance_the_through_hole_model_reads_the_hole_load():
+    """Mode II: 1.5 mm cantilever, 2 mm fed on with a 1 deg kink, vision's hole 25 um off: |F| within 8 %, the
+    direction within 3 deg, l_in within 60 um, and the reason names the model; the same wire outside the vessel
+    goes to seed 000's whole-wire model, which reads the load 40 % off or more (why the vessel needs its own)."""
+    s_h, l_in, rel, kink = 1.5e-3, 2.0e-3, 0.1, math.radians(1.0)
+    pts, hole, f_true = through_hole(s_h, l_in, rel, kink)
+    ob = observation(pts, TH1 + rel + kink, hole=hole, inserted_length=l_in - 25e-6)
+    out = pipeline().estimate(ob, s_h + l_in, MODE_ADVANCE)
+    assert out.valid and out.reason == "through hole"
+    assert abs(out.magnitude / np.linalg.norm(f_true) - 1.0) <= 0.08
+    cosang = out.force @ f_true / (np.linalg.norm(out.force) * np.linalg.norm(f_true))
+    assert math.degrees(math.acos(min(cosang, 1.0))) <= 3.0
+    assert abs(out.inserted_length - l_in) <= 60e-6
+    assert np.all(np.linalg.eigvalsh(out.covariance) > 0.0)
+    whole = pipeline().estimate(ob, s_h + l_in, None)
+    assert whole.reason == "whole wire" or not whole.valid
+    if whole.valid:
+        assert abs(whole.magnitude / np.linalg.norm(f_true) - 1.0) > 0.4
+
+
+def test_a_seated_tip_vision_saw_no_hole_of_is_not_read_as_fed_on():
+    """The procedure's start of mode I / II: a 1.5 mm wire, its tip 0.08 mm through the hole, too short a straight
+    part for vision's kinked fit (no hole in the observation; the fit then takes l_in ~ N(0, unseen_inserted_std^2),
+    which on the harness's rendered frames kept H from sliding 0.6 mm back with twice the load): |F| within 15 %
+    and l_in below 0.3 mm."""
+    s_h, l_in, rel, kink = 1.49e-3, 0.08e-3, 0.12, math.radians(2.0)
+    pts, _, f_true = through_hole(s_h, l_in, rel, kink, noise=3e-6, seed=2)
+    out = pipeline().estimate(observation(pts, TH1 + rel + kink), s_h + l_in, MODE_ORIENT)
+    assert out.valid and out.reason == "through hole"
+    assert abs(out.magnitude / np.linalg.norm(f_true) - 1.0) <= 0.15, (out.magnitude, np.linalg.norm(f_true))
+    assert out.inserted_length <= 0.3e-3
+
+
+def test_the_tracked_inserted_length_follows_the_feed_and_never_goes_negative():
+    """Frame to frame without vision's hole the fit starts from the last l_in plus the feed; a retraction past the
+    hole (the hint below zero) is no error."""
+    s_h, l_in, rel, kink = 1.5e-3, 1.0e-3, 0.1, math.radians(2.0)
+    pts, hole, _ = through_hole(s_h, l_in, rel, kink)
+    p = pipeline()
+    first = p.estimate(observation(pts, TH1 + rel + kink, hole=hole, inserted_length=l_in), s_h + l_in, MODE_ADVANCE)
+    assert first.valid
+    short, _, _ = through_hole(s_h, 0.04e-3, rel, kink)
+    again = p.estimate(observation(short, TH1 + rel + kink), s_h - 0.2e-3, MODE_ADVANCE)  # retracted past H
+    assert again.reason == "through hole" or not again.valid
+    assert "ValueError" not in " ".join(p.failures)
+
+
+def test_invalid_inputs_and_a_bad_configuration_are_refused_with_their_reason():
+    p = pipeline()
+    assert p.estimate(Observation(stamp=1.0, valid=False), 1e-3, None).reason == "observation invalid"
+    pts, _, _ = through_hole(1.5e-3, 0.5e-3, 0.1, 0.02)
+    bad = p.estimate(observation(pts, 0.5), -1.0, MODE_ADVANCE)
+    assert not bad.valid and "length" in bad.reason
+    for kw in (dict(through_hole="prefer"), dict(prior="magic"), dict(prior_nodes=2), dict(hole_friction=-0.1),
+               dict(unseen_inserted_std=0.0), dict(inserted_length_std=math.nan)):
+        with pytest.raises(ValueError):
+            pipeline(**kw)
+    with pytest.raises(ValueError, match="unknown"):
+        ForceConfig.from_parameters({"thru_hole": "off"}, EI)
+    with pytest.raises(ValueError, match="EI"):
+        ForceConfig(EI=0.0)
