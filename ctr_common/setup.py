@@ -1,6 +1,10 @@
 from glob import glob
+from pathlib import Path
 
+from pybind11.setup_helpers import Pybind11Extension
 from setuptools import setup
+
+_HERE = Path(__file__).resolve().parent
 
 package_name = "ctr_common"
 
@@ -17,8 +21,12 @@ setup(
         # the C++ plumbing of the compiled real-time ticks (ctr_common.rt_build)
         ("include/" + package_name, glob("include/" + package_name + "/*.hpp")),
     ],
+    # the record taps' reader (src/tap.cpp, include/ctr_common/tap.hpp; no ROS library)
+    ext_modules=[Pybind11Extension("ctr_common._tap", [str(_HERE / "src" / "tap.cpp")],
+                                   include_dirs=[str(_HERE / "include")], cxx_std=17,
+                                   extra_compile_args=["-O2", "-Wall"])],
     install_requires=["setuptools"],
-    zip_safe=True,
+    zip_safe=False,
     maintainer="ctr-stent developers",
     maintainer_email="ctr-stent@example.org",
     description=open("package.xml").read().split("<description>")[1].split("</description>")[0],

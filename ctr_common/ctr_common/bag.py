@@ -5,7 +5,7 @@ Built on the rosbags library; bags are rosbag2 directories (metadata.yaml + MCAP
 (MCAP or sqlite3).
 
     ctr-run ctr_common bag info BAG
-    ctr-run ctr_common bag record -o BAG [TOPIC ...] [--all] [--duration S] [--exclude REGEX]
+    ctr-run ctr_common bag record -o BAG [TOPIC ...] [--all] [--duration S] [--exclude REGEX] [--tap TOPIC ...]
     ctr-run ctr_common bag recover BAG [-o OUT]    (a recording that was killed: everything up to its last chunk)
     ctr-run ctr_common bag play BAG [--rate R] [--topics T ...] [--loop] [--start-offset S] [--clock] [--report]
 
@@ -278,13 +278,20 @@ class Recorder:
     (what it then loses shows in the bag's message counts, never as a delay in the suite).  ``depths`` gives
     single topics a reader history of their own (the 1 kHz streams: several seconds of a stalled take).
 
+    ``tap_topics`` are read from the record taps of their real-time publishers (ctr_common.tap: the same CDR
+    bytes, from a shared-memory ring, with the publish time as the bag time) instead of a subscription, which
+    would cost each publisher a send and a wake-up per message; a topic whose tap has not appeared
+    ``tap_wait_s`` after the topic did is subscribed as any other.  A node that restarts writes a new tap, which
+    is followed (what the old one still held is recorded first).
+
     ``lost()`` gives, per topic, the messages the subscriptions never received (SequenceGaps over the publishers'
-    sequence numbers); close() stores them in the bag's metadata (``LOST_KEY``).
+    sequence numbers, or the taps' own numbers); close() stores them in the bag's metadata (``LOST_KEY``).
     """
 
     def __init__(self, node, path, topics=None, all_topics: bool = False, exclude: str | None = None,
                  depth: int = 1000, take_period_s: float = 0.01, discover_period_s: float = 0.2,
-                 best_effort_topics: tuple = (), nice: int = 0, depths: dict | None = None):
+                 best_effort_topics: tuple = (), nice: int = 0, depths: dict | None = None,
+                 tap_topics: tuple = (), tap_wait_s: float = 5.0):
         if not (depth >= 1 and take_period_s > 0 and discover_period_s > 0):
             raise ValueError(f"depth >= 1, take_period_s > 0 and discover_period_s > 0 needed, got {depth}, "
                              f"{take_period_s}, {discover_period_s}")
@@ -300,6 +307,11 @@ class Recorder:
             raise ValueError(f"depths must be >= 1, got {depths!r}")
         self.best_effort = {node.resolve_topic_name(t) for t in best_effort_topics}
         self.nice = int(nice)
+        self.tap_topics = {node.resolve_topic_name(t) for t in tap_topics}
+        self.tap_wait_s = float(tap_wait_s)
+        self.taps: dict = {}            # topic -> (tap name, ctr_common._tap.TapReader)
+        self._tap_seen: dict = {}       # topic -> monotonic time it was first seen without a tap
+        self._pending: list = []        # messages read from a tap being replaced, written at the next take
         self.subs = {}
         self.gaps: dict[str, SequenceGaps] = {}
         self._declared = set()   # topics added to the bag (subscribed or still waiting for a publisher)
@@ -317,6 +329,9 @@ class Recorder:
 
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.subs or not types or topic in ("/rosout", "/parameter_events"):
+                continue
+            if topic in self.tap_topics and (self.wanted is None or topic in self.wanted) and self._follow_tap(
+                    topic, types[0]):
                 continue
             if self.wanted is not None and topic not in self.wanted:
                 continue
@@ -340,6 +355,38 @@ class Recorder:
             with self._lock:
                 self.subs[topic] = sub
 
+    def _follow_tap(self, topic: str, type_name: str) -> bool:
+        """Read ``topic`` from its newest live tap (opened, or switched to when its writer restarted); False when
+        it has none and the wait for one is over (then it is subscribed)."""
+        from ctr_common import tap
+
+        names = tap.find(topic)
+        current = self.taps.get(topic)
+        if names and (current is None or current[0] != names[0]):
+            try:
+                reader = tap.open_reader(names[0])
+            except RuntimeError:
+                reader = None     # not whole yet: the next poll
+            if reader is not None:
+                if topic not in self._declared:
+                    self.writer.add_topic(topic, type_name)
+                    self._declared.add(topic)
+                with self._lock:
+                    if current is not None:   # the old writer's last messages first
+                        self._pending += [(t, topic, raw) for _, t, raw in self._read_tap(topic, current[1])]
+                    self.taps[topic] = (names[0], reader)
+        if topic in self.taps:
+            return True
+        first = self._tap_seen.setdefault(topic, time.monotonic())
+        return time.monotonic() - first < self.tap_wait_s
+
+    def _read_tap(self, topic: str, reader) -> list:
+        got = reader.read(self.depths.get(topic, self.depth) * 10)
+        gaps = self.gaps.setdefault(topic, SequenceGaps())
+        for seq, _, _ in got:
+            gaps.add(seq)
+        return got
+
     def _take_loop(self, period: float) -> None:
         if self.nice > 0:
             os.nice(self.nice)   # Linux: this thread only (the node's executor and DDS threads keep theirs)
@@ -350,7 +397,9 @@ class Recorder:
     def _take(self) -> None:
         with self._lock:
             subs = list(self.subs.items())
-        got = []
+            got, self._pending = self._pending, []
+            for topic, (_, reader) in self.taps.items():
+                got += [(t, topic, raw) for _, t, raw in self._read_tap(topic, reader)]
         for topic, sub in subs:
             gaps = self.gaps.setdefault(topic, SequenceGaps())
             for raw, info in sub.take_all(limit=self.depths.get(topic, self.depth), info=True):
@@ -653,6 +702,9 @@ def main(argv: list[str] | None = None) -> int:
     pr.add_argument("-a", "--all", action="store_true", help="every topic seen on the graph")
     pr.add_argument("--exclude", help="regular expression of topics to leave out")
     pr.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: at Ctrl-C)")
+    pr.add_argument("--tap", nargs="+", default=[], metavar="TOPIC",
+                    help="read these topics from their real-time publishers' record taps (ctr_common.tap; the "
+                         "nodes' record_tap parameter) instead of subscribing")
     pv = sub.add_parser("recover", help="finish a recording that was killed (every complete chunk)")
     pv.add_argument("bag")
     pv.add_argument("-o", "--output", help="new bag directory (default <bag>-recovered)")
@@ -681,7 +733,7 @@ def main(argv: list[str] | None = None) -> int:
                 p.error("record needs topics or --all")
 
             def rec(node, stop, executor_cls):
-                r = Recorder(node, a.output, a.topics, a.all, a.exclude)
+                r = Recorder(node, a.output, a.topics, a.all, a.exclude, tap_topics=tuple(a.tap))
                 ex = executor_cls()
                 ex.add_node(node)
                 t_end = time.monotonic() + a.duration if a.duration > 0 else float("inf")
@@ -689,7 +741,8 @@ def main(argv: list[str] | None = None) -> int:
                     ex.spin_once(timeout_sec=0.05)
                 r.close()
                 lost = {t: n for t, n in r.lost().items() if n}
-                print(f"recorded {r.writer.count} messages on {len(r.subs)} topics into {a.output}; "
+                print(f"recorded {r.writer.count} messages on {len(r.subs) + len(r.taps)} topics ({len(r.taps)} from "
+                      f"record taps) into {a.output}; "
                       f"messages lost: {lost or 'none'}")
                 return 0
 

@@ -192,6 +192,25 @@ def declare_realtime(node: Node, default_priority: int, thread: str) -> dict:
     return dict(realtime_priority=prio or None, realtime_others=bool(others))
 
 
+def declare_record_taps(node: Node, topics) -> dict:
+    """Declare a real-time node's ``record_tap`` parameter; with it true, the record taps (ctr_common.tap) of its
+    compiled publisher's ``topics`` (relative names) as the compiled start() takes them: {topic: (shared-memory
+    name, fully qualified topic)}; {} without."""
+    from ctr_common.tap import remove_stale, tap_name
+
+    on = declare(node, "record_tap", False, "also write every message of the 1 kHz streams into a shared-memory "
+                 "ring (ctr_common.tap) that the project's recorder reads instead of subscribing (one DDS reader "
+                 "fewer per stream; nothing leaves the host) [bool]")
+    if not on:
+        return {}
+    remove_stale()   # the taps of this domain's nodes that were killed (a SIGKILLed writer cannot unlink its own)
+    out = {}
+    for topic in topics:
+        full = node.resolve_topic_name(topic)
+        out[topic] = (tap_name(full), full)
+    return out
+
+
 def record_joints(node, history, msg, max_age_s: float) -> bool:
     """A node's measured_js callback body: validate, add to ``history``, count in ``node.diag``; False if dropped."""
     from ctr_common.inputs import parse_joint_state

@@ -51,11 +51,15 @@ def whole_run_from_values(values: dict) -> dict:
 
 def publisher_values(stats: dict) -> dict:
     """Diagnostics key/values of ``publisher_stats()``: per topic, samples the tick offered, published,
-    overwritten before the publisher thread sent them, lost to a busy slot, and rcl errors."""
+    overwritten before the publisher thread sent them, lost to a busy slot, and rcl errors; with a record tap
+    (ctr_common.tap) its name, the messages written into it and those too large for its slots."""
     out = {}
     for topic, c in stats.items():
-        for key in ("offered", "published", "overwritten", "busy", "errors"):
-            out[f"publish.{topic}.{key}"] = int(c[key])
+        for key in ("offered", "published", "overwritten", "busy", "errors", "tap_written", "tap_too_big"):
+            if key in c:
+                out[f"publish.{topic}.{key}"] = int(c[key])
+        if "tap" in c:
+            out[f"publish.{topic}.tap"] = str(c["tap"])
     return out
 
 

@@ -52,6 +52,8 @@ def extension(name: str, sources: list[str], message_libraries: list[str]):
                 include.append(str(d))
         if (prefix / "lib").is_dir():
             libdirs.append(str(prefix / "lib"))
-    libs = [*COMMON_LIBRARIES, *(f"{m}__rosidl_generator_c" for m in message_libraries)]
+    # the C type support too: the record tap serializes JointStates itself (rmw_serialize)
+    libs = [*COMMON_LIBRARIES, *(f"{m}__rosidl_generator_c" for m in message_libraries),
+            *(f"{m}__rosidl_typesupport_c" for m in message_libraries)]
     return Pybind11Extension(name, sources, include_dirs=include, library_dirs=libdirs, libraries=libs,
                              runtime_library_dirs=libdirs, cxx_std=17, extra_compile_args=["-O2", "-Wall"])

@@ -62,7 +62,7 @@ from std_srvs.srv import Trigger
 
 from ctr_common.inputs import FRAME_O, FRAME_WORLD, parse_observation
 from ctr_common.node_util import (DEFAULT_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription, declare,
-                                  declare_realtime, now_seconds, run, share_file)
+                                  declare_realtime, declare_record_taps, now_seconds, run, share_file)
 from ctr_common.rt import DropBridge, loop_rate, loop_values, pointer, publisher_values
 from ctr_common.validate import InputError, check_stamp, require_finite, require_frame, stamp_seconds
 from ctr_control import _core
@@ -165,7 +165,7 @@ class ControllerNode(Node):
         self.create_timer(1.0 / state_rate, self._slow_tick)
         self.rt.start(pointer(self.context.handle), pointer(self.get_clock().handle),
                       *(pointer(s.handle) for s in self._rt_inputs),
-                      pointer(self._pub_servo.handle))
+                      pointer(self._pub_servo.handle), taps=declare_record_taps(self, ("servo_jv",)))
 
     # ---- lifecycle -----------------------------------------------------------------------------------------
     def close(self):

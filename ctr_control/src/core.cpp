@@ -1145,9 +1145,11 @@ class ControllerRt {
   }
 
   void start(uintptr_t context, uintptr_t clock, uintptr_t js, uintptr_t cmd, uintptr_t estop, uintptr_t force,
-             uintptr_t cf, uintptr_t servo_pub) {
+             uintptr_t cf, uintptr_t servo_pub,
+             const std::map<std::string, std::pair<std::string, std::string>>& taps = {}) {
     clock_.set(clock);
     ch_servo_ = pub_.add("servo_jv", servo_pub, names_, false, true, false);
+    pub_.enable_taps(taps, ctr_rt::kTapSlots, ctr_rt::kTapSlotSize);
     taker_.add(js, [this](rcl_subscription_t* s) { take_js(s); });
     taker_.add(cmd, [this](rcl_subscription_t* s) { take_cmd(s); });
     taker_.add(estop, [this](rcl_subscription_t* s) { take_estop(s); });
@@ -2110,6 +2112,7 @@ PYBIND11_MODULE(_core, m) {
       .def("start", &ControllerRt::start, py::arg("context"), py::arg("clock"), py::arg("measured_js"),
            py::arg("command"),
            py::arg("estop"), py::arg("force"), py::arg("measured_cf"), py::arg("servo_jv"),
+           py::arg("taps") = std::map<std::string, std::pair<std::string, std::string>>{},
            py::call_guard<py::gil_scoped_release>())
       .def("stop", &ControllerRt::stop, py::call_guard<py::gil_scoped_release>())
       .def("set_model", &ControllerRt::set_model, py::call_guard<py::gil_scoped_release>())

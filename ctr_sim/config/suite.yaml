@@ -8,6 +8,9 @@ ctr_driver:
     # The two 1 kHz processes run their compiled taker and publisher threads under SCHED_FIFO too, below the
     # tick (realtime_priority - 5): a DDS call they make is never preempted by the normal nodes (docs/timing.md)
     realtime_executor: true
+    # measured_js and sim/true_js also into shared-memory record taps (ctr_common.tap), which the demo's recorder
+    # reads instead of subscribing: one DDS reader fewer on each stream
+    record_tap: true
     timeout_s: 0.05              # [s] servo_jv silence -> every axis decelerates and holds
     true_js_rate_hz: 200.0       # [Hz] sim/true_js (the simulator's hidden truth)
     initial_guide_wire_m: 1.5e-3 # [m] scene.yaml `procedure`: the wire retracted for the poke (a 5 mm wire buckles
@@ -51,27 +54,24 @@ ctr_force:
     surface_normal_y: 0.8660254037844386
     friction_coefficient: 0.3
     # In ORIENT/ADVANCE the tip is in the hole (the procedure punctures first): the hole's transverse load
-    # (ctr_force/force_node.py "The prior in the vessel"; measured +2.1 % against +8.3 % with the surface cone)
+    # (ctr_force/pipeline.py; on a demo run's frames +2.1 % against +8.3 % with the surface cone)
     prior_in_vessel: hole
     hole_friction: 0.1
     # vision's exit angle is off by up to ~2 deg late in the mode I turn (the wire nearly straight): when the shape
-    # has no tip-load explanation with the clamp fixed, fit the clamp's turn too (ctr_force/force_node.py "The
-    # clamp"; ~30-50 ms per such frame). Demo runs: force unknown 31.6 s of the turn without; with it 4.1 s in
-    # one run, 33.3 s in another (the fit runs n to its bound there: README "Known gaps").
+    # has no tip-load explanation with the clamp fixed, fit the clamp's turn too (ctr_force/pipeline.py,
+    # estimate_force_free_clamp; ~30-50 ms per such frame)
     free_clamp: fallback
-    # the procedure seats the tip ~0.07 mm deep before mode I (demo_joystick.yaml "seat"): a whole-wire fit then
-    # has no explanation for the kink at the hole; fit the wire loaded at the hole (estimate_force_through_hole).
-    # Not "prefer" (the hole fit on every ADVANCE frame, which reads mode II's load right where the whole-wire fit
-    # passes 50-80 % low): its ~35 ms per frame on these 2 saturated cores delayed the force and vision streams,
-    # and a demo run held mode II for 36 s on lost force sensing and 46 s on stale observations and did not
-    # deliver (README "Known gaps"; with the tracked, narrower search, 26 s and 41 s: not either). Set it on a
-    # machine with a core to spare.
-    through_hole: fallback
+    # in ORIENT/ADVANCE the wire is loaded at the hole H and lies straight beyond it: the through-hole fit
+    # (ctr_force.hole_fit, one Gauss-Newton fit with the inserted length among its parameters) on every frame;
+    # the tip-loaded whole wire explains a wire fed on too, with a load along its straight part, and reads the
+    # hole's load 50-80 % low
+    through_hole: every_frame
     prior_nodes: 9               # quadrature nodes of the prior's posterior (CPU at 10 Hz)
 
 ctr_controller:
   ros__parameters:
     realtime_executor: true      # see ctr_driver
+    record_tap: true             # servo_jv into a record tap too (see ctr_driver)
     rate_hz: 1000.0              # [Hz] seed 000 Sec. 6.1: 1 kHz loop
     # KNOWN GAP: the specified watchdog is 20 ms (the node's default, tested). With the whole Python suite on
     # this project's 2-core machines measured_js sometimes reaches the controller 20-25 ms late, which latched a

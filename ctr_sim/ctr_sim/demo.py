@@ -134,7 +134,9 @@ def main(argv=None) -> int:
     try:
         from std_srvs.srv import Trigger
 
-        # the recorder: best effort on the 1 kHz streams (no acknowledgements for their writers to process), with
+        # the recorder: the 1 kHz streams and sim/true_js from the real-time nodes' record taps (suite.yaml
+        # record_tap; shared memory, no DDS reader for their writers to serve); if a tap is missing, best effort on
+        # the 1 kHz streams (no acknowledgements for their writers to process), with
         # 5 s of reader history for them, and its take thread at normal priority: at nice 10 beside two busy
         # processes it fell more than the 1 s history behind and the bag lost most of both streams
         # measured_js/throttled is left out: the driver's decimated copy of measured_js (every 10th sample, for the
@@ -143,7 +145,8 @@ def main(argv=None) -> int:
                             exclude=r"image_raw|overlay|measured_js/throttled" if a.no_record_images
                             else r"measured_js/throttled",
                             best_effort_topics=("measured_js", "servo_jv"),
-                            depths={"measured_js": 5000, "servo_jv": 5000, "sim/true_js": 2000})
+                            depths={"measured_js": 5000, "servo_jv": 5000, "sim/true_js": 2000},
+                            tap_topics=("measured_js", "servo_jv", "sim/true_js"))
         monitor = Monitor(node)
         start_joystick = node.create_client(Trigger, "joystick/start")
         spinner.start()

@@ -51,7 +51,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
 from ctr_common.node_util import (LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription, declare,
-                                  declare_realtime, now_seconds, run, share_file)
+                                  declare_realtime, declare_record_taps, now_seconds, run, share_file)
 from ctr_common.rt import DropBridge, loop_rate, loop_values, pointer, publisher_values
 from ctr_sim import _driver_core
 from ctr_sim.axes import CONTROL_PERIOD, JOINT_NAMES, StageDriverModel, health_of
@@ -135,10 +135,12 @@ class DriverNode(Node):
         self.create_timer(0.1, self._watch_estop)
         prio = rt["realtime_priority"] or 0
         io_prio = max(1, prio - 5) if (prio and rt["realtime_others"]) else 0
+        taps = declare_record_taps(self, ("measured_js", "sim/true_js"))
         self.rt.start(pointer(self.context.handle), pointer(self.get_clock().handle), pointer(self._servo_sub.handle),
                       pointer(self._estop_sub.handle),
                       pointer(self._pub_measured.handle), pointer(self._pub_true.handle),
-                      pointer(self._pub_throttled.handle) if self._pub_throttled else 0, int(prio), int(io_prio))
+                      pointer(self._pub_throttled.handle) if self._pub_throttled else 0, int(prio), int(io_prio),
+                      taps=taps)
 
     # ------------------------------------------------------------------ slow side (executor thread)
     def _watch_estop(self) -> None:

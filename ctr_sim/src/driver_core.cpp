@@ -259,12 +259,14 @@ class DriverRt {
   }
 
   void start(uintptr_t context, uintptr_t clock, uintptr_t servo_sub, uintptr_t estop_sub, uintptr_t pub_measured,
-             uintptr_t pub_true, uintptr_t pub_throttled, int priority, int io_priority) {
+             uintptr_t pub_true, uintptr_t pub_throttled, int priority, int io_priority,
+             const std::map<std::string, std::pair<std::string, std::string>>& taps = {}) {
     clock_.set(clock);
     const auto& names = model_.names();
     ch_measured_ = pub_.add("measured_js", pub_measured, names, true, true, true);
     ch_true_ = pub_.add("sim/true_js", pub_true, names, true, false, false);
     ch_throttled_ = pub_throttled ? pub_.add("measured_js/throttled", pub_throttled, names, true, true, true) : -1;
+    pub_.enable_taps(taps, ctr_rt::kTapSlots, ctr_rt::kTapSlotSize);
     taker_.add(servo_sub, [this](rcl_subscription_t* s) { take_servo(s); });
     taker_.add(estop_sub, [this](rcl_subscription_t* s) { take_estop(s); });
     pub_.start(io_priority, "drv-publish");
@@ -485,7 +487,8 @@ PYBIND11_MODULE(_driver_core, m) {
            py::arg("max_future"), py::arg("true_every"), py::arg("throttled_every"), py::arg("max_catchup"))
       .def("start", &DriverRt::start, py::arg("context"), py::arg("clock"), py::arg("servo_sub"), py::arg("estop_sub"),
            py::arg("pub_measured"), py::arg("pub_true"), py::arg("pub_throttled"), py::arg("priority"),
-           py::arg("io_priority"), py::call_guard<py::gil_scoped_release>())
+           py::arg("io_priority"), py::arg("taps") = std::map<std::string, std::pair<std::string, std::string>>{},
+           py::call_guard<py::gil_scoped_release>())
       .def("stop", &DriverRt::stop, py::call_guard<py::gil_scoped_release>())
       .def("snapshot",
            [](DriverRt& d) {

@@ -381,3 +381,44 @@ def test_malformed_servo_jv_dropped_and_counted_good_ones_work(ros):
     _, x = rig.series(rig.measured, "stage_x")
     assert np.abs(z).max() < 1e-9  # nothing bad reached the model
     assert x[-1] > 0.1e-3  # the good ones moved stage_x
+
+
+def test_record_taps_give_the_recorder_every_message_as_sent(ros, tmp_path):
+    """record_tap: the driver's compiled publisher also writes measured_js and sim/true_js into shared-memory taps
+    (ctr_common.tap), and the recorder with tap_topics reads them there instead of subscribing.  The bag holds
+    every message the publisher wrote into the tap since the recorder started (none lost), in order, each one as
+    long as the CDR an independent serializer (rosbags) makes of its content (the tap's length is the message's,
+    not rmw's size estimate), and a DDS subscriber receives the same stream."""
+    from ctr_common import bag, tap
+
+    node = start_driver(ros, record_tap=True)
+    rig = Rig(ros)
+    stats = node.rt.publisher_stats()
+    names = {t: stats[t]["tap"] for t in ("measured_js", "sim/true_js")}
+    assert tap.find("/measured_js") == [names["measured_js"]]
+    rec = bag.Recorder(ros.node, tmp_path / "b", ["measured_js", "sim/true_js"],
+                       tap_topics=("measured_js", "sim/true_js"))
+    ros.wait_until(lambda: len(rec.taps) == 2, 5.0, "the recorder on both taps")
+    assert not rec.subs                                      # no DDS reader for them
+    rig.play({"stage_x": 1e-3}, 1.0)
+    time.sleep(0.2)
+    rec.close()
+    info = bag.info(tmp_path / "b")
+    assert info.lost == {"/measured_js": 0, "/sim/true_js": 0}
+    n_js = info.topics["/measured_js"][1]
+    assert n_js >= 900 and info.topics["/sim/true_js"][1] >= 150
+    store = bag.typestore()
+    seen, stamps = 0, []
+    for topic, typ, _, raw in bag.read_messages(tmp_path / "b", ["/measured_js", "/sim/true_js"]):
+        msg = store.deserialize_cdr(raw, typ)
+        # the same length (sim/true_js: velocity and effort empty, where rmw's estimate is 4 bytes long; the
+        # padding's value is free)
+        again = bytes(store.serialize_cdr(msg, typ))
+        assert len(again) == len(raw) and np.array_equal(store.deserialize_cdr(again, typ).position, msg.position)
+        if topic == "/measured_js":
+            stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+            seen += 1
+    assert seen == n_js and np.all(np.diff(stamps) > 0)
+    # the same stream by DDS: the collector's messages of the recorded span are the bag's
+    span = [m for m in rig.measured if stamps[0] <= m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec <= stamps[-1]]
+    assert len(span) == n_js

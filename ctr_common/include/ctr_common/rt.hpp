@@ -31,20 +31,32 @@
 #include <ctime>
 #include <functional>
 #include <map>
+#include <memory>
 #include <mutex>
+#include <stdexcept>
+#include <utility>
 #include <string>
 #include <thread>
 #include <vector>
 
 #include <rcl/rcl.h>
 #include <rcutils/error_handling.h>
+#include <rmw/rmw.h>
+#include <rmw/serialized_message.h>
+#include <rosidl_runtime_c/message_type_support_struct.h>
 #include <rosidl_runtime_c/primitives_sequence_functions.h>
 #include <rosidl_runtime_c/string_functions.h>
 #include <sensor_msgs/msg/joint_state.h>
 
+#include "ctr_common/tap.hpp"
+
 namespace ctr_rt {
 
 constexpr int kJoints = 6;
+// record taps of the 1 kHz JointStates: 8 s of messages of up to 488 CDR bytes (a 6-joint JointState with
+// names and three arrays is ~330), 4 MiB each
+constexpr uint32_t kTapSlots = 8192;
+constexpr uint32_t kTapSlotSize = 512;
 
 inline double realtime_now() {
   timespec ts;
@@ -389,6 +401,26 @@ class JointStateMsg {
   JointStateMsg(const JointStateMsg&) = delete;
   JointStateMsg& operator=(const JointStateMsg&) = delete;
 
+  // The exact length [bytes] of this message's CDR (XCDR1, with its 4-byte encapsulation header), as a writer
+  // puts it on the wire.  rmw_serialize reports its size estimate instead, which for an empty double sequence at
+  // the end counts the 8-byte alignment its elements would have needed (servo_jv: 180 bytes for a 176-byte
+  // message; a strict reader such as rosbags refuses the 4 trailing bytes).  CDR: each primitive aligned to its
+  // size from the start of the body, a string as a uint32 length (its NUL included) and its bytes, a sequence as
+  // a uint32 count and its elements.
+  size_t cdr_size() const {
+    auto align = [](size_t o, size_t a) { return (o + a - 1) / a * a; };
+    size_t o = 8;  // header.stamp: sec, nanosec
+    auto str = [&](const rosidl_runtime_c__String& x) { o = align(o, 4) + 4 + x.size + 1; };
+    str(msg_.header.frame_id);
+    o = align(o, 4) + 4;
+    for (size_t i = 0; i < msg_.name.size; ++i) str(msg_.name.data[i]);
+    for (const rosidl_runtime_c__double__Sequence* q : {&msg_.position, &msg_.velocity, &msg_.effort}) {
+      o = align(o, 4) + 4;
+      if (q->size) o = align(o, 8) + 8 * q->size;
+    }
+    return 4 + o;
+  }
+
   sensor_msgs__msg__JointState* fill(const JointSample& s) {
     set_stamp(msg_.header.stamp, s.stamp);
     for (size_t i = 0; i < msg_.name.size && i < static_cast<size_t>(kJoints); ++i) {
@@ -416,12 +448,30 @@ class JointStatePublisher {
     bool has = false;
     std::atomic<uint64_t> offered{0}, published{0}, overwritten{0}, busy{0}, errors{0};
     std::string topic;
+    // with a record tap (tap.hpp): the message serialized once, sent with rcl_publish_serialized_message and
+    // the same bytes written into the tap
+    std::unique_ptr<TapWriter> tap;
+    rmw_serialized_message_t serialized = rmw_get_zero_initialized_serialized_message();
   };
 
   JointStatePublisher() { sem_init(&sem_, 0, 0); }
   ~JointStatePublisher() {
     stop();
+    for (auto& c : channels_)
+      if (c->serialized.buffer && rmw_serialized_message_fini(&c->serialized) != RMW_RET_OK) rcutils_reset_error();
     sem_destroy(&sem_);
+  }
+
+  // Give channel i a record tap, the shared-memory object ``name`` (before start(); ``topic`` its fully
+  // qualified name for the tap's header).  std::exception when it cannot be created.
+  void enable_tap(int i, const std::string& name, const std::string& topic, uint32_t n_slots, uint32_t slot_size) {
+    Channel& c = *channels_.at(static_cast<size_t>(i));
+    rcutils_allocator_t alloc = rcutils_get_default_allocator();
+    if (!c.serialized.buffer && rmw_serialized_message_init(&c.serialized, slot_size, &alloc) != RMW_RET_OK) {
+      rcutils_reset_error();
+      throw std::runtime_error("tap: cannot allocate the serialization buffer");
+    }
+    c.tap = std::make_unique<TapWriter>(name, topic, "sensor_msgs/msg/JointState", n_slots, slot_size);
   }
 
   // Add a channel before start(); returns its index.
@@ -433,6 +483,18 @@ class JointStatePublisher {
     c->topic = topic;
     channels_.push_back(std::move(c));
     return static_cast<int>(channels_.size()) - 1;
+  }
+
+  // Record taps for the channels named in ``taps`` (channel topic -> (shared-memory name, fully qualified
+  // topic)), before start(); a name that matches no channel is refused (std::invalid_argument).
+  void enable_taps(const std::map<std::string, std::pair<std::string, std::string>>& taps, uint32_t n_slots,
+                   uint32_t slot_size) {
+    for (const auto& [topic, where] : taps) {
+      size_t i = 0;
+      while (i < channels_.size() && channels_[i]->topic != topic) ++i;
+      if (i == channels_.size()) throw std::invalid_argument("tap: no real-time publisher of " + topic);
+      enable_tap(static_cast<int>(i), where.first, where.second, n_slots, slot_size);
+    }
   }
 
   void start(int priority, const std::string& name = "rt-publish") {
@@ -486,7 +548,23 @@ class JointStatePublisher {
           s = c.pending;
           c.has = false;
         }
-        if (rcl_publish(c.pub, c.msg->fill(s), nullptr) == RCL_RET_OK) {
+        bool ok;
+        if (c.tap) {
+          static const rosidl_message_type_support_t* ts = ROSIDL_GET_MSG_TYPE_SUPPORT(sensor_msgs, msg, JointState);
+          ok = rmw_serialize(c.msg->fill(s), ts, &c.serialized) == RMW_RET_OK;
+          if (ok && c.msg->cdr_size() <= c.serialized.buffer_length)
+            c.serialized.buffer_length = c.msg->cdr_size();   // the exact message, not rmw's size estimate
+          ok = ok && rcl_publish_serialized_message(c.pub, &c.serialized, nullptr) == RCL_RET_OK;
+          if (ok) {
+            timespec now{};
+            clock_gettime(CLOCK_REALTIME, &now);
+            c.tap->write(c.serialized.buffer, c.serialized.buffer_length,
+                         static_cast<int64_t>(now.tv_sec) * 1000000000LL + now.tv_nsec);
+          }
+        } else {
+          ok = rcl_publish(c.pub, c.msg->fill(s), nullptr) == RCL_RET_OK;
+        }
+        if (ok) {
           c.published.fetch_add(1, std::memory_order_relaxed);
         } else {
           c.errors.fetch_add(1, std::memory_order_relaxed);

@@ -53,7 +53,7 @@ inline py::tuple drop_counts(ctr_rt::DropCounts& counts) {
   return py::make_tuple(d, accepted);
 }
 
-// {topic: {"offered", "published", "overwritten", "busy", "errors"}}
+// {topic: {"offered", "published", "overwritten", "busy", "errors"[, "tap", "tap_written", "tap_too_big"]}}
 inline py::dict publisher_stats(ctr_rt::JointStatePublisher& pub) {
   py::dict d;
   for (size_t i = 0; i < pub.size(); ++i) {
@@ -64,6 +64,11 @@ inline py::dict publisher_stats(ctr_rt::JointStatePublisher& pub) {
     e["overwritten"] = c.overwritten.load();
     e["busy"] = c.busy.load();
     e["errors"] = c.errors.load();
+    if (c.tap) {
+      e["tap"] = c.tap->name();
+      e["tap_written"] = c.tap->written();
+      e["tap_too_big"] = c.tap->too_big();
+    }
     d[py::str(c.topic)] = e;
   }
   return d;
