@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -72,6 +73,7 @@ from ctr_control.modes import Mode
 from ctr_control.supervisor import JointLimits
 
 MODE_ANSWER_TIMEOUT_S = 0.25  # [s] a mode request the tick has not answered by then is refused with that reason
+LOOP_STATS_PERIOD_S = 0.25  # [s] how often controller/state's loop_rate and loop_period_p99 are recomputed
 
 
 def _default_core_yaml() -> str:
@@ -148,6 +150,7 @@ class ControllerNode(Node):
         self._jac_msg = None      # (J ndarray 3x6, stamp [s])
         self._model = None        # the latest model handed over: SimpleNamespace(J, a, q, tip, tip_angle)
         self._refusal = ""
+        self._loop_figures = None  # (monotonic time [s], rate [Hz], period p99 [s]) for controller/state
 
         self.diag = Diagnostics(self, status_fn=self._status)
         self._drops = DropBridge(self.diag, self.rt.drop_counts, self.get_logger(), topics=(
@@ -302,7 +305,12 @@ class ControllerNode(Node):
     def _publish_state(self, now, s):
         """controller/state from the tick's latest snapshot; now = the node clock (rclpy Time)."""
         st = CoreState.from_compiled({k: s[k] for k in CoreState.__dataclass_fields__})
-        rate, p99 = self.loop_stats()
+        # the loop's figures over the last second, refreshed every LOOP_STATS_PERIOD_S (reading the tick's window
+        # of ~1000 tick times at every 50 Hz state cost this process 1 % of a core)
+        t = time.monotonic()
+        if self._loop_figures is None or t - self._loop_figures[0] >= LOOP_STATS_PERIOD_S:
+            self._loop_figures = (t, *self.loop_stats())
+        rate, p99 = self._loop_figures[1:]
         msg = ControllerState()
         msg.header.stamp = now.to_msg()
         msg.header.frame_id = FRAME_WORLD

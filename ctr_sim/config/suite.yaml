@@ -12,7 +12,10 @@ ctr_driver:
     # reads instead of subscribing: one DDS reader fewer on each stream
     record_tap: true
     timeout_s: 0.05              # [s] servo_jv silence -> every axis decelerates and holds
-    true_js_rate_hz: 200.0       # [Hz] sim/true_js (the simulator's hidden truth)
+    # [Hz] sim/true_js (the simulator's hidden truth) and the 10 Hz nodes' decimated measured_js/throttled: every
+    # message of theirs costs the driver a send per reader (the 1 kHz streams' cost, docs/timing.md)
+    true_js_rate_hz: 100.0
+    throttled_rate_hz: 50.0
     initial_guide_wire_m: 1.5e-3 # [m] scene.yaml `procedure`: the wire retracted for the poke (a 5 mm wire buckles
                                  #     at ~6.7 mN, below the phantom's puncture force)
 

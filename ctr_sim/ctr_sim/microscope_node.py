@@ -69,7 +69,7 @@ from ctr_vision.segment import Calibration
 MAX_FRAME_RATE_HZ = 30.0
 
 
-EXPOSURE_WAIT_S = 0.008  # [s] longest wait of a frame for a fresh sim/true_js (its period is 5 ms at 200 Hz)
+EXPOSURE_WAIT_S = 0.012  # [s] longest wait of a frame for a fresh sim/true_js (its period is 10 ms at 100 Hz)
 
 
 def world_scene(state, world_scene_params, robot_desc) -> Scene:
