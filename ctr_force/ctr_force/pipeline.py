@@ -13,8 +13,9 @@ Per valid observation (frame O: x_O, y_O of docs/architecture.md; SI units):
      - in the vessel (ORIENT, ADVANCE: the tip went through the hole it punctured) with ``through_hole``
        every_frame: the cantilever A..H loaded at the hole H, the wire straight beyond it
        (ctr_force.hole_fit.estimate_force_in_vessel: one Gauss-Newton fit with the inserted length l_in among its
-       parameters), started from vision's inserted length when vision saw the hole, else from the last l_in plus
-       the feed since; the whole-wire model when that fit is not valid;
+       parameters), l_in measured by the track (the last fit's l_in plus the wire fed since) and by vision's
+       kinked fit (its inserted length, when it agrees with the track), ForcePipeline._inserted_prior; the
+       whole-wire model when that fit is not valid;
      - the re-estimates of a fit that leaves the shape unexplained or runs n to its bound: the clamp turned
        (``free_clamp``, ctr_force.sensing.estimate_force_free_clamp), then, in the vessel, the through-hole fit
        (``through_hole`` fallback);
@@ -69,8 +70,14 @@ PARAMETERS = {
     "exit_angle_std_rad": (math.radians(1.0), "free clamp: std of vision's exit angle [rad]"),
     "inserted_length_std_m": (40e-6, "through-hole fit: std of vision's inserted length, when it saw the hole [m] "
                                      "(its kinked fit: ~30 um RMS on rendered wires)"),
-    "unseen_inserted_std_m": (0.2e-3, "through-hole fit: the inserted length's prior N(0, this^2) when vision saw no "
-                                      "hole (the straight part too short for its kinked fit) [m]"),
+    "unseen_inserted_std_m": (0.2e-3, "through-hole fit: the inserted length's prior N(0, this^2) when vision saw "
+                                      "no hole (the straight part too short for its kinked fit) and nothing is "
+                                      "tracked [m]"),
+    "track_growth": (0.1, "through-hole fit: the tracked inserted length's std grows by this fraction of the wire "
+                          "fed since the last fit [1]"),
+    "track_floor_m": (20e-6, "through-hole fit: the tracked inserted length's smallest std [m]"),
+    "track_reset": (3, "through-hole fit: after this many frames in a row whose vision inserted length the track "
+                       "contradicts, vision's is taken [count]"),
     "warm_start": (True, "start each fit from the previous valid estimate [bool]"),
 }
 
@@ -102,6 +109,9 @@ class ForceConfig:
     warm_start: bool = True
     inserted_length_std: float = 40e-6
     unseen_inserted_std: float = 0.2e-3
+    track_growth: float = 0.1
+    track_floor: float = 20e-6
+    track_reset: int = 3
 
     def __post_init__(self):
         if not (math.isfinite(self.EI) and self.EI > 0):
@@ -128,9 +138,13 @@ class ForceConfig:
         if not (math.isfinite(self.exit_angle_std) and self.exit_angle_std > 0):
             raise ValueError(f"parameter exit_angle_std_rad must be > 0 [rad], got {self.exit_angle_std!r}")
         for name, value in (("inserted_length_std_m", self.inserted_length_std),
-                            ("unseen_inserted_std_m", self.unseen_inserted_std)):
+                            ("unseen_inserted_std_m", self.unseen_inserted_std), ("track_floor_m", self.track_floor)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"parameter {name} must be > 0 [m], got {value!r}")
+        if not (math.isfinite(self.track_growth) and self.track_growth >= 0):
+            raise ValueError(f"parameter track_growth must be >= 0, got {self.track_growth!r}")
+        if int(self.track_reset) < 1:
+            raise ValueError(f"parameter track_reset must be >= 1, got {self.track_reset!r}")
         if not (math.isfinite(self.contact_sigma) and self.contact_sigma > 0):
             raise ValueError(f"parameter contact_sigma must be > 0, got {self.contact_sigma!r}")
 
@@ -150,7 +164,8 @@ class ForceConfig:
                    hole_friction=float(v["hole_friction"]), free_clamp=str(v["free_clamp"]),
                    through_hole=str(v["through_hole"]), exit_angle_std=float(v["exit_angle_std_rad"]),
                    warm_start=bool(v["warm_start"]), inserted_length_std=float(v["inserted_length_std_m"]),
-                   unseen_inserted_std=float(v["unseen_inserted_std_m"]))
+                   unseen_inserted_std=float(v["unseen_inserted_std_m"]), track_growth=float(v["track_growth"]),
+                   track_floor=float(v["track_floor_m"]), track_reset=int(v["track_reset"]))
 
 
 @dataclass
@@ -184,6 +199,7 @@ class ForcePipeline:
         self._normal = np.asarray(config.surface_normal, float) / max(np.linalg.norm(config.surface_normal), 1e-300)
         self.previous = None     # the last valid whole-wire estimate (warm start)
         self._hole = None        # (free length [m], the last valid through-hole fit): warm start and l_in's track
+        self._disagree = 0       # consecutive frames whose vision inserted length the track contradicted
         self.counts = {"estimates": 0, "estimates_valid": 0, "whole_wire": 0, "free_clamp": 0, "through_hole": 0}
         self.failures: dict[str, int] = {}   # re-estimates that raised, by "<model>: <error type>"
 
@@ -268,18 +284,15 @@ class ForcePipeline:
             return ForceOutput(False, reason, free=free)
 
     def _in_vessel(self, obs, length, th1, th_rel, tip_a, cl_a):
-        """The through-hole fit (estimate_force_in_vessel) with vision's inserted length as a measurement of l_in
-        (N(its value, inserted_length_std^2) when it saw the hole; N(0, unseen_inserted_std^2) when it did not:
-        the straight part is then too short for its kinked fit), started from the last fit's l_in plus the feed
-        since; None when it raised (counted in failures).  Why the prior: on a short wire just seated (1.6 mm free,
-        0.08 mm through) the shape alone hardly tells where H is, and the fit put it 0.6 mm too far back with twice
-        the load (the harness's rendered procedure)."""
+        """The through-hole fit (estimate_force_in_vessel) with a measurement of l_in as one more residual
+        (inserted_prior, _inserted_prior), started from the last fit's l_in plus the feed since; None when it
+        raised (counted in failures).  Why a measurement: on a short wire just seated (1.6 mm free, 0.08 mm
+        through) the shape alone hardly tells where H is, and the fit put it 0.6 mm too far back with twice the
+        load (the harness's rendered procedure)."""
         cfg = self.cfg
         prev = self._hole
-        seen = obs.inserted_length
-        inserted_prior = (seen, cfg.inserted_length_std) if seen is not None else (0.0, cfg.unseen_inserted_std)
-        # (the last l_in plus the feed since; a retraction can take it below zero: the tip back at the hole)
-        hint = seen if seen is not None else max(prev[1].inserted_length + (length - prev[0]), 0.0) if prev else 0.0
+        inserted_prior = self._inserted_prior(obs, length)
+        hint = inserted_prior[0]
         initial = prev[1] if prev is not None and cfg.warm_start else None
         hr = self._attempt("through hole", lambda: estimate_force_in_vessel(
             length, cfg.EI, th_rel, tip_a, cl_a, noise_std=cfg.noise, initial=initial,
@@ -290,6 +303,36 @@ class ForcePipeline:
             hr = None
         self._hole = (length, hr) if hr is not None and hr.estimate.valid else None
         return hr
+
+    def _inserted_prior(self, obs, length) -> tuple:
+        """(mean, std) [m] of l_in for this frame.  The track: the last valid fit's l_in plus the wire fed since
+        (the cantilever A..H keeps its length while the wire slides through the hole), its std the fit's own
+        grown by track_growth of the feed.  Vision's inserted length (its kinked fit, inserted_length_std) when
+        it agrees with the track within 3 std, or when there is no track; a kink vision saw where the track
+        says otherwise is taken as its error (counted: 'vision's inserted length off the track'), unless it
+        persists for track_reset frames.  Without either: N(0, unseen_inserted_std^2), a tip just through."""
+        cfg = self.cfg
+        seen = obs.inserted_length
+        track = None
+        if self._hole is not None:
+            prev_len, fit = self._hole
+            feed = length - prev_len
+            std = math.hypot(fit.inserted_length_std if math.isfinite(fit.inserted_length_std) else 0.0,
+                             cfg.track_growth * abs(feed), cfg.track_floor)
+            track = (max(fit.inserted_length + feed, 0.0), std)
+        if seen is not None:
+            vision = (seen, cfg.inserted_length_std)
+            if track is None or abs(seen - track[0]) <= 3.0 * math.hypot(track[1], vision[1]):
+                self._disagree = 0
+                return vision
+            self._disagree += 1
+            self._count("vision's inserted length off the track")
+            if self._disagree >= cfg.track_reset:
+                self._disagree = 0
+                return vision
+            return track
+        self._disagree = 0
+        return track if track is not None else (0.0, cfg.unseen_inserted_std)
 
     def _fallbacks(self, est, obs, length, th1, th_rel, tip_a, cl_a, mode):
         """The re-estimates for a fit that leaves the shape unexplained or runs n to its bound: the free clamp
