@@ -42,7 +42,7 @@ from ctr_force.sensing import (
 
 __all__ = ["HoleFit", "estimate_force_in_vessel"]
 
-_OPTIONS = {"n0", "max_iter", "chi_tol", "n_max", "contact_sigma", "residual_p", "prior_nodes", "inserted_prior"}
+_OPTIONS = {"n0", "max_iter", "chi_tol", "n_max", "contact_sigma", "residual_p", "inserted_prior"}
 _MAX_ITER = 30
 _CHI_TOL = 1e-4          # stop when the step changes chi^2 by less (< 1 % of a standard deviation)
 _SQRT12 = math.sqrt(12.0)
@@ -464,9 +464,8 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
     Options: n0 (cold-start n; default the prior's centre, else 1); max_iter = 30 (model evaluations per
       Gauss-Newton run); chi_tol = 1e-4 (stop when the step changes chi^2 by less: < 1 % of a std; the
       noise-free checks use 1e-14); n_max = 100; contact_sigma = 3; residual_p = 1e-3 (as estimate_force's);
-      prior_nodes is accepted and ignored (estimate_force_through_hole's callers pass it); inserted_prior =
-      (mean, std) [m]: l_in as another measurement saw it (vision's kinked fit finds the hole to ~30 um; a wire
-      whose straight part vision could not see is shorter than its threshold), one more residual
+      inserted_prior = (mean, std) [m]: l_in as another measurement saw it (vision's kinked fit finds the hole to
+      ~30 um; a wire whose straight part vision could not see is shorter than its threshold), one more residual
       (l_in - mean) / std, kept out of chi2 as the direction prior's term is.
 
     Model (estimate_force_through_hole's; ctr_sim.world "Inside the vessel"): between A and H the exact

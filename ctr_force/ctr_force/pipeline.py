@@ -47,9 +47,10 @@ THROUGH_HOLE = ("off", "fallback", "every_frame")
 
 # name -> (default, description): the force node's ROS parameters, which the node declares and the harness reads
 PARAMETERS = {
-    "noise_centerline_m": (5e-6, "std of each observed centreline point [m] (1/4 px of a 20 um/px microscope)"),
-    "noise_tip_angle_rad": (math.radians(0.5), "std of the observed tip angle [rad]"),
-    "noise_tip_m": (10e-6, "std of the observed tip point [m] (1/2 px at 20 um/px)"),
+    "noise_centerline_m": (NoiseStd.centerline,
+                           "std of each observed centreline point [m] (1/4 px of a 20 um/px microscope)"),
+    "noise_tip_angle_rad": (NoiseStd.tip_angle, "std of the observed tip angle [rad]"),
+    "noise_tip_m": (NoiseStd.tip, "std of the observed tip point [m] (1/2 px at 20 um/px)"),
     "prior": ("n_interval", "direction prior: none | n_interval | contact"),
     "n_min": (math.tan(math.radians(30)), "n_interval prior: lower bound of n_F [1]"),
     "n_max": (math.tan(math.radians(60)), "n_interval prior: upper bound of n_F [1]"),
@@ -89,29 +90,29 @@ def _rot(a: float) -> np.ndarray:
 
 @dataclass
 class ForceConfig:
-    """The pipeline's settings (PARAMETERS' meaning and units); EI [N m^2] the wire's bending stiffness (robot.yaml:
-    E pi d^4 / 64).  ValueError names a bad field."""
+    """The pipeline's settings (PARAMETERS' meaning, units and defaults); EI [N m^2] the wire's bending stiffness
+    (robot.yaml: E pi d^4 / 64).  ValueError names a bad field."""
 
     EI: float
     noise: NoiseStd = field(default_factory=NoiseStd)
-    prior: str = "n_interval"
+    prior: str = PARAMETERS["prior"][0]
     n_min: float = PARAMETERS["n_min"][0]
     n_max: float = PARAMETERS["n_max"][0]
-    surface_normal: tuple = (0.0, -1.0)
-    friction_coefficient: float = 0.3
-    prior_nodes: int = 17
-    contact_sigma: float = 3.0
-    prior_in_vessel: str = ""
-    hole_friction: float = 0.1
-    free_clamp: str = "off"
-    through_hole: str = "off"
-    exit_angle_std: float = math.radians(1.0)
-    warm_start: bool = True
-    inserted_length_std: float = 40e-6
-    unseen_inserted_std: float = 0.2e-3
-    track_growth: float = 0.1
-    track_floor: float = 20e-6
-    track_reset: int = 3
+    surface_normal: tuple = (PARAMETERS["surface_normal_x"][0], PARAMETERS["surface_normal_y"][0])
+    friction_coefficient: float = PARAMETERS["friction_coefficient"][0]
+    prior_nodes: int = PARAMETERS["prior_nodes"][0]
+    contact_sigma: float = PARAMETERS["contact_sigma"][0]
+    prior_in_vessel: str = PARAMETERS["prior_in_vessel"][0]
+    hole_friction: float = PARAMETERS["hole_friction"][0]
+    free_clamp: str = PARAMETERS["free_clamp"][0]
+    through_hole: str = PARAMETERS["through_hole"][0]
+    exit_angle_std: float = PARAMETERS["exit_angle_std_rad"][0]
+    warm_start: bool = PARAMETERS["warm_start"][0]
+    inserted_length_std: float = PARAMETERS["inserted_length_std_m"][0]
+    unseen_inserted_std: float = PARAMETERS["unseen_inserted_std_m"][0]
+    track_growth: float = PARAMETERS["track_growth"][0]
+    track_floor: float = PARAMETERS["track_floor_m"][0]
+    track_reset: int = PARAMETERS["track_reset"][0]
 
     def __post_init__(self):
         if not (math.isfinite(self.EI) and self.EI > 0):

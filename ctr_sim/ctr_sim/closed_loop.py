@@ -542,14 +542,21 @@ class ClosedLoop:
         return due, obs, force, jac
 
 
+def suite_parameters(node_yaml: str, node_key: str, suite_key: str) -> dict:
+    """A node's ROS parameters as the suite runs it: ``node_yaml``'s ``node_key`` defaults under suite.yaml's
+    ``suite_key`` ones (both ``ros__parameters``)."""
+    params = {}
+    for path, key in ((node_yaml, node_key), (SUITE_YAML, suite_key)):
+        with open(path, encoding="utf-8") as fh:
+            params.update(((yaml.safe_load(fh) or {}).get(key) or {}).get("ros__parameters") or {})
+    return params
+
+
 def force_parameters(force_yaml: str = FORCE_YAML, overrides: Mapping | None = None) -> dict:
     """The force node's pipeline parameters as the suite runs it: ``force_yaml``'s (force_node.yaml) under
     suite.yaml's ``ctr_force`` ones, then ``overrides``; only ctr_force.pipeline.PARAMETERS' names (the node's
     others, topics and ages, are not the pipeline's)."""
-    params = {}
-    for path, key in ((force_yaml, "force_node"), (SUITE_YAML, "ctr_force")):
-        with open(path, encoding="utf-8") as fh:
-            params.update(((yaml.safe_load(fh) or {}).get(key) or {}).get("ros__parameters") or {})
+    params = suite_parameters(force_yaml, "force_node", "ctr_force")
     unknown = set(overrides or {}) - set(FORCE_PARAMETERS)
     if unknown:
         raise ValueError(f"force_overrides: unknown force parameter(s) {sorted(unknown)}")
@@ -577,10 +584,7 @@ def demo_operator(script: JoystickScript) -> WatchfulPlayer:
     """The demo's scripted operator: a WatchfulPlayer with the joystick node's settings in the suite
     (suite.yaml ``ctr_joystick`` over joystick_node.yaml's defaults: hold reasons, FAULT recovery, mode
     confirmation, pause budget, give-up), so that the harness plays the script as `make demo` does."""
-    params = {}
-    for path, key in ((os.path.join(_SIM_CONFIG, "joystick_node.yaml"), "joystick"), (SUITE_YAML, "ctr_joystick")):
-        with open(path, encoding="utf-8") as fh:
-            params.update(((yaml.safe_load(fh) or {}).get(key) or {}).get("ros__parameters") or {})
+    params = suite_parameters(os.path.join(_SIM_CONFIG, "joystick_node.yaml"), "joystick", "ctr_joystick")
     return WatchfulPlayer.from_settings(script, params.get("watch_controller", False),
                                         params.get("hold_reasons", ()), params.get("recover_from_fault", False),
                                         params.get("confirm_modes", False), params.get("max_pause_s", 60.0),

@@ -452,6 +452,7 @@ class JointStatePublisher {
     // the same bytes written into the tap
     std::unique_ptr<TapWriter> tap;
     rmw_serialized_message_t serialized = rmw_get_zero_initialized_serialized_message();
+    size_t cdr_size = 0;  // the channel's exact CDR length (names and array sizes are fixed at add())
   };
 
   JointStatePublisher() { sem_init(&sem_, 0, 0); }
@@ -471,6 +472,7 @@ class JointStatePublisher {
       rcutils_reset_error();
       throw std::runtime_error("tap: cannot allocate the serialization buffer");
     }
+    c.cdr_size = c.msg->cdr_size();
     c.tap = std::make_unique<TapWriter>(name, topic, "sensor_msgs/msg/JointState", n_slots, slot_size);
   }
 
@@ -552,8 +554,8 @@ class JointStatePublisher {
         if (c.tap) {
           static const rosidl_message_type_support_t* ts = ROSIDL_GET_MSG_TYPE_SUPPORT(sensor_msgs, msg, JointState);
           ok = rmw_serialize(c.msg->fill(s), ts, &c.serialized) == RMW_RET_OK;
-          if (ok && c.msg->cdr_size() <= c.serialized.buffer_length)
-            c.serialized.buffer_length = c.msg->cdr_size();   // the exact message, not rmw's size estimate
+          if (ok && c.cdr_size <= c.serialized.buffer_length)
+            c.serialized.buffer_length = c.cdr_size;   // the exact message, not rmw's size estimate
           ok = ok && rcl_publish_serialized_message(c.pub, &c.serialized, nullptr) == RCL_RET_OK;
           if (ok) {
             timespec now{};
