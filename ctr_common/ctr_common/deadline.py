@@ -2,7 +2,8 @@
 
 The Python side's fixed-rate loops run on it (the microscope's camera, the bag player's clock); the 1 kHz ticks
 of the controller and of the simulated driver are compiled (ctr_common/include/ctr_common/rt.hpp).  Also the
-loops' shared window estimator (``window_stats``) and the SCHED_FIFO helper.
+loops' shared window estimator (``window_stats``), the SCHED_FIFO helper and the CPU pinning of the 1 kHz
+processes' threads (``pin_other_threads``).
 """
 from __future__ import annotations
 
@@ -15,6 +16,33 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+
+
+def pin_other_threads(cpu: int) -> str:
+    """Run every thread of this process but the calling one on CPU ``cpu`` (sched_setaffinity per thread);
+    threads started later by the calling thread keep its own CPU set.  Returns a one-line account for the log.
+
+    Why: the controller and the simulated driver send each other a message every millisecond (servo_jv,
+    measured_js).  A message to a thread sleeping on the other CPU wakes it with an inter-processor interrupt,
+    which in a virtual machine is a VM exit on both sides.  With the compiled threads and the DDS threads of
+    both processes on one CPU the wake-up is a local one, and each process's share of a core falls by about a
+    third (docs/timing.md, "CPU").  The calling thread (the executor: Python at 50 Hz or slower) stays free to
+    run where there is room.  ``cpu`` < 0: nothing is
+    pinned.  A CPU this process may not use (fewer CPUs, a cpuset) is reported, never an error."""
+    if cpu < 0:
+        return "threads not pinned (realtime_cpu -1)"
+    allowed = os.sched_getaffinity(0)
+    if cpu not in allowed:
+        return f"realtime_cpu {cpu} is not among this process's CPUs {sorted(allowed)}: threads not pinned"
+    me, pinned = threading.get_native_id(), 0
+    for tid in map(int, os.listdir("/proc/self/task")):
+        if tid != me:
+            try:
+                os.sched_setaffinity(tid, {cpu})
+                pinned += 1
+            except OSError:  # the thread has ended
+                pass
+    return f"{pinned} threads (compiled 1 kHz path, DDS) pinned to CPU {cpu}"
 
 
 class SchedFifo:

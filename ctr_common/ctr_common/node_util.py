@@ -181,15 +181,20 @@ def declare(node: Node, name: str, default, text: str):
 
 
 def declare_realtime(node: Node, default_priority: int, thread: str) -> dict:
-    """Declare a 1 kHz node's ``realtime_priority`` and ``realtime_executor`` parameters; returns
-    dict(realtime_priority=None for 0, realtime_others=bool): the compiled tick's priority, and whether its taker
-    and publisher threads run under SCHED_FIFO too (at realtime_priority - 5).  ``thread`` completes the
-    priority's description (e.g. "the 1 kHz control thread; 0 = normal scheduling (...)")."""
+    """Declare a 1 kHz node's ``realtime_priority``, ``realtime_executor`` and ``realtime_cpu`` parameters;
+    returns dict(realtime_priority=None for 0, realtime_others=bool, realtime_cpu=int): the compiled tick's
+    priority, whether its taker and publisher threads run under SCHED_FIFO too (at realtime_priority - 5), and the
+    CPU its threads but the executor's are pinned to after start (ctr_common.deadline.pin_other_threads; -1 =
+    none).  ``thread`` completes the priority's description (e.g. "the 1 kHz control thread; 0 = normal
+    scheduling (...)")."""
     prio = declare(node, "realtime_priority", int(default_priority), f"SCHED_FIFO priority of {thread} [1-99]")
     others = declare(node, "realtime_executor", False, "also run the compiled taker and publisher threads under "
                      "SCHED_FIFO (realtime_priority - 5): their DDS calls are not preempted by the normal nodes, "
                      "at the other processes' expense (set in ctr_sim's suite.yaml) [bool]")
-    return dict(realtime_priority=prio or None, realtime_others=bool(others))
+    cpu = declare(node, "realtime_cpu", -1, "CPU for the compiled 1 kHz threads and the DDS threads of this "
+                  "process; the controller and the driver on the same CPU wake each other without an "
+                  "inter-processor interrupt (set in ctr_sim's suite.yaml); -1 = wherever Linux puts them [index]")
+    return dict(realtime_priority=prio or None, realtime_others=bool(others), realtime_cpu=int(cpu))
 
 
 def declare_record_taps(node: Node, topics) -> dict:

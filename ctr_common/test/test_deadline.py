@@ -126,3 +126,38 @@ def test_window_stats_counts_ticks_and_periods():
         rate, p99 = window_stats(tt, end=tt[-1], window_s=10.0)
         assert p99 == pytest.approx(np.percentile(np.diff(tt), 99), rel=1e-12)
         assert rate == pytest.approx(m / tt[-1], rel=1e-12)
+
+
+def test_pin_other_threads_pins_all_but_the_caller():
+    import os
+    import threading
+
+    from ctr_common.deadline import pin_other_threads
+
+    allowed = os.sched_getaffinity(0)
+    cpu = max(allowed)
+    started, release, tids = threading.Event(), threading.Event(), []
+
+    def worker():
+        tids.append(threading.get_native_id())
+        started.set()
+        release.wait(10)
+
+    t = threading.Thread(target=worker)
+    t.start()
+    started.wait(5)
+    try:
+        assert "not pinned" in pin_other_threads(-1) and os.sched_getaffinity(tids[0]) == allowed
+        assert "not among" in pin_other_threads(max(allowed) + 1000) and os.sched_getaffinity(tids[0]) == allowed
+        text = pin_other_threads(cpu)
+        assert f"pinned to CPU {cpu}" in text
+        assert os.sched_getaffinity(tids[0]) == {cpu}
+        assert os.sched_getaffinity(0) == allowed      # the caller keeps its CPUs
+    finally:
+        release.set()
+        t.join()
+        for tid in map(int, os.listdir("/proc/self/task")):  # this test process's other threads back as they were
+            try:
+                os.sched_setaffinity(tid, allowed)
+            except OSError:
+                pass

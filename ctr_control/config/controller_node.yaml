@@ -5,6 +5,7 @@ controller:
     rate_hz: 1000.0                 # [Hz] control loop (seed 000 Sec. 6: 1 kHz)
     realtime_priority: 20           # SCHED_FIFO priority of the control thread; 0 = normal scheduling
     realtime_executor: false        # executor + DDS threads under SCHED_FIFO too (suite.yaml: true; ctr_common.deadline)
+    realtime_cpu: -1                # CPU of the compiled and DDS threads (suite.yaml: 1, beside the driver); -1 = any
     record_tap: false               # servo_jv also into a shared-memory record tap (ctr_common.tap; suite.yaml: true)
     state_rate_hz: 50.0             # [Hz] controller/state
     core_config: ""                 # [path] controller.yaml; "" = share/ctr_control/config/controller.yaml

@@ -61,6 +61,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
+from ctr_common.deadline import pin_other_threads
 from ctr_common.inputs import FRAME_O, FRAME_WORLD, parse_observation
 from ctr_common.node_util import (DEFAULT_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription, declare,
                                   declare_realtime, declare_record_taps, now_seconds, run, share_file)
@@ -169,6 +170,7 @@ class ControllerNode(Node):
         self.rt.start(pointer(self.context.handle), pointer(self.get_clock().handle),
                       *(pointer(s.handle) for s in self._rt_inputs),
                       pointer(self._pub_servo.handle), taps=declare_record_taps(self, ("servo_jv",)))
+        self.get_logger().info(pin_other_threads(rt["realtime_cpu"]))
 
     # ---- lifecycle -----------------------------------------------------------------------------------------
     def close(self):

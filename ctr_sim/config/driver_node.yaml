@@ -11,6 +11,7 @@ driver:
     diagnostics_period_s: 1.0    # [s]
     realtime_priority: 15        # SCHED_FIFO priority of the 1 kHz loop thread; 0 = normal scheduling
     realtime_executor: false     # executor + DDS threads under SCHED_FIFO too (suite.yaml: true; ctr_common.deadline)
+    realtime_cpu: -1             # CPU of the compiled and DDS threads (suite.yaml: 1, beside the controller); -1 = any
     record_tap: false            # measured_js, sim/true_js also into shared-memory record taps (ctr_common.tap; suite.yaml: true)
     initial_stage_x_m: 0.0       # [m]
     initial_stage_y_m: 0.0       # [m]

@@ -8,6 +8,10 @@ ctr_driver:
     # The two 1 kHz processes run their compiled taker and publisher threads under SCHED_FIFO too, below the
     # tick (realtime_priority - 5): a DDS call they make is never preempted by the normal nodes (docs/timing.md)
     realtime_executor: true
+    # The compiled threads and the DDS threads of the two 1 kHz processes on one CPU: their messages to each other
+    # (servo_jv, measured_js, 1 kHz each way) then wake the reader without an inter-processor interrupt
+    # (ctr_common.deadline.pin_other_threads; docs/timing.md).  The executor thread runs anywhere.
+    realtime_cpu: 1
     # measured_js and sim/true_js also into shared-memory record taps (ctr_common.tap), which the demo's recorder
     # reads instead of subscribing: one DDS reader fewer on each stream
     record_tap: true
@@ -75,6 +79,7 @@ ctr_controller:
   ros__parameters:
     realtime_executor: true      # see ctr_driver
     record_tap: true             # servo_jv into a record tap too (see ctr_driver)
+    realtime_cpu: 1              # the driver's CPU (see ctr_driver)
     rate_hz: 1000.0              # [Hz] seed 000 Sec. 6.1: 1 kHz loop
     # KNOWN GAP: the specified watchdog is 20 ms (the node's default, tested). With the whole Python suite on
     # this project's 2-core machines measured_js sometimes reaches the controller 20-25 ms late, which latched a

@@ -50,6 +50,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
+from ctr_common.deadline import pin_other_threads
 from ctr_common.node_util import (LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription, declare,
                                   declare_realtime, declare_record_taps, now_seconds, run, share_file)
 from ctr_common.rt import DropBridge, loop_rate, loop_values, pointer, publisher_values
@@ -141,6 +142,7 @@ class DriverNode(Node):
                       pointer(self._pub_measured.handle), pointer(self._pub_true.handle),
                       pointer(self._pub_throttled.handle) if self._pub_throttled else 0, int(prio), int(io_prio),
                       taps=taps)
+        self.get_logger().info(pin_other_threads(rt["realtime_cpu"]))
 
     # ------------------------------------------------------------------ slow side (executor thread)
     def _watch_estop(self) -> None:
