@@ -197,6 +197,17 @@ def declare_realtime(node: Node, default_priority: int, thread: str) -> dict:
     return dict(realtime_priority=prio or None, realtime_others=bool(others), realtime_cpu=int(cpu))
 
 
+def declare_worker_priority(node: Node) -> int | None:
+    """Declare a perception node's ``worker_realtime_priority``: the SCHED_FIFO priority of the thread that does
+    its work per input (vision's segmentation and force's fit: LatestWorker; the camera's render: DeadlineLoop),
+    0 = normal scheduling; returns the priority or None."""
+    prio = declare(node, "worker_realtime_priority", 0, "SCHED_FIFO priority of the thread that does this node's "
+                   "work per frame (below the 1 kHz threads; suite.yaml sets it); 0 = normal scheduling [0-99]")
+    if not 0 <= int(prio) <= 99:
+        raise ValueError(f"parameter worker_realtime_priority must be in 0..99, got {prio!r}")
+    return int(prio) or None
+
+
 def declare_record_taps(node: Node, topics) -> dict:
     """Declare a real-time node's ``record_tap`` parameter; with it true, the record taps (ctr_common.tap) of its
     compiled publisher's ``topics`` (relative names) as the compiled start() takes them: {topic: (shared-memory

@@ -24,10 +24,15 @@ class LatestWorker:
     does not shorten the next wait); 0 = as soon as an item is there.  An exception in process() goes to
     ``on_error(exc)`` and the thread goes on; without on_error it is re-raised in the thread, which then ends.
     ``processed`` counts the calls.  close() stops the thread (an item still waiting is dropped).
+    ``realtime_priority`` (1-99, None = off) runs the thread under SCHED_FIFO at that priority for its whole
+    life (ctr_common.deadline.SchedFifo; refused without CAP_SYS_NICE, then at normal priority, said once on
+    stderr): a perception step on the force limit's path then waits for no normal-priority thread of any process
+    (recorder, monitor, teleop, another node's executor), only for the real-time ones above it.  ``realtime``
+    says what the thread got.
     """
 
     def __init__(self, process: Callable[[object], None], name: str, rate_hz: float = 0.0,
-                 on_error: Callable[[Exception], None] | None = None):
+                 on_error: Callable[[Exception], None] | None = None, realtime_priority: int | None = None):
         if not (math.isfinite(rate_hz) and rate_hz >= 0.0):
             raise ValueError(f"rate_hz must be finite and >= 0, got {rate_hz!r}")
         self._process = process
@@ -39,6 +44,8 @@ class LatestWorker:
         self._stop = False
         self.skipped = 0
         self.processed = 0
+        self._rt_priority = realtime_priority
+        self.realtime = "off"
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
@@ -59,6 +66,13 @@ class LatestWorker:
             self._thread.join(timeout)
 
     def _run(self) -> None:
+        if self._rt_priority:
+            from ctr_common.deadline import SchedFifo
+
+            # for the thread's whole life (it ends with the worker): entered, never left
+            fifo = SchedFifo(int(self._rt_priority), what=self._thread.name, reset_on_fork=False).__enter__()
+            self.realtime = (f"SCHED_FIFO {int(self._rt_priority)}" if fifo.active
+                             else f"refused ({fifo.refused}); normal priority")
         next_start = -math.inf
         while True:
             with self._cond:

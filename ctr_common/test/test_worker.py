@@ -106,3 +106,31 @@ def test_close_stops_the_thread_and_bad_rates_are_refused():
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="rate_hz"):
             LatestWorker(lambda item: None, "test-worker", rate_hz=bad)
+
+
+def test_realtime_worker_runs_its_thread_under_sched_fifo():
+    """The worker thread's own policy (read from inside process()) is SCHED_FIFO at the priority asked for, or
+    the refusal is stated; the caller's thread keeps its policy."""
+    import os
+    import threading
+
+    from ctr_common.worker import LatestWorker
+
+    seen, done = [], threading.Event()
+
+    def process(_):
+        seen.append((os.sched_getscheduler(0), os.sched_getparam(0).sched_priority))
+        done.set()
+
+    before = os.sched_getscheduler(0)
+    w = LatestWorker(process, "rt-worker", realtime_priority=3)
+    try:
+        w.submit(1)
+        assert done.wait(5)
+    finally:
+        w.close()
+    assert os.sched_getscheduler(0) == before
+    if w.realtime.startswith("refused"):
+        assert seen[0][0] != os.SCHED_FIFO
+    else:
+        assert w.realtime == "SCHED_FIFO 3" and seen[0] == (os.SCHED_FIFO, 3)

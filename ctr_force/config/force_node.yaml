@@ -2,6 +2,7 @@
 force_node:
   ros__parameters:
     joints_topic: measured_js       # or the simulated driver's 100 Hz measured_js/throttled
+    worker_realtime_priority: 0     # SCHED_FIFO priority of the processing thread (suite.yaml: 5); 0 = normal
     robot_yaml: ""                  # '' = share/ctr_kinematics/config/robot.yaml (wire EI = E pi d^4 / 64)
     noise_centerline_m: 5.0e-6      # [m] std per centreline point (1/4 px at 20 um/px)
     noise_tip_angle_rad: 0.0087266  # [rad] 0.5 deg

@@ -33,7 +33,7 @@ from rclpy.node import Node
 
 from ctr_common.inputs import FRAME_O, JointHistory, parse_observation
 from ctr_common.node_util import (DEFAULT_QOS, ControllerModeWatch, Diagnostics, JointFeed, declare, now_seconds,
-                                  run)
+                                  declare_worker_priority, run)
 from ctr_common.validate import DropCounter, InputError
 from ctr_common.worker import LatestWorker
 from ctr_force.pipeline import PARAMETERS, ForceConfig, ForceOutput, ForcePipeline
@@ -67,7 +67,8 @@ class ForceNode(Node):
         # the fit (1-50 ms, more on a loaded machine) runs on a thread of its own, for the newest observation
         self.worker = LatestWorker(lambda job: self._estimate(*job), "force-worker",
                                    on_error=lambda exc: self.diag.drop(
-                                       ESTIMATION, InputError("processing_error", repr(exc))))
+                                       ESTIMATION, InputError("processing_error", repr(exc))),
+                                   realtime_priority=declare_worker_priority(self))
         self.create_subscription(GuideWireObservation, "guidewire/observation", self._on_observation, DEFAULT_QOS)
         cfg = self.config
         self.mode_watch = (ControllerModeWatch(self, self.diag)
@@ -80,7 +81,7 @@ class ForceNode(Node):
 
     def _status(self):
         extra = dict(self.pipeline.counts, prior=self.config.prior, estimates_invalid=self.invalid.dropped,
-                     observations_skipped=self.worker.skipped)
+                     observations_skipped=self.worker.skipped, worker_realtime=self.worker.realtime)
         extra.update({f"estimates_invalid.{k}": v for k, v in sorted(self.invalid.counts.items())})
         extra.update({f"refits_failed.{k}": v for k, v in sorted(self.pipeline.failures.items())})
         return 0, "ok", extra

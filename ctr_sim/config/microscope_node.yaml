@@ -13,6 +13,7 @@ microscope:
     origin_v_px: 380.0           # [px] row of the world origin W
     rotation_rad: 0.0            # [rad] angle of x_W in the picture, counter-clockwise as seen
     frame_rate_hz: 10.0          # [Hz] microscope/image_raw (seed 000 Sec. 6.1), at most 30
+    worker_realtime_priority: 0  # SCHED_FIFO priority of the render thread (suite.yaml: 5); 0 = normal
     world_rate_hz: 100.0         # [Hz] world update and sim/ground_truth
     opencv_threads: 1            # [count] cv2.setNumThreads; 1 = the render on the camera thread (0 = one per core)
     seed: 0                      # every random image feature (stains, illumination, texture, per-frame noise)

@@ -27,6 +27,7 @@ ctr_microscope:
   ros__parameters:
     frame_rate_hz: 10.0          # [Hz] seed 000 Sec. 6.1: 10 Hz microscope
     world_rate_hz: 100.0         # [Hz] world model and sim/ground_truth
+    worker_realtime_priority: 5  # the render thread under SCHED_FIFO 5, as vision's worker (see ctr_vision)
     # The camera's calibration: the vision node must use the same numbers.
     pixel_size_m: 20.0e-6
     origin_u_px: 360.0           # scene.yaml `procedure`: the whole procedure stays in view
@@ -37,6 +38,9 @@ ctr_microscope:
 ctr_vision:
   ros__parameters:
     joints_topic: measured_js/throttled   # the driver's 100 Hz copy (only the controller needs 1 kHz; README)
+    # The segmentation thread under SCHED_FIFO 5, below every 1 kHz thread (10-20): on the force limit's path, it
+    # waits for no normal-priority thread (recorder, monitor, executors); ~5 % of a core (docs/timing.md)
+    worker_realtime_priority: 5
     rate_hz: 0.0                 # [Hz] every frame on arrival: the camera sets the rate (seed 000: 10 Hz)
     pixel_size_m: 20.0e-6        # = the microscope's calibration above
     origin_u_px: 360.0
@@ -54,6 +58,7 @@ ctr_kinematics:
 ctr_force:
   ros__parameters:
     joints_topic: measured_js/throttled
+    worker_realtime_priority: 5  # the fit's thread, as vision's
     # The tissue surface is known in this scene (share/ctr_sim/config/scene.yaml): contact prior with the
     # friction cone around its outward normal (frame O axes = world axes).
     prior: contact

@@ -61,7 +61,7 @@ from ctr_common.validate import InputError, check_stamp, joint_map, stamp_second
 from ctr_kinematics.stent_robot import StentRobot
 from ctr_sim.axes import JOINT_NAMES
 from ctr_common.deadline import DeadlineLoop
-from ctr_common.node_util import declare, share_file
+from ctr_common.node_util import declare, declare_worker_priority, share_file
 from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Stent, Tissue, Vessel, polyline_arc_length
 from ctr_sim.world import World
 from ctr_vision.segment import Calibration
@@ -191,7 +191,8 @@ class MicroscopeNode(Node):
         self.diag = Diagnostics(self, status_fn=self._status)
         self.create_timer(1.0 / world_rate, self._world_tick)
         self.camera = DeadlineLoop(1.0 / self.frame_rate, self._frame_tick, name="microscope-camera", spin_s=0.0,
-                                   max_catchup=1, on_error=self._camera_error)
+                                   max_catchup=1, on_error=self._camera_error,
+                                   realtime_priority=declare_worker_priority(self))
         self.camera.start()
 
     # ------------------------------------------------------------------ input

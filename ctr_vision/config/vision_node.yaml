@@ -4,6 +4,7 @@
 vision_node:
   ros__parameters:
     joints_topic: measured_js       # or the simulated driver's 100 Hz measured_js/throttled
+    worker_realtime_priority: 0     # SCHED_FIFO priority of the processing thread (suite.yaml: 5); 0 = normal
     rate_hz: 0.0             # [Hz] 0 = every frame on arrival (the camera sets the rate); > 0 caps the rate
     opencv_threads: 1        # [count] cv2.setNumThreads; 1 = the frame's work on this node's thread (0 = one per core)
     overlay_every: 1         # publish guidewire/overlay every N observations; 0 = off

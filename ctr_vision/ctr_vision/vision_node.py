@@ -50,7 +50,7 @@ from sensor_msgs.msg import Image
 
 from ctr_common.inputs import FRAME_O, JointHistory
 from ctr_common.node_util import (DEFAULT_QOS, IMAGE_QOS, ControllerModeWatch, Diagnostics, JointFeed, declare,
-                                  now_seconds, run)
+                                  declare_worker_priority, now_seconds, run)
 from ctr_common.validate import DropCounter, InputError, check_stamp, stamp_seconds
 from ctr_common.worker import LatestWorker
 from ctr_vision.pipeline import VisionPipeline
@@ -126,7 +126,8 @@ class VisionNode(Node):
         self.joint_feed = JointFeed(self, self.joints, self.max_js_age)
         self.worker = LatestWorker(lambda frame: self._process(*frame), "vision-worker", self.rate_hz,
                                    on_error=lambda exc: self.diag.drop(
-                                       PROCESSING, InputError("processing_error", repr(exc))))
+                                       PROCESSING, InputError("processing_error", repr(exc))),
+                                   realtime_priority=declare_worker_priority(self))
         self.create_subscription(Image, IMAGE_TOPIC, self._on_image, IMAGE_QOS)
         self.mode_watch = ControllerModeWatch(self, self.diag) if self.load_in_vessel == "transverse" else None
 
@@ -227,7 +228,7 @@ class VisionNode(Node):
         now = time.monotonic()
         recent = [x for x in self._published if now - x <= 2.0]
         rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 2 and recent[-1] > recent[0] else 0.0
-        extra = dict(self._counts, frames_skipped=self.worker.skipped)
+        extra = dict(self._counts, frames_skipped=self.worker.skipped, worker_realtime=self.worker.realtime)
         extra.update(processing_ms_p50=f"{np.percentile(t, 50):.2f}" if t.size else "nan",
                      processing_ms_p95=f"{np.percentile(t, 95):.2f}" if t.size else "nan",
                      published_rate_hz=f"{rate:.2f}")
