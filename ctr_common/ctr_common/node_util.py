@@ -275,7 +275,22 @@ class PolledSubscription:
         self.raw = bool(raw)
         with node.handle:
             self._handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
+        self._context = node.context
         self._closed = False
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block the calling thread (rcl's wait: the GIL released) until a message is waiting or ``timeout_s``
+        [s] has passed; True if one is.  False at once after close()."""
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        if self._closed:
+            return False
+        with self._context.handle, self._handle:
+            ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, self._context.handle)
+            ws.clear_entities()
+            ws.add_subscription(self._handle)
+            ws.wait(int(max(0.0, timeout_s) * 1e9))
+            return bool(ws.get_ready_entities("subscription"))
 
     def take_all(self, limit: int = 100, stamped: bool = False, info: bool = False):
         """The messages received since the last call, oldest first (at most ``limit``; the QoS depth bounds the
@@ -302,6 +317,55 @@ class PolledSubscription:
         if not self._closed:
             self._closed = True
             self._handle.destroy_when_not_in_use()
+
+
+class SubscriptionFeed:
+    """``callback(msg)`` for every message of one topic, in arrival order, on a thread of its own that waits
+    for and takes them itself (a PolledSubscription): no executor thread on the way.
+
+    For the perception chain's inputs (vision's images, force's observations): the executor thread of a node
+    runs at normal priority beside every other process, so a message waited there behind whatever else was
+    running; this thread runs at ``realtime_priority`` (SCHED_FIFO, ctr_common.deadline.SchedFifo; None =
+    normal), like the worker it hands over to.  An exception in callback() goes to ``on_error(exc)`` and the
+    thread goes on.  ``realtime`` says what the thread got.  close() before destroy_node (it waits for the
+    thread, at most ``WAIT_S`` plus one callback)."""
+
+    WAIT_S = 0.1  # [s] longest wait before the thread checks for close()
+
+    def __init__(self, node: Node, msg_type, topic: str, qos: QoSProfile, callback, name: str,
+                 realtime_priority: int | None = None, on_error=None):
+        self._sub = PolledSubscription(node, msg_type, topic, qos)
+        self._callback, self._on_error, self._prio = callback, on_error, realtime_priority
+        self.realtime = "off"
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        if self._prio:
+            from ctr_common.deadline import SchedFifo
+
+            fifo = SchedFifo(int(self._prio), what=self._thread.name, reset_on_fork=False).__enter__()
+            self.realtime = (f"SCHED_FIFO {int(self._prio)}" if fifo.active
+                             else f"refused ({fifo.refused}); normal priority")
+        while not self._stop.is_set():
+            try:
+                if not self._sub.wait(self.WAIT_S):
+                    continue
+                for msg in self._sub.take_all():
+                    self._callback(msg)
+            except Exception as exc:  # noqa: BLE001 - reported; the feed must survive any one message
+                if self._stop.is_set():
+                    return
+                if self._on_error is None:
+                    raise
+                self._on_error(exc)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(2.0 * self.WAIT_S + 5.0)
+        self._sub.close()
 
 
 class JointFeed:

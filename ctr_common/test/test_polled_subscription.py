@@ -44,3 +44,34 @@ def test_take_all_gives_each_message_once_in_order_and_nothing_after_close(ros):
     time.sleep(0.1)
     assert sub.take_all() == []
     sub.close()                                         # idempotent
+
+
+def test_wait_blocks_until_a_message_and_a_feed_calls_back_in_order(ros):
+    import threading
+
+    from ctr_common.node_util import DEFAULT_QOS, SubscriptionFeed
+
+    pub = ros.publisher(JointState, "polled_wait", DEFAULT_QOS)
+    sub = PolledSubscription(ros.node, JointState, "polled_wait", DEFAULT_QOS)
+    got, thread_names, done = [], set(), threading.Event()
+
+    def callback(msg):
+        got.append(msg.position[0])
+        thread_names.add(threading.current_thread().name)
+        if len(got) == 3:
+            done.set()
+    feed = SubscriptionFeed(ros.node, JointState, "polled_wait", DEFAULT_QOS, callback, "test-feed")
+    try:
+        assert _wait(lambda: pub.get_subscription_count() >= 2), "the polled readers never matched"
+        t0 = time.monotonic()
+        assert sub.wait(0.3) is False and time.monotonic() - t0 >= 0.25   # nothing there: the whole timeout
+        pub.publish(JointState(name=["a"], position=[1.0]))
+        assert sub.wait(2.0) is True and [m.position[0] for m in sub.take_all()] == [1.0]
+        for k in (2.0, 3.0):
+            pub.publish(JointState(name=["a"], position=[k]))
+        assert done.wait(5.0), f"the feed called back {got}"
+        assert got == [1.0, 2.0, 3.0] and thread_names == {"test-feed"}   # in order, on the feed's thread
+    finally:
+        feed.close()
+        sub.close()
+    assert sub.wait(0.1) is False

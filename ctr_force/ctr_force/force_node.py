@@ -7,7 +7,8 @@ Subscribes guidewire/observation (ctr_msgs/GuideWireObservation, frame O), measu
 ctr_common.node_util.JointFeed; joint guide_wire = l_II, the wire's free length, which is the observed arc length
 from A to B) and, when the vessel changes the model (``prior_in_vessel`` or ``through_hole`` set), controller/state
 (ctr_common.node_util.ControllerModeWatch; older than 1 s counts as none).
-Each observation is validated in its callback and estimated on a thread of the node's own
+Each observation is taken and validated by a thread of its own (ctr_common.node_util.SubscriptionFeed, not the
+executor) and estimated on a thread of the node's own
 (ctr_common.worker.LatestWorker): an observation that arrives while the one before still waits replaces it (counted
 in diagnostics as observations_skipped), so an estimate is never more than one fit older than its observation.
 Publishes (stamp = the observation's, frame_id "ctr_O")
@@ -33,7 +34,7 @@ from rclpy.node import Node
 
 from ctr_common.inputs import FRAME_O, JointHistory, parse_observation
 from ctr_common.node_util import (DEFAULT_QOS, ControllerModeWatch, Diagnostics, JointFeed, declare, now_seconds,
-                                  declare_worker_priority, run)
+                                  SubscriptionFeed, declare_worker_priority, run)
 from ctr_common.validate import DropCounter, InputError
 from ctr_common.worker import LatestWorker
 from ctr_force.pipeline import PARAMETERS, ForceConfig, ForceOutput, ForcePipeline
@@ -65,17 +66,22 @@ class ForceNode(Node):
         self.pub_cf = self.create_publisher(WrenchStamped, "measured_cf", DEFAULT_QOS)
         self.joint_feed = JointFeed(self, self.joints, self.max_js_age)
         # the fit (1-50 ms, more on a loaded machine) runs on a thread of its own, for the newest observation
-        self.worker = LatestWorker(lambda job: self._estimate(*job), "force-worker",
-                                   on_error=lambda exc: self.diag.drop(
-                                       ESTIMATION, InputError("processing_error", repr(exc))),
-                                   realtime_priority=declare_worker_priority(self))
-        self.create_subscription(GuideWireObservation, "guidewire/observation", self._on_observation, DEFAULT_QOS)
+        prio = declare_worker_priority(self)
+        on_error = lambda exc: self.diag.drop(ESTIMATION, InputError("processing_error", repr(exc)))  # noqa: E731
+        self.worker = LatestWorker(lambda job: self._estimate(*job), "force-worker", on_error=on_error,
+                                   realtime_priority=prio)
+        # the observations are taken by a thread of their own at the worker's priority, not by the executor
+        self.obs_feed = SubscriptionFeed(self, GuideWireObservation, "guidewire/observation", DEFAULT_QOS,
+                                         self._on_observation, "force-observations", realtime_priority=prio,
+                                         on_error=on_error)
         cfg = self.config
         self.mode_watch = (ControllerModeWatch(self, self.diag)
                            if cfg.prior_in_vessel or cfg.through_hole != "off" else None)
 
     def close(self):
-        """Before destroy_node: the estimation thread, then the joint feed's polled subscription."""
+        """Before destroy_node: the observation feed, the estimation thread, then the joint feed's polled
+        subscription."""
+        self.obs_feed.close()
         self.worker.close()
         self.joint_feed.close()
 

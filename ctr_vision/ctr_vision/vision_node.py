@@ -33,8 +33,10 @@ in ORIENT and ADVANCE, when the tip is through the hole it punctured, the shape 
 (GuideWireSegmenter.segment(axial_load=False): the hole's load is transverse; the full model's spurious axial load
 put the exit angle up to 4.9 deg off there).  "any" (default) fits every load direction in every mode.
 Rate: each frame is processed on arrival (``rate_hz`` 0, the default: the camera sets the rate; > 0 caps it) in a
-worker thread of the node's own (ctr_common.worker.LatestWorker), so the executor stays free for the images; a
-frame still waiting when a newer one arrives is skipped (counted, not dropped).
+worker thread of the node's own (ctr_common.worker.LatestWorker); a frame still waiting when a newer one arrives is
+skipped (counted, not dropped).  The frames are taken and validated by a thread of their own
+(ctr_common.node_util.SubscriptionFeed), not by the executor; with ``worker_realtime_priority`` both run under
+SCHED_FIFO.
 """
 from __future__ import annotations
 
@@ -50,7 +52,7 @@ from sensor_msgs.msg import Image
 
 from ctr_common.inputs import FRAME_O, JointHistory
 from ctr_common.node_util import (DEFAULT_QOS, IMAGE_QOS, ControllerModeWatch, Diagnostics, JointFeed, declare,
-                                  declare_worker_priority, now_seconds, run)
+                                  SubscriptionFeed, declare_worker_priority, now_seconds, run)
 from ctr_common.validate import DropCounter, InputError, check_stamp, stamp_seconds
 from ctr_common.worker import LatestWorker
 from ctr_vision.pipeline import VisionPipeline
@@ -124,15 +126,18 @@ class VisionNode(Node):
         self.pub_obs = self.create_publisher(GuideWireObservation, "guidewire/observation", DEFAULT_QOS)
         self.pub_overlay = self.create_publisher(Image, "guidewire/overlay", IMAGE_QOS)
         self.joint_feed = JointFeed(self, self.joints, self.max_js_age)
+        prio = declare_worker_priority(self)
+        on_error = lambda exc: self.diag.drop(PROCESSING, InputError("processing_error", repr(exc)))  # noqa: E731
         self.worker = LatestWorker(lambda frame: self._process(*frame), "vision-worker", self.rate_hz,
-                                   on_error=lambda exc: self.diag.drop(
-                                       PROCESSING, InputError("processing_error", repr(exc))),
-                                   realtime_priority=declare_worker_priority(self))
-        self.create_subscription(Image, IMAGE_TOPIC, self._on_image, IMAGE_QOS)
+                                   on_error=on_error, realtime_priority=prio)
+        # the frames are taken by a thread of their own at the worker's priority, not by the executor
+        self.image_feed = SubscriptionFeed(self, Image, IMAGE_TOPIC, IMAGE_QOS, self._on_image, "vision-images",
+                                           realtime_priority=prio, on_error=on_error)
         self.mode_watch = ControllerModeWatch(self, self.diag) if self.load_in_vessel == "transverse" else None
 
     def close(self):
         """Stop the worker thread, then close the joint feed's polled subscription (before destroy_node)."""
+        self.image_feed.close()
         self.worker.close()
         self.joint_feed.close()
 
