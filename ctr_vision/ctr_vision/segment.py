@@ -864,13 +864,14 @@ def _kinked_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init, whol
     """The wire through a hole H with its end fed on into the channel (not in the seeds): the exact elastica
     without axial load from the face to H (H its load point), a straight line from H to the tip B beyond it.
     The kink's position is searched over the observed points: with ``hint`` (H of the previous frame [px], same
-    pixel frame as obs: the hole is fixed in the tissue, so it stays put in the picture) the KINK_HINT_WINDOW
-    points either side of the observation nearest to it, kept when the best one lies inside the window; else (no
-    hint, a hint more than KINK_HINT_MAX_PX from the wire, or a minimum on the window's edge) a grid of 12, then
-    the best one's neighbours.  Returns (A [px], theta_A, theta_B [rad, pixel frame], rms residual [px], H [px],
-    the straight part's length H..B [px]) when the line is at least KINK_MIN_STRAIGHT_PX long and the two
-    explain the points with at most KINK_MAX_SSE_RATIO of ``whole``'s (the one-elastica fit, _elastica_fit's
-    return) squared misfit; else None.  The turn at H may be small (the cantilever's end tangent meets the
+    pixel frame as obs: the hole is fixed in the tissue, so it stays put in the picture) the KINK_HINT_WINDOW points
+    either side of the observation nearest to it, kept when the best one lies inside the window; else (no hint, a
+    hint more than KINK_HINT_MAX_PX from the wire, or a minimum on the window's edge) a grid of 12, then the best
+    one's neighbours. Inside the hint's window the search descends from the point nearest the hint to a local
+    minimum of the misfit (``descend``). Returns (A [px], theta_A, theta_B [rad, pixel frame], rms residual [px], H
+    [px], the straight part's length H..B [px]) when the line is at least KINK_MIN_STRAIGHT_PX long and the two
+    explain the points with at most KINK_MAX_SSE_RATIO of ``whole``'s (the one-elastica fit, _elastica_fit's return)
+    squared misfit; else None. The turn at H may be small (the cantilever's end tangent meets the
     channel within a degree once the wire is fed): what one elastica cannot follow is its moment, which vanishes
     at H and stays zero along the straight part, not at the tip B."""
     pts = np.vstack([obs, tip[None, :]])
@@ -901,13 +902,31 @@ def _kinked_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init, whol
                 results[int(k)] = trial(int(k))
         return min((int(k) for k in ks if results[int(k)] is not None), key=lambda k: results[k][0], default=None)
 
+    def sse_of(k):
+        r = results.get(int(k))
+        return math.inf if r is None else r[0]
+
+    def descend(ks, j):
+        """From ks[j], step to the better neighbour while it lowers the misfit: the window's minimum in 2-5
+        fits where the misfit falls towards it (near the last frame's hole it does), not all of them."""
+        best_of(ks[j:j + 1])
+        while True:
+            nbrs = [m for m in (j - 1, j + 1) if 0 <= m < len(ks)]
+            best_of(ks[nbrs])
+            m = min(nbrs, key=lambda q: sse_of(ks[q]), default=j)
+            if sse_of(ks[m]) >= sse_of(ks[j]):
+                break
+            j = m
+        return None if math.isinf(sse_of(ks[j])) else int(ks[j])
+
     best = None
     if hint is not None and np.all(np.isfinite(hint)):
         d = np.hypot(*(obs[cands] - np.asarray(hint, float)).T)
         i = int(np.argmin(d))
         if d[i] <= KINK_HINT_MAX_PX:
-            window = cands[max(i - KINK_HINT_WINDOW, 0): i + KINK_HINT_WINDOW + 1]
-            best = best_of(window)
+            lo = max(i - KINK_HINT_WINDOW, 0)
+            window = cands[lo: i + KINK_HINT_WINDOW + 1]
+            best = descend(window, i - lo)
             # a minimum on the window's edge (not the candidates' own end) means the hint was off: search it all
             if best is not None and ((best == window[0] and window[0] != cands[0])
                                      or (best == window[-1] and window[-1] != cands[-1])):
