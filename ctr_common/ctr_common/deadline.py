@@ -27,8 +27,8 @@ def pin_other_threads(cpu: int) -> str:
     which in a virtual machine is a VM exit on both sides.  With the compiled threads and the DDS threads of
     both processes on one CPU the wake-up is a local one, and each process's share of a core falls by about a
     third (docs/timing.md, "CPU").  The calling thread (the executor: Python at 50 Hz or slower) stays free to
-    run where there is room.  ``cpu`` < 0: nothing is
-    pinned.  A CPU this process may not use (fewer CPUs, a cpuset) is reported, never an error."""
+    run where there is room.  ``cpu`` < 0: nothing is pinned.  A CPU this process may not use (fewer CPUs, a
+    cpuset) is reported, never an error."""
     if cpu < 0:
         return "threads not pinned (realtime_cpu -1)"
     allowed = os.sched_getaffinity(0)
@@ -80,6 +80,20 @@ class SchedFifo:
             os.sched_setscheduler(0, self._old[0], self._old[1])
             self.active = False
         return False
+
+    @classmethod
+    def for_thread_life(cls, priority: int | None, what: str = "", warn: bool = True) -> SchedFifo:
+        """The calling thread under SCHED_FIFO at ``priority`` for the rest of its life (entered, never left; no
+        reset on fork: such a thread starts no process): the worker and feed threads of the perception nodes and
+        DeadlineLoop's thread.  ``state`` says what the thread got."""
+        return cls(priority, what, reset_on_fork=False, warn=warn).__enter__()
+
+    @property
+    def state(self) -> str:
+        """"SCHED_FIFO <priority>", "refused (<why>); normal priority", or "off" (no priority asked)."""
+        if self.active:
+            return f"SCHED_FIFO {int(self.priority)}"
+        return f"refused ({self.refused}); normal priority" if self.refused else "off"
 
 
 class DeadlineLoop:
@@ -181,10 +195,10 @@ class DeadlineLoop:
         if not self._rt_priority:
             return
         prio = int(self._rt_priority)
-        # for the thread's whole life (it ends with the loop): entered, never left; the loop reports a refusal
-        fifo = SchedFifo(prio, reset_on_fork=False, warn=False).__enter__()
+        # for the thread's whole life (it ends with the loop); the loop reports a refusal
+        fifo = SchedFifo.for_thread_life(prio, warn=False)
         if not fifo.active:
-            self.realtime = f"refused ({fifo.refused}); normal priority"
+            self.realtime = fifo.state
             return
         me, others = threading.get_native_id(), 0
         others_prio = max(1, prio - self.OTHER_THREADS_BELOW)

@@ -17,6 +17,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from rcl_interfaces.msg import ParameterDescriptor
 
 from ctr_common import dds
+from ctr_common.deadline import SchedFifo
 from ctr_common.inputs import wire_through_hole
 from ctr_common.validate import DropCounter, InputError
 
@@ -343,11 +344,7 @@ class SubscriptionFeed:
 
     def _run(self) -> None:
         if self._prio:
-            from ctr_common.deadline import SchedFifo
-
-            fifo = SchedFifo(int(self._prio), what=self._thread.name, reset_on_fork=False).__enter__()
-            self.realtime = (f"SCHED_FIFO {int(self._prio)}" if fifo.active
-                             else f"refused ({fifo.refused}); normal priority")
+            self.realtime = SchedFifo.for_thread_life(int(self._prio), self._thread.name).state
         while not self._stop.is_set():
             try:
                 if not self._sub.wait(self.WAIT_S):
@@ -364,7 +361,7 @@ class SubscriptionFeed:
     def close(self) -> None:
         self._stop.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(2.0 * self.WAIT_S + 5.0)
+            self._thread.join(self.WAIT_S + 5.0)
         self._sub.close()
 
 

@@ -14,6 +14,8 @@ import threading
 import time
 from collections.abc import Callable
 
+from ctr_common.deadline import SchedFifo
+
 
 class LatestWorker:
     """Calls ``process(item)`` on a daemon thread for the newest item given to ``submit``.
@@ -67,12 +69,7 @@ class LatestWorker:
 
     def _run(self) -> None:
         if self._rt_priority:
-            from ctr_common.deadline import SchedFifo
-
-            # for the thread's whole life (it ends with the worker): entered, never left
-            fifo = SchedFifo(int(self._rt_priority), what=self._thread.name, reset_on_fork=False).__enter__()
-            self.realtime = (f"SCHED_FIFO {int(self._rt_priority)}" if fifo.active
-                             else f"refused ({fifo.refused}); normal priority")
+            self.realtime = SchedFifo.for_thread_life(int(self._rt_priority), self._thread.name).state
         next_start = -math.inf
         while True:
             with self._cond:

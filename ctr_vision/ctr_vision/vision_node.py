@@ -136,7 +136,8 @@ class VisionNode(Node):
         self.mode_watch = ControllerModeWatch(self, self.diag) if self.load_in_vessel == "transverse" else None
 
     def close(self):
-        """Stop the worker thread, then close the joint feed's polled subscription (before destroy_node)."""
+        """Stop the image feed and the worker thread, then close the joint feed's polled subscription (before
+        destroy_node)."""
         self.image_feed.close()
         self.worker.close()
         self.joint_feed.close()
