@@ -2,6 +2,7 @@ import sys
 from glob import glob
 from pathlib import Path
 
+from pybind11.setup_helpers import Pybind11Extension
 from setuptools import setup
 
 package_name = "ctr_sim"
@@ -22,10 +23,13 @@ setup(
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
     ],
-    # the simulated driver's 1 kHz tick (src/driver_core.cpp; ctr_sim.axes documents the model)
+    # the simulated driver's 1 kHz tick (src/driver_core.cpp; ctr_sim.axes documents the model) and the
+    # renderer's thick-polyline coverage (src/raster.cpp; ctr_sim.render documents it)
     ext_modules=[rt_build.extension("ctr_sim._driver_core",
                                     [str(Path(__file__).resolve().parent / "src" / "driver_core.cpp")],
-                                    ["sensor_msgs", "std_msgs"])],
+                                    ["sensor_msgs", "std_msgs"]),
+                 Pybind11Extension("ctr_sim._raster", [str(Path(__file__).resolve().parent / "src" / "raster.cpp")],
+                                   cxx_std=17, extra_compile_args=["-O2", "-Wall"])],
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="ctr-stent developers",

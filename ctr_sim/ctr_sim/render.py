@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 
 from ctr_vision.segment import Calibration
+from ctr_sim import _raster
 
 __all__ = [
     "Calibration",
@@ -210,21 +211,6 @@ def _sub_polyline(points: np.ndarray, s0: float, s1: float) -> np.ndarray:
     return np.vstack([point_at_arc_length(points, s0), inner, point_at_arc_length(points, s1)])
 
 
-def _densify(points: np.ndarray, max_step: float) -> np.ndarray:
-    """Insert points on the chords so that no chord is longer than max_step (the geometry is unchanged)."""
-    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    keep = np.concatenate([[True], seg > 1e-9])
-    points = points[keep]
-    seg = seg[keep[1:]]
-    if len(points) < 2:
-        raise ValueError("polyline needs at least two distinct points")
-    k = np.maximum(1, np.ceil(seg / max_step).astype(int))
-    idx = np.repeat(np.arange(len(seg)), k)
-    frac = (np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k) + 1) / np.repeat(k, k)
-    dense = points[idx] + frac[:, None] * (points[idx + 1] - points[idx])
-    return np.vstack([points[:1], dense])
-
-
 def _clip_segment(p0, p1, lo, hi):
     """Clip the segment p0-p1 to the box lo..hi (Liang-Barsky); None when it misses the box."""
     d = p1 - p0
@@ -245,89 +231,24 @@ def _clip_segment(p0, p1, lo, hi):
     return np.stack([p0 + t0 * d, p0 + t1 * d])
 
 
-def _box_sdf(along, lateral, radius):
-    """Signed distance to a flat end cap: ``along`` beyond the face (>0 outside), ``lateral`` off axis."""
-    qx = along
-    qy = lateral - radius
-    outside = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0))
-    return outside + np.minimum(np.maximum(qx, qy), 0.0)
-
-
 def thick_polyline_coverage(points_px: np.ndarray, radius_px: float, shape: tuple, flat_start=True,
                             flat_end=True):
-    """Anti-aliased coverage of a thick polyline.
+    """Anti-aliased coverage of a thick polyline (compiled: ctr_sim/src/raster.cpp).
 
-    points_px : N x 2 (u, v) [px] centreline; radius_px : half thickness [px]; shape : (H, W).
-    Returns (rows, cols, alpha): the pixel indices near the shape and the coverage clip(0.5 - d, 0, 1) there,
-    where d is the exact signed distance [px] of the pixel centre to the thick polyline (distance to the
-    nearest segment minus the radius; flat faces perpendicular to the end chords where requested, round
-    otherwise).  Candidate pixels are found with a thick cv2.polylines mask; distances are analytic.
+    points_px : N x 2 (u, v) [px] centreline, pixel (row r, column c) centred at (u, v) = (c, r);
+    radius_px : half thickness [px]; shape : (H, W).
+    Returns (rows, cols, alpha): the pixels the shape touches, each once, and their coverage
+    clip(0.5 - d, 0, 1), where d is the exact signed distance [px] of the pixel centre to the thick polyline
+    (distance to the nearest chord minus the radius; at an end asked to be flat, a face perpendicular to the
+    end chord instead of the round cap).  The coverage is area-true to first order: across a straight edge the
+    ramp integrates to the covered area.  ValueError on a non-finite or malformed polyline, fewer than two
+    distinct points, or a radius that is not finite and > 0.
     """
-    h, w = shape
-    pts = _densify(np.asarray(points_px, float), 1.0)
-    margin = int(np.ceil(radius_px)) + 2
-    lo = np.floor(pts.min(axis=0)).astype(int) - margin
-    hi = np.ceil(pts.max(axis=0)).astype(int) + margin
-    lo = np.maximum(lo, 0)
-    hi = np.minimum(hi, [w - 1, h - 1])
-    if np.any(hi < lo):
-        return np.empty(0, int), np.empty(0, int), np.empty(0)
-    sub_w, sub_h = hi - lo + 1
-    # Nearest centreline vertex of every pixel of the box: the vertices (1 px apart) are rasterised as seeds
-    # of an OpenCV distance transform with labels (used only to pick candidate pixels and the segments to
-    # test; the coverage itself comes from the exact distances below).
-    vi = np.round(pts - lo).astype(int)
-    inside = (vi[:, 0] >= 0) & (vi[:, 0] < sub_w) & (vi[:, 1] >= 0) & (vi[:, 1] < sub_h)
-    if not np.any(inside):
-        return np.empty(0, int), np.empty(0, int), np.empty(0)
-    src = np.full((sub_h, sub_w), 255, np.uint8)
-    vidx = np.full((sub_h, sub_w), -1, np.int64)
-    vin = vi[inside]
-    src[vin[:, 1], vin[:, 0]] = 0
-    vidx[vin[:, 1], vin[:, 0]] = np.nonzero(inside)[0]
-    dist, lab = cv2.distanceTransformWithLabels(src, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
-    zr, zc = np.nonzero(src == 0)  # label k + 1 <-> k-th seed in raster order
-    nearest = vidx[zr, zc][lab - 1]  # nearest vertex index of every box pixel
-    # Deep interior: within radius - 1.5 px of a vertex and more than radius + 3 px (vertices are 1 px
-    # apart) from both ends, the signed distance is below -1.5 px, so the coverage is exactly 1.
-    k_end = int(np.ceil(radius_px)) + 3
-    core = (dist <= radius_px - 1.5) & (nearest >= k_end) & (nearest <= len(pts) - 1 - k_end)
-    cr, ccore = np.nonzero(core)
-    rr, cc = np.nonzero((dist <= radius_px + 2.5) & ~core)
-    iv = nearest[rr, cc]
-    q = np.stack([cc + lo[0], rr + lo[1]], axis=1).astype(float)
-    nseg = len(pts) - 1
-    best = np.full(len(q), np.inf)
-    best_seg = np.zeros(len(q), int)
-    for off in (-2, -1, 0, 1):
-        j = np.clip(iv + off, 0, nseg - 1)
-        a = pts[j]
-        d = pts[j + 1] - a
-        L2 = np.einsum("ij,ij->i", d, d)
-        rel = q - a
-        tc = np.clip(np.einsum("ij,ij->i", rel, d) / L2, 0.0, 1.0)
-        dist_j = np.hypot(rel[:, 0] - tc * d[:, 0], rel[:, 1] - tc * d[:, 1])
-        better = dist_j < best
-        best = np.where(better, dist_j, best)
-        best_seg = np.where(better, j, best_seg)
-    sdf = best - radius_px
-    for flat, seg_idx, p_end, p_in in ((flat_end, nseg - 1, pts[-1], pts[-2]), (flat_start, 0, pts[0], pts[1])):
-        if not flat:
-            continue
-        tang = p_end - p_in
-        tang = tang / np.linalg.norm(tang)
-        rel = q - p_end
-        along = rel @ tang
-        sel = (best_seg == seg_idx) & (along > -2.0 * radius_px - 1.0)
-        if nseg == 1:
-            sel = along > -2.0 * radius_px - 1.0
-        lateral = np.abs(rel[:, 0] * tang[1] - rel[:, 1] * tang[0])
-        sdf = np.where(sel, np.maximum(sdf, _box_sdf(along, lateral, radius_px)), sdf)
-    alpha = np.clip(0.5 - sdf, 0.0, 1.0)
-    keep = alpha > 0
-    return (np.concatenate([cr + lo[1], q[keep, 1].astype(int)]),
-            np.concatenate([ccore + lo[0], q[keep, 0].astype(int)]),
-            np.concatenate([np.ones(cr.size), alpha[keep]]))
+    pts = np.asarray(points_px, float)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"points must be N x 2 (u, v) [px], got shape {pts.shape}")
+    h, w = (int(x) for x in shape)
+    return _raster.thick_polyline_coverage(pts, float(radius_px), h, w, bool(flat_start), bool(flat_end))
 
 
 # --------------------------------------------------------------------------------------------------------

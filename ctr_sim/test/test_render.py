@@ -10,7 +10,8 @@ import pytest
 if getattr(sys.modules.get("ctr_sim"), "__file__", None) is None:
     sys.modules.pop("ctr_sim", None)
 
-from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Stent, Tissue, Vessel, arc_centerline
+from ctr_sim.render import (ImageDefects, MicroscopeRenderer, Scene, Stent, Tissue, Vessel, arc_centerline,
+                            thick_polyline_coverage)
 from ctr_vision.segment import Calibration
 
 PX = 20e-6
@@ -50,6 +51,58 @@ def test_calibration_rejects_bad_input(kw):
     args.update(kw)
     with pytest.raises(ValueError):
         Calibration(**args)
+
+
+# ---- thick-polyline coverage -------------------------------------------------------------------------------
+def _brute_distance(points, q):
+    """Distance [px] of every pixel centre q (M x 2) to the polyline ``points``: every chord tried."""
+    a, d = points[:-1], np.diff(points, axis=0)
+    rel = q[:, None, :] - a[None]
+    t = np.clip(np.sum(rel * d, axis=-1) / np.sum(d * d, axis=-1), 0.0, 1.0)
+    return np.min(np.linalg.norm(rel - t[..., None] * d, axis=-1), axis=1)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_coverage_is_exact_distance_ramp(seed):
+    """Round ends: every pixel gets clip(0.5 - (distance to the nearest chord - r), 0, 1), the distance found
+    by trying every chord; pixels left out have zero coverage."""
+    rng = np.random.default_rng(seed)
+    pts = np.cumsum(rng.uniform(-12.0, 12.0, (12, 2)), axis=0) + [60.0, 50.0]
+    radius = rng.uniform(0.7, 9.0)
+    shape = (100, 120)
+    r, c, a = thick_polyline_coverage(pts, radius, shape, flat_start=False, flat_end=False)
+    full = np.zeros(shape)
+    full[r, c] = a
+    assert len(set(zip(r.tolist(), c.tolist()))) == r.size  # each pixel once
+    vv, uu = np.mgrid[0:shape[0], 0:shape[1]]
+    q = np.stack([uu.ravel(), vv.ravel()], axis=1).astype(float)
+    expect = np.clip(0.5 - (_brute_distance(pts, q) - radius), 0.0, 1.0).reshape(shape)
+    np.testing.assert_allclose(full, expect, atol=1e-12)
+
+
+def test_coverage_flat_ends_are_faces():
+    """A straight horizontal bar with flat ends covers a rectangle: coverage 0.5 on the face columns, none
+    beyond, and the area under the coverage is length x 2r."""
+    pts = np.array([[20.0, 30.0], [50.0, 30.0], [80.0, 30.0]])
+    r, c, a = thick_polyline_coverage(pts, 4.0, (60, 100))
+    full = np.zeros((60, 100))
+    full[r, c] = a
+    assert full[30, 20] == pytest.approx(0.5) and full[30, 80] == pytest.approx(0.5)
+    assert full[30, 19] == 0.0 and full[30, 81] == 0.0
+    assert np.sum(full) == pytest.approx(60.0 * 8.0, rel=0.02)
+
+
+def test_coverage_rejects_bad_input():
+    with pytest.raises(ValueError, match="two distinct"):
+        thick_polyline_coverage(np.array([[1.0, 1.0], [1.0, 1.0]]), 2.0, (10, 10))
+    with pytest.raises(ValueError, match="finite"):
+        thick_polyline_coverage(np.array([[1.0, 1.0], [np.nan, 1.0]]), 2.0, (10, 10))
+    with pytest.raises(ValueError, match="radius"):
+        thick_polyline_coverage(np.array([[1.0, 1.0], [5.0, 1.0]]), 0.0, (10, 10))
+    with pytest.raises(ValueError, match="N x 2"):
+        thick_polyline_coverage(np.zeros((3, 3)), 1.0, (10, 10))
+    r, c, a = thick_polyline_coverage(np.array([[500.0, 500.0], [600.0, 500.0]]), 4.0, (60, 100))
+    assert r.size == c.size == a.size == 0  # off the picture
 
 
 # ---- geometry ---------------------------------------------------------------------------------------------
