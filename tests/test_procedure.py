@@ -23,12 +23,6 @@ from ctr_sim.joystick_script import JoystickScript  # noqa: E402
 from ctr_sim.world import default_scene_path  # noqa: E402
 
 
-def _segment_mask(log, script, name):
-    names = [s.name for s in script.segments]
-    i = names.index(name)
-    return (log.t >= script._starts[i]) & (log.t < script._starts[i + 1])
-
-
 @pytest.fixture(scope="module", params=[(True, 0), (True, 1), (False, 0)],
                 ids=lambda p: f"{'synthetic' if p[0] else 'rendered'}_vision_seed{p[1]}")
 def run(request):
@@ -95,12 +89,19 @@ def test_mode_one_turns_the_wire_parallel_to_the_vessel(run):
 
 
 def test_mode_two_advances_the_wire_two_millimetres_along_the_vessel(run):
+    """From the ADVANCE entry to the tip's farthest point along x_T (the retraction that follows is in ADVANCE
+    too; the operator's waits shift the script's segments in time, so the stretch is found from the modes): at
+    least 2 mm along the vessel, through the hole all the way, within 50 um of the x_T line."""
     cl, log, script, _ = run
-    m = _segment_mask(log, script, "advance") & (log.mode == Mode.ADVANCE)
-    idx = np.flatnonzero(m)
     xt = cl.scene.vessel_direction
-    along = (log.tip_world[idx[-1]] - log.tip_world[idx[0]]) @ xt
-    assert along >= 2.0e-3
+    adv = np.flatnonzero(log.mode == Mode.ADVANCE)
+    gaps = np.flatnonzero(np.diff(adv) > 1)
+    first = adv[: gaps[0] + 1] if gaps.size else adv       # the first ADVANCE interval
+    along_all = (log.tip_world[first] - log.tip_world[first[0]]) @ xt
+    idx = first[: int(np.argmax(along_all)) + 1]
+    m = np.zeros(len(log.t), bool)
+    m[idx] = True
+    assert along_all.max() >= 2.0e-3
     assert log.punctured[idx].all()
     lateral = log.advance_lateral_error(np.array([xt[0], xt[1], 0.0]), mask=m)
     assert lateral <= 0.05e-3

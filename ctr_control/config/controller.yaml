@@ -26,6 +26,13 @@ controller:
                                     # turns about the hole) | full (the blended estimate, as when free)
   contact_advance: guided           # mode II entered in contact: guided (the stage holds, the vessel guides the
                                     # tip) | law (seed eqs. 26-27 as when free)
+  contact_relief:                # in contact, with pivot / guided: the stage servos the estimated load on the tissue to
+                                 # zero within the force limit's band (laws.ContactRelief, laws.contact_relief); null = off
+    stiffness: 60.0              # [N/m] lateral load per metre of stage offset at the hole (3 EI / s^3, s = 1.5 mm)
+    time_constant: 0.3           # [s]
+    max_speed: 0.3e-3            # [m/s]
+    max_age: 0.3                 # [s] an older estimate moves nothing (the stage holds)
+    band: 0.5e-3                 # [N] dead band beyond the 95 % band (no stage reversals on estimate noise)
   compensation: identity         # seed eq. 28: identity | seed_eq28 (diag(0.75, 1, 1) on the stage) | 3x3 list
   auto_orient_gain: 1.0          # [1/s]
   auto_orient_max_rate: 0.05     # [rad/s]

@@ -269,7 +269,8 @@ class ControllerNode(Node):
             self.diag.drop("guidewire/observation", err)
             return
         self.diag.counter("guidewire/observation").ok()
-        self.rt.set_observation((msg.tip.x, msg.tip.y, msg.tip.z), float(msg.tip_angle), obs.stamp, bool(obs.valid))
+        self.rt.set_observation((msg.tip.x, msg.tip.y, msg.tip.z), float(msg.tip_angle), obs.stamp, bool(obs.valid),
+                                float(msg.exit_angle))
         if obs.valid:
             self._update_model(now, new_observation=True)
 

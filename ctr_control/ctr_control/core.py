@@ -137,6 +137,7 @@ class CoreParams:
     free_orient: laws.FreeOrientGains | None = None  # mode I gains, wire free (laws.FreeOrientGains); None: off
     contact_orient_correction: str = "pivot"  # mode I correction in contact: pivot | full (ControllerCore)
     contact_advance: str = "guided"  # mode II entered in contact: guided (the stage holds) | law (ControllerCore)
+    contact_relief: laws.ContactRelief | None = None  # in contact, pivot / guided: the stage relieves the load
     compensation: np.ndarray | None = None
     auto_orient_gain: float = 1.0
     auto_orient_max_rate: float = 0.05
@@ -160,6 +161,9 @@ class CoreParams:
         if "free_orient" in d:
             c = d.pop("free_orient")
             kw["free_orient"] = None if c is None else laws.FreeOrientGains(**c)
+        if "contact_relief" in d:
+            c = d.pop("contact_relief")
+            kw["contact_relief"] = None if c is None else laws.ContactRelief(**c)
         if "backlash" in d:
             b = dict(d.pop("backlash"))
             extra = set(b) - set(BacklashParams.__dataclass_fields__)
@@ -202,6 +206,7 @@ class CoreParams:
             correction_enabled=bool(self.correction_enabled),
             free_orient=None if self.free_orient is None else self.free_orient.compiled(),
             contact_orient_correction=self.contact_orient_correction, contact_advance=self.contact_advance,
+            contact_relief=None if self.contact_relief is None else self.contact_relief.compiled(),
             compensation=None if self.compensation is None else np.asarray(self.compensation, dtype=float),
             auto_orient_gain=float(self.auto_orient_gain), auto_orient_max_rate=float(self.auto_orient_max_rate),
             auto_orient_tolerance=float(self.auto_orient_tolerance),

@@ -305,6 +305,68 @@ class FreeOrientGains:
                                      self.correction.compiled())
 
 
+@dataclass
+class ContactRelief:
+    """The force-guided contact law's settings (not in the seeds; see :func:`contact_relief`).
+
+    stiffness [N/m]: the wire's lateral load at the hole per metre of stage offset, k.  For a cantilever of
+    length s from A to the hole H, k = 3 EI / s^3 to first order; the default 60 N/m is that of the 0.07 mm
+    NiTi wire of robot.yaml (EI = 6.8e-8 N m^2) at s = 1.5 mm, the free length of the demo's poke.  A k above
+    the true one only slows the relief; one below it speeds it up, to instability near k_true / 2 with the
+    10 Hz estimate (discrete loop gain T / tau x k_true / k).
+    time_constant [s]: tau of the first-order relief; max_speed [m/s]: the stage speed cap; max_age [s]: an
+    estimate older than this (from its image stamp) moves nothing and the stage holds; band [N]: a dead band
+    beyond the confidence band, so that estimate noise about a relieved wire does not reverse the stage (each
+    reversal costs a backlash take-up, which holds the tubes and with them the feed).
+    """
+
+    stiffness: float = 60.0
+    time_constant: float = 0.3
+    max_speed: float = 0.3e-3
+    max_age: float = 0.3
+    band: float = 0.5e-3
+
+    def __post_init__(self):
+        for name in ("stiffness", "time_constant", "max_speed", "max_age"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"ContactRelief.{name} must be finite and > 0, got {v!r}")
+        _require_nonnegative(self, ("band",))
+
+    def compiled(self):
+        """These settings for the compiled tick (``_core.ReliefParams``)."""
+        return _core.ReliefParams(self.stiffness, self.time_constant, self.max_speed, self.max_age, self.band)
+
+
+def contact_relief(force, covariance, axis_angle, params: ContactRelief, z=1.645):
+    """Stage velocity [m/s] (3,), frame O (z = 0), that relieves the load on the wire at the hole (compiled).
+
+    force [N] (2,): the tissue's load on the wire, frame O (ctr_msgs/TipForce.force); covariance [N^2] (2, 2) of
+    it; axis_angle [rad from x_O, counter-clockwise]: the unloaded wire's line through the hole, theta_L1 at A
+    (the tick takes vision's exit angle); z: the force limit's one-sided confidence factor
+    (SupervisorParams.force_z).
+
+    Through the hole the wire carries no load when it runs straight from A along theta_L1 through H (seed 000
+    Fig. 5 (c)-(d): the wire turns about the hole in mode I and slides through it in mode II).  A load pushes
+    the wire back towards that line, so moving A, i.e. the stage, along the load's lateral part relieves it:
+    with f = F . n, n = (-sin a, cos a), sigma^2 = n^T S n, b = params.band,
+
+        v = sign(f) (|f| - z sigma - b) / (k tau) n   for |f| > z sigma + b, capped at max_speed; else 0,
+
+    a first-order servo of the lateral load to zero within the confidence band of the force limit (an estimate
+    within z sigma of zero cannot be told from no load, and moves nothing) widened by the dead band b.  The
+    axial part, along the wire, is left alone: the shape barely shows it, and the stage moving along the wire
+    only changes the inserted length.  Non-finite inputs give zero here (ValueError from this wrapper).  This is
+    the intent of eqs. 26-27 (the tip kept on the x_T line through the hole) with the force estimate closing
+    the loop instead of the tip position.  The tick (ControllerCore) runs it on the last two valid estimates and
+    takes the smaller velocity when they agree in direction, else holds (one outlier moves nothing).
+    """
+    f = _finite_array(force, (2,), "force")
+    cov = _finite_array(covariance, (2, 2), "covariance")
+    return np.array(_core.contact_relief(f, cov, _finite_scalar(axis_angle, "axis_angle"), float(z),
+                                         params.compiled()))
+
+
 def ContactDetector(schedule: FreeOrientGains):
     """Contact from the force bound with FreeOrientGains' hysteresis and hold, tick by tick (compiled).
 

@@ -249,6 +249,31 @@ class ContactDetector {
   double t_low_ = -kInf;
 };
 
+// laws.ContactRelief: the force-guided contact law's settings (laws.py documents them; validated there).
+struct ReliefParams {
+  double stiffness = 60.0;      // [N/m] the wire's lateral load at the hole per metre of stage offset
+  double time_constant = 0.3;   // [s] of the first-order relief
+  double max_speed = 0.3e-3;    // [m/s] stage speed cap
+  double max_age = 0.3;         // [s] an estimate older than this moves nothing
+  double band = 0.5e-3;         // [N] dead band beyond z sigma
+};
+
+// laws.contact_relief: the stage velocity [m/s] (frame O; z = 0) that relieves the load `force` [N] the tissue
+// puts on the wire at the hole (frame O x, y; covariance `cov` 2x2 row-major [N^2]), the wire through the hole
+// along `axis_angle` [rad from x_O].  f = F.n with n = (-sin a, cos a), sigma^2 = n^T S n, b = band;
+// v = sign(f) (|f| - z sigma - b) / (k tau) n for |f| > z sigma + b, capped at max_speed, else 0 (and 0 for
+// any non-finite input).  The straight wire from A along theta_L1 through H carries no load; a load pushes the wire
+// towards that line, so moving A along the load's lateral part relieves it at the lateral stiffness k.
+V3 contact_relief(const V3& force, const V4& cov, double axis_angle, double z, const ReliefParams& p) {
+  const double nx = -std::sin(axis_angle), ny = std::cos(axis_angle);
+  const double f = force[0] * nx + force[1] * ny;
+  const double var = nx * (cov[0] * nx + cov[1] * ny) + ny * (cov[2] * nx + cov[3] * ny);
+  const double excess = std::fabs(f) - z * std::sqrt(std::max(var, 0.0)) - p.band;
+  if (!(excess > 0.0) || !std::isfinite(excess)) return {0.0, 0.0, 0.0};
+  const double speed = std::copysign(std::min(excess / (p.stiffness * p.time_constant), p.max_speed), f);
+  return {speed * nx, speed * ny, 0.0};
+}
+
 // (rate [rad/s], done) of laws.auto_orient_rate; the caller has validated the gains
 std::pair<double, bool> auto_orient_rate(double tip_angle, double target, double max_rate, double gain, double tol) {
   double err = wrap_angle(target - tip_angle);
@@ -661,6 +686,8 @@ struct CoreParams {
   FreeOrientGains free_orient;
   bool contact_pivot = true;  // contact_orient_correction "pivot" (else "full")
   bool contact_guided = true;  // contact_advance "guided" (else "law")
+  bool has_relief = false;     // contact_relief set: the stage servos the contact load (pivot / guided only)
+  ReliefParams relief;
   bool has_compensation = false;
   std::array<V3, 3> compensation{};
   double auto_orient_gain = 1.0, auto_orient_max_rate = 0.05, auto_orient_tolerance = 0.5 * M_PI / 180.0;
@@ -688,6 +715,7 @@ struct ObservationIn {
   bool present = false, valid = false;
   V3 tip{};
   double tip_angle = 0.0, stamp = 0.0;
+  double exit_angle = NAN;  // theta_L1 [rad] as vision saw it (NaN: not given); the contact relief's axis
 };
 
 struct ForceIn {
@@ -791,6 +819,10 @@ class Core {
       bad_input = true;
     }
     const ObservationIn& obs = in.observation;
+    if (in.force.present && in.force.valid && !(in.force.stamp == force_last_.stamp && force_last_.present)) {
+      force_prev_ = force_last_;  // the relief acts on the last two valid estimates (relief_velocity)
+      force_last_ = in.force;
+    }
     bool new_obs = obs.present && obs.valid && !(has_obs_stamp_ && obs.stamp == obs_stamp_);
     const PreparedModel* mdl = has_model_ ? &model_ : nullptr;
     if (q_ok && mdl) {
@@ -850,8 +882,11 @@ class Core {
       // guides the tip along x_T, so the stage holds for the whole interval (core.py "contact laws"); the
       // wire stays through the hole until pulled back past its length at the first guided entry
       bool inserted = has_guided_l2_ && q_ok && q[GUIDE_WIRE] >= guided_l2_ - kGuidedRetractMargin;
+      // with the contact relief the load falls below the contact detector's threshold while the wire is still
+      // through the hole: contact seen in ORIENT or ADVANCE holds until the mode leaves them
+      if (m.mode != ORIENT && m.mode != ADVANCE) through_hole_ = false;
       guided_ = m.mode == ADVANCE && p.contact_guided &&
-                ((p.has_free_orient && contact.in_contact) || inserted);
+                ((p.has_free_orient && (contact.in_contact || through_hole_)) || inserted);
       if (guided_ && !inserted && q_ok) {
         guided_l2_ = q[GUIDE_WIRE];
         has_guided_l2_ = true;
@@ -881,14 +916,20 @@ class Core {
         rate = r.first;
         done = r.second;
       }
-      V3 corr = use_corr ? orient_correction(est, dt) : V3{0, 0, 0};
+      // through the hole with the relief: the load, not the pivot's position correction, places the stage (the
+      // two together relieve twice and overshoot); the held tip moves with the relief
+      const bool relieve = p.has_relief && p.contact_pivot && in_hole();
+      const V3 v_relief = relieve ? relief_velocity(t, relief_axis(obs, est[3]), reasons) : V3{0, 0, 0};
+      if (relieve)
+        for (int k = 0; k < 3; ++k) tip_ref_[k] += v_relief[k] * dt;
+      V3 corr = use_corr && !relieve ? orient_correction(est, dt) : V3{0, 0, 0};
       if (!mdl->has_Minv) {
         law_error = "mode_orient: singular orient matrix [J_s J_I; a_s a_I]";
       } else {
         V4 x = mode_orient_rates(*mdl, corr, rate);
-        qdot[0] = x[0];
-        qdot[1] = x[1];
-        qdot[2] = x[2];
+        qdot[0] = x[0] + v_relief[0];
+        qdot[1] = x[1] + v_relief[1];
+        qdot[2] = x[2] + v_relief[2];
         qdot[ANGLE_TUBE] = x[3];
       }
     } else if (enabled && mdl && m.mode == ADVANCE) {
@@ -904,6 +945,12 @@ class Core {
           qdot[1] = s[1];
           qdot[2] = s[2];
         }
+      } else if (p.has_relief) {
+        // guided through the hole: the stage relieves the load while the wire is fed along the vessel
+        const V3 v = relief_velocity(t, relief_axis(obs, std::isfinite(est[3]) ? est[3] : target_angle(u)), reasons);
+        qdot[0] = v[0];
+        qdot[1] = v[1];
+        qdot[2] = v[2];
       }
       if (law_error.empty()) {
         qdot[STENT_PUSHER] = stent;
@@ -977,6 +1024,8 @@ class Core {
     if (p.has_free_orient) {
       bool known = force.present && force.valid;
       bool free = !contact.update(t, known ? res.force_bound : NAN) && m.mode == ORIENT && !auto_orient;
+      if (p.has_relief && contact.in_contact && (m.mode == ORIENT || m.mode == ADVANCE)) through_hole_ = true;
+      free = free && !(p.has_relief && through_hole_);
       if (free != free_gains_) {
         free_gains_ = free;
         estimator.gain = free ? p.free_orient.estimator_gain : p.estimator_gain;
@@ -1020,9 +1069,50 @@ class Core {
     return st;
   }
 
+  // the wire through the hole, as far as the tick knows: the contact detector's state, or (with the relief,
+  // which unloads the wire below its threshold) contact seen earlier in this ORIENT / ADVANCE stretch
+  bool in_hole() const { return p.has_free_orient && (contact.in_contact || (p.has_relief && through_hole_)); }
+
+  // The relief's axis [rad]: the wire's exit tangent theta_L1 at A as vision last saw it (the unloaded wire's
+  // line through the hole), else `fallback` (the tip angle estimate)
+  static double relief_axis(const ObservationIn& obs, double fallback) {
+    return obs.present && obs.valid && std::isfinite(obs.exit_angle) ? obs.exit_angle : fallback;
+  }
+
+  // The relief law on the last two valid force estimates: each gives laws.contact_relief's velocity, and the
+  // stage takes the smaller of the two when they point the same way, else holds.  One frame's outlier (a hole
+  // vision misplaced) then never moves the stage, nor reverses it into a backlash take-up; the cost is one
+  // camera frame.  An invalid frame between them changes nothing (a relief that switched off and on with every
+  // failed fit would reverse the stage into backlash take-ups).  Zero, with the reason, when the latest valid
+  // estimate is older than max_age; zero while the one before it is older than twice that.
+  V3 relief_velocity(double t, double axis_angle, std::vector<std::string>& reasons) const {
+    auto fresh = [&](const ForceIn& e, double max_age) {
+      const double age = t - e.stamp;
+      return e.present && e.valid && age <= max_age && age >= -p.relief.max_age;
+    };
+    const ForceIn& f = force_last_;
+    if (!fresh(f, p.relief.max_age) || !std::isfinite(axis_angle)) {
+      reasons.push_back("contact relief: no valid force estimate within " + g3(p.relief.max_age) +
+                        " s, stage held");
+      return {0.0, 0.0, 0.0};
+    }
+    const ForceIn& prev = force_prev_;
+    if (!fresh(prev, 2.0 * p.relief.max_age) || prev.stamp == f.stamp) return {0.0, 0.0, 0.0};
+    const V3 v1 = contact_relief(f.force, f.cov, axis_angle, p.supervisor.force_z, p.relief);
+    const V3 v0 = contact_relief(prev.force, prev.cov, axis_angle, p.supervisor.force_z, p.relief);
+    const double dot = v1[0] * v0[0] + v1[1] * v0[1];
+    if (!(dot > 0.0)) {
+      if (v1[0] != 0.0 || v1[1] != 0.0)
+        if (v0[0] != 0.0 || v0[1] != 0.0)
+          reasons.push_back("contact relief: the last two force estimates disagree, stage held");
+      return {0.0, 0.0, 0.0};
+    }
+    return std::hypot(v1[0], v1[1]) <= std::hypot(v0[0], v0[1]) ? v1 : v0;
+  }
+
   V3 orient_correction(const V4& est, double dt) {
     // in contact, "pivot": the model's own tip (before vision blending) onto the held tip (core.py)
-    if (p.has_free_orient && contact.in_contact && p.contact_pivot)
+    if (in_hole() && p.contact_pivot)
       return corrector.orient({prediction_[0], prediction_[1], prediction_[2]}, tip_ref_, dt);
     return corrector.orient({est[0], est[1], est[2]}, tip_ref_, dt);
   }
@@ -1056,6 +1146,8 @@ class Core {
   bool has_obs_stamp_ = false;
   V3 tip_ref_ = kNaN3, line_point_ = kNaN3;
   bool guided_ = false;
+  bool through_hole_ = false;
+  ForceIn force_last_, force_prev_;  // the newest two force estimates (distinct stamps)
   double guided_l2_ = 0.0;
   bool has_guided_l2_ = false;
   bool free_gains_ = false;
@@ -1639,6 +1731,8 @@ CoreInputs inputs_from(py::handle in, py::handle model_error) {
       py::sequence t = py::reinterpret_borrow<py::sequence>(py::module_::import("builtins").attr("list")(o.attr("tip")));
       c.observation.tip = {t[0].cast<double>(), t[1].cast<double>(), t.size() > 2 ? t[2].cast<double>() : 0.0};
       c.observation.tip_angle = o.attr("tip_angle").cast<double>();
+      py::object ea = o.attr("exit_angle");
+      c.observation.exit_angle = ea.is_none() ? NAN : ea.cast<double>();
     } catch (std::exception&) {
       c.observation.tip = kNaN3;
     }
@@ -1972,6 +2066,19 @@ PYBIND11_MODULE(_core, m) {
            py::arg("J") = py::none(), py::arg("tip") = py::none(), py::arg("conditioning") = py::none(),
            py::arg("ramp") = true, py::arg("known_force_stamp") = py::none(), py::arg("known_force_contact") = false);
 
+  py::class_<ReliefParams>(m, "ReliefParams")
+      .def(py::init([](double k, double tau, double vmax, double age, double band) {
+             return ReliefParams{k, tau, vmax, age, band};
+           }),
+           py::arg("stiffness"), py::arg("time_constant"), py::arg("max_speed"), py::arg("max_age"), py::arg("band"));
+  m.def("contact_relief", [](py::handle force, py::handle cov, double axis_angle, double z, const ReliefParams& rp) {
+    auto f = py::cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(force);
+    auto c = py::cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(cov);
+    if (f.size() < 2 || c.size() != 4) throw py::value_error("contact_relief: need force (2,) and a 2x2 covariance");
+    V3 F = {f.data()[0], f.data()[1], 0.0};
+    V4 S = {c.data()[0], c.data()[1], c.data()[2], c.data()[3]};
+    return lst(contact_relief(F, S, axis_angle, z, rp));
+  }, py::arg("force"), py::arg("covariance"), py::arg("axis_angle"), py::arg("z"), py::arg("params"));
   m.def("force_upper_bound", [](py::handle force, py::handle cov, double z) {
     auto f = py::cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(force);
     auto c = py::cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(cov);
@@ -2013,6 +2120,9 @@ PYBIND11_MODULE(_core, m) {
         if (p.has_free_orient) p.free_orient = fo.cast<FreeOrientGains>();
         p.contact_pivot = kw["contact_orient_correction"].cast<std::string>() == "pivot";
         p.contact_guided = kw["contact_advance"].cast<std::string>() == "guided";
+        py::object cr = kw["contact_relief"];
+        p.has_relief = !cr.is_none();
+        if (p.has_relief) p.relief = cr.cast<ReliefParams>();
         py::object comp = kw["compensation"];
         p.has_compensation = !comp.is_none();
         if (p.has_compensation) p.compensation = mat<3, 3>(comp, "compensation");
@@ -2116,16 +2226,18 @@ PYBIND11_MODULE(_core, m) {
            py::call_guard<py::gil_scoped_release>())
       .def("stop", &ControllerRt::stop, py::call_guard<py::gil_scoped_release>())
       .def("set_model", &ControllerRt::set_model, py::call_guard<py::gil_scoped_release>())
-      .def("set_observation", [](ControllerRt& r, py::handle tip, double angle, double stamp, bool valid) {
+      .def("set_observation", [](ControllerRt& r, py::handle tip, double angle, double stamp, bool valid,
+                                 double exit_angle) {
         ObservationIn o;
         o.present = true;
         o.valid = valid;
         o.tip = floats<3>(tip);
         o.tip_angle = angle;
         o.stamp = stamp;
+        o.exit_angle = exit_angle;
         py::gil_scoped_release nogil;
         r.set_observation(o);
-      })
+      }, py::arg("tip"), py::arg("tip_angle"), py::arg("stamp"), py::arg("valid"), py::arg("exit_angle") = NAN)
       .def("set_mode", [](ControllerRt& r, int mode, py::handle dir, double timeout) {
         auto d = opt_v3(dir);
         py::gil_scoped_release nogil;

@@ -531,9 +531,10 @@ def test_contact_detector_thresholds_hysteresis_and_hold():
 
 def test_free_orient_gains_only_in_manual_orient_without_contact():
     """controller.yaml's free_orient gains are in use in ORIENT under the operator's rate with no contact, and
-    the base gains in IDLE, in contact (the force bound at force_on), under auto-orient and in ADVANCE."""
+    the base gains in IDLE, in contact (the force bound at force_on), under auto-orient and in ADVANCE.  Without
+    contact_relief (with it, contact seen in ORIENT holds until the mode changes: test_orient_with_relief...)."""
     rob = StraightWireRobot()
-    core = make_core()
+    core = make_core(contact_relief=None)
     p = core.p
     assert p.free_orient is not None and p.free_orient.estimator_gain != p.estimator_gain
     q = Q0.copy()
@@ -579,7 +580,7 @@ def _held_tip_core(contact_orient_correction):
     deflection of a loaded wire), with the force bound at force_on (in contact); the estimate converged onto
     the observed H before the mode change, so H is the tip reference.  Returns (core, robot, q, t, H, force)."""
     rob = StraightWireRobot()
-    core = make_core(contact_orient_correction=contact_orient_correction)
+    core = make_core(contact_orient_correction=contact_orient_correction, contact_relief=None)
     q = Q0.copy()
     tip0, ang = world_tip(rob, q)
     H = tip0 + np.array([-math.sin(ang), math.cos(ang), 0.0]) * 40e-6
@@ -625,9 +626,9 @@ def test_advance_entered_in_contact_holds_the_stage(in_contact):
     eqs. 26-27) moves the stage to keep the model tip on x_T (feed * |x_T - wire direction|); entered in contact
     (the tip through the vessel wall), the stage
     holds and only the wire feeds ("guided": the vessel guides the tip), for the whole interval even when the
-    force estimate then falls below force_off or fails."""
+    force estimate then falls below force_off or fails (without contact_relief)."""
     rob = StraightWireRobot()
-    core = make_core()
+    core = make_core(contact_relief=None)
     q = Q0.copy()
     ang = world_tip(rob, q)[1]
     f_on = core.p.free_orient.force_on if in_contact else 0.0
@@ -658,7 +659,7 @@ def test_guided_advance_survives_a_re_entry_until_the_wire_is_pulled_back_or_the
     from ctr_control.core import GUIDED_RETRACT_MARGIN
 
     rob = StraightWireRobot()
-    core = make_core()
+    core = make_core(contact_relief=None)
     q = Q0.copy()
     ang = world_tip(rob, q)[1]
     xT = np.array([math.cos(ang + math.radians(1.5)), math.sin(ang + math.radians(1.5)), 0.0])
@@ -704,3 +705,90 @@ def test_guided_advance_survives_a_re_entry_until_the_wire_is_pulled_back_or_the
     tick(0.0, stage_velocity=np.array([1e-5, 0.0, 0.0]))
     assert core.set_mode(Mode.ADVANCE, xT)[0]
     assert np.linalg.norm(tick(0.0, feed_rate=0.2e-3)[0][:3]) > 0.0
+
+
+RELIEF = laws.ContactRelief(stiffness=60.0, time_constant=0.3, max_speed=0.3e-3, max_age=0.3, band=0.5e-3)
+
+
+def _relief_core(mode):
+    """A core with the contact relief, in contact (the force bound at force_on across the wire), then put in
+    ``mode`` along the wire.  Returns (core, robot, q, t, wire angle, unit normal n to the wire)."""
+    rob = StraightWireRobot()
+    core = make_core(contact_relief=RELIEF)
+    q = Q0.copy()
+    ang = world_tip(rob, q)[1]
+    n = np.array([-math.sin(ang), math.cos(ang), 0.0])
+    t = 0.0
+    for _ in range(300):
+        t += DT
+        f = ForceInput(n * core.p.free_orient.force_on, np.eye(2) * 1e-12, t)
+        core.step(t, ControllerInputs(q, t, obs_at(rob, q, t), f, cmd_at(t)))
+    assert core.set_mode(mode, [math.cos(ang), math.sin(ang), 0.0])[0]
+    return core, rob, q, t, ang, n
+
+
+def test_guided_advance_with_relief_moves_the_stage_by_the_law_and_holds_without_an_estimate():
+    """Mode II through the hole with contact_relief: the stage moves as laws.contact_relief says for the estimate
+    (4 mN across the wire, 0.1 mN std; once the acceleration limit has let it reach that speed) while the wire
+    feeds; with no valid estimate for max_age (invalid ones, or stale), it stops and the tick says why.  A load
+    inside the confidence band moves nothing, nor do two estimates in a row that disagree."""
+    core, rob, q, t, ang, n = _relief_core(Mode.ADVANCE)
+    S = np.eye(2) * 1e-8
+    F = n * 4e-3
+    feed = 0.2e-3
+    expect = laws.contact_relief(F[:2], S, ang, RELIEF, z=core.p.supervisor.force_z)
+    assert expect @ n > 1e-4                              # along the load, m/s
+
+    def run(ticks, force_of_t):
+        nonlocal t
+        for _ in range(ticks):
+            t += DT
+            qd, st = core.step(t, ControllerInputs(q, t, obs_at(rob, q, t), force_of_t(t), cmd_at(t, feed_rate=feed)))
+        return qd, st
+    qd, st = run(200, lambda t: ForceInput(F, S, t))
+    assert st.mode == Mode.ADVANCE and qd[5] == pytest.approx(feed)
+    np.testing.assert_allclose(qd[:3], expect, rtol=1e-9, atol=1e-15)
+    cases = ((lambda t: ForceInput(F, S, t, valid=False), True), (lambda t: ForceInput(F, S, t - 0.5), False))
+    for force, still in cases:
+        qd, st = run(200, lambda t: ForceInput(F, S, t))
+        assert np.linalg.norm(qd[:3]) > 0
+        if still:                                 # invalid frames: the last valid one, 0.25 s old, still acts
+            qd, st = run(250, force)
+            np.testing.assert_allclose(qd[:3], expect, rtol=1e-9, atol=1e-15)
+        qd, st = run(350, force)                  # older than max_age: the stage holds
+        assert np.all(qd[:3] == 0.0) and qd[5] == pytest.approx(feed)
+        assert any("contact relief: no valid force estimate" in r for r in st.reasons), st.reasons
+    qd, st = run(200, lambda t: ForceInput(n * 6.0e-4, S, t))   # inside 1.645 sigma + the 0.5 mN band
+    assert np.all(qd[:3] == 0.0)
+    # it acts on two estimates in a row that agree: an estimate whose sign flips every frame moves nothing, and
+    # of two that agree the smaller is taken
+    count = iter(range(10**6))
+    qd, st = run(200, lambda t: ForceInput(F if next(count) % 2 else -F, S, t))
+    assert np.all(qd[:3] == 0.0) and any("disagree" in r for r in st.reasons), st.reasons
+    count = iter(range(10**6))
+    qd, st = run(200, lambda t: ForceInput(F if next(count) % 2 else 3 * F, S, t))
+    np.testing.assert_allclose(qd[:3], expect, rtol=1e-9, atol=1e-15)
+
+
+def test_orient_with_relief_moves_the_held_tip_with_the_stage():
+    """Mode I through the hole with contact_relief: the relief adds its velocity to the pivot law's stage rates and
+    moves the held tip reference with it (so the pivot correction does not undo the relief): over 0.5 s of a
+    constant 4 mN load the reference moves by the law's velocity x time, across the wire; the contact latch holds
+    when the load then falls below the detector's force_off for longer than its hold."""
+    core, rob, q, t, ang, n = _relief_core(Mode.ORIENT)
+    S = np.eye(2) * 1e-8
+    F = n * 4e-3
+    expect = laws.contact_relief(F[:2], S, ang, RELIEF, z=core.p.supervisor.force_z)
+    ref0 = None
+    for _ in range(500):
+        t += DT
+        qd, st = core.step(t, ControllerInputs(q, t, obs_at(rob, q, t), ForceInput(F, S, t), cmd_at(t)))
+        if ref0 is None:
+            ref0 = np.array(st.tip_reference)
+    shift = np.array(st.tip_reference) - ref0
+    np.testing.assert_allclose(shift, expect * 499 * DT, rtol=1e-9, atol=1e-15)
+    assert qd[:3] @ n > 0
+    for _ in range(int(core.p.free_orient.hold / DT) + 100):   # relieved: estimates near zero
+        t += DT
+        qd, st = core.step(t, ControllerInputs(q, t, obs_at(rob, q, t), ForceInput(np.zeros(3), S, t), cmd_at(t)))
+    assert not st.in_contact and not st.free_orient_gains   # detector free, the latch keeps the contact law

@@ -302,7 +302,12 @@ class ForcePipeline:
         if hr is not None and hr.estimate.valid and not math.isfinite(hr.normal_force_var_length):
             self._count("through hole: the loaded length's uncertainty not finite")
             hr = None
-        self._hole = (length, hr) if hr is not None and hr.estimate.valid else None
+        if hr is not None and hr.estimate.valid:
+            self._hole = (length, hr)
+        elif hr is None or not hr.estimate.free:
+            self._hole = None
+        # else no load within contact_sigma (a wire the contact relief has straightened through the hole): its
+        # shape does not show where H is, so the track goes on from the last loaded fit plus the feed
         return hr
 
     def _inserted_prior(self, obs, length) -> tuple:

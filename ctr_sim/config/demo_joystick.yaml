@@ -20,7 +20,7 @@ segments:
   - {name: approach, duration: 0.8, axes: {stage_y: -0.6}, buttons: [deadman]}
   - {name: poke, duration: 2.9, axes: {stage_y: -0.3}, buttons: [deadman]}
   # punctured (at ~4.35 s in the harness): back off a little so the wall is not loaded any more than needed
-  - {name: relieve, duration: 0.5, axes: {stage_y: 0.3}, buttons: [deadman]}
+  - {name: relieve, duration: 1.3, axes: {stage_y: 0.3}, buttons: [deadman]}
   - {name: seat, duration: 0.3, axes: {wire_feed: 0.5}, buttons: [deadman]}
   - {name: settle_in_vessel, duration: 0.3, buttons: [deadman]}
   # (c) mode I: turn the wire parallel to the vessel with the tip held still (auto-orient to x_T)

@@ -159,10 +159,14 @@ class Scene:
     def operator_conditions(self, stent_depth: float) -> dict[str, bool]:
         """What the scripted operator judges from the image (ctr_sim.joystick_script.CONDITIONS), given the
         stent's depth [m] in the vessel (World.stent_depth; nan: not in it): stent_at_target = the proximal end
-        has reached stent.target_depth.  Empty when the scene sets no target."""
+        is at most half the accepted tolerance short of stent.target_depth (an operator stops pushing there rather
+        than risk overshooting; the pusher's range can also end first, when the angle tube is far out).  Empty
+        when the scene sets no target."""
         if not math.isfinite(self.stent_target_depth):
             return {}
-        return {"stent_at_target": bool(math.isfinite(stent_depth) and stent_depth >= self.stent_target_depth)}
+        tol = self.stent_target_tolerance if math.isfinite(self.stent_target_tolerance) else 0.0
+        reached = self.stent_target_depth - 0.5 * tol
+        return {"stent_at_target": bool(math.isfinite(stent_depth) and stent_depth >= reached)}
 
 
 @dataclass
