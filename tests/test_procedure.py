@@ -115,6 +115,17 @@ def test_tip_force_stays_below_the_limit_in_advance(run):
     assert f.max() < limit, f"largest true tip force in ADVANCE {f.max():.4g} N >= limit {limit} N"
 
 
+def test_contact_relief_spares_the_tissue_in_advance(run):
+    """After the puncture, mode II with the force-guided relief (controller.yaml contact_relief): the true load
+    on the tissue at most 1.5 mN on average and 3 mN at most while the wire is fed and pulled back, against
+    6.3 mN through all of ADVANCE with the stage held."""
+    _, log, _, _ = run
+    adv = (log.mode == Mode.ADVANCE) & log.punctured
+    f = np.hypot(log.force_true[adv, 0], log.force_true[adv, 1])
+    assert f.size > 1000
+    assert f.mean() <= 1.5e-3 and f.max() <= 3.0e-3, (f.mean(), f.max())
+
+
 def test_stent_is_delivered_and_stays_after_retraction(run):
     cl, log, _, scene_doc = run
     ps = procedure_settings()

@@ -858,6 +858,8 @@ KINK_MIN_STRAIGHT_PX = 30.0   # the straight end beyond the hole must be this lo
 KINK_MAX_SSE_RATIO = 0.3     # ... and explain the centreline with at most this fraction of one elastica's misfit
 KINK_HINT_WINDOW = 4          # with the previous frame's hole: this many observed points either side of it [count]
 KINK_HINT_MAX_PX = 10.0       # ... used when the wire passes within this distance of it [px]
+KINK_GRID = 8                 # without a usable hint: this many kink positions spread over the candidates, then a
+                              # descent to the misfit's local minimum from the best of them [count]
 
 
 def _kinked_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init, whole, hint=None):
@@ -866,9 +868,9 @@ def _kinked_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init, whol
     The kink's position is searched over the observed points: with ``hint`` (H of the previous frame [px], same
     pixel frame as obs: the hole is fixed in the tissue, so it stays put in the picture) the KINK_HINT_WINDOW points
     either side of the observation nearest to it, kept when the best one lies inside the window; else (no hint, a
-    hint more than KINK_HINT_MAX_PX from the wire, or a minimum on the window's edge) a grid of 12, then the best
-    one's neighbours. Inside the hint's window the search descends from the point nearest the hint to a local
-    minimum of the misfit (``descend``). Returns (A [px], theta_A, theta_B [rad, pixel frame], rms residual [px], H
+    hint more than KINK_HINT_MAX_PX from the wire, or a minimum on the window's edge) a grid of KINK_GRID, then a
+    descent from the best of them. Inside the hint's window the search descends from the point nearest the hint
+    to a local minimum of the misfit (``descend``). Returns (A [px], theta_A, theta_B [rad, pixel frame], rms residual [px], H
     [px], the straight part's length H..B [px]) when the line is at least KINK_MIN_STRAIGHT_PX long and the two
     explain the points with at most KINK_MAX_SSE_RATIO of ``whole``'s (the one-elastica fit, _elastica_fit's return)
     squared misfit; else None. The turn at H may be small (the cantilever's end tangent meets the
@@ -932,11 +934,12 @@ def _kinked_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init, whol
                                      or (best == window[-1] and window[-1] != cands[-1])):
                 best = None
     if best is None:
-        best = best_of(np.unique(cands[np.linspace(0, cands.size - 1, min(12, cands.size)).astype(int)]))
+        best = best_of(np.unique(cands[np.linspace(0, cands.size - 1, min(KINK_GRID, cands.size)).astype(int)]))
         if best is None:
             return None
-        i = int(np.searchsorted(cands, best))
-        best = best_of(cands[max(i - 3, 0): i + 4])
+        best = descend(cands, int(np.searchsorted(cands, best)))
+        if best is None:
+            return None
     sse, a_uv, th0, u = results[best]
     if sse > KINK_MAX_SSE_RATIO * sse_whole:
         return None
