@@ -863,19 +863,19 @@ KINK_GRID = 8                 # without a usable hint: this many kink positions 
 
 
 def _kinked_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init, whole, hint=None):
-    """The wire through a hole H with its end fed on into the channel (not in the seeds): the exact elastica
-    without axial load from the face to H (H its load point), a straight line from H to the tip B beyond it.
-    The kink's position is searched over the observed points: with ``hint`` (H of the previous frame [px], same
-    pixel frame as obs: the hole is fixed in the tissue, so it stays put in the picture) the KINK_HINT_WINDOW points
-    either side of the observation nearest to it, kept when the best one lies inside the window; else (no hint, a
-    hint more than KINK_HINT_MAX_PX from the wire, or a minimum on the window's edge) a grid of KINK_GRID, then a
-    descent from the best of them. Inside the hint's window the search descends from the point nearest the hint
-    to a local minimum of the misfit (``descend``). Returns (A [px], theta_A, theta_B [rad, pixel frame], rms residual [px], H
-    [px], the straight part's length H..B [px]) when the line is at least KINK_MIN_STRAIGHT_PX long and the two
-    explain the points with at most KINK_MAX_SSE_RATIO of ``whole``'s (the one-elastica fit, _elastica_fit's return)
-    squared misfit; else None. The turn at H may be small (the cantilever's end tangent meets the
-    channel within a degree once the wire is fed): what one elastica cannot follow is its moment, which vanishes
-    at H and stays zero along the straight part, not at the tip B."""
+    """The wire through a hole H with its end fed on into the channel (not in the seeds): the exact elastica without
+    axial load from the face to H (H its load point), a straight line from H to the tip B beyond it. The kink's
+    position is searched over the observed points: with ``hint`` (H of the previous frame [px], same pixel frame as
+    obs: the hole is fixed in the tissue, so it stays put in the picture) the KINK_HINT_WINDOW points either side of
+    the observation nearest to it, kept when the best one lies inside the window; else (no hint, a hint more than
+    KINK_HINT_MAX_PX from the wire, or a minimum on the window's edge) a grid of KINK_GRID, then a descent from the
+    best of them. Inside the hint's window the search descends from the point nearest the hint to a local minimum of
+    the misfit (``descend``). Returns (A [px], theta_A, theta_B [rad, pixel frame], rms residual [px], H [px], the
+    straight part's length H..B [px]) when the line is at least KINK_MIN_STRAIGHT_PX long and the two explain the
+    points with at most KINK_MAX_SSE_RATIO of ``whole``'s (the one-elastica fit, _elastica_fit's return) squared
+    misfit; else None. The turn at H may be small (the cantilever's end tangent meets the channel within a degree
+    once the wire is fed): what one elastica cannot follow is its moment, which vanishes at H and stays zero along
+    the straight part, not at the tip B."""
     pts = np.vstack([obs, tip[None, :]])
     s = _arc_lengths(pts)
     n_obs = len(obs)
