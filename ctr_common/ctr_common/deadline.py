@@ -96,6 +96,32 @@ class SchedFifo:
         return f"refused ({self.refused}); normal priority" if self.refused else "off"
 
 
+class NormalPriority:
+    """The calling thread at normal priority (SCHED_OTHER) inside the ``with``, its real-time policy after it: for
+    work of a real-time thread that nothing waits for (vision's overlay image after the observation is out), so
+    that it yields the CPU to the readers of what the thread just published.  Nothing when the thread is not
+    real-time or the kernel refuses."""
+
+    def __enter__(self):
+        self._old = None
+        try:  # pid 0 = the calling thread on Linux
+            policy = os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+            if policy in (os.SCHED_FIFO, os.SCHED_RR):
+                self._old = (os.sched_getscheduler(0), os.sched_getparam(0))
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        except (OSError, AttributeError, ValueError):
+            self._old = None
+        return self
+
+    def __exit__(self, *exc):
+        if self._old is not None:
+            try:
+                os.sched_setscheduler(0, self._old[0], self._old[1])
+            except (OSError, ValueError):
+                pass
+        return False
+
+
 class DeadlineLoop:
     """Calls ``tick(n)`` every ``period_s`` on a dedicated thread with a time.perf_counter deadline clock.
 

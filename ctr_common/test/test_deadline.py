@@ -161,3 +161,34 @@ def test_pin_other_threads_pins_all_but_the_caller():
                 os.sched_setaffinity(tid, allowed)
             except OSError:
                 pass
+
+
+def test_normal_priority_inside_a_realtime_thread_and_back():
+    """A SCHED_FIFO thread is at SCHED_OTHER inside NormalPriority and at its FIFO priority again after it; a
+    normal thread is left alone."""
+    import os
+    import threading
+
+    from ctr_common.deadline import NormalPriority, SchedFifo
+
+    seen = {}
+
+    def body():
+        fifo = SchedFifo.for_thread_life(3, "test", warn=False)
+        if not fifo.active:
+            seen["skip"] = fifo.refused
+            return
+        with NormalPriority():
+            seen["inside"] = os.sched_getscheduler(0)
+        seen["after"] = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+
+    th = threading.Thread(target=body)
+    th.start()
+    th.join()
+    if "skip" in seen:
+        pytest.skip(f"SCHED_FIFO refused here: {seen['skip']}")
+    assert seen["inside"] == os.SCHED_OTHER
+    assert seen["after"] == (os.SCHED_FIFO, 3)
+    before = os.sched_getscheduler(0)
+    with NormalPriority():
+        assert os.sched_getscheduler(0) == before

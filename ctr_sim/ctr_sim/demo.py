@@ -242,7 +242,7 @@ def main(argv=None) -> int:
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     report.write_report(run_dir, summary, figs)
     keys = ["stent_delivered", "bag_complete", "cpu_share_total", "duration_s", "mode_orient_tip_drift_m",
-            "mode_advance_lateral_error_m",
+            "mode_advance_lateral_error_m", "mode_advance_stage_travel_m",
             "vision_tip_angle_rms_rad", "vision_tip_angle_rms_all_rad", "vision_tip_position_rms_m",
             "force_magnitude_error_p95_rel",
             "control_rate_hz", "control_period_p99_s", "max_tip_force_n"]

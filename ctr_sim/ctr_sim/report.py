@@ -302,6 +302,7 @@ def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = Non
     # mode I drift: largest tip displacement from its position at the start of each ORIENT interval
     drift = []
     lateral = []
+    travel = []
     fresh = fresh_ground_truth(run.gt) if run.gt is not None else None
     for mode, t0, t1 in ivs:
         if t1 - t0 < 0.2 or run.gt is None or run.true_js is None:
@@ -318,8 +319,12 @@ def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = Non
             d = d / np.linalg.norm(d)
             rel = tips - tips[0]
             lateral.append(float(np.max(np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0]))))
+            stage = run.true_js.at("stage", ts)[..., :2]
+            travel.append(float(np.max(np.linalg.norm(stage - stage[0], axis=1))))
     out["mode_orient_tip_drift_m"] = max(drift) if drift else nan
     out["mode_advance_lateral_error_m"] = max(lateral) if lateral else nan
+    # beside it, how far the stage moved meanwhile (the contact relief moves it; held, the figure says nothing)
+    out["mode_advance_stage_travel_m"] = max(travel) if travel else nan
     # vision against ground truth at identical stamps (the simulator stamps truth like the image)
     if run.obs is not None and run.gt is not None:
         valid = run.obs.v["valid"].astype(bool)

@@ -118,3 +118,28 @@ def test_a_design_topic_without_messages_is_named(tmp_path):
     w.close()
     assert empty_design_topics(tmp_path / "b") == ["/microscope/image_raw"]
     assert empty_design_topics(tmp_path / "b", images=False) == []
+
+
+def test_advance_lateral_error_and_stage_travel():
+    """Mode II for 2 s: the stage moves 0.3 mm across x_T and back (the contact relief's kind of motion) while the
+    tip, in W, advances 2 mm along x_T and sways 20 um across it: the lateral error is the sway (not the stage's
+    motion, which frame O carries), the stage travel its 0.3 mm excursion."""
+    from ctr_sim.report import RunData, metrics
+
+    t = np.arange(0.0, 2.0, 0.01)
+    x_t = np.array([np.cos(0.5), np.sin(0.5)])
+    n = np.array([-x_t[1], x_t[0]])
+    sway = 20e-6 * np.sin(np.pi * t)                       # 0 -> 20 um -> 0
+    across = 0.3e-3 * np.sin(np.pi * t / 2.0)              # the stage: 0 -> 0.3 mm at t = 1 s -> 0
+    stage = np.column_stack([across * n[0], across * n[1], 0 * t])
+    tip_w = np.array([4e-3, -1e-3]) + np.outer(1e-3 * t, x_t) + np.outer(sway, n)
+    tip_o = tip_w - stage[:, :2]
+    zero2 = np.zeros((len(t), 2))
+    gt = Series(t, {"tip": tip_o, "exit": zero2, "tip_angle": 0 * t, "exit_angle": 0 * t, "force": zero2,
+                    "in_contact": np.ones(len(t), bool), "punctured": np.ones(len(t), bool), "stent": 0 * t})
+    true_js = Series(t, {"stage": stage, "joints": np.zeros((len(t), 3))})
+    state = Series(t, {"mode": np.full(len(t), 2), "fault": np.array([""] * len(t)), "rate": 1000 + 0 * t,
+                       "p99": 1e-3 + 0 * t})
+    out = metrics(RunData(gt=gt, true_js=true_js, state=state), vessel_direction=np.array([*x_t, 0.0]))
+    assert out["mode_advance_lateral_error_m"] == pytest.approx(20e-6, rel=1e-3)
+    assert out["mode_advance_stage_travel_m"] == pytest.approx(0.3e-3, rel=1e-3)

@@ -50,6 +50,7 @@ from ctr_msgs.msg import GuideWireObservation
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
+from ctr_common.deadline import NormalPriority
 from ctr_common.inputs import FRAME_O, JointHistory
 from ctr_common.node_util import (DEFAULT_QOS, IMAGE_QOS, ControllerModeWatch, Diagnostics, JointFeed, declare,
                                   SubscriptionFeed, declare_worker_priority, now_seconds, run)
@@ -198,7 +199,9 @@ class VisionNode(Node):
         self._published.append(time.monotonic())
         self._counts["observations"] += 1
         if self.overlay_every and self._counts["observations"] % self.overlay_every == 0:
-            self.pub_overlay.publish(self._overlay(img, header, self.pipeline.calibration_at(stage_xy), res))
+            # at normal priority: the observation's readers (force, the controller's taker, the recorder) run first
+            with NormalPriority():
+                self.pub_overlay.publish(self._overlay(img, header, self.pipeline.calibration_at(stage_xy), res))
             self._counts["overlays"] += 1
 
     @staticmethod
