@@ -11,7 +11,7 @@
    the same compiled loop with an empty tick in a process of its own at the controller's SCHED_FIFO priority, and
    the loop criterion (ctr_common.rt.loop_criterion) of the controller's and the driver's loops against it.
 
-Run: python bench/bench_control.py  [--seconds 20]  (in the project's environment: . .venv/bin/activate)
+Run: python bench/bench_control.py  [--seconds 60]  (in the project's environment: . .venv/bin/activate)
 """
 import argparse
 import math
@@ -191,7 +191,9 @@ def criterion_lines(diag: dict, ref_run, diag_start=None) -> str:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seconds", type=float, default=20.0, help="node loop measurement time [s]")
+    ap.add_argument("--seconds", type=float, default=60.0,
+                    help="node loop measurement time [s] (a minute, as the soak: over 20 s the reference counts 5-7 "
+                         "late ticks and the limit 1.5 x ref + 10 sits at the loop's own count)")
     ap.add_argument("--no-node", action="store_true", help="only the core benchmark")
     args = ap.parse_args()
     core, seed, law_only = bench_core()
