@@ -39,6 +39,7 @@ import reference_loop  # noqa: E402
 
 ROBOT_YAML = ROOT / "ctr_kinematics" / "config" / "robot.yaml"
 CONTROLLER_YAML = ROOT / "ctr_control" / "config" / "controller.yaml"
+RT_CPU = 1  # the CPU of the two 1 kHz processes' compiled and DDS threads (suite.yaml's realtime_cpu)
 DT = 1e-3
 Q0 = np.array([0.0, 0.0, 0.0, 1.0e-3, 0.0, 5.0e-3])
 
@@ -118,11 +119,13 @@ def bench_node(seconds):
     procs = []
     try:
         try:
-            procs.append(start_node("ctr_sim", "driver_node", log_dir=log_dir))
+            # both 1 kHz processes on one CPU, as suite.yaml runs them (realtime_cpu)
+            procs.append(start_node("ctr_sim", "driver_node", parameters={"realtime_cpu": RT_CPU}, log_dir=log_dir))
         except ExecutableNotFound as exc:
             print(f"  (ctr_sim driver_node not found: {exc}; no driver)")
             return None
-        procs.append(start_node("ctr_control", "controller_node", log_dir=log_dir))
+        procs.append(start_node("ctr_control", "controller_node", parameters={"realtime_cpu": RT_CPU},
+                                log_dir=log_dir))
         ctx = rclpy.Context()
         init_rclpy(context=ctx)
         node = rclpy.create_node("bench_control", context=ctx)
@@ -141,8 +144,9 @@ def bench_node(seconds):
         while time.monotonic() - t_start < 30 and not any(s[1] > 900 for s in states):
             ex.spin_once(timeout_sec=0.05)
         t_run = time.monotonic()
-        # the machine's floor over the same seconds: an empty 1 kHz loop above the two (bench/reference_loop.py)
-        ref = reference_loop.Reference(seconds, 20, log_dir)
+        # the machine's floor over the same seconds: an empty 1 kHz loop of the same kind, priority and CPU
+        # (bench/reference_loop.py)
+        ref = reference_loop.Reference(seconds, 20, log_dir, cpu=RT_CPU)   # on the loops' CPU, as they run
         diag.clear()
         while time.monotonic() - t_run < seconds + 1.5:     # the nodes' diagnostics after the reference's end
             ex.spin_once(timeout_sec=0.05)

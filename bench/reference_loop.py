@@ -2,7 +2,7 @@
 a process of its own, at the controller's SCHED_FIFO priority (bench/soak.py and bench_control.py run it beside
 the suite, same run).
 
-    python bench/reference_loop.py --seconds 60 [--priority 20] --out reference.json
+    python bench/reference_loop.py --seconds 60 [--priority 20] [--cpu 1] --out reference.json
 
 The loop is the one the controller and the simulated driver tick on (ctr_common/include/ctr_common/rt.hpp: the
 same clock_nanosleep on absolute CLOCK_MONOTONIC deadlines, same thread priority), with nothing to do: a window,
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -48,16 +49,21 @@ def run_text(what: str, r: dict) -> str:
 
 
 class Reference:
-    """This script as a process beside a measured run: ``Reference(seconds, priority, log_dir)`` starts it,
+    """This script as a process beside a measured run: ``Reference(seconds, priority, log_dir, cpu)`` starts it (cpu:
+    the CPU to run on, that of the loops it is the reference for; None: any),
     ``result(timeout)`` waits for it: (whole_run dict or None, summary text)."""
 
-    def __init__(self, seconds: float, priority: int, log_dir: Path):
+    def __init__(self, seconds: float, priority: int, log_dir: Path, cpu: int | None = None):
         self.priority = int(priority)
+        self.cpu = cpu
         self.out = Path(log_dir) / "reference.json"
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self.out.unlink(missing_ok=True)
-        self.proc = subprocess.Popen([sys.executable, __file__, "--seconds", f"{seconds:.1f}", "--priority",
-                                      str(self.priority), "--out", str(self.out)], stdout=subprocess.PIPE, text=True)
+        cmd = [sys.executable, __file__, "--seconds", f"{seconds:.1f}", "--priority", str(self.priority),
+               "--out", str(self.out)]
+        if cpu is not None:
+            cmd += ["--cpu", str(int(cpu))]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
 
     def result(self, timeout: float):
         try:
@@ -68,7 +74,8 @@ class Reference:
         if not self.out.is_file():
             return None, f"reference loop: no result ({text or 'no output'})"
         doc = json.loads(self.out.read_text())
-        what = f"reference loop (compiled, empty tick, SCHED_FIFO {self.priority}, same run)"
+        where = "" if self.cpu is None else f", CPU {self.cpu}"
+        what = f"reference loop (compiled, empty tick, SCHED_FIFO {self.priority}{where}, same run)"
         return doc["run"], f"{summary(what, doc['windows'])}\n  {run_text(what, doc['run'])}"
 
 
@@ -79,7 +86,11 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, required=True, help="run time [s]")
     ap.add_argument("--priority", type=int, default=20, help="SCHED_FIFO priority [1-99], 0 = normal")
     ap.add_argument("--out", type=Path, required=True, help="where to save the figures (.json)")
+    ap.add_argument("--cpu", type=int, default=None,
+                    help="run on this CPU only (the CPU of the loops it is the reference for); default: any")
     a = ap.parse_args(argv)
+    if a.cpu is not None:
+        os.sched_setaffinity(0, {a.cpu})
     if not a.seconds > 2.0:
         ap.error("--seconds must be > 2")
     loop = ReferenceLoop()
