@@ -885,8 +885,7 @@ class Core {
       // with the contact relief the load falls below the contact detector's threshold while the wire is still
       // through the hole: contact seen in ORIENT or ADVANCE holds until the mode leaves them
       if (m.mode != ORIENT && m.mode != ADVANCE) through_hole_ = false;
-      guided_ = m.mode == ADVANCE && p.contact_guided &&
-                ((p.has_free_orient && (contact.in_contact || through_hole_)) || inserted);
+      guided_ = m.mode == ADVANCE && p.contact_guided && (in_hole() || inserted);
       if (guided_ && !inserted && q_ok) {
         guided_l2_ = q[GUIDE_WIRE];
         has_guided_l2_ = true;
@@ -1025,7 +1024,7 @@ class Core {
       bool known = force.present && force.valid;
       bool free = !contact.update(t, known ? res.force_bound : NAN) && m.mode == ORIENT && !auto_orient;
       if (p.has_relief && contact.in_contact && (m.mode == ORIENT || m.mode == ADVANCE)) through_hole_ = true;
-      free = free && !(p.has_relief && through_hole_);
+      free = free && !through_hole_;
       if (free != free_gains_) {
         free_gains_ = free;
         estimator.gain = free ? p.free_orient.estimator_gain : p.estimator_gain;
@@ -1070,8 +1069,9 @@ class Core {
   }
 
   // the wire through the hole, as far as the tick knows: the contact detector's state, or (with the relief,
-  // which unloads the wire below its threshold) contact seen earlier in this ORIENT / ADVANCE stretch
-  bool in_hole() const { return p.has_free_orient && (contact.in_contact || (p.has_relief && through_hole_)); }
+  // which unloads the wire below its threshold; through_hole_ is set only then) contact seen earlier in this
+  // ORIENT / ADVANCE stretch
+  bool in_hole() const { return p.has_free_orient && (contact.in_contact || through_hole_); }
 
   // The relief's axis [rad]: the wire's exit tangent theta_L1 at A as vision last saw it (the unloaded wire's
   // line through the hole), else `fallback` (the tip angle estimate)
@@ -1097,7 +1097,7 @@ class Core {
       return {0.0, 0.0, 0.0};
     }
     const ForceIn& prev = force_prev_;
-    if (!fresh(prev, 2.0 * p.relief.max_age) || prev.stamp == f.stamp) return {0.0, 0.0, 0.0};
+    if (!fresh(prev, 2.0 * p.relief.max_age)) return {0.0, 0.0, 0.0};  // (the history holds distinct stamps)
     const V3 v1 = contact_relief(f.force, f.cov, axis_angle, p.supervisor.force_z, p.relief);
     const V3 v0 = contact_relief(prev.force, prev.cov, axis_angle, p.supervisor.force_z, p.relief);
     const double dot = v1[0] * v0[0] + v1[1] * v0[1];
@@ -1841,6 +1841,14 @@ SupervisorResult check_py(Supervisor& s, double t, py::handle qdot, py::handle q
 
 #include "ctr_common/rt_bindings.hpp"
 
+// A force estimate from Python: (force (x, y, 0) [N], its 2x2 row-major covariance [N^2]); ValueError naming `what`.
+std::pair<V3, V4> force_and_covariance(py::handle force, py::handle cov, const char* what) {
+  auto f = py::cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(force);
+  auto c = py::cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(cov);
+  if (f.size() < 2 || c.size() != 4) throw py::value_error(std::string(what) + ": need force (2,) and a 2x2 covariance");
+  return {V3{f.data()[0], f.data()[1], 0.0}, V4{c.data()[0], c.data()[1], c.data()[2], c.data()[3]}};
+}
+
 PYBIND11_MODULE(_core, m) {
   m.doc() = "The controller's compiled 1 kHz tick (ctr_control.core, laws, supervisor, backlash, modes bind it).";
   m.attr("GUIDED_RETRACT_MARGIN") = Core::kGuidedRetractMargin;
@@ -2072,19 +2080,12 @@ PYBIND11_MODULE(_core, m) {
            }),
            py::arg("stiffness"), py::arg("time_constant"), py::arg("max_speed"), py::arg("max_age"), py::arg("band"));
   m.def("contact_relief", [](py::handle force, py::handle cov, double axis_angle, double z, const ReliefParams& rp) {
-    auto f = py::cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(force);
-    auto c = py::cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(cov);
-    if (f.size() < 2 || c.size() != 4) throw py::value_error("contact_relief: need force (2,) and a 2x2 covariance");
-    V3 F = {f.data()[0], f.data()[1], 0.0};
-    V4 S = {c.data()[0], c.data()[1], c.data()[2], c.data()[3]};
+    auto [F, S] = force_and_covariance(force, cov, "contact_relief");
     return lst(contact_relief(F, S, axis_angle, z, rp));
   }, py::arg("force"), py::arg("covariance"), py::arg("axis_angle"), py::arg("z"), py::arg("params"));
   m.def("force_upper_bound", [](py::handle force, py::handle cov, double z) {
-    auto f = py::cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(force);
-    auto c = py::cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(cov);
-    if (f.size() < 2 || c.size() != 4) throw py::value_error("force_upper_bound: need force (2,) and a 2x2 covariance");
-    V4 S = {c.data()[0], c.data()[1], c.data()[2], c.data()[3]};
-    return force_upper_bound(f.data()[0], f.data()[1], S, z);
+    auto [F, S] = force_and_covariance(force, cov, "force_upper_bound");
+    return force_upper_bound(F[0], F[1], S, z);
   }, py::arg("force"), py::arg("covariance"), py::arg("z") = 1.645);
 
   py::class_<ModeMachine>(m, "ModeMachine")
