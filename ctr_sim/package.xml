@@ -7,6 +7,7 @@
   <maintainer email="ctr-stent@example.org">ctr-stent developers</maintainer>
   <license>Apache-2.0</license>
 
+  <build_depend>pybind11-dev</build_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>

@@ -1,5 +1,7 @@
 from glob import glob
+from pathlib import Path
 
+from pybind11.setup_helpers import Pybind11Extension
 from setuptools import setup
 
 package_name = "ctr_vision"
@@ -13,8 +15,12 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
     ],
+    # the elastica fit of the centreline (src/wire_fit.cpp; ctr_vision.segment._elastica_fit documents it)
+    ext_modules=[Pybind11Extension("ctr_vision._wire_fit",
+                                   [str(Path(__file__).resolve().parent / "src" / "wire_fit.cpp")],
+                                   cxx_std=17, extra_compile_args=["-O2", "-Wall"])],
     install_requires=["setuptools"],
-    zip_safe=True,
+    zip_safe=False,
     maintainer="ctr-stent developers",
     maintainer_email="ctr-stent@example.org",
     description=open("package.xml").read().split("<description>")[1].split("</description>")[0],

@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from ctr_vision import _wire_fit
+
 __all__ = ["Calibration", "GuideWireSegmenter", "SegmentationResult"]
 
 
@@ -946,14 +948,6 @@ def _kinked_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init, whol
     return a_uv, th0, float(math.atan2(u[1], u[0])), math.sqrt(sse / len(pts)), obs[best].copy(), float(s[-1] - s[best])
 
 
-def _cumtrapz(y: np.ndarray, ds: np.ndarray) -> np.ndarray:
-    """Cumulative trapezoid integral of y (K, ...) over the K - 1 steps ds, starting at 0."""
-    out = np.empty_like(y)
-    out[0] = 0.0
-    np.cumsum(0.5 * (y[1:] + y[:-1]) * ds.reshape((-1,) + (1,) * (y.ndim - 1)), axis=0, out=out[1:])
-    return out
-
-
 def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init=None, iters=10, axial=True):
     """Fit the exact tip-loaded cantilever (no tip moment) to an observed centreline; pixel frame throughout.
 
@@ -977,85 +971,9 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init=Non
     angle [rad, pixel frame] or None (the start then has no load; with it, the transverse load that turns one into
     the other: a Gauss-Newton step fewer on most frames); axial : False fixes beta (the load along the chord) at 0
     and fits the other four parameters.
-    Returns (A [px], theta_A, theta_B [rad, pixel frame], params, rms residual [px]) or None."""
-    if len(obs) < 4:
-        return None
-    t_first = _unit(obs[min(3, len(obs) - 1)] - obs[0])
-    nf = np.array([-face_dir[1], face_dir[0]])
-    tn = float(t_first @ nf)
-    if abs(tn) < 0.5:  # the wire must leave the face at less than 60 deg from its normal
-        return None
-    s0 = max(float((obs[0] - face_point) @ nf) / tn, 0.0)
-    s_obs = _arc_lengths(obs) + s0
-    s_tip = s_obs[-1] + math.hypot(*(tip - obs[-1]))
-    a0 = obs[0] - s0 * t_first
-    knots = np.concatenate([[0.0], s_obs, [s_tip]])
-    arms_k = np.vstack([a0, obs, tip[None, :]])
-    # integration grid: the knots and their mid-points (the arms are linear in between)
-    nk = len(knots)
-    grid = np.empty(2 * nk - 1)
-    grid[0::2], grid[1::2] = knots, 0.5 * (knots[1:] + knots[:-1])
-    arms = np.empty((2 * nk - 1, 2))
-    arms[0::2], arms[1::2] = arms_k, 0.5 * (arms_k[1:] + arms_k[:-1])
-    chord = _unit(tip - a0)
-    # the moment arms along and across the chord, integrated: I_t, I_n on the grid
-    arm_int = _cumtrapz((tip[None, :] - arms) @ np.array([[chord[0], -chord[1]], [chord[1], chord[0]]]),
-                        np.diff(grid))
-    scale = max(s_tip, 1.0) ** 2
-    # theta along the grid = p[2:] @ basis (3 x G: 1, I_t, I_n); arrays below have the grid as their last axis
-    basis = np.vstack([np.ones_like(grid), arm_int.T / scale])
-    m = len(obs) + 1  # residual rows per coordinate: the observations, then B
-    p = np.array([a0[0], a0[1], theta_init, 0.0, 0.0])
-    if tip_theta_init is not None and abs(basis[1, -1]) > 1e-9:
-        # start with the transverse load that turns the exit angle into the tip angle
-        p[3] = math.remainder(tip_theta_init - theta_init, 2.0 * math.pi) / basis[1, -1]
-    target = np.append(obs[:, 0] + 1j * obs[:, 1], tip[0] + 1j * tip[1])  # points as complex numbers u + i v
-    # the Jacobian, transposed: 5 x 2m, the u residuals first, then the v ones
-    jac_t = np.zeros((5, 2 * m))
-    jac_t[0, :m] = 1.0
-    jac_t[1, m:] = 1.0
-    # trapezoid integrals over the two halves of each knot interval h: h / 4 (y0 + 2 y_mid + y1); their
-    # cumulative sums are the integrals at the knots after the first, i.e. at the observations and at B
-    quarter_h = 0.25 * np.diff(knots)
-
-    def residuals(p):
-        """Target minus model at the observations and B (complex, m) and the integrals (3 x m): r(s) = r0 +
-        int exp(i theta) ds, and d r / d p[2 + k] = int i exp(i theta) basis[k] ds."""
-        z = np.exp(1j * (p[2:] @ basis)) * basis
-        cum = np.cumsum((z[:, 0:-1:2] + 2.0 * z[:, 1::2] + z[:, 2::2]) * quarter_h, axis=1)
-        return target - (p[0] + 1j * p[1]) - cum[0], cum
-
-    k = 5 if axial else 4   # without the axial load the last parameter stays 0
-    for _ in range(iters):
-        res, cum = residuals(p)
-        jac_t[2:, :m] = -cum.imag
-        jac_t[2:, m:] = cum.real
-        # normal equations with column scaling (5 x 5, LU; cheaper than an SVD per iteration)
-        jt = jac_t[:k]
-        jtj = jt @ jt.T
-        col = np.sqrt(np.diagonal(jtj)) + 1e-12
-        ok, dp = cv2.solve(jtj / np.outer(col, col), ((jt @ np.concatenate([res.real, res.imag])) / col)[:, None],
-                           flags=cv2.DECOMP_LU)
-        if not ok:
-            return None
-        dp = np.append(dp.ravel() / col, [0.0] * (5 - k))
-        p = p + dp
-        step = np.abs(dp).tolist()
-        if not all(map(math.isfinite, step)):
-            return None
-        # Gauss-Newton gains about three digits per step here (measured: steps ~1, ~1, ~1e-3, ~1e-6 px and rad):
-        # after a step below 0.05 px and 0.005 the next one would change the angles by ~1e-5 rad, so it is not taken
-        if max(step[:2]) < 0.05 and max(step[2:]) < 0.005:
-            break
-    th = p[2:] @ basis
-    res, _ = residuals(p)
-    rms = math.sqrt(float(np.mean(np.abs(res[:-1]) ** 2)) / 2.0)  # at the result, both coordinates of the observations
-    t0 = np.array([np.cos(th[0]), np.sin(th[0])])
-    # intersect the model's start tangent with the face line: r0 + s t0 = face_point + c face_dir
-    cross = float(t0[0] * face_dir[1] - t0[1] * face_dir[0])  # t0 x face_dir
-    if abs(cross) < 0.5:
-        return None
-    rhs = face_point - p[:2]
-    s_face = float(rhs[0] * face_dir[1] - rhs[1] * face_dir[0]) / cross
-    kappa0 = (th[1] - th[0]) / max(grid[1] - grid[0], 1e-9)
-    return p[:2] + s_face * t0, float(th[0] + kappa0 * s_face), float(th[-1]), p, rms
+    Returns (A [px], theta_A, theta_B [rad, pixel frame], params, rms residual [px]) or None.
+    Compiled (src/wire_fit.cpp, the GIL released): the kinked fit runs it about ten times a frame.
+    """
+    t = math.nan if tip_theta_init is None else float(tip_theta_init)
+    return _wire_fit.elastica_fit(np.asarray(obs, float), np.asarray(face_point, float), np.asarray(face_dir, float),
+                                  float(theta_init), np.asarray(tip, float), t, int(iters), bool(axial))

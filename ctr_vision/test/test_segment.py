@@ -126,3 +126,23 @@ def test_elastica_fit_recovers_beam_shapes(rel, n, length):
     assert abs(th_b - (th0 + theta[-1])) < np.radians(0.01)       # pixel frame: same rotation sense as x, y
     if rel == 0.0:
         assert abs(th_b - th_a) < 1e-6                            # zero load: a straight wire
+
+
+def test_elastica_fit_refuses_bad_input():
+    # the compiled fit (src/wire_fit.cpp): wrong shapes are a clear error, non-finite points no result
+    from ctr_vision.segment import _elastica_fit
+    obs = np.stack([np.linspace(10.0, 60.0, 20), np.full(20, 5.0)], axis=1)
+    face, tip = np.array([0.0, 1.0]), np.array([70.0, 5.0])
+    # a straight wire: A where the line meets the face, both angles 0; with the axial load free the normal
+    # equations are singular (no moment arm across the chord), which is no result rather than a guess
+    a, th_a, th_b, _, rms = _elastica_fit(obs, np.array([5.0, 5.0]), face, 0.0, tip, axial=False)
+    assert np.allclose(a, [5.0, 5.0], atol=1e-9) and abs(th_a) < 1e-12 and abs(th_b) < 1e-12 and rms < 1e-9
+    assert _elastica_fit(obs, np.array([5.0, 5.0]), face, 0.0, tip) is None
+    with pytest.raises(ValueError, match="K x 2"):
+        _elastica_fit(obs.T, np.array([5.0, 5.0]), face, 0.0, tip)
+    with pytest.raises(ValueError, match="tip"):
+        _elastica_fit(obs, np.array([5.0, 5.0]), face, 0.0, np.array([1.0, 2.0, 3.0]))
+    bad = obs.copy()
+    bad[7, 1] = np.nan
+    assert _elastica_fit(bad, np.array([5.0, 5.0]), face, 0.0, tip) is None
+    assert _elastica_fit(obs[:3], np.array([5.0, 5.0]), face, 0.0, tip) is None   # fewer than 4 points
