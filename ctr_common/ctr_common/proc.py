@@ -52,3 +52,41 @@ class CpuMeter:
         shares = {name: (self._last[name] - c0) / self.wall_s for name, (_, c0) in self._c0.items()}
         self.total = sum(v for v in shares.values() if v == v)
         return shares
+
+
+def reference_work_s(repeats: int = 5) -> float:
+    """CPU time [s] of the calling thread for one fixed piece of work (the median of ``repeats``): a same-run
+    yardstick for the CPU shares of a run.
+
+    Why: on a shared virtual machine the same suite doing the same work has taken 20-25 % more CPU in some runs
+    than in others, every process alike, with no steal time reported; a share of a core means little without the
+    speed of the core it was measured on.  The work is what the suite's processes do between their system calls:
+    interpreted Python (a loop of float arithmetic and small-list handling) and small numpy operations (3 x 3 to
+    64 x 64), about 30 ms on this project's 2-core development machine.  Compare figures of the same machine
+    only; a larger value means a slower core."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal((64, 64))
+    small = rng.standard_normal((3, 3))
+
+    def work():
+        acc, items = 0.0, []
+        for i in range(200000):
+            acc += (i % 7) * 0.5 - acc * 1e-3
+            items.append(acc)
+            if len(items) > 16:
+                items.pop(0)
+        m = a
+        for _ in range(600):
+            m = np.tanh(m @ a * 0.01)
+            small[:] = np.linalg.inv(small + np.eye(3) * 3.0)
+        return acc + float(m[0, 0]) + float(small[0, 0])
+
+    times = []
+    for _ in range(max(1, int(repeats))):
+        t0 = time.thread_time()
+        work()
+        times.append(time.thread_time() - t0)
+    times.sort()
+    return times[len(times) // 2]

@@ -22,6 +22,8 @@ import numpy as np
 
 from ctr_sim.bringup import CONFIGS, JOYSTICK, Suite, default_params_file, wait_connected
 
+RECORDER_DDS_NICE = -10  # the recorder's DDS receive threads, as the nodes' (ctr_common.deadline.renice_threads)
+
 
 def _share(name: str) -> Path:
     from ament_index_python.packages import get_package_share_directory
@@ -104,8 +106,9 @@ def main(argv=None) -> int:
     from rclpy.node import Node
 
     from ctr_common.bag import Recorder
+    from ctr_common.deadline import renice_threads
     from ctr_common.node_util import init_rclpy
-    from ctr_common.proc import CpuMeter
+    from ctr_common.proc import CpuMeter, reference_work_s
     from ctr_common.testing import isolate_session
     from ctr_sim import report
 
@@ -119,6 +122,7 @@ def main(argv=None) -> int:
     # scripted joystick waiting for joystick/start. A participant that joined while the robot moved stalled the
     # simulated driver's 1 kHz loop for ~335 ms (2 of 5 joins measured), long enough to FAULT the controller on
     # stale joint states (README "Timing").
+    speed = {"start": reference_work_s()}   # the machine's speed before the suite starts, and after it stopped
     suite = Suite(CONFIGS["sim"], a.params or default_params_file(), run_dir / "logs",
                   extra_parameters={JOYSTICK.name: {"wait_for_start": True}})
     init_rclpy()
@@ -147,6 +151,8 @@ def main(argv=None) -> int:
                             best_effort_topics=("measured_js", "servo_jv"),
                             depths={"measured_js": 5000, "servo_jv": 5000, "sim/true_js": 2000},
                             tap_topics=("measured_js", "servo_jv", "sim/true_js"))
+        # the recorder's DDS receive threads (which stamp each message's arrival) at the nodes' nice -10
+        print(f"[demo] recorder: {renice_threads('dds.', RECORDER_DDS_NICE)}", flush=True)
         monitor = Monitor(node)
         start_joystick = node.create_client(Trigger, "joystick/start")
         spinner.start()
@@ -200,6 +206,7 @@ def main(argv=None) -> int:
         node.destroy_node()
         rclpy.shutdown()
         codes = suite.stop()
+        speed["end"] = reference_work_s()
     if failure:
         print(f"[demo] FAILED: {failure}\n[demo] node exit codes {codes}; logs in {run_dir / 'logs'}",
               file=sys.stderr, flush=True)
@@ -225,6 +232,7 @@ def main(argv=None) -> int:
     if cpu_shares is not None:
         summary["cpu_share"] = {k: round(v, 4) for k, v in cpu_shares.items()}
         summary["cpu_share_total"] = round(cpu.total, 4)
+    summary["cpu_reference_work_s"] = {k: round(v, 5) for k, v in speed.items()}
     empty = report.empty_design_topics(run_dir / "bag", images=not a.no_record_images)
     if not summary["bag_complete"]:
         print(f"[demo] the record is INCOMPLETE: messages lost {({t: n for t, n in lost.items() if n})}",

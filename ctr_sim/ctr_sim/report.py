@@ -548,6 +548,11 @@ def write_report(run_dir, summary: dict, figure_paths: list[Path]) -> Path:
                   "|---|---|"]
         lines += [f"| {k} | {v:.3f} |" for k, v in sorted(summary["cpu_share"].items(), key=lambda kv: -(kv[1] or 0))]
         lines.append(f"| **total** | {summary.get('cpu_share_total', float('nan')):.3f} |")
+        ref = summary.get("cpu_reference_work_s") or {}
+        if ref:
+            lines += ["", "The machine's speed in the same run (ctr_common.proc.reference_work_s, CPU time of one "
+                      "fixed piece of work; larger = a slower core): "
+                      + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in ref.items()) + "."]
     if summary.get("latency_chain_s"):
         lines += ["", "## Latency chain from the image's stamp", "", "| link | p50 [ms] | p95 [ms] |", "|---|---|---|"]
         lines += [f"| {k} | {v['p50'] * 1e3:.1f} | {v['p95'] * 1e3:.1f} |"
