@@ -28,6 +28,9 @@ vessel:                        # mock-up channel in agar (seed 000 Sec. 6.2)
   diameter: 1.0e-3             # [m] seed Sec. 6.2
   depth: 0.5e-3                # [m] channel axis below the surface (for the renderer)
   friction_coefficient: 123.9  # v_f [N s/m^2], seed 004 tissue A (agar-like phantom)
+  blockage_depth: null         # [m] an obstacle across the channel this far from the hole along x_T; null: none
+                               # (scene_blocked.yaml: 1 mm, the over-force scene)
+  blockage_stiffness: 500.0    # [N/m] the obstacle's penalty stiffness against the wire's tip (ctr_sim.world)
 bore:                          # exit-angle deficit (seed 000 Sec. 6.1, eq. 28 discussion)
   inner_diameter: 0.25e-3      # angle-tube ID (robot.yaml angle_tube_inner_diameter)
   inner_pair_diameter: 0.2e-3  # stent-pusher OD (robot.yaml stent_pusher_outer_diameter)

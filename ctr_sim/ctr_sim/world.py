@@ -34,6 +34,12 @@ Mechanics (all quasi-static, SI units):
   unknowns (the load P, n and s_H), three equations.  The seed 004 elastic foundation only acts on a deviation
   from the channel axis, which this model does not have; its cutting force is what the puncture threshold
   stands for (no cutting in the lumen).  If the tip comes back out of the hole, the wire is free again.
+* Channel blockage (``vessel.blockage_depth`` d_b [m] from H along x_T, absent or null: none): an obstacle across
+  the lumen that the tip meets once l_in > d_b, a penalty spring of ``vessel.blockage_stiffness`` k_b [N/m]
+  (the obstacle's compliance; the tip penetrates it by the load / k_b).  Its load k_b (l_in - d_b) on the tip,
+  along -x_T, reaches H through the straight inserted part as a compression along the wire, so the axial
+  equation above becomes F . t_H = -v_f v l_in - k_b max(l_in - d_b, 0); tip_force then carries it too
+  (WorldState.blockage_force is the obstacle's share alone).
 * Stent (seed 000 Sec. 6.2): a sleeve on the wire, position sigma = distance of its proximal end from A along the
   wire.  It rides with the wire's material (sigma = l_II + u, u fixed), is pushed, never pulled, by the stent
   pusher whose end is at l_s - l_I from A, and once its proximal end is past the hole it stays in the vessel
@@ -62,6 +68,9 @@ from ctr_kinematics.beam import cantilever_from_load, solve_cantilever
 
 FREE, CONTACT, PUNCTURED = "free", "contact", "punctured"
 ANGLE_TUBE_UNDERSHOOT = 20e-6  # [m] angle_tube below 0 by up to this (PID undershoot at the limit) reads as 0
+# [N/m] default penalty stiffness of a channel blockage (scene.yaml vessel.blockage_stiffness): 0.1 mm of feed
+# against it builds 50 mN, well above the controller's 15 mN force hold
+BLOCKAGE_STIFFNESS = 500.0
 
 
 def _rot(angle: float) -> np.ndarray:
@@ -117,6 +126,8 @@ class Scene:
     stent_initial_position: float  # [m] from A along the wire
     stent_target_depth: float = math.nan  # [m] delivery target: proximal end this far from H along x_T
     stent_target_tolerance: float = math.nan  # [m] accepted |depth - target|
+    blockage_depth: float = math.nan  # [m] an obstacle in the channel this far from H along x_T (nan: none)
+    blockage_stiffness: float = BLOCKAGE_STIFFNESS  # [N/m] its penalty stiffness against the wire's tip
 
     @classmethod
     def from_dict(cls, doc: Mapping, source: str = "scene") -> "Scene":
@@ -150,11 +161,15 @@ class Scene:
                    stent_target_depth=_positive(st, "target_depth", f"{source}: stent", allow_zero=True)
                    if "target_depth" in st else math.nan,
                    stent_target_tolerance=_positive(st, "target_tolerance", f"{source}: stent", allow_zero=True)
-                   if "target_tolerance" in st else math.nan)
+                   if "target_tolerance" in st else math.nan,
+                   blockage_depth=_positive(v, "blockage_depth", f"{source}: vessel", allow_zero=True)
+                   if v.get("blockage_depth") is not None else math.nan,
+                   blockage_stiffness=_positive(v, "blockage_stiffness", f"{source}: vessel", BLOCKAGE_STIFFNESS))
 
     @classmethod
     def from_yaml(cls, path: str) -> "Scene":
-        return cls.from_dict(load_yaml(path), source=str(path))
+        """The scene of a scene YAML file (an overlay resolved, scene_document)."""
+        return cls.from_dict(scene_document(path), source=str(path))
 
     def operator_conditions(self, stent_depth: float) -> dict[str, bool]:
         """What the scripted operator judges from the image (ctr_sim.joystick_script.CONDITIONS), given the
@@ -191,6 +206,7 @@ class WorldState:
     friction_force: float = 0.0  # T [N] along the surface tangent (contact)
     slipping: bool = False
     hole: np.ndarray | None = None  # puncture point H, frame O
+    blockage_force: float = 0.0  # [N] >= 0, the channel blockage's load on the tip, along -x_T (in tip_force too)
     load: tuple = (0.0, 0.0)  # (P, n) of the beam model in the clamp frame at A
     beam_length: float = 0.0  # loaded beam length (l_II, or s_H when punctured) [m]
     mode: str = FREE
@@ -378,7 +394,8 @@ class World:
                           centerline=centerline,
                           angle_tube_centerline=tube, origin_in_world=origin, normal_force=state["normal"],
                           friction_force=state["friction"], slipping=state["slipping"], hole=hole_o,
-                          load=(float(P), float(n)), beam_length=float(beam.length), mode=self.mode)
+                          load=(float(P), float(n)), beam_length=float(beam.length), mode=self.mode,
+                          blockage_force=self.blockage_load(l2 - beam.length) if self.mode == PUNCTURED else 0.0)
 
     # ------------------------------------------------------------------ contact
     def _on_surface(self, direction, A, R, L, surf_p, nrm, scale):
@@ -463,6 +480,15 @@ class World:
         return beam
 
     # ------------------------------------------------------------------ in the vessel
+    def blockage_load(self, inserted_length: float) -> float:
+        """The channel blockage's load [N] (>= 0, on the wire's tip along -x_T) for a wire ``inserted_length`` [m]
+        beyond the hole H along x_T: k_b max(l_in - d_b, 0), k_b = scene.blockage_stiffness [N/m], d_b =
+        scene.blockage_depth [m] (module docstring); 0 without a blockage."""
+        d = self.scene.blockage_depth
+        if not math.isfinite(d):
+            return 0.0
+        return self.scene.blockage_stiffness * max(float(inserted_length) - d, 0.0)
+
     def _solve_punctured(self, A, R, th_e, l2, hole, t):
         sc = self.scene
         l_in_prev = self._last_in[1] if self._last_in else 0.0
@@ -475,10 +501,11 @@ class World:
         scale = 3.0 * self.EI / s0**2
 
         def equations(x):
-            # unknowns (theta_L, n, s_H): the closed-form solve_cantilever (no inner root search, ~7x cheaper
-            # than parametrising by the load); P follows from eq. A9
-            th, n, s_h = float(x[0]), float(x[1]), float(x[2])
-            if not 0.0 < s_h or not abs(th) < math.pi:
+            # unknowns (theta_L, psi = atan n, s_H): the closed-form solve_cantilever (no inner root search, ~7x
+            # cheaper than parametrising by the load); P follows from eq. A9.  psi, not n: a load along the wire
+            # (a blocked tip pushing back) has |n| in the thousands, which the root search cannot scale
+            th, n, s_h = float(x[0]), math.tan(float(x[1])), float(x[2])
+            if not 0.0 < s_h or not abs(th) < math.pi or not abs(float(x[1])) < 0.5 * math.pi:
                 return None, None
             try:
                 beam = solve_cantilever(s_h, self.EI, th, n)
@@ -487,14 +514,14 @@ class World:
             tip = A + R @ beam.tip
             f = R @ (beam.P * np.array([-n, 1.0]))
             tang = R @ np.array([math.cos(th), math.sin(th)])
-            f_axial = -sc.vessel_friction * v * max(l2 - s_h, 0.0)
+            f_axial = -sc.vessel_friction * v * max(l2 - s_h, 0.0) - self.blockage_load(l2 - s_h)
             return np.array([*((tip - hole) / s0), (f @ tang - f_axial) / scale]), beam
 
         def fun(x):
             r, _ = equations(x)
             return np.full(3, 10.0) if r is None else r
 
-        x0 = np.array([self._hole_theta, self._load[1], s0])
+        x0 = np.array([self._hole_theta, math.atan(self._load[1]), s0])
         best = None
         for guess in (x0, np.array([0.1, 0.0, s0]), np.array([-0.1, 0.0, s0])):
             sol = root(fun, guess, method="hybr", options={"xtol": 1e-14, "maxfev": 600})
@@ -517,3 +544,32 @@ class World:
 
 def default_scene_path() -> str:
     return os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config", "scene.yaml")
+
+
+def _merge(base: Mapping, over: Mapping) -> dict:
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merge(out[key], value) if isinstance(value, Mapping) and isinstance(out.get(key), Mapping) \
+            else value
+    return out
+
+
+def scene_document(path: str, _seen: tuple = ()) -> dict:
+    """The document of a scene YAML file with its overlay resolved: a top-level ``base: <file>`` (relative to the
+    file's folder) is that scene's document with this file's mappings merged into it key by key (a value that is
+    not a mapping replaces the base's).  ValueError for a missing or cyclic base or a top level that is no
+    mapping."""
+    path = os.path.abspath(str(path))
+    if path in _seen:
+        raise ValueError(f"{path}: scene overlay cycle through {' -> '.join(_seen)}")
+    doc = load_yaml(path)
+    if not isinstance(doc, Mapping):
+        raise ValueError(f"{path}: top level must be a mapping")
+    base = doc.get("base")
+    if base is None:
+        return dict(doc)
+    base_path = os.path.join(os.path.dirname(path), str(base))
+    if not os.path.isfile(base_path):
+        raise ValueError(f"{path}: base scene {base_path} does not exist")
+    over = {k: v for k, v in doc.items() if k != "base"}
+    return _merge(scene_document(base_path, _seen + (path,)), over)

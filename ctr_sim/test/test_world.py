@@ -200,3 +200,46 @@ def test_delivered_stent_stays_in_the_vessel_when_the_wire_is_withdrawn():
     # moving the robot away does not move the stent
     st = w.update({**q, "guide_wire": 3e-3, "stage_y": 1e-3})
     np.testing.assert_allclose(st.stent_point + st.origin_in_world[:2], stent_w, atol=1e-15)
+
+
+def test_blocked_channel_pushes_back_on_the_tip():
+    """A blockage d_b beyond the hole: nothing until the tip reaches it, then k_b (l_in - d_b) on the tip, carried
+    to H as a compression along the wire there (the independent elastica's end tangent), in tip_force too."""
+    sc, w, st, q = punctured_world()
+    st = w.update({**q, "guide_wire": 5.2e-3})
+    l_in0 = float((st.tip - st.hole) @ sc.vessel_direction)
+    k_b = 400.0
+    blocked = dataclasses.replace(sc, blockage_depth=l_in0 + 0.1e-3, blockage_stiffness=k_b)
+    sc2, w2, st2, q2 = punctured_world()
+    w2.scene = blocked
+    seen = []
+    for l2 in np.linspace(5.2e-3, 5.32e-3, 13):   # the 5 mm wire's load turns along it: the beam model's domain
+        st2 = w2.update({**q2, "guide_wire": l2})
+        assert st2.punctured
+        l_in = float((st2.tip - st2.hole) @ blocked.vessel_direction)
+        want = k_b * max(l_in - blocked.blockage_depth, 0.0)
+        assert st2.blockage_force == pytest.approx(want, rel=1e-9, abs=1e-12)
+        end = elastica(st2.exit, st2.exit_angle, st2.beam_length, st2.tip_force)(st2.beam_length)
+        t_h = np.array([math.cos(end[2]), math.sin(end[2])])
+        assert float(st2.tip_force @ t_h) == pytest.approx(-want, abs=1e-7)   # no friction without t
+        assert np.hypot(*st2.tip_force) >= want - 1e-9
+        seen.append(want)
+    assert seen[0] == 0.0 and seen[-1] > 0.005        # 20 um fed past it: 6 mN (the 5 mm wire's bow takes 5 um)
+
+
+def test_scene_overlay_and_blockage_parameters():
+    from ctr_sim.world import scene_document
+
+    base = Scene.from_yaml(default_scene_path())
+    assert math.isnan(base.blockage_depth) and base.blockage_stiffness > 0
+    blocked_path = default_scene_path().replace("scene.yaml", "scene_blocked.yaml")
+    blocked = Scene.from_yaml(blocked_path)
+    assert blocked.blockage_depth == pytest.approx(1.0e-3)
+    assert blocked.blockage_stiffness == pytest.approx(500.0)
+    for f in dataclasses.fields(Scene):   # everything else is scene.yaml's
+        if not f.name.startswith("blockage"):
+            np.testing.assert_array_equal(getattr(blocked, f.name), getattr(base, f.name))
+    assert scene_document(blocked_path)["procedure"] == scene_document(default_scene_path())["procedure"]
+    with pytest.raises(ValueError, match="blockage_depth"):
+        Scene.from_dict({**yaml.safe_load(open(default_scene_path())),
+                         "vessel": {**yaml.safe_load(open(default_scene_path()))["vessel"], "blockage_depth": -1.0}})
