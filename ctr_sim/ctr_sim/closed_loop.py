@@ -68,7 +68,7 @@ from .axes import StageDriverModel, load_axes
 from .joystick_script import JoystickScript, WatchfulPlayer
 from .render import (ImageDefects, MicroscopeRenderer, Scene as RenderScene, Stent, Tissue, Vessel,
                      polyline_arc_length)
-from .world import Scene, World, default_scene_path
+from .world import Scene, World, default_scene_path, scene_document
 
 _HERE = os.path.dirname(os.path.abspath(__file__))
 _SIM_CONFIG = os.path.join(os.path.dirname(_HERE), "config")
@@ -205,7 +205,9 @@ class ClosedLoopLog:
     stent_world (n, 2) the stent's proximal end in W [m]; hole_world (n, 2) the puncture H in W (nan before);
     tip_reference, tip_estimate (n, 3) W0 = W [m];
     tip_angle_estimate [rad]; force_bound [N] (the supervisor's upper bound); observations: ObservationRecord
-    list; events: (t, text) of mode requests and faults; fault: the first fault reason ('' if none)."""
+    list; events: (t, text) of mode requests and faults; reasons: (t, text) of controller/state's fault text
+    (holds, refusals, saturations; what the operator reads) at each change; fault: the first fault reason ('' if
+    none)."""
 
     t: np.ndarray
     mode: np.ndarray
@@ -230,6 +232,7 @@ class ClosedLoopLog:
     force_bound: np.ndarray
     observations: list = field(default_factory=list)
     events: list = field(default_factory=list)
+    reasons: list = field(default_factory=list)
     fault: str = ""
     images: list = field(default_factory=list)
 
@@ -270,7 +273,8 @@ class ClosedLoopLog:
 
 class ClosedLoop:
     """ClosedLoop(robot=None, scene=None, params=None): robot a StentRobot (default robot.yaml), scene a
-    ctr_sim.world.Scene or a path (default scene.yaml), params ClosedLoopParams.  ``run(source, duration)``."""
+    ctr_sim.world.Scene or a path (default scene.yaml), params ClosedLoopParams.  ``run(source, duration)``;
+    ``state`` the world's latest update (ctr_sim.world.WorldState; None before a run)."""
 
     def __init__(self, robot: StentRobot | None = None, scene=None, params: ClosedLoopParams | None = None):
         self.p = p = params or ClosedLoopParams()
@@ -284,6 +288,7 @@ class ClosedLoop:
             sc = dataclasses.replace(sc, deficit_gain=0.0)
         self.scene = sc
         self.world = World(self.robot, sc)
+        self.state = None
         axes = load_axes(robot_yaml, p.driver_yaml)
         if not p.backlash:
             axes = [dataclasses.replace(a, backlash=0.0) for a in axes]
@@ -439,7 +444,7 @@ class ClosedLoop:
         self._images = log.images
         names = list(JOINT_NAMES)
         drv, core, world = self.driver, self.core, self.world
-        st = world.update(drv.true_positions(), 0.0)
+        st = self.state = world.update(drv.true_positions(), 0.0)
         pending = deque()
         obs_in = force_in = jac_in = None
         cmd = None
@@ -469,6 +474,8 @@ class ClosedLoop:
             qdot, cs = core.step(t, ControllerInputs(joints=q_enc, joints_stamp=t, observation=obs_in,
                                                      force=force_in, command=cmd, jacobian=jac_in))
             seen["mode"] = int(cs.mode)     # controller/state's mode and fault text (controller_node)
+            if cs.fault_text() != seen["text"]:
+                log.reasons.append((t, cs.fault_text()))
             seen["text"] = cs.fault_text()
             if cs.fault and not log.fault:
                 log.fault = cs.fault
@@ -499,7 +506,7 @@ class ClosedLoop:
             drv.step(DT)
             t1 = (k + 1) * DT
             if (k + 1) % every_world == 0 or (k + 1) % every_cam == 0:
-                st = world.update(drv.true_positions(), t1)
+                st = self.state = world.update(drv.true_positions(), t1)
             if (k + 1) % every_cam == 0:
                 pending.append(self._frame(st, drv.measured()["position"], t1, frame, log))
                 frame += 1
@@ -569,8 +576,7 @@ def procedure_settings(scene_yaml: str | None = None) -> dict:
     """The ``procedure`` and stent-target entries of scene.yaml: initial_joints (joint -> m), camera_origin_px
     (u, v) [px] or None, target_depth and target_tolerance [m] (the stent's proximal end from the hole along x_T)."""
     path = scene_yaml or default_scene_path()
-    with open(path, encoding="utf-8") as fh:
-        doc = yaml.safe_load(fh) or {}
+    doc = scene_document(path)
     proc = doc.get("procedure") or {}
     scene = Scene.from_dict(doc, source=str(path))    # the stent target as the world judges delivery by it
     out = dict(initial_joints={k: float(v) for k, v in (proc.get("initial_joints") or {}).items()},
@@ -592,17 +598,22 @@ def demo_operator(script: JoystickScript) -> WatchfulPlayer:
 
 
 def run_procedure(script: str = DEMO_JOYSTICK_YAML, scene_yaml: str | None = None, duration: float | None = None,
-                  watchful: bool = True, **overrides) -> tuple[ClosedLoop, ClosedLoopLog]:
+                  watchful: bool = True, stop=None, **overrides) -> tuple[ClosedLoop, ClosedLoopLog]:
     """The scripted stent delivery (demo_joystick.yaml) in the harness, from scene.yaml's ``procedure`` start
-    (initial joints, camera placement).  watchful: play it with the demo's operator (demo_operator), else as a
-    time-based script.  overrides: ClosedLoopParams fields.  duration default: the script's plus the
-    operator's pause budget (max_pause_s), after which it gives up (everything released, the script at its end)."""
+    (initial joints, camera placement; scene_yaml default scene.yaml, e.g. scene_blocked.yaml).  watchful: play it
+    with the demo's operator (demo_operator), else as a time-based script.  stop: optional function
+    (ClosedLoop) -> bool, asked at every joystick sample; true ends the run there (e.g. on a true load far past
+    any limit, before the world leaves its model's domain).  overrides: ClosedLoopParams fields.  duration
+    default: the script's plus the operator's pause budget (max_pause_s), after which it gives up (everything
+    released, the script at its end)."""
     js = JoystickScript.from_yaml(script)
     ps = procedure_settings(scene_yaml)
     kw = dict(initial_joints=ps["initial_joints"], camera_origin_px=ps["camera_origin_px"])
     kw.update(overrides)
     cl = ClosedLoop(scene=scene_yaml or default_scene_path(), params=ClosedLoopParams(**kw))
+    extra = (lambda: False) if stop is None else (lambda: bool(stop(cl)))
     if not watchful:
-        return cl, cl.run(js, duration or js.duration)
+        return cl, cl.run(js, duration or js.duration, until=extra)
     player = demo_operator(js)
-    return cl, cl.run(player, duration or js.duration + player.max_pause_s, until=lambda: player.t >= js.duration)
+    return cl, cl.run(player, duration or js.duration + player.max_pause_s,
+                      until=lambda: player.t >= js.duration or extra())

@@ -48,6 +48,8 @@ class RunData:
     force: Series | None = None
     state: Series | None = None
     servo_t: np.ndarray | None = None
+    servo_feed: np.ndarray | None = None  # (n, 2) servo_jv guide_wire, stent_pusher velocity [m/s] at servo_t
+    force_arrival: np.ndarray | None = None  # bag receive time [s] of each force estimate (force's order)
     diag: dict[str, dict[str, str]] = field(default_factory=dict)  # last key/values per status name
     frames: list = field(default_factory=list)  # (t, image array) samples
     topics: dict[str, int] = field(default_factory=dict)
@@ -97,13 +99,14 @@ def load_run(bag_path, frame_times=None) -> RunData:
                                     tip_angle=m.tip_angle, exit_angle=m.exit_angle, confidence=m.confidence))
         elif topic == "/force/estimate":
             rows["force"].append(dict(t=_t(m.header), valid=m.valid, magnitude=m.magnitude,
-                                      force=[m.force.x, m.force.y], cov=list(m.covariance)))
+                                      force=[m.force.x, m.force.y], cov=list(m.covariance), arrival=_t_ns * 1e-9))
         elif topic == "/controller/state":
             rows["state"].append(dict(t=_t(m.header), mode=m.mode, rate=m.loop_rate, p99=m.loop_period_p99,
                                       ref=[m.tip_reference.x, m.tip_reference.y],
                                       est=[m.tip_estimate.x, m.tip_estimate.y], fault=m.fault))
         elif topic == "/servo_jv":
-            servo.append(_t(m.header))
+            vel = dict(zip(m.name, m.velocity))
+            servo.append((_t(m.header), vel.get("guide_wire", np.nan), vel.get("stent_pusher", np.nan)))
         elif topic == "/diagnostics":
             for st in m.status:
                 run.diag[st.name] = {kv.key: kv.value for kv in st.values} | {"_message": st.message}
@@ -117,7 +120,12 @@ def load_run(bag_path, frame_times=None) -> RunData:
     for k, attr in names.items():
         if rows[k]:
             setattr(run, attr, _stack(rows[k]))
-    run.servo_t = np.sort(np.array(servo)) if servo else None
+    if servo:
+        sv = np.array(servo)
+        sv = sv[np.argsort(sv[:, 0], kind="stable")]
+        run.servo_t, run.servo_feed = sv[:, 0], sv[:, 1:]
+    if run.force is not None:
+        run.force_arrival = run.force.v.pop("arrival")
     run.frames = images
     run.latency = {k: np.asarray(v) for k, v in latency.items()}
     return run
@@ -286,6 +294,75 @@ def contact_figures(run: RunData, ivs) -> dict:
         if ok.any():
             rel = np.abs(run.force.v["magnitude"][sel][ok] - mag_true[ok]) / mag_true[ok]
             out["force_magnitude_error_p95_rel_by_mode"][name] = float(np.percentile(rel, 95))
+    return out
+
+
+def overforce_figures(used_t, force, cov, tick_t, feed_qdot, true_force, limit: float, z: float) -> dict:
+    """The over-force scene's figures (issue 19 acceptance 3): did the feed stop whenever the force estimate's
+    95 % upper bound reached the limit, and how large did the true load get?
+
+    used_t (m,) [s]: when each estimate could first be used by the control tick (the harness: its delivery; a
+    bag: its arrival at the recorder), in time order; force (m, 2) [N] frame O and cov (m, 2, 2) [N^2] of each
+    (rows with a non-finite entry, invalid estimates, are skipped); only the estimates to which ``limit`` [N]
+    applies (pass those used in ADVANCE, the mode that feeds).  The bound is the supervisor's own formula,
+    ctr_control.supervisor.force_upper_bound(F, S, z) = |F| + z sqrt(u^T S u).
+    tick_t (n,) [s] the control ticks (the harness's ticks; a bag's servo_jv stamps), feed_qdot (n, 2) [m/s]
+    their commanded guide_wire and stent_pusher velocities; true_force (k, 2) [N] the ground-truth load over the
+    run (frame O; ctr_sim.world tip_force).
+
+    Returns overforce_crossings: (used_t [s], bound [N], stop cycles) of each estimate whose bound >= limit, the
+    stop cycles counted from the first tick at or after used_t to the first whose two feed commands are both zero
+    (0: that tick already is; None: the feed never stops); overforce_crossing_t_s, overforce_crossing_bound_n:
+    the first of them (nan: none); overforce_stop_cycles: the largest stop delay over them (None when one never
+    stops or there is none); overforce_true_max_n: the largest |true load| (nan without truth)."""
+    from ctr_control.supervisor import force_upper_bound
+
+    out = {"overforce_crossings": [], "overforce_crossing_t_s": float("nan"),
+           "overforce_crossing_bound_n": float("nan"), "overforce_stop_cycles": None,
+           "overforce_true_max_n": float("nan")}
+    tf = np.asarray(true_force, float).reshape(-1, 2)
+    if tf.size:
+        out["overforce_true_max_n"] = float(np.max(np.hypot(tf[:, 0], tf[:, 1])))
+    tick_t = np.asarray(tick_t, float)
+    zero = np.all(np.asarray(feed_qdot, float).reshape(-1, 2) == 0.0, axis=1)
+    for t, f, c in zip(np.asarray(used_t, float), np.asarray(force, float).reshape(-1, 2),
+                       np.asarray(cov, float).reshape(-1, 2, 2)):
+        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(c))):
+            continue
+        bound = float(force_upper_bound(f, c, z))
+        if bound >= limit:
+            k0 = int(np.searchsorted(tick_t, t - 1e-9))
+            stopped = np.flatnonzero(zero[k0:])
+            out["overforce_crossings"].append((float(t), bound, int(stopped[0]) if stopped.size else None))
+    if out["overforce_crossings"]:
+        out["overforce_crossing_t_s"], out["overforce_crossing_bound_n"], _ = out["overforce_crossings"][0]
+        cycles = [c for _, _, c in out["overforce_crossings"]]
+        out["overforce_stop_cycles"] = None if None in cycles else max(cycles)
+    return out
+
+
+def overforce_summary(run: RunData, limit: float, z: float) -> dict:
+    """overforce_figures for a demo bag: the force estimates that arrived in ADVANCE (controller/state's mode at
+    their arrival), each at its arrival time (the earliest tick that can have used it), against servo_jv's feed
+    commands by their stamps and the ground-truth load; plus overforce_reason, the first controller/state text
+    naming the tip-force hold at or after the first crossing ('' if none).  limit [N], z: the supervisor's
+    force_limit and force_z.  {} when the bag lacks the estimates, the controller's state or servo_jv."""
+    if run.force is None or run.state is None or run.servo_t is None or run.force_arrival is None:
+        return {}
+    arrival = run.force_arrival
+    order = np.argsort(arrival, kind="stable")
+    idx = np.clip(np.searchsorted(run.state.t, arrival[order], side="right") - 1, 0, len(run.state.t) - 1)
+    adv = run.state.v["mode"][idx] == 2
+    valid = run.force.v["valid"].astype(bool)[order] & adv
+    sel = order[valid]
+    out = overforce_figures(arrival[sel], run.force.v["force"][sel], run.force.v["cov"][sel].reshape(-1, 2, 2),
+                            run.servo_t, run.servo_feed,
+                            run.gt.v["force"] if run.gt is not None else np.zeros((0, 2)), limit, z)
+    t_cross = out["overforce_crossing_t_s"]
+    out["overforce_reason"] = next((str(text) for t, text in zip(run.state.t, run.state.v["fault"])
+                                    if t >= t_cross - 1e-3 and "tip force hold" in str(text)), "") \
+        if np.isfinite(t_cross) else ""
+    out["overforce_crossings"] = [(round(t, 4), round(b, 5), c) for t, b, c in out["overforce_crossings"]]
     return out
 
 
@@ -519,12 +596,16 @@ CONTACT_KEYS = ("contact_force_true_mean_n", "contact_force_true_max_n", "force_
                 "force_magnitude_error_p95_rel_by_mode", "force_contact_frames")
 
 
+OVERFORCE_KEYS = ("overforce_crossings", "overforce_crossing_t_s", "overforce_crossing_bound_n",
+                  "overforce_stop_cycles", "overforce_true_max_n", "overforce_reason")
+
+
 def write_report(run_dir, summary: dict, figure_paths: list[Path]) -> Path:
     """report.md with the summary table and the figures."""
     run_dir = Path(run_dir)
     lines = ["# ctr-stent demo run", "", f"Run folder: `{run_dir}`", "", "| figure | value |", "|---|---|"]
     tables = ("mode_timeline", "supervisor_reasons_s", "supervisor_reasons_first_s", "cpu_share", "latency_chain_s",
-              "bag_messages_lost", *CONTACT_KEYS)
+              "bag_messages_lost", *CONTACT_KEYS, *OVERFORCE_KEYS)
     for k, v in summary.items():
         if k in tables:
             continue
@@ -536,6 +617,22 @@ def write_report(run_dir, summary: dict, figure_paths: list[Path]) -> Path:
                   ["**The bag is incomplete** (the procedure's own figures above come from the live run where the "
                    "bag lacks them). Messages lost per topic:", "", "| topic | lost |", "|---|---|"]
                   + [f"| {t} | {n} |" for t, n in sorted(lost.items())])
+    if "overforce_true_max_n" in summary:
+        cycles = summary.get("overforce_stop_cycles")
+        lines += ["", "## Over-force scene (the channel blocked)", "",
+                  "Each force estimate that arrived in ADVANCE with its 95 % upper bound (the supervisor's formula) at "
+                  "or above the force limit, and how many control cycles (servo_jv samples from its arrival) until "
+                  "both feed commands were zero; the true load is the ground truth's largest |tip force| of the run.",
+                  "", "| figure | value |", "|---|---|",
+                  f"| first crossing at [s] | {summary.get('overforce_crossing_t_s', float('nan')):.3f} |",
+                  f"| its bound [mN] | {summary.get('overforce_crossing_bound_n', float('nan')) * 1e3:.2f} |",
+                  f"| stop delay, largest [cycles] | {'never stopped or no crossing' if cycles is None else cycles} |",
+                  f"| true load, largest [mN] | {summary.get('overforce_true_max_n', float('nan')) * 1e3:.2f} |",
+                  f"| the controller's reason | {summary.get('overforce_reason') or '-'} |"]
+        crossings = summary.get("overforce_crossings") or []
+        if crossings:
+            lines += ["", "| estimate arrived [s] | bound [mN] | feed stopped after [cycles] |", "|---|---|---|"]
+            lines += [f"| {t:.3f} | {b * 1e3:.2f} | {c} |" for t, b, c in crossings]
     if any(summary.get(k) for k in CONTACT_KEYS):
         modes = sorted({m for k in CONTACT_KEYS for m in (summary.get(k) or {})})
         lines += ["", "## After the puncture, per mode", "", "| figure | " + " | ".join(modes) + " |",

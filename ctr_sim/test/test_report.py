@@ -143,3 +143,25 @@ def test_advance_lateral_error_and_stage_travel():
     out = metrics(RunData(gt=gt, true_js=true_js, state=state), vessel_direction=np.array([*x_t, 0.0]))
     assert out["mode_advance_lateral_error_m"] == pytest.approx(20e-6, rel=1e-3)
     assert out["mode_advance_stage_travel_m"] == pytest.approx(0.3e-3, rel=1e-3)
+
+
+def test_overforce_figures_time_the_stop_from_each_crossing():
+    """Hand-made numbers: the bound |F| + 1.645 sigma of an estimate of 14 mN with sigma 1 mN along it is
+    15.645 mN (>= 15 mN), of 12 mN with 1 mN 13.645 mN (below); the feed commands go to zero one tick after the
+    first crossing's tick, and a later crossing finds them zero already."""
+    from ctr_sim.report import overforce_figures
+
+    ticks = np.arange(0.0, 1.0, 1e-3)
+    feed = np.full((ticks.size, 2), 4e-4)
+    feed[501:, :] = 0.0
+    feed[520:540, 1] = 1e-4          # one of the two feed joints still moving: not stopped
+    cov = np.diag([1e-6, 4e-6])
+    out = overforce_figures([0.2, 0.5, 0.52], [[0.012, 0.0], [0.014, 0.0], [0.0, 0.014]],
+                            [cov, cov, cov], ticks, feed, [[0.0, 0.0], [0.003, -0.004]], 0.015, 1.645)
+    assert out["overforce_crossing_t_s"] == pytest.approx(0.5)
+    assert out["overforce_crossing_bound_n"] == pytest.approx(0.014 + 1.645e-3)
+    # the third estimate: sigma 2 mN along y, bound 17.29 mN; the feed is moving on its tick and stops 20 later
+    assert [c for _, _, c in out["overforce_crossings"]] == [1, 20]
+    assert out["overforce_stop_cycles"] == 20 and out["overforce_true_max_n"] == pytest.approx(0.005)
+    none = overforce_figures([0.2], [[0.012, 0.0]], [cov], ticks, feed, [[0.0, 0.0]], 0.015, 1.645)
+    assert np.isnan(none["overforce_crossing_t_s"]) and none["overforce_stop_cycles"] is None
