@@ -6,6 +6,7 @@ PY := $(VENV)/bin/python
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PYTHONDONTWRITEBYTECODE := 1
 PYTEST_ARGS ?=
+SCENE ?=
 
 .PHONY: setup test test-fast lint demo bench soak lock clean
 
@@ -26,8 +27,9 @@ test-fast: setup lint
 lint: setup
 	@$(VENV)/bin/ruff check .
 
+# SCENE=NAME: share/ctr_sim/config/scene_NAME.yaml instead of scene.yaml (SCENE=blocked: the over-force scene)
 demo: setup
-	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python -m ctr_sim.demo
+	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python -m ctr_sim.demo $(if $(SCENE),--scene $(SCENE))
 
 bench: setup
 	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python tools/run_bench.py

@@ -13,8 +13,9 @@ far beyond, ctr_sim.world).
 
 KNOWN GAP (docs/limitations.md "An axial load does not show in the wire's shape"): the image-based estimate does
 not see the blockage's load.  It pushes along the wire, which between the clamp and the hole is straight (the
-contact relief straightens it) and 0.6 N from buckling: its shape does not change, the through-hole fit reads
-"no contact" (a known zero force) at every true load, the bound never reaches the limit and the feed goes on.
+contact relief straightens it, to 0.7 um of its chord) and 0.67 N from buckling: 20 mN along it change its shape
+by 0.016 um, the through-hole fit reads "no contact" (a known zero force) or fails, the bound never reaches the
+limit after the tip meets the obstacle and the feed goes on.
 The tests below state the acceptance and are expected to fail (strict) until a sensor that sees the feed's axial
 load closes the gap; print the figures with pytest -s."""
 import math

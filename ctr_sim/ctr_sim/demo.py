@@ -5,6 +5,13 @@ playing share/ctr_sim/config/demo_joystick.yaml), records every topic into runs/
 prints progress, and when the script has finished writes runs/<timestamp>/{summary.json, report.md, *.png} and a
 summary table. Exit code 0 when the stent was delivered and no node failed.
 
+``--scene`` picks the tissue scene (default share/ctr_sim/config/scene.yaml): a name NAME for
+share/ctr_sim/config/scene_NAME.yaml (``--scene blocked``: the over-force scene, the channel blocked 1 mm beyond
+the hole) or a path; the microscope node (the world) and the scripted joystick get it.  With a channel blockage
+the stent cannot be delivered; summary.json then holds the over-force figures (ctr_sim.report.overforce_summary)
+and the exit code is 0 when every estimate at the force limit stopped the feed within 2 control cycles and the
+true load stayed below 20 mN.
+
 Runs in a ROS_DOMAIN_ID of its own (reserved like a test session's) with LOCALHOST discovery.
 """
 from __future__ import annotations
@@ -29,11 +36,29 @@ def _share(name: str) -> Path:
     return Path(get_package_share_directory("ctr_sim")) / "config" / name
 
 
+def scene_path(scene: str | None) -> Path:
+    """The scene YAML of ``--scene``: None = share/ctr_sim/config/scene.yaml, a name NAME (no '/', no '.yaml') =
+    share/ctr_sim/config/scene_NAME.yaml, else a path.  FileNotFoundError when it does not exist."""
+    if not scene:
+        path = _share("scene.yaml")
+    elif "/" not in scene and not scene.endswith(".yaml"):
+        path = _share(f"scene_{scene}.yaml")
+    else:
+        path = Path(scene).resolve()
+    if not path.is_file():
+        raise FileNotFoundError(f"scene {scene!r}: {path} does not exist")
+    return path
+
+
+OVERFORCE_TRUE_BOUND = 0.020   # [N] issue 19: the true load must stay below it in the over-force scene
+OVERFORCE_STOP_CYCLES = 2      # control cycles from the bound's crossing to the feed's stop (issue 19)
+
+
 def _vessel_direction(scene_path: Path):
-    import yaml
+    from ctr_sim.world import scene_document
 
     try:
-        d = yaml.safe_load(scene_path.read_text())["vessel"]["direction"]
+        d = scene_document(scene_path)["vessel"]["direction"]
         v = np.asarray(d, float)
         return v / np.linalg.norm(v)
     except Exception:  # noqa: BLE001 - the report then uses the measured direction of travel
@@ -88,6 +113,8 @@ class Monitor:
         s += f"  loop {self.rate:6.1f} Hz p99 {self.p99 * 1e3:.3f} ms"
         if self.mode == 3 and self.fault:
             s += f"  FAULT: {self.fault}"
+        elif "tip force hold" in self.fault:   # what the operator is told when the force estimate stops the robot
+            s += "  HOLD: " + next(r for r in self.fault.split("; ") if "tip force hold" in r)
         return s
 
 
@@ -97,7 +124,13 @@ def main(argv=None) -> int:
     p.add_argument("--params", type=Path, help="suite parameters (default share/ctr_sim/config/suite.yaml)")
     p.add_argument("--timeout", type=float, default=170.0, help="give up after S seconds of procedure")
     p.add_argument("--no-record-images", action="store_true", help="leave microscope images out of the bag")
+    p.add_argument("--scene", help="tissue scene: NAME for share/ctr_sim/config/scene_NAME.yaml (blocked: the "
+                                   "over-force scene) or a path (default scene.yaml)")
     a = p.parse_args(sys.argv[1:] if argv is None else argv)
+    scene = scene_path(a.scene)
+    from ctr_sim.world import Scene
+
+    blocked = np.isfinite(Scene.from_yaml(str(scene)).blockage_depth)
 
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -119,8 +152,10 @@ def main(argv=None) -> int:
     # scripted joystick waiting for joystick/start. A participant that joined while the robot moved stalled the
     # simulated driver's 1 kHz loop for ~335 ms (2 of 5 joins measured), long enough to FAULT the controller on
     # stale joint states (README "Timing").
+    print(f"[demo] scene {scene}", flush=True)
     suite = Suite(CONFIGS["sim"], a.params or default_params_file(), run_dir / "logs",
-                  extra_parameters={JOYSTICK.name: {"wait_for_start": True}})
+                  extra_parameters={JOYSTICK.name: {"wait_for_start": True, "scene_yaml": str(scene)},
+                                    "ctr_microscope": {"scene_yaml": str(scene)}})
     init_rclpy()
     node = Node("ctr_demo")
     executor = SingleThreadedExecutor()
@@ -209,8 +244,16 @@ def main(argv=None) -> int:
     frame_times = [t for t, _ in monitor.mode_changes][:4] + [monitor.mode_changes[-1][0] + 1.0] \
         if monitor.mode_changes else None
     run = report.load_run(run_dir / "bag", frame_times=frame_times)
-    x_t = _vessel_direction(_share("scene.yaml"))
+    x_t = _vessel_direction(scene)
     summary = report.metrics(run, vessel_direction=x_t, wall_time_s=time.monotonic() - t_wall0)
+    summary["scene"] = str(scene)
+    if blocked:
+        from ctr_common.node_util import share_file
+        from ctr_control.core import CoreParams
+
+        # the controller node's own limits (its core_config default; suite.yaml sets none)
+        sup = CoreParams.from_yaml(share_file("ctr_control", "config", "controller.yaml")).supervisor
+        summary.update(report.overforce_summary(run, sup.force_limit, sup.force_z))
     summary["node_exit_codes"] = codes
     # the record: what the recorder never received, per topic (the publishers' sequence numbers); an incomplete bag
     # is reported as such, and the procedure's outcome then comes from the live run, not from the bag
@@ -233,6 +276,17 @@ def main(argv=None) -> int:
     if empty and not failure:
         failure = f"the bag holds no message of {', '.join(empty)}"
         print(f"[demo] FAILED: {failure}", file=sys.stderr, flush=True)
+    if blocked and not failure:
+        cycles, true_max = summary.get("overforce_stop_cycles"), summary.get("overforce_true_max_n", float("nan"))
+        if not summary.get("overforce_crossings"):
+            failure = "over-force scene: the estimate's bound never reached the force limit in ADVANCE"
+        elif cycles is None or cycles > OVERFORCE_STOP_CYCLES:
+            failure = f"over-force scene: the feed stopped {cycles} cycles after the bound's crossing"
+        if not true_max < OVERFORCE_TRUE_BOUND:
+            failure = (f"{failure + '; ' if failure else 'over-force scene: '}the true load reached "
+                       f"{true_max * 1e3:.1f} mN (>= {OVERFORCE_TRUE_BOUND * 1e3:g} mN)")
+        if failure:
+            print(f"[demo] FAILED: {failure}", file=sys.stderr, flush=True)
     if summary.get("operator_gave_up") and not failure:
         failure = f"the scripted operator gave up: {summary['operator_gave_up']}"
         print(f"[demo] FAILED: {failure}", file=sys.stderr, flush=True)
@@ -246,12 +300,17 @@ def main(argv=None) -> int:
             "vision_tip_angle_rms_rad", "vision_tip_angle_rms_all_rad", "vision_tip_position_rms_m",
             "force_magnitude_error_p95_rel",
             "control_rate_hz", "control_period_p99_s", "max_tip_force_n"]
+    if blocked:
+        keys += ["overforce_crossing_t_s", "overforce_crossing_bound_n", "overforce_stop_cycles",
+                 "overforce_true_max_n", "overforce_reason"]
     print("\n  figure                           value")
     print("  -------------------------------  ------------")
     for k in keys:
         v = summary.get(k)
         print(f"  {k:31s}  {v:.6g}" if isinstance(v, float) else f"  {k:31s}  {v}")
     print(f"\n[demo] report: {run_dir / 'report.md'}", flush=True)
+    if blocked:   # no stent can be delivered past the blockage: the over-force outcome is the verdict
+        return 0 if not failure else 1
     return 0 if (summary.get("stent_delivered") and not failure) else 1
 
 

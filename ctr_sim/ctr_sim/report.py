@@ -345,8 +345,9 @@ def overforce_summary(run: RunData, limit: float, z: float) -> dict:
     """overforce_figures for a demo bag: the force estimates that arrived in ADVANCE (controller/state's mode at
     their arrival), each at its arrival time (the earliest tick that can have used it), against servo_jv's feed
     commands by their stamps and the ground-truth load; plus overforce_reason, the first controller/state text
-    naming the tip-force hold at or after the first crossing ('' if none).  limit [N], z: the supervisor's
-    force_limit and force_z.  {} when the bag lacks the estimates, the controller's state or servo_jv."""
+    naming the tip-force hold at or after the first crossing ('' if none).  Times [s] from the first
+    controller/state message (as supervisor_reasons_first_s).  limit [N], z: the supervisor's force_limit and
+    force_z.  {} when the bag lacks the estimates, the controller's state or servo_jv."""
     if run.force is None or run.state is None or run.servo_t is None or run.force_arrival is None:
         return {}
     arrival = run.force_arrival
@@ -362,7 +363,9 @@ def overforce_summary(run: RunData, limit: float, z: float) -> dict:
     out["overforce_reason"] = next((str(text) for t, text in zip(run.state.t, run.state.v["fault"])
                                     if t >= t_cross - 1e-3 and "tip force hold" in str(text)), "") \
         if np.isfinite(t_cross) else ""
-    out["overforce_crossings"] = [(round(t, 4), round(b, 5), c) for t, b, c in out["overforce_crossings"]]
+    t0 = float(run.state.t[0])
+    out["overforce_crossing_t_s"] = t_cross - t0
+    out["overforce_crossings"] = [(round(t - t0, 4), round(b, 5), c) for t, b, c in out["overforce_crossings"]]
     return out
 
 
@@ -624,14 +627,16 @@ def write_report(run_dir, summary: dict, figure_paths: list[Path]) -> Path:
                   "or above the force limit, and how many control cycles (servo_jv samples from its arrival) until "
                   "both feed commands were zero; the true load is the ground truth's largest |tip force| of the run.",
                   "", "| figure | value |", "|---|---|",
-                  f"| first crossing at [s] | {summary.get('overforce_crossing_t_s', float('nan')):.3f} |",
+                  f"| first crossing at [s from the start] | "
+                  f"{summary.get('overforce_crossing_t_s', float('nan')):.3f} |",
                   f"| its bound [mN] | {summary.get('overforce_crossing_bound_n', float('nan')) * 1e3:.2f} |",
                   f"| stop delay, largest [cycles] | {'never stopped or no crossing' if cycles is None else cycles} |",
                   f"| true load, largest [mN] | {summary.get('overforce_true_max_n', float('nan')) * 1e3:.2f} |",
                   f"| the controller's reason | {summary.get('overforce_reason') or '-'} |"]
         crossings = summary.get("overforce_crossings") or []
         if crossings:
-            lines += ["", "| estimate arrived [s] | bound [mN] | feed stopped after [cycles] |", "|---|---|---|"]
+            lines += ["", "| estimate arrived [s from the start] | bound [mN] | feed stopped after [cycles] |",
+                      "|---|---|---|"]
             lines += [f"| {t:.3f} | {b * 1e3:.2f} | {c} |" for t, b, c in crossings]
     if any(summary.get(k) for k in CONTACT_KEYS):
         modes = sorted({m for k in CONTACT_KEYS for m in (summary.get(k) or {})})
