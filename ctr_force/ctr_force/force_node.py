@@ -144,6 +144,9 @@ class ForceNode(Node):
         msg.header = header
         msg.valid = False
         msg.reason = reason
+        if out.free:   # the band of the known zero force (ForcePipeline._invalid)
+            msg.covariance = [float(v) for v in out.covariance.ravel()]
+            msg.residual = float(out.residual)
         self.pub_est.publish(msg)
         if out.free:
             self._publish_wrench(header, np.zeros(2))

@@ -253,7 +253,7 @@ class ForcePipeline:
                 return est
             est, model, delta, extra_var = self._fallbacks(est, obs, length, th1, th_rel, tip_a, cl_a, mode)
         if not est.valid:
-            return ForceOutput(False, est.reason, free=bool(est.free))
+            return self._invalid(est, est.reason, th1 + delta)
         if model == "whole wire":
             self.previous = est
         self.counts["estimates_valid"] += 1
@@ -282,6 +282,8 @@ class ForcePipeline:
                     shape = None
                 if shape is not None and not shape.valid and shape.no_contact:
                     reason, free = f"{shape.reason}; {reason}", shape.free
+                    if free:
+                        return self._invalid(shape, reason, th1)
             return ForceOutput(False, reason, free=free)
 
     def _in_vessel(self, obs, length, th1, th_rel, tip_a, cl_a):
@@ -396,6 +398,20 @@ class ForcePipeline:
         return ForceOutput(True, model, force=r @ (P * np.array([-n, 1.0])), covariance=r @ cov_a @ r.T,
                            magnitude=float(magnitude), vertical=float(P), direction=float(n),
                            residual=float(est.residual), inserted_length=hole)
+
+    @staticmethod
+    def _invalid(est, reason: str, clamp_angle: float) -> ForceOutput:
+        """An invalid estimate as published.  A "no contact" verdict (est.free: the normal load within
+        contact_sigma std of zero and the shape explained) is a known zero force, and carries the band it was
+        judged in: normal_force_std^2 [N^2] along the wire's normal at its fitted end (clamp frame), nothing across,
+        rotated by ``clamp_angle`` [rad] into frame O; any other invalid estimate carries zeros."""
+        if not est.free:
+            return ForceOutput(False, reason)
+        var = float(est.normal_force_std) ** 2 if math.isfinite(est.normal_force_std) else 0.0
+        nu = np.array([-math.sin(est.tip_angle), math.cos(est.tip_angle)])
+        r = _rot(clamp_angle)
+        return ForceOutput(False, reason, free=True, covariance=r @ (var * np.outer(nu, nu)) @ r.T,
+                           residual=float(est.residual))
 
     def _attempt(self, name: str, call):
         """One re-estimate, call(); a ValueError it raises is counted as '<name>: <error type>' and gives None."""

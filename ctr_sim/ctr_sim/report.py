@@ -247,12 +247,22 @@ def inserted_length(run: RunData, vessel_direction) -> np.ndarray:
 BAND_Z = 1.96  # two-sided 95 % band of a normal estimate
 
 
+def known_force(v) -> np.ndarray:
+    """Which force/estimate messages state a force (``v``: RunData.force.v): the valid ones, and the "no contact"
+    verdicts, a known zero force, which the force node publishes with valid false and the covariance of the band
+    they were judged in (ctr_msgs/TipForce; every other invalid estimate carries zeros)."""
+    cov = np.asarray(v["cov"], float).reshape(-1, 4)
+    return np.asarray(v["valid"]).astype(bool) | (np.abs(cov).sum(axis=1) > 0.0)
+
+
 def contact_figures(run: RunData, ivs) -> dict:
     """After the first puncture, per mode (ORIENT, ADVANCE; ``ivs`` = mode_intervals): the true load on the tissue
     (|tip force| of the ground truth: mean and max [N]), the share of contact frames whose force estimate's 95 %
     band (+-1.96 sigma of its covariance along the normal) holds the true normal load (the component normal to
-    the wire's true tip tangent; an invalid estimate holds nothing), and the p95 relative error of |F| over the
-    valid estimates in contact above 0.5 mN.  Estimates and truth pair at identical stamps (the image's)."""
+    the wire's true tip tangent), and the p95 relative error of |F| over the estimates in contact above 0.5 mN.
+    Both count every estimate that states a force (known_force: a "no contact" verdict is the force 0 with its
+    band, so at 1 mN true it is a miss of 100 %); an estimate that states none holds nothing.  Estimates and truth
+    pair at identical stamps (the image's)."""
     out = {"contact_force_true_mean_n": {}, "contact_force_true_max_n": {}, "force_band_coverage": {},
            "force_magnitude_error_p95_rel_by_mode": {}, "force_contact_frames": {}}
     gt = run.gt
@@ -285,7 +295,7 @@ def contact_figures(run: RunData, ivs) -> dict:
         f_est = np.sum(run.force.v["force"][sel] * nrm, axis=1)
         cov = run.force.v["cov"][sel].reshape(-1, 2, 2)
         sigma = np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", nrm, cov, nrm), 0.0))
-        valid = run.force.v["valid"][sel].astype(bool)
+        valid = known_force(run.force.v)[sel]
         covered = valid & (np.abs(f_est - f_true) <= BAND_Z * sigma)
         out["force_band_coverage"][name] = float(np.mean(covered))
         out["force_contact_frames"][name] = int(sel.sum())
@@ -432,7 +442,7 @@ def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = Non
         out["vision_tip_angle_rms_rad"] = out["vision_tip_position_rms_m"] = nan
     # force estimate against ground truth while in contact
     if run.force is not None and run.gt is not None:
-        fv = run.force.v["valid"].astype(bool)
+        fv = known_force(run.force.v)
         t = run.force.t[fv]
         contact = run.gt.at("in_contact", t) > 0.5 if t.size else np.array([], bool)
         truth = np.linalg.norm(run.gt.at("force", t), axis=1) if t.size else np.array([])

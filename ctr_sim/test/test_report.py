@@ -165,3 +165,26 @@ def test_overforce_figures_time_the_stop_from_each_crossing():
     assert out["overforce_stop_cycles"] == 20 and out["overforce_true_max_n"] == pytest.approx(0.005)
     none = overforce_figures([0.2], [[0.012, 0.0]], [cov], ticks, feed, [[0.0, 0.0]], 0.015, 1.645)
     assert np.isnan(none["overforce_crossing_t_s"]) and none["overforce_stop_cycles"] is None
+
+
+def test_contact_figures_count_a_no_contact_verdict_as_the_force_zero_with_its_band():
+    # ADVANCE after the puncture, 4 frames along x (tip angle 0: the normal is +y), true normal loads 0.1, 2, 2, 2 mN:
+    # a "no contact" verdict (valid false, band sigma 0.2 mN) on the first holds 0.1 mN; the same verdict at 2 mN
+    # true misses the band and is a 100 % error; a valid 1.9 +- 0.1 mN holds 2 mN (5 % error); an invalid estimate
+    # with zeros states nothing (a miss, no error counted)
+    from ctr_sim.report import RunData, contact_figures
+
+    t = np.array([1.0, 2.0, 3.0, 4.0])
+    f_true = np.array([[0.0, 1e-4], [0.0, 2e-3], [0.0, 2e-3], [0.0, 2e-3]])
+    gt = Series(t, {"punctured": np.ones(4, bool), "force": f_true, "tip_angle": np.zeros(4), "in_contact": np.ones(4),
+                    "tip": np.outer(t, [1e-4, 0.0]), "exit": np.zeros((4, 2))})
+    band = lambda s: [0.0, 0.0, 0.0, s ** 2]   # noqa: E731 - variance along +y only [N^2]
+    force = Series(t, {"valid": np.array([False, False, True, False]),
+                       "force": np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 1.9e-3], [0.0, 0.0]]),
+                       "cov": np.array([band(2e-4), band(2e-4), band(1e-4), [0.0] * 4]),
+                       "magnitude": np.array([0.0, 0.0, 1.9e-3, 0.0])})
+    out = contact_figures(RunData(gt=gt, force=force), [(2, 0.5, 5.0)])
+    assert out["force_contact_frames"]["ADVANCE"] == 4
+    assert out["force_band_coverage"]["ADVANCE"] == pytest.approx(2 / 4)
+    assert out["force_magnitude_error_p95_rel_by_mode"]["ADVANCE"] == pytest.approx(np.percentile([1.0, 0.05], 95))
+    assert out["contact_force_true_max_n"]["ADVANCE"] == pytest.approx(2e-3)
