@@ -191,6 +191,33 @@ class ForceOutput:
     inserted_length: float = math.nan
 
 
+def published(est, model: str, clamp_angle: float, extra_var: float = 0.0,
+              inserted_length: float = math.nan) -> ForceOutput:
+    """A valid estimate ``est`` (a ctr_force.sensing.ForceEstimate in the clamp frame at A) as the force node
+    publishes it, a ForceOutput in frame O (reason ``model``, inserted_length [m] l_in of a through-hole fit, NaN
+    otherwise): under a prior the posterior's |F| +- std along the force
+    and its direction spread across it (phi = atan2(1, -n), d phi / d n = 1 / (1 + n^2); the supervisor's force
+    bound uses it, with the shape-only covariance it would hold every poke at a few mN), plus ``extra_var``
+    [N^2] along the wire's normal at its (fitted) end; rotated by ``clamp_angle`` [rad] into frame O."""
+    n, P, magnitude = est.n, est.P, est.magnitude
+    cov_a = est.covariance  # the shape alone: huge along the wire, whose axial load it barely shows
+    if est.prior_magnitude is not None:
+        pm = est.prior_magnitude
+        n, magnitude = pm.n_mean, pm.mean
+        P = math.copysign(magnitude / math.hypot(1.0, n), est.P)
+        u = np.array([-n, 1.0]) / math.hypot(1.0, n) * math.copysign(1.0, P)
+        v = np.array([-u[1], u[0]])
+        s_dir = magnitude * pm.n_std / (1.0 + n * n)
+        cov_a = pm.std ** 2 * np.outer(u, u) + s_dir ** 2 * np.outer(v, v)
+    if extra_var > 0.0:
+        nu = np.array([-math.sin(est.tip_angle), math.cos(est.tip_angle)])
+        cov_a = cov_a + extra_var * np.outer(nu, nu)
+    r = _rot(clamp_angle)
+    return ForceOutput(True, model, force=r @ (P * np.array([-n, 1.0])), covariance=r @ cov_a @ r.T,
+                       magnitude=float(magnitude), vertical=float(P), direction=float(n),
+                       residual=float(est.residual), inserted_length=float(inserted_length))
+
+
 class ForcePipeline:
     """``estimate(obs, length, mode)`` for each observation in turn (it keeps the previous estimate as the next
     fit's start and the tracked inserted length); ``counts`` the models used, for diagnostics."""
@@ -258,7 +285,8 @@ class ForcePipeline:
             self.previous = est
         self.counts["estimates_valid"] += 1
         self.counts[model.replace(" ", "_")] += 1
-        return self._output(est, model, th1 + delta, extra_var)
+        hole = self._hole[1].inserted_length if model == "through hole" and self._hole is not None else math.nan
+        return published(est, model, th1 + delta, extra_var, hole)
 
     def _whole_wire(self, length, th1, th_rel, tip_a, cl_a, in_vessel):
         """Seed 000's tip-loaded wire A..B under the prior: the ForceEstimate, or a ForceOutput (invalid) when the
@@ -372,30 +400,6 @@ class ForcePipeline:
                 est, model, delta = hr.estimate, "through hole", 0.0
                 extra_var = hr.normal_force_var_length if hr.estimate.valid else 0.0
         return est, model, delta, extra_var
-
-    def _output(self, est, model: str, clamp_angle: float, extra_var: float) -> ForceOutput:
-        """A valid estimate (clamp frame) as published: under a prior the posterior's |F| +- std along the force
-        and its direction spread across it (phi = atan2(1, -n), d phi / d n = 1 / (1 + n^2); the supervisor's force
-        bound uses it, with the shape-only covariance it would hold every poke at a few mN), plus ``extra_var``
-        [N^2] along the wire's normal at its (fitted) end; rotated by ``clamp_angle`` [rad] into frame O."""
-        n, P, magnitude = est.n, est.P, est.magnitude
-        cov_a = est.covariance  # the shape alone: huge along the wire, whose axial load it barely shows
-        if est.prior_magnitude is not None:
-            pm = est.prior_magnitude
-            n, magnitude = pm.n_mean, pm.mean
-            P = math.copysign(magnitude / math.hypot(1.0, n), est.P)
-            u = np.array([-n, 1.0]) / math.hypot(1.0, n) * math.copysign(1.0, P)
-            v = np.array([-u[1], u[0]])
-            s_dir = magnitude * pm.n_std / (1.0 + n * n)
-            cov_a = pm.std ** 2 * np.outer(u, u) + s_dir ** 2 * np.outer(v, v)
-        if extra_var > 0.0:
-            nu = np.array([-math.sin(est.tip_angle), math.cos(est.tip_angle)])
-            cov_a = cov_a + extra_var * np.outer(nu, nu)
-        r = _rot(clamp_angle)
-        hole = self._hole[1].inserted_length if model == "through hole" and self._hole is not None else math.nan
-        return ForceOutput(True, model, force=r @ (P * np.array([-n, 1.0])), covariance=r @ cov_a @ r.T,
-                           magnitude=float(magnitude), vertical=float(P), direction=float(n),
-                           residual=float(est.residual), inserted_length=hole)
 
     def _attempt(self, name: str, call):
         """One re-estimate, call(); a ValueError it raises is counted as '<name>: <error type>' and gives None."""

@@ -111,6 +111,26 @@ def _rot(a: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
+def vision_output(res) -> dict:
+    """What the vision node publishes of a ctr_vision SegmentationResult ``res`` (frame O, SI units) as a dict:
+    valid, reason, and when valid exit, tip [m], exit_angle, tip_angle [rad], centerline (N, 2) [m], hole [m] or
+    None, inserted_length [m] or None."""
+    if not res.valid:
+        return dict(valid=False, reason=res.reason)
+    return dict(valid=True, reason="", exit=np.asarray(res.exit), tip=np.asarray(res.tip),
+                exit_angle=float(res.exit_angle), tip_angle=float(res.tip_angle),
+                centerline=np.asarray(res.centerline), hole=res.hole, inserted_length=res.inserted_length)
+
+
+def seen_wire(ob: Mapping, stamp: float) -> SeenWire:
+    """The force node's input (ctr_common.inputs.Observation, frame O, SI units) from what vision saw: ``ob`` a
+    valid observation's fields (exit, tip [m], exit_angle, tip_angle [rad], centerline (N, 2) [m], and hole [m] and
+    inserted_length [m] or None, as ClosedLoop._observe returns them; a SegmentationResult's fields), stamp [s]."""
+    return SeenWire(stamp=stamp, valid=True, confidence=1.0, exit=ob["exit"], tip=ob["tip"],
+                    exit_angle=ob["exit_angle"], tip_angle=ob["tip_angle"], centerline=ob["centerline"],
+                    hole=ob.get("hole"), inserted_length=ob.get("inserted_length"))
+
+
 @dataclass
 class VisionNoise:
     """1-sigma noise of the synthetic (fast_vision) observation: positions [m] per axis, angles [rad].
@@ -340,7 +360,10 @@ class ClosedLoop:
                                                                self.robot.wire_EI))
 
     # ------------------------------------------------------------------ camera / vision
-    def _render_scene(self, st) -> RenderScene:
+    def render_scene(self, st) -> RenderScene:
+        """What the microscope sees of the world state ``st`` (ctr_sim.world.WorldState): the renderer's Scene in
+        frame W [m] (the renderer's calibration is W's): the wire, the stent on it, the tubes, the agar surface
+        and the channel of this harness's scene."""
         o = st.origin_in_world[:2]
         cl = st.centerline + o
         sc = self.scene
@@ -381,23 +404,15 @@ class ClosedLoop:
                 u = np.array([math.cos(ob["tip_angle"]), math.sin(ob["tip_angle"])])
                 ob.update(hole=st.hole + shift - e * u, inserted_length=l_in + e)
             return ob
-        img = self.renderer.render(self._render_scene(st), frame=frame)
+        img = self.renderer.render(self.render_scene(st), frame=frame)
         if self.p.keep_images:
             self._images.append(img)
-        res = self.vision.process(img, stage_enc, self.core.machine.mode)
-        if not res.valid:
-            return dict(valid=False, reason=res.reason)
-        return dict(valid=True, reason="", exit=np.asarray(res.exit), tip=np.asarray(res.tip),
-                    exit_angle=float(res.exit_angle), tip_angle=float(res.tip_angle),
-                    centerline=np.asarray(res.centerline), hole=res.hole, inserted_length=res.inserted_length)
+        return vision_output(self.vision.process(img, stage_enc, self.core.machine.mode))
 
     def _force(self, ob, q_enc, stamp):
         """The force node's estimate of the observation ``ob`` (frame O) with the encoders' wire length: (force (3,)
         frame O [N], its 2x2 covariance [N^2], valid)."""
-        obs = SeenWire(stamp=stamp, valid=True, confidence=1.0, exit=ob["exit"], tip=ob["tip"],
-                          exit_angle=ob["exit_angle"], tip_angle=ob["tip_angle"], centerline=ob["centerline"],
-                          hole=ob.get("hole"), inserted_length=ob.get("inserted_length"))
-        out = self.force.estimate(obs, float(q_enc[5]), self.core.machine.mode)
+        out = self.force.estimate(seen_wire(ob, stamp), float(q_enc[5]), self.core.machine.mode)
         if not out.valid:
             return np.full(3, np.nan), np.full((2, 2), np.nan), False
         return np.array([*out.force, 0.0]), out.covariance, True
