@@ -45,33 +45,6 @@ def pin_other_threads(cpu: int) -> str:
     return f"{pinned} threads (compiled 1 kHz path, DDS) pinned to CPU {cpu}"
 
 
-def renice_threads(prefix: str, nice: int) -> str:
-    """Give every thread of this process whose name (/proc comm) starts with ``prefix`` the nice value ``nice``
-    (setpriority per thread; -20..19, negative needs CAP_SYS_NICE).  Returns a one-line account for the log; a
-    refusal is reported, never an error.
-
-    Why: the demo's recorder stamps each message with rmw's receive time, taken in Fast DDS's receive threads
-    ("dds.udp.*").  At normal priority on 2 busy cores those threads can wait for a CPU behind the suite, and the
-    bag's "image stamp to arrival" figures then hold the recorder's own wait as well as the pipeline's.  The
-    nodes with real-time threads run their DDS threads at nice -10 (DeadlineLoop); this puts the recorder's on
-    the same footing."""
-    if not -20 <= int(nice) <= 19:
-        raise ValueError(f"nice must be in -20..19, got {nice!r}")
-    done, refused = 0, ""
-    for tid in map(int, os.listdir("/proc/self/task")):
-        try:
-            with open(f"/proc/self/task/{tid}/comm", encoding="utf-8") as fh:
-                name = fh.read().strip()
-            if name.startswith(prefix):
-                os.setpriority(os.PRIO_PROCESS, tid, int(nice))
-                done += 1
-        except PermissionError as exc:
-            refused = f" ({exc.strerror}: no CAP_SYS_NICE?)"
-        except OSError:  # the thread has ended
-            pass
-    return f"{done} threads named {prefix}* at nice {int(nice)}" + (f"; refused for others{refused}" if refused else "")
-
-
 class SchedFifo:
     """The calling thread under SCHED_FIFO at ``priority`` inside the ``with`` (None: unchanged), the previous
     policy after it; ``reset_on_fork`` (default) adds SCHED_RESET_ON_FORK, so that processes started meanwhile do

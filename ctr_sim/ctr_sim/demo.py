@@ -29,8 +29,6 @@ import numpy as np
 
 from ctr_sim.bringup import CONFIGS, JOYSTICK, Suite, default_params_file, wait_connected
 
-RECORDER_DDS_NICE = -10  # the recorder's DDS receive threads, as the nodes' (ctr_common.deadline.renice_threads)
-
 
 def _share(name: str) -> Path:
     from ament_index_python.packages import get_package_share_directory
@@ -139,7 +137,6 @@ def main(argv=None) -> int:
     from rclpy.node import Node
 
     from ctr_common.bag import Recorder
-    from ctr_common.deadline import renice_threads
     from ctr_common.node_util import init_rclpy
     from ctr_common.proc import CpuMeter, reference_work_s
     from ctr_common.testing import isolate_session
@@ -186,8 +183,6 @@ def main(argv=None) -> int:
                             best_effort_topics=("measured_js", "servo_jv"),
                             depths={"measured_js": 5000, "servo_jv": 5000, "sim/true_js": 2000},
                             tap_topics=("measured_js", "servo_jv", "sim/true_js"))
-        # the recorder's DDS receive threads (which stamp each message's arrival) at the nodes' nice -10
-        print(f"[demo] recorder: {renice_threads('dds.', RECORDER_DDS_NICE)}", flush=True)
         monitor = Monitor(node)
         start_joystick = node.create_client(Trigger, "joystick/start")
         spinner.start()
