@@ -2,7 +2,8 @@
 # Joint limits come from ctr_kinematics/config/robot.yaml `joints`.
 controller:
   period: 1.0e-3                 # [s] control tick (seed 000 Sec. 6: 1 kHz loop)
-  model_refresh_period: 0.02     # [s] forward kinematics + Jacobians re-evaluated at most this often (and per observation)
+  model_refresh_period: 0.05     # [s] forward kinematics + Jacobians re-evaluated at most this often (and per observation:
+                                 # 10 Hz); the tube joints move at most 0.1 rad/s and 1 mm/s, 5 mrad and 50 um in a period
   estimator_gain: 0.5            # [-] complementary-filter gain per 10 Hz observation (laws.TipEstimator: why 0.5)
   estimator_history: 0.5         # [s] prediction history kept to blend late observations at their stamp
   correction_enabled: true       # vision tip correction (laws.TipCorrector)

@@ -13,7 +13,8 @@ controller:
     jacobian_assumption: frozen_shape   # local StentRobot model
     use_jacobian_topic: true        # use kinematics/jacobian's J while fresh
     jacobian_max_age_s: 0.3         # [s]
-    model_period_s: 0.02            # [s] local model re-evaluation (and on each observation)
+    model_period_s: 0.0             # [s] local model re-evaluation (and on each observation); 0 = controller.yaml's
+                                    # model_refresh_period, which the closed-loop harness uses too
     backlash_m: [0.2e-3, 0.2e-3, 0.2e-3]   # [m] stage dead band x, y, z (calibrated; 0 disables)
     force_limit_n: 0.015            # [N] ORIENT / ADVANCE (below the ~20 mN puncture force)
     idle_force_limit_n: 0.05        # [N] IDLE: the deliberate poke may exceed force_limit_n

@@ -98,7 +98,8 @@ class ControllerNode(Node):
         self._use_jac_topic = declare(self, "use_jacobian_topic", True,
                                       "use kinematics/jacobian's J while fresh [bool]")
         self._jac_max_age = declare(self, "jacobian_max_age_s", 0.3, "kinematics/jacobian freshness [s]")
-        model_period = declare(self, "model_period_s", 0.02, "local model re-evaluation period [s]")
+        model_period = declare(self, "model_period_s", 0.0, "local model re-evaluation period [s] (and on each "
+                               "observation); 0 = controller.yaml's model_refresh_period")
         backlash = declare(self, "backlash_m", [0.2e-3, 0.2e-3, 0.2e-3],
                            "stage dead band per axis x, y, z [m] (calibrated; 0 disables the axis)")
         force_limit = declare(self, "force_limit_n", 0.015, "tip-force limit in ORIENT/ADVANCE [N]")
@@ -114,8 +115,8 @@ class ControllerNode(Node):
                                 "observation/force/jacobian older on arrival are dropped [s]")
         rt = declare_realtime(self, 20, "the 1 kHz control thread; 0 = normal scheduling (then the loop shares the "
                               "CPU with every other node)")
-        if not (rate > 0 and state_rate > 0 and model_period > 0):
-            raise ValueError("rate_hz, state_rate_hz and model_period_s must be > 0")
+        if not (rate > 0 and state_rate > 0 and model_period >= 0):
+            raise ValueError("rate_hz and state_rate_hz must be > 0, model_period_s >= 0")
 
         from ctr_kinematics.stent_robot import StentRobot, default_robot_yaml
 
@@ -135,7 +136,9 @@ class ControllerNode(Node):
         if not free_orient:
             params.free_orient = None
         self.params = params  # the core's configuration (CoreParams), as the node runs it
-        self.models = ModelKeeper(model_period, params.angle_row_length)
+        if model_period > 0:
+            params.model_refresh_period = float(model_period)
+        self.models = ModelKeeper(params.model_refresh_period, params.angle_row_length)
         settings = _core.RtSettings()
         settings.period = params.period
         settings.joint_state_timeout = params.supervisor.joint_state_timeout
