@@ -21,7 +21,7 @@ def time_calls(fn, args_list, repeats=1):
 
 def main():
     from ctr_sim.render import MicroscopeRenderer, Scene, Stent, Tissue, Vessel, arc_centerline
-    from ctr_vision.evaluate import load_robot, rotate_wire, wire_shape
+    from ctr_sim.vision_eval import load_robot, rotate_wire, wire_shape
     from ctr_vision.segment import Calibration
 
     robot = load_robot()

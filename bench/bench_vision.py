@@ -14,7 +14,7 @@ from bench_render import time_calls  # noqa: E402
 
 def main():
     from ctr_sim.render import MicroscopeRenderer
-    from ctr_vision.evaluate import draw_frame, load_robot
+    from ctr_sim.vision_eval import draw_frame, load_robot
     from ctr_vision.segment import GuideWireSegmenter
 
     robot = load_robot()
@@ -40,8 +40,8 @@ def main():
           f"{100.0 / med:.1f}x faster than the budget")
     # the fit of a wire through the hole (modes I and II, the vision node's load_in_vessel "transverse"): no axial
     # load, and the search for the hole along a wire fed on into the channel
-    # (ctr_vision.evaluate.draw_through_hole_frame)
-    from ctr_vision.evaluate import draw_through_hole_frame
+    # (ctr_sim.vision_eval.draw_through_hole_frame)
+    from ctr_sim.vision_eval import draw_through_hole_frame
 
     rng = np.random.default_rng(3)
     for name, inserted in (("just through the hole", (0.04e-3, 0.12e-3)), ("fed on 0.8-2.5 mm", (0.8e-3, 2.5e-3))):

@@ -43,6 +43,7 @@ setup(
             "joystick_node = ctr_sim.joystick_node:main",
             "microscope_node = ctr_sim.microscope_node:main",
             "bringup = ctr_sim.bringup:main",
+            "vision_eval = ctr_sim.vision_eval:main",
         ],
     },
 )

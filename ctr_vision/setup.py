@@ -28,7 +28,6 @@ setup(
     entry_points={
         "console_scripts": [
             "vision_node = ctr_vision.vision_node:main",
-            "vision_eval = ctr_vision.evaluate:main",
         ],
     },
 )

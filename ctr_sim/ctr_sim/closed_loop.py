@@ -33,7 +33,7 @@ from the carriage by up to the 0.2 mm backlash (seed 000 Sec. 6.1).  Exactly as 
 Options (ClosedLoopParams): vision correction on/off, the stage compensation matrix (identity / seed eq. 28
 diag(0.75, 1, 1)), backlash on/off, the bore-clearance exit-angle bias on/off, ``fast_vision`` (no rendering: the
 observation is the ground truth in the camera's frame plus Gaussian noise at the segmenter's measured accuracy,
-ctr_vision/test/test_evaluate.py: tip <= 1 px RMS, tip angle <= 0.3 deg, exit angle 0.77 deg, the tip angle taken
+ctr_sim/test/test_vision_eval.py: tip <= 1 px RMS, tip angle <= 0.3 deg, exit angle 0.77 deg, the tip angle taken
 as the segmenter takes it, from a fit over the last 1 mm of the wire (``seen_tip_angle``); for fast tests only, the
 acceptance figures use the rendering path), the latency (default 30 ms), the world period (default 10 ms).
 
@@ -135,7 +135,7 @@ def seen_wire(ob: Mapping, stamp: float) -> SeenWire:
 class VisionNoise:
     """1-sigma noise of the synthetic (fast_vision) observation: positions [m] per axis, angles [rad].
 
-    Defaults are the segmenter's measured accuracy (ctr_vision/test/test_evaluate.py acceptance: tip position
+    Defaults are the segmenter's measured accuracy (ctr_sim/test/test_vision_eval.py acceptance: tip position
     RMS <= 1 px = 20 um over both axes, tip angle RMS <= 0.3 deg, exit position <= 0.6 px, exit angle 0.77 deg)."""
 
     tip: float = 10e-6

@@ -11,7 +11,7 @@ for _name in ("ctr_sim", "ctr_vision"):  # pytest importlib-mode placeholders sh
         sys.modules.pop(_name, None)
 
 from ctr_sim.render import MicroscopeRenderer, Scene  # noqa: E402
-from ctr_vision.evaluate import load_robot, rotate_wire, wire_EI, wire_shape  # noqa: E402
+from ctr_sim.vision_eval import load_robot, rotate_wire, wire_EI, wire_shape  # noqa: E402
 from ctr_vision.segment import Calibration, GuideWireSegmenter  # noqa: E402
 
 PX = 20e-6

@@ -12,7 +12,7 @@ import pytest
  if m in sys.modules and getattr(sys.modules[m], "__file__", None) is None]
 
 from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Stent  # noqa: E402
-from ctr_vision.evaluate import load_robot, rotate_wire, wire_EI, wire_shape  # noqa: E402
+from ctr_sim.vision_eval import load_robot, rotate_wire, wire_EI, wire_shape  # noqa: E402
 from ctr_vision.segment import Calibration, GuideWireSegmenter  # noqa: E402
 
 PX = 20e-6

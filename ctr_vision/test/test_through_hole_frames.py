@@ -1,5 +1,5 @@
 """GuideWireSegmenter.segment(axial_load=False) on wires loaded through a hole, rendered with ctr_sim.render
-(ctr_vision.evaluate.draw_through_hole_frame builds the truth independently of the segmenter: the exact
+(ctr_sim.vision_eval.draw_through_hole_frame builds the truth independently of the segmenter: the exact
 cantilever loaded across the wire at the hole H, a straight piece beyond H along the channel, ctr_sim.world
 "Inside the vessel").  Exit angles are read against the cantilever's clamp tangent."""
 import math
@@ -12,7 +12,7 @@ for _name in ("ctr_sim", "ctr_vision"):  # pytest importlib-mode placeholders sh
     if getattr(sys.modules.get(_name), "__file__", None) is None:
         sys.modules.pop(_name, None)
 
-from ctr_vision.evaluate import draw_through_hole_frame, load_robot, wire_EI  # noqa: E402
+from ctr_sim.vision_eval import draw_through_hole_frame, load_robot, wire_EI  # noqa: E402
 from ctr_vision.segment import GuideWireSegmenter  # noqa: E402
 
 

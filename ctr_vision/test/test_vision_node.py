@@ -25,7 +25,7 @@ STAGE = (0.5e-3, -0.3e-3)         # encoder stage position = true stage position
 TH1 = 0.3                         # exit angle theta_L1 [rad]
 REL, N_DIR, LENGTH = 0.25, 1.0, 5.0e-3   # relative tip angle [rad], load direction, free length [m]
 # Accuracy bounds: 1 px for the tip (the brief); angles: the segmenter's evaluation goals
-# (ctr_vision.evaluate: tip angle p99 <= 1 deg, exit angle rms <= 0.5 deg), taken at 1 deg for one frame.
+# (ctr_sim.vision_eval: tip angle p99 <= 1 deg, exit angle rms <= 0.5 deg), taken at 1 deg for one frame.
 TIP_PX, TIP_DEG, EXIT_DEG = 1.0, 1.0, 1.0
 
 
@@ -243,7 +243,7 @@ def test_load_in_vessel_fits_without_axial_load_in_orient_and_advance(ros, visio
 
 
 def test_the_hole_is_published_in_advance_and_tracked_from_frame_to_frame(ros, vision):
-    """A wire fed 1-2 mm on through a hole (ctr_vision.evaluate.draw_through_hole_frame, the truth built with
+    """A wire fed 1-2 mm on through a hole (ctr_sim.vision_eval.draw_through_hole_frame, the truth built with
     ctr_kinematics.beam), the controller in ADVANCE: the observation carries hole_valid, H within 70 um of the
     truth (frame O: the picture's H less the stage) and the inserted length within 70 um; the next frame (H
     kept in frame W as the search's start) finds the same hole to 3 px.  In IDLE the same frame carries no hole
@@ -251,7 +251,7 @@ def test_the_hole_is_published_in_advance_and_tracked_from_frame_to_frame(ros, v
     from ctr_msgs.msg import ControllerState
 
     from ctr_common.node_util import LATCHED_QOS
-    from ctr_vision.evaluate import draw_through_hole_frame, load_robot, wire_EI
+    from ctr_sim.vision_eval import draw_through_hole_frame, load_robot, wire_EI
 
     robot = load_robot()
     img, cal, _, _, hole, l_in = draw_through_hole_frame(np.random.default_rng(4), robot, wire_EI(robot),

@@ -1,6 +1,6 @@
-"""CI version of the vision evaluation (ctr_vision.evaluate): 150 random frames with the default defects for
+"""CI version of the vision evaluation (ctr_sim.vision_eval): 150 random frames with the default defects for
 each of two seeds, asserted against the acceptance bounds of issue 5 (the 500-frame figures are in the report
-and come from ``python -m ctr_vision.evaluate --frames 500 --seed N``)."""
+and come from ``python -m ctr_sim.vision_eval --frames 500 --seed N``)."""
 
 import sys
 
@@ -11,7 +11,7 @@ for _name in ("ctr_sim", "ctr_vision"):  # pytest importlib-mode placeholders sh
     if getattr(sys.modules.get(_name), "__file__", None) is None:
         sys.modules.pop(_name, None)
 
-from ctr_vision.evaluate import main, run_evaluation  # noqa: E402
+from ctr_sim.vision_eval import main, run_evaluation  # noqa: E402
 
 
 @pytest.mark.parametrize("seed", [1, 3])

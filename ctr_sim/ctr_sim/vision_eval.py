@@ -1,6 +1,6 @@
 """Vision evaluation: render random robot poses with ctr_sim.render, segment them, compare with ground truth.
 
-    python -m ctr_vision.evaluate --frames 500 --seed 1 [--json out.json]
+    python -m ctr_sim.vision_eval --frames 500 --seed 1 [--json out.json]
 
 Each frame draws (seeded): a stage offset (frame O's pixel position), the angle-tube extension l_I
 (theta_L1 = l_I / r_I, docs/architecture.md), the wire's own exit tilt below theta_L1 (0..3 deg, bore clearance) and its

@@ -1,8 +1,8 @@
 """Force sensing end to end: render loaded wires, segment them, estimate the tip force, compare with the truth.
 
-    python -m ctr_force.evaluate --frames 200 --seed 1 [--calibration-frames 40] [--json out.json]
+    python -m ctr_sim.force_eval --frames 200 --seed 1 [--calibration-frames 40] [--json out.json]
 
-Scenes come from ctr_vision.evaluate.draw_frame (H3's generator: stage offset, angle-tube extension, the wire's
+Scenes come from ctr_sim.vision_eval.draw_frame (H3's generator: stage offset, angle-tube extension, the wire's
 exit tilt and lateral offset in the bore, stent, tissue, vessel, renderer seed; renderer default defects).  Only
 its wire is replaced by a loaded one in the seed's range (seed 000 Sec. 5): the robot's free length l_II
 (robot.yaml wire_free_length), the exact shape of ctr_kinematics.beam.solve_cantilever for a relative tip angle
@@ -58,7 +58,7 @@ def draw_loaded_frame(rng, robot, EI, family):
     prior (estimate_force's option, clamp frame).
     """
     from ctr_kinematics.beam import solve_cantilever
-    from ctr_vision.evaluate import HEIGHT, WIDTH, draw_frame, rotate_wire
+    from ctr_sim.vision_eval import HEIGHT, WIDTH, draw_frame, rotate_wire
 
     length = robot["wire_free_length"]
     for _ in range(200):
@@ -106,7 +106,7 @@ def draw_loaded_frame(rng, robot, EI, family):
 
 def _segment(scene, cal, rseed, k):
     from ctr_sim.render import MicroscopeRenderer
-    from ctr_vision.evaluate import HEIGHT, WIDTH
+    from ctr_sim.vision_eval import HEIGHT, WIDTH
     from ctr_vision.segment import GuideWireSegmenter
 
     img = MicroscopeRenderer(cal, WIDTH, HEIGHT, seed=rseed).render(scene, frame=k)
@@ -133,7 +133,7 @@ def measure_segmenter_noise(frames=40, seed=1001):
     position error, isotropic per coordinate (/ sqrt 2).  The errors are spatially correlated (a rotation,
     blur), which a per-point std does not describe; the interval coverage shows the consequence.
     """
-    from ctr_vision.evaluate import load_robot, wire_EI
+    from ctr_sim.vision_eval import load_robot, wire_EI
 
     robot = load_robot()
     EI = wire_EI(robot)
@@ -168,7 +168,7 @@ def measure_segmenter_noise(frames=40, seed=1001):
 
 def run_evaluation(frames=200, seed=1, calibration_frames=40, noise=None, progress=False):
     """Render, segment and estimate ``frames`` loaded wires; returns the statistics (see the module docstring)."""
-    from ctr_vision.evaluate import load_robot, wire_EI
+    from ctr_sim.vision_eval import load_robot, wire_EI
 
     robot = load_robot()
     EI = wire_EI(robot)
