@@ -12,14 +12,20 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>ctr_common</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>ctr_msgs</exec_depend>
   <exec_depend>ctr_kinematics</exec_depend>
+  <exec_depend>ctr_vision</exec_depend>
+  <exec_depend>ctr_force</exec_depend>
+  <exec_depend>ctr_control</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
