@@ -87,7 +87,7 @@ class SearchEstimator:
         return published(hr.estimate, "through hole (search)", th1, hr.normal_force_var_length, hr.inserted_length)
 
 
-CLAMP_STD = PARAMETERS["vessel_exit_angle_std_rad"][0]   # the force node's default (the suite leaves it out)
+CLAMP_STD = PARAMETERS["vessel_exit_angle_std_rad"][0]   # the force node's default (the suite holds the clamp)
 ESTIMATORS = {
     "in-vessel (shipped)": lambda EI: shipped_pipeline(EI),
     "in-vessel + clamp fit": lambda EI: shipped_pipeline(EI, vessel_exit_angle_std_rad=CLAMP_STD),

@@ -8,8 +8,11 @@ its load applied at H; beyond H the inserted part, straight, of length l_in = le
 end B; the wire may kink at H (the channel turns it).  ctr_force.sensing.estimate_force_through_hole finds l_in by
 a 1-D search over cantilever fits (a grid of 12, then Brent; 9-13 ms a frame in bench/bench_force.py, 18-35 ms in
 the demo); estimate_force_in_vessel fits (theta_h, n, l_in, beta), beta the straight part's direction, at once:
-3-4 model evaluations (0.6-0.7 ms) warm-started from the previous frame, about 10 (1.8 ms) cold.  The fit reuses
-ctr_force.sensing's elastica, its projection of the centreline points (_point_rows) and its priors.
+3-4 model evaluations (0.6-0.7 ms) warm-started from the previous frame, about 10 (1.8 ms) cold.  With the option
+clamp_std > 0 the clamp's turn delta about A is a fifth parameter (vision's exit angle, the clamp tangent the
+observation was rotated by, as its prior N(0, clamp_std^2)): the shape near A corrects the clamp, and the
+covariance is marginal over it.  The fit reuses ctr_force.sensing's elastica, its projection of the centreline
+points (_point_rows) and its priors.
 
 This module is pure numpy/scipy (no rclpy).
 """
@@ -110,7 +113,8 @@ class _Eval:
 
 class _Problem:
     """The observations in the (mirrored if need be) clamp frame, normalised by the wire's length, their weights,
-    and the direction prior as a function of theta_h.  evaluate(x, v) -> _Eval."""
+    the direction prior as a function of theta_h and the clamp's prior weight (w_d = 1 / clamp_std; delta held at
+    0 when clamp_std is 0).  evaluate(x, v) -> _Eval; x = (theta_h, n, lambda, beta, delta)."""
 
     def __init__(self, pts, tip, theta_obs, noise: NoiseStd, length, prior, mirrored, n_max, lam_max,
                  clamp_std=0.0):
@@ -190,7 +194,10 @@ class _Problem:
             ._point_rows: projected, the arc length a nuisance); d/d lambda = nu_i . r_i (the curve scales by c);
           straight point j: nu . (p_j - H); d/d beta = -u . (p_j - H);
           the tip: H + lambda u - B (2);  the tip angle: beta - tip_angle;
-          the direction prior: (n - n_c(theta_h)) / s(theta_h) (prior_at).
+          the direction prior: (n - n_c(theta_h)) / s(theta_h) (prior_at);
+          the clamp (delta free): the observations p, B, tip_angle turned to R(-delta) p, R(-delta) B,
+            tip_angle - delta, so d/d delta of a point's normal distance is -tau . p', of the tip's misfit i B', of
+            the tip angle's +1; its prior delta / clamp_std (with delta held its row stays 0).
         A point is the cantilever's when it lies before H along the bisector of the cantilever's end tangent
         and u, else the straight part's (re-assigned at every evaluation unless ``cant`` (N,) bool is given).
         """
@@ -515,7 +522,10 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
       noise-free checks use 1e-14); n_max = 100; contact_sigma = 3; residual_p = 1e-3 (as estimate_force's);
       inserted_prior = (mean, std) [m]: l_in as another measurement saw it (vision's kinked fit finds the hole to
       ~30 um; a wire whose straight part vision could not see is shorter than its threshold), one more residual
-      (l_in - mean) / std, kept out of chi2 as the direction prior's term is.
+      (l_in - mean) / std, kept out of chi2 as the direction prior's term is; clamp_std = 0 [rad]: the std of the
+      clamp tangent the observation was rotated by (vision's exit angle, 0.2-0.3 deg RMS where it sees the hole):
+      > 0 fits the clamp's turn delta (counter-clockwise, rad) with the residual delta / clamp_std (kept out of
+      chi2 too), 0 holds it at 0 (the clamp as given).
 
     Model (estimate_force_through_hole's; ctr_sim.world "Inside the vessel"): between A and H the exact
     tip-loaded cantilever (Howell's elastica, seed 000 eqs. A2-A9, sensing._elastica) of length s_H = length - l_in,
@@ -525,7 +535,11 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
     residual is the observed tip angle's and the straight part's points fix it (over a mm they do better than the
     tip angle's 0.5 deg, whose error would otherwise move H by l_in times it, unaccounted); the observed B is
     B_model's observation (std NoiseStd.tip), so the cantilever's end H = B_model - l_in u is tied to B - l_in u
-    within that std.  Weighted least squares over x = (theta_h, n, l_in / length, beta) of (_Problem.evaluate):
+    within that std.  The clamp (clamp_std > 0): the model's clamp frame is the observation's turned by delta
+    about A, i.e. every observed point, the tip and the tip angle enter as R(-delta) p, R(-delta) B and
+    tip_angle - delta; d(R(-delta) p)/d delta = -i R(-delta) p (complex notation) gives delta's Jacobian column
+    analytically, its prior the residual delta / clamp_std.  Weighted least squares over x = (theta_h, n,
+    l_in / length, beta[, delta]) of (_Problem.evaluate):
     each cantilever point's normal distance from the model curve (projected: its arc length a nuisance,
     sensing._point_rows), each straight point's distance from the line through H along u, the tip (2), the tip
     angle, and the direction prior as the residual (n - n_c(theta_h)) / s(theta_h), n_c the middle of the prior's
@@ -554,10 +568,15 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
     normal_force_std_total^2), the marginal 4x4 covariance in parameter_covariance and force_covariance; with a
     prior, prior_magnitude is that Gaussian (Laplace) posterior's (mean = median = the fit's |F|; not
     estimate_force's profile over the prior's support).  chi2 and estimate.chi2: the data's chi^2 (without the
-    prior's term, prior_chi2), estimate.dof = data residuals - 4.  A wire bent towards -y is mirrored (as
-    estimate_force): P < 0, and n, theta_h, beta change sign.  .estimate.valid is False (with a reason) when the
-    fit did not converge, n is at its bound, there is no contact (|F_normal| < contact_sigma std, conditional
-    on l_in) or the residual is too large for the stated noise.  ValueError for wrong shapes, non-finite inputs,
+    prior's term, prior_chi2), estimate.dof = data residuals - 4 (- 5 with the clamp fitted).  With the clamp
+    fitted the estimate is in the turned clamp frame (rotate it by theta_L1 + clamp_delta into frame O), every
+    std and covariance is marginal over delta (force_covariance and estimate.covariance with the frame's turn
+    i F d delta; prior_magnitude.n_std that of the direction in frame O), except the contact verdict, which is
+    judged with the std given l_in and delta (the shape's evidence of a load, as with the clamp held).  A wire
+    bent towards -y is mirrored (as estimate_force): P < 0, and n, theta_h, beta, delta change sign.
+    .estimate.valid is False (with a reason) when the fit did not converge, n is at its bound, there is no contact
+    (|F_normal| < contact_sigma std, conditional on l_in and the clamp) or the residual is too large for the
+    stated noise.  ValueError for wrong shapes, non-finite inputs,
     fewer than 4 points, bad options.
     """
     length = _positive(length, "length")
