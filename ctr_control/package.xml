@@ -10,6 +10,7 @@
   <build_depend>pybind11-dev</build_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-pygame</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ctr_common</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -34,6 +34,7 @@ setup(
         "console_scripts": [
             "controller_node = ctr_control.controller_node:main",
             "teleop_node = ctr_control.teleop_node:main",
+            "joy_node = ctr_control.joy_node:main",
         ],
     },
 )

@@ -41,11 +41,23 @@ def test_missing_executable_is_a_clear_error():
         find_executable("no_such_package", "x")
 
 
+# nodes of real devices: on a machine without the device they say so and exit with this code (their docstrings)
+DEVICE_NODES = {("ctr_control", "joy_node"): (1, "no joystick")}
+
+
 @pytest.mark.parametrize("pkg,exe", declared_executables())
 def test_declared_executable_is_found_and_starts(pkg, exe, ros, tmp_path):
     path = find_executable(pkg, exe)
     assert path == Path(os.environ["AMENT_PREFIX_PATH"].split(":")[0]) / "lib" / pkg / exe
-    if exe.endswith(NODE_SUFFIX):
+    if (pkg, exe) in DEVICE_NODES:
+        code, text = DEVICE_NODES[(pkg, exe)]
+        from ctr_control.joy_device import connected_devices
+
+        if connected_devices():
+            pytest.skip(f"{exe}: a device is connected to this machine")
+        r = subprocess.run([str(path)], env=ros_environment(), capture_output=True, text=True, timeout=60)
+        assert r.returncode == code and text in r.stderr and "Traceback" not in r.stderr, r.stderr
+    elif exe.endswith(NODE_SUFFIX):
         proc = start_node(pkg, exe, log_dir=tmp_path)
         try:
             ros.wait_until(lambda: any(n for n, _ in ros.node.get_node_names_and_namespaces()

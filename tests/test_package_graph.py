@@ -42,6 +42,7 @@ THIRD_PARTY = {
     "matplotlib": "python3-matplotlib",
     "rosbags": "python3-rosbags",
     "mcap": "python3-mcap",
+    "pygame": "python3-pygame",
     "pybind11": "pybind11-dev",
     "rclpy": "rclpy",
     "ament_index_python": "ament_index_python",
