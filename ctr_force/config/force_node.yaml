@@ -22,8 +22,8 @@ force_node:
     through_hole: "off"             # off | fallback | every_frame: in ORIENT/ADVANCE, the wire loaded at the hole
                                     # H with its inserted part straight beyond it (ctr_force.hole_fit)
     exit_angle_std_rad: 0.0174533   # [rad] 1 deg: std of vision's exit angle (free clamp prior)
-    vessel_exit_angle_std_rad: 0.0052360  # [rad] 0.3 deg: std of vision's exit angle in ORIENT/ADVANCE, the prior
-                                    # of the clamp's turn the through-hole fit estimates (0 = clamp held)
+    vessel_exit_angle_std_rad: 0.0052360  # [rad] 0.3 deg: std of vision's exit angle in ORIENT/ADVANCE, added to
+                                    # the through-hole fit's covariance (0 = left out)
     warm_start: true                # start from the previous valid estimate
     max_observation_age_s: 0.5      # [s]
     max_joint_age_s: 0.5            # [s]

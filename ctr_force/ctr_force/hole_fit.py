@@ -8,11 +8,8 @@ its load applied at H; beyond H the inserted part, straight, of length l_in = le
 end B; the wire may kink at H (the channel turns it).  ctr_force.sensing.estimate_force_through_hole finds l_in by
 a 1-D search over cantilever fits (a grid of 12, then Brent; 9-13 ms a frame in bench/bench_force.py, 18-35 ms in
 the demo); estimate_force_in_vessel fits (theta_h, n, l_in, beta), beta the straight part's direction, at once:
-3-4 model evaluations (0.6-0.7 ms) warm-started from the previous frame, about 10 (1.8 ms) cold.  With the option
-clamp_std > 0 the clamp's turn delta about A is a fifth parameter (vision's exit angle, the clamp tangent the
-observation was rotated by, as its prior N(0, clamp_std^2)): the shape near A corrects the clamp, and the
-covariance is marginal over it.  The fit reuses ctr_force.sensing's elastica, its projection of the centreline
-points (_point_rows) and its priors.
+3-4 model evaluations (0.6-0.7 ms) warm-started from the previous frame, about 10 (1.8 ms) cold.  The fit reuses
+ctr_force.sensing's elastica, its projection of the centreline points (_point_rows) and its priors.
 
 This module is pure numpy/scipy (no rclpy).
 """
@@ -45,7 +42,7 @@ from ctr_force.sensing import (
 
 __all__ = ["HoleFit", "estimate_force_in_vessel"]
 
-_OPTIONS = {"n0", "max_iter", "chi_tol", "n_max", "contact_sigma", "residual_p", "inserted_prior", "clamp_std"}
+_OPTIONS = {"n0", "max_iter", "chi_tol", "n_max", "contact_sigma", "residual_p", "inserted_prior"}
 _MAX_ITER = 30
 _CHI_TOL = 1e-4          # stop when the step changes chi^2 by less (< 1 % of a standard deviation)
 _SQRT12 = math.sqrt(12.0)
@@ -59,14 +56,9 @@ class HoleFit(HoleResult):
     covariance CONDITIONAL on l_in, l_in's own share of the normal force's variance apart) and
 
     straight_angle [rad], straight_angle_std [rad]: the fitted direction beta of the inserted part (clamp frame);
-    clamp_delta [rad], clamp_delta_std [rad]: the fitted turn delta of the clamp about A from vision's exit angle
-      (counter-clockwise in the clamp frame, i.e. the clamp's tangent is at theta_L1 + delta in frame O; the
-      estimate's force and angles are in the clamp frame turned by it); 0 and 0 with the option clamp_std 0;
-    parameter_covariance: 5x5 of (theta_h [rad], n, l_in [m], beta [rad], delta [rad]), the inverse Gauss-Newton
-      normal matrix at the solution (the marginal one: every parameter's uncertainty included; delta's row and
-      column 0 when it is held);
-    force_covariance [N^2]: 2x2 of (Fx, Fy) from it (the marginal one, l_in's uncertainty included; with delta's
-      term the turn of the frame, i F d delta, so that it holds for the force rotated by theta_L1 + delta);
+    parameter_covariance: 4x4 of (theta_h [rad], n, l_in [m], beta [rad]), the inverse Gauss-Newton normal
+      matrix at the solution (the marginal one: every parameter's uncertainty included);
+    force_covariance [N^2]: 2x2 of (Fx, Fy) from it (the marginal one, l_in's uncertainty included);
     normal_force_std_total [N]: the normal force's std with l_in's uncertainty (sqrt(std^2 + var_length));
     prior_chi2: the direction prior's term at the solution (0 without one; not in chi2);
     prior_active: whether the direction term was in the final fit (a prior that holds no load for it drops out);
@@ -77,9 +69,7 @@ class HoleFit(HoleResult):
 
     straight_angle: float = math.nan
     straight_angle_std: float = math.nan
-    clamp_delta: float = 0.0
-    clamp_delta_std: float = 0.0
-    parameter_covariance: np.ndarray = field(default_factory=lambda: np.full((5, 5), np.nan))
+    parameter_covariance: np.ndarray = field(default_factory=lambda: np.full((4, 4), np.nan))
     force_covariance: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan))
     normal_force_std_total: float = math.nan
     prior_chi2: float = 0.0
@@ -92,17 +82,17 @@ class HoleFit(HoleResult):
 
 @dataclass
 class _Eval:
-    """One evaluation of the model at x = (theta_h, n, lambda = l_in / length, beta, delta): chi^2 (data and
-    priors), the normal equations, and what the next step needs."""
+    """One evaluation of the model at x = (theta_h, n, lambda = l_in / length, beta): chi^2 (data and prior),
+    the normal equations, and what the next step needs."""
 
     x: np.ndarray
     cost: float              # chi^2 incl. the prior's term
     prior_cost: float
-    h: np.ndarray            # J^T J (5x5; delta's row and column 0 when it is held)
-    g: np.ndarray            # J^T e (5,)
+    h: np.ndarray            # J^T J (4x4)
+    g: np.ndarray            # J^T e (4,)
     v: np.ndarray            # the curve parameters each point was evaluated at
     v_next: np.ndarray       # the points' projections (Newton-updated), to which shift @ dx is added for the next
-    shift: np.ndarray        # (N, 5) d v / d x that keeps the projections in place (rows of straight points 0)
+    shift: np.ndarray        # (N, 4) d v / d x that keeps the projections in place (rows of straight points 0)
     cant: np.ndarray         # (N,) bool: the point is on the cantilever
     el: _Elastica
     sse: float               # sum of the squared positional misfits (/ length^2)
@@ -113,18 +103,12 @@ class _Eval:
 
 class _Problem:
     """The observations in the (mirrored if need be) clamp frame, normalised by the wire's length, their weights,
-    the direction prior as a function of theta_h and the clamp's prior weight (w_d = 1 / clamp_std; delta held at
-    0 when clamp_std is 0).  evaluate(x, v) -> _Eval; x = (theta_h, n, lambda, beta, delta)."""
+    and the direction prior as a function of theta_h.  evaluate(x, v) -> _Eval."""
 
-    def __init__(self, pts, tip, theta_obs, noise: NoiseStd, length, prior, mirrored, n_max, lam_max,
-                 clamp_std=0.0):
-        self.pts0 = np.ascontiguousarray(pts)           # (N, 2) / length, in vision's clamp frame
-        self.pz0 = self.pts0.view(np.complex128)[:, 0]
-        self.tip0 = np.asarray(tip, float)
-        self._turned(0.0)
-        self.w_d = 1.0 / clamp_std if clamp_std > 0.0 else 0.0   # the clamp's prior weight (0: delta held at 0)
-        self.delta_free = clamp_std > 0.0
-        self.n_par = 5 if self.delta_free else 4
+    def __init__(self, pts, tip, theta_obs, noise: NoiseStd, length, prior, mirrored, n_max, lam_max):
+        self.pts = pts                                  # (N, 2) / length
+        self.pz = np.ascontiguousarray(pts).view(np.complex128)[:, 0]
+        self.tip = tip
         self.theta_obs = theta_obs
         self.w_c = length / noise.centerline
         self.w_t = length / noise.tip
@@ -134,25 +118,13 @@ class _Problem:
         self.n_max = n_max
         self.lam_max = lam_max
         self.theta_max = min(math.pi - 1e-6, math.atan2(1.0, -n_max) - 2e-6)
-        self.rows = np.empty((6, len(pts) + 6))
+        self.rows = np.empty((5, len(pts) + 5))
         self.lam_prior = None                           # (mean, std) of l_in / length: inserted_prior
         self._slope = None                              # (theta, d n_c / d theta, d s / d theta) of prior_at
         self._static = None
         if prior is not None and not callable(prior):   # a fixed prior: its centre once (raises if malformed)
             centre = self._centre(prior)
             self._static = None if centre is None else centre + (0.0, 0.0)
-
-    def _turned(self, delta):
-        """The observations in the clamp frame turned by delta [rad] about A: p' = R(-delta) p (pts, pz, tip)."""
-        self.delta = delta
-        if delta == 0.0:
-            self.pts, self.pz, self.tip = self.pts0, self.pz0, self.tip0
-            return
-        rot = complex(math.cos(delta), -math.sin(delta))
-        self.pz = self.pz0 * rot
-        self.pts = self.pz.view(np.float64).reshape(-1, 2)
-        tz = complex(float(self.tip0[0]), float(self.tip0[1])) * rot
-        self.tip = np.array([tz.real, tz.imag])
 
     def _centre(self, spec):
         """(n_c, s) of a prior spec: the middle of its direction interval as Howell's n (n_c = -cot phi_c) and its
@@ -194,16 +166,11 @@ class _Problem:
             ._point_rows: projected, the arc length a nuisance); d/d lambda = nu_i . r_i (the curve scales by c);
           straight point j: nu . (p_j - H); d/d beta = -u . (p_j - H);
           the tip: H + lambda u - B (2);  the tip angle: beta - tip_angle;
-          the direction prior: (n - n_c(theta_h)) / s(theta_h) (prior_at);
-          the clamp (delta free): the observations p, B, tip_angle turned to R(-delta) p, R(-delta) B,
-            tip_angle - delta, so d/d delta of a point's normal distance is -tau . p', of the tip's misfit i B', of
-            the tip angle's +1; its prior delta / clamp_std (with delta held its row stays 0).
+          the direction prior: (n - n_c(theta_h)) / s(theta_h) (prior_at).
         A point is the cantilever's when it lies before H along the bisector of the cantilever's end tangent
         and u, else the straight part's (re-assigned at every evaluation unless ``cant`` (N,) bool is given).
         """
-        th, n, lam, beta, delta = (float(e) for e in x)
-        if delta != self.delta:
-            self._turned(delta)
+        th, n, lam, beta = (float(e) for e in x)
         c = 1.0 - lam
         el = _elastica(th, n, v, True)
         tip, dtip = el.tip, el.dtip
@@ -221,8 +188,7 @@ class _Problem:
         rows = self.rows
         rows[:, :] = 0.0
         wc = self.w_c
-        shift = np.zeros((len(pts), 5))
-        free = self.delta_free
+        shift = np.zeros((len(pts), 4))
         v_next = np.empty(len(pts))
         sse = 0.0
         if k:
@@ -244,13 +210,6 @@ class _Problem:
             v_next[ic] = v_new
             shift[ic, :2] = sh
             shift[ic, 2] = (pc * rot).real * (1.0 / c)  # the arc length stays as s_H changes
-            if free:
-                # the clamp's turn moves p' = R(-delta) p by -i p' d delta: along the normal at the projection
-                # -tau . p', along the curve nu . p' (which keeps the projection in place)
-                turn = rot * (1.0 - 1j * lin[:, _KAPPA] * moved)
-                pt = pc * turn
-                rows[5, :k] = pt.real * (-wc * c)
-                shift[ic, 4] = pt.imag
         if ns:
             qx, qy = pts[is_, 0] - hx, pts[is_, 1] - hy
             d = cb * qy - sb * qx                       # nu . (p - H)
@@ -259,8 +218,6 @@ class _Problem:
             rows[2, k:k + ns] = -wc * c * (cb * dtip[1, 1] - sb * dtip[0, 1])
             rows[3, k:k + ns] = wc * (cb * tip[1] - sb * tip[0])
             rows[4, k:k + ns] = -wc * (cb * qx + sb * qy)
-            if free:
-                rows[5, k:k + ns] = -wc * (cb * pts[is_, 0] + sb * pts[is_, 1])   # -tau_beta . p'
             sse += float(d @ d)
             # (a straight point's curve parameter for when it returns to the cantilever: along the end tangent)
             along = qx * (math.cos(th) / c)
@@ -272,18 +229,10 @@ class _Problem:
         wt = self.w_t
         ex, ey = hx + lam * cb - self.tip[0], hy + lam * sb - self.tip[1]
         sse += ex * ex + ey * ey
-        tx, ty = float(self.tip[0]), float(self.tip[1])
-        rows[:5, j] = (ex * wt, wt * c * dtip[0, 0], wt * c * dtip[0, 1], wt * (cb - tip[0]), -wt * lam * sb)
-        rows[:5, j + 1] = (ey * wt, wt * c * dtip[1, 0], wt * c * dtip[1, 1], wt * (sb - tip[1]), wt * lam * cb)
-        rows[0, j + 2] = (beta - self.theta_obs + delta) * self.w_a    # the tip angle in the turned frame
+        rows[:, j] = (ex * wt, wt * c * dtip[0, 0], wt * c * dtip[0, 1], wt * (cb - tip[0]), -wt * lam * sb)
+        rows[:, j + 1] = (ey * wt, wt * c * dtip[1, 0], wt * c * dtip[1, 1], wt * (sb - tip[1]), wt * lam * cb)
+        rows[0, j + 2] = (beta - self.theta_obs) * self.w_a
         rows[4, j + 2] = self.w_a
-        if free:
-            rows[5, j] = -wt * ty                       # d(-B')/d delta = i B'
-            rows[5, j + 1] = wt * tx
-            rows[5, j + 2] = self.w_a
-            e = delta * self.w_d                        # the clamp's prior: vision's exit angle, std clamp_std
-            rows[0, j + 5] = e
-            rows[5, j + 5] = self.w_d
         pri = self.prior_at(th)
         prior_cost = 0.0
         if pri is not None:
@@ -299,10 +248,8 @@ class _Problem:
             rows[0, j + 4] = e
             rows[3, j + 4] = 1.0 / s_lam
             prior_cost += e * e
-        if free:
-            prior_cost += delta * delta * self.w_d * self.w_d
-        gram = rows @ rows.T                            # (delta's row and column 0 when it is held)
-        return _Eval(x=np.array([th, n, lam, beta, delta]), cost=float(gram[0, 0]), prior_cost=prior_cost,
+        gram = rows @ rows.T
+        return _Eval(x=np.array([th, n, lam, beta]), cost=float(gram[0, 0]), prior_cost=prior_cost,
                      h=gram[1:, 1:], g=gram[0, 1:], v=v, v_next=v_next, shift=shift, cant=cant, el=el,
                      sse=sse, count=j + 2, prior_on=pri is not None, n_data=j + 3)
 
@@ -312,7 +259,7 @@ def _clamp_x(prob: _Problem, x) -> tuple:
     n_max allows; lambda in [0, lam_max]); (x, n at bound)."""
     th, n, at_bound = _clamp_q(float(x[0]), float(x[1]), prob.n_max, prob.theta_max)
     lam = min(max(float(x[2]), 0.0), prob.lam_max)
-    return np.array([th, n, lam, float(x[3]), float(x[4]) if prob.delta_free else 0.0]), at_bound
+    return np.array([th, n, lam, float(x[3])]), at_bound
 
 
 def _step(prob: _Problem, ev: _Eval, mu: float) -> tuple:
@@ -322,9 +269,8 @@ def _step(prob: _Problem, ev: _Eval, mu: float) -> tuple:
     h, g = ev.h, ev.g
     a = h + mu * np.diag(np.diag(h)) if mu > 0.0 else h
     x_old = ev.x
-    held = np.zeros(5, bool)
-    held[4] = not prob.delta_free                       # the clamp held at vision's exit angle
-    dx = np.zeros(5)
+    held = np.zeros(4, bool)
+    dx = np.zeros(4)
     for _ in range(2):
         free = ~held
         if held.any():
@@ -343,9 +289,7 @@ def _step(prob: _Problem, ev: _Eval, mu: float) -> tuple:
             dx[1] = _axial_step(ev.el.p, ev.el.dp, float(x_old[1]), float(dx[0]), float(dx[1]))
         want = x_old + dx
         x_new, at_bound = _clamp_x(prob, want)
-        # (theta_h on its bound is held too when the clamp turns: a straight wire's turn and small load trade
-        # there, and the free steps stalled; with the clamp held the bound needs no active set)
-        hit = (x_new != want) & np.array([prob.delta_free, True, True, False, False]) & ~held
+        hit = (x_new != want) & np.array([False, True, True, False]) & ~held
         if not hit.any():
             break
         held |= hit
@@ -443,13 +387,13 @@ def _cold_start(prob: _Problem, lam: float, n0: Optional[float]) -> np.ndarray:
     if n is None:
         pri = prob.prior_at(th)
         n = pri[0] if pri is not None else 1.0
-    return np.array([th, n, lam, beta, 0.0])
+    return np.array([th, n, lam, beta])
 
 
 def _start_v(prob: _Problem, x) -> np.ndarray:
     """The points' first curve parameters: sensing._initial_v (a noise-averaged polyline from the clamp) on the
     points before H, scaled to the cantilever's length; 1 beyond."""
-    th, _, lam, beta = x[:4]
+    th, _, lam, beta = x
     c = 1.0 - lam
     el = _elastica(float(th), float(x[1]))
     hx, hy = c * el.tip[0], c * el.tip[1]
@@ -467,9 +411,9 @@ _COLD_PROBE = 2                     # evaluations of each trial before the best 
 _COLD_KEEP = 1                      # trials that go on to convergence
 
 
-def _unexplained(prob: _Problem, ev: _Eval, residual_p: float) -> bool:
+def _unexplained(ev: _Eval, residual_p: float) -> bool:
     """The data chi^2 at ev is too large for its degrees of freedom (tail probability below residual_p)."""
-    dof = ev.n_data - prob.n_par
+    dof = ev.n_data - 4
     return dof > 0 and float(chdtrc(dof, ev.cost - ev.prior_cost)) < residual_p
 
 
@@ -522,10 +466,7 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
       noise-free checks use 1e-14); n_max = 100; contact_sigma = 3; residual_p = 1e-3 (as estimate_force's);
       inserted_prior = (mean, std) [m]: l_in as another measurement saw it (vision's kinked fit finds the hole to
       ~30 um; a wire whose straight part vision could not see is shorter than its threshold), one more residual
-      (l_in - mean) / std, kept out of chi2 as the direction prior's term is; clamp_std = 0 [rad]: the std of the
-      clamp tangent the observation was rotated by (vision's exit angle, 0.2-0.3 deg RMS where it sees the hole):
-      > 0 fits the clamp's turn delta (counter-clockwise, rad) with the residual delta / clamp_std (kept out of
-      chi2 too), 0 holds it at 0 (the clamp as given).
+      (l_in - mean) / std, kept out of chi2 as the direction prior's term is.
 
     Model (estimate_force_through_hole's; ctr_sim.world "Inside the vessel"): between A and H the exact
     tip-loaded cantilever (Howell's elastica, seed 000 eqs. A2-A9, sensing._elastica) of length s_H = length - l_in,
@@ -535,11 +476,7 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
     residual is the observed tip angle's and the straight part's points fix it (over a mm they do better than the
     tip angle's 0.5 deg, whose error would otherwise move H by l_in times it, unaccounted); the observed B is
     B_model's observation (std NoiseStd.tip), so the cantilever's end H = B_model - l_in u is tied to B - l_in u
-    within that std.  The clamp (clamp_std > 0): the model's clamp frame is the observation's turned by delta
-    about A, i.e. every observed point, the tip and the tip angle enter as R(-delta) p, R(-delta) B and
-    tip_angle - delta; d(R(-delta) p)/d delta = -i R(-delta) p (complex notation) gives delta's Jacobian column
-    analytically, its prior the residual delta / clamp_std.  Weighted least squares over x = (theta_h, n,
-    l_in / length, beta[, delta]) of (_Problem.evaluate):
+    within that std.  Weighted least squares over x = (theta_h, n, l_in / length, beta) of (_Problem.evaluate):
     each cantilever point's normal distance from the model curve (projected: its arc length a nuisance,
     sensing._point_rows), each straight point's distance from the line through H along u, the tip (2), the tip
     angle, and the direction prior as the residual (n - n_c(theta_h)) / s(theta_h), n_c the middle of the prior's
@@ -568,15 +505,10 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
     normal_force_std_total^2), the marginal 4x4 covariance in parameter_covariance and force_covariance; with a
     prior, prior_magnitude is that Gaussian (Laplace) posterior's (mean = median = the fit's |F|; not
     estimate_force's profile over the prior's support).  chi2 and estimate.chi2: the data's chi^2 (without the
-    prior's term, prior_chi2), estimate.dof = data residuals - 4 (- 5 with the clamp fitted).  With the clamp
-    fitted the estimate is in the turned clamp frame (rotate it by theta_L1 + clamp_delta into frame O), every
-    std and covariance is marginal over delta (force_covariance and estimate.covariance with the frame's turn
-    i F d delta; prior_magnitude.n_std that of the direction in frame O), except the contact verdict, which is
-    judged with the std given l_in and delta (the shape's evidence of a load, as with the clamp held).  A wire
-    bent towards -y is mirrored (as estimate_force): P < 0, and n, theta_h, beta, delta change sign.
-    .estimate.valid is False (with a reason) when the fit did not converge, n is at its bound, there is no contact
-    (|F_normal| < contact_sigma std, conditional on l_in and the clamp) or the residual is too large for the
-    stated noise.  ValueError for wrong shapes, non-finite inputs,
+    prior's term, prior_chi2), estimate.dof = data residuals - 4.  A wire bent towards -y is mirrored (as
+    estimate_force): P < 0, and n, theta_h, beta change sign.  .estimate.valid is False (with a reason) when the
+    fit did not converge, n is at its bound, there is no contact (|F_normal| < contact_sigma std, conditional
+    on l_in) or the residual is too large for the stated noise.  ValueError for wrong shapes, non-finite inputs,
     fewer than 4 points, bad options.
     """
     length = _positive(length, "length")
@@ -626,12 +558,6 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
     n0 = options.get("n0")
     n0 = None if n0 is None else float(n0)
     residual_p = float(options.get("residual_p", 1e-3))
-    try:
-        clamp_std = float(options.get("clamp_std", 0.0))
-    except (TypeError, ValueError):
-        raise ValueError(f"clamp_std must be an angle >= 0 [rad], got {options.get('clamp_std')!r}") from None
-    if not (math.isfinite(clamp_std) and clamp_std >= 0.0):
-        raise ValueError(f"clamp_std must be a finite angle >= 0 [rad], got {clamp_std!r}")
     lam_prior = options.get("inserted_prior")
     if lam_prior is not None:
         try:
@@ -650,7 +576,7 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
     mirrored = side < 0.0
     flip = np.array([1.0, -1.0]) if mirrored else np.ones(2)
     prob = _Problem(cl * (flip / length), tip * (flip / length), -theta if mirrored else theta, noise, length,
-                    prior, mirrored, n_max, 1.0 - frac, clamp_std)
+                    prior, mirrored, n_max, 1.0 - frac)
     prob.lam_prior = lam_prior
 
     # where to start
@@ -659,9 +585,8 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
     if initial is not None:
         e = initial.estimate
         beta0 = getattr(initial, "straight_angle", math.nan)
-        # (the clamp from vision's angle again, delta = 0: its error is this frame's)
         x0 = np.array([sign * e.tip_angle, sign * e.n, initial.inserted_length / length,
-                       sign * beta0 if math.isfinite(beta0) else prob.theta_obs, 0.0])
+                       sign * beta0 if math.isfinite(beta0) else prob.theta_obs])
         if not (np.all(np.isfinite(x0)) and x0[0] > 0.0):
             x0 = None
         elif inserted_hint is not None:
@@ -674,7 +599,7 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
         x0, _ = _clamp_x(prob, x0)
         fit = _GaussNewton(prob, x0, _start_v(prob, x0), chi_tol).run(max_iter)
         iterations = fit.evaluations
-        if not fit.converged or _unexplained(prob, fit.best, residual_p):
+        if not fit.converged or _unexplained(fit.best, residual_p):
             # the start led astray (or the frame is bad): the cold start's trials too, the better one kept
             cold, spent = _cold_fit(prob, n0, chi_tol, max_iter)
             iterations += spent
@@ -687,64 +612,49 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
 def _result(prob: _Problem, ev: _Eval, iterations: int, converged: bool, at_bound: bool, length: float,
             EI: float, options: dict) -> HoleFit:
     """The HoleFit of the fit's solution: force, covariances (marginal and conditional on l_in), validity."""
-    th, n, lam, beta, delta = (float(e) for e in ev.x)
+    th, n, lam, beta = (float(e) for e in ev.x)
     c = 1.0 - lam
     s_h = c * length
     scale = EI / (s_h * s_h)
     big_p = ev.el.p * scale
     dp = ev.el.dp * scale
-    # gradients with respect to x = (theta_h, n, lambda, beta, delta): P = p EI / (c length)^2, dP/dlambda =
-    # 2 P / c; the force's delta column is the turn of the fitted clamp frame, d(R(delta) F)/d delta = i F (the
-    # force is published in frame O by R(theta_L1 + delta)); |F| and the normal load do not turn with it
-    g_p = np.array([dp[0], dp[1], 2.0 * big_p / c, 0.0, 0.0])
-    g_force = np.vstack([-n * g_p - np.array([0.0, big_p, 0.0, 0.0, 0.0]), g_p])
-    g_force[:, 4] = (-big_p, -n * big_p)                # i (-n P, P) = (-P, -n P)
+    # gradients with respect to x = (theta_h, n, lambda, beta): P = p EI / (c length)^2, dP/dlambda = 2 P / c
+    g_p = np.array([dp[0], dp[1], 2.0 * big_p / c, 0.0])
+    g_force = np.vstack([-n * g_p - np.array([0.0, big_p, 0.0, 0.0]), g_p])
     eta = math.hypot(1.0, n)
     mag = abs(big_p) * eta
-    g_mag = g_p * eta + np.array([0.0, big_p * n / eta, 0.0, 0.0, 0.0])
+    g_mag = g_p * eta + np.array([0.0, big_p * n / eta, 0.0, 0.0])
     sn, cs = math.sin(th), math.cos(th)
     kk = n * sn + cs
     normal = big_p * kk
-    g_normal = g_p * kk + np.array([big_p * (n * cs - sn), big_p * sn, 0.0, 0.0, 0.0])
-    # the load's direction in frame O as a change of n (published's direction spread): d n = (1 + n^2) d delta
-    g_dir = np.array([0.0, 1.0, 0.0, 0.0, 1.0 + n * n])
+    g_normal = g_p * kk + np.array([big_p * (n * cs - sn), big_p * sn, 0.0, 0.0])
 
     h = ev.h
-    free = [0, 1, 2, 3, 4] if prob.delta_free else [0, 1, 2, 3]
-    cov = np.zeros((5, 5))                              # marginal, x = (theta_h, n, lambda, beta, delta)
-    cov[np.ix_(free, free)] = _inverse(h[np.ix_(free, free)])
-    keep = [i for i in free if i != 2]
-    cov_c = np.zeros((5, 5))
-    cov_c[np.ix_(keep, keep)] = _inverse(h[np.ix_(keep, keep)])   # conditional on lambda (delta marginalised)
+    cov = _inverse(h)                                   # marginal, x = (theta_h, n, lambda, beta)
+    keep = [0, 1, 3]
+    cov_c = np.zeros((4, 4))
+    cov_c[np.ix_(keep, keep)] = _inverse(h[np.ix_(keep, keep)])   # conditional on lambda
     var = lambda gr, cv: max(float(gr @ cv @ gr), 0.0)  # noqa: E731
     cov_f = g_force @ cov_c @ g_force.T
     cov_f_all = g_force @ cov @ g_force.T
     var_fn_c, var_fn = var(g_normal, cov_c), var(g_normal, cov)
     normal_std = math.sqrt(var_fn_c)
-    # the contact verdict's std: given l_in and the clamp too (the shape's evidence of a load, as with the clamp
-    # held at vision's angle); the published band is marginal over the clamp
-    if prob.delta_free:
-        shape = [0, 1, 3]
-        verdict_std = math.sqrt(var(g_normal[shape], _inverse(h[np.ix_(shape, shape)])))
-    else:
-        verdict_std = normal_std
     cov_q = cov_c[:2, :2].copy()
     n_std = math.sqrt(max(cov_q[1, 1], 0.0))
-    dir_std = math.sqrt(var(g_dir, cov_c))
     data_chi2 = ev.cost - ev.prior_cost
-    dof = ev.n_data - prob.n_par
+    dof = ev.n_data - 4
     rms = math.sqrt(ev.sse / ev.count) * length if ev.count else 0.0
 
-    theta_out, n_out, beta_out, delta_out = th, n, beta, delta
+    theta_out, n_out, beta_out = th, n, beta
     force = big_p * np.array([-n, 1.0])
-    d = np.array([1.0, 1.0, length, 1.0, 1.0])          # (theta_h, n, lambda, beta, delta) -> (.., l_in [m], ..)
+    d = np.array([1.0, 1.0, length, 1.0])               # (theta_h, n, lambda, beta) -> (.., l_in [m], ..)
     if prob.mirrored:
         flip = np.array([1.0, -1.0])
         force = force * flip
         cov_f = cov_f * np.outer(flip, flip)
         cov_f_all = cov_f_all * np.outer(flip, flip)
-        big_p, normal, n_out, theta_out, beta_out, delta_out = -big_p, -normal, -n, -th, -beta, -delta
-        d = d * np.array([-1.0, -1.0, 1.0, -1.0, -1.0])
+        big_p, normal, n_out, theta_out, beta_out = -big_p, -normal, -n, -th, -beta
+        d = d * np.array([-1.0, -1.0, 1.0, -1.0])
     cov_out = cov * np.outer(d, d)
     est = ForceEstimate(
         n=n_out, P=float(big_p), magnitude=float(mag), force=force, covariance=cov_f, residual=rms,
@@ -757,9 +667,9 @@ def _result(prob: _Problem, ev: _Eval, iterations: int, converged: bool, at_boun
     if at_bound:
         reasons.append(f"n = {n:.4g} at the bound of the model's domain")
     sigma = float(options.get("contact_sigma", 3.0))
-    est.no_contact = abs(normal) < sigma * verdict_std
+    est.no_contact = abs(normal) < sigma * normal_std
     if est.no_contact:
-        reasons.append(f"no contact: normal force {normal:.3g} N is within {sigma} std ({verdict_std:.3g} N) of zero")
+        reasons.append(f"no contact: normal force {normal:.3g} N is within {sigma} std ({normal_std:.3g} N) of zero")
     if dof > 0:
         p_value = float(chdtrc(dof, data_chi2))
         est.residual_too_large = p_value < float(options.get("residual_p", 1e-3))
@@ -775,15 +685,13 @@ def _result(prob: _Problem, ev: _Eval, iterations: int, converged: bool, at_boun
         est.prior_magnitude = PriorMagnitude(
             mean=float(mag), std=std, median=float(mag), interval95=(mag - _Z95 * std, mag + _Z95 * std),
             normal_mean=fn, normal_std=nstd, normal_interval95=(fn - _Z95 * nstd, fn + _Z95 * nstd),
-            n_mean=n_out, n_std=dir_std,
-            description="joint fit with the hole's direction prior as a Gaussian in n (Laplace), given l_in; "
-                        "n_std the direction's in frame O (the clamp's turn included)")
+            n_mean=n_out, n_std=n_std,
+            description="joint fit with the hole's direction prior as a Gaussian in n (Laplace), given l_in")
     lam_var = max(float(cov[2, 2]), 0.0)
     return HoleFit(
         estimate=est, loaded_length=s_h, inserted_length=lam * length, chi2=float(data_chi2),
         inserted_length_std=math.sqrt(lam_var) * length, normal_force_var_length=max(var_fn - var_fn_c, 0.0),
         straight_angle=beta_out, straight_angle_std=math.sqrt(max(float(cov[3, 3]), 0.0)),
-        clamp_delta=delta_out, clamp_delta_std=math.sqrt(max(float(cov[4, 4]), 0.0)),
         parameter_covariance=cov_out, force_covariance=cov_f_all,
         normal_force_std_total=math.sqrt(var_fn), prior_chi2=float(ev.prior_cost), prior_active=ev.prior_on,
         points_inserted=int(np.count_nonzero(~ev.cant)),

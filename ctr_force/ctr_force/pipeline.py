@@ -20,10 +20,9 @@ Per valid observation (frame O: x_O, y_O of docs/architecture.md; SI units):
        (``free_clamp``, ctr_force.sensing.estimate_force_free_clamp), then, in the vessel, the through-hole fit
        (``through_hole`` fallback);
   3. under a prior, the posterior's |F| and direction (its Gaussian approximation as the covariance); without
-     one the fit and its shape-only covariance; for the through-hole fit also l_in's share; rotated back to frame
-     O: F_O = R(theta_L1 + delta) F_A, delta the clamp's turn from vision's exit angle that the free clamp or the
-     through-hole fit found (the latter with vision's angle as its prior, std ``vessel_exit_angle_std_rad``: the
-     covariance is then marginal over delta), 0 for the whole-wire fit.
+     one the fit and its shape-only covariance; for the through-hole fit also l_in's share and vision's exit
+     angle's (``vessel_exit_angle_std_rad``: the clamp's tangent, which the fit takes as exact, ForcePipeline.
+     _clamp_covariance); rotated back to frame O: F_O = R(theta_L1 + delta) F_A.
 
 The direction prior (``prior``): the load along the wire barely shows in the shape, so |F| is only meaningful under
 a prior on its direction (docs/seeds.md).  "n_interval" (default): n_F uniform in the load angle between n_min and
@@ -47,6 +46,7 @@ from ctr_force.sensing import NoiseStd, estimate_force, estimate_force_free_clam
 PRIORS = ("none", "n_interval", "contact")
 FREE_CLAMP = ("off", "fallback", "always")
 THROUGH_HOLE = ("off", "fallback", "every_frame")
+CLAMP_STEP = math.radians(0.25)   # [rad] the clamp's turn for the through-hole fit's sensitivity to it
 
 # name -> (default, description): the force node's ROS parameters, which the node declares and the harness reads
 PARAMETERS = {
@@ -73,9 +73,8 @@ PARAMETERS = {
                             "the whole-wire fit leaves the shape unexplained or runs to n's bound) | every_frame"),
     "exit_angle_std_rad": (math.radians(1.0), "free clamp: std of vision's exit angle [rad]"),
     "vessel_exit_angle_std_rad": (math.radians(0.3), "through-hole fit: std of vision's exit angle in ORIENT/ADVANCE, "
-                                                     "the prior of the clamp's turn delta that the fit estimates "
-                                                     "with the load (0.2-0.3 deg RMS on rendered frames; 0 = the "
-                                                     "clamp held at vision's angle) [rad]"),
+                                                     "its share of the published covariance (0.2-0.3 deg RMS on "
+                                                     "rendered frames; 0 = left out) [rad]"),
     "inserted_length_std_m": (40e-6, "through-hole fit: std of vision's inserted length, when it saw the hole [m] "
                                      "(its kinked fit: ~30 um RMS on rendered wires)"),
     "unseen_inserted_std_m": (0.2e-3, "through-hole fit: the inserted length's prior N(0, this^2) when vision saw "
@@ -204,13 +203,14 @@ class ForceOutput:
 
 
 def published(est, model: str, clamp_angle: float, extra_var: float = 0.0,
-              inserted_length: float = math.nan) -> ForceOutput:
+              inserted_length: float = math.nan, extra_covariance=None) -> ForceOutput:
     """A valid estimate ``est`` (a ctr_force.sensing.ForceEstimate in the clamp frame at A) as the force node
     publishes it, a ForceOutput in frame O (reason ``model``, inserted_length [m] l_in of a through-hole fit, NaN
     otherwise): under a prior the posterior's |F| +- std along the force and its direction spread across it
     (phi = atan2(1, -n), d phi / d n = 1 / (1 + n^2); the supervisor's force bound uses it, with the shape-only
     covariance it would hold every poke at a few mN), plus ``extra_var``
-    [N^2] along the wire's normal at its (fitted) end; rotated by ``clamp_angle`` [rad] into frame O."""
+    [N^2] along the wire's normal at its (fitted) end and ``extra_covariance`` (2x2 [N^2], clamp frame, or None);
+    rotated by ``clamp_angle`` [rad] into frame O."""
     n, P, magnitude = est.n, est.P, est.magnitude
     cov_a = est.covariance  # the shape alone: huge along the wire, whose axial load it barely shows
     if est.prior_magnitude is not None:
@@ -224,6 +224,8 @@ def published(est, model: str, clamp_angle: float, extra_var: float = 0.0,
     if extra_var > 0.0:
         nu = np.array([-math.sin(est.tip_angle), math.cos(est.tip_angle)])
         cov_a = cov_a + extra_var * np.outer(nu, nu)
+    if extra_covariance is not None:
+        cov_a = cov_a + np.asarray(extra_covariance, float)
     r = _rot(clamp_angle)
     return ForceOutput(True, model, force=r @ (P * np.array([-n, 1.0])), covariance=r @ cov_a @ r.T,
                        magnitude=float(magnitude), vertical=float(P), direction=float(n),
@@ -279,18 +281,19 @@ class ForcePipeline:
         in_vessel = wire_through_hole(mode)
         if not in_vessel:
             self._hole = None
-        model, delta, extra_var = "whole wire", 0.0, 0.0
+        model, delta, extra_var, extra_cov = "whole wire", 0.0, 0.0, None
         est = None
         if self.cfg.through_hole == "every_frame" and in_vessel and cl_a is not None:
-            hr = self._in_vessel(obs, length, th1, th_rel, tip_a, cl_a)
+            hr, clamp_cov = self._in_vessel(obs, length, th1, th_rel, tip_a, cl_a)
             if hr is not None and (hr.estimate.valid or hr.estimate.free):
-                est, model, delta = hr.estimate, "through hole", hr.clamp_delta
+                est, model, extra_cov = hr.estimate, "through hole", clamp_cov
                 extra_var = hr.normal_force_var_length if hr.estimate.valid else 0.0
         if est is None:
             est = self._whole_wire(length, th1, th_rel, tip_a, cl_a, in_vessel)
             if isinstance(est, ForceOutput):
                 return est
-            est, model, delta, extra_var = self._fallbacks(est, obs, length, th1, th_rel, tip_a, cl_a, mode)
+            est, model, delta, extra_var, extra_cov = self._fallbacks(est, obs, length, th1, th_rel, tip_a, cl_a,
+                                                                      mode)
         if not est.valid:
             return self._invalid(est, est.reason, th1 + delta)
         if model == "whole wire":
@@ -298,7 +301,7 @@ class ForcePipeline:
         self.counts["estimates_valid"] += 1
         self.counts[model.replace(" ", "_")] += 1
         hole = self._hole[1].inserted_length if model == "through hole" and self._hole is not None else math.nan
-        return published(est, model, th1 + delta, extra_var, hole)
+        return published(est, model, th1 + delta, extra_var, hole, extra_cov)
 
     def _whole_wire(self, length, th1, th_rel, tip_a, cl_a, in_vessel):
         """Seed 000's tip-loaded wire A..B under the prior: the ForceEstimate, or a ForceOutput (invalid) when the
@@ -328,44 +331,22 @@ class ForcePipeline:
 
     def _in_vessel(self, obs, length, th1, th_rel, tip_a, cl_a):
         """The through-hole fit (estimate_force_in_vessel) with a measurement of l_in as one more residual
-        (inserted_prior, _inserted_prior), started from the last fit's l_in plus the feed since, the clamp's turn
-        delta among its parameters with vision's exit angle as its prior (clamp_std = vessel_exit_angle_std; 0
-        holds the clamp at vision's angle): the HoleFit, whose force the caller rotates by theta_L1 + delta into
-        frame O, or None when the fit raised (counted in failures).  Why a measurement of l_in: on a short wire
-        just seated (1.6 mm free, 0.08 mm through) the shape alone hardly tells where H is, and the fit put it
-        0.6 mm too far back with twice the load (the harness's rendered procedure).  When the track overruled
-        vision's inserted length (_inserted_prior) and the fit's l_in still lies more than 3 of the track's std off
-        it, the shape sides with vision: the fit again with vision's (one more fit on such frames; the turned clamp
-        otherwise absorbs the misplaced H, 1.4 mN off on a rendered frame).  Why the clamp: a turn of it by
-        delta moves the load at H by about 1.2 x 3 EI delta / s_H^2 (2 mN per degree at s_H = 1.5 mm), and
-        vision's exit angle is off by 0.2-0.3 deg RMS where it hands over its hole, the largest error of the
-        in-vessel estimate (bench/bench_force_rendered.py); the shape near A corrects it, and the covariance is
-        marginal over it.  Not covered: a wire turned at the hole whose kink vision does not see, or a hole it
-        reports where there is none, where its exit angle is 1-3 deg off (beyond the prior's few std)."""
+        (inserted_prior, _inserted_prior), started from the last fit's l_in plus the feed since, and the
+        covariance vision's exit angle adds to it (_clamp_covariance): (HoleFit, 2x2 [N^2] clamp frame);
+        (None, None) when the fit raised (counted in failures), the covariance None for an invalid fit.  Why a
+        measurement of l_in: on a short wire just seated (1.6 mm free, 0.08 mm through) the shape alone hardly
+        tells where H is, and the fit put it 0.6 mm too far back with twice the load (the harness's rendered
+        procedure)."""
         cfg = self.cfg
         prev = self._hole
         inserted_prior = self._inserted_prior(obs, length)
+        hint = inserted_prior[0]
         initial = prev[1] if prev is not None and cfg.warm_start else None
-
-        def fit(ip):
-            return self._attempt("through hole", lambda: estimate_force_in_vessel(
-                length, cfg.EI, th_rel, tip_a, cl_a, noise_std=cfg.noise, initial=initial,
-                prior=lambda th_h: self.prior(th1, th_h, True), inserted_hint=ip[0], contact_sigma=cfg.contact_sigma,
-                inserted_prior=ip, clamp_std=cfg.vessel_exit_angle_std))
-
-        hr = fit(inserted_prior)
-        seen = obs.inserted_length
-        if hr is not None and seen is not None and self._disagree > 0 and \
-                abs(hr.inserted_length - inserted_prior[0]) > 3.0 * inserted_prior[1]:
-            # the track overruled vision's inserted length and the shape contradicts the track too (the tissue
-            # moved the hole along the wire without a feed): vision's, as when the two agree
-            self._count("through hole: the shape contradicts the track, vision's inserted length taken")
-            self._disagree = 0
-            retry = fit((seen, cfg.inserted_length_std))
-            if retry is not None and retry.converged:
-                hr = retry
-        if hr is not None and hr.estimate.valid and not (math.isfinite(hr.normal_force_var_length)
-                                                         and math.isfinite(hr.clamp_delta)):
+        hr = self._attempt("through hole", lambda: estimate_force_in_vessel(
+            length, cfg.EI, th_rel, tip_a, cl_a, noise_std=cfg.noise, initial=initial,
+            prior=lambda th_h: self.prior(th1, th_h, True), inserted_hint=hint, contact_sigma=cfg.contact_sigma,
+            inserted_prior=inserted_prior))
+        if hr is not None and hr.estimate.valid and not math.isfinite(hr.normal_force_var_length):
             self._count("through hole: the loaded length's uncertainty not finite")
             hr = None
         if hr is not None and hr.estimate.valid:
@@ -374,7 +355,47 @@ class ForcePipeline:
             self._hole = None
         # else no load within contact_sigma (a wire the contact relief has straightened through the hole): its
         # shape does not show where H is, so the track goes on from the last loaded fit plus the feed
-        return hr
+        clamp_cov = self._clamp_covariance(obs, length, th1, hr, inserted_prior) if hr is not None and \
+            hr.estimate.valid else None
+        return hr, clamp_cov
+
+    def _clamp_covariance(self, obs, length, th1, hr, inserted_prior):
+        """The covariance [N^2] (2x2, clamp frame at A) that vision's exit angle (the clamp's tangent, which the
+        through-hole fit takes as exact) adds to the fit's load: g g^T std^2, g = dF/d theta_L1 by one more fit with
+        the observation turned by CLAMP_STEP about A (warm-started from ``hr``: 2-4 model evaluations, about
+        0.6 ms), std = vessel_exit_angle_std (None when it is 0: nothing added).  Why: a turn of the clamp by delta
+        moves the load at H by about 1.2 x 3 EI delta / s_H^2 (2 mN per degree at s_H = 1.5 mm), and vision's exit
+        angle is off by 0.26 deg RMS on rendered through-hole frames where it hands over its hole, by 0.2-0.3 deg
+        in the harness's rendered procedure: the largest error of the in-vessel estimate, which the fit's own
+        covariance left out (bench/bench_force_rendered.py: with the true exit angle the normal-component error's
+        p95 falls to a quarter; the 95 % band held the truth on 55-60 % of the frames without this term).  Not
+        covered: a wire turned at the hole whose kink vision does not see, or a hole it reports where there is
+        none, where its exit angle is 1-3 deg off.  When the turned fit raises or does not converge, the linear
+        cantilever's 3 EI / s_H^2 along the normal at H stands for g (counted in failures)."""
+        cfg = self.cfg
+        std = cfg.vessel_exit_angle_std
+        if std == 0.0:
+            return None
+        est = hr.estimate
+        th_t = th1 + CLAMP_STEP
+        turned = None
+        try:
+            th_rel, tip_a, cl_a = observation_to_clamp_frame(obs.exit, th_t, obs.tip_angle, tip=obs.tip,
+                                                             centerline=obs.centerline)
+        except ValueError:
+            cl_a = None
+        if cl_a is not None:
+            turned = self._attempt("through hole, clamp turned", lambda: estimate_force_in_vessel(
+                length, cfg.EI, th_rel, tip_a, cl_a, noise_std=cfg.noise, initial=hr,
+                prior=lambda th_h: self.prior(th_t, th_h, True), inserted_hint=hr.inserted_length,
+                contact_sigma=cfg.contact_sigma, inserted_prior=inserted_prior))
+        if turned is not None and turned.converged and np.all(np.isfinite(turned.estimate.force)):
+            g = (_rot(CLAMP_STEP) @ turned.estimate.force - est.force) / CLAMP_STEP
+        else:
+            self._count("through hole: clamp sensitivity from the linear cantilever")
+            nu = np.array([-math.sin(est.tip_angle), math.cos(est.tip_angle)])
+            g = 3.0 * cfg.EI / hr.loaded_length ** 2 * nu
+        return std * std * np.outer(g, g)
 
     def _inserted_prior(self, obs, length) -> tuple:
         """(mean, std) [m] of l_in for this frame.  The track: the last valid fit's l_in plus the wire fed since
@@ -410,7 +431,8 @@ class ForcePipeline:
         """The re-estimates for a fit that leaves the shape unexplained or runs n to its bound: the free clamp
         (``free_clamp``; with ``always`` for every observation), then, in the vessel, the through-hole fit
         (``through_hole`` fallback).  Returns (estimate, model, the clamp's turn delta [rad], the normal-force
-        variance the clamp's or the loaded length's uncertainty adds [N^2])."""
+        variance the clamp's or the loaded length's uncertainty adds [N^2], the through-hole fit's clamp covariance
+        (_clamp_covariance) or None)."""
         cfg = self.cfg
         # a shape the whole-wire fit explains with no normal load (free; at n's bound because a zero load leaves
         # its direction free) leaves neither re-estimate anything to explain
@@ -432,12 +454,13 @@ class ForcePipeline:
                 est, model, delta, extra_var = fc.estimate, "free clamp", fc.delta, fc.normal_force_var_delta
             elif fc is not None and fc.estimate.free:
                 est = fc.estimate          # explained with the clamp turned, and "no contact": a known zero
+        extra_cov = None
         if cfg.through_hole == "fallback" and failed(est) and wire_through_hole(mode) and cl_a is not None:
-            hr = self._in_vessel(obs, length, th1, th_rel, tip_a, cl_a)
+            hr, clamp_cov = self._in_vessel(obs, length, th1, th_rel, tip_a, cl_a)
             if hr is not None and (hr.estimate.valid or hr.estimate.free):
-                est, model, delta = hr.estimate, "through hole", hr.clamp_delta
+                est, model, delta, extra_cov = hr.estimate, "through hole", 0.0, clamp_cov
                 extra_var = hr.normal_force_var_length if hr.estimate.valid else 0.0
-        return est, model, delta, extra_var
+        return est, model, delta, extra_var, extra_cov
 
     @staticmethod
     def _invalid(est, reason: str, clamp_angle: float) -> ForceOutput:

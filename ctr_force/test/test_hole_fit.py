@@ -36,23 +36,6 @@ def fit(theta, tip, cl, **kw):
     return hole_fit.estimate_force_in_vessel(LENGTH, EI, theta, tip, cl, noise_std=NOISE, **kw)
 
 
-def _mode_ii_wire(rng, noise, l_in=1.0e-3):
-    """test_through_hole.py's mode II wire: a 1.5 mm cantilever loaded transversely at H (n = tan of its end angle,
-    the centre of the hole prior's cone; ctr_kinematics.beam's closed form), l_in [m] fed on kinked 1 deg, every
-    20 um, ``noise`` [m] per coordinate (rng None: none).  Returns (tip_angle, tip, centreline, true normal load at
-    H [N], length [m], true load at H [N] (2,), clamp frame)."""
-    s_h, rel, kink = 1.5e-3, 0.1, math.radians(1.0)
-    cant = solve_cantilever(s_h, EI, rel, math.tan(rel))
-    _, x, y = cant.shape(np.append(np.arange(20e-6, s_h, 20e-6), s_h))
-    body = np.column_stack([x, y])
-    u = np.array([math.cos(rel + kink), math.sin(rel + kink)])
-    pts = np.vstack([body, body[-1] + np.outer(np.arange(20e-6, l_in + 1e-12, 20e-6), u)])
-    if rng is not None:
-        pts = pts + rng.normal(0.0, noise, pts.shape)
-    fn = float(cant.force @ np.array([-math.sin(rel), math.cos(rel)]))
-    return rel + kink, pts[-1].copy(), pts[:-1], fn, s_h + l_in, cant.force
-
-
 @pytest.mark.parametrize("l_in", [0.3e-3, 0.8e-3])
 @pytest.mark.parametrize("with_prior", [False, True])
 def test_a_noise_free_wire_is_recovered_exactly(l_in, with_prior):
@@ -76,12 +59,17 @@ def test_a_noise_free_wire_is_recovered_exactly(l_in, with_prior):
 def test_the_mode_ii_wire_fed_on_far_is_exact_without_noise_under_the_hole_prior():
     """A 1.5 mm cantilever loaded transversely at H (n = tan of its end angle: the centre of the hole prior's cone),
     then 2 mm fed on kinked 1 deg (test_through_hole.py's mode II wire)."""
-    theta, tip, cl, _, length, force = _mode_ii_wire(None, 0.0, l_in=2e-3)
-    res = hole_fit.estimate_force_in_vessel(length, EI, theta, tip, cl, noise_std=NOISE, prior=hole_prior,
-                                            chi_tol=1e-14)
+    s_h, rel, kink, l_in = 1.5e-3, 0.1, math.radians(1.0), 2e-3
+    cant = solve_cantilever(s_h, EI, rel, math.tan(rel))
+    _, x, y = cant.shape(np.append(np.arange(20e-6, s_h, 20e-6), s_h))
+    body = np.column_stack([x, y])
+    u = np.array([math.cos(rel + kink), math.sin(rel + kink)])
+    pts = np.vstack([body, body[-1] + np.outer(np.arange(20e-6, l_in + 1e-12, 20e-6), u)])
+    res = hole_fit.estimate_force_in_vessel(s_h + l_in, EI, rel + kink, pts[-1].copy(), pts[:-1], noise_std=NOISE,
+                                            prior=hole_prior, chi_tol=1e-14)
     assert res.converged and res.estimate.valid, res.estimate.reason
-    assert res.inserted_length == pytest.approx(2e-3, abs=1e-7)
-    np.testing.assert_allclose(res.estimate.force, force, rtol=1e-5)
+    assert res.inserted_length == pytest.approx(l_in, abs=1e-7)
+    np.testing.assert_allclose(res.estimate.force, cant.force, rtol=1e-5)
     assert res.prior_chi2 < 1e-8
 
 
@@ -210,7 +198,7 @@ def test_a_wire_bent_the_other_way_gives_the_mirrored_answer():
     assert (down.estimate.n, down.estimate.P, down.estimate.tip_angle, down.straight_angle) == pytest.approx(
         (-up.estimate.n, -up.estimate.P, -up.estimate.tip_angle, -up.straight_angle), rel=1e-9)
     assert down.normal_force_std_total == pytest.approx(up.normal_force_std_total, rel=1e-9)
-    flip = np.array([-1.0, -1.0, 1.0, -1.0, -1.0])
+    flip = np.array([-1.0, -1.0, 1.0, -1.0])
     np.testing.assert_allclose(down.parameter_covariance, up.parameter_covariance * np.outer(flip, flip),
                                rtol=1e-7, atol=1e-30)
 
@@ -234,7 +222,7 @@ def test_the_result_is_a_hole_result():
     res = fit(theta, tip, cl, prior=hole_prior)
     assert isinstance(res, sensing.HoleResult)
     assert res.loaded_length + res.inserted_length == pytest.approx(LENGTH)
-    assert res.parameter_covariance.shape == (5, 5) and res.force_covariance.shape == (2, 2)
+    assert res.parameter_covariance.shape == (4, 4) and res.force_covariance.shape == (2, 2)
     assert res.inserted_length_std == pytest.approx(math.sqrt(res.parameter_covariance[2, 2]))
     assert np.all(np.linalg.eigvalsh(res.force_covariance - res.estimate.covariance) >= -1e-12 * np.trace(
         res.force_covariance))      # l_in's uncertainty only adds
@@ -307,105 +295,3 @@ def test_a_measured_inserted_length_enters_as_one_more_residual():
     for bad in ((math.nan, 1e-5), (1e-3, 0.0), (1e-3,), "x"):
         with pytest.raises(ValueError, match="inserted_prior"):
             fit(theta, tip, cl, inserted_prior=bad)
-
-
-# ---------------------------------------------------------------------------------------------- the clamp's turn
-CLAMP_STD = math.radians(0.3)                # [rad] the force node's vessel_exit_angle_std_rad
-
-
-def _turned(theta, tip, cl, d):
-    """The observation as vision reports it when its exit angle is d [rad] below the true clamp tangent: the points
-    in vision's clamp frame are the true frame's turned by +d about A, the tip angle by +d.  The fit's delta (the
-    clamp at vision's angle + delta) should then be d."""
-    c, s = math.cos(d), math.sin(d)
-    r = np.array([[c, -s], [s, c]])
-    return theta + d, r @ tip, cl @ r.T
-
-
-NOISE_1UM = sensing.NoiseStd(centerline=1e-6, tip_angle=math.radians(0.5), tip=2e-6)
-
-
-@pytest.mark.parametrize("d_deg", [-1.0, 1.0])
-def test_a_turned_clamp_is_recovered_and_the_load_is_within_its_band(d_deg):
-    """Vision's exit angle 1 deg off (3.3 of the prior's std): the fitted turn recovers it within its std (the
-    shape's 1 um noise knows the clamp to ~0.04 deg; the 1 deg clamp prior shrinks it by < 1 %) and the normal load
-    at H lies within 3 of its std (l_in's share in); with the clamp held at vision's angle the same frame reads the
-    load outside 5 of its std (0.4-0.8 mN off).  Over 6 noise draws."""
-    for seed in range(6):
-        theta, tip, cl, fn, length, _ = _mode_ii_wire(np.random.default_rng(300 + seed), 1e-6)
-        th_v, tip_v, cl_v = _turned(theta, tip, cl, math.radians(d_deg))
-        kw = dict(noise_std=NOISE_1UM, prior=hole_prior, inserted_prior=(1.0e-3, 40e-6))
-        res = hole_fit.estimate_force_in_vessel(length, EI, th_v, tip_v, cl_v, clamp_std=math.radians(1.0), **kw)
-        assert res.converged and res.estimate.valid, res.estimate.reason
-        assert abs(res.clamp_delta - math.radians(d_deg)) <= res.clamp_delta_std, (seed, res.clamp_delta)
-        assert 0.0 < res.clamp_delta_std < math.radians(0.1)
-        assert abs(res.estimate.normal_force - fn) <= 3.0 * res.normal_force_std_total, seed
-        held = hole_fit.estimate_force_in_vessel(length, EI, th_v, tip_v, cl_v, **kw)
-        assert held.clamp_delta == 0.0 and held.clamp_delta_std == 0.0
-        assert abs(held.estimate.normal_force - fn) > 5.0 * held.normal_force_std_total
-
-
-def test_the_clamp_prior_shrinks_the_turn_as_a_gaussian_posterior():
-    """With the node's 0.3 deg prior the fitted turn of a 1 deg error is the Gaussian posterior's mean: the shape's
-    own estimate d (the fit with a 100 deg prior) weighted by s_p^2 / (s_p^2 + s_d^2), s_d its std; its std
-    1 / sqrt(1 / s_d^2 + 1 / s_p^2).  Within 5 % of the turn and of the std; the load still within 3 std."""
-    theta, tip, cl, fn, length, _ = _mode_ii_wire(np.random.default_rng(310), 1e-6)
-    th_v, tip_v, cl_v = _turned(theta, tip, cl, math.radians(1.0))
-    kw = dict(noise_std=NOISE_1UM, prior=hole_prior, inserted_prior=(1.0e-3, 40e-6), chi_tol=1e-12)
-    wide = hole_fit.estimate_force_in_vessel(length, EI, th_v, tip_v, cl_v, clamp_std=math.radians(100.0), **kw)
-    res = hole_fit.estimate_force_in_vessel(length, EI, th_v, tip_v, cl_v, clamp_std=CLAMP_STD, **kw)
-    s_d = wide.clamp_delta_std
-    w = CLAMP_STD ** 2 / (CLAMP_STD ** 2 + s_d ** 2)
-    assert res.clamp_delta == pytest.approx(w * wide.clamp_delta, rel=0.05)
-    assert res.clamp_delta_std == pytest.approx(1.0 / math.sqrt(1.0 / s_d ** 2 + 1.0 / CLAMP_STD ** 2), rel=0.05)
-    assert abs(res.estimate.normal_force - fn) <= 3.0 * res.normal_force_std_total
-
-
-def test_with_the_clamp_right_the_turn_changes_nothing_beyond_noise():
-    """Vision's exit angle exact: the fitted turn within 3 of its std of 0, the load within 3 std of the truth and
-    within 3 std of the held-clamp fit's; the band wider than the held clamp's (it carries the clamp's share) but
-    below the held one's plus a 0.3 deg clamp times the linear cantilever's 3 EI / s_H^2.  Over 6 noise draws of
-    the 5 um noise the fit assumes."""
-    for seed in range(6):
-        theta, tip, cl, fn, length, _ = _mode_ii_wire(np.random.default_rng(320 + seed), 5e-6)
-        kw = dict(noise_std=NOISE, prior=hole_prior, inserted_prior=(1.0e-3, 40e-6))
-        res = hole_fit.estimate_force_in_vessel(length, EI, theta, tip, cl, clamp_std=CLAMP_STD, **kw)
-        held = hole_fit.estimate_force_in_vessel(length, EI, theta, tip, cl, **kw)
-        assert res.converged and res.estimate.valid and held.estimate.valid
-        assert abs(res.clamp_delta) <= 3.0 * res.clamp_delta_std
-        std = res.normal_force_std_total
-        assert abs(res.estimate.normal_force - fn) <= 3.0 * std
-        assert abs(res.estimate.normal_force - held.estimate.normal_force) <= 3.0 * std
-        assert held.normal_force_std_total < std
-        assert std < held.normal_force_std_total + CLAMP_STD * 3.0 * EI / 1.5e-3 ** 2
-
-
-def test_without_shape_information_the_prior_holds_the_clamp():
-    """A straight wire 1 deg off vision's clamp, observed with a stated noise of 100 um (the shape then says next
-    to nothing about a 2 mm wire's clamp: ~3 deg): the turn stays at the prior's 0 (within 0.05 deg) and its std at
-    the prior's (within 2 %); the clamp held fit and the fitted one agree."""
-    big = sensing.NoiseStd(centerline=100e-6, tip_angle=math.radians(5.0), tip=100e-6)
-    d = math.radians(1.0)
-    s = np.arange(20e-6, LENGTH, 20e-6)
-    cl = np.column_stack([s * math.cos(d), s * math.sin(d)])
-    tip = LENGTH * np.array([math.cos(d), math.sin(d)])
-    res = hole_fit.estimate_force_in_vessel(LENGTH, EI, d, tip, cl, noise_std=big, prior=hole_prior,
-                                            inserted_prior=(0.5e-3, 40e-6), clamp_std=CLAMP_STD)
-    assert abs(res.clamp_delta) <= math.radians(0.05)
-    assert res.clamp_delta_std == pytest.approx(CLAMP_STD, rel=0.02)
-    assert res.converged and res.estimate.free          # no load the shape could show
-
-
-def test_a_straight_wire_with_the_clamp_free_is_known_free_and_converges():
-    """A straight wire along vision's clamp with the 5 um noise the fit assumes: converged, "no contact", the turn
-    within 3 std of 0 (the clamp's turn and a small load at H trade, theta_h on its bound: the active set)."""
-    rng = np.random.default_rng(330)
-    s = np.arange(20e-6, LENGTH, 20e-6)
-    cl = np.column_stack([s, np.zeros_like(s)]) + rng.normal(0.0, 5e-6, (len(s), 2))
-    tip = np.array([LENGTH, 0.0]) + rng.normal(0.0, 10e-6, 2)
-    res = hole_fit.estimate_force_in_vessel(LENGTH, EI, 0.0, tip, cl, noise_std=NOISE, prior=hole_prior,
-                                            inserted_prior=(0.5e-3, 40e-6), clamp_std=CLAMP_STD)
-    assert res.converged and res.estimate.free, res.estimate.reason
-    assert abs(res.clamp_delta) <= 3.0 * res.clamp_delta_std
-    with pytest.raises(ValueError, match="clamp_std"):
-        hole_fit.estimate_force_in_vessel(LENGTH, EI, 0.0, tip, cl, noise_std=NOISE, clamp_std=-1.0)

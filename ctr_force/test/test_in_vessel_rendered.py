@@ -4,10 +4,9 @@ bench/bench_force_rendered.py).
 Six frames (ctr_sim.hole_frames: the harness's world punctured by a stage poke, two sequences of three poses with
 the wire 0.5-3 mm through the hole and the true load at H between about -7 and +7 mN), rendered by the microscope's
 renderer with its noise, segmented by vision's pipeline as in ORIENT / ADVANCE, estimated by the force node's
-pipeline (force_node.yaml under suite.yaml) with the clamp's turn fitted at the node's default prior
-(vessel_exit_angle_std_rad: vision's exit angle with that std; suite.yaml holds the clamp, see there).  The truth
-is the world's: its load's component along (-sin theta, cos theta), theta the true tip angle (ctr_sim.report's
-convention).
+pipeline (force_node.yaml under suite.yaml) with the exit angle's share of the covariance at the node's default
+(vessel_exit_angle_std_rad; suite.yaml leaves it out, see there).  The truth is the world's: its load's component
+along (-sin theta, cos theta), theta the true tip angle (ctr_sim.report's convention).
 
 The bound: |error| <= 3 sigma + FLOOR, sigma the published covariance along that normal.  FLOOR = 0.2 mN is the
 model error the covariance does not carry: with vision's exit angle replaced by the truth (its share then zero), the

@@ -114,36 +114,28 @@ def test_invalid_inputs_and_a_bad_configuration_are_refused_with_their_reason():
         ForceConfig(EI=0.0)
 
 
-@pytest.mark.parametrize("clamp_std", [0.0, math.radians(0.3)])
-def test_a_no_contact_verdict_carries_the_band_it_was_judged_in(clamp_std):
+def test_a_no_contact_verdict_carries_the_band_it_was_judged_in():
     """A straight wire (no load) in mode I: "no contact", a known zero force, whose covariance is the normal load's
     variance along the wire's normal at its end (frame O: the wire runs along TH1, so the normal is (-sin, cos) of
     it) and nothing across.  Its std against the small-deflection closed form: a transverse tip load F bends the
-    cantilever to y(s) = F (L s^2 / 2 - s^3 / 6) / EI with tip angle F L^2 / (2 EI), and a turn delta of the clamp
-    (vessel_exit_angle_std_rad = clamp_std; 0 holds it) adds delta s to y and delta to the tip angle, so with the
-    noise the fit assumes (sensing.NoiseStd: sigma_c per centreline point, sigma_t at the tip, sigma_a on the tip
-    angle) the information matrix of (F, delta) is sum g g^T / sigma^2 over those observations, g = (dy/dF,
-    dy/d delta), plus 1 / clamp_std^2 on delta; F's std is the square root of its inverse's (F, F) element
-    (marginal over delta; 1 / sqrt of the (F, F) information when the clamp is held): within 25 %."""
+    cantilever to y(s) = F (L s^2 / 2 - s^3 / 6) / EI with tip angle F L^2 / (2 EI), so with the noise the fit
+    assumes (sensing.NoiseStd: sigma_c per centreline point, sigma_t at the tip, sigma_a on the tip angle) the
+    least-squares std of F is 1 / sqrt(sum (dy_i/dF)^2 / sigma_c^2 + (dy_L/dF)^2 / sigma_t^2 + (L^2 / 2EI)^2 /
+    sigma_a^2): within 25 %."""
     from ctr_force.sensing import NoiseStd
 
     ns, length = NoiseStd(), 1.9e-3
     nu = np.array([-math.sin(TH1), math.cos(TH1)])
     pts, _, _ = through_hole(length, 0.0, 1e-9, 0.0, noise=0.2e-6)
-    out = pipeline(vessel_exit_angle_std=clamp_std).estimate(observation(pts, TH1), length, MODE_ORIENT)
+    out = pipeline().estimate(observation(pts, TH1), length, MODE_ORIENT)
     assert not out.valid and out.free and "no contact" in out.reason
     assert np.allclose(out.force, 0.0)
     w, v = np.linalg.eigh(out.covariance)
     assert w[0] <= 1e-9 * w[1] and w[1] > 0.0                # rank one ...
     assert abs(abs(v[:, 1] @ nu) - 1.0) < 1e-3                # ... along the wire's normal at its end
     s = np.linalg.norm(pts[1:-1] - pts[0], axis=1)            # the centreline points' arc lengths (straight wire)
-    g = np.column_stack([(length * s ** 2 / 2 - s ** 3 / 6) / EI, s])
-    info = g.T @ g / ns.centerline ** 2 + np.outer([length ** 3 / (3 * EI), length], [length ** 3 / (3 * EI), length]) \
-        / ns.tip ** 2 + np.outer([length ** 2 / (2 * EI), 1.0], [length ** 2 / (2 * EI), 1.0]) / ns.tip_angle ** 2
-    if clamp_std > 0.0:
-        info[1, 1] += 1.0 / clamp_std ** 2
-        std_f = math.sqrt(np.linalg.inv(info)[0, 0])
-    else:
-        std_f = 1.0 / math.sqrt(info[0, 0])
-    ratio = math.sqrt(w[1]) / std_f
+    dy = (length * s ** 2 / 2 - s ** 3 / 6) / EI
+    info = np.sum(dy ** 2) / ns.centerline ** 2 + (length ** 3 / (3 * EI)) ** 2 / ns.tip ** 2 \
+        + (length ** 2 / (2 * EI)) ** 2 / ns.tip_angle ** 2
+    ratio = math.sqrt(w[1]) * math.sqrt(info)
     assert 0.75 <= ratio <= 1.25, ratio

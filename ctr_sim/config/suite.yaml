@@ -79,14 +79,13 @@ ctr_force:
     # hole's load 50-80 % low
     through_hole: every_frame
     prior_nodes: 9               # quadrature nodes of the prior's posterior (CPU at 10 Hz)
-    # KNOWN GAP: the through-hole fit holds the clamp at vision's exit angle, its largest error in the vessel. With
-    # the clamp's turn fitted (the node's default prior, 0.3 deg, ctr_force/hole_fit.py clamp_std) the normal load's
-    # error p95 on bench_force_rendered's frames falls from 2.0-2.7 to 1.6-1.8 mN and its 95 % band holds the truth
-    # on 77-85 % of them instead of 46-58 %; the harness's procedures pass with it (tests/test_procedure.py,
-    # tests/test_closed_loop.py), but tests/test_overforce.py's bound-crossing test then fails: the only estimates
-    # whose bound crossed the 15 mN limit in its ADVANCE were false ones (16-72 mN bounds at a true 0.7 mN), which
-    # the fitted clamp no longer makes (largest bound 3.4 mN), and the blockage's axial load stays unseen
-    # (test_overforce's own KNOWN GAP). Held here until that test has a true crossing to check
+    # KNOWN GAP: the through-hole fit's covariance leaves out vision's exit-angle error (the clamp), its largest error
+    # in the vessel; with it (the node's default, 0.3 deg, ctr_force/pipeline.py) the 95 % band holds the true normal
+    # load on 83-90 % of bench_force_rendered's frames instead of 54-58 %, and on 97 % of the harness's ORIENT frames
+    # instead of 62 %. The suite leaves it out until the demo's retract no longer depends on how far ADVANCE fed the
+    # wire: the wider band changes the relief and the holds, and in one of the harness's procedures (synthetic vision,
+    # seed 1) the wire went 0.6 mm further in, the time-based retract left it 30 um in the hole and the stage rose
+    # with it (tests/test_procedure.py)
     vessel_exit_angle_std_rad: 0.0
 
 ctr_controller:
