@@ -88,16 +88,20 @@ for p in $PY_PACKAGES; do
   files+=("$p/setup.py" "$p/setup.cfg" "$p/package.xml")
   [ -d "$p/src" ] && files+=("$p"/src/*)
 done
-h_pkgs=$( (hash_of "${files[@]}"; ls $PY_PACKAGES/config $PY_PACKAGES/resource $PY_PACKAGES/launch 2>/dev/null) | sha256sum | cut -c1-16)
+# the installed data files too (setup.py's data_files globs): a new or removed config / launch file is installed
+listed=(); for p in $PY_PACKAGES; do for d in config resource launch; do [ -d "$p/$d" ] && listed+=("$p/$d"); done; done
+h_pkgs=$( (hash_of "${files[@]}"; ls "${listed[@]}") | sha256sum | cut -c1-16)
+# every package's compiled sources (<package>/src/<name>.cpp -> <package>/<package>/_<name>.*.so)
+sources=(); for p in $PY_PACKAGES; do for src in "$p"/src/*.cpp; do [ -e "$src" ] && sources+=("$src"); done; done
 missing=0   # a compiled module removed by hand (make clean of the tree, a checkout) is built again
-for src in $(ls $PY_PACKAGES/src/*.cpp 2>/dev/null); do
+for src in "${sources[@]}"; do
   pkg=${src%%/*}; mod=$(basename "$src" .cpp)
   ls "$pkg/$pkg/_$mod".*.so >/dev/null 2>&1 || missing=1
 done
 if ! stamp_ok pkgs "$h_pkgs" || [ "$missing" = 1 ]; then
   say "building the Python packages and the compiled 1 kHz ticks with colcon (symlink install, about a minute)"
   # setuptools rebuilds an extension only when its .cpp is newer than the module, not when a header changed
-  for src in $(ls $PY_PACKAGES/src/*.cpp 2>/dev/null); do
+  for src in "${sources[@]}"; do
     pkg=${src%%/*}; rm -f "$pkg/$pkg/_$(basename "$src" .cpp)".*.so; rm -rf "build/$pkg/build"
   done
   paths=(); for p in $PY_PACKAGES; do paths+=("$ROOT/$p"); done
