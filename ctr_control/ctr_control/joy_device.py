@@ -12,7 +12,8 @@ The device side of the surgeon's teleoperation (seed 000 Sec. 6: joysticks besid
 
 Sign convention (the joy package's, REP 103 for a stick held in front of you): an axis reads +1 pushed up or to
 the left, i.e. the negative of SDL's value; a trigger (an SDL axis that rests at -1) therefore reads +1 released
-and -1 fully pressed.  Buttons are 0 or 1.  Values are floats in [-1, 1].
+and -1 fully pressed.  A hat (D-pad) gives two more axes after the sticks', x then y, +1 left / up.  Buttons are
+0 or 1.  Values are floats in [-1, 1].
 
 The device access is pygame (SDL2, bundled in its wheel), imported only when a device is opened, with the dummy
 video driver: no display is needed.
@@ -148,10 +149,12 @@ class PygameJoystick:
         self.name = self._js.get_name()
         self.index = index
         self._instance = self._js.get_instance_id()
-        self.n_axes, self.n_buttons = self._js.get_numaxes(), self._js.get_numbuttons()
+        self._n_sticks, self._n_hats = self._js.get_numaxes(), self._js.get_numhats()
+        self.n_axes, self.n_buttons = self._n_sticks + 2 * self._n_hats, self._js.get_numbuttons()
         # the state before the first event: what the device reports now
-        self._initial = ([self._js.get_axis(i) for i in range(self.n_axes)],
-                         [bool(self._js.get_button(i)) for i in range(self.n_buttons)])
+        self._initial = ([self._js.get_axis(i) for i in range(self._n_sticks)],
+                         [bool(self._js.get_button(i)) for i in range(self.n_buttons)],
+                         [self._js.get_hat(h) for h in range(self._n_hats)])
 
     def initial(self, state: JoyState, now: float) -> None:
         """Load the device's current axes and buttons into ``state``."""
@@ -159,6 +162,14 @@ class PygameJoystick:
             state.axis(i, v, now)
         for i, b in enumerate(self._initial[1]):
             state.button(i, b, now)
+        for h, value in enumerate(self._initial[2]):
+            self._hat(state, h, value, now)
+
+    def _hat(self, state: JoyState, hat: int, value, now: float) -> None:
+        """A hat (D-pad) as two axes after the sticks', x then y, as ROS joy reports them: +1 left / up."""
+        x, y = value                       # pygame: x -1 left / +1 right, y +1 up / -1 down
+        state.axis(self._n_sticks + 2 * hat, float(x), now)        # joy_axis negates: left -> +1
+        state.axis(self._n_sticks + 2 * hat + 1, float(-y), now)   # up -> +1
 
     def poll(self, state: JoyState, now: float) -> None:
         pg = self._pg
@@ -169,6 +180,8 @@ class PygameJoystick:
                 state.axis(ev.axis, ev.value, now)
             elif ev.type in (pg.JOYBUTTONDOWN, pg.JOYBUTTONUP):
                 state.button(ev.button, ev.type == pg.JOYBUTTONDOWN, now)
+            elif ev.type == pg.JOYHATMOTION:
+                self._hat(state, ev.hat, ev.value, now)
             elif ev.type == pg.JOYDEVICEREMOVED:
                 raise DeviceLost(f"joystick {self.name!r} (index {self.index}) was unplugged")
 

@@ -13,9 +13,9 @@ before joining the ROS graph; a device unplugged while it runs ends it with code
 so that nothing downstream keeps a stale deflection (teleop then times out to zero motion anyway).
 
 Safety interlock: a device with an axis that rests away from 0 at start (beyond OFFSET_AXIS; an Xbox-style pad's
-triggers rest at +1 in Joy's sign) is refused with exit code 3 unless ``allow_offset_axes`` is true.  teleop's axis
-map (axes 0-5, no rest values) would read such an axis as full deflection, and with the deadman held drive its
-joint at full speed with no stick touched.
+triggers rest at +1 in Joy's sign) is refused with exit code 3 unless ``allow_offset_axes`` is true.  A teleop map
+that does not declare such an axis among its trigger_axes (the default 6-axis map) reads it as full deflection, and
+with the deadman held drives its joint at full speed with no stick touched.
 """
 from __future__ import annotations
 
@@ -64,7 +64,8 @@ class JoyNode(Node):
                                          "changes within this interval go out as one message [ms]"))
         poll = declare(self, "poll_rate_hz", 500.0, "device event polling rate [Hz]")
         allow = declare(self, "allow_offset_axes", False, "start although an axis rests away from 0, e.g. a "
-                        "pad's triggers at +1 (teleop's axis map has no rest values yet) [bool]")
+                        "pad's triggers at +1: set it when teleop's map declares them (trigger_axes, as "
+                        "teleop_xbox.yaml does) [bool]")
         if not poll > 0:
             raise ValueError(f"poll_rate_hz must be > 0 [Hz], got {poll!r}")
         self.device = device if device is not None else PygameJoystick(self.params)
@@ -74,9 +75,10 @@ class JoyNode(Node):
         if offset and not allow:
             raise OffsetAxes(f"axes {offset} of {self.device.name!r} rest at "
                              f"{[round(self.state.axes[i], 2) for i in offset]}, not 0 (a gamepad's triggers rest "
-                             "at +1): teleop would read them as full deflection and, with the deadman held, drive "
-                             "their joints at full speed. Map them away from teleop's axes first, then start with "
-                             "-p allow_offset_axes:=true")
+                             "at +1): a teleop map that does not declare them as trigger_axes reads them as full "
+                             "deflection and, with the deadman held, drives their joints at full speed. Use a map "
+                             "that declares them (share/ctr_control/config/teleop_xbox.yaml, "
+                             "teleop_playstation.yaml), then start with -p allow_offset_axes:=true")
         self.sent = 0
         self.lost = ""
         self.pub = self.create_publisher(Joy, "joy", DEFAULT_QOS)

@@ -1,18 +1,24 @@
 """Joystick mapping (sensor_msgs/Joy-like -> ctr_msgs/OperatorCommand-like), pure Python, no rclpy.
 
-Seed 000 Sec. 6.1: the surgeon used a 3-DoF analogue joystick in velocity control.  Our map:
+Seed 000 Sec. 6.1: the surgeon used a 3-DoF analogue joystick in velocity control.  The map is a parameter, in
+the schema of ROS's teleop_twist_joy / joy_teleop (per-device files: config/teleop_*.yaml):
 
-    axes[0..2]  stage x / y / z jog  [-1, 1] -> stage_velocity [m/s] (frame W; used in IDLE only)
-    axes[3]     wire angle rate      -> angle_rate [rad/s] (mode I)
-    axes[4]     wire feed            -> feed_rate [m/s]    (mode II)
-    axes[5]     stent pusher         -> stent_rate [m/s]
-    buttons[0]  deadman (held = enabled; index ``deadman_button``); buttons[1] IDLE, [2] ORIENT, [3] ADVANCE,
-                [4] auto-orient toggle, edge-triggered (a request on the press, not while held).
+    axes:    command -> Joy.axes index (-1 = unused), for stage_x / stage_y / stage_z (stage jog, frame W [m/s]),
+             angle (wire angle rate [rad/s]), feed (guide-wire feed [m/s]), stent (stent pusher [m/s])
+    scales:  command -> its value at full deflection, SIGNED (a negative scale inverts the axis)
+    trigger_axes: the axes that are triggers: they rest at +1 (released) and read -1 fully pressed (ROS joy's
+             sign), and count as (1 - v) / 2, from 0 released to 1 pressed (so a released trigger never moves
+             anything)
+    enable_button, require_enable_button: the deadman (held = enabled); without require_enable_button motion is
+             always enabled
+    buttons: idle / orient / advance (mode requests), auto_orient (toggle), estop (publishes estop true), each an
+             index or -1; edge-triggered (on the press, not while held)
 
-Each axis has a deadzone d (fraction of full scale): out = sign(x) (|x| - d) / (1 - d) for |x| > d, else 0,
-then times its scale.  Axes outside [-1, 1] or non-finite, or too few axes / buttons, raise ValueError and
-leave the state unchanged.  ``command(t)`` is zero (enabled False) once the joystick has been silent for
-``timeout`` [s] or more.
+The controller applies every command in IDLE and the mode's own in ORIENT / ADVANCE, so a map gives each command
+an axis of its own.  Each axis has a deadzone d (fraction of full scale): out = sign(x) (|x| - d) / (1 - d) for
+|x| > d, else 0, then times its scale.  The fewest axes and buttons a message must carry follow from the map;
+axes outside [-1, 1] or non-finite, or too few axes / buttons, raise ValueError and leave the state unchanged.
+``command(t)`` is zero (enabled False) once the joystick has been silent for ``timeout`` [s] or more.
 """
 from __future__ import annotations
 
@@ -23,6 +29,12 @@ import numpy as np
 import yaml
 
 from .modes import Mode
+
+COMMANDS = ("stage_x", "stage_y", "stage_z", "angle", "feed", "stent")
+COMMAND_UNITS = {"stage_x": "m/s", "stage_y": "m/s", "stage_z": "m/s", "angle": "rad/s", "feed": "m/s",
+                 "stent": "m/s"}
+ACTIONS = ("idle", "orient", "advance", "auto_orient", "estop")
+_MODE_ACTIONS = (("idle", Mode.IDLE), ("orient", Mode.ORIENT), ("advance", Mode.ADVANCE))
 
 
 @dataclass
@@ -38,46 +50,101 @@ class OperatorCommand:
     stamp: float = -math.inf
 
 
+def _default_axes():
+    return {c: i for i, c in enumerate(COMMANDS)}
+
+
+def _default_scales():
+    return {"stage_x": 0.5e-3, "stage_y": 0.5e-3, "stage_z": 0.5e-3, "angle": 0.1, "feed": 0.5e-3, "stent": 0.5e-3}
+
+
+def _default_buttons():
+    return {"idle": 1, "orient": 2, "advance": 3, "auto_orient": 4, "estop": -1}
+
+
 @dataclass
 class TeleopParams:
-    """Scales (value at full deflection) and deadzones (fraction of full deflection, in [0, 1))."""
+    """The map (module docstring): axes / scales (command -> index, signed value at full deflection [m/s or
+    rad/s]), buttons (action -> index), trigger_axes, enable_button, require_enable_button, deadzone [-] in [0, 1),
+    timeout [s] > 0.  The defaults are the 6-axis, 5-button map of config/teleop.yaml.  ValueError names a bad
+    entry."""
 
-    stage_scale: float = 0.5e-3        # [m/s]
-    angle_scale: float = 0.1           # [rad/s]
-    feed_scale: float = 0.5e-3         # [m/s]
-    stent_scale: float = 0.5e-3        # [m/s]
-    deadzone: float = 0.05             # [-]
-    timeout: float = 0.1               # [s]
-    deadman_button: int = 0            # index of the deadman button in Joy.buttons
+    axes: dict = field(default_factory=_default_axes)
+    scales: dict = field(default_factory=_default_scales)
+    buttons: dict = field(default_factory=_default_buttons)
+    trigger_axes: tuple = ()
+    enable_button: int = 0
+    require_enable_button: bool = True
+    deadzone: float = 0.05
+    timeout: float = 0.1
 
     def __post_init__(self):
-        for name in ("stage_scale", "angle_scale", "feed_scale", "stent_scale", "timeout"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"TeleopParams.{name} must be finite and > 0, got {v!r}")
+        self.axes = {**{c: -1 for c in COMMANDS}, **dict(self.axes)}
+        self.scales = {**_default_scales(), **dict(self.scales)}
+        self.buttons = {**{a: -1 for a in ACTIONS}, **dict(self.buttons)}
+        for what, table, names in (("axes", self.axes, COMMANDS), ("scales", self.scales, COMMANDS),
+                                   ("buttons", self.buttons, ACTIONS)):
+            extra = set(table) - set(names)
+            if extra:
+                raise ValueError(f"teleop {what}: unknown name(s) {sorted(extra)} (known: {list(names)})")
+        for name, idx in (*self.axes.items(), *self.buttons.items(), ("enable_button", self.enable_button),
+                          *((f"trigger_axes[{k}]", i) for k, i in enumerate(self.trigger_axes))):
+            if int(idx) != idx or idx < -1:
+                raise ValueError(f"teleop {name}: an index >= 0 or -1 (unused), got {idx!r}")
+        self.axes = {c: int(i) for c, i in self.axes.items()}
+        self.buttons = {a: int(i) for a, i in self.buttons.items()}
+        self.trigger_axes = tuple(int(i) for i in self.trigger_axes if int(i) >= 0)
+        self.enable_button = int(self.enable_button)
+        if self.require_enable_button and self.enable_button < 0:
+            raise ValueError("teleop: require_enable_button needs an enable_button index")
+        for c, v in self.scales.items():
+            if not (math.isfinite(v) and v != 0.0):
+                raise ValueError(f"teleop scales.{c}: finite and non-zero [{COMMAND_UNITS[c]}], got {v!r}")
+        used = [i for i in self.axes.values() if i >= 0]
+        if len(used) != len(set(used)):
+            raise ValueError(f"teleop axes: each command needs an axis of its own (the controller applies them all "
+                             f"in IDLE), got {self.axes}")
+        pressed = [i for i in (*self.buttons.values(), self.enable_button) if i >= 0]
+        if len(pressed) != len(set(pressed)):
+            raise ValueError(f"teleop: a button index is used twice: buttons {self.buttons}, enable_button "
+                             f"{self.enable_button}")
         if not (0.0 <= self.deadzone < 1.0):
-            raise ValueError(f"TeleopParams.deadzone must be in [0, 1), got {self.deadzone!r}")
-        if int(self.deadman_button) != self.deadman_button or not 0 <= self.deadman_button < N_BUTTONS:
-            raise ValueError(f"TeleopParams.deadman_button must be an index in [0, {N_BUTTONS}), "
-                             f"got {self.deadman_button!r}")
-        self.deadman_button = int(self.deadman_button)
+            raise ValueError(f"teleop deadzone must be in [0, 1), got {self.deadzone!r}")
+        if not (math.isfinite(self.timeout) and self.timeout > 0):
+            raise ValueError(f"teleop timeout must be finite and > 0 [s], got {self.timeout!r}")
+
+    @property
+    def n_axes(self) -> int:
+        """The fewest axes a Joy message must carry for this map."""
+        return max([i for i in self.axes.values() if i >= 0] + list(self.trigger_axes), default=-1) + 1
+
+    @property
+    def n_buttons(self) -> int:
+        """The fewest buttons a Joy message must carry for this map."""
+        return max([i for i in self.buttons.values() if i >= 0] + [self.enable_button], default=-1) + 1
 
     @classmethod
-    def from_yaml(cls, path):
-        """From teleop.yaml (keys under ``teleop``); unknown keys raise ValueError."""
+    def from_dict(cls, d: dict, source: str = "teleop") -> "TeleopParams":
+        """From a mapping of this class's fields (a teleop YAML's ``teleop`` section); unknown keys raise."""
+        extra = set(d) - set(cls.__dataclass_fields__)
+        if extra:
+            raise ValueError(f"{source}: unknown keys {sorted(extra)}")
+        kw = dict(d)
+        if "trigger_axes" in kw:
+            kw["trigger_axes"] = tuple(kw["trigger_axes"] or ())
+        for k in ("deadzone", "timeout"):
+            if k in kw:
+                kw[k] = float(kw[k])
+        if "scales" in kw:
+            kw["scales"] = {c: float(v) for c, v in kw["scales"].items()}
+        return cls(**kw)
+
+    @classmethod
+    def from_yaml(cls, path) -> "TeleopParams":
+        """From a teleop YAML (keys under ``teleop``: config/teleop.yaml and the per-device teleop_*.yaml)."""
         with open(path) as f:
             data = yaml.safe_load(f) or {}
-        d = data.get("teleop", data)
-        known = set(cls.__dataclass_fields__)
-        extra = set(d) - known
-        if extra:
-            raise ValueError(f"teleop.yaml: unknown keys {sorted(extra)}")
-        return cls(**{k: (int(v) if k == "deadman_button" else float(v)) for k, v in d.items()})
-
-
-N_AXES = 6
-N_BUTTONS = 5
-_MODE_BUTTONS = ((1, Mode.IDLE), (2, Mode.ORIENT), (3, Mode.ADVANCE))
+        return cls.from_dict(data.get("teleop", data), source=str(path))
 
 
 def deadzone(x, d):
@@ -88,11 +155,13 @@ def deadzone(x, d):
 
 @dataclass
 class TeleopOutput:
-    """command: OperatorCommand; mode_request: Mode or None (pressed this message); auto_orient_toggle."""
+    """command: OperatorCommand; mode_request: Mode or None (pressed this message); auto_orient_toggle; estop:
+    the e-stop button was pressed (publish estop true)."""
 
     command: OperatorCommand
     mode_request: Mode | None = None
     auto_orient_toggle: bool = False
+    estop: bool = False
 
 
 class TeleopMapper:
@@ -100,42 +169,56 @@ class TeleopMapper:
 
     def __init__(self, params: TeleopParams | None = None):
         self.params = params or TeleopParams()
-        self._buttons = [0] * N_BUTTONS
+        self._buttons = [0] * self.params.n_buttons
         self._last = OperatorCommand()
+
+    def _axis(self, ax, command: str) -> float:
+        p = self.params
+        i = p.axes[command]
+        if i < 0:
+            return 0.0
+        v = ax[i]
+        if i in p.trigger_axes:
+            v = 0.5 * (1.0 - v)          # released +1 -> 0, pressed -1 -> 1
+        return p.scales[command] * deadzone(v, p.deadzone)
 
     def update(self, t, axes, buttons):
         """One Joy message at time t [s] -> TeleopOutput.  ValueError on bad axes/buttons."""
+        p = self.params
         if not math.isfinite(t):
             raise ValueError("teleop: non-finite time")
-        if len(axes) < N_AXES:
-            raise ValueError(f"teleop: need at least {N_AXES} axes, got {len(axes)}")
-        if len(buttons) < N_BUTTONS:
-            raise ValueError(f"teleop: need at least {N_BUTTONS} buttons, got {len(buttons)}")
-        ax = [float(a) for a in axes[:N_AXES]]
+        if len(axes) < p.n_axes:
+            raise ValueError(f"teleop: need at least {p.n_axes} axes for this map, got {len(axes)}")
+        if len(buttons) < p.n_buttons:
+            raise ValueError(f"teleop: need at least {p.n_buttons} buttons for this map, got {len(buttons)}")
+        ax = [float(a) for a in axes[:p.n_axes]]
         for i, a in enumerate(ax):
             if not math.isfinite(a) or a < -1.0 or a > 1.0:
                 raise ValueError(f"teleop: axes[{i}] = {a!r} outside [-1, 1] or non-finite")
-        b = [1 if int(x) else 0 for x in buttons[:N_BUTTONS]]
-        p = self.params
-        d = [deadzone(a, p.deadzone) for a in ax]
-        enabled = bool(b[p.deadman_button])
+        b = [1 if int(x) else 0 for x in buttons[:p.n_buttons]]
+        enabled = bool(b[p.enable_button]) if p.require_enable_button else True
         k = 1.0 if enabled else 0.0
         cmd = OperatorCommand(
             enabled=enabled,
-            angle_rate=k * p.angle_scale * d[3],
-            feed_rate=k * p.feed_scale * d[4],
-            stent_rate=k * p.stent_scale * d[5],
-            stage_velocity=k * p.stage_scale * np.array(d[:3]),
+            angle_rate=k * self._axis(ax, "angle"),
+            feed_rate=k * self._axis(ax, "feed"),
+            stent_rate=k * self._axis(ax, "stent"),
+            stage_velocity=k * np.array([self._axis(ax, c) for c in ("stage_x", "stage_y", "stage_z")]),
             stamp=float(t),
         )
+
+        def pressed(action):
+            i = p.buttons[action]
+            return i >= 0 and b[i] and not self._buttons[i]
+
         request = None
-        for i, mode in _MODE_BUTTONS:
-            if b[i] and not self._buttons[i]:
+        for action, mode in _MODE_ACTIONS:
+            if pressed(action):
                 request = mode          # a later button in the list wins if several are pressed at once
-        toggle = bool(b[4] and not self._buttons[4])
+        out = TeleopOutput(cmd, request, bool(pressed("auto_orient")), bool(pressed("estop")))
         self._buttons = b
         self._last = cmd
-        return TeleopOutput(cmd, request, toggle)
+        return out
 
     def command(self, t):
         """The command to publish at time t [s]: the latest one, or zero motion if silent >= timeout."""

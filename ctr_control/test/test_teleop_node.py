@@ -34,7 +34,7 @@ def teleop(ros):
     ros.node.create_service(SetMode, "controller/set_mode", set_mode)
     ros.node.create_service(Trigger, "controller/auto_orient", auto)
     node = ros.add_node(TeleopNode(context=ros.context, parameter_overrides=[
-        Parameter("stage_scale_mps", value=SCALE), Parameter("deadzone", value=DEADZONE),
+        *(Parameter(f"scale_stage_{c}", value=SCALE) for c in "xyz"), Parameter("deadzone", value=DEADZONE),
         Parameter("vessel_direction", value=[1.0, 0.5, 0.0])]))
     cmds = ros.collect(OperatorCommand, "operator/command")
     pub = ros.publisher(Joy, "joy")
@@ -110,3 +110,29 @@ def test_malformed_joy_dropped_and_counted(ros, teleop):
     ros.wait_until(published_and_counted, 3.0, f"the drops counted ({c.counts})")
     assert not cmds[-1].enabled                          # nothing malformed passed on
     ros.wait_until(lambda: (pub.publish(good) or True) and cmds[-1].enabled, 3.0, "a good message still works")
+
+
+def test_an_xbox_pad_with_its_triggers_released_moves_nothing_and_its_estop_button_publishes(ros):
+    # teleop_xbox.yaml through the node's teleop_config: the deadman (RB) held, sticks centred, both triggers at
+    # +1 (released, ROS joy's sign): zero motion; Back pressed: estop true
+    from ament_index_python.packages import get_package_share_directory
+    from std_msgs.msg import Bool
+
+    cfg = f"{get_package_share_directory('ctr_control')}/config/teleop_xbox.yaml"
+    node = ros.add_node(TeleopNode(context=ros.context, parameter_overrides=[Parameter("teleop_config", value=cfg)]))
+    cmds = ros.collect(OperatorCommand, "operator/command")
+    estops = ros.collect(Bool, "estop")
+    pub = ros.publisher(Joy, "joy")
+    ros.wait_for_subscribers(pub)
+    axes = [0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0]
+    held = [0] * 11
+    held[5] = 1
+    ros.wait_until(lambda: (pub.publish(Joy(axes=axes, buttons=held)) or True) and cmds and cmds[-1].enabled, 3.0,
+                   "an enabled command from the pad")
+    m = cmds[-1]
+    assert m.feed_rate == m.stent_rate == m.angle_rate == 0.0 and not any(m.stage_velocity)
+    back = list(held)
+    back[6] = 1
+    ros.wait_until(lambda: (pub.publish(Joy(axes=axes, buttons=back)) or True) and estops and estops[-1].data, 3.0,
+                   "estop true")
+    assert node.mapper.params.n_axes == 8 and node.mapper.params.n_buttons == 7
