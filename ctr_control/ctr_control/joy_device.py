@@ -130,9 +130,9 @@ def _pygame():
     return pygame
 
 
-def connected_devices() -> list[str]:
-    """The names of the joysticks and gamepads SDL sees now, by index."""
-    pg = _pygame()
+def connected_devices(pg=None) -> list[str]:
+    """The names of the joysticks and gamepads SDL sees now, by index (``pg``: an initialised pygame, else one)."""
+    pg = pg or _pygame()
     return [pg.joystick.Joystick(i).get_name() for i in range(pg.joystick.get_count())]
 
 
@@ -143,7 +143,7 @@ class PygameJoystick:
 
     def __init__(self, params: JoyParams):
         pygame = self._pg = _pygame()
-        index = select_device(connected_devices(), params)
+        index = select_device(connected_devices(pygame), params)
         self._js = pygame.joystick.Joystick(index)
         self._js.init()
         self.name = self._js.get_name()

@@ -8,8 +8,8 @@ are read.
 Publishes   joy (sensor_msgs/Joy, DEFAULT_QOS; header frame_id "joy", stamp = node clock when sent): axes in
             [-1, 1] (+1 up / left; triggers +1 released), buttons 0/1; diagnostics (1 Hz: device, messages sent).
 
-With no matching device it says so on stderr (the devices it sees, and how to choose one) and exits with code 1
-before joining the ROS graph; a device unplugged while it runs ends it with code 2 after a last all-zero message,
+With no matching device it says so on stderr (the devices it sees, and how to choose one) and exits with code 1;
+a device unplugged while it runs ends it with code 2 after a last all-zero message,
 so that nothing downstream keeps a stale deflection (teleop then times out to zero motion anyway).
 
 Safety interlock: a device with an axis that rests away from 0 at start (beyond OFFSET_AXIS; an Xbox-style pad's
@@ -116,32 +116,13 @@ class JoyNode(Node):
         self.sent += 1
 
 
-def _probe_device() -> str | None:
-    """None when the parameters' device can be opened (checked before joining the ROS graph), else why not.
-    The parameters come from the command line's ``-p name:=value`` (--ros-args), as the node will read them."""
-    args = sys.argv[1:]
-    values = {}
-    for i, a in enumerate(args):
-        if a == "-p" and i + 1 < len(args) and ":=" in args[i + 1]:
-            k, v = args[i + 1].split(":=", 1)
-            values[k] = v
-    try:
-        params = JoyParams(device_id=int(values.get("device_id", JoyParams.device_id)),
-                           device_name=str(values.get("device_name", JoyParams.device_name)).strip("'\""))
-        PygameJoystick(params).close()
-    except (NoDevice, ValueError) as err:
-        return str(err)
-    return None
-
-
 def main(args=None):
-    why = _probe_device()
-    if why is not None:
-        print(f"joy_node: {why}. Connect a joystick or gamepad, or choose one with -p device_id:=N or "
-              f"-p device_name:=NAME (ros-args). Exiting.", file=sys.stderr, flush=True)
-        return EXIT_NO_DEVICE
     try:
         return run(JoyNode, args=args)
+    except NoDevice as err:   # raised while the node opens its device (its parameters read as any node's)
+        print(f"joy_node: {err}. Connect a joystick or gamepad, or choose one with -p device_id:=N or "
+              f"-p device_name:=NAME (ros-args). Exiting.", file=sys.stderr, flush=True)
+        return EXIT_NO_DEVICE
     except OffsetAxes as err:
         print(f"joy_node: {err}. Exiting.", file=sys.stderr, flush=True)
         return EXIT_OFFSET_AXES

@@ -58,8 +58,10 @@ def test_joy_node_without_a_device_says_so_and_exits_non_zero():
 
     if connected_devices():
         pytest.skip("a joystick is connected to this machine")
+    from ctr_common.launch import ros_environment   # LOCALHOST discovery, the session's own domain
+
     r = subprocess.run([sys.executable, "-m", "ctr_control.joy_node", "--ros-args", "-p", "device_id:=0"],
-                       capture_output=True, text=True, timeout=60)
+                       capture_output=True, text=True, timeout=60, env=ros_environment())
     assert r.returncode == 1, (r.returncode, r.stderr[-500:])
     assert "no joystick with device_id 0 is connected" in r.stderr and "device_name" in r.stderr
     assert "Traceback" not in r.stderr
