@@ -93,8 +93,9 @@ def test_localhost_profiles_stay_on_the_loopback(path, kind, address):
 
 
 @pytest.mark.parametrize("path", [dds.LOCALHOST_PROFILE, dds.LOCALHOST4_PROFILE])
-def test_the_1khz_writers_skip_positive_acks(path):
+def test_the_busy_writers_skip_positive_acks(path):
     root = ET.parse(path).getroot()
     names = {w.get("profile_name") for w in root.findall("p:data_writer", NS)
              if w.findtext("p:qos/p:disablePositiveAcks/p:enabled", namespaces=NS) == "true"}
-    assert {"/servo_jv", "/measured_js"} <= names
+    assert {"/servo_jv", "/measured_js", "/controller/state", "/sim/ground_truth"} <= names
+    assert "/estop" not in names  # latched: its last sample must stay until every reader has it

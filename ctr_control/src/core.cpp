@@ -1319,8 +1319,7 @@ class ControllerRt {
       last_js_ = t;
       has_js_ = true;
       js_.write(j);
-      js_ok_ += 1;
-      if (js_ok_ % 100 == 0) flush_ok();
+      drops_.ok("measured_js");  // each one: the diagnostics' accepted count is exact at any moment
     });
   }
 
@@ -1471,14 +1470,6 @@ class ControllerRt {
     });
   }
 
-  void flush_ok() {
-    uint64_t n = js_ok_ - js_reported_;
-    if (n) {
-      drops_.ok("measured_js", n);
-      js_reported_ = js_ok_;
-    }
-  }
-
   // ---- the tick
   void tick(int, double now) {
     JointsIn j;
@@ -1587,7 +1578,6 @@ class ControllerRt {
   std_msgs__msg__Bool estop_msg_{};
   double last_js_ = 0.0, last_cf_ = 0.0;
   bool has_js_ = false, has_cf_ = false;
-  uint64_t js_ok_ = 0, js_reported_ = 0;
   // hand-over slots
   ctr_rt::Slot<JointsIn> js_;
   ctr_rt::Slot<CommandIn> cmd_;

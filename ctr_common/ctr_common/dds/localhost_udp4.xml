@@ -10,8 +10,8 @@
   in SharedMemManager::Port::try_push), up to 1 s when its holder was killed.
   rmw_fastrtps still adds its own shared-memory transport under LOCALHOST; with no shared-memory locator
   announced by anyone it carries nothing.  Socket buffers of 4 MiB (the kernel's net.core.rmem_max here)
-  hold several camera frames.  The 1 kHz streams' writers do not ask for positive acknowledgements
-  (localhost_udp.xml says why).
+  hold several camera frames.  The 1 kHz streams' writers and those of the 50-100 Hz streams with several
+  readers do not ask for positive acknowledgements (localhost_udp.xml says why).
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
@@ -56,6 +56,21 @@
     </qos>
   </data_writer>
   <data_writer profile_name="/sim/true_js">
+    <qos>
+      <disablePositiveAcks><enabled>true</enabled><duration><sec>1</sec></duration></disablePositiveAcks>
+    </qos>
+  </data_writer>
+  <data_writer profile_name="/controller/state">
+    <qos>
+      <disablePositiveAcks><enabled>true</enabled><duration><sec>1</sec></duration></disablePositiveAcks>
+    </qos>
+  </data_writer>
+  <data_writer profile_name="/sim/ground_truth">
+    <qos>
+      <disablePositiveAcks><enabled>true</enabled><duration><sec>1</sec></duration></disablePositiveAcks>
+    </qos>
+  </data_writer>
+  <data_writer profile_name="/sim/stent_depth">
     <qos>
       <disablePositiveAcks><enabled>true</enabled><duration><sec>1</sec></duration></disablePositiveAcks>
     </qos>

@@ -2,10 +2,10 @@
 //
 // Header-only; no Python, no GIL.  Three threads per real-time node, none of which waits for another:
 //   * RtLoop: the tick, under SCHED_FIFO, sleeping with clock_nanosleep on absolute CLOCK_MONOTONIC deadlines;
-//   * Taker: woken by the middleware's new-message events of the node's real-time subscriptions, rcl_take of
-//     each message into its C struct,
-//     validation, and a hand-over slot per input that the tick reads with try_lock (realtime_tools'
-//     RealtimeBuffer pattern: the tick never blocks on it; a busy slot is read at the next tick);
+//   * Taker: the middleware's new-message callback of each real-time subscription takes the message itself
+//     (rcl_take into its C struct), validates it and writes a hand-over slot per input that the tick reads with
+//     try_lock (realtime_tools' RealtimeBuffer pattern: the tick never blocks on it; a busy slot is read at the
+//     next tick); a taker thread takes what a callback could not and sweeps every subscription at 50 Hz;
 //   * JointStatePublisher: the tick leaves the newest sample in a slot (try_lock) and posts a semaphore; the
 //     publisher thread calls rcl_publish.  A DDS call that blocks (a participant leaving the graph held the
 //     writers for 0.3-2 s) therefore stalls neither the tick nor the takes; samples the publisher could not send
@@ -582,11 +582,15 @@ class JointStatePublisher {
   std::atomic<bool> stop_{false};
 };
 
-// The taking thread of a real-time node.  Each subscription's middleware callback (rcl's on-new-message
-// event, the one rclpy's EventsExecutor uses) only flags its subscription and posts a semaphore; the thread then
-// takes what arrived with non-blocking rcl_take calls and runs the handlers.  No rcl_wait: it rebuilt and attached
-// a wait set at every 1 kHz message.  A 20 ms timeout also looks at every subscription (an event lost or a
-// message already queued when the callback was set).
+// The taking side of a real-time node.  Each subscription's middleware callback (rcl's on-new-message event,
+// the one rclpy's EventsExecutor uses) takes what arrived itself, on the middleware's receive thread, with
+// non-blocking rcl_take calls, and runs the handler (validation, hand-over into a slot): a 1 kHz input costs no
+// thread wake-up of its own.  Taking inside the data-available callback is DDS's own idiom (the reader's mutex is
+// recursive).  The handlers run one at a time (one mutex): the callback only try-locks it, so a callback never
+// waits for the taker thread (which may itself wait for a reader's mutex held by the receive thread: that order
+// would deadlock); when it finds the mutex held it flags its subscription and posts the taker thread, which takes
+// it.  The taker thread also looks at every subscription every 20 ms (an event lost, or a message already queued
+// when the callback was set).  A DDS call that blocks holds a receive thread or the taker thread, never the tick.
 class Taker {
  public:
   using Handler = std::function<void(rcl_subscription_t*)>;
@@ -604,15 +608,16 @@ class Taker {
   }
   void start(uintptr_t /*context*/, int priority, const std::string& name = "rt-take") {
     stop_.store(false);
+    thread_ = start_thread(name, priority, [this] { run(); });
     for (auto& e : entries_) {
       if (rcl_subscription_set_on_new_message_callback(e->sub, &Taker::on_new_message, e.get()) != RCL_RET_OK) {
         rcutils_reset_error();
         errors_.fetch_add(1);
       }
     }
-    thread_ = start_thread(name, priority, [this] { run(); });
   }
-  // Unset the callbacks, then stop the thread (before the subscriptions are destroyed).
+  // Unset the callbacks (rmw returns once a running callback has finished), then stop the thread (before the
+  // subscriptions are destroyed).
   void stop() {
     if (!thread_.joinable()) return;
     for (auto& e : entries_)
@@ -622,6 +627,9 @@ class Taker {
     thread_.join();
   }
   uint64_t wait_errors() const { return errors_.load(); }
+  // messages events handled in the middleware's callback / handed to the taker thread (diagnostics)
+  uint64_t inline_takes() const { return inline_.load(std::memory_order_relaxed); }
+  uint64_t deferred_takes() const { return deferred_.load(std::memory_order_relaxed); }
 
  private:
   struct Entry {
@@ -633,8 +641,16 @@ class Taker {
 
   static void on_new_message(const void* user_data, size_t) {
     auto* e = static_cast<Entry*>(const_cast<void*>(user_data));
+    Taker* t = e->owner;
     e->pending.store(true, std::memory_order_release);
-    sem_post(&e->owner->sem_);
+    std::unique_lock<std::mutex> lk(t->handling_, std::try_to_lock);
+    if (!lk.owns_lock() || t->stop_.load()) {
+      t->deferred_.fetch_add(1, std::memory_order_relaxed);
+      sem_post(&t->sem_);
+      return;
+    }
+    t->inline_.fetch_add(1, std::memory_order_relaxed);
+    if (e->pending.exchange(false, std::memory_order_acq_rel)) e->handler(e->sub);
   }
 
   void run() {
@@ -650,16 +666,18 @@ class Taker {
       while (sem_trywait(&sem_) == 0) {  // one pass serves every post so far
       }
       if (stop_.load()) break;
+      std::lock_guard<std::mutex> lk(handling_);
       for (auto& e : entries_)
-        if (!woken || e->pending.exchange(false, std::memory_order_acq_rel)) e->handler(e->sub);
+        if (e->pending.exchange(false, std::memory_order_acq_rel) || !woken) e->handler(e->sub);
     }
   }
 
   std::vector<std::unique_ptr<Entry>> entries_;
+  std::mutex handling_;  // one handler at a time (they share the node's drop counts and taker-side state)
   sem_t sem_;
   std::thread thread_;
   std::atomic<bool> stop_{false};
-  std::atomic<uint64_t> errors_{0};
+  std::atomic<uint64_t> errors_{0}, inline_{0}, deferred_{0};
 };
 
 // Take every message waiting on sub into msg (a C struct of the subscription's type), calling f(msg) for each.
