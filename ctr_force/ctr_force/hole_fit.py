@@ -187,44 +187,13 @@ class _Problem:
             ic, is_ = np.flatnonzero(cant), np.flatnonzero(~cant)
         rows = self.rows
         rows[:, :] = 0.0
-        wc = self.w_c
         shift = np.zeros((len(pts), 4))
         v_next = np.empty(len(pts))
         sse = 0.0
         if k:
-            lin = el.lin[ic]
-            sub = _Elastica(p=el.p, dp=el.dp, tip=tip, dtip=dtip, lin=lin)
-            pc = self.pz[ic] * (1.0 / c)
-            vc = v[ic]
-            pr, v_new, sh = _point_rows(pc, sub, vc)
-            lc = lin.view(np.complex128)
-            rot = lc[:, 3]
-            r_rot = lc[:, 0] * rot                      # r exp(-i theta) = tau.r + i nu.r
-            moved = v_new - vc
-            nu_r = r_rot.imag - lin[:, _KAPPA] * moved * r_rot.real   # at the Newton-projected point
-            rows[0, :k] = pr[0] * (wc * c)
-            rows[1, :k] = pr[1] * (-wc * c)
-            rows[2, :k] = pr[2] * (-wc * c)
-            rows[3, :k] = nu_r * wc
-            sse += c * c * float(pr[0] @ pr[0])
-            v_next[ic] = v_new
-            shift[ic, :2] = sh
-            shift[ic, 2] = (pc * rot).real * (1.0 / c)  # the arc length stays as s_H changes
+            sse += self._cantilever_rows(el, c, ic, k, v, v_next, shift)
         if ns:
-            qx, qy = pts[is_, 0] - hx, pts[is_, 1] - hy
-            d = cb * qy - sb * qx                       # nu . (p - H)
-            rows[0, k:k + ns] = d * wc
-            rows[1, k:k + ns] = -wc * c * (cb * dtip[1, 0] - sb * dtip[0, 0])
-            rows[2, k:k + ns] = -wc * c * (cb * dtip[1, 1] - sb * dtip[0, 1])
-            rows[3, k:k + ns] = wc * (cb * tip[1] - sb * tip[0])
-            rows[4, k:k + ns] = -wc * (cb * qx + sb * qy)
-            sse += float(d @ d)
-            # (a straight point's curve parameter for when it returns to the cantilever: along the end tangent)
-            along = qx * (math.cos(th) / c)
-            along += qy * (math.sin(th) / c)
-            along += 1.0
-            np.maximum(along, 0.0, out=along)
-            v_next[is_] = np.minimum(along, 1.0, out=along)
+            sse += self._straight_rows(el, th, c, beta, is_, k, ns, v_next)
         j = k + ns
         wt = self.w_t
         ex, ey = hx + lam * cb - self.tip[0], hy + lam * sb - self.tip[1]
@@ -252,6 +221,55 @@ class _Problem:
         return _Eval(x=np.array([th, n, lam, beta]), cost=float(gram[0, 0]), prior_cost=prior_cost,
                      h=gram[1:, 1:], g=gram[0, 1:], v=v, v_next=v_next, shift=shift, cant=cant, el=el,
                      sse=sse, count=j + 2, prior_on=pri is not None, n_data=j + 3)
+
+    def _cantilever_rows(self, el: _Elastica, c: float, ic, k: int, v, v_next, shift) -> float:
+        """Rows 0..k-1 of the residual matrix, the k cantilever points ``ic``: c times each one's normal distance
+        from the normalised elastica (sensing._point_rows: projected, the arc length a nuisance) and its
+        derivatives, d/d lambda = nu_i . r_i (the curve scales by c).  Fills v_next and shift for those points
+        (the arc length stays as s_H changes); returns their sum of squared misfits (/ length^2)."""
+        rows, wc = self.rows, self.w_c
+        lin = el.lin[ic]
+        sub = _Elastica(p=el.p, dp=el.dp, tip=el.tip, dtip=el.dtip, lin=lin)
+        pc = self.pz[ic] * (1.0 / c)
+        vc = v[ic]
+        pr, v_new, sh = _point_rows(pc, sub, vc)
+        lc = lin.view(np.complex128)
+        rot = lc[:, 3]
+        r_rot = lc[:, 0] * rot                      # r exp(-i theta) = tau.r + i nu.r
+        moved = v_new - vc
+        nu_r = r_rot.imag - lin[:, _KAPPA] * moved * r_rot.real   # at the Newton-projected point
+        rows[0, :k] = pr[0] * (wc * c)
+        rows[1, :k] = pr[1] * (-wc * c)
+        rows[2, :k] = pr[2] * (-wc * c)
+        rows[3, :k] = nu_r * wc
+        v_next[ic] = v_new
+        shift[ic, :2] = sh
+        shift[ic, 2] = (pc * rot).real * (1.0 / c)  # the arc length stays as s_H changes
+        return c * c * float(pr[0] @ pr[0])
+
+    def _straight_rows(self, el: _Elastica, th: float, c: float, beta: float, is_, k: int, ns: int,
+                       v_next) -> float:
+        """Rows k..k+ns-1, the ns straight points ``is_``: nu . (p_j - H), H = c T(theta_h, n), and its
+        derivatives (d/d beta = -u . (p_j - H)).  Fills v_next for those points (a straight point's curve
+        parameter for when it returns to the cantilever: along the end tangent); returns their sum of squared
+        misfits (/ length^2)."""
+        rows, wc, pts = self.rows, self.w_c, self.pts
+        tip, dtip = el.tip, el.dtip
+        hx, hy = c * float(tip[0]), c * float(tip[1])
+        cb, sb = math.cos(beta), math.sin(beta)
+        qx, qy = pts[is_, 0] - hx, pts[is_, 1] - hy
+        d = cb * qy - sb * qx                       # nu . (p - H)
+        rows[0, k:k + ns] = d * wc
+        rows[1, k:k + ns] = -wc * c * (cb * dtip[1, 0] - sb * dtip[0, 0])
+        rows[2, k:k + ns] = -wc * c * (cb * dtip[1, 1] - sb * dtip[0, 1])
+        rows[3, k:k + ns] = wc * (cb * tip[1] - sb * tip[0])
+        rows[4, k:k + ns] = -wc * (cb * qx + sb * qy)
+        along = qx * (math.cos(th) / c)
+        along += qy * (math.sin(th) / c)
+        along += 1.0
+        np.maximum(along, 0.0, out=along)
+        v_next[is_] = np.minimum(along, 1.0, out=along)
+        return float(d @ d)
 
 
 def _clamp_x(prob: _Problem, x) -> tuple:
@@ -468,34 +486,8 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
       ~30 um; a wire whose straight part vision could not see is shorter than its threshold), one more residual
       (l_in - mean) / std, kept out of chi2 as the direction prior's term is.
 
-    Model (estimate_force_through_hole's; ctr_sim.world "Inside the vessel"): between A and H the exact
-    tip-loaded cantilever (Howell's elastica, seed 000 eqs. A2-A9, sensing._elastica) of length s_H = length - l_in,
-    relative end angle theta_h, load F = P (-n, 1) applied at H (Howell's sign: n > 0 points back towards the
-    clamp; P from eq. A9 for s_H); beyond H the straight inserted part of length l_in along u = (cos beta,
-    sin beta) to B = H + l_in u; the wire may kink at H (beta - theta_h is free).  beta is fitted too: its
-    residual is the observed tip angle's and the straight part's points fix it (over a mm they do better than the
-    tip angle's 0.5 deg, whose error would otherwise move H by l_in times it, unaccounted); the observed B is
-    B_model's observation (std NoiseStd.tip), so the cantilever's end H = B_model - l_in u is tied to B - l_in u
-    within that std.  Weighted least squares over x = (theta_h, n, l_in / length, beta) of (_Problem.evaluate):
-    each cantilever point's normal distance from the model curve (projected: its arc length a nuisance,
-    sensing._point_rows), each straight point's distance from the line through H along u, the tip (2), the tip
-    angle, and the direction prior as the residual (n - n_c(theta_h)) / s(theta_h), n_c the middle of the prior's
-    direction interval and s its spread (uniform in angle: width / sqrt(12), times dn/dphi), the Gaussian that
-    the search's direction_chi2 stands for.  Levenberg-damped Gauss-Newton with analytic Jacobians (the
-    elastica's forward-mode derivatives; d/d l_in of a cantilever point is nu . r: the curve scales with s_H;
-    the prior's d/d theta_h by a forward difference of the callable; n's step taken in (theta_h, F_x),
-    sensing._axial_step; an active set where n or l_in meets its bound).  Each point is the cantilever's or the
-    straight part's by its side of the bisector of the two tangents at H, re-assigned at every evaluation (a hard
-    assignment: chi^2 steps by a noise-sized amount when a point changes sides); when a point keeps changing sides
-    (or a step that moved one is rejected) the assignment is frozen and the fit finishes on that smooth problem,
-    then checks once that re-assigning at the solution does not lower chi^2 (_GaussNewton).
-    Start: initial and/or inserted_hint (falling back to a cold start too, the better kept, when that fit does
-    not converge or leaves chi^2 too large for the noise); cold, four trial l_in at 0.05, 0.25, 0.45 and 0.65 of
-    the range, two evaluations each, the best run on.  Measured (bench/bench_force.py, 24 frames of a 3.4 mm
-    cantilever with 0.3-1.6 mm fed on, kinked 5 deg): 10 evaluations, 1.8 ms cold; 3, 0.6 ms warm-started from
-    the previous frame; |F| under the hole prior 0.5 % (median) / 1.2 % (p95) off, l_in 12 / 41 um (the search:
-    12 ms, 2.3 / 6.4 %, 56 / 165 um).  Without a prior the cold start can end in another minimum of the
-    degenerate valley (2 of 150 random wires, test-style); with a prior none did.
+    Model and method: _fit_in_vessel (the cantilever A..H and the straight part beyond, one weighted
+    least-squares fit over x = (theta_h, n, l_in / length, beta), its start and its cost).
 
     Returns a HoleFit (a HoleResult): estimate, a ForceEstimate in the clamp frame at A of the load at H
     (tip_angle = theta_h, normal_force = F . (-sin theta_h, cos theta_h), the component normal to the cantilever
@@ -511,6 +503,40 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
     on l_in) or the residual is too large for the stated noise.  ValueError for wrong shapes, non-finite inputs,
     fewer than 4 points, bad options.
     """
+    inp = _checked_vessel_inputs(length, EI, tip_angle, tip, centerline, noise_std, prior, initial, inserted_hint,
+                                 min_loaded_fraction, options)
+    prob = _vessel_problem(inp, prior)
+    fit, iterations = _fit_in_vessel(prob, inp, initial)
+    return _result(prob, fit.best, iterations, fit.converged, bool(fit.at_bound), inp.length, inp.EI, options)
+
+
+@dataclass
+class _VesselInputs:
+    """estimate_force_in_vessel's inputs, checked (clamp frame at A, SI units): length [m], EI [N m^2], frac (the
+    smallest loaded fraction of the length), theta [rad] (the observed tangent at B), tip B [m] (2,), cl [m]
+    (N >= 4, 2), noise, inserted_hint [m] or None, and the options as numbers (lam_prior: inserted_prior as
+    (mean, std) / length, or None)."""
+
+    length: float
+    EI: float
+    frac: float
+    theta: float
+    tip: np.ndarray
+    cl: np.ndarray
+    noise: NoiseStd
+    inserted_hint: Optional[float]
+    max_iter: int
+    chi_tol: float
+    n_max: float
+    n0: Optional[float]
+    residual_p: float
+    lam_prior: Optional[tuple]
+
+
+def _checked_vessel_inputs(length, EI, tip_angle, tip, centerline, noise_std, prior, initial, inserted_hint,
+                           min_loaded_fraction, options) -> _VesselInputs:
+    """estimate_force_in_vessel's arguments as numbers and arrays, checked: ValueError for wrong shapes,
+    non-finite inputs, fewer than 4 points, |tip_angle| >= pi, bad options."""
     length = _positive(length, "length")
     EI = _positive(EI, "EI")
     unknown = set(options) - _OPTIONS
@@ -539,13 +565,7 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
     noise = NoiseStd.coerce(noise_std)
     if prior is not None and not callable(prior) and not isinstance(prior, (tuple, list)):
         raise ValueError("prior must be None, a prior tuple (estimate_force's) or a callable prior(theta_h)")
-    if inserted_hint is not None:
-        try:
-            inserted_hint = float(inserted_hint)
-        except (TypeError, ValueError):
-            raise ValueError(f"inserted_hint must be a length [m], got {inserted_hint!r}") from None
-        if not (math.isfinite(inserted_hint) and inserted_hint >= 0.0):
-            raise ValueError(f"inserted_hint must be a finite length >= 0 [m], got {inserted_hint!r}")
+    inserted_hint = _checked_hint(inserted_hint)
     if initial is not None and not isinstance(initial, HoleResult):
         raise ValueError("initial must be None or a previous HoleFit / HoleResult")
     max_iter = int(options.get("max_iter", _MAX_ITER))
@@ -558,55 +578,120 @@ def estimate_force_in_vessel(length, EI, tip_angle, tip, centerline, noise_std=N
     n0 = options.get("n0")
     n0 = None if n0 is None else float(n0)
     residual_p = float(options.get("residual_p", 1e-3))
-    lam_prior = options.get("inserted_prior")
-    if lam_prior is not None:
-        try:
-            l0, s0 = (float(v) for v in lam_prior)
-        except (TypeError, ValueError):
-            raise ValueError(f"inserted_prior must be (mean, std) [m], got {lam_prior!r}") from None
-        if not (math.isfinite(l0) and math.isfinite(s0) and s0 > 0.0):
-            raise ValueError(f"inserted_prior must be a finite mean and a std > 0 [m], got {lam_prior!r}")
-        lam_prior = (l0 / length, s0 / length)
+    lam_prior = _checked_inserted_prior(options.get("inserted_prior"), length)
+    return _VesselInputs(length, EI, frac, theta, tip, cl, noise, inserted_hint, max_iter, chi_tol, n_max, n0,
+                         residual_p, lam_prior)
 
-    # the side the cantilever bends to: the points near the clamp (inside the shortest cantilever allowed)
+
+def _checked_hint(inserted_hint) -> Optional[float]:
+    """inserted_hint as a finite length >= 0 [m], or None (ValueError otherwise)."""
+    if inserted_hint is None:
+        return None
+    try:
+        inserted_hint = float(inserted_hint)
+    except (TypeError, ValueError):
+        raise ValueError(f"inserted_hint must be a length [m], got {inserted_hint!r}") from None
+    if not (math.isfinite(inserted_hint) and inserted_hint >= 0.0):
+        raise ValueError(f"inserted_hint must be a finite length >= 0 [m], got {inserted_hint!r}")
+    return inserted_hint
+
+
+def _checked_inserted_prior(lam_prior, length: float) -> Optional[tuple]:
+    """Option inserted_prior = (mean, std) [m] as (mean, std) / length, or None (ValueError when malformed)."""
+    if lam_prior is None:
+        return None
+    try:
+        l0, s0 = (float(v) for v in lam_prior)
+    except (TypeError, ValueError):
+        raise ValueError(f"inserted_prior must be (mean, std) [m], got {lam_prior!r}") from None
+    if not (math.isfinite(l0) and math.isfinite(s0) and s0 > 0.0):
+        raise ValueError(f"inserted_prior must be a finite mean and a std > 0 [m], got {lam_prior!r}")
+    return (l0 / length, s0 / length)
+
+
+def _vessel_problem(inp: _VesselInputs, prior) -> _Problem:
+    """The _Problem in the fit's frame: mirrored (y -> -y) when the cantilever bends towards -y, judged from the
+    points near the clamp (inside the shortest cantilever allowed), else the tip angle, else the tip."""
+    cl, tip, theta, length, frac = inp.cl, inp.tip, inp.theta, inp.length, inp.frac
     near = np.hypot(cl[:, 0], cl[:, 1]) <= frac * length
     side = float(np.sum(cl[near, 1])) if np.any(near) else 0.0
     if side == 0.0:
         side = theta if theta != 0.0 else float(tip[1])
     mirrored = side < 0.0
     flip = np.array([1.0, -1.0]) if mirrored else np.ones(2)
-    prob = _Problem(cl * (flip / length), tip * (flip / length), -theta if mirrored else theta, noise, length,
-                    prior, mirrored, n_max, 1.0 - frac)
-    prob.lam_prior = lam_prior
+    prob = _Problem(cl * (flip / length), tip * (flip / length), -theta if mirrored else theta, inp.noise, length,
+                    prior, mirrored, inp.n_max, 1.0 - frac)
+    prob.lam_prior = inp.lam_prior
+    return prob
 
-    # where to start
-    sign = -1.0 if mirrored else 1.0
+
+def _warm_start(prob: _Problem, inp: _VesselInputs, initial) -> Optional[np.ndarray]:
+    """x0 = (theta_h, n, lambda, beta) in the fit's frame from the previous frame's fit (its l_in replaced by
+    inserted_hint when given), else a cold start at inserted_hint, else None (no start: the cold fit)."""
+    sign = -1.0 if prob.mirrored else 1.0
     x0 = None
     if initial is not None:
         e = initial.estimate
         beta0 = getattr(initial, "straight_angle", math.nan)
-        x0 = np.array([sign * e.tip_angle, sign * e.n, initial.inserted_length / length,
+        x0 = np.array([sign * e.tip_angle, sign * e.n, initial.inserted_length / inp.length,
                        sign * beta0 if math.isfinite(beta0) else prob.theta_obs])
         if not (np.all(np.isfinite(x0)) and x0[0] > 0.0):
             x0 = None
-        elif inserted_hint is not None:
-            x0[2] = inserted_hint / length
-    if x0 is None and inserted_hint is not None:
-        x0 = _cold_start(prob, min(inserted_hint / length, prob.lam_max), n0)
+        elif inp.inserted_hint is not None:
+            x0[2] = inp.inserted_hint / inp.length
+    if x0 is None and inp.inserted_hint is not None:
+        x0 = _cold_start(prob, min(inp.inserted_hint / inp.length, prob.lam_max), inp.n0)
+    return x0
+
+
+def _fit_in_vessel(prob: _Problem, inp: _VesselInputs, initial) -> tuple:
+    """(the _GaussNewton fit, the model evaluations it took): warm-started (_warm_start) when it can be, falling
+    back to the cold start's trials too, the better kept, when that fit does not converge or leaves chi^2 too
+    large for the noise.
+
+    Model (estimate_force_through_hole's; ctr_sim.world "Inside the vessel"): between A and H the exact
+    tip-loaded cantilever (Howell's elastica, seed 000 eqs. A2-A9, sensing._elastica) of length s_H = length - l_in,
+    relative end angle theta_h, load F = P (-n, 1) applied at H (Howell's sign: n > 0 points back towards the
+    clamp; P from eq. A9 for s_H); beyond H the straight inserted part of length l_in along u = (cos beta,
+    sin beta) to B = H + l_in u; the wire may kink at H (beta - theta_h is free).  beta is fitted too: its
+    residual is the observed tip angle's and the straight part's points fix it (over a mm they do better than the
+    tip angle's 0.5 deg, whose error would otherwise move H by l_in times it, unaccounted); the observed B is
+    B_model's observation (std NoiseStd.tip), so the cantilever's end H = B_model - l_in u is tied to B - l_in u
+    within that std.  Weighted least squares over x = (theta_h, n, l_in / length, beta) of (_Problem.evaluate):
+    each cantilever point's normal distance from the model curve (projected: its arc length a nuisance,
+    sensing._point_rows), each straight point's distance from the line through H along u, the tip (2), the tip
+    angle, and the direction prior as the residual (n - n_c(theta_h)) / s(theta_h), n_c the middle of the prior's
+    direction interval and s its spread (uniform in angle: width / sqrt(12), times dn/dphi), the Gaussian that
+    the search's direction_chi2 stands for.  Levenberg-damped Gauss-Newton with analytic Jacobians (the
+    elastica's forward-mode derivatives; d/d l_in of a cantilever point is nu . r: the curve scales with s_H;
+    the prior's d/d theta_h by a forward difference of the callable; n's step taken in (theta_h, F_x),
+    sensing._axial_step; an active set where n or l_in meets its bound).  Each point is the cantilever's or the
+    straight part's by its side of the bisector of the two tangents at H, re-assigned at every evaluation (a hard
+    assignment: chi^2 steps by a noise-sized amount when a point changes sides); when a point keeps changing sides
+    (or a step that moved one is rejected) the assignment is frozen and the fit finishes on that smooth problem,
+    then checks once that re-assigning at the solution does not lower chi^2 (_GaussNewton).
+    Start: initial and/or inserted_hint (falling back to a cold start too, the better kept, when that fit does
+    not converge or leaves chi^2 too large for the noise); cold, four trial l_in at 0.05, 0.25, 0.45 and 0.65 of
+    the range, two evaluations each, the best run on.  Measured (bench/bench_force.py, 24 frames of a 3.4 mm
+    cantilever with 0.3-1.6 mm fed on, kinked 5 deg): 10 evaluations, 1.8 ms cold; 3, 0.6 ms warm-started from
+    the previous frame; |F| under the hole prior 0.5 % (median) / 1.2 % (p95) off, l_in 12 / 41 um (the search:
+    12 ms, 2.3 / 6.4 %, 56 / 165 um).  Without a prior the cold start can end in another minimum of the
+    degenerate valley (2 of 150 random wires, test-style); with a prior none did.
+    """
+    chi_tol, max_iter, n0 = inp.chi_tol, inp.max_iter, inp.n0
+    x0 = _warm_start(prob, inp, initial)
     if x0 is None:
-        fit, iterations = _cold_fit(prob, n0, chi_tol, max_iter)
-    else:
-        x0, _ = _clamp_x(prob, x0)
-        fit = _GaussNewton(prob, x0, _start_v(prob, x0), chi_tol).run(max_iter)
-        iterations = fit.evaluations
-        if not fit.converged or _unexplained(fit.best, residual_p):
-            # the start led astray (or the frame is bad): the cold start's trials too, the better one kept
-            cold, spent = _cold_fit(prob, n0, chi_tol, max_iter)
-            iterations += spent
-            if (not cold.converged, _rank(cold)) < (not fit.converged, _rank(fit)):
-                fit = cold
-    ev, converged, at_bound = fit.best, fit.converged, bool(fit.at_bound)
-    return _result(prob, ev, iterations, converged, at_bound, length, EI, options)
+        return _cold_fit(prob, n0, chi_tol, max_iter)
+    x0, _ = _clamp_x(prob, x0)
+    fit = _GaussNewton(prob, x0, _start_v(prob, x0), chi_tol).run(max_iter)
+    iterations = fit.evaluations
+    if not fit.converged or _unexplained(fit.best, inp.residual_p):
+        # the start led astray (or the frame is bad): the cold start's trials too, the better one kept
+        cold, spent = _cold_fit(prob, n0, chi_tol, max_iter)
+        iterations += spent
+        if (not cold.converged, _rank(cold)) < (not fit.converged, _rank(fit)):
+            fit = cold
+    return fit, iterations
 
 
 def _result(prob: _Problem, ev: _Eval, iterations: int, converged: bool, at_bound: bool, length: float,
@@ -616,18 +701,7 @@ def _result(prob: _Problem, ev: _Eval, iterations: int, converged: bool, at_boun
     c = 1.0 - lam
     s_h = c * length
     scale = EI / (s_h * s_h)
-    big_p = ev.el.p * scale
-    dp = ev.el.dp * scale
-    # gradients with respect to x = (theta_h, n, lambda, beta): P = p EI / (c length)^2, dP/dlambda = 2 P / c
-    g_p = np.array([dp[0], dp[1], 2.0 * big_p / c, 0.0])
-    g_force = np.vstack([-n * g_p - np.array([0.0, big_p, 0.0, 0.0]), g_p])
-    eta = math.hypot(1.0, n)
-    mag = abs(big_p) * eta
-    g_mag = g_p * eta + np.array([0.0, big_p * n / eta, 0.0, 0.0])
-    sn, cs = math.sin(th), math.cos(th)
-    kk = n * sn + cs
-    normal = big_p * kk
-    g_normal = g_p * kk + np.array([big_p * (n * cs - sn), big_p * sn, 0.0, 0.0])
+    big_p, g_force, mag, g_mag, normal, g_normal = _load_and_gradients(ev, c, scale)
 
     h = ev.h
     cov = _inverse(h)                                   # marginal, x = (theta_h, n, lambda, beta)
@@ -660,12 +734,52 @@ def _result(prob: _Problem, ev: _Eval, iterations: int, converged: bool, at_boun
         n=n_out, P=float(big_p), magnitude=float(mag), force=force, covariance=cov_f, residual=rms,
         valid=True, reason="", tip_angle=theta_out, normal_force=float(normal), normal_force_std=normal_std,
         n_std=n_std, parameter_covariance=cov_q, chi2=float(data_chi2), dof=dof, iterations=iterations)
+    _flag_unreliable(est, converged, at_bound, n, data_chi2, options)
+    if ev.prior_on:
+        est.prior_magnitude = _laplace_prior_magnitude(est, float(mag), math.sqrt(var(g_mag, cov_c)))
+    lam_var = max(float(cov[2, 2]), 0.0)
+    return HoleFit(
+        estimate=est, loaded_length=s_h, inserted_length=lam * length, chi2=float(data_chi2),
+        inserted_length_std=math.sqrt(lam_var) * length, normal_force_var_length=max(var_fn - var_fn_c, 0.0),
+        straight_angle=beta_out, straight_angle_std=math.sqrt(max(float(cov[3, 3]), 0.0)),
+        parameter_covariance=cov_out, force_covariance=cov_f_all,
+        normal_force_std_total=math.sqrt(var_fn), prior_chi2=float(ev.prior_cost), prior_active=ev.prior_on,
+        points_inserted=int(np.count_nonzero(~ev.cant)),
+        inserted_at_bound=bool(lam <= 0.0 or lam >= prob.lam_max), iterations=iterations, converged=converged)
+
+
+def _load_and_gradients(ev: _Eval, c: float, scale: float) -> tuple:
+    """(P [N], dF/dx (2x4), |F|, d|F|/dx, F_normal, dF_normal/dx) at the solution ev (the fit's frame), x =
+    (theta_h, n, lambda, beta): F = P (-n, 1), P = p EI / (c length)^2 (seed eq. A9 for s_H = c length; scale =
+    EI / s_H^2), dP/dlambda = 2 P / c; F_normal = F . (-sin theta_h, cos theta_h)."""
+    th, n = float(ev.x[0]), float(ev.x[1])
+    big_p = ev.el.p * scale
+    dp = ev.el.dp * scale
+    g_p = np.array([dp[0], dp[1], 2.0 * big_p / c, 0.0])
+    g_force = np.vstack([-n * g_p - np.array([0.0, big_p, 0.0, 0.0]), g_p])
+    eta = math.hypot(1.0, n)
+    mag = abs(big_p) * eta
+    g_mag = g_p * eta + np.array([0.0, big_p * n / eta, 0.0, 0.0])
+    sn, cs = math.sin(th), math.cos(th)
+    kk = n * sn + cs
+    normal = big_p * kk
+    g_normal = g_p * kk + np.array([big_p * (n * cs - sn), big_p * sn, 0.0, 0.0])
+    return big_p, g_force, mag, g_mag, normal, g_normal
+
+
+def _flag_unreliable(est: ForceEstimate, converged: bool, at_bound: bool, n_fit: float, data_chi2: float,
+                     options: dict) -> None:
+    """est's at_bound / no_contact / residual_too_large and, when a reason holds (or the fit did not converge),
+    valid = False with the reasons: no contact when |F_normal| < contact_sigma std (conditional on l_in), the
+    residual too large when the data chi^2's tail probability is below residual_p.  n_fit: n in the fit's
+    frame."""
+    normal, normal_std, dof, rms = est.normal_force, est.normal_force_std, est.dof, est.residual
     reasons = []
     if not converged:
-        reasons.append(f"fit did not converge in {iterations} iterations")
+        reasons.append(f"fit did not converge in {est.iterations} iterations")
     est.at_bound = at_bound
     if at_bound:
-        reasons.append(f"n = {n:.4g} at the bound of the model's domain")
+        reasons.append(f"n = {n_fit:.4g} at the bound of the model's domain")
     sigma = float(options.get("contact_sigma", 3.0))
     est.no_contact = abs(normal) < sigma * normal_std
     if est.no_contact:
@@ -678,24 +792,17 @@ def _result(prob: _Problem, ev: _Eval, iterations: int, converged: bool, at_boun
     if reasons:
         est.valid = False
         est.reason = "; ".join(reasons)
-    if ev.prior_on:
-        std = math.sqrt(var(g_mag, cov_c))
-        nstd = normal_std
-        fn = float(normal)
-        est.prior_magnitude = PriorMagnitude(
-            mean=float(mag), std=std, median=float(mag), interval95=(mag - _Z95 * std, mag + _Z95 * std),
-            normal_mean=fn, normal_std=nstd, normal_interval95=(fn - _Z95 * nstd, fn + _Z95 * nstd),
-            n_mean=n_out, n_std=n_std,
-            description="joint fit with the hole's direction prior as a Gaussian in n (Laplace), given l_in")
-    lam_var = max(float(cov[2, 2]), 0.0)
-    return HoleFit(
-        estimate=est, loaded_length=s_h, inserted_length=lam * length, chi2=float(data_chi2),
-        inserted_length_std=math.sqrt(lam_var) * length, normal_force_var_length=max(var_fn - var_fn_c, 0.0),
-        straight_angle=beta_out, straight_angle_std=math.sqrt(max(float(cov[3, 3]), 0.0)),
-        parameter_covariance=cov_out, force_covariance=cov_f_all,
-        normal_force_std_total=math.sqrt(var_fn), prior_chi2=float(ev.prior_cost), prior_active=ev.prior_on,
-        points_inserted=int(np.count_nonzero(~ev.cant)),
-        inserted_at_bound=bool(lam <= 0.0 or lam >= prob.lam_max), iterations=iterations, converged=converged)
+
+
+def _laplace_prior_magnitude(est: ForceEstimate, mag: float, std: float) -> PriorMagnitude:
+    """The prior's magnitude as the joint fit's Gaussian (Laplace) posterior given l_in: mean = median = |F| [N]
+    with its std, F_normal and n with theirs (est's, unmirrored), 95 % intervals +-1.96 std."""
+    fn, nstd = est.normal_force, est.normal_force_std
+    return PriorMagnitude(
+        mean=mag, std=std, median=mag, interval95=(mag - _Z95 * std, mag + _Z95 * std),
+        normal_mean=fn, normal_std=nstd, normal_interval95=(fn - _Z95 * nstd, fn + _Z95 * nstd),
+        n_mean=est.n, n_std=est.n_std,
+        description="joint fit with the hole's direction prior as a Gaussian in n (Laplace), given l_in")
 
 
 def _inverse(h: np.ndarray) -> np.ndarray:

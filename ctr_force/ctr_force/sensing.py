@@ -682,6 +682,19 @@ def _axial_step(p: float, dp: np.ndarray, n: float, d_theta: float, d_n: float) 
     return dn_new
 
 
+def _damped_step(h: np.ndarray, g: np.ndarray, mu: float) -> tuple:
+    """The Levenberg-damped Gauss-Newton step (d theta_L, d n) = -(H + mu diag H)^-1 g on (theta_L, n): the 2x2
+    solved in closed form, by least squares when it is near singular."""
+    h00, h11, h01 = float(h[0, 0]), float(h[1, 1]), float(h[0, 1])
+    a00, a11 = h00 * (1.0 + mu), h11 * (1.0 + mu)
+    det = a00 * a11 - h01 * h01
+    g0, g1 = float(g[0]), float(g[1])
+    if det > 1e-14 * a00 * a11:
+        return -(a11 * g0 - h01 * g1) / det, -(a00 * g1 - h01 * g0) / det
+    d_th, d_n = -np.linalg.lstsq(h + mu * np.diag(np.diag(h)), g, rcond=None)[0]
+    return d_th, d_n
+
+
 def _gauss_newton(obs: _Observations, q0, v0, max_iter: int, xtol: float, chi_tol: float,
                   n_max: float) -> _Fit:
     """Levenberg-damped Gauss-Newton on (theta_L, n) with the centreline projections updated on the way.
@@ -720,15 +733,8 @@ def _gauss_newton(obs: _Observations, q0, v0, max_iter: int, xtol: float, chi_to
         else:
             best = (cost, th, n, v, el, terms)
             mu = 0.0 if mu < 1e-8 else 0.1 * mu
-        h, g = terms.h, terms.g
-        h00, h11, h01 = float(h[0, 0]), float(h[1, 1]), float(h[0, 1])
-        a00, a11 = h00 * (1.0 + mu), h11 * (1.0 + mu)
-        det = a00 * a11 - h01 * h01
-        g0, g1 = float(g[0]), float(g[1])
-        if det > 1e-14 * a00 * a11:
-            d_th, d_n = -(a11 * g0 - h01 * g1) / det, -(a00 * g1 - h01 * g0) / det
-        else:
-            d_th, d_n = -np.linalg.lstsq(h + mu * np.diag(np.diag(h)), g, rcond=None)[0]
+        h00, h11, h01 = float(terms.h[0, 0]), float(terms.h[1, 1]), float(terms.h[0, 1])
+        d_th, d_n = _damped_step(terms.h, terms.g, mu)
         d_n = _axial_step(el.p, el.dp, n, d_th, d_n)
         th_new, n_new, at_bound = _clamp_q(th + d_th, n + d_n, n_max, theta_max)
         d_th, d_n = th_new - th, n_new - n
@@ -1007,6 +1013,42 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
     contact_sigma standard deviations, e.g. a straight wire), a fit outside the model's domain or
     not converged, or a residual too large for the stated noise.  Wrong shapes or unknown options raise ValueError.
     """
+    inp = _checked_inputs(length, EI, tip_angle, tip, centerline, noise_std, options)
+    bad = _non_finite_reason(inp)
+    if bad:
+        return ForceEstimate.invalid(bad)
+    obs, mirrored = _model_observations(inp)
+    prior_spec = _parse_prior(options.get("prior"), mirrored)
+    q0 = _start_q(obs, options, mirrored)
+    fit = _gauss_newton(obs, q0, _initial_v(obs), inp.max_iter, float(options.get("xtol", 1e-12)),
+                        float(options.get("chi_tol", _CHI_TOL)), float(options.get("n_max", 100.0)))
+    est, cov_q = _estimate_from_fit(fit, obs.count - 2, inp.length, inp.EI, mirrored)
+    _flag_unreliable(est, fit, options)
+    if prior_spec is not None:
+        est.prior_magnitude = _mirrored_prior(
+            _prior_magnitude(obs, fit, cov_q, prior_spec, inp.EI / inp.length ** 2,
+                             int(options.get("prior_nodes", _PRIOR_NODES))), mirrored)
+    return est
+
+
+@dataclass
+class _Inputs:
+    """estimate_force's inputs, checked: length [m], EI [N m^2] > 0, the observed tip angle theta_obs [rad], tip
+    [m] (2,) or None, centerline [m] (N, 2) or None (clamp frame at A), the noise, the Gauss-Newton step cap."""
+
+    length: float
+    EI: float
+    noise: NoiseStd
+    theta_obs: float
+    tip: Optional[np.ndarray]
+    centerline: Optional[np.ndarray]
+    max_iter: int
+
+
+def _checked_inputs(length, EI, tip_angle, tip, centerline, noise_std, options) -> _Inputs:
+    """estimate_force's inputs as arrays and floats, their shapes and the options checked: ValueError for a
+    non-positive length or EI, an unknown option, a tip angle that is not a number, a wrong shape, neither tip
+    nor centerline (the tip angle alone does not determine the load), max_iter < 1."""
     length = _positive(length, "length")
     EI = _positive(EI, "EI")
     unknown = set(options) - _OPTIONS
@@ -1031,34 +1073,50 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
     max_iter = int(options.get("max_iter", _MAX_ITER))
     if max_iter < 1:
         raise ValueError("max_iter must be >= 1")
+    return _Inputs(length, EI, noise, theta_obs, tip, centerline, max_iter)
+
+
+def _non_finite_reason(inp: _Inputs) -> Optional[str]:
+    """Why the observations cannot be fitted (a non-finite value, |theta_L| >= pi outside the model's domain), or
+    None."""
+    theta_obs, tip, centerline = inp.theta_obs, inp.tip, inp.centerline
     if not math.isfinite(theta_obs):
-        return ForceEstimate.invalid("tip_angle is not finite")
+        return "tip_angle is not finite"
     if abs(theta_obs) >= math.pi:
-        return ForceEstimate.invalid(f"tip_angle {theta_obs!r} rad outside the model's domain (|theta_L| < pi)")
+        return f"tip_angle {theta_obs!r} rad outside the model's domain (|theta_L| < pi)"
     # (a finite sum is the cheap test; only a non-finite one, which may also be an overflow, is looked into)
     if tip is not None and not math.isfinite(tip[0] + tip[1]) and not np.all(np.isfinite(tip)):
-        return ForceEstimate.invalid("tip is not finite")
+        return "tip is not finite"
     if (centerline is not None and not math.isfinite(float(centerline.sum()))
             and not np.all(np.isfinite(centerline))):
-        return ForceEstimate.invalid("centerline is not finite")
+        return "centerline is not finite"
+    return None
 
-    # mirror a wire bent towards -y: decide from the tip angle, or the observed deflection
-    side = theta_obs
+
+def _model_observations(inp: _Inputs) -> tuple:
+    """(_Observations, mirrored): the observations in the fit's frame -- positions / L, a wire bent towards -y
+    mirrored (y -> -y; decided from the tip angle, or the observed deflection when it is 0) -- with their
+    weights 1 / std."""
+    side = inp.theta_obs
     if side == 0.0:
-        side = float(tip[1]) if tip is not None else float(np.mean(centerline[:, 1]))
+        side = float(inp.tip[1]) if inp.tip is not None else float(np.mean(inp.centerline[:, 1]))
     mirrored = side < 0.0
     flip = np.array([1.0, -1.0]) if mirrored else np.ones(2)
-    prior_spec = _parse_prior(options.get("prior"), mirrored)
-    to_model = flip * (1.0 / length)
+    to_model = flip * (1.0 / inp.length)
     obs = _Observations(
-        theta=abs(theta_obs) if mirrored else theta_obs,
-        w_theta=1.0 / noise.tip_angle,
-        tip=None if tip is None else tip * to_model,
-        w_tip=length / noise.tip,
-        points=None if centerline is None else centerline * to_model,
-        w_points=length / noise.centerline,
+        theta=abs(inp.theta_obs) if mirrored else inp.theta_obs,
+        w_theta=1.0 / inp.noise.tip_angle,
+        tip=None if inp.tip is None else inp.tip * to_model,
+        w_tip=inp.length / inp.noise.tip,
+        points=None if inp.centerline is None else inp.centerline * to_model,
+        w_points=inp.length / inp.noise.centerline,
     )
+    return obs, mirrored
 
+
+def _start_q(obs: _Observations, options: dict, mirrored: bool) -> tuple:
+    """The Gauss-Newton start (theta_L, n) in the fit's frame: option initial (a previous ForceEstimate, mirrored
+    like this one, or (theta_L, n)), else (the observed angle, option n0 = 1); theta_L at least 1e-4 rad."""
     initial = options.get("initial")
     if isinstance(initial, ForceEstimate):
         q0 = (abs(initial.tip_angle), -initial.n if mirrored else initial.n)
@@ -1070,11 +1128,14 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
         q0 = (obs.theta, float(options.get("n0", 1.0)))
     if not all(math.isfinite(x) for x in q0):
         q0 = (obs.theta, float(options.get("n0", 1.0)))
-    n_max = float(options.get("n_max", 100.0))
-    q0 = (max(q0[0], 1e-4), q0[1])
-    fit = _gauss_newton(obs, q0, _initial_v(obs), max_iter, float(options.get("xtol", 1e-12)),
-                        float(options.get("chi_tol", _CHI_TOL)), n_max)
+    return (max(q0[0], 1e-4), q0[1])
 
+
+def _estimate_from_fit(fit: _Fit, dof: int, length: float, EI: float, mirrored: bool) -> tuple:
+    """(ForceEstimate, cov_q): the load and its covariance from the fit.  P from eq. A9 (p EI / L^2), F = P (-n, 1);
+    cov_q = H^-1 of (theta_L, n) (the stated noise, not rescaled by the residual), propagated linearly to (Fx,
+    Fy) and F_normal.  A mirrored fit is mirrored back: y -> -y maps F = P(-n, 1) to P'(-n', 1) with P' = -P,
+    n' = -n (theta_L' = -theta_L); the covariance of (theta_L, n) is unchanged (both flip sign)."""
     scale = EI / length ** 2
     h = fit.hessian
     det = float(h[0, 0] * h[1, 1] - h[0, 1] * h[1, 0])
@@ -1085,13 +1146,11 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
     force, g_force, mag, g_mag, normal, g_normal = _force_and_gradients(fit.q, fit.p, fit.dp, scale)
     cov_f = g_force @ cov_q @ g_force.T
     normal_std = float(math.sqrt(max(float(g_normal @ cov_q @ g_normal), 0.0)))
-    dof = obs.count - 2
     big_p = fit.p * scale
     n_out = float(fit.q[1])
     theta_out = float(fit.q[0])
     if mirrored:
-        # y -> -y maps F = P(-n, 1) to P'(-n', 1) with P' = -P, n' = -n (theta_L' = -theta_L);
-        # the covariance of (theta_L, n) is unchanged (both flip sign)
+        flip = np.array([1.0, -1.0])
         force = force * flip
         cov_f = cov_f * np.outer(flip, flip)
         big_p, normal, n_out, theta_out = -big_p, -normal, -n_out, -theta_out
@@ -1101,8 +1160,15 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
         tip_angle=theta_out, normal_force=float(normal),
         normal_force_std=normal_std, n_std=float(math.sqrt(max(cov_q[1, 1], 0.0))),
         parameter_covariance=cov_q, chi2=fit.chi2, dof=dof, iterations=fit.iterations)
+    return est, cov_q
 
+
+def _flag_unreliable(est: ForceEstimate, fit: _Fit, options: dict) -> None:
+    """Set est's at_bound / no_contact / residual_too_large and, when any reason holds (or the fit did not
+    converge), valid = False with the reasons: no contact when |F_normal| < contact_sigma std, the residual too
+    large when the chi^2 tail probability is below residual_p."""
     reasons = []
+    normal, normal_std, dof = est.normal_force, est.normal_force_std, est.dof
     if not fit.converged:
         reasons.append(f"fit did not converge in {fit.iterations} iterations")
     est.at_bound = bool(fit.at_bound)
@@ -1121,15 +1187,14 @@ def estimate_force(length, EI, tip_angle, tip=None, centerline=None, noise_std=N
     if reasons:
         est.valid = False
         est.reason = "; ".join(reasons)
-    if prior_spec is not None:
-        pm = _prior_magnitude(obs, fit, cov_q, prior_spec, scale, int(options.get("prior_nodes", _PRIOR_NODES)))
-        if mirrored:
-            lo, hi = pm.normal_interval95
-            pm = dataclasses.replace(pm, n_mean=-pm.n_mean, normal_mean=-pm.normal_mean,
-                                     normal_interval95=(-hi, -lo))
-        est.prior_magnitude = pm
-    return est
 
+
+def _mirrored_prior(pm: PriorMagnitude, mirrored: bool) -> PriorMagnitude:
+    """The prior's magnitude of a mirrored fit, mirrored back (n and F_normal change sign)."""
+    if not mirrored:
+        return pm
+    lo, hi = pm.normal_interval95
+    return dataclasses.replace(pm, n_mean=-pm.n_mean, normal_mean=-pm.normal_mean, normal_interval95=(-hi, -lo))
 
 @dataclass
 class FreeClampResult:
@@ -1316,38 +1381,63 @@ def estimate_force_through_hole(length, EI, tip_angle, tip, centerline, noise_st
     theta = float(tip_angle)
     if not (math.isfinite(theta) and np.all(np.isfinite(tip)) and np.all(np.isfinite(cl))):
         raise ValueError("estimate_force_through_hole: non-finite observation")
-    noise = NoiseStd.coerce(noise_std)
-    hole_noise = NoiseStd(centerline=noise.centerline, tip_angle=1.0, tip=noise.tip)
-    u = np.array([math.cos(theta), math.sin(theta)])
-    nrm = np.array([-u[1], u[0]])
-    tail_d = (cl - tip) @ nrm / noise.centerline      # each point's normal distance from the straight part's line
-    fits = _SearchFits(options)
+    search = _HoleSearch(length, EI, theta, tip, cl, NoiseStd.coerce(noise_std), options)
+    l_max = (1.0 - frac) * length
+    l_best = _search_inserted(search.objective, l_max, inserted_hint, hint_halfwidth)
+    h, body, th_h, chi2_tail = search.split(l_best)
+    final = dict(options)
+    if callable(options.get("prior")):
+        final["prior"] = options["prior"](th_h)
+    est = estimate_force(length - l_best, EI, th_h, tip=h, centerline=body, noise_std=search.hole_noise, **final)
+    var_l, extra = _inserted_uncertainty(search, l_best, (1.0 - frac) * length)
+    return HoleResult(estimate=est, loaded_length=length - l_best, inserted_length=l_best,
+                      chi2=float(est.chi2 + chi2_tail), inserted_length_std=math.sqrt(var_l),
+                      normal_force_var_length=extra)
 
-    def split(l_in):
+
+class _HoleSearch:
+    """estimate_force_through_hole's objective over the inserted length l_in [m]: the wire (clamp frame at A, SI
+    units) split at H = B - l_in u into the cantilever A..H and the straight part beyond H along u (the observed
+    tangent at B), the cantilever's warm-started shape fits kept (_SearchFits)."""
+
+    def __init__(self, length: float, EI: float, theta: float, tip: np.ndarray, cl: np.ndarray, noise: NoiseStd,
+                 options: dict):
+        self.length, self.EI, self.tip, self.cl = length, EI, tip, cl
+        # the angle at H is unobserved (the kink leaves it free): its std 1 rad
+        self.hole_noise = NoiseStd(centerline=noise.centerline, tip_angle=1.0, tip=noise.tip)
+        self.u = np.array([math.cos(theta), math.sin(theta)])
+        nrm = np.array([-self.u[1], self.u[0]])
+        self.tail_d = (cl - tip) @ nrm / noise.centerline   # each point's normal distance from the straight line
+        self.fits = _SearchFits(options)
+        self.prior = options.get("prior")
+
+    def split(self, l_in):
+        """(H, the centreline points before H, the relative angle of the cantilever's end from the last chord
+        before H, the straight part's chi^2)."""
+        tip, cl, u = self.tip, self.cl, self.u
         h = tip - l_in * u
         before = (cl - h) @ u < 0.0
         body = cl[before]
         k = max(len(body) - 4, 0)
         chord = body[-1] - body[k] if len(body) >= 2 else u
-        return h, body, math.atan2(chord[1], chord[0]), float(np.sum(tail_d[~before] ** 2))
+        return h, body, math.atan2(chord[1], chord[0]), float(np.sum(self.tail_d[~before] ** 2))
 
-    def fit(l_in):
+    def fit(self, l_in):
         """(the cantilever's shape fit for l_in, or None with fewer than 2 points before H; the straight part's
         chi^2)"""
-        h, body, th_h, chi2_tail = split(l_in)
-        est = fits.get(l_in, lambda opts: None if len(body) < 2 else estimate_force(
-            length - l_in, EI, th_h, tip=h, centerline=body, noise_std=hole_noise, **opts))
+        h, body, th_h, chi2_tail = self.split(l_in)
+        est = self.fits.get(l_in, lambda opts: None if len(body) < 2 else estimate_force(
+            self.length - l_in, self.EI, th_h, tip=h, centerline=body, noise_std=self.hole_noise, **opts))
         return est, chi2_tail
 
-    prior = options.get("prior")
-
-    def direction_chi2(est) -> float:
+    def direction_chi2(self, est) -> float:
         """The prior's load direction as one more term of the search (0 without a callable prior, or where it
         holds no load for this fit): (n - n_c)^2 / (n_std^2 + s^2) in the frame _parse_prior reads it in (mirrored
         for a wire bent towards -y, P < 0, where n changes sign), n_c the middle of its direction interval
         [phi_lo, phi_hi] as Howell's n (phi = atan2(1, -n): n_c = -cot phi_c; the friction cone's axis), s its
         spread taken as uniform in angle, (phi_hi - phi_lo) / sqrt(12) rad times dn/dphi = 1 + n_c^2, and n_std
         the fit's own: the chi^2 the fit with its load held in the prior would add, to first order."""
+        prior = self.prior
         if not callable(prior) or not (math.isfinite(est.n) and math.isfinite(est.P) and math.isfinite(est.tip_angle)):
             return 0.0
         mirrored = est.P < 0.0
@@ -1364,48 +1454,46 @@ def estimate_force_through_hole(length, EI, tip_angle, tip, centerline, noise_st
         n = -est.n if mirrored else est.n
         return (n - n_c) ** 2 / max(n_std * n_std + spread * spread, 1e-12)
 
-    def objective(l_in):
-        est, chi2_tail = fit(l_in)
+    def objective(self, l_in):
+        """The cantilever's shape chi^2 + the straight part's + direction_chi2 (1e12 where there is no fit)."""
+        est, chi2_tail = self.fit(l_in)
         if est is None or not math.isfinite(est.chi2):
             return 1e12
-        return est.chi2 + chi2_tail + direction_chi2(est)
+        return est.chi2 + chi2_tail + self.direction_chi2(est)
 
-    l_max = (1.0 - frac) * length
-    l_best = None
+
+def _search_inserted(objective, l_max: float, inserted_hint, hint_halfwidth: float) -> float:
+    """The l_in [m] in [0, l_max] that minimises the objective: a grid of 12, then bounded Brent to 1 um.  A
+    tracked wire (``inserted_hint``): +-hint_halfwidth about the hint (3 points, then Brent), the whole range only
+    if the minimum lies on the window's edge (the hint was wrong)."""
     if inserted_hint is not None and math.isfinite(inserted_hint):
-        # a tracked wire: search +-hint_halfwidth about the hint (3 points, then Brent), the whole range only if
-        # the minimum lies on the window's edge (the hint was wrong)
         lo, hi = max(0.0, inserted_hint - hint_halfwidth), min(l_max, inserted_hint + hint_halfwidth)
         if hi > lo:
             l_try = _grid_then_brent(objective, lo, hi, 3, 1e-6)
             edge = 0.1 * (hi - lo)
             if (l_try - lo > edge or lo == 0.0) and (hi - l_try > edge or hi == l_max):
-                l_best = l_try
-    if l_best is None:
-        l_best = _grid_then_brent(objective, 0.0, l_max, 12, 1e-6)
-    h, body, th_h, chi2_tail = split(l_best)
-    final = dict(options)
-    if callable(options.get("prior")):
-        final["prior"] = options["prior"](th_h)
-    est = estimate_force(length - l_best, EI, th_h, tip=h, centerline=body, noise_std=hole_noise, **final)
-    # l_in's uncertainty (delta method).  The objective steps as points pass from the cantilever to the straight
-    # part, so its curvature comes from a parabola through it at l_in +- 1.5 and 3 x the step (not from a
-    # 3-point difference), and the normal force's slope from a line through the same fits
-    step = min(20e-6, 0.05 * length)
-    ls = np.clip(l_best + step * np.array([-3.0, -1.5, 0.0, 1.5, 3.0]), 0.0, (1.0 - frac) * length)
+                return l_try
+    return _grid_then_brent(objective, 0.0, l_max, 12, 1e-6)
+
+
+def _inserted_uncertainty(search: _HoleSearch, l_best: float, l_max: float) -> tuple:
+    """(var_l [m^2], the variance [N^2] it adds to the normal force): l_in's uncertainty (delta method).  The
+    objective steps as points pass from the cantilever to the straight part, so its curvature comes from a
+    parabola through it at l_in +- 1.5 and 3 x the step (not from a 3-point difference), and the normal force's
+    slope from a line through the same fits; at a bound of the search or a flat objective the step is the std."""
+    step = min(20e-6, 0.05 * search.length)
+    ls = np.clip(l_best + step * np.array([-3.0, -1.5, 0.0, 1.5, 3.0]), 0.0, l_max)
     ls = np.unique(ls)
-    var_l, slope = step ** 2, math.nan   # at a bound of the search or a flat objective: the step as the std
+    var_l, slope = step ** 2, math.nan
     if len(ls) >= 3:
-        curvature = 2.0 * np.polyfit(ls - l_best, [objective(float(x)) for x in ls], 2)[0]
+        curvature = 2.0 * np.polyfit(ls - l_best, [search.objective(float(x)) for x in ls], 2)[0]
         if curvature > 0.0 and math.isfinite(curvature):
             var_l = max(2.0 / curvature, step ** 2)
-        fn = [fit(float(x))[0] for x in ls]
+        fn = [search.fit(float(x))[0] for x in ls]
         if all(e is not None and math.isfinite(e.normal_force) for e in fn):
             slope = float(np.polyfit(ls - l_best, [e.normal_force for e in fn], 1)[0])
     extra = var_l * slope ** 2 if math.isfinite(slope) else math.inf
-    return HoleResult(estimate=est, loaded_length=length - l_best, inserted_length=l_best,
-                      chi2=float(est.chi2 + chi2_tail), inserted_length_std=math.sqrt(var_l),
-                      normal_force_var_length=extra)
+    return var_l, extra
 
 
 def observation_to_clamp_frame(exit, exit_angle, tip_angle, tip=None, centerline=None,

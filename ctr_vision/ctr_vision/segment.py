@@ -301,6 +301,25 @@ def _closing_rects(k):
     return tuple(np.ones((int(np.count_nonzero(widths >= wd)), int(wd)), np.uint8) for wd in np.unique(widths))
 
 
+def _checked_frame(image, hole_hint):
+    """hole_hint as a finite [x, y] [m] array (or None); ValueError unless image is a (H, W) uint8 (mono8) numpy
+    array of at least 32 x 32 px."""
+    if hole_hint is not None:
+        hole_hint = np.asarray(hole_hint, float)
+        if hole_hint.shape != (2,) or not np.all(np.isfinite(hole_hint)):
+            raise ValueError(f"hole_hint must be a finite [x, y] [m], got {hole_hint!r}")
+    if not isinstance(image, np.ndarray):
+        raise ValueError(f"image must be a numpy array, got {type(image).__name__}")
+    if image.dtype != np.uint8:
+        raise ValueError(f"image must be mono8 (dtype uint8), got dtype {image.dtype}")
+    if image.ndim != 2:
+        raise ValueError(f"image must be 2-D (H, W) mono8, got shape {image.shape}")
+    h, w = image.shape
+    if h < 32 or w < 32:
+        raise ValueError(f"image must be at least 32 x 32 px, got {w} x {h}")
+    return hole_hint
+
+
 # Gaussian blur of the half-res image, sigma 0.7 px: the 7 taps cv2.GaussianBlur takes for it in float
 _BLUR_KERNEL = cv2.getGaussianKernel(7, 0.7, cv2.CV_32F)
 
@@ -413,21 +432,42 @@ class GuideWireSegmenter:
         ``hole_hint``: H of an earlier frame, [x, y] [m] in THIS frame's frame O (the hole is fixed in the
         tissue: the caller moves it by the stage's motion since), where the kink's search starts; a wrong hint
         only costs time (the whole search runs when the minimum is not found near it)."""
-        if hole_hint is not None:
-            hole_hint = np.asarray(hole_hint, float)
-            if hole_hint.shape != (2,) or not np.all(np.isfinite(hole_hint)):
-                raise ValueError(f"hole_hint must be a finite [x, y] [m], got {hole_hint!r}")
-        if not isinstance(image, np.ndarray):
-            raise ValueError(f"image must be a numpy array, got {type(image).__name__}")
-        if image.dtype != np.uint8:
-            raise ValueError(f"image must be mono8 (dtype uint8), got dtype {image.dtype}")
-        if image.ndim != 2:
-            raise ValueError(f"image must be 2-D (H, W) mono8, got shape {image.shape}")
+        hole_hint = _checked_frame(image, hole_hint)
         h, w = image.shape
-        if h < 32 or w < 32:
-            raise ValueError(f"image must be at least 32 x 32 px, got {w} x {h}")
         cal = self.calibration
-        # ---- detection at half resolution (full-res pixel u <-> half-res u / 2 - 0.25) -------------------------
+        bgs, dark = self._darkness(image)
+        tube = self._tube_mask(bgs)
+        if isinstance(tube, str):
+            return _invalid(tube)
+        found = self._wire_start(dark, *tube)
+        if isinstance(found[0], str):
+            return _invalid(found[0], threshold=found[1])
+        start, t0, thr, noise = found
+
+        # -- tracking (half resolution) ---------------------------------------------------------------------------
+        march = self._march(dark, tube[0], start, t0, thr)
+        if isinstance(march, str):
+            return _invalid(march, threshold=thr)
+        pts = 2.0 * march + 0.5  # back to full resolution
+
+        # ---- full-resolution work in a region of interest around the wire -----------------------------------
+        roi, dark_raw, off = self._roi_darkness(image, bgs, pts)
+        # centroids only: this first pass seeds the tip search and the trimmed pass in _exit_and_tip, which takes
+        # the edges (with them here too: no gain measured, 0.5 ms more)
+        fine = self._refine(dark_raw, roi, pts - off, edges=False)
+        peak = _median(_bilinear(dark, march[:, 0], march[:, 1]))
+        cnr = peak / max(noise, 1e-3)
+        hint_uv = None if hole_hint is None else cal.to_pixel(hole_hint) - off
+        res = self._exit_and_tip(roi, dark_raw, fine, extend=cnr >= self.extend_min_cnr, axial_load=axial_load,
+                                 hole_hint=hint_uv)
+        if isinstance(res, str):
+            return _invalid(res, threshold=thr)
+        return self._result(res, off, (w, h), cnr, dict(threshold=thr, noise=noise, peak=peak))
+
+    def _darkness(self, image):
+        """Step 1 at half resolution (full-res pixel u <-> half-res u / 2 - 0.25): (the closed, i.e. background,
+        image bgs in grey levels >= 1, the darkness D = 1 - I / closing(I) >= 0), both float32 (hh, hw)."""
+        h, w = image.shape
         hw, hh = w // 2, h // 2
         small = cv2.resize(image, (hw, hh), interpolation=cv2.INTER_AREA)
         gs = cv2.sepFilter2D(small, cv2.CV_32F, _BLUR_KERNEL, _BLUR_KERNEL)  # float32 from uint8
@@ -437,30 +477,39 @@ class GuideWireSegmenter:
         bgs *= 1.0 / 256.0
         dark = gs / bgs
         np.subtract(1.0, dark, out=dark)  # >= 0 because the closing is extensive
+        return bgs, dark
 
-        # -- tube mask: the closed image is dark on the (wide) tubes relative to its large-scale bright level
+    def _tube_mask(self, bgs):
+        """Step 2: (the tube mask, 255 on the tube (hh, hw) uint8, its bounding box (x0, y0, w, h) [half-res px]),
+        or the reason there is none: the closed image is dark on the (wide) tubes relative to its large-scale
+        bright level; the component at frame O's support tube (the calibration's probe) is the mask."""
+        hh, hw = bgs.shape
         tiny = cv2.resize(bgs, (max(hw // 4, 4), max(hh // 4, 4)), interpolation=cv2.INTER_AREA)
         # >= 1 like bgs: area averages, maxima and bilinear interpolation of values >= 1
         bright = cv2.resize(cv2.dilate(tiny, np.ones((9, 9), np.uint8)), (hw, hh), interpolation=cv2.INTER_LINEAR)
         pu, pv = self._tube_probe
         if not (0 <= pu < hw and 0 <= pv < hh):
-            return _invalid("support tube end (frame O origin) is outside the image")
+            return "support tube end (frame O origin) is outside the image"
         patch = np.s_[max(pv - 1, 0):pv + 2, max(pu - 1, 0):pu + 2]
         d_inst = _median(1.0 - bgs[patch] / bright[patch])
         if d_inst < 0.08:
-            return _invalid(f"no dark support tube at frame O's origin (darkness {d_inst:.3f})")
+            return f"no dark support tube at frame O's origin (darkness {d_inst:.3f})"
         # tube darkness 1 - bgs / bright > d_inst / 2, without dividing the whole frame
         bright *= 1.0 - 0.5 * d_inst
         tube_bin = cv2.compare(bgs, bright, cv2.CMP_LT)
         if not tube_bin[pv, pu]:
-            return _invalid("support tube not found at frame O's origin")
+            return "support tube not found at frame O's origin"
         # the tube mask: the 8-connected component of tube_bin at the probe (flood fill), 255 on the tube
         fill = np.zeros((hh + 2, hw + 2), np.uint8)
-        _, _, _, (x0, y0, bw, bh) = cv2.floodFill(tube_bin, fill, (pu, pv), 0, 0, 0,
-                                                  8 | cv2.FLOODFILL_MASK_ONLY | (255 << 8))
-        tube = fill[1:-1, 1:-1]
+        _, _, _, bbox = cv2.floodFill(tube_bin, fill, (pu, pv), 0, 0, 0, 8 | cv2.FLOODFILL_MASK_ONLY | (255 << 8))
+        return fill[1:-1, 1:-1], bbox
 
-        # -- wire candidates --------------------------------------------------------------------------------------
+    def _wire_start(self, dark, tube, bbox):
+        """Step 3: (the wire's start on the ring round the tube [half-res px], its unit direction there, the
+        darkness threshold, the robust noise of D), or (the reason it was not found, the threshold): D above a
+        threshold 6 noise std over its median, outside the tube's neighbourhood; the component leaving the tube
+        is the wire (none, or only small blobs: invalid; two comparable ones: ambiguous, invalid)."""
+        x0, y0, bw, bh = bbox
         sub = dark[::3, ::3]
         med = _median(sub)
         noise = 1.4826 * _median(np.abs(sub - med))
@@ -481,37 +530,35 @@ class GuideWireSegmenter:
         on_ring = ring[pix[:, 1], pix[:, 0]] > 0
         touching = np.unique(pix_comp[on_ring])
         if touching.size == 0:
-            return _invalid("no wire leaving the tube", threshold=thr)
+            return "no wire leaving the tube", thr
         areas = np.bincount(pix_comp, minlength=n_c)[touching]
         order = np.argsort(areas)[::-1]
         main = int(touching[order[0]])
         min_area = 0.25 * self.min_wire_px * self.wire_radius_px
         if areas[order[0]] < min_area:
-            return _invalid("no wire leaving the tube (only small dark blobs)", threshold=thr)
+            return "no wire leaving the tube (only small dark blobs)", thr
         if len(order) > 1 and areas[order[1]] > max(0.5 * areas[order[0]], min_area):
-            return _invalid("ambiguous: two wire-like objects leave the tube", threshold=thr)
+            return "ambiguous: two wire-like objects leave the tube", thr
         in_main = pix_comp == main
         start = pix[in_main & on_ring].mean(axis=0)
         pix = pix[in_main].astype(float)
         dist0 = np.hypot(pix[:, 0] - start[0], pix[:, 1] - start[1])
         near = pix[(dist0 > 2.0) & (dist0 < 8.0)]
         if len(near) < 3:
-            return _invalid("wire too short", threshold=thr)
-        t0 = _unit(near.mean(axis=0) - start)
+            return "wire too short", thr
+        return start, _unit(near.mean(axis=0) - start), thr, noise
 
-        # -- tracking (half resolution) ---------------------------------------------------------------------------
-        march = self._march(dark, tube, start, t0, thr)
-        if isinstance(march, str):
-            return _invalid(march, threshold=thr)
-        pts = 2.0 * march + 0.5  # back to full resolution
-
-        # ---- full-resolution work in a region of interest around the wire -----------------------------------
+    def _roi_darkness(self, image, bgs, pts):
+        """(the raw region of interest around the tracked points ``pts`` [full-res px] as float32, its darkness
+        1 - I / background, the ROI's offset [px]): the background at full resolution is the half-res block
+        around the ROI (one pixel more on each side, the image border replicated as needed) up-sampled x 2; its
+        pixel j is the full-res pixel 2 (block start) + j."""
+        h, w = image.shape
+        hh, hw = bgs.shape
         pad = int(np.ceil(self._half_profile + 20))
         lo = np.maximum(np.floor(pts.min(axis=0)).astype(int) - pad, 0)
         hi = np.minimum(np.ceil(pts.max(axis=0)).astype(int) + pad, [w - 1, h - 1])
         roi = image[lo[1]:hi[1] + 1, lo[0]:hi[0] + 1].astype(np.float32)
-        # background at full resolution: the half-res block around the ROI (one pixel more on each side, the
-        # image border replicated as needed) up-sampled x 2; its pixel j is the full-res pixel 2 (block start) + j
         b_lo, b_hi = lo // 2 - 1, hi // 2 + 1
         block = cv2.copyMakeBorder(
             bgs[max(b_lo[1], 0):min(b_hi[1], hh - 1) + 1, max(b_lo[0], 0):min(b_hi[0], hw - 1) + 1],
@@ -521,22 +568,19 @@ class GuideWireSegmenter:
         bg_roi = up[lo[1] - 2 * b_lo[1]:hi[1] - 2 * b_lo[1] + 1, lo[0] - 2 * b_lo[0]:hi[0] - 2 * b_lo[0] + 1]
         dark_raw = roi / bg_roi
         np.subtract(1.0, dark_raw, out=dark_raw)
-        off = lo.astype(float)
-        # centroids only: this first pass seeds the tip search and the trimmed pass in _exit_and_tip, which takes
-        # the edges (with them here too: no gain measured, 0.5 ms more)
-        fine = self._refine(dark_raw, roi, pts - off, edges=False)
-        peak = _median(_bilinear(dark, march[:, 0], march[:, 1]))
-        cnr = peak / max(noise, 1e-3)
-        hint_uv = None if hole_hint is None else cal.to_pixel(hole_hint) - off
-        res = self._exit_and_tip(roi, dark_raw, fine, extend=cnr >= self.extend_min_cnr, axial_load=axial_load,
-                                 hole_hint=hint_uv)
-        if isinstance(res, str):
-            return _invalid(res, threshold=thr)
+        return roi, dark_raw, lo.astype(float)
+
+    def _result(self, res, off, size, cnr, debug) -> SegmentationResult:
+        """The SegmentationResult (frame O [m], rad) of _exit_and_tip's answer ``res`` (ROI pixels, offset
+        ``off``) in a frame of ``size`` (W, H) px; invalid when the wire is too short or cut by the image border.
+        Confidence: the contrast-to-noise ratio from 3 to 15 times (1 - fit residual / 0.5 px), each in [0, 1]."""
+        w, h = size
+        cal = self.calibration
         a_uv, t_exit, b_uv, t_tip, cl_uv, resid, hole = res
         a_uv, b_uv, cl_uv = a_uv + off, b_uv + off, cl_uv + off
         length = float(_arc_lengths(cl_uv)[-1])
         if length < self.min_wire_px:
-            return _invalid("wire too short", threshold=thr)
+            return _invalid("wire too short", threshold=debug["threshold"])
         m = self.border_margin_px + self.wire_radius_px
         if b_uv[0] < m or b_uv[1] < m or b_uv[0] > w - 1 - m or b_uv[1] > h - 1 - m:
             return _invalid("wire cut by the image border")
@@ -548,7 +592,8 @@ class GuideWireSegmenter:
             exit=cal.to_frame(a_uv), tip=cal.to_frame(b_uv), centerline=cal.to_frame(cl_uv),
             hole=None if hole is None else cal.to_frame(hole[0] + off),
             inserted_length=None if hole is None else hole[1] * cal.pixel_size,
-            debug=dict(threshold=thr, noise=noise, fit_residual_px=resid, peak=peak))
+            debug=dict(threshold=debug["threshold"], noise=debug["noise"], fit_residual_px=resid,
+                       peak=debug["peak"]))
 
     def _closing(self, img):
         """Grey closing of img by the elliptic kernel (dilation, then erosion; borders replicated)."""
@@ -734,34 +779,10 @@ class GuideWireSegmenter:
     def _exit_and_tip(self, f, dark_raw, fine, extend=True, axial_load=True, hole_hint=None):
         """Exit face A, tip B, their tangents, the final centreline (A..B), the fit residual [px] and the hole
         (H [px] and the straight length H..B [px], or None when no kink was fitted); hole_hint: H [px, ROI]."""
-        rw = self.wire_radius_px
-        # ---- tip -------------------------------------------------------------------------------------------
-        cum = _arc_lengths(fine)
-        # provisional tip direction from the last 12 px (the free tip is straight: no moment there); a longer
-        # chord of a bent wire tilts the axial line off the centreline and finds the tip face early
-        i_tip = min(int(np.searchsorted(cum, cum[-1] - 12.0)), max(len(fine) - 4, 0))  # at least 4 points
-        tdir = _unit(fine[-1] - fine[i_tip])
-        ta = self._tip_axis
-        nrm = np.array([-tdir[1], tdir[0]])
-        p_end = fine[-1]
-        # the darkness along the wire axis and two lines 0.6 px to either side, averaged
-        axial = _profiles(dark_raw, p_end + np.array([[-0.6], [0.0], [0.6]]) * nrm, tdir, ta).mean(axis=0)
-        plateau = _median(axial[(ta >= -12.0) & (ta <= -6.0)])
-        if plateau <= 0:
-            return "no contrast at the wire tip"
-        below = np.nonzero((axial < 0.5 * plateau) & (ta > -6.0))[0]
-        if below.size == 0:
-            return "wire tip not found"
-        j = below[0]
-        a0, a1 = axial[j - 1], axial[j]
-        t_cross = ta[j - 1] + (a0 - 0.5 * plateau) / max(a0 - a1, 1e-12) * (ta[j] - ta[j - 1])
-        # keep centreline points short of the tip face, then put B on the local tip fit
-        b_guess = p_end + t_cross * tdir
-        along_b = (fine - b_guess) @ tdir
-        keep = along_b < -3.0
-        fine = fine[keep]
-        if len(fine) < 2:
-            return "wire too short"
+        tip = self._tip_face(dark_raw, fine)
+        if isinstance(tip, str):
+            return tip
+        fine, b_guess, tdir, nrm = tip
         # centred once more along the trimmed centreline: the march's last point, re-centred on the tip face's
         # blur, can kink the first one by up to 0.8 px and tilt the normals of the points before it (measured
         # on a demo run's free wire, the stent to its tip: tip angle SD over noise 0.37 -> 0.18 deg)
@@ -769,66 +790,18 @@ class GuideWireSegmenter:
         if len(fine) < 6:
             return "wire too short"
         along_fine = (fine - b_guess) @ tdir
-        # ---- exit face (half-way crossing on two lines parallel to the wire) --------------------------------
-        cum = _arc_lengths(fine)
-        # the exit direction from the chord over the first 12 px (at least to the next point)
-        i_first = max(int(np.searchsorted(cum, min(12.0, cum[-1]), side="right")) - 1, 1)
-        edir = _unit(fine[i_first] - fine[0])
-        en = np.array([-edir[1], edir[0]])
-        off_line = rw + 5.5
-        sa = self._face_axis
-        # the two lines' profiles (rows), each smoothed along itself (sigma 2 samples, OpenCV's 17 taps)
-        lines = cv2.GaussianBlur(_profiles(f, fine[0] + np.array([[-1.0], [1.0]]) * off_line * en, edir, sa),
-                                 (17, 1), 2.0)
-        cross = []
-        for prof in lines:
-            lo_lvl, hi_lvl = _median(prof[:12]), _median(prof[-12:])
-            if hi_lvl - lo_lvl < 5.0:
-                return "tube end face not found"
-            mid = 0.5 * (lo_lvl + hi_lvl)
-            # last dark -> bright transition before the bright side
-            idx = np.nonzero((prof[:-1] <= mid) & (prof[1:] > mid))[0]
-            if idx.size == 0:
-                return "tube end face not found"
-            i = idx[-1]
-            cross.append(sa[i] + (mid - prof[i]) / max(prof[i + 1] - prof[i], 1e-12) * (sa[i + 1] - sa[i]))
-        s_face = 0.5 * (cross[0] + cross[1])
-        # the face line through both crossings (it is square to the tube, not to the wire: exit tilt, bend)
-        face_dir = _unit((cross[1] - cross[0]) * edir + 2.0 * off_line * en)
-        face_nrm = np.array([face_dir[1], -face_dir[0]]) * np.sign(face_dir @ en)
+        face = self._exit_face(f, fine)
+        if isinstance(face, str):
+            return face
+        s_face, edir, en, face_dir, face_nrm = face
         # ---- local fits ---------------------------------------------------------------------------------------
         along0 = (fine - fine[0]) @ edir
-        skip = 4.0 + 0.0 * rw
-        sel_e = (along0 >= s_face + skip) & (along0 <= s_face + self.exit_fit_px)
-        if np.count_nonzero(sel_e) < 6:
-            sel_e = along0 >= s_face + skip
-            sel_e &= np.cumsum(sel_e) <= 12
-        if np.count_nonzero(sel_e) < 4:
-            return "wire too short for the exit fit"
-        origin_e = fine[0] + s_face * edir
-        loc = fine[sel_e] - origin_e
-        xe, ye = loc @ edir, loc @ en
-        deg = 3 if np.count_nonzero(sel_e) >= 10 and xe.max() > 20 else 1
-        ae = xe[:, None] ** np.arange(deg + 1)
-        ce = _lstsq(ae, ye)
-        a_uv = origin_e + ce[0] * en
-        t_exit = _unit(edir + ce[1] * en)
-        resid_e = float(np.sqrt(np.mean((ae @ ce - ye) ** 2)))
-        # tip: y = a + b t + c t^3 about the tip (zero curvature at the free end)
-        along_t = (fine - b_guess) @ tdir
-        sel_t = along_t >= -self.tip_fit_px
-        if np.count_nonzero(sel_t) < 4:
-            sel_t = np.arange(len(fine)) >= len(fine) - 4
-        loc = fine[sel_t] - b_guess
-        xt, yt = loc @ tdir, loc @ nrm
-        if np.count_nonzero(sel_t) >= 10 and -xt.min() > 20:
-            A = np.stack([np.ones_like(xt), xt, xt**3], axis=1)
-        else:
-            A = np.stack([np.ones_like(xt), xt], axis=1)
-        ct = _lstsq(A, yt)
-        b_uv = b_guess + ct[0] * nrm
-        t_tip = _unit(tdir + ct[1] * nrm)
-        resid_t = float(np.sqrt(np.mean((A @ ct - yt) ** 2)))
+        skip = 4.0 + 0.0 * self.wire_radius_px
+        local = self._local_exit_fit(fine, along0, s_face, edir, en, skip)
+        if isinstance(local, str):
+            return local
+        a_uv, t_exit, resid_e, origin_e = local
+        b_uv, t_tip, resid_t = self._local_tip_fit(fine, b_guess, tdir, nrm)
         body = fine[(along0 > s_face) & (along_fine < -3.0)]
         resid = max(resid_e, resid_t)
         # ---- global fit of the exact tip-loaded cantilever (elastica) for the exit -------------------------------
@@ -854,6 +827,110 @@ class GuideWireSegmenter:
             resid = max(resid_g, resid_t)
         cl = np.vstack([a_uv, body, b_uv])
         return a_uv, t_exit, b_uv, t_tip, cl, resid, hole
+
+    def _tip_face(self, dark_raw, fine):
+        """Step 6, B: (the centreline ``fine`` [px, ROI] trimmed to 3 px short of the tip face, B's first guess,
+        the tip direction, its normal), or the reason it was not found: the half-way crossing of the darkness
+        along the wire axis (and two lines 0.6 px to either side, averaged) at its flat tip."""
+        cum = _arc_lengths(fine)
+        # provisional tip direction from the last 12 px (the free tip is straight: no moment there); a longer
+        # chord of a bent wire tilts the axial line off the centreline and finds the tip face early
+        i_tip = min(int(np.searchsorted(cum, cum[-1] - 12.0)), max(len(fine) - 4, 0))  # at least 4 points
+        tdir = _unit(fine[-1] - fine[i_tip])
+        ta = self._tip_axis
+        nrm = np.array([-tdir[1], tdir[0]])
+        p_end = fine[-1]
+        axial = _profiles(dark_raw, p_end + np.array([[-0.6], [0.0], [0.6]]) * nrm, tdir, ta).mean(axis=0)
+        plateau = _median(axial[(ta >= -12.0) & (ta <= -6.0)])
+        if plateau <= 0:
+            return "no contrast at the wire tip"
+        below = np.nonzero((axial < 0.5 * plateau) & (ta > -6.0))[0]
+        if below.size == 0:
+            return "wire tip not found"
+        j = below[0]
+        a0, a1 = axial[j - 1], axial[j]
+        t_cross = ta[j - 1] + (a0 - 0.5 * plateau) / max(a0 - a1, 1e-12) * (ta[j] - ta[j - 1])
+        # keep centreline points short of the tip face, then put B on the local tip fit
+        b_guess = p_end + t_cross * tdir
+        along_b = (fine - b_guess) @ tdir
+        keep = along_b < -3.0
+        fine = fine[keep]
+        if len(fine) < 2:
+            return "wire too short"
+        return fine, b_guess, tdir, nrm
+
+    def _exit_face(self, f, fine):
+        """Step 6, A: (the face's position s_face [px] along the exit direction from fine[0], the exit direction
+        edir, its normal en, the face's direction and its normal towards the wire), or the reason it was not
+        found: the half-way crossing between tube and background levels on two lines parallel to the wire (one
+        each side, outside the wire but inside the tube); the line through both crossings is the face."""
+        cum = _arc_lengths(fine)
+        # the exit direction from the chord over the first 12 px (at least to the next point)
+        i_first = max(int(np.searchsorted(cum, min(12.0, cum[-1]), side="right")) - 1, 1)
+        edir = _unit(fine[i_first] - fine[0])
+        en = np.array([-edir[1], edir[0]])
+        off_line = self.wire_radius_px + 5.5
+        sa = self._face_axis
+        # the two lines' profiles (rows), each smoothed along itself (sigma 2 samples, OpenCV's 17 taps)
+        lines = cv2.GaussianBlur(_profiles(f, fine[0] + np.array([[-1.0], [1.0]]) * off_line * en, edir, sa),
+                                 (17, 1), 2.0)
+        cross = []
+        for prof in lines:
+            lo_lvl, hi_lvl = _median(prof[:12]), _median(prof[-12:])
+            if hi_lvl - lo_lvl < 5.0:
+                return "tube end face not found"
+            mid = 0.5 * (lo_lvl + hi_lvl)
+            # last dark -> bright transition before the bright side
+            idx = np.nonzero((prof[:-1] <= mid) & (prof[1:] > mid))[0]
+            if idx.size == 0:
+                return "tube end face not found"
+            i = idx[-1]
+            cross.append(sa[i] + (mid - prof[i]) / max(prof[i + 1] - prof[i], 1e-12) * (sa[i + 1] - sa[i]))
+        s_face = 0.5 * (cross[0] + cross[1])
+        # the face line through both crossings (it is square to the tube, not to the wire: exit tilt, bend)
+        face_dir = _unit((cross[1] - cross[0]) * edir + 2.0 * off_line * en)
+        face_nrm = np.array([face_dir[1], -face_dir[0]]) * np.sign(face_dir @ en)
+        return s_face, edir, en, face_dir, face_nrm
+
+    def _local_exit_fit(self, fine, along0, s_face, edir, en, skip):
+        """Step 7's initial guess at A: (A [px], the exit tangent, the fit's rms residual [px], the face's point on
+        the wire's exit line), or the reason there are too few points: a cubic (a line when short) y(x) over the
+        first ``exit_fit_length`` beyond ``skip`` px from the face (x along edir)."""
+        sel_e = (along0 >= s_face + skip) & (along0 <= s_face + self.exit_fit_px)
+        if np.count_nonzero(sel_e) < 6:
+            sel_e = along0 >= s_face + skip
+            sel_e &= np.cumsum(sel_e) <= 12
+        if np.count_nonzero(sel_e) < 4:
+            return "wire too short for the exit fit"
+        origin_e = fine[0] + s_face * edir
+        loc = fine[sel_e] - origin_e
+        xe, ye = loc @ edir, loc @ en
+        deg = 3 if np.count_nonzero(sel_e) >= 10 and xe.max() > 20 else 1
+        ae = xe[:, None] ** np.arange(deg + 1)
+        ce = _lstsq(ae, ye)
+        a_uv = origin_e + ce[0] * en
+        t_exit = _unit(edir + ce[1] * en)
+        resid_e = float(np.sqrt(np.mean((ae @ ce - ye) ** 2)))
+        return a_uv, t_exit, resid_e, origin_e
+
+    def _local_tip_fit(self, fine, b_guess, tdir, nrm):
+        """Step 7's initial guess at B: (B [px], the tip tangent, the fit's rms residual [px]) from y = a + b t +
+        c t^3 about the tip (zero curvature at the free end; a line when short) over the last ``tip_fit_length``."""
+        along_t = (fine - b_guess) @ tdir
+        sel_t = along_t >= -self.tip_fit_px
+        if np.count_nonzero(sel_t) < 4:
+            sel_t = np.arange(len(fine)) >= len(fine) - 4
+        loc = fine[sel_t] - b_guess
+        xt, yt = loc @ tdir, loc @ nrm
+        if np.count_nonzero(sel_t) >= 10 and -xt.min() > 20:
+            A = np.stack([np.ones_like(xt), xt, xt**3], axis=1)
+        else:
+            A = np.stack([np.ones_like(xt), xt], axis=1)
+        ct = _lstsq(A, yt)
+        b_uv = b_guess + ct[0] * nrm
+        t_tip = _unit(tdir + ct[1] * nrm)
+        resid_t = float(np.sqrt(np.mean((A @ ct - yt) ** 2)))
+        return b_uv, t_tip, resid_t
 
 
 KINK_MIN_STRAIGHT_PX = 30.0   # the straight end beyond the hole must be this long [px] to be fitted as a line
