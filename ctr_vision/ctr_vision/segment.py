@@ -320,6 +320,32 @@ def _checked_frame(image, hole_hint):
     return hole_hint
 
 
+def _step_to_margin(pu, pv, tu, tv, w, h, margin) -> float:
+    """The step [half-res px] from (pu, pv) along the unit (tu, tv) that ends on the border margin of a w x h
+    image."""
+    lim_u = ((margin - pu) / tu if tu < 0 else (w - 1 - margin - pu) / tu) if tu != 0 else np.inf
+    lim_v = ((margin - pv) / tv if tv < 0 else (h - 1 - margin - pv) / tv) if tv != 0 else np.inf
+    return min(lim_u, lim_v)
+
+
+def _ridge_profile(dark, qu, qv, tu, tv, offs) -> list:
+    """The darkness across the march's step end q = (qu, qv) [half-res px] (bilinear samples, borders replicated):
+    a len(offs) x 1 affine warp whose column j samples q + offs[j] * (-tv, tu)."""
+    return cv2.warpAffine(dark, np.array([[-tv, 0.0, qu - offs[0] * tv], [tu, 0.0, qv + offs[0] * tu]]),
+                          (len(offs), 1), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REPLICATE).ravel().tolist()
+
+
+def _gap_darkness(dark, last, new, t) -> float:
+    """The least darkness between the march's last point and a new one [half-res px] (23 samples between them,
+    each the darkest of the line and two lines 1 px to either side along the direction t)."""
+    (lu, lv), (nu, nv), (tu, tv) = last, new, t
+    gu = np.linspace(lu, nu, 25)[1:-1]
+    gv = np.linspace(lv, nv, 25)[1:-1]
+    gap = np.max([_bilinear(dark, gu + o * tv, gv - o * tu) for o in (-1.0, 0.0, 1.0)], axis=0)
+    return float(gap.min())
+
+
 # Gaussian blur of the half-res image, sigma 0.7 px: the 7 taps cv2.GaussianBlur takes for it in float
 _BLUR_KERNEL = cv2.getGaussianKernel(7, 0.7, cv2.CV_32F)
 
@@ -626,22 +652,14 @@ class GuideWireSegmenter:
         max_steps = int(4 * (h + w) / step)
         for _ in range(max_steps):
             qu, qv = pu + step * tu, pv + step * tv
-            if qu < margin or qv < margin or qu > w - 1 - margin or qv > h - 1 - margin:
+            at_border = qu < margin or qv < margin or qu > w - 1 - margin or qv > h - 1 - margin
+            if at_border:
                 # shorten the step to end on the margin; the wire is cut only if the ridge is still there
-                lim_u = ((margin - pu) / tu if tu < 0 else (w - 1 - margin - pu) / tu) if tu != 0 else np.inf
-                lim_v = ((margin - pv) / tv if tv < 0 else (h - 1 - margin - pv) / tv) if tv != 0 else np.inf
-                st = min(lim_u, lim_v)
+                st = _step_to_margin(pu, pv, tu, tv, w, h, margin)
                 if st < 0.5:
                     return "wire cut by the image border"
                 qu, qv = pu + st * tu, pv + st * tv
-                at_border = True
-            else:
-                at_border = False
-            # the profile across the step's end (bilinear samples, borders replicated): a 9 x 1 affine warp
-            # whose column j samples q + offs[j] * (-tv, tu)
-            prof = cv2.warpAffine(dark, np.array([[-tv, 0.0, qu - offs[0] * tv], [tu, 0.0, qv + offs[0] * tu]]),
-                                  (len(offs), 1), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                  borderMode=cv2.BORDER_REPLICATE).ravel().tolist()
+            prof = _ridge_profile(dark, qu, qv, tu, tv, offs)
             k = prof.index(max(prof))
             # a hit must be dark like the wire so far, not just above the noise (tissue texture, debris)
             thr_hit = max(thr, 0.4 * peak_sum / peak_n)
@@ -664,10 +682,7 @@ class GuideWireSegmenter:
             if just_missed:
                 # a ridge found again after a miss: accept it only if the darkness does not drop to half the
                 # wire's between the two points (a real gap: a stain or debris in line with the tip)
-                gu = np.linspace(lu, nu, 25)[1:-1]
-                gv = np.linspace(lv, nv, 25)[1:-1]
-                gap = np.max([_bilinear(dark, gu + o * tv, gv - o * tu) for o in (-1.0, 0.0, 1.0)], axis=0)
-                if float(gap.min()) < 0.5 * peak_sum / peak_n:
+                if _gap_darkness(dark, (lu, lv), (nu, nv), (tu, tv)) < 0.5 * peak_sum / peak_n:
                     break
                 just_missed = False
             peak_sum += prof[k]
@@ -941,6 +956,21 @@ KINK_GRID = 8                 # without a usable hint: this many kink positions 
                               # descent to the misfit's local minimum from the best of them [count]
 
 
+def _kink_trial(pts, obs, k, face_point, face_dir, theta_init, tip_theta_init):
+    """(SSE [px^2], A, theta_A, the line's unit direction) with the kink at obs[k] (_kinked_fit): the elastica
+    without axial load from the face to obs[k], the total-least-squares line through pts[k:] (the observed points
+    and the tip); None when the elastica fit fails."""
+    line = pts[k:]
+    c = line.mean(axis=0)
+    _, sv, vt = np.linalg.svd(line - c, full_matrices=False)
+    u = vt[0] * np.sign(vt[0] @ (line[-1] - line[0]))
+    sse_line = float(sv[1] ** 2) if len(sv) > 1 else 0.0
+    f = _elastica_fit(obs[:k + 1], face_point, face_dir, theta_init, obs[k], tip_theta_init, axial=False)
+    if f is None:
+        return None
+    return f[4] ** 2 * (k + 1) + sse_line, f[0], f[1], u
+
+
 def _kinked_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init, whole, hint=None):
     """The wire through a hole H with its end fed on into the channel (not in the seeds): the exact elastica without
     axial load from the face to H (H its load point), a straight line from H to the tip B beyond it. The kink's
@@ -963,24 +993,12 @@ def _kinked_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init, whol
     if cands.size == 0:
         return None
 
-    def trial(k):
-        """(SSE [px^2], A, theta_A, the line's unit direction) with the kink at obs[k]."""
-        line = pts[k:]
-        c = line.mean(axis=0)
-        _, sv, vt = np.linalg.svd(line - c, full_matrices=False)
-        u = vt[0] * np.sign(vt[0] @ (line[-1] - line[0]))
-        sse_line = float(sv[1] ** 2) if len(sv) > 1 else 0.0
-        f = _elastica_fit(obs[:k + 1], face_point, face_dir, theta_init, obs[k], tip_theta_init, axial=False)
-        if f is None:
-            return None
-        return f[4] ** 2 * (k + 1) + sse_line, f[0], f[1], u
-
     results = {}
 
     def best_of(ks):
         for k in ks:
             if int(k) not in results:
-                results[int(k)] = trial(int(k))
+                results[int(k)] = _kink_trial(pts, obs, int(k), face_point, face_dir, theta_init, tip_theta_init)
         return min((int(k) for k in ks if results[int(k)] is not None), key=lambda k: results[k][0], default=None)
 
     def sse_of(k):
