@@ -24,6 +24,7 @@ that the straight limit |k| -> 0 needs no special case and never divides by zero
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 import math
 from typing import Callable, Sequence
@@ -494,15 +495,7 @@ def solve_ik(
     if not np.all(np.isfinite(target)) or not np.all(np.isfinite(q)):
         raise ValueError("q0 and target must be finite")
 
-    def err(T):
-        p = T[:3, 3]
-        pe = np.linalg.norm((target if task == "position" else target[:3, 3]) - p)
-        if task == "pose":
-            Rerr = target[:3, :3] @ T[:3, :3].T
-            ang = np.arccos(np.clip((np.trace(Rerr) - 1) / 2, -1, 1))
-            return pe, max(pe, ang)
-        return pe, pe
-
+    err = functools.partial(_tip_error, target, task)
     it = 0
     T = tip_frame(forward(q))
     pe, e = err(T)
@@ -511,43 +504,75 @@ def solve_ik(
     null_norm = np.inf if (constraint_gradient is not None and constraint_tol is not None) else 0.0
     while (e > tol or null_norm > ctol) and it < max_iterations:
         it += 1
-        arcs = forward(q)
-        J = needle_jacobian(arcs) @ arcs_jacobian(q)           # J32 = J3 J2 (eq. 17)
-        if task == "position":
-            J = np.hstack([np.eye(3), -hat(T[:3, 3])]) @ J
-            V = gain * (target - T[:3, 3])
-        else:
-            Vs, t_end = screw_twist(T, target)
-            V = gain * Vs * t_end
-        Js = J * D
-        JJt = Js @ Js.T
-        lam = 1e-12 * np.trace(JJt)
-        Jp = Js.T @ np.linalg.inv(JJt + lam * np.eye(JJt.shape[0]))
-        dq = D * (Jp @ V)
-        dq_null = np.zeros(q.size)
-        if constraint_gradient is not None:
-            dn = null_gain * ((Jp @ Js - np.eye(q.size)) @ (D * constraint_gradient(q)))
-            null_norm = float(np.max(np.abs(dn)))             # scaled self-motion step
-            dq_null = D * dn
-        # halve the task step until the forward map is valid and the error decreases or stays within tol;
-        # the self-motion step is taken whole (first order it does not move the tip; its second-order
-        # effect is corrected by the next task step)
-        alpha = 1.0
-        while True:
-            try:
-                qn = q + alpha * dq + dq_null
-                Tn = tip_frame(forward(qn))
-                pen, en = err(Tn)
-                if en <= max(e, tol) or alpha < 1e-3:
-                    break
-            except ValueError:
-                pass
-            alpha *= 0.5
-            if alpha < 1e-6:
-                raise ValueError("solve_ik: step left the forward map's domain; target unreachable from q0")
-        q, T, pe, e = qn, Tn, pen, en
+        J, V = _task_jacobian_and_velocity(forward, arcs_jacobian, q, T, target, task, gain)
+        dq, dq_null, norm = _ik_step(J, V, D, q, constraint_gradient, null_gain)
+        if norm is not None:
+            null_norm = norm
+        q, T, pe, e = _line_search(forward, err, q, dq, dq_null, e, tol)
     return IKResult(q=q, tip=T, position_error=float(pe), converged=bool(e <= tol and null_norm <= ctol),
                     iterations=it)
+
+
+def _tip_error(target: np.ndarray, task: str, T: np.ndarray) -> tuple:
+    """(position error [m], the error solve_ik stops on: the position's, or for "pose" the larger of it and the
+    rotation angle [rad] from the tip frame T to the target)."""
+    p = T[:3, 3]
+    pe = np.linalg.norm((target if task == "position" else target[:3, 3]) - p)
+    if task == "pose":
+        Rerr = target[:3, :3] @ T[:3, :3].T
+        ang = np.arccos(np.clip((np.trace(Rerr) - 1) / 2, -1, 1))
+        return pe, max(pe, ang)
+    return pe, pe
+
+
+def _task_jacobian_and_velocity(forward, arcs_jacobian, q, T, target, task: str, gain: float) -> tuple:
+    """(J, V) of one solve_ik step at q (tip frame T, needle base frame): J32 = J3 J2 (eq. 17), for "position"
+    its tip-point rows [I, -[p]] and V = gain (target - p) [m]; for "pose" V = gain times the constant spatial
+    screw twist from T to the target (eqs. 20-29) times its duration."""
+    arcs = forward(q)
+    J = needle_jacobian(arcs) @ arcs_jacobian(q)           # J32 = J3 J2 (eq. 17)
+    if task == "position":
+        J = np.hstack([np.eye(3), -hat(T[:3, 3])]) @ J
+        V = gain * (target - T[:3, 3])
+    else:
+        Vs, t_end = screw_twist(T, target)
+        V = gain * Vs * t_end
+    return J, V
+
+
+def _ik_step(J, V, D, q, constraint_gradient, null_gain: float) -> tuple:
+    """(dq, dq_null, the scaled self-motion step's max norm or None without constraints) of eq. 18:
+    dq = D (J D)^+ V with (J D)^+ = (J D)^T ((J D)(J D)^T + lam I)^-1 (lam 1e-12 of the trace: damped least
+    squares near singularities), dq_null = D null_gain ((J D)^+ (J D) - I) D grad h (eq. 19)."""
+    Js = J * D
+    JJt = Js @ Js.T
+    lam = 1e-12 * np.trace(JJt)
+    Jp = Js.T @ np.linalg.inv(JJt + lam * np.eye(JJt.shape[0]))
+    dq = D * (Jp @ V)
+    if constraint_gradient is None:
+        return dq, np.zeros(q.size), None
+    dn = null_gain * ((Jp @ Js - np.eye(q.size)) @ (D * constraint_gradient(q)))
+    return dq, D * dn, float(np.max(np.abs(dn)))             # scaled self-motion step
+
+
+def _line_search(forward, err, q, dq, dq_null, e: float, tol: float) -> tuple:
+    """(q, T, position error, error) after the step: the task step halved until the forward map is valid and the
+    error decreases or stays within tol; the self-motion step is taken whole (first order it does not move the
+    tip; its second-order effect is corrected by the next task step).  ValueError when no step is valid."""
+    alpha = 1.0
+    while True:
+        try:
+            qn = q + alpha * dq + dq_null
+            Tn = tip_frame(forward(qn))
+            pen, en = err(Tn)
+            if en <= max(e, tol) or alpha < 1e-3:
+                break
+        except ValueError:
+            pass
+        alpha *= 0.5
+        if alpha < 1e-6:
+            raise ValueError("solve_ik: step left the forward map's domain; target unreachable from q0")
+    return qn, Tn, pen, en
 
 
 def sphere_path(center, radius: float, n: int = 20, polar=(0.2, 0.6), azimuth=(0.0, 1.5)) -> np.ndarray:
