@@ -386,10 +386,37 @@ def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = Non
     not through the vessel wall, or through it with at least TIP_OBSERVABLE_LENGTH beyond the hole (l_in from
     inserted_length).  vision_tip_angle_rms_all_rad is over every frame (ground truth's tip angle being x_T from
     the puncture on), vision_frames_tip_unobservable the frames the first leaves out."""
-    out: dict = {}
     nan = float("nan")
     ivs = mode_intervals(run.state) if run.state is not None else []
-    # mode I drift: largest tip displacement from its position at the start of each ORIENT interval
+    out: dict = _mode_metrics(run, ivs, vessel_direction)
+    out.update(_vision_metrics(run, vessel_direction))
+    out.update(_force_metrics(run))
+    out["max_tip_force_n"] = (float(np.max(np.linalg.norm(run.gt.v["force"], axis=1)))
+                              if run.gt is not None else nan)
+    if run.state is not None:
+        out.update(_control_metrics(run.state, ivs))
+    if run.servo_t is not None and run.servo_t.size > 2:
+        d = np.diff(run.servo_t)
+        out["servo_period_p99_s"] = float(np.percentile(d, 99))
+    world = next((v for k, v in run.diag.items() if "microscope" in k), {})
+    out["stent_delivered"] = world.get("stent_delivered", "false").lower() == "true"
+    out["punctured"] = bool(run.gt.v["punctured"].any()) if run.gt is not None else False
+    out.update(_operator_metrics(run))
+    out["latency_chain_s"] = latency_chain(run)
+    out.update(contact_figures(run, ivs))
+    if wall_time_s is not None:
+        out["duration_s"] = float(wall_time_s)
+    elif run.state is not None:
+        out["duration_s"] = float(run.state.t[-1] - run.state.t[0])
+    return out
+
+
+def _mode_metrics(run: RunData, ivs, vessel_direction) -> dict:
+    """The mode figures [m] from ground truth (world frame W, fresh samples only): mode I's drift, the largest tip
+    displacement from its position at the start of each ORIENT interval; mode II's lateral error, the largest
+    distance across x_T (vessel_direction, else the direction of travel), and the stage's travel meanwhile (the
+    contact relief moves it; held, the figure says nothing)."""
+    nan = float("nan")
     drift = []
     lateral = []
     travel = []
@@ -411,86 +438,95 @@ def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = Non
             lateral.append(float(np.max(np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0]))))
             stage = run.true_js.at("stage", ts)[..., :2]
             travel.append(float(np.max(np.linalg.norm(stage - stage[0], axis=1))))
-    out["mode_orient_tip_drift_m"] = max(drift) if drift else nan
-    out["mode_advance_lateral_error_m"] = max(lateral) if lateral else nan
-    # beside it, how far the stage moved meanwhile (the contact relief moves it; held, the figure says nothing)
-    out["mode_advance_stage_travel_m"] = max(travel) if travel else nan
-    # vision against ground truth at identical stamps (the simulator stamps truth like the image)
-    if run.obs is not None and run.gt is not None:
-        valid = run.obs.v["valid"].astype(bool)
-        t = run.obs.t[valid]
-        idx = np.searchsorted(run.gt.t, t)
-        idx = np.clip(idx, 0, len(run.gt.t) - 1)
-        same = np.abs(run.gt.t[idx] - t) < 1e-6
-        t, idx = t[same], idx[same]
-        ang_err = run.obs.v["tip_angle"][valid][same] - run.gt.v["tip_angle"][idx]
-        ang_err = (ang_err + np.pi) % (2 * np.pi) - np.pi
-        l_in = inserted_length(run, vessel_direction)[idx]
-        seen = ~run.gt.v["punctured"][idx].astype(bool) | (l_in >= TIP_OBSERVABLE_LENGTH)
-        out["vision_tip_angle_rms_rad"] = float(np.sqrt(np.mean(ang_err[seen] ** 2))) if seen.any() else nan
-        out["vision_tip_angle_rms_all_rad"] = float(np.sqrt(np.mean(ang_err ** 2))) if t.size else nan
-        out["vision_frames_tip_unobservable"] = int((~seen).sum())
-        if run.enc_js is not None and run.true_js is not None and t.size:
-            obs_w = run.enc_js.at("stage", t)[:, :2] + run.obs.v["tip"][valid][same]
-            gt_w = run.true_js.at("stage", t)[:, :2] + run.gt.v["tip"][idx]
-            out["vision_tip_position_rms_m"] = float(np.sqrt(np.mean(np.sum((obs_w - gt_w) ** 2, axis=1))))
-        else:
-            out["vision_tip_position_rms_m"] = nan
-        out["vision_frames_valid"] = int(valid.sum())
-        out["vision_frames_total"] = int(valid.size)
-    else:
+    return {"mode_orient_tip_drift_m": max(drift) if drift else nan,
+            "mode_advance_lateral_error_m": max(lateral) if lateral else nan,
+            "mode_advance_stage_travel_m": max(travel) if travel else nan}
+
+
+def _vision_metrics(run: RunData, vessel_direction) -> dict:
+    """Vision against ground truth at identical stamps (the simulator stamps truth like the image): the tip angle's
+    RMS error [rad] where an image can show it and over every frame, the tip position's [m] in W (the encoders'
+    stage plus the observed tip against the true stage plus the true tip), the frame counts."""
+    out: dict = {}
+    nan = float("nan")
+    if run.obs is None or run.gt is None:
         out["vision_tip_angle_rms_rad"] = out["vision_tip_position_rms_m"] = nan
-    # force estimate against ground truth while in contact
-    if run.force is not None and run.gt is not None:
-        fv = known_force(run.force.v)
-        t = run.force.t[fv]
-        contact = run.gt.at("in_contact", t) > 0.5 if t.size else np.array([], bool)
-        truth = np.linalg.norm(run.gt.at("force", t), axis=1) if t.size else np.array([])
-        sel = contact & (truth > 5e-4)
-        rel = np.abs(run.force.v["magnitude"][fv][sel] - truth[sel]) / truth[sel]
-        out["force_magnitude_error_p95_rel"] = float(np.percentile(rel, 95)) if rel.size else nan
-        out["force_samples_in_contact"] = int(rel.size)
+        return out
+    valid = run.obs.v["valid"].astype(bool)
+    t = run.obs.t[valid]
+    idx = np.searchsorted(run.gt.t, t)
+    idx = np.clip(idx, 0, len(run.gt.t) - 1)
+    same = np.abs(run.gt.t[idx] - t) < 1e-6
+    t, idx = t[same], idx[same]
+    ang_err = run.obs.v["tip_angle"][valid][same] - run.gt.v["tip_angle"][idx]
+    ang_err = (ang_err + np.pi) % (2 * np.pi) - np.pi
+    l_in = inserted_length(run, vessel_direction)[idx]
+    seen = ~run.gt.v["punctured"][idx].astype(bool) | (l_in >= TIP_OBSERVABLE_LENGTH)
+    out["vision_tip_angle_rms_rad"] = float(np.sqrt(np.mean(ang_err[seen] ** 2))) if seen.any() else nan
+    out["vision_tip_angle_rms_all_rad"] = float(np.sqrt(np.mean(ang_err ** 2))) if t.size else nan
+    out["vision_frames_tip_unobservable"] = int((~seen).sum())
+    if run.enc_js is not None and run.true_js is not None and t.size:
+        obs_w = run.enc_js.at("stage", t)[:, :2] + run.obs.v["tip"][valid][same]
+        gt_w = run.true_js.at("stage", t)[:, :2] + run.gt.v["tip"][idx]
+        out["vision_tip_position_rms_m"] = float(np.sqrt(np.mean(np.sum((obs_w - gt_w) ** 2, axis=1))))
     else:
-        out["force_magnitude_error_p95_rel"] = nan
-    out["max_tip_force_n"] = (float(np.max(np.linalg.norm(run.gt.v["force"], axis=1)))
-                              if run.gt is not None else nan)
-    # control loop, as the controller measured it (controller/state, 50 Hz), steady part only
-    if run.state is not None:
-        rate = run.state.v["rate"]
-        ok = rate > 0
-        out["control_rate_hz"] = float(np.median(rate[ok])) if ok.any() else nan
-        out["control_rate_min_hz"] = float(np.min(rate[ok][5:])) if ok.sum() > 5 else nan
-        out["control_period_p99_s"] = float(np.median(run.state.v["p99"][ok])) if ok.any() else nan
-        out["control_period_p99_max_s"] = float(np.max(run.state.v["p99"][ok][5:])) if ok.sum() > 5 else nan
-        out["faults"] = sorted({str(f) for f, m in zip(run.state.v["fault"], run.state.v["mode"]) if m == 3 and f})
-        t_first, reasons = float(run.state.t[0]), supervisor_reasons(run.state)
-        out["supervisor_reasons_s"] = {k: round(total, 3) for k, total, _ in reasons}
-        out["supervisor_reasons_first_s"] = {k: round(first - t_first, 3) for k, _, first in reasons}
-        out["mode_timeline"] = [(MODE_NAMES.get(m, str(m)), round(a, 3), round(b, 3)) for m, a, b in ivs]
-    if run.servo_t is not None and run.servo_t.size > 2:
-        d = np.diff(run.servo_t)
-        out["servo_period_p99_s"] = float(np.percentile(d, 99))
-    world = next((v for k, v in run.diag.items() if "microscope" in k), {})
-    out["stent_delivered"] = world.get("stent_delivered", "false").lower() == "true"
-    out["punctured"] = bool(run.gt.v["punctured"].any()) if run.gt is not None else False
-    # the scripted operator's waits (ctr_sim.joystick_script.WatchfulPlayer, its node's last diagnostics): how long
-    # the script stood still for holds and FAULTs, and how many FAULTs it reset (absent: a time-based script)
-    joystick = next((v for k, v in run.diag.items() if "joystick" in k), {})
-    if "paused_s" in joystick:
-        out["operator_paused_s"] = float(joystick["paused_s"])
-        out["operator_fault_resets"] = int(float(joystick.get("fault_recoveries", 0)))
-        out["operator_gave_up"] = str(joystick.get("gave_up", ""))   # why it stopped the procedure; "" = it did not
-    out["latency_chain_s"] = latency_chain(run)
-    out.update(contact_figures(run, ivs))
-    if wall_time_s is not None:
-        out["duration_s"] = float(wall_time_s)
-    elif run.state is not None:
-        out["duration_s"] = float(run.state.t[-1] - run.state.t[0])
+        out["vision_tip_position_rms_m"] = nan
+    out["vision_frames_valid"] = int(valid.sum())
+    out["vision_frames_total"] = int(valid.size)
     return out
 
 
+def _force_metrics(run: RunData) -> dict:
+    """The force estimate against ground truth while in contact (true |F| > 0.5 mN): the p95 of |F|'s relative
+    error and the samples it is taken over."""
+    if run.force is None or run.gt is None:
+        return {"force_magnitude_error_p95_rel": float("nan")}
+    fv = known_force(run.force.v)
+    t = run.force.t[fv]
+    contact = run.gt.at("in_contact", t) > 0.5 if t.size else np.array([], bool)
+    truth = np.linalg.norm(run.gt.at("force", t), axis=1) if t.size else np.array([])
+    sel = contact & (truth > 5e-4)
+    rel = np.abs(run.force.v["magnitude"][fv][sel] - truth[sel]) / truth[sel]
+    return {"force_magnitude_error_p95_rel": float(np.percentile(rel, 95)) if rel.size else float("nan"),
+            "force_samples_in_contact": int(rel.size)}
+
+
+def _control_metrics(state: Series, ivs) -> dict:
+    """The control loop as the controller measured it (controller/state, 50 Hz; the minimum and maximum over the
+    steady part, after the first 5 samples): rate [Hz], period p99 [s]; the FAULTs, the supervisor's reasons
+    (total and first time [s]) and the mode timeline."""
+    nan = float("nan")
+    out: dict = {}
+    rate = state.v["rate"]
+    ok = rate > 0
+    out["control_rate_hz"] = float(np.median(rate[ok])) if ok.any() else nan
+    out["control_rate_min_hz"] = float(np.min(rate[ok][5:])) if ok.sum() > 5 else nan
+    out["control_period_p99_s"] = float(np.median(state.v["p99"][ok])) if ok.any() else nan
+    out["control_period_p99_max_s"] = float(np.max(state.v["p99"][ok][5:])) if ok.sum() > 5 else nan
+    out["faults"] = sorted({str(f) for f, m in zip(state.v["fault"], state.v["mode"]) if m == 3 and f})
+    t_first, reasons = float(state.t[0]), supervisor_reasons(state)
+    out["supervisor_reasons_s"] = {k: round(total, 3) for k, total, _ in reasons}
+    out["supervisor_reasons_first_s"] = {k: round(first - t_first, 3) for k, _, first in reasons}
+    out["mode_timeline"] = [(MODE_NAMES.get(m, str(m)), round(a, 3), round(b, 3)) for m, a, b in ivs]
+    return out
+
+
+def _operator_metrics(run: RunData) -> dict:
+    """The scripted operator's waits (ctr_sim.joystick_script.WatchfulPlayer, its node's last diagnostics): how
+    long the script stood still for holds and FAULTs [s], and how many FAULTs it reset (absent: a time-based
+    script)."""
+    joystick = next((v for k, v in run.diag.items() if "joystick" in k), {})
+    if "paused_s" not in joystick:
+        return {}
+    return {"operator_paused_s": float(joystick["paused_s"]),
+            "operator_fault_resets": int(float(joystick.get("fault_recoveries", 0))),
+            "operator_gave_up": str(joystick.get("gave_up", ""))}   # why it stopped the procedure; "" = it did not
+
+
 def figures(run: RunData, out_dir: Path, vessel_direction=None) -> list[Path]:
-    """Write the report's PNG figures into out_dir; return their paths."""
+    """Write the report's PNG figures into out_dir; return their paths.  One function draws each (None where the
+    run lacks its data): the tip path, vision's tip angle, the force, the mode timeline, the control period, the
+    frames."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -499,110 +535,143 @@ def figures(run: RunData, out_dir: Path, vessel_direction=None) -> list[Path]:
     out_dir = Path(out_dir)
     paths = []
     ivs = mode_intervals(run.state) if run.state is not None else []
-    colors = {0: "0.6", 1: "tab:blue", 2: "tab:green", 3: "tab:red"}
-
-    def save(fig, name):
+    for name, draw in (("tip_path.png", _tip_path_figure), ("vision_angle.png", _vision_angle_figure),
+                       ("force.png", _force_figure), ("modes.png", _modes_figure),
+                       ("control_period.png", _control_period_figure), ("frames.png", _frames_figure)):
+        fig = draw(plt, run, ivs, vessel_direction)
+        if fig is None:
+            continue
         p = out_dir / name
         fig.tight_layout()
         fig.savefig(p, dpi=110)
         plt.close(fig)
         paths.append(p)
-
-    if run.gt is not None and run.true_js is not None:
-        fig, ax = plt.subplots(figsize=(6.5, 5))
-        for mode, t0, t1 in ivs:
-            ts = run.gt.t[(run.gt.t >= t0) & (run.gt.t <= t1)]
-            if ts.size < 2:
-                continue
-            w = world_tip(run, ts) * 1e3
-            ax.plot(w[:, 0], w[:, 1], color=colors.get(mode, "k"), lw=1.5,
-                    label=MODE_NAMES.get(mode) if MODE_NAMES.get(mode) not in ax.get_legend_handles_labels()[1]
-                    else None)
-            if mode == 1:
-                ax.plot(*w[0], "o", color=colors[1], mfc="none", ms=10)
-            if mode == 2:
-                d = np.asarray(vessel_direction[:2] if vessel_direction is not None else w[-1] - w[0], float)
-                d = d / np.linalg.norm(d)
-                L = max(np.linalg.norm(w[-1] - w[0]), 0.5)
-                ax.plot([w[0, 0], w[0, 0] + d[0] * L], [w[0, 1], w[0, 1] + d[1] * L], "--", color=colors[2],
-                        lw=0.8, label="x_T line")
-        ax.set_xlabel("x_W [mm]")
-        ax.set_ylabel("y_W [mm]")
-        ax.set_title("Tip path (ground truth) by mode; circle = mode I reference")
-        ax.axis("equal")
-        ax.legend(loc="best", fontsize=8)
-        save(fig, "tip_path.png")
-
-    if run.obs is not None and run.gt is not None:
-        fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-        t0 = run.gt.t[0]
-        ax[0].plot(run.gt.t - t0, np.degrees(run.gt.v["tip_angle"]), "k-", lw=1, label="ground truth")
-        v = run.obs.v["valid"].astype(bool)
-        ax[0].plot(run.obs.t[v] - t0, np.degrees(run.obs.v["tip_angle"][v]), ".", ms=3, label="vision")
-        ax[0].set_ylabel("tip angle theta_L2 [deg]")
-        ax[0].legend(fontsize=8)
-        err = np.degrees(run.obs.v["tip_angle"][v] - run.gt.at("tip_angle", run.obs.t[v]))
-        ax[1].plot(run.obs.t[v] - t0, err, ".", ms=3)
-        ax[1].axhline(0, color="k", lw=0.5)
-        ax[1].set_ylabel("vision error [deg]")
-        ax[1].set_xlabel("time [s]")
-        save(fig, "vision_angle.png")
-
-    if run.force is not None and run.gt is not None:
-        fig, ax = plt.subplots(figsize=(8, 3.8))
-        t0 = run.gt.t[0]
-        truth = np.linalg.norm(run.gt.v["force"], axis=1)
-        ax.plot(run.gt.t - t0, truth * 1e3, "k-", lw=1, label="ground truth |F|")
-        v = run.force.v["valid"].astype(bool)
-        f = run.force.v["force"][v]
-        cov = run.force.v["cov"][v].reshape(-1, 2, 2)
-        mag = run.force.v["magnitude"][v]
-        u = f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12)
-        sd = np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", u, cov, u), 0.0))
-        tt = run.force.t[v] - t0
-        ax.plot(tt, mag * 1e3, ".", ms=3, color="tab:orange", label="estimate |F|")
-        ax.fill_between(tt, (mag - 1.96 * sd) * 1e3, (mag + 1.96 * sd) * 1e3, color="tab:orange", alpha=0.25,
-                        label="95 % band")
-        ax.set_ylim(bottom=0, top=max(1.5 * truth.max() * 1e3, 1.0))
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel("tip force [mN]")
-        ax.legend(fontsize=8)
-        save(fig, "force.png")
-
-    if ivs:
-        fig, ax = plt.subplots(figsize=(8, 1.6))
-        t0 = run.state.t[0]
-        for mode, a, b in ivs:
-            ax.barh(0, b - a, left=a - t0, color=colors.get(mode, "k"), edgecolor="none")
-            if b - a > 2:
-                ax.text((a + b) / 2 - t0, 0, MODE_NAMES.get(mode, "?"), ha="center", va="center", color="w",
-                        fontsize=8)
-        ax.set_yticks([])
-        ax.set_xlabel("time [s]")
-        ax.set_title("Controller mode")
-        save(fig, "modes.png")
-
-    if run.servo_t is not None and run.servo_t.size > 10:
-        d = np.diff(run.servo_t) * 1e3
-        fig, ax = plt.subplots(figsize=(6, 3.5))
-        ax.hist(np.clip(d, 0, 3), bins=120, color="tab:blue")
-        ax.set_yscale("log")
-        ax.axvline(np.percentile(d, 99), color="tab:red", lw=1, label=f"p99 {np.percentile(d, 99):.3f} ms")
-        ax.set_xlabel("control period (servo_jv stamps) [ms]")
-        ax.set_ylabel("ticks")
-        ax.legend(fontsize=8)
-        save(fig, "control_period.png")
-
-    if run.frames:
-        k = len(run.frames)
-        fig, axes = plt.subplots(1, k, figsize=(3.3 * k, 2.8))
-        axes = np.atleast_1d(axes)
-        for ax, (t, img) in zip(axes, run.frames):
-            ax.imshow(img, cmap="gray", vmin=0, vmax=255)
-            ax.set_title(f"t = {t - (run.gt.t[0] if run.gt is not None else 0):.1f} s", fontsize=8)
-            ax.axis("off")
-        save(fig, "frames.png")
     return paths
+
+
+_MODE_COLORS = {0: "0.6", 1: "tab:blue", 2: "tab:green", 3: "tab:red"}
+
+
+def _tip_path_figure(plt, run: RunData, ivs, vessel_direction):
+    """The tip's path in W [mm] (ground truth) coloured by mode; a circle at mode I's reference, the x_T line
+    (vessel_direction, else the direction of travel) from each mode II interval's start."""
+    if run.gt is None or run.true_js is None:
+        return None
+    colors = _MODE_COLORS
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    for mode, t0, t1 in ivs:
+        ts = run.gt.t[(run.gt.t >= t0) & (run.gt.t <= t1)]
+        if ts.size < 2:
+            continue
+        w = world_tip(run, ts) * 1e3
+        ax.plot(w[:, 0], w[:, 1], color=colors.get(mode, "k"), lw=1.5,
+                label=MODE_NAMES.get(mode) if MODE_NAMES.get(mode) not in ax.get_legend_handles_labels()[1]
+                else None)
+        if mode == 1:
+            ax.plot(*w[0], "o", color=colors[1], mfc="none", ms=10)
+        if mode == 2:
+            d = np.asarray(vessel_direction[:2] if vessel_direction is not None else w[-1] - w[0], float)
+            d = d / np.linalg.norm(d)
+            L = max(np.linalg.norm(w[-1] - w[0]), 0.5)
+            ax.plot([w[0, 0], w[0, 0] + d[0] * L], [w[0, 1], w[0, 1] + d[1] * L], "--", color=colors[2],
+                    lw=0.8, label="x_T line")
+    ax.set_xlabel("x_W [mm]")
+    ax.set_ylabel("y_W [mm]")
+    ax.set_title("Tip path (ground truth) by mode; circle = mode I reference")
+    ax.axis("equal")
+    ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def _vision_angle_figure(plt, run: RunData, ivs, vessel_direction):
+    """Vision's tip angle theta_L2 [deg] against ground truth over time, and its error."""
+    if run.obs is None or run.gt is None:
+        return None
+    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    t0 = run.gt.t[0]
+    ax[0].plot(run.gt.t - t0, np.degrees(run.gt.v["tip_angle"]), "k-", lw=1, label="ground truth")
+    v = run.obs.v["valid"].astype(bool)
+    ax[0].plot(run.obs.t[v] - t0, np.degrees(run.obs.v["tip_angle"][v]), ".", ms=3, label="vision")
+    ax[0].set_ylabel("tip angle theta_L2 [deg]")
+    ax[0].legend(fontsize=8)
+    err = np.degrees(run.obs.v["tip_angle"][v] - run.gt.at("tip_angle", run.obs.t[v]))
+    ax[1].plot(run.obs.t[v] - t0, err, ".", ms=3)
+    ax[1].axhline(0, color="k", lw=0.5)
+    ax[1].set_ylabel("vision error [deg]")
+    ax[1].set_xlabel("time [s]")
+    return fig
+
+
+def _force_figure(plt, run: RunData, ivs, vessel_direction):
+    """The estimated |F| [mN] with its 95 % band (the covariance along the estimate's direction) against the
+    true |F| over time."""
+    if run.force is None or run.gt is None:
+        return None
+    fig, ax = plt.subplots(figsize=(8, 3.8))
+    t0 = run.gt.t[0]
+    truth = np.linalg.norm(run.gt.v["force"], axis=1)
+    ax.plot(run.gt.t - t0, truth * 1e3, "k-", lw=1, label="ground truth |F|")
+    v = run.force.v["valid"].astype(bool)
+    f = run.force.v["force"][v]
+    cov = run.force.v["cov"][v].reshape(-1, 2, 2)
+    mag = run.force.v["magnitude"][v]
+    u = f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12)
+    sd = np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", u, cov, u), 0.0))
+    tt = run.force.t[v] - t0
+    ax.plot(tt, mag * 1e3, ".", ms=3, color="tab:orange", label="estimate |F|")
+    ax.fill_between(tt, (mag - 1.96 * sd) * 1e3, (mag + 1.96 * sd) * 1e3, color="tab:orange", alpha=0.25,
+                    label="95 % band")
+    ax.set_ylim(bottom=0, top=max(1.5 * truth.max() * 1e3, 1.0))
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("tip force [mN]")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def _modes_figure(plt, run: RunData, ivs, vessel_direction):
+    """The controller's mode over time, one bar per interval (named when longer than 2 s)."""
+    if not ivs:
+        return None
+    fig, ax = plt.subplots(figsize=(8, 1.6))
+    t0 = run.state.t[0]
+    for mode, a, b in ivs:
+        ax.barh(0, b - a, left=a - t0, color=_MODE_COLORS.get(mode, "k"), edgecolor="none")
+        if b - a > 2:
+            ax.text((a + b) / 2 - t0, 0, MODE_NAMES.get(mode, "?"), ha="center", va="center", color="w",
+                    fontsize=8)
+    ax.set_yticks([])
+    ax.set_xlabel("time [s]")
+    ax.set_title("Controller mode")
+    return fig
+
+
+def _control_period_figure(plt, run: RunData, ivs, vessel_direction):
+    """The histogram of the control period [ms] from servo_jv's stamps (clipped at 3 ms), with its p99."""
+    if run.servo_t is None or run.servo_t.size <= 10:
+        return None
+    d = np.diff(run.servo_t) * 1e3
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.hist(np.clip(d, 0, 3), bins=120, color="tab:blue")
+    ax.set_yscale("log")
+    ax.axvline(np.percentile(d, 99), color="tab:red", lw=1, label=f"p99 {np.percentile(d, 99):.3f} ms")
+    ax.set_xlabel("control period (servo_jv stamps) [ms]")
+    ax.set_ylabel("ticks")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def _frames_figure(plt, run: RunData, ivs, vessel_direction):
+    """The sampled microscope frames side by side, each with its time from the run's start."""
+    if not run.frames:
+        return None
+    k = len(run.frames)
+    fig, axes = plt.subplots(1, k, figsize=(3.3 * k, 2.8))
+    axes = np.atleast_1d(axes)
+    for ax, (t, img) in zip(axes, run.frames):
+        ax.imshow(img, cmap="gray", vmin=0, vmax=255)
+        ax.set_title(f"t = {t - (run.gt.t[0] if run.gt is not None else 0):.1f} s", fontsize=8)
+        ax.axis("off")
+    return fig
 
 
 CONTACT_KEYS = ("contact_force_true_mean_n", "contact_force_true_max_n", "force_band_coverage",
