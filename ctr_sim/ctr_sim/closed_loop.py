@@ -291,6 +291,44 @@ class ClosedLoopLog:
         return float(self.t[idx[0]]) if idx.size else math.nan
 
 
+def _new_log(n: int) -> ClosedLoopLog:
+    """A ClosedLoopLog of n ticks, every column zero (False)."""
+    z = lambda *shape: np.zeros((n, *shape))  # noqa: E731
+    return ClosedLoopLog(t=np.arange(n) * DT, mode=np.zeros(n, int), qdot=z(6), encoder=z(6), true_joints=z(6),
+                         tip_world=z(2), tip_o=z(2), tip_angle=z(), exit_angle=z(), force_true=z(2),
+                         in_contact=np.zeros(n, bool), punctured=np.zeros(n, bool),
+                         stent_in_vessel=np.zeros(n, bool), stent_on_wire=np.zeros(n, bool),
+                         stent_position=z(), stent_world=z(2), hole_world=z(2), tip_reference=z(3),
+                         tip_estimate=z(3),
+                         tip_angle_estimate=z(), force_bound=z())
+
+
+def _log_tick(log: ClosedLoopLog, k: int, st, cs, qdot, q_enc, true_joints) -> None:
+    """Row k of the log: the controller's output and state ``cs``, the encoders, the true joints, and the world
+    state ``st`` (frame O; world frame W = O + the stage's origin)."""
+    log.mode[k] = int(cs.mode)
+    log.qdot[k] = qdot
+    log.encoder[k] = q_enc
+    log.true_joints[k] = true_joints
+    o = st.origin_in_world[:2]
+    log.tip_world[k] = st.tip + o
+    log.tip_o[k] = st.tip
+    log.tip_angle[k] = st.tip_angle
+    log.exit_angle[k] = st.exit_angle
+    log.force_true[k] = st.tip_force
+    log.in_contact[k] = st.in_contact
+    log.punctured[k] = st.punctured
+    log.stent_in_vessel[k] = st.stent_in_vessel
+    log.stent_on_wire[k] = st.stent_on_wire
+    log.stent_position[k] = st.stent_position
+    log.stent_world[k] = st.stent_point + o
+    log.hole_world[k] = st.hole + o if st.hole is not None else np.nan
+    log.tip_reference[k] = cs.tip_reference
+    log.tip_estimate[k] = cs.tip_estimate
+    log.tip_angle_estimate[k] = cs.tip_angle_estimate
+    log.force_bound[k] = cs.force_bound
+
+
 class ClosedLoop:
     """ClosedLoop(robot=None, scene=None, params=None): robot a StentRobot (default robot.yaml), scene a
     ctr_sim.world.Scene or a path (default scene.yaml), params ClosedLoopParams.  ``run(source, duration)``;
@@ -430,17 +468,8 @@ class ClosedLoop:
         ``until``: optional function () -> bool, asked at every joystick sample; true ends the run there.  Returns
         the log.
         Raises ValueError for a bad source or duration; RuntimeError from the world (equilibrium not found)."""
-        if isinstance(source, str):
-            source = JoystickScript.from_yaml(source)
         seen = {"mode": None, "text": ""}   # what a watching operator sees: the latest controller state
-        if isinstance(source, WatchfulPlayer):
-            player = source
-            sample = lambda t: player.step(p.joy_period, seen["mode"], seen["text"],  # noqa: E731
-                                           self.scene.operator_conditions(self.world.stent_depth))[:2]
-        else:
-            sample = source.sample if isinstance(source, JoystickScript) else source
-        if not callable(sample):
-            raise ValueError("source must be a JoystickScript, a YAML path or a function t -> (axes, buttons)")
+        sample = self._sampler(source, seen)
         if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
             raise ValueError(f"duration must be finite and > 0 [s], got {duration!r}")
         p = self.p
@@ -448,14 +477,7 @@ class ClosedLoop:
         every_world = round(p.world_period / DT)
         every_cam = round(p.camera_period / DT)
         every_joy = round(p.joy_period / DT)
-        z = lambda *shape: np.zeros((n, *shape))  # noqa: E731
-        log = ClosedLoopLog(t=np.arange(n) * DT, mode=np.zeros(n, int), qdot=z(6), encoder=z(6), true_joints=z(6),
-                            tip_world=z(2), tip_o=z(2), tip_angle=z(), exit_angle=z(), force_true=z(2),
-                            in_contact=np.zeros(n, bool), punctured=np.zeros(n, bool),
-                            stent_in_vessel=np.zeros(n, bool), stent_on_wire=np.zeros(n, bool),
-                            stent_position=z(), stent_world=z(2), hole_world=z(2), tip_reference=z(3),
-                            tip_estimate=z(3),
-                            tip_angle_estimate=z(), force_bound=z())
+        log = _new_log(n)
         self._images = log.images
         names = list(JOINT_NAMES)
         drv, core, world = self.driver, self.core, self.world
@@ -470,15 +492,7 @@ class ClosedLoop:
                 if until is not None and until():
                     n = k
                     break
-                axes, buttons = sample(t)
-                out = self.teleop.update(t, axes, buttons)
-                if out.mode_request is not None:
-                    xt = self.vessel_direction if out.mode_request in (Mode.ORIENT, Mode.ADVANCE) else None
-                    ok, msg = core.set_mode(out.mode_request, xt)
-                    log.events.append((t, f"request {out.mode_request.name}: {'accepted' if ok else msg}"))
-                if out.auto_orient_toggle:
-                    core.set_auto_orient(not core.auto_orient)
-                    log.events.append((t, f"auto-orient {'on' if core.auto_orient else 'off'}"))
+                self._joystick(t, *sample(t), log)
             cmd = self.teleop.command(t)
             while pending and pending[0][0] <= t + 1e-12:
                 _, o_, f_, j_ = pending.popleft()
@@ -496,27 +510,7 @@ class ClosedLoop:
                 log.fault = cs.fault
                 log.events.append((t, "FAULT: " + cs.fault))
             tj = drv.true_positions()
-            log.mode[k] = int(cs.mode)
-            log.qdot[k] = qdot
-            log.encoder[k] = q_enc
-            log.true_joints[k] = [tj[nm] for nm in names]
-            o = st.origin_in_world[:2]
-            log.tip_world[k] = st.tip + o
-            log.tip_o[k] = st.tip
-            log.tip_angle[k] = st.tip_angle
-            log.exit_angle[k] = st.exit_angle
-            log.force_true[k] = st.tip_force
-            log.in_contact[k] = st.in_contact
-            log.punctured[k] = st.punctured
-            log.stent_in_vessel[k] = st.stent_in_vessel
-            log.stent_on_wire[k] = st.stent_on_wire
-            log.stent_position[k] = st.stent_position
-            log.stent_world[k] = st.stent_point + o
-            log.hole_world[k] = st.hole + o if st.hole is not None else np.nan
-            log.tip_reference[k] = cs.tip_reference
-            log.tip_estimate[k] = cs.tip_estimate
-            log.tip_angle_estimate[k] = cs.tip_angle_estimate
-            log.force_bound[k] = cs.force_bound
+            _log_tick(log, k, st, cs, qdot, q_enc, [tj[nm] for nm in names])
             drv.command(names, qdot, t)
             drv.step(DT)
             t1 = (k + 1) * DT
@@ -530,6 +524,35 @@ class ClosedLoop:
             if isinstance(col, np.ndarray) and len(col) > n:
                 setattr(log, f.name, col[:n])
         return log
+
+    def _sampler(self, source, seen: dict):
+        """run's joystick: t [s] -> (axes, buttons) of ``source`` (a JoystickScript, its YAML path, a WatchfulPlayer
+        stepped by joy_period with ``seen``'s mode and fault text and the scene's operator conditions, or a
+        function); ValueError for anything else."""
+        if isinstance(source, str):
+            source = JoystickScript.from_yaml(source)
+        if isinstance(source, WatchfulPlayer):
+            player = source
+            sample = lambda t: player.step(self.p.joy_period, seen["mode"], seen["text"],  # noqa: E731
+                                           self.scene.operator_conditions(self.world.stent_depth))[:2]
+        else:
+            sample = source.sample if isinstance(source, JoystickScript) else source
+        if not callable(sample):
+            raise ValueError("source must be a JoystickScript, a YAML path or a function t -> (axes, buttons)")
+        return sample
+
+    def _joystick(self, t: float, axes, buttons, log: ClosedLoopLog) -> None:
+        """One joystick sample at t [s] through the teleop map: its mode request (x_T given for ORIENT and ADVANCE)
+        and auto-orient toggle applied to the core, each logged as an event."""
+        core = self.core
+        out = self.teleop.update(t, axes, buttons)
+        if out.mode_request is not None:
+            xt = self.vessel_direction if out.mode_request in (Mode.ORIENT, Mode.ADVANCE) else None
+            ok, msg = core.set_mode(out.mode_request, xt)
+            log.events.append((t, f"request {out.mode_request.name}: {'accepted' if ok else msg}"))
+        if out.auto_orient_toggle:
+            core.set_auto_orient(not core.auto_orient)
+            log.events.append((t, f"auto-orient {'on' if core.auto_orient else 'off'}"))
 
     def _frame(self, st, q_enc, stamp, frame, log):
         """Capture at ``stamp`` [s] (the world state ``st`` and encoders ``q_enc`` of that instant): returns the

@@ -313,8 +313,20 @@ class WatchfulPlayer:
 
     def step(self, dt: float, mode=None, fault_text: str = "",
              conditions: Mapping[str, bool] | None = None) -> tuple[list[float], list[int], float]:
+        """One tick: (axes, buttons, script time [s]) after dt [s] (the class docstring): a FAULT reset or mode
+        re-entry in progress first (_recovering), else the script played, held or paused (_play)."""
         if not (math.isfinite(dt) and dt >= 0.0):
             raise ValueError(f"dt must be finite and >= 0 s, got {dt!r}")
+        out = self._recovering(dt, mode)
+        if out is not None:
+            return out
+        return self._play(dt, mode, fault_text, conditions)
+
+    def _recovering(self, dt: float, mode) -> tuple[list[float], list[int], float] | None:
+        """With ``recover``, the FAULT reset: its presses (then a release), the wait for IDLE (the reset pressed
+        again every ``retry_s``), the re-entry presses and, with ``confirm_modes``, the wait for the controller to
+        show the mode again (the clock stopped, the re-entry pressed again every ``retry_s``; past the budget,
+        give up or play on).  None when none of it is in progress."""
         zeros = [0.0] * self.script.axes_count
         if self.recover and mode == MODE_FAULT and not self._presses and not self._waiting_idle \
                 and self.t < self.script.duration:
@@ -359,6 +371,13 @@ class WatchfulPlayer:
                     self._confirm_wait = 0.0
                     self._presses = list(presses)
                 return zeros, list(self._button_vector()), self.t
+        return None
+
+    def _play(self, dt: float, mode, fault_text: str,
+              conditions: Mapping[str, bool] | None) -> tuple[list[float], list[int], float]:
+        """The script's sample at its clock, advanced by dt unless the operator waits: held (a hold reason or a
+        FAULT), a segment's ``until`` condition not yet met (the stick kept at the segment's end), a mode not
+        yet confirmed (pressed again every ``retry_s``); past the ``max_pause_s`` budget, give up or play on."""
         unconfirmed = self._unconfirmed(dt, mode)
         k = self.script.segment_at(self.t) if self.t < self.script.duration else None
         until = self.script.segments[k].until if k is not None else None

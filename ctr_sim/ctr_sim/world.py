@@ -184,6 +184,23 @@ class Scene:
         return {"stent_at_target": bool(math.isfinite(stent_depth) and stent_depth >= reached)}
 
 
+def _checked_joints(true_joints: Mapping[str, float]) -> dict:
+    """The six TRUE joint positions [m] as floats (ValueError when one is missing or not finite, guide_wire <= 0 or
+    angle_tube below -ANGLE_TUBE_UNDERSHOOT); angle_tube at least 0 (a position loop's undershoot at the limit: the
+    tube is in)."""
+    q = {}
+    for name in ("stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire"):
+        if name not in true_joints:
+            raise ValueError(f"true_joints: missing {name!r}")
+        q[name] = float(true_joints[name])
+        if not math.isfinite(q[name]):
+            raise ValueError(f"true_joints[{name!r}] is not finite")
+    if q["guide_wire"] <= 0.0 or q["angle_tube"] < -ANGLE_TUBE_UNDERSHOOT:
+        raise ValueError(f"true_joints: guide_wire must be > 0 and angle_tube >= -{ANGLE_TUBE_UNDERSHOOT} m")
+    q["angle_tube"] = max(q["angle_tube"], 0.0)
+    return q
+
+
 @dataclass
 class WorldState:
     """Ground truth of one update.  Points and vectors in frame O [m, N], angles [rad] from x_O."""
@@ -284,17 +301,7 @@ class World:
         """Advance the world to the TRUE joint positions [m] (names of docs/architecture.md); t [s] optional (used only
         for the insertion speed of the seed 004 friction).  Raises ValueError on missing/non-finite joints and
         RuntimeError if the equilibrium cannot be found (reported, never silently wrong)."""
-        q = {}
-        for name in ("stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire"):
-            if name not in true_joints:
-                raise ValueError(f"true_joints: missing {name!r}")
-            q[name] = float(true_joints[name])
-            if not math.isfinite(q[name]):
-                raise ValueError(f"true_joints[{name!r}] is not finite")
-        if q["guide_wire"] <= 0.0 or q["angle_tube"] < -ANGLE_TUBE_UNDERSHOOT:
-            raise ValueError(f"true_joints: guide_wire must be > 0 and angle_tube >= -{ANGLE_TUBE_UNDERSHOOT} m")
-        q["angle_tube"] = max(q["angle_tube"], 0.0)  # a position loop's undershoot at the limit: the tube is in
-        sc = self.scene
+        q = _checked_joints(true_joints)
         origin = np.array([q["stage_x"], q["stage_y"], q["stage_z"]])
         to_o = lambda p_w: p_w - origin[:2]  # noqa: E731  (frame W -> frame O, axes parallel)
         l1, l2, ls = q["angle_tube"], q["guide_wire"], q["stent_pusher"]
@@ -302,10 +309,35 @@ class World:
         A = self.r * np.array([math.sin(th1), 1.0 - math.cos(th1)])
         th_e = th1 - self.exit_angle_deficit(th1)
         R = _rot(th_e)
+        state = dict(normal=0.0, friction=0.0, slipping=False, force=np.zeros(2), beam_length=l2)
+        beam = self._equilibrium(A, R, th_e, l2, origin, to_o, t, state)
+        wire = self._wire(beam, A, R, th_e, l2, to_o)
+        centerline, tip, tip_angle, force_o, hole_o = wire
+        P, n = beam.P, beam.n
+        self._load = np.array([P, n])
+        sigma, on_wire, stent_point = self._stent(l1, l2, ls, beam, centerline, to_o)
+        phi = np.linspace(0.0, th1, max(2, self.n_points // 3))
+        tube = self.r * np.column_stack([np.sin(phi), 1.0 - np.cos(phi)])
+        return WorldState(exit_angle=th_e, tip_angle=tip_angle, exit=A, tip=tip, tip_force=force_o,
+                          in_contact=self.mode != FREE, punctured=self.mode == PUNCTURED,
+                          stent_position=float(sigma), stent_on_wire=bool(on_wire),
+                          stent_in_vessel=self._stent_in_vessel is not None, stent_point=stent_point,
+                          centerline=centerline,
+                          angle_tube_centerline=tube, origin_in_world=origin, normal_force=state["normal"],
+                          friction_force=state["friction"], slipping=state["slipping"], hole=hole_o,
+                          load=(float(P), float(n)), beam_length=float(beam.length), mode=self.mode,
+                          blockage_force=self.blockage_load(l2 - beam.length) if self.mode == PUNCTURED else 0.0)
+
+    def _equilibrium(self, A, R, th_e, l2, origin, to_o, t, state):
+        """The loaded cantilever from the exit A (frame O, its tangent turned by R = rot(th_e)) for the wire's free
+        length l2 [m], with the mode's transitions: PUNCTURED while the tip stays in the hole (out of it: FREE, a
+        delivered stent stays behind), CONTACT (the anchored tip, seed 004 friction; ``state`` gets its loads),
+        FREE until the free tip would be inside the tissue (touch-down: frictionless, a load along the normal puts
+        it on the surface), and the puncture when the normal load reaches the scene's puncture force with the
+        anchor within the vessel's diameter."""
+        sc = self.scene
         surf_p, nrm = to_o(sc.surface_point), sc.surface_normal
         tan = np.array([-nrm[1], nrm[0]])
-
-        state = dict(normal=0.0, friction=0.0, slipping=False, force=np.zeros(2), beam_length=l2)
         beam = None
         if self.mode == PUNCTURED:
             beam = self._solve_punctured(A, R, th_e, l2, to_o(self._hole), t)
@@ -335,8 +367,13 @@ class World:
                 self._hole_theta = float(beam.tip_angle)
                 self._s_hole = l2
                 self._last_in = (t, 0.0)
+        return beam
 
-        # assemble the wire
+    def _wire(self, beam, A, R, th_e, l2, to_o) -> tuple:
+        """(centerline (N, 2), tip [m], tip angle [rad], tip force [N], hole or None), frame O: the cantilever's
+        shape from A, and when PUNCTURED the inserted part straight along the vessel (x_T) from the hole, the tip
+        at its end; the force F = P (-n, 1) turned into frame O."""
+        sc = self.scene
         s = np.linspace(0.0, beam.length, self.n_points)
         _, bx, by = beam.shape(s)
         outer = A + (R @ np.vstack([bx, by])).T
@@ -356,9 +393,14 @@ class World:
             tip = outer[-1].copy()
             tip_angle = th_e + beam.tip_angle
             centerline = outer
-        self._load = np.array([P, n])
+        return centerline, tip, tip_angle, force_o, hole_o
 
-        # the stent
+    def _stent(self, l1, l2, ls, beam, centerline, to_o) -> tuple:
+        """(sigma [m], on the wire, the stent's point in frame O): the stent's arc length sigma along the wire,
+        pushed by the pusher (ls - l1) and carried with the wire otherwise; once in the vessel (PUNCTURED and past
+        the hole) it stays there, along x_T from the hole.  Off the wire sigma is reported as at least l_II
+        ("sigma >= l_II: it has left the wire")."""
+        sc = self.scene
         pusher = ls - l1
         if not self._stent_u_set:
             self._stent_u, self._stent_u_set = sc.stent_initial_position - l2, True
@@ -385,17 +427,7 @@ class World:
             on_wire = False
         else:
             on_wire = sigma < l2
-        phi = np.linspace(0.0, th1, max(2, self.n_points // 3))
-        tube = self.r * np.column_stack([np.sin(phi), 1.0 - np.cos(phi)])
-        return WorldState(exit_angle=th_e, tip_angle=tip_angle, exit=A, tip=tip, tip_force=force_o,
-                          in_contact=self.mode != FREE, punctured=self.mode == PUNCTURED,
-                          stent_position=float(sigma), stent_on_wire=bool(on_wire),
-                          stent_in_vessel=self._stent_in_vessel is not None, stent_point=stent_point,
-                          centerline=centerline,
-                          angle_tube_centerline=tube, origin_in_world=origin, normal_force=state["normal"],
-                          friction_force=state["friction"], slipping=state["slipping"], hole=hole_o,
-                          load=(float(P), float(n)), beam_length=float(beam.length), mode=self.mode,
-                          blockage_force=self.blockage_load(l2 - beam.length) if self.mode == PUNCTURED else 0.0)
+        return sigma, on_wire, stent_point
 
     # ------------------------------------------------------------------ contact
     def _on_surface(self, direction, A, R, L, surf_p, nrm, scale):
