@@ -23,7 +23,9 @@ import os
 import sys
 import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Optional
 
 import numpy as np
 
@@ -119,26 +121,15 @@ class Monitor:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="demo", description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--runs", type=Path, default=Path("runs"), help="parent folder of the run folders")
-    p.add_argument("--params", type=Path, help="suite parameters (default share/ctr_sim/config/suite.yaml)")
-    p.add_argument("--timeout", type=float, default=170.0, help="give up after S seconds of procedure")
-    p.add_argument("--no-record-images", action="store_true", help="leave microscope images out of the bag")
-    p.add_argument("--scene", help="tissue scene: NAME for share/ctr_sim/config/scene_NAME.yaml (blocked: the "
-                                   "over-force scene) or a path (default scene.yaml)")
-    a = p.parse_args(sys.argv[1:] if argv is None else argv)
+    """The demo: the suite started and the procedure recorded (_run_live), the bag analysed (_summarise), the
+    verdict (_verdict), the report and the summary table written.  Exit code 0 when the stent was delivered (the
+    over-force scene: the feed stopped in time) and no node failed."""
+    a = _parse_args(argv)
     scene = scene_path(a.scene)
     from ctr_sim.world import Scene
 
     blocked = np.isfinite(Scene.from_yaml(str(scene)).blockage_depth)
 
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-
-    from ctr_common.bag import Recorder
-    from ctr_common.node_util import init_rclpy
-    from ctr_common.proc import CpuMeter, reference_work_s
     from ctr_common.testing import isolate_session
     from ctr_sim import report
 
@@ -148,6 +139,64 @@ def main(argv=None) -> int:
     isolate_session()
     print(f"[demo] run folder {run_dir}  (ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, LOCALHOST discovery)",
           flush=True)
+    live = _run_live(a, scene, run_dir)
+    if live.failure:
+        print(f"[demo] FAILED: {live.failure}\n[demo] node exit codes {live.codes}; logs in {run_dir / 'logs'}",
+              file=sys.stderr, flush=True)
+    if live.recorder is None:
+        return 1
+    run, summary, x_t = _summarise(live, run_dir, scene, blocked, a.no_record_images, t_wall0)
+    failure = _verdict(summary, live.failure, blocked)
+    if failure:
+        summary["failure"] = failure
+    figs = report.figures(run, run_dir, vessel_direction=x_t)
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    report.write_report(run_dir, summary, figs)
+    _print_table(summary, blocked)
+    print(f"\n[demo] report: {run_dir / 'report.md'}", flush=True)
+    if blocked:   # no stent can be delivered past the blockage: the over-force outcome is the verdict
+        return 0 if not failure else 1
+    return 0 if (summary.get("stent_delivered") and not failure) else 1
+
+
+def _parse_args(argv):
+    """The demo's command line (sys.argv[1:] when argv is None)."""
+    p = argparse.ArgumentParser(prog="demo", description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--runs", type=Path, default=Path("runs"), help="parent folder of the run folders")
+    p.add_argument("--params", type=Path, help="suite parameters (default share/ctr_sim/config/suite.yaml)")
+    p.add_argument("--timeout", type=float, default=170.0, help="give up after S seconds of procedure")
+    p.add_argument("--no-record-images", action="store_true", help="leave microscope images out of the bag")
+    p.add_argument("--scene", help="tissue scene: NAME for share/ctr_sim/config/scene_NAME.yaml (blocked: the "
+                                   "over-force scene) or a path (default scene.yaml)")
+    return p.parse_args(sys.argv[1:] if argv is None else argv)
+
+
+@dataclass
+class _Live:
+    """What the live run leaves for the analysis: the recorder (None when it never started), the monitor, the
+    failure (None: none), the nodes' exit codes, the CPU meter and each node's CPU share over the procedure, and
+    the machine's speed (ctr_common.proc.reference_work_s [s]) before the suite started and after it stopped."""
+
+    recorder: Any = None
+    monitor: Optional[Monitor] = None
+    failure: Optional[str] = None
+    codes: Any = None
+    cpu: Any = None
+    cpu_shares: Optional[dict] = None
+    speed: dict = field(default_factory=dict)
+
+
+def _run_live(a, scene: Path, run_dir: Path) -> _Live:
+    """Start the suite (every node its own process, the scripted joystick waiting for joystick/start) and the
+    recorder, play the procedure to its end (_play_procedure), stop everything; a RuntimeError or
+    FileNotFoundError on the way is the run's failure."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from ctr_common.node_util import init_rclpy
+    from ctr_common.proc import CpuMeter, reference_work_s
+
     # Every process joins the graph before the procedure starts: the recorder first, then the whole suite with the
     # scripted joystick waiting for joystick/start. A participant that joined while the robot moved stalled the
     # simulated driver's 1 kHz loop for ~335 ms (2 of 5 joins measured), long enough to FAULT the controller on
@@ -164,84 +213,107 @@ def main(argv=None) -> int:
     stop = threading.Event()
     spinner = threading.Thread(target=lambda: [executor.spin_once(timeout_sec=0.05) for _ in iter(stop.is_set, True)],
                                daemon=True)
-    recorder = None
-    failure = None
-    cpu, cpu_shares = CpuMeter(), None
+    live = _Live(cpu=CpuMeter(), speed=speed)
     try:
         from std_srvs.srv import Trigger
 
-        # the recorder: the 1 kHz streams and sim/true_js from the real-time nodes' record taps (suite.yaml
-        # record_tap; shared memory, no DDS reader for their writers to serve); if a tap is missing, best effort on
-        # the 1 kHz streams (no acknowledgements for their writers to process), with
-        # 5 s of reader history for them, and its take thread at normal priority: at nice 10 beside two busy
-        # processes it fell more than the 1 s history behind and the bag lost most of both streams
-        # measured_js/throttled is left out: the driver's decimated copy of measured_js (every 10th sample, for the
-        # 10 Hz nodes), which the bag holds whole; one reader fewer on the driver
-        recorder = Recorder(node, run_dir / "bag", all_topics=True,
-                            exclude=r"image_raw|overlay|measured_js/throttled" if a.no_record_images
-                            else r"measured_js/throttled",
-                            best_effort_topics=("measured_js", "servo_jv"),
-                            depths={"measured_js": 5000, "servo_jv": 5000, "sim/true_js": 2000},
-                            tap_topics=("measured_js", "servo_jv", "sim/true_js"))
-        monitor = Monitor(node)
+        live.recorder = _recorder(node, run_dir, a.no_record_images)
+        live.monitor = Monitor(node)
         start_joystick = node.create_client(Trigger, "joystick/start")
         spinner.start()
         suite.start()
-        took = wait_connected(suite.nodes, suite, 60.0, node=node)
-        print(f"[demo] {len(suite.nodes)} nodes up and connected in {took:.1f} s; recording every topic", flush=True)
-        time.sleep(2.0)  # let every node settle (first frames, first estimates) before the procedure starts
-        if not start_joystick.wait_for_service(timeout_sec=10.0):
-            raise RuntimeError("the scripted joystick offers no joystick/start service")
-        answer = start_joystick.call_async(Trigger.Request())
-        t_call = time.monotonic()
-        while not answer.done() and time.monotonic() - t_call < 10.0:
-            time.sleep(0.01)
-        if not (answer.done() and answer.result().success):
-            raise RuntimeError(f"joystick/start was not accepted: {answer.result() if answer.done() else 'no answer'}")
-        joy = next(pr for pr in suite.procs if pr.executable == JOYSTICK.executable)
-        # each node's CPU over the procedure (/proc), the demo's own process (recorder and monitor) among them
-        cpu.start({**{spec.name: pr.pid for spec, pr in zip(suite.nodes, suite.procs)},
-                   "demo (recorder, monitor)": os.getpid()})
-        t0 = time.monotonic()
-        last_print = 0.0
-        while True:
-            time.sleep(0.1)
-            cpu.sample()
-            t = time.monotonic() - t0
-            if t - last_print >= 2.0:
-                print(monitor.line(t), flush=True)
-                last_print = t
-            dead = [(pr, rc) for pr, rc in suite.dead() if pr is not joy]
-            if dead:
-                failure = "; ".join(f"{pr.executable} exited with code {rc}" for pr, rc in dead)
-                break
-            if joy.popen.poll() is not None:
-                print(f"[demo] joystick script finished at t={t:.1f} s", flush=True)
-                cpu_shares = cpu.stop()
-                time.sleep(1.0)
-                break
-            if t > a.timeout:
-                failure = f"procedure did not finish within {a.timeout:.0f} s"
-                break
+        _start_procedure(suite, node, start_joystick, Trigger)
+        live.failure = _play_procedure(suite, live, a.timeout)
     except (RuntimeError, FileNotFoundError) as exc:
-        failure = str(exc)
+        live.failure = str(exc)
     finally:
         # the spinner first: destroying the recorder's subscriptions while another thread waits on them raised
         # rclpy's InvalidHandle in the spinner ("destruction was requested"), printed at the end of a demo
         stop.set()
         if spinner.is_alive():
             spinner.join(timeout=2)
-        if recorder is not None:
-            recorder.close()
+        if live.recorder is not None:
+            live.recorder.close()
         node.destroy_node()
         rclpy.shutdown()
-        codes = suite.stop()
+        live.codes = suite.stop()
         speed["end"] = reference_work_s()
-    if failure:
-        print(f"[demo] FAILED: {failure}\n[demo] node exit codes {codes}; logs in {run_dir / 'logs'}",
-              file=sys.stderr, flush=True)
-    if recorder is None:
-        return 1
+    return live
+
+
+def _recorder(node, run_dir: Path, no_record_images: bool):
+    """The recorder of every topic into run_dir/bag.
+
+    The 1 kHz streams and sim/true_js come from the real-time nodes' record taps (suite.yaml record_tap; shared
+    memory, no DDS reader for their writers to serve); if a tap is missing, best effort on the 1 kHz streams (no
+    acknowledgements for their writers to process), with 5 s of reader history for them, and its take thread at
+    normal priority: at nice 10 beside two busy processes it fell more than the 1 s history behind and the bag
+    lost most of both streams.  measured_js/throttled is left out: the driver's decimated copy of measured_js
+    (every 10th sample, for the 10 Hz nodes), which the bag holds whole; one reader fewer on the driver."""
+    from ctr_common.bag import Recorder
+
+    return Recorder(node, run_dir / "bag", all_topics=True,
+                    exclude=r"image_raw|overlay|measured_js/throttled" if no_record_images
+                    else r"measured_js/throttled",
+                    best_effort_topics=("measured_js", "servo_jv"),
+                    depths={"measured_js": 5000, "servo_jv": 5000, "sim/true_js": 2000},
+                    tap_topics=("measured_js", "servo_jv", "sim/true_js"))
+
+
+def _start_procedure(suite, node, start_joystick, trigger) -> None:
+    """Wait until every node is up and connected, let them settle (first frames, first estimates) for 2 s, then
+    start the scripted joystick (joystick/start); RuntimeError when it offers no service or refuses."""
+    took = wait_connected(suite.nodes, suite, 60.0, node=node)
+    print(f"[demo] {len(suite.nodes)} nodes up and connected in {took:.1f} s; recording every topic", flush=True)
+    time.sleep(2.0)  # let every node settle (first frames, first estimates) before the procedure starts
+    if not start_joystick.wait_for_service(timeout_sec=10.0):
+        raise RuntimeError("the scripted joystick offers no joystick/start service")
+    answer = start_joystick.call_async(trigger.Request())
+    t_call = time.monotonic()
+    while not answer.done() and time.monotonic() - t_call < 10.0:
+        time.sleep(0.01)
+    if not (answer.done() and answer.result().success):
+        raise RuntimeError(f"joystick/start was not accepted: {answer.result() if answer.done() else 'no answer'}")
+
+
+def _play_procedure(suite, live: _Live, timeout: float) -> Optional[str]:
+    """Watch the procedure until the scripted joystick finishes (the failure: None), a node dies or ``timeout``
+    [s] passes (the failure says which); progress printed every 2 s, each node's CPU (/proc) over the procedure
+    measured, the demo's own process (recorder and monitor) among them."""
+    cpu, monitor = live.cpu, live.monitor
+    joy = next(pr for pr in suite.procs if pr.executable == JOYSTICK.executable)
+    cpu.start({**{spec.name: pr.pid for spec, pr in zip(suite.nodes, suite.procs)},
+               "demo (recorder, monitor)": os.getpid()})
+    t0 = time.monotonic()
+    last_print = 0.0
+    while True:
+        time.sleep(0.1)
+        cpu.sample()
+        t = time.monotonic() - t0
+        if t - last_print >= 2.0:
+            print(monitor.line(t), flush=True)
+            last_print = t
+        dead = [(pr, rc) for pr, rc in suite.dead() if pr is not joy]
+        if dead:
+            return "; ".join(f"{pr.executable} exited with code {rc}" for pr, rc in dead)
+        if joy.popen.poll() is not None:
+            print(f"[demo] joystick script finished at t={t:.1f} s", flush=True)
+            live.cpu_shares = cpu.stop()
+            time.sleep(1.0)
+            return None
+        if t > timeout:
+            return f"procedure did not finish within {timeout:.0f} s"
+
+
+def _summarise(live: _Live, run_dir: Path, scene: Path, blocked: bool, no_record_images: bool,
+               t_wall0: float) -> tuple:
+    """(the run, summary.json's content, the vessel direction x_T or None) from the bag (ctr_sim.report.metrics,
+    the frames at the first mode changes), the over-force figures in the blocked scene, and the live run's own
+    record: the nodes' exit codes, the messages the recorder lost (an incomplete bag: the stent's delivery as the
+    live run saw it), CPU shares, the machine's speed, the design topics without messages."""
+    from ctr_sim import report
+
+    monitor, recorder = live.monitor, live.recorder
     print("[demo] analysing the bag ...", flush=True)
     frame_times = [t for t, _ in monitor.mode_changes][:4] + [monitor.mode_changes[-1][0] + 1.0] \
         if monitor.mode_changes else None
@@ -256,7 +328,7 @@ def main(argv=None) -> int:
         # the controller node's own limits (its core_config default; suite.yaml sets none)
         sup = CoreParams.from_yaml(share_file("ctr_control", "config", "controller.yaml")).supervisor
         summary.update(report.overforce_summary(run, sup.force_limit, sup.force_z))
-    summary["node_exit_codes"] = codes
+    summary["node_exit_codes"] = live.codes
     # the record: what the recorder never received, per topic (the publishers' sequence numbers); an incomplete bag
     # is reported as such, and the procedure's outcome then comes from the live run, not from the bag
     lost = recorder.lost()
@@ -267,15 +339,24 @@ def main(argv=None) -> int:
         summary["stent_delivered_live"] = live_delivered == "true"
         if not summary["bag_complete"]:
             summary["stent_delivered"] = summary["stent_delivered_live"]
-    if cpu_shares is not None:
-        summary["cpu_share"] = {k: round(v, 4) for k, v in cpu_shares.items()}
-        summary["cpu_share_total"] = round(cpu.total, 4)
-    summary["cpu_reference_work_s"] = {k: round(v, 5) for k, v in speed.items()}
-    empty = report.empty_design_topics(run_dir / "bag", images=not a.no_record_images)
+    if live.cpu_shares is not None:
+        summary["cpu_share"] = {k: round(v, 4) for k, v in live.cpu_shares.items()}
+        summary["cpu_share_total"] = round(live.cpu.total, 4)
+    summary["cpu_reference_work_s"] = {k: round(v, 5) for k, v in live.speed.items()}
+    empty = report.empty_design_topics(run_dir / "bag", images=not no_record_images)
     if not summary["bag_complete"]:
         print(f"[demo] the record is INCOMPLETE: messages lost {({t: n for t, n in lost.items() if n})}",
               file=sys.stderr, flush=True)
     summary["bag_topics_without_messages"] = empty
+    return run, summary, x_t
+
+
+def _verdict(summary: dict, failure: Optional[str], blocked: bool) -> Optional[str]:
+    """The run's failure (None: none), each new one printed: the live run's, else a design topic without
+    messages, in the over-force scene a bound that never reached the force limit, a feed that stopped more than
+    OVERFORCE_STOP_CYCLES control cycles after it, or a true load of OVERFORCE_TRUE_BOUND or more, and a scripted
+    operator who gave up."""
+    empty = summary["bag_topics_without_messages"]
     if empty and not failure:
         failure = f"the bag holds no message of {', '.join(empty)}"
         print(f"[demo] FAILED: {failure}", file=sys.stderr, flush=True)
@@ -293,11 +374,11 @@ def main(argv=None) -> int:
     if summary.get("operator_gave_up") and not failure:
         failure = f"the scripted operator gave up: {summary['operator_gave_up']}"
         print(f"[demo] FAILED: {failure}", file=sys.stderr, flush=True)
-    if failure:
-        summary["failure"] = failure
-    figs = report.figures(run, run_dir, vessel_direction=x_t)
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
-    report.write_report(run_dir, summary, figs)
+    return failure
+
+
+def _print_table(summary: dict, blocked: bool) -> None:
+    """The summary table on the terminal: the headline figures (the over-force ones in the blocked scene)."""
     keys = ["stent_delivered", "bag_complete", "cpu_share_total", "duration_s", "mode_orient_tip_drift_m",
             "mode_advance_lateral_error_m", "mode_advance_stage_travel_m",
             "vision_tip_angle_rms_rad", "vision_tip_angle_rms_all_rad", "vision_tip_position_rms_m",
@@ -311,10 +392,6 @@ def main(argv=None) -> int:
     for k in keys:
         v = summary.get(k)
         print(f"  {k:31s}  {v:.6g}" if isinstance(v, float) else f"  {k:31s}  {v}")
-    print(f"\n[demo] report: {run_dir / 'report.md'}", flush=True)
-    if blocked:   # no stent can be delivered past the blockage: the over-force outcome is the verdict
-        return 0 if not failure else 1
-    return 0 if (summary.get("stent_delivered") and not failure) else 1
 
 
 if __name__ == "__main__":
