@@ -139,17 +139,8 @@ class ControllerNode(Node):
         if model_period > 0:
             params.model_refresh_period = float(model_period)
         self.models = ModelKeeper(params.model_refresh_period, params.angle_row_length)
-        settings = _core.RtSettings()
-        settings.period = params.period
-        settings.joint_state_timeout = params.supervisor.joint_state_timeout
-        settings.command_timeout = params.supervisor.command_timeout
-        settings.max_input_age = float(self._max_age)
-        settings.max_future = float(self._max_future)
-        prio = rt["realtime_priority"] or 0
-        settings.priority = int(prio)
-        settings.io_priority = max(1, prio - 5) if (prio and rt["realtime_others"]) else 0
         self.rt = _core.ControllerRt(params.compiled(), JointLimits.from_yaml(robot_path).compiled(),
-                                     list(JOINT_NAMES), settings)
+                                     list(JOINT_NAMES), self._rt_settings(params, rt))
 
         self._jac_msg = None      # (J ndarray 3x6, stamp [s])
         self._model = None        # the latest model handed over: SimpleNamespace(J, a, q, tip, tip_angle)
@@ -174,6 +165,21 @@ class ControllerNode(Node):
                       *(pointer(s.handle) for s in self._rt_inputs),
                       pointer(self._pub_servo.handle), taps=declare_record_taps(self, ("servo_jv",)))
         self.get_logger().info(pin_other_threads(rt["realtime_cpu"]))
+
+    def _rt_settings(self, params: CoreParams, rt: dict):
+        """The compiled tick's settings: its period [s], the inputs' timeouts and ages [s] and the threads' SCHED_FIFO
+        priorities (``rt``: declare_realtime's dict; the taker and publisher at realtime_priority - 5 with
+        realtime_executor, else normal)."""
+        settings = _core.RtSettings()
+        settings.period = params.period
+        settings.joint_state_timeout = params.supervisor.joint_state_timeout
+        settings.command_timeout = params.supervisor.command_timeout
+        settings.max_input_age = float(self._max_age)
+        settings.max_future = float(self._max_future)
+        prio = rt["realtime_priority"] or 0
+        settings.priority = int(prio)
+        settings.io_priority = max(1, prio - 5) if (prio and rt["realtime_others"]) else 0
+        return settings
 
     # ---- lifecycle -----------------------------------------------------------------------------------------
     def close(self):
