@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ctr_common.contract import JOINT_NAMES
+
 ROOT = Path(__file__).resolve().parent.parent
 for pkg in ("ctr_common", "ctr_kinematics", "ctr_control", "ctr_sim"):
     sys.path.insert(0, str(ROOT / pkg))
@@ -53,7 +55,7 @@ def bench_core(n=3000):
     robot = StentRobot.from_yaml(ROBOT_YAML, centerline_points=2)
     params = CoreParams.from_yaml(CONTROLLER_YAML)
     limits = JointLimits.from_yaml(ROBOT_YAML)
-    pose = robot.forward(dict(zip(laws.JOINT_NAMES, Q0)))
+    pose = robot.forward(dict(zip(JOINT_NAMES, Q0)))
     J, a = robot.jacobian(pose), robot.angle_jacobian(pose)
     x_T = np.array([math.cos(pose.tip_angle), math.sin(pose.tip_angle), 0.0])
     results = {}
@@ -87,7 +89,7 @@ def bench_core(n=3000):
         times = []
         for _ in range(max(200, n // 10)):
             t0 = time.perf_counter()
-            p = robot.forward(dict(zip(laws.JOINT_NAMES, Q0)))
+            p = robot.forward(dict(zip(JOINT_NAMES, Q0)))
             Jk, ak = robot.jacobian(p), robot.angle_jacobian(p)
             if name == "ORIENT":
                 laws.mode_orient(Jk, ak, 0.02)

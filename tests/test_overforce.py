@@ -29,7 +29,7 @@ for _name in ("ctr_sim", "ctr_vision", "ctr_control", "ctr_force", "ctr_kinemati
         sys.modules.pop(_name, None)
 
 from ctr_control.core import CoreParams  # noqa: E402
-from ctr_control.laws import JOINT_NAMES  # noqa: E402
+from ctr_common.contract import JOINT_NAMES  # noqa: E402
 from ctr_control.modes import Mode  # noqa: E402
 from ctr_sim.closed_loop import CONTROLLER_YAML, run_procedure  # noqa: E402
 from ctr_sim.report import overforce_figures  # noqa: E402

@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from ctr_common.contract import Mode
 from ctr_common.validate import (InputError, check_stamp, joint_map, require_finite, require_frame, require_in_order,
                                  stamp_seconds)
 
@@ -25,7 +26,7 @@ FRAME_WORLD = "ctr_world"  # frame W: the world = stage frame
 # wire's tip through the hole it punctured: seed 000 Sec. 6.2's modes I and II follow the puncture (the seed's
 # procedure, not a measurement).  The vision node's and the force node's fits depend on it (ControllerModeWatch),
 # and the closed-loop harness plays the vision node's part.
-MODE_ORIENT, MODE_ADVANCE = 1, 2
+MODE_ORIENT, MODE_ADVANCE = Mode.ORIENT, Mode.ADVANCE
 
 
 def wire_through_hole(mode) -> bool:

@@ -61,6 +61,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
+from ctr_common.contract import JOINT_NAMES
 from ctr_common.deadline import pin_other_threads
 from ctr_common.inputs import FRAME_O, FRAME_WORLD, parse_observation
 from ctr_common.node_util import (DEFAULT_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription, declare,
@@ -69,7 +70,6 @@ from ctr_common.rt import DropBridge, loop_rate, loop_values, pointer, publisher
 from ctr_common.validate import InputError, check_stamp, require_finite, require_frame, stamp_seconds
 from ctr_control import _core
 from ctr_control.core import CoreParams, CoreState, ModelKeeper
-from ctr_control.laws import JOINT_NAMES
 from ctr_control.modes import Mode
 from ctr_control.supervisor import JointLimits
 

@@ -1,7 +1,7 @@
 """The 1 kHz controller core: mode machine + resolved-rate law + vision blending + backlash model + safety.
 
 No rclpy, no clocks or threads: the caller passes the time ``t`` [s] and the latest inputs on every tick.  SI
-units.  Joint order ``laws.JOINT_NAMES``.
+units.  Joint order ``ctr_common.contract.JOINT_NAMES``.
 
 Compiled and Python parts.  Everything below that runs per tick is compiled (src/core.cpp, ``_core.Core``); the
 controller node runs the same object at 1 kHz on a real-time thread (``_core.ControllerRt``), the closed-loop
@@ -52,7 +52,7 @@ import yaml
 
 from . import _core, laws
 from .backlash import BacklashParams
-from .laws import JOINT_NAMES
+from ctr_common.contract import JOINT_NAMES
 from .modes import Mode, ModeContext
 from .supervisor import JointLimits, SupervisorParams
 from .teleop import OperatorCommand

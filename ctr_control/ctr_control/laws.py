@@ -44,7 +44,6 @@ import numpy as np
 
 from . import _core
 
-JOINT_NAMES = ("stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire")
 N_JOINTS = 6
 STAGE = slice(0, 3)
 ANGLE_TUBE = 3

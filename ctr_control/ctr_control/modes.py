@@ -19,18 +19,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import IntEnum
+from ctr_common.contract import Mode
 
 from . import _core
 
-
-class Mode(IntEnum):
-    """ctr_msgs/ControllerState mode values."""
-
-    IDLE = 0
-    ORIENT = 1
-    ADVANCE = 2
-    FAULT = 3
+__all__ = ["Mode", "ModeContext", "ModeMachine"]
 
 
 @dataclass

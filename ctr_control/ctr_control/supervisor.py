@@ -1,6 +1,6 @@
 """Safety supervisor: the last word on every joint-velocity command (not in seed 000; our rules).
 
-Pure numpy, no rclpy.  SI units.  Joint order as ``laws.JOINT_NAMES``.  Every rule triggers AT its
+Pure numpy, no rclpy.  SI units.  Joint order as ``ctr_common.contract.JOINT_NAMES``.  Every rule triggers AT its
 threshold (comparison ``>=``) and not below:
 
 ========================  ===========================================  =========================
@@ -68,7 +68,9 @@ import numpy as np
 import yaml
 
 from . import _core
-from .laws import JOINT_NAMES, conditioning
+from ctr_common.contract import JOINT_NAMES
+
+from .laws import conditioning
 
 
 @dataclass

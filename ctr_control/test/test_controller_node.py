@@ -10,7 +10,7 @@ from rclpy.parameter import Parameter
 
 from ctr_common.node_util import LATCHED_QOS, SERVO_QOS
 from ctr_control.controller_node import ControllerNode
-from ctr_control.laws import JOINT_NAMES
+from ctr_common.contract import JOINT_NAMES
 from ctr_msgs.msg import ControllerState, GuideWireObservation, OperatorCommand, TipForce
 from ctr_msgs.srv import SetMode
 from geometry_msgs.msg import WrenchStamped

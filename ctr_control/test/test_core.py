@@ -7,6 +7,8 @@ import time
 from types import SimpleNamespace
 
 import numpy as np
+
+from ctr_common.contract import JOINT_NAMES
 import pytest
 
 from ctr_control import laws
@@ -54,14 +56,14 @@ class StraightWireRobot:
 
 
 def world_tip(robot, q):
-    pose = robot.forward(dict(zip(laws.JOINT_NAMES, q)))
+    pose = robot.forward(dict(zip(JOINT_NAMES, q)))
     return np.asarray(q[:3]) + pose.tip, pose.tip_angle
 
 
 def test_straight_wire_jacobian_matches_finite_differences():
     rob = StraightWireRobot()
     q = np.array([1e-3, -1e-3, 0.0, 3e-3, 1e-3, 6e-3])
-    J = rob.jacobian(rob.forward(dict(zip(laws.JOINT_NAMES, q))))
+    J = rob.jacobian(rob.forward(dict(zip(JOINT_NAMES, q))))
     h = 1e-7
     for i in range(6):
         dq = np.zeros(6)
@@ -151,7 +153,7 @@ def test_mode_advance_parallel_through_core():
     for _ in range(100):
         t += DT
         qd, st = core.step(t, ControllerInputs(q, t, obs_at(rob, q, t), command=cmd_at(t, feed_rate=3e-4)))
-        J = rob.jacobian(rob.forward(dict(zip(laws.JOINT_NAMES, q))))
+        J = rob.jacobian(rob.forward(dict(zip(JOINT_NAMES, q))))
         v = J @ qd
         assert np.linalg.norm(np.cross(v, xT)) <= 1e-12 + 1e-9 * np.linalg.norm(v)
     assert v @ xT == pytest.approx(3e-4, rel=1e-6)
@@ -388,15 +390,15 @@ class DriverPlant(Plant):
         axes = pytest.importorskip("ctr_sim.axes")
         super().__init__(q, bias, 0.0, rng, **kw)
         self.driver = axes.StageDriverModel.from_yaml(ROBOT_YAML, DRIVER_YAML,
-                                                      initial_positions=dict(zip(laws.JOINT_NAMES, q)))
+                                                      initial_positions=dict(zip(JOINT_NAMES, q)))
         self.backlash = float(self.driver.axes[0].backlash)
 
     def advance(self, qd, dt):
-        self.driver.command(laws.JOINT_NAMES, qd)
+        self.driver.command(JOINT_NAMES, qd)
         self.driver.step(dt)
         self.q = self.driver.measured()["position"]
         tp = self.driver.true_positions()
-        self.carriage = np.array([tp[n] for n in laws.JOINT_NAMES[:3]])
+        self.carriage = np.array([tp[n] for n in JOINT_NAMES[:3]])
 
 
 def test_closed_loop_backlash_with_ctr_sim_driver():

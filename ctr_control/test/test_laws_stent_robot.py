@@ -14,10 +14,11 @@ import math
 import numpy as np
 import pytest
 
+from ctr_common.contract import JOINT_NAMES
 from ctr_control import laws
 from ctr_kinematics.stent_robot import StentRobot, force_to_load
 
-JOINTS = laws.JOINT_NAMES
+JOINTS = JOINT_NAMES
 H = 1e-3            # [s] central-difference step along the joint-rate vector (joint steps ~1e-6 m)
 
 

@@ -46,7 +46,8 @@ from rclpy.time import Time
 from ctr_common.inputs import FRAME_O, FRAME_WORLD, JointHistory, Observation, parse_observation
 from ctr_common.node_util import DEFAULT_QOS, Diagnostics, JointFeed, declare, now_seconds, run
 from ctr_common.validate import InputError, stamp_seconds
-from ctr_kinematics.stent_robot import ASSUMPTIONS, JOINT_NAMES, StentRobot
+from ctr_common.contract import JOINT_NAMES
+from ctr_kinematics.stent_robot import ASSUMPTIONS, StentRobot
 
 OBSERVATION_TOPIC = "guidewire/observation"
 JOINTS_TOPIC = "measured_js"

@@ -28,10 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ctr_common.contract import JOINT_NAMES
+
 from .beam import Cantilever, _finite, cantilever_from_load, solve_cantilever
 
 __all__ = [
-    "JOINT_NAMES",
     "JointLimit",
     "RobotPose",
     "StentRobot",
@@ -40,7 +41,6 @@ __all__ = [
     "load_to_force",
 ]
 
-JOINT_NAMES = ("stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire")
 ASSUMPTIONS = ("frozen_shape", "constant_force")
 
 

@@ -16,7 +16,8 @@ from sensor_msgs.msg import JointState
 from ctr_common.node_util import SERVO_QOS
 from ctr_common.inputs import JointHistory
 from ctr_kinematics.jacobian_node import JacobianNode
-from ctr_kinematics.stent_robot import JOINT_NAMES, StentRobot, force_to_load, load_to_force
+from ctr_common.contract import JOINT_NAMES
+from ctr_kinematics.stent_robot import StentRobot, force_to_load, load_to_force
 from ctr_common.validate import InputError
 
 JOINTS = dict(stage_x=1.2e-3, stage_y=-0.7e-3, stage_z=0.3e-3, angle_tube=3.0e-3, stent_pusher=1.0e-3,

@@ -5,11 +5,13 @@ import math
 from pathlib import Path
 
 import numpy as np
+
+from ctr_common.contract import JOINT_NAMES
 import pytest
 
 from ctr_kinematics.beam import solve_cantilever
 from ctr_kinematics.stent_robot import (
-    JOINT_NAMES, StentRobot, default_robot_yaml, force_to_load, load_to_force)
+    StentRobot, default_robot_yaml, force_to_load, load_to_force)
 
 H = 1e-7  # [m] finite-difference step on the joints (joint values are millimetres)
 

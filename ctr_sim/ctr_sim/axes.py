@@ -43,9 +43,10 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 import yaml
 
+from ctr_common.contract import JOINT_NAMES
+
 from . import _driver_core
 
-JOINT_NAMES = ("stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire")
 STAGE_JOINTS = JOINT_NAMES[:3]
 CONTROL_PERIOD = _driver_core.CONTROL_PERIOD  # [s] the seed's 1 kHz position loop (seed 000 Sec. 6.1)
 LIMIT_TOLERANCE = _driver_core.LIMIT_TOLERANCE  # [m] a setpoint this close to a joint limit is "at the limit"

@@ -55,7 +55,8 @@ import yaml
 from ctr_common.inputs import Observation as SeenWire
 from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, ForceInput, JacobianInput,
                               Observation)
-from ctr_control.laws import JOINT_NAMES, SEED_COMPENSATION
+from ctr_common.contract import JOINT_NAMES
+from ctr_control.laws import SEED_COMPENSATION
 from ctr_control.modes import Mode
 from ctr_control.supervisor import JointLimits
 from ctr_control.teleop import TeleopMapper, TeleopParams

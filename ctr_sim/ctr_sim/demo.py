@@ -29,6 +29,7 @@ from typing import Any, Optional
 
 import numpy as np
 
+from ctr_common.contract import Mode
 from ctr_sim.bringup import CONFIGS, JOYSTICK, Suite, default_params_file, wait_connected
 
 
@@ -113,7 +114,7 @@ class Monitor:
             s += (f" tip angle {np.degrees(g.tip_angle):5.1f} deg  force {f * 1e3:5.2f} mN  "
                   f"{'punctured' if g.punctured else 'outside  '}  stent {g.stent_position * 1e3:4.2f} mm")
         s += f"  loop {self.rate:6.1f} Hz p99 {self.p99 * 1e3:.3f} ms"
-        if self.mode == 3 and self.fault:
+        if self.mode == Mode.FAULT and self.fault:
             s += f"  FAULT: {self.fault}"
         elif "tip force hold" in self.fault:   # what the operator is told when the force estimate stops the robot
             s += "  HOLD: " + next(r for r in self.fault.split("; ") if "tip force hold" in r)

@@ -55,7 +55,8 @@ from ctr_common.node_util import (LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSub
                                   declare_realtime, declare_record_taps, now_seconds, run, share_file)
 from ctr_common.rt import DropBridge, loop_rate, loop_values, pointer, publisher_values
 from ctr_sim import _driver_core
-from ctr_sim.axes import CONTROL_PERIOD, JOINT_NAMES, StageDriverModel, health_of
+from ctr_common.contract import JOINT_NAMES
+from ctr_sim.axes import CONTROL_PERIOD, StageDriverModel, health_of
 
 MAX_FUTURE_S = 0.05  # [s] servo_jv stamped further ahead of the node clock is dropped ("future")
 MAX_CATCHUP = 1000  # periods a late tick may catch up at once (1 s); beyond, simulated time is lost (lost_ticks)

@@ -30,6 +30,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from ctr_common.contract import Mode
 from ctr_common.validate import load_yaml
 
 # What a watching operator can judge from the microscope image (WatchfulPlayer's ``conditions``):
@@ -174,8 +175,7 @@ class JoystickScript:
 
 
 # controller modes as ctr_msgs/ControllerState numbers them (this module does not import the messages)
-MODE_IDLE, MODE_ORIENT, MODE_ADVANCE, MODE_FAULT = 0, 1, 2, 3
-_MODE_BUTTONS = {"mode_idle": MODE_IDLE, "mode_orient": MODE_ORIENT, "mode_advance": MODE_ADVANCE}
+_MODE_BUTTONS = {"mode_idle": Mode.IDLE, "mode_orient": Mode.ORIENT, "mode_advance": Mode.ADVANCE}
 
 
 class WatchfulPlayer:
@@ -272,7 +272,7 @@ class WatchfulPlayer:
         ``hold_reasons`` in its fault text."""
         if mode is None:
             return False
-        if mode == MODE_FAULT:
+        if mode == Mode.FAULT:
             return True
         reasons = [r.strip() for r in (fault_text or "").split(";")]
         return any(r.startswith(h) for r in reasons for h in self.hold_reasons)
@@ -328,7 +328,7 @@ class WatchfulPlayer:
         show the mode again (the clock stopped, the re-entry pressed again every ``retry_s``; past the budget,
         give up or play on).  None when none of it is in progress."""
         zeros = [0.0] * self.script.axes_count
-        if self.recover and mode == MODE_FAULT and not self._presses and not self._waiting_idle \
+        if self.recover and mode == Mode.FAULT and not self._presses and not self._waiting_idle \
                 and self.t < self.script.duration:
             self.recoveries += 1
             self._presses = [(self._button_vector("mode_idle"), self.press_s)]
@@ -340,7 +340,7 @@ class WatchfulPlayer:
                 self._presses.pop(0)
             return zeros, list(buttons), self.t
         if self._waiting_idle:
-            if mode == MODE_IDLE:
+            if mode == Mode.IDLE:
                 self._waiting_idle = False
                 target, buttons = self._reentry_presses()
                 presses = []
@@ -357,7 +357,7 @@ class WatchfulPlayer:
             return zeros, list(self._button_vector()), self.t
         if self._reentry is not None:
             target, presses = self._reentry
-            if mode is None or mode == target or mode == MODE_FAULT:
+            if mode is None or mode == target or mode == Mode.FAULT:
                 self._reentry = None      # back in the mode (a new FAULT: the next reset takes over)
             elif not self._budget_left():
                 if self.give_up:
@@ -389,7 +389,7 @@ class WatchfulPlayer:
         if (held or unmet or unconfirmed is not None) and not self._budget_left():
             if self.give_up:
                 if held:
-                    why = f"held ({'FAULT: ' if mode == MODE_FAULT else ''}{fault_text or 'no reason given'})"
+                    why = f"held ({'FAULT: ' if mode == Mode.FAULT else ''}{fault_text or 'no reason given'})"
                 elif unmet:
                     why = f"'{until}' not reached in segment '{self.script.segments[k].name}'"
                 else:

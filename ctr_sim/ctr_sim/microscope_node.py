@@ -59,7 +59,7 @@ from sensor_msgs.msg import Image, JointState
 from ctr_common.node_util import DEFAULT_QOS, IMAGE_QOS, SERVO_QOS, Diagnostics, now_seconds, run
 from ctr_common.validate import InputError, check_stamp, joint_map, stamp_seconds
 from ctr_kinematics.stent_robot import StentRobot
-from ctr_sim.axes import JOINT_NAMES
+from ctr_common.contract import JOINT_NAMES
 from ctr_common.deadline import DeadlineLoop
 from ctr_common.node_util import declare, declare_worker_priority, share_file
 from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Stent, Tissue, Vessel, polyline_arc_length

@@ -16,8 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-MODE_NAMES = {0: "IDLE", 1: "ORIENT", 2: "ADVANCE", 3: "FAULT"}
-STAGE = ("stage_x", "stage_y", "stage_z")
+from ctr_common.contract import STAGE_JOINTS, Mode
+
+MODE_NAMES = {int(m): m.name for m in Mode}
+STAGE = STAGE_JOINTS
 
 
 def _t(header) -> float:
@@ -428,9 +430,9 @@ def _mode_metrics(run: RunData, ivs, vessel_direction) -> dict:
         if ts.size < 2:
             continue
         tips = world_tip(run, ts)
-        if mode == 1:
+        if mode == Mode.ORIENT:
             drift.append(float(np.max(np.linalg.norm(tips - tips[0], axis=1))))
-        elif mode == 2:
+        elif mode == Mode.ADVANCE:
             d = np.asarray(vessel_direction[:2] if vessel_direction is not None else
                            (tips[-1] - tips[0]), float)
             d = d / np.linalg.norm(d)
@@ -567,9 +569,9 @@ def _tip_path_figure(plt, run: RunData, ivs, vessel_direction):
         ax.plot(w[:, 0], w[:, 1], color=colors.get(mode, "k"), lw=1.5,
                 label=MODE_NAMES.get(mode) if MODE_NAMES.get(mode) not in ax.get_legend_handles_labels()[1]
                 else None)
-        if mode == 1:
+        if mode == Mode.ORIENT:
             ax.plot(*w[0], "o", color=colors[1], mfc="none", ms=10)
-        if mode == 2:
+        if mode == Mode.ADVANCE:
             d = np.asarray(vessel_direction[:2] if vessel_direction is not None else w[-1] - w[0], float)
             d = d / np.linalg.norm(d)
             L = max(np.linalg.norm(w[-1] - w[0]), 0.5)

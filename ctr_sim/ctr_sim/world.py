@@ -61,6 +61,7 @@ from typing import Mapping
 
 import numpy as np
 
+from ctr_common.contract import JOINT_NAMES
 from ctr_common.validate import load_yaml
 from scipy.optimize import brentq, root
 
@@ -189,7 +190,7 @@ def _checked_joints(true_joints: Mapping[str, float]) -> dict:
     angle_tube below -ANGLE_TUBE_UNDERSHOOT); angle_tube at least 0 (a position loop's undershoot at the limit: the
     tube is in)."""
     q = {}
-    for name in ("stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire"):
+    for name in JOINT_NAMES:
         if name not in true_joints:
             raise ValueError(f"true_joints: missing {name!r}")
         q[name] = float(true_joints[name])

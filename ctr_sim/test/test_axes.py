@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from ctr_sim.axes import (CONTROL_PERIOD, JOINT_NAMES, AxisParams, StageDriverModel, load_axes,
+from ctr_common.contract import JOINT_NAMES
+from ctr_sim.axes import (CONTROL_PERIOD, AxisParams, StageDriverModel, load_axes,
                           pole_placement_gains)
 
 HERE = os.path.dirname(os.path.abspath(__file__))

@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
 from ctr_common.node_util import LATCHED_QOS, SERVO_QOS
-from ctr_sim.axes import JOINT_NAMES
+from ctr_common.contract import JOINT_NAMES
 from ctr_sim.driver_node import DriverNode
 
 HERE = os.path.dirname(os.path.abspath(__file__))

@@ -98,7 +98,8 @@ def test_demo_program_follows_the_seed_procedure():
 
 
 # ---- WatchfulPlayer: the script's clock stops while the controller holds, and a FAULT is reset ------------------
-from ctr_sim.joystick_script import MODE_FAULT, MODE_IDLE, MODE_ORIENT, WatchfulPlayer  # noqa: E402
+from ctr_common.contract import Mode  # noqa: E402
+from ctr_sim.joystick_script import WatchfulPlayer  # noqa: E402
 
 WATCH = {"segments": [
     {"name": "jog", "duration": 1.0, "axes": {"stage_y": -0.5}, "buttons": ["deadman"]},
@@ -138,16 +139,16 @@ def test_player_clock_stops_only_for_the_listed_holds_and_at_most_max_pause():
     s = JoystickScript.from_dict(WATCH)
     p = WatchfulPlayer(s, hold_reasons=["force sensing lost"], max_pause_s=0.5, give_up=False)
     for _ in range(10):
-        p.step(DT, MODE_IDLE, "")
+        p.step(DT, Mode.IDLE, "")
     t_hold = p.t
     for _ in range(10):   # held: the stick stays where the script was, the clock stands
-        axes, buttons, t = p.step(DT, MODE_IDLE, "backlash take-up on stage_y; force sensing lost: no force 0.8 s")
+        axes, buttons, t = p.step(DT, Mode.IDLE, "backlash take-up on stage_y; force sensing lost: no force 0.8 s")
         assert t == t_hold and (axes, buttons) == s.sample(t_hold)
     for _ in range(10):   # a reason not listed does not stop it
-        p.step(DT, MODE_IDLE, "acceleration saturation")
+        p.step(DT, Mode.IDLE, "acceleration saturation")
     assert p.t == pytest.approx(t_hold + 10 * DT) and p.paused_s == pytest.approx(10 * DT)
     for _ in range(40):   # 0.8 s more of the hold: the clock stands 0.3 s more (0.5 s in all), then plays on
-        p.step(DT, MODE_IDLE, "force sensing lost")
+        p.step(DT, Mode.IDLE, "force sensing lost")
     assert p.paused_s == pytest.approx(0.5, abs=1e-9) and p.t == pytest.approx(t_hold + 10 * DT + 0.5, abs=1e-9)
     assert p.gave_up == "" and p.give_ups == 0
 
@@ -159,9 +160,9 @@ def test_player_gives_up_when_its_pause_budget_is_spent():
     for loop in (False, True):
         p = WatchfulPlayer(s, hold_reasons=["force sensing lost"], max_pause_s=0.5, loop=loop)
         for _ in range(10):
-            p.step(DT, MODE_IDLE, "")
+            p.step(DT, Mode.IDLE, "")
         t_hold = p.t
-        out = [p.step(DT, MODE_IDLE, "force sensing lost: no force 0.8 s") for _ in range(40)]
+        out = [p.step(DT, Mode.IDLE, "force sensing lost: no force 0.8 s") for _ in range(40)]
         # 0.5 s = 25 steps held at t_hold with the script's stick (deadman pressed), then given up at once
         assert all(t == t_hold and b == s.sample(t_hold)[1] and b[0] == 1 for _, b, t in out[:25])
         assert all(not any(a) and not any(b) for a, b, _ in out[25:]) or loop
@@ -170,12 +171,12 @@ def test_player_gives_up_when_its_pause_budget_is_spent():
             assert p.give_ups == 1 and p.t == 0.0 and p.paused_s == pytest.approx(14 * DT, abs=1e-9)
         else:
             assert p.t >= s.duration and p.give_ups == 1
-            axes, buttons, _ = p.step(DT, MODE_IDLE, "")   # stays given up: released, clock past the end
+            axes, buttons, _ = p.step(DT, Mode.IDLE, "")   # stays given up: released, clock past the end
             assert not any(axes) and not any(buttons) and p.t >= s.duration
     # a FAULT that is not reset (recover off) holds the clock too, and gives up the same way
     f = WatchfulPlayer(s, max_pause_s=0.1)
     for _ in range(10):
-        f.step(DT, MODE_FAULT, "measured_js stale")
+        f.step(DT, Mode.FAULT, "measured_js stale")
     assert "FAULT: measured_js stale" in f.gave_up and f.t >= s.duration
 
 
@@ -183,10 +184,10 @@ def test_player_resets_a_fault_and_enters_the_scripts_mode_again():
     s = JoystickScript.from_dict(WATCH)
     p = WatchfulPlayer(s, hold_reasons=["force sensing lost"], recover=True, press_s=0.1)
     while p.t < 1.8:      # into "turn": ORIENT was pressed, then auto-orient (toggled on)
-        p.step(DT, MODE_ORIENT, "")
+        p.step(DT, Mode.ORIENT, "")
     t_fault = p.t
     seq = []
-    mode = MODE_FAULT
+    mode = Mode.FAULT
     for k in range(200):
         axes, buttons, t = p.step(DT, mode, "measured_js stale")
         entry = ("play" if t > t_fault else "recover", frozenset(_names(buttons)))
@@ -194,9 +195,9 @@ def test_player_resets_a_fault_and_enters_the_scripts_mode_again():
         if not seq or seq[-1] != entry:
             seq.append(entry)
         if k == 20:
-            mode = MODE_IDLE      # the reset reaches the controller after a while
+            mode = Mode.IDLE      # the reset reaches the controller after a while
         if "mode_orient" in names:
-            mode = MODE_ORIENT
+            mode = Mode.ORIENT
         if t > t_fault + 0.1:
             break
     presses = [names for phase, names in seq if phase == "recover"]
@@ -204,7 +205,7 @@ def test_player_resets_a_fault_and_enters_the_scripts_mode_again():
     assert presses == [{"deadman", "mode_idle"}, {"deadman"}, {"deadman", "mode_orient"}, {"deadman"},
                        {"deadman", "auto_orient"}, {"deadman"}]
     assert seq[-1] == ("play", frozenset({"deadman"})) and p.recoveries == 1
-    assert p.step(DT, MODE_ORIENT, "")[0] == s.sample(p.t)[0]     # the turn goes on where it stood
+    assert p.step(DT, Mode.ORIENT, "")[0] == s.sample(p.t)[0]     # the turn goes on where it stood
 
 
 def test_player_presses_a_refused_reset_again_and_rejects_bad_arguments():
@@ -213,7 +214,7 @@ def test_player_presses_a_refused_reset_again_and_rejects_bad_arguments():
     idle_presses = 0
     prev = set()
     for _ in range(100):   # the controller stays in FAULT: the reset is pressed again every retry_s (1 s) + 0.1 s
-        names = _names(p.step(DT, MODE_FAULT, "estop")[1])
+        names = _names(p.step(DT, Mode.FAULT, "estop")[1])
         idle_presses += "mode_idle" in names and "mode_idle" not in prev
         prev = names
     assert idle_presses == 2 and p.recoveries == 1 and p.t == 0.0
@@ -235,7 +236,7 @@ def test_player_waits_for_a_refused_mode_and_presses_it_again():
     p = WatchfulPlayer(s, confirm_modes=True, press_s=0.1, retry_s=0.5)
     presses, prev, t_seen = 0, set(), []
     for _ in range(100):                       # 2 s, the controller refusing ORIENT throughout
-        axes, buttons, t = p.step(DT, MODE_IDLE, "")
+        axes, buttons, t = p.step(DT, Mode.IDLE, "")
         names = _names(buttons)
         presses += "mode_orient" in names and "mode_orient" not in prev
         prev = names
@@ -246,11 +247,11 @@ def test_player_waits_for_a_refused_mode_and_presses_it_again():
     assert presses >= 2
     assert 0.0 < p.paused_s <= 2.0 - max(t_seen) + 1e-9       # stopped, and the re-presses take the rest
     for _ in range(10):                        # accepted: on to "auto"
-        _, buttons, t = p.step(DT, MODE_ORIENT, "")
+        _, buttons, t = p.step(DT, Mode.ORIENT, "")
     assert t > end_orient and s.segments[s.segment_at(t)].name == "auto"
     plain = WatchfulPlayer(s)
     for _ in range(100):
-        t = plain.step(DT, MODE_IDLE, "")[2]
+        t = plain.step(DT, Mode.IDLE, "")[2]
     assert t == pytest.approx(2.0)
 
 
@@ -262,12 +263,12 @@ def test_player_confirms_the_mode_it_enters_again_after_a_reset():
     s = JoystickScript.from_dict(WATCH)
     p = WatchfulPlayer(s, recover=True, confirm_modes=True, press_s=0.1, retry_s=0.5)
     while p.t < 1.8:
-        p.step(DT, MODE_ORIENT, "")
+        p.step(DT, Mode.ORIENT, "")
     t_fault = p.t
-    p.step(DT, MODE_FAULT, "measured_js stale")          # the reset press starts
+    p.step(DT, Mode.FAULT, "measured_js stale")          # the reset press starts
     orient_presses, auto_presses, prev, times = 0, 0, set(), []
     for _ in range(150):                                  # 3 s: IDLE after the reset, and ORIENT refused throughout
-        axes, buttons, t = p.step(DT, MODE_IDLE, "refused: ORIENT needs a valid observation")
+        axes, buttons, t = p.step(DT, Mode.IDLE, "refused: ORIENT needs a valid observation")
         names = _names(buttons)
         orient_presses += "mode_orient" in names and "mode_orient" not in prev
         auto_presses += "auto_orient" in names and "auto_orient" not in prev
@@ -278,7 +279,7 @@ def test_player_confirms_the_mode_it_enters_again_after_a_reset():
     # the re-entry, then again every retry_s (0.5 s) after it ended (0.4 s of presses): 3 s -> 3-4 in all
     assert 3 <= orient_presses <= 4 and orient_presses - 1 <= auto_presses <= orient_presses   # (the last may be cut)
     for _ in range(25):                                   # (the presses under way are played out first)
-        axes, buttons, t = p.step(DT, MODE_ORIENT, "")
+        axes, buttons, t = p.step(DT, Mode.ORIENT, "")
     assert t > t_fault and axes == s.sample(t)[0]         # accepted: the turn goes on
     assert p.recoveries == 1
 
@@ -288,7 +289,7 @@ def test_player_gives_up_an_unconfirmed_mode_press_when_its_budget_is_spent():
     clock stands at that segment's end while the press is repeated, then the procedure is given up."""
     s = JoystickScript.from_dict(WATCH)
     p = WatchfulPlayer(s, confirm_modes=True, press_s=0.1, retry_s=0.2, max_pause_s=0.5)
-    out = [p.step(DT, MODE_IDLE, "refused: ORIENT needs a valid observation") for _ in range(150)]   # 3 s
+    out = [p.step(DT, Mode.IDLE, "refused: ORIENT needs a valid observation") for _ in range(150)]   # 3 s
     assert p.gave_up == "max_pause_s (0.5 s) spent: mode_orient not confirmed by the controller"
     ts = [t for _, _, t in out]
     assert max(t for t in ts if t < s.duration) < 1.2 + 1e-9       # never into 'auto' (1.2 s on) before it gave up
@@ -301,9 +302,9 @@ def test_player_gives_up_a_refused_reentry_when_its_budget_is_spent():
     s = JoystickScript.from_dict(WATCH)
     p = WatchfulPlayer(s, recover=True, confirm_modes=True, press_s=0.1, retry_s=0.5, max_pause_s=1.0)
     while p.t < 1.8:
-        p.step(DT, MODE_ORIENT, "")
-    p.step(DT, MODE_FAULT, "measured_js stale")
-    out = [p.step(DT, MODE_IDLE, "refused: ORIENT needs a valid observation") for _ in range(250)]   # 5 s (the
+        p.step(DT, Mode.ORIENT, "")
+    p.step(DT, Mode.FAULT, "measured_js stale")
+    out = [p.step(DT, Mode.IDLE, "refused: ORIENT needs a valid observation") for _ in range(250)]   # 5 s (the
     # presses do not count as pauses: about half of each 0.9 s retry cycle does)
     assert p.gave_up == "max_pause_s (1 s) spent: the controller did not re-enter mode_orient after a FAULT reset"
     assert not any(out[-1][0]) and not any(out[-1][1]) and p.t >= s.duration and p.recoveries == 1
@@ -320,23 +321,23 @@ def test_player_segment_until_a_condition():
     s = JoystickScript.from_dict(prog)
     early = WatchfulPlayer(s)
     for k in range(10):
-        axes, _, t = early.step(DT, MODE_IDLE, "", {"stent_at_target": k >= 5})
+        axes, _, t = early.step(DT, Mode.IDLE, "", {"stent_at_target": k >= 5})
     assert s.segments[s.segment_at(t)].name == "rest" and axes[AXIS_NAMES.index("stent_pusher")] == 0.0
     assert t == pytest.approx(1.0 + 5 * DT)   # jumped to 1.0 s at the 6th step, then played on
     late = WatchfulPlayer(s, max_pause_s=0.6, give_up=False)
     for _ in range(100):                      # 2 s, never reached: 1 s played, then 0.6 s held, then on
-        axes, _, t = late.step(DT, MODE_IDLE, "", {"stent_at_target": False})
+        axes, _, t = late.step(DT, Mode.IDLE, "", {"stent_at_target": False})
         if t < 1.0:
             assert axes[AXIS_NAMES.index("stent_pusher")] == 1.0
     assert late.paused_s == pytest.approx(0.6, abs=1e-9) and t == pytest.approx(2.0 - 0.6, abs=1e-9)
     stops = WatchfulPlayer(s, max_pause_s=0.6)  # the default: gives up instead of pushing on blind
     for _ in range(100):
-        axes, buttons, t = stops.step(DT, MODE_IDLE, "", {"stent_at_target": False})
+        axes, buttons, t = stops.step(DT, Mode.IDLE, "", {"stent_at_target": False})
     assert not any(axes) and not any(buttons) and t >= s.duration
     assert stops.gave_up.endswith("'stent_at_target' not reached in segment 'push'")
     blind = WatchfulPlayer(s)
     for _ in range(60):
-        t = blind.step(DT, MODE_IDLE, "")[2]
+        t = blind.step(DT, Mode.IDLE, "")[2]
     assert t == pytest.approx(1.2) and blind.paused_s == 0.0
     with pytest.raises(ValueError, match="until"):
         JoystickScript.from_dict({"segments": [{"duration": 1.0, "until": "tip_at_target"}]})

@@ -50,6 +50,7 @@ from ctr_msgs.msg import GuideWireObservation
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
+from ctr_common.contract import JOINT_NAMES
 from ctr_common.deadline import NormalPriority
 from ctr_common.inputs import FRAME_O, JointHistory
 from ctr_common.node_util import (DEFAULT_QOS, IMAGE_QOS, ControllerModeWatch, Diagnostics, JointFeed, declare,
@@ -64,7 +65,7 @@ IMAGE_TOPIC = "microscope/image_raw"
 # well formed) that cannot be processed (no measured_js at its stamp, the segmenter raised) is dropped here, so
 # that each message is counted once on its topic (accepted + dropped never exceeds what was received)
 PROCESSING = "frame_processing"
-STAGE_JOINTS = ("stage_x", "stage_y")
+STAGE_JOINTS = JOINT_NAMES[:2]  # the stage x, y [m] that place frame O in the image
 
 
 def image_to_array(msg: Image) -> np.ndarray:
