@@ -21,7 +21,8 @@ import operator_tools
 from operator_tools import Operator
 from ctr_control.core import CoreParams
 from ctr_common.launch import clean_shared_memory
-from ctr_common.node_util import DEFAULT_QOS, share_file
+from ctr_common.config import config_file
+from ctr_common.node_util import DEFAULT_QOS
 from ctr_common.testing import NodeProcesses, RosTestContext
 from ctr_common.validate import stamp_seconds
 
@@ -32,7 +33,7 @@ SUITE = [("ctr_driver", "ctr_sim", "driver_node"), ("ctr_microscope", "ctr_sim",
          ("ctr_controller", "ctr_control", "controller_node")]
 JOG = 0.1e-3           # [m/s] stage jog in IDLE
 # [s] the installed controller.yaml's supervisor.force_sensing_timeout (what the controller node runs with)
-TIMEOUT = CoreParams.from_yaml(share_file("ctr_control", "config", "controller.yaml")).supervisor.force_sensing_timeout
+TIMEOUT = CoreParams.from_yaml(config_file("ctr_control", "controller.yaml")).supervisor.force_sensing_timeout
 # the controller's measured_js watchdog is relaxed: the 20 ms rule FAULTs spontaneously on a loaded 2-core
 # machine, and the graph change of the kill itself stalled measured_js for 336 ms once (the participant stalls of
 # README "Known gaps"), FAULTing a 200 ms watchdog: a FAULT's reason would hide the hold this test is about.

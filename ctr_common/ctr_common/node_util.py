@@ -242,15 +242,6 @@ def record_joints(node, history, msg, max_age_s: float) -> bool:
     return True
 
 
-def share_file(package: str, *parts: str) -> str:
-    """<share of package>/<parts...> through the ament index (as installed by colcon)."""
-    import os
-
-    from ament_index_python.packages import get_package_share_directory
-
-    return os.path.join(get_package_share_directory(package), *parts)
-
-
 class PolledSubscription:
     """A subscription that no executor waits on: the caller's own thread takes its messages (``take_all``).
 

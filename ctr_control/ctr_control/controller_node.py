@@ -45,7 +45,6 @@ Services
 from __future__ import annotations
 
 import math
-import os
 import time
 from types import SimpleNamespace
 
@@ -61,11 +60,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
+from ctr_common.config import config_file
 from ctr_common.contract import JOINT_NAMES
 from ctr_common.deadline import pin_other_threads
 from ctr_common.inputs import FRAME_O, FRAME_WORLD, parse_observation
 from ctr_common.node_util import (DEFAULT_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription, declare,
-                                  declare_realtime, declare_record_taps, now_seconds, run, share_file)
+                                  declare_realtime, declare_record_taps, now_seconds, run)
 from ctr_common.rt import DropBridge, loop_rate, loop_values, pointer, publisher_values
 from ctr_common.validate import InputError, check_stamp, require_finite, require_frame, stamp_seconds
 from ctr_control import _core
@@ -78,10 +78,7 @@ LOOP_STATS_PERIOD_S = 0.25  # [s] how often controller/state's loop_rate and loo
 
 
 def _default_core_yaml() -> str:
-    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "config", "controller.yaml")
-    if os.path.isfile(here):
-        return here
-    return share_file("ctr_control", "config", "controller.yaml")
+    return config_file("ctr_control", "controller.yaml")
 
 
 class ControllerNode(Node):

@@ -20,14 +20,13 @@ Model:
 from __future__ import annotations
 
 import math
-import os
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ctr_common.config import config_file
 from ctr_common.contract import JOINT_NAMES
 
 from .beam import Cantilever, _finite, cantilever_from_load, solve_cantilever
@@ -109,22 +108,8 @@ class RobotPose:
 
 
 def default_robot_yaml():
-    """Path of this package's robot.yaml: next to the source tree, else share/ctr_kinematics/config (ament)."""
-    here = Path(__file__).resolve().parent
-    candidates = [here.parent / "config" / "robot.yaml"]
-    try:  # pure Python, no rclpy
-        from ament_index_python.packages import get_package_share_directory
-
-        candidates.append(Path(get_package_share_directory("ctr_kinematics")) / "config" / "robot.yaml")
-    except Exception:  # noqa: BLE001 - not installed / package not in the index
-        pass
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) + [sys.prefix]:
-        if prefix:
-            candidates.append(Path(prefix) / "share" / "ctr_kinematics" / "config" / "robot.yaml")
-    for c in candidates:
-        if c.is_file():
-            return c
-    raise FileNotFoundError("robot.yaml not found; looked in: " + ", ".join(str(c) for c in candidates))
+    """Path of this package's robot.yaml (ctr_common.config.config_file)."""
+    return Path(config_file("ctr_kinematics", "robot.yaml"))
 
 
 class StentRobot:

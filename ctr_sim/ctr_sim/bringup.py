@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ctr_common.config import config_file
 from ctr_common.launch import NodeProcess, clean_shared_memory, start_node
 
 
@@ -48,9 +49,8 @@ GRAPH_TOPICS = ["/measured_js", "/servo_jv", "/microscope/image_raw", "/guidewir
 
 
 def default_params_file() -> Path:
-    from ament_index_python.packages import get_package_share_directory
-
-    return Path(get_package_share_directory("ctr_sim")) / "config" / "suite.yaml"
+    """The suite's parameters file, ctr_sim's config/suite.yaml."""
+    return Path(config_file("ctr_sim", "suite.yaml"))
 
 
 class Suite:

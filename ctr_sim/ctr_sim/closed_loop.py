@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Mapping
@@ -52,6 +51,7 @@ from typing import Mapping
 import numpy as np
 import yaml
 
+from ctr_common.config import config_file
 from ctr_common.inputs import Observation as SeenWire
 from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, ForceInput, JacobianInput,
                               Observation)
@@ -71,16 +71,13 @@ from .render import (ImageDefects, MicroscopeRenderer, Scene as RenderScene, Ste
                      polyline_arc_length)
 from .world import Scene, World, default_scene_path, scene_document
 
-_HERE = os.path.dirname(os.path.abspath(__file__))
-_SIM_CONFIG = os.path.join(os.path.dirname(_HERE), "config")
-_REPO = os.path.dirname(os.path.dirname(_HERE))
-CONTROLLER_YAML = os.path.join(_REPO, "ctr_control", "config", "controller.yaml")
-FORCE_YAML = os.path.join(_REPO, "ctr_force", "config", "force_node.yaml")
-TELEOP_YAML = os.path.join(_REPO, "ctr_control", "config", "teleop.yaml")
-DRIVER_YAML = os.path.join(_SIM_CONFIG, "driver.yaml")
-MICROSCOPE_YAML = os.path.join(_SIM_CONFIG, "microscope.yaml")
-DEMO_JOYSTICK_YAML = os.path.join(_SIM_CONFIG, "demo_joystick.yaml")
-SUITE_YAML = os.path.join(_SIM_CONFIG, "suite.yaml")
+CONTROLLER_YAML = config_file("ctr_control", "controller.yaml")
+FORCE_YAML = config_file("ctr_force", "force_node.yaml")
+TELEOP_YAML = config_file("ctr_control", "teleop.yaml")
+DRIVER_YAML = config_file("ctr_sim", "driver.yaml")
+MICROSCOPE_YAML = config_file("ctr_sim", "microscope.yaml")
+DEMO_JOYSTICK_YAML = config_file("ctr_sim", "demo_joystick.yaml")
+SUITE_YAML = config_file("ctr_sim", "suite.yaml")
 DT = 1e-3  # [s] the 1 kHz control tick (seed 000 Sec. 6.1)
 
 
@@ -629,7 +626,7 @@ def demo_operator(script: JoystickScript) -> WatchfulPlayer:
     """The demo's scripted operator: a WatchfulPlayer with the joystick node's settings in the suite
     (suite.yaml ``ctr_joystick`` over joystick_node.yaml's defaults: hold reasons, FAULT recovery, mode
     confirmation, pause budget, give-up), so that the harness plays the script as `make demo` does."""
-    params = suite_parameters(os.path.join(_SIM_CONFIG, "joystick_node.yaml"), "joystick", "ctr_joystick")
+    params = suite_parameters(config_file("ctr_sim", "joystick_node.yaml"), "joystick", "ctr_joystick")
     return WatchfulPlayer.from_settings(script, params.get("watch_controller", False),
                                         params.get("hold_reasons", ()), params.get("recover_from_fault", False),
                                         params.get("confirm_modes", False), params.get("max_pause_s", 60.0),

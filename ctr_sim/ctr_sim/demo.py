@@ -29,14 +29,13 @@ from typing import Any, Optional
 
 import numpy as np
 
+from ctr_common.config import config_file
 from ctr_common.contract import Mode
 from ctr_sim.bringup import CONFIGS, JOYSTICK, Suite, default_params_file, wait_connected
 
 
 def _share(name: str) -> Path:
-    from ament_index_python.packages import get_package_share_directory
-
-    return Path(get_package_share_directory("ctr_sim")) / "config" / name
+    return Path(config_file("ctr_sim", name))
 
 
 def scene_path(scene: str | None) -> Path:
@@ -323,11 +322,10 @@ def _summarise(live: _Live, run_dir: Path, scene: Path, blocked: bool, no_record
     summary = report.metrics(run, vessel_direction=x_t, wall_time_s=time.monotonic() - t_wall0)
     summary["scene"] = str(scene)
     if blocked:
-        from ctr_common.node_util import share_file
         from ctr_control.core import CoreParams
 
         # the controller node's own limits (its core_config default; suite.yaml sets none)
-        sup = CoreParams.from_yaml(share_file("ctr_control", "config", "controller.yaml")).supervisor
+        sup = CoreParams.from_yaml(config_file("ctr_control", "controller.yaml")).supervisor
         summary.update(report.overforce_summary(run, sup.force_limit, sup.force_z))
     summary["node_exit_codes"] = live.codes
     # the record: what the recorder never received, per topic (the publishers' sequence numbers); an incomplete bag

@@ -50,9 +50,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
+from ctr_common.config import config_file
 from ctr_common.deadline import pin_other_threads
 from ctr_common.node_util import (LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription, declare,
-                                  declare_realtime, declare_record_taps, now_seconds, run, share_file)
+                                  declare_realtime, declare_record_taps, now_seconds, run)
 from ctr_common.rt import DropBridge, loop_rate, loop_values, pointer, publisher_values
 from ctr_sim import _driver_core
 from ctr_common.contract import JOINT_NAMES
@@ -84,12 +85,11 @@ class DriverNode(Node):
         super().__init__("driver", **kwargs)
         robot_yaml = declare(self, "robot_yaml", "",
                              "robot description YAML (joint limits; SI units); '' = "
-                             "share/ctr_kinematics/config/robot.yaml") or share_file("ctr_kinematics", "config",
-                                                                                     "robot.yaml")
+                             "share/ctr_kinematics/config/robot.yaml") or config_file("ctr_kinematics", "robot.yaml")
         driver_yaml = declare(self, "driver_yaml", "",
                               "drive model YAML (mass [kg], damping [N s/m], force limit [N], bandwidth [rad/s], "
-                              "backlash [m]); '' = share/ctr_sim/config/driver.yaml") or share_file(
-                                  "ctr_sim", "config", "driver.yaml")
+                              "backlash [m]); '' = share/ctr_sim/config/driver.yaml") \
+            or config_file("ctr_sim", "driver.yaml")
         with open(robot_yaml, "r", encoding="utf-8") as fh:
             wire_free_length = float(yaml.safe_load(fh)["robot"]["wire_free_length"])
         timeout_s = declare(self, "timeout_s", 0.05, "servo_jv silence after which the axes stop [s]")

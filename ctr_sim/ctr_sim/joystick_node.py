@@ -40,7 +40,8 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, Diagnostics, now_seconds, run
-from ctr_common.node_util import declare, share_file
+from ctr_common.config import config_file
+from ctr_common.node_util import declare
 from ctr_sim.joystick_script import JoystickScript, WatchfulPlayer
 from ctr_sim.world import Scene, default_scene_path
 
@@ -79,7 +80,7 @@ class JoystickNode(Node):
             raise ValueError(f"parameter rate_hz must be in (0, 1000] Hz, got {rate_hz!r}")
         if not (math.isfinite(delay) and delay >= 0.0):
             raise ValueError(f"parameter start_delay_s must be finite and >= 0 s, got {delay!r}")
-        self.script_path = script or share_file("ctr_sim", "config", "demo_joystick.yaml")
+        self.script_path = script or config_file("ctr_sim", "demo_joystick.yaml")
         self.script = JoystickScript.from_yaml(self.script_path)
         self.player = WatchfulPlayer.from_settings(self.script, watch, hold_reasons, recover, confirm, max_pause,
                                                    loop=self.loop, give_up=give_up)

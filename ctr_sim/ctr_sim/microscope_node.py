@@ -61,7 +61,8 @@ from ctr_common.validate import InputError, check_stamp, joint_map, stamp_second
 from ctr_kinematics.stent_robot import StentRobot
 from ctr_common.contract import JOINT_NAMES
 from ctr_common.deadline import DeadlineLoop
-from ctr_common.node_util import declare, declare_worker_priority, share_file
+from ctr_common.config import config_file
+from ctr_common.node_util import declare, declare_worker_priority
 from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Stent, Tissue, Vessel, polyline_arc_length
 from ctr_sim.world import World
 from ctr_vision.segment import Calibration
@@ -128,13 +129,12 @@ class MicroscopeNode(Node):
     def __init__(self, **kwargs):
         super().__init__("microscope", **kwargs)
         robot_yaml = declare(self, "robot_yaml", "", "robot description YAML (SI units); '' = "
-                             "share/ctr_kinematics/config/robot.yaml") or share_file("ctr_kinematics", "config",
-                                                                                     "robot.yaml")
+                             "share/ctr_kinematics/config/robot.yaml") or config_file("ctr_kinematics", "robot.yaml")
         scene_yaml = declare(self, "scene_yaml", "", "tissue scene YAML (frame W, SI units); '' = "
-                             "share/ctr_sim/config/scene.yaml") or share_file("ctr_sim", "config", "scene.yaml")
+                             "share/ctr_sim/config/scene.yaml") or config_file("ctr_sim", "scene.yaml")
         micro_yaml = declare(self, "microscope_yaml", "", "renderer levels and image defects YAML (grey levels, "
-                             "px); '' = share/ctr_sim/config/microscope.yaml") or share_file("ctr_sim", "config",
-                                                                                             "microscope.yaml")
+                             "px); '' = share/ctr_sim/config/microscope.yaml") \
+            or config_file("ctr_sim", "microscope.yaml")
         with open(micro_yaml, "r", encoding="utf-8") as fh:
             micro = yaml.safe_load(fh) or {}
         cam = dict(micro.get("microscope") or {})

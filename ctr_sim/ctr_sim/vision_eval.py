@@ -27,10 +27,10 @@ import time
 import numpy as np
 import yaml
 
+from ctr_common.config import config_file
 from ctr_vision.segment import Calibration, GuideWireSegmenter
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROBOT_YAML = os.path.join(HERE, "..", "..", "ctr_kinematics", "config", "robot.yaml")
+ROBOT_YAML = config_file("ctr_kinematics", "robot.yaml")
 PX = 20e-6
 WIDTH, HEIGHT = 640, 480
 BASE_ORIGIN = (80.0, 380.0)

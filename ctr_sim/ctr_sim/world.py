@@ -61,6 +61,7 @@ from typing import Mapping
 
 import numpy as np
 
+from ctr_common.config import config_file
 from ctr_common.contract import JOINT_NAMES
 from ctr_common.validate import load_yaml
 from scipy.optimize import brentq, root
@@ -576,7 +577,8 @@ class World:
 
 
 def default_scene_path() -> str:
-    return os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config", "scene.yaml")
+    """ctr_sim's config/scene.yaml (ctr_common.config.config_file)."""
+    return config_file("ctr_sim", "scene.yaml")
 
 
 def _merge(base: Mapping, over: Mapping) -> dict:
