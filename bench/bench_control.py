@@ -30,7 +30,7 @@ for pkg in ("ctr_common", "ctr_kinematics", "ctr_control", "ctr_sim"):
 
 from ctr_control import laws  # noqa: E402
 from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, JacobianInput,  # noqa: E402
-                              Observation)
+                              ObservationInput)
 from ctr_control.modes import Mode  # noqa: E402
 from ctr_control.supervisor import JointLimits  # noqa: E402
 from ctr_control.teleop import OperatorCommand  # noqa: E402
@@ -69,7 +69,7 @@ def bench_core(n=3000):
             t += DT
             if k % 100 == 0:          # 10 Hz observations and models, as in the node
                 k_model += 1
-                obs = Observation(tip=pose.tip, tip_angle=pose.tip_angle, stamp=t)
+                obs = ObservationInput(tip=pose.tip, tip_angle=pose.tip_angle, stamp=t)
                 jac = JacobianInput(J=J, a=a, tip=pose.tip, tip_angle=pose.tip_angle, q=q, stamp=k_model)
             cmd = OperatorCommand(enabled=True, angle_rate=0.02, feed_rate=2e-4, stamp=t,
                                   stage_velocity=(1e-5, 0.0, 0.0))

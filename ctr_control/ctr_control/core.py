@@ -59,8 +59,9 @@ from .teleop import OperatorCommand
 
 
 @dataclass
-class Observation:
-    """Guide-wire observation (ctr_msgs/GuideWireObservation): tip (3,) [m], tip_angle theta_L2 [rad],
+class ObservationInput:
+    """The tick's guide-wire observation (from ctr_msgs/GuideWireObservation; the validated message itself is
+    ctr_common.inputs.Observation): tip (3,) [m], tip_angle theta_L2 [rad],
     stamp [s] (capture time), valid; exit (3,) [m] and exit_angle [rad] optional (not used by the laws)."""
 
     tip: np.ndarray
@@ -110,7 +111,7 @@ class ControllerInputs:
 
     joints: np.ndarray
     joints_stamp: float
-    observation: Observation | None = None
+    observation: ObservationInput | None = None
     force: ForceInput | None = None
     command: OperatorCommand | None = None
     estop: bool = False

@@ -14,7 +14,7 @@ import pytest
 from ctr_control import laws
 from ctr_control.backlash import BacklashParams
 from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, ForceInput,
-                              JacobianInput, Observation)
+                              JacobianInput, ObservationInput)
 from ctr_control.modes import Mode
 from ctr_control.supervisor import JointLimits
 from ctr_control.teleop import OperatorCommand
@@ -94,7 +94,7 @@ Q0 = np.array([0.0, 0.0, 0.0, 1.0e-3, 0.0, 5.0e-3])
 def obs_at(robot, q, t, valid=True):
     """The observation of a perfect camera in frame O (placed at the stage encoders q[:3], docs/architecture.md)."""
     tip, ang = world_tip(robot, q)
-    return Observation(tip=tip - np.asarray(q[:3]), tip_angle=ang, stamp=t, valid=valid)
+    return ObservationInput(tip=tip - np.asarray(q[:3]), tip_angle=ang, stamp=t, valid=valid)
 
 
 def cmd_at(t, **kw):
@@ -127,12 +127,12 @@ def test_mode_orient_predicted_tip_velocity_zero_random_jacobians(seed):
     t = 0.0
     for _ in range(5):
         t += DT
-        core.step(t, ControllerInputs(q, t, Observation(np.zeros(3), 0.2, t), command=cmd_at(t), jacobian=jac))
+        core.step(t, ControllerInputs(q, t, ObservationInput(np.zeros(3), 0.2, t), command=cmd_at(t), jacobian=jac))
     assert core.set_mode(Mode.ORIENT)[0]
     rate = rng.uniform(-0.05, 0.05)
     for _ in range(300):
         t += DT
-        qd, st = core.step(t, ControllerInputs(q, t, Observation(np.zeros(3), 0.2, t),
+        qd, st = core.step(t, ControllerInputs(q, t, ObservationInput(np.zeros(3), 0.2, t),
                                                command=cmd_at(t, angle_rate=rate), jacobian=jac))
         assert st.mode == Mode.ORIENT
         assert np.max(np.abs(J @ qd)) < 1e-9
@@ -298,8 +298,8 @@ class Plant:
         """Capture at t every 100 ms; deliver after the latency.  Returns the latest delivered observation."""
         if round(t * 1000) % 100 == 0:
             tip, ang = self.true_tip()
-            self.pending.append(Observation(tip - self.q[:3] + self.rng.normal(scale=self.noise, size=3) * [1, 1, 0],
-                                            ang + self.rng.normal(scale=self.angle_noise), t))
+            seen = tip - self.q[:3] + self.rng.normal(scale=self.noise, size=3) * [1, 1, 0]
+            self.pending.append(ObservationInput(seen, ang + self.rng.normal(scale=self.angle_noise), t))
         while len(self.pending) > 1 and self.pending[1].stamp + self.latency <= t + 1e-9:
             self.pending.pop(0)
         ob = self.pending[0] if self.pending and self.pending[0].stamp + self.latency <= t + 1e-9 else None
@@ -468,7 +468,7 @@ def test_observation_frame_uses_the_encoder_at_the_image_stamp():
             ts = round(t - 0.05, 9)
             qs = history[ts]
             tip, ang = world_tip(rob, qs)
-            ob = Observation(tip - qs[:3], ang, ts)
+            ob = ObservationInput(tip - qs[:3], ang, ts)
         qd, st = core.step(t, ControllerInputs(q.copy(), t, ob, command=cmd_at(t, stage_velocity=v)))
         if ob is not None:
             np.testing.assert_allclose(st.tip_estimate, world_tip(rob, q)[0], atol=1e-12)
@@ -588,7 +588,7 @@ def _held_tip_core(contact_orient_correction):
     H = tip0 + np.array([-math.sin(ang), math.cos(ang), 0.0]) * 40e-6
 
     def held(t):
-        return Observation(tip=H - q[:3], tip_angle=ang, stamp=t)
+        return ObservationInput(tip=H - q[:3], tip_angle=ang, stamp=t)
     force = ForceInput(np.array([0.0, core.p.free_orient.force_on, 0.0]), np.eye(2) * 1e-12, 0.0)
     t = 0.0
     for _ in range(300):

@@ -54,7 +54,7 @@ import yaml
 from ctr_common.config import config_file
 from ctr_common.inputs import Observation as SeenWire
 from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, ForceInput, JacobianInput,
-                              Observation)
+                              ObservationInput)
 from ctr_common.contract import JOINT_NAMES
 from ctr_control.laws import SEED_COMPENSATION
 from ctr_control.modes import Mode
@@ -554,7 +554,7 @@ class ClosedLoop:
 
     def _frame(self, st, q_enc, stamp, frame, log):
         """Capture at ``stamp`` [s] (the world state ``st`` and encoders ``q_enc`` of that instant): returns the
-        delivery tuple (time, Observation | None, ForceInput | None, JacobianInput | None)."""
+        delivery tuple (time, ObservationInput | None, ForceInput | None, JacobianInput | None)."""
         ob = self._observe(st, q_enc, frame)
         due = stamp + self.p.latency
         o = st.origin_in_world[:2]
@@ -564,11 +564,11 @@ class ClosedLoop:
             log.observations.append(ObservationRecord(stamp, due, False, ob["reason"], np.full(2, np.nan), math.nan,
                                                       math.nan, np.full(2, np.nan), np.full((2, 2), np.nan), False,
                                                       **truth))
-            return due, Observation(np.full(3, np.nan), math.nan, stamp, valid=False), None, None
+            return due, ObservationInput(np.full(3, np.nan), math.nan, stamp, valid=False), None, None
         stage = q_enc[:3]
         tip_w0 = np.array([ob["tip"][0] + stage[0], ob["tip"][1] + stage[1], stage[2]])
         exit_w0 = np.array([ob["exit"][0] + stage[0], ob["exit"][1] + stage[1], stage[2]])
-        obs = Observation(tip_w0, ob["tip_angle"], stamp, True, exit_w0, ob["exit_angle"])
+        obs = ObservationInput(tip_w0, ob["tip_angle"], stamp, True, exit_w0, ob["exit_angle"])
         joints = dict(zip(JOINT_NAMES, (float(x) for x in q_enc)))
         pose = self.model.pose_from_observation(ob["exit"], ob["tip"], ob["exit_angle"], ob["tip_angle"],
                                                 ob["centerline"], joints=joints)
