@@ -26,6 +26,7 @@ and frame index always give a byte-identical image.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 import cv2
@@ -46,6 +47,8 @@ __all__ = [
     "polyline_arc_length",
     "point_at_arc_length",
 ]
+
+BAND_ROWS = 32  # [px] height of the bands render redraws per frame (fewer, larger windows: less per-call overhead)
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -297,7 +300,8 @@ class MicroscopeRenderer:
         self.vessel_transmission = float(vessel_transmission)
         self.tissue_texture = float(tissue_texture)
         self.frame_index = 0
-        self._noise_ahead = None   # (frame, noise) drawn ahead by prepare_noise
+        self._ahead = None   # (frame, background, noise, base image) made ahead by prepare_noise
+        self._shape_cache = []   # per instrument shape of the last frame: (its pixel geometry, its coverage)
         self._build_static()
 
     # static, seeded fields ------------------------------------------------------------------------------
@@ -348,18 +352,32 @@ class MicroscopeRenderer:
         n = np.array([t[1], -t[0]], np.float32)
         return (self._uu - np.float32(p[0])) * n[0] + (self._vv - np.float32(p[1])) * n[1]
 
-    def _instrument_coverage(self, scene: Scene) -> np.ndarray:
+    def _instrument_coverage(self, scene: Scene) -> tuple[np.ndarray, list]:
+        """(alpha, touched): the union coverage (H x W float32) of the tubes, wire and stent, and per shape the
+        extent of its pixels (alpha > 0) row by row: (rows, first column, last column) [px]."""
         cal = self.calibration
         shape = (self.height, self.width)
         alpha = np.zeros(shape, np.float32)
+        touched, keys = [], []
 
         def add(points_m, diameter, flat_start=True, flat_end=True):
             if not (np.isfinite(diameter) and diameter > 0):
                 raise ValueError(f"instrument diameter must be finite and > 0 [m], got {diameter!r}")
-            r, c, a = thick_polyline_coverage(cal.to_pixel(points_m), 0.5 * diameter / cal.pixel_size, shape,
-                                              flat_start, flat_end)
+            pts, radius = cal.to_pixel(points_m), 0.5 * diameter / cal.pixel_size
+            # the same shape as in the last frame (a tube while only the wire moves): its last coverage
+            key = (pts.shape, pts.tobytes(), radius, flat_start, flat_end)
+            slot = len(keys)
+            keys.append(key)
+            if slot < len(self._shape_cache) and self._shape_cache[slot][0] == key:
+                r, c, a, _ = self._shape_cache[slot][1]
+            else:
+                r, c, a = thick_polyline_coverage(pts, radius, shape, flat_start, flat_end)
+                a = a.astype(np.float32)
+                del self._shape_cache[slot:]
+                self._shape_cache.append((key, (r, c, a, _row_extents(r, c, shape))))
             if r.size:  # (r, c) are unique within one shape
-                alpha[r, c] = np.maximum(alpha[r, c], a.astype(np.float32))
+                alpha[r, c] = np.maximum(alpha[r, c], a)
+                touched.append(self._shape_cache[slot][1][3])
 
         # support tube (from far outside the picture to its end face at O)
         end = _finite_vec(scene.support_tube_end, "scene.support_tube_end")
@@ -391,7 +409,7 @@ class MicroscopeRenderer:
                 add(_sub_polyline(wire, st.start, st.end), st.outer_diameter)
         elif scene.stent is not None:
             raise ValueError("scene.stent needs scene.wire_centerline")
-        return alpha
+        return alpha, touched
 
     @staticmethod
     def angle_tube_centerline(scene: Scene) -> np.ndarray | None:
@@ -404,8 +422,11 @@ class MicroscopeRenderer:
 
     def render_scene_transmission(self, scene: Scene) -> np.ndarray:
         """Noise-free, unblurred, uniformly lit transmission (H x W float32, 1 = background)."""
-        alpha = self._instrument_coverage(scene)
-        bg = self._background(scene)
+        alpha, _ = self._instrument_coverage(scene)
+        return self._composite(self._background(scene), alpha)
+
+    def _composite(self, bg: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+        """The scene's transmission bg * (1 - a) + t_inst * a (float32, any matching window of the frame)."""
         return bg * (1.0 - alpha) + np.float32(self._t_inst) * alpha
 
     def _background(self, scene: Scene) -> np.ndarray:
@@ -431,47 +452,129 @@ class MicroscopeRenderer:
         self._bg_key, self._bg_cache = key, bg
         return bg
 
+    def _static_frame(self, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+        """(background, lit): the tissue and vessel transmission (H x W float32) and its image without
+        instruments, GaussianBlur(background) * gain [grey levels] before noise and rounding (cached with the
+        background: the camera and the tissue are fixed to the world)."""
+        bg = self._background(scene)
+        if getattr(self, "_lit_of", None) is not bg:
+            sigma = float(self.defects.blur_sigma_px)
+            blurred = cv2.GaussianBlur(bg, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE) if sigma > 0 else bg
+            self._lit_of, self._lit = bg, blurred * self._gain
+        return bg, self._lit
+
+    def _base_image(self, lit: np.ndarray, noise: np.ndarray | None) -> np.ndarray:
+        """The mono8 image of ``lit`` plus ``noise`` (None: none) with the round-half-up and clip of render."""
+        img = lit + noise if noise is not None else lit + np.float32(0.0)
+        img += np.float32(0.5)  # round half up on the truncating cast below
+        np.clip(img, 0.0, 255.0, out=img)
+        return img.astype(np.uint8)
+
     def _noise_for(self, frame: int) -> np.ndarray:
-        """The sensor noise of frame ``frame`` (H, W) float32 [grey levels], N(0, noise_std^2) per pixel: the
-        one prepare_noise made ahead for this frame, else drawn now.  OpenCV's generator is several times faster
-        than numpy's normal sampler here; it is re-seeded from (seed, frame), so the noise is reproducible and
-        differs frame to frame (this resets the calling thread's cv2 RNG state)."""
-        ahead = self._noise_ahead
-        self._noise_ahead = None
-        if ahead is not None and ahead[0] == frame:
-            return ahead[1]
+        """The sensor noise of frame ``frame`` (H, W) float32 [grey levels], N(0, noise_std^2) per pixel.
+        OpenCV's generator is several times faster than numpy's normal sampler here; it is re-seeded from
+        (seed, frame), so the noise is reproducible and differs frame to frame (this resets the calling
+        thread's cv2 RNG state)."""
         cv2.setRNGSeed(int(np.random.SeedSequence([self.seed, 1, frame]).generate_state(1)[0] & 0x7FFFFFFF))
         noise = np.empty((self.height, self.width), np.float32)
         cv2.randn(noise, 0.0, float(self.defects.noise_std))
         return noise
 
     def prepare_noise(self, frame: int) -> None:
-        """Draw frame ``frame``'s sensor noise now, so that render(..., frame) does not (a camera calls it after
-        publishing a frame, for the next one: the noise is then off the path from exposure to image).  The image
-        is the same either way."""
-        if self.defects.noise_std > 0 and int(frame) >= 0:
-            self._noise_ahead = None
-            self._noise_ahead = (int(frame), self._noise_for(int(frame)))
+        """Draw frame ``frame``'s sensor noise now and add it to the image without instruments of the last
+        rendered background, so that render(..., frame) only redraws the instruments' bands (a camera calls it
+        after publishing a frame, for the next one: the full-frame work is then off the path from exposure to
+        image).  The image is the same either way."""
+        self._ahead = None
+        if self.defects.noise_std > 0 and int(frame) >= 0 and getattr(self, "_lit_of", None) is not None:
+            noise = self._noise_for(int(frame))
+            self._ahead = (int(frame), self._lit_of, noise, self._base_image(self._lit, noise))
+
+    def _dirty_bands(self, touched: list, reach: int) -> list:
+        """The windows (r0, r1, c0, c1) [px, half-open] whose blurred image the instruments change: bands of at
+        most BAND_ROWS rows, each spanning the columns of the touched pixels within ``reach`` px (Chebyshev:
+        the blur kernel's radius) of its rows, widened by ``reach``."""
+        h, w = self.height, self.width
+        first = np.full(h, w, np.int64)
+        last = np.full(h, -1, np.int64)
+        for rows, lo, hi in touched:   # rows unique within one shape
+            first[rows] = np.minimum(first[rows], lo)
+            last[rows] = np.maximum(last[rows], hi)
+        if reach:  # a touched pixel changes the rows within reach of its own
+            win = 2 * reach + 1
+            first = np.lib.stride_tricks.sliding_window_view(np.pad(first, reach, constant_values=w), win).min(1)
+            last = np.lib.stride_tricks.sliding_window_view(np.pad(last, reach, constant_values=-1), win).max(1)
+        nb = -(-h // BAND_ROWS)
+        pad = nb * BAND_ROWS - h
+        lo = np.pad(first, (0, pad), constant_values=w).reshape(nb, BAND_ROWS)
+        hi = np.pad(last, (0, pad), constant_values=-1).reshape(nb, BAND_ROWS)
+        dirty = hi >= 0
+        top = dirty.argmax(1)
+        bottom = BAND_ROWS - dirty[:, ::-1].argmax(1)
+        c0 = np.maximum(lo.min(1) - reach, 0)
+        c1 = np.minimum(hi.max(1) + reach + 1, w)
+        bands = [(j * BAND_ROWS + int(top[j]), j * BAND_ROWS + int(bottom[j]), int(c0[j]), int(c1[j]))
+                 for j in np.flatnonzero(dirty.any(1))]
+        return bands
 
     def render(self, scene: Scene, frame: int | None = None) -> np.ndarray:
         """Render one frame: (H, W) uint8 mono8.  ``frame`` selects the noise realisation (default: an
-        internal counter that starts at 0 and increments on every call without ``frame``)."""
+        internal counter that starts at 0 and increments on every call without ``frame``).
+
+        Only what the instruments change is drawn per frame.  The blur is linear and local (BORDER_REPLICATE,
+        kernel radius at most ceil(4 sigma) + 1 px), so outside the instruments' coverage dilated by that
+        radius the image is the cached one without instruments (lit background, plus noise, rounded).  Inside,
+        each dirty band is composited and blurred over a window one radius wider on every side that the frame
+        does not end (a window ending at the frame's edge replicates the same edge pixels as the full frame),
+        and its core replaces the cached image's: pixel for pixel the arithmetic of the full-frame formula
+        (module docstring)."""
         if frame is None:
             frame = self.frame_index
             self.frame_index += 1
         frame = int(frame)
         if frame < 0:
             raise ValueError(f"frame index must be >= 0, got {frame}")
-        img = self.render_scene_transmission(scene)
+        alpha, touched = self._instrument_coverage(scene)
+        bg, lit = self._static_frame(scene)
         d = self.defects
-        if d.blur_sigma_px > 0:
-            img = cv2.GaussianBlur(img, (0, 0), float(d.blur_sigma_px), borderType=cv2.BORDER_REPLICATE)
-        img = img * self._gain
-        if d.noise_std > 0:
-            img += self._noise_for(frame)
-        img += np.float32(0.5)  # round half up on the truncating cast below
-        np.clip(img, 0.0, 255.0, out=img)
-        return img.astype(np.uint8)
+        ahead, self._ahead = getattr(self, "_ahead", None), None
+        noise = None
+        if d.noise_std > 0 and ahead is not None and ahead[0] == frame and ahead[1] is bg:
+            noise, img = ahead[2], ahead[3]
+        elif d.noise_std > 0:
+            noise = self._noise_for(frame)
+            img = self._base_image(lit, noise)
+        else:
+            if getattr(self, "_clean_of", None) is not bg:
+                self._clean_of, self._clean = bg, self._base_image(lit, None)
+            img = self._clean.copy()
+        sigma = float(d.blur_sigma_px)
+        reach = int(math.ceil(4.0 * sigma)) + 1 if sigma > 0 else 0
+        h, w = self.height, self.width
+        for r0, r1, c0, c1 in self._dirty_bands(touched, reach):
+            wr0, wr1, wc0, wc1 = max(0, r0 - reach), min(h, r1 + reach), max(0, c0 - reach), min(w, c1 + reach)
+            win = self._composite(bg[wr0:wr1, wc0:wc1], alpha[wr0:wr1, wc0:wc1])
+            if sigma > 0:
+                win = cv2.GaussianBlur(win, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+            core = win[r0 - wr0:r1 - wr0, c0 - wc0:c1 - wc0] * self._gain[r0:r1, c0:c1]
+            if noise is not None:
+                core += noise[r0:r1, c0:c1]
+            core += np.float32(0.5)  # round half up on the truncating cast below
+            np.clip(core, 0.0, 255.0, out=core)
+            img[r0:r1, c0:c1] = core.astype(np.uint8)
+        return img
+
+
+def _row_extents(rows: np.ndarray, cols: np.ndarray, shape: tuple) -> tuple:
+    """(rows, first, last): the rows [px] that hold any of the pixels (rows, cols), each once, and the first
+    and last column [px] of those pixels in each."""
+    h, w = shape
+    first = np.full(h, w, np.int64)
+    last = np.full(h, -1, np.int64)
+    np.minimum.at(first, rows, cols)
+    np.maximum.at(last, rows, cols)
+    held = np.flatnonzero(last >= 0)
+    return held, first[held], last[held]
 
 
 def _finite_vec(v, name):

@@ -2,6 +2,7 @@
 
 import sys
 
+import cv2
 import numpy as np
 import pytest
 
@@ -208,6 +209,67 @@ def test_same_seed_byte_identical_and_noise_per_frame():
     assert np.array_equal(r4.render(scene, frame=1), f1)
     r4.prepare_noise(5)
     assert np.array_equal(r4.render(scene, frame=0), f0)
+
+
+def full_frame_reference(ren, scene, noise):
+    """The image formation of the module docstring over the whole frame, as one formula: the transmission
+    blurred in full (BORDER_REPLICATE), times the gain, plus ``noise`` (H x W grey levels, None: none), rounded
+    half up, clipped (also bench/bench_render.py's figure of the full-frame render)."""
+    d = ren.defects
+    img = ren.render_scene_transmission(scene)
+    if d.blur_sigma_px > 0:
+        img = cv2.GaussianBlur(img, (0, 0), float(d.blur_sigma_px), borderType=cv2.BORDER_REPLICATE)
+    img = img * ren._gain
+    if noise is not None:
+        img += noise
+    return np.clip(img + np.float32(0.5), 0.0, 255.0).astype(np.uint8)
+
+
+def reference_frame(ren, scene, frame):
+    """full_frame_reference with the renderer's noise of frame ``frame`` (when it has noise)."""
+    return full_frame_reference(ren, scene, ren._noise_for(frame) if ren.defects.noise_std > 0 else None)
+
+
+def border_scenes():
+    """Scenes whose instruments reach the image's edges: the wire leaving through the top, the right and a
+    corner, the tubes cut by the left edge, and one with nothing in view."""
+    a = arc_centerline(9.5493e-3, 0.4)[-1]
+    tissue, vessel = Tissue((0.0, 6.5e-3), (1.0, 0.1)), Vessel((0.0, 7.5e-3), (1.0, 0.05), 1e-3)
+    up = Scene(wire_centerline=circle_wire(a, 1.2, 40e-3, 9e-3), angle_tube_angle=0.4, tissue=tissue, vessel=vessel)
+    right = Scene(wire_centerline=circle_wire(a, 0.05, -60e-3, 12e-3), angle_tube_angle=0.4,
+                  stent=Stent(10e-3, 11e-3), tissue=tissue)
+    corner = Scene(wire_centerline=circle_wire(a, 0.55, 1e3, 16e-3), angle_tube_angle=0.4)
+    away = Scene(support_tube_end=(-0.5, 0.0), angle_tube_angle=0.0, tissue=tissue, vessel=vessel)
+    return [make_scene(), up, right, corner, away, Scene()]
+
+
+@pytest.mark.parametrize("defects", [ImageDefects(), ImageDefects(noise_std=0.0), ImageDefects(blur_sigma_px=0.0),
+                                     ImageDefects.none(), ImageDefects(blur_sigma_px=2.3, noise_std=5.0)],
+                         ids=["default", "no_noise", "no_blur", "none", "wide_blur"])
+@pytest.mark.parametrize("rotation", [0.0, 0.9])
+def test_render_equals_the_full_frame_formula(defects, rotation):
+    """render redraws only the instruments' bands; the image is the full-frame formula's, byte for byte
+    (the windows do the same float32 arithmetic per pixel), on scenes that reach every edge, with and without
+    blur and noise, noise drawn ahead or not, the background changing between frames."""
+    cal = Calibration(PX, (80.0, 380.0), rotation)
+    ren = MicroscopeRenderer(cal, defects=defects, seed=5)
+    ref_ren = MicroscopeRenderer(cal, defects=defects, seed=5)
+    for k, scene in enumerate(border_scenes() * 2):
+        if k % 3 == 1:
+            ren.prepare_noise(k)  # as the camera does after each frame, for the next one
+        got = ren.render(scene, frame=k)
+        ref = reference_frame(ref_ren, scene, k)
+        diff = np.abs(got.astype(int) - ref.astype(int))
+        assert diff.max() <= 1 and np.count_nonzero(diff) <= 1e-4 * diff.size, (k, diff.max(), np.count_nonzero(diff))
+        assert np.array_equal(got, ref), (k, np.count_nonzero(diff))
+
+
+def test_render_small_frame_every_band_touches_an_edge():
+    cal = Calibration(PX, (5.0, 30.0), 0.3)
+    for defects in (ImageDefects(), ImageDefects(blur_sigma_px=3.0)):
+        ren = MicroscopeRenderer(cal, width=40, height=36, defects=defects, seed=2)
+        for k, scene in enumerate(border_scenes()):
+            assert np.array_equal(ren.render(scene, frame=k), reference_frame(ren, scene, k))
 
 
 def test_stains_static_across_frames():
