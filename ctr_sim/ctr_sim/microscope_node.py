@@ -2,20 +2,24 @@
 
 * Subscribes ``sim/true_js`` (the driver's CARRIAGE positions [m], backlash included: the simulator's hidden
   truth; SERVO_QOS).  Until the first valid one arrives nothing is published.
-* A 100 Hz timer (``world_rate_hz``) advances World to the newest true joints and publishes ``sim/ground_truth``
-  (ctr_msgs/SimGroundTruth, docs/architecture.md; frame O, header.frame_id "ctr_O", stamp = the sim/true_js stamp of the
-  joints it was computed from: the world at that instant).
-* The 100 Hz tick skips an update when no new sim/true_js has come since the last one (the same state with a
-  newer stamp would pair with a newer stage in the report).
-* With every such update it publishes ``sim/stent_depth`` (std_msgs/Float64 [m]: World.stent_depth, the stent's
-  proximal end from the hole along x_T; nan while it is not in the vessel), what the scripted operator watches
-  (ctr_sim.joystick_node) as a surgeon watches the stent in the image.
+* The world is updated once per valid sim/true_js sample, by whichever comes first: the 100 Hz timer
+  (``world_rate_hz``) or the camera's exposure (below).  Each update publishes ``sim/ground_truth``
+  (ctr_msgs/SimGroundTruth, docs/architecture.md; frame O, header.frame_id "ctr_O", stamp = the sim/true_js stamp of
+  the joints it was computed from: the world at that instant) and ``sim/stent_depth`` (std_msgs/Float64 [m]:
+  World.stent_depth, the stent's proximal end from the hole along x_T; nan while it is not in the vessel), what the
+  scripted operator watches (ctr_sim.joystick_node) as a surgeon watches the stent in the image.
+* The 100 Hz tick skips an update when the newest sim/true_js has been used already (by the last tick or by a
+  frame): the same state with a newer stamp would pair with a newer stage in the report, and the same update twice
+  is wasted work.
 * A render thread at ``frame_rate_hz`` (default 10 Hz, seed 000 Sec. 6.1; at most 30 Hz) waits at each frame
-  for the next true joint sample (at most ``EXPOSURE_WAIT_S``), updates World to it (the exposure), publishes
-  that state on ``sim/ground_truth`` with their stamp t (the
-  instant the image shows; a few ms before the exposure's clock time), renders the frame with
-  MicroscopeRenderer and publishes it on ``microscope/image_raw`` (sensor_msgs/Image mono8, IMAGE_QOS,
-  header.frame_id "ctr_camera") with the SAME stamp t: every image has a ground truth of identical stamp.
+  for the next true joint sample (at most ``EXPOSURE_WAIT_S``): the exposure.  It updates World to that sample
+  itself unless the 100 Hz tick has already done so (then it takes the tick's state: the world is never updated
+  twice for one sample, and the update, the render and the publication follow the sample without waiting for the
+  executor's next tick).  It renders that state with MicroscopeRenderer and publishes it on
+  ``microscope/image_raw`` (sensor_msgs/Image mono8, IMAGE_QOS, header.frame_id "ctr_camera") with the sample's
+  stamp t (the instant the image shows; a few ms before the exposure's clock time), then the state's
+  sim/ground_truth and sim/stent_depth when the frame made the update: every image has a ground truth of
+  identical stamp.
 
 Camera and frames.  The camera is fixed to the world: its calibration (``pixel_size_m``, ``origin_u_px`` /
 ``origin_v_px`` = the pixel of the WORLD origin W, ``rotation_rad``; the mapping of ctr_vision.segment.Calibration
@@ -178,7 +182,8 @@ class MicroscopeNode(Node):
         self._world_lock = threading.Lock()
         self._joints = None  # newest valid true joints: (dict, their header stamp), replaced atomically
         self._fresh_joints = threading.Event()  # set by each valid sim/true_js (the camera's exposure waits for one)
-        self._ticked_joints = None  # the joints of the last 100 Hz world tick
+        self._updated_joints = None  # the joints of the last world update (by the 100 Hz tick or a frame)
+        self._updated = None  # its (state, stamp, stent depth [m]); None: it failed
         self.state = None  # newest WorldState
         self._world_errors = 0
         self.frames = 0
@@ -210,16 +215,22 @@ class MicroscopeNode(Node):
 
     # ------------------------------------------------------------------ world
     def _update_world(self):
-        """Advance World to the newest joints; (state, the joints' stamp) or None (no joints yet or the update
-        failed: counted, the last good state kept).  The state is the world AT the joints' stamp: stamped with the
-        node's clock instead, an update after a stall of this node (the camera thread runs while the executor
-        that takes sim/true_js is held) paired a stage up to 180 ms old with a newer true stage in the report
-        (single-sample "drift" spikes of 47-62 um in mode I, demo runs of 2026-12-14)."""
-        latest = self._joints
-        if latest is None:
-            return None
-        joints, stamp = latest
+        """Advance World to the newest joints, once per sample: (state, the joints' stamp, stent depth [m], fresh)
+        or None (no joints yet, or the update for them failed: counted once, the last good state kept).  ``fresh``
+        is True for the caller that made the update (it publishes the state), False when the newest joints had
+        been used already (the state is that update's).  Taking the newest joints and updating happen under one
+        lock, so the updates are in sample order whichever thread makes them.  The state is the world AT the
+        joints' stamp: stamped with the node's clock instead, an update after a stall of this node (the camera
+        thread runs while the executor that takes sim/true_js is held) paired a stage up to 180 ms old with a
+        newer true stage in the report."""
         with self._world_lock:
+            latest = self._joints
+            if latest is None:
+                return None
+            if latest is self._updated_joints:
+                return None if self._updated is None else (*self._updated, False)
+            joints, stamp = latest
+            self._updated_joints, self._updated = latest, None
             try:
                 state = self.world.update(joints, t=stamp.sec + stamp.nanosec * 1e-9)
             except (ValueError, RuntimeError) as exc:
@@ -227,16 +238,17 @@ class MicroscopeNode(Node):
                 self.diag.drop("world", "update_failed", str(exc))
                 return None
             self.state = state
-        return state, stamp
+            self._updated = (state, stamp, self.world.stent_depth)
+            return (*self._updated, True)
+
+    def _publish_state(self, state, stamp, depth) -> None:
+        self._pub_gt.publish(ground_truth_msg(state, stamp))
+        self._pub_depth.publish(Float64(data=depth))
 
     def _world_tick(self) -> None:
-        if self._joints is self._ticked_joints:
-            return   # no sim/true_js since the last tick: the same state with a newer stamp would be a false one
-        self._ticked_joints = self._joints
         out = self._update_world()
-        if out is not None:
-            self._pub_gt.publish(ground_truth_msg(*out))
-            self._pub_depth.publish(Float64(data=self.world.stent_depth))
+        if out is not None and out[3]:
+            self._publish_state(*out[:3])
 
     # ------------------------------------------------------------------ camera (its own thread)
     def _frame_tick(self, _periods: int) -> None:
@@ -248,7 +260,7 @@ class MicroscopeNode(Node):
         out = self._update_world()
         if out is None:
             return
-        state, stamp = out
+        state, stamp, depth, fresh = out
         t0 = time.perf_counter()
         img = self.renderer.render(world_scene(state, self.world.scene, self._robot_desc), frame=self.frames)
         self._render_s = (self._render_s + [time.perf_counter() - t0])[-50:]
@@ -257,7 +269,8 @@ class MicroscopeNode(Node):
         msg.header.frame_id = "ctr_camera"
         msg.data = img.tobytes()
         self._pub_image.publish(msg)
-        self._pub_gt.publish(ground_truth_msg(state, stamp))   # after the image: it waits for no one
+        if fresh:   # after the image: it waits for no one (else the tick that made the update published it)
+            self._publish_state(state, stamp, depth)
         self.frames += 1
         self.renderer.prepare_noise(self.frames)   # the next frame's noise, off its path from exposure to image
 

@@ -89,8 +89,9 @@ def test_images_and_ground_truth_share_stamps_and_format(ros):
         assert im.encoding == "mono8" and im.header.frame_id == "ctr_camera"
         assert (im.height, im.width, im.step, len(im.data)) == (240, 320, 320, 240 * 320)
         assert stamp(im) in gt_stamps  # the ground truth of exactly this frame
-    # 100 Hz ground truth plus one per frame (a loaded machine delays the timer: only "several per frame" is
-    # checked; the rate is in the node's diagnostics); the image stamps are 1 / 10 Hz apart (loose)
+    # one ground truth per sample used, by the 100 Hz tick or a frame (a loaded machine delays the timer: only
+    # "several per frame" is checked; the rate is in the node's diagnostics); the image stamps are 1 / 10 Hz apart
+    # (loose)
     t = np.array([s + 1e-9 * n for s, n in sorted(gt_stamps)])
     assert len(t) / (t[-1] - t[0]) > 25.0
     ti = np.array([s + 1e-9 * n for s, n in map(stamp, imgs)])
@@ -102,8 +103,18 @@ def test_ground_truth_and_images_carry_the_stamp_of_their_joints(ros):
     """The world is the world AT its joints' instant: every sim/ground_truth and image is stamped with the
     sim/true_js stamp it was computed from (stamped with the node's clock, an update after a stall of the node
     paired old joints with a newer true stage in the demo's report: single-sample mode I "drift" of 47-62 um).
-    The joints are stamped 30 ms in the past here, so a node-clock stamp cannot pass for one of them."""
-    start(ros, frame_rate_hz=10.0)
+    The joints are stamped 30 ms in the past here, so a node-clock stamp cannot pass for one of them.  The world
+    is updated once per sample, by the 100 Hz tick or by a frame, never by both: one ground truth per update,
+    each stamp once."""
+    node = start(ros, frame_rate_hz=10.0)
+    updates = []
+    world_update = node.world.update
+
+    def counted(joints, t=None):
+        updates.append(t)
+        return world_update(joints, t=t)
+
+    node.world.update = counted
     imgs = ros.collect(Image, "microscope/image_raw", IMAGE_QOS)
     gts = ros.collect(SimGroundTruth, "sim/ground_truth")
     feed = JointFeeder(ros)
@@ -119,6 +130,12 @@ def test_ground_truth_and_images_carry_the_stamp_of_their_joints(ros):
     time.sleep(0.1)
     assert gts and all(stamp(g) in sent for g in list(gts))
     assert all(stamp(im) in sent for im in list(imgs))
+    node.close()   # the camera stopped: no update after the counts below
+    time.sleep(0.05)
+    gt_stamps = [stamp(g) for g in list(gts)]
+    assert len(set(gt_stamps)) == len(gt_stamps)   # no sample's ground truth twice
+    assert len(set(updates)) == len(updates)   # no sample updated twice
+    assert {stamp(im) for im in list(imgs)} <= set(gt_stamps)
 
 
 def test_same_seed_gives_byte_identical_images(ros):
