@@ -499,23 +499,38 @@ class World:
         if s0 > l2 * 1.5 and np.hypot(*(hole - A)) > l2:
             return None
         scale = 3.0 * self.EI / s0**2
+        # the clamp rotation R = [[c, -s], [s, c]] and the points as floats: the root search evaluates the
+        # equations ~20 times per update, where numpy's per-call overhead on 2-vectors was most of their cost
+        c, sn = float(R[0, 0]), float(R[1, 0])
+        a0, a1 = float(A[0]), float(A[1])
+        h0, h1 = float(hole[0]), float(hole[1])
+        evaluated = {}   # x.tobytes() -> (residuals, beam) of this update's evaluations
 
         def equations(x):
             # unknowns (theta_L, psi = atan n, s_H): the closed-form solve_cantilever (no inner root search, ~7x
             # cheaper than parametrising by the load); P follows from eq. A9.  psi, not n: a load along the wire
             # (a blocked tip pushing back) has |n| in the thousands, which the root search cannot scale
+            key = x.tobytes()
+            if key in evaluated:
+                return evaluated[key]
             th, n, s_h = float(x[0]), math.tan(float(x[1])), float(x[2])
-            if not 0.0 < s_h or not abs(th) < math.pi or not abs(float(x[1])) < 0.5 * math.pi:
-                return None, None
-            try:
-                beam = solve_cantilever(s_h, self.EI, th, n)
-            except (ValueError, ArithmeticError):
-                return None, None
-            tip = A + R @ beam.tip
-            f = R @ (beam.P * np.array([-n, 1.0]))
-            tang = R @ np.array([math.cos(th), math.sin(th)])
-            f_axial = -sc.vessel_friction * v * max(l2 - s_h, 0.0) - self.blockage_load(l2 - s_h)
-            return np.array([*((tip - hole) / s0), (f @ tang - f_axial) / scale]), beam
+            out = None, None
+            if 0.0 < s_h and abs(th) < math.pi and abs(float(x[1])) < 0.5 * math.pi:
+                try:
+                    beam = solve_cantilever(s_h, self.EI, th, n)
+                except (ValueError, ArithmeticError):
+                    beam = None
+                if beam is not None:
+                    ta, tb = beam.tip.tolist()
+                    fa, fb = beam.P * -n, beam.P * 1.0   # the load P (-n, 1), clamp frame, then frame O
+                    f0, f1 = c * fa - sn * fb, sn * fa + c * fb
+                    ca, cb = math.cos(th), math.sin(th)   # the tip tangent, clamp frame, then frame O
+                    t0, t1 = c * ca - sn * cb, sn * ca + c * cb
+                    f_axial = -sc.vessel_friction * v * max(l2 - s_h, 0.0) - self.blockage_load(l2 - s_h)
+                    out = np.array([(a0 + (c * ta - sn * tb) - h0) / s0, (a1 + (sn * ta + c * tb) - h1) / s0,
+                                    (f0 * t0 + f1 * t1 - f_axial) / scale]), beam
+            evaluated[key] = out
+            return out
 
         def fun(x):
             r, _ = equations(x)
