@@ -358,6 +358,7 @@ class MicroscopeRenderer:
         cal = self.calibration
         shape = (self.height, self.width)
         alpha = np.zeros(shape, np.float32)
+        alpha_flat = alpha.reshape(-1)   # a view
         touched, keys = [], []
 
         def add(points_m, diameter, flat_start=True, flat_end=True):
@@ -368,16 +369,14 @@ class MicroscopeRenderer:
             key = (pts.shape, pts.tobytes(), radius, flat_start, flat_end)
             slot = len(keys)
             keys.append(key)
-            if slot < len(self._shape_cache) and self._shape_cache[slot][0] == key:
-                r, c, a, _ = self._shape_cache[slot][1]
-            else:
+            if not (slot < len(self._shape_cache) and self._shape_cache[slot][0] == key):
                 r, c, a = thick_polyline_coverage(pts, radius, shape, flat_start, flat_end)
-                a = a.astype(np.float32)
                 del self._shape_cache[slot:]
-                self._shape_cache.append((key, (r, c, a, _row_extents(r, c, shape))))
-            if r.size:  # (r, c) are unique within one shape
-                alpha[r, c] = np.maximum(alpha[r, c], a)
-                touched.append(self._shape_cache[slot][1][3])
+                self._shape_cache.append((key, (r * shape[1] + c, a.astype(np.float32), _row_extents(r, c, shape))))
+            flat, a, extents = self._shape_cache[slot][1]
+            if flat.size:  # the pixels are unique within one shape; the first shape is drawn on zeros
+                alpha_flat[flat] = np.maximum(alpha_flat[flat], a) if touched else a
+                touched.append(extents)
 
         # support tube (from far outside the picture to its end face at O)
         end = _finite_vec(scene.support_tube_end, "scene.support_tube_end")
@@ -501,13 +500,18 @@ class MicroscopeRenderer:
             first[rows] = np.minimum(first[rows], lo)
             last[rows] = np.maximum(last[rows], hi)
         if reach:  # a touched pixel changes the rows within reach of its own
-            win = 2 * reach + 1
-            first = np.lib.stride_tricks.sliding_window_view(np.pad(first, reach, constant_values=w), win).min(1)
-            last = np.lib.stride_tricks.sliding_window_view(np.pad(last, reach, constant_values=-1), win).max(1)
+            lo, hi = first.copy(), last.copy()
+            for k in range(1, min(reach, h - 1) + 1):
+                np.minimum(lo[:-k], first[k:], out=lo[:-k])
+                np.minimum(lo[k:], first[:-k], out=lo[k:])
+                np.maximum(hi[:-k], last[k:], out=hi[:-k])
+                np.maximum(hi[k:], last[:-k], out=hi[k:])
+            first, last = lo, hi
         nb = -(-h // BAND_ROWS)
-        pad = nb * BAND_ROWS - h
-        lo = np.pad(first, (0, pad), constant_values=w).reshape(nb, BAND_ROWS)
-        hi = np.pad(last, (0, pad), constant_values=-1).reshape(nb, BAND_ROWS)
+        lo = np.full(nb * BAND_ROWS, w, np.int64)
+        hi = np.full(nb * BAND_ROWS, -1, np.int64)
+        lo[:h], hi[:h] = first, last
+        lo, hi = lo.reshape(nb, BAND_ROWS), hi.reshape(nb, BAND_ROWS)
         dirty = hi >= 0
         top = dirty.argmax(1)
         bottom = BAND_ROWS - dirty[:, ::-1].argmax(1)
