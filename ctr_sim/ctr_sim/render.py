@@ -301,6 +301,8 @@ class MicroscopeRenderer:
         self.tissue_texture = float(tissue_texture)
         self.frame_index = 0
         self._ahead = None   # (frame, background, noise, base image) made ahead by prepare_noise
+        self._lit_of = self._lit = None   # the background the lit image was made of, and that image
+        self._clean_of = self._clean = None   # the same for the noise-free mono8 image without instruments
         self._shape_cache = []   # per instrument shape of the last frame: (its pixel geometry, its coverage)
         self._build_static()
 
@@ -456,7 +458,7 @@ class MicroscopeRenderer:
         instruments, GaussianBlur(background) * gain [grey levels] before noise and rounding (cached with the
         background: the camera and the tissue are fixed to the world)."""
         bg = self._background(scene)
-        if getattr(self, "_lit_of", None) is not bg:
+        if self._lit_of is not bg:
             sigma = float(self.defects.blur_sigma_px)
             blurred = cv2.GaussianBlur(bg, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE) if sigma > 0 else bg
             self._lit_of, self._lit = bg, blurred * self._gain
@@ -485,7 +487,7 @@ class MicroscopeRenderer:
         after publishing a frame, for the next one: the full-frame work is then off the path from exposure to
         image).  The image is the same either way."""
         self._ahead = None
-        if self.defects.noise_std > 0 and int(frame) >= 0 and getattr(self, "_lit_of", None) is not None:
+        if self.defects.noise_std > 0 and int(frame) >= 0 and self._lit_of is not None:
             noise = self._noise_for(int(frame))
             self._ahead = (int(frame), self._lit_of, noise, self._base_image(self._lit, noise))
 
@@ -531,7 +533,8 @@ class MicroscopeRenderer:
         each dirty band is composited and blurred over a window one radius wider on every side that the frame
         does not end (a window ending at the frame's edge replicates the same edge pixels as the full frame),
         and its core replaces the cached image's: pixel for pixel the arithmetic of the full-frame formula
-        (module docstring)."""
+        (module docstring), so the image is the same.  (OpenCV's float32 Gaussian kernel has
+        cvRound(8 sigma + 1) | 1 taps, a radius of at most 4 sigma + 1.25 px.)"""
         if frame is None:
             frame = self.frame_index
             self.frame_index += 1
@@ -541,7 +544,7 @@ class MicroscopeRenderer:
         alpha, touched = self._instrument_coverage(scene)
         bg, lit = self._static_frame(scene)
         d = self.defects
-        ahead, self._ahead = getattr(self, "_ahead", None), None
+        ahead, self._ahead = self._ahead, None
         noise = None
         if d.noise_std > 0 and ahead is not None and ahead[0] == frame and ahead[1] is bg:
             noise, img = ahead[2], ahead[3]
@@ -549,7 +552,7 @@ class MicroscopeRenderer:
             noise = self._noise_for(frame)
             img = self._base_image(lit, noise)
         else:
-            if getattr(self, "_clean_of", None) is not bg:
+            if self._clean_of is not bg:
                 self._clean_of, self._clean = bg, self._base_image(lit, None)
             img = self._clean.copy()
         sigma = float(d.blur_sigma_px)
