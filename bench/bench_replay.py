@@ -22,9 +22,10 @@ FIXTURES = ROOT / "tests" / "fixtures"
 def naive_play(node, path) -> np.ndarray:
     """Reference: read, decompress and publish in one loop (no read-ahead)."""
     from ctr_common import bag
+    from ctr_common.msg_yaml import import_interface
 
     bi = bag.info(path)
-    pubs = {t: node.create_publisher(bag._msg_class(typ), t + "_naive", 10) for t, (typ, _) in bi.topics.items()}
+    pubs = {t: node.create_publisher(import_interface(typ), t + "_naive", 10) for t, (typ, _) in bi.topics.items()}
     errors = []
     wall0 = time.perf_counter()
     for topic, _typ, t_ns, raw in bag.read_messages(path):
@@ -54,14 +55,15 @@ def main() -> int:
         return 1
     # a subscriber process for every topic (so that publishing really sends)
     sub_code = ("import sys; from rclpy.node import Node; from rclpy.qos import qos_profile_sensor_data as be\n"
-                "from ctr_common import bag; from ctr_common.node_util import run\n"
+                "from ctr_common import bag; from ctr_common.msg_yaml import import_interface; "
+                "from ctr_common.node_util import run\n"
                 "class Sink(Node):\n"
                 "    def __init__(self):\n"
                 "        super().__init__('bench_replay_sink'); self.subs = []\n"
                 "        for p in sys.argv[1:]:\n"
                 "            for t, (typ, _) in bag.info(p).topics.items():\n"
-                "                self.subs.append(self.create_subscription(bag._msg_class(typ), t, lambda m: None, be,"
-                " raw=True))\n"
+                "                self.subs.append(self.create_subscription(import_interface(typ), t, lambda m: None,"
+                " be, raw=True))\n"
                 "run(Sink)\n")
     sink = subprocess.Popen([sys.executable, "-c", sub_code, *map(str, sessions)], env=ros_environment())
     init_rclpy()

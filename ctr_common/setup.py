@@ -35,6 +35,8 @@ setup(
         "console_scripts": [
             "topic = ctr_common.topic_tool:main",
             "bag = ctr_common.bag:main",
+            "service = ctr_common.service_tool:main",
+            "param = ctr_common.param_tool:main",
         ],
     },
 )

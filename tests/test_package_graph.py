@@ -56,7 +56,10 @@ ROS_SIDE_MODULES = {
     "ctr_common.node_util": "the rclpy helpers every node shares (init, QoS, parameters, diagnostics, run)",
     "ctr_common.bag": "the recorder (Recorder, `bag record`) is a node subscribing to the suite's topics",
     "ctr_common.testing": "the in-process rclpy test context and node processes of the tests",
-    "ctr_common.topic_tool": "the `topic` command (list, echo, hz) runs a node",
+    "ctr_common.cli": "the command-line tools' shell: rclpy without its signal handlers, one node, the graph",
+    "ctr_common.topic_tool": "the `topic` command (list, echo, hz, pub) runs a node",
+    "ctr_common.service_tool": "the `service` command (list, call) runs a node",
+    "ctr_common.param_tool": "the `param` command (list, get, set) calls a node's parameter services",
     "ctr_sim.bringup": "starts the suite and waits for its nodes through a node of its own",
     "ctr_sim.demo": "drives the demo procedure and records it from a node",
 }

@@ -235,24 +235,6 @@ class BagWriter:
                 self._w.close()
 
 
-def _qos_for(node, topic: str, depth: int = 100, best_effort: bool = False):
-    """Subscribe with what the publishers offer: best effort if any is (or if ``best_effort``: a best-effort
-    reader matches a reliable writer too), transient local if all are; KEEP_LAST ``depth``."""
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-    infos = node.get_publishers_info_by_topic(topic)
-    best_effort = best_effort or any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
-    latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-    return QoSProfile(depth=depth,
-                      reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-
-
-def _msg_class(type_name: str):
-    import importlib
-
-    pkg, kind, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
 class Recorder:
@@ -325,7 +307,8 @@ class Recorder:
 
     def poll(self) -> None:
         """Subscribe to newly seen topics that match the selection."""
-        from ctr_common.node_util import PolledSubscription
+        from ctr_common.msg_yaml import import_interface
+        from ctr_common.node_util import PolledSubscription, qos_of_publishers
 
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.subs or not types or topic in ("/rosout", "/parameter_events"):
@@ -338,8 +321,8 @@ class Recorder:
             if self.exclude and self.exclude.search(topic):
                 continue
             try:
-                cls = _msg_class(types[0])
-            except (ImportError, AttributeError, ValueError):
+                cls = import_interface(types[0])
+            except ValueError:          # a type whose Python module is not installed here
                 continue
             if topic not in self._declared:     # in the bag from the first sight, with or without messages
                 self.writer.add_topic(topic, types[0])
@@ -350,8 +333,8 @@ class Recorder:
                 # node subscribed before the microscope node published); a later poll subscribes
                 continue
             sub = PolledSubscription(self.node, cls, topic,
-                                     _qos_for(self.node, topic, self.depths.get(topic, self.depth),
-                                              topic in self.best_effort), raw=True)
+                                     qos_of_publishers(self.node, topic, self.depths.get(topic, self.depth),
+                                                       topic in self.best_effort), raw=True)
             with self._lock:
                 self.subs[topic] = sub
 
@@ -593,6 +576,7 @@ def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_o
     """
     from rosgraph_msgs.msg import Clock
 
+    from ctr_common.msg_yaml import import_interface
     from ctr_common.node_util import DEFAULT_QOS, IMAGE_QOS, LATCHED_QOS
 
     if not (rate > 0 and np.isfinite(rate)):
@@ -607,7 +591,7 @@ def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_o
         qos = IMAGE_QOS if typ == "sensor_msgs/msg/Image" else (
             LATCHED_QOS if t.rstrip("/").endswith(("estop", "controller/state")) else DEFAULT_QOS)
         try:
-            cls = _msg_class(typ)
+            cls = import_interface(typ)
         except (ImportError, AttributeError, ValueError) as exc:
             raise BagError(f"{path}: topic {t} has type {typ}, which this environment does not know ({exc}); "
                            f"leave it out with --topics") from exc

@@ -33,6 +33,18 @@ DEFAULT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=
                          durability=DurabilityPolicy.VOLATILE)
 
 
+def qos_of_publishers(node: Node, topic: str, depth: int = 100, best_effort: bool = False) -> QoSProfile:
+    """A reader QoS that matches what the publishers of ``topic`` offer (the recorder's and `topic echo`'s): best
+    effort if any is (or if ``best_effort``: a best-effort reader matches a reliable writer too), transient
+    local if all are (a latched topic's last message arrives); KEEP_LAST ``depth``."""
+    infos = node.get_publishers_info_by_topic(topic)
+    best_effort = best_effort or any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
+    latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+    return QoSProfile(depth=depth,
+                      reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
 def now_seconds(node: Node) -> float:
     """The node's clock (ROS time) in seconds."""
     return node.get_clock().now().nanoseconds * 1e-9
