@@ -88,6 +88,9 @@ def test_service_call(driver):
     r = tool("service", "call", "driver/get_parameters", "rcl_interfaces/srv/GetParameters", "{nams: [x]}")
     assert_clean(r, 1)
     assert "has no field 'nams'" in r.stderr and len(r.stderr.splitlines()) == 1
+    r = tool("service", "call", "driver/get_parameters", "rcl_interfaces/srv/ListParameters")
+    assert_clean(r, 1)
+    assert "has type rcl_interfaces/srv/GetParameters, not rcl_interfaces/srv/ListParameters" in r.stderr
 
 
 def _lines_of(popen) -> list[str]:

@@ -25,6 +25,10 @@ class ToolError(Exception):
     """A user error or a condition the user must fix (no such node, no service within the timeout...)."""
 
 
+class WaitTimeout(ToolError):
+    """What a tool waited for did not happen in time (ToolSession.spin_until)."""
+
+
 class Interrupted(Exception):
     """SIGINT or SIGTERM arrived before the verb did its job; exit code 128 + signal."""
 
@@ -165,13 +169,13 @@ class ToolSession:
         self.executor.spin_once(timeout_sec=timeout_s)
 
     def spin_until(self, done: Callable[[], bool], timeout_s: float | None, what: str) -> None:
-        """Spin until done(); ToolError('no <what> within <timeout> s') at the timeout (None: no timeout),
+        """Spin until done(); WaitTimeout('no <what> within <timeout> s') at the timeout (None: no timeout),
         Interrupted at a stop signal."""
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while not done():
             self.stop.check()
             if deadline is not None and time.monotonic() > deadline:
-                raise ToolError(f"no {what} within {timeout_s:g} s")
+                raise WaitTimeout(f"no {what} within {timeout_s:g} s")
             self.spin(0.05)
 
     def close(self) -> None:
@@ -183,7 +187,8 @@ class ToolSession:
 
 def run_tool(prog: str, body: Callable[[], int]) -> int:
     """Run a tool's body and turn its endings into exit codes: its own code; 128 + signal when Interrupted (or
-    a Ctrl-C before the stop flag was installed); 1 with one line on stderr for a ToolError or ValueError."""
+    a Ctrl-C before the stop flag was installed); 1 with one line on stderr for a ToolError or ValueError; 0
+    when the reader of its output went away (a closed pipe)."""
     try:
         return body()
     except Interrupted as exc:
@@ -193,6 +198,11 @@ def run_tool(prog: str, body: Callable[[], int]) -> int:
     except (ToolError, ValueError) as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
+    except BrokenPipeError:          # `topic echo x | head`: the reader has gone, which ends the tool
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())   # no second error at interpreter exit
+        return 0
 
 
 def split_ros_args(argv: list[str]) -> tuple[list[str], list[str]]:

@@ -82,7 +82,11 @@ def parse_yaml_mapping(text: str, what: str = "values") -> dict:
     try:
         v = yaml.safe_load(text) if text and text.strip() else {}
     except yaml.YAMLError as exc:
-        raise ValueError(f"{what}: not valid YAML: {exc}".replace("\n", " ")) from exc
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at column {mark.column + 1}" if mark is not None and mark.line == 0 else (
+            f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else "")
+        raise ValueError(f"{what}: not valid YAML ({getattr(exc, 'problem', None) or exc}{where}): "
+                         f"{text!r}") from exc
     if v is None:
         v = {}
     if not isinstance(v, Mapping):

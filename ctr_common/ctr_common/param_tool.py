@@ -14,9 +14,9 @@ import argparse
 import sys
 
 from ctr_common.cli import ToolError, ToolSession, full_name, run_tool, split_ros_args
-from ctr_common.service_tool import NoServer, call
 from ctr_common.msg_yaml import (NOT_SET, coerce_parameter, describe_parameter_value, fill_parameter_value,
                                  parameter_from_text, parameter_value_plain)
+from ctr_common.service_tool import NoServer, call
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ctr_common.cli import (ToolError, ToolSession, add_list_verb, full_name, print_list, run_tool,
+from ctr_common.cli import (ToolError, ToolSession, WaitTimeout, add_list_verb, full_name, print_list, run_tool,
                             split_ros_args)
 from ctr_common.msg_yaml import import_interface, message_from_yaml, to_plain, to_yaml
 
@@ -33,14 +33,19 @@ class NoServer(ToolError):
 
 
 def wait_for_server(s: ToolSession, client, name: str, type_name: str, timeout: float) -> None:
-    """Spin until ``client``'s service is ready; ToolError naming what the graph offers instead at the timeout
-    (the same name with another type, or the services there are)."""
+    """Spin until ``client``'s service is ready.  ToolError as soon as the graph shows the name with another
+    type (such a client never matches; the graph lists the client's own type too), NoServer at the timeout."""
+    def ready() -> bool:
+        if client.service_is_ready():
+            return True
+        others = [t for t in dict(s.node.get_service_names_and_types()).get(name, []) if t != type_name]
+        if others:
+            raise ToolError(f"service '{name}' has type {', '.join(others)}, not {type_name}")
+        return False
+
     try:
-        s.spin_until(client.service_is_ready, timeout, f"service '{name}'")
-    except ToolError:
-        seen = dict((n, t) for n, t in s.node.get_service_names_and_types())
-        if name in seen and type_name not in seen[name]:
-            raise ToolError(f"service '{name}' has type {', '.join(seen[name])}, not {type_name}") from None
+        s.spin_until(ready, timeout, f"service '{name}'")
+    except WaitTimeout:
         raise NoServer(f"no service '{name}' within {timeout:g} s (service list shows the services)") from None
 
 

@@ -1,6 +1,6 @@
 """`topic`: list, echo, measure and publish topics, with ros2cli's argument shapes (the environment has no ros2cli).
 
-    ctr-run ctr_common topic list [-t] [--wait 3]
+    ctr-run ctr_common topic list [-t] [--spin-time 3.5]
     ctr-run ctr_common topic echo measured_js [--once] [--count N] [--truncate-length 128] [--no-arr]
     ctr-run ctr_common topic hz measured_js [--window 2]
     ctr-run ctr_common topic pub [--once | -1] [-r RATE] [-t TIMES] estop std_msgs/msg/Bool '{data: true}'
@@ -17,7 +17,8 @@ import time
 
 import numpy as np
 
-from ctr_common.cli import ToolError, ToolSession, add_list_verb, print_list, run_tool, split_ros_args
+from ctr_common.cli import (ToolError, ToolSession, WaitTimeout, add_list_verb, print_list, run_tool,
+                            split_ros_args)
 from ctr_common.msg_yaml import import_interface, message_from_yaml, to_plain, to_yaml
 
 
@@ -73,41 +74,61 @@ def _resolve_type(s: ToolSession, topic: str, timeout: float) -> str:
 
     try:
         s.spin_until(seen, timeout, f"publisher of '{full}'")
-    except ToolError:
+    except WaitTimeout:
         raise ToolError(f"no publisher of '{full}' seen within {timeout:g} s (topic list shows the topics)") from None
     return found[0]
 
 
-def _subscribe(s: ToolSession, a) -> int:
+def _echo(s: ToolSession, a) -> int:
     from ctr_common.node_util import qos_of_publishers
 
     cls = import_interface(_resolve_type(s, a.topic, a.wait))
-    limit = 1 if getattr(a, "once", False) else a.count
-    stamps: list[float] = []
+    limit = 1 if a.once else a.count
     n = 0
-    truncate = (a.truncate_length or None) if a.verb == "echo" else None
 
     def on_msg(m):
         nonlocal n
         n += 1
-        if a.verb == "echo":
-            print(to_yaml(m, truncate, a.no_arr), "---", sep="\n", flush=True)
-        else:
-            stamps.append(time.monotonic())
+        print(to_yaml(m, a.truncate_length or None, a.no_arr), "---", sep="\n", flush=True)
 
     s.node.create_subscription(cls, a.topic, on_msg, qos_of_publishers(s.node, a.topic, 100, a.best_effort))
-    last_report = time.monotonic()
     while not (limit and n >= limit):
         if s.stop:
             if limit:
                 s.stop.check()   # stopped before the N messages asked for
             return 0
         s.spin(0.05)
-        if a.verb == "hz" and time.monotonic() - last_report >= a.window:
-            last_report = time.monotonic()
-            print(rate_line(stamps), flush=True)
-            stamps = stamps[-1:]
     return 0
+
+
+def _hz(s: ToolSession, a) -> int:
+    """The rate from rmw's reception times, the messages taken raw in batches (a PolledSubscription): an
+    executor callback per message could not keep up with a 1 kHz topic, and its own lag would be measured."""
+    from ctr_common.node_util import PolledSubscription, qos_of_publishers
+
+    cls = import_interface(_resolve_type(s, a.topic, a.wait))
+    sub = PolledSubscription(s.node, cls, s.node.resolve_topic_name(a.topic),
+                             qos_of_publishers(s.node, a.topic, 5000, a.best_effort), raw=True)
+    stamps: list[float] = []
+    n = 0
+    last_report = time.monotonic()
+    try:
+        while not (a.count and n >= a.count):
+            if s.stop:
+                if a.count:
+                    s.stop.check()
+                return 0
+            sub.wait(0.05)
+            got = [t * 1e-9 for _, t in sub.take_all(limit=100000, stamped=True)]
+            n += len(got)
+            stamps += got
+            if time.monotonic() - last_report >= a.window:
+                last_report = time.monotonic()
+                print(rate_line(stamps), flush=True)
+                stamps = stamps[-1:]
+        return 0
+    finally:
+        sub.close()
 
 
 def _pub(s: ToolSession, a, cls) -> int:
@@ -169,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
                 return print_list(s, s.node.get_topic_names_and_types, a)
             if a.verb == "pub":
                 return _pub(s, a, cls)
-            return _subscribe(s, a)
+            return _echo(s, a) if a.verb == "echo" else _hz(s, a)
         finally:
             s.close()
 
