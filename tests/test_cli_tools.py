@@ -131,6 +131,20 @@ def test_a_signal_ends_a_running_verb_cleanly(driver, args, running, sig):
     assert p.returncode == 0, (p.returncode, err)
 
 
+def test_hz_measures_the_rate_pub_publishes_at(driver):
+    """`topic pub -r 20` against `topic hz`: the rate hz reports is the one pub was asked for."""
+    pub, _ = _start_tool("topic", "pub", "-r", "20", "cli_rate", "std_msgs/msg/String", "{data: tick}")
+    hz, lines = _start_tool("topic", "hz", "cli_rate", "--window", "1")
+    try:
+        _wait_for(lambda: sum(x.startswith("rate ") and "(n=" in x for x in lines) >= 3, 20.0, "three hz reports")
+    finally:
+        for p in (hz, pub):
+            p.send_signal(signal.SIGINT)
+            p.communicate(timeout=10)
+    rate = float([x for x in lines if x.startswith("rate ")][-1].split()[1])   # a full window's
+    assert 18.0 < rate < 22.0, lines
+
+
 def test_a_signal_before_the_job_is_done_exits_128_plus_signal(driver):
     """echo --once of a topic nobody publishes (estop: the driver only subscribes) waits; SIGTERM ends it with
     143, the shell's code for 'stopped by SIGTERM', so a script can tell that it got no message."""

@@ -197,7 +197,7 @@ def to_plain(msg, truncate: int | None = None, no_arrays: bool = False):
         return {k: to_plain(getattr(msg, k), truncate, no_arrays) for k in msg.get_fields_and_field_types()}
     if isinstance(msg, bytes) and len(msg) == 1:
         return msg[0]
-    if isinstance(msg, (bytes, bytearray, list, tuple)) or hasattr(msg, "tolist") and getattr(msg, "ndim", 0):
+    if isinstance(msg, (bytes, bytearray, list, tuple)) or (hasattr(msg, "tolist") and getattr(msg, "ndim", 0)):
         items = list(msg)
         if no_arrays:
             return f"<sequence: {len(items)} items>"
@@ -212,9 +212,10 @@ def to_plain(msg, truncate: int | None = None, no_arrays: bool = False):
 
 
 def to_yaml(msg, truncate: int | None = 128, no_arrays: bool = False) -> str:
-    """A message as block YAML (ros2cli echo's form), lists truncated as to_plain does."""
+    """A message as block YAML (ros2cli echo's form), lists truncated as to_plain does; a string stays on one
+    line, however long (for grep)."""
     return yaml.safe_dump(to_plain(msg, truncate, no_arrays), sort_keys=False, default_flow_style=False,
-                          allow_unicode=True, width=120).rstrip("\n")
+                          allow_unicode=True, width=2 ** 31 - 1).rstrip("\n")
 
 
 # --------------------------------------------------------------------------------------------- parameters

@@ -141,8 +141,9 @@ def _pub(s: ToolSession, a, cls) -> int:
         return message_from_yaml(cls, a.values, now_ns=lambda: clock.now().nanoseconds)
 
     # reliable and transient local offer at least what any subscriber can ask for, so every reader matches
-    # (a volatile writer does not match the transient-local readers of estop and controller/state)
-    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    # (a volatile writer does not match the transient-local readers of estop and controller/state); keep last 1:
+    # a reader that joins late gets the last message, as from a latched topic, not a burst of old ones
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     pub = s.node.create_publisher(cls, a.topic, qos)
     times = 1 if a.once else a.times
     wait_n = a.wait_matching_subscriptions if a.wait_matching_subscriptions is not None else (1 if times else 0)
