@@ -49,6 +49,21 @@ def assert_clean(r, code=0):
     assert r.returncode == code, (r.returncode, r.stdout, r.stderr)
 
 
+@pytest.mark.parametrize("args, message", [
+    (("topic", "pub", "-1", "estop", "std_msgs/msg/Bool", "{data: 1}"), "field 'data' is a boolean"),
+    (("topic", "pub", "-1", "estop", "std_msgs/msg/Bool", "{data: true"), "not valid YAML"),
+    (("topic", "pub", "-1", "estop", "std_msgs/msg/Nope"), "unknown msg type 'std_msgs/msg/Nope'"),
+    (("topic", "pub", "-1", "bad name", "std_msgs/msg/Bool"), "Invalid topic name"),
+    (("service", "call", "x", "ctr_msgs/srv/SetMode", "{mode: 256}"), r"'mode' (uint8) must be in [0, 255]"),
+    (("param", "set", "driver", "x", "[1, a]"), "a parameter array holds one type"),
+    (("topic", "echo", "x", "--ros-args", "-r"), "failed to initialize rcl"),
+], ids=["wrong-type", "bad-yaml", "unknown-type", "bad-name", "out-of-range", "mixed-array", "bad-ros-args"])
+def test_a_user_error_is_one_line_and_exit_code_1(args, message):
+    r = tool(*args)
+    assert_clean(r, 1)
+    assert message in r.stderr and r.stderr.strip().splitlines()[-1].startswith(f"{args[0]}: error: "), r.stderr
+
+
 def test_topic_list_waits_for_discovery(driver):
     """A fresh process (no daemon): the driver's topics are there on the first try."""
     r = tool("topic", "list")

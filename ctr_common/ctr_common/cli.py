@@ -187,10 +187,19 @@ class ToolSession:
 
 def run_tool(prog: str, body: Callable[[], int]) -> int:
     """Run a tool's body and turn its endings into exit codes: its own code; 128 + signal when Interrupted (or
-    a Ctrl-C before the stop flag was installed); 1 with one line on stderr for a ToolError or ValueError; 0
-    when the reader of its output went away (a closed pipe)."""
+    a Ctrl-C before the stop flag was installed); 1 with one line on stderr for a ToolError, a ValueError, a
+    name rcl refuses or ROS arguments it cannot parse; 0 when the reader of its output went away (a closed
+    pipe)."""
+    from rclpy._rclpy_pybind11 import RCLError
+    from rclpy.exceptions import NameValidationException
+
     try:
         return body()
+    except (NameValidationException, RCLError) as exc:
+        # a name rcl cannot take ('bad name') or ROS arguments it cannot parse: the user's to fix
+        text = " ".join(str(exc).split()).split(", at /")[0].rstrip(" ^")
+        print(f"{prog}: error: {text}", file=sys.stderr)
+        return EXIT_ERROR
     except Interrupted as exc:
         return 128 + exc.signum
     except KeyboardInterrupt:

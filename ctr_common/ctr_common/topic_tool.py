@@ -164,7 +164,7 @@ def _pub(s: ToolSession, a, cls) -> int:
             pub.publish(m)
             sent += 1
             print(f"publishing #{sent}: {to_plain(m, truncate=16)}", flush=True)
-            next_t += period
+            next_t = max(next_t + period, time.monotonic())   # after a stall: on, not a burst to catch up
             continue
         s.spin(min(0.05, max(0.0, next_t - time.monotonic())))
     pub.wait_for_all_acked(Duration(seconds=1.0))   # the reliable readers have it before the writer goes
