@@ -3,6 +3,7 @@ selects, the reason it states, the through-hole fit with vision's inserted lengt
 configuration's checks.  No ROS."""
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -139,3 +140,19 @@ def test_a_no_contact_verdict_carries_the_band_it_was_judged_in():
         + (length ** 2 / (2 * EI)) ** 2 / ns.tip_angle ** 2
     ratio = math.sqrt(w[1]) * math.sqrt(info)
     assert 0.75 <= ratio <= 1.25, ratio
+
+
+def test_force_node_yaml_states_every_pipeline_default_to_the_last_digit():
+    """config/force_node.yaml holds each of PARAMETERS' defaults exactly (value and type).  The suite starts the
+    node with suite.yaml only, so the node runs these defaults, while ctr_sim.closed_loop builds its pipeline from
+    this file: a rounded value here (0.0087266 for 0.5 deg) made the harness's estimates differ from the node's
+    (tests/test_pipeline_equivalence.py)."""
+    import yaml
+
+    from ctr_force.pipeline import PARAMETERS
+
+    path = Path(__file__).resolve().parents[1] / "config" / "force_node.yaml"
+    stated = yaml.safe_load(path.read_text())["force_node"]["ros__parameters"]
+    wrong = {k: (stated.get(k, "missing"), default) for k, (default, _) in PARAMETERS.items()
+             if k not in stated or stated[k] != default or type(stated[k]) is not type(default)}
+    assert not wrong, f"force_node.yaml vs the node's defaults: {wrong}"
