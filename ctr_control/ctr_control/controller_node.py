@@ -68,7 +68,7 @@ from ctr_common.node_util import (DEFAULT_QOS, LATCHED_QOS, SERVO_QOS, Diagnosti
 from ctr_common.rt import DropBridge, loop_rate, loop_values, pointer, publisher_values
 from ctr_common.validate import InputError, check_stamp, require_finite, require_frame, stamp_seconds
 from ctr_control import _core
-from ctr_control.core import CoreParams, CoreState, ModelKeeper
+from ctr_control.core import NODE_PARAMETERS, CoreState, ModelKeeper, node_core_params
 from ctr_control.laws import JOINT_NAMES
 from ctr_control.modes import Mode
 from ctr_control.supervisor import JointLimits
@@ -89,7 +89,8 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__("controller", **kwargs)
-        rate = declare(self, "rate_hz", 1000.0, "control loop rate [Hz] (seed 000 Sec. 6: 1 kHz)")
+        # the core's configuration: controller.yaml and these (core.node_core_params, which the harness runs too)
+        core_values = {name: declare(self, name, default, text) for name, (default, text) in NODE_PARAMETERS.items()}
         state_rate = declare(self, "state_rate_hz", 50.0, "controller/state publishing rate [Hz]")
         core_yaml = declare(self, "core_config", "", "controller.yaml of the core (''= the installed one) [path]")
         robot_yaml = declare(self, "robot_config", "", "robot.yaml (''= ctr_kinematics' installed one) [path]")
@@ -98,46 +99,20 @@ class ControllerNode(Node):
         self._use_jac_topic = declare(self, "use_jacobian_topic", True,
                                       "use kinematics/jacobian's J while fresh [bool]")
         self._jac_max_age = declare(self, "jacobian_max_age_s", 0.3, "kinematics/jacobian freshness [s]")
-        model_period = declare(self, "model_period_s", 0.0, "local model re-evaluation period [s] (and on each "
-                               "observation); 0 = controller.yaml's model_refresh_period")
-        backlash = declare(self, "backlash_m", [0.2e-3, 0.2e-3, 0.2e-3],
-                           "stage dead band per axis x, y, z [m] (calibrated; 0 disables the axis)")
-        force_limit = declare(self, "force_limit_n", 0.015, "tip-force limit in ORIENT/ADVANCE [N]")
-        idle_force = declare(self, "idle_force_limit_n", 0.05, "tip-force limit in IDLE (deliberate poke) [N]")
-        cmd_timeout = declare(self, "command_timeout_s", 0.09, "operator command older -> zero motion [s] (90 ms: "
-                              "zero motion within 100 ms of silence, delivery and a tick included)")
-        js_timeout = declare(self, "joint_state_timeout_s", 0.02, "measured_js older -> FAULT [s]")
-        free_orient = declare(self, "free_orient_gains", True, "use controller.yaml's free_orient gains in manual "
-                              "ORIENT with the wire free (ctr_control.laws.FreeOrientGains); false: base gains "
-                              "everywhere [bool]")
         self._max_future = declare(self, "max_future_s", 0.05, "inputs stamped further ahead are dropped [s]")
         self._max_age = declare(self, "max_input_age_s", 1.0,
                                 "observation/force/jacobian older on arrival are dropped [s]")
         rt = declare_realtime(self, 20, "the 1 kHz control thread; 0 = normal scheduling (then the loop shares the "
                               "CPU with every other node)")
-        if not (rate > 0 and state_rate > 0 and model_period >= 0):
-            raise ValueError("rate_hz and state_rate_hz must be > 0, model_period_s >= 0")
+        if not state_rate > 0:
+            raise ValueError("state_rate_hz must be > 0")
 
         from ctr_kinematics.stent_robot import StentRobot, default_robot_yaml
 
         robot_path = robot_yaml or str(default_robot_yaml())
         self.robot = StentRobot.from_yaml(robot_path, centerline_points=2)
-        params = CoreParams.from_yaml(core_yaml or _default_core_yaml())
-        params.period = 1.0 / rate
-        if len(backlash) != 3:
-            raise ValueError(f"backlash_m: need 3 values [m], got {list(backlash)}")
-        params.backlash.widths = tuple(float(x) for x in backlash)
-        params.backlash.__post_init__()
-        params.supervisor.force_limit = float(force_limit)
-        params.supervisor.idle_force_limit = float(idle_force)
-        params.supervisor.command_timeout = float(cmd_timeout)
-        params.supervisor.joint_state_timeout = float(js_timeout)
-        params.supervisor.__post_init__()
-        if not free_orient:
-            params.free_orient = None
+        params = node_core_params(core_yaml or _default_core_yaml(), core_values)
         self.params = params  # the core's configuration (CoreParams), as the node runs it
-        if model_period > 0:
-            params.model_refresh_period = float(model_period)
         self.models = ModelKeeper(params.model_refresh_period, params.angle_row_length)
         settings = _core.RtSettings()
         settings.period = params.period

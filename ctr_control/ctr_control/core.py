@@ -215,6 +215,51 @@ class CoreParams:
             supervisor=self.supervisor.compiled(), backlash=self.backlash.compiled())
 
 
+# name -> (default, description): the controller node's ROS parameters that change the core's configuration over
+# controller.yaml (node_core_params); the node declares them, ctr_sim.closed_loop reads suite.yaml's values of them
+NODE_PARAMETERS = {
+    "rate_hz": (1000.0, "control loop rate [Hz] (seed 000 Sec. 6: 1 kHz)"),
+    "model_period_s": (0.0, "local model re-evaluation period [s] (and on each observation); 0 = controller.yaml's "
+                            "model_refresh_period"),
+    "backlash_m": ([0.2e-3, 0.2e-3, 0.2e-3], "stage dead band per axis x, y, z [m] (calibrated; 0 disables the axis)"),
+    "force_limit_n": (0.015, "tip-force limit in ORIENT/ADVANCE [N]"),
+    "idle_force_limit_n": (0.05, "tip-force limit in IDLE (deliberate poke) [N]"),
+    "command_timeout_s": (0.09, "operator command older -> zero motion [s] (90 ms: zero motion within 100 ms of "
+                                "silence, delivery and a tick included)"),
+    "joint_state_timeout_s": (0.02, "measured_js older -> FAULT [s]"),
+    "free_orient_gains": (True, "use controller.yaml's free_orient gains in manual ORIENT with the wire free "
+                                "(ctr_control.laws.FreeOrientGains); false: base gains everywhere [bool]"),
+}
+
+
+def node_core_params(core_yaml, values) -> CoreParams:
+    """The CoreParams the controller node runs: controller.yaml at ``core_yaml`` with the node's parameters
+    ``values`` (NODE_PARAMETERS' names; a missing one takes its default) applied.  ValueError for an unknown name
+    or a bad value."""
+    unknown = set(values) - set(NODE_PARAMETERS)
+    if unknown:
+        raise ValueError(f"unknown controller node parameter(s) {sorted(unknown)}")
+    v = {k: values.get(k, d) for k, (d, _) in NODE_PARAMETERS.items()}
+    rate, model_period, backlash = float(v["rate_hz"]), float(v["model_period_s"]), list(v["backlash_m"])
+    if not (rate > 0 and model_period >= 0):
+        raise ValueError("rate_hz must be > 0, model_period_s >= 0")
+    if len(backlash) != 3:
+        raise ValueError(f"backlash_m: need 3 values [m], got {backlash}")
+    params = CoreParams.from_yaml(core_yaml)
+    params.period = 1.0 / rate
+    params.backlash.widths = tuple(float(x) for x in backlash)
+    params.backlash.__post_init__()
+    sup = params.supervisor
+    sup.force_limit, sup.idle_force_limit = float(v["force_limit_n"]), float(v["idle_force_limit_n"])
+    sup.command_timeout, sup.joint_state_timeout = float(v["command_timeout_s"]), float(v["joint_state_timeout_s"])
+    sup.__post_init__()
+    if not v["free_orient_gains"]:
+        params.free_orient = None
+    if model_period > 0:
+        params.model_refresh_period = model_period
+    return params
+
+
 @dataclass
 class CoreState:
     """What the core reports (ctr_msgs/ControllerState): mode, fault, message, tip_reference / tip_estimate

@@ -10,7 +10,9 @@ wrap, in one loop, so that the physics and the scripted procedure can be tuned a
       --> ctr_vision.pipeline.VisionPipeline --> observation, Jacobian (ctr_kinematics.stent_robot) and
           tip force (ctr_force.pipeline.ForcePipeline), all delivered to the controller ``latency`` later.
 The vision and force pipelines are the objects the vision and force nodes run, built from the same parameters
-(force_node.yaml under suite.yaml's ``ctr_force``; the vision node's load_in_vessel).
+(force_node.yaml under suite.yaml's ``ctr_force``; the vision node's load_in_vessel), and the controller core's
+parameters are the controller node's (controller.yaml with the node's parameters under suite.yaml's
+``ctr_controller``, ctr_control.core.node_core_params); tests/test_pipeline_equivalence.py holds them to it.
 
 Frames and times (docs/architecture.md).  W = the world/stage frame; the microscope is fixed to W.  Frame O = W
 translated by the TRUE (carriage) stage position; measured_js reports the ENCODER (motor-side) positions, which differ
@@ -20,9 +22,10 @@ from the carriage by up to the 0.2 mm backlash (seed 000 Sec. 6.1).  Exactly as 
   calibration origin at the true stage position;
 * the segmenter's Calibration places O from the ENCODER stage position at the image stamp, so the observation's
   tip is in the encoder's frame O, and tip + encoder stage = the camera's measurement of the tip in W.  The
-  controller (``observation_moves_with_stage`` false, controller.yaml) takes vision tips camera-fixed in its frame
-  W0 = W, so the harness passes tip_O + encoder stage AT THE STAMP (adding the stage at the delivery tick instead
-  would add the stage motion during the latency, up to 0.5 mm/s x 30 ms = 15 um);
+  controller gets the observation in frame O as the controller node does (``observation_moves_with_stage`` true,
+  controller.yaml) and adds the encoder stage AT THE STAMP from its joint history (adding the stage at the delivery
+  tick instead would add the stage motion during the latency, up to 0.5 mm/s x 30 ms = 15 um); the image's stamp
+  is a tick's, so that is the encoder reading the frame was placed with, to the last bit;
 * the Jacobian is computed at the observed state as the Jacobian node does: ``StentRobot.pose_from_observation``
   (frozen_shape, seed 000 eq. 20 corrected) with the encoder joints at the stamp; its linearisation point is the
   model's forward kinematics at those joints (the prediction the controller's complementary filter corrects);
@@ -53,8 +56,8 @@ import numpy as np
 import yaml
 
 from ctr_common.inputs import Observation as SeenWire
-from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, ForceInput, JacobianInput,
-                              Observation)
+from ctr_control.core import (NODE_PARAMETERS as CONTROLLER_NODE_PARAMETERS, ControllerCore, ControllerInputs,
+                              ForceInput, JacobianInput, Observation, node_core_params)
 from ctr_control.laws import JOINT_NAMES, SEED_COMPENSATION
 from ctr_control.modes import Mode
 from ctr_control.supervisor import JointLimits
@@ -173,7 +176,8 @@ class ClosedLoopParams:
     initial_joints: Mapping[str, float] | None = None
     vessel_direction: object = None
     controller_yaml: str = CONTROLLER_YAML
-    controller_overrides: Mapping | None = None  # CoreParams field -> value, applied after controller.yaml
+    controller_overrides: Mapping | None = None  # CoreParams field -> value, applied after controller.yaml and the
+    #                                              controller node's parameters (controller_node_parameters)
     teleop_yaml: str = TELEOP_YAML
     driver_yaml: str = DRIVER_YAML
     microscope_yaml: str = MICROSCOPE_YAML
@@ -321,7 +325,7 @@ class ClosedLoop:
                 raise ValueError(f"initial_joints: unknown joint {k!r}")
             q0[k] = float(v)
         self.driver = StageDriverModel(axes, command_timeout=timeout, initial_positions=q0)
-        cp = CoreParams.from_yaml(p.controller_yaml)
+        cp = node_core_params(p.controller_yaml, controller_node_parameters())
         cp.correction_enabled = bool(p.correction)
         comp = p.compensation
         if isinstance(comp, str):
@@ -330,7 +334,6 @@ class ClosedLoop:
                 raise ValueError(f"compensation: unknown preset {comp!r} (identity, seed_eq28)")
             comp = presets[comp]
         cp.compensation = None if comp is None else np.asarray(comp, dtype=float)
-        cp.observation_moves_with_stage = False  # the harness passes camera-fixed (W0) tips, see module doc
         if not p.backlash and hasattr(cp, "backlash"):  # the controller knows its stage: no play to take up
             cp.backlash = dataclasses.replace(cp.backlash, widths=(0.0, 0.0, 0.0))
         for key, value in (p.controller_overrides or {}).items():
@@ -544,10 +547,10 @@ class ClosedLoop:
                                                       math.nan, np.full(2, np.nan), np.full((2, 2), np.nan), False,
                                                       **truth))
             return due, Observation(np.full(3, np.nan), math.nan, stamp, valid=False), None, None
-        stage = q_enc[:3]
-        tip_w0 = np.array([ob["tip"][0] + stage[0], ob["tip"][1] + stage[1], stage[2]])
-        exit_w0 = np.array([ob["exit"][0] + stage[0], ob["exit"][1] + stage[1], stage[2]])
-        obs = Observation(tip_w0, ob["tip_angle"], stamp, True, exit_w0, ob["exit_angle"])
+        # frame O, as vision publishes it: the core places it with the encoders at the stamp (module docstring)
+        obs = Observation(np.array([ob["tip"][0], ob["tip"][1], 0.0]), ob["tip_angle"], stamp, True,
+                          np.array([ob["exit"][0], ob["exit"][1], 0.0]), ob["exit_angle"])
+        tip_w0 = ob["tip"] + q_enc[:2]   # the camera's measurement of B in W (the log's)
         joints = dict(zip(JOINT_NAMES, (float(x) for x in q_enc)))
         pose = self.model.pose_from_observation(ob["exit"], ob["tip"], ob["exit_angle"], ob["tip_angle"],
                                                 ob["centerline"], joints=joints)
@@ -564,11 +567,13 @@ class ClosedLoop:
         return due, obs, force, jac
 
 
-def suite_parameters(node_yaml: str, node_key: str, suite_key: str) -> dict:
-    """A node's ROS parameters as the suite runs it: ``node_yaml``'s ``node_key`` defaults under suite.yaml's
-    ``suite_key`` ones (both ``ros__parameters``)."""
+def suite_parameters(node_yaml: str | None, node_key: str, suite_key: str) -> dict:
+    """A node's ROS parameters as the suite runs it: ``node_yaml``'s ``node_key`` defaults (None: none) under
+    suite.yaml's ``suite_key`` ones (both ``ros__parameters``)."""
     params = {}
     for path, key in ((node_yaml, node_key), (SUITE_YAML, suite_key)):
+        if path is None:
+            continue
         with open(path, encoding="utf-8") as fh:
             params.update(((yaml.safe_load(fh) or {}).get(key) or {}).get("ros__parameters") or {})
     return params
@@ -584,6 +589,16 @@ def force_parameters(force_yaml: str = FORCE_YAML, overrides: Mapping | None = N
         raise ValueError(f"force_overrides: unknown force parameter(s) {sorted(unknown)}")
     params = {k: v for k, v in params.items() if k in FORCE_PARAMETERS}
     params.update(overrides or {})
+    return params
+
+
+def controller_node_parameters() -> dict:
+    """The controller node's parameters that change its core's configuration (ctr_control.core.NODE_PARAMETERS) as
+    the suite runs it: their defaults under suite.yaml's ``ctr_controller`` values (the suite passes the node
+    suite.yaml alone)."""
+    params = {k: d for k, (d, _) in CONTROLLER_NODE_PARAMETERS.items()}
+    suite = suite_parameters(None, "", "ctr_controller")
+    params.update({k: v for k, v in suite.items() if k in CONTROLLER_NODE_PARAMETERS})
     return params
 
 
@@ -612,6 +627,16 @@ def demo_operator(script: JoystickScript) -> WatchfulPlayer:
                                         give_up=params.get("give_up", True))
 
 
+def procedure_loop(scene_yaml: str | None = None, **overrides) -> ClosedLoop:
+    """The harness of the scripted procedure, not yet run: a ClosedLoop on scene.yaml (or ``scene_yaml``) from its
+    ``procedure`` start (initial joints, camera placement), ``overrides`` ClosedLoopParams fields.  run_procedure
+    runs it; tests/test_pipeline_equivalence.py feeds its vision and force pipelines recorded inputs."""
+    ps = procedure_settings(scene_yaml)
+    kw = dict(initial_joints=ps["initial_joints"], camera_origin_px=ps["camera_origin_px"])
+    kw.update(overrides)
+    return ClosedLoop(scene=scene_yaml or default_scene_path(), params=ClosedLoopParams(**kw))
+
+
 def run_procedure(script: str = DEMO_JOYSTICK_YAML, scene_yaml: str | None = None, duration: float | None = None,
                   watchful: bool = True, stop=None, **overrides) -> tuple[ClosedLoop, ClosedLoopLog]:
     """The scripted stent delivery (demo_joystick.yaml) in the harness, from scene.yaml's ``procedure`` start
@@ -622,10 +647,7 @@ def run_procedure(script: str = DEMO_JOYSTICK_YAML, scene_yaml: str | None = Non
     default: the script's plus the operator's pause budget (max_pause_s), after which it gives up (everything
     released, the script at its end)."""
     js = JoystickScript.from_yaml(script)
-    ps = procedure_settings(scene_yaml)
-    kw = dict(initial_joints=ps["initial_joints"], camera_origin_px=ps["camera_origin_px"])
-    kw.update(overrides)
-    cl = ClosedLoop(scene=scene_yaml or default_scene_path(), params=ClosedLoopParams(**kw))
+    cl = procedure_loop(scene_yaml, **overrides)
     extra = (lambda: False) if stop is None else (lambda: bool(stop(cl)))
     if not watchful:
         return cl, cl.run(js, duration or js.duration, until=extra)
