@@ -271,9 +271,8 @@ class Recorder:
 
     Beside a loaded real-time suite (the demo on 2 cores) the recorder should yield to it.  ``best_effort_topics``
     are subscribed best effort whatever their publishers offer: a reliable writer then sends to this reader
-    without its acknowledgements and repairs (measured with the suite running and a second 1 kHz reader of
-    measured_js, servo_jv, measured_js/throttled and sim/true_js: driver process 76.6 % of a core with the reader
-    reliable, 58.7 % best effort; controller 77.8 / 72.8 %; ~41 / ~48 % without the reader).  ``nice`` (0-19)
+    without its acknowledgements and repairs, so a 1 kHz stream's publisher (driver, controller) spends markedly
+    less CPU on the recorder than it does for a reliable reader.  ``nice`` (0-19)
     lowers the take thread's priority, so that the suite's nodes get the CPU first and the recorder what is left
     (what it then loses shows in the bag's message counts, never as a delay in the suite).  ``depths`` gives
     single topics a reader history of their own (the 1 kHz streams: several seconds of a stalled take).
@@ -505,8 +504,9 @@ CLOCK_STEP_NS = 1_000_000
 
 class _ReadAhead:
     """Reads and decompresses a bag's messages in a thread of its own, ahead of their publication time, so that
-    decompressing a chunk (tens of ms for a chunk of images) never delays a scheduled message (measured: p99
-    timing error 20 ms with the reading in the publishing loop). Iterating yields (topic, t_ns, raw); a damaged
+    decompressing a chunk (tens of ms for a chunk of images) never delays a scheduled message: read in the
+    publishing loop, each chunk would shift every message behind it by that long (bench/bench_replay.py's naive
+    player shows it).  Iterating yields (topic, t_ns, raw); a damaged
     bag raises its BagError in the iterating thread."""
 
     _END = object()
@@ -519,8 +519,8 @@ class _ReadAhead:
 
         size = sum(f.stat().st_size for f in Path(path).rglob("*") if f.is_file()) if Path(path).is_dir() else 0
         if size < self.PRELOAD_BYTES:
-            # measured on the 5 MB fixtures at 2 kHz: a concurrent reader thread parsing in Python takes the GIL
-            # from the publishing loop (p99 12 ms); read first, then play (p99 below 1 ms)
+            # a small bag is read completely first: a concurrent reader thread parsing in Python takes the GIL
+            # from the publishing loop and delays its messages by milliseconds (bench/bench_replay.py)
             depth, ready_count = 0, 1 << 62
         self._q: queue.Queue = queue.Queue(maxsize=depth)
         self._ready = threading.Event()
@@ -587,8 +587,8 @@ def play(node, path, rate: float = 1.0, topics=None, loop: bool = False, start_o
     judge the recorded stamps against the recorded time, so their staleness checks hold during a replay.
     realtime_priority (1-99): the publishing loop runs under SCHED_FIFO at that priority while it plays (the
     calling thread; restored afterwards, not inherited by processes it starts), sleeping to each message's
-    instant without the normal-priority spin.  Measured with bench/bench_replay.py on the 2-core machine: timing
-    error p99 0.14-0.18 ms at SCHED_FIFO 10 against 0.9-4.0 ms at normal priority.  Refused by the kernel (no
+    instant without the normal-priority spin.  bench/bench_replay.py plays the fixtures both ways on 2 cores:
+    timing error p99 about 0.15 ms at SCHED_FIFO 10 against milliseconds at normal priority.  Refused by the kernel (no
     CAP_SYS_NICE): a warning on stderr, and the loop plays at normal priority.
     """
     from rosgraph_msgs.msg import Clock

@@ -128,13 +128,12 @@ class DeadlineLoop:
     n >= 1 is the number of periods since the previous call: 1 normally; when a tick is late by more than a period
     the deadline skips forward to the next one still ahead (no burst of catch-up calls) and n says how many
     periods elapsed (at most ``max_catchup``), so a simulation can keep pace with the clock.  The thread sleeps
-    until ``spin_s`` before the deadline and spin-waits the rest (a 0.1 ms spin: 1000.0 Hz, p99 1.00 ms at ~5 % CPU
-    on 2 cores, where a 0.4 ms spin
-    costs 25 % of a core and lost ticks under load).  spin_s=None (default): 0.1 ms at normal priority, none
-    under SCHED_FIFO, where the kernel wakes the thread in time (measured with two busy processes on the 2
-    cores, empty tick: spin 0: 1000.0 Hz, p99 1.008-1.012 ms, 1.6-2.0 % of a core; spin 0.1 ms: p99 1.004 ms,
-    10.8 % of a core, CPU the other nodes lack).  ``stats()`` gives the achieved rate [Hz] and the period
-    p99 [s] over the last second.  An exception in tick() is passed to ``on_error`` and the loop goes on.
+    until ``spin_s`` before the deadline and spin-waits the rest: at normal priority the kernel's wake-up is late
+    by tens to hundreds of microseconds, and a short spin absorbs that at a few per cent of a core, where a longer
+    one costs a large share of a core on 2 cores and loses ticks under load.  spin_s=None (default): 0.1 ms at
+    normal priority, none under SCHED_FIFO, where the kernel wakes the thread in time and a spin would only take
+    CPU the other nodes lack.  ``stats()`` gives the achieved rate [Hz] and the period p99 [s] over the last
+    second.  An exception in tick() is passed to ``on_error`` and the loop goes on.
 
     ``realtime_priority`` (1-99, None = off) asks Linux to run the loop's thread under SCHED_FIFO at that
     priority, and the process's other threads (executor, DDS) at nice -10, as robot control loops are run: with
@@ -206,17 +205,14 @@ class DeadlineLoop:
         SCHED_FIFO p - OTHER_THREADS_BELOW with ``realtime_others`` (threads started later keep their scheduling).
 
         The loop thread needs the GIL: a normal executor thread that holds it and is preempted by other processes
-        stalls the loop (priority inversion).  Measured on the fault suite (driver, microscope, vision, jacobian,
-        controller on 2 cores; per-tick trace with /proc/thread-self/schedstat): with the other threads at nice
-        -10 the FIFO loop threads themselves never waited for a CPU (run-queue delay ~0 in every gap) yet stalled
-        up to 45 ms (driver) and 34 ms (controller), period p99 1.9 / 2.7 ms, while their executor threads spent
-        35 % of the time runnable but not running.  With ``realtime_others``: period p99 1.20 / 1.26 ms, max
-        5.1 / 5.0 ms, no spontaneous measured_js FAULT in ADVANCE; but while the executors still took the 1 kHz
-        messages the FIFO threads of the two processes took ~1.4 of the 2 cores and every normal process starved
-        (camera 6 frames/s; the test rig's bag player and fuzzer missed their bounds).  With the loops taking their
-        own inputs (PolledSubscription) the executors are idle, ctr_sim's suite.yaml sets it for the driver and
-        the controller and every test passes; the price left: in the demo's active mode I turn the vision node fell
-        to 2.6-4.3 Hz (README "Known gaps").  Off by a node's default.
+        stalls the loop (priority inversion).  With the other threads at nice -10 the FIFO loop thread itself is
+        never kept from a CPU (its run-queue delay, /proc/thread-self/schedstat, stays near zero), yet it stalls
+        for tens of milliseconds while its executor thread, runnable but not running, holds the GIL.
+        ``realtime_others`` removes that inversion.  Its price: FIFO executor threads that take 1 kHz messages
+        would take most of the 2 cores and starve every normal process (camera, bag player, test tools), so it
+        suits only loops that take their own inputs (PolledSubscription), whose executors are then idle; ctr_sim's
+        suite.yaml sets it for the driver and the controller.  Even then the normal-priority nodes get less CPU:
+        the vision node's frame rate drops in the busiest stretch of mode I.  Off by a node's default.
         """
         if not self._rt_priority:
             return

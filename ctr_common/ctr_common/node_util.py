@@ -95,8 +95,8 @@ class Diagnostics:
 def default_executor():
     """rclpy's EventsExecutor (C++, event driven), or SingleThreadedExecutor with CTR_EXECUTOR=single.
 
-    Measured in the whole suite on 2 cores: SingleThreadedExecutor rebuilds its wait set on every spin_once and,
-    with a 1 kHz measured_js, fell seconds behind (messages 0.1-6 s old on arrival). docs/environment.md
+    The events executor is the default because SingleThreadedExecutor rebuilds its wait set on every spin_once:
+    with a 1 kHz measured_js in the whole suite on 2 cores it falls seconds behind its input. docs/environment.md
     pitfall 9: an exception inside an EventsExecutor callback does not stop spin(); run() therefore spins with
     spin_once and stops through a flag, and the nodes' callbacks catch their input errors themselves.
     """
@@ -158,8 +158,8 @@ def run(node_factory: Callable[[], Node], executor_factory=None, args=None) -> i
         node.get_logger().info(f"up and spinning, pid {os.getpid()}, {_process_age_s():.1f} s after the process "
                                f"started (CPU used {time.process_time():.1f} s); DDS: {transport}")
         # Spin in slices of 0.2 s: the executor runs every callback inside (in C++ for the EventsExecutor) and
-        # returns to Python only to look at the stop flag. spin_once() returned after every single event, and this
-        # loop and its rclpy.ok() then cost two thirds of a node's CPU with a 1 kHz input (measured, py-spy).
+        # returns to Python only to look at the stop flag. spin_once() returns after every single event, and this
+        # loop and its rclpy.ok() would then cost most of a node's CPU with a 1 kHz input (a py-spy profile shows it).
         never = rclpy.task.Future()
         while not stop.is_set() and rclpy.ok():
             executor.spin_until_future_complete(never, timeout_sec=0.2)
@@ -247,8 +247,8 @@ class PolledSubscription:
 
     For the inputs of the 1 kHz loops (every input of the controller, the driver's servo_jv) and for the bag
     recorder's thread.  Taken by the executor, each message costs a callback in the executor thread, which must
-    hold the GIL; when that thread is preempted while holding it the loop thread waits behind it (measured:
-    stalls up to 45 ms with the whole suite on 2 cores, README "Timing").  Taken at the start of the loop's tick
+    hold the GIL; when that thread is preempted while holding it the loop thread waits behind it (stalls of tens
+    of milliseconds with the whole suite on 2 cores, ctr_common.deadline).  Taken at the start of the loop's tick
     instead, the executor thread stays idle, and the message is as fresh as it was in the callback.
     rcl resolves and remaps the topic like any subscription, and the graph shows it as the node's.  Built on
     rclpy's own ``_rclpy.Subscription`` (what Node.create_subscription wraps) and its ``take_message``, as the
@@ -363,8 +363,8 @@ class JointFeed:
     docs/architecture.md) by default, or the simulated driver's 100 Hz measured_js/throttled, which is enough to place
     10 Hz frames.  The subscription is a ``PolledSubscription`` with a deep queue (``depth`` messages, reliable): no
     executor callback per message, and no sample overwritten before it is read, as a keep-last-1 reader loses them
-    whenever its node is busy (measured in tests/test_malformed_inputs.py: the Jacobian node lost 760 of 2111
-    measured_js messages and dropped 12 observations for joint gaps).  ``update()`` takes everything received,
+    whenever its node is busy, and the observations between the lost samples then fail for joint gaps
+    (tests/test_malformed_inputs.py loads the Jacobian node this way).  ``update()`` takes everything received,
     validates each message (``record_joints``) and adds it to ``history`` (a ctr_common.inputs.JointHistory):
     call it before reading the history; a timer calls it every ``drain_period_s`` [s] too, so that the counters
     stay current and the queue short when no input arrives.  Thread-safe.  close() before destroy_node.

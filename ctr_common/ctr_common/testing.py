@@ -71,9 +71,9 @@ class RosTestContext:
 
     executor: "single" (default): rclpy's SingleThreadedExecutor; an exception raised in a callback is collected
     and re-raised by shutdown(), so node tests see their nodes' errors. "events": rclpy's EventsExecutor, for
-    tests that only watch a running suite (system tests): about 7x less CPU per message (measured 66 vs 486 us),
-    which matters when the watcher takes servo_jv at 1 kHz on 2 shared cores; but an exception in a callback is
-    not seen by shutdown() (docs/environment.md "Pitfalls seen"), so its callbacks must be plain appends.
+    tests that only watch a running suite (system tests): several times less CPU per message, which matters
+    when the watcher takes servo_jv at 1 kHz on 2 shared cores; but an exception in a callback is not seen by
+    shutdown() (docs/environment.md "Pitfalls seen"), so its callbacks must be plain appends.
     """
 
     def __init__(self, domain_id: int | None = None, executor: str = "single"):

@@ -2,10 +2,10 @@
 
 For the 10 Hz nodes whose work per input can last longer than the input's period (ctr_vision's segmentation,
 ctr_force's shape fit).  A subscription callback that did that work itself would leave the inputs queued in the
-executor and hand on ever older results: measured in a demo run, force estimates reached the controller 0.67 s
-(median) after their image in mode II, where the observation itself was 0.12 s old, and the supervisor's 0.75 s
-force-sensing timeout held the feed for 16.6 s of the run.  With the work here, the callback only validates and
-submits; a result is at most one piece of work older than its input.
+executor and hand on ever older results: the lag grows with every input that arrives during a piece of work,
+until force estimates reach the controller older than the supervisor's force-sensing timeout and the feed is
+held although the force node is running.  With the work here, the callback only validates and submits; a result
+is at most one piece of work older than its input.
 """
 from __future__ import annotations
 

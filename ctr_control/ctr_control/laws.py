@@ -271,12 +271,12 @@ class FreeOrientGains:
     prediction by model error only (the bore-clearance bias grows as the tube turns, backlash), which fast
     blending and a stiff correction remove: 0.046 mm drift against 0.094 mm with the base gains over the 30 deg
     turn (tests/test_closed_loop.py).  When the wire pushes on tissue the difference is the contact itself and
-    the stiff correction drives the stage into it until the force hold stops everything (measured: auto-orient
-    in the vessel stalled); in mode II the vessel guides the tip and the extra stage reversals cost feed
+    the stiff correction drives the stage into it until the force hold stops everything (auto-orient in the
+    vessel would stall); in mode II the vessel guides the tip and the extra stage reversals cost feed
     (backlash take-ups hold the tubes).  So these gains apply in ORIENT only, under the operator's angle rate
     (not auto-orient: in the procedure it aligns a wire already through the vessel wall, where the force
-    estimate comes and goes; with these gains there the tube turned 0.74 mm further and the stent stayed on the
-    wire, measured with run_procedure), and only while the wire is free: it counts as in contact from the tick
+    estimate comes and goes, and with these gains the tube overshoots and the stent stays on the wire, as
+    ctr_sim.closed_loop's run_procedure shows), and only while the wire is free: it counts as in contact from the tick
     the supervisor's upper force bound [N] reaches ``force_on`` until valid estimates have stayed below
     ``force_off`` for ``hold`` [s] (hysteresis; a tick without a valid estimate changes nothing).  In contact the
     core's contact laws apply (ControllerCore: contact_orient_correction, contact_advance).  estimator_gain [-],

@@ -30,8 +30,8 @@ IDLE the surgeon jogs the stage to poke the vessel deliberately until it punctur
 demo's "poke"), so the IDLE limit (``idle_force_limit``, default 50 mN = 2.5 times the puncture force) only
 catches a poke that goes on far beyond puncture; the force bound is still reported in every mode.  A hold keeps
 the limit it latched at: one latched in ORIENT or ADVANCE is not released by a change to IDLE, whose higher limit
-is for poking, not for a wire in the vessel (measured before: a demo run held mode II at 15-17 mN, the script
-went to IDLE and raised the stage with the wire in the vessel, 23.7 mN true).
+is for poking, not for a wire in the vessel: were the hold released, raising the stage in IDLE after a hold in
+mode II would pull the wire still in the vessel past the puncture force (docs/safety.md, item 9).
 
 Force sensing lost.  The force limits can act only on an estimate.  force/estimate is valid = false both for
 "no contact" (a free wire) and for a failed estimate (a fit outside the model, a residual too large, vision
@@ -39,12 +39,13 @@ lost), so it cannot tell a free wire from a blind sensor; measured_cf can (docs/
 force node publishes it with each valid estimate and as zero for "no contact", and not at all when the estimate
 failed.  Its stamp is therefore the time of the newest KNOWN force.  Once one was seen, force unknown for
 ``force_sensing_timeout`` (default 0.75 s: 10 Hz vision with a dropped frame or two and the estimate's latency,
-measured in the demo: gaps between known forces up to 0.4 s in ORIENT) holds every motion, in every mode.
-Measured before this rule: the stage raised in IDLE with the wire still in the vessel and no valid estimate
-reached 56.6 mN of true force with no hold.  IDLE is not exempt even when the last known force was "free": in
-a demo run with an exemption of that kind the last known force was a 25 s old "free" and the IDLE raise pulled
-the trapped wire to 47.9 mN.  The hold ends as soon as a force is known again; it is not latched.  Not armed
-before the first measured_cf, so a controller run without a force node (bench rigs) is not held.  The price:
+whose gaps between known forces stay well below it in ORIENT) holds every motion, in every mode.  Without this
+rule a stage raised in IDLE with the wire still in the vessel and no valid estimate pulls the wire far past the
+puncture force with no hold.  IDLE is not exempt even when the last known force was "free": that "free" can be
+many seconds old, and an IDLE raise then pulls a wire trapped since then to several times the ADVANCE limit
+(ctr_control/test/test_supervisor.py holds in every mode, free or in contact).  The hold ends as soon as a
+force is known again; it is not latched.  Not armed before the first measured_cf, so a controller run without a
+force node (bench rigs) is not held.  The price:
 blind, nothing moves until vision and the force node see the wire again (or an estop and a manual retreat);
 a slow acknowledged retreat would need a decision on which motions are known to unload the wire.
 

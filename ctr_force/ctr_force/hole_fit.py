@@ -672,8 +672,8 @@ def _fit_in_vessel(prob: _Problem, inp: _VesselInputs, initial) -> tuple:
     then checks once that re-assigning at the solution does not lower chi^2 (_GaussNewton).
     Start: initial and/or inserted_hint (falling back to a cold start too, the better kept, when that fit does
     not converge or leaves chi^2 too large for the noise); cold, four trial l_in at 0.05, 0.25, 0.45 and 0.65 of
-    the range, two evaluations each, the best run on.  Measured (bench/bench_force.py, 24 frames of a 3.4 mm
-    cantilever with 0.3-1.6 mm fed on, kinked 5 deg): 10 evaluations, 1.8 ms cold; 3, 0.6 ms warm-started from
+    the range, two evaluations each, the best run on.  bench/bench_force.py (24 frames of a 3.4 mm
+    cantilever with 0.3-1.6 mm fed on, kinked 5 deg) gives: 10 evaluations, 1.8 ms cold; 3, 0.6 ms warm-started from
     the previous frame; |F| under the hole prior 0.5 % (median) / 1.2 % (p95) off, l_in 12 / 41 um (the search:
     12 ms, 2.3 / 6.4 %, 56 / 165 um).  Without a prior the cold start can end in another minimum of the
     degenerate valley (2 of 150 random wires, test-style); with a prior none did.

@@ -1254,23 +1254,24 @@ def estimate_force_free_clamp(length, EI, tip_angle, tip=None, centerline=None, 
     """estimate_force with the clamp tangent itself uncertain (not in seed 000, which takes the tube's
     tangent as exact).
 
-    The clamp frame comes from vision's exit angle theta_L1, which is an observation with its own error
-    (measured in a demo run: -0.7 to +1.9 deg against the simulator's truth, largest when the wire is nearly
-    straight); estimate_force takes it as exact, so a wire that leaves A at another angle than the one reported
+    The clamp frame comes from vision's exit angle theta_L1, which is an observation with its own error (up to
+    about 2 deg against the simulator's truth, largest when the wire is nearly straight; docs/limitations.md);
+    estimate_force takes it as exact, so a wire that leaves A at another angle than the one reported
     looks kinked at A and its shape has no tip-load explanation ("residual too large").  Here the clamp is
     turned by delta [rad]: in the turned frame the inputs are theta_L - delta, R(-delta) tip, R(-delta)
     centerline (all as estimate_force's, clamp frame at A, SI units), and delta minimises
     chi^2_shape(delta) + (delta / exit_angle_std)^2 over |delta| <= max_clamp_error [rad] (a 1 deg grid, then
     scipy's bounded Brent in its best cell to 0.01 deg; chi^2_shape of the shape-only fit, no prior, warm-started,
-    at most 10 Gauss-Newton steps: about 15 fits, 30-75 ms on the demo's frames).
+    at most 10 Gauss-Newton steps: about 15 fits, a few tens of ms a frame).
     The final estimate is estimate_force at that delta with every option (the prior too; a "contact" prior's
     normal, given in the nominal frame, is turned with the frame; a callable prior(delta) gives the prior for
     the turned frame, e.g. one that depends on the relative tip angle), so its force, covariance and prior magnitude
     are in the turned clamp frame and CONDITIONAL on delta.  delta's own uncertainty is returned apart: its
     posterior std from the objective's curvature, and the variance it adds to the normal force,
     (d F_normal / d delta)^2 var(delta), from two more shape fits (the caller adds it to the published
-    uncertainty).  Measured on noisy synthetic wires with a 1.5 deg clamp error (test_free_clamp.py): the
-    truth within 3 of these std in 90-100 % of the runs (the linearisation understates the spread a little).
+    uncertainty).  ctr_force/test/test_free_clamp.py checks the std on noisy synthetic wires with a 1.5 deg clamp
+    error: the truth lies within 3 of them in at least 80 % of the runs (the linearisation understates the spread
+    a little).
     """
     sigma = _positive(exit_angle_std, "exit_angle_std")
     bound = _positive(max_clamp_error, "max_clamp_error")
@@ -1353,18 +1354,18 @@ def estimate_force_through_hole(length, EI, tip_angle, tip, centerline, noise_st
     with a callable contact ``prior``, the load direction's distance from the cone's axis (direction_chi2 in the
     code: the hole's load lies in its friction cone about the wire's normal at H).  Without that term the shape
     alone leaves H free to slide along the straight part: a cantilever ending beyond H, loaded along the straight
-    part's line (which gives that part no moment), explains the same points.  Measured on a demo run's mode II
-    frames (d25, 2026-12-14, 125 observations, 1-3 mm fed through): l_in found within 0.06 mm of the truth
-    where it was 0.3-1.6 mm short, |F| p50 +9 % (p10 -18 %, p90 +23 %) where it read -37 % (p10 -63 %).  l_in
+    part's line (which gives that part no moment), explains the same points, and the search then finds l_in
+    too short and |F| too small; with the term l_in comes close to the truth and |F| is no longer biased low
+    (bench/bench_force_rendered.py's "search" row).  l_in
     in [0, (1 - min_loaded_fraction) length] minimises it (a grid of 12, then bounded Brent to 1 um, on
     warm-started fits of at most 10 Gauss-Newton steps).  The final estimate is estimate_force at that l_in with
     every option; a callable ``prior(theta_h)`` is given the relative angle of the cantilever's end (read from
     the last centreline chord before H: the hole's load is about the wire's own normal there).  Its covariance is
     conditional on l_in; l_in's own uncertainty is returned apart (its std from the objective's curvature, the
-    variance it adds to the normal force from four more shape fits), for the caller to add.  Measured on noisy
-    synthetic wires (test_through_hole.py, 0.3-0.8 mm inserted, 8 deg kink): l_in within 55 um (1 std), about
-    25-35 ms a search.  ``inserted_hint`` [m] (a wire tracked from frame to frame: the last l_in plus the feed
-    since) narrows the search to +-``hint_halfwidth`` [m] about it, falling back to the whole range when the
+    variance it adds to the normal force from four more shape fits), for the caller to add.  On noisy synthetic
+    wires (ctr_force/test/test_through_hole.py: 0.3-0.8 mm inserted, 8 deg kink) l_in comes within tens of um,
+    at a few tens of ms a search.  ``inserted_hint`` [m] (a wire tracked from frame to frame: the last l_in plus
+    the feed since) narrows the search to +-``hint_halfwidth`` [m] about it, falling back to the whole range when the
     minimum lands on the window's edge (about half the fits).
     """
     length = _positive(length, "length")

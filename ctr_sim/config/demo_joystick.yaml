@@ -26,7 +26,7 @@ segments:
   # (c) mode I: turn the wire parallel to the vessel with the tip held still (auto-orient to x_T)
   - {name: mode_orient, duration: 0.2, buttons: [deadman, mode_orient]}
   # auto-orient (theta_L2 -> x_T within 0.5 deg at <= 0.05 rad/s): turning faster by hand loads the channel wall
-  # through the hole beyond the 15 mN force hold of mode I (measured in the harness: ~14 mN at 0.1 rad/s)
+  # through the hole up to the 15 mN force hold of mode I (the procedure harness, ctr_sim.closed_loop, shows it)
   - {name: auto_orient_on, duration: 0.2, buttons: [deadman, auto_orient]}
   - {name: orient, duration: 12.0, buttons: [deadman]}
   # (d) mode II: feed the guide wire along the vessel; the stent pusher follows inside the angle tube

@@ -6,7 +6,7 @@
 # * The guide wire (70 um NiTi, EI = 6.8e-8 N m^2) is a cantilever of free length l_II beyond the angle tube. Its
 #   Euler buckling load is pi^2 EI / (4 l_II^2): 6.7 mN at the default 5 mm, so a 5 mm wire can never push the
 #   ~20 mN that seed 000 Sec. 5 quotes for puncturing a retinal vessel wall; in this model it bends and its tip
-#   slides along the surface at a few mN (ctr_sim.world, measured). At l_II = 1.5 mm the buckling load is 75 mN
+#   slides along the surface at a few mN (ctr_sim.world). At l_II = 1.5 mm the buckling load is 75 mN
 #   and the lateral tip stiffness 3 EI / l^3 = 60 N/m: the stage poke builds 10-20 mN within 0.2-0.5 mm.
 #   The procedure (demo_joystick.yaml) therefore starts with the wire retracted to 1.5 mm (procedure.initial_joints)
 #   and feeds it into the vessel afterwards in mode II, as a surgeon would.

@@ -66,7 +66,8 @@ ctr_force:
     surface_normal_y: 0.8660254037844386
     friction_coefficient: 0.3
     # In ORIENT/ADVANCE the tip is in the hole (the procedure punctures first): the hole's transverse load
-    # (ctr_force/pipeline.py; on a demo run's frames +2.1 % against +8.3 % with the surface cone)
+    # (ctr_force/pipeline.py): the hole, not the tissue surface, loads the wire there, and the surface cone's
+    # direction biases |F| high
     prior_in_vessel: hole
     hole_friction: 0.1
     # vision's exit angle is off by up to ~2 deg late in the mode I turn (the wire nearly straight): when the shape
@@ -118,8 +119,7 @@ ctr_joystick:
     recover_from_fault: true
     confirm_modes: true          # a refused mode request (ADVANCE before the wire is parallel) is pressed again
     # [s] the script never waits longer in all. The demo's budget is 3 min: ~46 s of script, ~10 s to start, ~20 s
-    # to analyse. 45 s was spent in a fresh clone's demo (41 s of "observation stale in ADVANCE" on the 2
-    # saturated cores, 4 measured_js FAULTs), after which the script played on blindly: the retract was cut short
-    # and the stage rose with the wire in the vessel (16.6 mN), the stent not delivered. Since 2026-12-23 the
-    # operator gives up instead when the budget is spent (give_up, joystick_node.yaml): everything released
+    # to analyse. On saturated cores the holds (stale observations, FAULTs) can take most of that; a script that
+    # then played on blindly would cut the retract short and raise the stage with the wire in the vessel, so the
+    # operator gives up instead when the budget is spent (give_up, joystick_node.yaml): everything released.
     max_pause_s: 80.0

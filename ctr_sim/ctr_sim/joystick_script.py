@@ -209,8 +209,8 @@ class WatchfulPlayer:
       would stop again, with ``give_up`` (default) it gives up the procedure: the stick and every button, the
       deadman too, released from then on (the controller gives zero motion), the script's clock at its end, and
       ``gave_up`` says why ("max_pause_s spent: <the hold, FAULT, refused mode or unmet condition>").  A
-      surgeon who cannot go on stops; playing the rest blind raised the stage with the wire still in the vessel
-      (16.6 mN, true, in demo fc67).  Without ``give_up`` the script then plays on as written.
+      surgeon who cannot go on stops; playing the rest blind would raise the stage with the wire still in the
+      vessel, loaded by its walls.  Without ``give_up`` the script then plays on as written.
     - With ``loop`` true the script starts again at its end (script time modulo its duration); otherwise the
       script time runs past the duration and the sample is all released.
     ``paused_s`` is the time it stopped so far; ``recoveries`` the FAULT resets done.  With ``loop`` a give-up ends

@@ -185,8 +185,8 @@ def supervisor_reasons(state: Series, gap_s: float = 0.1) -> list[tuple[str, flo
 def fresh_ground_truth(gt: Series) -> np.ndarray:
     """Mask of the ground-truth samples that are not an exact repeat of the previous one (tip and exit A in
     frame O).  The microscope node stamps each world update with its clock; when sim/true_js reaches it late it
-    updates the world from the same joints again and publishes the same state with a newer stamp (measured in a
-    fresh clone's demo: 150 ms of repeats while the stage moved 0.08 mm), which paired with the true stage at
+    updates the world from the same joints again and publishes the same state with a newer stamp (repeats can
+    last a hundred milliseconds while the stage moves tens of micrometres), which paired with the true stage at
     that newer stamp would count as tip drift.  A robot at rest repeats its state too; leaving those samples out
     changes no displacement."""
     key = np.hstack([gt.v["tip"], gt.v["exit"]])
