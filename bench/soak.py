@@ -10,8 +10,8 @@ session's, ctr_common.testing.isolate_session).  Every --sample-s seconds it pri
 the total of its '<topic>.dropped' diagnostics counters; for the controller: loop rate [Hz] and period p99 [ms]
 (controller/state) and its late_ticks (diagnostics: periods skipped because a tick came more than a period late,
 i.e. a control period longer than 2 ms).  The probe subscribes only what it reports (controller/state at 50 Hz,
-diagnostics): a 1 kHz servo_jv subscriber here cost ~0.3 of the 2 cores (top, 2026-12-23), load the suite does not
-carry, and saw its own losses as gaps.  Beside the suite it runs bench/reference_loop.py, an empty 1 kHz loop at
+diagnostics): a 1 kHz servo_jv subscriber here would cost a sizeable share of the 2 cores, load the suite does not
+carry, and would see its own losses as gaps.  Beside the suite it runs bench/reference_loop.py, an empty 1 kHz loop at
 SCHED_FIFO 30: the windows no loop in this VM could keep, measured in the same run.
 At the end: a table of memory growth per node (MB and %/min, from a least-squares line over the samples after the
 first minute), missed control deadlines (> 2 ms) and dropped messages per node.

@@ -33,8 +33,8 @@ VPY="$VENV/bin/python"
 # 1. dependencies
 h=$(hash_of requirements.lock)
 if ! stamp_ok deps "$h"; then
-  # uv (pinned in the lock) installs the lock in ~16 s on a cold cache where pip takes ~60 s (measured here,
-  # both with bytecode compiled); pip stays the fallback when uv cannot be had.
+  # uv (pinned in the lock) installs the lock several times faster than pip on a cold cache (both with bytecode
+  # compiled); pip stays the fallback when uv cannot be had.
   uv_pin=$(grep -E '^uv==' requirements.lock || true)
   if [ -n "$uv_pin" ] && "$VPY" -m pip install --quiet --disable-pip-version-check "$uv_pin"; then
     say "installing pinned dependencies with uv (requirements.lock, about 20 s on a fresh machine)"

@@ -264,9 +264,9 @@ class Recorder:
     the messages: a thread of the recorder's own takes what arrived, serialized, every ``take_period_s``
     (ctr_common.node_util.PolledSubscription) and writes it with its reception time as the bag time (rmw's
     received_timestamp, system clock [ns], as rosbag2's recv timestamp).  Why: taken by executor callbacks
-    (SingleThreadedExecutor, raw), the two 1 kHz streams of the suite cost the demo's process 51 % of a core
-    and still fell behind: the bag held 20000 of ~60000 measured_js messages, received 100 ms (p50) after
-    their stamps, and a reliable reader that falls behind makes the publisher resend.  ``depth`` (default 1000:
+    (SingleThreadedExecutor, raw), the two 1 kHz streams of the suite cost the recorder about half a core and
+    still fall behind: the bag loses most of measured_js and receives the rest around 100 ms after their stamps,
+    and a reliable reader that falls behind makes the publisher resend.  ``depth`` (default 1000:
     1 s of a 1 kHz stream) bounds what a stalled take loses.  close() stops the thread and finishes the bag.
 
     Beside a loaded real-time suite (the demo on 2 cores) the recorder should yield to it.  ``best_effort_topics``
@@ -345,8 +345,8 @@ class Recorder:
                 self._declared.add(topic)
             if not self.node.get_publishers_info_by_topic(topic):
                 # only subscribers so far: the publishers' QoS is not known yet, and a reliable reader taken for
-                # granted never matches a best-effort writer (the demo's bags held no microscope image: the vision
-                # node subscribed before the microscope node published); a later poll subscribes
+                # granted never matches a best-effort writer (the microscope image would go unrecorded whenever the
+                # vision node subscribes before the microscope node publishes); a later poll subscribes
                 continue
             sub = PolledSubscription(self.node, cls, topic,
                                      _qos_for(self.node, topic, self.depths.get(topic, self.depth),

@@ -191,10 +191,10 @@ def _edge_pair_centres(prof, offs, width, width_tol=1.5, core_half=3.0, level_fr
     Why: the darkness centroid on D = 1 - I / background needs the background under the wire, and where the
     wire lies along an edge of the background (the tissue surface, the vessel wall: the procedure's wire in the
     channel) the grey closing cannot know it; the wire merges with the darker side and the closing keeps it
-    there, so the darkness on the bright side is lost and the centroid moves 0.2-0.4 px towards the tissue
-    (measured on a demo run's states re-rendered: +0.22 to +0.40 px, against -0.04 to +0.04 px from the
-    background rendered without the wire).  The half-level crossing of a blurred step is at the step for any
-    symmetric blur as long as each level is flat within the blur's reach, and an opaque wire (NiTi in
+    there, so the darkness on the bright side is lost and the centroid moves a few tenths of a pixel towards the
+    tissue (ten times the shift left with the background rendered without the wire).  The half-level crossing of
+    a blurred step is at the step for any symmetric blur as long as each level is flat within the blur's reach,
+    and an opaque wire (NiTi in
     transmitted light: the renderer composites it over the background) has the same level w whatever lies
     behind it, so each edge is found against its own side's background and no background under the wire is
     needed."""
@@ -295,8 +295,8 @@ def _profile_setup(half):
 @functools.lru_cache(maxsize=16)
 def _closing_rects(k):
     """The elliptic k x k kernel as the centred rectangles (one per row width, odd sizes) whose union it is:
-    dilation and erosion by it are the max and the min over them, and rectangles are separable (0.31 vs 0.40 ms
-    per closing, measured).  Cached (see :func:`_profile_setup`)."""
+    dilation and erosion by it are the max and the min over them, and rectangles are separable (a closing costs
+    about a quarter less than with the elliptic kernel).  Cached (see :func:`_profile_setup`)."""
     widths = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)).sum(axis=1)
     return tuple(np.ones((int(np.count_nonzero(widths >= wd)), int(wd)), np.uint8) for wd in np.unique(widths))
 
@@ -382,10 +382,9 @@ class GuideWireSegmenter:
        shortened by the end face) the darkness-weighted centroid with a linear baseline between the profile's
        two ends subtracted.  The edges need no background under the wire, which the grey closing gets wrong
        where the wire lies along a background edge, as the procedure's wire in the channel lies along the agar
-       surface (re-rendered states of a demo run: tip angle RMS 0.39 -> 0.2 deg with the wire free, 0.44 ->
-       0.15 deg fed on through the hole; random evaluation frames: 0.073 / 0.065 -> 0.023 / 0.050 deg, exit
-       0.24 / 0.34 -> 0.16 / 0.25 deg, seeds 1 / 3, 200 frames each; 4.9 ms a frame, `make bench`).  One pass at 2 px
-       spacing (centroids only), one more along the centreline trimmed at the tip (:meth:`_exit_and_tip`); for
+       surface: the edges halve the tip angle's error there, and lower the tip and exit angle errors on the
+       random evaluation frames too (ctr_sim.vision_eval; its time per frame: bench/bench_vision.py).  One pass
+       at 2 px spacing (centroids only), one more along the centreline trimmed at the tip (:meth:`_exit_and_tip`); for
        the fit, the centreline is continued to 3 px from the end face and re-centred once at 1 px spacing with
        profiles shortened to stay 2.5 px in front of the face (:meth:`_observations`).
     6. A: the tube's end face, found on two lines parallel to the wire (one each side, outside the wire but
@@ -401,11 +400,11 @@ class GuideWireSegmenter:
        went through a hole (the procedure's modes I and II after the puncture) the hole carries a load
        transverse to the wire; the full model then explains the few pixels beyond the kink at the hole and
        the centroid's bias at the stent's ends with a spurious axial load and a wrong exit angle, where the
-       shape of a short bent wire hardly fixes the angle (measured on a demo run's punctured states rendered
-       again: exit angle -4.9 to +1.5 deg off with the full model, -0.4 to +0.5 deg without the axial load; on
-       the random evaluation frames, whose loads have any direction, the full model is the right one:
-       exit angle RMS 0.25 / 0.33 deg against 1.1 / 0.8 deg without).  Once the wire is fed on into the
-       channel the one elastica cannot follow it at all (its moment vanishes at H, not at B) and
+       shape of a short bent wire hardly fixes the angle: on through-hole frames the exit angle's error without
+       the axial load is about half the full model's (ctr_vision/test/test_through_hole_frames.py); on the
+       random evaluation frames, whose loads have any direction, the full model is the right one, its exit angle
+       error a fraction of the chord-only fit's (ctr_sim.vision_eval).  Once the wire is fed on into the channel
+       the one elastica cannot follow it at all (its moment vanishes at H, not at B) and
        :func:`_kinked_fit` fits the cantilever to H and a line beyond it when that explains the centreline with
        at most 0.3 of one elastica's squared misfit, the line being at least 30 px long (rendered test wires fed
        0.8-2.5 mm on: tip angle RMS 0.13 deg against 0.99 deg, exit angle 0.39 deg).
@@ -479,7 +478,7 @@ class GuideWireSegmenter:
         # ---- full-resolution work in a region of interest around the wire -----------------------------------
         roi, dark_raw, off = self._roi_darkness(image, bgs, pts)
         # centroids only: this first pass seeds the tip search and the trimmed pass in _exit_and_tip, which takes
-        # the edges (with them here too: no gain measured, 0.5 ms more)
+        # the edges (with them here too: no gain in accuracy, 0.5 ms more)
         fine = self._refine(dark_raw, roi, pts - off, edges=False)
         peak = _median(_bilinear(dark, march[:, 0], march[:, 1]))
         cnr = peak / max(noise, 1e-3)
@@ -736,7 +735,7 @@ class GuideWireSegmenter:
 
         ``face`` = (point, direction along the wire) of the tube's end face, or None: with it, each profile is
         shortened so that it stays >= 2.5 px in front of the face (the blurred face would otherwise pull the
-        centroids of points close to it: measured 0.2-0.4 px at 3 px from the face on strongly bent wires);
+        centroids of points close to it, by a few tenths of a pixel at 3 px from the face on strongly bent wires);
         points whose profile would be shorter than the wire's radius + 2 px are dropped."""
         pts = self._resample(pts, spacing)
         nrm = self._normals(pts)
@@ -776,7 +775,7 @@ class GuideWireSegmenter:
         ``start`` [px] from the face along a quadratic y(x) of its first ``count`` points in the face frame
         (origin on the face, x along ``edir``), resampled at 1 px and re-centred on the ridge (once).  Starting 1.5 px
         instead of 4-6 px from the face shortens the fit's extrapolation to A, which dominates the exit-angle
-        error of short wires (measured on the evaluation frames)."""
+        error of short wires (ctr_sim.vision_eval's evaluation frames show it)."""
         first = body[:count] - origin
         x, y = first @ edir, first @ en
         if len(x) >= 4 and x[0] > start + 1.0:
@@ -799,8 +798,8 @@ class GuideWireSegmenter:
             return tip
         fine, b_guess, tdir, nrm = tip
         # centred once more along the trimmed centreline: the march's last point, re-centred on the tip face's
-        # blur, can kink the first one by up to 0.8 px and tilt the normals of the points before it (measured
-        # on a demo run's free wire, the stent to its tip: tip angle SD over noise 0.37 -> 0.18 deg)
+        # blur, can kink the first one by up to 0.8 px and tilt the normals of the points before it; re-centring
+        # halves the tip angle's scatter over noise on a free wire with the stent up to its tip
         fine = self._refine(dark_raw, f, fine)
         if len(fine) < 6:
             return "wire too short"
@@ -1054,8 +1053,9 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init=Non
     parameters (r0 [2], theta0, alpha, beta) against the observed points (at their arc lengths) and the tip B.
 
     The model's start r0 is free (not pinned to ``face_point``): pinning it makes the arc length from the face
-    to the first observation a hard constraint, so a 0.25 px error of the measured face turns into degrees of
-    exit angle on short, bent wires (measured: RMS 1.7 deg vs 0.6 deg on the evaluation frames).  Instead the
+    to the first observation a hard constraint, so a 0.25 px error of the found face turns into degrees of
+    exit angle on short, bent wires (on the evaluation frames of ctr_sim.vision_eval, about three times the
+    RMS error of the free start).  Instead the
     model's start tangent is intersected with the face line (``face_point`` + c ``face_dir``) and the angle is
     taken there, so a face error delta only costs kappa(A) delta.  The moment arm at s = 0 is the first
     observation extrapolated back to the face along the first chord (not the first observation itself, which
