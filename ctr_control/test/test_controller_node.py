@@ -252,8 +252,8 @@ def test_request_ledger_carries_out_each_request_once_whatever_its_answer_slot_d
 
 def test_each_auto_orient_request_toggles_exactly_once(ros, ctl):
     """The tick carries out each request once, whatever becomes of its answer: 60 toggles alternate on / off.
-    (Carried out again when the answer's slot was busy, a toggle once undid itself in a demo run: auto-orient
-    'off' at the first press, and the wire never turned.)"""
+    (Were a request carried out again when the answer's slot was busy, a toggle could undo itself: auto-orient
+    'off' at the first press, and the wire never turning.)"""
     node, feeder = ctl
     latest_state(ros, lambda m: m.mode == ControllerState.MODE_IDLE)
     req = SetMode.Request(mode=ControllerState.MODE_ORIENT)
