@@ -53,8 +53,8 @@ def set_mode(ros, mode: int, direction=(0.0, 0.0, 0.0), timeout: float = 5.0):
     """Call controller/set_mode (mode 0-3; vessel direction x_T in frame O, zeros = keep); the response.
 
     One client per test context, kept: a client made per call is a new endpoint each time, and a request sent
-    just after wait_for_service can be lost while the server's reply path is still matching (a replay test timed
-    out so on its first call, 2026-12-13).  An unanswered request is sent once more (the same mode again is
+    just after wait_for_service can be lost while the server's reply path is still matching (a test then times
+    out on its first call).  An unanswered request is sent once more (the same mode again is
     harmless: the state machine re-enters or refuses it with a reason)."""
     cli = _SET_MODE_CLIENTS.get(ros)
     if cli is None:

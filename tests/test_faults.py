@@ -350,7 +350,7 @@ def test_driver_killed_faults_within_100ms(suite):
     driver.popen.wait(5.0)
     try:
         t_fault, st = first_state_after(env, t_kill, lambda s: s.mode == ControllerState.MODE_FAULT)
-    except AssertionError as exc:   # seen twice (fc29, fc46, after the flood test): say what the states were
+    except AssertionError as exc:   # possible after the flood test (docs/safety.md, 8): say what the states were
         last = env["states"][-3:]
         # servo_jv after the kill tells a hung controller (none) from a state stream that stopped reaching this
         # process (servo_jv still coming); the controller's log says whether it saw the driver go

@@ -232,8 +232,8 @@ def test_every_subscriber_drops_malformed_input(ros, node_procs):
     # whole cycles of the schedule, enough for 1000 bad messages per family (so >= 1000 per node)
     n_families = len({topic for topic, _, _ in schedule})
     n_ticks = math.ceil(len(schedule) * math.ceil(n_families * 1000 / len(schedule)) / BAD_PER_TICK)
-    # the time is only a cap against a hang: in a fresh clone on 2026-12-23's VM the starved sender managed 4991
-    # ticks (158 a second) in 3 x FUZZ_S and the driver saw 778 bad messages, short of the 1000 asserted below
+    # the time is only a cap against a hang: on a loaded 2-core VM a starved sender can manage a few thousand
+    # ticks in 3 x FUZZ_S, too few for the driver's 1000 bad messages asserted below, hence 6 x
     fuzz = threading.Thread(target=run, args=(6 * FUZZ_S, schedule, n_ticks), daemon=True)
     modes = threading.Thread(target=ask_bad_modes, daemon=True)
     servo_before = servo.count

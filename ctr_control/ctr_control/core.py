@@ -16,7 +16,7 @@ so tip_W0 = (stage carriage position) + B_O.  ControllerState.tip_reference / ti
 
 Observation frame (``observation_moves_with_stage``, default True).  docs/architecture.md: GuideWireObservation is in
 frame O.  The vision node places O from the stage ENCODER position of measured_js at the image stamp (the
-camera is fixed to the world), so the world tip vision measured is encoder_stage(t_image) + observation.tip:
+camera is fixed to the world), so the world tip vision observed is encoder_stage(t_image) + observation.tip:
 exactly what the fixed camera saw, backlash included.  The core therefore adds the encoder stage position
 interpolated at the observation's stamp (a 0.5 s history), not the current one (at 0.5 mm/s and 50 ms of
 vision latency the difference would be 25 micrometres).  False: the observation is already in W0.

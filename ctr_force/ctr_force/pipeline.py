@@ -13,7 +13,7 @@ Per valid observation (frame O: x_O, y_O of docs/architecture.md; SI units):
      - in the vessel (ORIENT, ADVANCE: the tip went through the hole it punctured) with ``through_hole``
        every_frame: the cantilever A..H loaded at the hole H, the wire straight beyond it
        (ctr_force.hole_fit.estimate_force_in_vessel: one Gauss-Newton fit with the inserted length l_in among its
-       parameters), l_in measured by the track (the last fit's l_in plus the wire fed since) and by vision's
+       parameters), l_in from the track (the last fit's l_in plus the wire fed since) and from vision's
        kinked fit (its inserted length, when it agrees with the track), ForcePipeline._inserted_prior; the
        whole-wire model when that fit is not valid;
      - the re-estimates of a fit that leaves the shape unexplained or runs n to its bound: the clamp turned
