@@ -4,14 +4,13 @@ Why.  Fast DDS's shared-memory transport delivers a sample by pushing its descri
 process's port, under that port's interprocess mutex (boost::interprocess, no priority inheritance).  Every
 thread of every process that writes to, or listens on, the port takes the same mutex.  A normal-priority
 thread of another node (vision's worker publishing, a listener thread) that holds it when the scheduler
-preempts it on these 2 shared cores makes the 1 kHz loop that publishes next wait behind it.  Traced on the
-whole suite (kernel stacks of the loop threads, py-spy --native during the stall): the driver's and the
-controller's SCHED_FIFO loop threads sat in futex_wait, in ``interprocess_mutex::lock`` under
-``SharedMemManager::Port::try_push`` from ``rcl_publish``, for 10-330 ms, 13-24 times in 80 s; the loop rate's
-1 s windows fell to 896-998 Hz (issue 7).  A reader process killed while it held its port's mutex stood the
-controller's loop 1.0 s (Fast DDS's lock timeout), so the stale-joint-state FAULT came late
-(docs/safety.md, finding 8).  With every participant on UDP a 90 s soak had no loop stall over 10 ms and 16
-late ticks instead of 300-650; the stalls left are the hypervisor's (README "Timing", "Known gaps").
+preempts it on these 2 shared cores makes the 1 kHz loop that publishes next wait behind it: the kernel stacks
+of a stalled loop thread show it in futex_wait, in ``interprocess_mutex::lock`` under
+``SharedMemManager::Port::try_push`` from ``rcl_publish``, for tens to hundreds of milliseconds.  A reader
+process killed while it holds its port's mutex stands the controller's loop for Fast DDS's lock timeout (1 s),
+so the stale-joint-state FAULT comes late (docs/safety.md, finding 8, with the figures before and after).  With
+every participant on UDP, bench/soak.py shows no loop stall over 10 ms; the stalls left are the hypervisor's
+(docs/timing.md, docs/limitations.md "Timing and CPU").
 
 How. rmw_fastrtps adds a shared-memory and a UDPv4 transport of its own under
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, whatever the XML says, so switching the transport off is not enough:

@@ -45,9 +45,9 @@ puncture force with no hold.  IDLE is not exempt even when the last known force 
 many seconds old, and an IDLE raise then pulls a wire trapped since then to several times the ADVANCE limit
 (ctr_control/test/test_supervisor.py holds in every mode, free or in contact).  The hold ends as soon as a
 force is known again; it is not latched.  Not armed before the first measured_cf, so a controller run without a
-force node (bench rigs) is not held.  The price:
-blind, nothing moves until vision and the force node see the wire again (or an estop and a manual retreat);
-a slow acknowledged retreat would need a decision on which motions are known to unload the wire.
+force node (bench rigs) is not held.  The price: blind, nothing moves until vision and the force node see the wire again
+(or an estop and a manual retreat); a slow acknowledged retreat would need a decision on which motions are known to
+unload the wire.
 
 Saturations scale the whole vector (never clip joints one by one): a uniform scale keeps the vector in the
 null space of the tip Jacobian in mode I and on x_T in mode II.  Stops (zero motion / hold) bypass the

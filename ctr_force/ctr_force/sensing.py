@@ -1352,21 +1352,20 @@ def estimate_force_through_hole(length, EI, tip_angle, tip, centerline, noise_st
     for length - l_in with tip H and no information on the angle at H, whose std is set to 1 rad: the kink leaves
     it unobserved) plus the straight part's, the sum of (normal distance from the line / centreline std)^2, plus,
     with a callable contact ``prior``, the load direction's distance from the cone's axis (direction_chi2 in the
-    code: the hole's load lies in its friction cone about the wire's normal at H).  Without that term the shape
-    alone leaves H free to slide along the straight part: a cantilever ending beyond H, loaded along the straight
-    part's line (which gives that part no moment), explains the same points, and the search then finds l_in
-    too short and |F| too small; with the term l_in comes close to the truth and |F| is no longer biased low
-    (bench/bench_force_rendered.py's "search" row).  l_in
-    in [0, (1 - min_loaded_fraction) length] minimises it (a grid of 12, then bounded Brent to 1 um, on
-    warm-started fits of at most 10 Gauss-Newton steps).  The final estimate is estimate_force at that l_in with
-    every option; a callable ``prior(theta_h)`` is given the relative angle of the cantilever's end (read from
-    the last centreline chord before H: the hole's load is about the wire's own normal there).  Its covariance is
-    conditional on l_in; l_in's own uncertainty is returned apart (its std from the objective's curvature, the
-    variance it adds to the normal force from four more shape fits), for the caller to add.  On noisy synthetic
-    wires (ctr_force/test/test_through_hole.py: 0.3-0.8 mm inserted, 8 deg kink) l_in comes within tens of um,
-    at a few tens of ms a search.  ``inserted_hint`` [m] (a wire tracked from frame to frame: the last l_in plus
-    the feed since) narrows the search to +-``hint_halfwidth`` [m] about it, falling back to the whole range when the
-    minimum lands on the window's edge (about half the fits).
+    code: the hole's load lies in its friction cone about the wire's normal at H).  Without that term the shape alone
+    leaves H free to slide along the straight part: a cantilever ending beyond H, loaded along the straight part's line
+    (which gives that part no moment), explains the same points, and the search then finds l_in too short and |F| too
+    small; with the term l_in comes close to the truth and |F| is no longer biased low (bench/bench_force_rendered.py's
+    "search" row).  l_in in [0, (1 - min_loaded_fraction) length] minimises it (a grid of 12, then bounded Brent to 1
+    um, on warm-started fits of at most 10 Gauss-Newton steps).  The final estimate is estimate_force at that l_in with
+    every option; a callable ``prior(theta_h)`` is given the relative angle of the cantilever's end (read from the last
+    centreline chord before H: the hole's load is about the wire's own normal there).  Its covariance is conditional on
+    l_in; l_in's own uncertainty is returned apart (its std from the objective's curvature, the variance it adds to the
+    normal force from four more shape fits), for the caller to add.  On noisy synthetic wires
+    (ctr_force/test/test_through_hole.py: 0.3-0.8 mm inserted, 8 deg kink) l_in comes within tens of um, at a few tens
+    of ms a search.  ``inserted_hint`` [m] (a wire tracked from frame to frame: the last l_in plus the feed since)
+    narrows the search to +-``hint_halfwidth`` [m] about it, falling back to the whole range when the minimum lands on
+    the window's edge (about half the fits).
     """
     length = _positive(length, "length")
     _positive(EI, "EI")

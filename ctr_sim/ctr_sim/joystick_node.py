@@ -3,12 +3,12 @@
 Script time t [s] = node clock (ROS time) - ``script_origin_s``, where script_origin_s = the node clock when the
 node was created + ``start_delay_s``; with ``wait_for_start`` true, the node clock when the service
 ``joystick/start`` (std_srvs/Trigger) is called + ``start_delay_s`` (so that a demo can start every process
-first and the script only when all are up: a process that joins the graph while the robot moves stalled the
-simulated driver's 1 kHz loop for ~335 ms, README "Timing").  Every 1 / ``rate_hz`` s the node publishes one
-Joy with header.stamp = now and axes, buttons = JoystickScript.sample(t) (the published stamp is the time the
-sample belongs to).  Nothing is published before the start (t < 0).  When t reaches the script's duration the
-node publishes ONE all-released Joy (axes 0, buttons 0: deadman off, which is what sample() gives from the end
-on) and then stops publishing;
+first and the script only when all are up: a process that joins the graph while the robot moves can stall other
+processes' DDS threads and the simulated driver's 1 kHz loop for hundreds of milliseconds, docs/timing.md).
+Every 1 / ``rate_hz`` s the node publishes one Joy with header.stamp = now and axes, buttons =
+JoystickScript.sample(t) (the published stamp is the time the sample belongs to).  Nothing is published before
+the start (t < 0).  When t reaches the script's duration the node publishes ONE all-released Joy (axes 0,
+buttons 0: deadman off, which is what sample() gives from the end on) and then stops publishing;
 with ``loop`` true it starts again instead (t modulo the duration).  With ``exit_when_done`` true the process then
 exits with code 0 (through the standard clean shutdown of ctr_common.node_util.run).
 

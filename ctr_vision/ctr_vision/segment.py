@@ -194,9 +194,8 @@ def _edge_pair_centres(prof, offs, width, width_tol=1.5, core_half=3.0, level_fr
     there, so the darkness on the bright side is lost and the centroid moves a few tenths of a pixel towards the
     tissue (ten times the shift left with the background rendered without the wire).  The half-level crossing of
     a blurred step is at the step for any symmetric blur as long as each level is flat within the blur's reach,
-    and an opaque wire (NiTi in
-    transmitted light: the renderer composites it over the background) has the same level w whatever lies
-    behind it, so each edge is found against its own side's background and no background under the wire is
+    and an opaque wire (NiTi in transmitted light: the renderer composites it over the background) has the same level w
+    whatever lies behind it, so each edge is found against its own side's background and no background under the wire is
     needed."""
     n, k = prof.shape
     step = float(offs[1] - offs[0])
@@ -1052,14 +1051,13 @@ def _elastica_fit(obs, face_point, face_dir, theta_init, tip, tip_theta_init=Non
     (theta0, alpha, beta) and r(s) = r0 + int_0^s (cos theta, sin theta) ds.  Gauss-Newton on the five
     parameters (r0 [2], theta0, alpha, beta) against the observed points (at their arc lengths) and the tip B.
 
-    The model's start r0 is free (not pinned to ``face_point``): pinning it makes the arc length from the face
-    to the first observation a hard constraint, so a 0.25 px error of the found face turns into degrees of
-    exit angle on short, bent wires (on the evaluation frames of ctr_sim.vision_eval, about three times the
-    RMS error of the free start).  Instead the
-    model's start tangent is intersected with the face line (``face_point`` + c ``face_dir``) and the angle is
-    taken there, so a face error delta only costs kappa(A) delta.  The moment arm at s = 0 is the first
-    observation extrapolated back to the face along the first chord (not the first observation itself, which
-    would bias the exit curvature on short wires).
+    The model's start r0 is free (not pinned to ``face_point``): pinning it makes the arc length from the face to the
+    first observation a hard constraint, so a 0.25 px error of the found face turns into degrees of exit angle on short,
+    bent wires (on the evaluation frames of ctr_sim.vision_eval, about three times the RMS error of the free start).
+    Instead the model's start tangent is intersected with the face line (``face_point`` + c ``face_dir``) and the angle
+    is taken there, so a face error delta only costs kappa(A) delta.  The moment arm at s = 0 is the first observation
+    extrapolated back to the face along the first chord (not the first observation itself, which would bias the exit
+    curvature on short wires).
 
     obs : K x 2 centreline points [px] from near A towards B; face_point, face_dir : the tube's end-face line;
     theta_init : initial exit angle [rad, pixel frame, atan2(dv, du)]; tip : B [px]; tip_theta_init : initial tip

@@ -23,7 +23,7 @@
     Not for estop: a latched command whose last sample must reach a reader that joins later.
   - /joy's readers also listen on UDPv4 127.0.0.1, so that a joystick driver started outside the project
     (ROS's joy_node, without this profile) reaches teleop; every other reader expects its writers to use this
-    profile (README, "Running a node").
+    profile (README, "Network: loopback only, unless you opt in").
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>

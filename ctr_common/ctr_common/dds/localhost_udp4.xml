@@ -6,8 +6,8 @@
   every participant listens for data on UDPv4 127.0.0.1 only, so no participant opens a shared-memory
   port and every writer sends by UDP.  Why (ctr_common/dds.py): a 1 kHz loop that publishes into another
   process's shared-memory port takes that port's interprocess mutex, and a normal-priority thread of the
-  other process that holds it while preempted stalled the loop 10-330 ms (traced: boost interprocess_mutex::lock
-  in SharedMemManager::Port::try_push), up to 1 s when its holder was killed.
+  other process that holds it while preempted stalls the loop for tens to hundreds of milliseconds (boost
+  interprocess_mutex::lock in SharedMemManager::Port::try_push), for 1 s when its holder is killed.
   rmw_fastrtps still adds its own shared-memory transport under LOCALHOST; with no shared-memory locator
   announced by anyone it carries nothing.  Socket buffers of 4 MiB (the kernel's net.core.rmem_max here)
   hold several camera frames.  The 1 kHz streams' writers and those of the 50-100 Hz streams with several
