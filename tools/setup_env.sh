@@ -33,8 +33,8 @@ VPY="$VENV/bin/python"
 # 1. dependencies
 h=$(hash_of requirements.lock)
 if ! stamp_ok deps "$h"; then
-  # uv (pinned in the lock) installs the lock in ~16 s on a cold cache where pip takes ~60 s (measured here,
-  # both with bytecode compiled); pip stays the fallback when uv cannot be had.
+  # uv (pinned in the lock) installs the lock several times faster than pip on a cold cache (both with bytecode
+  # compiled); pip stays the fallback when uv cannot be had.
   uv_pin=$(grep -E '^uv==' requirements.lock || true)
   if [ -n "$uv_pin" ] && "$VPY" -m pip install --quiet --disable-pip-version-check "$uv_pin"; then
     say "installing pinned dependencies with uv (requirements.lock, about 20 s on a fresh machine)"
@@ -124,7 +124,7 @@ if ! grep -q "ctr-stent environment" "$VENV/bin/activate"; then
 export AMENT_PREFIX_PATH="$VIRTUAL_ENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
 export CMAKE_PREFIX_PATH="$VIRTUAL_ENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
-# Nothing leaves the loopback interface unless you opt in (README "Running across hosts").
+# Nothing leaves the loopback interface unless you opt in (README "Network: loopback only, unless you opt in").
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export ROS_VERSION=2 ROS_PYTHON_VERSION=3 ROS_DISTRO=jazzy
 ACT
