@@ -198,9 +198,8 @@ def _run_live(a, scene: Path, run_dir: Path) -> _Live:
     from ctr_common.proc import CpuMeter, reference_work_s
 
     # Every process joins the graph before the procedure starts: the recorder first, then the whole suite with the
-    # scripted joystick waiting for joystick/start. A participant that joined while the robot moved stalled the
-    # simulated driver's 1 kHz loop for ~335 ms (2 of 5 joins measured), long enough to FAULT the controller on
-    # stale joint states (README "Timing").
+    # scripted joystick waiting for joystick/start: a participant that joins while the robot moves can stall a DDS
+    # writer for hundreds of milliseconds (docs/timing.md), and no discovery traffic should meet the procedure.
     speed = {"start": reference_work_s()}   # the machine's speed before the suite starts, and after it stopped
     print(f"[demo] scene {scene}", flush=True)
     suite = Suite(CONFIGS["sim"], a.params or default_params_file(), run_dir / "logs",
