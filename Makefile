@@ -21,15 +21,16 @@ test: setup lint
 # The plain modules and the in-process node tests only (no process-level system tests): a minute or two.
 test-fast: setup lint
 	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python -m pytest -m "not system" \
-		ctr_common ctr_kinematics ctr_vision ctr_force ctr_control ctr_sim $(PYTEST_ARGS)
+		ctr_common ctr_kinematics ctr_vision ctr_force ctr_control ctr_sim ctr_console $(PYTEST_ARGS)
 
 # ruff (configuration: ruff.toml)
 lint: setup
 	@$(VENV)/bin/ruff check .
 
-# SCENE=NAME: share/ctr_sim/config/scene_NAME.yaml instead of scene.yaml (SCENE=blocked: the over-force scene)
+# SCENE=NAME: share/ctr_sim/config/scene_NAME.yaml instead of scene.yaml (SCENE=blocked: the over-force scene);
+# CONSOLE=1: the operator's web console too, on http://127.0.0.1:8090/
 demo: setup
-	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python -m ctr_sim.demo $(if $(SCENE),--scene $(SCENE))
+	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python -m ctr_sim.demo $(if $(SCENE),--scene $(SCENE)) $(if $(CONSOLE),--console)
 
 bench: setup
 	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python tools/run_bench.py

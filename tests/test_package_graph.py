@@ -26,7 +26,8 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 # lowest first: a package may import only the packages before it (ctr_msgs is the rosidl interface package)
-LAYERS = ("ctr_msgs", "ctr_common", "ctr_kinematics", "ctr_vision", "ctr_force", "ctr_control", "ctr_sim")
+LAYERS = ("ctr_msgs", "ctr_common", "ctr_kinematics", "ctr_vision", "ctr_force", "ctr_control", "ctr_sim",
+          "ctr_console")
 PYTHON_PACKAGES = LAYERS[1:]
 
 # ROS interface packages (generated message / service modules): ROS-side like rclpy
@@ -43,6 +44,7 @@ THIRD_PARTY = {
     "rosbags": "python3-rosbags",
     "mcap": "python3-mcap",
     "pygame": "python3-pygame",
+    "aiohttp": "python3-aiohttp",
     "pybind11": "pybind11-dev",
     "rclpy": "rclpy",
     "ament_index_python": "ament_index_python",

@@ -6,13 +6,14 @@
 #   4. the Python packages built with colcon --symlink-install into the venv prefix: node executables at
 #      .venv/lib/<package>/<executable> and the ament index markers, exactly where `ros2 run` looks, and the
 #      compiled 1 kHz ticks (pybind11 extensions, built in place beside their Python modules);
-#   5. .venv/bin/activate extended with the ROS environment (AMENT_PREFIX_PATH, LOCALHOST discovery).
+#   5. Debian's chromium for the console's browser test (apt, when missing and root);
+#   6. .venv/bin/activate extended with the ROS environment (AMENT_PREFIX_PATH, LOCALHOST discovery).
 # Every step is skipped when the hash of its inputs is unchanged.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
 VENV="$ROOT/.venv"
-PY_PACKAGES="ctr_common ctr_kinematics ctr_vision ctr_force ctr_control ctr_sim"
+PY_PACKAGES="ctr_common ctr_kinematics ctr_vision ctr_force ctr_control ctr_sim ctr_console"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 
 say() { printf '[setup] %s\n' "$*"; }
@@ -116,7 +117,20 @@ if ! stamp_ok pkgs "$h_pkgs" || [ "$missing" = 1 ]; then
   stamp_set pkgs "$h_pkgs"
 fi
 
-# 5. activation: the ROS environment of docs/environment.md
+# 5. the browser of the console's browser test (tests/test_console_browser.py): Debian's chromium, installed with apt
+#    when it is missing and this is root (a few seconds to check when it is there; playwright comes from the lock
+#    and drives this browser, it never downloads one)
+if ! command -v chromium >/dev/null 2>&1; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    say "installing Debian's chromium for the console's browser test (apt-get, a minute or two)"
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; } > "$ROOT/build/chromium_apt.log" 2>&1 \
+      || say "warning: apt-get could not install chromium (build/chromium_apt.log); the console's browser test will fail"
+  else
+    say "note: no chromium; the console's browser test needs it (as root: apt-get install chromium)"
+  fi
+fi
+
+# 6. activation: the ROS environment of docs/environment.md
 if ! grep -q "ctr-stent environment" "$VENV/bin/activate"; then
   cat >> "$VENV/bin/activate" <<'ACT'
 

@@ -123,3 +123,13 @@ ctr_joystick:
     # and the stage rose with the wire in the vessel (16.6 mN), the stent not delivered. Since 2026-12-23 the
     # operator gives up instead when the budget is spent (give_up, joystick_node.yaml): everything released
     max_pause_s: 80.0
+
+ctr_console:
+  ros__parameters:
+    # the operator's web console (ctr_console; `make demo CONSOLE=1`): the microscope's calibration above, so that
+    # the overlay and a line dragged along the vessel are in frame O
+    joints_topic: measured_js/throttled
+    pixel_size_m: 20.0e-6
+    origin_u_px: 360.0
+    origin_v_px: 200.0
+    rotation_rad: 0.0

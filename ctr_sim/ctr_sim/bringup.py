@@ -39,6 +39,8 @@ CORE_NODES = [NodeSpec("ctr_vision", "vision_node", "ctr_vision"),
               NodeSpec("ctr_control", "controller_node", "ctr_controller"),
               NodeSpec("ctr_control", "teleop_node", "ctr_teleop")]
 JOYSTICK = NodeSpec("ctr_sim", "joystick_node", "ctr_joystick")
+# the operator's web console (ctr_console), beside any configuration: `make demo CONSOLE=1`
+CONSOLE = NodeSpec("ctr_console", "console_node", "ctr_console")
 CONFIGS = {"sim": SIM_NODES + CORE_NODES + [JOYSTICK],
            "sim-teleop": SIM_NODES + CORE_NODES,
            "hardware": CORE_NODES}

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ctr_sim.bringup import CONFIGS, JOYSTICK, Suite, default_params_file, wait_connected
+from ctr_sim.bringup import CONFIGS, CONSOLE, JOYSTICK, Suite, default_params_file, wait_connected
 
 
 def _share(name: str) -> Path:
@@ -126,6 +126,8 @@ def main(argv=None) -> int:
     p.add_argument("--no-record-images", action="store_true", help="leave microscope images out of the bag")
     p.add_argument("--scene", help="tissue scene: NAME for share/ctr_sim/config/scene_NAME.yaml (blocked: the "
                                    "over-force scene) or a path (default scene.yaml)")
+    p.add_argument("--console", action="store_true", help="also start the operator's web console "
+                                                           "(ctr_console console_node, http://127.0.0.1:8090/)")
     a = p.parse_args(sys.argv[1:] if argv is None else argv)
     scene = scene_path(a.scene)
     from ctr_sim.world import Scene
@@ -154,7 +156,8 @@ def main(argv=None) -> int:
     # stale joint states (README "Timing").
     speed = {"start": reference_work_s()}   # the machine's speed before the suite starts, and after it stopped
     print(f"[demo] scene {scene}", flush=True)
-    suite = Suite(CONFIGS["sim"], a.params or default_params_file(), run_dir / "logs",
+    nodes = CONFIGS["sim"] + ([CONSOLE] if a.console else [])
+    suite = Suite(nodes, a.params or default_params_file(), run_dir / "logs",
                   extra_parameters={JOYSTICK.name: {"wait_for_start": True, "scene_yaml": str(scene)},
                                     "ctr_microscope": {"scene_yaml": str(scene)}})
     init_rclpy()

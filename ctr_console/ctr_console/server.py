@@ -1,0 +1,180 @@
+"""The console's web server (aiohttp; no rclpy): the page, one WebSocket stream, and the control actions.
+
+    GET  /              the page (static/index.html, console.js): nothing of the robot in it
+    GET  /ws            the stream: JSON state (text) at state_rate_hz and the live view (binary JPEG) at up to
+                        frame_rate_hz, a new frame only when there is one; the page sends its jog messages on it
+    POST /api/mode      {"mode": "IDLE" | "ORIENT" | "ADVANCE"}     -> controller/set_mode (with the operator's x_T)
+    POST /api/auto_orient                                         -> controller/auto_orient
+    POST /api/estop     {"value": true | false}                   -> estop
+    POST /api/vessel    {"start": [u, v], "end": [u, v]} [px]     -> x_T in frame O (ctr_console.geometry), sent
+                                                                     with SetMode's vessel_direction
+    GET  /api/state     the same JSON as the stream's (for tools and tests)
+
+Every /ws and /api request passes ctr_console.access.authorize first (401 / 403 with the reason).  A malformed
+message (not JSON, unknown type, NaN, out of range) is answered with its reason (HTTP 400, or an {"error": ...}
+on the stream), counted by the backend and otherwise dropped; it never ends the stream or the server.
+
+The backend is the node (ctr_console.console_node) or a test's stand-in, with: snapshot() -> dict;
+frame() -> (sequence number, JPEG bytes) or None; set_mode(name), auto_orient(), set_vessel(start, end) ->
+concurrent.futures.Future of (accepted, message); estop(value: bool); jog(message dict) (ValueError when bad);
+dropped(cause).  The server runs in a thread of its own with its own asyncio loop (ConsoleServer).
+"""
+from __future__ import annotations
+
+import asyncio
+import json
+import threading
+from pathlib import Path
+
+from aiohttp import WSMsgType, web
+
+from .access import authorize
+from .jog import parse_message
+
+STATIC = Path(__file__).resolve().parent / "static"
+SERVICE_TIMEOUT_S = 3.0
+MODES = ("IDLE", "ORIENT", "ADVANCE")
+
+
+def make_app(backend, bind_host: str, token: str, state_rate_hz: float = 10.0, frame_rate_hz: float = 10.0):
+    """The aiohttp application (module docstring)."""
+    if not (0 < state_rate_hz <= 50 and 0 < frame_rate_hz <= 30):
+        raise ValueError("state_rate_hz must be in (0, 50] and frame_rate_hz in (0, 30] [Hz]")
+
+    def check(request):
+        d = authorize(bind_host, token, request.headers, request.query)
+        if not d.ok:
+            backend.dropped(f"http_{d.status}")
+            raise (web.HTTPUnauthorized if d.status == 401 else web.HTTPForbidden)(
+                text=json.dumps({"error": d.reason}), content_type="application/json")
+
+    async def body(request) -> dict:
+        try:
+            return parse_message(json.dumps({"type": "post", **(await request.json())}))
+        except (ValueError, TypeError) as exc:
+            backend.dropped("bad_request")
+            raise web.HTTPBadRequest(text=json.dumps({"error": f"bad request: {exc}"}),
+                                     content_type="application/json") from None
+
+    async def answer(future):
+        try:
+            ok, text = await asyncio.wait_for(asyncio.wrap_future(future), SERVICE_TIMEOUT_S)
+        except asyncio.TimeoutError:
+            ok, text = False, f"no answer within {SERVICE_TIMEOUT_S:.0f} s"
+        return web.json_response({"accepted": bool(ok), "message": text})
+
+    async def index(request):
+        return web.FileResponse(STATIC / "index.html")
+
+    async def state(request):
+        check(request)
+        return web.json_response(backend.snapshot())
+
+    async def mode(request):
+        check(request)
+        m = (await body(request)).get("mode")
+        if m not in MODES:
+            backend.dropped("bad_request")
+            raise web.HTTPBadRequest(text=json.dumps({"error": f"mode must be one of {MODES}, got {m!r}"}),
+                                     content_type="application/json")
+        return await answer(backend.set_mode(m))
+
+    async def auto_orient(request):
+        check(request)
+        return await answer(backend.auto_orient())
+
+    async def estop(request):
+        check(request)
+        v = (await body(request)).get("value", True)
+        if not isinstance(v, bool):
+            raise web.HTTPBadRequest(text=json.dumps({"error": "value must be true or false"}),
+                                     content_type="application/json")
+        backend.estop(v)
+        return web.json_response({"accepted": True, "message": f"estop {str(v).lower()} published"})
+
+    async def vessel(request):
+        check(request)
+        b = await body(request)
+        try:
+            fut = backend.set_vessel(b.get("start"), b.get("end"))
+        except (ValueError, TypeError) as exc:
+            backend.dropped("bad_vessel_line")
+            return web.json_response({"accepted": False, "message": str(exc)}, status=400)
+        return await answer(fut)
+
+    async def stream(request):
+        check(request)
+        ws = web.WebSocketResponse(heartbeat=5.0, max_msg_size=16384)
+        await ws.prepare(request)
+        sender = asyncio.ensure_future(_send_loop(ws, backend, state_rate_hz, frame_rate_hz))
+        try:
+            async for msg in ws:
+                if msg.type != WSMsgType.TEXT:
+                    backend.dropped("ws_not_text")
+                    continue
+                try:
+                    m = parse_message(msg.data)
+                    if m["type"] != "jog":
+                        raise ValueError(f"unknown message type {m['type']!r} on the stream (only 'jog')")
+                    backend.jog(m)
+                except ValueError as exc:
+                    backend.dropped("ws_malformed")
+                    await ws.send_str(json.dumps({"error": str(exc)}))
+        finally:
+            sender.cancel()
+            backend.jog({"type": "jog", "deadman": False})   # a closed page releases the deadman
+        return ws
+
+    app = web.Application(client_max_size=16384)
+    app.add_routes([web.get("/", index), web.get("/ws", stream), web.get("/api/state", state),
+                    web.post("/api/mode", mode), web.post("/api/auto_orient", auto_orient),
+                    web.post("/api/estop", estop), web.post("/api/vessel", vessel),
+                    web.static("/static", STATIC)])
+    return app
+
+
+async def _send_loop(ws, backend, state_rate_hz, frame_rate_hz):
+    """State at state_rate_hz; a frame when a new one exists, at most frame_rate_hz; each send awaited, so a slow
+    browser slows the stream down instead of queueing frames."""
+    loop = asyncio.get_running_loop()
+    last_seq, next_frame, period = None, 0.0, 1.0 / state_rate_hz
+    while not ws.closed:
+        t = loop.time()
+        await ws.send_str(json.dumps(backend.snapshot()))
+        if t >= next_frame:
+            f = backend.frame()
+            if f is not None and f[0] != last_seq:
+                last_seq = f[0]
+                await ws.send_bytes(f[1])
+                next_frame = t + 1.0 / frame_rate_hz
+        await asyncio.sleep(max(0.0, period - (loop.time() - t)))
+
+
+class ConsoleServer:
+    """make_app's application served on host:port by a thread of its own (start / stop)."""
+
+    def __init__(self, app, host: str, port: int):
+        self.app, self.host, self.port = app, host, int(port)
+        self._loop = asyncio.new_event_loop()
+        self._runner = None
+        self._thread = threading.Thread(target=self._loop.run_forever, name="console-http", daemon=True)
+
+    def start(self) -> None:
+        """Bind and serve (OSError when the address is taken or cannot be bound)."""
+        self._thread.start()
+        asyncio.run_coroutine_threadsafe(self._start(), self._loop).result(timeout=10.0)
+
+    async def _start(self):
+        self._runner = web.AppRunner(self.app, access_log=None)
+        await self._runner.setup()
+        site = web.TCPSite(self._runner, self.host, self.port)
+        await site.start()
+        if self.port == 0:   # an ephemeral port (tests): the one the OS chose
+            self.port = site._server.sockets[0].getsockname()[1]
+
+    def stop(self) -> None:
+        if self._runner is not None:
+            asyncio.run_coroutine_threadsafe(self._runner.cleanup(), self._loop).result(timeout=10.0)
+            self._runner = None
+        self._loop.call_soon_threadsafe(self._loop.stop)
+        self._thread.join(timeout=5.0)
