@@ -16,7 +16,9 @@ Subscribes  microscope/image_raw (IMAGE_QOS, mono8 or bgr8), guidewire/observati
 Security  bound to loopback (parameter host) it needs no token; bound elsewhere it requires the token (parameter
   token, or one generated and printed at start) for every control action and the stream, and it refuses
   cross-origin requests everywhere (ctr_console.access).
-Cost  a frame is drawn and JPEG-encoded only while a page is connected, at most frame_rate_hz (<= 10 Hz).
+Cost  a frame is JPEG-encoded (grey, as it came) only while a page is connected, at most frame_rate_hz (<= 10 Hz);
+  the page draws the overlay (ctr_console.overlay) itself.  Every input is polled (when a page asks, else at 2 Hz),
+  none has a callback.
 """
 from __future__ import annotations
 
@@ -29,11 +31,13 @@ import numpy as np
 from ctr_msgs.msg import ControllerState, GuideWireObservation, TipForce
 from ctr_msgs.srv import SetMode
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, JointState, Joy
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from ctr_common.node_util import DEFAULT_QOS, IMAGE_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, declare, run
+from ctr_common.node_util import (DEFAULT_QOS, IMAGE_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription,
+                                  declare, run)
 from ctr_console import overlay
 from ctr_console.access import is_loopback, new_token
 from ctr_console.geometry import vessel_direction_from_drag
@@ -45,6 +49,7 @@ from ctr_control.teleop import TeleopParams
 from ctr_vision.segment import Calibration
 
 MAX_FRAME_RATE_HZ = 10.0
+ABSORB_RATE_HZ = 2.0      # inputs drained at least this often [Hz] (controller/state's queue holds 1 s)
 
 
 def _done(ok: bool, text: str) -> concurrent.futures.Future:
@@ -97,13 +102,23 @@ class ConsoleNode(Node):
         self._pub_estop = self.create_publisher(Bool, "estop", LATCHED_QOS)
         self._set_mode = self.create_client(SetMode, "controller/set_mode")
         self._auto = self.create_client(Trigger, "controller/auto_orient")
-        self.create_subscription(Image, "microscope/image_raw", self._on_image, IMAGE_QOS)
-        self.create_subscription(GuideWireObservation, "guidewire/observation", self._on_obs, DEFAULT_QOS)
-        self.create_subscription(TipForce, "force/estimate", self._on_force, DEFAULT_QOS)
-        self.create_subscription(ControllerState, "controller/state", self._on_state, LATCHED_QOS)
-        self.create_subscription(JointState, joints_topic,
-                                 self._on_joints, SERVO_QOS if joints_topic == "measured_js" else DEFAULT_QOS)
-        self.create_timer(1.0 / joy_rate, self._publish_joy)
+        # Every input is a polled subscription, drained by a 2 Hz timer and whenever a page asks (_absorb): no
+        # executor callback per message (controller/state and the joints arrive at 50 Hz or more; a callback each
+        # cost more than the rest of the console together).  controller/state keeps a queue deep enough for every
+        # message between two drains, so the event log misses no hold; the others keep their newest.
+        state_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._inputs = [
+            (PolledSubscription(self, Image, "microscope/image_raw", IMAGE_QOS), self._on_image),
+            (PolledSubscription(self, GuideWireObservation, "guidewire/observation", DEFAULT_QOS), self._on_obs),
+            (PolledSubscription(self, TipForce, "force/estimate", DEFAULT_QOS), self._on_force),
+            (PolledSubscription(self, ControllerState, "controller/state", state_qos), self._on_state),
+            (PolledSubscription(self, JointState, joints_topic, SERVO_QOS if joints_topic == "measured_js"
+                                else DEFAULT_QOS), self._on_joints),
+        ]
+        self.create_timer(1.0 / ABSORB_RATE_HZ, self._absorb)
+        self._joy_timer = self.create_timer(1.0 / joy_rate, self._publish_joy)
+        self._joy_timer.cancel()          # runs only while the deadman is held (jog)
         if not is_loopback(host) and not token:
             token = new_token()
             print(f"[console] bound to {host}: token {token}", flush=True)
@@ -116,68 +131,79 @@ class ConsoleNode(Node):
         print(f"[console] open {url}", flush=True)
 
     def close(self):
-        """Release the deadman and stop the web server."""
+        """Release the deadman, stop the web server, close the polled subscriptions."""
         self.jog({"type": "jog", "deadman": False})
         self.server.stop()
+        for sub, _ in self._inputs:
+            sub.close()
 
-    # --- inputs --------------------------------------------------------------------------------------------
-    def _on_image(self, msg):
+    # --- inputs (called by _absorb with the lock held; t: arrival, monotonic [s]) ----------------------------
+    def _absorb(self):
+        """Take every input message received since the last call and hand it to the aggregate."""
+        mono_minus_wall = time.monotonic() - time.time()
+        with self._lock:
+            for sub, handle in self._inputs:
+                for msg, received_ns in sub.take_all(stamped=True):
+                    handle(received_ns * 1e-9 + mono_minus_wall, msg)
+
+    def _drop(self, cause: str, detail: str) -> None:
+        self.state.drop(cause)
+        self.diag.drop("console", cause, detail)
+
+    def _on_image(self, t, msg):
         channels = {"mono8": 1, "bgr8": 3}.get(msg.encoding)
         n = msg.height * msg.step
         if channels is None or msg.width * channels > msg.step or len(msg.data) < n or msg.height == 0:
-            self.dropped("image_malformed", f"{msg.encoding} {msg.width}x{msg.height} step {msg.step}")
+            self._drop("image_malformed", f"{msg.encoding} {msg.width}x{msg.height} step {msg.step}")
             return
         img = np.frombuffer(msg.data, np.uint8, n).reshape(msg.height, msg.step)[:, :msg.width * channels]
-        with self._lock:
-            self._image = img if channels == 1 else img.reshape(msg.height, msg.width, 3)
-            self._image_seq += 1
-            self.state.on_image(time.monotonic())
+        self._image = img if channels == 1 else img.reshape(msg.height, msg.width, 3)
+        self._image_seq += 1
+        self.state.on_image(t)
 
-    def _on_obs(self, m):
-        with self._lock:
-            self.state.on_observation(time.monotonic(), m.valid, (m.exit.x, m.exit.y), (m.tip.x, m.tip.y),
-                                      np.column_stack([m.centerline_x, m.centerline_y]), m.tip_angle,
-                                      m.hole_valid, m.inserted_length)
+    def _on_obs(self, t, m):
+        self.state.on_observation(t, m.valid, (m.exit.x, m.exit.y), (m.tip.x, m.tip.y),
+                                  np.column_stack([m.centerline_x, m.centerline_y]), m.tip_angle,
+                                  m.hole_valid, m.inserted_length)
 
-    def _on_force(self, m):
-        with self._lock:
-            self.state.on_force(time.monotonic(), m.valid, (m.force.x, m.force.y), list(m.covariance), m.reason)
+    def _on_force(self, t, m):
+        self.state.on_force(t, m.valid, (m.force.x, m.force.y), list(m.covariance), m.reason)
 
-    def _on_state(self, m):
-        with self._lock:
-            self.state.on_controller(time.monotonic(), m.mode, m.fault,
-                                     (m.tip_reference.x, m.tip_reference.y, m.tip_reference.z),
-                                     (m.tip_estimate.x, m.tip_estimate.y, m.tip_estimate.z),
-                                     m.loop_rate, m.loop_period_p99)
+    def _on_state(self, t, m):
+        self.state.on_controller(t, m.mode, m.fault, (m.tip_reference.x, m.tip_reference.y, m.tip_reference.z),
+                                 (m.tip_estimate.x, m.tip_estimate.y, m.tip_estimate.z), m.loop_rate,
+                                 m.loop_period_p99)
 
-    def _on_joints(self, m):
+    def _on_joints(self, t, m):
         if len(m.name) != len(m.position):
-            self.dropped("joints_malformed", f"{len(m.name)} names, {len(m.position)} positions")
+            self._drop("joints_malformed", f"{len(m.name)} names, {len(m.position)} positions")
             return
-        with self._lock:
-            self.state.on_joints(time.monotonic(), dict(zip(m.name, m.position)))
+        self.state.on_joints(t, dict(zip(m.name, m.position)))
 
     # --- the backend of ctr_console.server (called from the web server's thread) ---------------------------
     def dropped(self, cause: str, detail: str = "") -> None:
         with self._lock:
-            self.state.drop(cause)
-        self.diag.drop("console", cause, detail)
+            self._drop(cause, detail)
 
     def snapshot(self) -> dict:
+        """The page's state, with the overlay in picture pixels."""
+        self._absorb()
         with self._lock:
-            return self.state.snapshot(time.monotonic())
+            snap = self.state.snapshot(time.monotonic())
+            s = self.state
+            snap["overlay"] = overlay.overlay_pixels(self.world, s.stage_xy(), s.observation, s.vessel_direction,
+                                                     s.controller.get("tip_reference"))
+        return snap
 
     def frame(self):
-        """(sequence, JPEG) of the newest image with the overlay, drawn once per new image."""
+        """(sequence, JPEG) of the newest image (taken by the state update just before), encoded once per image."""
         with self._lock:
             img, seq = self._image, self._image_seq
             if img is None:
                 return None
             if self._frame is not None and self._frame[0] == seq:
                 return self._frame
-            s = self.state
-            args = (s.stage_xy(), s.observation, s.vessel_direction, s.controller.get("tip_reference"))
-        data = overlay.jpeg(overlay.draw(img, self.world, *args), self.jpeg_quality)
+        data = overlay.jpeg(img, self.jpeg_quality)
         with self._lock:
             self._frame = (seq, data)
         return self._frame
@@ -203,7 +229,6 @@ class ConsoleNode(Node):
         d = vessel_direction_from_drag(start, end, self.world)
         with self._lock:
             self.state.vessel_direction = [float(v) for v in d]
-            self._frame = None
             mode = self.state.controller.get("mode")
         text = f"x_T = ({d[0]:.4f}, {d[1]:.4f}, 0) in frame O"
         if mode not in (Mode.IDLE, Mode.ORIENT, Mode.ADVANCE):
@@ -225,11 +250,16 @@ class ConsoleNode(Node):
             released = not self.jog_state.deadman
         if released:
             self._publish_joy()
+        elif self._joy_timer.is_canceled():
+            self._joy_timer.reset()
+            self._publish_joy()
 
     # --- outputs -------------------------------------------------------------------------------------------
     def _publish_joy(self):
         with self._lock:
             active = self.jog_state.active(time.monotonic())
+            if not active:
+                self._joy_timer.cancel()
             if not active and not self._was_active:
                 return
             self._was_active = active

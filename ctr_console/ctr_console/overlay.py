@@ -1,9 +1,10 @@
-"""The live view: the microscope frame with vision's observation drawn over it, JPEG-encoded (OpenCV; no rclpy).
+"""The live view's overlay in picture pixels, and the frame's JPEG (OpenCV; no rclpy).
 
-Drawn from guidewire/observation (frame O, placed in the picture at the stage encoders, ctr_console.geometry): the
+The server sends the microscope frame as it is (grey JPEG: the cheapest to encode, ~0.4 ms at 640 x 480) and,
+with each state update, where vision's observation lies in the picture; the page draws it over the frame: the
 centreline (yellow), A where the wire leaves the angle tube (green), the tip B (red), the x_T line through B along
-the operator's vessel direction (magenta), and controller/state's tip reference (cyan cross, W0); plus the line
-the operator is dragging, drawn by the page itself.
+the operator's vessel direction (magenta) and controller/state's tip reference (cyan cross).  Frame O points are
+placed with the stage encoders, W0 points with the world calibration (ctr_console.geometry).
 """
 from __future__ import annotations
 
@@ -14,45 +15,41 @@ from ctr_vision.segment import Calibration
 
 from .geometry import frame_o_calibration
 
-SHIFT = 4                 # sub-pixel drawing: coordinates in 1/16 px
 X_T_LINE_M = 2e-3         # [m] half-length of the drawn x_T line
 
 
-def _pt(uv) -> tuple[int, int]:
-    return int(round(uv[0] * 16)), int(round(uv[1] * 16))
+def _uv(cal: Calibration, xy) -> list | None:
+    xy = np.asarray(xy, float)
+    if not np.all(np.isfinite(xy)):
+        return None
+    return np.round(cal.to_pixel(xy), 1).tolist()
 
 
-def draw(image: np.ndarray, world: Calibration, stage_xy, observation: dict | None, vessel_direction=None,
-         tip_reference=None) -> np.ndarray:
-    """bgr copy of the mono8 (or bgr) image with the overlay of the module docstring.  observation: the
-    ConsoleState dict (exit, tip [m] frame O, centerline (N, 2) [m], valid); stage_xy [m] frame W or None (then
-    nothing of frame O is drawn); vessel_direction (3,) frame O; tip_reference (3,) [m] W0.  Non-finite
-    inputs are not drawn."""
-    bgr = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else image.copy()
-    aa = cv2.LINE_AA
-    if tip_reference is not None and np.all(np.isfinite(tip_reference[:2])):
-        cv2.drawMarker(bgr, tuple(v >> SHIFT for v in _pt(world.to_pixel(np.asarray(tip_reference[:2], float)))),
-                       (255, 255, 0), cv2.MARKER_CROSS, 14, 1, aa)
+def overlay_pixels(world: Calibration, stage_xy, observation: dict | None, vessel_direction=None,
+                   tip_reference=None) -> dict:
+    """The overlay's picture coordinates (u, v) [px]: centerline (N x 2), exit (A), tip (B), x_t (two end points),
+    tip_reference; an entry is None when it cannot be placed (no valid observation, no stage position, a
+    non-finite value).  observation: ConsoleState's dict (exit, tip [m] frame O, centerline (N, 2) [m], valid);
+    stage_xy [m] frame W; vessel_direction (3,) frame O; tip_reference (3,) [m] W0."""
+    out = {"centerline": None, "exit": None, "tip": None, "x_t": None,
+           "tip_reference": None if tip_reference is None else _uv(world, np.asarray(tip_reference, float)[:2])}
     if stage_xy is None or not np.all(np.isfinite(stage_xy)) or not observation or not observation.get("valid"):
-        return bgr
+        return out
     cal = frame_o_calibration(world, stage_xy)
     cl = np.asarray(observation["centerline"], float).reshape(-1, 2)
-    if len(cl) >= 2:
-        pts = np.round(cal.to_pixel(cl) * 16).astype(np.int32).reshape(-1, 1, 2)
-        cv2.polylines(bgr, [pts], False, (0, 255, 255), 1, aa, SHIFT)
-    tip = np.asarray(observation["tip"], float)
-    if vessel_direction is not None:
-        d = np.asarray(vessel_direction, float)[:2]
-        a, b = cal.to_pixel(tip - X_T_LINE_M * d), cal.to_pixel(tip + X_T_LINE_M * d)
-        cv2.line(bgr, _pt(a), _pt(b), (255, 0, 255), 1, aa, SHIFT)
-    for xy, colour in ((observation["exit"], (0, 200, 0)), (tip, (0, 0, 255))):
-        cv2.circle(bgr, _pt(cal.to_pixel(np.asarray(xy, float))), 4 * 16, colour, 1, aa, SHIFT)
-    return bgr
+    if len(cl) >= 2 and np.all(np.isfinite(cl)):
+        out["centerline"] = np.round(cal.to_pixel(cl[:: max(1, len(cl) // 60)]), 1).tolist()
+    out["exit"], out["tip"] = _uv(cal, observation["exit"]), _uv(cal, observation["tip"])
+    if vessel_direction is not None and out["tip"] is not None:
+        d, tip = np.asarray(vessel_direction, float)[:2], np.asarray(observation["tip"], float)
+        a, b = _uv(cal, tip - X_T_LINE_M * d), _uv(cal, tip + X_T_LINE_M * d)
+        out["x_t"] = [a, b] if a is not None and b is not None else None
+    return out
 
 
-def jpeg(bgr: np.ndarray, quality: int = 80) -> bytes:
-    """JPEG bytes of a bgr image (ValueError when OpenCV cannot encode it)."""
-    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+def jpeg(image: np.ndarray, quality: int = 80) -> bytes:
+    """JPEG bytes of a mono8 (H, W) or bgr8 (H, W, 3) image (ValueError when OpenCV cannot encode it)."""
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:
         raise ValueError("JPEG encoding failed")
     return buf.tobytes()

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import threading
 from pathlib import Path
 
@@ -34,6 +35,21 @@ from .jog import parse_message
 STATIC = Path(__file__).resolve().parent / "static"
 SERVICE_TIMEOUT_S = 3.0
 MODES = ("IDLE", "ORIENT", "ADVANCE")
+
+
+def to_json(obj) -> str:
+    """JSON text of a snapshot, with every non-finite number as null (JSON has no NaN; a browser's JSON.parse
+    refuses the NaN that json.dumps writes by default)."""
+    def clean(o):
+        if isinstance(o, float):
+            return o if math.isfinite(o) else None
+        if isinstance(o, dict):
+            return {k: clean(v) for k, v in o.items()}
+        if isinstance(o, (list, tuple)):
+            return [clean(v) for v in o]
+        return o
+
+    return json.dumps(clean(obj), allow_nan=False)
 
 
 def make_app(backend, bind_host: str, token: str, state_rate_hz: float = 10.0, frame_rate_hz: float = 10.0):
@@ -68,7 +84,7 @@ def make_app(backend, bind_host: str, token: str, state_rate_hz: float = 10.0, f
 
     async def state(request):
         check(request)
-        return web.json_response(backend.snapshot())
+        return web.Response(text=to_json(backend.snapshot()), content_type="application/json")
 
     async def mode(request):
         check(request)
@@ -104,13 +120,17 @@ def make_app(backend, bind_host: str, token: str, state_rate_hz: float = 10.0, f
 
     async def stream(request):
         check(request)
-        ws = web.WebSocketResponse(heartbeat=5.0, max_msg_size=16384)
+        # no permessage-deflate: the frames are JPEG already, and deflating them cost more than encoding them
+        ws = web.WebSocketResponse(heartbeat=5.0, max_msg_size=16384, compress=False)
         await ws.prepare(request)
         sender = asyncio.ensure_future(_send_loop(ws, backend, state_rate_hz, frame_rate_hz))
         try:
             async for msg in ws:
-                if msg.type != WSMsgType.TEXT:
+                if msg.type == WSMsgType.BINARY:
                     backend.dropped("ws_not_text")
+                    await ws.send_str(json.dumps({"error": "binary messages are not accepted on the stream"}))
+                    continue
+                if msg.type != WSMsgType.TEXT:      # close, error: the iteration ends by itself
                     continue
                 try:
                     m = parse_message(msg.data)
@@ -140,7 +160,7 @@ async def _send_loop(ws, backend, state_rate_hz, frame_rate_hz):
     last_seq, next_frame, period = None, 0.0, 1.0 / state_rate_hz
     while not ws.closed:
         t = loop.time()
-        await ws.send_str(json.dumps(backend.snapshot()))
+        await ws.send_str(to_json(backend.snapshot()))
         if t >= next_frame:
             f = backend.frame()
             if f is not None and f[0] != last_seq:

@@ -23,8 +23,8 @@ from ctr_control.supervisor import force_upper_bound
 STALE_AFTER = {"image": 0.5, "observation": 0.5, "force": 0.5, "controller": 0.25, "joints": 0.25}
 Z_BAND = 1.96            # two-sided 95 % band of |F|
 Z_LIMIT = 1.645          # the supervisor's one-sided 95 % bound (ctr_control.supervisor.force_upper_bound)
-TIP_PATH_POINTS = 300    # tip estimates kept for the path (W0)
-TIP_PATH_SPACING = 5e-6  # [m] a new path point only after the tip moved this far
+TIP_PATH_POINTS = 150    # tip estimates kept for the path (W0)
+TIP_PATH_SPACING = 10e-6  # [m] a new path point only after the tip moved this far
 EVENTS_KEPT = 50
 
 
@@ -163,7 +163,7 @@ class ConsoleState:
             "controller": self.controller,
             "events": list(self.events)[-20:],
             "force": gauge,
-            "tip_path": list(self.tip_path)[-TIP_PATH_POINTS:],
+            "tip_path": [[round(v, 7) for v in p[:2]] for p in self.tip_path],   # 0.1 um
             "stent_pusher": self.joints.get("stent_pusher"),
             "inserted_length": obs.get("inserted_length") if obs else None,
             "observation_valid": bool(obs.get("valid")) if obs else False,

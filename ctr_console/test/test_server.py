@@ -17,7 +17,7 @@ class Backend:
         self.calls, self.drops, self.jogs = [], [], []
 
     def snapshot(self):
-        return {"controller": {"mode": 0}, "stale": []}
+        return {"controller": {"mode": 0, "tip_reference": [float("nan"), 1.0, float("inf")]}, "stale": []}
 
     def frame(self):
         return (1, b"\xff\xd8jpeg")
@@ -89,6 +89,8 @@ def test_loopback_console_serves_page_stream_and_actions():
                 got["text"] += 1
                 if "error" in json.loads(m.data):
                     errors.append(json.loads(m.data)["error"])
+        state = json.loads((await (await client.get("/api/state")).text()).replace("NaN", "bad"))
+        assert state["controller"]["tip_reference"] == [None, 1.0, None]     # JSON without NaN
         assert got["bytes"] == 1 and got["text"] >= 3       # the frame once (one sequence number), state repeated
         assert any("malformed JSON" in e for e in errors) and any("deadman" in e for e in errors)
         await ws.close()

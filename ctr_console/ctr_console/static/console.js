@@ -69,6 +69,25 @@ function show(s) {
     const li = document.createElement("li"); li.className = e.kind; li.textContent = e.kind + ": " + e.text; return li;
   }));
   drawPath(s.tip_path);
+  drawOverlay(s.overlay);
+}
+
+// vision's observation over the frame, in picture pixels (ctr_console.overlay); the canvas is the picture's size
+function drawOverlay(o) {
+  const cv = $("overlay"), g = cv.getContext("2d");
+  if (view.naturalWidth && cv.width !== view.naturalWidth) { cv.width = view.naturalWidth; cv.height = view.naturalHeight; }
+  g.clearRect(0, 0, cv.width, cv.height);
+  if (!o) return;
+  g.lineWidth = 1.5;
+  const line = (pts, colour) => { g.strokeStyle = colour; g.beginPath();
+    pts.forEach((p, i) => (i ? g.lineTo(p[0], p[1]) : g.moveTo(p[0], p[1]))); g.stroke(); };
+  const ring = (p, colour) => { g.strokeStyle = colour; g.beginPath(); g.arc(p[0], p[1], 5, 0, 2 * Math.PI); g.stroke(); };
+  if (o.centerline) line(o.centerline, "#ff0");
+  if (o.x_t) line(o.x_t, "#f0f");
+  if (o.exit) ring(o.exit, "#0c0");
+  if (o.tip) ring(o.tip, "#f33");
+  if (o.tip_reference) { const [u, v] = o.tip_reference;
+    line([[u - 7, v], [u + 7, v]], "#0ff"); line([[u, v - 7], [u, v + 7]], "#0ff"); }
 }
 
 function drawPath(p) {
@@ -145,6 +164,7 @@ function jogTick() {
   }
 }
 function key(ev, down) {
+  if (!down) window.lastKeyUp = (performance.timeOrigin + performance.now()) / 1000;   // [s] since the epoch
   if (ev.code === "Space") { keyDeadman = down; ev.preventDefault(); jogTick(); return; }
   if (KEYS[ev.code]) { if (down) held.add(ev.code); else held.delete(ev.code); ev.preventDefault(); jogTick(); }
 }
