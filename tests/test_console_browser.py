@@ -13,11 +13,13 @@ would, and watches servo_jv, controller/state and estop itself:
   - E-STOP makes estop true and the controller stop (FAULT, zero motion);
   - the console node costs at most 5 % of a core with this one page connected.
 Without chromium or playwright the test fails and says how to get them (tools/setup_env.sh).
+CTR_CONSOLE_SCREENSHOT=PATH saves the page, in ORIENT with the dragged x_T, to PATH (docs/console.png).
 """
 from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import socket
 import time
@@ -198,7 +200,7 @@ def test_4_a_line_dragged_along_the_vessel_sets_x_t_within_1_deg(env):
     a = world.to_pixel(point)
     b = world.to_pixel(point + 3e-3 * direction[:2])
     box = page.locator("#drag").bounding_box()
-    nat = page.evaluate("[document.getElementById('view').naturalWidth, document.getElementById('view').naturalHeight]")
+    nat = page.wait_for_function("window.frameSize").json_value()      # the picture's own size [px]
     sx, sy = box["width"] / nat[0], box["height"] / nat[1]
     page.mouse.move(box["x"] + a[0] * sx, box["y"] + a[1] * sy)
     page.mouse.down()
@@ -211,6 +213,11 @@ def test_4_a_line_dragged_along_the_vessel_sets_x_t_within_1_deg(env):
     assert err < 1.0
     env["ros"].wait_until(lambda: any(e["kind"] == "accepted" and "set_mode" in e["text"]
                                       for e in _state(env)["events"]), 5.0, "the controller accepting x_T")
+    # the console in ORIENT with the operator's x_T (README's picture: CTR_CONSOLE_SCREENSHOT=docs/console.png)
+    time.sleep(1.0)
+    shot = os.environ.get("CTR_CONSOLE_SCREENSHOT")
+    if shot:
+        page.screenshot(path=shot)
 
 
 def test_5_console_costs_at_most_5_percent_of_a_core(env):

@@ -7,6 +7,10 @@ if (token) headers["X-Console-Token"] = token;
 const $ = (id) => document.getElementById(id);
 const view = $("view"), drag = $("drag");
 let ws = null, last = null, frames = 0;
+// the picture's own size [px], kept from the last decoded frame (naturalWidth is 0 while the next one decodes)
+window.frameSize = null;
+view.addEventListener("load", () => { window.frameSize = [view.naturalWidth, view.naturalHeight]; });
+const picture = (r) => window.frameSize || [r.width, r.height];
 
 async function post(path, body) {
   try {
@@ -75,7 +79,7 @@ function show(s) {
 // vision's observation over the frame, in picture pixels (ctr_console.overlay); the canvas is the picture's size
 function drawOverlay(o) {
   const cv = $("overlay"), g = cv.getContext("2d");
-  if (view.naturalWidth && cv.width !== view.naturalWidth) { cv.width = view.naturalWidth; cv.height = view.naturalHeight; }
+  if (window.frameSize && cv.width !== window.frameSize[0]) [cv.width, cv.height] = window.frameSize;
   g.clearRect(0, 0, cv.width, cv.height);
   if (!o) return;
   g.lineWidth = 1.5;
@@ -116,14 +120,14 @@ $("release").addEventListener("click", () => {
 // --- vessel line: drag on the view; picture pixels = element pixels scaled to the image's own size -----------
 let dragStart = null;
 function imagePoint(ev) {
-  const r = drag.getBoundingClientRect(), w = view.naturalWidth || r.width, h = view.naturalHeight || r.height;
+  const r = drag.getBoundingClientRect(), [w, h] = picture(r);
   return [(ev.clientX - r.left) * w / r.width, (ev.clientY - r.top) * h / r.height];
 }
 function drawDrag(a, b) {
   drag.width = drag.clientWidth; drag.height = drag.clientHeight;
   const g = drag.getContext("2d"); g.clearRect(0, 0, drag.width, drag.height);
   if (!a) return;
-  const sx = drag.width / (view.naturalWidth || drag.width), sy = drag.height / (view.naturalHeight || drag.height);
+  const [w, h] = picture({width: drag.width, height: drag.height}), sx = drag.width / w, sy = drag.height / h;
   g.strokeStyle = "#f0f"; g.lineWidth = 2; g.beginPath();
   g.moveTo(a[0] * sx, a[1] * sy); g.lineTo(b[0] * sx, b[1] * sy); g.stroke();
 }
