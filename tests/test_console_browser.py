@@ -6,7 +6,7 @@ The suite: driver, microscope, vision, kinematics, force, controller, teleop (br
 would, and watches servo_jv, controller/state and estop itself:
   - the page shows a new microscope frame within 2 s;
   - holding the deadman (Space) and a jog key moves the stage in IDLE; releasing them stops it within 100 ms
-    (from the key release to the first servo_jv with the stage at rest);
+    (from the key release to the first servo_jv with the stage at rest); a gamepad (Gamepad API) does the same;
   - pressing ORIENT changes controller/state's mode;
   - a line dragged along the scene's vessel on the view sets x_T within 1 deg of the scene's, accepted by the
     controller;
@@ -186,6 +186,44 @@ def test_2_deadman_jog_moves_the_stage_in_idle_and_release_stops_it_within_100ms
         assert not _stage_moving(env["servo"].samples[-1][2])
     print(f"\nrelease -> stage at rest in servo_jv: {', '.join(f'{x * 1e3:.1f}' for x in lats)} ms (rule 100 ms)")
     assert max(lats) <= 0.100
+
+
+FAKE_PAD = """(() => {
+  const b = () => ({pressed: false, value: 0});
+  window.fakePad = {id: "test pad", connected: true, mapping: "standard", axes: [0, 0, 0, 0],
+                    buttons: Array.from({length: 17}, b)};
+  Object.defineProperty(navigator, "getGamepads", {value: () => [window.fakePad], configurable: true});
+})()"""
+
+
+def test_2b_gamepad_shoulder_deadman_and_stick_jog_the_stage(env):
+    """The Gamepad API path (a pad the page polls): shoulder button 4 held and the left stick right move the
+    stage along +x in IDLE; letting the shoulder go stops it (timed from the release in the page, which polls
+    the pad every 25 ms)."""
+    page, ros = env["page"], env["ros"]
+    page.evaluate(FAKE_PAD)
+    for _ in range(5):
+        _press_until_mode(env, "IDLE", 0)
+        t0 = _now(env)
+        page.evaluate("window.fakePad.buttons[4] = {pressed: true, value: 1}; window.fakePad.axes[0] = 1")
+        try:
+            operator_tools.first_after(ros, env["servo"].samples, t0, lambda s: s[1], lambda s: s[2][0] > 1e-5,
+                                       3.0, "servo_jv stage x > 0 from the gamepad")
+            break
+        except AssertionError:
+            page.evaluate("window.fakePad.buttons[4] = {pressed: false, value: 0}")
+    else:
+        raise AssertionError("the gamepad never moved the stage")
+    time.sleep(0.3)
+    t_release = page.evaluate("window.fakePad.buttons[4] = {pressed: false, value: 0}; "
+                              "(performance.timeOrigin + performance.now()) / 1000")
+    s = operator_tools.first_after(ros, env["servo"].samples, t_release, lambda s: s[1],
+                                   lambda s: not _stage_moving(s[2]), 2.0, "servo_jv stage at rest after the pad")
+    print(f"\ngamepad release -> stage at rest: {(s[1] - t_release) * 1e3:.1f} ms (the page polls every 25 ms)")
+    assert s[1] - t_release <= 0.150         # the keyboard's 100 ms and up to two polls of the pad
+    page.evaluate("window.fakePad.axes[0] = 0; window.fakePad.connected = false")
+    time.sleep(0.3)
+    assert not _stage_moving(env["servo"].samples[-1][2])
 
 
 def test_3_orient_changes_the_mode(env):

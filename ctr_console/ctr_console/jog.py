@@ -4,7 +4,7 @@ The console drives the robot only through the teleop path (docs/architecture.md)
 ``joy`` laid out for the teleop node's map (ctr_control.teleop.TeleopParams, the same YAML), so the teleop node's
 deadman, deadzone and timeout and the controller's supervisor act on it exactly as on a joystick.
 
-The page sends, while the deadman (keyboard Space, a gamepad shoulder button) is held, about 20 times a second:
+The page sends, while the deadman (keyboard Space, a gamepad shoulder button) is held, 40 times a second:
 ``{"type": "jog", "deadman": true, "axes": {"stage_x": -1..1, ...}}`` (a deflection per teleop command, signed as
 the command: +1 is the command's scale in its own positive direction), and once ``deadman: false`` on release.
 ``JogState`` keeps the newest; it counts as released when the page has been silent for ``timeout`` [s].

@@ -175,5 +175,5 @@ function key(ev, down) {
 window.addEventListener("keydown", (ev) => { if (!ev.repeat) key(ev, true); else if (KEYS[ev.code] || ev.code === "Space") ev.preventDefault(); });
 window.addEventListener("keyup", (ev) => key(ev, false));
 window.addEventListener("blur", () => { keyDeadman = false; held.clear(); jogTick(); });
-setInterval(jogTick, 50);
+setInterval(jogTick, 25);   // the Gamepad API has no events for axes: polled at 40 Hz, sent while held
 connect();
