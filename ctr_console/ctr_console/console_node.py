@@ -126,9 +126,10 @@ class ConsoleNode(Node):
         app = make_app(self, host, token if not is_loopback(host) else "", state_rate, frame_rate)
         self.server = ConsoleServer(app, host, port)
         self.server.start()
-        url = f"http://{host}:{self.server.port}/" + (f"?token={token}" if not is_loopback(host) else "")
-        self.get_logger().info(f"console on {url}")
-        print(f"[console] open {url}", flush=True)
+        url = f"http://{host}:{self.server.port}/"
+        # the token goes to this process's output only, never into the log (rosout is on the ROS graph)
+        self.get_logger().info(f"console on {url}" + ("" if is_loopback(host) else " (token required)"))
+        print(f"[console] open {url}" + ("" if is_loopback(host) else f"?token={token}"), flush=True)
 
     def close(self):
         """Release the deadman, stop the web server, close the polled subscriptions."""
@@ -190,6 +191,8 @@ class ConsoleNode(Node):
         self._absorb()
         with self._lock:
             snap = self.state.snapshot(time.monotonic())
+            if self._pub_joy.get_subscription_count() == 0:
+                snap["stale"].append("joy: no teleop node subscribes; jogging moves nothing")
             s = self.state
             snap["overlay"] = overlay.overlay_pixels(self.world, s.stage_xy(), s.observation, s.vessel_direction,
                                                      s.controller.get("tip_reference"))
@@ -224,8 +227,9 @@ class ConsoleNode(Node):
         return self._call(self._auto, Trigger.Request(), "auto_orient", lambda r: (r.success, r.message))
 
     def set_vessel(self, start, end) -> concurrent.futures.Future:
-        """x_T from the dragged line; sent now with the controller's current mode (IDLE / ORIENT / ADVANCE), kept
-        for the next request in FAULT."""
+        """x_T from the dragged line; sent now with the controller's current mode (IDLE / ORIENT / ADVANCE: the
+        mode is requested again, which in ORIENT takes the tip reference afresh), kept for the next request in
+        FAULT."""
         d = vessel_direction_from_drag(start, end, self.world)
         with self._lock:
             self.state.vessel_direction = [float(v) for v in d]
