@@ -11,7 +11,7 @@ import pytest
 from ctr_common.launch import ExecutableNotFound, find_executable, ros_environment, start_node
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ["ctr_common", "ctr_kinematics", "ctr_vision", "ctr_force", "ctr_control", "ctr_sim"]
+PACKAGES = ["ctr_common", "ctr_kinematics", "ctr_vision", "ctr_force", "ctr_control", "ctr_sim", "ctr_console"]
 # Node executables (run until stopped); everything else declared is a command-line tool (answers --help).
 NODE_SUFFIX = "_node"
 
@@ -43,6 +43,8 @@ def test_missing_executable_is_a_clear_error():
 
 # nodes of real devices: on a machine without the device they say so and exit with this code (their docstrings)
 DEVICE_NODES = {("ctr_control", "joy_node"): (1, "no joystick")}
+# parameters a node needs to start beside another session's: the console on a free port, not its 8090
+NODE_PARAMETERS = {("ctr_console", "console_node"): {"port": 0}}
 
 
 @pytest.mark.parametrize("pkg,exe", declared_executables())
@@ -58,7 +60,7 @@ def test_declared_executable_is_found_and_starts(pkg, exe, ros, tmp_path):
         r = subprocess.run([str(path)], env=ros_environment(), capture_output=True, text=True, timeout=60)
         assert r.returncode == code and text in r.stderr and "Traceback" not in r.stderr, r.stderr
     elif exe.endswith(NODE_SUFFIX):
-        proc = start_node(pkg, exe, log_dir=tmp_path)
+        proc = start_node(pkg, exe, log_dir=tmp_path, parameters=NODE_PARAMETERS.get((pkg, exe)))
         try:
             ros.wait_until(lambda: any(n for n, _ in ros.node.get_node_names_and_namespaces()
                                        if n not in ("ctr_test_helper",)) or not proc.alive(),
