@@ -145,7 +145,10 @@ class ConsoleNode(Node):
         with self._lock:
             for sub, handle in self._inputs:
                 for msg, received_ns in sub.take_all(stamped=True):
-                    handle(received_ns * 1e-9 + mono_minus_wall, msg)
+                    try:
+                        handle(received_ns * 1e-9 + mono_minus_wall, msg)
+                    except (ValueError, TypeError, IndexError) as exc:   # a malformed message, dropped, counted
+                        self._drop(f"{sub.topic.split('/')[-1]}_malformed", repr(exc))
 
     def _drop(self, cause: str, detail: str) -> None:
         self.state.drop(cause)
@@ -163,6 +166,9 @@ class ConsoleNode(Node):
         self.state.on_image(t)
 
     def _on_obs(self, t, m):
+        if len(m.centerline_x) != len(m.centerline_y):
+            self._drop("observation_malformed", f"centreline of {len(m.centerline_x)} x, {len(m.centerline_y)} y")
+            return
         self.state.on_observation(t, m.valid, (m.exit.x, m.exit.y), (m.tip.x, m.tip.y),
                                   np.column_stack([m.centerline_x, m.centerline_y]), m.tip_angle,
                                   m.hole_valid, m.inserted_length)

@@ -50,9 +50,11 @@ def force_gauge(valid: bool, force_xy, covariance, reason: str, limit: float) ->
     if not valid or f.shape != (2,) or c.shape != (4,) or not (np.all(np.isfinite(f)) and np.all(np.isfinite(c))):
         return {"valid": False, "reason": reason or "invalid", "limit": limit}
     mag = float(np.hypot(*f))
-    hi = float(force_upper_bound(f, c, Z_BAND))
+    hi, bound = float(force_upper_bound(f, c, Z_BAND)), float(force_upper_bound(f, c, Z_LIMIT))
+    if not (math.isfinite(hi) and math.isfinite(bound)):
+        return {"valid": False, "reason": "covariance not positive semi-definite", "limit": limit}
     return {"valid": True, "reason": reason, "magnitude": mag, "band": [max(0.0, 2 * mag - hi), hi],
-            "bound": float(force_upper_bound(f, c, Z_LIMIT)), "limit": limit}
+            "bound": bound, "limit": limit}
 
 
 @dataclass
@@ -118,7 +120,11 @@ class ConsoleState:
                             else None}
 
     def on_force(self, now: float, valid: bool, force_xy, covariance, reason: str) -> None:
-        """force/estimate: force (x, y) [N] frame O, covariance 2x2 row-major [N^2], reason."""
+        """force/estimate: force (x, y) [N] frame O, covariance 2x2 row-major [N^2], reason; a valid one with
+        non-finite numbers is dropped."""
+        if valid and not _finite(*force_xy[:2], *covariance):
+            self.drop("force_non_finite")
+            return
         self.arrival["force"] = now
         self.force = {"valid": bool(valid), "force": list(map(float, force_xy[:2])),
                       "covariance": list(map(float, covariance)), "reason": reason}

@@ -40,6 +40,8 @@ def test_events_staleness_limits_and_drops():
     assert s.dropped == {"joints_non_finite": 1} and s.stage_xy() is None
     s.on_observation(1.1, True, (0, 0), (math.nan, 0), np.zeros((3, 2)), 0.1, False, math.nan)
     assert s.dropped["observation_non_finite"] == 1 and not s.observation
+    s.on_force(1.1, True, (math.inf, 0.0), [1e-10, 0, 0, 1e-10], "whole wire")
+    assert s.dropped["force_non_finite"] == 1 and not s.force
     for name in ("image", "force", "observation"):
         s.arrival[name] = 1.1
     snap = s.snapshot(1.2)
