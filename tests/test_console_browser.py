@@ -175,7 +175,8 @@ def test_2_deadman_jog_moves_the_stage_in_idle_and_release_stops_it_within_100ms
     for _ in range(3):
         _jog_until_moving(env)
         assert "HELD" in page.locator("#deadman").inner_text()
-        time.sleep(0.3)
+        time.sleep(0.3)               # longer than teleop's 0.1 s timeout: the console keeps publishing joy
+        assert env["servo"].samples[-1][2][0] > 1e-5, "the stage stopped while the keys were held"
         page.keyboard.up("ArrowRight")
         t_release = page.evaluate("window.lastKeyUp")
         page.keyboard.up("Space")

@@ -67,7 +67,8 @@ class ConsoleNode(Node):
                        "requires the token [IP address]")
         port = declare(self, "port", 8090, "TCP port of the web server (0 = any free one) [-]")
         token = declare(self, "token", "", "access token required when bound outside loopback; '' = generate "
-                        "one and print it [text]")
+                        "one and print it (a generated one is not a parameter, so no parameter service shows it) "
+                        "[text]")
         state_rate = declare(self, "state_rate_hz", 10.0, "state updates sent to each page [Hz]")
         frame_rate = declare(self, "frame_rate_hz", 10.0, f"live-view frames sent to each page, at most "
                              f"{MAX_FRAME_RATE_HZ:.0f} [Hz]")
