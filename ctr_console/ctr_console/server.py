@@ -52,26 +52,32 @@ def to_json(obj) -> str:
     return json.dumps(clean(obj), allow_nan=False)
 
 
-def make_app(backend, bind_host: str, token: str, state_rate_hz: float = 10.0, frame_rate_hz: float = 10.0):
-    """The aiohttp application (module docstring)."""
-    if not (0 < state_rate_hz <= 50 and 0 < frame_rate_hz <= 30):
-        raise ValueError("state_rate_hz must be in (0, 50] and frame_rate_hz in (0, 30] [Hz]")
+def _error(cls, text: str):
+    """An aiohttp HTTP error (cls: HTTPBadRequest, HTTPUnauthorized, ...) with a JSON body {"error": text}."""
+    return cls(text=json.dumps({"error": text}), content_type="application/json")
 
-    def check(request):
-        d = authorize(bind_host, token, request.headers, request.query)
+
+class _Handlers:
+    """The request handlers of make_app's application, around one backend (module docstring)."""
+
+    def __init__(self, backend, bind_host: str, token: str, state_rate_hz: float, frame_rate_hz: float):
+        self.backend, self.bind_host, self.token = backend, bind_host, token
+        self.state_rate_hz, self.frame_rate_hz = state_rate_hz, frame_rate_hz
+
+    def check(self, request) -> None:
+        d = authorize(self.bind_host, self.token, request.headers, request.query)
         if not d.ok:
-            backend.dropped(f"http_{d.status}")
-            raise (web.HTTPUnauthorized if d.status == 401 else web.HTTPForbidden)(
-                text=json.dumps({"error": d.reason}), content_type="application/json")
+            self.backend.dropped(f"http_{d.status}")
+            raise _error(web.HTTPUnauthorized if d.status == 401 else web.HTTPForbidden, d.reason)
 
-    async def body(request) -> dict:
+    async def body(self, request) -> dict:
         try:
             return parse_message(json.dumps({"type": "post", **(await request.json())}))
         except (ValueError, TypeError) as exc:
-            backend.dropped("bad_request")
-            raise web.HTTPBadRequest(text=json.dumps({"error": f"bad request: {exc}"}),
-                                     content_type="application/json") from None
+            self.backend.dropped("bad_request")
+            raise _error(web.HTTPBadRequest, f"bad request: {exc}") from None
 
+    @staticmethod
     async def answer(future):
         try:
             ok, text = await asyncio.wait_for(asyncio.wrap_future(future), SERVICE_TIMEOUT_S)
@@ -79,76 +85,82 @@ def make_app(backend, bind_host: str, token: str, state_rate_hz: float = 10.0, f
             ok, text = False, f"no answer within {SERVICE_TIMEOUT_S:.0f} s"
         return web.json_response({"accepted": bool(ok), "message": text})
 
-    async def index(request):
+    async def index(self, request):
         return web.FileResponse(STATIC / "index.html")
 
-    async def state(request):
-        check(request)
-        return web.Response(text=to_json(backend.snapshot()), content_type="application/json")
+    async def state(self, request):
+        self.check(request)
+        return web.Response(text=to_json(self.backend.snapshot()), content_type="application/json")
 
-    async def mode(request):
-        check(request)
-        m = (await body(request)).get("mode")
+    async def mode(self, request):
+        self.check(request)
+        m = (await self.body(request)).get("mode")
         if m not in MODES:
-            backend.dropped("bad_request")
-            raise web.HTTPBadRequest(text=json.dumps({"error": f"mode must be one of {MODES}, got {m!r}"}),
-                                     content_type="application/json")
-        return await answer(backend.set_mode(m))
+            self.backend.dropped("bad_request")
+            raise _error(web.HTTPBadRequest, f"mode must be one of {MODES}, got {m!r}")
+        return await self.answer(self.backend.set_mode(m))
 
-    async def auto_orient(request):
-        check(request)
-        return await answer(backend.auto_orient())
+    async def auto_orient(self, request):
+        self.check(request)
+        return await self.answer(self.backend.auto_orient())
 
-    async def estop(request):
-        check(request)
-        v = (await body(request)).get("value", True)
+    async def estop(self, request):
+        self.check(request)
+        v = (await self.body(request)).get("value", True)
         if not isinstance(v, bool):
-            raise web.HTTPBadRequest(text=json.dumps({"error": "value must be true or false"}),
-                                     content_type="application/json")
-        backend.estop(v)
+            raise _error(web.HTTPBadRequest, "value must be true or false")
+        self.backend.estop(v)
         return web.json_response({"accepted": True, "message": f"estop {str(v).lower()} published"})
 
-    async def vessel(request):
-        check(request)
-        b = await body(request)
+    async def vessel(self, request):
+        self.check(request)
+        b = await self.body(request)
         try:
-            fut = backend.set_vessel(b.get("start"), b.get("end"))
+            fut = self.backend.set_vessel(b.get("start"), b.get("end"))
         except (ValueError, TypeError) as exc:
-            backend.dropped("bad_vessel_line")
+            self.backend.dropped("bad_vessel_line")
             return web.json_response({"accepted": False, "message": str(exc)}, status=400)
-        return await answer(fut)
+        return await self.answer(fut)
 
-    async def stream(request):
-        check(request)
+    async def stream(self, request):
+        self.check(request)
         # no permessage-deflate: the frames are JPEG already, and deflating them cost more than encoding them
         ws = web.WebSocketResponse(heartbeat=5.0, max_msg_size=16384, compress=False)
         await ws.prepare(request)
-        sender = asyncio.ensure_future(_send_loop(ws, backend, state_rate_hz, frame_rate_hz))
+        sender = asyncio.ensure_future(_send_loop(ws, self.backend, self.state_rate_hz, self.frame_rate_hz))
         try:
             async for msg in ws:
                 if msg.type == WSMsgType.BINARY:
-                    backend.dropped("ws_not_text")
+                    self.backend.dropped("ws_not_text")
                     await ws.send_str(json.dumps({"error": "binary messages are not accepted on the stream"}))
-                    continue
-                if msg.type != WSMsgType.TEXT:      # close, error: the iteration ends by itself
-                    continue
-                try:
-                    m = parse_message(msg.data)
-                    if m["type"] != "jog":
-                        raise ValueError(f"unknown message type {m['type']!r} on the stream (only 'jog')")
-                    backend.jog(m)
-                except ValueError as exc:
-                    backend.dropped("ws_malformed")
-                    await ws.send_str(json.dumps({"error": str(exc)}))
+                elif msg.type == WSMsgType.TEXT:      # close, error: the iteration ends by itself
+                    await self.on_text(ws, msg.data)
         finally:
             sender.cancel()
-            backend.jog({"type": "jog", "deadman": False})   # a closed page releases the deadman
+            self.backend.jog({"type": "jog", "deadman": False})   # a closed page releases the deadman
         return ws
 
+    async def on_text(self, ws, text) -> None:
+        """One text message of the stream: a jog, else answered with the reason and counted."""
+        try:
+            m = parse_message(text)
+            if m["type"] != "jog":
+                raise ValueError(f"unknown message type {m['type']!r} on the stream (only 'jog')")
+            self.backend.jog(m)
+        except ValueError as exc:
+            self.backend.dropped("ws_malformed")
+            await ws.send_str(json.dumps({"error": str(exc)}))
+
+
+def make_app(backend, bind_host: str, token: str, state_rate_hz: float = 10.0, frame_rate_hz: float = 10.0):
+    """The aiohttp application (module docstring)."""
+    if not (0 < state_rate_hz <= 50 and 0 < frame_rate_hz <= 30):
+        raise ValueError("state_rate_hz must be in (0, 50] and frame_rate_hz in (0, 30] [Hz]")
+    h = _Handlers(backend, bind_host, token, state_rate_hz, frame_rate_hz)
     app = web.Application(client_max_size=16384)
-    app.add_routes([web.get("/", index), web.get("/ws", stream), web.get("/api/state", state),
-                    web.post("/api/mode", mode), web.post("/api/auto_orient", auto_orient),
-                    web.post("/api/estop", estop), web.post("/api/vessel", vessel),
+    app.add_routes([web.get("/", h.index), web.get("/ws", h.stream), web.get("/api/state", h.state),
+                    web.post("/api/mode", h.mode), web.post("/api/auto_orient", h.auto_orient),
+                    web.post("/api/estop", h.estop), web.post("/api/vessel", h.vessel),
                     web.static("/static", STATIC)])
     return app
 
