@@ -22,13 +22,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ctr_common.contract import JOINT_NAMES
+
 ROOT = Path(__file__).resolve().parent.parent
 for pkg in ("ctr_common", "ctr_kinematics", "ctr_control", "ctr_sim"):
     sys.path.insert(0, str(ROOT / pkg))
 
 from ctr_control import laws  # noqa: E402
 from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, JacobianInput,  # noqa: E402
-                              Observation)
+                              ObservationInput)
 from ctr_control.modes import Mode  # noqa: E402
 from ctr_control.supervisor import JointLimits  # noqa: E402
 from ctr_control.teleop import OperatorCommand  # noqa: E402
@@ -53,7 +55,7 @@ def bench_core(n=3000):
     robot = StentRobot.from_yaml(ROBOT_YAML, centerline_points=2)
     params = CoreParams.from_yaml(CONTROLLER_YAML)
     limits = JointLimits.from_yaml(ROBOT_YAML)
-    pose = robot.forward(dict(zip(laws.JOINT_NAMES, Q0)))
+    pose = robot.forward(dict(zip(JOINT_NAMES, Q0)))
     J, a = robot.jacobian(pose), robot.angle_jacobian(pose)
     x_T = np.array([math.cos(pose.tip_angle), math.sin(pose.tip_angle), 0.0])
     results = {}
@@ -67,7 +69,7 @@ def bench_core(n=3000):
             t += DT
             if k % 100 == 0:          # 10 Hz observations and models, as in the node
                 k_model += 1
-                obs = Observation(tip=pose.tip, tip_angle=pose.tip_angle, stamp=t)
+                obs = ObservationInput(tip=pose.tip, tip_angle=pose.tip_angle, stamp=t)
                 jac = JacobianInput(J=J, a=a, tip=pose.tip, tip_angle=pose.tip_angle, q=q, stamp=k_model)
             cmd = OperatorCommand(enabled=True, angle_rate=0.02, feed_rate=2e-4, stamp=t,
                                   stage_velocity=(1e-5, 0.0, 0.0))
@@ -87,7 +89,7 @@ def bench_core(n=3000):
         times = []
         for _ in range(max(200, n // 10)):
             t0 = time.perf_counter()
-            p = robot.forward(dict(zip(laws.JOINT_NAMES, Q0)))
+            p = robot.forward(dict(zip(JOINT_NAMES, Q0)))
             Jk, ak = robot.jacobian(p), robot.angle_jacobian(p)
             if name == "ORIENT":
                 laws.mode_orient(Jk, ak, 0.02)

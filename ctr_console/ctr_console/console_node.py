@@ -36,6 +36,7 @@ from sensor_msgs.msg import Image, JointState, Joy
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
+from ctr_common.contract import Mode, mode_name
 from ctr_common.node_util import (DEFAULT_QOS, IMAGE_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription,
                                   declare, run)
 from ctr_console import overlay
@@ -44,7 +45,6 @@ from ctr_console.geometry import vessel_direction_from_drag
 from ctr_console.jog import JogState, joy_layout
 from ctr_console.server import ConsoleServer, make_app
 from ctr_console.state import ConsoleState
-from ctr_control.modes import Mode
 from ctr_control.teleop import TeleopParams
 from ctr_vision.segment import Calibration
 
@@ -244,7 +244,7 @@ class ConsoleNode(Node):
         text = f"x_T = ({d[0]:.4f}, {d[1]:.4f}, 0) in frame O"
         if mode not in (Mode.IDLE, Mode.ORIENT, Mode.ADVANCE):
             return self._note(True, f"{text}: kept for the next mode request (controller in "
-                              f"{Mode(mode).name if mode in set(Mode) else 'no state'})", "vessel")
+                              f"{mode_name(mode) if mode is not None else 'no state'})", "vessel")
         return self.set_mode(Mode(mode).name, d)
 
     def estop(self, value: bool) -> None:

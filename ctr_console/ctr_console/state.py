@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ctr_control.modes import Mode
+from ctr_common.contract import Mode, mode_name
 from ctr_control.supervisor import force_upper_bound
 
 # input -> largest age [s] before the console calls it stale.  The camera runs at 10 Hz, controller/state at
@@ -91,7 +91,7 @@ class ConsoleState:
                       loop_period_p99: float) -> None:
         """controller/state: mode, fault text, tip reference / estimate (3,) [m] W0, loop rate [Hz], p99 [s]."""
         self.arrival["controller"] = now
-        self.controller = {"mode": int(mode), "mode_name": Mode(mode).name if mode in set(Mode) else str(mode),
+        self.controller = {"mode": int(mode), "mode_name": mode_name(mode),
                            "fault": fault, "tip_reference": [float(v) for v in tip_reference],
                            "tip_estimate": [float(v) for v in tip_estimate], "loop_rate": float(loop_rate),
                            "loop_period_p99": float(loop_period_p99)}

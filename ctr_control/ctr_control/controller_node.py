@@ -45,7 +45,6 @@ Services
 from __future__ import annotations
 
 import math
-import os
 import time
 from types import SimpleNamespace
 
@@ -61,15 +60,16 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
+from ctr_common.config import config_file
+from ctr_common.contract import JOINT_NAMES
 from ctr_common.deadline import pin_other_threads
 from ctr_common.inputs import FRAME_O, FRAME_WORLD, parse_observation
 from ctr_common.node_util import (DEFAULT_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription, declare,
-                                  declare_realtime, declare_record_taps, now_seconds, run, share_file)
+                                  declare_realtime, declare_record_taps, now_seconds, run)
 from ctr_common.rt import DropBridge, loop_rate, loop_values, pointer, publisher_values
 from ctr_common.validate import InputError, check_stamp, require_finite, require_frame, stamp_seconds
 from ctr_control import _core
 from ctr_control.core import CoreParams, CoreState, ModelKeeper
-from ctr_control.laws import JOINT_NAMES
 from ctr_control.modes import Mode
 from ctr_control.supervisor import JointLimits
 
@@ -78,10 +78,7 @@ LOOP_STATS_PERIOD_S = 0.25  # [s] how often controller/state's loop_rate and loo
 
 
 def _default_core_yaml() -> str:
-    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "config", "controller.yaml")
-    if os.path.isfile(here):
-        return here
-    return share_file("ctr_control", "config", "controller.yaml")
+    return config_file("ctr_control", "controller.yaml")
 
 
 class ControllerNode(Node):
@@ -139,17 +136,8 @@ class ControllerNode(Node):
         if model_period > 0:
             params.model_refresh_period = float(model_period)
         self.models = ModelKeeper(params.model_refresh_period, params.angle_row_length)
-        settings = _core.RtSettings()
-        settings.period = params.period
-        settings.joint_state_timeout = params.supervisor.joint_state_timeout
-        settings.command_timeout = params.supervisor.command_timeout
-        settings.max_input_age = float(self._max_age)
-        settings.max_future = float(self._max_future)
-        prio = rt["realtime_priority"] or 0
-        settings.priority = int(prio)
-        settings.io_priority = max(1, prio - 5) if (prio and rt["realtime_others"]) else 0
         self.rt = _core.ControllerRt(params.compiled(), JointLimits.from_yaml(robot_path).compiled(),
-                                     list(JOINT_NAMES), settings)
+                                     list(JOINT_NAMES), self._rt_settings(params, rt))
 
         self._jac_msg = None      # (J ndarray 3x6, stamp [s])
         self._model = None        # the latest model handed over: SimpleNamespace(J, a, q, tip, tip_angle)
@@ -174,6 +162,21 @@ class ControllerNode(Node):
                       *(pointer(s.handle) for s in self._rt_inputs),
                       pointer(self._pub_servo.handle), taps=declare_record_taps(self, ("servo_jv",)))
         self.get_logger().info(pin_other_threads(rt["realtime_cpu"]))
+
+    def _rt_settings(self, params: CoreParams, rt: dict):
+        """The compiled tick's settings: its period [s], the inputs' timeouts and ages [s] and the threads' SCHED_FIFO
+        priorities (``rt``: declare_realtime's dict; the taker and publisher at realtime_priority - 5 with
+        realtime_executor, else normal)."""
+        settings = _core.RtSettings()
+        settings.period = params.period
+        settings.joint_state_timeout = params.supervisor.joint_state_timeout
+        settings.command_timeout = params.supervisor.command_timeout
+        settings.max_input_age = float(self._max_age)
+        settings.max_future = float(self._max_future)
+        prio = rt["realtime_priority"] or 0
+        settings.priority = int(prio)
+        settings.io_priority = max(1, prio - 5) if (prio and rt["realtime_others"]) else 0
+        return settings
 
     # ---- lifecycle -----------------------------------------------------------------------------------------
     def close(self):

@@ -1,7 +1,7 @@
 """The 1 kHz controller core: mode machine + resolved-rate law + vision blending + backlash model + safety.
 
 No rclpy, no clocks or threads: the caller passes the time ``t`` [s] and the latest inputs on every tick.  SI
-units.  Joint order ``laws.JOINT_NAMES``.
+units.  Joint order ``ctr_common.contract.JOINT_NAMES``.
 
 Compiled and Python parts.  Everything below that runs per tick is compiled (src/core.cpp, ``_core.Core``); the
 controller node runs the same object at 1 kHz on a real-time thread (``_core.ControllerRt``), the closed-loop
@@ -52,15 +52,16 @@ import yaml
 
 from . import _core, laws
 from .backlash import BacklashParams
-from .laws import JOINT_NAMES
+from ctr_common.contract import JOINT_NAMES
 from .modes import Mode, ModeContext
 from .supervisor import JointLimits, SupervisorParams
 from .teleop import OperatorCommand
 
 
 @dataclass
-class Observation:
-    """Guide-wire observation (ctr_msgs/GuideWireObservation): tip (3,) [m], tip_angle theta_L2 [rad],
+class ObservationInput:
+    """The tick's guide-wire observation (from ctr_msgs/GuideWireObservation; the validated message itself is
+    ctr_common.inputs.Observation): tip (3,) [m], tip_angle theta_L2 [rad],
     stamp [s] (capture time), valid; exit (3,) [m] and exit_angle [rad] optional (not used by the laws)."""
 
     tip: np.ndarray
@@ -110,7 +111,7 @@ class ControllerInputs:
 
     joints: np.ndarray
     joints_stamp: float
-    observation: Observation | None = None
+    observation: ObservationInput | None = None
     force: ForceInput | None = None
     command: OperatorCommand | None = None
     estop: bool = False

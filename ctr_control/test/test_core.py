@@ -7,12 +7,14 @@ import time
 from types import SimpleNamespace
 
 import numpy as np
+
+from ctr_common.contract import JOINT_NAMES
 import pytest
 
 from ctr_control import laws
 from ctr_control.backlash import BacklashParams
 from ctr_control.core import (ControllerCore, ControllerInputs, CoreParams, ForceInput,
-                              JacobianInput, Observation)
+                              JacobianInput, ObservationInput)
 from ctr_control.modes import Mode
 from ctr_control.supervisor import JointLimits
 from ctr_control.teleop import OperatorCommand
@@ -54,14 +56,14 @@ class StraightWireRobot:
 
 
 def world_tip(robot, q):
-    pose = robot.forward(dict(zip(laws.JOINT_NAMES, q)))
+    pose = robot.forward(dict(zip(JOINT_NAMES, q)))
     return np.asarray(q[:3]) + pose.tip, pose.tip_angle
 
 
 def test_straight_wire_jacobian_matches_finite_differences():
     rob = StraightWireRobot()
     q = np.array([1e-3, -1e-3, 0.0, 3e-3, 1e-3, 6e-3])
-    J = rob.jacobian(rob.forward(dict(zip(laws.JOINT_NAMES, q))))
+    J = rob.jacobian(rob.forward(dict(zip(JOINT_NAMES, q))))
     h = 1e-7
     for i in range(6):
         dq = np.zeros(6)
@@ -92,7 +94,7 @@ Q0 = np.array([0.0, 0.0, 0.0, 1.0e-3, 0.0, 5.0e-3])
 def obs_at(robot, q, t, valid=True):
     """The observation of a perfect camera in frame O (placed at the stage encoders q[:3], docs/architecture.md)."""
     tip, ang = world_tip(robot, q)
-    return Observation(tip=tip - np.asarray(q[:3]), tip_angle=ang, stamp=t, valid=valid)
+    return ObservationInput(tip=tip - np.asarray(q[:3]), tip_angle=ang, stamp=t, valid=valid)
 
 
 def cmd_at(t, **kw):
@@ -125,12 +127,12 @@ def test_mode_orient_predicted_tip_velocity_zero_random_jacobians(seed):
     t = 0.0
     for _ in range(5):
         t += DT
-        core.step(t, ControllerInputs(q, t, Observation(np.zeros(3), 0.2, t), command=cmd_at(t), jacobian=jac))
+        core.step(t, ControllerInputs(q, t, ObservationInput(np.zeros(3), 0.2, t), command=cmd_at(t), jacobian=jac))
     assert core.set_mode(Mode.ORIENT)[0]
     rate = rng.uniform(-0.05, 0.05)
     for _ in range(300):
         t += DT
-        qd, st = core.step(t, ControllerInputs(q, t, Observation(np.zeros(3), 0.2, t),
+        qd, st = core.step(t, ControllerInputs(q, t, ObservationInput(np.zeros(3), 0.2, t),
                                                command=cmd_at(t, angle_rate=rate), jacobian=jac))
         assert st.mode == Mode.ORIENT
         assert np.max(np.abs(J @ qd)) < 1e-9
@@ -151,7 +153,7 @@ def test_mode_advance_parallel_through_core():
     for _ in range(100):
         t += DT
         qd, st = core.step(t, ControllerInputs(q, t, obs_at(rob, q, t), command=cmd_at(t, feed_rate=3e-4)))
-        J = rob.jacobian(rob.forward(dict(zip(laws.JOINT_NAMES, q))))
+        J = rob.jacobian(rob.forward(dict(zip(JOINT_NAMES, q))))
         v = J @ qd
         assert np.linalg.norm(np.cross(v, xT)) <= 1e-12 + 1e-9 * np.linalg.norm(v)
     assert v @ xT == pytest.approx(3e-4, rel=1e-6)
@@ -296,8 +298,8 @@ class Plant:
         """Capture at t every 100 ms; deliver after the latency.  Returns the latest delivered observation."""
         if round(t * 1000) % 100 == 0:
             tip, ang = self.true_tip()
-            self.pending.append(Observation(tip - self.q[:3] + self.rng.normal(scale=self.noise, size=3) * [1, 1, 0],
-                                            ang + self.rng.normal(scale=self.angle_noise), t))
+            seen = tip - self.q[:3] + self.rng.normal(scale=self.noise, size=3) * [1, 1, 0]
+            self.pending.append(ObservationInput(seen, ang + self.rng.normal(scale=self.angle_noise), t))
         while len(self.pending) > 1 and self.pending[1].stamp + self.latency <= t + 1e-9:
             self.pending.pop(0)
         ob = self.pending[0] if self.pending and self.pending[0].stamp + self.latency <= t + 1e-9 else None
@@ -388,15 +390,15 @@ class DriverPlant(Plant):
         axes = pytest.importorskip("ctr_sim.axes")
         super().__init__(q, bias, 0.0, rng, **kw)
         self.driver = axes.StageDriverModel.from_yaml(ROBOT_YAML, DRIVER_YAML,
-                                                      initial_positions=dict(zip(laws.JOINT_NAMES, q)))
+                                                      initial_positions=dict(zip(JOINT_NAMES, q)))
         self.backlash = float(self.driver.axes[0].backlash)
 
     def advance(self, qd, dt):
-        self.driver.command(laws.JOINT_NAMES, qd)
+        self.driver.command(JOINT_NAMES, qd)
         self.driver.step(dt)
         self.q = self.driver.measured()["position"]
         tp = self.driver.true_positions()
-        self.carriage = np.array([tp[n] for n in laws.JOINT_NAMES[:3]])
+        self.carriage = np.array([tp[n] for n in JOINT_NAMES[:3]])
 
 
 def test_closed_loop_backlash_with_ctr_sim_driver():
@@ -466,7 +468,7 @@ def test_observation_frame_uses_the_encoder_at_the_image_stamp():
             ts = round(t - 0.05, 9)
             qs = history[ts]
             tip, ang = world_tip(rob, qs)
-            ob = Observation(tip - qs[:3], ang, ts)
+            ob = ObservationInput(tip - qs[:3], ang, ts)
         qd, st = core.step(t, ControllerInputs(q.copy(), t, ob, command=cmd_at(t, stage_velocity=v)))
         if ob is not None:
             np.testing.assert_allclose(st.tip_estimate, world_tip(rob, q)[0], atol=1e-12)
@@ -586,7 +588,7 @@ def _held_tip_core(contact_orient_correction):
     H = tip0 + np.array([-math.sin(ang), math.cos(ang), 0.0]) * 40e-6
 
     def held(t):
-        return Observation(tip=H - q[:3], tip_angle=ang, stamp=t)
+        return ObservationInput(tip=H - q[:3], tip_angle=ang, stamp=t)
     force = ForceInput(np.array([0.0, core.p.free_orient.force_on, 0.0]), np.eye(2) * 1e-12, 0.0)
     t = 0.0
     for _ in range(300):

@@ -61,6 +61,8 @@ from typing import Mapping
 
 import numpy as np
 
+from ctr_common.config import config_file
+from ctr_common.contract import JOINT_NAMES
 from ctr_common.validate import load_yaml
 from scipy.optimize import brentq, root
 
@@ -184,6 +186,23 @@ class Scene:
         return {"stent_at_target": bool(math.isfinite(stent_depth) and stent_depth >= reached)}
 
 
+def _checked_joints(true_joints: Mapping[str, float]) -> dict:
+    """The six TRUE joint positions [m] as floats (ValueError when one is missing or not finite, guide_wire <= 0 or
+    angle_tube below -ANGLE_TUBE_UNDERSHOOT); angle_tube at least 0 (a position loop's undershoot at the limit: the
+    tube is in)."""
+    q = {}
+    for name in JOINT_NAMES:
+        if name not in true_joints:
+            raise ValueError(f"true_joints: missing {name!r}")
+        q[name] = float(true_joints[name])
+        if not math.isfinite(q[name]):
+            raise ValueError(f"true_joints[{name!r}] is not finite")
+    if q["guide_wire"] <= 0.0 or q["angle_tube"] < -ANGLE_TUBE_UNDERSHOOT:
+        raise ValueError(f"true_joints: guide_wire must be > 0 and angle_tube >= -{ANGLE_TUBE_UNDERSHOOT} m")
+    q["angle_tube"] = max(q["angle_tube"], 0.0)
+    return q
+
+
 @dataclass
 class WorldState:
     """Ground truth of one update.  Points and vectors in frame O [m, N], angles [rad] from x_O."""
@@ -284,17 +303,7 @@ class World:
         """Advance the world to the TRUE joint positions [m] (names of docs/architecture.md); t [s] optional (used only
         for the insertion speed of the seed 004 friction).  Raises ValueError on missing/non-finite joints and
         RuntimeError if the equilibrium cannot be found (reported, never silently wrong)."""
-        q = {}
-        for name in ("stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire"):
-            if name not in true_joints:
-                raise ValueError(f"true_joints: missing {name!r}")
-            q[name] = float(true_joints[name])
-            if not math.isfinite(q[name]):
-                raise ValueError(f"true_joints[{name!r}] is not finite")
-        if q["guide_wire"] <= 0.0 or q["angle_tube"] < -ANGLE_TUBE_UNDERSHOOT:
-            raise ValueError(f"true_joints: guide_wire must be > 0 and angle_tube >= -{ANGLE_TUBE_UNDERSHOOT} m")
-        q["angle_tube"] = max(q["angle_tube"], 0.0)  # a position loop's undershoot at the limit: the tube is in
-        sc = self.scene
+        q = _checked_joints(true_joints)
         origin = np.array([q["stage_x"], q["stage_y"], q["stage_z"]])
         to_o = lambda p_w: p_w - origin[:2]  # noqa: E731  (frame W -> frame O, axes parallel)
         l1, l2, ls = q["angle_tube"], q["guide_wire"], q["stent_pusher"]
@@ -302,10 +311,35 @@ class World:
         A = self.r * np.array([math.sin(th1), 1.0 - math.cos(th1)])
         th_e = th1 - self.exit_angle_deficit(th1)
         R = _rot(th_e)
+        state = dict(normal=0.0, friction=0.0, slipping=False, force=np.zeros(2), beam_length=l2)
+        beam = self._equilibrium(A, R, th_e, l2, origin, to_o, t, state)
+        wire = self._wire(beam, A, R, th_e, l2, to_o)
+        centerline, tip, tip_angle, force_o, hole_o = wire
+        P, n = beam.P, beam.n
+        self._load = np.array([P, n])
+        sigma, on_wire, stent_point = self._stent(l1, l2, ls, beam, centerline, to_o)
+        phi = np.linspace(0.0, th1, max(2, self.n_points // 3))
+        tube = self.r * np.column_stack([np.sin(phi), 1.0 - np.cos(phi)])
+        return WorldState(exit_angle=th_e, tip_angle=tip_angle, exit=A, tip=tip, tip_force=force_o,
+                          in_contact=self.mode != FREE, punctured=self.mode == PUNCTURED,
+                          stent_position=float(sigma), stent_on_wire=bool(on_wire),
+                          stent_in_vessel=self._stent_in_vessel is not None, stent_point=stent_point,
+                          centerline=centerline,
+                          angle_tube_centerline=tube, origin_in_world=origin, normal_force=state["normal"],
+                          friction_force=state["friction"], slipping=state["slipping"], hole=hole_o,
+                          load=(float(P), float(n)), beam_length=float(beam.length), mode=self.mode,
+                          blockage_force=self.blockage_load(l2 - beam.length) if self.mode == PUNCTURED else 0.0)
+
+    def _equilibrium(self, A, R, th_e, l2, origin, to_o, t, state):
+        """The loaded cantilever from the exit A (frame O, its tangent turned by R = rot(th_e)) for the wire's free
+        length l2 [m], with the mode's transitions: PUNCTURED while the tip stays in the hole (out of it: FREE, a
+        delivered stent stays behind), CONTACT (the anchored tip, seed 004 friction; ``state`` gets its loads),
+        FREE until the free tip would be inside the tissue (touch-down: frictionless, a load along the normal puts
+        it on the surface), and the puncture when the normal load reaches the scene's puncture force with the
+        anchor within the vessel's diameter."""
+        sc = self.scene
         surf_p, nrm = to_o(sc.surface_point), sc.surface_normal
         tan = np.array([-nrm[1], nrm[0]])
-
-        state = dict(normal=0.0, friction=0.0, slipping=False, force=np.zeros(2), beam_length=l2)
         beam = None
         if self.mode == PUNCTURED:
             beam = self._solve_punctured(A, R, th_e, l2, to_o(self._hole), t)
@@ -335,8 +369,13 @@ class World:
                 self._hole_theta = float(beam.tip_angle)
                 self._s_hole = l2
                 self._last_in = (t, 0.0)
+        return beam
 
-        # assemble the wire
+    def _wire(self, beam, A, R, th_e, l2, to_o) -> tuple:
+        """(centerline (N, 2), tip [m], tip angle [rad], tip force [N], hole or None), frame O: the cantilever's
+        shape from A, and when PUNCTURED the inserted part straight along the vessel (x_T) from the hole, the tip
+        at its end; the force F = P (-n, 1) turned into frame O."""
+        sc = self.scene
         s = np.linspace(0.0, beam.length, self.n_points)
         _, bx, by = beam.shape(s)
         outer = A + (R @ np.vstack([bx, by])).T
@@ -356,9 +395,14 @@ class World:
             tip = outer[-1].copy()
             tip_angle = th_e + beam.tip_angle
             centerline = outer
-        self._load = np.array([P, n])
+        return centerline, tip, tip_angle, force_o, hole_o
 
-        # the stent
+    def _stent(self, l1, l2, ls, beam, centerline, to_o) -> tuple:
+        """(sigma [m], on the wire, the stent's point in frame O): the stent's arc length sigma along the wire,
+        pushed by the pusher (ls - l1) and carried with the wire otherwise; once in the vessel (PUNCTURED and past
+        the hole) it stays there, along x_T from the hole.  Off the wire sigma is reported as at least l_II
+        ("sigma >= l_II: it has left the wire")."""
+        sc = self.scene
         pusher = ls - l1
         if not self._stent_u_set:
             self._stent_u, self._stent_u_set = sc.stent_initial_position - l2, True
@@ -385,17 +429,7 @@ class World:
             on_wire = False
         else:
             on_wire = sigma < l2
-        phi = np.linspace(0.0, th1, max(2, self.n_points // 3))
-        tube = self.r * np.column_stack([np.sin(phi), 1.0 - np.cos(phi)])
-        return WorldState(exit_angle=th_e, tip_angle=tip_angle, exit=A, tip=tip, tip_force=force_o,
-                          in_contact=self.mode != FREE, punctured=self.mode == PUNCTURED,
-                          stent_position=float(sigma), stent_on_wire=bool(on_wire),
-                          stent_in_vessel=self._stent_in_vessel is not None, stent_point=stent_point,
-                          centerline=centerline,
-                          angle_tube_centerline=tube, origin_in_world=origin, normal_force=state["normal"],
-                          friction_force=state["friction"], slipping=state["slipping"], hole=hole_o,
-                          load=(float(P), float(n)), beam_length=float(beam.length), mode=self.mode,
-                          blockage_force=self.blockage_load(l2 - beam.length) if self.mode == PUNCTURED else 0.0)
+        return sigma, on_wire, stent_point
 
     # ------------------------------------------------------------------ contact
     def _on_surface(self, direction, A, R, L, surf_p, nrm, scale):
@@ -499,23 +533,38 @@ class World:
         if s0 > l2 * 1.5 and np.hypot(*(hole - A)) > l2:
             return None
         scale = 3.0 * self.EI / s0**2
+        # the clamp rotation R = [[c, -s], [s, c]] and the points as floats: the root search evaluates the
+        # equations ~20 times per update, where numpy's per-call overhead on 2-vectors was most of their cost
+        c, sn = float(R[0, 0]), float(R[1, 0])
+        a0, a1 = float(A[0]), float(A[1])
+        h0, h1 = float(hole[0]), float(hole[1])
+        evaluated = {}   # x.tobytes() -> (residuals, beam) of this update's evaluations
 
         def equations(x):
             # unknowns (theta_L, psi = atan n, s_H): the closed-form solve_cantilever (no inner root search, ~7x
             # cheaper than parametrising by the load); P follows from eq. A9.  psi, not n: a load along the wire
             # (a blocked tip pushing back) has |n| in the thousands, which the root search cannot scale
+            key = x.tobytes()
+            if key in evaluated:
+                return evaluated[key]
             th, n, s_h = float(x[0]), math.tan(float(x[1])), float(x[2])
-            if not 0.0 < s_h or not abs(th) < math.pi or not abs(float(x[1])) < 0.5 * math.pi:
-                return None, None
-            try:
-                beam = solve_cantilever(s_h, self.EI, th, n)
-            except (ValueError, ArithmeticError):
-                return None, None
-            tip = A + R @ beam.tip
-            f = R @ (beam.P * np.array([-n, 1.0]))
-            tang = R @ np.array([math.cos(th), math.sin(th)])
-            f_axial = -sc.vessel_friction * v * max(l2 - s_h, 0.0) - self.blockage_load(l2 - s_h)
-            return np.array([*((tip - hole) / s0), (f @ tang - f_axial) / scale]), beam
+            out = None, None
+            if 0.0 < s_h and abs(th) < math.pi and abs(float(x[1])) < 0.5 * math.pi:
+                try:
+                    beam = solve_cantilever(s_h, self.EI, th, n)
+                except (ValueError, ArithmeticError):
+                    beam = None
+                if beam is not None:
+                    ta, tb = beam.tip.tolist()
+                    fa, fb = beam.P * -n, beam.P * 1.0   # the load P (-n, 1), clamp frame, then frame O
+                    f0, f1 = c * fa - sn * fb, sn * fa + c * fb
+                    ca, cb = math.cos(th), math.sin(th)   # the tip tangent, clamp frame, then frame O
+                    t0, t1 = c * ca - sn * cb, sn * ca + c * cb
+                    f_axial = -sc.vessel_friction * v * max(l2 - s_h, 0.0) - self.blockage_load(l2 - s_h)
+                    out = np.array([(a0 + (c * ta - sn * tb) - h0) / s0, (a1 + (sn * ta + c * tb) - h1) / s0,
+                                    (f0 * t0 + f1 * t1 - f_axial) / scale]), beam
+            evaluated[key] = out
+            return out
 
         def fun(x):
             r, _ = equations(x)
@@ -543,7 +592,8 @@ class World:
 
 
 def default_scene_path() -> str:
-    return os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config", "scene.yaml")
+    """ctr_sim's config/scene.yaml (ctr_common.config.config_file)."""
+    return config_file("ctr_sim", "scene.yaml")
 
 
 def _merge(base: Mapping, over: Mapping) -> dict:
