@@ -19,7 +19,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "architecture.md"
 MAX_LINES = 80
-PACKAGES = ("ctr_common", "ctr_kinematics", "ctr_vision", "ctr_force", "ctr_control", "ctr_sim")
+PACKAGES = ("ctr_common", "ctr_kinematics", "ctr_vision", "ctr_force", "ctr_control", "ctr_sim", "ctr_console")
 SECTION = "## Long functions"
 ENTRY = re.compile(r"^- `(?P<name>[\w.]+:[\w.]+)`[^:]*:\s*(?P<reason>\S.*)$")
 
