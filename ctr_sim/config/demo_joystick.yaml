@@ -37,7 +37,11 @@ segments:
   - {name: stent_push, duration: 9.0, axes: {stent_pusher: 1.0}, buttons: [deadman], until: stent_at_target}
   - {name: stent_settle, duration: 0.5, buttons: [deadman]}
   # (f) retract the guide wire and the pusher out of the vessel (mode II keeps the tip on the vessel line)
-  - {name: wire_retract, duration: 7.2, axes: {wire_feed: -1.0, stent_pusher: -1.0}, buttons: [deadman]}
+  #     the operator watches the wire's tip on the image and pulls until it is out of the hole (`until`):
+  #     how far ADVANCE fed it depends on the holds and the relief, and a tip left in the hole would be dragged
+  #     through the tissue by the stage's rise
+  - {name: wire_retract, duration: 7.2, axes: {wire_feed: -1.0, stent_pusher: -1.0}, buttons: [deadman],
+     until: wire_out_of_vessel}
   - {name: mode_idle, duration: 0.2, buttons: [deadman, mode_idle]}
   - {name: raise_stage, duration: 2.0, axes: {stage_y: 0.8}, buttons: [deadman]}
   - {name: release, duration: 0.5, buttons: []}

@@ -525,14 +525,14 @@ class ClosedLoop:
 
     def _sampler(self, source, seen: dict):
         """run's joystick: t [s] -> (axes, buttons) of ``source`` (a JoystickScript, its YAML path, a WatchfulPlayer
-        stepped by joy_period with ``seen``'s mode and fault text and the scene's operator conditions, or a
+        stepped by joy_period with ``seen``'s mode and fault text and the world's operator conditions, or a
         function); ValueError for anything else."""
         if isinstance(source, str):
             source = JoystickScript.from_yaml(source)
         if isinstance(source, WatchfulPlayer):
             player = source
             sample = lambda t: player.step(self.p.joy_period, seen["mode"], seen["text"],  # noqa: E731
-                                           self.scene.operator_conditions(self.world.stent_depth))[:2]
+                                           self.world.operator_conditions())[:2]
         else:
             sample = source.sample if isinstance(source, JoystickScript) else source
         if not callable(sample):

@@ -18,7 +18,10 @@ stops while the controller holds for one of ``hold_reasons``, and with ``recover
 and the script's mode entered again, as an operator watching the screen would; with ``confirm_modes`` the
 script waits after each mode press until the controller shows that mode (a refused request is pressed again);
 a segment with ``until: stent_at_target`` runs until sim/stent_depth (std_msgs/Float64, the microscope node's)
-reaches ``scene_yaml``'s stent.target_depth, as an operator watching the stent would;
+reaches ``scene_yaml``'s stent.target_depth, as an operator watching the stent would, and one with
+``until: wire_out_of_vessel`` until sim/wire_depth (the same node's) shows the wire's tip out of the hole by the
+world's margin, as an operator watching the wire would (ctr_sim.world.Scene.operator_conditions; a depth older than
+0.5 s counts as none, and a segment waiting for it plays as written);
 ``max_pause_s`` bounds the stops: when it is spent and the operator would stop again, with ``give_up`` (default)
 it releases everything and ends the script (logged as an error; diagnostics ERROR "gave up: <why>"), as a
 surgeon who cannot go on would.  Diagnostics report the script time, the time paused, the recoveries and any
@@ -96,11 +99,13 @@ class JoystickNode(Node):
         self._published = 0
         self._timer = self.create_timer(1.0 / rate_hz, self._tick)
         self._depth = None          # (stent depth [m], node clock [s] when received)
+        self._wire_depth = None     # (wire depth [m], node clock [s] when received)
         if watch:
             self.create_subscription(ControllerState, "controller/state", self._on_state, LATCHED_QOS)
         if watch and any(seg.until for seg in self.script.segments):
             self.scene = Scene.from_yaml(scene_yaml or default_scene_path())
             self.create_subscription(Float64, "sim/stent_depth", self._on_depth, DEFAULT_QOS)
+            self.create_subscription(Float64, "sim/wire_depth", self._on_wire_depth, DEFAULT_QOS)
         if wait:
             self.create_service(Trigger, "joystick/start", self._srv_start)
         self.get_logger().info(f"playing {self.script_path} ({self.script.duration:.2f} s, "
@@ -121,13 +126,18 @@ class JoystickNode(Node):
     def _on_depth(self, msg: Float64):
         self._depth = (float(msg.data), now_seconds(self))
 
+    def _on_wire_depth(self, msg: Float64):
+        self._wire_depth = (float(msg.data), now_seconds(self))
+
     def _conditions(self, now_s: float):
-        """The script's `until` conditions from the newest sim/stent_depth (None: none, or older than
-        STATE_MAX_AGE_S: the segment then plays as written)."""
-        d = self._depth
-        if d is None or now_s - d[1] > STATE_MAX_AGE_S:
+        """The script's `until` conditions from the newest sim/stent_depth and sim/wire_depth (None: neither
+        known; a depth missing or older than STATE_MAX_AGE_S leaves its condition out, and a segment waiting for
+        it plays as written)."""
+        stent, wire = ((d[0] if d is not None and now_s - d[1] <= STATE_MAX_AGE_S else None)
+                       for d in (self._depth, self._wire_depth))
+        if stent is None and wire is None:
             return None
-        return self.scene.operator_conditions(d[0])
+        return self.scene.operator_conditions(stent, wire)
 
     def _tick(self) -> None:
         if self.done.is_set():

@@ -35,7 +35,9 @@ from ctr_common.validate import load_yaml
 
 # What a watching operator can judge from the microscope image (WatchfulPlayer's ``conditions``):
 #   stent_at_target: the stent's proximal end has reached the scene's target depth in the vessel
-CONDITIONS = ("stent_at_target",)
+#   wire_out_of_vessel: the guide wire's tip is back out of the hole the poke punctured, by a visible margin
+# (ctr_sim.world.Scene.operator_conditions judges both on the world's truth, as the operator on the image)
+CONDITIONS = ("stent_at_target", "wire_out_of_vessel")
 
 # The teleop button/axis map (docs/architecture.md OperatorCommand; the teleop node implements it).
 AXIS_NAMES = ("stage_x", "stage_y", "stage_z", "wire_angle", "wire_feed", "stent_pusher")

@@ -6,8 +6,10 @@
   (``world_rate_hz``) or the camera's exposure (below).  Each update publishes ``sim/ground_truth``
   (ctr_msgs/SimGroundTruth, docs/architecture.md; frame O, header.frame_id "ctr_O", stamp = the sim/true_js stamp of
   the joints it was computed from: the world at that instant) and ``sim/stent_depth`` (std_msgs/Float64 [m]:
-  World.stent_depth, the stent's proximal end from the hole along x_T; nan while it is not in the vessel), what the
-  scripted operator watches (ctr_sim.joystick_node) as a surgeon watches the stent in the image.
+  World.stent_depth, the stent's proximal end from the hole along x_T; nan while it is not in the vessel) and
+  ``sim/wire_depth`` (std_msgs/Float64 [m]: World.wire_depth, the wire tip's depth in the hole, negative once it
+  is back out; nan before the puncture), what the scripted operator watches (ctr_sim.joystick_node) as a surgeon
+  watches the stent and the wire in the image.
 * The 100 Hz tick skips an update when the newest sim/true_js has been used already (by the last tick or by a
   frame): the same state with a newer stamp would pair with a newer stage in the report, and the same update twice
   is wasted work.
@@ -18,8 +20,8 @@
   executor's next tick).  It renders that state with MicroscopeRenderer and publishes it on
   ``microscope/image_raw`` (sensor_msgs/Image mono8, IMAGE_QOS, header.frame_id "ctr_camera") with the sample's
   stamp t (the instant the image shows; a few ms before the exposure's clock time), then the state's
-  sim/ground_truth and sim/stent_depth when the frame made the update: every image has a ground truth of
-  identical stamp.
+  sim/ground_truth, sim/stent_depth and sim/wire_depth when the frame made the update: every image has a
+  ground truth of identical stamp.
 
 Camera and frames.  The camera is fixed to the world: its calibration (``pixel_size_m``, ``origin_u_px`` /
 ``origin_v_px`` = the pixel of the WORLD origin W, ``rotation_rad``; the mapping of ctr_vision.segment.Calibration
@@ -183,7 +185,7 @@ class MicroscopeNode(Node):
         self._joints = None  # newest valid true joints: (dict, their header stamp), replaced atomically
         self._fresh_joints = threading.Event()  # set by each valid sim/true_js (the camera's exposure waits for one)
         self._updated_joints = None  # the joints of the last world update (by the 100 Hz tick or a frame)
-        self._updated = None  # its (state, stamp, stent depth [m]); None: it failed
+        self._updated = None  # its (state, stamp, (stent depth, wire depth) [m]); None: it failed
         self.state = None  # newest WorldState
         self._world_errors = 0
         self.frames = 0
@@ -191,6 +193,7 @@ class MicroscopeNode(Node):
 
         self._pub_gt = self.create_publisher(SimGroundTruth, "sim/ground_truth", DEFAULT_QOS)
         self._pub_depth = self.create_publisher(Float64, "sim/stent_depth", DEFAULT_QOS)
+        self._pub_wire_depth = self.create_publisher(Float64, "sim/wire_depth", DEFAULT_QOS)
         self._pub_image = self.create_publisher(Image, "microscope/image_raw", IMAGE_QOS)
         self.create_subscription(JointState, "sim/true_js", self._on_joints, SERVO_QOS)
         self.diag = Diagnostics(self, status_fn=self._status)
@@ -215,9 +218,9 @@ class MicroscopeNode(Node):
 
     # ------------------------------------------------------------------ world
     def _update_world(self):
-        """Advance World to the newest joints, once per sample: (state, the joints' stamp, stent depth [m], fresh)
-        or None (no joints yet, or the update for them failed: counted once, the last good state kept).  ``fresh``
-        is True for the caller that made the update (it publishes the state), False when the newest joints had
+        """Advance World to the newest joints, once per sample: (state, the joints' stamp, (stent depth, wire depth)
+        [m], fresh) or None (no joints yet, or the update for them failed: counted once, the last good state kept).
+        ``fresh`` is True for the caller that made the update (it publishes the state), False when the newest joints had
         been used already (the state is that update's).  Taking the newest joints and updating happen under one
         lock, so the updates are in sample order whichever thread makes them.  The state is the world AT the
         joints' stamp: stamped with the node's clock instead, an update after a stall of this node (the camera
@@ -238,12 +241,14 @@ class MicroscopeNode(Node):
                 self.diag.drop("world", "update_failed", str(exc))
                 return None
             self.state = state
-            self._updated = (state, stamp, self.world.stent_depth)
+            self._updated = (state, stamp, (self.world.stent_depth, self.world.wire_depth))
             return (*self._updated, True)
 
-    def _publish_state(self, state, stamp, depth) -> None:
+    def _publish_state(self, state, stamp, depths) -> None:
+        """sim/ground_truth, then what the scripted operator watches: ``depths`` = (stent depth, wire depth) [m]."""
         self._pub_gt.publish(ground_truth_msg(state, stamp))
-        self._pub_depth.publish(Float64(data=depth))
+        self._pub_depth.publish(Float64(data=depths[0]))
+        self._pub_wire_depth.publish(Float64(data=depths[1]))
 
     def _world_tick(self) -> None:
         out = self._update_world()
@@ -260,7 +265,7 @@ class MicroscopeNode(Node):
         out = self._update_world()
         if out is None:
             return
-        state, stamp, depth, fresh = out
+        state, stamp, depths, fresh = out
         t0 = time.perf_counter()
         img = self.renderer.render(world_scene(state, self.world.scene, self._robot_desc), frame=self.frames)
         self._render_s = (self._render_s + [time.perf_counter() - t0])[-50:]
@@ -270,7 +275,7 @@ class MicroscopeNode(Node):
         msg.data = img.tobytes()
         self._pub_image.publish(msg)
         if fresh:   # after the image: it waits for no one (else the tick that made the update published it)
-            self._publish_state(state, stamp, depth)
+            self._publish_state(state, stamp, depths)
         self.frames += 1
         self.renderer.prepare_noise(self.frames)   # the next frame's noise, off its path from exposure to image
 
@@ -285,7 +290,7 @@ class MicroscopeNode(Node):
                   "render_time_mean_s": f"{r.mean():.4f}" if r.size else "nan",
                   "render_time_max_s": f"{r.max():.4f}" if r.size else "nan",
                   "world_errors": self._world_errors, "mode": self.state.mode if self.state else "-",
-                  "stent_depth_m": f"{self.world.stent_depth:.6g}",
+                  "stent_depth_m": f"{self.world.stent_depth:.6g}", "wire_depth_m": f"{self.world.wire_depth:.6g}",
                   "stent_delivered": str(self.world.stent_delivered).lower()}
         if self._joints is None:
             return DiagnosticStatus.WARN, "waiting for sim/true_js", values

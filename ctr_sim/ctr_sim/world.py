@@ -33,7 +33,8 @@ Mechanics (all quasi-static, SI units):
   F_f = v_f v), so F . t_H = -v_f v l_in with v = d l_in / dt from successive updates (0 without t).  Three
   unknowns (the load P, n and s_H), three equations.  The seed 004 elastic foundation only acts on a deviation
   from the channel axis, which this model does not have; its cutting force is what the puncture threshold
-  stands for (no cutting in the lumen).  If the tip comes back out of the hole, the wire is free again.
+  stands for (no cutting in the lumen).  If the tip comes back out of the hole, the wire is free again
+  (World.wire_depth then gives the tip's distance from that hole, what the scripted operator watches).
 * Channel blockage (``vessel.blockage_depth`` d_b [m] from H along x_T, absent or null: none): an obstacle across
   the lumen that the tip meets once l_in > d_b, a penalty spring of ``vessel.blockage_stiffness`` k_b [N/m]
   (the obstacle's compliance; the tip penetrates it by the load / k_b).  Its load k_b (l_in - d_b) on the tip,
@@ -73,6 +74,10 @@ ANGLE_TUBE_UNDERSHOOT = 20e-6  # [m] angle_tube below 0 by up to this (PID under
 # [N/m] default penalty stiffness of a channel blockage (scene.yaml vessel.blockage_stiffness): 0.1 mm of feed
 # against it builds 50 mN, well above the controller's 15 mN force hold
 BLOCKAGE_STIFFNESS = 500.0
+# [m] how far the wire's tip must be out of the hole before the scripted operator takes it as out of the vessel
+# (Scene.operator_conditions wire_out_of_vessel): 5 px of the microscope (20 um/px), a gap seen on the image rather
+# than a tip still at the hole's lip, which would drag the tissue when the stage rises
+WIRE_OUT_MARGIN = 0.1e-3
 
 
 def _rot(angle: float) -> np.ndarray:
@@ -173,17 +178,25 @@ class Scene:
         """The scene of a scene YAML file (an overlay resolved, scene_document)."""
         return cls.from_dict(scene_document(path), source=str(path))
 
-    def operator_conditions(self, stent_depth: float) -> dict[str, bool]:
+    def operator_conditions(self, stent_depth: float | None, wire_depth: float | None = None) -> dict[str, bool]:
         """What the scripted operator judges from the image (ctr_sim.joystick_script.CONDITIONS), given the
-        stent's depth [m] in the vessel (World.stent_depth; nan: not in it): stent_at_target = the proximal end
-        is at most half the accepted tolerance short of stent.target_depth (an operator stops pushing there rather
-        than risk overshooting; the pusher's range can also end first, when the angle tube is far out).  Empty
-        when the scene sets no target."""
-        if not math.isfinite(self.stent_target_depth):
-            return {}
-        tol = self.stent_target_tolerance if math.isfinite(self.stent_target_tolerance) else 0.0
-        reached = self.stent_target_depth - 0.5 * tol
-        return {"stent_at_target": bool(math.isfinite(stent_depth) and stent_depth >= reached)}
+        stent's depth [m] in the vessel (World.stent_depth; nan: not in it) and the wire tip's depth [m] in the
+        hole (World.wire_depth; nan: never punctured); None: not known, and that condition is left out (a segment
+        waiting for it plays as written).
+        - stent_at_target: the proximal end is at most half the accepted tolerance short of stent.target_depth
+          (an operator stops pushing there rather than risk overshooting; the pusher's range can also end first,
+          when the angle tube is far out).  Left out when the scene sets no target.
+        - wire_out_of_vessel: the wire's tip is out of the hole the poke punctured by at least WIRE_OUT_MARGIN,
+          a gap the operator sees (or no hole was ever punctured): the stage may then rise without dragging the
+          wire through the tissue."""
+        out = {}
+        if stent_depth is not None and math.isfinite(self.stent_target_depth):
+            tol = self.stent_target_tolerance if math.isfinite(self.stent_target_tolerance) else 0.0
+            reached = self.stent_target_depth - 0.5 * tol
+            out["stent_at_target"] = bool(math.isfinite(stent_depth) and stent_depth >= reached)
+        if wire_depth is not None:
+            out["wire_out_of_vessel"] = bool(math.isnan(wire_depth) or wire_depth <= -WIRE_OUT_MARGIN)
+        return out
 
 
 def _checked_joints(true_joints: Mapping[str, float]) -> dict:
@@ -257,12 +270,25 @@ class World:
         self._stent_w = None  # deployed stent's proximal end, frame W
         self._stent_released = False  # the wire left the hole after delivery: the stent is off the wire for good
         self._hole_theta = 0.0  # last in-vessel relative tip angle at H (warm start)
+        self._last_hole = None  # the latest puncture point, frame W, kept after the tip has left it (wire_depth)
+        self._wire_depth = math.nan
 
     @property
     def stent_depth(self) -> float:
         """Depth [m] of the stent's proximal end in the vessel: its distance from the hole H along x_T (nan while
         it has not passed the hole)."""
         return math.nan if self._stent_in_vessel is None else float(self._stent_in_vessel)
+
+    @property
+    def wire_depth(self) -> float:
+        """Depth [m] of the wire's tip in the hole H the poke punctured, as of the latest update: while the wire is
+        through it, the inserted length beyond H (> 0; the tip lies that far from H along x_T); once the tip has
+        come back out, minus the tip's distance from H (<= 0); nan before any puncture."""
+        return self._wire_depth
+
+    def operator_conditions(self) -> dict[str, bool]:
+        """The scripted operator's conditions (Scene.operator_conditions) of the latest update's stent and wire."""
+        return self.scene.operator_conditions(self.stent_depth, self.wire_depth)
 
     @property
     def stent_delivered(self) -> bool:
@@ -318,6 +344,10 @@ class World:
         P, n = beam.P, beam.n
         self._load = np.array([P, n])
         sigma, on_wire, stent_point = self._stent(l1, l2, ls, beam, centerline, to_o)
+        if self.mode == PUNCTURED:
+            self._wire_depth = float(l2 - beam.length)
+        elif self._last_hole is not None:
+            self._wire_depth = -float(np.hypot(*(tip + origin[:2] - self._last_hole)))
         phi = np.linspace(0.0, th1, max(2, self.n_points // 3))
         tube = self.r * np.column_stack([np.sin(phi), 1.0 - np.cos(phi)])
         return WorldState(exit_angle=th_e, tip_angle=tip_angle, exit=A, tip=tip, tip_force=force_o,
@@ -366,6 +396,7 @@ class World:
             if abs((anchor_o - to_o(sc.vessel_entry)) @ tan) <= 0.5 * sc.vessel_diameter:
                 self.mode = PUNCTURED
                 self._hole = self._anchor.copy()
+                self._last_hole = self._hole.copy()
                 self._hole_theta = float(beam.tip_angle)
                 self._s_hole = l2
                 self._last_in = (t, 0.0)

@@ -124,39 +124,56 @@ def test_bad_script_is_a_clear_error(ros, tmp_path):
         JoystickNode(context=ros.context, parameter_overrides=[Parameter("script", value=str(p))])
 
 
-def test_until_segment_pushes_until_the_stent_depth_reaches_the_target(ros, tmp_path):
-    """watch_controller and a segment with `until: stent_at_target`: the pusher axis stays on past the segment's
-    time while sim/stent_depth is short of scene.yaml's target, and the next segment comes once it is reached."""
+def _play_until(ros, tmp_path, axis: str, value: float, until: str, topic: str, waiting, done: float):
+    """A node playing a 0.2 s segment (``axis`` at ``value``, ``until``) then a 0.3 s rest, with watch_controller:
+    ``topic`` (std_msgs/Float64) is published at each of ``waiting``'s values for 0.6 s (the axis must stay at
+    ``value`` past the segment's time), then at ``done`` until the script ends (the rest must have released it)."""
     from std_msgs.msg import Float64
 
     from ctr_sim.joystick_script import AXIS_NAMES
-    from ctr_sim.world import Scene, default_scene_path
 
-    target = Scene.from_yaml(default_scene_path()).stent_target_depth
     p = tmp_path / "until.yaml"
     p.write_text(yaml.safe_dump({"segments": [
-        {"name": "push", "duration": 0.2, "axes": {"stent_pusher": 1.0}, "buttons": ["deadman"],
-         "until": "stent_at_target"},
+        {"name": "wait", "duration": 0.2, "axes": {axis: value}, "buttons": ["deadman"], "until": until},
         {"name": "rest", "duration": 0.3, "buttons": ["deadman"]}]}))
     got = ros.collect(Joy, "joy")
-    pub = ros.node.create_publisher(Float64, "sim/stent_depth", 10)
+    pub = ros.node.create_publisher(Float64, topic, 10)
     node = ros.add_node(JoystickNode(context=ros.context, parameter_overrides=[
         Parameter("script", value=str(p)), Parameter("watch_controller", value=True),
         Parameter("max_pause_s", value=10.0)]))
-    k = AXIS_NAMES.index("stent_pusher")
-    t_end = time.monotonic() + 1.0                 # 1 s short of the target: still pushing (segment is 0.2 s)
-    while time.monotonic() < t_end:
-        pub.publish(Float64(data=0.5 * target))
-        time.sleep(0.02)
-    n_short = len(got)
-    assert n_short > 20 and all(m.axes[k] == pytest.approx(1.0) for m in list(got)[5:]) and not node.done.is_set()
+    k = AXIS_NAMES.index(axis)
+    for depth in waiting:
+        t_end = time.monotonic() + 0.6
+        while time.monotonic() < t_end:
+            pub.publish(Float64(data=depth))
+            time.sleep(0.02)
+    n_wait = len(got)
+    assert n_wait > 20 and all(m.axes[k] == pytest.approx(value) for m in list(got)[5:]) and not node.done.is_set()
 
-    def reached():
-        pub.publish(Float64(data=target))
+    def ended():
+        pub.publish(Float64(data=done))
         return node.done.is_set()
-    ros.wait_until(reached, 5.0, "the script's end after the target")
-    rest = [m for m in list(got)[n_short:] if m.buttons and m.buttons[0]]
-    assert rest and rest[-1].axes[k] == 0.0       # the next segment played: pusher released
+    ros.wait_until(ended, 5.0, f"the script's end after {until}")
+    rest = [m for m in list(got)[n_wait:] if m.buttons and m.buttons[0]]
+    assert rest and rest[-1].axes[k] == 0.0       # the next segment played: the axis released
+
+
+def test_until_segment_pushes_until_the_stent_depth_reaches_the_target(ros, tmp_path):
+    """watch_controller and a segment with `until: stent_at_target`: the pusher axis stays on past the segment's
+    time while sim/stent_depth is short of scene.yaml's target, and the next segment comes once it is reached."""
+    from ctr_sim.world import Scene, default_scene_path
+
+    target = Scene.from_yaml(default_scene_path()).stent_target_depth
+    _play_until(ros, tmp_path, "stent_pusher", 1.0, "stent_at_target", "sim/stent_depth", (0.5 * target,) * 2,
+                target)
+
+
+def test_until_segment_pulls_until_the_wire_depth_shows_the_tip_out_of_the_hole(ros, tmp_path):
+    """A segment with `until: wire_out_of_vessel`: the feed axis stays at -1 past the segment's time while
+    sim/wire_depth has the tip in the hole (+0.3 mm) or at its lip (0.05 mm out), and the next segment comes once
+    the tip is 0.2 mm out (past the world's 0.1 mm margin)."""
+    _play_until(ros, tmp_path, "wire_feed", -1.0, "wire_out_of_vessel", "sim/wire_depth", (0.3e-3, -0.05e-3),
+                -0.2e-3)
 
 
 def test_the_operator_gives_up_when_its_pause_budget_is_spent(ros, tmp_path):

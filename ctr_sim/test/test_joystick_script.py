@@ -341,3 +341,31 @@ def test_player_segment_until_a_condition():
     assert t == pytest.approx(1.2) and blind.paused_s == 0.0
     with pytest.raises(ValueError, match="until"):
         JoystickScript.from_dict({"segments": [{"duration": 1.0, "until": "tip_at_target"}]})
+
+
+def test_demo_retract_pulls_the_wire_until_it_is_out_of_the_vessel():
+    """The demo's wire_retract (demo_joystick.yaml) waits for the operator's wire_out_of_vessel: with the tip still
+    in the hole when its 7.2 s are up, the wire and the pusher keep being pulled (-1) and the stage is not raised;
+    once the tip is out, the next segment (mode IDLE, then the stage's rise) comes; out early, it ends early."""
+    s = JoystickScript.from_yaml(DEMO)
+    names = [seg.name for seg in s.segments]
+    k = names.index("wire_retract")
+    assert s.segments[k].until == "wire_out_of_vessel"
+    start, end = s.segment_end(k - 1), s.segment_end(k)
+    feed, pusher = AXIS_NAMES.index("wire_feed"), AXIS_NAMES.index("stent_pusher")
+    late = WatchfulPlayer(s, max_pause_s=60.0)
+    late.t = start
+    for _ in range(int(round((end - start + 2.0) / DT))):    # 2 s past the segment's time, the tip still in
+        axes, buttons, t = late.step(DT, Mode.ADVANCE, "", {"wire_out_of_vessel": False})
+        assert axes[feed] == -1.0 and axes[pusher] == -1.0 and _names(buttons) == {"deadman"}
+        assert s.segments[s.segment_at(t)].name == "wire_retract"
+    assert late.paused_s == pytest.approx(2.0, abs=DT)
+    axes, buttons, t = late.step(DT, Mode.ADVANCE, "", {"wire_out_of_vessel": True})
+    assert s.segments[s.segment_at(t)].name == "mode_idle" and "mode_idle" in _names(buttons)
+    assert axes[feed] == 0.0 and axes[pusher] == 0.0
+    early = WatchfulPlayer(s)
+    early.t = start
+    for i in range(55):                                      # out after 1 s of pulling, then 5 steps on
+        axes, buttons, t = early.step(DT, Mode.ADVANCE, "", {"wire_out_of_vessel": i >= 50})
+    assert s.segments[s.segment_at(t)].name == "mode_idle" and t == pytest.approx(end + 5 * DT)
+    assert early.paused_s == 0.0

@@ -217,6 +217,7 @@ def test_malformed_true_js_dropped_and_counted(ros):
     gts = ros.collect(SimGroundTruth, "sim/ground_truth")
     from std_msgs.msg import Float64
     depths = ros.collect(Float64, "sim/stent_depth")
+    wire_depths = ros.collect(Float64, "sim/wire_depth")
     feed = JointFeeder(ros)
     good = joints()
     feed.hold(good, lambda: len(gts) >= 3, 10.0, "ground truth")
@@ -245,6 +246,7 @@ def test_malformed_true_js_dropped_and_counted(ros):
             for arr in list(diag) for st in arr.status if "microscope" in st.name]
     assert last and last[-1]["stent_delivered"] == "false" and last[-1]["stent_depth_m"] == "nan"
     assert depths and all(math.isnan(d.data) for d in list(depths))   # with each world update: not in a vessel
+    assert wire_depths and all(math.isnan(d.data) for d in list(wire_depths))   # and no hole punctured
 
 
 # ---- the frame-W scene of the node (pure: no ROS) ------------------------------------------------------------

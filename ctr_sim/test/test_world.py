@@ -243,3 +243,44 @@ def test_scene_overlay_and_blockage_parameters():
     with pytest.raises(ValueError, match="blockage_depth"):
         Scene.from_dict({**yaml.safe_load(open(default_scene_path())),
                          "vessel": {**yaml.safe_load(open(default_scene_path()))["vessel"], "blockage_depth": -1.0}})
+
+
+def test_wire_out_of_vessel_is_the_tip_clear_of_the_punctured_hole():
+    """The scripted operator's wire_out_of_vessel (World.operator_conditions): False while the tip is through the
+    hole, and while it is back out by less than 0.1 mm (no gap to see yet); True once the tip is at least 0.1 mm
+    from the hole H, both in frame W.  World.wire_depth: the inserted length along x_T while in, minus the tip's
+    distance from H once out."""
+    sc, w, st, q = punctured_world()
+    w.scene = dataclasses.replace(sc, puncture_force=10.0)   # no second puncture while the wire comes back out
+    hole_w = st.hole + st.origin_in_world[:2]
+    st = w.update({**q, "guide_wire": 5.3e-3})
+    l_in = float((st.tip - st.hole) @ sc.vessel_direction)
+    assert st.punctured and l_in > 0.25e-3
+    assert w.wire_depth == pytest.approx(l_in, abs=1e-12)
+    assert w.operator_conditions()["wire_out_of_vessel"] is False
+    seen = set()
+    for l2 in np.arange(5.3e-3, 4.7e-3, -0.01e-3):
+        st = w.update({**q, "guide_wire": l2})
+        gap = float(np.hypot(*(st.tip + st.origin_in_world[:2] - hole_w)))
+        out = not st.punctured and gap >= 0.1e-3
+        assert w.operator_conditions()["wire_out_of_vessel"] is out, (l2, gap)
+        if not st.punctured:
+            assert w.wire_depth == pytest.approx(-gap, abs=1e-12)
+        seen.add((bool(st.punctured), out))
+    assert seen == {(True, False), (False, False), (False, True)}   # in, out by < 0.1 mm, clear
+
+
+def test_operator_conditions_without_a_puncture_or_without_a_depth():
+    """Never punctured: the wire is in no vessel (wire_depth nan, wire_out_of_vessel True); a depth not known
+    (None) leaves its condition out, so a segment waiting for it plays as written."""
+    w = World(ROBOT, scene())
+    assert not w.update(HOME).punctured
+    assert math.isnan(w.wire_depth) and w.operator_conditions()["wire_out_of_vessel"] is True
+    sc = w.scene
+    assert sc.operator_conditions(None, None) == {}
+    assert set(sc.operator_conditions(math.nan)) == {"stent_at_target"}
+    assert sc.operator_conditions(None, 0.05e-3) == {"wire_out_of_vessel": False}   # in the hole
+    assert sc.operator_conditions(None, -0.05e-3) == {"wire_out_of_vessel": False}  # at its lip
+    assert sc.operator_conditions(None, -0.2e-3) == {"wire_out_of_vessel": True}
+    no_target = dataclasses.replace(sc, stent_target_depth=math.nan)
+    assert no_target.operator_conditions(1e-3, -0.2e-3) == {"wire_out_of_vessel": True}

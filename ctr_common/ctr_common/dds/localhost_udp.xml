@@ -19,7 +19,8 @@
     RELIABLE (a reader still asks again for what it missed), but no reader answers every heartbeat with an
     ACKNACK (about 167 a second per 1 kHz stream before).  A writer keeps a sample 1 s for a late NACK.  The
     same for the streams at 50-100 Hz with several readers each (controller/state, sim/ground_truth,
-    sim/stent_depth): with a keep-last history every write carries a heartbeat, and each reader answered it.
+    sim/stent_depth, sim/wire_depth): with a keep-last history every write carries a heartbeat, and each reader
+    answered it.
     Not for estop: a latched command whose last sample must reach a reader that joins later.
   - /joy's readers also listen on UDPv4 127.0.0.1, so that a joystick driver started outside the project
     (ROS's joy_node, without this profile) reaches teleop; every other reader expects its writers to use this
@@ -83,6 +84,11 @@
     </qos>
   </data_writer>
   <data_writer profile_name="/sim/stent_depth">
+    <qos>
+      <disablePositiveAcks><enabled>true</enabled><duration><sec>1</sec></duration></disablePositiveAcks>
+    </qos>
+  </data_writer>
+  <data_writer profile_name="/sim/wire_depth">
     <qos>
       <disablePositiveAcks><enabled>true</enabled><duration><sec>1</sec></duration></disablePositiveAcks>
     </qos>

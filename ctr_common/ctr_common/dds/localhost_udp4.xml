@@ -75,4 +75,9 @@
       <disablePositiveAcks><enabled>true</enabled><duration><sec>1</sec></duration></disablePositiveAcks>
     </qos>
   </data_writer>
+  <data_writer profile_name="/sim/wire_depth">
+    <qos>
+      <disablePositiveAcks><enabled>true</enabled><duration><sec>1</sec></duration></disablePositiveAcks>
+    </qos>
+  </data_writer>
 </profiles>
