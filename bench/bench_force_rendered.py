@@ -9,8 +9,8 @@ see the frames as the node would), three estimators, each fed the same observati
   - in-vessel: ctr_force.pipeline.ForcePipeline as the force node builds it from force_node.yaml and suite.yaml
     (through_hole every_frame: ctr_force.hole_fit.estimate_force_in_vessel with l_in's track and vision's inserted
     length, its fallbacks as shipped), the node's estimate and covariance (goal: median time <= 3 ms);
-  - in-vessel + clamp term: the same with the exit angle's share of the covariance (vessel_exit_angle_std_rad at
-    the node's default; suite.yaml leaves it out, see there): the same estimate, one more fit for the band;
+  - in-vessel, no clamp term: the same without the exit angle's share of the covariance (vessel_exit_angle_std_rad
+    0; the suite ships the node's default): the same estimate, one fit fewer, the narrower band;
   - whole wire: the same pipeline with through_hole and free_clamp off (seed 000's tip-loaded wire under the hole
     prior: no hole);
   - search: ctr_force.sensing.estimate_force_through_hole (the previous search over through-hole fits, 1-D in l_in)
@@ -44,7 +44,7 @@ for _pkg in ("ctr_common", "ctr_kinematics", "ctr_force", "ctr_vision", "ctr_con
     if str(_ROOT / _pkg) not in sys.path:
         sys.path.insert(0, str(_ROOT / _pkg))
 
-from ctr_force.pipeline import PARAMETERS, ForceConfig, ForceOutput, ForcePipeline, published  # noqa: E402
+from ctr_force.pipeline import ForceConfig, ForceOutput, ForcePipeline, published  # noqa: E402
 from ctr_force.sensing import estimate_force_through_hole, observation_to_clamp_frame  # noqa: E402
 from ctr_sim.closed_loop import force_parameters  # noqa: E402
 from ctr_sim.hole_frames import run_estimates, through_hole_frames  # noqa: E402
@@ -86,10 +86,9 @@ class SearchEstimator:
         return published(hr.estimate, "through hole (search)", th1, hr.normal_force_var_length, hr.inserted_length)
 
 
-CLAMP_STD = PARAMETERS["vessel_exit_angle_std_rad"][0]   # the force node's default (the suite leaves it out)
 ESTIMATORS = {
     "in-vessel (shipped)": lambda EI: shipped_pipeline(EI),
-    "in-vessel + clamp term": lambda EI: shipped_pipeline(EI, vessel_exit_angle_std_rad=CLAMP_STD),
+    "in-vessel, no clamp term": lambda EI: shipped_pipeline(EI, vessel_exit_angle_std_rad=0.0),
     "whole wire (no hole)": lambda EI: shipped_pipeline(EI, through_hole="off", free_clamp="off"),
     "search (previous)": SearchEstimator,
 }

@@ -5,7 +5,7 @@ Six frames (ctr_sim.hole_frames: the harness's world punctured by a stage poke, 
 the wire 0.5-3 mm through the hole and the true load at H between about -7 and +7 mN), rendered by the microscope's
 renderer with its noise, segmented by vision's pipeline as in ORIENT / ADVANCE, estimated by the force node's
 pipeline (force_node.yaml under suite.yaml) with the exit angle's share of the covariance at the node's default
-(vessel_exit_angle_std_rad; suite.yaml leaves it out, see there).  The truth is the world's: its load's component
+(vessel_exit_angle_std_rad, as the suite ships it; pinned here).  The truth is the world's: its load's component
 along (-sin theta, cos theta), theta the true tip angle (ctr_sim.report's convention).
 
 The bound: |error| <= 3 sigma + FLOOR, sigma the published covariance along that normal.  FLOOR = 0.2 mN is the
@@ -13,7 +13,7 @@ model error the covariance does not carry: with vision's exit angle replaced by 
 error beyond 3 sigma of the fit's own covariance was at most 0.19 mN over 135 rendered frames with vision's hole
 (poses of seeds 10-12, not these).  Every frame here is of the regime the band is for (vision handed over its hole:
 its exit angle is then 0.2-0.3 deg off, RMS); without the exit angle's term these frames miss the bound by up to
-1.65 times it (the shipped suite's band, too narrow).  No timing is asserted.
+1.65 times it (the band without it, too narrow).  No timing is asserted.
 """
 
 import math

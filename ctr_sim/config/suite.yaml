@@ -79,14 +79,11 @@ ctr_force:
     # hole's load 50-80 % low
     through_hole: every_frame
     prior_nodes: 9               # quadrature nodes of the prior's posterior (CPU at 10 Hz)
-    # KNOWN GAP: the through-hole fit's covariance leaves out vision's exit-angle error (the clamp), its largest error
-    # in the vessel; with it (the node's default, 0.3 deg, ctr_force/pipeline.py) the 95 % band holds the true normal
-    # load on 83-90 % of bench_force_rendered's frames instead of 54-58 %, and on 97 % of the harness's ORIENT frames
-    # instead of 62 %. The suite leaves it out until the demo's retract no longer depends on how far ADVANCE fed the
-    # wire: the wider band changes the relief and the holds, and in one of the harness's procedures (synthetic vision,
-    # seed 1) the wire went 0.6 mm further in, the time-based retract left it 30 um in the hole and the stage rose
-    # with it (tests/test_procedure.py)
-    vessel_exit_angle_std_rad: 0.0
+    # vessel_exit_angle_std_rad is the node's default (0.3 deg, force_node.yaml): the through-hole fit takes vision's
+    # exit angle (the clamp) as exact, and that angle is its largest error in the vessel, so its share goes into the
+    # published covariance; without it the 95 % band the force limit acts on is too narrow to hold the true load.
+    # The wider band changes the relief and the holds, and so how far ADVANCE feeds the wire: the demo's retract
+    # therefore pulls until the tip is out of the hole (demo_joystick.yaml wire_retract, until: wire_out_of_vessel)
 
 ctr_controller:
   ros__parameters:
