@@ -37,10 +37,10 @@ def demo_scene():
     from ctr_sim.microscope_node import world_scene
     from ctr_sim.vision_eval import load_robot
     from ctr_sim.world import World, default_scene_path
-    from ctr_common.node_util import share_file
+    from ctr_common.config import config_file
     from ctr_vision.segment import Calibration
 
-    world = World(StentRobot.from_yaml(share_file("ctr_kinematics", "config", "robot.yaml")), default_scene_path())
+    world = World(StentRobot.from_yaml(config_file("ctr_kinematics", "robot.yaml")), default_scene_path())
     q = dict(procedure_settings()["initial_joints"])
     t, state = 0.0, None
     while state is None or not state.punctured:   # poke: the stage down at 0.15 mm/s, 100 Hz samples
