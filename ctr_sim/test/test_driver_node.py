@@ -419,6 +419,13 @@ def test_record_taps_give_the_recorder_every_message_as_sent(ros, tmp_path):
             stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
             seen += 1
     assert seen == n_js and np.all(np.diff(stamps) > 0)
-    # the same stream by DDS: the collector's messages of the recorded span are the bag's
-    span = [m for m in rig.measured if stamps[0] <= m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec <= stamps[-1]]
-    assert len(span) == n_js
+    # the same stream by DDS: the collector's messages of the recorded span are the bag's (its reliable deep queue
+    # loses none, but on a loaded machine the collector's executor may still be taking them)
+    def span():
+        return [m for m in list(rig.measured)
+                if stamps[0] <= m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec <= stamps[-1]]
+    try:
+        ros.wait_until(lambda: len(span()) >= n_js, 10.0, "the DDS collector to catch up")
+    except AssertionError:
+        pass  # the count below says how many are missing
+    assert len(span()) == n_js
