@@ -33,7 +33,8 @@ controller:
     time_constant: 0.3           # [s]
     max_speed: 0.3e-3            # [m/s]
     max_age: 0.3                 # [s] an older estimate moves nothing (the stage holds)
-    band: 0.5e-3                 # [N] dead band beyond the 95 % band (no stage reversals on estimate noise)
+    band: 0.2e-3                 # [N] dead band beyond the 95 % band (no stage reversals on estimate noise); small,
+                                 # since the 95 % band with vision's exit-angle error is itself ~1 mN in the vessel
   compensation: identity         # seed eq. 28: identity | seed_eq28 (diag(0.75, 1, 1) on the stage) | 3x3 list
   auto_orient_gain: 1.0          # [1/s]
   auto_orient_max_rate: 0.05     # [rad/s]

@@ -323,7 +323,7 @@ class ContactRelief:
     time_constant: float = 0.3
     max_speed: float = 0.3e-3
     max_age: float = 0.3
-    band: float = 0.5e-3
+    band: float = 0.2e-3
 
     def __post_init__(self):
         for name in ("stiffness", "time_constant", "max_speed", "max_age"):
