@@ -255,7 +255,7 @@ struct ReliefParams {
   double time_constant = 0.3;   // [s] of the first-order relief
   double max_speed = 0.3e-3;    // [m/s] stage speed cap
   double max_age = 0.3;         // [s] an estimate older than this moves nothing
-  double band = 0.5e-3;         // [N] dead band beyond z sigma
+  double band = 0.2e-3;         // [N] dead band beyond z sigma
 };
 
 // laws.contact_relief: the stage velocity [m/s] (frame O; z = 0) that relieves the load `force` [N] the tissue
