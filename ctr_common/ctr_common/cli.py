@@ -147,7 +147,7 @@ def print_list(session: ToolSession, names_and_types: Callable[[], list], a) -> 
 
 class ToolSession:
     """rclpy for one tool run: stop flag installed first, rclpy initialised without its signal handlers, one
-    node, a single-threaded executor; close() tears it all down."""
+    node, a single-threaded executor; close() (or leaving a ``with`` block) tears it all down."""
 
     def __init__(self, node_name: str, ros_argv: list[str]):
         import rclpy
@@ -177,6 +177,12 @@ class ToolSession:
             if deadline is not None and time.monotonic() > deadline:
                 raise WaitTimeout(f"no {what} within {timeout_s:g} s")
             self.spin(0.05)
+
+    def __enter__(self) -> "ToolSession":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     def close(self) -> None:
         self.executor.shutdown()

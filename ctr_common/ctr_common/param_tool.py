@@ -84,8 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     def body() -> int:
         if a.verb == "set":
             code, value = parameter_from_text(a.value)     # a bad value fails before any ROS set-up
-        s = ToolSession("ctr_param_tool", ros_argv)
-        try:
+        with ToolSession("ctr_param_tool", ros_argv) as s:
             client = ParameterClient(s, full_name(a.node_name), a.timeout)
             if a.verb == "list":
                 for name in client.names():
@@ -104,8 +103,6 @@ def main(argv: list[str] | None = None) -> int:
                 raise ToolError(f"setting parameter '{a.parameter_name}' failed: {reason or 'refused by the node'}")
             print("Set parameter successful")
             return 0
-        finally:
-            s.close()
 
     return run_tool("param", body)
 

@@ -73,8 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         if a.verb == "call":
             cls = import_interface(a.service_type, "srv")
             request = message_from_yaml(cls.Request, a.values)    # bad values fail before any ROS set-up
-        s = ToolSession("ctr_service_tool", ros_argv)
-        try:
+        with ToolSession("ctr_service_tool", ros_argv) as s:
             if a.verb == "list":
                 return print_list(s, s.node.get_service_names_and_types, a)
             name = full_name(a.service_name)
@@ -82,8 +81,6 @@ def main(argv: list[str] | None = None) -> int:
             response = call(s, cls, name, request, a.timeout)
             print("response:", to_yaml(response), sep="\n", flush=True)
             return 0
-        finally:
-            s.close()
 
     return run_tool("service", body)
 

@@ -185,15 +185,12 @@ def main(argv: list[str] | None = None) -> int:
                 raise ToolError("pub: --rate must be > 0 Hz and --times >= 0")
             cls = import_interface(a.type)
             message_from_yaml(cls, a.values, now_ns=time.time_ns)   # bad values fail before any ROS set-up
-        s = ToolSession("ctr_topic_tool", ros_argv)
-        try:
+        with ToolSession("ctr_topic_tool", ros_argv) as s:
             if a.verb == "list":
                 return print_list(s, s.node.get_topic_names_and_types, a)
             if a.verb == "pub":
                 return _pub(s, a, cls)
             return _echo(s, a) if a.verb == "echo" else _hz(s, a)
-        finally:
-            s.close()
 
     return run_tool("topic", body)
 

@@ -50,7 +50,7 @@ from ctr_msgs.msg import GuideWireObservation
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
-from ctr_common.contract import JOINT_NAMES
+from ctr_common.contract import STAGE_JOINTS
 from ctr_common.deadline import NormalPriority
 from ctr_common.inputs import FRAME_O, JointHistory
 from ctr_common.node_util import (DEFAULT_QOS, IMAGE_QOS, ControllerModeWatch, Diagnostics, JointFeed, declare,
@@ -65,7 +65,7 @@ IMAGE_TOPIC = "microscope/image_raw"
 # well formed) that cannot be processed (no measured_js at its stamp, the segmenter raised) is dropped here, so
 # that each message is counted once on its topic (accepted + dropped never exceeds what was received)
 PROCESSING = "frame_processing"
-STAGE_JOINTS = JOINT_NAMES[:2]  # the stage x, y [m] that place frame O in the image
+STAGE_XY = STAGE_JOINTS[:2]  # the stage x, y [m] that place frame O in the image
 
 
 def image_to_array(msg: Image) -> np.ndarray:
@@ -119,7 +119,7 @@ class VisionNode(Node):
         # ValueError names a bad field
         self.pipeline = VisionPipeline(Calibration(pixel, (ou, ov), rot), self.wire_diameter, self.stent_diameter,
                                        self.load_in_vessel)
-        self.joints = JointHistory(STAGE_JOINTS)
+        self.joints = JointHistory(STAGE_XY)
         self.invalid = DropCounter()
         self._times = deque(maxlen=100)        # processing time per frame [s]
         self._published = deque(maxlen=200)    # monotonic times of published observations

@@ -627,9 +627,6 @@ class Taker {
     thread_.join();
   }
   uint64_t wait_errors() const { return errors_.load(); }
-  // messages events handled in the middleware's callback / handed to the taker thread (diagnostics)
-  uint64_t inline_takes() const { return inline_.load(std::memory_order_relaxed); }
-  uint64_t deferred_takes() const { return deferred_.load(std::memory_order_relaxed); }
 
  private:
   struct Entry {
@@ -645,11 +642,9 @@ class Taker {
     e->pending.store(true, std::memory_order_release);
     std::unique_lock<std::mutex> lk(t->handling_, std::try_to_lock);
     if (!lk.owns_lock() || t->stop_.load()) {
-      t->deferred_.fetch_add(1, std::memory_order_relaxed);
       sem_post(&t->sem_);
       return;
     }
-    t->inline_.fetch_add(1, std::memory_order_relaxed);
     if (e->pending.exchange(false, std::memory_order_acq_rel)) e->handler(e->sub);
   }
 
@@ -677,7 +672,7 @@ class Taker {
   sem_t sem_;
   std::thread thread_;
   std::atomic<bool> stop_{false};
-  std::atomic<uint64_t> errors_{0}, inline_{0}, deferred_{0};
+  std::atomic<uint64_t> errors_{0};
 };
 
 // Take every message waiting on sub into msg (a C struct of the subscription's type), calling f(msg) for each.
