@@ -86,6 +86,16 @@ def growth(t_s, mb):
     return float(slope * (t[-1] - t[0])), float(100.0 * slope * 60.0 / m[0])
 
 
+def _loop_cpu(params) -> int | None:
+    """The CPU the controller's compiled threads are pinned to in the suite's parameters (realtime_cpu; None: any)."""
+    import yaml
+
+    with open(params, encoding="utf-8") as fh:
+        doc = yaml.safe_load(fh) or {}
+    cpu = ((doc.get("ctr_controller") or {}).get("ros__parameters") or {}).get("realtime_cpu", -1)
+    return int(cpu) if isinstance(cpu, int) and cpu >= 0 else None
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--minutes", type=float, default=10.0)
@@ -141,8 +151,11 @@ def main(argv=None) -> int:
         spin.start()
         steal = StealMonitor()
         steal.start()
-        # the machine's floor, same run: an empty 1 kHz loop above every loop of the suite (bench/reference_loop.py)
-        ref = reference_loop.Reference(a.minutes * 60.0, a.reference_priority, a.log_dir)
+        # the machine's floor, same run: an empty 1 kHz loop at the controller's priority on the CPU the two 1 kHz
+        # loops run on (suite.yaml realtime_cpu; bench/reference_loop.py), so that it meets what they meet there:
+        # the interrupts and softirqs of that CPU and the FIFO threads pinned beside them
+        ref = reference_loop.Reference(a.minutes * 60.0, a.reference_priority, a.log_dir,
+                                       _loop_cpu(a.params or default_params_file()))
         # the loops' whole-run figures as the reference starts: the criterion compares the same interval
         diag.count = 0
         t_wait = time.monotonic()
