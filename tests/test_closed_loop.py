@@ -131,6 +131,35 @@ def test_vision_measures_the_real_tip_through_the_encoder_frame(orient_runs):
     assert err < 25e-6             # ~1 px: the segmenter's accuracy, not the backlash
 
 
+def test_x_t_is_the_operators_line_and_advance_waits_for_it():
+    """Without the operator's line (and no vessel_direction in the params) the controller has no x_T and refuses
+    ADVANCE for it; the script's ``operator: vessel_line_px`` step sets x_T to the line's direction through the
+    harness camera's calibration (the vessel drawn at 30 deg in the picture here: u right, v down)."""
+    from ctr_sim.joystick_script import JoystickScript
+
+    press = lambda name, d=0.2: {"name": name, "duration": d, "buttons": ["deadman", name]}   # noqa: E731
+    hold = {"name": "hold", "duration": 0.2, "buttons": ["deadman"]}
+    line = [[200, 300], [200 + 173.2, 300 - 100]]        # 200 px long at 30 deg above the u axis
+    base = [hold, press("mode_orient"), hold, press("mode_advance"), hold]
+    marked = [hold, {"name": "mark", "duration": 0.2, "buttons": ["deadman"], "operator": {"vessel_line_px": line}},
+              *base[1:]]
+    for segs, expect in ((base, None), (marked, 30.0)):
+        cl = ClosedLoop(scene=SCENE, params=ClosedLoopParams(fast_vision=True, camera_origin_px=(330.0, 200.0)))
+        log = cl.run(JoystickScript.from_dict({"segments": segs}), 1.2)
+        texts = [e for _, e in log.events]
+        assert "request ORIENT: accepted" in texts, texts
+        x_t = cl.core.machine.vessel_direction
+        if expect is None:
+            assert x_t is None
+            refusal = "request ADVANCE: refused: ADVANCE needs a vessel direction x_T, and the operator has not set one"
+            assert refusal in texts, texts
+        else:
+            assert math.degrees(math.atan2(x_t[1], x_t[0])) == pytest.approx(expect, abs=0.01)
+            assert any(e.startswith("operator (mark): x_T = (0.8660, 0.5000, 0)") and e.endswith("accepted")
+                       for e in texts), texts
+            assert not any("needs a vessel direction" in e for e in texts), texts
+
+
 def test_harness_is_deterministic_and_validates_its_input():
     def joystick(t):
         return [0.0, -0.5, 0.0, 0.0, 0.0, 0.0], [1, 0, 0, 0, 0]

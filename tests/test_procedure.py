@@ -141,17 +141,34 @@ def test_stent_is_delivered_and_stays_after_retraction(run):
     np.testing.assert_allclose(log.stent_world[out], np.broadcast_to(log.stent_world[-1], (len(out), 2)), atol=1e-12)
 
 
-def test_the_ros_suite_gives_the_teleop_the_scene_vessel_direction():
-    """The ROS demo's operator sends x_T with its mode requests (teleop vessel_direction, suite.yaml); it must be
-    scene.yaml's vessel.direction, which the harness runs above use. Zero (the teleop default) left the controller
-    without x_T: auto-orient and ADVANCE were refused in the demo ("x_T unset")."""
+def test_the_demo_operators_line_is_the_scene_vessel_through_the_suites_calibration():
+    """x_T is the operator's input: the demo script's line along the vessel on the microscope view, through the
+    calibration the suite gives the joystick node, is scene.yaml's vessel direction within 0.5 deg (drawn to whole
+    pixels, as by hand). That calibration is the microscope's, the vision node's and the console's, and the
+    harness's camera (scene.yaml procedure.camera_origin_px); the suite's teleop sends no x_T of its own."""
     from ctr_sim.bringup import default_params_file
+    from ctr_vision.segment import Calibration
 
     with open(default_params_file()) as fh:
         suite = yaml.safe_load(fh)
     with open(default_scene_path()) as fh:
         scene = yaml.safe_load(fh)
-    x_t = np.asarray(suite["ctr_teleop"]["ros__parameters"]["vessel_direction"], float)
+    assert "vessel_direction" not in suite["ctr_teleop"]["ros__parameters"]
+    keys = ("pixel_size_m", "origin_u_px", "origin_v_px", "rotation_rad")
+    cams = {node: tuple(float(suite[node]["ros__parameters"][k]) for k in keys)
+            for node in ("ctr_microscope", "ctr_vision", "ctr_console", "ctr_joystick")}
+    assert len(set(cams.values())) == 1, cams
+    pixel, u0, v0, rotation = cams["ctr_joystick"]
+    assert (u0, v0) == tuple(scene["procedure"]["camera_origin_px"])
+    script = JoystickScript.from_yaml(DEMO_JOYSTICK_YAML)
+    (line,) = [seg.vessel_line_px for seg in script.segments if seg.vessel_line_px is not None]
+    x_t = Calibration(pixel, (u0, v0), rotation).direction_of_line(*line)
     want = np.asarray(scene["vessel"]["direction"], float)
-    assert np.linalg.norm(x_t) > 0.5
-    np.testing.assert_allclose(x_t / np.linalg.norm(x_t), want / np.linalg.norm(want), atol=1e-12)
+    want /= np.linalg.norm(want)
+    assert math.degrees(math.acos(min(1.0, float(x_t @ want)))) < 0.5
+    # both ends of the line lie on the drawn vessel: within its radius of the axis (frame W = the camera's)
+    axis = np.asarray(scene["vessel"]["entry"], float)[:2] - scene["vessel"]["depth"] * np.asarray(
+        scene["surface"]["normal"], float)[:2]
+    for p in Calibration(pixel, (u0, v0), rotation).to_frame(np.asarray(line, float)):
+        off = p - axis
+        assert abs(off[0] * want[1] - off[1] * want[0]) < scene["vessel"]["diameter"] / 2

@@ -41,7 +41,6 @@ from ctr_common.node_util import (DEFAULT_QOS, IMAGE_QOS, LATCHED_QOS, SERVO_QOS
                                   declare, run)
 from ctr_console import overlay
 from ctr_console.access import is_loopback, new_token
-from ctr_console.geometry import vessel_direction_from_drag
 from ctr_console.jog import JogState, joy_layout
 from ctr_console.server import ConsoleServer, make_app
 from ctr_console.state import ConsoleState
@@ -237,7 +236,7 @@ class ConsoleNode(Node):
         """x_T from the dragged line; sent now with the controller's current mode (IDLE / ORIENT / ADVANCE: the
         mode is requested again, which in ORIENT takes the tip reference afresh), kept for the next request in
         FAULT."""
-        d = vessel_direction_from_drag(start, end, self.world)
+        d = self.world.direction_of_line(start, end)
         with self._lock:
             self.state.vessel_direction = [float(v) for v in d]
             mode = self.state.controller.get("mode")

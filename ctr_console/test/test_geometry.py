@@ -1,4 +1,5 @@
-"""ctr_console.geometry: the dragged line -> x_T in frame O, checked against the camera model's own projection
+"""ctr_console.geometry and ctr_vision.segment.Calibration.direction_of_line: the dragged line -> x_T in frame O,
+checked against the camera model's own projection
 formula (ctr_vision.segment.Calibration's docstring, written out here) and against a rendered vessel."""
 import math
 
@@ -6,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from ctr_console.geometry import angle_between_deg, frame_o_calibration, vessel_direction_from_drag
+from ctr_console.geometry import angle_between_deg, frame_o_calibration
 from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Tissue, Vessel
 from ctr_vision.segment import Calibration
 
@@ -26,7 +27,7 @@ def test_a_projected_3d_direction_is_recovered_within_1_deg(rotation, deg):
     stage = np.array([0.4e-3, -0.2e-3])
     p0 = np.array([1.0e-3, -0.5e-3, 0.0]) + np.r_[stage, 0.0]     # frame W
     a, b = project(p0, ps, u0, v0, rotation), project(p0 + 2e-3 * d3, ps, u0, v0, rotation)
-    x_t = vessel_direction_from_drag(a, b, Calibration(ps, (u0, v0), rotation))
+    x_t = Calibration(ps, (u0, v0), rotation).direction_of_line(a, b)
     expected = np.r_[d3[:2], 0.0]
     assert angle_between_deg(x_t, expected) < 1.0
     assert np.linalg.norm(x_t) == pytest.approx(1.0) and x_t[2] == 0.0
@@ -50,12 +51,12 @@ def test_a_line_along_a_rendered_vessel_gives_the_scenes_direction():
     du, dv, uc, vc = cv2.fitLine(np.column_stack([u, v]).astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel()
     if du < 0:                       # a line has no sense: drag towards +x in the picture, as this vessel runs
         du, dv = -du, -dv
-    x_t = vessel_direction_from_drag((uc - 100 * du, vc - 100 * dv), (uc + 100 * du, vc + 100 * dv), cal)
+    x_t = cal.direction_of_line((uc - 100 * du, vc - 100 * dv), (uc + 100 * du, vc + 100 * dv))
     assert angle_between_deg(x_t, (*direction, 0.0)) < 1.0
 
 
 @pytest.mark.parametrize("start,end", [((0, 0), (3, 4)), ((math.nan, 0), (50, 50)), ((0, 0), (math.inf, 1)),
                                        ((0, 0, 0), (50, 50)), ("ab", (1, 2))])
 def test_bad_drags_are_refused_with_a_reason(start, end):
-    with pytest.raises(ValueError, match="drag"):
-        vessel_direction_from_drag(start, end, Calibration(20e-6))
+    with pytest.raises(ValueError, match="line"):
+        Calibration(20e-6).direction_of_line(start, end)

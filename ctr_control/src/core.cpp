@@ -647,7 +647,7 @@ class ModeMachine {
       vessel_direction = new_dir;
       return set(ORIENT, "ORIENT");
     }
-    if (!new_dir) return refuse("refused: ADVANCE needs a vessel direction x_T");
+    if (!new_dir) return refuse("refused: ADVANCE needs a vessel direction x_T, and the operator has not set one");
     if (!ctx.tip_angle || !std::isfinite(*ctx.tip_angle)) return refuse("refused: ADVANCE needs a tip-angle estimate");
     double err = wrap_angle(target_angle(*new_dir) - *ctx.tip_angle);
     if (std::fabs(err) > parallel_tolerance)

@@ -14,7 +14,13 @@
 axes_count: 6
 buttons_count: 5
 segments:
-  - {name: idle_start, duration: 0.5, buttons: []}
+  - {name: idle_start, duration: 0.2, buttons: []}
+  # the operator's input (seed 000 Sec. 4.2): x_T read off the image, as a line drawn along the vessel on the
+  # microscope view from the hole's side towards where the wire is to advance (what the console's drag does); the
+  # scripted operator sends it with SetMode's vessel_direction, through the camera calibration. Until it is set,
+  # auto-orient and ADVANCE are refused
+  - {name: operator_marks_vessel, duration: 0.3, buttons: [],
+     operator: {vessel_line_px: [[409, 262], [626, 137]]}}
   - {name: enable_idle, duration: 0.3, buttons: [deadman, mode_idle]}
   # (a, b) approach the agar surface with the stage (the vessel lies below, -y in the image), then poke slowly
   - {name: approach, duration: 0.8, axes: {stage_y: -0.6}, buttons: [deadman]}

@@ -13,3 +13,7 @@ joystick:
     scene_yaml: ""               # '' = share/ctr_sim/config/scene.yaml (stent target for `until: stent_at_target`)
     max_pause_s: 60.0            # [s] the longest the script's clock stops in all
     give_up: true                # then, if it would stop again: release everything and end the script
+    pixel_size_m: 20.0e-6        # [m/px] the microscope's calibration, for the script's operator lines (px -> x_T)
+    origin_u_px: 80.0            # [px] image column of the world origin W
+    origin_v_px: 380.0           # [px] image row of the world origin W
+    rotation_rad: 0.0            # [rad] angle of x_W in the picture, counter-clockwise as seen

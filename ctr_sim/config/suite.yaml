@@ -100,14 +100,18 @@ ctr_controller:
 ctr_teleop:
   ros__parameters:
     rate_hz: 50.0                # [Hz] operator/command
-    # x_T sent with the mode requests: the operator reads the vessel's direction off the image (seed 000 Sec. 4.2);
-    # here scene.yaml's vessel.direction (tests/test_procedure.py checks that they agree). Without it ORIENT's
-    # auto-orient and ADVANCE are refused ("x_T unset").
-    vessel_direction: [0.8660254037844386, 0.5, 0.0]
+    # no vessel_direction here: x_T is the operator's input (seed 000 Sec. 4.2, read off the image), given by the
+    # joystick script's operator step or by a line dragged on the console; until then the controller refuses
+    # auto-orient and ADVANCE
 
 ctr_joystick:
   ros__parameters:
     start_delay_s: 1.0           # [s] let every subscriber match before the script starts
+    # the microscope's calibration above: the script's operator draws its line along the vessel on that view
+    pixel_size_m: 20.0e-6
+    origin_u_px: 360.0
+    origin_v_px: 200.0
+    rotation_rad: 0.0
     exit_when_done: true         # the demo ends when the script does
     # the scripted operator watches controller/state (ctr_sim.joystick_script.WatchfulPlayer): the script waits
     # while the controller holds for lost force sensing or a stale observation (a time-based poke held for

@@ -152,8 +152,10 @@ class ClosedLoopParams:
     """Harness options.  Times [s].  ``compensation``: "identity", "seed_eq28" (seed 000 eq. 28) or a 3x3 array.
 
     initial_joints: joint -> position [m] (missing joints: stage 0, angle tube 0, stent pusher 0, guide wire the
-    robot's free length).  vessel_direction: x_T (frame O = frame W axes) sent with ORIENT / ADVANCE requests
-    (None: the scene's vessel direction), as the operator reads it off the image."""
+    robot's free length).  vessel_direction: x_T (frame O = frame W axes) sent with every ORIENT / ADVANCE request,
+    as a teleop node with its ``vessel_direction`` parameter set does (None: none; the operator gives x_T through
+    the script's ``operator: vessel_line_px`` step, as in the demo, and without it auto-orient and ADVANCE are
+    refused)."""
 
     correction: bool = True
     compensation: object = "identity"
@@ -378,8 +380,10 @@ class ClosedLoop:
             setattr(cp, key, value)
         self.core = ControllerCore(self.model, cp, JointLimits.from_yaml(robot_yaml))
         self.teleop = TeleopMapper(TeleopParams.from_yaml(p.teleop_yaml))
-        xt = sc.vessel_direction if p.vessel_direction is None else np.asarray(p.vessel_direction, float)[:2]
-        self.vessel_direction = np.array([xt[0], xt[1], 0.0]) / math.hypot(xt[0], xt[1])
+        self.vessel_direction = None
+        if p.vessel_direction is not None:
+            xt = np.asarray(p.vessel_direction, float)[:2]
+            self.vessel_direction = np.array([xt[0], xt[1], 0.0]) / math.hypot(xt[0], xt[1])
         with open(p.microscope_yaml, encoding="utf-8") as fh:
             mdoc = yaml.safe_load(fh)
         m = mdoc["microscope"]
@@ -470,7 +474,8 @@ class ClosedLoop:
         the log.
         Raises ValueError for a bad source or duration; RuntimeError from the world (equilibrium not found)."""
         seen = {"mode": None, "text": ""}   # what a watching operator sees: the latest controller state
-        sample = self._sampler(source, seen)
+        sample, operator = self._sampler(source, seen)
+        lines = []    # operator lines not sent yet (the controller in FAULT)
         if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
             raise ValueError(f"duration must be finite and > 0 [s], got {duration!r}")
         p = self.p
@@ -493,7 +498,11 @@ class ClosedLoop:
                 if until is not None and until():
                     n = k
                     break
-                self._joystick(t, *sample(t), log)
+                axes, buttons, script_t = sample(t)
+                self._joystick(t, axes, buttons, log)
+                if operator is not None:
+                    lines += operator.due(script_t)
+                    lines = self._operator_lines(t, lines, log)
             cmd = self.teleop.command(t)
             while pending and pending[0][0] <= t + 1e-12:
                 _, o_, f_, j_ = pending.popleft()
@@ -527,28 +536,45 @@ class ClosedLoop:
         return log
 
     def _sampler(self, source, seen: dict):
-        """run's joystick: t [s] -> (axes, buttons) of ``source`` (a JoystickScript, its YAML path, a WatchfulPlayer
-        stepped by joy_period with ``seen``'s mode and fault text and the world's operator conditions, or a
-        function); ValueError for anything else."""
+        """run's joystick: (t [s] -> (axes, buttons, script time [s]), OperatorInputs or None) of ``source`` (a
+        JoystickScript, its YAML path, a WatchfulPlayer stepped by joy_period with ``seen``'s mode and fault text and
+        the world's operator conditions, or a function t -> (axes, buttons), which has no operator inputs);
+        ValueError for anything else."""
         if isinstance(source, str):
             source = JoystickScript.from_yaml(source)
         if isinstance(source, WatchfulPlayer):
             player = source
-            sample = lambda t: player.step(self.p.joy_period, seen["mode"], seen["text"],  # noqa: E731
-                                           self.world.operator_conditions())[:2]
-        else:
-            sample = source.sample if isinstance(source, JoystickScript) else source
-        if not callable(sample):
+            return (lambda t: player.step(self.p.joy_period, seen["mode"], seen["text"],
+                                          self.world.operator_conditions()),
+                    player.script.operator_inputs())
+        if isinstance(source, JoystickScript):
+            return (lambda t: (*source.sample(t), t)), source.operator_inputs()
+        if not callable(source):
             raise ValueError("source must be a JoystickScript, a YAML path or a function t -> (axes, buttons)")
-        return sample
+        return (lambda t: (*source(t), t)), None
+
+    def _operator_lines(self, t: float, lines: list, log: ClosedLoopLog) -> list:
+        """The operator's lines along the vessel (a script's ``operator: vessel_line_px``; (segment name, line
+        [px])) at t [s]: each one's x_T in frame O through the microscope's calibration, sent with the
+        controller's current mode, as the joystick node and the console send it, and logged.  In FAULT they wait
+        (the list returned), so that drawing a line never resets a FAULT."""
+        if Mode(self.core.machine.mode) == Mode.FAULT:
+            return lines
+        for name, line in lines:
+            x_t = self.calibration_w.direction_of_line(*line)
+            ok, msg = self.core.set_mode(self.core.machine.mode, x_t)
+            log.events.append((t, f"operator ({name}): x_T = ({x_t[0]:.4f}, {x_t[1]:.4f}, 0) from the line "
+                                  f"{line[0]} -> {line[1]} px: {'accepted' if ok else msg}"))
+        return []
 
     def _joystick(self, t: float, axes, buttons, log: ClosedLoopLog) -> None:
-        """One joystick sample at t [s] through the teleop map: its mode request (x_T given for ORIENT and ADVANCE)
-        and auto-orient toggle applied to the core, each logged as an event."""
+        """One joystick sample at t [s] through the teleop map: its mode request (with ``vessel_direction`` for ORIENT
+        and ADVANCE when the params give one, as the teleop node's parameter) and auto-orient toggle applied to the
+        core, each logged as an event."""
         core = self.core
         out = self.teleop.update(t, axes, buttons)
         if out.mode_request is not None:
-            xt = self.vessel_direction if out.mode_request in (Mode.ORIENT, Mode.ADVANCE) else None
+            xt = self.vessel_direction if out.mode_request in (Mode.ORIENT, Mode.ADVANCE) else None   # None: kept
             ok, msg = core.set_mode(out.mode_request, xt)
             log.events.append((t, f"request {out.mode_request.name}: {'accepted' if ok else msg}"))
         if out.auto_orient_toggle:

@@ -26,6 +26,14 @@ world's margin, as an operator watching the wire would (ctr_sim.world.Scene.oper
 it releases everything and ends the script (logged as an error; diagnostics ERROR "gave up: <why>"), as a
 surgeon who cannot go on would.  Diagnostics report the script time, the time paused, the recoveries and any
 give-up.
+
+The operator's own inputs (a segment's ``operator``, ctr_sim.joystick_script.OperatorInputs): a
+``vessel_line_px`` line drawn along the vessel on the microscope view becomes x_T in frame O through the camera
+calibration (``pixel_size_m``, ``origin_u_px`` / ``origin_v_px`` = the pixel of W's origin, ``rotation_rad``: the
+microscope's, ctr_vision.segment.Calibration.direction_of_line) and is sent on controller/set_mode
+(ctr_msgs/srv/SetMode) with the controller's current mode (IDLE when no state is known), as the console sends a
+dragged line.  While the controller is in FAULT, or until a call is answered with accepted, it is sent again every
+second (a line never resets a FAULT); diagnostics report ``vessel_direction`` and ``operator_inputs``.
 """
 from __future__ import annotations
 
@@ -36,19 +44,22 @@ import threading
 from collections.abc import Callable
 
 from ctr_msgs.msg import ControllerState
+from ctr_msgs.srv import SetMode
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from sensor_msgs.msg import Joy
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, Diagnostics, now_seconds, run
 from ctr_common.config import config_file
-from ctr_common.node_util import declare
+from ctr_common.contract import Mode
+from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, Diagnostics, declare, now_seconds, run
 from ctr_sim.joystick_script import JoystickScript, WatchfulPlayer
 from ctr_sim.world import Scene, default_scene_path
+from ctr_vision.segment import Calibration
 
 STATE_MAX_AGE_S = 0.5  # an older controller/state is treated as none (the controller publishes at 50 Hz)
+RESEND_S = 1.0         # an operator line not yet accepted is sent again this often [s]
 
 
 class JoystickNode(Node):
@@ -79,6 +90,11 @@ class JoystickNode(Node):
                                "on as written (bool)"))
         scene_yaml = declare(self, "scene_yaml", "", "tissue scene YAML for the script's `until` conditions "
                              "(ctr_sim.world.Scene.operator_conditions); '' = share/ctr_sim/config/scene.yaml")
+        self.calibration = Calibration(
+            declare(self, "pixel_size_m", 20e-6, "the microscope's object-plane pixel size [m/px]"),
+            (declare(self, "origin_u_px", 80.0, "image column u of the world origin W [px]"),
+             declare(self, "origin_v_px", 380.0, "image row v of the world origin W [px]")),
+            declare(self, "rotation_rad", 0.0, "angle of x_W in the picture, counter-clockwise as seen [rad]"))
         if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= 1000.0):
             raise ValueError(f"parameter rate_hz must be in (0, 1000] Hz, got {rate_hz!r}")
         if not (math.isfinite(delay) and delay >= 0.0):
@@ -87,6 +103,11 @@ class JoystickNode(Node):
         self.script = JoystickScript.from_yaml(self.script_path)
         self.player = WatchfulPlayer.from_settings(self.script, watch, hold_reasons, recover, confirm, max_pause,
                                                    loop=self.loop, give_up=give_up)
+        self.operator = self.script.operator_inputs()
+        self._line = None           # (segment name, x_T (3,), node clock [s] of the last send) not yet accepted
+        self._x_t = None            # the x_T the controller accepted last
+        self._operator_sent = 0
+        self._set_mode = self.create_client(SetMode, "controller/set_mode")
         self._give_ups = 0          # the player's give-ups already logged
         self._state = None          # (mode, fault text, node clock [s] when received)
         self._last_tick = None      # node clock [s] of the previous tick
@@ -153,6 +174,11 @@ class JoystickNode(Node):
         axes, buttons, t = self.player.step(max(dt, 0.0), mode, fault,  # released (zeros) once t >= duration
                                             self._conditions(now_s))
         ended = t >= self.script.duration   # never with loop (the player wraps its time)
+        for name, line in self.operator.due(t):
+            self._line = (name, self.calibration.direction_of_line(*line), -math.inf)
+            self.get_logger().info(f"operator ({name}): line {line[0]} -> {line[1]} px along the vessel: x_T = "
+                                   f"({self._line[1][0]:.4f}, {self._line[1][1]:.4f}, 0) in frame O")
+        self._send_line(now_s, mode)
         if self.player.give_ups != self._give_ups:
             self._give_ups = self.player.give_ups
             self.get_logger().error(f"operator gave up: {self.player.gave_up}; everything released"
@@ -171,6 +197,33 @@ class JoystickNode(Node):
             if self.exit_when_done and self._on_done is not None:
                 self._on_done()
 
+    def _send_line(self, now_s: float, mode) -> None:
+        """The pending operator line on controller/set_mode with the controller's mode (module docstring)."""
+        if self._line is None or mode == Mode.FAULT or now_s - self._line[2] < RESEND_S:
+            return
+        name, x_t, _ = self._line
+        self._line = (name, x_t, now_s)
+        if not self._set_mode.service_is_ready():
+            self.get_logger().warning(f"operator ({name}): controller/set_mode not available; trying again")
+            return
+        req = SetMode.Request(mode=int(mode) if mode in (Mode.IDLE, Mode.ORIENT, Mode.ADVANCE) else int(Mode.IDLE))
+        req.vessel_direction.x, req.vessel_direction.y, req.vessel_direction.z = (float(v) for v in x_t)
+        self._operator_sent += 1
+
+        def done(future):
+            try:
+                res = future.result()
+                ok, text = bool(res.accepted), str(res.message)
+            except Exception as exc:  # noqa: BLE001 - a failed call is logged and sent again, never raised
+                ok, text = False, f"call failed: {exc!r}"
+            if ok and self._line is not None and self._line[1] is x_t:
+                self._line, self._x_t = None, x_t
+                self.get_logger().info(f"operator ({name}): x_T accepted by the controller: {text}")
+            elif not ok:
+                self.get_logger().warning(f"operator ({name}): x_T refused ({text}); sending it again")
+
+        self._set_mode.call_async(req).add_done_callback(done)
+
     def _status(self):
         t = self.player.t if now_seconds(self) >= self.script_origin_s else -1.0
         if self.done.is_set():
@@ -185,7 +238,9 @@ class JoystickNode(Node):
         return level, text, {"segment": name, "published": self._published, "script": self.script_path,
                              "script_time_s": f"{max(t, 0.0):.3f}", "paused_s": f"{self.player.paused_s:.3f}",
                              "fault_recoveries": self.player.recoveries, "gave_up": self.player.gave_up,
-                             "give_ups": self.player.give_ups}
+                             "give_ups": self.player.give_ups, "operator_inputs": self._operator_sent,
+                             "vessel_direction": "unset" if self._x_t is None else
+                             f"({self._x_t[0]:.4f}, {self._x_t[1]:.4f}, 0)"}
 
 
 def _terminate_self() -> None:

@@ -17,6 +17,9 @@ YAML format::
         buttons: [deadman]             # buttons HELD during the segment (names or indices); others released
         until: stent_at_target         # optional, for a WatchfulPlayer that is told the condition (CONDITIONS):
                                        # the segment ends when it holds, and is held at its last sample until then
+        operator:                      # optional: the operator's own input, given once as the segment begins
+          vessel_line_px: [[u0, v0], [u1, v1]]   # a line drawn along the vessel on the microscope view [px],
+                                                 # from where the wire enters towards where it is to advance
 
 Segment k covers the half-open interval [t_k, t_k + duration_k): at a boundary the next segment's values apply.
 Before t = 0 is an error; from ``duration`` on, everything is released (axes 0, buttons 0: deadman off).
@@ -39,6 +42,12 @@ from ctr_common.validate import load_yaml
 # (ctr_sim.world.Scene.operator_conditions judges both on the world's truth, as the operator on the image)
 CONDITIONS = ("stent_at_target", "wire_out_of_vessel")
 
+# What the operator gives besides the joystick (a segment's ``operator``), as on the console:
+#   vessel_line_px: a line drawn along the vessel on the microscope view, two (u, v) points [px]; the joystick node
+#   (and the harness) turn it into x_T in frame O through the camera calibration
+#   (ctr_vision.segment.Calibration.direction_of_line) and send it with SetMode's vessel_direction
+OPERATOR_INPUTS = ("vessel_line_px",)
+
 # The teleop button/axis map (docs/architecture.md OperatorCommand; the teleop node implements it).
 AXIS_NAMES = ("stage_x", "stage_y", "stage_z", "wire_angle", "wire_feed", "stent_pusher")
 BUTTON_NAMES = ("deadman", "mode_idle", "mode_orient", "mode_advance", "auto_orient")
@@ -52,6 +61,7 @@ class Segment:
     axes_end: tuple[float, ...]
     buttons: tuple[int, ...]  # 0/1 per button
     until: str | None = None  # a name of CONDITIONS (WatchfulPlayer) or None
+    vessel_line_px: tuple | None = None  # ((u0, v0), (u1, v1)) [px]: the operator's line along the vessel
 
 
 def _index(key: Any, names: Sequence[str], count: int, where: str) -> int:
@@ -85,6 +95,22 @@ def _axes(value: Any, count: int, where: str) -> tuple[float, ...]:
             raise ValueError(f"{where}[{i}]: axis value {v} outside [-1, 1]")
         out[i] = float(v)
     return tuple(out)
+
+
+def _operator(value: Any, where: str) -> tuple | None:
+    """A segment's ``operator`` mapping -> its vessel line ((u0, v0), (u1, v1)) [px], or None without one."""
+    if value is None:
+        return None
+    if not isinstance(value, dict) or set(value) - set(OPERATOR_INPUTS) or not value:
+        raise ValueError(f"{where}: expected a mapping of {list(OPERATOR_INPUTS)}, got {value!r}")
+    line = value["vessel_line_px"]
+    try:
+        pts = np.asarray(line, dtype=float)
+    except (TypeError, ValueError):
+        pts = None
+    if pts is None or pts.shape != (2, 2) or not np.all(np.isfinite(pts)):
+        raise ValueError(f"{where}.vessel_line_px: expected two finite pixel points [[u0, v0], [u1, v1]], got {line!r}")
+    return tuple(tuple(float(x) for x in p) for p in pts)
 
 
 class JoystickScript:
@@ -122,7 +148,7 @@ class JoystickScript:
             where = f"{source}: segments[{k}]"
             if not isinstance(seg, dict):
                 raise ValueError(f"{where}: must be a mapping")
-            unknown = set(seg) - {"name", "duration", "axes", "axes_end", "buttons", "until"}
+            unknown = set(seg) - {"name", "duration", "axes", "axes_end", "buttons", "until", "operator"}
             if unknown:
                 raise ValueError(f"{where}: unknown keys {sorted(unknown)}")
             name = str(seg.get("name", f"segment_{k}"))
@@ -143,7 +169,8 @@ class JoystickScript:
             until = seg.get("until")
             if until is not None and until not in CONDITIONS:
                 raise ValueError(f"{where}.until: unknown condition {until!r} (known: {list(CONDITIONS)})")
-            segments.append(Segment(name, float(duration), start, end, tuple(buttons), until))
+            line = _operator(seg.get("operator"), f"{where}.operator")
+            segments.append(Segment(name, float(duration), start, end, tuple(buttons), until, line))
         return cls(segments, n_axes, n_buttons)
 
     @classmethod
@@ -161,6 +188,10 @@ class JoystickScript:
             return None
         return int(np.searchsorted(self._starts, t, side="right") - 1)
 
+    def operator_inputs(self) -> "OperatorInputs":
+        """A fresh tracker of this script's operator inputs (OperatorInputs)."""
+        return OperatorInputs(self)
+
     def segment_end(self, k: int) -> float:
         """End time [s] of segment k (its half-open interval's upper bound)."""
         return float(self._starts[k + 1])
@@ -174,6 +205,30 @@ class JoystickScript:
         frac = (t - self._starts[k]) / seg.duration
         axes = [a + (b - a) * frac for a, b in zip(seg.axes_start, seg.axes_end)]
         return axes, list(seg.buttons)
+
+
+class OperatorInputs:
+    """The operator inputs of a script (segments' ``operator``), each given once as the script's clock enters its
+    segment: ``due(t)`` -> list of (segment name, vessel line ((u0, v0), (u1, v1)) [px]) of the segment active at
+    script time t [s], when not given yet.  A clock that stops in the segment gives it once; one that goes back (a
+    looping script) gives the inputs again; one that jumps past a segment (a give-up) never gives its input.  The
+    joystick node and the harness (ctr_sim.closed_loop) both ask it with the script time their player keeps."""
+
+    def __init__(self, script: JoystickScript):
+        self.script = script
+        self._given: set[int] = set()
+        self._last_t = -math.inf
+
+    def due(self, t: float) -> list[tuple[str, tuple]]:
+        if t < self._last_t:
+            self._given.clear()
+        self._last_t = t
+        k = self.script.segment_at(t) if 0.0 <= t < self.script.duration else None
+        if k is None or k in self._given or self.script.segments[k].vessel_line_px is None:
+            return []
+        self._given.add(k)
+        seg = self.script.segments[k]
+        return [(seg.name, seg.vessel_line_px)]
 
 
 # controller modes as ctr_msgs/ControllerState numbers them (this module does not import the messages)

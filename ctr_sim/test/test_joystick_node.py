@@ -215,3 +215,41 @@ def test_the_operator_gives_up_when_its_pause_budget_is_spent(ros, tmp_path):
     k = AXIS_NAMES.index("stent_pusher")
     assert not any(m.axes[k] < 0.0 for m in got)   # the next segment (the retract) never played blind
     assert node.player.t >= node.script.duration
+
+
+def test_the_operators_line_goes_to_set_mode_as_x_t_and_is_sent_again_until_accepted(ros, tmp_path):
+    """A segment with ``operator: vessel_line_px``: the node sends controller/set_mode with x_T = the line's
+    direction through its calibration (rotated camera: the line drawn along +u is x_O at -rotation) and the mode
+    IDLE (no controller state known); a refusal is answered by sending it again about a second later, and nothing
+    more is sent once it was accepted."""
+    import math
+
+    from ctr_msgs.srv import SetMode
+
+    calls = []
+
+    def serve(request, response):
+        calls.append((time.monotonic(), int(request.mode),
+                      (request.vessel_direction.x, request.vessel_direction.y, request.vessel_direction.z)))
+        response.accepted = len(calls) >= 2
+        response.message = "IDLE" if response.accepted else "refused: a test"
+        return response
+
+    ros.node.create_service(SetMode, "controller/set_mode", serve)
+    p = tmp_path / "mark.yaml"
+    p.write_text(yaml.safe_dump({"segments": [
+        {"name": "mark", "duration": 0.2, "buttons": ["deadman"],
+         "operator": {"vessel_line_px": [[100, 200], [300, 200]]}},
+        {"name": "rest", "duration": 2.5, "buttons": ["deadman"]}]}))
+    rotation = 0.3
+    node = ros.add_node(JoystickNode(context=ros.context, parameter_overrides=[
+        Parameter("script", value=str(p)), Parameter("rotation_rad", value=rotation),
+        Parameter("start_delay_s", value=0.5)]))
+    ros.wait_until(node.done.is_set, 8.0, "the end of the script")
+    assert len(calls) == 2, calls
+    assert 0.8 <= calls[1][0] - calls[0][0] <= 1.6
+    for _, mode, x_t in calls:
+        assert mode == 0
+        np.testing.assert_allclose(x_t, (math.cos(-rotation), math.sin(-rotation), 0.0), atol=1e-12)
+    status = node._status()[2]
+    assert status["operator_inputs"] == 2 and status["vessel_direction"].startswith("(0.9553, -0.2955")

@@ -55,6 +55,10 @@ def test_ramp_is_linear():
     (lambda p: p["segments"][0].update(buttons=["turbo"]), "unknown name 'turbo'"),
     (lambda p: p["segments"][0].update(colour="red"), "unknown keys"),
     (lambda p: p.update(segments=[]), "non-empty"),
+    (lambda p: p["segments"][0].update(operator={"vessel_line_px": [[0, 0], [1]]}), "two finite pixel points"),
+    (lambda p: p["segments"][0].update(operator={"vessel_line_px": [[0, 0], [1, float("nan")]]}), "finite"),
+    (lambda p: p["segments"][0].update(operator={"vessel_angle": 0.5}), "expected a mapping of"),
+    (lambda p: p["segments"][0].update(operator=[1, 2]), "expected a mapping of"),
 ])
 def test_validation_errors(mutate, match):
     prog = yaml.safe_load(yaml.safe_dump(PROGRAM))
@@ -95,6 +99,33 @@ def test_demo_program_follows_the_seed_procedure():
     orient = s.segments[names.index("mode_orient"):i_orient]
     by_auto = any(seg.buttons[BUTTON_NAMES.index("auto_orient")] for seg in orient)
     assert by_axis or by_auto
+
+
+def test_operator_inputs_are_given_once_as_their_segment_begins():
+    """OperatorInputs: an operator line is due once when the script's clock is in its segment (a clock stopped
+    there gives it once), again after the clock goes back (a loop), never for a segment jumped over."""
+    prog = yaml.safe_load(yaml.safe_dump(PROGRAM))
+    prog["segments"][1]["operator"] = {"vessel_line_px": [[409, 262], [626, 137]]}
+    s = JoystickScript.from_dict(prog)
+    line = ((409.0, 262.0), (626.0, 137.0))
+    assert s.segments[1].vessel_line_px == line and s.segments[0].vessel_line_px is None
+    inputs = s.operator_inputs()
+    assert inputs.due(0.0) == [] and inputs.due(0.99) == []
+    assert inputs.due(1.0) == [("b", line)]
+    assert inputs.due(1.0) == [] and inputs.due(2.9) == [] and inputs.due(3.2) == [] and inputs.due(9.0) == []
+    assert inputs.due(1.5) == [("b", line)]         # the clock went back (a looping script): given again
+    jumped = s.operator_inputs()
+    assert jumped.due(0.5) == [] and jumped.due(3.4) == [] and jumped.due(s.duration) == []
+
+
+def test_demo_operator_marks_the_vessel_before_mode_i():
+    """The demo's operator draws its line along the vessel before it asks for ORIENT and auto-orient (which need
+    x_T), and only there."""
+    s = JoystickScript.from_yaml(DEMO)
+    names = [seg.name for seg in s.segments]
+    marks = [k for k, seg in enumerate(s.segments) if seg.vessel_line_px is not None]
+    assert marks == [names.index("operator_marks_vessel")]
+    assert marks[0] < names.index("mode_orient") < names.index("auto_orient_on")
 
 
 # ---- WatchfulPlayer: the script's clock stops while the controller holds, and a FAULT is reset ------------------

@@ -39,6 +39,9 @@ def _finite_array(value, name, shape_tail=None):
     return arr
 
 
+MIN_LINE_PX = 10.0   # shorter lines drawn on the picture are a click, not a direction [px]
+
+
 @dataclass(frozen=True)
 class Calibration:
     """Microscope calibration between frame O [m] and image pixels (docs/architecture.md ``ctr_vision.segment``).
@@ -102,6 +105,28 @@ class Calibration:
         duv = _finite_array(duv, "duv", 2)
         ang = np.arctan2(-duv[..., 1], duv[..., 0]) - self.rotation
         return np.angle(np.exp(1j * ang))
+
+    def direction_of_line(self, start_uv, end_uv, min_length_px: float = MIN_LINE_PX) -> np.ndarray:
+        """Unit direction (3,) in frame O of a line drawn on the picture from start_uv to end_uv, both (u, v) [px].
+
+        How an operator gives the vessel direction x_T (seed 000 Sec. 4.2: read off the microscope image): the
+        line points from its start to its end, in the direction the wire is to advance.  The camera is
+        orthographic, so the direction depends only on ``rotation``, not on where frame O's origin is: z = 0, in
+        the x_O-y_O plane that ADVANCE needs.  ValueError for non-finite points or a line shorter than
+        min_length_px [px] (a click, not a direction).
+        """
+        try:
+            p0, p1 = np.asarray(start_uv, float), np.asarray(end_uv, float)
+        except (TypeError, ValueError):
+            raise ValueError(f"a line needs two finite pixel points (u, v), got {start_uv!r} -> {end_uv!r}") from None
+        if p0.shape != (2,) or p1.shape != (2,) or not (np.all(np.isfinite(p0)) and np.all(np.isfinite(p1))):
+            raise ValueError(f"a line needs two finite pixel points (u, v), got {start_uv!r} -> {end_uv!r}")
+        length = float(np.hypot(*(p1 - p0)))
+        if length < min_length_px:
+            raise ValueError(f"a line of {length:.1f} px is shorter than {min_length_px:.0f} px: draw it along "
+                             "the vessel")
+        angle = float(self.pixel_direction_to_angle(p1 - p0))
+        return np.array([math.cos(angle), math.sin(angle), 0.0])
 
 
 # --------------------------------------------------------------------------------------------------------
