@@ -28,9 +28,10 @@ lint: setup
 	@$(VENV)/bin/ruff check .
 
 # SCENE=NAME: share/ctr_sim/config/scene_NAME.yaml instead of scene.yaml (SCENE=blocked: the over-force scene);
-# CONSOLE=1: the operator's web console too, on http://127.0.0.1:8090/
+# CONSOLE=1: the operator's web console too, on http://127.0.0.1:8090/, with a headless operator's page on it;
+# SCREENSHOT=docs/console.png: the page's picture in ADVANCE copied there
 demo: setup
-	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python -m ctr_sim.demo $(if $(SCENE),--scene $(SCENE)) $(if $(CONSOLE),--console)
+	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python -m ctr_sim.demo $(if $(SCENE),--scene $(SCENE)) $(if $(CONSOLE),--console) $(if $(SCREENSHOT),--screenshot $(SCREENSHOT))
 
 bench: setup
 	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python tools/run_bench.py

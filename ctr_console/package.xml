@@ -10,6 +10,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-aiohttp</exec_depend>
+  <exec_depend>python3-playwright</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ctr_common</exec_depend>
   <exec_depend>ctr_vision</exec_depend>

@@ -20,7 +20,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import socket
 import time
 import urllib.request
@@ -37,12 +36,12 @@ import operator_tools
 from ctr_common.node_util import LATCHED_QOS
 from ctr_common.proc import CpuMeter
 from ctr_common.testing import RosTestContext
+from ctr_console.browser import VIEWPORT, BrowserMissing, launch
 from ctr_console.geometry import angle_between_deg
 from ctr_sim.bringup import CONFIGS, CONSOLE, Suite, default_params_file, wait_connected
 from ctr_vision.segment import Calibration
 
 pytestmark = [pytest.mark.system, pytest.mark.timeout(300)]
-CHROMIUM = "/usr/bin/chromium"
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -53,14 +52,11 @@ def _free_port() -> int:
 
 
 def _browser_or_fail():
-    if shutil.which("chromium") is None and not Path(CHROMIUM).exists():
-        pytest.fail("Debian's chromium is not installed: the console's browser test needs it (tools/setup_env.sh "
-                    "installs it when run as root; else `apt-get install chromium`)", pytrace=False)
+    """(playwright, browser) of ctr_console.browser.launch; the test fails, saying how to get them, without."""
     try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        pytest.fail("playwright is not installed: run tools/setup_env.sh (requirements.lock pins it)", pytrace=False)
-    return sync_playwright
+        return launch()
+    except BrowserMissing as exc:
+        pytest.fail(f"the console's browser test needs a browser: {exc}", pytrace=False)
 
 
 def _scene_vessel():
@@ -74,7 +70,6 @@ def _scene_vessel():
 
 @pytest.fixture(scope="module")
 def env(tmp_path_factory):
-    sync_playwright = _browser_or_fail()
     port = _free_port()
     params = default_params_file()
     nodes = CONFIGS["sim-teleop"] + [CONSOLE]
@@ -87,11 +82,10 @@ def env(tmp_path_factory):
     ros.node.create_subscription(Bool, "estop", lambda m: estops.append((time.monotonic(), m.data)), LATCHED_QOS)
     pw = browser = None
     try:
+        pw, browser = _browser_or_fail()       # before the suite: without a browser, fail at once
         suite.start()
         wait_connected(nodes, suite, 90.0)
-        pw = sync_playwright().start()
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
-        page = browser.new_page(viewport={"width": 1280, "height": 900})
+        page = browser.new_page(viewport=VIEWPORT)
         page.goto(f"http://127.0.0.1:{port}/")
         cal_p = yaml.safe_load(Path(params).read_text())["ctr_microscope"]["ros__parameters"]
         world = Calibration(cal_p["pixel_size_m"], (cal_p["origin_u_px"], cal_p["origin_v_px"]), cal_p["rotation_rad"])

@@ -45,6 +45,7 @@ THIRD_PARTY = {
     "mcap": "python3-mcap",
     "pygame": "python3-pygame",
     "aiohttp": "python3-aiohttp",
+    "playwright": "python3-playwright",
     "pybind11": "pybind11-dev",
     "rclpy": "rclpy",
     "ament_index_python": "ament_index_python",

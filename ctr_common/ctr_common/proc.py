@@ -20,14 +20,38 @@ def cpu_seconds(pid: int) -> float:
         return float("nan")
 
 
+def tree_cpu_seconds(pid: int) -> float:
+    """CPU time [s] of the process and of all its living descendants (a browser's renderer and GPU processes);
+    nan when the process is gone.  A descendant that ended since the last call is no longer counted, so the sum
+    can fall: use it over processes that live as long as the measurement."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat", encoding="ascii") as fh:
+                    ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            children.setdefault(ppid, []).append(int(entry))
+    total, todo = cpu_seconds(pid), list(children.get(int(pid), []))
+    while todo:
+        child = todo.pop()
+        c = cpu_seconds(child)
+        total += c if c == c else 0.0
+        todo += children.get(child, [])
+    return total
+
+
 class CpuMeter:
     """Share of a core of named processes between ``start`` and ``stop`` (wall time on time.monotonic).
 
     ``start({name: pid})``; ``sample()`` now and then keeps each process's latest CPU time, so that one that ends
     before ``stop()`` is counted up to its last sample; ``stop()`` -> {name: share of a core} and ``total`` (the
-    sum of the finite shares), ``wall_s`` [s]."""
+    sum of the finite shares), ``wall_s`` [s].  With ``tree`` each process is counted with its descendants
+    (tree_cpu_seconds)."""
 
-    def __init__(self):
+    def __init__(self, tree: bool = False):
+        self._cpu = tree_cpu_seconds if tree else cpu_seconds
         self._t0 = None
         self._c0: dict[str, tuple[int, float]] = {}
         self.total = float("nan")
@@ -35,12 +59,12 @@ class CpuMeter:
 
     def start(self, pids: dict[str, int]) -> None:
         self._t0 = time.monotonic()
-        self._c0 = {name: (pid, cpu_seconds(pid)) for name, pid in pids.items()}
+        self._c0 = {name: (pid, self._cpu(pid)) for name, pid in pids.items()}
         self._last = {name: c for name, (_, c) in self._c0.items()}
 
     def sample(self) -> None:
         for name, (pid, _) in self._c0.items():
-            c = cpu_seconds(pid)
+            c = self._cpu(pid)
             if c == c:
                 self._last[name] = c
 

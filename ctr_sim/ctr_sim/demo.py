@@ -169,7 +169,11 @@ def _parse_args(argv):
     p.add_argument("--scene", help="tissue scene: NAME for share/ctr_sim/config/scene_NAME.yaml (blocked: the "
                                    "over-force scene) or a path (default scene.yaml)")
     p.add_argument("--console", action="store_true", help="also start the operator's web console "
-                                                           "(ctr_console console_node, http://127.0.0.1:8090/)")
+                                                           "(ctr_console console_node, http://127.0.0.1:8090/) "
+                                                           "and an operator's page on it (headless chromium)")
+    p.add_argument("--no-page", action="store_true", help="with --console: no browser page on the console")
+    p.add_argument("--screenshot", type=Path, help="with --console: the page's picture in ADVANCE also here "
+                                                   "(always in the run folder as console.png)")
     return p.parse_args(sys.argv[1:] if argv is None else argv)
 
 
@@ -185,6 +189,8 @@ class _Live:
     codes: Any = None
     cpu: Any = None
     cpu_shares: Optional[dict] = None
+    browser: Any = None          # the operator's page on the console (subprocess.Popen of ctr_console.browser)
+    browser_cpu: Any = None      # its CpuMeter (the browser with its renderer processes)
     speed: dict = field(default_factory=dict)
 
 
@@ -225,6 +231,8 @@ def _run_live(a, scene: Path, run_dir: Path) -> _Live:
         spinner.start()
         suite.start()
         _start_procedure(suite, node, start_joystick, Trigger)
+        if a.console and not a.no_page:
+            live.browser = _open_page(a, run_dir)
         live.failure = _play_procedure(suite, live, a.timeout)
     except (RuntimeError, FileNotFoundError) as exc:
         live.failure = str(exc)
@@ -238,6 +246,7 @@ def _run_live(a, scene: Path, run_dir: Path) -> _Live:
             live.recorder.close()
         node.destroy_node()
         rclpy.shutdown()
+        _close_page(live, a, run_dir)
         live.codes = suite.stop()
         speed["end"] = reference_work_s()
     return live
@@ -260,6 +269,53 @@ def _recorder(node, run_dir: Path, no_record_images: bool):
                     best_effort_topics=("measured_js", "servo_jv"),
                     depths={"measured_js": 5000, "servo_jv": 5000, "sim/true_js": 2000},
                     tap_topics=("measured_js", "servo_jv", "sim/true_js"))
+
+
+def _open_page(a, run_dir: Path):
+    """The operator's page on the console (ctr_console.browser in its own process, log in run_dir/logs): it streams
+    the live view through the procedure and saves the page in ADVANCE to run_dir/console.png."""
+    import subprocess
+
+    import yaml
+
+    with open(a.params or default_params_file(), encoding="utf-8") as fh:    # the console's port in the suite
+        port = int(((yaml.safe_load(fh) or {}).get(CONSOLE.name) or {}).get("ros__parameters", {}).get("port", 8090))
+    log = open(run_dir / "logs" / "browser.log", "w", encoding="utf-8")   # noqa: SIM115 - closed by _close_page
+    proc = subprocess.Popen([sys.executable, "-m", "ctr_console.browser", "--url", f"http://127.0.0.1:{port}/",
+                             "--screenshot", str(run_dir / "console.png"), "--mode", "ADVANCE"],
+                            stdout=log, stderr=subprocess.STDOUT)
+    proc.log = log
+    print(f"[demo] an operator's page on the console (http://127.0.0.1:{port}/, headless chromium)", flush=True)
+    return proc
+
+
+def _close_page(live: _Live, a, run_dir: Path) -> None:
+    """Close the page (SIGTERM, then SIGKILL after 10 s), report its CPU and copy its picture to --screenshot."""
+    proc = live.browser
+    if proc is None:
+        return
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10.0)
+        except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired: the page did not close; kill it
+            proc.kill()
+            proc.wait()
+    proc.log.close()
+    shot = run_dir / "console.png"
+    if proc.returncode == 2:
+        print(f"[demo] no page on the console: {(run_dir / 'logs' / 'browser.log').read_text().strip()}",
+              file=sys.stderr, flush=True)
+    elif shot.exists():
+        print(f"[demo] the console in ADVANCE: {shot}", flush=True)
+        if a.screenshot is not None:
+            import shutil
+
+            shutil.copyfile(shot, a.screenshot)
+            print(f"[demo] copied to {a.screenshot}", flush=True)
+    else:
+        print("[demo] the page took no picture of the console in ADVANCE (logs/browser.log)", file=sys.stderr,
+              flush=True)
 
 
 def _start_procedure(suite, node, start_joystick, trigger) -> None:
@@ -286,6 +342,11 @@ def _play_procedure(suite, live: _Live, timeout: float) -> Optional[str]:
     joy = next(pr for pr in suite.procs if pr.executable == JOYSTICK.executable)
     cpu.start({**{spec.name: pr.pid for spec, pr in zip(suite.nodes, suite.procs)},
                "demo (recorder, monitor)": os.getpid()})
+    if live.browser is not None:     # sampled at the start and the end only (a whole /proc scan each)
+        from ctr_common.proc import CpuMeter
+
+        live.browser_cpu = CpuMeter(tree=True)
+        live.browser_cpu.start({"browser": live.browser.pid})
     t0 = time.monotonic()
     last_print = 0.0
     while True:
@@ -301,6 +362,8 @@ def _play_procedure(suite, live: _Live, timeout: float) -> Optional[str]:
         if joy.popen.poll() is not None:
             print(f"[demo] joystick script finished at t={t:.1f} s", flush=True)
             live.cpu_shares = cpu.stop()
+            if live.browser_cpu is not None:
+                live.browser_cpu.stop()
             time.sleep(1.0)
             return None
         if t > timeout:
@@ -343,6 +406,10 @@ def _summarise(live: _Live, run_dir: Path, scene: Path, blocked: bool, no_record
     if live.cpu_shares is not None:
         summary["cpu_share"] = {k: round(v, 4) for k, v in live.cpu_shares.items()}
         summary["cpu_share_total"] = round(live.cpu.total, 4)
+    if live.browser_cpu is not None and live.browser_cpu.wall_s == live.browser_cpu.wall_s:
+        summary["cpu_share_browser"] = round(live.browser_cpu.total, 4)   # beside the suite, not in its total
+    if (run_dir / "console.png").exists():
+        summary["console_screenshot"] = str(run_dir / "console.png")
     summary["cpu_reference_work_s"] = {k: round(v, 5) for k, v in live.speed.items()}
     empty = report.empty_design_topics(run_dir / "bag", images=not no_record_images)
     if not summary["bag_complete"]:

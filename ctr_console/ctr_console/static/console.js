@@ -52,8 +52,12 @@ function show(s) {
       c.loop_rate.toFixed(0) + " Hz, p99 " + (c.loop_period_p99 * 1e3).toFixed(2) + " ms" : "-";
   $("stent").textContent = mm(s.stent_pusher);
   $("inserted").textContent = mm(s.inserted_length);
+  // x_T is known here only when this console's operator set it; ADVANCE shows that another operator (the demo's
+  // scripted one, a teleop) has given the controller one
   $("xt").textContent = s.vessel_direction ?
-      "(" + s.vessel_direction.map((v) => v.toFixed(3)).join(", ") + ")" : "not set: drag along the vessel";
+      "(" + s.vessel_direction.map((v) => v.toFixed(3)).join(", ") + ")" :
+      (c.mode_name === "ADVANCE" ? "another operator's (in ADVANCE); drag to set yours" :
+       "not set here: drag along the vessel");
   const d = s.dropped || {};
   $("dropped").textContent = Object.keys(d).length ? Object.entries(d).map(([k, v]) => k + " " + v).join(", ") : "0";
   const f = s.force, full = Math.max(f.limit * 1.5, (f.band ? f.band[1] : 0) * 1.1), x = (v) => 300 * v / full;
