@@ -13,7 +13,8 @@ would, and watches servo_jv, controller/state and estop itself:
   - E-STOP makes estop true and the controller stop (FAULT, zero motion);
   - the console node costs at most 5 % of a core with this one page connected.
 Without chromium or playwright the test fails and says how to get them (tools/setup_env.sh).
-CTR_CONSOLE_SCREENSHOT=PATH saves the page, in ORIENT with the dragged x_T, to PATH (docs/console.png).
+CTR_CONSOLE_SCREENSHOT=PATH saves the page, in ORIENT with the dragged x_T, to PATH (docs/console.png is the demo's:
+`make demo CONSOLE=1 SCREENSHOT=docs/console.png`).
 """
 from __future__ import annotations
 
@@ -246,7 +247,7 @@ def test_4_a_line_dragged_along_the_vessel_sets_x_t_within_1_deg(env):
     assert err < 1.0
     env["ros"].wait_until(lambda: any(e["kind"] == "accepted" and "set_mode" in e["text"]
                                       for e in _state(env)["events"]), 5.0, "the controller accepting x_T")
-    # the console in ORIENT with the operator's x_T (README's picture: CTR_CONSOLE_SCREENSHOT=docs/console.png)
+    # the console in ORIENT with the operator's x_T (CTR_CONSOLE_SCREENSHOT=PATH)
     time.sleep(1.0)
     shot = os.environ.get("CTR_CONSOLE_SCREENSHOT")
     if shot:
