@@ -30,7 +30,7 @@ force_node:
     unseen_inserted_std_m: 0.2e-3   # [m] through-hole fit: l_in's prior std when vision saw no hole, nothing tracked
     track_growth: 0.1               # through-hole fit: the tracked l_in's std grows by this fraction of the feed
     track_floor_m: 20.0e-6          # [m] through-hole fit: the tracked l_in's smallest std
-    track_reset: 3                  # through-hole fit: frames in a row off the track before vision's l_in is taken
+    track_reset: 8                  # through-hole fit: frames in a row off the track before vision's l_in is taken
     warm_start: true                # start from the previous valid estimate
     max_observation_age_s: 0.5      # [s]
     max_joint_age_s: 0.5            # [s]

@@ -83,8 +83,9 @@ PARAMETERS = {
     "track_growth": (0.1, "through-hole fit: the tracked inserted length's std grows by this fraction of the wire "
                           "fed since the last fit [1]"),
     "track_floor_m": (20e-6, "through-hole fit: the tracked inserted length's smallest std [m]"),
-    "track_reset": (3, "through-hole fit: after this many frames in a row whose vision inserted length the track "
-                       "contradicts, vision's is taken [count]"),
+    "track_reset": (8, "through-hole fit: after this many frames in a row whose vision inserted length the track "
+                       "contradicts, with loaded lengths L - l_in within 3 sqrt(2) inserted_length_std of each "
+                       "other (one fixed hole), vision's is taken [count]"),
     "warm_start": (True, "start each fit from the previous valid estimate [bool]"),
 }
 
@@ -241,7 +242,7 @@ class ForcePipeline:
         self._normal = np.asarray(config.surface_normal, float) / max(np.linalg.norm(config.surface_normal), 1e-300)
         self.previous = None     # the last valid whole-wire estimate (warm start)
         self._hole = None        # (free length [m], the last valid through-hole fit): warm start and l_in's track
-        self._disagree = 0       # consecutive frames whose vision inserted length the track contradicted
+        self._off: list[float] = []   # loaded lengths L - l_in [m] vision implied on the frames in a row off the track
         self.counts = {"estimates": 0, "estimates_valid": 0, "whole_wire": 0, "free_clamp": 0, "through_hole": 0}
         self.failures: dict[str, int] = {}   # re-estimates that raised, by "<model>: <error type>"
 
@@ -401,9 +402,14 @@ class ForcePipeline:
         """(mean, std) [m] of l_in for this frame.  The track: the last valid fit's l_in plus the wire fed since
         (the cantilever A..H keeps its length while the wire slides through the hole), its std the fit's own
         grown by track_growth of the feed.  Vision's inserted length (its kinked fit, inserted_length_std) when
-        it agrees with the track within 3 std, or when there is no track; a kink vision saw where the track
-        says otherwise is taken as its error (counted: 'vision's inserted length off the track'), unless it
-        persists for track_reset frames.  Without either: N(0, unseen_inserted_std^2), a tip just through."""
+        it agrees with the track within 3 std, or when there is no track.  A kink vision saw where the track
+        says otherwise is taken as its error (counted: 'vision's inserted length off the track') unless it
+        persists for track_reset frames in a row AS A HOLE WOULD: a hole is fixed in the tissue, so the loaded
+        length L - l_in it implies stays put while the wire slides; off-track kinks whose loaded lengths spread
+        more than 3 sqrt(2) inserted_length_std start the count again (the stent's end pushed along the wire
+        looks like a kink that moves with the stent; taken after 0.9 s of it, it put H 1.5 mm too far from A
+        and read a third of the load with a third of its std, in the demo).  Without either: N(0,
+        unseen_inserted_std^2), a tip just through."""
         cfg = self.cfg
         seen = obs.inserted_length
         track = None
@@ -413,19 +419,22 @@ class ForcePipeline:
             std = math.hypot(fit.inserted_length_std if math.isfinite(fit.inserted_length_std) else 0.0,
                              cfg.track_growth * abs(feed), cfg.track_floor)
             track = (max(fit.inserted_length + feed, 0.0), std)
-        if seen is not None:
-            vision = (seen, cfg.inserted_length_std)
-            if track is None or abs(seen - track[0]) <= 3.0 * math.hypot(track[1], vision[1]):
-                self._disagree = 0
-                return vision
-            self._disagree += 1
-            self._count("vision's inserted length off the track")
-            if self._disagree >= cfg.track_reset:
-                self._disagree = 0
-                return vision
-            return track
-        self._disagree = 0
-        return track if track is not None else (0.0, cfg.unseen_inserted_std)
+        if seen is None:
+            self._off = []
+            return track if track is not None else (0.0, cfg.unseen_inserted_std)
+        vision = (seen, cfg.inserted_length_std)
+        if track is None or abs(seen - track[0]) <= 3.0 * math.hypot(track[1], vision[1]):
+            self._off = []
+            return vision
+        self._count("vision's inserted length off the track")
+        loaded = length - seen
+        if self._off and max(abs(loaded - x) for x in self._off) > 3.0 * math.sqrt(2.0) * cfg.inserted_length_std:
+            self._off = []          # not one fixed hole: the count starts again at this kink
+        self._off.append(loaded)
+        if len(self._off) >= cfg.track_reset:
+            self._off = []
+            return vision
+        return track
 
     def _fallbacks(self, est, obs, length, th1, th_rel, tip_a, cl_a, mode):
         """The re-estimates for a fit that leaves the shape unexplained or runs n to its bound: the free clamp

@@ -99,6 +99,38 @@ def test_the_tracked_inserted_length_follows_the_feed_and_never_goes_negative():
     assert "ValueError" not in " ".join(p.failures)
 
 
+def test_a_kink_vision_sees_off_the_track_is_taken_only_after_track_reset_frames_in_a_row():
+    """The hole is fixed in the tissue, so l_in follows the feed; a kink vision reports 1 mm off the track (the
+    stent's end, in the demo's stent push) is its error for track_reset - 1 frames in a row (the fit stays on the
+    track, the true l_in), and is taken on the track_reset-th (a track that has gone wrong is given up); a frame
+    without vision's hole in between starts the count again, and so does a kink that moves along the wire as
+    the wire stands still (not one fixed hole)."""
+    s_h, l_in, rel, kink = 1.5e-3, 1.0e-3, 0.1, math.radians(2.0)
+    pts, hole, _ = through_hole(s_h, l_in, rel, kink)
+    p = pipeline()
+    n = p.cfg.track_reset
+    assert n >= 2
+    on = observation(pts, TH1 + rel + kink, hole=hole, inserted_length=l_in)
+    off = observation(pts, TH1 + rel + kink, hole=hole, inserted_length=l_in - 1.0e-3 + 0.2e-3)
+    assert p.estimate(on, s_h + l_in, MODE_ADVANCE).valid
+    for _ in range(n - 1):
+        out = p.estimate(off, s_h + l_in, MODE_ADVANCE)
+        assert abs(out.inserted_length - l_in) <= 60e-6
+    assert p.estimate(observation(pts, TH1 + rel + kink), s_h + l_in, MODE_ADVANCE).valid   # no hole seen
+    for _ in range(n - 1):
+        assert abs(p.estimate(off, s_h + l_in, MODE_ADVANCE).inserted_length - l_in) <= 60e-6
+    taken = p.estimate(off, s_h + l_in, MODE_ADVANCE)
+    assert abs(taken.inserted_length - (l_in - 0.8e-3)) <= 60e-6
+    assert p.failures.get("vision's inserted length off the track") == 2 * (n - 1) + 1
+    # a kink that moves along the wire while the wire stands still (the stent's end pushed along it, 0.05 mm a
+    # frame) is no hole: never taken, however long it lasts
+    p = pipeline()
+    assert p.estimate(on, s_h + l_in, MODE_ADVANCE).valid
+    for k in range(3 * n):
+        moving = observation(pts, TH1 + rel + kink, hole=hole, inserted_length=0.2e-3 + 0.05e-3 * (k % 10))
+        assert abs(p.estimate(moving, s_h + l_in, MODE_ADVANCE).inserted_length - l_in) <= 60e-6, k
+
+
 def test_invalid_inputs_and_a_bad_configuration_are_refused_with_their_reason():
     p = pipeline()
     assert p.estimate(Observation(stamp=1.0, valid=False), 1e-3, None).reason == "observation invalid"
