@@ -57,6 +57,15 @@ controller:
     max_condition: 1.0e+4        # [-]
     workspace_min: [-10.0e-3, -10.0e-3, -10.0e-3]   # [m] tip box in W0
     workspace_max: [20.0e-3, 20.0e-3, 10.0e-3]
+  feed_force:                    # the guide wire's axial load from its actuator's effort joins the tip-force hold
+                                 # (ctr_control.supervisor.FeedForceModel); null = off.  The actuator's calibration:
+                                 # here the simulated driver's guide_wire axis (ctr_sim/config/driver.yaml, default)
+    mass: 0.1                    # [kg] motor + screw + carriage
+    damping: 5.0                 # [N s/m] viscous friction
+    std: 0.5e-3                  # [N] the estimate's standard deviation (effort / velocity noise, model error)
+    max_gap: 1.5e-3              # [s] two measured_js samples further apart give no estimate
+    latency: 0.01                # [s] how late the effort shows a load (simulation: the world's 100 Hz update)
+    rate_window: 0.02            # [s] the load's rate over this window sizes the stopping margin
   backlash:                      # stage dead-band model and take-up (ctr_control.backlash); widths 0 disable
     widths: [0.2e-3, 0.2e-3, 0.2e-3]   # [m] total dead band per stage axis x, y, z (seed Sec. 6.1: up to 0.2 mm; calibrate)
     takeup_speed: 1.0e-3         # [m/s] motor speed while crossing the dead band (stage max 2 mm/s)

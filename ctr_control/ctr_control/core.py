@@ -54,7 +54,7 @@ from . import _core, laws
 from .backlash import BacklashParams
 from ctr_common.contract import JOINT_NAMES
 from .modes import Mode, ModeContext
-from .supervisor import JointLimits, SupervisorParams
+from .supervisor import FeedForceModel, JointLimits, SupervisorParams
 from .teleop import OperatorCommand
 
 
@@ -107,7 +107,9 @@ class JacobianInput:
 
 @dataclass
 class ControllerInputs:
-    """Latest inputs at a tick.  joints (6,) [m], joints_stamp [s]; the rest optional (None = never received)."""
+    """Latest inputs at a tick.  joints (6,) [m], joints_stamp [s]; the rest optional (None = never received).
+    joint_velocity (6,) [m/s] and joint_effort (6,) [N]: the same measured_js sample's (the guide wire's feed the
+    axial-load observer, CoreParams.feed_force)."""
 
     joints: np.ndarray
     joints_stamp: float
@@ -117,6 +119,8 @@ class ControllerInputs:
     estop: bool = False
     jacobian: JacobianInput | None = None
     known_force: KnownForce | None = None
+    joint_velocity: np.ndarray | None = None
+    joint_effort: np.ndarray | None = None
 
 
 CONTACT_ORIENT_CORRECTIONS = ("pivot", "full")
@@ -149,6 +153,7 @@ class CoreParams:
     angle_row_length: float = 5e-3
     supervisor: SupervisorParams = field(default_factory=SupervisorParams)
     backlash: BacklashParams = field(default_factory=BacklashParams)
+    feed_force: FeedForceModel | None = None  # the guide wire's axial load from its effort joins the force hold
 
     @classmethod
     def from_dict(cls, d):
@@ -165,6 +170,9 @@ class CoreParams:
         if "contact_relief" in d:
             c = d.pop("contact_relief")
             kw["contact_relief"] = None if c is None else laws.ContactRelief(**c)
+        if "feed_force" in d:
+            c = d.pop("feed_force")
+            kw["feed_force"] = None if c is None else FeedForceModel(**c)
         if "backlash" in d:
             b = dict(d.pop("backlash"))
             extra = set(b) - set(BacklashParams.__dataclass_fields__)
@@ -213,7 +221,8 @@ class CoreParams:
             auto_orient_tolerance=float(self.auto_orient_tolerance),
             parallel_tolerance=float(self.parallel_tolerance), observation_max_age=float(self.observation_max_age),
             observation_moves_with_stage=bool(self.observation_moves_with_stage),
-            supervisor=self.supervisor.compiled(), backlash=self.backlash.compiled())
+            supervisor=self.supervisor.compiled(), backlash=self.backlash.compiled(),
+            feed_force=None if self.feed_force is None else self.feed_force.compiled())
 
 
 # name -> (default, description): the controller node's ROS parameters that change the core's configuration over
@@ -265,7 +274,9 @@ def node_core_params(core_yaml, values) -> CoreParams:
 class CoreState:
     """What the core reports (ctr_msgs/ControllerState): mode, fault, message, tip_reference / tip_estimate
     (3 floats) [m] in W0 (NaN when unknown), tip_angle_estimate [rad], reasons (rules that acted this tick),
-    auto_orient and auto_orient_done, force_bound [N], backlash_takeup (a take-up is holding the motion),
+    auto_orient and auto_orient_done, force_bound [N], feed_load [N] (the guide wire's axial load, NaN without
+    an estimate) and feed_bound [N] (its bound in the force hold, 0 without), backlash_takeup (a take-up is
+    holding the motion),
     carriage (3 floats) [m]: the modelled stage carriage position (W); in_contact: laws.ContactDetector's
     state; free_orient_gains: laws.FreeOrientGains are in use."""
 
@@ -279,6 +290,8 @@ class CoreState:
     auto_orient: bool = False
     auto_orient_done: bool = False
     force_bound: float = 0.0
+    feed_load: float = math.nan
+    feed_bound: float = 0.0
     backlash_takeup: bool = False
     carriage: tuple = (math.nan, math.nan, math.nan)
     in_contact: bool = False

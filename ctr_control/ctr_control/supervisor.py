@@ -13,6 +13,8 @@ observation stale         ADVANCE and t - obs_stamp >= 300 ms          hold (zer
 tip force (ORIENT,        upper bound >= force_limit (15 mN)           hold (zero motion), latched
   ADVANCE)                                                             until bound < release * limit
 tip force (IDLE)          upper bound >= idle_force_limit (50 mN)      hold (zero motion), latched
+  (either: the larger of  the image-based estimate's bound and the
+  the two bounds)         guide wire's axial load's (FeedForceModel)
 force sensing lost        a measured_cf was seen and t - its stamp     hold (zero motion) until
                           >= force_sensing_timeout (0.75 s)            force is known again
 ill-conditioned           sigma_min(M) <= min_singular_value or        zero motion
@@ -48,6 +50,13 @@ force is known again; it is not latched.  Not armed before the first measured_cf
 force node (bench rigs) is not held.  The price: blind, nothing moves until vision and the force node see the wire again
 (or an estop and a manual retreat); a slow acknowledged retreat would need a decision on which motions are known to
 unload the wire.
+
+The guide wire's axial load (FeedForceModel; not in the seeds).  A load along the wire, a blocked channel pushing
+back on the tip, is part of the tip force but does not show in the image: between the tube and the hole the wire
+is straight, and 20 mN along it change its shape by far less than a pixel (docs/limitations.md).  The guide wire's
+actuator feels it: with ``feed_force`` set, the controller estimates it from measured_js (the guide wire's
+velocity and drive force, each sample; FeedForceModel's observer) and the tip-force hold takes the larger of the
+two upper bounds, the image-based estimate's and the axial load's |f| + z std.  The reason names the source.
 
 Saturations scale the whole vector (never clip joints one by one): a uniform scale keeps the vector in the
 null space of the tip Jacobian in mode I and on x_T in mode II.  Stops (zero motion / hold) bypass the
@@ -161,19 +170,76 @@ def force_upper_bound(force, covariance, z=1.645):
                                    float(z))
 
 
+@dataclass
+class FeedForceModel:
+    """The guide wire actuator's calibrated dynamics, from which the controller infers the wire's axial load
+    (controller.yaml ``feed_force``; None/null: off).  Not in the seeds.
+
+    The actuator (motor, screw, carriage) is one mass with viscous friction driven by the drive force u that
+    measured_js reports as the guide wire's ``effort``: m dv/dt = u + f - b v, f the wire's axial load [N] along
+    the feed (negative resists it).  With u held between two samples h apart (the driver's zero-order hold),
+    v1 = v_inf + (v0 - v_inf) exp(-b h / m), v_inf = (u + f) / b, so each sample gives
+    f = b (v1 - v0 exp(-b h / m)) / (1 - exp(-b h / m)) - u  (b = 0: f = m (v1 - v0) / h - u):
+    exact for that plant (compiled, ``_core.FeedForceObserver``).  A pair of samples further than ``max_gap`` apart
+    (a lost sample, a late driver tick: u was not one value between them) gives none.
+
+    The feed cannot stop at once: after the hold the axis still decelerates (at most max_acceleration a_max,
+    robot.yaml) and the sensing is ``latency`` [s] late, so the load grows by about r (latency + |v| / (2 a_max))
+    more, r the rate of |f| [N/s] over the last ``rate_window`` [s] and v the wire's speed (a stiffness r / v over
+    the stopping distance v^2 / (2 a_max)).  The hold's bound is |f| + z std + that margin, so that the load
+    where the wire comes to rest, not where the hold began, stays below the limit.  A hold by this bound alone
+    (the image-based one below the release level) lets the wire be pulled back (against f: that motion unloads
+    it) and holds every other motion.
+
+    mass [kg] > 0 and damping [N s/m] >= 0: the actuator's (identified on the robot; the simulated driver's
+    guide_wire axis in simulation, ctr_sim/config/driver.yaml); std [N] >= 0: the estimate's standard deviation
+    (effort and velocity noise, model error), z std of it is added to |f| for the force hold's bound; max_gap [s] >
+    0; latency [s] >= 0: how late the drive force shows a load (the load's path to the actuator and the effort's
+    filtering; in simulation the world's 100 Hz update); rate_window [s] > 0."""
+
+    mass: float = 0.1
+    damping: float = 5.0
+    std: float = 0.5e-3
+    max_gap: float = 1.5e-3
+    latency: float = 0.01
+    rate_window: float = 0.02
+
+    def __post_init__(self):
+        for name, low_ok in (("mass", False), ("damping", True), ("std", True), ("max_gap", False),
+                             ("latency", True), ("rate_window", False)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and (v >= 0 if low_ok else v > 0)):
+                raise ValueError(f"controller.feed_force.{name} must be finite and {'>=' if low_ok else '>'} 0, "
+                                 f"got {v!r}")
+
+    def compiled(self):
+        """For the compiled tick (``_core.FeedForceParams``)."""
+        return _core.FeedForceParams(float(self.mass), float(self.damping), float(self.std), float(self.max_gap),
+                                     float(self.latency), float(self.rate_window))
+
+    def observer(self):
+        """A compiled observer (``_core.FeedForceObserver``: ``update(stamp [s], velocity [m/s], effort [N])`` ->
+        True when it made an estimate; ``load`` [N], ``stamp`` [s], ``valid``), the one the tick runs."""
+        return _core.FeedForceObserver(self.compiled())
+
+
 class Supervisor(_core.Supervisor):
     """Applies the rules of the module docstring (compiled); keeps the previous command (``prev``, a writable
     view) and the force latch (``force_latched``, ``last_force_bound`` [N]).
 
     ``check(t, qdot, q, js_stamp, cmd_stamp, mode, dt, obs_stamp=None, force=None, force_cov=None,
     force_stamp=None, force_valid=False, J=None, tip=None, conditioning=None, ramp=True, known_force_stamp=None,
-    known_force_contact=False)`` filters one command: t, *_stamp [s] (None: never received); qdot, q (6,); dt [s]
+    known_force_contact=False, feed_load=None, feed_std=0.0, feed_margin=0.0)`` filters one command: t, *_stamp [s]
+    (None: never received); qdot, q (6,); dt [s]
     tick period (> 0); J 3x6 (frame O) and tip (3,) [m, frame W0] for the workspace rule; conditioning:
     (sigma_min, cond) of the law's matrix; ramp=False skips the acceleration limit (the backlash take-up, which
     stops the tubes at once and profiles its own stage motion); known_force_stamp: stamp of the newest
-    measured_cf (None: the sensing rule is not armed), known_force_contact: that one was a non-zero force.
-    Returns a result with qdot (6,) [m/s], fault ('' if none), stopped, reasons (every rule that acted) and
-    force_bound [N]."""
+    measured_cf (None: the sensing rule is not armed), known_force_contact: that one was a non-zero force;
+    feed_load [N]: the guide wire's current axial load (FeedForceModel; None: none), feed_std [N] its std and
+    feed_margin [N] the load the feed still adds while it stops (the bound is |feed_load| + z feed_std +
+    feed_margin).
+    Returns a result with qdot (6,) [m/s], fault ('' if none), stopped, reasons (every rule that acted),
+    force_bound and feed_bound [N] (0 without an estimate)."""
 
     def __init__(self, limits: JointLimits, params: SupervisorParams | None = None):
         self.limits = limits

@@ -397,12 +397,100 @@ double force_upper_bound(double fx, double fy, const V4& S, double z) {
   return mag + z * std::sqrt(std::max(var, 0.0));
 }
 
+// supervisor.FeedForceModel: the guide wire's axial load from its actuator's drive force (not in the seeds).  The
+// actuator's plant m dv/dt = u + f - b v with the drive force u held over the interval h between two measured_js
+// samples gives v1 = v_inf + (v0 - v_inf) d, d = exp(-b h / m), v_inf = (u + f) / b, hence
+// f = b (v1 - d v0) / (1 - d) - u (b = 0: f = m (v1 - v0) / h - u).  f [N] is along the feed (negative resists it).
+// The rate of |f| over the last rate_window [s] gives the load the feed still adds while it stops (stop_margin).
+struct FeedForceParams {
+  double mass = 0.1, damping = 5.0, std = 0.5e-3, max_gap = 1.5e-3;  // [kg, N s/m, N, s]
+  double latency = 0.01, rate_window = 0.02;                           // [s, s]
+};
+
+class FeedForceObserver {
+ public:
+  explicit FeedForceObserver(FeedForceParams p = {}) : p(p) {}
+  void reset() {
+    has_prev_ = false;
+    valid = false;
+    load = NAN;
+    stamp = -kInf;
+    rate = 0.0;
+    n_hist_ = 0;
+  }
+  // one sample: its stamp [s], the guide wire's velocity [m/s] and drive force [N] (the force that acted since the
+  // previous sample); true when it made an estimate (a repeated stamp is the same sample: ignored)
+  bool update(double t, double v, double u) {
+    if (!(std::isfinite(t) && std::isfinite(v) && std::isfinite(u))) {
+      has_prev_ = false;
+      return false;
+    }
+    if (has_prev_ && t <= prev_t_) return false;
+    bool made = false;
+    double h = t - prev_t_;
+    if (has_prev_ && h <= p.max_gap) {
+      double f;
+      if (p.damping > 0.0) {
+        double d = std::exp(-p.damping * h / p.mass);
+        f = p.damping * (v - prev_v_ * d) / (1.0 - d) - u;
+      } else {
+        f = p.mass * (v - prev_v_) / h - u;
+      }
+      if (std::isfinite(f)) {
+        load = f;
+        stamp = t;
+        valid = made = true;
+        note_rate(t, std::fabs(f));
+      }
+    }
+    has_prev_ = true;
+    prev_t_ = t;
+    prev_v_ = v;
+    return made;
+  }
+
+  // [N] the load the feed still adds from now until it stands: |f| grows at `rate` while the wire moves, for the
+  // sensing's latency and for the stop at the axis's largest deceleration a_max [m/s^2] from the wire's speed v
+  // [m/s] (v^2 / (2 a_max) at a stiffness rate / v: rate v / (2 a_max)); 0 while |f| is not growing
+  double stop_margin(double v, double a_max) const {
+    if (!(rate > 0.0) || !(a_max > 0.0) || !std::isfinite(v)) return 0.0;
+    return rate * (p.latency + std::fabs(v) / (2.0 * a_max));
+  }
+
+  FeedForceParams p;
+  bool valid = false;
+  double load = NAN;    // [N] the latest estimate
+  double stamp = -kInf;  // [s] its sample's stamp
+  double rate = 0.0;     // [N/s] d|f|/dt over the last rate_window (0 until the window has filled)
+
+ private:
+  // |f| over time in a ring; rate from the newest sample and the newest one at least rate_window older
+  void note_rate(double t, double a) {
+    hist_[n_hist_ % kHist] = {t, a};
+    n_hist_ += 1;
+    rate = 0.0;
+    for (uint64_t k = 1; k < std::min<uint64_t>(n_hist_, kHist); ++k) {
+      const auto& h = hist_[(n_hist_ - 1 - k) % kHist];
+      if (t - h.first >= p.rate_window) {
+        rate = (a - h.second) / (t - h.first);
+        break;
+      }
+    }
+  }
+  static constexpr uint64_t kHist = 256;
+  std::array<std::pair<double, double>, kHist> hist_{};
+  uint64_t n_hist_ = 0;
+  bool has_prev_ = false;
+  double prev_t_ = 0.0, prev_v_ = 0.0;
+};
+
 struct SupervisorResult {
   V6 qdot{};
   std::string fault;
   bool stopped = false;
   std::vector<std::string> reasons;
   double force_bound = 0.0;
+  double feed_bound = 0.0;  // [N] |feed load| + z std (0: no feed estimate this tick)
 };
 
 // The inputs of one check (supervisor.Supervisor.check's arguments, as one record).
@@ -425,6 +513,9 @@ struct SupervisorInput {
   bool has_known = false;
   double known_stamp = 0;
   bool known_contact = false;
+  bool has_feed = false;  // a current estimate of the guide wire's axial load (FeedForceObserver)
+  double feed_load = 0, feed_std = 0;
+  double feed_margin = 0;  // [N] FeedForceObserver::stop_margin
 };
 
 class Supervisor {
@@ -434,6 +525,8 @@ class Supervisor {
     prev = {};
     force_latched = false;
     last_force_bound = 0.0;
+    last_feed_bound = 0.0;
+    last_feed_load = 0.0;
   }
 
   SupervisorResult check(const SupervisorInput& in) {
@@ -480,22 +573,43 @@ class Supervisor {
     }
     double limit = in.mode == IDLE ? p.idle_force_limit : p.force_limit;
     if (force_latched) limit = std::min(limit, latched_limit_);
+    // the tip-force hold: the image-based estimate's upper bound and, where the actuator's effort gives one, the
+    // guide wire's axial load's (|f| + z std: an axial load on the wire is part of the tip force, which the
+    // wire's shape does not show while the wire is straight), whichever is larger
+    bool fresh = false;
     if (in.force_valid && in.has_force) {
       res.force_bound = force_upper_bound(in.force[0], in.force[1], in.force_cov, p.force_z);
       last_force_bound = res.force_bound;
-      if (res.force_bound >= limit) {
+      fresh = true;
+    }
+    if (in.has_feed) {
+      res.feed_bound = std::fabs(in.feed_load) + p.force_z * in.feed_std + in.feed_margin;
+      last_feed_bound = res.feed_bound;
+      last_feed_load = in.feed_load;
+      fresh = true;
+    }
+    if (fresh) {
+      double b = std::max(last_force_bound, last_feed_bound);
+      if (b >= limit) {
         if (!force_latched) latched_limit_ = limit;
         force_latched = true;
-      } else if (res.force_bound < p.force_release * limit) {
+      } else if (b < p.force_release * limit) {
         force_latched = false;
       }
     }
+    // a hold by the axial load alone (the image-based bound below the release level) lets the wire be pulled
+    // back: that motion is known to unload it; every other motion is held
+    bool retreat_only = false;
     if (force_latched) {
-      res.reasons.push_back("tip force hold: upper bound " + fmt("%.4g", last_force_bound) +
-                            " N (latest valid estimate), limit " + repr(limit) + " N in " +
-                            kModeNames[std::clamp(in.mode, 0, 3)] + ", latched until below " +
-                            g3(p.force_release * limit) + " N");
-      zero = true;
+      bool feed = last_feed_bound > last_force_bound;
+      retreat_only = feed && last_force_bound < p.force_release * limit && last_feed_load != 0.0;
+      res.reasons.push_back("tip force hold: upper bound " + fmt("%.4g", feed ? last_feed_bound : last_force_bound) +
+                            (feed ? " N (the guide wire's axial load, from its actuator's effort)"
+                                  : " N (latest valid estimate)") +
+                            ", limit " + repr(limit) + " N in " + kModeNames[std::clamp(in.mode, 0, 3)] +
+                            ", latched until below " + g3(p.force_release * limit) + " N" +
+                            (retreat_only ? "; only the wire's retraction passes" : ""));
+      if (!retreat_only) zero = true;
     }
     if (in.has_known && t - in.known_stamp >= p.force_sensing_timeout) {
       res.reasons.push_back("force sensing lost: no known tip force for " + fmt("%.3f", t - in.known_stamp) +
@@ -511,6 +625,11 @@ class Supervisor {
       res.stopped = true;
       prev = {};
       return res;
+    }
+    if (retreat_only) {  // the guide wire and the stent pusher against the load's direction, nothing else
+      for (int i = 0; i < N; ++i)
+        if (!((i == GUIDE_WIRE || i == STENT_PUSHER) && c[i] * last_feed_load > 0.0)) c[i] = prev[i] = 0.0;
+      res.stopped = c[GUIDE_WIRE] == 0.0 && c[STENT_PUSHER] == 0.0;
     }
     static const char* names[N] = {"stage_x", "stage_y", "stage_z", "angle_tube", "stent_pusher", "guide_wire"};
     std::string into;
@@ -579,6 +698,8 @@ class Supervisor {
   V6 prev{};
   bool force_latched = false;
   double last_force_bound = 0.0;
+  double last_feed_bound = 0.0;
+  double last_feed_load = 0.0;
 
  private:
   double latched_limit_ = kInf;
@@ -695,6 +816,8 @@ struct CoreParams {
   bool observation_moves_with_stage = true;
   SupervisorParams supervisor;
   BacklashParams backlash;
+  bool has_feed = false;  // feed_force set: the guide wire's axial load from measured_js effort joins the force hold
+  FeedForceParams feed;
 };
 
 // A linearised robot model at tube joints qt0, with the law matrices pre-inverted by the slow side (core.py).
@@ -741,6 +864,8 @@ struct CoreInputs {
   V6 joints{};
   bool joints_ok = false;  // six finite values (the caller's parse)
   double joints_stamp = -kInf;
+  bool feed_ok = false;  // the guide wire's velocity [m/s] and drive force [N] of the same sample, finite
+  double feed_velocity = 0.0, feed_effort = 0.0;
   ObservationIn observation;
   ForceIn force;
   CommandIn command;
@@ -757,6 +882,7 @@ struct CoreState {
   std::vector<std::string> reasons;
   bool auto_orient = false, auto_orient_done = false;
   double force_bound = 0.0;
+  double feed_load = NAN, feed_bound = 0.0;  // [N] FeedForceObserver's current estimate (NaN: none), its bound
   bool backlash_takeup = false;
   V3 carriage = kNaN3;
   bool in_contact = false, free_orient_gains = false;
@@ -772,6 +898,7 @@ class Core {
         corrector(p.correction),
         contact(p.free_orient),
         backlash(p.backlash),
+        feed(p.feed),
         encoders_(static_cast<int>(std::ceil(p.estimator_history / p.period)) + 1, 3) {}
 
   void set_model(const PreparedModel& m) {
@@ -813,7 +940,9 @@ class Core {
     if (q_ok) {
       carriage = backlash.update({q[0], q[1], q[2]});
       encoders_.append(js_stamp, {q[0], q[1], q[2], 0.0});
+      if (p.has_feed && in.feed_ok) feed.update(js_stamp, in.feed_velocity, in.feed_effort);
     }
+    const bool feed_now = p.has_feed && q_ok && feed.valid && feed.stamp == js_stamp;
     if (!in.model_error.empty()) {
       reasons.push_back("model: " + in.model_error);
       bad_input = true;
@@ -1017,6 +1146,10 @@ class Core {
     si.has_known = in.known_force.present;
     si.known_stamp = in.known_force.stamp;
     si.known_contact = in.known_force.present && in.known_force.contact;
+    si.has_feed = feed_now;
+    si.feed_load = feed.load;
+    si.feed_std = p.feed.std;
+    si.feed_margin = feed_now ? feed.stop_margin(in.feed_velocity, supervisor.limits.a_max[GUIDE_WIRE]) : 0.0;
     SupervisorResult res = supervisor.check(si);
     if (!res.fault.empty()) m.fault(res.fault);
     reasons.insert(reasons.end(), res.reasons.begin(), res.reasons.end());
@@ -1040,6 +1173,8 @@ class Core {
     st.auto_orient = auto_orient;
     st.auto_orient_done = done;
     st.force_bound = res.force_bound;
+    st.feed_load = feed_now ? feed.load : NAN;
+    st.feed_bound = res.feed_bound;
     st.backlash_takeup = takeup;
     st.carriage = backlash.has ? carriage : kNaN3;
     st.in_contact = p.has_free_orient && contact.in_contact;
@@ -1056,6 +1191,7 @@ class Core {
   TipCorrector corrector;
   ContactDetector contact;
   BacklashModel backlash;
+  FeedForceObserver feed;
   bool auto_orient = false;
 
  private:
@@ -1161,6 +1297,8 @@ class Core {
 struct JointsIn {
   V6 q{};
   double stamp = 0.0;
+  bool has_feed = false;  // the guide wire's velocity [m/s] and effort [N] were in the message, finite
+  double feed_v = 0.0, feed_u = 0.0;
 };
 
 struct ModeRequest {
@@ -1309,7 +1447,7 @@ class ControllerRt {
       std::string d;
       const char* cause = stamp_cause(m.header.stamp, s_.joint_state_timeout, now, d, t);
       JointsIn j;
-      if (!*cause) cause = parse_joints(m, j.q, d);
+      if (!*cause) cause = parse_joints(m, j, d);
       if (!*cause) cause = out_of_order(t, has_js_, last_js_, d);
       if (*cause) {
         drops_.drop("measured_js", cause, d);
@@ -1323,7 +1461,10 @@ class ControllerRt {
     });
   }
 
-  const char* parse_joints(const sensor_msgs__msg__JointState& m, V6& q, std::string& d) {
+  // positions of the six joints (required) and the guide wire's velocity and effort (optional: both arrays as long
+  // as the names and finite, else j.has_feed false)
+  const char* parse_joints(const sensor_msgs__msg__JointState& m, JointsIn& j, std::string& d) {
+    V6& q = j.q;
     size_t n = m.name.size;
     for (size_t a = 0; a < n; ++a)
       for (size_t b = 0; b < a; ++b)
@@ -1346,6 +1487,11 @@ class ControllerRt {
       if (!std::isfinite(q[i])) {
         d = "position of '" + names_[i] + "' is not finite";
         return "non_finite";
+      }
+      if (i == GUIDE_WIRE && m.velocity.size == n && m.effort.size == n) {
+        j.feed_v = m.velocity.data[k];
+        j.feed_u = m.effort.data[k];
+        j.has_feed = std::isfinite(j.feed_v) && std::isfinite(j.feed_u);
       }
     }
     return "";
@@ -1506,6 +1652,9 @@ class ControllerRt {
     in.joints = joints_.q;
     in.joints_ok = has_joints_;
     in.joints_stamp = has_joints_ ? joints_.stamp : -kInf;
+    in.feed_ok = has_joints_ && joints_.has_feed;
+    in.feed_velocity = joints_.feed_v;
+    in.feed_effort = joints_.feed_u;
     in.observation = obs_in_;
     in.force = force_in_;
     in.command = cmd_in_;
@@ -1662,6 +1811,8 @@ py::dict state_dict(const CoreState& s) {
   d["auto_orient"] = s.auto_orient;
   d["auto_orient_done"] = s.auto_orient_done;
   d["force_bound"] = s.force_bound;
+  d["feed_load"] = s.feed_load;
+  d["feed_bound"] = s.feed_bound;
   d["backlash_takeup"] = s.backlash_takeup;
   d["carriage"] = py::make_tuple(s.carriage[0], s.carriage[1], s.carriage[2]);
   d["in_contact"] = s.in_contact;
@@ -1709,6 +1860,22 @@ CoreInputs inputs_from(py::handle in, py::handle model_error) {
     c.joints_stamp = in.attr("joints_stamp").cast<double>();
   } catch (py::cast_error&) {
     c.joints_ok = false;
+  }
+  py::object jv = py::getattr(in, "joint_velocity", py::none()), je = py::getattr(in, "joint_effort", py::none());
+  if (!jv.is_none() && !je.is_none()) {
+    try {
+      py::sequence sv = py::reinterpret_borrow<py::sequence>(py::module_::import("builtins").attr("list")(jv));
+      py::sequence se = py::reinterpret_borrow<py::sequence>(py::module_::import("builtins").attr("list")(je));
+      if (sv.size() == N && se.size() == N) {
+        c.feed_velocity = sv[GUIDE_WIRE].cast<double>();
+        c.feed_effort = se[GUIDE_WIRE].cast<double>();
+        c.feed_ok = std::isfinite(c.feed_velocity) && std::isfinite(c.feed_effort);
+      }
+    } catch (py::error_already_set&) {
+      c.feed_ok = false;
+    } catch (py::cast_error&) {
+      c.feed_ok = false;
+    }
   }
   py::object o = in.attr("observation");
   if (!o.is_none()) {
@@ -1782,7 +1949,8 @@ std::array<std::array<double, C>, R> mat(py::handle h, const char* what) {
 SupervisorResult check_py(Supervisor& s, double t, py::handle qdot, py::handle q, double js_stamp, py::handle cmd_stamp,
                           int mode, double dt, py::handle obs_stamp, py::handle force, py::handle force_cov,
                           py::handle /*force_stamp*/, bool force_valid, py::handle J, py::handle tip,
-                          py::handle conditioning, bool ramp, py::handle known_force_stamp, bool known_force_contact) {
+                          py::handle conditioning, bool ramp, py::handle known_force_stamp, bool known_force_contact,
+                          py::handle feed_load, double feed_std, double feed_margin) {
   SupervisorInput in;
   in.t = t;
   in.qdot = floats<N>(qdot);
@@ -1824,6 +1992,10 @@ SupervisorResult check_py(Supervisor& s, double t, py::handle qdot, py::handle q
   in.has_known = !known_force_stamp.is_none();
   if (in.has_known) in.known_stamp = known_force_stamp.cast<double>();
   in.known_contact = known_force_contact;
+  in.has_feed = !feed_load.is_none();
+  if (in.has_feed) in.feed_load = feed_load.cast<double>();
+  in.feed_std = feed_std;
+  in.feed_margin = feed_margin;
   return s.check(in);
 }
 
@@ -2046,7 +2218,8 @@ PYBIND11_MODULE(_core, m) {
       .def_readonly("fault", &SupervisorResult::fault)
       .def_readonly("stopped", &SupervisorResult::stopped)
       .def_readonly("reasons", &SupervisorResult::reasons)
-      .def_readonly("force_bound", &SupervisorResult::force_bound);
+      .def_readonly("force_bound", &SupervisorResult::force_bound)
+      .def_readonly("feed_bound", &SupervisorResult::feed_bound);
 
   py::class_<Supervisor>(m, "Supervisor")
       .def(py::init<JointLimits, SupervisorParams>())
@@ -2062,7 +2235,30 @@ PYBIND11_MODULE(_core, m) {
            py::arg("mode"), py::arg("dt"), py::arg("obs_stamp") = py::none(), py::arg("force") = py::none(),
            py::arg("force_cov") = py::none(), py::arg("force_stamp") = py::none(), py::arg("force_valid") = false,
            py::arg("J") = py::none(), py::arg("tip") = py::none(), py::arg("conditioning") = py::none(),
-           py::arg("ramp") = true, py::arg("known_force_stamp") = py::none(), py::arg("known_force_contact") = false);
+           py::arg("ramp") = true, py::arg("known_force_stamp") = py::none(), py::arg("known_force_contact") = false,
+           py::arg("feed_load") = py::none(), py::arg("feed_std") = 0.0, py::arg("feed_margin") = 0.0);
+
+  py::class_<FeedForceParams>(m, "FeedForceParams")
+      .def(py::init([](double mass, double damping, double std, double max_gap, double latency, double window) {
+             return FeedForceParams{mass, damping, std, max_gap, latency, window};
+           }),
+           py::arg("mass"), py::arg("damping"), py::arg("std"), py::arg("max_gap"), py::arg("latency"),
+           py::arg("rate_window"))
+      .def_readonly("mass", &FeedForceParams::mass)
+      .def_readonly("damping", &FeedForceParams::damping)
+      .def_readonly("std", &FeedForceParams::std)
+      .def_readonly("max_gap", &FeedForceParams::max_gap)
+      .def_readonly("latency", &FeedForceParams::latency)
+      .def_readonly("rate_window", &FeedForceParams::rate_window);
+  py::class_<FeedForceObserver>(m, "FeedForceObserver")
+      .def(py::init<FeedForceParams>(), py::arg("params"))
+      .def("reset", &FeedForceObserver::reset)
+      .def("update", &FeedForceObserver::update, py::arg("stamp"), py::arg("velocity"), py::arg("effort"))
+      .def_readonly("valid", &FeedForceObserver::valid)
+      .def_readonly("load", &FeedForceObserver::load)
+      .def_readonly("stamp", &FeedForceObserver::stamp)
+      .def_readonly("rate", &FeedForceObserver::rate)
+      .def("stop_margin", &FeedForceObserver::stop_margin, py::arg("velocity"), py::arg("max_acceleration"));
 
   py::class_<ReliefParams>(m, "ReliefParams")
       .def(py::init([](double k, double tau, double vmax, double age, double band) {
@@ -2125,6 +2321,9 @@ PYBIND11_MODULE(_core, m) {
         p.observation_moves_with_stage = kw["observation_moves_with_stage"].cast<bool>();
         p.supervisor = kw["supervisor"].cast<SupervisorParams>();
         p.backlash = kw["backlash"].cast<BacklashParams>();
+        py::object ff = kw.contains("feed_force") ? py::object(kw["feed_force"]) : py::object(py::none());
+        p.has_feed = !ff.is_none();
+        if (p.has_feed) p.feed = ff.cast<FeedForceParams>();
         return p;
       }));
 

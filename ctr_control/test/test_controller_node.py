@@ -36,6 +36,7 @@ class Feeder:
         self.send_js = self.send_cmd = self.send_obs = True
         self.cmd = dict(enabled=True)
         self.js_values = dict(Q0)
+        self.js_effort = None   # {joint: drive force [N]}: measured_js then carries velocities (0) and efforts
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -54,6 +55,9 @@ class Feeder:
             stamp = self.ros.node.get_clock().now().to_msg()
             if self.send_js:
                 m = JointState(name=list(JOINT_NAMES), position=[self.js_values[n] for n in JOINT_NAMES])
+                if self.js_effort is not None:
+                    m.velocity = [0.0] * len(JOINT_NAMES)
+                    m.effort = [float(self.js_effort.get(n, 0.0)) for n in JOINT_NAMES]
                 m.header.stamp = stamp
                 self.js_pub.publish(m)
             if self.send_cmd and k % 10 == 0:
@@ -397,3 +401,39 @@ def test_kinematics_jacobian_topic_replaces_the_local_J(ros, ctl):
         return c.counts.get("bad_size", 0) >= 1 and np.array_equal(model.J, J[:, ::-1])
 
     ros.wait_until(sent_and_used, 5.0, "the topic's J in the model and the malformed one counted")
+
+
+def test_the_guide_wires_axial_load_from_measured_js_holds_the_jog(ros, tmp_path):
+    """measured_js with velocities and drive forces (the compiled taker's optional fields): a wire at rest whose
+    actuator pushes with u holds an axial load f = -u (the plant m dv/dt = u + f - b v at v = 0); beyond the IDLE
+    limit's bound it holds the jog with the axial load named, and a drive force back to zero releases it.  The
+    feeder's 500 Hz needs a wider sample gap than the 1 kHz default (controller.yaml feed_force.max_gap)."""
+    import yaml
+
+    from ctr_common.config import config_file
+
+    doc = yaml.safe_load(open(config_file("ctr_control", "controller.yaml")))
+    doc["controller"]["feed_force"]["max_gap"] = 0.05
+    core_yaml = tmp_path / "controller.yaml"
+    core_yaml.write_text(yaml.safe_dump(doc))
+    node = ros.add_node(ControllerNode(context=ros.context, parameter_overrides=[
+        Parameter("backlash_m", value=[0.0, 0.0, 0.0]), Parameter("joint_state_timeout_s", value=0.25),
+        Parameter("core_config", value=str(core_yaml))]))
+    feeder = Feeder(ros, node.robot)
+    ros.states = ros.collect(ControllerState, "controller/state", LATCHED_QOS)
+    feeder.start()
+    try:
+        servo = start_jog(ros, feeder)
+        limit = node.params.supervisor.idle_force_limit
+        feeder.js_effort = {"guide_wire": 1.2 * limit}
+        st = latest_state(ros, lambda m: "axial load" in m.fault, timeout=5.0)
+        assert st.mode == ControllerState.MODE_IDLE and "tip force hold" in st.fault
+        snap = node.snapshot()
+        assert snap["feed_load"] == pytest.approx(-1.2 * limit, rel=1e-9)
+        n = len(servo)
+        ros.wait_until(lambda: len(servo) > n + 20, 2.0, "servo_jv while held")
+        assert all(not any(m.velocity) for m in servo[n + 5:])
+        feeder.js_effort = {"guide_wire": 0.0}
+        ros.wait_until(lambda: servo[-1].velocity[0] > 0, 3.0, "the jog resumed once the load is gone")
+    finally:
+        feeder.stop()

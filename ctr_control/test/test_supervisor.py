@@ -225,3 +225,63 @@ def test_force_sensing_lost_is_not_armed_before_a_known_force_and_not_latched():
         sup(force_sensing_timeout=0.0)
     r = run(s, known_force_stamp=math.nan)
     assert r.stopped and "non-finite" in r.reasons[0]
+
+
+def feed_model(**kw):
+    from ctr_control.supervisor import FeedForceModel
+    return FeedForceModel(**kw)
+
+
+def test_feed_force_observer_inverts_the_actuator_plant():
+    """The observer against an independent integration (solve_ivp) of m dv/dt = u + f(t) - b v with a drive force
+    held for each 1 ms period (random, as a PID's): it recovers the load of each period to 1e-9 N; a sample 2 ms
+    after the previous one (a lost message: u was not one value between them) gives no estimate; and for a load
+    growing at r [N/s] (a feed into a spring) the stopping margin is r (latency + |v| / (2 a_max))."""
+    from scipy.integrate import solve_ivp
+
+    m = feed_model(mass=0.1, damping=5.0, std=0.5e-3, max_gap=1.5e-3, latency=0.01, rate_window=0.02)
+    obs = m.observer()
+    rng = np.random.default_rng(3)
+    v, t = 0.0, 0.0
+    assert not obs.update(t, v, 0.0)      # the first sample has no predecessor
+    for k in range(200):
+        u, f = rng.normal(0.0, 0.05), -0.02 * (k >= 100)
+        sol = solve_ivp(lambda _t, y: [(u + f - m.damping * y[0]) / m.mass], (0, 1e-3), [v], rtol=1e-12, atol=1e-15)
+        v, t = float(sol.y[0, -1]), t + 1e-3
+        assert obs.update(t, v, u)
+        assert obs.load == pytest.approx(f, abs=1e-9)
+    assert not obs.update(t + 2e-3, v, 0.0) and obs.stamp == pytest.approx(t)
+    # a ramp of the load at r = 0.2 N/s with the wire at 0.4 mm/s
+    ramp = m.observer()
+    r, v = 0.2, 0.4e-3
+    for k in range(60):
+        ramp.update(k * 1e-3, v, m.damping * v + r * k * 1e-3)   # steady speed: u = b v - f, f = -r t
+    assert ramp.rate == pytest.approx(r, rel=1e-9)
+    assert ramp.stop_margin(v, 10e-3) == pytest.approx(r * (0.01 + v / (2 * 10e-3)), rel=1e-9)
+
+
+def test_feed_force_in_the_tip_force_hold_lets_the_wire_be_pulled_back_only():
+    """The axial load's bound |f| + z std + margin joins the tip-force hold (the larger bound holds) at its
+    threshold and not below; while it alone holds, a retraction of the guide wire and the stent pusher passes and
+    every other motion, the feed included, is zero; it releases below release * limit; with an image-based bound
+    above the release level too, nothing moves."""
+    lim, sd = 0.015, 0.5e-3
+    s = sup(force_limit=lim, force_release=0.8)
+    qd = np.array([1e-6, 0, 0, 0, -2e-6, -2e-6])     # a retraction of the wire and the pusher, the stage moving
+    fwd = np.array([1e-6, 0, 0, 0, 2e-6, 2e-6])
+    edge = lim - 1.645 * sd
+    r = run(s, qdot=fwd, feed_load=-(edge - 1e-3 - EPS), feed_std=sd, feed_margin=1e-3)
+    assert not r.stopped and r.feed_bound == pytest.approx(lim - EPS)
+    r = run(s, qdot=fwd, feed_load=-(edge - 1e-3 + EPS), feed_std=sd, feed_margin=1e-3)
+    assert r.stopped and not np.any(r.qdot) and "axial load" in r.reasons[0] and "retraction" in r.reasons[0]
+    r = run(s, qdot=qd, feed_load=-(edge + EPS), feed_std=sd)
+    assert not r.stopped and np.array_equal(r.qdot, [0, 0, 0, 0, -2e-6, -2e-6])
+    # the image-based bound also high: nothing moves
+    S = np.eye(2) * 1e-12
+    r = run(s, qdot=qd, feed_load=-(edge + EPS), feed_std=sd, force=np.array([0.8 * lim, 0, 0]), force_cov=S,
+            force_valid=True)
+    assert r.stopped and not np.any(r.qdot)
+    # released once both bounds are below 0.8 * limit
+    r = run(s, qdot=fwd, feed_load=-(0.8 * lim - 1.645 * sd - EPS), feed_std=sd, force=np.zeros(3), force_cov=S,
+            force_valid=True)
+    assert not r.stopped and np.array_equal(r.qdot, fwd)

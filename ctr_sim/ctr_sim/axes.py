@@ -17,8 +17,12 @@ Model, per axis i (all six joints of docs/architecture.md, SI units: m, m/s, m/s
    motor-side (encoder) position x_m and velocity v_m; u is saturated at +-force_limit and the integrator is frozen
    while saturated in the direction of e (conditional anti-windup).  Gains in N/m, N/(m s), N s/m.
 3. Plant: the motor, screw and carriage lumped into one translating mass with viscous friction,
-       m dv_m/dt = u - b v_m,      dx_m/dt = v_m,
-   integrated EXACTLY over each control period for the held u (mass m [kg], damping b [N s/m]).  Continuous
+       m dv_m/dt = u + f - b v_m,      dx_m/dt = v_m,
+   integrated EXACTLY over each control period for the held u (mass m [kg], damping b [N s/m]).  f [N] is the
+   world's load on the carriage along the axis (``set_loads``; the guide wire's axial load, ctr_sim.world
+   WorldState.feed_load, 0 on the other axes); it reaches the motor only while the backlash play is closed on
+   the side it pushes the carriage to, so the drive force u (measured_js effort) carries it as a real actuator's
+   current does (what the controller's feed-force observer reads, ctr_control.supervisor.FeedForceModel).  Continuous
    closed loop (unsaturated): m s^3 + (b + Kd) s^2 + Kp s + Ki = Kp s + Ki + Kd s (times x_sp), a type-2 loop:
    zero steady-state error to a ramp with Ki > 0, and e_ss = b v / Kp with Ki = 0.
 4. Backlash between the motor/encoder and the carriage: a dead band of width h (default 0.2 mm on the stage axes,
@@ -240,6 +244,16 @@ class StageDriverModel:
         self.core.set_estop(bool(engaged))
 
     # ---------------------------------------------------------------- simulation
+    def set_loads(self, loads: Mapping[str, float]) -> None:
+        """The world's load [N] on the named axes' carriages along each axis's positive direction (module docstring,
+        item 3), held until set again.  ValueError for an unknown joint, a non-finite value or one beyond the
+        axis's force_limit (the axis keeps its previous load)."""
+        for name, f in loads.items():
+            if name not in JOINT_NAMES:
+                raise ValueError(f"set_loads: unknown joint {name!r} (joints: {', '.join(JOINT_NAMES)})")
+            if not self.core.set_load(JOINT_NAMES.index(name), float(f)):
+                raise ValueError(f"set_loads: load on {name} must be finite and within its force_limit, got {f!r} N")
+
     def step(self, dt: float = CONTROL_PERIOD) -> None:
         """Advance the simulation by dt [s], a positive whole multiple of the 1 kHz control period."""
         if not math.isfinite(dt) or dt <= 0.0:

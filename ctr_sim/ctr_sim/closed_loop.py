@@ -228,7 +228,11 @@ class ClosedLoopLog:
     force_true (n, 2) [N] frame O; in_contact, punctured, stent_in_vessel (bool); stent_position [m] from A;
     stent_world (n, 2) the stent's proximal end in W [m]; hole_world (n, 2) the puncture H in W (nan before);
     tip_reference, tip_estimate (n, 3) W0 = W [m];
-    tip_angle_estimate [rad]; force_bound [N] (the supervisor's upper bound); observations: ObservationRecord
+    tip_angle_estimate [rad]; force_bound [N] (the supervisor's upper bound of the image-based estimate);
+    joint_velocity, effort (n, 6) measured_js velocities [m/s] and drive forces [N]; feed_load_true (n,) the
+    world's axial load on the guide wire's actuator [N] (WorldState.feed_load); feed_load, feed_bound (n,) the
+    controller's estimate of it [N] (nan without) and its bound in the force hold [N] (0 without); observations:
+    ObservationRecord
     list; events: (t, text) of mode requests and faults; reasons: (t, text) of controller/state's fault text
     (holds, refusals, saturations; what the operator reads) at each change; fault: the first fault reason ('' if
     none)."""
@@ -254,6 +258,11 @@ class ClosedLoopLog:
     tip_estimate: np.ndarray
     tip_angle_estimate: np.ndarray
     force_bound: np.ndarray
+    joint_velocity: np.ndarray
+    effort: np.ndarray
+    feed_load_true: np.ndarray
+    feed_load: np.ndarray
+    feed_bound: np.ndarray
     observations: list = field(default_factory=list)
     events: list = field(default_factory=list)
     reasons: list = field(default_factory=list)
@@ -304,15 +313,22 @@ def _new_log(n: int) -> ClosedLoopLog:
                          stent_in_vessel=np.zeros(n, bool), stent_on_wire=np.zeros(n, bool),
                          stent_position=z(), stent_world=z(2), hole_world=z(2), tip_reference=z(3),
                          tip_estimate=z(3),
-                         tip_angle_estimate=z(), force_bound=z())
+                         tip_angle_estimate=z(), force_bound=z(), joint_velocity=z(6), effort=z(6),
+                         feed_load_true=z(), feed_load=z(), feed_bound=z())
 
 
-def _log_tick(log: ClosedLoopLog, k: int, st, cs, qdot, q_enc, true_joints) -> None:
-    """Row k of the log: the controller's output and state ``cs``, the encoders, the true joints, and the world
-    state ``st`` (frame O; world frame W = O + the stage's origin)."""
+def _log_tick(log: ClosedLoopLog, k: int, st, cs, qdot, js, true_joints) -> None:
+    """Row k of the log: the controller's output and state ``cs``, the measured joints ``js`` (the driver's
+    measured(): encoders, velocities, drive forces), the true joints, and the world state ``st`` (frame O; world
+    frame W = O + the stage's origin)."""
     log.mode[k] = int(cs.mode)
     log.qdot[k] = qdot
-    log.encoder[k] = q_enc
+    log.encoder[k] = js["position"]
+    log.joint_velocity[k] = js["velocity"]
+    log.effort[k] = js["effort"]
+    log.feed_load_true[k] = st.feed_load
+    log.feed_load[k] = cs.feed_load
+    log.feed_bound[k] = cs.feed_bound
     log.true_joints[k] = true_joints
     o = st.origin_in_world[:2]
     log.tip_world[k] = st.tip + o
@@ -488,6 +504,7 @@ class ClosedLoop:
         names = list(JOINT_NAMES)
         drv, core, world = self.driver, self.core, self.world
         st = self.state = world.update(drv.true_positions(), 0.0)
+        drv.set_loads({"guide_wire": st.feed_load})    # the microscope node's sim/joint_loads
         pending = deque()
         obs_in = force_in = jac_in = None
         cmd = None
@@ -509,8 +526,10 @@ class ClosedLoop:
                 obs_in = o_ if o_ is not None else obs_in
                 force_in = f_ if f_ is not None else force_in
                 jac_in = j_ if j_ is not None else jac_in
-            q_enc = drv.measured()["position"]
-            qdot, cs = core.step(t, ControllerInputs(joints=q_enc, joints_stamp=t, observation=obs_in,
+            js = drv.measured()     # measured_js: encoder positions, velocities and drive forces
+            q_enc = js["position"]
+            qdot, cs = core.step(t, ControllerInputs(joints=q_enc, joints_stamp=t, joint_velocity=js["velocity"],
+                                                     joint_effort=js["effort"], observation=obs_in,
                                                      force=force_in, command=cmd, jacobian=jac_in))
             seen["mode"] = int(cs.mode)     # controller/state's mode and fault text (controller_node)
             if cs.fault_text() != seen["text"]:
@@ -520,12 +539,13 @@ class ClosedLoop:
                 log.fault = cs.fault
                 log.events.append((t, "FAULT: " + cs.fault))
             tj = drv.true_positions()
-            _log_tick(log, k, st, cs, qdot, q_enc, [tj[nm] for nm in names])
+            _log_tick(log, k, st, cs, qdot, js, [tj[nm] for nm in names])
             drv.command(names, qdot, t)
             drv.step(DT)
             t1 = (k + 1) * DT
             if (k + 1) % every_world == 0 or (k + 1) % every_cam == 0:
                 st = self.state = world.update(drv.true_positions(), t1)
+                drv.set_loads({"guide_wire": st.feed_load})
             if (k + 1) % every_cam == 0:
                 pending.append(self._frame(st, drv.measured()["position"], t1, frame, log))
                 frame += 1

@@ -30,7 +30,7 @@ from typing import Any, Optional
 import numpy as np
 
 from ctr_common.config import config_file
-from ctr_common.contract import Mode
+from ctr_common.contract import JOINT_NAMES, Mode
 from ctr_sim.bringup import CONFIGS, CONSOLE, JOYSTICK, Suite, default_params_file, wait_connected
 
 
@@ -389,9 +389,14 @@ def _summarise(live: _Live, run_dir: Path, scene: Path, blocked: bool, no_record
     if blocked:
         from ctr_control.core import CoreParams
 
-        # the controller node's own limits (its core_config default; suite.yaml sets none)
-        sup = CoreParams.from_yaml(config_file("ctr_control", "controller.yaml")).supervisor
-        summary.update(report.overforce_summary(run, sup.force_limit, sup.force_z))
+        from ctr_control.supervisor import JointLimits
+        from ctr_kinematics.stent_robot import default_robot_yaml
+
+        # the controller node's own limits and feed-force model (its core_config default; suite.yaml sets none)
+        core = CoreParams.from_yaml(config_file("ctr_control", "controller.yaml"))
+        sup = core.supervisor
+        a_max = JointLimits.from_yaml(str(default_robot_yaml())).a_max[JOINT_NAMES.index("guide_wire")]
+        summary.update(report.overforce_summary(run, sup.force_limit, sup.force_z, core.feed_force, a_max))
     summary["node_exit_codes"] = live.codes
     # the record: what the recorder never received, per topic (the publishers' sequence numbers); an incomplete bag
     # is reported as such, and the procedure's outcome then comes from the live run, not from the bag
@@ -423,7 +428,7 @@ def _verdict(summary: dict, failure: Optional[str], blocked: bool) -> Optional[s
     """The run's failure (None: none), each new one printed: the live run's, else a design topic without
     messages, in the over-force scene a bound that never reached the force limit, a feed that stopped more than
     OVERFORCE_STOP_CYCLES control cycles after it, or a true load of OVERFORCE_TRUE_BOUND or more, and a scripted
-    operator who gave up."""
+    operator who gave up (but in the over-force scene, where the stent cannot reach its target)."""
     empty = summary["bag_topics_without_messages"]
     if empty and not failure:
         failure = f"the bag holds no message of {', '.join(empty)}"
@@ -440,8 +445,12 @@ def _verdict(summary: dict, failure: Optional[str], blocked: bool) -> Optional[s
         if failure:
             print(f"[demo] FAILED: {failure}", file=sys.stderr, flush=True)
     if summary.get("operator_gave_up") and not failure:
-        failure = f"the scripted operator gave up: {summary['operator_gave_up']}"
-        print(f"[demo] FAILED: {failure}", file=sys.stderr, flush=True)
+        if blocked:   # the obstacle holds the wire short of the stent's target: the scene's expected end
+            print(f"[demo] over-force scene: the operator stopped waiting, as expected here "
+                  f"({summary['operator_gave_up']})", flush=True)
+        else:
+            failure = f"the scripted operator gave up: {summary['operator_gave_up']}"
+            print(f"[demo] FAILED: {failure}", file=sys.stderr, flush=True)
     return failure
 
 

@@ -4,6 +4,11 @@ It stands where the real hardware driver will (docs/architecture.md "What runs")
 
 * subscribes ``servo_jv`` (sensor_msgs/JointState, the ``velocity`` field [m/s], SERVO_QOS; taken by the loop
   thread at each tick, ctr_common.node_util.PolledSubscription) and ``estop`` (std_msgs/Bool, LATCHED_QOS);
+* subscribes ``sim/joint_loads`` (sensor_msgs/JointState, the ``effort`` field [N], DEFAULT_QOS; compiled taker):
+  the world's load on the named axes' carriages (the microscope node's world: the guide wire's axial load,
+  ctr_sim.world WorldState.feed_load), applied to the plant until the next message (ctr_sim.axes item 3), so the
+  drive forces in measured_js carry it as a real actuator's would.  Dropped (counted) when stale or future as
+  servo_jv, with an unknown joint, lengths that differ, a non-finite value or one beyond the axis's force_limit;
 * runs the model's 1 kHz position loop (seed 000 Sec. 6.1) in compiled code (src/driver_core.cpp, DriverRt): a
   SCHED_FIFO thread that sleeps to absolute deadlines (clock_nanosleep) and never holds the GIL, beside a taker
   thread (rcl_wait / rcl_take of servo_jv and estop) and a publisher thread (rcl_publish), so that neither a
@@ -52,7 +57,7 @@ from std_msgs.msg import Bool
 
 from ctr_common.config import config_file
 from ctr_common.deadline import pin_other_threads
-from ctr_common.node_util import (LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription, declare,
+from ctr_common.node_util import (DEFAULT_QOS, LATCHED_QOS, SERVO_QOS, Diagnostics, PolledSubscription, declare,
                                   declare_realtime, declare_record_taps, now_seconds, run)
 from ctr_common.rt import DropBridge, loop_rate, loop_values, pointer, publisher_values
 from ctr_sim import _driver_core
@@ -128,11 +133,13 @@ class DriverNode(Node):
         # taken by the compiled taker thread, never by the executor
         self._servo_sub = PolledSubscription(self, JointState, "servo_jv", SERVO_QOS)
         self._estop_sub = PolledSubscription(self, Bool, "estop", LATCHED_QOS)
+        self._loads_sub = PolledSubscription(self, JointState, "sim/joint_loads", DEFAULT_QOS)
         self.rt = _driver_core.DriverRt(model.core, float(max_age), MAX_FUTURE_S, int(round(ticks)),
                                         max(throttled_every, 1), MAX_CATCHUP)
         self.model = RunningModel(self.rt, model)
         self.diag = Diagnostics(self, status_fn=self._status, period_s=float(diag_period))
-        self._drops = DropBridge(self.diag, self.rt.drop_counts, self.get_logger(), topics=("servo_jv", "estop"))
+        self._drops = DropBridge(self.diag, self.rt.drop_counts, self.get_logger(),
+                                 topics=("servo_jv", "estop", "sim/joint_loads"))
         self._estop_seen = False
         self.create_timer(0.1, self._watch_estop)
         prio = rt["realtime_priority"] or 0
@@ -142,7 +149,7 @@ class DriverNode(Node):
                       pointer(self._estop_sub.handle),
                       pointer(self._pub_measured.handle), pointer(self._pub_true.handle),
                       pointer(self._pub_throttled.handle) if self._pub_throttled else 0, int(prio), int(io_prio),
-                      taps=taps)
+                      taps=taps, loads_sub=pointer(self._loads_sub.handle))
         self.get_logger().info(pin_other_threads(rt["realtime_cpu"]))
 
     # ------------------------------------------------------------------ slow side (executor thread)
@@ -187,6 +194,7 @@ class DriverNode(Node):
         self.rt.stop()
         self._servo_sub.close()
         self._estop_sub.close()
+        self._loads_sub.close()
 
 
 def main(args=None):

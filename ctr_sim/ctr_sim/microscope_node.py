@@ -9,7 +9,9 @@
   World.stent_depth, the stent's proximal end from the hole along x_T; nan while it is not in the vessel) and
   ``sim/wire_depth`` (std_msgs/Float64 [m]: World.wire_depth, the wire tip's depth in the hole, negative once it
   is back out; nan before the puncture), what the scripted operator watches (ctr_sim.joystick_node) as a surgeon
-  watches the stent and the wire in the image.
+  watches the stent and the wire in the image; and ``sim/joint_loads`` (sensor_msgs/JointState, DEFAULT_QOS, same
+  stamp; ``effort`` [N] of ``guide_wire``: WorldState.feed_load, the wire's axial load on its actuator), which the
+  simulated driver applies to its plant (ctr_sim.driver_node).
 * The 100 Hz tick skips an update when the newest sim/true_js has been used already (by the last tick or by a
   frame): the same state with a newer stamp would pair with a newer stage in the report, and the same update twice
   is wasted work.
@@ -113,6 +115,16 @@ def world_scene(state, world_scene_params, robot_desc) -> Scene:
     )
 
 
+def joint_loads_msg(state, stamp) -> JointState:
+    """sim/joint_loads: the world's load on the actuators [N] at ``stamp`` (the joints' sample), for the simulated
+    driver's plant: the guide wire's axial load (WorldState.feed_load) in ``effort``."""
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.name = ["guide_wire"]
+    msg.effort = [state.feed_load]
+    return msg
+
+
 def ground_truth_msg(state, stamp) -> SimGroundTruth:
     """SimGroundTruth of a WorldState (frame O, SI units) with the given builtin_interfaces/Time stamp."""
     m = SimGroundTruth()
@@ -194,6 +206,7 @@ class MicroscopeNode(Node):
         self._pub_gt = self.create_publisher(SimGroundTruth, "sim/ground_truth", DEFAULT_QOS)
         self._pub_depth = self.create_publisher(Float64, "sim/stent_depth", DEFAULT_QOS)
         self._pub_wire_depth = self.create_publisher(Float64, "sim/wire_depth", DEFAULT_QOS)
+        self._pub_loads = self.create_publisher(JointState, "sim/joint_loads", DEFAULT_QOS)
         self._pub_image = self.create_publisher(Image, "microscope/image_raw", IMAGE_QOS)
         self.create_subscription(JointState, "sim/true_js", self._on_joints, SERVO_QOS)
         self.diag = Diagnostics(self, status_fn=self._status)
@@ -247,6 +260,7 @@ class MicroscopeNode(Node):
     def _publish_state(self, state, stamp, depths) -> None:
         """sim/ground_truth, then what the scripted operator watches: ``depths`` = (stent depth, wire depth) [m]."""
         self._pub_gt.publish(ground_truth_msg(state, stamp))
+        self._pub_loads.publish(joint_loads_msg(state, stamp))
         self._pub_depth.publish(Float64(data=depths[0]))
         self._pub_wire_depth.publish(Float64(data=depths[1]))
 

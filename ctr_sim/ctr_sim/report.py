@@ -93,9 +93,14 @@ def load_run(bag_path, frame_times=None) -> RunData:
         elif topic in ("/sim/true_js", "/measured_js"):
             pos = dict(zip(m.name, m.position))
             if all(k in pos for k in STAGE):
-                rows["true" if topic == "/sim/true_js" else "enc"].append(
-                    dict(t=_t(m.header), stage=[pos[k] for k in STAGE],
-                         joints=[pos.get(k, np.nan) for k in ("angle_tube", "stent_pusher", "guide_wire")]))
+                row = dict(t=_t(m.header), stage=[pos[k] for k in STAGE],
+                           joints=[pos.get(k, np.nan) for k in ("angle_tube", "stent_pusher", "guide_wire")])
+                if topic == "/measured_js":   # the guide wire's velocity [m/s] and drive force [N] (nan: absent)
+                    n = len(m.name)
+                    gw = list(m.name).index("guide_wire") if "guide_wire" in m.name else -1
+                    ok = gw >= 0 and len(m.velocity) == n and len(m.effort) == n
+                    row.update(feed_v=m.velocity[gw] if ok else np.nan, feed_u=m.effort[gw] if ok else np.nan)
+                rows["true" if topic == "/sim/true_js" else "enc"].append(row)
         elif topic == "/guidewire/observation":
             rows["obs"].append(dict(t=_t(m.header), valid=m.valid, tip=[m.tip.x, m.tip.y],
                                     tip_angle=m.tip_angle, exit_angle=m.exit_angle, confidence=m.confidence))
@@ -309,7 +314,8 @@ def contact_figures(run: RunData, ivs) -> dict:
     return out
 
 
-def overforce_figures(used_t, force, cov, tick_t, feed_qdot, true_force, limit: float, z: float) -> dict:
+def overforce_figures(used_t, force, cov, tick_t, feed_qdot, true_force, limit: float, z: float,
+                      feed_bound=None) -> dict:
     """The over-force scene's figures (issue 19 acceptance 3): did the feed stop whenever the force estimate's
     95 % upper bound reached the limit, and how large did the true load get?
 
@@ -320,7 +326,9 @@ def overforce_figures(used_t, force, cov, tick_t, feed_qdot, true_force, limit: 
     ctr_control.supervisor.force_upper_bound(F, S, z) = |F| + z sqrt(u^T S u).
     tick_t (n,) [s] the control ticks (the harness's ticks; a bag's servo_jv stamps), feed_qdot (n, 2) [m/s]
     their commanded guide_wire and stent_pusher velocities; true_force (k, 2) [N] the ground-truth load over the
-    run (frame O; ctr_sim.world tip_force).
+    run (frame O; ctr_sim.world tip_force); feed_bound (n,) [N] or None: at each tick the force hold's bound of the
+    guide wire's axial load (ctr_control.supervisor.FeedForceModel; 0 or nan: none), each tick at which it reaches
+    the limit from below counts as a crossing too, used at that tick.
 
     Returns overforce_crossings: (used_t [s], bound [N], stop cycles) of each estimate whose bound >= limit, the
     stop cycles counted from the first tick at or after used_t to the first whose two feed commands are both zero
@@ -337,15 +345,23 @@ def overforce_figures(used_t, force, cov, tick_t, feed_qdot, true_force, limit: 
         out["overforce_true_max_n"] = float(np.max(np.hypot(tf[:, 0], tf[:, 1])))
     tick_t = np.asarray(tick_t, float)
     zero = np.all(np.asarray(feed_qdot, float).reshape(-1, 2) == 0.0, axis=1)
+    crossings = []
     for t, f, c in zip(np.asarray(used_t, float), np.asarray(force, float).reshape(-1, 2),
                        np.asarray(cov, float).reshape(-1, 2, 2)):
         if not (np.all(np.isfinite(f)) and np.all(np.isfinite(c))):
             continue
         bound = float(force_upper_bound(f, c, z))
         if bound >= limit:
-            k0 = int(np.searchsorted(tick_t, t - 1e-9))
-            stopped = np.flatnonzero(zero[k0:])
-            out["overforce_crossings"].append((float(t), bound, int(stopped[0]) if stopped.size else None))
+            crossings.append((float(t), bound))
+    if feed_bound is not None:
+        fb = np.nan_to_num(np.asarray(feed_bound, float), nan=0.0)
+        over = fb >= limit
+        onsets = np.flatnonzero(over & ~np.concatenate(([False], over[:-1])))
+        crossings += [(float(tick_t[k]), float(fb[k])) for k in onsets]
+    for t, bound in sorted(crossings):
+        k0 = int(np.searchsorted(tick_t, t - 1e-9))
+        stopped = np.flatnonzero(zero[k0:])
+        out["overforce_crossings"].append((t, bound, int(stopped[0]) if stopped.size else None))
     if out["overforce_crossings"]:
         out["overforce_crossing_t_s"], out["overforce_crossing_bound_n"], _ = out["overforce_crossings"][0]
         cycles = [c for _, _, c in out["overforce_crossings"]]
@@ -353,13 +369,36 @@ def overforce_figures(used_t, force, cov, tick_t, feed_qdot, true_force, limit: 
     return out
 
 
-def overforce_summary(run: RunData, limit: float, z: float) -> dict:
+def feed_bounds(run: RunData, feed_model, z: float, max_acceleration: float) -> np.ndarray | None:
+    """The force hold's bound [N] of the guide wire's axial load at each servo_jv tick of a bag: measured_js (the
+    guide wire's velocity and drive force) replayed through the compiled observer the controller runs
+    (feed_model: ctr_control.supervisor.FeedForceModel), |f| + z std + its stopping margin at max_acceleration
+    [m/s^2] (the guide wire's, robot.yaml), taken at each tick from the newest sample at or before it (0: none).
+    None without the data."""
+    enc = run.enc_js
+    if feed_model is None or enc is None or "feed_v" not in enc.v or run.servo_t is None:
+        return None
+    obs = feed_model.observer()
+    t, v, u = enc.t, enc.v["feed_v"], enc.v["feed_u"]
+    b = np.zeros(len(t))
+    for i in range(len(t)):
+        obs.update(float(t[i]), float(v[i]), float(u[i]))
+        if obs.valid and obs.stamp == t[i]:
+            b[i] = abs(obs.load) + z * feed_model.std + obs.stop_margin(float(v[i]), float(max_acceleration))
+    idx = np.searchsorted(t, run.servo_t, side="right") - 1
+    return np.where(idx >= 0, b[np.clip(idx, 0, None)], 0.0)
+
+
+def overforce_summary(run: RunData, limit: float, z: float, feed_model=None,
+                      max_acceleration: float = float("nan")) -> dict:
     """overforce_figures for a demo bag: the force estimates that arrived in ADVANCE (controller/state's mode at
     their arrival), each at its arrival time (the earliest tick that can have used it), against servo_jv's feed
     commands by their stamps and the ground-truth load; plus overforce_reason, the first controller/state text
     naming the tip-force hold at or after the first crossing ('' if none).  Times [s] from the first
     controller/state message (as supervisor_reasons_first_s).  limit [N], z: the supervisor's force_limit and
-    force_z.  {} when the bag lacks the estimates, the controller's state or servo_jv."""
+    force_z; feed_model, max_acceleration: the guide wire's axial-load observer and the axis's largest deceleration
+    [m/s^2] (feed_bounds; None: the image-based estimates alone).  {} when the bag lacks the estimates, the
+    controller's state or servo_jv."""
     if run.force is None or run.state is None or run.servo_t is None or run.force_arrival is None:
         return {}
     arrival = run.force_arrival
@@ -368,9 +407,13 @@ def overforce_summary(run: RunData, limit: float, z: float) -> dict:
     adv = run.state.v["mode"][idx] == 2
     valid = run.force.v["valid"].astype(bool)[order] & adv
     sel = order[valid]
+    fb = feed_bounds(run, feed_model, z, max_acceleration)
+    if fb is not None:   # in ADVANCE only, as the estimates
+        k = np.clip(np.searchsorted(run.state.t, run.servo_t, side="right") - 1, 0, len(run.state.t) - 1)
+        fb = np.where(run.state.v["mode"][k] == 2, fb, 0.0)
     out = overforce_figures(arrival[sel], run.force.v["force"][sel], run.force.v["cov"][sel].reshape(-1, 2, 2),
                             run.servo_t, run.servo_feed,
-                            run.gt.v["force"] if run.gt is not None else np.zeros((0, 2)), limit, z)
+                            run.gt.v["force"] if run.gt is not None else np.zeros((0, 2)), limit, z, feed_bound=fb)
     t_cross = out["overforce_crossing_t_s"]
     out["overforce_reason"] = next((str(text) for t, text in zip(run.state.t, run.state.v["fault"])
                                     if t >= t_cross - 1e-3 and "tip force hold" in str(text)), "") \

@@ -244,6 +244,16 @@ class WorldState:
     mode: str = FREE
     extra: dict = field(default_factory=dict)
 
+    @property
+    def feed_load(self) -> float:
+        """The wire's axial load on its feed actuator [N]: the component of tip_force along the wire's tangent at A,
+        F . (cos theta_L1, sin theta_L1), positive along the feed (out of the tube), so a load that resists the
+        feed is negative.  The angle tube holds the wire across its axis and the guide-wire actuator along it
+        (no friction in the tube), so the actuator's carriage carries the clamp reaction's axial part; in the beam
+        model's clamp frame at A (load (P, n), F = P (-n, 1)) it is -P n.  Not in the seeds: their force sensing
+        has no actuator effort."""
+        return float(self.tip_force[0] * math.cos(self.exit_angle) + self.tip_force[1] * math.sin(self.exit_angle))
+
 
 class World:
     """World(robot, scene): robot has ``angle_tube_radius`` [m] and ``wire_EI`` [N m^2] (ctr_kinematics.

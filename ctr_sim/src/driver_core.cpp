@@ -30,6 +30,7 @@ namespace {
 
 constexpr double kPeriod = 1e-3;         // [s] the seed's 1 kHz position loop (seed 000 Sec. 6.1)
 constexpr double kLimitTolerance = 1e-9;  // [m] a setpoint this close to a limit is at it (snapped, velocity 0)
+constexpr double kContactTolerance = 1e-12;  // [m] a carriage this close to the motor's face touches it
 
 struct AxisParams {
   double min = 0, max = 0, max_velocity = 0, max_acceleration = 0;  // robot.yaml joints [m, m/s, m/s^2]
@@ -133,6 +134,18 @@ class DriverModel {
     }
   }
 
+  // The world's load on axis i's carriage [N] along the axis's positive direction (the guide wire's axial load:
+  // sim/joint_loads, ctr_sim.world WorldState.feed_load), held until set again.  It reaches the motor, and so its
+  // drive force u, through the closed side of the backlash play only (the carriage pressed against the motor's
+  // face); inside the open play the carriage stays where it is.  False (refused) for a non-finite value or a
+  // magnitude beyond the axis's force_limit.
+  bool set_load(int i, double f) {
+    if (i < 0 || i >= kJoints || !std::isfinite(f) || std::fabs(f) > a_[i].force_limit) return false;
+    load_[i] = f;
+    return true;
+  }
+  const Arr& load() const { return load_; }
+
   // Advance by n whole control periods.
   void step(int n) {
     for (int k = 0; k < n; ++k) tick(kPeriod);
@@ -164,16 +177,21 @@ class DriverModel {
       double u = std::min(std::max(u_raw, -p.force_limit), p.force_limit);
       bool winding = u != u_raw && ((e > 0) == (u_raw > 0)) && e != 0.0;
       if (!winding) integ_[i] += e * h;
-      // 2. exact integration of m v' = u - b v over h with u held
+      // 2. exact integration of m v' = u + f - b v over h with u held; f the load, when the play is closed on
+      // the side it pushes the carriage to (the carriage at the motor's face, within rounding)
+      double half0 = 0.5 * p.backlash;
+      double f = 0.0;
+      if (load_[i] < 0.0 && x_c_[i] <= x_m_[i] - half0 + kContactTolerance) f = load_[i];
+      if (load_[i] > 0.0 && x_c_[i] >= x_m_[i] + half0 - kContactTolerance) f = load_[i];
       double x1, v1;
       if (p.damping == 0.0) {
-        double acc = u / p.mass;
+        double acc = (u + f) / p.mass;
         x1 = x_m_[i] + v_m_[i] * h + 0.5 * acc * h * h;
         v1 = v_m_[i] + acc * h;
       } else {
         double tau = p.mass / p.damping;
         double decay = std::exp(-h / tau);
-        double v_inf = u / p.damping;
+        double v_inf = (u + f) / p.damping;
         v1 = v_inf + (v_m_[i] - v_inf) * decay;
         x1 = x_m_[i] + v_inf * h + (v_m_[i] - v_inf) * tau * (1.0 - decay);
       }
@@ -215,7 +233,7 @@ class DriverModel {
   std::array<AxisParams, kJoints> a_{};
   double command_timeout_;
   double time_ = 0.0;
-  Arr x_sp_{}, v_sp_{}, x_m_{}, v_m_{}, x_c_{}, integ_{}, force_{}, v_cmd_{}, t_cmd_{};
+  Arr x_sp_{}, v_sp_{}, x_m_{}, v_m_{}, x_c_{}, integ_{}, force_{}, v_cmd_{}, t_cmd_{}, load_{};
   std::array<bool, kJoints> at_limit_{};
   std::array<uint64_t, kJoints> hits_{};
   bool estop_ = false;
@@ -238,6 +256,12 @@ struct ServoCommand {
   double stamp = 0.0;
 };
 
+// sim/joint_loads: the world's load on the named axes [N] (the others keep theirs)
+struct LoadsIn {
+  Arr load{};
+  std::array<bool, kJoints> set{};
+};
+
 // The driver node's real-time part: owns the running model (ctr_sim.driver_node documents the node).
 class DriverRt {
  public:
@@ -251,16 +275,18 @@ class DriverRt {
         max_catchup_(max_catchup) {
     std_msgs__msg__Bool__init(&estop_msg_);
     sensor_msgs__msg__JointState__init(&servo_msg_);
+    sensor_msgs__msg__JointState__init(&loads_msg_);
   }
   ~DriverRt() {
     stop();
     std_msgs__msg__Bool__fini(&estop_msg_);
     sensor_msgs__msg__JointState__fini(&servo_msg_);
+    sensor_msgs__msg__JointState__fini(&loads_msg_);
   }
 
   void start(uintptr_t context, uintptr_t clock, uintptr_t servo_sub, uintptr_t estop_sub, uintptr_t pub_measured,
              uintptr_t pub_true, uintptr_t pub_throttled, int priority, int io_priority,
-             const std::map<std::string, std::pair<std::string, std::string>>& taps = {}) {
+             const std::map<std::string, std::pair<std::string, std::string>>& taps = {}, uintptr_t loads_sub = 0) {
     clock_.set(clock);
     const auto& names = model_.names();
     ch_measured_ = pub_.add("measured_js", pub_measured, names, true, true, true);
@@ -269,6 +295,7 @@ class DriverRt {
     pub_.enable_taps(taps, ctr_rt::kTapSlots, ctr_rt::kTapSlotSize);
     taker_.add(servo_sub, [this](rcl_subscription_t* s) { take_servo(s); });
     taker_.add(estop_sub, [this](rcl_subscription_t* s) { take_estop(s); });
+    if (loads_sub) taker_.add(loads_sub, [this](rcl_subscription_t* s) { take_loads(s); });
     pub_.start(io_priority, "drv-publish");
     taker_.start(context, io_priority, "drv-take");
     loop_.start(kPeriod, priority, max_catchup_, [this](int n, double t) { tick(n, t); }, 0.005, &clock_,
@@ -287,12 +314,16 @@ class DriverRt {
   ctr_rt::JointStatePublisher& publisher() { return pub_; }
 
  private:
+  // the inputs' stamp rule (ctr_sim.driver_node): '' or the drop cause, with its detail
+  const char* stamp_cause(const std_msgs__msg__Header& h, double now, std::string& detail) const {
+    return ctr_rt::check_stamp(ctr_rt::stamp_seconds(h.stamp), now, max_age_, max_future_, detail);
+  }
+
   void take_servo(rcl_subscription_t* sub) {
     ctr_rt::take_all(sub, servo_msg_, [this](sensor_msgs__msg__JointState& m) {
       double now = clock_.now();
       std::string detail;
-      const char* cause = ctr_rt::check_stamp(ctr_rt::stamp_seconds(m.header.stamp), now, max_age_, max_future_,
-                                              detail);
+      const char* cause = stamp_cause(m.header, now, detail);
       ServoCommand cmd;
       if (!*cause) cause = parse(m, cmd, detail);
       if (*cause) {
@@ -347,6 +378,44 @@ class DriverRt {
     return "";
   }
 
+  // sim/joint_loads (ctr_sim.driver_node): names and efforts [N] of the same length, known joints, each finite and
+  // within the axis's force_limit; stamped no older than max_command_age
+  void take_loads(rcl_subscription_t* sub) {
+    ctr_rt::take_all(sub, loads_msg_, [this](sensor_msgs__msg__JointState& m) {
+      std::string detail;
+      const char* cause = stamp_cause(m.header, clock_.now(), detail);
+      LoadsIn in;
+      size_t n = m.name.size;
+      if (!*cause && m.effort.size != n) {
+        detail = std::to_string(n) + " names but " + std::to_string(m.effort.size) + " effort values";
+        cause = "bad_size";
+      }
+      for (size_t k = 0; !*cause && k < n; ++k) {
+        int i = model_.index(ctr_rt::c_str(m.name.data[k]));
+        double f = m.effort.data[k];
+        if (i < 0) {
+          detail = std::string("unknown joint '") + ctr_rt::c_str(m.name.data[k]) + "'";
+          cause = "unknown_joint";
+        } else if (!std::isfinite(f)) {
+          detail = "load on '" + model_.names()[i] + "' is not finite";
+          cause = "non_finite";
+        } else if (std::fabs(f) > model_.axis(i).force_limit) {
+          detail = "load on '" + model_.names()[i] + "' beyond the axis's force limit";
+          cause = "out_of_range";
+        } else {
+          in.load[i] = f;
+          in.set[i] = true;
+        }
+      }
+      if (*cause) {
+        drops_.drop("sim/joint_loads", cause, detail);
+        return;
+      }
+      loads_.write(in);
+      drops_.ok("sim/joint_loads");
+    });
+  }
+
   void take_estop(rcl_subscription_t* sub) {
     ctr_rt::take_all(sub, estop_msg_, [this](std_msgs__msg__Bool& m) {
       estop_req_.store(m.data ? 1 : 0);
@@ -359,6 +428,10 @@ class DriverRt {
     if (e >= 0 && (e == 1) != model_.estop()) {
       model_.set_estop(e == 1);
     }
+    LoadsIn loads;
+    if (loads_.try_read(loads, loads_seen_))
+      for (int i = 0; i < kJoints; ++i)
+        if (loads.set[i]) model_.set_load(i, loads.load[i]);
     ServoCommand cmd;
     if (servo_.try_read(cmd, servo_seen_)) {
       static const int idx[kJoints] = {0, 1, 2, 3, 4, 5};
@@ -409,14 +482,16 @@ class DriverRt {
   ctr_rt::JointStatePublisher pub_;
   ctr_rt::DropCounts drops_;
   ctr_rt::Slot<ServoCommand> servo_;
+  ctr_rt::Slot<LoadsIn> loads_;
   ctr_rt::Slot<DriverSnapshot> snap_;
-  uint64_t servo_seen_ = 0, ticks_ = 0;
+  uint64_t servo_seen_ = 0, loads_seen_ = 0, ticks_ = 0;
   std::atomic<uint64_t> accepted_{0};
   double last_command_s_ = -std::numeric_limits<double>::infinity();
   std::atomic<int> estop_req_{-1};
   int ch_measured_ = -1, ch_true_ = -1, ch_throttled_ = -1;
   std_msgs__msg__Bool estop_msg_{};
   sensor_msgs__msg__JointState servo_msg_{};
+  sensor_msgs__msg__JointState loads_msg_{};
 };
 
 py::list arr_list(const Arr& a) {
@@ -465,6 +540,8 @@ PYBIND11_MODULE(_driver_core, m) {
       .def("command", &DriverModel::command, py::arg("names"), py::arg("velocities"),
            py::arg("arrival_time") = py::none())
       .def("set_estop", &DriverModel::set_estop)
+      .def("set_load", &DriverModel::set_load, py::arg("axis"), py::arg("load"))
+      .def_property_readonly("load", [](const DriverModel& d) { return arr_list(d.load()); })
       .def("step", &DriverModel::step, py::arg("periods"))
       .def_property_readonly("time", &DriverModel::time)
       .def_property_readonly("estop", &DriverModel::estop)
@@ -488,7 +565,7 @@ PYBIND11_MODULE(_driver_core, m) {
       .def("start", &DriverRt::start, py::arg("context"), py::arg("clock"), py::arg("servo_sub"), py::arg("estop_sub"),
            py::arg("pub_measured"), py::arg("pub_true"), py::arg("pub_throttled"), py::arg("priority"),
            py::arg("io_priority"), py::arg("taps") = std::map<std::string, std::pair<std::string, std::string>>{},
-           py::call_guard<py::gil_scoped_release>())
+           py::arg("loads_sub") = 0, py::call_guard<py::gil_scoped_release>())
       .def("stop", &DriverRt::stop, py::call_guard<py::gil_scoped_release>())
       .def("snapshot",
            [](DriverRt& d) {

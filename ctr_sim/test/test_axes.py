@@ -194,3 +194,47 @@ def test_refuses_bad_commands():
         drv.step(1.5e-3)
     with pytest.raises(ValueError, match="max"):
         AxisParams(name="q", min=1.0, max=0.0, max_velocity=1.0, max_acceleration=1.0)
+
+
+def test_an_external_load_is_in_the_drive_force_where_the_play_is_closed():
+    """The world's load f on an axis (set_loads): with the play closed on its side the plant is m dv/dt = u + f - b v,
+    so at a constant feed speed v the PID's steady drive force is u = b v - f (closed form; its integrator takes up
+    f) and the encoder keeps tracking.  On a stage axis with 0.2 mm of play, after a reversal that opens the play
+    against the load, the motor does not feel it: the drive force is the unloaded b v until the play closes again."""
+    drv = make_driver()
+    gw = JOINT_NAMES.index("guide_wire")
+    b = drv.axes[gw].damping
+    f, v = -0.02, 0.4e-3
+    drv.set_loads({"guide_wire": f})
+    for _ in range(3000):
+        drv.command(["guide_wire"], [v], drv.time)
+        drv.step()
+    m = drv.measured()
+    assert m["velocity"][gw] == pytest.approx(v, rel=1e-6)
+    assert m["effort"][gw] == pytest.approx(b * v - f, rel=1e-6)
+    # stage_x: moving +x with a load pushing -x, the carriage trails the motor (play closed on the load's side)
+    drv.set_loads({"stage_x": -0.5})
+    bx = drv.axes[IX].damping
+    for _ in range(1000):
+        drv.command(["stage_x"], [1e-3], drv.time)
+        drv.step()
+    assert drv.measured()["effort"][IX] == pytest.approx(bx * 1e-3 + 0.5, rel=1e-4)
+    # reverse: the motor leaves the carriage's face at once, and for 0.2 mm at 1 mm/s it moves free of the load
+    efforts = []
+    for _ in range(150):
+        drv.command(["stage_x"], [-1e-3], drv.time)
+        drv.step()
+        efforts.append(drv.measured()["effort"][IX])
+    # (the integrator still unwinding the 0.5 N it held: within 1 % of the load of the unloaded b v)
+    assert abs(efforts[-1] - bx * -1e-3) < 0.01 * 0.5
+
+
+
+def test_set_loads_refuses_what_a_driver_would_not_apply():
+    drv = make_driver()
+    gw = JOINT_NAMES.index("guide_wire")
+    for bad, what in (({"wire": 0.01}, "unknown joint"), ({"guide_wire": float("nan")}, "finite"),
+                      ({"guide_wire": 2 * drv.axes[gw].force_limit}, "force_limit")):
+        with pytest.raises(ValueError, match=what):
+            drv.set_loads(bad)
+    assert drv.core.load[gw] == 0.0

@@ -23,7 +23,7 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
-from ctr_common.node_util import LATCHED_QOS, SERVO_QOS
+from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, SERVO_QOS
 from ctr_common.contract import JOINT_NAMES
 from ctr_sim.driver_node import DriverNode
 
@@ -429,3 +429,35 @@ def test_record_taps_give_the_recorder_every_message_as_sent(ros, tmp_path):
     except AssertionError:
         pass  # the count below says how many are missing
     assert len(span()) == n_js
+
+
+def test_joint_loads_reach_the_drive_force_and_bad_ones_are_dropped(ros):
+    """sim/joint_loads (the world's axial load on the guide wire): held at rest, the guide wire's drive force in
+    measured_js settles at -f (the PID holds the position against the load, plant m dv/dt = u + f - b v); loads
+    with an unknown joint, lengths that differ, a non-finite value, one beyond the axis's force limit or a stale
+    stamp are dropped and counted by cause, and leave the applied load as it was."""
+    node = start_driver(ros)
+    rig = Rig(ros)
+    loads = ros.publisher(JointState, "sim/joint_loads", DEFAULT_QOS)
+    ros.wait_for_subscribers(loads)
+
+    def send(names, efforts, stamp=None):
+        msg = JointState(name=names, effort=efforts)
+        msg.header.stamp = (stamp or rig.now()).to_msg()
+        loads.publish(msg)
+
+    f = -0.03
+    send(["guide_wire"], [f])
+    ros.wait_until(lambda: node.diag.counter("sim/joint_loads").accepted >= 1, 10.0, "the load")
+    rig.wait(0.5)
+    _, u = rig.series(rig.measured, "guide_wire", "effort")
+    assert u[-1] == pytest.approx(-f, abs=1e-4)
+    bad = [("unknown_joint", (["wire"], [0.01])), ("bad_size", (["guide_wire"], [])),
+           ("non_finite", (["guide_wire"], [math.nan])), ("out_of_range", (["guide_wire"], [1e3])),
+           ("stale", (["guide_wire"], [0.01], rig.now() + Duration(seconds=-1.0)))]
+    for cause, args in bad:
+        send(*args)
+        ros.wait_until(lambda: node.diag.counter("sim/joint_loads").counts.get(cause, 0) >= 1, 10.0, cause)
+    rig.wait(0.3)
+    _, u = rig.series(rig.measured, "guide_wire", "effort")
+    assert u[-1] == pytest.approx(-f, abs=1e-4)    # the last good load still applies

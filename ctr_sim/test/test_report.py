@@ -165,6 +165,15 @@ def test_overforce_figures_time_the_stop_from_each_crossing():
     assert out["overforce_stop_cycles"] == 20 and out["overforce_true_max_n"] == pytest.approx(0.005)
     none = overforce_figures([0.2], [[0.012, 0.0]], [cov], ticks, feed, [[0.0, 0.0]], 0.015, 1.645)
     assert np.isnan(none["overforce_crossing_t_s"]) and none["overforce_stop_cycles"] is None
+    # the axial load's bound per tick: each rise to the limit from below is a crossing at its tick (here at 0.45 s,
+    # 51 ticks before the feed stops, and again at 0.6 s, already stopped); nan and 0 are no estimate
+    fb = np.zeros(ticks.size)
+    fb[450:470] = 0.016
+    fb[470] = np.nan
+    fb[600:] = 0.015
+    out = overforce_figures([], np.zeros((0, 2)), np.zeros((0, 2, 2)), ticks, feed, [[0.0, 0.0]], 0.015, 1.645,
+                            feed_bound=fb)
+    assert [(round(t, 6), b, c) for t, b, c in out["overforce_crossings"]] == [(0.45, 0.016, 51), (0.6, 0.015, 0)]
 
 
 def test_contact_figures_count_a_no_contact_verdict_as_the_force_zero_with_its_band():
