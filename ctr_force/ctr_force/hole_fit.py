@@ -3,13 +3,13 @@
 Not in seed 000: its Sec. 5 senses the force of a wire loaded at its tip (the elastica of its Appendix, eqs.
 A2-A9, cited as in ctr_force.sensing).  Here the wire's tip has gone through a hole H in the tissue (ctr_sim.world,
 "Inside the vessel"): between the clamp A and H the exact tip-loaded cantilever of length s_H (Howell's closed
-form, seed 000 eqs. A2-A9, ctr_force.sensing._elastica: parameters theta_h, the relative angle of its end, and n),
+form, seed 000 eqs. A2-A9, ctr_kinematics.elastica: parameters theta_h, the relative angle of its end, and n),
 its load applied at H; beyond H the inserted part, straight, of length l_in = length - s_H, from H to the wire's
 end B; the wire may kink at H (the channel turns it).  ctr_force.sensing.estimate_force_through_hole finds l_in by
 a 1-D search over cantilever fits (a grid of 12, then Brent; 9-13 ms a frame in bench/bench_force.py, 18-35 ms in
 the demo); estimate_force_in_vessel fits (theta_h, n, l_in, beta), beta the straight part's direction, at once:
 3-4 model evaluations (0.6-0.7 ms) warm-started from the previous frame, about 10 (1.8 ms) cold.  The fit reuses
-ctr_force.sensing's elastica, its projection of the centreline points (_point_rows) and its priors.
+ctr_kinematics' elastica, ctr_force.sensing's projection of the centreline points (_point_rows) and its priors.
 
 This module is pure numpy/scipy (no rclpy).
 """
@@ -23,16 +23,14 @@ from typing import Optional
 import numpy as np
 from scipy.special import chdtrc
 
+from ctr_kinematics.elastica import KAPPA_COL, Elastica, elastica
 from ctr_force.sensing import (
-    _KAPPA,
     ForceEstimate,
     HoleResult,
     NoiseStd,
     PriorMagnitude,
     _axial_step,
     _clamp_q,
-    _elastica,
-    _Elastica,
     _initial_v,
     _Observations,
     _prior_interval,
@@ -94,7 +92,7 @@ class _Eval:
     v_next: np.ndarray       # the points' projections (Newton-updated), to which shift @ dx is added for the next
     shift: np.ndarray        # (N, 4) d v / d x that keeps the projections in place (rows of straight points 0)
     cant: np.ndarray         # (N,) bool: the point is on the cantilever
-    el: _Elastica
+    el: Elastica
     sse: float               # sum of the squared positional misfits (/ length^2)
     count: int               # how many positional misfits (the points' and the tip's two)
     prior_on: bool
@@ -172,7 +170,7 @@ class _Problem:
         """
         th, n, lam, beta = (float(e) for e in x)
         c = 1.0 - lam
-        el = _elastica(th, n, v, True)
+        el = elastica(th, n, v, True)
         tip, dtip = el.tip, el.dtip
         hx, hy = c * float(tip[0]), c * float(tip[1])
         cb, sb = math.cos(beta), math.sin(beta)
@@ -222,14 +220,14 @@ class _Problem:
                      h=gram[1:, 1:], g=gram[0, 1:], v=v, v_next=v_next, shift=shift, cant=cant, el=el,
                      sse=sse, count=j + 2, prior_on=pri is not None, n_data=j + 3)
 
-    def _cantilever_rows(self, el: _Elastica, c: float, ic, k: int, v, v_next, shift) -> float:
+    def _cantilever_rows(self, el: Elastica, c: float, ic, k: int, v, v_next, shift) -> float:
         """Rows 0..k-1 of the residual matrix, the k cantilever points ``ic``: c times each one's normal distance
         from the normalised elastica (sensing._point_rows: projected, the arc length a nuisance) and its
         derivatives, d/d lambda = nu_i . r_i (the curve scales by c).  Fills v_next and shift for those points
         (the arc length stays as s_H changes); returns their sum of squared misfits (/ length^2)."""
         rows, wc = self.rows, self.w_c
         lin = el.lin[ic]
-        sub = _Elastica(p=el.p, dp=el.dp, tip=el.tip, dtip=el.dtip, lin=lin)
+        sub = Elastica(p=el.p, dp=el.dp, tip=el.tip, dtip=el.dtip, lin=lin)
         pc = self.pz[ic] * (1.0 / c)
         vc = v[ic]
         pr, v_new, sh = _point_rows(pc, sub, vc)
@@ -237,7 +235,7 @@ class _Problem:
         rot = lc[:, 3]
         r_rot = lc[:, 0] * rot                      # r exp(-i theta) = tau.r + i nu.r
         moved = v_new - vc
-        nu_r = r_rot.imag - lin[:, _KAPPA] * moved * r_rot.real   # at the Newton-projected point
+        nu_r = r_rot.imag - lin[:, KAPPA_COL] * moved * r_rot.real   # at the Newton-projected point
         rows[0, :k] = pr[0] * (wc * c)
         rows[1, :k] = pr[1] * (-wc * c)
         rows[2, :k] = pr[2] * (-wc * c)
@@ -247,7 +245,7 @@ class _Problem:
         shift[ic, 2] = (pc * rot).real * (1.0 / c)  # the arc length stays as s_H changes
         return c * c * float(pr[0] @ pr[0])
 
-    def _straight_rows(self, el: _Elastica, th: float, c: float, beta: float, is_, k: int, ns: int,
+    def _straight_rows(self, el: Elastica, th: float, c: float, beta: float, is_, k: int, ns: int,
                        v_next) -> float:
         """Rows k..k+ns-1, the ns straight points ``is_``: nu . (p_j - H), H = c T(theta_h, n), and its
         derivatives (d/d beta = -u . (p_j - H)).  Fills v_next for those points (a straight point's curve
@@ -413,7 +411,7 @@ def _start_v(prob: _Problem, x) -> np.ndarray:
     points before H, scaled to the cantilever's length; 1 beyond."""
     th, _, lam, beta = x
     c = 1.0 - lam
-    el = _elastica(float(th), float(x[1]))
+    el = elastica(float(th), float(x[1]))
     hx, hy = c * el.tip[0], c * el.tip[1]
     pts = prob.pts
     before = (pts[:, 0] - hx) * (math.cos(th) + math.cos(beta)) + (pts[:, 1] - hy) * (math.sin(th) + math.sin(beta)) < 0
@@ -650,7 +648,7 @@ def _fit_in_vessel(prob: _Problem, inp: _VesselInputs, initial) -> tuple:
     large for the noise.
 
     Model (estimate_force_through_hole's; ctr_sim.world "Inside the vessel"): between A and H the exact
-    tip-loaded cantilever (Howell's elastica, seed 000 eqs. A2-A9, sensing._elastica) of length s_H = length - l_in,
+    tip-loaded cantilever (Howell's elastica, seed 000 eqs. A2-A9, ctr_kinematics.elastica) over s_H = length - l_in,
     relative end angle theta_h, load F = P (-n, 1) applied at H (Howell's sign: n > 0 points back towards the
     clamp; P from eq. A9 for s_H); beyond H the straight inserted part of length l_in along u = (cos beta,
     sin beta) to B = H + l_in u; the wire may kink at H (beta - theta_h is free).  beta is fitted too: its

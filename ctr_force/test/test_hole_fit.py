@@ -1,5 +1,6 @@
 """ctr_force.hole_fit.estimate_force_in_vessel: the load at the hole H as one Gauss-Newton fit of (theta_h, n, l_in,
-beta).  Truth from ctr_kinematics.beam's closed-form cantilever (independent of the fitted model, sensing._elastica),
+beta).  Truth from ctr_kinematics.beam's closed-form cantilever (independent of the fitted model,
+ctr_kinematics.elastica),
 the straight part drawn along a direction kinked from the cantilever's end, as ctr_sim.world models the wire in the
 vessel: the construction of test_through_hole.py (observed below is its ``observed``, with a noise switch).  The
 search over fits (sensing.estimate_force_through_hole) is the second, independent method on the same frames."""

@@ -22,6 +22,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from ctr_force import sensing
+from ctr_kinematics import elastica as model
 
 # Default guide wire of seed 000 Sec. 5 (docs/architecture.md "Robot model"): 5 mm of 70 um NiTi.
 WIRE_LENGTH = 5.0e-3                     # [m]
@@ -123,14 +124,14 @@ def make_observation(truth, rng, n_points=200, point_std=0.0, angle_std=0.0, ret
 
 
 # ----------------------------------------------------------------------------------------------
-# The model inside sensing (exact elastica with analytic derivatives)
+# The model the fits adjust (ctr_kinematics.elastica: the exact elastica with analytic derivatives)
 # ----------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("theta_deg, n", [(20, 1.5), (2, 3.0), (45, -0.5), (30, 0.577), (5, 1.7),
                                           (60, 2.0), (10, -2.0)])
 def test_model_shape_matches_independent_solver(theta_deg, n):
     ref = Elastica(WIRE_LENGTH, WIRE_EI, math.radians(theta_deg), n)
     s = np.linspace(0.0, WIRE_LENGTH, 13)
-    P, theta, x, y = sensing.elastica_points(WIRE_LENGTH, WIRE_EI, math.radians(theta_deg), n, s)
+    P, theta, x, y = model.elastica_points(WIRE_LENGTH, WIRE_EI, math.radians(theta_deg), n, s)
     theta_r, x_r, y_r = ref.shape(s)
     assert P == pytest.approx(ref.P, rel=1e-11)
     assert np.max(np.abs(x - x_r)) < 1e-12 * WIRE_LENGTH
@@ -143,13 +144,13 @@ def test_model_shape_matches_independent_solver(theta_deg, n):
 def test_model_derivatives_match_central_differences(theta_deg, n):
     q = np.array([math.radians(theta_deg), n])
     v = np.linspace(0.0, 1.0, 9)
-    el = sensing._elastica(q[0], q[1], v)
+    el = model.elastica(q[0], q[1], v)
     for j in range(2):
         h = 1e-5 * max(1.0, abs(q[j]))
         qp, qm = q.copy(), q.copy()
         qp[j] += h
         qm[j] -= h
-        ep, em = sensing._elastica(*qp, v), sensing._elastica(*qm, v)
+        ep, em = model.elastica(*qp, v), model.elastica(*qm, v)
         np.testing.assert_allclose(el.dr[:, :, j], (ep.r - em.r) / (2 * h), atol=1e-8)
         assert el.dp[j] == pytest.approx((ep.p - em.p) / (2 * h), rel=1e-7, abs=1e-9)
 
@@ -159,7 +160,7 @@ def test_model_agrees_with_ctr_kinematics_beam():
     for theta_deg, n in [(20, 1.5), (5, 0.6), (30, 1.7), (40, -0.4)]:
         th = math.radians(theta_deg)
         cant = beam.solve_cantilever(WIRE_LENGTH, WIRE_EI, th, n)
-        el = sensing._elastica(th, n, np.ones(1))
+        el = model.elastica(th, n, np.ones(1))
         scale = WIRE_EI / WIRE_LENGTH ** 2
         assert el.p * scale == pytest.approx(cant.P, rel=1e-12)
         np.testing.assert_allclose(el.r[-1] * WIRE_LENGTH, cant.tip, rtol=0, atol=1e-15)
@@ -168,18 +169,18 @@ def test_model_agrees_with_ctr_kinematics_beam():
         np.testing.assert_allclose(el.dr[-1] * WIRE_LENGTH, jac[1:, :2], rtol=1e-8, atol=1e-16)
         s = np.linspace(0, WIRE_LENGTH, 21)
         theta_b, x, y = cant.shape(s)
-        _, theta_s, xs, ys = sensing.elastica_points(WIRE_LENGTH, WIRE_EI, th, n, s)
+        _, theta_s, xs, ys = model.elastica_points(WIRE_LENGTH, WIRE_EI, th, n, s)
         assert np.max(np.hypot(x - xs, y - ys)) < 1e-14
         assert np.max(np.abs(theta_b - theta_s)) < 1e-11
 
 
 def test_model_domain_is_stated():
-    assert sensing.elastica_domain_error(0.3, 1.0) is None
-    assert "must be > 0" in sensing.elastica_domain_error(0.0, 1.0)
+    assert model.elastica_domain_error(0.3, 1.0) is None
+    assert "must be > 0" in model.elastica_domain_error(0.0, 1.0)
     # n = -1: the load points along (1, 1), 45 deg: the tip may not turn past it
-    assert "below the load direction" in sensing.elastica_domain_error(math.radians(46), -1.0)
+    assert "below the load direction" in model.elastica_domain_error(math.radians(46), -1.0)
     with pytest.raises(ValueError, match="below the load direction"):
-        sensing.elastica_points(WIRE_LENGTH, WIRE_EI, math.radians(46), -1.0, [0.0])
+        model.elastica_points(WIRE_LENGTH, WIRE_EI, math.radians(46), -1.0, [0.0])
 
 
 # ----------------------------------------------------------------------------------------------
