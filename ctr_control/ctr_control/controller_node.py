@@ -33,8 +33,10 @@ Publishes
     the latest refusal or the rules that acted (";"-joined); tip reference / estimate in W0 (frame_id
     "ctr_world"); loop_rate [Hz] and loop_period_p99 [s] over the last second.
   diagnostics (1 Hz): drop counters per input and cause, loop rate, p99, late ticks, gaps, samples the publisher
-    thread could not send, mode, and ``latency.{observation,force}_to_tick_p{50,95}_s``: from the image stamp to
-    the first tick that used the observation / force estimate (the last 256 of each).
+    thread could not send, mode, ``feed_load_n`` / ``feed_bound_n`` (the guide wire's axial load from measured_js
+    and its bound in the force hold, with controller.yaml feed_force; nan / 0 without an estimate), and
+    ``latency.{observation,force}_to_tick_p{50,95}_s``: from the image stamp to the first tick that used the
+    observation / force estimate (the last 256 of each).
 Services
   controller/set_mode (ctr_msgs/srv/SetMode): answered by the tick (ModeMachine) within a few periods.
   controller/auto_orient (std_srvs/Trigger): TOGGLES auto-orient (seed eq. 25 target for theta_L2, driven in
@@ -204,6 +206,10 @@ class ControllerNode(Node):
         s = self.snapshot()
         mode = Mode(s["mode"]).name if s is not None else "starting"
         values.update({"mode": mode, "ticks": self.ticks})
+        if self.params.feed_force is not None and s is not None:
+            # the guide wire's axial load (nan: no estimate, e.g. measured_js without efforts or samples too sparse)
+            values["feed_load_n"] = f"{s['feed_load']:.6g}"
+            values["feed_bound_n"] = f"{s['feed_bound']:.6g}"
         # the latency chain's last link: image stamp to the first tick that used its observation / force estimate
         for key, lat in (("observation", self.rt.observation_latencies()), ("force", self.rt.force_latencies())):
             if lat:

@@ -430,6 +430,8 @@ def test_the_guide_wires_axial_load_from_measured_js_holds_the_jog(ros, tmp_path
         assert st.mode == ControllerState.MODE_IDLE and "tip force hold" in st.fault
         snap = node.snapshot()
         assert snap["feed_load"] == pytest.approx(-1.2 * limit, rel=1e-9)
+        values = node._status()[2]
+        assert float(values["feed_load_n"]) == pytest.approx(-1.2 * limit, rel=1e-5)
         n = len(servo)
         ros.wait_until(lambda: len(servo) > n + 20, 2.0, "servo_jv while held")
         assert all(not any(m.velocity) for m in servo[n + 5:])
