@@ -64,7 +64,8 @@ controller:
     damping: 5.0                 # [N s/m] viscous friction
     std: 0.5e-3                  # [N] the estimate's standard deviation (effort / velocity noise, model error)
     max_gap: 1.5e-3              # [s] two measured_js samples further apart give no estimate
-    latency: 0.01                # [s] how late the effort shows a load (simulation: the world's 100 Hz update)
+    latency: 0.03                # [s] how late the effort shows a load (simulation: the world's 100 Hz update and
+                                 # its delivery to the driver, 10-30 ms on a loaded 2-core machine)
     rate_window: 0.02            # [s] the load's rate over this window sizes the stopping margin
   backlash:                      # stage dead-band model and take-up (ctr_control.backlash); widths 0 disable
     widths: [0.2e-3, 0.2e-3, 0.2e-3]   # [m] total dead band per stage axis x, y, z (seed Sec. 6.1: up to 0.2 mm; calibrate)

@@ -195,13 +195,15 @@ class FeedForceModel:
     guide_wire axis in simulation, ctr_sim/config/driver.yaml); std [N] >= 0: the estimate's standard deviation
     (effort and velocity noise, model error), z std of it is added to |f| for the force hold's bound; max_gap [s] >
     0; latency [s] >= 0: how late the drive force shows a load (the load's path to the actuator and the effort's
-    filtering; in simulation the world's 100 Hz update); rate_window [s] > 0."""
+    filtering; in simulation the world's 100 Hz update and its delivery); rate_window [s] > 0.  The observer
+    gets every measured_js sample: the controller's taker keeps the newest ones for the tick, so a tick that
+    comes late loses none of them."""
 
     mass: float = 0.1
     damping: float = 5.0
     std: float = 0.5e-3
     max_gap: float = 1.5e-3
-    latency: float = 0.01
+    latency: float = 0.03
     rate_window: float = 0.02
 
     def __post_init__(self):

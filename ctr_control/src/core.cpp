@@ -404,7 +404,7 @@ double force_upper_bound(double fx, double fy, const V4& S, double z) {
 // The rate of |f| over the last rate_window [s] gives the load the feed still adds while it stops (stop_margin).
 struct FeedForceParams {
   double mass = 0.1, damping = 5.0, std = 0.5e-3, max_gap = 1.5e-3;  // [kg, N s/m, N, s]
-  double latency = 0.01, rate_window = 0.02;                           // [s, s]
+  double latency = 0.03, rate_window = 0.02;                           // [s, s]
 };
 
 class FeedForceObserver {
@@ -527,6 +527,8 @@ class Supervisor {
     last_force_bound = 0.0;
     last_feed_bound = 0.0;
     last_feed_load = 0.0;
+    latched_rest_ = kInf;
+    last_feed_static_ = 0.0;
   }
 
   SupervisorResult check(const SupervisorInput& in) {
@@ -583,18 +585,27 @@ class Supervisor {
       fresh = true;
     }
     if (in.has_feed) {
-      res.feed_bound = std::fabs(in.feed_load) + p.force_z * in.feed_std + in.feed_margin;
+      last_feed_static_ = std::fabs(in.feed_load) + p.force_z * in.feed_std;
+      res.feed_bound = last_feed_static_ + in.feed_margin;
       last_feed_bound = res.feed_bound;
       last_feed_load = in.feed_load;
       fresh = true;
     }
+    // latched at the bound (the stopping margin in it); released when the bound without the margin is below
+    // force_release times the limit, or times that bound when the hold began if it was lower: a hold the margin
+    // brought on early is not released by the feed's coming to rest, only by the load's falling (a retraction)
     if (fresh) {
       double b = std::max(last_force_bound, last_feed_bound);
+      double b_rest = std::max(last_force_bound, last_feed_static_);
       if (b >= limit) {
-        if (!force_latched) latched_limit_ = limit;
+        if (!force_latched) {
+          latched_limit_ = limit;
+          latched_rest_ = b_rest;
+        }
         force_latched = true;
-      } else if (b < p.force_release * limit) {
+      } else if (b_rest < p.force_release * std::min(limit, latched_rest_)) {
         force_latched = false;
+        latched_rest_ = kInf;
       }
     }
     // a hold by the axial load alone (the image-based bound below the release level) lets the wire be pulled
@@ -607,7 +618,7 @@ class Supervisor {
                             (feed ? " N (the guide wire's axial load, from its actuator's effort)"
                                   : " N (latest valid estimate)") +
                             ", limit " + repr(limit) + " N in " + kModeNames[std::clamp(in.mode, 0, 3)] +
-                            ", latched until below " + g3(p.force_release * limit) + " N" +
+                            ", latched until below " + g3(p.force_release * std::min(limit, latched_rest_)) + " N" +
                             (retreat_only ? "; only the wire's retraction passes" : ""));
       if (!retreat_only) zero = true;
     }
@@ -703,6 +714,8 @@ class Supervisor {
 
  private:
   double latched_limit_ = kInf;
+  double latched_rest_ = kInf;     // the bound without the stopping margin when the hold began
+  double last_feed_static_ = 0.0;  // |f| + z std of the latest axial-load estimate
 };
 
 // ---------------------------------------------------------------------------------------------- modes.py
@@ -860,12 +873,20 @@ struct KnownForceIn {
   double stamp = 0.0;
 };
 
+// One measured_js sample of the guide wire for the axial-load observer: stamp [s], velocity [m/s], drive force [N].
+struct FeedSample {
+  double t = 0.0, v = 0.0, u = 0.0;
+};
+constexpr int kFeedSamples = 8;  // the samples since the previous tick the observer gets (the taker keeps them)
+
 struct CoreInputs {
   V6 joints{};
   bool joints_ok = false;  // six finite values (the caller's parse)
   double joints_stamp = -kInf;
-  bool feed_ok = false;  // the guide wire's velocity [m/s] and drive force [N] of the same sample, finite
-  double feed_velocity = 0.0, feed_effort = 0.0;
+  // the guide wire's velocity and drive force of the newest samples, oldest first (the newest is joints_stamp's;
+  // finite ones only): each is fed once to the axial-load observer (a tick that misses samples loses none)
+  std::array<FeedSample, kFeedSamples> feed{};
+  int n_feed = 0;
   ObservationIn observation;
   ForceIn force;
   CommandIn command;
@@ -940,9 +961,12 @@ class Core {
     if (q_ok) {
       carriage = backlash.update({q[0], q[1], q[2]});
       encoders_.append(js_stamp, {q[0], q[1], q[2], 0.0});
-      if (p.has_feed && in.feed_ok) feed.update(js_stamp, in.feed_velocity, in.feed_effort);
+      if (p.has_feed)
+        for (int k = 0; k < std::min(in.n_feed, kFeedSamples); ++k)
+          feed.update(in.feed[k].t, in.feed[k].v, in.feed[k].u);
     }
     const bool feed_now = p.has_feed && q_ok && feed.valid && feed.stamp == js_stamp;
+    const double feed_v = in.n_feed > 0 ? in.feed[std::min(in.n_feed, kFeedSamples) - 1].v : 0.0;
     if (!in.model_error.empty()) {
       reasons.push_back("model: " + in.model_error);
       bad_input = true;
@@ -1149,7 +1173,7 @@ class Core {
     si.has_feed = feed_now;
     si.feed_load = feed.load;
     si.feed_std = p.feed.std;
-    si.feed_margin = feed_now ? feed.stop_margin(in.feed_velocity, supervisor.limits.a_max[GUIDE_WIRE]) : 0.0;
+    si.feed_margin = feed_now ? feed.stop_margin(feed_v, supervisor.limits.a_max[GUIDE_WIRE]) : 0.0;
     SupervisorResult res = supervisor.check(si);
     if (!res.fault.empty()) m.fault(res.fault);
     reasons.insert(reasons.end(), res.reasons.begin(), res.reasons.end());
@@ -1299,6 +1323,8 @@ struct JointsIn {
   double stamp = 0.0;
   bool has_feed = false;  // the guide wire's velocity [m/s] and effort [N] were in the message, finite
   double feed_v = 0.0, feed_u = 0.0;
+  std::array<FeedSample, kFeedSamples> feed{};  // this and the previous samples with has_feed, oldest first
+  int n_feed = 0;
 };
 
 struct ModeRequest {
@@ -1456,6 +1482,15 @@ class ControllerRt {
       j.stamp = t;
       last_js_ = t;
       has_js_ = true;
+      if (j.has_feed) {  // the newest kFeedSamples, so that the tick's observer sees every one
+        if (n_feed_ == kFeedSamples) std::rotate(feed_.begin(), feed_.begin() + 1, feed_.end());
+        else n_feed_ += 1;
+        feed_[n_feed_ - 1] = FeedSample{t, j.feed_v, j.feed_u};
+      } else {
+        n_feed_ = 0;
+      }
+      j.feed = feed_;
+      j.n_feed = n_feed_;
       js_.write(j);
       drops_.ok("measured_js");  // each one: the diagnostics' accepted count is exact at any moment
     });
@@ -1652,9 +1687,8 @@ class ControllerRt {
     in.joints = joints_.q;
     in.joints_ok = has_joints_;
     in.joints_stamp = has_joints_ ? joints_.stamp : -kInf;
-    in.feed_ok = has_joints_ && joints_.has_feed;
-    in.feed_velocity = joints_.feed_v;
-    in.feed_effort = joints_.feed_u;
+    in.feed = joints_.feed;
+    in.n_feed = has_joints_ ? joints_.n_feed : 0;
     in.observation = obs_in_;
     in.force = force_in_;
     in.command = cmd_in_;
@@ -1727,6 +1761,8 @@ class ControllerRt {
   std_msgs__msg__Bool estop_msg_{};
   double last_js_ = 0.0, last_cf_ = 0.0;
   bool has_js_ = false, has_cf_ = false;
+  std::array<FeedSample, kFeedSamples> feed_{};  // the taker's newest guide-wire samples (JointsIn::feed)
+  int n_feed_ = 0;
   // hand-over slots
   ctr_rt::Slot<JointsIn> js_;
   ctr_rt::Slot<CommandIn> cmd_;
@@ -1867,14 +1903,14 @@ CoreInputs inputs_from(py::handle in, py::handle model_error) {
       py::sequence sv = py::reinterpret_borrow<py::sequence>(py::module_::import("builtins").attr("list")(jv));
       py::sequence se = py::reinterpret_borrow<py::sequence>(py::module_::import("builtins").attr("list")(je));
       if (sv.size() == N && se.size() == N) {
-        c.feed_velocity = sv[GUIDE_WIRE].cast<double>();
-        c.feed_effort = se[GUIDE_WIRE].cast<double>();
-        c.feed_ok = std::isfinite(c.feed_velocity) && std::isfinite(c.feed_effort);
+        FeedSample f{c.joints_stamp, sv[GUIDE_WIRE].cast<double>(), se[GUIDE_WIRE].cast<double>()};
+        c.n_feed = std::isfinite(f.v) && std::isfinite(f.u) ? 1 : 0;
+        c.feed[0] = f;
       }
     } catch (py::error_already_set&) {
-      c.feed_ok = false;
+      c.n_feed = 0;
     } catch (py::cast_error&) {
-      c.feed_ok = false;
+      c.n_feed = 0;
     }
   }
   py::object o = in.attr("observation");

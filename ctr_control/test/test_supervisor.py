@@ -263,8 +263,9 @@ def test_feed_force_observer_inverts_the_actuator_plant():
 def test_feed_force_in_the_tip_force_hold_lets_the_wire_be_pulled_back_only():
     """The axial load's bound |f| + z std + margin joins the tip-force hold (the larger bound holds) at its
     threshold and not below; while it alone holds, a retraction of the guide wire and the stent pusher passes and
-    every other motion, the feed included, is zero; it releases below release * limit; with an image-based bound
-    above the release level too, nothing moves."""
+    every other motion, the feed included, is zero; with an image-based bound above the release level too,
+    nothing moves; it releases when |f| + z std falls below release times the smaller of the limit and its value
+    when the hold began."""
     lim, sd = 0.015, 0.5e-3
     s = sup(force_limit=lim, force_release=0.8)
     qd = np.array([1e-6, 0, 0, 0, -2e-6, -2e-6])     # a retraction of the wire and the pusher, the stage moving
@@ -281,7 +282,12 @@ def test_feed_force_in_the_tip_force_hold_lets_the_wire_be_pulled_back_only():
     r = run(s, qdot=qd, feed_load=-(edge + EPS), feed_std=sd, force=np.array([0.8 * lim, 0, 0]), force_cov=S,
             force_valid=True)
     assert r.stopped and not np.any(r.qdot)
-    # released once both bounds are below 0.8 * limit
+    # the hold came with the stopping margin at |f| + z std = lim - 1 mN: the feed's coming to rest (the margin
+    # gone, below 0.8 * limit) does not release it; the load falling below 0.8 times that does
+    rest = lim - 1e-3
     r = run(s, qdot=fwd, feed_load=-(0.8 * lim - 1.645 * sd - EPS), feed_std=sd, force=np.zeros(3), force_cov=S,
+            force_valid=True)
+    assert r.stopped and f"latched until below {0.8 * rest:.3g} N" in r.reasons[0], r.reasons
+    r = run(s, qdot=fwd, feed_load=-(0.8 * rest - 1.645 * sd - EPS), feed_std=sd, force=np.zeros(3), force_cov=S,
             force_valid=True)
     assert not r.stopped and np.array_equal(r.qdot, fwd)
