@@ -67,8 +67,18 @@ def _vessel_direction(scene_path: Path):
         return None
 
 
+def _finite_float(text) -> float | None:
+    """A diagnostics value as a finite float, None when it is absent, not a number or not finite."""
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        return None
+    return v if np.isfinite(v) else None
+
+
 class Monitor:
-    """Subscribes to what the terminal shows: controller mode, ground truth, the joystick's progress."""
+    """Subscribes to what the terminal shows: controller mode, ground truth (the true load as "force"), the
+    controller's estimate of the guide wire's axial load ("axial", from its diagnostics), the joystick's progress."""
 
     def __init__(self, node):
         from ctr_msgs.msg import ControllerState, SimGroundTruth
@@ -113,6 +123,9 @@ class Monitor:
             s += (f" tip angle {np.degrees(g.tip_angle):5.1f} deg  force {f * 1e3:5.2f} mN  "
                   f"{'punctured' if g.punctured else 'outside  '}  stent {g.stent_position * 1e3:4.2f} mm")
         s += f"  loop {self.rate:6.1f} Hz p99 {self.p99 * 1e3:.3f} ms"
+        axial = _finite_float(self.live("controller", "feed_load_n"))
+        if axial is not None:   # the guide wire's axial load as the controller estimates it (1 Hz diagnostics)
+            s += f"  axial {abs(axial) * 1e3:5.2f} mN"
         if self.mode == Mode.FAULT and self.fault:
             s += f"  FAULT: {self.fault}"
         elif "tip force hold" in self.fault:   # what the operator is told when the force estimate stops the robot
