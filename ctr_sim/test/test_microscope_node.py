@@ -182,6 +182,9 @@ def test_picture_and_ground_truth_agree_with_the_closed_form_free_wire(ros, stag
     q = joints(stage_x=stage[0], stage_y=stage[1], angle_tube=2.5e-3, guide_wire=2.0e-3)
     feed.hold(q, lambda: len(imgs) >= 2, 10.0, "2 images")
     im = imgs[-1]
+    # the node publishes each frame's ground truth just after the frame: on a loaded machine the test's executor may
+    # deliver the image first
+    ros.wait_until(lambda: any(stamp(g) == stamp(im) for g in list(gts)), 5.0, "the frame's ground truth")
     gt = next(g for g in list(gts) if stamp(g) == stamp(im))
     # ground truth vs the closed form: A on the angle tube's arc, free wire straight along the exit angle
     r, th1 = ROBOT["angle_tube_radius"], q["angle_tube"] / ROBOT["angle_tube_radius"]
