@@ -402,6 +402,9 @@ double force_upper_bound(double fx, double fy, const V4& S, double z) {
 // samples gives v1 = v_inf + (v0 - v_inf) d, d = exp(-b h / m), v_inf = (u + f) / b, hence
 // f = b (v1 - d v0) / (1 - d) - u (b = 0: f = m (v1 - v0) / h - u).  f [N] is along the feed (negative resists it).
 // The rate of |f| over the last rate_window [s] gives the load the feed still adds while it stops (stop_margin).
+// [N] the hold's bound of an axial-load estimate f [N] of standard deviation sd [N] at rest: |f| + z sd
+inline double feed_rest_bound(double f, double sd, double z) { return std::fabs(f) + z * sd; }
+
 struct FeedForceParams {
   double mass = 0.1, damping = 5.0, std = 0.5e-3, max_gap = 1.5e-3;  // [kg, N s/m, N, s]
   double latency = 0.03, rate_window = 0.02;                           // [s, s]
@@ -448,6 +451,9 @@ class FeedForceObserver {
     prev_v_ = v;
     return made;
   }
+
+  // [N] the hold's bound of this estimate at rest, |f| + z std (the supervisor adds stop_margin while it moves)
+  double rest_bound(double z) const { return feed_rest_bound(load, p.std, z); }
 
   // [N] the load the feed still adds from now until it stands: |f| grows at `rate` while the wire moves, for the
   // sensing's latency and for the stop at the axis's largest deceleration a_max [m/s^2] from the wire's speed v
@@ -514,7 +520,8 @@ struct SupervisorInput {
   double known_stamp = 0;
   bool known_contact = false;
   bool has_feed = false;  // a current estimate of the guide wire's axial load (FeedForceObserver)
-  double feed_load = 0, feed_std = 0;
+  double feed_load = 0;    // [N] its value (the sign says which motion unloads it)
+  double feed_rest = 0;    // [N] FeedForceObserver::rest_bound, |f| + z std
   double feed_margin = 0;  // [N] FeedForceObserver::stop_margin
 };
 
@@ -585,8 +592,8 @@ class Supervisor {
       fresh = true;
     }
     if (in.has_feed) {
-      last_feed_static_ = std::fabs(in.feed_load) + p.force_z * in.feed_std;
-      res.feed_bound = last_feed_static_ + in.feed_margin;
+      last_feed_static_ = in.feed_rest;
+      res.feed_bound = in.feed_rest + in.feed_margin;
       last_feed_bound = res.feed_bound;
       last_feed_load = in.feed_load;
       fresh = true;
@@ -1172,7 +1179,7 @@ class Core {
     si.known_contact = in.known_force.present && in.known_force.contact;
     si.has_feed = feed_now;
     si.feed_load = feed.load;
-    si.feed_std = p.feed.std;
+    si.feed_rest = feed.rest_bound(p.supervisor.force_z);
     si.feed_margin = feed_now ? feed.stop_margin(feed_v, supervisor.limits.a_max[GUIDE_WIRE]) : 0.0;
     SupervisorResult res = supervisor.check(si);
     if (!res.fault.empty()) m.fault(res.fault);
@@ -2030,7 +2037,7 @@ SupervisorResult check_py(Supervisor& s, double t, py::handle qdot, py::handle q
   in.known_contact = known_force_contact;
   in.has_feed = !feed_load.is_none();
   if (in.has_feed) in.feed_load = feed_load.cast<double>();
-  in.feed_std = feed_std;
+  in.feed_rest = feed_rest_bound(in.feed_load, feed_std, s.params.force_z);
   in.feed_margin = feed_margin;
   return s.check(in);
 }
@@ -2294,7 +2301,8 @@ PYBIND11_MODULE(_core, m) {
       .def_readonly("load", &FeedForceObserver::load)
       .def_readonly("stamp", &FeedForceObserver::stamp)
       .def_readonly("rate", &FeedForceObserver::rate)
-      .def("stop_margin", &FeedForceObserver::stop_margin, py::arg("velocity"), py::arg("max_acceleration"));
+      .def("stop_margin", &FeedForceObserver::stop_margin, py::arg("velocity"), py::arg("max_acceleration"))
+      .def("rest_bound", &FeedForceObserver::rest_bound, py::arg("z"));
 
   py::class_<ReliefParams>(m, "ReliefParams")
       .def(py::init([](double k, double tau, double vmax, double age, double band) {

@@ -384,7 +384,7 @@ def feed_bounds(run: RunData, feed_model, z: float, max_acceleration: float) -> 
     for i in range(len(t)):
         obs.update(float(t[i]), float(v[i]), float(u[i]))
         if obs.valid and obs.stamp == t[i]:
-            b[i] = abs(obs.load) + z * feed_model.std + obs.stop_margin(float(v[i]), float(max_acceleration))
+            b[i] = obs.rest_bound(z) + obs.stop_margin(float(v[i]), float(max_acceleration))
     idx = np.searchsorted(t, run.servo_t, side="right") - 1
     return np.where(idx >= 0, b[np.clip(idx, 0, None)], 0.0)
 
