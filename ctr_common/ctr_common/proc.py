@@ -6,6 +6,7 @@ time (1.0 = one core busy the whole time; on 2 cores the whole machine is 2.0).
 """
 from __future__ import annotations
 
+import math
 import os
 import time
 
@@ -114,3 +115,20 @@ def reference_work_s(repeats: int = 5) -> float:
         times.append(time.thread_time() - t0)
     times.sort()
     return times[len(times) // 2]
+
+
+# The reference work's CPU time [s] on the core the suite's CPU and latency budgets were set on (the project's
+# 2-core development machine on a normal day, reference_work_s about 25-29 ms).
+BUDGET_REFERENCE_WORK_S = 0.027
+
+
+def speed_factor(reference_s) -> float:
+    """How much slower [1] this run's core was than the budgets' core: the mean of the run's reference_work_s
+    values [s] (one float or an iterable) over BUDGET_REFERENCE_WORK_S; NaN when none is finite and positive.
+
+    Why: a CPU share or a compute-bound latency measured on a slow core scales with the core's speed.  Dividing by
+    this factor states a figure at the budgets' speed, the way a timing criterion is judged against a reference
+    measured in the same run rather than as an absolute."""
+    vals = [reference_s] if isinstance(reference_s, (int, float)) else list(reference_s)
+    vals = [float(v) for v in vals if isinstance(v, (int, float)) and math.isfinite(v) and v > 0]
+    return sum(vals) / len(vals) / BUDGET_REFERENCE_WORK_S if vals else float("nan")

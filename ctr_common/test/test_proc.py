@@ -1,7 +1,10 @@
 """ctr_common.proc: the CPU meter over /proc and the machine-speed yardstick, against wall clocks and known work."""
+import math
 import subprocess
 import sys
 import time
+
+import pytest
 
 from ctr_common.proc import CpuMeter, cpu_seconds, reference_work_s
 
@@ -29,3 +32,11 @@ def test_reference_work_is_cpu_time_within_wall_time():
     w = reference_work_s(repeats=5)
     wall = time.monotonic() - t0
     assert 0.0 < 3 * w <= wall
+
+
+def test_speed_factor_is_the_mean_reference_over_the_budgets_and_skips_bad_values():
+    from ctr_common.proc import BUDGET_REFERENCE_WORK_S, speed_factor
+
+    assert speed_factor([0.054, 0.108, float("nan"), -1.0, "x"]) == pytest.approx(3.0 * 0.027 / BUDGET_REFERENCE_WORK_S)
+    assert speed_factor(BUDGET_REFERENCE_WORK_S) == pytest.approx(1.0)
+    assert math.isnan(speed_factor([])) and math.isnan(speed_factor([float("inf"), 0.0]))

@@ -429,12 +429,37 @@ def _summarise(live: _Live, run_dir: Path, scene: Path, blocked: bool, no_record
     if (run_dir / "console.png").exists():
         summary["console_screenshot"] = str(run_dir / "console.png")
     summary["cpu_reference_work_s"] = {k: round(v, 5) for k, v in live.speed.items()}
+    summary.update(_at_budget_speed(summary))
     empty = report.empty_design_topics(run_dir / "bag", images=not no_record_images)
     if not summary["bag_complete"]:
         print(f"[demo] the record is INCOMPLETE: messages lost {({t: n for t, n in lost.items() if n})}",
               file=sys.stderr, flush=True)
     summary["bag_topics_without_messages"] = empty
     return run, summary, x_t
+
+
+def _at_budget_speed(summary: dict) -> dict:
+    """The run's CPU shares and perception latencies stated at the speed of the core the budgets were set on:
+    ``speed_factor`` (this run's reference work over ctr_common.proc.BUDGET_REFERENCE_WORK_S [1]),
+    ``cpu_share_at_budget_speed`` (each node's share and ``total`` [cores]) and
+    ``latency_p95_at_budget_speed_s`` (image stamp to observation and to force estimate arrival [s]), each figure
+    divided by the factor.  Empty when the run has no finite reference."""
+    from ctr_common.proc import speed_factor
+
+    f = speed_factor((summary.get("cpu_reference_work_s") or {}).values())
+    if not f == f:
+        return {}
+    out = {"speed_factor": round(f, 3)}
+    if summary.get("cpu_share"):
+        shares = {k: round(v / f, 4) for k, v in summary["cpu_share"].items() if v == v}
+        shares["total"] = round(summary.get("cpu_share_total", float("nan")) / f, 4)
+        out["cpu_share_at_budget_speed"] = shares
+    chain = summary.get("latency_chain_s") or {}
+    lat = {k: round(chain[k]["p95"] / f, 5) for k in ("image_to_observation_arrival", "image_to_force_arrival")
+           if k in chain and chain[k].get("p95") == chain[k].get("p95")}
+    if lat:
+        out["latency_p95_at_budget_speed_s"] = lat
+    return out
 
 
 def _verdict(summary: dict, failure: Optional[str], blocked: bool) -> Optional[str]:
@@ -469,8 +494,8 @@ def _verdict(summary: dict, failure: Optional[str], blocked: bool) -> Optional[s
 
 def _print_table(summary: dict, blocked: bool) -> None:
     """The summary table on the terminal: the headline figures (the over-force ones in the blocked scene)."""
-    keys = ["stent_delivered", "bag_complete", "cpu_share_total", "duration_s", "mode_orient_tip_drift_m",
-            "mode_advance_lateral_error_m", "mode_advance_stage_travel_m",
+    keys = ["stent_delivered", "bag_complete", "cpu_share_total", "speed_factor", "duration_s",
+            "mode_orient_tip_drift_m", "mode_advance_lateral_error_m", "mode_advance_stage_travel_m",
             "vision_tip_angle_rms_rad", "vision_tip_angle_rms_all_rad", "vision_tip_position_rms_m",
             "force_magnitude_error_p95_rel",
             "control_rate_hz", "control_period_p99_s", "max_tip_force_n"]

@@ -732,7 +732,8 @@ def write_report(run_dir, summary: dict, figure_paths: list[Path]) -> Path:
     run_dir = Path(run_dir)
     lines = ["# ctr-stent demo run", "", f"Run folder: `{run_dir}`", "", "| figure | value |", "|---|---|"]
     tables = ("mode_timeline", "supervisor_reasons_s", "supervisor_reasons_first_s", "cpu_share", "latency_chain_s",
-              "bag_messages_lost", *CONTACT_KEYS, *OVERFORCE_KEYS)
+              "cpu_share_at_budget_speed", "latency_p95_at_budget_speed_s", "bag_messages_lost",
+              *CONTACT_KEYS, *OVERFORCE_KEYS)
     for k, v in summary.items():
         if k in tables:
             continue
@@ -779,10 +780,19 @@ def write_report(run_dir, summary: dict, figure_paths: list[Path]) -> Path:
             lines += ["", "The machine's speed in the same run (ctr_common.proc.reference_work_s, CPU time of one "
                       "fixed piece of work; larger = a slower core): "
                       + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in ref.items()) + "."]
+        scaled = summary.get("cpu_share_at_budget_speed") or {}
+        if scaled:
+            lines += ["", f"This core was {summary.get('speed_factor', float('nan')):.2f} x slower than the one the "
+                      "budgets were set on (ctr_common.proc.BUDGET_REFERENCE_WORK_S); at that speed: "
+                      + ", ".join(f"{k} {v:.3f}" for k, v in sorted(scaled.items(), key=lambda kv: -kv[1])) + "."]
     if summary.get("latency_chain_s"):
         lines += ["", "## Latency chain from the image's stamp", "", "| link | p50 [ms] | p95 [ms] |", "|---|---|---|"]
         lines += [f"| {k} | {v['p50'] * 1e3:.1f} | {v['p95'] * 1e3:.1f} |"
                   for k, v in summary["latency_chain_s"].items()]
+        lat = summary.get("latency_p95_at_budget_speed_s") or {}
+        if lat:
+            lines += ["", "p95 at the budgets' core speed (divided by the speed factor): "
+                      + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in lat.items()) + "."]
     if "mode_timeline" in summary:
         lines += ["", "## Mode timeline", "", "| mode | start [s] | end [s] |", "|---|---|---|"]
         t0 = summary["mode_timeline"][0][1] if summary["mode_timeline"] else 0

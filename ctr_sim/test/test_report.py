@@ -197,3 +197,23 @@ def test_contact_figures_count_a_no_contact_verdict_as_the_force_zero_with_its_b
     assert out["force_band_coverage"]["ADVANCE"] == pytest.approx(2 / 4)
     assert out["force_magnitude_error_p95_rel_by_mode"]["ADVANCE"] == pytest.approx(np.percentile([1.0, 0.05], 95))
     assert out["contact_force_true_max_n"]["ADVANCE"] == pytest.approx(2e-3)
+
+
+def test_figures_at_the_budgets_speed_divide_by_the_runs_speed_factor_and_the_report_shows_them(tmp_path):
+    from ctr_common.proc import BUDGET_REFERENCE_WORK_S
+    from ctr_sim.demo import _at_budget_speed
+    from ctr_sim.report import write_report
+
+    ref = 4.0 * BUDGET_REFERENCE_WORK_S          # a core four times slower than the budgets' one
+    summary = {"cpu_share": {"ctr_controller": 0.2, "ctr_driver": 0.16, "gone": float("nan")}, "cpu_share_total": 1.6,
+               "latency_chain_s": {"image_to_observation_arrival": {"p50": 0.01, "p95": 0.04},
+                                   "image_to_force_arrival": {"p50": 0.02, "p95": 0.08}},
+               "cpu_reference_work_s": {"start": ref * 0.9, "end": ref * 1.1}}
+    out = _at_budget_speed(summary)
+    assert out["speed_factor"] == pytest.approx(4.0)
+    assert out["cpu_share_at_budget_speed"] == pytest.approx({"ctr_controller": 0.05, "ctr_driver": 0.04, "total": 0.4})
+    assert out["latency_p95_at_budget_speed_s"] == pytest.approx({"image_to_observation_arrival": 0.01,
+                                                                  "image_to_force_arrival": 0.02})
+    assert _at_budget_speed({"cpu_reference_work_s": {"start": float("nan")}}) == {}
+    text = write_report(tmp_path, {**summary, **out}, []).read_text()
+    assert "4.00 x slower" in text and "ctr_controller 0.050" in text and "image_to_force_arrival 20.0 ms" in text
