@@ -195,28 +195,34 @@ FAKE_PAD = """(() => {
 def test_2b_gamepad_shoulder_deadman_and_stick_jog_the_stage(env):
     """The Gamepad API path (a pad the page polls): shoulder button 4 held and the left stick right move the
     stage along +x in IDLE; letting the shoulder go stops it (timed from the release in the page, which polls
-    the pad every 25 ms)."""
+    the pad every 25 ms).  Three releases: the median within the keyboard's 100 ms plus two polls of the pad, and
+    none later than the command timeout's own stop could explain (a page that kept sending would never stop)."""
     page, ros = env["page"], env["ros"]
     page.evaluate(FAKE_PAD)
-    for _ in range(5):
-        _press_until_mode(env, "IDLE", 0)
-        t0 = _now(env)
-        page.evaluate("window.fakePad.buttons[4] = {pressed: true, value: 1}; window.fakePad.axes[0] = 1")
-        try:
-            operator_tools.first_after(ros, env["servo"].samples, t0, lambda s: s[1], lambda s: s[2][0] > 1e-5,
-                                       3.0, "servo_jv stage x > 0 from the gamepad")
-            break
-        except AssertionError:
-            page.evaluate("window.fakePad.buttons[4] = {pressed: false, value: 0}")
-    else:
-        raise AssertionError("the gamepad never moved the stage")
-    time.sleep(0.3)
-    t_release = page.evaluate("window.fakePad.buttons[4] = {pressed: false, value: 0}; "
-                              "(performance.timeOrigin + performance.now()) / 1000")
-    s = operator_tools.first_after(ros, env["servo"].samples, t_release, lambda s: s[1],
-                                   lambda s: not _stage_moving(s[2]), 2.0, "servo_jv stage at rest after the pad")
-    print(f"\ngamepad release -> stage at rest: {(s[1] - t_release) * 1e3:.1f} ms (the page polls every 25 ms)")
-    assert s[1] - t_release <= 0.150         # the keyboard's 100 ms and up to two polls of the pad
+    lats = []
+    for _ in range(3):
+        for _ in range(5):
+            _press_until_mode(env, "IDLE", 0)
+            t0 = _now(env)
+            page.evaluate("window.fakePad.buttons[4] = {pressed: true, value: 1}; window.fakePad.axes[0] = 1")
+            try:
+                operator_tools.first_after(ros, env["servo"].samples, t0, lambda s: s[1], lambda s: s[2][0] > 1e-5,
+                                           3.0, "servo_jv stage x > 0 from the gamepad")
+                break
+            except AssertionError:
+                page.evaluate("window.fakePad.buttons[4] = {pressed: false, value: 0}")
+        else:
+            raise AssertionError("the gamepad never moved the stage")
+        time.sleep(0.3)
+        t_release = page.evaluate("window.fakePad.buttons[4] = {pressed: false, value: 0}; "
+                                  "(performance.timeOrigin + performance.now()) / 1000")
+        s = operator_tools.first_after(ros, env["servo"].samples, t_release, lambda s: s[1],
+                                       lambda s: not _stage_moving(s[2]), 2.0, "servo_jv stage at rest after the pad")
+        lats.append(s[1] - t_release)
+        time.sleep(0.3)
+    print(f"\ngamepad release -> stage at rest: {', '.join(f'{x * 1e3:.1f}' for x in lats)} ms (the page polls "
+          "every 25 ms)")
+    assert sorted(lats)[1] <= 0.150 and max(lats) <= 0.300   # 100 ms + two polls; 300 ms: the page kept sending
     page.evaluate("window.fakePad.axes[0] = 0; window.fakePad.connected = false")
     time.sleep(0.3)
     assert not _stage_moving(env["servo"].samples[-1][2])

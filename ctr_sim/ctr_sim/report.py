@@ -727,6 +727,36 @@ OVERFORCE_KEYS = ("overforce_crossings", "overforce_crossing_t_s", "overforce_cr
                   "overforce_stop_cycles", "overforce_true_max_n", "overforce_reason")
 
 
+def _timing_sections(summary: dict) -> list[str]:
+    """report.md's CPU and latency sections: each node's share of a core, the machine's speed in the same run and
+    the shares at the budgets' core speed; the latency chain with its p95 at that speed."""
+    lines = []
+    if summary.get("cpu_share"):
+        lines += ["", "## CPU over the procedure (/proc; 1.0 = one core)", "", "| process | share of a core |",
+                  "|---|---|"]
+        lines += [f"| {k} | {v:.3f} |" for k, v in sorted(summary["cpu_share"].items(), key=lambda kv: -(kv[1] or 0))]
+        lines.append(f"| **total** | {summary.get('cpu_share_total', float('nan')):.3f} |")
+        ref = summary.get("cpu_reference_work_s") or {}
+        if ref:
+            lines += ["", "The machine's speed in the same run (ctr_common.proc.reference_work_s, CPU time of one "
+                      "fixed piece of work; larger = a slower core): "
+                      + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in ref.items()) + "."]
+        scaled = summary.get("cpu_share_at_budget_speed") or {}
+        if scaled:
+            lines += ["", f"This core was {summary.get('speed_factor', float('nan')):.2f} x slower than the one the "
+                      "budgets were set on (ctr_common.proc.BUDGET_REFERENCE_WORK_S); at that speed: "
+                      + ", ".join(f"{k} {v:.3f}" for k, v in sorted(scaled.items(), key=lambda kv: -kv[1])) + "."]
+    if summary.get("latency_chain_s"):
+        lines += ["", "## Latency chain from the image's stamp", "", "| link | p50 [ms] | p95 [ms] |", "|---|---|---|"]
+        lines += [f"| {k} | {v['p50'] * 1e3:.1f} | {v['p95'] * 1e3:.1f} |"
+                  for k, v in summary["latency_chain_s"].items()]
+        lat = summary.get("latency_p95_at_budget_speed_s") or {}
+        if lat:
+            lines += ["", "p95 at the budgets' core speed (divided by the speed factor): "
+                      + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in lat.items()) + "."]
+    return lines
+
+
 def write_report(run_dir, summary: dict, figure_paths: list[Path]) -> Path:
     """report.md with the summary table and the figures."""
     run_dir = Path(run_dir)
@@ -770,29 +800,7 @@ def write_report(run_dir, summary: dict, figure_paths: list[Path]) -> Path:
         for k in CONTACT_KEYS:
             vals = summary.get(k) or {}
             lines.append(f"| {k} | " + " | ".join(f"{vals[m]:.4g}" if m in vals else "-" for m in modes) + " |")
-    if summary.get("cpu_share"):
-        lines += ["", "## CPU over the procedure (/proc; 1.0 = one core)", "", "| process | share of a core |",
-                  "|---|---|"]
-        lines += [f"| {k} | {v:.3f} |" for k, v in sorted(summary["cpu_share"].items(), key=lambda kv: -(kv[1] or 0))]
-        lines.append(f"| **total** | {summary.get('cpu_share_total', float('nan')):.3f} |")
-        ref = summary.get("cpu_reference_work_s") or {}
-        if ref:
-            lines += ["", "The machine's speed in the same run (ctr_common.proc.reference_work_s, CPU time of one "
-                      "fixed piece of work; larger = a slower core): "
-                      + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in ref.items()) + "."]
-        scaled = summary.get("cpu_share_at_budget_speed") or {}
-        if scaled:
-            lines += ["", f"This core was {summary.get('speed_factor', float('nan')):.2f} x slower than the one the "
-                      "budgets were set on (ctr_common.proc.BUDGET_REFERENCE_WORK_S); at that speed: "
-                      + ", ".join(f"{k} {v:.3f}" for k, v in sorted(scaled.items(), key=lambda kv: -kv[1])) + "."]
-    if summary.get("latency_chain_s"):
-        lines += ["", "## Latency chain from the image's stamp", "", "| link | p50 [ms] | p95 [ms] |", "|---|---|---|"]
-        lines += [f"| {k} | {v['p50'] * 1e3:.1f} | {v['p95'] * 1e3:.1f} |"
-                  for k, v in summary["latency_chain_s"].items()]
-        lat = summary.get("latency_p95_at_budget_speed_s") or {}
-        if lat:
-            lines += ["", "p95 at the budgets' core speed (divided by the speed factor): "
-                      + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in lat.items()) + "."]
+    lines += _timing_sections(summary)
     if "mode_timeline" in summary:
         lines += ["", "## Mode timeline", "", "| mode | start [s] | end [s] |", "|---|---|---|"]
         t0 = summary["mode_timeline"][0][1] if summary["mode_timeline"] else 0
