@@ -14,16 +14,21 @@ The two paths share the pipeline code but not the way its configuration is found
 differently from the harness (a default, a file, a unit) gives different floats here.  The pipelines keep state from
 frame to frame (warm starts, the tracked hole), so both see every input in the same order.
 
-The controller core: its tick is paced by the node's real-time thread, so it is not replayed here tick for tick
-(tests/test_replay.py compares its output in windows); instead the CoreParams the node runs and the harness's are
-compared field by field.  Fed through the compiled core twice, equal parameters would only compare that code with
-itself.
+The controller core: the node runs with ``manual`` (no tick thread, no slow-side timer), so the test steps it: at
+each recorded measured_js it sets the node's clock half a period past the sample, delivers what the recorder had
+received by then (operator/command, force/estimate through the compiled taker; guidewire/observation and
+kinematics/jacobian through the node's Python callbacks), the mode requests of the fixture's script, the sample
+itself, then the slow side (``slow_tick``) where the harness's ControllerCore ran it, then one ``rt.tick_once()``;
+the harness's ControllerCore (as closed_loop builds it) steps on the same inputs converted as closed_loop hands
+them over (ControllerInputs).  The joint velocities of every tick must agree.  The CoreParams are also compared
+field by field.
 """
 from __future__ import annotations
 
 import dataclasses
 import re
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +38,8 @@ for _name in ("ctr_sim", "ctr_vision", "ctr_control", "ctr_force", "ctr_kinemati
     if getattr(sys.modules.get(_name), "__file__", None) is None:  # importlib-mode placeholders
         sys.modules.pop(_name, None)
 
-from ctr_msgs.msg import ControllerState, GuideWireObservation, TipForce  # noqa: E402
+from ctr_msgs.msg import ControllerState, CtrJacobian, GuideWireObservation, TipForce  # noqa: E402
+from ctr_msgs.msg import OperatorCommand as OperatorCommandMsg  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -41,7 +47,8 @@ from sensor_msgs.msg import Image, JointState  # noqa: E402
 
 from ctr_common import bag  # noqa: E402
 from ctr_common.inputs import JointHistory  # noqa: E402
-from ctr_common.node_util import IMAGE_QOS, LATCHED_QOS  # noqa: E402
+from ctr_common.contract import JOINT_NAMES  # noqa: E402
+from ctr_common.node_util import DEFAULT_QOS, IMAGE_QOS, LATCHED_QOS, SERVO_QOS  # noqa: E402
 from ctr_common.validate import stamp_seconds  # noqa: E402
 from ctr_sim.bringup import default_params_file  # noqa: E402
 from ctr_sim.closed_loop import procedure_loop, seen_wire, vision_output  # noqa: E402
@@ -94,7 +101,7 @@ class Feed:
         self._js = ros.publisher(JointState, node.get_parameter("joints_topic").value, QoSProfile(
             history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE))
         self._state = ros.publisher(ControllerState, "controller/state", LATCHED_QOS)
-        for pub in (self._clock, self._js, self._state):
+        for pub in (self._clock, self._js) + ((self._state,) if hasattr(node, "mode_watch") else ()):
             ros.wait_for_subscribers(pub)
 
     def set_clock(self, t_ns: int) -> None:
@@ -125,7 +132,8 @@ class Feed:
             self._state.publish(state)
             self.ros.wait_until(lambda: counter.accepted > n, 5.0, "controller/state at the node")
             self.mode = int(state.mode)
-        assert self.node.mode_watch.mode() == self.mode
+        if hasattr(self.node, "mode_watch"):    # (the Jacobian node does not read the mode)
+            assert self.node.mode_watch.mode() == self.mode
 
 
 def inputs_with_states(session: str, topic: str):
@@ -247,6 +255,43 @@ def test_vision_node_and_harness_pipeline_give_the_same_observations(ros, sessio
     assert node.worker.skipped == 0 and len(got) == len(images) and sum(m.valid for m in got) >= len(images) - 2
 
 
+@pytest.mark.parametrize("session", SESSIONS)
+def test_jacobian_node_and_harness_step_give_the_same_jacobians(ros, session):
+    """Each recorded observation with the recorded joints at its stamp: the Jacobian node's kinematics/jacobian and
+    the harness's JacobianStep (closed_loop's, on the observation as closed_loop.seen_wire reads it) agree."""
+    from ctr_kinematics.jacobian_node import JacobianNode
+
+    node = suite_node(ros, JacobianNode, "ctr_kinematics")
+    feed = Feed(ros, node, session, JOINT_NAMES)
+    step = procedure_loop().jacobian_step
+    assert (step.assumption, step.max_force_age) == (node.assumption, node.max_force_age)
+    got = ros.collect(CtrJacobian, "kinematics/jacobian")
+    pub = ros.publisher(GuideWireObservation, "guidewire/observation")
+    ros.wait_for_subscribers(pub)
+    worst, n_valid = [], 0
+    for obs, _ in inputs_with_states(session, "/guidewire/observation"):
+        stamp = stamp_ns(obs.header)
+        feed.up_to(stamp, None)
+        counter = node.diag.counter("guidewire/observation")
+        n = counter.accepted + counter.dropped
+        pub.publish(obs)
+        ros.wait_until(lambda: counter.accepted + counter.dropped > n, 10.0, "the observation at the node")
+        if not obs.valid:
+            continue
+        n_valid += 1
+        ros.wait_until(lambda: len(got) == n_valid, 10.0, f"kinematics/jacobian {n_valid}")
+        mine = got[-1]
+        assert stamp_ns(mine.header) == stamp and list(mine.joint_names) == list(JOINT_NAMES)
+        q = feed.history.at(stamp_s(obs.header), node.max_js_gap)
+        ob = dict(exit=np.array([obs.exit.x, obs.exit.y]), tip=np.array([obs.tip.x, obs.tip.y]),
+                  exit_angle=obs.exit_angle, tip_angle=obs.tip_angle,
+                  centerline=np.column_stack([obs.centerline_x, obs.centerline_y]), hole=None, inserted_length=None)
+        J, _ = step.jacobian(seen_wire(ob, stamp_s(obs.header)), q)
+        close(np.reshape(mine.data, (3, 6)), J, f"{session} observation at {stamp}", worst)
+    print(f"\n{session}: {n_valid} Jacobians; worst relative difference node vs harness {max(worst):.3g}")
+    assert n_valid >= 10
+
+
 def test_controller_node_and_harness_build_the_core_from_the_same_parameters(ros):
     """The CoreParams of the controller node as the suite starts it (controller.yaml under its ROS parameters from
     suite.yaml, parsed by rcl) and of the harness's core (closed_loop's controller.yaml, the node's parameters it
@@ -276,3 +321,126 @@ def _same(x, y) -> bool:
         return x == y
     xa, ya = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     return xa.shape == ya.shape and bool(np.all((xa == ya) | (np.isnan(xa) & np.isnan(ya))))
+
+
+TICK_AFTER_SAMPLE_NS = 500_000   # the tick runs this long after the measured_js sample's stamp [ns]
+
+
+def _wait(predicate, what: str, timeout: float = 5.0) -> None:
+    """A tight poll (the controller replay waits thousands of times; RosTestContext.wait_until sleeps 5 ms)."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.0002)
+
+
+def _script_modes(session: str) -> list[tuple[float, int, object]]:
+    """(time [s], mode, vessel direction or None) of the fixture's mode requests, in order."""
+    import json
+
+    steps = json.loads((FIXTURES / f"{session}.json").read_text())["steps"]
+    return [(float(st["t"]), int(st["mode"]), st.get("vessel_direction")) for st in steps if "mode" in st]
+
+
+def _harness_input(topic: str, m):
+    """A recorded input as closed_loop hands it to ControllerCore (the types of ctr_control.core)."""
+    from ctr_control.core import ForceInput, JacobianInput, ObservationInput
+    from ctr_control.teleop import OperatorCommand
+
+    t = stamp_s(m.header)
+    if topic == "/operator/command":
+        return OperatorCommand(bool(m.enabled), float(m.angle_rate), float(m.feed_rate), float(m.stent_rate),
+                               np.array(m.stage_velocity, dtype=float), t)
+    if topic == "/force/estimate":
+        return ForceInput(np.array([m.force.x, m.force.y, m.force.z]), np.reshape(np.array(m.covariance), (2, 2)), t,
+                          bool(m.valid))
+    if topic == "/guidewire/observation":
+        return ObservationInput(np.array([m.tip.x, m.tip.y, m.tip.z]), float(m.tip_angle), t, bool(m.valid),
+                                np.array([m.exit.x, m.exit.y, m.exit.z]), float(m.exit_angle))
+    cols = {n: i for i, n in enumerate(m.joint_names)}
+    J = np.reshape(np.array(m.data, dtype=float), (m.rows, m.cols))[:, [cols[n] for n in JOINT_NAMES]]
+    return JacobianInput(J, np.zeros(6), np.zeros(3), 0.0, np.zeros(6), t)
+
+
+@pytest.mark.parametrize("session", SESSIONS)
+def test_controller_node_and_harness_core_give_the_same_ticks(ros, session):
+    """Every recorded measured_js sample is one tick of the node's compiled tick (manual) and of the harness's
+    ControllerCore, on the same inputs delivered at their recorded arrival (module docstring): the joint velocities
+    agree to REL in every tick, and so do the modes."""
+    from ctr_control.controller_node import ControllerNode
+    from ctr_control.core import ControllerInputs
+
+    node = suite_node(ros, lambda **kw: ControllerNode(manual=True, **kw), "ctr_controller", "realtime_priority:=0",
+                      "realtime_executor:=false", "realtime_cpu:=-1", "record_tap:=false")
+    core = procedure_loop().core
+    pubs = {t: ros.publisher(typ, t.lstrip("/"), qos) for t, typ, qos in (
+        ("/measured_js", JointState, SERVO_QOS), ("/operator/command", OperatorCommandMsg, DEFAULT_QOS),
+        ("/force/estimate", TipForce, DEFAULT_QOS), ("/guidewire/observation", GuideWireObservation, DEFAULT_QOS),
+        ("/kinematics/jacobian", CtrJacobian, DEFAULT_QOS))}
+    for pub in pubs.values():
+        ros.wait_for_subscribers(pub)
+    types = {"/measured_js": JointState, "/operator/command": OperatorCommandMsg, "/force/estimate": TipForce,
+             "/guidewire/observation": GuideWireObservation, "/kinematics/jacobian": CtrJacobian}
+    msgs = [(topic, t_ns, deserialize_message(raw, types[topic]))
+            for topic, _, t_ns, raw in bag.read_messages(FIXTURES / session, set(types))]
+    samples = [m for topic, _, m in msgs if topic == "/measured_js"]
+    arrivals = [(t_ns, topic, m) for topic, t_ns, m in msgs if topic != "/measured_js"]
+    modes = _script_modes(session)
+    taker = {"/measured_js": "measured_js", "/operator/command": "operator/command",
+             "/force/estimate": "force/estimate"}
+    python_side = {"/guidewire/observation": "guidewire/observation", "/kinematics/jacobian": "kinematics/jacobian"}
+
+    def handled(topic) -> int:   # inputs the node has taken in (accepted or dropped) on a topic
+        if topic in taker:
+            drops, accepted = node.rt.drop_counts()
+            name = taker[topic]
+            return accepted.get(name, 0) + sum(n for n, _ in drops.get(name, {}).values())
+        c = node.diag.counter(python_side[topic])
+        return c.accepted + c.dropped
+
+    def deliver(topic, m) -> None:
+        n = handled(topic)
+        pubs[topic].publish(m)
+        _wait(lambda: handled(topic) > n, f"{topic} at the node")
+
+    latest, delivered = {}, {}
+    worst, slow_steps, mode_requests, moving = [], 0, 0, 0
+    for k, js in enumerate(samples):
+        t_ns = stamp_ns(js.header) + TICK_AFTER_SAMPLE_NS
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = divmod(t_ns, 1_000_000_000)
+        node._time_source.clock_callback(clock)
+        t = node.get_clock().now().nanoseconds * 1e-9
+        assert node.get_clock().now().nanoseconds == t_ns
+        while arrivals and arrivals[0][0] <= t_ns:
+            _, topic, m = arrivals.pop(0)
+            deliver(topic, m)
+            latest[topic] = _harness_input(topic, m)
+            delivered[topic] = delivered.get(topic, 0) + 1
+        while modes and modes[0][0] <= t:
+            _, mode, direction = modes.pop(0)
+            node.rt.set_mode(mode, direction, 0.0)     # answered by the next tick (as the service's request is)
+            core.set_mode(mode, None if direction is None else np.asarray(direction, float))
+            mode_requests += 1
+        deliver("/measured_js", js)
+        pos = dict(zip(js.name, js.position))
+        vel, eff = dict(zip(js.name, js.velocity)), dict(zip(js.name, js.effort))
+        inputs = ControllerInputs(
+            joints=np.array([pos[n] for n in JOINT_NAMES]), joints_stamp=stamp_s(js.header),
+            joint_velocity=np.array([vel[n] for n in JOINT_NAMES]) if vel else None,
+            joint_effort=np.array([eff[n] for n in JOINT_NAMES]) if eff else None,
+            observation=latest.get("/guidewire/observation"), force=latest.get("/force/estimate"),
+            command=latest.get("/operator/command"), jacobian=latest.get("/kinematics/jacobian"))
+        qdot_h, state = core.step(t, inputs)
+        if core.last_slow == t:
+            node.slow_tick()
+            slow_steps += 1
+        qdot_n = node.rt.tick_once()
+        close(qdot_n, qdot_h, f"{session} tick {k} (t {t:.4f} s)", worst)
+        assert node.snapshot()["mode"] == int(state.mode), f"{session} tick {k}: modes"
+        moving += bool(np.any(np.asarray(qdot_h) != 0.0))
+    print(f"\n{session}: {len(samples)} ticks ({moving} with motion), {mode_requests} mode requests, {slow_steps} "
+          f"slow-side steps, final mode {int(state.mode)}, inputs {delivered}; worst relative difference node vs "
+          f"harness {max(worst):.3g}")
+    assert moving > len(samples) // 4 and core.model_errors == 0 and len(delivered) == 4

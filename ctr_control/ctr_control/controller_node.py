@@ -9,8 +9,10 @@ the tick (SCHED_FIFO ``realtime_priority``, absolute 1 ms deadlines), the taker 
 measured_js, operator/command, estop, force/estimate and measured_cf, each validated and handed over through a
 try-lock slot) and the publisher (servo_jv through rcl_publish).  The executor thread (Python) keeps what runs at
 50 Hz or slower: the observations and the Jacobian topic (validated, handed over), the robot model's evaluation
-and the law matrices (core.ModelKeeper: at each valid observation and every model_period_s), the services,
-controller/state at state_rate_hz and the diagnostics.
+and the law matrices (core.ModelKeeper: at each valid observation and, at state_rate_hz, every model_period_s when
+the joints or the Jacobian changed), the services, controller/state at state_rate_hz and the diagnostics.  The
+closed-loop harness runs the same slow side on the same schedule (core.ControllerCore); a test steps this node by
+hand (``manual``) beside it.
 
 Subscribes (relative names)
   measured_js (sensor_msgs/JointState, SERVO_QOS; compiled taker): joint ENCODER positions [m], all six joints;
@@ -86,25 +88,19 @@ def _default_core_yaml() -> str:
 class ControllerNode(Node):
     """controller: the 1 kHz mode I / mode II controller (module docstring)."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, manual: bool = False, **kwargs):
+        """``manual``: for tests that step the node themselves: no tick thread and no slow-side timer; the test
+        calls ``rt.tick_once()`` and ``slow_tick()`` (the same tick and the same slow side)."""
         super().__init__("controller", **kwargs)
         # the core's configuration: controller.yaml and these (core.node_core_params, which the harness runs too)
         core_values = {name: declare(self, name, default, text) for name, (default, text) in NODE_PARAMETERS.items()}
-        state_rate = declare(self, "state_rate_hz", 50.0, "controller/state publishing rate [Hz]")
         core_yaml = declare(self, "core_config", "", "controller.yaml of the core (''= the installed one) [path]")
         robot_yaml = declare(self, "robot_config", "", "robot.yaml (''= ctr_kinematics' installed one) [path]")
-        self._assumption = declare(self, "jacobian_assumption", "frozen_shape",
-                                   "StentRobot Jacobian assumption of the local model [-] (frozen_shape)")
-        self._use_jac_topic = declare(self, "use_jacobian_topic", True,
-                                      "use kinematics/jacobian's J while fresh [bool]")
-        self._jac_max_age = declare(self, "jacobian_max_age_s", 0.3, "kinematics/jacobian freshness [s]")
         self._max_future = declare(self, "max_future_s", 0.05, "inputs stamped further ahead are dropped [s]")
         self._max_age = declare(self, "max_input_age_s", 1.0,
                                 "observation/force/jacobian older on arrival are dropped [s]")
         rt = declare_realtime(self, 20, "the 1 kHz control thread; 0 = normal scheduling (then the loop shares the "
                               "CPU with every other node)")
-        if not state_rate > 0:
-            raise ValueError("state_rate_hz must be > 0")
 
         from ctr_kinematics.stent_robot import StentRobot, default_robot_yaml
 
@@ -112,11 +108,10 @@ class ControllerNode(Node):
         self.robot = StentRobot.from_yaml(robot_path, centerline_points=2)
         params = node_core_params(core_yaml or _default_core_yaml(), core_values)
         self.params = params  # the core's configuration (CoreParams), as the node runs it
-        self.models = ModelKeeper(params.model_refresh_period, params.angle_row_length)
+        self.models = ModelKeeper.from_params(params)
         self.rt = _core.ControllerRt(params.compiled(), JointLimits.from_yaml(robot_path).compiled(),
                                      list(JOINT_NAMES), self._rt_settings(params, rt))
 
-        self._jac_msg = None      # (J ndarray 3x6, stamp [s])
         self._model = None        # the latest model handed over: SimpleNamespace(J, a, q, tip, tip_angle)
         self._refusal = ""
         self._loop_figures = None  # (monotonic time [s], rate [Hz], period p99 [s]) for controller/state
@@ -134,10 +129,11 @@ class ControllerNode(Node):
         self.create_subscription(CtrJacobian, "kinematics/jacobian", self._on_jacobian, DEFAULT_QOS)
         self.create_service(SetMode, "controller/set_mode", self._srv_set_mode)
         self.create_service(Trigger, "controller/auto_orient", self._srv_auto_orient)
-        self.create_timer(1.0 / state_rate, self._slow_tick)
+        if not manual:
+            self.create_timer(params.slow_period, self.slow_tick)
         self.rt.start(pointer(self.context.handle), pointer(self.get_clock().handle),
                       *(pointer(s.handle) for s in self._rt_inputs),
-                      pointer(self._pub_servo.handle), taps=declare_record_taps(self, ("servo_jv",)))
+                      pointer(self._pub_servo.handle), taps=declare_record_taps(self, ("servo_jv",)), manual=manual)
         self.get_logger().info(pin_other_threads(rt["realtime_cpu"]))
 
     def _rt_settings(self, params: CoreParams, rt: dict):
@@ -243,8 +239,9 @@ class ControllerNode(Node):
         except InputError as err:
             self.diag.drop("kinematics/jacobian", err)
             return
-        self.diag.counter("kinematics/jacobian").ok()
-        self._jac_msg = (J, t)
+        self.models.jacobian(J, t)
+        self._update_model(now_seconds(self))     # a new J makes the model due at once (core.ModelKeeper.due)
+        self.diag.counter("kinematics/jacobian").ok()   # after the hand-over: a test that waits on it sees it done
 
     def _on_obs(self, msg):
         now = now_seconds(self)
@@ -255,11 +252,11 @@ class ControllerNode(Node):
         except InputError as err:
             self.diag.drop("guidewire/observation", err)
             return
-        self.diag.counter("guidewire/observation").ok()
         self.rt.set_observation((msg.tip.x, msg.tip.y, msg.tip.z), float(msg.tip_angle), obs.stamp, bool(obs.valid),
                                 float(msg.exit_angle))
         if obs.valid:
             self._update_model(now, new_observation=True)
+        self.diag.counter("guidewire/observation").ok()  # after the hand-overs (as _on_jacobian)
 
     def _update_model(self, now_s: float, new_observation=False):
         """Evaluate the local model at the latest joints (core.ModelKeeper's policy) and hand it to the tick."""
@@ -267,19 +264,17 @@ class ControllerNode(Node):
         if s is None or s["joints"] is None:
             return
         q = np.asarray(s["joints"], dtype=float)
-        jm = self._jac_msg
-        use_topic = self._use_jac_topic and jm is not None and now_s - jm[1] <= self._jac_max_age
-        if not self.models.due(now_s, q, new_observation, jm[1] if use_topic else None):
-            return
         try:
-            model = self.models.evaluate(self.robot, q, self._assumption, jm[0] if use_topic else None)
+            model = self.models.update(self.robot, now_s, q, new_observation)
         except ValueError as err:
             self.diag.drop("model", "model_error", str(err))
+            return
+        if model is None:
             return
         self.rt.set_model(model)
         self._model = SimpleNamespace(J=self.models.last_jacobian, q=q, stamp=now_s)
 
-    def _slow_tick(self):
+    def slow_tick(self):
         """state_rate_hz: the model when due, then controller/state."""
         now = self.get_clock().now()
         t = now.nanoseconds * 1e-9

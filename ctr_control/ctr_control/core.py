@@ -154,6 +154,13 @@ class CoreParams:
     supervisor: SupervisorParams = field(default_factory=SupervisorParams)
     backlash: BacklashParams = field(default_factory=BacklashParams)
     feed_force: FeedForceModel | None = None  # the guide wire's axial load from its effort joins the force hold
+    # the slow side (ModelKeeper, the node's Python thread; not in the compiled tick): its period [s] (the node's
+    # state_rate_hz), kinematics/jacobian's J in place of the model's while no older than jacobian_max_age [s],
+    # and the StentRobot Jacobian assumption of the local model
+    slow_period: float = 0.02
+    jacobian_topic: bool = True
+    jacobian_max_age: float = 0.3
+    jacobian_assumption: str = "frozen_shape"
 
     @classmethod
     def from_dict(cls, d):
@@ -239,6 +246,10 @@ NODE_PARAMETERS = {
     "joint_state_timeout_s": (0.02, "measured_js older -> FAULT [s]"),
     "free_orient_gains": (True, "use controller.yaml's free_orient gains in manual ORIENT with the wire free "
                                 "(ctr_control.laws.FreeOrientGains); false: base gains everywhere [bool]"),
+    "state_rate_hz": (50.0, "the slow side's rate: controller/state and the model when due [Hz]"),
+    "jacobian_assumption": ("frozen_shape", "StentRobot Jacobian assumption of the local model [-] (frozen_shape)"),
+    "use_jacobian_topic": (True, "use kinematics/jacobian's J while fresh [bool]"),
+    "jacobian_max_age_s": (0.3, "kinematics/jacobian freshness [s]"),
 }
 
 
@@ -267,6 +278,13 @@ def node_core_params(core_yaml, values) -> CoreParams:
         params.free_orient = None
     if model_period > 0:
         params.model_refresh_period = model_period
+    state_rate, jac_age = float(v["state_rate_hz"]), float(v["jacobian_max_age_s"])
+    if not (math.isfinite(state_rate) and state_rate > 0 and jac_age > 0):
+        raise ValueError("state_rate_hz must be finite and > 0 [Hz], jacobian_max_age_s > 0 [s]")
+    params.slow_period = 1.0 / state_rate
+    params.jacobian_topic = bool(v["use_jacobian_topic"])
+    params.jacobian_max_age = jac_age
+    params.jacobian_assumption = str(v["jacobian_assumption"])
     return params
 
 
@@ -315,26 +333,66 @@ class ModelKeeper:
     """The slow side of the model: when to evaluate the robot model and what the tick gets (one policy for the
     node and the harness).
 
-    ``due(t, q, new_observation, jacobian_stamp)`` says whether a new model is needed at time t [s] for joints q
-    (6,) [m]: after each valid observation, and every ``refresh_period`` [s] when the tube joints or the Jacobian
-    topic's message changed.  ``prepare(q, J, a, tip, tip_angle)`` builds the compiled model
-    (laws.prepare_model); ``evaluate(robot, q, assumption, J_override)`` evaluates a StentRobot (forward
-    kinematics, J, a: the expensive part) and prepares it."""
+    ``jacobian(J, stamp)`` takes kinematics/jacobian's J; ``update(robot, now, q, new_observation)`` is the slow
+    side's step: the prepared model when one is due, with that J in place of the model's while it is fresh, else
+    None.  ``due(t, q, new_observation, jacobian_stamp)`` says whether a new model is needed at time t [s] for
+    joints q (6,) [m]: after each valid observation and each new Jacobian topic message, and every
+    ``refresh_period`` [s] when the tube joints changed.  (The new J at once, not at the next period: the model made
+    at an observation's arrival still has the previous frame's J, and waiting lets mode I's tip drift about half
+    as far again in tests/test_closed_loop.py's free-wire turn.)  ``prepare(q, J, a, tip, tip_angle)`` builds the
+    compiled model (laws.prepare_model); ``evaluate(robot, q, assumption, J_override)`` evaluates a StentRobot
+    (forward kinematics, J, a: the expensive part) and prepares it."""
 
-    def __init__(self, refresh_period: float, angle_row_length: float):
+    def __init__(self, refresh_period: float, angle_row_length: float, jacobian_topic: bool = True,
+                 jacobian_max_age: float = 0.3, assumption: str | None = None, check_period: float = 0.0):
         self.refresh_period = float(refresh_period)
+        self.check_period = float(check_period)
         self.angle_row_length = float(angle_row_length)
+        self.jacobian_topic = bool(jacobian_topic)
+        self.jacobian_max_age = float(jacobian_max_age)
+        self.assumption = assumption
         self._due = -math.inf
         self._key = None
+        self._topic = None          # (J 3x6, stamp [s]) of the latest kinematics/jacobian
         self.last_jacobian = None   # the 3x6 J of the latest prepared model (frame O)
 
+    @classmethod
+    def from_params(cls, p: "CoreParams") -> "ModelKeeper":
+        """The slow side as CoreParams configure it (model_refresh_period, angle_row_length, jacobian_*, checked
+        every slow_period)."""
+        return cls(p.model_refresh_period, p.angle_row_length, p.jacobian_topic, p.jacobian_max_age,
+                   p.jacobian_assumption, p.slow_period)
+
+    def jacobian(self, J, stamp: float) -> None:
+        """kinematics/jacobian's J (3x6, rows v_B in frame O, columns JOINT_NAMES) at ``stamp`` [s].  ValueError
+        for another shape or a non-finite value or stamp (the previous one is kept)."""
+        J = np.asarray(J, dtype=float)
+        if J.shape != (3, 6) or not np.all(np.isfinite(J)) or not math.isfinite(stamp):
+            raise ValueError(f"jacobian: need a finite 3x6 J and stamp, got shape {J.shape}")
+        self._topic = (J, float(stamp))
+
+    def update(self, robot, now: float, q, new_observation: bool = False):
+        """The slow side's step at time ``now`` [s], q (6,) [m] the joints the tick last saw: the prepared model
+        when ``due`` (the Jacobian topic's J in place of the model's while no older than jacobian_max_age and
+        jacobian_topic is on), else None.  ValueError from the model (the caller keeps the previous one)."""
+        jm = self._topic
+        use_topic = self.jacobian_topic and jm is not None and now - jm[1] <= self.jacobian_max_age
+        if not self.due(now, q, new_observation, jm[1] if use_topic else None):
+            return None
+        return self.evaluate(robot, q, self.assumption, jm[0] if use_topic else None)
+
     def due(self, t, q, new_observation=False, jacobian_stamp=None) -> bool:
+        """(See the class docstring.)  Asked every ``check_period`` [s] (the slow side's), a refresh due within half
+        a check period is done at this check: with the two periods equal, the timer's jitter would otherwise find
+        every other one a hair early and refresh at twice the period."""
         key = (tuple(float(x) for x in q[3:]), jacobian_stamp)
-        if new_observation or (t >= self._due and key != self._key):
+        now_due = t >= self._due - 0.5 * self.check_period
+        fresh = jacobian_stamp is not None and jacobian_stamp != (self._key or (None, None))[1]
+        if new_observation or fresh or (now_due and key != self._key):
             self._due = t + self.refresh_period
             self._key = key
             return True
-        if t >= self._due:
+        if now_due:
             self._due = t + self.refresh_period
         return False
 
@@ -354,21 +412,30 @@ class ModelKeeper:
 
 class ControllerCore:
     """ControllerCore(robot, params, limits) -- robot: an object with forward(joints_mapping) -> pose (.tip
-    [m] frame O, 2 or 3 components, .tip_angle [rad]), jacobian(pose) -> 3x6, angle_jacobian(pose) -> (6,)
-    (ctr_kinematics.stent_robot.StentRobot), or None when the inputs bring ``inputs.jacobian`` (which, when
-    present, replaces the robot model: no forward kinematics is evaluated then);
-    limits: JointLimits (robot.yaml ``joints``).  The tick is compiled (``_core.Core``, module docstring); this
-    class evaluates the model when due (ModelKeeper) and converts the inputs.  Not thread-safe: the caller
-    serialises step / set_mode / set_auto_orient (the controller node runs the compiled core on its own thread
-    and hands everything over to it instead)."""
+    [m] frame O, 2 or 3 components, .tip_angle [rad]), jacobian(pose, assumption) -> 3x6,
+    angle_jacobian(pose, assumption) -> (6,) (ctr_kinematics.stent_robot.StentRobot), or None when the inputs
+    bring ``inputs.jacobian`` (which then is the whole model: q, J, a, tip, tip_angle; no forward kinematics);
+    limits: JointLimits (robot.yaml ``joints``).  The tick is compiled (``_core.Core``, module docstring).
+
+    With a robot, this class is the controller node's slow side on the node's schedule (what makes the harness
+    predict the node): kinematics/jacobian's J (``inputs.jacobian.J`` and its stamp) goes to ModelKeeper.jacobian;
+    the model is updated (ModelKeeper.update) with the joints the previous tick saw, first at each new valid
+    observation, then every ``slow_period`` [s] from the first tick (the node's state_rate_hz timer); the model
+    goes to the tick before it runs.  ``last_slow`` is the time [s] of the latest slow-side step.  Not
+    thread-safe: the caller serialises step / set_mode / set_auto_orient (the controller node runs the compiled
+    core on its own thread and hands everything over to it instead)."""
 
     def __init__(self, robot, params: CoreParams | None, limits: JointLimits):
         self.robot = robot
         self.p = params or CoreParams()
         self.core = _core.Core(self.p.compiled(), limits.compiled())
-        self.models = ModelKeeper(self.p.model_refresh_period, self.p.angle_row_length)
+        self.models = ModelKeeper.from_params(self.p)
         self._jac_stamp = None
         self._obs_stamp = None
+        self._q_seen = None       # the joints of the previous tick (what the node's slow side reads)
+        self._next_slow = None    # [s] the next slow-side step
+        self.last_slow = None
+        self.model_errors, self.last_model_error = 0, ""
 
     # ---- the compiled core's parts (tests and diagnostics read them)
     @property
@@ -404,7 +471,7 @@ class ControllerCore:
 
     def refresh_model(self, q):
         """Evaluate the robot model at joints q (6,) [m]: forward kinematics, J, a (the expensive part)."""
-        self.core.set_model(self.models.evaluate(self.robot, q))
+        self.core.set_model(self.models.evaluate(self.robot, q, self.models.assumption))
 
     @property
     def carriage(self):
@@ -444,14 +511,55 @@ class ControllerCore:
             if new_obs:
                 self._obs_stamp = obs.stamp
             jac = inputs.jacobian
+            new_jac = jac is not None and jac.stamp != self._jac_stamp
+            if new_jac:
+                self._jac_stamp = jac.stamp
             try:
-                if jac is not None and jac.stamp != self._jac_stamp:
-                    self._jac_stamp = jac.stamp
-                    self.core.set_model(self.models.prepare(jac.q, jac.J, jac.a, jac.tip, jac.tip_angle))
-                elif jac is None and self.robot is not None and (
-                        not self.core.has_model or self.models.due(t, q, new_obs)):
-                    self.refresh_model(q)
+                if self.robot is None:
+                    if new_jac:
+                        self.core.set_model(self.models.prepare(jac.q, jac.J, jac.a, jac.tip, jac.tip_angle))
+                else:
+                    self._slow_side(t, jac if new_jac else None, new_obs)
             except ValueError as exc:
                 error = str(exc)
+            self._q_seen = q
         qdot, state = self.core.step(t, inputs, error)
         return qdot, CoreState.from_compiled(state)
+
+    def _slow_side(self, t, jac, new_obs) -> None:
+        """The node's slow side before the tick at t [s] (class docstring), in the order its inputs reach the node:
+        the model at a new observation, then at the Jacobian topic's J (the Jacobian node answers that observation),
+        then the timer's step when due.  A model that fails (ValueError) is counted in ``model_errors`` with its
+        reason in ``last_model_error`` and the previous one kept, as the node does."""
+        if self._next_slow is None:
+            self._next_slow = t + self.p.slow_period
+        slow = t >= self._next_slow - 1e-12
+        if slow:
+            self.last_slow = t
+            while self._next_slow <= t + 1e-12:
+                self._next_slow += self.p.slow_period
+        if new_obs:
+            self._update_model(t, True)
+        if jac is not None:
+            try:
+                self.models.jacobian(jac.J, jac.stamp)
+            except ValueError as exc:       # the node drops such a message at its input
+                jac = None
+                self.model_errors += 1
+                self.last_model_error = str(exc)
+        if jac is not None:
+            self._update_model(t, False)    # a new J makes the model due at once (ModelKeeper.due)
+        if slow:
+            self._update_model(t, False)
+
+    def _update_model(self, t, new_obs) -> None:
+        if self._q_seen is None:      # the node's slow side sees no joints before the first tick
+            return
+        try:
+            model = self.models.update(self.robot, t, self._q_seen, new_obs)
+        except ValueError as exc:
+            self.model_errors += 1
+            self.last_model_error = str(exc)
+            return
+        if model is not None:
+            self.core.set_model(model)

@@ -1409,7 +1409,8 @@ class ControllerRt {
 
   void start(uintptr_t context, uintptr_t clock, uintptr_t js, uintptr_t cmd, uintptr_t estop, uintptr_t force,
              uintptr_t cf, uintptr_t servo_pub,
-             const std::map<std::string, std::pair<std::string, std::string>>& taps = {}) {
+             const std::map<std::string, std::pair<std::string, std::string>>& taps = {}, bool manual = false) {
+    manual_ = manual;
     clock_.set(clock);
     ch_servo_ = pub_.add("servo_jv", servo_pub, names_, false, true, false);
     pub_.enable_taps(taps, ctr_rt::kTapSlots, ctr_rt::kTapSlotSize);
@@ -1420,8 +1421,17 @@ class ControllerRt {
     taker_.add(cf, [this](rcl_subscription_t* s) { take_cf(s); });
     pub_.start(s_.io_priority, "ctl-publish");
     taker_.start(context, s_.io_priority, "ctl-take");
-    loop_.start(s_.period, s_.priority, 50, [this](int n, double t) { tick(n, t); }, 0.005, &clock_,
-                "ctl-tick");
+    if (!manual_)
+      loop_.start(s_.period, s_.priority, 50, [this](int n, double t) { tick(n, t); }, 0.005, &clock_,
+                  "ctl-tick");
+  }
+  // Manual mode (start(..., manual=true): no tick thread; the taker and publisher run as always): one tick now,
+  // on the caller's thread, at the node clock's time; returns its joint velocities.  For tests that step the
+  // node's compiled tick against a recorded input stream (the same tick the loop runs, same hand-overs).
+  V6 tick_once() {
+    if (!manual_) throw std::logic_error("tick_once: the loop runs on its own thread (start without manual)");
+    tick(0, clock_.now());
+    return last_qdot_;
   }
   void stop() {
     loop_.stop();
@@ -1702,6 +1712,7 @@ class ControllerRt {
     in.estop = estop_.load();
     in.known_force = cf_in_;
     auto [qdot, st] = core_.step(now, in);
+    last_qdot_ = qdot;
     ctr_rt::JointSample s;
     s.stamp = now;
     s.velocity = qdot;
@@ -1718,8 +1729,9 @@ class ControllerRt {
     snap.t = now;
     snap.estop = in.estop;
     snap.known_force = cf_in_.present;
-    // for Python's 50 Hz side: every 5th tick (each copy allocates its strings), and at once after a change
-    if (ticks_ % 5 == 0 || snap.state.mode != last_snap_mode_ || ledger_.answered != last_snap_answer_) {
+    // for Python's 50 Hz side: every 5th tick (each copy allocates its strings), at once after a change, and
+    // every tick when a test steps the tick (manual: the slow side then reads the joints of the previous tick)
+    if (manual_ || ticks_ % 5 == 0 || snap.state.mode != last_snap_mode_ || ledger_.answered != last_snap_answer_) {
       if (snap_.try_write(snap)) {
         last_snap_mode_ = snap.state.mode;
         last_snap_answer_ = ledger_.answered;
@@ -1795,6 +1807,8 @@ class ControllerRt {
   ModeRequest pending_;
   RequestLedger ledger_;
   uint64_t ticks_ = 0;
+  bool manual_ = false;  // start(manual): tick_once steps the tick, no loop thread
+  V6 last_qdot_{};
   int last_snap_mode_ = -1;
   uint64_t last_snap_answer_ = 0;
 };
@@ -2456,9 +2470,17 @@ PYBIND11_MODULE(_core, m) {
       .def("start", &ControllerRt::start, py::arg("context"), py::arg("clock"), py::arg("measured_js"),
            py::arg("command"),
            py::arg("estop"), py::arg("force"), py::arg("measured_cf"), py::arg("servo_jv"),
-           py::arg("taps") = std::map<std::string, std::pair<std::string, std::string>>{},
+           py::arg("taps") = std::map<std::string, std::pair<std::string, std::string>>{}, py::arg("manual") = false,
            py::call_guard<py::gil_scoped_release>())
       .def("stop", &ControllerRt::stop, py::call_guard<py::gil_scoped_release>())
+      .def("tick_once", [](ControllerRt& r) {
+        V6 q;
+        {
+          py::gil_scoped_release nogil;
+          q = r.tick_once();
+        }
+        return lst(q);
+      })
       .def("set_model", &ControllerRt::set_model, py::call_guard<py::gil_scoped_release>())
       .def("set_observation", [](ControllerRt& r, py::handle tip, double angle, double stamp, bool valid,
                                  double exit_angle) {

@@ -1,6 +1,7 @@
 """Tests of ctr_control.core.ControllerCore: mode I / II through the core, safety rules, and a closed-loop
 simulation with a kinematic plant written here (unmodelled exit-angle bias, stage backlash, 10 Hz vision
 with noise and latency)."""
+import dataclasses
 import math
 import os
 import time
@@ -41,7 +42,7 @@ class StraightWireRobot:
         tip = A + l2 * np.array([math.cos(t2), math.sin(t2), 0.0])
         return SimpleNamespace(tip=tip, tip_angle=t2, t1=t1, t2=t2, l2=l2)
 
-    def jacobian(self, pose):
+    def jacobian(self, pose, assumption="frozen_shape"):   # a straight wire: every assumption agrees
         J = np.zeros((3, 6))
         J[:, :3] = np.eye(3)
         J[:, 3] = [math.cos(pose.t1) - pose.l2 / self.r * math.sin(pose.t2),
@@ -49,7 +50,7 @@ class StraightWireRobot:
         J[:, 5] = [math.cos(pose.t2), math.sin(pose.t2), 0.0]
         return J
 
-    def angle_jacobian(self, pose):
+    def angle_jacobian(self, pose, assumption="frozen_shape"):
         a = np.zeros(6)
         a[3] = 1.0 / self.r
         return a
@@ -215,8 +216,19 @@ def test_nan_anywhere_gives_zero_and_reason(what):
     elif what == "force":
         inp.force.force[0] = np.nan
     elif what == "jacobian":
-        J = np.full((3, 6), np.nan)
-        inp.jacobian = JacobianInput(J, np.zeros(6), np.zeros(3), 0.0, q, t)
+        # with a robot model the Jacobian topic only replaces the model's J, and the controller node drops a
+        # non-finite one at its input: counted, and the tick runs as it would have without it
+        twin = make_core()             # the same ticks before this one
+        t_twin = settle(twin, q)
+        assert twin.set_mode(Mode.ORIENT)[0]
+        t_twin = settle(twin, q, t_twin, 5) + DT
+        assert t_twin == t
+        qd_without, _ = twin.step(t, dataclasses.replace(inp))
+        inp.jacobian = JacobianInput(np.full((3, 6), np.nan), np.zeros(6), np.zeros(3), 0.0, q, t)
+        qd, st = core.step(t, inp)
+        assert core.model_errors == 1 and "finite" in core.last_model_error
+        assert np.any(qd) and np.array_equal(qd, qd_without)
+        return
     else:
         inp.command.angle_rate = np.nan
     qd, st = core.step(t, inp)
@@ -794,3 +806,24 @@ def test_orient_with_relief_moves_the_held_tip_with_the_stage():
         t += DT
         qd, st = core.step(t, ControllerInputs(q, t, obs_at(rob, q, t), ForceInput(np.zeros(3), S, t), cmd_at(t)))
     assert not st.in_contact and not st.free_orient_gains   # detector free, the latch keeps the contact law
+
+
+def test_model_keeper_refreshes_at_each_check_of_its_period_despite_jitter_and_at_once_for_a_new_jacobian():
+    from ctr_control.core import ModelKeeper
+
+    keeper = ModelKeeper(0.02, 5e-3, check_period=0.02)
+    rng = np.random.default_rng(1)
+    q = np.array(Q0, dtype=float)
+    checks = 0.02 * np.arange(1, 51) + rng.uniform(-1e-3, 1e-3, 50)   # a 50 Hz timer with +-1 ms of jitter
+    due = []
+    for t in checks:
+        q[3] += 1e-5                    # the tube joints move between checks
+        due.append(keeper.due(t, q))
+    assert all(due)                     # each check refreshes (equal periods: none skipped for being early)
+    t = checks[-1]
+    assert not keeper.due(t + 1e-3, q)                               # nothing new within the period
+    assert keeper.due(t + 2e-3, q, jacobian_stamp=7.0)               # a new Jacobian message: at once
+    assert not keeper.due(t + 3e-3, q, jacobian_stamp=7.0)           # the same one again: not
+    assert keeper.due(t + 4e-3, q, new_observation=True)             # a new observation: at once
+    still = ModelKeeper(0.02, 5e-3, check_period=0.02)
+    assert still.due(0.02, q) and not still.due(0.04, q)             # joints unchanged: no refresh at the period

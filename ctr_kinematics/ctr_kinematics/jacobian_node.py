@@ -1,7 +1,7 @@
 """Jacobian node (issue 3): the tip Jacobian of the stenting robot at the OBSERVED state, and the tip pose.
 
-A thin adapter around :class:`ctr_kinematics.stent_robot.StentRobot` (docs/architecture.md "Robot model"); no mechanics
-here.
+A thin adapter around :class:`ctr_kinematics.jacobian_step.JacobianStep` (the closed-loop harness runs the same
+step) and :class:`ctr_kinematics.stent_robot.StentRobot` (docs/architecture.md "Robot model"); no mechanics here.
 
 Subscribes
   guidewire/observation (ctr_msgs/GuideWireObservation, DEFAULT_QOS): what vision saw, frame O.
@@ -47,6 +47,7 @@ from ctr_common.inputs import FRAME_O, FRAME_WORLD, JointHistory, Observation, p
 from ctr_common.node_util import DEFAULT_QOS, Diagnostics, JointFeed, declare, now_seconds, run
 from ctr_common.validate import InputError, stamp_seconds
 from ctr_common.contract import JOINT_NAMES
+from ctr_kinematics.jacobian_step import JacobianStep
 from ctr_kinematics.stent_robot import ASSUMPTIONS, StentRobot
 
 OBSERVATION_TOPIC = "guidewire/observation"
@@ -87,10 +88,9 @@ class JacobianNode(Node):
         # Joint limits are the supervisor's business: the Jacobian is defined outside them too.
         self.robot = StentRobot.from_yaml(robot_yaml or None, enforce_limits=False)
         self.joints = JointHistory(JOINT_NAMES)
-        self._force_n = None  # (stamp [s], n) of the newest valid force estimate
+        self.step = JacobianStep(self.robot, self.assumption, self.max_force_age)   # the harness's too
         self._last_obs_wall = -math.inf
-        self._counts = {"jacobians": 0, "observations_invalid": 0, "constant_force_fallbacks": 0,
-                        "model_jacobians": 0}
+        self._counts = {"observations_invalid": 0, "model_jacobians": 0}
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_jac = self.create_publisher(CtrJacobian, "kinematics/jacobian", DEFAULT_QOS)
         self.pub_cp = self.create_publisher(PoseStamped, "measured_cp", DEFAULT_QOS)
@@ -108,16 +108,17 @@ class JacobianNode(Node):
         self.joint_feed.close()
 
     def _status(self):
-        return 0, "ok", dict(self._counts, assumption=self.assumption)
+        return 0, "ok", dict(self._counts, **self.step.counts, assumption=self.assumption)
 
     # --- inputs -------------------------------------------------------------------------------------------------
     def _on_force(self, msg: TipForce):
         if not msg.valid:
             return
-        if not math.isfinite(msg.direction):
-            self.diag.drop(FORCE_TOPIC, InputError("non_finite", "direction is not finite"))
+        try:
+            self.step.force(stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec), float(msg.direction))
+        except ValueError as err:
+            self.diag.drop(FORCE_TOPIC, InputError("non_finite", str(err)))
             return
-        self._force_n = (stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec), float(msg.direction))
         self.diag.counter(FORCE_TOPIC).ok()
 
     def _on_observation(self, msg: GuideWireObservation):
@@ -132,31 +133,14 @@ class JacobianNode(Node):
         except InputError as err:
             self.diag.drop(OBSERVATION_TOPIC, err)
             return
-        n = None
-        if self.assumption == "constant_force":
-            if self._force_n is not None and abs(obs.stamp - self._force_n[0]) <= self.max_force_age:
-                n = self._force_n[1]
         try:
-            pose = self.robot.pose_from_observation(obs.exit, obs.tip, obs.exit_angle, obs.tip_angle,
-                                                    obs.centerline if len(obs.centerline) else None,
-                                                    joints=q, n=n)
-            assumption = self.assumption
-            if assumption == "constant_force" and pose.cantilever is None:
-                assumption = "frozen_shape"
-                self._counts["constant_force_fallbacks"] += 1
-            jac = self.robot.jacobian(pose, assumption)
+            jac, _ = self.step.jacobian(obs, q)
         except ValueError as err:
-            if self.assumption != "constant_force":
-                self.diag.drop(OBSERVATION_TOPIC, InputError("model_domain", str(err)))
-                return
-            # constant_force outside the beam model's domain for this n: the seed's assumption still holds
-            pose = self.robot.pose_from_observation(obs.exit, obs.tip, obs.exit_angle, obs.tip_angle, joints=q)
-            jac = self.robot.jacobian(pose, "frozen_shape")
-            self._counts["constant_force_fallbacks"] += 1
+            self.diag.drop(OBSERVATION_TOPIC, InputError("model_domain", str(err)))
+            return
         self.diag.counter(OBSERVATION_TOPIC).ok()
         self.pub_jac.publish(self._jacobian_msg(msg.header.stamp, jac))
         self.pub_cp.publish(self._tip_pose_msg(msg.header.stamp, q, obs))
-        self._counts["jacobians"] += 1
         self._last_obs_wall = now_seconds(self)
 
     def _on_model_timer(self):

@@ -139,7 +139,7 @@ def test_constant_force_jacobian_holds_the_frame_O_force(ros, setup):
     fm.direction = LOAD[1]
     ros.wait_for_subscribers(pubs["force"])
     pubs["force"].publish(fm)
-    ros.wait_until(lambda: node._force_n is not None, 5.0, "force estimate at the node")
+    ros.wait_until(lambda: node.diag.counter("force/estimate").accepted == 1, 5.0, "force estimate at the node")
     send(ros, node, pubs, JOINTS, observation_msg(ros.node, truth))
     ros.wait_until(lambda: jac, 5.0, "a Jacobian")
     J = np.array(jac[0].data).reshape(3, 6)
@@ -148,7 +148,7 @@ def test_constant_force_jacobian_holds_the_frame_O_force(ros, setup):
     fd = fd_jacobian(robot, JOINTS,
                      lambda q: force_to_load(f_o, robot.forward(q).exit_angle))
     np.testing.assert_allclose(J, fd, rtol=0, atol=2e-6)
-    assert node._counts["constant_force_fallbacks"] == 0
+    assert node.step.counts["constant_force_fallbacks"] == 0
 
 
 def test_malformed_input_is_dropped_and_counted(ros, setup):

@@ -27,9 +27,10 @@ from the carriage by up to the 0.2 mm backlash (seed 000 Sec. 6.1).  Exactly as 
   tick instead would add the stage motion during the latency, up to 0.5 mm/s x 30 ms = 15 um); the image's stamp
   is a tick's, so that is the encoder reading the frame was placed with, to the last bit;
 * the Jacobian is computed at the observed state as the Jacobian node does: ``StentRobot.pose_from_observation``
-  (frozen_shape, seed 000 eq. 20 corrected) with the encoder joints at the stamp; its linearisation point is the
-  model's forward kinematics at those joints (the prediction the controller's complementary filter corrects);
-  (``jacobian_base`` "observed" linearises around the observed pose itself instead);
+  (frozen_shape, seed 000 eq. 20 corrected) with the encoder joints at the stamp, and the controller takes its J
+  as the node takes kinematics/jacobian's: ControllerCore runs the controller node's slow side on the node's
+  schedule (ctr_control.core.ModelKeeper: the model's forward kinematics at the joints the tick last saw, the
+  topic's J in place of the model's while fresh, at each valid observation and at the node's state_rate_hz);
 * the force estimate is the force node's (ForcePipeline.estimate of the observation, the encoders' wire length and
   the controller's mode), its force and covariance in frame O passed on as the controller's force input.
 
@@ -58,12 +59,13 @@ from ctr_common.config import config_file
 from ctr_common.inputs import Observation as SeenWire
 from ctr_common.contract import JOINT_NAMES
 from ctr_control.core import (NODE_PARAMETERS as CONTROLLER_NODE_PARAMETERS, ControllerCore, ControllerInputs,
-                              ForceInput, JacobianInput, ObservationInput, node_core_params)
+                              ForceInput, JacobianInput, KnownForce, ObservationInput, node_core_params)
 from ctr_control.laws import SEED_COMPENSATION
 from ctr_control.modes import Mode
 from ctr_control.supervisor import JointLimits
 from ctr_control.teleop import TeleopMapper, TeleopParams
 from ctr_force.pipeline import PARAMETERS as FORCE_PARAMETERS, ForceConfig, ForcePipeline
+from ctr_kinematics.jacobian_step import JacobianStep
 from ctr_kinematics.stent_robot import StentRobot, default_robot_yaml
 from ctr_vision.pipeline import VisionPipeline
 from ctr_vision.segment import KINK_MIN_STRAIGHT_PX, Calibration
@@ -164,8 +166,6 @@ class ClosedLoopParams:
     fast_vision: bool = False
     force_sensing: bool = True
     vision_load_in_vessel: str = "transverse"  # the vision node's load_in_vessel (suite.yaml): any | transverse
-    jacobian_base: str = "model"  # JacobianInput tip/angle: "model" (forward kinematics at the encoders) or
-    #                               "observed" (the observed pose itself, consistent with J at that pose)
     latency: float = 0.03
     camera_period: float = 0.1
     world_period: float = 0.01
@@ -366,6 +366,9 @@ class ClosedLoop:
             sc = dataclasses.replace(sc, deficit_gain=0.0)
         self.scene = sc
         self.world = World(self.robot, sc)
+        jp = suite_parameters(config_file("ctr_kinematics", "jacobian_node.yaml"), "jacobian_node", "ctr_kinematics")
+        self.jacobian_step = JacobianStep(self.model, jp.get("assumption", "frozen_shape"),
+                                          float(jp.get("max_force_age_s", 0.5)))
         self.state = None
         axes = load_axes(robot_yaml, p.driver_yaml)
         if not p.backlash:
@@ -473,14 +476,6 @@ class ClosedLoop:
             self._images.append(img)
         return vision_output(self.vision.process(img, stage_enc, self.core.machine.mode))
 
-    def _force(self, ob, q_enc, stamp):
-        """The force node's estimate of the observation ``ob`` (frame O) with the encoders' wire length: (force (3,)
-        frame O [N], its 2x2 covariance [N^2], valid)."""
-        out = self.force.estimate(seen_wire(ob, stamp), float(q_enc[5]), self.core.machine.mode)
-        if not out.valid:
-            return np.full(3, np.nan), np.full((2, 2), np.nan), False
-        return np.array([*out.force, 0.0]), out.covariance, True
-
     # ------------------------------------------------------------------ the loop
     def run(self, source, duration: float, until=None) -> ClosedLoopLog:
         """Run for ``duration`` [s] of simulated time.  ``source``: a JoystickScript, a path to its YAML, a
@@ -506,7 +501,7 @@ class ClosedLoop:
         st = self.state = world.update(drv.true_positions(), 0.0)
         drv.set_loads({"guide_wire": st.feed_load})    # the microscope node's sim/joint_loads
         pending = deque()
-        obs_in = force_in = jac_in = None
+        obs_in = force_in = jac_in = known_in = None
         cmd = None
         frame = 0
         for k in range(n):
@@ -522,7 +517,8 @@ class ClosedLoop:
                     lines = self._operator_lines(t, lines, log)
             cmd = self.teleop.command(t)
             while pending and pending[0][0] <= t + 1e-12:
-                _, o_, f_, j_ = pending.popleft()
+                _, o_, f_, j_, k_ = pending.popleft()
+                known_in = k_ if k_ is not None else known_in
                 obs_in = o_ if o_ is not None else obs_in
                 force_in = f_ if f_ is not None else force_in
                 jac_in = j_ if j_ is not None else jac_in
@@ -530,7 +526,8 @@ class ClosedLoop:
             q_enc = js["position"]
             qdot, cs = core.step(t, ControllerInputs(joints=q_enc, joints_stamp=t, joint_velocity=js["velocity"],
                                                      joint_effort=js["effort"], observation=obs_in,
-                                                     force=force_in, command=cmd, jacobian=jac_in))
+                                                     force=force_in, command=cmd, jacobian=jac_in,
+                                                     known_force=known_in))
             seen["mode"] = int(cs.mode)     # controller/state's mode and fault text (controller_node)
             if cs.fault_text() != seen["text"]:
                 log.reasons.append((t, cs.fault_text()))
@@ -603,7 +600,10 @@ class ClosedLoop:
 
     def _frame(self, st, q_enc, stamp, frame, log):
         """Capture at ``stamp`` [s] (the world state ``st`` and encoders ``q_enc`` of that instant): returns the
-        delivery tuple (time, ObservationInput | None, ForceInput | None, JacobianInput | None)."""
+        delivery tuple (time, ObservationInput | None, ForceInput | None, JacobianInput | None, KnownForce | None):
+        what the vision, force and Jacobian nodes publish for the frame (an invalid observation gets an invalid
+        force estimate, as the force node answers it; measured_cf, the known force, follows a valid estimate and
+        a "no contact" with the shape explained)."""
         ob = self._observe(st, q_enc, frame)
         due = stamp + self.p.latency
         o = st.origin_in_world[:2]
@@ -613,25 +613,35 @@ class ClosedLoop:
             log.observations.append(ObservationRecord(stamp, due, False, ob["reason"], np.full(2, np.nan), math.nan,
                                                       math.nan, np.full(2, np.nan), np.full((2, 2), np.nan), False,
                                                       **truth))
-            return due, ObservationInput(np.full(3, np.nan), math.nan, stamp, valid=False), None, None
+            force = ForceInput(np.zeros(3), np.zeros((2, 2)), stamp, False) if self.p.force_sensing else None
+            return due, ObservationInput(np.full(3, np.nan), math.nan, stamp, valid=False), force, None, None
         # frame O, as vision publishes it: the core places it with the encoders at the stamp (module docstring)
         obs = ObservationInput(np.array([ob["tip"][0], ob["tip"][1], 0.0]), ob["tip_angle"], stamp, True,
                                np.array([ob["exit"][0], ob["exit"][1], 0.0]), ob["exit_angle"])
         tip_w0 = ob["tip"] + q_enc[:2]   # the camera's measurement of B in W (the log's)
         joints = dict(zip(JOINT_NAMES, (float(x) for x in q_enc)))
-        pose = self.model.pose_from_observation(ob["exit"], ob["tip"], ob["exit_angle"], ob["tip_angle"],
-                                                ob["centerline"], joints=joints)
-        base = pose if self.p.jacobian_base == "observed" else self.model.forward(joints)
-        jac = JacobianInput(self.model.jacobian(pose), self.model.angle_jacobian(pose), np.array([*base.tip, 0.0]),
-                            base.tip_angle, np.array(q_enc, dtype=float), stamp)
-        force = None
+        # the Jacobian node's step (kinematics/jacobian carries J and its stamp; the controller's slow side takes
+        # nothing else of it); outside the beam model's domain the node drops the observation
+        try:
+            J, pose = self.jacobian_step.jacobian(seen_wire(ob, stamp), joints)
+            jac = JacobianInput(J, np.zeros(6), np.array([*pose.tip, 0.0]), pose.tip_angle,
+                                np.array(q_enc, dtype=float), stamp)
+        except ValueError:
+            jac = None
+        force = known = None
         f, cov, fv = np.full(3, np.nan), np.full((2, 2), np.nan), False
         if self.p.force_sensing:
-            f, cov, fv = self._force(ob, q_enc, stamp)
+            out = self.force.estimate(seen_wire(ob, stamp), float(q_enc[5]), self.core.machine.mode)
+            fv = bool(out.valid)
+            if fv:
+                f, cov = np.array([*out.force, 0.0]), out.covariance
+                self.jacobian_step.force(stamp, float(out.direction))   # the next frame's n (constant_force)
             force = ForceInput(f if fv else np.zeros(3), cov if fv else np.zeros((2, 2)), stamp, fv)
+            if fv or out.free:   # the force node's measured_cf (a zero force is "no contact", as the taker reads)
+                known = KnownForce(stamp, bool(fv and np.any(f[:2] != 0.0)))
         log.observations.append(ObservationRecord(stamp, due, True, "", tip_w0[:2].copy(), ob["tip_angle"],
                                                   ob["exit_angle"], f[:2].copy(), cov, fv, **truth))
-        return due, obs, force, jac
+        return due, obs, force, jac, known
 
 
 def suite_parameters(node_yaml: str | None, node_key: str, suite_key: str) -> dict:
