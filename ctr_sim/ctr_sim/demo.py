@@ -30,7 +30,7 @@ from typing import Any, Optional
 import numpy as np
 
 from ctr_common.config import config_file
-from ctr_common.contract import JOINT_NAMES, Mode
+from ctr_common.contract import JOINT_NAMES, Mode, mode_name
 from ctr_sim.bringup import CONFIGS, CONSOLE, JOYSTICK, Suite, default_params_file, wait_connected
 
 
@@ -114,9 +114,7 @@ class Monitor:
         self.gt = m
 
     def line(self, t: float) -> str:
-        from ctr_sim.report import MODE_NAMES
-
-        s = f"[demo] t={t:6.1f} s  mode={MODE_NAMES.get(self.mode, '-'):8s}"
+        s = f"[demo] t={t:6.1f} s  mode={'-' if self.mode is None else mode_name(self.mode):8s}"
         if self.gt is not None:
             g = self.gt
             f = float(np.hypot(g.tip_force.x, g.tip_force.y))

@@ -16,9 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ctr_common.contract import STAGE_JOINTS, Mode
+from ctr_common.contract import STAGE_JOINTS, Mode, mode_name
 
-MODE_NAMES = {int(m): m.name for m in Mode}
 STAGE = STAGE_JOINTS
 
 
@@ -277,8 +276,8 @@ def contact_figures(run: RunData, ivs) -> dict:
         return out
     t_p = float(gt.t[np.argmax(gt.v["punctured"].astype(bool))])
     fresh = fresh_ground_truth(gt)
-    for mode in (1, 2):
-        name = MODE_NAMES[mode]
+    for mode in (Mode.ORIENT, Mode.ADVANCE):
+        name = mode_name(mode)
         spans = [(a, b) for m, a, b in ivs if m == mode and b > t_p]
         if not spans:
             continue
@@ -552,7 +551,7 @@ def _control_metrics(state: Series, ivs) -> dict:
     t_first, reasons = float(state.t[0]), supervisor_reasons(state)
     out["supervisor_reasons_s"] = {k: round(total, 3) for k, total, _ in reasons}
     out["supervisor_reasons_first_s"] = {k: round(first - t_first, 3) for k, _, first in reasons}
-    out["mode_timeline"] = [(MODE_NAMES.get(m, str(m)), round(a, 3), round(b, 3)) for m, a, b in ivs]
+    out["mode_timeline"] = [(mode_name(m), round(a, 3), round(b, 3)) for m, a, b in ivs]
     return out
 
 
@@ -610,8 +609,7 @@ def _tip_path_figure(plt, run: RunData, ivs, vessel_direction):
             continue
         w = world_tip(run, ts) * 1e3
         ax.plot(w[:, 0], w[:, 1], color=colors.get(mode, "k"), lw=1.5,
-                label=MODE_NAMES.get(mode) if MODE_NAMES.get(mode) not in ax.get_legend_handles_labels()[1]
-                else None)
+                label=mode_name(mode) if mode_name(mode) not in ax.get_legend_handles_labels()[1] else None)
         if mode == Mode.ORIENT:
             ax.plot(*w[0], "o", color=colors[1], mfc="none", ms=10)
         if mode == Mode.ADVANCE:
@@ -682,7 +680,7 @@ def _modes_figure(plt, run: RunData, ivs, vessel_direction):
     for mode, a, b in ivs:
         ax.barh(0, b - a, left=a - t0, color=_MODE_COLORS.get(mode, "k"), edgecolor="none")
         if b - a > 2:
-            ax.text((a + b) / 2 - t0, 0, MODE_NAMES.get(mode, "?"), ha="center", va="center", color="w",
+            ax.text((a + b) / 2 - t0, 0, mode_name(mode), ha="center", va="center", color="w",
                     fontsize=8)
     ax.set_yticks([])
     ax.set_xlabel("time [s]")
