@@ -46,6 +46,7 @@ from ctr_force.sensing import NoiseStd, estimate_force, estimate_force_free_clam
 PRIORS = ("none", "n_interval", "contact")
 FREE_CLAMP = ("off", "fallback", "always")
 THROUGH_HOLE = ("off", "fallback", "every_frame")
+BAND_Z = 1.96   # [1] two-sided 95 % band of a normal estimate, +-BAND_Z std (the band a "no contact" verdict carries)
 CLAMP_STEP = math.radians(0.25)   # [rad] the clamp's turn for the through-hole fit's sensitivity to it
 
 # name -> (default, description): the force node's ROS parameters, which the node declares and the harness reads
@@ -471,15 +472,19 @@ class ForcePipeline:
                 extra_var = hr.normal_force_var_length if hr.estimate.valid else 0.0
         return est, model, delta, extra_var, extra_cov
 
-    @staticmethod
-    def _invalid(est, reason: str, clamp_angle: float) -> ForceOutput:
+    def _invalid(self, est, reason: str, clamp_angle: float) -> ForceOutput:
         """An invalid estimate as published.  A "no contact" verdict (est.free: the normal load within
         contact_sigma std of zero and the shape explained) is a known zero force, and carries the band it was
-        judged in: normal_force_std^2 [N^2] along the wire's normal at its fitted end (clamp frame), nothing across,
-        rotated by ``clamp_angle`` [rad] into frame O; any other invalid estimate carries zeros."""
+        judged in, along the wire's normal at its fitted end (clamp frame), nothing across, rotated by
+        ``clamp_angle`` [rad] into frame O; any other invalid estimate carries zeros.  The zero's std is the normal
+        load's std s widened to s (1 + contact_sigma / BAND_Z): its 95 % band (+-BAND_Z std) then holds every load
+        the verdict admits, an estimate up to contact_sigma s from zero and that estimate's own 95 % band (with
+        the estimate's s alone, a true load between BAND_Z s and contact_sigma s was outside the band of a
+        verdict that had admitted it)."""
         if not est.free:
             return ForceOutput(False, reason)
-        var = float(est.normal_force_std) ** 2 if math.isfinite(est.normal_force_std) else 0.0
+        widen = 1.0 + self.cfg.contact_sigma / BAND_Z
+        var = (widen * float(est.normal_force_std)) ** 2 if math.isfinite(est.normal_force_std) else 0.0
         nu = np.array([-math.sin(est.tip_angle), math.cos(est.tip_angle)])
         r = _rot(clamp_angle)
         return ForceOutput(False, reason, free=True, covariance=r @ (var * np.outer(nu, nu)) @ r.T,

@@ -154,7 +154,8 @@ def test_a_no_contact_verdict_carries_the_band_it_was_judged_in():
     cantilever to y(s) = F (L s^2 / 2 - s^3 / 6) / EI with tip angle F L^2 / (2 EI), so with the noise the fit
     assumes (sensing.NoiseStd: sigma_c per centreline point, sigma_t at the tip, sigma_a on the tip angle) the
     least-squares std of F is 1 / sqrt(sum (dy_i/dF)^2 / sigma_c^2 + (dy_L/dF)^2 / sigma_t^2 + (L^2 / 2EI)^2 /
-    sigma_a^2): within 25 %."""
+    sigma_a^2), widened by (1 + contact_sigma / 1.96) so that the band holds the loads the verdict admits: within
+    25 %."""
     from ctr_force.sensing import NoiseStd
 
     ns, length = NoiseStd(), 1.9e-3
@@ -170,7 +171,7 @@ def test_a_no_contact_verdict_carries_the_band_it_was_judged_in():
     dy = (length * s ** 2 / 2 - s ** 3 / 6) / EI
     info = np.sum(dy ** 2) / ns.centerline ** 2 + (length ** 3 / (3 * EI)) ** 2 / ns.tip ** 2 \
         + (length ** 2 / (2 * EI)) ** 2 / ns.tip_angle ** 2
-    ratio = math.sqrt(w[1]) * math.sqrt(info)
+    ratio = math.sqrt(w[1]) * math.sqrt(info) / (1.0 + pipeline().cfg.contact_sigma / 1.96)
     assert 0.75 <= ratio <= 1.25, ratio
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ctr_common.contract import STAGE_JOINTS, Mode, mode_name
+from ctr_force.pipeline import BAND_Z
 
 STAGE = STAGE_JOINTS
 
@@ -250,7 +251,6 @@ def inserted_length(run: RunData, vessel_direction) -> np.ndarray:
     return out
 
 
-BAND_Z = 1.96  # two-sided 95 % band of a normal estimate
 
 
 def known_force(v) -> np.ndarray:
