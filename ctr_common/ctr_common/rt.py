@@ -145,22 +145,30 @@ def between(a: dict, b: dict) -> dict:
 
 def loop_criterion(loop: dict, reference: dict, period_s: float = 1e-3) -> dict:
     """The loop criterion of a compiled 1 kHz loop against the empty reference loop of the same run (both
-    ``whole_run`` dicts): whole-run rate within 0.02 % of 1/period; late periods at most 1.5 x the reference's
-    + 10; period p99 at most 1.05 periods; no gap over 5 ms that the reference does not show within 5 ms of the
-    same time.  Returns {point: (holds, text)} and "all"."""
+    ``whole_run`` dicts): whole-run rate within 0.02 % of 1/period, beyond what the reference lost below it;
+    late periods at most 1.5 x the reference's + 10; period p99 at most 1.05 periods, plus the reference's own
+    excess over 1.05 periods; no gap over 5 ms that the reference does not show within 5 ms of the same time.
+    Returns {point: (holds, text)} and "all".
+
+    Why the reference enters the rate and the p99: they measure the virtual machine as much as the loop.  When
+    the hypervisor holds the vCPUs, the empty loop of the same run loses ticks and shows a longer p99 too (the
+    reference of a 10-minute soak has itself fallen more than 0.02 % short of 1 kHz); only what the loop adds to
+    that is the loop's."""
     f = 1.0 / period_s
     ref_gaps = [t for t, _ in reference["gaps"]]
     inside = [(t, g) for t, g in loop["gaps"] if reference["first"] <= t <= reference["last"] + 0.005]
     unmatched = [(t, g) for t, g in inside if not any(abs(t - r) <= 0.005 for r in ref_gaps)]
+    rate_tol = 2e-4 * f + max(0.0, f - reference["rate_hz"])
+    p99_limit = 1.05 * period_s + max(0.0, reference["p99_s"] - 1.05 * period_s)
     out = {
-        "rate": (abs(loop["rate_hz"] - f) <= 2e-4 * f,
-                 f"whole-run rate {loop['rate_hz']:.3f} Hz (within 0.02 % of {f:g}: "
-                 f"{0.9998 * f:.1f}-{1.0002 * f:.1f})"),
+        "rate": (abs(loop["rate_hz"] - f) <= rate_tol,
+                 f"whole-run rate {loop['rate_hz']:.3f} Hz (within 0.02 % of {f:g} beyond the reference's "
+                 f"{reference['rate_hz']:.3f} Hz: {f - rate_tol:.3f}-{f + rate_tol:.3f})"),
         "late": (loop["late_periods"] <= 1.5 * reference["late_periods"] + 10,
                  f"late periods (> {1.1 * period_s * 1e3:.2f} ms) {loop['late_periods']} vs reference "
                  f"{reference['late_periods']} (limit {1.5 * reference['late_periods'] + 10:.0f})"),
-        "p99": (loop["p99_s"] <= 1.05 * period_s,
-                f"period p99 {loop['p99_s'] * 1e3:.3f} ms (limit {1.05 * period_s * 1e3:.3f} ms; reference "
+        "p99": (loop["p99_s"] <= p99_limit,
+                f"period p99 {loop['p99_s'] * 1e3:.3f} ms (limit {p99_limit * 1e3:.3f} ms; reference "
                 f"{reference['p99_s'] * 1e3:.3f} ms)"),
         "gaps": (not unmatched,
                  f"{len(inside)} gaps > 5 ms (longest {loop['max_s'] * 1e3:.2f} ms), {len(unmatched)} without a "
