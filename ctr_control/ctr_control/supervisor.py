@@ -231,7 +231,8 @@ class Supervisor(_core.Supervisor):
 
     ``check(t, qdot, q, js_stamp, cmd_stamp, mode, dt, obs_stamp=None, force=None, force_cov=None,
     force_stamp=None, force_valid=False, J=None, tip=None, conditioning=None, ramp=True, known_force_stamp=None,
-    known_force_contact=False, feed_load=None, feed_std=0.0, feed_margin=0.0)`` filters one command: t, *_stamp [s]
+    known_force_contact=False, feed_load=None, feed_std=0.0, feed_margin=0.0, force_zero_band=False)`` filters one
+    command: t, *_stamp [s]
     (None: never received); qdot, q (6,); dt [s]
     tick period (> 0); J 3x6 (frame O) and tip (3,) [m, frame W0] for the workspace rule; conditioning:
     (sigma_min, cond) of the law's matrix; ramp=False skips the acceleration limit (the backlash take-up, which
@@ -239,7 +240,11 @@ class Supervisor(_core.Supervisor):
     measured_cf (None: the sensing rule is not armed), known_force_contact: that one was a non-zero force;
     feed_load [N]: the guide wire's current axial load (FeedForceModel; None: none), feed_std [N] its std and
     feed_margin [N] the load the feed still adds while it stops (the bound is |feed_load| + z feed_std +
-    feed_margin).
+    feed_margin); force_zero_band: the latest estimate (force_valid False) is a "no contact" verdict whose
+    force_cov is the band of the known zero force: while a hold is latched, its bound z sqrt(largest eigenvalue)
+    replaces the last valid estimate's where it is lower, so it can release the hold (which an older, wide
+    estimate would otherwise keep forever while the verdicts say no contact), and never makes one (a known
+    zero's band can be wide: it then says nothing new).
     Returns a result with qdot (6,) [m/s], fault ('' if none), stopped, reasons (every rule that acted),
     force_bound and feed_bound [N] (0 without an estimate)."""
 

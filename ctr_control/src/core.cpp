@@ -499,6 +499,27 @@ struct SupervisorResult {
   double feed_bound = 0.0;  // [N] |feed load| + z std (0: no feed estimate this tick)
 };
 
+// supervisor rule input: the covariance must be one (validate.require_covariance: finite, symmetric,
+// positive semi-definite), or the force limit's margin would be void
+const char* check_cov(const double* c, std::string& d) {
+  if (!all_finite(c, 4)) {
+    d = "force covariance has a NaN or infinite value";
+    return "non_finite";
+  }
+  double scale = std::max({std::fabs(c[0]), std::fabs(c[1]), std::fabs(c[2]), std::fabs(c[3])});
+  if (std::fabs(c[1] - c[2]) > 1e-9 * std::max(scale, 1e-300)) {
+    d = "force covariance is not symmetric";
+    return "non_psd";
+  }
+  double a = c[0], dd = c[3], b = 0.5 * (c[1] + c[2]);
+  double lmin = 0.5 * (a + dd) - std::sqrt(0.25 * (a - dd) * (a - dd) + b * b);
+  if (a < 0.0 || dd < 0.0 || lmin < -1e-9 * scale) {
+    d = "force covariance is not positive semi-definite";
+    return "non_psd";
+  }
+  return "";
+}
+
 // The inputs of one check (supervisor.Supervisor.check's arguments, as one record).
 struct SupervisorInput {
   double t = 0, js_stamp = 0, dt = 1e-3;
@@ -509,6 +530,9 @@ struct SupervisorInput {
   bool has_obs = false;
   double obs_stamp = 0;
   bool has_force = false, force_valid = false;
+  // the latest estimate is invalid but carries a band: the force node's "no contact" verdict, a known zero force
+  // whose covariance bounds every load the verdict admits (ctr_force.pipeline); it may release a hold
+  bool force_zero_band = false;
   V3 force{};
   V4 force_cov{};
   const std::array<V6, 3>* J = nullptr;
@@ -532,6 +556,7 @@ class Supervisor {
     prev = {};
     force_latched = false;
     last_force_bound = 0.0;
+    last_force_zero_ = false;
     last_feed_bound = 0.0;
     last_feed_load = 0.0;
     latched_rest_ = kInf;
@@ -589,7 +614,19 @@ class Supervisor {
     if (in.force_valid && in.has_force) {
       res.force_bound = force_upper_bound(in.force[0], in.force[1], in.force_cov, p.force_z);
       last_force_bound = res.force_bound;
+      last_force_zero_ = false;
       fresh = true;
+    } else if (in.has_force && in.force_zero_band && force_latched) {
+      // a "no contact" verdict newer than the valid estimate the hold stands on: its band (across the wire; the
+      // axial load is the feed observer's) replaces that estimate's bound where it is the tighter one, so it can
+      // release a hold, never make one (a known zero's band can be wide, and says nothing new then)
+      double zb = force_upper_bound(0.0, 0.0, in.force_cov, p.force_z);
+      if (zb < last_force_bound) {
+        res.force_bound = zb;
+        last_force_bound = zb;
+        last_force_zero_ = true;
+        fresh = true;
+      }
     }
     if (in.has_feed) {
       last_feed_static_ = in.feed_rest;
@@ -623,7 +660,8 @@ class Supervisor {
       retreat_only = feed && last_force_bound < p.force_release * limit && last_feed_load != 0.0;
       res.reasons.push_back("tip force hold: upper bound " + fmt("%.4g", feed ? last_feed_bound : last_force_bound) +
                             (feed ? " N (the guide wire's axial load, from its actuator's effort)"
-                                  : " N (latest valid estimate)") +
+                                  : last_force_zero_ ? " N (latest estimate: no contact, within its band)"
+                                                     : " N (latest valid estimate)") +
                             ", limit " + repr(limit) + " N in " + kModeNames[std::clamp(in.mode, 0, 3)] +
                             ", latched until below " + g3(p.force_release * std::min(limit, latched_rest_)) + " N" +
                             (retreat_only ? "; only the wire's retraction passes" : ""));
@@ -716,6 +754,7 @@ class Supervisor {
   V6 prev{};
   bool force_latched = false;
   double last_force_bound = 0.0;
+  bool last_force_zero_ = false;  // last_force_bound came from a "no contact" verdict's band
   double last_feed_bound = 0.0;
   double last_feed_load = 0.0;
 
@@ -1163,6 +1202,11 @@ class Core {
     si.obs_stamp = obs.stamp;
     si.has_force = force.present;
     si.force_valid = force.present && force.valid;
+    {
+      std::string d;
+      si.force_zero_band = force.present && !force.valid && !*check_cov(force.cov.data(), d) &&
+                           force.cov[0] + force.cov[3] > 0.0;
+    }
     si.force = force.force;
     si.force_cov = force.cov;
     si.J = mdl ? &mdl->J : nullptr;
@@ -1584,27 +1628,6 @@ class ControllerRt {
     });
   }
 
-  // supervisor rule input: the covariance must be one (validate.require_covariance: finite, symmetric,
-  // positive semi-definite), or the force limit's margin would be void
-  static const char* check_cov(const double* c, std::string& d) {
-    if (!all_finite(c, 4)) {
-      d = "force covariance has a NaN or infinite value";
-      return "non_finite";
-    }
-    double scale = std::max({std::fabs(c[0]), std::fabs(c[1]), std::fabs(c[2]), std::fabs(c[3])});
-    if (std::fabs(c[1] - c[2]) > 1e-9 * std::max(scale, 1e-300)) {
-      d = "force covariance is not symmetric";
-      return "non_psd";
-    }
-    double a = c[0], dd = c[3], b = 0.5 * (c[1] + c[2]);
-    double lmin = 0.5 * (a + dd) - std::sqrt(0.25 * (a - dd) * (a - dd) + b * b);
-    if (a < 0.0 || dd < 0.0 || lmin < -1e-9 * scale) {
-      d = "force covariance is not positive semi-definite";
-      return "non_psd";
-    }
-    return "";
-  }
-
   void take_force(rcl_subscription_t* sub) {
     ctr_rt::take_all(sub, force_msg_, [this](ctr_msgs__msg__TipForce& m) {
       double now = clock_.now(), t;
@@ -2007,7 +2030,7 @@ SupervisorResult check_py(Supervisor& s, double t, py::handle qdot, py::handle q
                           int mode, double dt, py::handle obs_stamp, py::handle force, py::handle force_cov,
                           py::handle /*force_stamp*/, bool force_valid, py::handle J, py::handle tip,
                           py::handle conditioning, bool ramp, py::handle known_force_stamp, bool known_force_contact,
-                          py::handle feed_load, double feed_std, double feed_margin) {
+                          py::handle feed_load, double feed_std, double feed_margin, bool force_zero_band) {
   SupervisorInput in;
   in.t = t;
   in.qdot = floats<N>(qdot);
@@ -2021,6 +2044,7 @@ SupervisorResult check_py(Supervisor& s, double t, py::handle qdot, py::handle q
   if (in.has_obs) in.obs_stamp = obs_stamp.cast<double>();
   in.has_force = !force.is_none();
   in.force_valid = force_valid;
+  in.force_zero_band = force_zero_band;
   if (in.has_force) {
     auto f = py::cast<py::array_t<double, py::array::c_style | py::array::forcecast>>(force);
     for (int k = 0; k < 3 && k < f.size(); ++k) in.force[k] = f.data()[k];
@@ -2293,7 +2317,8 @@ PYBIND11_MODULE(_core, m) {
            py::arg("force_cov") = py::none(), py::arg("force_stamp") = py::none(), py::arg("force_valid") = false,
            py::arg("J") = py::none(), py::arg("tip") = py::none(), py::arg("conditioning") = py::none(),
            py::arg("ramp") = true, py::arg("known_force_stamp") = py::none(), py::arg("known_force_contact") = false,
-           py::arg("feed_load") = py::none(), py::arg("feed_std") = 0.0, py::arg("feed_margin") = 0.0);
+           py::arg("feed_load") = py::none(), py::arg("feed_std") = 0.0, py::arg("feed_margin") = 0.0,
+           py::arg("force_zero_band") = false);
 
   py::class_<FeedForceParams>(m, "FeedForceParams")
       .def(py::init([](double mass, double damping, double std, double max_gap, double latency, double window) {

@@ -160,6 +160,32 @@ def test_mode_advance_parallel_through_core():
     assert v @ xT == pytest.approx(3e-4, rel=1e-6)
 
 
+def test_a_no_contact_verdict_with_its_band_releases_a_hold_and_one_without_does_not():
+    """The tick hands the supervisor an invalid estimate as a "no contact" band only when its covariance is one
+    (finite, symmetric, PSD, not zero): a hold from a high estimate then ends at the first such verdict whose band
+    is narrow, and stays with an invalid estimate that carries zeros or a covariance that is not one."""
+    rob = StraightWireRobot()
+    q = Q0.copy()
+    lim = CoreParams().supervisor.force_limit
+    outs = {}
+    for name, cov in (("band", np.eye(2) * 1e-6), ("zeros", np.zeros((2, 2))),
+                      ("not psd", np.array([[1e-6, 0.0], [0.0, -1e-6]]))):
+        core = make_core(correction_enabled=False)
+        t = settle(core, q)
+        xT = np.array([math.cos(q[3] / R_I), math.sin(q[3] / R_I), 0.0])
+        assert core.set_mode(Mode.ADVANCE, xT)[0]
+        feed = []
+        for k in range(60):
+            t += DT
+            f = ForceInput(np.array([1.2 * lim, 0, 0]), np.eye(2) * 1e-8, t) if k < 20 else \
+                ForceInput(np.zeros(3), cov, t, valid=False)
+            qd, st = core.step(t, ControllerInputs(q, t, obs_at(rob, q, t), f, cmd_at(t, feed_rate=3e-4)))
+            feed.append(qd[laws.GUIDE_WIRE])
+        outs[name] = feed
+    assert all(o == 0.0 for o in outs["band"][:20]) and outs["band"][-1] > 0      # 1.645 mN < 0.8 x 15 mN
+    assert all(o == 0.0 for o in outs["zeros"]) and all(o == 0.0 for o in outs["not psd"])
+
+
 def test_force_above_limit_stops_feed_within_two_cycles():
     rob = StraightWireRobot()
     core = make_core(correction_enabled=False)

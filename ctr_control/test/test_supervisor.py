@@ -110,6 +110,29 @@ def test_force_limit_threshold_and_latch():
     assert not r.stopped
 
 
+def test_a_no_contact_verdicts_band_can_release_a_hold_and_never_makes_one():
+    """A hold latched by a wide valid estimate (bound 2 + 22 = 24 mN): a "no contact" verdict's band lowers the
+    bound it stands on where it is tighter (z sqrt(largest eigenvalue): 1.645 x 10 mN = 16.45 mN, still held, then
+    1.645 x 4 mN = 6.58 mN, under 0.8 x the 15 mN limit: released); an invalid estimate without a band changes
+    nothing; without a hold, a verdict with a band wider than the limit (1.645 x 124 mN) holds nothing."""
+    lim = 0.015
+    s = sup(force_limit=lim, force_release=0.8)
+    wide = np.diag([1e-6, (0.022 / 1.645) ** 2])         # along y: bound 2 mN + 22 mN
+    assert run(s, force=np.array([0.0, 0.002, 0.0]), force_cov=wide, force_valid=True).stopped
+    r = run(s, force=np.zeros(3), force_cov=np.zeros((2, 2)), force_valid=False)
+    assert r.stopped and "0.024 N (latest valid estimate)" in r.reasons[0], r.reasons    # no band: nothing new
+    r = run(s, force=np.zeros(3), force_cov=np.diag([1e-8, 0.01 ** 2]), force_valid=False, force_zero_band=True)
+    assert r.stopped and "0.01645 N (latest estimate: no contact, within its band)" in r.reasons[0], r.reasons
+    r = run(s, force=np.zeros(3), force_cov=np.diag([1e-8, 0.02 ** 2]), force_valid=False, force_zero_band=True)
+    assert r.stopped and "0.01645 N" in r.reasons[0]                  # a wider band than the bound: nothing new
+    r = run(s, force=np.zeros(3), force_cov=np.diag([0.004 ** 2, 0.001 ** 2]), force_valid=False,
+            force_zero_band=True)
+    assert not r.stopped and r.force_bound == pytest.approx(1.645 * 0.004)
+    free = sup(force_limit=lim, force_release=0.8)
+    r = run(free, force=np.zeros(3), force_cov=np.diag([1e-8, 0.124 ** 2]), force_valid=False, force_zero_band=True)
+    assert not r.stopped and not free.force_latched
+
+
 def test_force_hold_latched_in_advance_survives_a_change_to_idle():
     """A hold latched at the mode II limit is judged by that limit in IDLE too (IDLE's own, higher limit is for
     the deliberate poke): held at a bound between the two limits, released below release * the mode II limit;

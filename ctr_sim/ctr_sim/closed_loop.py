@@ -636,7 +636,9 @@ class ClosedLoop:
             if fv:
                 f, cov = np.array([*out.force, 0.0]), out.covariance
                 self.jacobian_step.force(stamp, float(out.direction))   # the next frame's n (constant_force)
-            force = ForceInput(f if fv else np.zeros(3), cov if fv else np.zeros((2, 2)), stamp, fv)
+            # as the force node publishes it: a "no contact" verdict carries the band of its known zero
+            band = out.covariance if out.free else np.zeros((2, 2))
+            force = ForceInput(f if fv else np.zeros(3), cov if fv else band, stamp, fv)
             if fv or out.free:   # the force node's measured_cf (a zero force is "no contact", as the taker reads)
                 known = KnownForce(stamp, bool(fv and np.any(f[:2] != 0.0)))
         log.observations.append(ObservationRecord(stamp, due, True, "", tip_w0[:2].copy(), ob["tip_angle"],
