@@ -387,7 +387,7 @@ class ModelKeeper:
         every other one a hair early and refresh at twice the period."""
         key = (tuple(float(x) for x in q[3:]), jacobian_stamp)
         now_due = t >= self._due - 0.5 * self.check_period
-        fresh = jacobian_stamp is not None and jacobian_stamp != (self._key or (None, None))[1]
+        fresh = jacobian_stamp is not None and (self._key is None or jacobian_stamp != self._key[1])
         if new_observation or fresh or (now_due and key != self._key):
             self._due = t + self.refresh_period
             self._key = key
@@ -544,11 +544,10 @@ class ControllerCore:
             try:
                 self.models.jacobian(jac.J, jac.stamp)
             except ValueError as exc:       # the node drops such a message at its input
-                jac = None
                 self.model_errors += 1
                 self.last_model_error = str(exc)
-        if jac is not None:
-            self._update_model(t, False)    # a new J makes the model due at once (ModelKeeper.due)
+            else:
+                self._update_model(t, False)    # a new J makes the model due at once (ModelKeeper.due)
         if slow:
             self._update_model(t, False)
 
