@@ -5,7 +5,7 @@ wrap, in one loop, so that the physics and the scripted procedure can be tuned a
 
     joystick script --(100 Hz)--> ctr_control.teleop.TeleopMapper --> ctr_control.core.ControllerCore (1 kHz)
       --> servo_jv --> ctr_sim.axes.StageDriverModel (1 kHz PID, stage backlash) --> true joints
-      --> ctr_sim.world.World (100 Hz: exact-beam wire against tissue, puncture, vessel, stent)
+      --> ctr_sim.world.make_world (100 Hz: the wire against tissue, puncture, vessel, stent; elastica or rod)
       --> ctr_sim.render.MicroscopeRenderer (10 Hz, image defects on, seeded)
       --> ctr_vision.pipeline.VisionPipeline --> observation, Jacobian (ctr_kinematics.stent_robot) and
           tip force (ctr_force.pipeline.ForcePipeline), all delivered to the controller ``latency`` later.
@@ -74,7 +74,7 @@ from .axes import StageDriverModel, load_axes
 from .joystick_script import JoystickScript, WatchfulPlayer
 from .render import (ImageDefects, MicroscopeRenderer, Scene as RenderScene, Stent, Tissue, Vessel,
                      polyline_arc_length)
-from .world import Scene, World, default_scene_path, scene_document
+from .world import Scene, default_scene_path, make_world, scene_document
 
 CONTROLLER_YAML = config_file("ctr_control", "controller.yaml")
 FORCE_YAML = config_file("ctr_force", "force_node.yaml")
@@ -365,7 +365,7 @@ class ClosedLoop:
         if not p.bore_bias:
             sc = dataclasses.replace(sc, deficit_gain=0.0)
         self.scene = sc
-        self.world = World(self.robot, sc)
+        self.world = make_world(self.robot, sc)
         jp = suite_parameters(config_file("ctr_kinematics", "jacobian_node.yaml"), "jacobian_node", "ctr_kinematics")
         self.jacobian_step = JacobianStep(self.model, jp.get("assumption", "frozen_shape"),
                                           float(jp.get("max_force_age_s", 0.5)))

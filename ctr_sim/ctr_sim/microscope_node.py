@@ -72,7 +72,7 @@ from ctr_common.deadline import DeadlineLoop
 from ctr_common.config import config_file
 from ctr_common.node_util import declare, declare_worker_priority
 from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Stent, Tissue, Vessel, polyline_arc_length
-from ctr_sim.world import World
+from ctr_sim.world import make_world
 from ctr_vision.segment import Calibration
 
 MAX_FRAME_RATE_HZ = 30.0
@@ -186,7 +186,7 @@ class MicroscopeNode(Node):
 
         with open(robot_yaml, "r", encoding="utf-8") as fh:
             self._robot_desc = yaml.safe_load(fh)["robot"]
-        self.world = World(StentRobot.from_yaml(robot_yaml), scene_yaml)
+        self.world = make_world(StentRobot.from_yaml(robot_yaml), scene_yaml)
         self.calibration = Calibration(pixel_size, (u0, v0), rotation)
         levels = {k: float(cam[k]) for k in ("background_level", "instrument_level", "tissue_transmission",
                                              "vessel_transmission", "tissue_texture") if k in cam}

@@ -70,6 +70,7 @@ from scipy.optimize import brentq, root
 from ctr_kinematics.beam import cantilever_from_load, solve_cantilever
 
 FREE, CONTACT, PUNCTURED = "free", "contact", "punctured"
+MODELS = ("elastica", "rod")  # scene.yaml ``model``: the world's mechanics (make_world)
 ANGLE_TUBE_UNDERSHOOT = 20e-6  # [m] angle_tube below 0 by up to this (PID undershoot at the limit) reads as 0
 # [N/m] default penalty stiffness of a channel blockage (scene.yaml vessel.blockage_stiffness): 0.1 mm of feed
 # against it builds 50 mN, well above the controller's 15 mN force hold
@@ -135,6 +136,8 @@ class Scene:
     stent_target_tolerance: float = math.nan  # [m] accepted |depth - target|
     blockage_depth: float = math.nan  # [m] an obstacle in the channel this far from H along x_T (nan: none)
     blockage_stiffness: float = BLOCKAGE_STIFFNESS  # [N/m] its penalty stiffness against the wire's tip
+    model: str = "elastica"  # the world's mechanics: "elastica" (World) or "rod" (ctr_sim.rod_world.RodWorld)
+    rod: object = None  # the rod world's parameters (ctr_sim.rod_world.RodParams; None: its defaults)
 
     @classmethod
     def from_dict(cls, doc: Mapping, source: str = "scene") -> "Scene":
@@ -153,7 +156,16 @@ class Scene:
         gain = float(b.get("deficit_gain", 0.0))
         if not 0.0 <= gain <= 1.0:
             raise ValueError(f"{source}: bore.deficit_gain must be in [0, 1], got {gain!r}")
-        return cls(surface_point=_point2(s.get("point"), f"{source}: surface.point"),
+        model = str(doc.get("model", "elastica"))
+        if model not in MODELS:
+            raise ValueError(f"{source}: model must be one of {MODELS}, got {model!r}")
+        from ctr_sim.rod_world import RodParams   # here: rod_world builds on this module
+        try:
+            rod = RodParams.from_dict(doc.get("rod"))
+        except ValueError as exc:
+            raise ValueError(f"{source}: {exc}") from None
+        return cls(model=model, rod=rod,
+                   surface_point=_point2(s.get("point"), f"{source}: surface.point"),
                    surface_normal=_unit2(s.get("normal"), f"{source}: surface.normal"),
                    friction=_positive(s, "friction", f"{source}: surface", allow_zero=True),
                    puncture_force=_positive(p, "force_threshold", f"{source}: puncture"),
@@ -630,6 +642,16 @@ class World:
         self._hole_theta = float(x[0])
         self._last_in = (t, l2 - self._s_hole)
         return beam
+
+
+def make_world(robot, scene, centerline_points: int = 60):
+    """The world of ``scene`` (a Scene or a scene YAML path): World for ``model: elastica``, ctr_sim.rod_world.
+    RodWorld for ``model: rod``; the same interface either way."""
+    sc = scene if isinstance(scene, Scene) else Scene.from_yaml(scene)
+    if sc.model == "rod":
+        from ctr_sim.rod_world import RodWorld
+        return RodWorld(robot, sc, centerline_points)
+    return World(robot, sc, centerline_points)
 
 
 def default_scene_path() -> str:
