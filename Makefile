@@ -8,7 +8,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 PYTEST_ARGS ?=
 SCENE ?=
 
-.PHONY: setup test test-fast lint demo bench soak lock clean
+.PHONY: setup test test-fast lint demo bench paper soak lock clean
 
 setup:
 	@bash tools/setup_env.sh
@@ -35,6 +35,11 @@ demo: setup
 
 bench: setup
 	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python tools/run_bench.py
+
+# Seed 000's experiments (Example 1, Tables 1-3, Fig. 17) as one table, docs/paper.md (about a minute);
+# QUICK=1: the smoke test (fewer loads and draws, no closed-loop harness), a few seconds
+paper: setup
+	@unset _ROS_WHEELS_BOOTSTRAP_COMPLETE; . $(VENV)/bin/activate && python bench/paper.py $(if $(QUICK),--quick)
 
 # The 10-minute soak of the whole suite (not in CI): memory growth, missed deadlines, dropped messages.
 soak: setup

@@ -24,11 +24,14 @@ setup(
         ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
     ],
     # the simulated driver's 1 kHz tick (src/driver_core.cpp; ctr_sim.axes documents the model) and the
-    # renderer's thick-polyline coverage (src/raster.cpp; ctr_sim.render documents it)
+    # renderer's thick-polyline coverage (src/raster.cpp; ctr_sim.render documents it), the independent world's rod
+    # equilibrium (src/rod.cpp; ctr_sim.rod documents it)
     ext_modules=[rt_build.extension("ctr_sim._driver_core",
                                     [str(Path(__file__).resolve().parent / "src" / "driver_core.cpp")],
                                     ["sensor_msgs", "std_msgs"]),
                  Pybind11Extension("ctr_sim._raster", [str(Path(__file__).resolve().parent / "src" / "raster.cpp")],
+                                   cxx_std=17, extra_compile_args=["-O2", "-Wall"]),
+                 Pybind11Extension("ctr_sim._rod", [str(Path(__file__).resolve().parent / "src" / "rod.cpp")],
                                    cxx_std=17, extra_compile_args=["-O2", "-Wall"])],
     install_requires=["setuptools"],
     zip_safe=False,

@@ -16,6 +16,7 @@ for _name in ("ctr_sim", "ctr_vision", "ctr_control", "ctr_force", "ctr_kinemati
     if getattr(sys.modules.get(_name), "__file__", None) is None:  # importlib-mode placeholders
         sys.modules.pop(_name, None)
 
+from ctr_common.config import config_file  # noqa: E402
 from ctr_control.core import CoreParams  # noqa: E402
 from ctr_control.modes import Mode  # noqa: E402
 from ctr_sim.closed_loop import CONTROLLER_YAML, DEMO_JOYSTICK_YAML, procedure_settings, run_procedure  # noqa: E402
@@ -23,16 +24,18 @@ from ctr_sim.joystick_script import JoystickScript  # noqa: E402
 from ctr_sim.world import default_scene_path  # noqa: E402
 
 
-@pytest.fixture(scope="module", params=[(True, 0), (True, 1), (False, 0)],
-                ids=lambda p: f"{'synthetic' if p[0] else 'rendered'}_vision_seed{p[1]}")
+@pytest.fixture(scope="module", params=[(True, 0, "scene.yaml"), (True, 1, "scene.yaml"), (False, 0, "scene.yaml"),
+                                        (True, 0, "scene_rod.yaml")],
+                ids=lambda p: f"{'synthetic' if p[0] else 'rendered'}_vision_seed{p[1]}_{p[2].split('.')[0]}")
 def run(request):
     """The procedure as the demo plays it (run_procedure's default: the demo's watching operator), for two
     seeds of the synthetic vision noise and once with rendered images and the real segmenter: one tuned seed is
     not a procedure (before the contact laws of ctr_control.core, seeds 1-3 left the wire jammed or out of the
-    hole)."""
+    hole); and once on the independent world (scene_rod.yaml: ctr_sim.rod_world), whose mechanics the
+    estimators do not share."""
     script = JoystickScript.from_yaml(DEMO_JOYSTICK_YAML)
-    fast, seed = request.param
-    cl, log = run_procedure(fast_vision=fast, seed=seed)
+    fast, seed, scene = request.param
+    cl, log = run_procedure(scene_yaml=config_file("ctr_sim", scene), fast_vision=fast, seed=seed)
     with open(default_scene_path()) as fh:
         scene_doc = yaml.safe_load(fh)
     return cl, log, script, scene_doc
@@ -104,7 +107,16 @@ def test_mode_two_advances_the_wire_two_millimetres_along_the_vessel(run):
     assert along_all.max() >= 2.0e-3
     assert log.punctured[idx].all()
     lateral = log.advance_lateral_error(np.array([xt[0], xt[1], 0.0]), mask=m)
-    assert lateral <= 0.05e-3
+    if cl.scene.model == "elastica":     # the channel holds the inserted wire straight along x_T (ctr_sim.world)
+        assert lateral <= 0.05e-3
+    else:
+        # the independent world's channel is 1 mm wide and the wire in it finds its own path (0.12 mm off the
+        # line here): what mode II commands is the stage, which keeps to x_T; the tip stays between the walls
+        stage = log.true_joints[idx, :2] - log.true_joints[idx[0], :2]
+        assert np.max(np.abs(stage[:, 0] * xt[1] - stage[:, 1] * xt[0])) <= 0.05e-3
+        hole = log.hole_world[int(np.argmax(log.punctured))]
+        depth = (log.tip_world[idx] - hole) @ cl.scene.surface_normal
+        assert np.all(depth <= 1e-6) and np.all(depth >= -cl.scene.vessel_diameter - 1e-6)
 
 
 def test_tip_force_stays_below_the_limit_in_advance(run):

@@ -13,11 +13,13 @@ and finds its static equilibrium by minimising the total potential energy over t
 * The turning angle at node k carries the stiffness EI_k [N m^2] over its Voronoi length l_k (h_0 / 2 at the clamp,
   (h_{k-1} + h_k) / 2 inside): the discrete Kirchhoff rod (Bergou et al. 2008, planar case), second-order in h.
   kappa0_k [1/m] is the rod's stress-free curvature there (a precurved wire).
-* V_j are the loads as potentials of the node positions: a tip force (-F . x_N), gravity (q h_k y-midpoints),
-  penalty contacts, viscous and regularised Coulomb friction written as incremental potentials (their gradient is
-  the friction force of the step from the previous configuration).  Each returns its energy, nodal gradient and a
-  dense Hessian in the node coordinates; E is minimised by Newton's method on phi with a backtracking line search
-  (Levenberg damping where the Hessian is indefinite: a rod near buckling).
+* V_j are the loads as potentials of the node positions (RodLoads): constant nodal forces (a tip force -F . x_N,
+  the weight), penalty walls along an axis (a half-plane, a channel's walls), an annulus (a curved bore), a pin
+  holding a point of the rod, and friction written as incremental potentials: viscous (c/2 of the squared step
+  from the previous configuration, so that its gradient is the friction force of the step) and elastic-plastic
+  Coulomb (a stick spring up to mu N about an anchor, then the constant mu N).  E is minimised by Newton's method
+  on phi with a backtracking line search (Levenberg damping where the Hessian is indefinite: a rod near
+  buckling), in the compiled ctr_sim._rod (src/rod.cpp), the only implementation.
 
 Nothing here is the elastica's closed form: the tests check this model against it, against the linear cantilever
 and the uniformly loaded cantilever in closed form, and against finite differences of its own energy.
@@ -27,14 +29,15 @@ SI units throughout: m, rad, N, N m^2.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Callable, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
-__all__ = ["RodSpec", "RodSolution", "NodalTerm", "solve_rod", "static_cantilever", "tip_force_term",
-           "gravity_term", "half_plane_term"]
+from ctr_sim import _rod
+
+__all__ = ["RodSpec", "RodLoads", "RodSolution", "solve_rod", "rod_energy", "static_cantilever"]
+
+_NAN = float("nan")
 
 
 @dataclass(frozen=True)
@@ -49,7 +52,7 @@ class RodSpec:
 
     def __post_init__(self):
         for name in ("h", "EI", "kappa0"):
-            arr = np.asarray(getattr(self, name), dtype=float)
+            arr = np.ascontiguousarray(getattr(self, name), dtype=float)
             object.__setattr__(self, name, arr)
             if arr.ndim != 1 or arr.size == 0 or not np.all(np.isfinite(arr)):
                 raise ValueError(f"RodSpec.{name} must be a non-empty finite 1-D array")
@@ -67,12 +70,8 @@ class RodSpec:
         return cls(np.full(n, length / n), np.full(n, float(EI)), np.full(n, float(kappa0)))
 
     @property
-    def voronoi(self) -> np.ndarray:
-        """l_k [m]: h_0 / 2 at the clamp, (h_{k-1} + h_k) / 2 at the inner nodes."""
-        out = np.empty_like(self.h)
-        out[0] = 0.5 * self.h[0]
-        out[1:] = 0.5 * (self.h[:-1] + self.h[1:])
-        return out
+    def n(self) -> int:
+        return len(self.h)
 
     @property
     def arc(self) -> np.ndarray:
@@ -80,22 +79,103 @@ class RodSpec:
         return np.concatenate([[0.0], np.cumsum(self.h)])
 
 
-@dataclass(frozen=True)
-class NodalTerm:
-    """One load as a potential of the node positions X (N+1, 2) [m]: ``fn(X) -> (V [J], G (N+1, 2) [N],
-    H (2N+2, 2N+2) [N/m] or None)`` with G = dV/dX (the load on node k is -G[k]) and H its Hessian (None: zero).
-    ``name`` labels the load in RodSolution.loads; ``tissue`` marks a load the environment exerts (summed in
-    RodSolution.tissue_force)."""
+_COLUMNS = {"box": 7, "annulus": 5, "friction": 6, "viscous": 5}
 
-    name: str
-    fn: Callable
-    tissue: bool = False
+
+@dataclass
+class RodLoads:
+    """The loads on a rod of ``n`` segments (nodes 0..n; node 0 is the clamp, so rows name nodes 1..n), each with a
+    ``label`` under which RodSolution.loads reports its nodal forces.  Every row-adding method takes one node or an
+    array of nodes and per-node or shared values.  Frame: the caller's (the clamp's base and angle are in it too);
+    SI units."""
+
+    n: int
+    force: np.ndarray = None
+    _blocks: dict = field(default_factory=lambda: {k: [] for k in _COLUMNS})
+    pin: tuple | None = None  # (segment j, weight w, hole (2,), stiffness, label)
+
+    def __post_init__(self):
+        self.force = np.zeros((self.n + 1, 2))
+
+    def _add(self, kind: str, label: str, nodes, *columns) -> None:
+        nodes = np.atleast_1d(np.asarray(nodes, dtype=np.int64))
+        if nodes.size == 0:
+            return
+        data = np.column_stack([np.broadcast_to(np.asarray(c, dtype=float), nodes.shape) for c in columns])
+        self._blocks[kind].append((label, nodes, data))
+
+    def add_force(self, node: int, force) -> None:
+        """A constant force (2,) [N] on ``node``."""
+        self.force[node] += np.asarray(force, dtype=float)
+
+    def add_weight(self, spec: RodSpec, weight_per_length: float, direction, first_segment: int = 0) -> None:
+        """The weight q [N/m] (rho A g) along the unit ``direction`` of segments first_segment.., each q h_k at its
+        midpoint, i.e. half on each of its two nodes (the clamp's share does not load the rod)."""
+        d = np.asarray(direction, dtype=float)
+        w = 0.5 * weight_per_length * spec.h[first_segment:]
+        self.force[first_segment:-1] += w[:, None] * d
+        self.force[first_segment + 1:] += w[:, None] * d
+
+    def add_box(self, label: str, nodes, origin, axis, lower=None, upper=None, stiffness: float = 1e4) -> None:
+        """Penalty walls keeping each of ``nodes`` within lower <= (x - origin) . axis <= upper [m] (None: no wall
+        there), ``axis`` unit, ``stiffness`` k [N/m]: V = k/2 violation^2 (the node sits violation = load / k
+        inside the wall)."""
+        o, a = np.asarray(origin, dtype=float), np.asarray(axis, dtype=float)
+        lo, hi = _NAN if lower is None else float(lower), _NAN if upper is None else float(upper)
+        self._add("box", label, nodes, o[0], o[1], a[0], a[1], lo, hi, float(stiffness))
+
+    def add_annulus(self, label: str, nodes, centre, radius: float, half_width: float, stiffness: float) -> None:
+        """Penalty walls keeping each of ``nodes`` within radius +- half_width [m] of ``centre`` (a curved bore)."""
+        c = np.asarray(centre, dtype=float)
+        self._add("annulus", label, nodes, c[0], c[1], float(radius), float(half_width), float(stiffness))
+
+    def add_friction(self, label: str, nodes, anchors, tangent, limits, stiffness: float) -> None:
+        """Elastic-plastic Coulomb friction of ``nodes`` along the unit ``tangent``: a spring of ``stiffness``
+        [N/m] to each ``anchors`` row (2,) [m] up to ``limits`` = mu N [N], then the constant limit (it slides)."""
+        a, t = np.atleast_2d(np.asarray(anchors, dtype=float)), np.asarray(tangent, dtype=float)
+        self._add("friction", label, nodes, a[:, 0], a[:, 1], t[0], t[1], limits, float(stiffness))
+
+    def add_viscous(self, label: str, nodes, previous, axis, coefficients) -> None:
+        """Viscous friction of ``nodes`` along the unit ``axis`` as an incremental potential c/2 ((x - previous) .
+        axis)^2, ``coefficients`` c = (friction per speed) / dt [N/m]: its force is that of the step's speed."""
+        p, a = np.atleast_2d(np.asarray(previous, dtype=float)), np.asarray(axis, dtype=float)
+        self._add("viscous", label, nodes, p[:, 0], p[:, 1], a[0], a[1], coefficients)
+
+    def set_pin(self, label: str, segment: int, weight: float, hole, stiffness: float) -> None:
+        """Hold the point (1 - w) x_j + w x_{j+1} of segment j at ``hole`` (2,) [m] (penalty k/2 |p - H|^2)."""
+        self.pin = (int(segment), float(weight), np.asarray(hole, dtype=float), float(stiffness), label)
+
+    def arrays(self) -> tuple:
+        """The compiled solver's arguments after phi0: force, then (nodes, data) of each row kind, then the pin."""
+        out = [np.ascontiguousarray(self.force)]
+        for kind, cols in _COLUMNS.items():
+            blocks = self._blocks[kind]
+            out.append(np.concatenate([b[1] for b in blocks]) if blocks else np.zeros(0, dtype=np.int64))
+            out.append(np.concatenate([b[2] for b in blocks]) if blocks else np.zeros((0, cols)))
+        out += [-1, 0.0, np.zeros(2), 0.0] if self.pin is None else list(self.pin[:4])
+        return tuple(out)
+
+    def labelled(self, forces: dict, pin_force: np.ndarray) -> dict:
+        """label -> (N+1, 2) nodal forces ON the rod [N] from the solver's per-row forces (kind -> (M, 2))."""
+        out = {}
+        for kind, blocks in self._blocks.items():
+            start = 0
+            for label, nodes, _ in blocks:
+                arr = out.setdefault(label, np.zeros((self.n + 1, 2)))
+                np.add.at(arr, nodes, forces[kind][start:start + nodes.size])
+                start += nodes.size
+        if self.pin is not None:
+            j, w, _, _, label = self.pin
+            arr = out.setdefault(label, np.zeros((self.n + 1, 2)))
+            arr[j] += (1.0 - w) * pin_force
+            arr[j + 1] += w * pin_force
+        return out
 
 
 @dataclass
 class RodSolution:
-    """Equilibrium of solve_rod: ``phi`` (N,) segment angles [rad], ``nodes`` (N+1, 2) [m], ``loads`` name -> (N+1, 2)
-    nodal forces ON the rod [N] of each NodalTerm, ``energy`` [J], ``iterations``, ``gradient`` the final max
+    """Equilibrium of solve_rod: ``phi`` (N,) segment angles [rad], ``nodes`` (N+1, 2) [m], ``loads`` label ->
+    (N+1, 2) nodal forces ON the rod [N], ``energy`` [J], ``iterations`` (Newton steps), ``gradient`` the final max
     |dE/dphi| [N m]."""
 
     phi: np.ndarray
@@ -104,7 +184,6 @@ class RodSolution:
     energy: float
     iterations: int
     gradient: float
-    tissue_names: tuple = ()
 
     @property
     def tip(self) -> np.ndarray:
@@ -115,171 +194,62 @@ class RodSolution:
         """The last segment's angle [rad] (the tangent at the free end)."""
         return float(self.phi[-1])
 
-    @property
-    def tissue_force(self) -> np.ndarray:
-        """The resultant [N] of the loads marked ``tissue``."""
+    def resultant(self, labels) -> np.ndarray:
+        """The resultant [N] of the loads under ``labels`` (absent labels: no load)."""
         out = np.zeros(2)
-        for name in self.tissue_names:
-            out += self.loads[name].sum(axis=0)
+        for name in labels:
+            if name in self.loads:
+                out += self.loads[name].sum(axis=0)
         return out
 
 
-def _nodes(base: np.ndarray, spec: RodSpec, phi: np.ndarray):
-    t = np.column_stack([np.cos(phi), np.sin(phi)])
-    x = np.vstack([base, base + np.cumsum(spec.h[:, None] * t, axis=0)])
-    return x, t
+def _check(base, spec: RodSpec, loads: RodLoads, phi):
+    base = np.ascontiguousarray(base, dtype=float)
+    if base.shape != (2,) or not np.all(np.isfinite(base)) or loads.n != spec.n:
+        raise ValueError(f"solve_rod: base must be a finite (2,) and loads for {spec.n} segments")
+    phi = np.ascontiguousarray(phi, dtype=float)
+    if phi.shape != (spec.n,) or not np.all(np.isfinite(phi)):
+        raise ValueError(f"solve_rod: phi must be a finite ({spec.n},) array [rad]")
+    return base, phi
 
 
-def _bending(spec: RodSpec, base_angle: float, phi: np.ndarray):
-    """(energy [J], gradient (N,) [N m], the tridiagonal Hessian as a dense (N, N) [N m]) of the springs."""
-    k = spec.EI / spec.voronoi
-    d = np.diff(np.concatenate([[base_angle], phi])) - spec.kappa0 * spec.voronoi
-    energy = 0.5 * float(np.sum(k * d * d))
-    m = k * d
-    grad = m.copy()
-    grad[:-1] -= m[1:]
-    hess = np.diag(k + np.concatenate([k[1:], [0.0]]))
-    off = -k[1:]
-    hess[np.arange(1, len(k)), np.arange(len(k) - 1)] = off
-    hess[np.arange(len(k) - 1), np.arange(1, len(k))] = off
-    return energy, grad, hess
-
-
-def _evaluate(base, base_angle, spec, terms, phi, want_hessian=True):
-    """Energy, dE/dphi, d2E/dphi2 (or None) and the terms' (V, G) at phi."""
-    x, t = _nodes(base, spec, phi)
-    energy, grad, hess = _bending(spec, base_angle, phi)
-    n_nodes = x.shape[0]
-    g_total = np.zeros((n_nodes, 2))
-    h_total = np.zeros((2 * n_nodes, 2 * n_nodes)) if want_hessian else None
-    parts = {}
-    for term in terms:
-        v, g, h = term.fn(x)
-        parts[term.name] = g
-        energy += v
-        g_total += g
-        if want_hessian and h is not None:
-            h_total += h
-    nrm = spec.h[:, None] * np.column_stack([-t[:, 1], t[:, 0]])  # dx_{k}/dphi_j = h_j n_j for k > j
-    tail = np.cumsum(g_total[::-1], axis=0)[::-1][1:]  # sum over nodes k >= j+1 of G_k, (N, 2)
-    grad = grad + np.einsum("ij,ij->i", nrm, tail)
-    if want_hessian:
-        n = len(phi)
-        J = np.zeros((2 * n_nodes, n))
-        lower = np.tril(np.ones((n, n)))  # node k+1 depends on segments 0..k
-        J[2::2, :] = lower * nrm[:, 0][None, :]
-        J[3::2, :] = lower * nrm[:, 1][None, :]
-        hess = hess + J.T @ h_total @ J
-        hess[np.diag_indices(n)] -= np.einsum("ij,ij->i", spec.h[:, None] * t, tail)
-    return energy, grad, hess, parts, x
-
-
-def solve_rod(base, base_angle: float, spec: RodSpec, terms: Sequence[NodalTerm] = (), phi0=None,
+def solve_rod(base, base_angle: float, spec: RodSpec, loads: RodLoads | None = None, phi0=None,
               tol: float = 1e-10, max_iter: int = 100) -> RodSolution:
     """The rod's static equilibrium: minimise E(phi) (module docstring) from ``phi0`` (N,) [rad] (None: straight
-    along the clamp).  ``base`` (2,) [m] and ``base_angle`` [rad] are the clamp; ``terms`` the loads.  Converged
-    when the Newton step is below ``tol`` [rad] on every angle; RuntimeError when max_iter Newton steps do not get
-    there (never a silently wrong shape)."""
-    base = np.asarray(base, dtype=float)
-    n = len(spec.h)
-    phi = np.full(n, float(base_angle)) if phi0 is None else np.array(phi0, dtype=float)
-    if phi.shape != (n,) or not np.all(np.isfinite(phi)) or base.shape != (2,) or not np.all(np.isfinite(base)):
-        raise ValueError(f"solve_rod: phi0 must be ({n},) and base (2,), finite")
-    scale = float(np.max(spec.EI / spec.voronoi))
-    for it in range(1, max_iter + 1):
-        energy, grad, hess, parts, x = _evaluate(base, base_angle, spec, terms, phi)
-        step = _newton_step(hess, grad, scale)
-        alpha, e_new = 1.0, math.inf
-        while alpha > 1e-8:
-            e_new = _evaluate(base, base_angle, spec, terms, phi - alpha * step, want_hessian=False)[0]
-            if e_new <= energy - 1e-4 * alpha * float(grad @ step) or e_new <= energy:
-                break
-            alpha *= 0.5
-        if not math.isfinite(e_new):
-            raise RuntimeError("solve_rod: the energy is not finite along the Newton step")
-        phi = phi - alpha * step
-        if alpha * float(np.max(np.abs(step))) < tol:
-            energy, grad, _, parts, x = _evaluate(base, base_angle, spec, terms, phi, want_hessian=False)
-            loads = {name: -g for name, g in parts.items()}
-            return RodSolution(phi=phi, nodes=x, loads=loads, energy=energy, iterations=it,
-                               gradient=float(np.max(np.abs(grad))),
-                               tissue_names=tuple(t.name for t in terms if t.tissue))
-    raise RuntimeError(f"solve_rod: no equilibrium within {max_iter} Newton steps (last step "
-                       f"{float(np.max(np.abs(step))):.3g} rad)")
+    along the clamp).  ``base`` (2,) [m] and ``base_angle`` [rad] are the clamp, ``loads`` a RodLoads (None: none).
+    Converged when the Newton step is below ``tol`` [rad] on every angle; RuntimeError when max_iter steps do not
+    get there (never a silently wrong shape), ValueError for bad arguments."""
+    loads = RodLoads(spec.n) if loads is None else loads
+    base, phi = _check(base, spec, loads, np.full(spec.n, float(base_angle)) if phi0 is None else phi0)
+    out = _rod.solve(base, float(base_angle), spec.h, spec.EI, spec.kappa0, phi, *loads.arrays(), float(tol),
+                     int(max_iter))
+    phi, nodes, box, ann, fr, vis, pin, energy, iterations, gradient = out
+    forces = dict(box=box, annulus=ann, friction=fr, viscous=vis)
+    return RodSolution(phi=phi, nodes=nodes, loads=loads.labelled(forces, pin[0]), energy=float(energy),
+                       iterations=int(iterations), gradient=float(gradient))
 
 
-def _newton_step(hess: np.ndarray, grad: np.ndarray, scale: float) -> np.ndarray:
-    """H^-1 g, with H + mu I (mu growing from 1e-9 of the largest spring stiffness [N m]) where H is not positive
-    definite, so the step always goes down the energy."""
-    mu = 0.0
-    while True:
-        try:
-            c = cho_factor(hess + mu * np.eye(len(grad)), check_finite=False)
-            return cho_solve(c, grad, check_finite=False)
-        except LinAlgError:
-            mu = max(mu * 10.0, 1e-9 * scale)
-            if mu > 1e6 * scale:
-                raise RuntimeError("solve_rod: the Hessian cannot be made positive definite") from None
-
-
-# ------------------------------------------------------------------ loads
-def tip_force_term(force, name: str = "tip", tissue: bool = True) -> NodalTerm:
-    """A constant force ``force`` (2,) [N] on the last node: V = -F . x_N."""
-    f = np.asarray(force, dtype=float)
-
-    def fn(x):
-        g = np.zeros_like(x)
-        g[-1] = -f
-        return float(-f @ x[-1]), g, None
-    return NodalTerm(name, fn, tissue)
-
-
-def gravity_term(spec: RodSpec, weight_per_length: float, direction, name: str = "gravity") -> NodalTerm:
-    """The rod's own weight, ``weight_per_length`` q [N/m] (rho A g) along the unit ``direction`` (2,): each
-    segment's weight q h_k at its midpoint, i.e. half on each of its nodes; V = -sum q h_k d . (x_k + x_{k+1}) / 2.
-    The clamp's node takes its share, which does not load the rod."""
-    d = np.asarray(direction, dtype=float)
-    w = np.zeros(len(spec.h) + 1)
-    w[:-1] += 0.5 * weight_per_length * spec.h
-    w[1:] += 0.5 * weight_per_length * spec.h
-    g = -w[:, None] * d[None, :]
-
-    def fn(x):
-        return float(np.sum(g * x)), g, None
-    return NodalTerm(name, fn, False)
-
-
-def half_plane_term(point, normal, stiffness: float, nodes=None, name: str = "contact") -> NodalTerm:
-    """Penalty contact with the half-plane (x - point) . normal < 0 (unit ``normal`` (2,) out of the solid):
-    V = k/2 sum_k min(gap_k, 0)^2 over ``nodes`` (indices; None: all but the clamp), ``stiffness`` k [N/m]; the
-    node's penetration is its normal load / k."""
-    p, nrm = np.asarray(point, dtype=float), np.asarray(normal, dtype=float)
-    outer = np.outer(nrm, nrm)
-
-    def fn(x):
-        idx = np.arange(1, x.shape[0]) if nodes is None else np.asarray(nodes, dtype=int)
-        gap = (x[idx] - p) @ nrm
-        pen = np.minimum(gap, 0.0)
-        g = np.zeros_like(x)
-        g[idx] = stiffness * pen[:, None] * nrm[None, :]
-        h = np.zeros((2 * x.shape[0],) * 2)
-        for k in idx[pen < 0.0]:
-            h[2 * k:2 * k + 2, 2 * k:2 * k + 2] = stiffness * outer
-        return 0.5 * stiffness * float(pen @ pen), g, h
-    return NodalTerm(name, fn, True)
+def rod_energy(base, base_angle: float, spec: RodSpec, loads: RodLoads, phi) -> tuple:
+    """(E [J], dE/dphi (N,) [N m], d2E/dphi2 (N, N) [N m]) of the problem solve_rod minimises, at ``phi``: what
+    Newton's method uses, exposed so that tests can hold it to finite differences of E."""
+    base, phi = _check(base, spec, loads, phi)
+    e, g, h = _rod.energy(base, float(base_angle), spec.h, spec.EI, spec.kappa0, phi, *loads.arrays())
+    return float(e), np.asarray(g), np.asarray(h)
 
 
 def static_cantilever(length: float, EI: float, force, segments: int = 100, angle: float = 0.0,
                       kappa0: float = 0.0):
     """A straight (or precurved, ``kappa0`` [1/m]) cantilever of ``length`` [m] and ``EI`` [N m^2] clamped at the
     origin with its tangent at ``angle`` [rad], a constant tip force ``force`` (2,) [N] (same frame): (centerline
-    (segments+1, 2) [m], tip angle [rad]).  The load is stepped up in increments so that a large load does not
-    start Newton far from its equilibrium."""
+    (segments+1, 2) [m], tip angle [rad]).  The load is stepped up in increments of about 0.5 EI / L^2 so that a
+    large load does not start Newton far from its equilibrium."""
     spec = RodSpec.uniform(length, EI, segments, kappa0)
     f = np.asarray(force, dtype=float)
     phi = None
     steps = max(1, int(math.ceil(float(np.hypot(*f)) * length**2 / EI / 0.5)))
     for k in range(1, steps + 1):
-        sol = solve_rod(np.zeros(2), angle, spec, [tip_force_term(f * k / steps)], phi0=phi)
+        loads = RodLoads(spec.n)
+        loads.add_force(spec.n, f * k / steps)
+        sol = solve_rod(np.zeros(2), angle, spec, loads, phi0=phi)
         phi = sol.phi
     return sol.nodes, sol.tip_angle

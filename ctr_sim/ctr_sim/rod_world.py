@@ -37,12 +37,15 @@ from dataclasses import dataclass, field
 from types import SimpleNamespace
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
-from ctr_sim.rod import NodalTerm, RodSpec, gravity_term, solve_rod
+from ctr_sim.rod import RodLoads, RodSpec, solve_rod
 from ctr_sim.world import CONTACT, FREE, PUNCTURED, World, WorldState, _checked_joints
 
-__all__ = ["RodParams", "RodWorld"]
+__all__ = ["RodParams", "RodWorld", "TISSUE_LOADS"]
+
+# the loads the tissue exerts on the wire (WorldState.tip_force is their resultant); "bore" is the robot's own
+MAX_PASSES = 12  # solves per update at most (friction's normal loads, the hole's slip)
+TISSUE_LOADS = ("surface", "friction", "hole", "channel", "blockage", "channel_friction")
 
 
 def _number(doc, key, default, minimum=None, where="rod"):
@@ -62,14 +65,14 @@ class RodParams:
     """The rod world's own parameters (scene.yaml section ``rod``), SI units."""
 
     wire_segments: int = 30  # segments of the free wire
-    bore_segment_length: float = 1.0e-3  # [m] longest segment of the inner pair in the bore
+    bore_segment_length: float = 0.5e-3  # [m] the bore's mean segment (graded: 2x at O, small at A)
     inner_pair_EI: float = 4.3e-6  # [N m^2] stent pusher (NiTi, OD 0.2 / ID 0.1 mm) with the wire in it
     stiffness_error: float = 0.0  # relative error of the wire's EI against robot.yaml
     precurvature: float = 0.0  # [1/m] the wire's stress-free curvature (counter-clockwise positive)
     wire_density: float = 6450.0  # [kg/m^3] NiTi
     gravity: tuple = (0.0, -9.81)  # [m/s^2] frame W (image plane)
     contact_stiffness: float = 2.0e4  # [N/m] surface, channel walls and the hole's pin
-    bore_stiffness: float = 1.0e6  # [N/m] the bore's wall against the inner pair (which presses with ~0.1-1 N)
+    bore_stiffness: float = 1.0e8  # [N/m] the bore's wall against the inner pair (which presses with up to ~3 N)
     friction_stiffness: float = 2.0e4  # [N/m] the stick spring of Coulomb friction
     hole_friction: float = 0.2  # Coulomb coefficient of the wire sliding through the hole
 
@@ -135,13 +138,26 @@ class RodWorld(World):
         self._prev = None  # previous wire: (arc from A (M,), nodes (M, 2) frame W, l2, t)
         self._anchors = _Anchors()
         self._pin_sigma = None  # material point held by the hole (distance from the tip, <= 0)
+        self.last_loads = {}  # the latest update's loads: label -> (N+1, 2) nodal forces on the rod [N], frame W
+
+    @property
+    def stent_depth(self) -> float:
+        """Depth [m] of the stent's proximal end in the vessel, as the scene's target states it: its distance from
+        the hole H along x_T (nan while it has not passed the hole).  The wire in the channel need not run along
+        x_T, so this is not the arc length beyond H that places the stent on the wire."""
+        if self._stent_in_vessel is None or self._stent_w is None or self._last_hole is None:
+            return math.nan
+        return float((self._stent_w - self._last_hole) @ self.scene.vessel_direction)
 
     # ------------------------------------------------------------------ geometry
     def _spec(self, l1: float, l2: float):
         rp = self.rp
-        nb = int(math.ceil(l1 / rp.bore_segment_length - 1e-9)) if l1 > 1e-9 else 0
+        # the bore's segments graded towards A, s_k = l_I (1 - (1 - k / nb)^2): the wire leaves along the last
+        # chord, which lies h / (2 r_I) off the bore's tangent, so that chord is short (l_I / nb^2)
+        nb = int(math.ceil(l1 / rp.bore_segment_length - 1e-9)) + 1 if l1 > 1e-9 else 0
         nw = rp.wire_segments
-        h = np.concatenate([np.full(nb, l1 / nb) if nb else np.zeros(0), np.full(nw, l2 / nw)])
+        bore = np.diff(l1 * (1.0 - (1.0 - np.arange(nb + 1) / nb) ** 2)) if nb else np.zeros(0)
+        h = np.concatenate([bore, np.full(nw, l2 / nw)])
         EI = np.concatenate([np.full(nb, rp.inner_pair_EI), np.full(nw, self.EI * (1.0 + rp.stiffness_error))])
         kappa = np.concatenate([np.zeros(nb), np.full(nw, rp.precurvature)])
         if nb:  # the joint at A joins the pair to the wire: the wire's stiffness there
@@ -170,122 +186,6 @@ class RodWorld(World):
         sp = np.clip(s - (l2 - l2p), 0.0, arc[-1])
         return np.column_stack([np.interp(sp, arc, pts[:, 0]), np.interp(sp, arc, pts[:, 1])])
 
-    # ------------------------------------------------------------------ loads
-    def _bore_term(self, base: np.ndarray, nb: int) -> NodalTerm:
-        """The bore: nodes 1..nb within c/2 of the arc of radius r_I about C = O + (0, r_I) (penalty)."""
-        centre, r, half, k = base + np.array([0.0, self.r]), self.r, 0.5 * self.scene.bore_clearance, \
-            self.rp.bore_stiffness
-
-        def fn(x):
-            g = np.zeros_like(x)
-            h = np.zeros((2 * x.shape[0],) * 2)
-            energy = 0.0
-            for i in range(1, nb + 1):
-                d = x[i] - centre
-                rho = float(np.hypot(*d))
-                e = rho - r
-                pen = math.copysign(max(abs(e) - half, 0.0), e)
-                if pen == 0.0:
-                    continue
-                u = d / rho
-                energy += 0.5 * k * pen * pen
-                g[i] = k * pen * u
-                h[2 * i:2 * i + 2, 2 * i:2 * i + 2] = k * (np.outer(u, u) + pen / rho * (np.eye(2) - np.outer(u, u)))
-            return energy, g, h
-        return NodalTerm("bore", fn, False)
-
-    def _gravity_term(self, spec: RodSpec, nb: int) -> NodalTerm:
-        """The free wire's weight (the bore carries the pair's)."""
-        wire = RodSpec(spec.h[nb:], spec.EI[nb:], spec.kappa0[nb:])
-        inner = gravity_term(wire, self.weight, self.gravity_dir)
-
-        def fn(x):
-            v, g, _ = inner.fn(x[nb:])
-            out = np.zeros_like(x)
-            out[nb:] = g
-            return v, out, None
-        return NodalTerm("gravity", fn, False)
-
-    def _box_term(self, name, nodes, origin, axis, lower, upper, stiffness) -> NodalTerm:
-        """Penalty keeping each of ``nodes`` within lower <= (x - origin) . axis <= upper [m] (either bound may be
-        None): V = k/2 sum of the squared violations."""
-        axis = np.asarray(axis, dtype=float)
-        outer = stiffness * np.outer(axis, axis)
-
-        def fn(x):
-            idx = np.asarray(nodes, dtype=int)
-            g = np.zeros_like(x)
-            h = np.zeros((2 * x.shape[0],) * 2)
-            if idx.size == 0:
-                return 0.0, g, h
-            c = (x[idx] - origin) @ axis
-            viol = np.zeros_like(c)
-            if lower is not None:
-                viol = np.minimum(c - lower, 0.0)
-            if upper is not None:
-                viol = viol + np.maximum(c - upper, 0.0)
-            g[idx] = stiffness * viol[:, None] * axis[None, :]
-            for i in idx[viol != 0.0]:
-                h[2 * i:2 * i + 2, 2 * i:2 * i + 2] = outer
-            return 0.5 * stiffness * float(viol @ viol), g, h
-        return NodalTerm(name, fn, True)
-
-    def _friction_term(self, nodes, anchors, normals, tangent) -> NodalTerm:
-        """Elastic-plastic Coulomb friction along ``tangent`` (unit) on ``nodes`` with their anchors (frame W) and
-        previous normal loads N [N]: a stick spring k_t up to mu N, then the constant mu N (C1 Huber potential)."""
-        mu, kt = self.scene.friction, self.rp.friction_stiffness
-        tt = kt * np.outer(tangent, tangent)
-
-        def fn(x):
-            g = np.zeros_like(x)
-            h = np.zeros((2 * x.shape[0],) * 2)
-            energy = 0.0
-            for i, a, nrm in zip(nodes, anchors, normals):
-                d = float((x[i] - a) @ tangent)
-                delta = mu * nrm / kt
-                if abs(d) <= delta:
-                    energy += 0.5 * kt * d * d
-                    g[i] = kt * d * tangent
-                    h[2 * i:2 * i + 2, 2 * i:2 * i + 2] = tt
-                else:
-                    energy += mu * nrm * (abs(d) - 0.5 * delta)
-                    g[i] = math.copysign(mu * nrm, d) * tangent
-            return energy, g, h
-        return NodalTerm("friction", fn, True)
-
-    def _pin_term(self, j: int, w: float, hole: np.ndarray) -> NodalTerm:
-        """The hole holds the point (1 - w) x_j + w x_{j+1} at H (penalty)."""
-        k = self.rp.contact_stiffness
-        wts = np.array([1.0 - w, w])
-        block = k * np.kron(np.outer(wts, wts), np.eye(2))
-
-        def fn(x):
-            p = wts[0] * x[j] + wts[1] * x[j + 1]
-            e = p - hole
-            g = np.zeros_like(x)
-            g[j], g[j + 1] = k * wts[0] * e, k * wts[1] * e
-            h = np.zeros((2 * x.shape[0],) * 2)
-            h[2 * j:2 * j + 4, 2 * j:2 * j + 4] = block
-            return 0.5 * k * float(e @ e), g, h
-        return NodalTerm("hole", fn, True)
-
-    def _viscous_term(self, nodes, previous, coefficient, axis) -> NodalTerm:
-        """Seed 004 viscous friction along ``axis`` as an incremental potential: c_k/2 ((x_k - x_k^prev) . axis)^2
-        per node, c_k = v_f h_k / dt [N/m], so its gradient is the friction force v_f v h_k of the step."""
-        outer = np.outer(axis, axis)
-
-        def fn(x):
-            g = np.zeros_like(x)
-            h = np.zeros((2 * x.shape[0],) * 2)
-            energy = 0.0
-            for i, p, c in zip(nodes, previous, coefficient):
-                d = float((x[i] - p) @ axis)
-                energy += 0.5 * c * d * d
-                g[i] = c * d * axis
-                h[2 * i:2 * i + 2, 2 * i:2 * i + 2] = c * outer
-            return energy, g, h
-        return NodalTerm("channel_friction", fn, True)
-
     # ------------------------------------------------------------------ main entry
     def update(self, true_joints, t: float | None = None) -> WorldState:
         """Advance the world to the TRUE joint positions [m]; t [s] optional (the channel's viscous friction needs
@@ -301,56 +201,64 @@ class RodWorld(World):
             dt = t - self._prev[3]
         previous = self._previous_material(s_wire, l2)
         phi = self._warm_start(nb, len(s_wire) - 1, l1 / self.r)
-        for _ in range(8):
-            terms, pin = self._terms(spec, nb, s_wire, l2, previous, dt, base)
-            sol = solve_rod(base, 0.0, spec, terms, phi0=phi)
+        normals = None
+        for _ in range(MAX_PASSES):   # friction's normal loads and the hole's slip made consistent with the shape
+            loads, pin = self._loads(spec, nb, s_wire, l2, previous, dt, base, normals)
+            sol = solve_rod(base, 0.0, spec, loads, phi0=phi)
             phi = sol.phi
-            if pin is None or not self._pin_slip(sol, pin, l2):
+            slid = pin is not None and self._pin_slip(sol, pin, l2)
+            now = sol.loads.get("surface", np.zeros_like(sol.nodes)) @ self.scene.surface_normal
+            settled = normals is not None and np.allclose(now, normals, rtol=1e-4, atol=1e-7)
+            normals = now
+            if not slid and (settled or "friction" not in sol.loads):
                 break
+        self.last_loads = sol.loads
         slipping = self._settle_contacts(sol, nb, s_wire, l2)
         self._phi = (phi[:nb].copy(), phi[nb:].copy())
         self._prev = (s_wire, sol.nodes[nb:].copy(), l2, t)
         return self._state(sol, spec, nb, s_wire, q, origin, slipping)
 
-    def _terms(self, spec, nb, s_wire, l2, previous, dt, base):
-        """The loads of this update's mode, and the hole's pin (segment j, weight w) or None."""
+    def _loads(self, spec, nb, s_wire, l2, previous, dt, base, normals=None):
+        """The loads of this update's mode (RodLoads, frame W), and the hole's pin (segment j, weight w) or None.
+        ``normals`` (N+1,) [N]: the surface's normal load on each node from the previous pass of this update (the
+        friction limits mu N), None: the anchors' from the previous update."""
         sc, rp = self.scene, self.rp
         nrm = sc.surface_normal
         tan = np.array([-nrm[1], nrm[0]])
-        n_nodes = len(spec.h) + 1
-        terms = []
-        if nb:
-            terms.append(self._bore_term(base, nb))
-        if self.weight > 0.0:
-            terms.append(self._gravity_term(spec, nb))
-        wire_nodes = np.arange(nb + 1, n_nodes)
+        loads = RodLoads(spec.n)
+        if nb:  # the bore: nodes 1..nb within c/2 of the arc of radius r_I about O + (0, r_I)
+            loads.add_annulus("bore", np.arange(1, nb + 1), base + np.array([0.0, self.r]), self.r,
+                              0.5 * sc.bore_clearance, rp.bore_stiffness)
+        if self.weight > 0.0:   # the free wire's weight (the bore carries the pair's)
+            loads.add_weight(spec, self.weight, self.gravity_dir, first_segment=nb)
+        wire_nodes = np.arange(nb + 1, spec.n + 1)
         pin = None
         outside = wire_nodes
         if self.mode == PUNCTURED:
             s_a = min(max(l2 + self._pin_sigma, 0.0), l2)
             h_w = s_wire[1]
             jj = min(int(s_a / h_w), len(s_wire) - 2)
-            pin = (nb + jj, s_a / h_w - jj)
-            terms.append(self._pin_term(pin[0], pin[1], self._hole))
+            pin = (nb + jj, min(max(s_a / h_w - jj, 0.0), 1.0))
+            loads.set_pin("hole", pin[0], pin[1], self._hole, rp.contact_stiffness)
             inside = wire_nodes[s_wire[1:] > s_a + 1e-12]
             outside = wire_nodes[s_wire[1:] <= s_a + 1e-12]
             x_t = sc.vessel_direction
-            terms.append(self._box_term("channel", inside, self._hole, nrm, -sc.vessel_diameter, 0.0,
-                                        rp.contact_stiffness))
-            terms.append(self._box_term("channel_back", inside, self._hole, x_t, 0.0, None, rp.contact_stiffness))
+            loads.add_box("channel", inside, self._hole, nrm, -sc.vessel_diameter, 0.0, rp.contact_stiffness)
+            loads.add_box("channel", inside, self._hole, x_t, 0.0, None, rp.contact_stiffness)
             if math.isfinite(sc.blockage_depth):
-                terms.append(self._box_term("blockage", inside, self._hole, x_t, None, sc.blockage_depth,
-                                            sc.blockage_stiffness))
-            if dt is not None and previous is not None and sc.vessel_friction > 0.0 and inside.size:
-                c = np.full(inside.size, sc.vessel_friction * h_w / dt)
-                terms.append(self._viscous_term(inside, previous[inside - nb], c, x_t))
-        terms.append(self._box_term("surface", outside, sc.surface_point, nrm, 0.0, None, rp.contact_stiffness))
-        held = [(i, self._anchors.lookup(s_wire[i - nb] - l2, 0.5 * s_wire[1])) for i in outside]
-        held = [(i, a) for i, a in held if a is not None]
-        if held and sc.friction > 0.0:
-            terms.append(self._friction_term([i for i, _ in held], [a[0] for _, a in held],
-                                             [a[1] for _, a in held], tan))
-        return terms, pin
+                loads.add_box("blockage", inside, self._hole, x_t, None, sc.blockage_depth, sc.blockage_stiffness)
+            if dt is not None and previous is not None and sc.vessel_friction > 0.0:
+                # seed 004 eq. 5: friction density v_f v along the channel
+                loads.add_viscous("channel_friction", inside, previous[inside - nb], x_t, sc.vessel_friction * h_w / dt)
+        loads.add_box("surface", outside, sc.surface_point, nrm, 0.0, None, rp.contact_stiffness)
+        if sc.friction > 0.0 and self._anchors.sigma.size:
+            held = [(i, self._anchors.lookup(s_wire[i - nb] - l2, 0.5 * s_wire[1])) for i in outside]
+            held = [(i, a) for i, a in held if a is not None]
+            if held:
+                limits = [sc.friction * (a[1] if normals is None else max(float(normals[i]), 0.0)) for i, a in held]
+                loads.add_friction("friction", [i for i, _ in held], [a[0] for _, a in held], tan, limits,
+                                   rp.friction_stiffness)
+        return loads, pin
 
     def _pin_slip(self, sol, pin, l2) -> bool:
         """Slide the wire through the hole where the load along it exceeds the hole's friction: move the held
@@ -377,7 +285,7 @@ class RodWorld(World):
         sc, rp = self.scene, self.rp
         nrm = sc.surface_normal
         tan = np.array([-nrm[1], nrm[0]])
-        load = sol.loads["surface"]
+        load = sol.loads.get("surface", np.zeros_like(sol.nodes))
         sig, pts, nor = [], [], []
         slipping = False
         for i in range(nb + 1, sol.nodes.shape[0]):
@@ -418,11 +326,9 @@ class RodWorld(World):
         nrm = sc.surface_normal
         tan = np.array([-nrm[1], nrm[0]])
         wire = sol.nodes[nb:] - base
-        s = np.linspace(0.0, l2, self.n_points)
-        centerline = CubicSpline(s_wire, wire, bc_type="natural")(s)
-        centerline[0], centerline[-1] = wire[0], wire[-1]
+        centerline = wire   # the rod's own nodes: its chords are the model (0.7 um off a 5 mm arc at l_II / 30)
         th_e = float(0.5 * (sol.phi[nb - 1] + sol.phi[nb])) if nb else 0.0
-        force = sol.tissue_force
+        force = sol.resultant(TISSUE_LOADS)
         c, sn = math.cos(th_e), math.sin(th_e)
         fc = np.array([c * force[0] + sn * force[1], -sn * force[0] + c * force[1]])
         P = float(fc[1])
@@ -440,7 +346,7 @@ class RodWorld(World):
         phi_t = np.linspace(0.0, l1 / self.r, max(2, self.n_points // 3))
         tube = self.r * np.column_stack([np.sin(phi_t), 1.0 - np.cos(phi_t)])
         blockage = sol.loads.get("blockage")
-        contact = sol.loads["surface"].sum(axis=0) + sol.loads.get("friction", np.zeros((1, 2))).sum(axis=0)
+        contact = sol.resultant(("surface", "friction"))
         return WorldState(exit_angle=th_e, tip_angle=sol.tip_angle, exit=wire[0].copy(), tip=wire[-1].copy(),
                           tip_force=force, in_contact=self.mode != FREE, punctured=self.mode == PUNCTURED,
                           stent_position=float(sigma), stent_on_wire=bool(on_wire),
