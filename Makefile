@@ -27,7 +27,8 @@ test-fast: setup lint
 lint: setup
 	@$(VENV)/bin/ruff check .
 
-# SCENE=NAME: share/ctr_sim/config/scene_NAME.yaml instead of scene.yaml (SCENE=blocked: the over-force scene);
+# SCENE=NAME: share/ctr_sim/config/scene_NAME.yaml instead of scene_rod.yaml, the independent world (SCENE=elastica:
+# the same tissue on the elastica World; SCENE=blocked: the over-force scene);
 # CONSOLE=1: the operator's web console too, on http://127.0.0.1:8090/, with a headless operator's page on it;
 # SCREENSHOT=docs/console.png: the page's picture in ADVANCE copied there
 demo: setup

@@ -26,7 +26,7 @@ def run(s, t=10.0, qdot=QD, q=Q, js_age=0.0, cmd_age=0.0, mode=Mode.ORIENT, obs_
 
 def test_limits_from_robot_yaml():
     lim = JointLimits.from_yaml(ROBOT_YAML)
-    assert lim.v_max[0] == 2.0e-3 and lim.q_max[3] == 5.5e-3 and lim.a_max[5] == 10.0e-3
+    assert lim.v_max[0] == 2.0e-3 and lim.q_max[3] == 7.5e-3 and lim.a_max[5] == 10.0e-3
     with pytest.raises(ValueError, match="stage_z"):
         JointLimits.from_dict({"stage_x": {}, "stage_y": {}, "angle_tube": {}})
     full = {n: {"min": 0, "max": 1, "max_velocity": 1, "max_acceleration": 1} for n in

@@ -23,6 +23,6 @@ joints:
   stage_x:      {min: -10.0e-3, max: 10.0e-3, max_velocity: 2.0e-3, max_acceleration: 20.0e-3}
   stage_y:      {min: -10.0e-3, max: 10.0e-3, max_velocity: 2.0e-3, max_acceleration: 20.0e-3}
   stage_z:      {min: -10.0e-3, max: 10.0e-3, max_velocity: 2.0e-3, max_acceleration: 20.0e-3}
-  angle_tube:   {min: 0.0,      max: 5.5e-3,  max_velocity: 1.0e-3, max_acceleration: 10.0e-3}  # 33 deg of tube: the bore clearance costs the wire ~3 deg (seed eq. 28), so the wire reaches 30 deg
-  stent_pusher: {min: 0.0,      max: 8.0e-3,  max_velocity: 1.0e-3, max_acceleration: 10.0e-3}
+  angle_tube:   {min: 0.0,      max: 7.5e-3,  max_velocity: 1.0e-3, max_acceleration: 10.0e-3}  # 45 deg of tube: the bore clearance costs the wire 3-6 deg (seed eq. 28; the rod world), so the wire reaches 40 deg, the steepest vessel the Monte Carlo draws
+  stent_pusher: {min: 0.0,      max: 12.0e-3, max_velocity: 1.0e-3, max_acceleration: 10.0e-3}  # reaches 4.5 mm beyond the angle tube at its 7.5 mm
   guide_wire:   {min: 0.5e-3,   max: 12.0e-3, max_velocity: 1.0e-3, max_acceleration: 10.0e-3}

@@ -4,7 +4,8 @@
 microscope:
   ros__parameters:
     robot_yaml: ""               # '' = share/ctr_kinematics/config/robot.yaml
-    scene_yaml: ""               # '' = share/ctr_sim/config/scene.yaml (tissue, vessel, puncture; frame W)
+    scene_yaml: ""               # '' = share/ctr_sim/config/scene_rod.yaml (tissue, vessel, puncture; frame W; the
+                                 # independent world; scene_elastica.yaml: the same on the elastica World)
     microscope_yaml: ""          # '' = share/ctr_sim/config/microscope.yaml (levels, defects, camera defaults)
     width_px: 640                # [px]
     height_px: 480               # [px]

@@ -74,7 +74,7 @@ from .axes import StageDriverModel, load_axes
 from .joystick_script import JoystickScript, WatchfulPlayer
 from .render import (ImageDefects, MicroscopeRenderer, Scene as RenderScene, Stent, Tissue, Vessel,
                      polyline_arc_length)
-from .world import Scene, default_scene_path, make_world, scene_document
+from .world import Scene, default_world_scene_path, make_world, scene_document
 
 CONTROLLER_YAML = config_file("ctr_control", "controller.yaml")
 FORCE_YAML = config_file("ctr_force", "force_node.yaml")
@@ -281,6 +281,18 @@ class ClosedLoopLog:
         d = self.tip_world[m] - self.tip_reference[m, :2]
         return float(np.max(np.hypot(d[:, 0], d[:, 1])))
 
+    def orient_tip_drift(self) -> float:
+        """Largest displacement [m] (W) of B_true from its position at the start of each ORIENT interval: the
+        demo summary's mode_orient_tip_drift_m (ctr_sim.report), from the ground truth alone (orient_drift
+        measures from the controller's reference instead, which is its own estimate of the tip)."""
+        idx = np.flatnonzero(self.mode_mask(Mode.ORIENT))
+        if idx.size == 0:
+            return math.nan
+        starts = np.concatenate([[0], np.flatnonzero(np.diff(idx) > 1) + 1])
+        ends = np.concatenate([starts[1:], [idx.size]])
+        return float(max(np.max(np.hypot(*(self.tip_world[idx[a:b]] - self.tip_world[idx[a]]).T))
+                         for a, b in zip(starts, ends)))
+
     def advance_lateral_error(self, x_T, mask=None) -> float:
         """Largest distance [m] of B_true from the line (tip_reference, x_T) over ``mask`` (default ADVANCE)."""
         m = self.mode_mask(Mode.ADVANCE) if mask is None else mask
@@ -361,7 +373,7 @@ class ClosedLoop:
         self.robot = robot or StentRobot.from_yaml(robot_yaml)
         self.model = StentRobot(self.robot.angle_tube_radius, self.robot.wire_EI, self.robot.exit_angle_offset,
                                 self.robot.wire_free_length, enforce_limits=False)
-        sc = scene if isinstance(scene, Scene) else Scene.from_yaml(scene or default_scene_path())
+        sc = scene if isinstance(scene, Scene) else Scene.from_yaml(scene or default_world_scene_path())
         if not p.bore_bias:
             sc = dataclasses.replace(sc, deficit_gain=0.0)
         self.scene = sc
@@ -684,7 +696,7 @@ def controller_node_parameters() -> dict:
 def procedure_settings(scene_yaml: str | None = None) -> dict:
     """The ``procedure`` and stent-target entries of scene.yaml: initial_joints (joint -> m), camera_origin_px
     (u, v) [px] or None, target_depth and target_tolerance [m] (the stent's proximal end from the hole along x_T)."""
-    path = scene_yaml or default_scene_path()
+    path = scene_yaml or default_world_scene_path()
     doc = scene_document(path)
     proc = doc.get("procedure") or {}
     scene = Scene.from_dict(doc, source=str(path))    # the stent target as the world judges delivery by it
@@ -713,7 +725,7 @@ def procedure_loop(scene_yaml: str | None = None, **overrides) -> ClosedLoop:
     ps = procedure_settings(scene_yaml)
     kw = dict(initial_joints=ps["initial_joints"], camera_origin_px=ps["camera_origin_px"])
     kw.update(overrides)
-    return ClosedLoop(scene=scene_yaml or default_scene_path(), params=ClosedLoopParams(**kw))
+    return ClosedLoop(scene=scene_yaml or default_world_scene_path(), params=ClosedLoopParams(**kw))
 
 
 def run_procedure(script: str = DEMO_JOYSTICK_YAML, scene_yaml: str | None = None, duration: float | None = None,

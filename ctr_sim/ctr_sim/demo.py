@@ -5,12 +5,13 @@ playing share/ctr_sim/config/demo_joystick.yaml), records every topic into runs/
 prints progress, and when the script has finished writes runs/<timestamp>/{summary.json, report.md, *.png} and a
 summary table. Exit code 0 when the stent was delivered and no node failed.
 
-``--scene`` picks the tissue scene (default share/ctr_sim/config/scene.yaml): a name NAME for
-share/ctr_sim/config/scene_NAME.yaml (``--scene blocked``: the over-force scene, the channel blocked 1 mm beyond
-the hole) or a path; the microscope node (the world) and the scripted joystick get it.  With a channel blockage
-the stent cannot be delivered; summary.json then holds the over-force figures (ctr_sim.report.overforce_summary)
-and the exit code is 0 when every estimate at the force limit stopped the feed within 2 control cycles and the
-true load stayed below 20 mN.
+``--scene`` picks the tissue scene (default share/ctr_sim/config/scene_rod.yaml, the independent world of
+ctr_sim.rod_world): a name NAME for share/ctr_sim/config/scene_NAME.yaml (``--scene elastica``: the same tissue on
+the elastica World the estimators also fit; ``--scene blocked``: the over-force scene, the channel blocked 1 mm
+beyond the hole, on World) or a path; the microscope node (the world) and the scripted joystick get it.  With a
+channel blockage the stent cannot be delivered; summary.json then holds the over-force figures
+(ctr_sim.report.overforce_summary) and the exit code is 0 when every estimate at the force limit stopped the feed
+within 2 control cycles and the true load stayed below 20 mN.
 
 Runs in a ROS_DOMAIN_ID of its own (reserved like a test session's) with LOCALHOST discovery.
 """
@@ -39,10 +40,11 @@ def _share(name: str) -> Path:
 
 
 def scene_path(scene: str | None) -> Path:
-    """The scene YAML of ``--scene``: None = share/ctr_sim/config/scene.yaml, a name NAME (no '/', no '.yaml') =
-    share/ctr_sim/config/scene_NAME.yaml, else a path.  FileNotFoundError when it does not exist."""
+    """The scene YAML of ``--scene``: None = share/ctr_sim/config/scene_rod.yaml (the independent world), a name
+    NAME (no '/', no '.yaml') = share/ctr_sim/config/scene_NAME.yaml, else a path.  FileNotFoundError when it does
+    not exist."""
     if not scene:
-        path = _share("scene.yaml")
+        path = _share("scene_rod.yaml")
     elif "/" not in scene and not scene.endswith(".yaml"):
         path = _share(f"scene_{scene}.yaml")
     else:
@@ -178,7 +180,8 @@ def _parse_args(argv):
     p.add_argument("--timeout", type=float, default=170.0, help="give up after S seconds of procedure")
     p.add_argument("--no-record-images", action="store_true", help="leave microscope images out of the bag")
     p.add_argument("--scene", help="tissue scene: NAME for share/ctr_sim/config/scene_NAME.yaml (blocked: the "
-                                   "over-force scene) or a path (default scene.yaml)")
+                                   "over-force scene; elastica: the tissue on the elastica World) or a path (default "
+                                   "scene_rod.yaml, the independent world)")
     p.add_argument("--console", action="store_true", help="also start the operator's web console "
                                                            "(ctr_console console_node, http://127.0.0.1:8090/) "
                                                            "and an operator's page on it (headless chromium)")

@@ -1,9 +1,10 @@
 """Rendered frames of the wire through the hole it punctured, with the world's truth: the force pipeline's in-vessel
 test material (bench/bench_force_rendered.py, ctr_force/test/test_in_vessel_rendered.py).
 
-Pure module (no rclpy).  Each sequence is the closed-loop harness's own objects (ctr_sim.closed_loop.ClosedLoop from
-scene.yaml's ``procedure``: the world, the microscope's renderer with its defects and noise, vision's pipeline as the
-suite configures it), driven without the controller: the stage pokes the agar at the vessel entry until the world
+Pure module (no rclpy).  Each sequence is the closed-loop harness's own objects (ctr_sim.closed_loop.ClosedLoop on
+scene.yaml, the elastica World whose tip load at H the poses are built from, from its ``procedure``: the world,
+the microscope's renderer with its defects and noise, vision's pipeline as the suite configures it),
+driven without the controller: the stage pokes the agar at the vessel entry until the world
 punctures it (ctr_sim.world: N >= the puncture threshold), then the joints move in small steps (the world's
 equilibria are history-dependent) through the sequence's poses, and each pose is rendered (frame k's noise from the
 renderer's seed and k) and segmented as the vision node does in ORIENT / ADVANCE (load_in_vessel transverse, the
@@ -37,6 +38,7 @@ import numpy as np
 
 from ctr_common.inputs import MODE_ADVANCE, MODE_ORIENT
 from ctr_sim.closed_loop import ClosedLoop, ClosedLoopParams, procedure_settings, seen_wire, vision_output
+from ctr_sim.world import default_scene_path
 
 STAGE_STEP = 10e-6      # [m] largest stage step between world updates
 JOINT_STEP = 50e-6      # [m] largest angle-tube / wire step between world updates
@@ -140,11 +142,11 @@ def through_hole_frames(sequences: int = 6, per_sequence: int = 8, seed: int = 0
     loads sweeping +-max_load [N]; everything seeded by ``seed`` (the poses and the renderer's seed, frame k's
     noise from k)."""
     rng = np.random.default_rng([seed, 19])
-    ps = procedure_settings()
+    ps = procedure_settings(default_scene_path())
     k = 0
     for j in range(sequences):
         kind = ("advance", "orient")[j % 2]
-        cl = ClosedLoop(params=ClosedLoopParams(initial_joints=ps["initial_joints"],
+        cl = ClosedLoop(scene=default_scene_path(), params=ClosedLoopParams(initial_joints=ps["initial_joints"],
                                                 camera_origin_px=ps["camera_origin_px"], seed=seed + j))
         q = dict(stage_x=0.0, stage_y=0.0, stage_z=0.0, angle_tube=0.0, stent_pusher=0.0,
                  guide_wire=cl.robot.wire_free_length)

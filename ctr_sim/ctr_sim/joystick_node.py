@@ -55,7 +55,7 @@ from ctr_common.config import config_file
 from ctr_common.contract import Mode
 from ctr_common.node_util import DEFAULT_QOS, LATCHED_QOS, Diagnostics, declare, now_seconds, run
 from ctr_sim.joystick_script import JoystickScript, WatchfulPlayer
-from ctr_sim.world import Scene, default_scene_path
+from ctr_sim.world import Scene, default_world_scene_path
 from ctr_vision.segment import Calibration
 
 STATE_MAX_AGE_S = 0.5  # an older controller/state is treated as none (the controller publishes at 50 Hz)
@@ -89,7 +89,7 @@ class JoystickNode(Node):
                                "release everything and end the script (with loop: start it again); false: play "
                                "on as written (bool)"))
         scene_yaml = declare(self, "scene_yaml", "", "tissue scene YAML for the script's `until` conditions "
-                             "(ctr_sim.world.Scene.operator_conditions); '' = share/ctr_sim/config/scene.yaml")
+                             "(ctr_sim.world.Scene.operator_conditions); '' = share/ctr_sim/config/scene_rod.yaml")
         self.calibration = Calibration(
             declare(self, "pixel_size_m", 20e-6, "the microscope's object-plane pixel size [m/px]"),
             (declare(self, "origin_u_px", 80.0, "image column u of the world origin W [px]"),
@@ -124,7 +124,7 @@ class JoystickNode(Node):
         if watch:
             self.create_subscription(ControllerState, "controller/state", self._on_state, LATCHED_QOS)
         if watch and any(seg.until for seg in self.script.segments):
-            self.scene = Scene.from_yaml(scene_yaml or default_scene_path())
+            self.scene = Scene.from_yaml(scene_yaml or default_world_scene_path())
             self.create_subscription(Float64, "sim/stent_depth", self._on_depth, DEFAULT_QOS)
             self.create_subscription(Float64, "sim/wire_depth", self._on_wire_depth, DEFAULT_QOS)
         if wait:

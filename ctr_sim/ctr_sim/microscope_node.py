@@ -72,7 +72,7 @@ from ctr_common.deadline import DeadlineLoop
 from ctr_common.config import config_file
 from ctr_common.node_util import declare, declare_worker_priority
 from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Stent, Tissue, Vessel, polyline_arc_length
-from ctr_sim.world import make_world
+from ctr_sim.world import default_world_scene_path, make_world
 from ctr_vision.segment import Calibration
 
 MAX_FRAME_RATE_HZ = 30.0
@@ -149,7 +149,8 @@ class MicroscopeNode(Node):
         robot_yaml = declare(self, "robot_yaml", "", "robot description YAML (SI units); '' = "
                              "share/ctr_kinematics/config/robot.yaml") or config_file("ctr_kinematics", "robot.yaml")
         scene_yaml = declare(self, "scene_yaml", "", "tissue scene YAML (frame W, SI units); '' = "
-                             "share/ctr_sim/config/scene.yaml") or config_file("ctr_sim", "scene.yaml")
+                             "share/ctr_sim/config/scene_rod.yaml (the independent world)") \
+            or default_world_scene_path()
         micro_yaml = declare(self, "microscope_yaml", "", "renderer levels and image defects YAML (grey levels, "
                              "px); '' = share/ctr_sim/config/microscope.yaml") \
             or config_file("ctr_sim", "microscope.yaml")

@@ -655,8 +655,16 @@ def make_world(robot, scene, centerline_points: int = 60):
 
 
 def default_scene_path() -> str:
-    """ctr_sim's config/scene.yaml (ctr_common.config.config_file)."""
+    """ctr_sim's config/scene.yaml (ctr_common.config.config_file): the tissue scene on the physics World, the
+    elastica the estimators also fit (the base of the other scenes)."""
     return config_file("ctr_sim", "scene.yaml")
+
+
+def default_world_scene_path() -> str:
+    """ctr_sim's config/scene_rod.yaml: the scene that the demo, the closed-loop harness and the microscope node
+    run when given none, the same tissue on the independent world (ctr_sim.rod_world), whose mechanics the
+    estimators do not share; scene_elastica.yaml is the same on World."""
+    return config_file("ctr_sim", "scene_rod.yaml")
 
 
 def _merge(base: Mapping, over: Mapping) -> dict:

@@ -1,0 +1,67 @@
+"""ctr_sim.montecarlo: the 3-scene smoke test of the Monte Carlo of whole procedures (issue 22; the 100-scene run is
+not in CI).  A scene's draws land in the files the harness runs, a scene replayed alone gives the same result, and
+the summary is the statistics of the scenes' figures."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ctr_sim import montecarlo
+from ctr_sim.world import Scene
+
+SEED = 7
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mc") / "mc.json"
+    r = subprocess.run([sys.executable, "-m", "ctr_sim.montecarlo", "--scenes", "3", "--seed", str(SEED),
+                        "--fast-vision", "--out", str(out)], capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stderr.count("[montecarlo") == 3                       # one progress line per scene
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    return summary, json.loads(out.read_text())["results"]
+
+
+def test_draws_are_in_their_ranges_and_reach_the_scene_files(tmp_path):
+    for k in range(20):
+        p = montecarlo.draw(SEED, k)
+        for name, (lo, hi) in montecarlo.DRAWS.items():
+            assert lo <= p[name] <= hi, (name, p[name])
+    assert montecarlo.draw(SEED, 3) == montecarlo.draw(SEED, 3) != montecarlo.draw(SEED + 1, 3)
+    p = montecarlo.draw(SEED, 4)
+    files = montecarlo.scene_files(p, tmp_path)
+    sc = Scene.from_yaml(files["scene"])
+    assert sc.model == "rod"
+    assert math.degrees(math.atan2(sc.vessel_direction[1], sc.vessel_direction[0])) == pytest.approx(
+        p["vessel_angle_deg"], abs=1e-9)
+    assert abs(float(sc.vessel_direction @ sc.surface_normal)) < 1e-12     # the channel along the surface
+    assert sc.bore_clearance == pytest.approx(p["bore_clearance_m"], abs=1e-12)
+    assert sc.rod.hole_friction == p["hole_friction"] and sc.friction == p["surface_friction"]
+
+
+def test_summary_is_the_statistics_of_the_scenes(batch):
+    summary, results = batch
+    assert summary["scenes"] == 3 and [r["scene"] for r in results] == [0, 1, 2]
+    assert summary["success_rate"] == pytest.approx(np.mean([r["success"] for r in results]))
+    assert {f["scene"] for f in summary["failed"]} == {r["scene"] for r in results if not r["success"]}
+    for key in ("orient_drift_m", "advance_lateral_m", "contact_load_max_n", "stent_depth_m"):
+        vals = [r[key] for r in results if math.isfinite(r[key])]
+        assert summary[key]["worst"] == pytest.approx(max(vals))
+        assert summary[key]["median"] == pytest.approx(float(np.median(vals)))
+        worst = results[summary[key]["worst_scene"]]
+        assert worst[key] == pytest.approx(max(vals)) and summary[key]["worst_params"] == worst["params"]
+    for r in results:
+        assert r["duration_s"] > 10.0                                      # a whole procedure was played
+        if r["success"]:
+            assert 0.0 < r["stent_depth_m"] < 3e-3
+
+
+def test_a_scene_replayed_alone_gives_the_same_result(batch):
+    _, results = batch
+    again = montecarlo.run_scene(SEED, 2, fast_vision=True)
+    assert json.dumps(again) == json.dumps(results[2])     # NaN-safe, bit for bit (JSON floats round-trip)
