@@ -18,13 +18,20 @@ SEED = 7
 
 @pytest.fixture(scope="module")
 def batch(tmp_path_factory):
+    """(summary, the 3 scenes' results, scene 2 replayed alone): the batch and the replay run side by side, each
+    its own process (the replay gets nothing from the batch but the seed and the scene's index)."""
     out = tmp_path_factory.mktemp("mc") / "mc.json"
-    r = subprocess.run([sys.executable, "-m", "ctr_sim.montecarlo", "--scenes", "3", "--seed", str(SEED),
-                        "--fast-vision", "--out", str(out)], capture_output=True, text=True, timeout=900)
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert r.stderr.count("[montecarlo") == 3                       # one progress line per scene
-    summary = json.loads(r.stdout.strip().splitlines()[-1])
-    return summary, json.loads(out.read_text())["results"]
+    cmd = [sys.executable, "-m", "ctr_sim.montecarlo", "--seed", str(SEED), "--fast-vision"]
+    runs = [subprocess.Popen(cmd + extra, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            for extra in (["--scenes", "3", "--out", str(out)], ["--scenes", "3", "--scene", "2"])]
+    done = [p.communicate(timeout=280) for p in runs]
+    for p, (_, err) in zip(runs, done):
+        assert p.returncode == 0, err[-3000:]
+    assert done[0][1].count("[montecarlo") == 3                       # one progress line per scene
+    summary = json.loads(done[0][0].strip().splitlines()[-1])
+    lines = [json.loads(line) for line in out.read_text().splitlines()]
+    assert json.dumps(lines[-1]) == json.dumps(dict(summary=summary))   # the file ends with the printed summary
+    return summary, lines[:-1], json.loads(done[1][0].strip().splitlines()[-1])
 
 
 def test_draws_are_in_their_ranges_and_reach_the_scene_files(tmp_path):
@@ -45,7 +52,7 @@ def test_draws_are_in_their_ranges_and_reach_the_scene_files(tmp_path):
 
 
 def test_summary_is_the_statistics_of_the_scenes(batch):
-    summary, results = batch
+    summary, results, _ = batch
     assert summary["scenes"] == 3 and [r["scene"] for r in results] == [0, 1, 2]
     assert summary["success_rate"] == pytest.approx(np.mean([r["success"] for r in results]))
     assert {f["scene"] for f in summary["failed"]} == {r["scene"] for r in results if not r["success"]}
@@ -62,6 +69,5 @@ def test_summary_is_the_statistics_of_the_scenes(batch):
 
 
 def test_a_scene_replayed_alone_gives_the_same_result(batch):
-    _, results = batch
-    again = montecarlo.run_scene(SEED, 2, fast_vision=True)
+    _, results, again = batch
     assert json.dumps(again) == json.dumps(results[2])     # NaN-safe, bit for bit (JSON floats round-trip)

@@ -130,7 +130,11 @@ class StentRobot:
         joint_limits=None,
         enforce_limits=True,
         centerline_points=64,
+        wire_diameter=None,
     ):
+        # [m] the wire's diameter (robot.yaml), for what needs its section (the simulator's wire weight); None:
+        # not known.  The kinematics use wire_EI only.
+        self.wire_diameter = None if wire_diameter is None else _finite("wire_diameter", wire_diameter)
         self.angle_tube_radius = _finite("angle_tube_radius", angle_tube_radius)
         if self.angle_tube_radius <= 0.0:
             raise ValueError(f"angle_tube_radius must be > 0 m, got {self.angle_tube_radius!r}")
@@ -169,6 +173,7 @@ class StentRobot:
             params = dict(
                 angle_tube_radius=float(rob["angle_tube_radius"]),
                 wire_EI=E * math.pi * d**4 / 64.0,
+                wire_diameter=d,
                 exit_angle_offset=float(rob.get("exit_angle_offset", 0.0)),
                 wire_free_length=float(rob.get("wire_free_length", 5.0e-3)),
                 joint_limits={k: v for k, v in (desc.get("joints") or {}).items() if k in JOINT_NAMES},

@@ -16,7 +16,9 @@ the synthetic observation), force and controller pipelines.  Draws (DRAWS, SI un
     exit-angle bias        the bore's diametral clearance 20-80 um (the inner pair leans on the bore's wall)
     friction               surface mu 0.1-0.5, hole 0.05-0.4, the channel's v_f x U(0.7, 1.3)
     the wire               EI off by +-5 %, precurvature +-5 1/m
-    image defects          sensor noise 1-4 grey levels, defocus 0.5-1.2 px, contrast 0.8-1.0, 0-6 lens stains
+    image defects          sensor noise 1-4 grey levels, defocus 0.5-1.2 px, contrast 0.8-1.0, 0-6 lens stains,
+                           radial lens distortion k1 -0.03-0.03, motion blur over 0-50 % of the frame interval
+                           (ctr_sim.render.ImageDefects; with --fast-vision no image is rendered and they play no part)
 
 Per scene: success (the stent delivered at its target depth, no fault), mode I drift (ClosedLoopLog.
 orient_tip_drift, as the demo's summary: the true tip's largest displacement in ORIENT from where it was when ORIENT
@@ -60,6 +62,8 @@ DRAWS = {
     "blur_sigma_px": (0.5, 1.2),
     "contrast": (0.8, 1.0),
     "stain_count": (0, 6),
+    "distortion_k1": (-0.03, 0.03),
+    "motion_blur": (0.0, 0.5),
 }
 OPERATOR_STEP = "operator_marks_vessel"   # demo_joystick.yaml's step that draws the vessel line
 LINE_LENGTH = 5e-3                        # [m] of the operator's line along the vessel from its entry
@@ -104,7 +108,8 @@ def scene_files(params: dict, folder: Path) -> dict:
     files["driver"].write_text(yaml.safe_dump(drv), encoding="utf-8")
     mic = yaml.safe_load(Path(config_file("ctr_sim", "microscope.yaml")).read_text(encoding="utf-8"))
     mic.setdefault("defects", {}).update(noise_std=params["noise_std"], blur_sigma_px=params["blur_sigma_px"],
-                                         contrast=params["contrast"], stain_count=params["stain_count"])
+                                         contrast=params["contrast"], stain_count=params["stain_count"],
+                                         distortion_k1=params["distortion_k1"], motion_blur=params["motion_blur"])
     files["microscope"].write_text(yaml.safe_dump(mic), encoding="utf-8")
     return {k: str(v) for k, v in files.items()}
 
@@ -139,9 +144,18 @@ def figures(cl, log) -> dict:
         lateral = log.advance_lateral_error(np.array([xt[0], xt[1], 0.0]), mask=mask)
     after = log.punctured & ((log.mode == Mode.ORIENT) | (log.mode == Mode.ADVANCE))
     load = float(np.max(np.hypot(*log.force_true[after].T))) if np.any(after) else math.nan
+    events = [text for _, text in log.events]
     return dict(success=bool(cl.world.stent_delivered and not log.fault), fault=log.fault,
+                punctured=bool(np.any(log.punctured)), modes=[Mode(m).name for m in _mode_sequence(log.mode)],
+                last_event=events[-1] if events else "",
                 orient_drift_m=float(log.orient_tip_drift()), advance_lateral_m=float(lateral),
                 contact_load_max_n=load, stent_depth_m=float(cl.world.stent_depth), duration_s=float(log.t[-1]))
+
+
+def _mode_sequence(modes) -> list:
+    """The modes in the order they were entered (each run of ticks once)."""
+    modes = np.asarray(modes)
+    return [int(m) for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]
 
 
 def run_scene(seed: int, k: int, fast_vision: bool = False) -> dict:
@@ -173,8 +187,8 @@ def summarise(results: list, seed: int) -> dict:
     """The batch's summary: success rate, each figure's distribution with its worst scene, the failures."""
     out = dict(seed=int(seed), scenes=len(results),
                success_rate=float(np.mean([r["success"] for r in results])) if results else math.nan,
-               failed=[dict(scene=r["scene"], fault=r["fault"], params=r["params"]) for r in results
-                       if not r["success"]])
+               failed=[dict(scene=r["scene"], fault=r["fault"], punctured=r["punctured"], modes=r["modes"],
+                            last_event=r["last_event"], params=r["params"]) for r in results if not r["success"]])
     for key in ("orient_drift_m", "advance_lateral_m", "contact_load_max_n", "stent_depth_m"):
         dist = _distribution(r[key] for r in results)
         finite = [r for r in results if math.isfinite(r[key])]
@@ -191,22 +205,28 @@ def main(argv=None) -> dict:
     ap.add_argument("--seed", type=int, default=0, help="the batch's seed")
     ap.add_argument("--scene", type=int, default=None, help="run scene K alone (its JSON on the last line)")
     ap.add_argument("--fast-vision", action="store_true", help="synthetic observations instead of rendering")
-    ap.add_argument("--out", default=None, help="also write every scene's result and the summary to this JSON file")
+    ap.add_argument("--out", default=None, help="also write every scene's result, one JSON line each as it ends, and "
+                                                "the summary as the last line, to this file")
     a = ap.parse_args(argv)
     if a.scenes < 1 or (a.scene is not None and a.scene < 0):
         ap.error("--scenes must be >= 1 and --scene >= 0")
     ks = [a.scene] if a.scene is not None else list(range(a.scenes))
     results, t0 = [], time.monotonic()
+    sink = open(a.out, "w", encoding="utf-8") if a.out else None   # noqa: SIM115 (lines flushed as scenes end)
     for i, k in enumerate(ks):
         r = run_scene(a.seed, k, a.fast_vision)
         results.append(r)
+        if sink:
+            sink.write(json.dumps(r) + "\n")
+            sink.flush()
         print(f"[montecarlo {time.monotonic() - t0:7.1f} s] scene {k} ({i + 1}/{len(ks)}): "
               f"{'delivered' if r['success'] else 'FAILED ' + r['fault']}, drift {r['orient_drift_m'] * 1e6:.1f} um, "
               f"lateral {r['advance_lateral_m'] * 1e6:.1f} um, load {r['contact_load_max_n'] * 1e3:.2f} mN, "
               f"vessel {r['params']['vessel_angle_deg']:.1f} deg", file=sys.stderr, flush=True)
     out = results[0] if a.scene is not None else summarise(results, a.seed)
-    if a.out:
-        Path(a.out).write_text(json.dumps(dict(results=results, summary=out), indent=1), encoding="utf-8")
+    if sink:
+        sink.write(json.dumps(dict(summary=out)) + "\n")
+        sink.close()
     print(json.dumps(out))
     return out
 

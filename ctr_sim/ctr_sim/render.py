@@ -49,6 +49,8 @@ __all__ = [
 ]
 
 BAND_ROWS = 32  # [px] height of the bands render redraws per frame (fewer, larger windows: less per-call overhead)
+MOTION_SAMPLES = 5  # positions averaged over the exposure of a moving instrument (ImageDefects.motion_blur)
+DISTORTION_STEP_PX = 4.0  # [px] a polyline is resampled at least this finely before the lens distorts it
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -125,6 +127,12 @@ class ImageDefects:
     stain_opacity         (min, max) stain opacity (0..1, fraction of light removed at the centre).
     stains                explicit extra stains ((u, v, radius_px, opacity), ...).
     contrast              instrument contrast multiplier (1 nominal, 0 invisible, (0, 1]).
+    distortion_k1         radial lens distortion: a point at normalised radius r (its distance from the image
+                          centre over half the image diagonal) is seen at r (1 + k1 r^2); < 0 barrel, > 0
+                          pincushion, |k1| < 0.2.  The calibration (and so vision) knows nothing of it.
+    motion_blur           the exposure as a fraction [0, 1) of the time between two frames: an instrument that
+                          moved since the previous frame is drawn as the mean of MOTION_SAMPLES positions over
+                          the last ``motion_blur`` of that motion (frames rendered in sequence).
     """
 
     noise_std: float = 2.0
@@ -137,6 +145,8 @@ class ImageDefects:
     stain_opacity: tuple = (0.1, 0.35)
     stains: tuple = ()
     contrast: float = 1.0
+    distortion_k1: float = 0.0
+    motion_blur: float = 0.0
 
     def validate(self) -> "ImageDefects":
         for name in ("noise_std", "blur_sigma_px", "illumination_gradient", "vignetting"):
@@ -162,6 +172,10 @@ class ImageDefects:
                 raise ValueError(f"defects.stains entries must be (u, v, radius_px > 0, opacity in [0,1]), got {st}")
         if self.illumination_angle is not None and not np.isfinite(float(self.illumination_angle)):
             raise ValueError("defects.illumination_angle must be finite or None")
+        if not (np.isfinite(float(self.distortion_k1)) and abs(float(self.distortion_k1)) < 0.2):
+            raise ValueError(f"defects.distortion_k1 must be finite with |k1| < 0.2, got {self.distortion_k1!r}")
+        if not (np.isfinite(float(self.motion_blur)) and 0.0 <= float(self.motion_blur) < 1.0):
+            raise ValueError(f"defects.motion_blur must be in [0, 1), got {self.motion_blur!r}")
         return self
 
     @classmethod
@@ -304,6 +318,7 @@ class MicroscopeRenderer:
         self._lit_of = self._lit = None   # the background the lit image was made of, and that image
         self._clean_of = self._clean = None   # the same for the noise-free mono8 image without instruments
         self._shape_cache = []   # per instrument shape of the last frame: (its pixel geometry, its coverage)
+        self._prev_pts = []   # per instrument shape of the last frame: its pixel points (motion blur)
         self._build_static()
 
     # static, seeded fields ------------------------------------------------------------------------------
@@ -338,6 +353,28 @@ class MicroscopeRenderer:
         self._texture = (tex / max(float(tex.std()), 1e-12)).astype(np.float32)
         contrast = float(d.contrast)
         self._t_inst = 1.0 - contrast * (1.0 - self.instrument_level / self.background_level)
+        self._lens_centre, self._lens_radius = np.array([cu, cv_]), float(half_diag)
+        self._undistort = None
+        k1 = float(d.distortion_k1)
+        if k1:  # for each seen pixel, where it is in the undistorted picture: r_u (1 + k1 r_u^2) = r_d
+            r2_d = ((uu - cu) ** 2 + (vv - cv_) ** 2) / half_diag**2
+            scale = np.ones_like(r2_d)
+            for _ in range(8):   # fixed point s = 1 / (1 + k1 r_d^2 s^2); |k1| < 0.2 contracts
+                scale = 1.0 / (1.0 + k1 * r2_d * scale * scale)
+            self._undistort = ((cu + (uu - cu) * scale).astype(np.float32),
+                               (cv_ + (vv - cv_) * scale).astype(np.float32))
+
+    def lens(self, pts_px: np.ndarray) -> np.ndarray:
+        """Where the lens shows pixel points (N, 2) [px] of the undistorted picture (ImageDefects.distortion_k1):
+        c + (p - c)(1 + k1 r^2), r = |p - c| / half the image diagonal; the polyline resampled to
+        DISTORTION_STEP_PX first, so that its chords bend with the lens.  The identity when k1 = 0."""
+        k1 = float(self.defects.distortion_k1)
+        if not k1:
+            return pts_px
+        pts = _resample(np.asarray(pts_px, float), DISTORTION_STEP_PX)
+        d = pts - self._lens_centre
+        r2 = np.sum(d * d, axis=1, keepdims=True) / self._lens_radius**2
+        return self._lens_centre + d * (1.0 + k1 * r2)
 
     # geometry --------------------------------------------------------------------------------------------
     def _signed_line_distance_px(self, point, direction):
@@ -363,16 +400,25 @@ class MicroscopeRenderer:
         alpha_flat = alpha.reshape(-1)   # a view
         touched, keys = [], []
 
+        blur = float(self.defects.motion_blur)
+        seen = []
+
         def add(points_m, diameter, flat_start=True, flat_end=True):
             if not (np.isfinite(diameter) and diameter > 0):
                 raise ValueError(f"instrument diameter must be finite and > 0 [m], got {diameter!r}")
-            pts, radius = cal.to_pixel(points_m), 0.5 * diameter / cal.pixel_size
-            # the same shape as in the last frame (a tube while only the wire moves): its last coverage
-            key = (pts.shape, pts.tobytes(), radius, flat_start, flat_end)
+            pts, radius = self.lens(cal.to_pixel(points_m)), 0.5 * diameter / cal.pixel_size
             slot = len(keys)
+            prev = self._prev_pts[slot] if slot < len(self._prev_pts) else None
+            seen.append(pts)
+            moving = blur > 0 and prev is not None and prev.shape == pts.shape and not np.array_equal(prev, pts)
+            # the same shape as in the last frame (a tube while only the wire moves): its last coverage
+            key = (pts.shape, pts.tobytes(), radius, flat_start, flat_end, prev.tobytes() if moving else None)
             keys.append(key)
             if not (slot < len(self._shape_cache) and self._shape_cache[slot][0] == key):
-                r, c, a = thick_polyline_coverage(pts, radius, shape, flat_start, flat_end)
+                if moving:
+                    r, c, a = _exposure_coverage(prev, pts, blur, radius, shape, flat_start, flat_end)
+                else:
+                    r, c, a = thick_polyline_coverage(pts, radius, shape, flat_start, flat_end)
                 del self._shape_cache[slot:]
                 self._shape_cache.append((key, (r * shape[1] + c, a.astype(np.float32), _row_extents(r, c, shape))))
             flat, a, extents = self._shape_cache[slot][1]
@@ -410,6 +456,7 @@ class MicroscopeRenderer:
                 add(_sub_polyline(wire, st.start, st.end), st.outer_diameter)
         elif scene.stent is not None:
             raise ValueError("scene.stent needs scene.wire_centerline")
+        self._prev_pts = seen
         return alpha, touched
 
     @staticmethod
@@ -450,6 +497,8 @@ class MicroscopeRenderer:
                 bg = bg * (1.0 - a_v * (1.0 - self.vessel_transmission))
         elif scene.vessel is not None:
             raise ValueError("scene.vessel needs scene.tissue (the vessel is a channel in the tissue)")
+        if self._undistort is not None:   # the lens bends the tissue's edge and the vessel as it bends the wire
+            bg = cv2.remap(bg, *self._undistort, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         self._bg_key, self._bg_cache = key, bg
         return bg
 
@@ -570,6 +619,38 @@ class MicroscopeRenderer:
             np.clip(core, 0.0, 255.0, out=core)
             img[r0:r1, c0:c1] = core.astype(np.uint8)
         return img
+
+
+def _resample(pts: np.ndarray, step: float) -> np.ndarray:
+    """The polyline (N, 2) with every chord longer than ``step`` split evenly (its points kept)."""
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    parts = np.maximum(np.ceil(seg / step).astype(int), 1)
+    if np.all(parts == 1):
+        return pts
+    out = [pts[:1]]
+    for k, n in enumerate(parts):
+        f = (np.arange(1, n + 1) / n)[:, None]
+        out.append(pts[k] + f * (pts[k + 1] - pts[k]))
+    return np.vstack(out)
+
+
+def _exposure_coverage(prev: np.ndarray, pts: np.ndarray, blur: float, radius: float, shape: tuple,
+                       flat_start: bool, flat_end: bool) -> tuple:
+    """(rows, cols, coverage) of a thick polyline that moved from ``prev`` to ``pts`` (N, 2) [px] since the last
+    frame, exposed over the last ``blur`` of that motion: the mean coverage of MOTION_SAMPLES positions evenly
+    spaced over it (the image integrates the light over the exposure)."""
+    w = shape[1]
+    flats, vals = [], []
+    for j in range(MOTION_SAMPLES):
+        f = 1.0 - blur * (1.0 - j / (MOTION_SAMPLES - 1))
+        r, c, a = thick_polyline_coverage(prev + f * (pts - prev), radius, shape, flat_start, flat_end)
+        flats.append(r * w + c)
+        vals.append(a)
+    flat, inverse = np.unique(np.concatenate(flats), return_inverse=True)
+    cover = np.bincount(inverse, weights=np.concatenate(vals)) / MOTION_SAMPLES
+    keep = cover > 0
+    flat, cover = flat[keep], cover[keep]
+    return flat // w, flat % w, cover
 
 
 def _row_extents(rows: np.ndarray, cols: np.ndarray, shape: tuple) -> tuple:

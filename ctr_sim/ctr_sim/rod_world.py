@@ -124,14 +124,18 @@ class _Anchors:
 
 
 class RodWorld(World):
-    """RodWorld(robot, scene): World's interface on the discretised rod (module docstring).  ``scene.rod`` holds its
+    """RodWorld(robot, scene): World's interface on the discretised rod (module docstring).  robot as for World, with
+    ``wire_diameter`` [m] for the wire's weight (StentRobot.from_yaml sets it); ``scene.rod`` holds the rod's
     parameters (RodParams)."""
 
     def __init__(self, robot, scene, centerline_points: int = 60) -> None:
         super().__init__(robot, scene, centerline_points)
         self.rp = self.scene.rod if isinstance(self.scene.rod, RodParams) else RodParams.from_dict(self.scene.rod)
-        d = float(getattr(robot, "wire_diameter", 70e-6))
-        self.weight = self.rp.wire_density * math.pi * d * d / 4.0 * float(np.hypot(*self.rp.gravity))
+        d = getattr(robot, "wire_diameter", None)
+        if self.rp.wire_density > 0.0 and d is None:
+            raise ValueError("RodWorld: the wire's weight (rod.wire_density > 0) needs robot.wire_diameter [m]")
+        self.weight = 0.0 if d is None else \
+            self.rp.wire_density * math.pi * float(d) ** 2 / 4.0 * float(np.hypot(*self.rp.gravity))
         self.gravity_dir = (np.asarray(self.rp.gravity) / np.hypot(*self.rp.gravity) if self.weight > 0.0
                             else np.array([0.0, -1.0]))
         self._phi = None  # previous solution: (bore angles, wire angles)

@@ -310,3 +310,63 @@ def test_bad_input():
         MicroscopeRenderer(cal, defects=dict(nosie_std=1.0))
     with pytest.raises(ValueError, match="frame"):
         ren.render(Scene(), frame=-1)
+
+
+# ---- lens distortion and motion blur ---------------------------------------------------------------------
+def _darkness(ren, wire, frame=0):
+    """Background minus image (float), a perfect microscope's picture of the wire alone."""
+    return ren.background_level - ren.render(Scene(wire_centerline=wire), frame=frame).astype(float)
+
+
+def test_lens_distortion_moves_the_wire_radially_by_k1_r_squared():
+    """A straight wire off the image centre is seen where c + (p - c)(1 + k1 r^2) puts each of its points: its
+    darkness-weighted row in every column, measured, against that closed form (r = |p - c| / half diagonal)."""
+    cal = Calibration(PX, (0.0, 0.0), 0.0)
+    k1 = -0.08
+    ren = MicroscopeRenderer(cal, defects=dict(ImageDefects.none().__dict__, distortion_k1=k1), seed=0)
+    v0 = 100.0                                           # the wire's row in the undistorted picture [px]
+    wire = cal.to_frame(np.array([[-50.0, v0], [700.0, v0]]))
+    dark = _darkness(ren, wire)
+    cu, cv, half = 319.5, 239.5, 0.5 * np.hypot(640, 480)
+    for u_seen in (60, 160, 320, 480, 580):
+        col = dark[:, u_seen]
+        rows = np.arange(len(col))
+        near = np.abs(rows - v0) < 12
+        v_seen = float(np.sum(rows[near] * col[near]) / np.sum(col[near]))
+        # the undistorted point (u, v0) seen at column u_seen: solve u_seen = cu + (u - cu)(1 + k1 r^2)
+        u = float(u_seen)
+        for _ in range(50):
+            r2 = ((u - cu) ** 2 + (v0 - cv) ** 2) / half**2
+            u = cu + (u_seen - cu) / (1 + k1 * r2)
+        r2 = ((u - cu) ** 2 + (v0 - cv) ** 2) / half**2
+        assert v_seen == pytest.approx(cv + (v0 - cv) * (1 + k1 * r2), abs=0.05)
+    plain = MicroscopeRenderer(cal, defects=ImageDefects.none(), seed=0)
+    col = _darkness(plain, wire)[:, 60]
+    assert np.sum(np.arange(len(col)) * col) / np.sum(col) == pytest.approx(v0, abs=0.01)   # no lens: unmoved
+
+
+def test_motion_blur_spreads_a_moving_wire_over_the_exposure_and_keeps_its_darkness():
+    """A wire moved 10 px across since the last frame, exposed over the last half of that motion: its darkness
+    is spread over the positions 5-10 px along (centroid 7.5 px, the mean of the sampled positions) and its
+    integral is the still wire's (the exposure averages the light, it does not add to it)."""
+    cal = Calibration(PX, (0.0, 0.0), 0.0)
+    ren = MicroscopeRenderer(cal, defects=dict(ImageDefects.none().__dict__, motion_blur=0.5), seed=0)
+    wire_at = lambda v: cal.to_frame(np.array([[100.0, v], [500.0, v]]))  # noqa: E731
+    still = _darkness(ren, wire_at(200.0), 0)
+    again = _darkness(ren, wire_at(200.0), 1)
+    np.testing.assert_array_equal(still, again)              # not moving: no blur
+    moved = _darkness(ren, wire_at(210.0), 2)
+    col_s, col_m = still[:, 300], moved[:, 300]
+    rows = np.arange(len(col_s))
+    assert np.sum(col_m) == pytest.approx(np.sum(col_s), rel=1e-3)
+    centroid = np.sum(rows * col_m) / np.sum(col_m) - np.sum(rows * col_s) / np.sum(col_s)
+    assert centroid == pytest.approx(7.5, abs=0.02)
+    width = lambda c: np.count_nonzero(c > 0.5)  # noqa: E731
+    assert width(col_m) > width(col_s) + 3
+
+
+def test_lens_and_motion_blur_out_of_range_are_errors():
+    for bad in (dict(distortion_k1=0.3), dict(distortion_k1=float("nan")), dict(motion_blur=1.0),
+                dict(motion_blur=-0.1)):
+        with pytest.raises(ValueError):
+            ImageDefects(**bad).validate()
