@@ -145,9 +145,10 @@ def figures(cl, log) -> dict:
     after = log.punctured & ((log.mode == Mode.ORIENT) | (log.mode == Mode.ADVANCE))
     load = float(np.max(np.hypot(*log.force_true[after].T))) if np.any(after) else math.nan
     events = [text for _, text in log.events]
+    holds = [text for _, text in log.reasons if text]
     return dict(success=bool(cl.world.stent_delivered and not log.fault), fault=log.fault,
                 punctured=bool(np.any(log.punctured)), modes=[Mode(m).name for m in _mode_sequence(log.mode)],
-                last_event=events[-1] if events else "",
+                last_event=events[-1] if events else "", last_hold=holds[-1] if holds else "",
                 orient_drift_m=float(log.orient_tip_drift()), advance_lateral_m=float(lateral),
                 contact_load_max_n=load, stent_depth_m=float(cl.world.stent_depth), duration_s=float(log.t[-1]))
 
@@ -188,7 +189,8 @@ def summarise(results: list, seed: int) -> dict:
     out = dict(seed=int(seed), scenes=len(results),
                success_rate=float(np.mean([r["success"] for r in results])) if results else math.nan,
                failed=[dict(scene=r["scene"], fault=r["fault"], punctured=r["punctured"], modes=r["modes"],
-                            last_event=r["last_event"], params=r["params"]) for r in results if not r["success"]])
+                            last_event=r["last_event"], last_hold=r["last_hold"], params=r["params"])
+                       for r in results if not r["success"]])
     for key in ("orient_drift_m", "advance_lateral_m", "contact_load_max_n", "stent_depth_m"):
         dist = _distribution(r[key] for r in results)
         finite = [r for r in results if math.isfinite(r[key])]
