@@ -118,7 +118,8 @@ def test_position_velocity_acceleration_limits():
     j = JOINT_NAMES.index("angle_tube")
     ax = drv.axes[j]
     vs, xs = [], []
-    for _ in range(7000):
+    ticks = int(round((ax.max / ax.max_velocity + 1.5) / CONTROL_PERIOD))   # to the limit at speed, then 1.5 s
+    for _ in range(ticks):
         drv.command(["angle_tube"], [5.0 * ax.max_velocity])  # above the limit: clamped
         drv.step()
         x, v = drv.setpoint()
@@ -135,7 +136,7 @@ def test_position_velocity_acceleration_limits():
     assert np.sum(np.abs(dv) > ax.max_acceleration * CONTROL_PERIOD * (1 + 1e-9)) <= 1
     assert np.max(np.abs(dv)) <= ax.max_acceleration * CONTROL_PERIOD * (1 + 1e-9) + 2e-6
     h = drv.health()
-    assert h.limit_hits["angle_tube"] == 1 and h.velocity_clamped == 7000
+    assert h.limit_hits["angle_tube"] == 1 and h.velocity_clamped == ticks
     assert sum(h.limit_hits.values()) == 1
 
 
