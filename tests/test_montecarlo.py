@@ -14,6 +14,8 @@ from ctr_sim import montecarlo
 from ctr_sim.world import Scene
 
 SEED = 7
+# three whole procedures in a process (about 200 s on a slowed 2-core VM): more than pytest.ini's 300 s default
+pytestmark = pytest.mark.timeout(900)
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +26,7 @@ def batch(tmp_path_factory):
     cmd = [sys.executable, "-m", "ctr_sim.montecarlo", "--seed", str(SEED), "--fast-vision"]
     runs = [subprocess.Popen(cmd + extra, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             for extra in (["--scenes", "3", "--out", str(out)], ["--scenes", "3", "--scene", "2"])]
-    done = [p.communicate(timeout=280) for p in runs]
+    done = [p.communicate(timeout=840) for p in runs]
     for p, (_, err) in zip(runs, done):
         assert p.returncode == 0, err[-3000:]
     assert done[0][1].count("[montecarlo") == 3                       # one progress line per scene
