@@ -61,8 +61,7 @@ def test_every_mode_request_is_accepted_and_nothing_faults(run):
     assert all(text.startswith("request ADVANCE: refused: wire not parallel") for text in refused), refused
     assert len(refused) <= 10, refused
     # the seed's order: IDLE (poke) -> ORIENT -> ADVANCE -> IDLE
-    order = [m for i, m in enumerate(log.mode) if i == 0 or m != log.mode[i - 1]]
-    assert order == [Mode.IDLE, Mode.ORIENT, Mode.ADVANCE, Mode.IDLE]
+    assert log.mode_order() == [Mode.IDLE, Mode.ORIENT, Mode.ADVANCE, Mode.IDLE]
 
 
 def test_poke_punctures_the_channel_at_its_entry(run):
@@ -97,14 +96,9 @@ def test_mode_two_advances_the_wire_two_millimetres_along_the_vessel(run):
     least 2 mm along the vessel, through the hole all the way, within 50 um of the x_T line."""
     cl, log, script, _ = run
     xt = cl.scene.vessel_direction
-    adv = np.flatnonzero(log.mode == Mode.ADVANCE)
-    gaps = np.flatnonzero(np.diff(adv) > 1)
-    first = adv[: gaps[0] + 1] if gaps.size else adv       # the first ADVANCE interval
-    along_all = (log.tip_world[first] - log.tip_world[first[0]]) @ xt
-    idx = first[: int(np.argmax(along_all)) + 1]
-    m = np.zeros(len(log.t), bool)
-    m[idx] = True
-    assert along_all.max() >= 2.0e-3
+    m = log.first_advance_stretch(xt)
+    idx = np.flatnonzero(m)
+    assert (log.tip_world[idx[-1]] - log.tip_world[idx[0]]) @ xt >= 2.0e-3   # the stretch ends at the farthest
     assert log.punctured[idx].all()
     lateral = log.advance_lateral_error(np.array([xt[0], xt[1], 0.0]), mask=m)
     if cl.scene.model == "elastica":     # the channel holds the inserted wire straight along x_T (ctr_sim.world)

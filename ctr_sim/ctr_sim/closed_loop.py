@@ -293,6 +293,25 @@ class ClosedLoopLog:
         return float(max(np.max(np.hypot(*(self.tip_world[idx[a:b]] - self.tip_world[idx[a]]).T))
                          for a, b in zip(starts, ends)))
 
+    def mode_order(self) -> list:
+        """The modes (ctr_control Mode values) in the order they were entered, each run of ticks once."""
+        m = np.asarray(self.mode)
+        return [int(v) for i, v in enumerate(m) if i == 0 or v != m[i - 1]]
+
+    def first_advance_stretch(self, x_T) -> np.ndarray:
+        """Tick mask of the first ADVANCE interval from its entry to the tip's farthest point along x_T (the
+        retraction that follows is in ADVANCE too): where mode II fed the wire along the vessel; all False
+        without ADVANCE."""
+        m = np.zeros(len(self.t), bool)
+        adv = np.flatnonzero(self.mode_mask(Mode.ADVANCE))
+        if adv.size:
+            gaps = np.flatnonzero(np.diff(adv) > 1)
+            first = adv[: gaps[0] + 1] if gaps.size else adv
+            u = np.asarray(x_T, dtype=float)[:2]
+            along = (self.tip_world[first] - self.tip_world[first[0]]) @ (u / np.linalg.norm(u))
+            m[first[: int(np.argmax(along)) + 1]] = True
+        return m
+
     def advance_lateral_error(self, x_T, mask=None) -> float:
         """Largest distance [m] of B_true from the line (tip_reference, x_T) over ``mask`` (default ADVANCE)."""
         m = self.mode_mask(Mode.ADVANCE) if mask is None else mask

@@ -131,32 +131,18 @@ def _script_with_line(files: dict, calibration, entry, direction) -> None:
 
 def figures(cl, log) -> dict:
     """One procedure's figures (module docstring), SI units."""
-    sc = cl.scene
-    xt = sc.vessel_direction
-    adv = np.flatnonzero(log.mode == Mode.ADVANCE)
-    lateral = math.nan
-    if adv.size:
-        gaps = np.flatnonzero(np.diff(adv) > 1)
-        first = adv[: gaps[0] + 1] if gaps.size else adv
-        along = (log.tip_world[first] - log.tip_world[first[0]]) @ xt
-        mask = np.zeros(len(log.t), bool)
-        mask[first[: int(np.argmax(along)) + 1]] = True
-        lateral = log.advance_lateral_error(np.array([xt[0], xt[1], 0.0]), mask=mask)
+    xt = cl.scene.vessel_direction
+    stretch = log.first_advance_stretch(xt)
+    lateral = log.advance_lateral_error(np.array([xt[0], xt[1], 0.0]), mask=stretch) if stretch.any() else math.nan
     after = log.punctured & ((log.mode == Mode.ORIENT) | (log.mode == Mode.ADVANCE))
     load = float(np.max(np.hypot(*log.force_true[after].T))) if np.any(after) else math.nan
     events = [text for _, text in log.events]
     holds = [text for _, text in log.reasons if text]
     return dict(success=bool(cl.world.stent_delivered and not log.fault), fault=log.fault,
-                punctured=bool(np.any(log.punctured)), modes=[Mode(m).name for m in _mode_sequence(log.mode)],
+                punctured=bool(np.any(log.punctured)), modes=[Mode(m).name for m in log.mode_order()],
                 last_event=events[-1] if events else "", last_hold=holds[-1] if holds else "",
                 orient_drift_m=float(log.orient_tip_drift()), advance_lateral_m=float(lateral),
                 contact_load_max_n=load, stent_depth_m=float(cl.world.stent_depth), duration_s=float(log.t[-1]))
-
-
-def _mode_sequence(modes) -> list:
-    """The modes in the order they were entered (each run of ticks once)."""
-    modes = np.asarray(modes)
-    return [int(m) for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]
 
 
 def run_scene(seed: int, k: int, fast_vision: bool = False) -> dict:

@@ -210,7 +210,7 @@ class RodWorld(World):
             loads, pin = self._loads(spec, nb, s_wire, l2, previous, dt, base, normals)
             sol = solve_rod(base, 0.0, spec, loads, phi0=phi)
             phi = sol.phi
-            slid = pin is not None and self._pin_slip(sol, pin, l2)
+            slid = pin is not None and self._pin_slip(sol, pin)
             now = sol.loads.get("surface", np.zeros_like(sol.nodes)) @ self.scene.surface_normal
             settled = normals is not None and np.allclose(now, normals, rtol=1e-4, atol=1e-7)
             normals = now
@@ -220,7 +220,7 @@ class RodWorld(World):
         slipping = self._settle_contacts(sol, nb, s_wire, l2)
         self._phi = (phi[:nb].copy(), phi[nb:].copy())
         self._prev = (s_wire, sol.nodes[nb:].copy(), l2, t)
-        return self._state(sol, spec, nb, s_wire, q, origin, slipping)
+        return self._state(sol, nb, q, origin, slipping)
 
     def _loads(self, spec, nb, s_wire, l2, previous, dt, base, normals=None):
         """The loads of this update's mode (RodLoads, frame W), and the hole's pin (segment j, weight w) or None.
@@ -264,7 +264,7 @@ class RodWorld(World):
                                    rp.friction_stiffness)
         return loads, pin
 
-    def _pin_slip(self, sol, pin, l2) -> bool:
+    def _pin_slip(self, sol, pin) -> bool:
         """Slide the wire through the hole where the load along it exceeds the hole's friction: move the held
         material point by the excess over the pin's stiffness.  True when it moved (solve again)."""
         j, _ = pin
@@ -322,7 +322,7 @@ class RodWorld(World):
                 self._anchors = _Anchors()
         return slipping
 
-    def _state(self, sol, spec, nb, s_wire, q, origin, slipping) -> WorldState:
+    def _state(self, sol, nb, q, origin, slipping) -> WorldState:
         """The WorldState of a solved rod (frame O)."""
         sc = self.scene
         base = origin[:2]
