@@ -145,28 +145,28 @@ def init_rclpy(args=None, context=None, **kwargs) -> str:
 def run(node_factory: Callable[[], Node], executor_factory=None, args=None) -> int:
     """Standard main(): init rclpy, create the node, spin until SIGINT/SIGTERM, shut down cleanly. Returns 0.
 
-    SIGTERM is turned into a clean shutdown like Ctrl-C, so stopping a node never leaves DDS state behind.  A
-    Ctrl-C while the node is still being built (rclpy's handler shuts the context down, and the constructor's next
-    rcl call raises) is a clean stop too, not a traceback and exit code 1.
+    SIGTERM is turned into a clean shutdown like Ctrl-C, so stopping a node never leaves DDS state behind.  The
+    handlers are installed before the node is built: a Ctrl-C while the constructor runs only sets the stop flag,
+    the constructor finishes, and the node is closed and destroyed like any other.  (With rclpy's own handler the
+    signal shut the context down mid-constructor; the half-built node was then left to the interpreter's
+    finalisation, whose destruction of its rcl handles after the context's segfaulted.)  A second signal while
+    the node is still being built raises KeyboardInterrupt, so a constructor that hangs can still be stopped.
     """
     transport = init_rclpy(args=args)
     stop = threading.Event()
     node = None
+
+    def _term(signum, frame):
+        if stop.is_set() and node is None:
+            raise KeyboardInterrupt
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _term)
+    signal.signal(signal.SIGINT, _term)
     try:
-        try:
-            node = node_factory()
-        except Exception:
-            if rclpy.ok():
-                raise
-            return 0
+        node = node_factory()
         executor = (executor_factory or default_executor)()
         executor.add_node(node)
-
-        def _term(signum, frame):
-            stop.set()
-
-        signal.signal(signal.SIGTERM, _term)
-        signal.signal(signal.SIGINT, _term)
         node.get_logger().info(f"up and spinning, pid {os.getpid()}, {_process_age_s():.1f} s after the process "
                                f"started (CPU used {time.process_time():.1f} s); DDS: {transport}")
         # Spin in slices of 0.2 s: the executor runs every callback inside (in C++ for the EventsExecutor) and
