@@ -34,7 +34,7 @@ def demo_scene():
     """The demo's world after the puncture, wire fed 0.4 mm into the vessel: (calibration, render.Scene)."""
     from ctr_kinematics.stent_robot import StentRobot
     from ctr_sim.closed_loop import procedure_settings
-    from ctr_sim.microscope_node import world_scene
+    from ctr_sim.render import world_scene
     from ctr_sim.vision_eval import load_robot
     from ctr_sim.world import World, default_scene_path
     from ctr_common.config import config_file

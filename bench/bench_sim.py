@@ -45,7 +45,7 @@ def bench_frame_path(repeats: int = 25) -> None:
     import yaml
 
     from ctr_kinematics.stent_robot import StentRobot
-    from ctr_sim.microscope_node import world_scene
+    from ctr_sim.render import world_scene
     from ctr_sim.render import ImageDefects, MicroscopeRenderer
     from ctr_sim.world import World, default_scene_path
     from ctr_vision.segment import Calibration

@@ -71,7 +71,7 @@ from ctr_common.contract import JOINT_NAMES
 from ctr_common.deadline import DeadlineLoop
 from ctr_common.config import config_file
 from ctr_common.node_util import declare, declare_worker_priority
-from ctr_sim.render import ImageDefects, MicroscopeRenderer, Scene, Stent, Tissue, Vessel, polyline_arc_length
+from ctr_sim.render import ImageDefects, MicroscopeRenderer, world_scene
 from ctr_sim.world import default_world_scene_path, make_world
 from ctr_vision.segment import Calibration
 
@@ -79,40 +79,6 @@ MAX_FRAME_RATE_HZ = 30.0
 
 
 EXPOSURE_WAIT_S = 0.012  # [s] longest wait of a frame for a fresh sim/true_js (its period is 10 ms at 100 Hz)
-
-
-def world_scene(state, world_scene_params, robot_desc) -> Scene:
-    """The render.Scene, in frame W [m], of one WorldState (module docstring: what is drawn where).
-
-    state: ctr_sim.world.WorldState (frame O); world_scene_params: ctr_sim.world.Scene (frame W);
-    robot_desc: robot.yaml's `robot` mapping (diameters [m]).
-    """
-    o = np.asarray(state.origin_in_world, float)[:2]  # frame O's origin in W: the TRUE stage (x, y)
-    sc = world_scene_params
-    tube = np.asarray(state.angle_tube_centerline, float)
-    has_tube = len(tube) >= 2 and np.linalg.norm(tube[-1] - tube[0]) > 1e-9
-    wire = np.asarray(state.centerline, float) + o
-    wire_length = float(polyline_arc_length(wire)[-1])  # the renderer's own measure of the wire (its check)
-    stent = None
-    sigma = float(state.stent_position)
-    if 0.0 <= sigma < wire_length - 1e-9:
-        stent = Stent(start=sigma, end=min(sigma + sc.stent_length, wire_length),
-                      outer_diameter=float(robot_desc["stent_pusher_outer_diameter"]))
-    n = np.asarray(sc.surface_normal, float)
-    return Scene(
-        wire_centerline=wire,
-        wire_diameter=float(robot_desc["wire_diameter"]),
-        angle_tube_angle=0.0,
-        angle_tube_centerline=tube + o if has_tube else None,
-        angle_tube_diameter=float(robot_desc["angle_tube_outer_diameter"]),
-        support_tube_end=tuple(o),
-        support_tube_direction=(1.0, 0.0),
-        support_tube_diameter=float(robot_desc["support_tube_outer_diameter"]),
-        stent=stent,
-        tissue=Tissue(point=tuple(sc.surface_point), direction=(-n[1], n[0])),
-        vessel=Vessel(point=tuple(np.asarray(sc.vessel_entry) - sc.vessel_depth * n),
-                      direction=tuple(sc.vessel_direction), diameter=sc.vessel_diameter),
-    )
 
 
 def joint_loads_msg(state, stamp) -> JointState:

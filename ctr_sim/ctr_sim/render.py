@@ -681,3 +681,46 @@ def _wire_array(pts, name="scene.wire_centerline"):
     if np.linalg.norm(arr[1] - arr[0]) == 0:
         raise ValueError(f"{name}: the first two points coincide (no exit tangent)")
     return arr
+
+
+def world_scene(state, world_scene_params, robot_desc) -> Scene:
+    """The Scene, in frame W [m], that the microscope sees of one world state: the wire (its centreline moved by
+    the TRUE stage, frame O's origin in W), the stent on it while it is on the wire, the angle tube (none while it
+    is in: zero length), the support tube's end, the agar surface and the channel below it.  The one rule of what
+    is drawn: the microscope node and the closed-loop harness both render through it.
+
+    state: ctr_sim.world.WorldState (frame O); world_scene_params: ctr_sim.world.Scene (frame W);
+    robot_desc: robot.yaml's `robot` mapping (diameters [m]).
+    """
+    o = np.asarray(state.origin_in_world, float)[:2]  # frame O's origin in W: the TRUE stage (x, y)
+    sc = world_scene_params
+    tube = np.asarray(state.angle_tube_centerline, float).reshape(-1, 2)
+    if len(tube):   # points closer than 1 nm to the previous kept one are one point (a tube all but in)
+        keep = [0]
+        for k in range(1, len(tube)):
+            if np.linalg.norm(tube[k] - tube[keep[-1]]) > 1e-9:
+                keep.append(k)
+        tube = tube[keep]
+    has_tube = len(tube) >= 2
+    wire = np.asarray(state.centerline, float) + o
+    wire_length = float(polyline_arc_length(wire)[-1])  # the renderer's own measure of the wire (its check)
+    stent = None
+    sigma = float(state.stent_position)
+    if 0.0 <= sigma < wire_length - 1e-9:
+        stent = Stent(start=sigma, end=min(sigma + sc.stent_length, wire_length),
+                      outer_diameter=float(robot_desc["stent_pusher_outer_diameter"]))
+    n = np.asarray(sc.surface_normal, float)
+    return Scene(
+        wire_centerline=wire,
+        wire_diameter=float(robot_desc["wire_diameter"]),
+        angle_tube_angle=0.0,
+        angle_tube_centerline=tube + o if has_tube else None,
+        angle_tube_diameter=float(robot_desc["angle_tube_outer_diameter"]),
+        support_tube_end=tuple(o),
+        support_tube_direction=(1.0, 0.0),
+        support_tube_diameter=float(robot_desc["support_tube_outer_diameter"]),
+        stent=stent,
+        tissue=Tissue(point=tuple(sc.surface_point), direction=(-n[1], n[0])),
+        vessel=Vessel(point=tuple(np.asarray(sc.vessel_entry) - sc.vessel_depth * n),
+                      direction=tuple(sc.vessel_direction), diameter=sc.vessel_diameter),
+    )

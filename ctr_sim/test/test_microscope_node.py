@@ -256,8 +256,7 @@ def test_malformed_true_js_dropped_and_counted(ros):
 def test_world_scene_tissue_vessel_stent_and_stage_shift():
     from types import SimpleNamespace
 
-    from ctr_sim.microscope_node import world_scene
-    from ctr_sim.render import ImageDefects, MicroscopeRenderer
+    from ctr_sim.render import ImageDefects, MicroscopeRenderer, world_scene
     from ctr_sim.world import Scene as WorldScene
     from ctr_vision.segment import Calibration
 
@@ -284,6 +283,14 @@ def test_world_scene_tissue_vessel_stent_and_stage_shift():
     curved = SimpleNamespace(origin_in_world=np.zeros(3), angle_tube_centerline=np.zeros((2, 2)), stent_position=1.3e-3,
                              centerline=1e-3 + 2.1e-3 * np.column_stack([np.sin(phi), 1 - np.cos(phi)]) / 0.7)
     MicroscopeRenderer(Calibration(PX, (20.0, 200.0)), 320, 240).render(world_scene(curved, sc, ROBOT))
+    # an angle tube all but in (its first points coincide: the rod world's tube at a few nm of extension) is drawn
+    # from its distinct points, and renders (the renderer refuses a tube without an exit tangent)
+    tube = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [2e-6, 1e-7]])
+    almost_in = SimpleNamespace(origin_in_world=stage, angle_tube_centerline=tube, centerline=wire_o,
+                                stent_position=1.5e-3)
+    s = world_scene(almost_in, sc, ROBOT)
+    np.testing.assert_allclose(s.angle_tube_centerline, tube[[0, 3]] + stage[:2])
+    MicroscopeRenderer(Calibration(PX, (20.0, 200.0)), 320, 240).render(s)
     # the picture (no defects): tissue on the -normal side, transmission from microscope.yaml; vessel axis 1 mm deep
     with open(os.path.join(HERE, "..", "config", "microscope.yaml")) as fh:
         cam = yaml.safe_load(fh)["microscope"]
