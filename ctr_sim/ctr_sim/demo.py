@@ -497,7 +497,8 @@ def _print_table(summary: dict, blocked: bool) -> None:
     """The summary table on the terminal: the headline figures (the over-force ones in the blocked scene)."""
     keys = ["stent_delivered", "bag_complete", "cpu_share_total", "speed_factor", "duration_s",
             "mode_orient_tip_drift_m", "mode_advance_lateral_error_m", "mode_advance_stage_travel_m",
-            "vision_tip_angle_rms_rad", "vision_tip_angle_rms_all_rad", "vision_tip_position_rms_m",
+            "vision_tip_angle_rms_rad", "vision_tip_angle_rms_all_rad", "vision_exit_angle_rms_rad",
+            "vision_tip_position_rms_m",
             "force_magnitude_error_p95_rel",
             "control_rate_hz", "control_period_p99_s", "max_tip_force_n"]
     if blocked:

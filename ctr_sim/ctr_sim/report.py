@@ -265,12 +265,14 @@ def contact_figures(run: RunData, ivs) -> dict:
     """After the first puncture, per mode (ORIENT, ADVANCE; ``ivs`` = mode_intervals): the true load on the tissue
     (|tip force| of the ground truth: mean and max [N]), the share of contact frames whose force estimate's 95 %
     band (+-1.96 sigma of its covariance along the normal) holds the true normal load (the component normal to
-    the wire's true tip tangent), and the p95 relative error of |F| over the estimates in contact above 0.5 mN.
+    the wire's true tip tangent), the RMS error [N] of the estimate's normal component against that true normal
+    load (over the estimates that state a force), and the p95 relative error of |F| over the estimates in contact
+    above 0.5 mN.
     Both count every estimate that states a force (known_force: a "no contact" verdict is the force 0 with its
     band, so at 1 mN true it is a miss of 100 %); an estimate that states none holds nothing.  Estimates and truth
     pair at identical stamps (the image's)."""
     out = {"contact_force_true_mean_n": {}, "contact_force_true_max_n": {}, "force_band_coverage": {},
-           "force_magnitude_error_p95_rel_by_mode": {}, "force_contact_frames": {}}
+           "force_magnitude_error_p95_rel_by_mode": {}, "force_normal_error_rms_n": {}, "force_contact_frames": {}}
     gt = run.gt
     if gt is None or not gt.v["punctured"].any():
         return out
@@ -305,6 +307,8 @@ def contact_figures(run: RunData, ivs) -> dict:
         covered = valid & (np.abs(f_est - f_true) <= BAND_Z * sigma)
         out["force_band_coverage"][name] = float(np.mean(covered))
         out["force_contact_frames"][name] = int(sel.sum())
+        if valid.any():
+            out["force_normal_error_rms_n"][name] = float(np.sqrt(np.mean((f_est[valid] - f_true[valid]) ** 2)))
         mag_true = np.linalg.norm(gt.v["force"][idx[sel]], axis=1)
         ok = valid & (mag_true > 5e-4)
         if ok.any():
@@ -489,12 +493,14 @@ def _mode_metrics(run: RunData, ivs, vessel_direction) -> dict:
 
 def _vision_metrics(run: RunData, vessel_direction) -> dict:
     """Vision against ground truth at identical stamps (the simulator stamps truth like the image): the tip angle's
-    RMS error [rad] where an image can show it and over every frame, the tip position's [m] in W (the encoders'
-    stage plus the observed tip against the true stage plus the true tip), the frame counts."""
+    RMS error [rad] where an image can show it and over every frame, the exit angle's (theta_L1 at the angle
+    tube's exit A: the angle the force fit starts the wire at) over every valid frame [rad], the tip position's
+    [m] in W (the encoders' stage plus the observed tip against the true stage plus the true tip), the frame
+    counts."""
     out: dict = {}
     nan = float("nan")
     if run.obs is None or run.gt is None:
-        out["vision_tip_angle_rms_rad"] = out["vision_tip_position_rms_m"] = nan
+        out["vision_tip_angle_rms_rad"] = out["vision_tip_position_rms_m"] = out["vision_exit_angle_rms_rad"] = nan
         return out
     valid = run.obs.v["valid"].astype(bool)
     t = run.obs.t[valid]
@@ -509,6 +515,10 @@ def _vision_metrics(run: RunData, vessel_direction) -> dict:
     out["vision_tip_angle_rms_rad"] = float(np.sqrt(np.mean(ang_err[seen] ** 2))) if seen.any() else nan
     out["vision_tip_angle_rms_all_rad"] = float(np.sqrt(np.mean(ang_err ** 2))) if t.size else nan
     out["vision_frames_tip_unobservable"] = int((~seen).sum())
+    exit_err = run.obs.v["exit_angle"][valid][same] - run.gt.v["exit_angle"][idx]
+    exit_err = (exit_err + np.pi) % (2 * np.pi) - np.pi
+    exit_err = exit_err[np.isfinite(exit_err)]
+    out["vision_exit_angle_rms_rad"] = float(np.sqrt(np.mean(exit_err ** 2))) if exit_err.size else nan
     if run.enc_js is not None and run.true_js is not None and t.size:
         obs_w = run.enc_js.at("stage", t)[:, :2] + run.obs.v["tip"][valid][same]
         gt_w = run.true_js.at("stage", t)[:, :2] + run.gt.v["tip"][idx]
@@ -718,7 +728,7 @@ def _frames_figure(plt, run: RunData, ivs, vessel_direction):
 
 
 CONTACT_KEYS = ("contact_force_true_mean_n", "contact_force_true_max_n", "force_band_coverage",
-                "force_magnitude_error_p95_rel_by_mode", "force_contact_frames")
+                "force_magnitude_error_p95_rel_by_mode", "force_normal_error_rms_n", "force_contact_frames")
 
 
 OVERFORCE_KEYS = ("overforce_crossings", "overforce_crossing_t_s", "overforce_crossing_bound_n",

@@ -59,7 +59,8 @@ def test_vision_tip_angle_is_scored_where_an_image_shows_the_tip_direction():
     gt = Series(t, {"tip": tip_o, "tip_angle": gt_angle, "punctured": punct, "exit": zero2, "exit_angle": 0 * t,
                     "force": zero2, "in_contact": punct, "stent": 0 * t})
     true_js = Series(t, {"stage": stage, "joints": np.zeros((len(t), 3))})
-    obs = Series(t, {"valid": np.ones(len(t), bool), "tip": tip_o, "tip_angle": obs_angle, "exit_angle": 0 * t,
+    exit_err = np.where(t < 1.5, -0.3e-3, 0.4e-3)                       # [rad] vision's exit angle: -0.3 then +0.4 mrad
+    obs = Series(t, {"valid": np.ones(len(t), bool), "tip": tip_o, "tip_angle": obs_angle, "exit_angle": exit_err,
                      "confidence": np.ones(len(t))})
     run = RunData(gt=gt, true_js=true_js, enc_js=true_js, obs=obs)
     got = inserted_length(run, x_t)
@@ -70,6 +71,9 @@ def test_vision_tip_angle_is_scored_where_an_image_shows_the_tip_direction():
     assert out["vision_frames_tip_unobservable"] == int(kinked.sum()) > 0
     want_all = np.sqrt(np.mean(np.radians(np.where(kinked, 10.0, 0.2)) ** 2))
     assert out["vision_tip_angle_rms_all_rad"] == pytest.approx(want_all, rel=1e-9)
+    n_first = int(np.sum(t < 1.5))   # 150 frames at 0.3 mrad, 150 at 0.4: RMS sqrt((0.09 + 0.16) / 2) mrad
+    assert n_first == 150
+    assert out["vision_exit_angle_rms_rad"] == pytest.approx(np.sqrt((0.09 + 0.16) / 2) * 1e-3, rel=1e-9)
 
 
 def test_repeated_ground_truth_samples_are_not_paired_with_a_newer_stage():
@@ -197,6 +201,8 @@ def test_contact_figures_count_a_no_contact_verdict_as_the_force_zero_with_its_b
     assert out["force_band_coverage"]["ADVANCE"] == pytest.approx(2 / 4)
     assert out["force_magnitude_error_p95_rel_by_mode"]["ADVANCE"] == pytest.approx(np.percentile([1.0, 0.05], 95))
     assert out["contact_force_true_max_n"]["ADVANCE"] == pytest.approx(2e-3)
+    # normal-component error over the three that state a force: -0.1, -2, -0.1 mN (the invalid zero states none)
+    assert out["force_normal_error_rms_n"]["ADVANCE"] == pytest.approx(np.sqrt((0.01 + 4.0 + 0.01) / 3) * 1e-3)
 
 
 def test_figures_at_the_budgets_speed_divide_by_the_runs_speed_factor_and_the_report_shows_them(tmp_path):
