@@ -16,6 +16,8 @@ Rows (seed 000 numbering; docs/seeds.md holds the errata the code follows):
      and our fit) and from the whole centreline (our fit), noise-free and with tracker noise (TRACKER_NOISE).
   5. Fig. 17 (Sec. 6.1): the mode I tip error of the closed-loop harness (ctr_sim.closed_loop, real rendering and
      segmentation, 0.2 mm backlash, bore-clearance deficit) with no compensation, with eq. 28, with vision correction.
+  6. Fig. 19 a-l (Sec. 6.2): the whole delivery as the demo plays it (demo_joystick.yaml, the demo's operator) in
+     the harness on each world's shipped scene, panel by panel, with what differs from the seed and why.
 
 Every world-dependent row takes the world's model name: "elastica" (today's ctr_sim.world.World: the exact
 cantilever of ctr_kinematics.beam, the very model our estimators fit, so that column checks the plumbing rather than
@@ -537,6 +539,120 @@ def row_fig17(models, quick: bool) -> tuple:
 
 
 # ---------------------------------------------------------------------------------------------------------------
+# Row 6: Fig. 19 a-l (seed 000 Sec. 6.2): the whole stent delivery in the closed-loop harness
+# ---------------------------------------------------------------------------------------------------------------
+# (panels, what the seed shows, what differs in ours and why)
+FIG19_PANELS = (
+    ("a", "initial setup: tubes home, 5 mm of guide wire out, 1 mm channel in agar",
+     "differs: the wire starts retracted to 1.5 mm: 5 mm of our 70 um wire buckles at 6.7 mN, below the "
+     "phantom's 10 mN puncture (scene.yaml); it is fed to length in mode II"),
+    ("b-c", "poke through the channel's top surface by XYZ stage velocity control",
+     "as the seed; the operator pokes until the tip is through (the wire_in_vessel condition); puncture threshold "
+     "assumed 10 mN (agar; the seed gives 20 mN for a retinal vessel, Sec. 5)"),
+    ("d-f", "mode I: the angle tube extends, the wire turns parallel to the vessel, the tip held",
+     "differs: auto-orient to the operator's x_T line (seed: joystick); in contact the stage also relieves the load"),
+    ("g-h", "mode II: the wire and the stent pusher advance along the vessel",
+     "differs: the vessel guides the wire (the stage holds, relieving the load); the seed ran eq. 27"),
+    ("i", "the stent at the target site", "as the seed; the operator stops at the scene's target depth"),
+    ("j", "the stent pusher retracts", "differs: wire and pusher retract together until the tip is out of the hole"),
+    ("k", "the angle tube retracts",
+     "differs: after a 1 mm lift-off, so that the wire swinging back clears the surface"),
+    ("l", "the robot rises; the stent stays in the vessel", "as the seed"),
+)
+
+
+def fig19_figures(cl, log) -> dict:
+    """The figures of one harness run of the scripted delivery (demo_joystick.yaml) per FIG19_PANELS, SI units,
+    frame W: the wire's free length and the tip's clearance above the surface at the start; the puncture's time
+    and the largest true load before it; mode I's turn of the wire at the exit A (theta_L1: the elastica world
+    keeps the inserted wire along x_T, so its tip angle does not turn), the tip angle's final error to x_T, the tip's
+    largest drift (ClosedLoopLog.orient_tip_drift) and the largest true load; mode II's wire feed, the tip's
+    largest distance from the x_T line over the first advance (ClosedLoopLog.advance_lateral_error) and the
+    stage's travel; the stent's depth and target; the pusher's and wire's retraction; the angle tube's extension
+    before and after (k); the stage's rise (l); delivered and fault."""
+    from ctr_control.modes import Mode
+
+    sc, tj, t = cl.scene, log.true_joints, log.t
+    u = np.asarray(sc.vessel_direction, float)[:2]
+    n = np.asarray(sc.surface_normal, float)[:2]
+    clearance0 = float((log.tip_world[0] - np.asarray(sc.surface_point, float)[:2]) @ n)
+    punct = np.flatnonzero(log.punctured)
+    k_p = int(punct[0]) if punct.size else len(t)
+    load = np.hypot(*log.force_true.T)
+    orient = np.flatnonzero(log.mode_mask(Mode.ORIENT))
+    advance = np.flatnonzero(log.mode_mask(Mode.ADVANCE))
+    out = dict(wire_free_length=float(tj[0, 5]), tip_clearance=clearance0,
+               puncture_t=float(t[k_p]) if punct.size else math.nan,
+               puncture_load=float(load[:k_p].max()) if k_p else math.nan,
+               delivered=bool(cl.world.stent_delivered), fault=log.fault,
+               stent_depth=float(cl.world.stent_depth), stent_target=float(sc.stent_target_depth))
+    if orient.size:
+        a, b = int(orient[0]), int(orient[-1])
+        err = (log.tip_angle[b] - math.atan2(u[1], u[0]) + math.pi) % (2 * math.pi) - math.pi
+        out.update(orient_turn=float(log.exit_angle[b] - log.exit_angle[a]), orient_final_error=float(err),
+                   orient_drift=float(log.orient_tip_drift()), orient_load_max=float(load[orient].max()),
+                   angle_tube_max=float(tj[:, 3].max()))
+    if advance.size:
+        stretch = log.first_advance_stretch(np.array([u[0], u[1], 0.0]))
+        a = int(advance[0])
+        out.update(feed=float(tj[advance, 5].max() - tj[a, 5]),
+                   advance_lateral=float(log.advance_lateral_error(np.array([u[0], u[1], 0.0]), mask=stretch)),
+                   advance_stage_travel=float(np.max(np.hypot(*(tj[advance, :2] - tj[a, :2]).T))),
+                   pusher_max=float(tj[:, 4].max()), pusher_end=float(tj[-1, 4]), wire_end=float(tj[-1, 5]))
+    out.update(angle_tube_end=float(tj[-1, 3]), stage_rise=float(tj[-1, 1] - tj[:, 1].min()),
+               load_after_release=float(load[int(advance[-1]) + 1:].max()) if advance.size else math.nan)
+    return out
+
+
+def _fig19_cells(f: dict) -> list:
+    """One world's cells, in FIG19_PANELS order, from fig19_figures."""
+    mm, deg = 1e3, 180.0 / math.pi
+    get = lambda k: f.get(k, math.nan)  # noqa: E731
+    return [f"wire {get('wire_free_length') * mm:.2f} mm out, tip {get('tip_clearance') * mm:.3f} mm above the "
+            "surface",
+            f"punctured at {get('puncture_t'):.2f} s, largest load before {get('puncture_load') * 1e3:.1f} mN",
+            f"wire turned {get('orient_turn') * deg:.1f}° at the exit (tube out {get('angle_tube_max') * mm:.2f} mm), "
+            f"tip {get('orient_final_error') * deg:+.2f}° off x_T; tip drift {get('orient_drift') * 1e6:.0f} um; "
+            f"load ≤ {get('orient_load_max') * 1e3:.1f} mN",
+            f"wire fed {get('feed') * mm:.2f} mm; tip ≤ {get('advance_lateral') * 1e6:.0f} um off the x_T line, "
+            f"stage moved {get('advance_stage_travel') * 1e6:.0f} um",
+            f"stent at {get('stent_depth') * mm:.3f} mm (target {get('stent_target') * mm:.2f} mm)",
+            f"pusher {get('pusher_max') * mm:.2f} -> {get('pusher_end') * mm:.2f} mm, wire -> "
+            f"{get('wire_end') * mm:.2f} mm",
+            f"angle tube {get('angle_tube_max') * mm:.2f} -> {get('angle_tube_end') * mm:.2f} mm, load after "
+            f"the release ≤ {get('load_after_release') * 1e3:.2f} mN",
+            f"stage up {get('stage_rise') * mm:.2f} mm; " + ("delivered" if f.get("delivered") else
+                                                            f"NOT delivered {f.get('fault', '')}")]
+
+
+def fig19_world(model: str, quick: bool) -> tuple:
+    """Fig. 19 on a world: the shipped delivery script (demo_joystick.yaml) with the demo's operator in the harness
+    (ctr_sim.closed_loop.run_procedure: rendered images, the shipped vision, force and controller pipelines) on the
+    model's shipped scene; (cells, figures)."""
+    if quick:
+        return ["skipped (--quick)"] * len(FIG19_PANELS), None
+    from ctr_common.config import config_file
+    from ctr_sim.closed_loop import run_procedure
+
+    cl, log = run_procedure(scene_yaml=config_file("ctr_sim", "scene_rod.yaml" if model == "rod" else "scene.yaml"))
+    if cl.scene.model != model:
+        raise RuntimeError(f"scene model {model!r} requested, the harness built {cl.scene.model!r}")
+    f = fig19_figures(cl, log)
+    progress(f"Fig. 19, {model} world: {'delivered' if f['delivered'] else 'NOT delivered'}, "
+             f"drift {f.get('orient_drift', math.nan) * 1e6:.0f} um")
+    return _fig19_cells(f), f
+
+
+def row_fig19(models, quick: bool) -> tuple:
+    """Row 6 (seed 000 Fig. 19 a-l): (lines, summary)."""
+    worlds = {m: fig19_world(m, quick) for m in models}
+    lines = [_line(f"6 Fig. 19 ({panel})", what, differs,
+                   {m: worlds[m][0][k] for m in models})
+             for k, (panel, what, differs) in enumerate(FIG19_PANELS)]
+    return lines, dict(worlds={m: worlds[m][1] for m in models})
+
+
+# ---------------------------------------------------------------------------------------------------------------
 # The document
 # ---------------------------------------------------------------------------------------------------------------
 HEADER = ("row", "seed 000", "ours", "ours vs elastica world", "ours vs independent world")
@@ -579,7 +695,11 @@ def markdown(lines: list, quick: bool, seconds: float) -> str:
             "- Row 5: tests/test_closed_loop.py's mode I manoeuvre (tissue 6 mm below the wire) on scene.yaml "
             "(elastica) and scene_rod.yaml (the independent world with its effects). The seed's 1.5 mm "
             "and 0.5 mm were measured on its bench, whose exit-angle deficit eq. 28 was tuned to; our world's bore "
-            "deficit is a model of that effect, not the seed's bench, so eq. 28 is not expected to help here."]
+            "deficit is a model of that effect, not the seed's bench, so eq. 28 is not expected to help here.",
+            "- Row 6: the seed shows Fig. 19 as photographs and gives no numbers; ours are the harness's ground "
+            "truth of one run of the demo's script per world (scene.yaml, scene_rod.yaml). Mode I's tip drift is "
+            "the true tip's largest displacement from where ORIENT began; with the tip through the hole it is "
+            "mostly the inserted length turning with the wire about the hole."]
     return "\n".join(out) + "\n"
 
 
@@ -591,7 +711,7 @@ def main(argv=None) -> dict:
     lines, summary = [], dict(quick=bool(args.quick), out=str(args.out))
     for key, fn, extra in (("example1", row_example1, ()), ("table1", row_table1, (args.quick,)),
                            ("table2", row_table2, ()), ("table3", row_table3, (args.quick,)),
-                           ("fig17", row_fig17, (args.quick,))):
+                           ("fig17", row_fig17, (args.quick,)), ("fig19", row_fig19, (args.quick,))):
         progress(f"{key} ...")
         rows, summary[key] = fn(MODELS, *extra)
         lines += rows

@@ -145,7 +145,7 @@ def test_the_markdown_has_every_row_and_both_world_columns(quick):
     header, body = rows[0], rows[1:]
     assert "ours vs elastica world" in header and "ours vs independent world" in header
     for label in ("1 Example 1", "1 Fig. 7", "1 Fig. 9", "2 Table 1", "2 Sec. 5", "3 Table 2", "4 Table 3",
-                  "5 Fig. 17"):
+                  "5 Fig. 17", "6 Fig. 19 (a)", "6 Fig. 19 (k)", "6 Fig. 19 (l)"):
         assert any(r.startswith("| " + label) for r in body), label
     for r in body:
         cells = [c.strip() for c in r.replace("\\|", "").strip("|").split("|")]
@@ -153,6 +153,8 @@ def test_the_markdown_has_every_row_and_both_world_columns(quick):
         assert not any(c.startswith("n/a") for c in cells), r          # both worlds run
     fig17 = [r for r in body if r.startswith("| 5 Fig. 17")]
     assert len(fig17) == 3 and all("skipped (--quick)" in r for r in fig17)
+    fig19 = [r for r in body if r.startswith("| 6 Fig. 19")]
+    assert len(fig19) == 8 and all("skipped (--quick)" in r for r in fig19)
 
 
 def _paper_module():

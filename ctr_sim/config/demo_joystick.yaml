@@ -23,9 +23,13 @@ segments:
      operator: {vessel_line_px: [[409, 262], [626, 137]]}}
   - {name: enable_idle, duration: 0.3, buttons: [deadman, mode_idle]}
   # (a, b) approach the agar surface with the stage (the vessel lies below, -y in the image), then poke slowly
+  #     until the operator sees the tip through the wall (`until`: a stiffer wall takes a longer poke; the IDLE
+  #     force limit stops a poke that never punctures)
   - {name: approach, duration: 0.8, axes: {stage_y: -0.6}, buttons: [deadman]}
-  - {name: poke, duration: 2.9, axes: {stage_y: -0.3}, buttons: [deadman]}
-  # punctured (at ~4.35 s in the harness): back off a little so the wall is not loaded any more than needed
+  - {name: poke, duration: 2.9, axes: {stage_y: -0.3}, buttons: [deadman], until: wire_in_vessel}
+  # punctured (at ~4.35 s in the harness): a little further through the wall, then back off a little so the
+  # wall is not loaded any more than needed
+  - {name: poke_through, duration: 0.15, axes: {stage_y: -0.3}, buttons: [deadman]}
   - {name: relieve, duration: 1.3, axes: {stage_y: 0.3}, buttons: [deadman]}
   - {name: seat, duration: 0.3, axes: {wire_feed: 0.5}, buttons: [deadman]}
   - {name: settle_in_vessel, duration: 0.3, buttons: [deadman]}
@@ -49,5 +53,11 @@ segments:
   - {name: wire_retract, duration: 7.2, axes: {wire_feed: -1.0, stent_pusher: -1.0}, buttons: [deadman],
      until: wire_out_of_vessel}
   - {name: mode_idle, duration: 0.2, buttons: [deadman, mode_idle]}
-  - {name: raise_stage, duration: 2.0, axes: {stage_y: 0.8}, buttons: [deadman]}
+  # (k) retract the angle tube (in IDLE the wire-angle axis jogs it; its joint limit ends the retraction) with the
+  #     wire clear of the tissue: lift off by 1 mm first (0.2 mm of it backlash), so that the tip, swinging back
+  #     towards the surface as the tube turns the wire back, does not touch it
+  - {name: lift_off, duration: 3.0, axes: {stage_y: 0.8}, buttons: [deadman]}
+  - {name: retract_angle_tube, duration: 8.0, axes: {wire_angle: -1.0}, buttons: [deadman]}
+  # (l) raise the robot away from the eye
+  - {name: raise_stage, duration: 1.0, axes: {stage_y: 0.8}, buttons: [deadman]}
   - {name: release, duration: 0.5, buttons: []}

@@ -72,8 +72,7 @@ from ctr_vision.segment import KINK_MIN_STRAIGHT_PX, Calibration
 
 from .axes import StageDriverModel, load_axes
 from .joystick_script import JoystickScript, WatchfulPlayer
-from .render import (ImageDefects, MicroscopeRenderer, Scene as RenderScene, Stent, Tissue, Vessel,
-                     polyline_arc_length)
+from .render import ImageDefects, MicroscopeRenderer, Scene as RenderScene, world_scene
 from .world import Scene, default_world_scene_path, make_world, scene_document
 
 CONTROLLER_YAML = config_file("ctr_control", "controller.yaml")
@@ -293,6 +292,38 @@ class ClosedLoopLog:
         return float(max(np.max(np.hypot(*(self.tip_world[idx[a:b]] - self.tip_world[idx[a]]).T))
                          for a, b in zip(starts, ends)))
 
+    def orient_pivot(self) -> dict:
+        """Mode I through the hole, split into what the physics forces and what control leaves: over each ORIENT
+        interval that starts with the wire through the hole H (punctured), with B0 the true tip and theta0 its
+        angle at the interval's start, the inserted length |B0 - H| [m], the largest turn |theta - theta0|
+        [rad], the swing L_in 2 sin(turn / 2) [m] (how far a straight, unloaded wire turning about H must carry
+        its tip: holding the tip instead bends the wire between the exit and H, and loads the tissue by about
+        2 EI turn / s^2, tens of mN for s = 1.5 mm), and the pivot error [m]: the largest distance of the true
+        tip from H + R(theta - theta0) (B0 - H), its place had the wire turned rigidly about H.  All in W; the
+        largest over the intervals; nan without such an interval."""
+        nan = math.nan
+        out = dict(inserted=nan, turn=nan, swing=nan, pivot_error=nan)
+        idx = np.flatnonzero(self.mode_mask(Mode.ORIENT))
+        if idx.size == 0:
+            return out
+        starts = np.concatenate([[0], np.flatnonzero(np.diff(idx) > 1) + 1])
+        ends = np.concatenate([starts[1:], [idx.size]])
+        for a, b in zip(starts, ends):
+            k = idx[a:b]
+            h = self.hole_world[k[0]]
+            if not (self.punctured[k[0]] and np.all(np.isfinite(h))):
+                continue
+            r0 = self.tip_world[k[0]] - h
+            dth = self.tip_angle[k] - self.tip_angle[k[0]]
+            c, s_ = np.cos(dth), np.sin(dth)
+            rigid = h + np.column_stack([c * r0[0] - s_ * r0[1], s_ * r0[0] + c * r0[1]])
+            turn = float(np.max(np.abs(dth)))
+            vals = dict(inserted=float(np.hypot(*r0)), turn=turn,
+                        swing=float(np.hypot(*r0) * 2.0 * math.sin(turn / 2.0)),
+                        pivot_error=float(np.max(np.hypot(*(self.tip_world[k] - rigid).T))))
+            out = {key: v if not math.isfinite(out[key]) else max(out[key], v) for key, v in vals.items()}
+        return out
+
     def mode_order(self) -> list:
         """The modes (ctr_control Mode values) in the order they were entered, each run of ticks once."""
         m = np.asarray(self.mode)
@@ -449,6 +480,7 @@ class ClosedLoop:
                                                seed=int(m.get("seed", 0)) + p.seed,
                                                **{k: float(m[k]) for k in keys if k in m})
         rob_doc = yaml.safe_load(open(robot_yaml, encoding="utf-8"))["robot"]
+        self._robot_desc = rob_doc
         self.wire_diameter = float(rob_doc["wire_diameter"])
         self.stent_diameter = float(rob_doc["stent_pusher_outer_diameter"])
         self.rng = np.random.default_rng([p.seed, 7])
@@ -460,26 +492,8 @@ class ClosedLoop:
     # ------------------------------------------------------------------ camera / vision
     def render_scene(self, st) -> RenderScene:
         """What the microscope sees of the world state ``st`` (ctr_sim.world.WorldState): the renderer's Scene in
-        frame W [m] (the renderer's calibration is W's): the wire, the stent on it, the tubes, the agar surface
-        and the channel of this harness's scene."""
-        o = st.origin_in_world[:2]
-        cl = st.centerline + o
-        sc = self.scene
-        nrm = sc.surface_normal
-        stent = None
-        if st.stent_on_wire:
-            length = float(polyline_arc_length(cl)[-1]) * (1.0 - 1e-9)  # the renderer's own length, rounding-safe
-            a, b = st.stent_position, min(st.stent_position + sc.stent_length, length)
-            if 0.0 <= a < b:
-                stent = Stent(a, b, self.stent_diameter)
-        tube = st.angle_tube_centerline + o if st.exit_angle != 0.0 and np.ptp(st.angle_tube_centerline[:, 0]) > 0 \
-            else None
-        return RenderScene(wire_centerline=cl, wire_diameter=self.wire_diameter, angle_tube_centerline=tube,
-                           angle_tube_angle=0.0, angle_tube_radius=self.robot.angle_tube_radius,
-                           support_tube_end=tuple(o), stent=stent,
-                           tissue=Tissue(tuple(sc.surface_point), (-nrm[1], nrm[0])),
-                           vessel=Vessel(tuple(sc.vessel_entry - sc.vessel_depth * nrm), tuple(sc.vessel_direction),
-                                         sc.vessel_diameter))
+        frame W [m] (the renderer's calibration is W's), by the microscope node's own rule (render.world_scene)."""
+        return world_scene(st, self.scene, self._robot_desc)
 
     def _observe(self, st, q_enc: np.ndarray, frame: int):
         """Vision in the encoders' frame O: dict(valid, reason, exit, tip, exit_angle, tip_angle, centerline)."""

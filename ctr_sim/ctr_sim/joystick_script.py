@@ -39,8 +39,9 @@ from ctr_common.validate import load_yaml
 # What a watching operator can judge from the microscope image (WatchfulPlayer's ``conditions``):
 #   stent_at_target: the stent's proximal end has reached the scene's target depth in the vessel
 #   wire_out_of_vessel: the guide wire's tip is back out of the hole the poke punctured, by a visible margin
-# (ctr_sim.world.Scene.operator_conditions judges both on the world's truth, as the operator on the image)
-CONDITIONS = ("stent_at_target", "wire_out_of_vessel")
+#   wire_in_vessel: the poke has punctured the wall and the tip is through the hole
+# (ctr_sim.world.Scene.operator_conditions judges them on the world's truth, as the operator on the image)
+CONDITIONS = ("stent_at_target", "wire_out_of_vessel", "wire_in_vessel")
 
 # What the operator gives besides the joystick (a segment's ``operator``), as on the console:
 #   vessel_line_px: a line drawn along the vessel on the microscope view, two (u, v) points [px]; the joystick node

@@ -22,7 +22,8 @@ the synthetic observation), force and controller pipelines.  Draws (DRAWS, SI un
 
 Per scene: success (the stent delivered at its target depth, no fault), mode I drift (ClosedLoopLog.
 orient_tip_drift, as the demo's summary: the true tip's largest displacement in ORIENT from where it was when ORIENT
-began [m]), mode II lateral error (the true
+began [m]; split by ClosedLoopLog.orient_pivot into the swing a straight unloaded wire turning about the hole must
+give its tip, L_in 2 sin(turn / 2), and the pivot error left by control), mode II lateral error (the true
 tip's largest distance from the x_T line through its reference over the first ADVANCE stretch [m]), the largest
 true contact load after the puncture [N] outside the puncture itself (ORIENT and ADVANCE ticks while punctured),
 and the stent's depth [m].  The last stdout line is a JSON summary: the success rate, the distribution (median,
@@ -138,10 +139,13 @@ def figures(cl, log) -> dict:
     load = float(np.max(np.hypot(*log.force_true[after].T))) if np.any(after) else math.nan
     events = [text for _, text in log.events]
     holds = [text for _, text in log.reasons if text]
+    pivot = log.orient_pivot()
     return dict(success=bool(cl.world.stent_delivered and not log.fault), fault=log.fault,
                 punctured=bool(np.any(log.punctured)), modes=[Mode(m).name for m in log.mode_order()],
                 last_event=events[-1] if events else "", last_hold=holds[-1] if holds else "",
-                orient_drift_m=float(log.orient_tip_drift()), advance_lateral_m=float(lateral),
+                orient_drift_m=float(log.orient_tip_drift()), orient_inserted_m=pivot["inserted"],
+                orient_turn_rad=pivot["turn"], orient_swing_m=pivot["swing"], orient_pivot_error_m=pivot["pivot_error"],
+                advance_lateral_m=float(lateral),
                 contact_load_max_n=load, stent_depth_m=float(cl.world.stent_depth), duration_s=float(log.t[-1]))
 
 
@@ -177,7 +181,8 @@ def summarise(results: list, seed: int) -> dict:
                failed=[dict(scene=r["scene"], fault=r["fault"], punctured=r["punctured"], modes=r["modes"],
                             last_event=r["last_event"], last_hold=r["last_hold"], params=r["params"])
                        for r in results if not r["success"]])
-    for key in ("orient_drift_m", "advance_lateral_m", "contact_load_max_n", "stent_depth_m"):
+    for key in ("orient_drift_m", "orient_swing_m", "orient_pivot_error_m", "orient_inserted_m", "advance_lateral_m",
+                "contact_load_max_n", "stent_depth_m"):
         dist = _distribution(r[key] for r in results)
         finite = [r for r in results if math.isfinite(r[key])]
         if finite:
@@ -208,7 +213,8 @@ def main(argv=None) -> dict:
             sink.write(json.dumps(r) + "\n")
             sink.flush()
         print(f"[montecarlo {time.monotonic() - t0:7.1f} s] scene {k} ({i + 1}/{len(ks)}): "
-              f"{'delivered' if r['success'] else 'FAILED ' + r['fault']}, drift {r['orient_drift_m'] * 1e6:.1f} um, "
+              f"{'delivered' if r['success'] else 'FAILED ' + r['fault']}, drift {r['orient_drift_m'] * 1e6:.1f} um "
+              f"(swing {r['orient_swing_m'] * 1e6:.1f}, pivot error {r['orient_pivot_error_m'] * 1e6:.1f}), "
               f"lateral {r['advance_lateral_m'] * 1e6:.1f} um, load {r['contact_load_max_n'] * 1e3:.2f} mN, "
               f"vessel {r['params']['vessel_angle_deg']:.1f} deg", file=sys.stderr, flush=True)
     out = results[0] if a.scene is not None else summarise(results, a.seed)

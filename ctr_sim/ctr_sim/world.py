@@ -200,7 +200,9 @@ class Scene:
           when the angle tube is far out).  Left out when the scene sets no target.
         - wire_out_of_vessel: the wire's tip is out of the hole the poke punctured by at least WIRE_OUT_MARGIN,
           a gap the operator sees (or no hole was ever punctured): the stage may then rise without dragging the
-          wire through the tissue."""
+          wire through the tissue.
+        - wire_in_vessel: the poke has punctured the wall and the wire's tip is through the hole (depth > 0): the
+          operator sees the tip inside the vessel and stops the poke (a stiffer wall takes a longer poke)."""
         out = {}
         if stent_depth is not None and math.isfinite(self.stent_target_depth):
             tol = self.stent_target_tolerance if math.isfinite(self.stent_target_tolerance) else 0.0
@@ -208,6 +210,7 @@ class Scene:
             out["stent_at_target"] = bool(math.isfinite(stent_depth) and stent_depth >= reached)
         if wire_depth is not None:
             out["wire_out_of_vessel"] = bool(math.isnan(wire_depth) or wire_depth <= -WIRE_OUT_MARGIN)
+            out["wire_in_vessel"] = bool(math.isfinite(wire_depth) and wire_depth > 0.0)
         return out
 
 

@@ -258,12 +258,14 @@ def test_wire_out_of_vessel_is_the_tip_clear_of_the_punctured_hole():
     assert st.punctured and l_in > 0.25e-3
     assert w.wire_depth == pytest.approx(l_in, abs=1e-12)
     assert w.operator_conditions()["wire_out_of_vessel"] is False
+    assert w.operator_conditions()["wire_in_vessel"] is True
     seen = set()
     for l2 in np.arange(5.3e-3, 4.7e-3, -0.01e-3):
         st = w.update({**q, "guide_wire": l2})
         gap = float(np.hypot(*(st.tip + st.origin_in_world[:2] - hole_w)))
         out = not st.punctured and gap >= 0.1e-3
         assert w.operator_conditions()["wire_out_of_vessel"] is out, (l2, gap)
+        assert w.operator_conditions()["wire_in_vessel"] is bool(st.punctured), (l2, gap)
         if not st.punctured:
             assert w.wire_depth == pytest.approx(-gap, abs=1e-12)
         seen.add((bool(st.punctured), out))
@@ -271,16 +273,17 @@ def test_wire_out_of_vessel_is_the_tip_clear_of_the_punctured_hole():
 
 
 def test_operator_conditions_without_a_puncture_or_without_a_depth():
-    """Never punctured: the wire is in no vessel (wire_depth nan, wire_out_of_vessel True); a depth not known
-    (None) leaves its condition out, so a segment waiting for it plays as written."""
+    """Never punctured: the wire is in no vessel (wire_depth nan, wire_out_of_vessel True, wire_in_vessel False);
+    a depth not known (None) leaves its conditions out, so a segment waiting for one plays as written."""
     w = World(ROBOT, scene())
     assert not w.update(HOME).punctured
     assert math.isnan(w.wire_depth) and w.operator_conditions()["wire_out_of_vessel"] is True
+    assert w.operator_conditions()["wire_in_vessel"] is False
     sc = w.scene
     assert sc.operator_conditions(None, None) == {}
     assert set(sc.operator_conditions(math.nan)) == {"stent_at_target"}
-    assert sc.operator_conditions(None, 0.05e-3) == {"wire_out_of_vessel": False}   # in the hole
-    assert sc.operator_conditions(None, -0.05e-3) == {"wire_out_of_vessel": False}  # at its lip
-    assert sc.operator_conditions(None, -0.2e-3) == {"wire_out_of_vessel": True}
+    assert sc.operator_conditions(None, 0.05e-3) == {"wire_out_of_vessel": False, "wire_in_vessel": True}  # in
+    assert sc.operator_conditions(None, -0.05e-3) == {"wire_out_of_vessel": False, "wire_in_vessel": False}  # lip
+    assert sc.operator_conditions(None, -0.2e-3) == {"wire_out_of_vessel": True, "wire_in_vessel": False}
     no_target = dataclasses.replace(sc, stent_target_depth=math.nan)
-    assert no_target.operator_conditions(1e-3, -0.2e-3) == {"wire_out_of_vessel": True}
+    assert no_target.operator_conditions(1e-3, -0.2e-3) == {"wire_out_of_vessel": True, "wire_in_vessel": False}
