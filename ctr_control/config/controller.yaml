@@ -35,6 +35,10 @@ controller:
     max_age: 0.3                 # [s] an older estimate moves nothing (the stage holds)
     band: 0.2e-3                 # [N] dead band beyond the 95 % band (no stage reversals on estimate noise); small,
                                  # since the 95 % band with vision's exit-angle error is itself ~1 mN in the vessel
+  contact_orient_feed_gain: 5.0      # [1/s] mode I through the hole (pivot): the feed takes the tip's drift along the
+                                     # wire back (core.py); 0 = off.  The stage's pivot and relief slide the wire
+                                     # through the hole by up to 0.1 mm in a 30 deg turn
+  contact_orient_feed_max_speed: 0.5e-3  # [m/s]
   compensation: identity         # seed eq. 28: identity | seed_eq28 (diag(0.75, 1, 1) on the stage) | 3x3 list
   auto_orient_gain: 1.0          # [1/s]
   auto_orient_max_rate: 0.05     # [rad/s]

@@ -38,7 +38,11 @@ Per tick, cheaply (plain floats on 3- to 6-vectors; the 4x4 / 3x3 law matrices a
   4. the law of the mode (seed 000 eqs. 24-27 as laws.mode_orient / mode_advance, with the optional eq. 28
      compensation and the vision correction laws.TipCorrector), or direct joint jogs in IDLE; with the wire
      in contact (tip held by tissue), mode I corrects the model's own tip onto the held tip (the wire turns
-     about the hole) and mode II holds the stage (contact_orient_correction, contact_advance);
+     about the hole) and mode II holds the stage (contact_orient_correction, contact_advance); through the hole
+     mode I also feeds the guide wire against the tip's drift along the wire, -gain (B_est - B_hold) . t
+     (contact_orient_feed_gain, _max_speed), where B_hold is the tip estimate at ORIENT's start: the wire
+     slides through the hole as the stage pivots and relieves, and only the feed can take that back (not
+     in the seed, whose mode I moves the stage and the angle tube only);
   5. the backlash take-up planner; 6. the supervisor (limits, force, stale inputs, conditioning).
 """
 
@@ -143,6 +147,9 @@ class CoreParams:
     contact_orient_correction: str = "pivot"  # mode I correction in contact: pivot | full (ControllerCore)
     contact_advance: str = "guided"  # mode II entered in contact: guided (the stage holds) | law (ControllerCore)
     contact_relief: laws.ContactRelief | None = None  # in contact, pivot / guided: the stage relieves the load
+    # mode I through the hole, pivot: the guide wire's feed holds the tip along the wire (ControllerCore); 0 = off
+    contact_orient_feed_gain: float = 0.0       # [1/s]
+    contact_orient_feed_max_speed: float = 0.2e-3  # [m/s]
     compensation: np.ndarray | None = None
     auto_orient_gain: float = 1.0
     auto_orient_max_rate: float = 0.05
@@ -203,6 +210,10 @@ class CoreParams:
         return cls(**kw)
 
     def __post_init__(self):
+        for name in ("contact_orient_feed_gain", "contact_orient_feed_max_speed"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"controller.{name}: must be a finite number >= 0, got {v!r}")
         for name, allowed in (("contact_orient_correction", CONTACT_ORIENT_CORRECTIONS),
                               ("contact_advance", CONTACT_ADVANCES)):
             if getattr(self, name) not in allowed:
@@ -223,6 +234,8 @@ class CoreParams:
             free_orient=None if self.free_orient is None else self.free_orient.compiled(),
             contact_orient_correction=self.contact_orient_correction, contact_advance=self.contact_advance,
             contact_relief=None if self.contact_relief is None else self.contact_relief.compiled(),
+            contact_orient_feed_gain=float(self.contact_orient_feed_gain),
+            contact_orient_feed_max_speed=float(self.contact_orient_feed_max_speed),
             compensation=None if self.compensation is None else np.asarray(self.compensation, dtype=float),
             auto_orient_gain=float(self.auto_orient_gain), auto_orient_max_rate=float(self.auto_orient_max_rate),
             auto_orient_tolerance=float(self.auto_orient_tolerance),

@@ -868,6 +868,8 @@ struct CoreParams {
   bool contact_guided = true;  // contact_advance "guided" (else "law")
   bool has_relief = false;     // contact_relief set: the stage servos the contact load (pivot / guided only)
   ReliefParams relief;
+  // mode I through the hole (pivot): the guide wire's feed holds the tip along the wire (core.py); gain 0 = off
+  double orient_feed_gain = 0.0, orient_feed_max_speed = 0.0;  // [1/s], [m/s]
   bool has_compensation = false;
   std::array<V3, 3> compensation{};
   double auto_orient_gain = 1.0, auto_orient_max_rate = 0.05, auto_orient_tolerance = 0.5 * M_PI / 180.0;
@@ -1077,6 +1079,7 @@ class Core {
       corrector.reset();
       auto_orient = auto_orient && m.mode == ORIENT;
       tip_ref_ = (m.mode == ORIENT || m.mode == ADVANCE) ? V3{est[0], est[1], est[2]} : kNaN3;
+      orient_hold_ = m.mode == ORIENT ? tip_ref_ : kNaN3;
       // mode II through a puncture (contact_advance guided): the wire slides through the hole and the vessel
       // guides the tip along x_T, so the stage holds for the whole interval (core.py "contact laws"); the
       // wire stays through the hole until pulled back past its length at the first guided entry
@@ -1129,6 +1132,7 @@ class Core {
         qdot[1] = x[1] + v_relief[1];
         qdot[2] = x[2] + v_relief[2];
         qdot[ANGLE_TUBE] = x[3];
+        if (p.contact_pivot && in_hole()) qdot[GUIDE_WIRE] = orient_feed(est, est_ok);
       }
     } else if (enabled && mdl && m.mode == ADVANCE) {
       const V3 u = *m.vessel_direction;
@@ -1321,6 +1325,18 @@ class Core {
     return std::hypot(v1[0], v1[1]) <= std::hypot(v0[0], v0[1]) ? v1 : v0;
   }
 
+  // Mode I through the hole: the wire slides through the hole as it turns (the stage's pivot and relief change the
+  // wire's length between the exit and the hole), which carries the tip along the wire.  The feed takes the tip
+  // back along the wire's direction (cos, sin of theta_L2) towards where ORIENT found it: rate -gain * e,
+  // e = (B_est - B_hold) . t, limited to max_speed [m/s].  Across the wire the tip swings with the turn (an
+  // unloaded wire turns about the hole), which the feed cannot and the stage must not take back.
+  double orient_feed(const V4& est, bool est_ok) const {
+    if (!(p.orient_feed_gain > 0.0) || !est_ok || !all_finite(orient_hold_)) return 0.0;
+    const double e = (est[0] - orient_hold_[0]) * std::cos(est[3]) + (est[1] - orient_hold_[1]) * std::sin(est[3]);
+    const double v = -p.orient_feed_gain * e;
+    return std::max(-p.orient_feed_max_speed, std::min(p.orient_feed_max_speed, v));
+  }
+
   V3 orient_correction(const V4& est, double dt) {
     // in contact, "pivot": the model's own tip (before vision blending) onto the held tip (core.py)
     if (in_hole() && p.contact_pivot)
@@ -1356,6 +1372,7 @@ class Core {
   double obs_stamp_ = 0.0;
   bool has_obs_stamp_ = false;
   V3 tip_ref_ = kNaN3, line_point_ = kNaN3;
+  V3 orient_hold_ = kNaN3;  // mode I: the tip estimate where ORIENT began (W) [m]: orient_feed's reference
   bool guided_ = false;
   bool through_hole_ = false;
   ForceIn force_last_, force_prev_;  // the newest two force estimates (distinct stamps)
@@ -2393,6 +2410,8 @@ PYBIND11_MODULE(_core, m) {
         py::object cr = kw["contact_relief"];
         p.has_relief = !cr.is_none();
         if (p.has_relief) p.relief = cr.cast<ReliefParams>();
+        p.orient_feed_gain = kw["contact_orient_feed_gain"].cast<double>();
+        p.orient_feed_max_speed = kw["contact_orient_feed_max_speed"].cast<double>();
         py::object comp = kw["compensation"];
         p.has_compensation = !comp.is_none();
         if (p.has_compensation) p.compensation = mat<3, 3>(comp, "compensation");

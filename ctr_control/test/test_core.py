@@ -651,8 +651,8 @@ def test_contact_orient_pivot_places_the_unloaded_wire_through_the_held_tip(law)
         qd, st = core.step(t, ControllerInputs(q, t, held(t), force, cmd_at(t)))
         assert st.mode == Mode.ORIENT and st.in_contact
         q[:3] += qd[:3] * DT
-        assert np.all(qd[3:] == 0.0)            # no angle rate asked: the tubes stand
-    model_tip = world_tip(rob, q)[0]
+        assert np.all(np.abs(qd[3:]) < 1e-15)    # no angle rate asked, the tip where ORIENT found it: the tubes
+    model_tip = world_tip(rob, q)[0]           # stand (the feed's hold along the wire sees rounding only)
     if law == "pivot":
         np.testing.assert_allclose(model_tip, H, atol=0.5e-6)
         np.testing.assert_allclose(q[:3] - q0[:3], H - world_tip(rob, q0)[0], atol=0.5e-6)
@@ -750,11 +750,12 @@ def test_guided_advance_survives_a_re_entry_until_the_wire_is_pulled_back_or_the
 RELIEF = laws.ContactRelief(stiffness=60.0, time_constant=0.3, max_speed=0.3e-3, max_age=0.3, band=0.5e-3)
 
 
-def _relief_core(mode):
-    """A core with the contact relief, in contact (the force bound at force_on across the wire), then put in
-    ``mode`` along the wire.  Returns (core, robot, q, t, wire angle, unit normal n to the wire)."""
+def _relief_core(mode, **kw):
+    """A core with the contact relief (and ``kw`` CoreParams fields), in contact (the force bound at force_on
+    across the wire), then put in ``mode`` along the wire.  Returns (core, robot, q, t, wire angle, unit normal n
+    to the wire)."""
     rob = StraightWireRobot()
-    core = make_core(contact_relief=RELIEF)
+    core = make_core(contact_relief=RELIEF, **kw)
     q = Q0.copy()
     ang = world_tip(rob, q)[1]
     n = np.array([-math.sin(ang), math.cos(ang), 0.0])
@@ -832,6 +833,59 @@ def test_orient_with_relief_moves_the_held_tip_with_the_stage():
         t += DT
         qd, st = core.step(t, ControllerInputs(q, t, obs_at(rob, q, t), ForceInput(np.zeros(3), S, t), cmd_at(t)))
     assert not st.in_contact and not st.free_orient_gains   # detector free, the latch keeps the contact law
+
+
+@pytest.mark.parametrize("shift_um, want_um_s", [(20.0, -100.0), (-20.0, 100.0), (200.0, -500.0)])
+def test_orient_through_the_hole_feeds_the_tip_back_along_the_wire(shift_um, want_um_s):
+    """Mode I through the hole: the camera sees the tip ``shift_um`` further along the wire than where ORIENT
+    found it (the wire slid through the hole); once the estimate has taken the observation in, the guide wire
+    feeds at -gain x shift (gain 5 /s), limited to 0.5 mm/s.  A shift across the wire (the swing about the hole)
+    feeds nothing; out of contact nothing either (the free wire's tip is held by the stage)."""
+    core, rob, q, t, ang, n = _relief_core(Mode.ORIENT, contact_orient_feed_gain=5.0,
+                                           contact_orient_feed_max_speed=0.5e-3)
+    along = np.array([math.cos(ang), math.sin(ang), 0.0])
+    S = np.eye(2) * 1e-8
+    F = n * 4e-3
+
+    def run(ticks, offset, force):
+        nonlocal t
+        for _ in range(ticks):
+            t += DT
+            ob = obs_at(rob, q, t)
+            ob.tip = ob.tip + offset
+            qd, st = core.step(t, ControllerInputs(q, t, ob, ForceInput(force, S, t), cmd_at(t)))
+        return qd, st
+    qd, st = run(50, np.zeros(3), F)                   # ORIENT holds the tip where it began
+    assert abs(qd[5]) < 1e-9
+    qd, st = run(1500, shift_um * 1e-6 * along, F)
+    assert st.mode == Mode.ORIENT and st.in_contact
+    assert qd[5] == pytest.approx(want_um_s * 1e-6, rel=1e-3)
+    qd, st = run(1500, 30e-6 * n, F)                    # across the wire: no feed
+    assert abs(qd[5]) < 1e-9
+
+
+def test_orient_feeds_nothing_with_the_wire_free():
+    core = make_core(contact_relief=RELIEF, contact_orient_feed_gain=5.0)
+    rob = StraightWireRobot()
+    q = Q0.copy()
+    ang = world_tip(rob, q)[1]
+    t = settle(core, q)
+    assert core.set_mode(Mode.ORIENT, [math.cos(ang), math.sin(ang), 0.0])[0]
+    for _ in range(1000):
+        t += DT
+        ob = obs_at(rob, q, t)
+        ob.tip = ob.tip + 20e-6 * np.array([math.cos(ang), math.sin(ang), 0.0])
+        qd, st = core.step(t, ControllerInputs(q, t, ob, ForceInput(np.zeros(3), np.eye(2) * 1e-12, t), cmd_at(t)))
+    assert not st.in_contact and qd[5] == 0.0
+
+
+def test_orient_feed_parameters_are_checked():
+    from dataclasses import replace
+
+    p = CoreParams.from_yaml(CONTROLLER_YAML)
+    for bad in (-1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="contact_orient_feed_gain"):
+            replace(p, contact_orient_feed_gain=bad)
 
 
 def test_model_keeper_refreshes_at_each_check_of_its_period_despite_jitter_and_at_once_for_a_new_jacobian():
