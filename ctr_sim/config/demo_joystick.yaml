@@ -31,7 +31,9 @@ segments:
   # wall is not loaded any more than needed
   - {name: poke_through, duration: 0.15, axes: {stage_y: -0.3}, buttons: [deadman]}
   - {name: relieve, duration: 1.3, axes: {stage_y: 0.3}, buttons: [deadman]}
-  - {name: seat, duration: 0.3, axes: {wire_feed: 0.5}, buttons: [deadman]}
+  # seat the tip about 50 um past the hole: mode I turns the wire about the hole, and the tip swings with it by
+  # the inserted length x 2 sin(turn / 2) (60 um of it turned by 40 deg gives 41 um); the feed holds it there
+  - {name: seat, duration: 0.2, axes: {wire_feed: 0.5}, buttons: [deadman]}
   - {name: settle_in_vessel, duration: 0.3, buttons: [deadman]}
   # (c) mode I: turn the wire parallel to the vessel with the tip held still (auto-orient to x_T)
   - {name: mode_orient, duration: 0.2, buttons: [deadman, mode_orient]}
