@@ -51,6 +51,14 @@ def test_draws_are_in_their_ranges_and_reach_the_scene_files(tmp_path):
     assert abs(float(sc.vessel_direction @ sc.surface_normal)) < 1e-12     # the channel along the surface
     assert sc.bore_clearance == pytest.approx(p["bore_clearance_m"], abs=1e-12)
     assert sc.rod.hole_friction == p["hole_friction"] and sc.friction == p["surface_friction"]
+    # the plant's backlash is the draw; the controller's is the draw as a calibration finds it (within 10 um)
+    import yaml
+    drv = yaml.safe_load(open(files["driver"]))
+    assert drv["axes"]["stage_default"]["backlash"] == p["backlash_m"]
+    widths = montecarlo.calibrated_backlash(p).widths
+    assert len(widths) == 3 and all(abs(w - p["backlash_m"]) <= 10e-6 for w in widths)
+    assert montecarlo.calibrated_backlash({**p, "backlash_m": 5e-6, "backlash_calibration_error_m": -8e-6}).widths \
+        == (0.0, 0.0, 0.0)
 
 
 def test_summary_is_the_statistics_of_the_scenes(batch):

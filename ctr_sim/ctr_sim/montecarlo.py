@@ -12,7 +12,10 @@ the synthetic observation), force and controller pipelines.  Draws (DRAWS, SI un
     vessel angle           20-40 deg (the channel along the tissue surface; the surface turned with it)
     tissue stiffness       contact_stiffness x U(0.7, 1.3)
     puncture force         force_threshold x U(0.7, 1.3)
-    backlash               0.1-0.3 mm on the stage axes
+    backlash               0.1-0.3 mm on the stage axes; the controller is told it as a lab calibrates its stage,
+                           within +-10 um (backlash_calibration_error_m; the shipped controller.yaml's 0.2 mm is
+                           the seed's worst case, and a take-up sized for 0.2 mm on a 0.1 or 0.3 mm stage moves
+                           the tip by the difference at each reversal)
     exit-angle bias        the bore's diametral clearance 20-80 um (the inner pair leans on the bore's wall)
     friction               surface mu 0.1-0.5, hole 0.05-0.4, the channel's v_f x U(0.7, 1.3)
     the wire               EI off by +-5 %, precurvature +-5 1/m
@@ -65,6 +68,7 @@ DRAWS = {
     "stain_count": (0, 6),
     "distortion_k1": (-0.03, 0.03),
     "motion_blur": (0.0, 0.5),
+    "backlash_calibration_error_m": (-10e-6, 10e-6),   # drawn last: the draws above are those of earlier batches
 }
 OPERATOR_STEP = "operator_marks_vessel"   # demo_joystick.yaml's step that draws the vessel line
 LINE_LENGTH = 5e-3                        # [m] of the operator's line along the vessel from its entry
@@ -149,6 +153,18 @@ def figures(cl, log) -> dict:
                 contact_load_max_n=load, stent_depth_m=float(cl.world.stent_depth), duration_s=float(log.t[-1]))
 
 
+def calibrated_backlash(params: dict):
+    """The controller's backlash model (ctr_control.backlash.BacklashParams from controller.yaml) with the dead band
+    [m] a calibration of the scene's stage finds: its drawn backlash plus the calibration's error, on x, y, z."""
+    import dataclasses
+
+    from ctr_control.core import CoreParams
+    from ctr_sim.closed_loop import CONTROLLER_YAML
+
+    width = max(0.0, params["backlash_m"] + params["backlash_calibration_error_m"])
+    return dataclasses.replace(CoreParams.from_yaml(CONTROLLER_YAML).backlash, widths=(width,) * 3)
+
+
 def run_scene(seed: int, k: int, fast_vision: bool = False) -> dict:
     """Scene k of seed's Monte Carlo through the harness: {"scene": k, "params": ..., figures...}."""
     from ctr_sim.closed_loop import procedure_loop, run_procedure
@@ -161,7 +177,8 @@ def run_scene(seed: int, k: int, fast_vision: bool = False) -> dict:
         sc = Scene.from_yaml(files["scene"])
         _script_with_line(files, camera, sc.vessel_entry, sc.vessel_direction)
         cl, log = run_procedure(files["script"], files["scene"], driver_yaml=files["driver"],
-                                microscope_yaml=files["microscope"], fast_vision=fast_vision, seed=k)
+                                microscope_yaml=files["microscope"], fast_vision=fast_vision, seed=k,
+                                controller_overrides=dict(backlash=calibrated_backlash(params)))
     out = dict(scene=int(k), params=params)
     out.update(figures(cl, log))
     return out
