@@ -628,7 +628,12 @@ class World:
 
         x0 = np.array([self._hole_theta, math.atan(self._load[1]), s0])
         best = None
-        for guess in (x0, np.array([0.1, 0.0, s0]), np.array([-0.1, 0.0, s0])):
+        # the previous solution first; then straight-ish wires; then loads all but along the wire (a tip pushed
+        # back by the blockage: psi near +-pi/2, where the previous solution can lie outside hybr's basin)
+        guesses = (x0, np.array([0.1, 0.0, s0]), np.array([-0.1, 0.0, s0]),
+                   np.array([x0[0], 1.45, s0]), np.array([x0[0], -1.45, s0]),
+                   np.array([x0[0], x0[1], 0.98 * s0]), np.array([x0[0], x0[1], 1.02 * s0]))
+        for guess in guesses:
             sol = root(fun, guess, method="hybr", options={"xtol": 1e-14, "maxfev": 600})
             r, beam = equations(sol.x)
             res = np.inf if r is None else float(np.max(np.abs(r)))
