@@ -284,13 +284,16 @@ class ClosedLoopLog:
         """Largest displacement [m] (W) of B_true from its position at the start of each ORIENT interval: the
         demo summary's mode_orient_tip_drift_m (ctr_sim.report), from the ground truth alone (orient_drift
         measures from the controller's reference instead, which is its own estimate of the tip)."""
-        idx = np.flatnonzero(self.mode_mask(Mode.ORIENT))
-        if idx.size == 0:
+        runs = self.mode_runs(Mode.ORIENT)
+        if not runs:
             return math.nan
-        starts = np.concatenate([[0], np.flatnonzero(np.diff(idx) > 1) + 1])
-        ends = np.concatenate([starts[1:], [idx.size]])
-        return float(max(np.max(np.hypot(*(self.tip_world[idx[a:b]] - self.tip_world[idx[a]]).T))
-                         for a, b in zip(starts, ends)))
+        return float(max(np.max(np.hypot(*(self.tip_world[k] - self.tip_world[k[0]]).T)) for k in runs))
+
+    def mode_runs(self, mode) -> list:
+        """The tick indices of each interval spent in ``mode`` (one array per run of consecutive ticks), in
+        order."""
+        idx = np.flatnonzero(self.mode_mask(mode))
+        return np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1) if idx.size else []
 
     def orient_pivot(self) -> dict:
         """Mode I through the hole, split into what the physics forces and what control leaves: over each ORIENT
@@ -303,13 +306,7 @@ class ClosedLoopLog:
         largest over the intervals; nan without such an interval."""
         nan = math.nan
         out = dict(inserted=nan, turn=nan, swing=nan, pivot_error=nan)
-        idx = np.flatnonzero(self.mode_mask(Mode.ORIENT))
-        if idx.size == 0:
-            return out
-        starts = np.concatenate([[0], np.flatnonzero(np.diff(idx) > 1) + 1])
-        ends = np.concatenate([starts[1:], [idx.size]])
-        for a, b in zip(starts, ends):
-            k = idx[a:b]
+        for k in self.mode_runs(Mode.ORIENT):
             h = self.hole_world[k[0]]
             if not (self.punctured[k[0]] and np.all(np.isfinite(h))):
                 continue
@@ -334,10 +331,9 @@ class ClosedLoopLog:
         retraction that follows is in ADVANCE too): where mode II fed the wire along the vessel; all False
         without ADVANCE."""
         m = np.zeros(len(self.t), bool)
-        adv = np.flatnonzero(self.mode_mask(Mode.ADVANCE))
-        if adv.size:
-            gaps = np.flatnonzero(np.diff(adv) > 1)
-            first = adv[: gaps[0] + 1] if gaps.size else adv
+        runs = self.mode_runs(Mode.ADVANCE)
+        if runs:
+            first = runs[0]
             u = np.asarray(x_T, dtype=float)[:2]
             along = (self.tip_world[first] - self.tip_world[first[0]]) @ (u / np.linalg.norm(u))
             m[first[: int(np.argmax(along)) + 1]] = True
