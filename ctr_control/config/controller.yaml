@@ -39,6 +39,11 @@ controller:
                                      # wire back (core.py); 0 = off.  The stage's pivot and relief slide the wire
                                      # through the hole by up to 0.1 mm in a 30 deg turn
   contact_orient_feed_max_speed: 0.5e-3  # [m/s]
+  tissue_clearance: 40.0e-6      # [m] through the hole: a command that would lower the angle tube's end A below this
+                                 # height above the tissue surface (taken as the line along x_T through the tip, which
+                                 # lies up to its seat's ~20 um deeper) holds the stage and angle tube (core.py); 0 = off.
+                                 # From A's centre: with a world that models the angle tube against the tissue, its
+                                 # outer radius plus a margin
   compensation: identity         # seed eq. 28: identity | seed_eq28 (diag(0.75, 1, 1) on the stage) | 3x3 list
   auto_orient_gain: 1.0          # [1/s]
   auto_orient_max_rate: 0.05     # [rad/s]

@@ -253,7 +253,7 @@ class ControllerNode(Node):
             self.diag.drop("guidewire/observation", err)
             return
         self.rt.set_observation((msg.tip.x, msg.tip.y, msg.tip.z), float(msg.tip_angle), obs.stamp, bool(obs.valid),
-                                float(msg.exit_angle))
+                                float(msg.exit_angle), (msg.exit.x, msg.exit.y, msg.exit.z))
         if obs.valid:
             self._update_model(now, new_observation=True)
         self.diag.counter("guidewire/observation").ok()  # after the hand-overs (as _on_jacobian)

@@ -43,7 +43,11 @@ Per tick, cheaply (plain floats on 3- to 6-vectors; the 4x4 / 3x3 law matrices a
      (contact_orient_feed_gain, _max_speed), where B_hold is the tip estimate at ORIENT's start: the wire
      slides through the hole as the stage pivots and relieves, and only the feed can take that back (not
      in the seed, whose mode I moves the stage and the angle tube only);
-  5. the backlash take-up planner; 6. the supervisor (limits, force, stale inputs, conditioning).
+  5. through the hole, the tissue clearance (tissue_clearance): a command that would lower the angle tube's end A
+     below it towards the tissue surface (the line along x_T through the tip where the stretch first saw it; A
+     from vision, carried on with the encoders) holds the stage and the angle tube, in mode I also the feed
+     (not in the seeds);
+  6. the backlash take-up planner; 7. the supervisor (limits, force, stale inputs, conditioning).
 """
 
 from __future__ import annotations
@@ -66,7 +70,8 @@ from .teleop import OperatorCommand
 class ObservationInput:
     """The tick's guide-wire observation (from ctr_msgs/GuideWireObservation; the validated message itself is
     ctr_common.inputs.Observation): tip (3,) [m], tip_angle theta_L2 [rad],
-    stamp [s] (capture time), valid; exit (3,) [m] and exit_angle [rad] optional (not used by the laws)."""
+    stamp [s] (capture time), valid; optional: exit A (3,) [m] (with the tip, the tissue clearance) and exit_angle
+    theta_L1 [rad] (the contact relief's axis), frame O."""
 
     tip: np.ndarray
     tip_angle: float
@@ -150,6 +155,8 @@ class CoreParams:
     # mode I through the hole, pivot: the guide wire's feed holds the tip along the wire (ControllerCore); 0 = off
     contact_orient_feed_gain: float = 0.0       # [1/s]
     contact_orient_feed_max_speed: float = 0.2e-3  # [m/s]
+    # through the hole: A's least height above the tissue surface (the line along x_T through the tip) [m]; 0 = off
+    tissue_clearance: float = 0.0
     compensation: np.ndarray | None = None
     auto_orient_gain: float = 1.0
     auto_orient_max_rate: float = 0.05
@@ -210,7 +217,7 @@ class CoreParams:
         return cls(**kw)
 
     def __post_init__(self):
-        for name in ("contact_orient_feed_gain", "contact_orient_feed_max_speed"):
+        for name in ("contact_orient_feed_gain", "contact_orient_feed_max_speed", "tissue_clearance"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"controller.{name}: must be a finite number >= 0, got {v!r}")
@@ -236,6 +243,7 @@ class CoreParams:
             contact_relief=None if self.contact_relief is None else self.contact_relief.compiled(),
             contact_orient_feed_gain=float(self.contact_orient_feed_gain),
             contact_orient_feed_max_speed=float(self.contact_orient_feed_max_speed),
+            tissue_clearance=float(self.tissue_clearance),
             compensation=None if self.compensation is None else np.asarray(self.compensation, dtype=float),
             auto_orient_gain=float(self.auto_orient_gain), auto_orient_max_rate=float(self.auto_orient_max_rate),
             auto_orient_tolerance=float(self.auto_orient_tolerance),

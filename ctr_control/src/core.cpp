@@ -870,6 +870,7 @@ struct CoreParams {
   ReliefParams relief;
   // mode I through the hole (pivot): the guide wire's feed holds the tip along the wire (core.py); gain 0 = off
   double orient_feed_gain = 0.0, orient_feed_max_speed = 0.0;  // [1/s], [m/s]
+  double tissue_clearance = 0.0;  // [m] A's least height above the tissue surface through the hole; 0 = off
   bool has_compensation = false;
   std::array<V3, 3> compensation{};
   double auto_orient_gain = 1.0, auto_orient_max_rate = 0.05, auto_orient_tolerance = 0.5 * M_PI / 180.0;
@@ -900,6 +901,7 @@ struct ObservationIn {
   V3 tip{};
   double tip_angle = 0.0, stamp = 0.0;
   double exit_angle = NAN;  // theta_L1 [rad] as vision saw it (NaN: not given); the contact relief's axis
+  V3 exit = kNaN3;          // A [m], frame O (NaN: not given); with the tip, the tissue clearance
 };
 
 struct ForceIn {
@@ -968,7 +970,7 @@ class Core {
         contact(p.free_orient),
         backlash(p.backlash),
         feed(p.feed),
-        encoders_(static_cast<int>(std::ceil(p.estimator_history / p.period)) + 1, 3) {}
+        encoders_(static_cast<int>(std::ceil(p.estimator_history / p.period)) + 1, 4) {}
 
   void set_model(const PreparedModel& m) {
     model_ = m;
@@ -1008,7 +1010,7 @@ class Core {
     V3 carriage = backlash.carriage;
     if (q_ok) {
       carriage = backlash.update({q[0], q[1], q[2]});
-      encoders_.append(js_stamp, {q[0], q[1], q[2], 0.0});
+      encoders_.append(js_stamp, {q[0], q[1], q[2], q[ANGLE_TUBE]});
       if (p.has_feed)
         for (int k = 0; k < std::min(in.n_feed, kFeedSamples); ++k)
           feed.update(in.feed[k].t, in.feed[k].v, in.feed[k].u);
@@ -1059,6 +1061,7 @@ class Core {
         }
         if (ok && estimator.observe(obs.stamp, y)) estimate_ = estimator.estimate();
       }
+      measure_clearance(obs);
     }
     const V4 est = estimate_;
     bool est_ok = all_finite(est);
@@ -1080,6 +1083,7 @@ class Core {
       auto_orient = auto_orient && m.mode == ORIENT;
       tip_ref_ = (m.mode == ORIENT || m.mode == ADVANCE) ? V3{est[0], est[1], est[2]} : kNaN3;
       orient_hold_ = m.mode == ORIENT ? tip_ref_ : kNaN3;
+      if (m.mode != ORIENT && m.mode != ADVANCE) clearance_ = Clearance{};
       // mode II through a puncture (contact_advance guided): the wire slides through the hole and the vessel
       // guides the tip along x_T, so the stage holds for the whole interval (core.py "contact laws"); the
       // wire stays through the hole until pulled back past its length at the first guided entry
@@ -1166,6 +1170,7 @@ class Core {
       qdot = {};
     }
     if (p.has_compensation && (m.mode == ORIENT || m.mode == ADVANCE)) qdot = compensate(qdot, p.compensation);
+    if (q_ok && (m.mode == ORIENT || m.mode == ADVANCE)) hold_clearance(q, qdot, m.mode, reasons);
     if (!all_finite(qdot)) {
       reasons.push_back("non-finite command from the law (operator command or model)");
       bad_input = true;
@@ -1288,6 +1293,61 @@ class Core {
   // ORIENT / ADVANCE stretch
   bool in_hole() const { return p.has_free_orient && (contact.in_contact || through_hole_); }
 
+  // Tissue clearance through the hole (not in the seeds).  Mode I turns the wire about the hole towards x_T and
+  // the relief straightens it, and both lower the angle tube's end A towards the tissue surface (the vessel lies in
+  // it, along x_T).  The wire between A and the hole then lies on the surface, where a few um more of stage travel
+  // press it onto the tissue at the contact's stiffness, not the wire's (hundreds of mN that the shape does not
+  // show).  The surface is taken as the line along x_T through the tip B where this ORIENT / ADVANCE stretch
+  // first saw it (fixed in W0 through the encoders): B is in the vessel, at most its seat's depth (tens of um)
+  // below the surface, so this line is that much low and the clearance includes it.  (Vision's hole point is
+  // not used: on a wire nearly straight through the hole its kink can sit a millimetre off along the wire.)
+  // h = s n . (A - B0), n = x_T turned +90 deg in frame O's xy plane, s the side A was on at that first sight:
+  // measured at each observation (A and B in the same image) and carried to now with the encoders' stage and angle
+  // tube travel since its stamp (A moves with the stage, and along theta_L1 with the angle tube).
+  struct Clearance {
+    bool has = false;
+    double side = 0.0, h = NAN, exit_angle = NAN;
+    V3 anchor{};  // B0 [m], frame W0
+    V4 enc{};     // stage x, y, z, angle tube [m] at the measurement's stamp
+  };
+  void measure_clearance(const ObservationIn& obs) {
+    const ModeMachine& m = machine;
+    if (!(p.tissue_clearance > 0.0) || !(m.mode == ORIENT || m.mode == ADVANCE) || !m.vessel_direction) return;
+    if (!all_finite(obs.exit) || !all_finite(obs.tip) || !std::isfinite(obs.exit_angle)) return;
+    const V3& u = *m.vessel_direction;
+    const double nu = std::hypot(u[0], u[1]);
+    if (!(nu > 0.0)) return;
+    auto enc = encoders_.at(obs.stamp);
+    if (!enc) return;
+    if (clearance_.side == 0.0) {
+      for (int k = 0; k < 3; ++k) clearance_.anchor[k] = obs.tip[k] + (*enc)[k];
+      const double d0 = -u[1] * (obs.exit[0] - obs.tip[0]) + u[0] * (obs.exit[1] - obs.tip[1]);
+      clearance_.side = d0 >= 0.0 ? 1.0 : -1.0;
+    }
+    const double ax = obs.exit[0] + (*enc)[0] - clearance_.anchor[0], ay = obs.exit[1] + (*enc)[1] - clearance_.anchor[1];
+    clearance_.has = true;
+    clearance_.h = clearance_.side * (-u[1] * ax + u[0] * ay) / nu;
+    clearance_.exit_angle = obs.exit_angle;
+    clearance_.enc = *enc;
+  }
+  // The rule: with A predicted below tissue_clearance, a command that moves A further towards the surface holds
+  // the stage and the angle tube (in mode I also the feed, which is coupled to them); moves away pass.
+  void hold_clearance(const V6& q, V6& qdot, int mode, std::vector<std::string>& reasons) const {
+    if (!(p.tissue_clearance > 0.0) || !clearance_.has || !machine.vessel_direction) return;
+    const V3& u = *machine.vessel_direction;
+    const double nu = std::hypot(u[0], u[1]);
+    const double nx = -clearance_.side * u[1] / nu, ny = clearance_.side * u[0] / nu;
+    const double ex = std::cos(clearance_.exit_angle), ey = std::sin(clearance_.exit_angle);
+    const double dl = q[ANGLE_TUBE] - clearance_.enc[3];
+    const double h = clearance_.h + nx * (q[0] - clearance_.enc[0] + dl * ex) + ny * (q[1] - clearance_.enc[1] + dl * ey);
+    const double v = nx * (qdot[0] + qdot[ANGLE_TUBE] * ex) + ny * (qdot[1] + qdot[ANGLE_TUBE] * ey);
+    if (!(h < p.tissue_clearance) || !(v < 0.0)) return;
+    qdot[0] = qdot[1] = qdot[2] = qdot[ANGLE_TUBE] = 0.0;
+    if (mode == ORIENT) qdot[GUIDE_WIRE] = 0.0;
+    reasons.push_back("tissue clearance: the angle tube's end " + g3(h * 1e6) + " um above the tissue surface (min " +
+                      g3(p.tissue_clearance * 1e6) + " um), its motion towards it held");
+  }
+
   // The relief's axis [rad]: the wire's exit tangent theta_L1 at A as vision last saw it (the unloaded wire's
   // line through the hole), else `fallback` (the tip angle estimate)
   static double relief_axis(const ObservationIn& obs, double fallback) {
@@ -1365,7 +1425,8 @@ class Core {
  private:
   PreparedModel model_;
   bool has_model_ = false;
-  SampleHistory encoders_;
+  SampleHistory encoders_;  // stage x, y, z and angle tube [m] from measured_js
+  Clearance clearance_;
   V4 estimate_ = {NAN, NAN, NAN, NAN};
   V4 prediction_ = {NAN, NAN, NAN, NAN};
   double t_ = -kInf;
@@ -1987,6 +2048,7 @@ CoreInputs inputs_from(py::handle in, py::handle model_error) {
       c.observation.tip_angle = o.attr("tip_angle").cast<double>();
       py::object ea = o.attr("exit_angle");
       c.observation.exit_angle = ea.is_none() ? NAN : ea.cast<double>();
+      c.observation.exit = opt_v3(o.attr("exit")).value_or(kNaN3);
     } catch (std::exception&) {
       c.observation.tip = kNaN3;
     }
@@ -2412,6 +2474,7 @@ PYBIND11_MODULE(_core, m) {
         if (p.has_relief) p.relief = cr.cast<ReliefParams>();
         p.orient_feed_gain = kw["contact_orient_feed_gain"].cast<double>();
         p.orient_feed_max_speed = kw["contact_orient_feed_max_speed"].cast<double>();
+        p.tissue_clearance = kw["tissue_clearance"].cast<double>();
         py::object comp = kw["compensation"];
         p.has_compensation = !comp.is_none();
         if (p.has_compensation) p.compensation = mat<3, 3>(comp, "compensation");
@@ -2527,7 +2590,7 @@ PYBIND11_MODULE(_core, m) {
       })
       .def("set_model", &ControllerRt::set_model, py::call_guard<py::gil_scoped_release>())
       .def("set_observation", [](ControllerRt& r, py::handle tip, double angle, double stamp, bool valid,
-                                 double exit_angle) {
+                                 double exit_angle, py::handle exit) {
         ObservationIn o;
         o.present = true;
         o.valid = valid;
@@ -2535,9 +2598,11 @@ PYBIND11_MODULE(_core, m) {
         o.tip_angle = angle;
         o.stamp = stamp;
         o.exit_angle = exit_angle;
+        o.exit = opt_v3(exit).value_or(kNaN3);
         py::gil_scoped_release nogil;
         r.set_observation(o);
-      }, py::arg("tip"), py::arg("tip_angle"), py::arg("stamp"), py::arg("valid"), py::arg("exit_angle") = NAN)
+      }, py::arg("tip"), py::arg("tip_angle"), py::arg("stamp"), py::arg("valid"), py::arg("exit_angle") = NAN,
+         py::arg("exit") = py::none())
       .def("set_mode", [](ControllerRt& r, int mode, py::handle dir, double timeout) {
         auto d = opt_v3(dir);
         py::gil_scoped_release nogil;

@@ -755,7 +755,7 @@ def _relief_core(mode, **kw):
     across the wire), then put in ``mode`` along the wire.  Returns (core, robot, q, t, wire angle, unit normal n
     to the wire)."""
     rob = StraightWireRobot()
-    core = make_core(contact_relief=RELIEF, **kw)
+    core = make_core(**{"contact_relief": RELIEF, **kw})
     q = Q0.copy()
     ang = world_tip(rob, q)[1]
     n = np.array([-math.sin(ang), math.cos(ang), 0.0])
@@ -833,6 +833,85 @@ def test_orient_with_relief_moves_the_held_tip_with_the_stage():
         t += DT
         qd, st = core.step(t, ControllerInputs(q, t, obs_at(rob, q, t), ForceInput(np.zeros(3), S, t), cmd_at(t)))
     assert not st.in_contact and not st.free_orient_gains   # detector free, the latch keeps the contact law
+
+
+def _exit_point(rob, q):
+    """A in frame O for the straight-wire robot (the angle tube's arc of radius r, l_I along it)."""
+    t1 = q[3] / rob.r
+    return np.array([rob.r * math.sin(t1), rob.r * (1 - math.cos(t1)), 0.0])
+
+
+def _clearance_core(mode, height, **kw):
+    """_relief_core's core, set in ``mode`` with x_T turned from the wire so that A lies ``height`` [m] above the
+    line along x_T through the tip B (the tick's tissue surface).  Returns (core, robot, q, t, unit normal n_w to
+    the wire, unit normal n to x_T on A's side, the true height of A above that line as a function of q)."""
+    core, rob, q, t, ang, n_w = _relief_core(Mode.ORIENT, **kw)
+    l2 = float(q[5])
+    d = math.asin(height / l2)
+    u = np.array([math.cos(ang + d), math.sin(ang + d), 0.0])
+    n = np.array([-u[1], u[0], 0.0])
+    assert core.set_mode(Mode.IDLE)[0] and core.set_mode(mode, u)[0]
+    b0 = world_tip(rob, q)[0]
+    height_of = lambda q: float(n @ (q[:3] + _exit_point(rob, q) - b0))   # noqa: E731
+    assert height_of(q) == pytest.approx(height, rel=1e-6)
+    return core, rob, q, t, n_w, n, height_of
+
+
+def _seen(rob, q, t):
+    """A perfect camera's observation with A."""
+    ob = obs_at(rob, q, t)
+    ob.exit = _exit_point(rob, q)
+    ob.exit_angle = q[3] / rob.r
+    return ob
+
+
+def test_guided_relief_stops_the_angle_tube_end_at_the_tissue_clearance():
+    """Mode II through the hole with the relief driving the stage towards the tissue (a 4 mN load across the wire):
+    A starts 100 um above the surface line.  The stage, integrated from the commanded rates, stops with A's true
+    height (from the joints' geometry) within the stopping distance of the 40 um clearance, and the tick says why;
+    a load the other way still moves the stage, away."""
+    clearance = 40e-6
+    core, rob, q, t, n_w, n, height = _clearance_core(Mode.ADVANCE, 100e-6, tissue_clearance=clearance)
+    S = np.eye(2) * 1e-8
+
+    def run(ticks, F):
+        nonlocal t
+        for _ in range(ticks):
+            t += DT
+            qd, st = core.step(t, ControllerInputs(q.copy(), t, _seen(rob, q, t), ForceInput(F, S, t), cmd_at(t)))
+            q[:3] += np.asarray(qd[:3]) * DT
+        return qd, st
+    qd, st = run(2000, -n_w * 4e-3)
+    assert height(q) == pytest.approx(clearance, abs=2e-6)
+    assert np.all(qd[:3] == 0.0)
+    assert any("tissue clearance" in r for r in st.reasons), st.reasons
+    h0 = height(q)
+    qd, st = run(300, n_w * 4e-3)                     # the load the other way: the relief lifts A
+    assert qd[:3] @ n > 0 and height(q) > h0 + 10e-6
+
+
+def test_orient_through_the_hole_holds_only_the_turn_that_lowers_the_angle_tube_end():
+    """Mode I through the hole with A 10 um above the surface line (clearance 40 um): of the operator's two turn
+    directions, the one whose joint rates (without the rule) move A towards the surface, by A's kinematics
+    v_A = v_stage + dl_I/dt (cos theta_L1, sin theta_L1), is held whole (stage, angle tube and feed); the other
+    passes unchanged."""
+    rates = {}
+    for clearance in (0.0, 40e-6):
+        for sign in (1.0, -1.0):
+            core, rob, q, t, n_w, n, _ = _clearance_core(Mode.ORIENT, 10e-6, tissue_clearance=clearance,
+                                                         contact_relief=None)
+            for _ in range(300):
+                t += DT
+                qd, st = core.step(t, ControllerInputs(q, t, _seen(rob, q, t), ForceInput(
+                    n_w * core.p.free_orient.force_on, np.eye(2) * 1e-12, t), cmd_at(t, angle_rate=sign * 0.02)))
+            rates[clearance, sign] = np.asarray(qd), st, n
+    t1 = Q0[3] / R_I
+    e1 = np.array([math.cos(t1), math.sin(t1), 0.0])
+    down = [s for s in (1.0, -1.0) if (rates[0.0, s][0][:3] + rates[0.0, s][0][3] * e1) @ rates[0.0, s][2] < 0]
+    assert len(down) == 1
+    held, st, _ = rates[40e-6, down[0]]
+    assert np.all(held[[0, 1, 2, 3, 5]] == 0.0) and any("tissue clearance" in r for r in st.reasons)
+    np.testing.assert_array_equal(rates[40e-6, -down[0]][0], rates[0.0, -down[0]][0])
 
 
 @pytest.mark.parametrize("shift_um, want_um_s", [(20.0, -100.0), (-20.0, 100.0), (200.0, -500.0)])
