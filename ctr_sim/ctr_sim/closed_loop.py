@@ -73,6 +73,7 @@ from ctr_vision.segment import KINK_MIN_STRAIGHT_PX, Calibration
 from .axes import StageDriverModel, load_axes
 from .joystick_script import JoystickScript, WatchfulPlayer
 from .render import ImageDefects, MicroscopeRenderer, Scene as RenderScene, world_scene
+from .report import largest_excursion
 from .world import Scene, default_world_scene_path, make_world, scene_document
 
 CONTROLLER_YAML = config_file("ctr_control", "controller.yaml")
@@ -287,7 +288,7 @@ class ClosedLoopLog:
         runs = self.mode_runs(Mode.ORIENT)
         if not runs:
             return math.nan
-        return float(max(np.max(np.hypot(*(self.tip_world[k] - self.tip_world[k[0]]).T)) for k in runs))
+        return max(largest_excursion(self.tip_world[k]) for k in runs)
 
     def mode_runs(self, mode) -> list:
         """The tick indices of each interval spent in ``mode`` (one array per run of consecutive ticks), in

@@ -459,6 +459,13 @@ def metrics(run: RunData, vessel_direction=None, wall_time_s: float | None = Non
     return out
 
 
+def largest_excursion(points) -> float:
+    """Largest distance [m] of the points (N, 2) [m] from the first: mode I's drift over one ORIENT interval of
+    true tip positions (the demo's mode_orient_tip_drift_m and the harness's ClosedLoopLog.orient_tip_drift)."""
+    p = np.asarray(points, float)
+    return float(np.max(np.hypot(*(p - p[0]).T)))
+
+
 def _mode_metrics(run: RunData, ivs, vessel_direction) -> dict:
     """The mode figures [m] from ground truth (world frame W, fresh samples only): mode I's drift, the largest tip
     displacement from its position at the start of each ORIENT interval; mode II's lateral error, the largest
@@ -477,7 +484,7 @@ def _mode_metrics(run: RunData, ivs, vessel_direction) -> dict:
             continue
         tips = world_tip(run, ts)
         if mode == Mode.ORIENT:
-            drift.append(float(np.max(np.linalg.norm(tips - tips[0], axis=1))))
+            drift.append(largest_excursion(tips))
         elif mode == Mode.ADVANCE:
             d = np.asarray(vessel_direction[:2] if vessel_direction is not None else
                            (tips[-1] - tips[0]), float)
