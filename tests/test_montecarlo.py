@@ -53,7 +53,8 @@ def test_draws_are_in_their_ranges_and_reach_the_scene_files(tmp_path):
     assert sc.rod.hole_friction == p["hole_friction"] and sc.friction == p["surface_friction"]
     # the plant's backlash is the draw; the controller's is the draw as a calibration finds it (within 10 um)
     import yaml
-    drv = yaml.safe_load(open(files["driver"]))
+    with open(files["driver"], encoding="utf-8") as fh:
+        drv = yaml.safe_load(fh)
     assert drv["axes"]["stage_default"]["backlash"] == p["backlash_m"]
     widths = montecarlo.calibrated_backlash(p).widths
     assert len(widths) == 3 and all(abs(w - p["backlash_m"]) <= 10e-6 for w in widths)

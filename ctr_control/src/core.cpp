@@ -1041,13 +1041,14 @@ class Core {
       obs_stamp_ = obs.stamp;
       has_obs_stamp_ = true;
       V4 y = {obs.tip[0], obs.tip[1], obs.tip[2], obs.tip_angle};
+      const std::optional<V4> enc_at = encoders_.at(obs.stamp);  // the joints at the image's stamp
       if (!all_finite(y) || !std::isfinite(obs.stamp)) {
         reasons.push_back("non-finite observation");
         bad_input = true;
       } else {
         bool ok = true;
         if (p.observation_moves_with_stage) {
-          auto enc = encoders_.at(obs.stamp);
+          auto enc = enc_at;
           if (!enc) {
             auto latest = encoders_.latest();
             if (latest && obs.stamp - js_stamp >= 0.0 && obs.stamp - js_stamp <= 0.05) enc = latest;
@@ -1061,7 +1062,7 @@ class Core {
         }
         if (ok && estimator.observe(obs.stamp, y)) estimate_ = estimator.estimate();
       }
-      measure_clearance(obs);
+      measure_clearance(obs, enc_at);
     }
     const V4 est = estimate_;
     bool est_ok = all_finite(est);
@@ -1305,42 +1306,47 @@ class Core {
   // measured at each observation (A and B in the same image) and carried to now with the encoders' stage and angle
   // tube travel since its stamp (A moves with the stage, and along theta_L1 with the angle tube).
   struct Clearance {
-    bool has = false;
-    double side = 0.0, h = NAN, exit_angle = NAN;
-    V3 anchor{};  // B0 [m], frame W0
-    V4 enc{};     // stage x, y, z, angle tube [m] at the measurement's stamp
+    double side = 0.0;        // +-1 from the first sight in this stretch, 0 before
+    double h = NAN;           // [m] at the last measurement (NaN: none yet)
+    double ex = 0, ey = 0;    // (cos, sin) theta_L1 at it: A's direction of travel with the angle tube
+    V3 anchor{};              // B0 [m], frame W0
+    V4 enc{};                 // stage x, y, z, angle tube [m] at the measurement's stamp
   };
-  void measure_clearance(const ObservationIn& obs) {
-    const ModeMachine& m = machine;
-    if (!(p.tissue_clearance > 0.0) || !(m.mode == ORIENT || m.mode == ADVANCE) || !m.vessel_direction) return;
-    if (!all_finite(obs.exit) || !all_finite(obs.tip) || !std::isfinite(obs.exit_angle)) return;
-    const V3& u = *m.vessel_direction;
+  // x_T turned +90 deg in frame O's xy plane, unit, times `side`; nullopt without a usable x_T
+  std::optional<std::array<double, 2>> surface_normal(double side) const {
+    if (!machine.vessel_direction) return std::nullopt;
+    const V3& u = *machine.vessel_direction;
     const double nu = std::hypot(u[0], u[1]);
-    if (!(nu > 0.0)) return;
-    auto enc = encoders_.at(obs.stamp);
-    if (!enc) return;
+    if (!(nu > 0.0)) return std::nullopt;
+    return std::array<double, 2>{-side * u[1] / nu, side * u[0] / nu};
+  }
+  void measure_clearance(const ObservationIn& obs, const std::optional<V4>& enc) {
+    const ModeMachine& m = machine;
+    if (!(p.tissue_clearance > 0.0) || !(m.mode == ORIENT || m.mode == ADVANCE) || !enc) return;
+    if (!all_finite(obs.exit) || !all_finite(obs.tip) || !std::isfinite(obs.exit_angle)) return;
+    if (!surface_normal(1.0)) return;
+    const V3& u = *m.vessel_direction;
     if (clearance_.side == 0.0) {
       for (int k = 0; k < 3; ++k) clearance_.anchor[k] = obs.tip[k] + (*enc)[k];
       const double d0 = -u[1] * (obs.exit[0] - obs.tip[0]) + u[0] * (obs.exit[1] - obs.tip[1]);
       clearance_.side = d0 >= 0.0 ? 1.0 : -1.0;
     }
     const double ax = obs.exit[0] + (*enc)[0] - clearance_.anchor[0], ay = obs.exit[1] + (*enc)[1] - clearance_.anchor[1];
-    clearance_.has = true;
-    clearance_.h = clearance_.side * (-u[1] * ax + u[0] * ay) / nu;
-    clearance_.exit_angle = obs.exit_angle;
+    clearance_.h = clearance_.side * (-u[1] * ax + u[0] * ay) / std::hypot(u[0], u[1]);
+    clearance_.ex = std::cos(obs.exit_angle);
+    clearance_.ey = std::sin(obs.exit_angle);
     clearance_.enc = *enc;
   }
   // The rule: with A predicted below tissue_clearance, a command that moves A further towards the surface holds
   // the stage and the angle tube (in mode I also the feed, which is coupled to them); moves away pass.
   void hold_clearance(const V6& q, V6& qdot, int mode, std::vector<std::string>& reasons) const {
-    if (!(p.tissue_clearance > 0.0) || !clearance_.has || !machine.vessel_direction) return;
-    const V3& u = *machine.vessel_direction;
-    const double nu = std::hypot(u[0], u[1]);
-    const double nx = -clearance_.side * u[1] / nu, ny = clearance_.side * u[0] / nu;
-    const double ex = std::cos(clearance_.exit_angle), ey = std::sin(clearance_.exit_angle);
-    const double dl = q[ANGLE_TUBE] - clearance_.enc[3];
-    const double h = clearance_.h + nx * (q[0] - clearance_.enc[0] + dl * ex) + ny * (q[1] - clearance_.enc[1] + dl * ey);
-    const double v = nx * (qdot[0] + qdot[ANGLE_TUBE] * ex) + ny * (qdot[1] + qdot[ANGLE_TUBE] * ey);
+    if (!(p.tissue_clearance > 0.0) || !std::isfinite(clearance_.h)) return;
+    const auto n = surface_normal(clearance_.side);
+    if (!n) return;
+    const double ex = clearance_.ex, ey = clearance_.ey, dl = q[ANGLE_TUBE] - clearance_.enc[3];
+    const double h = clearance_.h + (*n)[0] * (q[0] - clearance_.enc[0] + dl * ex) +
+                     (*n)[1] * (q[1] - clearance_.enc[1] + dl * ey);
+    const double v = (*n)[0] * (qdot[0] + qdot[ANGLE_TUBE] * ex) + (*n)[1] * (qdot[1] + qdot[ANGLE_TUBE] * ey);
     if (!(h < p.tissue_clearance) || !(v < 0.0)) return;
     qdot[0] = qdot[1] = qdot[2] = qdot[ANGLE_TUBE] = 0.0;
     if (mode == ORIENT) qdot[GUIDE_WIRE] = 0.0;

@@ -865,20 +865,26 @@ def _seen(rob, q, t):
     return ob
 
 
-def test_guided_relief_stops_the_angle_tube_end_at_the_tissue_clearance():
+@pytest.mark.parametrize("frame_ticks", [1, 100])
+def test_guided_relief_stops_the_angle_tube_end_at_the_tissue_clearance(frame_ticks):
     """Mode II through the hole with the relief driving the stage towards the tissue (a 4 mN load across the wire):
     A starts 100 um above the surface line.  The stage, integrated from the commanded rates, stops with A's true
     height (from the joints' geometry) within the stopping distance of the 40 um clearance, and the tick says why;
-    a load the other way still moves the stage, away."""
+    a load the other way still moves the stage, away.  With a camera frame every 100 ticks (10 Hz) the stop falls
+    between frames: the tick carries the last measurement on with the encoders."""
     clearance = 40e-6
     core, rob, q, t, n_w, n, height = _clearance_core(Mode.ADVANCE, 100e-6, tissue_clearance=clearance)
     S = np.eye(2) * 1e-8
+    ticks_done, seen = 0, None
 
     def run(ticks, F):
-        nonlocal t
+        nonlocal t, ticks_done, seen
         for _ in range(ticks):
             t += DT
-            qd, st = core.step(t, ControllerInputs(q.copy(), t, _seen(rob, q, t), ForceInput(F, S, t), cmd_at(t)))
+            if ticks_done % frame_ticks == 0:
+                seen = _seen(rob, q, t)
+            ticks_done += 1
+            qd, st = core.step(t, ControllerInputs(q.copy(), t, seen, ForceInput(F, S, t), cmd_at(t)))
             q[:3] += np.asarray(qd[:3]) * DT
         return qd, st
     qd, st = run(2000, -n_w * 4e-3)
