@@ -93,7 +93,8 @@ def test_mode_one_turns_the_wire_parallel_to_the_vessel(run):
 def test_mode_two_advances_the_wire_two_millimetres_along_the_vessel(run):
     """From the ADVANCE entry to the tip's farthest point along x_T (the retraction that follows is in ADVANCE
     too; the operator's waits shift the script's segments in time, so the stretch is found from the modes): at
-    least 2 mm along the vessel, through the hole all the way, within 50 um of the x_T line."""
+    least 2 mm along the vessel, through the hole all the way, within 50 um of the x_T line (the tip's largest
+    distance across it from where ADVANCE started)."""
     cl, log, script, _ = run
     xt = cl.scene.vessel_direction
     m = log.first_advance_stretch(xt)
@@ -101,13 +102,15 @@ def test_mode_two_advances_the_wire_two_millimetres_along_the_vessel(run):
     assert (log.tip_world[idx[-1]] - log.tip_world[idx[0]]) @ xt >= 2.0e-3   # the stretch ends at the farthest
     assert log.punctured[idx].all()
     lateral = log.advance_lateral_error(np.array([xt[0], xt[1], 0.0]), mask=m)
-    if cl.scene.model == "elastica":     # the channel holds the inserted wire straight along x_T (ctr_sim.world)
-        assert lateral <= 0.05e-3
-    else:
-        # the independent world's channel is 1 mm wide and the wire in it finds its own path (0.12 mm off the
-        # line here): what mode II commands is the stage, which keeps to x_T; the tip stays between the walls
+    assert lateral <= 0.05e-3
+    if cl.scene.model != "elastica":
+        # the independent world's channel is 1 mm wide and the relieved wire in it runs straight on from A through
+        # the hole: the advance line (controller.yaml advance_line_tolerance) backs the stage off along -x_T until
+        # that line keeps the tip within 30 um of x_T, and the relief moves it across by little; the stage moves
+        # (the lateral figure measures control, not a held stage), and the tip stays between the channel's walls
         stage = log.true_joints[idx, :2] - log.true_joints[idx[0], :2]
         assert np.max(np.abs(stage[:, 0] * xt[1] - stage[:, 1] * xt[0])) <= 0.05e-3
+        assert np.max(np.hypot(*stage.T)) >= 0.3e-3
         hole = log.hole_world[int(np.argmax(log.punctured))]
         depth = (log.tip_world[idx] - hole) @ cl.scene.surface_normal
         assert np.all(depth <= 1e-6) and np.all(depth >= -cl.scene.vessel_diameter - 1e-6)

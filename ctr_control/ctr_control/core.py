@@ -46,7 +46,11 @@ Per tick, cheaply (plain floats on 3- to 6-vectors; the 4x4 / 3x3 law matrices a
   5. through the hole, the tissue clearance (tissue_clearance): a command that would lower the angle tube's end A
      below it towards the tissue surface (the line along x_T through the tip where the stretch first saw it; A
      from vision, carried on with the encoders) holds the stage and the angle tube, in mode I also the feed
-     (not in the seeds);
+     (not in the seeds); in mode II guided with the relief, the advance line (advance_line_tolerance): the
+     relieved wire runs straight from A through the hole and its tip leaves the x_T line at the slope h / d (A's
+     height over its distance behind the hole), so the stage backs off along -x_T until the tip, L beyond the
+     hole, is within the tolerance, L h / d <= tolerance, by at most advance_line_max_travel (not in the seeds;
+     docs/architecture.md "Contact laws");
   6. the backlash take-up planner; 7. the supervisor (limits, force, stale inputs, conditioning).
 """
 
@@ -157,6 +161,13 @@ class CoreParams:
     contact_orient_feed_max_speed: float = 0.2e-3  # [m/s]
     # through the hole: A's least height above the tissue surface (the line along x_T through the tip) [m]; 0 = off
     tissue_clearance: float = 0.0
+    # mode II guided with the relief: the stage backs off along -x_T so that the straight wire's tip stays within
+    # advance_line_tolerance [m] of the x_T line (0 = off), at gain [1/s] x the distance A still lacks, at most
+    # advance_line_max_speed [m/s], and by at most advance_line_max_travel [m] in one ADVANCE stretch
+    advance_line_tolerance: float = 0.0
+    advance_line_gain: float = 5.0
+    advance_line_max_speed: float = 0.3e-3
+    advance_line_max_travel: float = 1.5e-3
     compensation: np.ndarray | None = None
     auto_orient_gain: float = 1.0
     auto_orient_max_rate: float = 0.05
@@ -217,7 +228,9 @@ class CoreParams:
         return cls(**kw)
 
     def __post_init__(self):
-        for name in ("contact_orient_feed_gain", "contact_orient_feed_max_speed", "tissue_clearance"):
+        for name in ("contact_orient_feed_gain", "contact_orient_feed_max_speed", "tissue_clearance",
+                     "advance_line_tolerance", "advance_line_gain", "advance_line_max_speed",
+                     "advance_line_max_travel"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"controller.{name}: must be a finite number >= 0, got {v!r}")
@@ -244,6 +257,10 @@ class CoreParams:
             contact_orient_feed_gain=float(self.contact_orient_feed_gain),
             contact_orient_feed_max_speed=float(self.contact_orient_feed_max_speed),
             tissue_clearance=float(self.tissue_clearance),
+            advance_line_tolerance=float(self.advance_line_tolerance),
+            advance_line_gain=float(self.advance_line_gain),
+            advance_line_max_speed=float(self.advance_line_max_speed),
+            advance_line_max_travel=float(self.advance_line_max_travel),
             compensation=None if self.compensation is None else np.asarray(self.compensation, dtype=float),
             auto_orient_gain=float(self.auto_orient_gain), auto_orient_max_rate=float(self.auto_orient_max_rate),
             auto_orient_tolerance=float(self.auto_orient_tolerance),

@@ -871,6 +871,10 @@ struct CoreParams {
   // mode I through the hole (pivot): the guide wire's feed holds the tip along the wire (core.py); gain 0 = off
   double orient_feed_gain = 0.0, orient_feed_max_speed = 0.0;  // [1/s], [m/s]
   double tissue_clearance = 0.0;  // [m] A's least height above the tissue surface through the hole; 0 = off
+  // mode II guided with the relief: the stage backs off along -x_T so that the straight wire's tip stays within
+  // this of the x_T line (ControllerCore::advance_line); tolerance 0 = off
+  double advance_line_tolerance = 0.0, advance_line_gain = 5.0, advance_line_max_speed = 0.3e-3;  // [m], [1/s], [m/s]
+  double advance_line_max_travel = 1.5e-3;  // [m] the stage's back-off along -x_T in one ADVANCE stretch at most
   bool has_compensation = false;
   std::array<V3, 3> compensation{};
   double auto_orient_gain = 1.0, auto_orient_max_rate = 0.05, auto_orient_tolerance = 0.5 * M_PI / 180.0;
@@ -1099,6 +1103,7 @@ class Core {
       }
       if (m.mode == ORIENT) has_guided_l2_ = false;
       line_point_ = tip_ref_;
+      line_stage0_ = q_ok && m.mode == ADVANCE ? V3{q[0], q[1], q[2]} : kNaN3;
     }
     V6 qdot{};
     const CommandIn& cmd = in.command;
@@ -1155,9 +1160,10 @@ class Core {
       } else if (p.has_relief) {
         // guided through the hole: the stage relieves the load while the wire is fed along the vessel
         const V3 v = relief_velocity(t, relief_axis(obs, std::isfinite(est[3]) ? est[3] : target_angle(u)), reasons);
-        qdot[0] = v[0];
-        qdot[1] = v[1];
-        qdot[2] = v[2];
+        const V3 back = q_ok ? advance_line(q, est, reasons) : V3{0.0, 0.0, 0.0};
+        qdot[0] = v[0] + back[0];
+        qdot[1] = v[1] + back[1];
+        qdot[2] = v[2] + back[2];
       }
       if (law_error.empty()) {
         qdot[STENT_PUSHER] = stent;
@@ -1309,6 +1315,7 @@ class Core {
     double side = 0.0;        // +-1 from the first sight in this stretch, 0 before
     double h = NAN;           // [m] at the last measurement (NaN: none yet)
     double ex = 0, ey = 0;    // (cos, sin) theta_L1 at it: A's direction of travel with the angle tube
+    double ax = NAN, ay = NAN;  // [m] A - B0 (x, y, frame W0) at the measurement
     V3 anchor{};              // B0 [m], frame W0
     V4 enc{};                 // stage x, y, z, angle tube [m] at the measurement's stamp
   };
@@ -1322,7 +1329,9 @@ class Core {
   }
   void measure_clearance(const ObservationIn& obs, const std::optional<V4>& enc) {
     const ModeMachine& m = machine;
-    if (!(p.tissue_clearance > 0.0) || !(m.mode == ORIENT || m.mode == ADVANCE) || !enc) return;
+    if (!(p.tissue_clearance > 0.0 || p.advance_line_tolerance > 0.0) || !(m.mode == ORIENT || m.mode == ADVANCE) ||
+        !enc)
+      return;
     if (!all_finite(obs.exit) || !all_finite(obs.tip) || !std::isfinite(obs.exit_angle)) return;
     if (!surface_normal(1.0)) return;
     const V3& u = *m.vessel_direction;
@@ -1333,25 +1342,71 @@ class Core {
     }
     const double ax = obs.exit[0] + (*enc)[0] - clearance_.anchor[0], ay = obs.exit[1] + (*enc)[1] - clearance_.anchor[1];
     clearance_.h = clearance_.side * (-u[1] * ax + u[0] * ay) / std::hypot(u[0], u[1]);
+    clearance_.ax = ax;
+    clearance_.ay = ay;
     clearance_.ex = std::cos(obs.exit_angle);
     clearance_.ey = std::sin(obs.exit_angle);
     clearance_.enc = *enc;
   }
   // The rule: with A predicted below tissue_clearance, a command that moves A further towards the surface holds
   // the stage and the angle tube (in mode I also the feed, which is coupled to them); moves away pass.
+  // A - B0 now [m] (x, y, frame W0): the last measurement carried on with the joints q (A moves with the stage, and
+  // along theta_L1 with the angle tube); nullopt before a measurement
+  std::optional<std::array<double, 2>> exit_offset(const V6& q) const {
+    if (!std::isfinite(clearance_.h)) return std::nullopt;
+    const double dl = q[ANGLE_TUBE] - clearance_.enc[3];
+    return std::array<double, 2>{clearance_.ax + q[0] - clearance_.enc[0] + dl * clearance_.ex,
+                                 clearance_.ay + q[1] - clearance_.enc[1] + dl * clearance_.ey};
+  }
   void hold_clearance(const V6& q, V6& qdot, int mode, std::vector<std::string>& reasons) const {
-    if (!(p.tissue_clearance > 0.0) || !std::isfinite(clearance_.h)) return;
+    if (!(p.tissue_clearance > 0.0)) return;
     const auto n = surface_normal(clearance_.side);
-    if (!n) return;
-    const double ex = clearance_.ex, ey = clearance_.ey, dl = q[ANGLE_TUBE] - clearance_.enc[3];
-    const double h = clearance_.h + (*n)[0] * (q[0] - clearance_.enc[0] + dl * ex) +
-                     (*n)[1] * (q[1] - clearance_.enc[1] + dl * ey);
+    const auto a = exit_offset(q);
+    if (!n || !a) return;
+    const double ex = clearance_.ex, ey = clearance_.ey;
+    const double h = (*n)[0] * (*a)[0] + (*n)[1] * (*a)[1];
     const double v = (*n)[0] * (qdot[0] + qdot[ANGLE_TUBE] * ex) + (*n)[1] * (qdot[1] + qdot[ANGLE_TUBE] * ey);
     if (!(h < p.tissue_clearance) || !(v < 0.0)) return;
     qdot[0] = qdot[1] = qdot[2] = qdot[ANGLE_TUBE] = 0.0;
     if (mode == ORIENT) qdot[GUIDE_WIRE] = 0.0;
     reasons.push_back("tissue clearance: the angle tube's end " + g3(h * 1e6) + " um above the tissue surface (min " +
                       g3(p.tissue_clearance * 1e6) + " um), its motion towards it held");
+  }
+
+  // Mode II guided, with the relief (not in the seeds): the relieved wire is straight from A through the hole, so
+  // its tip runs off the x_T line into the vessel at the slope h / d (A at height h above the line, d behind the
+  // hole along x_T): at L beyond the hole, L h / d below it (docs/limitations.md).  A cannot go lower (the
+  // tissue clearance), but it can go back: the stage backs off along -x_T, which keeps h and lengthens d, until
+  // L h / d is at most advance_line_tolerance: v = -min(gain (d_req - d), gain (max_travel - b), max_speed) x_T,
+  // d_req = L h / tolerance, b the back-off since ADVANCE began, never forwards; beyond max_travel (the
+  // microscope's view, the stage's range) the tip leaves the line again, at the smaller slope.  h, d from the clearance's measurement (A and the tip B0 where the stretch first saw it, the
+  // line through B0 along x_T standing for the hole's), L = (B_est - B0) . x_T from the tip estimate [m, W0].
+  V3 advance_line(const V6& q, const V4& est, std::vector<std::string>& reasons) const {
+    const V3 none{0.0, 0.0, 0.0};
+    if (!(p.advance_line_tolerance > 0.0) || !machine.vessel_direction) return none;
+    const auto n = surface_normal(clearance_.side);
+    const auto a = exit_offset(q);
+    if (!n || !a || !all_finite(est)) return none;
+    const V3& u = *machine.vessel_direction;
+    const double nu = std::hypot(u[0], u[1]), ux = u[0] / nu, uy = u[1] / nu;
+    const double h = (*n)[0] * (*a)[0] + (*n)[1] * (*a)[1];
+    const double d = -((*a)[0] * ux + (*a)[1] * uy);
+    const double L = (est[0] - clearance_.anchor[0]) * ux + (est[1] - clearance_.anchor[1]) * uy;
+    if (!(h > 0.0) || !(d > 0.0) || !(L > 0.0)) return none;
+    const double d_req = L * h / p.advance_line_tolerance;
+    if (!(d_req > d) || !all_finite(line_stage0_)) return none;
+    const double b = -((q[0] - line_stage0_[0]) * ux + (q[1] - line_stage0_[1]) * uy);
+    const double to_limit = p.advance_line_gain * (p.advance_line_max_travel - b);
+    const double speed = std::max(std::min({p.advance_line_gain * (d_req - d), to_limit, p.advance_line_max_speed}),
+                                  0.0);
+    const std::string off = g3(L * h / d * 1e6) + " um off the line, tolerance " +
+                            g3(p.advance_line_tolerance * 1e6) + " um";
+    if (to_limit < p.advance_line_gain * (d_req - d) && to_limit < p.advance_line_max_speed)
+      reasons.push_back("advance line: the stage's back-off at its limit (" + g3(b * 1e3) + " of " +
+                        g3(p.advance_line_max_travel * 1e3) + " mm), the tip " + off);
+    else
+      reasons.push_back("advance line: the stage backs off along x_T at " + g3(speed * 1e3) + " mm/s, the tip " + off);
+    return {-speed * ux, -speed * uy, 0.0};
   }
 
   // The relief's axis [rad]: the wire's exit tangent theta_L1 at A as vision last saw it (the unloaded wire's
@@ -1433,6 +1488,7 @@ class Core {
   bool has_model_ = false;
   SampleHistory encoders_;  // stage x, y, z and angle tube [m] from measured_js
   Clearance clearance_;
+  V3 line_stage0_ = kNaN3;  // the stage [m] where this ADVANCE stretch began (the advance line's travel)
   V4 estimate_ = {NAN, NAN, NAN, NAN};
   V4 prediction_ = {NAN, NAN, NAN, NAN};
   double t_ = -kInf;
@@ -2481,6 +2537,10 @@ PYBIND11_MODULE(_core, m) {
         p.orient_feed_gain = kw["contact_orient_feed_gain"].cast<double>();
         p.orient_feed_max_speed = kw["contact_orient_feed_max_speed"].cast<double>();
         p.tissue_clearance = kw["tissue_clearance"].cast<double>();
+        p.advance_line_tolerance = kw["advance_line_tolerance"].cast<double>();
+        p.advance_line_gain = kw["advance_line_gain"].cast<double>();
+        p.advance_line_max_speed = kw["advance_line_max_speed"].cast<double>();
+        p.advance_line_max_travel = kw["advance_line_max_travel"].cast<double>();
         py::object comp = kw["compensation"];
         p.has_compensation = !comp.is_none();
         if (p.has_compensation) p.compensation = mat<3, 3>(comp, "compensation");

@@ -896,6 +896,63 @@ def test_guided_relief_stops_the_angle_tube_end_at_the_tissue_clearance(frame_ti
     assert qd[:3] @ n > 0 and height(q) > h0 + 10e-6
 
 
+@pytest.mark.parametrize("tolerance, max_travel", [(30e-6, 1.5e-3), (0.0, 1.5e-3), (30e-6, 0.2e-3)])
+def test_guided_advance_backs_the_stage_off_until_the_straight_wire_keeps_to_the_x_T_line(tolerance, max_travel):
+    """Mode II through the hole, no load (the relief still), A 100 um above the x_T line through B0 (the tip where
+    the stretch first saw it) and d0 = sqrt(l2^2 - h^2) = 5 mm behind B0 along x_T.  Fed 2 mm, the tip lies L =
+    2 mm cos(delta) beyond B0, and a straight wire from A through B0 would hold it L h / d = 40 um off the line: the
+    advance line (tolerance 30 um, 5 /s, 0.3 mm/s) commands the stage along -x_T at its speed limit.  Integrated,
+    the stage backs off (the tip with it: this robot has no hole) until L h / d, from the joints' geometry here, is
+    the tolerance: x = (L0 h - tol d0) / (h + tol) = 0.385 mm of travel; A's height does not change.  With the
+    tolerance 0 (the law off) the stage does not move; with a travel limit of 0.2 mm it stops there, saying so."""
+    h = 100e-6
+    core, rob, q, t, n_w, n, height = _clearance_core(Mode.ADVANCE, h, advance_line_tolerance=tolerance,
+                                                      advance_line_gain=5.0, advance_line_max_speed=0.3e-3,
+                                                      advance_line_max_travel=max_travel)
+    u = np.array([n[1], -n[0], 0.0])
+    if u @ (world_tip(rob, q)[0] - (q[:3] + _exit_point(rob, q))) < 0:
+        u = -u                                           # x_T from A towards the tip
+    S = np.eye(2) * 1e-8
+    seen = None
+
+    def run(ticks, move):
+        nonlocal t, seen
+        for k in range(ticks):
+            t += DT
+            if k % 100 == 0:
+                seen = _seen(rob, q, t)
+            qd, st = core.step(t, ControllerInputs(q.copy(), t, seen, ForceInput(n_w * 0.0, S, t), cmd_at(t)))
+            if move:
+                q[:3] += np.asarray(qd[:3]) * DT
+        return np.asarray(qd), st
+    run(300, False)                                      # B0 and A measured, the wire not fed yet: no motion
+    b0 = world_tip(rob, q)[0]
+    q[5] += 2.0e-3
+    qd, st = run(300, False)
+    geometry = lambda q: ((world_tip(rob, q)[0] - b0) @ u, height(q), -(q[:3] + _exit_point(rob, q) - b0) @ u)  # noqa
+    L0, h_now, d0 = geometry(q)
+    assert L0 * h_now / d0 == pytest.approx(40e-6, rel=0.01)
+    if tolerance == 0.0:
+        assert np.all(qd[:3] == 0.0)
+        return
+    np.testing.assert_allclose(qd[:3], -0.3e-3 * u, atol=1e-12)
+    assert any("advance line" in r for r in st.reasons), st.reasons
+    stage0 = q[:3].copy()
+    qd, st = run(4000, True)
+    L, h_end, d = geometry(q)
+    travel = q[:3] - stage0
+    assert h_end == pytest.approx(h, abs=1e-9)
+    if max_travel < 0.385e-3:
+        assert travel @ -u == pytest.approx(max_travel, abs=1e-6)
+        assert L * h_end / d == pytest.approx((L0 - max_travel) * h / (d0 + max_travel), rel=1e-3)   # > tolerance
+        assert any("its limit" in r for r in st.reasons), st.reasons
+    else:
+        assert L * h_end / d == pytest.approx(tolerance, abs=0.3e-6)
+        assert travel @ -u == pytest.approx((L0 * h - tolerance * d0) / (h + tolerance), rel=1e-3)
+    assert abs(travel @ n) < 1e-9
+    assert np.linalg.norm(qd[:3]) < 1e-6
+
+
 def test_orient_through_the_hole_holds_only_the_turn_that_lowers_the_angle_tube_end():
     """Mode I through the hole with A 10 um above the surface line (clearance 40 um): of the operator's two turn
     directions, the one whose joint rates (without the rule) move A towards the surface, by A's kinematics

@@ -43,7 +43,7 @@ segments:
   - {name: orient, duration: 12.0, buttons: [deadman]}
   # (d) mode II: feed the guide wire along the vessel; the stent pusher follows inside the angle tube
   - {name: mode_advance, duration: 0.2, buttons: [deadman, mode_advance]}
-  - {name: advance, duration: 8.0, axes: {wire_feed: 0.8, stent_pusher: 0.8}, buttons: [deadman]}
+  - {name: advance, duration: 10.0, axes: {wire_feed: 0.8, stent_pusher: 0.8}, buttons: [deadman]}
   # (e) push the stent along the wire into the vessel to its target
   #     the operator watches the stent and stops at its target depth (scene.yaml stent.target_depth: `until`)
   - {name: stent_push, duration: 9.0, axes: {stent_pusher: 1.0}, buttons: [deadman], until: stent_at_target}
