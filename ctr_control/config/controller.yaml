@@ -49,7 +49,7 @@ controller:
                                    # hole); the stage backs off along -x_T until that is within this (core.py); 0 = off
   advance_line_gain: 5.0           # [1/s] on the distance A lacks behind the hole
   advance_line_max_speed: 0.3e-3   # [m/s] below the feed's 0.4 mm/s, so the wire still goes in
-  advance_line_max_travel: 1.5e-3  # [m] back-off per ADVANCE stretch at most (the microscope's 12.8 mm view, the stage's
+  advance_line_max_travel: 1.0e-3  # [m] back-off per ADVANCE stretch at most (the microscope's 12.8 mm view, the stage's
                                    # range); beyond it the tip leaves the line again at the smaller slope h / d
   compensation: identity         # seed eq. 28: identity | seed_eq28 (diag(0.75, 1, 1) on the stage) | 3x3 list
   auto_orient_gain: 1.0          # [1/s]

@@ -167,7 +167,7 @@ class CoreParams:
     advance_line_tolerance: float = 0.0
     advance_line_gain: float = 5.0
     advance_line_max_speed: float = 0.3e-3
-    advance_line_max_travel: float = 1.5e-3
+    advance_line_max_travel: float = 1.0e-3
     compensation: np.ndarray | None = None
     auto_orient_gain: float = 1.0
     auto_orient_max_rate: float = 0.05

@@ -874,7 +874,7 @@ struct CoreParams {
   // mode II guided with the relief: the stage backs off along -x_T so that the straight wire's tip stays within
   // this of the x_T line (ControllerCore::advance_line); tolerance 0 = off
   double advance_line_tolerance = 0.0, advance_line_gain = 5.0, advance_line_max_speed = 0.3e-3;  // [m], [1/s], [m/s]
-  double advance_line_max_travel = 1.5e-3;  // [m] the stage's back-off along -x_T in one ADVANCE stretch at most
+  double advance_line_max_travel = 1.0e-3;  // [m] the stage's back-off along -x_T in one ADVANCE stretch at most
   bool has_compensation = false;
   std::array<V3, 3> compensation{};
   double auto_orient_gain = 1.0, auto_orient_max_rate = 0.05, auto_orient_tolerance = 0.5 * M_PI / 180.0;

@@ -40,6 +40,7 @@ def _finite_array(value, name, shape_tail=None):
 
 
 MIN_LINE_PX = 10.0   # shorter lines drawn on the picture are a click, not a direction [px]
+TUBE_PROBE_REACH_M = 1.5e-3   # with frame O out of the picture, the tube is sought this far along +x_O [m]
 
 
 @dataclass(frozen=True)
@@ -462,9 +463,16 @@ class GuideWireSegmenter:
         self._close_rects = _closing_rects(k)
         self._ring_inner = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
         self._ring_outer = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (11, 11))
-        # where the support tube must be dark: 8 px behind frame O's origin along -x_O, half-res pixel
-        probe = (np.asarray(calibration.origin_px) - 8.0 * calibration.angle_to_pixel_direction(0.0)) / 2.0 - 0.25
-        self._tube_probe = (int(round(probe[0])), int(round(probe[1])))
+        # where the support tube must be dark: 8 px behind frame O's origin along -x_O, half-res pixel; with O out
+        # of the picture (the stage backed off to its left edge), the first point along +x_O within the first
+        # TUBE_PROBE_REACH_M that is: the angle tube leaves O along x_O and, of radius r_I ~ 10 mm, stays within a
+        # few um of that line over it, well inside its own 0.275 mm radius
+        x_dir = np.asarray(calibration.angle_to_pixel_direction(0.0), float)
+        origin_half = np.asarray(calibration.origin_px) / 2.0 - 0.25
+        steps = np.arange(-8.0, TUBE_PROBE_REACH_M / calibration.pixel_size + 1e-9, 4.0)
+        self._tube_probes = [(int(round(q[0])), int(round(q[1])))
+                             for q in origin_half[None, :] + 0.5 * steps[:, None] * x_dir[None, :]]
+        self._tube_probe = self._tube_probes[0]
         self._half_profile = max(4.0, self.stent_radius_px + 2.0)
         # sample offsets [px]: along the wire axis about its end (tip face), along the lines beside it (end face)
         self._tip_axis = np.arange(-16.0, 30.0, 0.25)
@@ -536,9 +544,10 @@ class GuideWireSegmenter:
         tiny = cv2.resize(bgs, (max(hw // 4, 4), max(hh // 4, 4)), interpolation=cv2.INTER_AREA)
         # >= 1 like bgs: area averages, maxima and bilinear interpolation of values >= 1
         bright = cv2.resize(cv2.dilate(tiny, np.ones((9, 9), np.uint8)), (hw, hh), interpolation=cv2.INTER_LINEAR)
-        pu, pv = self._tube_probe
-        if not (0 <= pu < hw and 0 <= pv < hh):
+        inside = [(u, v) for u, v in self._tube_probes if 2 <= u < hw - 2 and 2 <= v < hh - 2]
+        if not inside:
             return "support tube end (frame O origin) is outside the image"
+        pu, pv = inside[0]
         patch = np.s_[max(pv - 1, 0):pv + 2, max(pu - 1, 0):pu + 2]
         d_inst = _median(1.0 - bgs[patch] / bright[patch])
         if d_inst < 0.08:
