@@ -167,7 +167,7 @@ def test_force_node_and_harness_pipeline_give_the_same_estimates(ros, session):
     from ctr_force.force_node import ForceNode
 
     node = suite_node(ros, ForceNode, "ctr_force")
-    feed = Feed(ros, node, session, ("guide_wire",))
+    feed = Feed(ros, node, session, ("guide_wire", "angle_tube"))
     harness = procedure_loop().force
     diff = {f.name: (getattr(node.config, f.name), getattr(harness.cfg, f.name))
             for f in dataclasses.fields(node.config) if getattr(node.config, f.name) != getattr(harness.cfg, f.name)}
@@ -187,13 +187,14 @@ def test_force_node_and_harness_pipeline_give_the_same_estimates(ros, session):
         if not obs.valid:   # the harness does not estimate an invalid observation (ClosedLoop._frame)
             assert not mine.valid and mine.reason == "observation invalid"
             continue
-        length = feed.history.at(stamp_s(obs.header), node.max_js_gap)["guide_wire"]
+        joints = feed.history.at(stamp_s(obs.header), node.max_js_gap)
+        length = joints["guide_wire"]
         ob = dict(exit=np.array([obs.exit.x, obs.exit.y]), tip=np.array([obs.tip.x, obs.tip.y]),
                   exit_angle=obs.exit_angle, tip_angle=obs.tip_angle,
                   centerline=np.column_stack([obs.centerline_x, obs.centerline_y]),
                   hole=np.array([obs.hole.x, obs.hole.y]) if obs.hole_valid else None,
                   inserted_length=obs.inserted_length if obs.hole_valid else None)
-        out = harness.estimate(seen_wire(ob, stamp_s(obs.header)), length, feed.mode)
+        out = harness.estimate(seen_wire(ob, stamp_s(obs.header)), length, feed.mode, joints["angle_tube"])
         what = f"{session} observation {k} (mode {feed.mode})"
         assert (mine.valid, mine.reason) == (out.valid, out.reason), what
         close([mine.force.x, mine.force.y], out.force, f"{what} force", worst)

@@ -32,6 +32,10 @@ force_node:
     track_floor_m: 20.0e-6          # [m] through-hole fit: the tracked l_in's smallest std
     track_reset: 8                  # through-hole fit: frames in a row off the track before vision's l_in is taken
     warm_start: true                # start from the previous valid estimate
+    exit_track_gate_rad: 0.015      # [rad] in ORIENT/ADVANCE: a frame whose exit angle lies further than this from what
+                                    # the angle tube's encoder allows gives no estimate (ExitAngleTrack); 0 = off
+    exit_track_gain: 0.25           # ExitAngleTrack: the share of an accepted frame's departure from the track taken
+    exit_track_reacquire: 5         # ExitAngleTrack: frames in a row off the track, alike, before vision's is taken
     max_observation_age_s: 0.5      # [s]
     max_joint_age_s: 0.5            # [s]
     joint_max_gap_s: 0.5            # [s] largest gap between an observation stamp and the l_II used

@@ -57,9 +57,10 @@ class ForceNode(Node):
         for name in ("max_observation_age_s", "max_joint_age_s", "joint_max_gap_s"):
             if not self.get_parameter(name).value > 0:
                 raise ValueError(f"parameter {name} must be > 0 [s]")
-        self.config = ForceConfig.from_parameters(values, StentRobot.from_yaml(robot_yaml or None).wire_EI)
+        robot = StentRobot.from_yaml(robot_yaml or None)
+        self.config = ForceConfig.from_parameters(values, robot.wire_EI, robot.angle_tube_radius)
         self.pipeline = ForcePipeline(self.config)
-        self.joints = JointHistory(("guide_wire",))
+        self.joints = JointHistory(("guide_wire", "angle_tube"))   # the free length; the exit-angle track
         self.invalid = DropCounter()
         self.diag = Diagnostics(self, status_fn=self._status)
         self.pub_est = self.create_publisher(TipForce, "force/estimate", DEFAULT_QOS)
@@ -102,18 +103,21 @@ class ForceNode(Node):
             obs = parse_observation(msg, now_seconds(self), self.max_obs_age)
             if obs.valid:
                 self.joint_feed.update()
-            length = self.joints.at(obs.stamp, self.max_js_gap)["guide_wire"] if obs.valid else None
+            joints = self.joints.at(obs.stamp, self.max_js_gap) if obs.valid else None
+            length = joints["guide_wire"] if joints is not None else None
             if length is not None and not length > 0:
                 raise InputError("bad_wire_length", f"guide_wire = {length!r} m must be > 0")
+            angle_tube = joints["angle_tube"] if joints is not None else None
         except InputError as err:
             self.diag.drop("guidewire/observation", err)
             return
         self.diag.counter("guidewire/observation").ok()
-        self.worker.submit((msg.header, obs, length))
+        self.worker.submit((msg.header, obs, length, angle_tube))
 
-    def _estimate(self, header, obs, length):
-        """The estimate for one validated observation (worker thread; the newest one waiting), published."""
-        out = self.pipeline.estimate(obs, length if length is not None else math.nan, self._mode())
+    def _estimate(self, header, obs, length, angle_tube=None):
+        """The estimate for one validated observation (worker thread; the newest one waiting), published; the angle
+        tube's joint [m] at its stamp feeds the pipeline's exit-angle track."""
+        out = self.pipeline.estimate(obs, length if length is not None else math.nan, self._mode(), angle_tube)
         if not out.valid:
             self._publish_invalid(header, out)
             return

@@ -4,6 +4,9 @@ same parameters (``PARAMETERS``: the node's ROS parameters, force_node.yaml, sui
 harness predicts what the suite does.  No ROS here.
 
 Per valid observation (frame O: x_O, y_O of docs/architecture.md; SI units):
+  0. in the vessel (ORIENT, ADVANCE) with the angle tube's joint at the image's stamp: the clamp's angle theta_L1
+     is the exit-angle track's (ExitAngleTrack: vision's, checked against what the angle tube's encoder allows
+     since the last frame); a frame off the track gives no estimate;
   1. the clamp frame at A: p_A = R(-theta_L1) (p_O - A) for the tip B and the centreline, relative tip angle
      theta_L = theta_L2 - theta_L1 (ctr_force.sensing.observation_to_clamp_frame);
   2. the model, by the procedure's phase (the controller's mode) and ``through_hole``:
@@ -88,6 +91,12 @@ PARAMETERS = {
                        "contradicts, with loaded lengths L - l_in within 3 sqrt(2) inserted_length_std of each "
                        "other (one fixed hole), vision's is taken [count]"),
     "warm_start": (True, "start each fit from the previous valid estimate [bool]"),
+    "exit_track_gate_rad": (0.015, "in ORIENT/ADVANCE: a frame whose exit angle lies further than this from what "
+                                   "the angle tube's encoder allows since the last frame gives no estimate "
+                                   "(ExitAngleTrack) [rad]; 0 = off"),
+    "exit_track_gain": (0.25, "ExitAngleTrack: the share of an accepted frame's departure from the track taken [1]"),
+    "exit_track_reacquire": (5, "ExitAngleTrack: after this many frames in a row off the track, departing alike "
+                                "(within the gate), vision's exit angle is taken again [count]"),
 }
 
 
@@ -122,6 +131,10 @@ class ForceConfig:
     track_growth: float = PARAMETERS["track_growth"][0]
     track_floor: float = PARAMETERS["track_floor_m"][0]
     track_reset: int = PARAMETERS["track_reset"][0]
+    exit_track_gate: float = PARAMETERS["exit_track_gate_rad"][0]
+    exit_track_gain: float = PARAMETERS["exit_track_gain"][0]
+    exit_track_reacquire: int = PARAMETERS["exit_track_reacquire"][0]
+    angle_tube_radius: float = math.nan   # r_I [m] (robot.yaml); NaN: no exit-angle track
 
     def __post_init__(self):
         if not (math.isfinite(self.EI) and self.EI > 0):
@@ -160,10 +173,20 @@ class ForceConfig:
             raise ValueError(f"parameter track_reset must be >= 1, got {self.track_reset!r}")
         if not (math.isfinite(self.contact_sigma) and self.contact_sigma > 0):
             raise ValueError(f"parameter contact_sigma must be > 0, got {self.contact_sigma!r}")
+        if not (math.isfinite(self.exit_track_gate) and self.exit_track_gate >= 0):
+            raise ValueError(f"parameter exit_track_gate_rad must be >= 0 [rad], got {self.exit_track_gate!r}")
+        if not (math.isfinite(self.exit_track_gain) and 0 <= self.exit_track_gain <= 1):
+            raise ValueError(f"parameter exit_track_gain must be in [0, 1], got {self.exit_track_gain!r}")
+        if int(self.exit_track_reacquire) < 1:
+            raise ValueError(f"parameter exit_track_reacquire must be >= 1, got {self.exit_track_reacquire!r}")
+        if not (math.isnan(self.angle_tube_radius) or (math.isfinite(self.angle_tube_radius)
+                                                       and self.angle_tube_radius > 0)):
+            raise ValueError(f"angle_tube_radius must be > 0 [m] or NaN, got {self.angle_tube_radius!r}")
 
     @classmethod
-    def from_parameters(cls, params: Mapping, EI: float) -> "ForceConfig":
-        """From PARAMETERS' names (missing ones take their defaults; unknown names are refused, ValueError)."""
+    def from_parameters(cls, params: Mapping, EI: float, angle_tube_radius: float = math.nan) -> "ForceConfig":
+        """From PARAMETERS' names (missing ones take their defaults; unknown names are refused, ValueError); EI
+        [N m^2] and the angle tube's radius r_I [m] from robot.yaml (NaN: no exit-angle track)."""
         unknown = set(params) - set(PARAMETERS)
         if unknown:
             raise ValueError(f"unknown force parameter(s) {sorted(unknown)}")
@@ -179,7 +202,10 @@ class ForceConfig:
                    vessel_exit_angle_std=float(v["vessel_exit_angle_std_rad"]),
                    warm_start=bool(v["warm_start"]), inserted_length_std=float(v["inserted_length_std_m"]),
                    unseen_inserted_std=float(v["unseen_inserted_std_m"]), track_growth=float(v["track_growth"]),
-                   track_floor=float(v["track_floor_m"]), track_reset=int(v["track_reset"]))
+                   track_floor=float(v["track_floor_m"]), track_reset=int(v["track_reset"]),
+                   exit_track_gate=float(v["exit_track_gate_rad"]), exit_track_gain=float(v["exit_track_gain"]),
+                   exit_track_reacquire=int(v["exit_track_reacquire"]),
+                   angle_tube_radius=float(angle_tube_radius))
 
 
 @dataclass
@@ -234,6 +260,61 @@ def published(est, model: str, clamp_angle: float, extra_var: float = 0.0,
                        residual=float(est.residual), inserted_length=float(inserted_length))
 
 
+class ExitAngleTrack:
+    """The wire's exit angle theta_L1 at A [rad, frame O] through the vessel: vision's, checked against the angle
+    tube's encoder (not in the seeds).
+
+    The angle tube is a precurved tube of radius r_I (robot.yaml): extended by dl_I its tangent turns by
+    dl_I / r_I.  The wire leaves its bore short of that tangent by the bore deficit (seed 000 Sec. 6.1), which grows
+    with the turn from zero to a limit and changes little after it, so between two frames the wire's exit angle
+    normally turns by between 0 and dl_I / r_I; with the tube still (mode II) it stays put.  ``update(measured,
+    l_I)``: the prediction is that interval from the track's last value.  A measured angle within ``gate`` of it is
+    taken, as the interval's nearest point plus ``gain`` of the rest (the frame-to-frame noise averaged where the
+    tube does not turn): "taken".  One further off is not used ("off"), the track going on by the interval's
+    middle, unless it is the ``reacquire``-th in a row off the track by departures within ``gate`` of each other:
+    then the wire really moved in its bore (on the rod world the inner pair can snap across the bore's clearance
+    by tens of mrad while the tube barely turns) and the measured angle is the track's again ("reacquired").  Why:
+    vision's exit angle is the force estimate's largest error (about 0.25 mN per mrad through the hole on the
+    demo's wire), and on rendered frames it jumps by 20-50 mrad now and then; in one recorded demo four such
+    frames read 14-27 mN for a 0.7 mN load, the contact relief moved the stage on them and left 8.7 mN on the
+    tissue.  Out of the vessel ``follow`` keeps the track on every measured angle, so that it enters the vessel on
+    a free wire's, which vision measures best."""
+
+    def __init__(self, radius: float, gate: float, gain: float, reacquire: int = 5):
+        self.radius, self.gate, self.gain, self.reacquire = float(radius), float(gate), float(gain), int(reacquire)
+        self.angle = math.nan      # [rad] the track's last value
+        self.l_I = math.nan        # [m] the angle tube's joint at it
+        self._off: list[float] = []   # departures [rad] of the frames in a row off the track
+
+    def follow(self, measured: float, l_I: float) -> None:
+        """Out of the vessel: the track is the measured angle [rad] at joint l_I [m]."""
+        self.angle, self.l_I, self._off = float(measured), float(l_I), []
+
+    def update(self, measured: float, l_I: float) -> tuple[float, str]:
+        """(the exit angle [rad], "taken" | "off" | "reacquired") for a frame with vision's exit angle ``measured``
+        [rad] and the angle tube's joint ``l_I`` [m] at its stamp; "off": the angle is the track's and the frame's
+        own is not to be used.  A track without a value (or a non-finite input) takes the measured angle."""
+        if not (math.isfinite(self.angle) and math.isfinite(measured) and math.isfinite(l_I)):
+            self.follow(measured, l_I)
+            return float(measured), "taken"
+        turn = (l_I - self.l_I) / self.radius
+        lo, hi = self.angle + min(turn, 0.0), self.angle + max(turn, 0.0)
+        nearest = min(max(measured, lo), hi)
+        self.l_I = float(l_I)
+        departure = measured - nearest
+        if abs(departure) <= self.gate:
+            self.angle, self._off = nearest + self.gain * departure, []
+            return self.angle, "taken"
+        self._off.append(departure)
+        if len(self._off) >= self.reacquire and max(self._off) - min(self._off) <= self.gate:
+            self.follow(measured, l_I)
+            return float(measured), "reacquired"
+        if len(self._off) >= self.reacquire:
+            self._off = self._off[1:]
+        self.angle = 0.5 * (lo + hi)
+        return self.angle, "off"
+
+
 class ForcePipeline:
     """``estimate(obs, length, mode)`` for each observation in turn (it keeps the previous estimate as the next
     fit's start and the tracked inserted length); ``counts`` the models used, for diagnostics."""
@@ -244,7 +325,11 @@ class ForcePipeline:
         self.previous = None     # the last valid whole-wire estimate (warm start)
         self._hole = None        # (free length [m], the last valid through-hole fit): warm start and l_in's track
         self._off: list[float] = []   # loaded lengths L - l_in [m] vision implied on the frames in a row off the track
-        self.counts = {"estimates": 0, "estimates_valid": 0, "whole_wire": 0, "free_clamp": 0, "through_hole": 0}
+        self.counts = {"estimates": 0, "estimates_valid": 0, "whole_wire": 0, "free_clamp": 0, "through_hole": 0,
+                       "exit_angle_off_track": 0, "exit_angle_reacquired": 0}
+        self.exit_track = None if not (config.exit_track_gate > 0 and math.isfinite(config.angle_tube_radius)) \
+            else ExitAngleTrack(config.angle_tube_radius, config.exit_track_gate, config.exit_track_gain,
+                                config.exit_track_reacquire)
         self.failures: dict[str, int] = {}   # re-estimates that raised, by "<model>: <error type>"
 
     # ------------------------------------------------------------------ the prior
@@ -266,15 +351,22 @@ class ForcePipeline:
         return None
 
     # ------------------------------------------------------------------ one observation
-    def estimate(self, obs: Observation, length: float, mode=None) -> ForceOutput:
+    def estimate(self, obs: Observation, length: float, mode=None, angle_tube: float | None = None) -> ForceOutput:
         """The estimate for a validated observation (ctr_common.inputs.Observation, frame O) of a wire of free
-        length ``length`` [m] (joint guide_wire, > 0), the controller's mode ``mode`` (int, None without one)."""
+        length ``length`` [m] (joint guide_wire, > 0), the controller's mode ``mode`` (int, None without one) and the
+        angle tube's joint ``angle_tube`` [m] at the image's stamp (the encoders; None: vision's exit angle as it
+        is).  In the vessel the clamp's angle is the exit-angle track's (ExitAngleTrack), and a frame whose exit
+        angle is off the track gives no estimate (``counts`` "exit_angle_off_track"; "exit_angle_reacquired" the
+        times the track took vision's again)."""
         self.counts["estimates"] += 1
         if not obs.valid:
             return ForceOutput(False, "observation invalid")
         if not (math.isfinite(length) and length > 0):
             return ForceOutput(False, f"wire length {length!r} m must be > 0")
-        th1 = obs.exit_angle
+        th1, off = self._exit_angle(obs.exit_angle, angle_tube, wire_through_hole(mode))
+        if off:
+            return ForceOutput(False, f"exit angle {1e3 * (obs.exit_angle - th1):+.1f} mrad off the angle tube's "
+                                      "track (vision's jumped, or the wire moved in the bore): not used")
         try:
             th_rel, tip_a, cl_a = observation_to_clamp_frame(obs.exit, th1, obs.tip_angle, tip=obs.tip,
                                                              centerline=obs.centerline)
@@ -304,6 +396,20 @@ class ForcePipeline:
         self.counts[model.replace(" ", "_")] += 1
         hole = self._hole[1].inserted_length if model == "through hole" and self._hole is not None else math.nan
         return published(est, model, th1 + delta, extra_var, hole, extra_cov)
+
+    def _exit_angle(self, measured: float, angle_tube, in_vessel: bool) -> tuple[float, bool]:
+        """(the clamp's angle [rad] for this frame, whether the frame is off the exit-angle track): vision's
+        ``measured``, or in the vessel the track's."""
+        track = self.exit_track
+        if track is None or angle_tube is None or not math.isfinite(angle_tube):
+            return measured, False
+        if not in_vessel:
+            track.follow(measured, angle_tube)
+            return measured, False
+        angle, status = track.update(measured, angle_tube)
+        if status != "taken":
+            self.counts["exit_angle_off_track" if status == "off" else "exit_angle_reacquired"] += 1
+        return angle, status == "off"
 
     def _whole_wire(self, length, th1, th_rel, tip_a, cl_a, in_vessel):
         """Seed 000's tip-loaded wire A..B under the prior: the ForceEstimate, or a ForceOutput (invalid) when the

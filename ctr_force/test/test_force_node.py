@@ -73,7 +73,7 @@ def force(ros):
         ros.wait_until(lambda: node.count_subscribers("force/estimate") >= 1, 5.0, "estimate subscriber")
         m = JointState()
         m.header.stamp = ros.node.get_clock().now().to_msg()
-        m.name, m.position = ["guide_wire"], [LENGTH]
+        m.name, m.position = ["guide_wire", "angle_tube"], [LENGTH, 0.0]
         js.publish(m)
         ros.wait_until(lambda: node.joints.latest() is not None, 5.0, "measured_js at the node")
         return node, obs, est, cf
@@ -340,7 +340,7 @@ def test_a_wire_fed_on_far_reads_the_hole_load_only_with_every_frame(ros, force,
     ros.wait_for_subscribers(js)
     m = JointState()
     m.header.stamp = ros.node.get_clock().now().to_msg()
-    m.name, m.position = ["guide_wire"], [s_h + l_in]
+    m.name, m.position = ["guide_wire", "angle_tube"], [s_h + l_in, 0.0]
     js.publish(m)
     ros.wait_until(lambda: abs(node.joints.latest()[1]["guide_wire"] - (s_h + l_in)) < 1e-12, 5.0, "the fed length")
     cant = solve_cantilever(s_h, EI, rel, math.tan(rel))

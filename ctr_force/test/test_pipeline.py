@@ -189,3 +189,86 @@ def test_force_node_yaml_states_every_pipeline_default_to_the_last_digit():
     wrong = {k: (stated.get(k, "missing"), default) for k, (default, _) in PARAMETERS.items()
              if k not in stated or stated[k] != default or type(stated[k]) is not type(default)}
     assert not wrong, f"force_node.yaml vs the node's defaults: {wrong}"
+
+
+def test_the_exit_angle_track_follows_the_bore_deficit_and_keeps_out_vision_jumps():
+    """ExitAngleTrack on a mode I turn and a mode II stretch, the true exit angle by the bore deficit's own law
+    (seed 000 Sec. 6.1, as ctr_sim.world has it: theta_L1 - g min(phi, theta_L1) with g = 0.5, phi = 0.09 rad: the
+    wire lags the tube's first 90 mrad of turn by half):  the angle tube turns 0.5 rad in 100 frames, then stands
+    for 100.  Vision: the truth plus 4 mrad of noise, a 40 mrad jump every 15th frame and, with the tube still, 28
+    mrad off for 50 frames in a row (what a recorded demo showed).  The track's RMS error stays below vision's
+    noise while the tube turns (a frame's turn, 5 mrad here, is what it cannot tell from noise: the deficit's lag
+    must not cost more) and below 0.6 of it with the tube still; it never follows a jump (at most 12 mrad off
+    anywhere, 5 mrad in the long one; reacquire set beyond it), and the frames it did not take are the jumps."""
+    from ctr_force.pipeline import ExitAngleTrack
+
+    r_i = StentRobot.from_yaml().angle_tube_radius
+    theta1 = np.concatenate([np.linspace(0.0, 0.5, 100), np.full(100, 0.5)])
+    truth = theta1 - 0.5 * np.minimum(0.09, theta1)
+    rng = np.random.default_rng(3)
+    noise = rng.normal(0.0, 4e-3, theta1.size)
+    jump = np.zeros(theta1.size)
+    jump[7::15] = 0.040
+    jump[140:190] = 0.028
+    track = ExitAngleTrack(r_i, 0.015, 0.25, reacquire=60)   # (the long jump is not to be taken again here)
+    track.follow(truth[0] + noise[0], theta1[0] * r_i)
+    out, taken = [], []
+    for k in range(1, theta1.size):
+        a, status = track.update(truth[k] + noise[k] + jump[k], theta1[k] * r_i)
+        out.append(a)
+        taken.append(status == "taken")
+    err = np.array(out) - truth[1:]
+    clean = jump[1:] == 0
+    rms = lambda x, sel: float(np.sqrt(np.mean(x[sel] ** 2)))   # noqa: E731
+    turning = np.arange(1, theta1.size) < 100
+    assert rms(err, clean & turning) < rms(noise[1:], clean & turning)
+    assert rms(err, clean & ~turning) < 0.6 * rms(noise[1:], clean & ~turning)
+    assert np.max(np.abs(err)) < 12e-3 and np.max(np.abs(err[139:189])) < 5e-3
+    assert not np.any(np.array(taken)[~clean])
+
+
+def test_the_exit_angle_track_takes_visions_again_when_the_wire_moved_in_the_bore():
+    """The wire snaps 30 mrad across the bore's clearance with the angle tube still (the rod world's inner pair does),
+    vision sees it with 2 mrad of noise: the first reacquire - 1 = 4 frames are off the track, the 5th is taken as
+    vision has it, and from then on the track follows the new angle within the noise.  Frames off by departures that
+    disagree (jumps both ways) are never taken."""
+    from ctr_force.pipeline import ExitAngleTrack
+
+    track = ExitAngleTrack(9.5e-3, 0.015, 0.25, reacquire=5)
+    track.follow(0.40, 4.0e-3)
+    rng = np.random.default_rng(5)
+    status = [track.update(0.43 + rng.normal(0.0, 2e-3), 4.0e-3) for _ in range(12)]
+    assert [s for _, s in status[:5]] == ["off"] * 4 + ["reacquired"]
+    assert all(s == "taken" for _, s in status[5:]) and abs(status[-1][0] - 0.43) < 3e-3
+    track.follow(0.40, 4.0e-3)
+    status = [track.update(0.40 + (0.03 if k % 2 else -0.03), 4.0e-3)[1] for k in range(12)]
+    assert set(status) == {"off"}
+
+
+def test_in_the_vessel_a_jump_of_visions_exit_angle_is_replaced_by_the_angle_tubes_track():
+    """Mode II, the wire of test_fed_on_in_advance... (1.5 mm cantilever loaded at the hole, 2 mm fed on): three
+    frames with the true exit angle, then one whose exit angle vision has 30 mrad off, the angle tube still.
+    Without the angle tube's joint the estimate of that frame reads the load 30 % off or more; with it, that frame
+    gives no estimate, saying why, and is counted; the next clean frame reads the load as before (within 2 %)."""
+    r_i = StentRobot.from_yaml().angle_tube_radius
+    s_h, l_in, rel, kink = 1.5e-3, 2.0e-3, 0.1, math.radians(1.0)
+    pts, hole, f_true = through_hole(s_h, l_in, rel, kink)
+    clean = observation(pts, TH1 + rel + kink, hole=hole, inserted_length=l_in)
+    off = Observation(**{**clean.__dict__, "exit_angle": TH1 + 0.030})
+    l_i = 4.0e-3
+    results = {}
+    for with_track in (False, True):
+        pipe = pipeline(angle_tube_radius=r_i)
+        joint = l_i if with_track else None
+        for _ in range(3):
+            ref = pipe.estimate(clean, s_h + l_in, MODE_ADVANCE, joint)
+        bad = pipe.estimate(off, s_h + l_in, MODE_ADVANCE, joint)
+        results[with_track] = (ref, bad, pipe.estimate(clean, s_h + l_in, MODE_ADVANCE, joint), pipe.counts)
+    ref, bad, _, counts = results[False]
+    assert ref.valid and abs(ref.magnitude / np.linalg.norm(f_true) - 1.0) <= 0.08
+    assert not bad.valid or abs(bad.magnitude / ref.magnitude - 1.0) >= 0.3
+    assert counts["exit_angle_off_track"] == 0
+    ref, bad, after, counts = results[True]
+    assert not bad.valid and not bad.free and "off the angle tube's track" in bad.reason
+    assert after.valid and abs(after.magnitude / ref.magnitude - 1.0) <= 0.02
+    assert counts["exit_angle_off_track"] == 1

@@ -484,7 +484,7 @@ class ClosedLoop:
         self.vision = VisionPipeline(self.calibration_w, self.wire_diameter, self.stent_diameter,
                                      p.vision_load_in_vessel)
         self.force = ForcePipeline(ForceConfig.from_parameters(force_parameters(p.force_yaml, p.force_overrides),
-                                                               self.robot.wire_EI))
+                                                               self.robot.wire_EI, self.robot.angle_tube_radius))
 
     # ------------------------------------------------------------------ camera / vision
     def render_scene(self, st) -> RenderScene:
@@ -673,7 +673,7 @@ class ClosedLoop:
         force = known = None
         f, cov, fv = np.full(3, np.nan), np.full((2, 2), np.nan), False
         if self.p.force_sensing:
-            out = self.force.estimate(seen_wire(ob, stamp), float(q_enc[5]), self.core.machine.mode)
+            out = self.force.estimate(seen_wire(ob, stamp), float(q_enc[5]), self.core.machine.mode, float(q_enc[3]))
             fv = bool(out.valid)
             if fv:
                 f, cov = np.array([*out.force, 0.0]), out.covariance
