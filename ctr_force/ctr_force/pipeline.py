@@ -277,8 +277,10 @@ class ExitAngleTrack:
     vision's exit angle is the force estimate's largest error (about 0.25 mN per mrad through the hole on the
     demo's wire), and on rendered frames it jumps by 20-50 mrad now and then; in one recorded demo four such
     frames read 14-27 mN for a 0.7 mN load, the contact relief moved the stage on them and left 8.7 mN on the
-    tissue.  Out of the vessel ``follow`` keeps the track on every measured angle, so that it enters the vessel on
-    a free wire's, which vision measures best."""
+    tissue.  Out of the vessel the track is empty (``reset``): vision fits another model there (a load along the
+    wire allowed, ctr_vision.pipeline's load_in_vessel), whose exit angle under the poke's load lay 17-20 mrad from
+    the in-vessel fit's in a Monte Carlo scene; carried over, it took an outlier that agreed with it and rejected
+    the good frames after it.  The first frame in the vessel starts the track."""
 
     def __init__(self, radius: float, gate: float, gain: float, reacquire: int = 5):
         self.radius, self.gate, self.gain, self.reacquire = float(radius), float(gate), float(gain), int(reacquire)
@@ -287,8 +289,12 @@ class ExitAngleTrack:
         self._off: list[float] = []   # departures [rad] of the frames in a row off the track
 
     def follow(self, measured: float, l_I: float) -> None:
-        """Out of the vessel: the track is the measured angle [rad] at joint l_I [m]."""
+        """The track is the measured angle [rad] at joint l_I [m] (a new start, or vision's taken again)."""
         self.angle, self.l_I, self._off = float(measured), float(l_I), []
+
+    def reset(self) -> None:
+        """Out of the vessel: no track (the next update starts it)."""
+        self.angle, self.l_I, self._off = math.nan, math.nan, []
 
     def update(self, measured: float, l_I: float) -> tuple[float, str]:
         """(the exit angle [rad], "taken" | "off" | "reacquired") for a frame with vision's exit angle ``measured``
@@ -404,7 +410,7 @@ class ForcePipeline:
         if track is None or angle_tube is None or not math.isfinite(angle_tube):
             return measured, False
         if not in_vessel:
-            track.follow(measured, angle_tube)
+            track.reset()
             return measured, False
         angle, status = track.update(measured, angle_tube)
         if status != "taken":

@@ -272,3 +272,21 @@ def test_in_the_vessel_a_jump_of_visions_exit_angle_is_replaced_by_the_angle_tub
     assert not bad.valid and not bad.free and "off the angle tube's track" in bad.reason
     assert after.valid and abs(after.magnitude / ref.magnitude - 1.0) <= 0.02
     assert counts["exit_angle_off_track"] == 1
+
+
+def test_the_exit_angle_track_starts_afresh_in_the_vessel():
+    """Out of the vessel vision fits another model (a load along the wire allowed), whose exit angle can lie 20 mrad
+    from the in-vessel fit's: an IDLE frame 20 mrad off, then the same wire in mode II with the angle tube still,
+    gives a valid estimate (the track starts on the first in-vessel frame), and the next frame 20 mrad off that is
+    not used."""
+    r_i = StentRobot.from_yaml().angle_tube_radius
+    s_h, l_in, rel, kink = 1.5e-3, 2.0e-3, 0.1, math.radians(1.0)
+    pts, hole, _ = through_hole(s_h, l_in, rel, kink)
+    clean = observation(pts, TH1 + rel + kink, hole=hole, inserted_length=l_in)
+    off = Observation(**{**clean.__dict__, "exit_angle": TH1 + 0.020})
+    pipe = pipeline(angle_tube_radius=r_i)
+    pipe.estimate(off, s_h + l_in, None, 4.0e-3)
+    first = pipe.estimate(clean, s_h + l_in, MODE_ADVANCE, 4.0e-3)
+    assert first.valid and pipe.counts["exit_angle_off_track"] == 0
+    assert not pipe.estimate(off, s_h + l_in, MODE_ADVANCE, 4.0e-3).valid
+    assert pipe.counts["exit_angle_off_track"] == 1
