@@ -1313,9 +1313,8 @@ class Core {
   // tube travel since its stamp (A moves with the stage, and along theta_L1 with the angle tube).
   struct Clearance {
     double side = 0.0;        // +-1 from the first sight in this stretch, 0 before
-    double h = NAN;           // [m] at the last measurement (NaN: none yet)
-    double ex = 0, ey = 0;    // (cos, sin) theta_L1 at it: A's direction of travel with the angle tube
-    double ax = NAN, ay = NAN;  // [m] A - B0 (x, y, frame W0) at the measurement
+    double ex = 0, ey = 0;    // (cos, sin) theta_L1 at the last measurement: A's direction of travel with the tube
+    double ax = NAN, ay = NAN;  // [m] A - B0 (x, y, frame W0) at it (NaN: none yet); A's height is n . (ax, ay)
     V3 anchor{};              // B0 [m], frame W0
     V4 enc{};                 // stage x, y, z, angle tube [m] at the measurement's stamp
   };
@@ -1334,16 +1333,14 @@ class Core {
       return;
     if (!all_finite(obs.exit) || !all_finite(obs.tip) || !std::isfinite(obs.exit_angle)) return;
     if (!surface_normal(1.0)) return;
-    const V3& u = *m.vessel_direction;
     if (clearance_.side == 0.0) {
+      const V3& u = *m.vessel_direction;
       for (int k = 0; k < 3; ++k) clearance_.anchor[k] = obs.tip[k] + (*enc)[k];
       const double d0 = -u[1] * (obs.exit[0] - obs.tip[0]) + u[0] * (obs.exit[1] - obs.tip[1]);
       clearance_.side = d0 >= 0.0 ? 1.0 : -1.0;
     }
-    const double ax = obs.exit[0] + (*enc)[0] - clearance_.anchor[0], ay = obs.exit[1] + (*enc)[1] - clearance_.anchor[1];
-    clearance_.h = clearance_.side * (-u[1] * ax + u[0] * ay) / std::hypot(u[0], u[1]);
-    clearance_.ax = ax;
-    clearance_.ay = ay;
+    clearance_.ax = obs.exit[0] + (*enc)[0] - clearance_.anchor[0];
+    clearance_.ay = obs.exit[1] + (*enc)[1] - clearance_.anchor[1];
     clearance_.ex = std::cos(obs.exit_angle);
     clearance_.ey = std::sin(obs.exit_angle);
     clearance_.enc = *enc;
@@ -1353,7 +1350,7 @@ class Core {
   // A - B0 now [m] (x, y, frame W0): the last measurement carried on with the joints q (A moves with the stage, and
   // along theta_L1 with the angle tube); nullopt before a measurement
   std::optional<std::array<double, 2>> exit_offset(const V6& q) const {
-    if (!std::isfinite(clearance_.h)) return std::nullopt;
+    if (!std::isfinite(clearance_.ax)) return std::nullopt;
     const double dl = q[ANGLE_TUBE] - clearance_.enc[3];
     return std::array<double, 2>{clearance_.ax + q[0] - clearance_.enc[0] + dl * clearance_.ex,
                                  clearance_.ay + q[1] - clearance_.enc[1] + dl * clearance_.ey};
@@ -1379,16 +1376,16 @@ class Core {
   // tissue clearance), but it can go back: the stage backs off along -x_T, which keeps h and lengthens d, until
   // L h / d is at most advance_line_tolerance: v = -min(gain (d_req - d), gain (max_travel - b), max_speed) x_T,
   // d_req = L h / tolerance, b the back-off since ADVANCE began, never forwards; beyond max_travel (the
-  // microscope's view, the stage's range) the tip leaves the line again, at the smaller slope.  h, d from the clearance's measurement (A and the tip B0 where the stretch first saw it, the
-  // line through B0 along x_T standing for the hole's), L = (B_est - B0) . x_T from the tip estimate [m, W0].
+  // microscope's view, the stage's range) the tip leaves the line again, at the smaller slope.  h, d from the
+  // clearance's measurement (A and the tip B0 where the stretch first saw it, the line through B0 along x_T
+  // standing for the hole's), L = (B_est - B0) . x_T from the tip estimate [m, W0].
   V3 advance_line(const V6& q, const V4& est, std::vector<std::string>& reasons) const {
     const V3 none{0.0, 0.0, 0.0};
-    if (!(p.advance_line_tolerance > 0.0) || !machine.vessel_direction) return none;
+    if (!(p.advance_line_tolerance > 0.0)) return none;
     const auto n = surface_normal(clearance_.side);
     const auto a = exit_offset(q);
     if (!n || !a || !all_finite(est)) return none;
-    const V3& u = *machine.vessel_direction;
-    const double nu = std::hypot(u[0], u[1]), ux = u[0] / nu, uy = u[1] / nu;
+    const double ux = clearance_.side * (*n)[1], uy = -clearance_.side * (*n)[0];  // x_T, unit (n is it turned)
     const double h = (*n)[0] * (*a)[0] + (*n)[1] * (*a)[1];
     const double d = -((*a)[0] * ux + (*a)[1] * uy);
     const double L = (est[0] - clearance_.anchor[0]) * ux + (est[1] - clearance_.anchor[1]) * uy;
@@ -1396,12 +1393,12 @@ class Core {
     const double d_req = L * h / p.advance_line_tolerance;
     if (!(d_req > d) || !all_finite(line_stage0_)) return none;
     const double b = -((q[0] - line_stage0_[0]) * ux + (q[1] - line_stage0_[1]) * uy);
+    const double to_line = p.advance_line_gain * (d_req - d);
     const double to_limit = p.advance_line_gain * (p.advance_line_max_travel - b);
-    const double speed = std::max(std::min({p.advance_line_gain * (d_req - d), to_limit, p.advance_line_max_speed}),
-                                  0.0);
+    const double speed = std::max(std::min({to_line, to_limit, p.advance_line_max_speed}), 0.0);
     const std::string off = g3(L * h / d * 1e6) + " um off the line, tolerance " +
                             g3(p.advance_line_tolerance * 1e6) + " um";
-    if (to_limit < p.advance_line_gain * (d_req - d) && to_limit < p.advance_line_max_speed)
+    if (to_limit < to_line && to_limit < p.advance_line_max_speed)
       reasons.push_back("advance line: the stage's back-off at its limit (" + g3(b * 1e3) + " of " +
                         g3(p.advance_line_max_travel * 1e3) + " mm), the tip " + off);
     else

@@ -472,7 +472,6 @@ class GuideWireSegmenter:
         steps = np.arange(-8.0, TUBE_PROBE_REACH_M / calibration.pixel_size + 1e-9, 4.0)
         self._tube_probes = [(int(round(q[0])), int(round(q[1])))
                              for q in origin_half[None, :] + 0.5 * steps[:, None] * x_dir[None, :]]
-        self._tube_probe = self._tube_probes[0]
         self._half_profile = max(4.0, self.stent_radius_px + 2.0)
         # sample offsets [px]: along the wire axis about its end (tip face), along the lines beside it (end face)
         self._tip_axis = np.arange(-16.0, 30.0, 0.25)
